@@ -1,0 +1,25 @@
+# The two commands a researcher needs: `make run` (the default study) and `make test` (the checks CI runs).
+# Both install libtorch on first use (see scripts/setup-libtorch.sh); your own LIBTORCH is respected.
+
+SPEC ?= experiments/loss_study.yaml
+CARGO ?= cargo
+MOLDY := target/release/moldy
+
+.PHONY: setup build run test fmt clippy unit clean
+
+setup:
+	@bash scripts/setup-libtorch.sh
+
+build: setup
+	$(CARGO) build --release
+
+run: build
+	$(MOLDY) run $(SPEC)
+
+test: setup
+	@bash scripts/timed.sh "cargo fmt --check" $(CARGO) fmt --check
+	@bash scripts/timed.sh "cargo clippy" $(CARGO) clippy --all-targets --quiet -- -D warnings
+	@bash scripts/timed.sh "cargo test" $(CARGO) test
+
+clean:
+	$(CARGO) clean

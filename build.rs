@@ -1,0 +1,34 @@
+//! Embeds libtorch's library directory as RUNPATH so `moldy` and the test binaries run without LD_LIBRARY_PATH,
+//! and keeps libtorch_cuda linked even though no symbol of ours references it (as-needed linking would drop it,
+//! and with it every CUDA kernel).
+
+use std::path::PathBuf;
+
+fn main() {
+    println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
+    let Some(dir) = std::env::var_os("DEP_TCH_LIBTORCH_LIB") else {
+        println!("cargo:warning=torch-sys did not report its library directory; binaries will need LD_LIBRARY_PATH");
+        return;
+    };
+    let dir = PathBuf::from(dir);
+    let dir = dir.canonicalize().unwrap_or(dir);
+    println!("cargo:rustc-link-arg=-Wl,-rpath,{}", dir.display());
+    println!("cargo:rustc-env=MOLDY_LIBTORCH_LIB={}", dir.display());
+    println!("cargo:rustc-env=MOLDY_LIBTORCH_VERSION={}", libtorch_version(&dir));
+    if dir.join("libtorch_cuda.so").exists() {
+        println!("cargo:rustc-link-arg=-Wl,--push-state,--no-as-needed,-ltorch_cuda,--pop-state");
+    }
+}
+
+/// The version libtorch was built as: `version.py` in a PyTorch wheel, `build-version` in a libtorch zip.
+fn libtorch_version(lib_dir: &std::path::Path) -> String {
+    let root = lib_dir.parent().unwrap_or(lib_dir);
+    if let Ok(text) = std::fs::read_to_string(root.join("version.py")) {
+        for line in text.lines() {
+            if let Some(v) = line.strip_prefix("__version__ = ") {
+                return v.trim().trim_matches(|c| c == '\'' || c == '"').to_string();
+            }
+        }
+    }
+    std::fs::read_to_string(root.join("build-version")).map_or_else(|_| "unknown".to_string(), |v| v.trim().to_string())
+}

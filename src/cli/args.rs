@@ -1,0 +1,94 @@
+//! The command line, as clap types. Values stay close to what the user typed; the library checks them.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::spec::DeviceChoice;
+
+/// Learn robot dynamics with neural networks and prove the models in closed-loop control.
+#[derive(Debug, Parser)]
+#[command(name = "moldy", version, about, propagate_version = true)]
+#[command(
+    after_help = "Examples:\n  moldy run experiments/loss_study.yaml\n  moldy validate experiments/quickstart.yaml --set data.samples=500\n  moldy doctor"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run an experiment: data → tuning → training → validation → control → figures.
+    #[command(
+        after_help = "Examples:\n  moldy run experiments/loss_study.yaml\n  moldy run experiments/quickstart.yaml --set data.samples=2000 --device cpu"
+    )]
+    Run(RunArgs),
+    /// Check an experiment file (and overrides) without running anything.
+    #[command(
+        after_help = "Examples:\n  moldy validate experiments/loss_study.yaml\n  moldy validate my.yaml --set data.dt=0.02"
+    )]
+    Validate(SpecArgs),
+    /// Answer questions from the results database.
+    #[command(after_help = "Examples:\n  moldy query iae --experiment loss_study")]
+    Query(QueryArgs),
+    /// Render the comparison figures from the results database.
+    #[command(after_help = "Examples:\n  moldy figures --experiment loss_study")]
+    Figures(FiguresArgs),
+    /// Print versions and capabilities (libtorch, CUDA, threads, SQLite) for bug reports.
+    #[command(after_help = "Examples:\n  moldy doctor")]
+    Doctor,
+    /// Print the JSON Schema of experiment files (also in schemas/experiment.schema.json).
+    #[command(after_help = "Examples:\n  moldy schema > experiment.schema.json")]
+    Schema,
+}
+
+/// An experiment file and overrides on top of it.
+#[derive(Debug, Args)]
+pub struct SpecArgs {
+    /// The experiment YAML file.
+    pub spec: PathBuf,
+    /// Override a spec value, parsed and checked like the file: `--set train.epochs=5` (repeatable).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub set: Vec<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub spec: SpecArgs,
+    #[command(flatten)]
+    pub results: ResultsArgs,
+    /// Device for learned models, overriding `resources.device`: auto, cpu, cuda, cuda:N.
+    #[arg(long, value_parser = parse_device)]
+    pub device: Option<DeviceChoice>,
+}
+
+/// Where results live.
+#[derive(Debug, Args)]
+pub struct ResultsArgs {
+    /// Results directory (database, datasets, models, figures).
+    #[arg(long, value_name = "DIR", default_value = "results")]
+    pub results: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct QueryArgs {
+    /// What to ask: iae, runs, models, tuning, sql.
+    pub what: Option<String>,
+    #[command(flatten)]
+    pub results: ResultsArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct FiguresArgs {
+    /// Experiment name (default: the most recent).
+    #[arg(long)]
+    pub experiment: Option<String>,
+    #[command(flatten)]
+    pub results: ResultsArgs,
+}
+
+fn parse_device(s: &str) -> Result<DeviceChoice, String> {
+    s.parse()
+}

@@ -1,0 +1,30 @@
+//! Glue between parsed arguments and the library: loading a spec with its overrides, and printing errors.
+
+use crate::spec::{ExperimentSpec, Override, SpecErrors, SpecSource};
+
+use super::args::SpecArgs;
+
+/// Reads, parses and checks the spec named on the command line, with its `--set` overrides applied.
+pub fn load_spec(args: &SpecArgs) -> Result<(SpecSource, ExperimentSpec), crate::Error> {
+    let overrides =
+        args.set.iter().map(|raw| Override::parse(raw)).collect::<Result<Vec<_>, _>>().map_err(SpecErrors::from)?;
+    let source = SpecSource::read(&args.spec).map_err(SpecErrors::from)?.with_overrides(overrides);
+    let spec = source.load()?;
+    Ok((source, spec))
+}
+
+/// Prints `err` on stderr, one `error:` line per problem, and returns the exit code it deserves.
+pub fn report_error(err: &anyhow::Error) -> u8 {
+    let moldy_error = err.chain().find_map(|e| e.downcast_ref::<crate::Error>());
+    match moldy_error {
+        Some(crate::Error::Spec(errors)) => {
+            for e in &errors.0 {
+                eprintln!("error: {e}");
+            }
+            let n = errors.0.len();
+            eprintln!("error: the spec has {n} problem{}; nothing was run", if n == 1 { "" } else { "s" });
+        }
+        _ => eprintln!("error: {err:#}"),
+    }
+    moldy_error.map_or(1, crate::Error::exit_code)
+}

@@ -1,0 +1,89 @@
+//! `moldy doctor`: the versions and capabilities users paste into bug reports.
+
+use std::fmt::Write as _;
+
+/// Facts about this build and machine.
+#[derive(Debug, Clone)]
+pub struct DoctorReport {
+    pub moldy_version: &'static str,
+    pub libtorch_version: &'static str,
+    pub libtorch_dir: &'static str,
+    /// libtorch_cuda.so is mapped into this process (linked despite as-needed linking).
+    pub cuda_linked: bool,
+    pub cuda_available: bool,
+    pub cuda_devices: i64,
+    pub cudnn_available: bool,
+    pub torch_threads: i32,
+    pub cores: usize,
+    pub sqlite_version: &'static str,
+    pub cpu_features: Vec<&'static str>,
+}
+
+impl DoctorReport {
+    pub fn collect() -> Self {
+        let maps = std::fs::read_to_string("/proc/self/maps").unwrap_or_default();
+        Self {
+            moldy_version: env!("CARGO_PKG_VERSION"),
+            libtorch_version: option_env!("MOLDY_LIBTORCH_VERSION").unwrap_or("unknown"),
+            libtorch_dir: option_env!("MOLDY_LIBTORCH_LIB").unwrap_or("unknown"),
+            cuda_linked: maps.contains("libtorch_cuda.so"),
+            cuda_available: tch::Cuda::is_available(),
+            cuda_devices: tch::Cuda::device_count(),
+            cudnn_available: tch::Cuda::cudnn_is_available(),
+            torch_threads: tch::get_num_threads(),
+            cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            sqlite_version: rusqlite::version(),
+            cpu_features: cpu_features(),
+        }
+    }
+
+    pub fn render(&self) -> String {
+        let yes = |b: bool| if b { "yes" } else { "no" };
+        let mut s = String::new();
+        let _ = writeln!(s, "moldy          {}", self.moldy_version);
+        let _ = writeln!(s, "libtorch       {} ({})", self.libtorch_version, self.libtorch_dir);
+        let _ = writeln!(s, "cuda linked    {}", yes(self.cuda_linked));
+        let _ = writeln!(s, "cuda available {}", yes(self.cuda_available));
+        let _ = writeln!(s, "cuda devices   {}", self.cuda_devices);
+        let _ = writeln!(s, "cudnn          {}", yes(self.cudnn_available));
+        let _ = writeln!(s, "threads        libtorch intra-op {}, cores {}", self.torch_threads, self.cores);
+        let _ = writeln!(s, "sqlite         {}", self.sqlite_version);
+        let _ = writeln!(
+            s,
+            "cpu features   {}",
+            if self.cpu_features.is_empty() { "-".into() } else { self.cpu_features.join(" ") }
+        );
+        s
+    }
+}
+
+/// The SIMD features that decide how fast fp32/bf16 model evaluation can be on this CPU (from /proc/cpuinfo, which
+/// also names AMX, whose detection macro is not stable in Rust yet).
+fn cpu_features() -> Vec<&'static str> {
+    const INTERESTING: [&str; 6] = ["avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile"];
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let flags: std::collections::HashSet<&str> = info
+        .lines()
+        .find(|l| l.starts_with("flags"))
+        .and_then(|l| l.split_once(':'))
+        .map(|(_, f)| f.split_whitespace().collect())
+        .unwrap_or_default();
+    INTERESTING.into_iter().filter(|f| flags.contains(f)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn report_reflects_the_linked_libtorch() {
+        let r = DoctorReport::collect();
+        // The build script read the version from the libtorch we linked; tch pins 2.11.0.
+        assert!(r.libtorch_version.starts_with("2.11.0"), "{}", r.libtorch_version);
+        assert!(r.torch_threads >= 1);
+        assert_eq!(r.cuda_available, r.cuda_devices > 0);
+        let text = r.render();
+        assert!(text.contains("libtorch       2.11.0"));
+        assert!(text.contains(&format!("sqlite         {}", rusqlite::version())));
+    }
+}

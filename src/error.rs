@@ -1,0 +1,29 @@
+//! The library's top-level error: what went wrong, and which exit code that deserves (2 bad input, 1 failed run).
+
+use crate::spec::SpecErrors;
+
+/// An error a command ends with.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The spec (file or `--set`) is wrong; nothing was run or written.
+    #[error("{0}")]
+    Spec(#[from] SpecErrors),
+    /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
+    #[error("{0}")]
+    BadInput(String),
+    /// The subcommand exists in the plan of the product but has not been built yet.
+    #[error("`moldy {command}` is not built yet ({what})")]
+    NotBuilt { command: &'static str, what: &'static str },
+    /// Something failed while running.
+    #[error("{0}")]
+    Run(String),
+}
+
+impl Error {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Spec(_) | Error::BadInput(_) => 2,
+            Error::NotBuilt { .. } | Error::Run(_) => 1,
+        }
+    }
+}

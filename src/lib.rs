@@ -1,0 +1,22 @@
+//! moldy: learn a robot's dynamics with neural networks and prove the models in closed-loop NEMPC control.
+//!
+//! The crate is organised by pipeline stage (see `docs/architecture.md` in the shared guides): `spec` (what the
+//! experiment file says) → `pipeline` (plan and run) → `plant`, `data`, `model`, `tune`, `control` → `store`,
+//! `figures`. The `moldy` binary is a thin layer over this library.
+
+pub mod cli;
+pub mod control;
+pub mod data;
+pub mod device;
+pub mod doctor;
+mod error;
+pub mod figures;
+pub mod model;
+pub mod pipeline;
+pub mod plant;
+pub mod rng;
+pub mod spec;
+pub mod store;
+pub mod tune;
+
+pub use error::Error;

@@ -1,0 +1,46 @@
+//! The `moldy` command: parse → load and check the spec → plan → run → report.
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Parser;
+
+use moldy::cli::{load_spec, report_error, Cli, Command};
+use moldy::doctor::DoctorReport;
+use moldy::pipeline::{self, Plan};
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => ExitCode::from(report_error(&err)),
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Run(args) => {
+            let (source, spec) = load_spec(&args.spec)?;
+            let plan = Plan::new(spec, &source, args.device, args.results.results)?;
+            let report = pipeline::run(&plan)?;
+            print!("{}", report.render());
+        }
+        Command::Validate(args) => {
+            let (_, spec) = load_spec(&args)?;
+            println!("{}: ok (experiment `{}`)", args.spec.display(), spec.name);
+        }
+        Command::Query(_) => {
+            return Err(moldy::Error::NotBuilt {
+                command: "query",
+                what: "the results database lands with the orchestrator",
+            }
+            .into())
+        }
+        Command::Figures(_) => {
+            return Err(moldy::Error::NotBuilt { command: "figures", what: "figures need the results database" }.into())
+        }
+        Command::Doctor => print!("{}", DoctorReport::collect().render()),
+        Command::Schema => print!("{}", moldy::spec::experiment_schema()),
+    }
+    Ok(())
+}

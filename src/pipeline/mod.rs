@@ -1,0 +1,7 @@
+//! The orchestrator: a checked spec becomes a plan of stages, run in order and reported.
+
+mod plan;
+mod runner;
+
+pub use plan::{Plan, StageKind};
+pub use runner::{run, RunReport, StageOutcome};

@@ -1,0 +1,147 @@
+//! Cross-field and range rules on a parsed spec; each problem names the key it is about.
+
+use super::data::{DataSpec, GeneratorSpec};
+use super::experiment::ExperimentSpec;
+use super::plant::PlantSpec;
+
+/// One rule a spec breaks.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    pub field: String,
+    pub message: String,
+}
+
+#[derive(Default)]
+struct Checker {
+    problems: Vec<Problem>,
+}
+
+impl Checker {
+    fn fail(&mut self, field: &str, message: String) {
+        self.problems.push(Problem { field: field.to_string(), message });
+    }
+
+    fn positive(&mut self, field: &str, value: f64) {
+        if !(value.is_finite() && value > 0.0) {
+            self.fail(field, format!("must be a positive number, got {value}"));
+        }
+    }
+
+    fn non_negative(&mut self, field: &str, value: f64) {
+        if !(value.is_finite() && value >= 0.0) {
+            self.fail(field, format!("must be zero or positive, got {value}"));
+        }
+    }
+
+    fn at_least_one(&mut self, field: &str, value: usize) {
+        if value == 0 {
+            self.fail(field, "must be at least 1, got 0".to_string());
+        }
+    }
+
+    fn fraction(&mut self, field: &str, value: f64) {
+        if !(value > 0.0 && value < 1.0) {
+            self.fail(field, format!("must be strictly between 0 and 1, got {value}"));
+        }
+    }
+}
+
+/// Every problem of `spec`, in document order; empty when the spec can run.
+pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
+    let mut c = Checker::default();
+    if spec.name.is_empty() || !spec.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_') {
+        c.fail("name", format!("`{}` must be non-empty letters, digits, `-` or `_` (it names files)", spec.name));
+    }
+    check_plant(&mut c, &spec.plant);
+    check_data(&mut c, &spec.data);
+    c.problems
+}
+
+fn check_plant(c: &mut Checker, plant: &PlantSpec) {
+    match plant {
+        PlantSpec::Grub(g) => {
+            c.positive("plant.mass", g.mass);
+            c.positive("plant.height", g.height);
+            c.positive("plant.radius", g.radius);
+            c.non_negative("plant.stiffness", g.stiffness);
+            c.non_negative("plant.damping", g.damping);
+            c.positive("plant.pressure_rate", g.pressure_rate);
+            c.positive("plant.torque_per_kpa", g.torque_per_kpa);
+            c.non_negative("plant.gravity", g.gravity);
+        }
+        PlantSpec::Pendulum(p) => {
+            c.positive("plant.mass", p.mass);
+            c.positive("plant.length", p.length);
+            c.non_negative("plant.damping", p.damping);
+            c.non_negative("plant.gravity", p.gravity);
+        }
+    }
+}
+
+fn check_data(c: &mut Checker, data: &DataSpec) {
+    match data {
+        DataSpec::Simulate(s) => {
+            if s.samples < 10 {
+                c.fail(
+                    "data.samples",
+                    format!("must be at least 10 to split into training and validation, got {}", s.samples),
+                );
+            }
+            c.positive("data.dt", s.dt);
+            c.at_least_one("data.substeps", s.substeps);
+            c.fraction("data.validation_fraction", s.validation_fraction);
+            match &s.generator {
+                GeneratorSpec::Random(_) => {}
+                GeneratorSpec::Step(g) => {
+                    c.positive("data.generator.hold_min", g.hold_min);
+                    if g.hold_max < g.hold_min {
+                        c.fail(
+                            "data.generator.hold_max",
+                            format!("cannot be less than `hold_min` ({} < {})", g.hold_max, g.hold_min),
+                        );
+                    }
+                }
+                GeneratorSpec::Sine(g) => {
+                    c.positive("data.generator.frequency_min", g.frequency_min);
+                    if g.frequency_max < g.frequency_min {
+                        c.fail(
+                            "data.generator.frequency_max",
+                            format!("cannot be less than `frequency_min` ({} < {})", g.frequency_max, g.frequency_min),
+                        );
+                    }
+                    if g.frequency_max * s.dt > 0.5 {
+                        c.fail(
+                            "data.generator.frequency_max",
+                            format!(
+                                "{} Hz is above the Nyquist frequency of `data.dt` ({} Hz)",
+                                g.frequency_max,
+                                0.5 / s.dt
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+        DataSpec::File(f) => {
+            if f.path.trim().is_empty() {
+                c.fail("data.path", "must name a CSV or .npy file".to_string());
+            }
+            if f.states.is_empty() {
+                c.fail("data.states", "must list at least one state column".to_string());
+            }
+            if f.inputs.is_empty() {
+                c.fail("data.inputs", "must list at least one input column".to_string());
+            }
+            let mut seen = std::collections::HashSet::new();
+            for (i, name) in f.states.iter().chain(&f.inputs).chain(&f.time_column).enumerate() {
+                if !seen.insert(name) {
+                    let field = if i < f.states.len() { "data.states" } else { "data.inputs" };
+                    c.fail(field, format!("column `{name}` is listed twice"));
+                }
+            }
+            c.positive("data.period", f.period);
+            c.at_least_one("data.stride", f.stride);
+            c.fraction("data.validation_fraction", f.validation_fraction);
+        }
+    }
+}

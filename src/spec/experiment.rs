@@ -1,0 +1,29 @@
+//! `ExperimentSpec`: what one experiment YAML file says, field for field. Checked into a plan before anything runs.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use super::data::DataSpec;
+use super::plant::PlantSpec;
+use super::resources::ResourcesSpec;
+
+/// One moldy experiment: a plant, its data, and the study run on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    /// Names the experiment in the results database and directory: letters, digits, `-` and `_`.
+    pub name: String,
+    /// Free text for humans; stored with the results.
+    #[serde(default)]
+    pub description: String,
+    /// Master seed: every random draw of the study derives from it.
+    #[serde(default)]
+    pub seed: u64,
+    /// The simulated robot (ground truth for data and control).
+    pub plant: PlantSpec,
+    /// Where the training data comes from and how it is prepared.
+    pub data: DataSpec,
+    /// Compute resources: device, parallel workers, threads.
+    #[serde(default)]
+    pub resources: ResourcesSpec,
+}

@@ -1,0 +1,1 @@
+//! The results database (SQLite): schema, migrations, and the queries behind `moldy query`. Not built yet.

@@ -1,0 +1,1 @@
+//! Hyperparameter optimization: search spaces, TPE / random / grid samplers and the ASHA scheduler. Not built yet.

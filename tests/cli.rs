@@ -1,0 +1,236 @@
+//! The one integration-test binary: drives the real `moldy` executable (spec text in, exit code and output out).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// A scratch directory for one test, removed when dropped.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new() -> Self {
+        static N: AtomicUsize = AtomicUsize::new(0);
+        let dir =
+            std::env::temp_dir().join(format!("moldy-cli-{}-{}", std::process::id(), N.fetch_add(1, Ordering::SeqCst)));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+
+    fn write(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.0.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    /// Every file under the scratch directory, to check that a rejected input wrote nothing.
+    fn files(&self) -> Vec<PathBuf> {
+        fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+            for e in std::fs::read_dir(dir).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    walk(&p, out)
+                } else {
+                    out.push(p)
+                }
+            }
+        }
+        let mut v = Vec::new();
+        walk(&self.0, &mut v);
+        v.sort();
+        v
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+struct Run {
+    code: i32,
+    stdout: String,
+    stderr: String,
+}
+
+fn moldy_in(dir: &Path, args: &[&str]) -> Run {
+    let out: Output = Command::new(env!("CARGO_BIN_EXE_moldy"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("LD_LIBRARY_PATH")
+        .output()
+        .expect("moldy runs");
+    Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+fn moldy(args: &[&str]) -> Run {
+    moldy_in(Path::new(env!("CARGO_MANIFEST_DIR")), args)
+}
+
+const GOOD: &str = "name: demo\nplant:\n  kind: pendulum\ndata:\n  source: simulate\n  samples: 100\n";
+
+/// Validates `spec` with extra args; returns the run after checking it was refused with exit 2 and wrote nothing.
+fn refused(spec: &str, extra: &[&str]) -> Run {
+    let dir = Scratch::new();
+    dir.write("spec.yaml", spec);
+    let before = dir.files();
+    let mut args = vec!["validate", "spec.yaml"];
+    args.extend_from_slice(extra);
+    let run = moldy_in(&dir.0, &args);
+    assert_eq!(run.code, 2, "expected exit 2 for {spec:?}; stderr:\n{}", run.stderr);
+    assert_eq!(dir.files(), before, "a rejected spec must not write files");
+    run
+}
+
+#[test]
+fn shipped_experiments_validate() {
+    for name in ["quickstart", "loss_study", "loss_study_paper"] {
+        let run = moldy(&["validate", &format!("experiments/{name}.yaml")]);
+        assert_eq!(run.code, 0, "{name}: {}", run.stderr);
+        assert!(run.stdout.contains(&format!("experiment `{name}`")), "{}", run.stdout);
+    }
+}
+
+#[test]
+fn unknown_key_is_located_with_allowed_keys() {
+    let run = refused(
+        "name: demo\nplant:\n  kind: pendulum\n  lenght: 2.0\ndata:\n  source: simulate\n  samples: 100\n",
+        &[],
+    );
+    assert!(
+        run.stderr
+            .contains("spec.yaml:4:3: plant.lenght: unknown field `lenght` (allowed: mass, length, damping, gravity)"),
+        "{}",
+        run.stderr
+    );
+}
+
+#[test]
+fn wrong_type_is_located_at_the_value() {
+    let run = refused("name: demo\nplant: {kind: pendulum}\ndata:\n  source: simulate\n  samples: many\n", &[]);
+    assert!(run.stderr.contains("spec.yaml:5:12: data.samples: invalid type: string \"many\""), "{}", run.stderr);
+}
+
+#[test]
+fn missing_required_field_names_its_path() {
+    let run = refused("name: demo\nplant: {kind: pendulum}\ndata:\n  source: simulate\n  dt: 0.01\n", &[]);
+    assert!(run.stderr.contains("spec.yaml:3:1: data.samples: missing required field"), "{}", run.stderr);
+}
+
+#[test]
+fn three_problems_give_three_located_messages() {
+    let spec = "name: demo\nplant:\n  kind: grub\n  masss: 5.0\n  height: tall\ndata:\n  source: simulate\n";
+    let run = refused(spec, &[]);
+    let errors: Vec<&str> = run.stderr.lines().filter(|l| l.starts_with("error: spec.yaml:")).collect();
+    assert_eq!(errors.len(), 3, "{}", run.stderr);
+    assert!(errors[0].starts_with("error: spec.yaml:4:3: plant.masss: unknown field"), "{}", errors[0]);
+    assert!(errors[1].starts_with("error: spec.yaml:5:11: plant.height: invalid type"), "{}", errors[1]);
+    assert!(errors[2].starts_with("error: spec.yaml:6:1: data.samples: missing required field"), "{}", errors[2]);
+    assert!(run.stderr.contains("the spec has 3 problems; nothing was run"));
+}
+
+#[test]
+fn bad_inputs_are_refused_with_precise_messages() {
+    let table: &[(&str, &[&str], &str)] = &[
+        ("name: x\nplant: [kind\n", &[], "spec.yaml:3:1: malformed YAML"),
+        ("", &[], "spec.yaml:1:1: name: missing required field"),
+        ("- a\n- b\n", &[], "the spec must be a mapping"),
+        ("name: x\nplant: {kind: robot}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:15: plant.kind: unknown variant `robot` (allowed: grub, pendulum)"),
+        ("name: x\nplant: {mass: 1}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:1: plant.kind: missing required field"),
+        ("name: x\nplant: {kind: pendulum}\ndata: {source: tape, samples: 100}\n", &[], "data.source: unknown variant `tape` (allowed: simulate, file)"),
+        ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100, target: dx}\n", &[], "data.target: unknown variant `dx` (allowed: delta_x, next_x)"),
+        ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100, generator: {kind: step, hold_min: 3, hold_max: 1}}\n", &[], "data.generator.hold_max: cannot be less than `hold_min` (1 < 3)"),
+        ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100, generator: {kind: step, hold: 3}}\n", &[], "data.generator.hold: unknown field `hold`"),
+        ("name: x\nplant: {kind: pendulum, mass: -1}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:31: plant.mass: must be a positive number, got -1"),
+        ("name: bad name\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:1:7: name: `bad name` must be non-empty letters"),
+        ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100}\nresources: {device: gpu}\n", &[], "resources.device: unknown device `gpu` (allowed: auto, cpu, cuda, cuda:N)"),
+        (GOOD, &["--set", "train.epochs=5"], "--set train.epochs=5: train: unknown field `train`"),
+        (GOOD, &["--set", "data.samples=0"], "--set data.samples=0: data.samples: must be at least 10"),
+        (GOOD, &["--set", "data.samples=lots"], "--set data.samples=lots: data.samples: invalid type: string \"lots\""),
+        (GOOD, &["--set", "data.samples"], "parse --set data.samples: expected PATH=VALUE"),
+        (GOOD, &["--set", "name.first=1"], "parse --set name.first=1: `name` is not a mapping"),
+    ];
+    for (spec, extra, expected) in table {
+        let run = refused(spec, extra);
+        assert!(run.stderr.contains(expected), "for {spec:?} {extra:?} expected {expected:?}, got:\n{}", run.stderr);
+    }
+}
+
+#[test]
+fn overrides_apply_like_the_file() {
+    let dir = Scratch::new();
+    dir.write("spec.yaml", GOOD);
+    let run = moldy_in(&dir.0, &["validate", "spec.yaml", "--set", "data.samples=2000", "--set", "data.target=next_x"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+}
+
+#[test]
+fn missing_spec_file_is_bad_input() {
+    let run = moldy(&["validate", "does/not/exist.yaml"]);
+    assert_eq!(run.code, 2);
+    assert!(run.stderr.contains("read spec file does/not/exist.yaml"), "{}", run.stderr);
+}
+
+#[test]
+fn bad_cli_usage_exits_2_and_help_shows_examples() {
+    assert_eq!(moldy(&["frobnicate"]).code, 2);
+    assert_eq!(moldy(&["run", "experiments/quickstart.yaml", "--device", "tpu"]).code, 2);
+    let help = moldy(&["run", "--help"]);
+    assert_eq!(help.code, 0);
+    assert!(help.stdout.contains("Examples:") && help.stdout.contains("--set"), "{}", help.stdout);
+    let version = moldy(&["--version"]);
+    assert_eq!(version.stdout.trim(), format!("moldy {}", env!("CARGO_PKG_VERSION")));
+}
+
+#[test]
+fn unbuilt_subcommands_say_so_and_fail() {
+    for args in [&["query", "iae"][..], &["figures"][..]] {
+        let run = moldy(args);
+        assert_eq!(run.code, 1, "{args:?}");
+        assert!(run.stderr.contains("is not built yet"), "{}", run.stderr);
+    }
+}
+
+#[test]
+fn doctor_runs_without_ld_library_path_and_reports_libtorch() {
+    let run = moldy(&["doctor"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert!(run.stdout.contains("libtorch       2.11.0"), "{}", run.stdout);
+    assert!(run.stdout.contains("cuda linked    yes") || !run.stdout.contains("cu1"), "{}", run.stdout);
+    assert!(run.stdout.contains("sqlite         3."), "{}", run.stdout);
+}
+
+#[test]
+fn binary_carries_libtorch_runpath() {
+    let out = Command::new("readelf").args(["-d", env!("CARGO_BIN_EXE_moldy")]).output();
+    let Ok(out) = out else {
+        eprintln!("readelf not installed; skipping the RUNPATH check");
+        return;
+    };
+    let text = String::from_utf8_lossy(&out.stdout);
+    let runpath = text.lines().find(|l| l.contains("(RUNPATH)")).unwrap_or_else(|| panic!("no RUNPATH:\n{text}"));
+    let dir = runpath.split('[').nth(1).unwrap().trim_end_matches(']');
+    assert!(Path::new(dir).join("libtorch_cpu.so").exists(), "RUNPATH {dir} lacks libtorch_cpu.so");
+}
+
+#[test]
+fn run_reports_unbuilt_stages_honestly() {
+    let run = moldy(&["run", "experiments/quickstart.yaml", "--device", "cpu"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert!(run.stdout.contains("experiment quickstart on cpu"), "{}", run.stdout);
+    assert!(run.stdout.contains("note: stages not built yet, so not run:"), "{}", run.stdout);
+}
+
+#[test]
+fn schema_command_prints_the_committed_schema() {
+    let run = moldy(&["schema"]);
+    assert_eq!(run.code, 0);
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/schemas/experiment.schema.json")).unwrap();
+    assert_eq!(run.stdout, committed);
+}
