@@ -1,5 +1,6 @@
 //! The library's top-level error: what went wrong, and which exit code that deserves (2 bad input, 1 failed run).
 
+use crate::data::DataError;
 use crate::spec::SpecErrors;
 
 /// An error a command ends with.
@@ -8,6 +9,9 @@ pub enum Error {
     /// The spec (file or `--set`) is wrong; nothing was run or written.
     #[error("{0}")]
     Spec(#[from] SpecErrors),
+    /// A data file is wrong (bad input), or building a dataset failed.
+    #[error("{0}")]
+    Data(#[from] DataError),
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
@@ -23,6 +27,8 @@ impl Error {
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Spec(_) | Error::BadInput(_) => 2,
+            Error::Data(e) if e.is_bad_input() => 2,
+            Error::Data(_) => 1,
             Error::NotBuilt { .. } | Error::Run(_) => 1,
         }
     }

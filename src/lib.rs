@@ -4,6 +4,7 @@
 //! experiment file says) → `pipeline` (plan and run) → `plant`, `data`, `model`, `tune`, `control` → `store`,
 //! `figures`. The `moldy` binary is a thin layer over this library.
 
+pub mod bench;
 pub mod cli;
 pub mod control;
 pub mod data;
@@ -11,6 +12,7 @@ pub mod device;
 pub mod doctor;
 mod error;
 pub mod figures;
+pub mod hash;
 pub mod model;
 pub mod pipeline;
 pub mod plant;

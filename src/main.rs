@@ -29,6 +29,14 @@ fn run(cli: Cli) -> Result<()> {
             let (_, spec) = load_spec(&args)?;
             println!("{}: ok (experiment `{}`)", args.spec.display(), spec.name);
         }
+        Command::Data(args) => {
+            let (source, spec) = load_spec(&args.spec)?;
+            let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
+            let prepared = moldy::data::prepare(&spec, spec_dir, &args.results.results).map_err(moldy::Error::from)?;
+            print!("{}", prepared.summary(moldy::plant::build(&spec.plant).as_ref()));
+        }
+        Command::Simulate(args) => println!("{}", moldy::cli::simulate(&args)?),
+        Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
         Command::Query(_) => {
             return Err(moldy::Error::NotBuilt {
                 command: "query",

@@ -219,11 +219,136 @@ fn binary_carries_libtorch_runpath() {
 }
 
 #[test]
-fn run_reports_unbuilt_stages_honestly() {
-    let run = moldy(&["run", "experiments/quickstart.yaml", "--device", "cpu"]);
+fn run_builds_the_dataset_and_reports_unbuilt_stages_honestly() {
+    let dir = Scratch::new();
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let run = moldy_in(&dir.0, &["run", spec, "--device", "cpu", "--results", "out"]);
     assert_eq!(run.code, 0, "{}", run.stderr);
     assert!(run.stdout.contains("experiment quickstart on cpu"), "{}", run.stdout);
-    assert!(run.stdout.contains("note: stages not built yet, so not run:"), "{}", run.stdout);
+    assert!(run.stdout.contains("dataset   done: built 5000 samples (4000 train / 1000 validation)"), "{}", run.stdout);
+    assert!(run.stdout.contains("note: stages not built yet, so not run: tune, train, validate, control, figures"));
+    let again = moldy_in(&dir.0, &["run", spec, "--device", "cpu", "--results", "out"]);
+    assert!(again.stdout.contains("dataset   done: reused 5000 samples"), "{}", again.stdout);
+}
+
+#[test]
+fn data_command_summarizes_and_numpy_layout_is_complete() {
+    let dir = Scratch::new();
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let run = moldy_in(&dir.0, &["data", spec, "--results", "out", "--set", "data.generator.kind=step"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert!(run.stdout.contains("source step"), "{}", run.stdout);
+    assert!(run.stdout.contains("(contiguous blocks)"), "{}", run.stdout);
+    assert!(run.stdout.contains("theta_dot") && run.stdout.contains("coverage"), "{}", run.stdout);
+    let names: Vec<String> =
+        dir.files().iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    for f in ["manifest.json", "normalization.json", "train_inputs.npy", "train_targets.npy", "validation_inputs.npy"] {
+        assert!(names.iter().any(|n| n == f), "{f} missing from {names:?}");
+    }
+    assert!(!names.iter().any(|n| n.contains("tmp")), "temporary files left: {names:?}");
+}
+
+fn fixture(name: &str) -> String {
+    format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn file_spec(path: &str, extra: &str) -> String {
+    format!(
+        "name: rec\nplant: {{kind: pendulum}}\ndata:\n  source: file\n  path: {path}\n  states: [theta_dot, theta]\n  inputs: [torque]\n  time_column: time\n  period: 0.02\n{extra}"
+    )
+}
+
+#[test]
+fn recorded_csv_imports_as_a_sequential_dataset() {
+    let dir = Scratch::new();
+    dir.write("spec.yaml", &file_spec(&fixture("pendulum_log.csv"), "  stride: 2\n"));
+    let run = moldy_in(&dir.0, &["data", "spec.yaml", "--results", "out"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    // 201 recorded rows, 2 ahead: 199 transitions; 2 of 10 blocks (19 or 20 rows each) held out; the model step
+    // is 2 × 0.02 s.
+    assert!(run.stdout.contains("dt 0.04 s"), "{}", run.stdout);
+    let ok = ["rows: 160 train, 39 validation", "rows: 159 train, 40 validation", "rows: 161 train, 38 validation"];
+    assert!(ok.iter().any(|r| run.stdout.contains(r)), "{}", run.stdout);
+    assert!(run.stdout.contains("(contiguous blocks)"), "{}", run.stdout);
+}
+
+#[test]
+fn bad_data_files_are_refused_naming_file_row_and_column() {
+    let cases: &[(&str, &str, &str)] = &[
+        (
+            "nan.csv",
+            "time,theta_dot,theta,torque\n0,0,0.1,0\n0.02,nan,0.1,0\n",
+            "nan.csv: row 3, column `theta_dot`: NaN is not a finite number",
+        ),
+        (
+            "ragged.csv",
+            "time,theta_dot,theta,torque\n0,0,0.1,0\n0.02,0,0.1\n",
+            "ragged.csv: row 3: expected 4 columns, found 3",
+        ),
+        ("empty.csv", "", "empty.csv: the file holds no data rows"),
+        (
+            "time.csv",
+            "time,theta_dot,theta,torque\n0,0,0.1,0\n0.02,0,0.1,0\n0.01,0,0.1,0\n",
+            "time.csv: row 4, column `time`: time does not increase",
+        ),
+        (
+            "cols.csv",
+            "time,omega,theta,torque\n0,0,0.1,0\n0.02,0,0.1,0\n",
+            "column `theta_dot` named by `data.states` is not in the file",
+        ),
+    ];
+    for (name, text, expected) in cases {
+        let dir = Scratch::new();
+        let data = dir.write(name, text);
+        dir.write("spec.yaml", &file_spec(data.to_str().unwrap(), ""));
+        let before = dir.files();
+        let run = moldy_in(&dir.0, &["data", "spec.yaml", "--results", "out"]);
+        assert_eq!(run.code, 2, "{name}: {}", run.stderr);
+        assert!(run.stderr.contains(expected), "{name}: expected {expected:?}, got {}", run.stderr);
+        assert_eq!(dir.files(), before, "{name}: nothing may be written");
+        assert!(!dir.0.join("out").exists());
+    }
+    let dir = Scratch::new();
+    dir.write("spec.yaml", &file_spec("missing.csv", ""));
+    let run = moldy_in(&dir.0, &["data", "spec.yaml", "--results", "out"]);
+    assert_eq!(run.code, 2);
+    assert!(
+        run.stderr.contains("read data file ./missing.csv") || run.stderr.contains("missing.csv: No such file"),
+        "{}",
+        run.stderr
+    );
+    let wrong_dims = refused(&file_spec("x.csv", "").replace("[theta_dot, theta]", "[theta]"), &[]);
+    assert!(
+        wrong_dims.stderr.contains("data.states: 1 columns listed, the pendulum plant has 2 states (theta_dot, theta)"),
+        "{}",
+        wrong_dims.stderr
+    );
+}
+
+#[test]
+fn simulate_writes_named_columns_that_follow_the_pressure_law() {
+    let dir = Scratch::new();
+    let mut cmds = String::from("p0_cmd,p1_cmd,p2_cmd,p3_cmd\n");
+    for _ in 0..50 {
+        cmds.push_str("250,250,100,100\n");
+    }
+    dir.write("cmds.csv", &cmds);
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/loss_study.yaml");
+    let run = moldy_in(&dir.0, &["simulate", spec, "--commands", "cmds.csv", "--out", "traj.csv", "--dt", "0.02"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let text = std::fs::read_to_string(dir.0.join("traj.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next().unwrap(), "time,p0,p1,p2,p3,u_dot,v_dot,u,v,p0_cmd,p1_cmd,p2_cmd,p3_cmd");
+    let last: Vec<f64> = text.lines().last().unwrap().split(',').map(|c| c.parse().unwrap()).collect();
+    assert_eq!(text.lines().count(), 52);
+    assert!((last[0] - 1.0).abs() < 1e-12);
+    // ṗ = α (p_cmd − p), α = 2.856/s, from 200 kPa: p0(1 s) = 250 − 50 e^{−2.856}.
+    let expected = 250.0 - 50.0 * (-2.856f64).exp();
+    assert!((last[1] - expected).abs() < 1e-4, "{} vs {expected}", last[1]);
+    let bad = moldy_in(&dir.0, &["simulate", spec, "--commands", "cmds.csv", "--out", "t2.csv", "--x0", "1,2"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("2 values given, the grub plant has 8 states"), "{}", bad.stderr);
+    assert!(!dir.0.join("t2.csv").exists());
 }
 
 #[test]

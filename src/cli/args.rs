@@ -29,6 +29,19 @@ pub enum Command {
         after_help = "Examples:\n  moldy validate experiments/loss_study.yaml\n  moldy validate my.yaml --set data.dt=0.02"
     )]
     Validate(SpecArgs),
+    /// Build (or reuse) an experiment's dataset and print its sizes, ranges and coverage of the bounds.
+    #[command(
+        after_help = "Examples:\n  moldy data experiments/loss_study.yaml\n  moldy data experiments/quickstart.yaml --set data.generator.kind=step"
+    )]
+    Data(DataArgs),
+    /// Simulate the spec's plant under a command sequence (CSV, one row per period) and write the trajectory.
+    #[command(
+        after_help = "Examples:\n  moldy simulate experiments/loss_study.yaml --commands cmds.csv --out traj.csv\n  moldy simulate spec.yaml --commands cmds.csv --out traj.csv --x0 200,200,200,200,0,0,0.1,0 --dt 0.02\n\nThe commands CSV has a header naming the plant's inputs (grub: p0_cmd,p1_cmd,p2_cmd,p3_cmd;\npendulum: torque); other columns are ignored."
+    )]
+    Simulate(SimulateArgs),
+    /// Measure the speed of moldy's hot paths and print a table.
+    #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data")]
+    Bench(BenchArgs),
     /// Answer questions from the results database.
     #[command(after_help = "Examples:\n  moldy query iae --experiment loss_study")]
     Query(QueryArgs),
@@ -70,6 +83,44 @@ pub struct ResultsArgs {
     /// Results directory (database, datasets, models, figures).
     #[arg(long, value_name = "DIR", default_value = "results")]
     pub results: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct DataArgs {
+    #[command(flatten)]
+    pub spec: SpecArgs,
+    #[command(flatten)]
+    pub results: ResultsArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub spec: SpecArgs,
+    /// CSV of commands, one row per period, columns named after the plant's inputs.
+    #[arg(long, value_name = "FILE")]
+    pub commands: PathBuf,
+    /// Where to write the trajectory CSV (time, states, commands).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Initial state, comma-separated in the plant's state order (default: the plant's default state).
+    #[arg(long, value_name = "V,V,…", value_delimiter = ',', allow_hyphen_values = true)]
+    pub x0: Option<Vec<f64>>,
+    /// Period each command is held, s (default: the spec's data period).
+    #[arg(long)]
+    pub dt: Option<f64>,
+    /// RK4 sub-steps per period (default: the spec's, else 1).
+    #[arg(long)]
+    pub substeps: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Which benchmarks: data (default: all).
+    pub which: Vec<String>,
+    /// Fewer repetitions, for a quick look.
+    #[arg(long)]
+    pub quick: bool,
 }
 
 #[derive(Debug, Args)]

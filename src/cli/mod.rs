@@ -2,6 +2,10 @@
 
 mod args;
 mod commands;
+mod simulate;
 
-pub use args::{Cli, Command, FiguresArgs, QueryArgs, ResultsArgs, RunArgs, SpecArgs};
+pub use args::{
+    BenchArgs, Cli, Command, DataArgs, FiguresArgs, QueryArgs, ResultsArgs, RunArgs, SimulateArgs, SpecArgs,
+};
 pub use commands::{load_spec, report_error};
+pub use simulate::simulate;

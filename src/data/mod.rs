@@ -1,1 +1,20 @@
-//! Datasets: generation from a plant, import of recorded data, normalization, split and caching. Not built yet.
+//! Datasets: generation from a plant, import of recorded data, normalization, split and caching by content key.
+
+mod coverage;
+mod dataset;
+mod error;
+mod generator;
+mod import;
+mod normalizer;
+pub mod npy;
+mod prepare;
+mod transitions;
+
+pub use coverage::{coverage, render as render_coverage, ColumnCoverage};
+pub use dataset::{dataset_dir, Dataset, DatasetMeta, Normalizers, Split, Table, DATASET_FORMAT};
+pub use error::DataError;
+pub use generator::simulate;
+pub use import::{transitions as recorded_transitions, Recording};
+pub use normalizer::Normalizer;
+pub use prepare::{data_file, prepare, Prepared};
+pub use transitions::{split_indices, Transitions};

@@ -23,13 +23,13 @@ impl StageKind {
 
     /// Whether this build of moldy can run the stage; the rest are reported as not built, never faked.
     pub fn is_built(self) -> bool {
-        false
+        matches!(self, Self::Dataset)
     }
 }
 
 impl fmt::Display for StageKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
+        f.pad(match self {
             Self::Dataset => "dataset",
             Self::Tune => "tune",
             Self::Train => "train",
@@ -50,6 +50,8 @@ pub struct Plan {
     /// libtorch intra-op threads per worker (workers × threads ≤ cores).
     pub threads: usize,
     pub results_dir: PathBuf,
+    /// Relative data paths in the spec are resolved against this directory (the spec file's).
+    pub spec_dir: PathBuf,
     pub stages: Vec<StageKind>,
 }
 
@@ -65,7 +67,8 @@ impl Plan {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let (workers, threads) = split_cores(cores, spec.resources.workers, spec.resources.threads)
             .map_err(|(field, message)| SpecErrors::from(source.error_at(field, message)))?;
-        Ok(Self { spec, device, workers, threads, results_dir, stages: StageKind::ALL.to_vec() })
+        let spec_dir = source.file().parent().map_or_else(|| PathBuf::from("."), PathBuf::from);
+        Ok(Self { spec, device, workers, threads, results_dir, spec_dir, stages: StageKind::ALL.to_vec() })
     }
 }
 

@@ -55,14 +55,29 @@ impl RunReport {
 /// Runs every stage of `plan` that this build has.
 pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     tch::set_num_threads(plan.threads as i32);
-    let stages = plan
-        .stages
-        .iter()
-        .map(|&kind| {
-            debug_assert!(!kind.is_built(), "a built stage needs its runner wired in here");
-            (kind, StageOutcome::NotBuilt)
-        })
-        .collect();
+    let mut stages = Vec::new();
+    for &kind in &plan.stages {
+        let outcome = match kind {
+            StageKind::Dataset => {
+                let p = crate::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir)?;
+                let m = &p.dataset.meta;
+                StageOutcome::Done(format!(
+                    "{} {} samples ({} train / {} validation), {} at {}",
+                    if p.reused { "reused" } else { "built" },
+                    m.train_rows + m.validation_rows,
+                    m.train_rows,
+                    m.validation_rows,
+                    m.source,
+                    p.dir.display()
+                ))
+            }
+            other => {
+                debug_assert!(!other.is_built(), "a built stage needs its runner wired in here");
+                StageOutcome::NotBuilt
+            }
+        };
+        stages.push((kind, outcome));
+    }
     Ok(RunReport {
         experiment: plan.spec.name.clone(),
         device: crate::device::describe(plan.device),

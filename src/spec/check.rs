@@ -54,6 +54,38 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     }
     check_plant(&mut c, &spec.plant);
     check_data(&mut c, &spec.data);
+    if let DataSpec::File(f) = &spec.data {
+        let plant = crate::plant::build(&spec.plant);
+        let names = |s: &[crate::plant::Signal]| s.iter().map(|s| s.name).collect::<Vec<_>>().join(", ");
+        if !f.states.is_empty() && f.states.len() != plant.state_dim() {
+            c.fail(
+                "data.states",
+                format!(
+                    "{} columns listed, the {} plant has {} states ({})",
+                    f.states.len(),
+                    plant.name(),
+                    plant.state_dim(),
+                    names(plant.states())
+                ),
+            );
+        }
+        if !f.inputs.is_empty() && f.inputs.len() != plant.input_dim() {
+            c.fail(
+                "data.inputs",
+                format!(
+                    "{} columns listed, the {} plant has {} inputs ({})",
+                    f.inputs.len(),
+                    plant.name(),
+                    plant.input_dim(),
+                    names(plant.inputs())
+                ),
+            );
+        }
+        let is_npy = f.path.to_ascii_lowercase().ends_with(".npy");
+        if f.columns.is_some() && !is_npy {
+            c.fail("data.columns", "only for .npy files (a CSV names its columns in its header row)".to_string());
+        }
+    }
     c.problems
 }
 

@@ -114,6 +114,9 @@ pub struct FileSpec {
     pub states: Vec<String>,
     /// Columns that are inputs, in the plant's input order.
     pub inputs: Vec<String>,
+    /// Column names of a .npy file, in order (CSV files name their columns in the header row).
+    #[serde(default)]
+    pub columns: Option<Vec<String>>,
     /// Column with the time stamps (checked to increase), if any.
     #[serde(default)]
     pub time_column: Option<String>,

@@ -1,0 +1,82 @@
+//! `moldy simulate`: the plant's response to a command file, written as CSV with named columns.
+
+use std::fmt::Write as _;
+
+use super::args::SimulateArgs;
+use super::commands::load_spec;
+use crate::data::Recording;
+use crate::spec::DataSpec;
+
+/// Runs the simulation; returns a one-line summary.
+pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
+    let (_, spec) = load_spec(&args.spec)?;
+    let plant = crate::plant::build(&spec.plant);
+    let (spec_dt, spec_substeps) = match &spec.data {
+        DataSpec::Simulate(s) => (s.dt, s.substeps),
+        DataSpec::File(f) => (f.period * f.stride as f64, 1),
+    };
+    let dt = args.dt.unwrap_or(spec_dt);
+    let substeps = args.substeps.unwrap_or(spec_substeps);
+    if !(dt.is_finite() && dt > 0.0) || substeps == 0 {
+        return Err(crate::Error::BadInput(format!(
+            "simulate with --dt {dt} and --substeps {substeps}: both must be positive"
+        )));
+    }
+    let x0 = args.x0.clone().unwrap_or_else(|| plant.default_state());
+    if x0.len() != plant.state_dim() {
+        let names: Vec<&str> = plant.states().iter().map(|s| s.name).collect();
+        return Err(crate::Error::BadInput(format!(
+            "use --x0: {} values given, the {} plant has {} states ({})",
+            x0.len(),
+            plant.name(),
+            plant.state_dim(),
+            names.join(", ")
+        )));
+    }
+    let rec = Recording::read(&args.commands, None)?;
+    let mut cols = Vec::new();
+    for s in plant.inputs() {
+        let c = rec.columns.iter().position(|c| c == s.name).ok_or_else(|| {
+            crate::Error::BadInput(format!(
+                "read {}: no column `{}` (the {} plant's inputs are {}; columns: {})",
+                args.commands.display(),
+                s.name,
+                plant.name(),
+                plant.inputs().iter().map(|s| s.name).collect::<Vec<_>>().join(", "),
+                rec.columns.join(", ")
+            ))
+        })?;
+        cols.push(c);
+    }
+    let width = rec.columns.len();
+    let commands: Vec<f64> =
+        (0..rec.rows()).flat_map(|r| cols.iter().map(move |&c| r * width + c)).map(|i| rec.data[i]).collect();
+    let states = crate::plant::rollout(plant.as_ref(), &x0, &commands, dt, substeps);
+    let (nx, nu) = (plant.state_dim(), plant.input_dim());
+    let mut csv = String::from("time");
+    for s in plant.states().iter().chain(plant.inputs()) {
+        let _ = write!(csv, ",{}", s.name);
+    }
+    csv.push('\n');
+    for t in 0..=rec.rows() {
+        let _ = write!(csv, "{}", t as f64 * dt);
+        for v in &states[t * nx..(t + 1) * nx] {
+            let _ = write!(csv, ",{v}");
+        }
+        // The final state shows the last command still held (zero-order hold), so the file re-imports cleanly.
+        let row = t.min(rec.rows().saturating_sub(1));
+        for v in &commands[row * nu..(row + 1) * nu] {
+            let _ = write!(csv, ",{v}");
+        }
+        csv.push('\n');
+    }
+    crate::hash::write_atomic(&args.out, csv.as_bytes())
+        .map_err(|e| crate::Error::Run(format!("write {}: {e}", args.out.display())))?;
+    Ok(format!(
+        "{}: {} steps of {dt} s of the {} plant written to {}",
+        args.commands.display(),
+        rec.rows(),
+        plant.name(),
+        args.out.display()
+    ))
+}
