@@ -17,11 +17,12 @@ fi
 have_version() {
     compgen -G "$VENV/lib/python3*/site-packages/torch-${TORCH_VERSION}*.dist-info" >/dev/null
 }
-have_numpy() {
-    compgen -G "$VENV/lib/python3*/site-packages/numpy-*.dist-info" >/dev/null
+have_extras() {
+    compgen -G "$VENV/lib/python3*/site-packages/numpy-*.dist-info" >/dev/null &&
+        compgen -G "$VENV/lib/python3*/site-packages/safetensors-*.dist-info" >/dev/null
 }
 
-if [ -x "$VENV/bin/python" ] && have_version && have_numpy && [ -e "$VENV/torch/lib/libtorch_cpu.so" ]; then
+if [ -x "$VENV/bin/python" ] && have_version && have_extras && [ -e "$VENV/torch/lib/libtorch_cpu.so" ]; then
     exit 0
 fi
 
@@ -30,10 +31,11 @@ if [ ! -x "$VENV/bin/python" ]; then
     echo "setup: creating $VENV"
     python3 -m venv "$VENV"
 fi
-if ! have_version || ! have_numpy; then
-    # numpy is only for the interoperability tests and users' own scripts (loading our .npy datasets).
-    echo "setup: installing torch==$TORCH_VERSION and numpy into $VENV (about 4.6 GB, CUDA-capable wheel that also runs on CPU)"
-    "$VENV/bin/pip" install --quiet --disable-pip-version-check "torch==$TORCH_VERSION" numpy
+if ! have_version || ! have_extras; then
+    # numpy and safetensors are only for the interoperability tests and users' own scripts (loading our .npy
+    # datasets and .safetensors models).
+    echo "setup: installing torch==$TORCH_VERSION, numpy and safetensors into $VENV (about 4.6 GB, CUDA-capable wheel that also runs on CPU)"
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check "torch==$TORCH_VERSION" numpy safetensors
 fi
 site=$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
 # A stable path for cargo's [env] LIBTORCH, whatever the Python minor version is.

@@ -2,6 +2,7 @@
 
 use crate::data::DataError;
 use crate::spec::SpecErrors;
+use crate::store::StoreError;
 
 /// An error a command ends with.
 #[derive(Debug, thiserror::Error)]
@@ -12,6 +13,9 @@ pub enum Error {
     /// A data file is wrong (bad input), or building a dataset failed.
     #[error("{0}")]
     Data(#[from] DataError),
+    /// The results database refused or failed.
+    #[error("{0}")]
+    Store(#[from] StoreError),
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
@@ -29,6 +33,8 @@ impl Error {
             Error::Spec(_) | Error::BadInput(_) => 2,
             Error::Data(e) if e.is_bad_input() => 2,
             Error::Data(_) => 1,
+            Error::Store(e) if e.is_bad_input() => 2,
+            Error::Store(_) => 1,
             Error::NotBuilt { .. } | Error::Run(_) => 1,
         }
     }

@@ -35,6 +35,16 @@ fn run(cli: Cli) -> Result<()> {
             let prepared = moldy::data::prepare(&spec, spec_dir, &args.results.results).map_err(moldy::Error::from)?;
             print!("{}", prepared.summary(moldy::plant::build(&spec.plant).as_ref()));
         }
+        Command::Train(args) => {
+            let (source, spec) = load_spec(&args.spec)?;
+            let plan = Plan::new(spec, &source, args.device, args.results.results)?;
+            tch::set_num_threads(plan.threads as i32 * plan.workers as i32);
+            let prepared =
+                moldy::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir).map_err(moldy::Error::from)?;
+            let report =
+                pipeline::train_configuration(&plan.spec, &prepared, &plan.spec.train, &plan.results_dir, plan.device)?;
+            print!("{}", report.render());
+        }
         Command::Simulate(args) => println!("{}", moldy::cli::simulate(&args)?),
         Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
         Command::Query(_) => {

@@ -34,6 +34,11 @@ pub enum Command {
         after_help = "Examples:\n  moldy data experiments/loss_study.yaml\n  moldy data experiments/quickstart.yaml --set data.generator.kind=step"
     )]
     Data(DataArgs),
+    /// Train the spec's fixed `train:` configuration for all its seeds (no tuning), save and validate the models.
+    #[command(
+        after_help = "Examples:\n  moldy train experiments/quickstart.yaml\n  moldy train experiments/loss_study.yaml --set train.seeds=5 --set train.epochs=20"
+    )]
+    Train(RunArgs),
     /// Simulate the spec's plant under a command sequence (CSV, one row per period) and write the trajectory.
     #[command(
         after_help = "Examples:\n  moldy simulate experiments/loss_study.yaml --commands cmds.csv --out traj.csv\n  moldy simulate spec.yaml --commands cmds.csv --out traj.csv --x0 200,200,200,200,0,0,0.1,0 --dt 0.02\n\nThe commands CSV has a header naming the plant's inputs (grub: p0_cmd,p1_cmd,p2_cmd,p3_cmd;\npendulum: torque); other columns are ignored."

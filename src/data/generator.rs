@@ -41,6 +41,28 @@ pub fn simulate(plant: &dyn Plant, spec: &SimulateSpec, rng: &mut Rng) -> Transi
     }
 }
 
+/// A trajectory of `steps` model steps from the plant's default state under random commands held between
+/// `hold_min` and `hold_max` seconds (open-loop validation's ground truth).
+pub fn held_commands(
+    plant: &dyn Plant,
+    steps: usize,
+    dt: f64,
+    substeps: usize,
+    hold: (f64, f64),
+    rng: &mut Rng,
+) -> Transitions {
+    let spec = SimulateSpec {
+        generator: GeneratorSpec::Step(crate::spec::StepGenerator { hold_min: hold.0, hold_max: hold.1 }),
+        samples: steps,
+        dt,
+        substeps,
+        target: Default::default(),
+        normalization: Default::default(),
+        validation_fraction: 0.2,
+    };
+    simulate(plant, &spec, rng)
+}
+
 struct Hold {
     left: usize,
     u: Vec<f64>,

@@ -13,7 +13,7 @@ mod transitions;
 pub use coverage::{coverage, render as render_coverage, ColumnCoverage};
 pub use dataset::{dataset_dir, Dataset, DatasetMeta, Normalizers, Split, Table, DATASET_FORMAT};
 pub use error::DataError;
-pub use generator::simulate;
+pub use generator::{held_commands, simulate};
 pub use import::{transitions as recorded_transitions, Recording};
 pub use normalizer::Normalizer;
 pub use prepare::{data_file, prepare, Prepared};

@@ -1,2 +1,21 @@
-//! Learned dynamics models: the feed-forward network, training (one seed or a batched ensemble), export and
-//! open-loop validation. Not built yet.
+//! Learned dynamics models: the feed-forward network (an ensemble of independent members in one batched network),
+//! its losses, optimizers and schedules, training, checkpoints, the learned model as a plant, and open-loop
+//! validation.
+
+mod checkpoint;
+mod error;
+mod learned;
+mod loss;
+mod network;
+mod open_loop;
+mod optimizer;
+mod schedule;
+mod trainer;
+
+pub use checkpoint::{load as load_checkpoint, save as save_checkpoint, ModelCard, CHECKPOINT_FORMAT};
+pub use error::ModelError;
+pub use learned::LearnedModel;
+pub use loss::member_loss;
+pub use network::{layer_sizes, Network};
+pub use open_loop::{open_loop, OpenLoop};
+pub use trainer::{train, DeviceSplit, EpochRecord, EpochReport, MemberEnd, MemberResult, Trained};

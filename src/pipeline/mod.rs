@@ -2,6 +2,8 @@
 
 mod plan;
 mod runner;
+mod training;
 
 pub use plan::{Plan, StageKind};
 pub use runner::{run, RunReport, StageOutcome};
+pub use training::{member_seed, train_configuration, SeedOutcome, TrainingReport};

@@ -3,6 +3,7 @@
 use super::data::{DataSpec, GeneratorSpec};
 use super::experiment::ExperimentSpec;
 use super::plant::PlantSpec;
+use super::train::{LrSchedule, TrainSpec};
 
 /// One rule a spec breaks.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -54,6 +55,20 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     }
     check_plant(&mut c, &spec.plant);
     check_data(&mut c, &spec.data);
+    let plant = crate::plant::build(&spec.plant);
+    let state_dim = plant.state_dim();
+    for (field, message) in super::control::check_control(&spec.control, plant.as_ref()) {
+        c.fail(&field, message);
+    }
+    check_train(&mut c, &spec.train, state_dim);
+    c.at_least_one("validate.steps", spec.validate.steps);
+    c.positive("validate.hold_min", spec.validate.hold_min);
+    if spec.validate.hold_max < spec.validate.hold_min {
+        c.fail(
+            "validate.hold_max",
+            format!("cannot be less than `hold_min` ({} < {})", spec.validate.hold_max, spec.validate.hold_min),
+        );
+    }
     if let DataSpec::File(f) = &spec.data {
         let plant = crate::plant::build(&spec.plant);
         let names = |s: &[crate::plant::Signal]| s.iter().map(|s| s.name).collect::<Vec<_>>().join(", ");
@@ -174,6 +189,55 @@ fn check_data(c: &mut Checker, data: &DataSpec) {
             c.positive("data.period", f.period);
             c.at_least_one("data.stride", f.stride);
             c.fraction("data.validation_fraction", f.validation_fraction);
+        }
+    }
+}
+
+fn check_train(c: &mut Checker, t: &TrainSpec, state_dim: usize) {
+    c.at_least_one("train.hidden_nodes", t.hidden_nodes);
+    c.at_least_one("train.batch_size", t.batch_size);
+    c.at_least_one("train.epochs", t.epochs);
+    c.at_least_one("train.seeds", t.seeds);
+    c.positive("train.learning_rate", t.learning_rate);
+    c.non_negative("train.weight_decay", t.weight_decay);
+    if !(0.0..1.0).contains(&t.dropout) {
+        c.fail("train.dropout", format!("must be in [0, 1), got {}", t.dropout));
+    }
+    if let Some(w) = &t.loss_weights {
+        if w.len() != state_dim {
+            c.fail("train.loss_weights", format!("needs one weight per state ({state_dim}), got {}", w.len()));
+        }
+        if let Some(bad) = w.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            c.fail("train.loss_weights", format!("weights must be zero or positive, got {bad}"));
+        }
+    }
+    match &t.lr_schedule {
+        LrSchedule::Constant(_) => {}
+        LrSchedule::Linear(l) => {
+            if !(l.end_factor > 0.0 && l.end_factor <= 1.0) {
+                c.fail("train.lr_schedule.end_factor", format!("must be in (0, 1], got {}", l.end_factor));
+            }
+        }
+        LrSchedule::ReduceOnPlateau(p) => {
+            if !(p.factor > 0.0 && p.factor < 1.0) {
+                c.fail("train.lr_schedule.factor", format!("must be strictly between 0 and 1, got {}", p.factor));
+            }
+            c.non_negative("train.lr_schedule.threshold", p.threshold);
+            c.non_negative("train.lr_schedule.min_lr", p.min_lr);
+            c.non_negative("train.lr_schedule.eps", p.eps);
+        }
+        LrSchedule::Cyclic(y) => {
+            c.positive("train.lr_schedule.base_lr", y.base_lr);
+            c.at_least_one("train.lr_schedule.step_size_up", y.step_size_up);
+            if y.base_lr >= t.learning_rate {
+                c.fail(
+                    "train.lr_schedule.base_lr",
+                    format!(
+                        "must be below `train.learning_rate` (the cycle's peak), got {} ≥ {}",
+                        y.base_lr, t.learning_rate
+                    ),
+                );
+            }
         }
     }
 }

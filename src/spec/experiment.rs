@@ -3,9 +3,12 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use super::control::ControlSpec;
 use super::data::DataSpec;
 use super::plant::PlantSpec;
 use super::resources::ResourcesSpec;
+use super::train::TrainSpec;
+use super::validate::ValidateSpec;
 
 /// One moldy experiment: a plant, its data, and the study run on it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -23,6 +26,15 @@ pub struct ExperimentSpec {
     pub plant: PlantSpec,
     /// Where the training data comes from and how it is prepared.
     pub data: DataSpec,
+    /// The network and how it is trained (the fixed options; tuning varies some of them).
+    #[serde(default)]
+    pub train: TrainSpec,
+    /// The open-loop prediction test of every trained model.
+    #[serde(default)]
+    pub validate: ValidateSpec,
+    /// Closed-loop control trials: rate, reference, NEMPC and PID settings, baselines, which models run.
+    #[serde(default)]
+    pub control: ControlSpec,
     /// Compute resources: device, parallel workers, threads.
     #[serde(default)]
     pub resources: ResourcesSpec,

@@ -2,6 +2,7 @@
 //! overrides, cross-field checks and the JSON Schema generated from the same types.
 
 mod check;
+mod control;
 mod data;
 mod error;
 mod experiment;
@@ -11,8 +12,15 @@ mod resources;
 mod schema;
 mod source;
 pub(crate) mod tagged;
+mod train;
+mod validate;
 
 pub use check::{check, Problem};
+pub use control::{
+    check_control, AllModels, Baseline, ControlSpec, ElitismSelection, FileReference, ModelSelection, MutationNoise,
+    NempcSpec, NoiseValue, PidSpec, RampReference, ReferenceSpec, Selection, SineReference, SquareReference,
+    StepsReference, TopK, TournamentSelection,
+};
 pub use data::{
     DataSpec, FileSpec, GeneratorSpec, Normalization, RandomGenerator, SimulateSpec, SineGenerator, StepGenerator,
     Target,
@@ -24,3 +32,8 @@ pub use position::Location;
 pub use resources::{DeviceChoice, ResourcesSpec};
 pub use schema::experiment_schema;
 pub use source::{Override, SpecSource};
+pub use train::{
+    Activation, ConstantSchedule, CyclicSchedule, Init, LinearSchedule, LossMetric, LrSchedule, OptimizerKind,
+    PlateauSchedule, TrainSpec,
+};
+pub use validate::ValidateSpec;

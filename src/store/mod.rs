@@ -1,1 +1,28 @@
-//! The results database (SQLite): schema, migrations, and the queries behind `moldy query`. Not built yet.
+//! The results database (SQLite): schema, migrations, and the queries behind `moldy query`.
+//!
+//! `Store` is one connection (open one per thread); results are written through `Store::transaction`'s `Tx`, one
+//! transaction per job. `RunLock` keeps a second `moldy run` off the same results directory. Every table and column
+//! is described in `docs/results-schema.md`.
+
+mod database;
+mod error;
+mod jobs;
+mod lock;
+mod lookup;
+mod queries;
+mod records;
+mod schema;
+mod table;
+mod transaction;
+
+pub use database::Store;
+pub use error::StoreError;
+pub use lock::{host_name, RunLock};
+pub use records::{
+    ControlTrialRecord, Controller, DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord,
+    ModelState, NewRun, OpenLoopRecord, OutcomeState, RecordedTrial, RunId, RunState, SolveTimes, Trajectory, TrialId,
+    TrialState, TuningTrialRecord,
+};
+pub use schema::SCHEMA_VERSION;
+pub use table::{Cell, Format, Precision, ReportTable};
+pub use transaction::Tx;

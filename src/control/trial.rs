@@ -1,0 +1,556 @@
+//! Closed-loop trials: the ground-truth plant under a batched `Controller`, all trials of a batch advancing in
+//! lock-step, with measurement noise, a command filter, clipping, failure detection, IAE and solve times.
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::error::ControlError;
+use crate::control::metrics::{iae, solve_stats, Iae, SolveStats};
+use crate::control::reference::Reference;
+use crate::plant::{Plant, Rk4};
+use crate::rng::Rng;
+use crate::spec::ControlSpec;
+
+/// A trial fails once a state leaves its bounds by more than this many times the bounds' range.
+const FAIL_MARGIN: f64 = 10.0;
+
+/// A controller of `trials()` independent trials at once (one per model, or per gain set). It sees measurements
+/// only, never the plant.
+pub trait Controller {
+    /// Names the controller in results and messages.
+    fn name(&self) -> String;
+
+    /// Trials served by one call of `act`.
+    fn trials(&self) -> usize;
+
+    /// The commands (trials × nu, row-major) for control step `step` at time `t`, s, from the measured states
+    /// (trials × nx) and the commands applied during the previous step (trials × nu; before the first step, the
+    /// middle of the input bounds). Step 0 starts a new run: a controller resets whatever it carries over.
+    /// Rows of trials that have failed are still passed (frozen at their last good state); their commands are
+    /// ignored.
+    fn act(
+        &mut self,
+        step: usize,
+        t: f64,
+        measured: &[f64],
+        last_u: &[f64],
+        reference: &Reference,
+    ) -> Result<Vec<f64>, ControlError>;
+}
+
+/// Whether a trial ran to the end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum TrialStatus {
+    Ok,
+    /// The plant state went non-finite or far out of bounds (or the command did) during control step `step`; the
+    /// trial stopped there and its metrics cover the steps before.
+    Failed {
+        step: usize,
+        reason: String,
+    },
+}
+
+/// Everything a trial did, for figures. Row i of `state` and `reference` is at `time[i]`; command row i is
+/// applied from `time[i]` to `time[i + 1]`, so there is one command row fewer than state rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Trajectory {
+    pub time: Vec<f64>,
+    /// True (noise-free) plant states, rows × nx.
+    pub state: Vec<f64>,
+    /// Desired values of the states of interest, rows × (states of interest).
+    pub reference: Vec<f64>,
+    /// Commands the plant received (after clipping and filtering), (rows − 1) × nu.
+    pub command: Vec<f64>,
+    /// This trial's share of each step's solve time, s.
+    pub solve_seconds: Vec<f64>,
+}
+
+/// One trial of a batched run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialResult {
+    pub controller: String,
+    /// Index within the batch.
+    pub trial: usize,
+    /// Names of the states of interest, in the order of the IAE and the reference.
+    pub states: Vec<String>,
+    pub status: TrialStatus,
+    /// Over the completed steps: the states after each command against the reference at the same time.
+    pub iae: Iae,
+    /// This trial's share of the batch's solve time (the batch time divided equally among its trials).
+    pub solve: SolveStats,
+    /// The whole batch's time per step (the same for all trials of the batch).
+    pub batch_solve: SolveStats,
+    pub trajectory: Trajectory,
+}
+
+impl TrialResult {
+    /// Total IAE, or infinity for a failed trial: what an optimizer over controllers should minimize.
+    pub fn objective(&self) -> f64 {
+        match self.status {
+            TrialStatus::Ok => self.iae.total,
+            TrialStatus::Failed { .. } => f64::INFINITY,
+        }
+    }
+}
+
+/// Indices of the states of interest of `spec` in `plant`'s state vector (empty `states` = the plant's angles).
+pub fn states_of_interest(spec: &ControlSpec, plant: &dyn Plant) -> Result<Vec<usize>, ControlError> {
+    spec.state_indices(plant).map_err(|name| ControlError::UnknownState {
+        name,
+        plant: plant.name().to_string(),
+        allowed: plant.states().iter().map(|s| s.name).collect::<Vec<_>>().join(", "),
+    })
+}
+
+/// Runs every trial of `controller` on `plant` from `x0` (nx values shared by all trials, or trials × nx) over
+/// `spec.duration` at `spec.rate`. Trial k's measurement noise is drawn from `Rng::new(seed).fork(k)`.
+pub fn run_trials(
+    plant: &dyn Plant,
+    controller: &mut dyn Controller,
+    spec: &ControlSpec,
+    reference: &Reference,
+    states_of_interest: &[usize],
+    x0: &[f64],
+    seed: u64,
+) -> Result<Vec<TrialResult>, ControlError> {
+    let streams: Vec<u64> = (0..controller.trials() as u64).collect();
+    ClosedLoop { plant, spec, reference, states: states_of_interest, x0 }.run(controller, seed, &streams)
+}
+
+/// The fixed parts of a closed-loop task; the PID tuner runs it many times.
+pub(crate) struct ClosedLoop<'a> {
+    pub plant: &'a dyn Plant,
+    pub spec: &'a ControlSpec,
+    pub reference: &'a Reference,
+    pub states: &'a [usize],
+    pub x0: &'a [f64],
+}
+
+/// Per-trial bookkeeping while a batch runs.
+struct Record {
+    traj: Trajectory,
+    failed: Option<(usize, String)>,
+}
+
+impl ClosedLoop<'_> {
+    /// Runs the batch; trial k's noise comes from stream `streams[k]` of `seed` (the tuner gives all candidates
+    /// the same stream, so that they are judged on the same noise).
+    pub fn run(
+        &self,
+        controller: &mut dyn Controller,
+        seed: u64,
+        streams: &[u64],
+    ) -> Result<Vec<TrialResult>, ControlError> {
+        let plant = self.plant;
+        let spec = self.spec;
+        let (nx, nu, trials) = (plant.state_dim(), plant.input_dim(), controller.trials());
+        let n = self.states.len();
+        let steps = spec.steps();
+        let setup = |m: String| Err(ControlError::Setup(m));
+        if trials == 0 {
+            return setup(format!("{} serves no trials", controller.name()));
+        }
+        if !(spec.rate.is_finite() && spec.rate > 0.0) || steps == 0 || spec.substeps == 0 {
+            return setup(format!(
+                "`control.rate` {} Hz over `control.duration` {} s with {} substeps gives no steps to run",
+                spec.rate, spec.duration, spec.substeps
+            ));
+        }
+        if n == 0 || self.states.iter().any(|&i| i >= nx) {
+            return setup(format!("states of interest {:?} do not index the {}-state plant", self.states, nx));
+        }
+        if self.reference.states() != n {
+            return setup(format!(
+                "the reference gives {} values, there are {n} states of interest",
+                self.reference.states()
+            ));
+        }
+        if streams.len() != trials {
+            return setup(format!("{} noise streams for {trials} trials", streams.len()));
+        }
+        let mut x = match self.x0.len() {
+            len if len == nx => self.x0.repeat(trials),
+            len if len == nx * trials => self.x0.to_vec(),
+            len => return setup(format!("x0 has {len} values, expected {nx} or {} (trials × states)", nx * trials)),
+        };
+        let period = spec.period();
+        let b = plant.bounds();
+        let signals = plant.states();
+        let mid: Vec<f64> = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+        let mut last_u = mid.repeat(trials);
+        // Exact discretization of τ u̇ = u_cmd − u over one zero-order-hold period.
+        let blend = if spec.command_filter > 0.0 { 1.0 - (-period / spec.command_filter).exp() } else { 1.0 };
+        let mut noise: Vec<Rng> = streams.iter().map(|&s| Rng::new(seed).fork(s)).collect();
+        let name = controller.name();
+
+        let r0 = self.reference.at(0.0);
+        let mut records: Vec<Record> = (0..trials)
+            .map(|k| Record {
+                traj: Trajectory {
+                    time: vec![0.0],
+                    state: x[k * nx..(k + 1) * nx].to_vec(),
+                    reference: r0.clone(),
+                    command: Vec::with_capacity(steps * nu),
+                    solve_seconds: Vec::with_capacity(steps),
+                },
+                failed: None,
+            })
+            .collect();
+        for (k, rec) in records.iter_mut().enumerate() {
+            if let Some(reason) = bad_state(&x[k * nx..(k + 1) * nx], plant) {
+                rec.failed = Some((0, format!("initial state: {reason}")));
+            }
+        }
+
+        let mut rk = Rk4::new();
+        let mut measured = vec![0.0; trials * nx];
+        let mut batch_seconds = Vec::with_capacity(steps);
+        let (mut xa, mut ua, mut active) = (Vec::new(), Vec::new(), Vec::with_capacity(trials));
+        for step in 0..steps {
+            let t = step as f64 / spec.rate;
+            measured.copy_from_slice(&x);
+            if spec.measurement_noise > 0.0 {
+                for (k, rng) in noise.iter_mut().enumerate().filter(|(k, _)| records[*k].failed.is_none()) {
+                    for m in &mut measured[k * nx..(k + 1) * nx] {
+                        *m += spec.measurement_noise * rng.normal();
+                    }
+                }
+            }
+            let start = Instant::now();
+            let u = controller.act(step, t, &measured, &last_u, self.reference)?;
+            let seconds = start.elapsed().as_secs_f64();
+            if u.len() != trials * nu {
+                return Err(ControlError::BatchShape { controller: name, step, got: u.len(), expected: trials * nu });
+            }
+            batch_seconds.push(seconds);
+
+            active.clear();
+            for (k, rec) in records.iter_mut().enumerate().filter(|(_, r)| r.failed.is_none()) {
+                let cmd = &u[k * nu..(k + 1) * nu];
+                if let Some(j) = cmd.iter().position(|v| !v.is_finite()) {
+                    rec.failed = Some((step, format!("the command `{}` is {}", plant.inputs()[j].name, cmd[j])));
+                    continue;
+                }
+                for (j, &c) in cmd.iter().enumerate() {
+                    let prev = &mut last_u[k * nu + j];
+                    *prev += blend * (c.clamp(b.u_min[j], b.u_max[j]) - *prev);
+                }
+                active.push(k);
+            }
+            // Only live trials are integrated, so failed ones stay frozen at their last good state.
+            if active.len() == trials {
+                xa.clone_from(&x);
+                rk.step(plant, &mut xa, &last_u, period, spec.substeps);
+            } else {
+                xa.clear();
+                ua.clear();
+                for &k in &active {
+                    xa.extend_from_slice(&x[k * nx..(k + 1) * nx]);
+                    ua.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
+                }
+                rk.step(plant, &mut xa, &ua, period, spec.substeps);
+            }
+
+            let t_next = (step + 1) as f64 / spec.rate;
+            let r_next = self.reference.at(t_next);
+            let share = seconds / trials as f64;
+            for (row, &k) in active.iter().enumerate() {
+                let next = &xa[row * nx..(row + 1) * nx];
+                let rec = &mut records[k];
+                if let Some(reason) = bad_state(next, plant) {
+                    rec.failed = Some((step, reason));
+                    continue;
+                }
+                x[k * nx..(k + 1) * nx].copy_from_slice(next);
+                rec.traj.time.push(t_next);
+                rec.traj.state.extend_from_slice(next);
+                rec.traj.reference.extend_from_slice(&r_next);
+                rec.traj.command.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
+                rec.traj.solve_seconds.push(share);
+            }
+        }
+
+        let batch_solve = solve_stats(&batch_seconds, period);
+        let names: Vec<String> = self.states.iter().map(|&i| signals[i].name.to_string()).collect();
+        Ok(records
+            .into_iter()
+            .enumerate()
+            .map(|(k, rec)| {
+                let traj = rec.traj;
+                let after: Vec<f64> = traj
+                    .state
+                    .chunks_exact(nx)
+                    .skip(1)
+                    .flat_map(|row| self.states.iter().map(move |&i| row[i]))
+                    .collect();
+                let metrics = iae(&after, &traj.reference[n..], n, period);
+                TrialResult {
+                    controller: name.clone(),
+                    trial: k,
+                    states: names.clone(),
+                    status: match rec.failed {
+                        None => TrialStatus::Ok,
+                        Some((step, reason)) => TrialStatus::Failed { step, reason },
+                    },
+                    iae: metrics,
+                    solve: solve_stats(&traj.solve_seconds, period),
+                    batch_solve: batch_solve.clone(),
+                    trajectory: traj,
+                }
+            })
+            .collect())
+    }
+}
+
+/// Why a state means the trial has failed, if it does: non-finite, or far outside the plant's bounds.
+fn bad_state(x: &[f64], plant: &dyn Plant) -> Option<String> {
+    let b = plant.bounds();
+    for (i, &v) in x.iter().enumerate() {
+        let name = plant.states()[i].name;
+        if !v.is_finite() {
+            return Some(format!("state `{name}` is {v}"));
+        }
+        let margin = FAIL_MARGIN * (b.x_max[i] - b.x_min[i]);
+        if v < b.x_min[i] - margin || v > b.x_max[i] + margin {
+            return Some(format!(
+                "state `{name}` = {v} is more than {FAIL_MARGIN}× the range outside its bounds [{}, {}]",
+                b.x_min[i], b.x_max[i]
+            ));
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::plant::{Bounds, Grub, Signal};
+    use crate::spec::{ReferenceSpec, StepsReference};
+    use std::path::Path;
+
+    static X: [Signal; 1] = [Signal { name: "x", unit: "rad" }];
+    static U: [Signal; 1] = [Signal { name: "f", unit: "1" }];
+
+    /// ẋ = a x + u with x in [−1, 1], u in [−1, 1]: a = 0 is an integrator (RK4 exact), a > 0 unstable.
+    struct Linear {
+        a: f64,
+        bounds: Bounds,
+    }
+
+    impl Linear {
+        fn new(a: f64) -> Self {
+            Self { a, bounds: Bounds { x_min: vec![-1.0], x_max: vec![1.0], u_min: vec![-1.0], u_max: vec![1.0] } }
+        }
+    }
+
+    impl Plant for Linear {
+        fn name(&self) -> &'static str {
+            "linear"
+        }
+        fn states(&self) -> &'static [Signal] {
+            &X
+        }
+        fn inputs(&self) -> &'static [Signal] {
+            &U
+        }
+        fn bounds(&self) -> &Bounds {
+            &self.bounds
+        }
+        fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+            for ((d, x), u) in dx.iter_mut().zip(x).zip(u) {
+                *d = self.a * x + u;
+            }
+        }
+        fn default_state(&self) -> Vec<f64> {
+            vec![0.0]
+        }
+    }
+
+    /// Fixed commands per trial; remembers what it was shown.
+    struct Fixed {
+        commands: Vec<f64>,
+        trials: usize,
+        seen: Vec<Vec<f64>>,
+        seen_u: Vec<Vec<f64>>,
+        pause: std::time::Duration,
+    }
+
+    impl Fixed {
+        fn new(commands: Vec<f64>, trials: usize) -> Self {
+            Self { commands, trials, seen: Vec::new(), seen_u: Vec::new(), pause: std::time::Duration::ZERO }
+        }
+    }
+
+    impl Controller for Fixed {
+        fn name(&self) -> String {
+            "fixed".into()
+        }
+        fn trials(&self) -> usize {
+            self.trials
+        }
+        fn act(
+            &mut self,
+            _: usize,
+            _: f64,
+            measured: &[f64],
+            last_u: &[f64],
+            _: &Reference,
+        ) -> Result<Vec<f64>, ControlError> {
+            std::thread::sleep(self.pause);
+            self.seen.push(measured.to_vec());
+            self.seen_u.push(last_u.to_vec());
+            Ok(self.commands.clone())
+        }
+    }
+
+    fn spec(rate: f64, duration: f64) -> ControlSpec {
+        ControlSpec { rate, duration, substeps: 1, ..Default::default() }
+    }
+
+    pub(crate) fn steps(points: Vec<Vec<f64>>, hold: f64) -> ReferenceSpec {
+        ReferenceSpec::Steps(StepsReference { points, hold })
+    }
+
+    fn reference(plant: &dyn Plant, spec: &ReferenceSpec, states: &[usize]) -> Reference {
+        Reference::new(spec, plant, states, Path::new(".")).unwrap()
+    }
+
+    #[test]
+    fn integrator_follows_clipped_commands_and_iae_sums_the_following_states() {
+        let plant = Linear::new(0.0);
+        let s = spec(10.0, 1.0);
+        let r = reference(&plant, &steps(vec![vec![0.1]], 1.0), &[0]);
+        // Trial 1 asks for more than the bounds allow and gets 1.
+        let mut c = Fixed::new(vec![0.5, 3.0], 2);
+        let out = run_trials(&plant, &mut c, &s, &r, &[0], &[-0.2], 0).unwrap();
+        assert_eq!(out.len(), 2);
+        for (k, rate) in [(0, 0.5), (1, 1.0)] {
+            let res = &out[k];
+            assert_eq!(res.status, TrialStatus::Ok);
+            assert_eq!(res.trajectory.time.len(), 11);
+            assert_eq!(res.trajectory.command, vec![rate; 10]);
+            let mut expect_iae = 0.0;
+            for i in 0..=10 {
+                let x = -0.2 + rate * i as f64 * 0.1;
+                assert!((res.trajectory.state[i] - x).abs() < 1e-12, "trial {k} row {i}");
+                if i > 0 {
+                    expect_iae += (x - 0.1).abs();
+                }
+            }
+            assert!((res.iae.total - expect_iae).abs() < 1e-12, "{} vs {expect_iae}", res.iae.total);
+            assert!((res.iae.total_seconds - expect_iae * 0.1).abs() < 1e-12);
+            assert_eq!(res.iae.steps, 10);
+        }
+        // The controller first saw x0 and the middle of the input range (0), then the commands it was given.
+        assert_eq!(c.seen[0], vec![-0.2, -0.2]);
+        assert_eq!(c.seen_u[0], vec![0.0, 0.0]);
+        assert_eq!(c.seen_u[1], vec![0.5, 1.0]);
+    }
+
+    #[test]
+    fn command_filter_is_a_first_order_lag() {
+        let plant = Linear::new(0.0);
+        let tau = 0.3;
+        let s = ControlSpec { command_filter: tau, ..spec(20.0, 2.0) };
+        let r = reference(&plant, &steps(vec![vec![0.0]], 1.0), &[0]);
+        let out = run_trials(&plant, &mut Fixed::new(vec![0.8], 1), &s, &r, &[0], &[0.0], 0).unwrap();
+        // Step response of τ u̇ = c − u from u = 0 sampled at the end of each period.
+        for (k, u) in out[0].trajectory.command.iter().enumerate() {
+            let expect = 0.8 * (1.0 - (-((k + 1) as f64) * 0.05 / tau).exp());
+            assert!((u - expect).abs() < 1e-12, "step {k}: {u} vs {expect}");
+        }
+    }
+
+    #[test]
+    fn measurement_noise_is_seeded_per_trial_and_leaves_the_truth_alone() {
+        let plant = Linear::new(0.0);
+        let sigma = 0.05;
+        let s = ControlSpec { measurement_noise: sigma, ..spec(100.0, 20.0) };
+        let r = reference(&plant, &steps(vec![vec![0.0]], 1.0), &[0]);
+        let run = |seed| {
+            let mut c = Fixed::new(vec![0.0, 0.0], 2);
+            let out = run_trials(&plant, &mut c, &s, &r, &[0], &[0.3], seed).unwrap();
+            (out, c.seen)
+        };
+        let (out, seen) = run(5);
+        // The truth does not move (zero command), the measurement scatters around it with the configured spread.
+        assert!(out.iter().all(|o| o.trajectory.state.iter().all(|&x| x == 0.3)));
+        for k in 0..2 {
+            let errs: Vec<f64> = seen.iter().map(|m| m[k] - 0.3).collect();
+            let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+            let std = (errs.iter().map(|e| (e - mean) * (e - mean)).sum::<f64>() / errs.len() as f64).sqrt();
+            assert!(mean.abs() < 0.005 && (std / sigma - 1.0).abs() < 0.05, "trial {k}: mean {mean}, std {std}");
+        }
+        // Trial k's stream is fork(k) of the seed, so trial 0 sees fork(0)'s first draw first.
+        assert_eq!(seen[0][0], 0.3 + sigma * Rng::new(5).fork(0).normal());
+        assert_eq!(seen[0][1], 0.3 + sigma * Rng::new(5).fork(1).normal());
+        assert_ne!(seen[3][0], seen[3][1]);
+        assert_eq!(run(5).1, seen);
+        assert_ne!(run(6).1, seen);
+    }
+
+    #[test]
+    fn a_diverging_trial_fails_at_the_right_step_and_the_others_go_on() {
+        // ẋ = x + u from 0.5 under u = 1: x(t) = 1.5 eᵗ − 1 passes 21 (1 + 10 × range 2) at t = ln(22 / 1.5) ≈ 2.686.
+        let plant = Linear::new(1.0);
+        let s = spec(10.0, 5.0);
+        let r = reference(&plant, &steps(vec![vec![0.0]], 1.0), &[0]);
+        let mut c = Fixed::new(vec![1.0, -0.5, f64::NAN], 3);
+        let out = run_trials(&plant, &mut c, &s, &r, &[0], &[0.5, 0.5, 0.5], 0).unwrap();
+        let t_fail = (22.0_f64 / 1.5).ln();
+        let step = (t_fail * 10.0).ceil() as usize - 1; // the step whose end first lies past t_fail
+        match &out[0].status {
+            TrialStatus::Failed { step: s, reason } => {
+                assert_eq!(*s, step, "{reason}");
+                assert!(reason.contains("`x`"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(out[0].trajectory.time.len(), step + 1);
+        assert_eq!(out[0].trajectory.command.len(), step);
+        assert_eq!(out[0].objective(), f64::INFINITY);
+        // u = −0.5 holds x at 0.5: a fixed point, so the trial completes.
+        assert_eq!(out[1].status, TrialStatus::Ok);
+        assert_eq!(out[1].trajectory.time.len(), 51);
+        assert!(out[1].trajectory.state.iter().all(|&x| (x - 0.5).abs() < 1e-12));
+        assert_eq!(out[1].objective(), out[1].iae.total);
+        assert!(matches!(&out[2].status, TrialStatus::Failed { step: 0, reason } if reason.contains("NaN")));
+        // A failed trial is frozen: the controller keeps seeing its last good state.
+        let last_good = *out[0].trajectory.state.last().unwrap();
+        assert_eq!(c.seen.last().unwrap()[0], last_good);
+    }
+
+    #[test]
+    fn solve_time_is_shared_among_the_trials_of_a_batch() {
+        let plant = Linear::new(0.0);
+        let s = spec(50.0, 0.2); // 10 steps, 20 ms each
+        let r = reference(&plant, &steps(vec![vec![0.0]], 1.0), &[0]);
+        let mut c = Fixed::new(vec![0.0; 4], 4);
+        c.pause = std::time::Duration::from_millis(3);
+        let out = run_trials(&plant, &mut c, &s, &r, &[0], &[0.0], 0).unwrap();
+        let o = &out[0];
+        assert_eq!(o.batch_solve.steps, 10);
+        assert!(o.batch_solve.p50 >= 0.003 && o.batch_solve.max >= o.batch_solve.p99);
+        assert!((o.solve.mean * 4.0 - o.batch_solve.mean).abs() < 1e-12);
+        assert!(o.trajectory.solve_seconds.iter().all(|&t| t >= 0.00075));
+        assert_eq!(out[3].batch_solve, o.batch_solve);
+    }
+
+    #[test]
+    fn bad_setups_are_errors_not_panics() {
+        let plant = Grub::default();
+        let s = ControlSpec::default();
+        let r = reference(&plant, &s.reference, &[6, 7]);
+        let x0 = plant.default_state();
+        let mut c = Fixed::new(vec![0.0; 4], 1);
+        assert!(matches!(run_trials(&plant, &mut c, &s, &r, &[6, 7], &x0[..3], 0), Err(ControlError::Setup(_))));
+        assert!(matches!(run_trials(&plant, &mut c, &s, &r, &[6], &x0, 0), Err(ControlError::Setup(_))));
+        let mut wrong = Fixed::new(vec![0.0; 3], 1);
+        let e = run_trials(&plant, &mut wrong, &s, &r, &[6, 7], &x0, 0).unwrap_err();
+        assert!(e.to_string().contains("returned 3 command values at step 0, expected 4"), "{e}");
+        let e = states_of_interest(&ControlSpec { states: vec!["w".into()], ..s }, &plant).unwrap_err();
+        assert!(e.to_string().contains("`w` is not a state of the grub plant"), "{e}");
+    }
+}

@@ -1,0 +1,321 @@
+//! Checkpoints as safetensors with the names and shapes a PyTorch user expects for `torch.nn.Sequential`
+//! (`0.weight`, `0.bias`, `2.weight`, …; weights `[out, in]`), and a model card in the metadata saying everything
+//! needed to use the model: architecture, normalization, target, dt, signal names and bounds, provenance.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use tch::{Device, Tensor};
+
+use super::error::ModelError;
+use super::network::Network;
+use crate::data::Normalizers;
+use crate::spec::{Activation, Target};
+
+/// Identifies our layout in the metadata; bumped when it changes.
+pub const CHECKPOINT_FORMAT: &str = "moldy-fnn/1";
+
+/// What a checkpoint says about its model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelCard {
+    pub format: String,
+    /// Layer widths `[inputs, hidden…, outputs]`.
+    pub sizes: Vec<usize>,
+    pub activation: Activation,
+    pub dropout: f64,
+    pub target: Target,
+    /// The model's step, s.
+    pub dt: f64,
+    pub plant: String,
+    pub state_names: Vec<String>,
+    pub input_names: Vec<String>,
+    pub normalizers: Normalizers,
+    /// The plant's state bounds; open-loop rollouts stop at them as the plant does at its joint limits.
+    pub x_min: Vec<f64>,
+    pub x_max: Vec<f64>,
+    /// Inputs are clamped to these bounds before the network sees them.
+    pub u_min: Vec<f64>,
+    pub u_max: Vec<f64>,
+    pub seed: u64,
+    pub best_epoch: Option<usize>,
+    pub best_val_loss: f64,
+    pub dataset_key: String,
+    /// Hash of the experiment spec that produced the model.
+    pub spec_hash: String,
+    pub moldy_version: String,
+}
+
+impl ModelCard {
+    /// Index of each Linear layer inside the equivalent `torch.nn.Sequential` (Linear, activation[, Dropout]…).
+    pub fn linear_indices(&self) -> Vec<usize> {
+        let stride = if self.dropout > 0.0 { 3 } else { 2 };
+        (0..self.sizes.len() - 1).map(|i| i * stride).collect()
+    }
+
+    pub fn architecture(&self) -> String {
+        let widths: Vec<String> = self.sizes.iter().map(ToString::to_string).collect();
+        format!("{} {:?}", widths.join("-"), self.activation).to_lowercase()
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct TensorInfo {
+    dtype: String,
+    shape: Vec<usize>,
+    data_offsets: [usize; 2],
+}
+
+/// Writes member `member` of `network` with its card to `path` (atomically).
+pub fn save(path: &Path, network: &Network, member: usize, card: &ModelCard) -> Result<(), ModelError> {
+    let werr = |reason: String| ModelError::Write { file: path.to_path_buf(), reason };
+    let mut header = serde_json::Map::new();
+    let mut body: Vec<u8> = Vec::new();
+    for (i, idx) in card.linear_indices().into_iter().enumerate() {
+        // Ours are [in, out] for bmm; torch.nn.Linear stores [out, in].
+        let w = network.weights[i].get(member as i64).detach().transpose(0, 1).contiguous().to_device(Device::Cpu);
+        let b = network.biases[i].get(member as i64).detach().reshape([-1]).to_device(Device::Cpu);
+        for (name, t) in [(format!("{idx}.weight"), w), (format!("{idx}.bias"), b)] {
+            let values = Vec::<f32>::try_from(&t.flatten(0, -1)).map_err(|e: tch::TchError| werr(e.to_string()))?;
+            let start = body.len();
+            body.extend(values.iter().flat_map(|v| v.to_le_bytes()));
+            let shape = t.size().iter().map(|&d| d as usize).collect();
+            let info = TensorInfo { dtype: "F32".into(), shape, data_offsets: [start, body.len()] };
+            header.insert(name, serde_json::to_value(info).expect("tensor info serializes"));
+        }
+    }
+    let mut meta = BTreeMap::new();
+    meta.insert("format".to_string(), CHECKPOINT_FORMAT.to_string());
+    meta.insert("moldy".to_string(), serde_json::to_string(card).expect("card serializes"));
+    meta.insert("sizes".to_string(), card.sizes.iter().map(ToString::to_string).collect::<Vec<_>>().join(","));
+    meta.insert("activation".to_string(), serde_json::to_value(card.activation).unwrap().as_str().unwrap().to_string());
+    meta.insert(
+        "linear_indices".to_string(),
+        card.linear_indices().iter().map(ToString::to_string).collect::<Vec<_>>().join(","),
+    );
+    header.insert("__metadata__".to_string(), serde_json::to_value(meta).expect("metadata serializes"));
+    let mut head = serde_json::to_vec(&header).expect("header serializes");
+    // The data should start 8-byte aligned.
+    while (8 + head.len()) % 8 != 0 {
+        head.push(b' ');
+    }
+    let mut file = (head.len() as u64).to_le_bytes().to_vec();
+    file.extend_from_slice(&head);
+    file.extend_from_slice(&body);
+    crate::hash::write_atomic(path, &file).map_err(|e| werr(e.to_string()))
+}
+
+/// Reads a checkpoint: its card and its layers as `(weight [in, out], bias [out])` host vectors, checking every
+/// tensor against the architecture the card declares.
+pub fn load(path: &Path) -> Result<(ModelCard, Vec<(Vec<f32>, Vec<f32>)>), ModelError> {
+    let bad = |reason: String| ModelError::Checkpoint { file: path.to_path_buf(), reason };
+    let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    if bytes.len() < 8 {
+        return Err(bad("truncated: shorter than a safetensors header".into()));
+    }
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let head = bytes.get(8..8 + n).ok_or_else(|| bad(format!("truncated: header of {n} bytes announced")))?;
+    let mut header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(head).map_err(|e| bad(format!("not a safetensors header: {e}")))?;
+    let meta = header.remove("__metadata__").ok_or_else(|| bad("no metadata: not a moldy checkpoint".into()))?;
+    let card_text =
+        meta.get("moldy").and_then(|v| v.as_str()).ok_or_else(|| bad("no moldy model card in the metadata".into()))?;
+    let card: ModelCard = serde_json::from_str(card_text).map_err(|e| bad(format!("unreadable model card: {e}")))?;
+    if card.format != CHECKPOINT_FORMAT {
+        return Err(bad(format!("format {} is not this moldy's {CHECKPOINT_FORMAT}", card.format)));
+    }
+    let data = &bytes[8 + n..];
+    let mut layers = Vec::new();
+    for (i, idx) in card.linear_indices().into_iter().enumerate() {
+        let (fan_in, fan_out) = (card.sizes[i], card.sizes[i + 1]);
+        let mut get = |name: String, shape: Vec<usize>| -> Result<Vec<f32>, ModelError> {
+            let v = header.remove(&name).ok_or_else(|| bad(format!("tensor `{name}` is missing")))?;
+            let info: TensorInfo = serde_json::from_value(v).map_err(|e| bad(format!("tensor `{name}`: {e}")))?;
+            if info.dtype != "F32" || info.shape != shape {
+                return Err(bad(format!(
+                    "tensor `{name}` is {} {:?}, the card's architecture {} needs F32 {shape:?}",
+                    info.dtype,
+                    info.shape,
+                    card.architecture()
+                )));
+            }
+            let [a, b] = info.data_offsets;
+            let raw = data.get(a..b).filter(|r| r.len() == shape.iter().product::<usize>() * 4);
+            let raw = raw.ok_or_else(|| bad(format!("tensor `{name}`: data outside the file (truncated?)")))?;
+            Ok(raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())
+        };
+        let w_out_in = get(format!("{idx}.weight"), vec![fan_out, fan_in])?;
+        let b = get(format!("{idx}.bias"), vec![fan_out])?;
+        // Back to our [in, out] layout.
+        let mut w = vec![0.0f32; fan_in * fan_out];
+        for o in 0..fan_out {
+            for i2 in 0..fan_in {
+                w[i2 * fan_out + o] = w_out_in[o * fan_in + i2];
+            }
+        }
+        layers.push((w, b));
+    }
+    if let Some(extra) = header.keys().next() {
+        return Err(bad(format!("unexpected tensor `{extra}` for architecture {}", card.architecture())));
+    }
+    Ok((card, layers))
+}
+
+/// Stacks checkpoints of one architecture into one network (member k = checkpoint k).
+pub fn stack(
+    path_of: &dyn Fn(usize) -> String,
+    loaded: &[(ModelCard, Vec<(Vec<f32>, Vec<f32>)>)],
+    device: Device,
+) -> Result<Network, ModelError> {
+    let first = &loaded[0].0;
+    for (k, (card, _)) in loaded.iter().enumerate() {
+        if card.sizes != first.sizes || card.activation != first.activation {
+            return Err(ModelError::Checkpoint {
+                file: path_of(k).into(),
+                reason: format!(
+                    "architecture {} differs from {} of the others",
+                    card.architecture(),
+                    first.architecture()
+                ),
+            });
+        }
+    }
+    let e = loaded.len() as i64;
+    let mut weights = Vec::new();
+    let mut biases = Vec::new();
+    for (i, w) in first.sizes.windows(2).enumerate() {
+        let (fi, fo) = (w[0] as i64, w[1] as i64);
+        let ws: Vec<f32> = loaded.iter().flat_map(|(_, l)| l[i].0.iter().copied()).collect();
+        let bs: Vec<f32> = loaded.iter().flat_map(|(_, l)| l[i].1.iter().copied()).collect();
+        weights.push(Tensor::from_slice(&ws).view([e, fi, fo]).to_device(device));
+        biases.push(Tensor::from_slice(&bs).view([e, 1, fo]).to_device(device));
+    }
+    Ok(Network::from_tensors(first.sizes.clone(), first.activation, first.dropout, weights, biases))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Normalizer;
+    use crate::model::LearnedModel;
+    use crate::spec::{Init, Normalization};
+
+    fn card(sizes: &[usize], dropout: f64) -> ModelCard {
+        let norm = |cols: usize, k: f64| Normalizer {
+            method: Normalization::Standard,
+            offset: (0..cols).map(|i| 0.1 * i as f64 * k).collect(),
+            scale: (0..cols).map(|i| 1.0 + 0.5 * i as f64 * k).collect(),
+        };
+        let (n_in, n_out) = (sizes[0], *sizes.last().unwrap());
+        ModelCard {
+            format: CHECKPOINT_FORMAT.into(),
+            sizes: sizes.to_vec(),
+            activation: Activation::Tanh,
+            dropout,
+            target: Target::DeltaX,
+            dt: 0.01,
+            plant: "test".into(),
+            state_names: (0..n_out).map(|i| format!("x{i}")).collect(),
+            input_names: (0..n_in - n_out).map(|i| format!("u{i}")).collect(),
+            normalizers: Normalizers { inputs: norm(n_in, 1.0), targets: norm(n_out, 2.0) },
+            x_min: vec![-10.0; n_out],
+            x_max: vec![10.0; n_out],
+            u_min: vec![-1.0; n_in - n_out],
+            u_max: vec![1.0; n_in - n_out],
+            seed: 3,
+            best_epoch: Some(4),
+            best_val_loss: 0.5,
+            dataset_key: "k".into(),
+            spec_hash: "h".into(),
+            moldy_version: "test".into(),
+        }
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("moldy-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    #[test]
+    fn save_load_round_trip_preserves_the_model() {
+        let sizes = [5, 16, 16, 3];
+        let net = Network::new(&sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1, 2], Device::Cpu);
+        let path = scratch("rt.safetensors");
+        save(&path, &net, 1, &card(&sizes, 0.0)).unwrap();
+        let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu).unwrap();
+        assert_eq!(model.cards[0], card(&sizes, 0.0));
+        let x = Tensor::randn([1, 4, 5], (tch::Kind::Float, Device::Cpu));
+        let a = net.select(&[1]).forward(&x, false);
+        let b = model.network.forward(&x, false);
+        assert!((a - b).abs().max().double_value(&[]) < 1e-7);
+    }
+
+    #[test]
+    fn corrupt_or_mismatched_checkpoints_are_refused_with_reasons() {
+        let sizes = [5, 8, 3];
+        let net = Network::new(&sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1], Device::Cpu);
+        let path = scratch("bad.safetensors");
+        save(&path, &net, 0, &card(&sizes, 0.0)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 10]).unwrap();
+        let err = load(&path).unwrap_err().to_string();
+        assert!(err.contains("truncated"), "{err}");
+        // A card claiming another architecture than the tensors hold.
+        let lying = scratch("lying.safetensors");
+        save(&lying, &net, 0, &card(&sizes, 0.0)).unwrap();
+        let mut bytes = std::fs::read(&lying).unwrap();
+        let needle = b"\\\"sizes\\\":[5,8,3]";
+        let at = bytes.windows(needle.len()).position(|w| w == needle).expect("the card names its sizes");
+        bytes[at + needle.len() - 4] = b'9';
+        std::fs::write(&lying, &bytes).unwrap();
+        let err = load(&lying).map(|_| ()).unwrap_err().to_string();
+        assert!(
+            err.contains("tensor `0.weight` is F32 [8, 5], the card's architecture 5-9-3 tanh needs F32 [9, 5]"),
+            "{err}"
+        );
+        // Two checkpoints of different architectures cannot run as one model.
+        let other = scratch("other.safetensors");
+        let net2 = Network::new(&[5, 4, 3], Activation::Tanh, 0.0, Init::XavierUniform, &[1], Device::Cpu);
+        save(&other, &net2, 0, &card(&[5, 4, 3], 0.0)).unwrap();
+        let ok = scratch("ok.safetensors");
+        save(&ok, &net, 0, &card(&sizes, 0.0)).unwrap();
+        let err = LearnedModel::load(&[ok, other], Device::Cpu).map(|_| ()).unwrap_err().to_string();
+        assert!(err.contains("architecture 5-4-3 tanh differs from 5-8-3 tanh"), "{err}");
+        assert!(load(&scratch("absent.safetensors")).is_err());
+    }
+
+    /// The README's PyTorch snippet, run with the project's Python, steps a moldy checkpoint like moldy does.
+    #[test]
+    fn readme_pytorch_snippet_matches_moldy() {
+        let python = concat!(env!("CARGO_MANIFEST_DIR"), "/.venv/bin/python");
+        if !Path::new(python).exists() {
+            eprintln!("skipping: {python} not found (make setup installs it)");
+            return;
+        }
+        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+        let block = readme.split("<!-- load-model -->\n```python\n").nth(1).unwrap().split("```").next().unwrap();
+        assert!(block.lines().count() <= 20, "the snippet should stay short");
+        for dropout in [0.0, 0.2] {
+            let sizes = [6, 32, 32, 4];
+            let net = Network::new(&sizes, Activation::Tanh, dropout, Init::XavierUniform, &[7], Device::Cpu);
+            let path = scratch(&format!("py-{dropout}.safetensors"));
+            save(&path, &net, 0, &card(&sizes, dropout)).unwrap();
+            let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu).unwrap();
+            let x = Tensor::randn([1, 5, 4], (tch::Kind::Float, Device::Cpu)) * 3.0;
+            let u = Tensor::randn([1, 5, 2], (tch::Kind::Float, Device::Cpu)) * 2.0; // beyond ±1: clamped
+            let ours: Vec<f32> = Vec::try_from(&model.step(&x, &u).flatten(0, -1)).unwrap();
+            let xs: Vec<f32> = Vec::try_from(&x.flatten(0, -1)).unwrap();
+            let us: Vec<f32> = Vec::try_from(&u.flatten(0, -1)).unwrap();
+            let script = format!(
+                "{block}\nstep, card = load_moldy({path:?})\nx = torch.tensor({xs:?}).reshape(5, 4)\nu = torch.tensor({us:?}).reshape(5, 2)\nprint(json.dumps(step(x, u).flatten().tolist()))\n"
+            );
+            let out = std::process::Command::new(python).arg("-c").arg(&script).output().unwrap();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            let theirs: Vec<f32> = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(theirs.len(), ours.len());
+            let worst = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "PyTorch and moldy differ by {worst} (dropout {dropout})");
+        }
+    }
+}

@@ -1,0 +1,109 @@
+//! Optimizers over stacked ensemble parameters, each member with its own learning rate and its own state, with
+//! PyTorch's update rules (Adam, SGD, Adagrad, RMSprop; `weight_decay` as an L2 term added to the gradient).
+
+use tch::Tensor;
+
+use crate::spec::OptimizerKind;
+
+/// Per-parameter state: first and second moment (or accumulator) tensors shaped like the parameter.
+pub struct Optimizer {
+    kind: OptimizerKind,
+    weight_decay: f64,
+    step: i32,
+    first: Vec<Tensor>,
+    second: Vec<Tensor>,
+}
+
+const ADAM_BETAS: (f64, f64) = (0.9, 0.999);
+const ADAM_EPS: f64 = 1e-8;
+const ADAGRAD_EPS: f64 = 1e-10;
+const RMSPROP_ALPHA: f64 = 0.99;
+const RMSPROP_EPS: f64 = 1e-8;
+
+impl Optimizer {
+    pub fn new(kind: OptimizerKind, weight_decay: f64, params: &[&Tensor]) -> Self {
+        let zeros = || params.iter().map(|p| p.zeros_like()).collect();
+        Self { kind, weight_decay, step: 0, first: zeros(), second: zeros() }
+    }
+
+    /// One update of every parameter; `lr` is `[E]`, one rate per member (0 freezes a member).
+    pub fn step(&mut self, params: &[&Tensor], lr: &Tensor) {
+        self.step += 1;
+        let t = self.step;
+        tch::no_grad(|| {
+            for (i, p) in params.iter().enumerate() {
+                let lr = lr.view([-1, 1, 1]);
+                let mut g = p.grad();
+                if self.weight_decay != 0.0 {
+                    g = g + *p * self.weight_decay;
+                }
+                let update = match self.kind {
+                    OptimizerKind::Sgd => g * &lr,
+                    OptimizerKind::Adam => {
+                        let (b1, b2) = ADAM_BETAS;
+                        self.first[i] = &self.first[i] * b1 + &g * (1.0 - b1);
+                        self.second[i] = &self.second[i] * b2 + g.square() * (1.0 - b2);
+                        let bc1 = 1.0 - b1.powi(t);
+                        let bc2 = 1.0 - b2.powi(t);
+                        let denom = self.second[i].sqrt() / bc2.sqrt() + ADAM_EPS;
+                        &self.first[i] / denom * (lr / bc1)
+                    }
+                    OptimizerKind::Adagrad => {
+                        self.second[i] = &self.second[i] + g.square();
+                        g / (self.second[i].sqrt() + ADAGRAD_EPS) * lr
+                    }
+                    OptimizerKind::Rmsprop => {
+                        self.second[i] = &self.second[i] * RMSPROP_ALPHA + g.square() * (1.0 - RMSPROP_ALPHA);
+                        g / (self.second[i].sqrt() + RMSPROP_EPS) * lr
+                    }
+                };
+                let mut p = p.shallow_clone();
+                let _ = p.f_sub_(&update).expect("a parameter update keeps its shape");
+            }
+        });
+    }
+}
+
+/// Clears accumulated gradients.
+pub fn zero_grads(params: &[&Tensor]) {
+    for p in params {
+        let mut g = p.grad();
+        if g.defined() {
+            let _ = g.zero_();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    /// Minimizes ½‖p‖² (gradient p) from p = 1 for members with different learning rates.
+    fn run(kind: OptimizerKind, steps: usize) -> Vec<f32> {
+        let p = Tensor::ones([2, 1, 1], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+        let lr = Tensor::from_slice(&[0.1f32, 0.0]);
+        let mut opt = Optimizer::new(kind, 0.0, &[&p]);
+        for _ in 0..steps {
+            zero_grads(&[&p]);
+            (p.square().sum(Kind::Float) * 0.5).backward();
+            opt.step(&[&p], &lr);
+        }
+        Vec::try_from(&p.detach().flatten(0, -1)).unwrap()
+    }
+
+    #[test]
+    fn updates_follow_the_pytorch_rules_per_member() {
+        // SGD: p ← p (1 − lr) each step.
+        let sgd = run(OptimizerKind::Sgd, 3);
+        assert!((sgd[0] - 0.9f32.powi(3)).abs() < 1e-6);
+        assert_eq!(sgd[1], 1.0, "a zero learning rate freezes its member");
+        // Adam's first step moves by lr regardless of the gradient's scale.
+        let adam = run(OptimizerKind::Adam, 1);
+        assert!((adam[0] - 0.9).abs() < 1e-5, "{adam:?}");
+        // Adagrad's first step: lr · g / |g| = lr.
+        assert!((run(OptimizerKind::Adagrad, 1)[0] - 0.9).abs() < 1e-5);
+        // RMSprop's first step: lr · g / √(0.01 g²) = 10 lr.
+        assert!((run(OptimizerKind::Rmsprop, 1)[0] - 0.0).abs() < 1e-4);
+    }
+}

@@ -1,0 +1,356 @@
+//! Trains an ensemble: every member with its own initialization, data order, optimizer state, learning-rate
+//! schedule, best-epoch checkpoint and divergence handling, all in one batched network on the chosen device.
+
+use std::time::Instant;
+
+use tch::{Device, Kind, Tensor};
+
+use super::error::ModelError;
+use super::loss::member_loss;
+use super::network::{layer_sizes, Network};
+use super::optimizer::{zero_grads, Optimizer};
+use super::schedule::Schedule;
+use crate::data::{Dataset, Normalizer, Split};
+use crate::rng::Rng;
+use crate::spec::TrainSpec;
+
+/// The RNG stream of each member's per-epoch data order (forked from its seed).
+const SHUFFLE_STREAM: u64 = 12;
+
+/// One epoch of one member.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpochRecord {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub val_loss: f64,
+    pub lr: f64,
+    pub seconds: f64,
+}
+
+/// How a member's training ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MemberEnd {
+    /// Ran all epochs.
+    Finished,
+    /// Its loss went NaN or infinite at this epoch; its best earlier weights are kept.
+    Diverged { epoch: usize, reason: String },
+    /// Stopped by the observer (e.g. pruned by ASHA) after this epoch.
+    Stopped { epoch: usize },
+}
+
+#[derive(Debug, Clone)]
+pub struct MemberResult {
+    pub seed: u64,
+    pub curve: Vec<EpochRecord>,
+    /// Epoch (0-based) of the lowest validation loss, None when no epoch gave a finite one.
+    pub best_epoch: Option<usize>,
+    pub best_val_loss: f64,
+    pub end: MemberEnd,
+}
+
+/// The trained ensemble: each member's best-epoch weights, and what happened to it.
+pub struct Trained {
+    pub network: Network,
+    pub members: Vec<MemberResult>,
+}
+
+/// What the observer sees after each epoch.
+pub struct EpochReport<'a> {
+    pub epoch: usize,
+    pub records: &'a [Option<EpochRecord>],
+}
+
+/// Inputs and targets, normalized, as device tensors.
+pub struct DeviceSplit {
+    pub x: Tensor,
+    pub y: Tensor,
+    pub rows: usize,
+}
+
+impl DeviceSplit {
+    pub fn new(split: &Split, inputs: &Normalizer, targets: &Normalizer, device: Device) -> Self {
+        let (mut x, mut y) = (split.inputs.data.clone(), split.targets.data.clone());
+        inputs.apply(&mut x);
+        targets.apply(&mut y);
+        let rows = split.inputs.rows;
+        let t = |v: &[f32], cols: usize| Tensor::from_slice(v).view([rows as i64, cols as i64]).to_device(device);
+        Self { x: t(&x, split.inputs.cols), y: t(&y, split.targets.cols), rows }
+    }
+}
+
+/// Trains one member per seed on `dataset` with the options of `spec`. After every epoch `observer` sees each active
+/// member's record and returns which members to stop (true = stop), which is how ASHA prunes trials.
+pub fn train(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    seeds: &[u64],
+    device: Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+) -> Result<Trained, ModelError> {
+    if seeds.is_empty() {
+        return Err(ModelError::Config { field: "train.seeds", reason: "no members to train".into() });
+    }
+    let n = dataset.normalizers.inputs.scale.len();
+    let out = dataset.normalizers.targets.scale.len();
+    let train = DeviceSplit::new(&dataset.train, &dataset.normalizers.inputs, &dataset.normalizers.targets, device);
+    let val = DeviceSplit::new(&dataset.validation, &dataset.normalizers.inputs, &dataset.normalizers.targets, device);
+    if train.rows == 0 || val.rows == 0 {
+        return Err(ModelError::Config {
+            field: "data",
+            reason: "training needs non-empty training and validation splits".into(),
+        });
+    }
+    let weights = match &spec.loss_weights {
+        Some(w) if w.len() != out => {
+            return Err(ModelError::Config {
+                field: "train.loss_weights",
+                reason: format!("{} weights for {out} outputs", w.len()),
+            })
+        }
+        Some(w) => Some(Tensor::from_slice(&w.iter().map(|&v| v as f32).collect::<Vec<_>>()).to_device(device)),
+        None => None,
+    };
+    // Dropout draws from libtorch's generator: seed it so a run is reproducible.
+    tch::manual_seed(seeds[0] as i64);
+    let e = seeds.len();
+    let sizes = layer_sizes(n, spec.hidden_nodes, spec.extra_hidden_layers, out);
+    let net = Network::new(&sizes, spec.activation, spec.dropout, spec.init, seeds, device);
+    let params = net.parameters();
+    let mut optimizer = Optimizer::new(spec.optimizer, spec.weight_decay, &params);
+    let mut schedule = Schedule::new(&spec.lr_schedule, spec.learning_rate, spec.epochs, e);
+    let mut shuffles: Vec<Rng> = seeds.iter().map(|&s| Rng::new(s).fork(SHUFFLE_STREAM)).collect();
+    let (mut best_w, mut best_b) = net.snapshot();
+    let mut members: Vec<MemberResult> = seeds
+        .iter()
+        .map(|&seed| MemberResult {
+            seed,
+            curve: Vec::new(),
+            best_epoch: None,
+            best_val_loss: f64::INFINITY,
+            end: MemberEnd::Finished,
+        })
+        .collect();
+    let mut active = vec![true; e];
+    let batch = spec.batch_size.min(train.rows);
+    for epoch in 0..spec.epochs {
+        let started = Instant::now();
+        let order = epoch_order(&mut shuffles, train.rows, device);
+        let mut loss_sum = Tensor::zeros([e as i64], (Kind::Float, device));
+        let mut lr = lr_tensor(&schedule.lr, &active, device);
+        let mut start = 0;
+        while start < train.rows {
+            let b = batch.min(train.rows - start);
+            let ix = order.narrow(1, start as i64, b as i64).reshape([-1]);
+            let xb = train.x.index_select(0, &ix).view([e as i64, b as i64, n as i64]);
+            let yb = train.y.index_select(0, &ix).view([e as i64, b as i64, out as i64]);
+            let loss = member_loss(spec.loss, &net.forward(&xb, true), &yb, weights.as_ref());
+            // A diverged member must not poison the sum the others' gradients come from.
+            let finite = loss.isfinite();
+            let total = loss.where_self(&finite, &loss.zeros_like()).sum(Kind::Float);
+            zero_grads(&params);
+            total.backward();
+            optimizer.step(&params, &lr);
+            loss_sum += loss.detach() * b as f64;
+            start += b;
+            if matches!(spec.lr_schedule, crate::spec::LrSchedule::Cyclic(_)) {
+                schedule.after_batch();
+                lr = lr_tensor(&schedule.lr, &active, device);
+            }
+        }
+        let train_loss: Vec<f64> = to_host(&(loss_sum / train.rows as f64));
+        let val_loss = validation_loss(&net, &val, spec, weights.as_ref(), batch);
+        let seconds = started.elapsed().as_secs_f64();
+        let mut records = vec![None; e];
+        let mut improved = vec![false; e];
+        for k in 0..e {
+            if !active[k] {
+                continue;
+            }
+            let rec =
+                EpochRecord { epoch, train_loss: train_loss[k], val_loss: val_loss[k], lr: schedule.lr[k], seconds };
+            members[k].curve.push(rec.clone());
+            if !(rec.train_loss.is_finite() && rec.val_loss.is_finite()) {
+                active[k] = false;
+                let what = if rec.train_loss.is_finite() { "validation" } else { "training" };
+                members[k].end = MemberEnd::Diverged {
+                    epoch,
+                    reason: format!(
+                        "{what} loss became {}",
+                        if rec.train_loss.is_finite() { rec.val_loss } else { rec.train_loss }
+                    ),
+                };
+                continue;
+            }
+            if rec.val_loss < members[k].best_val_loss {
+                members[k].best_val_loss = rec.val_loss;
+                members[k].best_epoch = Some(epoch);
+                improved[k] = true;
+            }
+            records[k] = Some(rec);
+        }
+        keep_best(&net, &mut best_w, &mut best_b, &improved, device);
+        schedule.after_epoch(epoch, &val_loss);
+        let stop = observer(&EpochReport { epoch, records: &records });
+        for k in 0..e {
+            if active[k] && stop.get(k).copied().unwrap_or(false) {
+                active[k] = false;
+                members[k].end = MemberEnd::Stopped { epoch };
+            }
+        }
+        if !active.iter().any(|&a| a) {
+            break;
+        }
+    }
+    let network = Network::from_tensors(sizes, spec.activation, spec.dropout, best_w, best_b);
+    Ok(Trained { network, members })
+}
+
+/// Each member's own shuffle of the training rows, `[E, N]` indices into the shared data (offset per member is
+/// not needed: every member indexes the same rows).
+fn epoch_order(shuffles: &mut [Rng], rows: usize, device: Device) -> Tensor {
+    let mut all = Vec::with_capacity(shuffles.len() * rows);
+    let mut perm: Vec<i64> = Vec::with_capacity(rows);
+    for rng in shuffles.iter_mut() {
+        perm.clear();
+        perm.extend(0..rows as i64);
+        rng.shuffle(&mut perm);
+        all.extend_from_slice(&perm);
+    }
+    Tensor::from_slice(&all).view([shuffles.len() as i64, rows as i64]).to_device(device)
+}
+
+fn lr_tensor(lr: &[f64], active: &[bool], device: Device) -> Tensor {
+    let v: Vec<f32> = lr.iter().zip(active).map(|(&l, &a)| if a { l as f32 } else { 0.0 }).collect();
+    Tensor::from_slice(&v).to_device(device)
+}
+
+fn to_host(t: &Tensor) -> Vec<f64> {
+    Vec::<f32>::try_from(&t.to_device(Device::Cpu))
+        .expect("a loss vector converts")
+        .into_iter()
+        .map(f64::from)
+        .collect()
+}
+
+/// Batch-size-weighted mean of the per-batch losses over the validation split, per member (as Lightning logs it).
+fn validation_loss(
+    net: &Network,
+    val: &DeviceSplit,
+    spec: &TrainSpec,
+    weights: Option<&Tensor>,
+    batch: usize,
+) -> Vec<f64> {
+    let e = net.members() as i64;
+    tch::no_grad(|| {
+        let mut sum = Tensor::zeros([e], (Kind::Float, net.device()));
+        let mut start = 0;
+        while start < val.rows {
+            let b = batch.min(val.rows - start);
+            let xb = val.x.narrow(0, start as i64, b as i64).unsqueeze(0).expand([e, -1, -1], false);
+            let yb = val.y.narrow(0, start as i64, b as i64).unsqueeze(0).expand([e, -1, -1], false);
+            sum += member_loss(spec.loss, &net.forward(&xb, false), &yb, weights) * b as f64;
+            start += b;
+        }
+        to_host(&(sum / val.rows as f64))
+    })
+}
+
+fn keep_best(net: &Network, best_w: &mut [Tensor], best_b: &mut [Tensor], improved: &[bool], device: Device) {
+    if !improved.iter().any(|&i| i) {
+        return;
+    }
+    let mask = Tensor::from_slice(&improved.iter().map(|&i| i as u8).collect::<Vec<_>>())
+        .to_kind(Kind::Bool)
+        .view([-1, 1, 1])
+        .to_device(device);
+    tch::no_grad(|| {
+        for (best, cur) in best_w.iter_mut().zip(&net.weights).chain(best_b.iter_mut().zip(&net.biases)) {
+            *best = cur.detach().where_self(&mask, best);
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{ExperimentSpec, LossMetric, OptimizerKind, SpecSource};
+    use std::path::Path;
+
+    fn dataset(samples: usize) -> Dataset {
+        let text =
+            format!("name: t\nplant: {{kind: pendulum}}\ndata: {{source: simulate, samples: {samples}, dt: 0.02}}\n");
+        let spec: ExperimentSpec = SpecSource::from_text(Path::new("t.yaml"), text).load().unwrap();
+        static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let dir = std::env::temp_dir().join(format!("moldy-trainer-{}-{n}", std::process::id()));
+        let p = crate::data::prepare(&spec, Path::new("."), &dir).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        p.dataset
+    }
+
+    fn spec(epochs: usize) -> TrainSpec {
+        TrainSpec { hidden_nodes: 32, epochs, batch_size: 64, loss: LossMetric::SmoothL1, ..Default::default() }
+    }
+
+    fn flat(net: &Network, member: i64) -> Vec<f32> {
+        net.weights
+            .iter()
+            .chain(&net.biases)
+            .flat_map(|t| Vec::<f32>::try_from(&t.get(member).flatten(0, -1)).unwrap())
+            .collect()
+    }
+
+    fn no_stop(_: &EpochReport) -> Vec<bool> {
+        Vec::new()
+    }
+
+    #[test]
+    fn member_k_of_a_batched_run_matches_a_lone_run_with_seed_k() {
+        let d = dataset(600);
+        let s = spec(3);
+        let batched = train(&d, &s, &[3, 4, 5], Device::Cpu, &mut no_stop).unwrap();
+        let lone = train(&d, &s, &[4], Device::Cpu, &mut no_stop).unwrap();
+        let (a, b) = (flat(&batched.network, 1), flat(&lone.network, 0));
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "member 1 differs from the lone seed-4 run by {worst}");
+        for (r1, r2) in batched.members[1].curve.iter().zip(&lone.members[0].curve) {
+            assert!((r1.val_loss - r2.val_loss).abs() < 1e-6 * r2.val_loss.abs().max(1.0));
+        }
+        assert_ne!(flat(&batched.network, 0), flat(&batched.network, 1), "different seeds, different members");
+    }
+
+    #[test]
+    fn same_seed_gives_identical_weights_and_training_learns() {
+        let d = dataset(600);
+        let s = spec(15);
+        let a = train(&d, &s, &[7], Device::Cpu, &mut no_stop).unwrap();
+        let b = train(&d, &s, &[7], Device::Cpu, &mut no_stop).unwrap();
+        assert_eq!(flat(&a.network, 0), flat(&b.network, 0));
+        let curve = &a.members[0].curve;
+        assert_eq!(curve.len(), 15);
+        let best = a.members[0].best_val_loss;
+        assert!(best < 0.5 * curve[0].val_loss, "validation loss {} → {best}", curve[0].val_loss);
+        // The kept weights are those of the best epoch.
+        let e = a.members[0].best_epoch.unwrap();
+        assert_eq!(curve[e].val_loss, best);
+        assert!(curve.iter().all(|r| r.val_loss >= best));
+    }
+
+    #[test]
+    fn divergence_is_recorded_and_the_observer_stops_members_one_by_one() {
+        let d = dataset(300);
+        let s = TrainSpec { optimizer: OptimizerKind::Sgd, learning_rate: 1e12, ..spec(5) };
+        let t = train(&d, &s, &[1, 2], Device::Cpu, &mut no_stop).unwrap();
+        for m in &t.members {
+            assert!(matches!(m.end, MemberEnd::Diverged { .. }), "{:?}", m.end);
+        }
+        // The observer can stop one member; the other carries on to the end.
+        let s = spec(4);
+        let mut stop_first = |r: &EpochReport| vec![r.epoch == 1, false];
+        let t = train(&d, &s, &[1, 2], Device::Cpu, &mut stop_first).unwrap();
+        assert_eq!(t.members[0].end, MemberEnd::Stopped { epoch: 1 });
+        assert_eq!(t.members[0].curve.len(), 2);
+        assert_eq!(t.members[1].end, MemberEnd::Finished);
+        assert_eq!(t.members[1].curve.len(), 4);
+    }
+}

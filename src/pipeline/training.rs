@@ -1,0 +1,189 @@
+//! Trains one configuration for all its seeds as one ensemble, saves each seed's best checkpoint, and runs the
+//! open-loop validation on every model: the work of `moldy train` and of the study's train jobs.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::data::{held_commands, Prepared};
+use crate::hash::content_key;
+use crate::model::{
+    open_loop, save_checkpoint, train, EpochReport, LearnedModel, MemberEnd, ModelCard, Trained, CHECKPOINT_FORMAT,
+};
+use crate::rng::Rng;
+use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
+
+/// The RNG stream of the open-loop validation commands.
+const VALIDATE_STREAM: u64 = 3;
+
+/// One seed's outcome.
+#[derive(Debug, Clone)]
+pub struct SeedOutcome {
+    pub index: usize,
+    pub seed: u64,
+    pub best_epoch: Option<usize>,
+    pub best_val_loss: f64,
+    pub end: MemberEnd,
+    pub checkpoint: PathBuf,
+    /// Total open-loop IAE over all states (None when the data has no simulator to compare with).
+    pub open_loop_iae: Option<f64>,
+}
+
+#[derive(Debug)]
+pub struct TrainingReport {
+    pub dir: PathBuf,
+    pub seeds: Vec<SeedOutcome>,
+    pub epochs: usize,
+    pub seconds: f64,
+    pub note: Option<String>,
+}
+
+/// The seed of member `index` of a configuration, derived from the experiment seed.
+pub fn member_seed(experiment_seed: u64, index: usize) -> u64 {
+    Rng::new(experiment_seed).fork(1000 + index as u64).next_u64()
+}
+
+#[derive(Serialize)]
+struct ModelsKey<'a> {
+    format: &'a str,
+    dataset: &'a str,
+    train: &'a TrainSpec,
+    seeds: &'a [u64],
+}
+
+/// Trains `train` on the prepared dataset, writes `seed-NN.safetensors` under `results/models/<key>/`, validates.
+pub fn train_configuration(
+    spec: &ExperimentSpec,
+    prepared: &Prepared,
+    train_spec: &TrainSpec,
+    results: &Path,
+    device: tch::Device,
+) -> Result<TrainingReport, crate::Error> {
+    let seeds: Vec<u64> = (0..train_spec.seeds).map(|k| member_seed(spec.seed, k)).collect();
+    let key = content_key(&ModelsKey {
+        format: CHECKPOINT_FORMAT,
+        dataset: &prepared.dataset.meta.key,
+        train: train_spec,
+        seeds: &seeds,
+    });
+    let dir = results.join("models").join(&key);
+    let started = Instant::now();
+    let mut no_stop = |_: &EpochReport| Vec::new();
+    let trained = train(&prepared.dataset, train_spec, &seeds, device, &mut no_stop).map_err(model_error)?;
+    let seconds = started.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&dir).map_err(|e| crate::Error::Run(format!("create {}: {e}", dir.display())))?;
+    let plant = crate::plant::build(&spec.plant);
+    let cards = cards(spec, prepared, train_spec, &trained, plant.as_ref());
+    let mut outcomes = Vec::new();
+    for (k, (m, card)) in trained.members.iter().zip(&cards).enumerate() {
+        let path = dir.join(format!("seed-{k:02}.safetensors"));
+        save_checkpoint(&path, &trained.network, k, card).map_err(model_error)?;
+        outcomes.push(SeedOutcome {
+            index: k,
+            seed: m.seed,
+            best_epoch: m.best_epoch,
+            best_val_loss: m.best_val_loss,
+            end: m.end.clone(),
+            checkpoint: path,
+            open_loop_iae: None,
+        });
+    }
+    let note = match &spec.data {
+        DataSpec::Simulate(s) => {
+            let mut rng = Rng::new(spec.seed).fork(VALIDATE_STREAM);
+            let v = &spec.validate;
+            let truth = held_commands(plant.as_ref(), v.steps, s.dt, s.substeps, (v.hold_min, v.hold_max), &mut rng);
+            let mut states = truth.x.clone();
+            states.extend_from_slice(&truth.x_next[truth.x_next.len() - truth.nx..]);
+            let model = LearnedModel::new(trained.network, cards).map_err(model_error)?;
+            let ol = open_loop(&model, &truth.x[..truth.nx], &truth.u, &states);
+            for (o, total) in outcomes.iter_mut().zip(&ol.total) {
+                o.open_loop_iae = Some(*total);
+            }
+            None
+        }
+        DataSpec::File(_) => {
+            Some("open-loop validation of models learned from recorded data is not built yet".to_string())
+        }
+    };
+    Ok(TrainingReport { dir, seeds: outcomes, epochs: train_spec.epochs, seconds, note })
+}
+
+fn model_error(e: crate::model::ModelError) -> crate::Error {
+    if e.is_bad_input() {
+        crate::Error::BadInput(e.to_string())
+    } else {
+        crate::Error::Run(e.to_string())
+    }
+}
+
+fn cards(
+    spec: &ExperimentSpec,
+    prepared: &Prepared,
+    t: &TrainSpec,
+    trained: &Trained,
+    plant: &dyn crate::plant::Plant,
+) -> Vec<ModelCard> {
+    let meta = &prepared.dataset.meta;
+    let spec_hash = content_key(spec);
+    trained
+        .members
+        .iter()
+        .map(|m| ModelCard {
+            format: CHECKPOINT_FORMAT.to_string(),
+            sizes: trained.network.sizes.clone(),
+            activation: t.activation,
+            dropout: t.dropout,
+            target: meta.target,
+            dt: meta.dt,
+            plant: meta.plant.clone(),
+            state_names: meta.state_names.clone(),
+            input_names: meta.input_names.clone(),
+            normalizers: prepared.dataset.normalizers.clone(),
+            x_min: plant.bounds().x_min.clone(),
+            x_max: plant.bounds().x_max.clone(),
+            u_min: plant.bounds().u_min.clone(),
+            u_max: plant.bounds().u_max.clone(),
+            seed: m.seed,
+            best_epoch: m.best_epoch,
+            best_val_loss: m.best_val_loss,
+            dataset_key: meta.key.clone(),
+            spec_hash: spec_hash.clone(),
+            moldy_version: env!("CARGO_PKG_VERSION").to_string(),
+        })
+        .collect()
+}
+
+impl TrainingReport {
+    pub fn render(&self) -> String {
+        let mut s = format!(
+            "trained {} seeds × {} epochs in {:.1} s ({:.3} s per epoch for the ensemble); checkpoints in {}\n",
+            self.seeds.len(),
+            self.epochs,
+            self.seconds,
+            self.seconds / self.epochs.max(1) as f64,
+            self.dir.display()
+        );
+        let _ = writeln!(
+            s,
+            "{:>4} {:>10} {:>14} {:>16}  {}",
+            "seed", "best epoch", "best val loss", "open-loop IAE", "state"
+        );
+        for o in &self.seeds {
+            let state = match &o.end {
+                MemberEnd::Finished => "ok".to_string(),
+                MemberEnd::Diverged { epoch, reason } => format!("diverged at epoch {epoch}: {reason}"),
+                MemberEnd::Stopped { epoch } => format!("stopped at epoch {epoch}"),
+            };
+            let epoch = o.best_epoch.map_or("-".to_string(), |e| e.to_string());
+            let iae = o.open_loop_iae.map_or("-".to_string(), |v| format!("{v:.3}"));
+            let _ = writeln!(s, "{:>4} {:>10} {:>14.6e} {:>16}  {state}", o.index, epoch, o.best_val_loss, iae);
+        }
+        if let Some(n) = &self.note {
+            let _ = writeln!(s, "note: {n}");
+        }
+        s
+    }
+}

@@ -1,0 +1,310 @@
+//! `Store`: one connection to the results database, opened for writing (WAL, migrated to this build's schema) or
+//! read-only for queries, plus `Store::transaction`, the only way results are written.
+//!
+//! A `Store` is one SQLite connection: open one per thread (opening an up-to-date database costs a few pragmas).
+//! WAL lets any number of readers run beside the one writer; writers queue on the write lock for up to
+//! `BUSY_TIMEOUT`, which is why every write transaction is IMMEDIATE (see `transaction`).
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use rusqlite::{Connection, OpenFlags, TransactionBehavior};
+
+use super::error::StoreError;
+use super::schema::{self, APPLICATION_ID, SCHEMA_VERSION};
+use super::transaction::Tx;
+
+/// How long a statement waits for another connection's lock before failing with SQLITE_BUSY. Jobs commit small
+/// transactions, so a wait this long means something is stuck rather than busy.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(30);
+
+pub struct Store {
+    conn: Connection,
+    file: PathBuf,
+    read_only: bool,
+}
+
+impl Store {
+    /// The database's name inside a results directory (`results/moldy.sqlite` by default).
+    pub const FILE_NAME: &'static str = "moldy.sqlite";
+
+    /// Opens `file` for reading and writing, creating it (and its directory) if needed and migrating it to this
+    /// build's schema. A database written by a newer moldy is refused before anything in it is changed.
+    pub fn open(file: impl AsRef<Path>) -> Result<Store, StoreError> {
+        let file = file.as_ref().to_path_buf();
+        if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| StoreError::CreateDir { dir: dir.to_path_buf(), source })?;
+        }
+        let open_failed = |source| StoreError::Open { file: file.clone(), source };
+        let mut conn = Connection::open(&file).map_err(open_failed)?;
+        conn.busy_timeout(BUSY_TIMEOUT).map_err(open_failed)?;
+        // Identity and version first: switching to WAL rewrites the header, and a refused file must stay as it was.
+        let version = check_identity(&conn, &file)?;
+        if version > SCHEMA_VERSION {
+            return Err(StoreError::TooNew { file, found: version, supported: SCHEMA_VERSION });
+        }
+        let mode: String =
+            conn.pragma_update_and_check(None, "journal_mode", "wal", |row| row.get(0)).map_err(open_failed)?;
+        if !mode.eq_ignore_ascii_case("wal") {
+            return Err(StoreError::NotMoldy {
+                file,
+                reason: format!("SQLite kept journal mode `{mode}` instead of WAL; is it on a network file system?"),
+            });
+        }
+        // NORMAL is durable enough under WAL: a power cut can lose the last commits (those jobs are redone), never
+        // corrupt the file. Foreign keys are per connection and off by default in SQLite.
+        conn.pragma_update(None, "synchronous", "NORMAL").map_err(open_failed)?;
+        conn.pragma_update(None, "foreign_keys", true).map_err(open_failed)?;
+        schema::migrate(&mut conn, &file)?;
+        Ok(Store { conn, file, read_only: false })
+    }
+
+    /// Opens an existing database for queries only. It works while a `moldy run` writes (WAL readers see the last
+    /// commit), never creates or migrates anything, and every write through it fails.
+    pub fn open_read_only(file: impl AsRef<Path>) -> Result<Store, StoreError> {
+        let file = file.as_ref().to_path_buf();
+        if !file.is_file() {
+            return Err(StoreError::Missing { file });
+        }
+        let open_failed = |source| StoreError::Open { file: file.clone(), source };
+        let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+        let conn = Connection::open_with_flags(&file, flags).map_err(open_failed)?;
+        conn.busy_timeout(BUSY_TIMEOUT).map_err(open_failed)?;
+        // A second guard beside the read-only flag: even statements on attached files cannot write.
+        conn.pragma_update(None, "query_only", true).map_err(open_failed)?;
+        let version = check_identity(&conn, &file)?;
+        if version > SCHEMA_VERSION {
+            return Err(StoreError::TooNew { file, found: version, supported: SCHEMA_VERSION });
+        }
+        if version < SCHEMA_VERSION {
+            return Err(StoreError::TooOld { file, found: version, supported: SCHEMA_VERSION });
+        }
+        Ok(Store { conn, file, read_only: true })
+    }
+
+    pub fn file(&self) -> &Path {
+        &self.file
+    }
+
+    pub fn is_read_only(&self) -> bool {
+        self.read_only
+    }
+
+    /// Runs `f` in one IMMEDIATE transaction and commits it if `f` returns `Ok`; an `Err` rolls everything back.
+    ///
+    /// IMMEDIATE takes the write lock at BEGIN, so a transaction that reads and then writes waits its turn (up to
+    /// the busy timeout) instead of failing with SQLITE_BUSY_SNAPSHOT when another writer commits in between, which
+    /// is what a DEFERRED one does.
+    pub fn transaction<T, E>(&mut self, f: impl FnOnce(&Tx<'_>) -> Result<T, E>) -> Result<T, E>
+    where
+        E: From<StoreError>,
+    {
+        const ACTION: &str = "begin a transaction";
+        if self.read_only {
+            return Err(StoreError::ReadOnly { file: self.file.clone(), action: ACTION }.into());
+        }
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(StoreError::sql(&self.file, ACTION))?;
+        let tx = Tx::new(tx, &self.file);
+        let value = f(&tx)?;
+        tx.commit()?;
+        Ok(value)
+    }
+
+    /// The connection, for the reads of the sibling modules (queries, lookups, the job lifecycle).
+    pub(super) fn conn(&self) -> &Connection {
+        &self.conn
+    }
+}
+
+/// Checks that `file` is empty or a moldy database and returns its schema version (0 for a new file).
+fn check_identity(conn: &Connection, file: &Path) -> Result<i64, StoreError> {
+    let read = |pragma: &str| -> Result<i64, StoreError> {
+        conn.pragma_query_value(None, pragma, |row| row.get(0))
+            .map_err(|source| StoreError::Open { file: file.to_path_buf(), source })
+    };
+    let application_id = read("application_id")?;
+    let version = read("user_version")?;
+    let not_moldy = |reason: String| StoreError::NotMoldy { file: file.to_path_buf(), reason };
+    if application_id == 0 {
+        let objects: i64 = conn
+            .query_row("SELECT count(*) FROM sqlite_schema", [], |row| row.get(0))
+            .map_err(|source| StoreError::Open { file: file.to_path_buf(), source })?;
+        if objects > 0 || version != 0 {
+            return Err(not_moldy(format!("it holds {objects} tables and indexes but not moldy's application id")));
+        }
+    } else if application_id != APPLICATION_ID {
+        return Err(not_moldy(format!("its application id is {application_id:#x}, not moldy's {APPLICATION_ID:#x}")));
+    }
+    Ok(version)
+}
+
+#[cfg(test)]
+pub(super) mod tests {
+    use super::*;
+
+    /// A fresh directory under the system's temp dir, removed when dropped.
+    pub struct TempDir(pub PathBuf);
+
+    impl TempDir {
+        pub fn new(tag: &str) -> TempDir {
+            use std::sync::atomic::{AtomicUsize, Ordering};
+            static NEXT: AtomicUsize = AtomicUsize::new(0);
+            let n = NEXT.fetch_add(1, Ordering::Relaxed);
+            let dir = std::env::temp_dir().join(format!("moldy-store-{tag}-{}-{n}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).unwrap();
+            TempDir(dir)
+        }
+
+        pub fn db(&self) -> PathBuf {
+            self.0.join(Store::FILE_NAME)
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn pragma_i64(store: &Store, name: &str) -> i64 {
+        store.conn.pragma_query_value(None, name, |row| row.get(0)).unwrap()
+    }
+
+    #[test]
+    fn opens_an_empty_file_into_the_current_schema_in_wal_mode() {
+        let dir = TempDir::new("fresh");
+        let file = dir.0.join("nested/deeper").join(Store::FILE_NAME);
+        let store = Store::open(&file).unwrap();
+        assert!(file.is_file());
+        assert_eq!(pragma_i64(&store, "user_version"), SCHEMA_VERSION);
+        assert_eq!(pragma_i64(&store, "foreign_keys"), 1);
+        assert_eq!(pragma_i64(&store, "busy_timeout"), 30_000);
+        let mode: String = store.conn.pragma_query_value(None, "journal_mode", |row| row.get(0)).unwrap();
+        assert_eq!(mode, "wal");
+        let mut tables: Vec<String> = store
+            .conn
+            .prepare("SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name")
+            .unwrap()
+            .query_map([], |row| row.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        tables.sort();
+        for table in [
+            "control_trials",
+            "datasets",
+            "experiments",
+            "jobs",
+            "models",
+            "open_loop",
+            "runs",
+            "training_epochs",
+            "trajectories",
+            "tuning_choices",
+            "tuning_epochs",
+            "tuning_trials",
+        ] {
+            assert!(tables.iter().any(|t| t == table), "missing table {table} in {tables:?}");
+        }
+        drop(store);
+        // Reopening an up-to-date database changes nothing and keeps the version.
+        let store = Store::open(&file).unwrap();
+        assert_eq!(pragma_i64(&store, "user_version"), SCHEMA_VERSION);
+        assert_eq!(pragma_i64(&store, "application_id"), APPLICATION_ID);
+    }
+
+    #[test]
+    fn many_connections_opening_a_new_file_at_once_migrate_it_once() {
+        let dir = TempDir::new("open-race");
+        let barrier = std::sync::Arc::new(std::sync::Barrier::new(4));
+        let openers: Vec<_> = (0..4)
+            .map(|_| {
+                let (file, barrier) = (dir.db(), barrier.clone());
+                std::thread::spawn(move || {
+                    barrier.wait();
+                    Store::open(&file).map(|store| pragma_i64(&store, "user_version"))
+                })
+            })
+            .collect();
+        for opener in openers {
+            assert_eq!(opener.join().unwrap().unwrap(), SCHEMA_VERSION);
+        }
+    }
+
+    #[test]
+    fn a_newer_schema_is_refused_and_the_file_left_byte_identical() {
+        let dir = TempDir::new("newer");
+        let file = dir.db();
+        {
+            let conn = Connection::open(&file).unwrap();
+            conn.pragma_update(None, "journal_mode", "delete").unwrap();
+            conn.pragma_update(None, "application_id", APPLICATION_ID).unwrap();
+            conn.pragma_update(None, "user_version", SCHEMA_VERSION + 1).unwrap();
+            conn.execute_batch("CREATE TABLE future (x INTEGER); INSERT INTO future VALUES (42);").unwrap();
+        }
+        let before = std::fs::read(&file).unwrap();
+        let err = Store::open(&file).err().expect("a newer schema must be refused");
+        let message = err.to_string();
+        assert!(
+            matches!(err, StoreError::TooNew { found, supported, .. } if found == SCHEMA_VERSION + 1 && supported == SCHEMA_VERSION)
+        );
+        assert!(message.contains(&file.display().to_string()), "{message}");
+        assert!(
+            message.ends_with(&format!(
+                "has schema version {}, newer than this moldy's {SCHEMA_VERSION}; upgrade moldy",
+                SCHEMA_VERSION + 1
+            )),
+            "{message}"
+        );
+        assert!(matches!(Store::open_read_only(&file), Err(StoreError::TooNew { .. })));
+        assert_eq!(std::fs::read(&file).unwrap(), before, "the refused database was modified");
+        let leftovers: Vec<_> = std::fs::read_dir(&dir.0).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(leftovers.len(), 1, "refusing left files behind: {leftovers:?}");
+    }
+
+    #[test]
+    fn a_foreign_sqlite_file_is_not_taken_over() {
+        let dir = TempDir::new("foreign");
+        let file = dir.db();
+        Connection::open(&file).unwrap().execute_batch("CREATE TABLE jobs (whatever TEXT);").unwrap();
+        let err = Store::open(&file).err().unwrap();
+        assert!(matches!(err, StoreError::NotMoldy { .. }), "{err}");
+        assert!(err.to_string().contains("not a moldy results database"), "{err}");
+    }
+
+    #[test]
+    fn read_only_open_needs_an_existing_current_database() {
+        let dir = TempDir::new("ro-missing");
+        let err = Store::open_read_only(dir.db()).err().unwrap();
+        assert!(matches!(err, StoreError::Missing { .. }), "{err}");
+        assert!(!dir.db().exists(), "a read-only open created the file");
+
+        // An older (here: never migrated, version 0) database is not migrated by a reader.
+        Connection::open(dir.db()).unwrap().pragma_update(None, "application_id", APPLICATION_ID).unwrap();
+        let err = Store::open_read_only(dir.db()).err().unwrap();
+        assert!(matches!(err, StoreError::TooOld { found: 0, .. }), "{err}");
+    }
+
+    #[test]
+    fn a_failing_transaction_rolls_back_and_a_read_only_store_refuses_one() {
+        let dir = TempDir::new("rollback");
+        let mut store = Store::open(dir.db()).unwrap();
+        let result: Result<(), StoreError> = store.transaction(|tx| {
+            tx.raw_conn()
+                .execute("INSERT INTO experiments (name) VALUES ('kept?')", [])
+                .map_err(StoreError::sql(Path::new("t"), "insert"))?;
+            Err(StoreError::Query { file: PathBuf::from("t"), reason: "deliberate".into() })
+        });
+        assert!(result.is_err());
+        let n: i64 = store.conn.query_row("SELECT count(*) FROM experiments", [], |row| row.get(0)).unwrap();
+        assert_eq!(n, 0, "the insert of a failed transaction was committed");
+
+        let mut reader = Store::open_read_only(dir.db()).unwrap();
+        let err = reader.transaction(|_| Ok::<_, StoreError>(())).unwrap_err();
+        assert!(matches!(err, StoreError::ReadOnly { .. }), "{err}");
+    }
+}

@@ -1,0 +1,737 @@
+//! The reports behind `moldy query`, as methods of `Store` that return `ReportTable`s: the paper's IAE comparison,
+//! runs, models, tuning, job status, and free SQL on a read-only connection.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use rusqlite::types::ValueRef;
+use rusqlite::{params, OptionalExtension};
+
+use super::database::Store;
+use super::error::StoreError;
+use super::records::{Controller, HparamSource, OutcomeState};
+use super::table::{Cell, Precision, ReportTable};
+
+/// Total IAE values are sums over hundreds of steps; four significant digits tell the levels apart.
+const IAE: Precision = Precision::Significant(4);
+const LOSS: Precision = Precision::Significant(4);
+
+impl Store {
+    /// The paper's comparison: closed-loop total IAE per (factor level, hyperparameter source) of NEMPC with the
+    /// learned models, and per baseline controller, sorted by mean IAE (best first). `models` counts the distinct
+    /// models with a successful trial, `n` the successful trials in the statistics; failed trials are only counted.
+    /// `std` is the sample standard deviation (n − 1), absent below two trials.
+    pub fn iae(&self, experiment: &str) -> Result<ReportTable, StoreError> {
+        let id = self.experiment_id(experiment)?;
+        let action = format!("read the control trials of experiment `{experiment}`");
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "SELECT c.controller, m.level, m.hparam_source, c.model_id, c.state, c.total_iae
+                 FROM control_trials c LEFT JOIN models m ON m.id = c.model_id
+                 WHERE c.experiment_id = ?1",
+            )
+            .map_err(StoreError::sql(self.file(), &action))?;
+        type Key = (Controller, Option<String>, Option<HparamSource>);
+        #[derive(Default)]
+        struct Group {
+            models: BTreeSet<i64>,
+            values: Vec<f64>,
+            failed: i64,
+        }
+        let mut groups: BTreeMap<Key, Group> = BTreeMap::new();
+        let rows = stmt
+            .query_map([id], |row| {
+                let key: Key = (row.get(0)?, row.get(1)?, row.get(2)?);
+                let trial: (Option<i64>, OutcomeState, Option<f64>) = (row.get(3)?, row.get(4)?, row.get(5)?);
+                Ok((key, trial))
+            })
+            .map_err(StoreError::sql(self.file(), &action))?;
+        for row in rows {
+            let (key, (model, state, total)) = row.map_err(StoreError::sql(self.file(), &action))?;
+            let group = groups.entry(key).or_default();
+            match (state, total) {
+                (OutcomeState::Ok, Some(total)) => {
+                    group.values.push(total);
+                    group.models.extend(model);
+                }
+                _ => group.failed += 1,
+            }
+        }
+
+        let mut lines: Vec<(Option<Stats>, Key, Group)> =
+            groups.into_iter().map(|(key, group)| (Stats::of(&group.values), key, group)).collect();
+        lines.sort_by(|a, b| {
+            let mean = |s: &Option<Stats>| s.as_ref().map_or(f64::INFINITY, |s| s.mean);
+            mean(&a.0).total_cmp(&mean(&b.0)).then_with(|| a.1.cmp(&b.1))
+        });
+        let mut table = ReportTable::new(
+            format!(
+                "Closed-loop total IAE, experiment `{experiment}` (lower is better; failed trials not in the stats)"
+            ),
+            &["method", "level", "models", "n", "failed", "mean", "std", "median", "best"],
+        );
+        for (stats, (controller, level, source), group) in lines {
+            let method = match (controller, source) {
+                (Controller::Nempc, Some(source)) => format!("nempc/{source}"),
+                (controller, _) => controller.to_string(),
+            };
+            let models = (controller == Controller::Nempc).then_some(group.models.len() as i64);
+            table.push(vec![
+                Cell::text(method),
+                Cell::opt_text(level),
+                Cell::opt_int(models),
+                Cell::Int(group.values.len() as i64),
+                Cell::Int(group.failed),
+                Cell::float(stats.as_ref().map(|s| s.mean), IAE),
+                Cell::float(stats.as_ref().and_then(|s| s.std), IAE),
+                Cell::float(stats.as_ref().map(|s| s.median), IAE),
+                Cell::float(stats.as_ref().map(|s| s.best), IAE),
+            ]);
+        }
+        Ok(table)
+    }
+
+    /// Every recorded `moldy run` (of `experiment`, if given), oldest first.
+    pub fn runs(&self, experiment: Option<&str>) -> Result<ReportTable, StoreError> {
+        if let Some(name) = experiment {
+            self.experiment_id(name)?;
+        }
+        let title = match experiment {
+            Some(name) => format!("Runs of experiment `{name}`"),
+            None => "Runs".to_string(),
+        };
+        let mut table = ReportTable::new(
+            title,
+            &["run", "experiment", "state", "started (UTC)", "seconds", "done", "failed", "device"],
+        );
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "SELECT r.id, e.name, r.state, replace(substr(r.started, 1, 16), 'T', ' '),
+                     (julianday(r.finished) - julianday(r.started)) * 86400.0,
+                     (SELECT count(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'done'),
+                     (SELECT count(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'failed'),
+                     r.device
+                 FROM runs r JOIN experiments e ON e.id = r.experiment_id
+                 WHERE ?1 IS NULL OR e.name = ?1
+                 ORDER BY r.id",
+            )
+            .map_err(StoreError::sql(self.file(), "read the runs"))?;
+        let rows = stmt
+            .query_map([experiment], |row| {
+                Ok(vec![
+                    Cell::Int(row.get(0)?),
+                    Cell::text(row.get::<_, String>(1)?),
+                    Cell::text(row.get::<_, String>(2)?),
+                    Cell::text(row.get::<_, String>(3)?),
+                    Cell::float(row.get(4)?, Precision::Decimals(0)),
+                    Cell::Int(row.get(5)?),
+                    Cell::Int(row.get(6)?),
+                    Cell::text(row.get::<_, String>(7)?),
+                ])
+            })
+            .map_err(StoreError::sql(self.file(), "read the runs"))?;
+        for row in rows {
+            table.push(row.map_err(StoreError::sql(self.file(), "read the runs"))?);
+        }
+        Ok(table)
+    }
+
+    /// The trained models of `experiment`, with their validation loss and mean closed-loop IAE.
+    pub fn models(&self, experiment: &str) -> Result<ReportTable, StoreError> {
+        let id = self.experiment_id(experiment)?;
+        let action = format!("read the models of experiment `{experiment}`");
+        let mut table = ReportTable::new(
+            format!("Models of experiment `{experiment}` (best@: epoch of the best validation loss)"),
+            &["model", "level", "hparams", "seed", "state", "epochs", "best@", "val loss", "IAE"],
+        );
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "SELECT m.id, m.level, m.hparam_source, m.seed, m.state, m.epochs, m.best_epoch,
+                     m.best_validation_loss,
+                     (SELECT avg(c.total_iae) FROM control_trials c WHERE c.model_id = m.id AND c.state = 'ok')
+                 FROM models m WHERE m.experiment_id = ?1
+                 ORDER BY m.level, m.hparam_source, m.seed, m.id",
+            )
+            .map_err(StoreError::sql(self.file(), &action))?;
+        let rows = stmt
+            .query_map([id], |row| {
+                Ok(vec![
+                    Cell::Int(row.get(0)?),
+                    Cell::text(row.get::<_, String>(1)?),
+                    Cell::text(row.get::<_, String>(2)?),
+                    Cell::Int(row.get(3)?),
+                    Cell::text(row.get::<_, String>(4)?),
+                    Cell::Int(row.get(5)?),
+                    Cell::opt_int(row.get(6)?),
+                    Cell::float(row.get(7)?, LOSS),
+                    Cell::float(row.get(8)?, IAE),
+                ])
+            })
+            .map_err(StoreError::sql(self.file(), &action))?;
+        for row in rows {
+            table.push(row.map_err(StoreError::sql(self.file(), &action))?);
+        }
+        Ok(table)
+    }
+
+    /// Per study level: the three best complete trials (by objective) and any trial chosen for training, marked
+    /// with the source it was chosen as (`tuned`, `uniform`). A level without a complete trial shows one empty row.
+    pub fn tuning(&self, experiment: &str) -> Result<ReportTable, StoreError> {
+        let id = self.experiment_id(experiment)?;
+        let action = format!("read the tuning trials of experiment `{experiment}`");
+        let mut table = ReportTable::new(
+            format!("Tuning of experiment `{experiment}`: best trials per level (trials: run in the level)"),
+            &["level", "trials", "rank", "trial", "epochs", "objective", "chosen", "params"],
+        );
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "WITH counts AS (
+                     SELECT level, count(*) AS n FROM tuning_trials WHERE experiment_id = ?1 GROUP BY level
+                 ), ranked AS (
+                     SELECT t.id, t.level, t.number, t.epochs, t.objective, t.params,
+                         row_number() OVER (PARTITION BY t.level ORDER BY t.objective, t.number) AS rank,
+                         (SELECT group_concat(source, '+')
+                          FROM (SELECT DISTINCT source FROM tuning_choices c WHERE c.trial_id = t.id
+                                ORDER BY source)) AS chosen
+                     FROM tuning_trials t
+                     WHERE t.experiment_id = ?1 AND t.state = 'complete' AND t.objective IS NOT NULL
+                 )
+                 SELECT c.level, c.n, r.rank, r.number, r.epochs, r.objective, r.chosen, r.params
+                 FROM counts c LEFT JOIN ranked r ON r.level = c.level AND (r.rank <= 3 OR r.chosen IS NOT NULL)
+                 ORDER BY c.level, r.rank",
+            )
+            .map_err(StoreError::sql(self.file(), &action))?;
+        let rows = stmt
+            .query_map([id], |row| {
+                Ok(vec![
+                    Cell::text(row.get::<_, String>(0)?),
+                    Cell::Int(row.get(1)?),
+                    Cell::opt_int(row.get(2)?),
+                    Cell::opt_int(row.get(3)?),
+                    Cell::opt_int(row.get(4)?),
+                    Cell::float(row.get(5)?, LOSS),
+                    Cell::opt_text(row.get::<_, Option<String>>(6)?),
+                    Cell::opt_text(row.get::<_, Option<String>>(7)?),
+                ])
+            })
+            .map_err(StoreError::sql(self.file(), &action))?;
+        for row in rows {
+            table.push(row.map_err(StoreError::sql(self.file(), &action))?);
+        }
+        Ok(table)
+    }
+
+    /// Jobs of `experiment` by kind (in pipeline order) and state, with the seconds the done ones took, and a total.
+    pub fn status(&self, experiment: &str) -> Result<ReportTable, StoreError> {
+        let id = self.experiment_id(experiment)?;
+        let action = format!("read the jobs of experiment `{experiment}`");
+        let mut table = ReportTable::new(
+            format!("Jobs of experiment `{experiment}`"),
+            &["kind", "jobs", "done", "running", "pending", "failed", "interrupted", "seconds"],
+        );
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "SELECT kind, count(*),
+                     sum(state = 'done'), sum(state = 'running'), sum(state = 'pending'), sum(state = 'failed'),
+                     sum(state = 'interrupted'), sum(CASE WHEN state = 'done' THEN seconds END)
+                 FROM jobs WHERE experiment_id = ?1
+                 GROUP BY kind
+                 ORDER BY CASE kind WHEN 'dataset' THEN 0 WHEN 'tune' THEN 1 WHEN 'train' THEN 2
+                     WHEN 'validate' THEN 3 WHEN 'control' THEN 4 WHEN 'baseline' THEN 5 WHEN 'figures' THEN 6
+                     ELSE 7 END, kind",
+            )
+            .map_err(StoreError::sql(self.file(), &action))?;
+        let rows = stmt
+            .query_map([id], |row| {
+                let counts: Vec<i64> = (1..=6).map(|i| row.get(i)).collect::<Result<_, _>>()?;
+                Ok((row.get::<_, String>(0)?, counts, row.get::<_, Option<f64>>(7)?))
+            })
+            .map_err(StoreError::sql(self.file(), &action))?;
+        let mut totals = [0i64; 6];
+        let mut seconds = 0.0;
+        for row in rows {
+            let (kind, counts, secs) = row.map_err(StoreError::sql(self.file(), &action))?;
+            totals.iter_mut().zip(&counts).for_each(|(t, c)| *t += c);
+            seconds += secs.unwrap_or(0.0);
+            let mut cells = vec![Cell::text(kind)];
+            cells.extend(counts.into_iter().map(Cell::Int));
+            cells.push(Cell::float(secs, Precision::Decimals(1)));
+            table.push(cells);
+        }
+        if table.rows.len() > 1 {
+            let mut cells = vec![Cell::text("total")];
+            cells.extend(totals.into_iter().map(Cell::Int));
+            cells.push(Cell::Float(seconds, Precision::Decimals(1)));
+            table.push(cells);
+        }
+        Ok(table)
+    }
+
+    /// Runs one statement that only reads (SELECT, WITH, EXPLAIN, read-only PRAGMAs) and returns its rows; meant for
+    /// a store from `open_read_only`, where SQLite itself refuses writes too. Statements that write, several
+    /// statements, and parameters are refused before anything runs.
+    pub fn sql(&self, text: &str) -> Result<ReportTable, StoreError> {
+        let refuse = |reason: &str| StoreError::Query { file: self.file().to_path_buf(), reason: reason.to_string() };
+        let text = text.trim();
+        if text.trim_end_matches(';').trim().is_empty() {
+            return Err(refuse("the query is empty"));
+        }
+        let mut stmt = self.conn().prepare(text).map_err(StoreError::sql(self.file(), "run query"))?;
+        if !stmt.readonly() {
+            return Err(refuse("it would write, and `moldy query sql` only reads (use SELECT)"));
+        }
+        if stmt.parameter_count() > 0 {
+            return Err(refuse("it has parameters (`?`), which `moldy query sql` cannot bind"));
+        }
+        // SQLite prepares only the first statement; refuse text after it rather than silently ignore it.
+        let first = stmt.expanded_sql().unwrap_or_default();
+        if !is_only_statement(text, &first) {
+            return Err(refuse("it holds more than one statement; give one at a time"));
+        }
+        let headers: Vec<String> = stmt.column_names().into_iter().map(String::from).collect();
+        let mut table = ReportTable { title: text.to_string(), headers, rows: vec![] };
+        let columns = table.headers.len();
+        let mut rows = stmt.query([]).map_err(StoreError::sql(self.file(), "run query"))?;
+        while let Some(row) = rows.next().map_err(StoreError::sql(self.file(), "run query"))? {
+            let mut cells = Vec::with_capacity(columns);
+            for i in 0..columns {
+                let value = row.get_ref(i).map_err(StoreError::sql(self.file(), "run query"))?;
+                cells.push(match value {
+                    ValueRef::Null => Cell::Null,
+                    ValueRef::Integer(v) => Cell::Int(v),
+                    ValueRef::Real(v) => Cell::Float(v, Precision::Shortest),
+                    ValueRef::Text(t) => Cell::text(String::from_utf8_lossy(t)),
+                    ValueRef::Blob(b) => Cell::text(format!("<blob, {} bytes>", b.len())),
+                });
+            }
+            table.rows.push(cells);
+        }
+        Ok(table)
+    }
+
+    /// The id of experiment `name`, or `UnknownExperiment` listing those recorded.
+    pub(super) fn experiment_id(&self, name: &str) -> Result<i64, StoreError> {
+        let action = format!("read experiment `{name}`");
+        let id = self
+            .conn()
+            .query_row("SELECT id FROM experiments WHERE name = ?1", params![name], |row| row.get(0))
+            .optional()
+            .map_err(StoreError::sql(self.file(), &action))?;
+        if let Some(id) = id {
+            return Ok(id);
+        }
+        let known: Vec<String> = self
+            .conn()
+            .prepare("SELECT name FROM experiments ORDER BY name")
+            .and_then(|mut stmt| stmt.query_map([], |row| row.get(0))?.collect())
+            .map_err(StoreError::sql(self.file(), &action))?;
+        let known = if known.is_empty() { "none".to_string() } else { known.join(", ") };
+        Err(StoreError::UnknownExperiment { file: self.file().to_path_buf(), name: name.to_string(), known })
+    }
+}
+
+/// Whether `text` holds nothing beyond its first statement `first` (as SQLite kept it) but semicolons, blanks and
+/// comments.
+fn is_only_statement(text: &str, first: &str) -> bool {
+    let Some(start) = text.find(first.trim()) else { return false };
+    let mut rest = text[start + first.trim().len()..].trim_start();
+    loop {
+        rest = rest.trim_start_matches(|c: char| c == ';' || c.is_whitespace());
+        if let Some(comment) = rest.strip_prefix("--") {
+            rest = comment.split_once('\n').map_or("", |(_, after)| after);
+        } else if let Some(comment) = rest.strip_prefix("/*") {
+            rest = comment.split_once("*/").map_or("", |(_, after)| after);
+        } else {
+            return rest.is_empty();
+        }
+    }
+}
+
+/// Summary statistics of the successful trials of one group.
+struct Stats {
+    mean: f64,
+    std: Option<f64>,
+    median: f64,
+    best: f64,
+}
+
+impl Stats {
+    fn of(values: &[f64]) -> Option<Stats> {
+        if values.is_empty() {
+            return None;
+        }
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let std =
+            (values.len() > 1).then(|| (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt());
+        let mut sorted = values.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let mid = sorted.len() / 2;
+        let median = if sorted.len().is_multiple_of(2) { (sorted[mid - 1] + sorted[mid]) / 2.0 } else { sorted[mid] };
+        Some(Stats { mean, std, median, best: sorted[0] })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use serde_json::json;
+
+    use super::super::database::tests::TempDir;
+    use super::super::records::{
+        ControlTrialRecord, JobKind, ModelRecord, ModelState, NewRun, RunId, TrialState, TuningTrialRecord,
+    };
+    use super::*;
+
+    fn new_run(store: &mut Store, experiment: &str) -> RunId {
+        store
+            .begin_run(&NewRun {
+                experiment: experiment.into(),
+                description: None,
+                spec: String::new(),
+                spec_hash: "h".into(),
+                git_revision: None,
+                moldy_version: "0.1.0".into(),
+                libtorch_version: None,
+                device: "cpu".into(),
+                host: "h".into(),
+            })
+            .unwrap()
+    }
+
+    fn control(controller: Controller, model_job: Option<String>, total: Option<f64>) -> ControlTrialRecord {
+        ControlTrialRecord {
+            controller,
+            model_job,
+            steps: 100,
+            dt: 0.02,
+            states: vec![],
+            iae_per_state: None,
+            total_iae: total,
+            iae_time_normalized: None,
+            solve: None,
+            on_time_fraction: None,
+            state: if total.is_some() { OutcomeState::Ok } else { OutcomeState::Failed },
+            error: None,
+            settings: json!({}),
+            seconds: None,
+        }
+    }
+
+    /// Per (level, source): the total IAE of each model's trial, `None` for a failed trial.
+    type Arm = (&'static str, HparamSource, &'static [Option<f64>]);
+    const ARMS: &[Arm] = &[
+        ("loss=mse", HparamSource::Tuned, &[Some(10.0), Some(12.0), Some(17.0), None]),
+        ("loss=mse", HparamSource::Uniform, &[Some(20.0), Some(22.5)]),
+        ("loss=huber", HparamSource::Tuned, &[Some(5.0)]),
+        ("loss=huber", HparamSource::Uniform, &[None]),
+    ];
+    const PID: &[f64] = &[30.0, 31.0, 35.0, 40.0];
+    const ANALYTICAL: &[f64] = &[3.0];
+
+    /// An experiment `e` with the arms above (one model per trial) and both baselines, plus an unrelated
+    /// experiment `other` whose trials must not leak into `e`'s report.
+    fn fixture(dir: &TempDir) -> Store {
+        let mut store = Store::open(dir.db()).unwrap();
+        let run = new_run(&mut store, "e");
+        let mut job = 0;
+        let mut next = |prefix: &str| {
+            job += 1;
+            format!("{prefix}-{job}")
+        };
+        for &(level, source, totals) in ARMS {
+            for (seed, &total) in totals.iter().enumerate() {
+                let (train, ctl) = (next("train"), next("control"));
+                store.begin_job(&train, JobKind::Train, run).unwrap();
+                store.begin_job(&ctl, JobKind::Control, run).unwrap();
+                let model = ModelRecord {
+                    level: level.into(),
+                    hparam_source: source,
+                    hparams: json!({}),
+                    seed: seed as i64,
+                    dataset_key: None,
+                    epochs: 10,
+                    best_validation_loss: Some(0.01),
+                    best_epoch: Some(9),
+                    checkpoint_path: None,
+                    checkpoint_sha256: None,
+                    state: ModelState::Ok,
+                    error: None,
+                    seconds: None,
+                };
+                store
+                    .transaction(|tx| {
+                        tx.put_model(&train, &model)?;
+                        tx.finish_job(&train, 1.0)?;
+                        tx.put_control_trial(&ctl, &control(Controller::Nempc, Some(train.clone()), total))?;
+                        tx.finish_job(&ctl, 1.0)
+                    })
+                    .unwrap();
+            }
+        }
+        for (controller, totals) in [(Controller::Pid, PID), (Controller::Analytical, ANALYTICAL)] {
+            for &total in totals {
+                let key = next("baseline");
+                store.begin_job(&key, JobKind::Baseline, run).unwrap();
+                store
+                    .transaction(|tx| {
+                        tx.put_control_trial(&key, &control(controller, None, Some(total)))?;
+                        tx.finish_job(&key, 1.0)
+                    })
+                    .unwrap();
+            }
+        }
+        let other = new_run(&mut store, "other");
+        store.begin_job("other-pid", JobKind::Baseline, other).unwrap();
+        store
+            .transaction(|tx| tx.put_control_trial("other-pid", &control(Controller::Pid, None, Some(1000.0))))
+            .unwrap();
+        store
+    }
+
+    fn float(cell: &Cell) -> Option<f64> {
+        match cell {
+            Cell::Float(v, _) => Some(*v),
+            Cell::Null => None,
+            other => panic!("not a float: {other:?}"),
+        }
+    }
+
+    /// Mean, sample std and median, computed the plain way.
+    fn expected(values: &[f64]) -> (f64, Option<f64>, f64) {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let std = if values.len() < 2 {
+            None
+        } else {
+            let squares: f64 = values.iter().map(|v| (v - mean) * (v - mean)).sum();
+            Some((squares / (n - 1.0)).sqrt())
+        };
+        let mut s = values.to_vec();
+        s.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let median = if s.len() % 2 == 1 { s[s.len() / 2] } else { 0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2]) };
+        (mean, std, median)
+    }
+
+    #[test]
+    fn iae_reports_each_arm_and_baseline_sorted_by_mean() {
+        let dir = TempDir::new("iae");
+        let store = fixture(&dir);
+        let table = store.iae("e").unwrap();
+        assert_eq!(table.headers, ["method", "level", "models", "n", "failed", "mean", "std", "median", "best"]);
+        let methods: Vec<(String, Option<String>)> = table
+            .rows
+            .iter()
+            .map(|row| {
+                let text = |c: &Cell| match c {
+                    Cell::Text(s) => Some(s.clone()),
+                    _ => None,
+                };
+                (text(&row[0]).unwrap(), text(&row[1]))
+            })
+            .collect();
+        let named = |m: &str, l: Option<&str>| (m.to_string(), l.map(String::from));
+        assert_eq!(
+            methods,
+            [
+                named("analytical", None),
+                named("nempc/tuned", Some("loss=huber")),
+                named("nempc/tuned", Some("loss=mse")),
+                named("nempc/uniform", Some("loss=mse")),
+                named("pid", None),
+                named("nempc/uniform", Some("loss=huber")),
+            ]
+        );
+        let check = |row: &[Cell], values: &[f64], models: Option<i64>, failed: i64| {
+            let (mean, std, median) = expected(values);
+            assert_eq!(row[2], Cell::opt_int(models));
+            assert_eq!(row[3], Cell::Int(values.len() as i64));
+            assert_eq!(row[4], Cell::Int(failed));
+            assert!((float(&row[5]).unwrap() - mean).abs() < 1e-12, "{row:?}");
+            match (float(&row[6]), std) {
+                (Some(got), Some(want)) => assert!((got - want).abs() < 1e-12, "{row:?}"),
+                (got, want) => assert_eq!(got, want),
+            }
+            assert!((float(&row[7]).unwrap() - median).abs() < 1e-12, "{row:?}");
+            let best = values.iter().copied().fold(f64::INFINITY, f64::min);
+            assert_eq!(float(&row[8]), Some(best));
+        };
+        check(&table.rows[0], ANALYTICAL, None, 0);
+        check(&table.rows[1], &[5.0], Some(1), 0);
+        check(&table.rows[2], &[10.0, 12.0, 17.0], Some(3), 1);
+        check(&table.rows[3], &[20.0, 22.5], Some(2), 0);
+        check(&table.rows[4], PID, None, 0);
+        // Only failures: counted, no statistics, sorted last.
+        assert_eq!(table.rows[5][3..], [Cell::Int(0), Cell::Int(1), Cell::Null, Cell::Null, Cell::Null, Cell::Null]);
+
+        for line in table.to_text(80).lines() {
+            assert!(line.chars().count() <= 80, "{line}");
+        }
+        let err = store.iae("nope").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!(
+                "query experiment `nope` in database {}: no such experiment (recorded: e, other)",
+                dir.db().display()
+            )
+        );
+    }
+
+    #[test]
+    fn status_runs_and_models_count_what_was_recorded() {
+        let dir = TempDir::new("reports");
+        let mut store = fixture(&dir);
+        let run = new_run(&mut store, "e");
+        store.plan_jobs(run, &[("later", JobKind::Figures)]).unwrap();
+        store.begin_job("broken", JobKind::Train, run).unwrap();
+        store.fail_job("broken", "nan loss").unwrap();
+
+        let status = store.status("e").unwrap();
+        let kinds: Vec<&Cell> = status.rows.iter().map(|row| &row[0]).collect();
+        assert_eq!(
+            kinds,
+            [
+                &Cell::text("train"),
+                &Cell::text("control"),
+                &Cell::text("baseline"),
+                &Cell::text("figures"),
+                &Cell::text("total")
+            ]
+        );
+        // train: 8 done + 1 failed; columns: jobs, done, running, pending, failed, interrupted.
+        assert_eq!(status.rows[0][1..7], [9, 8, 0, 0, 1, 0].map(Cell::Int));
+        assert_eq!(status.rows[3][1..7], [1, 0, 0, 1, 0, 0].map(Cell::Int));
+        assert_eq!(status.rows[4][1..7], [23, 21, 0, 1, 1, 0].map(Cell::Int));
+        assert_eq!(float(&status.rows[0][7]), Some(8.0));
+
+        let runs = store.runs(Some("e")).unwrap();
+        assert_eq!(runs.rows.len(), 2);
+        assert_eq!(runs.rows[0][5], Cell::Int(21), "done jobs of the first run");
+        assert_eq!(runs.rows[1][6], Cell::Int(1), "failed jobs of the second run");
+        assert_eq!(store.runs(None).unwrap().rows.len(), 3);
+        assert!(matches!(store.runs(Some("nope")), Err(StoreError::UnknownExperiment { .. })));
+
+        let models = store.models("e").unwrap();
+        assert_eq!(models.rows.len(), 8);
+        // Sorted by level, source, seed: the first is huber/tuned, whose one trial scored 5.
+        assert_eq!(models.rows[0][1], Cell::text("loss=huber"));
+        assert_eq!(float(&models.rows[0][8]), Some(5.0));
+        assert_eq!(models.rows[1][8], Cell::Null, "the failed trial has no IAE");
+    }
+
+    #[test]
+    fn tuning_shows_the_best_three_per_level_and_the_chosen_trial() {
+        let dir = TempDir::new("tuning");
+        let mut store = Store::open(dir.db()).unwrap();
+        let run = new_run(&mut store, "e");
+        store.begin_job("tune", JobKind::Tune, run).unwrap();
+        let trial = |level: &str, number: i64, state: TrialState, objective: Option<f64>| TuningTrialRecord {
+            level: level.into(),
+            number,
+            params: json!({"n": number}),
+            state,
+            epochs: 5,
+            pruned_at: (state == TrialState::Pruned).then_some(2),
+            objective,
+            error: None,
+            seconds: None,
+        };
+        store
+            .transaction(|tx| {
+                let objectives = [0.5, 0.1, 0.4, 0.3, 0.2, 0.9];
+                let mut ids = vec![];
+                for (n, &o) in objectives.iter().enumerate() {
+                    ids.push(tx.put_tuning_trial("tune", &trial("a", n as i64, TrialState::Complete, Some(o)))?);
+                }
+                tx.put_tuning_trial("tune", &trial("a", 6, TrialState::Pruned, Some(0.01)))?;
+                tx.put_tuning_trial("tune", &trial("b", 0, TrialState::Failed, None))?;
+                // Trial 5 (the worst) was chosen as the uniform set for both levels.
+                tx.choose_trial("tune", "a", HparamSource::Tuned, ids[1])?;
+                tx.choose_trial("tune", "a", HparamSource::Uniform, ids[5])?;
+                tx.choose_trial("tune", "b", HparamSource::Uniform, ids[5])
+            })
+            .unwrap();
+        let table = store.tuning("e").unwrap();
+        let summary: Vec<(Cell, Cell, Cell, Cell)> =
+            table.rows.iter().map(|r| (r[0].clone(), r[1].clone(), r[3].clone(), r[6].clone())).collect();
+        let row = |level: &str, trials: i64, number: Option<i64>, chosen: Option<&str>| {
+            (Cell::text(level), Cell::Int(trials), Cell::opt_int(number), Cell::opt_text(chosen))
+        };
+        assert_eq!(
+            summary,
+            [
+                row("a", 7, Some(1), Some("tuned")),
+                row("a", 7, Some(4), None),
+                row("a", 7, Some(3), None),
+                row("a", 7, Some(5), Some("uniform")),
+                row("b", 1, None, None),
+            ]
+        );
+        assert_eq!(table.rows[3][2], Cell::Int(6), "rank of the chosen worst trial");
+        assert_eq!(table.rows[0][7], Cell::text(r#"{"n":1}"#));
+    }
+
+    #[test]
+    fn a_reader_reads_beside_an_open_write_transaction_and_cannot_write() {
+        let dir = TempDir::new("reader");
+        let mut writer = fixture(&dir);
+        let run = new_run(&mut writer, "e");
+        writer
+            .transaction(|tx| {
+                tx.begin_job("uncommitted", JobKind::Train, run)?;
+                let reader = Store::open_read_only(dir.db())?;
+                assert!(reader.is_read_only());
+                // The reader is not blocked, sees the last commit, and not the open transaction's work.
+                assert_eq!(reader.job_state("uncommitted")?, None);
+                assert_eq!(reader.iae("e")?.rows.len(), 6);
+                let err = reader.sql("INSERT INTO experiments (name) VALUES ('x')").unwrap_err();
+                assert!(err.to_string().contains("it would write"), "{err}");
+                // Even past `sql`'s own check, SQLite refuses to write through this connection.
+                let raw = reader.conn().execute("INSERT INTO experiments (name) VALUES ('x')", []).unwrap_err();
+                assert!(raw.to_string().contains("readonly"), "{raw}");
+                Ok::<_, StoreError>(())
+            })
+            .unwrap();
+        let reader = Store::open_read_only(dir.db()).unwrap();
+        assert_eq!(reader.job_state("uncommitted").unwrap(), Some(super::super::records::JobState::Running));
+    }
+
+    #[test]
+    fn sql_runs_one_reading_statement_and_types_its_cells() {
+        let dir = TempDir::new("sql");
+        let store = fixture(&dir);
+        drop(store);
+        let store = Store::open_read_only(dir.db()).unwrap();
+        let table = store
+            .sql("  SELECT 1 AS one, 2.5 AS half, 'x' AS text, NULL AS empty, x'0102' AS blob; -- done\n")
+            .unwrap();
+        assert_eq!(table.headers, ["one", "half", "text", "empty", "blob"]);
+        assert_eq!(
+            table.rows,
+            [vec![
+                Cell::Int(1),
+                Cell::Float(2.5, Precision::Shortest),
+                Cell::text("x"),
+                Cell::Null,
+                Cell::text("<blob, 2 bytes>")
+            ]]
+        );
+        let n = store.sql("WITH t AS (SELECT * FROM control_trials) SELECT count(*) FROM t /* all */;").unwrap();
+        assert_eq!(n.rows, [vec![Cell::Int(14)]]);
+
+        let refused = |text: &str| match store.sql(text) {
+            Err(StoreError::Query { reason, .. }) => reason,
+            other => panic!("`{text}` was not refused: {other:?}"),
+        };
+        assert!(refused("DELETE FROM jobs").contains("would write"));
+        assert!(refused("SELECT 1; DELETE FROM jobs").contains("more than one statement"));
+        assert!(refused("SELECT * FROM jobs WHERE key = ?").contains("parameters"));
+        assert!(refused(" ; ").contains("empty"));
+        assert!(matches!(store.sql("SELEC 1"), Err(StoreError::Sql { .. })));
+        let jobs: i64 = store.conn().query_row("SELECT count(*) FROM jobs", [], |row| row.get(0)).unwrap();
+        assert_eq!(jobs, 22, "nothing was written");
+    }
+}

@@ -1,0 +1,377 @@
+//! The rows the pipeline writes to and reads back from the results database, and the closed vocabularies (states,
+//! kinds, sources) stored as text in their columns.
+
+use std::fmt;
+use std::str::FromStr;
+
+use rusqlite::types::{FromSql, FromSqlError, FromSqlResult, ToSql, ToSqlOutput, ValueRef};
+
+/// An enum stored as one lowercase word: `as_str`, `Display`, `FromStr` and the SQLite conversions, so that the
+/// words in the schema's CHECK constraints and in Rust can only drift apart loudly (a failed read, not a silent one).
+macro_rules! text_enum {
+    ($(#[$meta:meta])* $name:ident { $($(#[$vmeta:meta])* $variant:ident => $text:literal),+ $(,)? }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+        pub enum $name {
+            $($(#[$vmeta])* $variant),+
+        }
+
+        impl $name {
+            pub const ALL: &'static [$name] = &[$($name::$variant),+];
+
+            /// The word stored in the database (and printed by the reports).
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $($name::$variant => $text),+
+                }
+            }
+        }
+
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.pad(self.as_str())
+            }
+        }
+
+        impl FromStr for $name {
+            type Err = String;
+
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s {
+                    $($text => Ok($name::$variant),)+
+                    _ => Err(format!(
+                        "`{s}` is not a {} (expected one of: {})",
+                        stringify!($name),
+                        [$($text),+].join(", ")
+                    )),
+                }
+            }
+        }
+
+        impl ToSql for $name {
+            fn to_sql(&self) -> rusqlite::Result<ToSqlOutput<'_>> {
+                Ok(ToSqlOutput::from(self.as_str()))
+            }
+        }
+
+        impl FromSql for $name {
+            fn column_result(value: ValueRef<'_>) -> FromSqlResult<Self> {
+                value.as_str()?.parse().map_err(|e: String| FromSqlError::Other(e.into()))
+            }
+        }
+    };
+}
+
+text_enum! {
+    /// What a job does; the first six are the pipeline's stages, `baseline` a PID or analytical control trial.
+    JobKind {
+        Dataset => "dataset",
+        Tune => "tune",
+        Train => "train",
+        Validate => "validate",
+        Control => "control",
+        Baseline => "baseline",
+        Figures => "figures",
+    }
+}
+
+text_enum! {
+    /// Where a job stands. Only `done` is final: every other state is redone by the next `moldy run`.
+    JobState {
+        /// Planned by a run, not started yet.
+        Pending => "pending",
+        /// Started and not finished; after the process is gone the startup sweep turns it into `interrupted`.
+        Running => "running",
+        Done => "done",
+        Failed => "failed",
+        /// Stopped by Ctrl-C, or left running by a process that died.
+        Interrupted => "interrupted",
+    }
+}
+
+text_enum! {
+    /// Where a `moldy run` stands.
+    RunState {
+        Running => "running",
+        Finished => "finished",
+        Failed => "failed",
+        Interrupted => "interrupted",
+    }
+}
+
+text_enum! {
+    /// Where a tuning trial stands.
+    TrialState {
+        Running => "running",
+        Complete => "complete",
+        /// Stopped early by the pruner; `pruned_at` says after which epoch.
+        Pruned => "pruned",
+        Failed => "failed",
+    }
+}
+
+text_enum! {
+    /// Where a model's hyperparameters came from: its own level's tuning study, or one set shared by all levels.
+    HparamSource {
+        Tuned => "tuned",
+        Uniform => "uniform",
+    }
+}
+
+text_enum! {
+    /// How training ended: with a usable checkpoint, or with losses that blew up.
+    ModelState {
+        Ok => "ok",
+        Diverged => "diverged",
+    }
+}
+
+text_enum! {
+    /// The closed-loop controller of a control trial; only `nempc` uses a learned model.
+    Controller {
+        Nempc => "nempc",
+        Pid => "pid",
+        /// NEMPC on the plant's own (analytical) equations: the best a learned model could do.
+        Analytical => "analytical",
+    }
+}
+
+text_enum! {
+    /// Whether a control trial ran to the end.
+    OutcomeState {
+        Ok => "ok",
+        Failed => "failed",
+    }
+}
+
+/// A row of `runs`, by its id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RunId(pub i64);
+
+/// A row of `tuning_trials`, by its id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct TrialId(pub i64);
+
+macro_rules! id_sql {
+    ($($name:ident),+) => {$(
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                self.0.fmt(f)
+            }
+        }
+
+        impl ToSql for $name {
+            fn to_sql(&self) -> rusqlite::Result<ToSqlOutput<'_>> {
+                Ok(ToSqlOutput::from(self.0))
+            }
+        }
+
+        impl FromSql for $name {
+            fn column_result(value: ValueRef<'_>) -> FromSqlResult<Self> {
+                value.as_i64().map($name)
+            }
+        }
+    )+};
+}
+
+id_sql!(RunId, TrialId);
+
+/// What `Store::begin_run` records about a `moldy run` (the state, start time and process id are filled in).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewRun {
+    pub experiment: String,
+    /// The experiment's description; `None` keeps the one already recorded.
+    pub description: Option<String>,
+    /// The resolved spec, as text (YAML).
+    pub spec: String,
+    pub spec_hash: String,
+    pub git_revision: Option<String>,
+    pub moldy_version: String,
+    pub libtorch_version: Option<String>,
+    /// E.g. `cuda:0` or `cpu`.
+    pub device: String,
+    pub host: String,
+}
+
+/// A row of `datasets`: a generated or imported dataset, by content key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetRecord {
+    pub key: String,
+    /// The dataset's directory (as the pipeline wrote it, usually relative to the results directory).
+    pub path: String,
+    pub manifest_sha256: String,
+    pub train_rows: i64,
+    pub validation_rows: i64,
+    /// How it was made, e.g. `generate:random` or `import:runs/grub.csv`.
+    pub source: String,
+}
+
+/// One epoch of a training or tuning history. Losses that are not numbers are stored as NULL and read back as NaN.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpochRecord {
+    pub epoch: i64,
+    pub train_loss: f64,
+    /// `None` when the epoch was not validated.
+    pub validation_loss: Option<f64>,
+    pub lr: f64,
+    pub seconds: f64,
+}
+
+/// A row of `tuning_trials`; written again each time the trial's state changes (keyed by level and number).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TuningTrialRecord {
+    /// The study's factor level, as text, e.g. `loss=mse`.
+    pub level: String,
+    /// The trial's number within its study, from 0.
+    pub number: i64,
+    /// The sampled hyperparameters.
+    pub params: serde_json::Value,
+    pub state: TrialState,
+    pub epochs: i64,
+    /// The epoch after which the pruner stopped it.
+    pub pruned_at: Option<i64>,
+    /// The value the study minimizes (validation loss); `None` until known.
+    pub objective: Option<f64>,
+    pub error: Option<String>,
+    /// Wall-clock time spent on the trial so far.
+    pub seconds: Option<f64>,
+}
+
+/// A tuning trial as recorded, with its learning curve: what a study resumes from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedTrial {
+    pub id: TrialId,
+    pub record: TuningTrialRecord,
+    pub epochs: Vec<EpochRecord>,
+}
+
+/// A row of `models`: one trained network (one train job).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelRecord {
+    /// The factor level, as text, e.g. `loss=mse` (the same text as the tuning study's).
+    pub level: String,
+    pub hparam_source: HparamSource,
+    pub hparams: serde_json::Value,
+    pub seed: i64,
+    pub dataset_key: Option<String>,
+    pub epochs: i64,
+    pub best_validation_loss: Option<f64>,
+    pub best_epoch: Option<i64>,
+    pub checkpoint_path: Option<String>,
+    pub checkpoint_sha256: Option<String>,
+    pub state: ModelState,
+    pub error: Option<String>,
+    pub seconds: Option<f64>,
+}
+
+/// A row of `open_loop`: a model's multi-step prediction error on the validation set at one horizon.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OpenLoopRecord {
+    /// The key of the train job whose model this is.
+    pub model_job: String,
+    pub horizon_steps: i64,
+    /// Integrated absolute error of each state over the horizon, in the state's unit.
+    pub iae_per_state: Vec<f64>,
+    pub total_iae: f64,
+}
+
+/// A row of `control_trials`: one closed-loop run (one control or baseline job).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlTrialRecord {
+    pub controller: Controller,
+    /// The key of the train job whose model NEMPC used; `None` for PID and analytical baselines.
+    pub model_job: Option<String>,
+    pub steps: i64,
+    /// Control period (s).
+    pub dt: f64,
+    /// Names of the states of interest, in the order of `iae_per_state`.
+    pub states: Vec<String>,
+    /// Σ over steps of |error| for each state of interest (no dt), in the state's unit.
+    pub iae_per_state: Option<Vec<f64>>,
+    /// The paper's total: Σ over states and steps of |error|, no dt. Required when the trial is `ok`.
+    pub total_iae: Option<f64>,
+    /// Σ over angle states of ∫|error| dt (rad·s).
+    pub iae_time_normalized: Option<f64>,
+    pub solve: Option<SolveTimes>,
+    /// Fraction of steps whose solve finished within the control period.
+    pub on_time_fraction: Option<f64>,
+    pub state: OutcomeState,
+    pub error: Option<String>,
+    /// The controller's gains or settings.
+    pub settings: serde_json::Value,
+    pub seconds: Option<f64>,
+}
+
+/// Controller solve-time statistics of a trial (s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveTimes {
+    pub mean: f64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+/// A named row-major matrix of f32 (e.g. time, states, inputs of a trial), stored for the figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    pub name: String,
+    pub columns: Vec<String>,
+    /// `rows × columns.len()` values, row after row.
+    pub data: Vec<f32>,
+}
+
+impl Trajectory {
+    pub fn rows(&self) -> usize {
+        self.data.len().checked_div(self.columns.len()).unwrap_or(0)
+    }
+}
+
+/// Encodes floats as a JSON array; values that are not finite become `null` (JSON has no NaN).
+pub(super) fn floats_to_json(values: &[f64]) -> String {
+    let values: Vec<Option<f64>> = values.iter().map(|&v| v.is_finite().then_some(v)).collect();
+    serde_json::Value::from(values).to_string()
+}
+
+/// Decodes `floats_to_json`'s arrays; `null` reads back as NaN.
+pub(super) fn floats_from_json(text: &str) -> Result<Vec<f64>, String> {
+    let values: Vec<Option<f64>> =
+        serde_json::from_str(text).map_err(|e| format!("`{text}` is not a JSON array of numbers: {e}"))?;
+    Ok(values.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_word_parses_back_to_its_variant() {
+        for &kind in JobKind::ALL {
+            assert_eq!(kind.as_str().parse::<JobKind>().unwrap(), kind);
+        }
+        for &state in JobState::ALL {
+            assert_eq!(state.to_string().parse::<JobState>().unwrap(), state);
+        }
+        let err = "finished".parse::<JobState>().unwrap_err();
+        assert!(err.contains("pending, running, done, failed, interrupted"), "{err}");
+    }
+
+    #[test]
+    fn trajectory_rows_follow_the_data() {
+        let t = Trajectory { name: "x".into(), columns: vec!["a".into(), "b".into()], data: vec![0.0; 6] };
+        assert_eq!(t.rows(), 3);
+        assert_eq!(Trajectory { columns: vec![], ..t }.rows(), 0);
+    }
+
+    #[test]
+    fn float_lists_round_trip_exactly_and_keep_nan_as_null() {
+        let values = [0.1, -3.25e-7, 1e300, f64::NAN, 2.0 / 3.0];
+        let text = floats_to_json(&values);
+        assert!(text.contains("null"), "{text}");
+        let back = floats_from_json(&text).unwrap();
+        assert_eq!(back.len(), values.len());
+        for (a, b) in values.iter().zip(&back) {
+            assert!(a == b || (a.is_nan() && b.is_nan()), "{a} became {b}");
+        }
+        assert!(floats_from_json("{\"a\": 1}").is_err());
+    }
+}

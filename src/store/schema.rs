@@ -1,0 +1,292 @@
+//! The schema as a list of versioned migrations (SQL text), and the code that brings a database up to date: each
+//! migration runs in its own transaction and bumps `PRAGMA user_version`, so a crash leaves a whole version or none.
+//!
+//! Never edit a migration that has shipped; add the next one. `docs/results-schema.md` documents every column.
+
+use std::path::Path;
+
+use rusqlite::{Connection, TransactionBehavior};
+
+use super::error::StoreError;
+
+/// Marks the file as a moldy database (`PRAGMA application_id`, bytes 68–71 of the header): "MOLD".
+pub(super) const APPLICATION_ID: i64 = 0x4d4f_4c44;
+
+/// One step of the schema's history: running `sql` on version `version - 1` gives version `version`.
+struct Migration {
+    version: i64,
+    sql: &'static str,
+}
+
+/// The schema version this build writes and understands.
+pub const SCHEMA_VERSION: i64 = MIGRATIONS[MIGRATIONS.len() - 1].version;
+
+// Timestamps are UTC text, ISO 8601 with milliseconds (`2026-04-14T09:30:00.123Z`): sortable, readable in `moldy query
+// sql`, and made by SQLite's clock so that no date library is needed. Tables are STRICT so that a wrongly typed value
+// is an error instead of a silently converted one.
+const MIGRATIONS: &[Migration] = &[Migration {
+    version: 1,
+    sql: r#"
+PRAGMA application_id = 1297042500;
+
+CREATE TABLE experiments (
+    id          INTEGER PRIMARY KEY,
+    name        TEXT NOT NULL UNIQUE,
+    description TEXT,
+    created     TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+) STRICT;
+
+CREATE TABLE runs (
+    id               INTEGER PRIMARY KEY,
+    experiment_id    INTEGER NOT NULL REFERENCES experiments(id),
+    spec             TEXT NOT NULL,
+    spec_hash        TEXT NOT NULL,
+    state            TEXT NOT NULL DEFAULT 'running'
+                     CHECK (state IN ('running', 'finished', 'failed', 'interrupted')),
+    error            TEXT,
+    started          TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    finished         TEXT,
+    git_revision     TEXT,
+    moldy_version    TEXT NOT NULL,
+    libtorch_version TEXT,
+    device           TEXT NOT NULL,
+    host             TEXT NOT NULL,
+    pid              INTEGER NOT NULL
+) STRICT;
+CREATE INDEX runs_by_experiment ON runs(experiment_id);
+
+CREATE TABLE jobs (
+    key           TEXT PRIMARY KEY,
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id),
+    kind          TEXT NOT NULL,
+    state         TEXT NOT NULL CHECK (state IN ('pending', 'running', 'done', 'failed', 'interrupted')),
+    error         TEXT,
+    attempts      INTEGER NOT NULL DEFAULT 0,
+    created       TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    started       TEXT,
+    finished      TEXT,
+    seconds       REAL,
+    run_id        INTEGER REFERENCES runs(id)
+) STRICT;
+CREATE INDEX jobs_by_experiment ON jobs(experiment_id, kind);
+CREATE INDEX jobs_by_run ON jobs(run_id, state);
+CREATE INDEX jobs_by_state ON jobs(state);
+
+CREATE TABLE datasets (
+    key             TEXT PRIMARY KEY,
+    job_key         TEXT REFERENCES jobs(key),
+    path            TEXT NOT NULL,
+    manifest_sha256 TEXT NOT NULL,
+    train_rows      INTEGER NOT NULL CHECK (train_rows >= 0),
+    validation_rows INTEGER NOT NULL CHECK (validation_rows >= 0),
+    source          TEXT NOT NULL,
+    created         TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+) STRICT;
+CREATE INDEX datasets_by_job ON datasets(job_key);
+
+CREATE TABLE tuning_trials (
+    id            INTEGER PRIMARY KEY,
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id),
+    job_key       TEXT NOT NULL REFERENCES jobs(key),
+    level         TEXT NOT NULL,
+    number        INTEGER NOT NULL CHECK (number >= 0),
+    params        TEXT NOT NULL CHECK (json_valid(params)),
+    state         TEXT NOT NULL CHECK (state IN ('running', 'complete', 'pruned', 'failed')),
+    epochs        INTEGER NOT NULL DEFAULT 0 CHECK (epochs >= 0),
+    pruned_at     INTEGER,
+    objective     REAL,
+    error         TEXT,
+    started       TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    finished      TEXT,
+    seconds       REAL,
+    UNIQUE (experiment_id, level, number),
+    CHECK (state = 'pruned' OR pruned_at IS NULL)
+) STRICT;
+CREATE INDEX tuning_trials_by_job ON tuning_trials(job_key);
+
+CREATE TABLE tuning_epochs (
+    trial_id        INTEGER NOT NULL REFERENCES tuning_trials(id) ON DELETE CASCADE,
+    epoch           INTEGER NOT NULL CHECK (epoch >= 0),
+    train_loss      REAL,
+    validation_loss REAL,
+    lr              REAL NOT NULL,
+    seconds         REAL NOT NULL,
+    PRIMARY KEY (trial_id, epoch)
+) STRICT;
+
+CREATE TABLE tuning_choices (
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id),
+    level         TEXT NOT NULL,
+    source        TEXT NOT NULL CHECK (source IN ('tuned', 'uniform')),
+    trial_id      INTEGER NOT NULL REFERENCES tuning_trials(id) ON DELETE CASCADE,
+    job_key       TEXT NOT NULL REFERENCES jobs(key),
+    PRIMARY KEY (experiment_id, level, source)
+) STRICT;
+CREATE INDEX tuning_choices_by_trial ON tuning_choices(trial_id);
+CREATE INDEX tuning_choices_by_job ON tuning_choices(job_key);
+
+CREATE TABLE models (
+    id                   INTEGER PRIMARY KEY,
+    experiment_id        INTEGER NOT NULL REFERENCES experiments(id),
+    job_key              TEXT NOT NULL UNIQUE REFERENCES jobs(key),
+    level                TEXT NOT NULL,
+    hparam_source        TEXT NOT NULL CHECK (hparam_source IN ('tuned', 'uniform')),
+    hparams              TEXT NOT NULL CHECK (json_valid(hparams)),
+    seed                 INTEGER NOT NULL,
+    dataset_key          TEXT REFERENCES datasets(key),
+    epochs               INTEGER NOT NULL CHECK (epochs >= 0),
+    best_validation_loss REAL,
+    best_epoch           INTEGER,
+    checkpoint_path      TEXT,
+    checkpoint_sha256    TEXT,
+    state                TEXT NOT NULL CHECK (state IN ('ok', 'diverged')),
+    error                TEXT,
+    seconds              REAL,
+    created              TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+) STRICT;
+CREATE INDEX models_by_experiment ON models(experiment_id, level, hparam_source);
+CREATE INDEX models_by_dataset ON models(dataset_key);
+
+CREATE TABLE training_epochs (
+    model_id        INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    epoch           INTEGER NOT NULL CHECK (epoch >= 0),
+    train_loss      REAL,
+    validation_loss REAL,
+    lr              REAL NOT NULL,
+    seconds         REAL NOT NULL,
+    PRIMARY KEY (model_id, epoch)
+) STRICT;
+
+CREATE TABLE open_loop (
+    id            INTEGER PRIMARY KEY,
+    model_id      INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    job_key       TEXT NOT NULL REFERENCES jobs(key),
+    horizon_steps INTEGER NOT NULL CHECK (horizon_steps > 0),
+    iae_per_state TEXT NOT NULL CHECK (json_valid(iae_per_state)),
+    total_iae     REAL,
+    UNIQUE (model_id, horizon_steps)
+) STRICT;
+CREATE INDEX open_loop_by_job ON open_loop(job_key);
+
+CREATE TABLE control_trials (
+    id                  INTEGER PRIMARY KEY,
+    experiment_id       INTEGER NOT NULL REFERENCES experiments(id),
+    job_key             TEXT NOT NULL UNIQUE REFERENCES jobs(key),
+    controller          TEXT NOT NULL CHECK (controller IN ('nempc', 'pid', 'analytical')),
+    model_id            INTEGER REFERENCES models(id),
+    steps               INTEGER NOT NULL CHECK (steps >= 0),
+    dt                  REAL NOT NULL CHECK (dt > 0),
+    state_names         TEXT NOT NULL CHECK (json_valid(state_names)),
+    iae_per_state       TEXT CHECK (iae_per_state IS NULL OR json_valid(iae_per_state)),
+    total_iae           REAL,
+    iae_time_normalized REAL,
+    solve_mean          REAL,
+    solve_p50           REAL,
+    solve_p99           REAL,
+    solve_max           REAL,
+    on_time_fraction    REAL CHECK (on_time_fraction BETWEEN 0 AND 1),
+    state               TEXT NOT NULL CHECK (state IN ('ok', 'failed')),
+    error               TEXT,
+    settings            TEXT NOT NULL CHECK (json_valid(settings)),
+    seconds             REAL,
+    created             TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    CHECK ((controller = 'nempc') = (model_id IS NOT NULL)),
+    CHECK (state = 'failed' OR total_iae IS NOT NULL)
+) STRICT;
+CREATE INDEX control_trials_by_experiment ON control_trials(experiment_id, controller);
+CREATE INDEX control_trials_by_model ON control_trials(model_id);
+
+CREATE TABLE trajectories (
+    id           INTEGER PRIMARY KEY,
+    job_key      TEXT NOT NULL REFERENCES jobs(key),
+    name         TEXT NOT NULL,
+    row_count    INTEGER NOT NULL CHECK (row_count >= 0),
+    col_count    INTEGER NOT NULL CHECK (col_count > 0),
+    column_names TEXT NOT NULL CHECK (json_valid(column_names) AND json_array_length(column_names) = col_count),
+    data         BLOB NOT NULL CHECK (length(data) = row_count * col_count * 4),
+    UNIQUE (job_key, name)
+) STRICT;
+"#,
+}];
+
+/// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many
+/// opens of a running pipeline do not queue for the write lock.
+pub(super) fn migrate(conn: &mut Connection, file: &Path) -> Result<(), StoreError> {
+    apply(conn, file, MIGRATIONS)
+}
+
+fn apply(conn: &mut Connection, file: &Path, migrations: &[Migration]) -> Result<(), StoreError> {
+    let latest = migrations.last().map_or(0, |m| m.version);
+    let version = |conn: &Connection| -> rusqlite::Result<i64> {
+        conn.pragma_query_value(None, "user_version", |row| row.get(0))
+    };
+    let current = version(conn).map_err(|source| StoreError::Open { file: file.to_path_buf(), source })?;
+    if current == latest {
+        return Ok(());
+    }
+    for migration in migrations {
+        let failed = |source| StoreError::Migrate { file: file.to_path_buf(), version: migration.version, source };
+        // Immediate: the version is read and then written, and another process may be migrating the same file.
+        let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(failed)?;
+        let current = version(&tx).map_err(failed)?;
+        if current > latest {
+            return Err(StoreError::TooNew { file: file.to_path_buf(), found: current, supported: latest });
+        }
+        if current >= migration.version {
+            continue;
+        }
+        tx.execute_batch(migration.sql).map_err(failed)?;
+        tx.pragma_update(None, "user_version", migration.version).map_err(failed)?;
+        tx.commit().map_err(failed)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn user_version(conn: &Connection) -> i64 {
+        conn.pragma_query_value(None, "user_version", |row| row.get(0)).unwrap()
+    }
+
+    #[test]
+    fn versions_count_up_from_one() {
+        for (i, m) in MIGRATIONS.iter().enumerate() {
+            assert_eq!(m.version, i as i64 + 1);
+        }
+        let id: i64 = {
+            let mut conn = Connection::open_in_memory().unwrap();
+            migrate(&mut conn, Path::new(":memory:")).unwrap();
+            conn.pragma_query_value(None, "application_id", |row| row.get(0)).unwrap()
+        };
+        assert_eq!(id, APPLICATION_ID);
+    }
+
+    #[test]
+    fn migrates_step_by_step_and_a_failing_step_changes_nothing() {
+        let steps = [
+            Migration { version: 1, sql: "CREATE TABLE a (x INTEGER) STRICT;" },
+            Migration { version: 2, sql: "ALTER TABLE a ADD COLUMN y TEXT;" },
+            Migration { version: 3, sql: "CREATE TABLE b (z INTEGER); INSERT INTO nowhere VALUES (1);" },
+        ];
+        let mut conn = Connection::open_in_memory().unwrap();
+        apply(&mut conn, Path::new("t"), &steps[..1]).unwrap();
+        assert_eq!(user_version(&conn), 1);
+        conn.execute("INSERT INTO a (x) VALUES (7)", []).unwrap();
+
+        apply(&mut conn, Path::new("t"), &steps[..2]).unwrap();
+        assert_eq!(user_version(&conn), 2);
+        let (x, y): (i64, Option<String>) =
+            conn.query_row("SELECT x, y FROM a", [], |r| Ok((r.get(0)?, r.get(1)?))).unwrap();
+        assert_eq!((x, y), (7, None));
+
+        let err = apply(&mut conn, Path::new("t"), &steps).unwrap_err();
+        assert!(matches!(err, StoreError::Migrate { version: 3, .. }), "{err}");
+        assert!(err.to_string().starts_with("migrate database t to schema version 3: "), "{err}");
+        // The failed step was rolled back whole: no version bump, and the table it created first is gone too.
+        assert_eq!(user_version(&conn), 2);
+        let b: i64 = conn.query_row("SELECT count(*) FROM sqlite_schema WHERE name = 'b'", [], |r| r.get(0)).unwrap();
+        assert_eq!(b, 0);
+    }
+}

@@ -1,0 +1,440 @@
+//! `ReportTable`: what every `moldy query` returns, a titled table of typed cells, and its three renderings: an
+//! aligned text table that fits a terminal (long text cells wrap), RFC 4180 CSV, and JSON (an array of objects).
+//!
+//! Display precision applies to the text table only; CSV and JSON carry every float in full (shortest round-trip
+//! form), because they are read by programs.
+
+use std::fmt::Write as _;
+use std::str::FromStr;
+
+/// How a float is shown in the text table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    /// This many digits after the point.
+    Decimals(u8),
+    /// This many significant digits (scientific notation for very small or large values).
+    Significant(u8),
+    /// The shortest text that reads back as the same number.
+    Shortest,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cell {
+    Null,
+    Text(String),
+    Int(i64),
+    Float(f64, Precision),
+}
+
+impl Cell {
+    pub fn text(s: impl Into<String>) -> Cell {
+        Cell::Text(s.into())
+    }
+
+    pub fn opt_text(s: Option<impl Into<String>>) -> Cell {
+        s.map_or(Cell::Null, |s| Cell::Text(s.into()))
+    }
+
+    pub fn opt_int(v: Option<i64>) -> Cell {
+        v.map_or(Cell::Null, Cell::Int)
+    }
+
+    /// A float, or `Null` when absent or not a number (SQLite stores NaN as NULL anyway).
+    pub fn float(v: Option<f64>, precision: Precision) -> Cell {
+        match v {
+            Some(v) if !v.is_nan() => Cell::Float(v, precision),
+            _ => Cell::Null,
+        }
+    }
+
+    fn is_number(&self) -> bool {
+        matches!(self, Cell::Int(_) | Cell::Float(..))
+    }
+
+    /// As the text table shows it.
+    fn display(&self) -> String {
+        match self {
+            Cell::Null => "-".to_string(),
+            Cell::Text(s) => s.clone(),
+            Cell::Int(v) => v.to_string(),
+            Cell::Float(v, Precision::Decimals(d)) => format!("{v:.*}", usize::from(*d)),
+            Cell::Float(v, Precision::Significant(d)) => significant(*v, *d),
+            Cell::Float(v, Precision::Shortest) => shortest(*v),
+        }
+    }
+}
+
+/// `v` to `digits` significant digits: fixed notation for magnitudes from 1e-4 up to 10^digits, scientific beyond.
+fn significant(v: f64, digits: u8) -> String {
+    let digits = i32::from(digits.max(1));
+    if v == 0.0 || !v.is_finite() {
+        return shortest(v);
+    }
+    let exponent = v.abs().log10().floor() as i32;
+    if (-4..digits).contains(&exponent) {
+        format!("{v:.*}", (digits - 1 - exponent).max(0) as usize)
+    } else {
+        format!("{v:.*e}", (digits - 1) as usize)
+    }
+}
+
+/// The shortest round-trip text of `v`, without a long run of zeros for very small or large magnitudes.
+fn shortest(v: f64) -> String {
+    let magnitude = v.abs();
+    if v == 0.0 || !v.is_finite() || (1e-5..1e16).contains(&magnitude) {
+        v.to_string()
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// The three renderings `moldy query --format` offers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Table,
+    Csv,
+    Json,
+}
+
+impl FromStr for Format {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Format, String> {
+        match s {
+            "table" => Ok(Format::Table),
+            "csv" => Ok(Format::Csv),
+            "json" => Ok(Format::Json),
+            _ => Err(format!("unknown format `{s}` (expected table, csv or json)")),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReportTable {
+    pub title: String,
+    pub headers: Vec<String>,
+    /// Each row has one cell per header.
+    pub rows: Vec<Vec<Cell>>,
+}
+
+/// Columns of the text table are separated by this much space.
+const GAP: usize = 2;
+/// A wrapped text column is never made narrower than this (or its natural width, if smaller).
+const MIN_TEXT_WIDTH: usize = 8;
+/// A cell that would wrap onto more lines than this is cut, ending in `…`.
+const MAX_LINES: usize = 4;
+
+impl ReportTable {
+    pub fn new(title: impl Into<String>, headers: &[&str]) -> ReportTable {
+        ReportTable { title: title.into(), headers: headers.iter().map(|h| h.to_string()).collect(), rows: vec![] }
+    }
+
+    pub fn push(&mut self, row: Vec<Cell>) {
+        debug_assert_eq!(row.len(), self.headers.len(), "a row of `{}` has the wrong number of cells", self.title);
+        self.rows.push(row);
+    }
+
+    /// Renders in `format`; the text table fits 80 columns.
+    pub fn render(&self, format: Format) -> String {
+        match format {
+            Format::Table => self.to_text(80),
+            Format::Csv => self.to_csv(),
+            Format::Json => self.to_json(),
+        }
+    }
+
+    /// The title, then the table aligned in `width` columns: numbers right-aligned and never broken, text
+    /// left-aligned and, when the table is too wide, wrapped (widest text column first) at spaces or punctuation.
+    pub fn to_text(&self, width: usize) -> String {
+        let cells: Vec<Vec<String>> = self.rows.iter().map(|row| row.iter().map(Cell::display).collect()).collect();
+        let numeric: Vec<bool> = (0..self.headers.len())
+            .map(|c| {
+                let mut column = self.rows.iter().map(|row| &row[c]).filter(|cell| **cell != Cell::Null);
+                let first = column.next();
+                first.is_some_and(Cell::is_number) && column.all(Cell::is_number)
+            })
+            .collect();
+        let natural: Vec<usize> = (0..self.headers.len())
+            .map(|c| {
+                let lines = std::iter::once(&self.headers[c]).chain(cells.iter().map(|row| &row[c]));
+                lines.flat_map(|s| s.lines()).map(|l| l.chars().count()).max().unwrap_or(0)
+            })
+            .collect();
+        let mut widths = natural.clone();
+        let mut total: usize = widths.iter().sum::<usize>() + GAP * widths.len().saturating_sub(1);
+        while total > width {
+            let shrinkable = (0..widths.len())
+                .filter(|&c| !numeric[c] && widths[c] > natural[c].min(MIN_TEXT_WIDTH))
+                .max_by_key(|&c| (widths[c], std::cmp::Reverse(c)));
+            let Some(c) = shrinkable else { break };
+            widths[c] -= 1;
+            total -= 1;
+        }
+
+        let mut out = String::new();
+        if !self.title.is_empty() {
+            for line in wrap(&self.title, width.max(MIN_TEXT_WIDTH), usize::MAX) {
+                out.push_str(&line);
+                out.push('\n');
+            }
+        }
+        let emit = |texts: &[String], out: &mut String| {
+            let wrapped: Vec<Vec<String>> =
+                texts.iter().zip(&widths).map(|(text, &w)| wrap(text, w, MAX_LINES)).collect();
+            let height = wrapped.iter().map(Vec::len).max().unwrap_or(1);
+            for i in 0..height {
+                let mut line = String::new();
+                for (c, lines) in wrapped.iter().enumerate() {
+                    let piece = lines.get(i).map_or("", String::as_str);
+                    if c > 0 {
+                        line.push_str(&" ".repeat(GAP));
+                    }
+                    let pad = " ".repeat(widths[c].saturating_sub(piece.chars().count()));
+                    if numeric[c] {
+                        line.push_str(&pad);
+                        line.push_str(piece);
+                    } else {
+                        line.push_str(piece);
+                        line.push_str(&pad);
+                    }
+                }
+                out.push_str(line.trim_end());
+                out.push('\n');
+            }
+        };
+        emit(&self.headers, &mut out);
+        let rule: Vec<String> = widths.iter().map(|&w| "-".repeat(w)).collect();
+        out.push_str(&rule.join(&" ".repeat(GAP)));
+        out.push('\n');
+        for row in &cells {
+            emit(row, &mut out);
+        }
+        if self.rows.is_empty() {
+            out.push_str("(no rows)\n");
+        }
+        out
+    }
+
+    /// RFC 4180: a header record, then one record per row, CRLF line ends; fields holding a comma, quote, CR or LF
+    /// are quoted with quotes doubled. Null is an empty field.
+    pub fn to_csv(&self) -> String {
+        let mut out = String::new();
+        let mut record = |fields: &mut dyn Iterator<Item = String>| {
+            let fields: Vec<String> = fields.map(|f| csv_field(&f)).collect();
+            out.push_str(&fields.join(","));
+            out.push_str("\r\n");
+        };
+        record(&mut self.headers.iter().cloned());
+        for row in &self.rows {
+            record(&mut row.iter().map(plain));
+        }
+        out
+    }
+
+    /// An array with one object per row, keys in column order; floats that are not finite become `null`.
+    pub fn to_json(&self) -> String {
+        if self.rows.is_empty() {
+            return "[]\n".to_string();
+        }
+        let mut out = String::from("[\n");
+        for (r, row) in self.rows.iter().enumerate() {
+            out.push_str("  {");
+            for (c, (header, cell)) in self.headers.iter().zip(row).enumerate() {
+                if c > 0 {
+                    out.push_str(", ");
+                }
+                let value = match cell {
+                    Cell::Null => serde_json::Value::Null,
+                    Cell::Text(s) => serde_json::Value::from(s.as_str()),
+                    Cell::Int(v) => serde_json::Value::from(*v),
+                    Cell::Float(v, _) => serde_json::Number::from_f64(*v).map_or(serde_json::Value::Null, Into::into),
+                };
+                let _ = write!(out, "{}: {value}", serde_json::Value::from(header.as_str()));
+            }
+            out.push_str(if r + 1 < self.rows.len() { "},\n" } else { "}\n" });
+        }
+        out.push_str("]\n");
+        out
+    }
+}
+
+/// A cell for CSV: full precision, nothing for null.
+fn plain(cell: &Cell) -> String {
+    match cell {
+        Cell::Null => String::new(),
+        Cell::Text(s) => s.clone(),
+        Cell::Int(v) => v.to_string(),
+        Cell::Float(v, _) => shortest(*v),
+    }
+}
+
+fn csv_field(field: &str) -> String {
+    if field.contains([',', '"', '\r', '\n']) {
+        format!("\"{}\"", field.replace('"', "\"\""))
+    } else {
+        field.to_string()
+    }
+}
+
+/// Splits `text` into lines of at most `width` characters, breaking after a space or punctuation where one falls
+/// in the second half of the line, and mid-word otherwise; beyond `max_lines` the last line ends in `…`.
+fn wrap(text: &str, width: usize, max_lines: usize) -> Vec<String> {
+    let width = width.max(1);
+    let mut lines = vec![];
+    for source in text.split('\n') {
+        let mut rest: Vec<char> = source.chars().collect();
+        loop {
+            if rest.len() <= width {
+                lines.push(rest.iter().collect::<String>());
+                break;
+            }
+            let cut = (width / 2..=width)
+                .rev()
+                .find(|&i| i > 0 && matches!(rest[i - 1], ' ' | ',' | ';' | '/' | '=' | ':' | '-' | '_' | '|'))
+                .unwrap_or(width);
+            lines.push(rest[..cut].iter().collect::<String>().trim_end().to_string());
+            let skip = rest[cut..].iter().take_while(|c| **c == ' ').count();
+            rest.drain(..cut + skip);
+            if rest.is_empty() {
+                break;
+            }
+        }
+    }
+    if lines.len() > max_lines {
+        lines.truncate(max_lines);
+        let last = &mut lines[max_lines - 1];
+        let kept: String = last.chars().take(width - 1).collect();
+        *last = format!("{kept}…");
+    }
+    lines
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An independent RFC 4180 reader, to check that what `to_csv` writes reads back.
+    fn parse_csv(text: &str) -> Vec<Vec<String>> {
+        let mut records = vec![];
+        let mut record = vec![];
+        let mut field = String::new();
+        let mut chars = text.chars().peekable();
+        let mut quoted = false;
+        while let Some(c) = chars.next() {
+            match (quoted, c) {
+                (true, '"') if chars.peek() == Some(&'"') => {
+                    chars.next();
+                    field.push('"');
+                }
+                (true, '"') => quoted = false,
+                (true, c) => field.push(c),
+                (false, '"') if field.is_empty() => quoted = true,
+                (false, ',') => record.push(std::mem::take(&mut field)),
+                (false, '\r') if chars.peek() == Some(&'\n') => {
+                    chars.next();
+                    record.push(std::mem::take(&mut field));
+                    records.push(std::mem::take(&mut record));
+                }
+                (false, c) => field.push(c),
+            }
+        }
+        assert!(!quoted && field.is_empty() && record.is_empty(), "unterminated CSV: {text:?}");
+        records
+    }
+
+    fn sample() -> ReportTable {
+        let mut t = ReportTable::new("Sample", &["name", "n", "value"]);
+        t.push(vec![Cell::text("plain"), Cell::Int(3), Cell::Float(2.0 / 3.0, Precision::Decimals(3))]);
+        t.push(vec![Cell::text("a, \"quoted\"\nthing"), Cell::Null, Cell::Float(1e-9, Precision::Significant(3))]);
+        t.push(vec![Cell::text(""), Cell::Int(-7), Cell::Null]);
+        t
+    }
+
+    #[test]
+    fn csv_quotes_commas_quotes_and_newlines_and_reads_back() {
+        let t = sample();
+        let csv = t.to_csv();
+        assert!(csv.contains("\"a, \"\"quoted\"\"\nthing\""), "{csv}");
+        let records = parse_csv(&csv);
+        assert_eq!(records[0], ["name", "n", "value"]);
+        assert_eq!(records[1], ["plain", "3", &(2.0f64 / 3.0).to_string()]);
+        assert_eq!(records[2], ["a, \"quoted\"\nthing", "", "1e-9"]);
+        assert_eq!(records[3], ["", "-7", ""]);
+        assert_eq!(records.len(), 4);
+        // Full precision, not the display's three decimals.
+        assert_eq!(records[1][2].parse::<f64>().unwrap(), 2.0 / 3.0);
+    }
+
+    #[test]
+    fn json_is_an_array_of_objects_in_column_order() {
+        let json = sample().to_json();
+        let parsed: serde_json::Value = serde_json::from_str(&json).unwrap();
+        let rows = parsed.as_array().unwrap();
+        assert_eq!(rows.len(), 3);
+        assert_eq!(rows[0]["name"], "plain");
+        assert_eq!(rows[0]["n"], 3);
+        assert_eq!(rows[0]["value"].as_f64().unwrap(), 2.0 / 3.0);
+        assert_eq!(rows[1]["n"], serde_json::Value::Null);
+        assert_eq!(rows[1]["name"], "a, \"quoted\"\nthing");
+        assert!(json.find("\"name\"").unwrap() < json.find("\"value\"").unwrap());
+        assert_eq!(ReportTable::new("t", &["a"]).to_json(), "[]\n");
+        let mut inf = ReportTable::new("t", &["x"]);
+        inf.push(vec![Cell::Float(f64::INFINITY, Precision::Shortest)]);
+        assert_eq!(serde_json::from_str::<serde_json::Value>(&inf.to_json()).unwrap()[0]["x"], serde_json::Value::Null);
+    }
+
+    #[test]
+    fn the_text_table_aligns_and_formats_numbers() {
+        let text = sample().to_text(80);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "Sample");
+        assert_eq!(lines[1], "name          n    value");
+        assert_eq!(lines[2], "-----------  --  -------");
+        assert_eq!(lines[3], "plain         3    0.667");
+        assert_eq!(lines[4], "a, \"quoted\"   -  1.00e-9");
+        assert_eq!(lines[5], "thing");
+        assert_eq!(lines[6], "             -7        -");
+        assert_eq!(lines.len(), 7);
+        assert_eq!(ReportTable::new("", &["a"]).to_text(80), "a\n-\n(no rows)\n");
+    }
+
+    #[test]
+    fn a_wide_table_wraps_its_widest_text_column_to_fit() {
+        let mut t = ReportTable::new("", &["level", "params", "objective"]);
+        let params = r#"{"lr": 0.001, "hidden": [128, 128, 64], "activation": "tanh", "batch": 256, "dropout": 0.1}"#;
+        t.push(vec![Cell::text("loss=mse"), Cell::text(params), Cell::Float(0.012345, Precision::Significant(3))]);
+        let text = t.to_text(60);
+        for line in text.lines() {
+            assert!(line.chars().count() <= 60, "too wide: {line:?}\n{text}");
+        }
+        // Nothing is lost: the wrapped pieces of the params column, joined, give the text back (spaces aside).
+        let width = text.lines().nth(1).unwrap().split("  ").nth(1).unwrap().len();
+        let column: String = text
+            .lines()
+            .skip(2)
+            .map(|l| l.chars().skip(10).take(width).collect::<String>().trim().to_string())
+            .collect();
+        assert_eq!(column.replace(' ', ""), params.replace(' ', ""));
+        assert!(text.lines().nth(2).unwrap().ends_with("0.0123"), "{text}");
+    }
+
+    #[test]
+    fn a_cell_too_long_for_its_lines_is_cut_with_an_ellipsis() {
+        let lines = wrap(&"x".repeat(100), 10, 4);
+        assert_eq!(lines.len(), 4);
+        assert_eq!(lines[3], format!("{}…", "x".repeat(9)));
+        assert_eq!(wrap("alpha beta gamma", 11, 4), ["alpha beta", "gamma"]);
+    }
+
+    #[test]
+    fn floats_show_their_precision() {
+        assert_eq!(Cell::Float(1234.5678, Precision::Significant(4)).display(), "1235");
+        assert_eq!(Cell::Float(0.85, Precision::Significant(4)).display(), "0.8500");
+        assert_eq!(Cell::Float(12345.0, Precision::Significant(3)).display(), "1.23e4");
+        assert_eq!(Cell::Float(0.1, Precision::Shortest).display(), "0.1");
+        assert_eq!(Cell::Float(1e300, Precision::Shortest).display(), "1e300");
+        assert_eq!(Cell::float(Some(f64::NAN), Precision::Shortest), Cell::Null);
+        assert_eq!("csv".parse::<Format>().unwrap(), Format::Csv);
+        assert!("xml".parse::<Format>().unwrap_err().contains("table, csv or json"));
+    }
+}
