@@ -59,6 +59,9 @@ impl ModelCard {
     }
 }
 
+/// One layer on the host: weight `[in, out]` row-major and bias `[out]`.
+pub type HostLayer = (Vec<f32>, Vec<f32>);
+
 #[derive(Serialize, Deserialize)]
 struct TensorInfo {
     dtype: String,
@@ -96,7 +99,7 @@ pub fn save(path: &Path, network: &Network, member: usize, card: &ModelCard) -> 
     header.insert("__metadata__".to_string(), serde_json::to_value(meta).expect("metadata serializes"));
     let mut head = serde_json::to_vec(&header).expect("header serializes");
     // The data should start 8-byte aligned.
-    while (8 + head.len()) % 8 != 0 {
+    while !(8 + head.len()).is_multiple_of(8) {
         head.push(b' ');
     }
     let mut file = (head.len() as u64).to_le_bytes().to_vec();
@@ -107,7 +110,7 @@ pub fn save(path: &Path, network: &Network, member: usize, card: &ModelCard) -> 
 
 /// Reads a checkpoint: its card and its layers as `(weight [in, out], bias [out])` host vectors, checking every
 /// tensor against the architecture the card declares.
-pub fn load(path: &Path) -> Result<(ModelCard, Vec<(Vec<f32>, Vec<f32>)>), ModelError> {
+pub fn load(path: &Path) -> Result<(ModelCard, Vec<HostLayer>), ModelError> {
     let bad = |reason: String| ModelError::Checkpoint { file: path.to_path_buf(), reason };
     let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
     if bytes.len() < 8 {
@@ -164,7 +167,7 @@ pub fn load(path: &Path) -> Result<(ModelCard, Vec<(Vec<f32>, Vec<f32>)>), Model
 /// Stacks checkpoints of one architecture into one network (member k = checkpoint k).
 pub fn stack(
     path_of: &dyn Fn(usize) -> String,
-    loaded: &[(ModelCard, Vec<(Vec<f32>, Vec<f32>)>)],
+    loaded: &[(ModelCard, Vec<HostLayer>)],
     device: Device,
 ) -> Result<Network, ModelError> {
     let first = &loaded[0].0;

@@ -35,7 +35,7 @@ impl Optimizer {
                 let lr = lr.view([-1, 1, 1]);
                 let mut g = p.grad();
                 if self.weight_decay != 0.0 {
-                    g = g + *p * self.weight_decay;
+                    g += *p * self.weight_decay;
                 }
                 let update = match self.kind {
                     OptimizerKind::Sgd => g * &lr,

@@ -57,8 +57,7 @@ impl Schedule {
                 self.lr.iter_mut().for_each(|v| *v = lr);
             }
             LrSchedule::ReduceOnPlateau(p) => {
-                for k in 0..self.lr.len() {
-                    let v = val_loss[k];
+                for (k, &v) in val_loss.iter().enumerate().take(self.lr.len()) {
                     // mode "min", threshold_mode "rel": better only by a relative margin.
                     if v < self.best[k] * (1.0 - p.threshold) {
                         self.best[k] = v;

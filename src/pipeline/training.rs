@@ -166,11 +166,8 @@ impl TrainingReport {
             self.seconds / self.epochs.max(1) as f64,
             self.dir.display()
         );
-        let _ = writeln!(
-            s,
-            "{:>4} {:>10} {:>14} {:>16}  {}",
-            "seed", "best epoch", "best val loss", "open-loop IAE", "state"
-        );
+        let _ =
+            writeln!(s, "{:>4} {:>10} {:>14} {:>16}  state", "seed", "best epoch", "best val loss", "open-loop IAE");
         for o in &self.seeds {
             let state = match &o.end {
                 MemberEnd::Finished => "ok".to_string(),
