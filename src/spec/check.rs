@@ -61,6 +61,9 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         c.fail(&field, message);
     }
     check_train(&mut c, &spec.train, state_dim);
+    for (field, message) in spec.tune.iter().flat_map(|t| t.problems()) {
+        c.fail(&field, message);
+    }
     c.at_least_one("validate.steps", spec.validate.steps);
     c.positive("validate.hold_min", spec.validate.hold_min);
     if spec.validate.hold_max < spec.validate.hold_min {

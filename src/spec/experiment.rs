@@ -8,6 +8,7 @@ use super::data::DataSpec;
 use super::plant::PlantSpec;
 use super::resources::ResourcesSpec;
 use super::train::TrainSpec;
+use super::tune::TuneSpec;
 use super::validate::ValidateSpec;
 
 /// One moldy experiment: a plant, its data, and the study run on it.
@@ -26,6 +27,10 @@ pub struct ExperimentSpec {
     pub plant: PlantSpec,
     /// Where the training data comes from and how it is prepared.
     pub data: DataSpec,
+    /// Hyperparameter search per study level: space, sampler, scheduler, budget, objective. Absent: no tuning,
+    /// the `train` options are used as written.
+    #[serde(default)]
+    pub tune: Option<TuneSpec>,
     /// The network and how it is trained (the fixed options; tuning varies some of them).
     #[serde(default)]
     pub train: TrainSpec,

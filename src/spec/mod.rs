@@ -13,6 +13,7 @@ mod schema;
 mod source;
 pub(crate) mod tagged;
 mod train;
+mod tune;
 mod validate;
 
 pub use check::{check, Problem};
@@ -35,5 +36,9 @@ pub use source::{Override, SpecSource};
 pub use train::{
     Activation, ConstantSchedule, CyclicSchedule, Init, LinearSchedule, LossMetric, LrSchedule, OptimizerKind,
     PlateauSchedule, TrainSpec,
+};
+pub use tune::{
+    AshaSpec, ChoiceSpec, FixedSpec, GridSpec, IntSpec, LogUniformSpec, NoSchedulerSpec, Objective, ParamSpec,
+    RandomSpec, SamplerSpec, SchedulerSpec, TpeSpec, TuneSpec, UniformSpec,
 };
 pub use validate::ValidateSpec;

@@ -123,7 +123,8 @@ impl Default for SchedulerSpec {
     }
 }
 
-/// ASHA settings; rungs sit at `grace_period · reduction_factor^k` epochs below `max_epochs`.
+/// ASHA settings; rungs sit at `grace_period · reduction_factor^k` epochs below `max_epochs` (none, so no early
+/// stopping, when `grace_period` reaches `max_epochs`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct AshaSpec {
@@ -231,11 +232,6 @@ impl TuneSpec {
         if let SchedulerSpec::Asha(a) = &self.scheduler {
             if a.grace_period == 0 {
                 fail("scheduler.grace_period", "must be at least 1 epoch, got 0".into());
-            } else if a.grace_period >= self.max_epochs && self.max_epochs > 0 {
-                fail(
-                    "scheduler.grace_period",
-                    format!("must be below `max_epochs` ({}), or ASHA never stops a trial", self.max_epochs),
-                );
             }
             if !(a.reduction_factor.is_finite() && a.reduction_factor > 1.0) {
                 fail("scheduler.reduction_factor", format!("must be a number above 1, got {}", a.reduction_factor));
@@ -257,8 +253,8 @@ impl TuneSpec {
                 valid = false;
             }
         }
-        if let (SamplerSpec::Grid(g), true) = (&self.sampler, valid && g.points > 0) {
-            if let Ok(space) = SearchSpace::from_spec(&self.space) {
+        if let SamplerSpec::Grid(g) = &self.sampler {
+            if let (true, Ok(space)) = (valid && g.points > 0, SearchSpace::from_spec(&self.space)) {
                 let size = crate::tune::GridSampler::grid_size(&space, g.points);
                 if size < self.trials as u128 {
                     fail("trials", format!("{} trials exceed the grid's {size} points", self.trials));
@@ -292,45 +288,75 @@ space:
         assert_eq!(spec.trials, 300);
         assert_eq!(spec.sampler, SamplerSpec::Tpe(TpeSpec { startup_trials: 10, candidates: 24, multivariate: false }));
         assert_eq!(spec.scheduler, SchedulerSpec::Asha(AshaSpec { grace_period: 1, reduction_factor: 3.0 }));
-        assert_eq!(spec.space["hidden_nodes"], ParamSpec::Choice(ChoiceSpec { values: vec![ParamValue::Int(16), ParamValue::Int(32), ParamValue::Int(64), ParamValue::Int(128), ParamValue::Int(256), ParamValue::Int(512), ParamValue::Int(1024)] }));
+        assert_eq!(
+            spec.space["hidden_nodes"],
+            ParamSpec::Choice(ChoiceSpec {
+                values: vec![
+                    ParamValue::Int(16),
+                    ParamValue::Int(32),
+                    ParamValue::Int(64),
+                    ParamValue::Int(128),
+                    ParamValue::Int(256),
+                    ParamValue::Int(512),
+                    ParamValue::Int(1024)
+                ]
+            })
+        );
         assert_eq!(spec.space["learning_rate"], ParamSpec::Loguniform(LogUniformSpec { low: 1e-5, high: 1e-3 }));
         assert_eq!(spec.problems(), vec![]);
+        let again: TuneSpec = serde_yaml::from_str(&serde_yaml::to_string(&spec).unwrap()).unwrap();
+        assert_eq!(again, spec, "serializing writes the same section back");
         let space = SearchSpace::from_spec(&spec.space).unwrap();
-        assert_eq!(space.params().map(|(n, _)| n).collect::<Vec<_>>(), ["activation", "hidden_layers", "hidden_nodes", "learning_rate"]);
+        assert_eq!(
+            space.params().map(|(n, _)| n).collect::<Vec<_>>(),
+            ["activation", "hidden_layers", "hidden_nodes", "learning_rate"]
+        );
     }
 
     #[test]
     fn omitted_sections_take_the_defaults() {
-        let spec: TuneSpec = serde_yaml::from_str("trials: 5\nmax_epochs: 9\nspace: {x: {kind: uniform, low: 0, high: 1}}").unwrap();
+        let spec: TuneSpec =
+            serde_yaml::from_str("trials: 5\nmax_epochs: 9\nspace: {x: {kind: uniform, low: 0, high: 1}}").unwrap();
         assert_eq!(spec.sampler, SamplerSpec::Tpe(TpeSpec { startup_trials: 10, candidates: 24, multivariate: false }));
         assert_eq!(spec.scheduler, SchedulerSpec::Asha(AshaSpec { grace_period: 1, reduction_factor: 3.0 }));
         assert_eq!(spec.objective, Objective::ValidationLoss);
         assert_eq!(spec.space["x"], ParamSpec::Uniform(UniformSpec { low: 0.0, high: 1.0 }));
-        let spec: TuneSpec = serde_yaml::from_str("trials: 5\nmax_epochs: 9\nsampler: {kind: grid}\nspace: {}").unwrap();
+        let spec: TuneSpec =
+            serde_yaml::from_str("trials: 5\nmax_epochs: 9\nsampler: {kind: grid}\nspace: {}").unwrap();
         assert_eq!(spec.sampler, SamplerSpec::Grid(GridSpec { points: 5 }));
+    }
+
+    /// The (path, message) of the first error, decoded as the spec loader does.
+    fn first_error(text: &str) -> (String, String) {
+        let value: serde_yaml::Value = serde_yaml::from_str(text).unwrap();
+        let err = serde_path_to_error::deserialize::<_, TuneSpec>(value).unwrap_err();
+        let outer = crate::spec::tagged::dotted(err.path());
+        let (inner, message) = crate::spec::tagged::decode(&err.into_inner().to_string());
+        (crate::spec::tagged::join_path(&outer, &inner), message)
     }
 
     #[test]
     fn errors_inside_a_parameter_keep_their_path() {
-        let text = "trials: 5\nmax_epochs: 9\nspace:\n  lr: {kind: loguniform, low: 1.0e-5, hihg: 1.0e-3}\n";
-        let err = serde_path_to_error::deserialize::<_, TuneSpec>(serde_yaml::Deserializer::from_str(text)).unwrap_err();
-        let (inner, message) = crate::spec::tagged::decode(&err.inner().to_string());
-        let path = crate::spec::tagged::join_path(&crate::spec::tagged::dotted(err.path()), &inner);
-        assert_eq!(path, "space.lr");
+        let (path, message) =
+            first_error("trials: 5\nmax_epochs: 9\nspace:\n  lr: {kind: loguniform, low: 1.0e-5, hihg: 1}");
+        assert_eq!(path, "space.lr.hihg");
         assert!(message.contains("unknown field `hihg`"), "{message}");
-
-        let text = "trials: 5\nmax_epochs: 9\nspace:\n  lr: {kind: logarithmic, low: 1, high: 2}\n";
-        let err = serde_path_to_error::deserialize::<_, TuneSpec>(serde_yaml::Deserializer::from_str(text)).unwrap_err();
-        let (inner, message) = crate::spec::tagged::decode(&err.inner().to_string());
-        assert_eq!(crate::spec::tagged::join_path(&crate::spec::tagged::dotted(err.path()), &inner), "space.lr.kind");
+        let (path, message) =
+            first_error("trials: 5\nmax_epochs: 9\nspace:\n  lr: {kind: logarithmic, low: 1, high: 2}");
+        assert_eq!(path, "space.lr.kind");
         assert!(message.contains("`loguniform`"), "{message}");
+        let (path, message) = first_error("trials: 5\nmax_epochs: 9\nspace:\n  n: {kind: int, low: 1, high: 2.5}");
+        assert_eq!(path, "space.n.high");
+        assert!(message.contains("invalid type"), "{message}");
+        let (path, _) = first_error("trials: 5\nmax_epochs: 9\nsampler: {kind: tpe, candidates: -1}\nspace: {}");
+        assert_eq!(path, "sampler.candidates");
     }
 
     #[test]
     fn problems_name_the_offending_field() {
         let text = "
 sampler: {kind: grid, points: 3}
-scheduler: {kind: asha, grace_period: 600, reduction_factor: 1}
+scheduler: {kind: asha, grace_period: 0, reduction_factor: 1}
 trials: 100
 max_epochs: 500
 space:
@@ -354,13 +380,18 @@ space:
         // A valid grid of 2 × 3 points cannot feed 100 trials.
         let text = "sampler: {kind: grid, points: 3}\ntrials: 100\nmax_epochs: 5\nspace:\n  a: {kind: choice, values: [x, y]}\n  b: {kind: uniform, low: 0, high: 1}\n";
         let spec: TuneSpec = serde_yaml::from_str(text).unwrap();
-        assert_eq!(spec.problems(), vec![("tune.trials".to_string(), "100 trials exceed the grid's 6 points".to_string())]);
+        assert_eq!(
+            spec.problems(),
+            vec![("tune.trials".to_string(), "100 trials exceed the grid's 6 points".to_string())]
+        );
     }
 
     #[test]
     fn the_schema_describes_every_kind() {
         let schema = serde_json::to_string(&schemars::schema_for!(TuneSpec)).unwrap();
-        for needle in ["loguniform", "reduction_factor", "startup_trials", "open_loop_iae", "a number, a string or a boolean"] {
+        for needle in
+            ["loguniform", "reduction_factor", "startup_trials", "open_loop_iae", "a number, a string or a boolean"]
+        {
             assert!(schema.contains(needle), "schema lacks {needle}");
         }
     }

@@ -43,8 +43,9 @@ impl Store {
         if version > SCHEMA_VERSION {
             return Err(StoreError::TooNew { file, found: version, supported: SCHEMA_VERSION });
         }
-        let mode: String =
-            conn.pragma_update_and_check(None, "journal_mode", "wal", |row| row.get(0)).map_err(open_failed)?;
+        let mode =
+            retry_busy(|| conn.pragma_update_and_check(None, "journal_mode", "wal", |row| row.get::<_, String>(0)))
+                .map_err(open_failed)?;
         if !mode.eq_ignore_ascii_case("wal") {
             return Err(StoreError::NotMoldy {
                 file,
@@ -121,17 +122,19 @@ impl Store {
 
 /// Checks that `file` is empty or a moldy database and returns its schema version (0 for a new file).
 fn check_identity(conn: &Connection, file: &Path) -> Result<i64, StoreError> {
-    let read = |pragma: &str| -> Result<i64, StoreError> {
-        conn.pragma_query_value(None, pragma, |row| row.get(0))
-            .map_err(|source| StoreError::Open { file: file.to_path_buf(), source })
-    };
-    let application_id = read("application_id")?;
-    let version = read("user_version")?;
+    // One statement is one read snapshot: another process may be committing the first migration right now, and
+    // reading the id, version and tables separately could see half of it.
+    let (application_id, version, objects): (i64, i64, i64) = retry_busy(|| {
+        conn.query_row(
+            "SELECT (SELECT application_id FROM pragma_application_id), (SELECT user_version FROM pragma_user_version), \
+             (SELECT count(*) FROM sqlite_schema)",
+            [],
+            |row| Ok((row.get(0)?, row.get(1)?, row.get(2)?)),
+        )
+    })
+    .map_err(|source| StoreError::Open { file: file.to_path_buf(), source })?;
     let not_moldy = |reason: String| StoreError::NotMoldy { file: file.to_path_buf(), reason };
     if application_id == 0 {
-        let objects: i64 = conn
-            .query_row("SELECT count(*) FROM sqlite_schema", [], |row| row.get(0))
-            .map_err(|source| StoreError::Open { file: file.to_path_buf(), source })?;
         if objects > 0 || version != 0 {
             return Err(not_moldy(format!("it holds {objects} tables and indexes but not moldy's application id")));
         }
@@ -139,6 +142,22 @@ fn check_identity(conn: &Connection, file: &Path) -> Result<i64, StoreError> {
         return Err(not_moldy(format!("its application id is {application_id:#x}, not moldy's {APPLICATION_ID:#x}")));
     }
     Ok(version)
+}
+
+/// Runs `f` again while SQLite answers BUSY, up to the busy timeout. Switching the journal mode while another
+/// connection opens the same new file reports BUSY at once, without consulting the busy handler.
+fn retry_busy<T>(mut f: impl FnMut() -> rusqlite::Result<T>) -> rusqlite::Result<T> {
+    let start = std::time::Instant::now();
+    loop {
+        match f() {
+            Err(rusqlite::Error::SqliteFailure(e, _))
+                if e.code == rusqlite::ErrorCode::DatabaseBusy && start.elapsed() < BUSY_TIMEOUT =>
+            {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            other => return other,
+        }
+    }
 }
 
 #[cfg(test)]

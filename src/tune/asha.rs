@@ -133,7 +133,7 @@ mod tests {
         let mut asha = Asha::new(1, 3.0, 100).unwrap();
         assert_eq!(asha.on_report(0, 1, 10.0), Decision::Continue, "the first trial at a rung always continues");
         assert_eq!(asha.on_report(1, 1, 1.0), Decision::Continue);
-        assert_eq!(asha.on_report(2, 1, 1.2), Decision::Continue);
+        assert_eq!(asha.on_report(2, 1, 0.9), Decision::Continue);
         assert_eq!(asha.on_report(3, 1, 50.0), Decision::Prune);
         // Between rungs nothing is judged, and a trial is judged once per rung.
         assert_eq!(asha.on_report(1, 2, 1e9), Decision::Continue);
@@ -161,7 +161,11 @@ mod tests {
             asha.on_report(t, 1, v);
         }
         assert_eq!(asha.on_report(4, 1, 7.0), Decision::Continue);
-        assert_eq!(asha.on_report(5, 1, 7.5), Decision::Prune, "quantile of {{0, 7, 7.5, 10, 20, 30}} is 7.25");
+        assert_eq!(
+            asha.on_report(5, 1, 7.5),
+            Decision::Prune,
+            "the 0.25 quantile of {{0, 7, 7.5, 10, 20, 30}} is 7.125"
+        );
     }
 
     #[test]

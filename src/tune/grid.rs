@@ -106,7 +106,11 @@ mod tests {
     use super::*;
     use crate::tune::Direction;
 
-    fn ask(sampler: &mut GridSampler, space: &SearchSpace, number: usize) -> Result<BTreeMap<String, ParamValue>, TuneError> {
+    fn ask(
+        sampler: &mut GridSampler,
+        space: &SearchSpace,
+        number: usize,
+    ) -> Result<BTreeMap<String, ParamValue>, TuneError> {
         sampler.sample(&SampleContext { space, trials: &[], direction: Direction::Minimize, number, seed: 7 })
     }
 

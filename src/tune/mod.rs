@@ -1,1 +1,16 @@
-//! Hyperparameter optimization: search spaces, TPE / random / grid samplers and the ASHA scheduler. Not built yet.
+//! Hyperparameter optimization: search spaces, TPE / random / grid samplers and the ASHA scheduler, behind a public
+//! ask/tell API (`Study`) usable without the rest of the pipeline.
+
+mod asha;
+mod grid;
+mod sampler;
+mod space;
+mod study;
+mod tpe;
+
+pub use asha::{Asha, Decision, NoScheduler, Scheduler};
+pub use grid::GridSampler;
+pub use sampler::{RandomSampler, SampleContext, Sampler};
+pub use space::{Param, ParamValue, SearchSpace, SearchSpaceBuilder};
+pub use study::{Direction, Intermediate, Study, Trial, TrialRecord, TrialResult, TrialState, TuneError};
+pub use tpe::{TpeConfig, TpeSampler};

@@ -56,7 +56,13 @@ mod tests {
     fn random_draws_depend_on_seed_and_number_only() {
         let space = SearchSpace::builder().uniform("x", 0.0, 1.0).int("n", 0, 1_000_000).build().unwrap();
         let done = TrialRecord { number: 0, params: BTreeMap::new(), intermediate: vec![], result: None };
-        let ctx = |number, seed, trials| SampleContext { space: &space, trials, direction: Direction::Minimize, number, seed };
+        let ctx = |number, seed, trials| SampleContext {
+            space: &space,
+            trials,
+            direction: Direction::Minimize,
+            number,
+            seed,
+        };
         let a = RandomSampler.sample(&ctx(5, 1, &[])).unwrap();
         let b = RandomSampler.sample(&ctx(5, 1, std::slice::from_ref(&done))).unwrap();
         assert_eq!(a, b, "history does not matter");

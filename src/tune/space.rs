@@ -217,7 +217,10 @@ impl Param {
             }
             Param::Int { low, high, log } => {
                 if low >= high {
-                    Some(("high", format!("must be greater than `low`, got {high} ≤ {low} (use `fixed` for one value)")))
+                    Some((
+                        "high",
+                        format!("must be greater than `low`, got {high} ≤ {low} (use `fixed` for one value)"),
+                    ))
                 } else if *log && *low < 1 {
                     Some(("low", format!("must be at least 1 on a log scale, got {low}")))
                 } else {
@@ -244,7 +247,9 @@ impl Param {
                 ParamValue::Int((x.round() as i64).clamp(*low, *high))
             }
             Param::Uniform { low, high } => ParamValue::Float(rng.range(*low, *high)),
-            Param::LogUniform { low, high } => ParamValue::Float(rng.range(low.ln(), high.ln()).exp().clamp(*low, *high)),
+            Param::LogUniform { low, high } => {
+                ParamValue::Float(rng.range(low.ln(), high.ln()).exp().clamp(*low, *high))
+            }
             Param::Fixed(v) => v.clone(),
         }
     }
@@ -501,7 +506,8 @@ mod tests {
     #[test]
     fn mismatch_reports_missing_extra_and_out_of_range_values() {
         let space = SearchSpace::builder().int("n", 1, 4).choice("act", ["relu", "tanh"]).build().unwrap();
-        let mut p: BTreeMap<String, ParamValue> = [("n".to_string(), 2.into()), ("act".to_string(), "relu".into())].into();
+        let mut p: BTreeMap<String, ParamValue> =
+            [("n".to_string(), 2.into()), ("act".to_string(), "relu".into())].into();
         assert_eq!(space.mismatch(&p), None);
         p.insert("n".into(), 9.into());
         assert!(space.mismatch(&p).unwrap().contains("`n` = 9 is not an integer in 1..=4"));

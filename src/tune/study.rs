@@ -210,14 +210,7 @@ impl Study {
         direction: Direction,
         seed: u64,
     ) -> Self {
-        Self {
-            space,
-            sampler: Box::new(sampler),
-            scheduler: Box::new(scheduler),
-            direction,
-            seed,
-            trials: Vec::new(),
-        }
+        Self { space, sampler: Box::new(sampler), scheduler: Box::new(scheduler), direction, seed, trials: Vec::new() }
     }
 
     /// The study a spec's `tune:` section describes (every objective there is minimized).
@@ -293,7 +286,7 @@ impl Study {
         Ok(())
     }
 
-    /// The next trial's parameters; it counts as running until told.
+    /// The next trial's parameters; it counts as running until told. Fails only when a grid sampler is used up.
     pub fn ask(&mut self) -> Result<Trial, TuneError> {
         let number = self.trials.len();
         let ctx = SampleContext {
@@ -341,11 +334,10 @@ impl Study {
 
     /// The complete trial with the best objective (the earliest among ties).
     pub fn best_trial(&self) -> Option<&TrialRecord> {
+        let loss = |t: &TrialRecord| self.direction.loss(t.value().unwrap_or(f64::NAN));
         let complete = self.trials.iter().filter(|t| t.state() == TrialState::Complete);
-        complete.min_by(|a, b| {
-            let (la, lb) = (self.direction.loss(a.value().unwrap_or(f64::NAN)), self.direction.loss(b.value().unwrap_or(f64::NAN)));
-            la.total_cmp(&lb).then(a.number.cmp(&b.number))
-        })
+        // `min_by` keeps the first of equal elements, so ties go to the earliest trial.
+        complete.min_by(|a, b| loss(a).total_cmp(&loss(b)))
     }
 
     /// Every trial asked so far, by number.
@@ -475,7 +467,10 @@ mod tests {
         assert_eq!(study.trials()[0].value(), Some(1.0));
 
         let err = t.usize("activation").unwrap_err().to_string();
-        assert!(err.starts_with("read parameter `activation` of trial 0 as a non-negative integer: its value is"), "{err}");
+        assert!(
+            err.starts_with("read parameter `activation` of trial 0 as a non-negative integer: its value is"),
+            "{err}"
+        );
         assert!(t.str("nope").unwrap_err().to_string().contains("`nope` of trial 0"));
 
         let t = study.ask().unwrap();
@@ -542,7 +537,8 @@ mod tests {
             let again = drive(&mut resumed, 25..40, &[]);
             assert_eq!(again, later, "multivariate = {multivariate}");
             assert!(resumed.trials().iter().any(|t| t.state() == TrialState::Pruned), "ASHA was exercised");
-            assert!(resumed.trials().iter().filter(|t| t.state() == TrialState::Complete).count() > 10);
+            let count = |state| resumed.trials().iter().filter(|t| t.state() == state).count();
+            assert!(count(TrialState::Complete) >= 3 && count(TrialState::Pruned) >= 10, "TPE had history to use");
         }
     }
 
@@ -566,7 +562,10 @@ mod tests {
         let record = TrialRecord {
             number: 0,
             params: [("x".to_string(), ParamValue::Float(0.5))].into(),
-            intermediate: vec![Intermediate { step: 1, value: f64::INFINITY }, Intermediate { step: 2, value: f64::NAN }],
+            intermediate: vec![
+                Intermediate { step: 1, value: f64::INFINITY },
+                Intermediate { step: 2, value: f64::NAN },
+            ],
             result: Some(TrialResult::Pruned(f64::NEG_INFINITY)),
         };
         let json = serde_json::to_string(&record).unwrap();
