@@ -1,23 +1,35 @@
-# The inverted pendulum, end to end in under a minute: the quickest way to see what moldy does.
+# The inverted pendulum, end to end in about a minute: the quickest way to see what moldy does.
 name: quickstart
-description: Inverted pendulum; a quick tour of moldy.
+description: Inverted pendulum; a quick tour of moldy (two loss metrics, tuned and uniform).
 seed: 1
 plant:
   kind: pendulum
 data:
   source: simulate
   generator: {kind: random}
-  samples: 5000
+  samples: 4000
   dt: 0.02
-resources:
-  device: auto
+study:
+  factor: loss
+  levels: [mse, smooth_l1]
+  sources: [tuned, uniform]
+tune:
+  sampler: {kind: tpe, startup_trials: 3}
+  scheduler: {kind: asha, grace_period: 1, reduction_factor: 3}
+  trials: 5
+  max_epochs: 6
+  space:
+    hidden_nodes: {kind: choice, values: [16, 32, 64]}
+    learning_rate: {kind: loguniform, low: 1.0e-4, high: 1.0e-2}
 train:
   extra_hidden_layers: 0
-  hidden_nodes: 64
-  loss: smooth_l1
-  epochs: 20
+  hidden_nodes: 32
+  learning_rate: 3.0e-3
+  epochs: 10
   batch_size: 256
   seeds: 4
+validate:
+  steps: 100
 control:
   rate: 50.0
   duration: 8.0
@@ -33,3 +45,5 @@ control:
     horizon: 25
     q: [1.0]
     r: [0.0]
+resources:
+  device: auto

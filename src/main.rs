@@ -47,13 +47,8 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Simulate(args) => println!("{}", moldy::cli::simulate(&args)?),
         Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
-        Command::Query(_) => {
-            return Err(moldy::Error::NotBuilt {
-                command: "query",
-                what: "the results database lands with the orchestrator",
-            }
-            .into())
-        }
+        Command::Query(args) => print!("{}", moldy::cli::query(&args)?),
+        Command::Status(args) => print!("{}", moldy::cli::status(&args)?),
         Command::Figures(_) => {
             return Err(moldy::Error::NotBuilt { command: "figures", what: "figures need the results database" }.into())
         }

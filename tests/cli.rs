@@ -190,7 +190,7 @@ fn bad_cli_usage_exits_2_and_help_shows_examples() {
 
 #[test]
 fn unbuilt_subcommands_say_so_and_fail() {
-    for args in [&["query", "iae"][..], &["figures"][..]] {
+    for args in [&["figures"][..]] {
         let run = moldy(args);
         assert_eq!(run.code, 1, "{args:?}");
         assert!(run.stderr.contains("is not built yet"), "{}", run.stderr);
@@ -219,17 +219,51 @@ fn binary_carries_libtorch_runpath() {
     assert!(Path::new(dir).join("libtorch_cpu.so").exists(), "RUNPATH {dir} lacks libtorch_cpu.so");
 }
 
+/// Rows of a read-only SQL query, as CSV lines without the header.
+fn sql(dir: &Path, query: &str) -> Vec<String> {
+    let run = moldy_in(dir, &["query", "--results", "out", "--format", "csv", "sql", query]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    run.stdout.lines().skip(1).map(|l| l.trim().to_string()).collect()
+}
+
 #[test]
-fn run_builds_the_dataset_and_reports_unbuilt_stages_honestly() {
+fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     let dir = Scratch::new();
     let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
-    let run = moldy_in(&dir.0, &["run", spec, "--device", "cpu", "--results", "out"]);
-    assert_eq!(run.code, 0, "{}", run.stderr);
-    assert!(run.stdout.contains("experiment quickstart on cpu"), "{}", run.stdout);
-    assert!(run.stdout.contains("dataset   done: built 5000 samples (4000 train / 1000 validation)"), "{}", run.stdout);
-    assert!(run.stdout.contains("note: stages not built yet, so not run: tune, train, validate, control, figures"));
-    let again = moldy_in(&dir.0, &["run", spec, "--device", "cpu", "--results", "out"]);
-    assert!(again.stdout.contains("dataset   done: reused 5000 samples"), "{}", again.stdout);
+    let args = ["run", spec, "--device", "cpu", "--results", "out", "--set", "tune.trials=3", "--set", "train.seeds=2"];
+    let run = moldy_in(&dir.0, &args);
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
+    assert!(run.stdout.contains("dataset   done: built 4000 samples (3200 train / 800 validation)"), "{}", run.stdout);
+    // 2 loss levels × (tuned, uniform) × 2 seeds; 2 studies × 3 trials; the PID baseline.
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM models WHERE state = 'ok'"), ["8"]);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM models"), ["8"]);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM tuning_trials WHERE state IN ('complete', 'pruned')"), ["6"]);
+    assert_eq!(sql(&dir.0, "SELECT count(DISTINCT level) FROM models"), ["2"]);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM open_loop"), ["8"]);
+    assert_eq!(sql(&dir.0, "SELECT controller FROM control_trials"), ["pid"]);
+    // Every checkpoint recorded exists with the recorded sha256.
+    let rows = sql(&dir.0, "SELECT checkpoint_path, checkpoint_sha256 FROM models");
+    for row in rows {
+        let (path, sha) = row.split_once(',').unwrap();
+        let bytes = std::fs::read(dir.0.join(path.trim_matches('"')))
+            .or_else(|_| std::fs::read(path.trim_matches('"')))
+            .unwrap();
+        assert_eq!(moldy::hash::sha256_hex(&bytes), sha.trim_matches('"'));
+    }
+    let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out"]);
+    assert_eq!(iae.code, 0, "{}", iae.stderr);
+    assert!(iae.stdout.contains("pid"), "{}", iae.stdout);
+    let again = moldy_in(&dir.0, &args);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert!(again.stdout.contains("(reused)"), "{}", again.stdout);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM models"), ["8"], "a rerun must not add rows");
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM runs"), ["2"]);
+    assert_eq!(
+        sql(&dir.0, "SELECT sum(attempts) FROM jobs"),
+        sql(&dir.0, "SELECT count(*) FROM jobs"),
+        "nothing redone"
+    );
 }
 
 #[test]

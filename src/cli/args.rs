@@ -48,8 +48,13 @@ pub enum Command {
     #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data")]
     Bench(BenchArgs),
     /// Answer questions from the results database.
-    #[command(after_help = "Examples:\n  moldy query iae --experiment loss_study")]
+    #[command(
+        after_help = "Examples:\n  moldy query iae\n  moldy query iae --experiment loss_study --format csv\n  moldy query sql \"SELECT level, count(*) FROM models GROUP BY level\""
+    )]
     Query(QueryArgs),
+    /// Jobs done / pending / failed for an experiment (the spec's, or the most recent).
+    #[command(after_help = "Examples:\n  moldy status experiments/loss_study.yaml\n  moldy status")]
+    Status(StatusArgs),
     /// Render the comparison figures from the results database.
     #[command(after_help = "Examples:\n  moldy figures --experiment loss_study")]
     Figures(FiguresArgs),
@@ -86,8 +91,17 @@ pub struct RunArgs {
 #[derive(Debug, Args)]
 pub struct ResultsArgs {
     /// Results directory (database, datasets, models, figures).
-    #[arg(long, value_name = "DIR", default_value = "results")]
+    #[arg(long, value_name = "DIR", default_value = "results", global = true)]
     pub results: PathBuf,
+    /// The results database only (default: DIR/moldy.sqlite).
+    #[arg(long, value_name = "FILE", global = true)]
+    pub db: Option<PathBuf>,
+}
+
+impl ResultsArgs {
+    pub fn database(&self) -> PathBuf {
+        self.db.clone().unwrap_or_else(|| self.results.join(crate::store::Store::FILE_NAME))
+    }
 }
 
 #[derive(Debug, Args)]
@@ -130,8 +144,45 @@ pub struct BenchArgs {
 
 #[derive(Debug, Args)]
 pub struct QueryArgs {
-    /// What to ask: iae, runs, models, tuning, sql.
-    pub what: Option<String>,
+    #[command(subcommand)]
+    pub what: Query,
+    /// Experiment name (default: the most recently run one).
+    #[arg(long, global = true)]
+    pub experiment: Option<String>,
+    /// Output format: table (aligned, 80 columns), csv or json.
+    #[arg(long, global = true, default_value = "table", value_parser = parse_format)]
+    pub format: crate::store::Format,
+    #[command(flatten)]
+    pub results: ResultsArgs,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Query {
+    /// The paper's comparison: IAE per factor level and hyperparameter source, with PID and analytical baselines.
+    Iae,
+    /// Every recorded `moldy run`.
+    Runs,
+    /// Trained models with their best validation loss and checkpoint.
+    Models,
+    /// The best tuning trials per level and the chosen ones.
+    Tuning,
+    /// Jobs done / pending / failed / interrupted per kind.
+    Status,
+    /// Any read-only SELECT on the results database.
+    Sql {
+        /// The query, e.g. "SELECT level, count(*) FROM models GROUP BY level".
+        query: String,
+    },
+}
+
+fn parse_format(s: &str) -> Result<crate::store::Format, String> {
+    s.parse()
+}
+
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    /// The experiment file (default: the most recently run experiment).
+    pub spec: Option<PathBuf>,
     #[command(flatten)]
     pub results: ResultsArgs,
 }

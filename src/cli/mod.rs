@@ -2,10 +2,13 @@
 
 mod args;
 mod commands;
+mod query;
 mod simulate;
 
 pub use args::{
-    BenchArgs, Cli, Command, DataArgs, FiguresArgs, QueryArgs, ResultsArgs, RunArgs, SimulateArgs, SpecArgs,
+    BenchArgs, Cli, Command, DataArgs, FiguresArgs, Query, QueryArgs, ResultsArgs, RunArgs, SimulateArgs, SpecArgs,
+    StatusArgs,
 };
 pub use commands::{load_spec, report_error};
+pub use query::{query, status};
 pub use simulate::simulate;

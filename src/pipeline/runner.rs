@@ -19,9 +19,26 @@ pub struct RunReport {
     pub workers: usize,
     pub threads: usize,
     pub stages: Vec<(StageKind, StageOutcome)>,
+    /// What failed (the run went on without it).
+    pub failures: Vec<String>,
 }
 
 impl RunReport {
+    pub fn new(plan: &Plan) -> Self {
+        Self {
+            experiment: plan.spec.name.clone(),
+            device: crate::device::describe(plan.device),
+            workers: plan.workers,
+            threads: plan.threads,
+            stages: Vec::new(),
+            failures: Vec::new(),
+        }
+    }
+
+    pub fn push(&mut self, kind: StageKind, outcome: StageOutcome) {
+        self.stages.push((kind, outcome));
+    }
+
     pub fn not_built(&self) -> Vec<StageKind> {
         self.stages.iter().filter(|(_, o)| *o == StageOutcome::NotBuilt).map(|(k, _)| *k).collect()
     }
@@ -43,6 +60,9 @@ impl RunReport {
                 }
             }
         }
+        for f in &self.failures {
+            let _ = writeln!(s, "failed: {f}");
+        }
         let missing = self.not_built();
         if !missing.is_empty() {
             let names: Vec<String> = missing.iter().map(ToString::to_string).collect();
@@ -50,39 +70,4 @@ impl RunReport {
         }
         s
     }
-}
-
-/// Runs every stage of `plan` that this build has.
-pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
-    tch::set_num_threads(plan.threads as i32);
-    let mut stages = Vec::new();
-    for &kind in &plan.stages {
-        let outcome = match kind {
-            StageKind::Dataset => {
-                let p = crate::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir)?;
-                let m = &p.dataset.meta;
-                StageOutcome::Done(format!(
-                    "{} {} samples ({} train / {} validation), {} at {}",
-                    if p.reused { "reused" } else { "built" },
-                    m.train_rows + m.validation_rows,
-                    m.train_rows,
-                    m.validation_rows,
-                    m.source,
-                    p.dir.display()
-                ))
-            }
-            other => {
-                debug_assert!(!other.is_built(), "a built stage needs its runner wired in here");
-                StageOutcome::NotBuilt
-            }
-        };
-        stages.push((kind, outcome));
-    }
-    Ok(RunReport {
-        experiment: plan.spec.name.clone(),
-        device: crate::device::describe(plan.device),
-        workers: plan.workers,
-        threads: plan.threads,
-        stages,
-    })
 }

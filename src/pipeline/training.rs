@@ -27,8 +27,20 @@ pub struct SeedOutcome {
     pub best_val_loss: f64,
     pub end: MemberEnd,
     pub checkpoint: PathBuf,
-    /// Total open-loop IAE over all states (None when the data has no simulator to compare with).
-    pub open_loop_iae: Option<f64>,
+    pub curve: Vec<crate::model::EpochRecord>,
+    /// The open-loop validation (None when the data has no simulator to compare with).
+    pub open_loop: Option<OpenLoopOutcome>,
+}
+
+/// One model's open-loop validation: IAE per state and total, and the rollout beside the truth for the figures.
+#[derive(Debug, Clone)]
+pub struct OpenLoopOutcome {
+    pub iae: Vec<f64>,
+    pub total: f64,
+    /// Named `open_loop_prediction`; columns `time` then the state names.
+    pub prediction: crate::store::Trajectory,
+    /// Named `open_loop_truth`; same columns.
+    pub truth: crate::store::Trajectory,
 }
 
 #[derive(Debug)]
@@ -42,7 +54,8 @@ pub struct TrainingReport {
 
 /// The seed of member `index` of a configuration, derived from the experiment seed.
 pub fn member_seed(experiment_seed: u64, index: usize) -> u64 {
-    Rng::new(experiment_seed).fork(1000 + index as u64).next_u64()
+    // 63 bits, so the seed reads the same in SQLite (signed 64-bit integers).
+    Rng::new(experiment_seed).fork(1000 + index as u64).next_u64() >> 1
 }
 
 #[derive(Serialize)]
@@ -87,7 +100,8 @@ pub fn train_configuration(
             best_val_loss: m.best_val_loss,
             end: m.end.clone(),
             checkpoint: path,
-            open_loop_iae: None,
+            curve: m.curve.clone(),
+            open_loop: None,
         });
     }
     let note = match &spec.data {
@@ -99,8 +113,28 @@ pub fn train_configuration(
             states.extend_from_slice(&truth.x_next[truth.x_next.len() - truth.nx..]);
             let model = LearnedModel::new(trained.network, cards).map_err(model_error)?;
             let ol = open_loop(&model, &truth.x[..truth.nx], &truth.u, &states);
-            for (o, total) in outcomes.iter_mut().zip(&ol.total) {
-                o.open_loop_iae = Some(*total);
+            let mut columns = vec!["time".to_string()];
+            columns.extend(prepared.dataset.meta.state_names.iter().cloned());
+            let with_time = |rows: &mut dyn Iterator<Item = Vec<f32>>| -> Vec<f32> {
+                rows.enumerate().flat_map(|(t, r)| std::iter::once((t as f64 * s.dt) as f32).chain(r)).collect()
+            };
+            let truth_rows = with_time(&mut states.chunks(truth.nx).map(|r| r.iter().map(|&v| v as f32).collect()));
+            for (k, o) in outcomes.iter_mut().enumerate() {
+                let pred = with_time(&mut ol.rollouts[k].chunks(truth.nx).map(<[f32]>::to_vec));
+                o.open_loop = Some(OpenLoopOutcome {
+                    iae: ol.iae[k].clone(),
+                    total: ol.total[k],
+                    prediction: crate::store::Trajectory {
+                        name: "open_loop_prediction".into(),
+                        columns: columns.clone(),
+                        data: pred,
+                    },
+                    truth: crate::store::Trajectory {
+                        name: "open_loop_truth".into(),
+                        columns: columns.clone(),
+                        data: truth_rows.clone(),
+                    },
+                });
             }
             None
         }
@@ -175,7 +209,7 @@ impl TrainingReport {
                 MemberEnd::Stopped { epoch } => format!("stopped at epoch {epoch}"),
             };
             let epoch = o.best_epoch.map_or("-".to_string(), |e| e.to_string());
-            let iae = o.open_loop_iae.map_or("-".to_string(), |v| format!("{v:.3}"));
+            let iae = o.open_loop.as_ref().map_or("-".to_string(), |v| format!("{:.3}", v.total));
             let _ = writeln!(s, "{:>4} {:>10} {:>14.6e} {:>16}  {state}", o.index, epoch, o.best_val_loss, iae);
         }
         if let Some(n) = &self.note {

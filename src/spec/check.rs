@@ -61,6 +61,15 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         c.fail(&field, message);
     }
     check_train(&mut c, &spec.train, state_dim);
+    check_study(&mut c, spec);
+    if let Some(t) = &spec.tune {
+        if t.objective != super::tune::Objective::ValidationLoss {
+            c.fail(
+                "tune.objective",
+                "only `validation_loss` is built so far (open_loop_iae and control_iae are not)".into(),
+            );
+        }
+    }
     for (field, message) in spec.tune.iter().flat_map(|t| t.problems()) {
         c.fail(&field, message);
     }
@@ -241,6 +250,35 @@ fn check_train(c: &mut Checker, t: &TrainSpec, state_dim: usize) {
                     ),
                 );
             }
+        }
+    }
+}
+
+fn check_study(c: &mut Checker, spec: &ExperimentSpec) {
+    let Some(study) = &spec.study else { return };
+    if study.levels.is_empty() {
+        c.fail("study.levels", "must list at least one level".to_string());
+    }
+    if study.sources.is_empty() {
+        c.fail("study.sources", "must list `tuned`, `uniform` or both".to_string());
+    }
+    if study.sources.contains(&super::study::Source::Tuned) && spec.tune.is_none() {
+        c.fail("study.sources", "`tuned` needs a `tune` section (the search space and budget)".to_string());
+    }
+    for (i, level) in study.levels.iter().enumerate() {
+        if let Err(reason) = crate::pipeline::with_param(&spec.train, &study.factor, level) {
+            c.fail(&format!("study.levels.{i}"), reason);
+        }
+    }
+    if let Some(from) = &study.uniform_from {
+        if !study.levels.contains(from) {
+            c.fail("study.uniform_from", format!("`{from}` is not one of `study.levels`"));
+        }
+        if spec.tune.is_none() {
+            c.fail(
+                "study.uniform_from",
+                "takes a level's tuned hyperparameters, so it needs a `tune` section".to_string(),
+            );
         }
     }
 }

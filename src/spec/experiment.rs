@@ -7,6 +7,7 @@ use super::control::ControlSpec;
 use super::data::DataSpec;
 use super::plant::PlantSpec;
 use super::resources::ResourcesSpec;
+use super::study::StudySpec;
 use super::train::TrainSpec;
 use super::tune::TuneSpec;
 use super::validate::ValidateSpec;
@@ -27,6 +28,13 @@ pub struct ExperimentSpec {
     pub plant: PlantSpec,
     /// Where the training data comes from and how it is prepared.
     pub data: DataSpec,
+    /// The factor compared across levels and the hyperparameter sources. Absent: one configuration, the `train`
+    /// section as written.
+    #[serde(default)]
+    pub study: Option<StudySpec>,
+    /// Figures rendered at the end of `moldy run` (names as `moldy figures` takes them).
+    #[serde(default)]
+    pub figures: Vec<String>,
     /// Hyperparameter search per study level: space, sampler, scheduler, budget, objective. Absent: no tuning,
     /// the `train` options are used as written.
     #[serde(default)]

@@ -11,6 +11,7 @@ mod position;
 mod resources;
 mod schema;
 mod source;
+mod study;
 pub(crate) mod tagged;
 mod train;
 mod tune;
@@ -33,6 +34,7 @@ pub use position::Location;
 pub use resources::{DeviceChoice, ResourcesSpec};
 pub use schema::experiment_schema;
 pub use source::{Override, SpecSource};
+pub use study::{Source, StudySpec};
 pub use train::{
     Activation, ConstantSchedule, CyclicSchedule, Init, LinearSchedule, LossMetric, LrSchedule, OptimizerKind,
     PlateauSchedule, TrainSpec,

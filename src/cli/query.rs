@@ -1,0 +1,50 @@
+//! `moldy query` and `moldy status`: reports from the results database, on a read-only connection (they work while
+//! a run is writing).
+
+use super::args::{Query, QueryArgs, StatusArgs};
+use crate::store::{Format, Store};
+
+/// The most recently started experiment in the database.
+fn latest_experiment(store: &Store) -> Result<String, crate::Error> {
+    let table = store
+        .sql("SELECT e.name FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id DESC LIMIT 1")?;
+    let csv = table.render(Format::Csv);
+    csv.lines().nth(1).map(|l| l.trim().trim_matches('"').to_string()).filter(|n| !n.is_empty()).ok_or_else(|| {
+        crate::Error::BadInput(format!("query {}: no experiment has been run yet", store.file().display()))
+    })
+}
+
+fn open(db: &std::path::Path) -> Result<Store, crate::Error> {
+    Ok(Store::open_read_only(db)?)
+}
+
+/// Renders the asked report.
+pub fn query(args: &QueryArgs) -> Result<String, crate::Error> {
+    let store = open(&args.results.database())?;
+    let experiment = || match &args.experiment {
+        Some(e) => Ok(e.clone()),
+        None => latest_experiment(&store),
+    };
+    let table = match &args.what {
+        Query::Iae => store.iae(&experiment()?)?,
+        Query::Runs => store.runs(args.experiment.as_deref())?,
+        Query::Models => store.models(&experiment()?)?,
+        Query::Tuning => store.tuning(&experiment()?)?,
+        Query::Status => store.status(&experiment()?)?,
+        Query::Sql { query } => store.sql(query)?,
+    };
+    Ok(table.render(args.format))
+}
+
+/// `moldy status [SPEC]`.
+pub fn status(args: &StatusArgs) -> Result<String, crate::Error> {
+    let store = open(&args.results.database())?;
+    let experiment = match &args.spec {
+        Some(path) => {
+            let source = crate::spec::SpecSource::read(path).map_err(crate::spec::SpecErrors::from)?;
+            source.load()?.name
+        }
+        None => latest_experiment(&store)?,
+    };
+    Ok(store.status(&experiment)?.render(Format::Table))
+}

@@ -1,0 +1,394 @@
+//! Figure `iae_by_metric` (paper Figs. 5 and 7): the closed-loop IAE of NEMPC with the learned models, per loss
+//! metric (study level), tuned and uniform hyperparameters side by side. A bar is the mean over the successful
+//! trials (as `moldy query iae` reports it), the whisker ±1 sample std, each dot one model (the mean of its
+//! trials). PID and analytical NEMPC are horizontal reference lines.
+
+use std::collections::BTreeMap;
+
+use plotters::backend::DrawingBackend;
+use plotters::chart::ChartBuilder;
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
+use plotters::coord::Shift;
+use plotters::drawing::DrawingArea;
+use plotters::element::{Circle, PathElement, Rectangle};
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::Color;
+
+use super::canvas::{
+    draw_axes_with, draw_label, draw_legend, draw_line, frame, legend_column, mean_std, with_chart, Chart, Dash,
+    DrawResult, Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
+};
+use super::error::FigureError;
+use super::results::Results;
+use super::signals::{common_unit, describe_states};
+use super::style::{
+    compare_levels, fmt_number, level_colour, metric_key, tint, ANALYTICAL, ANNOTATION_PX, NEUTRAL, PID, TEXT, WHITE,
+    WIDTH,
+};
+use crate::store::{Controller, HparamSource};
+
+pub(crate) const NAME: &str = "iae_by_metric";
+
+/// The successful trials of one (level, hyperparameter source).
+#[derive(Debug, Clone, PartialEq)]
+struct Arm {
+    source: HparamSource,
+    /// Total IAE of each successful trial.
+    trials: Vec<f64>,
+    /// Mean total IAE of each model with a successful trial.
+    models: Vec<f64>,
+    failed: usize,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Level {
+    level: String,
+    arms: Vec<Arm>,
+}
+
+/// A baseline controller's mean IAE over its successful trials.
+#[derive(Debug, Clone, PartialEq)]
+struct Baseline {
+    controller: Controller,
+    mean: f64,
+    trials: usize,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct IaeByMetric {
+    experiment: String,
+    states: Vec<String>,
+    levels: Vec<Level>,
+    baselines: Vec<Baseline>,
+}
+
+/// Reads the figure's data; `None` (with a note) when the experiment has no NEMPC trial with a learned model.
+pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<IaeByMetric>, FigureError> {
+    let trials = results.trials()?;
+    type Key = (String, HparamSource);
+    let mut arms: BTreeMap<Key, (Vec<f64>, BTreeMap<String, Vec<f64>>, usize)> = BTreeMap::new();
+    let mut baselines: BTreeMap<Controller, (Vec<f64>, usize)> = BTreeMap::new();
+    let mut state_lists: BTreeMap<Vec<String>, usize> = BTreeMap::new();
+    for trial in trials {
+        let iae = trial.ok_iae();
+        match (trial.record.controller, &trial.model) {
+            (Controller::Nempc, Some(model)) => {
+                let key = (model.record.level.clone(), model.record.hparam_source);
+                let arm = arms.entry(key).or_default();
+                match iae {
+                    Some(v) => {
+                        arm.0.push(v);
+                        arm.1.entry(model.job.clone()).or_default().push(v);
+                    }
+                    None => arm.2 += 1,
+                }
+                *state_lists.entry(trial.record.states.clone()).or_default() += 1;
+            }
+            (Controller::Nempc, None) => notes.push(format!("control trial `{}` has no model; left out", trial.job)),
+            (baseline, _) => {
+                let entry = baselines.entry(baseline).or_default();
+                match iae {
+                    Some(v) => entry.0.push(v),
+                    None => entry.1 += 1,
+                }
+            }
+        }
+    }
+    if arms.is_empty() {
+        notes.push("no NEMPC control trial with a learned model is recorded; nothing to compare".to_string());
+        return Ok(None);
+    }
+    let states = state_lists.iter().max_by_key(|(_, n)| **n).map(|(s, _)| s.clone()).unwrap_or_default();
+    if state_lists.len() > 1 {
+        notes.push(format!(
+            "the trials sum their IAE over different states; the title names the most common ({})",
+            states.join(", ")
+        ));
+    }
+    let mut levels: BTreeMap<String, Vec<Arm>> = BTreeMap::new();
+    for ((level, source), (values, models, failed)) in arms {
+        if failed > 0 {
+            notes.push(format!("{level} ({source}): {failed} failed trial(s) counted but not in the statistics"));
+        }
+        let models = models.values().filter_map(|v| mean_std(v).map(|(m, _)| m)).collect();
+        levels.entry(level).or_default().push(Arm { source, trials: values, models, failed });
+    }
+    let mut levels: Vec<Level> = levels.into_iter().map(|(level, arms)| Level { level, arms }).collect();
+    levels.sort_by(|a, b| compare_levels(&a.level, &b.level));
+    for level in &mut levels {
+        level.arms.sort_by_key(|arm| arm.source);
+    }
+
+    let mut kept = vec![];
+    for (controller, what) in [(Controller::Pid, "PID"), (Controller::Analytical, "analytical NEMPC")] {
+        match baselines.get(&controller) {
+            Some((values, _)) if !values.is_empty() => {
+                let (mean, _) = mean_std(values).expect("not empty");
+                kept.push(Baseline { controller, mean, trials: values.len() });
+            }
+            Some((_, failed)) => notes.push(format!("all {failed} {what} baseline trial(s) failed; its line is left out")),
+            None => notes.push(format!("no {what} baseline trial is recorded; its line is left out")),
+        }
+    }
+    Ok(Some(IaeByMetric { experiment: results.experiment.clone(), states, levels, baselines: kept }))
+}
+
+impl IaeByMetric {
+    /// Bar centre and width of arm `k` of `n` in group `i`.
+    fn slot(i: usize, k: usize, n: usize) -> (f64, f64) {
+        if n <= 1 {
+            return (i as f64, 0.5);
+        }
+        let width = 0.8 / n as f64;
+        (i as f64 - 0.4 + width * (k as f64 + 0.5), width * 0.85)
+    }
+
+    fn all_values(&self) -> Vec<f64> {
+        let mut values = vec![];
+        for arm in self.levels.iter().flat_map(|l| &l.arms) {
+            values.extend(&arm.trials);
+            values.extend(&arm.models);
+            if let Some((mean, Some(std))) = mean_std(&arm.trials) {
+                values.push(mean + std);
+            }
+        }
+        values.extend(self.baselines.iter().map(|b| b.mean));
+        values
+    }
+
+    fn title(&self) -> String {
+        format!("Closed-loop IAE over {}, {}, by loss metric", describe_states(&self.states), self.unit())
+    }
+
+    fn unit(&self) -> String {
+        common_unit(&self.states)
+    }
+
+    fn legend(&self) -> Vec<LegendEntry> {
+        let mut entries = vec![
+            LegendEntry::new("Hyperparameters", Mark::Heading),
+            LegendEntry::new("tuned per metric (left bar)", Mark::Swatch { fill: NEUTRAL, border: NEUTRAL }),
+            LegendEntry::new("uniform, shared (right bar)", Mark::Swatch { fill: tint(NEUTRAL, 0.6), border: NEUTRAL }),
+            LegendEntry::new("mean ± 1 std over trials", Mark::ErrorBar { colour: TEXT }),
+            LegendEntry::new("one model (mean of its trials)", Mark::Dot { colour: TEXT, filled: false }),
+        ];
+        if !self.baselines.is_empty() {
+            entries.push(LegendEntry::new("Baselines (mean IAE)", Mark::Heading));
+        }
+        for baseline in &self.baselines {
+            let (label, mark) = baseline_style(baseline.controller);
+            entries.push(LegendEntry::new(
+                format!("{label}: {} over {} trial(s)", fmt_number(baseline.mean), baseline.trials),
+                mark,
+            ));
+        }
+        entries
+    }
+
+    fn draw_bars<DB, Y>(&self, chart: &mut Chart<'_, DB, plotters::coord::types::RangedCoordf64, Y>, scale: YScale) -> DrawResult
+    where
+        DB: DrawingBackend,
+        DB::ErrorType: 'static,
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let bottom = scale.bottom();
+        let right = self.levels.len() as f64 - 0.5;
+        for baseline in &self.baselines {
+            let (label, mark) = baseline_style(baseline.controller);
+            let Mark::Line { colour, width, dash } = mark else { unreachable!("baselines are lines") };
+            draw_line(chart, &[(-0.5, baseline.mean), (right, baseline.mean)], colour.stroke_width(width), dash)?;
+            let pos = Pos::new(HPos::Right, VPos::Bottom);
+            let text = format!("{label} {}", fmt_number(baseline.mean));
+            draw_label(chart, &text, (right - 0.02, baseline.mean), ANNOTATION_PX, pos)?;
+        }
+        for (i, level) in self.levels.iter().enumerate() {
+            let colour = level_colour(&level.level);
+            for (k, arm) in level.arms.iter().enumerate() {
+                let (x, width) = Self::slot(i, k, level.arms.len());
+                let (fill, border) = match arm.source {
+                    HparamSource::Tuned => (colour, colour),
+                    HparamSource::Uniform => (tint(colour, 0.6), colour),
+                };
+                let mut top = bottom;
+                if let Some((mean, std)) = mean_std(&arm.trials) {
+                    let corners = [(x - width / 2.0, bottom), (x + width / 2.0, scale.keep(mean).max(bottom))];
+                    chart.draw_series(std::iter::once(Rectangle::new(corners, fill.filled())))?;
+                    chart.draw_series(std::iter::once(Rectangle::new(corners, border.stroke_width(2))))?;
+                    top = top.max(mean);
+                    if let Some(std) = std {
+                        let (lo, hi) = ((mean - std).max(bottom), mean + std);
+                        let style = TEXT.stroke_width(2);
+                        let cap = width / 5.0;
+                        let lines = [
+                            vec![(x, lo), (x, hi)],
+                            vec![(x - cap, lo), (x + cap, lo)],
+                            vec![(x - cap, hi), (x + cap, hi)],
+                        ];
+                        chart.draw_series(lines.into_iter().map(|l| PathElement::new(l, style)))?;
+                        top = top.max(hi);
+                    }
+                }
+                let n = arm.models.len();
+                for (j, &v) in arm.models.iter().enumerate() {
+                    let offset = if n > 1 { (j as f64 / (n - 1) as f64 - 0.5) * width * 0.6 } else { 0.0 };
+                    let at = (x + offset, scale.keep(v));
+                    if at.1.is_finite() {
+                        chart.draw_series(std::iter::once(Circle::new(at, 6, WHITE.filled())))?;
+                        chart.draw_series(std::iter::once(Circle::new(at, 6, TEXT.stroke_width(2))))?;
+                    }
+                    top = top.max(v);
+                }
+                let mut text = format!("n={}", arm.trials.len());
+                if arm.failed > 0 {
+                    text.push_str(&format!(" +{} failed", arm.failed));
+                }
+                draw_label(chart, &text, (x, top), ANNOTATION_PX, Pos::new(HPos::Center, VPos::Bottom))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn baseline_style(controller: Controller) -> (&'static str, Mark) {
+    match controller {
+        Controller::Pid => ("differential PID", Mark::Line { colour: PID, width: 3, dash: Dash::Dashed }),
+        _ => ("analytical NEMPC", Mark::Line { colour: ANALYTICAL, width: 3, dash: Dash::Dotted }),
+    }
+}
+
+impl Figure for IaeByMetric {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (WIDTH, 1000)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<Layout>
+    where
+        DB::ErrorType: 'static,
+    {
+        let subtitle = format!(
+            "experiment {} · bar: mean over successful trials · Σ over control steps of |x − x_desired|, no dt",
+            self.experiment
+        );
+        let body = frame(root, &self.title(), Some(&subtitle))?;
+        let (plot, legend_area) = legend_column(&body);
+        let legend = draw_legend(&legend_area, &self.legend())?;
+        let names: Vec<String> = self.levels.iter().map(|l| metric_key(&l.level)).collect();
+        let mut values = self.all_values();
+        // Room above the tallest bar for its n= label.
+        let top = values.iter().copied().filter(|v| v.is_finite()).fold(0.0, f64::max);
+        values.push(top * 1.08);
+        let scale = YScale::fit(&values, true, Some(40.0));
+        let y_desc = format!("total IAE, {}{}", self.unit(), if scale.is_log() { " (log scale)" } else { "" });
+        let n = self.levels.len();
+        let mut builder = ChartBuilder::on(&plot);
+        builder.margin(16).margin_right(24).x_label_area_size(90).y_label_area_size(120);
+        let panel = draw_panel(&mut builder, n, scale, &names, &y_desc, self)?;
+        Ok(Layout { panels: vec![panel], legend })
+    }
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    builder: &mut ChartBuilder<'_, '_, DB>,
+    n: usize,
+    scale: YScale,
+    names: &[String],
+    y_desc: &str,
+    figure: &IaeByMetric,
+) -> DrawResult<PixelRect>
+where
+    DB::ErrorType: 'static,
+{
+    let label = |v: &f64| {
+        let i = v.round();
+        if (v - i).abs() < 1e-6 && i >= 0.0 {
+            names.get(i as usize).cloned().unwrap_or_default()
+        } else {
+            String::new()
+        }
+    };
+    with_chart!(builder, -0.5..n as f64 - 0.5, scale, |chart| {
+        draw_axes_with(&mut chart, "loss metric of the trained models (study level)", y_desc, n.max(1), &label)?;
+        figure.draw_bars(&mut chart, scale)?;
+        Ok(PixelRect::of(chart.plotting_area()))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::figures::canvas::{render_rgb, svg_text};
+    use crate::figures::testkit::{count_colour, Fixture};
+
+    #[test]
+    fn bars_points_and_baselines_are_drawn_in_metric_colours() {
+        let fixture = Fixture::build("iae", Fixture::FULL);
+        let store = fixture.reader();
+        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
+        let mut notes = vec![];
+        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        assert!(notes.iter().all(|n| !n.contains("baseline")), "{notes:?}");
+        assert_eq!(figure.levels.len(), 3);
+        assert_eq!(figure.levels[0].level, "loss=cosine", "paper metrics in order");
+        let mse = &figure.levels[1];
+        assert_eq!(mse.arms.iter().map(|a| a.source).collect::<Vec<_>>(), [HparamSource::Tuned, HparamSource::Uniform]);
+        assert_eq!(mse.arms[0].trials.len(), Fixture::SEEDS);
+        assert_eq!(figure.baselines.len(), 2);
+
+        let (pixels, layout) = render_rgb(&figure);
+        assert_eq!(layout.panels.len(), 1);
+        let legend = layout.legend.expect("a legend");
+        assert!(!legend.overlaps(&layout.panels[0]), "legend {legend:?} over the plot {:?}", layout.panels[0]);
+        for level in ["loss=cosine", "loss=mse", "loss=smooth_l1"] {
+            let colour = level_colour(level);
+            let inside = count_colour(&pixels, figure.size(), layout.panels[0], colour);
+            assert!(inside > 500, "{level}: only {inside} pixels of its colour in the plot");
+            let tinted = count_colour(&pixels, figure.size(), layout.panels[0], tint(colour, 0.6));
+            assert!(tinted > 500, "{level}: uniform bar missing ({tinted} px)");
+        }
+
+        let (svg, _) = svg_text(&figure).unwrap();
+        for text in [
+            "Closed-loop IAE over θ and φ (u, v), rad, by loss metric",
+            "total IAE, rad",
+            "loss metric of the trained models (study level)",
+            "differential PID",
+            "analytical NEMPC",
+            "tuned per metric",
+            "uniform, shared",
+            ">mse<",
+            ">cosine<",
+            ">smooth_l1<",
+        ] {
+            assert!(svg.contains(text), "the SVG lacks `{text}`");
+        }
+        assert!(svg.contains(r#"width="1600""#) && svg.contains(r#"height="1000""#));
+    }
+
+    #[test]
+    fn without_pid_trials_the_line_is_left_out_with_a_note() {
+        let fixture = Fixture::build("iae-nopid", Fixture { pid: false, ..Fixture::FULL });
+        let store = fixture.reader();
+        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
+        let mut notes = vec![];
+        let figure = load(&results, &mut notes).unwrap().expect("still drawn");
+        assert!(notes.iter().any(|n| n.contains("no PID baseline trial")), "{notes:?}");
+        assert_eq!(figure.baselines.iter().map(|b| b.controller).collect::<Vec<_>>(), [Controller::Analytical]);
+        let (svg, _) = svg_text(&figure).unwrap();
+        assert!(!svg.contains("differential PID"), "a PID line was drawn");
+        assert!(svg.contains("analytical NEMPC"));
+    }
+
+    #[test]
+    fn no_control_trials_means_no_figure_and_a_note() {
+        let fixture = Fixture::build("iae-empty", Fixture::EMPTY);
+        let store = fixture.reader();
+        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
+        let mut notes = vec![];
+        assert!(load(&results, &mut notes).unwrap().is_none());
+        assert!(notes[0].contains("no NEMPC control trial"), "{notes:?}");
+    }
+}

@@ -1,0 +1,607 @@
+//! `moldy run`: expands an experiment into jobs (dataset → tune per level → train per configuration, with its
+//! open-loop validation → control per configuration, baselines beside them → figures), runs every job whose
+//! content key is not recorded as done, and records each job's results in one transaction.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::log::log;
+use super::params::{with_param, with_params};
+use super::plan::{Plan, StageKind};
+use super::runner::{RunReport, StageOutcome};
+use super::training::{member_seed, train_configuration, TrainingReport};
+use crate::data::Prepared;
+use crate::hash::{content_key, sha256_hex};
+use crate::model::{train, EpochReport, MemberEnd};
+use crate::spec::{ExperimentSpec, Source, TrainSpec, TuneSpec};
+use crate::store::{
+    DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord, ModelState, NewRun, OpenLoopRecord,
+    RunId, RunLock, RunState, Store, TrialState, TuningTrialRecord,
+};
+use crate::tune::{Decision, Intermediate, ParamValue, Study, TrialRecord, TrialResult};
+
+/// Hyperparameters by name.
+type Params = BTreeMap<String, ParamValue>;
+
+/// Part of every job key: bumped when what a job computes changes meaning.
+const JOB_FORMAT: u32 = 1;
+
+/// One configuration to train: a study level with a hyperparameter source.
+#[derive(Debug, Clone)]
+pub struct Configuration {
+    /// `factor=value`, e.g. `loss=mse` (`default` without a study).
+    pub level: String,
+    pub value: Option<ParamValue>,
+    pub source: Source,
+}
+
+/// Everything a job sees.
+struct Context<'a> {
+    plan: &'a Plan,
+    db: PathBuf,
+    run: RunId,
+}
+
+impl Context<'_> {
+    fn spec(&self) -> &ExperimentSpec {
+        &self.plan.spec
+    }
+    fn store(&self) -> Result<Store, crate::Error> {
+        Ok(Store::open(&self.db)?)
+    }
+}
+
+/// The levels × sources of the spec's study (one `default` configuration without a study).
+pub fn configurations(spec: &ExperimentSpec) -> Vec<Configuration> {
+    match &spec.study {
+        None => vec![Configuration { level: "default".into(), value: None, source: Source::Uniform }],
+        Some(study) => study
+            .levels
+            .iter()
+            .flat_map(|v| {
+                study.sources.iter().map(move |&source| Configuration {
+                    level: format!("{}={v}", study.factor),
+                    value: Some(v.clone()),
+                    source,
+                })
+            })
+            .collect(),
+    }
+}
+
+/// Runs the plan. Jobs already done are skipped; failed jobs are recorded and the others go on.
+pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
+    std::fs::create_dir_all(&plan.results_dir)
+        .map_err(|e| crate::Error::Run(format!("create results directory {}: {e}", plan.results_dir.display())))?;
+    let lock = RunLock::acquire(&plan.results_dir)?;
+    let db = plan.results_dir.join(crate::store::Store::FILE_NAME);
+    let mut store = Store::open(&db)?;
+    let swept = store.sweep_interrupted(&lock)?;
+    if swept > 0 {
+        log(format!("{swept} job(s) left running by an earlier, interrupted run will be redone"));
+    }
+    let spec_text = serde_yaml::to_string(&plan.spec).unwrap_or_default();
+    let run = store.begin_run(&NewRun {
+        experiment: plan.spec.name.clone(),
+        description: Some(plan.spec.description.clone()).filter(|d| !d.is_empty()),
+        spec: spec_text,
+        spec_hash: content_key(&plan.spec),
+        git_revision: option_env!("MOLDY_GIT_REVISION").map(str::to_string),
+        moldy_version: env!("CARGO_PKG_VERSION").into(),
+        libtorch_version: option_env!("MOLDY_LIBTORCH_VERSION").map(str::to_string),
+        device: crate::device::describe(plan.device),
+        host: crate::store::host_name(),
+    })?;
+    let cx = Context { plan, db, run };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(plan.workers)
+        .start_handler({
+            let threads = plan.threads as i32;
+            move |_| tch::set_num_threads(threads)
+        })
+        .build()
+        .map_err(|e| crate::Error::Run(format!("start {} worker threads: {e}", plan.workers)))?;
+    tch::set_num_threads(plan.threads as i32);
+    let mut report = RunReport::new(plan);
+    let mut failures = Vec::new();
+
+    // Dataset.
+    let started = Instant::now();
+    let prepared = crate::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir)?;
+    let dataset_job = format!("dataset/{}", prepared.dataset.meta.key);
+    let reused = record_dataset(&cx, &mut store, &dataset_job, &prepared, started.elapsed().as_secs_f64())?;
+    let m = &prepared.dataset.meta;
+    report.push(
+        StageKind::Dataset,
+        StageOutcome::Done(format!(
+            "{} {} samples ({} train / {} validation), {} at {}",
+            if reused { "reused" } else { "built" },
+            m.train_rows + m.validation_rows,
+            m.train_rows,
+            m.validation_rows,
+            m.source,
+            prepared.dir.display()
+        )),
+    );
+
+    // Tuning, one study per level that needs it.
+    let configs = configurations(&plan.spec);
+    let tune_levels = tune_levels(&plan.spec, &configs);
+    let tuned: Vec<(String, Result<Params, String>)> = pool.install(|| {
+        tune_levels
+            .par_iter()
+            .map(|(level, value)| {
+                (level.clone(), tune_job(&cx, &prepared, level, value.as_ref()).map_err(|e| e.to_string()))
+            })
+            .collect()
+    });
+    let mut tuned_params = BTreeMap::new();
+    let mut tune_summary = Vec::new();
+    for (level, result) in tuned {
+        match result {
+            Ok(p) => {
+                tune_summary.push(format!("{level}: {}", render_params(&p)));
+                tuned_params.insert(level, p);
+            }
+            Err(e) => {
+                failures.push(format!("tune {level}: {e}"));
+                tune_summary.push(format!("{level}: failed"));
+            }
+        }
+    }
+    report.push(
+        StageKind::Tune,
+        if tune_levels.is_empty() {
+            StageOutcome::Done("nothing to tune (no `tuned` source)".into())
+        } else {
+            StageOutcome::Done(tune_summary.join("; "))
+        },
+    );
+
+    // Training (with open-loop validation), one ensemble per configuration.
+    let trained: Vec<(Configuration, Result<TrainOutcome, String>)> = pool.install(|| {
+        configs
+            .par_iter()
+            .map(|c| (c.clone(), train_job(&cx, &prepared, c, &tuned_params).map_err(|e| e.to_string())))
+            .collect()
+    });
+    let mut train_summary = Vec::new();
+    for (c, r) in &trained {
+        match r {
+            Ok(o) => train_summary.push(format!(
+                "{}/{}: {} models{}",
+                c.level,
+                source_name(c.source),
+                o.model_jobs.len(),
+                if o.reused { " (reused)" } else { "" }
+            )),
+            Err(e) => failures.push(format!("train {}/{}: {e}", c.level, source_name(c.source))),
+        }
+    }
+    report.push(StageKind::Train, StageOutcome::Done(train_summary.join("; ")));
+    report.push(StageKind::Validate, StageOutcome::Done("open-loop validation ran with each training job".into()));
+    // Control: the learned models under NEMPC, and the baselines.
+    let task = super::control_jobs::Task::new(&plan.spec, &plan.spec_dir)?;
+    let mut control_summary = Vec::new();
+    if plan.spec.control.baselines.contains(&crate::spec::Baseline::Pid) {
+        match super::control_jobs::pid_baseline(&plan.spec, &task, &mut store, run) {
+            Ok((_, reused)) => control_summary.push(format!("pid baseline{}", if reused { " (reused)" } else { "" })),
+            Err(e) => failures.push(format!("baseline pid: {e}")),
+        }
+    }
+    control_summary.push("NEMPC trials not built yet".into());
+    report.push(StageKind::Control, StageOutcome::Done(control_summary.join("; ")));
+    report.push(StageKind::Figures, StageOutcome::NotBuilt);
+    let state = if failures.is_empty() { RunState::Finished } else { RunState::Failed };
+    store.finish_run(run, state, (!failures.is_empty()).then(|| failures.join("; ")).as_deref())?;
+    report.failures = failures;
+    Ok(report)
+}
+
+fn source_name(s: Source) -> &'static str {
+    match s {
+        Source::Tuned => "tuned",
+        Source::Uniform => "uniform",
+    }
+}
+
+fn render_params(p: &BTreeMap<String, ParamValue>) -> String {
+    p.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(", ")
+}
+
+/// Levels that need a tuning study: every level with a `tuned` source, and the level the uniform set comes from.
+fn tune_levels(spec: &ExperimentSpec, configs: &[Configuration]) -> Vec<(String, Option<ParamValue>)> {
+    let mut levels: Vec<(String, Option<ParamValue>)> = Vec::new();
+    let mut add = |level: &str, value: &Option<ParamValue>| {
+        if !levels.iter().any(|(l, _)| l == level) {
+            levels.push((level.to_string(), value.clone()));
+        }
+    };
+    for c in configs.iter().filter(|c| c.source == Source::Tuned) {
+        add(&c.level, &c.value);
+    }
+    if let Some(study) = &spec.study {
+        if let Some(from) = &study.uniform_from {
+            add(&format!("{}={from}", study.factor), &Some(from.clone()));
+        }
+    }
+    levels
+}
+
+/// Records the dataset job; true when it was already recorded.
+fn record_dataset(
+    cx: &Context,
+    store: &mut Store,
+    key: &str,
+    p: &Prepared,
+    seconds: f64,
+) -> Result<bool, crate::Error> {
+    if store.job_state(key)? == Some(JobState::Done) {
+        return Ok(true);
+    }
+    store.begin_job(key, JobKind::Dataset, cx.run)?;
+    let manifest = std::fs::read(p.dir.join("manifest.json")).unwrap_or_default();
+    store.transaction(|tx| {
+        tx.put_dataset(
+            key,
+            &DatasetRecord {
+                key: p.dataset.meta.key.clone(),
+                path: p.dir.display().to_string(),
+                manifest_sha256: sha256_hex(&manifest),
+                train_rows: p.dataset.meta.train_rows as i64,
+                validation_rows: p.dataset.meta.validation_rows as i64,
+                source: p.dataset.meta.source.clone(),
+            },
+        )?;
+        tx.finish_job(key, seconds)
+    })?;
+    Ok(p.reused)
+}
+
+/// The `train` options of a level before tuning: the spec's, with the study factor set to the level's value.
+fn level_train(spec: &ExperimentSpec, value: Option<&ParamValue>) -> Result<TrainSpec, crate::Error> {
+    match (&spec.study, value) {
+        (Some(study), Some(v)) => with_param(&spec.train, &study.factor, v).map_err(crate::Error::BadInput),
+        _ => Ok(spec.train.clone()),
+    }
+}
+
+#[derive(Serialize)]
+struct TuneKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    dataset: &'a str,
+    level: &'a str,
+    base: &'a TrainSpec,
+    tune: &'a TuneSpec,
+    seed: u64,
+}
+
+/// Tunes one level (resuming its recorded trials) and returns the chosen hyperparameters.
+fn tune_job(
+    cx: &Context,
+    p: &Prepared,
+    level: &str,
+    value: Option<&ParamValue>,
+) -> Result<BTreeMap<String, ParamValue>, crate::Error> {
+    let spec = cx.spec();
+    let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
+    let base = level_train(spec, value)?;
+    let key = format!(
+        "tune/{}",
+        content_key(&TuneKey {
+            format: JOB_FORMAT,
+            experiment: &spec.name,
+            dataset: &p.dataset.meta.key,
+            level,
+            base: &base,
+            tune,
+            seed: spec.seed
+        })
+    );
+    let mut store = cx.store()?;
+    let done = store.job_state(&key)? == Some(JobState::Done);
+    if !done {
+        store.begin_job(&key, JobKind::Tune, cx.run)?;
+    }
+    let recorded = if done {
+        store.tuning_trials(&spec.name, level)?
+    } else {
+        store.transaction(|tx| tx.resume_study(&key, level))?
+    };
+    let records: Vec<TrialRecord> = recorded.iter().map(to_trial_record).collect::<Result<_, _>>()?;
+    let study_seed =
+        spec.seed ^ content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
+    let resumed = records.len();
+    let mut study =
+        Study::resume_from_spec(tune, study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    if done {
+        let best = study
+            .best_trial()
+            .ok_or_else(|| crate::Error::Run(format!("tuning {level} recorded no complete trial")))?;
+        return Ok(best.params.clone());
+    }
+    let started = Instant::now();
+    if resumed > 0 {
+        log(format!("tune {level}: resuming after {resumed} recorded trials"));
+    }
+    // Trials a crashed run left running are redone with their own parameters, so numbering stays as it was.
+    let pending: Vec<(usize, BTreeMap<String, ParamValue>)> =
+        study.trials().iter().filter(|t| t.result.is_none()).map(|t| (t.number, t.params.clone())).collect();
+    let mut queue: std::collections::VecDeque<(usize, BTreeMap<String, ParamValue>)> = pending.into();
+    while study.trials().iter().filter(|t| t.result.is_some()).count() < tune.trials {
+        let (number, params) = match queue.pop_front() {
+            Some(t) => t,
+            None => {
+                let t = study.ask().map_err(|e| crate::Error::Run(e.to_string()))?;
+                (t.number, t.params)
+            }
+        };
+        run_trial(cx, &key, level, &base, tune, &mut study, number, &params)?;
+    }
+    let best =
+        study.best_trial().cloned().ok_or_else(|| crate::Error::Run(format!("tuning {level}: every trial failed")))?;
+    store.transaction(|tx| {
+        let trials = tx.resume_study(&key, level)?;
+        if let Some(t) = trials.iter().find(|t| t.record.number == best.number as i64) {
+            tx.choose_trial(&key, level, HparamSource::Tuned, t.id)?;
+        }
+        tx.finish_job(&key, started.elapsed().as_secs_f64())
+    })?;
+    log(format!("tune {level}: done, best trial {} ({})", best.number, render_params(&best.params)));
+    Ok(best.params)
+}
+
+/// Trains one tuning trial (one member), reporting each epoch to the study's scheduler, and records it.
+#[allow(clippy::too_many_arguments)]
+fn run_trial(
+    cx: &Context,
+    key: &str,
+    level: &str,
+    base: &TrainSpec,
+    tune: &TuneSpec,
+    study: &mut Study,
+    number: usize,
+    params: &BTreeMap<String, ParamValue>,
+) -> Result<(), crate::Error> {
+    let started = Instant::now();
+    let record = |store: &mut Store,
+                  state: TrialState,
+                  epochs: &[EpochRecord],
+                  objective: Option<f64>,
+                  pruned_at: Option<i64>,
+                  error: Option<String>| {
+        store.transaction(|tx| {
+            let id = tx.put_tuning_trial(
+                key,
+                &TuningTrialRecord {
+                    level: level.to_string(),
+                    number: number as i64,
+                    params: serde_json::to_value(params).unwrap_or_default(),
+                    state,
+                    epochs: epochs.len() as i64,
+                    pruned_at,
+                    objective,
+                    error: error.clone(),
+                    seconds: Some(started.elapsed().as_secs_f64()),
+                },
+            )?;
+            tx.put_tuning_epochs(id, epochs)
+        })
+    };
+    let mut store = cx.store()?;
+    record(&mut store, TrialState::Running, &[], None, None, None)?;
+    let train_spec = match with_params(base, params) {
+        Ok(t) => TrainSpec { epochs: tune.max_epochs, seeds: 1, ..t },
+        Err(reason) => {
+            study.tell(number, TrialResult::Failed(reason.clone())).map_err(|e| crate::Error::Run(e.to_string()))?;
+            record(&mut store, TrialState::Failed, &[], None, None, Some(reason))?;
+            return Ok(());
+        }
+    };
+    let prepared = crate::data::prepare(cx.spec(), &cx.plan.spec_dir, &cx.plan.results_dir)?;
+    let seed = member_seed(cx.spec().seed, 10_000 + number);
+    let mut pruned = false;
+    let mut observer = |r: &EpochReport| {
+        let v = r.records[0].as_ref().map_or(f64::NAN, |e| e.val_loss);
+        let stop = matches!(study.report(number, r.epoch + 1, v), Ok(Decision::Prune));
+        pruned |= stop;
+        vec![stop]
+    };
+    let trained = train(&prepared.dataset, &train_spec, &[seed], cx.plan.device, &mut observer)
+        .map_err(|e| crate::Error::Run(e.to_string()))?;
+    let m = &trained.members[0];
+    let epochs: Vec<EpochRecord> = m.curve.iter().map(epoch_record).collect();
+    let (state, result, pruned_at, error) = match &m.end {
+        MemberEnd::Diverged { epoch, reason } => (
+            TrialState::Failed,
+            TrialResult::Failed(format!("diverged at epoch {epoch}: {reason}")),
+            None,
+            Some(reason.clone()),
+        ),
+        MemberEnd::Stopped { epoch } if pruned => (
+            TrialState::Pruned,
+            TrialResult::Pruned(m.curve.last().map_or(f64::NAN, |e| e.val_loss)),
+            Some(*epoch as i64 + 1),
+            None,
+        ),
+        _ => (TrialState::Complete, TrialResult::Complete(m.best_val_loss), None, None),
+    };
+    let objective = match &result {
+        TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
+        TrialResult::Failed(_) => None,
+    };
+    study.tell(number, result).map_err(|e| crate::Error::Run(e.to_string()))?;
+    record(&mut store, state, &epochs, objective, pruned_at, error)?;
+    Ok(())
+}
+
+fn epoch_record(e: &crate::model::EpochRecord) -> EpochRecord {
+    EpochRecord {
+        epoch: e.epoch as i64,
+        train_loss: e.train_loss,
+        validation_loss: Some(e.val_loss),
+        lr: e.lr,
+        seconds: e.seconds,
+    }
+}
+
+/// Rebuilds a study's trial from its database rows.
+fn to_trial_record(t: &crate::store::RecordedTrial) -> Result<TrialRecord, crate::Error> {
+    let r = &t.record;
+    let params: BTreeMap<String, ParamValue> = serde_json::from_value(r.params.clone())
+        .map_err(|e| crate::Error::Run(format!("read tuning trial {} of `{}`: {e}", r.number, r.level)))?;
+    let intermediate = t
+        .epochs
+        .iter()
+        .map(|e| Intermediate { step: e.epoch as usize + 1, value: e.validation_loss.unwrap_or(f64::NAN) })
+        .collect();
+    let result = match r.state {
+        TrialState::Running => None,
+        TrialState::Complete => Some(TrialResult::Complete(r.objective.unwrap_or(f64::NAN))),
+        TrialState::Pruned => Some(TrialResult::Pruned(r.objective.unwrap_or(f64::NAN))),
+        TrialState::Failed => Some(TrialResult::Failed(r.error.clone().unwrap_or_default())),
+    };
+    Ok(TrialRecord { number: r.number as usize, params, intermediate, result })
+}
+
+/// What a train job left.
+pub struct TrainOutcome {
+    pub reused: bool,
+    pub model_jobs: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct TrainKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    dataset: &'a str,
+    level: &'a str,
+    source: &'a str,
+    train: &'a TrainSpec,
+    validate: &'a crate::spec::ValidateSpec,
+    seed: u64,
+}
+
+/// Trains one configuration's seeds, validates them open-loop, and records every model.
+fn train_job(
+    cx: &Context,
+    p: &Prepared,
+    c: &Configuration,
+    tuned: &BTreeMap<String, BTreeMap<String, ParamValue>>,
+) -> Result<TrainOutcome, crate::Error> {
+    let spec = cx.spec();
+    let base = level_train(spec, c.value.as_ref())?;
+    let params = match c.source {
+        Source::Tuned => tuned.get(&c.level).cloned().ok_or_else(|| crate::Error::Run("its tuning failed".into()))?,
+        Source::Uniform => match spec.study.as_ref().and_then(|s| s.uniform_from.as_ref().map(|f| (s, f))) {
+            Some((study, from)) => {
+                let from_level = format!("{}={from}", study.factor);
+                let mut p = tuned
+                    .get(&from_level)
+                    .cloned()
+                    .ok_or_else(|| crate::Error::Run(format!("tuning {from_level} failed")))?;
+                // The uniform set never overrides the factor itself.
+                p.remove(&study.factor);
+                p
+            }
+            None => BTreeMap::new(),
+        },
+    };
+    let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
+    let source = source_name(c.source);
+    let key = format!(
+        "train/{}",
+        content_key(&TrainKey {
+            format: JOB_FORMAT,
+            experiment: &spec.name,
+            dataset: &p.dataset.meta.key,
+            level: &c.level,
+            source,
+            train: &train_spec,
+            validate: &spec.validate,
+            seed: spec.seed,
+        })
+    );
+    let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
+    let mut store = cx.store()?;
+    if store.job_state(&key)? == Some(JobState::Done) {
+        return Ok(TrainOutcome { reused: true, model_jobs });
+    }
+    store.begin_job(&key, JobKind::Train, cx.run)?;
+    log(format!("train {}/{source}: {} seeds × {} epochs", c.level, train_spec.seeds, train_spec.epochs));
+    let result = train_configuration(spec, p, &train_spec, &cx.plan.results_dir, cx.plan.device);
+    let report: TrainingReport = match result {
+        Ok(r) => r,
+        Err(e) => {
+            store.fail_job(&key, &e.to_string())?;
+            return Err(e);
+        }
+    };
+    for job in &model_jobs {
+        if store.job_state(job)? != Some(JobState::Done) {
+            store.begin_job(job, JobKind::Train, cx.run)?;
+        }
+    }
+    let hparams = serde_json::to_value(&train_spec).unwrap_or_default();
+    let hsource = match c.source {
+        Source::Tuned => HparamSource::Tuned,
+        Source::Uniform => HparamSource::Uniform,
+    };
+    store.transaction(|tx| {
+        for (o, job) in report.seeds.iter().zip(&model_jobs) {
+            let checkpoint = std::fs::read(&o.checkpoint).unwrap_or_default();
+            let (state, error) = match &o.end {
+                MemberEnd::Diverged { epoch, reason } => {
+                    (ModelState::Diverged, Some(format!("diverged at epoch {epoch}: {reason}")))
+                }
+                _ => (ModelState::Ok, None),
+            };
+            tx.put_model(
+                job,
+                &ModelRecord {
+                    level: c.level.clone(),
+                    hparam_source: hsource,
+                    hparams: hparams.clone(),
+                    seed: o.seed as i64,
+                    dataset_key: Some(p.dataset.meta.key.clone()),
+                    epochs: o.curve.len() as i64,
+                    best_validation_loss: o.best_val_loss.is_finite().then_some(o.best_val_loss),
+                    best_epoch: o.best_epoch.map(|e| e as i64),
+                    checkpoint_path: Some(o.checkpoint.display().to_string()),
+                    checkpoint_sha256: Some(sha256_hex(&checkpoint)),
+                    state,
+                    error,
+                    seconds: Some(report.seconds),
+                },
+            )?;
+            tx.put_training_epochs(job, &o.curve.iter().map(epoch_record).collect::<Vec<_>>())?;
+            if let Some(ol) = &o.open_loop {
+                tx.put_open_loop(
+                    job,
+                    &OpenLoopRecord {
+                        model_job: job.clone(),
+                        horizon_steps: spec.validate.steps as i64,
+                        iae_per_state: ol.iae.clone(),
+                        total_iae: ol.total,
+                    },
+                )?;
+                tx.put_trajectory(job, &ol.prediction)?;
+                tx.put_trajectory(job, &ol.truth)?;
+            }
+            tx.finish_job(job, report.seconds)?;
+        }
+        tx.finish_job(&key, report.seconds)
+    })?;
+    log(format!("train {}/{source}: done in {:.1} s", c.level, report.seconds));
+    Ok(TrainOutcome { reused: false, model_jobs })
+}
+
+/// Where a spec's results database lives.
+pub fn database_path(results: &Path) -> PathBuf {
+    results.join(crate::store::Store::FILE_NAME)
+}
