@@ -190,11 +190,9 @@ fn bad_cli_usage_exits_2_and_help_shows_examples() {
 
 #[test]
 fn unbuilt_subcommands_say_so_and_fail() {
-    for args in [&["figures"][..]] {
-        let run = moldy(args);
-        assert_eq!(run.code, 1, "{args:?}");
-        assert!(run.stderr.contains("is not built yet"), "{}", run.stderr);
-    }
+    let run = moldy(&["figures"]);
+    assert_eq!(run.code, 1);
+    assert!(run.stderr.contains("is not built yet"), "{}", run.stderr);
 }
 
 #[test]
