@@ -25,6 +25,10 @@ impl Scratch {
 
     /// Every file under the scratch directory, to check that a rejected input wrote nothing.
     fn files(&self) -> Vec<PathBuf> {
+        Self::files_under(&self.0)
+    }
+
+    fn files_under(dir: &Path) -> Vec<PathBuf> {
         fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
             for e in std::fs::read_dir(dir).unwrap() {
                 let p = e.unwrap().path();
@@ -36,7 +40,9 @@ impl Scratch {
             }
         }
         let mut v = Vec::new();
-        walk(&self.0, &mut v);
+        if dir.exists() {
+            walk(dir, &mut v);
+        }
         v.sort();
         v
     }
@@ -391,4 +397,75 @@ fn schema_command_prints_the_committed_schema() {
     let committed =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/schemas/experiment.schema.json")).unwrap();
     assert_eq!(run.stdout, committed);
+}
+
+/// What an experiment's results are, without ids, timings or run bookkeeping: the rows that must come out the same
+/// however often a run was killed.
+fn results_fingerprint(dir: &Path) -> Vec<String> {
+    let queries = [
+        "SELECT level, hparam_source, seed, state, epochs, best_epoch, printf('%.9g', best_validation_loss), checkpoint_sha256 FROM models ORDER BY level, hparam_source, seed",
+        "SELECT level, number, params, state, epochs, pruned_at, printf('%.9g', objective) FROM tuning_trials ORDER BY level, number",
+        "SELECT m.level, m.hparam_source, m.seed, o.horizon_steps, printf('%.9g', o.total_iae) FROM open_loop o JOIN models m ON m.id = o.model_id ORDER BY 1, 2, 3",
+        "SELECT controller, state, printf('%.9g', total_iae) FROM control_trials ORDER BY controller, total_iae",
+        "SELECT kind, state, count(*) FROM jobs GROUP BY kind, state ORDER BY kind, state",
+        "SELECT count(*) FROM training_epochs",
+        "SELECT count(*) FROM tuning_epochs",
+    ];
+    queries.iter().flat_map(|q| sql(dir, q).into_iter().map(move |row| format!("{q}: {row}"))).collect()
+}
+
+fn results_files(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = Scratch::files_under(&dir.join("out"))
+        .into_iter()
+        .filter(|p| !p.to_string_lossy().contains("moldy.sqlite"))
+        .map(|p| p.strip_prefix(dir).unwrap().display().to_string())
+        .collect();
+    names.sort();
+    names
+}
+
+/// `kill -9` at N points of a run, a rerun after each, and the final database equals an uninterrupted run's, row
+/// for row, with no job left running and no half-written file. N = 10 here; MOLDY_KILL_POINTS=50 for a long mode.
+#[test]
+fn killed_runs_resume_to_the_same_results() {
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let args = ["run", spec, "--device", "cpu", "--results", "out", "--set", "tune.trials=4", "--set", "train.seeds=2"];
+    let reference = Scratch::new();
+    let t0 = std::time::Instant::now();
+    let run = moldy_in(&reference.0, &args);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let full = t0.elapsed();
+    let expected = results_fingerprint(&reference.0);
+    assert!(expected.len() > 20, "the fixture study records too little to compare: {expected:?}");
+
+    let kills: usize = std::env::var("MOLDY_KILL_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
+    let dir = Scratch::new();
+    let mut rng = moldy::rng::Rng::new(99);
+    let mut killed = 0;
+    for _ in 0..kills {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
+            .args(args)
+            .current_dir(&dir.0)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        // Anywhere from process start to past the end of an uninterrupted run.
+        std::thread::sleep(full.mul_f64(rng.range(0.02, 1.1)));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap();
+            killed += 1;
+        }
+        child.wait().unwrap();
+    }
+    let last = moldy_in(&dir.0, &args);
+    assert_eq!(last.code, 0, "the final run after {killed} kills failed:\n{}", last.stderr);
+    assert!(killed >= kills / 2, "only {killed} of {kills} kills hit a running process");
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
+    let got = results_fingerprint(&dir.0);
+    for (a, b) in expected.iter().zip(&got) {
+        assert_eq!(a, b, "after {killed} kills the results differ");
+    }
+    assert_eq!(expected.len(), got.len(), "after {killed} kills the row counts differ");
+    assert_eq!(results_files(&reference.0), results_files(&dir.0), "files differ (orphans or half-written files)");
 }

@@ -111,7 +111,7 @@ pub fn prepare(spec: &ExperimentSpec, spec_dir: &Path, results: &Path) -> Result
         }
     }
     let dataset = build(spec, plant.as_ref(), recording.as_ref(), &key)?;
-    let tmp = dir.with_file_name(format!(".tmp-{key}-{}", std::process::id()));
+    let tmp = dir.with_file_name(format!(".{key}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     dataset.save(&tmp)?;
     let _ = std::fs::remove_dir_all(&dir);

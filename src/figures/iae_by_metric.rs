@@ -10,12 +10,12 @@ use plotters::chart::ChartBuilder;
 use plotters::coord::ranged1d::{Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::drawing::DrawingArea;
-use plotters::element::{Circle, PathElement, Rectangle};
+use plotters::element::{Circle, PathElement, Rectangle, Text};
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::Color;
 
 use super::canvas::{
-    draw_axes_with, draw_label, draw_legend, draw_line, frame, legend_column, mean_std, with_chart, Chart, Dash,
+    draw_axes_with, draw_label, draw_legend, draw_line, font, frame, legend_column, mean_std, with_chart, Chart, Dash,
     DrawResult, Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
 };
 use super::error::FigureError;
@@ -28,6 +28,9 @@ use super::style::{
 use crate::store::{Controller, HparamSource};
 
 pub(crate) const NAME: &str = "iae_by_metric";
+
+/// Room right of the plot for the baselines' names.
+const MARGIN_RIGHT: u32 = 120;
 
 /// The successful trials of one (level, hyperparameter source).
 #[derive(Debug, Clone, PartialEq)]
@@ -192,15 +195,6 @@ impl IaeByMetric {
         Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
         let bottom = scale.bottom();
-        let right = self.levels.len() as f64 - 0.5;
-        for baseline in &self.baselines {
-            let (label, mark) = baseline_style(baseline.controller);
-            let Mark::Line { colour, width, dash } = mark else { unreachable!("baselines are lines") };
-            draw_line(chart, &[(-0.5, baseline.mean), (right, baseline.mean)], colour.stroke_width(width), dash)?;
-            let pos = Pos::new(HPos::Right, VPos::Bottom);
-            let text = format!("{label} {}", fmt_number(baseline.mean));
-            draw_label(chart, &text, (right - 0.02, baseline.mean), ANNOTATION_PX, pos)?;
-        }
         for (i, level) in self.levels.iter().enumerate() {
             let colour = level_colour(&level.level);
             for (k, arm) in level.arms.iter().enumerate() {
@@ -245,6 +239,13 @@ impl IaeByMetric {
                 draw_label(chart, &text, (x, top), ANNOTATION_PX, Pos::new(HPos::Center, VPos::Bottom))?;
             }
         }
+        // Over the bars, so that a bar never hides a reference line.
+        let right = self.levels.len() as f64 - 0.5;
+        for baseline in &self.baselines {
+            let (_, mark) = baseline_style(baseline.controller);
+            let Mark::Line { colour, width, dash } = mark else { unreachable!("baselines are lines") };
+            draw_line(chart, &[(-0.5, baseline.mean), (right, baseline.mean)], colour.stroke_width(width), dash)?;
+        }
         Ok(())
     }
 }
@@ -253,6 +254,14 @@ fn baseline_style(controller: Controller) -> (&'static str, Mark) {
     match controller {
         Controller::Pid => ("differential PID", Mark::Line { colour: PID, width: 3, dash: Dash::Dashed }),
         _ => ("analytical NEMPC", Mark::Line { colour: ANALYTICAL, width: 3, dash: Dash::Dotted }),
+    }
+}
+
+/// The short name written beside a baseline's line, in the plot's right margin.
+fn baseline_tag(controller: Controller) -> &'static str {
+    match controller {
+        Controller::Pid => "PID",
+        _ => "analytical",
     }
 }
 
@@ -283,16 +292,13 @@ impl Figure for IaeByMetric {
         values.push(top * 1.08);
         let scale = YScale::fit(&values, true, Some(40.0));
         let y_desc = format!("total IAE, {}{}", self.unit(), if scale.is_log() { " (log scale)" } else { "" });
-        let n = self.levels.len();
-        let mut builder = ChartBuilder::on(&plot);
-        builder.margin(16).margin_right(24).x_label_area_size(90).y_label_area_size(120);
-        let panel = draw_panel(&mut builder, n, scale, &names, &y_desc, self)?;
+        let panel = draw_panel(&plot, self.levels.len(), scale, &names, &y_desc, self)?;
         Ok(Layout { panels: vec![panel], legend })
     }
 }
 
 fn draw_panel<DB: DrawingBackend>(
-    builder: &mut ChartBuilder<'_, '_, DB>,
+    plot: &DrawingArea<DB, Shift>,
     n: usize,
     scale: YScale,
     names: &[String],
@@ -310,11 +316,23 @@ where
             String::new()
         }
     };
-    with_chart!(builder, -0.5..n as f64 - 0.5, scale, |chart| {
+    let mut builder = ChartBuilder::on(plot);
+    builder.margin(16).margin_right(MARGIN_RIGHT).x_label_area_size(80).y_label_area_size(105);
+    let (panel, tags) = with_chart!(builder, -0.5..n as f64 - 0.5, scale, |chart| {
         draw_axes_with(&mut chart, "loss metric of the trained models (study level)", y_desc, n.max(1), &label)?;
         figure.draw_bars(&mut chart, scale)?;
-        Ok(PixelRect::of(chart.plotting_area()))
-    })
+        let right = n as f64 - 0.5;
+        let tags: Vec<(i32, Controller)> =
+            figure.baselines.iter().map(|b| (chart.backend_coord(&(right, b.mean)).1, b.controller)).collect();
+        (PixelRect::of(chart.plotting_area()), tags)
+    });
+    // Each baseline line is named in the right margin, outside the data.
+    let origin = PixelRect::of(plot);
+    for (y, controller) in tags {
+        let at = (panel.x1 - origin.x0 + 8, y - origin.y0);
+        plot.draw(&Text::new(baseline_tag(controller), at, font(ANNOTATION_PX).pos(Pos::new(HPos::Left, VPos::Center))))?;
+    }
+    Ok(panel)
 }
 
 #[cfg(test)]

@@ -59,14 +59,14 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(132, 60, 57),
 ];
 
-/// Colours for the channels of a command (four pressures), unrelated to the metric colours.
-pub(crate) const CHANNELS: [RGBColor; 6] = [
-    RGBColor(0, 0, 0),
-    RGBColor(230, 85, 13),
-    RGBColor(49, 130, 189),
-    RGBColor(116, 196, 118),
-    RGBColor(158, 154, 200),
-    RGBColor(253, 174, 107),
+/// Colour and dash of the channels of a command (the four pressures): greys, so that no channel reads as a metric.
+pub(crate) const CHANNELS: [(RGBColor, bool); 6] = [
+    (RGBColor(0, 0, 0), false),
+    (RGBColor(0, 0, 0), true),
+    (RGBColor(135, 135, 135), false),
+    (RGBColor(135, 135, 135), true),
+    (RGBColor(70, 70, 70), false),
+    (RGBColor(70, 70, 70), true),
 ];
 
 /// What a study level is called in a figure, and the key its colour comes from: `loss=mse` is the metric `mse`;

@@ -330,7 +330,7 @@ fn closed_loop(iae: f64, solve: bool) -> Vec<Trajectory> {
             let mut command = vec![t];
             command.extend(pressures.iter().enumerate().map(|(k, p)| p + 20.0 * (r[k % 2] - x[k % 2])));
             commands.push(command);
-            solves.push(vec![t, 0.004 + 0.003 * noise(i) + if i % 50 == 7 { 0.006 } else { 0.0 }]);
+            solves.push(vec![t, 0.004 + 0.003 * noise(i) + if i % 50 == 7 { 0.008 } else { 0.0 }]);
         }
     }
     let mut columns = vec!["t"];

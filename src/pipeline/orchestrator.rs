@@ -78,6 +78,10 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     std::fs::create_dir_all(&plan.results_dir)
         .map_err(|e| crate::Error::Run(format!("create results directory {}: {e}", plan.results_dir.display())))?;
     let lock = RunLock::acquire(&plan.results_dir)?;
+    let removed = remove_stale_temporaries(&plan.results_dir);
+    if removed > 0 {
+        log(format!("removed {removed} half-written file(s) left by an interrupted run"));
+    }
     let db = plan.results_dir.join(crate::store::Store::FILE_NAME);
     let mut store = Store::open(&db)?;
     let swept = store.sweep_interrupted(&lock)?;
@@ -604,4 +608,28 @@ fn train_job(
 /// Where a spec's results database lives.
 pub fn database_path(results: &Path) -> PathBuf {
     results.join(crate::store::Store::FILE_NAME)
+}
+
+/// Deletes the temporary files and directories (`.…tmp-…`) an interrupted run left under `results`. Safe only while
+/// the results lock is held: no other run can be writing them.
+fn remove_stale_temporaries(results: &Path) -> usize {
+    fn walk(dir: &Path, removed: &mut usize) {
+        let Ok(entries) = std::fs::read_dir(dir) else { return };
+        for e in entries.flatten() {
+            let path = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            let is_dir = path.is_dir();
+            if name.starts_with('.') && name.contains("tmp-") {
+                let gone = if is_dir { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+                if gone.is_ok() {
+                    *removed += 1;
+                }
+            } else if is_dir {
+                walk(&path, removed);
+            }
+        }
+    }
+    let mut removed = 0;
+    walk(results, &mut removed);
+    removed
 }

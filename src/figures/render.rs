@@ -1,0 +1,261 @@
+//! Rendering an experiment's figures: all of them or some by name, each as `<name>.png` and `<name>.svg` in the
+//! output directory. A figure whose data is missing is skipped, and an element left out of a drawn figure (no PID
+//! trial, no trajectory) is named; both end up in the report's notes, never as an error.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use super::canvas::{write_png, write_svg, Figure};
+use super::error::FigureError;
+use super::results::Results;
+use super::{iae_by_metric, open_loop, solve_time, tracking, training_curves, tuning_history};
+use crate::store::Store;
+
+/// The figures moldy draws, in the order `render_figures` draws them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum FigureKind {
+    /// Closed-loop IAE per loss metric, tuned and uniform side by side, PID and analytical lines (Figs. 5, 7).
+    IaeByMetric,
+    /// Commanded and achieved angles of the best model per metric against PID, and its commands (Figs. 6, 9).
+    Tracking,
+    /// Open-loop validation: truth against the model's rollout per state (Fig. 8).
+    OpenLoop,
+    /// Each study's objective per trial with the best so far, and its trials' learning curves.
+    TuningHistory,
+    /// Validation loss per epoch: median and min–max over seeds per configuration.
+    TrainingCurves,
+    /// Distribution of NEMPC's solve time per step against the control period.
+    SolveTime,
+}
+
+impl FigureKind {
+    pub const ALL: [FigureKind; 6] = [
+        FigureKind::IaeByMetric,
+        FigureKind::Tracking,
+        FigureKind::OpenLoop,
+        FigureKind::TuningHistory,
+        FigureKind::TrainingCurves,
+        FigureKind::SolveTime,
+    ];
+
+    /// The figure's name: its files' stem and what `FromStr` accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            FigureKind::IaeByMetric => iae_by_metric::NAME,
+            FigureKind::Tracking => tracking::NAME,
+            FigureKind::OpenLoop => open_loop::NAME,
+            FigureKind::TuningHistory => tuning_history::NAME,
+            FigureKind::TrainingCurves => training_curves::NAME,
+            FigureKind::SolveTime => solve_time::NAME,
+        }
+    }
+}
+
+impl fmt::Display for FigureKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+impl FromStr for FigureKind {
+    type Err = FigureError;
+
+    fn from_str(s: &str) -> Result<Self, FigureError> {
+        let wanted = s.trim().replace('-', "_");
+        FigureKind::ALL.into_iter().find(|k| k.name() == wanted).ok_or_else(|| FigureError::UnknownFigure {
+            name: s.to_string(),
+            known: FigureKind::ALL.map(FigureKind::name).join(", "),
+        })
+    }
+}
+
+/// A figure that was drawn, and its two files.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RenderedFigure {
+    pub kind: FigureKind,
+    pub png: PathBuf,
+    pub svg: PathBuf,
+}
+
+/// Something left out: a whole figure (`skipped`) or an element of one, and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FigureNote {
+    pub figure: FigureKind,
+    pub message: String,
+}
+
+/// What `render_figures` did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FigureReport {
+    pub experiment: String,
+    pub out_dir: PathBuf,
+    pub rendered: Vec<RenderedFigure>,
+    /// Figures asked for whose data is missing; their notes say what is.
+    pub skipped: Vec<FigureKind>,
+    pub notes: Vec<FigureNote>,
+}
+
+impl FigureReport {
+    /// Every file written, PNG then SVG of each figure.
+    pub fn files(&self) -> Vec<&Path> {
+        self.rendered.iter().flat_map(|r| [r.png.as_path(), r.svg.as_path()]).collect()
+    }
+}
+
+impl fmt::Display for FigureReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "figures of experiment `{}` in {}: {} drawn, {} skipped",
+            self.experiment,
+            self.out_dir.display(),
+            self.rendered.len(),
+            self.skipped.len()
+        )?;
+        for r in &self.rendered {
+            writeln!(f, "  {:<16} {} (+ .svg)", r.kind.name(), r.png.display())?;
+        }
+        for kind in &self.skipped {
+            writeln!(f, "  {:<16} not drawn", kind.name())?;
+        }
+        for note in &self.notes {
+            writeln!(f, "  note: {}: {}", note.figure, note.message)?;
+        }
+        Ok(())
+    }
+}
+
+/// Renders the figures `which` (`FigureKind::ALL` for every one) of `experiment` from the results database
+/// `store_path`, opened read-only, into `out_dir` (created if needed).
+pub fn render_figures(
+    store_path: &Path,
+    experiment: &str,
+    out_dir: &Path,
+    which: &[FigureKind],
+) -> Result<FigureReport, FigureError> {
+    let store = Store::open_read_only(store_path)?;
+    render_from_store(&store, experiment, out_dir, which)
+}
+
+/// `render_figures` on an open store (a reader; nothing is written to the database).
+pub fn render_from_store(
+    store: &Store,
+    experiment: &str,
+    out_dir: &Path,
+    which: &[FigureKind],
+) -> Result<FigureReport, FigureError> {
+    let results = Results::new(store, experiment)?;
+    std::fs::create_dir_all(out_dir).map_err(|source| FigureError::CreateDir { dir: out_dir.to_path_buf(), source })?;
+    let mut kinds = which.to_vec();
+    kinds.sort();
+    kinds.dedup();
+    let mut report = FigureReport {
+        experiment: experiment.to_string(),
+        out_dir: out_dir.to_path_buf(),
+        rendered: vec![],
+        skipped: vec![],
+        notes: vec![],
+    };
+    for kind in kinds {
+        let mut notes = vec![];
+        let drawn = match kind {
+            FigureKind::IaeByMetric => write(iae_by_metric::load(&results, &mut notes)?, out_dir)?,
+            FigureKind::Tracking => write(tracking::load(&results, &mut notes)?, out_dir)?,
+            FigureKind::OpenLoop => write(open_loop::load(&results, &mut notes)?, out_dir)?,
+            FigureKind::TuningHistory => write(tuning_history::load(&results, &mut notes)?, out_dir)?,
+            FigureKind::TrainingCurves => write(training_curves::load(&results, &mut notes)?, out_dir)?,
+            FigureKind::SolveTime => write(solve_time::load(&results, &mut notes)?, out_dir)?,
+        };
+        match drawn {
+            Some((png, svg)) => report.rendered.push(RenderedFigure { kind, png, svg }),
+            None => report.skipped.push(kind),
+        }
+        report.notes.extend(notes.into_iter().map(|message| FigureNote { figure: kind, message }));
+    }
+    Ok(report)
+}
+
+/// Writes `figure`'s PNG and SVG, if there is a figure.
+fn write<F: Figure>(figure: Option<F>, out_dir: &Path) -> Result<Option<(PathBuf, PathBuf)>, FigureError> {
+    let Some(figure) = figure else { return Ok(None) };
+    let png = out_dir.join(format!("{}.png", figure.name()));
+    let svg = out_dir.join(format!("{}.svg", figure.name()));
+    write_png(&figure, &png)?;
+    write_svg(&figure, &svg)?;
+    Ok(Some((png, svg)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::figures::testkit::{png_size, Fixture, TempDir};
+
+    #[test]
+    fn every_figure_is_written_as_png_and_svg() {
+        let fixture = Fixture::build("render", Fixture::FULL);
+        let out = TempDir::new("render-out");
+        let dir = out.0.join("figures/study");
+        let report = render_figures(&fixture.db, Fixture::EXPERIMENT, &dir, &FigureKind::ALL).unwrap();
+        assert!(report.skipped.is_empty(), "{report}");
+        assert!(report.notes.is_empty(), "{report}");
+        assert_eq!(report.rendered.iter().map(|r| r.kind).collect::<Vec<_>>(), FigureKind::ALL);
+        assert_eq!(report.files().len(), 12);
+        for r in &report.rendered {
+            assert_eq!(r.png, dir.join(format!("{}.png", r.kind)));
+            let (w, h) = png_size(&r.png);
+            assert_eq!(w, super::super::style::WIDTH, "{}", r.png.display());
+            assert!(h >= 700, "{}: {h} px high", r.png.display());
+            let svg = std::fs::read_to_string(&r.svg).unwrap();
+            assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{}", r.svg.display());
+            assert!(svg.contains(&format!(r#"height="{h}""#)), "{} and its PNG differ in size", r.svg.display());
+            assert!(svg.contains("experiment study"));
+        }
+        let leftovers: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains("partial"))
+            .collect();
+        assert!(leftovers.is_empty(), "{leftovers:?}");
+        let text = report.to_string();
+        assert!(text.starts_with("figures of experiment `study`"), "{text}");
+    }
+
+    #[test]
+    fn some_figures_by_name_and_missing_pieces_as_notes() {
+        let fixture = Fixture::build("render-some", Fixture { tuning: false, pid: false, ..Fixture::FULL });
+        let out = TempDir::new("render-some-out");
+        let which: Vec<FigureKind> =
+            ["tuning_history", "iae-by-metric", "iae_by_metric"].iter().map(|s| s.parse().unwrap()).collect();
+        let report = render_figures(&fixture.db, Fixture::EXPERIMENT, &out.0, &which).unwrap();
+        assert_eq!(report.rendered.len(), 1);
+        assert_eq!(report.rendered[0].kind, FigureKind::IaeByMetric);
+        assert_eq!(report.skipped, [FigureKind::TuningHistory]);
+        let notes: Vec<(FigureKind, &str)> = report.notes.iter().map(|n| (n.figure, n.message.as_str())).collect();
+        assert!(notes.iter().any(|(k, m)| *k == FigureKind::IaeByMetric && m.contains("no PID")), "{notes:?}");
+        assert!(notes.iter().any(|(k, m)| *k == FigureKind::TuningHistory && m.contains("no hyperparameter")));
+        assert!(!out.0.join("tuning_history.png").exists());
+        assert!(report.to_string().contains("tuning_history   not drawn"), "{report}");
+    }
+
+    #[test]
+    fn bad_names_and_unknown_experiments_are_bad_input() {
+        let err = "heatmap".parse::<FigureKind>().unwrap_err();
+        assert!(err.is_bad_input());
+        assert!(err.to_string().contains("known: iae_by_metric, tracking, open_loop"), "{err}");
+        let fixture = Fixture::build("render-unknown", Fixture::EMPTY);
+        let out = TempDir::new("render-unknown-out");
+        let err = render_figures(&fixture.db, "nope", &out.0, &FigureKind::ALL).unwrap_err();
+        assert!(err.is_bad_input(), "{err}");
+        assert!(err.to_string().contains("no such experiment (recorded: other, study)"), "{err}");
+        // An experiment with nothing recorded yet: every figure skipped, each with its note, no error.
+        let report = render_figures(&fixture.db, Fixture::EXPERIMENT, &out.0, &FigureKind::ALL).unwrap();
+        assert!(report.rendered.is_empty());
+        assert_eq!(report.skipped, FigureKind::ALL);
+        for kind in FigureKind::ALL {
+            assert!(report.notes.iter().any(|n| n.figure == kind), "no note for {kind}");
+        }
+        let missing = render_figures(&out.0.join("none.sqlite"), "study", &out.0, &FigureKind::ALL).unwrap_err();
+        assert!(missing.is_bad_input(), "{missing}");
+    }
+}

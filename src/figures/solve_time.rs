@@ -1,0 +1,251 @@
+//! Figure `solve_time`: the distribution of NEMPC's solve time per control step, per loss metric (pooled over the
+//! trials of its models) and for analytical NEMPC, against the control period (a vertical line: a step whose solve
+//! takes longer misses its deadline). Reads the `solve_time` trajectory of each control and baseline job.
+
+use std::collections::BTreeMap;
+
+use plotters::backend::DrawingBackend;
+use plotters::chart::ChartBuilder;
+use plotters::coord::Shift;
+use plotters::drawing::DrawingArea;
+use plotters::element::Polygon;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::{Color, RGBColor};
+
+use super::canvas::{
+    draw_axes, draw_label, draw_legend, draw_line, frame, legend_column, median_min_max, with_chart, Dash, DrawResult,
+    Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
+};
+use super::error::FigureError;
+use super::results::{column, signal_columns, trajectory, Results};
+use super::style::{
+    compare_levels, fmt_number, level_colour, metric_key, ANALYTICAL, ANNOTATION_PX, DEADLINE, LINE_PX, WIDTH,
+};
+use crate::store::Controller;
+
+pub(crate) const NAME: &str = "solve_time";
+
+const BINS: usize = 40;
+
+#[derive(Debug, Clone, PartialEq)]
+struct Group {
+    label: String,
+    colour: RGBColor,
+    /// Solve time of every step, s.
+    seconds: Vec<f64>,
+    /// Steps over their trial's control period.
+    late: usize,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct SolveTime {
+    experiment: String,
+    groups: Vec<Group>,
+    /// The distinct control periods of the trials, s.
+    periods: Vec<f64>,
+}
+
+pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<SolveTime>, FigureError> {
+    let mut groups: BTreeMap<String, Group> = BTreeMap::new();
+    let mut periods: Vec<f64> = vec![];
+    let mut without = 0;
+    for trial in results.trials()? {
+        let (key, label, colour) = match (trial.record.controller, &trial.model) {
+            (Controller::Nempc, Some(model)) => {
+                let level = model.record.level.clone();
+                (level.clone(), metric_key(&level), level_colour(&level))
+            }
+            (Controller::Analytical, _) => ("~analytical".to_string(), "analytical NEMPC".to_string(), ANALYTICAL),
+            _ => continue,
+        };
+        let Some(t) = results.trajectory(&trial.job, trajectory::SOLVE_TIME)? else {
+            without += 1;
+            continue;
+        };
+        let name = if column(&t, trajectory::SECONDS).is_some() {
+            trajectory::SECONDS.to_string()
+        } else {
+            signal_columns(&t).last().cloned().unwrap_or_default()
+        };
+        let values: Vec<f64> = column(&t, &name).unwrap_or_default().into_iter().filter(|v| v.is_finite()).collect();
+        let dt = trial.record.dt;
+        if dt.is_finite() && dt > 0.0 && !periods.iter().any(|p| (p - dt).abs() < 1e-12) {
+            periods.push(dt);
+        }
+        let group = groups.entry(key).or_insert_with(|| Group { label, colour, seconds: vec![], late: 0 });
+        group.late += values.iter().filter(|&&v| v > dt).count();
+        group.seconds.extend(values);
+    }
+    if without > 0 {
+        notes.push(format!("{without} NEMPC trial(s) have no `{}` trajectory and are not counted", trajectory::SOLVE_TIME));
+    }
+    groups.retain(|_, g| !g.seconds.is_empty());
+    if groups.is_empty() {
+        notes.push(format!(
+            "no NEMPC trial has a `{}` trajectory (columns `t`, `seconds`); nothing to draw",
+            trajectory::SOLVE_TIME
+        ));
+        return Ok(None);
+    }
+    periods.sort_by(f64::total_cmp);
+    if periods.len() > 1 {
+        notes.push(format!("the trials ran at {} control periods; each has its line", periods.len()));
+    }
+    let mut groups: Vec<(String, Group)> = groups.into_iter().collect();
+    // Levels in the figures' order, analytical NEMPC last.
+    groups.sort_by(|a, b| match (a.0.starts_with('~'), b.0.starts_with('~')) {
+        (false, false) => compare_levels(&a.0, &b.0),
+        (x, y) => x.cmp(&y),
+    });
+    Ok(Some(SolveTime {
+        experiment: results.experiment.clone(),
+        groups: groups.into_iter().map(|(_, g)| g).collect(),
+        periods,
+    }))
+}
+
+impl SolveTime {
+    /// The histogram's upper edge, ms: the slowest step or the longest period, whichever is larger, plus 5 %.
+    fn upper_ms(&self) -> f64 {
+        let slowest = self.groups.iter().flat_map(|g| &g.seconds).copied().fold(0.0, f64::max);
+        let period = self.periods.iter().copied().fold(0.0, f64::max);
+        (slowest.max(period) * 1e3 * 1.05).max(1e-3)
+    }
+
+    /// Share of each group's steps (%) per bin.
+    fn histograms(&self, upper_ms: f64) -> Vec<Vec<f64>> {
+        let width = upper_ms / BINS as f64;
+        self.groups
+            .iter()
+            .map(|g| {
+                let mut counts = vec![0usize; BINS];
+                for &s in &g.seconds {
+                    let bin = ((s * 1e3 / width) as usize).min(BINS - 1);
+                    counts[bin] += 1;
+                }
+                counts.iter().map(|&c| 100.0 * c as f64 / g.seconds.len() as f64).collect()
+            })
+            .collect()
+    }
+
+    fn legend(&self) -> Vec<LegendEntry> {
+        let mut entries = vec![LegendEntry::new("Steps per group", Mark::Heading)];
+        for g in &self.groups {
+            let median = median_min_max(&g.seconds).map_or(f64::NAN, |m| m.0);
+            let late = 100.0 * g.late as f64 / g.seconds.len() as f64;
+            entries.push(LegendEntry::new(
+                format!(
+                    "{}: {} steps, median {} ms, {} % late",
+                    g.label,
+                    g.seconds.len(),
+                    fmt_number(median * 1e3),
+                    fmt_number(late)
+                ),
+                Mark::Band { colour: g.colour, alpha: 0.18, dash: Dash::Solid },
+            ));
+        }
+        entries.push(LegendEntry::new(
+            "control period (a slower step is late)",
+            Mark::Line { colour: DEADLINE, width: 2, dash: Dash::Dashed },
+        ));
+        entries
+    }
+}
+
+impl Figure for SolveTime {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (WIDTH, 900)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<Layout>
+    where
+        DB::ErrorType: 'static,
+    {
+        let subtitle =
+            format!("experiment {} · each NEMPC step's solve time, pooled over the trials of each metric", self.experiment);
+        let body = frame(root, "Controller solve time per step against the control period", Some(&subtitle))?;
+        let (plot, legend_area) = legend_column(&body);
+        let legend = draw_legend(&legend_area, &self.legend())?;
+        let upper = self.upper_ms();
+        let histograms = self.histograms(upper);
+        let tallest = histograms.iter().flatten().copied().fold(0.0, f64::max);
+        let width = upper / BINS as f64;
+        let mut builder = ChartBuilder::on(&plot);
+        builder.margin(16).margin_right(30).x_label_area_size(70).y_label_area_size(105);
+        let panel = with_chart!(builder, 0.0..upper, YScale::Linear(0.0, (tallest * 1.12).max(1.0)), |chart| {
+            draw_axes(&mut chart, "solve time per control step, ms", "share of the group's steps, %")?;
+            for (g, shares) in self.groups.iter().zip(&histograms) {
+                let mut outline = vec![(0.0, 0.0)];
+                for (i, &share) in shares.iter().enumerate() {
+                    outline.push((i as f64 * width, share));
+                    outline.push(((i + 1) as f64 * width, share));
+                }
+                outline.push((upper, 0.0));
+                chart.draw_series(std::iter::once(Polygon::new(outline.clone(), g.colour.mix(0.18).filled())))?;
+                draw_line(&mut chart, &outline, g.colour.stroke_width(LINE_PX), Dash::Solid)?;
+            }
+            let top = (tallest * 1.12).max(1.0);
+            for &period in &self.periods {
+                let x = period * 1e3;
+                draw_line(&mut chart, &[(x, 0.0), (x, top)], DEADLINE.stroke_width(2), Dash::Dashed)?;
+                let text = format!(" control period {} ms", fmt_number(x));
+                draw_label(&mut chart, &text, (x, top * 0.98), ANNOTATION_PX, Pos::new(HPos::Left, VPos::Top))?;
+            }
+            PixelRect::of(chart.plotting_area())
+        });
+        Ok(Layout { panels: vec![panel], legend })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::figures::canvas::{render_rgb, svg_text};
+    use crate::figures::testkit::{count_colour, Fixture};
+
+    #[test]
+    fn histograms_per_metric_and_the_period_line() {
+        let fixture = Fixture::build("solve", Fixture::FULL);
+        let store = fixture.reader();
+        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
+        let mut notes = vec![];
+        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        assert!(notes.is_empty(), "{notes:?}");
+        let labels: Vec<&str> = figure.groups.iter().map(|g| g.label.as_str()).collect();
+        assert_eq!(labels, ["cosine", "mse", "smooth_l1", "analytical NEMPC"]);
+        // 6 models per metric, 200 steps each; the fixture makes every 50th step (from the 7th) late.
+        assert_eq!(figure.groups[1].seconds.len(), 6 * Fixture::STEPS);
+        assert_eq!(figure.groups[1].late, 6 * 4);
+        assert_eq!(figure.periods, [Fixture::DT]);
+        for shares in figure.histograms(figure.upper_ms()) {
+            assert!((shares.iter().sum::<f64>() - 100.0).abs() < 1e-9);
+        }
+
+        let (pixels, layout) = render_rgb(&figure);
+        assert!(!layout.legend.unwrap().overlaps(&layout.panels[0]));
+        for level in Fixture::LEVELS {
+            let n = count_colour(&pixels, figure.size(), layout.panels[0], level_colour(level));
+            assert!(n > 200, "{level}: {n} pixels of its colour");
+        }
+        let (svg, _) = svg_text(&figure).unwrap();
+        for text in ["solve time per control step, ms", "share of the group", "control period 10 ms", "mse: 1200 steps",
+            "analytical NEMPC"]
+        {
+            assert!(svg.contains(text), "the SVG lacks `{text}`");
+        }
+    }
+
+    #[test]
+    fn no_solve_time_trajectories_no_figure() {
+        let fixture = Fixture::build("solve-bare", Fixture { trajectories: false, ..Fixture::FULL });
+        let store = fixture.reader();
+        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
+        let mut notes = vec![];
+        assert!(load(&results, &mut notes).unwrap().is_none());
+        assert!(notes.last().unwrap().contains("`solve_time` trajectory"), "{notes:?}");
+    }
+}
