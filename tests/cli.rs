@@ -78,6 +78,11 @@ fn moldy(args: &[&str]) -> Run {
     moldy_in(Path::new(env!("CARGO_MANIFEST_DIR")), args)
 }
 
+/// A valid grub spec with one more top-level section.
+fn grub(section: &str) -> String {
+    format!("name: x\nplant: {{kind: grub}}\ndata: {{source: simulate, samples: 100}}\n{section}\n")
+}
+
 const GOOD: &str = "name: demo\nplant:\n  kind: pendulum\ndata:\n  source: simulate\n  samples: 100\n";
 
 /// Validates `spec` with extra args; returns the run after checking it was refused with exit 2 and wrote nothing.
@@ -160,6 +165,25 @@ fn bad_inputs_are_refused_with_precise_messages() {
         (GOOD, &["--set", "data.samples=0"], "--set data.samples=0: data.samples: must be at least 10"),
         (GOOD, &["--set", "data.samples=lots"], "--set data.samples=lots: data.samples: invalid type: string \"lots\""),
         (GOOD, &["--set", "data.samples"], "parse --set data.samples: expected PATH=VALUE"),
+        (&grub("train: {epochs: 0}"), &[], "spec.yaml:4:17: train.epochs: must be at least 1, got 0"),
+        (&grub("train: {seeds: -1}"), &[], "spec.yaml:4:16: train.seeds: invalid value: integer `-1`, expected usize"),
+        (&grub("train: {activation: swish}"), &[], "train.activation: unknown variant `swish` (allowed: relu, tanh, sigmoid, leaky_relu)"),
+        (&grub("control: {nempc: {population: 0}}"), &[], "control.nempc.population: must be at least 2, got 0"),
+        (&grub("control: {nempc: {horizon: 0}}"), &[], "control.nempc.horizon: must be at least 1, got 0"),
+        (&grub("control: {nempc: {selection: {kind: tournament, size: 5000}}}"), &[], "control.nempc.selection.size: cannot exceed the population (5000 > 1000)"),
+        (&grub("control: {nempc: {parents: 900, strangers: 200}}"), &[], "control.nempc.parents: parents + strangers must be below the population (900 + 200 ≥ 1000)"),
+        (&grub("control: {nempc: {knots: 60, horizon: 50}}"), &[], "control.nempc.knots: cannot exceed the horizon (60 > 50)"),
+        (&grub("control: {nempc: {q: [1.0]}}"), &[], "control.nempc.q: needs one weight per state of interest (2) or none, got 1"),
+        (&grub("control: {nempc: {r: [1, 1, 1, -1]}}"), &[], "control.nempc.r: weights must be zero or positive, got -1"),
+        (&grub("control: {reference: {kind: steps, points: [[0.0, 2.5]]}}"), &[], "control.reference.points.0: a reference outside the plant's bounds"),
+        (&grub("control: {rate: -5}"), &[], "spec.yaml:4:17: control.rate: must be a positive number, got -5"),
+        (&grub("control: {nempc: {foo: 1}}"), &[], "spec.yaml:4:19: control.nempc.foo: unknown field `foo`"),
+        (&grub("control: {reference: {kind: steps, hold: 1, extra: 2}}"), &[], "control.reference.extra: unknown field `extra` (allowed: points, hold)"),
+        (&grub("tune: {trials: 5, max_epochs: 3, space: {learning_rate: {kind: loguniform, low: 1.0e-2, high: 1.0e-4}}}"), &[], "tune.space.learning_rate.high: must be greater than `low`"),
+        (&grub("tune: {trials: 5, max_epochs: 3, space: {learning_rate: {kind: loguniform, low: 0.0, high: 1.0e-4}}}"), &[], "tune.space.learning_rate.low: must be positive on a log scale, got 0"),
+        (&grub("tune: {trials: 5, max_epochs: 3, space: {x: {kind: choice, values: []}}}"), &[], "tune.space.x.values: must list at least one value"),
+        (&grub("study: {levels: [mse, l4], sources: [uniform]}"), &[], "study.levels.1: `loss: l4`: unknown variant `l4` (allowed: mse, mae, rmse, smooth_l1, cosine)"),
+        (&grub("study: {levels: [mse], sources: [tuned]}"), &[], "study.sources: `tuned` needs a `tune` section"),
         (GOOD, &["--set", "name.first=1"], "parse --set name.first=1: `name` is not a mapping"),
     ];
     for (spec, extra, expected) in table {
@@ -468,4 +492,20 @@ fn killed_runs_resume_to_the_same_results() {
     }
     assert_eq!(expected.len(), got.len(), "after {killed} kills the row counts differ");
     assert_eq!(results_files(&reference.0), results_files(&dir.0), "files differ (orphans or half-written files)");
+}
+
+#[test]
+fn a_database_from_a_newer_moldy_is_refused_and_left_untouched() {
+    let dir = Scratch::new();
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let args = ["run", spec, "--device", "cpu", "--results", "out", "--set", "tune.trials=3", "--set", "train.seeds=1"];
+    assert_eq!(moldy_in(&dir.0, &args).code, 0);
+    let db = dir.0.join("out/moldy.sqlite");
+    rusqlite::Connection::open(&db).unwrap().pragma_update(None, "user_version", 99).unwrap();
+    let before = std::fs::read(&db).unwrap();
+    for run in [moldy_in(&dir.0, &args), moldy_in(&dir.0, &["query", "iae", "--results", "out"])] {
+        assert_eq!(run.code, 2, "{}", run.stderr);
+        assert!(run.stderr.contains("schema version 99, newer than this moldy's"), "{}", run.stderr);
+    }
+    assert_eq!(std::fs::read(&db).unwrap(), before);
 }

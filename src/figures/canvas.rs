@@ -434,6 +434,29 @@ impl YScale {
     }
 }
 
+/// Tick values for a log axis over `lo..hi`: powers of ten when the range spans decades, else 1-2-5 or finer steps
+/// within each decade, so that even a range narrower than a decade gets at least four labels.
+pub(crate) fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    const STEPS: [&[f64]; 4] = [&[1.0], &[1.0, 2.0, 5.0], &[1.0, 2.0, 3.0, 5.0, 7.0], &[1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]];
+    if !(lo > 0.0 && hi > lo && hi.is_finite()) {
+        return vec![];
+    }
+    let (first, last) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let mut ticks = vec![];
+    for mantissas in STEPS {
+        ticks = (first..=last)
+            .flat_map(|e| mantissas.iter().map(move |m| m * 10f64.powi(e)))
+            .filter(|v| (lo..=hi).contains(v))
+            .collect();
+        if ticks.len() >= 4 {
+            break;
+        }
+    }
+    // Wide ranges: every k-th power of ten, at most ten labels.
+    let stride = ticks.len().div_ceil(10).max(1);
+    ticks.into_iter().step_by(stride).collect()
+}
+
 /// A range padded by 2 % on both sides (or ±1 around a single value).
 pub(crate) fn padded(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
@@ -461,9 +484,10 @@ macro_rules! with_chart {
                 $body
             }
             $crate::figures::canvas::YScale::Log(lo, hi) => {
-                use plotters::coord::combinators::IntoLogRange as _;
+                use plotters::coord::combinators::{BindKeyPoints as _, IntoLogRange as _};
+                let ticks = $crate::figures::canvas::log_ticks(lo, hi);
                 #[allow(unused_mut)]
-                let mut $chart = $builder.build_cartesian_2d($x, (lo..hi).log_scale())?;
+                let mut $chart = $builder.build_cartesian_2d($x, (lo..hi).log_scale().with_key_points(ticks))?;
                 $body
             }
         }
@@ -670,6 +694,11 @@ mod tests {
         assert_eq!(YScale::log(&[0.0, -1.0]), None);
         assert!(YScale::log(&[0.0, 1.0, 10.0]).unwrap().is_log());
         assert!(YScale::Log(1.0, 2.0).keep(0.0).is_nan());
+        assert_eq!(log_ticks(1e-3, 20.0), [1e-3, 1e-2, 1e-1, 1.0, 10.0]);
+        assert_eq!(log_ticks(0.03, 0.5), [0.03, 0.05, 0.07, 0.1, 0.2, 0.3, 0.5]);
+        assert_eq!(log_ticks(0.15, 0.45).len(), 4);
+        assert!(log_ticks(1e-30, 1e30).len() <= 10);
+        assert!(log_ticks(0.0, 1.0).is_empty());
     }
 
     #[test]

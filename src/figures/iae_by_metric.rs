@@ -339,7 +339,7 @@ where
 mod tests {
     use super::*;
     use crate::figures::canvas::{render_rgb, svg_text};
-    use crate::figures::testkit::{count_colour, Fixture};
+    use crate::figures::testkit::{assert_svg_has, count_colour, svg_texts, Fixture};
 
     #[test]
     fn bars_points_and_baselines_are_drawn_in_metric_colours() {
@@ -369,7 +369,7 @@ mod tests {
         }
 
         let (svg, _) = svg_text(&figure).unwrap();
-        for text in [
+        assert_svg_has(&svg, &[
             "Closed-loop IAE over θ and φ (u, v), rad, by loss metric",
             "total IAE, rad",
             "loss metric of the trained models (study level)",
@@ -377,11 +377,10 @@ mod tests {
             "analytical NEMPC",
             "tuned per metric",
             "uniform, shared",
-            ">mse<",
-            ">cosine<",
-            ">smooth_l1<",
-        ] {
-            assert!(svg.contains(text), "the SVG lacks `{text}`");
+        ]);
+        let texts = svg_texts(&svg);
+        for metric in ["cosine", "mse", "smooth_l1"] {
+            assert!(texts.iter().any(|t| t == metric), "no x label `{metric}`");
         }
         assert!(svg.contains(r#"width="1600""#) && svg.contains(r#"height="1000""#));
     }

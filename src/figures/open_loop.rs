@@ -208,7 +208,7 @@ impl Figure for OpenLoop {
 mod tests {
     use super::*;
     use crate::figures::canvas::{render_rgb, svg_text};
-    use crate::figures::testkit::{count_colour, Fixture};
+    use crate::figures::testkit::{assert_svg_has, count_colour, Fixture};
 
     #[test]
     fn truth_and_the_best_rollout_of_each_metric_are_drawn_per_state() {
@@ -234,10 +234,7 @@ mod tests {
         assert!(count_colour(&pixels, figure.size(), u, level_colour("loss=cosine")) > 100);
 
         let (svg, _) = svg_text(&figure).unwrap();
-        for text in ["Open-loop prediction", "θ (u)", "dφ/dt (v_dot)", "rad/s", "kPa", "time, s", "truth", "smooth_l1: seed 0"]
-        {
-            assert!(svg.contains(text), "the SVG lacks `{text}`");
-        }
+        assert_svg_has(&svg, &["Open-loop prediction", "θ (u)", "dφ/dt (v_dot)", "rad/s", "kPa", "time, s", "truth", "smooth_l1: seed 0"]);
     }
 
     #[test]

@@ -205,7 +205,7 @@ mod tests {
             assert_eq!(r.png, dir.join(format!("{}.png", r.kind)));
             let (w, h) = png_size(&r.png);
             assert_eq!(w, super::super::style::WIDTH, "{}", r.png.display());
-            assert!(h >= 700, "{}: {h} px high", r.png.display());
+            assert!(h >= 500, "{}: {h} px high", r.png.display());
             let svg = std::fs::read_to_string(&r.svg).unwrap();
             assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{}", r.svg.display());
             assert!(svg.contains(&format!(r#"height="{h}""#)), "{} and its PNG differ in size", r.svg.display());

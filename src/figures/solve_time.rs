@@ -26,6 +26,8 @@ use crate::store::Controller;
 pub(crate) const NAME: &str = "solve_time";
 
 const BINS: usize = 40;
+/// Histograms overlap: light fills, the outlines carry the colour.
+const FILL_ALPHA: f64 = 0.1;
 
 #[derive(Debug, Clone, PartialEq)]
 struct Group {
@@ -141,7 +143,7 @@ impl SolveTime {
                     fmt_number(median * 1e3),
                     fmt_number(late)
                 ),
-                Mark::Band { colour: g.colour, alpha: 0.18, dash: Dash::Solid },
+                Mark::Band { colour: g.colour, alpha: FILL_ALPHA, dash: Dash::Solid },
             ));
         }
         entries.push(LegendEntry::new(
@@ -179,13 +181,16 @@ impl Figure for SolveTime {
         let panel = with_chart!(builder, 0.0..upper, YScale::Linear(0.0, (tallest * 1.12).max(1.0)), |chart| {
             draw_axes(&mut chart, "solve time per control step, ms", "share of the group's steps, %")?;
             for (g, shares) in self.groups.iter().zip(&histograms) {
-                let mut outline = vec![(0.0, 0.0)];
-                for (i, &share) in shares.iter().enumerate() {
+                // The outline runs from the first to the last bin with steps, not along the whole axis.
+                let first = shares.iter().position(|&s| s > 0.0).unwrap_or(0);
+                let last = shares.iter().rposition(|&s| s > 0.0).unwrap_or(0);
+                let mut outline = vec![(first as f64 * width, 0.0)];
+                for (i, &share) in shares.iter().enumerate().take(last + 1).skip(first) {
                     outline.push((i as f64 * width, share));
                     outline.push(((i + 1) as f64 * width, share));
                 }
-                outline.push((upper, 0.0));
-                chart.draw_series(std::iter::once(Polygon::new(outline.clone(), g.colour.mix(0.18).filled())))?;
+                outline.push(((last + 1) as f64 * width, 0.0));
+                chart.draw_series(std::iter::once(Polygon::new(outline.clone(), g.colour.mix(FILL_ALPHA).filled())))?;
                 draw_line(&mut chart, &outline, g.colour.stroke_width(LINE_PX), Dash::Solid)?;
             }
             let top = (tallest * 1.12).max(1.0);
@@ -205,7 +210,7 @@ impl Figure for SolveTime {
 mod tests {
     use super::*;
     use crate::figures::canvas::{render_rgb, svg_text};
-    use crate::figures::testkit::{count_colour, Fixture};
+    use crate::figures::testkit::{assert_svg_has, count_colour, Fixture};
 
     #[test]
     fn histograms_per_metric_and_the_period_line() {
@@ -232,11 +237,8 @@ mod tests {
             assert!(n > 200, "{level}: {n} pixels of its colour");
         }
         let (svg, _) = svg_text(&figure).unwrap();
-        for text in ["solve time per control step, ms", "share of the group", "control period 10 ms", "mse: 1200 steps",
-            "analytical NEMPC"]
-        {
-            assert!(svg.contains(text), "the SVG lacks `{text}`");
-        }
+        assert_svg_has(&svg, &["solve time per control step, ms", "share of the group", "control period 10 ms", "mse: 1200 steps",
+            "analytical NEMPC"]);
     }
 
     #[test]

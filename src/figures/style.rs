@@ -1,8 +1,9 @@
 //! The look every figure shares: one colour per loss metric (fixed for the paper's five metrics, hashed into a
 //! palette for any other level), the baseline colours, the font and the sizes, and number formatting for ticks.
 //!
-//! Sizes are in pixels of a 1600 px wide figure; SVG uses the same numbers as user units. Printed at 17.8 cm (a
-//! two-column paper's full width) 24 px is about 7.5 pt, so the smallest text stays legible at paper size.
+//! Sizes are in pixels of a 1600 px wide figure (plotters' text size: DejaVu's ascent-to-descent height, about
+//! 1.17 em; SVG text gets the same size less 1.24×). Printed 17.8 cm wide (a two-column paper's full width), the
+//! 24 px ticks come out near 7 pt.
 
 use std::cmp::Ordering;
 
@@ -13,15 +14,15 @@ pub(crate) const FONT: &str = "sans-serif";
 
 /// Width of every figure, px.
 pub(crate) const WIDTH: u32 = 1600;
-pub(crate) const TITLE_PX: u32 = 34;
-pub(crate) const SUBTITLE_PX: u32 = 24;
-pub(crate) const PANEL_TITLE_PX: u32 = 26;
-pub(crate) const AXIS_LABEL_PX: u32 = 26;
-pub(crate) const TICK_PX: u32 = 22;
-pub(crate) const LEGEND_PX: u32 = 22;
-pub(crate) const ANNOTATION_PX: u32 = 20;
+pub(crate) const TITLE_PX: u32 = 36;
+pub(crate) const SUBTITLE_PX: u32 = 25;
+pub(crate) const PANEL_TITLE_PX: u32 = 27;
+pub(crate) const AXIS_LABEL_PX: u32 = 27;
+pub(crate) const TICK_PX: u32 = 24;
+pub(crate) const LEGEND_PX: u32 = 23;
+pub(crate) const ANNOTATION_PX: u32 = 21;
 /// The column on the right of a figure that holds its legend, outside every plot.
-pub(crate) const LEGEND_WIDTH: u32 = 350;
+pub(crate) const LEGEND_WIDTH: u32 = 360;
 /// Data lines; reference and baseline lines are drawn one pixel thinner, thin per-trial curves at 1 px.
 pub(crate) const LINE_PX: u32 = 3;
 
@@ -72,7 +73,7 @@ pub(crate) const CHANNELS: [(RGBColor, bool); 6] = [
 /// What a study level is called in a figure, and the key its colour comes from: `loss=mse` is the metric `mse`;
 /// a level of another factor keeps its own text.
 pub(crate) fn metric_key(level: &str) -> String {
-    for part in level.split([',', ';', ' ']) {
+    for part in level.split([',', ';']) {
         if let Some((factor, value)) = part.split_once(['=', ':']) {
             if factor.trim().eq_ignore_ascii_case("loss") {
                 return normalize(value);

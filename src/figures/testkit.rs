@@ -330,7 +330,9 @@ fn closed_loop(iae: f64, solve: bool) -> Vec<Trajectory> {
             let mut command = vec![t];
             command.extend(pressures.iter().enumerate().map(|(k, p)| p + 20.0 * (r[k % 2] - x[k % 2])));
             commands.push(command);
-            solves.push(vec![t, 0.004 + 0.003 * noise(i) + if i % 50 == 7 { 0.008 } else { 0.0 }]);
+            // Slower with a worse model, and every 50th step (from the 7th) over the 10 ms period.
+            let late = if i % 50 == 7 { 0.008 } else { 0.0 };
+            solves.push(vec![t, 0.002 + 0.0005 * iae / 10.0 + 0.003 * noise(i) + late]);
         }
     }
     let mut columns = vec!["t"];
@@ -432,4 +434,27 @@ fn crc32(bytes: &[u8]) -> u32 {
         }
     }
     !crc
+}
+
+/// The texts of an SVG document's `<text>` elements, trimmed and unescaped.
+pub(crate) fn svg_texts(svg: &str) -> Vec<String> {
+    let mut texts = vec![];
+    let mut rest = svg;
+    while let Some(start) = rest.find("<text") {
+        let after = &rest[start..];
+        let (Some(open), Some(close)) = (after.find('>'), after.find("</text>")) else { break };
+        let text = after[open + 1..close].trim();
+        let text = text.replace("&lt;", "<").replace("&gt;", ">").replace("&quot;", "\"").replace("&apos;", "'");
+        texts.push(text.replace("&amp;", "&"));
+        rest = &after[close + 7..];
+    }
+    texts
+}
+
+/// Panics unless some text of `svg` contains each of `wanted`.
+pub(crate) fn assert_svg_has(svg: &str, wanted: &[&str]) {
+    let texts = svg_texts(svg);
+    for w in wanted {
+        assert!(texts.iter().any(|t| t.contains(w)), "the SVG has no text with `{w}`; it has {texts:?}");
+    }
 }

@@ -308,7 +308,7 @@ where
 mod tests {
     use super::*;
     use crate::figures::canvas::{render_rgb, svg_text};
-    use crate::figures::testkit::{count_colour, Fixture};
+    use crate::figures::testkit::{assert_svg_has, count_colour, Fixture};
 
     #[test]
     fn best_models_pid_and_commands_are_drawn() {
@@ -343,11 +343,8 @@ mod tests {
         assert!(count_colour(&pixels, figure.size(), layout.panels[2], CHANNELS[2].0) > 200, "no p2_cmd line");
 
         let (svg, _) = svg_text(&figure).unwrap();
-        for text in ["Tracking of θ and φ (u, v)", "θ (u), rad", "φ (v), rad", "time, s", "command, kPa", "commanded",
-            "differential PID (IAE 90)", "p3_cmd", "mse: best model"]
-        {
-            assert!(svg.contains(text), "the SVG lacks `{text}`");
-        }
+        assert_svg_has(&svg, &["Tracking of θ and φ (u, v)", "θ (u), rad", "φ (v), rad", "time, s", "command, kPa", "commanded",
+            "differential PID (IAE 90)", "p3_cmd", "mse: best model"]);
     }
 
     #[test]

@@ -188,7 +188,7 @@ where
 mod tests {
     use super::*;
     use crate::figures::canvas::{render_rgb, svg_text};
-    use crate::figures::testkit::{count_colour, Fixture};
+    use crate::figures::testkit::{assert_svg_has, count_colour, Fixture};
 
     #[test]
     fn median_and_band_per_configuration_on_a_log_axis() {
@@ -215,11 +215,8 @@ mod tests {
             assert!(n > 200, "{}: {n} pixels of its colour", level.level);
         }
         let (svg, _) = svg_text(&figure).unwrap();
-        for text in ["Training: validation loss per epoch", "validation loss (mse), log", "epoch",
-            "mse: 3 tuned, 3 uniform seeds", "tuned hyperparameters", "uniform hyperparameters"]
-        {
-            assert!(svg.contains(text), "the SVG lacks `{text}`");
-        }
+        assert_svg_has(&svg, &["Training: validation loss per epoch", "validation loss (mse), log", "epoch",
+            "mse: 3 tuned, 3 uniform seeds", "tuned hyperparameters", "uniform hyperparameters"]);
     }
 
     #[test]

@@ -262,7 +262,7 @@ where
 mod tests {
     use super::*;
     use crate::figures::canvas::{render_rgb, svg_text};
-    use crate::figures::testkit::{count_colour, Fixture};
+    use crate::figures::testkit::{assert_svg_has, count_colour, Fixture};
 
     #[test]
     fn each_level_gets_its_objectives_and_curves_with_pruned_trials_marked() {
@@ -292,11 +292,8 @@ mod tests {
             }
         }
         let (svg, _) = svg_text(&figure).unwrap();
-        for text in ["Hyperparameter tuning", "mse: 6 complete, 2 pruned", "trial number", "epoch", "validation loss (mse)",
-            "pruned trial", "best complete so far"]
-        {
-            assert!(svg.contains(text), "the SVG lacks `{text}`");
-        }
+        assert_svg_has(&svg, &["Hyperparameter tuning", "mse: 6 complete, 2 pruned", "trial number", "epoch", "validation loss (mse)",
+            "pruned trial", "best complete so far"]);
     }
 
     #[test]

@@ -92,7 +92,7 @@ impl SpecSource {
         if problems.is_empty() {
             Ok(spec)
         } else {
-            Err(SpecErrors(problems.into_iter().map(|p| self.error_at(&p.field, p.message)).collect()))
+            Err(SpecErrors(problems.into_iter().map(|p| self.error_at(&p.field, with_allowed(&p.message))).collect()))
         }
     }
 
