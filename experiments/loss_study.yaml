@@ -13,7 +13,8 @@ data:
   source: simulate
   generator: {kind: random}
   samples: 30000
-  dt: 0.02
+  dt: 0.01
+  substeps: 2            # the grub's damping pole is fast: RK4 at 10 ms needs no more, 5 ms steps are safe
   target: delta_x
   normalization: max
   validation_fraction: 0.2
@@ -44,9 +45,9 @@ train:
   epochs: 20
   seeds: 20
 validate:
-  steps: 250
+  steps: 500
 control:
-  rate: 50.0
+  rate: 100.0            # the model's step: control runs at the data rate, as in the paper
   duration: 12.0
   substeps: 2
   states: [u, v]
@@ -58,7 +59,7 @@ control:
     population: 200
     parents: 100
     strangers: 40
-    horizon: 15
+    horizon: 20
     knots: 1
     generations: 1
     selection: {kind: tournament, size: 5}

@@ -28,6 +28,7 @@ train:
   epochs: 10
   batch_size: 256
   seeds: 4
+figures: [tuning_history, training_curves, open_loop]
 validate:
   steps: 100
 control:

@@ -16,6 +16,9 @@ pub enum Error {
     /// The results database refused or failed.
     #[error("{0}")]
     Store(#[from] StoreError),
+    /// Rendering figures failed.
+    #[error("{0}")]
+    Figures(#[from] crate::figures::FigureError),
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
@@ -35,6 +38,8 @@ impl Error {
             Error::Data(_) => 1,
             Error::Store(e) if e.is_bad_input() => 2,
             Error::Store(_) => 1,
+            Error::Figures(e) if e.is_bad_input() => 2,
+            Error::Figures(_) => 1,
             Error::NotBuilt { .. } | Error::Run(_) => 1,
         }
     }

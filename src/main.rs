@@ -49,9 +49,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
         Command::Query(args) => print!("{}", moldy::cli::query(&args)?),
         Command::Status(args) => print!("{}", moldy::cli::status(&args)?),
-        Command::Figures(_) => {
-            return Err(moldy::Error::NotBuilt { command: "figures", what: "figures need the results database" }.into())
-        }
+        Command::Figures(args) => print!("{}", moldy::cli::figures(&args)?),
         Command::Doctor => print!("{}", DoctorReport::collect().render()),
         Command::Schema => print!("{}", moldy::spec::experiment_schema()),
     }

@@ -219,10 +219,11 @@ fn bad_cli_usage_exits_2_and_help_shows_examples() {
 }
 
 #[test]
-fn unbuilt_subcommands_say_so_and_fail() {
-    let run = moldy(&["figures"]);
-    assert_eq!(run.code, 1);
-    assert!(run.stderr.contains("is not built yet"), "{}", run.stderr);
+fn figures_of_a_missing_database_are_refused() {
+    // Figures of an experiment that was never run: bad input, nothing drawn.
+    let dir = Scratch::new();
+    let run = moldy_in(&dir.0, &["figures", "--results", "out", "--experiment", "nope"]);
+    assert_eq!(run.code, 2, "{}", run.stderr);
 }
 
 #[test]

@@ -56,7 +56,9 @@ pub enum Command {
     #[command(after_help = "Examples:\n  moldy status experiments/loss_study.yaml\n  moldy status")]
     Status(StatusArgs),
     /// Render the comparison figures from the results database.
-    #[command(after_help = "Examples:\n  moldy figures --experiment loss_study")]
+    #[command(
+        after_help = "Examples:\n  moldy figures\n  moldy figures iae_by_metric tracking --experiment loss_study --out paper/figs"
+    )]
     Figures(FiguresArgs),
     /// Print versions and capabilities (libtorch, CUDA, threads, SQLite) for bug reports.
     #[command(after_help = "Examples:\n  moldy doctor")]
@@ -189,9 +191,15 @@ pub struct StatusArgs {
 
 #[derive(Debug, Args)]
 pub struct FiguresArgs {
-    /// Experiment name (default: the most recent).
+    /// Which figures (default: all): iae_by_metric, tracking, open_loop, tuning_history, training_curves,
+    /// solve_time.
+    pub which: Vec<String>,
+    /// Experiment name (default: the most recently run one).
     #[arg(long)]
     pub experiment: Option<String>,
+    /// Output directory (default: RESULTS/figures/EXPERIMENT).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
     #[command(flatten)]
     pub results: ResultsArgs,
 }

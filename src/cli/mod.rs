@@ -10,5 +10,5 @@ pub use args::{
     StatusArgs,
 };
 pub use commands::{load_spec, report_error};
-pub use query::{query, status};
+pub use query::{figures, query, status};
 pub use simulate::simulate;

@@ -1,7 +1,7 @@
 //! `moldy query` and `moldy status`: reports from the results database, on a read-only connection (they work while
 //! a run is writing).
 
-use super::args::{Query, QueryArgs, StatusArgs};
+use super::args::{FiguresArgs, Query, QueryArgs, StatusArgs};
 use crate::store::{Format, Store};
 
 /// The most recently started experiment in the database.
@@ -47,4 +47,21 @@ pub fn status(args: &StatusArgs) -> Result<String, crate::Error> {
         None => latest_experiment(&store)?,
     };
     Ok(store.status(&experiment)?.render(Format::Table))
+}
+
+/// `moldy figures`: renders from the database alone, never retraining or rerunning anything.
+pub fn figures(args: &FiguresArgs) -> Result<String, crate::Error> {
+    use crate::figures::{render_figures, FigureKind};
+    let db = args.results.database();
+    let experiment = match &args.experiment {
+        Some(e) => e.clone(),
+        None => latest_experiment(&open(&db)?)?,
+    };
+    let which: Vec<FigureKind> = if args.which.is_empty() {
+        FigureKind::ALL.to_vec()
+    } else {
+        args.which.iter().map(|w| w.parse()).collect::<Result<_, _>>()?
+    };
+    let out = args.out.clone().unwrap_or_else(|| args.results.results.join("figures").join(&experiment));
+    Ok(render_figures(&db, &experiment, &out, &which)?.to_string())
 }

@@ -7,21 +7,21 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use plotters::backend::DrawingBackend;
 use plotters::chart::ChartContext;
 use plotters::coord::cartesian::Cartesian2d;
 use plotters::coord::ranged1d::{Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::drawing::{DrawingArea, IntoDrawingArea};
-use plotters::element::{Circle, Cross, PathElement, Polygon, Rectangle, Text};
+use plotters::element::{Circle, Cross, EmptyElement, PathElement, Polygon, Rectangle, Text};
 use plotters::series::DashedLineSeries;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{Color, FontStyle, IntoFont, RGBColor, ShapeStyle, TextStyle};
-use plotters::backend::DrawingBackend;
 
 use super::error::FigureError;
 use super::style::{
-    fmt_number, ANNOTATION_PX, AXIS_LABEL_PX, FONT, LEGEND_PX, LEGEND_WIDTH, SUBTITLE_PX, TEXT, TICK_PX, TITLE_PX,
-    WHITE,
+    fmt_number, ANNOTATION_PX, AXIS_LABEL_PX, FONT, LEGEND_PX, LEGEND_WIDTH, PANEL_TITLE_PX, SUBTITLE_PX, TEXT,
+    TICK_PX, TITLE_PX, WHITE,
 };
 
 /// DejaVu Sans (see `assets/fonts/LICENSE-DejaVu.txt`).
@@ -57,13 +57,9 @@ impl PixelRect {
         PixelRect { x0: x.start, y0: y.start, x1: x.end, y1: y.end }
     }
 
+    #[cfg(test)]
     pub(crate) fn overlaps(&self, other: &PixelRect) -> bool {
         self.x0 < other.x1 && other.x0 < self.x1 && self.y0 < other.y1 && other.y0 < self.y1
-    }
-
-    #[cfg(test)]
-    pub(crate) fn contains(&self, x: i32, y: i32) -> bool {
-        (self.x0..self.x1).contains(&x) && (self.y0..self.y1).contains(&y)
     }
 }
 
@@ -199,6 +195,18 @@ where
     Ok(size)
 }
 
+/// The panel-title style for `text` in `area`: `PANEL_TITLE_PX`, smaller if needed to fit the panel's width.
+pub(crate) fn caption_font<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    text: &str,
+) -> DrawResult<TextStyle<'static>>
+where
+    DB::ErrorType: 'static,
+{
+    let (width, _) = area.dim_in_pixel();
+    Ok(font(fit(area, text, PANEL_TITLE_PX, width.saturating_sub(24))?))
+}
+
 /// Splits a legend column off the right of `body`: (plots, legend).
 pub(crate) fn legend_column<DB: DrawingBackend>(
     body: &DrawingArea<DB, Shift>,
@@ -218,16 +226,34 @@ pub(crate) enum Dash {
 /// The symbol beside a legend entry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Mark {
-    Line { colour: RGBColor, width: u32, dash: Dash },
+    Line {
+        colour: RGBColor,
+        width: u32,
+        dash: Dash,
+    },
     /// A filled or hollow circle.
-    Dot { colour: RGBColor, filled: bool },
-    Cross { colour: RGBColor },
+    Dot {
+        colour: RGBColor,
+        filled: bool,
+    },
+    Cross {
+        colour: RGBColor,
+    },
     /// A filled rectangle with a border, as a bar.
-    Swatch { fill: RGBColor, border: RGBColor },
+    Swatch {
+        fill: RGBColor,
+        border: RGBColor,
+    },
     /// A translucent band with its median line.
-    Band { colour: RGBColor, alpha: f64, dash: Dash },
+    Band {
+        colour: RGBColor,
+        alpha: f64,
+        dash: Dash,
+    },
     /// A vertical error bar.
-    ErrorBar { colour: RGBColor },
+    ErrorBar {
+        colour: RGBColor,
+    },
     /// No symbol: a heading over the entries below it.
     Heading,
 }
@@ -262,8 +288,11 @@ where
     let mut y = 24i32;
     let top = y - 10;
     for entry in entries {
-        let (indent, wrap_width) =
-            if entry.mark == Mark::Heading { (left, text_width + (mark_width + gap) as u32) } else { (left + mark_width + gap, text_width) };
+        let (indent, wrap_width) = if entry.mark == Mark::Heading {
+            (left, text_width + (mark_width + gap) as u32)
+        } else {
+            (left + mark_width + gap, text_width)
+        };
         let lines = wrap(area, &entry.label, LEGEND_PX, wrap_width)?;
         if entry.mark == Mark::Heading && y > 24 {
             y += 8;
@@ -361,7 +390,11 @@ where
     let top = h as i32 / 2 - line_height * lines.len() as i32 / 2;
     for (i, line) in lines.iter().enumerate() {
         let pos = Pos::new(HPos::Center, VPos::Top);
-        area.draw(&Text::new(line.clone(), (w as i32 / 2, top + i as i32 * line_height), font(ANNOTATION_PX + 2).pos(pos)))?;
+        area.draw(&Text::new(
+            line.clone(),
+            (w as i32 / 2, top + i as i32 * line_height),
+            font(ANNOTATION_PX + 2).pos(pos),
+        ))?;
     }
     Ok(())
 }
@@ -437,7 +470,8 @@ impl YScale {
 /// Tick values for a log axis over `lo..hi`: powers of ten when the range spans decades, else 1-2-5 or finer steps
 /// within each decade, so that even a range narrower than a decade gets at least four labels.
 pub(crate) fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
-    const STEPS: [&[f64]; 4] = [&[1.0], &[1.0, 2.0, 5.0], &[1.0, 2.0, 3.0, 5.0, 7.0], &[1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]];
+    const STEPS: [&[f64]; 4] =
+        [&[1.0], &[1.0, 2.0, 5.0], &[1.0, 2.0, 3.0, 5.0, 7.0], &[1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]];
     if !(lo > 0.0 && hi > lo && hi.is_finite()) {
         return vec![];
     }
@@ -610,8 +644,9 @@ where
     Y: Ranged<ValueType = f64>,
 {
     // A band breaks where either side is missing, like a line.
-    let mut run: Vec<((f64, f64), (f64, f64))> = vec![];
-    let mut flush = |run: &mut Vec<((f64, f64), (f64, f64))>| -> DrawResult {
+    type Pairs = Vec<((f64, f64), (f64, f64))>;
+    let mut run: Pairs = vec![];
+    let mut flush = |run: &mut Pairs| -> DrawResult {
         if run.len() > 1 {
             let mut outline: Vec<(f64, f64)> = run.iter().map(|(lo, _)| *lo).collect();
             outline.extend(run.iter().rev().map(|(_, hi)| *hi));
@@ -630,11 +665,12 @@ where
     flush(&mut run)
 }
 
-/// A text at data coordinates, anchored as `pos`.
+/// A text anchored as `pos` at data coordinates `at`, moved by `offset` pixels.
 pub(crate) fn draw_label<DB, X, Y>(
     chart: &mut Chart<'_, DB, X, Y>,
     text: &str,
     at: (f64, f64),
+    offset: (i32, i32),
     px: u32,
     pos: Pos,
 ) -> DrawResult
@@ -645,7 +681,8 @@ where
     Y: Ranged<ValueType = f64>,
 {
     if at.0.is_finite() && at.1.is_finite() {
-        chart.draw_series(std::iter::once(Text::new(text.to_string(), at, font(px).pos(pos))))?;
+        let label = EmptyElement::at(at) + Text::new(text.to_string(), offset, font(px).pos(pos));
+        chart.draw_series(std::iter::once(label))?;
     }
     Ok(())
 }
@@ -694,9 +731,10 @@ mod tests {
         assert_eq!(YScale::log(&[0.0, -1.0]), None);
         assert!(YScale::log(&[0.0, 1.0, 10.0]).unwrap().is_log());
         assert!(YScale::Log(1.0, 2.0).keep(0.0).is_nan());
-        assert_eq!(log_ticks(1e-3, 20.0), [1e-3, 1e-2, 1e-1, 1.0, 10.0]);
-        assert_eq!(log_ticks(0.03, 0.5), [0.03, 0.05, 0.07, 0.1, 0.2, 0.3, 0.5]);
-        assert_eq!(log_ticks(0.15, 0.45).len(), 4);
+        let ticks = |lo, hi| log_ticks(lo, hi).into_iter().map(fmt_number).collect::<Vec<_>>();
+        assert_eq!(ticks(1e-3, 20.0), ["0.001", "0.01", "0.1", "1", "10"]);
+        assert_eq!(ticks(0.04, 0.6), ["0.05", "0.1", "0.2", "0.5"]);
+        assert_eq!(ticks(0.15, 0.45), ["0.15", "0.2", "0.3", "0.4"]);
         assert!(log_ticks(1e-30, 1e30).len() <= 10);
         assert!(log_ticks(0.0, 1.0).is_empty());
     }

@@ -69,7 +69,9 @@ pub(crate) struct IaeByMetric {
 pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<IaeByMetric>, FigureError> {
     let trials = results.trials()?;
     type Key = (String, HparamSource);
-    let mut arms: BTreeMap<Key, (Vec<f64>, BTreeMap<String, Vec<f64>>, usize)> = BTreeMap::new();
+    // Per arm: every successful trial's IAE, each model's, and the failed trials.
+    type Collected = (Vec<f64>, BTreeMap<String, Vec<f64>>, usize);
+    let mut arms: BTreeMap<Key, Collected> = BTreeMap::new();
     let mut baselines: BTreeMap<Controller, (Vec<f64>, usize)> = BTreeMap::new();
     let mut state_lists: BTreeMap<Vec<String>, usize> = BTreeMap::new();
     for trial in trials {
@@ -129,7 +131,9 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
                 let (mean, _) = mean_std(values).expect("not empty");
                 kept.push(Baseline { controller, mean, trials: values.len() });
             }
-            Some((_, failed)) => notes.push(format!("all {failed} {what} baseline trial(s) failed; its line is left out")),
+            Some((_, failed)) => {
+                notes.push(format!("all {failed} {what} baseline trial(s) failed; its line is left out"))
+            }
             None => notes.push(format!("no {what} baseline trial is recorded; its line is left out")),
         }
     }
@@ -188,7 +192,11 @@ impl IaeByMetric {
         entries
     }
 
-    fn draw_bars<DB, Y>(&self, chart: &mut Chart<'_, DB, plotters::coord::types::RangedCoordf64, Y>, scale: YScale) -> DrawResult
+    fn draw_bars<DB, Y>(
+        &self,
+        chart: &mut Chart<'_, DB, plotters::coord::types::RangedCoordf64, Y>,
+        scale: YScale,
+    ) -> DrawResult
     where
         DB: DrawingBackend,
         DB::ErrorType: 'static,
@@ -236,7 +244,7 @@ impl IaeByMetric {
                 if arm.failed > 0 {
                     text.push_str(&format!(" +{} failed", arm.failed));
                 }
-                draw_label(chart, &text, (x, top), ANNOTATION_PX, Pos::new(HPos::Center, VPos::Bottom))?;
+                draw_label(chart, &text, (x, top), (0, -9), ANNOTATION_PX, Pos::new(HPos::Center, VPos::Bottom))?;
             }
         }
         // Over the bars, so that a bar never hides a reference line.
@@ -330,7 +338,11 @@ where
     let origin = PixelRect::of(plot);
     for (y, controller) in tags {
         let at = (panel.x1 - origin.x0 + 8, y - origin.y0);
-        plot.draw(&Text::new(baseline_tag(controller), at, font(ANNOTATION_PX).pos(Pos::new(HPos::Left, VPos::Center))))?;
+        plot.draw(&Text::new(
+            baseline_tag(controller),
+            at,
+            font(ANNOTATION_PX).pos(Pos::new(HPos::Left, VPos::Center)),
+        ))?;
     }
     Ok(panel)
 }
@@ -369,15 +381,18 @@ mod tests {
         }
 
         let (svg, _) = svg_text(&figure).unwrap();
-        assert_svg_has(&svg, &[
-            "Closed-loop IAE over θ and φ (u, v), rad, by loss metric",
-            "total IAE, rad",
-            "loss metric of the trained models (study level)",
-            "differential PID",
-            "analytical NEMPC",
-            "tuned per metric",
-            "uniform, shared",
-        ]);
+        assert_svg_has(
+            &svg,
+            &[
+                "Closed-loop IAE over θ and φ (u, v), rad, by loss metric",
+                "total IAE, rad",
+                "loss metric of the trained models (study level)",
+                "differential PID",
+                "analytical NEMPC",
+                "tuned per metric",
+                "uniform, shared",
+            ],
+        );
         let texts = svg_texts(&svg);
         for metric in ["cosine", "mse", "smooth_l1"] {
             assert!(texts.iter().any(|t| t == metric), "no x label `{metric}`");
@@ -397,6 +412,34 @@ mod tests {
         let (svg, _) = svg_text(&figure).unwrap();
         assert!(!svg.contains("differential PID"), "a PID line was drawn");
         assert!(svg.contains("analytical NEMPC"));
+    }
+
+    #[test]
+    fn values_spanning_decades_get_a_log_axis_and_other_metrics_a_palette_colour() {
+        let arm = |source, trials: Vec<f64>| Arm { source, models: trials.clone(), trials, failed: 0 };
+        let figure = IaeByMetric {
+            experiment: "wide".into(),
+            states: vec!["theta".into()],
+            levels: vec![
+                Level { level: "loss=mse".into(), arms: vec![arm(HparamSource::Tuned, vec![40.0, 55.0])] },
+                Level {
+                    level: "loss=huber".into(),
+                    arms: vec![arm(HparamSource::Tuned, vec![30.0]), arm(HparamSource::Uniform, vec![33.0, 36.0])],
+                },
+            ],
+            baselines: vec![Baseline { controller: Controller::Pid, mean: 6905.0, trials: 4 }],
+        };
+        let (pixels, layout) = render_rgb(&figure);
+        for level in ["loss=mse", "loss=huber"] {
+            let n = count_colour(&pixels, figure.size(), layout.panels[0], level_colour(level));
+            assert!(n > 500, "{level}: {n} pixels");
+        }
+        assert_ne!(level_colour("loss=huber"), level_colour("loss=mse"));
+        let (svg, _) = svg_text(&figure).unwrap();
+        assert_svg_has(
+            &svg,
+            &["Closed-loop IAE over θ (theta), rad", "total IAE, rad (log scale)", "differential PID: 6905", "huber"],
+        );
     }
 
     #[test]

@@ -13,13 +13,13 @@ use plotters::drawing::DrawingArea;
 use plotters::style::{Color, RGBColor};
 
 use super::canvas::{
-    draw_axes, draw_legend, draw_line, draw_message, font, frame, grid, legend_column, padded, with_chart, Dash,
-    DrawResult, Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
+    caption_font, draw_axes, draw_legend, draw_line, draw_message, frame, grid, legend_column, padded, with_chart,
+    Dash, DrawResult, Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
 };
 use super::error::FigureError;
 use super::results::{series, signal_columns, trajectory, Model, Results};
 use super::signals::{display, unit_of};
-use super::style::{compare_levels, fmt_number, level_colour, metric_key, LINE_PX, PANEL_TITLE_PX, REFERENCE, WIDTH};
+use super::style::{compare_levels, fmt_number, level_colour, metric_key, LINE_PX, REFERENCE, WIDTH};
 
 pub(crate) const NAME: &str = "open_loop";
 
@@ -80,7 +80,8 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         owners.push(model.job.clone());
         let mut found = None;
         'search: for owner in &owners {
-            for name in [trajectory::open_loop_prediction_of(&model.job), trajectory::OPEN_LOOP_PREDICTION.to_string()] {
+            for name in [trajectory::open_loop_prediction_of(&model.job), trajectory::OPEN_LOOP_PREDICTION.to_string()]
+            {
                 if let Some(prediction) = results.trajectory(owner, &name)? {
                     found = Some((owner.clone(), prediction));
                     break 'search;
@@ -133,10 +134,14 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
 
 impl OpenLoop {
     fn legend(&self) -> Vec<LegendEntry> {
-        let mut entries = vec![LegendEntry::new("truth", Mark::Line { colour: REFERENCE, width: 2, dash: Dash::Solid })];
+        let mut entries =
+            vec![LegendEntry::new("truth", Mark::Line { colour: REFERENCE, width: 2, dash: Dash::Solid })];
         entries.push(LegendEntry::new("Model rollouts (best per metric)", Mark::Heading));
         for p in &self.predictions {
-            entries.push(LegendEntry::new(p.label.clone(), Mark::Line { colour: p.colour, width: LINE_PX, dash: Dash::Dashed }));
+            entries.push(LegendEntry::new(
+                p.label.clone(),
+                Mark::Line { colour: p.colour, width: LINE_PX, dash: Dash::Dashed },
+            ));
         }
         entries
     }
@@ -175,15 +180,13 @@ impl Figure for OpenLoop {
                 draw_message(area, &format!("{}: no values recorded", display(column)))?;
                 continue;
             }
-            let values = truth
-                .iter()
-                .chain(self.predictions.iter().filter_map(|p| p.states[i].as_ref()).flatten())
-                .map(|p| p.1);
+            let values =
+                truth.iter().chain(self.predictions.iter().filter_map(|p| p.states[i].as_ref()).flatten()).map(|p| p.1);
             let (lo, hi) = padded(values);
             let unit = unit_of(column).unwrap_or_else(|| "unit not recorded".to_string());
             let mut builder = ChartBuilder::on(area);
             builder
-                .caption(display(column), font(PANEL_TITLE_PX))
+                .caption(display(column), caption_font(area, &display(column))?)
                 .margin(8)
                 .margin_right(20)
                 .x_label_area_size(58)
@@ -208,7 +211,7 @@ impl Figure for OpenLoop {
 mod tests {
     use super::*;
     use crate::figures::canvas::{render_rgb, svg_text};
-    use crate::figures::testkit::{assert_svg_has, count_colour, Fixture};
+    use crate::figures::testkit::{assert_svg_has, count_colour, count_ink, Fixture};
 
     #[test]
     fn truth_and_the_best_rollout_of_each_metric_are_drawn_per_state() {
@@ -228,13 +231,26 @@ mod tests {
         for panel in &layout.panels {
             assert!(!layout.legend.unwrap().overlaps(panel));
             assert!(count_colour(&pixels, figure.size(), *panel, REFERENCE) > 100, "truth missing in {panel:?}");
+            assert!(count_ink(&pixels, figure.size(), *panel) > 1000, "an empty panel {panel:?}");
         }
         // The drifting rollout of the worst metric (cosine) departs from the truth in the angle panel `u`.
         let u = layout.panels[6];
         assert!(count_colour(&pixels, figure.size(), u, level_colour("loss=cosine")) > 100);
 
         let (svg, _) = svg_text(&figure).unwrap();
-        assert_svg_has(&svg, &["Open-loop prediction", "θ (u)", "dφ/dt (v_dot)", "rad/s", "kPa", "time, s", "truth", "smooth_l1: seed 0"]);
+        assert_svg_has(
+            &svg,
+            &[
+                "Open-loop prediction",
+                "θ (u)",
+                "dφ/dt (v_dot)",
+                "rad/s",
+                "kPa",
+                "time, s",
+                "truth",
+                "smooth_l1: seed 0",
+            ],
+        );
     }
 
     #[test]

@@ -10,31 +10,34 @@ use super::signals::column_index;
 use crate::store::{Cell, ControlTrialRecord, ModelRecord, OpenLoopRecord, RecordedTrial, Store, Trajectory};
 
 /// The trajectories the figures read, by name (`trajectories.name`), and the columns they expect. Columns are
-/// signal names (`"u"`, optionally with a unit in brackets, `"u [rad]"`); `t` is time in s from the start.
+/// signal names as the plant names them (`"u"`, `"p0_cmd"`), optionally with a unit in brackets (`"u [rad]"`);
+/// `time` (or `t`) is time in s from the start. Other columns are ignored.
 pub mod trajectory {
-    /// Control or baseline job: the true plant states, columns `t` and every state of the plant by name.
-    pub const CLOSED_LOOP: &str = "closed_loop";
-    /// Control or baseline job: the desired values, columns `t` and each state of interest (as in the trial's
-    /// `state_names`).
-    pub const REFERENCE: &str = "reference";
-    /// Control or baseline job: the commands the plant received, columns `t` and each input (e.g. `p0_cmd`).
-    pub const COMMAND: &str = "command";
-    /// Control or baseline job: the controller's solve time per step, columns `t` and `seconds`.
-    pub const SOLVE_TIME: &str = "solve_time";
-    /// Validate job: the measured states of the open-loop test, columns `t` and every state.
+    /// Control or baseline job: one row per control step with `time`, each state of interest (as in the trial's
+    /// `state_names`), its desired value `<state>_ref`, each input of the plant (the commands), and
+    /// `solve_seconds`, the controller's solve time for the step (a value ≤ 0, as on the last row, is skipped).
+    pub const TRACKING: &str = "tracking";
+    /// Train (or validate) job of a model: the true states of the open-loop test, `time` and every state.
     pub const OPEN_LOOP_TRUTH: &str = "open_loop_truth";
-    /// Validate job: the model's rollout from the first true state under the recorded commands, same columns as
-    /// the truth. A validate job that validates several models names each rollout with
+    /// Train (or validate) job of a model: the model's rollout from the first true state under the recorded
+    /// commands, same columns as the truth. A job that validates several models names each rollout with
     /// `open_loop_prediction_of(model's train job)`.
     pub const OPEN_LOOP_PREDICTION: &str = "open_loop_prediction";
-    /// The time column of every trajectory.
-    pub const TIME: &str = "t";
-    /// The column of `SOLVE_TIME` holding seconds.
-    pub const SECONDS: &str = "seconds";
+    /// The time column; `t` is accepted too.
+    pub const TIME: &str = "time";
+    /// The solve-time column of `TRACKING`, s.
+    pub const SOLVE_SECONDS: &str = "solve_seconds";
+    /// Appended to a state's name for its desired value in `TRACKING`.
+    pub const REFERENCE_SUFFIX: &str = "_ref";
 
-    /// `open_loop_prediction:<model_job>`: the rollout of one of the models a validate job validated.
+    /// `open_loop_prediction:<model_job>`: the rollout of one of the models a job validated.
     pub fn open_loop_prediction_of(model_job: &str) -> String {
         format!("{OPEN_LOOP_PREDICTION}:{model_job}")
+    }
+
+    /// The column of `state`'s desired value: `u_ref` for `u`.
+    pub fn reference_of(state: &str) -> String {
+        format!("{}{REFERENCE_SUFFIX}", super::super::signals::parse_column(state).0)
     }
 }
 
@@ -204,15 +207,22 @@ pub(crate) fn column(trajectory: &Trajectory, name: &str) -> Option<Vec<f64>> {
     Some(trajectory.data.iter().skip(index).step_by(width).map(|&v| f64::from(v)).collect())
 }
 
+/// Whether `column` is the time column (`time` or `t`).
+pub(crate) fn is_time(column: &str) -> bool {
+    matches!(super::signals::parse_column(column).0, trajectory::TIME | "t")
+}
+
 /// The time column of `trajectory`, or row numbers × `dt` when it has none.
 pub(crate) fn time(trajectory: &Trajectory, dt: f64) -> Vec<f64> {
-    column(trajectory, trajectory::TIME).unwrap_or_else(|| (0..trajectory.rows()).map(|i| i as f64 * dt).collect())
+    match trajectory.columns.iter().find(|c| is_time(c)) {
+        Some(name) => column(trajectory, name).unwrap_or_default(),
+        None => (0..trajectory.rows()).map(|i| i as f64 * dt).collect(),
+    }
 }
 
 /// The signal columns of `trajectory` (every column but time), in order.
 pub(crate) fn signal_columns(trajectory: &Trajectory) -> Vec<String> {
-    let time = super::signals::parse_column(trajectory::TIME).0;
-    trajectory.columns.iter().filter(|c| super::signals::parse_column(c).0 != time).cloned().collect()
+    trajectory.columns.iter().filter(|c| !is_time(c)).cloned().collect()
 }
 
 /// (t, value) pairs of column `name`, or `None` when the trajectory lacks it.
@@ -229,13 +239,16 @@ mod tests {
     fn columns_are_read_by_name_and_time_defaults_to_steps() {
         let t = Trajectory {
             name: "x".into(),
-            columns: vec!["t".into(), "u [rad]".into(), "v".into()],
+            columns: vec!["time".into(), "u [rad]".into(), "v".into()],
             data: vec![0.0, 1.0, 2.0, 0.5, 3.0, 4.0],
         };
         assert_eq!(column(&t, "u"), Some(vec![1.0, 3.0]));
         assert_eq!(column(&t, "w"), None);
         assert_eq!(time(&t, 0.1), vec![0.0, 0.5]);
         assert_eq!(signal_columns(&t), ["u [rad]", "v"]);
+        let short = Trajectory { columns: vec!["t".into(), "u".into()], ..t.clone() };
+        assert_eq!(time(&short, 0.1), vec![0.0, 2.0, 3.0]);
+        assert_eq!(trajectory::reference_of("u [rad]"), "u_ref");
         let no_time = Trajectory { name: "y".into(), columns: vec!["v".into()], data: vec![1.0, 2.0, 3.0] };
         assert_eq!(series(&no_time, "v", 0.5), Some(vec![(0.0, 1.0), (0.5, 2.0), (1.0, 3.0)]));
         assert_eq!(trajectory::open_loop_prediction_of("train-1"), "open_loop_prediction:train-1");

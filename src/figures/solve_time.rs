@@ -1,6 +1,6 @@
 //! Figure `solve_time`: the distribution of NEMPC's solve time per control step, per loss metric (pooled over the
 //! trials of its models) and for analytical NEMPC, against the control period (a vertical line: a step whose solve
-//! takes longer misses its deadline). Reads the `solve_time` trajectory of each control and baseline job.
+//! takes longer misses its deadline). Reads `solve_seconds` of the `tracking` trajectory of each control job.
 
 use std::collections::BTreeMap;
 
@@ -17,7 +17,7 @@ use super::canvas::{
     Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
 };
 use super::error::FigureError;
-use super::results::{column, signal_columns, trajectory, Results};
+use super::results::{column, trajectory, Results};
 use super::style::{
     compare_levels, fmt_number, level_colour, metric_key, ANALYTICAL, ANNOTATION_PX, DEADLINE, LINE_PX, WIDTH,
 };
@@ -60,16 +60,16 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
             (Controller::Analytical, _) => ("~analytical".to_string(), "analytical NEMPC".to_string(), ANALYTICAL),
             _ => continue,
         };
-        let Some(t) = results.trajectory(&trial.job, trajectory::SOLVE_TIME)? else {
+        let Some(t) = results.trajectory(&trial.job, trajectory::TRACKING)? else {
             without += 1;
             continue;
         };
-        let name = if column(&t, trajectory::SECONDS).is_some() {
-            trajectory::SECONDS.to_string()
-        } else {
-            signal_columns(&t).last().cloned().unwrap_or_default()
+        // A step's solve time is positive; the last row of a trajectory has no step after it and records 0.
+        let Some(values) = column(&t, trajectory::SOLVE_SECONDS) else {
+            without += 1;
+            continue;
         };
-        let values: Vec<f64> = column(&t, &name).unwrap_or_default().into_iter().filter(|v| v.is_finite()).collect();
+        let values: Vec<f64> = values.into_iter().filter(|v| v.is_finite() && *v > 0.0).collect();
         let dt = trial.record.dt;
         if dt.is_finite() && dt > 0.0 && !periods.iter().any(|p| (p - dt).abs() < 1e-12) {
             periods.push(dt);
@@ -79,13 +79,18 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         group.seconds.extend(values);
     }
     if without > 0 {
-        notes.push(format!("{without} NEMPC trial(s) have no `{}` trajectory and are not counted", trajectory::SOLVE_TIME));
+        notes.push(format!(
+            "{without} NEMPC trial(s) have no `{}` trajectory with `{}` and are not counted",
+            trajectory::TRACKING,
+            trajectory::SOLVE_SECONDS
+        ));
     }
     groups.retain(|_, g| !g.seconds.is_empty());
     if groups.is_empty() {
         notes.push(format!(
-            "no NEMPC trial has a `{}` trajectory (columns `t`, `seconds`); nothing to draw",
-            trajectory::SOLVE_TIME
+            "no NEMPC trial has a `{}` trajectory with per-step `{}`; nothing to draw",
+            trajectory::TRACKING,
+            trajectory::SOLVE_SECONDS
         ));
         return Ok(None);
     }
@@ -167,8 +172,10 @@ impl Figure for SolveTime {
     where
         DB::ErrorType: 'static,
     {
-        let subtitle =
-            format!("experiment {} · each NEMPC step's solve time, pooled over the trials of each metric", self.experiment);
+        let subtitle = format!(
+            "experiment {} · each NEMPC step's solve time, pooled over the trials of each metric",
+            self.experiment
+        );
         let body = frame(root, "Controller solve time per step against the control period", Some(&subtitle))?;
         let (plot, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &self.legend())?;
@@ -197,8 +204,8 @@ impl Figure for SolveTime {
             for &period in &self.periods {
                 let x = period * 1e3;
                 draw_line(&mut chart, &[(x, 0.0), (x, top)], DEADLINE.stroke_width(2), Dash::Dashed)?;
-                let text = format!(" control period {} ms", fmt_number(x));
-                draw_label(&mut chart, &text, (x, top * 0.98), ANNOTATION_PX, Pos::new(HPos::Left, VPos::Top))?;
+                let text = format!("control period {} ms", fmt_number(x));
+                draw_label(&mut chart, &text, (x, top), (6, 8), ANNOTATION_PX, Pos::new(HPos::Left, VPos::Top))?;
             }
             PixelRect::of(chart.plotting_area())
         });
@@ -237,8 +244,16 @@ mod tests {
             assert!(n > 200, "{level}: {n} pixels of its colour");
         }
         let (svg, _) = svg_text(&figure).unwrap();
-        assert_svg_has(&svg, &["solve time per control step, ms", "share of the group", "control period 10 ms", "mse: 1200 steps",
-            "analytical NEMPC"]);
+        assert_svg_has(
+            &svg,
+            &[
+                "solve time per control step, ms",
+                "share of the group",
+                "control period 10 ms",
+                "mse: 1200 steps",
+                "analytical NEMPC",
+            ],
+        );
     }
 
     #[test]
@@ -248,6 +263,6 @@ mod tests {
         let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
         let mut notes = vec![];
         assert!(load(&results, &mut notes).unwrap().is_none());
-        assert!(notes.last().unwrap().contains("`solve_time` trajectory"), "{notes:?}");
+        assert!(notes.last().unwrap().contains("`tracking` trajectory"), "{notes:?}");
     }
 }

@@ -60,7 +60,8 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(132, 60, 57),
 ];
 
-/// Colour and dash of the channels of a command (the four pressures): greys, so that no channel reads as a metric.
+/// Colour and whether dotted, for the channels of a command (the four pressures): greys, so that no channel reads
+/// as a metric, and never dashed, which marks the commanded angles.
 pub(crate) const CHANNELS: [(RGBColor, bool); 6] = [
     (RGBColor(0, 0, 0), false),
     (RGBColor(0, 0, 0), true),
@@ -150,8 +151,10 @@ mod tests {
 
     #[test]
     fn the_paper_metrics_have_fixed_distinct_colours_and_others_hash_stably() {
-        let colours: Vec<RGBColor> =
-            ["loss=cosine", "loss=mae", "loss=mse", "loss=rmse", "loss=smooth_l1"].iter().map(|l| level_colour(l)).collect();
+        let colours: Vec<RGBColor> = ["loss=cosine", "loss=mae", "loss=mse", "loss=rmse", "loss=smooth_l1"]
+            .iter()
+            .map(|l| level_colour(l))
+            .collect();
         for (i, a) in colours.iter().enumerate() {
             for b in &colours[i + 1..] {
                 assert_ne!(a, b);

@@ -46,7 +46,8 @@ pub(crate) struct Fixture {
 
 /// A written fixture database in its own directory.
 pub(crate) struct FixtureDb {
-    pub dir: TempDir,
+    /// Holds the directory (removed when the fixture is dropped).
+    pub _dir: TempDir,
     pub db: PathBuf,
 }
 
@@ -65,7 +66,8 @@ impl Fixture {
     pub const STATES: [&'static str; 8] = ["p0", "p1", "p2", "p3", "u_dot", "v_dot", "u", "v"];
     pub const INPUTS: [&'static str; 4] = ["p0_cmd", "p1_cmd", "p2_cmd", "p3_cmd"];
     pub const FULL: Fixture = Fixture { models: true, tuning: true, trajectories: true, pid: true, analytical: true };
-    pub const EMPTY: Fixture = Fixture { models: false, tuning: false, trajectories: false, pid: false, analytical: false };
+    pub const EMPTY: Fixture =
+        Fixture { models: false, tuning: false, trajectories: false, pid: false, analytical: false };
 
     /// Writes the database into a new temp dir named after `tag`.
     pub(crate) fn build(tag: &str, options: Fixture) -> FixtureDb {
@@ -100,7 +102,7 @@ impl Fixture {
                 tx.finish_job("other-pid", 1.0)
             })
             .unwrap();
-        FixtureDb { dir, db }
+        FixtureDb { _dir: dir, db }
     }
 }
 
@@ -202,7 +204,21 @@ fn write_model(
     let control = job("control", level, source, seed);
     let iae = model_iae(level_index, source, seed);
     begin(store, &train, JobKind::Train, run);
-    let curve = epochs(12 + seed, base_iae(level_index) / 100.0 * (1.0 + 0.2 * seed as f64), seed + level_index);
+    let scale = base_iae(level_index) / 100.0
+        * (1.0 + 0.2 * seed as f64)
+        * if source == HparamSource::Uniform { 1.5 } else { 1.0 };
+    let curve = epochs(12 + seed, scale, seed + level_index);
+    let (truth, mut prediction) = open_loop_pair(iae / 20.0);
+    let per_state: Vec<f64> = (0..8).map(|i| iae * (1.0 + i as f64) / 10.0).collect();
+    let open_loop = OpenLoopRecord {
+        model_job: train.clone(),
+        horizon_steps: 100,
+        total_iae: per_state.iter().sum(),
+        iae_per_state: per_state,
+    };
+    // The pipeline validates in the train job; the last level goes through a validate job of its own, which
+    // names the rollout after the model.
+    let separate = level_index == Fixture::LEVELS.len() - 1;
     store
         .transaction(|tx| {
             tx.put_model(
@@ -224,36 +240,37 @@ fn write_model(
                 },
             )?;
             tx.put_training_epochs(&train, &curve)?;
+            if !separate {
+                tx.put_open_loop(&train, &open_loop)?;
+                if options.trajectories {
+                    tx.put_trajectory(&train, &truth)?;
+                    tx.put_trajectory(&train, &prediction)?;
+                }
+            }
             tx.finish_job(&train, 3.0)
         })
         .unwrap();
-
-    begin(store, &validate, JobKind::Validate, run);
-    let (truth, prediction) = open_loop_pair(iae / 20.0);
-    store
-        .transaction(|tx| {
-            let per_state: Vec<f64> = (0..8).map(|i| iae * (1.0 + i as f64) / 10.0).collect();
-            let total = per_state.iter().sum();
-            tx.put_open_loop(
-                &validate,
-                &OpenLoopRecord { model_job: train.clone(), horizon_steps: 100, iae_per_state: per_state, total_iae: total },
-            )?;
-            if options.trajectories {
-                tx.put_trajectory(&validate, &truth)?;
-                tx.put_trajectory(&validate, &prediction)?;
-            }
-            tx.finish_job(&validate, 1.0)
-        })
-        .unwrap();
+    if separate {
+        begin(store, &validate, JobKind::Validate, run);
+        prediction.name = trajectory::open_loop_prediction_of(&train);
+        store
+            .transaction(|tx| {
+                tx.put_open_loop(&validate, &open_loop)?;
+                if options.trajectories {
+                    tx.put_trajectory(&validate, &truth)?;
+                    tx.put_trajectory(&validate, &prediction)?;
+                }
+                tx.finish_job(&validate, 1.0)
+            })
+            .unwrap();
+    }
 
     begin(store, &control, JobKind::Control, run);
     store
         .transaction(|tx| {
             tx.put_control_trial(&control, &trial(Controller::Nempc, Some(train.clone()), iae))?;
             if options.trajectories {
-                for t in closed_loop(iae, true) {
-                    tx.put_trajectory(&control, &t)?;
-                }
+                tx.put_trajectory(&control, &tracking(iae))?;
             }
             tx.finish_job(&control, 1.0)
         })
@@ -267,9 +284,7 @@ fn write_baseline(store: &mut Store, run: RunId, options: Fixture, controller: C
         .transaction(|tx| {
             tx.put_control_trial(&key, &trial(controller, None, iae))?;
             if options.trajectories {
-                for t in closed_loop(iae, controller == Controller::Analytical) {
-                    tx.put_trajectory(&key, &t)?;
-                }
+                tx.put_trajectory(&key, &tracking(iae))?;
             }
             tx.finish_job(&key, 1.0)
         })
@@ -304,61 +319,51 @@ fn matrix(name: &str, columns: &[&str], rows: impl Iterator<Item = Vec<f64>>) ->
     Trajectory { name: name.to_string(), columns: columns.iter().map(|c| c.to_string()).collect(), data }
 }
 
-/// `closed_loop`, `reference`, `command` and (with `solve`) `solve_time` of a trial whose tracking lags by `iae`.
-fn closed_loop(iae: f64, solve: bool) -> Vec<Trajectory> {
+/// The `tracking` trajectory of a trial whose response lags more the larger its `iae`, laid out as the pipeline
+/// writes it: one row per step, the last row repeating the command and recording no solve time.
+fn tracking(iae: f64) -> Trajectory {
     let steps = Fixture::STEPS;
     let rate = 0.5 / (1.0 + iae / 10.0);
     let mut x = [0.0f64; 2];
-    let mut states = vec![];
-    let mut references = vec![];
-    let mut commands = vec![];
-    let mut solves = vec![];
+    let mut rows = vec![];
+    let mut command = vec![];
     for i in 0..=steps {
         let t = i as f64 * Fixture::DT;
         let r = reference_at(t);
-        let previous = x;
         for k in 0..2 {
             x[k] += (r[k] - x[k]) * rate;
         }
-        let pressures: Vec<f64> = (0..4).map(|k| 150.0 + 60.0 * x[k % 2] * if k < 2 { 1.0 } else { -1.0 }).collect();
-        let mut row = vec![t];
-        row.extend(&pressures);
-        row.extend([(x[0] - previous[0]) / Fixture::DT, (x[1] - previous[1]) / Fixture::DT, x[0], x[1]]);
-        states.push(row);
-        references.push(vec![t, r[0], r[1]]);
         if i < steps {
-            let mut command = vec![t];
-            command.extend(pressures.iter().enumerate().map(|(k, p)| p + 20.0 * (r[k % 2] - x[k % 2])));
-            commands.push(command);
-            // Slower with a worse model, and every 50th step (from the 7th) over the 10 ms period.
-            let late = if i % 50 == 7 { 0.008 } else { 0.0 };
-            solves.push(vec![t, 0.002 + 0.0005 * iae / 10.0 + 0.003 * noise(i) + late]);
+            command = (0..4).map(|k| 150.0 + 60.0 * x[k % 2] * if k < 2 { 1.0 } else { -1.0 }).collect();
         }
+        // Slower with a worse model, and every 50th step (from the 7th) over the 10 ms period.
+        let late = if i % 50 == 7 { 0.008 } else { 0.0 };
+        let solve = if i < steps { 0.002 + 0.0005 * iae / 10.0 + 0.003 * noise(i) + late } else { 0.0 };
+        let mut row = vec![t, x[0], x[1], r[0], r[1]];
+        row.extend(&command);
+        row.push(solve);
+        rows.push(row);
     }
-    let mut columns = vec!["t"];
-    columns.extend(Fixture::STATES);
-    let mut inputs = vec!["t"];
-    inputs.extend(Fixture::INPUTS);
-    let mut out = vec![
-        matrix(trajectory::CLOSED_LOOP, &columns, states.into_iter()),
-        matrix(trajectory::REFERENCE, &["t", "u", "v"], references.into_iter()),
-        matrix(trajectory::COMMAND, &inputs, commands.into_iter()),
-    ];
-    if solve {
-        out.push(matrix(trajectory::SOLVE_TIME, &["t", "seconds"], solves.into_iter()));
-    }
-    out
+    let mut columns = vec!["time", "u", "v", "u_ref", "v_ref"];
+    columns.extend(Fixture::INPUTS);
+    columns.push("solve_seconds");
+    matrix(trajectory::TRACKING, &columns, rows.into_iter())
 }
 
 /// Open-loop truth and a prediction that drifts from it by `error`.
 fn open_loop_pair(error: f64) -> (Trajectory, Trajectory) {
-    let mut columns = vec!["t"];
+    let mut columns = vec!["time"];
     columns.extend(Fixture::STATES);
     let row = |i: usize, drift: f64| {
         let t = i as f64 * Fixture::DT * 5.0;
         let mut row = vec![t];
         row.extend((0..4).map(|k| 150.0 + 40.0 * (t + k as f64).sin() + drift * 30.0 * t));
-        row.extend([0.4 * (t * 2.0).cos(), -0.3 * (t * 1.5).sin(), 0.2 * (t * 2.0).sin() + drift * t, 0.2 * (t * 1.5).cos()]);
+        row.extend([
+            0.4 * (t * 2.0).cos(),
+            -0.3 * (t * 1.5).sin(),
+            0.2 * (t * 2.0).sin() + drift * t,
+            0.2 * (t * 1.5).cos(),
+        ]);
         row
     };
     let truth = matrix(trajectory::OPEN_LOOP_TRUTH, &columns, (0..=100).map(|i| row(i, 0.0)));

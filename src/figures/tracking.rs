@@ -2,7 +2,7 @@
 //! loss metric (its NEMPC trial with the lowest total IAE) against the differential PID baseline, one panel per state
 //! of interest, and a last panel with the commands (the four pressures) of the best model overall.
 //!
-//! Reads the trajectories `closed_loop`, `reference` and `command` of the chosen control and baseline jobs.
+//! Reads the `tracking` trajectory of the chosen control and baseline jobs.
 
 use std::collections::BTreeMap;
 
@@ -13,20 +13,21 @@ use plotters::drawing::DrawingArea;
 use plotters::style::{Color, RGBColor};
 
 use super::canvas::{
-    draw_axes, draw_legend, draw_line, font, frame, legend_column, padded, with_chart, Dash, DrawResult, Figure,
-    Layout, LegendEntry, Mark, PixelRect, YScale,
+    caption_font, draw_axes, draw_legend, draw_line, frame, legend_column, padded, with_chart, Dash, DrawResult,
+    Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
 };
 use super::error::FigureError;
 use super::results::{series, signal_columns, trajectory, Results, Trial};
-use super::signals::{axis_label, describe_states, display};
-use super::style::{
-    compare_levels, fmt_number, level_colour, metric_key, CHANNELS, LINE_PX, PANEL_TITLE_PX, PID, REFERENCE, WIDTH,
-};
+use super::signals::{axis_label, describe_states, display, parse_column};
+use super::style::{compare_levels, fmt_number, level_colour, metric_key, CHANNELS, LINE_PX, PID, REFERENCE, WIDTH};
 use crate::store::Controller;
 
 pub(crate) const NAME: &str = "tracking";
 
 const PANEL_HEIGHT: u32 = 340;
+
+/// A line of a panel: (t, value) points, colour, width and dash.
+type Line = (Vec<(f64, f64)>, RGBColor, u32, Dash);
 
 /// One controller's achieved trajectory, per state of interest.
 #[derive(Debug, Clone, PartialEq)]
@@ -87,6 +88,9 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
 
     let mut tracks = vec![];
     let mut reference = None;
+    // The best model overall (lowest IAE of the levels' best), whose commands the last panel shows.
+    let overall =
+        (0..levels.len()).min_by(|&a, &b| levels[a].1.ok_iae().unwrap().total_cmp(&levels[b].1.ok_iae().unwrap()));
     let mut candidates: Vec<(String, RGBColor, u32, &Trial)> = levels
         .iter()
         .map(|(level, trial)| {
@@ -105,59 +109,70 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         let label = format!("differential PID (IAE {})", fmt_number(pid.ok_iae().unwrap_or(f64::NAN)));
         candidates.push((label, PID, LINE_PX, pid));
     }
-    for (label, colour, width, trial) in candidates {
+    let mut best_tracking = None;
+    for (k, (label, colour, width, trial)) in candidates.into_iter().enumerate() {
         let dt = trial.record.dt;
-        let Some(closed) = results.trajectory(&trial.job, trajectory::CLOSED_LOOP)? else {
-            notes.push(format!("control job `{}` has no `{}` trajectory; left out", trial.job, trajectory::CLOSED_LOOP));
+        let Some(recorded) = results.trajectory(&trial.job, trajectory::TRACKING)? else {
+            notes.push(format!("control job `{}` has no `{}` trajectory; left out", trial.job, trajectory::TRACKING));
             continue;
         };
-        let per_state: Vec<Option<Vec<(f64, f64)>>> = states.iter().map(|s| series(&closed, s, dt)).collect();
+        let per_state: Vec<Option<Vec<(f64, f64)>>> = states.iter().map(|s| series(&recorded, s, dt)).collect();
         for (state, values) in states.iter().zip(&per_state) {
             if values.is_none() {
-                notes.push(format!("`{}` of job `{}` has no column `{state}`", trajectory::CLOSED_LOOP, trial.job));
+                notes.push(format!("`{}` of job `{}` has no column `{state}`", trajectory::TRACKING, trial.job));
             }
         }
         if reference.is_none() {
-            if let Some(r) = results.trajectory(&trial.job, trajectory::REFERENCE)? {
-                reference = Some(states.iter().map(|s| series(&r, s, dt)).collect::<Vec<_>>());
+            let desired: Vec<Option<Vec<(f64, f64)>>> =
+                states.iter().map(|s| series(&recorded, &trajectory::reference_of(s), dt)).collect();
+            if desired.iter().any(Option::is_some) {
+                reference = Some(desired);
             }
+        }
+        if Some(k) == overall {
+            best_tracking = Some((trial, recorded));
         }
         tracks.push(Track { label, colour, width, states: per_state });
     }
     if tracks.is_empty() {
         notes.push(format!(
-            "no control trial has a `{}` trajectory (with `{}` and `{}`); nothing to draw",
-            trajectory::CLOSED_LOOP,
-            trajectory::REFERENCE,
-            trajectory::COMMAND
+            "no control trial has a `{}` trajectory (time, states, <state>_ref, inputs, solve_seconds); nothing to draw",
+            trajectory::TRACKING
         ));
         return Ok(None);
     }
     if reference.is_none() {
-        notes.push(format!("no `{}` trajectory is recorded; the commanded angles are left out", trajectory::REFERENCE));
+        notes.push(format!(
+            "no `{}` trajectory has `<state>_ref` columns; the commanded values are left out",
+            trajectory::TRACKING
+        ));
     }
 
-    let overall = levels.iter().map(|(_, t)| *t).min_by(|a, b| a.ok_iae().unwrap().total_cmp(&b.ok_iae().unwrap()));
+    // The commands: every column of the best model's trajectory that is not time, a state, a reference or the
+    // solve time.
     let mut commands = None;
-    if let Some(trial) = overall {
-        match results.trajectory(&trial.job, trajectory::COMMAND)? {
-            Some(c) => {
-                let inputs = signal_columns(&c);
-                let series = inputs.iter().filter_map(|i| series(&c, i, trial.record.dt)).collect();
-                let model = trial.model.as_ref().expect("NEMPC trials here have models");
-                let owner = format!(
-                    "{} model, seed {} ({})",
-                    metric_key(&model.record.level),
-                    model.record.seed,
-                    model.record.hparam_source
-                );
-                commands = Some(Commands { owner, inputs, series });
-            }
-            None => notes.push(format!(
-                "the best model's control job `{}` has no `{}` trajectory; the command panel is left out",
-                trial.job,
-                trajectory::COMMAND
-            )),
+    if let Some((trial, recorded)) = best_tracking {
+        let inputs: Vec<String> = signal_columns(&recorded)
+            .into_iter()
+            .filter(|c| {
+                let name = parse_column(c).0;
+                name != trajectory::SOLVE_SECONDS
+                    && !name.ends_with(trajectory::REFERENCE_SUFFIX)
+                    && !states.iter().any(|s| parse_column(s).0 == name)
+            })
+            .collect();
+        let model = trial.model.as_ref().expect("NEMPC trials here have models");
+        if inputs.is_empty() {
+            notes.push(format!("the best model's `{}` trajectory records no commands", trajectory::TRACKING));
+        } else {
+            let series = inputs.iter().filter_map(|i| series(&recorded, i, trial.record.dt)).collect();
+            let owner = format!(
+                "{} model, seed {} ({})",
+                metric_key(&model.record.level),
+                model.record.seed,
+                model.record.hparam_source
+            );
+            commands = Some(Commands { owner, inputs, series });
         }
     }
     Ok(Some(Tracking {
@@ -187,7 +202,7 @@ impl Tracking {
     }
 
     fn legend(&self) -> Vec<LegendEntry> {
-        let mut entries = vec![LegendEntry::new("Angles (upper panels)", Mark::Heading)];
+        let mut entries = vec![LegendEntry::new("Tracked states (upper panels)", Mark::Heading)];
         if !self.reference.is_empty() {
             entries.push(LegendEntry::new("commanded", Mark::Line { colour: REFERENCE, width: 2, dash: Dash::Dashed }));
         }
@@ -208,15 +223,10 @@ impl Tracking {
     }
 }
 
-/// Colour and dash of command channel `k` (past the sixth, the styles repeat dotted).
+/// Colour and dash of command channel `k` (the styles repeat past the sixth).
 fn channel_style(k: usize) -> (RGBColor, Dash) {
-    let (colour, dashed) = CHANNELS[k % CHANNELS.len()];
-    let dash = match (k >= CHANNELS.len(), dashed) {
-        (true, _) => Dash::Dotted,
-        (false, true) => Dash::Dashed,
-        (false, false) => Dash::Solid,
-    };
-    (colour, dash)
+    let (colour, dotted) = CHANNELS[k % CHANNELS.len()];
+    (colour, if dotted { Dash::Dotted } else { Dash::Solid })
 }
 
 impl Figure for Tracking {
@@ -232,8 +242,12 @@ impl Figure for Tracking {
     where
         DB::ErrorType: 'static,
     {
-        let title = format!("Tracking of {}: best model per loss metric against differential PID", describe_states(&self.states));
-        let subtitle = format!("experiment {} · best model = its NEMPC trial with the lowest total IAE", self.experiment);
+        let title = format!(
+            "Tracking of {}: best model per loss metric against differential PID",
+            describe_states(&self.states)
+        );
+        let subtitle =
+            format!("experiment {} · best model = its NEMPC trial with the lowest total IAE", self.experiment);
         let body = frame(root, &title, Some(&subtitle))?;
         let (plots, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &self.legend())?;
@@ -242,7 +256,7 @@ impl Figure for Tracking {
         let mut panels = vec![];
         for (i, state) in self.states.iter().enumerate() {
             // PID (last of the tracks) first, under the models; the dashed command on top of everything.
-            let mut lines: Vec<(Vec<(f64, f64)>, RGBColor, u32, Dash)> = vec![];
+            let mut lines: Vec<Line> = vec![];
             for track in self.tracks.iter().rev() {
                 if let Some(Some(s)) = track.states.get(i) {
                     lines.push((s.clone(), track.colour, track.width, Dash::Solid));
@@ -254,7 +268,7 @@ impl Figure for Tracking {
             panels.push(draw_panel(&areas[i], &display(state), &axis_label(state), time, &lines)?);
         }
         if let Some(commands) = &self.commands {
-            let lines: Vec<(Vec<(f64, f64)>, RGBColor, u32, Dash)> = commands
+            let lines: Vec<Line> = commands
                 .series
                 .iter()
                 .enumerate()
@@ -263,10 +277,13 @@ impl Figure for Tracking {
                     (s.clone(), colour, 2, dash)
                 })
                 .collect();
-            let y_desc = commands.inputs.first().map_or_else(|| "command".to_string(), |i| {
-                let unit = super::signals::unit_of(i).unwrap_or_else(|| "unit not recorded".into());
-                format!("command, {unit}")
-            });
+            let y_desc = commands.inputs.first().map_or_else(
+                || "command".to_string(),
+                |i| {
+                    let unit = super::signals::unit_of(i).unwrap_or_else(|| "unit not recorded".into());
+                    format!("command, {unit}")
+                },
+            );
             let caption = format!("Commands of the {}", commands.owner);
             panels.push(draw_panel(&areas[self.states.len()], &caption, &y_desc, time, &lines)?);
         }
@@ -280,7 +297,7 @@ fn draw_panel<DB: DrawingBackend>(
     caption: &str,
     y_desc: &str,
     time: (f64, f64),
-    lines: &[(Vec<(f64, f64)>, RGBColor, u32, Dash)],
+    lines: &[Line],
 ) -> DrawResult<PixelRect>
 where
     DB::ErrorType: 'static,
@@ -290,7 +307,7 @@ where
     let pad = (hi - lo) * 0.04;
     let mut builder = ChartBuilder::on(area);
     builder
-        .caption(caption, font(PANEL_TITLE_PX))
+        .caption(caption, caption_font(area, caption)?)
         .margin(10)
         .margin_right(24)
         .x_label_area_size(62)
@@ -343,8 +360,20 @@ mod tests {
         assert!(count_colour(&pixels, figure.size(), layout.panels[2], CHANNELS[2].0) > 200, "no p2_cmd line");
 
         let (svg, _) = svg_text(&figure).unwrap();
-        assert_svg_has(&svg, &["Tracking of θ and φ (u, v)", "θ (u), rad", "φ (v), rad", "time, s", "command, kPa", "commanded",
-            "differential PID (IAE 90)", "p3_cmd", "mse: best model"]);
+        assert_svg_has(
+            &svg,
+            &[
+                "Tracking of θ and φ (u, v)",
+                "θ (u), rad",
+                "φ (v), rad",
+                "time, s",
+                "command, kPa",
+                "commanded",
+                "differential PID (IAE 90)",
+                "p3_cmd",
+                "mse: best model",
+            ],
+        );
     }
 
     #[test]
@@ -354,7 +383,7 @@ mod tests {
         let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
         let mut notes = vec![];
         assert!(load(&results, &mut notes).unwrap().is_none());
-        assert!(notes.last().unwrap().contains("`closed_loop` trajectory"), "{notes:?}");
+        assert!(notes.last().unwrap().contains("`tracking` trajectory"), "{notes:?}");
     }
 
     #[test]

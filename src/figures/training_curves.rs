@@ -11,12 +11,12 @@ use plotters::drawing::DrawingArea;
 use plotters::style::Color;
 
 use super::canvas::{
-    draw_axes, draw_band, draw_legend, draw_line, draw_message, font, frame, grid, legend_column, median_min_max,
-    padded, with_chart, Dash, DrawResult, Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
+    caption_font, draw_axes, draw_band, draw_legend, draw_line, draw_message, frame, grid, legend_column,
+    median_min_max, padded, with_chart, Dash, DrawResult, Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
 };
 use super::error::FigureError;
 use super::results::Results;
-use super::style::{compare_levels, level_colour, metric_key, LINE_PX, NEUTRAL, PANEL_TITLE_PX, WIDTH};
+use super::style::{compare_levels, level_colour, metric_key, LINE_PX, NEUTRAL, WIDTH};
 use crate::store::{HparamSource, ModelState};
 
 pub(crate) const NAME: &str = "training_curves";
@@ -124,7 +124,10 @@ impl Figure for TrainingCurves {
         let (tuned, uniform) = (style(HparamSource::Tuned), style(HparamSource::Uniform));
         let entries = vec![
             LegendEntry::new("tuned hyperparameters", Mark::Band { colour: NEUTRAL, alpha: tuned.1, dash: tuned.0 }),
-            LegendEntry::new("uniform hyperparameters", Mark::Band { colour: NEUTRAL, alpha: uniform.1, dash: uniform.0 }),
+            LegendEntry::new(
+                "uniform hyperparameters",
+                Mark::Band { colour: NEUTRAL, alpha: uniform.1, dash: uniform.0 },
+            ),
             LegendEntry::new("line: median over the seeds; band: their min–max", Mark::Heading),
             LegendEntry::new("Colours: the level's loss metric", Mark::Heading),
         ];
@@ -145,14 +148,13 @@ fn draw_level<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, level: &Level) 
 where
     DB::ErrorType: 'static,
 {
-    let values: Vec<f64> =
-        level.configurations.iter().flat_map(|c| c.epochs.iter().flat_map(|e| [e.2, e.3])).collect();
+    let values: Vec<f64> = level.configurations.iter().flat_map(|c| c.epochs.iter().flat_map(|e| [e.2, e.3])).collect();
     let (scale, log_note) = match YScale::log(&values) {
         Some(scale) if values.iter().all(|v| *v > 0.0) => (scale, ""),
         _ => (YScale::fit(&values, false, None), " (linear: losses ≤ 0)"),
     };
     let seeds: Vec<String> = level.configurations.iter().map(|c| format!("{} {}", c.seeds, c.source)).collect();
-    let caption = format!("{}: {} seeds", metric_key(&level.level), seeds.join(", "));
+    let caption = format!("{}: {} seeds", metric_key(&level.level), seeds.join(" + "));
     let (x0, x1) = padded(level.configurations.iter().flat_map(|c| c.epochs.iter().map(|e| e.0)));
     if !x0.is_finite() {
         draw_message(area, &caption)?;
@@ -165,7 +167,8 @@ where
         if scale.is_log() { ", log" } else { "" }
     );
     let mut builder = ChartBuilder::on(area);
-    builder.caption(caption, font(PANEL_TITLE_PX)).margin(8).margin_right(20).x_label_area_size(58).y_label_area_size(100);
+    let caption_style = caption_font(area, &caption)?;
+    builder.caption(caption, caption_style).margin(8).margin_right(20).x_label_area_size(58).y_label_area_size(100);
     Ok(Some(with_chart!(builder, x0.max(-0.5)..x1, scale, |chart| {
         draw_axes(&mut chart, "epoch", &y_desc)?;
         let keep = |v: f64| scale.keep(v);
@@ -215,8 +218,17 @@ mod tests {
             assert!(n > 200, "{}: {n} pixels of its colour", level.level);
         }
         let (svg, _) = svg_text(&figure).unwrap();
-        assert_svg_has(&svg, &["Training: validation loss per epoch", "validation loss (mse), log", "epoch",
-            "mse: 3 tuned, 3 uniform seeds", "tuned hyperparameters", "uniform hyperparameters"]);
+        assert_svg_has(
+            &svg,
+            &[
+                "Training: validation loss per epoch",
+                "validation loss (mse), log",
+                "epoch",
+                "mse: 3 tuned + 3 uniform seeds",
+                "tuned hyperparameters",
+                "uniform hyperparameters",
+            ],
+        );
     }
 
     #[test]

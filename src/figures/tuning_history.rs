@@ -12,12 +12,12 @@ use plotters::element::{Circle, Cross};
 use plotters::style::{Color, RGBColor};
 
 use super::canvas::{
-    draw_axes, draw_legend, draw_line, font, frame, legend_column, padded, with_chart, Chart, Dash, DrawResult, Figure,
-    Layout, LegendEntry, Mark, PixelRect, YScale,
+    caption_font, draw_axes, draw_legend, draw_line, frame, legend_column, padded, with_chart, Chart, Dash, DrawResult,
+    Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
 };
 use super::error::FigureError;
 use super::results::Results;
-use super::style::{compare_levels, level_colour, metric_key, tint, NEUTRAL, PANEL_TITLE_PX, TEXT, WIDTH};
+use super::style::{compare_levels, level_colour, metric_key, tint, NEUTRAL, TEXT, WIDTH};
 use crate::store::{RecordedTrial, TrialState};
 
 pub(crate) const NAME: &str = "tuning_history";
@@ -63,9 +63,12 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
                 (TrialState::Running, _) => running += 1,
                 (TrialState::Failed, _) | (_, None) => failed += 1,
                 (state, Some(objective)) => {
-                    let curve =
-                        epochs.iter().filter_map(|e| e.validation_loss.map(|v| (e.epoch as f64, v))).collect();
-                    let pruned_at = if state == TrialState::Pruned { Some(record.pruned_at.unwrap_or(record.epochs)) } else { None };
+                    let curve = epochs.iter().filter_map(|e| e.validation_loss.map(|v| (e.epoch as f64, v))).collect();
+                    let pruned_at = if state == TrialState::Pruned {
+                        Some(record.pruned_at.unwrap_or(record.epochs))
+                    } else {
+                        None
+                    };
                     points.push(TrialPoint { number: record.number, pruned_at, objective, curve });
                 }
             }
@@ -145,7 +148,8 @@ impl Figure for TuningHistory {
     where
         DB::ErrorType: 'static,
     {
-        let subtitle = format!("experiment {} · objective: the study's validation loss, in its metric's unit", self.experiment);
+        let subtitle =
+            format!("experiment {} · objective: the study's validation loss, in its metric's unit", self.experiment);
         let body = frame(root, "Hyperparameter tuning: objective per trial and learning curves", Some(&subtitle))?;
         let (plots, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &legend())?;
@@ -159,15 +163,17 @@ impl Figure for TuningHistory {
     }
 }
 
-fn builder<'a, 'b, DB: DrawingBackend>(area: &'a DrawingArea<DB, Shift>, caption: &str) -> ChartBuilder<'a, 'b, DB> {
+fn builder<'a, 'b, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+) -> DrawResult<ChartBuilder<'a, 'b, DB>>
+where
+    DB::ErrorType: 'static,
+{
+    let style = caption_font(area, caption)?;
     let mut builder = ChartBuilder::on(area);
-    builder
-        .caption(caption, font(PANEL_TITLE_PX))
-        .margin(8)
-        .margin_right(20)
-        .x_label_area_size(58)
-        .y_label_area_size(100);
-    builder
+    builder.caption(caption, style).margin(8).margin_right(20).x_label_area_size(58).y_label_area_size(100);
+    Ok(builder)
 }
 
 fn y_desc(study: &Study, scale: YScale) -> String {
@@ -181,7 +187,7 @@ where
     let values: Vec<f64> = study.trials.iter().map(|t| t.objective).collect();
     let scale = YScale::fit(&values, false, Some(10.0));
     let (x0, x1) = padded(study.trials.iter().map(|t| t.number as f64));
-    let mut builder = builder(area, &study.caption());
+    let mut builder = builder(area, &study.caption())?;
     let y_desc = y_desc(study, scale);
     Ok(with_chart!(builder, (x0 - 0.5)..(x1 + 0.5), scale, |chart| {
         draw_axes(&mut chart, "trial number", &y_desc)?;
@@ -221,7 +227,7 @@ where
     let values: Vec<f64> = study.trials.iter().flat_map(|t| t.curve.iter().map(|p| p.1)).collect();
     let scale = YScale::fit(&values, false, Some(10.0));
     let (x0, x1) = padded(study.trials.iter().flat_map(|t| t.curve.iter().map(|p| p.0)));
-    let mut builder = builder(area, "learning curves of its trials");
+    let mut builder = builder(area, "learning curves of its trials")?;
     let y_desc = y_desc(study, scale);
     Ok(with_chart!(builder, x0.max(-0.5)..x1, scale, |chart| {
         draw_axes(&mut chart, "epoch", &y_desc)?;
@@ -292,8 +298,18 @@ mod tests {
             }
         }
         let (svg, _) = svg_text(&figure).unwrap();
-        assert_svg_has(&svg, &["Hyperparameter tuning", "mse: 6 complete, 2 pruned", "trial number", "epoch", "validation loss (mse)",
-            "pruned trial", "best complete so far"]);
+        assert_svg_has(
+            &svg,
+            &[
+                "Hyperparameter tuning",
+                "mse: 6 complete, 2 pruned",
+                "trial number",
+                "epoch",
+                "validation loss (mse)",
+                "pruned trial",
+                "best complete so far",
+            ],
+        );
     }
 
     #[test]

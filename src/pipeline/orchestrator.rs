@@ -199,7 +199,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     }
     control_summary.push("NEMPC trials not built yet".into());
     report.push(StageKind::Control, StageOutcome::Done(control_summary.join("; ")));
-    report.push(StageKind::Figures, StageOutcome::NotBuilt);
+    report.push(StageKind::Figures, figures_stage(plan, &cx.db, &mut failures));
     let state = if failures.is_empty() { RunState::Finished } else { RunState::Failed };
     store.finish_run(run, state, (!failures.is_empty()).then(|| failures.join("; ")).as_deref())?;
     report.failures = failures;
@@ -632,4 +632,26 @@ fn remove_stale_temporaries(results: &Path) -> usize {
     let mut removed = 0;
     walk(results, &mut removed);
     removed
+}
+
+/// Renders the figures the spec lists, from the database alone (as `moldy figures` would).
+fn figures_stage(plan: &Plan, db: &Path, failures: &mut Vec<String>) -> StageOutcome {
+    use crate::figures::{render_figures, FigureKind};
+    let which: Vec<FigureKind> = plan.spec.figures.iter().filter_map(|f| f.parse().ok()).collect();
+    if which.is_empty() {
+        return StageOutcome::Done("none listed under `figures:`".into());
+    }
+    let out = plan.results_dir.join("figures").join(&plan.spec.name);
+    match render_figures(db, &plan.spec.name, &out, &which) {
+        Ok(r) => {
+            for n in &r.notes {
+                log(format!("figures: {}: {}", n.figure, n.message));
+            }
+            StageOutcome::Done(format!("{} drawn, {} skipped, in {}", r.rendered.len(), r.skipped.len(), out.display()))
+        }
+        Err(e) => {
+            failures.push(format!("figures: {e}"));
+            StageOutcome::Done("failed".into())
+        }
+    }
 }

@@ -62,6 +62,11 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     }
     check_train(&mut c, &spec.train, state_dim);
     check_study(&mut c, spec);
+    for (i, f) in spec.figures.iter().enumerate() {
+        if let Err(e) = f.parse::<crate::figures::FigureKind>() {
+            c.fail(&format!("figures.{i}"), e.to_string());
+        }
+    }
     if let Some(t) = &spec.tune {
         if t.objective != super::tune::Objective::ValidationLoss {
             c.fail(
