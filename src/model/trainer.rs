@@ -78,9 +78,67 @@ impl DeviceSplit {
     }
 }
 
+/// Activation memory one group of members may use per layer: beyond the CPU's caches, a wider batch turns compute
+/// into memory traffic (and, past glibc's 32 MB mmap threshold, into page faults on every step).
+const GROUP_BYTES: usize = 8 << 20;
+
 /// Trains one member per seed on `dataset` with the options of `spec`. After every epoch `observer` sees each active
-/// member's record and returns which members to stop (true = stop), which is how ASHA prunes trials.
+/// member's record and returns which members to stop (true = stop), which is how ASHA prunes trials. Members are
+/// trained in groups whose activations fit `GROUP_BYTES` on the CPU; members are independent, so the grouping
+/// changes nothing but speed.
 pub fn train(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    seeds: &[u64],
+    device: Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+) -> Result<Trained, ModelError> {
+    let width = spec.hidden_nodes.max(1);
+    let per_member = spec.batch_size.max(1) * width * 4;
+    let group = if device == Device::Cpu {
+        (GROUP_BYTES / per_member).clamp(1, seeds.len().max(1))
+    } else {
+        seeds.len().max(1)
+    };
+    train_in_groups(dataset, spec, seeds, device, observer, group)
+}
+
+fn train_in_groups(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    seeds: &[u64],
+    device: Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+    group: usize,
+) -> Result<Trained, ModelError> {
+    if seeds.len() <= group {
+        return train_group(dataset, spec, seeds, device, observer);
+    }
+    let mut parts = Vec::new();
+    for (g, chunk) in seeds.chunks(group).enumerate() {
+        let offset = g * group;
+        // The observer sees member indices of the whole run.
+        let mut relay = |r: &EpochReport| {
+            let mut records = vec![None; seeds.len()];
+            records[offset..offset + r.records.len()].clone_from_slice(r.records);
+            let stop = observer(&EpochReport { epoch: r.epoch, records: &records });
+            (0..r.records.len()).map(|k| stop.get(offset + k).copied().unwrap_or(false)).collect()
+        };
+        parts.push(train_group(dataset, spec, chunk, device, &mut relay)?);
+    }
+    let first = &parts[0].network;
+    let (sizes, activation, dropout) = (first.sizes.clone(), first.activation, first.dropout);
+    let cat = |pick: &dyn Fn(&Network) -> &Vec<Tensor>, i: usize| {
+        Tensor::cat(&parts.iter().map(|p| pick(&p.network)[i].shallow_clone()).collect::<Vec<_>>(), 0)
+    };
+    let layers = sizes.len() - 1;
+    let weights = (0..layers).map(|i| cat(&|n: &Network| &n.weights, i)).collect();
+    let biases = (0..layers).map(|i| cat(&|n: &Network| &n.biases, i)).collect();
+    let members = parts.into_iter().flat_map(|p| p.members).collect();
+    Ok(Trained { network: Network::from_tensors(sizes, activation, dropout, weights, biases), members })
+}
+
+fn train_group(
     dataset: &Dataset,
     spec: &TrainSpec,
     seeds: &[u64],
@@ -317,6 +375,26 @@ mod tests {
             assert!((r1.val_loss - r2.val_loss).abs() < 1e-6 * r2.val_loss.abs().max(1.0));
         }
         assert_ne!(flat(&batched.network, 0), flat(&batched.network, 1), "different seeds, different members");
+    }
+
+    #[test]
+    fn training_in_groups_changes_nothing_but_speed() {
+        let d = dataset(400);
+        let s = spec(3);
+        let whole = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut no_stop, 3).unwrap();
+        let mut seen = Vec::new();
+        let mut watch = |r: &EpochReport| {
+            seen.push((r.epoch, r.records.iter().map(Option::is_some).collect::<Vec<_>>()));
+            vec![false, false, r.epoch == 0]
+        };
+        let split = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut watch, 2).unwrap();
+        for k in 0..2 {
+            assert_eq!(flat(&whole.network, k), flat(&split.network, k), "member {k}");
+        }
+        // The observer saw whole-run indices: group 2 holds only member 2, which it stopped after epoch 0.
+        assert_eq!(seen.last().unwrap(), &(0, vec![false, false, true]));
+        assert_eq!(split.members[2].end, MemberEnd::Stopped { epoch: 0 });
+        assert_eq!(split.members.len(), 3);
     }
 
     #[test]
