@@ -143,9 +143,250 @@ fn train(quick: bool) -> Vec<Measurement> {
     ]
 }
 
+/// A grub model of the paper's controlled shape (12 → 1024 → 8 ReLU, Δx, max-normalized), trained for `epochs`
+/// so that its weights and normalization are realistic.
+fn bench_grub_model(epochs: usize) -> crate::model::LearnedModel {
+    use crate::model::{LearnedModel, ModelCard, CHECKPOINT_FORMAT};
+    use crate::spec::{LossMetric, TrainSpec};
+    let plant = Grub::default();
+    let spec = crate::spec::SimulateSpec {
+        generator: Default::default(),
+        samples: 30_000,
+        dt: 0.01,
+        substeps: 1,
+        target: Default::default(),
+        normalization: Default::default(),
+        validation_fraction: 0.2,
+    };
+    let mut rng = Rng::new(3);
+    let meta = crate::data::DatasetMeta {
+        format: crate::data::DATASET_FORMAT,
+        key: "bench-nempc".into(),
+        plant: "grub".into(),
+        source: "random".into(),
+        state_names: plant.states().iter().map(|s| s.name.to_string()).collect(),
+        input_names: plant.inputs().iter().map(|s| s.name.to_string()).collect(),
+        dt: 0.01,
+        target: Default::default(),
+        normalization: Default::default(),
+        sequential: false,
+        train_rows: 0,
+        validation_rows: 0,
+    };
+    let dataset = crate::data::simulate(&plant, &spec, &mut rng).into_dataset(meta, 0.2, &mut rng);
+    let train = TrainSpec { hidden_nodes: 1024, loss: LossMetric::SmoothL1, epochs, ..Default::default() };
+    let trained = crate::model::train(&dataset, &train, &[1], tch::Device::Cpu, &mut |_| Vec::new())
+        .expect("bench training runs");
+    let b = plant.bounds();
+    let card = ModelCard {
+        format: CHECKPOINT_FORMAT.into(),
+        sizes: trained.network.sizes.clone(),
+        activation: train.activation,
+        dropout: 0.0,
+        target: dataset.meta.target,
+        dt: 0.01,
+        plant: "grub".into(),
+        state_names: dataset.meta.state_names.clone(),
+        input_names: dataset.meta.input_names.clone(),
+        normalizers: dataset.normalizers.clone(),
+        x_min: b.x_min.clone(),
+        x_max: b.x_max.clone(),
+        u_min: b.u_min.clone(),
+        u_max: b.u_max.clone(),
+        seed: 1,
+        best_epoch: trained.members[0].best_epoch,
+        best_val_loss: trained.members[0].best_val_loss,
+        dataset_key: "bench-nempc".into(),
+        spec_hash: String::new(),
+        moldy_version: String::new(),
+    };
+    LearnedModel::new(trained.network, vec![card]).expect("bench model builds")
+}
+
+/// NEMPC at the paper's settings (P = 1000, 500 parents, 200 strangers, H = 50, K = 1, tournament 5) on the grub
+/// with a 12 → 1024 → 8 ReLU model: ms per control step for the libtorch path (fp32 and bf16) and the fused CPU
+/// kernel, trials in lock-step against as many lone trials, and what bf16 costs in accuracy. MoLDy's own Python
+/// NEMPC takes 170–184 ms per step on this CPU (median about 177 ms; measured outside this tool).
+fn nempc(quick: bool) -> Vec<Measurement> {
+    use crate::control::{Controller, LearnedRollout, Nempc, Precision, Reference, RolloutKernel, RolloutModel};
+    use crate::model::LearnedModel;
+    const MOLDY_PYTHON_S: f64 = 0.177;
+    let plant = Grub::default();
+    let control = crate::spec::ControlSpec::default();
+    let states = control.state_indices(&plant).expect("grub angles");
+    let reference =
+        Reference::new(&control.reference, &plant, &states, std::path::Path::new(".")).expect("default reference");
+    let (nx, nu) = (plant.state_dim(), plant.input_dim());
+    let x = plant.default_state();
+    let b = plant.bounds();
+    let mid: Vec<f64> = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+    let steps = if quick { 5 } else { 15 };
+    let trials = if quick { 4 } else { 20 };
+    let base = bench_grub_model(if quick { 1 } else { 3 });
+    let n = &control.nempc;
+    let flop = 2.0 * base.network.macs_per_sample() as f64 * (n.population * n.horizon * n.generations) as f64;
+    let gflops = |secs: f64, trials: usize| flop * trials as f64 / secs / 1e9;
+    // `members` copies of the trained model (each trial its own copy of the weights, as with distinct models).
+    let copies = |members: usize| {
+        LearnedModel::new(base.network.select(&vec![0; members]), vec![base.cards[0].clone(); members])
+            .expect("copies build")
+    };
+    let controller = |model: LearnedRollout, seed: u64| {
+        let seeds: Vec<u64> = (0..model.members() as u64).map(|k| seed + k).collect();
+        Nempc::new(Box::new(model), &control, b, &states, &seeds).expect("paper settings are valid")
+    };
+    let lone = |kernel, precision, seed| controller(LearnedRollout::with(copies(1), kernel, precision), seed);
+    // Per group, median and min seconds per control step (each controller of the group acting once), after the
+    // first step (which draws the first population). The groups take turns step by step, so that load from other
+    // processes on this machine hits all of them alike and their ratios hold.
+    let time_groups = |groups: &mut [Vec<Nempc>]| -> Vec<(f64, f64)> {
+        let mut ts = vec![Vec::with_capacity(steps); groups.len()];
+        for step in 0..=steps {
+            for (g, cs) in groups.iter_mut().enumerate() {
+                let t0 = Instant::now();
+                for c in cs.iter_mut() {
+                    let k = c.trials();
+                    let u = c.act(step, step as f64 * 0.01, &x.repeat(k), &mid.repeat(k), &reference);
+                    std::hint::black_box(u.expect("NEMPC acts"));
+                }
+                if step > 0 {
+                    ts[g].push(t0.elapsed().as_secs_f64());
+                }
+            }
+        }
+        ts.into_iter()
+            .map(|mut t| {
+                t.sort_by(f64::total_cmp);
+                (t[t.len() / 2], t[0])
+            })
+            .collect()
+    };
+    let fused_kernel = LearnedRollout::new(copies(1)).is_fused();
+    let half_kernel = LearnedRollout::with(copies(1), RolloutKernel::Auto, Precision::F16).is_fused();
+    let single = time_groups(&mut [
+        vec![lone(RolloutKernel::Libtorch, Precision::F32, 0)],
+        vec![lone(RolloutKernel::Libtorch, Precision::Bf16, 0)],
+        vec![lone(RolloutKernel::Auto, Precision::F32, 0)],
+        vec![lone(RolloutKernel::Auto, Precision::F16, 0)],
+    ]);
+    let ((lib, lib_min), (bf, bf_min), (fused, fused_min), (half, half_min)) =
+        (single[0], single[1], single[2], single[3]);
+    let lones: Vec<Nempc> = (0..trials as u64).map(|k| lone(RolloutKernel::Auto, Precision::F32, k)).collect();
+    let many = time_groups(&mut [vec![controller(LearnedRollout::new(copies(trials)), 0)], lones]);
+    let ((batch, batch_min), (alone, alone_min)) = (many[0], many[1]);
+
+    // Reduced precision against fp32 over the horizon: `population` constant commands from the default state;
+    // the largest error as a fraction of each state's range, beside the fp32 model's own error against the plant.
+    let (p, h) = (n.population, n.horizon);
+    let commands = plant.sample_inputs(&mut Rng::new(9), p);
+    let f32s = |v: &[f64]| tch::Tensor::from_slice(&v.iter().map(|&x| x as f32).collect::<Vec<_>>());
+    let x0 = f32s(&x).view([1, 1, nx as i64]).expand([1, p as i64, nx as i64], false);
+    let u = f32s(&commands).view([1, p as i64, 1, nu as i64]).expand([1, p as i64, h as i64, nu as i64], false);
+    let predict = |kernel, precision| {
+        let m = LearnedRollout::with(copies(1), kernel, precision);
+        let states = tch::no_grad(|| m.rollout(&x0, &u));
+        Vec::<f32>::try_from(&states.contiguous().view([-1])).expect("f32 states")
+    };
+    let exact = predict(RolloutKernel::Libtorch, Precision::F32);
+    let worst = |other: &[f32]| -> f64 {
+        let mut e: f64 = 0.0;
+        for (i, (a, c)) in exact.iter().zip(other).enumerate() {
+            let j = i % nx;
+            e = e.max((a - c).abs() as f64 / (b.x_max[j] - b.x_min[j]));
+        }
+        e
+    };
+    let bf_err = worst(&predict(RolloutKernel::Libtorch, Precision::Bf16));
+    let half_err = worst(&predict(RolloutKernel::Auto, Precision::F16));
+    let model_err = {
+        let mut truth = x.repeat(p);
+        let mut rk = Rk4::new();
+        let mut e: f64 = 0.0;
+        for step in 0..h {
+            rk.step(&plant, &mut truth, &commands, control.period(), control.substeps);
+            for (i, t) in truth.iter().enumerate() {
+                let (row, j) = (i / nx, i % nx);
+                e = e.max((exact[(row * h + step) * nx + j] as f64 - t).abs() / (b.x_max[j] - b.x_min[j]));
+            }
+        }
+        e
+    };
+
+    let row = |name: String, (median_s, min_s): (f64, f64), note: String| Measurement {
+        name,
+        median_s,
+        min_s,
+        runs: steps,
+        note,
+    };
+    let vs_python = |secs: f64| MOLDY_PYTHON_S / secs;
+    vec![
+        row(
+            "nempc: libtorch fp32, 1 trial".into(),
+            (lib, lib_min),
+            format!(
+                "{:.1} GFLOP/s (of {:.2} GFLOP per step); {:.1}× faster than MoLDy's Python (177 ms)",
+                gflops(lib, 1),
+                flop / 1e9,
+                vs_python(lib)
+            ),
+        ),
+        row(
+            "nempc: libtorch bf16, 1 trial".into(),
+            (bf, bf_min),
+            format!(
+                "{:.1} GFLOP/s; {:.2}× the fp32 time; state error vs fp32 ≤ {:.1e} of the range over H = {} (the \
+                 fp32 model's own vs the plant: {:.1e})",
+                gflops(bf, 1),
+                bf / lib,
+                bf_err,
+                n.horizon,
+                model_err
+            ),
+        ),
+        row(
+            format!("nempc: fused fp32, 1 trial{}", if fused_kernel { "" } else { " (no AVX-512: libtorch)" }),
+            (fused, fused_min),
+            format!(
+                "target ≤ 25 ms, try 10; {:.1} GFLOP/s; {:.2}× the libtorch fp32 time; {:.1}× faster than MoLDy's \
+                 Python",
+                gflops(fused, 1),
+                fused / lib,
+                vs_python(fused)
+            ),
+        ),
+        row(
+            format!("nempc: fused fp16, 1 trial{}", if half_kernel { "" } else { " (no AVX512-FP16: libtorch)" }),
+            (half, half_min),
+            format!(
+                "{:.1} GFLOP/s; {:.2}× the libtorch fp32 time; {:.1}× faster than MoLDy's Python; state error vs \
+                 fp32 ≤ {:.1e} of the range",
+                gflops(half, 1),
+                half / lib,
+                vs_python(half),
+                half_err
+            ),
+        ),
+        row(
+            format!("nempc: {trials} trials in lock-step"),
+            (batch, batch_min),
+            format!(
+                "{:.2}× the time of {trials} lone trials (target ≤ 0.6×); {:.1} GFLOP/s",
+                batch / alone,
+                gflops(batch, trials)
+            ),
+        ),
+        row(
+            format!("  baseline: {trials} lone trials"),
+            (alone, alone_min),
+            format!("one after another; {:.1} GFLOP/s", gflops(alone, trials)),
+        ),
+    ]
+}
+
 /// Runs the named benchmarks (all when empty) and renders the table.
 pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
-    const KNOWN: [&str; 2] = ["data", "train"];
+    const KNOWN: [&str; 3] = ["data", "train", "nempc"];
     if let Some(bad) = which.iter().find(|w| !KNOWN.contains(&w.as_str())) {
         return Err(crate::Error::BadInput(format!("run benchmark `{bad}`: unknown (allowed: {})", KNOWN.join(", "))));
     }
@@ -158,6 +399,9 @@ pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
     }
     if wants("train") {
         rows.extend(train(quick));
+    }
+    if wants("nempc") {
+        rows.extend(nempc(quick));
     }
     let mut s = format!("{:<36} {:>10} {:>10} {:>5}  {}\n", "benchmark", "median", "min", "runs", "note");
     for m in rows {

@@ -270,7 +270,9 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     assert_eq!(sql(&dir.0, "SELECT count(DISTINCT level) FROM models"), ["2"]);
     assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
     assert_eq!(sql(&dir.0, "SELECT count(*) FROM open_loop"), ["8"]);
-    assert_eq!(sql(&dir.0, "SELECT controller FROM control_trials"), ["pid"]);
+    // One NEMPC trial per model, plus the PID and analytical baselines.
+    assert_eq!(sql(&dir.0, "SELECT controller, count(*) FROM control_trials GROUP BY 1 ORDER BY 1"), ["analytical,1", "nempc,8", "pid,1"]);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM trajectories WHERE name = 'tracking'"), ["10"]);
     // Every checkpoint recorded exists with the recorded sha256.
     let rows = sql(&dir.0, "SELECT checkpoint_path, checkpoint_sha256 FROM models");
     for row in rows {
@@ -282,7 +284,11 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     }
     let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out"]);
     assert_eq!(iae.code, 0, "{}", iae.stderr);
-    assert!(iae.stdout.contains("pid"), "{}", iae.stdout);
+    for row in ["pid", "analytical", "nempc/tuned", "nempc/uniform", "loss=mse", "loss=smooth_l1"] {
+        assert!(iae.stdout.contains(row), "{row} missing from\n{}", iae.stdout);
+    }
+    let figs = std::fs::read_dir(dir.0.join("out/figures/quickstart")).unwrap().count();
+    assert!(figs >= 6, "the spec's three figures as PNG and SVG: {figs} files");
     let again = moldy_in(&dir.0, &args);
     assert_eq!(again.code, 0, "{}", again.stderr);
     assert!(again.stdout.contains("(reused)"), "{}", again.stdout);

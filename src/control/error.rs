@@ -14,6 +14,8 @@ pub enum ControlError {
     ReferenceCell { file: PathBuf, row: usize, column: String, reason: String },
     #[error("set up the closed loop: {0}")]
     Setup(String),
+    #[error("build the NEMPC controller: `{field}`: {reason}")]
+    Nempc { field: String, reason: String },
     #[error("build the PID: {reason}")]
     Pid { reason: String },
     #[error("tune the PID gains: {reason}")]

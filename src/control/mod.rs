@@ -1,14 +1,23 @@
 //! Closed-loop control: batched NEMPC, the differential PID baseline, references, the lock-step trial runner and
 //! IAE.
 
+mod analytical;
 mod error;
+mod fused_mlp;
+mod learned_rollout;
 mod metrics;
+mod nempc;
 mod pid;
 mod reference;
+mod rollout;
 mod trial;
 
+pub use analytical::AnalyticalModel;
 pub use error::ControlError;
+pub use learned_rollout::{LearnedRollout, Precision, RolloutKernel};
 pub use metrics::{iae, solve_stats, Iae, SolveStats};
+pub use nempc::{Nempc, StepStats};
 pub use pid::{tune_pid, Gains, Pid, PidTuning};
 pub use reference::Reference;
+pub use rollout::RolloutModel;
 pub use trial::{run_trials, states_of_interest, Controller, Trajectory, TrialResult, TrialStatus};

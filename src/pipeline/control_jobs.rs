@@ -184,3 +184,153 @@ fn tracking(r: &TrialResult, plant: &dyn Plant) -> Trajectory {
     }
     Trajectory { name: "tracking".into(), columns, data }
 }
+
+#[derive(Serialize)]
+struct ControlKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    models: &'a [String],
+    plant: &'a PlantSpec,
+    control: &'a ControlSpec,
+    seed: u64,
+}
+
+/// What a control job left: how many trials ran, how many failed, and whether it was already done.
+pub struct ControlOutcome {
+    pub trials: usize,
+    pub failed: usize,
+    pub reused: bool,
+}
+
+/// Runs NEMPC with the models of one configuration (the ok ones, all or the top k by open-loop IAE), all trials in
+/// lock-step, and records each trial under `<job>/model-NN`.
+pub fn nempc_job(
+    spec: &ExperimentSpec,
+    task: &Task,
+    store: &mut Store,
+    run: RunId,
+    model_jobs: &[String],
+    device: tch::Device,
+) -> Result<ControlOutcome, crate::Error> {
+    let mut chosen: Vec<(String, std::path::PathBuf, f64)> = Vec::new();
+    for job in model_jobs {
+        let Some(m) = store.model(job)? else { continue };
+        if m.state != crate::store::ModelState::Ok {
+            continue;
+        }
+        let Some(path) = m.checkpoint_path else { continue };
+        let iae = store.open_loop(job)?.first().map_or(f64::INFINITY, |o| o.total_iae);
+        chosen.push((job.clone(), path.into(), iae));
+    }
+    if let crate::spec::ModelSelection::TopK(t) = &spec.control.models {
+        chosen.sort_by(|a, b| a.2.total_cmp(&b.2));
+        chosen.truncate(t.k);
+    }
+    let jobs: Vec<String> = chosen.iter().map(|c| c.0.clone()).collect();
+    let key = format!(
+        "control/{}",
+        content_key(&ControlKey {
+            format: CONTROL_FORMAT,
+            experiment: &spec.name,
+            models: &jobs,
+            plant: &spec.plant,
+            control: &spec.control,
+            seed: spec.seed,
+        })
+    );
+    if store.job_state(&key)? == Some(JobState::Done) {
+        return Ok(ControlOutcome { trials: jobs.len(), failed: 0, reused: true });
+    }
+    if jobs.is_empty() {
+        return Err(crate::Error::Run("no trained model to control (all diverged?)".into()));
+    }
+    store.begin_job(&key, JobKind::Control, run)?;
+    let started = Instant::now();
+    let paths: Vec<std::path::PathBuf> = chosen.iter().map(|c| c.1.clone()).collect();
+    let c = &spec.control;
+    let seeds: Vec<u64> =
+        (0..jobs.len()).map(|k| crate::rng::Rng::new(control_seed(spec)).fork(k as u64).next_u64()).collect();
+    let outcome = (|| -> Result<Vec<TrialResult>, crate::Error> {
+        let model =
+            crate::model::LearnedModel::load(&paths, device).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        let rollout = crate::control::LearnedRollout::new(model);
+        let mut nempc = crate::control::Nempc::new(Box::new(rollout), c, task.plant.bounds(), &task.states, &seeds)
+            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        run_trials(task.plant.as_ref(), &mut nempc, c, &task.reference, &task.states, &task.x0, control_seed(spec))
+            .map_err(|e| crate::Error::Run(e.to_string()))
+    })();
+    let results = match outcome {
+        Ok(r) => r,
+        Err(e) => {
+            store.fail_job(&key, &e.to_string())?;
+            return Err(e);
+        }
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    let trial_jobs: Vec<String> = (0..results.len()).map(|k| format!("{key}/model-{k:02}")).collect();
+    for j in &trial_jobs {
+        if store.job_state(j)? != Some(JobState::Done) {
+            store.begin_job(j, JobKind::Control, run)?;
+        }
+    }
+    let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
+    let failed = results.iter().filter(|r| !matches!(r.status, TrialStatus::Ok)).count();
+    store.transaction(|tx| {
+        for ((r, j), model_job) in results.iter().zip(&trial_jobs).zip(&jobs) {
+            record_trial(
+                tx,
+                j,
+                Controller::Nempc,
+                Some(model_job.clone()),
+                r,
+                task.plant.as_ref(),
+                c,
+                settings.clone(),
+                seconds,
+            )?;
+            tx.finish_job(j, seconds)?;
+        }
+        tx.finish_job(&key, seconds)
+    })?;
+    Ok(ControlOutcome { trials: results.len(), failed, reused: false })
+}
+
+/// NEMPC with the ground-truth plant as its model: the best a learned model can hope for.
+pub fn analytical_baseline(
+    spec: &ExperimentSpec,
+    task: &Task,
+    store: &mut Store,
+    run: RunId,
+) -> Result<bool, crate::Error> {
+    let key = baseline_key(spec, "analytical");
+    if store.job_state(&key)? == Some(JobState::Done) {
+        return Ok(true);
+    }
+    store.begin_job(&key, JobKind::Baseline, run)?;
+    let started = Instant::now();
+    let c = &spec.control;
+    let outcome = (|| -> Result<Vec<TrialResult>, crate::Error> {
+        let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(crate::plant::build(&spec.plant));
+        let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
+        let seeds = [crate::rng::Rng::new(control_seed(spec)).fork(999).next_u64()];
+        let mut nempc = crate::control::Nempc::new(Box::new(model), c, task.plant.bounds(), &task.states, &seeds)
+            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        run_trials(task.plant.as_ref(), &mut nempc, c, &task.reference, &task.states, &task.x0, control_seed(spec))
+            .map_err(|e| crate::Error::Run(e.to_string()))
+    })();
+    let results = match outcome {
+        Ok(r) => r,
+        Err(e) => {
+            store.fail_job(&key, &e.to_string())?;
+            return Err(e);
+        }
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
+    store.transaction(|tx| {
+        record_trial(tx, &key, Controller::Analytical, None, &results[0], task.plant.as_ref(), c, settings, seconds)?;
+        tx.finish_job(&key, seconds)
+    })?;
+    log(format!("baseline analytical NEMPC: IAE {:.3} in {seconds:.1} s", results[0].iae.total));
+    Ok(false)
+}

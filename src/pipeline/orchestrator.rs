@@ -197,7 +197,46 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
             Err(e) => failures.push(format!("baseline pid: {e}")),
         }
     }
-    control_summary.push("NEMPC trials not built yet".into());
+    if plan.spec.control.baselines.contains(&crate::spec::Baseline::Analytical) {
+        match super::control_jobs::analytical_baseline(&plan.spec, &task, &mut store, run) {
+            Ok(reused) => {
+                control_summary.push(format!("analytical NEMPC baseline{}", if reused { " (reused)" } else { "" }))
+            }
+            Err(e) => failures.push(format!("baseline analytical: {e}")),
+        }
+    }
+    let controlled: Vec<(Configuration, Result<super::control_jobs::ControlOutcome, String>)> = pool.install(|| {
+        trained
+            .par_iter()
+            .filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o)))
+            .map(|(c, o)| {
+                let result = (|| {
+                    let mut store = cx.store()?;
+                    log(format!(
+                        "control {}/{}: NEMPC with {} models",
+                        c.level,
+                        source_name(c.source),
+                        o.model_jobs.len()
+                    ));
+                    super::control_jobs::nempc_job(&plan.spec, &task, &mut store, cx.run, &o.model_jobs, plan.device)
+                })();
+                (c.clone(), result.map_err(|e| e.to_string()))
+            })
+            .collect()
+    });
+    for (c, r) in controlled {
+        match r {
+            Ok(o) => control_summary.push(format!(
+                "{}/{}: {} trials{}{}",
+                c.level,
+                source_name(c.source),
+                o.trials,
+                if o.failed > 0 { format!(" ({} failed)", o.failed) } else { String::new() },
+                if o.reused { " (reused)" } else { "" }
+            )),
+            Err(e) => failures.push(format!("control {}/{}: {e}", c.level, source_name(c.source))),
+        }
+    }
     report.push(StageKind::Control, StageOutcome::Done(control_summary.join("; ")));
     report.push(StageKind::Figures, figures_stage(plan, &cx.db, &mut failures));
     let state = if failures.is_empty() { RunState::Finished } else { RunState::Failed };

@@ -23,7 +23,7 @@ impl StageKind {
 
     /// Whether this build of moldy can run the stage; the rest are reported as not built, never faked.
     pub fn is_built(self) -> bool {
-        !matches!(self, Self::Control)
+        true
     }
 }
 

@@ -1,0 +1,529 @@
+//! A fused AVX-512 CPU kernel for the learned-model rollout of one-hidden-layer (leaky) ReLU networks: each block
+//! of candidates runs the whole horizon in registers, so the hidden layer never leaves the core. The libtorch
+//! path writes and re-reads the `[P, hidden]` activations at every step and so runs at memory speed; this runs at
+//! FMA speed (the shape of MoLDy's controlled models, 12 → 1024 → 8). In f32 a register holds 16 candidates; in
+//! fp16 (AVX512-FP16) 32, for twice the arithmetic per instruction. While a block's commands stay the same (one
+//! knot: a constant command over the horizon), their share of the first layer is computed once, not every step.
+
+/// Candidates per f32 block: one AVX-512 register holds one value of each of 16 candidates.
+const LANES: usize = 16;
+/// Candidates per fp16 block.
+const HALF_LANES: usize = 32;
+/// Hidden units whose fp16 output contributions are summed in fp16 before joining an f32 sum: fp16 keeps 11
+/// significant bits, so long fp16 sums would lose the small Δx among the large terms.
+const HALF_FLUSH: usize = 32;
+
+/// Padded widths the kernel is instantiated for: states (the network's outputs and the first part of its input)
+/// and commands (the rest of its input).
+const X_PADS: [usize; 3] = [2, 4, 8];
+const U_PADS: [usize; 4] = [1, 2, 4, 8];
+
+/// One member's parameters and normalization, as the kernel reads them.
+#[derive(Debug, Clone)]
+struct Member {
+    /// `[hidden][x_pad]`: the state weights of each hidden unit, zero-padded.
+    wx: Vec<f32>,
+    /// `[hidden][u_pad]`: the command weights of each hidden unit, zero-padded.
+    wu: Vec<f32>,
+    b1: Vec<f32>,
+    /// `[hidden][x_pad]`: the output weights of each hidden unit, zero-padded.
+    w2: Vec<f32>,
+    b2: Vec<f32>,
+    in_offset: Vec<f32>,
+    in_scale: Vec<f32>,
+    out_offset: Vec<f32>,
+    out_scale: Vec<f32>,
+    /// The same weights as fp16 bit patterns, for the fp16 kernel.
+    half: Option<HalfWeights>,
+}
+
+#[derive(Debug, Clone)]
+struct HalfWeights {
+    wx: Vec<u16>,
+    wu: Vec<u16>,
+    b1: Vec<u16>,
+    w2: Vec<u16>,
+}
+
+/// The packed parameters of every member, and the shapes the kernel was chosen for.
+#[derive(Debug, Clone)]
+pub(crate) struct FusedMlp {
+    members: Vec<Member>,
+    nx: usize,
+    nu: usize,
+    hidden: usize,
+    x_pad: usize,
+    u_pad: usize,
+    /// Negative slope of the activation: 0 for ReLU.
+    slope: f32,
+    /// The network predicts Δx (added to x) rather than x⁺.
+    delta: bool,
+    /// The network's arithmetic in fp16 (states, normalization and output sums stay f32).
+    half: bool,
+    x_min: Vec<f32>,
+    x_max: Vec<f32>,
+    u_min: Vec<f32>,
+    u_max: Vec<f32>,
+}
+
+/// One member's `[nx + nu, hidden]` and `[hidden]`, `[hidden, nx]` and `[nx]` parameters, row-major as in
+/// `Network`.
+pub(crate) type Layers<'a> = (&'a [f32], &'a [f32], &'a [f32], &'a [f32]);
+
+/// What `FusedMlp::new` needs to know of a model; the caller has checked the architecture.
+pub(crate) struct FusedParts<'a> {
+    pub nx: usize,
+    pub nu: usize,
+    pub hidden: usize,
+    pub slope: f32,
+    pub delta: bool,
+    /// fp16 arithmetic (needs AVX512-FP16).
+    pub half: bool,
+    pub layers: Vec<Layers<'a>>,
+    /// Per member: input offset and scale (nx + nu each), output offset and scale (nx each).
+    pub normalization: Vec<[&'a [f64]; 4]>,
+    pub x_bounds: (&'a [f64], &'a [f64]),
+    pub u_bounds: (&'a [f64], &'a [f64]),
+}
+
+impl FusedMlp {
+    /// Whether this CPU and a model of `nx` states and `nu` commands can use the kernel (in fp16 when `half`).
+    pub fn available(nx: usize, nu: usize, half: bool) -> bool {
+        let cpu = if half { cpu_has_avx512_fp16() } else { cpu_has_avx512() };
+        cpu && pad(nx, &X_PADS).is_some() && pad(nu, &U_PADS).is_some()
+    }
+
+    /// Packs the parameters; `None` when `available` is false.
+    pub fn new(parts: FusedParts) -> Option<Self> {
+        let (nx, nu, hidden) = (parts.nx, parts.nu, parts.hidden);
+        if !Self::available(nx, nu, parts.half) {
+            return None;
+        }
+        let (x_pad, u_pad) = (pad(nx, &X_PADS)?, pad(nu, &U_PADS)?);
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let members = parts
+            .layers
+            .iter()
+            .zip(&parts.normalization)
+            .map(|(&(w1, b1, w2, b2), norm)| {
+                let (mut wx, mut wu, mut pw2) =
+                    (vec![0.0; hidden * x_pad], vec![0.0; hidden * u_pad], vec![0.0; hidden * x_pad]);
+                for j in 0..hidden {
+                    for i in 0..nx {
+                        wx[j * x_pad + i] = w1[i * hidden + j];
+                        pw2[j * x_pad + i] = w2[j * nx + i];
+                    }
+                    for i in 0..nu {
+                        wu[j * u_pad + i] = w1[(nx + i) * hidden + j];
+                    }
+                }
+                let half = parts.half.then(|| HalfWeights {
+                    wx: f16_bits(&wx),
+                    wu: f16_bits(&wu),
+                    b1: f16_bits(b1),
+                    w2: f16_bits(&pw2),
+                });
+                Member {
+                    wx,
+                    wu,
+                    b1: b1.to_vec(),
+                    w2: pw2,
+                    b2: b2.to_vec(),
+                    in_offset: f32s(norm[0]),
+                    in_scale: f32s(norm[1]),
+                    out_offset: f32s(norm[2]),
+                    out_scale: f32s(norm[3]),
+                    half,
+                }
+            })
+            .collect();
+        Some(Self {
+            members,
+            nx,
+            nu,
+            hidden,
+            x_pad,
+            u_pad,
+            slope: parts.slope,
+            delta: parts.delta,
+            half: parts.half,
+            x_min: f32s(parts.x_bounds.0),
+            x_max: f32s(parts.x_bounds.1),
+            u_min: f32s(parts.u_bounds.0),
+            u_max: f32s(parts.u_bounds.1),
+        })
+    }
+
+    /// Rolls every member's `p` candidates over `h` steps: `x0` is `[E, p, nx]`, `u` `[E, p, u_steps, nu]` with
+    /// `u_steps` either `h` or 1 (one command held over the horizon); `out` receives `[E, p, h, nx]`, the states
+    /// after each command, clamped to the state bounds. `threads` threads share the blocks; each block's result
+    /// depends on nothing else, so neither does any member's.
+    #[allow(clippy::too_many_arguments)]
+    pub fn rollout(&self, x0: &[f32], u: &[f32], p: usize, h: usize, u_steps: usize, out: &mut [f32], threads: usize) {
+        let (nx, nu, e) = (self.nx, self.nu, self.members.len());
+        assert!(u_steps == h || u_steps == 1, "fused rollout: {u_steps} command steps for a horizon of {h}");
+        assert_eq!(x0.len(), e * p * nx, "fused rollout: x0 shape");
+        assert_eq!(u.len(), e * p * u_steps * nu, "fused rollout: u shape");
+        assert_eq!(out.len(), e * p * h * nx, "fused rollout: out shape");
+        if e == 0 || p == 0 || h == 0 {
+            return;
+        }
+        // (member, first row, output rows) for every block, in memory order.
+        let lanes = if self.half { HALF_LANES } else { LANES };
+        let mut items: Vec<(usize, usize, &mut [f32])> = Vec::new();
+        for (m, member_out) in out.chunks_mut(p * h * nx).enumerate() {
+            for (b, block_out) in member_out.chunks_mut(lanes * h * nx).enumerate() {
+                items.push((m, b * lanes, block_out));
+            }
+        }
+        let blocks = items.len();
+        // Threads take blocks from a shared queue rather than fixed halves, so that a core busy with another
+        // process slows the step by its share only.
+        let queue = std::sync::Mutex::new(items.into_iter());
+        let work = || loop {
+            let next = queue.lock().map(|mut q| q.next()).unwrap_or(None);
+            let Some((m, row, block_out)) = next else { break };
+            let rows = block_out.len() / (h * nx);
+            let first = m * p + row;
+            let block = Block {
+                rows,
+                h,
+                u_steps,
+                x0: &x0[first * nx..(first + rows) * nx],
+                u: &u[first * u_steps * nu..(first + rows) * u_steps * nu],
+            };
+            self.block(&self.members[m], &block, block_out);
+        };
+        std::thread::scope(|s| {
+            for _ in 1..threads.clamp(1, blocks) {
+                s.spawn(work);
+            }
+            work();
+        });
+    }
+
+    fn block(&self, m: &Member, b: &Block, out: &mut [f32]) {
+        macro_rules! go {
+            ($x:literal, $u:literal) => {
+                match (self.half, self.slope == 0.0) {
+                    (false, true) => self.block_simd::<$x, $u, false, false>(m, b, out),
+                    (false, false) => self.block_simd::<$x, $u, true, false>(m, b, out),
+                    (true, true) => self.block_simd::<$x, $u, false, true>(m, b, out),
+                    (true, false) => self.block_simd::<$x, $u, true, true>(m, b, out),
+                }
+            };
+        }
+        macro_rules! commands {
+            ($x:literal) => {
+                match self.u_pad {
+                    1 => go!($x, 1),
+                    2 => go!($x, 2),
+                    4 => go!($x, 4),
+                    _ => go!($x, 8),
+                }
+            };
+        }
+        match self.x_pad {
+            2 => commands!(2),
+            4 => commands!(4),
+            _ => commands!(8),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn block_simd<const X: usize, const U: usize, const LEAKY: bool, const HALF: bool>(
+        &self,
+        m: &Member,
+        b: &Block,
+        out: &mut [f32],
+    ) {
+        if HALF {
+            debug_assert!(cpu_has_avx512_fp16());
+            // SAFETY: `new` only builds an fp16 FusedMlp when the CPU has AVX512-FP16 (and F, BW, DQ, VL).
+            unsafe { simd::block_half::<X, U, LEAKY>(self, m, b, out) }
+        } else {
+            debug_assert!(cpu_has_avx512());
+            // SAFETY: `new` only builds an f32 FusedMlp when the CPU has AVX-512F, the one feature it needs.
+            unsafe { simd::block::<X, U, LEAKY>(self, m, b, out) }
+        }
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    fn block_simd<const X: usize, const U: usize, const LEAKY: bool, const HALF: bool>(
+        &self,
+        _: &Member,
+        _: &Block,
+        _: &mut [f32],
+    ) {
+        unreachable!("FusedMlp is only built on x86_64 CPUs with AVX-512")
+    }
+}
+
+/// One block's inputs: `rows` candidates' first states `[rows, nx]` and commands `[rows, u_steps, nu]`.
+struct Block<'a> {
+    rows: usize,
+    h: usize,
+    u_steps: usize,
+    x0: &'a [f32],
+    u: &'a [f32],
+}
+
+/// The smallest padded width that holds `n`.
+fn pad(n: usize, pads: &[usize]) -> Option<usize> {
+    pads.iter().copied().find(|&p| p >= n)
+}
+
+fn cpu_has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn cpu_has_avx512_fp16() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        has!("avx512fp16") && has!("avx512f") && has!("avx512bw") && has!("avx512dq") && has!("avx512vl")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// fp16 bit patterns of `v`, rounded to nearest even (only called where AVX512-FP16, and so F16C, exists).
+fn f16_bits(v: &[f32]) -> Vec<u16> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "f16c")]
+        fn one(x: f32) -> u16 {
+            use std::arch::x86_64::*;
+            _mm_extract_epi16::<0>(_mm_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(_mm_set_ss(x))) as u16
+        }
+        assert!(std::arch::is_x86_feature_detected!("f16c"), "fp16 weights need F16C");
+        // SAFETY: F16C was checked just above.
+        v.iter().map(|&x| unsafe { one(x) }).collect()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        unreachable!("fp16 weights are only packed on x86_64 ({} values)", v.len())
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES};
+
+    /// Loads lane r from `value(min(r, rows − 1))`: short blocks repeat their last row, whose results are dropped.
+    #[target_feature(enable = "avx512f")]
+    fn gather(rows: usize, value: impl Fn(usize) -> f32) -> __m512 {
+        let mut lanes = [0.0f32; LANES];
+        for (r, l) in lanes.iter_mut().enumerate() {
+            *l = value(r.min(rows - 1));
+        }
+        // SAFETY: `lanes` holds 16 f32, the width of the unaligned load.
+        unsafe { _mm512_loadu_ps(lanes.as_ptr()) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    fn lanes_of(v: __m512) -> [f32; LANES] {
+        let mut lanes = [0.0f32; LANES];
+        // SAFETY: `lanes` holds 16 f32, the width of the unaligned store.
+        unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), v) };
+        lanes
+    }
+
+    /// `(v − offset) / scale` for network input `i`.
+    #[target_feature(enable = "avx512f")]
+    fn normalize(m: &Member, v: __m512, i: usize) -> __m512 {
+        _mm512_div_ps(_mm512_sub_ps(v, _mm512_set1_ps(m.in_offset[i])), _mm512_set1_ps(m.in_scale[i]))
+    }
+
+    /// Commands of the candidates `first..first + 16` (clamped to the last row) at step `t`, clamped to the
+    /// input bounds and normalized.
+    #[target_feature(enable = "avx512f")]
+    fn commands<const U: usize>(k: &FusedMlp, m: &Member, b: &Block, first: usize, t: usize) -> [__m512; U] {
+        let mut inp = [_mm512_setzero_ps(); U];
+        let t = t.min(b.u_steps - 1);
+        for (j, v) in inp.iter_mut().enumerate().take(k.nu) {
+            let (lo, hi) = (k.u_min[j], k.u_max[j]);
+            let uj = gather(LANES, |r| b.u[((first + r).min(b.rows - 1) * b.u_steps + t) * k.nu + j].clamp(lo, hi));
+            *v = normalize(m, uj, k.nx + j);
+        }
+        inp
+    }
+
+    /// The network's output for state `o` from its sum over hidden units, then the next state, clamped.
+    #[target_feature(enable = "avx512f")]
+    fn next_state(k: &FusedMlp, m: &Member, x: __m512, sum: __m512, o: usize) -> __m512 {
+        let y = _mm512_add_ps(sum, _mm512_set1_ps(m.b2[o]));
+        let y = _mm512_fmadd_ps(y, _mm512_set1_ps(m.out_scale[o]), _mm512_set1_ps(m.out_offset[o]));
+        let next = if k.delta { _mm512_add_ps(x, y) } else { y };
+        // max and min return their second operand when either is NaN, so NaN propagates as in libtorch.
+        let next = _mm512_max_ps(_mm512_set1_ps(k.x_min[o]), next);
+        _mm512_min_ps(_mm512_set1_ps(k.x_max[o]), next)
+    }
+
+    /// One block of up to 16 candidates over the whole horizon (see `FusedMlp::rollout` for the layouts). The
+    /// arithmetic is `LearnedModel::step` followed by the state clamp, with sums in a different order.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn block<const X: usize, const U: usize, const LEAKY: bool>(
+        k: &FusedMlp,
+        m: &Member,
+        b: &Block,
+        out: &mut [f32],
+    ) {
+        let (nx, rows, h) = (k.nx, b.rows, b.h);
+        let zero = _mm512_setzero_ps();
+        let slope = _mm512_set1_ps(k.slope);
+        let mut x = [zero; X];
+        for (i, xi) in x.iter_mut().enumerate().take(nx) {
+            *xi = gather(rows, |r| b.x0[r * nx + i]);
+        }
+        let (wx, _) = m.wx.as_chunks::<X>();
+        let (wu, _) = m.wu.as_chunks::<U>();
+        let (w2, _) = m.w2.as_chunks::<X>();
+        // The first layer's bias plus its command part, per hidden unit: recomputed only when the commands change.
+        let mut fixed = vec![zero; k.hidden];
+        for t in 0..h {
+            if t < b.u_steps {
+                let inp = commands::<U>(k, m, b, 0, t);
+                for ((c, wj), &bj) in fixed.iter_mut().zip(wu).zip(&m.b1) {
+                    let mut a = _mm512_set1_ps(bj);
+                    for i in 0..U {
+                        a = _mm512_fmadd_ps(inp[i], _mm512_set1_ps(wj[i]), a);
+                    }
+                    *c = a;
+                }
+            }
+            let mut inp = [zero; X];
+            for i in 0..nx {
+                inp[i] = normalize(m, x[i], i);
+            }
+            let mut acc = [zero; X];
+            for ((&c, wj), wo) in fixed.iter().zip(wx).zip(w2) {
+                // Two partial sums halve the dependency chain of the hidden unit.
+                let (mut a, mut s) = (c, zero);
+                for i in (0..X).step_by(2) {
+                    a = _mm512_fmadd_ps(inp[i], _mm512_set1_ps(wj[i]), a);
+                    s = _mm512_fmadd_ps(inp[i + 1], _mm512_set1_ps(wj[i + 1]), s);
+                }
+                let s = _mm512_add_ps(a, s);
+                let hv = if LEAKY { _mm512_max_ps(_mm512_mul_ps(s, slope), s) } else { _mm512_max_ps(zero, s) };
+                for o in 0..X {
+                    acc[o] = _mm512_fmadd_ps(hv, _mm512_set1_ps(wo[o]), acc[o]);
+                }
+            }
+            for o in 0..nx {
+                x[o] = next_state(k, m, x[o], acc[o], o);
+                for (r, v) in lanes_of(x[o]).iter().take(rows).enumerate() {
+                    out[(r * h + t) * nx + o] = *v;
+                }
+            }
+        }
+    }
+
+    /// 32 f32 lanes (two registers) → one fp16 register.
+    #[target_feature(enable = "avx512fp16,avx512f,avx512bw,avx512dq,avx512vl")]
+    fn to_half(lo: __m512, hi: __m512) -> __m512h {
+        let (lo, hi) = (_mm256_castph_ps(_mm512_cvtxps_ph(lo)), _mm256_castph_ps(_mm512_cvtxps_ph(hi)));
+        _mm512_castps_ph(_mm512_insertf32x8(_mm512_castps256_ps512(lo), hi, 1))
+    }
+
+    /// One fp16 register → its 32 lanes as two f32 registers.
+    #[target_feature(enable = "avx512fp16,avx512f,avx512bw,avx512dq,avx512vl")]
+    fn to_single(v: __m512h) -> [__m512; 2] {
+        let hi = _mm256_castps_ph(_mm512_extractf32x8_ps(_mm512_castph_ps(v), 1));
+        [_mm512_cvtxph_ps(_mm512_castph512_ph256(v)), _mm512_cvtxph_ps(hi)]
+    }
+
+    #[target_feature(enable = "avx512fp16,avx512f,avx512bw,avx512dq,avx512vl")]
+    fn splat(bits: u16) -> __m512h {
+        _mm512_castsi512_ph(_mm512_set1_epi16(bits as i16))
+    }
+
+    /// `block` with the network in fp16 on 32 candidates: states, normalization and the output sums in f32, the
+    /// hidden layer and the products in fp16, output contributions summed in fp16 over `HALF_FLUSH` hidden units.
+    #[target_feature(enable = "avx512fp16,avx512f,avx512bw,avx512dq,avx512vl")]
+    pub(super) fn block_half<const X: usize, const U: usize, const LEAKY: bool>(
+        k: &FusedMlp,
+        m: &Member,
+        b: &Block,
+        out: &mut [f32],
+    ) {
+        let (nx, rows, h) = (k.nx, b.rows, b.h);
+        let w = m.half.as_ref().expect("fp16 weights are packed for the fp16 kernel");
+        let zero = _mm512_setzero_ps();
+        let zero_h = _mm512_setzero_ph();
+        let slope = to_half(_mm512_set1_ps(k.slope), _mm512_set1_ps(k.slope));
+        // Lane r of half c is candidate 16 c + r.
+        let mut x = [[zero; 2]; X];
+        for (i, xi) in x.iter_mut().enumerate().take(nx) {
+            for (c, half) in xi.iter_mut().enumerate() {
+                *half = gather(LANES, |r| b.x0[(c * LANES + r).min(rows - 1) * nx + i]);
+            }
+        }
+        let (wx, _) = w.wx.as_chunks::<X>();
+        let (wu, _) = w.wu.as_chunks::<U>();
+        let (w2, _) = w.w2.as_chunks::<X>();
+        let mut fixed = vec![zero_h; k.hidden];
+        for t in 0..h {
+            if t < b.u_steps {
+                let (lo, hi) = (commands::<U>(k, m, b, 0, t), commands::<U>(k, m, b, LANES, t));
+                let mut inp = [zero_h; U];
+                for i in 0..U {
+                    inp[i] = to_half(lo[i], hi[i]);
+                }
+                for ((c, wj), &bj) in fixed.iter_mut().zip(wu).zip(&w.b1) {
+                    let mut a = splat(bj);
+                    for i in 0..U {
+                        a = _mm512_fmadd_ph(inp[i], splat(wj[i]), a);
+                    }
+                    *c = a;
+                }
+            }
+            let mut inp = [zero_h; X];
+            for i in 0..nx {
+                inp[i] = to_half(normalize(m, x[i][0], i), normalize(m, x[i][1], i));
+            }
+            let mut sum = [[zero; 2]; X];
+            for ((fixed, wj), wo) in fixed.chunks(HALF_FLUSH).zip(wx.chunks(HALF_FLUSH)).zip(w2.chunks(HALF_FLUSH)) {
+                let mut acc = [zero_h; X];
+                for ((&c, wj), wo) in fixed.iter().zip(wj).zip(wo) {
+                    let (mut a, mut s) = (c, zero_h);
+                    for i in (0..X).step_by(2) {
+                        a = _mm512_fmadd_ph(inp[i], splat(wj[i]), a);
+                        s = _mm512_fmadd_ph(inp[i + 1], splat(wj[i + 1]), s);
+                    }
+                    let s = _mm512_add_ph(a, s);
+                    let hv = if LEAKY { _mm512_max_ph(_mm512_mul_ph(s, slope), s) } else { _mm512_max_ph(zero_h, s) };
+                    for o in 0..X {
+                        acc[o] = _mm512_fmadd_ph(hv, splat(wo[o]), acc[o]);
+                    }
+                }
+                for o in 0..nx {
+                    let [lo, hi] = to_single(acc[o]);
+                    sum[o] = [_mm512_add_ps(sum[o][0], lo), _mm512_add_ps(sum[o][1], hi)];
+                }
+            }
+            for o in 0..nx {
+                for c in 0..2 {
+                    x[o][c] = next_state(k, m, x[o][c], sum[o][c], o);
+                    for (r, v) in lanes_of(x[o][c]).iter().enumerate() {
+                        let row = c * LANES + r;
+                        if row < rows {
+                            out[(row * h + t) * nx + o] = *v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,418 @@
+//! `LearnedRollout`: a trained `LearnedModel` as NEMPC's model, one member per trial, on the model's device —
+//! libtorch for every architecture and device, and the fused CPU kernel where the network has its shape.
+
+use tch::{Device, Kind, Tensor};
+
+use crate::control::fused_mlp::{FusedMlp, FusedParts};
+use crate::control::rollout::RolloutModel;
+use crate::model::LearnedModel;
+use crate::spec::{Activation, Target};
+
+/// How the rollout is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RolloutKernel {
+    /// The fused CPU kernel when it applies (CPU device, AVX-512 — AVX512-FP16 for `Precision::F16` —, one hidden
+    /// ReLU or leaky-ReLU layer, at most 16 inputs and 8 states), libtorch otherwise.
+    Auto,
+    /// Always libtorch, one batched forward pass per horizon step.
+    Libtorch,
+}
+
+/// Element type of the network's arithmetic; states, normalization and costs stay f32 in every case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    F32,
+    /// bfloat16 weights and activations on the libtorch path (oneDNN with AMX on CPUs that have it, tensor cores
+    /// on GPUs); never the fused kernel.
+    Bf16,
+    /// fp16: the fused kernel with AVX512-FP16 where it applies (32 candidates per instruction), libtorch half
+    /// precision otherwise.
+    F16,
+}
+
+/// The learned model with the rollout path chosen once at construction.
+pub struct LearnedRollout {
+    model: LearnedModel,
+    fused: Option<FusedMlp>,
+    half: Option<HalfNet>,
+}
+
+/// The network's parameters in bf16 or fp16 and the normalization as f32 device tensors, for the libtorch path in
+/// reduced precision.
+struct HalfNet {
+    kind: Kind,
+    weights: Vec<Tensor>,
+    biases: Vec<Tensor>,
+    in_offset: Tensor,
+    in_scale: Tensor,
+    out_offset: Tensor,
+    out_scale: Tensor,
+    u_min: Tensor,
+    u_max: Tensor,
+}
+
+/// Leaky ReLU's negative slope in libtorch (`leaky_relu` without arguments).
+const LEAKY_SLOPE: f32 = 0.01;
+
+impl LearnedRollout {
+    /// The fastest exact-precision path for `model`.
+    pub fn new(model: LearnedModel) -> Self {
+        Self::with(model, RolloutKernel::Auto, Precision::F32)
+    }
+
+    pub fn with(model: LearnedModel, kernel: RolloutKernel, precision: Precision) -> Self {
+        let fused = match (kernel, precision) {
+            (RolloutKernel::Auto, Precision::F32) => fused_for(&model, false),
+            (RolloutKernel::Auto, Precision::F16) => fused_for(&model, true),
+            _ => None,
+        };
+        let half = match precision {
+            Precision::F32 => None,
+            _ if fused.is_some() => None,
+            Precision::Bf16 => Some(HalfNet::new(&model, Kind::BFloat16)),
+            Precision::F16 => Some(HalfNet::new(&model, Kind::Half)),
+        };
+        Self { model, fused, half }
+    }
+
+    /// Whether rollouts run in the fused CPU kernel.
+    pub fn is_fused(&self) -> bool {
+        self.fused.is_some()
+    }
+
+    pub fn model(&self) -> &LearnedModel {
+        &self.model
+    }
+}
+
+impl HalfNet {
+    fn new(model: &LearnedModel, kind: Kind) -> Self {
+        let device = model.device();
+        let cast = |ts: &[Tensor]| ts.iter().map(|t| t.detach().to_kind(kind)).collect();
+        let cards = &model.cards;
+        let stat = |pick: &dyn Fn(&crate::model::ModelCard) -> &Vec<f64>| {
+            let v: Vec<f32> = cards.iter().flat_map(|c| pick(c).iter().map(|&x| x as f32)).collect();
+            Tensor::from_slice(&v).view([cards.len() as i64, 1, -1]).to_device(device)
+        };
+        let bound = |v: &[f64]| Tensor::from_slice(&v.iter().map(|&x| x as f32).collect::<Vec<_>>()).to_device(device);
+        Self {
+            kind,
+            weights: cast(&model.network.weights),
+            biases: cast(&model.network.biases),
+            in_offset: stat(&|c| &c.normalizers.inputs.offset),
+            in_scale: stat(&|c| &c.normalizers.inputs.scale),
+            out_offset: stat(&|c| &c.normalizers.targets.offset),
+            out_scale: stat(&|c| &c.normalizers.targets.scale),
+            u_min: bound(&cards[0].u_min),
+            u_max: bound(&cards[0].u_max),
+        }
+    }
+
+    /// `LearnedModel::step` with the network in reduced precision (inputs, states and outputs stay f32).
+    fn step(&self, model: &LearnedModel, x: &Tensor, u: &Tensor) -> Tensor {
+        let u = u.clamp_tensor(Some(&self.u_min), Some(&self.u_max));
+        let input = (Tensor::cat(&[x, &u], 2) - &self.in_offset) / &self.in_scale;
+        let mut h = input.to_kind(self.kind);
+        let last = self.weights.len() - 1;
+        for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
+            h = b.baddbmm(&h, w, 1.0, 1.0);
+            if i < last {
+                h = match model.network.activation {
+                    Activation::Relu => h.relu(),
+                    Activation::Tanh => h.tanh(),
+                    Activation::Sigmoid => h.sigmoid(),
+                    Activation::LeakyRelu => h.leaky_relu(),
+                };
+            }
+        }
+        let y = h.to_kind(Kind::Float) * &self.out_scale + &self.out_offset;
+        let next = match model.target {
+            Target::DeltaX => x + y,
+            Target::NextX => y,
+        };
+        model.clamp_state(&next)
+    }
+}
+
+/// Member k's share of parameters stacked along the leading ensemble dimension.
+fn member(v: &[f32], k: usize, len: usize) -> &[f32] {
+    &v[k * len..(k + 1) * len]
+}
+
+/// The fused kernel for `model` (in fp16 when `half`), if its device, shape and this CPU allow one.
+fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
+    let net = &model.network;
+    let (nx, nu) = (model.state_dim, model.input_dim);
+    let slope = match net.activation {
+        Activation::Relu => 0.0,
+        Activation::LeakyRelu => LEAKY_SLOPE,
+        _ => return None,
+    };
+    if model.device() != Device::Cpu
+        || net.sizes.len() != 3
+        || net.sizes[0] != nx + nu
+        || net.sizes[2] != nx
+        || !FusedMlp::available(nx, nu, half)
+    {
+        return None;
+    }
+    let host = |t: &Tensor| Vec::<f32>::try_from(&t.detach().to_kind(Kind::Float).contiguous().view([-1]));
+    let mut flat = Vec::new();
+    for layer in net.weights.iter().chain(&net.biases) {
+        flat.push(host(layer).ok()?);
+    }
+    let e = model.members();
+    let hidden = net.sizes[1];
+    let layers = (0..e)
+        .map(|k| {
+            (
+                member(&flat[0], k, (nx + nu) * hidden),
+                member(&flat[2], k, hidden),
+                member(&flat[1], k, hidden * nx),
+                member(&flat[3], k, nx),
+            )
+        })
+        .collect();
+    let normalization = model
+        .cards
+        .iter()
+        .map(|c| {
+            let n = &c.normalizers;
+            [&n.inputs.offset[..], &n.inputs.scale[..], &n.targets.offset[..], &n.targets.scale[..]]
+        })
+        .collect();
+    let card = &model.cards[0];
+    FusedMlp::new(FusedParts {
+        nx,
+        nu,
+        hidden,
+        slope,
+        delta: model.target == Target::DeltaX,
+        half,
+        layers,
+        normalization,
+        x_bounds: (&card.x_min, &card.x_max),
+        u_bounds: (&card.u_min, &card.u_max),
+    })
+}
+
+impl RolloutModel for LearnedRollout {
+    fn name(&self) -> String {
+        "learned".into()
+    }
+    fn members(&self) -> usize {
+        self.model.members()
+    }
+    fn state_dim(&self) -> usize {
+        self.model.state_dim
+    }
+    fn input_dim(&self) -> usize {
+        self.model.input_dim
+    }
+    fn device(&self) -> Device {
+        self.model.device()
+    }
+    fn kind(&self) -> Kind {
+        Kind::Float
+    }
+
+    /// The plant stops at its joint limits; so does the prediction (as in open-loop validation).
+    fn step(&self, x: &Tensor, u: &Tensor) -> Tensor {
+        tch::no_grad(|| match &self.half {
+            Some(half) => half.step(&self.model, x, u),
+            None => self.model.clamp_state(&self.model.step(x, u)),
+        })
+    }
+
+    fn rollout(&self, x0: &Tensor, u: &Tensor) -> Tensor {
+        let Some(fused) = &self.fused else {
+            return tch::no_grad(|| {
+                let horizon = u.size()[2];
+                let mut x = x0.shallow_clone();
+                let mut states = Vec::with_capacity(horizon as usize);
+                for i in 0..horizon {
+                    x = self.step(&x, &u.select(2, i));
+                    states.push(x.shallow_clone());
+                }
+                Tensor::stack(&states, 2)
+            });
+        };
+        let [e, p, h, _] = u.size()[..] else { panic!("learned rollout: u must be [E, P, H, nu]") };
+        let nx = self.model.state_dim as i64;
+        let host = |t: &Tensor| {
+            Vec::<f32>::try_from(&t.to_kind(Kind::Float).contiguous().view([-1])).expect("rollout inputs are f32")
+        };
+        // A command held over the horizon (an expanded one-knot population) goes over once, not H times.
+        let held = h > 1 && u.stride()[2] == 0;
+        let (us, u_steps) = if held { (host(&u.narrow(2, 0, 1)), 1) } else { (host(u), h as usize) };
+        let mut out = vec![0.0f32; (e * p * h * nx) as usize];
+        let threads = tch::get_num_threads().max(1) as usize;
+        fused.rollout(&host(x0), &us, p as usize, h as usize, u_steps, &mut out, threads);
+        Tensor::from_slice(&out).view([e, p, h, nx])
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::data::{Normalizer, Normalizers};
+    use crate::model::{ModelCard, Network, CHECKPOINT_FORMAT};
+    use crate::spec::{Init, Normalization};
+
+    /// A random `nx + nu → hidden → nx` model of `seeds.len()` members with non-trivial normalization.
+    pub(crate) fn random_model(
+        nx: usize,
+        nu: usize,
+        hidden: usize,
+        activation: Activation,
+        target: Target,
+        seeds: &[u64],
+    ) -> LearnedModel {
+        let net = Network::new(&[nx + nu, hidden, nx], activation, 0.0, Init::XavierUniform, seeds, Device::Cpu);
+        // Non-zero biases, so that a kernel dropping them would show; seeded per member, so that member k equals
+        // a lone model of seed k.
+        let mut rngs: Vec<crate::rng::Rng> = seeds.iter().map(|&s| crate::rng::Rng::new(s).fork(77)).collect();
+        for b in &net.biases {
+            let width = b.size()[2] as usize;
+            let v: Vec<f32> = rngs
+                .iter_mut()
+                .flat_map(|r| (0..width).map(|_| r.range(-0.1, 0.1) as f32).collect::<Vec<_>>())
+                .collect();
+            tch::no_grad(|| {
+                b.shallow_clone().copy_(&Tensor::from_slice(&v).view(b.size().as_slice()));
+            });
+        }
+        let norm = |n: usize, k: u64, off: f64, sc: f64| Normalizer {
+            method: Normalization::Standard,
+            offset: (0..n).map(|i| off * ((i as f64 + k as f64) * 0.7).sin()).collect(),
+            scale: (0..n).map(|i| sc * (1.0 + 0.3 * ((i + k as usize) as f64).cos().abs())).collect(),
+        };
+        let cards = seeds
+            .iter()
+            .map(|&k| ModelCard {
+                format: CHECKPOINT_FORMAT.into(),
+                sizes: vec![nx + nu, hidden, nx],
+                activation,
+                dropout: 0.0,
+                target,
+                dt: 0.01,
+                plant: "test".into(),
+                state_names: (0..nx).map(|i| format!("x{i}")).collect(),
+                input_names: (0..nu).map(|i| format!("u{i}")).collect(),
+                normalizers: Normalizers { inputs: norm(nx + nu, k, 0.3, 1.5), targets: norm(nx, k, 0.01, 0.05) },
+                x_min: vec![-2.0; nx],
+                x_max: vec![2.0; nx],
+                u_min: vec![-1.0; nu],
+                u_max: vec![1.0; nu],
+                seed: k,
+                best_epoch: None,
+                best_val_loss: 0.0,
+                dataset_key: String::new(),
+                spec_hash: String::new(),
+                moldy_version: String::new(),
+            })
+            .collect();
+        LearnedModel::new(net, cards).unwrap()
+    }
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+        (a - b).abs().max().double_value(&[])
+    }
+
+    #[test]
+    fn the_fused_kernel_matches_libtorch_steps() {
+        if !FusedMlp::available(8, 4, false) {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        }
+        // Grub-shaped (12 → 8, padded 12/8) and pendulum-shaped (3 → 2, padded 4/2); 37 candidates leave a short
+        // last block; both targets and both activations the kernel takes.
+        for (nx, nu, act, target) in [
+            (8, 4, Activation::Relu, Target::DeltaX),
+            (2, 1, Activation::LeakyRelu, Target::NextX),
+            (5, 2, Activation::Relu, Target::NextX),
+        ] {
+            let model = random_model(nx, nu, 48, act, target, &[3, 8]);
+            let (e, p, h) = (2, 37, 6);
+            let x0 = Tensor::rand([e, p, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+            let u = Tensor::rand([e, p, h, nu as i64], (Kind::Float, Device::Cpu)) * 2.4 - 1.2;
+            let slow = LearnedRollout::with(
+                random_model(nx, nu, 48, act, target, &[3, 8]),
+                RolloutKernel::Libtorch,
+                Precision::F32,
+            );
+            let fast = LearnedRollout::new(model);
+            assert!(fast.is_fused() && !slow.is_fused());
+            let (a, b) = (fast.rollout(&x0, &u), slow.rollout(&x0, &u));
+            assert_eq!(a.size(), [e, p, h, nx as i64]);
+            let d = max_diff(&a, &b);
+            assert!(d < 1e-5, "{nx}+{nu} {act:?} {target:?}: fused and libtorch differ by {d}");
+            // A command held over the horizon (stride 0 along it) takes the kernel's once-per-block path.
+            let held = u.narrow(2, 0, 1).expand([e, p, h, nu as i64], false);
+            let d = max_diff(&fast.rollout(&x0, &held), &slow.rollout(&x0, &held));
+            assert!(d < 1e-5, "{nx}+{nu} {act:?} {target:?}: held commands differ by {d}");
+            // The states move (the comparison is not between two copies of x0).
+            assert!(max_diff(&a.select(2, h - 1), &x0) > 0.05);
+        }
+    }
+
+    #[test]
+    fn the_fp16_kernel_stays_close_to_f32() {
+        if !FusedMlp::available(8, 4, true) {
+            eprintln!("skipped: this CPU has no AVX512-FP16");
+            return;
+        }
+        let (nx, nu, h) = (8, 4, 5);
+        let model = || random_model(nx, nu, 256, Activation::Relu, Target::DeltaX, &[2, 9]);
+        let exact = LearnedRollout::with(model(), RolloutKernel::Libtorch, Precision::F32);
+        let half = LearnedRollout::with(model(), RolloutKernel::Auto, Precision::F16);
+        assert!(half.is_fused());
+        // 70 candidates: two full blocks of 32 and a short one.
+        let x0 = Tensor::rand([2, 70, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let u = Tensor::rand([2, 70, h, nu as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let held = u.narrow(2, 0, 1).expand([2, 70, h, nu as i64], false);
+        for u in [u, held] {
+            let (a, b) = (exact.rollout(&x0, &u), half.rollout(&x0, &u));
+            let (d, moved) = (max_diff(&a, &b), max_diff(&a.select(2, 0), &x0));
+            assert!(d > 0.0 && d < 0.01 * moved, "fp16 error {d} for a first step of {moved}");
+        }
+    }
+
+    #[test]
+    fn shapes_the_kernel_does_not_take_fall_back_to_libtorch() {
+        let tanh = random_model(2, 1, 8, Activation::Tanh, Target::DeltaX, &[1]);
+        assert!(!LearnedRollout::new(tanh).is_fused());
+        let forced = random_model(2, 1, 8, Activation::Relu, Target::DeltaX, &[1]);
+        assert!(!LearnedRollout::with(forced, RolloutKernel::Libtorch, Precision::F32).is_fused());
+    }
+
+    #[test]
+    fn reduced_precision_libtorch_steps_stay_close_to_f32() {
+        let (nx, nu) = (8, 4);
+        let f32m = LearnedRollout::with(
+            random_model(nx, nu, 64, Activation::Relu, Target::DeltaX, &[5]),
+            RolloutKernel::Libtorch,
+            Precision::F32,
+        );
+        let bf = LearnedRollout::with(
+            random_model(nx, nu, 64, Activation::Relu, Target::DeltaX, &[5]),
+            RolloutKernel::Libtorch,
+            Precision::Bf16,
+        );
+        let x = Tensor::rand([1, 20, nx as i64], (Kind::Float, Device::Cpu)) - 0.5;
+        let u = Tensor::rand([1, 20, nu as i64], (Kind::Float, Device::Cpu)) - 0.5;
+        let (a, b) = (f32m.step(&x, &u), bf.step(&x, &u));
+        // bf16 keeps about 3 significant digits of each product.
+        let (d, moved) = (max_diff(&a, &b), max_diff(&a, &x));
+        assert!(d < 0.02 * moved && d > 0.0, "bf16 error {d} for a step of {moved}");
+        assert_eq!(b.kind(), Kind::Float);
+        // libtorch's fp16 path (what Precision::F16 falls back to without AVX512-FP16, e.g. on a GPU).
+        let f16m = LearnedRollout::with(
+            random_model(nx, nu, 64, Activation::Relu, Target::DeltaX, &[5]),
+            RolloutKernel::Libtorch,
+            Precision::F16,
+        );
+        let d = max_diff(&a, &f16m.step(&x, &u));
+        assert!(d < 0.01 * moved && d > 0.0, "fp16 error {d} for a step of {moved}");
+    }
+}
