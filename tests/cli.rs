@@ -271,7 +271,10 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
     assert_eq!(sql(&dir.0, "SELECT count(*) FROM open_loop"), ["8"]);
     // One NEMPC trial per model, plus the PID and analytical baselines.
-    assert_eq!(sql(&dir.0, "SELECT controller, count(*) FROM control_trials GROUP BY 1 ORDER BY 1"), ["analytical,1", "nempc,8", "pid,1"]);
+    assert_eq!(
+        sql(&dir.0, "SELECT controller, count(*) FROM control_trials GROUP BY 1 ORDER BY 1"),
+        ["analytical,1", "nempc,8", "pid,1"]
+    );
     assert_eq!(sql(&dir.0, "SELECT count(*) FROM trajectories WHERE name = 'tracking'"), ["10"]);
     // Every checkpoint recorded exists with the recorded sha256.
     let rows = sql(&dir.0, "SELECT checkpoint_path, checkpoint_sha256 FROM models");
@@ -455,50 +458,68 @@ fn results_files(dir: &Path) -> Vec<String> {
     names
 }
 
-/// `kill -9` at N points of a run, a rerun after each, and the final database equals an uninterrupted run's, row
-/// for row, with no job left running and no half-written file. N = 10 here; MOLDY_KILL_POINTS=50 for a long mode.
+/// `kill -9` at N random points (N = 10; MOLDY_KILL_POINTS for a long mode): each point in a fresh results
+/// directory, killed once early and once more while resuming, then run to the end. Every final database equals an
+/// uninterrupted run's, row for row, with no job left running and no orphan or half-written file.
 #[test]
 fn killed_runs_resume_to_the_same_results() {
     let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
-    let args = ["run", spec, "--device", "cpu", "--results", "out", "--set", "tune.trials=4", "--set", "train.seeds=2"];
+    let args = [
+        "run",
+        spec,
+        "--device",
+        "cpu",
+        "--results",
+        "out",
+        "--set",
+        "tune.trials=4",
+        "--set",
+        "train.seeds=2",
+        "--set",
+        "control.duration=3",
+    ];
     let reference = Scratch::new();
     let t0 = std::time::Instant::now();
     let run = moldy_in(&reference.0, &args);
     assert_eq!(run.code, 0, "{}", run.stderr);
     let full = t0.elapsed();
     let expected = results_fingerprint(&reference.0);
+    let expected_files = results_files(&reference.0);
     assert!(expected.len() > 20, "the fixture study records too little to compare: {expected:?}");
 
-    let kills: usize = std::env::var("MOLDY_KILL_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
-    let dir = Scratch::new();
+    let points: usize = std::env::var("MOLDY_KILL_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
     let mut rng = moldy::rng::Rng::new(99);
-    let mut killed = 0;
-    for _ in 0..kills {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
-            .args(args)
-            .current_dir(&dir.0)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        // Anywhere from process start to past the end of an uninterrupted run.
-        std::thread::sleep(full.mul_f64(rng.range(0.02, 1.1)));
-        if child.try_wait().unwrap().is_none() {
-            child.kill().unwrap();
-            killed += 1;
+    let (mut attempts, mut killed) = (0, 0);
+    for point in 0..points {
+        let dir = Scratch::new();
+        for fraction in [rng.range(0.02, 0.95), rng.range(0.02, 0.6)] {
+            let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
+                .args(args)
+                .current_dir(&dir.0)
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap();
+            std::thread::sleep(full.mul_f64(fraction));
+            attempts += 1;
+            if child.try_wait().unwrap().is_none() {
+                child.kill().unwrap();
+                killed += 1;
+            }
+            child.wait().unwrap();
         }
-        child.wait().unwrap();
+        let last = moldy_in(&dir.0, &args);
+        assert_eq!(last.code, 0, "kill point {point}: the final run failed:\n{}", last.stderr);
+        assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"], "kill point {point}");
+        let got = results_fingerprint(&dir.0);
+        for (a, b) in expected.iter().zip(&got) {
+            assert_eq!(a, b, "kill point {point}: the results differ");
+        }
+        assert_eq!(expected.len(), got.len(), "kill point {point}: the row counts differ");
+        assert_eq!(expected_files, results_files(&dir.0), "kill point {point}: orphan or half-written files");
     }
-    let last = moldy_in(&dir.0, &args);
-    assert_eq!(last.code, 0, "the final run after {killed} kills failed:\n{}", last.stderr);
-    assert!(killed >= kills / 2, "only {killed} of {kills} kills hit a running process");
-    assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
-    let got = results_fingerprint(&dir.0);
-    for (a, b) in expected.iter().zip(&got) {
-        assert_eq!(a, b, "after {killed} kills the results differ");
-    }
-    assert_eq!(expected.len(), got.len(), "after {killed} kills the row counts differ");
-    assert_eq!(results_files(&reference.0), results_files(&dir.0), "files differ (orphans or half-written files)");
+    // Most kills must have hit a running process, or the test proved nothing.
+    assert!(killed * 2 >= attempts, "only {killed} of {attempts} kills hit a running process");
 }
 
 #[test]
