@@ -45,7 +45,7 @@ pub enum Command {
     )]
     Simulate(SimulateArgs),
     /// Measure the speed of moldy's hot paths and print a table.
-    #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data")]
+    #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data nempc")]
     Bench(BenchArgs),
     /// Answer questions from the results database.
     #[command(
@@ -137,7 +137,7 @@ pub struct SimulateArgs {
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Which benchmarks: data (default: all).
+    /// Which benchmarks: data, train, nempc (default: all).
     pub which: Vec<String>,
     /// Fewer repetitions, for a quick look.
     #[arg(long)]

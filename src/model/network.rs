@@ -80,7 +80,8 @@ impl Network {
         let last = self.weights.len() - 1;
         let mut h = x.shallow_clone();
         for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
-            h = b.baddbmm(&h, w, 1.0, 1.0);
+            // bmm then a broadcast add: on the CPU several times faster than baddbmm with a [E, 1, out] bias.
+            h = h.bmm(w) + b;
             if i < last {
                 h = activate(self.activation, &h);
                 if train && self.dropout > 0.0 {
