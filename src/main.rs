@@ -45,6 +45,7 @@ fn run(cli: Cli) -> Result<()> {
                 pipeline::train_configuration(&plan.spec, &prepared, &plan.spec.train, &plan.results_dir, plan.device)?;
             print!("{}", report.render());
         }
+        Command::Control(args) => print!("{}", moldy::cli::control(&args)?),
         Command::Simulate(args) => println!("{}", moldy::cli::simulate(&args)?),
         Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
         Command::Query(args) => print!("{}", moldy::cli::query(&args)?),

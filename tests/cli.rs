@@ -292,6 +292,21 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     }
     let figs = std::fs::read_dir(dir.0.join("out/figures/quickstart")).unwrap().count();
     assert!(figs >= 6, "the spec's three figures as PNG and SVG: {figs} files");
+    // One recorded model, controlled again from the command line; the grub task refuses a pendulum model.
+    let path =
+        sql(&dir.0, "SELECT checkpoint_path FROM models WHERE state = 'ok' LIMIT 1")[0].trim_matches('"').to_string();
+    let control =
+        moldy_in(&dir.0, &["control", spec, "--model", &path, "--set", "control.duration=1", "--device", "cpu"]);
+    assert_eq!(control.code, 0, "{}", control.stderr);
+    assert!(
+        control.stdout.contains("NEMPC on pendulum (50 steps at 50 Hz") && control.stdout.contains("theta"),
+        "{}",
+        control.stdout
+    );
+    let grub = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/loss_study.yaml");
+    let wrong = moldy_in(&dir.0, &["control", grub, "--model", &path]);
+    assert_eq!(wrong.code, 2, "{}", wrong.stderr);
+    assert!(wrong.stderr.contains("with models of 2 states and 1 inputs"), "{}", wrong.stderr);
     let again = moldy_in(&dir.0, &args);
     assert_eq!(again.code, 0, "{}", again.stderr);
     assert!(again.stdout.contains("(reused)"), "{}", again.stdout);

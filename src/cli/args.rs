@@ -39,6 +39,11 @@ pub enum Command {
         after_help = "Examples:\n  moldy train experiments/quickstart.yaml\n  moldy train experiments/loss_study.yaml --set train.seeds=5 --set train.epochs=20"
     )]
     Train(RunArgs),
+    /// Run closed-loop NEMPC trials with trained models (checkpoints) on the spec's control task; print IAE and timing.
+    #[command(
+        after_help = "Examples:\n  moldy control experiments/loss_study.yaml --model results/models/KEY/seed-00.safetensors\n  moldy control spec.yaml --model a.safetensors --model b.safetensors --set control.duration=5"
+    )]
+    Control(ControlArgs),
     /// Simulate the spec's plant under a command sequence (CSV, one row per period) and write the trajectory.
     #[command(
         after_help = "Examples:\n  moldy simulate experiments/loss_study.yaml --commands cmds.csv --out traj.csv\n  moldy simulate spec.yaml --commands cmds.csv --out traj.csv --x0 200,200,200,200,0,0,0.1,0 --dt 0.02\n\nThe commands CSV has a header naming the plant's inputs (grub: p0_cmd,p1_cmd,p2_cmd,p3_cmd;\npendulum: torque); other columns are ignored."
@@ -133,6 +138,18 @@ pub struct SimulateArgs {
     /// RK4 sub-steps per period (default: the spec's, else 1).
     #[arg(long)]
     pub substeps: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct ControlArgs {
+    #[command(flatten)]
+    pub spec: SpecArgs,
+    /// A checkpoint (.safetensors) to control with; repeat to run several models in lock-step.
+    #[arg(long = "model", value_name = "PATH", required = true)]
+    pub models: Vec<PathBuf>,
+    /// Device for the models: auto, cpu, cuda, cuda:N.
+    #[arg(long, value_parser = parse_device)]
+    pub device: Option<DeviceChoice>,
 }
 
 #[derive(Debug, Args)]

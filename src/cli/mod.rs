@@ -2,6 +2,7 @@
 
 mod args;
 mod commands;
+mod control;
 mod query;
 mod simulate;
 
@@ -10,5 +11,6 @@ pub use args::{
     StatusArgs,
 };
 pub use commands::{load_spec, report_error};
+pub use control::control;
 pub use query::{figures, query, status};
 pub use simulate::simulate;

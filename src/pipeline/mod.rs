@@ -8,6 +8,7 @@ mod plan;
 mod runner;
 mod training;
 
+pub use control_jobs::Task as ControlTask;
 pub use log::log;
 pub use orchestrator::{configurations, database_path, run, Configuration};
 pub use params::{with_param, with_params};

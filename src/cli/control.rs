@@ -1,0 +1,80 @@
+//! `moldy control`: closed-loop NEMPC trials with given checkpoints on the spec's control task, from the command
+//! line, printing IAE and solve times.
+
+use std::fmt::Write as _;
+
+use super::args::ControlArgs;
+use super::commands::load_spec;
+use crate::control::{run_trials, LearnedRollout, Nempc, TrialStatus};
+use crate::model::LearnedModel;
+use crate::pipeline::ControlTask;
+
+/// Runs one trial per model (all in lock-step) and renders the results.
+pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
+    let (source, spec) = load_spec(&args.spec)?;
+    let device = crate::device::resolve(args.device.unwrap_or(spec.resources.device))?;
+    let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
+    let task = ControlTask::new(&spec, spec_dir)?;
+    let model = LearnedModel::load(&args.models, device).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    let plant = task.plant.as_ref();
+    if model.state_dim != plant.state_dim() || model.input_dim != plant.input_dim() {
+        return Err(crate::Error::BadInput(format!(
+            "control the {} plant ({} states, {} inputs) with models of {} states and {} inputs",
+            plant.name(),
+            plant.state_dim(),
+            plant.input_dim(),
+            model.state_dim,
+            model.input_dim
+        )));
+    }
+    let c = &spec.control;
+    let seeds: Vec<u64> =
+        (0..args.models.len() as u64).map(|k| crate::rng::Rng::new(spec.seed).fork(4).fork(k).next_u64()).collect();
+    let mut nempc = Nempc::new(Box::new(LearnedRollout::new(model)), c, plant.bounds(), &task.states, &seeds)
+        .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    let results = run_trials(plant, &mut nempc, c, &task.reference, &task.states, &task.x0, spec.seed)
+        .map_err(|e| crate::Error::Run(e.to_string()))?;
+    let mut s = format!(
+        "NEMPC on {} ({} steps at {} Hz, population {}, horizon {}); IAE sums |x − x_desired| over steps, no dt\n",
+        plant.name(),
+        c.steps(),
+        c.rate,
+        c.nempc.population,
+        c.nempc.horizon
+    );
+    let _ =
+        writeln!(s, "{:<40} {:>10} {:>12} {:>10} {:>10}  state", "model", "IAE", "IAE·dt rad·s", "p50 ms", "max ms");
+    let mut failed = 0;
+    for (r, path) in results.iter().zip(&args.models) {
+        let state = match &r.status {
+            TrialStatus::Ok => "ok".to_string(),
+            TrialStatus::Failed { step, reason } => {
+                failed += 1;
+                format!("failed at step {step}: {reason}")
+            }
+        };
+        let name = path.display().to_string();
+        let short = if name.len() > 40 { format!("…{}", &name[name.len() - 39..]) } else { name };
+        let _ = writeln!(
+            s,
+            "{short:<40} {:>10.3} {:>12.4} {:>10.2} {:>10.2}  {state}",
+            r.iae.total,
+            r.iae.total_seconds,
+            r.batch_solve.p50 * 1e3,
+            r.batch_solve.max * 1e3
+        );
+        for (name, v) in r.states.iter().zip(&r.iae.per_state) {
+            let _ = writeln!(s, "  {name:<38} {v:>10.3}");
+        }
+    }
+    let _ = writeln!(
+        s,
+        "steps on time (≤ {:.1} ms): {:.1}%",
+        c.period() * 1e3,
+        100.0 * results[0].batch_solve.within_period
+    );
+    if failed > 0 {
+        return Err(crate::Error::Run(format!("{s}{failed} trial(s) failed")));
+    }
+    Ok(s)
+}
