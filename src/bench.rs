@@ -70,26 +70,23 @@ fn data(quick: bool) -> Vec<Measurement> {
     ]
 }
 
-/// Training at the paper's grub shape: 150k samples (80/20), batch 512, 12 → 1024 → 8 ReLU, Smooth L1, Adam.
-/// One lone model per epoch (target ≤ 0.3 s) and 20 seeds as one batched ensemble against 20 lone trainings
-/// (target ≥ 2× the throughput), both measured in this run.
-fn train(quick: bool) -> Vec<Measurement> {
-    use crate::spec::{LossMetric, TrainSpec};
+/// `samples` random grub transitions at 100 Hz, split 80/20 and max-normalized, all draws from `Rng::new(seed)`.
+fn random_grub_dataset(samples: usize, key: &str, seed: u64) -> crate::data::Dataset {
     let plant = Grub::default();
     let spec = crate::spec::SimulateSpec {
         generator: Default::default(),
-        samples: 150_000,
+        samples,
         dt: 0.01,
         substeps: 1,
         target: Default::default(),
         normalization: Default::default(),
         validation_fraction: 0.2,
     };
-    let mut rng = Rng::new(0);
+    let mut rng = Rng::new(seed);
     let t = crate::data::simulate(&plant, &spec, &mut rng);
     let meta = crate::data::DatasetMeta {
         format: crate::data::DATASET_FORMAT,
-        key: "bench".into(),
+        key: key.into(),
         plant: "grub".into(),
         source: "random".into(),
         state_names: plant.states().iter().map(|s| s.name.to_string()).collect(),
@@ -101,7 +98,15 @@ fn train(quick: bool) -> Vec<Measurement> {
         train_rows: 0,
         validation_rows: 0,
     };
-    let dataset = t.into_dataset(meta, 0.2, &mut rng);
+    t.into_dataset(meta, 0.2, &mut rng)
+}
+
+/// Training at the paper's grub shape: 150k samples (80/20), batch 512, 12 → 1024 → 8 ReLU, Smooth L1, Adam.
+/// One lone model per epoch (target ≤ 0.3 s) and 20 seeds as one batched ensemble against 20 lone trainings
+/// (target ≥ 2× the throughput), both measured in this run.
+fn train(quick: bool) -> Vec<Measurement> {
+    use crate::spec::{LossMetric, TrainSpec};
+    let dataset = random_grub_dataset(150_000, "bench", 0);
     let members =
         std::env::var("MOLDY_BENCH_MEMBERS").ok().and_then(|v| v.parse().ok()).unwrap_or(if quick { 4 } else { 20 });
     let epochs = if quick { 1 } else { 2 };
@@ -149,31 +154,7 @@ fn bench_grub_model(epochs: usize) -> crate::model::LearnedModel {
     use crate::model::{LearnedModel, ModelCard, CHECKPOINT_FORMAT};
     use crate::spec::{LossMetric, TrainSpec};
     let plant = Grub::default();
-    let spec = crate::spec::SimulateSpec {
-        generator: Default::default(),
-        samples: 30_000,
-        dt: 0.01,
-        substeps: 1,
-        target: Default::default(),
-        normalization: Default::default(),
-        validation_fraction: 0.2,
-    };
-    let mut rng = Rng::new(3);
-    let meta = crate::data::DatasetMeta {
-        format: crate::data::DATASET_FORMAT,
-        key: "bench-nempc".into(),
-        plant: "grub".into(),
-        source: "random".into(),
-        state_names: plant.states().iter().map(|s| s.name.to_string()).collect(),
-        input_names: plant.inputs().iter().map(|s| s.name.to_string()).collect(),
-        dt: 0.01,
-        target: Default::default(),
-        normalization: Default::default(),
-        sequential: false,
-        train_rows: 0,
-        validation_rows: 0,
-    };
-    let dataset = crate::data::simulate(&plant, &spec, &mut rng).into_dataset(meta, 0.2, &mut rng);
+    let dataset = random_grub_dataset(30_000, "bench-nempc", 3);
     let train = TrainSpec { hidden_nodes: 1024, loss: LossMetric::SmoothL1, epochs, ..Default::default() };
     let trained = crate::model::train(&dataset, &train, &[1], tch::Device::Cpu, &mut |_| Vec::new())
         .expect("bench training runs");

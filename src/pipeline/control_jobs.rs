@@ -92,13 +92,7 @@ pub fn pid_baseline(
         let result = run_trials(plant, &mut pid, c, &task.reference, &task.states, &task.x0, seed)?;
         Ok::<_, crate::control::ControlError>((gains, tuning, result))
     })();
-    let (gains, tuning, result) = match outcome {
-        Ok(v) => v,
-        Err(e) => {
-            store.fail_job(&key, &e.to_string())?;
-            return Err(crate::Error::Run(e.to_string()));
-        }
-    };
+    let (gains, tuning, result) = or_fail(store, &key, outcome.map_err(|e| crate::Error::Run(e.to_string())))?;
     let settings = serde_json::json!({
         "kp": gains.kp, "ki": gains.ki, "kd": gains.kd,
         "derivative_filter": c.pid.derivative_filter,
@@ -250,22 +244,10 @@ pub fn nempc_job(
     let c = &spec.control;
     let seeds: Vec<u64> =
         (0..jobs.len()).map(|k| crate::rng::Rng::new(control_seed(spec)).fork(k as u64).next_u64()).collect();
-    let outcome = (|| -> Result<Vec<TrialResult>, crate::Error> {
-        let model =
-            crate::model::LearnedModel::load(&paths, device).map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        let rollout = crate::control::LearnedRollout::new(model);
-        let mut nempc = crate::control::Nempc::new(Box::new(rollout), c, task.plant.bounds(), &task.states, &seeds)
-            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        run_trials(task.plant.as_ref(), &mut nempc, c, &task.reference, &task.states, &task.x0, control_seed(spec))
-            .map_err(|e| crate::Error::Run(e.to_string()))
-    })();
-    let results = match outcome {
-        Ok(r) => r,
-        Err(e) => {
-            store.fail_job(&key, &e.to_string())?;
-            return Err(e);
-        }
-    };
+    let outcome = crate::model::LearnedModel::load(&paths, device)
+        .map_err(|e| crate::Error::BadInput(e.to_string()))
+        .and_then(|model| nempc_trials(spec, task, Box::new(crate::control::LearnedRollout::new(model)), &seeds));
+    let results = or_fail(store, &key, outcome)?;
     let seconds = started.elapsed().as_secs_f64();
     let trial_jobs: Vec<String> = (0..results.len()).map(|k| format!("{key}/model-{k:02}")).collect();
     for j in &trial_jobs {
@@ -309,22 +291,10 @@ pub fn analytical_baseline(
     store.begin_job(&key, JobKind::Baseline, run)?;
     let started = Instant::now();
     let c = &spec.control;
-    let outcome = (|| -> Result<Vec<TrialResult>, crate::Error> {
-        let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(crate::plant::build(&spec.plant));
-        let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
-        let seeds = [crate::rng::Rng::new(control_seed(spec)).fork(999).next_u64()];
-        let mut nempc = crate::control::Nempc::new(Box::new(model), c, task.plant.bounds(), &task.states, &seeds)
-            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        run_trials(task.plant.as_ref(), &mut nempc, c, &task.reference, &task.states, &task.x0, control_seed(spec))
-            .map_err(|e| crate::Error::Run(e.to_string()))
-    })();
-    let results = match outcome {
-        Ok(r) => r,
-        Err(e) => {
-            store.fail_job(&key, &e.to_string())?;
-            return Err(e);
-        }
-    };
+    let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(crate::plant::build(&spec.plant));
+    let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
+    let seeds = [crate::rng::Rng::new(control_seed(spec)).fork(999).next_u64()];
+    let results = or_fail(store, &key, nempc_trials(spec, task, Box::new(model), &seeds))?;
     let seconds = started.elapsed().as_secs_f64();
     let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
     store.transaction(|tx| {
@@ -333,4 +303,26 @@ pub fn analytical_baseline(
     })?;
     log(format!("baseline analytical NEMPC: IAE {:.3} in {seconds:.1} s", results[0].iae.total));
     Ok(false)
+}
+
+/// Passes `result` on, first recording job `key` as failed when it is an error.
+pub(super) fn or_fail<T>(store: &mut Store, key: &str, result: Result<T, crate::Error>) -> Result<T, crate::Error> {
+    if let Err(e) = &result {
+        store.fail_job(key, &e.to_string())?;
+    }
+    result
+}
+
+/// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task.
+fn nempc_trials(
+    spec: &ExperimentSpec,
+    task: &Task,
+    model: Box<dyn crate::control::RolloutModel>,
+    seeds: &[u64],
+) -> Result<Vec<TrialResult>, crate::Error> {
+    let c = &spec.control;
+    let mut nempc = crate::control::Nempc::new(model, c, task.plant.bounds(), &task.states, seeds)
+        .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    run_trials(task.plant.as_ref(), &mut nempc, c, &task.reference, &task.states, &task.x0, control_seed(spec))
+        .map_err(|e| crate::Error::Run(e.to_string()))
 }

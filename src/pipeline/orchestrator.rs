@@ -578,13 +578,7 @@ fn train_job(
     store.begin_job(&key, JobKind::Train, cx.run)?;
     log(format!("train {}/{source}: {} seeds × {} epochs", c.level, train_spec.seeds, train_spec.epochs));
     let result = train_configuration(spec, p, &train_spec, &cx.plan.results_dir, cx.plan.device);
-    let report: TrainingReport = match result {
-        Ok(r) => r,
-        Err(e) => {
-            store.fail_job(&key, &e.to_string())?;
-            return Err(e);
-        }
-    };
+    let report: TrainingReport = super::control_jobs::or_fail(&mut store, &key, result)?;
     for job in &model_jobs {
         if store.job_state(job)? != Some(JobState::Done) {
             store.begin_job(job, JobKind::Train, cx.run)?;
