@@ -10,6 +10,7 @@ mod network;
 mod open_loop;
 mod optimizer;
 mod schedule;
+mod shallow_kernel;
 mod trainer;
 
 pub use checkpoint::{load as load_checkpoint, save as save_checkpoint, ModelCard, CHECKPOINT_FORMAT};

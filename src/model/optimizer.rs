@@ -26,14 +26,15 @@ impl Optimizer {
         Self { kind, weight_decay, step: 0, first: zeros(), second: zeros() }
     }
 
-    /// One update of every parameter; `lr` is `[E]`, one rate per member (0 freezes a member).
-    pub fn step(&mut self, params: &[&Tensor], lr: &Tensor) {
+    /// One update of every parameter from its gradient in `grads`; `lr` is `[E]`, one rate per member (0 freezes a
+    /// member).
+    pub fn step(&mut self, params: &[&Tensor], grads: &[Tensor], lr: &Tensor) {
         self.step += 1;
         let t = self.step;
         tch::no_grad(|| {
             for (i, p) in params.iter().enumerate() {
                 let lr = lr.view([-1, 1, 1]);
-                let mut g = p.grad();
+                let mut g = grads[i].shallow_clone();
                 if self.weight_decay != 0.0 {
                     g += *p * self.weight_decay;
                 }
@@ -87,7 +88,7 @@ mod tests {
         for _ in 0..steps {
             zero_grads(&[&p]);
             (p.square().sum(Kind::Float) * 0.5).backward();
-            opt.step(&[&p], &lr);
+            opt.step(&[&p], &[p.grad()], &lr);
         }
         Vec::try_from(&p.detach().flatten(0, -1)).unwrap()
     }

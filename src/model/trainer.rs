@@ -10,6 +10,7 @@ use super::loss::member_loss;
 use super::network::{layer_sizes, Network};
 use super::optimizer::{zero_grads, Optimizer};
 use super::schedule::Schedule;
+use super::shallow_kernel::{self, HostSplit, Scratch, ShallowKernel};
 use crate::data::{Dataset, Normalizer, Split};
 use crate::rng::Rng;
 use crate::spec::TrainSpec;
@@ -100,7 +101,7 @@ pub fn train(
     } else {
         seeds.len().max(1)
     };
-    train_in_groups(dataset, spec, seeds, device, observer, group)
+    train_in_groups(dataset, spec, seeds, device, observer, group, shallow_kernel::usable(spec, device))
 }
 
 fn train_in_groups(
@@ -110,9 +111,10 @@ fn train_in_groups(
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     group: usize,
+    use_kernel: bool,
 ) -> Result<Trained, ModelError> {
     if seeds.len() <= group {
-        return train_group(dataset, spec, seeds, device, observer);
+        return train_group(dataset, spec, seeds, device, observer, use_kernel);
     }
     let mut parts = Vec::new();
     for (g, chunk) in seeds.chunks(group).enumerate() {
@@ -124,7 +126,7 @@ fn train_in_groups(
             let stop = observer(&EpochReport { epoch: r.epoch, records: &records });
             (0..r.records.len()).map(|k| stop.get(offset + k).copied().unwrap_or(false)).collect()
         };
-        parts.push(train_group(dataset, spec, chunk, device, &mut relay)?);
+        parts.push(train_group(dataset, spec, chunk, device, &mut relay, use_kernel)?);
     }
     let first = &parts[0].network;
     let (sizes, activation, dropout) = (first.sizes.clone(), first.activation, first.dropout);
@@ -144,6 +146,7 @@ fn train_group(
     seeds: &[u64],
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+    use_kernel: bool,
 ) -> Result<Trained, ModelError> {
     if seeds.is_empty() {
         return Err(ModelError::Config { field: "train.seeds", reason: "no members to train".into() });
@@ -190,33 +193,64 @@ fn train_group(
         .collect();
     let mut active = vec![true; e];
     let batch = spec.batch_size.min(train.rows);
+    let threads = tch::get_num_threads();
+    // One hidden layer on the CPU: the hand-written kernel (same gradients, a fraction of the memory traffic).
+    let mut kernel = use_kernel.then(|| {
+        // The kernel runs its own threads; the small libtorch ops between its batches (the optimizer step) gain
+        // nothing from OpenMP, whose idle workers would spin on the cores the kernel needs.
+        tch::set_num_threads(1);
+        let host = (HostSplit::new(&train.x, &train.y), HostSplit::new(&val.x, &val.y));
+        let grads: Vec<Tensor> = params.iter().map(|p| p.detach().zeros_like()).collect();
+        (ShallowKernel::new(&sizes, spec), host, grads, Scratch::default())
+    });
     for epoch in 0..spec.epochs {
         let started = Instant::now();
-        let order = epoch_order(&mut shuffles, train.rows, device);
+        let order_host = epoch_order(&mut shuffles, train.rows);
+        let order = match kernel {
+            Some(_) => None,
+            None => Some(Tensor::from_slice(&order_host).view([e as i64, train.rows as i64]).to_device(device)),
+        };
         let mut loss_sum = Tensor::zeros([e as i64], (Kind::Float, device));
+        let mut host_loss_sum = vec![0.0f64; e];
         let mut lr = lr_tensor(&schedule.lr, &active, device);
         let mut start = 0;
         while start < train.rows {
             let b = batch.min(train.rows - start);
-            let ix = order.narrow(1, start as i64, b as i64).reshape([-1]);
-            let xb = train.x.index_select(0, &ix).view([e as i64, b as i64, n as i64]);
-            let yb = train.y.index_select(0, &ix).view([e as i64, b as i64, out as i64]);
-            let loss = member_loss(spec.loss, &net.forward(&xb, true), &yb, weights.as_ref());
-            // A diverged member must not poison the sum the others' gradients come from.
-            let finite = loss.isfinite();
-            let total = loss.where_self(&finite, &loss.zeros_like()).sum(Kind::Float);
-            zero_grads(&params);
-            total.backward();
-            optimizer.step(&params, &lr);
-            loss_sum += loss.detach() * b as f64;
+            if let Some((k, (host_train, _), grads, scratch)) = kernel.as_mut() {
+                let losses = k.train_batch(&net, grads, host_train, &order_host, start, b, &active, scratch);
+                optimizer.step(&params, grads, &lr);
+                for (s, l) in host_loss_sum.iter_mut().zip(losses) {
+                    *s += l * b as f64;
+                }
+            } else if let Some(order) = &order {
+                let ix = order.narrow(1, start as i64, b as i64).reshape([-1]);
+                let xb = train.x.index_select(0, &ix).view([e as i64, b as i64, n as i64]);
+                let yb = train.y.index_select(0, &ix).view([e as i64, b as i64, out as i64]);
+                let loss = member_loss(spec.loss, &net.forward(&xb, true), &yb, weights.as_ref());
+                // A diverged member must not poison the sum the others' gradients come from.
+                let finite = loss.isfinite();
+                let total = loss.where_self(&finite, &loss.zeros_like()).sum(Kind::Float);
+                zero_grads(&params);
+                total.backward();
+                let grads: Vec<Tensor> = params.iter().map(|p| p.grad()).collect();
+                optimizer.step(&params, &grads, &lr);
+                loss_sum += loss.detach() * b as f64;
+            }
             start += b;
             if matches!(spec.lr_schedule, crate::spec::LrSchedule::Cyclic(_)) {
                 schedule.after_batch();
                 lr = lr_tensor(&schedule.lr, &active, device);
             }
         }
-        let train_loss: Vec<f64> = to_host(&(loss_sum / train.rows as f64));
-        let val_loss = validation_loss(&net, &val, spec, weights.as_ref(), batch);
+        let (train_loss, val_loss) = match kernel.as_mut() {
+            Some((k, (_, host_val), _, scratch)) => (
+                host_loss_sum.iter().map(|s| s / train.rows as f64).collect::<Vec<f64>>(),
+                k.evaluate(&net, host_val, batch, scratch),
+            ),
+            None => {
+                (to_host(&(loss_sum / train.rows as f64)), validation_loss(&net, &val, spec, weights.as_ref(), batch))
+            }
+        };
         let seconds = started.elapsed().as_secs_f64();
         let mut records = vec![None; e];
         let mut improved = vec![false; e];
@@ -259,13 +293,16 @@ fn train_group(
             break;
         }
     }
+    if kernel.is_some() {
+        tch::set_num_threads(threads);
+    }
     let network = Network::from_tensors(sizes, spec.activation, spec.dropout, best_w, best_b);
     Ok(Trained { network, members })
 }
 
 /// Each member's own shuffle of the training rows, `[E, N]` indices into the shared data (offset per member is
 /// not needed: every member indexes the same rows).
-fn epoch_order(shuffles: &mut [Rng], rows: usize, device: Device) -> Tensor {
+fn epoch_order(shuffles: &mut [Rng], rows: usize) -> Vec<i64> {
     let mut all = Vec::with_capacity(shuffles.len() * rows);
     let mut perm: Vec<i64> = Vec::with_capacity(rows);
     for rng in shuffles.iter_mut() {
@@ -274,7 +311,7 @@ fn epoch_order(shuffles: &mut [Rng], rows: usize, device: Device) -> Tensor {
         rng.shuffle(&mut perm);
         all.extend_from_slice(&perm);
     }
-    Tensor::from_slice(&all).view([shuffles.len() as i64, rows as i64]).to_device(device)
+    all
 }
 
 fn lr_tensor(lr: &[f64], active: &[bool], device: Device) -> Tensor {
@@ -331,7 +368,7 @@ fn keep_best(net: &Network, best_w: &mut [Tensor], best_b: &mut [Tensor], improv
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::spec::{ExperimentSpec, LossMetric, OptimizerKind, SpecSource};
+    use crate::spec::{Activation, ExperimentSpec, LossMetric, OptimizerKind, SpecSource};
     use std::path::Path;
 
     fn dataset(samples: usize) -> Dataset {
@@ -381,13 +418,13 @@ mod tests {
     fn training_in_groups_changes_nothing_but_speed() {
         let d = dataset(400);
         let s = spec(3);
-        let whole = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut no_stop, 3).unwrap();
+        let whole = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut no_stop, 3, true).unwrap();
         let mut seen = Vec::new();
         let mut watch = |r: &EpochReport| {
             seen.push((r.epoch, r.records.iter().map(Option::is_some).collect::<Vec<_>>()));
             vec![false, false, r.epoch == 0]
         };
-        let split = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut watch, 2).unwrap();
+        let split = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut watch, 2, true).unwrap();
         for k in 0..2 {
             assert_eq!(flat(&whole.network, k), flat(&split.network, k), "member {k}");
         }
@@ -395,6 +432,30 @@ mod tests {
         assert_eq!(seen.last().unwrap(), &(0, vec![false, false, true]));
         assert_eq!(split.members[2].end, MemberEnd::Stopped { epoch: 0 });
         assert_eq!(split.members.len(), 3);
+    }
+
+    #[test]
+    fn the_shallow_kernel_trains_like_the_libtorch_path() {
+        if !shallow_kernel::usable(&spec(1), Device::Cpu) {
+            eprintln!("skipped: this CPU lacks AVX-512, so training always takes the libtorch path");
+            return;
+        }
+        let d = dataset(500);
+        for (loss, activation) in [(LossMetric::SmoothL1, Activation::Relu), (LossMetric::Cosine, Activation::Tanh)] {
+            let s = TrainSpec { loss, activation, hidden_nodes: 40, ..spec(3) };
+            let a = train_in_groups(&d, &s, &[3, 4], Device::Cpu, &mut no_stop, 2, true).unwrap();
+            let b = train_in_groups(&d, &s, &[3, 4], Device::Cpu, &mut no_stop, 2, false).unwrap();
+            for k in 0..2 {
+                let (wa, wb) = (flat(&a.network, k), flat(&b.network, k));
+                let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+                assert!(worst < 1e-3, "{loss:?}/{activation:?} member {k}: weights differ by {worst}");
+                for (ra, rb) in a.members[k as usize].curve.iter().zip(&b.members[k as usize].curve) {
+                    let tol = 1e-4 * rb.val_loss.abs().max(1.0);
+                    assert!((ra.val_loss - rb.val_loss).abs() < tol, "{ra:?} vs {rb:?}");
+                    assert!((ra.train_loss - rb.train_loss).abs() < tol, "{ra:?} vs {rb:?}");
+                }
+            }
+        }
     }
 
     #[test]
