@@ -105,6 +105,7 @@ fn random_grub_dataset(samples: usize, key: &str, seed: u64) -> crate::data::Dat
 /// One lone model per epoch (target ≤ 0.3 s) and 20 seeds as one batched ensemble against 20 lone trainings
 /// (target ≥ 2× the throughput), both measured in this run.
 fn train(quick: bool) -> Vec<Measurement> {
+    use crate::model::Engine;
     use crate::spec::{LossMetric, TrainSpec};
     let dataset = random_grub_dataset(150_000, "bench", 0);
     let members =
@@ -114,37 +115,44 @@ fn train(quick: bool) -> Vec<Measurement> {
         TrainSpec { hidden_nodes: 1024, loss: LossMetric::SmoothL1, batch_size: 512, epochs, ..Default::default() };
     let mut no_stop = |_: &crate::model::EpochReport| Vec::new();
     let device = tch::Device::Cpu;
-    let time_epochs = |seeds: &[u64], no_stop: &mut dyn FnMut(&crate::model::EpochReport) -> Vec<bool>| {
+    let mut time_epochs = |seeds: &[u64], engine: Engine| {
         let t = Instant::now();
-        let trained = crate::model::train(&dataset, &base, seeds, device, no_stop).expect("bench training runs");
+        let trained = crate::model::train_with(&dataset, &base, seeds, device, &mut no_stop, engine)
+            .expect("bench training runs");
         std::hint::black_box(&trained.members);
         t.elapsed().as_secs_f64() / epochs as f64
     };
-    let lone = time_epochs(&[1], &mut no_stop);
+    let libtorch = time_epochs(&[1], Engine::Libtorch);
+    let lone = time_epochs(&[1], Engine::Auto);
     let seeds: Vec<u64> = (0..members as u64).collect();
-    let batched = time_epochs(&seeds, &mut no_stop);
+    let batched = time_epochs(&seeds, Engine::Auto);
     let macs = 12 * 1024 + 1024 * 8;
     let flops_per_member_epoch = 6.0 * macs as f64 * 120_000.0 + 2.0 * macs as f64 * 30_000.0;
     let gflops = |secs: f64, m: usize| flops_per_member_epoch * m as f64 / secs / 1e9;
+    let row =
+        |name: String, secs: f64, note: String| Measurement { name, median_s: secs, min_s: secs, runs: epochs, note };
     vec![
-        Measurement {
-            name: "train: one model, one epoch".into(),
-            median_s: lone,
-            min_s: lone,
-            runs: epochs,
-            note: format!("target ≤ 300 ms; {:.1} GFLOP/s", gflops(lone, 1)),
-        },
-        Measurement {
-            name: format!("train: {members} seeds batched, one epoch"),
-            median_s: batched,
-            min_s: batched,
-            runs: epochs,
-            note: format!(
-                "{:.2}× the throughput of {members} lone trainings (target ≥ 2×); {:.1} GFLOP/s",
+        row(
+            "train: one model, one epoch, libtorch".into(),
+            libtorch,
+            format!("autograd baseline; {:.1} GFLOP/s", gflops(libtorch, 1)),
+        ),
+        row(
+            "train: one model, one epoch".into(),
+            lone,
+            format!("target ≤ 300 ms; {:.2}× libtorch's speed; {:.1} GFLOP/s", libtorch / lone, gflops(lone, 1)),
+        ),
+        row(
+            format!("train: {members} seeds batched, one epoch"),
+            batched,
+            format!(
+                "{:.2}× the throughput of {members} lone trainings, {:.2}× of {members} lone libtorch ones (target \
+                 ≥ 2×); {:.1} GFLOP/s",
                 members as f64 * lone / batched,
+                members as f64 * libtorch / batched,
                 gflops(batched, members)
             ),
-        },
+        ),
     ]
 }
 

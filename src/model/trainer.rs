@@ -94,6 +94,27 @@ pub fn train(
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
 ) -> Result<Trained, ModelError> {
+    train_with(dataset, spec, seeds, device, observer, Engine::Auto)
+}
+
+/// What computes a training step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Engine {
+    /// The CPU kernel where it applies (one hidden layer, no dropout, AVX-512), else libtorch.
+    Auto,
+    /// libtorch with autograd, always (the baseline the benchmark compares with).
+    Libtorch,
+}
+
+/// `train` with the engine chosen by the caller.
+pub fn train_with(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    seeds: &[u64],
+    device: Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+    engine: Engine,
+) -> Result<Trained, ModelError> {
     let width = spec.hidden_nodes.max(1);
     let per_member = spec.batch_size.max(1) * width * 4;
     let group = if device == Device::Cpu {
@@ -101,7 +122,8 @@ pub fn train(
     } else {
         seeds.len().max(1)
     };
-    train_in_groups(dataset, spec, seeds, device, observer, group, shallow_kernel::usable(spec, device))
+    let kernel = engine == Engine::Auto && shallow_kernel::usable(spec, device);
+    train_in_groups(dataset, spec, seeds, device, observer, group, kernel)
 }
 
 fn train_in_groups(
