@@ -103,6 +103,64 @@ impl Store {
         self.transaction(|tx| tx.fail_job(key, error))
     }
 
+    /// Undoes job `key` and its sub-jobs (`key/…`, e.g. a train job's `seed-NN` models) for `moldy run --force`:
+    /// their result rows are deleted, tuning trials included, and so are the control jobs that ran their models
+    /// (what was measured with a model that is redone is stale); all of those jobs become `pending`, so the next
+    /// `begin_job` starts them afresh. One IMMEDIATE transaction: a crash leaves the job as it was or reset whole.
+    /// Dataset rows stay: they are keyed by content and the redo writes them again. Returns how many jobs it reset.
+    pub fn reset_job(&mut self, key: &str) -> Result<usize, StoreError> {
+        let file = self.file().to_path_buf();
+        let action = format!("reset job `{key}`");
+        self.transaction(|tx| {
+            let conn = tx.raw_conn();
+            let sql = |e| StoreError::sql(&file, &action)(e);
+            // A family is a job and its sub-jobs. Keys are built from hashes, so a `/` boundary cannot be forged.
+            let family = |root: &str| -> Result<Vec<String>, StoreError> {
+                let mut stmt = conn
+                    .prepare_cached(
+                        "SELECT key FROM jobs WHERE key = ?1 OR substr(key, 1, length(?1) + 1) = ?1 || '/' ORDER BY key",
+                    )
+                    .map_err(sql)?;
+                let keys = stmt.query_map([root], |row| row.get(0)).map_err(sql)?;
+                keys.collect::<Result<_, _>>().map_err(sql)
+            };
+            let own = family(key)?;
+            // Control jobs that used this family's models: each is reset as a whole family (`control/<hash>`).
+            let mut users: Vec<String> = Vec::new();
+            {
+                let mut stmt = conn
+                    .prepare_cached(
+                        "SELECT DISTINCT c.job_key FROM control_trials c JOIN models m ON m.id = c.model_id
+                         WHERE m.job_key = ?1",
+                    )
+                    .map_err(sql)?;
+                for model_job in &own {
+                    let rows = stmt.query_map([model_job], |row| row.get::<_, String>(0)).map_err(sql)?;
+                    for trial_job in rows {
+                        let trial_job = trial_job.map_err(sql)?;
+                        let root = trial_job.rsplit_once('/').map_or(trial_job.as_str(), |(parent, _)| parent);
+                        for k in family(root)? {
+                            if !users.contains(&k) && !own.contains(&k) {
+                                users.push(k);
+                            }
+                        }
+                    }
+                }
+            }
+            // Users first: their trials reference this family's models.
+            for k in users.iter().chain(&own) {
+                tx.clear_job_rows(k)?;
+                conn.execute(
+                    "UPDATE jobs SET state = 'pending', error = NULL, started = NULL, finished = NULL, seconds = NULL
+                     WHERE key = ?1",
+                    [k],
+                )
+                .map_err(sql)?;
+            }
+            Ok(users.len() + own.len())
+        })
+    }
+
     /// Marks run `run` and its jobs still running `interrupted` (on Ctrl-C). Returns how many jobs that stopped.
     pub fn mark_interrupted(&mut self, run: RunId) -> Result<usize, StoreError> {
         self.write(&format!("mark run {run} interrupted"), |conn| {

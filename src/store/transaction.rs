@@ -681,6 +681,57 @@ mod tests {
     }
 
     #[test]
+    fn a_reset_job_loses_its_results_and_the_control_trials_of_its_models() {
+        let dir = TempDir::new("reset");
+        let (mut store, run) = open(&dir);
+        // A train job with one model, a control job of two trials on it, and an unrelated baseline.
+        for (key, kind) in [
+            ("train/a", JobKind::Train),
+            ("train/a/seed-00", JobKind::Train),
+            ("control/c", JobKind::Control),
+            ("control/c/model-00", JobKind::Control),
+            ("control/c/model-01", JobKind::Control),
+            ("baseline/pid/p", JobKind::Baseline),
+        ] {
+            store.begin_job(key, kind, run).unwrap();
+        }
+        store
+            .transaction(|tx| {
+                tx.put_model("train/a/seed-00", &model(1))?;
+                tx.put_training_epochs("train/a/seed-00", &[epoch(0, 0.3)])?;
+                tx.put_control_trial(
+                    "control/c/model-00",
+                    &trial(Controller::Nempc, Some("train/a/seed-00"), Some(5.0)),
+                )?;
+                tx.put_control_trial(
+                    "control/c/model-01",
+                    &trial(Controller::Nempc, Some("train/a/seed-00"), Some(6.0)),
+                )?;
+                tx.put_control_trial("baseline/pid/p", &trial(Controller::Pid, None, Some(9.0)))?;
+                for key in ["train/a", "train/a/seed-00", "control/c", "control/c/model-00", "control/c/model-01"] {
+                    tx.finish_job(key, 1.0)?;
+                }
+                tx.finish_job("baseline/pid/p", 1.0)
+            })
+            .unwrap();
+
+        assert_eq!(store.reset_job("train/a").unwrap(), 5);
+        for key in ["train/a", "train/a/seed-00", "control/c", "control/c/model-00", "control/c/model-01"] {
+            assert_eq!(store.job_state(key).unwrap(), Some(JobState::Pending), "{key}");
+        }
+        assert_eq!(store.job_state("baseline/pid/p").unwrap(), Some(JobState::Done));
+        assert_eq!(count(&store, "SELECT count(*) FROM models"), 0);
+        assert_eq!(count(&store, "SELECT count(*) FROM training_epochs"), 0);
+        assert_eq!(count(&store, "SELECT count(*) FROM control_trials"), 1, "the baseline's trial stays");
+        // A reset job begins again like a pending one, and `train/ab` is not in the family of `train/a`.
+        store.begin_job("train/ab", JobKind::Train, run).unwrap();
+        store.begin_job("train/a", JobKind::Train, run).unwrap();
+        assert_eq!(store.reset_job("train/a").unwrap(), 2);
+        assert_eq!(store.job_state("train/ab").unwrap(), Some(JobState::Running));
+        assert_eq!(store.reset_job("nothing/here").unwrap(), 0);
+    }
+
+    #[test]
     fn every_kind_of_result_round_trips() {
         let dir = TempDir::new("roundtrip");
         let (mut store, run) = open(&dir);
