@@ -24,4 +24,6 @@ pub enum ControlError {
     Controller { controller: String, step: usize, reason: String },
     #[error("run trials with {controller}: it returned {got} command values at step {step}, expected {expected} (trials × inputs)")]
     BatchShape { controller: String, step: usize, got: usize, expected: usize },
+    #[error("run the trials past step {step} of {steps}: stopped by the caller")]
+    Stopped { step: usize, steps: usize },
 }

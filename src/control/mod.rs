@@ -20,4 +20,5 @@ pub use nempc::{Nempc, StepStats};
 pub use pid::{tune_pid, Gains, Pid, PidTuning};
 pub use reference::Reference;
 pub use rollout::RolloutModel;
+pub(crate) use trial::ClosedLoop;
 pub use trial::{run_trials, states_of_interest, Controller, Trajectory, TrialResult, TrialStatus};

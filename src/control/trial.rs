@@ -1,6 +1,7 @@
 //! Closed-loop trials: the ground-truth plant under a batched `Controller`, all trials of a batch advancing in
 //! lock-step, with measurement noise, a command filter, clipping, failure detection, IAE and solve times.
 
+use std::ops::ControlFlow;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -143,6 +144,18 @@ impl ClosedLoop<'_> {
         seed: u64,
         streams: &[u64],
     ) -> Result<Vec<TrialResult>, ControlError> {
+        self.run_observed(controller, seed, streams, &mut |_, _| ControlFlow::Continue(()))
+    }
+
+    /// `run`, calling `observer(steps done, steps)` after every control step; `ControlFlow::Break` stops the batch
+    /// there with `ControlError::Stopped` (a run being interrupted).
+    pub fn run_observed(
+        &self,
+        controller: &mut dyn Controller,
+        seed: u64,
+        streams: &[u64],
+        observer: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
+    ) -> Result<Vec<TrialResult>, ControlError> {
         let plant = self.plant;
         let spec = self.spec;
         let (nx, nu, trials) = (plant.state_dim(), plant.input_dim(), controller.trials());
@@ -269,6 +282,9 @@ impl ClosedLoop<'_> {
                 rec.traj.reference.extend_from_slice(&r_next);
                 rec.traj.command.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
                 rec.traj.solve_seconds.push(share);
+            }
+            if observer(step + 1, steps).is_break() {
+                return Err(ControlError::Stopped { step: step + 1, steps });
             }
         }
 
@@ -447,6 +463,34 @@ pub(crate) mod tests {
         assert_eq!(c.seen[0], vec![-0.2, -0.2]);
         assert_eq!(c.seen_u[0], vec![0.0, 0.0]);
         assert_eq!(c.seen_u[1], vec![0.5, 1.0]);
+    }
+
+    #[test]
+    fn an_observer_sees_every_step_and_can_stop_the_batch_between_steps() {
+        let plant = Linear::new(0.0);
+        let s = spec(10.0, 1.0);
+        let r = reference(&plant, &steps(vec![vec![0.1]], 1.0), &[0]);
+        let task = ClosedLoop { plant: &plant, spec: &s, reference: &r, states: &[0], x0: &[0.0] };
+        let mut seen = Vec::new();
+        let mut c = Fixed::new(vec![0.5], 1);
+        task.run_observed(&mut c, 0, &[0], &mut |done, steps| {
+            seen.push((done, steps));
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+        assert_eq!(seen, (1..=10).map(|k| (k, 10)).collect::<Vec<_>>());
+        let mut c = Fixed::new(vec![0.5], 1);
+        let err = task
+            .run_observed(&mut c, 0, &[0], &mut |done, _| {
+                if done == 4 {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            })
+            .unwrap_err();
+        assert!(matches!(err, ControlError::Stopped { step: 4, steps: 10 }), "{err}");
+        assert_eq!(c.seen.len(), 4, "no step after the stop");
     }
 
     #[test]
