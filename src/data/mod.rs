@@ -16,5 +16,5 @@ pub use error::DataError;
 pub use generator::{held_commands, simulate};
 pub use import::{transitions as recorded_transitions, Recording};
 pub use normalizer::Normalizer;
-pub use prepare::{data_file, prepare, Prepared};
+pub use prepare::{data_file, prepare, prepare_with, Prepared};
 pub use transitions::{split_indices, Transitions};

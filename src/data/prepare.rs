@@ -84,6 +84,16 @@ pub fn data_file(spec: &ExperimentSpec, spec_dir: &Path) -> Option<PathBuf> {
 
 /// Builds or reuses the dataset of `spec` under `results`.
 pub fn prepare(spec: &ExperimentSpec, spec_dir: &Path, results: &Path) -> Result<Prepared, DataError> {
+    prepare_with(spec, spec_dir, results, false)
+}
+
+/// `prepare`, building the dataset again over a good cached copy when `rebuild` (`moldy run --force dataset`).
+pub fn prepare_with(
+    spec: &ExperimentSpec,
+    spec_dir: &Path,
+    results: &Path,
+    rebuild: bool,
+) -> Result<Prepared, DataError> {
     let plant = crate::plant::build(&spec.plant);
     let recording = match (&spec.data, data_file(spec, spec_dir)) {
         (DataSpec::File(f), Some(path)) => Some(Recording::read(&path, f.columns.as_deref())?),
@@ -104,7 +114,7 @@ pub fn prepare(spec: &ExperimentSpec, spec_dir: &Path, results: &Path) -> Result
     });
     let dir = dataset_dir(results, &key);
     let mut rebuilt_because = None;
-    if dir.join("manifest.json").exists() {
+    if !rebuild && dir.join("manifest.json").exists() {
         match Dataset::load(&dir) {
             Ok(dataset) => return Ok(Prepared { dataset, dir, reused: true, rebuilt_because: None }),
             Err(e) => rebuilt_because = Some(e.to_string()),
@@ -201,6 +211,10 @@ mod tests {
         let again = prepare(&s, Path::new("."), &results).unwrap();
         assert!(again.reused);
         assert_eq!(again.dataset, first.dataset);
+        // Rebuilt on request over the good copy: the same, in the same place.
+        let rebuilt = prepare_with(&s, Path::new("."), &results, true).unwrap();
+        assert!(!rebuilt.reused && rebuilt.rebuilt_because.is_none());
+        assert_eq!((&rebuilt.dataset, &rebuilt.dir), (&first.dataset, &first.dir));
         // Built afresh elsewhere: bit-identical.
         let other = prepare(&s, Path::new("."), &scratch("cache2")).unwrap();
         assert_eq!(other.dataset, first.dataset);
