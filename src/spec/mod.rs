@@ -13,6 +13,7 @@ mod schema;
 mod source;
 mod study;
 pub(crate) mod tagged;
+mod template;
 mod train;
 mod tune;
 mod validate;
@@ -35,6 +36,7 @@ pub use resources::{DeviceChoice, ResourcesSpec};
 pub use schema::experiment_schema;
 pub use source::{Override, SpecSource};
 pub use study::{Source, StudySpec};
+pub use template::template;
 pub use train::{
     Activation, ConstantSchedule, CyclicSchedule, Init, LinearSchedule, LossMetric, LrSchedule, OptimizerKind,
     PlateauSchedule, TrainSpec,
