@@ -1,4 +1,5 @@
-//! The library's top-level error: what went wrong, and which exit code that deserves (2 bad input, 1 failed run).
+//! The library's top-level error: what went wrong, and which exit code that deserves (2 bad input, 1 failed
+//! run, 130 interrupted).
 
 use crate::data::DataError;
 use crate::spec::SpecErrors;
@@ -28,6 +29,9 @@ pub enum Error {
     /// Something failed while running.
     #[error("{0}")]
     Run(String),
+    /// Ctrl-C or SIGTERM stopped the work before it finished; nothing of it was recorded as done.
+    #[error("finish: interrupted by Ctrl-C or SIGTERM")]
+    Interrupted,
 }
 
 impl Error {
@@ -41,6 +45,8 @@ impl Error {
             Error::Figures(e) if e.is_bad_input() => 2,
             Error::Figures(_) => 1,
             Error::NotBuilt { .. } | Error::Run(_) => 1,
+            // 128 + SIGINT, as a shell reports a process that Ctrl-C stopped.
+            Error::Interrupted => 130,
         }
     }
 }

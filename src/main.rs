@@ -5,25 +5,29 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Parser;
 
-use moldy::cli::{load_spec, report_error, Cli, Command};
+use moldy::cli::{load_spec, report_error, Cli, Command, StudyArgs};
 use moldy::doctor::DoctorReport;
 use moldy::pipeline::{self, Plan};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => ExitCode::from(code),
         Err(err) => ExitCode::from(report_error(&err)),
     }
 }
 
-fn run(cli: Cli) -> Result<()> {
+/// Runs the command; the exit status when it did not fail.
+fn run(cli: Cli) -> Result<u8> {
     match cli.command {
-        Command::Run(args) => {
+        Command::Init(args) => print!("{}", moldy::cli::init(&args)?),
+        Command::Run(StudyArgs { run: args, force }) => {
             let (source, spec) = load_spec(&args.spec)?;
-            let plan = Plan::new(spec, &source, args.device, args.results.results)?;
+            let plan = Plan::new(spec, &source, args.device, args.results.results)?.forcing(&force);
+            pipeline::catch_interrupts()?;
             let report = pipeline::run(&plan)?;
             print!("{}", report.render());
+            return Ok(report.exit_code());
         }
         Command::Validate(args) => {
             let (_, spec) = load_spec(&args)?;
@@ -41,8 +45,11 @@ fn run(cli: Cli) -> Result<()> {
             tch::set_num_threads(plan.threads as i32 * plan.workers as i32);
             let prepared =
                 moldy::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir).map_err(moldy::Error::from)?;
+            let (spec, train) = (&plan.spec, &plan.spec.train);
             let report =
-                pipeline::train_configuration(&plan.spec, &prepared, &plan.spec.train, &plan.results_dir, plan.device)?;
+                pipeline::train_configuration(spec, &prepared, train, &plan.results_dir, plan.device, &mut |_| {
+                    Vec::new()
+                })?;
             print!("{}", report.render());
         }
         Command::Control(args) => print!("{}", moldy::cli::control(&args)?),
@@ -54,5 +61,5 @@ fn run(cli: Cli) -> Result<()> {
         Command::Doctor => print!("{}", DoctorReport::collect().render()),
         Command::Schema => print!("{}", moldy::spec::experiment_schema()),
     }
-    Ok(())
+    Ok(0)
 }

@@ -552,3 +552,172 @@ fn a_database_from_a_newer_moldy_is_refused_and_left_untouched() {
     }
     assert_eq!(std::fs::read(&db).unwrap(), before);
 }
+
+#[test]
+fn init_writes_a_template_that_validates_and_never_overwrites() {
+    let dir = Scratch::new();
+    let run = moldy_in(&dir.0, &["init", "demo"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert!(run.stdout.contains("wrote demo.yaml"), "{}", run.stdout);
+    let text = std::fs::read_to_string(dir.0.join("demo.yaml")).unwrap();
+    assert!(text.contains("name: demo\n") && text.contains("# "), "{text}");
+    let valid = moldy_in(&dir.0, &["validate", "demo.yaml"]);
+    assert_eq!(valid.code, 0, "{}", valid.stderr);
+    assert!(valid.stdout.contains("experiment `demo`"), "{}", valid.stdout);
+
+    let again = moldy_in(&dir.0, &["init", "demo"]);
+    assert_eq!(again.code, 2);
+    assert!(again.stderr.contains("write demo.yaml: the file exists"), "{}", again.stderr);
+    assert_eq!(std::fs::read_to_string(dir.0.join("demo.yaml")).unwrap(), text, "overwritten");
+
+    let other = moldy_in(&dir.0, &["init", "other", "--out", "spec.yaml"]);
+    assert_eq!(other.code, 0, "{}", other.stderr);
+    assert!(std::fs::read_to_string(dir.0.join("spec.yaml")).unwrap().contains("name: other\n"));
+    let bad = moldy_in(&dir.0, &["init", "bad name"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("name: `bad name` must be"), "{}", bad.stderr);
+    assert!(!dir.0.join("bad name.yaml").exists());
+}
+
+/// Rows of `query` on the results database under `dir/out`, read in this process (a `moldy query` costs a
+/// libtorch start), each row's columns joined by `,`.
+fn db(dir: &Path, query: &str) -> Vec<String> {
+    use rusqlite::types::Value;
+    let conn =
+        rusqlite::Connection::open_with_flags(dir.join("out/moldy.sqlite"), rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .unwrap();
+    let mut stmt = conn.prepare(query).unwrap();
+    let n = stmt.column_count();
+    let rows = stmt.query_map([], |row| {
+        let cells: Vec<String> = (0..n)
+            .map(|i| match row.get::<_, Value>(i).unwrap() {
+                Value::Null => String::new(),
+                Value::Integer(v) => v.to_string(),
+                Value::Real(v) => v.to_string(),
+                Value::Text(v) => v,
+                Value::Blob(v) => format!("{} bytes", v.len()),
+            })
+            .collect();
+        Ok(cells.join(","))
+    });
+    rows.unwrap().map(Result::unwrap).collect()
+}
+
+/// The tiny study of the end-to-end test.
+fn tiny_study<'a>(extra: &[&'a str]) -> Vec<&'a str> {
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let mut args =
+        vec!["run", spec, "--device", "cpu", "--results", "out", "--set", "tune.trials=3", "--set", "train.seeds=2"];
+    args.extend_from_slice(extra);
+    args
+}
+
+/// Attempts per job kind, e.g. `["baseline,2", "control,2", …]`.
+fn attempts(dir: &Path) -> Vec<String> {
+    db(dir, "SELECT kind, max(attempts) FROM jobs GROUP BY kind ORDER BY kind")
+}
+
+#[test]
+fn force_redoes_a_stage_and_everything_after_it_without_duplicate_rows() {
+    let dir = Scratch::new();
+    let first = moldy_in(&dir.0, &tiny_study(&[]));
+    assert_eq!(first.code, 0, "{}", first.stderr);
+    let counts = |dir: &Path| {
+        ["models", "training_epochs", "open_loop", "control_trials", "trajectories", "tuning_trials", "datasets"]
+            .map(|t| format!("{t} {}", db(dir, &format!("SELECT count(*) FROM {t}"))[0]))
+    };
+    let before = counts(&dir.0);
+
+    let control = moldy_in(&dir.0, &tiny_study(&["--force", "control"]));
+    assert_eq!(control.code, 0, "{}", control.stderr);
+    assert_eq!(attempts(&dir.0), ["baseline,2", "control,2", "dataset,1", "train,1", "tune,1"]);
+    assert!(!control.stderr.contains("train loss="), "training was redone:\n{}", control.stderr);
+    assert!(control.stderr.contains("control loss=mse/tuned: NEMPC with 2 models"), "{}", control.stderr);
+    assert!(control.stderr.contains("figures: "), "{}", control.stderr);
+    assert_eq!(counts(&dir.0), before, "a forced stage must replace its rows, not add to them");
+
+    let train = moldy_in(&dir.0, &tiny_study(&["--force", "train"]));
+    assert_eq!(train.code, 0, "{}", train.stderr);
+    assert_eq!(attempts(&dir.0), ["baseline,3", "control,3", "dataset,1", "train,2", "tune,1"]);
+    assert!(!train.stderr.contains("tune loss="), "tuning was redone:\n{}", train.stderr);
+    assert_eq!(counts(&dir.0), before);
+
+    let all = moldy_in(&dir.0, &tiny_study(&["--force", "dataset", "--force", "figures"]));
+    assert_eq!(all.code, 0, "{}", all.stderr);
+    assert_eq!(attempts(&dir.0), ["baseline,4", "control,4", "dataset,2", "train,3", "tune,2"]);
+    assert!(all.stdout.contains("dataset   done: built"), "{}", all.stdout);
+    assert_eq!(counts(&dir.0), before);
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
+
+    let bad = moldy_in(&dir.0, &tiny_study(&["--force", "training"]));
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("unknown stage `training` (allowed: dataset, tune, train, validate"), "{}", bad.stderr);
+    let help = moldy(&["run", "--help"]);
+    assert!(help.stdout.contains("Every later stage is redone too"), "{}", help.stdout);
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
+    use std::io::BufRead;
+    let dir = Scratch::new();
+    // Trainings long enough to be caught running.
+    let args = tiny_study(&["--set", "train.epochs=100"]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
+        .args(&args)
+        .current_dir(&dir.0)
+        .env_remove("LD_LIBRARY_PATH")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut lines = Vec::new();
+    let mut sent = false;
+    for line in stderr.lines() {
+        let line = line.unwrap();
+        // The dataset and the studies are done; a training has begun.
+        if !sent && line.contains("train loss=") && line.contains("× 100 epochs") {
+            // SAFETY: a plain syscall on our own child's pid.
+            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+            sent = true;
+        }
+        lines.push(line);
+    }
+    let out = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), lines.join("\n"));
+    assert!(sent, "no training started:\n{stderr}");
+    assert_eq!(out.status.code(), Some(130), "{stdout}\n{stderr}");
+    assert!(stderr.contains("interrupted: finishing running jobs, starting no new ones"), "{stderr}");
+    assert!(stdout.contains("interrupted: stopped train loss="), "{stdout}");
+    assert!(stdout.contains("run `moldy run` again to resume"), "{stdout}");
+    assert_eq!(db(&dir.0, "SELECT state FROM runs"), ["interrupted"]);
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM jobs WHERE state = 'running'"), ["0"]);
+    let stopped = db(&dir.0, "SELECT count(*) FROM jobs WHERE kind = 'train' AND state = 'interrupted'");
+    assert_ne!(stopped, ["0"], "{stdout}\n{stderr}");
+    // A stopped training leaves no model, done or not, and no file.
+    assert_eq!(
+        db(&dir.0, "SELECT count(*) FROM models m JOIN jobs j ON j.key = m.job_key WHERE j.state <> 'done'"),
+        ["0"]
+    );
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM jobs WHERE state = 'done' AND kind = 'control'"), ["0"]);
+    let files = results_files(&dir.0);
+    assert!(!files.iter().any(|f| f.contains("tmp")), "half-written files: {files:?}");
+    let models: Vec<&String> = files.iter().filter(|f| f.contains("/models/")).collect();
+    assert_eq!(
+        models.len(),
+        2 * db(&dir.0, "SELECT count(*) FROM jobs WHERE kind = 'train' AND state = 'done' AND key NOT LIKE '%/seed-%'")
+            [0]
+        .parse::<usize>()
+        .unwrap(),
+        "{models:?}"
+    );
+
+    let again = moldy_in(&dir.0, &args);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM models WHERE state = 'ok'"), ["8"], "as an uninterrupted run");
+    assert_eq!(
+        db(&dir.0, "SELECT controller, count(*) FROM control_trials GROUP BY 1 ORDER BY 1"),
+        ["analytical,1", "nempc,8", "pid,1"]
+    );
+}

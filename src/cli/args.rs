@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::pipeline::StageKind;
 use crate::spec::DeviceChoice;
 
 /// Learn robot dynamics with neural networks and prove the models in closed-loop control.
@@ -19,11 +20,14 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Write a new experiment file from the commented template: every key, with its default.
+    #[command(after_help = "Examples:\n  moldy init my_study\n  moldy init my_study --out experiments/my_study.yaml")]
+    Init(InitArgs),
     /// Run an experiment: data → tuning → training → validation → control → figures.
     #[command(
-        after_help = "Examples:\n  moldy run experiments/loss_study.yaml\n  moldy run experiments/quickstart.yaml --set data.samples=2000 --device cpu"
+        after_help = "Examples:\n  moldy run experiments/loss_study.yaml\n  moldy run experiments/quickstart.yaml --set data.samples=2000 --device cpu\n  moldy run experiments/loss_study.yaml --force control\n\nCtrl-C stops cleanly: running jobs stop at their next epoch or control step and are recorded\n`interrupted`, no new job starts, and the run exits 130; `moldy run` again resumes. A second Ctrl-C\nstops at once."
     )]
-    Run(RunArgs),
+    Run(StudyArgs),
     /// Check an experiment file (and overrides) without running anything.
     #[command(
         after_help = "Examples:\n  moldy validate experiments/loss_study.yaml\n  moldy validate my.yaml --set data.dt=0.02"
@@ -92,6 +96,28 @@ pub struct RunArgs {
     /// Device for learned models, overriding `resources.device`: auto, cpu, cuda, cuda:N.
     #[arg(long, value_parser = parse_device)]
     pub device: Option<DeviceChoice>,
+}
+
+/// `moldy run`'s arguments.
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Redo STAGE's jobs even when they are done (repeatable): dataset, tune, train, validate, control, figures.
+    /// Every later stage is redone too, since its jobs depend on what STAGE produces; validation runs inside the
+    /// train jobs, so `validate` redoes the training; figures are redrawn on every run anyway.
+    #[arg(long, value_name = "STAGE", value_parser = parse_stage)]
+    pub force: Vec<StageKind>,
+}
+
+/// `moldy init`'s arguments.
+#[derive(Debug, Args)]
+pub struct InitArgs {
+    /// The experiment's name (letters, digits, `-` and `_`); the file is NAME.yaml unless --out says otherwise.
+    pub name: String,
+    /// Where to write the file (never over an existing one).
+    #[arg(long, value_name = "PATH")]
+    pub out: Option<PathBuf>,
 }
 
 /// Where results live.
@@ -222,5 +248,9 @@ pub struct FiguresArgs {
 }
 
 fn parse_device(s: &str) -> Result<DeviceChoice, String> {
+    s.parse()
+}
+
+fn parse_stage(s: &str) -> Result<StageKind, String> {
     s.parse()
 }

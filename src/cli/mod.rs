@@ -3,14 +3,16 @@
 mod args;
 mod commands;
 mod control;
+mod init;
 mod query;
 mod simulate;
 
 pub use args::{
-    BenchArgs, Cli, Command, DataArgs, FiguresArgs, Query, QueryArgs, ResultsArgs, RunArgs, SimulateArgs, SpecArgs,
-    StatusArgs,
+    BenchArgs, Cli, Command, DataArgs, FiguresArgs, InitArgs, Query, QueryArgs, ResultsArgs, RunArgs, SimulateArgs,
+    SpecArgs, StatusArgs, StudyArgs,
 };
 pub use commands::{load_spec, report_error};
 pub use control::control;
+pub use init::init;
 pub use query::{figures, query, status};
 pub use simulate::simulate;

@@ -1,11 +1,12 @@
 //! Control jobs: the closed-loop trials of each configuration's models (NEMPC), and the baselines (differential PID
 //! with tuned gains, analytical NEMPC), each recorded with its IAE, solve times and trajectory.
 
+use std::ops::ControlFlow;
 use std::time::Instant;
 
 use serde::Serialize;
 
-use super::log::log;
+use super::progress::Progress;
 use crate::control::{run_trials, states_of_interest, tune_pid, Gains, Pid, Reference, TrialResult, TrialStatus};
 use crate::hash::content_key;
 use crate::plant::Plant;
@@ -16,6 +17,16 @@ use crate::store::{
 
 /// Part of every control job key.
 const CONTROL_FORMAT: u32 = 1;
+
+/// What every control job of a run shares.
+pub struct ControlEnv<'a> {
+    pub spec: &'a ExperimentSpec,
+    pub task: &'a Task,
+    pub run: RunId,
+    pub progress: &'a Progress,
+    /// Redo jobs recorded done (`--force control`, or an earlier stage).
+    pub redo: bool,
+}
 
 /// The control task every trial of an experiment shares.
 pub struct Task {
@@ -66,17 +77,15 @@ fn control_seed(spec: &ExperimentSpec) -> u64 {
 }
 
 /// Tunes the differential PID's gains on the task (when `control.pid.tune`), runs it and records it.
-pub fn pid_baseline(
-    spec: &ExperimentSpec,
-    task: &Task,
-    store: &mut Store,
-    run: RunId,
-) -> Result<(String, bool), crate::Error> {
+pub fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool), crate::Error> {
+    let (spec, task) = (env.spec, env.task);
     let key = baseline_key(spec, "pid");
-    if store.job_state(&key)? == Some(JobState::Done) {
+    if reusable(store, &key, env.redo)? {
+        env.progress.reused(1);
         return Ok((key, true));
     }
-    store.begin_job(&key, JobKind::Baseline, run)?;
+    store.begin_job(&key, JobKind::Baseline, env.run)?;
+    let bar = env.progress.job("baseline pid", 1, if spec.control.pid.tune { "tuning the gains" } else { "running" });
     let started = Instant::now();
     let c = &spec.control;
     let seed = control_seed(spec);
@@ -105,10 +114,7 @@ pub fn pid_baseline(
         record_trial(tx, &key, Controller::Pid, None, &result[0], plant, c, settings, seconds)?;
         tx.finish_job(&key, seconds)
     })?;
-    log(format!(
-        "baseline pid: kp {:.4}, ki {:.4}, kd {:.4}, IAE {:.3}",
-        gains.kp, gains.ki, gains.kd, result[0].iae.total
-    ));
+    bar.finish(format!("kp {:.4}, ki {:.4}, kd {:.4}, IAE {:.3}", gains.kp, gains.ki, gains.kd, result[0].iae.total));
     Ok((key, false))
 }
 
@@ -196,16 +202,16 @@ pub struct ControlOutcome {
     pub reused: bool,
 }
 
-/// Runs NEMPC with the models of one configuration (the ok ones, all or the top k by open-loop IAE), all trials in
-/// lock-step, and records each trial under `<job>/model-NN`.
+/// Runs NEMPC with the models of configuration `name` (the ok ones, all or the top k by open-loop IAE), all trials
+/// in lock-step, and records each trial under `<job>/model-NN`.
 pub fn nempc_job(
-    spec: &ExperimentSpec,
-    task: &Task,
+    env: &ControlEnv,
     store: &mut Store,
-    run: RunId,
+    name: &str,
     model_jobs: &[String],
     device: tch::Device,
 ) -> Result<ControlOutcome, crate::Error> {
+    let (spec, task, run) = (env.spec, env.task, env.run);
     let mut chosen: Vec<(String, std::path::PathBuf, f64)> = Vec::new();
     for job in model_jobs {
         let Some(m) = store.model(job)? else { continue };
@@ -232,13 +238,16 @@ pub fn nempc_job(
             seed: spec.seed,
         })
     );
-    if store.job_state(&key)? == Some(JobState::Done) {
+    if reusable(store, &key, env.redo)? {
+        env.progress.reused(1);
         return Ok(ControlOutcome { trials: jobs.len(), failed: 0, reused: true });
     }
     if jobs.is_empty() {
         return Err(crate::Error::Run("no trained model to control (all diverged?)".into()));
     }
     store.begin_job(&key, JobKind::Control, run)?;
+    let start = format!("NEMPC with {} models", jobs.len());
+    let bar = env.progress.job(format!("control {name}"), spec.control.steps() as u64, &start);
     let started = Instant::now();
     let paths: Vec<std::path::PathBuf> = chosen.iter().map(|c| c.1.clone()).collect();
     let c = &spec.control;
@@ -246,7 +255,13 @@ pub fn nempc_job(
         (0..jobs.len()).map(|k| crate::rng::Rng::new(control_seed(spec)).fork(k as u64).next_u64()).collect();
     let outcome = crate::model::LearnedModel::load(&paths, device)
         .map_err(|e| crate::Error::BadInput(e.to_string()))
-        .and_then(|model| nempc_trials(spec, task, Box::new(crate::control::LearnedRollout::new(model)), &seeds));
+        .and_then(|model| {
+            let model = Box::new(crate::control::LearnedRollout::new(model));
+            nempc_trials(spec, task, model, &seeds, &mut |done, steps| {
+                bar.set(done as u64, format!("step {done}/{steps}, {} models", jobs.len()));
+                stop_if_interrupted()
+            })
+        });
     let results = or_fail(store, &key, outcome)?;
     let seconds = started.elapsed().as_secs_f64();
     let trial_jobs: Vec<String> = (0..results.len()).map(|k| format!("{key}/model-{k:02}")).collect();
@@ -274,55 +289,100 @@ pub fn nempc_job(
         }
         tx.finish_job(&key, seconds)
     })?;
+    let best = results.iter().map(TrialResult::objective).fold(f64::INFINITY, f64::min);
+    bar.finish(format!(
+        "{} trials{}{}, in {seconds:.1} s",
+        results.len(),
+        if failed > 0 { format!(" ({failed} failed)") } else { String::new() },
+        if best.is_finite() { format!(", best IAE {best:.3}") } else { String::new() }
+    ));
     Ok(ControlOutcome { trials: results.len(), failed, reused: false })
 }
 
 /// NEMPC with the ground-truth plant as its model: the best a learned model can hope for.
-pub fn analytical_baseline(
-    spec: &ExperimentSpec,
-    task: &Task,
-    store: &mut Store,
-    run: RunId,
-) -> Result<bool, crate::Error> {
+pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, crate::Error> {
+    let (spec, task) = (env.spec, env.task);
     let key = baseline_key(spec, "analytical");
-    if store.job_state(&key)? == Some(JobState::Done) {
+    if reusable(store, &key, env.redo)? {
+        env.progress.reused(1);
         return Ok(true);
     }
-    store.begin_job(&key, JobKind::Baseline, run)?;
+    store.begin_job(&key, JobKind::Baseline, env.run)?;
+    let bar = env.progress.job("baseline analytical", spec.control.steps() as u64, "NEMPC on the true plant");
     let started = Instant::now();
     let c = &spec.control;
     let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(crate::plant::build(&spec.plant));
     let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
     let seeds = [crate::rng::Rng::new(control_seed(spec)).fork(999).next_u64()];
-    let results = or_fail(store, &key, nempc_trials(spec, task, Box::new(model), &seeds))?;
+    let outcome = nempc_trials(spec, task, Box::new(model), &seeds, &mut |done, steps| {
+        bar.set(done as u64, format!("step {done}/{steps}"));
+        stop_if_interrupted()
+    });
+    let results = or_fail(store, &key, outcome)?;
     let seconds = started.elapsed().as_secs_f64();
     let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
     store.transaction(|tx| {
         record_trial(tx, &key, Controller::Analytical, None, &results[0], task.plant.as_ref(), c, settings, seconds)?;
         tx.finish_job(&key, seconds)
     })?;
-    log(format!("baseline analytical NEMPC: IAE {:.3} in {seconds:.1} s", results[0].iae.total));
+    bar.finish(format!("NEMPC IAE {:.3} in {seconds:.1} s", results[0].iae.total));
     Ok(false)
 }
 
-/// Passes `result` on, first recording job `key` as failed when it is an error.
+/// Passes `result` on, first recording job `key` as failed when it is an error. An interrupted job is left
+/// running: the run marks what it stopped `interrupted` at its end (`Store::mark_interrupted`).
 pub(super) fn or_fail<T>(store: &mut Store, key: &str, result: Result<T, crate::Error>) -> Result<T, crate::Error> {
-    if let Err(e) = &result {
-        store.fail_job(key, &e.to_string())?;
+    match &result {
+        Err(crate::Error::Interrupted) | Ok(_) => {}
+        Err(e) => store.fail_job(key, &e.to_string())?,
     }
     result
 }
 
-/// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task.
+/// Whether job `key` is done and its results may be reused. With `redo` (its stage is forced) a done job is reset
+/// instead, its results and those computed from them deleted, so that it runs again.
+pub(super) fn reusable(store: &mut Store, key: &str, redo: bool) -> Result<bool, crate::Error> {
+    match store.job_state(key)? {
+        Some(JobState::Done) if redo => {
+            store.reset_job(key)?;
+            Ok(false)
+        }
+        state => Ok(state == Some(JobState::Done)),
+    }
+}
+
+/// What a step observer answers: stop once Ctrl-C asked for it.
+fn stop_if_interrupted() -> ControlFlow<()> {
+    if super::interrupt::requested() {
+        ControlFlow::Break(())
+    } else {
+        ControlFlow::Continue(())
+    }
+}
+
+/// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task;
+/// `observer` sees every step and may stop the trials (`Error::Interrupted`).
 fn nempc_trials(
     spec: &ExperimentSpec,
     task: &Task,
     model: Box<dyn crate::control::RolloutModel>,
     seeds: &[u64],
+    observer: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
 ) -> Result<Vec<TrialResult>, crate::Error> {
     let c = &spec.control;
     let mut nempc = crate::control::Nempc::new(model, c, task.plant.bounds(), &task.states, seeds)
         .map_err(|e| crate::Error::BadInput(e.to_string()))?;
-    run_trials(task.plant.as_ref(), &mut nempc, c, &task.reference, &task.states, &task.x0, control_seed(spec))
-        .map_err(|e| crate::Error::Run(e.to_string()))
+    let closed_loop = crate::control::ClosedLoop {
+        plant: task.plant.as_ref(),
+        spec: c,
+        reference: &task.reference,
+        states: &task.states,
+        x0: &task.x0,
+    };
+    // One noise stream per trial, as `run_trials` gives them.
+    let streams: Vec<u64> = (0..crate::control::Controller::trials(&nempc) as u64).collect();
+    closed_loop.run_observed(&mut nempc, control_seed(spec), &streams, observer).map_err(|e| match e {
+        crate::control::ControlError::Stopped { .. } => crate::Error::Interrupted,
+        e => crate::Error::Run(e.to_string()),
+    })
 }

@@ -1,5 +1,5 @@
-//! Progress as plain timestamped lines on stderr: they survive pipes, CI logs and `nohup`, where terminal bars
-//! would hide themselves and drop what is printed through them.
+//! Plain timestamped lines on stderr: they survive pipes, CI logs and `nohup`. While terminal progress bars are up
+//! (`progress`), the lines print above them instead of being drawn over.
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -7,5 +7,5 @@ use std::time::{SystemTime, UNIX_EPOCH};
 pub fn log(message: impl AsRef<str>) {
     let secs = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
     let (h, m, s) = ((secs / 3600) % 24, (secs / 60) % 60, secs % 60);
-    eprintln!("[{h:02}:{m:02}:{s:02}] {}", message.as_ref());
+    super::progress::print_line(&format!("[{h:02}:{m:02}:{s:02}] {}", message.as_ref()));
 }

@@ -9,10 +9,13 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::control_jobs::{reusable, ControlEnv};
+use super::interrupt;
 use super::log::log;
 use super::params::{with_param, with_params};
 use super::plan::{Plan, StageKind};
-use super::runner::{RunReport, StageOutcome};
+use super::progress::Progress;
+use super::runner::{Interruption, RunReport, StageOutcome};
 use super::training::{member_seed, train_configuration, TrainingReport};
 use crate::data::Prepared;
 use crate::hash::{content_key, sha256_hex};
@@ -44,6 +47,7 @@ struct Context<'a> {
     plan: &'a Plan,
     db: PathBuf,
     run: RunId,
+    progress: Progress,
 }
 
 impl Context<'_> {
@@ -53,6 +57,65 @@ impl Context<'_> {
     fn store(&self) -> Result<Store, crate::Error> {
         Ok(Store::open(&self.db)?)
     }
+    /// Whether job `key` of `stage` is done and reusable; a done job of a forced stage is reset to run again.
+    fn reusable(&self, store: &mut Store, key: &str, stage: StageKind) -> Result<bool, crate::Error> {
+        reusable(store, key, self.plan.redoes(stage))
+    }
+}
+
+/// Why a job gave no result.
+#[derive(Clone)]
+enum Stop {
+    /// Ctrl-C came before it started.
+    NotStarted,
+    /// Ctrl-C stopped it; it is left to be redone.
+    Interrupted,
+    Failed(String),
+}
+
+impl From<crate::Error> for Stop {
+    fn from(e: crate::Error) -> Self {
+        match e {
+            crate::Error::Interrupted => Stop::Interrupted,
+            e => Stop::Failed(e.to_string()),
+        }
+    }
+}
+
+impl Stop {
+    /// How a stage summary names it.
+    fn word(&self) -> &'static str {
+        match self {
+            Stop::NotStarted => "not started",
+            Stop::Interrupted => "interrupted",
+            Stop::Failed(_) => "failed",
+        }
+    }
+}
+
+/// What went wrong in a run, job by job.
+#[derive(Default)]
+struct Trouble {
+    failures: Vec<String>,
+    interruption: Interruption,
+}
+
+impl Trouble {
+    fn file(&mut self, job: String, stop: Stop) {
+        match stop {
+            Stop::NotStarted => self.interruption.not_started += 1,
+            Stop::Interrupted => self.interruption.stopped.push(job),
+            Stop::Failed(e) => self.failures.push(format!("{job}: {e}")),
+        }
+    }
+}
+
+/// Runs `job` unless Ctrl-C came first: no job starts after it.
+fn unless_interrupted<T>(job: impl FnOnce() -> Result<T, crate::Error>) -> Result<T, Stop> {
+    if interrupt::requested() {
+        return Err(Stop::NotStarted);
+    }
+    job().map_err(Stop::from)
 }
 
 /// The levels × sources of the spec's study (one `default` configuration without a study).
@@ -100,7 +163,15 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         device: crate::device::describe(plan.device),
         host: crate::store::host_name(),
     })?;
-    let cx = Context { plan, db, run };
+    let configs = configurations(&plan.spec);
+    let tune_levels = tune_levels(&plan.spec, &configs);
+    let baselines = [crate::spec::Baseline::Pid, crate::spec::Baseline::Analytical]
+        .iter()
+        .filter(|b| plan.spec.control.baselines.contains(b))
+        .count();
+    // The dataset, the studies, a train and a control job per configuration, the baselines, the figures.
+    let jobs = 1 + tune_levels.len() + 2 * configs.len() + baselines + 1;
+    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64) };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.workers)
         .start_handler({
@@ -111,35 +182,38 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         .map_err(|e| crate::Error::Run(format!("start {} worker threads: {e}", plan.workers)))?;
     tch::set_num_threads(plan.threads as i32);
     let mut report = RunReport::new(plan);
-    let mut failures = Vec::new();
+    let mut trouble = Trouble::default();
 
     // Dataset.
     let started = Instant::now();
-    let prepared = crate::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir)?;
+    let dataset_bar = cx.progress.job("dataset", 1, "");
+    let rebuild = plan.redoes(StageKind::Dataset);
+    let prepared = crate::data::prepare_with(&plan.spec, &plan.spec_dir, &plan.results_dir, rebuild)?;
     let dataset_job = format!("dataset/{}", prepared.dataset.meta.key);
     let reused = record_dataset(&cx, &mut store, &dataset_job, &prepared, started.elapsed().as_secs_f64())?;
     let m = &prepared.dataset.meta;
-    report.push(
-        StageKind::Dataset,
-        StageOutcome::Done(format!(
-            "{} {} samples ({} train / {} validation), {} at {}",
-            if reused { "reused" } else { "built" },
-            m.train_rows + m.validation_rows,
-            m.train_rows,
-            m.validation_rows,
-            m.source,
-            prepared.dir.display()
-        )),
+    let dataset_summary = format!(
+        "{} {} samples ({} train / {} validation), {} at {}",
+        if reused { "reused" } else { "built" },
+        m.train_rows + m.validation_rows,
+        m.train_rows,
+        m.validation_rows,
+        m.source,
+        prepared.dir.display()
     );
+    if reused {
+        dataset_bar.reused();
+    } else {
+        dataset_bar.finish(&dataset_summary);
+    }
+    report.push(StageKind::Dataset, StageOutcome::Done(dataset_summary));
 
     // Tuning, one study per level that needs it.
-    let configs = configurations(&plan.spec);
-    let tune_levels = tune_levels(&plan.spec, &configs);
-    let tuned: Vec<(String, Result<Params, String>)> = pool.install(|| {
+    let tuned: Vec<(String, Result<Params, Stop>)> = pool.install(|| {
         tune_levels
             .par_iter()
             .map(|(level, value)| {
-                (level.clone(), tune_job(&cx, &prepared, level, value.as_ref()).map_err(|e| e.to_string()))
+                (level.clone(), unless_interrupted(|| tune_job(&cx, &prepared, level, value.as_ref())))
             })
             .collect()
     });
@@ -151,9 +225,9 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
                 tune_summary.push(format!("{level}: {}", render_params(&p)));
                 tuned_params.insert(level, p);
             }
-            Err(e) => {
-                failures.push(format!("tune {level}: {e}"));
-                tune_summary.push(format!("{level}: failed"));
+            Err(stop) => {
+                tune_summary.push(format!("{level}: {}", stop.word()));
+                trouble.file(format!("tune {level}"), stop);
             }
         }
     }
@@ -167,10 +241,10 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     );
 
     // Training (with open-loop validation), one ensemble per configuration.
-    let trained: Vec<(Configuration, Result<TrainOutcome, String>)> = pool.install(|| {
+    let trained: Vec<(Configuration, Result<TrainOutcome, Stop>)> = pool.install(|| {
         configs
             .par_iter()
-            .map(|c| (c.clone(), train_job(&cx, &prepared, c, &tuned_params).map_err(|e| e.to_string())))
+            .map(|c| (c.clone(), unless_interrupted(|| train_job(&cx, &prepared, c, &tuned_params))))
             .collect()
     });
     let mut train_summary = Vec::new();
@@ -183,44 +257,61 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
                 o.model_jobs.len(),
                 if o.reused { " (reused)" } else { "" }
             )),
-            Err(e) => failures.push(format!("train {}/{}: {e}", c.level, source_name(c.source))),
+            Err(stop) => {
+                train_summary.push(format!("{}/{}: {}", c.level, source_name(c.source), stop.word()));
+                if !matches!(stop, Stop::Failed(_)) {
+                    // Nor will its control job start.
+                    trouble.interruption.not_started += 1;
+                }
+                trouble.file(format!("train {}/{}", c.level, source_name(c.source)), stop.clone());
+            }
         }
     }
     report.push(StageKind::Train, StageOutcome::Done(train_summary.join("; ")));
     report.push(StageKind::Validate, StageOutcome::Done("open-loop validation ran with each training job".into()));
     // Control: the learned models under NEMPC, and the baselines.
     let task = super::control_jobs::Task::new(&plan.spec, &plan.spec_dir)?;
+    let env = ControlEnv {
+        spec: &plan.spec,
+        task: &task,
+        run,
+        progress: &cx.progress,
+        redo: plan.redoes(StageKind::Control),
+    };
     let mut control_summary = Vec::new();
     if plan.spec.control.baselines.contains(&crate::spec::Baseline::Pid) {
-        match super::control_jobs::pid_baseline(&plan.spec, &task, &mut store, run) {
+        match unless_interrupted(|| super::control_jobs::pid_baseline(&env, &mut store)) {
             Ok((_, reused)) => control_summary.push(format!("pid baseline{}", if reused { " (reused)" } else { "" })),
-            Err(e) => failures.push(format!("baseline pid: {e}")),
+            Err(stop) => {
+                control_summary.push(format!("pid baseline: {}", stop.word()));
+                trouble.file("baseline pid".into(), stop);
+            }
         }
     }
     if plan.spec.control.baselines.contains(&crate::spec::Baseline::Analytical) {
-        match super::control_jobs::analytical_baseline(&plan.spec, &task, &mut store, run) {
+        match unless_interrupted(|| super::control_jobs::analytical_baseline(&env, &mut store)) {
             Ok(reused) => {
                 control_summary.push(format!("analytical NEMPC baseline{}", if reused { " (reused)" } else { "" }))
             }
-            Err(e) => failures.push(format!("baseline analytical: {e}")),
+            Err(stop) => {
+                control_summary.push(format!("analytical NEMPC baseline: {}", stop.word()));
+                trouble.file("baseline analytical".into(), stop);
+            }
         }
     }
-    let controlled: Vec<(Configuration, Result<super::control_jobs::ControlOutcome, String>)> = pool.install(|| {
+    // Configurations whose training gave no models have nothing to control.
+    cx.progress.reused(trained.iter().filter(|(_, r)| r.is_err()).count() as u64);
+    let controlled: Vec<(Configuration, Result<super::control_jobs::ControlOutcome, Stop>)> = pool.install(|| {
         trained
             .par_iter()
             .filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o)))
             .map(|(c, o)| {
-                let result = (|| {
+                let result = unless_interrupted(|| {
                     let mut store = cx.store()?;
-                    log(format!(
-                        "control {}/{}: NEMPC with {} models",
-                        c.level,
-                        source_name(c.source),
-                        o.model_jobs.len()
-                    ));
-                    super::control_jobs::nempc_job(&plan.spec, &task, &mut store, cx.run, &o.model_jobs, plan.device)
-                })();
-                (c.clone(), result.map_err(|e| e.to_string()))
+                    let name = format!("{}/{}", c.level, source_name(c.source));
+                    super::control_jobs::nempc_job(&env, &mut store, &name, &o.model_jobs, plan.device)
+                });
+                (c.clone(), result)
             })
             .collect()
     });
@@ -234,11 +325,40 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
                 if o.failed > 0 { format!(" ({} failed)", o.failed) } else { String::new() },
                 if o.reused { " (reused)" } else { "" }
             )),
-            Err(e) => failures.push(format!("control {}/{}: {e}", c.level, source_name(c.source))),
+            Err(stop) => {
+                control_summary.push(format!("{}/{}: {}", c.level, source_name(c.source), stop.word()));
+                trouble.file(format!("control {}/{}", c.level, source_name(c.source)), stop);
+            }
         }
     }
     report.push(StageKind::Control, StageOutcome::Done(control_summary.join("; ")));
-    report.push(StageKind::Figures, figures_stage(plan, &cx.db, &mut failures));
+    if interrupt::requested() {
+        trouble.interruption.not_started += 1;
+        report.push(StageKind::Figures, StageOutcome::Done("not started (interrupted)".into()));
+    } else {
+        let bar = cx.progress.job("figures", 1, "");
+        let outcome = figures_stage(plan, &cx.db, &mut trouble.failures);
+        if let StageOutcome::Done(what) = &outcome {
+            bar.finish(what);
+        }
+        report.push(StageKind::Figures, outcome);
+    }
+    cx.progress.finish();
+    if interrupt::requested() {
+        // The jobs this run stopped were left running; now they, and the run, are recorded `interrupted`.
+        store.mark_interrupted(run)?;
+        let i = &trouble.interruption;
+        log(format!(
+            "interrupted: {} running job(s) stopped and recorded `interrupted`, {} not started; `moldy run` again \
+             resumes",
+            i.stopped.len(),
+            i.not_started
+        ));
+        report.interruption = Some(trouble.interruption);
+        report.failures = trouble.failures;
+        return Ok(report);
+    }
+    let failures = trouble.failures;
     let state = if failures.is_empty() { RunState::Finished } else { RunState::Failed };
     store.finish_run(run, state, (!failures.is_empty()).then(|| failures.join("; ")).as_deref())?;
     report.failures = failures;
@@ -283,7 +403,7 @@ fn record_dataset(
     p: &Prepared,
     seconds: f64,
 ) -> Result<bool, crate::Error> {
-    if store.job_state(key)? == Some(JobState::Done) {
+    if cx.reusable(store, key, StageKind::Dataset)? {
         return Ok(true);
     }
     store.begin_job(key, JobKind::Dataset, cx.run)?;
@@ -347,7 +467,7 @@ fn tune_job(
         })
     );
     let mut store = cx.store()?;
-    let done = store.job_state(&key)? == Some(JobState::Done);
+    let done = cx.reusable(&mut store, &key, StageKind::Tune)?;
     if !done {
         store.begin_job(&key, JobKind::Tune, cx.run)?;
     }
@@ -363,12 +483,15 @@ fn tune_job(
     let mut study =
         Study::resume_from_spec(tune, study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))?;
     if done {
+        cx.progress.reused(1);
         let best = study
             .best_trial()
             .ok_or_else(|| crate::Error::Run(format!("tuning {level} recorded no complete trial")))?;
         return Ok(best.params.clone());
     }
     let started = Instant::now();
+    let start = format!("{} trials of up to {} epochs", tune.trials, tune.max_epochs);
+    let bar = cx.progress.job(format!("tune {level}"), tune.trials as u64, &start);
     if resumed > 0 {
         log(format!("tune {level}: resuming after {resumed} recorded trials"));
     }
@@ -377,6 +500,11 @@ fn tune_job(
         study.trials().iter().filter(|t| t.result.is_none()).map(|t| (t.number, t.params.clone())).collect();
     let mut queue: std::collections::VecDeque<(usize, BTreeMap<String, ParamValue>)> = pending.into();
     while study.trials().iter().filter(|t| t.result.is_some()).count() < tune.trials {
+        if interrupt::requested() {
+            return Err(crate::Error::Interrupted);
+        }
+        let finished = study.trials().iter().filter(|t| t.result.is_some()).count();
+        bar.set(finished as u64, format!("trial {}/{}", finished + 1, tune.trials));
         let (number, params) = match queue.pop_front() {
             Some(t) => t,
             None => {
@@ -395,7 +523,7 @@ fn tune_job(
         }
         tx.finish_job(&key, started.elapsed().as_secs_f64())
     })?;
-    log(format!("tune {level}: done, best trial {} ({})", best.number, render_params(&best.params)));
+    bar.finish(format!("done, best trial {} ({})", best.number, render_params(&best.params)));
     Ok(best.params)
 }
 
@@ -453,10 +581,14 @@ fn run_trial(
         let v = r.records[0].as_ref().map_or(f64::NAN, |e| e.val_loss);
         let stop = matches!(study.report(number, r.epoch + 1, v), Ok(Decision::Prune));
         pruned |= stop;
-        vec![stop]
+        vec![stop || interrupt::requested()]
     };
     let trained = train(&prepared.dataset, &train_spec, &[seed], cx.plan.device, &mut observer)
         .map_err(|e| crate::Error::Run(e.to_string()))?;
+    if interrupt::requested() {
+        // Left `running`: the next run redoes this trial with its own parameters.
+        return Err(crate::Error::Interrupted);
+    }
     let m = &trained.members[0];
     let epochs: Vec<EpochRecord> = m.curve.iter().map(epoch_record).collect();
     let (state, result, pruned_at, error) = match &m.end {
@@ -572,12 +704,19 @@ fn train_job(
     );
     let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
     let mut store = cx.store()?;
-    if store.job_state(&key)? == Some(JobState::Done) {
+    // Validation runs inside the train job, so forcing it redoes the training.
+    if cx.reusable(&mut store, &key, StageKind::Validate)? {
+        cx.progress.reused(1);
         return Ok(TrainOutcome { reused: true, model_jobs });
     }
     store.begin_job(&key, JobKind::Train, cx.run)?;
-    log(format!("train {}/{source}: {} seeds × {} epochs", c.level, train_spec.seeds, train_spec.epochs));
-    let result = train_configuration(spec, p, &train_spec, &cx.plan.results_dir, cx.plan.device);
+    let epochs = train_spec.epochs;
+    let start = format!("{} seeds × {epochs} epochs", train_spec.seeds);
+    let bar = cx.progress.job(format!("train {}/{source}", c.level), epochs as u64, &start);
+    let result = {
+        let mut observer = epoch_observer(&bar, epochs);
+        train_configuration(spec, p, &train_spec, &cx.plan.results_dir, cx.plan.device, &mut observer)
+    };
     let report: TrainingReport = super::control_jobs::or_fail(&mut store, &key, result)?;
     for job in &model_jobs {
         if store.job_state(job)? != Some(JobState::Done) {
@@ -634,8 +773,31 @@ fn train_job(
         }
         tx.finish_job(&key, report.seconds)
     })?;
-    log(format!("train {}/{source}: done in {:.1} s", c.level, report.seconds));
+    bar.finish(format!("done in {:.1} s", report.seconds));
     Ok(TrainOutcome { reused: false, model_jobs })
+}
+
+/// The observer of a train job's epochs: shows the epoch and the members' mean validation loss on `bar`, and stops
+/// every member once Ctrl-C asked for it.
+fn epoch_observer(bar: &super::progress::JobBar, epochs: usize) -> impl FnMut(&EpochReport) -> Vec<bool> + '_ {
+    let mut calls = 0;
+    move |r: &EpochReport| {
+        calls += 1;
+        // Members train in groups on the CPU, each group through all epochs: the line gets longer for each.
+        if calls > epochs && r.epoch == 0 {
+            bar.extend(epochs as u64);
+        }
+        let live: Vec<(usize, f64)> =
+            r.records.iter().enumerate().filter_map(|(k, e)| e.as_ref().map(|e| (k, e.val_loss))).collect();
+        let finite: Vec<f64> = live.iter().map(|&(_, v)| v).filter(|v| v.is_finite()).collect();
+        let mean = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+        let members = match (live.first(), live.last()) {
+            (Some(first), Some(last)) if live.len() < r.records.len() => format!(" seeds {}-{}", first.0, last.0),
+            _ => String::new(),
+        };
+        bar.set(calls as u64, format!("epoch {}/{epochs}{members} val {mean:.4}", r.epoch + 1));
+        vec![interrupt::requested(); r.records.len()]
+    }
 }
 
 /// Where a spec's results database lives.

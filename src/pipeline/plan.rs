@@ -3,11 +3,12 @@
 
 use std::fmt;
 use std::path::PathBuf;
+use std::str::FromStr;
 
 use crate::spec::{DeviceChoice, ExperimentSpec, SpecErrors, SpecSource};
 
-/// The stages of a study, in the order data flows through them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The stages of a study, in the order data flows through them (the order of the derived `Ord`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum StageKind {
     Dataset,
     Tune,
@@ -24,6 +25,16 @@ impl StageKind {
     /// Whether this build of moldy can run the stage; the rest are reported as not built, never faked.
     pub fn is_built(self) -> bool {
         true
+    }
+}
+
+impl FromStr for StageKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|k| k.to_string() == s).ok_or_else(|| {
+            let names: Vec<String> = Self::ALL.iter().map(ToString::to_string).collect();
+            format!("unknown stage `{s}` (allowed: {})", names.join(", "))
+        })
     }
 }
 
@@ -53,6 +64,9 @@ pub struct Plan {
     /// Relative data paths in the spec are resolved against this directory (the spec file's).
     pub spec_dir: PathBuf,
     pub stages: Vec<StageKind>,
+    /// The earliest stage `--force` names: its jobs and those of every later stage are redone even when done,
+    /// since their keys depend on what the earlier ones produce.
+    pub force_from: Option<StageKind>,
 }
 
 impl Plan {
@@ -68,7 +82,27 @@ impl Plan {
         let (workers, threads) = split_cores(cores, spec.resources.workers, spec.resources.threads)
             .map_err(|(field, message)| SpecErrors::from(source.error_at(field, message)))?;
         let spec_dir = source.file().parent().map_or_else(|| PathBuf::from("."), PathBuf::from);
-        Ok(Self { spec, device, workers, threads, results_dir, spec_dir, stages: StageKind::ALL.to_vec() })
+        Ok(Self {
+            spec,
+            device,
+            workers,
+            threads,
+            results_dir,
+            spec_dir,
+            stages: StageKind::ALL.to_vec(),
+            force_from: None,
+        })
+    }
+
+    /// The plan with the jobs of `stages` (`--force`), and of every stage after the earliest of them, redone.
+    pub fn forcing(mut self, stages: &[StageKind]) -> Self {
+        self.force_from = stages.iter().min().copied();
+        self
+    }
+
+    /// Whether done jobs of `stage` are redone in this run.
+    pub fn redoes(&self, stage: StageKind) -> bool {
+        self.force_from.is_some_and(|first| first <= stage)
     }
 }
 
@@ -92,6 +126,29 @@ fn split_cores(cores: usize, workers: usize, threads: usize) -> Result<(usize, u
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stages_parse_by_name_and_forcing_one_forces_the_later_ones() {
+        for kind in StageKind::ALL {
+            assert_eq!(kind.to_string().parse::<StageKind>().unwrap(), kind);
+        }
+        let err = "training".parse::<StageKind>().unwrap_err();
+        assert_eq!(err, "unknown stage `training` (allowed: dataset, tune, train, validate, control, figures)");
+        let source = SpecSource::from_text(
+            std::path::Path::new("t.yaml"),
+            "name: t\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100}\n".into(),
+        );
+        let plan = |stages: &[StageKind]| {
+            Plan::new(source.load().unwrap(), &source, Some(DeviceChoice::Cpu), "out".into()).unwrap().forcing(stages)
+        };
+        assert!(StageKind::ALL.iter().all(|&s| !plan(&[]).redoes(s)));
+        let control = plan(&[StageKind::Figures, StageKind::Control]);
+        assert_eq!(control.force_from, Some(StageKind::Control));
+        assert!(!control.redoes(StageKind::Validate) && control.redoes(StageKind::Control));
+        assert!(control.redoes(StageKind::Figures));
+        let train = plan(&[StageKind::Train]);
+        assert!(!train.redoes(StageKind::Tune) && train.redoes(StageKind::Validate));
+    }
 
     #[test]
     fn cores_are_split_without_oversubscription() {

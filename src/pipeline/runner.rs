@@ -21,6 +21,17 @@ pub struct RunReport {
     pub stages: Vec<(StageKind, StageOutcome)>,
     /// What failed (the run went on without it).
     pub failures: Vec<String>,
+    /// Set when Ctrl-C or SIGTERM stopped the run.
+    pub interruption: Option<Interruption>,
+}
+
+/// What a signal left undone.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Interruption {
+    /// Jobs that were running and stopped (recorded `interrupted`, redone by the next run).
+    pub stopped: Vec<String>,
+    /// Jobs that never started.
+    pub not_started: usize,
 }
 
 impl RunReport {
@@ -32,6 +43,16 @@ impl RunReport {
             threads: plan.threads,
             stages: Vec::new(),
             failures: Vec::new(),
+            interruption: None,
+        }
+    }
+
+    /// The exit status the run deserves: `INTERRUPTED_EXIT_CODE` after a signal, else 0.
+    pub fn exit_code(&self) -> u8 {
+        if self.interruption.is_some() {
+            super::interrupt::EXIT_CODE
+        } else {
+            0
         }
     }
 
@@ -62,6 +83,11 @@ impl RunReport {
         }
         for f in &self.failures {
             let _ = writeln!(s, "failed: {f}");
+        }
+        if let Some(i) = &self.interruption {
+            let stopped = if i.stopped.is_empty() { "no running job".to_string() } else { i.stopped.join(", ") };
+            let _ = writeln!(s, "interrupted: stopped {stopped}; {} job(s) not started", i.not_started);
+            let _ = writeln!(s, "run `moldy run` again to resume: what is done is kept, the rest is redone");
         }
         let missing = self.not_built();
         if !missing.is_empty() {

@@ -67,12 +67,15 @@ struct ModelsKey<'a> {
 }
 
 /// Trains `train` on the prepared dataset, writes `seed-NN.safetensors` under `results/models/<key>/`, validates.
+/// `observer` sees every epoch (as `model::train`'s does); a member it stops means the training was abandoned
+/// (Ctrl-C): nothing is written and the result is `Error::Interrupted`.
 pub fn train_configuration(
     spec: &ExperimentSpec,
     prepared: &Prepared,
     train_spec: &TrainSpec,
     results: &Path,
     device: tch::Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
 ) -> Result<TrainingReport, crate::Error> {
     let seeds: Vec<u64> = (0..train_spec.seeds).map(|k| member_seed(spec.seed, k)).collect();
     let key = content_key(&ModelsKey {
@@ -83,8 +86,10 @@ pub fn train_configuration(
     });
     let dir = results.join("models").join(&key);
     let started = Instant::now();
-    let mut no_stop = |_: &EpochReport| Vec::new();
-    let trained = train(&prepared.dataset, train_spec, &seeds, device, &mut no_stop).map_err(model_error)?;
+    let trained = train(&prepared.dataset, train_spec, &seeds, device, observer).map_err(model_error)?;
+    if trained.members.iter().any(|m| matches!(m.end, MemberEnd::Stopped { .. })) {
+        return Err(crate::Error::Interrupted);
+    }
     let seconds = started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&dir).map_err(|e| crate::Error::Run(format!("create {}: {e}", dir.display())))?;
     let plant = crate::plant::build(&spec.plant);
