@@ -721,3 +721,61 @@ fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
         ["analytical,1", "nempc,8", "pid,1"]
     );
 }
+
+/// An IAE objective's reports to ASHA, and what a killed study resumes from.
+fn tuning_fingerprint(dir: &Path) -> Vec<String> {
+    let mut rows = sql(dir, "SELECT level, number, params, state, epochs, pruned_at, printf('%.9g', objective) FROM tuning_trials ORDER BY level, number");
+    rows.extend(sql(dir, "SELECT t.level, t.number, r.step, printf('%.9g', r.value) FROM tuning_reports r JOIN tuning_trials t ON t.id = r.trial_id ORDER BY 1, 2, 3"));
+    rows
+}
+
+#[test]
+fn iae_objectives_are_evaluated_at_the_rungs_and_a_killed_study_resumes_on_them() {
+    let dir = Scratch::new();
+    let objective = ["--set", "tune.objective=control_iae", "--set", "tune.trials=4", "--set", "tune.max_epochs=4"];
+    let mut args = tiny_study(&objective);
+    args.extend_from_slice(&["--set", "study.sources=[tuned]"]);
+    let t0 = std::time::Instant::now();
+    let run = moldy_in(&dir.0, &args);
+    let full = t0.elapsed();
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    // quickstart's ASHA (grace 1, factor 3) below 4 epochs has rungs at epochs 1 and 3: reports only there.
+    let steps = db(&dir.0, "SELECT DISTINCT step FROM tuning_reports ORDER BY step");
+    assert_eq!(steps, ["1", "3"]);
+    // A pruned trial's objective is its last report; a complete one's is its best model's control IAE, a positive
+    // number of the same kind (no validation loss sneaks in: those are below 1 here).
+    let pruned = db(
+        &dir.0,
+        "SELECT count(*) FROM tuning_trials t WHERE state = 'pruned' AND objective IS NOT (SELECT value FROM \
+         tuning_reports r WHERE r.trial_id = t.id ORDER BY step DESC LIMIT 1)",
+    );
+    assert_eq!(pruned, ["0"]);
+    let complete = db(&dir.0, "SELECT min(objective) FROM tuning_trials WHERE state = 'complete'");
+    let best: f64 = complete[0].parse().unwrap();
+    assert!(best > 1.0, "control IAE over 2 s at 50 Hz: {best}");
+    let trials = db(&dir.0, "SELECT count(*) FROM tuning_trials WHERE state IN ('complete', 'pruned')");
+    assert_eq!(trials, ["8"], "4 trials for each of 2 levels");
+
+    // Killed while tuning, twice, then resumed: the same trials, reports and choices as the uninterrupted study
+    // (ASHA's rungs are rebuilt from the recorded reports, not from validation losses).
+    let expected = tuning_fingerprint(&dir.0);
+    let mut rng = moldy::rng::Rng::new(5);
+    for point in 0..3 {
+        let again = Scratch::new();
+        for _ in 0..2 {
+            let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
+                .args(&args)
+                .current_dir(&again.0)
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap();
+            std::thread::sleep(full.mul_f64(rng.range(0.1, 0.5)));
+            let _ = child.kill();
+            child.wait().unwrap();
+        }
+        let last = moldy_in(&again.0, &args);
+        assert_eq!(last.code, 0, "kill point {point}:\n{}", last.stderr);
+        assert_eq!(tuning_fingerprint(&again.0), expected, "kill point {point}");
+    }
+}

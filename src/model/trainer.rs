@@ -59,6 +59,10 @@ pub struct Trained {
 pub struct EpochReport<'a> {
     pub epoch: usize,
     pub records: &'a [Option<EpochRecord>],
+    /// The current (not the best) weights of the members trained together with this report's: member `first + k`
+    /// of the run is member `k` of this network.
+    pub network: &'a Network,
+    pub first: usize,
 }
 
 /// Inputs and targets, normalized, as device tensors.
@@ -145,7 +149,12 @@ fn train_in_groups(
         let mut relay = |r: &EpochReport| {
             let mut records = vec![None; seeds.len()];
             records[offset..offset + r.records.len()].clone_from_slice(r.records);
-            let stop = observer(&EpochReport { epoch: r.epoch, records: &records });
+            let stop = observer(&EpochReport {
+                epoch: r.epoch,
+                records: &records,
+                network: r.network,
+                first: offset + r.first,
+            });
             (0..r.records.len()).map(|k| stop.get(offset + k).copied().unwrap_or(false)).collect()
         };
         parts.push(train_group(dataset, spec, chunk, device, &mut relay, use_kernel)?);
@@ -304,7 +313,7 @@ fn train_group(
         }
         keep_best(&net, &mut best_w, &mut best_b, &improved, device);
         schedule.after_epoch(epoch, &val_loss);
-        let stop = observer(&EpochReport { epoch, records: &records });
+        let stop = observer(&EpochReport { epoch, records: &records, network: &net, first: 0 });
         for k in 0..e {
             if active[k] && stop.get(k).copied().unwrap_or(false) {
                 active[k] = false;

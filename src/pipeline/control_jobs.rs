@@ -362,7 +362,7 @@ fn stop_if_interrupted() -> ControlFlow<()> {
 
 /// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task;
 /// `observer` sees every step and may stop the trials (`Error::Interrupted`).
-fn nempc_trials(
+pub fn nempc_trials(
     spec: &ExperimentSpec,
     task: &Task,
     model: Box<dyn crate::control::RolloutModel>,

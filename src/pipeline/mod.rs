@@ -3,6 +3,7 @@
 mod control_jobs;
 mod interrupt;
 mod log;
+mod objective;
 mod orchestrator;
 mod params;
 mod plan;

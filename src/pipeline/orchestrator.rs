@@ -12,6 +12,7 @@ use serde::Serialize;
 use super::control_jobs::{reusable, ControlEnv};
 use super::interrupt;
 use super::log::log;
+use super::objective::TrialObjective;
 use super::params::{with_param, with_params};
 use super::plan::{Plan, StageKind};
 use super::progress::Progress;
@@ -23,7 +24,7 @@ use crate::model::{train, EpochReport, MemberEnd};
 use crate::spec::{ExperimentSpec, Source, TrainSpec, TuneSpec};
 use crate::store::{
     DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord, ModelState, NewRun, OpenLoopRecord,
-    RunId, RunLock, RunState, Store, TrialState, TuningTrialRecord,
+    RunId, RunLock, RunState, Store, TrialState, TuningReport, TuningTrialRecord,
 };
 use crate::tune::{Decision, Intermediate, ParamValue, Study, TrialRecord, TrialResult};
 
@@ -48,6 +49,8 @@ struct Context<'a> {
     db: PathBuf,
     run: RunId,
     progress: Progress,
+    /// What tuning trials minimize.
+    objective: TrialObjective,
 }
 
 impl Context<'_> {
@@ -171,7 +174,8 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         .count();
     // The dataset, the studies, a train and a control job per configuration, the baselines, the figures.
     let jobs = 1 + tune_levels.len() + 2 * configs.len() + baselines + 1;
-    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64) };
+    let objective = TrialObjective::new(&plan.spec, &plan.spec_dir)?;
+    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.workers)
         .start_handler({
@@ -476,7 +480,9 @@ fn tune_job(
     } else {
         store.transaction(|tx| tx.resume_study(&key, level))?
     };
-    let records: Vec<TrialRecord> = recorded.iter().map(to_trial_record).collect::<Result<_, _>>()?;
+    let from_reports = !cx.objective.is_validation_loss();
+    let records: Vec<TrialRecord> =
+        recorded.iter().map(|t| to_trial_record(t, from_reports)).collect::<Result<_, _>>()?;
     let study_seed =
         spec.seed ^ content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
     let resumed = records.len();
@@ -545,7 +551,8 @@ fn run_trial(
                   epochs: &[EpochRecord],
                   objective: Option<f64>,
                   pruned_at: Option<i64>,
-                  error: Option<String>| {
+                  error: Option<String>,
+                  reports: &[TuningReport]| {
         store.transaction(|tx| {
             let id = tx.put_tuning_trial(
                 key,
@@ -561,33 +568,60 @@ fn run_trial(
                     seconds: Some(started.elapsed().as_secs_f64()),
                 },
             )?;
-            tx.put_tuning_epochs(id, epochs)
+            tx.put_tuning_epochs(id, epochs)?;
+            tx.put_tuning_reports(id, reports)
         })
     };
     let mut store = cx.store()?;
-    record(&mut store, TrialState::Running, &[], None, None, None)?;
+    record(&mut store, TrialState::Running, &[], None, None, None, &[])?;
     let train_spec = match with_params(base, params) {
         Ok(t) => TrainSpec { epochs: tune.max_epochs, seeds: 1, ..t },
         Err(reason) => {
             study.tell(number, TrialResult::Failed(reason.clone())).map_err(|e| crate::Error::Run(e.to_string()))?;
-            record(&mut store, TrialState::Failed, &[], None, None, Some(reason))?;
+            record(&mut store, TrialState::Failed, &[], None, None, Some(reason), &[])?;
             return Ok(());
         }
     };
     let prepared = crate::data::prepare(cx.spec(), &cx.plan.spec_dir, &cx.plan.results_dir)?;
     let seed = member_seed(cx.spec().seed, 10_000 + number);
     let mut pruned = false;
+    // An IAE objective costs a rollout or a control trial, so it is evaluated only where ASHA decides.
+    let rungs = rung_epochs(tune);
+    let mut reports: Vec<TuningReport> = Vec::new();
+    let mut failure: Option<crate::Error> = None;
+    let evaluate = |network: &crate::model::Network| {
+        cx.objective.evaluate(cx.spec(), &prepared, &train_spec, network, 0, seed, cx.plan.device)
+    };
     let mut observer = |r: &EpochReport| {
-        let v = r.records[0].as_ref().map_or(f64::NAN, |e| e.val_loss);
-        let stop = matches!(study.report(number, r.epoch + 1, v), Ok(Decision::Prune));
+        let step = r.epoch + 1;
+        let v = if cx.objective.is_validation_loss() {
+            r.records[0].as_ref().map_or(f64::NAN, |e| e.val_loss)
+        } else if r.records[0].is_some() && rungs.contains(&step) {
+            match evaluate(r.network) {
+                Ok(v) => {
+                    reports.push(TuningReport { step: step as i64, value: Some(v) });
+                    v
+                }
+                Err(e) => {
+                    failure = Some(e);
+                    return vec![true];
+                }
+            }
+        } else {
+            return vec![interrupt::requested()];
+        };
+        let stop = matches!(study.report(number, step, v), Ok(Decision::Prune));
         pruned |= stop;
         vec![stop || interrupt::requested()]
     };
     let trained = train(&prepared.dataset, &train_spec, &[seed], cx.plan.device, &mut observer)
         .map_err(|e| crate::Error::Run(e.to_string()))?;
-    if interrupt::requested() {
+    if interrupt::requested() || matches!(failure, Some(crate::Error::Interrupted)) {
         // Left `running`: the next run redoes this trial with its own parameters.
         return Err(crate::Error::Interrupted);
+    }
+    if let Some(e) = failure {
+        return Err(e);
     }
     let m = &trained.members[0];
     let epochs: Vec<EpochRecord> = m.curve.iter().map(epoch_record).collect();
@@ -598,12 +632,17 @@ fn run_trial(
             None,
             Some(reason.clone()),
         ),
-        MemberEnd::Stopped { epoch } if pruned => (
-            TrialState::Pruned,
-            TrialResult::Pruned(m.curve.last().map_or(f64::NAN, |e| e.val_loss)),
-            Some(*epoch as i64 + 1),
-            None,
-        ),
+        MemberEnd::Stopped { epoch } if pruned => {
+            let last = match reports.last() {
+                Some(r) => r.value.unwrap_or(f64::NAN),
+                None => m.curve.last().map_or(f64::NAN, |e| e.val_loss),
+            };
+            (TrialState::Pruned, TrialResult::Pruned(last), Some(*epoch as i64 + 1), None)
+        }
+        // The model a complete trial stands for is its best-epoch one, as downstream.
+        _ if !cx.objective.is_validation_loss() => {
+            (TrialState::Complete, TrialResult::Complete(evaluate(&trained.network)?), None, None)
+        }
         _ => (TrialState::Complete, TrialResult::Complete(m.best_val_loss), None, None),
     };
     let objective = match &result {
@@ -611,8 +650,20 @@ fn run_trial(
         TrialResult::Failed(_) => None,
     };
     study.tell(number, result).map_err(|e| crate::Error::Run(e.to_string()))?;
-    record(&mut store, state, &epochs, objective, pruned_at, error)?;
+    record(&mut store, state, &epochs, objective, pruned_at, error, &reports)?;
     Ok(())
+}
+
+/// The epochs after which ASHA judges a trial (its first report at or past each rung's milestone).
+fn rung_epochs(tune: &TuneSpec) -> Vec<usize> {
+    match &tune.scheduler {
+        crate::spec::SchedulerSpec::Asha(a) => {
+            crate::tune::Asha::new(a.grace_period, a.reduction_factor, tune.max_epochs)
+                .map(|asha| asha.milestones().iter().map(|m| m.ceil() as usize).collect())
+                .unwrap_or_default()
+        }
+        _ => Vec::new(),
+    }
 }
 
 fn epoch_record(e: &crate::model::EpochRecord) -> EpochRecord {
@@ -625,16 +676,20 @@ fn epoch_record(e: &crate::model::EpochRecord) -> EpochRecord {
     }
 }
 
-/// Rebuilds a study's trial from its database rows.
-fn to_trial_record(t: &crate::store::RecordedTrial) -> Result<TrialRecord, crate::Error> {
+/// Rebuilds a study's trial from its database rows; its reports to the scheduler are its validation losses, or
+/// (`from_reports`, for the IAE objectives) the values recorded in `tuning_reports`.
+fn to_trial_record(t: &crate::store::RecordedTrial, from_reports: bool) -> Result<TrialRecord, crate::Error> {
     let r = &t.record;
     let params: BTreeMap<String, ParamValue> = serde_json::from_value(r.params.clone())
         .map_err(|e| crate::Error::Run(format!("read tuning trial {} of `{}`: {e}", r.number, r.level)))?;
-    let intermediate = t
-        .epochs
-        .iter()
-        .map(|e| Intermediate { step: e.epoch as usize + 1, value: e.validation_loss.unwrap_or(f64::NAN) })
-        .collect();
+    let intermediate = if from_reports {
+        t.reports.iter().map(|p| Intermediate { step: p.step as usize, value: p.value.unwrap_or(f64::NAN) }).collect()
+    } else {
+        t.epochs
+            .iter()
+            .map(|e| Intermediate { step: e.epoch as usize + 1, value: e.validation_loss.unwrap_or(f64::NAN) })
+            .collect()
+    };
     let result = match r.state {
         TrialState::Running => None,
         TrialState::Complete => Some(TrialResult::Complete(r.objective.unwrap_or(f64::NAN))),

@@ -47,10 +47,12 @@ impl RunReport {
         }
     }
 
-    /// The exit status the run deserves: `INTERRUPTED_EXIT_CODE` after a signal, else 0.
+    /// The exit status the run deserves: 130 after a signal, 1 when a job failed (the others went on), else 0.
     pub fn exit_code(&self) -> u8 {
         if self.interruption.is_some() {
             super::interrupt::EXIT_CODE
+        } else if !self.failures.is_empty() {
+            1
         } else {
             0
         }

@@ -10,7 +10,8 @@ use serde::Serialize;
 use crate::data::{held_commands, Prepared};
 use crate::hash::content_key;
 use crate::model::{
-    open_loop, save_checkpoint, train, EpochReport, LearnedModel, MemberEnd, ModelCard, Trained, CHECKPOINT_FORMAT,
+    open_loop, save_checkpoint, train, EpochReport, LearnedModel, MemberEnd, MemberResult, ModelCard, Trained,
+    CHECKPOINT_FORMAT,
 };
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
@@ -50,6 +51,25 @@ pub struct TrainingReport {
     pub epochs: usize,
     pub seconds: f64,
     pub note: Option<String>,
+}
+
+/// The ground truth of an open-loop check: held random commands (steps × nu) and the plant's states under them
+/// ((steps + 1) × nx, from its default state), from RNG stream `stream` of the experiment seed.
+pub struct OpenLoopTruth {
+    pub commands: Vec<f64>,
+    pub states: Vec<f64>,
+    pub nx: usize,
+}
+
+/// The open-loop truth of `spec`'s `validate:` settings; None when the data is recorded (no simulator to ask).
+pub fn open_loop_truth(spec: &ExperimentSpec, plant: &dyn crate::plant::Plant, stream: u64) -> Option<OpenLoopTruth> {
+    let DataSpec::Simulate(s) = &spec.data else { return None };
+    let mut rng = Rng::new(spec.seed).fork(stream);
+    let v = &spec.validate;
+    let truth = held_commands(plant, v.steps, s.dt, s.substeps, (v.hold_min, v.hold_max), &mut rng);
+    let mut states = truth.x.clone();
+    states.extend_from_slice(&truth.x_next[truth.x_next.len() - truth.nx..]);
+    Some(OpenLoopTruth { commands: truth.u, states, nx: truth.nx })
 }
 
 /// The seed of member `index` of a configuration, derived from the experiment seed.
@@ -111,13 +131,10 @@ pub fn train_configuration(
     }
     let note = match &spec.data {
         DataSpec::Simulate(s) => {
-            let mut rng = Rng::new(spec.seed).fork(VALIDATE_STREAM);
-            let v = &spec.validate;
-            let truth = held_commands(plant.as_ref(), v.steps, s.dt, s.substeps, (v.hold_min, v.hold_max), &mut rng);
-            let mut states = truth.x.clone();
-            states.extend_from_slice(&truth.x_next[truth.x_next.len() - truth.nx..]);
+            let truth = open_loop_truth(spec, plant.as_ref(), VALIDATE_STREAM).expect("simulated data has a truth");
+            let states = &truth.states;
             let model = LearnedModel::new(trained.network, cards).map_err(model_error)?;
-            let ol = open_loop(&model, &truth.x[..truth.nx], &truth.u, &states);
+            let ol = open_loop(&model, &states[..truth.nx], &truth.commands, states);
             let mut columns = vec!["time".to_string()];
             columns.extend(prepared.dataset.meta.state_names.iter().cloned());
             let with_time = |rows: &mut dyn Iterator<Item = Vec<f32>>| -> Vec<f32> {
@@ -165,34 +182,42 @@ fn cards(
     trained: &Trained,
     plant: &dyn crate::plant::Plant,
 ) -> Vec<ModelCard> {
+    let sizes = &trained.network.sizes;
+    trained.members.iter().map(|m| card(spec, prepared, t, sizes, m, plant)).collect()
+}
+
+/// The metadata of one trained member.
+pub fn card(
+    spec: &ExperimentSpec,
+    prepared: &Prepared,
+    t: &TrainSpec,
+    sizes: &[usize],
+    m: &MemberResult,
+    plant: &dyn crate::plant::Plant,
+) -> ModelCard {
     let meta = &prepared.dataset.meta;
-    let spec_hash = content_key(spec);
-    trained
-        .members
-        .iter()
-        .map(|m| ModelCard {
-            format: CHECKPOINT_FORMAT.to_string(),
-            sizes: trained.network.sizes.clone(),
-            activation: t.activation,
-            dropout: t.dropout,
-            target: meta.target,
-            dt: meta.dt,
-            plant: meta.plant.clone(),
-            state_names: meta.state_names.clone(),
-            input_names: meta.input_names.clone(),
-            normalizers: prepared.dataset.normalizers.clone(),
-            x_min: plant.bounds().x_min.clone(),
-            x_max: plant.bounds().x_max.clone(),
-            u_min: plant.bounds().u_min.clone(),
-            u_max: plant.bounds().u_max.clone(),
-            seed: m.seed,
-            best_epoch: m.best_epoch,
-            best_val_loss: m.best_val_loss,
-            dataset_key: meta.key.clone(),
-            spec_hash: spec_hash.clone(),
-            moldy_version: env!("CARGO_PKG_VERSION").to_string(),
-        })
-        .collect()
+    ModelCard {
+        format: CHECKPOINT_FORMAT.to_string(),
+        sizes: sizes.to_vec(),
+        activation: t.activation,
+        dropout: t.dropout,
+        target: meta.target,
+        dt: meta.dt,
+        plant: meta.plant.clone(),
+        state_names: meta.state_names.clone(),
+        input_names: meta.input_names.clone(),
+        normalizers: prepared.dataset.normalizers.clone(),
+        x_min: plant.bounds().x_min.clone(),
+        x_max: plant.bounds().x_max.clone(),
+        u_min: plant.bounds().u_min.clone(),
+        u_max: plant.bounds().u_max.clone(),
+        seed: m.seed,
+        best_epoch: m.best_epoch,
+        best_val_loss: m.best_val_loss,
+        dataset_key: meta.key.clone(),
+        spec_hash: content_key(spec),
+        moldy_version: env!("CARGO_PKG_VERSION").to_string(),
+    }
 }
 
 impl TrainingReport {

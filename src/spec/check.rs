@@ -68,11 +68,19 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         }
     }
     if let Some(t) = &spec.tune {
-        if t.objective != super::tune::Objective::ValidationLoss {
+        if t.objective == super::tune::Objective::OpenLoopIae && !matches!(spec.data, super::DataSpec::Simulate(_)) {
             c.fail(
                 "tune.objective",
-                "only `validation_loss` is built so far (open_loop_iae and control_iae are not)".into(),
+                "`open_loop_iae` compares with the simulated plant, so it needs `data.source: simulate`".into(),
             );
+        }
+        if let Some(d) = t.control_duration {
+            if d > spec.control.duration {
+                c.fail(
+                    "tune.control_duration",
+                    format!("{d} s is longer than the control task (control.duration: {} s)", spec.control.duration),
+                );
+            }
         }
     }
     for (field, message) in spec.tune.iter().flat_map(|t| t.problems()) {

@@ -73,6 +73,7 @@ data:
 #  trials: 20                   # trials per level (required)
 #  max_epochs: 20               # epochs of a trial never stopped early (required)
 #  objective: validation_loss   # validation_loss | open_loop_iae | control_iae
+#  # control_duration: 3.0      # control_iae only: seconds of the control task a trial runs (default: a quarter)
 #  space:                       # the searched `train` options, by name (required). Kinds:
 #    hidden_nodes: {kind: choice, values: [32, 64, 128]}            # one of `values`
 #    extra_hidden_layers: {kind: int, low: 0, high: 2, log: false}  # an integer in low..=high

@@ -26,6 +26,10 @@ pub struct TuneSpec {
     /// What a trial minimizes.
     #[serde(default)]
     pub objective: Objective,
+    /// Seconds of the control task (from its start) a `control_iae` trial runs; default a quarter of
+    /// `control.duration`.
+    #[serde(default)]
+    pub control_duration: Option<f64>,
     /// The hyperparameters searched, by name.
     pub space: BTreeMap<String, ParamSpec>,
 }
@@ -37,9 +41,11 @@ pub enum Objective {
     /// Loss on the validation split, in the trial's own loss metric.
     #[default]
     ValidationLoss,
-    /// Integrated absolute error of the model's open-loop rollout against the plant.
+    /// Total IAE of the model's open-loop rollout against the plant, over `validate.steps` steps of commands of
+    /// their own (not the ones the trained models are validated on). Needs simulated data.
     OpenLoopIae,
-    /// Integrated absolute tracking error of NEMPC control with the model on the plant.
+    /// Total IAE of NEMPC with the model tracking the control reference on the plant for `control_duration`
+    /// seconds (the `control:` settings otherwise).
     ControlIae,
 }
 
@@ -242,6 +248,13 @@ impl TuneSpec {
         }
         if self.max_epochs == 0 {
             fail("max_epochs", "must be at least 1, got 0".into());
+        }
+        if let Some(d) = self.control_duration {
+            if !(d.is_finite() && d > 0.0) {
+                fail("control_duration", format!("must be a positive number of seconds, got {d}"));
+            } else if self.objective != Objective::ControlIae {
+                fail("control_duration", "applies only to `objective: control_iae`".into());
+            }
         }
         if self.space.is_empty() {
             fail("space", "must name at least one parameter".into());

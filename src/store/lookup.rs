@@ -9,7 +9,7 @@ use super::database::Store;
 use super::error::StoreError;
 use super::records::{
     floats_from_json, ControlTrialRecord, DatasetRecord, EpochRecord, HparamSource, ModelRecord, OpenLoopRecord,
-    RecordedTrial, SolveTimes, Trajectory, TrialId, TuningTrialRecord,
+    RecordedTrial, SolveTimes, Trajectory, TrialId, TuningReport, TuningTrialRecord,
 };
 
 impl Store {
@@ -304,7 +304,15 @@ pub(super) fn read_trials(
         let (id, mut record, params) = row.map_err(StoreError::sql(file, action))?;
         record.params = decode_json(file, "tuning_trials", &params)?;
         let epochs = read_epochs(conn, file, TUNING_EPOCHS, rusqlite::params![id], action)?;
-        trials.push(RecordedTrial { id, record, epochs });
+        let mut stmt = conn
+            .prepare_cached("SELECT step, value FROM tuning_reports WHERE trial_id = ?1 ORDER BY step")
+            .map_err(StoreError::sql(file, action))?;
+        let reports = stmt
+            .query_map([id], |row| Ok(TuningReport { step: row.get(0)?, value: row.get(1)? }))
+            .map_err(StoreError::sql(file, action))?
+            .collect::<Result<_, _>>()
+            .map_err(StoreError::sql(file, action))?;
+        trials.push(RecordedTrial { id, record, epochs, reports });
     }
     Ok(trials)
 }

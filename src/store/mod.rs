@@ -21,7 +21,7 @@ pub use lock::{host_name, RunLock};
 pub use records::{
     ControlTrialRecord, Controller, DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord,
     ModelState, NewRun, OpenLoopRecord, OutcomeState, RecordedTrial, RunId, RunState, SolveTimes, Trajectory, TrialId,
-    TrialState, TuningTrialRecord,
+    TrialState, TuningReport, TuningTrialRecord,
 };
 pub use schema::SCHEMA_VERSION;
 pub use table::{Cell, Format, Precision, ReportTable};

@@ -243,6 +243,15 @@ pub struct RecordedTrial {
     pub id: TrialId,
     pub record: TuningTrialRecord,
     pub epochs: Vec<EpochRecord>,
+    /// What the trial reported to its scheduler, when that was not its validation loss (`tuning_reports`).
+    pub reports: Vec<TuningReport>,
+}
+
+/// A row of `tuning_reports`: the objective a trial reported after `step` epochs (None: NaN).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TuningReport {
+    pub step: i64,
+    pub value: Option<f64>,
 }
 
 /// A row of `models`: one trained network (one train job).

@@ -24,9 +24,10 @@ pub const SCHEMA_VERSION: i64 = MIGRATIONS[MIGRATIONS.len() - 1].version;
 // Timestamps are UTC text, ISO 8601 with milliseconds (`2026-04-14T09:30:00.123Z`): sortable, readable in `moldy query
 // sql`, and made by SQLite's clock so that no date library is needed. Tables are STRICT so that a wrongly typed value
 // is an error instead of a silently converted one.
-const MIGRATIONS: &[Migration] = &[Migration {
-    version: 1,
-    sql: r#"
+const MIGRATIONS: &[Migration] = &[
+    Migration {
+        version: 1,
+        sql: r#"
 PRAGMA application_id = 1297042500;
 
 CREATE TABLE experiments (
@@ -207,7 +208,21 @@ CREATE TABLE trajectories (
     UNIQUE (job_key, name)
 ) STRICT;
 "#,
-}];
+    },
+    // Version 2: the values a tuning trial reported to its scheduler, when its objective is not its validation loss
+    // (an open-loop or control IAE evaluated at the ASHA rungs).
+    Migration {
+        version: 2,
+        sql: r#"
+CREATE TABLE tuning_reports (
+    trial_id INTEGER NOT NULL REFERENCES tuning_trials(id) ON DELETE CASCADE,
+    step     INTEGER NOT NULL CHECK (step >= 1),
+    value    REAL,
+    PRIMARY KEY (trial_id, step)
+) STRICT;
+"#,
+    },
+];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many
 /// opens of a running pipeline do not queue for the write lock.

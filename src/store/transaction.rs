@@ -12,7 +12,7 @@ use super::error::StoreError;
 use super::lookup::read_trials;
 use super::records::{
     floats_to_json, ControlTrialRecord, DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord,
-    OpenLoopRecord, RecordedTrial, RunId, Trajectory, TrialId, TuningTrialRecord,
+    OpenLoopRecord, RecordedTrial, RunId, Trajectory, TrialId, TuningReport, TuningTrialRecord,
 };
 
 /// SQLite's clock, as the schema's timestamps are written.
@@ -276,6 +276,27 @@ impl<'a> Tx<'a> {
             .map_err(self.err(format!("record epochs of tuning trial {trial}")))?;
         self.running_job(&job, "record tuning epochs of")?;
         self.put_epochs("tuning_epochs", "trial_id", trial.0, epochs, || format!("tuning trial {trial}"))
+    }
+
+    /// Records (or rewrites) what a tuning trial reported to its scheduler, by step.
+    pub fn put_tuning_reports(&self, trial: TrialId, reports: &[TuningReport]) -> Result<(), StoreError> {
+        let what = format!("record the reports of tuning trial {trial}");
+        let job: String = self
+            .tx
+            .query_row("SELECT job_key FROM tuning_trials WHERE id = ?1", [trial], |row| row.get(0))
+            .map_err(self.err(what.clone()))?;
+        self.running_job(&job, "record tuning reports of")?;
+        let mut stmt = self
+            .tx
+            .prepare_cached(
+                "INSERT INTO tuning_reports (trial_id, step, value) VALUES (?1, ?2, ?3)
+                 ON CONFLICT (trial_id, step) DO UPDATE SET value = excluded.value",
+            )
+            .map_err(self.err(what.clone()))?;
+        for r in reports {
+            stmt.execute(params![trial, r.step, r.value]).map_err(self.err(what.clone()))?;
+        }
+        Ok(())
     }
 
     /// Chooses `trial`'s hyperparameters for the models of `level` trained with `source` (a uniform choice is
@@ -617,6 +638,12 @@ mod tests {
         let finished: Option<String> =
             store.conn().query_row("SELECT finished FROM tuning_trials WHERE id = ?1", [id], |row| row.get(0)).unwrap();
         assert!(finished.is_some(), "a pruned trial has ended");
+        // Reports (an IAE objective at the rungs) are upserted by step and read back with the trial; NaN reads None.
+        let report = |step, value| TuningReport { step, value };
+        store.transaction(|tx| tx.put_tuning_reports(id, &[report(1, Some(3.0)), report(3, Some(2.5))])).unwrap();
+        store.transaction(|tx| tx.put_tuning_reports(id, &[report(3, Some(2.0)), report(9, Some(f64::NAN))])).unwrap();
+        let read = store.tuning_trials("e", "loss=mse").unwrap();
+        assert_eq!(read[0].reports, [report(1, Some(3.0)), report(3, Some(2.0)), report(9, None)]);
 
         // A redo after a failure keeps the trials (the study resumes from them) but not the rest of what the
         // failed attempt wrote; `clear_job_rows` removes everything.
@@ -628,6 +655,7 @@ mod tests {
         store.transaction(|tx| tx.clear_job_rows("tune")).unwrap();
         assert_eq!(count(&store, "SELECT count(*) FROM tuning_trials"), 0);
         assert_eq!(count(&store, "SELECT count(*) FROM tuning_epochs"), 0);
+        assert_eq!(count(&store, "SELECT count(*) FROM tuning_reports"), 0);
     }
 
     #[test]

@@ -1,0 +1,169 @@
+//! `TrialObjective`: what a tuning trial minimizes when it is not its validation loss — the open-loop prediction IAE
+//! of its model, or the tracking IAE of NEMPC control with it on the first seconds of the control task. These are
+//! evaluated at the scheduler's rungs and at the end, so ASHA stops trials on the quantity the study optimizes.
+
+use crate::data::Prepared;
+use crate::model::{open_loop, LearnedModel, MemberEnd, MemberResult, Network};
+use crate::spec::{ExperimentSpec, Objective, TrainSpec};
+
+use super::control_jobs::{nempc_trials, Task};
+use super::training::{card, open_loop_truth, OpenLoopTruth};
+
+/// The RNG stream of the tuning open-loop commands: not the validation's, so that the models are not validated on
+/// the rollout their hyperparameters were chosen on.
+const TUNE_OPEN_LOOP_STREAM: u64 = 21;
+
+/// How a trial's model is judged.
+pub enum TrialObjective {
+    ValidationLoss,
+    OpenLoop(OpenLoopTruth),
+    /// The spec with `control.duration` cut to the objective's, and its task.
+    Control(Box<ExperimentSpec>, Task),
+}
+
+impl TrialObjective {
+    pub fn new(spec: &ExperimentSpec, spec_dir: &std::path::Path) -> Result<Self, crate::Error> {
+        let Some(tune) = &spec.tune else { return Ok(Self::ValidationLoss) };
+        match tune.objective {
+            Objective::ValidationLoss => Ok(Self::ValidationLoss),
+            Objective::OpenLoopIae => {
+                let plant = crate::plant::build(&spec.plant);
+                open_loop_truth(spec, plant.as_ref(), TUNE_OPEN_LOOP_STREAM)
+                    .map(Self::OpenLoop)
+                    .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into()))
+            }
+            Objective::ControlIae => {
+                let mut short = spec.clone();
+                short.control.duration = tune.control_duration.unwrap_or(spec.control.duration / 4.0);
+                let task = Task::new(&short, spec_dir)?;
+                Ok(Self::Control(Box::new(short), task))
+            }
+        }
+    }
+
+    /// Whether the objective is the validation loss, which every epoch reports for free.
+    pub fn is_validation_loss(&self) -> bool {
+        matches!(self, Self::ValidationLoss)
+    }
+
+    /// The objective of member `member` of `network` (infinite when its rollout or its control fails, so it ranks
+    /// last instead of carrying no information). `seed` seeds the controller's population.
+    #[allow(clippy::too_many_arguments)]
+    pub fn evaluate(
+        &self,
+        spec: &ExperimentSpec,
+        prepared: &Prepared,
+        train: &TrainSpec,
+        network: &Network,
+        member: usize,
+        seed: u64,
+        device: tch::Device,
+    ) -> Result<f64, crate::Error> {
+        let net = network.select(&[member]);
+        let plant = crate::plant::build(&spec.plant);
+        let result = MemberResult {
+            seed,
+            curve: Vec::new(),
+            best_epoch: None,
+            best_val_loss: f64::NAN,
+            end: MemberEnd::Finished,
+        };
+        let card = card(spec, prepared, train, &net.sizes, &result, plant.as_ref());
+        let model = LearnedModel::new(net.to_device(device), vec![card])
+            .map_err(|e| crate::Error::Run(format!("build the trial's model: {e}")))?;
+        let value = match self {
+            Self::ValidationLoss => return Err(crate::Error::Run("the validation loss comes from training".into())),
+            Self::OpenLoop(truth) => {
+                open_loop(&model, &truth.states[..truth.nx], &truth.commands, &truth.states).total[0]
+            }
+            Self::Control(short, task) => {
+                let rollout = Box::new(crate::control::LearnedRollout::new(model));
+                let results = nempc_trials(short, task, rollout, &[seed], &mut |_, _| {
+                    if super::interrupt::requested() {
+                        std::ops::ControlFlow::Break(())
+                    } else {
+                        std::ops::ControlFlow::Continue(())
+                    }
+                })?;
+                results[0].objective()
+            }
+        };
+        Ok(if value.is_finite() { value } else { f64::INFINITY })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::SpecSource;
+    use std::path::Path;
+
+    fn spec(objective: &str) -> ExperimentSpec {
+        let text = format!(
+            "name: t
+seed: 3
+plant: {{kind: pendulum}}
+data: {{source: simulate, samples: 1500, dt: 0.02}}
+tune:
+  trials: 2
+  max_epochs: 2
+  objective: {objective}
+  space: {{learning_rate: {{kind: loguniform, low: 1.0e-3, high: 1.0e-2}}}}
+train: {{hidden_nodes: 16, epochs: 8, batch_size: 128, seeds: 2}}
+validate: {{steps: 60}}
+control:
+  rate: 50.0
+  duration: 4.0
+  states: [theta]
+  reference: {{kind: steps, points: [[0.0], [0.3]], hold: 2.0}}
+  nempc: {{population: 40, parents: 20, strangers: 8, horizon: 10, q: [1.0], r: [0.0]}}
+"
+        );
+        SpecSource::from_text(Path::new("t.yaml"), text).load().unwrap()
+    }
+
+    /// A trained model beats an untrained one on both IAE objectives, and the values are what the underlying
+    /// open-loop validation and closed-loop trial give on their own.
+    #[test]
+    fn iae_objectives_rank_a_trained_model_above_an_untrained_one() {
+        let dir = std::env::temp_dir().join(format!("moldy-objective-{}", std::process::id()));
+        for objective in ["open_loop_iae", "control_iae"] {
+            let s = spec(objective);
+            let prepared = crate::data::prepare(&s, Path::new("."), &dir).unwrap();
+            let trained =
+                crate::model::train(&prepared.dataset, &s.train, &[1, 2], tch::Device::Cpu, &mut |_| vec![]).unwrap();
+            let untrained = crate::model::train(
+                &prepared.dataset,
+                &TrainSpec { epochs: 0, ..s.train.clone() },
+                &[1, 2],
+                tch::Device::Cpu,
+                &mut |_| vec![],
+            );
+            let o = TrialObjective::new(&s, Path::new(".")).unwrap();
+            assert!(!o.is_validation_loss());
+            let value = |net: &Network| o.evaluate(&s, &prepared, &s.train, net, 0, 5, tch::Device::Cpu).unwrap();
+            let good = value(&trained.network);
+            assert!(good.is_finite() && good > 0.0, "{objective}: {good}");
+            // Zero epochs keeps the initial weights (or refuses); either way a trained model must do better.
+            if let Ok(u) = untrained {
+                let bad = value(&u.network);
+                assert!(good < bad, "{objective}: trained {good} vs untrained {bad}");
+            }
+            // Deterministic: the same model, the same value.
+            assert_eq!(good, value(&trained.network), "{objective}");
+            if let TrialObjective::OpenLoop(truth) = &o {
+                // Independent of the member picked: member 1 alone gives the batch's member-1 IAE.
+                let card = |m: &crate::model::MemberResult| {
+                    card(&s, &prepared, &s.train, &trained.network.sizes, m, crate::plant::build(&s.plant).as_ref())
+                };
+                let cards = trained.members.iter().map(card).collect();
+                let both = LearnedModel::new(trained.network.select(&[0, 1]), cards).unwrap();
+                let ol = open_loop(&both, &truth.states[..truth.nx], &truth.commands, &truth.states);
+                let one = o.evaluate(&s, &prepared, &s.train, &trained.network, 1, 5, tch::Device::Cpu).unwrap();
+                assert!((ol.total[1] - one).abs() < 1e-9 * one.max(1.0), "{} vs {one}", ol.total[1]);
+                assert!((ol.total[0] - good).abs() < 1e-9 * good.max(1.0));
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
