@@ -46,10 +46,11 @@ fn run(cli: Cli) -> Result<u8> {
             let prepared =
                 moldy::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir).map_err(moldy::Error::from)?;
             let (spec, train) = (&plan.spec, &plan.spec.train);
-            let report =
+            let mut report =
                 pipeline::train_configuration(spec, &prepared, train, &plan.results_dir, plan.device, &mut |_| {
                     Vec::new()
                 })?;
+            report.validate(spec, plan.device)?;
             print!("{}", report.render());
         }
         Command::Control(args) => print!("{}", moldy::cli::control(&args)?),

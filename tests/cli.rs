@@ -630,21 +630,27 @@ fn force_redoes_a_stage_and_everything_after_it_without_duplicate_rows() {
 
     let control = moldy_in(&dir.0, &tiny_study(&["--force", "control"]));
     assert_eq!(control.code, 0, "{}", control.stderr);
-    assert_eq!(attempts(&dir.0), ["baseline,2", "control,2", "dataset,1", "train,1", "tune,1"]);
+    assert_eq!(attempts(&dir.0), ["baseline,2", "control,2", "dataset,1", "train,1", "tune,1", "validate,1"]);
     assert!(!control.stderr.contains("train loss="), "training was redone:\n{}", control.stderr);
     assert!(control.stderr.contains("control loss=mse/tuned: NEMPC with 2 models"), "{}", control.stderr);
     assert!(control.stderr.contains("figures: "), "{}", control.stderr);
     assert_eq!(counts(&dir.0), before, "a forced stage must replace its rows, not add to them");
 
+    // Validation is a job of its own: forcing it redoes it and control, not the training.
+    let validate = moldy_in(&dir.0, &tiny_study(&["--force", "validate"]));
+    assert_eq!(validate.code, 0, "{}", validate.stderr);
+    assert_eq!(attempts(&dir.0), ["baseline,3", "control,3", "dataset,1", "train,1", "tune,1", "validate,2"]);
+    assert_eq!(counts(&dir.0), before);
+
     let train = moldy_in(&dir.0, &tiny_study(&["--force", "train"]));
     assert_eq!(train.code, 0, "{}", train.stderr);
-    assert_eq!(attempts(&dir.0), ["baseline,3", "control,3", "dataset,1", "train,2", "tune,1"]);
+    assert_eq!(attempts(&dir.0), ["baseline,4", "control,4", "dataset,1", "train,2", "tune,1", "validate,3"]);
     assert!(!train.stderr.contains("tune loss="), "tuning was redone:\n{}", train.stderr);
     assert_eq!(counts(&dir.0), before);
 
     let all = moldy_in(&dir.0, &tiny_study(&["--force", "dataset", "--force", "figures"]));
     assert_eq!(all.code, 0, "{}", all.stderr);
-    assert_eq!(attempts(&dir.0), ["baseline,4", "control,4", "dataset,2", "train,3", "tune,2"]);
+    assert_eq!(attempts(&dir.0), ["baseline,5", "control,5", "dataset,2", "train,3", "tune,2", "validate,4"]);
     assert!(all.stdout.contains("dataset   done: built"), "{}", all.stdout);
     assert_eq!(counts(&dir.0), before);
     assert_eq!(db(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);

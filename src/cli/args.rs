@@ -104,8 +104,8 @@ pub struct StudyArgs {
     #[command(flatten)]
     pub run: RunArgs,
     /// Redo STAGE's jobs even when they are done (repeatable): dataset, tune, train, validate, control, figures.
-    /// Every later stage is redone too, since its jobs depend on what STAGE produces; validation runs inside the
-    /// train jobs, so `validate` redoes the training; figures are redrawn on every run anyway.
+    /// Every later stage is redone too, since its jobs depend on what STAGE produces; figures are redrawn on every
+    /// run anyway.
     #[arg(long, value_name = "STAGE", value_parser = parse_stage)]
     pub force: Vec<StageKind>,
 }

@@ -219,7 +219,10 @@ pub fn nempc_job(
             continue;
         }
         let Some(path) = m.checkpoint_path else { continue };
-        let iae = store.open_loop(job)?.first().map_or(f64::INFINITY, |o| o.total_iae);
+        // The validation of this spec's horizon (an earlier spec's may be recorded too).
+        let horizon = spec.validate.steps as i64;
+        let iae =
+            store.open_loop(job)?.iter().find(|o| o.horizon_steps == horizon).map_or(f64::INFINITY, |o| o.total_iae);
         chosen.push((job.clone(), path.into(), iae));
     }
     if let crate::spec::ModelSelection::TopK(t) = &spec.control.models {

@@ -172,8 +172,8 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         .iter()
         .filter(|b| plan.spec.control.baselines.contains(b))
         .count();
-    // The dataset, the studies, a train and a control job per configuration, the baselines, the figures.
-    let jobs = 1 + tune_levels.len() + 2 * configs.len() + baselines + 1;
+    // The dataset, the studies, a train, a validate and a control job per configuration, the baselines, the figures.
+    let jobs = 1 + tune_levels.len() + 3 * configs.len() + baselines + 1;
     let objective = TrialObjective::new(&plan.spec, &plan.spec_dir)?;
     let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective };
     let pool = rayon::ThreadPoolBuilder::new()
@@ -244,7 +244,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         },
     );
 
-    // Training (with open-loop validation), one ensemble per configuration.
+    // Training, one ensemble per configuration.
     let trained: Vec<(Configuration, Result<TrainOutcome, Stop>)> = pool.install(|| {
         configs
             .par_iter()
@@ -272,7 +272,34 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         }
     }
     report.push(StageKind::Train, StageOutcome::Done(train_summary.join("; ")));
-    report.push(StageKind::Validate, StageOutcome::Done("open-loop validation ran with each training job".into()));
+    // Open-loop validation of each configuration's models (the control stage's top-k choice reads it).
+    let validated: Vec<(Configuration, Result<Option<bool>, Stop>)> = pool.install(|| {
+        trained
+            .par_iter()
+            .filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o)))
+            .map(|(c, o)| (c.clone(), unless_interrupted(|| validate_job(&cx, c, o))))
+            .collect()
+    });
+    let mut validate_summary = Vec::new();
+    for (c, r) in validated {
+        let name = format!("{}/{}", c.level, source_name(c.source));
+        match r {
+            Ok(Some(reused)) => validate_summary.push(format!("{name}{}", if reused { " (reused)" } else { "" })),
+            Ok(None) => {}
+            Err(stop) => {
+                validate_summary.push(format!("{name}: {}", stop.word()));
+                trouble.file(format!("validate {name}"), stop);
+            }
+        }
+    }
+    report.push(
+        StageKind::Validate,
+        StageOutcome::Done(if validate_summary.is_empty() {
+            super::training::NO_OPEN_LOOP_TRUTH.to_string()
+        } else {
+            validate_summary.join("; ")
+        }),
+    );
     // Control: the learned models under NEMPC, and the baselines.
     let task = super::control_jobs::Task::new(&plan.spec, &plan.spec_dir)?;
     let env = ControlEnv {
@@ -702,6 +729,8 @@ fn to_trial_record(t: &crate::store::RecordedTrial, from_reports: bool) -> Resul
 /// What a train job left.
 pub struct TrainOutcome {
     pub reused: bool,
+    /// The train job's key.
+    pub key: String,
     pub model_jobs: Vec<String>,
 }
 
@@ -713,11 +742,10 @@ struct TrainKey<'a> {
     level: &'a str,
     source: &'a str,
     train: &'a TrainSpec,
-    validate: &'a crate::spec::ValidateSpec,
     seed: u64,
 }
 
-/// Trains one configuration's seeds, validates them open-loop, and records every model.
+/// Trains one configuration's seeds and records every model.
 fn train_job(
     cx: &Context,
     p: &Prepared,
@@ -753,16 +781,14 @@ fn train_job(
             level: &c.level,
             source,
             train: &train_spec,
-            validate: &spec.validate,
             seed: spec.seed,
         })
     );
     let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
     let mut store = cx.store()?;
-    // Validation runs inside the train job, so forcing it redoes the training.
-    if cx.reusable(&mut store, &key, StageKind::Validate)? {
+    if cx.reusable(&mut store, &key, StageKind::Train)? {
         cx.progress.reused(1);
-        return Ok(TrainOutcome { reused: true, model_jobs });
+        return Ok(TrainOutcome { reused: true, key, model_jobs });
     }
     store.begin_job(&key, JobKind::Train, cx.run)?;
     let epochs = train_spec.epochs;
@@ -811,25 +837,83 @@ fn train_job(
                 },
             )?;
             tx.put_training_epochs(job, &o.curve.iter().map(epoch_record).collect::<Vec<_>>())?;
-            if let Some(ol) = &o.open_loop {
-                tx.put_open_loop(
-                    job,
-                    &OpenLoopRecord {
-                        model_job: job.clone(),
-                        horizon_steps: spec.validate.steps as i64,
-                        iae_per_state: ol.iae.clone(),
-                        total_iae: ol.total,
-                    },
-                )?;
-                tx.put_trajectory(job, &ol.prediction)?;
-                tx.put_trajectory(job, &ol.truth)?;
-            }
             tx.finish_job(job, report.seconds)?;
         }
         tx.finish_job(&key, report.seconds)
     })?;
     bar.finish(format!("done in {:.1} s", report.seconds));
-    Ok(TrainOutcome { reused: false, model_jobs })
+    Ok(TrainOutcome { reused: false, key, model_jobs })
+}
+
+#[derive(Serialize)]
+struct ValidateKey<'a> {
+    format: u32,
+    train_job: &'a str,
+    plant: &'a crate::spec::PlantSpec,
+    data: &'a crate::spec::DataSpec,
+    validate: &'a crate::spec::ValidateSpec,
+    seed: u64,
+}
+
+/// Validates a configuration's models open-loop (paper Fig. 8) and records each model's IAE and rollout; true when
+/// the job was already done. Recorded data has nothing to compare with, so it is skipped (None).
+fn validate_job(cx: &Context, c: &Configuration, trained: &TrainOutcome) -> Result<Option<bool>, crate::Error> {
+    let spec = cx.spec();
+    if !matches!(spec.data, crate::spec::DataSpec::Simulate(_)) {
+        return Ok(None);
+    }
+    let key = format!(
+        "validate/{}",
+        content_key(&ValidateKey {
+            format: JOB_FORMAT,
+            train_job: &trained.key,
+            plant: &spec.plant,
+            data: &spec.data,
+            validate: &spec.validate,
+            seed: spec.seed,
+        })
+    );
+    let mut store = cx.store()?;
+    if cx.reusable(&mut store, &key, StageKind::Validate)? {
+        cx.progress.reused(1);
+        return Ok(Some(true));
+    }
+    let mut models = Vec::new();
+    for job in &trained.model_jobs {
+        if let Some(path) = store.model(job)?.and_then(|m| m.checkpoint_path) {
+            models.push((job.clone(), PathBuf::from(path)));
+        }
+    }
+    store.begin_job(&key, JobKind::Validate, cx.run)?;
+    let name = format!("validate {}/{}", c.level, source_name(c.source));
+    let bar = cx.progress.job(name, 1, &format!("{} models over {} steps", models.len(), spec.validate.steps));
+    let started = Instant::now();
+    let paths: Vec<PathBuf> = models.iter().map(|m| m.1.clone()).collect();
+    let result = super::training::validate_checkpoints(spec, &paths, cx.plan.device);
+    let outcomes = super::control_jobs::or_fail(&mut store, &key, result)?.unwrap_or_default();
+    let seconds = started.elapsed().as_secs_f64();
+    store.transaction(|tx| {
+        for ((model_job, _), ol) in models.iter().zip(&outcomes) {
+            tx.put_open_loop(
+                &key,
+                &OpenLoopRecord {
+                    model_job: model_job.clone(),
+                    horizon_steps: spec.validate.steps as i64,
+                    iae_per_state: ol.iae.clone(),
+                    total_iae: ol.total,
+                },
+            )?;
+            let name = crate::figures::trajectory::open_loop_prediction_of(model_job);
+            tx.put_trajectory(&key, &crate::store::Trajectory { name, ..ol.prediction.clone() })?;
+        }
+        if let Some(ol) = outcomes.first() {
+            tx.put_trajectory(&key, &ol.truth)?;
+        }
+        tx.finish_job(&key, seconds)
+    })?;
+    let best = outcomes.iter().map(|o| o.total).fold(f64::INFINITY, f64::min);
+    bar.finish(format!("best open-loop IAE {best:.3}, in {seconds:.1} s"));
+    Ok(Some(false))
 }
 
 /// The observer of a train job's epochs: shows the epoch and the members' mean validation loss on `bar`, and stops

@@ -86,7 +86,7 @@ struct ModelsKey<'a> {
     seeds: &'a [u64],
 }
 
-/// Trains `train` on the prepared dataset, writes `seed-NN.safetensors` under `results/models/<key>/`, validates.
+/// Trains `train` on the prepared dataset and writes `seed-NN.safetensors` under `results/models/<key>/`.
 /// `observer` sees every epoch (as `model::train`'s does); a member it stops means the training was abandoned
 /// (Ctrl-C): nothing is written and the result is `Error::Interrupted`.
 pub fn train_configuration(
@@ -129,42 +129,69 @@ pub fn train_configuration(
             open_loop: None,
         });
     }
-    let note = match &spec.data {
-        DataSpec::Simulate(s) => {
-            let truth = open_loop_truth(spec, plant.as_ref(), VALIDATE_STREAM).expect("simulated data has a truth");
-            let states = &truth.states;
-            let model = LearnedModel::new(trained.network, cards).map_err(model_error)?;
-            let ol = open_loop(&model, &states[..truth.nx], &truth.commands, states);
-            let mut columns = vec!["time".to_string()];
-            columns.extend(prepared.dataset.meta.state_names.iter().cloned());
-            let with_time = |rows: &mut dyn Iterator<Item = Vec<f32>>| -> Vec<f32> {
-                rows.enumerate().flat_map(|(t, r)| std::iter::once((t as f64 * s.dt) as f32).chain(r)).collect()
-            };
-            let truth_rows = with_time(&mut states.chunks(truth.nx).map(|r| r.iter().map(|&v| v as f32).collect()));
-            for (k, o) in outcomes.iter_mut().enumerate() {
-                let pred = with_time(&mut ol.rollouts[k].chunks(truth.nx).map(<[f32]>::to_vec));
-                o.open_loop = Some(OpenLoopOutcome {
-                    iae: ol.iae[k].clone(),
-                    total: ol.total[k],
-                    prediction: crate::store::Trajectory {
-                        name: "open_loop_prediction".into(),
-                        columns: columns.clone(),
-                        data: pred,
-                    },
-                    truth: crate::store::Trajectory {
-                        name: "open_loop_truth".into(),
-                        columns: columns.clone(),
-                        data: truth_rows.clone(),
-                    },
-                });
+    Ok(TrainingReport { dir, seeds: outcomes, epochs: train_spec.epochs, seconds, note: None })
+}
+
+impl TrainingReport {
+    /// Validates every seed's checkpoint open-loop (`validate_checkpoints`) and keeps the results with the seeds.
+    pub fn validate(&mut self, spec: &ExperimentSpec, device: tch::Device) -> Result<(), crate::Error> {
+        let paths: Vec<PathBuf> = self.seeds.iter().map(|o| o.checkpoint.clone()).collect();
+        match validate_checkpoints(spec, &paths, device)? {
+            Some(results) => {
+                for (o, r) in self.seeds.iter_mut().zip(results) {
+                    o.open_loop = Some(r);
+                }
             }
-            None
+            None => self.note = Some(NO_OPEN_LOOP_TRUTH.to_string()),
         }
-        DataSpec::File(_) => {
-            Some("open-loop validation of models learned from recorded data is not built yet".to_string())
-        }
+        Ok(())
+    }
+}
+
+/// Why models learned from recorded data get no open-loop validation.
+pub const NO_OPEN_LOOP_TRUTH: &str =
+    "open-loop validation of models learned from recorded data is not built yet (there is no simulator to compare with)";
+
+/// The open-loop validation (paper Fig. 8) of each checkpoint, all rolled out together under the spec's `validate:`
+/// commands; None when the data is recorded. Each prediction is named `open_loop_prediction`.
+pub fn validate_checkpoints(
+    spec: &ExperimentSpec,
+    checkpoints: &[PathBuf],
+    device: tch::Device,
+) -> Result<Option<Vec<OpenLoopOutcome>>, crate::Error> {
+    let DataSpec::Simulate(s) = &spec.data else { return Ok(None) };
+    if checkpoints.is_empty() {
+        return Ok(Some(Vec::new()));
+    }
+    let plant = crate::plant::build(&spec.plant);
+    let truth = open_loop_truth(spec, plant.as_ref(), VALIDATE_STREAM).expect("simulated data has a truth");
+    let states = &truth.states;
+    let model = LearnedModel::load(checkpoints, device).map_err(model_error)?;
+    let ol = open_loop(&model, &states[..truth.nx], &truth.commands, states);
+    let mut columns = vec!["time".to_string()];
+    columns.extend(model.cards[0].state_names.iter().cloned());
+    let with_time = |rows: &mut dyn Iterator<Item = Vec<f32>>| -> Vec<f32> {
+        rows.enumerate().flat_map(|(t, r)| std::iter::once((t as f64 * s.dt) as f32).chain(r)).collect()
     };
-    Ok(TrainingReport { dir, seeds: outcomes, epochs: train_spec.epochs, seconds, note })
+    let truth_rows = with_time(&mut states.chunks(truth.nx).map(|r| r.iter().map(|&v| v as f32).collect()));
+    let trajectory = |name: &str, data: Vec<f32>| crate::store::Trajectory {
+        name: name.to_string(),
+        columns: columns.clone(),
+        data,
+    };
+    Ok(Some(
+        (0..checkpoints.len())
+            .map(|k| OpenLoopOutcome {
+                iae: ol.iae[k].clone(),
+                total: ol.total[k],
+                prediction: trajectory(
+                    "open_loop_prediction",
+                    with_time(&mut ol.rollouts[k].chunks(truth.nx).map(<[f32]>::to_vec)),
+                ),
+                truth: trajectory("open_loop_truth", truth_rows.clone()),
+            })
+            .collect(),
+    ))
 }
 
 fn model_error(e: crate::model::ModelError) -> crate::Error {
