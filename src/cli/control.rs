@@ -30,8 +30,14 @@ pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
     let c = &spec.control;
     let seeds: Vec<u64> =
         (0..args.models.len() as u64).map(|k| crate::rng::Rng::new(spec.seed).fork(4).fork(k).next_u64()).collect();
-    let mut nempc = Nempc::new(Box::new(LearnedRollout::new(model)), c, plant.bounds(), &task.states, &seeds)
-        .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    let mut nempc = Nempc::new(
+        Box::new(LearnedRollout::for_spec(model, c.nempc.precision)),
+        c,
+        plant.bounds(),
+        &task.states,
+        &seeds,
+    )
+    .map_err(|e| crate::Error::BadInput(e.to_string()))?;
     let results = run_trials(plant, &mut nempc, c, &task.reference, &task.states, &task.x0, spec.seed)
         .map_err(|e| crate::Error::Run(e.to_string()))?;
     let mut s = format!(

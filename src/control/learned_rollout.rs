@@ -55,6 +55,17 @@ struct HalfNet {
 const LEAKY_SLOPE: f32 = 0.01;
 
 impl LearnedRollout {
+    /// The fastest path for `model` at the precision a spec asks for.
+    pub fn for_spec(model: LearnedModel, precision: crate::spec::RolloutPrecision) -> Self {
+        use crate::spec::RolloutPrecision as P;
+        let precision = match precision {
+            P::F32 => Precision::F32,
+            P::F16 => Precision::F16,
+            P::Bf16 => Precision::Bf16,
+        };
+        Self::with(model, RolloutKernel::Auto, precision)
+    }
+
     /// The fastest exact-precision path for `model`.
     pub fn new(model: LearnedModel) -> Self {
         Self::with(model, RolloutKernel::Auto, Precision::F32)

@@ -259,7 +259,7 @@ pub fn nempc_job(
     let outcome = crate::model::LearnedModel::load(&paths, device)
         .map_err(|e| crate::Error::BadInput(e.to_string()))
         .and_then(|model| {
-            let model = Box::new(crate::control::LearnedRollout::new(model));
+            let model = Box::new(crate::control::LearnedRollout::for_spec(model, c.nempc.precision));
             nempc_trials(spec, task, model, &seeds, &mut |done, steps| {
                 bar.set(done as u64, format!("step {done}/{steps}, {} models", jobs.len()));
                 stop_if_interrupted()

@@ -77,7 +77,7 @@ impl TrialObjective {
                 open_loop(&model, &truth.states[..truth.nx], &truth.commands, &truth.states).total[0]
             }
             Self::Control(short, task) => {
-                let rollout = Box::new(crate::control::LearnedRollout::new(model));
+                let rollout = Box::new(crate::control::LearnedRollout::for_spec(model, short.control.nempc.precision));
                 let results = nempc_trials(short, task, rollout, &[seed], &mut |_, _| {
                     if super::interrupt::requested() {
                         std::ops::ControlFlow::Break(())

@@ -190,8 +190,24 @@ pub struct NempcSpec {
     pub r: Vec<f64>,
     /// Multiplies the state cost of the last horizon step.
     pub terminal_weight: f64,
-    /// Seed the next step's population with the best trajectory shifted by one step.
+    /// Before each step, move every kept candidate one control step forward along its interpolated trajectory
+    /// (our improvement on MoLDy, which reuses the population as it was); no effect with one knot.
     pub shift_warm_start: bool,
+    /// Arithmetic of a learned model's network in the rollout: `f32`, or `f16` / `bf16` for speed at a measured
+    /// accuracy cost (`moldy bench nempc`). The analytical plant always runs in f64.
+    pub precision: RolloutPrecision,
+}
+
+/// Element type of a learned model's rollout arithmetic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RolloutPrecision {
+    #[default]
+    F32,
+    /// IEEE half precision: the fused AVX512-FP16 kernel where the CPU has it, libtorch fp16 otherwise.
+    F16,
+    /// bfloat16 on libtorch (AMX on CPUs that have it, tensor cores on GPUs).
+    Bf16,
 }
 
 impl Default for NempcSpec {
@@ -210,6 +226,7 @@ impl Default for NempcSpec {
             r: Vec::new(),
             terminal_weight: 1.0,
             shift_warm_start: false,
+            precision: RolloutPrecision::F32,
         }
     }
 }
@@ -661,6 +678,7 @@ nempc:
   mutation_noise: {kind: fraction, value: 0.0036}
   terminal_weight: 1.0
   shift_warm_start: false
+  precision: f32
 pid: {tune: true, kp: 100.0, ki: 0.0, kd: 0.0, derivative_filter: 0.05}
 baselines: [pid, analytical]
 models: {kind: all}

@@ -21,8 +21,8 @@ mod validate;
 pub use check::{check, Problem};
 pub use control::{
     check_control, AllModels, Baseline, ControlSpec, ElitismSelection, FileReference, ModelSelection, MutationNoise,
-    NempcSpec, NoiseValue, PidSpec, RampReference, ReferenceSpec, Selection, SineReference, SquareReference,
-    StepsReference, TopK, TournamentSelection,
+    NempcSpec, NoiseValue, PidSpec, RampReference, ReferenceSpec, RolloutPrecision, Selection, SineReference,
+    SquareReference, StepsReference, TopK, TournamentSelection,
 };
 pub use data::{
     DataSpec, FileSpec, GeneratorSpec, Normalization, RandomGenerator, SimulateSpec, SineGenerator, StepGenerator,

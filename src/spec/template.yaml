@@ -144,7 +144,8 @@ control:
     q: []                # weights on the state errors, one per state of interest; [] = 1 each
     r: []                # weights on command changes, one per plant input; [] = 0 each
     terminal_weight: 1.0 # multiplies the state cost of the last horizon step
-    shift_warm_start: false  # seed each step with the last best trajectory shifted by one step
+    shift_warm_start: false  # move the kept candidates one step forward before each step (needs knots > 1)
+    precision: f32           # f32 | f16 | bf16: a learned model's rollout arithmetic (speed vs accuracy)
   pid:                   # the differential PID baseline
     tune: true           # tune the gains on the reference, starting from those below
     kp: 100.0            # input units per rad
