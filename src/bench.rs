@@ -110,17 +110,24 @@ fn train(quick: bool) -> Vec<Measurement> {
     let dataset = random_grub_dataset(150_000, "bench", 0);
     let members =
         std::env::var("MOLDY_BENCH_MEMBERS").ok().and_then(|v| v.parse().ok()).unwrap_or(if quick { 4 } else { 20 });
-    let epochs = if quick { 1 } else { 2 };
+    let epochs = if quick { 1 } else { 3 };
     let base =
         TrainSpec { hidden_nodes: 1024, loss: LossMetric::SmoothL1, batch_size: 512, epochs, ..Default::default() };
     let mut no_stop = |_: &crate::model::EpochReport| Vec::new();
     let device = tch::Device::Cpu;
+    // Per epoch: a run of `epochs` less a run of none, so the one-time setup (normalized copies of the data, the
+    // initial weights) is not counted as training.
     let mut time_epochs = |seeds: &[u64], engine: Engine| {
-        let t = Instant::now();
-        let trained = crate::model::train_with(&dataset, &base, seeds, device, &mut no_stop, engine)
-            .expect("bench training runs");
-        std::hint::black_box(&trained.members);
-        t.elapsed().as_secs_f64() / epochs as f64
+        let mut wall = |epochs: usize| {
+            let spec = TrainSpec { epochs, ..base.clone() };
+            let t = Instant::now();
+            let trained = crate::model::train_with(&dataset, &spec, seeds, device, &mut no_stop, engine)
+                .expect("bench training runs");
+            std::hint::black_box(&trained.members);
+            t.elapsed().as_secs_f64()
+        };
+        let setup = wall(0);
+        (wall(epochs) - setup).max(0.0) / epochs as f64
     };
     let libtorch = time_epochs(&[1], Engine::Libtorch);
     let lone = time_epochs(&[1], Engine::Auto);

@@ -34,10 +34,12 @@ impl Optimizer {
         tch::no_grad(|| {
             for (i, p) in params.iter().enumerate() {
                 let lr = lr.view([-1, 1, 1]);
-                let mut g = grads[i].shallow_clone();
-                if self.weight_decay != 0.0 {
-                    g += *p * self.weight_decay;
-                }
+                // Not in place: the caller's gradient stays as it was.
+                let g = if self.weight_decay != 0.0 {
+                    &grads[i] + *p * self.weight_decay
+                } else {
+                    grads[i].shallow_clone()
+                };
                 let update = match self.kind {
                     OptimizerKind::Sgd => g * &lr,
                     OptimizerKind::Adam => {
@@ -62,6 +64,48 @@ impl Optimizer {
                 let _ = p.f_sub_(&update).expect("a parameter update keeps its shape");
             }
         });
+    }
+}
+
+impl Optimizer {
+    /// The same update as `step`, computed on the host in one pass per parameter: for CPU float tensors outside
+    /// autograd (the shallow kernel's training), where a dozen small libtorch ops per parameter would cost more
+    /// than the arithmetic. `lr` holds one rate per member.
+    pub fn step_host(&mut self, params: &mut [Tensor], grads: &[Tensor], lr: &[f32]) {
+        use super::shallow_kernel::{host, host_mut};
+        self.step += 1;
+        let t = self.step;
+        let (b1, b2) = (ADAM_BETAS.0 as f32, ADAM_BETAS.1 as f32);
+        let bc1 = (1.0 - ADAM_BETAS.0.powi(t)) as f32;
+        let bc2_sqrt = ((1.0 - ADAM_BETAS.1.powi(t)) as f32).sqrt();
+        let wd = self.weight_decay as f32;
+        for (i, p) in params.iter_mut().enumerate() {
+            let (p, g) = (host_mut(p), host(&grads[i]));
+            let (m1, m2) = (host_mut(&mut self.first[i]), host_mut(&mut self.second[i]));
+            let per_member = p.len() / lr.len();
+            for (j, pj) in p.iter_mut().enumerate() {
+                let lr = lr[j / per_member];
+                let g = if wd != 0.0 { g[j] + *pj * wd } else { g[j] };
+                let update = match self.kind {
+                    OptimizerKind::Sgd => g * lr,
+                    OptimizerKind::Adam => {
+                        m1[j] = m1[j] * b1 + g * (1.0 - b1);
+                        m2[j] = m2[j] * b2 + g * g * (1.0 - b2);
+                        m1[j] / (m2[j].sqrt() / bc2_sqrt + ADAM_EPS as f32) * (lr / bc1)
+                    }
+                    OptimizerKind::Adagrad => {
+                        m2[j] += g * g;
+                        g / (m2[j].sqrt() + ADAGRAD_EPS as f32) * lr
+                    }
+                    OptimizerKind::Rmsprop => {
+                        let a = RMSPROP_ALPHA as f32;
+                        m2[j] = m2[j] * a + g * g * (1.0 - a);
+                        g / (m2[j].sqrt() + RMSPROP_EPS as f32) * lr
+                    }
+                };
+                *pj -= update;
+            }
+        }
     }
 }
 
@@ -91,6 +135,28 @@ mod tests {
             opt.step(&[&p], &[p.grad()], &lr);
         }
         Vec::try_from(&p.detach().flatten(0, -1)).unwrap()
+    }
+
+    #[test]
+    fn the_host_update_matches_the_libtorch_one() {
+        for kind in [OptimizerKind::Sgd, OptimizerKind::Adam, OptimizerKind::Adagrad, OptimizerKind::Rmsprop] {
+            let p0 = Tensor::randn([2, 3, 5], (Kind::Float, Device::Cpu));
+            let lr = [0.01f32, 0.003];
+            let lr_t = Tensor::from_slice(&lr);
+            let mut on_torch = p0.copy();
+            let mut on_host = p0.copy();
+            let mut a = Optimizer::new(kind, 0.01, &[&on_torch]);
+            let mut b = Optimizer::new(kind, 0.01, &[&on_host]);
+            for step in 0..5 {
+                let g = Tensor::randn([2, 3, 5], (Kind::Float, Device::Cpu)) * (step + 1) as f64;
+                a.step(&[&on_torch], std::slice::from_ref(&g), &lr_t);
+                b.step_host(std::slice::from_mut(&mut on_host), &[g], &lr);
+                on_torch = on_torch.shallow_clone();
+            }
+            let d = (&on_torch - &on_host).abs().max().double_value(&[]);
+            let moved = (&on_torch - &p0).abs().max().double_value(&[]);
+            assert!(d < 1e-6 * moved.max(1.0) && moved > 1e-4, "{kind:?}: differ by {d}, moved {moved}");
+        }
     }
 
     #[test]

@@ -15,10 +15,22 @@ use crate::spec::{Activation, LossMetric, TrainSpec};
 /// Rows per chunk: one parallel task, and the unit of the fixed summation order.
 const CHUNK: usize = 128;
 
-/// Why a one-hidden-layer training can or cannot use the kernel (`MOLDY_TRAIN_KERNEL=libtorch` turns it off).
-pub fn usable(spec: &TrainSpec, device: Device) -> bool {
+/// Hidden width rounded up to whole registers: a chunk's activations are kept as `[h / 16][CHUNK][16]`, so that
+/// the rows of one block of hidden units are contiguous.
+fn padded(h: usize) -> usize {
+    h.div_ceil(16) * 16
+}
+
+/// The widest input and output the kernel's register tiles hold.
+const MAX_IN: usize = 16;
+const MAX_OUT: usize = 8;
+
+/// Whether a training of `inputs → outputs` can use the kernel (`MOLDY_TRAIN_KERNEL=libtorch` turns it off).
+pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -> bool {
     device == Device::Cpu
         && spec.extra_hidden_layers == 0
+        && inputs <= MAX_IN
+        && outputs <= MAX_OUT
         && spec.dropout == 0.0
         && std::env::var("MOLDY_TRAIN_KERNEL").map_or(true, |v| v != "libtorch")
         && cpu_has_avx512()
@@ -176,10 +188,11 @@ impl ShallowKernel {
         let chunks = b.div_ceil(CHUNK);
         // Per-chunk blocks, padded to whole chunks: member m's rows start at block m · chunks, in order.
         let stride = chunks * CHUNK * o;
-        scratch.hidden.resize(e * chunks * CHUNK * h, 0.0);
+        let slot = CHUNK * padded(h);
+        scratch.hidden.resize(e * chunks * slot, 0.0);
         scratch.pred.resize(e * stride, 0.0);
         scratch.grad_out.resize(e * stride, 0.0);
-        let hidden_chunks = scratch.hidden.par_chunks_mut(CHUNK * h);
+        let hidden_chunks = scratch.hidden.par_chunks_mut(slot);
         let pred_chunks = scratch.pred.par_chunks_mut(CHUNK * o);
         hidden_chunks.zip(pred_chunks).enumerate().for_each(|(t, (hid, pred))| {
             let (m, c) = (t / chunks, t % chunks);
@@ -304,7 +317,8 @@ impl ShallowKernel {
                 return;
             }
             let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
-            let hid = &hidden[t * CHUNK * h..(t + 1) * CHUNK * h];
+            let slot = CHUNK * padded(h);
+            let hid = &hidden[t * slot..(t + 1) * slot];
             let g = &grad_out[t * CHUNK * o..(t + 1) * CHUNK * o];
             self.backward_chunk(&members[m], data, r, hid, g, part);
         });
@@ -367,32 +381,32 @@ fn sign(v: f32) -> f32 {
 }
 
 /// The floats of a contiguous CPU float tensor.
-fn host(t: &Tensor) -> &[f32] {
+pub(super) fn host(t: &Tensor) -> &[f32] {
     assert!(t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous(), "a contiguous CPU float tensor");
     // SAFETY: the tensor owns `numel` contiguous floats and is not written while the slice lives (training is
     // single-threaded over its parameters between optimizer steps).
     unsafe { std::slice::from_raw_parts(t.data_ptr() as *const f32, t.numel()) }
 }
 
-fn host_mut(t: &mut Tensor) -> &mut [f32] {
+pub(super) fn host_mut(t: &mut Tensor) -> &mut [f32] {
     assert!(t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous(), "a contiguous CPU float tensor");
     // SAFETY: as `host`; the `&mut Tensor` makes this the only view.
     unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, t.numel()) }
 }
 
-/// The AVX-512 bodies: `R` rows at a time and 16 hidden units per register (the last block masked), so each weight
-/// block is loaded once per `R` rows and a row's activations and hidden gradient stay in registers.
+/// The AVX-512 bodies: 16 hidden units per register (the last block masked), hidden units outer and rows inner, so a
+/// block of each weight and weight gradient lives in registers while every row of a chunk passes through it.
 #[cfg(target_arch = "x86_64")]
 mod simd {
     use std::arch::x86_64::*;
 
-    use super::{HostSplit, Member, ShallowKernel};
+    use super::{HostSplit, Member, ShallowKernel, CHUNK, MAX_IN, MAX_OUT};
     use crate::spec::Activation;
 
-    /// Rows computed together.
-    const R: usize = 4;
     /// Floats per register.
     const L: usize = 16;
+    /// Rows whose output sums (`TILE × outputs` registers' worth) stay in L1 during the forward pass.
+    const TILE: usize = 32;
 
     /// Lanes of the block at `j` that lie inside `h`.
     fn lanes(j: usize, h: usize) -> __mmask16 {
@@ -403,12 +417,9 @@ mod simd {
         }
     }
 
-    /// The input rows of `group`, `[R, n]`, zero-padded when the group is short.
-    fn gather(xs: &mut [f32], x: &[f32], group: &[usize], n: usize) {
-        xs.iter_mut().for_each(|v| *v = 0.0);
-        for (rr, &row) in group.iter().enumerate() {
-            xs[rr * n..(rr + 1) * n].copy_from_slice(&x[row * n..(row + 1) * n]);
-        }
+    /// The input rows of a chunk, `[rows, n]`, contiguous.
+    fn gather(x: &[f32], rows: &[usize], n: usize) -> Vec<f32> {
+        rows.iter().flat_map(|&row| x[row * n..(row + 1) * n].iter().copied()).collect()
     }
 
     #[target_feature(enable = "avx512f")]
@@ -449,7 +460,8 @@ mod simd {
         }
     }
 
-    /// Forward pass of a chunk's rows: hidden activations into `hid` (`[rows, h]`), predictions into `pred`.
+    /// Forward pass of a chunk's rows: hidden activations into `hid` (`[h / 16][CHUNK][16]`), predictions into
+    /// `pred`. Hidden units outer, rows inner: a block of both layers' weights stays in registers for every row.
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn forward(
         k: &ShallowKernel,
@@ -460,54 +472,54 @@ mod simd {
         pred: &mut [f32],
     ) {
         let (n, h, o) = (k.n_in, k.hidden, k.n_out);
-        assert!(hid.len() >= rows.len().div_ceil(R) * R * h && pred.len() >= rows.len() * o);
-        let mut xs = vec![0.0f32; R * n];
-        for (g, group) in rows.chunks(R).enumerate() {
-            gather(&mut xs, &data.x, group, n);
-            let hid = &mut hid[g * R * h..(g + 1) * R * h];
-            let mut j = 0;
-            while j < h {
+        let blocks = h.div_ceil(L);
+        assert!(n <= MAX_IN && o <= MAX_OUT && rows.len() <= CHUNK);
+        assert!(hid.len() >= blocks * CHUNK * L && pred.len() >= rows.len() * o);
+        let xs = gather(&data.x, rows, n);
+        let mut sums = vec![_mm512_setzero_ps(); rows.len() * o];
+        // Rows in tiles whose output sums stay in L1.
+        for tile in (0..rows.len()).step_by(TILE) {
+            let tile = tile..(tile + TILE).min(rows.len());
+            for block in 0..blocks {
+                let j = block * L;
                 let mask = lanes(j, h);
-                // SAFETY: masked lanes stay inside each row of `h` floats.
+                // SAFETY: masked lanes stay inside each row of `h` weights; `hid` holds `blocks` blocks of CHUNK
+                // rows.
                 unsafe {
                     let b1 = _mm512_maskz_loadu_ps(mask, m.b1.as_ptr().add(j));
-                    let mut acc = [b1; R];
-                    for i in 0..n {
-                        let w = _mm512_maskz_loadu_ps(mask, m.w1.as_ptr().add(i * h + j));
-                        for (rr, a) in acc.iter_mut().enumerate() {
-                            *a = _mm512_fmadd_ps(_mm512_set1_ps(xs[rr * n + i]), w, *a);
+                    let mut w1 = [_mm512_setzero_ps(); MAX_IN];
+                    for (i, w) in w1.iter_mut().enumerate().take(n) {
+                        *w = _mm512_maskz_loadu_ps(mask, m.w1.as_ptr().add(i * h + j));
+                    }
+                    let mut w2 = [_mm512_setzero_ps(); MAX_OUT];
+                    for (out, w) in w2.iter_mut().enumerate().take(o) {
+                        *w = _mm512_maskz_loadu_ps(mask, m.w2t.as_ptr().add(out * h + j));
+                    }
+                    for r in tile.clone() {
+                        let mut a = b1;
+                        for (i, w) in w1.iter().enumerate().take(n) {
+                            a = _mm512_fmadd_ps(_mm512_set1_ps(xs[r * n + i]), *w, a);
+                        }
+                        let a = activate(k.activation, a);
+                        _mm512_storeu_ps(hid.as_mut_ptr().add((block * CHUNK + r) * L), a);
+                        for (out, w) in w2.iter().enumerate().take(o) {
+                            let s = &mut sums[r * o + out];
+                            *s = _mm512_fmadd_ps(a, *w, *s);
                         }
                     }
-                    for (rr, a) in acc.iter().enumerate() {
-                        _mm512_mask_storeu_ps(hid.as_mut_ptr().add(rr * h + j), mask, activate(k.activation, *a));
-                    }
                 }
-                j += L;
             }
-            for out in 0..o {
-                let mut acc = [_mm512_setzero_ps(); R];
-                let mut j = 0;
-                while j < h {
-                    let mask = lanes(j, h);
-                    // SAFETY: as above.
-                    unsafe {
-                        let w = _mm512_maskz_loadu_ps(mask, m.w2t.as_ptr().add(out * h + j));
-                        for (rr, a) in acc.iter_mut().enumerate() {
-                            let y = _mm512_maskz_loadu_ps(mask, hid.as_ptr().add(rr * h + j));
-                            *a = _mm512_fmadd_ps(y, w, *a);
-                        }
-                    }
-                    j += L;
-                }
-                for (rr, a) in acc.iter().enumerate().take(group.len()) {
-                    pred[(g * R + rr) * o + out] = m.b2[out] + _mm512_reduce_add_ps(*a);
-                }
+        }
+        for (r, p) in pred.chunks_mut(o).take(rows.len()).enumerate() {
+            for (out, v) in p.iter_mut().enumerate() {
+                *v = m.b2[out] + _mm512_reduce_add_ps(sums[r * o + out]);
             }
         }
     }
 
     /// A chunk's partial gradient into `part`: `dW1 [in, h]`, `db1 [h]`, `dW2ᵀ [out, h]`, `db2 [out]`, from its
-    /// kept activations `hid` and the loss gradient `g` (`[rows, out]`).
+    /// kept activations `hid` and the loss gradient `g` (`[rows, out]`). Hidden units outer, rows inner: a block of
+    /// every weight gradient is accumulated in registers over all the chunk's rows and written once.
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn backward(
         k: &ShallowKernel,
@@ -519,64 +531,53 @@ mod simd {
         part: &mut [f32],
     ) {
         let (n, h, o) = (k.n_in, k.hidden, k.n_out);
-        assert!(part.len() == (n + 1 + o) * h + o && hid.len() >= rows.len().div_ceil(R) * R * h);
-        part.iter_mut().for_each(|v| *v = 0.0);
-        let mut xs = vec![0.0f32; R * n];
-        let mut gs = vec![0.0f32; R * o];
+        assert!(n <= MAX_IN && o <= MAX_OUT && rows.len() <= CHUNK);
+        assert!(part.len() == (n + 1 + o) * h + o && hid.len() >= h.div_ceil(L) * CHUNK * L);
+        assert!(g.len() >= rows.len() * o);
+        let xs = gather(&data.x, rows, n);
         let (dw1, rest) = part.split_at_mut(n * h);
         let (db1, rest) = rest.split_at_mut(h);
         let (dw2t, db2) = rest.split_at_mut(o * h);
-        for (grp, group) in rows.chunks(R).enumerate() {
-            gather(&mut xs, &data.x, group, n);
-            // Padding rows have a zero gradient, so they add nothing.
-            gs.iter_mut().for_each(|v| *v = 0.0);
-            gs[..group.len() * o].copy_from_slice(&g[grp * R * o..(grp * R + group.len()) * o]);
-            for rr in 0..group.len() {
-                for out in 0..o {
-                    db2[out] += gs[rr * o + out];
+        for (out, d) in db2.iter_mut().enumerate() {
+            *d = (0..rows.len()).fold(0.0f32, |s, r| s + g[r * o + out]);
+        }
+        for block in 0..h.div_ceil(L) {
+            let j = block * L;
+            let mask = lanes(j, h);
+            // SAFETY: masked lanes stay inside each row of `h` floats; `i < n` and `out < o` rows exist.
+            unsafe {
+                let mut w2 = [_mm512_setzero_ps(); MAX_OUT];
+                for (out, w) in w2.iter_mut().enumerate().take(o) {
+                    *w = _mm512_maskz_loadu_ps(mask, m.w2t.as_ptr().add(out * h + j));
                 }
-            }
-            let hid = &hid[grp * R * h..(grp + 1) * R * h];
-            let mut j = 0;
-            while j < h {
-                let mask = lanes(j, h);
-                // SAFETY: masked lanes stay inside each row of `h` floats.
-                unsafe {
-                    let mut y = [_mm512_setzero_ps(); R];
-                    for (rr, v) in y.iter_mut().enumerate() {
-                        *v = _mm512_maskz_loadu_ps(mask, hid.as_ptr().add(rr * h + j));
-                    }
-                    let mut dh = [_mm512_setzero_ps(); R];
-                    for out in 0..o {
-                        let w = _mm512_maskz_loadu_ps(mask, m.w2t.as_ptr().add(out * h + j));
-                        let at = dw2t.as_mut_ptr().add(out * h + j);
-                        let mut acc = _mm512_maskz_loadu_ps(mask, at);
-                        for rr in 0..R {
-                            let gk = _mm512_set1_ps(gs[rr * o + out]);
-                            dh[rr] = _mm512_fmadd_ps(gk, w, dh[rr]);
-                            acc = _mm512_fmadd_ps(gk, y[rr], acc);
+                let mut acc1 = [_mm512_setzero_ps(); MAX_IN];
+                let mut acc2 = [_mm512_setzero_ps(); MAX_OUT];
+                let mut bias = _mm512_setzero_ps();
+                for r in 0..rows.len() {
+                    let y = _mm512_loadu_ps(hid.as_ptr().add((block * CHUNK + r) * L));
+                    let mut dh = _mm512_setzero_ps();
+                    for out in 0..MAX_OUT {
+                        if out < o {
+                            let gk = _mm512_set1_ps(g[r * o + out]);
+                            dh = _mm512_fmadd_ps(gk, w2[out], dh);
+                            acc2[out] = _mm512_fmadd_ps(gk, y, acc2[out]);
                         }
-                        _mm512_mask_storeu_ps(at, mask, acc);
                     }
-                    for rr in 0..R {
-                        dh[rr] = derivative(k.activation, dh[rr], y[rr]);
-                    }
-                    let at = db1.as_mut_ptr().add(j);
-                    let mut acc = _mm512_maskz_loadu_ps(mask, at);
-                    for d in &dh {
-                        acc = _mm512_add_ps(acc, *d);
-                    }
-                    _mm512_mask_storeu_ps(at, mask, acc);
-                    for i in 0..n {
-                        let at = dw1.as_mut_ptr().add(i * h + j);
-                        let mut acc = _mm512_maskz_loadu_ps(mask, at);
-                        for (rr, d) in dh.iter().enumerate() {
-                            acc = _mm512_fmadd_ps(_mm512_set1_ps(xs[rr * n + i]), *d, acc);
+                    let dh = derivative(k.activation, dh, y);
+                    bias = _mm512_add_ps(bias, dh);
+                    for (i, a) in acc1.iter_mut().enumerate() {
+                        if i < n {
+                            *a = _mm512_fmadd_ps(_mm512_set1_ps(xs[r * n + i]), dh, *a);
                         }
-                        _mm512_mask_storeu_ps(at, mask, acc);
                     }
                 }
-                j += L;
+                for (i, a) in acc1.iter().enumerate().take(n) {
+                    _mm512_mask_storeu_ps(dw1.as_mut_ptr().add(i * h + j), mask, *a);
+                }
+                for (out, a) in acc2.iter().enumerate().take(o) {
+                    _mm512_mask_storeu_ps(dw2t.as_mut_ptr().add(out * h + j), mask, *a);
+                }
+                _mm512_mask_storeu_ps(db1.as_mut_ptr().add(j), mask, bias);
             }
         }
     }
@@ -617,7 +618,7 @@ mod tests {
     /// Hidden width 37 leaves a masked tail block; 150 rows make a full and a partial chunk and a short row group.
     #[test]
     fn gradients_and_losses_match_autograd_for_every_loss_and_activation() {
-        if !usable(&TrainSpec::default(), Device::Cpu) {
+        if !usable(&TrainSpec::default(), Device::Cpu, 5, 3) {
             eprintln!("skipped: this CPU lacks AVX-512, so training always takes the libtorch path");
             return;
         }
@@ -669,7 +670,7 @@ mod tests {
 
     #[test]
     fn inactive_and_diverged_members_get_zero_gradients_and_evaluate_matches_batched_losses() {
-        if !usable(&TrainSpec::default(), Device::Cpu) {
+        if !usable(&TrainSpec::default(), Device::Cpu, 5, 3) {
             eprintln!("skipped: this CPU lacks AVX-512");
             return;
         }
@@ -702,5 +703,64 @@ mod tests {
         };
         let want = (batch_loss(0, 64) * 64.0 + batch_loss(64, 26) * 26.0) / 90.0;
         assert!((got[0] - want).abs() < 1e-5 * want, "{} vs {want}", got[0]);
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// `cargo test --release timing -- --ignored --nocapture`: where an epoch's time goes (not a pass/fail test).
+    #[test]
+    #[ignore]
+    fn epoch_parts() {
+        let (n, h, o, rows, b) = (12usize, 1024usize, 8usize, 120_000usize, 512usize);
+        let mut rng = Rng::new(1);
+        let x = Tensor::from_slice(&(0..rows * n).map(|_| rng.normal() as f32).collect::<Vec<_>>())
+            .view([rows as i64, n as i64]);
+        let y = Tensor::from_slice(&(0..rows * o).map(|_| rng.normal() as f32).collect::<Vec<_>>())
+            .view([rows as i64, o as i64]);
+        let data = HostSplit::new(&x, &y);
+        let spec = TrainSpec { loss: LossMetric::SmoothL1, ..Default::default() };
+        let net = Network::new(&[n, h, o], Activation::Relu, 0.0, crate::spec::Init::XavierUniform, &[1], Device::Cpu);
+        let k = ShallowKernel::new(&net.sizes, &spec);
+        let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().zeros_like()).collect();
+        let mut scratch = Scratch::default();
+        let order: Vec<i64> = (0..rows as i64).collect();
+        let members = k.members(&net);
+        let rows_all: Vec<Vec<usize>> = vec![(0..b).collect()];
+        let t = std::time::Instant::now();
+        for _ in 0..rows / b {
+            k.forward_and_loss(&members, &data, &rows_all, b, &mut scratch);
+        }
+        let fwd = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        for _ in 0..rows / b {
+            k.backward(&members, &data, &rows_all, b, &mut scratch);
+        }
+        let bwd = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        for _ in 0..rows / b {
+            k.write_grads(&mut grads, &[true], b, &scratch);
+        }
+        eprintln!("write_grads {:.3} s", t.elapsed().as_secs_f64());
+        let t = std::time::Instant::now();
+        for _ in 0..rows / b {
+            std::hint::black_box(k.members(&net));
+        }
+        eprintln!("members {:.3} s", t.elapsed().as_secs_f64());
+        let t = std::time::Instant::now();
+        for s in 0..rows / b {
+            k.train_batch(&net, &mut grads, &data, &order, s * b, b, &[true], &mut scratch);
+        }
+        let all = t.elapsed().as_secs_f64();
+        let flop = |per_row: usize| (per_row * (n * h + h * o) * rows) as f64;
+        eprintln!(
+            "threads {}: forward+loss {fwd:.3} s ({:.1} GFLOP/s), backward {bwd:.3} s ({:.1} GFLOP/s), train_batch {all:.3} s",
+            rayon::current_num_threads(),
+            flop(2) / fwd / 1e9,
+            flop(4) / bwd / 1e9
+        );
     }
 }

@@ -126,7 +126,8 @@ pub fn train_with(
     } else {
         seeds.len().max(1)
     };
-    let kernel = engine == Engine::Auto && shallow_kernel::usable(spec, device);
+    let (inputs, outputs) = (dataset.normalizers.inputs.scale.len(), dataset.normalizers.targets.scale.len());
+    let kernel = engine == Engine::Auto && shallow_kernel::usable(spec, device, inputs, outputs);
     train_in_groups(dataset, spec, seeds, device, observer, group, kernel)
 }
 
@@ -249,7 +250,8 @@ fn train_group(
             let b = batch.min(train.rows - start);
             if let Some((k, (host_train, _), grads, scratch)) = kernel.as_mut() {
                 let losses = k.train_batch(&net, grads, host_train, &order_host, start, b, &active, scratch);
-                optimizer.step(&params, grads, &lr);
+                let mut own: Vec<Tensor> = params.iter().map(|p| p.shallow_clone()).collect();
+                optimizer.step_host(&mut own, grads, &lr_host(&schedule.lr, &active));
                 for (s, l) in host_loss_sum.iter_mut().zip(losses) {
                     *s += l * b as f64;
                 }
@@ -346,8 +348,12 @@ fn epoch_order(shuffles: &mut [Rng], rows: usize) -> Vec<i64> {
 }
 
 fn lr_tensor(lr: &[f64], active: &[bool], device: Device) -> Tensor {
-    let v: Vec<f32> = lr.iter().zip(active).map(|(&l, &a)| if a { l as f32 } else { 0.0 }).collect();
-    Tensor::from_slice(&v).to_device(device)
+    Tensor::from_slice(&lr_host(lr, active)).to_device(device)
+}
+
+/// Each member's learning rate, 0 for a stopped member (which freezes it).
+fn lr_host(lr: &[f64], active: &[bool]) -> Vec<f32> {
+    lr.iter().zip(active).map(|(&l, &a)| if a { l as f32 } else { 0.0 }).collect()
 }
 
 fn to_host(t: &Tensor) -> Vec<f64> {
@@ -467,7 +473,7 @@ mod tests {
 
     #[test]
     fn the_shallow_kernel_trains_like_the_libtorch_path() {
-        if !shallow_kernel::usable(&spec(1), Device::Cpu) {
+        if !shallow_kernel::usable(&spec(1), Device::Cpu, 3, 2) {
             eprintln!("skipped: this CPU lacks AVX-512, so training always takes the libtorch path");
             return;
         }
