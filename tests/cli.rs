@@ -785,3 +785,28 @@ fn iae_objectives_are_evaluated_at_the_rungs_and_a_killed_study_resumes_on_them(
         assert_eq!(tuning_fingerprint(&again.0), expected, "kill point {point}");
     }
 }
+
+#[test]
+fn trials_that_share_an_architecture_train_together_with_the_results_they_get_alone() {
+    // A random sampler and no early stopping make the trials independent of the order they finish in, so asking
+    // three at a time must give the same trials, and (members of an ensemble being independent) the same results.
+    let common =
+        ["--set", "tune.sampler={kind: random}", "--set", "tune.scheduler={kind: none}", "--set", "tune.trials=6"];
+    let trials = |dir: &Path| {
+        db(
+            dir,
+            "SELECT level, number, params, state, epochs, printf('%.6g', objective) FROM tuning_trials ORDER BY 1, 2",
+        )
+    };
+    let alone = Scratch::new();
+    let run = moldy_in(&alone.0, &tiny_study(&common));
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let together = Scratch::new();
+    let mut args = tiny_study(&common);
+    args.extend_from_slice(&["--set", "tune.batch=3"]);
+    let run = moldy_in(&together.0, &args);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert!(run.stderr.contains("train as one ensemble"), "no two trials shared an architecture:\n{}", run.stderr);
+    assert_eq!(trials(&together.0), trials(&alone.0));
+    assert_eq!(trials(&alone.0).len(), 12);
+}

@@ -19,4 +19,6 @@ pub use learned::LearnedModel;
 pub use loss::member_loss;
 pub use network::{layer_sizes, Network};
 pub use open_loop::{open_loop, OpenLoop};
-pub use trainer::{train, train_with, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd, MemberResult, Trained};
+pub use trainer::{
+    train, train_members, train_with, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd, MemberResult, Trained,
+};

@@ -7,7 +7,8 @@ use crate::spec::LrSchedule;
 #[derive(Debug, Clone)]
 pub struct Schedule {
     kind: LrSchedule,
-    initial: f64,
+    /// Each member's initial (for cyclic: peak) learning rate.
+    initial: Vec<f64>,
     epochs: usize,
     pub lr: Vec<f64>,
     best: Vec<f64>,
@@ -17,12 +18,14 @@ pub struct Schedule {
 }
 
 impl Schedule {
-    pub fn new(kind: &LrSchedule, learning_rate: f64, epochs: usize, members: usize) -> Self {
+    /// One member per initial learning rate in `learning_rates`.
+    pub fn new(kind: &LrSchedule, learning_rates: &[f64], epochs: usize) -> Self {
+        let members = learning_rates.len();
         let mut s = Self {
             kind: kind.clone(),
-            initial: learning_rate,
+            initial: learning_rates.to_vec(),
             epochs,
-            lr: vec![learning_rate; members],
+            lr: learning_rates.to_vec(),
             best: vec![f64::INFINITY; members],
             bad_epochs: vec![0; members],
             cooldown: vec![0; members],
@@ -42,8 +45,9 @@ impl Schedule {
             let step = c.step_size_up as f64;
             let cycle = (1.0 + it / (2.0 * step)).floor();
             let x = (it / step - 2.0 * cycle + 1.0).abs();
-            let lr = c.base_lr + (self.initial - c.base_lr) * (1.0 - x).max(0.0);
-            self.lr.iter_mut().for_each(|v| *v = lr);
+            for (lr, peak) in self.lr.iter_mut().zip(&self.initial) {
+                *lr = c.base_lr + (peak - c.base_lr) * (1.0 - x).max(0.0);
+            }
         }
     }
 
@@ -53,8 +57,9 @@ impl Schedule {
             LrSchedule::Constant(_) | LrSchedule::Cyclic(_) => {}
             LrSchedule::Linear(l) => {
                 let done = ((epoch + 1) as f64 / self.epochs as f64).min(1.0);
-                let lr = self.initial * (1.0 + (l.end_factor - 1.0) * done);
-                self.lr.iter_mut().for_each(|v| *v = lr);
+                for (lr, initial) in self.lr.iter_mut().zip(&self.initial) {
+                    *lr = initial * (1.0 + (l.end_factor - 1.0) * done);
+                }
             }
             LrSchedule::ReduceOnPlateau(p) => {
                 for (k, &v) in val_loss.iter().enumerate().take(self.lr.len()) {
@@ -92,9 +97,8 @@ mod tests {
     fn plateau_cuts_after_patience_and_independently_per_member() {
         let mut s = Schedule::new(
             &LrSchedule::ReduceOnPlateau(PlateauSchedule { patience: 2, ..Default::default() }),
-            1.0,
+            &[1.0, 1.0],
             10,
-            2,
         );
         // Member 0 stalls at 1.0; member 1 keeps improving.
         for (e, v1) in [1.0, 0.9, 0.8, 0.7].iter().enumerate() {
@@ -106,9 +110,8 @@ mod tests {
         // An improvement smaller than the relative threshold (1e-4) does not count.
         let mut t = Schedule::new(
             &LrSchedule::ReduceOnPlateau(PlateauSchedule { patience: 0, ..Default::default() }),
-            1.0,
+            &[1.0],
             10,
-            1,
         );
         t.after_epoch(0, &[1.0]);
         t.after_epoch(1, &[0.99995]);
@@ -117,17 +120,20 @@ mod tests {
 
     #[test]
     fn linear_and_cyclic_follow_their_formulas() {
-        let mut l = Schedule::new(&LrSchedule::Linear(LinearSchedule { end_factor: 0.5 }), 1.0, 4, 1);
-        l.after_epoch(1, &[0.0]);
-        assert!((l.lr[0] - 0.75).abs() < 1e-12);
-        l.after_epoch(3, &[0.0]);
+        // Each member scales from its own initial rate.
+        let mut l = Schedule::new(&LrSchedule::Linear(LinearSchedule { end_factor: 0.5 }), &[1.0, 0.1], 4);
+        l.after_epoch(1, &[0.0, 0.0]);
+        assert!((l.lr[0] - 0.75).abs() < 1e-12 && (l.lr[1] - 0.075).abs() < 1e-12);
+        l.after_epoch(3, &[0.0, 0.0]);
         assert!((l.lr[0] - 0.5).abs() < 1e-12);
-        let mut c = Schedule::new(&LrSchedule::Cyclic(CyclicSchedule { base_lr: 0.0, step_size_up: 4 }), 1.0, 4, 1);
+        let mut c =
+            Schedule::new(&LrSchedule::Cyclic(CyclicSchedule { base_lr: 0.0, step_size_up: 4 }), &[1.0, 2.0], 4);
         let mut seen = Vec::new();
         for _ in 0..8 {
             c.after_batch();
             seen.push(c.lr[0]);
         }
         assert_eq!(seen, vec![0.25, 0.5, 0.75, 1.0, 0.75, 0.5, 0.25, 0.0]);
+        assert_eq!(c.lr[1], 0.0);
     }
 }

@@ -119,6 +119,28 @@ pub fn train_with(
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     engine: Engine,
 ) -> Result<Trained, ModelError> {
+    let rates = vec![spec.learning_rate; seeds.len()];
+    train_members(dataset, spec, seeds, &rates, device, observer, engine)
+}
+
+/// `train_with` where member k starts from its own learning rate `learning_rates[k]` (`spec.learning_rate` is not
+/// used): how tuning trials that share an architecture train as one ensemble. Member k equals a lone training with
+/// `learning_rate: learning_rates[k]` and seed `seeds[k]`.
+pub fn train_members(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    seeds: &[u64],
+    learning_rates: &[f64],
+    device: Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+    engine: Engine,
+) -> Result<Trained, ModelError> {
+    if learning_rates.len() != seeds.len() {
+        return Err(ModelError::Config {
+            field: "train.learning_rate",
+            reason: format!("{} learning rates for {} members", learning_rates.len(), seeds.len()),
+        });
+    }
     let width = spec.hidden_nodes.max(1);
     let per_member = spec.batch_size.max(1) * width * 4;
     let group = if device == Device::Cpu {
@@ -128,20 +150,22 @@ pub fn train_with(
     };
     let (inputs, outputs) = (dataset.normalizers.inputs.scale.len(), dataset.normalizers.targets.scale.len());
     let kernel = engine == Engine::Auto && shallow_kernel::usable(spec, device, inputs, outputs);
-    train_in_groups(dataset, spec, seeds, device, observer, group, kernel)
+    train_in_groups(dataset, spec, seeds, learning_rates, device, observer, group, kernel)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn train_in_groups(
     dataset: &Dataset,
     spec: &TrainSpec,
     seeds: &[u64],
+    rates: &[f64],
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     group: usize,
     use_kernel: bool,
 ) -> Result<Trained, ModelError> {
     if seeds.len() <= group {
-        return train_group(dataset, spec, seeds, device, observer, use_kernel);
+        return train_group(dataset, spec, seeds, rates, device, observer, use_kernel);
     }
     let mut parts = Vec::new();
     for (g, chunk) in seeds.chunks(group).enumerate() {
@@ -158,7 +182,8 @@ fn train_in_groups(
             });
             (0..r.records.len()).map(|k| stop.get(offset + k).copied().unwrap_or(false)).collect()
         };
-        parts.push(train_group(dataset, spec, chunk, device, &mut relay, use_kernel)?);
+        let chunk_rates = &rates[offset..offset + chunk.len()];
+        parts.push(train_group(dataset, spec, chunk, chunk_rates, device, &mut relay, use_kernel)?);
     }
     let first = &parts[0].network;
     let (sizes, activation, dropout) = (first.sizes.clone(), first.activation, first.dropout);
@@ -176,6 +201,7 @@ fn train_group(
     dataset: &Dataset,
     spec: &TrainSpec,
     seeds: &[u64],
+    rates: &[f64],
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     use_kernel: bool,
@@ -210,7 +236,7 @@ fn train_group(
     let net = Network::new(&sizes, spec.activation, spec.dropout, spec.init, seeds, device);
     let params = net.parameters();
     let mut optimizer = Optimizer::new(spec.optimizer, spec.weight_decay, &params);
-    let mut schedule = Schedule::new(&spec.lr_schedule, spec.learning_rate, spec.epochs, e);
+    let mut schedule = Schedule::new(&spec.lr_schedule, rates, spec.epochs);
     let mut shuffles: Vec<Rng> = seeds.iter().map(|&s| Rng::new(s).fork(SHUFFLE_STREAM)).collect();
     let (mut best_w, mut best_b) = net.snapshot();
     let mut members: Vec<MemberResult> = seeds
@@ -452,16 +478,38 @@ mod tests {
     }
 
     #[test]
+    fn members_with_their_own_learning_rates_match_lone_runs_with_those_rates() {
+        let d = dataset(600);
+        let s = spec(3);
+        let rates = [3e-3, 1e-3, 3e-4];
+        for engine in [Engine::Auto, Engine::Libtorch] {
+            let shared = train_members(&d, &s, &[7, 7, 8], &rates, Device::Cpu, &mut no_stop, engine).unwrap();
+            for (k, (&seed, &lr)) in [7u64, 7, 8].iter().zip(&rates).enumerate() {
+                let alone = TrainSpec { learning_rate: lr, ..s.clone() };
+                let lone = train_with(&d, &alone, &[seed], Device::Cpu, &mut no_stop, engine).unwrap();
+                let (a, b) = (flat(&shared.network, k as i64), flat(&lone.network, 0));
+                let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+                assert!(worst < 1e-5, "{engine:?} member {k} (lr {lr}) differs from its lone run by {worst}");
+            }
+            // The same seed with another rate is another model.
+            assert_ne!(flat(&shared.network, 0), flat(&shared.network, 1));
+        }
+        assert!(train_members(&d, &s, &[1, 2], &[1e-3], Device::Cpu, &mut no_stop, Engine::Auto).is_err());
+    }
+
+    #[test]
     fn training_in_groups_changes_nothing_but_speed() {
         let d = dataset(400);
         let s = spec(3);
-        let whole = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut no_stop, 3, true).unwrap();
+        let whole =
+            train_in_groups(&d, &s, &[3, 4, 5], &[s.learning_rate; 3], Device::Cpu, &mut no_stop, 3, true).unwrap();
         let mut seen = Vec::new();
         let mut watch = |r: &EpochReport| {
             seen.push((r.epoch, r.records.iter().map(Option::is_some).collect::<Vec<_>>()));
             vec![false, false, r.epoch == 0]
         };
-        let split = train_in_groups(&d, &s, &[3, 4, 5], Device::Cpu, &mut watch, 2, true).unwrap();
+        let split =
+            train_in_groups(&d, &s, &[3, 4, 5], &[s.learning_rate; 3], Device::Cpu, &mut watch, 2, true).unwrap();
         for k in 0..2 {
             assert_eq!(flat(&whole.network, k), flat(&split.network, k), "member {k}");
         }
@@ -480,8 +528,10 @@ mod tests {
         let d = dataset(500);
         for (loss, activation) in [(LossMetric::SmoothL1, Activation::Relu), (LossMetric::Cosine, Activation::Tanh)] {
             let s = TrainSpec { loss, activation, hidden_nodes: 40, ..spec(3) };
-            let a = train_in_groups(&d, &s, &[3, 4], Device::Cpu, &mut no_stop, 2, true).unwrap();
-            let b = train_in_groups(&d, &s, &[3, 4], Device::Cpu, &mut no_stop, 2, false).unwrap();
+            let a =
+                train_in_groups(&d, &s, &[3, 4], &[s.learning_rate; 2], Device::Cpu, &mut no_stop, 2, true).unwrap();
+            let b =
+                train_in_groups(&d, &s, &[3, 4], &[s.learning_rate; 2], Device::Cpu, &mut no_stop, 2, false).unwrap();
             for k in 0..2 {
                 let (wa, wb) = (flat(&a.network, k), flat(&b.network, k));
                 let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);

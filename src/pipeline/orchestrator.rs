@@ -20,7 +20,7 @@ use super::runner::{Interruption, RunReport, StageOutcome};
 use super::training::{member_seed, train_configuration, TrainingReport};
 use crate::data::Prepared;
 use crate::hash::{content_key, sha256_hex};
-use crate::model::{train, EpochReport, MemberEnd};
+use crate::model::{EpochReport, MemberEnd};
 use crate::spec::{ExperimentSpec, Source, TrainSpec, TuneSpec};
 use crate::store::{
     DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord, ModelState, NewRun, OpenLoopRecord,
@@ -537,15 +537,26 @@ fn tune_job(
             return Err(crate::Error::Interrupted);
         }
         let finished = study.trials().iter().filter(|t| t.result.is_some()).count();
-        bar.set(finished as u64, format!("trial {}/{}", finished + 1, tune.trials));
-        let (number, params) = match queue.pop_front() {
-            Some(t) => t,
-            None => {
-                let t = study.ask().map_err(|e| crate::Error::Run(e.to_string()))?;
-                (t.number, t.params)
+        // Up to `tune.batch` trials at once (the sampler lies about the pending ones so they differ), the crashed
+        // run's first.
+        let mut batch: Vec<TrialToRun> = Vec::new();
+        while batch.len() < tune.batch.max(1).min(tune.trials - finished) {
+            match queue.pop_front() {
+                Some(t) => batch.push(t),
+                None => {
+                    let t = study.ask().map_err(|e| crate::Error::Run(e.to_string()))?;
+                    batch.push((t.number, t.params));
+                }
             }
-        };
-        run_trial(cx, &key, level, &base, tune, &mut study, number, &params)?;
+        }
+        bar.set(finished as u64, format!("trials {}-{}/{}", finished + 1, finished + batch.len(), tune.trials));
+        for group in shared_architectures(batch) {
+            if group.len() > 1 {
+                let numbers: Vec<String> = group.iter().map(|t| t.0.to_string()).collect();
+                log(format!("tune {level}: trials {} train as one ensemble", numbers.join(", ")));
+            }
+            run_trials(cx, &key, level, &base, tune, &mut study, &group)?;
+        }
     }
     let best =
         study.best_trial().cloned().ok_or_else(|| crate::Error::Run(format!("tuning {level}: every trial failed")))?;
@@ -560,124 +571,198 @@ fn tune_job(
     Ok(best.params)
 }
 
-/// Trains one tuning trial (one member), reporting each epoch to the study's scheduler, and records it.
+/// A tuning trial to train: its number and parameters.
+type TrialToRun = (usize, BTreeMap<String, ParamValue>);
+
+/// Splits trials into groups that can train as one batched ensemble: equal parameters but for `learning_rate`,
+/// which each member of an ensemble has its own of. Groups keep the trials' order.
+fn shared_architectures(trials: Vec<TrialToRun>) -> Vec<Vec<TrialToRun>> {
+    let mut groups: Vec<(BTreeMap<String, ParamValue>, Vec<TrialToRun>)> = Vec::new();
+    for t in trials {
+        let mut shape = t.1.clone();
+        shape.remove("learning_rate");
+        match groups.iter_mut().find(|(s, _)| *s == shape) {
+            Some((_, g)) => g.push(t),
+            None => groups.push((shape, vec![t])),
+        }
+    }
+    groups.into_iter().map(|(_, g)| g).collect()
+}
+
+/// Trains tuning trials that share an architecture as one ensemble (one member each, with its own learning rate
+/// and seed), reporting each member's epochs to the study's scheduler, which stops members one by one; then
+/// records them all in one transaction, so that a crash leaves the whole group to redo.
 #[allow(clippy::too_many_arguments)]
-fn run_trial(
+fn run_trials(
     cx: &Context,
     key: &str,
     level: &str,
     base: &TrainSpec,
     tune: &TuneSpec,
     study: &mut Study,
-    number: usize,
-    params: &BTreeMap<String, ParamValue>,
+    trials: &[TrialToRun],
 ) -> Result<(), crate::Error> {
+    struct Outcome<'a> {
+        number: usize,
+        params: &'a BTreeMap<String, ParamValue>,
+        state: TrialState,
+        epochs: Vec<EpochRecord>,
+        objective: Option<f64>,
+        pruned_at: Option<i64>,
+        error: Option<String>,
+        reports: Vec<TuningReport>,
+    }
     let started = Instant::now();
-    let record = |store: &mut Store,
-                  state: TrialState,
-                  epochs: &[EpochRecord],
-                  objective: Option<f64>,
-                  pruned_at: Option<i64>,
-                  error: Option<String>,
-                  reports: &[TuningReport]| {
+    let record = |store: &mut Store, outcomes: &[Outcome]| {
         store.transaction(|tx| {
-            let id = tx.put_tuning_trial(
-                key,
-                &TuningTrialRecord {
-                    level: level.to_string(),
-                    number: number as i64,
-                    params: serde_json::to_value(params).unwrap_or_default(),
-                    state,
-                    epochs: epochs.len() as i64,
-                    pruned_at,
-                    objective,
-                    error: error.clone(),
-                    seconds: Some(started.elapsed().as_secs_f64()),
-                },
-            )?;
-            tx.put_tuning_epochs(id, epochs)?;
-            tx.put_tuning_reports(id, reports)
+            for o in outcomes {
+                let id = tx.put_tuning_trial(
+                    key,
+                    &TuningTrialRecord {
+                        level: level.to_string(),
+                        number: o.number as i64,
+                        params: serde_json::to_value(o.params).unwrap_or_default(),
+                        state: o.state,
+                        epochs: o.epochs.len() as i64,
+                        pruned_at: o.pruned_at,
+                        objective: o.objective,
+                        error: o.error.clone(),
+                        seconds: Some(started.elapsed().as_secs_f64()),
+                    },
+                )?;
+                tx.put_tuning_epochs(id, &o.epochs)?;
+                tx.put_tuning_reports(id, &o.reports)?;
+            }
+            Ok::<(), crate::store::StoreError>(())
         })
     };
-    let mut store = cx.store()?;
-    record(&mut store, TrialState::Running, &[], None, None, None, &[])?;
-    let train_spec = match with_params(base, params) {
-        Ok(t) => TrainSpec { epochs: tune.max_epochs, seeds: 1, ..t },
-        Err(reason) => {
-            study.tell(number, TrialResult::Failed(reason.clone())).map_err(|e| crate::Error::Run(e.to_string()))?;
-            record(&mut store, TrialState::Failed, &[], None, None, Some(reason), &[])?;
-            return Ok(());
-        }
+    let outcome = |number, params, state| Outcome {
+        number,
+        params,
+        state,
+        epochs: Vec::new(),
+        objective: None,
+        pruned_at: None,
+        error: None,
+        reports: Vec::new(),
     };
+    let mut store = cx.store()?;
+    record(&mut store, &trials.iter().map(|(n, p)| outcome(*n, p, TrialState::Running)).collect::<Vec<_>>())?;
+    // Parameters that do not make a training spec fail the trial alone.
+    let mut members = Vec::new();
+    let mut failed = Vec::new();
+    for (number, params) in trials {
+        match with_params(base, params) {
+            Ok(t) => members.push((*number, params, TrainSpec { epochs: tune.max_epochs, seeds: 1, ..t })),
+            Err(reason) => {
+                study
+                    .tell(*number, TrialResult::Failed(reason.clone()))
+                    .map_err(|e| crate::Error::Run(e.to_string()))?;
+                failed.push(Outcome { error: Some(reason), ..outcome(*number, params, TrialState::Failed) });
+            }
+        }
+    }
+    if members.is_empty() {
+        return record(&mut store, &failed).map_err(Into::into);
+    }
+    let train_spec = members[0].2.clone();
+    let rates: Vec<f64> = members.iter().map(|m| m.2.learning_rate).collect();
+    let seeds: Vec<u64> = members.iter().map(|m| member_seed(cx.spec().seed, 10_000 + m.0)).collect();
     let prepared = crate::data::prepare(cx.spec(), &cx.plan.spec_dir, &cx.plan.results_dir)?;
-    let seed = member_seed(cx.spec().seed, 10_000 + number);
-    let mut pruned = false;
     // An IAE objective costs a rollout or a control trial, so it is evaluated only where ASHA decides.
     let rungs = rung_epochs(tune);
-    let mut reports: Vec<TuningReport> = Vec::new();
+    let mut pruned = vec![false; members.len()];
+    let mut reports: Vec<Vec<TuningReport>> = vec![Vec::new(); members.len()];
     let mut failure: Option<crate::Error> = None;
-    let evaluate = |network: &crate::model::Network| {
-        cx.objective.evaluate(cx.spec(), &prepared, &train_spec, network, 0, seed, cx.plan.device)
+    let evaluate = |network: &crate::model::Network, k: usize, spec: &TrainSpec| {
+        cx.objective.evaluate(cx.spec(), &prepared, spec, network, k, seeds[k], cx.plan.device)
     };
     let mut observer = |r: &EpochReport| {
         let step = r.epoch + 1;
-        let v = if cx.objective.is_validation_loss() {
-            r.records[0].as_ref().map_or(f64::NAN, |e| e.val_loss)
-        } else if r.records[0].is_some() && rungs.contains(&step) {
-            match evaluate(r.network) {
-                Ok(v) => {
-                    reports.push(TuningReport { step: step as i64, value: Some(v) });
-                    v
+        let mut stop = vec![interrupt::requested(); r.records.len()];
+        for (k, rec) in r.records.iter().enumerate() {
+            let Some(rec) = rec else { continue };
+            let v = if cx.objective.is_validation_loss() {
+                rec.val_loss
+            } else if rungs.contains(&step) && failure.is_none() {
+                match evaluate(r.network, k - r.first, &members[k].2) {
+                    Ok(v) => {
+                        reports[k].push(TuningReport { step: step as i64, value: Some(v) });
+                        v
+                    }
+                    Err(e) => {
+                        failure = Some(e);
+                        stop[k] = true;
+                        continue;
+                    }
                 }
-                Err(e) => {
-                    failure = Some(e);
-                    return vec![true];
-                }
-            }
-        } else {
-            return vec![interrupt::requested()];
-        };
-        let stop = matches!(study.report(number, step, v), Ok(Decision::Prune));
-        pruned |= stop;
-        vec![stop || interrupt::requested()]
+            } else {
+                continue;
+            };
+            let prune = matches!(study.report(members[k].0, step, v), Ok(Decision::Prune));
+            pruned[k] |= prune;
+            stop[k] |= prune || failure.is_some();
+        }
+        stop
     };
-    let trained = train(&prepared.dataset, &train_spec, &[seed], cx.plan.device, &mut observer)
-        .map_err(|e| crate::Error::Run(e.to_string()))?;
+    let trained = crate::model::train_members(
+        &prepared.dataset,
+        &train_spec,
+        &seeds,
+        &rates,
+        cx.plan.device,
+        &mut observer,
+        crate::model::Engine::Auto,
+    )
+    .map_err(|e| crate::Error::Run(e.to_string()))?;
     if interrupt::requested() || matches!(failure, Some(crate::Error::Interrupted)) {
-        // Left `running`: the next run redoes this trial with its own parameters.
+        // Left `running`: the next run redoes these trials with their own parameters.
         return Err(crate::Error::Interrupted);
     }
     if let Some(e) = failure {
         return Err(e);
     }
-    let m = &trained.members[0];
-    let epochs: Vec<EpochRecord> = m.curve.iter().map(epoch_record).collect();
-    let (state, result, pruned_at, error) = match &m.end {
-        MemberEnd::Diverged { epoch, reason } => (
-            TrialState::Failed,
-            TrialResult::Failed(format!("diverged at epoch {epoch}: {reason}")),
-            None,
-            Some(reason.clone()),
-        ),
-        MemberEnd::Stopped { epoch } if pruned => {
-            let last = match reports.last() {
-                Some(r) => r.value.unwrap_or(f64::NAN),
-                None => m.curve.last().map_or(f64::NAN, |e| e.val_loss),
-            };
-            (TrialState::Pruned, TrialResult::Pruned(last), Some(*epoch as i64 + 1), None)
-        }
-        // The model a complete trial stands for is its best-epoch one, as downstream.
-        _ if !cx.objective.is_validation_loss() => {
-            (TrialState::Complete, TrialResult::Complete(evaluate(&trained.network)?), None, None)
-        }
-        _ => (TrialState::Complete, TrialResult::Complete(m.best_val_loss), None, None),
-    };
-    let objective = match &result {
-        TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
-        TrialResult::Failed(_) => None,
-    };
-    study.tell(number, result).map_err(|e| crate::Error::Run(e.to_string()))?;
-    record(&mut store, state, &epochs, objective, pruned_at, error, &reports)?;
+    let mut outcomes = failed;
+    for (k, (number, params, spec)) in members.iter().enumerate() {
+        let m = &trained.members[k];
+        let epochs: Vec<EpochRecord> = m.curve.iter().map(epoch_record).collect();
+        let (state, result, pruned_at, error) = match &m.end {
+            MemberEnd::Diverged { epoch, reason } => (
+                TrialState::Failed,
+                TrialResult::Failed(format!("diverged at epoch {epoch}: {reason}")),
+                None,
+                Some(reason.clone()),
+            ),
+            MemberEnd::Stopped { epoch } if pruned[k] => {
+                let last = match reports[k].last() {
+                    Some(r) => r.value.unwrap_or(f64::NAN),
+                    None => m.curve.last().map_or(f64::NAN, |e| e.val_loss),
+                };
+                (TrialState::Pruned, TrialResult::Pruned(last), Some(*epoch as i64 + 1), None)
+            }
+            // The model a complete trial stands for is its best-epoch one, as downstream.
+            _ if !cx.objective.is_validation_loss() => {
+                (TrialState::Complete, TrialResult::Complete(evaluate(&trained.network, k, spec)?), None, None)
+            }
+            _ => (TrialState::Complete, TrialResult::Complete(m.best_val_loss), None, None),
+        };
+        let objective = match &result {
+            TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
+            TrialResult::Failed(_) => None,
+        };
+        study.tell(*number, result).map_err(|e| crate::Error::Run(e.to_string()))?;
+        outcomes.push(Outcome {
+            number: *number,
+            params,
+            state,
+            epochs,
+            objective,
+            pruned_at,
+            error,
+            reports: std::mem::take(&mut reports[k]),
+        });
+    }
+    record(&mut store, &outcomes)?;
     Ok(())
 }
 

@@ -72,6 +72,7 @@ data:
 #    reduction_factor: 3.0      # about one trial in this many continues past each rung
 #  trials: 20                   # trials per level (required)
 #  max_epochs: 20               # epochs of a trial never stopped early (required)
+#  batch: 1                     # trials asked together; those differing only in learning_rate train as one ensemble
 #  objective: validation_loss   # validation_loss | open_loop_iae | control_iae
 #  # control_duration: 3.0      # control_iae only: seconds of the control task a trial runs (default: a quarter)
 #  space:                       # the searched `train` options, by name (required). Kinds:

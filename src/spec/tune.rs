@@ -23,6 +23,10 @@ pub struct TuneSpec {
     pub trials: usize,
     /// Training epochs of a trial that is never stopped early.
     pub max_epochs: usize,
+    /// Trials asked for together (the sampler keeps pending ones apart); those whose parameters differ only in
+    /// `learning_rate` train as one batched ensemble. 1 = one trial after another.
+    #[serde(default = "one")]
+    pub batch: usize,
     /// What a trial minimizes.
     #[serde(default)]
     pub objective: Objective,
@@ -32,6 +36,10 @@ pub struct TuneSpec {
     pub control_duration: Option<f64>,
     /// The hyperparameters searched, by name.
     pub space: BTreeMap<String, ParamSpec>,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// The quantity a trial minimizes.
@@ -248,6 +256,9 @@ impl TuneSpec {
         }
         if self.max_epochs == 0 {
             fail("max_epochs", "must be at least 1, got 0".into());
+        }
+        if self.batch == 0 {
+            fail("batch", "must be at least 1, got 0".into());
         }
         if let Some(d) = self.control_duration {
             if !(d.is_finite() && d > 0.0) {
