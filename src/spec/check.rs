@@ -3,6 +3,7 @@
 use super::data::{DataSpec, GeneratorSpec};
 use super::experiment::ExperimentSpec;
 use super::plant::PlantSpec;
+use super::problems::Problems;
 use super::train::{LrSchedule, TrainSpec};
 
 /// One rule a spec breaks.
@@ -12,44 +13,9 @@ pub struct Problem {
     pub message: String,
 }
 
-#[derive(Default)]
-struct Checker {
-    problems: Vec<Problem>,
-}
-
-impl Checker {
-    fn fail(&mut self, field: &str, message: String) {
-        self.problems.push(Problem { field: field.to_string(), message });
-    }
-
-    fn positive(&mut self, field: &str, value: f64) {
-        if !(value.is_finite() && value > 0.0) {
-            self.fail(field, format!("must be a positive number, got {value}"));
-        }
-    }
-
-    fn non_negative(&mut self, field: &str, value: f64) {
-        if !(value.is_finite() && value >= 0.0) {
-            self.fail(field, format!("must be zero or positive, got {value}"));
-        }
-    }
-
-    fn at_least_one(&mut self, field: &str, value: usize) {
-        if value == 0 {
-            self.fail(field, "must be at least 1, got 0".to_string());
-        }
-    }
-
-    fn fraction(&mut self, field: &str, value: f64) {
-        if !(value > 0.0 && value < 1.0) {
-            self.fail(field, format!("must be strictly between 0 and 1, got {value}"));
-        }
-    }
-}
-
 /// Every problem of `spec`, in document order; empty when the spec can run.
 pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
-    let mut c = Checker::default();
+    let mut c = Problems::default();
     if spec.name.is_empty() || !spec.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_') {
         c.fail("name", format!("`{}` must be non-empty letters, digits, `-` or `_` (it names files)", spec.name));
     }
@@ -126,10 +92,10 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
             c.fail("data.columns", "only for .npy files (a CSV names its columns in its header row)".to_string());
         }
     }
-    c.problems
+    c.0.into_iter().map(|(field, message)| Problem { field, message }).collect()
 }
 
-fn check_plant(c: &mut Checker, plant: &PlantSpec) {
+fn check_plant(c: &mut Problems, plant: &PlantSpec) {
     match plant {
         PlantSpec::Grub(g) => {
             c.positive("plant.mass", g.mass);
@@ -150,7 +116,7 @@ fn check_plant(c: &mut Checker, plant: &PlantSpec) {
     }
 }
 
-fn check_data(c: &mut Checker, data: &DataSpec) {
+fn check_data(c: &mut Problems, data: &DataSpec) {
     match data {
         DataSpec::Simulate(s) => {
             if s.samples < 10 {
@@ -218,7 +184,7 @@ fn check_data(c: &mut Checker, data: &DataSpec) {
     }
 }
 
-fn check_train(c: &mut Checker, t: &TrainSpec, state_dim: usize) {
+fn check_train(c: &mut Problems, t: &TrainSpec, state_dim: usize) {
     c.at_least_one("train.hidden_nodes", t.hidden_nodes);
     c.at_least_one("train.batch_size", t.batch_size);
     c.at_least_one("train.epochs", t.epochs);
@@ -267,7 +233,7 @@ fn check_train(c: &mut Checker, t: &TrainSpec, state_dim: usize) {
     }
 }
 
-fn check_study(c: &mut Checker, spec: &ExperimentSpec) {
+fn check_study(c: &mut Problems, spec: &ExperimentSpec) {
     let Some(study) = &spec.study else { return };
     if study.levels.is_empty() {
         c.fail("study.levels", "must list at least one level".to_string());

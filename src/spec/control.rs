@@ -4,6 +4,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use super::problems::Problems;
 use super::tagged::tagged_enum;
 use crate::plant::Plant;
 
@@ -393,38 +394,7 @@ impl Default for TopK {
     }
 }
 
-/// Collects (field path, message) pairs.
-struct Problems(Vec<(String, String)>);
-
 impl Problems {
-    fn fail(&mut self, field: &str, message: String) {
-        self.0.push((field.to_string(), message));
-    }
-
-    fn positive(&mut self, field: &str, value: f64) {
-        if !(value.is_finite() && value > 0.0) {
-            self.fail(field, format!("must be a positive number, got {value}"));
-        }
-    }
-
-    fn non_negative(&mut self, field: &str, value: f64) {
-        if !(value.is_finite() && value >= 0.0) {
-            self.fail(field, format!("must be zero or positive, got {value}"));
-        }
-    }
-
-    fn at_least_one(&mut self, field: &str, value: usize) {
-        if value == 0 {
-            self.fail(field, "must be at least 1, got 0".to_string());
-        }
-    }
-
-    fn probability(&mut self, field: &str, value: f64) {
-        if !(0.0..=1.0).contains(&value) {
-            self.fail(field, format!("must be in [0, 1], got {value}"));
-        }
-    }
-
     fn weights(&mut self, field: &str, values: &[f64], expected: usize, what: &str) {
         if !values.is_empty() && values.len() != expected {
             self.fail(field, format!("needs one weight per {what} ({expected}) or none, got {}", values.len()));
@@ -486,7 +456,7 @@ impl Problems {
 
 /// Every problem of the control section for `plant`, as (field path, message); empty when the trials can run.
 pub fn check_control(spec: &ControlSpec, plant: &dyn Plant) -> Vec<(String, String)> {
-    let mut p = Problems(Vec::new());
+    let mut p = Problems::default();
     p.positive("control.rate", spec.rate);
     p.positive("control.duration", spec.duration);
     if spec.rate > 0.0 && spec.duration > 0.0 && spec.steps() == 0 {

@@ -8,6 +8,7 @@ mod error;
 mod experiment;
 mod plant;
 mod position;
+mod problems;
 mod resources;
 mod schema;
 mod source;
