@@ -355,7 +355,7 @@ pub(super) fn reusable(store: &mut Store, key: &str, redo: bool) -> Result<bool,
 }
 
 /// What a step observer answers: stop once Ctrl-C asked for it.
-fn stop_if_interrupted() -> ControlFlow<()> {
+pub fn stop_if_interrupted() -> ControlFlow<()> {
     if super::interrupt::requested() {
         ControlFlow::Break(())
     } else {

@@ -6,7 +6,7 @@ use crate::data::Prepared;
 use crate::model::{open_loop, LearnedModel, MemberEnd, MemberResult, Network};
 use crate::spec::{ExperimentSpec, Objective, TrainSpec};
 
-use super::control_jobs::{nempc_trials, Task};
+use super::control_jobs::{nempc_trials, stop_if_interrupted, Task};
 use super::training::{card, open_loop_truth, OpenLoopTruth};
 
 /// The RNG stream of the tuning open-loop commands: not the validation's, so that the models are not validated on
@@ -78,13 +78,7 @@ impl TrialObjective {
             }
             Self::Control(short, task) => {
                 let rollout = Box::new(crate::control::LearnedRollout::for_spec(model, short.control.nempc.precision));
-                let results = nempc_trials(short, task, rollout, &[seed], &mut |_, _| {
-                    if super::interrupt::requested() {
-                        std::ops::ControlFlow::Break(())
-                    } else {
-                        std::ops::ControlFlow::Continue(())
-                    }
-                })?;
+                let results = nempc_trials(short, task, rollout, &[seed], &mut |_, _| stop_if_interrupted())?;
                 results[0].objective()
             }
         };
