@@ -254,12 +254,14 @@ fn train_group(
     let threads = tch::get_num_threads();
     // One hidden layer on the CPU: the hand-written kernel (same gradients, a fraction of the memory traffic).
     let mut kernel = use_kernel.then(|| {
-        // The kernel runs its own threads; the small libtorch ops between its batches (the optimizer step) gain
-        // nothing from OpenMP, whose idle workers would spin on the cores the kernel needs.
+        // The kernel runs its own threads; the few small libtorch ops left between its epochs gain nothing from
+        // OpenMP, whose idle workers would spin on the cores the kernel needs.
         tch::set_num_threads(1);
         let host = (HostSplit::new(&train.x, &train.y), HostSplit::new(&val.x, &val.y));
         let grads: Vec<Tensor> = params.iter().map(|p| p.detach().zeros_like()).collect();
-        (ShallowKernel::new(&sizes, spec), host, grads, Scratch::default())
+        // Handles on the parameters for the host-side optimizer step, which writes them in place.
+        let own: Vec<Tensor> = params.iter().map(|p| p.shallow_clone()).collect();
+        (ShallowKernel::new(&sizes, spec), host, grads, Scratch::default(), own)
     });
     for epoch in 0..spec.epochs {
         let started = Instant::now();
@@ -274,10 +276,9 @@ fn train_group(
         let mut start = 0;
         while start < train.rows {
             let b = batch.min(train.rows - start);
-            if let Some((k, (host_train, _), grads, scratch)) = kernel.as_mut() {
+            if let Some((k, (host_train, _), grads, scratch, own)) = kernel.as_mut() {
                 let losses = k.train_batch(&net, grads, host_train, &order_host, start, b, &active, scratch);
-                let mut own: Vec<Tensor> = params.iter().map(|p| p.shallow_clone()).collect();
-                optimizer.step_host(&mut own, grads, &lr_host(&schedule.lr, &active));
+                optimizer.step_host(own, grads, &lr_host(&schedule.lr, &active));
                 for (s, l) in host_loss_sum.iter_mut().zip(losses) {
                     *s += l * b as f64;
                 }
@@ -302,7 +303,7 @@ fn train_group(
             }
         }
         let (train_loss, val_loss) = match kernel.as_mut() {
-            Some((k, (_, host_val), _, scratch)) => (
+            Some((k, (_, host_val), _, scratch, _)) => (
                 host_loss_sum.iter().map(|s| s / train.rows as f64).collect::<Vec<f64>>(),
                 k.evaluate(&net, host_val, batch, scratch),
             ),
