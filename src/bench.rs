@@ -270,6 +270,11 @@ fn nempc(quick: bool) -> Vec<Measurement> {
     let lones: Vec<Nempc> = (0..trials as u64).map(|k| lone(RolloutKernel::Auto, Precision::F32, k)).collect();
     let many = time_groups(&mut [vec![controller(LearnedRollout::new(copies(trials)), 0)], lones]);
     let ((batch, batch_min), (alone, alone_min)) = (many[0], many[1]);
+    // The same on the libtorch path (the one CUDA takes), where lock-step shares each op's fixed cost out.
+    let lib_lones: Vec<Nempc> = (0..trials as u64).map(|k| lone(RolloutKernel::Libtorch, Precision::F32, k)).collect();
+    let lib_batched = LearnedRollout::with(copies(trials), RolloutKernel::Libtorch, Precision::F32);
+    let lib_many = time_groups(&mut [vec![controller(lib_batched, 0)], lib_lones]);
+    let ((lib_batch, lib_batch_min), (lib_alone, lib_alone_min)) = (lib_many[0], lib_many[1]);
 
     // Reduced precision against fp32 over the horizon: `population` constant commands from the default state;
     // the largest error as a fraction of each state's range, beside the fp32 model's own error against the plant.
@@ -376,6 +381,20 @@ fn nempc(quick: bool) -> Vec<Measurement> {
             format!("  baseline: {trials} lone trials"),
             (alone, alone_min),
             format!("one after another; {:.1} GFLOP/s", gflops(alone, trials)),
+        ),
+        row(
+            format!("nempc: libtorch, {trials} in lock-step"),
+            (lib_batch, lib_batch_min),
+            format!(
+                "{:.2}× the time of {trials} lone libtorch trials (target ≤ 0.6×); {:.1} GFLOP/s",
+                lib_batch / lib_alone,
+                gflops(lib_batch, trials)
+            ),
+        ),
+        row(
+            format!("  baseline: {trials} lone, libtorch"),
+            (lib_alone, lib_alone_min),
+            format!("one after another; {:.1} GFLOP/s", gflops(lib_alone, trials)),
         ),
     ]
 }

@@ -1,6 +1,7 @@
 //! Optimizers over stacked ensemble parameters, each member with its own learning rate and its own state, with
 //! PyTorch's update rules (Adam, SGD, Adagrad, RMSprop; `weight_decay` as an L2 term added to the gradient).
 
+use rayon::prelude::*;
 use tch::Tensor;
 
 use crate::spec::OptimizerKind;
@@ -74,36 +75,85 @@ impl Optimizer {
     pub fn step_host(&mut self, params: &mut [Tensor], grads: &[Tensor], lr: &[f32]) {
         use super::shallow_kernel::{host, host_mut};
         self.step += 1;
-        let t = self.step;
-        let (b1, b2) = (ADAM_BETAS.0 as f32, ADAM_BETAS.1 as f32);
-        let bc1 = (1.0 - ADAM_BETAS.0.powi(t)) as f32;
-        let bc2_sqrt = ((1.0 - ADAM_BETAS.1.powi(t)) as f32).sqrt();
-        let wd = self.weight_decay as f32;
+        let rule = HostRule::new(self.kind, self.step, self.weight_decay);
         for (i, p) in params.iter_mut().enumerate() {
             let (p, g) = (host_mut(p), host(&grads[i]));
             let (m1, m2) = (host_mut(&mut self.first[i]), host_mut(&mut self.second[i]));
-            let per_member = p.len() / lr.len();
-            for (j, pj) in p.iter_mut().enumerate() {
-                let lr = lr[j / per_member];
-                let g = if wd != 0.0 { g[j] + *pj * wd } else { g[j] };
-                let update = match self.kind {
-                    OptimizerKind::Sgd => g * lr,
-                    OptimizerKind::Adam => {
-                        m1[j] = m1[j] * b1 + g * (1.0 - b1);
-                        m2[j] = m2[j] * b2 + g * g * (1.0 - b2);
-                        m1[j] / (m2[j].sqrt() / bc2_sqrt + ADAM_EPS as f32) * (lr / bc1)
-                    }
-                    OptimizerKind::Adagrad => {
-                        m2[j] += g * g;
-                        g / (m2[j].sqrt() + ADAGRAD_EPS as f32) * lr
-                    }
-                    OptimizerKind::Rmsprop => {
-                        let a = RMSPROP_ALPHA as f32;
-                        m2[j] = m2[j] * a + g * g * (1.0 - a);
-                        g / (m2[j].sqrt() + RMSPROP_EPS as f32) * lr
-                    }
-                };
-                *pj -= update;
+            let per = p.len() / lr.len();
+            let mut members: Vec<MemberSlices> = p
+                .chunks_mut(per)
+                .zip(g.chunks(per))
+                .zip(m1.chunks_mut(per).zip(m2.chunks_mut(per)))
+                .zip(lr)
+                .map(|(((p, g), (m1, m2)), &lr)| MemberSlices { p, g, m1, m2, lr })
+                .collect();
+            // Each member's loop has no branch left, so it vectorizes; an ensemble's members go apart on threads.
+            if members.len() == 1 {
+                members.iter_mut().for_each(|m| rule.apply(m));
+            } else {
+                members.par_iter_mut().for_each(|m| rule.apply(m));
+            }
+        }
+    }
+}
+
+/// One member's share of a parameter, its gradient and its optimizer state.
+struct MemberSlices<'a> {
+    p: &'a mut [f32],
+    g: &'a [f32],
+    m1: &'a mut [f32],
+    m2: &'a mut [f32],
+    lr: f32,
+}
+
+/// The host update rule of one step: the constants `Optimizer::step` computes in f64, as f32.
+#[derive(Clone, Copy)]
+struct HostRule {
+    kind: OptimizerKind,
+    weight_decay: f32,
+    /// Adam's bias corrections: `1 − β₁ᵗ` and `√(1 − β₂ᵗ)`.
+    bc1: f32,
+    bc2_sqrt: f32,
+}
+
+impl HostRule {
+    fn new(kind: OptimizerKind, t: i32, weight_decay: f64) -> Self {
+        let bc1 = (1.0 - ADAM_BETAS.0.powi(t)) as f32;
+        let bc2_sqrt = ((1.0 - ADAM_BETAS.1.powi(t)) as f32).sqrt();
+        Self { kind, weight_decay: weight_decay as f32, bc1, bc2_sqrt }
+    }
+
+    /// Updates one member's slice of a parameter in place.
+    fn apply(&self, m: &mut MemberSlices) {
+        let (wd, lr) = (self.weight_decay, m.lr);
+        let grad = |g: f32, p: f32| if wd != 0.0 { g + p * wd } else { g };
+        let (p, g, m1, m2) = (m.p.iter_mut(), m.g.iter(), m.m1.iter_mut(), m.m2.iter_mut());
+        match self.kind {
+            OptimizerKind::Sgd => p.zip(g).for_each(|(p, &g)| *p -= grad(g, *p) * lr),
+            OptimizerKind::Adam => {
+                let (b1, b2) = (ADAM_BETAS.0 as f32, ADAM_BETAS.1 as f32);
+                let (eps, step) = (ADAM_EPS as f32, lr / self.bc1);
+                for ((p, &g), (m1, m2)) in p.zip(g).zip(m1.zip(m2)) {
+                    let g = grad(g, *p);
+                    *m1 = *m1 * b1 + g * (1.0 - b1);
+                    *m2 = *m2 * b2 + g * g * (1.0 - b2);
+                    *p -= *m1 / (m2.sqrt() / self.bc2_sqrt + eps) * step;
+                }
+            }
+            OptimizerKind::Adagrad => {
+                for ((p, &g), m2) in p.zip(g).zip(m2) {
+                    let g = grad(g, *p);
+                    *m2 += g * g;
+                    *p -= g / (m2.sqrt() + ADAGRAD_EPS as f32) * lr;
+                }
+            }
+            OptimizerKind::Rmsprop => {
+                let a = RMSPROP_ALPHA as f32;
+                for ((p, &g), m2) in p.zip(g).zip(m2) {
+                    let g = grad(g, *p);
+                    *m2 = *m2 * a + g * g * (1.0 - a);
+                    *p -= g / (m2.sqrt() + RMSPROP_EPS as f32) * lr;
+                }
             }
         }
     }

@@ -15,10 +15,24 @@ use crate::spec::{Activation, LossMetric, TrainSpec};
 /// Rows per chunk: one parallel task, and the unit of the fixed summation order.
 const CHUNK: usize = 128;
 
-/// Hidden width rounded up to whole registers: a chunk's activations are kept as `[h / 16][CHUNK][16]`, so that
+/// Rows between the starts of two hidden blocks in a chunk's activations: one more than a chunk, so that a row's
+/// blocks fall into different L1 sets (at a stride of whole 4 KiB pages they would all share one set).
+const BLOCK_ROWS: usize = CHUNK + 1;
+
+/// Hidden width rounded up to whole registers: a chunk's activations are kept as `[h / 16][BLOCK_ROWS][16]`, so that
 /// the rows of one block of hidden units are contiguous.
 fn padded(h: usize) -> usize {
     h.div_ceil(16) * 16
+}
+
+/// The smallest of `pads` that holds `n`.
+fn pad(n: usize, pads: &[usize]) -> usize {
+    *pads.iter().find(|&&p| p >= n).expect("`usable` bounds the kernel's shapes")
+}
+
+/// Outputs the register tiles hold: `n_out` rounded up to 2, 4 or 8.
+fn out_tile(o: usize) -> usize {
+    pad(o, &[2, 4, MAX_OUT])
 }
 
 /// The widest input and output the kernel's register tiles hold.
@@ -71,12 +85,13 @@ pub struct ShallowKernel {
     weights: Vec<f32>,
 }
 
-/// One member's parameters, read from the network's tensors; `w2t` is the second layer transposed (`[out, hidden]`)
-/// so that each output is a dot product over contiguous memory.
+/// One member's parameters, read from the network's tensors; `w2b` is the second layer rearranged by hidden block,
+/// `[h / 16][out_tile][16]` with zeros for padded units and outputs, so that a block's output weights sit at fixed
+/// offsets from one pointer.
 struct Member<'a> {
     w1: &'a [f32],
     b1: &'a [f32],
-    w2t: Vec<f32>,
+    w2b: Vec<f32>,
     b2: &'a [f32],
 }
 
@@ -110,16 +125,17 @@ impl ShallowKernel {
         (0..net.members())
             .map(|m| {
                 let w2m = &w2[m * h * o..(m + 1) * h * o];
-                let mut w2t = vec![0.0; o * h];
+                let t = out_tile(o);
+                let mut w2b = vec![0.0; padded(h) * t];
                 for j in 0..h {
                     for k in 0..o {
-                        w2t[k * h + j] = w2m[j * o + k];
+                        w2b[((j / 16) * t + k) * 16 + j % 16] = w2m[j * o + k];
                     }
                 }
                 Member {
                     w1: &w1[m * self.n_in * h..(m + 1) * self.n_in * h],
                     b1: &b1[m * h..(m + 1) * h],
-                    w2t,
+                    w2b,
                     b2: &b2[m * o..(m + 1) * o],
                 }
             })
@@ -188,28 +204,51 @@ impl ShallowKernel {
         let chunks = b.div_ceil(CHUNK);
         // Per-chunk blocks, padded to whole chunks: member m's rows start at block m · chunks, in order.
         let stride = chunks * CHUNK * o;
-        let slot = CHUNK * padded(h);
+        let slot = BLOCK_ROWS * padded(h);
         scratch.hidden.resize(e * chunks * slot, 0.0);
         scratch.pred.resize(e * stride, 0.0);
         scratch.grad_out.resize(e * stride, 0.0);
+        let count = (b * o) as f64;
+        let elementwise = self.loss != LossMetric::Cosine;
         let hidden_chunks = scratch.hidden.par_chunks_mut(slot);
         let pred_chunks = scratch.pred.par_chunks_mut(CHUNK * o);
-        hidden_chunks.zip(pred_chunks).enumerate().for_each(|(t, (hid, pred))| {
-            let (m, c) = (t / chunks, t % chunks);
-            if rows[m].is_empty() {
-                return;
-            }
-            let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
-            self.forward_chunk(&members[m], data, r, hid, pred);
-        });
+        let grad_chunks = scratch.grad_out.par_chunks_mut(CHUNK * o);
+        // Each chunk's share of its member's loss sum (element-wise losses), in chunk order.
+        let partials: Vec<f64> = hidden_chunks
+            .zip(pred_chunks.zip(grad_chunks))
+            .enumerate()
+            .map(|(t, (hid, (pred, g)))| {
+                let (m, c) = (t / chunks, t % chunks);
+                if rows[m].is_empty() {
+                    return 0.0;
+                }
+                let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
+                self.forward_chunk(&members[m], data, r, hid, pred);
+                if elementwise {
+                    self.elementwise_loss(&pred[..r.len() * o], data, r, &mut g[..r.len() * o], count)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         (0..e)
             .map(|m| {
                 if rows[m].is_empty() {
                     return 0.0;
                 }
-                let pred = &scratch.pred[m * stride..m * stride + b * o];
                 let g = &mut scratch.grad_out[m * stride..m * stride + b * o];
-                self.loss_and_grad(pred, data, &rows[m], g)
+                if !elementwise {
+                    let pred = &scratch.pred[m * stride..m * stride + b * o];
+                    return self.cosine_loss(pred, data, &rows[m], g);
+                }
+                let mean = partials[m * chunks..(m + 1) * chunks].iter().sum::<f64>() / count;
+                if self.loss != LossMetric::Rmse {
+                    return mean;
+                }
+                let rmse = (mean + 1e-6).sqrt();
+                let scale = (0.5 / rmse) as f32;
+                g.iter_mut().for_each(|v| *v *= scale);
+                rmse
             })
             .collect()
     }
@@ -224,82 +263,63 @@ impl ShallowKernel {
         unreachable!("`usable` admits no CPU without AVX-512")
     }
 
-    /// Loss of one member's batch and `g = ∂loss/∂pred`, following `member_loss`'s definitions.
-    fn loss_and_grad(&self, pred: &[f32], data: &HostSplit, rows: &[usize], g: &mut [f32]) -> f64 {
+    /// The weighted sum of an element-wise loss over some of a batch's rows, and `g = ∂loss/∂pred` for them, where
+    /// the batch holds `count` elements (following `member_loss`'s definitions; RMSE's gradient is MSE's here, and
+    /// the caller scales it once the whole batch's MSE is known).
+    fn elementwise_loss(&self, pred: &[f32], data: &HostSplit, rows: &[usize], g: &mut [f32], count: f64) -> f64 {
+        let o = self.n_out;
+        let w = &self.weights;
+        let mut total = 0.0f64;
+        for (r, &row) in rows.iter().enumerate() {
+            let (p, y, g) = (&pred[r * o..(r + 1) * o], &data.y[row * o..(row + 1) * o], &mut g[r * o..(r + 1) * o]);
+            for k in 0..o {
+                let d = p[k] - y[k];
+                let (value, slope) = match self.loss {
+                    LossMetric::Mse | LossMetric::Rmse => (d * d, 2.0 * d),
+                    LossMetric::Mae => (d.abs(), sign(d)),
+                    LossMetric::SmoothL1 if d.abs() < 1.0 => (0.5 * d * d, d),
+                    LossMetric::SmoothL1 => (d.abs() - 0.5, sign(d)),
+                    LossMetric::Cosine => unreachable!("cosine is not element-wise"),
+                };
+                total += (w[k] * value) as f64;
+                g[k] = (w[k] as f64 * slope as f64 / count) as f32;
+            }
+        }
+        total
+    }
+
+    /// Cosine loss of one member's whole batch (its 1-norm couples every row) and `g = ∂loss/∂pred`.
+    fn cosine_loss(&self, pred: &[f32], data: &HostSplit, rows: &[usize], g: &mut [f32]) -> f64 {
         let o = self.n_out;
         let b = rows.len();
         let w = &self.weights;
-        let count = (b * o) as f64;
         let diff = |r: usize, k: usize| pred[r * o + k] - data.y[rows[r] * o + k];
-        let mut total = 0.0f64;
-        match self.loss {
-            LossMetric::Mse | LossMetric::Rmse => {
-                for r in 0..b {
-                    for k in 0..o {
-                        let d = diff(r, k);
-                        total += (w[k] * d * d) as f64;
-                        g[r * o + k] = (2.0 * w[k] as f64 * d as f64 / count) as f32;
-                    }
-                }
-                let mse = total / count;
-                if self.loss == LossMetric::Rmse {
-                    let rmse = (mse + 1e-6).sqrt();
-                    let scale = (0.5 / rmse) as f32;
-                    g.iter_mut().for_each(|v| *v *= scale);
-                    return rmse;
-                }
-                mse
-            }
-            LossMetric::Mae => {
-                for r in 0..b {
-                    for k in 0..o {
-                        let d = diff(r, k);
-                        total += (w[k] * d.abs()) as f64;
-                        g[r * o + k] = (w[k] as f64 * sign(d) as f64 / count) as f32;
-                    }
-                }
-                total / count
-            }
-            LossMetric::SmoothL1 => {
-                for r in 0..b {
-                    for k in 0..o {
-                        let d = diff(r, k);
-                        let (value, slope) = if d.abs() < 1.0 { (0.5 * d * d, d) } else { (d.abs() - 0.5, sign(d)) };
-                        total += (w[k] * value) as f64;
-                        g[r * o + k] = (w[k] as f64 * slope as f64 / count) as f32;
-                    }
-                }
-                total / count
-            }
-            LossMetric::Cosine => {
-                // The matrix 1-norm: the largest weighted column sum of |d|; autograd splits its gradient evenly
-                // among tied columns.
-                let columns: Vec<f32> =
-                    (0..o).map(|k| (0..b).map(|r| w[k] * diff(r, k).abs()).fold(0.0f32, |s, v| s + v)).collect();
-                let norm1 = columns.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let ties = columns.iter().filter(|&&c| c == norm1).count().max(1) as f32;
-                g.iter_mut().for_each(|v| *v = 0.0);
-                for (k, _) in columns.iter().enumerate().filter(|(_, &c)| c == norm1) {
-                    for r in 0..b {
-                        g[r * o + k] += w[k] * sign(diff(r, k)) / ties;
-                    }
-                }
-                total += norm1 as f64;
-                for r in 0..b {
-                    let p = &pred[r * o..(r + 1) * o];
-                    let y = &data.y[rows[r] * o..(rows[r] + 1) * o];
-                    let pn = p.iter().map(|v| (v * v) as f64).sum::<f64>().sqrt().max(COSINE_EPS);
-                    let yn = y.iter().map(|v| (v * v) as f64).sum::<f64>().sqrt().max(COSINE_EPS);
-                    let cos = p.iter().zip(y).map(|(a, c)| (*a as f64 / pn) * (*c as f64 / yn)).sum::<f64>();
-                    total += 1.0 - cos;
-                    for k in 0..o {
-                        let dcos = y[k] as f64 / (pn * yn) - cos * p[k] as f64 / (pn * pn);
-                        g[r * o + k] -= dcos as f32;
-                    }
-                }
-                total
+        // The matrix 1-norm: the largest weighted column sum of |d|; autograd splits its gradient evenly
+        // among tied columns.
+        let columns: Vec<f32> =
+            (0..o).map(|k| (0..b).map(|r| w[k] * diff(r, k).abs()).fold(0.0f32, |s, v| s + v)).collect();
+        let norm1 = columns.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let ties = columns.iter().filter(|&&c| c == norm1).count().max(1) as f32;
+        g.iter_mut().for_each(|v| *v = 0.0);
+        for (k, _) in columns.iter().enumerate().filter(|(_, &c)| c == norm1) {
+            for r in 0..b {
+                g[r * o + k] += w[k] * sign(diff(r, k)) / ties;
             }
         }
+        let mut total = norm1 as f64;
+        for r in 0..b {
+            let p = &pred[r * o..(r + 1) * o];
+            let y = &data.y[rows[r] * o..(rows[r] + 1) * o];
+            let pn = p.iter().map(|v| (v * v) as f64).sum::<f64>().sqrt().max(COSINE_EPS);
+            let yn = y.iter().map(|v| (v * v) as f64).sum::<f64>().sqrt().max(COSINE_EPS);
+            let cos = p.iter().zip(y).map(|(a, c)| (*a as f64 / pn) * (*c as f64 / yn)).sum::<f64>();
+            total += 1.0 - cos;
+            for k in 0..o {
+                let dcos = y[k] as f64 / (pn * yn) - cos * p[k] as f64 / (pn * pn);
+                g[r * o + k] -= dcos as f32;
+            }
+        }
+        total
     }
 
     /// Each chunk's partial gradient (`scratch.partials`, one block of `param_count` per chunk) from the kept
@@ -317,7 +337,7 @@ impl ShallowKernel {
                 return;
             }
             let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
-            let slot = CHUNK * padded(h);
+            let slot = BLOCK_ROWS * padded(h);
             let hid = &hidden[t * slot..(t + 1) * slot];
             let g = &grad_out[t * CHUNK * o..(t + 1) * CHUNK * o];
             self.backward_chunk(&members[m], data, r, hid, g, part);
@@ -400,13 +420,11 @@ pub(super) fn host_mut(t: &mut Tensor) -> &mut [f32] {
 mod simd {
     use std::arch::x86_64::*;
 
-    use super::{HostSplit, Member, ShallowKernel, CHUNK, MAX_IN, MAX_OUT};
+    use super::{out_tile, pad, HostSplit, Member, ShallowKernel, BLOCK_ROWS, CHUNK, MAX_IN, MAX_OUT};
     use crate::spec::Activation;
 
     /// Floats per register.
     const L: usize = 16;
-    /// Rows whose output sums (`TILE × outputs` registers' worth) stay in L1 during the forward pass.
-    const TILE: usize = 32;
 
     /// Lanes of the block at `j` that lie inside `h`.
     fn lanes(j: usize, h: usize) -> __mmask16 {
@@ -417,31 +435,36 @@ mod simd {
         }
     }
 
-    /// The input rows of a chunk, `[rows, n]`, contiguous.
-    fn gather(x: &[f32], rows: &[usize], n: usize) -> Vec<f32> {
-        rows.iter().flat_map(|&row| x[row * n..(row + 1) * n].iter().copied()).collect()
+    /// The input rows of a chunk, `[rows, N]`, contiguous, zero-padded from `n` to `N` inputs.
+    fn gather<const N: usize>(x: &[f32], rows: &[usize], n: usize) -> Vec<[f32; N]> {
+        rows.iter()
+            .map(|&row| {
+                let mut v = [0.0; N];
+                v[..n].copy_from_slice(&x[row * n..(row + 1) * n]);
+                v
+            })
+            .collect()
     }
 
-    #[target_feature(enable = "avx512f")]
-    fn activate(a: Activation, v: __m512) -> __m512 {
-        let zero = _mm512_setzero_ps();
-        match a {
-            Activation::Relu => _mm512_max_ps(v, zero),
-            Activation::LeakyRelu => {
-                let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, zero);
-                _mm512_mask_blend_ps(positive, _mm512_mul_ps(v, _mm512_set1_ps(0.01)), v)
+    /// Calls `$f::<N, O>` for the register-tile sizes that hold the kernel's inputs and outputs: the tiles are
+    /// compile-time sizes so that the weights and sums they hold live in registers.
+    macro_rules! tiled {
+        ($k:expr, $f:ident($($arg:expr),*)) => {
+            match (pad($k.n_in, &[4, 8, 12, MAX_IN]), out_tile($k.n_out)) {
+                (4, 2) => $f::<4, 2>($($arg),*),
+                (4, 4) => $f::<4, 4>($($arg),*),
+                (4, _) => $f::<4, MAX_OUT>($($arg),*),
+                (8, 2) => $f::<8, 2>($($arg),*),
+                (8, 4) => $f::<8, 4>($($arg),*),
+                (8, _) => $f::<8, MAX_OUT>($($arg),*),
+                (12, 2) => $f::<12, 2>($($arg),*),
+                (12, 4) => $f::<12, 4>($($arg),*),
+                (12, _) => $f::<12, MAX_OUT>($($arg),*),
+                (_, 2) => $f::<MAX_IN, 2>($($arg),*),
+                (_, 4) => $f::<MAX_IN, 4>($($arg),*),
+                (_, _) => $f::<MAX_IN, MAX_OUT>($($arg),*),
             }
-            Activation::Tanh | Activation::Sigmoid => {
-                let mut lanes = [0.0f32; L];
-                // SAFETY: `lanes` holds L floats.
-                unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), v) };
-                for x in lanes.iter_mut() {
-                    *x = if a == Activation::Tanh { x.tanh() } else { 1.0 / (1.0 + (-*x).exp()) };
-                }
-                // SAFETY: as above.
-                unsafe { _mm512_loadu_ps(lanes.as_ptr()) }
-            }
-        }
+        };
     }
 
     /// `dh ·` the activation's derivative at output `y` (libtorch's backward formulas, in terms of the output).
@@ -460,8 +483,8 @@ mod simd {
         }
     }
 
-    /// Forward pass of a chunk's rows: hidden activations into `hid` (`[h / 16][CHUNK][16]`), predictions into
-    /// `pred`. Hidden units outer, rows inner: a block of both layers' weights stays in registers for every row.
+    /// Forward pass of a chunk's rows: hidden activations into `hid` (`[h / 16][BLOCK_ROWS][16]`), predictions into
+    /// `pred`.
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn forward(
         k: &ShallowKernel,
@@ -471,55 +494,114 @@ mod simd {
         hid: &mut [f32],
         pred: &mut [f32],
     ) {
+        assert!(rows.len() <= CHUNK && pred.len() >= rows.len() * k.n_out);
+        assert!(hid.len() >= k.hidden.div_ceil(L) * BLOCK_ROWS * L);
+        // SAFETY: the sizes are checked above and the tiles hold the shapes.
+        unsafe { tiled!(k, forward_tiled(k, m, data, rows, hid, pred)) }
+    }
+
+    /// The first layer runs hidden units outer and rows inner, so that a block of its weights stays in registers
+    /// for every row; the second runs rows outer, three at a time, with their output sums in registers.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn forward_tiled<const N: usize, const O: usize>(
+        k: &ShallowKernel,
+        m: &Member,
+        data: &HostSplit,
+        rows: &[usize],
+        hid: &mut [f32],
+        pred: &mut [f32],
+    ) {
         let (n, h, o) = (k.n_in, k.hidden, k.n_out);
         let blocks = h.div_ceil(L);
-        assert!(n <= MAX_IN && o <= MAX_OUT && rows.len() <= CHUNK);
-        assert!(hid.len() >= blocks * CHUNK * L && pred.len() >= rows.len() * o);
-        let xs = gather(&data.x, rows, n);
-        let mut sums = vec![_mm512_setzero_ps(); rows.len() * o];
-        // Rows in tiles whose output sums stay in L1.
-        for tile in (0..rows.len()).step_by(TILE) {
-            let tile = tile..(tile + TILE).min(rows.len());
-            for block in 0..blocks {
-                let j = block * L;
-                let mask = lanes(j, h);
-                // SAFETY: masked lanes stay inside each row of `h` weights; `hid` holds `blocks` blocks of CHUNK
-                // rows.
-                unsafe {
-                    let b1 = _mm512_maskz_loadu_ps(mask, m.b1.as_ptr().add(j));
-                    let mut w1 = [_mm512_setzero_ps(); MAX_IN];
-                    for (i, w) in w1.iter_mut().enumerate().take(n) {
-                        *w = _mm512_maskz_loadu_ps(mask, m.w1.as_ptr().add(i * h + j));
-                    }
-                    let mut w2 = [_mm512_setzero_ps(); MAX_OUT];
-                    for (out, w) in w2.iter_mut().enumerate().take(o) {
-                        *w = _mm512_maskz_loadu_ps(mask, m.w2t.as_ptr().add(out * h + j));
-                    }
-                    for r in tile.clone() {
-                        let mut a = b1;
-                        for (i, w) in w1.iter().enumerate().take(n) {
-                            a = _mm512_fmadd_ps(_mm512_set1_ps(xs[r * n + i]), *w, a);
+        let xs = gather::<N>(&data.x, rows, n);
+        let count = rows.len();
+        // ReLU and leaky ReLU are applied in the loop; tanh and sigmoid (scalar library calls, which would evict
+        // the weights from registers) in a pass of their own.
+        let (zero, slope) = (_mm512_setzero_ps(), _mm512_set1_ps(0.01));
+        let inline = |v: __m512| match k.activation {
+            Activation::Relu => _mm512_max_ps(v, zero),
+            Activation::LeakyRelu => {
+                _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, zero), _mm512_mul_ps(v, slope), v)
+            }
+            Activation::Tanh | Activation::Sigmoid => v,
+        };
+        for block in 0..blocks {
+            let j = block * L;
+            let mask = lanes(j, h);
+            // SAFETY: masked lanes stay inside each row of `h` weights; `hid` holds `blocks` blocks of BLOCK_ROWS
+            // rows; weights exist for `i < n` only, the padded inputs are zero.
+            unsafe {
+                let b1 = _mm512_maskz_loadu_ps(mask, m.b1.as_ptr().add(j));
+                let mut w1 = [_mm512_setzero_ps(); N];
+                for (i, w) in w1.iter_mut().enumerate().take(n) {
+                    *w = _mm512_maskz_loadu_ps(mask, m.w1.as_ptr().add(i * h + j));
+                }
+                let out = hid.as_mut_ptr().add(block * BLOCK_ROWS * L);
+                // Four rows at a time: four independent chains of FMAs in flight.
+                let mut r = 0;
+                while r + 4 <= count {
+                    // One base pointer: the four rows' inputs sit at constant offsets from it.
+                    let x = xs.as_ptr().add(r) as *const f32;
+                    let mut a = [b1; 4];
+                    for (i, w) in w1.iter().enumerate() {
+                        for (q, a) in a.iter_mut().enumerate() {
+                            *a = _mm512_fmadd_ps(_mm512_set1_ps(*x.add(q * N + i)), *w, *a);
                         }
-                        let a = activate(k.activation, a);
-                        _mm512_storeu_ps(hid.as_mut_ptr().add((block * CHUNK + r) * L), a);
-                        for (out, w) in w2.iter().enumerate().take(o) {
-                            let s = &mut sums[r * o + out];
-                            *s = _mm512_fmadd_ps(a, *w, *s);
+                    }
+                    for (q, a) in a.iter().enumerate() {
+                        _mm512_storeu_ps(out.add((r + q) * L), inline(*a));
+                    }
+                    r += 4;
+                }
+                for (r, x) in xs.iter().enumerate().skip(r) {
+                    let mut a = b1;
+                    for (w, &x) in w1.iter().zip(x) {
+                        a = _mm512_fmadd_ps(_mm512_set1_ps(x), *w, a);
+                    }
+                    _mm512_storeu_ps(out.add(r * L), inline(a));
+                }
+            }
+        }
+        if matches!(k.activation, Activation::Tanh | Activation::Sigmoid) {
+            for block in 0..blocks {
+                let at = block * BLOCK_ROWS * L;
+                for v in &mut hid[at..at + count * L] {
+                    *v = if k.activation == Activation::Tanh { v.tanh() } else { 1.0 / (1.0 + (-*v).exp()) };
+                }
+            }
+        }
+        // Three rows at a time: 3 · O sums, three rows' hidden blocks and one weight register stay within the 32
+        // registers, and each weight load serves three rows.
+        const R: usize = 3;
+        let mut r = 0;
+        while r < count {
+            let group = (count - r).min(R);
+            let mut sums = [[_mm512_setzero_ps(); O]; R];
+            for block in 0..blocks {
+                // SAFETY: `hid` holds `blocks` blocks of BLOCK_ROWS rows (a short group rereads its last row);
+                // `w2b` holds `blocks` blocks of O outputs (`Member`).
+                unsafe {
+                    let at = |q: usize| hid.as_ptr().add((block * BLOCK_ROWS + r + q.min(group - 1)) * L);
+                    let hs = [_mm512_loadu_ps(at(0)), _mm512_loadu_ps(at(1)), _mm512_loadu_ps(at(2))];
+                    for out in 0..O {
+                        let w = _mm512_loadu_ps(m.w2b.as_ptr().add((block * O + out) * L));
+                        for (sums, h) in sums.iter_mut().zip(&hs) {
+                            sums[out] = _mm512_fmadd_ps(*h, w, sums[out]);
                         }
                     }
                 }
             }
-        }
-        for (r, p) in pred.chunks_mut(o).take(rows.len()).enumerate() {
-            for (out, v) in p.iter_mut().enumerate() {
-                *v = m.b2[out] + _mm512_reduce_add_ps(sums[r * o + out]);
+            for (q, sums) in sums.iter().enumerate().take(group) {
+                for (out, sum) in sums.iter().enumerate().take(o) {
+                    pred[(r + q) * o + out] = m.b2[out] + _mm512_reduce_add_ps(*sum);
+                }
             }
+            r += group;
         }
     }
 
     /// A chunk's partial gradient into `part`: `dW1 [in, h]`, `db1 [h]`, `dW2ᵀ [out, h]`, `db2 [out]`, from its
-    /// kept activations `hid` and the loss gradient `g` (`[rows, out]`). Hidden units outer, rows inner: a block of
-    /// every weight gradient is accumulated in registers over all the chunk's rows and written once.
+    /// kept activations `hid` and the loss gradient `g` (`[rows, out]`).
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn backward(
         k: &ShallowKernel,
@@ -531,44 +613,66 @@ mod simd {
         part: &mut [f32],
     ) {
         let (n, h, o) = (k.n_in, k.hidden, k.n_out);
-        assert!(n <= MAX_IN && o <= MAX_OUT && rows.len() <= CHUNK);
-        assert!(part.len() == (n + 1 + o) * h + o && hid.len() >= h.div_ceil(L) * CHUNK * L);
-        assert!(g.len() >= rows.len() * o);
-        let xs = gather(&data.x, rows, n);
+        assert!(rows.len() <= CHUNK && g.len() >= rows.len() * o);
+        assert!(part.len() == (n + 1 + o) * h + o && hid.len() >= h.div_ceil(L) * BLOCK_ROWS * L);
+        // SAFETY: the sizes are checked above and the tiles hold the shapes.
+        unsafe { tiled!(k, backward_tiled(k, m, data, rows, hid, g, part)) }
+    }
+
+    /// Hidden units outer, rows inner: a block of every weight gradient is accumulated in registers over all the
+    /// chunk's rows and written once.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn backward_tiled<const N: usize, const O: usize>(
+        k: &ShallowKernel,
+        m: &Member,
+        data: &HostSplit,
+        rows: &[usize],
+        hid: &[f32],
+        g: &[f32],
+        part: &mut [f32],
+    ) {
+        let (n, h, o) = (k.n_in, k.hidden, k.n_out);
+        let xs = gather::<N>(&data.x, rows, n);
+        // The loss gradient padded to O outputs with zeros, so that the padded outputs add nothing.
+        let gs: Vec<[f32; O]> = g
+            .chunks(o)
+            .take(rows.len())
+            .map(|g| {
+                let mut v = [0.0; O];
+                v[..o].copy_from_slice(g);
+                v
+            })
+            .collect();
         let (dw1, rest) = part.split_at_mut(n * h);
         let (db1, rest) = rest.split_at_mut(h);
         let (dw2t, db2) = rest.split_at_mut(o * h);
         for (out, d) in db2.iter_mut().enumerate() {
-            *d = (0..rows.len()).fold(0.0f32, |s, r| s + g[r * o + out]);
+            *d = gs.iter().fold(0.0f32, |s, g| s + g[out]);
         }
         for block in 0..h.div_ceil(L) {
             let j = block * L;
             let mask = lanes(j, h);
-            // SAFETY: masked lanes stay inside each row of `h` floats; `i < n` and `out < o` rows exist.
+            // SAFETY: masked lanes stay inside each row of `h` floats; `w2b` holds `blocks` blocks of O outputs.
             unsafe {
-                let mut w2 = [_mm512_setzero_ps(); MAX_OUT];
-                for (out, w) in w2.iter_mut().enumerate().take(o) {
-                    *w = _mm512_maskz_loadu_ps(mask, m.w2t.as_ptr().add(out * h + j));
+                let mut w2 = [_mm512_setzero_ps(); O];
+                for (out, w) in w2.iter_mut().enumerate() {
+                    *w = _mm512_loadu_ps(m.w2b.as_ptr().add((block * O + out) * L));
                 }
-                let mut acc1 = [_mm512_setzero_ps(); MAX_IN];
-                let mut acc2 = [_mm512_setzero_ps(); MAX_OUT];
+                let mut acc1 = [_mm512_setzero_ps(); N];
+                let mut acc2 = [_mm512_setzero_ps(); O];
                 let mut bias = _mm512_setzero_ps();
-                for r in 0..rows.len() {
-                    let y = _mm512_loadu_ps(hid.as_ptr().add((block * CHUNK + r) * L));
+                for (r, (x, g)) in xs.iter().zip(&gs).enumerate() {
+                    let y = _mm512_loadu_ps(hid.as_ptr().add((block * BLOCK_ROWS + r) * L));
                     let mut dh = _mm512_setzero_ps();
-                    for out in 0..MAX_OUT {
-                        if out < o {
-                            let gk = _mm512_set1_ps(g[r * o + out]);
-                            dh = _mm512_fmadd_ps(gk, w2[out], dh);
-                            acc2[out] = _mm512_fmadd_ps(gk, y, acc2[out]);
-                        }
+                    for ((w, a), &g) in w2.iter().zip(acc2.iter_mut()).zip(g) {
+                        let gk = _mm512_set1_ps(g);
+                        dh = _mm512_fmadd_ps(gk, *w, dh);
+                        *a = _mm512_fmadd_ps(gk, y, *a);
                     }
                     let dh = derivative(k.activation, dh, y);
                     bias = _mm512_add_ps(bias, dh);
-                    for (i, a) in acc1.iter_mut().enumerate() {
-                        if i < n {
-                            *a = _mm512_fmadd_ps(_mm512_set1_ps(xs[r * n + i]), dh, *a);
-                        }
+                    for (a, &x) in acc1.iter_mut().zip(x) {
+                        *a = _mm512_fmadd_ps(_mm512_set1_ps(x), dh, *a);
                     }
                 }
                 for (i, a) in acc1.iter().enumerate().take(n) {
@@ -730,34 +834,29 @@ mod timing {
         let order: Vec<i64> = (0..rows as i64).collect();
         let members = k.members(&net);
         let rows_all: Vec<Vec<usize>> = vec![(0..b).collect()];
-        let t = std::time::Instant::now();
-        for _ in 0..rows / b {
+        // The best of five passes over an epoch's worth of batches: this machine's noise only ever adds time.
+        let best = |f: &mut dyn FnMut(usize)| {
+            (0..5)
+                .map(|_| {
+                    let t = std::time::Instant::now();
+                    (0..rows / b).for_each(&mut *f);
+                    t.elapsed().as_secs_f64()
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let fwd = best(&mut |_| {
             k.forward_and_loss(&members, &data, &rows_all, b, &mut scratch);
-        }
-        let fwd = t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
-        for _ in 0..rows / b {
-            k.backward(&members, &data, &rows_all, b, &mut scratch);
-        }
-        let bwd = t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
-        for _ in 0..rows / b {
-            k.write_grads(&mut grads, &[true], b, &scratch);
-        }
-        eprintln!("write_grads {:.3} s", t.elapsed().as_secs_f64());
-        let t = std::time::Instant::now();
-        for _ in 0..rows / b {
-            std::hint::black_box(k.members(&net));
-        }
-        eprintln!("members {:.3} s", t.elapsed().as_secs_f64());
-        let t = std::time::Instant::now();
-        for s in 0..rows / b {
+        });
+        let bwd = best(&mut |_| k.backward(&members, &data, &rows_all, b, &mut scratch));
+        let sums = best(&mut |_| k.write_grads(&mut grads, &[true], b, &scratch));
+        let copies = best(&mut |_| drop(std::hint::black_box(k.members(&net))));
+        let all = best(&mut |s| {
             k.train_batch(&net, &mut grads, &data, &order, s * b, b, &[true], &mut scratch);
-        }
-        let all = t.elapsed().as_secs_f64();
+        });
         let flop = |per_row: usize| (per_row * (n * h + h * o) * rows) as f64;
         eprintln!(
-            "threads {}: forward+loss {fwd:.3} s ({:.1} GFLOP/s), backward {bwd:.3} s ({:.1} GFLOP/s), train_batch {all:.3} s",
+            "threads {}: forward+loss {fwd:.3} s ({:.1} GFLOP/s), backward {bwd:.3} s ({:.1} GFLOP/s), write_grads \
+             {sums:.3} s, members {copies:.3} s, train_batch {all:.3} s",
             rayon::current_num_threads(),
             flop(2) / fwd / 1e9,
             flop(4) / bwd / 1e9
