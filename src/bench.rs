@@ -29,6 +29,46 @@ fn time_runs(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
     (ts[ts.len() / 2], ts[0])
 }
 
+/// This CPU's fp32 arithmetic peak on every core, in GFLOP/s: each thread of the pool runs independent AVX-512 FMA
+/// chains (enough of them to hide the FMA latency), the best of five tries. `None` without AVX-512.
+fn fma_peak() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        const ITERS: usize = 4_000_000;
+        // 16 chains × 16 lanes × 2 flops per iteration.
+        let flop = (ITERS * 16 * 16 * 2 * rayon::current_num_threads()) as f64;
+        let best = (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                // SAFETY: AVX-512F was detected above.
+                std::hint::black_box(rayon::broadcast(|_| unsafe { fma_chains(ITERS) }));
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min);
+        return Some(flop / best / 1e9);
+    }
+    None
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_chains(iters: usize) -> f32 {
+    use std::arch::x86_64::*;
+    let (a, b) = (_mm512_set1_ps(std::hint::black_box(0.999_999)), _mm512_set1_ps(std::hint::black_box(1e-7)));
+    let mut acc = [_mm512_set1_ps(1.0); 16];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm512_fmadd_ps(*v, a, b);
+        }
+    }
+    acc.iter().map(|&v| _mm512_reduce_add_ps(v)).sum()
+}
+
+/// "p % of the peak" for a rate, or nothing when the peak is unknown.
+fn of_peak(gflops: f64, peak: Option<f64>) -> String {
+    peak.map_or(String::new(), |p| format!(" ({:.0} % of the peak)", 100.0 * gflops / p))
+}
+
 /// Data generation at the paper's simulation scale: 150,000 random grub samples, one RK4 step each (target ≤ 1 s).
 fn data(quick: bool) -> Vec<Measurement> {
     let plant = Grub::default();
@@ -104,7 +144,7 @@ fn random_grub_dataset(samples: usize, key: &str, seed: u64) -> crate::data::Dat
 /// Training at the paper's grub shape: 150k samples (80/20), batch 512, 12 → 1024 → 8 ReLU, Smooth L1, Adam.
 /// One lone model per epoch (target ≤ 0.3 s) and 20 seeds as one batched ensemble against 20 lone trainings
 /// (target ≥ 2× the throughput), both measured in this run.
-fn train(quick: bool) -> Vec<Measurement> {
+fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     use crate::model::Engine;
     use crate::spec::{LossMetric, TrainSpec};
     let dataset = random_grub_dataset(150_000, "bench", 0);
@@ -142,22 +182,30 @@ fn train(quick: bool) -> Vec<Measurement> {
         row(
             "train: one model, one epoch, libtorch".into(),
             libtorch,
-            format!("autograd baseline; {:.1} GFLOP/s", gflops(libtorch, 1)),
+            format!("autograd baseline; {:.1} GFLOP/s{}", gflops(libtorch, 1), of_peak(gflops(libtorch, 1), peak)),
         ),
         row(
             "train: one model, one epoch".into(),
             lone,
-            format!("target ≤ 300 ms; {:.2}× libtorch's speed; {:.1} GFLOP/s", libtorch / lone, gflops(lone, 1)),
+            format!(
+                "target ≤ 300 ms; {:.2}× libtorch's speed; {:.1} GFLOP/s{}",
+                libtorch / lone,
+                gflops(lone, 1),
+                of_peak(gflops(lone, 1), peak)
+            ),
         ),
         row(
             format!("train: {members} seeds batched, one epoch"),
             batched,
             format!(
                 "{:.2}× the throughput of {members} lone trainings, {:.2}× of {members} lone libtorch ones (target \
-                 ≥ 2×); {:.1} GFLOP/s",
+                 ≥ 2×); {:.1} GFLOP/s{}; 2× the lone kernel would take {:.0} GFLOP/s{}",
                 members as f64 * lone / batched,
                 members as f64 * libtorch / batched,
-                gflops(batched, members)
+                gflops(batched, members),
+                of_peak(gflops(batched, members), peak),
+                2.0 * gflops(lone, 1),
+                of_peak(2.0 * gflops(lone, 1), peak)
             ),
         ),
     ]
@@ -203,7 +251,7 @@ fn bench_grub_model(epochs: usize) -> crate::model::LearnedModel {
 /// with a 12 → 1024 → 8 ReLU model: ms per control step for the libtorch path (fp32 and bf16) and the fused CPU
 /// kernel, trials in lock-step against as many lone trials, and what bf16 costs in accuracy. MoLDy's own Python
 /// NEMPC takes 170–184 ms per step on this CPU (median about 177 ms; measured outside this tool).
-fn nempc(quick: bool) -> Vec<Measurement> {
+fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     use crate::control::{Controller, LearnedRollout, Nempc, Precision, Reference, RolloutKernel, RolloutModel};
     use crate::model::LearnedModel;
     const MOLDY_PYTHON_S: f64 = 0.177;
@@ -222,6 +270,11 @@ fn nempc(quick: bool) -> Vec<Measurement> {
     let n = &control.nempc;
     let flop = 2.0 * base.network.macs_per_sample() as f64 * (n.population * n.horizon * n.generations) as f64;
     let gflops = |secs: f64, trials: usize| flop * trials as f64 / secs / 1e9;
+    // The share of that arithmetic the fused kernel does: with one knot a candidate's command is constant over the
+    // horizon, so its part of the first layer is computed once per step rather than once per horizon step.
+    let (hidden, outputs) = (base.network.sizes[1], nx);
+    let done =
+        if n.knots == 1 { ((nx + outputs) * hidden) as f64 / base.network.macs_per_sample() as f64 } else { 1.0 };
     // `members` copies of the trained model (each trial its own copy of the weights, as with distinct models).
     let copies = |members: usize| {
         LearnedModel::new(base.network.select(&vec![0; members]), vec![base.cards[0].clone(); members])
@@ -372,15 +425,25 @@ fn nempc(quick: bool) -> Vec<Measurement> {
             format!("nempc: {trials} trials in lock-step"),
             (batch, batch_min),
             format!(
-                "{:.2}× the time of {trials} lone trials (target ≤ 0.6×); {:.1} GFLOP/s",
+                "{:.2}× the time of {trials} lone trials (target ≤ 0.6×); {:.1} GFLOP/s nominal, {:.1} computed{}; 0.6× would \
+                 take {:.0} computed{}",
                 batch / alone,
-                gflops(batch, trials)
+                gflops(batch, trials),
+                done * gflops(batch, trials),
+                of_peak(done * gflops(batch, trials), peak),
+                done * gflops(alone, trials) / 0.6,
+                of_peak(done * gflops(alone, trials) / 0.6, peak)
             ),
         ),
         row(
             format!("  baseline: {trials} lone trials"),
             (alone, alone_min),
-            format!("one after another; {:.1} GFLOP/s", gflops(alone, trials)),
+            format!(
+                "one after another; {:.1} GFLOP/s nominal, {:.1} computed{}",
+                gflops(alone, trials),
+                done * gflops(alone, trials),
+                of_peak(done * gflops(alone, trials), peak)
+            ),
         ),
         row(
             format!("nempc: libtorch, {trials} in lock-step"),
@@ -412,11 +475,21 @@ pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
     if wants("data") {
         rows.extend(data(quick));
     }
+    let peak = if wants("train") || wants("nempc") { fma_peak() } else { None };
+    if let Some(p) = peak {
+        rows.push(Measurement {
+            name: "cpu: fp32 FMA peak".into(),
+            median_s: 0.0,
+            min_s: 0.0,
+            runs: 5,
+            note: format!("{p:.1} GFLOP/s on {cores} cores (AVX-512 FMA chains, best of 5)"),
+        });
+    }
     if wants("train") {
-        rows.extend(train(quick));
+        rows.extend(train(quick, peak));
     }
     if wants("nempc") {
-        rows.extend(nempc(quick));
+        rows.extend(nempc(quick, peak));
     }
     let mut s = format!("{:<36} {:>10} {:>10} {:>5}  {}\n", "benchmark", "median", "min", "runs", "note");
     for m in rows {

@@ -725,70 +725,10 @@ mod tests {
         assert!(matches!(Nempc::new(analytical(&plant, &spec, 2), &spec, &b, &[1], &[0]), Err(ControlError::Setup(_))));
     }
 
-    /// x⁺ = x + u on one state, except that a command above 0.5 makes the prediction NaN.
-    struct NanAbove;
-
-    impl RolloutModel for NanAbove {
-        fn name(&self) -> String {
-            "nan-above".into()
-        }
-        fn members(&self) -> usize {
-            1
-        }
-        fn state_dim(&self) -> usize {
-            1
-        }
-        fn input_dim(&self) -> usize {
-            1
-        }
-        fn device(&self) -> Device {
-            Device::Cpu
-        }
-        fn kind(&self) -> Kind {
-            Kind::Double
-        }
-        fn step(&self, x: &Tensor, u: &Tensor) -> Tensor {
-            (x + u).masked_fill(&u.gt(0.5), f64::NAN)
-        }
+    /// x⁺ = x + u on one state and one input; with `nan_above`, a command above it makes the prediction NaN.
+    struct Integrator {
+        nan_above: Option<f64>,
     }
-
-    fn one_state_bounds() -> Bounds {
-        Bounds { x_min: vec![-10.0], x_max: vec![10.0], u_min: vec![-1.0], u_max: vec![1.0] }
-    }
-
-    #[test]
-    fn nan_costs_rank_last_and_are_counted() {
-        let plant = Pendulum::default(); // only for the reference's construction
-        let spec = ControlSpec {
-            rate: 10.0,
-            reference: ReferenceSpec::Steps(StepsReference { points: vec![vec![100.0]], hold: 1.0 }),
-            nempc: NempcSpec { population: 60, parents: 20, strangers: 20, horizon: 4, ..small(elitism()) },
-            ..Default::default()
-        };
-        let r = Reference::new(&spec.reference, &plant, &[1], std::path::Path::new(".")).unwrap();
-        let mut c = Nempc::new(Box::new(NanAbove), &spec, &one_state_bounds(), &[0], &[5]).unwrap();
-        let mut total = 0;
-        for step in 0..5 {
-            // Count the doomed candidates before the step evaluates them (the first population is drawn in act).
-            let doomed = (step > 0).then(|| c.population().gt(0.5).sum(Kind::Int64).int64_value(&[]) as usize);
-            let u = c.act(step, 0.0, &[0.0], &[0.0], &r).unwrap();
-            let stats = c.last_step().clone();
-            if let Some(d) = doomed {
-                assert_eq!(stats.nan_costs, [d], "step {step}");
-            }
-            total += stats.nan_costs[0];
-            // The reference is far above: the largest command wins, but never a NaN one.
-            assert!(u[0] <= 0.5 && stats.best_cost[0].is_finite(), "step {step}: {u:?} {stats:?}");
-        }
-        assert!(total > 20, "the test needs NaN candidates; got {total}");
-        assert_eq!(c.nan_costs_total(), [total]);
-        // With everything above 0.5 NaN, the search settles just below it.
-        let u = c.act(5, 0.0, &[0.0], &[0.0], &r).unwrap();
-        assert!(u[0] > 0.4, "{u:?}");
-    }
-
-    /// x⁺ = x + u, one state, one input.
-    struct Integrator;
 
     impl RolloutModel for Integrator {
         fn name(&self) -> String {
@@ -810,8 +750,47 @@ mod tests {
             Kind::Double
         }
         fn step(&self, x: &Tensor, u: &Tensor) -> Tensor {
-            x + u
+            match self.nan_above {
+                Some(limit) => (x + u).masked_fill(&u.gt(limit), f64::NAN),
+                None => x + u,
+            }
         }
+    }
+
+    fn one_state_bounds() -> Bounds {
+        Bounds { x_min: vec![-10.0], x_max: vec![10.0], u_min: vec![-1.0], u_max: vec![1.0] }
+    }
+
+    #[test]
+    fn nan_costs_rank_last_and_are_counted() {
+        let plant = Pendulum::default(); // only for the reference's construction
+        let spec = ControlSpec {
+            rate: 10.0,
+            reference: ReferenceSpec::Steps(StepsReference { points: vec![vec![100.0]], hold: 1.0 }),
+            nempc: NempcSpec { population: 60, parents: 20, strangers: 20, horizon: 4, ..small(elitism()) },
+            ..Default::default()
+        };
+        let r = Reference::new(&spec.reference, &plant, &[1], std::path::Path::new(".")).unwrap();
+        let mut c =
+            Nempc::new(Box::new(Integrator { nan_above: Some(0.5) }), &spec, &one_state_bounds(), &[0], &[5]).unwrap();
+        let mut total = 0;
+        for step in 0..5 {
+            // Count the doomed candidates before the step evaluates them (the first population is drawn in act).
+            let doomed = (step > 0).then(|| c.population().gt(0.5).sum(Kind::Int64).int64_value(&[]) as usize);
+            let u = c.act(step, 0.0, &[0.0], &[0.0], &r).unwrap();
+            let stats = c.last_step().clone();
+            if let Some(d) = doomed {
+                assert_eq!(stats.nan_costs, [d], "step {step}");
+            }
+            total += stats.nan_costs[0];
+            // The reference is far above: the largest command wins, but never a NaN one.
+            assert!(u[0] <= 0.5 && stats.best_cost[0].is_finite(), "step {step}: {u:?} {stats:?}");
+        }
+        assert!(total > 20, "the test needs NaN candidates; got {total}");
+        assert_eq!(c.nan_costs_total(), [total]);
+        // With everything above 0.5 NaN, the search settles just below it.
+        let u = c.act(5, 0.0, &[0.0], &[0.0], &r).unwrap();
+        assert!(u[0] > 0.4, "{u:?}");
     }
 
     #[test]
@@ -828,7 +807,7 @@ mod tests {
             ..small(elitism())
         };
         let spec = ControlSpec { rate: 10.0, nempc, ..Default::default() };
-        let c = Nempc::new(Box::new(Integrator), &spec, &one_state_bounds(), &[0], &[0]).unwrap();
+        let c = Nempc::new(Box::new(Integrator { nan_above: None }), &spec, &one_state_bounds(), &[0], &[0]).unwrap();
         // Knots (start, end) per candidate over 3 steps: commands start, mid, end.
         let knots = [[0.2, 0.6], [-1.0, 1.0], [0.0, 0.0]];
         let pop = Tensor::from_slice(&knots.concat()).view([1, 3, 2, 1]);

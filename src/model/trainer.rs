@@ -272,7 +272,9 @@ fn train_group(
         };
         let mut loss_sum = Tensor::zeros([e as i64], (Kind::Float, device));
         let mut host_loss_sum = vec![0.0f64; e];
-        let mut lr = lr_tensor(&schedule.lr, &active, device);
+        // The libtorch path's rates as a tensor (the kernel's step reads them from the host).
+        let lr_on_device = |lr: &[f64], active: &[bool]| order.is_some().then(|| lr_tensor(lr, active, device));
+        let mut lr = lr_on_device(&schedule.lr, &active);
         let mut start = 0;
         while start < train.rows {
             let b = batch.min(train.rows - start);
@@ -293,13 +295,13 @@ fn train_group(
                 zero_grads(&params);
                 total.backward();
                 let grads: Vec<Tensor> = params.iter().map(|p| p.grad()).collect();
-                optimizer.step(&params, &grads, &lr);
+                optimizer.step(&params, &grads, lr.as_ref().expect("the libtorch path has its rates"));
                 loss_sum += loss.detach() * b as f64;
             }
             start += b;
             if matches!(spec.lr_schedule, crate::spec::LrSchedule::Cyclic(_)) {
                 schedule.after_batch();
-                lr = lr_tensor(&schedule.lr, &active, device);
+                lr = lr_on_device(&schedule.lr, &active);
             }
         }
         let (train_loss, val_loss) = match kernel.as_mut() {
