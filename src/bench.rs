@@ -29,19 +29,24 @@ fn time_runs(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
     (ts[ts.len() / 2], ts[0])
 }
 
-/// This CPU's fp32 arithmetic peak on every core, in GFLOP/s: each thread of the pool runs independent AVX-512 FMA
-/// chains (enough of them to hide the FMA latency), the best of five tries. `None` without AVX-512.
-fn fma_peak() -> Option<f64> {
+/// This CPU's fp32 arithmetic peak on `threads` cores, in GFLOP/s: each thread runs independent AVX-512 FMA chains
+/// (enough of them to hide the FMA latency) for about as long as a training epoch, the best of five tries. `None`
+/// without AVX-512.
+fn fma_peak(threads: usize) -> Option<f64> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
-        const ITERS: usize = 4_000_000;
+        const ITERS: usize = 40_000_000;
         // 16 chains × 16 lanes × 2 flops per iteration.
-        let flop = (ITERS * 16 * 16 * 2 * rayon::current_num_threads()) as f64;
+        let flop = (ITERS * 16 * 16 * 2 * threads) as f64;
         let best = (0..5)
             .map(|_| {
                 let t = Instant::now();
-                // SAFETY: AVX-512F was detected above.
-                std::hint::black_box(rayon::broadcast(|_| unsafe { fma_chains(ITERS) }));
+                std::thread::scope(|s| {
+                    for _ in 0..threads {
+                        // SAFETY: AVX-512F was detected above.
+                        s.spawn(|| std::hint::black_box(unsafe { fma_chains(ITERS) }));
+                    }
+                });
                 t.elapsed().as_secs_f64()
             })
             .fold(f64::INFINITY, f64::min);
@@ -173,6 +178,9 @@ fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     let lone = time_epochs(&[1], Engine::Auto);
     let seeds: Vec<u64> = (0..members as u64).collect();
     let batched = time_epochs(&seeds, Engine::Auto);
+    // The same ensemble on libtorch (the engine CUDA and deeper networks take), where batching shares each op's
+    // fixed cost out among the members.
+    let batched_libtorch = time_epochs(&seeds, Engine::Libtorch);
     let macs = 12 * 1024 + 1024 * 8;
     let flops_per_member_epoch = 6.0 * macs as f64 * 120_000.0 + 2.0 * macs as f64 * 30_000.0;
     let gflops = |secs: f64, m: usize| flops_per_member_epoch * m as f64 / secs / 1e9;
@@ -206,6 +214,16 @@ fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
                 of_peak(gflops(batched, members), peak),
                 2.0 * gflops(lone, 1),
                 of_peak(2.0 * gflops(lone, 1), peak)
+            ),
+        ),
+        row(
+            format!("train: {members} seeds batched, libtorch"),
+            batched_libtorch,
+            format!(
+                "{:.2}× the throughput of {members} lone libtorch trainings (target ≥ 2×); {:.1} GFLOP/s{}",
+                members as f64 * libtorch / batched_libtorch,
+                gflops(batched_libtorch, members),
+                of_peak(gflops(batched_libtorch, members), peak)
             ),
         ),
     ]
@@ -475,14 +493,14 @@ pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
     if wants("data") {
         rows.extend(data(quick));
     }
-    let peak = if wants("train") || wants("nempc") { fma_peak() } else { None };
-    if let Some(p) = peak {
+    let peak = if wants("train") || wants("nempc") { fma_peak(cores) } else { None };
+    if let (Some(p), Some(one)) = (peak, peak.and(fma_peak(1))) {
         rows.push(Measurement {
             name: "cpu: fp32 FMA peak".into(),
             median_s: 0.0,
             min_s: 0.0,
             runs: 5,
-            note: format!("{p:.1} GFLOP/s on {cores} cores (AVX-512 FMA chains, best of 5)"),
+            note: format!("{p:.1} GFLOP/s on {cores} cores, {one:.1} on one (AVX-512 FMA chains, best of 5)"),
         });
     }
     if wants("train") {

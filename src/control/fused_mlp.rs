@@ -527,3 +527,55 @@ mod simd {
         }
     }
 }
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// `cargo test --release fused_rollout_rate -- --ignored --nocapture`: the kernel's own rate at the paper's
+    /// NEMPC shape (P = 1000, H = 50, 8 states, 4 commands, 1024 hidden, one knot; `P=4000` in the environment
+    /// changes the population), the best of five rollouts per thread count (not a pass/fail test).
+    #[test]
+    #[ignore]
+    fn fused_rollout_rate() {
+        let (nx, nu, hidden, h) = (8usize, 4usize, 1024usize, 50usize);
+        let p: usize = std::env::var("P").ok().and_then(|v| v.parse().ok()).unwrap_or(1000);
+        if !FusedMlp::available(nx, nu, false) {
+            return;
+        }
+        let mut rng = Rng::new(3);
+        let mut normal = |len: usize, scale: f64| (0..len).map(|_| (scale * rng.normal()) as f32).collect::<Vec<_>>();
+        let (w1, b1, w2, b2) =
+            (normal((nx + nu) * hidden, 0.3), normal(hidden, 0.1), normal(hidden * nx, 0.03), normal(nx, 0.01));
+        let x0 = normal(p * nx, 0.5);
+        let u = normal(p * nu, 0.5);
+        let (zeros, ones) = (vec![0.0f64; nx + nu], vec![1.0f64; nx + nu]);
+        let (lo, hi) = (vec![-10.0f64; nx + nu], vec![10.0f64; nx + nu]);
+        let kernel = FusedMlp::new(FusedParts {
+            nx,
+            nu,
+            hidden,
+            slope: 0.0,
+            delta: true,
+            half: false,
+            layers: vec![(&w1, &b1, &w2, &b2)],
+            normalization: vec![[&zeros, &ones, &zeros[..nx], &ones[..nx]]],
+            x_bounds: (&lo[..nx], &hi[..nx]),
+            u_bounds: (&lo[..nu], &hi[..nu]),
+        })
+        .expect("the kernel builds");
+        let mut out = vec![0.0f32; p * h * nx];
+        let computed = 2.0 * ((nx + nx) * hidden * p * h) as f64;
+        for threads in [1, 2] {
+            let best = (0..5)
+                .map(|_| {
+                    let t = std::time::Instant::now();
+                    kernel.rollout(&x0, &u, p, h, 1, &mut out, threads);
+                    t.elapsed().as_secs_f64()
+                })
+                .fold(f64::INFINITY, f64::min);
+            eprintln!("threads {threads}: {:.2} ms, {:.1} GFLOP/s computed", best * 1e3, computed / best / 1e9);
+        }
+    }
+}
