@@ -33,9 +33,18 @@ pub enum Precision {
 /// The learned model with the rollout path chosen once at construction.
 pub struct LearnedRollout {
     model: LearnedModel,
+    precision: Precision,
     fused: Option<FusedMlp>,
     half: Option<HalfNet>,
+    /// On the CPU's libtorch path: the members in groups of the size the cache takes at the last population seen,
+    /// each group rolled out on its own (see `CPU_ACTIVATION_BUDGET`).
+    groups: std::sync::Mutex<Option<(usize, Vec<LearnedRollout>)>>,
 }
+
+/// Bytes of one layer's activations the CPU's libtorch path should keep per forward pass: an ensemble's `[E, P,
+/// hidden]` activations beyond this spill out of the caches, and twenty trials in one batched pass then cost more
+/// than twenty lone ones.
+const CPU_ACTIVATION_BUDGET: usize = 4 << 20;
 
 /// The network's parameters in bf16 or fp16 and the normalization as f32 device tensors, for the libtorch path in
 /// reduced precision.
@@ -83,7 +92,48 @@ impl LearnedRollout {
             Precision::Bf16 => Some(HalfNet::new(&model, Kind::BFloat16)),
             Precision::F16 => Some(HalfNet::new(&model, Kind::Half)),
         };
-        Self { model, fused, half }
+        Self { model, precision, fused, half, groups: std::sync::Mutex::new(None) }
+    }
+
+    /// Members per libtorch pass on the CPU for `population` candidates each: as many as keep one layer's
+    /// activations within the budget (at least one).
+    fn group_size(&self, population: usize) -> usize {
+        let widest = self.model.network.sizes.iter().copied().max().unwrap_or(1);
+        (CPU_ACTIVATION_BUDGET / (population * widest * std::mem::size_of::<f32>()).max(1)).max(1)
+    }
+
+    /// The rollout of `rollout`'s libtorch path, by member groups where the whole ensemble's activations would not
+    /// stay in cache; `None` when one pass takes every member.
+    fn rollout_in_groups(&self, x0: &Tensor, u: &Tensor) -> Option<Tensor> {
+        let (e, p) = (self.model.members(), u.size()[1] as usize);
+        let g = self.group_size(p);
+        if self.model.device() != Device::Cpu || g >= e {
+            return None;
+        }
+        let mut groups = self.groups.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        if groups.as_ref().is_none_or(|(size, _)| *size != g) {
+            let parts = (0..e)
+                .step_by(g)
+                .map(|start| {
+                    let len = g.min(e - start);
+                    let cards = self.model.cards[start..start + len].to_vec();
+                    let model = LearnedModel::new(self.model.network.narrow(start, len), cards)
+                        .expect("a share of a valid model's members is valid");
+                    LearnedRollout::with(model, RolloutKernel::Libtorch, self.precision)
+                })
+                .collect();
+            *groups = Some((g, parts));
+        }
+        let parts = &groups.as_ref().expect("built above").1;
+        let outs: Vec<Tensor> = parts
+            .iter()
+            .enumerate()
+            .map(|(k, part)| {
+                let (start, len) = ((k * g) as i64, part.members() as i64);
+                part.rollout(&x0.narrow(0, start, len), &u.narrow(0, start, len))
+            })
+            .collect();
+        Some(Tensor::cat(&outs, 0))
     }
 
     /// Whether rollouts run in the fused CPU kernel.
@@ -237,6 +287,9 @@ impl RolloutModel for LearnedRollout {
 
     fn rollout(&self, x0: &Tensor, u: &Tensor) -> Tensor {
         let Some(fused) = &self.fused else {
+            if let Some(states) = self.rollout_in_groups(x0, u) {
+                return states;
+            }
             return tch::no_grad(|| {
                 let horizon = u.size()[2];
                 let mut x = x0.shallow_clone();
@@ -328,6 +381,30 @@ pub(crate) mod tests {
 
     fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
         (a - b).abs().max().double_value(&[])
+    }
+
+    /// A population large enough that the CPU's libtorch path rolls three members in groups of two: each member
+    /// then equals its lone rollout, as in one batched pass.
+    #[test]
+    fn members_rolled_in_cache_sized_groups_equal_lone_rollouts() {
+        let (nx, nu, hidden) = (3usize, 2usize, 64usize);
+        let (e, h) = (3i64, 3i64);
+        let p = CPU_ACTIVATION_BUDGET / (2 * hidden * 4);
+        let seeds = [4, 9, 13];
+        let grouped = LearnedRollout::new(random_model(nx, nu, hidden, Activation::Tanh, Target::DeltaX, &seeds));
+        assert_eq!(grouped.group_size(p), 2);
+        let x0 = Tensor::rand([e, p as i64, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let u = Tensor::rand([e, p as i64, h, nu as i64], (Kind::Float, Device::Cpu)) * 2.4 - 1.2;
+        let all = grouped.rollout(&x0, &u);
+        assert_eq!(all.size(), [e, p as i64, h, nx as i64]);
+        for (k, &seed) in seeds.iter().enumerate() {
+            let lone = LearnedRollout::new(random_model(nx, nu, hidden, Activation::Tanh, Target::DeltaX, &[seed]));
+            let k = k as i64;
+            let alone = lone.rollout(&x0.narrow(0, k, 1), &u.narrow(0, k, 1));
+            let d = max_diff(&all.narrow(0, k, 1), &alone);
+            assert!(d < 1e-5, "member {k} differs from its lone rollout by {d}");
+            assert!(max_diff(&alone.select(2, h - 1), &x0.narrow(0, k, 1)) > 0.05, "the states move");
+        }
     }
 
     #[test]

@@ -115,6 +115,18 @@ impl Network {
         )
     }
 
+    /// Members `start..start + len`, as views of this network's tensors (no copy).
+    pub fn narrow(&self, start: usize, len: usize) -> Network {
+        let pick = |ts: &[Tensor]| ts.iter().map(|t| t.narrow(0, start as i64, len as i64)).collect();
+        Network::from_tensors(
+            self.sizes.clone(),
+            self.activation,
+            self.dropout,
+            pick(&self.weights),
+            pick(&self.biases),
+        )
+    }
+
     /// Moves every tensor to `device`.
     pub fn to_device(&self, device: Device) -> Network {
         let mv = |ts: &[Tensor]| ts.iter().map(|t| t.detach().to_device(device)).collect();
