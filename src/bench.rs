@@ -330,14 +330,18 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     };
     let fused_kernel = LearnedRollout::new(copies(1)).is_fused();
     let half_kernel = LearnedRollout::with(copies(1), RolloutKernel::Auto, Precision::F16).is_fused();
-    let single = time_groups(&mut [
+    // The libtorch and the fused paths in separate turns: OpenMP's workers spin for a while after libtorch's ops,
+    // on the cores a fused step right after them would need.
+    let libtorch = time_groups(&mut [
         vec![lone(RolloutKernel::Libtorch, Precision::F32, 0)],
         vec![lone(RolloutKernel::Libtorch, Precision::Bf16, 0)],
+    ]);
+    let fused = time_groups(&mut [
         vec![lone(RolloutKernel::Auto, Precision::F32, 0)],
         vec![lone(RolloutKernel::Auto, Precision::F16, 0)],
     ]);
     let ((lib, lib_min), (bf, bf_min), (fused, fused_min), (half, half_min)) =
-        (single[0], single[1], single[2], single[3]);
+        (libtorch[0], libtorch[1], fused[0], fused[1]);
     let lones: Vec<Nempc> = (0..trials as u64).map(|k| lone(RolloutKernel::Auto, Precision::F32, k)).collect();
     let many = time_groups(&mut [vec![controller(LearnedRollout::new(copies(trials)), 0)], lones]);
     let ((batch, batch_min), (alone, alone_min)) = (many[0], many[1]);

@@ -41,6 +41,26 @@ pub struct LearnedRollout {
     groups: std::sync::Mutex<Option<(usize, Vec<LearnedRollout>)>>,
 }
 
+thread_local! {
+    /// The threads this thread's fused rollouts may use while libtorch's ops are held to one thread.
+    static ROLLOUT_THREADS: std::cell::Cell<Option<usize>> = const { std::cell::Cell::new(None) };
+}
+
+/// Runs `f` with this thread's libtorch ops on one thread, while fused rollouts inside it keep the threads
+/// libtorch had. After a parallel op, OpenMP's workers spin for a while before they sleep; a fused rollout right
+/// after small ops would share its cores with them (a lone paper-sized NEMPC step took 12-18 ms instead of 9).
+pub(crate) fn with_libtorch_on_one_thread<R>(f: impl FnOnce() -> R) -> R {
+    let threads = tch::get_num_threads().max(1);
+    // Nested, the outer call's budget holds.
+    let budget = ROLLOUT_THREADS.get().unwrap_or(threads as usize);
+    let outer = ROLLOUT_THREADS.replace(Some(budget));
+    tch::set_num_threads(1);
+    let result = f();
+    tch::set_num_threads(threads);
+    ROLLOUT_THREADS.set(outer);
+    result
+}
+
 /// Bytes of one layer's activations the CPU's libtorch path should keep per forward pass: an ensemble's `[E, P,
 /// hidden]` activations beyond this spill out of the caches, and twenty trials in one batched pass then cost more
 /// than twenty lone ones.
@@ -285,6 +305,10 @@ impl RolloutModel for LearnedRollout {
         })
     }
 
+    fn runs_own_threads(&self) -> bool {
+        self.fused.is_some()
+    }
+
     fn rollout(&self, x0: &Tensor, u: &Tensor) -> Tensor {
         let Some(fused) = &self.fused else {
             if let Some(states) = self.rollout_in_groups(x0, u) {
@@ -310,7 +334,7 @@ impl RolloutModel for LearnedRollout {
         let held = h > 1 && u.stride()[2] == 0;
         let (us, u_steps) = if held { (host(&u.narrow(2, 0, 1)), 1) } else { (host(u), h as usize) };
         let mut out = vec![0.0f32; (e * p * h * nx) as usize];
-        let threads = tch::get_num_threads().max(1) as usize;
+        let threads = ROLLOUT_THREADS.get().unwrap_or_else(|| tch::get_num_threads().max(1) as usize);
         fused.rollout(&host(x0), &us, p as usize, h as usize, u_steps, &mut out, threads);
         Tensor::from_slice(&out).view([e, p, h, nx])
     }
@@ -381,6 +405,18 @@ pub(crate) mod tests {
 
     fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
         (a - b).abs().max().double_value(&[])
+    }
+
+    #[test]
+    fn libtorch_goes_on_one_thread_while_fused_rollouts_keep_the_threads_it_had() {
+        tch::set_num_threads(2);
+        let inside = with_libtorch_on_one_thread(|| {
+            let nested = with_libtorch_on_one_thread(|| ROLLOUT_THREADS.get());
+            (tch::get_num_threads(), ROLLOUT_THREADS.get(), nested)
+        });
+        // A nested call sees one libtorch thread, but its rollouts keep the outer budget.
+        assert_eq!(inside, (1, Some(2), Some(2)));
+        assert_eq!((tch::get_num_threads(), ROLLOUT_THREADS.get()), (2, None));
     }
 
     /// A population large enough that the CPU's libtorch path rolls three members in groups of two: each member

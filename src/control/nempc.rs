@@ -12,6 +12,7 @@
 use tch::{Device, Kind, Tensor};
 
 use crate::control::error::ControlError;
+use crate::control::learned_rollout::with_libtorch_on_one_thread;
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::control::trial::Controller;
@@ -428,7 +429,17 @@ impl Controller for Nempc {
                 s.n
             )));
         }
-        tch::no_grad(|| self.solve(step, t, measured, last_u, reference))
+        // Below this many predicted values per step, the genetic algorithm's libtorch ops gain less from a second
+        // thread than OpenMP's spinning workers take from a fused rollout's threads.
+        const PARALLEL_OPS_VALUES: usize = 1 << 21;
+        let small = s.trials * s.population * s.horizon * s.nx < PARALLEL_OPS_VALUES;
+        let own_threads = self.model.runs_own_threads();
+        let mut solve = || tch::no_grad(|| self.solve(step, t, measured, last_u, reference));
+        if own_threads && small {
+            with_libtorch_on_one_thread(solve)
+        } else {
+            solve()
+        }
     }
 }
 

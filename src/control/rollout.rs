@@ -17,6 +17,12 @@ pub trait RolloutModel {
     fn kind(&self) -> Kind;
     /// One control period for every member and candidate: `x [E, P, nx]`, `u [E, P, nu]` → `x⁺ [E, P, nx]`.
     fn step(&self, x: &Tensor, u: &Tensor) -> Tensor;
+    /// Whether `rollout` runs threads of its own rather than libtorch's (the fused CPU kernel): the caller's small
+    /// libtorch ops then go on one thread, so that OpenMP workers spinning after them do not take the cores the
+    /// rollout needs (see `control::learned_rollout::with_libtorch_on_one_thread`).
+    fn runs_own_threads(&self) -> bool {
+        false
+    }
     /// The states after each command of a horizon: `x0 [E, P, nx]`, `u [E, P, H, nu]` → `[E, P, H, nx]`. One
     /// `step` per horizon step unless a back end overrides it.
     fn rollout(&self, x0: &Tensor, u: &Tensor) -> Tensor {
