@@ -1,6 +1,6 @@
 //! `ShallowKernel`: forward and backward of one-hidden-layer networks written out by hand for the CPU, so that a
-//! row's hidden activations stay in L1 instead of streaming the batch's `[B, hidden]` tensors through memory once
-//! per libtorch op. It computes the same gradients as autograd over `Network::forward` and `member_loss` (tested
+//! chunk's hidden activations stay in the core's cache and the weights in registers, instead of streaming the
+//! batch's `[B, hidden]` tensors through memory once per libtorch op. It computes the same gradients as autograd over `Network::forward` and `member_loss` (tested
 //! against them); the optimizers, schedules and bookkeeping stay shared with the libtorch path.
 //!
 //! Rows are processed in fixed chunks whose partial gradients are summed in chunk order, so results do not depend
