@@ -498,7 +498,7 @@ pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
         rows.extend(data(quick));
     }
     let peak = if wants("train") || wants("nempc") { fma_peak(cores) } else { None };
-    if let (Some(p), Some(one)) = (peak, peak.and(fma_peak(1))) {
+    if let (Some(p), Some(one)) = (peak, peak.and_then(|_| fma_peak(1))) {
         rows.push(Measurement {
             name: "cpu: fp32 FMA peak".into(),
             median_s: 0.0,
