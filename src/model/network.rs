@@ -105,32 +105,23 @@ impl Network {
     /// A network of the members at `indices` (detached, no gradients).
     pub fn select(&self, indices: &[usize]) -> Network {
         let ix = Tensor::from_slice(&indices.iter().map(|&i| i as i64).collect::<Vec<_>>()).to_device(self.device());
-        let pick = |ts: &[Tensor]| ts.iter().map(|t| t.detach().index_select(0, &ix)).collect();
-        Network::from_tensors(
-            self.sizes.clone(),
-            self.activation,
-            self.dropout,
-            pick(&self.weights),
-            pick(&self.biases),
-        )
+        self.map_tensors(|t| t.detach().index_select(0, &ix))
     }
 
     /// Members `start..start + len`, as views of this network's tensors (no copy).
     pub fn narrow(&self, start: usize, len: usize) -> Network {
-        let pick = |ts: &[Tensor]| ts.iter().map(|t| t.narrow(0, start as i64, len as i64)).collect();
-        Network::from_tensors(
-            self.sizes.clone(),
-            self.activation,
-            self.dropout,
-            pick(&self.weights),
-            pick(&self.biases),
-        )
+        self.map_tensors(|t| t.narrow(0, start as i64, len as i64))
     }
 
     /// Moves every tensor to `device`.
     pub fn to_device(&self, device: Device) -> Network {
-        let mv = |ts: &[Tensor]| ts.iter().map(|t| t.detach().to_device(device)).collect();
-        Network::from_tensors(self.sizes.clone(), self.activation, self.dropout, mv(&self.weights), mv(&self.biases))
+        self.map_tensors(|t| t.detach().to_device(device))
+    }
+
+    /// The same architecture with `f` applied to every weight and bias.
+    fn map_tensors(&self, f: impl Fn(&Tensor) -> Tensor) -> Network {
+        let map = |ts: &[Tensor]| ts.iter().map(&f).collect();
+        Network::from_tensors(self.sizes.clone(), self.activation, self.dropout, map(&self.weights), map(&self.biases))
     }
 
     /// Multiply-adds of one forward pass of one member for one sample (for GFLOP/s reports).
