@@ -421,6 +421,7 @@ mod simd {
     use std::arch::x86_64::*;
 
     use super::{out_tile, pad, HostSplit, Member, ShallowKernel, BLOCK_ROWS, CHUNK, MAX_IN, MAX_OUT};
+    use crate::model::vector_math;
     use crate::spec::Activation;
 
     /// Floats per register.
@@ -515,8 +516,8 @@ mod simd {
         let blocks = h.div_ceil(L);
         let xs = gather::<N>(&data.x, rows, n);
         let count = rows.len();
-        // ReLU and leaky ReLU are applied in the loop; tanh and sigmoid (scalar library calls, which would evict
-        // the weights from registers) in a pass of their own.
+        // ReLU and leaky ReLU are applied in the loop; tanh and sigmoid (whose polynomials would evict the weights
+        // from registers) in a pass of their own.
         let (zero, slope) = (_mm512_setzero_ps(), _mm512_set1_ps(0.01));
         let inline = |v: __m512| match k.activation {
             Activation::Relu => _mm512_max_ps(v, zero),
@@ -563,10 +564,16 @@ mod simd {
             }
         }
         if matches!(k.activation, Activation::Tanh | Activation::Sigmoid) {
+            let tanh = k.activation == Activation::Tanh;
             for block in 0..blocks {
                 let at = block * BLOCK_ROWS * L;
-                for v in &mut hid[at..at + count * L] {
-                    *v = if k.activation == Activation::Tanh { v.tanh() } else { 1.0 / (1.0 + (-*v).exp()) };
+                for v in hid[at..at + count * L].chunks_exact_mut(L) {
+                    // SAFETY: each chunk holds L floats.
+                    unsafe {
+                        let x = _mm512_loadu_ps(v.as_ptr());
+                        let y = if tanh { vector_math::tanh(x) } else { vector_math::sigmoid(x) };
+                        _mm512_storeu_ps(v.as_mut_ptr(), y);
+                    }
                 }
             }
         }

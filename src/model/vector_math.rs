@@ -1,0 +1,180 @@
+//! AVX-512 `exp`, `tanh` and the logistic sigmoid for the hand-written kernels (training and the fused NEMPC
+//! rollout): libm's scalar calls cost several times the layer they follow. Each is within a few units in the last
+//! place of the exact value (tanh 2, sigmoid 3), keeps NaN (a diverging model must still be seen to diverge) and saturates cleanly.
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) use simd::{sigmoid, tanh};
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    /// ln 2 split so that `k · LN2_HI` is exact for every `k` `exp` meets (LN2_HI has 9 significant bits).
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+
+    /// 1/n! for n = 7 down to 2: Horner's order for e^r.
+    const EXP_TAYLOR: [f32; 6] = [1.0 / 5040.0, 1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5];
+
+    /// tanh's odd Taylor coefficients of x^15 down to x^3 (the series converges for |x| < π/2; below 0.5 the
+    /// first omitted term is under 1e-8 of the value).
+    const TANH_TAYLOR: [f32; 7] = [
+        -929_569.0 / 638_512_875.0,
+        21_844.0 / 6_081_075.0,
+        -1_382.0 / 155_925.0,
+        62.0 / 2_835.0,
+        -17.0 / 315.0,
+        2.0 / 15.0,
+        -1.0 / 3.0,
+    ];
+
+    /// Below this |x|, tanh takes its series; above, `1 − 2 / (e^{2|x|} + 1)`, whose cancellation is small there.
+    const TANH_SERIES_BELOW: f32 = 0.5;
+
+    /// The second operand of min/max is the one returned when either is NaN: put the value there.
+    #[target_feature(enable = "avx512f")]
+    fn clamp(x: __m512, lo: f32, hi: f32) -> __m512 {
+        _mm512_max_ps(_mm512_set1_ps(lo), _mm512_min_ps(_mm512_set1_ps(hi), x))
+    }
+
+    /// 1 / d to about 2^-27 relative: the 14-bit estimate and one Newton step (for finite, normal d).
+    #[target_feature(enable = "avx512f")]
+    fn recip(d: __m512) -> __m512 {
+        let r = _mm512_rcp14_ps(d);
+        _mm512_fmadd_ps(r, _mm512_fnmadd_ps(d, r, _mm512_set1_ps(1.0)), r)
+    }
+
+    /// e^x for x in [-87, 80] (the callers clamp): 2^k · e^r with k = round(x / ln 2), |r| ≤ ln 2 / 2, e^r by its
+    /// Taylor series to r^7 (truncation under 1e-8 relative).
+    #[target_feature(enable = "avx512f")]
+    fn exp(x: __m512) -> __m512 {
+        let k = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_ps(
+            x,
+            _mm512_set1_ps(std::f32::consts::LOG2_E),
+        ));
+        let r = _mm512_fnmadd_ps(k, _mm512_set1_ps(LN2_LO), _mm512_fnmadd_ps(k, _mm512_set1_ps(LN2_HI), x));
+        let mut p = _mm512_set1_ps(EXP_TAYLOR[0]);
+        for &c in &EXP_TAYLOR[1..] {
+            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
+        }
+        let one = _mm512_set1_ps(1.0);
+        p = _mm512_fmadd_ps(p, r, one);
+        p = _mm512_fmadd_ps(p, r, one);
+        _mm512_scalef_ps(p, k)
+    }
+
+    /// tanh of 16 lanes.
+    #[target_feature(enable = "avx512f")]
+    pub(crate) fn tanh(x: __m512) -> __m512 {
+        let a = _mm512_abs_ps(x);
+        let one = _mm512_set1_ps(1.0);
+        // From |x| = 10 on, tanh is 1 in f32; the clamp keeps e^{2|x|} finite.
+        let e = exp(clamp(_mm512_add_ps(a, a), 0.0, 20.0));
+        let far = _mm512_fnmadd_ps(_mm512_set1_ps(2.0), recip(_mm512_add_ps(e, one)), one);
+        let a2 = _mm512_mul_ps(a, a);
+        let mut p = _mm512_set1_ps(TANH_TAYLOR[0]);
+        for &c in &TANH_TAYLOR[1..] {
+            p = _mm512_fmadd_ps(p, a2, _mm512_set1_ps(c));
+        }
+        let near = _mm512_fmadd_ps(_mm512_mul_ps(a, a2), p, a);
+        // An ordered compare: NaN takes the far branch, which keeps it.
+        let small = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(a, _mm512_set1_ps(TANH_SERIES_BELOW));
+        let t = _mm512_mask_blend_ps(small, far, near);
+        let sign = _mm512_and_si512(_mm512_castps_si512(x), _mm512_set1_epi32(i32::MIN));
+        _mm512_castsi512_ps(_mm512_or_si512(_mm512_castps_si512(t), sign))
+    }
+
+    /// 1 / (1 + e^{-x}) of 16 lanes.
+    #[target_feature(enable = "avx512f")]
+    pub(crate) fn sigmoid(x: __m512) -> __m512 {
+        // Past these bounds the result is 0 or 1 to within 2e-35 absolute.
+        let e = exp(clamp(_mm512_sub_ps(_mm512_setzero_ps(), x), -87.0, 80.0));
+        recip(_mm512_add_ps(e, _mm512_set1_ps(1.0)))
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        fn lanes(f: unsafe fn(__m512) -> __m512, xs: &[f32]) -> Vec<f32> {
+            let mut out = Vec::with_capacity(xs.len());
+            for chunk in xs.chunks(16) {
+                let mut v = [0.0f32; 16];
+                v[..chunk.len()].copy_from_slice(chunk);
+                // SAFETY: the callers check AVX-512F; `v` holds 16 floats.
+                unsafe {
+                    let y = f(_mm512_loadu_ps(v.as_ptr()));
+                    _mm512_storeu_ps(v.as_mut_ptr(), y);
+                }
+                out.extend_from_slice(&v[..chunk.len()]);
+            }
+            out
+        }
+
+        /// A dense sweep of [-30, 30], every power of two down to the smallest normal, and the edges.
+        fn inputs() -> Vec<f32> {
+            let mut xs: Vec<f32> = (-300_000..=300_000).map(|i| i as f32 * 1e-4).collect();
+            for e in -126..5 {
+                let p = 2f32.powi(e);
+                xs.extend([p, -p, p * 1.37, -p * 1.37]);
+            }
+            xs.extend([0.0, -0.0, 0.5, -0.5, 0.4999999, 0.5000001, 9.9, 10.1, 80.0, 200.0, -200.0]);
+            xs.extend([f32::MAX, f32::MIN, f32::INFINITY, f32::NEG_INFINITY]);
+            xs
+        }
+
+        /// The worst error in units of the exact value's last place (f32 spacing at |exact|, the smallest normal's
+        /// spacing below it).
+        fn worst_ulps(got: &[f32], xs: &[f32], exact: impl Fn(f64) -> f64) -> f64 {
+            let mut worst: f64 = 0.0;
+            for (&g, &x) in got.iter().zip(xs) {
+                let e = exact(x as f64);
+                let ulp = (e.abs().max(f32::MIN_POSITIVE as f64) as f32).to_bits();
+                let spacing = (f32::from_bits(ulp + 1) - f32::from_bits(ulp)) as f64;
+                let err = (g as f64 - e).abs() / spacing;
+                assert!(err.is_finite(), "{x}: got {g}, exact {e}");
+                worst = worst.max(err);
+            }
+            worst
+        }
+
+        #[test]
+        fn tanh_is_within_a_few_ulps_odd_saturating_and_keeps_nan() {
+            if !std::arch::is_x86_feature_detected!("avx512f") {
+                eprintln!("skipped: no AVX-512");
+                return;
+            }
+            let xs = inputs();
+            let got = lanes(tanh, &xs);
+            let ulps = worst_ulps(&got, &xs, f64::tanh);
+            assert!(ulps <= 2.0, "tanh: {ulps} ulps");
+            for (&g, &x) in got.iter().zip(&xs) {
+                assert_eq!(g.to_bits() >> 31, x.to_bits() >> 31, "tanh({x}) = {g} has the wrong sign");
+                assert!(g.abs() <= 1.0);
+            }
+            let t = lanes(tanh, &[f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 1e-30]);
+            assert_eq!(&t[..2], &[1.0, -1.0]);
+            assert!(t[2].is_nan());
+            assert_eq!(t[3], 1e-30);
+        }
+
+        #[test]
+        fn sigmoid_is_within_a_few_ulps_and_keeps_nan() {
+            if !std::arch::is_x86_feature_detected!("avx512f") {
+                eprintln!("skipped: no AVX-512");
+                return;
+            }
+            // Below -80 the result is left at about 1e-35 (the clamp), which is a rounding error next to any
+            // other hidden unit's output.
+            let xs: Vec<f32> = inputs().into_iter().filter(|x| *x > -80.0).collect();
+            let got = lanes(sigmoid, &xs);
+            let ulps = worst_ulps(&got, &xs, |x| 1.0 / (1.0 + (-x).exp()));
+            assert!(ulps <= 3.0, "sigmoid: {ulps} ulps");
+            let s = lanes(sigmoid, &[f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 0.0]);
+            assert_eq!(s[0], 1.0);
+            assert!(s[1] >= 0.0 && s[1] < 1e-34);
+            assert!(s[2].is_nan());
+            assert_eq!(s[3], 0.5);
+        }
+    }
+}
