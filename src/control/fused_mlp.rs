@@ -1,9 +1,12 @@
-//! A fused AVX-512 CPU kernel for the learned-model rollout of one-hidden-layer (leaky) ReLU networks: each block
+//! A fused AVX-512 CPU kernel for the learned-model rollout of one-hidden-layer networks (ReLU, leaky ReLU, tanh,
+//! sigmoid): each block
 //! of candidates runs the whole horizon in registers, so the hidden layer never leaves the core. The libtorch
 //! path writes and re-reads the `[P, hidden]` activations at every step and so runs at memory speed; this runs at
 //! FMA speed (the shape of MoLDy's controlled models, 12 → 1024 → 8). In f32 a register holds 16 candidates; in
 //! fp16 (AVX512-FP16) 32, for twice the arithmetic per instruction. While a block's commands stay the same (one
 //! knot: a constant command over the horizon), their share of the first layer is computed once, not every step.
+
+use crate::spec::Activation;
 
 /// Candidates per f32 block: one AVX-512 register holds one value of each of 16 candidates.
 const LANES: usize = 16;
@@ -12,6 +15,15 @@ const HALF_LANES: usize = 32;
 /// Hidden units whose fp16 output contributions are summed in fp16 before joining an f32 sum: fp16 keeps 11
 /// significant bits, so long fp16 sums would lose the small Δx among the large terms.
 const HALF_FLUSH: usize = 32;
+
+/// Leaky ReLU's negative slope in libtorch (`leaky_relu` without arguments).
+const LEAKY_SLOPE: f32 = 0.01;
+
+/// The activations, as the kernel's const parameter (each is its own instantiation).
+const RELU: u8 = 0;
+const LEAKY_RELU: u8 = 1;
+const TANH: u8 = 2;
+const SIGMOID: u8 = 3;
 
 /// Padded widths the kernel is instantiated for: states (the network's outputs and the first part of its input)
 /// and commands (the rest of its input).
@@ -54,8 +66,7 @@ pub(crate) struct FusedMlp {
     hidden: usize,
     x_pad: usize,
     u_pad: usize,
-    /// Negative slope of the activation: 0 for ReLU.
-    slope: f32,
+    activation: Activation,
     /// The network predicts Δx (added to x) rather than x⁺.
     delta: bool,
     /// The network's arithmetic in fp16 (states, normalization and output sums stay f32).
@@ -75,7 +86,7 @@ pub(crate) struct FusedParts<'a> {
     pub nx: usize,
     pub nu: usize,
     pub hidden: usize,
-    pub slope: f32,
+    pub activation: Activation,
     pub delta: bool,
     /// fp16 arithmetic (needs AVX512-FP16).
     pub half: bool,
@@ -144,7 +155,7 @@ impl FusedMlp {
             hidden,
             x_pad,
             u_pad,
-            slope: parts.slope,
+            activation: parts.activation,
             delta: parts.delta,
             half: parts.half,
             x_min: f32s(parts.x_bounds.0),
@@ -205,11 +216,15 @@ impl FusedMlp {
     fn block(&self, m: &Member, b: &Block, out: &mut [f32]) {
         macro_rules! go {
             ($x:literal, $u:literal) => {
-                match (self.half, self.slope == 0.0) {
-                    (false, true) => self.block_simd::<$x, $u, false, false>(m, b, out),
-                    (false, false) => self.block_simd::<$x, $u, true, false>(m, b, out),
-                    (true, true) => self.block_simd::<$x, $u, false, true>(m, b, out),
-                    (true, false) => self.block_simd::<$x, $u, true, true>(m, b, out),
+                match (self.half, self.activation) {
+                    (false, Activation::Relu) => self.block_simd::<$x, $u, RELU, false>(m, b, out),
+                    (false, Activation::LeakyRelu) => self.block_simd::<$x, $u, LEAKY_RELU, false>(m, b, out),
+                    (false, Activation::Tanh) => self.block_simd::<$x, $u, TANH, false>(m, b, out),
+                    (false, Activation::Sigmoid) => self.block_simd::<$x, $u, SIGMOID, false>(m, b, out),
+                    (true, Activation::Relu) => self.block_simd::<$x, $u, RELU, true>(m, b, out),
+                    (true, Activation::LeakyRelu) => self.block_simd::<$x, $u, LEAKY_RELU, true>(m, b, out),
+                    (true, Activation::Tanh) => self.block_simd::<$x, $u, TANH, true>(m, b, out),
+                    (true, Activation::Sigmoid) => self.block_simd::<$x, $u, SIGMOID, true>(m, b, out),
                 }
             };
         }
@@ -231,7 +246,7 @@ impl FusedMlp {
     }
 
     #[cfg(target_arch = "x86_64")]
-    fn block_simd<const X: usize, const U: usize, const LEAKY: bool, const HALF: bool>(
+    fn block_simd<const X: usize, const U: usize, const ACT: u8, const HALF: bool>(
         &self,
         m: &Member,
         b: &Block,
@@ -240,16 +255,16 @@ impl FusedMlp {
         if HALF {
             debug_assert!(cpu_has_avx512_fp16());
             // SAFETY: `new` only builds an fp16 FusedMlp when the CPU has AVX512-FP16 (and F, BW, DQ, VL).
-            unsafe { simd::block_half::<X, U, LEAKY>(self, m, b, out) }
+            unsafe { simd::block_half::<X, U, ACT>(self, m, b, out) }
         } else {
             debug_assert!(cpu_has_avx512());
             // SAFETY: `new` only builds an f32 FusedMlp when the CPU has AVX-512F, the one feature it needs.
-            unsafe { simd::block::<X, U, LEAKY>(self, m, b, out) }
+            unsafe { simd::block::<X, U, ACT>(self, m, b, out) }
         }
     }
 
     #[cfg(not(target_arch = "x86_64"))]
-    fn block_simd<const X: usize, const U: usize, const LEAKY: bool, const HALF: bool>(
+    fn block_simd<const X: usize, const U: usize, const ACT: u8, const HALF: bool>(
         &self,
         _: &Member,
         _: &Block,
@@ -319,7 +334,8 @@ fn f16_bits(v: &[f32]) -> Vec<u16> {
 mod simd {
     use std::arch::x86_64::*;
 
-    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES};
+    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES, LEAKY_RELU, LEAKY_SLOPE, RELU, TANH};
+    use crate::model::vector_math;
 
     /// Loads lane r from `value(min(r, rows − 1))`: short blocks repeat their last row, whose results are dropped.
     #[target_feature(enable = "avx512f")]
@@ -360,6 +376,18 @@ mod simd {
         inp
     }
 
+    /// The hidden unit's activation (`slope`: leaky ReLU's, broadcast). `max` returns its second operand when
+    /// either is NaN, so NaN propagates as in libtorch.
+    #[target_feature(enable = "avx512f")]
+    fn activate<const ACT: u8>(s: __m512, slope: __m512) -> __m512 {
+        match ACT {
+            RELU => _mm512_max_ps(_mm512_setzero_ps(), s),
+            LEAKY_RELU => _mm512_max_ps(_mm512_mul_ps(s, slope), s),
+            TANH => vector_math::tanh(s),
+            _ => vector_math::sigmoid(s),
+        }
+    }
+
     /// The network's output for state `o` from its sum over hidden units, then the next state, clamped.
     #[target_feature(enable = "avx512f")]
     fn next_state(k: &FusedMlp, m: &Member, x: __m512, sum: __m512, o: usize) -> __m512 {
@@ -374,7 +402,7 @@ mod simd {
     /// One block of up to 16 candidates over the whole horizon (see `FusedMlp::rollout` for the layouts). The
     /// arithmetic is `LearnedModel::step` followed by the state clamp, with sums in a different order.
     #[target_feature(enable = "avx512f")]
-    pub(super) fn block<const X: usize, const U: usize, const LEAKY: bool>(
+    pub(super) fn block<const X: usize, const U: usize, const ACT: u8>(
         k: &FusedMlp,
         m: &Member,
         b: &Block,
@@ -382,7 +410,7 @@ mod simd {
     ) {
         let (nx, rows, h) = (k.nx, b.rows, b.h);
         let zero = _mm512_setzero_ps();
-        let slope = _mm512_set1_ps(k.slope);
+        let slope = _mm512_set1_ps(LEAKY_SLOPE);
         let mut x = [zero; X];
         for (i, xi) in x.iter_mut().enumerate().take(nx) {
             *xi = gather(rows, |r| b.x0[r * nx + i]);
@@ -416,7 +444,7 @@ mod simd {
                     s = _mm512_fmadd_ps(inp[i + 1], _mm512_set1_ps(wj[i + 1]), s);
                 }
                 let s = _mm512_add_ps(a, s);
-                let hv = if LEAKY { _mm512_max_ps(_mm512_mul_ps(s, slope), s) } else { _mm512_max_ps(zero, s) };
+                let hv = activate::<ACT>(s, slope);
                 for o in 0..X {
                     acc[o] = _mm512_fmadd_ps(hv, _mm512_set1_ps(wo[o]), acc[o]);
                 }
@@ -452,7 +480,7 @@ mod simd {
     /// `block` with the network in fp16 on 32 candidates: states, normalization and the output sums in f32, the
     /// hidden layer and the products in fp16, output contributions summed in fp16 over `HALF_FLUSH` hidden units.
     #[target_feature(enable = "avx512fp16,avx512f,avx512bw,avx512dq,avx512vl")]
-    pub(super) fn block_half<const X: usize, const U: usize, const LEAKY: bool>(
+    pub(super) fn block_half<const X: usize, const U: usize, const ACT: u8>(
         k: &FusedMlp,
         m: &Member,
         b: &Block,
@@ -462,7 +490,8 @@ mod simd {
         let w = m.half.as_ref().expect("fp16 weights are packed for the fp16 kernel");
         let zero = _mm512_setzero_ps();
         let zero_h = _mm512_setzero_ph();
-        let slope = to_half(_mm512_set1_ps(k.slope), _mm512_set1_ps(k.slope));
+        let slope_f32 = _mm512_set1_ps(LEAKY_SLOPE);
+        let slope = to_half(slope_f32, slope_f32);
         // Lane r of half c is candidate 16 c + r.
         let mut x = [[zero; 2]; X];
         for (i, xi) in x.iter_mut().enumerate().take(nx) {
@@ -503,7 +532,15 @@ mod simd {
                         s = _mm512_fmadd_ph(inp[i + 1], splat(wj[i + 1]), s);
                     }
                     let s = _mm512_add_ph(a, s);
-                    let hv = if LEAKY { _mm512_max_ph(_mm512_mul_ph(s, slope), s) } else { _mm512_max_ph(zero_h, s) };
+                    let hv = match ACT {
+                        RELU => _mm512_max_ph(zero_h, s),
+                        LEAKY_RELU => _mm512_max_ph(_mm512_mul_ph(s, slope), s),
+                        // tanh and sigmoid in f32: fp16 has no exponent range for their polynomials.
+                        _ => {
+                            let [lo, hi] = to_single(s);
+                            to_half(activate::<ACT>(lo, slope_f32), activate::<ACT>(hi, slope_f32))
+                        }
+                    };
                     for o in 0..X {
                         acc[o] = _mm512_fmadd_ph(hv, splat(wo[o]), acc[o]);
                     }
@@ -534,8 +571,9 @@ mod timing {
     use crate::rng::Rng;
 
     /// `cargo test --release fused_rollout_rate -- --ignored --nocapture`: the kernel's own rate at the paper's
-    /// NEMPC shape (P = 1000, H = 50, 8 states, 4 commands, 1024 hidden, one knot; `P=4000` in the environment
-    /// changes the population), the best of five rollouts per thread count (not a pass/fail test).
+    /// NEMPC shape (P = 1000, H = 50, 8 states, 4 commands, 1024 hidden ReLU, one knot; `P=4000` in the
+    /// environment changes the population, `ACT=tanh` or `ACT=sigmoid` the activation), the best of five rollouts
+    /// per thread count (not a pass/fail test).
     #[test]
     #[ignore]
     fn fused_rollout_rate() {
@@ -556,7 +594,11 @@ mod timing {
             nx,
             nu,
             hidden,
-            slope: 0.0,
+            activation: match std::env::var("ACT").as_deref() {
+                Ok("tanh") => Activation::Tanh,
+                Ok("sigmoid") => Activation::Sigmoid,
+                _ => Activation::Relu,
+            },
             delta: true,
             half: false,
             layers: vec![(&w1, &b1, &w2, &b2)],

@@ -12,7 +12,7 @@ use crate::spec::{Activation, Target};
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RolloutKernel {
     /// The fused CPU kernel when it applies (CPU device, AVX-512 — AVX512-FP16 for `Precision::F16` —, one hidden
-    /// ReLU or leaky-ReLU layer, at most 16 inputs and 8 states), libtorch otherwise.
+    /// layer, at most 8 states and 8 commands), libtorch otherwise.
     Auto,
     /// Always libtorch, one batched forward pass per horizon step.
     Libtorch,
@@ -79,9 +79,6 @@ struct HalfNet {
     u_min: Tensor,
     u_max: Tensor,
 }
-
-/// Leaky ReLU's negative slope in libtorch (`leaky_relu` without arguments).
-const LEAKY_SLOPE: f32 = 0.01;
 
 impl LearnedRollout {
     /// The fastest path for `model` at the precision a spec asks for.
@@ -224,11 +221,6 @@ fn member(v: &[f32], k: usize, len: usize) -> &[f32] {
 fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
     let net = &model.network;
     let (nx, nu) = (model.state_dim, model.input_dim);
-    let slope = match net.activation {
-        Activation::Relu => 0.0,
-        Activation::LeakyRelu => LEAKY_SLOPE,
-        _ => return None,
-    };
     if model.device() != Device::Cpu
         || net.sizes.len() != 3
         || net.sizes[0] != nx + nu
@@ -267,7 +259,7 @@ fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
         nx,
         nu,
         hidden,
-        slope,
+        activation: net.activation,
         delta: model.target == Target::DeltaX,
         half,
         layers,
@@ -427,14 +419,19 @@ pub(crate) mod tests {
         let (e, h) = (3i64, 3i64);
         let p = CPU_ACTIVATION_BUDGET / (2 * hidden * 4);
         let seeds = [4, 9, 13];
-        let grouped = LearnedRollout::new(random_model(nx, nu, hidden, Activation::Tanh, Target::DeltaX, &seeds));
+        let libtorch = |seeds: &[u64]| {
+            let model = random_model(nx, nu, hidden, Activation::Tanh, Target::DeltaX, seeds);
+            LearnedRollout::with(model, RolloutKernel::Libtorch, Precision::F32)
+        };
+        let grouped = libtorch(&seeds);
+        assert!(!grouped.is_fused());
         assert_eq!(grouped.group_size(p), 2);
         let x0 = Tensor::rand([e, p as i64, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
         let u = Tensor::rand([e, p as i64, h, nu as i64], (Kind::Float, Device::Cpu)) * 2.4 - 1.2;
         let all = grouped.rollout(&x0, &u);
         assert_eq!(all.size(), [e, p as i64, h, nx as i64]);
         for (k, &seed) in seeds.iter().enumerate() {
-            let lone = LearnedRollout::new(random_model(nx, nu, hidden, Activation::Tanh, Target::DeltaX, &[seed]));
+            let lone = libtorch(&[seed]);
             let k = k as i64;
             let alone = lone.rollout(&x0.narrow(0, k, 1), &u.narrow(0, k, 1));
             let d = max_diff(&all.narrow(0, k, 1), &alone);
@@ -450,11 +447,13 @@ pub(crate) mod tests {
             return;
         }
         // Grub-shaped (12 → 8, padded 12/8) and pendulum-shaped (3 → 2, padded 4/2); 37 candidates leave a short
-        // last block; both targets and both activations the kernel takes.
+        // last block; both targets and every activation.
         for (nx, nu, act, target) in [
             (8, 4, Activation::Relu, Target::DeltaX),
             (2, 1, Activation::LeakyRelu, Target::NextX),
             (5, 2, Activation::Relu, Target::NextX),
+            (8, 4, Activation::Tanh, Target::DeltaX),
+            (3, 2, Activation::Sigmoid, Target::NextX),
         ] {
             let model = random_model(nx, nu, 48, act, target, &[3, 8]);
             let (e, p, h) = (2, 37, 6);
@@ -487,25 +486,28 @@ pub(crate) mod tests {
             return;
         }
         let (nx, nu, h) = (8, 4, 5);
-        let model = || random_model(nx, nu, 256, Activation::Relu, Target::DeltaX, &[2, 9]);
-        let exact = LearnedRollout::with(model(), RolloutKernel::Libtorch, Precision::F32);
-        let half = LearnedRollout::with(model(), RolloutKernel::Auto, Precision::F16);
-        assert!(half.is_fused());
-        // 70 candidates: two full blocks of 32 and a short one.
-        let x0 = Tensor::rand([2, 70, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
-        let u = Tensor::rand([2, 70, h, nu as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
-        let held = u.narrow(2, 0, 1).expand([2, 70, h, nu as i64], false);
-        for u in [u, held] {
-            let (a, b) = (exact.rollout(&x0, &u), half.rollout(&x0, &u));
-            let (d, moved) = (max_diff(&a, &b), max_diff(&a.select(2, 0), &x0));
-            assert!(d > 0.0 && d < 0.01 * moved, "fp16 error {d} for a first step of {moved}");
+        for act in [Activation::Relu, Activation::Tanh, Activation::Sigmoid] {
+            let model = || random_model(nx, nu, 256, act, Target::DeltaX, &[2, 9]);
+            let exact = LearnedRollout::with(model(), RolloutKernel::Libtorch, Precision::F32);
+            let half = LearnedRollout::with(model(), RolloutKernel::Auto, Precision::F16);
+            assert!(half.is_fused());
+            // 70 candidates: two full blocks of 32 and a short one.
+            let x0 = Tensor::rand([2, 70, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+            let u = Tensor::rand([2, 70, h, nu as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+            let held = u.narrow(2, 0, 1).expand([2, 70, h, nu as i64], false);
+            for u in [u, held] {
+                let (a, b) = (exact.rollout(&x0, &u), half.rollout(&x0, &u));
+                let (d, moved) = (max_diff(&a, &b), max_diff(&a.select(2, 0), &x0));
+                assert!(d > 0.0 && d < 0.01 * moved, "{act:?}: fp16 error {d} for a first step of {moved}");
+            }
         }
     }
 
     #[test]
     fn shapes_the_kernel_does_not_take_fall_back_to_libtorch() {
-        let tanh = random_model(2, 1, 8, Activation::Tanh, Target::DeltaX, &[1]);
-        assert!(!LearnedRollout::new(tanh).is_fused());
+        // Nine states: wider than the kernel's registers.
+        let wide = random_model(9, 1, 8, Activation::Tanh, Target::DeltaX, &[1]);
+        assert!(!LearnedRollout::new(wide).is_fused());
         let forced = random_model(2, 1, 8, Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::with(forced, RolloutKernel::Libtorch, Precision::F32).is_fused());
     }

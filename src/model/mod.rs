@@ -12,7 +12,7 @@ mod optimizer;
 mod schedule;
 mod shallow_kernel;
 mod trainer;
-mod vector_math;
+pub(crate) mod vector_math;
 
 pub use checkpoint::{load as load_checkpoint, save as save_checkpoint, ModelCard, CHECKPOINT_FORMAT};
 pub use error::ModelError;
