@@ -1,10 +1,10 @@
-//! A fused AVX-512 CPU kernel for the learned-model rollout of one-hidden-layer networks (ReLU, leaky ReLU, tanh,
-//! sigmoid): each block
-//! of candidates runs the whole horizon in registers, so the hidden layer never leaves the core. The libtorch
-//! path writes and re-reads the `[P, hidden]` activations at every step and so runs at memory speed; this runs at
-//! FMA speed (the shape of MoLDy's controlled models, 12 → 1024 → 8). In f32 a register holds 16 candidates; in
-//! fp16 (AVX512-FP16) 32, for twice the arithmetic per instruction. While a block's commands stay the same (one
-//! knot: a constant command over the horizon), their share of the first layer is computed once, not every step.
+//! A fused AVX-512 CPU kernel for the learned-model rollout of feed-forward networks (ReLU, leaky ReLU, tanh,
+//! sigmoid): each block of 16 candidates runs the whole horizon in the core, its hidden values in registers (one
+//! hidden layer) or in a few KiB of L1 (more layers, each matrix between them within L2). The libtorch path writes
+//! and re-reads the `[P, hidden]` activations at every step and so runs at memory speed; this runs at FMA speed
+//! (the shape of MoLDy's controlled models, 12 → 1024 → 8). With one hidden layer in fp16 (AVX512-FP16) a register
+//! holds 32 candidates, for twice the arithmetic per instruction. While a block's commands stay the same (one knot:
+//! a constant command over the horizon), their share of the first layer is computed once, not every step.
 
 use crate::spec::Activation;
 
@@ -30,6 +30,14 @@ const SIGMOID: u8 = 3;
 const X_PADS: [usize; 3] = [2, 4, 8];
 const U_PADS: [usize; 4] = [1, 2, 4, 8];
 
+/// Units of a hidden layer after the first computed together: their sums stay in registers while each of the
+/// previous layer's outputs is loaded once for all of them.
+const UNIT_TILE: usize = 8;
+
+/// The largest weight matrix between two hidden layers the kernel takes (in floats: 1 MiB, within a core's L2
+/// cache, from which every block of candidates rereads it); wider layers are matrix products libtorch does well.
+pub(crate) const MAX_MIDDLE_WEIGHTS: usize = 1 << 18;
+
 /// One member's parameters and normalization, as the kernel reads them.
 #[derive(Debug, Clone)]
 struct Member {
@@ -38,7 +46,10 @@ struct Member {
     /// `[hidden][u_pad]`: the command weights of each hidden unit, zero-padded.
     wu: Vec<f32>,
     b1: Vec<f32>,
-    /// `[hidden][x_pad]`: the output weights of each hidden unit, zero-padded.
+    /// The hidden layers after the first: `[inputs][outputs padded to UNIT_TILE]` weights (zero-padded) and the
+    /// padded biases.
+    middle: Vec<(Vec<f32>, Vec<f32>)>,
+    /// `[last hidden][x_pad]`: the output weights of each unit of the last hidden layer, zero-padded.
     w2: Vec<f32>,
     b2: Vec<f32>,
     in_offset: Vec<f32>,
@@ -63,7 +74,10 @@ pub(crate) struct FusedMlp {
     members: Vec<Member>,
     nx: usize,
     nu: usize,
+    /// Width of the first hidden layer.
     hidden: usize,
+    /// Widths of every hidden layer.
+    widths: Vec<usize>,
     x_pad: usize,
     u_pad: usize,
     activation: Activation,
@@ -77,20 +91,27 @@ pub(crate) struct FusedMlp {
     u_max: Vec<f32>,
 }
 
-/// One member's `[nx + nu, hidden]` and `[hidden]`, `[hidden, nx]` and `[nx]` parameters, row-major as in
-/// `Network`.
+/// One member's first and output layers: `[nx + nu, hidden]` and `[hidden]`, `[last hidden, nx]` and `[nx]`
+/// parameters, row-major as in `Network`.
 pub(crate) type Layers<'a> = (&'a [f32], &'a [f32], &'a [f32], &'a [f32]);
+
+/// One member's hidden layers after the first: `[inputs, outputs]` weights and `[outputs]` biases.
+pub(crate) type Middle<'a> = Vec<(&'a [f32], &'a [f32])>;
 
 /// What `FusedMlp::new` needs to know of a model; the caller has checked the architecture.
 pub(crate) struct FusedParts<'a> {
     pub nx: usize,
     pub nu: usize,
-    pub hidden: usize,
+    /// Widths of the hidden layers (more than one: fp32 only, each matrix between them within
+    /// `MAX_MIDDLE_WEIGHTS`).
+    pub widths: Vec<usize>,
     pub activation: Activation,
     pub delta: bool,
     /// fp16 arithmetic (needs AVX512-FP16).
     pub half: bool,
     pub layers: Vec<Layers<'a>>,
+    /// Per member, empty for one hidden layer.
+    pub middle: Vec<Middle<'a>>,
     /// Per member: input offset and scale (nx + nu each), output offset and scale (nx each).
     pub normalization: Vec<[&'a [f64]; 4]>,
     pub x_bounds: (&'a [f64], &'a [f64]),
@@ -104,10 +125,14 @@ impl FusedMlp {
         cpu && pad(nx, &X_PADS).is_some() && pad(nu, &U_PADS).is_some()
     }
 
-    /// Packs the parameters; `None` when `available` is false.
+    /// Packs the parameters; `None` when `available` is false or the hidden layers are not ones it takes.
     pub fn new(parts: FusedParts) -> Option<Self> {
-        let (nx, nu, hidden) = (parts.nx, parts.nu, parts.hidden);
-        if !Self::available(nx, nu, parts.half) {
+        let (nx, nu, widths) = (parts.nx, parts.nu, &parts.widths);
+        let (hidden, last) = (*widths.first()?, *widths.last()?);
+        let deep_ok = widths.len() == 1
+            || (!parts.half
+                && widths.windows(2).all(|w| w[0] * w[1].next_multiple_of(UNIT_TILE) <= MAX_MIDDLE_WEIGHTS));
+        if !Self::available(nx, nu, parts.half) || !deep_ok {
             return None;
         }
         let (x_pad, u_pad) = (pad(nx, &X_PADS)?, pad(nu, &U_PADS)?);
@@ -116,18 +141,38 @@ impl FusedMlp {
             .layers
             .iter()
             .zip(&parts.normalization)
-            .map(|(&(w1, b1, w2, b2), norm)| {
+            .zip(&parts.middle)
+            .map(|((&(w1, b1, w2, b2), norm), middle)| {
                 let (mut wx, mut wu, mut pw2) =
-                    (vec![0.0; hidden * x_pad], vec![0.0; hidden * u_pad], vec![0.0; hidden * x_pad]);
+                    (vec![0.0; hidden * x_pad], vec![0.0; hidden * u_pad], vec![0.0; last * x_pad]);
                 for j in 0..hidden {
                     for i in 0..nx {
                         wx[j * x_pad + i] = w1[i * hidden + j];
-                        pw2[j * x_pad + i] = w2[j * nx + i];
                     }
                     for i in 0..nu {
                         wu[j * u_pad + i] = w1[(nx + i) * hidden + j];
                     }
                 }
+                for j in 0..last {
+                    for i in 0..nx {
+                        pw2[j * x_pad + i] = w2[j * nx + i];
+                    }
+                }
+                let middle = middle
+                    .iter()
+                    .zip(widths.windows(2))
+                    .map(|(&(w, b), io)| {
+                        let (inputs, outputs) = (io[0], io[1]);
+                        let padded = outputs.next_multiple_of(UNIT_TILE);
+                        let mut pw = vec![0.0; inputs * padded];
+                        for (row, src) in pw.chunks_mut(padded).zip(w.chunks(outputs)) {
+                            row[..outputs].copy_from_slice(src);
+                        }
+                        let mut pb = vec![0.0; padded];
+                        pb[..outputs].copy_from_slice(b);
+                        (pw, pb)
+                    })
+                    .collect();
                 let half = parts.half.then(|| HalfWeights {
                     wx: f16_bits(&wx),
                     wu: f16_bits(&wu),
@@ -138,6 +183,7 @@ impl FusedMlp {
                     wx,
                     wu,
                     b1: b1.to_vec(),
+                    middle,
                     w2: pw2,
                     b2: b2.to_vec(),
                     in_offset: f32s(norm[0]),
@@ -153,6 +199,7 @@ impl FusedMlp {
             nx,
             nu,
             hidden,
+            widths: widths.clone(),
             x_pad,
             u_pad,
             activation: parts.activation,
@@ -334,7 +381,7 @@ fn f16_bits(v: &[f32]) -> Vec<u16> {
 mod simd {
     use std::arch::x86_64::*;
 
-    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES, LEAKY_RELU, LEAKY_SLOPE, RELU, TANH};
+    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES, LEAKY_RELU, LEAKY_SLOPE, RELU, TANH, UNIT_TILE};
     use crate::model::vector_math;
 
     /// Loads lane r from `value(min(r, rows − 1))`: short blocks repeat their last row, whose results are dropped.
@@ -388,6 +435,53 @@ mod simd {
         }
     }
 
+    /// A first-layer unit's output: its fixed part `c` (bias and commands) plus its state weights `wj` times the
+    /// normalized states, activated. Two partial sums halve the dependency chain.
+    #[target_feature(enable = "avx512f")]
+    fn first_layer_unit<const X: usize, const ACT: u8>(
+        c: __m512,
+        wj: &[f32; X],
+        inp: &[__m512; X],
+        slope: __m512,
+    ) -> __m512 {
+        let (mut a, mut s) = (c, _mm512_setzero_ps());
+        for i in (0..X).step_by(2) {
+            a = _mm512_fmadd_ps(inp[i], _mm512_set1_ps(wj[i]), a);
+            s = _mm512_fmadd_ps(inp[i + 1], _mm512_set1_ps(wj[i + 1]), s);
+        }
+        activate::<ACT>(_mm512_add_ps(a, s), slope)
+    }
+
+    /// A hidden layer after the first: `outputs` (padded to `UNIT_TILE`) from the previous layer's `inputs`, with
+    /// `w` `[inputs][padded outputs]`. The padded units' outputs are never read.
+    #[target_feature(enable = "avx512f")]
+    fn middle_layer<const ACT: u8>(
+        w: &[f32],
+        bias: &[f32],
+        inputs: usize,
+        prev: &[__m512],
+        outputs: &mut [__m512],
+        slope: __m512,
+    ) {
+        let padded = bias.len();
+        debug_assert_eq!(w.len(), inputs * padded);
+        for j in (0..padded).step_by(UNIT_TILE) {
+            let mut acc = [_mm512_setzero_ps(); UNIT_TILE];
+            for (a, &b) in acc.iter_mut().zip(&bias[j..j + UNIT_TILE]) {
+                *a = _mm512_set1_ps(b);
+            }
+            for (v, row) in prev.iter().zip(w.chunks_exact(padded)) {
+                let row: &[f32; UNIT_TILE] = row[j..j + UNIT_TILE].try_into().expect("padded to whole tiles");
+                for (a, &wq) in acc.iter_mut().zip(row) {
+                    *a = _mm512_fmadd_ps(*v, _mm512_set1_ps(wq), *a);
+                }
+            }
+            for (o, a) in outputs[j..j + UNIT_TILE].iter_mut().zip(acc) {
+                *o = activate::<ACT>(a, slope);
+            }
+        }
+    }
+
     /// The network's output for state `o` from its sum over hidden units, then the next state, clamped.
     #[target_feature(enable = "avx512f")]
     fn next_state(k: &FusedMlp, m: &Member, x: __m512, sum: __m512, o: usize) -> __m512 {
@@ -420,6 +514,13 @@ mod simd {
         let (w2, _) = m.w2.as_chunks::<X>();
         // The first layer's bias plus its command part, per hidden unit: recomputed only when the commands change.
         let mut fixed = vec![zero; k.hidden];
+        // A deeper network's layer outputs, `[width][16 candidates]` (a few KiB: they stay in L1).
+        let widest = if m.middle.is_empty() {
+            0
+        } else {
+            k.widths.iter().map(|w| w.next_multiple_of(UNIT_TILE)).max().unwrap_or(0)
+        };
+        let mut layers = (vec![zero; widest], vec![zero; widest]);
         for t in 0..h {
             if t < b.u_steps {
                 let inp = commands::<U>(k, m, b, 0, t);
@@ -436,17 +537,28 @@ mod simd {
                 inp[i] = normalize(m, x[i], i);
             }
             let mut acc = [zero; X];
-            for ((&c, wj), wo) in fixed.iter().zip(wx).zip(w2) {
-                // Two partial sums halve the dependency chain of the hidden unit.
-                let (mut a, mut s) = (c, zero);
-                for i in (0..X).step_by(2) {
-                    a = _mm512_fmadd_ps(inp[i], _mm512_set1_ps(wj[i]), a);
-                    s = _mm512_fmadd_ps(inp[i + 1], _mm512_set1_ps(wj[i + 1]), s);
+            if m.middle.is_empty() {
+                // One hidden layer: each unit's output goes straight into the output sums.
+                for ((&c, wj), wo) in fixed.iter().zip(wx).zip(w2) {
+                    let hv = first_layer_unit::<X, ACT>(c, wj, &inp, slope);
+                    for o in 0..X {
+                        acc[o] = _mm512_fmadd_ps(hv, _mm512_set1_ps(wo[o]), acc[o]);
+                    }
                 }
-                let s = _mm512_add_ps(a, s);
-                let hv = activate::<ACT>(s, slope);
-                for o in 0..X {
-                    acc[o] = _mm512_fmadd_ps(hv, _mm512_set1_ps(wo[o]), acc[o]);
+            } else {
+                let (cur, next) = (&mut layers.0, &mut layers.1);
+                for ((&c, wj), v) in fixed.iter().zip(wx).zip(cur.iter_mut()) {
+                    *v = first_layer_unit::<X, ACT>(c, wj, &inp, slope);
+                }
+                for ((w, bias), io) in m.middle.iter().zip(k.widths.windows(2)) {
+                    middle_layer::<ACT>(w, bias, io[0], &cur[..io[0]], next, slope);
+                    std::mem::swap(cur, next);
+                }
+                let last = k.widths[k.widths.len() - 1];
+                for (v, wo) in cur[..last].iter().zip(w2) {
+                    for o in 0..X {
+                        acc[o] = _mm512_fmadd_ps(*v, _mm512_set1_ps(wo[o]), acc[o]);
+                    }
                 }
             }
             for o in 0..nx {
@@ -593,7 +705,7 @@ mod timing {
         let kernel = FusedMlp::new(FusedParts {
             nx,
             nu,
-            hidden,
+            widths: vec![hidden],
             activation: match std::env::var("ACT").as_deref() {
                 Ok("tanh") => Activation::Tanh,
                 Ok("sigmoid") => Activation::Sigmoid,
@@ -602,6 +714,7 @@ mod timing {
             delta: true,
             half: false,
             layers: vec![(&w1, &b1, &w2, &b2)],
+            middle: vec![Vec::new()],
             normalization: vec![[&zeros, &ones, &zeros[..nx], &ones[..nx]]],
             x_bounds: (&lo[..nx], &hi[..nx]),
             u_bounds: (&lo[..nu], &hi[..nu]),

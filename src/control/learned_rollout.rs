@@ -221,10 +221,11 @@ fn member(v: &[f32], k: usize, len: usize) -> &[f32] {
 fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
     let net = &model.network;
     let (nx, nu) = (model.state_dim, model.input_dim);
+    let sizes = &net.sizes;
     if model.device() != Device::Cpu
-        || net.sizes.len() != 3
-        || net.sizes[0] != nx + nu
-        || net.sizes[2] != nx
+        || sizes.len() < 3
+        || sizes[0] != nx + nu
+        || sizes[sizes.len() - 1] != nx
         || !FusedMlp::available(nx, nu, half)
     {
         return None;
@@ -235,15 +236,24 @@ fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
         flat.push(host(layer).ok()?);
     }
     let e = model.members();
-    let hidden = net.sizes[1];
+    let n = sizes.len() - 1;
+    let (weights, biases) = flat.split_at(n);
+    let widths = sizes[1..n].to_vec();
     let layers = (0..e)
         .map(|k| {
             (
-                member(&flat[0], k, (nx + nu) * hidden),
-                member(&flat[2], k, hidden),
-                member(&flat[1], k, hidden * nx),
-                member(&flat[3], k, nx),
+                member(&weights[0], k, sizes[0] * sizes[1]),
+                member(&biases[0], k, sizes[1]),
+                member(&weights[n - 1], k, sizes[n - 1] * nx),
+                member(&biases[n - 1], k, nx),
             )
+        })
+        .collect();
+    let middle = (0..e)
+        .map(|k| {
+            (1..n - 1)
+                .map(|l| (member(&weights[l], k, sizes[l] * sizes[l + 1]), member(&biases[l], k, sizes[l + 1])))
+                .collect()
         })
         .collect();
     let normalization = model
@@ -258,11 +268,12 @@ fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
     FusedMlp::new(FusedParts {
         nx,
         nu,
-        hidden,
+        widths,
         activation: net.activation,
         delta: model.target == Target::DeltaX,
         half,
         layers,
+        middle,
         normalization,
         x_bounds: (&card.x_min, &card.x_max),
         u_bounds: (&card.u_min, &card.u_max),
@@ -348,7 +359,20 @@ pub(crate) mod tests {
         target: Target,
         seeds: &[u64],
     ) -> LearnedModel {
-        let net = Network::new(&[nx + nu, hidden, nx], activation, 0.0, Init::XavierUniform, seeds, Device::Cpu);
+        random_deep_model(nx, nu, &[hidden], activation, target, seeds)
+    }
+
+    /// `random_model` with hidden layers of `widths`.
+    pub(crate) fn random_deep_model(
+        nx: usize,
+        nu: usize,
+        widths: &[usize],
+        activation: Activation,
+        target: Target,
+        seeds: &[u64],
+    ) -> LearnedModel {
+        let sizes: Vec<usize> = std::iter::once(nx + nu).chain(widths.iter().copied()).chain([nx]).collect();
+        let net = Network::new(&sizes, activation, 0.0, Init::XavierUniform, seeds, Device::Cpu);
         // Non-zero biases, so that a kernel dropping them would show; seeded per member, so that member k equals
         // a lone model of seed k.
         let mut rngs: Vec<crate::rng::Rng> = seeds.iter().map(|&s| crate::rng::Rng::new(s).fork(77)).collect();
@@ -371,7 +395,7 @@ pub(crate) mod tests {
             .iter()
             .map(|&k| ModelCard {
                 format: CHECKPOINT_FORMAT.into(),
-                sizes: vec![nx + nu, hidden, nx],
+                sizes: sizes.clone(),
                 activation,
                 dropout: 0.0,
                 target,
@@ -448,19 +472,23 @@ pub(crate) mod tests {
         }
         // Grub-shaped (12 → 8, padded 12/8) and pendulum-shaped (3 → 2, padded 4/2); 37 candidates leave a short
         // last block; both targets and every activation.
-        for (nx, nu, act, target) in [
-            (8, 4, Activation::Relu, Target::DeltaX),
-            (2, 1, Activation::LeakyRelu, Target::NextX),
-            (5, 2, Activation::Relu, Target::NextX),
-            (8, 4, Activation::Tanh, Target::DeltaX),
-            (3, 2, Activation::Sigmoid, Target::NextX),
+        // Deeper networks: a width that is not a whole number of unit tiles, and three hidden layers.
+        for (nx, nu, act, target, widths) in [
+            (8, 4, Activation::Relu, Target::DeltaX, &[48][..]),
+            (2, 1, Activation::LeakyRelu, Target::NextX, &[48]),
+            (5, 2, Activation::Relu, Target::NextX, &[48]),
+            (8, 4, Activation::Tanh, Target::DeltaX, &[48]),
+            (3, 2, Activation::Sigmoid, Target::NextX, &[48]),
+            (8, 4, Activation::Tanh, Target::DeltaX, &[40, 37]),
+            (2, 1, Activation::Sigmoid, Target::DeltaX, &[24, 16, 32]),
+            (5, 2, Activation::LeakyRelu, Target::NextX, &[32, 20]),
         ] {
-            let model = random_model(nx, nu, 48, act, target, &[3, 8]);
+            let model = random_deep_model(nx, nu, widths, act, target, &[3, 8]);
             let (e, p, h) = (2, 37, 6);
             let x0 = Tensor::rand([e, p, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
             let u = Tensor::rand([e, p, h, nu as i64], (Kind::Float, Device::Cpu)) * 2.4 - 1.2;
             let slow = LearnedRollout::with(
-                random_model(nx, nu, 48, act, target, &[3, 8]),
+                random_deep_model(nx, nu, widths, act, target, &[3, 8]),
                 RolloutKernel::Libtorch,
                 Precision::F32,
             );
@@ -469,11 +497,11 @@ pub(crate) mod tests {
             let (a, b) = (fast.rollout(&x0, &u), slow.rollout(&x0, &u));
             assert_eq!(a.size(), [e, p, h, nx as i64]);
             let d = max_diff(&a, &b);
-            assert!(d < 1e-5, "{nx}+{nu} {act:?} {target:?}: fused and libtorch differ by {d}");
+            assert!(d < 1e-5, "{nx}+{nu} {widths:?} {act:?} {target:?}: fused and libtorch differ by {d}");
             // A command held over the horizon (stride 0 along it) takes the kernel's once-per-block path.
             let held = u.narrow(2, 0, 1).expand([e, p, h, nu as i64], false);
             let d = max_diff(&fast.rollout(&x0, &held), &slow.rollout(&x0, &held));
-            assert!(d < 1e-5, "{nx}+{nu} {act:?} {target:?}: held commands differ by {d}");
+            assert!(d < 1e-5, "{nx}+{nu} {widths:?} {act:?} {target:?}: held commands differ by {d}");
             // The states move (the comparison is not between two copies of x0).
             assert!(max_diff(&a.select(2, h - 1), &x0) > 0.05);
         }
@@ -508,6 +536,14 @@ pub(crate) mod tests {
         // Nine states: wider than the kernel's registers.
         let wide = random_model(9, 1, 8, Activation::Tanh, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::new(wide).is_fused());
+        // Two hidden layers whose matrix outgrows the cache, and two layers in fp16.
+        let big = random_deep_model(2, 1, &[256, 1025], Activation::Relu, Target::DeltaX, &[1]);
+        assert!(256 * 1025usize.next_multiple_of(8) > crate::control::fused_mlp::MAX_MIDDLE_WEIGHTS);
+        assert!(!LearnedRollout::new(big).is_fused());
+        let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
+        assert!(!LearnedRollout::with(deep, RolloutKernel::Auto, Precision::F16).is_fused());
+        let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
+        assert_eq!(LearnedRollout::new(deep).is_fused(), FusedMlp::available(2, 1, false));
         let forced = random_model(2, 1, 8, Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::with(forced, RolloutKernel::Libtorch, Precision::F32).is_fused());
     }
