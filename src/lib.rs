@@ -4,6 +4,7 @@
 //! experiment file says) → `pipeline` (plan and run) → `plant`, `data`, `model`, `tune`, `control` → `store`,
 //! `figures`. The `moldy` binary is a thin layer over this library.
 
+pub mod allocator;
 pub mod bench;
 pub mod cli;
 pub mod control;

@@ -10,6 +10,7 @@ use moldy::doctor::DoctorReport;
 use moldy::pipeline::{self, Plan};
 
 fn main() -> ExitCode {
+    moldy::allocator::keep_freed_memory();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => ExitCode::from(code),
