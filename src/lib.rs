@@ -22,4 +22,7 @@ pub mod spec;
 pub mod store;
 pub mod tune;
 
+#[cfg(test)]
+mod test_dir;
+
 pub use error::Error;

@@ -266,6 +266,7 @@ mod tests {
     use super::*;
     use crate::plant::{Grub, Pendulum};
     use crate::spec::{FileReference, RampReference, SineReference, SquareReference, StepsReference};
+    use crate::test_dir::TempDir;
 
     fn build(spec: ReferenceSpec) -> Reference {
         Reference::new(&spec, &Grub::default(), &[6, 7], Path::new(".")).unwrap()
@@ -332,36 +333,32 @@ mod tests {
         assert!(err.to_string().contains("`control.reference.from`"), "{err}");
     }
 
-    fn write(name: &str, text: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("moldy-reference-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(dir.join(name), text).unwrap();
-        dir
-    }
-
     #[test]
     fn file_reference_interpolates_by_column_name_and_holds_its_ends() {
         // Columns out of the plant's order, an extra column, a blank line.
-        let dir = write("ref.csv", "v, time, note, u\n0.0, 1.0, a, 0.0\n\n1.0, 3.0, b, -0.5\n0.5, 4.0, c, 0.5\n");
+        let tmp = TempDir::new("reference");
+        let dir = &tmp.0;
+        tmp.write("ref.csv", "v, time, note, u\n0.0, 1.0, a, 0.0\n\n1.0, 3.0, b, -0.5\n0.5, 4.0, c, 0.5\n");
         let spec = ReferenceSpec::File(FileReference { path: "ref.csv".into() });
-        let r = Reference::new(&spec, &Grub::default(), &[6, 7], &dir).unwrap();
+        let r = Reference::new(&spec, &Grub::default(), &[6, 7], dir).unwrap();
         assert_eq!(r.at(0.0), vec![0.0, 0.0]);
         assert_eq!(r.at(2.0), vec![-0.25, 0.5]);
         assert_eq!(r.at(3.5), vec![0.0, 0.75]);
         assert_eq!(r.at(10.0), vec![0.5, 0.5]);
         // The pendulum's one state of interest from its own file.
-        let dir = write("pend.csv", "time,theta\n0,0.2\n2,0.4\n");
+        tmp.write("pend.csv", "time,theta\n0,0.2\n2,0.4\n");
         let spec = ReferenceSpec::File(FileReference { path: "pend.csv".into() });
-        let r = Reference::new(&spec, &Pendulum::default(), &[1], &dir).unwrap();
+        let r = Reference::new(&spec, &Pendulum::default(), &[1], dir).unwrap();
         assert!((r.at(1.0)[0] - 0.3).abs() < 1e-15);
     }
 
     #[test]
     fn file_errors_name_the_file_row_and_column() {
+        let tmp = TempDir::new("reference-bad");
         let load = |text: &str| {
-            let dir = write("bad.csv", text);
+            tmp.write("bad.csv", text);
             let spec = ReferenceSpec::File(FileReference { path: "bad.csv".into() });
-            Reference::new(&spec, &Grub::default(), &[6, 7], &dir).unwrap_err().to_string()
+            Reference::new(&spec, &Grub::default(), &[6, 7], &tmp.0).unwrap_err().to_string()
         };
         let e = load("time,u,v\n0,0,0\n1,zero,0\n");
         assert!(e.contains("bad.csv") && e.contains("row 3") && e.contains("column `u`"), "{e}");

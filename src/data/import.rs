@@ -193,14 +193,7 @@ pub fn transitions(rec: &Recording, spec: &FileSpec, nx: usize, nu: usize) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn write(name: &str, text: &[u8]) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("moldy-import-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
+    use crate::test_dir::TempDir;
 
     fn spec(stride: usize) -> FileSpec {
         FileSpec {
@@ -219,7 +212,8 @@ mod tests {
 
     #[test]
     fn csv_rows_become_strided_transitions() {
-        let p = write("ok.csv", b"t,th,w,tau\n0.0,1,10,5\n0.1,2,20,6\n0.2,3,30,7\n0.3,4,40,8\n");
+        let dir = TempDir::new("import");
+        let p = dir.write("ok.csv", b"t,th,w,tau\n0.0,1,10,5\n0.1,2,20,6\n0.2,3,30,7\n0.3,4,40,8\n");
         let rec = Recording::read(&p, None).unwrap();
         let t = transitions(&rec, &spec(2), 2, 1).unwrap();
         assert_eq!(t.rows(), 2);
@@ -231,6 +225,7 @@ mod tests {
 
     #[test]
     fn bad_files_name_file_row_and_column() {
+        let dir = TempDir::new("import");
         let cases: &[(&str, &[u8], &str)] = &[
             ("nan.csv", b"t,th,w,tau\n0.0,1,2,3\n0.1,NaN,2,3\n", "row 3, column `th`: NaN is not a finite number"),
             ("inf.csv", b"t,th,w,tau\n0.0,1,inf,3\n", "row 2, column `w`: inf is not a finite number"),
@@ -247,7 +242,7 @@ mod tests {
             ("period.csv", b"t,th,w,tau\n0.0,1,2,3\n0.5,1,2,3\n1.0,1,2,3\n", "`data.period`: 0.1 s does not match"),
         ];
         for (name, text, expected) in cases {
-            let p = write(name, text);
+            let p = dir.write(name, text);
             let err = Recording::read(&p, None).and_then(|r| transitions(&r, &spec(1), 2, 1)).unwrap_err();
             let msg = err.to_string();
             assert!(msg.contains(name) && msg.contains(expected), "{name}: {msg}");
@@ -259,8 +254,9 @@ mod tests {
 
     #[test]
     fn npy_needs_column_names_and_checks_values() {
+        let dir = TempDir::new("import");
         let bytes = npy::encode_f32(2, 4, &[0.0, 1.0, 2.0, 3.0, 0.1, 1.0, f32::NAN, 3.0]);
-        let p = write("rec.npy", &bytes);
+        let p = dir.write("rec.npy", &bytes);
         assert!(Recording::read(&p, None).unwrap_err().to_string().contains("data.columns"));
         let names: Vec<String> = ["t", "th", "w", "tau"].iter().map(|s| s.to_string()).collect();
         let err = Recording::read(&p, Some(&names)).unwrap_err().to_string();
@@ -270,7 +266,8 @@ mod tests {
 
     #[test]
     fn column_counts_must_match_the_plant() {
-        let p = write("dims.csv", b"t,th,w,tau\n0.0,1,2,3\n0.1,1,2,3\n");
+        let dir = TempDir::new("import");
+        let p = dir.write("dims.csv", b"t,th,w,tau\n0.0,1,2,3\n0.1,1,2,3\n");
         let rec = Recording::read(&p, None).unwrap();
         let err = transitions(&rec, &spec(1), 8, 4).unwrap_err().to_string();
         assert!(err.contains("`data.states`: the plant has 8 states, 2 columns are listed"), "{err}");

@@ -188,22 +188,18 @@ fn build(
 mod tests {
     use super::*;
     use crate::spec::SpecSource;
+    use crate::test_dir::TempDir;
 
     fn spec(text: &str) -> ExperimentSpec {
         SpecSource::from_text(Path::new("t.yaml"), text.to_string()).load().unwrap()
-    }
-
-    fn scratch(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("moldy-prepare-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
     }
 
     const PENDULUM: &str = "name: t\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 400, dt: 0.02}\n";
 
     #[test]
     fn same_spec_is_bit_identical_and_cached_then_a_change_rebuilds() {
-        let results = scratch("cache");
+        let tmp = TempDir::new("prepare-cache");
+        let results = tmp.0.clone();
         let s = spec(PENDULUM);
         let first = prepare(&s, Path::new("."), &results).unwrap();
         assert!(!first.reused);
@@ -216,7 +212,8 @@ mod tests {
         assert!(!rebuilt.reused && rebuilt.rebuilt_because.is_none());
         assert_eq!((&rebuilt.dataset, &rebuilt.dir), (&first.dataset, &first.dir));
         // Built afresh elsewhere: bit-identical.
-        let other = prepare(&s, Path::new("."), &scratch("cache2")).unwrap();
+        let elsewhere = TempDir::new("prepare-cache2");
+        let other = prepare(&s, Path::new("."), &elsewhere.0).unwrap();
         assert_eq!(other.dataset, first.dataset);
         let changed = prepare(&spec(&PENDULUM.replace("400", "500")), Path::new("."), &results).unwrap();
         assert!(!changed.reused);
@@ -226,13 +223,12 @@ mod tests {
         let train = &first.dataset.train.inputs;
         let max0 = (0..train.rows).map(|r| train.row(r)[0].abs() as f64).fold(0.0, f64::max);
         assert_eq!(n.scale[0], max0);
-        let _ = std::fs::remove_dir_all(&results);
-        let _ = std::fs::remove_dir_all(scratch("cache2"));
     }
 
     #[test]
     fn a_corrupt_cache_is_detected_and_rebuilt() {
-        let results = scratch("corrupt");
+        let tmp = TempDir::new("prepare-corrupt");
+        let results = tmp.0.clone();
         let s = spec(PENDULUM);
         let first = prepare(&s, Path::new("."), &results).unwrap();
         let file = first.dir.join("train_targets.npy");
@@ -245,6 +241,5 @@ mod tests {
         assert!(!again.reused);
         assert!(again.rebuilt_because.unwrap().contains("train_targets.npy"));
         assert_eq!(again.dataset, first.dataset);
-        let _ = std::fs::remove_dir_all(&results);
     }
 }

@@ -13,26 +13,7 @@ use crate::store::{
     OpenLoopRecord, OutcomeState, RunId, SolveTimes, Store, Trajectory, TrialState, TuningTrialRecord,
 };
 
-/// A fresh directory under the system's temp dir, removed when dropped.
-pub(crate) struct TempDir(pub PathBuf);
-
-impl TempDir {
-    pub(crate) fn new(tag: &str) -> TempDir {
-        use std::sync::atomic::{AtomicUsize, Ordering};
-        static NEXT: AtomicUsize = AtomicUsize::new(0);
-        let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!("moldy-figures-{tag}-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        TempDir(dir)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+pub(crate) use crate::test_dir::TempDir;
 
 /// What the fixture database holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

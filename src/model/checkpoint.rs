@@ -202,6 +202,7 @@ mod tests {
     use crate::data::Normalizer;
     use crate::model::LearnedModel;
     use crate::spec::{Init, Normalization};
+    use crate::test_dir::TempDir;
 
     fn card(sizes: &[usize], dropout: f64) -> ModelCard {
         let norm = |cols: usize, k: f64| Normalizer {
@@ -234,17 +235,12 @@ mod tests {
         }
     }
 
-    fn scratch(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("moldy-ckpt-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join(name)
-    }
-
     #[test]
     fn save_load_round_trip_preserves_the_model() {
+        let dir = TempDir::new("ckpt");
         let sizes = [5, 16, 16, 3];
         let net = Network::new(&sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1, 2], Device::Cpu);
-        let path = scratch("rt.safetensors");
+        let path = dir.0.join("rt.safetensors");
         save(&path, &net, 1, &card(&sizes, 0.0)).unwrap();
         let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu).unwrap();
         assert_eq!(model.cards[0], card(&sizes, 0.0));
@@ -256,16 +252,17 @@ mod tests {
 
     #[test]
     fn corrupt_or_mismatched_checkpoints_are_refused_with_reasons() {
+        let dir = TempDir::new("ckpt");
         let sizes = [5, 8, 3];
         let net = Network::new(&sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1], Device::Cpu);
-        let path = scratch("bad.safetensors");
+        let path = dir.0.join("bad.safetensors");
         save(&path, &net, 0, &card(&sizes, 0.0)).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 10]).unwrap();
         let err = load(&path).unwrap_err().to_string();
         assert!(err.contains("truncated"), "{err}");
         // A card claiming another architecture than the tensors hold.
-        let lying = scratch("lying.safetensors");
+        let lying = dir.0.join("lying.safetensors");
         save(&lying, &net, 0, &card(&sizes, 0.0)).unwrap();
         let mut bytes = std::fs::read(&lying).unwrap();
         let needle = b"\\\"sizes\\\":[5,8,3]";
@@ -278,14 +275,14 @@ mod tests {
             "{err}"
         );
         // Two checkpoints of different architectures cannot run as one model.
-        let other = scratch("other.safetensors");
+        let other = dir.0.join("other.safetensors");
         let net2 = Network::new(&[5, 4, 3], Activation::Tanh, 0.0, Init::XavierUniform, &[1], Device::Cpu);
         save(&other, &net2, 0, &card(&[5, 4, 3], 0.0)).unwrap();
-        let ok = scratch("ok.safetensors");
+        let ok = dir.0.join("ok.safetensors");
         save(&ok, &net, 0, &card(&sizes, 0.0)).unwrap();
         let err = LearnedModel::load(&[ok, other], Device::Cpu).map(|_| ()).unwrap_err().to_string();
         assert!(err.contains("architecture 5-4-3 tanh differs from 5-8-3 tanh"), "{err}");
-        assert!(load(&scratch("absent.safetensors")).is_err());
+        assert!(load(&dir.0.join("absent.safetensors")).is_err());
     }
 
     /// The README's PyTorch snippet, run with the project's Python, steps a moldy checkpoint like moldy does.
@@ -299,10 +296,11 @@ mod tests {
         let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
         let block = readme.split("<!-- load-model -->\n```python\n").nth(1).unwrap().split("```").next().unwrap();
         assert!(block.lines().count() <= 20, "the snippet should stay short");
+        let dir = TempDir::new("ckpt-py");
         for dropout in [0.0, 0.2] {
             let sizes = [6, 32, 32, 4];
             let net = Network::new(&sizes, Activation::Tanh, dropout, Init::XavierUniform, &[7], Device::Cpu);
-            let path = scratch(&format!("py-{dropout}.safetensors"));
+            let path = dir.0.join(format!("py-{dropout}.safetensors"));
             save(&path, &net, 0, &card(&sizes, dropout)).unwrap();
             let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu).unwrap();
             let x = Tensor::randn([1, 5, 4], (tch::Kind::Float, Device::Cpu)) * 3.0;
