@@ -470,10 +470,16 @@ mod simd {
             for (a, &b) in acc.iter_mut().zip(&bias[j..j + UNIT_TILE]) {
                 *a = _mm512_set1_ps(b);
             }
-            for (v, row) in prev.iter().zip(w.chunks_exact(padded)) {
-                let row: &[f32; UNIT_TILE] = row[j..j + UNIT_TILE].try_into().expect("padded to whole tiles");
-                for (a, &wq) in acc.iter_mut().zip(row) {
-                    *a = _mm512_fmadd_ps(*v, _mm512_set1_ps(wq), *a);
+            assert!(prev.len() <= inputs && j + UNIT_TILE <= padded);
+            // SAFETY: `w` holds `inputs` rows of `padded` floats (checked above in debug builds, by `new` always),
+            // and `j + UNIT_TILE ≤ padded`; raw pointers keep bounds checks out of the innermost loop.
+            unsafe {
+                let mut row = w.as_ptr().add(j);
+                for v in prev {
+                    for (q, a) in acc.iter_mut().enumerate() {
+                        *a = _mm512_fmadd_ps(*v, _mm512_set1_ps(*row.add(q)), *a);
+                    }
+                    row = row.add(padded);
                 }
             }
             for (o, a) in outputs[j..j + UNIT_TILE].iter_mut().zip(acc) {
@@ -684,20 +690,28 @@ mod timing {
 
     /// `cargo test --release fused_rollout_rate -- --ignored --nocapture`: the kernel's own rate at the paper's
     /// NEMPC shape (P = 1000, H = 50, 8 states, 4 commands, 1024 hidden ReLU, one knot; `P=4000` in the
-    /// environment changes the population, `ACT=tanh` or `ACT=sigmoid` the activation), the best of five rollouts
-    /// per thread count (not a pass/fail test).
+    /// environment changes the population, `ACT=tanh` or `ACT=sigmoid` the activation, `WIDTHS=128,128` the hidden
+    /// layers), the best of five rollouts per thread count (not a pass/fail test).
     #[test]
     #[ignore]
     fn fused_rollout_rate() {
-        let (nx, nu, hidden, h) = (8usize, 4usize, 1024usize, 50usize);
+        let (nx, nu, h) = (8usize, 4usize, 50usize);
         let p: usize = std::env::var("P").ok().and_then(|v| v.parse().ok()).unwrap_or(1000);
+        let widths: Vec<usize> = std::env::var("WIDTHS")
+            .map(|w| w.split(',').map(|v| v.parse().expect("WIDTHS: comma-separated widths")).collect())
+            .unwrap_or(vec![1024]);
         if !FusedMlp::available(nx, nu, false) {
             return;
         }
+        let (hidden, last) = (widths[0], widths[widths.len() - 1]);
         let mut rng = Rng::new(3);
         let mut normal = |len: usize, scale: f64| (0..len).map(|_| (scale * rng.normal()) as f32).collect::<Vec<_>>();
         let (w1, b1, w2, b2) =
-            (normal((nx + nu) * hidden, 0.3), normal(hidden, 0.1), normal(hidden * nx, 0.03), normal(nx, 0.01));
+            (normal((nx + nu) * hidden, 0.3), normal(hidden, 0.1), normal(last * nx, 0.03), normal(nx, 0.01));
+        let middle: Vec<(Vec<f32>, Vec<f32>)> = widths
+            .windows(2)
+            .map(|io| (normal(io[0] * io[1], 1.0 / (io[0] as f64).sqrt()), normal(io[1], 0.1)))
+            .collect();
         let x0 = normal(p * nx, 0.5);
         let u = normal(p * nu, 0.5);
         let (zeros, ones) = (vec![0.0f64; nx + nu], vec![1.0f64; nx + nu]);
@@ -705,7 +719,7 @@ mod timing {
         let kernel = FusedMlp::new(FusedParts {
             nx,
             nu,
-            widths: vec![hidden],
+            widths: widths.clone(),
             activation: match std::env::var("ACT").as_deref() {
                 Ok("tanh") => Activation::Tanh,
                 Ok("sigmoid") => Activation::Sigmoid,
@@ -714,14 +728,15 @@ mod timing {
             delta: true,
             half: false,
             layers: vec![(&w1, &b1, &w2, &b2)],
-            middle: vec![Vec::new()],
+            middle: vec![middle.iter().map(|(w, b)| (&w[..], &b[..])).collect()],
             normalization: vec![[&zeros, &ones, &zeros[..nx], &ones[..nx]]],
             x_bounds: (&lo[..nx], &hi[..nx]),
             u_bounds: (&lo[..nu], &hi[..nu]),
         })
         .expect("the kernel builds");
+        let macs = nx * hidden + widths.windows(2).map(|io| io[0] * io[1]).sum::<usize>() + last * nx;
         let mut out = vec![0.0f32; p * h * nx];
-        let computed = 2.0 * ((nx + nx) * hidden * p * h) as f64;
+        let computed = 2.0 * (macs * p * h) as f64;
         for threads in [1, 2] {
             let best = (0..5)
                 .map(|_| {
