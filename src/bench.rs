@@ -158,22 +158,7 @@ fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     let epochs = if quick { 1 } else { 3 };
     let base =
         TrainSpec { hidden_nodes: 1024, loss: LossMetric::SmoothL1, batch_size: 512, epochs, ..Default::default() };
-    let mut no_stop = |_: &crate::model::EpochReport| Vec::new();
-    let device = tch::Device::Cpu;
-    // Per epoch: a run of `epochs` less a run of none, so the one-time setup (normalized copies of the data, the
-    // initial weights) is not counted as training.
-    let mut time_epochs = |seeds: &[u64], engine: Engine| {
-        let mut wall = |epochs: usize| {
-            let spec = TrainSpec { epochs, ..base.clone() };
-            let t = Instant::now();
-            let trained = crate::model::train_with(&dataset, &spec, seeds, device, &mut no_stop, engine)
-                .expect("bench training runs");
-            std::hint::black_box(&trained.members);
-            t.elapsed().as_secs_f64()
-        };
-        let setup = wall(0);
-        (wall(epochs) - setup).max(0.0) / epochs as f64
-    };
+    let time_epochs = |seeds: &[u64], engine: Engine| epoch_seconds(&dataset, &base, seeds, engine);
     let libtorch = time_epochs(&[1], Engine::Libtorch);
     let lone = time_epochs(&[1], Engine::Auto);
     let seeds: Vec<u64> = (0..members as u64).collect();
@@ -229,16 +214,40 @@ fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     ]
 }
 
+/// Seconds per epoch of training `seeds` with `spec` on the CPU: a run of `spec.epochs` less a run of none, so the
+/// one-time setup (normalized copies of the data, the initial weights) is not counted as training.
+fn epoch_seconds(
+    dataset: &crate::data::Dataset,
+    spec: &crate::spec::TrainSpec,
+    seeds: &[u64],
+    engine: crate::model::Engine,
+) -> f64 {
+    let wall = |epochs: usize| {
+        let spec = crate::spec::TrainSpec { epochs, ..spec.clone() };
+        let t = Instant::now();
+        let trained = crate::model::train_with(dataset, &spec, seeds, tch::Device::Cpu, &mut |_| Vec::new(), engine)
+            .expect("bench training runs");
+        std::hint::black_box(&trained.members);
+        t.elapsed().as_secs_f64()
+    };
+    let setup = wall(0);
+    (wall(spec.epochs) - setup).max(0.0) / spec.epochs as f64
+}
+
 /// A grub model of the paper's controlled shape (12 → 1024 → 8 ReLU, Δx, max-normalized), trained for `epochs`
 /// so that its weights and normalization are realistic.
 fn bench_grub_model(epochs: usize) -> crate::model::LearnedModel {
-    use crate::model::{LearnedModel, ModelCard, CHECKPOINT_FORMAT};
     use crate::spec::{LossMetric, TrainSpec};
+    grub_model(&TrainSpec { hidden_nodes: 1024, loss: LossMetric::SmoothL1, epochs, ..Default::default() })
+}
+
+/// A grub model trained with `train` on random grub data.
+fn grub_model(train: &crate::spec::TrainSpec) -> crate::model::LearnedModel {
+    use crate::model::{LearnedModel, ModelCard, CHECKPOINT_FORMAT};
     let plant = Grub::default();
     let dataset = random_grub_dataset(30_000, "bench-nempc", 3);
-    let train = TrainSpec { hidden_nodes: 1024, loss: LossMetric::SmoothL1, epochs, ..Default::default() };
-    let trained = crate::model::train(&dataset, &train, &[1], tch::Device::Cpu, &mut |_| Vec::new())
-        .expect("bench training runs");
+    let trained =
+        crate::model::train(&dataset, train, &[1], tch::Device::Cpu, &mut |_| Vec::new()).expect("bench training runs");
     let b = plant.bounds();
     let card = ModelCard {
         format: CHECKPOINT_FORMAT.into(),
@@ -270,7 +279,7 @@ fn bench_grub_model(epochs: usize) -> crate::model::LearnedModel {
 /// kernel, trials in lock-step against as many lone trials, and what bf16 costs in accuracy. MoLDy's own Python
 /// NEMPC takes 170–184 ms per step on this CPU (median about 177 ms; measured outside this tool).
 fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
-    use crate::control::{Controller, LearnedRollout, Nempc, Precision, Reference, RolloutKernel, RolloutModel};
+    use crate::control::{LearnedRollout, Nempc, Precision, Reference, RolloutKernel, RolloutModel};
     use crate::model::LearnedModel;
     const MOLDY_PYTHON_S: f64 = 0.177;
     let plant = Grub::default();
@@ -303,31 +312,7 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
         Nempc::new(Box::new(model), &control, b, &states, &seeds).expect("paper settings are valid")
     };
     let lone = |kernel, precision, seed| controller(LearnedRollout::with(copies(1), kernel, precision), seed);
-    // Per group, median and min seconds per control step (each controller of the group acting once), after the
-    // first step (which draws the first population). The groups take turns step by step, so that load from other
-    // processes on this machine hits all of them alike and their ratios hold.
-    let time_groups = |groups: &mut [Vec<Nempc>]| -> Vec<(f64, f64)> {
-        let mut ts = vec![Vec::with_capacity(steps); groups.len()];
-        for step in 0..=steps {
-            for (g, cs) in groups.iter_mut().enumerate() {
-                let t0 = Instant::now();
-                for c in cs.iter_mut() {
-                    let k = c.trials();
-                    let u = c.act(step, step as f64 * 0.01, &x.repeat(k), &mid.repeat(k), &reference);
-                    std::hint::black_box(u.expect("NEMPC acts"));
-                }
-                if step > 0 {
-                    ts[g].push(t0.elapsed().as_secs_f64());
-                }
-            }
-        }
-        ts.into_iter()
-            .map(|mut t| {
-                t.sort_by(f64::total_cmp);
-                (t[t.len() / 2], t[0])
-            })
-            .collect()
-    };
+    let time_groups = |groups: &mut [Vec<Nempc>]| time_groups(groups, steps, &x, &mid, &reference);
     let fused_kernel = LearnedRollout::new(copies(1)).is_fused();
     let half_kernel = LearnedRollout::with(copies(1), RolloutKernel::Auto, Precision::F16).is_fused();
     // The libtorch and the fused paths in separate turns: OpenMP's workers spin for a while after libtorch's ops,
@@ -484,9 +469,116 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     ]
 }
 
+/// Per group, median and min seconds per control step (each controller of the group acting once from state `x`
+/// with last command `mid`), after the first step (which draws the first population). The groups take turns
+/// step by step, so that load from other processes on this machine hits all of them alike and their ratios hold.
+fn time_groups(
+    groups: &mut [Vec<crate::control::Nempc>],
+    steps: usize,
+    x: &[f64],
+    mid: &[f64],
+    reference: &crate::control::Reference,
+) -> Vec<(f64, f64)> {
+    use crate::control::Controller;
+    let mut ts = vec![Vec::with_capacity(steps); groups.len()];
+    for step in 0..=steps {
+        for (g, cs) in groups.iter_mut().enumerate() {
+            let t0 = Instant::now();
+            for c in cs.iter_mut() {
+                let k = c.trials();
+                let u = c.act(step, step as f64 * 0.01, &x.repeat(k), &mid.repeat(k), reference);
+                std::hint::black_box(u.expect("NEMPC acts"));
+            }
+            if step > 0 {
+                ts[g].push(t0.elapsed().as_secs_f64());
+            }
+        }
+    }
+    ts.into_iter()
+        .map(|mut t| {
+            t.sort_by(f64::total_cmp);
+            (t[t.len() / 2], t[0])
+        })
+        .collect()
+}
+
+/// The default loss study's own shapes, small and tanh (its tuning picks tanh): 20 seeds of 12 → 128 → 8 on
+/// 24,000 rows in batches of 256, and NEMPC at its settings (P = 200, 100 parents, 40 strangers, H = 20) with 20
+/// models of one and of two hidden layers of 128 in lock-step, each on moldy's kernels and on libtorch.
+fn study(quick: bool) -> Vec<Measurement> {
+    use crate::control::{LearnedRollout, Nempc, Precision, Reference, RolloutKernel};
+    use crate::model::{Engine, LearnedModel};
+    use crate::spec::{Activation, LossMetric, TrainSpec};
+    let members = if quick { 4 } else { 20 };
+    let seeds: Vec<u64> = (0..members as u64).collect();
+    let dataset = random_grub_dataset(30_000, "bench-study", 5);
+    let spec = TrainSpec {
+        hidden_nodes: 128,
+        activation: Activation::Tanh,
+        loss: LossMetric::SmoothL1,
+        batch_size: 256,
+        epochs: if quick { 1 } else { 3 },
+        ..Default::default()
+    };
+    let kernel = epoch_seconds(&dataset, &spec, &seeds, Engine::Auto);
+    let libtorch = epoch_seconds(&dataset, &spec, &seeds, Engine::Libtorch);
+
+    let plant = Grub::default();
+    let mut control = crate::spec::ControlSpec::default();
+    (control.nempc.population, control.nempc.parents, control.nempc.strangers, control.nempc.horizon) =
+        (200, 100, 40, 20);
+    let states = control.state_indices(&plant).expect("grub angles");
+    let reference =
+        Reference::new(&control.reference, &plant, &states, std::path::Path::new(".")).expect("default reference");
+    let b = plant.bounds();
+    let mid: Vec<f64> = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+    let steps = if quick { 5 } else { 15 };
+    let row = |name: String, (median_s, min_s): (f64, f64), runs: usize, note: String| Measurement {
+        name,
+        median_s,
+        min_s,
+        runs,
+        note,
+    };
+    let mut nempc_rows = Vec::new();
+    for (extra, shape) in [(0, "12 → 128 → 8"), (1, "12 → 128 → 128 → 8")] {
+        let model = grub_model(&TrainSpec { extra_hidden_layers: extra, epochs: 1, ..spec.clone() });
+        let copies = || {
+            LearnedModel::new(model.network.select(&vec![0; members]), vec![model.cards[0].clone(); members])
+                .expect("copies build")
+        };
+        let controller = |kernel| {
+            let rollout = LearnedRollout::with(copies(), kernel, Precision::F32);
+            Nempc::new(Box::new(rollout), &control, b, &states, &seeds).expect("the study's settings are valid")
+        };
+        let (fused, lib) = (controller(RolloutKernel::Auto), controller(RolloutKernel::Libtorch));
+        let fused_note = if LearnedRollout::new(copies()).is_fused() { "" } else { " (no AVX-512: libtorch)" };
+        let t = time_groups(&mut [vec![fused], vec![lib]], steps, &plant.default_state(), &mid, &reference);
+        nempc_rows.push(row(
+            format!("study: nempc {shape}{fused_note}"),
+            t[0],
+            steps,
+            format!("tanh, {members} in lock-step, P = 200, H = 20; {:.2}× libtorch's speed (median)", t[1].0 / t[0].0),
+        ));
+        nempc_rows.push(row("  baseline: libtorch".into(), t[1], steps, String::new()));
+    }
+    vec![
+        row(
+            format!("study: train {members} tanh seeds, epoch"),
+            (kernel, kernel),
+            spec.epochs,
+            format!("12 → 128 → 8, 24k rows, batch 256; {:.2}× libtorch's speed", libtorch / kernel),
+        ),
+        row(format!("  baseline: libtorch, {members} seeds"), (libtorch, libtorch), spec.epochs, "autograd".into()),
+    ]
+    .into_iter()
+    .chain(nempc_rows)
+    .collect()
+}
+
 /// Runs the named benchmarks (all when empty) and renders the table.
 pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
-    const KNOWN: [&str; 3] = ["data", "train", "nempc"];
+    const KNOWN: [&str; 4] = ["data", "train", "nempc", "study"];
     if let Some(bad) = which.iter().find(|w| !KNOWN.contains(&w.as_str())) {
         return Err(crate::Error::BadInput(format!("run benchmark `{bad}`: unknown (allowed: {})", KNOWN.join(", "))));
     }
@@ -512,6 +604,9 @@ pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
     }
     if wants("nempc") {
         rows.extend(nempc(quick, peak));
+    }
+    if wants("study") {
+        rows.extend(study(quick));
     }
     let mut s = format!("{:<36} {:>10} {:>10} {:>5}  {}\n", "benchmark", "median", "min", "runs", "note");
     for m in rows {
