@@ -543,24 +543,31 @@ fn study(quick: bool) -> Vec<Measurement> {
     let mut nempc_rows = Vec::new();
     for (extra, shape) in [(0, "12 → 128 → 8"), (1, "12 → 128 → 128 → 8")] {
         let model = grub_model(&TrainSpec { extra_hidden_layers: extra, epochs: 1, ..spec.clone() });
-        let copies = || {
-            LearnedModel::new(model.network.select(&vec![0; members]), vec![model.cards[0].clone(); members])
-                .expect("copies build")
+        let copies = |n: usize| {
+            LearnedModel::new(model.network.select(&vec![0; n]), vec![model.cards[0].clone(); n]).expect("copies build")
         };
-        let controller = |kernel| {
-            let rollout = LearnedRollout::with(copies(), kernel, Precision::F32);
-            Nempc::new(Box::new(rollout), &control, b, &states, &seeds).expect("the study's settings are valid")
+        let controller = |n: usize, kernel, seeds: &[u64]| {
+            let rollout = LearnedRollout::with(copies(n), kernel, Precision::F32);
+            Nempc::new(Box::new(rollout), &control, b, &states, seeds).expect("the study's settings are valid")
         };
-        let (fused, lib) = (controller(RolloutKernel::Auto), controller(RolloutKernel::Libtorch));
-        let fused_note = if LearnedRollout::new(copies()).is_fused() { "" } else { " (no AVX-512: libtorch)" };
-        let t = time_groups(&mut [vec![fused], vec![lib]], steps, &plant.default_state(), &mid, &reference);
+        let fused = controller(members, RolloutKernel::Auto, &seeds);
+        let lib = controller(members, RolloutKernel::Libtorch, &seeds);
+        let lones = seeds.iter().map(|&k| controller(1, RolloutKernel::Auto, &[k])).collect();
+        let fused_note = if LearnedRollout::new(copies(1)).is_fused() { "" } else { " (no AVX-512: libtorch)" };
+        let t = time_groups(&mut [vec![fused], vec![lib], lones], steps, &plant.default_state(), &mid, &reference);
         nempc_rows.push(row(
             format!("study: nempc {shape}{fused_note}"),
             t[0],
             steps,
-            format!("tanh, {members} in lock-step, P = 200, H = 20; {:.2}× libtorch's speed (median)", t[1].0 / t[0].0),
+            format!(
+                "tanh, {members} in lock-step, P = 200, H = 20; {:.2}× libtorch's speed, {:.2}× the time of \
+                 {members} lone trials (medians)",
+                t[1].0 / t[0].0,
+                t[0].0 / t[2].0
+            ),
         ));
         nempc_rows.push(row("  baseline: libtorch".into(), t[1], steps, String::new()));
+        nempc_rows.push(row(format!("  baseline: {members} lone"), t[2], steps, "one after another".into()));
     }
     vec![
         row(

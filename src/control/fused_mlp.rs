@@ -452,27 +452,19 @@ mod simd {
         activate::<ACT>(_mm512_add_ps(a, s), slope)
     }
 
-    /// A hidden layer after the first: `outputs` (padded to `UNIT_TILE`) from the previous layer's `inputs`, with
-    /// `w` `[inputs][padded outputs]`. The padded units' outputs are never read.
+    /// A hidden layer after the first: `outputs` (padded to `UNIT_TILE`) from the previous layer's outputs `prev`,
+    /// with `w` `[prev][padded outputs]`. The padded units' outputs are never read.
     #[target_feature(enable = "avx512f")]
-    fn middle_layer<const ACT: u8>(
-        w: &[f32],
-        bias: &[f32],
-        inputs: usize,
-        prev: &[__m512],
-        outputs: &mut [__m512],
-        slope: __m512,
-    ) {
+    fn middle_layer<const ACT: u8>(w: &[f32], bias: &[f32], prev: &[__m512], outputs: &mut [__m512], slope: __m512) {
         let padded = bias.len();
-        debug_assert_eq!(w.len(), inputs * padded);
+        assert!(padded.is_multiple_of(UNIT_TILE) && w.len() == prev.len() * padded && outputs.len() >= padded);
         for j in (0..padded).step_by(UNIT_TILE) {
             let mut acc = [_mm512_setzero_ps(); UNIT_TILE];
             for (a, &b) in acc.iter_mut().zip(&bias[j..j + UNIT_TILE]) {
                 *a = _mm512_set1_ps(b);
             }
-            assert!(prev.len() <= inputs && j + UNIT_TILE <= padded);
-            // SAFETY: `w` holds `inputs` rows of `padded` floats (checked above in debug builds, by `new` always),
-            // and `j + UNIT_TILE ≤ padded`; raw pointers keep bounds checks out of the innermost loop.
+            // SAFETY: `w` holds a row of `padded` floats per entry of `prev` and `j + UNIT_TILE ≤ padded` (both
+            // asserted above); raw pointers keep bounds checks out of the innermost loop.
             unsafe {
                 let mut row = w.as_ptr().add(j);
                 for v in prev {
@@ -557,7 +549,7 @@ mod simd {
                     *v = first_layer_unit::<X, ACT>(c, wj, &inp, slope);
                 }
                 for ((w, bias), io) in m.middle.iter().zip(k.widths.windows(2)) {
-                    middle_layer::<ACT>(w, bias, io[0], &cur[..io[0]], next, slope);
+                    middle_layer::<ACT>(w, bias, &cur[..io[0]], next, slope);
                     std::mem::swap(cur, next);
                 }
                 let last = k.widths[k.widths.len() - 1];
