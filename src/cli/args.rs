@@ -180,7 +180,7 @@ pub struct ControlArgs {
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Which benchmarks: data, train, nempc, study (the default study's small tanh shapes) (default: all).
+    /// Which benchmarks: data, train, nempc, study (the default study's own small models); all when none is named.
     pub which: Vec<String>,
     /// Fewer repetitions, for a quick look.
     #[arg(long)]

@@ -1,6 +1,6 @@
-//! AVX-512 `exp`, `tanh` and the logistic sigmoid for the hand-written kernels (training and the fused NEMPC
-//! rollout): libm's scalar calls cost several times the layer they follow. Each is within a few units in the last
-//! place of the exact value (3 at most), keeps NaN (a diverging model must still be seen to diverge) and saturates cleanly.
+//! AVX-512 tanh and logistic sigmoid for the hand-written kernels (training and the fused NEMPC rollout), on a
+//! shared e^x: libm's scalar calls cost several times the layer they follow. Both are within 3 units in the last
+//! place of the exact value, keep NaN (a diverging model must still be seen to diverge) and saturate cleanly.
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) use simd::{sigmoid, tanh};
