@@ -221,6 +221,25 @@ fn bad_cli_usage_exits_2_and_help_shows_examples() {
     assert_eq!(version.stdout.trim(), format!("moldy {}", env!("CARGO_PKG_VERSION")));
 }
 
+/// The bench's plumbing, not its speed: every row of `bench study --quick` is there with finite ratios.
+#[test]
+fn bench_study_prints_its_rows_with_finite_ratios() {
+    let run = moldy(&["bench", "study", "--quick"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    for row in ["study: train 4 tanh seeds", "study: nempc 12 → 128 → 8", "study: nempc 12 → 128 → 128 → 8"] {
+        let line =
+            run.stdout.lines().find(|l| l.starts_with(row)).unwrap_or_else(|| panic!("no `{row}`:\n{}", run.stdout));
+        let ratio: f64 = line
+            .split("; ")
+            .nth(1)
+            .and_then(|r| r.split('×').next())
+            .and_then(|r| r.parse().ok())
+            .unwrap_or_else(|| panic!("no ratio in `{line}`"));
+        assert!(ratio.is_finite() && ratio > 0.0, "{line}");
+    }
+    assert_eq!(run.stdout.lines().filter(|l| l.starts_with("  baseline:")).count(), 5, "{}", run.stdout);
+}
+
 #[test]
 fn figures_of_a_missing_database_are_refused() {
     // Figures of an experiment that was never run: bad input, nothing drawn.
