@@ -74,8 +74,6 @@ pub(crate) struct FusedMlp {
     members: Vec<Member>,
     nx: usize,
     nu: usize,
-    /// Width of the first hidden layer.
-    hidden: usize,
     /// Widths of every hidden layer.
     widths: Vec<usize>,
     x_pad: usize,
@@ -198,7 +196,6 @@ impl FusedMlp {
             members,
             nx,
             nu,
-            hidden,
             widths: widths.clone(),
             x_pad,
             u_pad,
@@ -511,7 +508,7 @@ mod simd {
         let (wu, _) = m.wu.as_chunks::<U>();
         let (w2, _) = m.w2.as_chunks::<X>();
         // The first layer's bias plus its command part, per hidden unit: recomputed only when the commands change.
-        let mut fixed = vec![zero; k.hidden];
+        let mut fixed = vec![zero; k.widths[0]];
         // A deeper network's layer outputs, `[width][16 candidates]` (a few KiB: they stay in L1).
         let widest = if m.middle.is_empty() {
             0
@@ -612,7 +609,7 @@ mod simd {
         let (wx, _) = w.wx.as_chunks::<X>();
         let (wu, _) = w.wu.as_chunks::<U>();
         let (w2, _) = w.w2.as_chunks::<X>();
-        let mut fixed = vec![zero_h; k.hidden];
+        let mut fixed = vec![zero_h; k.widths[0]];
         for t in 0..h {
             if t < b.u_steps {
                 let (lo, hi) = (commands::<U>(k, m, b, 0, t), commands::<U>(k, m, b, LANES, t));
