@@ -16,9 +16,6 @@ const HALF_LANES: usize = 32;
 /// significant bits, so long fp16 sums would lose the small Δx among the large terms.
 const HALF_FLUSH: usize = 32;
 
-/// Leaky ReLU's negative slope in libtorch (`leaky_relu` without arguments).
-const LEAKY_SLOPE: f32 = 0.01;
-
 /// The activations, as the kernel's const parameter (each is its own instantiation).
 const RELU: u8 = 0;
 const LEAKY_RELU: u8 = 1;
@@ -378,8 +375,8 @@ fn f16_bits(v: &[f32]) -> Vec<u16> {
 mod simd {
     use std::arch::x86_64::*;
 
-    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES, LEAKY_RELU, LEAKY_SLOPE, RELU, TANH, UNIT_TILE};
-    use crate::model::vector_math;
+    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES, LEAKY_RELU, RELU, TANH, UNIT_TILE};
+    use crate::model::{vector_math, LEAKY_RELU_SLOPE};
 
     /// Loads lane r from `value(min(r, rows − 1))`: short blocks repeat their last row, whose results are dropped.
     #[target_feature(enable = "avx512f")]
@@ -499,7 +496,7 @@ mod simd {
     ) {
         let (nx, rows, h) = (k.nx, b.rows, b.h);
         let zero = _mm512_setzero_ps();
-        let slope = _mm512_set1_ps(LEAKY_SLOPE);
+        let slope = _mm512_set1_ps(LEAKY_RELU_SLOPE);
         let mut x = [zero; X];
         for (i, xi) in x.iter_mut().enumerate().take(nx) {
             *xi = gather(rows, |r| b.x0[r * nx + i]);
@@ -597,7 +594,7 @@ mod simd {
         let w = m.half.as_ref().expect("fp16 weights are packed for the fp16 kernel");
         let zero = _mm512_setzero_ps();
         let zero_h = _mm512_setzero_ph();
-        let slope_f32 = _mm512_set1_ps(LEAKY_SLOPE);
+        let slope_f32 = _mm512_set1_ps(LEAKY_RELU_SLOPE);
         let slope = to_half(slope_f32, slope_f32);
         // Lane r of half c is candidate 16 c + r.
         let mut x = [[zero; 2]; X];

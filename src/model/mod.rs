@@ -18,6 +18,7 @@ pub use checkpoint::{load as load_checkpoint, save as save_checkpoint, ModelCard
 pub use error::ModelError;
 pub use learned::LearnedModel;
 pub use loss::member_loss;
+pub(crate) use network::LEAKY_RELU_SLOPE;
 pub use network::{layer_sizes, Network};
 pub use open_loop::{open_loop, OpenLoop};
 pub use trainer::{

@@ -1,7 +1,8 @@
 //! `ShallowKernel`: forward and backward of one-hidden-layer networks written out by hand for the CPU, so that a
 //! chunk's hidden activations stay in the core's cache and the weights in registers, instead of streaming the
-//! batch's `[B, hidden]` tensors through memory once per libtorch op. It computes the same gradients as autograd over `Network::forward` and `member_loss` (tested
-//! against them); the optimizers, schedules and bookkeeping stay shared with the libtorch path.
+//! batch's `[B, hidden]` tensors through memory once per libtorch op. It computes the same gradients as autograd
+//! over `Network::forward` and `member_loss` (tested against them); the optimizers, schedules and bookkeeping stay
+//! shared with the libtorch path.
 //!
 //! Rows are processed in fixed chunks whose partial gradients are summed in chunk order, so results do not depend
 //! on how many threads run the chunks.
@@ -421,7 +422,7 @@ mod simd {
     use std::arch::x86_64::*;
 
     use super::{out_tile, pad, HostSplit, Member, ShallowKernel, BLOCK_ROWS, CHUNK, MAX_IN, MAX_OUT};
-    use crate::model::vector_math;
+    use crate::model::{vector_math, LEAKY_RELU_SLOPE};
     use crate::spec::Activation;
 
     /// Floats per register.
@@ -477,7 +478,7 @@ mod simd {
             Activation::Relu => _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, zero), dh),
             Activation::LeakyRelu => {
                 let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, zero);
-                _mm512_mask_blend_ps(positive, _mm512_mul_ps(dh, _mm512_set1_ps(0.01)), dh)
+                _mm512_mask_blend_ps(positive, _mm512_mul_ps(dh, _mm512_set1_ps(LEAKY_RELU_SLOPE)), dh)
             }
             Activation::Tanh => _mm512_mul_ps(dh, _mm512_sub_ps(one, _mm512_mul_ps(y, y))),
             Activation::Sigmoid => _mm512_mul_ps(dh, _mm512_mul_ps(y, _mm512_sub_ps(one, y))),
@@ -518,7 +519,7 @@ mod simd {
         let count = rows.len();
         // ReLU and leaky ReLU are applied in the loop; tanh and sigmoid (whose polynomials would evict the weights
         // from registers) in a pass of their own.
-        let (zero, slope) = (_mm512_setzero_ps(), _mm512_set1_ps(0.01));
+        let (zero, slope) = (_mm512_setzero_ps(), _mm512_set1_ps(LEAKY_RELU_SLOPE));
         let inline = |v: __m512| match k.activation {
             Activation::Relu => _mm512_max_ps(v, zero),
             Activation::LeakyRelu => {
