@@ -31,6 +31,9 @@ const U_PADS: [usize; 4] = [1, 2, 4, 8];
 /// previous layer's outputs is loaded once for all of them.
 const UNIT_TILE: usize = 8;
 
+/// First-layer units computed side by side (`simd::first_layer_units`).
+const UNIT_GROUP: usize = 4;
+
 /// The largest weight matrix between two hidden layers the kernel takes (in floats: 1 MiB, within a core's L2
 /// cache, from which every block of candidates rereads it); wider layers are matrix products libtorch does well.
 pub(crate) const MAX_MIDDLE_WEIGHTS: usize = 1 << 18;
@@ -375,7 +378,7 @@ fn f16_bits(v: &[f32]) -> Vec<u16> {
 mod simd {
     use std::arch::x86_64::*;
 
-    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES, LEAKY_RELU, RELU, TANH, UNIT_TILE};
+    use super::{Block, FusedMlp, Member, HALF_FLUSH, LANES, LEAKY_RELU, RELU, TANH, UNIT_GROUP, UNIT_TILE};
     use crate::model::{vector_math, LEAKY_RELU_SLOPE};
 
     /// Loads lane r from `value(min(r, rows − 1))`: short blocks repeat their last row, whose results are dropped.
@@ -429,21 +432,28 @@ mod simd {
         }
     }
 
-    /// A first-layer unit's output: its fixed part `c` (bias and commands) plus its state weights `wj` times the
-    /// normalized states, activated. Two partial sums halve the dependency chain.
+    /// `G` consecutive first-layer units' outputs: each unit's fixed part `c` (bias and commands) plus its state
+    /// weights `wj` times the normalized states, activated. Two partial sums halve a unit's chain of dependent
+    /// FMAs, and the units run side by side so that one unit's activation (some twenty dependent steps for tanh)
+    /// overlaps the others' instead of stalling the core. Each unit's arithmetic is the same for every `G`.
     #[target_feature(enable = "avx512f")]
-    fn first_layer_unit<const X: usize, const ACT: u8>(
-        c: __m512,
-        wj: &[f32; X],
+    fn first_layer_units<const X: usize, const ACT: u8, const G: usize>(
+        c: &[__m512; G],
+        wj: &[[f32; X]; G],
         inp: &[__m512; X],
         slope: __m512,
-    ) -> __m512 {
-        let (mut a, mut s) = (c, _mm512_setzero_ps());
+    ) -> [__m512; G] {
+        let (mut a, mut s) = (*c, [_mm512_setzero_ps(); G]);
         for i in (0..X).step_by(2) {
-            a = _mm512_fmadd_ps(inp[i], _mm512_set1_ps(wj[i]), a);
-            s = _mm512_fmadd_ps(inp[i + 1], _mm512_set1_ps(wj[i + 1]), s);
+            for g in 0..G {
+                a[g] = _mm512_fmadd_ps(inp[i], _mm512_set1_ps(wj[g][i]), a[g]);
+                s[g] = _mm512_fmadd_ps(inp[i + 1], _mm512_set1_ps(wj[g][i + 1]), s[g]);
+            }
         }
-        activate::<ACT>(_mm512_add_ps(a, s), slope)
+        for g in 0..G {
+            a[g] = activate::<ACT>(_mm512_add_ps(a[g], s[g]), slope);
+        }
+        a
     }
 
     /// A hidden layer after the first: `outputs` (padded to `UNIT_TILE`) from the previous layer's outputs `prev`,
@@ -531,16 +541,35 @@ mod simd {
             let mut acc = [zero; X];
             if m.middle.is_empty() {
                 // One hidden layer: each unit's output goes straight into the output sums.
-                for ((&c, wj), wo) in fixed.iter().zip(wx).zip(w2) {
-                    let hv = first_layer_unit::<X, ACT>(c, wj, &inp, slope);
+                let (fg, f1) = fixed.as_chunks::<UNIT_GROUP>();
+                let (wg, w1) = wx[..fixed.len()].as_chunks::<UNIT_GROUP>();
+                let (og, o1) = w2[..fixed.len()].as_chunks::<UNIT_GROUP>();
+                for ((c, wj), wo) in fg.iter().zip(wg).zip(og) {
+                    let hv = first_layer_units::<X, ACT, UNIT_GROUP>(c, wj, &inp, slope);
+                    for (hv, wo) in hv.iter().zip(wo) {
+                        for o in 0..X {
+                            acc[o] = _mm512_fmadd_ps(*hv, _mm512_set1_ps(wo[o]), acc[o]);
+                        }
+                    }
+                }
+                for ((c, wj), wo) in f1.iter().zip(w1).zip(o1) {
+                    let [hv] =
+                        first_layer_units::<X, ACT, 1>(std::array::from_ref(c), std::array::from_ref(wj), &inp, slope);
                     for o in 0..X {
                         acc[o] = _mm512_fmadd_ps(hv, _mm512_set1_ps(wo[o]), acc[o]);
                     }
                 }
             } else {
                 let (cur, next) = (&mut layers.0, &mut layers.1);
-                for ((&c, wj), v) in fixed.iter().zip(wx).zip(cur.iter_mut()) {
-                    *v = first_layer_unit::<X, ACT>(c, wj, &inp, slope);
+                let (fg, f1) = fixed.as_chunks::<UNIT_GROUP>();
+                let (wg, w1) = wx[..fixed.len()].as_chunks::<UNIT_GROUP>();
+                let (vg, v1) = cur[..fixed.len()].as_chunks_mut::<UNIT_GROUP>();
+                for ((c, wj), v) in fg.iter().zip(wg).zip(vg) {
+                    *v = first_layer_units::<X, ACT, UNIT_GROUP>(c, wj, &inp, slope);
+                }
+                for ((c, wj), v) in f1.iter().zip(w1).zip(v1) {
+                    [*v] =
+                        first_layer_units::<X, ACT, 1>(std::array::from_ref(c), std::array::from_ref(wj), &inp, slope);
                 }
                 for ((w, bias), io) in m.middle.iter().zip(k.widths.windows(2)) {
                     middle_layer::<ACT>(w, bias, &cur[..io[0]], next, slope);

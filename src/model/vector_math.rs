@@ -22,22 +22,19 @@ mod simd {
         _mm512_max_ps(_mm512_set1_ps(lo), _mm512_min_ps(_mm512_set1_ps(hi), x))
     }
 
-    /// 1 / d to about 2^-27 relative: the 14-bit estimate and one Newton step (for finite, normal d).
-    #[target_feature(enable = "avx512f")]
-    fn recip(d: __m512) -> __m512 {
-        let r = _mm512_rcp14_ps(d);
-        _mm512_fmadd_ps(r, _mm512_fnmadd_ps(d, r, _mm512_set1_ps(1.0)), r)
-    }
+    /// 1.5 · 2^23: adding it to a float under 2^22 in magnitude rounds it to the nearest integer (the sum's last
+    /// mantissa bit is worth 1), and subtracting it again leaves that integer.
+    const ROUNDING: f32 = 12_582_912.0;
 
     /// `(2^k, e^r − 1)` with `e^x = 2^k · e^r`, for x in [-87, 80] (the callers clamp): k = round(x / ln 2),
     /// |r| ≤ ln 2 / 2, and e^r − 1 = r · (its Taylor series to r^7), truncated under 1e-8 relative. Keeping the − 1
     /// apart is what spares tanh near 0 the cancellation of `e^x − 1`.
     #[target_feature(enable = "avx512f")]
     fn exp_parts(x: __m512) -> (__m512, __m512) {
-        let k = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_ps(
-            x,
-            _mm512_set1_ps(std::f32::consts::LOG2_E),
-        ));
+        // Rounded by adding and subtracting ROUNDING, not by `roundscale`: measured faster here, in the loops
+        // where these run.
+        let rounding = _mm512_set1_ps(ROUNDING);
+        let k = _mm512_sub_ps(_mm512_fmadd_ps(x, _mm512_set1_ps(std::f32::consts::LOG2_E), rounding), rounding);
         let r = _mm512_fnmadd_ps(k, _mm512_set1_ps(LN2_LO), _mm512_fnmadd_ps(k, _mm512_set1_ps(LN2_HI), x));
         let mut p = _mm512_set1_ps(EXPM1_TAYLOR[0]);
         for &c in &EXPM1_TAYLOR[1..] {
@@ -55,7 +52,9 @@ mod simd {
         let (two_k, em1) = exp_parts(_mm512_min_ps(_mm512_set1_ps(20.0), _mm512_add_ps(a, a)));
         // E = 2^k (e^r − 1) + (2^k − 1): no cancellation for small |x|, where k = 0.
         let e = _mm512_fmadd_ps(two_k, em1, _mm512_sub_ps(two_k, _mm512_set1_ps(1.0)));
-        let t = _mm512_mul_ps(e, recip(_mm512_add_ps(e, _mm512_set1_ps(2.0))));
+        // A true division: on this CPU it beat the 14-bit reciprocal estimate with its Newton step, and rounds
+        // once.
+        let t = _mm512_div_ps(e, _mm512_add_ps(e, _mm512_set1_ps(2.0)));
         let sign = _mm512_and_si512(_mm512_castps_si512(x), _mm512_set1_epi32(i32::MIN));
         _mm512_castsi512_ps(_mm512_or_si512(_mm512_castps_si512(t), sign))
     }
@@ -66,7 +65,7 @@ mod simd {
         // Past these bounds the result is 0 or 1 to within 2e-35 absolute.
         let (two_k, em1) = exp_parts(clamp(_mm512_sub_ps(_mm512_setzero_ps(), x), -87.0, 80.0));
         // 1 + e^{-x} = 2^k (e^r − 1) + (2^k + 1).
-        recip(_mm512_fmadd_ps(two_k, em1, _mm512_add_ps(two_k, _mm512_set1_ps(1.0))))
+        _mm512_div_ps(_mm512_set1_ps(1.0), _mm512_fmadd_ps(two_k, em1, _mm512_add_ps(two_k, _mm512_set1_ps(1.0))))
     }
 
     #[cfg(test)]
@@ -152,6 +151,32 @@ mod simd {
             assert!(s[1] >= 0.0 && s[1] < 1e-34);
             assert!(s[2].is_nan());
             assert_eq!(s[3], 0.5);
+        }
+
+        /// `cargo test --release tanh_rate -- --ignored --nocapture`: the time of one tanh of 16 lanes when eight
+        /// independent ones are in flight (not a pass/fail test).
+        #[test]
+        #[ignore]
+        fn tanh_rate() {
+            if !std::arch::is_x86_feature_detected!("avx512f") {
+                return;
+            }
+            #[target_feature(enable = "avx512f")]
+            fn run(n: usize) -> f32 {
+                let mut v: [__m512; 8] = std::array::from_fn(|i| _mm512_set1_ps(0.1 * i as f32));
+                for _ in 0..n {
+                    for v in v.iter_mut() {
+                        *v = tanh(*v);
+                    }
+                }
+                _mm512_reduce_add_ps(v.iter().fold(_mm512_setzero_ps(), |a, b| _mm512_add_ps(a, *b)))
+            }
+            let n = 1_000_000;
+            let t = std::time::Instant::now();
+            // SAFETY: AVX-512F is checked above.
+            let s = unsafe { run(n) };
+            let ns = t.elapsed().as_secs_f64() * 1e9 / (8 * n) as f64;
+            eprintln!("tanh: {ns:.2} ns per 16 lanes ({s})");
         }
     }
 }
