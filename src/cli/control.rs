@@ -66,18 +66,20 @@ pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
             "{short:<40} {:>10.3} {:>12.4} {:>10.2} {:>10.2}  {state}",
             r.iae.total,
             r.iae.total_seconds,
-            r.batch_solve.p50 * 1e3,
-            r.batch_solve.max * 1e3
+            r.solve.p50 * 1e3,
+            r.solve.max * 1e3
         );
         for (name, v) in r.states.iter().zip(&r.iae.per_state) {
             let _ = writeln!(s, "  {name:<38} {v:>10.3}");
         }
     }
+    let lockstep = results[0].lockstep;
     let _ = writeln!(
         s,
-        "steps on time (≤ {:.1} ms): {:.1}%",
+        "steps on time (≤ {:.1} ms): {:.1}%{}",
         c.period() * 1e3,
-        100.0 * results[0].batch_solve.within_period
+        100.0 * results[0].solve.within_period,
+        if lockstep > 1 { format!("; each solve served all {lockstep} trials at once") } else { String::new() }
     );
     if failed > 0 {
         return Err(crate::Error::Run(format!("{s}{failed} trial(s) failed")));

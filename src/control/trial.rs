@@ -64,7 +64,8 @@ pub struct Trajectory {
     pub reference: Vec<f64>,
     /// Commands the plant received (after clipping and filtering), (rows − 1) × nu.
     pub command: Vec<f64>,
-    /// This trial's share of each step's solve time, s.
+    /// Wall time of each step's solve, s: the controller call that produced this trial's command, which in a
+    /// batched run served every trial of the batch at once (`TrialResult::lockstep`).
     pub solve_seconds: Vec<f64>,
 }
 
@@ -79,10 +80,11 @@ pub struct TrialResult {
     pub status: TrialStatus,
     /// Over the completed steps: the states after each command against the reference at the same time.
     pub iae: Iae,
-    /// This trial's share of the batch's solve time (the batch time divided equally among its trials).
+    /// The solve time per step over this trial's steps (`Trajectory::solve_seconds`) against the control period.
     pub solve: SolveStats,
-    /// The whole batch's time per step (the same for all trials of the batch).
-    pub batch_solve: SolveStats,
+    /// Trials that each solve served: the batch's size (1 for a lone trial). A trial's share of the work is
+    /// the solve time divided by it; the solve time itself is what the trial waited for its command.
+    pub lockstep: usize,
     pub trajectory: Trajectory,
 }
 
@@ -219,7 +221,6 @@ impl ClosedLoop<'_> {
 
         let mut rk = Rk4::new();
         let mut measured = vec![0.0; trials * nx];
-        let mut batch_seconds = Vec::with_capacity(steps);
         let (mut xa, mut ua, mut active) = (Vec::new(), Vec::new(), Vec::with_capacity(trials));
         for step in 0..steps {
             let t = step as f64 / spec.rate;
@@ -237,7 +238,6 @@ impl ClosedLoop<'_> {
             if u.len() != trials * nu {
                 return Err(ControlError::BatchShape { controller: name, step, got: u.len(), expected: trials * nu });
             }
-            batch_seconds.push(seconds);
 
             active.clear();
             for (k, rec) in records.iter_mut().enumerate().filter(|(_, r)| r.failed.is_none()) {
@@ -268,7 +268,6 @@ impl ClosedLoop<'_> {
 
             let t_next = (step + 1) as f64 / spec.rate;
             let r_next = self.reference.at(t_next);
-            let share = seconds / trials as f64;
             for (row, &k) in active.iter().enumerate() {
                 let next = &xa[row * nx..(row + 1) * nx];
                 let rec = &mut records[k];
@@ -281,14 +280,13 @@ impl ClosedLoop<'_> {
                 rec.traj.state.extend_from_slice(next);
                 rec.traj.reference.extend_from_slice(&r_next);
                 rec.traj.command.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
-                rec.traj.solve_seconds.push(share);
+                rec.traj.solve_seconds.push(seconds);
             }
             if observer(step + 1, steps).is_break() {
                 return Err(ControlError::Stopped { step: step + 1, steps });
             }
         }
 
-        let batch_solve = solve_stats(&batch_seconds, period);
         let names: Vec<String> = self.states.iter().map(|&i| signals[i].name.to_string()).collect();
         Ok(records
             .into_iter()
@@ -312,7 +310,7 @@ impl ClosedLoop<'_> {
                     },
                     iae: metrics,
                     solve: solve_stats(&traj.solve_seconds, period),
-                    batch_solve: batch_solve.clone(),
+                    lockstep: trials,
                     trajectory: traj,
                 }
             })
@@ -567,7 +565,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn solve_time_is_shared_among_the_trials_of_a_batch() {
+    fn every_trial_of_a_batch_records_the_solve_it_waited_for() {
         let plant = Linear::new(0.0);
         let s = spec(50.0, 0.2); // 10 steps, 20 ms each
         let r = reference(&plant, &steps(vec![vec![0.0]], 1.0), &[0]);
@@ -575,11 +573,13 @@ pub(crate) mod tests {
         c.pause = std::time::Duration::from_millis(3);
         let out = run_trials(&plant, &mut c, &s, &r, &[0], &[0.0], 0).unwrap();
         let o = &out[0];
-        assert_eq!(o.batch_solve.steps, 10);
-        assert!(o.batch_solve.p50 >= 0.003 && o.batch_solve.max >= o.batch_solve.p99);
-        assert!((o.solve.mean * 4.0 - o.batch_solve.mean).abs() < 1e-12);
-        assert!(o.trajectory.solve_seconds.iter().all(|&t| t >= 0.00075));
-        assert_eq!(out[3].batch_solve, o.batch_solve);
+        assert_eq!((o.solve.steps, o.lockstep), (10, 4));
+        // Each step's solve paused 3 ms for all four trials: each trial waited that long, not a quarter of it.
+        assert!(o.trajectory.solve_seconds.iter().all(|&t| t >= 0.003));
+        assert!(o.solve.p50 >= 0.003 && o.solve.max >= o.solve.p99 && o.solve.within_period == 1.0);
+        assert!(out.iter().all(|t| t.solve == o.solve && t.lockstep == 4));
+        let lone = run_trials(&plant, &mut Fixed::new(vec![0.0], 1), &s, &r, &[0], &[0.0], 0).unwrap();
+        assert_eq!(lone[0].lockstep, 1);
     }
 
     #[test]

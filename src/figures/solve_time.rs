@@ -1,6 +1,7 @@
 //! Figure `solve_time`: the distribution of NEMPC's solve time per control step, per loss metric (pooled over the
 //! trials of its models) and for analytical NEMPC, against the control period (a vertical line: a step whose solve
-//! takes longer misses its deadline). Reads `solve_seconds` of the `tracking` trajectory of each control job.
+//! takes longer misses its deadline). Reads `solve_seconds` of the `tracking` trajectory of each control job, and
+//! the `lockstep_trials` of its settings: a lock-step solve serves all of a configuration's trials at once.
 
 use std::collections::BTreeMap;
 
@@ -37,6 +38,8 @@ struct Group {
     seconds: Vec<f64>,
     /// Steps over their trial's control period.
     late: usize,
+    /// The largest number of trials one of the group's solves served (None where no trial records it).
+    lockstep: Option<u64>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -74,8 +77,12 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         if dt.is_finite() && dt > 0.0 && !periods.iter().any(|p| (p - dt).abs() < 1e-12) {
             periods.push(dt);
         }
-        let group = groups.entry(key).or_insert_with(|| Group { label, colour, seconds: vec![], late: 0 });
+        let group =
+            groups.entry(key).or_insert_with(|| Group { label, colour, seconds: vec![], late: 0, lockstep: None });
         group.late += values.iter().filter(|&&v| v > dt).count();
+        if let Some(n) = trial.record.settings.get("lockstep_trials").and_then(serde_json::Value::as_u64) {
+            group.lockstep = Some(group.lockstep.map_or(n, |m| m.max(n)));
+        }
         group.seconds.extend(values);
     }
     if without > 0 {
@@ -142,9 +149,13 @@ impl SolveTime {
             let late = 100.0 * g.late as f64 / g.seconds.len() as f64;
             entries.push(LegendEntry::new(
                 format!(
-                    "{}: {} steps, median {} ms, {} % late",
+                    "{}: {} steps{}, median {} ms, {} % late",
                     g.label,
                     g.seconds.len(),
+                    match g.lockstep {
+                        Some(n) if n > 1 => format!(" ({n} trials per solve)"),
+                        _ => String::new(),
+                    },
                     fmt_number(median * 1e3),
                     fmt_number(late)
                 ),
@@ -233,6 +244,7 @@ mod tests {
         assert_eq!(figure.groups[1].seconds.len(), 6 * Fixture::STEPS);
         assert_eq!(figure.groups[1].late, 6 * 4);
         assert_eq!(figure.periods, [Fixture::DT]);
+        assert_eq!((figure.groups[1].lockstep, figure.groups[3].lockstep), (Some(3), Some(1)));
         for shares in figure.histograms(figure.upper_ms()) {
             assert!((shares.iter().sum::<f64>() - 100.0).abs() < 1e-9);
         }
@@ -250,8 +262,9 @@ mod tests {
                 "solve time per control step, ms",
                 "share of the group",
                 "control period 10 ms",
-                "mse: 1200 steps",
-                "analytical NEMPC",
+                "mse: 1200 steps (3 trials",
+                "analytical NEMPC: 200",
+                "steps, median",
             ],
         );
     }

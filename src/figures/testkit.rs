@@ -286,7 +286,8 @@ fn trial(controller: Controller, model_job: Option<String>, total: f64) -> Contr
         on_time_fraction: Some(0.98),
         state: OutcomeState::Ok,
         error: None,
-        settings: serde_json::json!({}),
+        // As the study records them: the NEMPC trials of a configuration shared each solve.
+        settings: serde_json::json!({ "lockstep_trials": if controller == Controller::Nempc { 3 } else { 1 } }),
         seconds: Some(2.0),
     }
 }

@@ -15,8 +15,9 @@ use crate::store::{
     ControlTrialRecord, Controller, JobKind, JobState, OutcomeState, RunId, SolveTimes, Store, Trajectory, Tx,
 };
 
-/// Part of every control job key.
-const CONTROL_FORMAT: u32 = 1;
+/// Part of every control job key. 2: solve times are the lock-step solve's own, no longer divided among its trials,
+/// so results recorded before are redone rather than mixed with these.
+const CONTROL_FORMAT: u32 = 2;
 
 /// What every control job of a run shares.
 pub struct ControlEnv<'a> {
@@ -149,15 +150,23 @@ pub fn record_trial(
             total_iae: ok.then_some(r.iae.total),
             iae_time_normalized: ok.then_some(r.iae.total_seconds),
             solve: Some(SolveTimes { mean: r.solve.mean, p50: r.solve.p50, p99: r.solve.p99, max: r.solve.max }),
-            on_time_fraction: Some(r.batch_solve.within_period),
+            on_time_fraction: Some(r.solve.within_period),
             state,
             error,
-            settings,
+            settings: with_lockstep(settings, r.lockstep),
             seconds: Some(seconds),
         },
     )?;
     tx.put_trajectory(key, &tracking(r, plant))?;
     Ok(())
+}
+
+/// `settings` with `lockstep_trials`: how many trials each recorded solve served (its time is theirs together).
+fn with_lockstep(mut settings: serde_json::Value, lockstep: usize) -> serde_json::Value {
+    if let Some(map) = settings.as_object_mut() {
+        map.insert("lockstep_trials".into(), lockstep.into());
+    }
+    settings
 }
 
 /// The trajectory the tracking figure draws: one row per control step.
