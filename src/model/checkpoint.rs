@@ -245,8 +245,8 @@ mod tests {
         let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu).unwrap();
         assert_eq!(model.cards[0], card(&sizes, 0.0));
         let x = Tensor::randn([1, 4, 5], (tch::Kind::Float, Device::Cpu));
-        let a = net.select(&[1]).forward(&x, false);
-        let b = model.network.forward(&x, false);
+        let a = net.select(&[1]).forward(&x, None);
+        let b = model.network.forward(&x, None);
         assert!((a - b).abs().max().double_value(&[]) < 1e-7);
     }
 

@@ -100,7 +100,7 @@ impl LearnedModel {
         tch::no_grad(|| {
             let u = u.clamp_tensor(Some(&self.u_min), Some(&self.u_max));
             let input = (Tensor::cat(&[x, &u], 2) - &self.in_offset) / &self.in_scale;
-            let y = self.network.forward(&input.to_kind(Kind::Float), false) * &self.out_scale + &self.out_offset;
+            let y = self.network.forward(&input.to_kind(Kind::Float), None) * &self.out_scale + &self.out_offset;
             match self.target {
                 Target::DeltaX => x + y,
                 Target::NextX => y,

@@ -19,7 +19,7 @@ pub use error::ModelError;
 pub use learned::LearnedModel;
 pub use loss::member_loss;
 pub(crate) use network::LEAKY_RELU_SLOPE;
-pub use network::{layer_sizes, Network};
+pub use network::{layer_sizes, DropoutDraw, Network};
 pub use open_loop::{open_loop, OpenLoop};
 pub use trainer::{
     train, train_members, train_with, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd, MemberResult, Trained,

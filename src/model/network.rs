@@ -9,6 +9,44 @@ use crate::spec::{Activation, Init};
 /// The RNG stream of weight initialization (forked from each member's seed).
 const INIT_STREAM: u64 = 11;
 
+/// The RNG stream of dropout masks (forked from each member's seed, then by batch and layer).
+const DROPOUT_STREAM: u64 = 13;
+
+/// libtorch's random generator is one for the process: a mask's seeding and its draw must not be split by another
+/// thread's.
+static GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// The dropout masks of one training batch: member m's come from its own seed and the batch's `step`, so they are
+/// those of a lone run with that seed, whichever members train beside it and whatever runs on other threads.
+#[derive(Debug, Clone, Copy)]
+pub struct DropoutDraw<'a> {
+    /// One per member.
+    pub seeds: &'a [u64],
+    /// Training batches before this one.
+    pub step: u64,
+}
+
+impl DropoutDraw<'_> {
+    /// `h` (`[E, B, width]`, hidden layer `layer`) with each unit zeroed with probability `p` and the rest scaled by
+    /// 1 / (1 − p), as `torch.nn.Dropout` in training mode.
+    fn apply(&self, h: &Tensor, p: f64, layer: usize) -> Tensor {
+        let size = h.size();
+        assert_eq!(size[0] as usize, self.seeds.len(), "a dropout seed per member");
+        let keep: Vec<Tensor> = {
+            let _alone = GENERATOR.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+            self.seeds
+                .iter()
+                .map(|&seed| {
+                    let mut stream = Rng::new(seed).fork(DROPOUT_STREAM).fork(self.step).fork(layer as u64);
+                    tch::manual_seed((stream.next_u64() >> 1) as i64);
+                    Tensor::rand([size[1], size[2]], (Kind::Float, h.device())).ge(p)
+                })
+                .collect()
+        };
+        h * Tensor::stack(&keep, 0).to_kind(h.kind()) / (1.0 - p)
+    }
+}
+
 /// Weights `[E, in, out]` and biases `[E, 1, out]` per layer; layer widths `sizes = [in, hidden…, out]`.
 #[derive(Debug)]
 pub struct Network {
@@ -75,8 +113,8 @@ impl Network {
         self.weights[0].device()
     }
 
-    /// `x: [E, B, in] → [E, B, out]`; dropout only when `train`.
-    pub fn forward(&self, x: &Tensor, train: bool) -> Tensor {
+    /// `x: [E, B, in] → [E, B, out]`; dropout only in training, with the masks `dropout` draws.
+    pub fn forward(&self, x: &Tensor, dropout: Option<DropoutDraw>) -> Tensor {
         let last = self.weights.len() - 1;
         let mut h = x.shallow_clone();
         for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
@@ -84,8 +122,8 @@ impl Network {
             h = h.bmm(w) + b;
             if i < last {
                 h = activate(self.activation, &h);
-                if train && self.dropout > 0.0 {
-                    h = h.dropout(self.dropout, true);
+                if let Some(draw) = dropout.filter(|_| self.dropout > 0.0) {
+                    h = draw.apply(&h, self.dropout, i);
                 }
             }
         }
@@ -184,10 +222,10 @@ mod tests {
         let seeds = [5u64, 9, 13];
         let net = Network::new(&[3, 16, 16, 2], Activation::Tanh, 0.0, Init::XavierNormal, &seeds, Device::Cpu);
         let x = Tensor::randn([3, 7, 3], (Kind::Float, Device::Cpu));
-        let y = net.forward(&x, false);
+        let y = net.forward(&x, None);
         for (k, &s) in seeds.iter().enumerate() {
             let lone = Network::new(&[3, 16, 16, 2], Activation::Tanh, 0.0, Init::XavierNormal, &[s], Device::Cpu);
-            let yk = lone.forward(&x.narrow(0, k as i64, 1), false);
+            let yk = lone.forward(&x.narrow(0, k as i64, 1), None);
             let diff = (yk - y.narrow(0, k as i64, 1)).abs().max().double_value(&[]);
             assert!(diff < 1e-6, "member {k} differs by {diff}");
         }
@@ -205,6 +243,6 @@ mod tests {
         let net = Network::from_tensors(vec![2, 2, 1], Activation::Relu, 0.0, vec![w1, w2], vec![b1, b2]);
         let x = Tensor::from_slice(&[2.0f32, 1.0]).view([1, 1, 2]);
         // h = relu([2·1 + 1·0.5, 2·(−1) + 1·2 − 3]) = [2.5, 0]; y = 2.5 + 0 + 0.5.
-        assert!((net.forward(&x, false).double_value(&[0, 0, 0]) - 3.0).abs() < 1e-6);
+        assert!((net.forward(&x, None).double_value(&[0, 0, 0]) - 3.0).abs() < 1e-6);
     }
 }

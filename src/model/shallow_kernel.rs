@@ -765,7 +765,7 @@ mod tests {
                     let w = loss_weights
                         .as_ref()
                         .map(|w| Tensor::from_slice(&w.iter().map(|&v| v as f32).collect::<Vec<_>>()));
-                    let reference = member_loss(loss, &net.forward(&xb, true), &yb, w.as_ref());
+                    let reference = member_loss(loss, &net.forward(&xb, None), &yb, w.as_ref());
                     reference.sum(Kind::Float).backward();
                     for (m, l) in losses.iter().enumerate() {
                         let r = reference.double_value(&[m as i64]);
@@ -811,7 +811,7 @@ mod tests {
         let batch_loss = |s: i64, b: i64| {
             let xb = x.narrow(0, s, b).unsqueeze(0).expand([3, -1, -1], false);
             let yb = y.narrow(0, s, b).unsqueeze(0).expand([3, -1, -1], false);
-            member_loss(LossMetric::Mse, &net.forward(&xb, false), &yb, None).double_value(&[0])
+            member_loss(LossMetric::Mse, &net.forward(&xb, None), &yb, None).double_value(&[0])
         };
         let want = (batch_loss(0, 64) * 64.0 + batch_loss(64, 26) * 26.0) / 90.0;
         assert!((got[0] - want).abs() < 1e-5 * want, "{} vs {want}", got[0]);

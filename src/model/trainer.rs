@@ -7,7 +7,7 @@ use tch::{Device, Kind, Tensor};
 
 use super::error::ModelError;
 use super::loss::member_loss;
-use super::network::{layer_sizes, Network};
+use super::network::{layer_sizes, DropoutDraw, Network};
 use super::optimizer::{zero_grads, Optimizer};
 use super::schedule::Schedule;
 use super::shallow_kernel::{self, HostSplit, Scratch, ShallowKernel};
@@ -229,8 +229,6 @@ fn train_group(
         Some(w) => Some(Tensor::from_slice(&w.iter().map(|&v| v as f32).collect::<Vec<_>>()).to_device(device)),
         None => None,
     };
-    // Dropout draws from libtorch's generator: seed it so a run is reproducible.
-    tch::manual_seed(seeds[0] as i64);
     let e = seeds.len();
     let sizes = layer_sizes(n, spec.hidden_nodes, spec.extra_hidden_layers, out);
     let net = Network::new(&sizes, spec.activation, spec.dropout, spec.init, seeds, device);
@@ -263,6 +261,8 @@ fn train_group(
         let own: Vec<Tensor> = params.iter().map(|p| p.shallow_clone()).collect();
         (ShallowKernel::new(&sizes, spec), host, grads, Scratch::default(), own)
     });
+    // Training batches so far: with each member's seed, what its dropout masks are drawn from.
+    let mut step = 0u64;
     for epoch in 0..spec.epochs {
         let started = Instant::now();
         let order_host = epoch_order(&mut shuffles, train.rows);
@@ -288,7 +288,8 @@ fn train_group(
                 let ix = order.narrow(1, start as i64, b as i64).reshape([-1]);
                 let xb = train.x.index_select(0, &ix).view([e as i64, b as i64, n as i64]);
                 let yb = train.y.index_select(0, &ix).view([e as i64, b as i64, out as i64]);
-                let loss = member_loss(spec.loss, &net.forward(&xb, true), &yb, weights.as_ref());
+                let prediction = net.forward(&xb, Some(DropoutDraw { seeds, step }));
+                let loss = member_loss(spec.loss, &prediction, &yb, weights.as_ref());
                 // A diverged member must not poison the sum the others' gradients come from.
                 let finite = loss.isfinite();
                 let total = loss.where_self(&finite, &loss.zeros_like()).sum(Kind::Float);
@@ -299,6 +300,7 @@ fn train_group(
                 loss_sum += loss.detach() * b as f64;
             }
             start += b;
+            step += 1;
             if matches!(spec.lr_schedule, crate::spec::LrSchedule::Cyclic(_)) {
                 schedule.after_batch();
                 lr = lr_on_device(&schedule.lr, &active);
@@ -409,7 +411,7 @@ fn validation_loss(
             let b = batch.min(val.rows - start);
             let xb = val.x.narrow(0, start as i64, b as i64).unsqueeze(0).expand([e, -1, -1], false);
             let yb = val.y.narrow(0, start as i64, b as i64).unsqueeze(0).expand([e, -1, -1], false);
-            sum += member_loss(spec.loss, &net.forward(&xb, false), &yb, weights) * b as f64;
+            sum += member_loss(spec.loss, &net.forward(&xb, None), &yb, weights) * b as f64;
             start += b;
         }
         to_host(&(sum / val.rows as f64))
@@ -478,6 +480,29 @@ mod tests {
             assert!((r1.val_loss - r2.val_loss).abs() < 1e-6 * r2.val_loss.abs().max(1.0));
         }
         assert_ne!(flat(&batched.network, 0), flat(&batched.network, 1), "different seeds, different members");
+    }
+
+    #[test]
+    fn dropout_masks_are_each_members_own_and_other_threads_do_not_change_them() {
+        let d = dataset(600);
+        let s = TrainSpec { dropout: 0.3, extra_hidden_layers: 1, ..spec(3) };
+        let run = |seeds: &[u64]| train(&d, &s, seeds, Device::Cpu, &mut no_stop).unwrap();
+        let batched = run(&[3, 4, 5]);
+        let lone = run(&[4]);
+        let (a, b) = (flat(&batched.network, 1), flat(&lone.network, 0));
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "member 1 differs from the lone seed-4 run by {worst}");
+        // Two trainings at once draw their masks from the one libtorch generator; each still gets its own numbers.
+        let (x, y) = std::thread::scope(|scope| {
+            let x = scope.spawn(|| run(&[4]));
+            let y = scope.spawn(|| run(&[3, 4, 5]));
+            (x.join().unwrap(), y.join().unwrap())
+        });
+        assert_eq!(flat(&x.network, 0), b);
+        assert_eq!(flat(&y.network, 1), a);
+        // Dropout is on: the same seed without it trains another model.
+        let plain = train(&d, &TrainSpec { dropout: 0.0, ..s.clone() }, &[4], Device::Cpu, &mut no_stop).unwrap();
+        assert_ne!(flat(&plain.network, 0), b);
     }
 
     #[test]
