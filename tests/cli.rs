@@ -750,6 +750,62 @@ fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
     );
 }
 
+/// A tuning batch trains in groups of shared architecture, and a group can hold trials 0 and 5 while the next holds
+/// 1 and 2: a stop during the first group must leave all six on record, or the resumed study has a gap in its
+/// trial numbers and cannot be rebuilt.
+#[test]
+fn a_study_stopped_in_its_first_ensemble_of_a_batch_resumes() {
+    use std::io::BufRead;
+    let dir = Scratch::new();
+    let args = tiny_study(&[
+        "--set",
+        "tune.sampler={kind: grid, points: 2}",
+        "--set",
+        "tune.trials=6",
+        "--set",
+        "tune.batch=6",
+        "--set",
+        "tune.max_epochs=400",
+        "--set",
+        "study.levels=[mse]",
+        "--set",
+        "train.epochs=2",
+        "--set",
+        "control.duration=1",
+    ]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
+        .args(&args)
+        .current_dir(&dir.0)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut lines = Vec::new();
+    let mut sent = false;
+    for line in stderr.lines() {
+        let line = line.unwrap();
+        // This seed's grid order puts trial 5 beside trial 0.
+        if !sent && line.contains("tune loss=mse: trials 0, 5 train as one ensemble") {
+            // SAFETY: a plain syscall on our own child's pid.
+            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+            sent = true;
+        }
+        lines.push(line);
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(sent, "the batch did not start with trials 0 and 5:\n{}", lines.join("\n"));
+    assert_eq!(out.status.code(), Some(130), "{}", lines.join("\n"));
+    assert_eq!(
+        db(&dir.0, "SELECT group_concat(number) FROM (SELECT number FROM tuning_trials ORDER BY number)"),
+        ["0,1,2,3,4,5"]
+    );
+    let again = moldy_in(&dir.0, &args);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM tuning_trials WHERE state IN ('complete', 'pruned')"), ["6"]);
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"]);
+}
+
 /// An IAE objective's reports to ASHA, and what a killed study resumes from.
 fn tuning_fingerprint(dir: &Path) -> Vec<String> {
     let mut rows = sql(dir, "SELECT level, number, params, state, epochs, pruned_at, printf('%.9g', objective) FROM tuning_trials ORDER BY level, number");

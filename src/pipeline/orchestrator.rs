@@ -550,12 +550,17 @@ fn tune_job(
             }
         }
         bar.set(finished as u64, format!("trials {}-{}/{}", finished + 1, finished + batch.len(), tune.trials));
-        for group in shared_architectures(batch) {
+        let groups = shared_architectures(batch);
+        for (i, group) in groups.iter().enumerate() {
             if group.len() > 1 {
                 let numbers: Vec<String> = group.iter().map(|t| t.0.to_string()).collect();
                 log(format!("tune {level}: trials {} train as one ensemble", numbers.join(", ")));
             }
-            run_trials(cx, &key, level, &base, tune, &mut study, &group)?;
+            // The later groups' trials go on record as running too: a stop during this group must not leave a gap
+            // in the trial numbers (a group can hold trials 0 and 2 and the next one trial 1), which a resumed
+            // study could not be rebuilt from.
+            let waiting: Vec<TrialToRun> = groups[i + 1..].iter().flatten().cloned().collect();
+            run_trials(cx, &key, level, &base, tune, &mut study, group, &waiting)?;
         }
     }
     let best =
@@ -591,7 +596,8 @@ fn shared_architectures(trials: Vec<TrialToRun>) -> Vec<Vec<TrialToRun>> {
 
 /// Trains tuning trials that share an architecture as one ensemble (one member each, with its own learning rate
 /// and seed), reporting each member's epochs to the study's scheduler, which stops members one by one; then
-/// records them all in one transaction, so that a crash leaves the whole group to redo.
+/// records them all in one transaction, so that a crash leaves the whole group to redo. `waiting`, the trials of the
+/// batch's later groups, are recorded as running beside them.
 #[allow(clippy::too_many_arguments)]
 fn run_trials(
     cx: &Context,
@@ -601,6 +607,7 @@ fn run_trials(
     tune: &TuneSpec,
     study: &mut Study,
     trials: &[TrialToRun],
+    waiting: &[TrialToRun],
 ) -> Result<(), crate::Error> {
     struct Outcome<'a> {
         number: usize,
@@ -647,7 +654,10 @@ fn run_trials(
         reports: Vec::new(),
     };
     let mut store = cx.store()?;
-    record(&mut store, &trials.iter().map(|(n, p)| outcome(*n, p, TrialState::Running)).collect::<Vec<_>>())?;
+    record(
+        &mut store,
+        &trials.iter().chain(waiting).map(|(n, p)| outcome(*n, p, TrialState::Running)).collect::<Vec<_>>(),
+    )?;
     // Parameters that do not make a training spec fail the trial alone.
     let mut members = Vec::new();
     let mut failed = Vec::new();
@@ -797,9 +807,14 @@ fn to_trial_record(t: &crate::store::RecordedTrial, from_reports: bool) -> Resul
     let intermediate = if from_reports {
         t.reports.iter().map(|p| Intermediate { step: p.step as usize, value: p.value.unwrap_or(f64::NAN) }).collect()
     } else {
+        // Only the epochs the scheduler heard of: the one where a member's loss stopped being finite is kept in
+        // its curve but was never reported, and replaying it would change the rungs the resumed study decides on.
         t.epochs
             .iter()
-            .map(|e| Intermediate { step: e.epoch as usize + 1, value: e.validation_loss.unwrap_or(f64::NAN) })
+            .filter_map(|e| {
+                let value = e.validation_loss.filter(|v| v.is_finite() && e.train_loss.is_finite())?;
+                Some(Intermediate { step: e.epoch as usize + 1, value })
+            })
             .collect()
     };
     let result = match r.state {
@@ -1072,5 +1087,48 @@ fn figures_stage(plan: &Plan, db: &Path, failures: &mut Vec<String>) -> StageOut
             failures.push(format!("figures: {e}"));
             StageOutcome::Done("failed".into())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::{RecordedTrial, TrialId, TuningTrialRecord};
+
+    #[test]
+    fn a_resumed_trial_replays_only_the_epochs_it_reported() {
+        let epoch = |epoch, train_loss, validation_loss| EpochRecord {
+            epoch,
+            train_loss,
+            validation_loss,
+            lr: 1e-3,
+            seconds: 0.1,
+        };
+        let trial = RecordedTrial {
+            id: TrialId(1),
+            record: TuningTrialRecord {
+                level: "loss=mse".into(),
+                number: 0,
+                params: serde_json::json!({}),
+                state: TrialState::Failed,
+                epochs: 4,
+                pruned_at: None,
+                objective: None,
+                error: Some("diverged".into()),
+                seconds: None,
+            },
+            // Epoch 2's validation loss and epoch 3's training loss diverged: the trainer reported neither.
+            epochs: vec![
+                epoch(0, 0.5, Some(0.4)),
+                epoch(1, 0.3, Some(0.2)),
+                epoch(2, 0.3, Some(f64::INFINITY)),
+                epoch(3, f64::NAN, Some(0.2)),
+            ],
+            reports: vec![],
+        };
+        let record = to_trial_record(&trial, false).unwrap();
+        let steps: Vec<(usize, f64)> = record.intermediate.iter().map(|i| (i.step, i.value)).collect();
+        assert_eq!(steps, [(1, 0.4), (2, 0.2)]);
+        assert!(matches!(record.result, Some(TrialResult::Failed(_))));
     }
 }

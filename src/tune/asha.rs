@@ -48,8 +48,9 @@ struct Rung {
 /// A trial reaching a rung continues only if its loss is within the best `1 / reduction_factor` of the losses
 /// recorded there so far, its own included: the cutoff is the `1 / reduction_factor` quantile (linear
 /// interpolation) of those losses. Decisions never wait for a rung to fill, so the first trial at a rung always
-/// continues. A report past several unrecorded rungs is judged at the highest of them only, and a NaN loss is pruned
-/// without being recorded.
+/// continues. A report past several unrecorded rungs is judged at the highest of them only, and a loss that is not
+/// finite (NaN, or the infinity a diverged trial reports) is pruned without being recorded: in the interpolated
+/// cutoff an infinity would make it infinite or NaN, and let every later trial at that rung through.
 #[derive(Debug, Clone)]
 pub struct Asha {
     rungs: Vec<Rung>,
@@ -100,7 +101,7 @@ impl Scheduler for Asha {
         if rung.recorded.contains_key(&trial) {
             return Decision::Continue;
         }
-        if loss.is_nan() {
+        if !loss.is_finite() {
             return Decision::Prune;
         }
         rung.recorded.insert(trial, loss);
@@ -126,6 +127,21 @@ mod tests {
         assert!(Asha::new(10, 3.0, 10).unwrap().milestones().is_empty());
         assert!(Asha::new(0, 3.0, 10).is_err());
         assert!(Asha::new(1, 1.0, 10).is_err());
+    }
+
+    #[test]
+    fn a_diverged_trial_is_pruned_and_leaves_the_cutoff_as_it_was() {
+        let mut asha = Asha::new(1, 3.0, 100).unwrap();
+        assert_eq!(asha.on_report(0, 1, 0.5), Decision::Continue);
+        assert_eq!(asha.on_report(1, 1, f64::INFINITY), Decision::Prune);
+        assert_eq!(asha.on_report(2, 1, f64::INFINITY), Decision::Prune, "two infinities must not make a NaN cutoff");
+        assert_eq!(asha.on_report(3, 1, f64::NEG_INFINITY), Decision::Prune);
+        // With only 0.5 recorded, 0.9 joins as [0.5, 0.9]: its cutoff 0.5 + (0.9 − 0.5) / 3 prunes it, as if no
+        // diverged trial had come.
+        assert_eq!(asha.on_report(4, 1, 0.9), Decision::Prune);
+        assert_eq!(asha.on_report(5, 1, 0.4), Decision::Continue);
+        // A diverged first arrival at a rung is pruned too.
+        assert_eq!(asha.on_report(0, 3, f64::INFINITY), Decision::Prune);
     }
 
     #[test]
