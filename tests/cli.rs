@@ -325,6 +325,31 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
         "{}",
         control.stdout
     );
+    // A configuration's checkpoints in its order (the first whose trials all kept the pendulum up), controlled
+    // again, repeat the study's trials: same seeds, same noise, and the same lock-step.
+    let rows = sql(
+        &dir.0,
+        "SELECT m.checkpoint_path, printf('%.3f', c.total_iae) FROM control_trials c JOIN models m ON m.id = c.model_id \
+         WHERE (m.level, m.hparam_source) = (SELECT m.level, m.hparam_source FROM control_trials c \
+         JOIN models m ON m.id = c.model_id GROUP BY 1, 2 HAVING sum(c.state <> 'ok') = 0 ORDER BY 1, 2 LIMIT 1) \
+         ORDER BY m.job_key",
+    );
+    let (paths, recorded): (Vec<String>, Vec<String>) = rows
+        .iter()
+        .map(|r| r.split_once(',').map(|(p, v)| (p.trim_matches('"').to_string(), v.trim_matches('"').to_string())))
+        .map(Option::unwrap)
+        .unzip();
+    assert_eq!(paths.len(), 2, "{rows:?}");
+    let again = moldy_in(&dir.0, &["control", spec, "--model", &paths[0], "--model", &paths[1], "--device", "cpu"]);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    let repeated: Vec<String> = again
+        .stdout
+        .lines()
+        .filter(|l| l.split_whitespace().next().is_some_and(|w| w.ends_with(".safetensors")))
+        .map(|l| l.split_whitespace().nth(1).unwrap().to_string())
+        .collect();
+    assert_eq!(repeated, recorded, "{}", again.stdout);
+    assert!(again.stdout.contains("each solve served all 2 trials at once"), "{}", again.stdout);
     let grub = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/loss_study.yaml");
     let wrong = moldy_in(&dir.0, &["control", grub, "--model", &path]);
     assert_eq!(wrong.code, 2, "{}", wrong.stderr);

@@ -5,9 +5,9 @@ use std::fmt::Write as _;
 
 use super::args::ControlArgs;
 use super::commands::load_spec;
-use crate::control::{run_trials, LearnedRollout, Nempc, TrialStatus};
+use crate::control::{LearnedRollout, TrialStatus};
 use crate::model::LearnedModel;
-use crate::pipeline::ControlTask;
+use crate::pipeline::{nempc_seeds, nempc_trials, ControlTask};
 
 /// Runs one trial per model (all in lock-step) and renders the results.
 pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
@@ -28,18 +28,10 @@ pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
         )));
     }
     let c = &spec.control;
-    let seeds: Vec<u64> =
-        (0..args.models.len() as u64).map(|k| crate::rng::Rng::new(spec.seed).fork(4).fork(k).next_u64()).collect();
-    let mut nempc = Nempc::new(
-        Box::new(LearnedRollout::for_spec(model, c.nempc.precision)),
-        c,
-        plant.bounds(),
-        &task.states,
-        &seeds,
-    )
-    .map_err(|e| crate::Error::BadInput(e.to_string()))?;
-    let results = run_trials(plant, &mut nempc, c, &task.reference, &task.states, &task.x0, spec.seed)
-        .map_err(|e| crate::Error::Run(e.to_string()))?;
+    // The study's seeds and noise: the checkpoints of a configuration, in its order, repeat its trials.
+    let seeds = nempc_seeds(&spec, args.models.len());
+    let rollout = Box::new(LearnedRollout::for_spec(model, c.nempc.precision));
+    let results = nempc_trials(&spec, &task, rollout, &seeds, &mut |_, _| std::ops::ControlFlow::Continue(()))?;
     let mut s = format!(
         "NEMPC on {} ({} steps at {} Hz, population {}, horizon {}); IAE sums |x − x_desired| over steps, no dt\n",
         plant.name(),

@@ -3,6 +3,11 @@
 
 use std::path::{Path, PathBuf};
 
+/// Where a step or a square wave switches, `t` (a step count over the rate) often lands a rounding error short of
+/// the boundary (3.3 / 1.1 = 2.9999999999999996): this fraction of a hold or period, far below any control step,
+/// puts it on the side it belongs to.
+const BOUNDARY_SLACK: f64 = 1e-9;
+
 use crate::control::error::ControlError;
 use crate::plant::Plant;
 use crate::spec::ReferenceSpec;
@@ -136,7 +141,7 @@ impl Reference {
     fn write(&self, t: f64, out: &mut [f64]) {
         match &self.shape {
             Shape::Steps { points, hold } => {
-                let k = ((t / hold).floor().max(0.0) as usize).min(points.len() - 1);
+                let k = ((t / hold + BOUNDARY_SLACK).floor().max(0.0) as usize).min(points.len() - 1);
                 out.copy_from_slice(&points[k]);
             }
             Shape::Sine { amplitude, frequency, offset } => {
@@ -152,7 +157,7 @@ impl Reference {
                 }
             }
             Shape::Square { amplitude, period } => {
-                let sign = if (t / period).rem_euclid(1.0) < 0.5 { 1.0 } else { -1.0 };
+                let sign = if (t / period + BOUNDARY_SLACK).rem_euclid(1.0) < 0.5 { 1.0 } else { -1.0 };
                 for (o, a) in out.iter_mut().zip(amplitude) {
                     *o = sign * a;
                 }
@@ -284,6 +289,24 @@ mod tests {
         assert_eq!(r.at(4.5), vec![-0.5, 0.6]);
         assert_eq!(r.at(100.0), vec![-0.5, 0.6]);
         assert_eq!(r.states(), 2);
+    }
+
+    #[test]
+    fn steps_switch_on_the_control_step_of_the_boundary() {
+        // Holds that are whole numbers of control steps, where t / hold falls just short of an integer.
+        for hold in [0.1, 0.3, 0.7, 1.1, 2.5] {
+            for rate in [20.0, 50.0, 100.0] {
+                let per_hold = (hold * rate as f64).round() as usize;
+                let r = build(ReferenceSpec::Steps(StepsReference {
+                    points: (0..40).map(|k| vec![k as f64 * 0.01, 0.0]).collect(),
+                    hold,
+                }));
+                for step in 0..(20 * per_hold) {
+                    let k = r.at(step as f64 / rate)[0] / 0.01;
+                    assert_eq!(k.round() as usize, step / per_hold, "hold {hold} s at {rate} Hz, step {step}");
+                }
+            }
+        }
     }
 
     #[test]

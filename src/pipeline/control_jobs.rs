@@ -15,9 +15,8 @@ use crate::store::{
     ControlTrialRecord, Controller, JobKind, JobState, OutcomeState, RunId, SolveTimes, Store, Trajectory, Tx,
 };
 
-/// Part of every control job key. 2: solve times are the lock-step solve's own, no longer divided among its trials,
-/// so results recorded before are redone rather than mixed with these.
-const CONTROL_FORMAT: u32 = 2;
+/// Part of every control job key.
+const CONTROL_FORMAT: u32 = 1;
 
 /// What every control job of a run shares.
 pub struct ControlEnv<'a> {
@@ -263,8 +262,7 @@ pub fn nempc_job(
     let started = Instant::now();
     let paths: Vec<std::path::PathBuf> = chosen.iter().map(|c| c.1.clone()).collect();
     let c = &spec.control;
-    let seeds: Vec<u64> =
-        (0..jobs.len()).map(|k| crate::rng::Rng::new(control_seed(spec)).fork(k as u64).next_u64()).collect();
+    let seeds = nempc_seeds(spec, jobs.len());
     let outcome = crate::model::LearnedModel::load(&paths, device)
         .map_err(|e| crate::Error::BadInput(e.to_string()))
         .and_then(|model| {
@@ -370,6 +368,12 @@ pub fn stop_if_interrupted() -> ControlFlow<()> {
     } else {
         ControlFlow::Continue(())
     }
+}
+
+/// The NEMPC seeds of a configuration's `trials` models, model k's from the experiment seed and k: `moldy control`
+/// with a study's checkpoints in its order repeats the study's trials.
+pub fn nempc_seeds(spec: &ExperimentSpec, trials: usize) -> Vec<u64> {
+    (0..trials).map(|k| crate::rng::Rng::new(control_seed(spec)).fork(k as u64).next_u64()).collect()
 }
 
 /// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task;

@@ -11,7 +11,7 @@ mod progress;
 mod runner;
 mod training;
 
-pub use control_jobs::Task as ControlTask;
+pub use control_jobs::{nempc_seeds, nempc_trials, Task as ControlTask};
 pub use interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use log::log;
 pub use orchestrator::{configurations, database_path, run, Configuration};

@@ -112,7 +112,7 @@ pub enum LrSchedule {
     Linear(LinearSchedule),
     /// PyTorch's ReduceLROnPlateau (mode min, relative threshold), stepped once per epoch on validation loss.
     ReduceOnPlateau(PlateauSchedule),
-    /// PyTorch's CyclicLR, triangular, stepped per batch.
+    /// PyTorch's CyclicLR, triangular, stepped per batch; the learning rate only (`cycle_momentum=False`).
     Cyclic(CyclicSchedule),
 }
 
