@@ -295,8 +295,8 @@ mod tests {
     fn steps_switch_on_the_control_step_of_the_boundary() {
         // Holds that are whole numbers of control steps, where t / hold falls just short of an integer.
         for hold in [0.1, 0.3, 0.7, 1.1, 2.5] {
-            for rate in [20.0, 50.0, 100.0] {
-                let per_hold = (hold * rate as f64).round() as usize;
+            for rate in [20.0f64, 50.0, 100.0] {
+                let per_hold = (hold * rate).round() as usize;
                 let r = build(ReferenceSpec::Steps(StepsReference {
                     points: (0..40).map(|k| vec![k as f64 * 0.01, 0.0]).collect(),
                     hold,
