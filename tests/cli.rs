@@ -775,6 +775,38 @@ fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
     );
 }
 
+/// A rerun with other control settings records new trials beside the old ones; the comparison, the per-model IAE
+/// and the figures read only the latest, never a mix of two trial lengths.
+#[test]
+fn after_a_control_change_only_the_latest_trials_are_compared() {
+    let dir = Scratch::new();
+    let first = moldy_in(&dir.0, &tiny_study(&["--set", "control.duration=2"]));
+    assert_eq!(first.code, 0, "{}", first.stderr);
+    let second = moldy_in(&dir.0, &tiny_study(&["--set", "control.duration=1"]));
+    assert_eq!(second.code, 0, "{}", second.stderr);
+    // Both runs' trials are kept: 8 NEMPC and 2 baselines each.
+    assert_eq!(db(&dir.0, "SELECT count(*) FROM control_trials"), ["20"]);
+    assert_eq!(db(&dir.0, "SELECT DISTINCT steps FROM current_control_trials"), ["50"]);
+    let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out", "--format", "csv"]);
+    assert_eq!(iae.code, 0, "{}", iae.stderr);
+    let counts: Vec<(String, String)> = iae
+        .stdout
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            (format!("{} {}", cells[0], cells[1]), format!("{}+{}", cells[3], cells[4]))
+        })
+        .collect();
+    assert_eq!(counts.len(), 6, "{}", iae.stdout);
+    for (method, n) in counts {
+        let expected = if method.starts_with("nempc") { "2+0" } else { "1+0" };
+        // Trials that fail are counted apart from the statistics; together they are one trial per model.
+        let total: usize = n.split('+').map(|v| v.parse::<usize>().unwrap()).sum();
+        assert_eq!(total, expected.split('+').map(|v| v.parse::<usize>().unwrap()).sum::<usize>(), "{method}: {n}");
+    }
+}
+
 /// A tuning batch trains in groups of shared architecture, and a group can hold trials 0 and 5 while the next holds
 /// 1 and 2: a stop during the first group must leave all six on record, or the resumed study has a gap in its
 /// trial numbers and cannot be rebuilt.

@@ -127,14 +127,14 @@ impl<'a> Results<'a> {
         Ok(self.models.get_or_init(|| models))
     }
 
-    /// The experiment's control trials (NEMPC with a model, PID, analytical), by job.
+    /// The experiment's control trials (NEMPC with a model, PID, analytical) of its latest settings, by job.
     pub(crate) fn trials(&self) -> Result<&[Trial], FigureError> {
         if let Some(trials) = self.trials.get() {
             return Ok(trials);
         }
         let by_job: BTreeMap<&str, &Model> = self.models()?.iter().map(|m| (m.job.as_str(), m)).collect();
         let rows = self.rows(&format!(
-            "SELECT c.job_key FROM control_trials c JOIN experiments e ON e.id = c.experiment_id
+            "SELECT c.job_key FROM current_control_trials c JOIN experiments e ON e.id = c.experiment_id
              WHERE e.name = {} ORDER BY c.job_key",
             self.name_literal()
         ))?;

@@ -15,8 +15,9 @@ use crate::store::{
     ControlTrialRecord, Controller, JobKind, JobState, OutcomeState, RunId, SolveTimes, Store, Trajectory, Tx,
 };
 
-/// Part of every control job key.
-const CONTROL_FORMAT: u32 = 1;
+/// Part of every control job key. 2: solve times are the solve's own, no longer divided among a lock-step's trials;
+/// results recorded before are redone, and the newer trials replace them in the comparisons.
+const CONTROL_FORMAT: u32 = 2;
 
 /// What every control job of a run shares.
 pub struct ControlEnv<'a> {

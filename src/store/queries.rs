@@ -27,7 +27,7 @@ impl Store {
             .conn()
             .prepare(
                 "SELECT c.controller, m.level, m.hparam_source, c.model_id, c.state, c.total_iae
-                 FROM control_trials c LEFT JOIN models m ON m.id = c.model_id
+                 FROM current_control_trials c LEFT JOIN models m ON m.id = c.model_id
                  WHERE c.experiment_id = ?1",
             )
             .map_err(StoreError::sql(self.file(), &action))?;
@@ -150,7 +150,7 @@ impl Store {
             .prepare(
                 "SELECT m.id, m.level, m.hparam_source, m.seed, m.state, m.epochs, m.best_epoch,
                      m.best_validation_loss,
-                     (SELECT avg(c.total_iae) FROM control_trials c WHERE c.model_id = m.id AND c.state = 'ok')
+                     (SELECT avg(c.total_iae) FROM current_control_trials c WHERE c.model_id = m.id AND c.state = 'ok')
                  FROM models m WHERE m.experiment_id = ?1
                  ORDER BY m.level, m.hparam_source, m.seed, m.id",
             )

@@ -222,6 +222,25 @@ CREATE TABLE tuning_reports (
 ) STRICT;
 "#,
     },
+    // Version 3: the control trials of each experiment's latest settings. A changed spec (another control
+    // duration, reference or model) records new control jobs beside the old ones; the comparisons read, per
+    // controller, level and hyperparameter source, only the trials of the latest run that controlled it.
+    Migration {
+        version: 3,
+        sql: r#"
+CREATE VIEW current_control_trials AS
+SELECT c.* FROM control_trials c
+JOIN jobs j ON j.key = c.job_key
+LEFT JOIN models m ON m.id = c.model_id
+WHERE j.run_id IS (
+    SELECT max(j2.run_id) FROM control_trials c2
+    JOIN jobs j2 ON j2.key = c2.job_key
+    LEFT JOIN models m2 ON m2.id = c2.model_id
+    WHERE c2.experiment_id = c.experiment_id AND c2.controller = c.controller
+      AND m2.level IS m.level AND m2.hparam_source IS m.hparam_source
+);
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many
