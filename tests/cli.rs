@@ -709,15 +709,13 @@ fn force_redoes_a_stage_and_everything_after_it_without_duplicate_rows() {
     assert!(help.stdout.contains("Every later stage is redone too"), "{}", help.stdout);
 }
 
-#[test]
-fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
+/// Runs `moldy args` in `dir` and sends it Ctrl-C (SIGINT) at the first line of its log that `when` accepts: its
+/// output, its log lines, and whether the signal was sent. Without `LD_LIBRARY_PATH`, as a user's shell runs it.
+fn interrupt_at(dir: &Path, args: &[&str], when: impl Fn(&str) -> bool) -> (std::process::Output, Vec<String>, bool) {
     use std::io::BufRead;
-    let dir = Scratch::new();
-    // Trainings long enough to be caught running.
-    let args = tiny_study(&["--set", "train.epochs=100"]);
     let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
-        .args(&args)
-        .current_dir(&dir.0)
+        .args(args)
+        .current_dir(dir)
         .env_remove("LD_LIBRARY_PATH")
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -728,15 +726,24 @@ fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
     let mut sent = false;
     for line in stderr.lines() {
         let line = line.unwrap();
-        // The dataset and the studies are done; a training has begun.
-        if !sent && line.contains("train loss=") && line.contains("× 100 epochs") {
+        if !sent && when(&line) {
             // SAFETY: a plain syscall on our own child's pid.
             assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
             sent = true;
         }
         lines.push(line);
     }
-    let out = child.wait_with_output().unwrap();
+    (child.wait_with_output().unwrap(), lines, sent)
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
+    let dir = Scratch::new();
+    // Trainings long enough to be caught running.
+    let args = tiny_study(&["--set", "train.epochs=100"]);
+    // The dataset and the studies are done; a training has begun.
+    let (out, lines, sent) =
+        interrupt_at(&dir.0, &args, |line| line.contains("train loss=") && line.contains("× 100 epochs"));
     let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), lines.join("\n"));
     assert!(sent, "no training started:\n{stderr}");
     assert_eq!(out.status.code(), Some(130), "{stdout}\n{stderr}");
@@ -812,7 +819,6 @@ fn after_a_control_change_only_the_latest_trials_are_compared() {
 /// trial numbers and cannot be rebuilt.
 #[test]
 fn a_study_stopped_in_its_first_ensemble_of_a_batch_resumes() {
-    use std::io::BufRead;
     let dir = Scratch::new();
     let args = tiny_study(&[
         "--set",
@@ -830,27 +836,9 @@ fn a_study_stopped_in_its_first_ensemble_of_a_batch_resumes() {
         "--set",
         "control.duration=1",
     ]);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
-        .args(&args)
-        .current_dir(&dir.0)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
-    let mut lines = Vec::new();
-    let mut sent = false;
-    for line in stderr.lines() {
-        let line = line.unwrap();
-        // This seed's grid order puts trial 5 beside trial 0.
-        if !sent && line.contains("tune loss=mse: trials 0, 5 train as one ensemble") {
-            // SAFETY: a plain syscall on our own child's pid.
-            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
-            sent = true;
-        }
-        lines.push(line);
-    }
-    let out = child.wait_with_output().unwrap();
+    // This seed's grid order puts trial 5 beside trial 0.
+    let (out, lines, sent) =
+        interrupt_at(&dir.0, &args, |line| line.contains("tune loss=mse: trials 0, 5 train as one ensemble"));
     assert!(sent, "the batch did not start with trials 0 and 5:\n{}", lines.join("\n"));
     assert_eq!(out.status.code(), Some(130), "{}", lines.join("\n"));
     assert_eq!(
