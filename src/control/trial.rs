@@ -195,8 +195,12 @@ impl ClosedLoop<'_> {
         let signals = plant.states();
         let mid: Vec<f64> = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
         let mut last_u = mid.repeat(trials);
-        // Exact discretization of τ u̇ = u_cmd − u over one zero-order-hold period.
-        let blend = if spec.command_filter > 0.0 { 1.0 - (-period / spec.command_filter).exp() } else { 1.0 };
+        // The command filter τ u̇ = u_cmd − u, solved exactly over a period in which u_cmd is held: `blend` takes
+        // u from the period's start to its end; within the period the plant sees the filter's value at the middle
+        // of each substep (the end value held over the period would show it the lag half a period early).
+        let tau = spec.command_filter;
+        let blend = if tau > 0.0 { 1.0 - (-period / tau).exp() } else { 1.0 };
+        let (mut start_u, mut target) = (Vec::new(), vec![0.0; trials * nu]);
         let mut noise: Vec<Rng> = streams.iter().map(|&s| Rng::new(seed).fork(s)).collect();
         let name = controller.name();
 
@@ -240,6 +244,7 @@ impl ClosedLoop<'_> {
             }
 
             active.clear();
+            start_u.clone_from(&last_u);
             for (k, rec) in records.iter_mut().enumerate().filter(|(_, r)| r.failed.is_none()) {
                 let cmd = &u[k * nu..(k + 1) * nu];
                 if let Some(j) = cmd.iter().position(|v| !v.is_finite()) {
@@ -247,23 +252,32 @@ impl ClosedLoop<'_> {
                     continue;
                 }
                 for (j, &c) in cmd.iter().enumerate() {
-                    let prev = &mut last_u[k * nu + j];
-                    *prev += blend * (c.clamp(b.u_min[j], b.u_max[j]) - *prev);
+                    let i = k * nu + j;
+                    target[i] = c.clamp(b.u_min[j], b.u_max[j]);
+                    last_u[i] += blend * (target[i] - last_u[i]);
                 }
                 active.push(k);
             }
             // Only live trials are integrated, so failed ones stay frozen at their last good state.
-            if active.len() == trials {
+            if active.len() == trials && tau == 0.0 {
                 xa.clone_from(&x);
                 rk.step(plant, &mut xa, &last_u, period, spec.substeps);
             } else {
                 xa.clear();
-                ua.clear();
                 for &k in &active {
                     xa.extend_from_slice(&x[k * nx..(k + 1) * nx]);
-                    ua.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
                 }
-                rk.step(plant, &mut xa, &ua, period, spec.substeps);
+                let h = period / spec.substeps as f64;
+                let (parts, part) = if tau > 0.0 { (spec.substeps, h) } else { (1, period) };
+                for p in 0..parts {
+                    let f = if tau > 0.0 { 1.0 - (-(p as f64 + 0.5) * h / tau).exp() } else { 1.0 };
+                    ua.clear();
+                    for &k in &active {
+                        let (start, end) = (&start_u[k * nu..(k + 1) * nu], &target[k * nu..(k + 1) * nu]);
+                        ua.extend(start.iter().zip(end).map(|(s, e)| s + f * (e - s)));
+                    }
+                    rk.step(plant, &mut xa, &ua, part, if tau > 0.0 { 1 } else { spec.substeps });
+                }
             }
 
             let t_next = (step + 1) as f64 / spec.rate;
@@ -502,6 +516,16 @@ pub(crate) mod tests {
         for (k, u) in out[0].trajectory.command.iter().enumerate() {
             let expect = 0.8 * (1.0 - (-((k + 1) as f64) * 0.05 / tau).exp());
             assert!((u - expect).abs() < 1e-12, "step {k}: {u} vs {expect}");
+        }
+        // The plant (ẋ = u) integrates the filtered command itself: x(t) = c (t − τ (1 − e^{−t/τ})), to the
+        // midpoint rule's error over the substeps, not the period's (holding each period's end value would be
+        // ahead by about c · dt / 2 · e^{−t/τ} · dt / τ per period, summed).
+        let fine = ControlSpec { substeps: 50, ..s.clone() };
+        let out = run_trials(&plant, &mut Fixed::new(vec![0.8], 1), &fine, &r, &[0], &[0.0], 0).unwrap();
+        for (k, x) in out[0].trajectory.state.iter().enumerate().skip(1) {
+            let t = k as f64 * 0.05;
+            let expect = 0.8 * (t - tau * (1.0 - (-t / tau).exp()));
+            assert!((x - expect).abs() < 1e-5, "step {k}: x = {x}, exact {expect}");
         }
     }
 
