@@ -443,12 +443,8 @@ mod tests {
         let text =
             format!("name: t\nplant: {{kind: pendulum}}\ndata: {{source: simulate, samples: {samples}, dt: 0.02}}\n");
         let spec: ExperimentSpec = SpecSource::from_text(Path::new("t.yaml"), text).load().unwrap();
-        static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        let n = N.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        let dir = std::env::temp_dir().join(format!("moldy-trainer-{}-{n}", std::process::id()));
-        let p = crate::data::prepare(&spec, Path::new("."), &dir).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
-        p.dataset
+        let dir = crate::test_dir::TempDir::new("trainer");
+        crate::data::prepare(&spec, Path::new("."), &dir.0).unwrap().dataset
     }
 
     fn spec(epochs: usize) -> TrainSpec {

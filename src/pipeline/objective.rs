@@ -120,10 +120,11 @@ control:
     /// open-loop validation and closed-loop trial give on their own.
     #[test]
     fn iae_objectives_rank_a_trained_model_above_an_untrained_one() {
-        let dir = std::env::temp_dir().join(format!("moldy-objective-{}", std::process::id()));
+        let tmp = crate::test_dir::TempDir::new("objective");
+        let dir = &tmp.0;
         for objective in ["open_loop_iae", "control_iae"] {
             let s = spec(objective);
-            let prepared = crate::data::prepare(&s, Path::new("."), &dir).unwrap();
+            let prepared = crate::data::prepare(&s, Path::new("."), dir).unwrap();
             let trained =
                 crate::model::train(&prepared.dataset, &s.train, &[1, 2], tch::Device::Cpu, &mut |_| vec![]).unwrap();
             let untrained = crate::model::train(
@@ -158,6 +159,5 @@ control:
                 assert!((ol.total[0] - good).abs() < 1e-9 * good.max(1.0));
             }
         }
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }
