@@ -290,7 +290,7 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     let (nx, nu) = (plant.state_dim(), plant.input_dim());
     let x = plant.default_state();
     let b = plant.bounds();
-    let mid: Vec<f64> = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+    let mid = b.u_mid();
     let steps = if quick { 5 } else { 15 };
     let trials = if quick { 4 } else { 20 };
     let base = bench_grub_model(if quick { 1 } else { 3 });
@@ -531,7 +531,7 @@ fn study(quick: bool) -> Vec<Measurement> {
     let reference =
         Reference::new(&control.reference, &plant, &states, std::path::Path::new(".")).expect("default reference");
     let b = plant.bounds();
-    let mid: Vec<f64> = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+    let mid = b.u_mid();
     let steps = if quick { 5 } else { 15 };
     let row = |name: String, (median_s, min_s): (f64, f64), runs: usize, note: String| Measurement {
         name,

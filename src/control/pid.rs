@@ -107,7 +107,7 @@ impl Pid {
         }
         let channels = channels(plant, states)?;
         let b = plant.bounds();
-        let mid = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+        let mid = b.u_mid();
         let cells = gains.len() * channels.len();
         Ok(Self {
             gains,

@@ -193,7 +193,7 @@ impl ClosedLoop<'_> {
         let period = spec.period();
         let b = plant.bounds();
         let signals = plant.states();
-        let mid: Vec<f64> = b.u_min.iter().zip(&b.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+        let mid = b.u_mid();
         let mut last_u = mid.repeat(trials);
         // The command filter τ u̇ = u_cmd − u, solved exactly over a period in which u_cmd is held: `blend` takes
         // u from the period's start to its end; within the period the plant sees the filter's value at the middle

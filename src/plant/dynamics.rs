@@ -18,6 +18,13 @@ pub struct Bounds {
     pub u_max: Vec<f64>,
 }
 
+impl Bounds {
+    /// The middle of each input's range: where trials start, and the PID's operating point.
+    pub fn u_mid(&self) -> Vec<f64> {
+        self.u_min.iter().zip(&self.u_max).map(|(lo, hi)| 0.5 * (lo + hi)).collect()
+    }
+}
+
 /// A continuous-time plant ẋ = f(x, u). Batches are row-major: `rows × n` values in one slice.
 pub trait Plant: Send + Sync {
     fn name(&self) -> &'static str;
