@@ -796,21 +796,14 @@ fn after_a_control_change_only_the_latest_trials_are_compared() {
     assert_eq!(db(&dir.0, "SELECT DISTINCT steps FROM current_control_trials"), ["50"]);
     let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out", "--format", "csv"]);
     assert_eq!(iae.code, 0, "{}", iae.stderr);
-    let counts: Vec<(String, String)> = iae
-        .stdout
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            (format!("{} {}", cells[0], cells[1]), format!("{}+{}", cells[3], cells[4]))
-        })
-        .collect();
-    assert_eq!(counts.len(), 6, "{}", iae.stdout);
-    for (method, n) in counts {
-        let expected = if method.starts_with("nempc") { "2+0" } else { "1+0" };
-        // Trials that fail are counted apart from the statistics; together they are one trial per model.
-        let total: usize = n.split('+').map(|v| v.parse::<usize>().unwrap()).sum();
-        assert_eq!(total, expected.split('+').map(|v| v.parse::<usize>().unwrap()).sum::<usize>(), "{method}: {n}");
+    let rows: Vec<Vec<&str>> = iae.stdout.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 6, "{}", iae.stdout);
+    for cells in rows {
+        // Trials that fail are counted apart from the statistics (`n`, `failed`); together they are one trial per
+        // model of the latest run: two per configuration, one per baseline.
+        let expected = if cells[0].starts_with("nempc") { 2 } else { 1 };
+        let trials: usize = cells[3].parse::<usize>().unwrap() + cells[4].parse::<usize>().unwrap();
+        assert_eq!(trials, expected, "{cells:?}");
     }
 }
 
