@@ -244,7 +244,9 @@ impl ClosedLoop<'_> {
             }
 
             active.clear();
-            start_u.clone_from(&last_u);
+            if tau > 0.0 {
+                start_u.clone_from(&last_u);
+            }
             for (k, rec) in records.iter_mut().enumerate().filter(|(_, r)| r.failed.is_none()) {
                 let cmd = &u[k * nu..(k + 1) * nu];
                 if let Some(j) = cmd.iter().position(|v| !v.is_finite()) {
@@ -259,24 +261,33 @@ impl ClosedLoop<'_> {
                 active.push(k);
             }
             // Only live trials are integrated, so failed ones stay frozen at their last good state.
-            if active.len() == trials && tau == 0.0 {
+            let all = active.len() == trials;
+            if all {
                 xa.clone_from(&x);
-                rk.step(plant, &mut xa, &last_u, period, spec.substeps);
             } else {
                 xa.clear();
                 for &k in &active {
                     xa.extend_from_slice(&x[k * nx..(k + 1) * nx]);
                 }
+            }
+            if tau == 0.0 {
+                if !all {
+                    ua.clear();
+                    for &k in &active {
+                        ua.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
+                    }
+                }
+                rk.step(plant, &mut xa, if all { &last_u } else { &ua }, period, spec.substeps);
+            } else {
                 let h = period / spec.substeps as f64;
-                let (parts, part) = if tau > 0.0 { (spec.substeps, h) } else { (1, period) };
-                for p in 0..parts {
-                    let f = if tau > 0.0 { 1.0 - (-(p as f64 + 0.5) * h / tau).exp() } else { 1.0 };
+                for p in 0..spec.substeps {
+                    let f = 1.0 - (-(p as f64 + 0.5) * h / tau).exp();
                     ua.clear();
                     for &k in &active {
                         let (start, end) = (&start_u[k * nu..(k + 1) * nu], &target[k * nu..(k + 1) * nu]);
                         ua.extend(start.iter().zip(end).map(|(s, e)| s + f * (e - s)));
                     }
-                    rk.step(plant, &mut xa, &ua, part, if tau > 0.0 { 1 } else { spec.substeps });
+                    rk.step(plant, &mut xa, &ua, h, 1);
                 }
             }
 
