@@ -3,14 +3,14 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::control::error::ControlError;
+use crate::plant::Plant;
+use crate::spec::ReferenceSpec;
+
 /// Where a step or a square wave switches, `t` (a step count over the rate) often lands a rounding error short of
 /// the boundary (3.3 / 1.1 = 2.9999999999999996): this fraction of a hold or period, far below any control step,
 /// puts it on the side it belongs to.
 const BOUNDARY_SLACK: f64 = 1e-9;
-
-use crate::control::error::ControlError;
-use crate::plant::Plant;
-use crate::spec::ReferenceSpec;
 
 /// The desired values of the states of interest as a function of time.
 #[derive(Debug, Clone, PartialEq)]
