@@ -17,9 +17,9 @@ run: build
 	$(MOLDY) run $(SPEC)
 
 test: setup
-	@bash scripts/timed.sh "cargo fmt --check" $(CARGO) fmt --check
-	@bash scripts/timed.sh "cargo clippy" $(CARGO) clippy --all-targets --quiet -- -D warnings
-	@bash scripts/timed.sh "cargo test" $(CARGO) test
+	@bash scripts/timed.sh "cargo fmt --check" $(CARGO) fmt --all --check
+	@bash scripts/timed.sh "cargo clippy" $(CARGO) clippy --workspace --all-targets --quiet -- -D warnings
+	@CARGO=$(CARGO) bash scripts/test.sh
 
 clean:
 	$(CARGO) clean

@@ -34,7 +34,7 @@ fn time_runs(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
 /// without AVX-512.
 fn fma_peak(threads: usize) -> Option<f64> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if moldy_kernels::isa::Avx512::detect().is_some() {
         const ITERS: usize = 40_000_000;
         // 16 chains × 16 lanes × 2 flops per iteration.
         let flop = (ITERS * 16 * 16 * 2 * threads) as f64;
@@ -43,7 +43,7 @@ fn fma_peak(threads: usize) -> Option<f64> {
                 let t = Instant::now();
                 std::thread::scope(|s| {
                     for _ in 0..threads {
-                        // SAFETY: AVX-512F was detected above.
+                        // SAFETY: an `Avx512` token was made above, which only exists where AVX-512F was detected.
                         s.spawn(|| std::hint::black_box(unsafe { fma_chains(ITERS) }));
                     }
                 });

@@ -17,6 +17,8 @@ pub struct DoctorReport {
     pub cores: usize,
     pub sqlite_version: &'static str,
     pub cpu_features: Vec<&'static str>,
+    /// What the hand-written kernels may use: the CPU's features under `MOLDY_ISA`.
+    pub kernel_isa: String,
 }
 
 impl DoctorReport {
@@ -34,6 +36,7 @@ impl DoctorReport {
             cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
             sqlite_version: rusqlite::version(),
             cpu_features: cpu_features(),
+            kernel_isa: moldy_kernels::isa::summary(),
         }
     }
 
@@ -53,6 +56,7 @@ impl DoctorReport {
             "cpu features   {}",
             if self.cpu_features.is_empty() { "-".into() } else { self.cpu_features.join(" ") }
         );
+        let _ = writeln!(s, "kernels use    {}", self.kernel_isa);
         s
     }
 }

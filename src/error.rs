@@ -20,6 +20,9 @@ pub enum Error {
     /// Rendering figures failed.
     #[error("{0}")]
     Figures(#[from] crate::figures::FigureError),
+    /// `MOLDY_ISA` names no instruction-set level.
+    #[error("{0}")]
+    Isa(#[from] moldy_kernels::isa::UnknownLevel),
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
@@ -37,7 +40,7 @@ pub enum Error {
 impl Error {
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Spec(_) | Error::BadInput(_) => 2,
+            Error::Spec(_) | Error::Isa(_) | Error::BadInput(_) => 2,
             Error::Data(e) if e.is_bad_input() => 2,
             Error::Data(_) => 1,
             Error::Store(e) if e.is_bad_input() => 2,

@@ -26,3 +26,4 @@ pub mod tune;
 mod test_dir;
 
 pub use error::Error;
+pub use moldy_kernels as kernels;

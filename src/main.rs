@@ -20,6 +20,8 @@ fn main() -> ExitCode {
 
 /// Runs the command; the exit status when it did not fail.
 fn run(cli: Cli) -> Result<u8> {
+    // A cap that names no level would silently run the portable paths: refuse it before anything runs.
+    moldy::kernels::isa::cap_from_env().map_err(moldy::Error::from)?;
     match cli.command {
         Command::Init(args) => print!("{}", moldy::cli::init(&args)?),
         Command::Run(StudyArgs { run: args, force }) => {

@@ -258,6 +258,30 @@ fn doctor_runs_without_ld_library_path_and_reports_libtorch() {
 }
 
 #[test]
+fn moldy_isa_caps_the_kernels_and_an_unknown_level_is_bad_input() {
+    let capped = |level: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_moldy")).arg("doctor").env("MOLDY_ISA", level).output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, stdout, stderr) = capped("avx2");
+    assert_eq!(code, Some(0), "{stderr}");
+    let line = stdout.lines().find(|l| l.starts_with("kernels use")).unwrap_or_else(|| panic!("{stdout}"));
+    assert!(!line.split('(').next().unwrap().contains("avx512"), "AVX-512 in use under MOLDY_ISA=avx2: {line}");
+    assert!(line.contains("capped by MOLDY_ISA=avx2"), "{line}");
+    let (code, stdout, stderr) = capped("portable");
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stdout.contains("kernels use    none (CPU has: "), "{stdout}");
+    let (code, stdout, stderr) = capped("avx3");
+    assert_eq!(code, Some(2), "{stdout}{stderr}");
+    assert!(stderr.contains("MOLDY_ISA=\"avx3\" names no instruction-set level"), "{stderr}");
+    assert!(stdout.is_empty(), "{stdout}");
+}
+
+#[test]
 fn binary_carries_libtorch_runpath() {
     let out = Command::new("readelf").args(["-d", env!("CARGO_BIN_EXE_moldy")]).output();
     let Ok(out) = out else {

@@ -6,6 +6,8 @@
 //! holds 32 candidates, for twice the arithmetic per instruction. While a block's commands stay the same (one knot:
 //! a constant command over the horizon), their share of the first layer is computed once, not every step.
 
+use moldy_kernels::isa::{Avx512, Avx512Fp16};
+
 use crate::spec::Activation;
 
 /// Candidates per f32 block: one AVX-512 register holds one value of each of 16 candidates.
@@ -83,6 +85,8 @@ pub(crate) struct FusedMlp {
     delta: bool,
     /// The network's arithmetic in fp16 (states, normalization and output sums stay f32).
     half: bool,
+    /// The proof that this CPU may run the kernel's instructions: `Half` exactly when `half`.
+    isa: Isa,
     x_min: Vec<f32>,
     x_max: Vec<f32>,
     u_min: Vec<f32>,
@@ -116,11 +120,28 @@ pub(crate) struct FusedParts<'a> {
     pub u_bounds: (&'a [f64], &'a [f64]),
 }
 
+/// What the kernel runs on: AVX-512F for f32, AVX512-FP16 (which implies it) for fp16.
+#[derive(Debug, Clone, Copy)]
+enum Isa {
+    F32(Avx512),
+    Half(Avx512Fp16),
+}
+
+impl Isa {
+    /// The token the kernel needs (in fp16 when `half`), where this CPU and `MOLDY_ISA` allow it.
+    fn detect(half: bool) -> Option<Isa> {
+        if half {
+            Avx512Fp16::detect().map(Isa::Half)
+        } else {
+            Avx512::detect().map(Isa::F32)
+        }
+    }
+}
+
 impl FusedMlp {
     /// Whether this CPU and a model of `nx` states and `nu` commands can use the kernel (in fp16 when `half`).
     pub fn available(nx: usize, nu: usize, half: bool) -> bool {
-        let cpu = if half { cpu_has_avx512_fp16() } else { cpu_has_avx512() };
-        cpu && pad(nx, &X_PADS).is_some() && pad(nu, &U_PADS).is_some()
+        Isa::detect(half).is_some() && pad(nx, &X_PADS).is_some() && pad(nu, &U_PADS).is_some()
     }
 
     /// Packs the parameters; `None` when `available` is false or the hidden layers are not ones it takes.
@@ -130,6 +151,7 @@ impl FusedMlp {
         let deep_ok = widths.len() == 1
             || (!parts.half
                 && widths.windows(2).all(|w| w[0] * w[1].next_multiple_of(UNIT_TILE) <= MAX_MIDDLE_WEIGHTS));
+        let isa = Isa::detect(parts.half)?;
         if !Self::available(nx, nu, parts.half) || !deep_ok {
             return None;
         }
@@ -171,12 +193,15 @@ impl FusedMlp {
                         (pw, pb)
                     })
                     .collect();
-                let half = parts.half.then(|| HalfWeights {
-                    wx: f16_bits(&wx),
-                    wu: f16_bits(&wu),
-                    b1: f16_bits(b1),
-                    w2: f16_bits(&pw2),
-                });
+                let half = match isa {
+                    Isa::Half(fp16) => Some(HalfWeights {
+                        wx: f16_bits(fp16, &wx),
+                        wu: f16_bits(fp16, &wu),
+                        b1: f16_bits(fp16, b1),
+                        w2: f16_bits(fp16, &pw2),
+                    }),
+                    Isa::F32(_) => None,
+                };
                 Member {
                     wx,
                     wu,
@@ -202,6 +227,7 @@ impl FusedMlp {
             activation: parts.activation,
             delta: parts.delta,
             half: parts.half,
+            isa,
             x_min: f32s(parts.x_bounds.0),
             x_max: f32s(parts.x_bounds.1),
             u_min: f32s(parts.u_bounds.0),
@@ -297,12 +323,12 @@ impl FusedMlp {
         out: &mut [f32],
     ) {
         if HALF {
-            debug_assert!(cpu_has_avx512_fp16());
-            // SAFETY: `new` only builds an fp16 FusedMlp when the CPU has AVX512-FP16 (and F, BW, DQ, VL).
+            let Isa::Half(_) = self.isa else { unreachable!("`new` gives every fp16 kernel an `Avx512Fp16` token") };
+            // SAFETY: `self.isa` holds an `Avx512Fp16` token, which only exists where AVX512-FP16 and AVX-512 F,
+            // BW, DQ and VL were detected.
             unsafe { simd::block_half::<X, U, ACT>(self, m, b, out) }
         } else {
-            debug_assert!(cpu_has_avx512());
-            // SAFETY: `new` only builds an f32 FusedMlp when the CPU has AVX-512F, the one feature it needs.
+            // SAFETY: either token in `self.isa` proves AVX-512F (FP16's implies it), the one feature this needs.
             unsafe { simd::block::<X, U, ACT>(self, m, b, out) }
         }
     }
@@ -332,45 +358,22 @@ fn pad(n: usize, pads: &[usize]) -> Option<usize> {
     pads.iter().copied().find(|&p| p >= n)
 }
 
-fn cpu_has_avx512() -> bool {
+/// fp16 bit patterns of `v`, rounded to nearest even (the token proves F16C, which AVX512-FP16 comes with).
+fn f16_bits(isa: Avx512Fp16, v: &[f32]) -> Vec<u16> {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-fn cpu_has_avx512_fp16() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::is_x86_feature_detected as has;
-        has!("avx512fp16") && has!("avx512f") && has!("avx512bw") && has!("avx512dq") && has!("avx512vl")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// fp16 bit patterns of `v`, rounded to nearest even (only called where AVX512-FP16, and so F16C, exists).
-fn f16_bits(v: &[f32]) -> Vec<u16> {
-    #[cfg(target_arch = "x86_64")]
-    {
+        let _ = isa;
         #[target_feature(enable = "f16c")]
         fn one(x: f32) -> u16 {
             use std::arch::x86_64::*;
             _mm_extract_epi16::<0>(_mm_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(_mm_set_ss(x))) as u16
         }
-        assert!(std::arch::is_x86_feature_detected!("f16c"), "fp16 weights need F16C");
-        // SAFETY: F16C was checked just above.
+        // SAFETY: an `Avx512Fp16` token only exists where F16C was detected.
         v.iter().map(|&x| unsafe { one(x) }).collect()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        unreachable!("fp16 weights are only packed on x86_64 ({} values)", v.len())
+        unreachable!("no `Avx512Fp16` token ({isa:?}) exists off x86_64 ({} values)", v.len())
     }
 }
 
@@ -715,7 +718,7 @@ mod timing {
         let widths: Vec<usize> = std::env::var("WIDTHS")
             .map(|w| w.split(',').map(|v| v.parse().expect("WIDTHS: comma-separated widths")).collect())
             .unwrap_or(vec![1024]);
-        if !FusedMlp::available(nx, nu, false) {
+        if moldy_kernels::isa::testing::avx512_or_skip("fused_mlp::timing::fused_rollout_rate").is_none() {
             return;
         }
         let (hidden, last) = (widths[0], widths[widths.len() - 1]);

@@ -350,6 +350,7 @@ pub(crate) mod tests {
     use crate::data::{Normalizer, Normalizers};
     use crate::model::{ModelCard, Network, CHECKPOINT_FORMAT};
     use crate::spec::{Init, Normalization};
+    use moldy_kernels::isa::testing::{avx512_fp16_or_skip, avx512_or_skip};
 
     /// A random `nx + nu → hidden → nx` model of `seeds.len()` members with non-trivial normalization.
     pub(crate) fn random_model(
@@ -467,8 +468,7 @@ pub(crate) mod tests {
 
     #[test]
     fn the_fused_kernel_matches_libtorch_steps() {
-        if !FusedMlp::available(8, 4, false) {
-            eprintln!("skipped: this CPU has no AVX-512");
+        if avx512_or_skip("learned_rollout::the_fused_kernel_matches_libtorch_steps").is_none() {
             return;
         }
         // Grub-shaped (12 → 8, padded 12/8) and pendulum-shaped (3 → 2, padded 4/2); 37 candidates leave a short
@@ -510,8 +510,7 @@ pub(crate) mod tests {
 
     #[test]
     fn the_fp16_kernel_stays_close_to_f32() {
-        if !FusedMlp::available(8, 4, true) {
-            eprintln!("skipped: this CPU has no AVX512-FP16");
+        if avx512_fp16_or_skip("learned_rollout::the_fp16_kernel_stays_close_to_f32").is_none() {
             return;
         }
         let (nx, nu, h) = (8, 4, 5);

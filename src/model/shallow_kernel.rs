@@ -10,6 +10,8 @@
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 
+use moldy_kernels::isa::Avx512;
+
 use super::network::Network;
 use crate::spec::{Activation, LossMetric, TrainSpec};
 
@@ -40,25 +42,20 @@ fn out_tile(o: usize) -> usize {
 const MAX_IN: usize = 16;
 const MAX_OUT: usize = 8;
 
-/// Whether a training of `inputs → outputs` can use the kernel (`MOLDY_TRAIN_KERNEL=libtorch` turns it off).
-pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -> bool {
-    device == Device::Cpu
+/// The proof that a training of `inputs → outputs` can use the kernel, or `None` when it cannot
+/// (`MOLDY_TRAIN_KERNEL=libtorch` turns it off; `MOLDY_ISA` below `avx512` too).
+pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -> Option<Avx512> {
+    let shape = device == Device::Cpu
         && spec.extra_hidden_layers == 0
         && inputs <= MAX_IN
         && outputs <= MAX_OUT
         && spec.dropout == 0.0
-        && std::env::var("MOLDY_TRAIN_KERNEL").map_or(true, |v| v != "libtorch")
-        && cpu_has_avx512()
-}
-
-#[cfg(target_arch = "x86_64")]
-fn cpu_has_avx512() -> bool {
-    std::arch::is_x86_feature_detected!("avx512f")
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-fn cpu_has_avx512() -> bool {
-    false
+        && std::env::var("MOLDY_TRAIN_KERNEL").map_or(true, |v| v != "libtorch");
+    if shape {
+        Avx512::detect()
+    } else {
+        None
+    }
 }
 
 /// Normalized inputs and targets on the host, row-major.
@@ -78,6 +75,8 @@ impl HostSplit {
 
 /// The kernel for one network shape, loss and activation.
 pub struct ShallowKernel {
+    /// The proof that this CPU may run the kernel's AVX-512 code.
+    _isa: Avx512,
     n_in: usize,
     hidden: usize,
     n_out: usize,
@@ -106,11 +105,19 @@ pub struct Scratch {
 }
 
 impl ShallowKernel {
-    pub fn new(sizes: &[usize], spec: &TrainSpec) -> Self {
+    pub fn new(isa: Avx512, sizes: &[usize], spec: &TrainSpec) -> Self {
         assert_eq!(sizes.len(), 3, "the shallow kernel trains one hidden layer");
         let n_out = sizes[2];
         let weights = spec.loss_weights.as_ref().map_or(vec![1.0; n_out], |w| w.iter().map(|&v| v as f32).collect());
-        Self { n_in: sizes[0], hidden: sizes[1], n_out, activation: spec.activation, loss: spec.loss, weights }
+        Self {
+            _isa: isa,
+            n_in: sizes[0],
+            hidden: sizes[1],
+            n_out,
+            activation: spec.activation,
+            loss: spec.loss,
+            weights,
+        }
     }
 
     fn param_count(&self) -> usize {
@@ -256,12 +263,12 @@ impl ShallowKernel {
 
     fn forward_chunk(&self, m: &Member, data: &HostSplit, rows: &[usize], hid: &mut [f32], pred: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `usable` admits only CPUs with AVX-512.
+        // SAFETY: `self` holds an `Avx512` token, which only exists where AVX-512F was detected.
         unsafe {
             simd::forward(self, m, data, rows, hid, pred)
         }
         #[cfg(not(target_arch = "x86_64"))]
-        unreachable!("`usable` admits no CPU without AVX-512")
+        unreachable!("no `Avx512` token exists off x86_64")
     }
 
     /// The weighted sum of an element-wise loss over some of a batch's rows, and `g = ∂loss/∂pred` for them, where
@@ -348,12 +355,12 @@ impl ShallowKernel {
     // Partial gradient layout: `dW1 [in, hidden]`, `db1 [hidden]`, `dW2ᵀ [out, hidden]`, `db2 [out]`.
     fn backward_chunk(&self, m: &Member, data: &HostSplit, rows: &[usize], hid: &[f32], g: &[f32], part: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `usable` admits only CPUs with AVX-512.
+        // SAFETY: `self` holds an `Avx512` token, which only exists where AVX-512F was detected.
         unsafe {
             simd::backward(self, m, data, rows, hid, g, part)
         }
         #[cfg(not(target_arch = "x86_64"))]
-        unreachable!("`usable` admits no CPU without AVX-512")
+        unreachable!("no `Avx512` token exists off x86_64")
     }
 
     /// Sums each member's chunk partials in chunk order into `grads` (weights then biases, as `Network::parameters`).
@@ -700,6 +707,7 @@ mod tests {
     use super::*;
     use crate::model::loss::member_loss;
     use crate::rng::Rng;
+    use moldy_kernels::isa::testing::avx512_or_skip;
 
     const ACTIVATIONS: [Activation; 4] =
         [Activation::Relu, Activation::Tanh, Activation::Sigmoid, Activation::LeakyRelu];
@@ -730,10 +738,7 @@ mod tests {
     /// Hidden width 37 leaves a masked tail block; 150 rows make a full and a partial chunk and a short row group.
     #[test]
     fn gradients_and_losses_match_autograd_for_every_loss_and_activation() {
-        if !usable(&TrainSpec::default(), Device::Cpu, 5, 3) {
-            eprintln!("skipped: this CPU lacks AVX-512, so training always takes the libtorch path");
-            return;
-        }
+        let Some(isa) = avx512_or_skip("shallow_kernel::gradients_and_losses_match_autograd") else { return };
         let (n, h, o, e, rows) = (5usize, 37usize, 3usize, 2usize, 170usize);
         let mut rng = Rng::new(42);
         let x = Tensor::from_slice(&normal(rows * n, 1.0, &mut rng)).view([rows as i64, n as i64]);
@@ -752,7 +757,7 @@ mod tests {
                     let what = format!("{loss:?}/{activation:?}/weights {}", loss_weights.is_some());
                     let spec = TrainSpec { activation, loss, loss_weights: loss_weights.clone(), ..Default::default() };
                     let net = network(&[n, h, o], activation, e, &mut rng);
-                    let kernel = ShallowKernel::new(&net.sizes, &spec);
+                    let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
                     let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().zeros_like()).collect();
                     let mut scratch = Scratch::default();
                     let losses =
@@ -782,10 +787,7 @@ mod tests {
 
     #[test]
     fn inactive_and_diverged_members_get_zero_gradients_and_evaluate_matches_batched_losses() {
-        if !usable(&TrainSpec::default(), Device::Cpu, 5, 3) {
-            eprintln!("skipped: this CPU lacks AVX-512");
-            return;
-        }
+        let Some(isa) = avx512_or_skip("shallow_kernel::inactive_and_diverged_members") else { return };
         let (n, h, o, rows) = (4usize, 20usize, 2usize, 90usize);
         let mut rng = Rng::new(7);
         let x = Tensor::from_slice(&normal(rows * n, 1.0, &mut rng)).view([rows as i64, n as i64]);
@@ -795,7 +797,7 @@ mod tests {
         let net = network(&[n, h, o], Activation::Relu, 3, &mut rng);
         // Member 2 blows up: its weights are infinite.
         let _ = net.weights[1].get(2).detach().fill_(f64::INFINITY);
-        let kernel = ShallowKernel::new(&net.sizes, &spec);
+        let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
         let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().ones_like()).collect();
         let order: Vec<i64> = (0..3).flat_map(|_| 0..rows as i64).collect();
         let mut scratch = Scratch::default();
@@ -822,6 +824,7 @@ mod tests {
 mod timing {
     use super::*;
     use crate::rng::Rng;
+    use moldy_kernels::isa::testing::avx512_or_skip;
 
     /// `cargo test --release timing -- --ignored --nocapture`: where an epoch's time goes (not a pass/fail test).
     #[test]
@@ -836,7 +839,8 @@ mod timing {
         let data = HostSplit::new(&x, &y);
         let spec = TrainSpec { loss: LossMetric::SmoothL1, ..Default::default() };
         let net = Network::new(&[n, h, o], Activation::Relu, 0.0, crate::spec::Init::XavierUniform, &[1], Device::Cpu);
-        let k = ShallowKernel::new(&net.sizes, &spec);
+        let Some(isa) = avx512_or_skip("shallow_kernel::timing::epoch_parts") else { return };
+        let k = ShallowKernel::new(isa, &net.sizes, &spec);
         let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().zeros_like()).collect();
         let mut scratch = Scratch::default();
         let order: Vec<i64> = (0..rows as i64).collect();

@@ -14,6 +14,7 @@ use super::shallow_kernel::{self, HostSplit, Scratch, ShallowKernel};
 use crate::data::{Dataset, Normalizer, Split};
 use crate::rng::Rng;
 use crate::spec::TrainSpec;
+use moldy_kernels::isa::Avx512;
 
 /// The RNG stream of each member's per-epoch data order (forked from its seed).
 const SHUFFLE_STREAM: u64 = 12;
@@ -149,8 +150,8 @@ pub fn train_members(
         seeds.len().max(1)
     };
     let (inputs, outputs) = (dataset.normalizers.inputs.scale.len(), dataset.normalizers.targets.scale.len());
-    let kernel = engine == Engine::Auto && shallow_kernel::usable(spec, device, inputs, outputs);
-    train_in_groups(dataset, spec, seeds, learning_rates, device, observer, group, kernel)
+    let isa = if engine == Engine::Auto { shallow_kernel::usable(spec, device, inputs, outputs) } else { None };
+    train_in_groups(dataset, spec, seeds, learning_rates, device, observer, group, isa)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -162,10 +163,10 @@ fn train_in_groups(
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     group: usize,
-    use_kernel: bool,
+    isa: Option<Avx512>,
 ) -> Result<Trained, ModelError> {
     if seeds.len() <= group {
-        return train_group(dataset, spec, seeds, rates, device, observer, use_kernel);
+        return train_group(dataset, spec, seeds, rates, device, observer, isa);
     }
     let mut parts = Vec::new();
     for (g, chunk) in seeds.chunks(group).enumerate() {
@@ -183,7 +184,7 @@ fn train_in_groups(
             (0..r.records.len()).map(|k| stop.get(offset + k).copied().unwrap_or(false)).collect()
         };
         let chunk_rates = &rates[offset..offset + chunk.len()];
-        parts.push(train_group(dataset, spec, chunk, chunk_rates, device, &mut relay, use_kernel)?);
+        parts.push(train_group(dataset, spec, chunk, chunk_rates, device, &mut relay, isa)?);
     }
     let first = &parts[0].network;
     let (sizes, activation, dropout) = (first.sizes.clone(), first.activation, first.dropout);
@@ -204,7 +205,7 @@ fn train_group(
     rates: &[f64],
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
-    use_kernel: bool,
+    isa: Option<Avx512>,
 ) -> Result<Trained, ModelError> {
     if seeds.is_empty() {
         return Err(ModelError::Config { field: "train.seeds", reason: "no members to train".into() });
@@ -251,7 +252,7 @@ fn train_group(
     let batch = spec.batch_size.min(train.rows);
     let threads = tch::get_num_threads();
     // One hidden layer on the CPU: the hand-written kernel (same gradients, a fraction of the memory traffic).
-    let mut kernel = use_kernel.then(|| {
+    let mut kernel = isa.map(|isa| {
         // The kernel runs its own threads; the few small libtorch ops left between its epochs gain nothing from
         // OpenMP, whose idle workers would spin on the cores the kernel needs.
         tch::set_num_threads(1);
@@ -259,7 +260,7 @@ fn train_group(
         let grads: Vec<Tensor> = params.iter().map(|p| p.detach().zeros_like()).collect();
         // Handles on the parameters for the host-side optimizer step, which writes them in place.
         let own: Vec<Tensor> = params.iter().map(|p| p.shallow_clone()).collect();
-        (ShallowKernel::new(&sizes, spec), host, grads, Scratch::default(), own)
+        (ShallowKernel::new(isa, &sizes, spec), host, grads, Scratch::default(), own)
     });
     // Training batches so far: with each member's seed, what its dropout masks are drawn from.
     let mut step = 0u64;
@@ -437,6 +438,7 @@ fn keep_best(net: &Network, best_w: &mut [Tensor], best_b: &mut [Tensor], improv
 mod tests {
     use super::*;
     use crate::spec::{Activation, ExperimentSpec, LossMetric, OptimizerKind, SpecSource};
+    use moldy_kernels::isa::testing::{avx512_or_skip, skipped};
     use std::path::Path;
 
     fn dataset(samples: usize) -> Dataset {
@@ -521,41 +523,52 @@ mod tests {
         assert!(train_members(&d, &s, &[1, 2], &[1e-3], Device::Cpu, &mut no_stop, Engine::Auto).is_err());
     }
 
+    /// The engines this machine can train with: libtorch always, the shallow kernel where its token exists (a
+    /// loud skip of `test`'s kernel half elsewhere).
+    fn engines(test: &str) -> Vec<Option<Avx512>> {
+        let kernel = shallow_kernel::usable(&spec(1), Device::Cpu, 3, 2);
+        if kernel.is_none() && avx512_or_skip(test).is_some() {
+            // The CPU may run it, so only the switch can have turned it off.
+            assert_eq!(std::env::var("MOLDY_TRAIN_KERNEL").as_deref(), Ok("libtorch"), "the kernel refused the shape");
+            skipped(test, "MOLDY_TRAIN_KERNEL=libtorch turns the kernel off");
+        }
+        std::iter::once(None).chain(kernel.map(Some)).collect()
+    }
+
     #[test]
     fn training_in_groups_changes_nothing_but_speed() {
         let d = dataset(400);
         let s = spec(3);
-        let whole =
-            train_in_groups(&d, &s, &[3, 4, 5], &[s.learning_rate; 3], Device::Cpu, &mut no_stop, 3, true).unwrap();
-        let mut seen = Vec::new();
-        let mut watch = |r: &EpochReport| {
-            seen.push((r.epoch, r.records.iter().map(Option::is_some).collect::<Vec<_>>()));
-            vec![false, false, r.epoch == 0]
-        };
-        let split =
-            train_in_groups(&d, &s, &[3, 4, 5], &[s.learning_rate; 3], Device::Cpu, &mut watch, 2, true).unwrap();
-        for k in 0..2 {
-            assert_eq!(flat(&whole.network, k), flat(&split.network, k), "member {k}");
+        for isa in engines("trainer::training_in_groups_changes_nothing_but_speed (kernel half)") {
+            let rates = [s.learning_rate; 3];
+            let whole = train_in_groups(&d, &s, &[3, 4, 5], &rates, Device::Cpu, &mut no_stop, 3, isa).unwrap();
+            let mut seen = Vec::new();
+            let mut watch = |r: &EpochReport| {
+                seen.push((r.epoch, r.records.iter().map(Option::is_some).collect::<Vec<_>>()));
+                vec![false, false, r.epoch == 0]
+            };
+            let split = train_in_groups(&d, &s, &[3, 4, 5], &rates, Device::Cpu, &mut watch, 2, isa).unwrap();
+            for k in 0..2 {
+                assert_eq!(flat(&whole.network, k), flat(&split.network, k), "member {k}, kernel {}", isa.is_some());
+            }
+            // The observer saw whole-run indices: group 2 holds only member 2, which it stopped after epoch 0.
+            assert_eq!(seen.last().unwrap(), &(0, vec![false, false, true]));
+            assert_eq!(split.members[2].end, MemberEnd::Stopped { epoch: 0 });
+            assert_eq!(split.members.len(), 3);
         }
-        // The observer saw whole-run indices: group 2 holds only member 2, which it stopped after epoch 0.
-        assert_eq!(seen.last().unwrap(), &(0, vec![false, false, true]));
-        assert_eq!(split.members[2].end, MemberEnd::Stopped { epoch: 0 });
-        assert_eq!(split.members.len(), 3);
     }
 
     #[test]
     fn the_shallow_kernel_trains_like_the_libtorch_path() {
-        if !shallow_kernel::usable(&spec(1), Device::Cpu, 3, 2) {
-            eprintln!("skipped: this CPU lacks AVX-512, so training always takes the libtorch path");
+        let Some(&Some(isa)) = engines("trainer::the_shallow_kernel_trains_like_the_libtorch_path").get(1) else {
             return;
-        }
+        };
         let d = dataset(500);
         for (loss, activation) in [(LossMetric::SmoothL1, Activation::Relu), (LossMetric::Cosine, Activation::Tanh)] {
             let s = TrainSpec { loss, activation, hidden_nodes: 40, ..spec(3) };
-            let a =
-                train_in_groups(&d, &s, &[3, 4], &[s.learning_rate; 2], Device::Cpu, &mut no_stop, 2, true).unwrap();
-            let b =
-                train_in_groups(&d, &s, &[3, 4], &[s.learning_rate; 2], Device::Cpu, &mut no_stop, 2, false).unwrap();
+            let rates = [s.learning_rate; 2];
+            let a = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, Some(isa)).unwrap();
+            let b = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, None).unwrap();
             for k in 0..2 {
                 let (wa, wb) = (flat(&a.network, k), flat(&b.network, k));
                 let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);

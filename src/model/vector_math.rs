@@ -71,13 +71,14 @@ mod simd {
     #[cfg(test)]
     mod tests {
         use super::*;
+        use moldy_kernels::isa::testing::avx512_or_skip;
 
         fn lanes(f: unsafe fn(__m512) -> __m512, xs: &[f32]) -> Vec<f32> {
             let mut out = Vec::with_capacity(xs.len());
             for chunk in xs.chunks(16) {
                 let mut v = [0.0f32; 16];
                 v[..chunk.len()].copy_from_slice(chunk);
-                // SAFETY: the callers check AVX-512F; `v` holds 16 floats.
+                // SAFETY: the callers hold an `Avx512` token (only detection makes one); `v` holds 16 floats.
                 unsafe {
                     let y = f(_mm512_loadu_ps(v.as_ptr()));
                     _mm512_storeu_ps(v.as_mut_ptr(), y);
@@ -116,8 +117,7 @@ mod simd {
 
         #[test]
         fn tanh_is_within_a_few_ulps_odd_saturating_and_keeps_nan() {
-            if !std::arch::is_x86_feature_detected!("avx512f") {
-                eprintln!("skipped: no AVX-512");
+            if avx512_or_skip("vector_math::tanh_is_within_a_few_ulps_odd_saturating_and_keeps_nan").is_none() {
                 return;
             }
             let xs = inputs();
@@ -136,8 +136,7 @@ mod simd {
 
         #[test]
         fn sigmoid_is_within_a_few_ulps_and_keeps_nan() {
-            if !std::arch::is_x86_feature_detected!("avx512f") {
-                eprintln!("skipped: no AVX-512");
+            if avx512_or_skip("vector_math::sigmoid_is_within_a_few_ulps_and_keeps_nan").is_none() {
                 return;
             }
             // Below -80 the result is left at about 1e-35 (the clamp), which is a rounding error next to any
@@ -158,7 +157,7 @@ mod simd {
         #[test]
         #[ignore]
         fn tanh_rate() {
-            if !std::arch::is_x86_feature_detected!("avx512f") {
+            if avx512_or_skip("vector_math::tanh_rate").is_none() {
                 return;
             }
             #[target_feature(enable = "avx512f")]
@@ -173,7 +172,7 @@ mod simd {
             }
             let n = 1_000_000;
             let t = std::time::Instant::now();
-            // SAFETY: AVX-512F is checked above.
+            // SAFETY: `avx512_or_skip` returned a token, which only exists where AVX-512F was detected.
             let s = unsafe { run(n) };
             let ns = t.elapsed().as_secs_f64() * 1e9 / (8 * n) as f64;
             eprintln!("tanh: {ns:.2} ns per 16 lanes ({s})");
