@@ -23,6 +23,9 @@ pub enum Error {
     /// `MOLDY_ISA` names no instruction-set level.
     #[error("{0}")]
     Isa(#[from] moldy_kernels::isa::UnknownLevel),
+    /// The results directory is a file, or cannot be created; nothing was written.
+    #[error("use results directory {}: {reason}", dir.display())]
+    ResultsDir { dir: std::path::PathBuf, reason: String },
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
@@ -38,9 +41,19 @@ pub enum Error {
 }
 
 impl Error {
+    /// Makes sure `dir` is a directory that can be written to, creating it if needed: a path that is a file, or
+    /// that cannot be created, is the user's input at fault.
+    pub fn check_results_dir(dir: &std::path::Path) -> Result<(), Error> {
+        let refuse = |reason: String| Error::ResultsDir { dir: dir.to_path_buf(), reason };
+        if dir.exists() && !dir.is_dir() {
+            return Err(refuse("it exists and is not a directory; name a directory with --results".into()));
+        }
+        std::fs::create_dir_all(dir).map_err(|e| refuse(format!("cannot create it: {e}")))
+    }
+
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Spec(_) | Error::Isa(_) | Error::BadInput(_) => 2,
+            Error::Spec(_) | Error::Isa(_) | Error::ResultsDir { .. } | Error::BadInput(_) => 2,
             Error::Data(e) if e.is_bad_input() => 2,
             Error::Data(_) => 1,
             Error::Store(e) if e.is_bad_input() => 2,

@@ -15,6 +15,7 @@ mod error;
 pub mod figures;
 pub mod hash;
 pub mod model;
+pub mod numbers;
 pub mod pipeline;
 pub mod plant;
 pub mod rng;

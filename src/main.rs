@@ -26,7 +26,9 @@ fn run(cli: Cli) -> Result<u8> {
         Command::Init(args) => print!("{}", moldy::cli::init(&args)?),
         Command::Run(StudyArgs { run: args, force }) => {
             let (source, spec) = load_spec(&args.spec)?;
-            let plan = Plan::new(spec, &source, args.device, args.results.results)?.forcing(&force);
+            let plan = Plan::new(spec, &source, args.device, args.results.results)?
+                .with_database(args.results.db)
+                .forcing(&force);
             pipeline::catch_interrupts()?;
             let report = pipeline::run(&plan)?;
             print!("{}", report.render());
@@ -37,14 +39,18 @@ fn run(cli: Cli) -> Result<u8> {
             println!("{}: ok (experiment `{}`)", args.spec.display(), spec.name);
         }
         Command::Data(args) => {
+            refuse_db(&args.results, "data")?;
             let (source, spec) = load_spec(&args.spec)?;
+            moldy::Error::check_results_dir(&args.results.results)?;
             let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
             let prepared = moldy::data::prepare(&spec, spec_dir, &args.results.results).map_err(moldy::Error::from)?;
             print!("{}", prepared.summary(moldy::plant::build(&spec.plant).as_ref()));
         }
         Command::Train(args) => {
+            refuse_db(&args.results, "train")?;
             let (source, spec) = load_spec(&args.spec)?;
             let plan = Plan::new(spec, &source, args.device, args.results.results)?;
+            moldy::Error::check_results_dir(&plan.results_dir)?;
             tch::set_num_threads(plan.threads as i32 * plan.workers as i32);
             let prepared =
                 moldy::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir).map_err(moldy::Error::from)?;
@@ -66,4 +72,15 @@ fn run(cli: Cli) -> Result<u8> {
         Command::Schema => print!("{}", moldy::spec::experiment_schema()),
     }
     Ok(0)
+}
+
+/// `--db` on a subcommand that writes no database would be silently ignored: refuse it.
+fn refuse_db(results: &moldy::cli::ResultsArgs, command: &str) -> Result<(), moldy::Error> {
+    match &results.db {
+        Some(db) => Err(moldy::Error::BadInput(format!(
+            "`moldy {command}` writes no results database, so `--db {}` would have no effect; leave it out",
+            db.display()
+        ))),
+        None => Ok(()),
+    }
 }

@@ -19,6 +19,7 @@ impl Scratch {
 
     fn write(&self, name: &str, text: &str) -> PathBuf {
         let p = self.0.join(name);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
         std::fs::write(&p, text).unwrap();
         p
     }
@@ -388,6 +389,68 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
         sql(&dir.0, "SELECT count(*) FROM jobs"),
         "nothing redone"
     );
+}
+
+/// `--results` and `--db` on each subcommand that takes them do what `--help` says; the others refuse them.
+#[test]
+fn results_and_db_flags_do_what_help_says_on_every_subcommand() {
+    let dir = Scratch::new();
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let small = "study.levels=[mse] study.sources=[uniform] train.seeds=1 train.epochs=2 data.samples=600 \
+                 control.duration=0.4 figures=[]";
+    let with = |head: &[&str]| -> Vec<String> {
+        let sets = small.split_whitespace().flat_map(|s| ["--set", s]);
+        head.iter().copied().chain(sets).map(str::to_string).collect()
+    };
+    let run = |args: Vec<String>| moldy_in(&dir.0, &args.iter().map(String::as_str).collect::<Vec<_>>());
+    // run: the database goes to --db, everything else under --results.
+    let r = run(with(&["run", spec, "--device", "cpu", "--results", "out", "--db", "elsewhere/my.sqlite"]));
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert!(dir.0.join("elsewhere/my.sqlite").is_file());
+    assert!(!dir.0.join("out/moldy.sqlite").exists(), "--db was ignored");
+    assert!(dir.0.join("out/models").is_dir() && dir.0.join("out/datasets").is_dir());
+    // query, status and figures read the database --db names; without it they look in --results.
+    let q = moldy_in(&dir.0, &["query", "runs", "--results", "out", "--db", "elsewhere/my.sqlite", "--format", "csv"]);
+    assert_eq!(q.code, 0, "{}", q.stderr);
+    assert!(q.stdout.contains("quickstart"), "{}", q.stdout);
+    let q = moldy_in(&dir.0, &["query", "runs", "--results", "out"]);
+    assert_eq!(q.code, 2, "{}", q.stderr);
+    assert!(q.stderr.contains("out/moldy.sqlite: no such file"), "{}", q.stderr);
+    let st = moldy_in(&dir.0, &["status", "--db", "elsewhere/my.sqlite"]);
+    assert_eq!(st.code, 0, "{}", st.stderr);
+    assert!(st.stdout.contains("quickstart"), "{}", st.stdout);
+    let f = moldy_in(&dir.0, &["figures", "open_loop", "--db", "elsewhere/my.sqlite", "--results", "out"]);
+    assert_eq!(f.code, 0, "{}", f.stderr);
+    assert!(dir.0.join("out/figures/quickstart").is_dir(), "figures go under --results");
+    // data writes its dataset under --results; data and train write no database, so they refuse --db.
+    let d = run(with(&["data", spec, "--results", "data-out"]));
+    assert_eq!(d.code, 0, "{}", d.stderr);
+    assert!(dir.0.join("data-out/datasets").is_dir());
+    for command in ["data", "train"] {
+        let before = dir.files();
+        let r = run(with(&[command, spec, "--results", "x", "--db", "x.sqlite"]));
+        assert_eq!(r.code, 2, "{command}: {}", r.stderr);
+        assert!(r.stderr.contains(&format!("`moldy {command}` writes no results database")), "{}", r.stderr);
+        assert_eq!(dir.files(), before, "{command} --db wrote files");
+    }
+    // control takes no results directory, and says so as a usage error.
+    let c = moldy_in(&dir.0, &["control", spec, "--model", "m.safetensors", "--results", "out"]);
+    assert_eq!(c.code, 2, "{}", c.stderr);
+    assert!(c.stderr.contains("unexpected argument '--results'"), "{}", c.stderr);
+    // A results path that is a file is bad input, and the file is left alone.
+    dir.write("taken", "mine");
+    for command in ["run", "data", "train"] {
+        let r = run(with(&[command, spec, "--results", "taken"]));
+        assert_eq!(r.code, 2, "{command}: {}", r.stderr);
+        assert!(r.stderr.contains("use results directory taken: it exists and is not a directory"), "{}", r.stderr);
+        assert_eq!(std::fs::read_to_string(dir.0.join("taken")).unwrap(), "mine");
+    }
+    // A database file that is not SQLite is named once, as bad input.
+    dir.write("bad/moldy.sqlite", &"not a database ".repeat(300));
+    let q = moldy_in(&dir.0, &["query", "runs", "--results", "bad"]);
+    assert_eq!(q.code, 2, "{}", q.stderr);
+    assert_eq!(q.stderr.matches("bad/moldy.sqlite").count(), 1, "{}", q.stderr);
+    assert!(q.stderr.contains("not an SQLite database"), "{}", q.stderr);
 }
 
 #[test]

@@ -13,6 +13,22 @@ pub fn load_spec(args: &SpecArgs) -> Result<(SpecSource, ExperimentSpec), crate:
     Ok((source, spec))
 }
 
+/// `err` and its causes joined by ": ", each text once: many errors also print their source, and a chain that
+/// repeats it ("open database F: file is not a database: file is not a database") buries what went wrong.
+pub fn chain_once(err: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in err.chain() {
+        let part = cause.to_string();
+        if !text.contains(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+    }
+    text
+}
+
 /// Prints `err` on stderr, one `error:` line per problem, and returns the exit code it deserves.
 pub fn report_error(err: &anyhow::Error) -> u8 {
     let moldy_error = err.chain().find_map(|e| e.downcast_ref::<crate::Error>());
@@ -24,7 +40,7 @@ pub fn report_error(err: &anyhow::Error) -> u8 {
             let n = errors.0.len();
             eprintln!("error: the spec has {n} problem{}; nothing was run", if n == 1 { "" } else { "s" });
         }
-        _ => eprintln!("error: {err:#}"),
+        _ => eprintln!("error: {}", chain_once(err)),
     }
     moldy_error.map_or(1, crate::Error::exit_code)
 }

@@ -141,14 +141,13 @@ pub fn configurations(spec: &ExperimentSpec) -> Vec<Configuration> {
 
 /// Runs the plan. Jobs already done are skipped; failed jobs are recorded and the others go on.
 pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
-    std::fs::create_dir_all(&plan.results_dir)
-        .map_err(|e| crate::Error::Run(format!("create results directory {}: {e}", plan.results_dir.display())))?;
+    crate::Error::check_results_dir(&plan.results_dir)?;
     let lock = RunLock::acquire(&plan.results_dir)?;
     let removed = remove_stale_temporaries(&plan.results_dir);
     if removed > 0 {
         log(format!("removed {removed} half-written file(s) left by an interrupted run"));
     }
-    let db = plan.results_dir.join(crate::store::Store::FILE_NAME);
+    let db = plan.database.clone();
     let mut store = Store::open(&db)?;
     let swept = store.sweep_interrupted(&lock)?;
     if swept > 0 {
@@ -1026,17 +1025,23 @@ fn epoch_observer(bar: &super::progress::JobBar, epochs: usize) -> impl FnMut(&E
         if calls > epochs && r.epoch == 0 {
             bar.extend(epochs as u64);
         }
-        let live: Vec<(usize, f64)> =
-            r.records.iter().enumerate().filter_map(|(k, e)| e.as_ref().map(|e| (k, e.val_loss))).collect();
-        let finite: Vec<f64> = live.iter().map(|&(_, v)| v).filter(|v| v.is_finite()).collect();
-        let mean = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
-        let members = match (live.first(), live.last()) {
-            (Some(first), Some(last)) if live.len() < r.records.len() => format!(" seeds {}-{}", first.0, last.0),
-            _ => String::new(),
-        };
-        bar.set(calls as u64, format!("epoch {}/{epochs}{members} val {mean:.4}", r.epoch + 1));
+        bar.set(calls as u64, epoch_line(r, epochs));
         vec![interrupt::requested(); r.records.len()]
     }
+}
+
+/// The progress line of an epoch: the mean validation loss of the members it reports, to four significant digits
+/// (losses near 1e-5 are common and must not read as 0).
+fn epoch_line(r: &EpochReport, epochs: usize) -> String {
+    let live: Vec<(usize, f64)> =
+        r.records.iter().enumerate().filter_map(|(k, e)| e.as_ref().map(|e| (k, e.val_loss))).collect();
+    let finite: Vec<f64> = live.iter().map(|&(_, v)| v).filter(|v| v.is_finite()).collect();
+    let mean = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+    let members = match (live.first(), live.last()) {
+        (Some(first), Some(last)) if live.len() < r.records.len() => format!(" seeds {}-{}", first.0, last.0),
+        _ => String::new(),
+    };
+    format!("epoch {}/{epochs}{members} val {}", r.epoch + 1, crate::numbers::significant(mean, 4))
 }
 
 /// Where a spec's results database lives.
@@ -1094,6 +1099,23 @@ fn figures_stage(plan: &Plan, db: &Path, failures: &mut Vec<String>) -> StageOut
 mod tests {
     use super::*;
     use crate::store::{RecordedTrial, TrialId, TuningTrialRecord};
+
+    #[test]
+    fn the_progress_line_shows_small_losses_in_significant_digits() {
+        use crate::model::{EpochRecord, Network};
+        let net = Network::new(
+            &[2, 4, 1],
+            crate::spec::Activation::Relu,
+            0.0,
+            crate::spec::Init::XavierUniform,
+            &[1, 2],
+            tch::Device::Cpu,
+        );
+        let record = |val_loss| Some(EpochRecord { epoch: 4, train_loss: 1.0, val_loss, lr: 1e-3, seconds: 0.1 });
+        let records = [record(1.2e-5), record(1.6e-5)];
+        let line = epoch_line(&EpochReport { epoch: 4, records: &records, network: &net, first: 0 }, 10);
+        assert_eq!(line, "epoch 5/10 val 1.400e-5");
+    }
 
     #[test]
     fn a_resumed_trial_replays_only_the_epochs_it_reported() {

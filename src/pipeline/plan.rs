@@ -61,6 +61,8 @@ pub struct Plan {
     /// libtorch intra-op threads per worker (workers × threads ≤ cores).
     pub threads: usize,
     pub results_dir: PathBuf,
+    /// The results database: `results_dir/moldy.sqlite` unless `--db` names another file.
+    pub database: PathBuf,
     /// Relative data paths in the spec are resolved against this directory (the spec file's).
     pub spec_dir: PathBuf,
     pub stages: Vec<StageKind>,
@@ -87,11 +89,20 @@ impl Plan {
             device,
             workers,
             threads,
+            database: results_dir.join(crate::store::Store::FILE_NAME),
             results_dir,
             spec_dir,
             stages: StageKind::ALL.to_vec(),
             force_from: None,
         })
+    }
+
+    /// The plan with its database at `file` (`--db`) instead of in the results directory.
+    pub fn with_database(mut self, file: Option<PathBuf>) -> Self {
+        if let Some(file) = file {
+            self.database = file;
+        }
+        self
     }
 
     /// The plan with the jobs of `stages` (`--force`), and of every stage after the earliest of them, redone.

@@ -132,7 +132,14 @@ fn check_identity(conn: &Connection, file: &Path) -> Result<i64, StoreError> {
             |row| Ok((row.get(0)?, row.get(1)?, row.get(2)?)),
         )
     })
-    .map_err(|source| StoreError::Open { file: file.to_path_buf(), source })?;
+    .map_err(|source| match source.sqlite_error_code() {
+        // A file that is not SQLite at all is the user's input, not a failure of the run.
+        Some(rusqlite::ErrorCode::NotADatabase) => StoreError::NotMoldy {
+            file: file.to_path_buf(),
+            reason: "it is not an SQLite database at all (another kind of file, or a damaged one)".into(),
+        },
+        _ => StoreError::Open { file: file.to_path_buf(), source },
+    })?;
     let not_moldy = |reason: String| StoreError::NotMoldy { file: file.to_path_buf(), reason };
     if application_id == 0 {
         if objects > 0 || version != 0 {

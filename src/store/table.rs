@@ -4,6 +4,7 @@
 //! Display precision applies to the text table only; CSV and JSON carry every float in full (shortest round-trip
 //! form), because they are read by programs.
 
+use crate::numbers::{shortest, significant};
 use std::fmt::Write as _;
 use std::str::FromStr;
 
@@ -61,30 +62,6 @@ impl Cell {
             Cell::Float(v, Precision::Significant(d)) => significant(*v, *d),
             Cell::Float(v, Precision::Shortest) => shortest(*v),
         }
-    }
-}
-
-/// `v` to `digits` significant digits: fixed notation for magnitudes from 1e-4 up to 10^digits, scientific beyond.
-fn significant(v: f64, digits: u8) -> String {
-    let digits = i32::from(digits.max(1));
-    if v == 0.0 || !v.is_finite() {
-        return shortest(v);
-    }
-    let exponent = v.abs().log10().floor() as i32;
-    if (-4..digits).contains(&exponent) {
-        format!("{v:.*}", (digits - 1 - exponent).max(0) as usize)
-    } else {
-        format!("{v:.*e}", (digits - 1) as usize)
-    }
-}
-
-/// The shortest round-trip text of `v`, without a long run of zeros for very small or large magnitudes.
-fn shortest(v: f64) -> String {
-    let magnitude = v.abs();
-    if v == 0.0 || !v.is_finite() || (1e-5..1e16).contains(&magnitude) {
-        v.to_string()
-    } else {
-        format!("{v:e}")
     }
 }
 

@@ -1,0 +1,40 @@
+//! Numbers as text for people: tables, progress lines and reports share one notion of significant digits.
+
+/// `v` to `digits` significant digits: fixed notation for magnitudes from 1e-4 up to 10^digits, scientific beyond.
+pub fn significant(v: f64, digits: u8) -> String {
+    let digits = i32::from(digits.max(1));
+    if v == 0.0 || !v.is_finite() {
+        return shortest(v);
+    }
+    let exponent = v.abs().log10().floor() as i32;
+    if (-4..digits).contains(&exponent) {
+        format!("{v:.*}", (digits - 1 - exponent).max(0) as usize)
+    } else {
+        format!("{v:.*e}", (digits - 1) as usize)
+    }
+}
+
+/// The shortest round-trip text of `v`, without a long run of zeros for very small or large magnitudes.
+pub fn shortest(v: f64) -> String {
+    let magnitude = v.abs();
+    if v == 0.0 || !v.is_finite() || (1e-5..1e16).contains(&magnitude) {
+        v.to_string()
+    } else {
+        format!("{v:e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_losses_keep_their_significant_digits() {
+        assert_eq!(significant(1.2346e-5, 4), "1.235e-5");
+        assert_eq!(significant(0.012346, 4), "0.01235");
+        assert_eq!(significant(123.456, 4), "123.5");
+        assert_eq!(significant(-2.5e7, 3), "-2.50e7");
+        assert_eq!(significant(0.0, 4), "0");
+        assert_eq!(shortest(f64::INFINITY), "inf");
+    }
+}
