@@ -1,10 +1,12 @@
 //! Embeds libtorch's library directory as RUNPATH so `moldy` and the test binaries run without LD_LIBRARY_PATH,
 //! and keeps libtorch_cuda linked even though no symbol of ours references it (as-needed linking would drop it,
-//! and with it every CUDA kernel).
+//! and with it every CUDA kernel). Records the git revision the build came from (with `-dirty` when tracked files
+//! differ from it), which every run stores in `runs.git_revision`.
 
 use std::path::PathBuf;
 
 fn main() {
+    git_revision();
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
     let Some(dir) = std::env::var_os("DEP_TCH_LIBTORCH_LIB") else {
         println!("cargo:warning=torch-sys did not report its library directory; binaries will need LD_LIBRARY_PATH");
@@ -31,4 +33,29 @@ fn libtorch_version(lib_dir: &std::path::Path) -> String {
         }
     }
     std::fs::read_to_string(root.join("build-version")).map_or_else(|_| "unknown".to_string(), |v| v.trim().to_string())
+}
+
+/// Sets MOLDY_GIT_REVISION to the checkout's commit, `-dirty` appended when tracked files changed; nothing outside
+/// a git checkout (a source tarball), where the column stays empty.
+fn git_revision() {
+    // A new commit moves HEAD or its branch; staging or editing changes the index or the sources.
+    for path in [".git/HEAD", ".git/index", "src", "crates", "Cargo.toml"] {
+        println!("cargo:rerun-if-changed={path}");
+    }
+    if let Ok(head) = std::fs::read_to_string(".git/HEAD") {
+        if let Some(branch) = head.trim().strip_prefix("ref: ") {
+            println!("cargo:rerun-if-changed=.git/{branch}");
+        }
+    }
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let Some(commit) = git(&["rev-parse", "HEAD"]).filter(|c| !c.is_empty()) else { return };
+    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+    println!("cargo:rustc-env=MOLDY_GIT_REVISION={commit}{}", if dirty { "-dirty" } else { "" });
 }

@@ -24,6 +24,18 @@ pub fn shortest(v: f64) -> String {
     }
 }
 
+/// A byte count in decimal units to three significant digits: `12.0 TB`, `631 MB`.
+pub fn bytes(n: f64) -> String {
+    const UNITS: [&str; 6] = ["B", "kB", "MB", "GB", "TB", "PB"];
+    let mut v = n.max(0.0);
+    let mut unit = 0;
+    while v >= 1000.0 && unit + 1 < UNITS.len() {
+        v /= 1000.0;
+        unit += 1;
+    }
+    format!("{} {}", significant(v, 3), UNITS[unit])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -36,5 +48,8 @@ mod tests {
         assert_eq!(significant(-2.5e7, 3), "-2.50e7");
         assert_eq!(significant(0.0, 4), "0");
         assert_eq!(shortest(f64::INFINITY), "inf");
+        assert_eq!(bytes(1.2e13), "12.0 TB");
+        assert_eq!(bytes(631e6), "631 MB");
+        assert_eq!(bytes(12.0), "12.0 B");
     }
 }

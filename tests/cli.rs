@@ -164,6 +164,7 @@ fn bad_inputs_are_refused_with_precise_messages() {
         (GOOD, &["--set", "training.epochs=5"], "--set training.epochs=5: training: unknown field `training`"),
         (GOOD, &["--set", "train.epochz=5"], "--set train.epochz=5: train.epochz: unknown field `epochz`"),
         (GOOD, &["--set", "data.samples=0"], "--set data.samples=0: data.samples: must be at least 10"),
+        (GOOD, &["--set", "data.samples=100000000000"], "data.samples: needs about 12.0 TB of memory (100000000000 samples × 5 values × 24 B), more than the "),
         (GOOD, &["--set", "data.samples=lots"], "--set data.samples=lots: data.samples: invalid type: string \"lots\""),
         (GOOD, &["--set", "data.samples"], "parse --set data.samples: expected PATH=VALUE"),
         (&grub("train: {epochs: 0}"), &[], "spec.yaml:4:17: train.epochs: must be at least 1, got 0"),
@@ -409,6 +410,17 @@ fn results_and_db_flags_do_what_help_says_on_every_subcommand() {
     assert!(dir.0.join("elsewhere/my.sqlite").is_file());
     assert!(!dir.0.join("out/moldy.sqlite").exists(), "--db was ignored");
     assert!(dir.0.join("out/models").is_dir() && dir.0.join("out/datasets").is_dir());
+    // The run records the commit this binary was built from, as git itself names it.
+    let head = Command::new("git").args(["rev-parse", "HEAD"]).current_dir(env!("CARGO_MANIFEST_DIR")).output();
+    match head.ok().filter(|o| o.status.success()) {
+        Some(o) => {
+            let commit = String::from_utf8_lossy(&o.stdout).trim().to_string();
+            let conn = rusqlite::Connection::open(dir.0.join("elsewhere/my.sqlite")).unwrap();
+            let recorded: String = conn.query_row("SELECT git_revision FROM runs", [], |r| r.get(0)).unwrap();
+            assert!(recorded == commit || recorded == format!("{commit}-dirty"), "{recorded} vs HEAD {commit}");
+        }
+        None => moldy::kernels::isa::testing::skipped("cli::git revision check", "the sources are not a git checkout"),
+    }
     // query, status and figures read the database --db names; without it they look in --results.
     let q = moldy_in(&dir.0, &["query", "runs", "--results", "out", "--db", "elsewhere/my.sqlite", "--format", "csv"]);
     assert_eq!(q.code, 0, "{}", q.stderr);

@@ -27,6 +27,9 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         c.fail(&field, message);
     }
     check_train(&mut c, &spec.train, state_dim);
+    if let Some(available) = super::memory::available_bytes() {
+        super::memory::check_memory(&mut c, spec, state_dim, plant.input_dim(), available);
+    }
     check_study(&mut c, spec);
     for (i, f) in spec.figures.iter().enumerate() {
         if let Err(e) = f.parse::<crate::figures::FigureKind>() {

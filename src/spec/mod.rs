@@ -6,6 +6,7 @@ mod control;
 mod data;
 mod error;
 mod experiment;
+mod memory;
 mod plant;
 mod position;
 mod problems;
@@ -31,6 +32,7 @@ pub use data::{
 };
 pub use error::{Origin, SpecError, SpecErrors};
 pub use experiment::ExperimentSpec;
+pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
 pub use plant::{GrubSpec, PendulumSpec, PlantSpec};
 pub use position::Location;
 pub use resources::{DeviceChoice, ResourcesSpec};
