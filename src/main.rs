@@ -75,12 +75,13 @@ fn run(cli: Cli) -> Result<u8> {
 }
 
 /// `--db` on a subcommand that writes no database would be silently ignored: refuse it.
-fn refuse_db(results: &moldy::cli::ResultsArgs, command: &str) -> Result<(), moldy::Error> {
+fn refuse_db(results: &moldy::cli::ResultsArgs, command: &str) -> Result<()> {
     match &results.db {
         Some(db) => Err(moldy::Error::BadInput(format!(
             "`moldy {command}` writes no results database, so `--db {}` would have no effect; leave it out",
             db.display()
-        ))),
+        ))
+        .into()),
         None => Ok(()),
     }
 }
