@@ -29,9 +29,6 @@ pub enum Error {
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
-    /// The subcommand exists in the plan of the product but has not been built yet.
-    #[error("`moldy {command}` is not built yet ({what})")]
-    NotBuilt { command: &'static str, what: &'static str },
     /// Something failed while running.
     #[error("{0}")]
     Run(String),
@@ -60,7 +57,7 @@ impl Error {
             Error::Store(_) => 1,
             Error::Figures(e) if e.is_bad_input() => 2,
             Error::Figures(_) => 1,
-            Error::NotBuilt { .. } | Error::Run(_) => 1,
+            Error::Run(_) => 1,
             // 128 + SIGINT, as a shell reports a process that Ctrl-C stopped.
             Error::Interrupted => 130,
         }

@@ -465,6 +465,29 @@ fn results_and_db_flags_do_what_help_says_on_every_subcommand() {
     assert!(q.stderr.contains("not an SQLite database"), "{}", q.stderr);
 }
 
+/// A stage that fails as a whole is reported as failed, the run goes on, and the exit code says so.
+#[test]
+fn a_failed_figures_stage_is_reported_as_failed_and_the_rest_is_kept() {
+    let dir = Scratch::new();
+    // The figures' directory cannot be made: a file stands where it goes.
+    dir.write("out/figures", "in the way");
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let mut args = vec!["run", spec, "--device", "cpu", "--results", "out"];
+    for set in ["study.levels=[mse]", "study.sources=[uniform]", "train.seeds=1", "train.epochs=2", "data.samples=600"]
+    {
+        args.extend(["--set", set]);
+    }
+    args.extend(["--set", "control.duration=0.4", "--set", "figures=[open_loop]"]);
+    let r = moldy_in(&dir.0, &args);
+    assert_eq!(r.code, 1, "{}\n{}", r.stdout, r.stderr);
+    let line =
+        r.stdout.lines().find(|l| l.trim_start().starts_with("figures")).unwrap_or_else(|| panic!("{}", r.stdout));
+    assert!(line.contains("FAILED: ") && !line.contains("done"), "{line}");
+    assert!(r.stdout.contains("\nfailed: figures: "), "{}", r.stdout);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM models WHERE state = 'ok'"), ["1"]);
+    assert_eq!(std::fs::read_to_string(dir.0.join("out/figures")).unwrap(), "in the way");
+}
+
 #[test]
 fn data_command_summarizes_and_numpy_layout_is_complete() {
     let dir = Scratch::new();

@@ -368,8 +368,9 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     } else {
         let bar = cx.progress.job("figures", 1, "");
         let outcome = figures_stage(plan, &cx.db, &mut trouble.failures);
-        if let StageOutcome::Done(what) = &outcome {
-            bar.finish(what);
+        match &outcome {
+            StageOutcome::Done(what) => bar.finish(what),
+            StageOutcome::Failed(why) => bar.finish(format!("failed: {why}")),
         }
         report.push(StageKind::Figures, outcome);
     }
@@ -1090,7 +1091,7 @@ fn figures_stage(plan: &Plan, db: &Path, failures: &mut Vec<String>) -> StageOut
         }
         Err(e) => {
             failures.push(format!("figures: {e}"));
-            StageOutcome::Done("failed".into())
+            StageOutcome::Failed(e.to_string())
         }
     }
 }

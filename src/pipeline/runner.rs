@@ -1,4 +1,4 @@
-//! Runs a plan's stages in order and reports what each did; stages this build lacks are named, not faked.
+//! What a run's stages amounted to, and the summary `moldy run` prints.
 
 use std::fmt::Write as _;
 
@@ -8,7 +8,8 @@ use super::plan::{Plan, StageKind};
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum StageOutcome {
     Done(String),
-    NotBuilt,
+    /// The stage failed as a whole (its reason is also among the run's failures); the run went on.
+    Failed(String),
 }
 
 /// The outcome of `moldy run`.
@@ -62,10 +63,6 @@ impl RunReport {
         self.stages.push((kind, outcome));
     }
 
-    pub fn not_built(&self) -> Vec<StageKind> {
-        self.stages.iter().filter(|(_, o)| *o == StageOutcome::NotBuilt).map(|(k, _)| *k).collect()
-    }
-
     pub fn render(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(
@@ -78,8 +75,8 @@ impl RunReport {
                 StageOutcome::Done(what) => {
                     let _ = writeln!(s, "  {kind:<9} done: {what}");
                 }
-                StageOutcome::NotBuilt => {
-                    let _ = writeln!(s, "  {kind:<9} not built yet in this version of moldy");
+                StageOutcome::Failed(why) => {
+                    let _ = writeln!(s, "  {kind:<9} FAILED: {why}");
                 }
             }
         }
@@ -90,11 +87,6 @@ impl RunReport {
             let stopped = if i.stopped.is_empty() { "no running job".to_string() } else { i.stopped.join(", ") };
             let _ = writeln!(s, "interrupted: stopped {stopped}; {} job(s) not started", i.not_started);
             let _ = writeln!(s, "run `moldy run` again to resume: what is done is kept, the rest is redone");
-        }
-        let missing = self.not_built();
-        if !missing.is_empty() {
-            let names: Vec<String> = missing.iter().map(ToString::to_string).collect();
-            let _ = writeln!(s, "note: stages not built yet, so not run: {}", names.join(", "));
         }
         s
     }
