@@ -65,7 +65,7 @@ data:
 #    kind: tpe
 #    startup_trials: 10         # random trials before the model takes over
 #    candidates: 24             # candidates drawn per suggestion
-#    multivariate: false        # model the parameters jointly
+#    multivariate: true         # model the parameters jointly (Optuna's default); false: one at a time
 #  scheduler:                   # asha | none (every trial runs `max_epochs`)
 #    kind: asha
 #    grace_period: 1            # epochs before a trial can be stopped

@@ -89,13 +89,13 @@ pub struct TpeSpec {
     pub startup_trials: usize,
     /// Candidates drawn from the good-trials density per suggestion; the best density ratio wins.
     pub candidates: usize,
-    /// Model all parameters jointly instead of one at a time.
+    /// Model all parameters jointly (the default, as in Optuna) instead of one at a time.
     pub multivariate: bool,
 }
 
 impl Default for TpeSpec {
     fn default() -> Self {
-        Self { startup_trials: 10, candidates: 24, multivariate: false }
+        Self { startup_trials: 10, candidates: 24, multivariate: true }
     }
 }
 
@@ -341,7 +341,8 @@ space:
     fn omitted_sections_take_the_defaults() {
         let spec: TuneSpec =
             serde_yaml::from_str("trials: 5\nmax_epochs: 9\nspace: {x: {kind: uniform, low: 0, high: 1}}").unwrap();
-        assert_eq!(spec.sampler, SamplerSpec::Tpe(TpeSpec { startup_trials: 10, candidates: 24, multivariate: false }));
+        // Multivariate, as Optuna's TPESampler is by default for single-objective studies.
+        assert_eq!(spec.sampler, SamplerSpec::Tpe(TpeSpec { startup_trials: 10, candidates: 24, multivariate: true }));
         assert_eq!(spec.scheduler, SchedulerSpec::Asha(AshaSpec { grace_period: 1, reduction_factor: 3.0 }));
         assert_eq!(spec.objective, Objective::ValidationLoss);
         assert_eq!(spec.space["x"], ParamSpec::Uniform(UniformSpec { low: 0.0, high: 1.0 }));

@@ -27,7 +27,7 @@ pub struct TpeConfig {
 
 impl Default for TpeConfig {
     fn default() -> Self {
-        Self { startup_trials: 10, candidates: 24, multivariate: false }
+        Self { startup_trials: 10, candidates: 24, multivariate: true }
     }
 }
 
