@@ -38,14 +38,22 @@ pub enum Error {
 }
 
 impl Error {
-    /// Makes sure `dir` is a directory that can be written to, creating it if needed: a path that is a file, or
-    /// that cannot be created, is the user's input at fault.
+    /// Refuses a results path that exists and is not a directory (the user's input at fault), writing nothing.
     pub fn check_results_dir(dir: &std::path::Path) -> Result<(), Error> {
-        let refuse = |reason: String| Error::ResultsDir { dir: dir.to_path_buf(), reason };
         if dir.exists() && !dir.is_dir() {
-            return Err(refuse("it exists and is not a directory; name a directory with --results".into()));
+            return Err(Error::ResultsDir {
+                dir: dir.to_path_buf(),
+                reason: "it exists and is not a directory; name a directory with --results".into(),
+            });
         }
-        std::fs::create_dir_all(dir).map_err(|e| refuse(format!("cannot create it: {e}")))
+        Ok(())
+    }
+
+    /// Creates the results directory `dir`: a path that is a file, or that cannot be created, is bad input.
+    pub fn create_results_dir(dir: &std::path::Path) -> Result<(), Error> {
+        Error::check_results_dir(dir)?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::ResultsDir { dir: dir.to_path_buf(), reason: format!("cannot create it: {e}") })
     }
 
     pub fn exit_code(&self) -> u8 {

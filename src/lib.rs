@@ -1,8 +1,8 @@
 //! moldy: learn a robot's dynamics with neural networks and prove the models in closed-loop NEMPC control.
 //!
-//! The crate is organised by pipeline stage (see `docs/architecture.md` in the shared guides): `spec` (what the
-//! experiment file says) → `pipeline` (plan and run) → `plant`, `data`, `model`, `tune`, `control` → `store`,
-//! `figures`. The `moldy` binary is a thin layer over this library.
+//! The crate is organised by pipeline stage (`docs/architecture.md` draws the data flow): `spec` (what the
+//! experiment file says) → `pipeline` (plan and run, one file per stage under `pipeline/stages/`) → `plant`,
+//! `data`, `model`, `tune`, `control` → `store`, `figures`. The `moldy` binary is a thin layer over this library.
 
 pub mod allocator;
 pub mod bench;

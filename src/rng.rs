@@ -1,6 +1,46 @@
 //! The one seeded random number generator every stage draws from, so that the same spec and seed give the same
 //! numbers on every machine and every version of our dependencies.
 
+/// Every named stream, in one place. A stream id is unique only among the forks of one parent, and changing one
+/// changes every number drawn from it, so each constant says which parent it is forked from and what draws on it.
+pub mod streams {
+    // Forked from the experiment seed, `Rng::new(spec.seed)`.
+    /// The simulated dataset's states and commands.
+    pub const DATASET: u64 = 1;
+    /// The held commands of open-loop validation.
+    pub const VALIDATE: u64 = 3;
+    /// The control seed: closed-loop trial k's measurement noise is its stream k.
+    pub const CONTROL: u64 = 4;
+    /// NEMPC's genetic algorithm: model k's NEMPC seed is the first draw of this stream's stream k, the analytical
+    /// baseline's that of [`ANALYTICAL`]. Apart from [`CONTROL`], whose stream k is trial k's noise.
+    pub const NEMPC: u64 = 5;
+    /// The held commands of tuning's open-loop objective: not [`VALIDATE`]'s, so that models are not validated on
+    /// the rollout their hyperparameters were chosen on.
+    pub const TUNE_OPEN_LOOP: u64 = 21;
+    /// Ensemble member k's seed is the first draw of stream `MEMBERS + k` (at most [`MAX_MEMBERS`] members).
+    pub const MEMBERS: u64 = 1000;
+    /// Tuning trial n's model is member `TUNING_MEMBERS + n`, past every ensemble member.
+    pub const TUNING_MEMBERS: u64 = 10_000;
+    /// The most members one ensemble may have, so that its streams stay below the tuning trials'.
+    pub const MAX_MEMBERS: u64 = TUNING_MEMBERS - 1;
+
+    // Forked from a member's seed.
+    /// Initial weights.
+    pub const INIT: u64 = 11;
+    /// The order of each epoch's batches.
+    pub const SHUFFLE: u64 = 12;
+    /// Dropout masks, forked again by training step and layer.
+    pub const DROPOUT: u64 = 13;
+
+    // Forked from [`NEMPC`].
+    /// The analytical-model baseline's NEMPC seed (past any model index).
+    pub const ANALYTICAL: u64 = u64::MAX;
+
+    // Forked from a sampler's seed: trial n's suggestions draw on stream n.
+    /// The grid sampler's order of the grid's points (past any trial number).
+    pub const GRID_ORDER: u64 = u64::MAX;
+}
+
 /// xoshiro256** seeded through splitmix64: small, fast, and fully specified here, so results never change with an
 /// external crate's algorithm choice.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -82,6 +122,19 @@ impl Rng {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn streams_of_one_parent_never_share_an_id() {
+        use streams::*;
+        let roots = [DATASET, VALIDATE, CONTROL, NEMPC, TUNE_OPEN_LOOP];
+        for (i, a) in roots.iter().enumerate() {
+            assert!(roots[i + 1..].iter().all(|b| a != b), "stream {a} twice among the experiment seed's");
+            // The member and tuning ranges start past every fixed stream.
+            assert!(*a < MEMBERS);
+        }
+        let member = [INIT, SHUFFLE, DROPOUT];
+        assert!(member.iter().enumerate().all(|(i, a)| member[i + 1..].iter().all(|b| a != b)));
+    }
 
     #[test]
     fn same_seed_same_stream_and_forks_differ() {

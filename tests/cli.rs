@@ -169,6 +169,7 @@ fn bad_inputs_are_refused_with_precise_messages() {
         (GOOD, &["--set", "data.samples"], "parse --set data.samples: expected PATH=VALUE"),
         (&grub("train: {epochs: 0}"), &[], "spec.yaml:4:17: train.epochs: must be at least 1, got 0"),
         (&grub("train: {seeds: -1}"), &[], "spec.yaml:4:16: train.seeds: invalid value: integer `-1`, expected usize"),
+        (&grub("train: {seeds: 20000}"), &[], "spec.yaml:4:16: train.seeds: at most 9999 members per ensemble"),
         (&grub("train: {activation: swish}"), &[], "train.activation: unknown variant `swish` (allowed: relu, tanh, sigmoid, leaky_relu)"),
         (&grub("control: {nempc: {population: 0}}"), &[], "control.nempc.population: must be at least 2, got 0"),
         (&grub("control: {nempc: {horizon: 0}}"), &[], "control.nempc.horizon: must be at least 1, got 0"),

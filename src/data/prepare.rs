@@ -13,9 +13,6 @@ use crate::plant::Plant;
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, GeneratorSpec, PlantSpec};
 
-/// The RNG stream of dataset generation and splitting (forked from the experiment seed).
-const DATASET_STREAM: u64 = 1;
-
 /// What the dataset stage produced.
 #[derive(Debug)]
 pub struct Prepared {
@@ -135,7 +132,7 @@ fn build(
     recording: Option<&Recording>,
     key: &str,
 ) -> Result<Dataset, DataError> {
-    let mut rng = Rng::new(spec.seed).fork(DATASET_STREAM);
+    let mut rng = Rng::new(spec.seed).fork(crate::rng::streams::DATASET);
     let names = |signals: &[crate::plant::Signal]| signals.iter().map(|s| s.name.to_string()).collect::<Vec<_>>();
     let (transitions, dt, source, target, normalization, fraction) = match (&spec.data, recording) {
         (DataSpec::Simulate(s), _) => {

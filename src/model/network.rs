@@ -3,14 +3,8 @@
 
 use tch::{Device, Kind, Tensor};
 
-use crate::rng::Rng;
+use crate::rng::{streams, Rng};
 use crate::spec::{Activation, Init};
-
-/// The RNG stream of weight initialization (forked from each member's seed).
-const INIT_STREAM: u64 = 11;
-
-/// The RNG stream of dropout masks (forked from each member's seed, then by batch and layer).
-const DROPOUT_STREAM: u64 = 13;
 
 /// libtorch's random generator is one for the process: a mask's seeding and its draw must not be split by another
 /// thread's.
@@ -37,7 +31,7 @@ impl DropoutDraw<'_> {
             self.seeds
                 .iter()
                 .map(|&seed| {
-                    let mut stream = Rng::new(seed).fork(DROPOUT_STREAM).fork(self.step).fork(layer as u64);
+                    let mut stream = Rng::new(seed).fork(streams::DROPOUT).fork(self.step).fork(layer as u64);
                     tch::manual_seed((stream.next_u64() >> 1) as i64);
                     Tensor::rand([size[1], size[2]], (Kind::Float, h.device())).ge(p)
                 })
@@ -76,7 +70,7 @@ impl Network {
         device: Device,
     ) -> Self {
         let members = seeds.len() as i64;
-        let mut rngs: Vec<Rng> = seeds.iter().map(|&s| Rng::new(s).fork(INIT_STREAM)).collect();
+        let mut rngs: Vec<Rng> = seeds.iter().map(|&s| Rng::new(s).fork(streams::INIT)).collect();
         let mut weights = Vec::new();
         let mut biases = Vec::new();
         for w in sizes.windows(2) {

@@ -12,12 +12,9 @@ use super::optimizer::{zero_grads, Optimizer};
 use super::schedule::Schedule;
 use super::shallow_kernel::{self, HostSplit, Scratch, ShallowKernel};
 use crate::data::{Dataset, Normalizer, Split};
-use crate::rng::Rng;
+use crate::rng::{streams, Rng};
 use crate::spec::TrainSpec;
 use moldy_kernels::isa::Avx512;
-
-/// The RNG stream of each member's per-epoch data order (forked from its seed).
-const SHUFFLE_STREAM: u64 = 12;
 
 /// One epoch of one member.
 #[derive(Debug, Clone, PartialEq)]
@@ -236,7 +233,7 @@ fn train_group(
     let params = net.parameters();
     let mut optimizer = Optimizer::new(spec.optimizer, spec.weight_decay, &params);
     let mut schedule = Schedule::new(&spec.lr_schedule, rates, spec.epochs);
-    let mut shuffles: Vec<Rng> = seeds.iter().map(|&s| Rng::new(s).fork(SHUFFLE_STREAM)).collect();
+    let mut shuffles: Vec<Rng> = seeds.iter().map(|&s| Rng::new(s).fork(streams::SHUFFLE)).collect();
     let (mut best_w, mut best_b) = net.snapshot();
     let mut members: Vec<MemberResult> = seeds
         .iter()

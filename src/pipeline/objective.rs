@@ -6,12 +6,9 @@ use crate::data::Prepared;
 use crate::model::{open_loop, LearnedModel, MemberEnd, MemberResult, Network};
 use crate::spec::{ExperimentSpec, Objective, TrainSpec};
 
-use super::control_jobs::{nempc_trials, stop_if_interrupted, Task};
+use super::jobs::stop_if_interrupted;
+use super::stages::control::{nempc_trials, Task};
 use super::training::{card, open_loop_truth, OpenLoopTruth};
-
-/// The RNG stream of the tuning open-loop commands: not the validation's, so that the models are not validated on
-/// the rollout their hyperparameters were chosen on.
-const TUNE_OPEN_LOOP_STREAM: u64 = 21;
 
 /// How a trial's model is judged.
 pub enum TrialObjective {
@@ -28,7 +25,7 @@ impl TrialObjective {
             Objective::ValidationLoss => Ok(Self::ValidationLoss),
             Objective::OpenLoopIae => {
                 let plant = crate::plant::build(&spec.plant);
-                open_loop_truth(spec, plant.as_ref(), TUNE_OPEN_LOOP_STREAM)
+                open_loop_truth(spec, plant.as_ref(), crate::rng::streams::TUNE_OPEN_LOOP)
                     .map(Self::OpenLoop)
                     .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into()))
             }

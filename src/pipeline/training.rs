@@ -16,9 +16,6 @@ use crate::model::{
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
 
-/// The RNG stream of the open-loop validation commands.
-const VALIDATE_STREAM: u64 = 3;
-
 /// One seed's outcome.
 #[derive(Debug, Clone)]
 pub struct SeedOutcome {
@@ -75,7 +72,7 @@ pub fn open_loop_truth(spec: &ExperimentSpec, plant: &dyn crate::plant::Plant, s
 /// The seed of member `index` of a configuration, derived from the experiment seed.
 pub fn member_seed(experiment_seed: u64, index: usize) -> u64 {
     // 63 bits, so the seed reads the same in SQLite (signed 64-bit integers).
-    Rng::new(experiment_seed).fork(1000 + index as u64).next_u64() >> 1
+    Rng::new(experiment_seed).fork(crate::rng::streams::MEMBERS + index as u64).next_u64() >> 1
 }
 
 #[derive(Serialize)]
@@ -164,7 +161,8 @@ pub fn validate_checkpoints(
         return Ok(Some(Vec::new()));
     }
     let plant = crate::plant::build(&spec.plant);
-    let truth = open_loop_truth(spec, plant.as_ref(), VALIDATE_STREAM).expect("simulated data has a truth");
+    let truth =
+        open_loop_truth(spec, plant.as_ref(), crate::rng::streams::VALIDATE).expect("simulated data has a truth");
     let states = &truth.states;
     let model = LearnedModel::load(checkpoints, device).map_err(model_error)?;
     let ol = open_loop(&model, &states[..truth.nx], &truth.commands, states);

@@ -192,6 +192,16 @@ fn check_train(c: &mut Problems, t: &TrainSpec, state_dim: usize) {
     c.at_least_one("train.batch_size", t.batch_size);
     c.at_least_one("train.epochs", t.epochs);
     c.at_least_one("train.seeds", t.seeds);
+    if t.seeds as u64 > crate::rng::streams::MAX_MEMBERS {
+        c.fail(
+            "train.seeds",
+            format!(
+                "at most {} members per ensemble (their seeds' streams end where tuning's begin), got {}",
+                crate::rng::streams::MAX_MEMBERS,
+                t.seeds
+            ),
+        );
+    }
     c.positive("train.learning_rate", t.learning_rate);
     c.non_negative("train.weight_decay", t.weight_decay);
     if !(0.0..1.0).contains(&t.dropout) {

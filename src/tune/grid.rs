@@ -10,8 +10,6 @@ use crate::rng::Rng;
 
 /// Most grid points the sampler enumerates (its visiting order is a stored permutation).
 const MAX_POINTS: usize = 1_000_000;
-/// Stream of the study seed that orders the grid (trial streams are forked by trial number, far below this).
-const ORDER_STREAM: u64 = u64::MAX;
 
 /// Visits grid points in a seeded order; trial `k` gets the `k`-th point, so the order survives a resume. When
 /// every point has been used, `ask` fails with [`TuneError::GridExhausted`] rather than repeating points.
@@ -85,7 +83,7 @@ impl Sampler for GridSampler {
         let stale = !matches!(&self.order, Some((seed, n, _)) if *seed == ctx.seed && *n == size);
         if stale {
             let mut order: Vec<u32> = (0..size as u32).collect();
-            Rng::new(ctx.seed).fork(ORDER_STREAM).shuffle(&mut order);
+            Rng::new(ctx.seed).fork(crate::rng::streams::GRID_ORDER).shuffle(&mut order);
             self.order = Some((ctx.seed, size, order));
         }
         let (_, _, order) = self.order.as_ref().expect("order was just built");

@@ -1,4 +1,4 @@
-//! Control jobs: the closed-loop trials of each configuration's models (NEMPC), and the baselines (differential PID
+//! The control stage: the closed-loop trials of each configuration's models (NEMPC), and the baselines (differential PID
 //! with tuned gains, analytical NEMPC), each recorded with its IAE, solve times and trajectory.
 
 use std::ops::ControlFlow;
@@ -6,18 +6,28 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::progress::Progress;
+use rayon::prelude::*;
+
 use crate::control::{run_trials, states_of_interest, tune_pid, Gains, Pid, Reference, TrialResult, TrialStatus};
 use crate::hash::content_key;
+use crate::pipeline::jobs::{
+    or_fail, reusable, source_name, stop_if_interrupted, unless_interrupted, Configuration, Context, Outputs, Stop,
+    Trouble,
+};
+use crate::pipeline::plan::StageKind;
+use crate::pipeline::progress::Progress;
+use crate::pipeline::runner::StageOutcome;
 use crate::plant::Plant;
+use crate::rng::streams;
 use crate::spec::{ControlSpec, ExperimentSpec, PlantSpec};
 use crate::store::{
     ControlTrialRecord, Controller, JobKind, JobState, OutcomeState, RunId, SolveTimes, Store, Trajectory, Tx,
 };
 
-/// Part of every control job key. 2: solve times are the solve's own, no longer divided among a lock-step's trials;
-/// results recorded before are redone, and the newer trials replace them in the comparisons.
-const CONTROL_FORMAT: u32 = 2;
+/// Part of every control job key; results recorded under another are redone, and the newer trials replace them in
+/// the comparisons. 2: solve times are the solve's own, no longer divided among a lock-step's trials. 3: NEMPC seeds
+/// come from a stream of their own (model k's had been the first draw of trial k's noise stream).
+const CONTROL_FORMAT: u32 = 3;
 
 /// What every control job of a run shares.
 pub struct ControlEnv<'a> {
@@ -74,7 +84,7 @@ pub fn baseline_key(spec: &ExperimentSpec, controller: &str) -> String {
 
 /// The seed of the control trials' measurement noise.
 fn control_seed(spec: &ExperimentSpec) -> u64 {
-    crate::rng::Rng::new(spec.seed).fork(4).next_u64()
+    crate::rng::Rng::new(spec.seed).fork(streams::CONTROL).next_u64()
 }
 
 /// Tunes the differential PID's gains on the task (when `control.pid.tune`), runs it and records it.
@@ -324,7 +334,7 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     let c = &spec.control;
     let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(crate::plant::build(&spec.plant));
     let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
-    let seeds = [crate::rng::Rng::new(control_seed(spec)).fork(999).next_u64()];
+    let seeds = [crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(streams::ANALYTICAL).next_u64()];
     let outcome = nempc_trials(spec, task, Box::new(model), &seeds, &mut |done, steps| {
         bar.set(done as u64, format!("step {done}/{steps}"));
         stop_if_interrupted()
@@ -340,41 +350,10 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     Ok(false)
 }
 
-/// Passes `result` on, first recording job `key` as failed when it is an error. An interrupted job is left
-/// running: the run marks what it stopped `interrupted` at its end (`Store::mark_interrupted`).
-pub(super) fn or_fail<T>(store: &mut Store, key: &str, result: Result<T, crate::Error>) -> Result<T, crate::Error> {
-    match &result {
-        Err(crate::Error::Interrupted) | Ok(_) => {}
-        Err(e) => store.fail_job(key, &e.to_string())?,
-    }
-    result
-}
-
-/// Whether job `key` is done and its results may be reused. With `redo` (its stage is forced) a done job is reset
-/// instead, its results and those computed from them deleted, so that it runs again.
-pub(super) fn reusable(store: &mut Store, key: &str, redo: bool) -> Result<bool, crate::Error> {
-    match store.job_state(key)? {
-        Some(JobState::Done) if redo => {
-            store.reset_job(key)?;
-            Ok(false)
-        }
-        state => Ok(state == Some(JobState::Done)),
-    }
-}
-
-/// What a step observer answers: stop once Ctrl-C asked for it.
-pub fn stop_if_interrupted() -> ControlFlow<()> {
-    if super::interrupt::requested() {
-        ControlFlow::Break(())
-    } else {
-        ControlFlow::Continue(())
-    }
-}
-
 /// The NEMPC seeds of a configuration's `trials` models, model k's from the experiment seed and k: `moldy control`
 /// with a study's checkpoints in its order repeats the study's trials.
 pub fn nempc_seeds(spec: &ExperimentSpec, trials: usize) -> Vec<u64> {
-    (0..trials).map(|k| crate::rng::Rng::new(control_seed(spec)).fork(k as u64).next_u64()).collect()
+    (0..trials).map(|k| crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(k as u64).next_u64()).collect()
 }
 
 /// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task;
@@ -402,4 +381,76 @@ pub fn nempc_trials(
         crate::control::ControlError::Stopped { .. } => crate::Error::Interrupted,
         e => crate::Error::Run(e.to_string()),
     })
+}
+
+/// Runs the baselines, then every trained configuration's NEMPC trials in parallel.
+pub(in crate::pipeline) fn run(
+    cx: &Context,
+    store: &mut Store,
+    out: &mut Outputs,
+    trouble: &mut Trouble,
+) -> Result<StageOutcome, crate::Error> {
+    let plan = cx.plan;
+    let task = Task::new(&plan.spec, &plan.spec_dir)?;
+    let env = ControlEnv {
+        spec: &plan.spec,
+        task: &task,
+        run: cx.run,
+        progress: &cx.progress,
+        redo: plan.redoes(StageKind::Control),
+    };
+    let mut control_summary = Vec::new();
+    if plan.spec.control.baselines.contains(&crate::spec::Baseline::Pid) {
+        match unless_interrupted(|| pid_baseline(&env, store)) {
+            Ok((_, reused)) => control_summary.push(format!("pid baseline{}", if reused { " (reused)" } else { "" })),
+            Err(stop) => {
+                control_summary.push(format!("pid baseline: {}", stop.word()));
+                trouble.file("baseline pid".into(), stop);
+            }
+        }
+    }
+    if plan.spec.control.baselines.contains(&crate::spec::Baseline::Analytical) {
+        match unless_interrupted(|| analytical_baseline(&env, store)) {
+            Ok(reused) => {
+                control_summary.push(format!("analytical NEMPC baseline{}", if reused { " (reused)" } else { "" }))
+            }
+            Err(stop) => {
+                control_summary.push(format!("analytical NEMPC baseline: {}", stop.word()));
+                trouble.file("baseline analytical".into(), stop);
+            }
+        }
+    }
+    // Configurations whose training gave no models have nothing to control.
+    cx.progress.reused(out.trained.iter().filter(|(_, r)| r.is_err()).count() as u64);
+    let controlled: Vec<(Configuration, Result<ControlOutcome, Stop>)> = cx.pool.install(|| {
+        out.trained
+            .par_iter()
+            .filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o)))
+            .map(|(c, o)| {
+                let result = unless_interrupted(|| {
+                    let mut store = cx.store()?;
+                    let name = format!("{}/{}", c.level, source_name(c.source));
+                    nempc_job(&env, &mut store, &name, &o.model_jobs, plan.device)
+                });
+                (c.clone(), result)
+            })
+            .collect()
+    });
+    for (c, r) in controlled {
+        match r {
+            Ok(o) => control_summary.push(format!(
+                "{}/{}: {} trials{}{}",
+                c.level,
+                source_name(c.source),
+                o.trials,
+                if o.failed > 0 { format!(" ({} failed)", o.failed) } else { String::new() },
+                if o.reused { " (reused)" } else { "" }
+            )),
+            Err(stop) => {
+                control_summary.push(format!("{}/{}: {}", c.level, source_name(c.source), stop.word()));
+                trouble.file(format!("control {}/{}", c.level, source_name(c.source)), stop);
+            }
+        }
+    }
+    Ok(StageOutcome::Done(control_summary.join("; ")))
 }

@@ -1,0 +1,211 @@
+//! What every pipeline stage shares: the run's context, the outputs one stage hands the next, how a job's
+//! failure or interruption is filed, whether a done job is reused, and the configurations of a study.
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+
+use super::interrupt;
+use super::objective::TrialObjective;
+use super::params::with_param;
+use super::plan::{Plan, StageKind};
+use super::progress::Progress;
+use super::runner::Interruption;
+use super::stages::train::TrainOutcome;
+use crate::data::Prepared;
+use crate::spec::{ExperimentSpec, Source, TrainSpec};
+use crate::store::{EpochRecord, JobState, RunId, Store};
+use crate::tune::ParamValue;
+
+/// Hyperparameters by name.
+pub(super) type Params = BTreeMap<String, ParamValue>;
+
+/// Part of every job key: bumped when what a job computes changes meaning.
+pub(super) const JOB_FORMAT: u32 = 1;
+
+/// One configuration to train: a study level with a hyperparameter source.
+#[derive(Debug, Clone)]
+pub struct Configuration {
+    /// `factor=value`, e.g. `loss=mse` (`default` without a study).
+    pub level: String,
+    pub value: Option<ParamValue>,
+    pub source: Source,
+}
+
+/// Everything a job sees.
+pub(super) struct Context<'a> {
+    pub(super) plan: &'a Plan,
+    pub(super) db: PathBuf,
+    pub(super) run: RunId,
+    pub(super) progress: Progress,
+    /// What tuning trials minimize.
+    pub(super) objective: TrialObjective,
+    /// The worker threads the stages run their jobs on.
+    pub(super) pool: rayon::ThreadPool,
+}
+
+impl Context<'_> {
+    pub(super) fn spec(&self) -> &ExperimentSpec {
+        &self.plan.spec
+    }
+    pub(super) fn store(&self) -> Result<Store, crate::Error> {
+        Ok(Store::open(&self.db)?)
+    }
+    /// Whether job `key` of `stage` is done and reusable; a done job of a forced stage is reset to run again.
+    pub(super) fn reusable(&self, store: &mut Store, key: &str, stage: StageKind) -> Result<bool, crate::Error> {
+        reusable(store, key, self.plan.redoes(stage))
+    }
+}
+
+/// What the stages so far produced, for the stages after them.
+#[derive(Default)]
+pub(super) struct Outputs {
+    /// The study's configurations (levels × sources).
+    pub(super) configs: Vec<Configuration>,
+    /// The dataset, once the dataset stage built or reused it.
+    pub(super) prepared: Option<Prepared>,
+    /// Each tuned level's chosen hyperparameters.
+    pub(super) tuned: BTreeMap<String, Params>,
+    /// Each configuration's training, or why it gave no models.
+    pub(super) trained: Vec<(Configuration, Result<TrainOutcome, Stop>)>,
+}
+
+impl Outputs {
+    /// The dataset; every stage after the first runs only once it exists.
+    pub(super) fn prepared(&self) -> &Prepared {
+        self.prepared.as_ref().expect("the dataset stage runs first and ends the run when it fails")
+    }
+}
+
+/// Why a job gave no result.
+#[derive(Clone)]
+pub(super) enum Stop {
+    /// Ctrl-C came before it started.
+    NotStarted,
+    /// Ctrl-C stopped it; it is left to be redone.
+    Interrupted,
+    Failed(String),
+}
+
+impl From<crate::Error> for Stop {
+    fn from(e: crate::Error) -> Self {
+        match e {
+            crate::Error::Interrupted => Stop::Interrupted,
+            e => Stop::Failed(e.to_string()),
+        }
+    }
+}
+
+impl Stop {
+    /// How a stage summary names it.
+    pub(super) fn word(&self) -> &'static str {
+        match self {
+            Stop::NotStarted => "not started",
+            Stop::Interrupted => "interrupted",
+            Stop::Failed(_) => "failed",
+        }
+    }
+}
+
+/// What went wrong in a run, job by job.
+#[derive(Default)]
+pub(super) struct Trouble {
+    pub(super) failures: Vec<String>,
+    pub(super) interruption: Interruption,
+}
+
+impl Trouble {
+    pub(super) fn file(&mut self, job: String, stop: Stop) {
+        match stop {
+            Stop::NotStarted => self.interruption.not_started += 1,
+            Stop::Interrupted => self.interruption.stopped.push(job),
+            Stop::Failed(e) => self.failures.push(format!("{job}: {e}")),
+        }
+    }
+}
+
+/// Runs `job` unless Ctrl-C came first: no job starts after it.
+pub(super) fn unless_interrupted<T>(job: impl FnOnce() -> Result<T, crate::Error>) -> Result<T, Stop> {
+    if interrupt::requested() {
+        return Err(Stop::NotStarted);
+    }
+    job().map_err(Stop::from)
+}
+
+/// The levels × sources of the spec's study (one `default` configuration without a study).
+pub fn configurations(spec: &ExperimentSpec) -> Vec<Configuration> {
+    match &spec.study {
+        None => vec![Configuration { level: "default".into(), value: None, source: Source::Uniform }],
+        Some(study) => study
+            .levels
+            .iter()
+            .flat_map(|v| {
+                study.sources.iter().map(move |&source| Configuration {
+                    level: format!("{}={v}", study.factor),
+                    value: Some(v.clone()),
+                    source,
+                })
+            })
+            .collect(),
+    }
+}
+
+pub(super) fn source_name(s: Source) -> &'static str {
+    match s {
+        Source::Tuned => "tuned",
+        Source::Uniform => "uniform",
+    }
+}
+
+pub(super) fn render_params(p: &BTreeMap<String, ParamValue>) -> String {
+    p.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(", ")
+}
+
+/// The `train` options of a level before tuning: the spec's, with the study factor set to the level's value.
+pub(super) fn level_train(spec: &ExperimentSpec, value: Option<&ParamValue>) -> Result<TrainSpec, crate::Error> {
+    match (&spec.study, value) {
+        (Some(study), Some(v)) => with_param(&spec.train, &study.factor, v).map_err(crate::Error::BadInput),
+        _ => Ok(spec.train.clone()),
+    }
+}
+
+pub(super) fn epoch_record(e: &crate::model::EpochRecord) -> EpochRecord {
+    EpochRecord {
+        epoch: e.epoch as i64,
+        train_loss: e.train_loss,
+        validation_loss: Some(e.val_loss),
+        lr: e.lr,
+        seconds: e.seconds,
+    }
+}
+
+/// Passes `result` on, first recording job `key` as failed when it is an error. An interrupted job is left
+/// running: the run marks what it stopped `interrupted` at its end (`Store::mark_interrupted`).
+pub(super) fn or_fail<T>(store: &mut Store, key: &str, result: Result<T, crate::Error>) -> Result<T, crate::Error> {
+    match &result {
+        Err(crate::Error::Interrupted) | Ok(_) => {}
+        Err(e) => store.fail_job(key, &e.to_string())?,
+    }
+    result
+}
+
+/// Whether job `key` is done and its results may be reused. With `redo` (its stage is forced) a done job is reset
+/// instead, its results and those computed from them deleted, so that it runs again.
+pub(super) fn reusable(store: &mut Store, key: &str, redo: bool) -> Result<bool, crate::Error> {
+    match store.job_state(key)? {
+        Some(JobState::Done) if redo => {
+            store.reset_job(key)?;
+            Ok(false)
+        }
+        state => Ok(state == Some(JobState::Done)),
+    }
+}
+
+/// What a step observer answers: stop once Ctrl-C asked for it.
+pub(super) fn stop_if_interrupted() -> ControlFlow<()> {
+    if interrupt::requested() {
+        ControlFlow::Break(())
+    } else {
+        ControlFlow::Continue(())
+    }
+}

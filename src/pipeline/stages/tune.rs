@@ -1,0 +1,480 @@
+//! The tune stage: one hyperparameter study per level that needs one (ask/tell with the spec's sampler and
+//! scheduler, trials trained in ensembles of shared architecture), resumed from its recorded trials.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::data::Prepared;
+use crate::hash::content_key;
+use crate::model::{EpochReport, MemberEnd};
+use crate::pipeline::interrupt;
+use crate::pipeline::jobs::Configuration;
+use crate::pipeline::jobs::{
+    epoch_record, level_train, render_params, unless_interrupted, Context, Outputs, Params, Stop, Trouble, JOB_FORMAT,
+};
+use crate::pipeline::log::log;
+use crate::pipeline::params::with_params;
+use crate::pipeline::plan::StageKind;
+use crate::pipeline::runner::StageOutcome;
+use crate::pipeline::training::member_seed;
+use crate::spec::{ExperimentSpec, Source, TrainSpec, TuneSpec};
+use crate::store::{EpochRecord, HparamSource, JobKind, Store, TrialState, TuningReport, TuningTrialRecord};
+use crate::tune::{Decision, Intermediate, ParamValue, Study, TrialRecord, TrialResult};
+
+/// Tunes every level that needs it, in parallel; a failed study is recorded and the others go on.
+pub(in crate::pipeline) fn run(
+    cx: &Context,
+    _: &mut Store,
+    out: &mut Outputs,
+    trouble: &mut Trouble,
+) -> Result<StageOutcome, crate::Error> {
+    let levels = tune_levels(cx.spec(), &out.configs);
+    let prepared = out.prepared();
+    let tuned: Vec<(String, Result<Params, Stop>)> = cx.pool.install(|| {
+        levels
+            .par_iter()
+            .map(|(level, value)| (level.clone(), unless_interrupted(|| tune_job(cx, prepared, level, value.as_ref()))))
+            .collect()
+    });
+    let mut tune_summary = Vec::new();
+    for (level, result) in tuned {
+        match result {
+            Ok(p) => {
+                tune_summary.push(format!("{level}: {}", render_params(&p)));
+                out.tuned.insert(level, p);
+            }
+            Err(stop) => {
+                tune_summary.push(format!("{level}: {}", stop.word()));
+                trouble.file(format!("tune {level}"), stop);
+            }
+        }
+    }
+    Ok(if levels.is_empty() {
+        StageOutcome::Done("nothing to tune (no `tuned` source)".into())
+    } else {
+        StageOutcome::Done(tune_summary.join("; "))
+    })
+}
+
+/// Levels that need a tuning study: every level with a `tuned` source, and the level the uniform set comes from.
+pub(in crate::pipeline) fn tune_levels(
+    spec: &ExperimentSpec,
+    configs: &[Configuration],
+) -> Vec<(String, Option<ParamValue>)> {
+    let mut levels: Vec<(String, Option<ParamValue>)> = Vec::new();
+    let mut add = |level: &str, value: &Option<ParamValue>| {
+        if !levels.iter().any(|(l, _)| l == level) {
+            levels.push((level.to_string(), value.clone()));
+        }
+    };
+    for c in configs.iter().filter(|c| c.source == Source::Tuned) {
+        add(&c.level, &c.value);
+    }
+    if let Some(study) = &spec.study {
+        if let Some(from) = &study.uniform_from {
+            add(&format!("{}={from}", study.factor), &Some(from.clone()));
+        }
+    }
+    levels
+}
+
+#[derive(Serialize)]
+struct TuneKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    dataset: &'a str,
+    level: &'a str,
+    base: &'a TrainSpec,
+    tune: &'a TuneSpec,
+    seed: u64,
+}
+
+/// Tunes one level (resuming its recorded trials) and returns the chosen hyperparameters.
+fn tune_job(
+    cx: &Context,
+    p: &Prepared,
+    level: &str,
+    value: Option<&ParamValue>,
+) -> Result<BTreeMap<String, ParamValue>, crate::Error> {
+    let spec = cx.spec();
+    let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
+    let base = level_train(spec, value)?;
+    let key = format!(
+        "tune/{}",
+        content_key(&TuneKey {
+            format: JOB_FORMAT,
+            experiment: &spec.name,
+            dataset: &p.dataset.meta.key,
+            level,
+            base: &base,
+            tune,
+            seed: spec.seed
+        })
+    );
+    let mut store = cx.store()?;
+    let done = cx.reusable(&mut store, &key, StageKind::Tune)?;
+    if !done {
+        store.begin_job(&key, JobKind::Tune, cx.run)?;
+    }
+    let recorded = if done {
+        store.tuning_trials(&spec.name, level)?
+    } else {
+        store.transaction(|tx| tx.resume_study(&key, level))?
+    };
+    let from_reports = !cx.objective.is_validation_loss();
+    let records: Vec<TrialRecord> =
+        recorded.iter().map(|t| to_trial_record(t, from_reports)).collect::<Result<_, _>>()?;
+    let study_seed =
+        spec.seed ^ content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
+    let resumed = records.len();
+    let mut study =
+        Study::resume_from_spec(tune, study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    if done {
+        cx.progress.reused(1);
+        let best = study
+            .best_trial()
+            .ok_or_else(|| crate::Error::Run(format!("tuning {level} recorded no complete trial")))?;
+        return Ok(best.params.clone());
+    }
+    let started = Instant::now();
+    let start = format!("{} trials of up to {} epochs", tune.trials, tune.max_epochs);
+    let bar = cx.progress.job(format!("tune {level}"), tune.trials as u64, &start);
+    if resumed > 0 {
+        log(format!("tune {level}: resuming after {resumed} recorded trials"));
+    }
+    // Trials a crashed run left running are redone with their own parameters, so numbering stays as it was.
+    let pending: Vec<(usize, BTreeMap<String, ParamValue>)> =
+        study.trials().iter().filter(|t| t.result.is_none()).map(|t| (t.number, t.params.clone())).collect();
+    let mut queue: std::collections::VecDeque<(usize, BTreeMap<String, ParamValue>)> = pending.into();
+    while study.trials().iter().filter(|t| t.result.is_some()).count() < tune.trials {
+        if interrupt::requested() {
+            return Err(crate::Error::Interrupted);
+        }
+        let finished = study.trials().iter().filter(|t| t.result.is_some()).count();
+        // Up to `tune.batch` trials at once (the sampler lies about the pending ones so they differ), the crashed
+        // run's first.
+        let mut batch: Vec<TrialToRun> = Vec::new();
+        while batch.len() < tune.batch.max(1).min(tune.trials - finished) {
+            match queue.pop_front() {
+                Some(t) => batch.push(t),
+                None => {
+                    let t = study.ask().map_err(|e| crate::Error::Run(e.to_string()))?;
+                    batch.push((t.number, t.params));
+                }
+            }
+        }
+        bar.set(finished as u64, format!("trials {}-{}/{}", finished + 1, finished + batch.len(), tune.trials));
+        let groups = shared_architectures(batch);
+        for (i, group) in groups.iter().enumerate() {
+            if group.len() > 1 {
+                let numbers: Vec<String> = group.iter().map(|t| t.0.to_string()).collect();
+                log(format!("tune {level}: trials {} train as one ensemble", numbers.join(", ")));
+            }
+            // The later groups' trials go on record as running too: a stop during this group must not leave a gap
+            // in the trial numbers (a group can hold trials 0 and 2 and the next one trial 1), which a resumed
+            // study could not be rebuilt from.
+            let waiting: Vec<TrialToRun> = groups[i + 1..].iter().flatten().cloned().collect();
+            run_trials(cx, &key, level, &base, tune, &mut study, group, &waiting)?;
+        }
+    }
+    let best =
+        study.best_trial().cloned().ok_or_else(|| crate::Error::Run(format!("tuning {level}: every trial failed")))?;
+    store.transaction(|tx| {
+        let trials = tx.resume_study(&key, level)?;
+        if let Some(t) = trials.iter().find(|t| t.record.number == best.number as i64) {
+            tx.choose_trial(&key, level, HparamSource::Tuned, t.id)?;
+        }
+        tx.finish_job(&key, started.elapsed().as_secs_f64())
+    })?;
+    bar.finish(format!("done, best trial {} ({})", best.number, render_params(&best.params)));
+    Ok(best.params)
+}
+
+/// A tuning trial to train: its number and parameters.
+type TrialToRun = (usize, BTreeMap<String, ParamValue>);
+
+/// Splits trials into groups that can train as one batched ensemble: equal parameters but for `learning_rate`,
+/// which each member of an ensemble has its own of. Groups keep the trials' order.
+fn shared_architectures(trials: Vec<TrialToRun>) -> Vec<Vec<TrialToRun>> {
+    let mut groups: Vec<(BTreeMap<String, ParamValue>, Vec<TrialToRun>)> = Vec::new();
+    for t in trials {
+        let mut shape = t.1.clone();
+        shape.remove("learning_rate");
+        match groups.iter_mut().find(|(s, _)| *s == shape) {
+            Some((_, g)) => g.push(t),
+            None => groups.push((shape, vec![t])),
+        }
+    }
+    groups.into_iter().map(|(_, g)| g).collect()
+}
+
+/// Trains tuning trials that share an architecture as one ensemble (one member each, with its own learning rate
+/// and seed), reporting each member's epochs to the study's scheduler, which stops members one by one; then
+/// records them all in one transaction, so that a crash leaves the whole group to redo. `waiting`, the trials of the
+/// batch's later groups, are recorded as running beside them.
+#[allow(clippy::too_many_arguments)]
+fn run_trials(
+    cx: &Context,
+    key: &str,
+    level: &str,
+    base: &TrainSpec,
+    tune: &TuneSpec,
+    study: &mut Study,
+    trials: &[TrialToRun],
+    waiting: &[TrialToRun],
+) -> Result<(), crate::Error> {
+    struct Outcome<'a> {
+        number: usize,
+        params: &'a BTreeMap<String, ParamValue>,
+        state: TrialState,
+        epochs: Vec<EpochRecord>,
+        objective: Option<f64>,
+        pruned_at: Option<i64>,
+        error: Option<String>,
+        reports: Vec<TuningReport>,
+    }
+    let started = Instant::now();
+    let record = |store: &mut Store, outcomes: &[Outcome]| {
+        store.transaction(|tx| {
+            for o in outcomes {
+                let id = tx.put_tuning_trial(
+                    key,
+                    &TuningTrialRecord {
+                        level: level.to_string(),
+                        number: o.number as i64,
+                        params: serde_json::to_value(o.params).unwrap_or_default(),
+                        state: o.state,
+                        epochs: o.epochs.len() as i64,
+                        pruned_at: o.pruned_at,
+                        objective: o.objective,
+                        error: o.error.clone(),
+                        seconds: Some(started.elapsed().as_secs_f64()),
+                    },
+                )?;
+                tx.put_tuning_epochs(id, &o.epochs)?;
+                tx.put_tuning_reports(id, &o.reports)?;
+            }
+            Ok::<(), crate::store::StoreError>(())
+        })
+    };
+    let outcome = |number, params, state| Outcome {
+        number,
+        params,
+        state,
+        epochs: Vec::new(),
+        objective: None,
+        pruned_at: None,
+        error: None,
+        reports: Vec::new(),
+    };
+    let mut store = cx.store()?;
+    record(
+        &mut store,
+        &trials.iter().chain(waiting).map(|(n, p)| outcome(*n, p, TrialState::Running)).collect::<Vec<_>>(),
+    )?;
+    // Parameters that do not make a training spec fail the trial alone.
+    let mut members = Vec::new();
+    let mut failed = Vec::new();
+    for (number, params) in trials {
+        match with_params(base, params) {
+            Ok(t) => members.push((*number, params, TrainSpec { epochs: tune.max_epochs, seeds: 1, ..t })),
+            Err(reason) => {
+                study
+                    .tell(*number, TrialResult::Failed(reason.clone()))
+                    .map_err(|e| crate::Error::Run(e.to_string()))?;
+                failed.push(Outcome { error: Some(reason), ..outcome(*number, params, TrialState::Failed) });
+            }
+        }
+    }
+    if members.is_empty() {
+        return record(&mut store, &failed).map_err(Into::into);
+    }
+    let train_spec = members[0].2.clone();
+    let rates: Vec<f64> = members.iter().map(|m| m.2.learning_rate).collect();
+    let seeds: Vec<u64> = members
+        .iter()
+        .map(|m| member_seed(cx.spec().seed, crate::rng::streams::TUNING_MEMBERS as usize + m.0))
+        .collect();
+    let prepared = crate::data::prepare(cx.spec(), &cx.plan.spec_dir, &cx.plan.results_dir)?;
+    // An IAE objective costs a rollout or a control trial, so it is evaluated only where ASHA decides.
+    let rungs = rung_epochs(tune);
+    let mut pruned = vec![false; members.len()];
+    let mut reports: Vec<Vec<TuningReport>> = vec![Vec::new(); members.len()];
+    let mut failure: Option<crate::Error> = None;
+    let evaluate = |network: &crate::model::Network, k: usize, spec: &TrainSpec| {
+        cx.objective.evaluate(cx.spec(), &prepared, spec, network, k, seeds[k], cx.plan.device)
+    };
+    let mut observer = |r: &EpochReport| {
+        let step = r.epoch + 1;
+        let mut stop = vec![interrupt::requested(); r.records.len()];
+        for (k, rec) in r.records.iter().enumerate() {
+            let Some(rec) = rec else { continue };
+            let v = if cx.objective.is_validation_loss() {
+                rec.val_loss
+            } else if rungs.contains(&step) && failure.is_none() {
+                match evaluate(r.network, k - r.first, &members[k].2) {
+                    Ok(v) => {
+                        reports[k].push(TuningReport { step: step as i64, value: Some(v) });
+                        v
+                    }
+                    Err(e) => {
+                        failure = Some(e);
+                        stop[k] = true;
+                        continue;
+                    }
+                }
+            } else {
+                continue;
+            };
+            let prune = matches!(study.report(members[k].0, step, v), Ok(Decision::Prune));
+            pruned[k] |= prune;
+            stop[k] |= prune || failure.is_some();
+        }
+        stop
+    };
+    let trained = crate::model::train_members(
+        &prepared.dataset,
+        &train_spec,
+        &seeds,
+        &rates,
+        cx.plan.device,
+        &mut observer,
+        crate::model::Engine::Auto,
+    )
+    .map_err(|e| crate::Error::Run(e.to_string()))?;
+    if interrupt::requested() || matches!(failure, Some(crate::Error::Interrupted)) {
+        // Left `running`: the next run redoes these trials with their own parameters.
+        return Err(crate::Error::Interrupted);
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let mut outcomes = failed;
+    for (k, (number, params, spec)) in members.iter().enumerate() {
+        let m = &trained.members[k];
+        let epochs: Vec<EpochRecord> = m.curve.iter().map(epoch_record).collect();
+        let (state, result, pruned_at, error) = match &m.end {
+            MemberEnd::Diverged { epoch, reason } => (
+                TrialState::Failed,
+                TrialResult::Failed(format!("diverged at epoch {epoch}: {reason}")),
+                None,
+                Some(reason.clone()),
+            ),
+            MemberEnd::Stopped { epoch } if pruned[k] => {
+                let last = match reports[k].last() {
+                    Some(r) => r.value.unwrap_or(f64::NAN),
+                    None => m.curve.last().map_or(f64::NAN, |e| e.val_loss),
+                };
+                (TrialState::Pruned, TrialResult::Pruned(last), Some(*epoch as i64 + 1), None)
+            }
+            // The model a complete trial stands for is its best-epoch one, as downstream.
+            _ if !cx.objective.is_validation_loss() => {
+                (TrialState::Complete, TrialResult::Complete(evaluate(&trained.network, k, spec)?), None, None)
+            }
+            _ => (TrialState::Complete, TrialResult::Complete(m.best_val_loss), None, None),
+        };
+        let objective = match &result {
+            TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
+            TrialResult::Failed(_) => None,
+        };
+        study.tell(*number, result).map_err(|e| crate::Error::Run(e.to_string()))?;
+        outcomes.push(Outcome {
+            number: *number,
+            params,
+            state,
+            epochs,
+            objective,
+            pruned_at,
+            error,
+            reports: std::mem::take(&mut reports[k]),
+        });
+    }
+    record(&mut store, &outcomes)?;
+    Ok(())
+}
+
+/// The epochs after which ASHA judges a trial (its first report at or past each rung's milestone).
+fn rung_epochs(tune: &TuneSpec) -> Vec<usize> {
+    match &tune.scheduler {
+        crate::spec::SchedulerSpec::Asha(a) => {
+            crate::tune::Asha::new(a.grace_period, a.reduction_factor, tune.max_epochs)
+                .map(|asha| asha.milestones().iter().map(|m| m.ceil() as usize).collect())
+                .unwrap_or_default()
+        }
+        _ => Vec::new(),
+    }
+}
+
+/// Rebuilds a study's trial from its database rows; its reports to the scheduler are its validation losses, or
+/// (`from_reports`, for the IAE objectives) the values recorded in `tuning_reports`.
+fn to_trial_record(t: &crate::store::RecordedTrial, from_reports: bool) -> Result<TrialRecord, crate::Error> {
+    let r = &t.record;
+    let params: BTreeMap<String, ParamValue> = serde_json::from_value(r.params.clone())
+        .map_err(|e| crate::Error::Run(format!("read tuning trial {} of `{}`: {e}", r.number, r.level)))?;
+    let intermediate = if from_reports {
+        t.reports.iter().map(|p| Intermediate { step: p.step as usize, value: p.value.unwrap_or(f64::NAN) }).collect()
+    } else {
+        // Only the epochs the scheduler heard of: the one where a member's loss stopped being finite is kept in
+        // its curve but was never reported, and replaying it would change the rungs the resumed study decides on.
+        t.epochs
+            .iter()
+            .filter_map(|e| {
+                let value = e.validation_loss.filter(|v| v.is_finite() && e.train_loss.is_finite())?;
+                Some(Intermediate { step: e.epoch as usize + 1, value })
+            })
+            .collect()
+    };
+    let result = match r.state {
+        TrialState::Running => None,
+        TrialState::Complete => Some(TrialResult::Complete(r.objective.unwrap_or(f64::NAN))),
+        TrialState::Pruned => Some(TrialResult::Pruned(r.objective.unwrap_or(f64::NAN))),
+        TrialState::Failed => Some(TrialResult::Failed(r.error.clone().unwrap_or_default())),
+    };
+    Ok(TrialRecord { number: r.number as usize, params, intermediate, result })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::{RecordedTrial, TrialId};
+
+    #[test]
+    fn a_resumed_trial_replays_only_the_epochs_it_reported() {
+        let epoch = |epoch, train_loss, validation_loss| EpochRecord {
+            epoch,
+            train_loss,
+            validation_loss,
+            lr: 1e-3,
+            seconds: 0.1,
+        };
+        let trial = RecordedTrial {
+            id: TrialId(1),
+            record: TuningTrialRecord {
+                level: "loss=mse".into(),
+                number: 0,
+                params: serde_json::json!({}),
+                state: TrialState::Failed,
+                epochs: 4,
+                pruned_at: None,
+                objective: None,
+                error: Some("diverged".into()),
+                seconds: None,
+            },
+            // Epoch 2's validation loss and epoch 3's training loss diverged: the trainer reported neither.
+            epochs: vec![
+                epoch(0, 0.5, Some(0.4)),
+                epoch(1, 0.3, Some(0.2)),
+                epoch(2, 0.3, Some(f64::INFINITY)),
+                epoch(3, f64::NAN, Some(0.2)),
+            ],
+            reports: vec![],
+        };
+        let record = to_trial_record(&trial, false).unwrap();
+        let steps: Vec<(usize, f64)> = record.intermediate.iter().map(|i| (i.step, i.value)).collect();
+        assert_eq!(steps, [(1, 0.4), (2, 0.2)]);
+        assert!(matches!(record.result, Some(TrialResult::Failed(_))));
+    }
+}

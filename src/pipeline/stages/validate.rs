@@ -1,0 +1,121 @@
+//! The validate stage: open-loop validation of each configuration's models (the control stage's top-k choice
+//! reads it), recorded per model.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::train::TrainOutcome;
+use crate::hash::content_key;
+use crate::pipeline::jobs::{
+    or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble, JOB_FORMAT,
+};
+use crate::pipeline::plan::StageKind;
+use crate::pipeline::runner::StageOutcome;
+use crate::store::{JobKind, OpenLoopRecord, Store};
+
+/// Validates the models of every configuration that trained.
+pub(in crate::pipeline) fn run(
+    cx: &Context,
+    _: &mut Store,
+    out: &mut Outputs,
+    trouble: &mut Trouble,
+) -> Result<StageOutcome, crate::Error> {
+    let validated: Vec<(Configuration, Result<Option<bool>, Stop>)> = cx.pool.install(|| {
+        out.trained
+            .par_iter()
+            .filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o)))
+            .map(|(c, o)| (c.clone(), unless_interrupted(|| validate_job(cx, c, o))))
+            .collect()
+    });
+    let mut validate_summary = Vec::new();
+    for (c, r) in validated {
+        let name = format!("{}/{}", c.level, source_name(c.source));
+        match r {
+            Ok(Some(reused)) => validate_summary.push(format!("{name}{}", if reused { " (reused)" } else { "" })),
+            Ok(None) => {}
+            Err(stop) => {
+                validate_summary.push(format!("{name}: {}", stop.word()));
+                trouble.file(format!("validate {name}"), stop);
+            }
+        }
+    }
+    Ok(StageOutcome::Done(if validate_summary.is_empty() {
+        crate::pipeline::training::NO_OPEN_LOOP_TRUTH.to_string()
+    } else {
+        validate_summary.join("; ")
+    }))
+}
+
+#[derive(Serialize)]
+struct ValidateKey<'a> {
+    format: u32,
+    train_job: &'a str,
+    plant: &'a crate::spec::PlantSpec,
+    data: &'a crate::spec::DataSpec,
+    validate: &'a crate::spec::ValidateSpec,
+    seed: u64,
+}
+
+/// Validates a configuration's models open-loop (paper Fig. 8) and records each model's IAE and rollout; true when
+/// the job was already done. Recorded data has nothing to compare with, so it is skipped (None).
+fn validate_job(cx: &Context, c: &Configuration, trained: &TrainOutcome) -> Result<Option<bool>, crate::Error> {
+    let spec = cx.spec();
+    if !matches!(spec.data, crate::spec::DataSpec::Simulate(_)) {
+        return Ok(None);
+    }
+    let key = format!(
+        "validate/{}",
+        content_key(&ValidateKey {
+            format: JOB_FORMAT,
+            train_job: &trained.key,
+            plant: &spec.plant,
+            data: &spec.data,
+            validate: &spec.validate,
+            seed: spec.seed,
+        })
+    );
+    let mut store = cx.store()?;
+    if cx.reusable(&mut store, &key, StageKind::Validate)? {
+        cx.progress.reused(1);
+        return Ok(Some(true));
+    }
+    let mut models = Vec::new();
+    for job in &trained.model_jobs {
+        if let Some(path) = store.model(job)?.and_then(|m| m.checkpoint_path) {
+            models.push((job.clone(), PathBuf::from(path)));
+        }
+    }
+    store.begin_job(&key, JobKind::Validate, cx.run)?;
+    let name = format!("validate {}/{}", c.level, source_name(c.source));
+    let bar = cx.progress.job(name, 1, &format!("{} models over {} steps", models.len(), spec.validate.steps));
+    let started = Instant::now();
+    let paths: Vec<PathBuf> = models.iter().map(|m| m.1.clone()).collect();
+    let result = crate::pipeline::training::validate_checkpoints(spec, &paths, cx.plan.device);
+    let outcomes = or_fail(&mut store, &key, result)?.unwrap_or_default();
+    let seconds = started.elapsed().as_secs_f64();
+    store.transaction(|tx| {
+        for ((model_job, _), ol) in models.iter().zip(&outcomes) {
+            tx.put_open_loop(
+                &key,
+                &OpenLoopRecord {
+                    model_job: model_job.clone(),
+                    horizon_steps: spec.validate.steps as i64,
+                    iae_per_state: ol.iae.clone(),
+                    total_iae: ol.total,
+                },
+            )?;
+            let name = crate::figures::trajectory::open_loop_prediction_of(model_job);
+            tx.put_trajectory(&key, &crate::store::Trajectory { name, ..ol.prediction.clone() })?;
+        }
+        if let Some(ol) = outcomes.first() {
+            tx.put_trajectory(&key, &ol.truth)?;
+        }
+        tx.finish_job(&key, seconds)
+    })?;
+    let best = outcomes.iter().map(|o| o.total).fold(f64::INFINITY, f64::min);
+    bar.finish(format!("best open-loop IAE {best:.3}, in {seconds:.1} s"));
+    Ok(Some(false))
+}
