@@ -26,12 +26,37 @@ pub enum Error {
     /// The results directory is a file, or cannot be created; nothing was written.
     #[error("use results directory {}: {reason}", dir.display())]
     ResultsDir { dir: std::path::PathBuf, reason: String },
+    /// Training, saving or loading a model failed (bad input when the model's own checks say so: a checkpoint that
+    /// does not fit, an option that does not apply).
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// The tuning study refused a call (a trial told twice, an exhausted grid).
+    #[error(transparent)]
+    Tune(#[from] crate::tune::TuneError),
+    /// A closed-loop trial could not run.
+    #[error(transparent)]
+    Control(#[from] crate::control::ControlError),
+    /// A file or directory could not be written.
+    #[error("{action} {}: {source}", path.display())]
+    Io {
+        action: &'static str,
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The operating system refused a thread or a signal handler.
+    #[error("{action}: {reason}")]
+    System { action: &'static str, reason: String },
+    /// A job found missing what an earlier job of the run should have produced (its tuning failed, every model
+    /// diverged); it is recorded as failed and the run goes on.
+    #[error("{0}")]
+    Missing(String),
+    /// Some trials of `moldy control` failed; `report` is the table of all of them.
+    #[error("{report}{failed} trial(s) failed")]
+    TrialsFailed { report: String, failed: usize },
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
-    /// Something failed while running.
-    #[error("{0}")]
-    Run(String),
     /// Ctrl-C or SIGTERM stopped the work before it finished; nothing of it was recorded as done.
     #[error("finish: interrupted by Ctrl-C or SIGTERM")]
     Interrupted,
@@ -65,9 +90,42 @@ impl Error {
             Error::Store(_) => 1,
             Error::Figures(e) if e.is_bad_input() => 2,
             Error::Figures(_) => 1,
-            Error::Run(_) => 1,
+            Error::Model(e) if e.is_bad_input() => 2,
+            Error::Model(_)
+            | Error::Tune(_)
+            | Error::Control(_)
+            | Error::Io { .. }
+            | Error::System { .. }
+            | Error::Missing(_)
+            | Error::TrialsFailed { .. } => 1,
             // 128 + SIGINT, as a shell reports a process that Ctrl-C stopped.
             Error::Interrupted => 130,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelError;
+
+    #[test]
+    fn a_caller_tells_a_model_failure_from_a_full_disk_by_type_and_source() {
+        let disk = Error::Io {
+            action: "write",
+            path: "out/traj.csv".into(),
+            source: std::io::Error::from(std::io::ErrorKind::StorageFull),
+        };
+        assert_eq!(disk.exit_code(), 1);
+        let cause = std::error::Error::source(&disk).and_then(|s| s.downcast_ref::<std::io::Error>());
+        assert_eq!(cause.map(std::io::Error::kind), Some(std::io::ErrorKind::StorageFull));
+        assert!(disk.to_string().starts_with("write out/traj.csv: "), "{disk}");
+        let bad: Error = ModelError::Checkpoint { file: "m.safetensors".into(), reason: "no such file".into() }.into();
+        assert!(matches!(bad, Error::Model(ModelError::Checkpoint { .. })));
+        assert_eq!(bad.exit_code(), 2, "a checkpoint that does not load is bad input");
+        let failed: Error = ModelError::Write { file: "m.safetensors".into(), reason: "disk full".into() }.into();
+        assert_eq!(failed.exit_code(), 1);
+        let tune: Error = crate::tune::TuneError::GridExhausted { number: 4, size: 4 }.into();
+        assert!(matches!(tune, Error::Tune(_)) && tune.exit_code() == 1);
     }
 }

@@ -24,6 +24,8 @@ pub mod store;
 pub mod tune;
 
 #[cfg(test)]
+mod layering;
+#[cfg(test)]
 mod test_dir;
 
 pub use error::Error;

@@ -44,7 +44,7 @@ fn run(cli: Cli) -> Result<u8> {
             moldy::Error::check_results_dir(&args.results.results)?;
             let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
             let prepared = moldy::data::prepare(&spec, spec_dir, &args.results.results).map_err(moldy::Error::from)?;
-            print!("{}", prepared.summary(moldy::plant::build(&spec.plant).as_ref()));
+            print!("{}", prepared.summary(spec.plant.build().as_ref()));
         }
         Command::Train(args) => {
             refuse_db(&args.results, "train")?;

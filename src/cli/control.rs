@@ -74,7 +74,7 @@ pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
         if lockstep > 1 { format!("; each solve served all {lockstep} trials at once") } else { String::new() }
     );
     if failed > 0 {
-        return Err(crate::Error::Run(format!("{s}{failed} trial(s) failed")));
+        return Err(crate::Error::TrialsFailed { report: s, failed });
     }
     Ok(s)
 }

@@ -10,7 +10,7 @@ use crate::spec::DataSpec;
 /// Runs the simulation; returns a one-line summary.
 pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
     let (_, spec) = load_spec(&args.spec)?;
-    let plant = crate::plant::build(&spec.plant);
+    let plant = spec.plant.build();
     let (spec_dt, spec_substeps) = match &spec.data {
         DataSpec::Simulate(s) => (s.dt, s.substeps),
         DataSpec::File(f) => (f.period * f.stride as f64, 1),
@@ -70,8 +70,11 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
         }
         csv.push('\n');
     }
-    crate::hash::write_atomic(&args.out, csv.as_bytes())
-        .map_err(|e| crate::Error::Run(format!("write {}: {e}", args.out.display())))?;
+    crate::hash::write_atomic(&args.out, csv.as_bytes()).map_err(|source| crate::Error::Io {
+        action: "write",
+        path: args.out.clone(),
+        source,
+    })?;
     Ok(format!(
         "{}: {} steps of {dt} s of the {} plant written to {}",
         args.commands.display(),

@@ -91,7 +91,7 @@ pub fn prepare_with(
     results: &Path,
     rebuild: bool,
 ) -> Result<Prepared, DataError> {
-    let plant = crate::plant::build(&spec.plant);
+    let plant = spec.plant.build();
     let recording = match (&spec.data, data_file(spec, spec_dir)) {
         (DataSpec::File(f), Some(path)) => Some(Recording::read(&path, f.columns.as_deref())?),
         _ => None,

@@ -3,6 +3,7 @@
 //! them), and no new job starts. The second ends the process at once; the jobs it left `running` are what the next
 //! run's startup sweep is for.
 
+use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::OnceLock;
 
@@ -20,9 +21,9 @@ pub const EXIT_CODE: u8 = 130;
 pub fn catch_interrupts() -> Result<(), crate::Error> {
     static INSTALLED: OnceLock<Result<(), String>> = OnceLock::new();
     INSTALLED
-        .get_or_init(|| ctrlc::set_handler(on_signal).map_err(|e| format!("install the Ctrl-C handler: {e}")))
+        .get_or_init(|| ctrlc::set_handler(on_signal).map_err(|e| e.to_string()))
         .clone()
-        .map_err(crate::Error::Run)
+        .map_err(|reason| crate::Error::System { action: "catch Ctrl-C and SIGTERM", reason })
 }
 
 /// Runs on ctrlc's own thread, so it may print and exit.
@@ -31,7 +32,7 @@ fn on_signal() {
         STOP.store(true, Ordering::SeqCst);
         log("interrupted: finishing running jobs, starting no new ones (Ctrl-C again to stop now)");
     } else {
-        super::progress::clear_terminal();
+        super::log::clear_terminal();
         log("interrupted again: stopping now; the next `moldy run` redoes the jobs that were running");
         // `_exit`, not `exit`: the workers are still inside libtorch, whose static destructors `exit` would run
         // under them. SQLite's WAL keeps the database whole either way.
@@ -43,4 +44,13 @@ fn on_signal() {
 /// Whether a signal asked the run to stop.
 pub fn requested() -> bool {
     STOP.load(Ordering::Relaxed)
+}
+
+/// What a step observer answers: stop once Ctrl-C asked for it.
+pub(super) fn stop_if_interrupted() -> ControlFlow<()> {
+    if requested() {
+        ControlFlow::Break(())
+    } else {
+        ControlFlow::Continue(())
+    }
 }

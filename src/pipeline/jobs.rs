@@ -2,17 +2,15 @@
 //! failure or interruption is filed, whether a done job is reused, and the configurations of a study.
 
 use std::collections::BTreeMap;
-use std::ops::ControlFlow;
 use std::path::PathBuf;
 
 use super::interrupt;
 use super::objective::TrialObjective;
-use super::params::with_param;
 use super::plan::{Plan, StageKind};
 use super::progress::Progress;
 use super::runner::Interruption;
-use super::stages::train::TrainOutcome;
 use crate::data::Prepared;
+use crate::spec::with_param;
 use crate::spec::{ExperimentSpec, Source, TrainSpec};
 use crate::store::{EpochRecord, JobState, RunId, Store};
 use crate::tune::ParamValue;
@@ -55,6 +53,14 @@ impl Context<'_> {
     pub(super) fn reusable(&self, store: &mut Store, key: &str, stage: StageKind) -> Result<bool, crate::Error> {
         reusable(store, key, self.plan.redoes(stage))
     }
+}
+
+/// What a train job left.
+pub struct TrainOutcome {
+    pub reused: bool,
+    /// The train job's key.
+    pub key: String,
+    pub model_jobs: Vec<String>,
 }
 
 /// What the stages so far produced, for the stages after them.
@@ -198,14 +204,5 @@ pub(super) fn reusable(store: &mut Store, key: &str, redo: bool) -> Result<bool,
             Ok(false)
         }
         state => Ok(state == Some(JobState::Done)),
-    }
-}
-
-/// What a step observer answers: stop once Ctrl-C asked for it.
-pub(super) fn stop_if_interrupted() -> ControlFlow<()> {
-    if interrupt::requested() {
-        ControlFlow::Break(())
-    } else {
-        ControlFlow::Continue(())
     }
 }

@@ -1,23 +1,22 @@
 //! The orchestrator: a checked spec becomes a plan of stages, run in order and reported.
 
+mod control_task;
 mod interrupt;
 mod jobs;
 mod log;
 mod objective;
 mod orchestrator;
-mod params;
 mod plan;
 mod progress;
 mod runner;
 mod stages;
 mod training;
 
+pub use control_task::{nempc_seeds, nempc_trials, Task as ControlTask};
 pub use interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use jobs::{configurations, Configuration};
 pub use log::log;
 pub use orchestrator::{database_path, run};
-pub use params::{with_param, with_params};
 pub use plan::{Plan, StageKind};
 pub use runner::{Interruption, RunReport, StageOutcome};
-pub use stages::control::{nempc_seeds, nempc_trials, Task as ControlTask};
 pub use training::{member_seed, train_configuration, OpenLoopOutcome, SeedOutcome, TrainingReport};

@@ -6,8 +6,8 @@ use crate::data::Prepared;
 use crate::model::{open_loop, LearnedModel, MemberEnd, MemberResult, Network};
 use crate::spec::{ExperimentSpec, Objective, TrainSpec};
 
-use super::jobs::stop_if_interrupted;
-use super::stages::control::{nempc_trials, Task};
+use super::control_task::{nempc_trials, Task};
+use super::interrupt::stop_if_interrupted;
 use super::training::{card, open_loop_truth, OpenLoopTruth};
 
 /// How a trial's model is judged.
@@ -24,7 +24,7 @@ impl TrialObjective {
         match tune.objective {
             Objective::ValidationLoss => Ok(Self::ValidationLoss),
             Objective::OpenLoopIae => {
-                let plant = crate::plant::build(&spec.plant);
+                let plant = spec.plant.build();
                 open_loop_truth(spec, plant.as_ref(), crate::rng::streams::TUNE_OPEN_LOOP)
                     .map(Self::OpenLoop)
                     .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into()))
@@ -57,7 +57,7 @@ impl TrialObjective {
         device: tch::Device,
     ) -> Result<f64, crate::Error> {
         let net = network.select(&[member]);
-        let plant = crate::plant::build(&spec.plant);
+        let plant = spec.plant.build();
         let result = MemberResult {
             seed,
             curve: Vec::new(),
@@ -66,10 +66,11 @@ impl TrialObjective {
             end: MemberEnd::Finished,
         };
         let card = card(spec, prepared, train, &net.sizes, &result, plant.as_ref());
-        let model = LearnedModel::new(net.to_device(device), vec![card])
-            .map_err(|e| crate::Error::Run(format!("build the trial's model: {e}")))?;
+        let model = LearnedModel::new(net.to_device(device), vec![card])?;
         let value = match self {
-            Self::ValidationLoss => return Err(crate::Error::Run("the validation loss comes from training".into())),
+            Self::ValidationLoss => {
+                return Err(crate::Error::Missing("the validation loss comes from training, not from a rollout".into()))
+            }
             Self::OpenLoop(truth) => {
                 open_loop(&model, &truth.states[..truth.nx], &truth.commands, &truth.states).total[0]
             }
@@ -146,7 +147,7 @@ control:
             if let TrialObjective::OpenLoop(truth) = &o {
                 // Independent of the member picked: member 1 alone gives the batch's member-1 IAE.
                 let card = |m: &crate::model::MemberResult| {
-                    card(&s, &prepared, &s.train, &trained.network.sizes, m, crate::plant::build(&s.plant).as_ref())
+                    card(&s, &prepared, &s.train, &trained.network.sizes, m, s.plant.build().as_ref())
                 };
                 let cards = trained.members.iter().map(card).collect();
                 let both = LearnedModel::new(trained.network.select(&[0, 1]), cards).unwrap();

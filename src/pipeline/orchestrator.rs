@@ -72,7 +72,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
             move |_| tch::set_num_threads(threads)
         })
         .build()
-        .map_err(|e| crate::Error::Run(format!("start {} worker threads: {e}", plan.workers)))?;
+        .map_err(|e| crate::Error::System { action: "start the worker threads", reason: e.to_string() })?;
     let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective, pool };
     tch::set_num_threads(plan.threads as i32);
     let mut report = RunReport::new(plan);

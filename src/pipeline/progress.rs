@@ -9,31 +9,11 @@ use std::time::{Duration, Instant};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::log::log;
+use super::log::{clear_terminal, log, show_above};
 
 /// In plain mode a running job's progress is printed at most this often, so that a log gets a line per job start
 /// and end and a few in between, not one per epoch.
 const PLAIN_EVERY: Duration = Duration::from_secs(10);
-
-/// The bars of the terminal-mode `Progress` alive, if any. `log()` prints above them through it: a line written
-/// straight to stderr would be drawn over by the next redraw.
-static TERMINAL: Mutex<Option<MultiProgress>> = Mutex::new(None);
-
-/// Prints one finished line on stderr, above the bars when there are some.
-pub(super) fn print_line(line: &str) {
-    let terminal = TERMINAL.lock().unwrap_or_else(PoisonError::into_inner).clone();
-    match terminal {
-        Some(multi) if multi.println(line).is_ok() => {}
-        _ => eprintln!("{line}"),
-    }
-}
-
-/// Takes the bars off the terminal, for a process about to end without unwinding (a second Ctrl-C).
-pub(super) fn clear_terminal() {
-    if let Some(multi) = TERMINAL.lock().unwrap_or_else(PoisonError::into_inner).take() {
-        let _ = multi.clear();
-    }
-}
 
 /// The progress of one run; clones share it.
 #[derive(Clone)]
@@ -89,7 +69,7 @@ impl Progress {
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
                 .progress_chars("=> "),
         );
-        *TERMINAL.lock().unwrap_or_else(PoisonError::into_inner) = Some(multi.clone());
+        show_above(multi.clone());
         Self::with(Some(Bars { multi, overall }), total, PLAIN_EVERY)
     }
 
@@ -283,6 +263,7 @@ impl Drop for JobBar {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pipeline::log::TERMINAL;
 
     fn captured(total: u64, every: Duration) -> Progress {
         let mut p = Progress::with(None, total, every);

@@ -103,18 +103,18 @@ pub fn train_configuration(
     });
     let dir = results.join("models").join(&key);
     let started = Instant::now();
-    let trained = train(&prepared.dataset, train_spec, &seeds, device, observer).map_err(model_error)?;
+    let trained = train(&prepared.dataset, train_spec, &seeds, device, observer)?;
     if trained.members.iter().any(|m| matches!(m.end, MemberEnd::Stopped { .. })) {
         return Err(crate::Error::Interrupted);
     }
     let seconds = started.elapsed().as_secs_f64();
-    std::fs::create_dir_all(&dir).map_err(|e| crate::Error::Run(format!("create {}: {e}", dir.display())))?;
-    let plant = crate::plant::build(&spec.plant);
+    std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io { action: "create", path: dir.clone(), source })?;
+    let plant = spec.plant.build();
     let cards = cards(spec, prepared, train_spec, &trained, plant.as_ref());
     let mut outcomes = Vec::new();
     for (k, (m, card)) in trained.members.iter().zip(&cards).enumerate() {
         let path = dir.join(format!("seed-{k:02}.safetensors"));
-        save_checkpoint(&path, &trained.network, k, card).map_err(model_error)?;
+        save_checkpoint(&path, &trained.network, k, card)?;
         outcomes.push(SeedOutcome {
             index: k,
             seed: m.seed,
@@ -160,11 +160,11 @@ pub fn validate_checkpoints(
     if checkpoints.is_empty() {
         return Ok(Some(Vec::new()));
     }
-    let plant = crate::plant::build(&spec.plant);
+    let plant = spec.plant.build();
     let truth =
         open_loop_truth(spec, plant.as_ref(), crate::rng::streams::VALIDATE).expect("simulated data has a truth");
     let states = &truth.states;
-    let model = LearnedModel::load(checkpoints, device).map_err(model_error)?;
+    let model = LearnedModel::load(checkpoints, device)?;
     let ol = open_loop(&model, &states[..truth.nx], &truth.commands, states);
     let mut columns = vec!["time".to_string()];
     columns.extend(model.cards[0].state_names.iter().cloned());
@@ -190,14 +190,6 @@ pub fn validate_checkpoints(
             })
             .collect(),
     ))
-}
-
-fn model_error(e: crate::model::ModelError) -> crate::Error {
-    if e.is_bad_input() {
-        crate::Error::BadInput(e.to_string())
-    } else {
-        crate::Error::Run(e.to_string())
-    }
 }
 
 fn cards(

@@ -1,13 +1,11 @@
 //! Simulated robots (plants): the `Plant` trait, the grub continuum joint, the inverted pendulum, and RK4.
 
-mod catalog;
 pub(crate) mod dynamics;
 mod grub;
 mod pendulum;
 mod rk4;
 mod rollout;
 
-pub use catalog::build;
 pub use dynamics::{Bounds, Plant, Signal};
 pub use grub::{Grub, GrubParams};
 pub use pendulum::{Pendulum, PendulumParams};

@@ -21,7 +21,7 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     }
     check_plant(&mut c, &spec.plant);
     check_data(&mut c, &spec.data);
-    let plant = crate::plant::build(&spec.plant);
+    let plant = spec.plant.build();
     let state_dim = plant.state_dim();
     for (field, message) in super::control::check_control(&spec.control, plant.as_ref()) {
         c.fail(&field, message);
@@ -64,7 +64,7 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         );
     }
     if let DataSpec::File(f) = &spec.data {
-        let plant = crate::plant::build(&spec.plant);
+        let plant = spec.plant.build();
         let names = |s: &[crate::plant::Signal]| s.iter().map(|s| s.name).collect::<Vec<_>>().join(", ");
         if !f.states.is_empty() && f.states.len() != plant.state_dim() {
             c.fail(
@@ -258,7 +258,7 @@ fn check_study(c: &mut Problems, spec: &ExperimentSpec) {
         c.fail("study.sources", "`tuned` needs a `tune` section (the search space and budget)".to_string());
     }
     for (i, level) in study.levels.iter().enumerate() {
-        if let Err(reason) = crate::pipeline::with_param(&spec.train, &study.factor, level) {
+        if let Err(reason) = super::params::with_param(&spec.train, &study.factor, level) {
             c.fail(&format!("study.levels.{i}"), reason);
         }
     }

@@ -7,6 +7,7 @@ mod data;
 mod error;
 mod experiment;
 mod memory;
+mod params;
 mod plant;
 mod position;
 mod problems;
@@ -33,6 +34,7 @@ pub use data::{
 pub use error::{Origin, SpecError, SpecErrors};
 pub use experiment::ExperimentSpec;
 pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
+pub use params::{with_param, with_params};
 pub use plant::{GrubSpec, PendulumSpec, PlantSpec};
 pub use position::Location;
 pub use resources::{DeviceChoice, ResourcesSpec};

@@ -1,9 +1,10 @@
-//! Plant section of the spec: which simulated robot, with which physical parameters.
+//! Plant section of the spec: which simulated robot, with which physical parameters, and the plant it builds.
 
 use schemars::JsonSchema;
 use serde::Serialize;
 
 use super::tagged::tagged_enum;
+use crate::plant::{Grub, GrubParams, Pendulum, PendulumParams, Plant};
 
 /// The plant, chosen by `kind`; unknown parameters for that kind are rejected.
 #[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
@@ -71,5 +72,50 @@ pub struct PendulumSpec {
 impl Default for PendulumSpec {
     fn default() -> Self {
         Self { mass: 0.2, length: 1.0, damping: 0.1, gravity: 9.81 }
+    }
+}
+
+impl PlantSpec {
+    /// The plant this section describes, with its parameters.
+    pub fn build(&self) -> Box<dyn Plant> {
+        match self {
+            PlantSpec::Grub(g) => Box::new(Grub::new(GrubParams {
+                mass: g.mass,
+                height: g.height,
+                radius: g.radius,
+                stiffness: g.stiffness,
+                damping: g.damping,
+                alpha: g.pressure_rate,
+                torque_per_kpa: g.torque_per_kpa,
+                gravity: g.gravity,
+            })),
+            PlantSpec::Pendulum(p) => Box::new(Pendulum::new(PendulumParams {
+                mass: p.mass,
+                length: p.length,
+                damping: p.damping,
+                gravity: p.gravity,
+            })),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::{Grub, Pendulum};
+
+    #[test]
+    fn spec_defaults_build_the_default_plants() {
+        let g = PlantSpec::Grub(GrubSpec::default()).build();
+        assert_eq!((g.name(), g.state_dim(), g.input_dim()), ("grub", 8, 4));
+        let reference = Grub::default();
+        let (x, u) = (reference.default_state(), vec![250.0, 10.0, 40.0, 200.0]);
+        let (mut a, mut b) = (vec![0.0; 8], vec![0.0; 8]);
+        g.derivative(&x, &u, &mut a);
+        reference.derivative(&x, &u, &mut b);
+        assert_eq!(a, b);
+        let p = PlantSpec::Pendulum(PendulumSpec::default()).build();
+        assert_eq!((p.name(), p.state_dim(), p.input_dim()), ("pendulum", 2, 1));
+        assert_eq!(p.bounds(), Pendulum::default().bounds());
     }
 }

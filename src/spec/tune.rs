@@ -7,7 +7,10 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use super::tagged::tagged_enum;
-use crate::tune::{Param, ParamValue, SearchSpace};
+use crate::tune::{
+    Asha, Direction, GridSampler, NoScheduler, Param, ParamValue, RandomSampler, Sampler, Scheduler, SearchSpace,
+    Study, TpeConfig, TpeSampler, TrialRecord, TuneError,
+};
 
 /// Hyperparameter optimization of the models of each study factor level.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -232,7 +235,44 @@ pub struct FixedSpec {
     pub value: ParamValue,
 }
 
+impl ParamSpec {
+    /// The tuning parameter this entry describes.
+    pub fn param(&self) -> Param {
+        match self {
+            ParamSpec::Choice(c) => Param::Choice(c.values.clone()),
+            ParamSpec::Int(i) => Param::Int { low: i.low, high: i.high, log: i.log },
+            ParamSpec::Uniform(u) => Param::Uniform { low: u.low, high: u.high },
+            ParamSpec::Loguniform(u) => Param::LogUniform { low: u.low, high: u.high },
+            ParamSpec::Fixed(f) => Param::Fixed(f.value.clone()),
+        }
+    }
+}
+
 impl TuneSpec {
+    /// The search space `space` describes, in the spec's (alphabetical) key order.
+    pub fn search_space(&self) -> Result<SearchSpace, TuneError> {
+        SearchSpace::new(self.space.iter().map(|(name, spec)| (name.clone(), spec.param())).collect())
+    }
+
+    /// The study this section describes (every objective it names is minimized), continued from `records` (none
+    /// for a new study).
+    pub fn study(&self, seed: u64, records: Vec<TrialRecord>) -> Result<Study, TuneError> {
+        let sampler: Box<dyn Sampler> = match &self.sampler {
+            SamplerSpec::Tpe(t) => Box::new(TpeSampler::new(TpeConfig {
+                startup_trials: t.startup_trials,
+                candidates: t.candidates,
+                multivariate: t.multivariate,
+            })?),
+            SamplerSpec::Random(_) => Box::new(RandomSampler),
+            SamplerSpec::Grid(g) => Box::new(GridSampler::new(g.points)?),
+        };
+        let scheduler: Box<dyn Scheduler> = match &self.scheduler {
+            SchedulerSpec::Asha(a) => Box::new(Asha::new(a.grace_period, a.reduction_factor, self.max_epochs)?),
+            SchedulerSpec::None(_) => Box::new(NoScheduler),
+        };
+        Study::resume_boxed(self.search_space()?, sampler, scheduler, Direction::Minimize, seed, records)
+    }
+
     /// Cross-field and range problems as (field path under `tune.`, message) pairs, in document order; empty when
     /// the section can run.
     pub fn problems(&self) -> Vec<(String, String)> {
@@ -272,13 +312,13 @@ impl TuneSpec {
         }
         let mut valid = true;
         for (name, spec) in &self.space {
-            if let Some((field, message)) = Param::from(spec).problem() {
+            if let Some((field, message)) = spec.param().problem() {
                 fail(&format!("space.{name}.{field}"), message);
                 valid = false;
             }
         }
         if let SamplerSpec::Grid(g) = &self.sampler {
-            if let (true, Ok(space)) = (valid && g.points > 0, SearchSpace::from_spec(&self.space)) {
+            if let (true, Ok(space)) = (valid && g.points > 0, self.search_space()) {
                 let size = crate::tune::GridSampler::grid_size(&space, g.points);
                 if size < self.trials as u128 {
                     fail("trials", format!("{} trials exceed the grid's {size} points", self.trials));
@@ -330,7 +370,7 @@ space:
         assert_eq!(spec.problems(), vec![]);
         let again: TuneSpec = serde_yaml::from_str(&serde_yaml::to_string(&spec).unwrap()).unwrap();
         assert_eq!(again, spec, "serializing writes the same section back");
-        let space = SearchSpace::from_spec(&spec.space).unwrap();
+        let space = spec.search_space().unwrap();
         assert_eq!(
             space.params().map(|(n, _)| n).collect::<Vec<_>>(),
             ["activation", "hidden_layers", "hidden_nodes", "learning_rate"]
@@ -419,5 +459,23 @@ space:
         {
             assert!(schema.contains(needle), "schema lacks {needle}");
         }
+    }
+
+    #[test]
+    fn the_section_builds_the_study_it_describes() {
+        let text = "sampler: {kind: grid, points: 2}\nscheduler: {kind: none}\ntrials: 4\nmax_epochs: 5\nspace:\n  a: {kind: choice, values: [x, y]}\n  b: {kind: uniform, low: 0, high: 1}\n";
+        let spec: TuneSpec = serde_yaml::from_str(text).unwrap();
+        let mut study = spec.study(0, Vec::new()).unwrap();
+        let mut seen: Vec<(String, f64)> = (0..4)
+            .map(|_| {
+                let t = study.ask().unwrap();
+                (t.str("a").unwrap().to_string(), t.f64("b").unwrap())
+            })
+            .collect();
+        seen.sort_by(|x, y| x.partial_cmp(y).unwrap());
+        let expected: Vec<(String, f64)> =
+            vec![("x".into(), 0.0), ("x".into(), 1.0), ("y".into(), 0.0), ("y".into(), 1.0)];
+        assert_eq!(seen, expected);
+        assert!(matches!(study.ask(), Err(TuneError::GridExhausted { number: 4, size: 4 })));
     }
 }

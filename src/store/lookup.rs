@@ -1,16 +1,15 @@
 //! Typed reads of recorded results, as methods of `Store`, for the stages that build on earlier ones (training
 //! reads the chosen hyperparameters, validation and control the model's checkpoint, figures the trajectories).
 
-use std::path::Path;
-
-use rusqlite::{params, Connection, OptionalExtension, Row, ToSql};
+use rusqlite::{params, OptionalExtension, Row};
 
 use super::database::Store;
 use super::error::StoreError;
 use super::records::{
     floats_from_json, ControlTrialRecord, DatasetRecord, EpochRecord, HparamSource, ModelRecord, OpenLoopRecord,
-    RecordedTrial, SolveTimes, Trajectory, TrialId, TuningReport, TuningTrialRecord,
+    RecordedTrial, SolveTimes, Trajectory, TrialId,
 };
+use super::rows::{decode_json, read_epochs, read_trials, TUNING_EPOCHS};
 
 impl Store {
     /// Dataset `key`, if recorded.
@@ -21,12 +20,12 @@ impl Store {
                 [key],
                 |row| {
                     Ok(DatasetRecord {
-                        key: row.get(0)?,
-                        path: row.get(1)?,
-                        manifest_sha256: row.get(2)?,
-                        train_rows: row.get(3)?,
-                        validation_rows: row.get(4)?,
-                        source: row.get(5)?,
+                        key: row.get("key")?,
+                        path: row.get("path")?,
+                        manifest_sha256: row.get("manifest_sha256")?,
+                        train_rows: row.get("train_rows")?,
+                        validation_rows: row.get("validation_rows")?,
+                        source: row.get("source")?,
                     })
                 },
             )
@@ -44,21 +43,21 @@ impl Store {
                  FROM models WHERE job_key = ?1",
                 [job_key],
                 |row| {
-                    let hparams: String = row.get(2)?;
+                    let hparams: String = row.get("hparams")?;
                     let record = ModelRecord {
-                        level: row.get(0)?,
-                        hparam_source: row.get(1)?,
+                        level: row.get("level")?,
+                        hparam_source: row.get("hparam_source")?,
                         hparams: serde_json::Value::Null,
-                        seed: row.get(3)?,
-                        dataset_key: row.get(4)?,
-                        epochs: row.get(5)?,
-                        best_validation_loss: row.get(6)?,
-                        best_epoch: row.get(7)?,
-                        checkpoint_path: row.get(8)?,
-                        checkpoint_sha256: row.get(9)?,
-                        state: row.get(10)?,
-                        error: row.get(11)?,
-                        seconds: row.get(12)?,
+                        seed: row.get("seed")?,
+                        dataset_key: row.get("dataset_key")?,
+                        epochs: row.get("epochs")?,
+                        best_validation_loss: row.get("best_validation_loss")?,
+                        best_epoch: row.get("best_epoch")?,
+                        checkpoint_path: row.get("checkpoint_path")?,
+                        checkpoint_sha256: row.get("checkpoint_sha256")?,
+                        state: row.get("state")?,
+                        error: row.get("error")?,
+                        seconds: row.get("seconds")?,
                     };
                     Ok((record, hparams))
                 },
@@ -121,7 +120,7 @@ impl Store {
                 "SELECT t.params FROM tuning_choices c JOIN tuning_trials t ON t.id = c.trial_id
                  WHERE c.experiment_id = ?1 AND c.level = ?2 AND c.source = ?3",
                 params![id, level, source],
-                |row| row.get(0),
+                |row| row.get("params"),
             )
             .optional()
             .map_err(StoreError::sql(self.file(), format!("read the {source} choice for level `{level}`")))?;
@@ -140,7 +139,11 @@ impl Store {
             .map_err(StoreError::sql(self.file(), &action))?;
         let rows = stmt
             .query_map([model_job], |row| {
-                Ok((row.get::<_, i64>(0)?, row.get::<_, String>(1)?, row.get::<_, Option<f64>>(2)?))
+                Ok((
+                    row.get::<_, i64>("horizon_steps")?,
+                    row.get::<_, String>("iae_per_state")?,
+                    row.get::<_, Option<f64>>(2)?,
+                ))
             })
             .map_err(StoreError::sql(self.file(), &action))?;
         let mut records = vec![];
@@ -167,7 +170,8 @@ impl Store {
                  FROM control_trials c LEFT JOIN models m ON m.id = c.model_id WHERE c.job_key = ?1",
                 [job_key],
                 |row| {
-                    let json: (Option<String>, String, String) = (row.get(4)?, row.get(14)?, row.get(16)?);
+                    let json: (Option<String>, String, String) =
+                        (row.get("iae_per_state")?, row.get("settings")?, row.get("state_names")?);
                     Ok((decode_trial(row)?, json))
                 },
             )
@@ -191,7 +195,7 @@ impl Store {
             .query_row(
                 "SELECT row_count, col_count, column_names, data FROM trajectories WHERE job_key = ?1 AND name = ?2",
                 params![job_key, name],
-                |row| Ok((row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?)),
+                |row| Ok((row.get("row_count")?, row.get("col_count")?, row.get("column_names")?, row.get("data")?)),
             )
             .optional()
             .map_err(StoreError::sql(self.file(), format!("read trajectory `{name}` of job `{job_key}`")))?;
@@ -222,7 +226,7 @@ impl Store {
         let action = format!("read the trajectories of job `{job_key}`");
         self.conn()
             .prepare("SELECT name FROM trajectories WHERE job_key = ?1 ORDER BY name")
-            .and_then(|mut stmt| stmt.query_map([job_key], |row| row.get(0))?.collect())
+            .and_then(|mut stmt| stmt.query_map([job_key], |row| row.get("name"))?.collect())
             .map_err(StoreError::sql(self.file(), action))
     }
 
@@ -235,108 +239,26 @@ impl Store {
     }
 }
 
-const TUNING_EPOCHS: &str =
-    "SELECT epoch, train_loss, validation_loss, lr, seconds FROM tuning_epochs WHERE trial_id = ?1 ORDER BY epoch";
-
-fn decode_json(file: &Path, table: &'static str, text: &str) -> Result<serde_json::Value, StoreError> {
-    serde_json::from_str(text).map_err(|e| StoreError::Decode {
-        file: file.to_path_buf(),
-        table,
-        reason: format!("`{text}` is not JSON: {e}"),
-    })
-}
-
-fn read_epochs(
-    conn: &Connection,
-    file: &Path,
-    sql: &str,
-    params: &[&dyn ToSql],
-    action: &str,
-) -> Result<Vec<EpochRecord>, StoreError> {
-    let mut stmt = conn.prepare_cached(sql).map_err(StoreError::sql(file, action))?;
-    let rows = stmt
-        .query_map(params, |row| {
-            Ok(EpochRecord {
-                epoch: row.get(0)?,
-                // NaN was stored as NULL; a training loss is always recorded, so NULL can only mean NaN.
-                train_loss: row.get::<_, Option<f64>>(1)?.unwrap_or(f64::NAN),
-                validation_loss: row.get(2)?,
-                lr: row.get(3)?,
-                seconds: row.get(4)?,
-            })
-        })
-        .map_err(StoreError::sql(file, action))?;
-    rows.collect::<Result<_, _>>().map_err(StoreError::sql(file, action))
-}
-
-/// The tuning trials matching `filter` (a condition on `tuning_trials`), by level and number, with their epochs.
-pub(super) fn read_trials(
-    conn: &Connection,
-    file: &Path,
-    filter: &str,
-    params: &[&dyn ToSql],
-    action: &str,
-) -> Result<Vec<RecordedTrial>, StoreError> {
-    let mut stmt = conn
-        .prepare(&format!(
-            "SELECT id, level, number, params, state, epochs, pruned_at, objective, error, seconds
-             FROM tuning_trials WHERE {filter} ORDER BY level, number"
-        ))
-        .map_err(StoreError::sql(file, action))?;
-    let rows = stmt
-        .query_map(params, |row| {
-            let record = TuningTrialRecord {
-                level: row.get(1)?,
-                number: row.get(2)?,
-                params: serde_json::Value::Null,
-                state: row.get(4)?,
-                epochs: row.get(5)?,
-                pruned_at: row.get(6)?,
-                objective: row.get(7)?,
-                error: row.get(8)?,
-                seconds: row.get(9)?,
-            };
-            Ok((row.get::<_, TrialId>(0)?, record, row.get::<_, String>(3)?))
-        })
-        .map_err(StoreError::sql(file, action))?;
-    let mut trials = vec![];
-    for row in rows {
-        let (id, mut record, params) = row.map_err(StoreError::sql(file, action))?;
-        record.params = decode_json(file, "tuning_trials", &params)?;
-        let epochs = read_epochs(conn, file, TUNING_EPOCHS, rusqlite::params![id], action)?;
-        let mut stmt = conn
-            .prepare_cached("SELECT step, value FROM tuning_reports WHERE trial_id = ?1 ORDER BY step")
-            .map_err(StoreError::sql(file, action))?;
-        let reports = stmt
-            .query_map([id], |row| Ok(TuningReport { step: row.get(0)?, value: row.get(1)? }))
-            .map_err(StoreError::sql(file, action))?
-            .collect::<Result<_, _>>()
-            .map_err(StoreError::sql(file, action))?;
-        trials.push(RecordedTrial { id, record, epochs, reports });
-    }
-    Ok(trials)
-}
-
 /// The plain columns of a control trial (JSON ones are decoded by the caller, outside the row callback).
 fn decode_trial(row: &Row<'_>) -> rusqlite::Result<ControlTrialRecord> {
-    let solve = match (row.get(7)?, row.get(8)?, row.get(9)?, row.get(10)?) {
+    let solve = match (row.get("solve_mean")?, row.get("solve_p50")?, row.get("solve_p99")?, row.get("solve_max")?) {
         (Some(mean), Some(p50), Some(p99), Some(max)) => Some(SolveTimes { mean, p50, p99, max }),
         _ => None,
     };
     Ok(ControlTrialRecord {
-        controller: row.get(0)?,
-        model_job: row.get(1)?,
-        steps: row.get(2)?,
-        dt: row.get(3)?,
+        controller: row.get("controller")?,
+        model_job: row.get("job_key")?,
+        steps: row.get("steps")?,
+        dt: row.get("dt")?,
         states: vec![],
         iae_per_state: None,
-        total_iae: row.get(5)?,
-        iae_time_normalized: row.get(6)?,
+        total_iae: row.get("total_iae")?,
+        iae_time_normalized: row.get("iae_time_normalized")?,
         solve,
-        on_time_fraction: row.get(11)?,
-        state: row.get(12)?,
-        error: row.get(13)?,
+        on_time_fraction: row.get("on_time_fraction")?,
+        state: row.get("state")?,
+        error: row.get("error")?,
         settings: serde_json::Value::Null,
-        seconds: row.get(15)?,
+        seconds: row.get("seconds")?,
     })
 }

@@ -11,6 +11,7 @@ mod lock;
 mod lookup;
 mod queries;
 mod records;
+mod rows;
 mod schema;
 mod table;
 mod transaction;

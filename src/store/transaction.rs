@@ -9,11 +9,11 @@ use std::path::Path;
 use rusqlite::{params, OptionalExtension, Transaction};
 
 use super::error::StoreError;
-use super::lookup::read_trials;
 use super::records::{
     floats_to_json, ControlTrialRecord, DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord,
     OpenLoopRecord, RecordedTrial, RunId, Trajectory, TrialId, TuningReport, TuningTrialRecord,
 };
+use super::rows::read_trials;
 
 /// SQLite's clock, as the schema's timestamps are written.
 pub(super) const NOW: &str = "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')";

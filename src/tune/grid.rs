@@ -3,9 +3,9 @@
 
 use std::collections::BTreeMap;
 
+use super::error::TuneError;
 use super::sampler::{SampleContext, Sampler};
 use super::space::{Param, ParamValue, SearchSpace};
-use super::study::TuneError;
 use crate::rng::Rng;
 
 /// Most grid points the sampler enumerates (its visiting order is a stored permutation).

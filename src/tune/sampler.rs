@@ -2,8 +2,9 @@
 
 use std::collections::BTreeMap;
 
+use super::error::TuneError;
 use super::space::{ParamValue, SearchSpace};
-use super::study::{Direction, TrialRecord, TuneError};
+use super::trial::{Direction, TrialRecord};
 use crate::rng::Rng;
 
 /// What a sampler sees when asked for trial `number`.

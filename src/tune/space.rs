@@ -10,9 +10,8 @@ use schemars::JsonSchema;
 use serde::de::{self, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use super::study::TuneError;
+use super::error::TuneError;
 use crate::rng::Rng;
-use crate::spec::ParamSpec;
 
 /// One hyperparameter value: what a `choice` lists, what a `fixed` parameter holds, what a trial gets.
 ///
@@ -293,18 +292,6 @@ fn float_bounds_problem(low: f64, high: f64, log: bool) -> Option<ParamProblem> 
     }
 }
 
-impl From<&ParamSpec> for Param {
-    fn from(spec: &ParamSpec) -> Self {
-        match spec {
-            ParamSpec::Choice(c) => Param::Choice(c.values.clone()),
-            ParamSpec::Int(i) => Param::Int { low: i.low, high: i.high, log: i.log },
-            ParamSpec::Uniform(u) => Param::Uniform { low: u.low, high: u.high },
-            ParamSpec::Loguniform(u) => Param::LogUniform { low: u.low, high: u.high },
-            ParamSpec::Fixed(f) => Param::Fixed(f.value.clone()),
-        }
-    }
-}
-
 /// An ordered list of named parameters; the order fixes how random draws are consumed, so it is part of what makes
 /// a seed reproducible.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -329,11 +316,6 @@ impl SearchSpace {
             }
         }
         Ok(Self { params })
-    }
-
-    /// The space a spec's `tune.space` describes, in the spec's (alphabetical) key order.
-    pub fn from_spec(space: &BTreeMap<String, ParamSpec>) -> Result<Self, TuneError> {
-        Self::new(space.iter().map(|(name, spec)| (name.clone(), Param::from(spec))).collect())
     }
 
     pub fn params(&self) -> impl Iterator<Item = (&str, &Param)> {

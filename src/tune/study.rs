@@ -1,181 +1,13 @@
 //! `Study`: the ask/tell/report API over a search space, a sampler and a scheduler, with serializable trial records
 //! from which an interrupted study is rebuilt to make the same suggestions.
 
-use std::collections::BTreeMap;
 use std::fmt;
 
-use serde::de::{self, Visitor};
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-use super::asha::{Asha, Decision, NoScheduler, Scheduler};
-use super::grid::GridSampler;
-use super::sampler::{RandomSampler, SampleContext, Sampler};
-use super::space::{ParamValue, SearchSpace};
-use super::tpe::{TpeConfig, TpeSampler};
-use crate::spec::{SamplerSpec, SchedulerSpec, TuneSpec};
-
-/// What went wrong in the tune stage; each message reads after "failed to".
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum TuneError {
-    #[error("define parameter `{name}`: `{field}` {message}")]
-    InvalidParam { name: String, field: &'static str, message: String },
-    #[error("define parameter `{name}`: the name is used twice")]
-    DuplicateParam { name: String },
-    #[error("configure the {what}: {message}")]
-    InvalidConfig { what: &'static str, message: String },
-    #[error("find trial {number}: it was never asked")]
-    UnknownTrial { number: usize },
-    #[error("{action} trial {number}: it is already finished")]
-    TrialFinished { action: &'static str, number: usize },
-    #[error("report step {step} of trial {number}: step {last} was already reported and steps must increase")]
-    StepOrder { number: usize, step: usize, last: usize },
-    #[error("read parameter `{name}` of trial {number}: the trial has no such parameter")]
-    MissingParam { number: usize, name: String },
-    #[error("read parameter `{name}` of trial {number} as {expected}: its value is `{found}`")]
-    WrongType { number: usize, name: String, expected: &'static str, found: String },
-    #[error("suggest trial {number}: all {size} grid points are used (a grid visits each point once)")]
-    GridExhausted { number: usize, size: usize },
-    #[error("build the grid: its {size} points are more than the {limit} it enumerates (use tpe or random)")]
-    GridTooLarge { size: u128, limit: usize },
-    #[error("resume the study from trial {number}: {message}")]
-    Resume { number: usize, message: String },
-}
-
-/// Whether the objective is minimized or maximized.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Direction {
-    #[default]
-    Minimize,
-    Maximize,
-}
-
-impl Direction {
-    /// `value` turned into a loss (lower is better); NaN counts as the worst loss.
-    pub(crate) fn loss(self, value: f64) -> f64 {
-        let loss = match self {
-            Direction::Minimize => value,
-            Direction::Maximize => -value,
-        };
-        if loss.is_nan() {
-            f64::INFINITY
-        } else {
-            loss
-        }
-    }
-}
-
-/// How a trial ended.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TrialResult {
-    /// Trained to the end; the objective value.
-    Complete(#[serde(with = "real")] f64),
-    /// Stopped early by the scheduler; the objective at the last reported step.
-    Pruned(#[serde(with = "real")] f64),
-    /// Crashed or diverged; why.
-    Failed(String),
-}
-
-/// A trial's state, derived from its record.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TrialState {
-    /// Asked and not yet told.
-    Running,
-    Complete,
-    Pruned,
-    Failed,
-}
-
-/// One reported point of a trial's learning curve.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Intermediate {
-    /// Epochs trained.
-    pub step: usize,
-    #[serde(with = "real")]
-    pub value: f64,
-}
-
-/// Everything a study knows about one trial; what the results database stores and [`Study::resume`] reads back.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrialRecord {
-    pub number: usize,
-    pub params: BTreeMap<String, ParamValue>,
-    /// Reported learning-curve points, in report order (steps increasing).
-    #[serde(default)]
-    pub intermediate: Vec<Intermediate>,
-    /// `None` while the trial runs.
-    #[serde(default)]
-    pub result: Option<TrialResult>,
-}
-
-impl TrialRecord {
-    pub fn state(&self) -> TrialState {
-        match self.result {
-            None => TrialState::Running,
-            Some(TrialResult::Complete(_)) => TrialState::Complete,
-            Some(TrialResult::Pruned(_)) => TrialState::Pruned,
-            Some(TrialResult::Failed(_)) => TrialState::Failed,
-        }
-    }
-
-    /// The objective of a complete trial, or the last value of a pruned one.
-    pub fn value(&self) -> Option<f64> {
-        match self.result {
-            Some(TrialResult::Complete(v) | TrialResult::Pruned(v)) => Some(v),
-            _ => None,
-        }
-    }
-
-    /// The trial's parameters with typed getters.
-    pub fn trial(&self) -> Trial {
-        Trial { number: self.number, params: self.params.clone() }
-    }
-}
-
-/// A suggested configuration: what a worker trains.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Trial {
-    pub number: usize,
-    pub params: BTreeMap<String, ParamValue>,
-}
-
-impl Trial {
-    fn param(&self, name: &str) -> Result<&ParamValue, TuneError> {
-        self.params.get(name).ok_or_else(|| TuneError::MissingParam { number: self.number, name: name.to_string() })
-    }
-
-    fn wrong(&self, name: &str, expected: &'static str, found: &ParamValue) -> TuneError {
-        TuneError::WrongType { number: self.number, name: name.to_string(), expected, found: found.to_string() }
-    }
-
-    /// A numeric parameter as a float (integers convert).
-    pub fn f64(&self, name: &str) -> Result<f64, TuneError> {
-        let v = self.param(name)?;
-        v.as_f64().ok_or_else(|| self.wrong(name, "a number", v))
-    }
-
-    pub fn i64(&self, name: &str) -> Result<i64, TuneError> {
-        let v = self.param(name)?;
-        v.as_i64().ok_or_else(|| self.wrong(name, "an integer", v))
-    }
-
-    /// A non-negative integer parameter (layer counts, widths, batch sizes).
-    pub fn usize(&self, name: &str) -> Result<usize, TuneError> {
-        let v = self.param(name)?;
-        v.as_i64().and_then(|n| usize::try_from(n).ok()).ok_or_else(|| self.wrong(name, "a non-negative integer", v))
-    }
-
-    pub fn str(&self, name: &str) -> Result<&str, TuneError> {
-        let v = self.param(name)?;
-        v.as_str().ok_or_else(|| self.wrong(name, "a string", v))
-    }
-
-    pub fn bool(&self, name: &str) -> Result<bool, TuneError> {
-        let v = self.param(name)?;
-        v.as_bool().ok_or_else(|| self.wrong(name, "a boolean", v))
-    }
-}
+use super::asha::{Decision, Scheduler};
+use super::error::TuneError;
+use super::sampler::{SampleContext, Sampler};
+use super::space::SearchSpace;
+use super::trial::{Direction, Intermediate, Trial, TrialRecord, TrialResult, TrialState};
 
 /// An optimization study: hand out trials, take their learning curves and results, and steer the sampler.
 ///
@@ -213,37 +45,19 @@ impl Study {
         Self { space, sampler: Box::new(sampler), scheduler: Box::new(scheduler), direction, seed, trials: Vec::new() }
     }
 
-    /// The study a spec's `tune:` section describes (every objective there is minimized).
-    pub fn from_spec(spec: &TuneSpec, seed: u64) -> Result<Self, TuneError> {
-        let (space, sampler, scheduler) = Self::parts_from_spec(spec)?;
-        Ok(Self { space, sampler, scheduler, direction: Direction::Minimize, seed, trials: Vec::new() })
-    }
-
-    /// [`Study::from_spec`], continued from stored records (see [`Study::resume`]).
-    pub fn resume_from_spec(spec: &TuneSpec, seed: u64, records: Vec<TrialRecord>) -> Result<Self, TuneError> {
-        let (space, sampler, scheduler) = Self::parts_from_spec(spec)?;
-        let mut study = Self { space, sampler, scheduler, direction: Direction::Minimize, seed, trials: Vec::new() };
+    /// An empty study over boxed parts (a sampler and scheduler chosen at run time), continued from `records` as
+    /// [`Study::resume`] does.
+    pub fn resume_boxed(
+        space: SearchSpace,
+        sampler: Box<dyn Sampler>,
+        scheduler: Box<dyn Scheduler>,
+        direction: Direction,
+        seed: u64,
+        records: Vec<TrialRecord>,
+    ) -> Result<Self, TuneError> {
+        let mut study = Self { space, sampler, scheduler, direction, seed, trials: Vec::new() };
         study.restore(records)?;
         Ok(study)
-    }
-
-    #[allow(clippy::type_complexity)]
-    fn parts_from_spec(spec: &TuneSpec) -> Result<(SearchSpace, Box<dyn Sampler>, Box<dyn Scheduler>), TuneError> {
-        let space = SearchSpace::from_spec(&spec.space)?;
-        let sampler: Box<dyn Sampler> = match &spec.sampler {
-            SamplerSpec::Tpe(t) => Box::new(TpeSampler::new(TpeConfig {
-                startup_trials: t.startup_trials,
-                candidates: t.candidates,
-                multivariate: t.multivariate,
-            })?),
-            SamplerSpec::Random(_) => Box::new(RandomSampler),
-            SamplerSpec::Grid(g) => Box::new(GridSampler::new(g.points)?),
-        };
-        let scheduler: Box<dyn Scheduler> = match &spec.scheduler {
-            SchedulerSpec::Asha(a) => Box::new(Asha::new(a.grace_period, a.reduction_factor, spec.max_epochs)?),
-            SchedulerSpec::None(_) => Box::new(NoScheduler),
-        };
-        Ok((space, sampler, scheduler))
     }
 
     /// A study continued from `records` (trials numbered `0..n`, in any order): numbering goes on from `n`, the
@@ -354,63 +168,10 @@ impl Study {
     }
 }
 
-/// Serde for `f64` that keeps NaN and infinities (JSON has no literal for them): finite values as numbers, the
-/// rest as the strings `"NaN"`, `"inf"` and `"-inf"`. Diverged trainings report exactly such values.
-mod real {
-    use super::*;
-
-    pub fn serialize<S: Serializer>(x: &f64, serializer: S) -> Result<S::Ok, S::Error> {
-        if x.is_finite() {
-            serializer.serialize_f64(*x)
-        } else if x.is_nan() {
-            serializer.serialize_str("NaN")
-        } else if *x > 0.0 {
-            serializer.serialize_str("inf")
-        } else {
-            serializer.serialize_str("-inf")
-        }
-    }
-
-    struct RealVisitor;
-
-    impl Visitor<'_> for RealVisitor {
-        type Value = f64;
-
-        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-            f.write_str("a number, \"NaN\", \"inf\" or \"-inf\"")
-        }
-
-        fn visit_f64<E: de::Error>(self, x: f64) -> Result<f64, E> {
-            Ok(x)
-        }
-
-        fn visit_i64<E: de::Error>(self, n: i64) -> Result<f64, E> {
-            Ok(n as f64)
-        }
-
-        fn visit_u64<E: de::Error>(self, n: u64) -> Result<f64, E> {
-            Ok(n as f64)
-        }
-
-        fn visit_str<E: de::Error>(self, s: &str) -> Result<f64, E> {
-            match s {
-                "NaN" => Ok(f64::NAN),
-                "inf" => Ok(f64::INFINITY),
-                "-inf" => Ok(f64::NEG_INFINITY),
-                _ => Err(E::invalid_value(de::Unexpected::Str(s), &self)),
-            }
-        }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
-        deserializer.deserialize_any(RealVisitor)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tune::{Asha, GridSampler, NoScheduler, RandomSampler, TpeConfig, TpeSampler};
+    use crate::tune::{Asha, NoScheduler, ParamValue, RandomSampler, TpeConfig, TpeSampler};
 
     fn space() -> SearchSpace {
         SearchSpace::builder()
@@ -575,24 +336,5 @@ mod tests {
         assert_eq!(back.result, Some(TrialResult::Pruned(f64::NEG_INFINITY)));
         let running: TrialRecord = serde_json::from_str(r#"{"number": 3, "params": {"x": 1}}"#).unwrap();
         assert_eq!(running.state(), TrialState::Running);
-    }
-
-    #[test]
-    fn from_spec_builds_the_described_study() {
-        let text = "sampler: {kind: grid, points: 2}\nscheduler: {kind: none}\ntrials: 4\nmax_epochs: 5\nspace:\n  a: {kind: choice, values: [x, y]}\n  b: {kind: uniform, low: 0, high: 1}\n";
-        let spec: TuneSpec = serde_yaml::from_str(text).unwrap();
-        let mut study = Study::from_spec(&spec, 0).unwrap();
-        let mut seen: Vec<(String, f64)> = (0..4)
-            .map(|_| {
-                let t = study.ask().unwrap();
-                (t.str("a").unwrap().to_string(), t.f64("b").unwrap())
-            })
-            .collect();
-        seen.sort_by(|x, y| x.partial_cmp(y).unwrap());
-        let expected: Vec<(String, f64)> =
-            vec![("x".into(), 0.0), ("x".into(), 1.0), ("y".into(), 0.0), ("y".into(), 1.0)];
-        assert_eq!(seen, expected);
-        assert!(matches!(study.ask(), Err(TuneError::GridExhausted { number: 4, size: 4 })));
-        let _ = GridSampler::new(2).unwrap();
     }
 }

@@ -4,9 +4,10 @@
 
 use std::collections::BTreeMap;
 
+use super::error::TuneError;
 use super::sampler::{SampleContext, Sampler};
 use super::space::{Param, ParamValue, SearchSpace};
-use super::study::{Direction, TrialRecord, TrialResult, TrialState, TuneError};
+use super::trial::{Direction, TrialRecord, TrialResult, TrialState};
 use crate::rng::Rng;
 
 /// Weight of the prior component (the whole-range kernel) relative to one trial's kernel.

@@ -1,18 +1,18 @@
 //! The control stage: the closed-loop trials of each configuration's models (NEMPC), and the baselines (differential PID
 //! with tuned gains, analytical NEMPC), each recorded with its IAE, solve times and trajectory.
 
-use std::ops::ControlFlow;
 use std::time::Instant;
 
 use serde::Serialize;
 
 use rayon::prelude::*;
 
-use crate::control::{run_trials, states_of_interest, tune_pid, Gains, Pid, Reference, TrialResult, TrialStatus};
+use crate::control::{run_trials, tune_pid, Gains, Pid, TrialResult, TrialStatus};
 use crate::hash::content_key;
+use crate::pipeline::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
+use crate::pipeline::interrupt::stop_if_interrupted;
 use crate::pipeline::jobs::{
-    or_fail, reusable, source_name, stop_if_interrupted, unless_interrupted, Configuration, Context, Outputs, Stop,
-    Trouble,
+    or_fail, reusable, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble,
 };
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::progress::Progress;
@@ -39,26 +39,6 @@ pub struct ControlEnv<'a> {
     pub redo: bool,
 }
 
-/// The control task every trial of an experiment shares.
-pub struct Task {
-    pub plant: Box<dyn Plant>,
-    pub states: Vec<usize>,
-    pub reference: Reference,
-    pub x0: Vec<f64>,
-}
-
-impl Task {
-    pub fn new(spec: &ExperimentSpec, spec_dir: &std::path::Path) -> Result<Self, crate::Error> {
-        let plant = crate::plant::build(&spec.plant);
-        let states =
-            states_of_interest(&spec.control, plant.as_ref()).map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        let reference = Reference::new(&spec.control.reference, plant.as_ref(), &states, spec_dir)
-            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        let x0 = plant.default_state();
-        Ok(Self { plant, states, reference, x0 })
-    }
-}
-
 #[derive(Serialize)]
 struct BaselineKey<'a> {
     format: u32,
@@ -80,11 +60,6 @@ pub fn baseline_key(spec: &ExperimentSpec, controller: &str) -> String {
         seed: spec.seed,
     };
     format!("baseline/{controller}/{}", content_key(&k))
-}
-
-/// The seed of the control trials' measurement noise.
-fn control_seed(spec: &ExperimentSpec) -> u64 {
-    crate::rng::Rng::new(spec.seed).fork(streams::CONTROL).next_u64()
 }
 
 /// Tunes the differential PID's gains on the task (when `control.pid.tune`), runs it and records it.
@@ -112,7 +87,7 @@ pub fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool
         let result = run_trials(plant, &mut pid, c, &task.reference, &task.states, &task.x0, seed)?;
         Ok::<_, crate::control::ControlError>((gains, tuning, result))
     })();
-    let (gains, tuning, result) = or_fail(store, &key, outcome.map_err(|e| crate::Error::Run(e.to_string())))?;
+    let (gains, tuning, result) = or_fail(store, &key, outcome.map_err(crate::Error::from))?;
     let settings = serde_json::json!({
         "kp": gains.kp, "ki": gains.ki, "kd": gains.kd,
         "derivative_filter": c.pid.derivative_filter,
@@ -265,7 +240,7 @@ pub fn nempc_job(
         return Ok(ControlOutcome { trials: jobs.len(), failed: 0, reused: true });
     }
     if jobs.is_empty() {
-        return Err(crate::Error::Run("no trained model to control (all diverged?)".into()));
+        return Err(crate::Error::Missing("no trained model to control (all diverged?)".into()));
     }
     store.begin_job(&key, JobKind::Control, run)?;
     let start = format!("NEMPC with {} models", jobs.len());
@@ -332,7 +307,7 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     let bar = env.progress.job("baseline analytical", spec.control.steps() as u64, "NEMPC on the true plant");
     let started = Instant::now();
     let c = &spec.control;
-    let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(crate::plant::build(&spec.plant));
+    let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(spec.plant.build());
     let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
     let seeds = [crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(streams::ANALYTICAL).next_u64()];
     let outcome = nempc_trials(spec, task, Box::new(model), &seeds, &mut |done, steps| {
@@ -348,39 +323,6 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     })?;
     bar.finish(format!("NEMPC IAE {:.3} in {seconds:.1} s", results[0].iae.total));
     Ok(false)
-}
-
-/// The NEMPC seeds of a configuration's `trials` models, model k's from the experiment seed and k: `moldy control`
-/// with a study's checkpoints in its order repeats the study's trials.
-pub fn nempc_seeds(spec: &ExperimentSpec, trials: usize) -> Vec<u64> {
-    (0..trials).map(|k| crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(k as u64).next_u64()).collect()
-}
-
-/// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task;
-/// `observer` sees every step and may stop the trials (`Error::Interrupted`).
-pub fn nempc_trials(
-    spec: &ExperimentSpec,
-    task: &Task,
-    model: Box<dyn crate::control::RolloutModel>,
-    seeds: &[u64],
-    observer: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
-) -> Result<Vec<TrialResult>, crate::Error> {
-    let c = &spec.control;
-    let mut nempc = crate::control::Nempc::new(model, c, task.plant.bounds(), &task.states, seeds)
-        .map_err(|e| crate::Error::BadInput(e.to_string()))?;
-    let closed_loop = crate::control::ClosedLoop {
-        plant: task.plant.as_ref(),
-        spec: c,
-        reference: &task.reference,
-        states: &task.states,
-        x0: &task.x0,
-    };
-    // One noise stream per trial, as `run_trials` gives them.
-    let streams: Vec<u64> = (0..crate::control::Controller::trials(&nempc) as u64).collect();
-    closed_loop.run_observed(&mut nempc, control_seed(spec), &streams, observer).map_err(|e| match e {
-        crate::control::ControlError::Stopped { .. } => crate::Error::Interrupted,
-        e => crate::Error::Run(e.to_string()),
-    })
 }
 
 /// Runs the baselines, then every trained configuration's NEMPC trials in parallel.

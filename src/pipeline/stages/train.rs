@@ -12,12 +12,12 @@ use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::interrupt;
 use crate::pipeline::jobs::{
     epoch_record, level_train, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop,
-    Trouble, JOB_FORMAT,
+    TrainOutcome, Trouble, JOB_FORMAT,
 };
-use crate::pipeline::params::with_params;
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::training::{train_configuration, TrainingReport};
+use crate::spec::with_params;
 use crate::spec::{Source, TrainSpec};
 use crate::store::{HparamSource, JobKind, JobState, ModelRecord, ModelState, Store};
 use crate::tune::ParamValue;
@@ -60,14 +60,6 @@ pub(in crate::pipeline) fn run(
     Ok(StageOutcome::Done(train_summary.join("; ")))
 }
 
-/// What a train job left.
-pub struct TrainOutcome {
-    pub reused: bool,
-    /// The train job's key.
-    pub key: String,
-    pub model_jobs: Vec<String>,
-}
-
 #[derive(Serialize)]
 struct TrainKey<'a> {
     format: u32,
@@ -89,14 +81,16 @@ fn train_job(
     let spec = cx.spec();
     let base = level_train(spec, c.value.as_ref())?;
     let params = match c.source {
-        Source::Tuned => tuned.get(&c.level).cloned().ok_or_else(|| crate::Error::Run("its tuning failed".into()))?,
+        Source::Tuned => {
+            tuned.get(&c.level).cloned().ok_or_else(|| crate::Error::Missing("its tuning failed".into()))?
+        }
         Source::Uniform => match spec.study.as_ref().and_then(|s| s.uniform_from.as_ref().map(|f| (s, f))) {
             Some((study, from)) => {
                 let from_level = format!("{}={from}", study.factor);
                 let mut p = tuned
                     .get(&from_level)
                     .cloned()
-                    .ok_or_else(|| crate::Error::Run(format!("tuning {from_level} failed")))?;
+                    .ok_or_else(|| crate::Error::Missing(format!("tuning {from_level} failed")))?;
                 // The uniform set never overrides the factor itself.
                 p.remove(&study.factor);
                 p

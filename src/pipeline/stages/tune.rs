@@ -16,10 +16,10 @@ use crate::pipeline::jobs::{
     epoch_record, level_train, render_params, unless_interrupted, Context, Outputs, Params, Stop, Trouble, JOB_FORMAT,
 };
 use crate::pipeline::log::log;
-use crate::pipeline::params::with_params;
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::training::member_seed;
+use crate::spec::with_params;
 use crate::spec::{ExperimentSpec, Source, TrainSpec, TuneSpec};
 use crate::store::{EpochRecord, HparamSource, JobKind, Store, TrialState, TuningReport, TuningTrialRecord};
 use crate::tune::{Decision, Intermediate, ParamValue, Study, TrialRecord, TrialResult};
@@ -126,17 +126,16 @@ fn tune_job(
     };
     let from_reports = !cx.objective.is_validation_loss();
     let records: Vec<TrialRecord> =
-        recorded.iter().map(|t| to_trial_record(t, from_reports)).collect::<Result<_, _>>()?;
+        recorded.iter().map(|t| to_trial_record(t, from_reports, &cx.db)).collect::<Result<_, _>>()?;
     let study_seed =
         spec.seed ^ content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
     let resumed = records.len();
-    let mut study =
-        Study::resume_from_spec(tune, study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    let mut study = tune.study(study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))?;
     if done {
         cx.progress.reused(1);
         let best = study
             .best_trial()
-            .ok_or_else(|| crate::Error::Run(format!("tuning {level} recorded no complete trial")))?;
+            .ok_or_else(|| crate::Error::Missing(format!("tuning {level} recorded no complete trial")))?;
         return Ok(best.params.clone());
     }
     let started = Instant::now();
@@ -161,7 +160,7 @@ fn tune_job(
             match queue.pop_front() {
                 Some(t) => batch.push(t),
                 None => {
-                    let t = study.ask().map_err(|e| crate::Error::Run(e.to_string()))?;
+                    let t = study.ask()?;
                     batch.push((t.number, t.params));
                 }
             }
@@ -180,8 +179,10 @@ fn tune_job(
             run_trials(cx, &key, level, &base, tune, &mut study, group, &waiting)?;
         }
     }
-    let best =
-        study.best_trial().cloned().ok_or_else(|| crate::Error::Run(format!("tuning {level}: every trial failed")))?;
+    let best = study
+        .best_trial()
+        .cloned()
+        .ok_or_else(|| crate::Error::Missing(format!("tuning {level}: every trial failed")))?;
     store.transaction(|tx| {
         let trials = tx.resume_study(&key, level)?;
         if let Some(t) = trials.iter().find(|t| t.record.number == best.number as i64) {
@@ -282,9 +283,7 @@ fn run_trials(
         match with_params(base, params) {
             Ok(t) => members.push((*number, params, TrainSpec { epochs: tune.max_epochs, seeds: 1, ..t })),
             Err(reason) => {
-                study
-                    .tell(*number, TrialResult::Failed(reason.clone()))
-                    .map_err(|e| crate::Error::Run(e.to_string()))?;
+                study.tell(*number, TrialResult::Failed(reason.clone()))?;
                 failed.push(Outcome { error: Some(reason), ..outcome(*number, params, TrialState::Failed) });
             }
         }
@@ -343,8 +342,7 @@ fn run_trials(
         cx.plan.device,
         &mut observer,
         crate::model::Engine::Auto,
-    )
-    .map_err(|e| crate::Error::Run(e.to_string()))?;
+    )?;
     if interrupt::requested() || matches!(failure, Some(crate::Error::Interrupted)) {
         // Left `running`: the next run redoes these trials with their own parameters.
         return Err(crate::Error::Interrupted);
@@ -380,7 +378,7 @@ fn run_trials(
             TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
             TrialResult::Failed(_) => None,
         };
-        study.tell(*number, result).map_err(|e| crate::Error::Run(e.to_string()))?;
+        study.tell(*number, result)?;
         outcomes.push(Outcome {
             number: *number,
             params,
@@ -410,10 +408,18 @@ fn rung_epochs(tune: &TuneSpec) -> Vec<usize> {
 
 /// Rebuilds a study's trial from its database rows; its reports to the scheduler are its validation losses, or
 /// (`from_reports`, for the IAE objectives) the values recorded in `tuning_reports`.
-fn to_trial_record(t: &crate::store::RecordedTrial, from_reports: bool) -> Result<TrialRecord, crate::Error> {
+fn to_trial_record(
+    t: &crate::store::RecordedTrial,
+    from_reports: bool,
+    db: &std::path::Path,
+) -> Result<TrialRecord, crate::Error> {
     let r = &t.record;
-    let params: BTreeMap<String, ParamValue> = serde_json::from_value(r.params.clone())
-        .map_err(|e| crate::Error::Run(format!("read tuning trial {} of `{}`: {e}", r.number, r.level)))?;
+    let params: BTreeMap<String, ParamValue> =
+        serde_json::from_value(r.params.clone()).map_err(|e| crate::store::StoreError::Decode {
+            file: db.to_path_buf(),
+            table: "tuning_trials",
+            reason: format!("the parameters of trial {} of `{}`: {e}", r.number, r.level),
+        })?;
     let intermediate = if from_reports {
         t.reports.iter().map(|p| Intermediate { step: p.step as usize, value: p.value.unwrap_or(f64::NAN) }).collect()
     } else {
@@ -472,7 +478,7 @@ mod tests {
             ],
             reports: vec![],
         };
-        let record = to_trial_record(&trial, false).unwrap();
+        let record = to_trial_record(&trial, false, std::path::Path::new("t.sqlite")).unwrap();
         let steps: Vec<(usize, f64)> = record.intermediate.iter().map(|i| (i.step, i.value)).collect();
         assert_eq!(steps, [(1, 0.4), (2, 0.2)]);
         assert!(matches!(record.result, Some(TrialResult::Failed(_))));

@@ -7,8 +7,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::train::TrainOutcome;
 use crate::hash::content_key;
+use crate::pipeline::jobs::TrainOutcome;
 use crate::pipeline::jobs::{
     or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble, JOB_FORMAT,
 };

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::spec::TrainSpec;
+use super::train::TrainSpec;
 use crate::tune::ParamValue;
 
 /// `train` with option `name` set to `value`; the error says why the value does not fit.

@@ -1,0 +1,151 @@
+//! A check of the module graph: lower layers never import higher ones, so no two modules import each other,
+//! directly or around a loop. Read from the sources, the way `grep` would, so that a cycle fails `cargo test`.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// Module name → the sibling modules its code (tests left out) names.
+type Graph = BTreeMap<String, BTreeSet<String>>;
+
+/// The code of a file without its `#[cfg(test)]` tail and its comments.
+fn code(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let text = text.split("#[cfg(test)]").next().unwrap_or_default();
+    text.lines().map(|l| l.split("//").next().unwrap_or_default()).collect::<Vec<_>>().join("\n")
+}
+
+/// Every path `prefix::a::b…` in `text`, as its segments after the prefix.
+fn paths_after<'a>(text: &'a str, prefix: &'a str) -> impl Iterator<Item = Vec<String>> + 'a {
+    text.match_indices(prefix).filter_map(move |(i, _)| {
+        // A longer path that merely ends in the prefix (`a::crate::`) is not one.
+        if text[..i].ends_with(|c: char| c.is_ascii_alphanumeric() || c == '_' || c == ':') {
+            return None;
+        }
+        let rest = &text[i + prefix.len()..];
+        let path: String = rest.chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_' || *c == ':').collect();
+        let segments: Vec<String> = path.split("::").filter(|s| !s.is_empty()).map(str::to_string).collect();
+        (!segments.is_empty()).then_some(segments)
+    })
+}
+
+/// The files of `dir` (recursively) by module path relative to `dir`, e.g. `store/lookup`.
+fn files(dir: &Path, prefix: &str, out: &mut Vec<(String, PathBuf)>) {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| e.path()).collect();
+    entries.sort();
+    for path in entries {
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string();
+        if path.is_dir() {
+            files(&path, &format!("{prefix}{stem}/"), out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push((format!("{prefix}{stem}"), path));
+        }
+    }
+}
+
+/// A cycle of `graph`, if it has one.
+fn cycle(graph: &Graph) -> Option<Vec<String>> {
+    fn visit(n: &str, g: &Graph, state: &mut BTreeMap<String, u8>, path: &mut Vec<String>) -> Option<Vec<String>> {
+        match state.get(n) {
+            Some(1) => return Some(path[path.iter().position(|p| p == n)?..].to_vec()),
+            Some(2) => return None,
+            _ => {}
+        }
+        state.insert(n.to_string(), 1);
+        path.push(n.to_string());
+        for m in g.get(n).into_iter().flatten() {
+            if let Some(c) = visit(m, g, state, path) {
+                return Some(c);
+            }
+        }
+        path.pop();
+        state.insert(n.to_string(), 2);
+        None
+    }
+    let mut state = BTreeMap::new();
+    graph.keys().find_map(|n| visit(n, graph, &mut state, &mut Vec::new()))
+}
+
+/// For the crate and each of its folders, the graph of that folder's direct children (files and subfolders):
+/// an edge where a child's code names another child, by `crate::…`, `super::…` or `self::…` paths.
+fn graphs(src: &Path) -> Vec<(String, Graph)> {
+    let mut all = Vec::new();
+    files(src, "", &mut all);
+    // Module paths: `store/mod` is `store`, `lib` and `main` are the crate root.
+    let module = |file: &str| -> Vec<String> {
+        let mut m: Vec<String> = file.split('/').map(str::to_string).collect();
+        if matches!(m.last().map(String::as_str), Some("mod" | "lib" | "main")) {
+            m.pop();
+        }
+        m
+    };
+    let mut edges: Vec<(Vec<String>, Vec<String>)> = Vec::new();
+    for (file, path) in &all {
+        let text = code(path);
+        let me = module(file);
+        // `super` of a file `a/b.rs` is `a`; of `a/mod.rs` (module `a`) it is the crate.
+        let parent: Vec<String> = me[..me.len().saturating_sub(1)].to_vec();
+        for p in paths_after(&text, "crate::") {
+            edges.push((me.clone(), p));
+        }
+        for p in paths_after(&text, "super::") {
+            let mut base = parent.clone();
+            let mut rest = p.as_slice();
+            while rest.first().is_some_and(|s| s == "super") {
+                base.pop();
+                rest = &rest[1..];
+            }
+            base.extend_from_slice(rest);
+            edges.push((me.clone(), base));
+        }
+        for p in paths_after(&text, "self::") {
+            edges.push((me.clone(), me.iter().cloned().chain(p).collect()));
+        }
+    }
+    let modules: BTreeSet<Vec<String>> = all.iter().map(|(f, _)| module(f)).collect();
+    let folders: BTreeSet<Vec<String>> =
+        modules.iter().flat_map(|m| (0..m.len()).map(move |k| m[..k].to_vec())).collect();
+    let mut out = Vec::new();
+    for folder in folders {
+        let child =
+            |m: &[String]| (m.len() > folder.len() && m[..folder.len()] == folder[..]).then(|| m[folder.len()].clone());
+        let mut graph = Graph::new();
+        for (from, to) in &edges {
+            let (Some(a), Some(b)) = (child(from), child(to)) else { continue };
+            // `crate::Error` is the root's `error` module; only names of real modules count.
+            let b = if folder.is_empty() && b == "Error" { "error".to_string() } else { b };
+            let mut target = folder.clone();
+            target.push(b.clone());
+            if a != b && modules.iter().any(|m| m.starts_with(&target)) {
+                graph.entry(a).or_default().insert(b);
+            }
+        }
+        out.push((if folder.is_empty() { "the crate".to_string() } else { folder.join("::") }, graph));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_module_imports_one_that_imports_it_back() {
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let graphs = graphs(&src);
+        assert!(graphs[0].1.len() > 10, "the crate's modules were not found under {}", src.display());
+        assert!(graphs.iter().any(|(scope, g)| scope == "pipeline" && g.len() > 5), "{graphs:?}");
+        for (scope, graph) in &graphs {
+            assert_eq!(cycle(graph), None, "an import cycle among the modules of {scope}");
+        }
+    }
+
+    #[test]
+    fn the_check_finds_a_cycle_where_there_is_one() {
+        let mut g = Graph::new();
+        g.entry("a".into()).or_default().insert("b".into());
+        g.entry("b".into()).or_default().insert("c".into());
+        assert_eq!(cycle(&g), None);
+        g.entry("c".into()).or_default().insert("a".into());
+        assert_eq!(cycle(&g), Some(vec!["a".to_string(), "b".to_string(), "c".to_string()]));
+    }
+}

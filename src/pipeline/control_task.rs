@@ -1,0 +1,68 @@
+//! The control task of an experiment (its plant, states of interest, reference and start) and NEMPC trials on it:
+//! what the control stage, tuning's closed-loop objective and `moldy control` share, so that the same
+//! checkpoints give the same trials from each.
+
+use std::ops::ControlFlow;
+
+use crate::control::{states_of_interest, Reference, TrialResult};
+use crate::plant::Plant;
+use crate::rng::streams;
+use crate::spec::ExperimentSpec;
+
+/// The control task every trial of an experiment shares.
+pub struct Task {
+    pub plant: Box<dyn Plant>,
+    pub states: Vec<usize>,
+    pub reference: Reference,
+    pub x0: Vec<f64>,
+}
+
+impl Task {
+    pub fn new(spec: &ExperimentSpec, spec_dir: &std::path::Path) -> Result<Self, crate::Error> {
+        let plant = spec.plant.build();
+        let states =
+            states_of_interest(&spec.control, plant.as_ref()).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        let reference = Reference::new(&spec.control.reference, plant.as_ref(), &states, spec_dir)
+            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        let x0 = plant.default_state();
+        Ok(Self { plant, states, reference, x0 })
+    }
+}
+
+/// The seed of the control trials' measurement noise.
+pub(super) fn control_seed(spec: &ExperimentSpec) -> u64 {
+    crate::rng::Rng::new(spec.seed).fork(streams::CONTROL).next_u64()
+}
+
+/// The NEMPC seeds of a configuration's `trials` models, model k's from the experiment seed and k: `moldy control`
+/// with a study's checkpoints in its order repeats the study's trials.
+pub fn nempc_seeds(spec: &ExperimentSpec, trials: usize) -> Vec<u64> {
+    (0..trials).map(|k| crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(k as u64).next_u64()).collect()
+}
+
+/// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task;
+/// `observer` sees every step and may stop the trials (`Error::Interrupted`).
+pub fn nempc_trials(
+    spec: &ExperimentSpec,
+    task: &Task,
+    model: Box<dyn crate::control::RolloutModel>,
+    seeds: &[u64],
+    observer: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
+) -> Result<Vec<TrialResult>, crate::Error> {
+    let c = &spec.control;
+    let mut nempc = crate::control::Nempc::new(model, c, task.plant.bounds(), &task.states, seeds)
+        .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    let closed_loop = crate::control::ClosedLoop {
+        plant: task.plant.as_ref(),
+        spec: c,
+        reference: &task.reference,
+        states: &task.states,
+        x0: &task.x0,
+    };
+    // One noise stream per trial, as `run_trials` gives them.
+    let streams: Vec<u64> = (0..crate::control::Controller::trials(&nempc) as u64).collect();
+    closed_loop.run_observed(&mut nempc, control_seed(spec), &streams, observer).map_err(|e| match e {
+        crate::control::ControlError::Stopped { .. } => crate::Error::Interrupted,
+        e => crate::Error::Control(e),
+    })
+}

@@ -1,0 +1,91 @@
+//! Row decoders shared by the store's reads and its transactions: epochs and tuning trials come back the same way
+//! whether a query or a read-then-write transaction asks. Columns are read by name, never by position.
+
+use std::path::Path;
+
+use rusqlite::{Connection, ToSql};
+
+use super::error::StoreError;
+use super::records::{EpochRecord, RecordedTrial, TrialId, TuningReport, TuningTrialRecord};
+
+pub(super) const TUNING_EPOCHS: &str =
+    "SELECT epoch, train_loss, validation_loss, lr, seconds FROM tuning_epochs WHERE trial_id = ?1 ORDER BY epoch";
+
+pub(super) fn decode_json(file: &Path, table: &'static str, text: &str) -> Result<serde_json::Value, StoreError> {
+    serde_json::from_str(text).map_err(|e| StoreError::Decode {
+        file: file.to_path_buf(),
+        table,
+        reason: format!("`{text}` is not JSON: {e}"),
+    })
+}
+
+pub(super) fn read_epochs(
+    conn: &Connection,
+    file: &Path,
+    sql: &str,
+    params: &[&dyn ToSql],
+    action: &str,
+) -> Result<Vec<EpochRecord>, StoreError> {
+    let mut stmt = conn.prepare_cached(sql).map_err(StoreError::sql(file, action))?;
+    let rows = stmt
+        .query_map(params, |row| {
+            Ok(EpochRecord {
+                epoch: row.get("epoch")?,
+                // NaN was stored as NULL; a training loss is always recorded, so NULL can only mean NaN.
+                train_loss: row.get::<_, Option<f64>>(1)?.unwrap_or(f64::NAN),
+                validation_loss: row.get("validation_loss")?,
+                lr: row.get("lr")?,
+                seconds: row.get("seconds")?,
+            })
+        })
+        .map_err(StoreError::sql(file, action))?;
+    rows.collect::<Result<_, _>>().map_err(StoreError::sql(file, action))
+}
+
+/// The tuning trials matching `filter` (a condition on `tuning_trials`), by level and number, with their epochs.
+pub(super) fn read_trials(
+    conn: &Connection,
+    file: &Path,
+    filter: &str,
+    params: &[&dyn ToSql],
+    action: &str,
+) -> Result<Vec<RecordedTrial>, StoreError> {
+    let mut stmt = conn
+        .prepare(&format!(
+            "SELECT id, level, number, params, state, epochs, pruned_at, objective, error, seconds
+             FROM tuning_trials WHERE {filter} ORDER BY level, number"
+        ))
+        .map_err(StoreError::sql(file, action))?;
+    let rows = stmt
+        .query_map(params, |row| {
+            let record = TuningTrialRecord {
+                level: row.get("level")?,
+                number: row.get("number")?,
+                params: serde_json::Value::Null,
+                state: row.get("state")?,
+                epochs: row.get("epochs")?,
+                pruned_at: row.get("pruned_at")?,
+                objective: row.get("objective")?,
+                error: row.get("error")?,
+                seconds: row.get("seconds")?,
+            };
+            Ok((row.get::<_, TrialId>("id")?, record, row.get::<_, String>("params")?))
+        })
+        .map_err(StoreError::sql(file, action))?;
+    let mut trials = vec![];
+    for row in rows {
+        let (id, mut record, params) = row.map_err(StoreError::sql(file, action))?;
+        record.params = decode_json(file, "tuning_trials", &params)?;
+        let epochs = read_epochs(conn, file, TUNING_EPOCHS, rusqlite::params![id], action)?;
+        let mut stmt = conn
+            .prepare_cached("SELECT step, value FROM tuning_reports WHERE trial_id = ?1 ORDER BY step")
+            .map_err(StoreError::sql(file, action))?;
+        let reports = stmt
+            .query_map([id], |row| Ok(TuningReport { step: row.get("step")?, value: row.get("value")? }))
+            .map_err(StoreError::sql(file, action))?
+            .collect::<Result<_, _>>()
+            .map_err(StoreError::sql(file, action))?;
+        trials.push(RecordedTrial { id, record, epochs, reports });
+    }
+    Ok(trials)
+}
