@@ -1,7 +1,6 @@
 //! Keeps freed memory in the process for reuse. libtorch allocates and frees every op's output; with glibc's
 //! defaults, blocks above 128 KiB are mapped and unmapped each time and freed heap tops are trimmed, so the next
-//! op page-faults the same memory back in, 4 KiB at a time (millions of faults in a study, a quarter of the time
-//! of a small libtorch training).
+//! op page-faults the same memory back in, 4 KiB at a time, millions of times over a study.
 
 /// Serves blocks below 32 MiB from malloc's heaps and never trims them, unless the user set glibc's malloc
 /// tunables themselves. Peak memory is what the process used anyway; it is only not handed back between stages.

@@ -277,10 +277,11 @@ fn grub_model(train: &crate::spec::TrainSpec) -> crate::model::LearnedModel {
 /// NEMPC at the paper's settings (P = 1000, 500 parents, 200 strangers, H = 50, K = 1, tournament 5) on the grub
 /// with a 12 → 1024 → 8 ReLU model: ms per control step for the libtorch path (fp32 and bf16) and the fused CPU
 /// kernel, trials in lock-step against as many lone trials, and what bf16 costs in accuracy. MoLDy's own Python
-/// NEMPC takes 170–184 ms per step on this CPU (median about 177 ms; measured outside this tool).
+/// NEMPC is not measured here: compare with it on the same machine, outside this tool.
 fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
-    use crate::control::{LearnedRollout, Nempc, Precision, Reference, RolloutKernel, RolloutModel};
+    use crate::control::{LearnedRollout, Nempc, Reference, RolloutKernel, RolloutModel};
     use crate::model::LearnedModel;
+    use crate::spec::RolloutPrecision;
     const MOLDY_PYTHON_S: f64 = 0.177;
     let plant = Grub::default();
     let control = crate::spec::ControlSpec::default();
@@ -314,25 +315,26 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     let lone = |kernel, precision, seed| controller(LearnedRollout::with(copies(1), kernel, precision), seed);
     let time_groups = |groups: &mut [Vec<Nempc>]| time_groups(groups, steps, &x, &mid, &reference);
     let fused_kernel = LearnedRollout::new(copies(1)).is_fused();
-    let half_kernel = LearnedRollout::with(copies(1), RolloutKernel::Auto, Precision::F16).is_fused();
+    let half_kernel = LearnedRollout::with(copies(1), RolloutKernel::Auto, RolloutPrecision::F16).is_fused();
     // The libtorch and the fused paths in separate turns: OpenMP's workers spin for a while after libtorch's ops,
     // on the cores a fused step right after them would need.
     let libtorch = time_groups(&mut [
-        vec![lone(RolloutKernel::Libtorch, Precision::F32, 0)],
-        vec![lone(RolloutKernel::Libtorch, Precision::Bf16, 0)],
+        vec![lone(RolloutKernel::Libtorch, RolloutPrecision::F32, 0)],
+        vec![lone(RolloutKernel::Libtorch, RolloutPrecision::Bf16, 0)],
     ]);
     let fused = time_groups(&mut [
-        vec![lone(RolloutKernel::Auto, Precision::F32, 0)],
-        vec![lone(RolloutKernel::Auto, Precision::F16, 0)],
+        vec![lone(RolloutKernel::Auto, RolloutPrecision::F32, 0)],
+        vec![lone(RolloutKernel::Auto, RolloutPrecision::F16, 0)],
     ]);
     let ((lib, lib_min), (bf, bf_min), (fused, fused_min), (half, half_min)) =
         (libtorch[0], libtorch[1], fused[0], fused[1]);
-    let lones: Vec<Nempc> = (0..trials as u64).map(|k| lone(RolloutKernel::Auto, Precision::F32, k)).collect();
+    let lones: Vec<Nempc> = (0..trials as u64).map(|k| lone(RolloutKernel::Auto, RolloutPrecision::F32, k)).collect();
     let many = time_groups(&mut [vec![controller(LearnedRollout::new(copies(trials)), 0)], lones]);
     let ((batch, batch_min), (alone, alone_min)) = (many[0], many[1]);
     // The same on the libtorch path (the one CUDA takes), where lock-step shares each op's fixed cost out.
-    let lib_lones: Vec<Nempc> = (0..trials as u64).map(|k| lone(RolloutKernel::Libtorch, Precision::F32, k)).collect();
-    let lib_batched = LearnedRollout::with(copies(trials), RolloutKernel::Libtorch, Precision::F32);
+    let lib_lones: Vec<Nempc> =
+        (0..trials as u64).map(|k| lone(RolloutKernel::Libtorch, RolloutPrecision::F32, k)).collect();
+    let lib_batched = LearnedRollout::with(copies(trials), RolloutKernel::Libtorch, RolloutPrecision::F32);
     let lib_many = time_groups(&mut [vec![controller(lib_batched, 0)], lib_lones]);
     let ((lib_batch, lib_batch_min), (lib_alone, lib_alone_min)) = (lib_many[0], lib_many[1]);
 
@@ -348,7 +350,7 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
         let states = tch::no_grad(|| m.rollout(&x0, &u));
         Vec::<f32>::try_from(&states.contiguous().view([-1])).expect("f32 states")
     };
-    let exact = predict(RolloutKernel::Libtorch, Precision::F32);
+    let exact = predict(RolloutKernel::Libtorch, RolloutPrecision::F32);
     let worst = |other: &[f32]| -> f64 {
         let mut e: f64 = 0.0;
         for (i, (a, c)) in exact.iter().zip(other).enumerate() {
@@ -357,8 +359,8 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
         }
         e
     };
-    let bf_err = worst(&predict(RolloutKernel::Libtorch, Precision::Bf16));
-    let half_err = worst(&predict(RolloutKernel::Auto, Precision::F16));
+    let bf_err = worst(&predict(RolloutKernel::Libtorch, RolloutPrecision::Bf16));
+    let half_err = worst(&predict(RolloutKernel::Auto, RolloutPrecision::F16));
     let model_err = {
         let mut truth = x.repeat(p);
         let mut rk = Rk4::new();
@@ -506,8 +508,9 @@ fn time_groups(
 /// 24,000 rows in batches of 256, and NEMPC at its settings (P = 200, 100 parents, 40 strangers, H = 20) with 20
 /// models of one and of two hidden layers of 128 in lock-step, each on moldy's kernels and on libtorch.
 fn study(quick: bool) -> Vec<Measurement> {
-    use crate::control::{LearnedRollout, Nempc, Precision, Reference, RolloutKernel};
+    use crate::control::{LearnedRollout, Nempc, Reference, RolloutKernel};
     use crate::model::{Engine, LearnedModel};
+    use crate::spec::RolloutPrecision;
     use crate::spec::{Activation, LossMetric, TrainSpec};
     let members = if quick { 4 } else { 20 };
     let seeds: Vec<u64> = (0..members as u64).collect();
@@ -547,7 +550,7 @@ fn study(quick: bool) -> Vec<Measurement> {
             LearnedModel::new(model.network.select(&vec![0; n]), vec![model.cards[0].clone(); n]).expect("copies build")
         };
         let controller = |n: usize, kernel, seeds: &[u64]| {
-            let rollout = LearnedRollout::with(copies(n), kernel, Precision::F32);
+            let rollout = LearnedRollout::with(copies(n), kernel, RolloutPrecision::F32);
             Nempc::new(Box::new(rollout), &control, b, &states, seeds).expect("the study's settings are valid")
         };
         let fused = controller(members, RolloutKernel::Auto, &seeds);

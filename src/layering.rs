@@ -1,5 +1,6 @@
-//! A check of the module graph: lower layers never import higher ones, so no two modules import each other,
-//! directly or around a loop. Read from the sources, the way `grep` would, so that a cycle fails `cargo test`.
+//! Checks of the crate's shape, read from the sources the way `grep` would, so that a slip fails `cargo test`:
+//! lower layers never import higher ones (no two modules import each other, directly or around a loop), and one
+//! concept has one type (no two public types share a name).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -124,9 +125,36 @@ fn graphs(src: &Path) -> Vec<(String, Graph)> {
     out
 }
 
+/// The public (`pub`, `pub(crate)`, `pub(super)`) structs, enums and traits of every file, with the files.
+fn public_types(src: &Path) -> BTreeMap<String, Vec<String>> {
+    let mut all = Vec::new();
+    files(src, "", &mut all);
+    let mut types: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for (file, path) in &all {
+        for line in code(path).lines() {
+            let Some(rest) = line.trim_start().strip_prefix("pub") else { continue };
+            let rest = rest.strip_prefix("(crate)").or_else(|| rest.strip_prefix("(super)")).unwrap_or(rest);
+            let mut words = rest.split_whitespace();
+            if let (Some("struct" | "enum" | "trait"), Some(name)) = (words.next(), words.next()) {
+                let name: String = name.chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
+                types.entry(name).or_default().push(file.clone());
+            }
+        }
+    }
+    types
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn no_two_public_types_share_a_name() {
+        let types = public_types(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
+        assert!(types.contains_key("Study") && types.contains_key("Plan"), "types were not found");
+        let twins: Vec<_> = types.iter().filter(|(_, files)| files.len() > 1).collect();
+        assert!(twins.is_empty(), "one concept, one type: {twins:?}");
+    }
 
     #[test]
     fn no_module_imports_one_that_imports_it_back() {

@@ -664,47 +664,35 @@ fn killed_runs_resume_to_the_same_results() {
         "control.duration=3",
     ];
     let reference = Scratch::new();
-    let t0 = std::time::Instant::now();
     let run = moldy_in(&reference.0, &args);
     assert_eq!(run.code, 0, "{}", run.stderr);
-    let full = t0.elapsed();
+    let expected_lines: Vec<&str> = run.stderr.lines().collect();
     let expected = results_fingerprint(&reference.0);
     let expected_files = results_files(&reference.0);
     assert!(expected.len() > 20, "the fixture study records too little to compare: {expected:?}");
 
+    // Each point kills a run when it prints its n-th log line, then kills the resumed run at its m-th, and a third
+    // run finishes: every kill lands on a running process, wherever the lines fall in time.
+    let lines = expected_lines.len();
+    assert!(lines > 20, "the study logs too few lines to kill it at: {expected_lines:?}");
     let points: usize = std::env::var("MOLDY_KILL_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
     let mut rng = moldy::rng::Rng::new(99);
-    let (mut attempts, mut killed) = (0, 0);
     for point in 0..points {
         let dir = Scratch::new();
-        for fraction in [rng.range(0.02, 0.95), rng.range(0.02, 0.6)] {
-            let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
-                .args(args)
-                .current_dir(&dir.0)
-                .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::null())
-                .spawn()
-                .unwrap();
-            std::thread::sleep(full.mul_f64(fraction));
-            attempts += 1;
-            if child.try_wait().unwrap().is_none() {
-                child.kill().unwrap();
-                killed += 1;
-            }
-            child.wait().unwrap();
-        }
+        let first = 1 + rng.below(lines as u64 - 2) as usize;
+        assert!(kill_at(&dir.0, &args, first), "kill point {point}: the run ended before its line {first}");
+        let second = 1 + rng.below(2) as usize;
+        assert!(kill_at(&dir.0, &args, second), "kill point {point}: the resumed run ended before line {second}");
         let last = moldy_in(&dir.0, &args);
         assert_eq!(last.code, 0, "kill point {point}: the final run failed:\n{}", last.stderr);
         assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"], "kill point {point}");
         let got = results_fingerprint(&dir.0);
         for (a, b) in expected.iter().zip(&got) {
-            assert_eq!(a, b, "kill point {point}: the results differ");
+            assert_eq!(a, b, "kill point {point} (lines {first}, {second}): the results differ");
         }
         assert_eq!(expected.len(), got.len(), "kill point {point}: the row counts differ");
         assert_eq!(expected_files, results_files(&dir.0), "kill point {point}: orphan or half-written files");
     }
-    // Most kills must have hit a running process, or the test proved nothing.
-    assert!(killed * 2 >= attempts, "only {killed} of {attempts} kills hit a running process");
 }
 
 #[test]
@@ -859,6 +847,30 @@ fn interrupt_at(dir: &Path, args: &[&str], when: impl Fn(&str) -> bool) -> (std:
     (child.wait_with_output().unwrap(), lines, sent)
 }
 
+/// Runs moldy in `dir` and SIGKILLs it as it prints its `line`-th log line (from 1); true when the kill landed on
+/// the running process (it died of SIGKILL), false when the run ended first.
+fn kill_at(dir: &Path, args: &[&str], line: usize) -> bool {
+    use std::io::BufRead;
+    use std::os::unix::process::ExitStatusExt;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("LD_LIBRARY_PATH")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    for (n, l) in stderr.lines().enumerate() {
+        if l.is_err() || n + 1 == line {
+            // SAFETY: a plain syscall on our own child's pid; it has not been waited for, so the pid is still its.
+            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGKILL) }, 0);
+            break;
+        }
+    }
+    child.wait().unwrap().signal() == Some(libc::SIGKILL)
+}
+
 #[test]
 fn ctrl_c_stops_cleanly_and_the_next_run_resumes() {
     let dir = Scratch::new();
@@ -980,10 +992,11 @@ fn iae_objectives_are_evaluated_at_the_rungs_and_a_killed_study_resumes_on_them(
     let objective = ["--set", "tune.objective=control_iae", "--set", "tune.trials=4", "--set", "tune.max_epochs=4"];
     let mut args = tiny_study(&objective);
     args.extend_from_slice(&["--set", "study.sources=[tuned]"]);
-    let t0 = std::time::Instant::now();
     let run = moldy_in(&dir.0, &args);
-    let full = t0.elapsed();
     assert_eq!(run.code, 0, "{}", run.stderr);
+    // The lines a run logs before its training starts: the dataset's and the tuning studies'.
+    let tune_lines = run.stderr.lines().take_while(|l| !l.contains("] train ")).count() - 1;
+    assert!(tune_lines >= 3, "{}", run.stderr);
     // quickstart's ASHA (grace 1, factor 3) below 4 epochs has rungs at epochs 1 and 3: reports only there.
     let steps = db(&dir.0, "SELECT DISTINCT step FROM tuning_reports ORDER BY step");
     assert_eq!(steps, ["1", "3"]);
@@ -1007,18 +1020,10 @@ fn iae_objectives_are_evaluated_at_the_rungs_and_a_killed_study_resumes_on_them(
     let mut rng = moldy::rng::Rng::new(5);
     for point in 0..3 {
         let again = Scratch::new();
-        for _ in 0..2 {
-            let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
-                .args(&args)
-                .current_dir(&again.0)
-                .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::null())
-                .spawn()
-                .unwrap();
-            std::thread::sleep(full.mul_f64(rng.range(0.1, 0.5)));
-            let _ = child.kill();
-            child.wait().unwrap();
-        }
+        // Killed at a tuning line of the first run, then at the first line of the resumed one.
+        let line = 2 + rng.below(tune_lines as u64) as usize;
+        assert!(kill_at(&again.0, &args, line), "kill point {point}: the run ended before line {line}");
+        assert!(kill_at(&again.0, &args, 1), "kill point {point}: the resumed run ended before its first line");
         let last = moldy_in(&again.0, &args);
         assert_eq!(last.code, 0, "kill point {point}:\n{}", last.stderr);
         assert_eq!(tuning_fingerprint(&again.0), expected, "kill point {point}");

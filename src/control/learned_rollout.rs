@@ -6,12 +6,12 @@ use tch::{Device, Kind, Tensor};
 use crate::control::fused_mlp::{FusedMlp, FusedParts};
 use crate::control::rollout::RolloutModel;
 use crate::model::LearnedModel;
-use crate::spec::{Activation, Target};
+use crate::spec::{Activation, RolloutPrecision, Target};
 
 /// How the rollout is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RolloutKernel {
-    /// The fused CPU kernel when it applies (CPU device, AVX-512 — AVX512-FP16 for `Precision::F16` —, at most 8
+    /// The fused CPU kernel when it applies (CPU device, AVX-512 — AVX512-FP16 for `RolloutPrecision::F16` —, at most 8
     /// states and 8 commands, one hidden layer or, in fp32, more whose matrices between them fit the kernel's
     /// cache budget), libtorch otherwise.
     Auto,
@@ -19,22 +19,10 @@ pub enum RolloutKernel {
     Libtorch,
 }
 
-/// Element type of the network's arithmetic; states, normalization and costs stay f32 in every case.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Precision {
-    F32,
-    /// bfloat16 weights and activations on the libtorch path (oneDNN with AMX on CPUs that have it, tensor cores
-    /// on GPUs); never the fused kernel.
-    Bf16,
-    /// fp16: the fused kernel with AVX512-FP16 where it applies (32 candidates per instruction), libtorch half
-    /// precision otherwise.
-    F16,
-}
-
 /// The learned model with the rollout path chosen once at construction.
 pub struct LearnedRollout {
     model: LearnedModel,
-    precision: Precision,
+    precision: RolloutPrecision,
     fused: Option<FusedMlp>,
     half: Option<HalfNet>,
     /// On the CPU's libtorch path: the members in groups of the size the cache takes at the last population seen,
@@ -49,7 +37,8 @@ thread_local! {
 
 /// Runs `f` with this thread's libtorch ops on one thread, while fused rollouts inside it keep the threads
 /// libtorch had. After a parallel op, OpenMP's workers spin for a while before they sleep; a fused rollout right
-/// after small ops would share its cores with them (a lone paper-sized NEMPC step took 12-18 ms instead of 9).
+/// after small ops would share its cores with them and run at a fraction of its speed (`moldy bench nempc`
+/// measures the step).
 pub(crate) fn with_libtorch_on_one_thread<R>(f: impl FnOnce() -> R) -> R {
     let threads = tch::get_num_threads().max(1);
     // Nested, the outer call's budget holds.
@@ -83,32 +72,26 @@ struct HalfNet {
 
 impl LearnedRollout {
     /// The fastest path for `model` at the precision a spec asks for.
-    pub fn for_spec(model: LearnedModel, precision: crate::spec::RolloutPrecision) -> Self {
-        use crate::spec::RolloutPrecision as P;
-        let precision = match precision {
-            P::F32 => Precision::F32,
-            P::F16 => Precision::F16,
-            P::Bf16 => Precision::Bf16,
-        };
+    pub fn for_spec(model: LearnedModel, precision: RolloutPrecision) -> Self {
         Self::with(model, RolloutKernel::Auto, precision)
     }
 
     /// The fastest exact-precision path for `model`.
     pub fn new(model: LearnedModel) -> Self {
-        Self::with(model, RolloutKernel::Auto, Precision::F32)
+        Self::with(model, RolloutKernel::Auto, RolloutPrecision::F32)
     }
 
-    pub fn with(model: LearnedModel, kernel: RolloutKernel, precision: Precision) -> Self {
+    pub fn with(model: LearnedModel, kernel: RolloutKernel, precision: RolloutPrecision) -> Self {
         let fused = match (kernel, precision) {
-            (RolloutKernel::Auto, Precision::F32) => fused_for(&model, false),
-            (RolloutKernel::Auto, Precision::F16) => fused_for(&model, true),
+            (RolloutKernel::Auto, RolloutPrecision::F32) => fused_for(&model, false),
+            (RolloutKernel::Auto, RolloutPrecision::F16) => fused_for(&model, true),
             _ => None,
         };
         let half = match precision {
-            Precision::F32 => None,
+            RolloutPrecision::F32 => None,
             _ if fused.is_some() => None,
-            Precision::Bf16 => Some(HalfNet::new(&model, Kind::BFloat16)),
-            Precision::F16 => Some(HalfNet::new(&model, Kind::Half)),
+            RolloutPrecision::Bf16 => Some(HalfNet::new(&model, Kind::BFloat16)),
+            RolloutPrecision::F16 => Some(HalfNet::new(&model, Kind::Half)),
         };
         Self { model, precision, fused, half, groups: std::sync::Mutex::new(None) }
     }
@@ -447,7 +430,7 @@ pub(crate) mod tests {
         let seeds = [4, 9, 13];
         let libtorch = |seeds: &[u64]| {
             let model = random_model(nx, nu, hidden, Activation::Tanh, Target::DeltaX, seeds);
-            LearnedRollout::with(model, RolloutKernel::Libtorch, Precision::F32)
+            LearnedRollout::with(model, RolloutKernel::Libtorch, RolloutPrecision::F32)
         };
         let grouped = libtorch(&seeds);
         assert!(!grouped.is_fused());
@@ -491,7 +474,7 @@ pub(crate) mod tests {
             let slow = LearnedRollout::with(
                 random_deep_model(nx, nu, widths, act, target, &[3, 8]),
                 RolloutKernel::Libtorch,
-                Precision::F32,
+                RolloutPrecision::F32,
             );
             let fast = LearnedRollout::new(model);
             assert!(fast.is_fused() && !slow.is_fused());
@@ -516,8 +499,8 @@ pub(crate) mod tests {
         let (nx, nu, h) = (8, 4, 5);
         for act in [Activation::Relu, Activation::Tanh, Activation::Sigmoid] {
             let model = || random_model(nx, nu, 256, act, Target::DeltaX, &[2, 9]);
-            let exact = LearnedRollout::with(model(), RolloutKernel::Libtorch, Precision::F32);
-            let half = LearnedRollout::with(model(), RolloutKernel::Auto, Precision::F16);
+            let exact = LearnedRollout::with(model(), RolloutKernel::Libtorch, RolloutPrecision::F32);
+            let half = LearnedRollout::with(model(), RolloutKernel::Auto, RolloutPrecision::F16);
             assert!(half.is_fused());
             // 70 candidates: two full blocks of 32 and a short one.
             let x0 = Tensor::rand([2, 70, nx as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
@@ -541,11 +524,11 @@ pub(crate) mod tests {
         assert!(256 * 1025usize.next_multiple_of(8) > crate::control::fused_mlp::MAX_MIDDLE_WEIGHTS);
         assert!(!LearnedRollout::new(big).is_fused());
         let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
-        assert!(!LearnedRollout::with(deep, RolloutKernel::Auto, Precision::F16).is_fused());
+        assert!(!LearnedRollout::with(deep, RolloutKernel::Auto, RolloutPrecision::F16).is_fused());
         let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
         assert_eq!(LearnedRollout::new(deep).is_fused(), FusedMlp::available(2, 1, false));
         let forced = random_model(2, 1, 8, Activation::Relu, Target::DeltaX, &[1]);
-        assert!(!LearnedRollout::with(forced, RolloutKernel::Libtorch, Precision::F32).is_fused());
+        assert!(!LearnedRollout::with(forced, RolloutKernel::Libtorch, RolloutPrecision::F32).is_fused());
     }
 
     #[test]
@@ -554,12 +537,12 @@ pub(crate) mod tests {
         let f32m = LearnedRollout::with(
             random_model(nx, nu, 64, Activation::Relu, Target::DeltaX, &[5]),
             RolloutKernel::Libtorch,
-            Precision::F32,
+            RolloutPrecision::F32,
         );
         let bf = LearnedRollout::with(
             random_model(nx, nu, 64, Activation::Relu, Target::DeltaX, &[5]),
             RolloutKernel::Libtorch,
-            Precision::Bf16,
+            RolloutPrecision::Bf16,
         );
         let x = Tensor::rand([1, 20, nx as i64], (Kind::Float, Device::Cpu)) - 0.5;
         let u = Tensor::rand([1, 20, nu as i64], (Kind::Float, Device::Cpu)) - 0.5;
@@ -568,11 +551,11 @@ pub(crate) mod tests {
         let (d, moved) = (max_diff(&a, &b), max_diff(&a, &x));
         assert!(d < 0.02 * moved && d > 0.0, "bf16 error {d} for a step of {moved}");
         assert_eq!(b.kind(), Kind::Float);
-        // libtorch's fp16 path (what Precision::F16 falls back to without AVX512-FP16, e.g. on a GPU).
+        // libtorch's fp16 path (what RolloutPrecision::F16 falls back to without AVX512-FP16, e.g. on a GPU).
         let f16m = LearnedRollout::with(
             random_model(nx, nu, 64, Activation::Relu, Target::DeltaX, &[5]),
             RolloutKernel::Libtorch,
-            Precision::F16,
+            RolloutPrecision::F16,
         );
         let d = max_diff(&a, &f16m.step(&x, &u));
         assert!(d < 0.01 * moved && d > 0.0, "fp16 error {d} for a step of {moved}");

@@ -14,11 +14,11 @@ mod trial;
 
 pub use analytical::AnalyticalModel;
 pub use error::ControlError;
-pub use learned_rollout::{LearnedRollout, Precision, RolloutKernel};
+pub use learned_rollout::{LearnedRollout, RolloutKernel};
 pub use metrics::{iae, solve_stats, Iae, SolveStats};
 pub use nempc::{Nempc, StepStats};
 pub use pid::{tune_pid, Gains, Pid, PidTuning};
 pub use reference::Reference;
 pub use rollout::RolloutModel;
 pub(crate) use trial::ClosedLoop;
-pub use trial::{run_trials, states_of_interest, Controller, Trajectory, TrialResult, TrialStatus};
+pub use trial::{run_trials, states_of_interest, ClosedLoopResult, Controller, Trajectory, TrialStatus};

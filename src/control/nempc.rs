@@ -552,9 +552,10 @@ mod tests {
     use super::*;
     use crate::control::analytical::AnalyticalModel;
     use crate::control::learned_rollout::tests::random_model;
-    use crate::control::learned_rollout::{LearnedRollout, Precision, RolloutKernel};
-    use crate::control::trial::{run_trials, TrialResult};
+    use crate::control::learned_rollout::{LearnedRollout, RolloutKernel};
+    use crate::control::trial::{run_trials, ClosedLoopResult};
     use crate::plant::{Pendulum, Plant};
+    use crate::spec::RolloutPrecision;
     use crate::spec::{
         Activation, ElitismSelection, NempcSpec, ReferenceSpec, StepsReference, Target, TournamentSelection,
     };
@@ -614,7 +615,7 @@ mod tests {
         }
     }
 
-    fn final_error(res: &TrialResult, target: f64) -> f64 {
+    fn final_error(res: &ClosedLoopResult, target: f64) -> f64 {
         let theta: Vec<f64> = res.trajectory.state.chunks_exact(2).map(|x| x[1]).collect();
         theta[theta.len() - 10..].iter().map(|t| (t - target).abs()).fold(0.0, f64::max)
     }
@@ -853,9 +854,9 @@ mod tests {
         let x0 = [0.0, 0.1, 0.3, -0.2, -0.5, 0.05];
         // The fused kernel (f32 and, where the CPU has it, fp16) and libtorch.
         let paths = [
-            (RolloutKernel::Auto, Precision::F32),
-            (RolloutKernel::Auto, Precision::F16),
-            (RolloutKernel::Libtorch, Precision::F32),
+            (RolloutKernel::Auto, RolloutPrecision::F32),
+            (RolloutKernel::Auto, RolloutPrecision::F16),
+            (RolloutKernel::Libtorch, RolloutPrecision::F32),
         ];
         for (kernel, precision) in paths {
             let model = |members: &[u64]| -> Box<dyn RolloutModel> {

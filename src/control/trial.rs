@@ -65,13 +65,13 @@ pub struct Trajectory {
     /// Commands the plant received (after clipping and filtering), (rows − 1) × nu.
     pub command: Vec<f64>,
     /// Wall time of each step's solve, s: the controller call that produced this trial's command, which in a
-    /// batched run served every trial of the batch at once (`TrialResult::lockstep`).
+    /// batched run served every trial of the batch at once (`ClosedLoopResult::lockstep`).
     pub solve_seconds: Vec<f64>,
 }
 
 /// One trial of a batched run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrialResult {
+pub struct ClosedLoopResult {
     pub controller: String,
     /// Index within the batch.
     pub trial: usize,
@@ -88,7 +88,7 @@ pub struct TrialResult {
     pub trajectory: Trajectory,
 }
 
-impl TrialResult {
+impl ClosedLoopResult {
     /// Total IAE, or infinity for a failed trial: what an optimizer over controllers should minimize.
     pub fn objective(&self) -> f64 {
         match self.status {
@@ -117,7 +117,7 @@ pub fn run_trials(
     states_of_interest: &[usize],
     x0: &[f64],
     seed: u64,
-) -> Result<Vec<TrialResult>, ControlError> {
+) -> Result<Vec<ClosedLoopResult>, ControlError> {
     let streams: Vec<u64> = (0..controller.trials() as u64).collect();
     ClosedLoop { plant, spec, reference, states: states_of_interest, x0 }.run(controller, seed, &streams)
 }
@@ -145,7 +145,7 @@ impl ClosedLoop<'_> {
         controller: &mut dyn Controller,
         seed: u64,
         streams: &[u64],
-    ) -> Result<Vec<TrialResult>, ControlError> {
+    ) -> Result<Vec<ClosedLoopResult>, ControlError> {
         self.run_observed(controller, seed, streams, &mut |_, _| ControlFlow::Continue(()))
     }
 
@@ -157,7 +157,7 @@ impl ClosedLoop<'_> {
         seed: u64,
         streams: &[u64],
         observer: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
-    ) -> Result<Vec<TrialResult>, ControlError> {
+    ) -> Result<Vec<ClosedLoopResult>, ControlError> {
         let plant = self.plant;
         let spec = self.spec;
         let (nx, nu, trials) = (plant.state_dim(), plant.input_dim(), controller.trials());
@@ -325,7 +325,7 @@ impl ClosedLoop<'_> {
                     .flat_map(|row| self.states.iter().map(move |&i| row[i]))
                     .collect();
                 let metrics = iae(&after, &traj.reference[n..], n, period);
-                TrialResult {
+                ClosedLoopResult {
                     controller: name.clone(),
                     trial: k,
                     states: names.clone(),
@@ -611,7 +611,10 @@ pub(crate) mod tests {
         assert_eq!((o.solve.steps, o.lockstep), (10, 4));
         // Each step's solve paused 3 ms for all four trials: each trial waited that long, not a quarter of it.
         assert!(o.trajectory.solve_seconds.iter().all(|&t| t >= 0.003));
-        assert!(o.solve.p50 >= 0.003 && o.solve.max >= o.solve.p99 && o.solve.within_period == 1.0);
+        assert!(o.solve.p50 >= 0.003 && o.solve.max >= o.solve.p99);
+        // The on-time share is that of the recorded solve times, whatever this machine's load made them.
+        let on_time = o.trajectory.solve_seconds.iter().filter(|&&t| t <= s.period()).count() as f64 / 10.0;
+        assert_eq!(o.solve.within_period, on_time);
         assert!(out.iter().all(|t| t.solve == o.solve && t.lockstep == 4));
         let lone = run_trials(&plant, &mut Fixed::new(vec![0.0], 1), &s, &r, &[0], &[0.0], 0).unwrap();
         assert_eq!(lone[0].lockstep, 1);

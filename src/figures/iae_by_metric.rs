@@ -25,7 +25,7 @@ use super::style::{
     compare_levels, fmt_number, level_colour, metric_key, tint, ANALYTICAL, ANNOTATION_PX, NEUTRAL, PID, TEXT, WHITE,
     WIDTH,
 };
-use crate::store::{Controller, HparamSource};
+use crate::store::{ControllerKind, HparamSource};
 
 pub(crate) const NAME: &str = "iae_by_metric";
 
@@ -52,7 +52,7 @@ struct Level {
 /// A baseline controller's mean IAE over its successful trials.
 #[derive(Debug, Clone, PartialEq)]
 struct Baseline {
-    controller: Controller,
+    controller: ControllerKind,
     mean: f64,
     trials: usize,
 }
@@ -72,12 +72,12 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     // Per arm: every successful trial's IAE, each model's, and the failed trials.
     type Collected = (Vec<f64>, BTreeMap<String, Vec<f64>>, usize);
     let mut arms: BTreeMap<Key, Collected> = BTreeMap::new();
-    let mut baselines: BTreeMap<Controller, (Vec<f64>, usize)> = BTreeMap::new();
+    let mut baselines: BTreeMap<ControllerKind, (Vec<f64>, usize)> = BTreeMap::new();
     let mut state_lists: BTreeMap<Vec<String>, usize> = BTreeMap::new();
     for trial in trials {
         let iae = trial.ok_iae();
         match (trial.record.controller, &trial.model) {
-            (Controller::Nempc, Some(model)) => {
+            (ControllerKind::Nempc, Some(model)) => {
                 let key = (model.record.level.clone(), model.record.hparam_source);
                 let arm = arms.entry(key).or_default();
                 match iae {
@@ -89,7 +89,9 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
                 }
                 *state_lists.entry(trial.record.states.clone()).or_default() += 1;
             }
-            (Controller::Nempc, None) => notes.push(format!("control trial `{}` has no model; left out", trial.job)),
+            (ControllerKind::Nempc, None) => {
+                notes.push(format!("control trial `{}` has no model; left out", trial.job))
+            }
             (baseline, _) => {
                 let entry = baselines.entry(baseline).or_default();
                 match iae {
@@ -125,7 +127,7 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     }
 
     let mut kept = vec![];
-    for (controller, what) in [(Controller::Pid, "PID"), (Controller::Analytical, "analytical NEMPC")] {
+    for (controller, what) in [(ControllerKind::Pid, "PID"), (ControllerKind::Analytical, "analytical NEMPC")] {
         match baselines.get(&controller) {
             Some((values, _)) if !values.is_empty() => {
                 let (mean, _) = mean_std(values).expect("not empty");
@@ -258,17 +260,17 @@ impl IaeByMetric {
     }
 }
 
-fn baseline_style(controller: Controller) -> (&'static str, Mark) {
+fn baseline_style(controller: ControllerKind) -> (&'static str, Mark) {
     match controller {
-        Controller::Pid => ("differential PID", Mark::Line { colour: PID, width: 3, dash: Dash::Dashed }),
+        ControllerKind::Pid => ("differential PID", Mark::Line { colour: PID, width: 3, dash: Dash::Dashed }),
         _ => ("analytical NEMPC", Mark::Line { colour: ANALYTICAL, width: 3, dash: Dash::Dotted }),
     }
 }
 
 /// The short name written beside a baseline's line, in the plot's right margin.
-fn baseline_tag(controller: Controller) -> &'static str {
+fn baseline_tag(controller: ControllerKind) -> &'static str {
     match controller {
-        Controller::Pid => "PID",
+        ControllerKind::Pid => "PID",
         _ => "analytical",
     }
 }
@@ -330,7 +332,7 @@ where
         draw_axes_with(&mut chart, "loss metric of the trained models (study level)", y_desc, n.max(1), &label)?;
         figure.draw_bars(&mut chart, scale)?;
         let right = n as f64 - 0.5;
-        let tags: Vec<(i32, Controller)> =
+        let tags: Vec<(i32, ControllerKind)> =
             figure.baselines.iter().map(|b| (chart.backend_coord(&(right, b.mean)).1, b.controller)).collect();
         (PixelRect::of(chart.plotting_area()), tags)
     });
@@ -408,7 +410,7 @@ mod tests {
         let mut notes = vec![];
         let figure = load(&results, &mut notes).unwrap().expect("still drawn");
         assert!(notes.iter().any(|n| n.contains("no PID baseline trial")), "{notes:?}");
-        assert_eq!(figure.baselines.iter().map(|b| b.controller).collect::<Vec<_>>(), [Controller::Analytical]);
+        assert_eq!(figure.baselines.iter().map(|b| b.controller).collect::<Vec<_>>(), [ControllerKind::Analytical]);
         let (svg, _) = svg_text(&figure).unwrap();
         assert!(!svg.contains("differential PID"), "a PID line was drawn");
         assert!(svg.contains("analytical NEMPC"));
@@ -427,7 +429,7 @@ mod tests {
                     arms: vec![arm(HparamSource::Tuned, vec![30.0]), arm(HparamSource::Uniform, vec![33.0, 36.0])],
                 },
             ],
-            baselines: vec![Baseline { controller: Controller::Pid, mean: 6905.0, trials: 4 }],
+            baselines: vec![Baseline { controller: ControllerKind::Pid, mean: 6905.0, trials: 4 }],
         };
         let (pixels, layout) = render_rgb(&figure);
         for level in ["loss=mse", "loss=huber"] {

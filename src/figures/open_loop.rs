@@ -35,7 +35,7 @@ struct Prediction {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-pub(crate) struct OpenLoop {
+pub(crate) struct OpenLoopFigure {
     experiment: String,
     columns: Vec<String>,
     truth: Vec<Vec<(f64, f64)>>,
@@ -45,7 +45,7 @@ pub(crate) struct OpenLoop {
 /// The open-loop time step is not recorded apart from the `t` column; rows without one are numbered.
 const ROW_STEP: f64 = 1.0;
 
-pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<OpenLoop>, FigureError> {
+pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<OpenLoopFigure>, FigureError> {
     let models: BTreeMap<&str, &Model> = results.models()?.iter().map(|m| (m.job.as_str(), m)).collect();
     let mut validations: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for (validate, model) in results.open_loop_jobs()? {
@@ -129,10 +129,10 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
             states: columns.iter().map(|c| series(&p, c, ROW_STEP)).collect(),
         })
         .collect();
-    Ok(Some(OpenLoop { experiment: results.experiment.clone(), columns, truth: truth_series, predictions }))
+    Ok(Some(OpenLoopFigure { experiment: results.experiment.clone(), columns, truth: truth_series, predictions }))
 }
 
-impl OpenLoop {
+impl OpenLoopFigure {
     fn legend(&self) -> Vec<LegendEntry> {
         let mut entries =
             vec![LegendEntry::new("truth", Mark::Line { colour: REFERENCE, width: 2, dash: Dash::Solid })];
@@ -147,7 +147,7 @@ impl OpenLoop {
     }
 }
 
-impl Figure for OpenLoop {
+impl Figure for OpenLoopFigure {
     fn name(&self) -> &'static str {
         NAME
     }

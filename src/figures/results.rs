@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use super::error::FigureError;
 use super::signals::column_index;
-use crate::store::{Cell, ControlTrialRecord, ModelRecord, OpenLoopRecord, RecordedTrial, Store, Trajectory};
+use crate::store::{Cell, ControlTrialRecord, ModelRecord, OpenLoopRecord, RecordedTrial, Store, TrajectoryTable};
 
 /// The trajectories the figures read, by name (`trajectories.name`), and the columns they expect. Columns are
 /// signal names as the plant names them (`"u"`, `"p0_cmd"`), optionally with a unit in brackets (`"u [rad]"`);
@@ -50,13 +50,13 @@ pub(crate) struct Model {
 
 /// A control trial, its job and (for NEMPC) the model it used.
 #[derive(Debug, Clone)]
-pub(crate) struct Trial {
+pub(crate) struct ControlTrial {
     pub job: String,
     pub record: ControlTrialRecord,
     pub model: Option<Model>,
 }
 
-impl Trial {
+impl ControlTrial {
     /// The trial's total IAE when it ran to the end.
     pub(crate) fn ok_iae(&self) -> Option<f64> {
         use crate::store::OutcomeState;
@@ -72,7 +72,7 @@ pub(crate) struct Results<'a> {
     store: &'a Store,
     pub experiment: String,
     models: OnceCell<Vec<Model>>,
-    trials: OnceCell<Vec<Trial>>,
+    trials: OnceCell<Vec<ControlTrial>>,
 }
 
 impl<'a> Results<'a> {
@@ -128,7 +128,7 @@ impl<'a> Results<'a> {
     }
 
     /// The experiment's control trials (NEMPC with a model, PID, analytical) of its latest settings, by job.
-    pub(crate) fn trials(&self) -> Result<&[Trial], FigureError> {
+    pub(crate) fn trials(&self) -> Result<&[ControlTrial], FigureError> {
         if let Some(trials) = self.trials.get() {
             return Ok(trials);
         }
@@ -152,7 +152,7 @@ impl<'a> Results<'a> {
                 },
                 None => None,
             };
-            trials.push(Trial { job, record, model });
+            trials.push(ControlTrial { job, record, model });
         }
         Ok(self.trials.get_or_init(|| trials))
     }
@@ -171,7 +171,7 @@ impl<'a> Results<'a> {
         Ok(self.store.tuning_trials(&self.experiment, level)?)
     }
 
-    pub(crate) fn training_epochs(&self, model_job: &str) -> Result<Vec<crate::store::EpochRecord>, FigureError> {
+    pub(crate) fn training_epochs(&self, model_job: &str) -> Result<Vec<crate::store::EpochRow>, FigureError> {
         Ok(self.store.training_epochs(model_job)?)
     }
 
@@ -195,13 +195,13 @@ impl<'a> Results<'a> {
             .collect())
     }
 
-    pub(crate) fn trajectory(&self, job: &str, name: &str) -> Result<Option<Trajectory>, FigureError> {
+    pub(crate) fn trajectory(&self, job: &str, name: &str) -> Result<Option<TrajectoryTable>, FigureError> {
         Ok(self.store.trajectory(job, name)?)
     }
 }
 
 /// The values of column `name` of `trajectory`, as f64.
-pub(crate) fn column(trajectory: &Trajectory, name: &str) -> Option<Vec<f64>> {
+pub(crate) fn column(trajectory: &TrajectoryTable, name: &str) -> Option<Vec<f64>> {
     let index = column_index(&trajectory.columns, name)?;
     let width = trajectory.columns.len();
     Some(trajectory.data.iter().skip(index).step_by(width).map(|&v| f64::from(v)).collect())
@@ -213,7 +213,7 @@ pub(crate) fn is_time(column: &str) -> bool {
 }
 
 /// The time column of `trajectory`, or row numbers × `dt` when it has none.
-pub(crate) fn time(trajectory: &Trajectory, dt: f64) -> Vec<f64> {
+pub(crate) fn time(trajectory: &TrajectoryTable, dt: f64) -> Vec<f64> {
     match trajectory.columns.iter().find(|c| is_time(c)) {
         Some(name) => column(trajectory, name).unwrap_or_default(),
         None => (0..trajectory.rows()).map(|i| i as f64 * dt).collect(),
@@ -221,12 +221,12 @@ pub(crate) fn time(trajectory: &Trajectory, dt: f64) -> Vec<f64> {
 }
 
 /// The signal columns of `trajectory` (every column but time), in order.
-pub(crate) fn signal_columns(trajectory: &Trajectory) -> Vec<String> {
+pub(crate) fn signal_columns(trajectory: &TrajectoryTable) -> Vec<String> {
     trajectory.columns.iter().filter(|c| !is_time(c)).cloned().collect()
 }
 
 /// (t, value) pairs of column `name`, or `None` when the trajectory lacks it.
-pub(crate) fn series(trajectory: &Trajectory, name: &str, dt: f64) -> Option<Vec<(f64, f64)>> {
+pub(crate) fn series(trajectory: &TrajectoryTable, name: &str, dt: f64) -> Option<Vec<(f64, f64)>> {
     let values = column(trajectory, name)?;
     Some(time(trajectory, dt).into_iter().zip(values).collect())
 }
@@ -237,7 +237,7 @@ mod tests {
 
     #[test]
     fn columns_are_read_by_name_and_time_defaults_to_steps() {
-        let t = Trajectory {
+        let t = TrajectoryTable {
             name: "x".into(),
             columns: vec!["time".into(), "u [rad]".into(), "v".into()],
             data: vec![0.0, 1.0, 2.0, 0.5, 3.0, 4.0],
@@ -246,10 +246,10 @@ mod tests {
         assert_eq!(column(&t, "w"), None);
         assert_eq!(time(&t, 0.1), vec![0.0, 0.5]);
         assert_eq!(signal_columns(&t), ["u [rad]", "v"]);
-        let short = Trajectory { columns: vec!["t".into(), "u".into()], ..t.clone() };
+        let short = TrajectoryTable { columns: vec!["t".into(), "u".into()], ..t.clone() };
         assert_eq!(time(&short, 0.1), vec![0.0, 2.0, 3.0]);
         assert_eq!(trajectory::reference_of("u [rad]"), "u_ref");
-        let no_time = Trajectory { name: "y".into(), columns: vec!["v".into()], data: vec![1.0, 2.0, 3.0] };
+        let no_time = TrajectoryTable { name: "y".into(), columns: vec!["v".into()], data: vec![1.0, 2.0, 3.0] };
         assert_eq!(series(&no_time, "v", 0.5), Some(vec![(0.0, 1.0), (0.5, 2.0), (1.0, 3.0)]));
         assert_eq!(trajectory::open_loop_prediction_of("train-1"), "open_loop_prediction:train-1");
     }

@@ -22,7 +22,7 @@ use super::results::{column, trajectory, Results};
 use super::style::{
     compare_levels, fmt_number, level_colour, metric_key, ANALYTICAL, ANNOTATION_PX, DEADLINE, LINE_PX, WIDTH,
 };
-use crate::store::Controller;
+use crate::store::ControllerKind;
 
 pub(crate) const NAME: &str = "solve_time";
 
@@ -56,11 +56,11 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     let mut without = 0;
     for trial in results.trials()? {
         let (key, label, colour) = match (trial.record.controller, &trial.model) {
-            (Controller::Nempc, Some(model)) => {
+            (ControllerKind::Nempc, Some(model)) => {
                 let level = model.record.level.clone();
                 (level.clone(), metric_key(&level), level_colour(&level))
             }
-            (Controller::Analytical, _) => ("~analytical".to_string(), "analytical NEMPC".to_string(), ANALYTICAL),
+            (ControllerKind::Analytical, _) => ("~analytical".to_string(), "analytical NEMPC".to_string(), ANALYTICAL),
             _ => continue,
         };
         let Some(t) = results.trajectory(&trial.job, trajectory::TRACKING)? else {

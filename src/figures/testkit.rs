@@ -9,8 +9,8 @@ use plotters::style::RGBColor;
 use super::canvas::PixelRect;
 use super::results::trajectory;
 use crate::store::{
-    ControlTrialRecord, Controller, EpochRecord, HparamSource, JobKind, ModelRecord, ModelState, NewRun,
-    OpenLoopRecord, OutcomeState, RunId, SolveTimes, Store, Trajectory, TrialState, TuningTrialRecord,
+    ControlTrialRecord, ControllerKind, EpochRow, HparamSource, JobKind, ModelRecord, ModelState, NewRun,
+    OpenLoopRecord, OutcomeState, RunId, SolveTimes, Store, TrajectoryTable, TrialState, TuningTrialRecord,
 };
 
 pub(crate) use crate::test_dir::TempDir;
@@ -69,17 +69,17 @@ impl Fixture {
             }
         }
         if options.pid {
-            write_baseline(&mut store, run, options, Controller::Pid, 90.0);
+            write_baseline(&mut store, run, options, ControllerKind::Pid, 90.0);
         }
         if options.analytical {
-            write_baseline(&mut store, run, options, Controller::Analytical, 8.0);
+            write_baseline(&mut store, run, options, ControllerKind::Analytical, 8.0);
         }
         // Another experiment, whose trials must never show up in the figures of this one.
         let other = new_run(&mut store, "other");
         begin(&mut store, "other-pid", JobKind::Baseline, other);
         store
             .transaction(|tx| {
-                tx.put_control_trial("other-pid", &trial(Controller::Pid, None, 5000.0))?;
+                tx.put_control_trial("other-pid", &trial(ControllerKind::Pid, None, 5000.0))?;
                 tx.finish_job("other-pid", 1.0)
             })
             .unwrap();
@@ -117,11 +117,11 @@ fn base_iae(level_index: usize) -> f64 {
     [20.0, 60.0, 15.0][level_index]
 }
 
-fn epochs(count: usize, scale: f64, wobble: usize) -> Vec<EpochRecord> {
+fn epochs(count: usize, scale: f64, wobble: usize) -> Vec<EpochRow> {
     (0..count)
         .map(|e| {
             let v = scale * (0.2 + (-(e as f64) / 4.0).exp()) * (1.0 + 0.05 * noise(e + wobble));
-            EpochRecord { epoch: e as i64, train_loss: v * 0.9, validation_loss: Some(v), lr: 1e-3, seconds: 0.1 }
+            EpochRow { epoch: e as i64, train_loss: v * 0.9, validation_loss: Some(v), lr: 1e-3, seconds: 0.1 }
         })
         .collect()
 }
@@ -249,7 +249,7 @@ fn write_model(
     begin(store, &control, JobKind::Control, run);
     store
         .transaction(|tx| {
-            tx.put_control_trial(&control, &trial(Controller::Nempc, Some(train.clone()), iae))?;
+            tx.put_control_trial(&control, &trial(ControllerKind::Nempc, Some(train.clone()), iae))?;
             if options.trajectories {
                 tx.put_trajectory(&control, &tracking(iae))?;
             }
@@ -258,7 +258,7 @@ fn write_model(
         .unwrap();
 }
 
-fn write_baseline(store: &mut Store, run: RunId, options: Fixture, controller: Controller, iae: f64) {
+fn write_baseline(store: &mut Store, run: RunId, options: Fixture, controller: ControllerKind, iae: f64) {
     let key = format!("baseline-{controller}");
     begin(store, &key, JobKind::Baseline, run);
     store
@@ -272,7 +272,7 @@ fn write_baseline(store: &mut Store, run: RunId, options: Fixture, controller: C
         .unwrap();
 }
 
-fn trial(controller: Controller, model_job: Option<String>, total: f64) -> ControlTrialRecord {
+fn trial(controller: ControllerKind, model_job: Option<String>, total: f64) -> ControlTrialRecord {
     ControlTrialRecord {
         controller,
         model_job,
@@ -287,7 +287,7 @@ fn trial(controller: Controller, model_job: Option<String>, total: f64) -> Contr
         state: OutcomeState::Ok,
         error: None,
         // As the study records them: the NEMPC trials of a configuration shared each solve.
-        settings: serde_json::json!({ "lockstep_trials": if controller == Controller::Nempc { 3 } else { 1 } }),
+        settings: serde_json::json!({ "lockstep_trials": if controller == ControllerKind::Nempc { 3 } else { 1 } }),
         seconds: Some(2.0),
     }
 }
@@ -296,14 +296,14 @@ fn reference_at(t: f64) -> [f64; 2] {
     [if t < 1.0 { 0.3 } else { -0.2 }, 0.15 * (t * 3.0).sin()]
 }
 
-fn matrix(name: &str, columns: &[&str], rows: impl Iterator<Item = Vec<f64>>) -> Trajectory {
+fn matrix(name: &str, columns: &[&str], rows: impl Iterator<Item = Vec<f64>>) -> TrajectoryTable {
     let data = rows.flat_map(|row| row.into_iter().map(|v| v as f32)).collect();
-    Trajectory { name: name.to_string(), columns: columns.iter().map(|c| c.to_string()).collect(), data }
+    TrajectoryTable { name: name.to_string(), columns: columns.iter().map(|c| c.to_string()).collect(), data }
 }
 
 /// The `tracking` trajectory of a trial whose response lags more the larger its `iae`, laid out as the pipeline
 /// writes it: one row per step, the last row repeating the command and recording no solve time.
-fn tracking(iae: f64) -> Trajectory {
+fn tracking(iae: f64) -> TrajectoryTable {
     let steps = Fixture::STEPS;
     let rate = 0.5 / (1.0 + iae / 10.0);
     let mut x = [0.0f64; 2];
@@ -333,7 +333,7 @@ fn tracking(iae: f64) -> Trajectory {
 }
 
 /// Open-loop truth and a prediction that drifts from it by `error`.
-fn open_loop_pair(error: f64) -> (Trajectory, Trajectory) {
+fn open_loop_pair(error: f64) -> (TrajectoryTable, TrajectoryTable) {
     let mut columns = vec!["time"];
     columns.extend(Fixture::STATES);
     let row = |i: usize, drift: f64| {

@@ -17,10 +17,10 @@ use super::canvas::{
     Figure, Layout, LegendEntry, Mark, PixelRect, YScale,
 };
 use super::error::FigureError;
-use super::results::{series, signal_columns, trajectory, Results, Trial};
+use super::results::{series, signal_columns, trajectory, ControlTrial, Results};
 use super::signals::{axis_label, describe_states, display, parse_column};
 use super::style::{compare_levels, fmt_number, level_colour, metric_key, CHANNELS, LINE_PX, PID, REFERENCE, WIDTH};
-use crate::store::Controller;
+use crate::store::ControllerKind;
 
 pub(crate) const NAME: &str = "tracking";
 
@@ -57,22 +57,22 @@ pub(crate) struct Tracking {
 }
 
 /// The lowest-IAE successful trial of `trials`.
-fn best<'t>(trials: impl Iterator<Item = &'t Trial>) -> Option<&'t Trial> {
+fn best<'t>(trials: impl Iterator<Item = &'t ControlTrial>) -> Option<&'t ControlTrial> {
     trials.filter(|t| t.ok_iae().is_some()).min_by(|a, b| a.ok_iae().unwrap().total_cmp(&b.ok_iae().unwrap()))
 }
 
 pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<Tracking>, FigureError> {
     let trials = results.trials()?;
-    let mut by_level: BTreeMap<&str, Vec<&Trial>> = BTreeMap::new();
-    for trial in trials.iter().filter(|t| t.record.controller == Controller::Nempc) {
+    let mut by_level: BTreeMap<&str, Vec<&ControlTrial>> = BTreeMap::new();
+    for trial in trials.iter().filter(|t| t.record.controller == ControllerKind::Nempc) {
         if let Some(model) = &trial.model {
             by_level.entry(model.record.level.as_str()).or_default().push(trial);
         }
     }
-    let mut levels: Vec<(&str, &Trial)> =
+    let mut levels: Vec<(&str, &ControlTrial)> =
         by_level.iter().filter_map(|(level, trials)| best(trials.iter().copied()).map(|t| (*level, t))).collect();
     levels.sort_by(|a, b| compare_levels(a.0, b.0));
-    let pid = best(trials.iter().filter(|t| t.record.controller == Controller::Pid));
+    let pid = best(trials.iter().filter(|t| t.record.controller == ControllerKind::Pid));
     if pid.is_none() {
         notes.push("no successful PID baseline trial is recorded; the PID line is left out".to_string());
     }
@@ -91,7 +91,7 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     // The best model overall (lowest IAE of the levels' best), whose commands the last panel shows.
     let overall =
         (0..levels.len()).min_by(|&a, &b| levels[a].1.ok_iae().unwrap().total_cmp(&levels[b].1.ok_iae().unwrap()));
-    let mut candidates: Vec<(String, RGBColor, u32, &Trial)> = levels
+    let mut candidates: Vec<(String, RGBColor, u32, &ControlTrial)> = levels
         .iter()
         .map(|(level, trial)| {
             let model = trial.model.as_ref().expect("NEMPC trials here have models");

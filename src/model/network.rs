@@ -112,7 +112,7 @@ impl Network {
         let last = self.weights.len() - 1;
         let mut h = x.shallow_clone();
         for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
-            // bmm then a broadcast add: on the CPU several times faster than baddbmm with a [E, 1, out] bias.
+            // bmm then a broadcast add: faster on the CPU than baddbmm with a [E, 1, out] bias (`moldy bench train`).
             h = h.bmm(w) + b;
             if i < last {
                 h = activate(self.activation, &h);

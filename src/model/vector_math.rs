@@ -31,8 +31,8 @@ mod simd {
     /// apart is what spares tanh near 0 the cancellation of `e^x − 1`.
     #[target_feature(enable = "avx512f")]
     fn exp_parts(x: __m512) -> (__m512, __m512) {
-        // Rounded by adding and subtracting ROUNDING, not by `roundscale`: measured faster here, in the loops
-        // where these run.
+        // Rounded by adding and subtracting ROUNDING, not by `roundscale`: two plain additions that pipeline with
+        // the FMAs around them in the loops where these run (`tanh_rate` times it).
         let rounding = _mm512_set1_ps(ROUNDING);
         let k = _mm512_sub_ps(_mm512_fmadd_ps(x, _mm512_set1_ps(std::f32::consts::LOG2_E), rounding), rounding);
         let r = _mm512_fnmadd_ps(k, _mm512_set1_ps(LN2_LO), _mm512_fnmadd_ps(k, _mm512_set1_ps(LN2_HI), x));
@@ -52,8 +52,8 @@ mod simd {
         let (two_k, em1) = exp_parts(_mm512_min_ps(_mm512_set1_ps(20.0), _mm512_add_ps(a, a)));
         // E = 2^k (e^r − 1) + (2^k − 1): no cancellation for small |x|, where k = 0.
         let e = _mm512_fmadd_ps(two_k, em1, _mm512_sub_ps(two_k, _mm512_set1_ps(1.0)));
-        // A true division: on this CPU it beat the 14-bit reciprocal estimate with its Newton step, and rounds
-        // once.
+        // A true division rather than the 14-bit reciprocal estimate with a Newton step: it rounds once, and in
+        // these loops it was not the slower (`tanh_rate` times it).
         let t = _mm512_div_ps(e, _mm512_add_ps(e, _mm512_set1_ps(2.0)));
         let sign = _mm512_and_si512(_mm512_castps_si512(x), _mm512_set1_epi32(i32::MIN));
         _mm512_castsi512_ps(_mm512_or_si512(_mm512_castps_si512(t), sign))

@@ -4,7 +4,7 @@
 
 use std::ops::ControlFlow;
 
-use crate::control::{states_of_interest, Reference, TrialResult};
+use crate::control::{states_of_interest, ClosedLoopResult, Reference};
 use crate::plant::Plant;
 use crate::rng::streams;
 use crate::spec::ExperimentSpec;
@@ -48,7 +48,7 @@ pub fn nempc_trials(
     model: Box<dyn crate::control::RolloutModel>,
     seeds: &[u64],
     observer: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
-) -> Result<Vec<TrialResult>, crate::Error> {
+) -> Result<Vec<ClosedLoopResult>, crate::Error> {
     let c = &spec.control;
     let mut nempc = crate::control::Nempc::new(model, c, task.plant.bounds(), &task.states, seeds)
         .map_err(|e| crate::Error::BadInput(e.to_string()))?;

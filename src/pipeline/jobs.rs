@@ -12,7 +12,7 @@ use super::runner::Interruption;
 use crate::data::Prepared;
 use crate::spec::with_param;
 use crate::spec::{ExperimentSpec, Source, TrainSpec};
-use crate::store::{EpochRecord, JobState, RunId, Store};
+use crate::store::{EpochRow, JobState, RunId, Store};
 use crate::tune::ParamValue;
 
 /// Hyperparameters by name.
@@ -175,8 +175,8 @@ pub(super) fn level_train(spec: &ExperimentSpec, value: Option<&ParamValue>) -> 
     }
 }
 
-pub(super) fn epoch_record(e: &crate::model::EpochRecord) -> EpochRecord {
-    EpochRecord {
+pub(super) fn epoch_record(e: &crate::model::EpochRecord) -> EpochRow {
+    EpochRow {
         epoch: e.epoch as i64,
         train_loss: e.train_loss,
         validation_loss: Some(e.val_loss),

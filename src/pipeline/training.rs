@@ -36,9 +36,9 @@ pub struct OpenLoopOutcome {
     pub iae: Vec<f64>,
     pub total: f64,
     /// Named `open_loop_prediction`; columns `time` then the state names.
-    pub prediction: crate::store::Trajectory,
+    pub prediction: crate::store::TrajectoryTable,
     /// Named `open_loop_truth`; same columns.
-    pub truth: crate::store::Trajectory,
+    pub truth: crate::store::TrajectoryTable,
 }
 
 #[derive(Debug)]
@@ -172,7 +172,7 @@ pub fn validate_checkpoints(
         rows.enumerate().flat_map(|(t, r)| std::iter::once((t as f64 * s.dt) as f32).chain(r)).collect()
     };
     let truth_rows = with_time(&mut states.chunks(truth.nx).map(|r| r.iter().map(|&v| v as f32).collect()));
-    let trajectory = |name: &str, data: Vec<f32>| crate::store::Trajectory {
+    let trajectory = |name: &str, data: Vec<f32>| crate::store::TrajectoryTable {
         name: name.to_string(),
         columns: columns.clone(),
         data,

@@ -6,8 +6,8 @@ use rusqlite::{params, OptionalExtension, Row};
 use super::database::Store;
 use super::error::StoreError;
 use super::records::{
-    floats_from_json, ControlTrialRecord, DatasetRecord, EpochRecord, HparamSource, ModelRecord, OpenLoopRecord,
-    RecordedTrial, SolveTimes, Trajectory, TrialId,
+    floats_from_json, ControlTrialRecord, DatasetRecord, EpochRow, HparamSource, ModelRecord, OpenLoopRecord,
+    RecordedTrial, SolveTimes, TrajectoryTable, TrialId,
 };
 use super::rows::{decode_json, read_epochs, read_trials, TUNING_EPOCHS};
 
@@ -72,7 +72,7 @@ impl Store {
     }
 
     /// The epochs recorded for the model of train job `job_key`, in order.
-    pub fn training_epochs(&self, job_key: &str) -> Result<Vec<EpochRecord>, StoreError> {
+    pub fn training_epochs(&self, job_key: &str) -> Result<Vec<EpochRow>, StoreError> {
         read_epochs(
             self.conn(),
             self.file(),
@@ -84,7 +84,7 @@ impl Store {
     }
 
     /// The epochs recorded for tuning trial `trial`, in order.
-    pub fn tuning_epochs(&self, trial: TrialId) -> Result<Vec<EpochRecord>, StoreError> {
+    pub fn tuning_epochs(&self, trial: TrialId) -> Result<Vec<EpochRow>, StoreError> {
         read_epochs(
             self.conn(),
             self.file(),
@@ -188,8 +188,8 @@ impl Store {
         Ok(Some(record))
     }
 
-    /// Trajectory `name` of job `job_key`.
-    pub fn trajectory(&self, job_key: &str, name: &str) -> Result<Option<Trajectory>, StoreError> {
+    /// TrajectoryTable `name` of job `job_key`.
+    pub fn trajectory(&self, job_key: &str, name: &str) -> Result<Option<TrajectoryTable>, StoreError> {
         let row: Option<(i64, i64, String, Vec<u8>)> = self
             .conn()
             .query_row(
@@ -218,7 +218,7 @@ impl Store {
             )));
         }
         let data = blob.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-        Ok(Some(Trajectory { name: name.to_string(), columns, data }))
+        Ok(Some(TrajectoryTable { name: name.to_string(), columns, data }))
     }
 
     /// The names of the trajectories of job `job_key`, sorted.

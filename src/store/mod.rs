@@ -20,10 +20,10 @@ pub use database::Store;
 pub use error::StoreError;
 pub use lock::{host_name, RunLock};
 pub use records::{
-    ControlTrialRecord, Controller, DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord,
-    ModelState, NewRun, OpenLoopRecord, OutcomeState, RecordedTrial, RunId, RunState, SolveTimes, Trajectory, TrialId,
-    TrialState, TuningReport, TuningTrialRecord,
+    ControlTrialRecord, ControllerKind, DatasetRecord, EpochRow, HparamSource, JobKind, JobState, ModelRecord,
+    ModelState, NewRun, OpenLoopRecord, OutcomeState, RecordedTrial, RunId, RunState, SolveTimes, TrajectoryTable,
+    TrialId, TrialState, TuningReport, TuningTrialRecord,
 };
 pub use schema::SCHEMA_VERSION;
-pub use table::{Cell, Format, Precision, ReportTable};
+pub use table::{Cell, Digits, Format, ReportTable};
 pub use transaction::Tx;

@@ -8,12 +8,12 @@ use rusqlite::{params, OptionalExtension};
 
 use super::database::Store;
 use super::error::StoreError;
-use super::records::{Controller, HparamSource, OutcomeState};
-use super::table::{Cell, Precision, ReportTable};
+use super::records::{ControllerKind, HparamSource, OutcomeState};
+use super::table::{Cell, Digits, ReportTable};
 
 /// Total IAE values are sums over hundreds of steps; four significant digits tell the levels apart.
-const IAE: Precision = Precision::Significant(4);
-const LOSS: Precision = Precision::Significant(4);
+const IAE: Digits = Digits::Significant(4);
+const LOSS: Digits = Digits::Significant(4);
 
 impl Store {
     /// The paper's comparison: closed-loop total IAE per (factor level, hyperparameter source) of NEMPC with the
@@ -31,7 +31,7 @@ impl Store {
                  WHERE c.experiment_id = ?1",
             )
             .map_err(StoreError::sql(self.file(), &action))?;
-        type Key = (Controller, Option<String>, Option<HparamSource>);
+        type Key = (ControllerKind, Option<String>, Option<HparamSource>);
         #[derive(Default)]
         struct Group {
             models: BTreeSet<i64>,
@@ -72,10 +72,10 @@ impl Store {
         );
         for (stats, (controller, level, source), group) in lines {
             let method = match (controller, source) {
-                (Controller::Nempc, Some(source)) => format!("nempc/{source}"),
+                (ControllerKind::Nempc, Some(source)) => format!("nempc/{source}"),
                 (controller, _) => controller.to_string(),
             };
-            let models = (controller == Controller::Nempc).then_some(group.models.len() as i64);
+            let models = (controller == ControllerKind::Nempc).then_some(group.models.len() as i64);
             table.push(vec![
                 Cell::text(method),
                 Cell::opt_text(level),
@@ -124,7 +124,7 @@ impl Store {
                     Cell::text(row.get::<_, String>(1)?),
                     Cell::text(row.get::<_, String>(2)?),
                     Cell::text(row.get::<_, String>(3)?),
-                    Cell::float(row.get(4)?, Precision::Decimals(0)),
+                    Cell::float(row.get(4)?, Digits::Decimals(0)),
                     Cell::Int(row.get(5)?),
                     Cell::Int(row.get(6)?),
                     Cell::text(row.get::<_, String>(7)?),
@@ -259,13 +259,13 @@ impl Store {
             seconds += secs.unwrap_or(0.0);
             let mut cells = vec![Cell::text(kind)];
             cells.extend(counts.into_iter().map(Cell::Int));
-            cells.push(Cell::float(secs, Precision::Decimals(1)));
+            cells.push(Cell::float(secs, Digits::Decimals(1)));
             table.push(cells);
         }
         if table.rows.len() > 1 {
             let mut cells = vec![Cell::text("total")];
             cells.extend(totals.into_iter().map(Cell::Int));
-            cells.push(Cell::Float(seconds, Precision::Decimals(1)));
+            cells.push(Cell::Float(seconds, Digits::Decimals(1)));
             table.push(cells);
         }
         Ok(table)
@@ -303,7 +303,7 @@ impl Store {
                 cells.push(match value {
                     ValueRef::Null => Cell::Null,
                     ValueRef::Integer(v) => Cell::Int(v),
-                    ValueRef::Real(v) => Cell::Float(v, Precision::Shortest),
+                    ValueRef::Real(v) => Cell::Float(v, Digits::Shortest),
                     ValueRef::Text(t) => Cell::text(String::from_utf8_lossy(t)),
                     ValueRef::Blob(b) => Cell::text(format!("<blob, {} bytes>", b.len())),
                 });
@@ -402,7 +402,7 @@ mod tests {
             .unwrap()
     }
 
-    fn control(controller: Controller, model_job: Option<String>, total: Option<f64>) -> ControlTrialRecord {
+    fn control(controller: ControllerKind, model_job: Option<String>, total: Option<f64>) -> ControlTrialRecord {
         ControlTrialRecord {
             controller,
             model_job,
@@ -466,13 +466,13 @@ mod tests {
                     .transaction(|tx| {
                         tx.put_model(&train, &model)?;
                         tx.finish_job(&train, 1.0)?;
-                        tx.put_control_trial(&ctl, &control(Controller::Nempc, Some(train.clone()), total))?;
+                        tx.put_control_trial(&ctl, &control(ControllerKind::Nempc, Some(train.clone()), total))?;
                         tx.finish_job(&ctl, 1.0)
                     })
                     .unwrap();
             }
         }
-        for (controller, totals) in [(Controller::Pid, PID), (Controller::Analytical, ANALYTICAL)] {
+        for (controller, totals) in [(ControllerKind::Pid, PID), (ControllerKind::Analytical, ANALYTICAL)] {
             for &total in totals {
                 let key = next("baseline");
                 store.begin_job(&key, JobKind::Baseline, run).unwrap();
@@ -487,7 +487,7 @@ mod tests {
         let other = new_run(&mut store, "other");
         store.begin_job("other-pid", JobKind::Baseline, other).unwrap();
         store
-            .transaction(|tx| tx.put_control_trial("other-pid", &control(Controller::Pid, None, Some(1000.0))))
+            .transaction(|tx| tx.put_control_trial("other-pid", &control(ControllerKind::Pid, None, Some(1000.0))))
             .unwrap();
         store
     }
@@ -713,7 +713,7 @@ mod tests {
             table.rows,
             [vec![
                 Cell::Int(1),
-                Cell::Float(2.5, Precision::Shortest),
+                Cell::Float(2.5, Digits::Shortest),
                 Cell::text("x"),
                 Cell::Null,
                 Cell::text("<blob, 2 bytes>")

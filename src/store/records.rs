@@ -4,6 +4,8 @@
 use std::fmt;
 use std::str::FromStr;
 
+pub use crate::tune::TrialState;
+
 use rusqlite::types::{FromSql, FromSqlError, FromSqlResult, ToSql, ToSqlOutput, ValueRef};
 
 /// An enum stored as one lowercase word: `as_str`, `Display`, `FromStr` and the SQLite conversions, so that the
@@ -16,6 +18,10 @@ macro_rules! text_enum {
             $($(#[$vmeta])* $variant),+
         }
 
+        text_enum!(@words $name { $($variant => $text),+ });
+    };
+    // The words of an enum defined elsewhere in the crate (one concept, one type).
+    (@words $name:ident { $($variant:ident => $text:literal),+ $(,)? }) => {
         impl $name {
             pub const ALL: &'static [$name] = &[$($name::$variant),+];
 
@@ -99,16 +105,8 @@ text_enum! {
     }
 }
 
-text_enum! {
-    /// Where a tuning trial stands.
-    TrialState {
-        Running => "running",
-        Complete => "complete",
-        /// Stopped early by the pruner; `pruned_at` says after which epoch.
-        Pruned => "pruned",
-        Failed => "failed",
-    }
-}
+// Where a tuning trial stands: the tuning API's own state, stored as these words.
+text_enum!(@words TrialState { Running => "running", Complete => "complete", Pruned => "pruned", Failed => "failed" });
 
 text_enum! {
     /// Where a model's hyperparameters came from: its own level's tuning study, or one set shared by all levels.
@@ -127,8 +125,8 @@ text_enum! {
 }
 
 text_enum! {
-    /// The closed-loop controller of a control trial; only `nempc` uses a learned model.
-    Controller {
+    /// Which kind of closed-loop controller ran a control trial; only `nempc` uses a learned model.
+    ControllerKind {
         Nempc => "nempc",
         Pid => "pid",
         /// NEMPC on the plant's own (analytical) equations: the best a learned model could do.
@@ -208,7 +206,7 @@ pub struct DatasetRecord {
 
 /// One epoch of a training or tuning history. Losses that are not numbers are stored as NULL and read back as NaN.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpochRecord {
+pub struct EpochRow {
     pub epoch: i64,
     pub train_loss: f64,
     /// `None` when the epoch was not validated.
@@ -242,7 +240,7 @@ pub struct TuningTrialRecord {
 pub struct RecordedTrial {
     pub id: TrialId,
     pub record: TuningTrialRecord,
-    pub epochs: Vec<EpochRecord>,
+    pub epochs: Vec<EpochRow>,
     /// What the trial reported to its scheduler, when that was not its validation loss (`tuning_reports`).
     pub reports: Vec<TuningReport>,
 }
@@ -287,7 +285,7 @@ pub struct OpenLoopRecord {
 /// A row of `control_trials`: one closed-loop run (one control or baseline job).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlTrialRecord {
-    pub controller: Controller,
+    pub controller: ControllerKind,
     /// The key of the train job whose model NEMPC used; `None` for PID and analytical baselines.
     pub model_job: Option<String>,
     pub steps: i64,
@@ -322,14 +320,14 @@ pub struct SolveTimes {
 
 /// A named row-major matrix of f32 (e.g. time, states, inputs of a trial), stored for the figures.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Trajectory {
+pub struct TrajectoryTable {
     pub name: String,
     pub columns: Vec<String>,
     /// `rows × columns.len()` values, row after row.
     pub data: Vec<f32>,
 }
 
-impl Trajectory {
+impl TrajectoryTable {
     pub fn rows(&self) -> usize {
         self.data.len().checked_div(self.columns.len()).unwrap_or(0)
     }
@@ -366,9 +364,9 @@ mod tests {
 
     #[test]
     fn trajectory_rows_follow_the_data() {
-        let t = Trajectory { name: "x".into(), columns: vec!["a".into(), "b".into()], data: vec![0.0; 6] };
+        let t = TrajectoryTable { name: "x".into(), columns: vec!["a".into(), "b".into()], data: vec![0.0; 6] };
         assert_eq!(t.rows(), 3);
-        assert_eq!(Trajectory { columns: vec![], ..t }.rows(), 0);
+        assert_eq!(TrajectoryTable { columns: vec![], ..t }.rows(), 0);
     }
 
     #[test]

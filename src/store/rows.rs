@@ -6,7 +6,7 @@ use std::path::Path;
 use rusqlite::{Connection, ToSql};
 
 use super::error::StoreError;
-use super::records::{EpochRecord, RecordedTrial, TrialId, TuningReport, TuningTrialRecord};
+use super::records::{EpochRow, RecordedTrial, TrialId, TuningReport, TuningTrialRecord};
 
 pub(super) const TUNING_EPOCHS: &str =
     "SELECT epoch, train_loss, validation_loss, lr, seconds FROM tuning_epochs WHERE trial_id = ?1 ORDER BY epoch";
@@ -25,11 +25,11 @@ pub(super) fn read_epochs(
     sql: &str,
     params: &[&dyn ToSql],
     action: &str,
-) -> Result<Vec<EpochRecord>, StoreError> {
+) -> Result<Vec<EpochRow>, StoreError> {
     let mut stmt = conn.prepare_cached(sql).map_err(StoreError::sql(file, action))?;
     let rows = stmt
         .query_map(params, |row| {
-            Ok(EpochRecord {
+            Ok(EpochRow {
                 epoch: row.get("epoch")?,
                 // NaN was stored as NULL; a training loss is always recorded, so NULL can only mean NaN.
                 train_loss: row.get::<_, Option<f64>>(1)?.unwrap_or(f64::NAN),

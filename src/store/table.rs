@@ -10,7 +10,7 @@ use std::str::FromStr;
 
 /// How a float is shown in the text table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Precision {
+pub enum Digits {
     /// This many digits after the point.
     Decimals(u8),
     /// This many significant digits (scientific notation for very small or large values).
@@ -24,7 +24,7 @@ pub enum Cell {
     Null,
     Text(String),
     Int(i64),
-    Float(f64, Precision),
+    Float(f64, Digits),
 }
 
 impl Cell {
@@ -41,7 +41,7 @@ impl Cell {
     }
 
     /// A float, or `Null` when absent or not a number (SQLite stores NaN as NULL anyway).
-    pub fn float(v: Option<f64>, precision: Precision) -> Cell {
+    pub fn float(v: Option<f64>, precision: Digits) -> Cell {
         match v {
             Some(v) if !v.is_nan() => Cell::Float(v, precision),
             _ => Cell::Null,
@@ -58,9 +58,9 @@ impl Cell {
             Cell::Null => "-".to_string(),
             Cell::Text(s) => s.clone(),
             Cell::Int(v) => v.to_string(),
-            Cell::Float(v, Precision::Decimals(d)) => format!("{v:.*}", usize::from(*d)),
-            Cell::Float(v, Precision::Significant(d)) => significant(*v, *d),
-            Cell::Float(v, Precision::Shortest) => shortest(*v),
+            Cell::Float(v, Digits::Decimals(d)) => format!("{v:.*}", usize::from(*d)),
+            Cell::Float(v, Digits::Significant(d)) => significant(*v, *d),
+            Cell::Float(v, Digits::Shortest) => shortest(*v),
         }
     }
 }
@@ -321,8 +321,8 @@ mod tests {
 
     fn sample() -> ReportTable {
         let mut t = ReportTable::new("Sample", &["name", "n", "value"]);
-        t.push(vec![Cell::text("plain"), Cell::Int(3), Cell::Float(2.0 / 3.0, Precision::Decimals(3))]);
-        t.push(vec![Cell::text("a, \"quoted\"\nthing"), Cell::Null, Cell::Float(1e-9, Precision::Significant(3))]);
+        t.push(vec![Cell::text("plain"), Cell::Int(3), Cell::Float(2.0 / 3.0, Digits::Decimals(3))]);
+        t.push(vec![Cell::text("a, \"quoted\"\nthing"), Cell::Null, Cell::Float(1e-9, Digits::Significant(3))]);
         t.push(vec![Cell::text(""), Cell::Int(-7), Cell::Null]);
         t
     }
@@ -356,7 +356,7 @@ mod tests {
         assert!(json.find("\"name\"").unwrap() < json.find("\"value\"").unwrap());
         assert_eq!(ReportTable::new("t", &["a"]).to_json(), "[]\n");
         let mut inf = ReportTable::new("t", &["x"]);
-        inf.push(vec![Cell::Float(f64::INFINITY, Precision::Shortest)]);
+        inf.push(vec![Cell::Float(f64::INFINITY, Digits::Shortest)]);
         assert_eq!(serde_json::from_str::<serde_json::Value>(&inf.to_json()).unwrap()[0]["x"], serde_json::Value::Null);
     }
 
@@ -379,7 +379,7 @@ mod tests {
     fn a_wide_table_wraps_its_widest_text_column_to_fit() {
         let mut t = ReportTable::new("", &["level", "params", "objective"]);
         let params = r#"{"lr": 0.001, "hidden": [128, 128, 64], "activation": "tanh", "batch": 256, "dropout": 0.1}"#;
-        t.push(vec![Cell::text("loss=mse"), Cell::text(params), Cell::Float(0.012345, Precision::Significant(3))]);
+        t.push(vec![Cell::text("loss=mse"), Cell::text(params), Cell::Float(0.012345, Digits::Significant(3))]);
         let text = t.to_text(60);
         for line in text.lines() {
             assert!(line.chars().count() <= 60, "too wide: {line:?}\n{text}");
@@ -405,12 +405,12 @@ mod tests {
 
     #[test]
     fn floats_show_their_precision() {
-        assert_eq!(Cell::Float(1234.5678, Precision::Significant(4)).display(), "1235");
-        assert_eq!(Cell::Float(0.85, Precision::Significant(4)).display(), "0.8500");
-        assert_eq!(Cell::Float(12345.0, Precision::Significant(3)).display(), "1.23e4");
-        assert_eq!(Cell::Float(0.1, Precision::Shortest).display(), "0.1");
-        assert_eq!(Cell::Float(1e300, Precision::Shortest).display(), "1e300");
-        assert_eq!(Cell::float(Some(f64::NAN), Precision::Shortest), Cell::Null);
+        assert_eq!(Cell::Float(1234.5678, Digits::Significant(4)).display(), "1235");
+        assert_eq!(Cell::Float(0.85, Digits::Significant(4)).display(), "0.8500");
+        assert_eq!(Cell::Float(12345.0, Digits::Significant(3)).display(), "1.23e4");
+        assert_eq!(Cell::Float(0.1, Digits::Shortest).display(), "0.1");
+        assert_eq!(Cell::Float(1e300, Digits::Shortest).display(), "1e300");
+        assert_eq!(Cell::float(Some(f64::NAN), Digits::Shortest), Cell::Null);
         assert_eq!("csv".parse::<Format>().unwrap(), Format::Csv);
         assert!("xml".parse::<Format>().unwrap_err().contains("table, csv or json"));
     }

@@ -10,8 +10,8 @@ use rusqlite::{params, OptionalExtension, Transaction};
 
 use super::error::StoreError;
 use super::records::{
-    floats_to_json, ControlTrialRecord, DatasetRecord, EpochRecord, HparamSource, JobKind, JobState, ModelRecord,
-    OpenLoopRecord, RecordedTrial, RunId, Trajectory, TrialId, TuningReport, TuningTrialRecord,
+    floats_to_json, ControlTrialRecord, DatasetRecord, EpochRow, HparamSource, JobKind, JobState, ModelRecord,
+    OpenLoopRecord, RecordedTrial, RunId, TrajectoryTable, TrialId, TuningReport, TuningTrialRecord,
 };
 use super::rows::read_trials;
 
@@ -269,7 +269,7 @@ impl<'a> Tx<'a> {
     }
 
     /// Records (or rewrites) epochs of a tuning trial; an epoch already recorded is replaced.
-    pub fn put_tuning_epochs(&self, trial: TrialId, epochs: &[EpochRecord]) -> Result<(), StoreError> {
+    pub fn put_tuning_epochs(&self, trial: TrialId, epochs: &[EpochRow]) -> Result<(), StoreError> {
         let job: String = self
             .tx
             .query_row("SELECT job_key FROM tuning_trials WHERE id = ?1", [trial], |row| row.get(0))
@@ -366,7 +366,7 @@ impl<'a> Tx<'a> {
     }
 
     /// Records epochs of the model of train job `job_key` (after `put_model`); an epoch already recorded is replaced.
-    pub fn put_training_epochs(&self, job_key: &str, epochs: &[EpochRecord]) -> Result<(), StoreError> {
+    pub fn put_training_epochs(&self, job_key: &str, epochs: &[EpochRow]) -> Result<(), StoreError> {
         self.running_job(job_key, "record training epochs of")?;
         let model = self.model_id(job_key, &format!("record training epochs of job `{job_key}`"))?;
         self.put_epochs("training_epochs", "model_id", model, epochs, || format!("the model of job `{job_key}`"))
@@ -377,7 +377,7 @@ impl<'a> Tx<'a> {
         table: &str,
         owner_column: &str,
         owner: i64,
-        epochs: &[EpochRecord],
+        epochs: &[EpochRow],
         what: impl Fn() -> String,
     ) -> Result<(), StoreError> {
         let mut stmt = self
@@ -466,7 +466,7 @@ impl<'a> Tx<'a> {
 
     /// Stores a trajectory of job `job_key` (a control trial, a validation) under its name, replacing one of the
     /// same name.
-    pub fn put_trajectory(&self, job_key: &str, trajectory: &Trajectory) -> Result<(), StoreError> {
+    pub fn put_trajectory(&self, job_key: &str, trajectory: &TrajectoryTable) -> Result<(), StoreError> {
         const ACTION: &str = "store";
         self.running_job(job_key, "store a trajectory of")?;
         let bad = |reason: String| StoreError::Trajectory {
@@ -504,7 +504,7 @@ mod tests {
 
     use super::super::database::tests::TempDir;
     use super::super::database::Store;
-    use super::super::records::{Controller, ModelState, NewRun, OutcomeState, SolveTimes, TrialState};
+    use super::super::records::{ControllerKind, ModelState, NewRun, OutcomeState, SolveTimes, TrialState};
     use super::*;
 
     fn new_run_like() -> NewRun {
@@ -545,11 +545,11 @@ mod tests {
         }
     }
 
-    fn epoch(epoch: i64, train_loss: f64) -> EpochRecord {
-        EpochRecord { epoch, train_loss, validation_loss: Some(train_loss * 2.0), lr: 1e-3, seconds: 0.5 }
+    fn epoch(epoch: i64, train_loss: f64) -> EpochRow {
+        EpochRow { epoch, train_loss, validation_loss: Some(train_loss * 2.0), lr: 1e-3, seconds: 0.5 }
     }
 
-    fn trial(controller: Controller, model_job: Option<&str>, total: Option<f64>) -> ControlTrialRecord {
+    fn trial(controller: ControllerKind, model_job: Option<&str>, total: Option<f64>) -> ControlTrialRecord {
         ControlTrialRecord {
             controller,
             model_job: model_job.map(String::from),
@@ -597,11 +597,11 @@ mod tests {
         assert_eq!(store.training_epochs("train").unwrap(), [epoch(0, 0.5), epoch(1, 0.4)]);
 
         store.begin_job("ctl", JobKind::Control, run).unwrap();
-        let traj = Trajectory { name: "states".into(), columns: vec!["t".into(), "u".into()], data: vec![0.0; 8] };
+        let traj = TrajectoryTable { name: "states".into(), columns: vec!["t".into(), "u".into()], data: vec![0.0; 8] };
         for total in [5.0, 6.0] {
             store
                 .transaction(|tx| {
-                    tx.put_control_trial("ctl", &trial(Controller::Nempc, Some("train"), Some(total)))?;
+                    tx.put_control_trial("ctl", &trial(ControllerKind::Nempc, Some("train"), Some(total)))?;
                     tx.put_trajectory("ctl", &traj)
                 })
                 .unwrap();
@@ -729,13 +729,13 @@ mod tests {
                 tx.put_training_epochs("train/a/seed-00", &[epoch(0, 0.3)])?;
                 tx.put_control_trial(
                     "control/c/model-00",
-                    &trial(Controller::Nempc, Some("train/a/seed-00"), Some(5.0)),
+                    &trial(ControllerKind::Nempc, Some("train/a/seed-00"), Some(5.0)),
                 )?;
                 tx.put_control_trial(
                     "control/c/model-01",
-                    &trial(Controller::Nempc, Some("train/a/seed-00"), Some(6.0)),
+                    &trial(ControllerKind::Nempc, Some("train/a/seed-00"), Some(6.0)),
                 )?;
-                tx.put_control_trial("baseline/pid/p", &trial(Controller::Pid, None, Some(9.0)))?;
+                tx.put_control_trial("baseline/pid/p", &trial(ControllerKind::Pid, None, Some(9.0)))?;
                 for key in ["train/a", "train/a/seed-00", "control/c", "control/c/model-00", "control/c/model-01"] {
                     tx.finish_job(key, 1.0)?;
                 }
@@ -777,7 +777,7 @@ mod tests {
         assert_eq!(store.dataset("nope").unwrap(), None);
 
         let record = ModelRecord { dataset_key: Some("ds1".into()), ..model(7) };
-        let diverged = EpochRecord { epoch: 3, train_loss: f64::NAN, validation_loss: None, lr: 1e-4, seconds: 0.25 };
+        let diverged = EpochRow { epoch: 3, train_loss: f64::NAN, validation_loss: None, lr: 1e-4, seconds: 0.25 };
         store.begin_job("m", JobKind::Train, run).unwrap();
         store
             .transaction(|tx| {
@@ -823,8 +823,8 @@ mod tests {
             iae_per_state: vec![0.5, 1.25],
             total_iae: 1.75,
         };
-        let control = trial(Controller::Nempc, Some("m"), Some(12.0));
-        let traj = Trajectory {
+        let control = trial(ControllerKind::Nempc, Some("m"), Some(12.0));
+        let traj = TrajectoryTable {
             name: "closed loop".into(),
             columns: vec!["t".into(), "u".into(), "v".into()],
             data: vec![0.0, 0.1, -0.2, 0.02, 0.15, f32::MIN_POSITIVE],
@@ -867,20 +867,22 @@ mod tests {
 
         store.begin_job("c", JobKind::Control, run).unwrap();
         // NEMPC needs a model that exists; a baseline must not name one; an `ok` trial needs its IAE.
-        let err = store.transaction(|tx| tx.put_control_trial("c", &trial(Controller::Nempc, Some("x"), Some(1.0))));
+        let err =
+            store.transaction(|tx| tx.put_control_trial("c", &trial(ControllerKind::Nempc, Some("x"), Some(1.0))));
         assert!(matches!(err, Err(StoreError::NoSuchModel { .. })));
-        let err = store.transaction(|tx| tx.put_control_trial("c", &trial(Controller::Nempc, None, Some(1.0))));
+        let err = store.transaction(|tx| tx.put_control_trial("c", &trial(ControllerKind::Nempc, None, Some(1.0))));
         assert!(matches!(err, Err(StoreError::Sql { .. })), "{err:?}");
-        let err = store.transaction(|tx| tx.put_control_trial("c", &trial(Controller::Pid, Some("done"), Some(1.0))));
+        let err =
+            store.transaction(|tx| tx.put_control_trial("c", &trial(ControllerKind::Pid, Some("done"), Some(1.0))));
         assert!(err.unwrap_err().to_string().contains("CHECK constraint failed"));
-        let no_iae = ControlTrialRecord { state: OutcomeState::Ok, ..trial(Controller::Pid, None, None) };
+        let no_iae = ControlTrialRecord { state: OutcomeState::Ok, ..trial(ControllerKind::Pid, None, None) };
         assert!(store.transaction(|tx| tx.put_control_trial("c", &no_iae)).is_err());
-        store.transaction(|tx| tx.put_control_trial("c", &trial(Controller::Pid, None, None))).unwrap();
+        store.transaction(|tx| tx.put_control_trial("c", &trial(ControllerKind::Pid, None, None))).unwrap();
 
-        let ragged = Trajectory { name: "r".into(), columns: vec!["a".into(), "b".into()], data: vec![1.0; 3] };
+        let ragged = TrajectoryTable { name: "r".into(), columns: vec!["a".into(), "b".into()], data: vec![1.0; 3] };
         let err = store.transaction(|tx| tx.put_trajectory("c", &ragged)).unwrap_err();
         assert!(err.to_string().contains("3 values do not fill rows of 2 columns"), "{err}");
-        let empty = Trajectory { name: "e".into(), columns: vec![], data: vec![] };
+        let empty = TrajectoryTable { name: "e".into(), columns: vec![], data: vec![] };
         assert!(matches!(store.transaction(|tx| tx.put_trajectory("c", &empty)), Err(StoreError::Trajectory { .. })));
     }
 }

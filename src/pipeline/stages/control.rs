@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use rayon::prelude::*;
 
-use crate::control::{run_trials, tune_pid, Gains, Pid, TrialResult, TrialStatus};
+use crate::control::{run_trials, tune_pid, ClosedLoopResult, Gains, Pid, TrialStatus};
 use crate::hash::content_key;
 use crate::pipeline::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
 use crate::pipeline::interrupt::stop_if_interrupted;
@@ -21,7 +21,7 @@ use crate::plant::Plant;
 use crate::rng::streams;
 use crate::spec::{ControlSpec, ExperimentSpec, PlantSpec};
 use crate::store::{
-    ControlTrialRecord, Controller, JobKind, JobState, OutcomeState, RunId, SolveTimes, Store, Trajectory, Tx,
+    ControlTrialRecord, ControllerKind, JobKind, JobState, OutcomeState, RunId, SolveTimes, Store, TrajectoryTable, Tx,
 };
 
 /// Part of every control job key; results recorded under another are redone, and the newer trials replace them in
@@ -97,7 +97,7 @@ pub fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool
     });
     let seconds = started.elapsed().as_secs_f64();
     store.transaction(|tx| {
-        record_trial(tx, &key, Controller::Pid, None, &result[0], plant, c, settings, seconds)?;
+        record_trial(tx, &key, ControllerKind::Pid, None, &result[0], plant, c, settings, seconds)?;
         tx.finish_job(&key, seconds)
     })?;
     bar.finish(format!("kp {:.4}, ki {:.4}, kd {:.4}, IAE {:.3}", gains.kp, gains.ki, gains.kd, result[0].iae.total));
@@ -110,9 +110,9 @@ pub fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool
 pub fn record_trial(
     tx: &Tx,
     key: &str,
-    controller: Controller,
+    controller: ControllerKind,
     model_job: Option<String>,
-    r: &TrialResult,
+    r: &ClosedLoopResult,
     plant: &dyn Plant,
     c: &ControlSpec,
     settings: serde_json::Value,
@@ -155,7 +155,7 @@ fn with_lockstep(mut settings: serde_json::Value, lockstep: usize) -> serde_json
 }
 
 /// The trajectory the tracking figure draws: one row per control step.
-fn tracking(r: &TrialResult, plant: &dyn Plant) -> Trajectory {
+fn tracking(r: &ClosedLoopResult, plant: &dyn Plant) -> TrajectoryTable {
     let t = &r.trajectory;
     let (nx, nu, n) = (plant.state_dim(), plant.input_dim(), r.states.len());
     let rows = t.time.len();
@@ -176,7 +176,7 @@ fn tracking(r: &TrialResult, plant: &dyn Plant) -> Trajectory {
         data.extend((0..nu).map(|j| t.command.get(ci * nu + j).copied().unwrap_or(f64::NAN) as f32));
         data.push(t.solve_seconds.get(i).copied().unwrap_or(0.0) as f32);
     }
-    Trajectory { name: "tracking".into(), columns, data }
+    TrajectoryTable { name: "tracking".into(), columns, data }
 }
 
 #[derive(Serialize)]
@@ -273,7 +273,7 @@ pub fn nempc_job(
             record_trial(
                 tx,
                 j,
-                Controller::Nempc,
+                ControllerKind::Nempc,
                 Some(model_job.clone()),
                 r,
                 task.plant.as_ref(),
@@ -285,7 +285,7 @@ pub fn nempc_job(
         }
         tx.finish_job(&key, seconds)
     })?;
-    let best = results.iter().map(TrialResult::objective).fold(f64::INFINITY, f64::min);
+    let best = results.iter().map(ClosedLoopResult::objective).fold(f64::INFINITY, f64::min);
     bar.finish(format!(
         "{} trials{}{}, in {seconds:.1} s",
         results.len(),
@@ -318,7 +318,17 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     let seconds = started.elapsed().as_secs_f64();
     let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
     store.transaction(|tx| {
-        record_trial(tx, &key, Controller::Analytical, None, &results[0], task.plant.as_ref(), c, settings, seconds)?;
+        record_trial(
+            tx,
+            &key,
+            ControllerKind::Analytical,
+            None,
+            &results[0],
+            task.plant.as_ref(),
+            c,
+            settings,
+            seconds,
+        )?;
         tx.finish_job(&key, seconds)
     })?;
     bar.finish(format!("NEMPC IAE {:.3} in {seconds:.1} s", results[0].iae.total));

@@ -21,7 +21,7 @@ use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::training::member_seed;
 use crate::spec::with_params;
 use crate::spec::{ExperimentSpec, Source, TrainSpec, TuneSpec};
-use crate::store::{EpochRecord, HparamSource, JobKind, Store, TrialState, TuningReport, TuningTrialRecord};
+use crate::store::{EpochRow, HparamSource, JobKind, Store, TrialState, TuningReport, TuningTrialRecord};
 use crate::tune::{Decision, Intermediate, ParamValue, Study, TrialRecord, TrialResult};
 
 /// Tunes every level that needs it, in parallel; a failed study is recorded and the others go on.
@@ -231,7 +231,7 @@ fn run_trials(
         number: usize,
         params: &'a BTreeMap<String, ParamValue>,
         state: TrialState,
-        epochs: Vec<EpochRecord>,
+        epochs: Vec<EpochRow>,
         objective: Option<f64>,
         pruned_at: Option<i64>,
         error: Option<String>,
@@ -353,7 +353,7 @@ fn run_trials(
     let mut outcomes = failed;
     for (k, (number, params, spec)) in members.iter().enumerate() {
         let m = &trained.members[k];
-        let epochs: Vec<EpochRecord> = m.curve.iter().map(epoch_record).collect();
+        let epochs: Vec<EpochRow> = m.curve.iter().map(epoch_record).collect();
         let (state, result, pruned_at, error) = match &m.end {
             MemberEnd::Diverged { epoch, reason } => (
                 TrialState::Failed,
@@ -449,7 +449,7 @@ mod tests {
 
     #[test]
     fn a_resumed_trial_replays_only_the_epochs_it_reported() {
-        let epoch = |epoch, train_loss, validation_loss| EpochRecord {
+        let epoch = |epoch, train_loss, validation_loss| EpochRow {
             epoch,
             train_loss,
             validation_loss,

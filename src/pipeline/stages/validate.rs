@@ -108,7 +108,7 @@ fn validate_job(cx: &Context, c: &Configuration, trained: &TrainOutcome) -> Resu
                 },
             )?;
             let name = crate::figures::trajectory::open_loop_prediction_of(model_job);
-            tx.put_trajectory(&key, &crate::store::Trajectory { name, ..ol.prediction.clone() })?;
+            tx.put_trajectory(&key, &crate::store::TrajectoryTable { name, ..ol.prediction.clone() })?;
         }
         if let Some(ol) = outcomes.first() {
             tx.put_trajectory(&key, &ol.truth)?;
