@@ -426,6 +426,14 @@ fn results_and_db_flags_do_what_help_says_on_every_subcommand() {
     let q = moldy_in(&dir.0, &["query", "runs", "--results", "out", "--db", "elsewhere/my.sqlite", "--format", "csv"]);
     assert_eq!(q.code, 0, "{}", q.stderr);
     assert!(q.stdout.contains("quickstart"), "{}", q.stdout);
+    let db = ["--db", "elsewhere/my.sqlite"];
+    let q = moldy_in(&dir.0, &[&["query", "models", "--format", "json"][..], &db].concat());
+    assert_eq!(q.code, 0, "{}", q.stderr);
+    let models: serde_json::Value = serde_json::from_str(&q.stdout).expect("--format json prints JSON");
+    assert_eq!(models.as_array().map(Vec::len), Some(1), "{}", q.stdout);
+    let q = moldy_in(&dir.0, &[&["query", "runs", "--experiment", "nope"][..], &db].concat());
+    assert_eq!(q.code, 2, "{}", q.stderr);
+    assert!(q.stderr.contains("no such experiment (recorded: quickstart)"), "{}", q.stderr);
     let q = moldy_in(&dir.0, &["query", "runs", "--results", "out"]);
     assert_eq!(q.code, 2, "{}", q.stderr);
     assert!(q.stderr.contains("out/moldy.sqlite: no such file"), "{}", q.stderr);
