@@ -8,11 +8,10 @@ use serde::Serialize;
 use rayon::prelude::*;
 
 use crate::control::{run_trials, tune_pid, ClosedLoopResult, Gains, Pid, TrialStatus};
-use crate::hash::content_key;
 use crate::pipeline::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
 use crate::pipeline::interrupt::stop_if_interrupted;
 use crate::pipeline::jobs::{
-    or_fail, reusable, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble,
+    job_key, or_fail, reusable, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble,
 };
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::progress::Progress;
@@ -59,7 +58,7 @@ pub fn baseline_key(spec: &ExperimentSpec, controller: &str) -> String {
         control: &spec.control,
         seed: spec.seed,
     };
-    format!("baseline/{controller}/{}", content_key(&k))
+    job_key(&format!("baseline/{controller}"), &k)
 }
 
 /// Tunes the differential PID's gains on the task (when `control.pid.tune`), runs it and records it.
@@ -224,16 +223,16 @@ pub fn nempc_job(
         chosen.truncate(t.k);
     }
     let jobs: Vec<String> = chosen.iter().map(|c| c.0.clone()).collect();
-    let key = format!(
-        "control/{}",
-        content_key(&ControlKey {
+    let key = job_key(
+        "control",
+        &ControlKey {
             format: CONTROL_FORMAT,
             experiment: &spec.name,
             models: &jobs,
             plant: &spec.plant,
             control: &spec.control,
             seed: spec.seed,
-        })
+        },
     );
     if reusable(store, &key, env.redo)? {
         env.progress.reused(1);

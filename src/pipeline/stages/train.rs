@@ -7,12 +7,12 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::data::Prepared;
-use crate::hash::{content_key, sha256_hex};
+use crate::hash::sha256_hex;
 use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::interrupt;
 use crate::pipeline::jobs::{
-    epoch_record, level_train, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop,
-    TrainOutcome, Trouble, JOB_FORMAT,
+    epoch_record, job_key, level_train, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs,
+    Stop, TrainOutcome, Trouble, JOB_FORMAT,
 };
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
@@ -100,9 +100,9 @@ fn train_job(
     };
     let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
     let source = source_name(c.source);
-    let key = format!(
-        "train/{}",
-        content_key(&TrainKey {
+    let key = job_key(
+        "train",
+        &TrainKey {
             format: JOB_FORMAT,
             experiment: &spec.name,
             dataset: &p.dataset.meta.key,
@@ -110,7 +110,7 @@ fn train_job(
             source,
             train: &train_spec,
             seed: spec.seed,
-        })
+        },
     );
     let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
     let mut store = cx.store()?;

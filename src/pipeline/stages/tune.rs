@@ -13,7 +13,8 @@ use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::interrupt;
 use crate::pipeline::jobs::Configuration;
 use crate::pipeline::jobs::{
-    epoch_record, level_train, render_params, unless_interrupted, Context, Outputs, Params, Stop, Trouble, JOB_FORMAT,
+    epoch_record, job_key, level_train, render_params, unless_interrupted, Context, Outputs, Params, Stop, Trouble,
+    JOB_FORMAT,
 };
 use crate::pipeline::log::log;
 use crate::pipeline::plan::StageKind;
@@ -102,17 +103,17 @@ fn tune_job(
     let spec = cx.spec();
     let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
     let base = level_train(spec, value)?;
-    let key = format!(
-        "tune/{}",
-        content_key(&TuneKey {
+    let key = job_key(
+        "tune",
+        &TuneKey {
             format: JOB_FORMAT,
             experiment: &spec.name,
             dataset: &p.dataset.meta.key,
             level,
             base: &base,
             tune,
-            seed: spec.seed
-        })
+            seed: spec.seed,
+        },
     );
     let mut store = cx.store()?;
     let done = cx.reusable(&mut store, &key, StageKind::Tune)?;

@@ -7,10 +7,9 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::hash::content_key;
 use crate::pipeline::jobs::TrainOutcome;
 use crate::pipeline::jobs::{
-    or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble, JOB_FORMAT,
+    job_key, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble, JOB_FORMAT,
 };
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
@@ -66,16 +65,16 @@ fn validate_job(cx: &Context, c: &Configuration, trained: &TrainOutcome) -> Resu
     if !matches!(spec.data, crate::spec::DataSpec::Simulate(_)) {
         return Ok(None);
     }
-    let key = format!(
-        "validate/{}",
-        content_key(&ValidateKey {
+    let key = job_key(
+        "validate",
+        &ValidateKey {
             format: JOB_FORMAT,
             train_job: &trained.key,
             plant: &spec.plant,
             data: &spec.data,
             validate: &spec.validate,
             seed: spec.seed,
-        })
+        },
     );
     let mut store = cx.store()?;
     if cx.reusable(&mut store, &key, StageKind::Validate)? {
