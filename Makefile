@@ -19,7 +19,7 @@ run: build
 test: setup
 	@bash scripts/timed.sh "cargo fmt --check" $(CARGO) fmt --all --check
 	@bash scripts/timed.sh "cargo clippy" $(CARGO) clippy --workspace --all-targets --quiet -- -D warnings
-	@CARGO=$(CARGO) bash scripts/test.sh
+	@CARGO='$(CARGO)' bash scripts/test.sh
 
 clean:
 	$(CARGO) clean

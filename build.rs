@@ -35,27 +35,37 @@ fn libtorch_version(lib_dir: &std::path::Path) -> String {
     std::fs::read_to_string(root.join("build-version")).map_or_else(|_| "unknown".to_string(), |v| v.trim().to_string())
 }
 
-/// Sets MOLDY_GIT_REVISION to the checkout's commit, `-dirty` appended when tracked files changed; nothing outside
-/// a git checkout (a source tarball), where the column stays empty.
+/// Sets MOLDY_GIT_REVISION to the checkout's commit, `-dirty` appended when the sources it is built from differ
+/// from it; nothing outside a git checkout (a source tarball), where the column stays empty.
 fn git_revision() {
-    // A new commit moves HEAD or its branch; staging or editing changes the index or the sources.
-    for path in [".git/HEAD", ".git/index", "src", "crates", "Cargo.toml"] {
-        println!("cargo:rerun-if-changed={path}");
-    }
-    if let Ok(head) = std::fs::read_to_string(".git/HEAD") {
-        if let Some(branch) = head.trim().strip_prefix("ref: ") {
-            println!("cargo:rerun-if-changed=.git/{branch}");
-        }
-    }
+    // What the revision is built from, watched so that editing it reruns this script.
+    const SOURCES: [&str; 5] = ["src", "crates", "Cargo.toml", "Cargo.lock", "build.rs"];
     let git = |args: &[&str]| {
         std::process::Command::new("git")
             .args(args)
+            // Reading the status must not rewrite the index: that would look like a change and rebuild again.
+            .env("GIT_OPTIONAL_LOCKS", "0")
             .output()
             .ok()
             .filter(|o| o.status.success())
             .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
     };
+    for path in SOURCES {
+        println!("cargo:rerun-if-changed={path}");
+    }
     let Some(commit) = git(&["rev-parse", "HEAD"]).filter(|c| !c.is_empty()) else { return };
-    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+    // A new commit moves HEAD or its branch (a loose ref, or packed-refs after a gc); staging changes the index.
+    // Only paths that exist are named: cargo reruns a script on every build for a missing one.
+    let branch = git(&["symbolic-ref", "-q", "HEAD"]);
+    for name in ["HEAD", "index", "packed-refs"].into_iter().map(str::to_string).chain(branch) {
+        if let Some(path) = git(&["rev-parse", "--git-path", &name]) {
+            if std::path::Path::new(&path).exists() {
+                println!("cargo:rerun-if-changed={path}");
+            }
+        }
+    }
+    let mut status = vec!["status", "--porcelain", "--untracked-files=no", "--"];
+    status.extend(SOURCES);
+    let dirty = git(&status).is_some_and(|s| !s.is_empty());
     println!("cargo:rustc-env=MOLDY_GIT_REVISION={commit}{}", if dirty { "-dirty" } else { "" });
 }

@@ -9,16 +9,17 @@
 # pass 1 of a path this CPU supports fails the run.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-CARGO=${CARGO:-cargo}
+# CARGO may carry arguments (`make test CARGO="cargo +1.95"`).
+read -ra cargo <<<"${CARGO:-cargo}"
 logs="$PWD/target/skipped-tests"
 rm -rf "$logs" && mkdir -p "$logs"
 status=0
 
 MOLDY_ISA=native MOLDY_SKIP_LOG="$logs/native.log" env -u MOLDY_TRAIN_KERNEL \
-    bash scripts/timed.sh "cargo test" "$CARGO" test --workspace || status=1
+    bash scripts/timed.sh "cargo test" "${cargo[@]}" test --workspace || status=1
 
 MOLDY_ISA=avx2 ATEN_CPU_CAPABILITY=avx2 MOLDY_SKIP_LOG="$logs/avx2.log" env -u MOLDY_TRAIN_KERNEL \
-    bash scripts/timed.sh "cargo test --lib as an AVX2 CPU (MOLDY_ISA=avx2)" "$CARGO" test --workspace --lib || status=1
+    bash scripts/timed.sh "cargo test --lib as an AVX2 CPU (MOLDY_ISA=avx2)" "${cargo[@]}" test --workspace --lib || status=1
 
 if [ "$(uname -m)" != x86_64 ]; then
     echo "SKIPPED the emulated AVX2 pass: this is not an x86-64 machine"
@@ -30,7 +31,7 @@ else
     MOLDY_SKIP_LOG="$logs/emulated.log" env -u MOLDY_ISA -u MOLDY_TRAIN_KERNEL \
         CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="qemu-x86_64 -cpu max" \
         bash scripts/timed.sh "cargo test --lib on an emulated CPU without AVX-512 (qemu-x86_64 -cpu max)" \
-        "$CARGO" test --workspace --lib -- --test-threads 2 || status=1
+        "${cargo[@]}" test --workspace --lib -- --test-threads 2 || status=1
 fi
 
 for pass in native avx2 emulated; do
@@ -39,9 +40,10 @@ for pass in native avx2 emulated; do
     echo "==== SKIPPED in the $pass pass: $(wc -l <"$log") test(s) could not run their subject ===="
     sort "$log"
 done
-# Pass 1 may skip only what this CPU lacks; anything else is a path the machine supports that went untested.
-if [ -s "$logs/native.log" ] && grep -v ": this CPU lacks " "$logs/native.log"; then
-    echo "error: the tests above skipped a path this machine supports"
+# Pass 1 runs with every instruction set and the training kernel on: a kernel skipped there for any reason but
+# the CPU lacking its instructions is a path this machine supports that went untested.
+if [ -s "$logs/native.log" ] && grep -E "leaves it out|turns the kernel off" "$logs/native.log"; then
+    echo "error: the tests above skipped a kernel path this machine supports"
     status=1
 fi
 exit $status

@@ -74,11 +74,17 @@ impl Error {
         Ok(())
     }
 
-    /// Creates the results directory `dir`: a path that is a file, or that cannot be created, is bad input.
+    /// Creates the results directory `dir`: a path that is a file, or one the user may not create, is bad input;
+    /// any other failure (a full disk, an I/O error) is a failed run.
     pub fn create_results_dir(dir: &std::path::Path) -> Result<(), Error> {
+        use std::io::ErrorKind::{AlreadyExists, NotADirectory, PermissionDenied, ReadOnlyFilesystem};
         Error::check_results_dir(dir)?;
-        std::fs::create_dir_all(dir)
-            .map_err(|e| Error::ResultsDir { dir: dir.to_path_buf(), reason: format!("cannot create it: {e}") })
+        std::fs::create_dir_all(dir).map_err(|e| match e.kind() {
+            NotADirectory | PermissionDenied | AlreadyExists | ReadOnlyFilesystem => {
+                Error::ResultsDir { dir: dir.to_path_buf(), reason: format!("cannot create it: {e}") }
+            }
+            _ => Error::Io { action: "create results directory", path: dir.to_path_buf(), source: e },
+        })
     }
 
     pub fn exit_code(&self) -> u8 {

@@ -8,11 +8,44 @@ use std::path::{Path, PathBuf};
 /// Module name → the sibling modules its code (tests left out) names.
 type Graph = BTreeMap<String, BTreeSet<String>>;
 
-/// The code of a file without its `#[cfg(test)]` tail and its comments.
+/// The code of a file without its comments and its test modules (`#[cfg(test)] mod … { … }` or `mod …;`).
 fn code(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
-    let text = text.split("#[cfg(test)]").next().unwrap_or_default();
-    text.lines().map(|l| l.split("//").next().unwrap_or_default()).collect::<Vec<_>>().join("\n")
+    let text: String = text.lines().map(|l| l.split("//").next().unwrap_or_default()).collect::<Vec<_>>().join("\n");
+    let mut out = String::new();
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find("#[cfg(test)]") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + "#[cfg(test)]".len()..];
+        if !after.trim_start().starts_with("mod ") {
+            // A test-only item other than a module (a field, a function) is kept: an edge too many, never one missed.
+            out.push_str("#[cfg(test)]");
+            rest = after;
+            continue;
+        }
+        // Skip the module: to its `;`, or to the brace that closes its body.
+        let (mut depth, mut end) = (0usize, after.len());
+        for (k, c) in after.char_indices() {
+            match c {
+                ';' if depth == 0 => {
+                    end = k + 1;
+                    break;
+                }
+                '{' => depth += 1,
+                '}' => {
+                    depth = depth.saturating_sub(1);
+                    if depth == 0 {
+                        end = k + 1;
+                        break;
+                    }
+                }
+                _ => {}
+            }
+        }
+        rest = &after[end..];
+    }
+    out.push_str(rest);
+    out
 }
 
 /// Every path `prefix::a::b…` in `text`, as its segments after the prefix.
@@ -165,6 +198,17 @@ mod tests {
         for (scope, graph) in &graphs {
             assert_eq!(cycle(graph), None, "an import cycle among the modules of {scope}");
         }
+    }
+
+    #[test]
+    fn only_test_modules_and_comments_are_left_out() {
+        let dir = crate::test_dir::TempDir::new("layering");
+        let file = dir.0.join("a.rs");
+        let text = "use crate::b; // crate::c\n#[cfg(test)]\nmod t;\n#[cfg(test)]\nmod tests { fn f() { if x { crate::d } } }\n\
+                    struct S { #[cfg(test)] f: crate::e }\nuse crate::g;\n";
+        std::fs::write(&file, text).unwrap();
+        let names: Vec<Vec<String>> = paths_after(&code(&file), "crate::").collect();
+        assert_eq!(names, [vec!["b".to_string()], vec!["e".to_string()], vec!["g".to_string()]]);
     }
 
     #[test]

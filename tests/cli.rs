@@ -472,6 +472,17 @@ fn results_and_db_flags_do_what_help_says_on_every_subcommand() {
     assert_eq!(q.code, 2, "{}", q.stderr);
     assert_eq!(q.stderr.matches("bad/moldy.sqlite").count(), 1, "{}", q.stderr);
     assert!(q.stderr.contains("not an SQLite database"), "{}", q.stderr);
+    let before = dir.files();
+    let r = run(with(&["run", spec, "--device", "cpu", "--results", "bad"]));
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert_eq!(dir.files(), before, "a run refused for its database wrote files");
+    // Two runs sharing a database through --db exclude each other, whatever their results directories.
+    let held = std::fs::File::create(dir.0.join("elsewhere/moldy.lock")).unwrap();
+    held.try_lock().unwrap();
+    let r = run(with(&["run", spec, "--device", "cpu", "--results", "out-2", "--db", "elsewhere/my.sqlite"]));
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("elsewhere/moldy.lock is held by"), "{}", r.stderr);
+    drop(held);
 }
 
 /// A stage that fails as a whole is reported as failed, the run goes on, and the exit code says so.
@@ -674,29 +685,29 @@ fn killed_runs_resume_to_the_same_results() {
     let reference = Scratch::new();
     let run = moldy_in(&reference.0, &args);
     assert_eq!(run.code, 0, "{}", run.stderr);
-    let expected_lines: Vec<&str> = run.stderr.lines().collect();
+    let starts = run.stderr.lines().filter(|l| is_job_start(l)).count();
     let expected = results_fingerprint(&reference.0);
     let expected_files = results_files(&reference.0);
     assert!(expected.len() > 20, "the fixture study records too little to compare: {expected:?}");
 
-    // Each point kills a run when it prints its n-th log line, then kills the resumed run at its m-th, and a third
-    // run finishes: every kill lands on a running process, wherever the lines fall in time.
-    let lines = expected_lines.len();
-    assert!(lines > 20, "the study logs too few lines to kill it at: {expected_lines:?}");
+    // Each point kills a run as it starts its n-th job (one of the first two thirds, so that jobs are left), then
+    // the resumed run as it starts its first or second (it may have finished them all), and a third run finishes.
+    assert!(starts > 12, "the study starts too few jobs to kill it at:\n{}", run.stderr);
     let points: usize = std::env::var("MOLDY_KILL_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
     let mut rng = moldy::rng::Rng::new(99);
     for point in 0..points {
         let dir = Scratch::new();
-        let first = 1 + rng.below(lines as u64 - 2) as usize;
-        assert!(kill_at(&dir.0, &args, first), "kill point {point}: the run ended before its line {first}");
+        let first = 1 + rng.below(2 * starts as u64 / 3) as usize;
+        assert_eq!(kill_at(&dir.0, &args, first), Some(true), "kill point {point}: job start {first}");
         let second = 1 + rng.below(2) as usize;
-        assert!(kill_at(&dir.0, &args, second), "kill point {point}: the resumed run ended before line {second}");
+        let resumed = kill_at(&dir.0, &args, second);
+        assert!(resumed.is_some(), "kill point {point}: the resumed run failed");
         let last = moldy_in(&dir.0, &args);
         assert_eq!(last.code, 0, "kill point {point}: the final run failed:\n{}", last.stderr);
         assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state <> 'done'"), ["0"], "kill point {point}");
         let got = results_fingerprint(&dir.0);
         for (a, b) in expected.iter().zip(&got) {
-            assert_eq!(a, b, "kill point {point} (lines {first}, {second}): the results differ");
+            assert_eq!(a, b, "kill point {point} (job starts {first}, {second}): the results differ");
         }
         assert_eq!(expected.len(), got.len(), "kill point {point}: the row counts differ");
         assert_eq!(expected_files, results_files(&dir.0), "kill point {point}: orphan or half-written files");
@@ -855,9 +866,17 @@ fn interrupt_at(dir: &Path, args: &[&str], when: impl Fn(&str) -> bool) -> (std:
     (child.wait_with_output().unwrap(), lines, sent)
 }
 
-/// Runs moldy in `dir` and SIGKILLs it as it prints its `line`-th log line (from 1); true when the kill landed on
-/// the running process (it died of SIGKILL), false when the run ended first.
-fn kill_at(dir: &Path, args: &[&str], line: usize) -> bool {
+/// Whether a log line announces a job starting (`Progress::job`'s first line): after it, that job and every later
+/// one are still to come, so a kill there lands on a running process.
+fn is_job_start(line: &str) -> bool {
+    let starts = [" trials of up to ", " seeds × ", " models over ", ": tuning the gains", ": NEMPC on the true plant"];
+    starts.iter().any(|s| line.contains(s)) || (line.contains("] control ") && line.contains(": NEMPC with "))
+}
+
+/// Runs moldy in `dir` and SIGKILLs it as it logs its `nth` job start (from 1): `Some(true)` when the kill landed
+/// (it died of SIGKILL); `Some(false)` when it ended first, having logged fewer starts, with exit code 0; `None`
+/// when it ended any other way.
+fn kill_at(dir: &Path, args: &[&str], nth: usize) -> Option<bool> {
     use std::io::BufRead;
     use std::os::unix::process::ExitStatusExt;
     let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
@@ -869,14 +888,22 @@ fn kill_at(dir: &Path, args: &[&str], line: usize) -> bool {
         .spawn()
         .unwrap();
     let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
-    for (n, l) in stderr.lines().enumerate() {
-        if l.is_err() || n + 1 == line {
+    let mut starts = 0;
+    for line in stderr.lines() {
+        let Ok(line) = line else { break };
+        starts += usize::from(is_job_start(&line));
+        if starts == nth {
             // SAFETY: a plain syscall on our own child's pid; it has not been waited for, so the pid is still its.
             assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGKILL) }, 0);
             break;
         }
     }
-    child.wait().unwrap().signal() == Some(libc::SIGKILL)
+    let status = child.wait().unwrap();
+    match (status.signal(), status.code()) {
+        (Some(libc::SIGKILL), _) => Some(true),
+        (None, Some(0)) if starts < nth => Some(false),
+        _ => None,
+    }
 }
 
 #[test]
@@ -1002,9 +1029,9 @@ fn iae_objectives_are_evaluated_at_the_rungs_and_a_killed_study_resumes_on_them(
     args.extend_from_slice(&["--set", "study.sources=[tuned]"]);
     let run = moldy_in(&dir.0, &args);
     assert_eq!(run.code, 0, "{}", run.stderr);
-    // The lines a run logs before its training starts: the dataset's and the tuning studies'.
-    let tune_lines = run.stderr.lines().take_while(|l| !l.contains("] train ")).count() - 1;
-    assert!(tune_lines >= 3, "{}", run.stderr);
+    // The tuning studies' starts, the first job starts of the run.
+    let studies = run.stderr.lines().filter(|l| l.contains("] tune ") && is_job_start(l)).count();
+    assert_eq!(studies, 2, "{}", run.stderr);
     // quickstart's ASHA (grace 1, factor 3) below 4 epochs has rungs at epochs 1 and 3: reports only there.
     let steps = db(&dir.0, "SELECT DISTINCT step FROM tuning_reports ORDER BY step");
     assert_eq!(steps, ["1", "3"]);
@@ -1028,10 +1055,10 @@ fn iae_objectives_are_evaluated_at_the_rungs_and_a_killed_study_resumes_on_them(
     let mut rng = moldy::rng::Rng::new(5);
     for point in 0..3 {
         let again = Scratch::new();
-        // Killed at a tuning line of the first run, then at the first line of the resumed one.
-        let line = 2 + rng.below(tune_lines as u64) as usize;
-        assert!(kill_at(&again.0, &args, line), "kill point {point}: the run ended before line {line}");
-        assert!(kill_at(&again.0, &args, 1), "kill point {point}: the resumed run ended before its first line");
+        // Killed as one of the studies starts, then as the resumed run starts its first job (a study to resume).
+        let study = 1 + rng.below(studies as u64) as usize;
+        assert_eq!(kill_at(&again.0, &args, study), Some(true), "kill point {point}: study {study}");
+        assert_eq!(kill_at(&again.0, &args, 1), Some(true), "kill point {point}: the resumed run");
         let last = moldy_in(&again.0, &args);
         assert_eq!(last.code, 0, "kill point {point}:\n{}", last.stderr);
         assert_eq!(tuning_fingerprint(&again.0), expected, "kill point {point}");

@@ -32,8 +32,14 @@ fn stage(kind: StageKind) -> Stage {
 
 /// Runs the plan. Jobs already done are skipped; failed jobs are recorded and the others go on.
 pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
+    // Bad input is refused before anything is written: a results path that is a file, a foreign database.
+    crate::Error::check_results_dir(&plan.results_dir)?;
+    Store::check_existing(&plan.database)?;
     crate::Error::create_results_dir(&plan.results_dir)?;
     let lock = RunLock::acquire(&plan.results_dir)?;
+    // A database outside the results directory (`--db`) is locked where it lives too: two runs sharing it must
+    // not sweep each other's running jobs.
+    let _database_lock = database_lock(plan)?;
     let removed = remove_stale_temporaries(&plan.results_dir);
     if removed > 0 {
         log(format!("removed {removed} half-written file(s) left by an interrupted run"));
@@ -103,6 +109,21 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     store.finish_run(run, state, (!failures.is_empty()).then(|| failures.join("; ")).as_deref())?;
     report.failures = failures;
     Ok(report)
+}
+
+/// The lock of the database's own directory when it is not the results directory, else `None`.
+fn database_lock(plan: &Plan) -> Result<Option<RunLock>, crate::Error> {
+    let dir = plan.database.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
+        action: "create the database's directory",
+        path: dir.into(),
+        source,
+    })?;
+    let same = |a: &Path, b: &Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b);
+    if same(dir, &plan.results_dir) {
+        return Ok(None);
+    }
+    Ok(Some(RunLock::acquire(dir)?))
 }
 
 /// Where a spec's results database lives.

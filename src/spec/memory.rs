@@ -88,7 +88,8 @@ pub(super) fn check_memory(c: &mut Problems, spec: &ExperimentSpec, nx: usize, n
 }
 
 /// The memory this process may still take: the kernel's `MemAvailable`, or what is left under a cgroup v2 limit if
-/// that is less. `None` where neither can be read (then nothing is refused).
+/// that is less (the limit less what the group uses, its reclaimable page cache not counted as used). `None`
+/// where neither can be read (then nothing is refused).
 pub fn available_bytes() -> Option<u64> {
     let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
     let available = meminfo.as_deref().and_then(|m| {
@@ -98,8 +99,14 @@ pub fn available_bytes() -> Option<u64> {
     });
     let read = |name: &str| std::fs::read_to_string(format!("/sys/fs/cgroup/{name}")).ok();
     let limit = read("memory.max").and_then(|v| v.trim().parse::<u64>().ok());
-    let used = read("memory.current").and_then(|v| v.trim().parse::<u64>().ok()).unwrap_or(0);
-    let cgroup = limit.map(|l| l.saturating_sub(used));
+    let current = read("memory.current").and_then(|v| v.trim().parse::<u64>().ok()).unwrap_or(0);
+    let reclaimable = read("memory.stat")
+        .and_then(|stat| {
+            let line = stat.lines().find(|l| l.starts_with("inactive_file "))?;
+            line.split_whitespace().nth(1)?.parse::<u64>().ok()
+        })
+        .unwrap_or(0);
+    let cgroup = limit.map(|l| l.saturating_sub(current.saturating_sub(reclaimable)));
     match (available, cgroup) {
         (Some(a), Some(c)) => Some(a.min(c)),
         (a, c) => a.or(c),
@@ -124,12 +131,19 @@ mod tests {
         assert_eq!(e[0].field, "data.samples");
         assert_eq!(e[0].bytes, 1000.0 * 20.0 * 24.0);
         let mut c = Problems::default();
-        check_memory(&mut c, &s, 8, 4, 1 << 30);
-        assert!(c.0.is_empty(), "{:?}", c.0);
-        // The paper's dataset size fits in 4 GB; 10^11 samples do not fit in 24 GB.
-        let mut c = Problems::default();
-        check_memory(&mut c, &s, 8, 4, 24 << 30);
-        assert!(c.0.is_empty());
+        check_memory(&mut c, &s, 8, 4, 1 << 20);
+        // 1000 samples need 480 kB and fit in 1 MiB; the default ensemble and NEMPC batch do not.
+        let refused: Vec<&str> = c.0.iter().map(|(field, _)| field.as_str()).collect();
+        assert_eq!(refused, ["train.hidden_nodes", "control.nempc.population"]);
+        // The shipped studies fit in the 4 GB the default study must stay under; 10^11 samples do not fit in 24 GB.
+        for file in ["loss_study.yaml", "loss_study_paper.yaml", "quickstart.yaml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments").join(file);
+            let shipped = SpecSource::read(&path).unwrap().parse().unwrap();
+            let (nx, nu) = (shipped.plant.build().state_dim(), shipped.plant.build().input_dim());
+            let mut c = Problems::default();
+            check_memory(&mut c, &shipped, nx, nu, 4 << 30);
+            assert!(c.0.is_empty(), "{file}: {:?}", c.0);
+        }
         let huge = spec("name: t\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100000000000}\n");
         let mut c = Problems::default();
         check_memory(&mut c, &huge, 2, 1, 24 << 30);

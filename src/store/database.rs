@@ -60,6 +60,24 @@ impl Store {
         Ok(Store { conn, file, read_only: false })
     }
 
+    /// Refuses `file` before a run writes anything when it exists and is not a moldy database this build can
+    /// use (another kind of file, or a newer moldy's); an absent file is fine (`open` creates it).
+    pub fn check_existing(file: impl AsRef<Path>) -> Result<(), StoreError> {
+        let file = file.as_ref();
+        if !file.exists() {
+            return Ok(());
+        }
+        let open_failed = |source| StoreError::Open { file: file.to_path_buf(), source };
+        let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+        let conn = Connection::open_with_flags(file, flags).map_err(open_failed)?;
+        conn.busy_timeout(BUSY_TIMEOUT).map_err(open_failed)?;
+        let version = check_identity(&conn, file)?;
+        if version > SCHEMA_VERSION {
+            return Err(StoreError::TooNew { file: file.to_path_buf(), found: version, supported: SCHEMA_VERSION });
+        }
+        Ok(())
+    }
+
     /// Opens an existing database for queries only. It works while a `moldy run` writes (WAL readers see the last
     /// commit), never creates or migrates anything, and every write through it fails.
     pub fn open_read_only(file: impl AsRef<Path>) -> Result<Store, StoreError> {
