@@ -839,19 +839,29 @@ fn force_redoes_a_stage_and_everything_after_it_without_duplicate_rows() {
     assert!(help.stdout.contains("Every later stage is redone too"), "{}", help.stdout);
 }
 
-/// Runs `moldy args` in `dir` and sends it Ctrl-C (SIGINT) at the first line of its log that `when` accepts: its
-/// output, its log lines, and whether the signal was sent. Without `LD_LIBRARY_PATH`, as a user's shell runs it.
-fn interrupt_at(dir: &Path, args: &[&str], when: impl Fn(&str) -> bool) -> (std::process::Output, Vec<String>, bool) {
-    use std::io::BufRead;
+/// Starts `moldy args` in `dir` as a user's shell would (no `LD_LIBRARY_PATH`), with its log to read line by line.
+fn spawn_logging(
+    dir: &Path,
+    args: &[&str],
+    stdout: std::process::Stdio,
+) -> (std::process::Child, std::io::BufReader<std::process::ChildStderr>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
         .args(args)
         .current_dir(dir)
         .env_remove("LD_LIBRARY_PATH")
-        .stdout(std::process::Stdio::piped())
+        .stdout(stdout)
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    (child, stderr)
+}
+
+/// Runs `moldy args` in `dir` and sends it Ctrl-C (SIGINT) at the first line of its log that `when` accepts: its
+/// output, its log lines, and whether the signal was sent. Without `LD_LIBRARY_PATH`, as a user's shell runs it.
+fn interrupt_at(dir: &Path, args: &[&str], when: impl Fn(&str) -> bool) -> (std::process::Output, Vec<String>, bool) {
+    use std::io::BufRead;
+    let (child, stderr) = spawn_logging(dir, args, std::process::Stdio::piped());
     let mut lines = Vec::new();
     let mut sent = false;
     for line in stderr.lines() {
@@ -879,15 +889,7 @@ fn is_job_start(line: &str) -> bool {
 fn kill_at(dir: &Path, args: &[&str], nth: usize) -> Option<bool> {
     use std::io::BufRead;
     use std::os::unix::process::ExitStatusExt;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_moldy"))
-        .args(args)
-        .current_dir(dir)
-        .env_remove("LD_LIBRARY_PATH")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let (mut child, stderr) = spawn_logging(dir, args, std::process::Stdio::null());
     let mut starts = 0;
     for line in stderr.lines() {
         let Ok(line) = line else { break };
