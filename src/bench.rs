@@ -282,7 +282,10 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     use crate::control::{LearnedRollout, Nempc, Reference, RolloutKernel, RolloutModel};
     use crate::model::LearnedModel;
     use crate::spec::RolloutPrecision;
+    // A reference from outside this run, so every row that uses it says so.
     const MOLDY_PYTHON_S: f64 = 0.177;
+    const MOLDY_PYTHON: &str =
+        "MoLDy's Python step of 177 ms (measured elsewhere, on a 2-core AVX-512 Xeon: not by this run)";
     let plant = Grub::default();
     let control = crate::spec::ControlSpec::default();
     let states = control.state_indices(&plant).expect("grub angles");
@@ -388,7 +391,7 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
             "nempc: libtorch fp32, 1 trial".into(),
             (lib, lib_min),
             format!(
-                "{:.1} GFLOP/s (of {:.2} GFLOP per step); {:.1}× faster than MoLDy's Python (177 ms)",
+                "{:.1} GFLOP/s (of {:.2} GFLOP per step); {:.1}× faster than {MOLDY_PYTHON}",
                 gflops(lib, 1),
                 flop / 1e9,
                 vs_python(lib)
@@ -411,8 +414,8 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
             format!("nempc: fused fp32, 1 trial{}", if fused_kernel { "" } else { " (no AVX-512: libtorch)" }),
             (fused, fused_min),
             format!(
-                "target ≤ 25 ms, try 10; {:.1} GFLOP/s; {:.2}× the libtorch fp32 time; {:.1}× faster than MoLDy's \
-                 Python",
+                "target ≤ 25 ms, try 10; {:.1} GFLOP/s; {:.2}× the libtorch fp32 time; {:.1}× faster than \
+                 {MOLDY_PYTHON}",
                 gflops(fused, 1),
                 fused / lib,
                 vs_python(fused)
@@ -422,8 +425,8 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
             format!("nempc: fused fp16, 1 trial{}", if half_kernel { "" } else { " (no AVX512-FP16: libtorch)" }),
             (half, half_min),
             format!(
-                "{:.1} GFLOP/s; {:.2}× the libtorch fp32 time; {:.1}× faster than MoLDy's Python; state error vs \
-                 fp32 ≤ {:.1e} of the range",
+                "{:.1} GFLOP/s; {:.2}× the libtorch fp32 time; {:.1}× faster than {MOLDY_PYTHON}; state error \
+                 vs fp32 ≤ {:.1e} of the range",
                 gflops(half, 1),
                 half / lib,
                 vs_python(half),
