@@ -63,30 +63,6 @@ pub enum Error {
 }
 
 impl Error {
-    /// Refuses a results path that exists and is not a directory (the user's input at fault), writing nothing.
-    pub fn check_results_dir(dir: &std::path::Path) -> Result<(), Error> {
-        if dir.exists() && !dir.is_dir() {
-            return Err(Error::ResultsDir {
-                dir: dir.to_path_buf(),
-                reason: "it exists and is not a directory; name a directory with --results".into(),
-            });
-        }
-        Ok(())
-    }
-
-    /// Creates the results directory `dir`: a path that is a file, or one the user may not create, is bad input;
-    /// any other failure (a full disk, an I/O error) is a failed run.
-    pub fn create_results_dir(dir: &std::path::Path) -> Result<(), Error> {
-        use std::io::ErrorKind::{AlreadyExists, NotADirectory, PermissionDenied, ReadOnlyFilesystem};
-        Error::check_results_dir(dir)?;
-        std::fs::create_dir_all(dir).map_err(|e| match e.kind() {
-            NotADirectory | PermissionDenied | AlreadyExists | ReadOnlyFilesystem => {
-                Error::ResultsDir { dir: dir.to_path_buf(), reason: format!("cannot create it: {e}") }
-            }
-            _ => Error::Io { action: "create results directory", path: dir.to_path_buf(), source: e },
-        })
-    }
-
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Spec(_) | Error::Isa(_) | Error::ResultsDir { .. } | Error::BadInput(_) => 2,

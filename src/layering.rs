@@ -204,7 +204,8 @@ mod tests {
     fn only_test_modules_and_comments_are_left_out() {
         let dir = crate::test_dir::TempDir::new("layering");
         let file = dir.0.join("a.rs");
-        let text = "use crate::b; // crate::c\n#[cfg(test)]\nmod t;\n#[cfg(test)]\nmod tests { fn f() { if x { crate::d } } }\n\
+        let text = "use crate::b; // crate::c\n#[cfg(test)]\nmod t;\n\
+                    #[cfg(test)]\nmod tests { fn f() { if x { crate::d } } }\n\
                     struct S { #[cfg(test)] f: crate::e }\nuse crate::g;\n";
         std::fs::write(&file, text).unwrap();
         let names: Vec<Vec<String>> = paths_after(&code(&file), "crate::").collect();

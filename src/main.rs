@@ -41,7 +41,7 @@ fn run(cli: Cli) -> Result<u8> {
         Command::Data(args) => {
             refuse_db(&args.results, "data")?;
             let (source, spec) = load_spec(&args.spec)?;
-            moldy::Error::check_results_dir(&args.results.results)?;
+            pipeline::check_results_dir(&args.results.results)?;
             let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
             let prepared = moldy::data::prepare(&spec, spec_dir, &args.results.results).map_err(moldy::Error::from)?;
             print!("{}", prepared.summary(spec.plant.build().as_ref()));
@@ -50,7 +50,7 @@ fn run(cli: Cli) -> Result<u8> {
             refuse_db(&args.results, "train")?;
             let (source, spec) = load_spec(&args.spec)?;
             let plan = Plan::new(spec, &source, args.device, args.results.results)?;
-            moldy::Error::check_results_dir(&plan.results_dir)?;
+            pipeline::check_results_dir(&plan.results_dir)?;
             tch::set_num_threads(plan.threads as i32 * plan.workers as i32);
             let prepared =
                 moldy::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir).map_err(moldy::Error::from)?;

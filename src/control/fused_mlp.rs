@@ -151,10 +151,11 @@ impl FusedMlp {
         let deep_ok = widths.len() == 1
             || (!parts.half
                 && widths.windows(2).all(|w| w[0] * w[1].next_multiple_of(UNIT_TILE) <= MAX_MIDDLE_WEIGHTS));
-        let isa = Isa::detect(parts.half)?;
-        if !Self::available(nx, nu, parts.half) || !deep_ok {
+        if !deep_ok {
             return None;
         }
+        // What `available` checks, keeping the token and the padded widths it finds.
+        let isa = Isa::detect(parts.half)?;
         let (x_pad, u_pad) = (pad(nx, &X_PADS)?, pad(nu, &U_PADS)?);
         let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
         let members = parts

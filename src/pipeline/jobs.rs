@@ -10,8 +10,7 @@ use super::plan::{Plan, StageKind};
 use super::progress::Progress;
 use super::runner::Interruption;
 use crate::data::Prepared;
-use crate::spec::with_param;
-use crate::spec::{ExperimentSpec, Source, TrainSpec};
+use crate::spec::{with_param, ExperimentSpec, Source, TrainSpec};
 use crate::store::{EpochRow, JobState, RunId, Store};
 use crate::tune::ParamValue;
 

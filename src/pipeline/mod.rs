@@ -17,6 +17,6 @@ pub use interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use jobs::{configurations, Configuration};
 pub use log::log;
 pub use orchestrator::{database_path, run};
-pub use plan::{Plan, StageKind};
+pub use plan::{check_results_dir, Plan, StageKind};
 pub use runner::{Interruption, RunReport, StageOutcome};
 pub use training::{member_seed, train_configuration, OpenLoopOutcome, SeedOutcome, TrainingReport};

@@ -33,9 +33,9 @@ fn stage(kind: StageKind) -> Stage {
 /// Runs the plan. Jobs already done are skipped; failed jobs are recorded and the others go on.
 pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     // Bad input is refused before anything is written: a results path that is a file, a foreign database.
-    crate::Error::check_results_dir(&plan.results_dir)?;
+    super::plan::check_results_dir(&plan.results_dir)?;
     Store::check_existing(&plan.database)?;
-    crate::Error::create_results_dir(&plan.results_dir)?;
+    super::plan::create_results_dir(&plan.results_dir)?;
     let lock = RunLock::acquire(&plan.results_dir)?;
     // A database outside the results directory (`--db`) is locked where it lives too: two runs sharing it must
     // not sweep each other's running jobs.

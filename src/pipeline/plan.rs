@@ -2,7 +2,7 @@
 //! expanded into the stages that will run.
 
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use crate::spec::{DeviceChoice, ExperimentSpec, SpecErrors, SpecSource};
@@ -115,6 +115,30 @@ impl Plan {
     pub fn redoes(&self, stage: StageKind) -> bool {
         self.force_from.is_some_and(|first| first <= stage)
     }
+}
+
+/// Refuses a results path that exists and is not a directory (the user's input at fault), writing nothing.
+pub fn check_results_dir(dir: &Path) -> Result<(), crate::Error> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(crate::Error::ResultsDir {
+            dir: dir.to_path_buf(),
+            reason: "it exists and is not a directory; name a directory with --results".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Creates the results directory `dir`: a path that is a file, or one the user may not create, is bad input;
+/// any other failure (a full disk, an I/O error) is a failed run.
+pub fn create_results_dir(dir: &Path) -> Result<(), crate::Error> {
+    use std::io::ErrorKind::{AlreadyExists, NotADirectory, PermissionDenied, ReadOnlyFilesystem};
+    check_results_dir(dir)?;
+    std::fs::create_dir_all(dir).map_err(|e| match e.kind() {
+        NotADirectory | PermissionDenied | AlreadyExists | ReadOnlyFilesystem => {
+            crate::Error::ResultsDir { dir: dir.to_path_buf(), reason: format!("cannot create it: {e}") }
+        }
+        _ => crate::Error::Io { action: "create results directory", path: dir.to_path_buf(), source: e },
+    })
 }
 
 /// Workers and threads per worker for `cores`, filling in zeros (= automatic); refuses oversubscription, which makes

@@ -142,7 +142,7 @@ impl Store {
                 Ok((
                     row.get::<_, i64>("horizon_steps")?,
                     row.get::<_, String>("iae_per_state")?,
-                    row.get::<_, Option<f64>>(2)?,
+                    row.get::<_, Option<f64>>("total_iae")?,
                 ))
             })
             .map_err(StoreError::sql(self.file(), &action))?;
@@ -188,7 +188,7 @@ impl Store {
         Ok(Some(record))
     }
 
-    /// TrajectoryTable `name` of job `job_key`.
+    /// Trajectory `name` of job `job_key`.
     pub fn trajectory(&self, job_key: &str, name: &str) -> Result<Option<TrajectoryTable>, StoreError> {
         let row: Option<(i64, i64, String, Vec<u8>)> = self
             .conn()

@@ -32,7 +32,7 @@ pub(super) fn read_epochs(
             Ok(EpochRow {
                 epoch: row.get("epoch")?,
                 // NaN was stored as NULL; a training loss is always recorded, so NULL can only mean NaN.
-                train_loss: row.get::<_, Option<f64>>(1)?.unwrap_or(f64::NAN),
+                train_loss: row.get::<_, Option<f64>>("train_loss")?.unwrap_or(f64::NAN),
                 validation_loss: row.get("validation_loss")?,
                 lr: row.get("lr")?,
                 seconds: row.get("seconds")?,

@@ -1,11 +1,10 @@
-//! The control stage: the closed-loop trials of each configuration's models (NEMPC), and the baselines (differential PID
-//! with tuned gains, analytical NEMPC), each recorded with its IAE, solve times and trajectory.
+//! The control stage: the closed-loop trials of each configuration's models (NEMPC), and the baselines
+//! (differential PID with tuned gains, analytical NEMPC), each recorded with its IAE, solve times and trajectory.
 
 use std::time::Instant;
 
-use serde::Serialize;
-
 use rayon::prelude::*;
+use serde::Serialize;
 
 use crate::control::{run_trials, tune_pid, ClosedLoopResult, Gains, Pid, TrialStatus};
 use crate::pipeline::control_task::{control_seed, nempc_seeds, nempc_trials, Task};

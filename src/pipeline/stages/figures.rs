@@ -20,15 +20,13 @@ pub(in crate::pipeline) fn run(
         trouble.interruption.not_started += 1;
         return Ok(StageOutcome::Done("not started (interrupted)".into()));
     }
-    {
-        let bar = cx.progress.job("figures", 1, "");
-        let outcome = figures_stage(cx.plan, &cx.db, &mut trouble.failures);
-        match &outcome {
-            StageOutcome::Done(what) => bar.finish(what),
-            StageOutcome::Failed(why) => bar.finish(format!("failed: {why}")),
-        }
-        Ok(outcome)
+    let bar = cx.progress.job("figures", 1, "");
+    let outcome = figures_stage(cx.plan, &cx.db, &mut trouble.failures);
+    match &outcome {
+        StageOutcome::Done(what) => bar.finish(what),
+        StageOutcome::Failed(why) => bar.finish(format!("failed: {why}")),
     }
+    Ok(outcome)
 }
 
 /// Renders the figures the spec lists, from the database alone (as `moldy figures` would).

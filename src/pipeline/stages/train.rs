@@ -17,8 +17,7 @@ use crate::pipeline::jobs::{
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::training::{train_configuration, TrainingReport};
-use crate::spec::with_params;
-use crate::spec::{Source, TrainSpec};
+use crate::spec::{with_params, Source, TrainSpec};
 use crate::store::{HparamSource, JobKind, JobState, ModelRecord, ModelState, Store};
 use crate::tune::ParamValue;
 

@@ -11,17 +11,15 @@ use crate::data::Prepared;
 use crate::hash::content_key;
 use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::interrupt;
-use crate::pipeline::jobs::Configuration;
 use crate::pipeline::jobs::{
-    epoch_record, job_key, level_train, render_params, unless_interrupted, Context, Outputs, Params, Stop, Trouble,
-    JOB_FORMAT,
+    epoch_record, job_key, level_train, render_params, unless_interrupted, Configuration, Context, Outputs, Params,
+    Stop, Trouble, JOB_FORMAT,
 };
 use crate::pipeline::log::log;
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::training::member_seed;
-use crate::spec::with_params;
-use crate::spec::{ExperimentSpec, Source, TrainSpec, TuneSpec};
+use crate::spec::{with_params, ExperimentSpec, Source, TrainSpec, TuneSpec};
 use crate::store::{EpochRow, HparamSource, JobKind, Store, TrialState, TuningReport, TuningTrialRecord};
 use crate::tune::{Decision, Intermediate, ParamValue, Study, TrialRecord, TrialResult};
 
