@@ -142,6 +142,8 @@ fn random_grub_dataset(samples: usize, key: &str, seed: u64) -> crate::data::Dat
         sequential: false,
         train_rows: 0,
         validation_rows: 0,
+        sessions: Vec::new(),
+        held_out_sessions: Vec::new(),
     };
     t.into_dataset(meta, 0.2, &mut rng)
 }
@@ -270,6 +272,9 @@ fn grub_model(train: &crate::spec::TrainSpec) -> crate::model::LearnedModel {
         dataset_key: "bench-nempc".into(),
         spec_hash: String::new(),
         moldy_version: String::new(),
+        state_units: vec![],
+        input_units: vec![],
+        wraps: vec![],
     };
     LearnedModel::new(trained.network, vec![card]).expect("bench model builds")
 }
@@ -288,9 +293,10 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
         "MoLDy's Python step of 177 ms (measured elsewhere, on a 2-core AVX-512 Xeon: not by this run)";
     let plant = Grub::default();
     let control = crate::spec::ControlSpec::default();
-    let states = control.state_indices(&plant).expect("grub angles");
+    let layout = crate::plant::Layout::of(&plant);
+    let states = control.state_indices(&layout).expect("grub angles");
     let reference =
-        Reference::new(&control.reference, &plant, &states, std::path::Path::new(".")).expect("default reference");
+        Reference::new(&control.reference, &layout, &states, std::path::Path::new(".")).expect("default reference");
     let (nx, nu) = (plant.state_dim(), plant.input_dim());
     let x = plant.default_state();
     let b = plant.bounds();
@@ -533,9 +539,10 @@ fn study(quick: bool) -> Vec<Measurement> {
     let mut control = crate::spec::ControlSpec::default();
     (control.nempc.population, control.nempc.parents, control.nempc.strangers, control.nempc.horizon) =
         (200, 100, 40, 20);
-    let states = control.state_indices(&plant).expect("grub angles");
+    let layout = crate::plant::Layout::of(&plant);
+    let states = control.state_indices(&layout).expect("grub angles");
     let reference =
-        Reference::new(&control.reference, &plant, &states, std::path::Path::new(".")).expect("default reference");
+        Reference::new(&control.reference, &layout, &states, std::path::Path::new(".")).expect("default reference");
     let b = plant.bounds();
     let mid = b.u_mid();
     let steps = if quick { 5 } else { 15 };

@@ -44,7 +44,7 @@ fn run(cli: Cli) -> Result<u8> {
             pipeline::check_results_dir(&args.results.results)?;
             let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
             let prepared = moldy::data::prepare(&spec, spec_dir, &args.results.results).map_err(moldy::Error::from)?;
-            print!("{}", prepared.summary(spec.plant.build().as_ref()));
+            print!("{}", prepared.summary(&spec.plant.layout()));
         }
         Command::Train(args) => {
             refuse_db(&args.results, "train")?;
@@ -55,11 +55,17 @@ fn run(cli: Cli) -> Result<u8> {
             let prepared =
                 moldy::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir).map_err(moldy::Error::from)?;
             let (spec, train) = (&plan.spec, &plan.spec.train);
-            let mut report =
-                pipeline::train_configuration(spec, &prepared, train, &plan.results_dir, plan.device, &mut |_| {
-                    Vec::new()
-                })?;
-            report.validate(spec, plan.device)?;
+            let start = pipeline::start_checkpoints(train, &plan.spec_dir, &plan.database)?;
+            let mut report = pipeline::train_configuration(
+                spec,
+                &prepared,
+                train,
+                &plan.results_dir,
+                &start,
+                plan.device,
+                &mut |_| Vec::new(),
+            )?;
+            report.validate(spec, &prepared.dataset, plan.device)?;
             print!("{}", report.render());
         }
         Command::Control(args) => print!("{}", moldy::cli::control(&args)?),

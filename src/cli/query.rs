@@ -46,7 +46,11 @@ pub fn status(args: &StatusArgs) -> Result<String, crate::Error> {
         }
         None => latest_experiment(&store)?,
     };
-    Ok(store.status(&experiment)?.render(Format::Table))
+    let mut text = store.status(&experiment)?.render(Format::Table);
+    for (stage, reason) in store.skipped_stages(&experiment)? {
+        text += &format!("{stage} skipped by the latest run: {reason}\n");
+    }
+    Ok(text)
 }
 
 /// `moldy figures`: renders from the database alone, never retraining or rerunning anything.

@@ -10,10 +10,13 @@ use crate::spec::DataSpec;
 /// Runs the simulation; returns a one-line summary.
 pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
     let (_, spec) = load_spec(&args.spec)?;
-    let plant = spec.plant.build();
+    let plant = spec.plant.simulator().ok_or_else(|| {
+        crate::Error::BadInput(format!("moldy simulate: {}", spec.plant.no_simulator().unwrap_or_default()))
+    })?;
     let (spec_dt, spec_substeps) = match &spec.data {
         DataSpec::Simulate(s) => (s.dt, s.substeps),
         DataSpec::File(f) => (f.period * f.stride as f64, 1),
+        DataSpec::Recordings(r) => (r.period * r.stride as f64, 1),
     };
     let dt = args.dt.unwrap_or(spec_dt);
     let substeps = args.substeps.unwrap_or(spec_substeps);

@@ -399,6 +399,9 @@ pub(crate) mod tests {
                 dataset_key: String::new(),
                 spec_hash: String::new(),
                 moldy_version: String::new(),
+                state_units: vec![],
+                input_units: vec![],
+                wraps: vec![],
             })
             .collect();
         LearnedModel::new(net, cards).unwrap()

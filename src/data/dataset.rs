@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::error::DataError;
 use super::normalizer::Normalizer;
+use super::sessions::HeldOut;
 use super::npy;
 use crate::hash::{sha256_hex, write_atomic};
 use crate::spec::{Normalization, Target};
@@ -62,6 +63,12 @@ pub struct DatasetMeta {
     pub sequential: bool,
     pub train_rows: usize,
     pub validation_rows: usize,
+    /// Recorded data: what became of each session (absent for simulated data).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sessions: Vec<super::sessions::SessionReport>,
+    /// Recorded data: the session of each held-out stretch, in `held_out.npy`'s order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub held_out_sessions: Vec<String>,
 }
 
 /// The normalization statistics, stored as `normalization.json`.
@@ -77,6 +84,8 @@ pub struct Dataset {
     pub train: Split,
     pub validation: Split,
     pub normalizers: Normalizers,
+    /// Recorded data: held-out stretches of the sessions at the model's step, for open-loop validation.
+    pub held_out: Vec<HeldOut>,
 }
 
 /// `manifest.json`: the meta plus the sha256 of every file, checked when the dataset is loaded.
@@ -89,6 +98,9 @@ struct Manifest {
 const FILES: [&str; 5] =
     ["train_inputs.npy", "train_targets.npy", "validation_inputs.npy", "validation_targets.npy", "normalization.json"];
 
+/// Held-out stretches, when there are any: rows of (stretch, time, states…, inputs…) in f64.
+const HELD_OUT: &str = "held_out.npy";
+
 impl Dataset {
     /// Fits the normalizers on the training split.
     pub fn new(meta: DatasetMeta, train: Split, validation: Split) -> Self {
@@ -96,7 +108,7 @@ impl Dataset {
             inputs: Normalizer::fit(meta.normalization, &train.inputs.data, train.inputs.cols),
             targets: Normalizer::fit(meta.normalization, &train.targets.data, train.targets.cols),
         };
-        Self { meta, train, validation, normalizers }
+        Self { meta, train, validation, normalizers, held_out: Vec::new() }
     }
 
     pub fn state_dim(&self) -> usize {
@@ -119,7 +131,8 @@ impl Dataset {
             serde_json::to_vec_pretty(&self.normalizers).expect("normalizers serialize"),
         ];
         let mut files = Vec::new();
-        for (name, bytes) in FILES.iter().zip(&contents) {
+        let held_out = (!self.held_out.is_empty()).then(|| (HELD_OUT, self.held_out_npy()));
+        for (name, bytes) in FILES.iter().zip(&contents).chain(held_out.iter().map(|(n, b)| (n, b))) {
             write_atomic(&dir.join(name), bytes).map_err(werr)?;
             files.push((name.to_string(), sha256_hex(bytes)));
         }
@@ -155,13 +168,63 @@ impl Dataset {
         };
         let normalizers: Normalizers =
             serde_json::from_slice(&blobs[4]).map_err(|e| corrupt(format!("normalization.json: {e}")))?;
+        let held_out = match manifest.files.iter().find(|(n, _)| n == HELD_OUT) {
+            None => Vec::new(),
+            Some((_, recorded)) => {
+                let bytes = std::fs::read(dir.join(HELD_OUT)).map_err(|e| corrupt(format!("{HELD_OUT}: {e}")))?;
+                if sha256_hex(&bytes) != *recorded {
+                    return Err(corrupt(format!("{HELD_OUT}: sha256 does not match the recorded {recorded}")));
+                }
+                let a = npy::decode(&bytes).map_err(|e| corrupt(format!("{HELD_OUT}: {e}")))?;
+                held_out_from(&a, &manifest.meta).map_err(|e| corrupt(format!("{HELD_OUT}: {e}")))?
+            }
+        };
         Ok(Self {
             train: Split { inputs: table(0)?, targets: table(1)? },
             validation: Split { inputs: table(2)?, targets: table(3)? },
             meta: manifest.meta,
             normalizers,
+            held_out,
         })
     }
+
+    /// The held-out stretches as one array: (stretch, time, states…, inputs…) per sample.
+    fn held_out_npy(&self) -> Vec<u8> {
+        let (nx, nu) = (self.state_dim(), self.input_dim());
+        let cols = 2 + nx + nu;
+        let mut data = Vec::new();
+        for (k, h) in self.held_out.iter().enumerate() {
+            for j in 0..h.states.len() / nx {
+                data.push(k as f64);
+                data.push(h.start + j as f64 * self.meta.dt);
+                data.extend_from_slice(&h.states[j * nx..(j + 1) * nx]);
+                data.extend_from_slice(&h.commands[j * nu..(j + 1) * nu]);
+            }
+        }
+        npy::encode_f64(data.len() / cols, cols, &data)
+    }
+}
+
+/// The held-out stretches of a `held_out.npy` array.
+fn held_out_from(a: &npy::NpyArray, meta: &DatasetMeta) -> Result<Vec<HeldOut>, String> {
+    let (nx, nu) = (meta.state_names.len(), meta.input_names.len());
+    if a.cols != 2 + nx + nu {
+        return Err(format!("{} columns, expected {}", a.cols, 2 + nx + nu));
+    }
+    let mut out: Vec<HeldOut> = Vec::new();
+    for row in a.data.chunks(a.cols) {
+        let k = row[0] as usize;
+        if k == out.len() {
+            let session = meta.held_out_sessions.get(k).cloned().ok_or("more stretches than sessions named")?;
+            out.push(HeldOut { session, start: row[1], states: Vec::new(), commands: Vec::new() });
+        } else if k + 1 != out.len() {
+            return Err(format!("stretch {k} out of order"));
+        }
+        let h = out.last_mut().expect("pushed above");
+        h.states.extend_from_slice(&row[2..2 + nx]);
+        h.commands.extend_from_slice(&row[2 + nx..]);
+    }
+    Ok(out)
 }
 
 /// The directory of the dataset with `key` under a results directory.

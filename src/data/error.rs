@@ -20,6 +20,12 @@ pub enum DataError {
     Mismatch { file: PathBuf, field: &'static str, reason: String },
     #[error("{what}: {reason}")]
     Generate { what: String, reason: String },
+    #[error(transparent)]
+    Bag(#[from] moldy_recordings::bag::BagError),
+    #[error("{file}: {reason}")]
+    Session { file: PathBuf, reason: String },
+    #[error("data.files: `{pattern}` {reason}")]
+    Glob { pattern: String, reason: String },
     #[error("write dataset {dir}: {reason}")]
     Write { dir: PathBuf, reason: String },
     #[error("load cached dataset {dir}: {reason}")]

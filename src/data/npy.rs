@@ -1,8 +1,6 @@
 //! Minimal NumPy `.npy` (format 1.0) reading and writing for 2-D little-endian float arrays, so datasets open with
 //! `numpy.load` and recorded data can come from numpy.
 
-use std::io::Write;
-
 /// A 2-D array read from a `.npy` file, widened to f64.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NpyArray {
@@ -14,18 +12,26 @@ pub struct NpyArray {
 /// Encodes a row-major `rows × cols` f32 array as `.npy` bytes.
 pub fn encode_f32(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
     assert_eq!(data.len(), rows * cols, "npy shape does not match the data");
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    encode("<f4", rows, cols, data.iter().flat_map(|v| v.to_le_bytes()))
+}
+
+/// Encodes a row-major `rows × cols` f64 array as `.npy` bytes.
+pub fn encode_f64(rows: usize, cols: usize, data: &[f64]) -> Vec<u8> {
+    assert_eq!(data.len(), rows * cols, "npy shape does not match the data");
+    encode("<f8", rows, cols, data.iter().flat_map(|v| v.to_le_bytes()))
+}
+
+fn encode(descr: &str, rows: usize, cols: usize, body: impl Iterator<Item = u8>) -> Vec<u8> {
+    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
     // Magic (6) + version (2) + length (2) + header + '\n' is padded to a multiple of 64 bytes.
     let unpadded = 10 + header.len() + 1;
     header.push_str(&" ".repeat((64 - unpadded % 64) % 64));
     header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + data.len() * 4);
+    let mut out = Vec::with_capacity(10 + header.len());
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
-    for v in data {
-        out.write_all(&v.to_le_bytes()).expect("writing to a Vec cannot fail");
-    }
+    out.extend(body);
     out
 }
 

@@ -9,7 +9,7 @@ use super::error::DataError;
 use super::generator::simulate;
 use super::import::{transitions, Recording};
 use crate::hash::{content_key, sha256_hex};
-use crate::plant::Plant;
+use crate::plant::Layout;
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, GeneratorSpec, PlantSpec};
 
@@ -24,8 +24,8 @@ pub struct Prepared {
 }
 
 impl Prepared {
-    /// Sizes, provenance and coverage of the bounds, for `moldy data`.
-    pub fn summary(&self, plant: &dyn Plant) -> String {
+    /// Sizes, provenance, what became of each recorded session, and coverage of the bounds, for `moldy data`.
+    pub fn summary(&self, plant: &Layout) -> String {
         let m = &self.dataset.meta;
         let how = if self.reused { "reused" } else { "built" };
         let mut s = format!("dataset {} ({how}) at {}\n", m.key, self.dir.display());
@@ -50,7 +50,33 @@ impl Prepared {
             m.input_names.len(),
             m.state_names.len()
         );
-        let b = plant.bounds();
+        for r in &m.sessions {
+            s += &format!(
+                "  session {}: {:.2} s of {:.2} s kept in {} stretch(es), {} samples ({})\n",
+                r.name,
+                r.kept_seconds,
+                r.recorded_seconds,
+                r.segments,
+                r.samples,
+                r.file
+            );
+            for d in &r.dropped {
+                s += &format!("    dropped: {d}\n");
+            }
+        }
+        if !self.dataset.held_out.is_empty() {
+            let steps: usize = self.dataset.held_out.iter().map(|h| h.states.len() / m.state_names.len().max(1) - 1).sum();
+            s += &format!(
+                "  open-loop validation on {} held-out stretch(es) of {}, {steps} steps in all\n",
+                self.dataset.held_out.len(),
+                {
+                    let mut v = m.held_out_sessions.clone();
+                    v.dedup();
+                    v.join(", ")
+                }
+            );
+        }
+        let b = &plant.bounds;
         let names: Vec<String> = m.state_names.iter().chain(&m.input_names).cloned().collect();
         let lo: Vec<f64> = b.x_min.iter().chain(&b.u_min).copied().collect();
         let hi: Vec<f64> = b.x_max.iter().chain(&b.u_max).copied().collect();
@@ -69,14 +95,28 @@ struct DatasetKey<'a> {
     seed: u64,
     /// The recorded file's sha256, so an edited recording is a new dataset.
     file_sha256: Option<String>,
+    /// Each recording's file name and sha256.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    recordings: Vec<(String, String)>,
 }
 
 /// The file a `source: file` spec names, relative to the spec's directory.
 pub fn data_file(spec: &ExperimentSpec, spec_dir: &Path) -> Option<PathBuf> {
     match &spec.data {
         DataSpec::File(f) => Some(spec_dir.join(&f.path)),
-        DataSpec::Simulate(_) => None,
+        DataSpec::Simulate(_) | DataSpec::Recordings(_) => None,
     }
+}
+
+/// Every file's name and sha256, in the order read.
+fn fingerprints(files: &[PathBuf]) -> Result<Vec<(String, String)>, DataError> {
+    files
+        .iter()
+        .map(|f| {
+            let bytes = std::fs::read(f).map_err(|e| DataError::Read { file: f.clone(), reason: e.to_string() })?;
+            Ok((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), sha256_hex(&bytes)))
+        })
+        .collect()
 }
 
 /// Builds or reuses the dataset of `spec` under `results`.
@@ -91,7 +131,7 @@ pub fn prepare_with(
     results: &Path,
     rebuild: bool,
 ) -> Result<Prepared, DataError> {
-    let plant = spec.plant.build();
+    let plant = spec.plant.layout();
     let recording = match (&spec.data, data_file(spec, spec_dir)) {
         (DataSpec::File(f), Some(path)) => Some(Recording::read(&path, f.columns.as_deref())?),
         _ => None,
@@ -102,12 +142,17 @@ pub fn prepare_with(
         )),
         None => None,
     };
+    let recordings = match &spec.data {
+        DataSpec::Recordings(r) => fingerprints(&super::sessions::recording_files(r, spec_dir)?)?,
+        _ => Vec::new(),
+    };
     let key = content_key(&DatasetKey {
         format: DATASET_FORMAT,
         plant: &spec.plant,
         data: &spec.data,
         seed: spec.seed,
         file_sha256,
+        recordings,
     });
     let dir = dataset_dir(results, &key);
     let mut rebuilt_because = None;
@@ -117,7 +162,7 @@ pub fn prepare_with(
             Err(e) => rebuilt_because = Some(e.to_string()),
         }
     }
-    let dataset = build(spec, plant.as_ref(), recording.as_ref(), &key)?;
+    let dataset = build(spec, &plant, spec_dir, recording.as_ref(), &key)?;
     let tmp = dir.with_file_name(format!(".{key}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     dataset.save(&tmp)?;
@@ -128,55 +173,67 @@ pub fn prepare_with(
 
 fn build(
     spec: &ExperimentSpec,
-    plant: &dyn Plant,
+    plant: &Layout,
+    spec_dir: &Path,
     recording: Option<&Recording>,
     key: &str,
 ) -> Result<Dataset, DataError> {
     let mut rng = Rng::new(spec.seed).fork(crate::rng::streams::DATASET);
-    let names = |signals: &[crate::plant::Signal]| signals.iter().map(|s| s.name.to_string()).collect::<Vec<_>>();
-    let (transitions, dt, source, target, normalization, fraction) = match (&spec.data, recording) {
+    let meta = |source: String, dt: f64, target, normalization| DatasetMeta {
+        format: DATASET_FORMAT,
+        key: key.to_string(),
+        plant: plant.name.clone(),
+        source,
+        state_names: plant.state_names(),
+        input_names: plant.input_names(),
+        dt,
+        target,
+        normalization,
+        sequential: true,
+        train_rows: 0,
+        validation_rows: 0,
+        sessions: Vec::new(),
+        held_out_sessions: Vec::new(),
+    };
+    let (transitions, meta, fraction) = match (&spec.data, recording) {
         (DataSpec::Simulate(s), _) => {
             let source = match s.generator {
                 GeneratorSpec::Random(_) => "random",
                 GeneratorSpec::Step(_) => "step",
                 GeneratorSpec::Sine(_) => "sine",
             };
-            (simulate(plant, s, &mut rng), s.dt, source.to_string(), s.target, s.normalization, s.validation_fraction)
+            let simulator = spec.plant.simulator().ok_or_else(|| DataError::Generate {
+                what: "data.source: simulate".into(),
+                reason: spec.plant.no_simulator().unwrap_or_default(),
+            })?;
+            let t = simulate(simulator.as_ref(), s, &mut rng);
+            if let Some(bad) = t.x_next.iter().position(|v| !v.is_finite()) {
+                return Err(DataError::Generate {
+                    what: format!("simulate {}", plant.name),
+                    reason: format!("sample {} left the finite numbers (a diverging simulation)", bad / plant.state_dim()),
+                });
+            }
+            (t, meta(source.to_string(), s.dt, s.target, s.normalization), s.validation_fraction)
         }
         (DataSpec::File(f), Some(rec)) => {
             let t = transitions(rec, f, plant.state_dim(), plant.input_dim())?;
-            (
-                t,
-                f.period * f.stride as f64,
-                format!("file:{}", f.path),
-                f.target,
-                f.normalization,
-                f.validation_fraction,
-            )
+            let m = meta(format!("file:{}", f.path), f.period * f.stride as f64, f.target, f.normalization);
+            (t, m, f.validation_fraction)
         }
         (DataSpec::File(f), None) => {
             return Err(DataError::Generate { what: f.path.clone(), reason: "the recording was not read".into() })
         }
-    };
-    if let Some(bad) = transitions.x_next.iter().position(|v| !v.is_finite()) {
-        return Err(DataError::Generate {
-            what: format!("simulate {}", plant.name()),
-            reason: format!("sample {} left the finite numbers (a diverging simulation)", bad / plant.state_dim()),
-        });
-    }
-    let meta = DatasetMeta {
-        format: DATASET_FORMAT,
-        key: key.to_string(),
-        plant: plant.name().to_string(),
-        source,
-        state_names: names(plant.states()),
-        input_names: names(plant.inputs()),
-        dt,
-        target,
-        normalization,
-        sequential: transitions.sequential,
-        train_rows: 0,
-        validation_rows: 0,
+        (DataSpec::Recordings(r), _) => {
+            let sessions = super::sessions::read_sessions(r, plant, spec_dir)?;
+            let split = super::sessions::split_sessions(&sessions, r, plant.state_dim(), plant.input_dim(), &mut rng)?;
+            let names: Vec<&str> = sessions.iter().map(|s| s.name.as_str()).collect();
+            let mut m = meta(format!("recordings:{}", names.join(",")), r.period * r.stride as f64, r.target, r.normalization);
+            m.sessions = sessions.into_iter().map(|s| s.report).collect();
+            m.held_out_sessions = split.held_out.iter().map(|h| h.session.clone()).collect();
+            let mut dataset = split.transitions.into_split_dataset(m, &split.train, &split.validation);
+            dataset.held_out = split.held_out;
+            return Ok(dataset);
+        }
     };
     Ok(transitions.into_dataset(meta, fraction, &mut rng))
 }

@@ -45,14 +45,19 @@ impl Transitions {
     }
 
     /// Splits into training and validation and fits the normalization on the training rows.
-    pub fn into_dataset(self, mut meta: DatasetMeta, validation_fraction: f64, rng: &mut Rng) -> Dataset {
-        let (inputs, targets) = self.tables(meta.target);
+    pub fn into_dataset(self, meta: DatasetMeta, validation_fraction: f64, rng: &mut Rng) -> Dataset {
         let (train_ix, val_ix) = split_indices(self.rows(), validation_fraction, self.sequential, rng);
+        self.into_split_dataset(meta, &train_ix, &val_ix)
+    }
+
+    /// The dataset of the rows `train_ix` and `val_ix`, the normalization fitted on the training rows.
+    pub fn into_split_dataset(self, mut meta: DatasetMeta, train_ix: &[usize], val_ix: &[usize]) -> Dataset {
+        let (inputs, targets) = self.tables(meta.target);
         meta.sequential = self.sequential;
         meta.train_rows = train_ix.len();
         meta.validation_rows = val_ix.len();
-        let train = Split { inputs: inputs.select(&train_ix), targets: targets.select(&train_ix) };
-        let validation = Split { inputs: inputs.select(&val_ix), targets: targets.select(&val_ix) };
+        let train = Split { inputs: inputs.select(train_ix), targets: targets.select(train_ix) };
+        let validation = Split { inputs: inputs.select(val_ix), targets: targets.select(val_ix) };
         Dataset::new(meta, train, validation)
     }
 }

@@ -44,6 +44,14 @@ pub struct ModelCard {
     /// Hash of the experiment spec that produced the model.
     pub spec_hash: String,
     pub moldy_version: String,
+    /// Units of the states and inputs, in their order (empty in checkpoints of moldy before robots were declared).
+    #[serde(default)]
+    pub state_units: Vec<String>,
+    #[serde(default)]
+    pub input_units: Vec<String>,
+    /// Per state: an angle that wraps at ±π (errors are taken on the circle); empty means none does.
+    #[serde(default)]
+    pub wraps: Vec<bool>,
 }
 
 impl ModelCard {
@@ -232,6 +240,9 @@ mod tests {
             dataset_key: "k".into(),
             spec_hash: "h".into(),
             moldy_version: "test".into(),
+            state_units: vec![],
+            input_units: vec![],
+            wraps: vec![],
         }
     }
 

@@ -78,6 +78,9 @@ mod tests {
             dataset_key: String::new(),
             spec_hash: String::new(),
             moldy_version: String::new(),
+            state_units: vec![],
+            input_units: vec![],
+            wraps: vec![],
         };
         LearnedModel::new(net, vec![card(0), card(1)]).unwrap()
     }

@@ -108,6 +108,33 @@ pub enum Engine {
     Libtorch,
 }
 
+/// `train`, member k starting from member k (cycling) of `start` instead of a random initialization: fine-tuning.
+/// `start` must have this spec's layer sizes and activation.
+pub fn train_from(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    seeds: &[u64],
+    device: Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+    start: &Network,
+) -> Result<Trained, ModelError> {
+    let (inputs, outputs) = (dataset.normalizers.inputs.scale.len(), dataset.normalizers.targets.scale.len());
+    let sizes = layer_sizes(inputs, spec.hidden_nodes, spec.extra_hidden_layers, outputs);
+    if start.sizes != sizes || start.activation != spec.activation || start.members() == 0 {
+        return Err(ModelError::Config {
+            field: "train.start_from",
+            reason: format!(
+                "the models to start from are {:?} {:?}, this training is {sizes:?} {:?}",
+                start.sizes, start.activation, spec.activation
+            ),
+        });
+    }
+    let each: Vec<usize> = (0..seeds.len()).map(|k| k % start.members()).collect();
+    let start = start.select(&each).to_device(device);
+    let rates = vec![spec.learning_rate; seeds.len()];
+    train_members_from(dataset, spec, seeds, &rates, device, observer, Engine::Auto, Some(&start))
+}
+
 /// `train` with the engine chosen by the caller.
 pub fn train_with(
     dataset: &Dataset,
@@ -133,6 +160,21 @@ pub fn train_members(
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     engine: Engine,
 ) -> Result<Trained, ModelError> {
+    train_members_from(dataset, spec, seeds, learning_rates, device, observer, engine, None)
+}
+
+/// `train_members`, member k starting from member k of `start` when given.
+#[allow(clippy::too_many_arguments)]
+fn train_members_from(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    seeds: &[u64],
+    learning_rates: &[f64],
+    device: Device,
+    observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
+    engine: Engine,
+    start: Option<&Network>,
+) -> Result<Trained, ModelError> {
     if learning_rates.len() != seeds.len() {
         return Err(ModelError::Config {
             field: "train.learning_rate",
@@ -148,7 +190,7 @@ pub fn train_members(
     };
     let (inputs, outputs) = (dataset.normalizers.inputs.scale.len(), dataset.normalizers.targets.scale.len());
     let isa = if engine == Engine::Auto { shallow_kernel::usable(spec, device, inputs, outputs) } else { None };
-    train_in_groups(dataset, spec, seeds, learning_rates, device, observer, group, isa)
+    train_in_groups(dataset, spec, seeds, learning_rates, device, observer, group, isa, start)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -161,9 +203,10 @@ fn train_in_groups(
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     group: usize,
     isa: Option<Avx512>,
+    start: Option<&Network>,
 ) -> Result<Trained, ModelError> {
     if seeds.len() <= group {
-        return train_group(dataset, spec, seeds, rates, device, observer, isa);
+        return train_group(dataset, spec, seeds, rates, device, observer, isa, start);
     }
     let mut parts = Vec::new();
     for (g, chunk) in seeds.chunks(group).enumerate() {
@@ -181,7 +224,8 @@ fn train_in_groups(
             (0..r.records.len()).map(|k| stop.get(offset + k).copied().unwrap_or(false)).collect()
         };
         let chunk_rates = &rates[offset..offset + chunk.len()];
-        parts.push(train_group(dataset, spec, chunk, chunk_rates, device, &mut relay, isa)?);
+        let chunk_start = start.map(|s| s.narrow(offset, chunk.len()));
+        parts.push(train_group(dataset, spec, chunk, chunk_rates, device, &mut relay, isa, chunk_start.as_ref())?);
     }
     let first = &parts[0].network;
     let (sizes, activation, dropout) = (first.sizes.clone(), first.activation, first.dropout);
@@ -195,6 +239,7 @@ fn train_in_groups(
     Ok(Trained { network: Network::from_tensors(sizes, activation, dropout, weights, biases), members })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn train_group(
     dataset: &Dataset,
     spec: &TrainSpec,
@@ -203,6 +248,7 @@ fn train_group(
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     isa: Option<Avx512>,
+    start: Option<&Network>,
 ) -> Result<Trained, ModelError> {
     if seeds.is_empty() {
         return Err(ModelError::Config { field: "train.seeds", reason: "no members to train".into() });
@@ -229,7 +275,14 @@ fn train_group(
     };
     let e = seeds.len();
     let sizes = layer_sizes(n, spec.hidden_nodes, spec.extra_hidden_layers, out);
-    let net = Network::new(&sizes, spec.activation, spec.dropout, spec.init, seeds, device);
+    let net = match start {
+        // Own copies of the start's members, which this training then updates in place.
+        Some(s) => {
+            let own = |ts: &[Tensor]| ts.iter().map(|t| t.detach().copy().set_requires_grad(true)).collect();
+            Network::from_tensors(sizes.clone(), spec.activation, spec.dropout, own(&s.weights), own(&s.biases))
+        }
+        None => Network::new(&sizes, spec.activation, spec.dropout, spec.init, seeds, device),
+    };
     let params = net.parameters();
     let mut optimizer = Optimizer::new(spec.optimizer, spec.weight_decay, &params);
     let mut schedule = Schedule::new(&spec.lr_schedule, rates, spec.epochs);
@@ -538,13 +591,13 @@ mod tests {
         let s = spec(3);
         for isa in engines("trainer::training_in_groups_changes_nothing_but_speed (kernel half)") {
             let rates = [s.learning_rate; 3];
-            let whole = train_in_groups(&d, &s, &[3, 4, 5], &rates, Device::Cpu, &mut no_stop, 3, isa).unwrap();
+            let whole = train_in_groups(&d, &s, &[3, 4, 5], &rates, Device::Cpu, &mut no_stop, 3, isa, None).unwrap();
             let mut seen = Vec::new();
             let mut watch = |r: &EpochReport| {
                 seen.push((r.epoch, r.records.iter().map(Option::is_some).collect::<Vec<_>>()));
                 vec![false, false, r.epoch == 0]
             };
-            let split = train_in_groups(&d, &s, &[3, 4, 5], &rates, Device::Cpu, &mut watch, 2, isa).unwrap();
+            let split = train_in_groups(&d, &s, &[3, 4, 5], &rates, Device::Cpu, &mut watch, 2, isa, None).unwrap();
             for k in 0..2 {
                 assert_eq!(flat(&whole.network, k), flat(&split.network, k), "member {k}, kernel {}", isa.is_some());
             }
@@ -564,8 +617,8 @@ mod tests {
         for (loss, activation) in [(LossMetric::SmoothL1, Activation::Relu), (LossMetric::Cosine, Activation::Tanh)] {
             let s = TrainSpec { loss, activation, hidden_nodes: 40, ..spec(3) };
             let rates = [s.learning_rate; 2];
-            let a = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, Some(isa)).unwrap();
-            let b = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, None).unwrap();
+            let a = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, Some(isa), None).unwrap();
+            let b = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, None, None).unwrap();
             for k in 0..2 {
                 let (wa, wb) = (flat(&a.network, k), flat(&b.network, k));
                 let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);

@@ -12,6 +12,7 @@ use crate::spec::ExperimentSpec;
 /// The control task every trial of an experiment shares.
 pub struct Task {
     pub plant: Box<dyn Plant>,
+    pub layout: crate::plant::Layout,
     pub states: Vec<usize>,
     pub reference: Reference,
     pub x0: Vec<f64>,
@@ -19,13 +20,16 @@ pub struct Task {
 
 impl Task {
     pub fn new(spec: &ExperimentSpec, spec_dir: &std::path::Path) -> Result<Self, crate::Error> {
-        let plant = spec.plant.build();
+        let plant = spec.plant.simulator().ok_or_else(|| {
+            crate::Error::BadInput(format!("control trials: {}", spec.plant.no_simulator().unwrap_or_default()))
+        })?;
+        let layout = crate::plant::Layout::of(plant.as_ref());
         let states =
-            states_of_interest(&spec.control, plant.as_ref()).map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        let reference = Reference::new(&spec.control.reference, plant.as_ref(), &states, spec_dir)
+            states_of_interest(&spec.control, &layout).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        let reference = Reference::new(&spec.control.reference, &layout, &states, spec_dir)
             .map_err(|e| crate::Error::BadInput(e.to_string()))?;
         let x0 = plant.default_state();
-        Ok(Self { plant, states, reference, x0 })
+        Ok(Self { plant, layout, states, reference, x0 })
     }
 }
 

@@ -24,8 +24,7 @@ impl TrialObjective {
         match tune.objective {
             Objective::ValidationLoss => Ok(Self::ValidationLoss),
             Objective::OpenLoopIae => {
-                let plant = spec.plant.build();
-                open_loop_truth(spec, plant.as_ref(), crate::rng::streams::TUNE_OPEN_LOOP)
+                open_loop_truth(spec, crate::rng::streams::TUNE_OPEN_LOOP)
                     .map(Self::OpenLoop)
                     .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into()))
             }
@@ -57,7 +56,7 @@ impl TrialObjective {
         device: tch::Device,
     ) -> Result<f64, crate::Error> {
         let net = network.select(&[member]);
-        let plant = spec.plant.build();
+        let plant = spec.plant.layout();
         let result = MemberResult {
             seed,
             curve: Vec::new(),
@@ -65,7 +64,7 @@ impl TrialObjective {
             best_val_loss: f64::NAN,
             end: MemberEnd::Finished,
         };
-        let card = card(spec, prepared, train, &net.sizes, &result, plant.as_ref());
+        let card = card(spec, prepared, train, &net.sizes, &result, &plant);
         let model = LearnedModel::new(net.to_device(device), vec![card])?;
         let value = match self {
             Self::ValidationLoss => {
@@ -147,7 +146,7 @@ control:
             if let TrialObjective::OpenLoop(truth) = &o {
                 // Independent of the member picked: member 1 alone gives the batch's member-1 IAE.
                 let card = |m: &crate::model::MemberResult| {
-                    card(&s, &prepared, &s.train, &trained.network.sizes, m, s.plant.build().as_ref())
+                    card(&s, &prepared, &s.train, &trained.network.sizes, m, &s.plant.layout())
                 };
                 let cards = trained.members.iter().map(card).collect();
                 let both = LearnedModel::new(trained.network.select(&[0, 1]), cards).unwrap();

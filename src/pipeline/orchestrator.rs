@@ -68,8 +68,10 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         .iter()
         .filter(|b| plan.spec.control.baselines.contains(b))
         .count();
-    // The dataset, the studies, a train, a validate and a control job per configuration, the baselines, the figures.
-    let jobs = 1 + tune_levels.len() + 3 * configs.len() + baselines + 1;
+    // The dataset, the studies, a train, a validate and a control job per configuration, the baselines, the figures;
+    // a robot without a simulator has no control jobs.
+    let controls = if plan.spec.plant.no_simulator().is_some() { 0 } else { configs.len() + baselines };
+    let jobs = 1 + tune_levels.len() + 2 * configs.len() + controls + 1;
     let objective = TrialObjective::new(&plan.spec, &plan.spec_dir)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.workers)
@@ -87,6 +89,9 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     let mut out = Outputs { configs, ..Outputs::default() };
     for &kind in &plan.stages {
         let outcome = stage(kind)(&cx, &mut store, &mut out, &mut trouble)?;
+        if let StageOutcome::Skipped(why) = &outcome {
+            store.skip_stage(run, &kind.to_string(), why)?;
+        }
         report.push(kind, outcome);
     }
     cx.progress.finish();

@@ -10,6 +10,8 @@ pub enum StageOutcome {
     Done(String),
     /// The stage failed as a whole (its reason is also among the run's failures); the run went on.
     Failed(String),
+    /// The stage cannot run on this experiment (a declared robot has no simulator to control), for this reason.
+    Skipped(String),
 }
 
 /// The outcome of `moldy run`.
@@ -77,6 +79,9 @@ impl RunReport {
                 }
                 StageOutcome::Failed(why) => {
                     let _ = writeln!(s, "  {kind:<9} FAILED: {why}");
+                }
+                StageOutcome::Skipped(why) => {
+                    let _ = writeln!(s, "  {kind:<9} skipped: {why}");
                 }
             }
         }

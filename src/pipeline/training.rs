@@ -16,6 +16,7 @@ use crate::model::{
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
 
+
 /// One seed's outcome.
 #[derive(Debug, Clone)]
 pub struct SeedOutcome {
@@ -59,8 +60,10 @@ pub struct OpenLoopTruth {
 }
 
 /// The open-loop truth of `spec`'s `validate:` settings; None when the data is recorded (no simulator to ask).
-pub fn open_loop_truth(spec: &ExperimentSpec, plant: &dyn crate::plant::Plant, stream: u64) -> Option<OpenLoopTruth> {
+pub fn open_loop_truth(spec: &ExperimentSpec, stream: u64) -> Option<OpenLoopTruth> {
     let DataSpec::Simulate(s) = &spec.data else { return None };
+    let plant = spec.plant.simulator()?;
+    let plant = plant.as_ref();
     let mut rng = Rng::new(spec.seed).fork(stream);
     let v = &spec.validate;
     let truth = held_commands(plant, v.steps, s.dt, s.substeps, (v.hold_min, v.hold_max), &mut rng);
@@ -81,6 +84,108 @@ struct ModelsKey<'a> {
     dataset: &'a str,
     train: &'a TrainSpec,
     seeds: &'a [u64],
+    /// The sha256 of each checkpoint fine-tuning starts from.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    start: Vec<String>,
+}
+
+/// The sha256 of each file: what a job that fine-tunes from checkpoints depends on.
+pub fn fingerprints(files: &[PathBuf]) -> Result<Vec<String>, crate::Error> {
+    files
+        .iter()
+        .map(|p| {
+            std::fs::read(p)
+                .map(|b| crate::hash::sha256_hex(&b))
+                .map_err(|source| crate::Error::Io { action: "read", path: p.clone(), source })
+        })
+        .collect()
+}
+
+/// The checkpoints `train.start_from` names: a file, every `.safetensors` of a directory (sorted), or the models of an
+/// experiment's configuration in the results database `database` (its ok models, in seed order).
+pub fn start_checkpoints(
+    train: &TrainSpec,
+    spec_dir: &Path,
+    database: &Path,
+) -> Result<Vec<PathBuf>, crate::Error> {
+    let Some(start) = &train.start_from else { return Ok(Vec::new()) };
+    let bad = |reason: String| crate::Error::BadInput(format!("train.start_from: {reason}"));
+    if let Some(p) = &start.checkpoint {
+        let path = spec_dir.join(p);
+        if path.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(&path)
+                .map_err(|e| bad(format!("{}: {e}", path.display())))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
+                .collect();
+            files.sort();
+            if files.is_empty() {
+                return Err(bad(format!("{} holds no .safetensors checkpoint", path.display())));
+            }
+            return Ok(files);
+        }
+        if !path.is_file() {
+            return Err(bad(format!("{} is not a checkpoint file or directory", path.display())));
+        }
+        return Ok(vec![path]);
+    }
+    let experiment = start.experiment.as_deref().unwrap_or_default();
+    let level = start.level.as_deref().unwrap_or_default();
+    let source = match start.source.unwrap_or(crate::spec::Source::Uniform) {
+        crate::spec::Source::Tuned => crate::store::HparamSource::Tuned,
+        crate::spec::Source::Uniform => crate::store::HparamSource::Uniform,
+    };
+    if !database.exists() {
+        return Err(bad(format!("there is no results database at {} to find experiment `{experiment}` in", database.display())));
+    }
+    let store = crate::store::Store::open_read_only(database)?;
+    let paths = store.checkpoints_of(experiment, level, source)?;
+    if paths.is_empty() {
+        return Err(bad(format!(
+            "experiment `{experiment}` has no trained models of level `{level}` ({source}) in {}",
+            database.display()
+        )));
+    }
+    Ok(paths.into_iter().map(PathBuf::from).collect())
+}
+
+/// The start of fine-tuning from `checkpoints`, checked against the dataset: the same signals, target and
+/// normalization method. The models keep their normalization statistics (the network was trained on that scaling),
+/// so the dataset is returned with them in place of its own.
+fn fine_tuning_start(
+    prepared: &Prepared,
+    checkpoints: &[PathBuf],
+) -> Result<(crate::model::Network, Prepared), crate::Error> {
+    let model = LearnedModel::load(checkpoints, tch::Device::Cpu)?;
+    let (card, meta) = (&model.cards[0], &prepared.dataset.meta);
+    let file = checkpoints[0].display();
+    let refuse = |what: &str, theirs: String, ours: String| {
+        crate::Error::BadInput(format!(
+            "train.start_from: {file} was trained with {what} {theirs}, this dataset has {ours}; fine-tuning needs \
+             the same"
+        ))
+    };
+    if card.state_names != meta.state_names || card.input_names != meta.input_names {
+        return Err(refuse(
+            "the signals",
+            format!("{:?} → {:?}", card.input_names, card.state_names),
+            format!("{:?} → {:?}", meta.input_names, meta.state_names),
+        ));
+    }
+    if card.target != meta.target {
+        return Err(refuse("target", format!("{:?}", card.target), format!("{:?}", meta.target)));
+    }
+    if card.normalizers.inputs.method != meta.normalization {
+        return Err(refuse(
+            "normalization",
+            format!("{:?}", card.normalizers.inputs.method),
+            format!("{:?}", meta.normalization),
+        ));
+    }
+    let mut dataset = prepared.dataset.clone();
+    dataset.normalizers = card.normalizers.clone();
+    let prepared = Prepared { dataset, dir: prepared.dir.clone(), reused: prepared.reused, rebuilt_because: None };
+    Ok((model.network, prepared))
 }
 
 /// Trains `train` on the prepared dataset and writes `seed-NN.safetensors` under `results/models/<key>/`.
@@ -91,6 +196,7 @@ pub fn train_configuration(
     prepared: &Prepared,
     train_spec: &TrainSpec,
     results: &Path,
+    start: &[PathBuf],
     device: tch::Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
 ) -> Result<TrainingReport, crate::Error> {
@@ -100,17 +206,25 @@ pub fn train_configuration(
         dataset: &prepared.dataset.meta.key,
         train: train_spec,
         seeds: &seeds,
+        start: fingerprints(start)?,
     });
     let dir = results.join("models").join(&key);
     let started = Instant::now();
-    let trained = train(&prepared.dataset, train_spec, &seeds, device, observer)?;
+    let tuned;
+    let (trained, prepared) = if start.is_empty() {
+        (train(&prepared.dataset, train_spec, &seeds, device, observer)?, prepared)
+    } else {
+        let (network, with_theirs) = fine_tuning_start(prepared, start)?;
+        tuned = with_theirs;
+        (crate::model::train_from(&tuned.dataset, train_spec, &seeds, device, observer, &network)?, &tuned)
+    };
     if trained.members.iter().any(|m| matches!(m.end, MemberEnd::Stopped { .. })) {
         return Err(crate::Error::Interrupted);
     }
     let seconds = started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io { action: "create", path: dir.clone(), source })?;
-    let plant = spec.plant.build();
-    let cards = cards(spec, prepared, train_spec, &trained, plant.as_ref());
+    let plant = spec.plant.layout();
+    let cards = cards(spec, prepared, train_spec, &trained, &plant);
     let mut outcomes = Vec::new();
     for (k, (m, card)) in trained.members.iter().zip(&cards).enumerate() {
         let path = dir.join(format!("seed-{k:02}.safetensors"));
@@ -131,9 +245,14 @@ pub fn train_configuration(
 
 impl TrainingReport {
     /// Validates every seed's checkpoint open-loop (`validate_checkpoints`) and keeps the results with the seeds.
-    pub fn validate(&mut self, spec: &ExperimentSpec, device: tch::Device) -> Result<(), crate::Error> {
+    pub fn validate(
+        &mut self,
+        spec: &ExperimentSpec,
+        dataset: &crate::data::Dataset,
+        device: tch::Device,
+    ) -> Result<(), crate::Error> {
         let paths: Vec<PathBuf> = self.seeds.iter().map(|o| o.checkpoint.clone()).collect();
-        match validate_checkpoints(spec, &paths, device)? {
+        match validate_checkpoints(spec, dataset, &paths, device)? {
             Some(results) => {
                 for (o, r) in self.seeds.iter_mut().zip(results) {
                     o.open_loop = Some(r);
@@ -145,33 +264,69 @@ impl TrainingReport {
     }
 }
 
-/// Why models learned from recorded data get no open-loop validation.
-pub const NO_OPEN_LOOP_TRUTH: &str =
-    "open-loop validation of models learned from recorded data is not built yet (there is no simulator to compare with)";
+/// The steps of an open-loop validation: the spec's `validate.steps` on the simulator, or every step of the held-out
+/// stretches of recordings (the store tells validations of different settings apart by it).
+pub fn open_loop_steps(spec: &ExperimentSpec, dataset: &crate::data::Dataset) -> usize {
+    match &spec.data {
+        DataSpec::Recordings(_) => {
+            dataset.held_out.iter().map(|h| h.states.len() / dataset.state_dim().max(1) - 1).sum()
+        }
+        _ => spec.validate.steps,
+    }
+}
 
-/// The open-loop validation (paper Fig. 8) of each checkpoint, all rolled out together under the spec's `validate:`
-/// commands; None when the data is recorded. Each prediction is named `open_loop_prediction`.
+/// Why models learned from a single recorded file get no open-loop validation.
+pub const NO_OPEN_LOOP_TRUTH: &str =
+    "no open-loop validation for `data.source: file` (no simulator and no held-out session; `data.source: \
+     recordings` validates on held-out sessions)";
+
+/// The open-loop validation (paper Fig. 8) of each checkpoint: all rolled out together under the spec's `validate:`
+/// commands on the simulator, or from the first state of every held-out stretch of the recordings under its recorded
+/// commands (IAE summed over the stretches; the figure shows the longest). None for `data.source: file`. Each
+/// prediction is named `open_loop_prediction`.
 pub fn validate_checkpoints(
     spec: &ExperimentSpec,
+    dataset: &crate::data::Dataset,
     checkpoints: &[PathBuf],
     device: tch::Device,
 ) -> Result<Option<Vec<OpenLoopOutcome>>, crate::Error> {
-    let DataSpec::Simulate(s) = &spec.data else { return Ok(None) };
+    let (truth, dt, start) = match &spec.data {
+        DataSpec::Simulate(s) => (open_loop_truth(spec, crate::rng::streams::VALIDATE), s.dt, 0.0),
+        DataSpec::Recordings(_) if !dataset.held_out.is_empty() => (None, dataset.meta.dt, 0.0),
+        _ => return Ok(None),
+    };
     if checkpoints.is_empty() {
         return Ok(Some(Vec::new()));
     }
-    let plant = spec.plant.build();
-    let truth =
-        open_loop_truth(spec, plant.as_ref(), crate::rng::streams::VALIDATE).expect("simulated data has a truth");
-    let states = &truth.states;
     let model = LearnedModel::load(checkpoints, device)?;
-    let ol = open_loop(&model, &states[..truth.nx], &truth.commands, states);
+    let nx = model.state_dim;
+    // (x0, commands, states) of each stretch checked, and which one the figure draws.
+    let (stretches, shown, start): (Vec<(&[f64], Vec<f64>, &[f64])>, usize, f64) = match &truth {
+        Some(t) => (vec![(&t.states[..nx], t.commands.clone(), &t.states[..])], 0, start),
+        None => {
+            let nu = model.input_dim;
+            let h = &dataset.held_out;
+            let longest = (0..h.len()).max_by_key(|&k| h[k].states.len()).unwrap_or(0);
+            let list = h
+                .iter()
+                .map(|h| {
+                    let steps = h.states.len() / nx - 1;
+                    (&h.states[..nx], h.commands[..steps * nu].to_vec(), &h.states[..])
+                })
+                .collect();
+            (list, longest, h[longest].start)
+        }
+    };
+    let runs: Vec<crate::model::OpenLoop> =
+        stretches.iter().map(|(x0, commands, states)| open_loop(&model, x0, commands, states)).collect();
+    let ol = &runs[shown];
+    let states = stretches[shown].2;
     let mut columns = vec!["time".to_string()];
     columns.extend(model.cards[0].state_names.iter().cloned());
     let with_time = |rows: &mut dyn Iterator<Item = Vec<f32>>| -> Vec<f32> {
-        rows.enumerate().flat_map(|(t, r)| std::iter::once((t as f64 * s.dt) as f32).chain(r)).collect()
+        rows.enumerate().flat_map(|(t, r)| std::iter::once((start + t as f64 * dt) as f32).chain(r)).collect()
     };
-    let truth_rows = with_time(&mut states.chunks(truth.nx).map(|r| r.iter().map(|&v| v as f32).collect()));
+    let truth_rows = with_time(&mut states.chunks(nx).map(|r| r.iter().map(|&v| v as f32).collect()));
     let trajectory = |name: &str, data: Vec<f32>| crate::store::TrajectoryTable {
         name: name.to_string(),
         columns: columns.clone(),
@@ -179,15 +334,18 @@ pub fn validate_checkpoints(
     };
     Ok(Some(
         (0..checkpoints.len())
-            .map(|k| OpenLoopOutcome {
-                iae: ol.iae[k].clone(),
-                total: ol.total[k],
+            .map(|k| {
+                let iae: Vec<f64> =
+                    (0..nx).map(|i| runs.iter().map(|r| r.iae[k][i]).sum()).collect();
+                OpenLoopOutcome {
+                total: iae.iter().sum(),
+                iae,
                 prediction: trajectory(
                     "open_loop_prediction",
-                    with_time(&mut ol.rollouts[k].chunks(truth.nx).map(<[f32]>::to_vec)),
+                    with_time(&mut ol.rollouts[k].chunks(nx).map(<[f32]>::to_vec)),
                 ),
                 truth: trajectory("open_loop_truth", truth_rows.clone()),
-            })
+            }})
             .collect(),
     ))
 }
@@ -197,7 +355,7 @@ fn cards(
     prepared: &Prepared,
     t: &TrainSpec,
     trained: &Trained,
-    plant: &dyn crate::plant::Plant,
+    plant: &crate::plant::Layout,
 ) -> Vec<ModelCard> {
     let sizes = &trained.network.sizes;
     trained.members.iter().map(|m| card(spec, prepared, t, sizes, m, plant)).collect()
@@ -210,7 +368,7 @@ pub fn card(
     t: &TrainSpec,
     sizes: &[usize],
     m: &MemberResult,
-    plant: &dyn crate::plant::Plant,
+    plant: &crate::plant::Layout,
 ) -> ModelCard {
     let meta = &prepared.dataset.meta;
     ModelCard {
@@ -224,16 +382,19 @@ pub fn card(
         state_names: meta.state_names.clone(),
         input_names: meta.input_names.clone(),
         normalizers: prepared.dataset.normalizers.clone(),
-        x_min: plant.bounds().x_min.clone(),
-        x_max: plant.bounds().x_max.clone(),
-        u_min: plant.bounds().u_min.clone(),
-        u_max: plant.bounds().u_max.clone(),
+        x_min: plant.bounds.x_min.clone(),
+        x_max: plant.bounds.x_max.clone(),
+        u_min: plant.bounds.u_min.clone(),
+        u_max: plant.bounds.u_max.clone(),
         seed: m.seed,
         best_epoch: m.best_epoch,
         best_val_loss: m.best_val_loss,
         dataset_key: meta.key.clone(),
         spec_hash: content_key(spec),
         moldy_version: env!("CARGO_PKG_VERSION").to_string(),
+        state_units: plant.states.iter().map(|s| s.unit.clone()).collect(),
+        input_units: plant.inputs.iter().map(|s| s.unit.clone()).collect(),
+        wraps: plant.wraps.clone(),
     }
 }
 

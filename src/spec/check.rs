@@ -21,10 +21,13 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     }
     check_plant(&mut c, &spec.plant);
     check_data(&mut c, &spec.data);
-    let plant = spec.plant.build();
+    let plant = spec.plant.layout();
     let state_dim = plant.state_dim();
-    for (field, message) in super::control::check_control(&spec.control, plant.as_ref()) {
+    for (field, message) in super::control::check_control(&spec.control, &plant) {
         c.fail(&field, message);
+    }
+    if let DataSpec::Recordings(r) = &spec.data {
+        check_recordings(&mut c, r, &plant);
     }
     check_train(&mut c, &spec.train, state_dim);
     if let Some(available) = super::memory::available_bytes() {
@@ -64,17 +67,15 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         );
     }
     if let DataSpec::File(f) = &spec.data {
-        let plant = spec.plant.build();
-        let names = |s: &[crate::plant::Signal]| s.iter().map(|s| s.name).collect::<Vec<_>>().join(", ");
         if !f.states.is_empty() && f.states.len() != plant.state_dim() {
             c.fail(
                 "data.states",
                 format!(
                     "{} columns listed, the {} plant has {} states ({})",
                     f.states.len(),
-                    plant.name(),
+                    plant.name,
                     plant.state_dim(),
-                    names(plant.states())
+                    plant.state_list()
                 ),
             );
         }
@@ -84,9 +85,9 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
                 format!(
                     "{} columns listed, the {} plant has {} inputs ({})",
                     f.inputs.len(),
-                    plant.name(),
+                    plant.name,
                     plant.input_dim(),
-                    names(plant.inputs())
+                    plant.input_names().join(", ")
                 ),
             );
         }
@@ -115,6 +116,34 @@ fn check_plant(c: &mut Problems, plant: &PlantSpec) {
             c.positive("plant.length", p.length);
             c.non_negative("plant.damping", p.damping);
             c.non_negative("plant.gravity", p.gravity);
+        }
+        PlantSpec::Robot(r) => check_robot(c, r),
+    }
+}
+
+fn check_robot(c: &mut Problems, r: &super::plant::RobotSpec) {
+    let name_ok = |n: &str| !n.is_empty() && n.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
+    if !name_ok(&r.name) {
+        c.fail("plant.name", format!("`{}` must be non-empty letters, digits, `-` or `_`", r.name));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (list, signals) in [("states", &r.states), ("inputs", &r.inputs)] {
+        if signals.is_empty() {
+            c.fail(&format!("plant.{list}"), format!("the robot needs at least one of its {list}"));
+        }
+        for (i, s) in signals.iter().enumerate() {
+            let at = format!("plant.{list}.{i}");
+            if !name_ok(&s.name) || s.name.contains('-') {
+                c.fail(&format!("{at}.name"), format!("`{}` must be non-empty letters, digits or `_`", s.name));
+            } else if !seen.insert(s.name.as_str()) {
+                c.fail(&format!("{at}.name"), format!("`{}` names two signals", s.name));
+            }
+            if !(s.min.is_finite() && s.max.is_finite() && s.min < s.max) {
+                c.fail(&format!("{at}.max"), format!("the bounds must be finite with min < max, got [{}, {}]", s.min, s.max));
+            }
+            if list == "inputs" && (s.wrap || s.interest) {
+                c.fail(&at, "`wrap` and `interest` are for states".into());
+            }
         }
     }
 }
@@ -163,6 +192,7 @@ fn check_data(c: &mut Problems, data: &DataSpec) {
                 }
             }
         }
+        DataSpec::Recordings(_) => {}
         DataSpec::File(f) => {
             if f.path.trim().is_empty() {
                 c.fail("data.path", "must name a CSV or .npy file".to_string());
@@ -187,6 +217,82 @@ fn check_data(c: &mut Problems, data: &DataSpec) {
     }
 }
 
+fn check_recordings(c: &mut Problems, r: &super::data::RecordingsSpec, robot: &crate::plant::Layout) {
+    if r.files.is_empty() || r.files.iter().any(|f| f.trim().is_empty()) {
+        c.fail("data.files", "must name at least one recording (a file or a glob pattern)".into());
+    }
+    c.positive("data.period", r.period);
+    c.at_least_one("data.stride", r.stride);
+    if let Some(g) = r.max_gap {
+        c.positive("data.max_gap", g);
+        if g < r.period {
+            c.fail("data.max_gap", format!("{g} s is shorter than the period ({} s)", r.period));
+        }
+    }
+    if let Some(k) = r.outliers {
+        c.positive("data.outliers", k);
+    }
+    if let Some(sm) = &r.smoothing {
+        if sm.window % 2 == 0 || sm.window < sm.order + 2 {
+            c.fail(
+                "data.smoothing.window",
+                format!("must be odd and at least `order` + 2 ({}), got {}", sm.order + 2, sm.window),
+            );
+        }
+    }
+    c.fraction("data.validation_fraction", r.validation_fraction);
+    let names: Vec<String> = robot.state_names().into_iter().chain(robot.input_names()).collect();
+    let bags = r.files.iter().any(|f| {
+        let f = f.to_ascii_lowercase();
+        f.ends_with(".bag") || f.ends_with(".mcap")
+    });
+    for (name, source) in &r.signals {
+        let at = format!("data.signals.{name}");
+        if !names.contains(name) {
+            c.fail(&at, format!("`{name}` is not a state or input of the {} plant ({})", robot.name, names.join(", ")));
+            continue;
+        }
+        let forms = [source.topic.is_some(), source.column.is_some(), source.derivative_of.is_some()];
+        if forms.iter().filter(|&&f| f).count() > 1 {
+            c.fail(&at, "give one of `topic` (with `field`), `column` or `derivative_of`".into());
+        }
+        if source.topic.is_some() != source.field.is_some() {
+            c.fail(&at, "`topic` and `field` go together: the field path within the topic's messages".into());
+        }
+        if let Some(of) = &source.derivative_of {
+            match robot.state(of) {
+                None => c.fail(&format!("{at}.derivative_of"), format!("`{of}` is not a state ({})", robot.state_list())),
+                Some(_) if r.signals.get(of).is_some_and(|s| s.derivative_of.is_some()) => {
+                    c.fail(&format!("{at}.derivative_of"), format!("`{of}` is itself a derivative"))
+                }
+                Some(_) if robot.input_names().contains(name) => {
+                    c.fail(&format!("{at}.derivative_of"), "only a state can be a derivative".into())
+                }
+                Some(_) => {}
+            }
+        }
+    }
+    if bags {
+        let missing: Vec<&String> = names
+            .iter()
+            .filter(|n| r.signals.get(*n).is_none_or(|s| s.topic.is_none() && s.derivative_of.is_none()))
+            .collect();
+        if !missing.is_empty() {
+            let list: Vec<&str> = missing.iter().map(|s| s.as_str()).collect();
+            c.fail(
+                "data.signals",
+                format!("a bag's signals need a `topic` and `field` each; none for {}", list.join(", ")),
+            );
+        }
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (i, v) in r.validation_sessions.iter().enumerate() {
+        if !seen.insert(v) {
+            c.fail(&format!("data.validation_sessions.{i}"), format!("`{v}` is listed twice"));
+        }
+    }
+}
+
 fn check_train(c: &mut Problems, t: &TrainSpec, state_dim: usize) {
     c.at_least_one("train.hidden_nodes", t.hidden_nodes);
     c.at_least_one("train.batch_size", t.batch_size);
@@ -201,6 +307,27 @@ fn check_train(c: &mut Problems, t: &TrainSpec, state_dim: usize) {
                 t.seeds
             ),
         );
+    }
+    if let Some(start) = &t.start_from {
+        match (&start.checkpoint, &start.experiment) {
+            (Some(_), Some(_)) | (None, None) => c.fail(
+                "train.start_from",
+                "give either `checkpoint` (a file or directory) or `experiment` with `level` and `source`".into(),
+            ),
+            (Some(p), None) => {
+                if p.trim().is_empty() {
+                    c.fail("train.start_from.checkpoint", "must name a checkpoint file or directory".into());
+                }
+                if start.level.is_some() || start.source.is_some() {
+                    c.fail("train.start_from", "`level` and `source` go with `experiment`, not `checkpoint`".into());
+                }
+            }
+            (None, Some(_)) => {
+                if start.level.is_none() {
+                    c.fail("train.start_from.level", "which level of that experiment to start from".into());
+                }
+            }
+        }
     }
     c.positive("train.learning_rate", t.learning_rate);
     c.non_negative("train.weight_decay", t.weight_decay);

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::problems::Problems;
 use super::tagged::tagged_enum;
-use crate::plant::Plant;
+use crate::plant::Layout;
 
 /// The closed-loop control trials: every selected model (and each baseline) tracks the same reference.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -66,14 +66,13 @@ impl ControlSpec {
         (self.duration * self.rate).round().max(0.0) as usize
     }
 
-    /// Indices of the states of interest in the plant's state vector; `Err` carries a name the plant lacks.
-    pub fn state_indices(&self, plant: &dyn Plant) -> Result<Vec<usize>, String> {
-        let signals = plant.states();
+    /// Indices of the states of interest in the robot's state vector (the robot's own choice when the list is empty:
+    /// its angles, which is what the paper's IAE measures); `Err` carries a name the robot lacks.
+    pub fn state_indices(&self, layout: &Layout) -> Result<Vec<usize>, String> {
         if self.states.is_empty() {
-            // Angles are what the paper's IAE measures; velocities (rad/s) and pressures are not.
-            return Ok((0..signals.len()).filter(|&i| signals[i].unit == "rad").collect());
+            return Ok(layout.interest.clone());
         }
-        self.states.iter().map(|name| signals.iter().position(|s| s.name == name).ok_or_else(|| name.clone())).collect()
+        self.states.iter().map(|name| layout.state(name).ok_or_else(|| name.clone())).collect()
     }
 }
 
@@ -407,10 +406,10 @@ impl Problems {
 
 /// Bounds of the states of interest, for judging references.
 struct Limits {
-    names: Vec<&'static str>,
+    names: Vec<String>,
     lo: Vec<f64>,
     hi: Vec<f64>,
-    plant: &'static str,
+    plant: String,
 }
 
 impl Problems {
@@ -455,7 +454,7 @@ impl Problems {
 }
 
 /// Every problem of the control section for `plant`, as (field path, message); empty when the trials can run.
-pub fn check_control(spec: &ControlSpec, plant: &dyn Plant) -> Vec<(String, String)> {
+pub fn check_control(spec: &ControlSpec, plant: &Layout) -> Vec<(String, String)> {
     let mut p = Problems::default();
     p.positive("control.rate", spec.rate);
     p.positive("control.duration", spec.duration);
@@ -466,15 +465,12 @@ pub fn check_control(spec: &ControlSpec, plant: &dyn Plant) -> Vec<(String, Stri
     p.non_negative("control.measurement_noise", spec.measurement_noise);
     p.non_negative("control.command_filter", spec.command_filter);
 
-    let signals = plant.states();
+    let signals = &plant.states;
     let states = match spec.state_indices(plant) {
         Ok(s) => Some(s),
         Err(name) => {
-            let allowed = signals.iter().map(|s| s.name).collect::<Vec<_>>().join(", ");
-            p.fail(
-                "control.states",
-                format!("`{name}` is not a state of the {} plant (states: {allowed})", plant.name()),
-            );
+            let allowed = plant.state_list();
+            p.fail("control.states", format!("`{name}` is not a state of the {} plant (states: {allowed})", plant.name));
             None
         }
     };
@@ -484,14 +480,14 @@ pub fn check_control(spec: &ControlSpec, plant: &dyn Plant) -> Vec<(String, Stri
             p.fail("control.states", format!("`{}` is listed twice", signals[dup].name));
         }
         if states.is_empty() {
-            p.fail("control.states", format!("the {} plant has no angle states; name the states", plant.name()));
+            p.fail("control.states", format!("the {} plant has no angle states; name the states", plant.name));
         } else {
-            let b = plant.bounds();
+            let b = &plant.bounds;
             let limits = Limits {
-                names: states.iter().map(|&i| signals[i].name).collect(),
+                names: states.iter().map(|&i| signals[i].name.clone()).collect(),
                 lo: states.iter().map(|&i| b.x_min[i]).collect(),
                 hi: states.iter().map(|&i| b.x_max[i]).collect(),
-                plant: plant.name(),
+                plant: plant.name.clone(),
             };
             check_reference(&mut p, spec, &limits);
             p.weights("control.nempc.q", &spec.nempc.q, states.len(), "state of interest");
@@ -678,29 +674,29 @@ models: {kind: all}
     #[test]
     fn default_states_are_the_angles() {
         let spec = ControlSpec::default();
-        assert_eq!(spec.state_indices(&Grub::default()).unwrap(), vec![6, 7]);
-        assert_eq!(spec.state_indices(&Pendulum::default()).unwrap(), vec![1]);
+        assert_eq!(spec.state_indices(&Layout::of(&Grub::default())).unwrap(), vec![6, 7]);
+        assert_eq!(spec.state_indices(&Layout::of(&Pendulum::default())).unwrap(), vec![1]);
         let named = ControlSpec { states: vec!["v".into(), "p2".into()], ..Default::default() };
-        assert_eq!(named.state_indices(&Grub::default()).unwrap(), vec![7, 2]);
-        assert_eq!(named.state_indices(&Pendulum::default()).unwrap_err(), "v");
+        assert_eq!(named.state_indices(&Layout::of(&Grub::default())).unwrap(), vec![7, 2]);
+        assert_eq!(named.state_indices(&Layout::of(&Pendulum::default())).unwrap_err(), "v");
         assert_eq!((spec.period(), spec.steps()), (0.01, 2000));
     }
 
     #[test]
     fn the_default_spec_is_clean_on_the_grub() {
-        assert_eq!(check_control(&ControlSpec::default(), &Grub::default()), vec![]);
+        assert_eq!(check_control(&ControlSpec::default(), &Layout::of(&Grub::default())), vec![]);
         // The default set points adapt to the plant, so the pendulum is clean too.
-        assert_eq!(check_control(&ControlSpec::default(), &Pendulum::default()), vec![]);
+        assert_eq!(check_control(&ControlSpec::default(), &Layout::of(&Pendulum::default())), vec![]);
         let pendulum = ControlSpec {
             reference: ReferenceSpec::Steps(StepsReference { points: vec![vec![0.0], vec![0.4]], hold: 2.0 }),
             ..Default::default()
         };
-        assert_eq!(check_control(&pendulum, &Pendulum::default()), vec![]);
+        assert_eq!(check_control(&pendulum, &Layout::of(&Pendulum::default())), vec![]);
     }
 
     #[test]
     fn each_rule_names_its_field() {
-        let grub = Grub::default();
+        let grub = Layout::of(&Grub::default());
         let one =
             |spec: ControlSpec| fields(&check_control(&spec, &grub)).into_iter().map(String::from).collect::<Vec<_>>();
         let nempc = |n: NempcSpec| one(ControlSpec { nempc: n, ..Default::default() });

@@ -28,14 +28,14 @@ pub use control::{
     SquareReference, StepsReference, TopK, TournamentSelection,
 };
 pub use data::{
-    DataSpec, FileSpec, GeneratorSpec, Normalization, RandomGenerator, SimulateSpec, SineGenerator, StepGenerator,
-    Target,
+    DataSpec, FileSpec, GeneratorSpec, Interpolation, Normalization, RandomGenerator, RecordingsSpec, SignalSource,
+    SimulateSpec, SineGenerator, Smoothing, StampSource, StepGenerator, Target,
 };
 pub use error::{Origin, SpecError, SpecErrors};
 pub use experiment::ExperimentSpec;
 pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
 pub use params::{with_param, with_params};
-pub use plant::{GrubSpec, PendulumSpec, PlantSpec};
+pub use plant::{GrubSpec, PendulumSpec, PlantSpec, RobotSpec, SignalSpec};
 pub use position::Location;
 pub use resources::{DeviceChoice, ResourcesSpec};
 pub use schema::experiment_schema;
@@ -44,7 +44,7 @@ pub use study::{Source, StudySpec};
 pub use template::template;
 pub use train::{
     Activation, ConstantSchedule, CyclicSchedule, Init, LinearSchedule, LossMetric, LrSchedule, OptimizerKind,
-    PlateauSchedule, TrainSpec,
+    PlateauSchedule, StartFrom, TrainSpec,
 };
 pub use tune::{
     AshaSpec, ChoiceSpec, FixedSpec, GridSpec, IntSpec, LogUniformSpec, NoSchedulerSpec, Objective, ParamSpec,

@@ -1,10 +1,11 @@
-//! Plant section of the spec: which simulated robot, with which physical parameters, and the plant it builds.
+//! Plant section of the spec: a simulated robot with its physical parameters, or a robot of the user's own declared
+//! by its signals (learned from recordings, no simulator); the layout every stage reads, and the simulator if any.
 
 use schemars::JsonSchema;
 use serde::Serialize;
 
 use super::tagged::tagged_enum;
-use crate::plant::{Grub, GrubParams, Pendulum, PendulumParams, Plant};
+use crate::plant::{Bounds, Grub, GrubParams, Layout, Pendulum, PendulumParams, Plant, SignalInfo};
 
 /// The plant, chosen by `kind`; unknown parameters for that kind are rejected.
 #[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
@@ -14,9 +15,49 @@ pub enum PlantSpec {
     Grub(GrubSpec),
     /// An inverted pendulum (2 states, 1 torque input), for fast tests and the quickstart.
     Pendulum(PendulumSpec),
+    /// A robot of your own, declared by its signals: learned from its recordings, with no simulator.
+    Robot(RobotSpec),
 }
 
-tagged_enum!(PlantSpec, "kind", { "grub" => Grub(GrubSpec), "pendulum" => Pendulum(PendulumSpec) });
+tagged_enum!(PlantSpec, "kind", {
+    "grub" => Grub(GrubSpec),
+    "pendulum" => Pendulum(PendulumSpec),
+    "robot" => Robot(RobotSpec),
+});
+
+/// A declared robot: every state and input with its unit and bounds.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// The robot's name, in results, model cards and figures.
+    pub name: String,
+    /// The measured state, in the order the model sees it.
+    pub states: Vec<SignalSpec>,
+    /// The commands, in the order the model sees them.
+    pub inputs: Vec<SignalSpec>,
+}
+
+/// One state or input of a declared robot.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SignalSpec {
+    /// Name (letters, digits, `_`), as the data and the control section refer to it.
+    pub name: String,
+    /// Unit, for figures and model cards (`rad`, `kPa`, `rad/s`).
+    #[serde(default)]
+    pub unit: String,
+    /// Lowest value the robot can reach (inputs: the lowest command it accepts).
+    pub min: f64,
+    /// Highest value.
+    pub max: f64,
+    /// An angle that wraps at ±π (a continuous joint): differences, errors and resampling are taken on the circle.
+    #[serde(default)]
+    pub wrap: bool,
+    /// A state of interest: the states the reference gives and the IAE sums when `control.states` is empty (default:
+    /// the states in rad).
+    #[serde(default)]
+    pub interest: bool,
+}
 
 /// Grub parameters; defaults are the identified values of the MoLDy paper's simulator.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, JsonSchema)]
@@ -76,9 +117,47 @@ impl Default for PendulumSpec {
 }
 
 impl PlantSpec {
-    /// The plant this section describes, with its parameters.
-    pub fn build(&self) -> Box<dyn Plant> {
+    /// The robot's signals and bounds.
+    pub fn layout(&self) -> Layout {
+        let PlantSpec::Robot(r) = self else {
+            return Layout::of(self.simulator().expect("a simulated plant").as_ref());
+        };
+        let info = |s: &[SignalSpec]| -> Vec<SignalInfo> {
+            s.iter().map(|s| SignalInfo { name: s.name.clone(), unit: s.unit.clone() }).collect()
+        };
+        let marked: Vec<usize> = (0..r.states.len()).filter(|&i| r.states[i].interest).collect();
+        let interest =
+            if marked.is_empty() { (0..r.states.len()).filter(|&i| r.states[i].unit == "rad").collect() } else { marked };
+        Layout {
+            name: r.name.clone(),
+            states: info(&r.states),
+            inputs: info(&r.inputs),
+            bounds: Bounds {
+                x_min: r.states.iter().map(|s| s.min).collect(),
+                x_max: r.states.iter().map(|s| s.max).collect(),
+                u_min: r.inputs.iter().map(|s| s.min).collect(),
+                u_max: r.inputs.iter().map(|s| s.max).collect(),
+            },
+            wraps: r.states.iter().map(|s| s.wrap).collect(),
+            interest,
+        }
+    }
+
+    /// Why this robot cannot be simulated, if it cannot: what the stages that need a simulator report when they skip.
+    pub fn no_simulator(&self) -> Option<String> {
         match self {
+            PlantSpec::Robot(r) => Some(format!(
+                "the robot `{}` is declared by its signals and has no simulator (closed-loop trials on it need live \
+                 control)",
+                r.name
+            )),
+            _ => None,
+        }
+    }
+
+    /// The simulator this section describes, with its parameters; None for a declared robot.
+    pub fn simulator(&self) -> Option<Box<dyn Plant>> {
+        Some(match self {
             PlantSpec::Grub(g) => Box::new(Grub::new(GrubParams {
                 mass: g.mass,
                 height: g.height,
@@ -95,7 +174,8 @@ impl PlantSpec {
                 damping: p.damping,
                 gravity: p.gravity,
             })),
-        }
+            PlantSpec::Robot(_) => return None,
+        })
     }
 }
 
@@ -106,7 +186,7 @@ mod tests {
 
     #[test]
     fn spec_defaults_build_the_default_plants() {
-        let g = PlantSpec::Grub(GrubSpec::default()).build();
+        let g = PlantSpec::Grub(GrubSpec::default()).simulator().unwrap();
         assert_eq!((g.name(), g.state_dim(), g.input_dim()), ("grub", 8, 4));
         let reference = Grub::default();
         let (x, u) = (reference.default_state(), vec![250.0, 10.0, 40.0, 200.0]);
@@ -114,8 +194,37 @@ mod tests {
         g.derivative(&x, &u, &mut a);
         reference.derivative(&x, &u, &mut b);
         assert_eq!(a, b);
-        let p = PlantSpec::Pendulum(PendulumSpec::default()).build();
+        let p = PlantSpec::Pendulum(PendulumSpec::default()).simulator().unwrap();
         assert_eq!((p.name(), p.state_dim(), p.input_dim()), ("pendulum", 2, 1));
         assert_eq!(p.bounds(), Pendulum::default().bounds());
+    }
+
+    #[test]
+    fn a_declared_robot_has_its_signals_and_no_simulator() {
+        let signal = |name: &str, unit: &str, min: f64, max: f64| SignalSpec {
+            name: name.into(),
+            unit: unit.into(),
+            min,
+            max,
+            wrap: false,
+            interest: false,
+        };
+        let mut robot = RobotSpec {
+            name: "arm".into(),
+            states: vec![signal("q", "rad", -1.0, 1.0), signal("q_dot", "rad/s", -5.0, 5.0), signal("z", "rad", 0.0, 2.0)],
+            inputs: vec![signal("p", "kPa", 0.0, 300.0)],
+        };
+        let l = PlantSpec::Robot(robot.clone()).layout();
+        assert_eq!((l.name.as_str(), l.state_dim(), l.input_dim()), ("arm", 3, 1));
+        assert_eq!(l.bounds.x_max, [1.0, 5.0, 2.0]);
+        assert_eq!(l.bounds.u_min, [0.0]);
+        assert_eq!(l.interest, [0, 2], "the states in rad");
+        robot.states[1].interest = true;
+        robot.states[2].wrap = true;
+        let l = PlantSpec::Robot(robot.clone()).layout();
+        assert_eq!((l.interest.as_slice(), l.wraps.as_slice()), ([1].as_slice(), [false, false, true].as_slice()));
+        assert!(PlantSpec::Robot(robot.clone()).simulator().is_none());
+        assert!(PlantSpec::Robot(robot).no_simulator().unwrap().contains("`arm`"));
+        assert!(PlantSpec::Grub(GrubSpec::default()).no_simulator().is_none());
     }
 }

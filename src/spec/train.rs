@@ -30,6 +30,28 @@ pub struct TrainSpec {
     pub epochs: usize,
     /// Models per configuration, trained together as one batched ensemble (seeds 0 … seeds − 1).
     pub seeds: usize,
+    /// Fine-tuning (sim-to-real): every member starts from a trained model instead of a random initialization.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start_from: Option<StartFrom>,
+}
+
+/// The trained models fine-tuning starts from: checkpoint files, or a configuration of another experiment in the same
+/// results database. Member k starts from the k-th model (cycling when there are fewer).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StartFrom {
+    /// A checkpoint (`.safetensors`), or a directory of them, relative to the spec file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint: Option<String>,
+    /// An experiment in the same results database whose configuration's models to start from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub experiment: Option<String>,
+    /// That configuration's level (the study factor's value, e.g. `mse`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level: Option<String>,
+    /// That configuration's hyperparameter source.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<super::study::Source>,
 }
 
 impl Default for TrainSpec {
@@ -49,6 +71,7 @@ impl Default for TrainSpec {
             batch_size: 512,
             epochs: 50,
             seeds: 20,
+            start_from: None,
         }
     }
 }

@@ -59,6 +59,18 @@ impl Store {
         Ok(())
     }
 
+    /// Records that run `run` skipped `stage`, and why.
+    pub fn skip_stage(&mut self, run: RunId, stage: &str, reason: &str) -> Result<(), StoreError> {
+        self.write(&format!("record the skipped stage {stage} of run {run}"), |conn| {
+            conn.execute(
+                "INSERT INTO skipped_stages (run_id, stage, reason) VALUES (?1, ?2, ?3)
+                 ON CONFLICT (run_id, stage) DO UPDATE SET reason = excluded.reason",
+                params![run, stage, reason],
+            )
+        })?;
+        Ok(())
+    }
+
     /// Records the jobs run `run` plans as `pending` (those already recorded, in any state, are left alone), so
     /// that `status` can count what is still to do. Returns how many were new.
     pub fn plan_jobs(&mut self, run: RunId, jobs: &[(&str, JobKind)]) -> Result<usize, StoreError> {

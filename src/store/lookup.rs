@@ -71,6 +71,37 @@ impl Store {
         .transpose()
     }
 
+    /// The checkpoints of the usable models of one configuration of `experiment` (its latest training), in seed
+    /// order.
+    pub fn checkpoints_of(
+        &self,
+        experiment: &str,
+        level: &str,
+        source: super::HparamSource,
+    ) -> Result<Vec<String>, StoreError> {
+        let action = format!("read the models of experiment `{experiment}`");
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "SELECT m.job_key, m.checkpoint_path FROM models m JOIN experiments e ON e.id = m.experiment_id
+                 WHERE e.name = ?1 AND m.level = ?2 AND m.hparam_source = ?3 AND m.state = 'ok'
+                   AND m.checkpoint_path IS NOT NULL
+                 ORDER BY m.id",
+            )
+            .map_err(StoreError::sql(self.file(), &action))?;
+        let rows: Vec<(String, String)> = stmt
+            .query_map(params![experiment, level, source], |row| Ok((row.get(0)?, row.get(1)?)))
+            .map_err(StoreError::sql(self.file(), &action))?
+            .collect::<Result<_, _>>()
+            .map_err(StoreError::sql(self.file(), &action))?;
+        // A model's job is `<train job>/seed-NN`: keep the members of the latest train job.
+        let job = |key: &str| key.rsplit_once('/').map_or(key.to_string(), |(j, _)| j.to_string());
+        let Some(latest) = rows.last().map(|(k, _)| job(k)) else { return Ok(Vec::new()) };
+        let mut members: Vec<(String, String)> = rows.into_iter().filter(|(k, _)| job(k) == latest).collect();
+        members.sort();
+        Ok(members.into_iter().map(|(_, p)| p).collect())
+    }
+
     /// The epochs recorded for the model of train job `job_key`, in order.
     pub fn training_epochs(&self, job_key: &str) -> Result<Vec<EpochRow>, StoreError> {
         read_epochs(

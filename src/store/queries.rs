@@ -271,6 +271,23 @@ impl Store {
         Ok(table)
     }
 
+    /// The stages the latest run of `experiment` skipped, with their reasons.
+    pub fn skipped_stages(&self, experiment: &str) -> Result<Vec<(String, String)>, StoreError> {
+        let id = self.experiment_id(experiment)?;
+        let action = format!("read the skipped stages of experiment `{experiment}`");
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "SELECT stage, reason FROM skipped_stages
+                 WHERE run_id = (SELECT max(id) FROM runs WHERE experiment_id = ?1) ORDER BY stage",
+            )
+            .map_err(StoreError::sql(self.file(), &action))?;
+        let rows = stmt
+            .query_map([id], |row| Ok((row.get(0)?, row.get(1)?)))
+            .map_err(StoreError::sql(self.file(), &action))?;
+        rows.collect::<Result<_, _>>().map_err(StoreError::sql(self.file(), &action))
+    }
+
     /// Runs one statement that only reads (SELECT, WITH, EXPLAIN, read-only PRAGMAs) and returns its rows; meant for
     /// a store from `open_read_only`, where SQLite itself refuses writes too. Statements that write, several
     /// statements, and parameters are refused before anything runs.

@@ -241,6 +241,19 @@ WHERE j.run_id IS (
 );
 "#,
     },
+    // Version 4: stages a run could not run on its experiment, and why (a declared robot has no simulator to
+    // control), so that `moldy status` says why a stage has no jobs.
+    Migration {
+        version: 4,
+        sql: r#"
+CREATE TABLE skipped_stages (
+    run_id INTEGER NOT NULL REFERENCES runs(id),
+    stage  TEXT NOT NULL,
+    reason TEXT NOT NULL,
+    PRIMARY KEY (run_id, stage)
+) STRICT;
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many

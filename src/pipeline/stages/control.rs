@@ -35,6 +35,8 @@ pub struct ControlEnv<'a> {
     pub progress: &'a Progress,
     /// Redo jobs recorded done (`--force control`, or an earlier stage).
     pub redo: bool,
+    /// The steps of this spec's open-loop validation, which `top_k` ranks on (an earlier spec's may be recorded too).
+    pub open_loop_steps: usize,
 }
 
 #[derive(Serialize)]
@@ -211,8 +213,7 @@ pub fn nempc_job(
             continue;
         }
         let Some(path) = m.checkpoint_path else { continue };
-        // The validation of this spec's horizon (an earlier spec's may be recorded too).
-        let horizon = spec.validate.steps as i64;
+        let horizon = env.open_loop_steps as i64;
         let iae =
             store.open_loop(job)?.iter().find(|o| o.horizon_steps == horizon).map_or(f64::INFINITY, |o| o.total_iae);
         chosen.push((job.clone(), path.into(), iae));
@@ -305,7 +306,9 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     let bar = env.progress.job("baseline analytical", spec.control.steps() as u64, "NEMPC on the true plant");
     let started = Instant::now();
     let c = &spec.control;
-    let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(spec.plant.build());
+    let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(
+        spec.plant.simulator().ok_or_else(|| crate::Error::BadInput(spec.plant.no_simulator().unwrap_or_default()))?,
+    );
     let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
     let seeds = [crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(streams::ANALYTICAL).next_u64()];
     let outcome = nempc_trials(spec, task, Box::new(model), &seeds, &mut |done, steps| {
@@ -341,6 +344,9 @@ pub(in crate::pipeline) fn run(
     trouble: &mut Trouble,
 ) -> Result<StageOutcome, crate::Error> {
     let plan = cx.plan;
+    if let Some(why) = plan.spec.plant.no_simulator() {
+        return Ok(StageOutcome::Skipped(why));
+    }
     let task = Task::new(&plan.spec, &plan.spec_dir)?;
     let env = ControlEnv {
         spec: &plan.spec,
@@ -348,6 +354,10 @@ pub(in crate::pipeline) fn run(
         run: cx.run,
         progress: &cx.progress,
         redo: plan.redoes(StageKind::Control),
+        open_loop_steps: out
+            .prepared
+            .as_ref()
+            .map_or(plan.spec.validate.steps, |p| crate::pipeline::training::open_loop_steps(&plan.spec, &p.dataset)),
     };
     let mut control_summary = Vec::new();
     if plan.spec.control.baselines.contains(&crate::spec::Baseline::Pid) {

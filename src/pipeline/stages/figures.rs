@@ -25,6 +25,7 @@ pub(in crate::pipeline) fn run(
     match &outcome {
         StageOutcome::Done(what) => bar.finish(what),
         StageOutcome::Failed(why) => bar.finish(format!("failed: {why}")),
+        StageOutcome::Skipped(why) => bar.finish(format!("skipped: {why}")),
     }
     Ok(outcome)
 }

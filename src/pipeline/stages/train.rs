@@ -68,6 +68,9 @@ struct TrainKey<'a> {
     source: &'a str,
     train: &'a TrainSpec,
     seed: u64,
+    /// The sha256 of each checkpoint fine-tuning starts from.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    start: Vec<String>,
 }
 
 /// Trains one configuration's seeds and records every model.
@@ -98,6 +101,7 @@ fn train_job(
         },
     };
     let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
+    let start = crate::pipeline::training::start_checkpoints(&train_spec, &cx.plan.spec_dir, &cx.plan.database)?;
     let source = source_name(c.source);
     let key = job_key(
         "train",
@@ -109,6 +113,7 @@ fn train_job(
             source,
             train: &train_spec,
             seed: spec.seed,
+            start: crate::pipeline::training::fingerprints(&start)?,
         },
     );
     let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
@@ -119,11 +124,11 @@ fn train_job(
     }
     store.begin_job(&key, JobKind::Train, cx.run)?;
     let epochs = train_spec.epochs;
-    let start = format!("{} seeds × {epochs} epochs", train_spec.seeds);
-    let bar = cx.progress.job(format!("train {}/{source}", c.level), epochs as u64, &start);
+    let what = format!("{} seeds × {epochs} epochs", train_spec.seeds);
+    let bar = cx.progress.job(format!("train {}/{source}", c.level), epochs as u64, &what);
     let result = {
         let mut observer = epoch_observer(&bar, epochs);
-        train_configuration(spec, p, &train_spec, &cx.plan.results_dir, cx.plan.device, &mut observer)
+        train_configuration(spec, p, &train_spec, &cx.plan.results_dir, &start, cx.plan.device, &mut observer)
     };
     let report: TrainingReport = or_fail(&mut store, &key, result)?;
     for job in &model_jobs {

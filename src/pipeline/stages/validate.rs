@@ -22,11 +22,15 @@ pub(in crate::pipeline) fn run(
     out: &mut Outputs,
     trouble: &mut Trouble,
 ) -> Result<StageOutcome, crate::Error> {
+    let Some(prepared) = out.prepared.as_ref() else {
+        return Ok(StageOutcome::Done("no dataset".into()));
+    };
+    let dataset = &prepared.dataset;
     let validated: Vec<(Configuration, Result<Option<bool>, Stop>)> = cx.pool.install(|| {
         out.trained
             .par_iter()
             .filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o)))
-            .map(|(c, o)| (c.clone(), unless_interrupted(|| validate_job(cx, c, o))))
+            .map(|(c, o)| (c.clone(), unless_interrupted(|| validate_job(cx, c, o, dataset))))
             .collect()
     });
     let mut validate_summary = Vec::new();
@@ -59,10 +63,16 @@ struct ValidateKey<'a> {
 }
 
 /// Validates a configuration's models open-loop (paper Fig. 8) and records each model's IAE and rollout; true when
-/// the job was already done. Recorded data has nothing to compare with, so it is skipped (None).
-fn validate_job(cx: &Context, c: &Configuration, trained: &TrainOutcome) -> Result<Option<bool>, crate::Error> {
+/// the job was already done. A single recorded file has nothing to compare with, so it is skipped (None).
+fn validate_job(
+    cx: &Context,
+    c: &Configuration,
+    trained: &TrainOutcome,
+    dataset: &crate::data::Dataset,
+) -> Result<Option<bool>, crate::Error> {
     let spec = cx.spec();
-    if !matches!(spec.data, crate::spec::DataSpec::Simulate(_)) {
+    let held_out = !dataset.held_out.is_empty();
+    if !matches!(spec.data, crate::spec::DataSpec::Simulate(_)) && !held_out {
         return Ok(None);
     }
     let key = job_key(
@@ -89,10 +99,11 @@ fn validate_job(cx: &Context, c: &Configuration, trained: &TrainOutcome) -> Resu
     }
     store.begin_job(&key, JobKind::Validate, cx.run)?;
     let name = format!("validate {}/{}", c.level, source_name(c.source));
-    let bar = cx.progress.job(name, 1, &format!("{} models over {} steps", models.len(), spec.validate.steps));
+    let steps = crate::pipeline::training::open_loop_steps(spec, dataset);
+    let bar = cx.progress.job(name, 1, &format!("{} models over {steps} steps", models.len()));
     let started = Instant::now();
     let paths: Vec<PathBuf> = models.iter().map(|m| m.1.clone()).collect();
-    let result = crate::pipeline::training::validate_checkpoints(spec, &paths, cx.plan.device);
+    let result = crate::pipeline::training::validate_checkpoints(spec, dataset, &paths, cx.plan.device);
     let outcomes = or_fail(&mut store, &key, result)?.unwrap_or_default();
     let seconds = started.elapsed().as_secs_f64();
     store.transaction(|tx| {
@@ -101,7 +112,7 @@ fn validate_job(cx: &Context, c: &Configuration, trained: &TrainOutcome) -> Resu
                 &key,
                 &OpenLoopRecord {
                     model_job: model_job.clone(),
-                    horizon_steps: spec.validate.steps as i64,
+                    horizon_steps: steps as i64,
                     iae_per_state: ol.iae.clone(),
                     total_iae: ol.total,
                 },

@@ -1,0 +1,489 @@
+//! A robot's recordings turned into evenly sampled sessions: every declared signal read from its file (bag topic and
+//! field, or CSV/NPY column), checked against its bounds, cleaned of outliers, resampled onto one period over the
+//! span all signals cover, split where any signal falls silent, smoothed and differentiated as the spec asks.
+
+use std::path::{Path, PathBuf};
+
+use moldy_recordings::bag::{self, FieldRequest, Stamp};
+use moldy_recordings::timeline;
+use serde::{Deserialize, Serialize};
+
+use super::error::DataError;
+use super::import::Recording;
+use crate::plant::{wrap_angle, Layout};
+use crate::spec::{Interpolation, RecordingsSpec, SignalSource, StampSource};
+
+/// A signal may leave its declared bounds on this share of its samples (sensor noise at a limit) before the bounds
+/// or units are judged to contradict the data.
+pub const OUT_OF_BOUNDS_TOLERANCE: f64 = 0.01;
+
+/// One recording, resampled: the pieces of it between gaps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Session {
+    pub name: String,
+    pub file: PathBuf,
+    pub segments: Vec<Segment>,
+    pub report: SessionReport,
+}
+
+/// An unbroken, evenly sampled stretch of a session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segment {
+    /// Time of the first sample, s after the session's first recorded sample.
+    pub start: f64,
+    /// Samples × states, row-major.
+    pub x: Vec<f64>,
+    /// Samples × inputs, row-major.
+    pub u: Vec<f64>,
+}
+
+impl Segment {
+    pub fn samples(&self, nx: usize) -> usize {
+        self.x.len() / nx.max(1)
+    }
+}
+
+/// What became of one recording, for `moldy data` and the dataset's manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionReport {
+    pub name: String,
+    pub file: String,
+    /// Seconds the recording spans (first to last sample of any signal).
+    pub recorded_seconds: f64,
+    /// Seconds kept: the spans every signal covers without a gap.
+    pub kept_seconds: f64,
+    /// Even samples made.
+    pub samples: usize,
+    /// Unbroken stretches.
+    pub segments: usize,
+    /// What was dropped, and why.
+    pub dropped: Vec<String>,
+}
+
+/// Every file the spec's `files` name (globs expanded, sorted within each pattern), relative to `spec_dir`.
+pub fn recording_files(spec: &RecordingsSpec, spec_dir: &Path) -> Result<Vec<PathBuf>, DataError> {
+    let mut files = Vec::new();
+    for pattern in &spec.files {
+        let full = spec_dir.join(pattern);
+        let text = full.to_string_lossy().into_owned();
+        if !text.contains(['*', '?', '[']) {
+            files.push(full);
+            continue;
+        }
+        let paths = glob::glob(&text)
+            .map_err(|e| DataError::Glob { pattern: pattern.clone(), reason: e.to_string() })?
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| DataError::Glob { pattern: pattern.clone(), reason: e.to_string() })?;
+        if paths.is_empty() {
+            return Err(DataError::Glob { pattern: pattern.clone(), reason: "matches no file".into() });
+        }
+        files.extend(paths);
+    }
+    let mut seen = std::collections::HashSet::new();
+    for f in &files {
+        let name = session_name(f);
+        if !seen.insert(name.clone()) {
+            return Err(DataError::Session {
+                file: f.clone(),
+                reason: format!("a second session named `{name}` (sessions are named by their file names)"),
+            });
+        }
+    }
+    Ok(files)
+}
+
+/// A session's name: its file name without the extension.
+pub fn session_name(file: &Path) -> String {
+    file.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned())
+}
+
+/// A measured signal as read: where it came from (for messages), its times and values.
+struct Raw {
+    what: String,
+    t: Vec<f64>,
+    v: Vec<f64>,
+}
+
+/// Reads and resamples every session of `spec` for `robot`.
+pub fn read_sessions(spec: &RecordingsSpec, robot: &Layout, spec_dir: &Path) -> Result<Vec<Session>, DataError> {
+    recording_files(spec, spec_dir)?.iter().map(|f| read_session(spec, robot, f)).collect()
+}
+
+/// The signals in the model's order (states, then inputs) with their sources.
+fn sources(spec: &RecordingsSpec, robot: &Layout) -> Vec<(String, SignalSource)> {
+    robot
+        .state_names()
+        .into_iter()
+        .chain(robot.input_names())
+        .map(|n| {
+            let s = spec.signals.get(&n).cloned().unwrap_or_default();
+            (n, s)
+        })
+        .collect()
+}
+
+fn is_bag(file: &Path) -> bool {
+    file.extension().is_some_and(|e| e.eq_ignore_ascii_case("bag") || e.eq_ignore_ascii_case("mcap"))
+}
+
+/// Reads the measured signals of one file: `None` in the place of a derivative state.
+fn read_raw(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Result<Vec<Option<Raw>>, DataError> {
+    let signals = sources(spec, robot);
+    if is_bag(file) {
+        let mut requests = Vec::new();
+        for (name, s) in &signals {
+            if s.derivative_of.is_some() {
+                continue;
+            }
+            let (Some(topic), Some(field)) = (&s.topic, &s.field) else {
+                return Err(DataError::Mismatch {
+                    file: file.to_path_buf(),
+                    field: "data.signals",
+                    reason: format!("`{name}` needs a `topic` and a `field` to be read from a bag"),
+                });
+            };
+            let stamp = match s.stamp {
+                StampSource::Receive => Stamp::Receive,
+                StampSource::Header => Stamp::Header,
+            };
+            requests.push(FieldRequest { topic: topic.clone(), field: field.clone(), stamp });
+        }
+        let mut series = bag::read_fields(file, &requests)?.into_iter();
+        return Ok(signals
+            .iter()
+            .map(|(_, s)| {
+                if s.derivative_of.is_some() {
+                    return None;
+                }
+                let got = series.next().expect("one series per request");
+                let what = format!("topic {} field {}", s.topic.as_deref().unwrap_or(""), s.field.as_deref().unwrap_or(""));
+                Some(Raw { what, t: got.t, v: got.v })
+            })
+            .collect());
+    }
+    let rec = Recording::read(file, spec.columns.as_deref())?;
+    let column = |name: &str, field: &'static str| {
+        rec.columns.iter().position(|c| c == name).ok_or_else(|| DataError::MissingColumn {
+            file: file.to_path_buf(),
+            column: name.to_string(),
+            field,
+            available: rec.columns.join(", "),
+        })
+    };
+    let width = rec.columns.len();
+    let tc = column(&spec.time_column, "data.time_column")?;
+    let t: Vec<f64> = (0..rec.rows()).map(|r| rec.data[r * width + tc]).collect();
+    for r in 1..t.len() {
+        if t[r] <= t[r - 1] {
+            return Err(DataError::Cell {
+                file: file.to_path_buf(),
+                row: rec.lines[r],
+                column: spec.time_column.clone(),
+                reason: format!("time does not increase ({} after {})", t[r], t[r - 1]),
+            });
+        }
+    }
+    signals
+        .iter()
+        .map(|(name, s)| {
+            if s.derivative_of.is_some() {
+                return Ok(None);
+            }
+            let col_name = s.column.as_deref().unwrap_or(name);
+            let c = column(col_name, "data.signals")?;
+            let v = (0..rec.rows()).map(|r| rec.data[r * width + c]).collect();
+            Ok(Some(Raw { what: format!("column `{col_name}`"), t: t.clone(), v }))
+        })
+        .collect()
+}
+
+/// Reads one recording into a session.
+pub fn read_session(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Result<Session, DataError> {
+    let name = session_name(file);
+    let session_err = |reason: String| DataError::Session { file: file.to_path_buf(), reason };
+    let (nx, nu) = (robot.state_dim(), robot.input_dim());
+    let signals = sources(spec, robot);
+    let mut raw = read_raw(spec, robot, file)?;
+    let t0 = raw.iter().flatten().filter_map(|r| r.t.first().copied()).fold(f64::INFINITY, f64::min);
+    let t_end = raw.iter().flatten().filter_map(|r| r.t.last().copied()).fold(f64::NEG_INFINITY, f64::max);
+    let b = &robot.bounds;
+    let (lo, hi): (Vec<f64>, Vec<f64>) =
+        (b.x_min.iter().chain(&b.u_min).copied().collect(), b.x_max.iter().chain(&b.u_max).copied().collect());
+    let mut dropped = Vec::new();
+    for (i, r) in raw.iter_mut().enumerate() {
+        let Some(r) = r else { continue };
+        let name = &signals[i].0;
+        if r.t.len() < 2 {
+            return Err(session_err(format!(
+                "`{name}` ({}) has {} sample(s); at least 2 are needed",
+                r.what,
+                r.t.len()
+            )));
+        }
+        for t in &mut r.t {
+            *t -= t0;
+        }
+        let outside: Vec<usize> = (0..r.v.len()).filter(|&k| r.v[k] < lo[i] || r.v[k] > hi[i]).collect();
+        let share = outside.len() as f64 / r.v.len() as f64;
+        if share > OUT_OF_BOUNDS_TOLERANCE {
+            let k = outside[0];
+            return Err(session_err(format!(
+                "`{name}` ({}) lies outside its bounds [{}, {}] on {:.1}% of its samples, first {} at t = {:.3} s: \
+                 check the signal's unit and bounds in `plant`",
+                r.what,
+                lo[i],
+                hi[i],
+                100.0 * share,
+                r.v[k],
+                r.t[k]
+            )));
+        }
+        if let Some(k) = spec.outliers {
+            let bad = timeline::outliers(&r.v, k);
+            if !bad.is_empty() {
+                dropped.push(format!("{} outlier sample(s) of `{name}` (|z| > {k})", bad.len()));
+                let mut keep = vec![true; r.v.len()];
+                bad.iter().for_each(|&j| keep[j] = false);
+                let mut j = 0;
+                r.t.retain(|_| (keep[j], j += 1).0);
+                j = 0;
+                r.v.retain(|_| (keep[j], j += 1).0);
+            }
+        }
+        if robot.wraps.get(i).copied().unwrap_or(false) {
+            unwrap_angles(&mut r.v);
+        }
+    }
+    let max_gap = spec.max_gap.unwrap_or(5.0 * spec.period);
+    let times: Vec<&[f64]> = raw.iter().flatten().map(|r| r.t.as_slice()).collect();
+    let spans = timeline::common_spans(&times, max_gap);
+    if spans.len() > 1 {
+        dropped.push(format!("{} gap(s) longer than {max_gap} s split the session", spans.len() - 1));
+    }
+    let method = match spec.interpolation {
+        Interpolation::Linear => timeline::Interpolation::Linear,
+        Interpolation::Pchip => timeline::Interpolation::Pchip,
+    };
+    let smooth_min = spec.smoothing.as_ref().map_or(0, |s| s.window);
+    let mut segments = Vec::new();
+    for (start, end) in spans {
+        let grid = timeline::grid(start, end, spec.period);
+        let n = grid.len();
+        if n <= spec.stride || n < smooth_min {
+            let need = (spec.stride + 1).max(smooth_min);
+            dropped.push(format!(
+                "{:.3} s at t = {start:.3} s: {n} sample(s), fewer than the {need} one transition{} needs",
+                end - start,
+                if smooth_min > spec.stride + 1 { " and the smoothing window" } else { "" }
+            ));
+            continue;
+        }
+        let mut columns: Vec<Option<Vec<f64>>> = raw
+            .iter()
+            .map(|r| {
+                r.as_ref().map(|r| {
+                    let v = timeline::interpolate(&r.t, &r.v, &grid, method);
+                    match &spec.smoothing {
+                        Some(s) => timeline::savitzky_golay(&v, s.window, s.order, 0, spec.period).unwrap_or(v),
+                        None => v,
+                    }
+                })
+            })
+            .collect();
+        for i in 0..columns.len() {
+            if let Some(of) = &signals[i].1.derivative_of {
+                let j = robot.state(of).expect("checked at validation");
+                let Some(source) = raw[j].as_ref() else { continue };
+                let v = timeline::interpolate(&source.t, &source.v, &grid, method);
+                let d = match &spec.smoothing {
+                    Some(s) => timeline::savitzky_golay(&v, s.window, s.order, 1, spec.period)
+                        .unwrap_or_else(|_| timeline::derivative(&v, spec.period)),
+                    None => timeline::derivative(&v, spec.period),
+                };
+                columns[i] = Some(d);
+            }
+        }
+        let columns: Vec<Vec<f64>> = columns.into_iter().map(|c| c.expect("every signal has values")).collect();
+        let mut x = Vec::with_capacity(n * nx);
+        let mut u = Vec::with_capacity(n * nu);
+        for k in 0..n {
+            for (i, c) in columns.iter().enumerate().take(nx) {
+                x.push(if robot.wraps[i] { wrap_angle(c[k]) } else { c[k] });
+            }
+            u.extend(columns[nx..].iter().map(|c| c[k]));
+        }
+        segments.push(Segment { start, x, u });
+    }
+    if segments.is_empty() {
+        return Err(session_err(format!(
+            "no stretch of the recording is long enough for one transition ({} samples of {} s, every signal \
+             present)",
+            spec.stride + 1,
+            spec.period
+        )));
+    }
+    let samples: usize = segments.iter().map(|s| s.samples(nx)).sum();
+    let kept_seconds = segments.iter().map(|s| (s.samples(nx) - 1) as f64 * spec.period).sum();
+    let report = SessionReport {
+        name: name.clone(),
+        file: file.display().to_string(),
+        recorded_seconds: t_end - t0,
+        kept_seconds,
+        samples,
+        segments: segments.len(),
+        dropped,
+    };
+    Ok(Session { name, file: file.to_path_buf(), segments, report })
+}
+
+/// A held-out stretch of a recording at the model's step, for open-loop validation: from its first state and its
+/// recorded commands the model predicts the rest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldOut {
+    pub session: String,
+    /// Time of the first sample, s after the session's first recorded sample.
+    pub start: f64,
+    /// (steps + 1) × states, row-major.
+    pub states: Vec<f64>,
+    /// (steps + 1) × inputs: the command recorded at each sample (the last one is never applied).
+    pub commands: Vec<f64>,
+}
+
+/// Transitions of every session and which of them validate.
+pub struct SessionSplit {
+    pub transitions: super::transitions::Transitions,
+    pub train: Vec<usize>,
+    pub validation: Vec<usize>,
+    pub held_out: Vec<HeldOut>,
+}
+
+/// The transitions (`stride` samples ahead, never across a gap or a session) and their split: the sessions the spec
+/// names, else whole sessions drawn until the validation share is nearest `validation_fraction`, else (one session)
+/// contiguous blocks. Every unbroken run of validation transitions becomes a held-out stretch.
+pub fn split_sessions(
+    sessions: &[Session],
+    spec: &RecordingsSpec,
+    nx: usize,
+    nu: usize,
+    rng: &mut crate::rng::Rng,
+) -> Result<SessionSplit, DataError> {
+    let stride = spec.stride;
+    let (mut x, mut u, mut x_next) = (Vec::new(), Vec::new(), Vec::new());
+    // Per transition: (session, segment, sample).
+    let mut origin = Vec::new();
+    for (si, s) in sessions.iter().enumerate() {
+        for (gi, g) in s.segments.iter().enumerate() {
+            let n = g.samples(nx);
+            for k in 0..n.saturating_sub(stride) {
+                x.extend_from_slice(&g.x[k * nx..(k + 1) * nx]);
+                u.extend_from_slice(&g.u[k * nu..(k + 1) * nu]);
+                x_next.extend_from_slice(&g.x[(k + stride) * nx..(k + stride + 1) * nx]);
+                origin.push((si, gi, k));
+            }
+        }
+    }
+    let rows = origin.len();
+    let names: Vec<&str> = sessions.iter().map(|s| s.name.as_str()).collect();
+    let first = sessions.first().map_or_else(PathBuf::new, |s| s.file.clone());
+    let mismatch = |reason: String| DataError::Mismatch { file: first.clone(), field: "data.validation_sessions", reason };
+    let held: Vec<bool> = if !spec.validation_sessions.is_empty() {
+        for v in &spec.validation_sessions {
+            if !names.contains(&v.as_str()) {
+                return Err(mismatch(format!("no session is named `{v}` (sessions: {})", names.join(", "))));
+            }
+        }
+        let held: Vec<bool> = names.iter().map(|n| spec.validation_sessions.iter().any(|v| v == n)).collect();
+        if held.iter().all(|&h| h) {
+            return Err(mismatch("every session is held out, so none is left to train on".into()));
+        }
+        origin.iter().map(|&(si, _, _)| held[si]).collect()
+    } else if sessions.len() > 1 {
+        let size = |si: usize| origin.iter().filter(|o| o.0 == si).count();
+        let target = spec.validation_fraction * rows as f64;
+        let mut order: Vec<usize> = (0..sessions.len()).collect();
+        rng.shuffle(&mut order);
+        let mut chosen = vec![false; sessions.len()];
+        let mut taken = 0usize;
+        for &si in &order[..order.len() - 1] {
+            let with = taken + size(si);
+            if taken == 0 || (with as f64 - target).abs() < (taken as f64 - target).abs() {
+                chosen[si] = true;
+                taken = with;
+            }
+        }
+        origin.iter().map(|&(si, _, _)| chosen[si]).collect()
+    } else {
+        let (_, val) = super::transitions::split_indices(rows, spec.validation_fraction, true, rng);
+        let mut held = vec![false; rows];
+        val.into_iter().for_each(|r| held[r] = true);
+        held
+    };
+    let (validation, train): (Vec<usize>, Vec<usize>) = (0..rows).partition(|&r| held[r]);
+    if train.is_empty() || validation.is_empty() {
+        return Err(mismatch(format!(
+            "{} transitions cannot be split into training and validation",
+            rows
+        )));
+    }
+    // Unbroken runs of held-out transitions within one segment.
+    let mut held_out = Vec::new();
+    let mut r = 0;
+    while r < rows {
+        if !held[r] {
+            r += 1;
+            continue;
+        }
+        let (si, gi, a) = origin[r];
+        let mut b = a;
+        while r + 1 < rows && held[r + 1] && origin[r + 1].0 == si && origin[r + 1].1 == gi {
+            r += 1;
+            b = origin[r].2;
+        }
+        r += 1;
+        let g = &sessions[si].segments[gi];
+        let steps = (b - a) / stride + 1;
+        let at = |j: usize| a + j * stride;
+        held_out.push(HeldOut {
+            session: sessions[si].name.clone(),
+            start: g.start + a as f64 * spec.period,
+            states: (0..=steps).flat_map(|j| g.x[at(j) * nx..(at(j) + 1) * nx].iter().copied()).collect(),
+            commands: (0..=steps).flat_map(|j| g.u[at(j) * nu..(at(j) + 1) * nu].iter().copied()).collect(),
+        });
+    }
+    let transitions = super::transitions::Transitions { nx, nu, x, u, x_next, sequential: true };
+    Ok(SessionSplit { transitions, train, validation, held_out })
+}
+
+/// Removes the jumps of 2π an angle makes when it wraps, so that interpolation and derivatives see a continuous
+/// signal (wrapped again after resampling).
+fn unwrap_angles(v: &mut [f64]) {
+    let mut offset = 0.0;
+    let mut previous = match v.first() {
+        Some(&p) => p,
+        None => return,
+    };
+    for a in v.iter_mut().skip(1) {
+        let raw = *a;
+        offset += wrap_angle(raw - previous) - (raw - previous);
+        previous = raw;
+        *a = raw + offset;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unwrapping_removes_the_jumps_of_a_turning_joint() {
+        use std::f64::consts::PI;
+        // A joint turning at 1 rad/s, recorded wrapped into [−π, π).
+        let truth: Vec<f64> = (0..100).map(|k| k as f64 * 0.1).collect();
+        let mut v: Vec<f64> = truth.iter().map(|&a| wrap_angle(a)).collect();
+        assert!(v.windows(2).any(|w| (w[1] - w[0]).abs() > PI));
+        unwrap_angles(&mut v);
+        for (a, b) in v.iter().zip(&truth) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+    }
+}
