@@ -293,7 +293,7 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
         "MoLDy's Python step of 177 ms (measured elsewhere, on a 2-core AVX-512 Xeon: not by this run)";
     let plant = Grub::default();
     let control = crate::spec::ControlSpec::default();
-    let layout = crate::plant::Layout::of(&plant);
+    let layout = crate::plant::Robot::of(&plant);
     let states = control.state_indices(&layout).expect("grub angles");
     let reference =
         Reference::new(&control.reference, &layout, &states, std::path::Path::new(".")).expect("default reference");
@@ -539,7 +539,7 @@ fn study(quick: bool) -> Vec<Measurement> {
     let mut control = crate::spec::ControlSpec::default();
     (control.nempc.population, control.nempc.parents, control.nempc.strangers, control.nempc.horizon) =
         (200, 100, 40, 20);
-    let layout = crate::plant::Layout::of(&plant);
+    let layout = crate::plant::Robot::of(&plant);
     let states = control.state_indices(&layout).expect("grub angles");
     let reference =
         Reference::new(&control.reference, &layout, &states, std::path::Path::new(".")).expect("default reference");

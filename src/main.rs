@@ -44,7 +44,7 @@ fn run(cli: Cli) -> Result<u8> {
             pipeline::check_results_dir(&args.results.results)?;
             let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
             let prepared = moldy::data::prepare(&spec, spec_dir, &args.results.results).map_err(moldy::Error::from)?;
-            print!("{}", prepared.summary(&spec.plant.layout()));
+            print!("{}", prepared.summary(&spec.plant.robot()));
         }
         Command::Train(args) => {
             refuse_db(&args.results, "train")?;
@@ -70,6 +70,7 @@ fn run(cli: Cli) -> Result<u8> {
         }
         Command::Control(args) => print!("{}", moldy::cli::control(&args)?),
         Command::Simulate(args) => println!("{}", moldy::cli::simulate(&args)?),
+        Command::Schedule(args) => println!("{}", moldy::cli::schedule(&args)?),
         Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
         Command::Query(args) => print!("{}", moldy::cli::query(&args)?),
         Command::Status(args) => print!("{}", moldy::cli::status(&args)?),

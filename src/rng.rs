@@ -17,6 +17,8 @@ pub mod streams {
     /// The held commands of tuning's open-loop objective: not [`VALIDATE`]'s, so that models are not validated on
     /// the rollout their hyperparameters were chosen on.
     pub const TUNE_OPEN_LOOP: u64 = 21;
+    /// The data-collection schedule `moldy schedule` writes: its values and hold times.
+    pub const SCHEDULE: u64 = 22;
     /// Ensemble member k's seed is the first draw of stream `MEMBERS + k` (at most [`MAX_MEMBERS`] members).
     pub const MEMBERS: u64 = 1000;
     /// Tuning trial n's model is member `TUNING_MEMBERS + n`, past every ensemble member.

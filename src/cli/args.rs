@@ -53,6 +53,11 @@ pub enum Command {
         after_help = "Examples:\n  moldy simulate experiments/loss_study.yaml --commands cmds.csv --out traj.csv\n  moldy simulate spec.yaml --commands cmds.csv --out traj.csv --x0 200,200,200,200,0,0,0.1,0 --dt 0.02\n\nThe commands CSV has a header naming the plant's inputs (grub: p0_cmd,p1_cmd,p2_cmd,p3_cmd;\npendulum: torque); other columns are ignored."
     )]
     Simulate(SimulateArgs),
+    /// Write the spec's data-collection schedule (random held steps of every input, `schedule:`) as a commands CSV.
+    #[command(
+        after_help = "Examples:\n  moldy schedule experiments/grub_from_bags.yaml --out commands.csv\n  moldy schedule spec.yaml --out cmds.csv --set schedule.duration=300 --set schedule.hold_max=3\n\nThe CSV has a `time` column and one column per input; a robot's own node replays it, and\n`moldy simulate --commands` takes it too."
+    )]
+    Schedule(ScheduleArgs),
     /// Measure the speed of moldy's hot paths and print a table.
     #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data nempc")]
     Bench(BenchArgs),
@@ -143,6 +148,15 @@ pub struct DataArgs {
     pub spec: SpecArgs,
     #[command(flatten)]
     pub results: ResultsArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct ScheduleArgs {
+    #[command(flatten)]
+    pub spec: SpecArgs,
+    /// Where to write the commands CSV.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Args)]

@@ -5,14 +5,16 @@ mod commands;
 mod control;
 mod init;
 mod query;
+mod schedule;
 mod simulate;
 
 pub use args::{
-    BenchArgs, Cli, Command, DataArgs, FiguresArgs, InitArgs, Query, QueryArgs, ResultsArgs, RunArgs, SimulateArgs,
-    SpecArgs, StatusArgs, StudyArgs,
+    BenchArgs, Cli, Command, DataArgs, FiguresArgs, InitArgs, Query, QueryArgs, ResultsArgs, RunArgs, ScheduleArgs,
+    SimulateArgs, SpecArgs, StatusArgs, StudyArgs,
 };
 pub use commands::{load_spec, report_error};
 pub use control::control;
 pub use init::init;
 pub use query::{figures, query, status};
+pub use schedule::schedule;
 pub use simulate::simulate;

@@ -18,7 +18,13 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
         DataSpec::File(f) => (f.period * f.stride as f64, 1),
         DataSpec::Recordings(r) => (r.period * r.stride as f64, 1),
     };
-    let dt = args.dt.unwrap_or(spec_dt);
+    let rec = Recording::read(&args.commands, None)?;
+    // A schedule written by `moldy schedule` carries its period in its `time` column.
+    let file_dt = rec.columns.iter().position(|c| c == "time").filter(|_| rec.rows() > 1).map(|tc| {
+        let w = rec.columns.len();
+        rec.data[w + tc] - rec.data[tc]
+    });
+    let dt = args.dt.or(file_dt).unwrap_or(spec_dt);
     let substeps = args.substeps.unwrap_or(spec_substeps);
     if !(dt.is_finite() && dt > 0.0) || substeps == 0 {
         return Err(crate::Error::BadInput(format!(
@@ -36,7 +42,6 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
             names.join(", ")
         )));
     }
-    let rec = Recording::read(&args.commands, None)?;
     let mut cols = Vec::new();
     for s in plant.inputs() {
         let c = rec.columns.iter().position(|c| c == s.name).ok_or_else(|| {

@@ -597,7 +597,7 @@ mod tests {
     }
 
     fn reference(plant: &dyn Plant, spec: &ControlSpec) -> Reference {
-        Reference::new(&spec.reference, &crate::plant::Layout::of(plant), &[1], std::path::Path::new(".")).unwrap()
+        Reference::new(&spec.reference, &crate::plant::Robot::of(plant), &[1], std::path::Path::new(".")).unwrap()
     }
 
     /// Always the same command, for the uncontrolled comparison.
@@ -782,7 +782,8 @@ mod tests {
             nempc: NempcSpec { population: 60, parents: 20, strangers: 20, horizon: 4, ..small(elitism()) },
             ..Default::default()
         };
-        let r = Reference::new(&spec.reference, &crate::plant::Layout::of(&plant), &[1], std::path::Path::new(".")).unwrap();
+        let r =
+            Reference::new(&spec.reference, &crate::plant::Robot::of(&plant), &[1], std::path::Path::new(".")).unwrap();
         let mut c =
             Nempc::new(Box::new(Integrator { nan_above: Some(0.5) }), &spec, &one_state_bounds(), &[0], &[5]).unwrap();
         let mut total = 0;

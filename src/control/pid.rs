@@ -356,7 +356,7 @@ mod tests {
     use std::path::Path;
 
     fn reference(plant: &dyn Plant, spec: &ControlSpec, states: &[usize]) -> Reference {
-        Reference::new(&spec.reference, &crate::plant::Layout::of(plant), states, Path::new(".")).unwrap()
+        Reference::new(&spec.reference, &crate::plant::Robot::of(plant), states, Path::new(".")).unwrap()
     }
 
     #[test]

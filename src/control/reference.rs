@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::control::error::ControlError;
-use crate::plant::Layout;
+use crate::plant::Robot;
 use crate::spec::ReferenceSpec;
 
 /// Where a step or a square wave switches, `t` (a step count over the rate) often lands a rounding error short of
@@ -48,12 +48,7 @@ enum Shape {
 
 impl Reference {
     /// The reference of `spec` for the plant states `states` (indices); a `file` path is relative to `base_dir`.
-    pub fn new(
-        spec: &ReferenceSpec,
-        plant: &Layout,
-        states: &[usize],
-        base_dir: &Path,
-    ) -> Result<Self, ControlError> {
+    pub fn new(spec: &ReferenceSpec, plant: &Robot, states: &[usize], base_dir: &Path) -> Result<Self, ControlError> {
         let n = states.len();
         if n == 0 {
             return Err(ControlError::Reference {
@@ -181,7 +176,7 @@ impl Reference {
 }
 
 /// Reads a reference CSV: a header naming `time` and the states of interest, then one row per time stamp.
-fn read_table(text: &str, file: &Path, plant: &Layout, states: &[usize]) -> Result<Shape, ControlError> {
+fn read_table(text: &str, file: &Path, plant: &Robot, states: &[usize]) -> Result<Shape, ControlError> {
     let whole = |reason: String| ControlError::ReferenceFile { file: file.to_path_buf(), reason };
     let cell = |row: usize, column: &str, reason: String| ControlError::ReferenceCell {
         file: PathBuf::from(file),
@@ -249,7 +244,7 @@ fn read_table(text: &str, file: &Path, plant: &Layout, states: &[usize]) -> Resu
 
 /// Set points when the spec lists none: rest, then a step of each state of interest either way and back to rest,
 /// as fractions of each state's half-range (on the grub: about (0.5, −0.3) and (−0.4, 0.6) rad, the paper's style).
-pub fn default_step_points(plant: &Layout, states: &[usize]) -> Vec<Vec<f64>> {
+pub fn default_step_points(plant: &Robot, states: &[usize]) -> Vec<Vec<f64>> {
     const FRACTIONS: [[f64; 4]; 2] = [[0.0, 0.32, -0.25, 0.0], [0.0, -0.19, 0.38, 0.0]];
     let b = &plant.bounds;
     (0..4)
@@ -274,7 +269,7 @@ mod tests {
     use crate::test_dir::TempDir;
 
     fn build(spec: ReferenceSpec) -> Reference {
-        Reference::new(&spec, &Layout::of(&Grub::default()), &[6, 7], Path::new(".")).unwrap()
+        Reference::new(&spec, &Robot::of(&Grub::default()), &[6, 7], Path::new(".")).unwrap()
     }
 
     #[test]
@@ -352,7 +347,7 @@ mod tests {
     #[test]
     fn mismatched_lengths_are_errors_naming_the_key() {
         let spec = ReferenceSpec::Ramp(RampReference { from: vec![0.0], to: vec![0.1, 0.2], duration: 1.0 });
-        let err = Reference::new(&spec, &Layout::of(&Grub::default()), &[6, 7], Path::new(".")).unwrap_err();
+        let err = Reference::new(&spec, &Robot::of(&Grub::default()), &[6, 7], Path::new(".")).unwrap_err();
         assert!(err.to_string().contains("`control.reference.from`"), "{err}");
     }
 
@@ -363,7 +358,7 @@ mod tests {
         let dir = &tmp.0;
         tmp.write("ref.csv", "v, time, note, u\n0.0, 1.0, a, 0.0\n\n1.0, 3.0, b, -0.5\n0.5, 4.0, c, 0.5\n");
         let spec = ReferenceSpec::File(FileReference { path: "ref.csv".into() });
-        let r = Reference::new(&spec, &Layout::of(&Grub::default()), &[6, 7], dir).unwrap();
+        let r = Reference::new(&spec, &Robot::of(&Grub::default()), &[6, 7], dir).unwrap();
         assert_eq!(r.at(0.0), vec![0.0, 0.0]);
         assert_eq!(r.at(2.0), vec![-0.25, 0.5]);
         assert_eq!(r.at(3.5), vec![0.0, 0.75]);
@@ -371,7 +366,7 @@ mod tests {
         // The pendulum's one state of interest from its own file.
         tmp.write("pend.csv", "time,theta\n0,0.2\n2,0.4\n");
         let spec = ReferenceSpec::File(FileReference { path: "pend.csv".into() });
-        let r = Reference::new(&spec, &Layout::of(&Pendulum::default()), &[1], dir).unwrap();
+        let r = Reference::new(&spec, &Robot::of(&Pendulum::default()), &[1], dir).unwrap();
         assert!((r.at(1.0)[0] - 0.3).abs() < 1e-15);
     }
 
@@ -381,7 +376,7 @@ mod tests {
         let load = |text: &str| {
             tmp.write("bad.csv", text);
             let spec = ReferenceSpec::File(FileReference { path: "bad.csv".into() });
-            Reference::new(&spec, &Layout::of(&Grub::default()), &[6, 7], &tmp.0).unwrap_err().to_string()
+            Reference::new(&spec, &Robot::of(&Grub::default()), &[6, 7], &tmp.0).unwrap_err().to_string()
         };
         let e = load("time,u,v\n0,0,0\n1,zero,0\n");
         assert!(e.contains("bad.csv") && e.contains("row 3") && e.contains("column `u`"), "{e}");
@@ -396,7 +391,9 @@ mod tests {
         let e = load("time,u,v\n");
         assert!(e.contains("no rows"), "{e}");
         let spec = ReferenceSpec::File(FileReference { path: "missing.csv".into() });
-        let e = Reference::new(&spec, &Layout::of(&Grub::default()), &[6, 7], Path::new("/nonexistent")).unwrap_err().to_string();
+        let e = Reference::new(&spec, &Robot::of(&Grub::default()), &[6, 7], Path::new("/nonexistent"))
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("read reference file /nonexistent/missing.csv"), "{e}");
     }
 }

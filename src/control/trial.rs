@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::control::error::ControlError;
 use crate::control::metrics::{iae, solve_stats, Iae, SolveStats};
 use crate::control::reference::Reference;
-use crate::plant::{Layout, Plant, Rk4};
+use crate::plant::{Plant, Rk4, Robot};
 use crate::rng::Rng;
 use crate::spec::ControlSpec;
 
@@ -99,7 +99,7 @@ impl ClosedLoopResult {
 }
 
 /// Indices of the states of interest of `spec` in the robot's state vector (empty `states` = the robot's choice).
-pub fn states_of_interest(spec: &ControlSpec, robot: &Layout) -> Result<Vec<usize>, ControlError> {
+pub fn states_of_interest(spec: &ControlSpec, robot: &Robot) -> Result<Vec<usize>, ControlError> {
     spec.state_indices(robot).map_err(|name| ControlError::UnknownState {
         name,
         plant: robot.name.clone(),
@@ -453,7 +453,7 @@ pub(crate) mod tests {
     }
 
     fn reference(plant: &dyn Plant, spec: &ReferenceSpec, states: &[usize]) -> Reference {
-        Reference::new(spec, &crate::plant::Layout::of(plant), states, Path::new(".")).unwrap()
+        Reference::new(spec, &crate::plant::Robot::of(plant), states, Path::new(".")).unwrap()
     }
 
     #[test]
@@ -632,7 +632,7 @@ pub(crate) mod tests {
         let mut wrong = Fixed::new(vec![0.0; 3], 1);
         let e = run_trials(&plant, &mut wrong, &s, &r, &[6, 7], &x0, 0).unwrap_err();
         assert!(e.to_string().contains("returned 3 command values at step 0, expected 4"), "{e}");
-        let e = states_of_interest(&ControlSpec { states: vec!["w".into()], ..s }, &Layout::of(&plant)).unwrap_err();
+        let e = states_of_interest(&ControlSpec { states: vec!["w".into()], ..s }, &Robot::of(&plant)).unwrap_err();
         assert!(e.to_string().contains("`w` is not a state of the grub plant"), "{e}");
     }
 }

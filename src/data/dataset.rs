@@ -7,7 +7,6 @@ use serde::{Deserialize, Serialize};
 
 use super::error::DataError;
 use super::normalizer::Normalizer;
-use super::sessions::HeldOut;
 use super::npy;
 use crate::hash::{sha256_hex, write_atomic};
 use crate::spec::{Normalization, Target};
@@ -65,10 +64,40 @@ pub struct DatasetMeta {
     pub validation_rows: usize,
     /// Recorded data: what became of each session (absent for simulated data).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub sessions: Vec<super::sessions::SessionReport>,
+    pub sessions: Vec<SessionReport>,
     /// Recorded data: the session of each held-out stretch, in `held_out.npy`'s order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub held_out_sessions: Vec<String>,
+}
+
+/// What became of one recording, for `moldy data` and the dataset's manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionReport {
+    pub name: String,
+    pub file: String,
+    /// Seconds the recording spans (first to last sample of any signal).
+    pub recorded_seconds: f64,
+    /// Seconds kept: the spans every signal covers without a gap.
+    pub kept_seconds: f64,
+    /// Even samples made.
+    pub samples: usize,
+    /// Unbroken stretches.
+    pub segments: usize,
+    /// What was dropped, and why.
+    pub dropped: Vec<String>,
+}
+
+/// A held-out stretch of a recording at the model's step, for open-loop validation: from its first state and its
+/// recorded commands the model predicts the rest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldOut {
+    pub session: String,
+    /// Time of the first sample, s after the session's first recorded sample.
+    pub start: f64,
+    /// (steps + 1) × states, row-major.
+    pub states: Vec<f64>,
+    /// (steps + 1) × inputs: the command recorded at each sample (the last one is never applied).
+    pub commands: Vec<f64>,
 }
 
 /// The normalization statistics, stored as `normalization.json`.

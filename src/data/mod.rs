@@ -9,18 +9,22 @@ mod import;
 mod normalizer;
 pub mod npy;
 mod prepare;
+mod schedule;
 mod sessions;
 mod transitions;
 
 pub use coverage::{coverage, render as render_coverage, ColumnCoverage};
-pub use dataset::{dataset_dir, Dataset, DatasetMeta, Normalizers, Split, Table, DATASET_FORMAT};
+pub use dataset::{
+    dataset_dir, Dataset, DatasetMeta, HeldOut, Normalizers, SessionReport, Split, Table, DATASET_FORMAT,
+};
 pub use error::DataError;
 pub use generator::{held_commands, simulate};
 pub use import::{transitions as recorded_transitions, Recording};
 pub use normalizer::Normalizer;
-pub use prepare::{data_file, prepare, prepare_with, Prepared};
+pub use prepare::{data_file, prepare, prepare_dataset, prepare_with, Pending, Prepared};
+pub use schedule::{schedule, schedule_csv};
 pub use sessions::{
-    read_session, read_sessions, recording_files, session_name, split_sessions, HeldOut, Segment, Session, SessionReport,
-    SessionSplit, OUT_OF_BOUNDS_TOLERANCE,
+    read_session, read_sessions, recording_files, session_name, split_sessions, Segment, Session, SessionSplit,
+    OUT_OF_BOUNDS_TOLERANCE,
 };
 pub use transitions::{split_indices, Transitions};

@@ -9,7 +9,7 @@ use super::error::DataError;
 use super::generator::simulate;
 use super::import::{transitions, Recording};
 use crate::hash::{content_key, sha256_hex};
-use crate::plant::Layout;
+use crate::plant::Robot;
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, GeneratorSpec, PlantSpec};
 
@@ -25,7 +25,7 @@ pub struct Prepared {
 
 impl Prepared {
     /// Sizes, provenance, what became of each recorded session, and coverage of the bounds, for `moldy data`.
-    pub fn summary(&self, plant: &Layout) -> String {
+    pub fn summary(&self, plant: &Robot) -> String {
         let m = &self.dataset.meta;
         let how = if self.reused { "reused" } else { "built" };
         let mut s = format!("dataset {} ({how}) at {}\n", m.key, self.dir.display());
@@ -44,7 +44,13 @@ impl Prepared {
             "  rows: {} train, {} validation ({}); inputs {} (x {} + u {}), targets {}\n",
             m.train_rows,
             m.validation_rows,
-            if m.sequential { "contiguous blocks" } else { "shuffled rows" },
+            if !m.sessions.is_empty() && m.sessions.len() > 1 {
+                "whole sessions"
+            } else if m.sequential {
+                "contiguous blocks"
+            } else {
+                "shuffled rows"
+            },
             m.state_names.len() + m.input_names.len(),
             m.state_names.len(),
             m.input_names.len(),
@@ -53,19 +59,15 @@ impl Prepared {
         for r in &m.sessions {
             s += &format!(
                 "  session {}: {:.2} s of {:.2} s kept in {} stretch(es), {} samples ({})\n",
-                r.name,
-                r.kept_seconds,
-                r.recorded_seconds,
-                r.segments,
-                r.samples,
-                r.file
+                r.name, r.kept_seconds, r.recorded_seconds, r.segments, r.samples, r.file
             );
             for d in &r.dropped {
                 s += &format!("    dropped: {d}\n");
             }
         }
         if !self.dataset.held_out.is_empty() {
-            let steps: usize = self.dataset.held_out.iter().map(|h| h.states.len() / m.state_names.len().max(1) - 1).sum();
+            let steps: usize =
+                self.dataset.held_out.iter().map(|h| h.states.len() / m.state_names.len().max(1) - 1).sum();
             s += &format!(
                 "  open-loop validation on {} held-out stretch(es) of {}, {steps} steps in all\n",
                 self.dataset.held_out.len(),
@@ -131,7 +133,43 @@ pub fn prepare_with(
     results: &Path,
     rebuild: bool,
 ) -> Result<Prepared, DataError> {
-    let plant = spec.plant.layout();
+    prepare_dataset(spec, spec_dir, results, rebuild)?.save()
+}
+
+/// A dataset found in the cache, or built in memory and not yet saved: what a run learns of its data (and of bad
+/// input in it) before it writes anything.
+#[derive(Debug)]
+pub enum Pending {
+    Cached(Prepared),
+    Built { dataset: Dataset, dir: PathBuf, rebuilt_because: Option<String> },
+}
+
+impl Pending {
+    /// Saves a built dataset into its directory (atomically: a half-written one is never loaded).
+    pub fn save(self) -> Result<Prepared, DataError> {
+        let (dataset, dir, rebuilt_because) = match self {
+            Pending::Cached(p) => return Ok(p),
+            Pending::Built { dataset, dir, rebuilt_because } => (dataset, dir, rebuilt_because),
+        };
+        let key = &dataset.meta.key;
+        let tmp = dir.with_file_name(format!(".{key}.tmp-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        dataset.save(&tmp)?;
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::rename(&tmp, &dir).map_err(|e| DataError::Write { dir: dir.clone(), reason: e.to_string() })?;
+        Ok(Prepared { dataset, dir, reused: false, rebuilt_because })
+    }
+}
+
+/// The dataset of `spec`: the cached one with its content key under `results` (unless `rebuild`), else built in
+/// memory; nothing is written.
+pub fn prepare_dataset(
+    spec: &ExperimentSpec,
+    spec_dir: &Path,
+    results: &Path,
+    rebuild: bool,
+) -> Result<Pending, DataError> {
+    let plant = spec.plant.robot();
     let recording = match (&spec.data, data_file(spec, spec_dir)) {
         (DataSpec::File(f), Some(path)) => Some(Recording::read(&path, f.columns.as_deref())?),
         _ => None,
@@ -158,22 +196,17 @@ pub fn prepare_with(
     let mut rebuilt_because = None;
     if !rebuild && dir.join("manifest.json").exists() {
         match Dataset::load(&dir) {
-            Ok(dataset) => return Ok(Prepared { dataset, dir, reused: true, rebuilt_because: None }),
+            Ok(dataset) => return Ok(Pending::Cached(Prepared { dataset, dir, reused: true, rebuilt_because: None })),
             Err(e) => rebuilt_because = Some(e.to_string()),
         }
     }
     let dataset = build(spec, &plant, spec_dir, recording.as_ref(), &key)?;
-    let tmp = dir.with_file_name(format!(".{key}.tmp-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    dataset.save(&tmp)?;
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::rename(&tmp, &dir).map_err(|e| DataError::Write { dir: dir.clone(), reason: e.to_string() })?;
-    Ok(Prepared { dataset, dir, reused: false, rebuilt_because })
+    Ok(Pending::Built { dataset, dir, rebuilt_because })
 }
 
 fn build(
     spec: &ExperimentSpec,
-    plant: &Layout,
+    plant: &Robot,
     spec_dir: &Path,
     recording: Option<&Recording>,
     key: &str,
@@ -210,7 +243,10 @@ fn build(
             if let Some(bad) = t.x_next.iter().position(|v| !v.is_finite()) {
                 return Err(DataError::Generate {
                     what: format!("simulate {}", plant.name),
-                    reason: format!("sample {} left the finite numbers (a diverging simulation)", bad / plant.state_dim()),
+                    reason: format!(
+                        "sample {} left the finite numbers (a diverging simulation)",
+                        bad / plant.state_dim()
+                    ),
                 });
             }
             (t, meta(source.to_string(), s.dt, s.target, s.normalization), s.validation_fraction)
@@ -227,7 +263,8 @@ fn build(
             let sessions = super::sessions::read_sessions(r, plant, spec_dir)?;
             let split = super::sessions::split_sessions(&sessions, r, plant.state_dim(), plant.input_dim(), &mut rng)?;
             let names: Vec<&str> = sessions.iter().map(|s| s.name.as_str()).collect();
-            let mut m = meta(format!("recordings:{}", names.join(",")), r.period * r.stride as f64, r.target, r.normalization);
+            let mut m =
+                meta(format!("recordings:{}", names.join(",")), r.period * r.stride as f64, r.target, r.normalization);
             m.sessions = sessions.into_iter().map(|s| s.report).collect();
             m.held_out_sessions = split.held_out.iter().map(|h| h.session.clone()).collect();
             let mut dataset = split.transitions.into_split_dataset(m, &split.train, &split.validation);

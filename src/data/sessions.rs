@@ -4,14 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
-use moldy_recordings::bag::{self, FieldRequest, Stamp};
-use moldy_recordings::timeline;
-use serde::{Deserialize, Serialize};
-
+use super::dataset::{HeldOut, SessionReport};
 use super::error::DataError;
 use super::import::Recording;
-use crate::plant::{wrap_angle, Layout};
+use crate::plant::{wrap_angle, Robot};
 use crate::spec::{Interpolation, RecordingsSpec, SignalSource, StampSource};
+use moldy_recordings::bag::{self, FieldRequest, Stamp};
+use moldy_recordings::timeline;
 
 /// A signal may leave its declared bounds on this share of its samples (sensor noise at a limit) before the bounds
 /// or units are judged to contradict the data.
@@ -41,23 +40,6 @@ impl Segment {
     pub fn samples(&self, nx: usize) -> usize {
         self.x.len() / nx.max(1)
     }
-}
-
-/// What became of one recording, for `moldy data` and the dataset's manifest.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SessionReport {
-    pub name: String,
-    pub file: String,
-    /// Seconds the recording spans (first to last sample of any signal).
-    pub recorded_seconds: f64,
-    /// Seconds kept: the spans every signal covers without a gap.
-    pub kept_seconds: f64,
-    /// Even samples made.
-    pub samples: usize,
-    /// Unbroken stretches.
-    pub segments: usize,
-    /// What was dropped, and why.
-    pub dropped: Vec<String>,
 }
 
 /// Every file the spec's `files` name (globs expanded, sorted within each pattern), relative to `spec_dir`.
@@ -105,12 +87,12 @@ struct Raw {
 }
 
 /// Reads and resamples every session of `spec` for `robot`.
-pub fn read_sessions(spec: &RecordingsSpec, robot: &Layout, spec_dir: &Path) -> Result<Vec<Session>, DataError> {
+pub fn read_sessions(spec: &RecordingsSpec, robot: &Robot, spec_dir: &Path) -> Result<Vec<Session>, DataError> {
     recording_files(spec, spec_dir)?.iter().map(|f| read_session(spec, robot, f)).collect()
 }
 
 /// The signals in the model's order (states, then inputs) with their sources.
-fn sources(spec: &RecordingsSpec, robot: &Layout) -> Vec<(String, SignalSource)> {
+fn sources(spec: &RecordingsSpec, robot: &Robot) -> Vec<(String, SignalSource)> {
     robot
         .state_names()
         .into_iter()
@@ -127,7 +109,7 @@ fn is_bag(file: &Path) -> bool {
 }
 
 /// Reads the measured signals of one file: `None` in the place of a derivative state.
-fn read_raw(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Result<Vec<Option<Raw>>, DataError> {
+fn read_raw(spec: &RecordingsSpec, robot: &Robot, file: &Path) -> Result<Vec<Option<Raw>>, DataError> {
     let signals = sources(spec, robot);
     if is_bag(file) {
         let mut requests = Vec::new();
@@ -156,7 +138,8 @@ fn read_raw(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Result<Vec<Op
                     return None;
                 }
                 let got = series.next().expect("one series per request");
-                let what = format!("topic {} field {}", s.topic.as_deref().unwrap_or(""), s.field.as_deref().unwrap_or(""));
+                let what =
+                    format!("topic {} field {}", s.topic.as_deref().unwrap_or(""), s.field.as_deref().unwrap_or(""));
                 Some(Raw { what, t: got.t, v: got.v })
             })
             .collect());
@@ -198,7 +181,7 @@ fn read_raw(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Result<Vec<Op
 }
 
 /// Reads one recording into a session.
-pub fn read_session(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Result<Session, DataError> {
+pub fn read_session(spec: &RecordingsSpec, robot: &Robot, file: &Path) -> Result<Session, DataError> {
     let name = session_name(file);
     let session_err = |reason: String| DataError::Session { file: file.to_path_buf(), reason };
     let (nx, nu) = (robot.state_dim(), robot.input_dim());
@@ -278,10 +261,16 @@ pub fn read_session(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Resul
             ));
             continue;
         }
+        // States are measurements, read between their samples and smoothed; inputs are commands, which the robot
+        // holds from one to the next, so they are read as held (and never smoothed, which would ring at steps).
         let mut columns: Vec<Option<Vec<f64>>> = raw
             .iter()
-            .map(|r| {
+            .enumerate()
+            .map(|(i, r)| {
                 r.as_ref().map(|r| {
+                    if i >= nx {
+                        return held(&r.t, &r.v, &grid);
+                    }
                     let v = timeline::interpolate(&r.t, &r.v, &grid, method);
                     match &spec.smoothing {
                         Some(s) => timeline::savitzky_golay(&v, s.window, s.order, 0, spec.period).unwrap_or(v),
@@ -336,19 +325,6 @@ pub fn read_session(spec: &RecordingsSpec, robot: &Layout, file: &Path) -> Resul
     Ok(Session { name, file: file.to_path_buf(), segments, report })
 }
 
-/// A held-out stretch of a recording at the model's step, for open-loop validation: from its first state and its
-/// recorded commands the model predicts the rest.
-#[derive(Debug, Clone, PartialEq)]
-pub struct HeldOut {
-    pub session: String,
-    /// Time of the first sample, s after the session's first recorded sample.
-    pub start: f64,
-    /// (steps + 1) × states, row-major.
-    pub states: Vec<f64>,
-    /// (steps + 1) × inputs: the command recorded at each sample (the last one is never applied).
-    pub commands: Vec<f64>,
-}
-
 /// Transitions of every session and which of them validate.
 pub struct SessionSplit {
     pub transitions: super::transitions::Transitions,
@@ -385,7 +361,8 @@ pub fn split_sessions(
     let rows = origin.len();
     let names: Vec<&str> = sessions.iter().map(|s| s.name.as_str()).collect();
     let first = sessions.first().map_or_else(PathBuf::new, |s| s.file.clone());
-    let mismatch = |reason: String| DataError::Mismatch { file: first.clone(), field: "data.validation_sessions", reason };
+    let mismatch =
+        |reason: String| DataError::Mismatch { file: first.clone(), field: "data.validation_sessions", reason };
     let held: Vec<bool> = if !spec.validation_sessions.is_empty() {
         for v in &spec.validation_sessions {
             if !names.contains(&v.as_str()) {
@@ -420,10 +397,7 @@ pub fn split_sessions(
     };
     let (validation, train): (Vec<usize>, Vec<usize>) = (0..rows).partition(|&r| held[r]);
     if train.is_empty() || validation.is_empty() {
-        return Err(mismatch(format!(
-            "{} transitions cannot be split into training and validation",
-            rows
-        )));
+        return Err(mismatch(format!("{} transitions cannot be split into training and validation", rows)));
     }
     // Unbroken runs of held-out transitions within one segment.
     let mut held_out = Vec::new();
@@ -454,6 +428,19 @@ pub fn split_sessions(
     Ok(SessionSplit { transitions, train, validation, held_out })
 }
 
+/// The value in force at each of the sorted times `at`: that of the latest sample at or before it (zero-order hold).
+fn held(t: &[f64], v: &[f64], at: &[f64]) -> Vec<f64> {
+    let mut k = 0;
+    at.iter()
+        .map(|&a| {
+            while k + 1 < t.len() && t[k + 1] <= a {
+                k += 1;
+            }
+            v[k]
+        })
+        .collect()
+}
+
 /// Removes the jumps of 2π an angle makes when it wraps, so that interpolation and derivatives see a continuous
 /// signal (wrapped again after resampling).
 fn unwrap_angles(v: &mut [f64]) {
@@ -473,6 +460,143 @@ fn unwrap_angles(v: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_dir::TempDir;
+
+    /// A robot whose states are a clock (`clock` = time, exact under any interpolation), a session tag and a sine,
+    /// with one input; the bounds hold everything the tests write.
+    fn robot(extra: &str) -> Robot {
+        let yaml = format!(
+            "kind: robot\nname: probe\nstates:\n  - {{name: clock, min: -1, max: 1000}}\n  - {{name: tag, min: 0, max: 9}}\n  \
+             - {{name: s, unit: rad, min: -2, max: 2}}\n{extra}inputs:\n  - {{name: cmd, min: -10, max: 10}}\n"
+        );
+        serde_yaml::from_str::<crate::spec::PlantSpec>(&yaml).unwrap().robot()
+    }
+
+    fn spec(yaml: &str) -> RecordingsSpec {
+        serde_yaml::from_str(yaml).unwrap()
+    }
+
+    /// A CSV session: `rows` samples from `t0` every `dt` (skipping times in `gap`), clock = t, tag, s = sin t.
+    fn session_csv(dir: &TempDir, name: &str, tag: f64, rows: usize, dt: f64, gap: (f64, f64)) -> PathBuf {
+        let mut text = String::from("time,clock,tag,s,cmd\n");
+        for k in 0..rows {
+            let t = k as f64 * dt + 0.003 * ((k * 7) % 5) as f64 * dt; // jitter of up to 1.2 % of a step
+            if t > gap.0 && t < gap.1 {
+                continue;
+            }
+            text += &format!("{t},{t},{tag},{},{}\n", t.sin(), if (t as usize) % 2 == 0 { 1.0 } else { -1.0 });
+        }
+        dir.write(name, text.as_bytes())
+    }
+
+    #[test]
+    fn resampling_follows_the_signals_and_no_transition_crosses_a_gap_or_a_session() {
+        let dir = TempDir::new("sessions");
+        session_csv(&dir, "one.csv", 1.0, 500, 0.01, (2.0, 2.3));
+        session_csv(&dir, "two.csv", 2.0, 300, 0.01, (9.0, 9.0));
+        let r = spec("files: ['*.csv']\nperiod: 0.02\nstride: 3\nmax_gap: 0.1\nvalidation_sessions: [two]\n");
+        let layout = robot("");
+        let sessions = read_sessions(&r, &layout, &dir.0).unwrap();
+        assert_eq!(sessions.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(), ["one", "two"]);
+        assert_eq!(sessions[0].segments.len(), 2, "the 0.3 s gap splits session one");
+        assert_eq!(sessions[1].segments.len(), 1);
+        assert!(sessions[0].report.dropped[0].contains("1 gap(s)"), "{:?}", sessions[0].report);
+        for s in &sessions {
+            for g in &s.segments {
+                for k in 0..g.samples(3) {
+                    let (clock, sine) = (g.x[k * 3], g.x[k * 3 + 2]);
+                    let t = g.start + k as f64 * 0.02;
+                    // The clock is linear, so PCHIP returns it exactly; the sine within the interpolation error.
+                    assert!((clock - t).abs() < 1e-9, "clock {clock} at {t}");
+                    assert!((sine - t.sin()).abs() < 1e-6, "sin at {t}: {sine}");
+                    // The command is held: ±1 by the whole second the last sample fell in.
+                    assert_eq!(g.u[k].abs(), 1.0);
+                }
+            }
+        }
+        let split = split_sessions(&sessions, &r, 3, 1, &mut crate::rng::Rng::new(1)).unwrap();
+        let t = &split.transitions;
+        for row in 0..t.rows() {
+            let (x, xn) = (&t.x[row * 3..row * 3 + 3], &t.x_next[row * 3..row * 3 + 3]);
+            assert!((xn[0] - x[0] - 0.06).abs() < 1e-9, "row {row} jumps from t = {} to {}", x[0], xn[0]);
+            assert_eq!(xn[1], x[1], "row {row} crosses sessions");
+        }
+        // Validation is session two, whole; training never sees it.
+        assert!(split.validation.iter().all(|&row| t.x[row * 3 + 1] == 2.0));
+        assert!(split.train.iter().all(|&row| t.x[row * 3 + 1] == 1.0));
+        assert_eq!(split.held_out.len(), 1);
+        let h = &split.held_out[0];
+        assert_eq!(h.session, "two");
+        // Every third sample of the session's segment, from its first state to its last reachable one.
+        let n = sessions[1].segments[0].samples(3);
+        assert_eq!(h.states.len() / 3, (n - 1 - 3) / 3 + 2);
+        assert!((h.states[3] - h.states[0] - 0.06).abs() < 1e-9);
+    }
+
+    #[test]
+    fn one_session_is_split_in_blocks_and_derivatives_outliers_and_bounds_are_handled() {
+        let dir = TempDir::new("sessions-one");
+        session_csv(&dir, "run.csv", 1.0, 1000, 0.01, (99.0, 99.0));
+        let derived = robot("  - {name: s_dot, min: -2, max: 2}\n");
+        let r = spec(
+            "files: [run.csv]\nperiod: 0.02\nsignals: {s_dot: {derivative_of: s}}\nsmoothing: {window: 7, order: 3}\n",
+        );
+        let sessions = read_sessions(&r, &derived, &dir.0).unwrap();
+        let g = &sessions[0].segments[0];
+        for k in 5..g.samples(4) - 5 {
+            let t = g.start + k as f64 * 0.02;
+            assert!((g.x[k * 4 + 3] - t.cos()).abs() < 1e-4, "d/dt sin at {t}: {}", g.x[k * 4 + 3]);
+        }
+        let split = split_sessions(&sessions, &r, 4, 1, &mut crate::rng::Rng::new(2)).unwrap();
+        let share = split.validation.len() as f64 / split.transitions.rows() as f64;
+        assert!((share - 0.2).abs() < 0.02, "{share}");
+        assert!(!split.held_out.is_empty() && split.held_out.len() <= 2);
+
+        // A spike is an outlier; dropped, it leaves the sine clean.
+        let text = std::fs::read_to_string(dir.0.join("run.csv")).unwrap();
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        let mut cells: Vec<String> = lines[300].split(',').map(String::from).collect();
+        cells[3] = "1.9".into();
+        lines[300] = cells.join(",");
+        let spiky = dir.write("spiky.csv", (lines.join("\n") + "\n").as_bytes());
+        // A sine of amplitude 1 reaches |z| = √2 at most; the spike at 1.9, about 2.6.
+        let r = spec("files: [spiky.csv]\nperiod: 0.02\noutliers: 2.0\n");
+        let s = read_session(&r, &robot(""), &spiky).unwrap();
+        assert!(
+            s.report.dropped.iter().any(|d| d.contains("1 outlier sample(s) of `s` (|z| > 2)")),
+            "{:?}",
+            s.report.dropped
+        );
+
+        // Degrees where radians were declared: refused with the share out of bounds.
+        let degrees: String = std::fs::read_to_string(dir.0.join("run.csv"))
+            .unwrap()
+            .lines()
+            .enumerate()
+            .map(|(i, l)| {
+                if i == 0 {
+                    return format!("{l}\n");
+                }
+                let c: Vec<&str> = l.split(',').collect();
+                format!("{},{},{},{},{}\n", c[0], c[1], c[2], c[3].parse::<f64>().unwrap().to_degrees(), c[4])
+            })
+            .collect();
+        let deg = dir.write("deg.csv", degrees.as_bytes());
+        let err = read_session(&spec("files: [deg.csv]\nperiod: 0.02\n"), &robot(""), &deg).unwrap_err().to_string();
+        assert!(err.contains("deg.csv") && err.contains("`s` (column `s`) lies outside its bounds [-2, 2]"), "{err}");
+        assert!(err.contains("% of its samples"), "{err}");
+    }
+}
+
+#[cfg(test)]
+mod wrap_tests {
+    use super::*;
+
+    #[test]
+    fn commands_are_held_from_one_sample_to_the_next() {
+        let (t, v) = ([0.0, 1.0, 2.5], [10.0, 20.0, 30.0]);
+        assert_eq!(held(&t, &v, &[0.0, 0.5, 1.0, 2.4, 2.5, 3.0]), [10.0, 10.0, 20.0, 20.0, 30.0, 30.0]);
+    }
 
     #[test]
     fn unwrapping_removes_the_jumps_of_a_turning_joint() {

@@ -37,6 +37,8 @@ struct Prediction {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct OpenLoopFigure {
     experiment: String,
+    /// The truth is a held-out recording (a robot's session), not the simulator.
+    recorded: bool,
     columns: Vec<String>,
     truth: Vec<Vec<(f64, f64)>>,
     predictions: Vec<Prediction>,
@@ -129,13 +131,19 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
             states: columns.iter().map(|c| series(&p, c, ROW_STEP)).collect(),
         })
         .collect();
-    Ok(Some(OpenLoopFigure { experiment: results.experiment.clone(), columns, truth: truth_series, predictions }))
+    Ok(Some(OpenLoopFigure {
+        experiment: results.experiment.clone(),
+        recorded: results.recorded()?,
+        columns,
+        truth: truth_series,
+        predictions,
+    }))
 }
 
 impl OpenLoopFigure {
     fn legend(&self) -> Vec<LegendEntry> {
-        let mut entries =
-            vec![LegendEntry::new("truth", Mark::Line { colour: REFERENCE, width: 2, dash: Dash::Solid })];
+        let truth = if self.recorded { "recorded (held out)" } else { "truth" };
+        let mut entries = vec![LegendEntry::new(truth, Mark::Line { colour: REFERENCE, width: 2, dash: Dash::Solid })];
         entries.push(LegendEntry::new("Model rollouts (best per metric)", Mark::Heading));
         for p in &self.predictions {
             entries.push(LegendEntry::new(
@@ -161,11 +169,26 @@ impl Figure for OpenLoopFigure {
     where
         DB::ErrorType: 'static,
     {
-        let subtitle = format!(
-            "experiment {} · each model rolls out from the first true state on its own predictions, under the recorded commands",
-            self.experiment
-        );
-        let body = frame(root, "Open-loop prediction: truth against model rollout, per state", Some(&subtitle))?;
+        let (title, subtitle) = if self.recorded {
+            (
+                "Open-loop prediction: a held-out recording against model rollout, per state",
+                format!(
+                    "experiment {} · each model rolls out from the recording's first state on its own predictions, \
+                     under its recorded commands",
+                    self.experiment
+                ),
+            )
+        } else {
+            (
+                "Open-loop prediction: truth against model rollout, per state",
+                format!(
+                    "experiment {} · each model rolls out from the first true state on its own predictions, under the \
+                     recorded commands",
+                    self.experiment
+                ),
+            )
+        };
+        let body = frame(root, title, Some(&subtitle))?;
         let (plots, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &self.legend())?;
         let (rows, columns) = grid(self.columns.len(), COLUMNS);

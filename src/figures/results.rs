@@ -109,6 +109,16 @@ impl<'a> Results<'a> {
         FigureError::Results { experiment: self.experiment.clone(), reason }
     }
 
+    /// Whether the experiment's models were validated on recordings (held-out sessions) rather than a simulator.
+    pub(crate) fn recorded(&self) -> Result<bool, FigureError> {
+        let rows = self.rows(&format!(
+            "SELECT d.source FROM datasets d JOIN jobs j ON j.key = d.job_key JOIN experiments e ON e.id = j.experiment_id
+             WHERE e.name = {} AND d.source LIKE 'recordings:%' LIMIT 1",
+            self.name_literal()
+        ))?;
+        Ok(!rows.is_empty())
+    }
+
     /// The experiment's models, by level, source, seed.
     pub(crate) fn models(&self) -> Result<&[Model], FigureError> {
         if let Some(models) = self.models.get() {

@@ -22,5 +22,6 @@ pub(crate) use network::LEAKY_RELU_SLOPE;
 pub use network::{layer_sizes, DropoutDraw, Network};
 pub use open_loop::{open_loop, OpenLoop};
 pub use trainer::{
-    train, train_from, train_members, train_with, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd, MemberResult, Trained,
+    train, train_from, train_members, train_with, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd,
+    MemberResult, Trained,
 };

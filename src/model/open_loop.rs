@@ -1,5 +1,5 @@
 //! Open-loop prediction validation (paper Fig. 8): from an initial state and a command sequence, roll every member
-//! forward on its own predictions and compare with the truth.
+//! forward on its own predictions and compare with the truth (angles that wrap, on the circle).
 
 use tch::{Device, Kind, Tensor};
 
@@ -34,7 +34,16 @@ pub fn open_loop(model: &LearnedModel, x0: &[f64], commands: &[f64], truth: &[f6
     // [steps + 1, E, nx] on the host in one copy.
     let all = Tensor::stack(&states, 0).view([(steps + 1) as i64, e as i64, nx as i64]).to_device(Device::Cpu);
     let truth_t = Tensor::from_slice(&f32s(truth)).view([(steps + 1) as i64, 1, nx as i64]);
-    let err = (&all - truth_t).abs().to_kind(Kind::Double).sum_dim_intlist([0i64].as_slice(), false, Kind::Double);
+    let mut diff = (&all - truth_t).to_kind(Kind::Double);
+    let wraps = &model.cards[0].wraps;
+    if wraps.iter().any(|&w| w) {
+        // An angle that wraps is off by the short way round the circle.
+        use std::f64::consts::{PI, TAU};
+        let mask = Tensor::from_slice(&wraps.iter().map(|&w| f64::from(u8::from(w))).collect::<Vec<_>>());
+        let wrapped = (&diff + PI).remainder(TAU) - PI;
+        diff = &wrapped * &mask + &diff * (1.0 - &mask);
+    }
+    let err = diff.abs().sum_dim_intlist([0i64].as_slice(), false, Kind::Double);
     let iae: Vec<Vec<f64>> = Vec::<Vec<f64>>::try_from(&err).expect("IAE converts");
     let total = iae.iter().map(|r| r.iter().sum()).collect();
     let all = all.permute([1, 0, 2]).contiguous();
@@ -52,6 +61,11 @@ mod tests {
 
     /// A two-member model whose network outputs zero (member 0) or a constant Δx of 0.5 (member 1).
     fn model() -> LearnedModel {
+        model_with(|_| {})
+    }
+
+    /// `model()` with every card edited by `edit` first.
+    fn model_with(edit: impl Fn(&mut ModelCard)) -> LearnedModel {
         let zeros = |s: &[i64]| Tensor::zeros(s, (Kind::Float, Device::Cpu));
         let w = vec![zeros(&[2, 3, 4]), zeros(&[2, 4, 2])];
         let b = vec![zeros(&[2, 1, 4]), Tensor::from_slice(&[0.0f32, 0.0, 0.5, 0.5]).view([2, 1, 2])];
@@ -82,7 +96,9 @@ mod tests {
             input_units: vec![],
             wraps: vec![],
         };
-        LearnedModel::new(net, vec![card(0), card(1)]).unwrap()
+        let mut cards = vec![card(0), card(1)];
+        cards.iter_mut().for_each(&edit);
+        LearnedModel::new(net, cards).unwrap()
     }
 
     #[test]
@@ -99,5 +115,22 @@ mod tests {
         assert_eq!(ol.iae[1], vec![5.0, 0.5 + 1.0 + 1.5 + 2.0]);
         assert_eq!(ol.total[1], 10.0);
         assert_eq!(ol.rollouts[1][8..10], [3.0, 2.0]);
+    }
+
+    #[test]
+    fn wrapped_angles_are_compared_the_short_way_round() {
+        use std::f64::consts::PI;
+        let m = model_with(|c| {
+            c.wraps = vec![false, true];
+            c.x_min = vec![-100.0, -10.0];
+            c.x_max = vec![100.0, 10.0];
+        });
+        // Member 1 moves `b` by 0.5 per step; the truth of `b` is that motion wrapped into [−π, π).
+        let b: Vec<f64> = (0..9).map(|k| crate::plant::wrap_angle(3.0 + 0.5 * k as f64)).collect();
+        let truth: Vec<f64> = b.iter().flat_map(|&v| [0.0, v]).collect();
+        let ol = open_loop(&m, &[0.0, 3.0], &[0.0; 8], &truth);
+        // Unwrapped, member 1's `b` (3, 3.5, … 7) would be off by 2π after the wrap; on the circle it is exact.
+        assert!(ol.iae[1][1] < 1e-4, "{:?}", ol.iae[1]);
+        assert!(b.iter().any(|&v| v < 0.0) && PI < 7.0);
     }
 }

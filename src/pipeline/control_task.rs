@@ -12,7 +12,7 @@ use crate::spec::ExperimentSpec;
 /// The control task every trial of an experiment shares.
 pub struct Task {
     pub plant: Box<dyn Plant>,
-    pub layout: crate::plant::Layout,
+    pub robot: crate::plant::Robot,
     pub states: Vec<usize>,
     pub reference: Reference,
     pub x0: Vec<f64>,
@@ -23,13 +23,12 @@ impl Task {
         let plant = spec.plant.simulator().ok_or_else(|| {
             crate::Error::BadInput(format!("control trials: {}", spec.plant.no_simulator().unwrap_or_default()))
         })?;
-        let layout = crate::plant::Layout::of(plant.as_ref());
-        let states =
-            states_of_interest(&spec.control, &layout).map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        let reference = Reference::new(&spec.control.reference, &layout, &states, spec_dir)
+        let robot = crate::plant::Robot::of(plant.as_ref());
+        let states = states_of_interest(&spec.control, &robot).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        let reference = Reference::new(&spec.control.reference, &robot, &states, spec_dir)
             .map_err(|e| crate::Error::BadInput(e.to_string()))?;
         let x0 = plant.default_state();
-        Ok(Self { plant, layout, states, reference, x0 })
+        Ok(Self { plant, robot, states, reference, x0 })
     }
 }
 

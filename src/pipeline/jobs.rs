@@ -73,6 +73,8 @@ pub struct TrainOutcome {
 pub(super) struct Outputs {
     /// The study's configurations (levels × sources).
     pub(super) configs: Vec<Configuration>,
+    /// The dataset as read before anything was written (bad input is refused then), for the dataset stage to save.
+    pub(super) pending: Option<crate::data::Pending>,
     /// The dataset, once the dataset stage built or reused it.
     pub(super) prepared: Option<Prepared>,
     /// Each tuned level's chosen hyperparameters.

@@ -23,11 +23,9 @@ impl TrialObjective {
         let Some(tune) = &spec.tune else { return Ok(Self::ValidationLoss) };
         match tune.objective {
             Objective::ValidationLoss => Ok(Self::ValidationLoss),
-            Objective::OpenLoopIae => {
-                open_loop_truth(spec, crate::rng::streams::TUNE_OPEN_LOOP)
-                    .map(Self::OpenLoop)
-                    .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into()))
-            }
+            Objective::OpenLoopIae => open_loop_truth(spec, crate::rng::streams::TUNE_OPEN_LOOP)
+                .map(Self::OpenLoop)
+                .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into())),
             Objective::ControlIae => {
                 let mut short = spec.clone();
                 short.control.duration = tune.control_duration.unwrap_or(spec.control.duration / 4.0);
@@ -56,7 +54,7 @@ impl TrialObjective {
         device: tch::Device,
     ) -> Result<f64, crate::Error> {
         let net = network.select(&[member]);
-        let plant = spec.plant.layout();
+        let plant = spec.plant.robot();
         let result = MemberResult {
             seed,
             curve: Vec::new(),
@@ -146,7 +144,7 @@ control:
             if let TrialObjective::OpenLoop(truth) = &o {
                 // Independent of the member picked: member 1 alone gives the batch's member-1 IAE.
                 let card = |m: &crate::model::MemberResult| {
-                    card(&s, &prepared, &s.train, &trained.network.sizes, m, &s.plant.layout())
+                    card(&s, &prepared, &s.train, &trained.network.sizes, m, &s.plant.robot())
                 };
                 let cards = trained.members.iter().map(card).collect();
                 let both = LearnedModel::new(trained.network.select(&[0, 1]), cards).unwrap();

@@ -32,9 +32,16 @@ fn stage(kind: StageKind) -> Stage {
 
 /// Runs the plan. Jobs already done are skipped; failed jobs are recorded and the others go on.
 pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
-    // Bad input is refused before anything is written: a results path that is a file, a foreign database.
+    // Bad input is refused before anything is written: a results path that is a file, a foreign database, data
+    // that cannot be read (a recording's missing topic, a NaN in a bag).
     super::plan::check_results_dir(&plan.results_dir)?;
     Store::check_existing(&plan.database)?;
+    let pending = crate::data::prepare_dataset(
+        &plan.spec,
+        &plan.spec_dir,
+        &plan.results_dir,
+        plan.redoes(super::plan::StageKind::Dataset),
+    )?;
     super::plan::create_results_dir(&plan.results_dir)?;
     let lock = RunLock::acquire(&plan.results_dir)?;
     // A database outside the results directory (`--db`) is locked where it lives too: two runs sharing it must
@@ -86,7 +93,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     let mut report = RunReport::new(plan);
     let mut trouble = Trouble::default();
 
-    let mut out = Outputs { configs, ..Outputs::default() };
+    let mut out = Outputs { configs, pending: Some(pending), ..Outputs::default() };
     for &kind in &plan.stages {
         let outcome = stage(kind)(&cx, &mut store, &mut out, &mut trouble)?;
         if let StageOutcome::Skipped(why) = &outcome {

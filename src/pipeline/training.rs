@@ -16,7 +16,6 @@ use crate::model::{
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
 
-
 /// One seed's outcome.
 #[derive(Debug, Clone)]
 pub struct SeedOutcome {
@@ -94,20 +93,18 @@ pub fn fingerprints(files: &[PathBuf]) -> Result<Vec<String>, crate::Error> {
     files
         .iter()
         .map(|p| {
-            std::fs::read(p)
-                .map(|b| crate::hash::sha256_hex(&b))
-                .map_err(|source| crate::Error::Io { action: "read", path: p.clone(), source })
+            std::fs::read(p).map(|b| crate::hash::sha256_hex(&b)).map_err(|source| crate::Error::Io {
+                action: "read",
+                path: p.clone(),
+                source,
+            })
         })
         .collect()
 }
 
 /// The checkpoints `train.start_from` names: a file, every `.safetensors` of a directory (sorted), or the models of an
 /// experiment's configuration in the results database `database` (its ok models, in seed order).
-pub fn start_checkpoints(
-    train: &TrainSpec,
-    spec_dir: &Path,
-    database: &Path,
-) -> Result<Vec<PathBuf>, crate::Error> {
+pub fn start_checkpoints(train: &TrainSpec, spec_dir: &Path, database: &Path) -> Result<Vec<PathBuf>, crate::Error> {
     let Some(start) = &train.start_from else { return Ok(Vec::new()) };
     let bad = |reason: String| crate::Error::BadInput(format!("train.start_from: {reason}"));
     if let Some(p) = &start.checkpoint {
@@ -136,7 +133,10 @@ pub fn start_checkpoints(
         crate::spec::Source::Uniform => crate::store::HparamSource::Uniform,
     };
     if !database.exists() {
-        return Err(bad(format!("there is no results database at {} to find experiment `{experiment}` in", database.display())));
+        return Err(bad(format!(
+            "there is no results database at {} to find experiment `{experiment}` in",
+            database.display()
+        )));
     }
     let store = crate::store::Store::open_read_only(database)?;
     let paths = store.checkpoints_of(experiment, level, source)?;
@@ -223,7 +223,7 @@ pub fn train_configuration(
     }
     let seconds = started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io { action: "create", path: dir.clone(), source })?;
-    let plant = spec.plant.layout();
+    let plant = spec.plant.robot();
     let cards = cards(spec, prepared, train_spec, &trained, &plant);
     let mut outcomes = Vec::new();
     for (k, (m, card)) in trained.members.iter().zip(&cards).enumerate() {
@@ -335,17 +335,17 @@ pub fn validate_checkpoints(
     Ok(Some(
         (0..checkpoints.len())
             .map(|k| {
-                let iae: Vec<f64> =
-                    (0..nx).map(|i| runs.iter().map(|r| r.iae[k][i]).sum()).collect();
+                let iae: Vec<f64> = (0..nx).map(|i| runs.iter().map(|r| r.iae[k][i]).sum()).collect();
                 OpenLoopOutcome {
-                total: iae.iter().sum(),
-                iae,
-                prediction: trajectory(
-                    "open_loop_prediction",
-                    with_time(&mut ol.rollouts[k].chunks(nx).map(<[f32]>::to_vec)),
-                ),
-                truth: trajectory("open_loop_truth", truth_rows.clone()),
-            }})
+                    total: iae.iter().sum(),
+                    iae,
+                    prediction: trajectory(
+                        "open_loop_prediction",
+                        with_time(&mut ol.rollouts[k].chunks(nx).map(<[f32]>::to_vec)),
+                    ),
+                    truth: trajectory("open_loop_truth", truth_rows.clone()),
+                }
+            })
             .collect(),
     ))
 }
@@ -355,7 +355,7 @@ fn cards(
     prepared: &Prepared,
     t: &TrainSpec,
     trained: &Trained,
-    plant: &crate::plant::Layout,
+    plant: &crate::plant::Robot,
 ) -> Vec<ModelCard> {
     let sizes = &trained.network.sizes;
     trained.members.iter().map(|m| card(spec, prepared, t, sizes, m, plant)).collect()
@@ -368,7 +368,7 @@ pub fn card(
     t: &TrainSpec,
     sizes: &[usize],
     m: &MemberResult,
-    plant: &crate::plant::Layout,
+    plant: &crate::plant::Robot,
 ) -> ModelCard {
     let meta = &prepared.dataset.meta;
     ModelCard {

@@ -21,7 +21,7 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     }
     check_plant(&mut c, &spec.plant);
     check_data(&mut c, &spec.data);
-    let plant = spec.plant.layout();
+    let plant = spec.plant.robot();
     let state_dim = plant.state_dim();
     for (field, message) in super::control::check_control(&spec.control, &plant) {
         c.fail(&field, message);
@@ -58,6 +58,7 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     for (field, message) in spec.tune.iter().flat_map(|t| t.problems()) {
         c.fail(&field, message);
     }
+    check_schedule(&mut c, &spec.schedule, &plant);
     c.at_least_one("validate.steps", spec.validate.steps);
     c.positive("validate.hold_min", spec.validate.hold_min);
     if spec.validate.hold_max < spec.validate.hold_min {
@@ -139,7 +140,10 @@ fn check_robot(c: &mut Problems, r: &super::plant::RobotSpec) {
                 c.fail(&format!("{at}.name"), format!("`{}` names two signals", s.name));
             }
             if !(s.min.is_finite() && s.max.is_finite() && s.min < s.max) {
-                c.fail(&format!("{at}.max"), format!("the bounds must be finite with min < max, got [{}, {}]", s.min, s.max));
+                c.fail(
+                    &format!("{at}.max"),
+                    format!("the bounds must be finite with min < max, got [{}, {}]", s.min, s.max),
+                );
             }
             if list == "inputs" && (s.wrap || s.interest) {
                 c.fail(&at, "`wrap` and `interest` are for states".into());
@@ -217,7 +221,7 @@ fn check_data(c: &mut Problems, data: &DataSpec) {
     }
 }
 
-fn check_recordings(c: &mut Problems, r: &super::data::RecordingsSpec, robot: &crate::plant::Layout) {
+fn check_recordings(c: &mut Problems, r: &super::data::RecordingsSpec, robot: &crate::plant::Robot) {
     if r.files.is_empty() || r.files.iter().any(|f| f.trim().is_empty()) {
         c.fail("data.files", "must name at least one recording (a file or a glob pattern)".into());
     }
@@ -261,7 +265,9 @@ fn check_recordings(c: &mut Problems, r: &super::data::RecordingsSpec, robot: &c
         }
         if let Some(of) = &source.derivative_of {
             match robot.state(of) {
-                None => c.fail(&format!("{at}.derivative_of"), format!("`{of}` is not a state ({})", robot.state_list())),
+                None => {
+                    c.fail(&format!("{at}.derivative_of"), format!("`{of}` is not a state ({})", robot.state_list()))
+                }
                 Some(_) if r.signals.get(of).is_some_and(|s| s.derivative_of.is_some()) => {
                     c.fail(&format!("{at}.derivative_of"), format!("`{of}` is itself a derivative"))
                 }
@@ -289,6 +295,55 @@ fn check_recordings(c: &mut Problems, r: &super::data::RecordingsSpec, robot: &c
     for (i, v) in r.validation_sessions.iter().enumerate() {
         if !seen.insert(v) {
             c.fail(&format!("data.validation_sessions.{i}"), format!("`{v}` is listed twice"));
+        }
+    }
+}
+
+fn check_schedule(c: &mut Problems, s: &super::schedule::ScheduleSpec, robot: &crate::plant::Robot) {
+    c.positive("schedule.duration", s.duration);
+    c.non_negative("schedule.period", s.period);
+    c.positive("schedule.hold_min", s.hold_min);
+    if s.hold_max < s.hold_min {
+        c.fail("schedule.hold_max", format!("cannot be less than `hold_min` ({} < {})", s.hold_max, s.hold_min));
+    }
+    c.non_negative("schedule.steady", s.steady);
+    if s.duration > 0.0 && 2.0 * s.steady >= s.duration {
+        c.fail("schedule.steady", format!("two steady stretches of {} s leave nothing of {} s", s.steady, s.duration));
+    }
+    let b = &robot.bounds;
+    if !s.steady_command.is_empty() {
+        if s.steady_command.len() != robot.input_dim() {
+            c.fail(
+                "schedule.steady_command",
+                format!(
+                    "needs one value per input ({}: {}), got {}",
+                    robot.input_dim(),
+                    robot.input_names().join(", "),
+                    s.steady_command.len()
+                ),
+            );
+        } else {
+            for (i, v) in s.steady_command.iter().enumerate() {
+                if !(b.u_min[i]..=b.u_max[i]).contains(v) {
+                    c.fail(
+                        &format!("schedule.steady_command.{i}"),
+                        format!("{v} is outside `{}`'s bounds [{}, {}]", robot.inputs[i].name, b.u_min[i], b.u_max[i]),
+                    );
+                }
+            }
+        }
+    }
+    let inputs = robot.input_names();
+    for (k, l) in s.limits.iter().enumerate() {
+        let at = format!("schedule.limits.{k}");
+        c.non_negative(&format!("{at}.max_difference"), l.max_difference);
+        for name in &l.inputs {
+            if !inputs.contains(name) {
+                c.fail(&format!("{at}.inputs"), format!("`{name}` is not an input ({})", inputs.join(", ")));
+            }
+        }
+        if l.inputs[0] == l.inputs[1] {
+            c.fail(&format!("{at}.inputs"), format!("`{}` is paired with itself", l.inputs[0]));
         }
     }
 }

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::problems::Problems;
 use super::tagged::tagged_enum;
-use crate::plant::Layout;
+use crate::plant::Robot;
 
 /// The closed-loop control trials: every selected model (and each baseline) tracks the same reference.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -68,7 +68,7 @@ impl ControlSpec {
 
     /// Indices of the states of interest in the robot's state vector (the robot's own choice when the list is empty:
     /// its angles, which is what the paper's IAE measures); `Err` carries a name the robot lacks.
-    pub fn state_indices(&self, layout: &Layout) -> Result<Vec<usize>, String> {
+    pub fn state_indices(&self, layout: &Robot) -> Result<Vec<usize>, String> {
         if self.states.is_empty() {
             return Ok(layout.interest.clone());
         }
@@ -454,7 +454,7 @@ impl Problems {
 }
 
 /// Every problem of the control section for `plant`, as (field path, message); empty when the trials can run.
-pub fn check_control(spec: &ControlSpec, plant: &Layout) -> Vec<(String, String)> {
+pub fn check_control(spec: &ControlSpec, plant: &Robot) -> Vec<(String, String)> {
     let mut p = Problems::default();
     p.positive("control.rate", spec.rate);
     p.positive("control.duration", spec.duration);
@@ -470,7 +470,10 @@ pub fn check_control(spec: &ControlSpec, plant: &Layout) -> Vec<(String, String)
         Ok(s) => Some(s),
         Err(name) => {
             let allowed = plant.state_list();
-            p.fail("control.states", format!("`{name}` is not a state of the {} plant (states: {allowed})", plant.name));
+            p.fail(
+                "control.states",
+                format!("`{name}` is not a state of the {} plant (states: {allowed})", plant.name),
+            );
             None
         }
     };
@@ -674,29 +677,29 @@ models: {kind: all}
     #[test]
     fn default_states_are_the_angles() {
         let spec = ControlSpec::default();
-        assert_eq!(spec.state_indices(&Layout::of(&Grub::default())).unwrap(), vec![6, 7]);
-        assert_eq!(spec.state_indices(&Layout::of(&Pendulum::default())).unwrap(), vec![1]);
+        assert_eq!(spec.state_indices(&Robot::of(&Grub::default())).unwrap(), vec![6, 7]);
+        assert_eq!(spec.state_indices(&Robot::of(&Pendulum::default())).unwrap(), vec![1]);
         let named = ControlSpec { states: vec!["v".into(), "p2".into()], ..Default::default() };
-        assert_eq!(named.state_indices(&Layout::of(&Grub::default())).unwrap(), vec![7, 2]);
-        assert_eq!(named.state_indices(&Layout::of(&Pendulum::default())).unwrap_err(), "v");
+        assert_eq!(named.state_indices(&Robot::of(&Grub::default())).unwrap(), vec![7, 2]);
+        assert_eq!(named.state_indices(&Robot::of(&Pendulum::default())).unwrap_err(), "v");
         assert_eq!((spec.period(), spec.steps()), (0.01, 2000));
     }
 
     #[test]
     fn the_default_spec_is_clean_on_the_grub() {
-        assert_eq!(check_control(&ControlSpec::default(), &Layout::of(&Grub::default())), vec![]);
+        assert_eq!(check_control(&ControlSpec::default(), &Robot::of(&Grub::default())), vec![]);
         // The default set points adapt to the plant, so the pendulum is clean too.
-        assert_eq!(check_control(&ControlSpec::default(), &Layout::of(&Pendulum::default())), vec![]);
+        assert_eq!(check_control(&ControlSpec::default(), &Robot::of(&Pendulum::default())), vec![]);
         let pendulum = ControlSpec {
             reference: ReferenceSpec::Steps(StepsReference { points: vec![vec![0.0], vec![0.4]], hold: 2.0 }),
             ..Default::default()
         };
-        assert_eq!(check_control(&pendulum, &Layout::of(&Pendulum::default())), vec![]);
+        assert_eq!(check_control(&pendulum, &Robot::of(&Pendulum::default())), vec![]);
     }
 
     #[test]
     fn each_rule_names_its_field() {
-        let grub = Layout::of(&Grub::default());
+        let grub = Robot::of(&Grub::default());
         let one =
             |spec: ControlSpec| fields(&check_control(&spec, &grub)).into_iter().map(String::from).collect::<Vec<_>>();
         let nempc = |n: NempcSpec| one(ControlSpec { nempc: n, ..Default::default() });

@@ -46,13 +46,13 @@ pub struct RecordingsSpec {
     /// Predict this many samples ahead (the model's step is `period × stride`, as the paper's hardware models do).
     #[serde(default = "default_stride")]
     pub stride: usize,
-    /// How signals are read between their samples.
+    /// How states are read between their samples (inputs are commands: each holds until the next).
     #[serde(default)]
     pub interpolation: Interpolation,
     /// A signal silent for longer than this splits its session, s (default: 5 periods).
     #[serde(default)]
     pub max_gap: Option<f64>,
-    /// Savitzky–Golay smoothing of every resampled signal (and of the derivatives computed from them).
+    /// Savitzky–Golay smoothing of every resampled state (and of the derivatives computed from them).
     #[serde(default)]
     pub smoothing: Option<Smoothing>,
     /// Drop raw samples whose z-score within their signal and session exceeds this (|z| > k); none when unset.

@@ -7,6 +7,7 @@ use super::control::ControlSpec;
 use super::data::DataSpec;
 use super::plant::PlantSpec;
 use super::resources::ResourcesSpec;
+use super::schedule::ScheduleSpec;
 use super::study::StudySpec;
 use super::train::TrainSpec;
 use super::tune::TuneSpec;
@@ -24,7 +25,7 @@ pub struct ExperimentSpec {
     /// Master seed: every random draw of the study derives from it.
     #[serde(default)]
     pub seed: u64,
-    /// The simulated robot (ground truth for data and control).
+    /// The robot: a simulated plant (ground truth for data and control), or one declared by its signals.
     pub plant: PlantSpec,
     /// Where the training data comes from and how it is prepared.
     pub data: DataSpec,
@@ -48,6 +49,9 @@ pub struct ExperimentSpec {
     /// Closed-loop control trials: rate, reference, NEMPC and PID settings, baselines, which models run.
     #[serde(default)]
     pub control: ControlSpec,
+    /// The data-collection schedule `moldy schedule` writes.
+    #[serde(default)]
+    pub schedule: ScheduleSpec,
     /// Compute resources: device, parallel workers, threads.
     #[serde(default)]
     pub resources: ResourcesSpec,

@@ -139,7 +139,7 @@ mod tests {
         for file in ["loss_study.yaml", "loss_study_paper.yaml", "quickstart.yaml"] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments").join(file);
             let shipped = SpecSource::read(&path).unwrap().parse().unwrap();
-            let (nx, nu) = (shipped.plant.layout().state_dim(), shipped.plant.layout().input_dim());
+            let (nx, nu) = (shipped.plant.robot().state_dim(), shipped.plant.robot().input_dim());
             let mut c = Problems::default();
             check_memory(&mut c, &shipped, nx, nu, 4 << 30);
             assert!(c.0.is_empty(), "{file}: {:?}", c.0);

@@ -1,11 +1,11 @@
 //! Plant section of the spec: a simulated robot with its physical parameters, or a robot of the user's own declared
-//! by its signals (learned from recordings, no simulator); the layout every stage reads, and the simulator if any.
+//! by its signals (learned from recordings, no simulator); what every stage reads of it, and the simulator if any.
 
 use schemars::JsonSchema;
 use serde::Serialize;
 
 use super::tagged::tagged_enum;
-use crate::plant::{Bounds, Grub, GrubParams, Layout, Pendulum, PendulumParams, Plant, SignalInfo};
+use crate::plant::{Bounds, Grub, GrubParams, Pendulum, PendulumParams, Plant, Robot, SignalInfo};
 
 /// The plant, chosen by `kind`; unknown parameters for that kind are rejected.
 #[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
@@ -118,17 +118,20 @@ impl Default for PendulumSpec {
 
 impl PlantSpec {
     /// The robot's signals and bounds.
-    pub fn layout(&self) -> Layout {
+    pub fn robot(&self) -> Robot {
         let PlantSpec::Robot(r) = self else {
-            return Layout::of(self.simulator().expect("a simulated plant").as_ref());
+            return Robot::of(self.simulator().expect("a simulated plant").as_ref());
         };
         let info = |s: &[SignalSpec]| -> Vec<SignalInfo> {
             s.iter().map(|s| SignalInfo { name: s.name.clone(), unit: s.unit.clone() }).collect()
         };
         let marked: Vec<usize> = (0..r.states.len()).filter(|&i| r.states[i].interest).collect();
-        let interest =
-            if marked.is_empty() { (0..r.states.len()).filter(|&i| r.states[i].unit == "rad").collect() } else { marked };
-        Layout {
+        let interest = if marked.is_empty() {
+            (0..r.states.len()).filter(|&i| r.states[i].unit == "rad").collect()
+        } else {
+            marked
+        };
+        Robot {
             name: r.name.clone(),
             states: info(&r.states),
             inputs: info(&r.inputs),
@@ -211,17 +214,21 @@ mod tests {
         };
         let mut robot = RobotSpec {
             name: "arm".into(),
-            states: vec![signal("q", "rad", -1.0, 1.0), signal("q_dot", "rad/s", -5.0, 5.0), signal("z", "rad", 0.0, 2.0)],
+            states: vec![
+                signal("q", "rad", -1.0, 1.0),
+                signal("q_dot", "rad/s", -5.0, 5.0),
+                signal("z", "rad", 0.0, 2.0),
+            ],
             inputs: vec![signal("p", "kPa", 0.0, 300.0)],
         };
-        let l = PlantSpec::Robot(robot.clone()).layout();
+        let l = PlantSpec::Robot(robot.clone()).robot();
         assert_eq!((l.name.as_str(), l.state_dim(), l.input_dim()), ("arm", 3, 1));
         assert_eq!(l.bounds.x_max, [1.0, 5.0, 2.0]);
         assert_eq!(l.bounds.u_min, [0.0]);
         assert_eq!(l.interest, [0, 2], "the states in rad");
         robot.states[1].interest = true;
         robot.states[2].wrap = true;
-        let l = PlantSpec::Robot(robot.clone()).layout();
+        let l = PlantSpec::Robot(robot.clone()).robot();
         assert_eq!((l.interest.as_slice(), l.wraps.as_slice()), ([1].as_slice(), [false, false, true].as_slice()));
         assert!(PlantSpec::Robot(robot.clone()).simulator().is_none());
         assert!(PlantSpec::Robot(robot).no_simulator().unwrap().contains("`arm`"));

@@ -60,6 +60,7 @@ mod tests {
             train: TrainSpec::default(),
             validate: ValidateSpec::default(),
             control: ControlSpec::default(),
+            schedule: Default::default(),
             resources: ResourcesSpec::default(),
         };
         assert_eq!(spec, expected);

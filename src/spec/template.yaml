@@ -13,11 +13,18 @@ description: ""
 # Master seed: every random draw of the study (data, initialization, tuning, noise) derives from it.
 seed: 0
 
-# The simulated robot: the ground truth for data and control. (required)
+# The robot: a simulated plant (the ground truth for data and control), or your own. (required)
 plant:
   # `grub`: the MoLDy paper's single-link pneumatic continuum joint (8 states, 4 pressure inputs);
   # `pendulum`: an inverted pendulum (2 states, 1 torque input), with `mass: 0.2`, `length: 1.0`,
-  # `damping: 0.1` and `gravity: 9.81`.
+  # `damping: 0.1` and `gravity: 9.81`. `robot`: a robot of your own, declared by its signals and learned from its
+  # recordings (no simulator, so no closed-loop trials), with the keys
+  #   name: arm                # names it in results and model cards
+  #   states:                  # the measured state, in the model's order; per state:
+  #     - {name: q0, unit: rad, min: -1.5, max: 1.5, wrap: false, interest: true}
+  #                            # wrap: an angle wrapping at ±π; interest: a state of interest (default: unit rad)
+  #   inputs:                  # the commands, likewise (no `wrap`, no `interest`)
+  #     - {name: p0_cmd, unit: kPa, min: 0.0, max: 275.0}
   kind: grub
   mass: 5.0              # link mass m, kg
   height: 0.23           # link height h (arc length), m
@@ -39,6 +46,21 @@ data:
   #   period: 0.01             # sample period of the recording, s (required)
   #   stride: 1                # predict this many samples ahead (the model's step is period × stride)
   # and `target`, `normalization`, `validation_fraction` as below (held out in contiguous blocks).
+  # `recordings`: sessions of a robot, one per file, resampled onto one period, with the keys
+  #   files: [bags/*.bag, run3.mcap]   # CSV, .npy, ROS 1 .bag, ROS 2 .mcap; globs; relative to this file
+  #   signals:                 # where each state and input comes from, by name
+  #     q0: {topic: /arm/joint_state, field: "position[0]", stamp: receive}   # stamp: receive | header
+  #     q0_dot: {derivative_of: q0}      # computed after resampling
+  #     p0_cmd: {column: cmd0}           # a CSV/NPY column (default: the signal's name)
+  #   time_column: time        # CSV/NPY time column, s
+  #   period: 0.02             # the even period every session is resampled onto, s (required)
+  #   stride: 1                # predict this many samples ahead
+  #   interpolation: pchip     # states between samples: pchip | linear (inputs are held: zero-order)
+  #   max_gap: null            # a signal silent longer than this splits its session, s (null = 5 periods)
+  #   smoothing: null          # Savitzky–Golay on states, e.g. {window: 7, order: 3}
+  #   outliers: null           # drop raw samples with |z| above this, e.g. 4.0
+  #   validation_sessions: []  # held-out sessions by name; [] = validation_fraction as whole sessions
+  # and `columns`, `target`, `normalization`, `validation_fraction` as for `file`.
   source: simulate
   # How the simulator is excited. `random`: states and commands uniform in the plant's bounds, each propagated
   # one step (no options). `step`: one trajectory under square-wave commands held a random time, with
@@ -107,6 +129,11 @@ train:
   batch_size: 512
   epochs: 50
   seeds: 20              # models per configuration, trained together as one batched ensemble
+  # Fine-tuning (sim-to-real): start from trained models, checked against this data's signals, target and
+  # normalization (the models keep their scaling). A file or directory: `{checkpoint: results/models/KEY}`;
+  # a configuration of another experiment in the same results database:
+  # `{experiment: grub_sim, level: mse, source: uniform}`.
+  # start_from: null
 
 # The open-loop prediction test of every trained model: rolled forward on its own predictions from the plant's
 # default state under random held commands, against the simulator.
@@ -156,6 +183,17 @@ control:
   baselines: [pid, analytical]   # analytical: NEMPC on the true plant model, the best a model can do
   # all (no options) | top_k, with `k: 5`: the k best of each level by open-loop IAE.
   models: {kind: all}
+
+# The data-collection schedule `moldy schedule` writes for your robot to replay: every input steps to a random
+# value within its bounds and holds it a random time.
+schedule:
+  duration: 600.0        # s, steady stretches included
+  period: 0.0            # one row per period, s; 0 = the data's period
+  hold_min: 1.0          # shortest hold, s
+  hold_max: 5.0          # longest hold, s
+  steady: 2.0            # seconds at the steady command at the start and the end
+  steady_command: []     # one value per input; [] = the middle of each input's range
+  limits: []             # e.g. [{inputs: [p0_cmd, p1_cmd], max_difference: 150.0}]
 
 # Figures drawn at the end of `moldy run` (default: none): iae_by_metric, tracking, open_loop, tuning_history,
 # training_curves, solve_time.

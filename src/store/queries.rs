@@ -142,14 +142,18 @@ impl Store {
         let id = self.experiment_id(experiment)?;
         let action = format!("read the models of experiment `{experiment}`");
         let mut table = ReportTable::new(
-            format!("Models of experiment `{experiment}` (best@: epoch of the best validation loss)"),
-            &["model", "level", "hparams", "seed", "state", "epochs", "best@", "val loss", "IAE"],
+            format!(
+                "Models of experiment `{experiment}` (best@: epoch of the best validation loss; open-loop: total IAE \
+                 of the latest open-loop validation; IAE: mean closed-loop IAE)"
+            ),
+            &["model", "level", "hparams", "seed", "state", "epochs", "best@", "val loss", "open-loop", "IAE"],
         );
         let mut stmt = self
             .conn()
             .prepare(
                 "SELECT m.id, m.level, m.hparam_source, m.seed, m.state, m.epochs, m.best_epoch,
                      m.best_validation_loss,
+                     (SELECT o.total_iae FROM open_loop o WHERE o.model_id = m.id ORDER BY o.id DESC LIMIT 1),
                      (SELECT avg(c.total_iae) FROM current_control_trials c WHERE c.model_id = m.id AND c.state = 'ok')
                  FROM models m WHERE m.experiment_id = ?1
                  ORDER BY m.level, m.hparam_source, m.seed, m.id",
@@ -167,6 +171,7 @@ impl Store {
                     Cell::opt_int(row.get(6)?),
                     Cell::float(row.get(7)?, LOSS),
                     Cell::float(row.get(8)?, IAE),
+                    Cell::float(row.get(9)?, IAE),
                 ])
             })
             .map_err(StoreError::sql(self.file(), &action))?;
@@ -399,7 +404,8 @@ mod tests {
 
     use super::super::database::tests::TempDir;
     use super::super::records::{
-        ControlTrialRecord, JobKind, ModelRecord, ModelState, NewRun, RunId, TrialState, TuningTrialRecord,
+        ControlTrialRecord, JobKind, ModelRecord, ModelState, NewRun, OpenLoopRecord, RunId, TrialState,
+        TuningTrialRecord,
     };
     use super::*;
 
@@ -635,8 +641,30 @@ mod tests {
         assert_eq!(models.rows.len(), 8);
         // Sorted by level, source, seed: the first is huber/tuned, whose one trial scored 5.
         assert_eq!(models.rows[0][1], Cell::text("loss=huber"));
-        assert_eq!(float(&models.rows[0][8]), Some(5.0));
-        assert_eq!(models.rows[1][8], Cell::Null, "the failed trial has no IAE");
+        assert_eq!(float(&models.rows[0][9]), Some(5.0));
+        assert_eq!(models.rows[1][9], Cell::Null, "the failed trial has no IAE");
+        assert_eq!(models.rows[0][8], Cell::Null, "no open-loop validation yet");
+        // The latest open-loop validation of a model is its open-loop column.
+        let model_job =
+            store.sql("SELECT job_key FROM models ORDER BY level, hparam_source, seed, id LIMIT 1").unwrap();
+        let Cell::Text(model_job) = model_job.rows[0][0].clone() else { panic!("no model") };
+        store.begin_job("validate-x", JobKind::Validate, run).unwrap();
+        store
+            .transaction(|tx| {
+                for (steps, total) in [(500, 7.5), (300, 2.5)] {
+                    let iae_per_state = vec![total / 2.0, total / 2.0];
+                    let record = OpenLoopRecord {
+                        model_job: model_job.clone(),
+                        horizon_steps: steps,
+                        iae_per_state,
+                        total_iae: total,
+                    };
+                    tx.put_open_loop("validate-x", &record)?;
+                }
+                tx.finish_job("validate-x", 1.0)
+            })
+            .unwrap();
+        assert_eq!(float(&store.models("e").unwrap().rows[0][8]), Some(2.5));
     }
 
     #[test]

@@ -4,7 +4,8 @@
 The fixtures come from an independent writer, the `rosbags` package, so the Rust readers are checked against files
 they did not write themselves:
 
-  ros1.bag             ROS 1 bag (lz4 chunks): /array std_msgs/Float64MultiArray, /joint_states sensor_msgs/JointState,
+  ros1.bag             ROS 1 bag (lz4 chunks): /array std_msgs/Float64MultiArray (two connections, as from two
+                       publishers), /joint_states sensor_msgs/JointState,
                        /arm rad_msgs/BellowsArmState (a custom type, registered from its .msg text below)
   ros2.mcap            the same topics and values as a ROS 2 MCAP bag (zstd chunks, CDR little-endian)
   ros1-in-mcap.mcap    /arm and /joint_states with ROS 1 encoding inside MCAP (schema encoding ros1msg), plus
@@ -37,6 +38,7 @@ import struct
 import tempfile
 from pathlib import Path
 
+import numpy as np
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
@@ -141,7 +143,6 @@ def array_msg(store, k: int):
     t = store.types
     dim = t['std_msgs/msg/MultiArrayDimension'](label='x', size=4, stride=4)
     layout = t['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0)
-    import numpy as np
     return t['std_msgs/msg/Float64MultiArray'](layout=layout, data=np.array([k * 0.5 + j for j in range(4)]))
 
 
@@ -155,7 +156,6 @@ def header(store, ros: int, k: int, ns: int, frame: str):
 
 
 def joints_msg(store, ros: int, k: int):
-    import numpy as np
     t = store.types
     return t['sensor_msgs/msg/JointState'](
         header=header(store, ros, k, stamp_joints(k), 'base'),
@@ -167,7 +167,6 @@ def joints_msg(store, ros: int, k: int):
 
 
 def arm_msg(store, ros: int, k: int):
-    import numpy as np
     t = store.types
     joints = [
         t['rad_msgs/msg/Joint'](label=f'j{i}' * (i + 1), flags=i, angle=k + i / 8,
@@ -217,10 +216,18 @@ def write_ros1(path: Path) -> None:
             if typ == 'rad_msgs/msg/BellowsArmState':
                 _, md5 = store.generate_msgdef(typ)
                 conns[topic] = writer.add_connection(topic, typ, msgdef=arm_definition(1), md5sum=md5)
+            elif topic == '/array':
+                # Two publishers on one topic: two connections, the messages alternating between them.
+                conns[topic] = [writer.add_connection(topic, typ, typestore=store, callerid=f'/pub{i}')
+                                for i in range(2)]
             else:
                 conns[topic] = writer.add_connection(topic, typ, typestore=store)
+        arrays = 0
         for topic, typ, ns, msg in messages(store, 1):
-            writer.write(conns[topic], ns, store.serialize_ros1(msg, typ))
+            conn = conns[topic]
+            if topic == '/array':
+                conn, arrays = conn[arrays % 2], arrays + 1
+            writer.write(conn, ns, store.serialize_ros1(msg, typ))
 
 
 def write_ros2(path: Path) -> None:

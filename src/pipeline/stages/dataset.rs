@@ -19,7 +19,11 @@ pub(in crate::pipeline) fn run(
     let started = Instant::now();
     let dataset_bar = cx.progress.job("dataset", 1, "");
     let rebuild = cx.plan.redoes(StageKind::Dataset);
-    let prepared = crate::data::prepare_with(&cx.plan.spec, &cx.plan.spec_dir, &cx.plan.results_dir, rebuild)?;
+    let pending = match out.pending.take() {
+        Some(p) => p,
+        None => crate::data::prepare_dataset(&cx.plan.spec, &cx.plan.spec_dir, &cx.plan.results_dir, rebuild)?,
+    };
+    let prepared = pending.save()?;
     let dataset_job = format!("dataset/{}", prepared.dataset.meta.key);
     let reused = record_dataset(cx, store, &dataset_job, &prepared, started.elapsed().as_secs_f64())?;
     let m = &prepared.dataset.meta;

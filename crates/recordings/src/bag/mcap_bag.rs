@@ -17,9 +17,10 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 use mcap::McapError;
 
+use super::collect::{Collector, Decoder, Definition, Refused};
 use super::msgdef::Dialect;
 use super::plan::Wire;
-use super::{describe_topics, BagError, Collector, Decoder, Definition, FieldRequest, Refused, Series, TopicInfo};
+use super::{describe_topics, BagError, FieldRequest, Series, TopicInfo};
 
 const MAGIC: &[u8] = &[0x89, b'M', b'C', b'A', b'P', b'0', b'\r', b'\n'];
 const OP_SCHEMA: u8 = 0x03;
@@ -105,7 +106,11 @@ fn summary_channels(summary: &mcap::Summary) -> HashMap<u16, ChannelInfo> {
                 schemas
                     .entry(s.id)
                     .or_insert_with(|| {
-                        Arc::new(SchemaInfo { name: s.name.clone(), encoding: s.encoding.clone(), data: s.data.to_vec() })
+                        Arc::new(SchemaInfo {
+                            name: s.name.clone(),
+                            encoding: s.encoding.clone(),
+                            data: s.data.to_vec(),
+                        })
                     })
                     .clone()
             });
@@ -178,7 +183,8 @@ pub(super) fn topics(file: &Path) -> Result<Vec<TopicInfo>, BagError> {
             let mut discovered = Discovered::default();
             scan(file, |opcode, data| {
                 if opcode == OP_MESSAGE {
-                    let (channel, _, _) = message(data).ok_or_else(|| format(file, "has a malformed message record"))?;
+                    let (channel, _, _) =
+                        message(data).ok_or_else(|| format(file, "has a malformed message record"))?;
                     *counts.entry(channel).or_insert(0) += 1;
                 } else if let Some((id, c)) = discovered.record(file, opcode, data)? {
                     channels.entry(id).or_insert(c);
@@ -259,11 +265,11 @@ pub(super) fn read_fields(file: &Path, requests: &[FieldRequest]) -> Result<Vec<
                 collector.message(d, log_time as i64, payload)?;
             }
         } else if let Some((id, c)) = discovered.record(file, opcode, data)? {
-            if !channels.contains_key(&id) {
+            if let std::collections::hash_map::Entry::Vacant(slot) = channels.entry(id) {
                 if let Some(d) = decoder(&mut collector, &c)? {
                     decoders.insert(id, d);
                 }
-                channels.insert(id, c);
+                slot.insert(c);
             }
         }
         Ok(())

@@ -52,6 +52,26 @@ impl Prim {
         }
     }
 
+    /// The name a definition gives the type.
+    pub(crate) fn ros_name(self) -> &'static str {
+        match self {
+            Prim::Bool => "bool",
+            Prim::I8 => "int8",
+            Prim::U8 => "uint8",
+            Prim::I16 => "int16",
+            Prim::U16 => "uint16",
+            Prim::I32 => "int32",
+            Prim::U32 => "uint32",
+            Prim::I64 => "int64",
+            Prim::U64 => "uint64",
+            Prim::F32 => "float32",
+            Prim::F64 => "float64",
+            Prim::Time => "time",
+            Prim::Duration => "duration",
+            Prim::SecNanosec => "builtin_interfaces/Time",
+        }
+    }
+
     /// A time stamp, usable as a series' time axis.
     pub(crate) fn is_time(self) -> bool {
         matches!(self, Prim::Time | Prim::SecNanosec)
@@ -158,9 +178,8 @@ fn parse_array(token: &str, line: usize) -> Result<(&str, Array), String> {
     let Some(open) = token.find('[') else {
         return Ok((token, Array::Single));
     };
-    let inner = token[open + 1..]
-        .strip_suffix(']')
-        .ok_or_else(|| format!("line {line}: cannot read the type `{token}`"))?;
+    let inner =
+        token[open + 1..].strip_suffix(']').ok_or_else(|| format!("line {line}: cannot read the type `{token}`"))?;
     let array = if inner.is_empty() || inner.starts_with("<=") {
         Array::Seq
     } else {
@@ -231,7 +250,10 @@ pub(crate) fn parse(type_name: &str, text: &str, dialect: Dialect) -> Result<Sch
             } else if header.starts_with("IDL:") {
                 return Err("the definition is IDL, which this reader does not parse (only .msg text)".into());
             } else {
-                return Err(format!("line {}: expected `MSG: pkg/Type` after a separator line, found `{header}`", j + 1));
+                return Err(format!(
+                    "line {}: expected `MSG: pkg/Type` after a separator line, found `{header}`",
+                    j + 1
+                ));
             }
             continue;
         }
@@ -325,7 +347,15 @@ impl Resolver {
         // The root must be types[0]: it is resolved first but pushed last, so move it.
         if stack.is_empty() && index != 0 {
             self.types.swap(0, index);
-            let remap = |i: usize| if i == index { 0 } else if i == 0 { index } else { i };
+            let remap = |i: usize| {
+                if i == index {
+                    0
+                } else if i == 0 {
+                    index
+                } else {
+                    i
+                }
+            };
             for ty in &mut self.types {
                 for f in &mut ty.fields {
                     if let Base::Msg(i) = &mut f.base {
@@ -458,7 +488,8 @@ MSG: std_msgs/Empty
         assert_eq!(parse("a/B", "  \n", Dialect::Ros1).unwrap_err(), "the definition is empty");
         let cyclic = "a/C c\n====\nMSG: a/C\na/B b\n";
         assert_eq!(parse("a/B", cyclic, Dialect::Ros1).unwrap_err(), "type a/B contains itself");
-        let idl = "================================================================================\nIDL: a/B\nmodule a {};";
+        let idl =
+            "================================================================================\nIDL: a/B\nmodule a {};";
         assert!(parse("a/B", idl, Dialect::Ros2).unwrap_err().contains("IDL"));
     }
 

@@ -72,7 +72,7 @@ struct Resolved {
 
 fn element_name(schema: &Schema, base: &Base) -> String {
     match base {
-        Base::Prim(p) => format!("{p:?}").to_lowercase(),
+        Base::Prim(p) => p.ros_name().to_string(),
         Base::String => "string".into(),
         Base::WString => "wstring".into(),
         Base::Msg(i) => schema.types[*i].name.clone(),
@@ -186,25 +186,46 @@ impl Target {
 #[derive(Debug, Clone, PartialEq)]
 enum Step {
     /// A stretch of fixed-size data: align to `align`, then pass `size` bytes.
-    Skip { align: usize, size: usize },
+    Skip {
+        align: usize,
+        size: usize,
+    },
     /// A string: u32 length, then that many bytes.
     SkipString,
     /// A sequence of fixed-size elements: u32 count, then (when not empty) align and pass `count × size` bytes.
-    SkipSeq { align: usize, size: usize },
+    SkipSeq {
+        align: usize,
+        size: usize,
+    },
     /// A sequence whose elements need walking.
     SkipSeqOf(Box<[Step]>),
     /// A fixed array whose elements need walking.
-    SkipFixedOf { n: usize, body: Box<[Step]> },
-    Read { prim: Prim, align: usize, dests: Box<[Dest]> },
+    SkipFixedOf {
+        n: usize,
+        body: Box<[Step]>,
+    },
+    Read {
+        prim: Prim,
+        align: usize,
+        dests: Box<[Dest]>,
+    },
     /// An array some of whose elements are wanted.
-    Array { fixed: Option<usize>, elem: Elem, picks: Box<[Pick]>, rest: bool },
+    Array {
+        fixed: Option<usize>,
+        elem: Elem,
+        picks: Box<[Pick]>,
+        rest: bool,
+    },
     /// A part the reader cannot pass over (a ROS 2 wstring); failing when reached keeps fields before it readable.
     Unsupported(&'static str),
 }
 
 #[derive(Debug, Clone, PartialEq)]
 enum Elem {
-    Prim { align: usize, size: usize },
+    Prim {
+        align: usize,
+        size: usize,
+    },
     /// Steps that pass over one element.
     Struct(Box<[Step]>),
 }
@@ -241,9 +262,15 @@ pub(crate) struct Sink {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) enum Fault {
     /// The message ends before what its definition says comes next.
-    Short { need: usize, len: usize },
+    Short {
+        need: usize,
+        len: usize,
+    },
     /// Array index past the end; `value` is the requested value whose path it is.
-    Index { value: usize, len: usize },
+    Index {
+        value: usize,
+        len: usize,
+    },
     Other(String),
 }
 
@@ -288,8 +315,9 @@ impl Plan {
         if wanted.stamp {
             let parsed = FieldPath::parse(STAMP_PATH).expect("a valid path");
             let r = resolve(schema, &parsed).map_err(|_| refuse(STAMP_PATH, PathError::NoField))?;
+            // Only a time can time a series; a header.stamp of another type is as good as none.
             if !r.leaf.is_time() {
-                return Err(refuse(STAMP_PATH, PathError::NotNumeric(format!("{:?}, not a time", r.leaf))));
+                return Err(refuse(STAMP_PATH, PathError::NoField));
             }
             root.insert(&r.steps, Dest::Stamp, usize::MAX);
         }
@@ -403,7 +431,9 @@ impl Compiler<'_> {
             .enumerate()
             .map(|(k, (&index, target))| {
                 let then = match (target, base) {
-                    (Target::Leaf(dests), Base::Prim(prim)) => PickThen::Read { prim: *prim, dests: dests.clone().into() },
+                    (Target::Leaf(dests), Base::Prim(prim)) => {
+                        PickThen::Read { prim: *prim, dests: dests.clone().into() }
+                    }
                     (Target::Struct(node), Base::Msg(ty)) => {
                         let mut steps = Vec::new();
                         self.structure(*ty, node, rest || k + 1 < count, &mut steps);
@@ -659,5 +689,321 @@ fn skip_elements<E: Endian>(elem: &Elem, n: usize, c: &mut Cursor<'_>, sink: &mu
             }
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::msgdef::{parse, Dialect};
+    use super::*;
+
+    /// Serializes values by the format rules, independently of the decoder: ROS 1 packs little-endian; CDR puts a
+    /// 4-byte encapsulation header first and aligns each primitive to its size, counted from after that header.
+    /// Padding is 0xEE so that a misaligned read shows.
+    struct Bytes {
+        buf: Vec<u8>,
+        cdr: bool,
+        be: bool,
+    }
+
+    impl Bytes {
+        fn ros1() -> Bytes {
+            Bytes { buf: Vec::new(), cdr: false, be: false }
+        }
+        fn cdr(be: bool) -> Bytes {
+            Bytes { buf: vec![0, u8::from(!be), 0, 0], cdr: true, be }
+        }
+        fn put(&mut self, le: &[u8]) -> &mut Bytes {
+            if self.cdr {
+                while !(self.buf.len() - 4).is_multiple_of(le.len()) {
+                    self.buf.push(0xEE);
+                }
+            }
+            if self.be {
+                self.buf.extend(le.iter().rev());
+            } else {
+                self.buf.extend_from_slice(le);
+            }
+            self
+        }
+        fn u8(&mut self, v: u8) -> &mut Bytes {
+            self.put(&[v])
+        }
+        fn i8(&mut self, v: i8) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        fn i16(&mut self, v: i16) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        fn u16(&mut self, v: u16) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        fn u32(&mut self, v: u32) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        fn i32(&mut self, v: i32) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        fn i64(&mut self, v: i64) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        fn f32(&mut self, v: f32) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        fn f64(&mut self, v: f64) -> &mut Bytes {
+            self.put(&v.to_le_bytes())
+        }
+        /// ROS 1: u32 length + bytes. CDR: u32 length counting a NUL, bytes, NUL.
+        fn string(&mut self, s: &str) -> &mut Bytes {
+            self.u32((s.len() + usize::from(self.cdr)) as u32);
+            self.buf.extend_from_slice(s.as_bytes());
+            if self.cdr {
+                self.buf.push(0);
+            }
+            self
+        }
+    }
+
+    fn decode(schema: &Schema, wire: Wire, fields: &[&str], stamp: bool, data: &[u8]) -> Result<Sink, Fault> {
+        let values: Vec<String> = fields.iter().map(|f| f.to_string()).collect();
+        let plan = Plan::compile(schema, wire, &Wanted { values: &values, stamp }).expect("the paths resolve");
+        let mut sink = Sink { values: vec![f64::NAN; values.len()], stamp_ns: 0 };
+        plan.decode(data, &mut sink).map(|()| sink)
+    }
+
+    const ROS1_DEF: &str = "\
+Header header
+uint8 a
+string s
+float64[] xs
+int16[2] fixed
+Point p
+Point[] ps
+duration d
+int8 neg
+bool flag
+uint64 big
+================================================================================
+MSG: std_msgs/Header
+uint32 seq
+time stamp
+string frame_id
+================================================================================
+MSG: geometry_msgs/Point
+float32 x
+float32 y
+";
+
+    #[test]
+    fn ros1_values_are_packed_little_endian() {
+        let schema = parse("geometry_msgs/Thing", ROS1_DEF, Dialect::Ros1).unwrap();
+        let mut b = Bytes::ros1();
+        b.u32(7).u32(1_700_000_000).u32(250_000_000).string("base"); // header
+        b.u8(200).string("hello");
+        b.u32(3).f64(1.5).f64(-2.5).f64(4.0);
+        b.i16(-3).i16(9);
+        b.f32(0.25).f32(0.5);
+        b.u32(2).f32(1.0).f32(2.0).f32(3.0).f32(4.0);
+        b.i32(-2).i32(-500_000_000);
+        b.i8(-100).u8(1);
+        b.put(&(1u64 << 40).to_le_bytes());
+        let fields = [
+            "header.seq",
+            "a",
+            "xs[2]",
+            "fixed[1]",
+            "p.y",
+            "ps[1].x",
+            "d",
+            "neg",
+            "flag",
+            "big",
+            "header.stamp",
+            "xs[0]",
+        ];
+        let sink = decode(&schema, Wire::Ros1, &fields, true, &b.buf).unwrap();
+        assert_eq!(
+            sink.values,
+            [7.0, 200.0, 4.0, 9.0, 0.5, 3.0, -2.5, -100.0, 1.0, (1u64 << 40) as f64, 1_700_000_000.25, 1.5]
+        );
+        assert_eq!(sink.stamp_ns, 1_700_000_000_250_000_000);
+    }
+
+    const CDR_DEF: &str = "\
+uint8 a
+string s
+float64 x
+uint8 b
+Inner[] inners
+int64 big
+uint16[] shorts
+Inner[2] pair
+float32 f
+float64 after
+std_msgs/Empty nothing
+uint8 last
+================================================================================
+MSG: pkg/Inner
+uint8 tag
+float64 v
+================================================================================
+MSG: std_msgs/Empty
+";
+
+    fn cdr_message(be: bool, s: &str, shorts: &[u16]) -> Vec<u8> {
+        let mut b = Bytes::cdr(be);
+        b.u8(1).string(s).f64(2.5).u8(3);
+        b.u32(2).u8(10).f64(10.5).u8(11).f64(11.5);
+        b.i64(-(1 << 50));
+        b.u32(shorts.len() as u32);
+        for &v in shorts {
+            b.u16(v);
+        }
+        b.u8(20).f64(20.5).u8(21).f64(21.5);
+        b.f32(-0.75).f64(99.0);
+        b.u8(0); // the empty message's placeholder byte
+        b.u8(42);
+        b.buf
+    }
+
+    #[test]
+    fn cdr_aligns_each_primitive_whatever_the_string_before_it() {
+        let schema = parse("pkg/Outer", CDR_DEF, Dialect::Ros2).unwrap();
+        let fields =
+            ["x", "b", "inners[1].v", "inners[0].tag", "big", "pair[1].v", "pair[0].tag", "f", "after", "last"];
+        let want = [2.5, 3.0, 11.5, 10.0, -(1i64 << 50) as f64, 21.5, 20.0, -0.75, 99.0, 42.0];
+        for be in [false, true] {
+            // Strings of every length modulo 8 shift everything after them to every phase.
+            for s in ["", "a", "ab", "abc", "abcd", "abcde", "abcdef", "abcdefg"] {
+                for shorts in [&[][..], &[5], &[5, 6, 7]] {
+                    let data = cdr_message(be, s, shorts);
+                    let sink = decode(&schema, Wire::Cdr, &fields, false, &data).unwrap();
+                    assert_eq!(sink.values, want, "be {be}, string {s:?}, shorts {shorts:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn cdr_offsets_worked_by_hand() {
+        let schema = parse("a/B", "uint8 a\nfloat64 x\nstring s\nint32 y\n", Dialect::Ros2).unwrap();
+        // a at 0, padding 1..8, x at 8..16, length 3 at 16..20, "hi\0" at 20..23, padding 23, y at 24..28.
+        let mut data = vec![0x00, 0x01, 0x00, 0x00, 5, 0xEE, 0xEE, 0xEE, 0xEE, 0xEE, 0xEE, 0xEE];
+        data.extend_from_slice(&1.25f64.to_le_bytes());
+        data.extend_from_slice(&[3, 0, 0, 0, b'h', b'i', 0, 0xEE]);
+        data.extend_from_slice(&(-9i32).to_le_bytes());
+        let sink = decode(&schema, Wire::Cdr, &["a", "x", "y"], false, &data).unwrap();
+        assert_eq!(sink.values, [5.0, 1.25, -9.0]);
+    }
+
+    #[test]
+    fn ros2_times_are_seconds() {
+        let def = "std_msgs/Header header\nbuiltin_interfaces/Duration age\n";
+        let schema = parse("a/B", def, Dialect::Ros2).unwrap();
+        let mut b = Bytes::cdr(false);
+        b.i32(1_700_000_000).u32(5).string("map").i32(-1).u32(500_000_000);
+        let sink = decode(&schema, Wire::Cdr, &["age", "header.stamp"], true, &b.buf).unwrap();
+        // 5 ns is below what f64 resolves at Unix times; the stamp keeps it in nanoseconds.
+        assert_eq!(sink.values, [-0.5, 1.7e9]);
+        assert_eq!(sink.stamp_ns, 1_700_000_000_000_000_005);
+    }
+
+    #[test]
+    fn fixed_stretches_are_skipped_in_one_step() {
+        let schema = parse("a/B", "float64 a\nint32 b\nuint8 c\nfloat64 d\n", Dialect::Ros2).unwrap();
+        let values = ["d".to_string()];
+        let wanted = Wanted { values: &values, stamp: false };
+        let ros1 = Plan::compile(&schema, Wire::Ros1, &wanted).unwrap();
+        let read = Step::Read { prim: Prim::F64, align: 1, dests: vec![Dest::Value(0)].into() };
+        assert_eq!(*ros1.steps, [Step::Skip { align: 1, size: 13 }, read]);
+        let cdr = Plan::compile(&schema, Wire::Cdr, &wanted).unwrap();
+        let read = Step::Read { prim: Prim::F64, align: 8, dests: vec![Dest::Value(0)].into() };
+        assert_eq!(*cdr.steps, [Step::Skip { align: 8, size: 13 }, read]);
+    }
+
+    #[test]
+    fn decoding_stops_after_the_last_wanted_field() {
+        let schema = parse("a/B", "float64 a\nstring s\nfloat64[] tail\n", Dialect::Ros1).unwrap();
+        // Only `a` is there: the rest is never looked at.
+        let sink = decode(&schema, Wire::Ros1, &["a"], false, &3.0f64.to_le_bytes()).unwrap();
+        assert_eq!(sink.values, [3.0]);
+        let fault = decode(&schema, Wire::Ros1, &["tail[0]"], false, &3.0f64.to_le_bytes()).unwrap_err();
+        assert_eq!(fault, Fault::Short { need: 12, len: 8 });
+    }
+
+    #[test]
+    fn faults_say_what_is_wrong() {
+        let schema = parse("a/B", "float64[] xs\nfloat64 y\n", Dialect::Ros2).unwrap();
+        let mut b = Bytes::cdr(false);
+        b.u32(2).f64(1.0).f64(2.0).f64(3.0);
+        assert_eq!(
+            decode(&schema, Wire::Cdr, &["xs[2]"], false, &b.buf).unwrap_err(),
+            Fault::Index { value: 0, len: 2 }
+        );
+        assert_eq!(decode(&schema, Wire::Cdr, &["y", "xs[1]"], false, &b.buf).unwrap().values, [3.0, 2.0]);
+        // A count larger than the message.
+        let mut b = Bytes::cdr(false);
+        b.u32(1_000_000).f64(1.0);
+        let fault = decode(&schema, Wire::Cdr, &["y"], false, &b.buf).unwrap_err();
+        assert!(matches!(fault, Fault::Short { len: 20, .. }), "{fault:?}");
+        assert_eq!(decode(&schema, Wire::Cdr, &["y"], false, &[0, 1]).unwrap_err(), Fault::Short { need: 4, len: 2 });
+        let xcdr2 = [0x00, 0x07, 0, 0, 0, 0, 0, 0];
+        let Fault::Other(reason) = decode(&schema, Wire::Cdr, &["y"], false, &xcdr2).unwrap_err() else { panic!() };
+        assert!(reason.contains("0x0007") && reason.contains("XCDR1"), "{reason}");
+    }
+
+    #[test]
+    fn paths_resolve_to_numbers_or_say_why_not() {
+        let schema = parse("geometry_msgs/Thing", ROS1_DEF, Dialect::Ros1).unwrap();
+        let resolve_str = |p: &str| FieldPath::parse(p).ok_or(PathError::NoField).and_then(|p| resolve(&schema, &p));
+        assert!(resolve_str("ps[3].y").is_ok());
+        for bad in ["nope", "a[0]", "p.z", "ps.x", "header.stamp.sec", "xs[-1]", "xs[]", "", "a.", "s.x"] {
+            assert_eq!(resolve_str(bad).unwrap_err(), PathError::NoField, "{bad}");
+        }
+        let not_numeric = |p: &str| match resolve_str(p).unwrap_err() {
+            PathError::NotNumeric(found) => found,
+            e => panic!("{p}: {e:?}"),
+        };
+        assert_eq!(not_numeric("s"), "a string");
+        assert_eq!(not_numeric("p"), "a message (geometry_msgs/Point)");
+        assert_eq!(not_numeric("xs"), "an array (float64[]); name one element, e.g. `xs[0]`");
+        assert_eq!(not_numeric("fixed"), "an array (int16[2]); name one element, e.g. `fixed[0]`");
+        assert_eq!(
+            numeric_paths(&schema),
+            [
+                "header.seq",
+                "header.stamp",
+                "a",
+                "xs[i]",
+                "fixed[i]",
+                "p.x",
+                "p.y",
+                "ps[i].x",
+                "ps[i].y",
+                "d",
+                "neg",
+                "flag",
+                "big"
+            ]
+        );
+    }
+
+    #[test]
+    fn fields_before_a_wstring_read_and_fields_after_it_fail_when_reached() {
+        let schema = parse("a/B", "float64 x\nwstring w\nfloat64 y\n", Dialect::Ros2).unwrap();
+        let mut b = Bytes::cdr(false);
+        b.f64(1.5).u32(0).f64(2.5);
+        assert_eq!(decode(&schema, Wire::Cdr, &["x"], false, &b.buf).unwrap().values, [1.5]);
+        let Fault::Other(reason) = decode(&schema, Wire::Cdr, &["y"], false, &b.buf).unwrap_err() else { panic!() };
+        assert!(reason.contains("wstring"), "{reason}");
+    }
+
+    #[test]
+    fn seconds_keep_nanoseconds_of_unix_times() {
+        let base = seconds(1_700_000_000_000_000_000);
+        assert_eq!(base, 1.7e9);
+        // f64 resolves 0.24 µs at 1.7e9 s; converting the nanoseconds apart keeps that much.
+        assert!((seconds(1_700_000_000_000_001_000) - base - 1e-6).abs() < 2.4e-7);
+        assert_eq!(seconds(-500_000_000), -0.5);
     }
 }

@@ -9,9 +9,10 @@ use std::path::Path;
 use rosbag::record_types::Connection;
 use rosbag::{ChunkRecord, IndexRecord, MessageRecord, RosBag};
 
+use super::collect::{Collector, Decoder, Definition};
 use super::msgdef::Dialect;
 use super::plan::Wire;
-use super::{describe_topics, BagError, Collector, Decoder, Definition, FieldRequest, Series, TopicInfo};
+use super::{describe_topics, BagError, FieldRequest, Series, TopicInfo};
 
 const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
 
@@ -79,9 +80,14 @@ fn check_header(file: &Path) -> Result<(), BagError> {
         Some(0) => Err(format(file, "has no index: the recording did not finish (`rosbag reindex` rebuilds it)")),
         Some(pos) if pos > len => Err(format(
             file,
-            format!("is truncated: its index should start at byte {pos}, but the file has {len} bytes"),
+            format!(
+                "is truncated: its index should start at byte {pos}, but the file has {len} bytes (`rosbag reindex` \
+                 recovers the complete chunks)"
+            ),
         )),
-        Some(pos) if pos < records_start => Err(format(file, format!("is corrupt: its index position {pos} lies inside the header"))),
+        Some(pos) if pos < records_start => {
+            Err(format(file, format!("is corrupt: its index position {pos} lies inside the header")))
+        }
         Some(_) => Ok(()),
     }
 }

@@ -1,4 +1,4 @@
-//! `Layout`: what every stage knows of a robot, simulated or declared in the spec — its name, its state and input
+//! `Robot`: what every stage knows of a robot, simulated or declared in the spec — its name, its state and input
 //! signals with units, their bounds, and which states wrap around (angles measured modulo 2π).
 
 use super::dynamics::{Bounds, Plant};
@@ -12,7 +12,7 @@ pub struct SignalInfo {
 
 /// A robot's signals and bounds, owned (a declared robot's names come from the spec).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Layout {
+pub struct Robot {
     pub name: String,
     pub states: Vec<SignalInfo>,
     pub inputs: Vec<SignalInfo>,
@@ -23,8 +23,8 @@ pub struct Layout {
     pub interest: Vec<usize>,
 }
 
-impl Layout {
-    /// The layout of a simulated plant: no state wraps, and the states of interest are its angles (unit rad), which
+impl Robot {
+    /// The robot of a simulated plant: no state wraps, and the states of interest are its angles (unit rad), which
     /// is what the paper's IAE measures.
     pub fn of(plant: &dyn Plant) -> Self {
         let info = |s: &[super::Signal]| -> Vec<SignalInfo> {
@@ -92,18 +92,18 @@ mod tests {
 
     #[test]
     fn simulated_plants_give_their_signals_and_angles_of_interest() {
-        let g = Layout::of(&Grub::default());
+        let g = Robot::of(&Grub::default());
         assert_eq!((g.name.as_str(), g.state_dim(), g.input_dim()), ("grub", 8, 4));
         assert_eq!(g.interest.iter().map(|&i| g.states[i].name.as_str()).collect::<Vec<_>>(), ["u", "v"]);
         assert_eq!(g.bounds, *Grub::default().bounds());
-        let p = Layout::of(&Pendulum::default());
+        let p = Robot::of(&Pendulum::default());
         assert_eq!(p.state_names(), ["theta_dot", "theta"].map(String::from));
     }
 
     #[test]
     fn wrapped_differences_take_the_short_way_round() {
         use std::f64::consts::PI;
-        let mut l = Layout::of(&Pendulum::default());
+        let mut l = Robot::of(&Pendulum::default());
         l.wraps = vec![false, true];
         assert!((l.difference(1, 3.0, -3.0) - (6.0 - 2.0 * PI)).abs() < 1e-12);
         assert_eq!(l.difference(0, 3.0, -3.0), 6.0);

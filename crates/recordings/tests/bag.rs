@@ -1,0 +1,656 @@
+//! The bag readers against files written by an independent writer, the Python package `rosbags`
+//! (`tests/data/make-reader-bags.py`). The expected values are recomputed here from the same formulas.
+
+use std::path::{Path, PathBuf};
+
+use moldy_recordings::bag::{read_fields, topics, BagError, FieldRequest, Series, Stamp, TopicInfo};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/readers").join(name)
+}
+
+// --- What make-reader-bags.py wrote, as functions of the message index k (mirrors the script) --------------------
+const T0: i64 = 1_700_000_000 * 1_000_000_000;
+const N_ARRAY: i64 = 200;
+const N_JOINTS: i64 = 200;
+const N_ARM: i64 = 60;
+
+fn t_array(k: i64) -> i64 {
+    T0 + k * 10_000_000
+}
+fn t_joints(k: i64) -> i64 {
+    T0 + 3_000_000 + k * 10_000_000
+}
+fn stamp_joints(k: i64) -> i64 {
+    t_joints(if k == 5 { 4 } else { k }) - 2_000_123
+}
+fn t_arm(k: i64) -> i64 {
+    T0 + 5_000_000 + k * 20_000_000
+}
+fn stamp_arm(k: i64) -> i64 {
+    t_arm(k) - 1_000_000
+}
+
+/// Seconds from nanoseconds, whole seconds apart so that the nanoseconds survive in f64.
+fn secs(ns: i64) -> f64 {
+    (ns / 1_000_000_000) as f64 + (ns % 1_000_000_000) as f64 * 1e-9
+}
+
+fn req(topic: &str, field: &str) -> FieldRequest {
+    FieldRequest::new(topic, field)
+}
+
+fn read(name: &str, requests: &[FieldRequest]) -> Vec<Series> {
+    read_fields(&fixture(name), requests).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn err(name: &str, requests: &[FieldRequest]) -> BagError {
+    match read_fields(&fixture(name), requests) {
+        Ok(_) => panic!("{name}: {requests:?} should fail"),
+        Err(e) => e,
+    }
+}
+
+fn assert_series(s: &Series, t: impl Fn(i64) -> i64, v: impl Fn(i64) -> f64, ks: impl Iterator<Item = i64>) {
+    let ks: Vec<i64> = ks.collect();
+    let want_t: Vec<f64> = ks.iter().map(|&k| secs(t(k))).collect();
+    let want_v: Vec<f64> = ks.iter().map(|&k| v(k)).collect();
+    assert_eq!(s.t, want_t);
+    assert_eq!(s.v, want_v);
+}
+
+/// The fields asked of both good bags; the ROS 1 bag also has `header.seq`.
+fn good_requests() -> Vec<FieldRequest> {
+    vec![
+        req("/array", "data[0]"),
+        req("/array", "data[3]"),
+        req("/joint_states", "position[1]"),
+        req("/joint_states", "velocity[2]"),
+        req("/joint_states", "position[2]").with_stamp(Stamp::Header),
+        req("/joint_states", "header.stamp"),
+        req("/arm", "mode"),
+        req("/arm", "joints[0].angle"),
+        req("/arm", "joints[0].limits[1]"),
+        req("/arm", "pressure[2]"),
+        req("/arm", "count"),
+        req("/arm", "gain"),
+        req("/arm", "segments[1].length"),
+        req("/arm", "segments[1].pressure_2"),
+        req("/arm", "segments[0].id"),
+        req("/arm", "ticks"),
+        req("/arm", "ok").with_stamp(Stamp::Header),
+    ]
+}
+
+fn check_good(series: &[Series]) {
+    let arm = 0..N_ARM;
+    let kf = |k: i64| k as f64;
+    assert_series(&series[0], t_array, |k| kf(k) * 0.5, 0..N_ARRAY);
+    assert_series(&series[1], t_array, |k| kf(k) * 0.5 + 3.0, 0..N_ARRAY);
+    assert_series(&series[2], t_joints, |k| kf(k) * 0.25 + 1.0, 0..N_JOINTS);
+    assert_series(&series[3], t_joints, |k| kf(k) * 0.125, 0..N_JOINTS);
+    // Header stamps: message 5 repeats message 4's stamp, so it is dropped and counted.
+    assert_series(&series[4], stamp_joints, |k| kf(k) * 0.25 + 2.0, (0..N_JOINTS).filter(|&k| k != 5));
+    assert_eq!(series[4].repeated, 1);
+    assert_eq!(series[2].repeated, 0);
+    assert_series(&series[5], t_joints, |k| secs(stamp_joints(k)), 0..N_JOINTS);
+    assert_series(&series[6], t_arm, |k| (k % 3) as f64, arm.clone());
+    assert_series(&series[7], t_arm, kf, arm.clone());
+    assert_series(&series[8], t_arm, |_| 0.0, arm.clone());
+    assert_series(&series[9], t_arm, |k| kf(k) * 0.5 + 2.0, arm.clone());
+    assert_series(&series[10], t_arm, |k| kf(k) - 30.0, arm.clone());
+    assert_series(&series[11], t_arm, |k| kf(k) * 1.5, arm.clone());
+    assert_series(&series[12], t_arm, |k| kf(k) / 4.0 + 1.0, arm.clone());
+    assert_series(&series[13], t_arm, |k| kf(k) * 0.25, arm.clone());
+    assert_series(&series[14], t_arm, |_| 0.0, arm.clone());
+    assert_series(&series[15], t_arm, |k| (k * 1_000_000_000_000 - 7) as f64, arm.clone());
+    assert_series(&series[16], stamp_arm, |k| f64::from(k % 2 == 0), arm);
+}
+
+#[test]
+fn ros1_bag_values_match_what_rosbags_wrote() {
+    let mut requests = good_requests();
+    requests.push(req("/joint_states", "header.seq"));
+    let series = read("ros1.bag", &requests);
+    check_good(&series);
+    assert_series(&series[series.len() - 1], t_joints, |k| k as f64, 0..N_JOINTS);
+}
+
+#[test]
+fn ros2_mcap_values_match_what_rosbags_wrote() {
+    check_good(&read("ros2.mcap", &good_requests()));
+}
+
+#[test]
+fn ros1_and_ros2_bags_give_the_same_series() {
+    let requests = good_requests();
+    assert_eq!(read("ros1.bag", &requests), read("ros2.mcap", &requests));
+}
+
+#[test]
+fn ros1_encoding_and_big_endian_cdr_inside_mcap() {
+    let arm: Vec<FieldRequest> = good_requests().into_iter().filter(|r| r.topic == "/arm").collect();
+    let from_bag = read("ros1.bag", &arm);
+    assert_eq!(read("ros1-in-mcap.mcap", &arm), from_bag);
+    let be: Vec<FieldRequest> = arm.iter().map(|r| FieldRequest { topic: "/arm_be".into(), ..r.clone() }).collect();
+    assert_eq!(read("ros1-in-mcap.mcap", &be), from_bag);
+    let joints = [req("/joint_states", "position[1]"), req("/joint_states", "header.seq")];
+    assert_eq!(read("ros1-in-mcap.mcap", &joints), read("ros1.bag", &joints));
+}
+
+#[test]
+fn header_and_receive_stamps_differ_by_what_the_writer_put_in() {
+    let s = read("ros2.mcap", &[req("/arm", "gain"), req("/arm", "gain").with_stamp(Stamp::Header)]);
+    assert_eq!(s[0].v, s[1].v);
+    for (receive, header) in s[0].t.iter().zip(&s[1].t) {
+        assert!((receive - header - 1e-3).abs() < 1e-6, "{receive} - {header}");
+    }
+}
+
+#[test]
+fn requests_come_back_in_order_with_duplicates() {
+    let requests = [req("/arm", "gain"), req("/array", "data[1]"), req("/arm", "gain")];
+    let s = read("ros1.bag", &requests);
+    assert_eq!(s.len(), 3);
+    assert_eq!(s[0], s[2]);
+    assert_eq!(s[1].v[2], 2.0);
+    assert!(read("ros1.bag", &[]).is_empty());
+}
+
+#[test]
+fn topics_list_types_and_counts() {
+    let want = |arm: &str, array: &str, joints: &str| {
+        vec![
+            TopicInfo { topic: "/arm".into(), type_name: arm.into(), messages: N_ARM as u64 },
+            TopicInfo { topic: "/array".into(), type_name: array.into(), messages: N_ARRAY as u64 },
+            TopicInfo { topic: "/joint_states".into(), type_name: joints.into(), messages: N_JOINTS as u64 },
+        ]
+    };
+    assert_eq!(
+        topics(&fixture("ros1.bag")).unwrap(),
+        want("rad_msgs/BellowsArmState", "std_msgs/Float64MultiArray", "sensor_msgs/JointState")
+    );
+    assert_eq!(
+        topics(&fixture("ros2.mcap")).unwrap(),
+        want("rad_msgs/msg/BellowsArmState", "std_msgs/msg/Float64MultiArray", "sensor_msgs/msg/JointState")
+    );
+    // Without a summary section the counts come from reading the messages.
+    let hand = topics(&fixture("ros1-in-mcap.mcap")).unwrap();
+    let counts: Vec<(&str, u64)> = hand.iter().map(|t| (t.topic.as_str(), t.messages)).collect();
+    assert_eq!(counts, [("/arm", N_ARM as u64), ("/arm_be", N_ARM as u64), ("/joint_states", N_JOINTS as u64)]);
+}
+
+#[test]
+fn a_rosbag2_directory_reads_as_its_mcap_file() {
+    let dir = std::env::temp_dir().join(format!("moldy-bag-dir-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(fixture("ros2.mcap"), dir.join("run_0.mcap")).unwrap();
+    let requests = [req("/array", "data[2]")];
+    let got = read_fields(&dir, &requests).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(got, read("ros2.mcap", &requests));
+}
+
+/// Every error variant, from a file that provokes it: (file, requests, variant check, message parts).
+#[test]
+fn errors_name_file_topic_field_and_time() {
+    let not_a_bag = std::env::temp_dir().join(format!("moldy-not-a-bag-{}.bag", std::process::id()));
+    std::fs::write(&not_a_bag, b"hello, not a bag").unwrap();
+    let not_mcap = std::env::temp_dir().join(format!("moldy-not-mcap-{}.mcap", std::process::id()));
+    std::fs::write(&not_mcap, b"#ROSBAG V2.0\n").unwrap();
+    type Check = fn(&BagError) -> bool;
+    let t_arm0 = secs(t_arm(0)).to_string();
+    let t_back = secs(T0 + 2_500_000_000).to_string();
+    let t_prev = secs(T0 + 3_000_000_000).to_string();
+    let t_nan = secs(T0 + 300_000_000).to_string();
+    let t_short = secs(T0).to_string();
+    let cases: Vec<(PathBuf, Vec<FieldRequest>, Check, Vec<&str>)> = vec![
+        (fixture("missing.bag"), vec![req("/x", "data")], |e| matches!(e, BagError::Io { .. }), vec!["missing.bag"]),
+        (fixture("make-reader-bags.py"), vec![], |e| matches!(e, BagError::Format { .. }), vec![".bag", ".mcap"]),
+        (not_a_bag.clone(), vec![], |e| matches!(e, BagError::Format { .. }), vec!["not a ROS 1 bag"]),
+        (not_mcap.clone(), vec![], |e| matches!(e, BagError::Format { .. }), vec!["not an MCAP file"]),
+        (
+            fixture("truncated.bag"),
+            vec![req("/arm", "gain")],
+            |e| matches!(e, BagError::Format { .. }),
+            vec!["truncated.bag", "is truncated"],
+        ),
+        (
+            fixture("truncated.mcap"),
+            vec![req("/arm", "gain")],
+            |e| matches!(e, BagError::Format { .. }),
+            vec!["truncated.mcap", "truncated"],
+        ),
+        (
+            fixture("ros1.bag"),
+            vec![req("/arm", "gain"), req("/nope", "data[0]")],
+            |e| matches!(e, BagError::NoTopic { topic, .. } if topic == "/nope"),
+            vec!["ros1.bag", "/nope", "/arm (rad_msgs/BellowsArmState)", "/joint_states (sensor_msgs/JointState)"],
+        ),
+        (
+            fixture("ros2.mcap"),
+            vec![req("/nope", "data[0]")],
+            |e| matches!(e, BagError::NoTopic { .. }),
+            vec!["ros2.mcap", "/nope", "/array (std_msgs/msg/Float64MultiArray)"],
+        ),
+        (
+            fixture("ros1-in-mcap.mcap"),
+            vec![req("/nope", "data[0]")],
+            |e| matches!(e, BagError::NoTopic { .. }),
+            vec!["/nope", "/arm_be (rad_msgs/msg/BellowsArmState)"],
+        ),
+        (
+            fixture("ros1.bag"),
+            vec![req("/joint_states", "pos[0]")],
+            |e| matches!(e, BagError::NoField { type_name, .. } if type_name == "sensor_msgs/JointState"),
+            vec!["ros1.bag", "/joint_states", "pos[0]", "header.seq", "header.stamp", "position[i]", "effort[i]"],
+        ),
+        (
+            fixture("ros2.mcap"),
+            vec![req("/arm", "joints[0].angel")],
+            |e| matches!(e, BagError::NoField { .. }),
+            vec!["joints[0].angel", "joints[i].angle", "joints[i].limits[i]", "segments[i].pressure_1", "raw[i]"],
+        ),
+        (
+            fixture("ros2.mcap"),
+            vec![req("/array", "data")],
+            |e| matches!(e, BagError::NotNumeric { .. }),
+            vec!["ros2.mcap", "/array", "`data`", "array", "data[0]"],
+        ),
+        (
+            fixture("ros1.bag"),
+            vec![req("/joint_states", "header.frame_id")],
+            |e| matches!(e, BagError::NotNumeric { .. }),
+            vec!["header.frame_id", "a string"],
+        ),
+        (
+            fixture("ros1.bag"),
+            vec![req("/arm", "segments[0]")],
+            |e| matches!(e, BagError::NotNumeric { .. }),
+            vec!["segments[0]", "a message (rad_msgs/Segment)"],
+        ),
+        (
+            fixture("ros2.mcap"),
+            vec![req("/arm", "raw[0]")],
+            |e| matches!(e, BagError::IndexOutOfRange { len: 0, .. }),
+            vec!["ros2.mcap", "/arm", "raw[0]", &t_arm0, "0 elements"],
+        ),
+        (
+            fixture("ros1.bag"),
+            vec![req("/arm", "pressure[3]")],
+            |e| matches!(e, BagError::IndexOutOfRange { len: 3, .. }),
+            vec!["pressure[3]", "3 elements"],
+        ),
+        (
+            fixture("problems.mcap"),
+            vec![req("/raw", "data")],
+            |e| matches!(e, BagError::NoDefinition { .. }),
+            vec!["problems.mcap", "/raw", "no message definition"],
+        ),
+        (
+            fixture("problems.mcap"),
+            vec![req("/empty", "data")],
+            |e| matches!(e, BagError::NoDefinition { type_name, .. } if type_name == "std_msgs/msg/Float64"),
+            vec!["/empty", "std_msgs/msg/Float64"],
+        ),
+        (
+            fixture("problems.mcap"),
+            vec![req("/broken", "x")],
+            |e| matches!(e, BagError::BadDefinition { .. }),
+            vec!["/broken", "rad_msgs/msg/Broken", "rad_msgs/Missing"],
+        ),
+        (
+            fixture("problems.mcap"),
+            vec![req("/json", "data")],
+            |e| matches!(e, BagError::BadDefinition { .. }),
+            vec!["/json", "json"],
+        ),
+        (
+            fixture("problems.mcap"),
+            vec![req("/short", "b")],
+            |e| matches!(e, BagError::Decode { .. }),
+            vec!["problems.mcap", "/short", &t_short, "has 12 bytes", "at least 20"],
+        ),
+        (
+            fixture("backwards.bag"),
+            vec![req("/x", "data")],
+            |e| matches!(e, BagError::Backwards { .. }),
+            vec!["backwards.bag", "/x", "receive stamp", &t_back, &t_prev],
+        ),
+        (
+            fixture("nan.mcap"),
+            vec![req("/x", "data")],
+            |e| matches!(e, BagError::NotFinite { .. }),
+            vec!["nan.mcap", "/x", "`data`", "NaN", &t_nan],
+        ),
+        (
+            fixture("ros2.mcap"),
+            vec![req("/array", "data[0]").with_stamp(Stamp::Header)],
+            |e| matches!(e, BagError::NoField { field, .. } if field == "header.stamp"),
+            vec!["/array", "header.stamp", "layout.dim[i].size"],
+        ),
+    ];
+    for (file, requests, check, parts) in cases {
+        let e = match read_fields(&file, &requests) {
+            Ok(_) => panic!("{}: {requests:?} should fail", file.display()),
+            Err(e) => e,
+        };
+        let message = e.to_string();
+        assert!(check(&e), "{}: unexpected error {e:?}", file.display());
+        for part in parts {
+            assert!(message.contains(part), "{message:?} should contain {part:?}");
+        }
+    }
+    std::fs::remove_file(not_a_bag).unwrap();
+    std::fs::remove_file(not_mcap).unwrap();
+}
+
+#[test]
+fn the_readable_parts_of_a_bad_file_still_read() {
+    // Topics next to the bad ones decode; fields before a message's missing part decode.
+    let s = read("problems.mcap", &[req("/short", "a")]);
+    assert_eq!(s[0].v, [0.5, 1.5, 2.5]);
+    let s = read("backwards.bag", &[]);
+    assert!(s.is_empty());
+    // Backwards stops at the offending message; the repeat before it was dropped first.
+    match err("backwards.bag", &[req("/x", "data")]) {
+        BagError::Backwards { time, previous, .. } => {
+            assert_eq!((time, previous), (secs(T0 + 2_500_000_000), secs(T0 + 3_000_000_000)))
+        }
+        e => panic!("{e}"),
+    }
+}
+
+#[test]
+fn topics_of_bad_files() {
+    assert!(matches!(topics(&fixture("truncated.bag")), Err(BagError::Format { .. })));
+    let problems = topics(&fixture("problems.mcap")).unwrap();
+    let names: Vec<(&str, &str)> = problems.iter().map(|t| (t.topic.as_str(), t.type_name.as_str())).collect();
+    assert_eq!(
+        names,
+        [
+            ("/broken", "rad_msgs/msg/Broken"),
+            ("/empty", "std_msgs/msg/Float64"),
+            ("/json", ""),
+            ("/raw", ""),
+            ("/short", "test_msgs/msg/Pair")
+        ]
+    );
+}
+
+/// A large synthetic ROS 1 bag, written here in the bag format (uncompressed chunks of ~1 MiB), read untimed: the
+/// lead times it. `cargo test --release -p moldy-recordings -- --ignored --nocapture many_messages`
+#[test]
+#[ignore]
+fn many_messages() {
+    let path = std::env::temp_dir().join(format!("moldy-many-{}.bag", std::process::id()));
+    let n = synthetic::write_ros1(&path, 180_000);
+    let requests = [
+        req("/imu", "data[0]"),
+        req("/imu", "data[2]"),
+        req("/joints", "position[1]"),
+        req("/joints", "velocity[0]").with_stamp(Stamp::Header),
+        req("/cmd", "data"),
+    ];
+    let start = std::time::Instant::now();
+    let series = read_fields(&path, &requests).unwrap();
+    eprintln!("ROS 1 bag, {n} messages over 3 topics: {:?}", start.elapsed());
+    assert_eq!(series[0].v.len(), 180_000);
+    assert_eq!(series[4].v.len(), 180_000);
+    std::fs::remove_file(&path).unwrap();
+
+    let path = std::env::temp_dir().join(format!("moldy-many-{}.mcap", std::process::id()));
+    let n = synthetic::write_mcap(&path, 180_000);
+    let start = std::time::Instant::now();
+    let mcap = read_fields(&path, &requests).unwrap();
+    eprintln!("MCAP bag (zstd), {n} messages over 3 topics: {:?}", start.elapsed());
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(mcap, series);
+}
+
+mod synthetic {
+    //! A minimal ROS 1 bag writer (format 2.0, uncompressed chunks), for the untimed size test only.
+    use std::io::Write;
+    use std::path::Path;
+
+    fn field(out: &mut Vec<u8>, name: &str, value: &[u8]) {
+        out.extend_from_slice(&((name.len() + 1 + value.len()) as u32).to_le_bytes());
+        out.extend_from_slice(name.as_bytes());
+        out.push(b'=');
+        out.extend_from_slice(value);
+    }
+
+    fn record(out: &mut Vec<u8>, header: &[u8], data: &[u8]) {
+        out.extend_from_slice(&(header.len() as u32).to_le_bytes());
+        out.extend_from_slice(header);
+        out.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        out.extend_from_slice(data);
+    }
+
+    fn time(ns: u64) -> [u8; 8] {
+        let mut b = [0u8; 8];
+        b[..4].copy_from_slice(&((ns / 1_000_000_000) as u32).to_le_bytes());
+        b[4..].copy_from_slice(&((ns % 1_000_000_000) as u32).to_le_bytes());
+        b
+    }
+
+    const TOPICS: [(&str, &str, &str); 3] = [
+        ("/imu", "std_msgs/Float64MultiArray", "std_msgs/MultiArrayLayout layout\nfloat64[] data\n================================================================================\nMSG: std_msgs/MultiArrayLayout\nstd_msgs/MultiArrayDimension[] dim\nuint32 data_offset\n================================================================================\nMSG: std_msgs/MultiArrayDimension\nstring label\nuint32 size\nuint32 stride\n"),
+        ("/joints", "sensor_msgs/JointState", "Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n================================================================================\nMSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n"),
+        ("/cmd", "std_msgs/Float64", "float64 data\n"),
+    ];
+
+    fn connection(out: &mut Vec<u8>, id: u32) {
+        let (topic, ty, def) = TOPICS[id as usize];
+        let mut h = Vec::new();
+        field(&mut h, "op", &[7]);
+        field(&mut h, "conn", &id.to_le_bytes());
+        field(&mut h, "topic", topic.as_bytes());
+        let mut d = Vec::new();
+        field(&mut d, "topic", topic.as_bytes());
+        field(&mut d, "type", ty.as_bytes());
+        field(&mut d, "md5sum", b"00000000000000000000000000000000");
+        field(&mut d, "message_definition", def.as_bytes());
+        record(out, &h, &d);
+    }
+
+    fn payload(id: u32, k: u64, ns: u64) -> Vec<u8> {
+        let mut p = Vec::new();
+        let f = |p: &mut Vec<u8>, v: f64| p.extend_from_slice(&v.to_le_bytes());
+        match id {
+            0 => {
+                p.extend_from_slice(&1u32.to_le_bytes());
+                p.extend_from_slice(&1u32.to_le_bytes());
+                p.push(b'x');
+                p.extend_from_slice(&3u32.to_le_bytes());
+                p.extend_from_slice(&3u32.to_le_bytes());
+                p.extend_from_slice(&0u32.to_le_bytes());
+                p.extend_from_slice(&3u32.to_le_bytes());
+                for j in 0..3 {
+                    f(&mut p, k as f64 + j as f64);
+                }
+            }
+            1 => {
+                p.extend_from_slice(&(k as u32).to_le_bytes());
+                p.extend_from_slice(&time(ns - 1_000_000));
+                p.extend_from_slice(&4u32.to_le_bytes());
+                p.extend_from_slice(b"base");
+                p.extend_from_slice(&2u32.to_le_bytes());
+                for name in ["j0", "j1"] {
+                    p.extend_from_slice(&2u32.to_le_bytes());
+                    p.extend_from_slice(name.as_bytes());
+                }
+                for _ in 0..3 {
+                    p.extend_from_slice(&2u32.to_le_bytes());
+                    f(&mut p, k as f64);
+                    f(&mut p, -(k as f64));
+                }
+            }
+            _ => f(&mut p, k as f64 * 0.5),
+        }
+        p
+    }
+
+    /// Writes `per_topic` messages on each of 3 topics; returns the message count.
+    pub fn write_ros1(path: &Path, per_topic: u64) -> u64 {
+        let t0 = 1_700_000_000_000_000_000u64;
+        let mut file = b"#ROSBAG V2.0\n".to_vec();
+        let header_at = file.len();
+        let mut chunk = Vec::new();
+        let mut chunk_infos: Vec<(u64, u64, u64, [u32; 3])> = Vec::new();
+        let mut counts = [0u32; 3];
+        let (mut start, mut end) = (u64::MAX, 0);
+        // Bag header placeholder, padded to 4096 bytes as rosbag does.
+        let placeholder = bag_header(0, 3, 0);
+        file.extend_from_slice(&placeholder);
+        let flush = |file: &mut Vec<u8>,
+                     chunk: &mut Vec<u8>,
+                     infos: &mut Vec<(u64, u64, u64, [u32; 3])>,
+                     counts: &mut [u32; 3],
+                     start: &mut u64,
+                     end: &mut u64| {
+            let pos = file.len() as u64;
+            let mut h = Vec::new();
+            field(&mut h, "op", &[5]);
+            field(&mut h, "compression", b"none");
+            field(&mut h, "size", &(chunk.len() as u32).to_le_bytes());
+            record(file, &h, chunk);
+            infos.push((pos, *start, *end, *counts));
+            chunk.clear();
+            *counts = [0; 3];
+            (*start, *end) = (u64::MAX, 0);
+        };
+        for id in 0..3 {
+            connection(&mut chunk, id);
+        }
+        for k in 0..per_topic {
+            for id in 0..3u32 {
+                let ns = t0 + k * 10_000_000 + u64::from(id) * 1_000_000;
+                let mut h = Vec::new();
+                field(&mut h, "op", &[2]);
+                field(&mut h, "conn", &id.to_le_bytes());
+                field(&mut h, "time", &time(ns));
+                record(&mut chunk, &h, &payload(id, k, ns));
+                counts[id as usize] += 1;
+                start = start.min(ns);
+                end = end.max(ns);
+            }
+            if chunk.len() > 1 << 20 {
+                flush(&mut file, &mut chunk, &mut chunk_infos, &mut counts, &mut start, &mut end);
+            }
+        }
+        if !chunk.is_empty() {
+            flush(&mut file, &mut chunk, &mut chunk_infos, &mut counts, &mut start, &mut end);
+        }
+        let index_pos = file.len() as u64;
+        for id in 0..3 {
+            connection(&mut file, id);
+        }
+        for (pos, start, end, counts) in &chunk_infos {
+            let mut h = Vec::new();
+            field(&mut h, "op", &[6]);
+            field(&mut h, "ver", &1u32.to_le_bytes());
+            field(&mut h, "chunk_pos", &pos.to_le_bytes());
+            field(&mut h, "start_time", &time(*start));
+            field(&mut h, "end_time", &time(*end));
+            field(&mut h, "count", &3u32.to_le_bytes());
+            let mut d = Vec::new();
+            for (id, c) in counts.iter().enumerate() {
+                d.extend_from_slice(&(id as u32).to_le_bytes());
+                d.extend_from_slice(&c.to_le_bytes());
+            }
+            record(&mut file, &h, &d);
+        }
+        let header = bag_header(index_pos, 3, chunk_infos.len() as u32);
+        file[header_at..header_at + header.len()].copy_from_slice(&header);
+        std::fs::File::create(path).unwrap().write_all(&file).unwrap();
+        per_topic * 3
+    }
+
+    /// The same messages as CDR in an MCAP file, written by the `mcap` crate (zstd chunks).
+    pub fn write_mcap(path: &Path, per_topic: u64) -> u64 {
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+        let mut w = mcap::Writer::new(file).unwrap();
+        let defs = [
+            ("std_msgs/msg/Float64MultiArray", TOPICS[0].2),
+            ("sensor_msgs/msg/JointState", "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n================================================================================\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"),
+            ("std_msgs/msg/Float64", TOPICS[2].2),
+        ];
+        let mut channels = Vec::new();
+        for (i, (ty, def)) in defs.iter().enumerate() {
+            let schema = w.add_schema(ty, "ros2msg", def.as_bytes()).unwrap();
+            channels.push(w.add_channel(schema, TOPICS[i].0, "cdr", &Default::default()).unwrap());
+        }
+        let t0 = 1_700_000_000_000_000_000u64;
+        for k in 0..per_topic {
+            for id in 0..3u32 {
+                let ns = t0 + k * 10_000_000 + u64::from(id) * 1_000_000;
+                let header = mcap::records::MessageHeader {
+                    channel_id: channels[id as usize],
+                    sequence: k as u32,
+                    log_time: ns,
+                    publish_time: ns,
+                };
+                w.write_to_known_channel(&header, &cdr_payload(id, k, ns)).unwrap();
+            }
+        }
+        w.finish().unwrap();
+        per_topic * 3
+    }
+
+    fn cdr_payload(id: u32, k: u64, ns: u64) -> Vec<u8> {
+        // Offsets counted from after the 4-byte header; every value below lands aligned by construction.
+        let mut p = vec![0, 1, 0, 0];
+        let f = |p: &mut Vec<u8>, v: f64| p.extend_from_slice(&v.to_le_bytes());
+        let u = |p: &mut Vec<u8>, v: u32| p.extend_from_slice(&v.to_le_bytes());
+        match id {
+            0 => {
+                u(&mut p, 1); // one dimension
+                u(&mut p, 2);
+                p.extend_from_slice(b"x\0\0\0"); // "x" + NUL, padded to 4
+                u(&mut p, 3);
+                u(&mut p, 3);
+                u(&mut p, 0); // data_offset
+                u(&mut p, 3); // data count at offset 24; data at 32 after padding
+                u(&mut p, 0xEEEE_EEEE);
+                for j in 0..3 {
+                    f(&mut p, k as f64 + j as f64);
+                }
+            }
+            1 => {
+                let stamp = ns - 1_000_000;
+                u(&mut p, (stamp / 1_000_000_000) as u32);
+                u(&mut p, (stamp % 1_000_000_000) as u32);
+                u(&mut p, 5);
+                p.extend_from_slice(b"base\0\0\0\0"); // to offset 20
+                u(&mut p, 2);
+                for name in ["j0", "j1"] {
+                    u(&mut p, 3);
+                    p.extend_from_slice(name.as_bytes());
+                    p.extend_from_slice(b"\0\0"); // NUL and padding
+                }
+                // offset 40: three sequences of two float64
+                for _ in 0..3 {
+                    u(&mut p, 2);
+                    u(&mut p, 0xEEEE_EEEE);
+                    f(&mut p, k as f64);
+                    f(&mut p, -(k as f64));
+                }
+            }
+            _ => f(&mut p, k as f64 * 0.5),
+        }
+        p
+    }
+
+    fn bag_header(index_pos: u64, conns: u32, chunks: u32) -> Vec<u8> {
+        let mut h = Vec::new();
+        field(&mut h, "op", &[3]);
+        field(&mut h, "index_pos", &index_pos.to_le_bytes());
+        field(&mut h, "conn_count", &conns.to_le_bytes());
+        field(&mut h, "chunk_count", &chunks.to_le_bytes());
+        let mut out = Vec::new();
+        let pad = 4096 - 4 - h.len() - 4;
+        record(&mut out, &h, &vec![b' '; pad]);
+        out
+    }
+}
