@@ -1091,3 +1091,181 @@ fn trials_that_share_an_architecture_train_together_with_the_results_they_get_al
     assert_eq!(trials(&together.0), trials(&alone.0));
     assert_eq!(trials(&alone.0).len(), 12);
 }
+
+/// A one-state, one-input robot read from `file`: both signals from `topic`'s `field`.
+fn probe_spec(file: &str, topic: &str, field: &str, extra: &str) -> String {
+    format!(
+        "name: probe\nplant:\n  kind: robot\n  name: probe\n  states: [{{name: x, min: -1.0e9, max: 1.0e9}}]\n  \
+         inputs: [{{name: c, min: -1.0e9, max: 1.0e9}}]\ndata:\n  source: recordings\n  files: [{file}]\n  \
+         period: 0.5\n  signals:\n    x: {{topic: {topic}, field: \"{field}\"}}\n    c: {{topic: {topic}, field: \"{field}\"}}\n{extra}"
+    )
+}
+
+#[test]
+fn bad_recordings_are_refused_naming_file_topic_field_and_time() {
+    let readers = |name: &str| fixture(&format!("readers/{name}"));
+    let cases: Vec<(String, Vec<&str>)> = vec![
+        (
+            probe_spec(&readers("ros1.bag"), "/nope", "data[0]", ""),
+            vec![
+                "ros1.bag: no topic `/nope`",
+                "/arm (rad_msgs/BellowsArmState)",
+                "/array (std_msgs/Float64MultiArray)",
+            ],
+        ),
+        (
+            probe_spec(&readers("ros2.mcap"), "/array", "nosuch[0]", ""),
+            vec!["ros2.mcap: topic `/array`", "has no numeric field `nosuch[0]`", "data[i]"],
+        ),
+        (
+            probe_spec(&readers("problems.mcap"), "/raw", "data", ""),
+            vec!["problems.mcap: topic `/raw`", "has no message definition in the file"],
+        ),
+        (
+            probe_spec(&readers("backwards.bag"), "/x", "data", ""),
+            vec!["backwards.bag: topic `/x`", "comes before the previous one"],
+        ),
+        (probe_spec(&readers("nan.mcap"), "/x", "data", ""), vec!["nan.mcap: topic `/x`: field `data` is NaN at"]),
+        (
+            probe_spec(&readers("ros1.bag"), "/array", "data[0]", "").replace("period: 0.5", "period: 100.0"),
+            vec!["ros1.bag: no stretch of the recording is long enough for one transition"],
+        ),
+        (
+            probe_spec(&readers("ros1.bag"), "/array", "data[0]", "")
+                .replace("max: 1.0e9}]\n  inputs", "max: 0.001}]\n  inputs"),
+            vec![
+                "ros1.bag: `x` (topic /array field data[0]) lies outside its bounds [-1000000000, 0.001]",
+                "% of its samples",
+            ],
+        ),
+    ];
+    for (spec, expected) in &cases {
+        for command in ["data", "run"] {
+            let dir = Scratch::new();
+            dir.write("spec.yaml", spec);
+            let before = dir.files();
+            let run = moldy_in(&dir.0, &[command, "spec.yaml", "--results", "out"]);
+            assert_eq!(run.code, 2, "{command} {spec}: {}", run.stderr);
+            for e in expected {
+                assert!(run.stderr.contains(e), "{command}: expected {e:?} in:\n{}", run.stderr);
+            }
+            assert_eq!(dir.files(), before, "{command}: nothing may be written");
+        }
+    }
+    // A signal without a topic in a bag is caught by validation, naming the signals.
+    let run = refused(&probe_spec("a.bag", "/x", "data", "").replace("    c: {topic: /x, field: \"data\"}\n", ""), &[]);
+    assert!(run.stderr.contains("a bag's signals need a `topic` and `field` each; none for c"), "{}", run.stderr);
+}
+
+#[test]
+fn the_shipped_robot_study_learns_from_bags_and_validates_on_a_held_out_session() {
+    let dir = Scratch::new();
+    let spec = format!("{}/experiments/grub_from_bags.yaml", env!("CARGO_MANIFEST_DIR"));
+    let out = dir.0.join("out");
+    let quick = ["--set", "train.epochs=8", "--set", "train.seeds=2", "--set", "study.levels=[mse]"];
+    let mut args = vec!["run", spec.as_str(), "--results", out.to_str().unwrap()];
+    args.extend_from_slice(&quick);
+    let run = moldy_in(&dir.0, &args);
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
+    assert!(run.stdout.contains("control   skipped: the robot `grub` is declared by its signals"), "{}", run.stdout);
+    // Three sessions; session_b (60 s at 50 Hz) is held out whole and validated open-loop over its 2999 steps.
+    let models = moldy_in(&dir.0, &["query", "--results", "out", "--format", "csv", "models"]);
+    assert_eq!(models.code, 0, "{}", models.stderr);
+    let rows: Vec<&str> = models.stdout.lines().skip(1).collect();
+    assert_eq!(rows.len(), 2, "{}", models.stdout);
+    for row in &rows {
+        let open_loop: f64 = row.split(',').nth(8).unwrap().parse().expect("an open-loop IAE");
+        assert!(open_loop.is_finite() && open_loop > 0.0, "{row}");
+    }
+    let steps = sql(&dir.0, "SELECT DISTINCT horizon_steps FROM open_loop");
+    assert_eq!(steps, ["2999"]);
+    let status = moldy_in(&dir.0, &["status", "--results", "out"]);
+    assert!(status.stdout.contains("control skipped by the latest run: the robot `grub`"), "{}", status.stdout);
+    assert!(out.join("figures/grub_from_bags/open_loop.png").exists());
+    // The held-out session as moldy resampled it from the bag matches the noise-free trajectory the fixture script
+    // simulated (truth_session_b.csv): within the sensor noise (σ 0.002 rad, 0.5 kPa, smoothed) and the ~1 ms
+    // between the bag's first receive time and its first header stamp.
+    let held = std::fs::read_dir(out.join("datasets"))
+        .unwrap()
+        .map(|e| e.unwrap().path().join("held_out.npy"))
+        .next()
+        .unwrap();
+    let (cols, values) = read_npy_f64(&held);
+    assert_eq!(cols, 2 + 8 + 4);
+    let truth = std::fs::read_to_string(fixture("grub-bags/truth_session_b.csv")).unwrap();
+    let header: Vec<&str> = truth.lines().next().unwrap().split(',').collect();
+    let rows: Vec<Vec<f64>> =
+        truth.lines().skip(1).map(|l| l.split(',').map(|c| c.parse().unwrap()).collect()).collect();
+    let at = |name: &str, t: f64| {
+        let c = header.iter().position(|h| *h == name).unwrap();
+        let k = ((t / 0.02).floor() as usize).min(rows.len() - 2);
+        let f = (t - rows[k][0]) / (rows[k + 1][0] - rows[k][0]);
+        rows[k][c] * (1.0 - f) + rows[k + 1][c] * f
+    };
+    for (name, col, mean_tol, max_tol) in [("u", 8, 0.004, 0.03), ("v", 9, 0.004, 0.03), ("p0", 2, 1.0, 6.0)] {
+        let errors: Vec<f64> = values.chunks(cols).map(|r| (r[col] - at(name, r[1])).abs()).collect();
+        let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+        let max = errors.iter().copied().fold(0.0, f64::max);
+        assert!(errors.len() > 2900, "{}", errors.len());
+        assert!(mean < mean_tol && max < max_tol, "{name}: mean error {mean}, max {max}");
+    }
+}
+
+/// The shape and values of a 2-D little-endian f64 `.npy` file, read the plain way.
+fn read_npy_f64(path: &Path) -> (usize, Vec<f64>) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..6], b"\x93NUMPY");
+    let len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let header = std::str::from_utf8(&bytes[10..10 + len]).unwrap();
+    assert!(header.contains("'<f8'"), "{header}");
+    let shape = header.split("'shape': (").nth(1).unwrap().split(')').next().unwrap();
+    let cols: usize = shape.split(',').nth(1).unwrap().trim().parse().unwrap();
+    let values = bytes[10 + len..].chunks(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect();
+    (cols, values)
+}
+
+#[test]
+fn fine_tuning_starts_from_a_simulated_model_and_refuses_a_mismatch() {
+    let dir = Scratch::new();
+    let root = env!("CARGO_MANIFEST_DIR");
+    // A model of the simulated grub, then the bags' robot fine-tuned from it (its signals have the grub's names).
+    dir.write(
+        "sim.yaml",
+        "name: sim\nplant: {kind: grub}\ndata: {source: simulate, samples: 2000, dt: 0.02}\ntrain: {hidden_nodes: 32, epochs: 3, seeds: 2, batch_size: 128}\n",
+    );
+    let run = moldy_in(
+        &dir.0,
+        &["run", "sim.yaml", "--results", "out", "--set", "control.duration=0.2", "--set", "control.baselines=[]"],
+    );
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let spec = format!("{root}/experiments/grub_from_bags.yaml");
+    let tune = |extra: &[&str]| {
+        let mut args =
+            vec!["run", spec.as_str(), "--results", "out", "--set", "train.hidden_nodes=32", "--set", "train.epochs=2"];
+        args.extend_from_slice(&["--set", "train.seeds=2", "--set", "study.levels=[mse]"]);
+        args.extend_from_slice(extra);
+        moldy_in(&dir.0, &args)
+    };
+    let level = sql(&dir.0, "SELECT DISTINCT level FROM models");
+    assert_eq!(level.len(), 1, "{level:?}");
+    let start = format!("train.start_from={{experiment: sim, level: {}, source: uniform}}", level[0]);
+    let run = tune(&["--set", &start]);
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
+    let hparams = sql(&dir.0, "SELECT hparams FROM models m JOIN experiments e ON e.id = m.experiment_id WHERE e.name = 'grub_from_bags' LIMIT 1");
+    assert!(hparams[0].contains("start_from"), "{hparams:?}");
+    // Other sizes: refused, naming both.
+    // A failed training is recorded and the run goes on (exit 1), its reason in the summary.
+    let run = tune(&["--set", &start, "--set", "train.hidden_nodes=16"]);
+    assert_eq!(run.code, 1, "{}", run.stderr);
+    assert!(run.stdout.contains("train.start_from") && run.stdout.contains("[12, 32, 8]"), "{}", run.stdout);
+    // Another normalization: refused.
+    let run = tune(&["--set", &start, "--set", "data.normalization=standard"]);
+    assert_eq!(run.code, 1, "{}", run.stderr);
+    assert!(run.stdout.contains("was trained with normalization Max, this dataset has Standard"), "{}", run.stdout);
+    // No such experiment: bad input, refused before anything runs.
+    let jobs = sql(&dir.0, "SELECT count(*) FROM jobs");
+    let run = tune(&["--set", "train.start_from={experiment: nope, level: mse}"]);
+    assert_eq!(run.code, 2, "{}", run.stderr);
+    assert!(run.stderr.contains("experiment `nope` has no trained models of level `mse`"), "{}", run.stderr);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs"), jobs);
+}

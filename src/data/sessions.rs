@@ -534,6 +534,21 @@ mod tests {
     }
 
     #[test]
+    fn a_numpy_recording_reads_as_its_csv_does() {
+        let dir = TempDir::new("sessions-npy");
+        let csv = session_csv(&dir, "run.csv", 1.0, 200, 0.01, (9.0, 9.0));
+        let rec = Recording::read(&csv, None).unwrap();
+        let npy = dir.write("run.npy", &crate::data::npy::encode_f64(rec.rows(), rec.columns.len(), &rec.data));
+        let columns = "[time, clock, tag, s, cmd]";
+        let r = spec(&format!("files: [run.csv]\nperiod: 0.02\ncolumns: {columns}\n"));
+        let (a, b) = (read_session(&r, &robot(""), &csv).unwrap(), read_session(&r, &robot(""), &npy).unwrap());
+        assert_eq!(a.segments, b.segments);
+        let unnamed = spec("files: [run.npy]\nperiod: 0.02\n");
+        let err = read_session(&unnamed, &robot(""), &npy).unwrap_err().to_string();
+        assert!(err.contains("run.npy") && err.contains("data.columns"), "{err}");
+    }
+
+    #[test]
     fn one_session_is_split_in_blocks_and_derivatives_outliers_and_bounds_are_handled() {
         let dir = TempDir::new("sessions-one");
         session_csv(&dir, "run.csv", 1.0, 1000, 0.01, (99.0, 99.0));

@@ -516,6 +516,37 @@ mod tests {
     }
 
     #[test]
+    fn fine_tuning_starts_every_member_from_the_given_models() {
+        let d = dataset(400);
+        let s = spec(1);
+        let first = train(&d, &s, &[1, 2], Device::Cpu, &mut no_stop).unwrap();
+        let weights = |n: &Network, k: usize| Vec::<f32>::try_from(&n.weights[0].get(k as i64).flatten(0, -1)).unwrap();
+        // A learning rate too small to move anything: three members start (and stay) where the two models are,
+        // member 2 cycling back to model 0.
+        let still = TrainSpec { learning_rate: 1e-30, optimizer: OptimizerKind::Sgd, ..s.clone() };
+        let tuned = train_from(&d, &still, &[7, 8, 9], Device::Cpu, &mut no_stop, &first.network).unwrap();
+        assert_eq!(weights(&tuned.network, 0), weights(&first.network, 0));
+        assert_eq!(weights(&tuned.network, 1), weights(&first.network, 1));
+        assert_eq!(weights(&tuned.network, 2), weights(&first.network, 0));
+        // With a real rate it learns on from there, not from a fresh initialization.
+        let moved = train_from(&d, &s, &[7], Device::Cpu, &mut no_stop, &first.network).unwrap();
+        let (w0, w1) = (weights(&first.network, 0), weights(&moved.network, 0));
+        assert_ne!(w0, w1);
+        let change: f32 = w0.iter().zip(&w1).map(|(a, b)| (a - b).abs()).sum::<f32>() / w0.len() as f32;
+        let fresh = train(&d, &s, &[7], Device::Cpu, &mut no_stop).unwrap();
+        let apart: f32 =
+            w0.iter().zip(&weights(&fresh.network, 0)).map(|(a, b)| (a - b).abs()).sum::<f32>() / w0.len() as f32;
+        assert!(change < apart / 5.0, "fine-tuning moved the weights {change}, a fresh model is {apart} away");
+        // Other sizes are refused.
+        let wide = TrainSpec { hidden_nodes: 64, ..s };
+        let Err(err) = train_from(&d, &wide, &[7], Device::Cpu, &mut no_stop, &first.network) else {
+            panic!("other sizes must be refused")
+        };
+        let err = err.to_string();
+        assert!(err.contains("train.start_from") && err.contains("[3, 64, 2]"), "{err}");
+    }
+
+    #[test]
     fn member_k_of_a_batched_run_matches_a_lone_run_with_seed_k() {
         let d = dataset(600);
         let s = spec(3);

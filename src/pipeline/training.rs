@@ -426,3 +426,116 @@ impl TrainingReport {
         s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::{Dataset, HeldOut, Normalizer, Normalizers};
+    use crate::model::{ModelCard, Network};
+    use crate::spec::{Activation, Normalization, SpecSource, Target};
+    use tch::{Device, Kind, Tensor};
+
+    /// A checkpoint of the known model x⁺ = x + (0.5, −0.25): a network whose weights are zero and whose output
+    /// bias is that Δx (no normalization).
+    fn drift_checkpoint(dir: &Path) -> PathBuf {
+        let zeros = |s: &[i64]| Tensor::zeros(s, (Kind::Float, Device::Cpu));
+        let w = vec![zeros(&[1, 3, 4]), zeros(&[1, 4, 2])];
+        let b = vec![zeros(&[1, 1, 4]), Tensor::from_slice(&[0.5f32, -0.25]).view([1, 1, 2])];
+        let net = Network::from_tensors(vec![3, 4, 2], Activation::Relu, 0.0, w, b);
+        let unit = |n: usize| Normalizer { method: Normalization::None, offset: vec![0.0; n], scale: vec![1.0; n] };
+        let card = ModelCard {
+            format: CHECKPOINT_FORMAT.into(),
+            sizes: vec![3, 4, 2],
+            activation: Activation::Relu,
+            dropout: 0.0,
+            target: Target::DeltaX,
+            dt: 0.1,
+            plant: "probe".into(),
+            state_names: vec!["a".into(), "b".into()],
+            input_names: vec!["c".into()],
+            normalizers: Normalizers { inputs: unit(3), targets: unit(2) },
+            x_min: vec![-1e6; 2],
+            x_max: vec![1e6; 2],
+            u_min: vec![-1.0],
+            u_max: vec![1.0],
+            seed: 0,
+            best_epoch: None,
+            best_val_loss: 0.0,
+            dataset_key: String::new(),
+            spec_hash: String::new(),
+            moldy_version: String::new(),
+            state_units: vec![],
+            input_units: vec![],
+            wraps: vec![],
+        };
+        let path = dir.join("drift.safetensors");
+        crate::model::save_checkpoint(&path, &net, 0, &card).unwrap();
+        path
+    }
+
+    #[test]
+    fn held_out_recordings_are_predicted_open_loop_from_their_first_state() {
+        let dir = crate::test_dir::TempDir::new("recorded-open-loop");
+        let checkpoint = drift_checkpoint(&dir.0);
+        let spec = SpecSource::from_text(
+            Path::new("t.yaml"),
+            "name: t\nplant: {kind: robot, name: probe, states: [{name: a, min: -100, max: 100}, {name: b, min: -100, \
+             max: 100}], inputs: [{name: c, min: -1, max: 1}]}\ndata: {source: recordings, files: [x.csv], period: 0.1}\n"
+                .into(),
+        )
+        .load()
+        .unwrap();
+        // Two held-out stretches: one the model's own motion (error 0), one drifting twice as fast, whose error at
+        // step k is k·(0.5, 0.25): Σ_{k=0}^{4} k = 10, so IAE (5, 2.5).
+        let own: Vec<f64> = (0..=3).flat_map(|k| [1.0 + 0.5 * k as f64, -0.25 * k as f64]).collect();
+        let fast: Vec<f64> = (0..=4).flat_map(|k| [1.0 * k as f64, -0.5 * k as f64]).collect();
+        let stretch = |session: &str, start: f64, states: Vec<f64>| HeldOut {
+            session: session.into(),
+            start,
+            commands: vec![0.0; states.len() / 2],
+            states,
+        };
+        let mut dataset = empty_dataset();
+        dataset.held_out = vec![stretch("s1", 0.0, own), stretch("s2", 3.0, fast)];
+        let outcome = validate_checkpoints(&spec, &dataset, &[checkpoint], Device::Cpu).unwrap().unwrap();
+        assert_eq!(outcome.len(), 1);
+        assert!(
+            (outcome[0].iae[0] - 5.0).abs() < 1e-6 && (outcome[0].iae[1] - 2.5).abs() < 1e-6,
+            "{:?}",
+            outcome[0].iae
+        );
+        assert!((outcome[0].total - 7.5).abs() < 1e-6);
+        assert_eq!(open_loop_steps(&spec, &dataset), 3 + 4);
+        // The figure's stretch is the longest, at its own times: 3.0, 3.1, … 3.4 s.
+        let truth = &outcome[0].truth;
+        assert_eq!(truth.columns, ["time", "a", "b"]);
+        let times: Vec<f32> = truth.data.chunks(3).map(|r| r[0]).collect();
+        assert_eq!(times.len(), 5);
+        assert!((times[4] - 3.4).abs() < 1e-5, "{times:?}");
+        let predicted: Vec<f32> = outcome[0].prediction.data.chunks(3).map(|r| r[1]).collect();
+        assert_eq!(predicted, [0.0, 0.5, 1.0, 1.5, 2.0]);
+    }
+
+    fn empty_dataset() -> Dataset {
+        use crate::data::{DatasetMeta, Split, Table};
+        let table = |cols| Table { rows: 0, cols, data: vec![] };
+        let meta = DatasetMeta {
+            format: crate::data::DATASET_FORMAT,
+            key: "k".into(),
+            plant: "probe".into(),
+            source: "recordings:s1,s2".into(),
+            state_names: vec!["a".into(), "b".into()],
+            input_names: vec!["c".into()],
+            dt: 0.1,
+            target: Target::DeltaX,
+            normalization: Normalization::None,
+            sequential: true,
+            train_rows: 0,
+            validation_rows: 0,
+            sessions: vec![],
+            held_out_sessions: vec!["s1".into(), "s2".into()],
+        };
+        let split = || Split { inputs: table(3), targets: table(2) };
+        Dataset::new(meta, split(), split())
+    }
+}

@@ -23,8 +23,14 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     check_data(&mut c, &spec.data);
     let plant = spec.plant.robot();
     let state_dim = plant.state_dim();
-    for (field, message) in super::control::check_control(&spec.control, &plant) {
-        c.fail(&field, message);
+    // A declared robot has no closed-loop trials to run; its control section is judged once it has states of
+    // interest to control.
+    let controlled =
+        spec.plant.no_simulator().is_none() || !spec.control.states.is_empty() || !plant.interest.is_empty();
+    if controlled {
+        for (field, message) in super::control::check_control(&spec.control, &plant) {
+            c.fail(&field, message);
+        }
     }
     if let DataSpec::Recordings(r) = &spec.data {
         check_recordings(&mut c, r, &plant);
