@@ -2,4 +2,5 @@
 //! operations that turn unevenly sampled signals into evenly sampled sessions.
 
 pub mod bag;
+pub mod synthetic;
 pub mod timeline;
