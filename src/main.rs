@@ -37,6 +37,9 @@ fn run(cli: Cli) -> Result<u8> {
         Command::Validate(args) => {
             let (_, spec) = load_spec(&args)?;
             println!("{}: ok (experiment `{}`)", args.spec.display(), spec.name);
+            if let Some(why) = spec.plant.no_simulator() {
+                println!("the control stage will be skipped: {why}");
+            }
         }
         Command::Data(args) => {
             refuse_db(&args.results, "data")?;

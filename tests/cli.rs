@@ -1269,3 +1269,116 @@ fn fine_tuning_starts_from_a_simulated_model_and_refuses_a_mismatch() {
     assert!(run.stderr.contains("experiment `nope` has no trained models of level `mse`"), "{}", run.stderr);
     assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs"), jobs);
 }
+
+#[test]
+fn a_schedule_steps_every_input_within_bounds_and_simulate_replays_it() {
+    let dir = Scratch::new();
+    let spec = format!("{}/experiments/grub_from_bags.yaml", env!("CARGO_MANIFEST_DIR"));
+    let limits = "schedule.limits=[{inputs: [p0_cmd, p1_cmd], max_difference: 60.0}]";
+    let run =
+        moldy_in(&dir.0, &["schedule", &spec, "--out", "cmds.csv", "--set", "schedule.duration=60", "--set", limits]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert!(run.stdout.contains("3000 rows of 4 inputs"), "{}", run.stdout);
+    let text = std::fs::read_to_string(dir.0.join("cmds.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("time,p0_cmd,p1_cmd,p2_cmd,p3_cmd"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|c| c.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 3000);
+    assert!((rows[1][0] - 0.02).abs() < 1e-12);
+    // Steady 2 s at the spec's steady command at both ends; in between, every value within [0, 275] and the pair
+    // within 60 kPa of each other.
+    for r in rows[..100].iter().chain(&rows[2900..]) {
+        assert_eq!(&r[1..], &[200.0; 4]);
+    }
+    assert!(rows.iter().all(|r| r[1..].iter().all(|v| (0.0..=275.0).contains(v))));
+    assert!(rows.iter().all(|r| (r[1] - r[2]).abs() <= 60.0 + 1e-9));
+    let changes = rows.windows(2).filter(|w| w[1][3] != w[0][3]).count();
+    assert!((8..=60).contains(&changes), "p2_cmd changed {changes} times in 56 s of 1–5 s holds");
+    // The same file drives the simulated grub at its own period (no --dt): a trajectory of 3000 steps of 0.02 s.
+    dir.write("grub.yaml", "name: g\nplant: {kind: grub}\ndata: {source: simulate, samples: 100, dt: 0.01}\n");
+    let sim = moldy_in(&dir.0, &["simulate", "grub.yaml", "--commands", "cmds.csv", "--out", "traj.csv"]);
+    assert_eq!(sim.code, 0, "{}", sim.stderr);
+    assert!(sim.stdout.contains("3000 steps of 0.02 s"), "{}", sim.stdout);
+    // A robot has no simulator to replay it on: refused, naming why.
+    let robot = moldy_in(&dir.0, &["simulate", &spec, "--commands", "cmds.csv", "--out", "x.csv"]);
+    assert_eq!(robot.code, 2);
+    assert!(robot.stderr.contains("has no simulator"), "{}", robot.stderr);
+    assert!(!dir.0.join("x.csv").exists());
+}
+
+#[test]
+fn a_robot_with_many_signals_learns_like_the_grub() {
+    // A 3-joint arm: 24 states (per joint 4 pressures, 2 angles, 2 rates) and 12 inputs, recorded as CSV sessions.
+    let dir = Scratch::new();
+    let (mut states, mut inputs, mut header) = (String::new(), String::new(), vec!["time".to_string()]);
+    for j in 0..3 {
+        for k in 0..4 {
+            states += &format!("    - {{name: p{j}{k}, unit: kPa, min: -10, max: 400}}\n");
+        }
+        for a in ["u", "v"] {
+            states += &format!("    - {{name: {a}{j}, unit: rad, min: -2, max: 2}}\n");
+        }
+        for a in ["u", "v"] {
+            states += &format!("    - {{name: {a}{j}_dot, unit: rad/s, min: -10, max: 10}}\n");
+        }
+        for k in 0..4 {
+            inputs += &format!("    - {{name: c{j}{k}, unit: kPa, min: 0, max: 300}}\n");
+        }
+    }
+    let names: Vec<String> = states
+        .lines()
+        .chain(inputs.lines())
+        .map(|l| l.split("name: ").nth(1).unwrap().split(',').next().unwrap().to_string())
+        .collect();
+    header.extend(names.iter().cloned());
+    let mut signals = String::new();
+    for j in 0..3 {
+        for a in ["u", "v"] {
+            signals += &format!("    {a}{j}_dot: {{derivative_of: {a}{j}}}\n");
+        }
+    }
+    for session in 0..3 {
+        let mut csv = header.iter().filter(|h| !h.ends_with("_dot")).cloned().collect::<Vec<_>>().join(",") + "\n";
+        for k in 0..600 {
+            let t = k as f64 * 0.02 + session as f64;
+            let mut row = vec![t.to_string()];
+            for name in names.iter().filter(|n| !n.ends_with("_dot")) {
+                let phase = name.bytes().map(f64::from).sum::<f64>();
+                let v = match name.as_bytes()[0] {
+                    b'p' => 150.0 + 100.0 * (0.3 * t + phase).sin(),
+                    b'c' => 150.0 + 100.0 * (0.3 * t + phase + 0.2).sin(),
+                    _ => (0.5 * t + phase).sin(),
+                };
+                row.push(v.to_string());
+            }
+            csv += &(row.join(",") + "\n");
+        }
+        dir.write(&format!("run{session}.csv"), &csv);
+    }
+    dir.write(
+        "arm.yaml",
+        &format!(
+            "name: arm\nplant:\n  kind: robot\n  name: arm3\n  states:\n{states}  inputs:\n{inputs}data:\n  source: recordings\n  \
+             files: [run*.csv]\n  period: 0.04\n  validation_sessions: [run1]\n  signals:\n{signals}train: {{hidden_nodes: 32, \
+             epochs: 3, seeds: 2, batch_size: 64}}\nfigures: [open_loop]\n"
+        ),
+    );
+    let run = moldy_in(&dir.0, &["run", "arm.yaml", "--results", "out"]);
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
+    let steps = sql(&dir.0, "SELECT horizon_steps, json_array_length(iae_per_state) FROM open_loop LIMIT 1");
+    assert_eq!(steps, ["299,24"], "the held-out session at 25 Hz, every state's IAE");
+    let card = std::fs::read_dir(dir.0.join("out/models"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path()
+        .join("seed-00.safetensors");
+    let bytes = std::fs::read(card).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    assert!(
+        text.contains("\\\"u2_dot\\\"") && text.contains("\\\"rad/s\\\""),
+        "the model card carries names and units"
+    );
+    assert!(text.contains("\"sizes\":\"36,32,24\""), "36 inputs (24 + 12), 24 outputs");
+}
