@@ -217,7 +217,7 @@ pub fn read_session(spec: &RecordingsSpec, robot: &Robot, file: &Path) -> Result
                 lo[i],
                 hi[i],
                 100.0 * share,
-                r.v[k],
+                crate::numbers::significant(r.v[k], 6),
                 r.t[k]
             )));
         }
