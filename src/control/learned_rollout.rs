@@ -331,7 +331,7 @@ impl RolloutModel for LearnedRollout {
 pub(crate) mod tests {
     use super::*;
     use crate::data::{Normalizer, Normalizers};
-    use crate::model::{ModelCard, Network, CHECKPOINT_FORMAT};
+    use crate::model::{ModelCard, Network};
     use crate::spec::{Init, Normalization};
     use moldy_kernels::isa::testing::{avx512_fp16_or_skip, avx512_or_skip};
 
@@ -379,29 +379,14 @@ pub(crate) mod tests {
         let cards = seeds
             .iter()
             .map(|&k| ModelCard {
-                format: CHECKPOINT_FORMAT.into(),
                 sizes: sizes.clone(),
                 activation,
-                dropout: 0.0,
                 target,
-                dt: 0.01,
-                plant: "test".into(),
-                state_names: (0..nx).map(|i| format!("x{i}")).collect(),
-                input_names: (0..nu).map(|i| format!("u{i}")).collect(),
                 normalizers: Normalizers { inputs: norm(nx + nu, k, 0.3, 1.5), targets: norm(nx, k, 0.01, 0.05) },
                 x_min: vec![-2.0; nx],
                 x_max: vec![2.0; nx],
-                u_min: vec![-1.0; nu],
-                u_max: vec![1.0; nu],
                 seed: k,
-                best_epoch: None,
-                best_val_loss: 0.0,
-                dataset_key: String::new(),
-                spec_hash: String::new(),
-                moldy_version: String::new(),
-                state_units: vec![],
-                input_units: vec![],
-                wraps: vec![],
+                ..ModelCard::for_test(&sizes)
             })
             .collect();
         LearnedModel::new(net, cards).unwrap()

@@ -484,7 +484,7 @@ mod tests {
             if t > gap.0 && t < gap.1 {
                 continue;
             }
-            text += &format!("{t},{t},{tag},{},{}\n", t.sin(), if (t as usize) % 2 == 0 { 1.0 } else { -1.0 });
+            text += &format!("{t},{t},{tag},{},{}\n", t.sin(), if (t as usize).is_multiple_of(2) { 1.0 } else { -1.0 });
         }
         dir.write(name, text.as_bytes())
     }
@@ -538,7 +538,7 @@ mod tests {
         let dir = TempDir::new("sessions-npy");
         let csv = session_csv(&dir, "run.csv", 1.0, 200, 0.01, (9.0, 9.0));
         let rec = Recording::read(&csv, None).unwrap();
-        let npy = dir.write("run.npy", &crate::data::npy::encode_f64(rec.rows(), rec.columns.len(), &rec.data));
+        let npy = dir.write("run.npy", crate::data::npy::encode_f64(rec.rows(), rec.columns.len(), &rec.data));
         let columns = "[time, clock, tag, s, cmd]";
         let r = spec(&format!("files: [run.csv]\nperiod: 0.02\ncolumns: {columns}\n"));
         let (a, b) = (read_session(&r, &robot(""), &csv).unwrap(), read_session(&r, &robot(""), &npy).unwrap());

@@ -205,6 +205,45 @@ pub fn stack(
 }
 
 #[cfg(test)]
+impl ModelCard {
+    /// A card for tests: layer widths `sizes`, states `x0…` and inputs `u0…`, no normalization, ReLU, bounds ±10 on
+    /// the states and ±1 on the inputs; tests override what they need with struct update syntax.
+    pub(crate) fn for_test(sizes: &[usize]) -> Self {
+        let (n_in, n_out) = (sizes[0], *sizes.last().expect("at least one layer"));
+        let unit = |n: usize| crate::data::Normalizer {
+            method: crate::spec::Normalization::None,
+            offset: vec![0.0; n],
+            scale: vec![1.0; n],
+        };
+        ModelCard {
+            format: CHECKPOINT_FORMAT.into(),
+            sizes: sizes.to_vec(),
+            activation: Activation::Relu,
+            dropout: 0.0,
+            target: Target::DeltaX,
+            dt: 0.01,
+            plant: "test".into(),
+            state_names: (0..n_out).map(|i| format!("x{i}")).collect(),
+            input_names: (0..n_in - n_out).map(|i| format!("u{i}")).collect(),
+            normalizers: Normalizers { inputs: unit(n_in), targets: unit(n_out) },
+            x_min: vec![-10.0; n_out],
+            x_max: vec![10.0; n_out],
+            u_min: vec![-1.0; n_in - n_out],
+            u_max: vec![1.0; n_in - n_out],
+            seed: 0,
+            best_epoch: None,
+            best_val_loss: 0.0,
+            dataset_key: String::new(),
+            spec_hash: String::new(),
+            moldy_version: String::new(),
+            state_units: vec![],
+            input_units: vec![],
+            wraps: vec![],
+        }
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
     use crate::data::Normalizer;
@@ -220,29 +259,16 @@ mod tests {
         };
         let (n_in, n_out) = (sizes[0], *sizes.last().unwrap());
         ModelCard {
-            format: CHECKPOINT_FORMAT.into(),
-            sizes: sizes.to_vec(),
             activation: Activation::Tanh,
             dropout,
-            target: Target::DeltaX,
-            dt: 0.01,
-            plant: "test".into(),
-            state_names: (0..n_out).map(|i| format!("x{i}")).collect(),
-            input_names: (0..n_in - n_out).map(|i| format!("u{i}")).collect(),
             normalizers: Normalizers { inputs: norm(n_in, 1.0), targets: norm(n_out, 2.0) },
-            x_min: vec![-10.0; n_out],
-            x_max: vec![10.0; n_out],
-            u_min: vec![-1.0; n_in - n_out],
-            u_max: vec![1.0; n_in - n_out],
             seed: 3,
             best_epoch: Some(4),
             best_val_loss: 0.5,
             dataset_key: "k".into(),
             spec_hash: "h".into(),
             moldy_version: "test".into(),
-            state_units: vec![],
-            input_units: vec![],
-            wraps: vec![],
+            ..ModelCard::for_test(sizes)
         }
     }
 

@@ -55,9 +55,8 @@ pub fn open_loop(model: &LearnedModel, x0: &[f64], commands: &[f64], truth: &[f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::{Normalizer, Normalizers};
-    use crate::model::{ModelCard, Network, CHECKPOINT_FORMAT};
-    use crate::spec::{Activation, Normalization, Target};
+    use crate::model::{ModelCard, Network};
+    use crate::spec::Activation;
 
     /// A two-member model whose network outputs zero (member 0) or a constant Δx of 0.5 (member 1).
     fn model() -> LearnedModel {
@@ -70,31 +69,15 @@ mod tests {
         let w = vec![zeros(&[2, 3, 4]), zeros(&[2, 4, 2])];
         let b = vec![zeros(&[2, 1, 4]), Tensor::from_slice(&[0.0f32, 0.0, 0.5, 0.5]).view([2, 1, 2])];
         let net = Network::from_tensors(vec![3, 4, 2], Activation::Relu, 0.0, w, b);
-        let unit = |n: usize| Normalizer { method: Normalization::None, offset: vec![0.0; n], scale: vec![1.0; n] };
         let card = |seed| ModelCard {
-            format: CHECKPOINT_FORMAT.into(),
-            sizes: vec![3, 4, 2],
-            activation: Activation::Relu,
-            dropout: 0.0,
-            target: Target::DeltaX,
             dt: 0.1,
             plant: "t".into(),
             state_names: vec!["a".into(), "b".into()],
             input_names: vec!["u".into()],
-            normalizers: Normalizers { inputs: unit(3), targets: unit(2) },
             x_min: vec![-100.0, -2.0],
             x_max: vec![100.0, 2.0],
-            u_min: vec![-1.0],
-            u_max: vec![1.0],
             seed,
-            best_epoch: None,
-            best_val_loss: 0.0,
-            dataset_key: String::new(),
-            spec_hash: String::new(),
-            moldy_version: String::new(),
-            state_units: vec![],
-            input_units: vec![],
-            wraps: vec![],
+            ..ModelCard::for_test(&[3, 4, 2])
         };
         let mut cards = vec![card(0), card(1)];
         cards.iter_mut().for_each(&edit);

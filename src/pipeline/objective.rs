@@ -15,7 +15,7 @@ pub enum TrialObjective {
     ValidationLoss,
     OpenLoop(OpenLoopTruth),
     /// The spec with `control.duration` cut to the objective's, and its task.
-    Control(Box<ExperimentSpec>, Task),
+    Control(Box<ExperimentSpec>, Box<Task>),
 }
 
 impl TrialObjective {
@@ -30,7 +30,7 @@ impl TrialObjective {
                 let mut short = spec.clone();
                 short.control.duration = tune.control_duration.unwrap_or(spec.control.duration / 4.0);
                 let task = Task::new(&short, spec_dir)?;
-                Ok(Self::Control(Box::new(short), task))
+                Ok(Self::Control(Box::new(short), Box::new(task)))
             }
         }
     }

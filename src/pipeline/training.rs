@@ -301,7 +301,8 @@ pub fn validate_checkpoints(
     let model = LearnedModel::load(checkpoints, device)?;
     let nx = model.state_dim;
     // (x0, commands, states) of each stretch checked, and which one the figure draws.
-    let (stretches, shown, start): (Vec<(&[f64], Vec<f64>, &[f64])>, usize, f64) = match &truth {
+    type Stretch<'a> = (&'a [f64], Vec<f64>, &'a [f64]);
+    let (stretches, shown, start): (Vec<Stretch>, usize, f64) = match &truth {
         Some(t) => (vec![(&t.states[..nx], t.commands.clone(), &t.states[..])], 0, start),
         None => {
             let nu = model.input_dim;
@@ -430,7 +431,7 @@ impl TrainingReport {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::{Dataset, HeldOut, Normalizer, Normalizers};
+    use crate::data::{Dataset, HeldOut};
     use crate::model::{ModelCard, Network};
     use crate::spec::{Activation, Normalization, SpecSource, Target};
     use tch::{Device, Kind, Tensor};
@@ -442,31 +443,14 @@ mod tests {
         let w = vec![zeros(&[1, 3, 4]), zeros(&[1, 4, 2])];
         let b = vec![zeros(&[1, 1, 4]), Tensor::from_slice(&[0.5f32, -0.25]).view([1, 1, 2])];
         let net = Network::from_tensors(vec![3, 4, 2], Activation::Relu, 0.0, w, b);
-        let unit = |n: usize| Normalizer { method: Normalization::None, offset: vec![0.0; n], scale: vec![1.0; n] };
         let card = ModelCard {
-            format: CHECKPOINT_FORMAT.into(),
-            sizes: vec![3, 4, 2],
-            activation: Activation::Relu,
-            dropout: 0.0,
-            target: Target::DeltaX,
             dt: 0.1,
             plant: "probe".into(),
             state_names: vec!["a".into(), "b".into()],
             input_names: vec!["c".into()],
-            normalizers: Normalizers { inputs: unit(3), targets: unit(2) },
             x_min: vec![-1e6; 2],
             x_max: vec![1e6; 2],
-            u_min: vec![-1.0],
-            u_max: vec![1.0],
-            seed: 0,
-            best_epoch: None,
-            best_val_loss: 0.0,
-            dataset_key: String::new(),
-            spec_hash: String::new(),
-            moldy_version: String::new(),
-            state_units: vec![],
-            input_units: vec![],
-            wraps: vec![],
+            ..ModelCard::for_test(&[3, 4, 2])
         };
         let path = dir.join("drift.safetensors");
         crate::model::save_checkpoint(&path, &net, 0, &card).unwrap();
