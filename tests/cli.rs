@@ -84,6 +84,13 @@ fn grub(section: &str) -> String {
     format!("name: x\nplant: {{kind: grub}}\ndata: {{source: simulate, samples: 100}}\n{section}\n")
 }
 
+/// A declared robot with `states` and `inputs` (YAML lists) read from a CSV, and `extra` lines under `data`.
+fn robot(states: &str, inputs: &str, extra: &str) -> String {
+    format!(
+        "name: x\nplant: {{kind: robot, name: r, states: {states}, inputs: {inputs}}}\ndata:\n  source: recordings\n  files: [a.csv]\n  period: 0.1\n{extra}"
+    )
+}
+
 const GOOD: &str = "name: demo\nplant:\n  kind: pendulum\ndata:\n  source: simulate\n  samples: 100\n";
 
 /// Validates `spec` with extra args; returns the run after checking it was refused with exit 2 and wrote nothing.
@@ -152,9 +159,24 @@ fn bad_inputs_are_refused_with_precise_messages() {
         ("name: x\nplant: [kind\n", &[], "spec.yaml:3:1: malformed YAML"),
         ("", &[], "spec.yaml:1:1: name: missing required field"),
         ("- a\n- b\n", &[], "the spec must be a mapping"),
-        ("name: x\nplant: {kind: robot}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:15: plant.kind: unknown variant `robot` (allowed: grub, pendulum)"),
+        ("name: x\nplant: {kind: robott}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:15: plant.kind: unknown variant `robott` (allowed: grub, pendulum, robot)"),
+        ("name: x\nplant: {kind: robot}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:1: plant.states: missing required field"),
+        (&robot("[{name: a, min: 1, max: 1}]", "[{name: c, min: 0, max: 1}]", ""), &[], "plant.states.0.max: the bounds must be finite with min < max, got [1, 1]"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: a, min: 0, max: 1}]", ""), &[], "plant.inputs.0.name: `a` names two signals"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: c, min: 0, max: 1, wrap: true}]", ""), &[], "plant.inputs.0: `wrap` and `interest` are for states"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: c, min: 0, max: 1}]", "  signals: {b: {column: x}}\n"), &[], "data.signals.b: `b` is not a state or input of the r plant (a, c)"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: c, min: 0, max: 1}]", "  signals: {a: {derivative_of: z}}\n"), &[], "data.signals.a.derivative_of: `z` is not a state (a)"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: c, min: 0, max: 1}]", "  signals: {a: {topic: /a}}\n"), &[], "data.signals.a: `topic` and `field` go together"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: c, min: 0, max: 1}]", "  smoothing: {window: 4}\n"), &[], "data.smoothing.window: must be odd and at least `order` + 2 (5), got 4"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: c, min: 0, max: 1}]", "  max_gap: 0.01\n"), &[], "data.max_gap: 0.01 s is shorter than the period (0.1 s)"),
+        (&robot("[{name: a, min: 0, max: 1}]", "[{name: c, min: 0, max: 1}]", "  validation_sessions: [s, s]\n"), &[], "data.validation_sessions.1: `s` is listed twice"),
+        (&grub("schedule: {hold_min: 3, hold_max: 1}"), &[], "schedule.hold_max: cannot be less than `hold_min` (1 < 3)"),
+        (&grub("schedule: {steady_command: [1, 2]}"), &[], "schedule.steady_command: needs one value per input (4: p0_cmd, p1_cmd, p2_cmd, p3_cmd), got 2"),
+        (&grub("schedule: {limits: [{inputs: [p0_cmd, p9], max_difference: 5}]}"), &[], "schedule.limits.0.inputs: `p9` is not an input"),
+        (&grub("train: {start_from: {checkpoint: a.safetensors, experiment: e}}"), &[], "train.start_from: give either `checkpoint`"),
+        (&grub("train: {start_from: {experiment: e}}"), &[], "train.start_from.level: which level of that experiment to start from"),
         ("name: x\nplant: {mass: 1}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:1: plant.kind: missing required field"),
-        ("name: x\nplant: {kind: pendulum}\ndata: {source: tape, samples: 100}\n", &[], "data.source: unknown variant `tape` (allowed: simulate, file)"),
+        ("name: x\nplant: {kind: pendulum}\ndata: {source: tape, samples: 100}\n", &[], "data.source: unknown variant `tape` (allowed: simulate, file, recordings)"),
         ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100, target: dx}\n", &[], "data.target: unknown variant `dx` (allowed: delta_x, next_x)"),
         ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100, generator: {kind: step, hold_min: 3, hold_max: 1}}\n", &[], "data.generator.hold_max: cannot be less than `hold_min` (1 < 3)"),
         ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100, generator: {kind: step, hold: 3}}\n", &[], "data.generator.hold: unknown field `hold`"),
