@@ -20,6 +20,7 @@ pub mod pipeline;
 pub mod plant;
 pub mod rng;
 pub mod spec;
+pub mod stats;
 pub mod store;
 pub mod tune;
 

@@ -38,6 +38,10 @@ pub mod streams {
     /// The analytical-model baseline's NEMPC seed (past any model index).
     pub const ANALYTICAL: u64 = u64::MAX;
 
+    // Forked from `Rng::new(0)`, so that the same results database always gives the same intervals.
+    /// The bootstrap resampling of `moldy query iae`, `moldy query compare` and the IAE figure.
+    pub const BOOTSTRAP: u64 = 31;
+
     // Forked from a sampler's seed: trial n's suggestions draw on stream n.
     /// The grid sampler's order of the grid's points (past any trial number).
     pub const GRID_ORDER: u64 = u64::MAX;

@@ -219,6 +219,22 @@ pub struct QueryArgs {
 pub enum Query {
     /// The paper's comparison: IAE per factor level and hyperparameter source, with PID and analytical baselines.
     Iae,
+    /// Which configurations differ: rank tests (Mann–Whitney U, or Wilcoxon on shared seeds) with Holm's
+    /// correction, Cliff's delta, bootstrap intervals and the groups the tests cannot tell apart.
+    Compare {
+        /// Compare each configuration against this one (`loss=mse/tuned`, `mse/tuned`, `pid`); default: the best.
+        #[arg(long)]
+        reference: Option<String>,
+        /// Test every pair instead.
+        #[arg(long)]
+        all_pairs: bool,
+        /// Pair models by seed (Wilcoxon signed-rank) where both configurations have the same seeds.
+        #[arg(long)]
+        paired: bool,
+        /// Significance level after Holm's correction.
+        #[arg(long, default_value_t = 0.05)]
+        alpha: f64,
+    },
     /// Every recorded `moldy run`.
     Runs,
     /// Trained models with their best validation loss and checkpoint.

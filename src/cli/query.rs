@@ -27,6 +27,12 @@ pub fn query(args: &QueryArgs) -> Result<String, crate::Error> {
     };
     let table = match &args.what {
         Query::Iae => store.iae(&experiment()?)?,
+        Query::Compare { reference, all_pairs, paired, alpha } => {
+            if !(*alpha > 0.0 && *alpha < 1.0) {
+                return Err(crate::Error::BadInput(format!("query compare --alpha {alpha}: must be between 0 and 1")));
+            }
+            store.compare(&experiment()?, reference.as_deref(), *alpha, *paired, *all_pairs)?
+        }
         Query::Runs => store.runs(args.experiment.as_deref())?,
         Query::Models => store.models(&experiment()?)?,
         Query::Tuning => store.tuning(&experiment()?)?,

@@ -4,6 +4,7 @@
 //! transaction per job. `RunLock` keeps a second `moldy run` off the same results directory. Every table and column
 //! is described in `docs/results-schema.md`.
 
+mod compare;
 mod database;
 mod error;
 mod jobs;
@@ -16,6 +17,7 @@ mod schema;
 mod table;
 mod transaction;
 
+pub use compare::Configuration;
 pub use database::Store;
 pub use error::StoreError;
 pub use lock::{host_name, RunLock};

@@ -1,14 +1,12 @@
 //! The reports behind `moldy query`, as methods of `Store` that return `ReportTable`s: the paper's IAE comparison,
 //! runs, models, tuning, job status, and free SQL on a read-only connection.
 
-use std::collections::{BTreeMap, BTreeSet};
-
 use rusqlite::types::ValueRef;
 use rusqlite::{params, OptionalExtension};
 
 use super::database::Store;
 use super::error::StoreError;
-use super::records::{ControllerKind, HparamSource, OutcomeState};
+use super::records::ControllerKind;
 use super::table::{Cell, Digits, ReportTable};
 
 /// Total IAE values are sums over hundreds of steps; four significant digits tell the levels apart.
@@ -19,73 +17,51 @@ impl Store {
     /// The paper's comparison: closed-loop total IAE per (factor level, hyperparameter source) of NEMPC with the
     /// learned models, and per baseline controller, sorted by mean IAE (best first). `models` counts the distinct
     /// models with a successful trial, `n` the successful trials in the statistics; failed trials are only counted.
-    /// `std` is the sample standard deviation (n − 1), absent below two trials.
+    /// `std` is the sample standard deviation (n − 1), absent below two trials. The 95 % intervals of the mean and
+    /// the median are percentile bootstraps over models (then each model's trials): models are the unit of
+    /// replication.
     pub fn iae(&self, experiment: &str) -> Result<ReportTable, StoreError> {
-        let id = self.experiment_id(experiment)?;
-        let action = format!("read the control trials of experiment `{experiment}`");
-        let mut stmt = self
-            .conn()
-            .prepare(
-                "SELECT c.controller, m.level, m.hparam_source, c.model_id, c.state, c.total_iae
-                 FROM current_control_trials c LEFT JOIN models m ON m.id = c.model_id
-                 WHERE c.experiment_id = ?1",
-            )
-            .map_err(StoreError::sql(self.file(), &action))?;
-        type Key = (ControllerKind, Option<String>, Option<HparamSource>);
-        #[derive(Default)]
-        struct Group {
-            models: BTreeSet<i64>,
-            values: Vec<f64>,
-            failed: i64,
-        }
-        let mut groups: BTreeMap<Key, Group> = BTreeMap::new();
-        let rows = stmt
-            .query_map([id], |row| {
-                let key: Key = (row.get(0)?, row.get(1)?, row.get(2)?);
-                let trial: (Option<i64>, OutcomeState, Option<f64>) = (row.get(3)?, row.get(4)?, row.get(5)?);
-                Ok((key, trial))
+        let configs = self.configurations(experiment)?;
+        let mut lines: Vec<(Option<Stats>, super::compare::Configuration)> = configs
+            .into_iter()
+            .map(|c| {
+                let values: Vec<f64> = c.replicates.iter().flat_map(|r| r.trials.iter().copied()).collect();
+                (Stats::of(&values), c)
             })
-            .map_err(StoreError::sql(self.file(), &action))?;
-        for row in rows {
-            let (key, (model, state, total)) = row.map_err(StoreError::sql(self.file(), &action))?;
-            let group = groups.entry(key).or_default();
-            match (state, total) {
-                (OutcomeState::Ok, Some(total)) => {
-                    group.values.push(total);
-                    group.models.extend(model);
-                }
-                _ => group.failed += 1,
-            }
-        }
-
-        let mut lines: Vec<(Option<Stats>, Key, Group)> =
-            groups.into_iter().map(|(key, group)| (Stats::of(&group.values), key, group)).collect();
+            .collect();
         lines.sort_by(|a, b| {
             let mean = |s: &Option<Stats>| s.as_ref().map_or(f64::INFINITY, |s| s.mean);
-            mean(&a.0).total_cmp(&mean(&b.0)).then_with(|| a.1.cmp(&b.1))
+            let key = |c: &super::compare::Configuration| (c.controller, c.level.clone(), c.source);
+            mean(&a.0).total_cmp(&mean(&b.0)).then_with(|| key(&a.1).cmp(&key(&b.1)))
         });
         let mut table = ReportTable::new(
             format!(
-                "Closed-loop total IAE, experiment `{experiment}` (lower is better; failed trials not in the stats)"
+                "Closed-loop total IAE, experiment `{experiment}` (lower is better; failed trials not in the stats; \
+                 95% CI: bootstrap over models)"
             ),
-            &["method", "level", "models", "n", "failed", "mean", "std", "median", "best"],
+            &["method", "level", "models", "n", "failed", "mean", "mean 95% CI", "std", "median", "median 95% CI"],
         );
-        for (stats, (controller, level, source), group) in lines {
-            let method = match (controller, source) {
+        let mut rng = crate::stats::bootstrap_rng();
+        for (stats, c) in lines {
+            let method = match (c.controller, c.source) {
                 (ControllerKind::Nempc, Some(source)) => format!("nempc/{source}"),
                 (controller, _) => controller.to_string(),
             };
-            let models = (controller == ControllerKind::Nempc).then_some(group.models.len() as i64);
+            let nempc = c.controller == ControllerKind::Nempc;
+            let models = nempc.then_some(c.replicates.len() as i64);
+            let n = c.replicates.iter().map(|r| r.trials.len()).sum::<usize>();
+            let [mean_ci, median_ci] = super::compare::intervals(&c.replicates, &mut rng);
             table.push(vec![
                 Cell::text(method),
-                Cell::opt_text(level),
+                Cell::opt_text(c.level),
                 Cell::opt_int(models),
-                Cell::Int(group.values.len() as i64),
-                Cell::Int(group.failed),
+                Cell::Int(n as i64),
+                Cell::Int(c.failed as i64),
                 Cell::float(stats.as_ref().map(|s| s.mean), IAE),
+                mean_ci,
                 Cell::float(stats.as_ref().and_then(|s| s.std), IAE),
                 Cell::float(stats.as_ref().map(|s| s.median), IAE),
-                Cell::float(stats.as_ref().map(|s| s.best), IAE),
+                median_ci,
             ]);
         }
         Ok(table)
@@ -378,7 +354,6 @@ struct Stats {
     mean: f64,
     std: Option<f64>,
     median: f64,
-    best: f64,
 }
 
 impl Stats {
@@ -394,7 +369,7 @@ impl Stats {
         sorted.sort_by(f64::total_cmp);
         let mid = sorted.len() / 2;
         let median = if sorted.len().is_multiple_of(2) { (sorted[mid - 1] + sorted[mid]) / 2.0 } else { sorted[mid] };
-        Some(Stats { mean, std, median, best: sorted[0] })
+        Some(Stats { mean, std, median })
     }
 }
 
@@ -404,8 +379,8 @@ mod tests {
 
     use super::super::database::tests::TempDir;
     use super::super::records::{
-        ControlTrialRecord, JobKind, ModelRecord, ModelState, NewRun, OpenLoopRecord, RunId, TrialState,
-        TuningTrialRecord,
+        ControlTrialRecord, HparamSource, JobKind, ModelRecord, ModelState, NewRun, OpenLoopRecord, OutcomeState,
+        RunId, TrialState, TuningTrialRecord,
     };
     use super::*;
 
@@ -544,7 +519,9 @@ mod tests {
         let dir = TempDir::new("iae");
         let store = fixture(&dir);
         let table = store.iae("e").unwrap();
-        assert_eq!(table.headers, ["method", "level", "models", "n", "failed", "mean", "std", "median", "best"]);
+        let headers =
+            ["method", "level", "models", "n", "failed", "mean", "mean 95% CI", "std", "median", "median 95% CI"];
+        assert_eq!(table.headers, headers);
         let methods: Vec<(String, Option<String>)> = table
             .rows
             .iter()
@@ -574,13 +551,24 @@ mod tests {
             assert_eq!(row[3], Cell::Int(values.len() as i64));
             assert_eq!(row[4], Cell::Int(failed));
             assert!((float(&row[5]).unwrap() - mean).abs() < 1e-12, "{row:?}");
-            match (float(&row[6]), std) {
+            match (float(&row[7]), std) {
                 (Some(got), Some(want)) => assert!((got - want).abs() < 1e-12, "{row:?}"),
                 (got, want) => assert_eq!(got, want),
             }
-            assert!((float(&row[7]).unwrap() - median).abs() < 1e-12, "{row:?}");
+            assert!((float(&row[8]).unwrap() - median).abs() < 1e-12, "{row:?}");
             let best = values.iter().copied().fold(f64::INFINITY, f64::min);
-            assert_eq!(float(&row[8]), Some(best));
+            // The intervals lie within the values (one trial per model: resampled values), or say why there are none.
+            let worst = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            for ci in [&row[6], &row[9]] {
+                let Cell::Text(text) = ci else { panic!("{ci:?}") };
+                match text.split_once('–') {
+                    Some((lo, hi)) => {
+                        let (lo, hi): (f64, f64) = (lo.parse().unwrap(), hi.parse().unwrap());
+                        assert!(best <= lo && lo <= hi && hi <= worst, "{text} for {values:?}");
+                    }
+                    None => assert_eq!(text, &format!("needs 2 models, has {}", values.len().min(1))),
+                }
+            }
         };
         check(&table.rows[0], ANALYTICAL, None, 0);
         check(&table.rows[1], &[5.0], Some(1), 0);
@@ -588,7 +576,11 @@ mod tests {
         check(&table.rows[3], &[20.0, 22.5], Some(2), 0);
         check(&table.rows[4], PID, None, 0);
         // Only failures: counted, no statistics, sorted last.
-        assert_eq!(table.rows[5][3..], [Cell::Int(0), Cell::Int(1), Cell::Null, Cell::Null, Cell::Null, Cell::Null]);
+        let none = || Cell::text("needs 2 models, has 0");
+        assert_eq!(
+            table.rows[5][3..],
+            [Cell::Int(0), Cell::Int(1), Cell::Null, none(), Cell::Null, Cell::Null, none()]
+        );
 
         for line in table.to_text(80).lines() {
             assert!(line.chars().count() <= 80, "{line}");
@@ -601,6 +593,42 @@ mod tests {
                 dir.db().display()
             )
         );
+    }
+
+    #[test]
+    fn compare_ranks_configurations_and_tests_each_against_the_best() {
+        let dir = TempDir::new("compare");
+        let store = fixture(&dir);
+        let t = store.compare("e", None, 0.05, false, false).unwrap();
+        let column = |name: &str| t.headers.iter().position(|h| h == name).unwrap();
+        let names: Vec<Cell> = t.rows.iter().map(|r| r[0].clone()).collect();
+        let expected =
+            ["analytical", "loss=huber/tuned", "loss=mse/tuned", "loss=mse/uniform", "pid", "loss=huber/uniform"];
+        assert_eq!(names, expected.map(Cell::text));
+        assert_eq!(t.rows[0][column("δ")], Cell::text("reference"));
+        // PID's four trials against the analytical baseline's one, all higher: U = 4 of 4; exactly, each of the
+        // five positions of the one value is equally likely, so p = 2 · 1/5.
+        let pid = &t.rows[4];
+        assert_eq!(pid[column("test")], Cell::text("mann-whitney"));
+        assert_eq!(float(&pid[column("p")]), Some(0.4));
+        assert_eq!(float(&pid[column("δ")]), Some(1.0));
+        // Holm over the four testable pairs: no p-value goes down.
+        for row in &t.rows[1..5] {
+            assert!(float(&row[column("p (Holm)")]).unwrap() >= float(&row[column("p")]).unwrap());
+        }
+        // A configuration without a successful trial says why it has no test.
+        let last = &t.rows[5];
+        assert_eq!(last[column("p")], Cell::text("needs at least 1 values, got 0"));
+        assert_eq!(last[column("median 95% CI")], Cell::text("needs 2 models, has 0"));
+        // Against a named reference, and every pair.
+        let vs_pid = store.compare("e", Some("pid"), 0.05, false, false).unwrap();
+        assert_eq!(vs_pid.rows.iter().filter(|r| r[column("δ")] == Cell::text("reference")).count(), 1);
+        assert_eq!(vs_pid.rows[4][column("δ")], Cell::text("reference"));
+        assert_eq!(store.compare("e", Some("mse/tuned"), 0.05, false, false).unwrap().rows.len(), 6);
+        let pairs = store.compare("e", None, 0.05, false, true).unwrap();
+        assert_eq!(pairs.rows.len(), 15);
+        let err = store.compare("e", Some("cosine/tuned"), 0.05, false, false).unwrap_err().to_string();
+        assert!(err.contains("no configuration `cosine/tuned`") && err.contains("loss=mse/uniform, pid"), "{err}");
     }
 
     #[test]

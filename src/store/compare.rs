@@ -1,0 +1,230 @@
+//! The statistics of `moldy query iae` and `moldy query compare`: the configurations of an experiment (NEMPC per
+//! level and hyperparameter source, and each baseline) with their models' trials, bootstrap intervals over models,
+//! and rank tests between configurations with Holm's correction, Cliff's delta and the groups they cannot tell apart.
+
+use std::collections::BTreeMap;
+
+use super::database::Store;
+use super::error::StoreError;
+use super::records::{ControllerKind, HparamSource, OutcomeState};
+use super::table::{Cell, Digits, ReportTable};
+use crate::stats::{self, Replicate, Statistic};
+
+const IAE: Digits = Digits::Significant(4);
+
+/// One configuration of an experiment's control trials.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Configuration {
+    pub controller: ControllerKind,
+    pub level: Option<String>,
+    pub source: Option<HparamSource>,
+    /// Per model (NEMPC) or per trial (a baseline): the total IAE of its successful trials.
+    pub replicates: Vec<Replicate>,
+    pub trials: usize,
+    pub failed: usize,
+}
+
+impl Configuration {
+    /// `loss=mse/tuned`, or the baseline's name.
+    pub fn name(&self) -> String {
+        match (&self.level, self.source) {
+            (Some(level), Some(source)) => format!("{level}/{source}"),
+            _ => self.controller.to_string(),
+        }
+    }
+
+    /// Whether `asked` names this configuration: its name, or its name without the factor (`mse/tuned`).
+    fn is_named(&self, asked: &str) -> bool {
+        let name = self.name();
+        name == asked || name.split_once('=').is_some_and(|(_, rest)| rest == asked)
+    }
+}
+
+/// Each replicate's trials.
+fn trials(replicates: &[Replicate]) -> Vec<Vec<f64>> {
+    replicates.iter().map(|r| r.trials.clone()).collect()
+}
+
+/// The seed index of a model job `<train job>/seed-NN`.
+fn seed_index(job: &str) -> Option<usize> {
+    job.rsplit_once("/seed-").and_then(|(_, n)| n.parse().ok())
+}
+
+/// A `lo–hi` interval cell, or why there is none.
+fn interval(ci: Result<(f64, f64), stats::StatsError>) -> Cell {
+    match ci {
+        Ok((lo, hi)) => {
+            Cell::text(format!("{}–{}", crate::numbers::significant(lo, 4), crate::numbers::significant(hi, 4)))
+        }
+        Err(stats::StatsError::TooFew { needed, got }) => Cell::text(format!("needs {needed} models, has {got}")),
+        Err(e) => Cell::text(e.to_string()),
+    }
+}
+
+impl Store {
+    /// The configurations of `experiment`'s current control trials, sorted by controller, level and source.
+    pub fn configurations(&self, experiment: &str) -> Result<Vec<Configuration>, StoreError> {
+        let id = self.experiment_id(experiment)?;
+        let action = format!("read the control trials of experiment `{experiment}`");
+        let mut stmt = self
+            .conn()
+            .prepare(
+                "SELECT c.controller, m.level, m.hparam_source, m.job_key, c.state, c.total_iae
+                 FROM current_control_trials c LEFT JOIN models m ON m.id = c.model_id
+                 WHERE c.experiment_id = ?1 ORDER BY c.job_key",
+            )
+            .map_err(StoreError::sql(self.file(), &action))?;
+        type Key = (ControllerKind, Option<String>, Option<HparamSource>);
+        let mut groups: BTreeMap<Key, (BTreeMap<String, Vec<f64>>, usize, usize)> = BTreeMap::new();
+        let rows = stmt
+            .query_map([id], |row| {
+                let key: Key = (row.get(0)?, row.get(1)?, row.get(2)?);
+                let trial: (Option<String>, OutcomeState, Option<f64>) = (row.get(3)?, row.get(4)?, row.get(5)?);
+                Ok((key, trial))
+            })
+            .map_err(StoreError::sql(self.file(), &action))?;
+        for row in rows {
+            let (key, (model, state, total)) = row.map_err(StoreError::sql(self.file(), &action))?;
+            let group = groups.entry(key).or_default();
+            group.1 += 1;
+            match (state, total) {
+                (OutcomeState::Ok, Some(total)) => {
+                    // A baseline's trials are its replicates; a model's trials are pooled under the model.
+                    let unit = model.unwrap_or_else(|| format!("trial {}", group.1));
+                    group.0.entry(unit).or_default().push(total);
+                }
+                _ => group.2 += 1,
+            }
+        }
+        Ok(groups
+            .into_iter()
+            .map(|((controller, level, source), (units, trials, failed))| Configuration {
+                controller,
+                level,
+                source,
+                replicates: units
+                    .into_iter()
+                    .map(|(unit, trials)| Replicate { seed: seed_index(&unit), trials })
+                    .collect(),
+                trials,
+                failed,
+            })
+            .collect())
+    }
+
+    /// The pairwise comparison of `experiment`'s configurations by their models' mean IAE. Each configuration is
+    /// tested against `reference` (a configuration's name; default: the best, the lowest median) by Mann–Whitney U,
+    /// or by the Wilcoxon signed-rank test on shared seeds when `paired` and the seeds match; `all_pairs` tests
+    /// every pair instead. Holm's correction over the tests shown; `group`: configurations sharing a letter are not
+    /// told apart at `alpha` by the tests of all pairs.
+    pub fn compare(
+        &self,
+        experiment: &str,
+        reference: Option<&str>,
+        alpha: f64,
+        paired: bool,
+        all_pairs: bool,
+    ) -> Result<ReportTable, StoreError> {
+        let configs = self.configurations(experiment)?;
+        if configs.is_empty() {
+            return Err(StoreError::Query {
+                file: self.file().to_path_buf(),
+                reason: format!("experiment `{experiment}` has no control trials to compare"),
+            });
+        }
+        let groups: Vec<Vec<Replicate>> = configs.iter().map(|c| c.replicates.clone()).collect();
+        let (order, letters) = stats::ranking(&groups, alpha, paired);
+        let letter_of = |k: usize| letters[order.iter().position(|&o| o == k).expect("ranked")].clone();
+        let reference_index = match reference {
+            Some(asked) => configs.iter().position(|c| c.is_named(asked)).ok_or_else(|| StoreError::Query {
+                file: self.file().to_path_buf(),
+                reason: format!(
+                    "no configuration `{asked}` in experiment `{experiment}` (configurations: {})",
+                    configs.iter().map(Configuration::name).collect::<Vec<_>>().join(", ")
+                ),
+            })?,
+            None => order[0],
+        };
+        let test_name = |p: &stats::Pair| if p.paired { "wilcoxon" } else { "mann-whitney" };
+        let p_cell = |p: &stats::Pair| match &p.test {
+            Ok(t) => Cell::Float(t.p, Digits::Significant(3)),
+            Err(e) => Cell::text(e.to_string()),
+        };
+        let median = |k: usize| {
+            let v = stats::model_means(&groups[k]);
+            (!v.is_empty()).then(|| stats::median(&v))
+        };
+        if all_pairs {
+            let pairs: Vec<(usize, usize)> =
+                (0..order.len()).flat_map(|i| (i + 1..order.len()).map(move |j| (i, j))).collect();
+            let pairs: Vec<(usize, usize)> = pairs.into_iter().map(|(i, j)| (order[i], order[j])).collect();
+            let compared = stats::compare(&groups, &pairs, paired);
+            let mut table = ReportTable::new(
+                format!(
+                    "Every pair of configurations of `{experiment}`, by models' mean total IAE (δ: Cliff's delta of a \
+                     over b, negative = a lower; Holm over all pairs; α = {alpha})"
+                ),
+                &["a", "b", "median a", "median b", "δ", "test", "p", "p (Holm)", "differ"],
+            );
+            for p in &compared {
+                table.push(vec![
+                    Cell::text(configs[p.a].name()),
+                    Cell::text(configs[p.b].name()),
+                    Cell::float(median(p.a), IAE),
+                    Cell::float(median(p.b), IAE),
+                    Cell::float(p.delta.as_ref().ok().copied(), Digits::Decimals(2)),
+                    Cell::text(test_name(p)),
+                    p_cell(p),
+                    Cell::float(p.p_holm, Digits::Significant(3)),
+                    Cell::text(if p.differs(alpha) { "yes" } else { "no" }),
+                ]);
+            }
+            return Ok(table);
+        }
+        let others: Vec<usize> = order.iter().copied().filter(|&k| k != reference_index).collect();
+        let pairs: Vec<(usize, usize)> = others.iter().map(|&k| (k, reference_index)).collect();
+        let compared = stats::compare(&groups, &pairs, paired);
+        let mut table = ReportTable::new(
+            format!(
+                "Configurations of `{experiment}` by models' mean total IAE, best first, each against `{}` (δ: Cliff's \
+                 delta against it, positive = worse; Holm over the {} tests; group: same letter = not told apart, \
+                 α = {alpha})",
+                configs[reference_index].name(),
+                pairs.len()
+            ),
+            &["configuration", "models", "median", "median 95% CI", "group", "δ", "test", "p", "p (Holm)", "differs"],
+        );
+        let mut rng = stats::bootstrap_rng();
+        for &k in &order {
+            let c = &configs[k];
+            let ci = stats::bootstrap(&trials(&c.replicates), Statistic::Median, 0.95, stats::RESAMPLES, &mut rng);
+            let mut cells = vec![
+                Cell::text(c.name()),
+                Cell::Int(stats::model_means(&c.replicates).len() as i64),
+                Cell::float(median(k), IAE),
+                interval(ci),
+                Cell::text(letter_of(k)),
+            ];
+            match compared.iter().find(|p| p.a == k) {
+                Some(p) => cells.extend([
+                    Cell::float(p.delta.as_ref().ok().copied(), Digits::Decimals(2)),
+                    Cell::text(test_name(p)),
+                    p_cell(p),
+                    Cell::float(p.p_holm, Digits::Significant(3)),
+                    Cell::text(if p.differs(alpha) { "yes" } else { "no" }),
+                ]),
+                None => cells.extend([Cell::text("reference"), Cell::Null, Cell::Null, Cell::Null, Cell::Null]),
+            }
+            table.push(cells);
+        }
+        Ok(table)
+    }
+}
+
+/// The bootstrap intervals of the mean and the median of a configuration (over models, then their trials), as
+/// cells of `moldy query iae`.
+pub(super) fn intervals(replicates: &[Replicate], rng: &mut crate::rng::Rng) -> [Cell; 2] {
+    let replicates = trials(replicates);
+    let replicates = replicates.as_slice();
+    [Statistic::Mean, Statistic::Median].map(|s| interval(stats::bootstrap(replicates, s, 0.95, stats::RESAMPLES, rng)))
+}
