@@ -1,7 +1,9 @@
 //! Figure `iae_by_metric` (paper Figs. 5 and 7): the closed-loop IAE of NEMPC with the learned models, per loss
 //! metric (study level), tuned and uniform hyperparameters side by side. A bar is the mean over the successful
-//! trials (as `moldy query iae` reports it), the whisker ±1 sample std, each dot one model (the mean of its
-//! trials). PID and analytical NEMPC are horizontal reference lines.
+//! trials (as `moldy query iae` reports it), the whisker its 95 % bootstrap interval over models, each dot one model
+//! (the mean of its trials); a star marks a bar whose models differ from the best bar's (Mann–Whitney U on the
+//! models' means, Holm's correction, α = 0.05: `moldy query compare`). PID and analytical NEMPC are horizontal
+//! reference lines.
 
 use std::collections::BTreeMap;
 
@@ -25,6 +27,7 @@ use super::style::{
     compare_levels, fmt_number, level_colour, metric_key, tint, ANALYTICAL, ANNOTATION_PX, NEUTRAL, PID, TEXT, WHITE,
     WIDTH,
 };
+use crate::stats::{self, Replicate, Statistic};
 use crate::store::{ControllerKind, HparamSource};
 
 pub(crate) const NAME: &str = "iae_by_metric";
@@ -41,7 +44,15 @@ struct Arm {
     /// Mean total IAE of each model with a successful trial.
     models: Vec<f64>,
     failed: usize,
+    /// The 95 % bootstrap interval of the mean over models (then their trials); None below two models.
+    interval: Option<(f64, f64)>,
+    /// Against the best arm (lowest median of its models' means): Some(true) when the test separates them, None
+    /// for the best arm itself or an arm the test cannot judge.
+    differs: Option<bool>,
 }
+
+/// The significance level of the figure's stars.
+const ALPHA: f64 = 0.05;
 
 #[derive(Debug, Clone, PartialEq)]
 struct Level {
@@ -113,12 +124,33 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         ));
     }
     let mut levels: BTreeMap<String, Vec<Arm>> = BTreeMap::new();
+    let mut replicates: Vec<(String, HparamSource, Vec<Replicate>)> = Vec::new();
+    let mut rng = stats::bootstrap_rng();
     for ((level, source), (values, models, failed)) in arms {
         if failed > 0 {
             notes.push(format!("{level} ({source}): {failed} failed trial(s) counted but not in the statistics"));
         }
+        let per_model: Vec<Vec<f64>> = models.values().cloned().collect();
+        let interval = stats::bootstrap(&per_model, Statistic::Mean, 0.95, stats::RESAMPLES, &mut rng).ok();
+        replicates.push((
+            level.clone(),
+            source,
+            per_model.iter().map(|t| Replicate { seed: None, trials: t.clone() }).collect(),
+        ));
         let models = models.values().filter_map(|v| mean_std(v).map(|(m, _)| m)).collect();
-        levels.entry(level).or_default().push(Arm { source, trials: values, models, failed });
+        let arm = Arm { source, trials: values, models, failed, interval, differs: None };
+        levels.entry(level).or_default().push(arm);
+    }
+    // Every arm against the best one, Holm over those tests, as `moldy query compare` reports them.
+    let groups: Vec<Vec<Replicate>> = replicates.iter().map(|r| r.2.clone()).collect();
+    let (order, _) = stats::ranking(&groups, ALPHA, false);
+    let best = order[0];
+    let pairs: Vec<(usize, usize)> = (0..groups.len()).filter(|&k| k != best).map(|k| (k, best)).collect();
+    for p in stats::compare(&groups, &pairs, false) {
+        let (level, source, _) = &replicates[p.a];
+        if let Some(arm) = levels.get_mut(level).and_then(|a| a.iter_mut().find(|a| a.source == *source)) {
+            arm.differs = p.p_holm.map(|q| q < ALPHA);
+        }
     }
     let mut levels: Vec<Level> = levels.into_iter().map(|(level, arms)| Level { level, arms }).collect();
     levels.sort_by(|a, b| compare_levels(&a.level, &b.level));
@@ -157,8 +189,8 @@ impl IaeByMetric {
         for arm in self.levels.iter().flat_map(|l| &l.arms) {
             values.extend(&arm.trials);
             values.extend(&arm.models);
-            if let Some((mean, Some(std))) = mean_std(&arm.trials) {
-                values.push(mean + std);
+            if let Some((lo, hi)) = arm.interval {
+                values.extend([lo, hi]);
             }
         }
         values.extend(self.baselines.iter().map(|b| b.mean));
@@ -178,8 +210,10 @@ impl IaeByMetric {
             LegendEntry::new("Hyperparameters", Mark::Heading),
             LegendEntry::new("tuned per metric (left bar)", Mark::Swatch { fill: NEUTRAL, border: NEUTRAL }),
             LegendEntry::new("uniform, shared (right bar)", Mark::Swatch { fill: tint(NEUTRAL, 0.6), border: NEUTRAL }),
-            LegendEntry::new("mean ± 1 std over trials", Mark::ErrorBar { colour: TEXT }),
+            LegendEntry::new("mean, 95% bootstrap CI over models", Mark::ErrorBar { colour: TEXT }),
             LegendEntry::new("one model (mean of its trials)", Mark::Dot { colour: TEXT, filled: false }),
+            LegendEntry::new("* differs from the best bar:", Mark::Heading),
+            LegendEntry::new("Mann–Whitney U on models, Holm, α = 0.05", Mark::Heading),
         ];
         if !self.baselines.is_empty() {
             entries.push(LegendEntry::new("Baselines (mean IAE)", Mark::Heading));
@@ -214,13 +248,13 @@ impl IaeByMetric {
                     HparamSource::Uniform => (tint(colour, 0.6), colour),
                 };
                 let mut top = bottom;
-                if let Some((mean, std)) = mean_std(&arm.trials) {
+                if let Some((mean, _)) = mean_std(&arm.trials) {
                     let corners = [(x - width / 2.0, bottom), (x + width / 2.0, scale.keep(mean).max(bottom))];
                     chart.draw_series(std::iter::once(Rectangle::new(corners, fill.filled())))?;
                     chart.draw_series(std::iter::once(Rectangle::new(corners, border.stroke_width(2))))?;
                     top = top.max(mean);
-                    if let Some(std) = std {
-                        let (lo, hi) = ((mean - std).max(bottom), mean + std);
+                    if let Some((lo, hi)) = arm.interval {
+                        let lo = lo.max(bottom);
                         let style = TEXT.stroke_width(2);
                         let cap = width / 5.0;
                         let lines = [
@@ -245,6 +279,9 @@ impl IaeByMetric {
                 let mut text = format!("n={}", arm.trials.len());
                 if arm.failed > 0 {
                     text.push_str(&format!(" +{} failed", arm.failed));
+                }
+                if arm.differs == Some(true) {
+                    text.push_str(" *");
                 }
                 draw_label(chart, &text, (x, top), (0, -9), ANNOTATION_PX, Pos::new(HPos::Center, VPos::Bottom))?;
             }
@@ -369,6 +406,16 @@ mod tests {
         assert_eq!(mse.arms.iter().map(|a| a.source).collect::<Vec<_>>(), [HparamSource::Tuned, HparamSource::Uniform]);
         assert_eq!(mse.arms[0].trials.len(), Fixture::SEEDS);
         assert_eq!(figure.baselines.len(), 2);
+        // The intervals hold their means; with three models an arm cannot differ at 5 % after Holm's correction
+        // (the smallest exact p of 3 against 3 is 0.1), and the best arm is not tested against itself.
+        let arms: Vec<&Arm> = figure.levels.iter().flat_map(|l| &l.arms).collect();
+        for arm in &arms {
+            let (lo, hi) = arm.interval.expect("three models");
+            let mean = arm.trials.iter().sum::<f64>() / arm.trials.len() as f64;
+            assert!(lo <= mean && mean <= hi, "{lo} {mean} {hi}");
+        }
+        assert_eq!(arms.iter().filter(|a| a.differs.is_none()).count(), 1);
+        assert!(arms.iter().all(|a| a.differs != Some(true)));
 
         let (pixels, layout) = render_rgb(&figure);
         assert_eq!(layout.panels.len(), 1);
@@ -393,8 +440,12 @@ mod tests {
                 "analytical NEMPC",
                 "tuned per metric",
                 "uniform, shared",
+                "mean, 95% bootstrap CI",
+                "* differs from the best bar:",
+                "Holm, α = 0.05",
             ],
         );
+        assert!(!svg_texts(&svg).iter().any(|t| t.ends_with(" *")), "no star without a difference");
         let texts = svg_texts(&svg);
         for metric in ["cosine", "mse", "smooth_l1"] {
             assert!(texts.iter().any(|t| t == metric), "no x label `{metric}`");
@@ -418,7 +469,14 @@ mod tests {
 
     #[test]
     fn values_spanning_decades_get_a_log_axis_and_other_metrics_a_palette_colour() {
-        let arm = |source, trials: Vec<f64>| Arm { source, models: trials.clone(), trials, failed: 0 };
+        let arm = |source, trials: Vec<f64>| Arm {
+            source,
+            models: trials.clone(),
+            trials,
+            failed: 0,
+            interval: None,
+            differs: None,
+        };
         let figure = IaeByMetric {
             experiment: "wide".into(),
             states: vec!["theta".into()],
@@ -431,6 +489,11 @@ mod tests {
             ],
             baselines: vec![Baseline { controller: ControllerKind::Pid, mean: 6905.0, trials: 4 }],
         };
+        let mut starred = figure.clone();
+        starred.levels[0].arms[0].differs = Some(true);
+        starred.levels[0].arms[0].interval = Some((38.0, 58.0));
+        let texts = svg_texts(&svg_text(&starred).unwrap().0);
+        assert!(texts.iter().any(|t| t == "n=2 *"), "{texts:?}");
         let (pixels, layout) = render_rgb(&figure);
         for level in ["loss=mse", "loss=huber"] {
             let n = count_colour(&pixels, figure.size(), layout.panels[0], level_colour(level));

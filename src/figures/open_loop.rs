@@ -19,7 +19,7 @@ use super::canvas::{
 use super::error::FigureError;
 use super::results::{series, signal_columns, trajectory, Model, Results};
 use super::signals::{display, unit_of};
-use super::style::{compare_levels, fmt_number, level_colour, metric_key, LINE_PX, REFERENCE, WIDTH};
+use super::style::{compare_levels, fmt_number, level_colour, LINE_PX, REFERENCE, WIDTH};
 
 pub(crate) const NAME: &str = "open_loop";
 
@@ -104,13 +104,7 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
                 None => notes.push(format!("job `{owner}` has a prediction but no `{}`", trajectory::OPEN_LOOP_TRUTH)),
             }
         }
-        let label = format!(
-            "{}: seed {} ({}), IAE {} over {horizon} steps",
-            metric_key(&level),
-            model.record.seed,
-            model.record.hparam_source,
-            fmt_number(iae)
-        );
+        let label = format!("{}: IAE {} over {horizon} steps", results.member_label(model)?, fmt_number(iae));
         predictions.push((label, level_colour(&level), prediction));
     }
     let Some(truth) = truth else {
@@ -246,7 +240,8 @@ mod tests {
         assert!(notes.is_empty(), "{notes:?}");
         assert_eq!(figure.columns, Fixture::STATES);
         assert_eq!(figure.predictions.len(), 3);
-        assert!(figure.predictions[1].label.starts_with("mse: seed 0 (tuned)"), "{}", figure.predictions[1].label);
+        // Named by configuration and member, not by the 64-bit seed.
+        assert_eq!(figure.predictions[1].label, "mse, tuned, seed-00 of 3: IAE 72 over 100 steps");
 
         let (pixels, layout) = render_rgb(&figure);
         assert_eq!(layout.panels.len(), 8);
@@ -271,7 +266,7 @@ mod tests {
                 "kPa",
                 "time, s",
                 "truth",
-                "smooth_l1: seed 0",
+                "smooth_l1, tuned, seed-00",
             ],
         );
     }

@@ -119,6 +119,21 @@ impl<'a> Results<'a> {
         Ok(!rows.is_empty())
     }
 
+    /// A model as a legend names it: `mse, tuned, seed-03 of 20` (its number among its configuration's models, as
+    /// its checkpoint `seed-03.safetensors` is numbered), not its 64-bit seed.
+    pub(crate) fn member_label(&self, model: &Model) -> Result<String, FigureError> {
+        let r = &model.record;
+        let mut jobs: Vec<&str> = self
+            .models()?
+            .iter()
+            .filter(|m| m.record.level == r.level && m.record.hparam_source == r.hparam_source)
+            .map(|m| m.job.as_str())
+            .collect();
+        jobs.sort_unstable();
+        let index = jobs.iter().position(|j| *j == model.job).unwrap_or(0);
+        Ok(format!("{}, {}, seed-{index:02} of {}", super::style::metric_key(&r.level), r.hparam_source, jobs.len()))
+    }
+
     /// The experiment's models, by level, source, seed.
     pub(crate) fn models(&self) -> Result<&[Model], FigureError> {
         if let Some(models) = self.models.get() {

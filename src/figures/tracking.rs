@@ -19,7 +19,7 @@ use super::canvas::{
 use super::error::FigureError;
 use super::results::{series, signal_columns, trajectory, ControlTrial, Results};
 use super::signals::{axis_label, describe_states, display, parse_column};
-use super::style::{compare_levels, fmt_number, level_colour, metric_key, CHANNELS, LINE_PX, PID, REFERENCE, WIDTH};
+use super::style::{compare_levels, fmt_number, level_colour, CHANNELS, LINE_PX, PID, REFERENCE, WIDTH};
 use crate::store::ControllerKind;
 
 pub(crate) const NAME: &str = "tracking";
@@ -96,15 +96,13 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         .map(|(level, trial)| {
             let model = trial.model.as_ref().expect("NEMPC trials here have models");
             let label = format!(
-                "{}: best model (seed {}, {}, IAE {})",
-                metric_key(level),
-                model.record.seed,
-                model.record.hparam_source,
+                "best model: {}, IAE {}",
+                results.member_label(model)?,
                 fmt_number(trial.ok_iae().unwrap_or(f64::NAN))
             );
-            (label, level_colour(level), LINE_PX, *trial)
+            Ok((label, level_colour(level), LINE_PX, *trial))
         })
-        .collect();
+        .collect::<Result<_, FigureError>>()?;
     if let Some(pid) = pid {
         let label = format!("differential PID (IAE {})", fmt_number(pid.ok_iae().unwrap_or(f64::NAN)));
         candidates.push((label, PID, LINE_PX, pid));
@@ -166,12 +164,7 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
             notes.push(format!("the best model's `{}` trajectory records no commands", trajectory::TRACKING));
         } else {
             let series = inputs.iter().filter_map(|i| series(&recorded, i, trial.record.dt)).collect();
-            let owner = format!(
-                "{} model, seed {} ({})",
-                metric_key(&model.record.level),
-                model.record.seed,
-                model.record.hparam_source
-            );
+            let owner = results.member_label(model)?;
             commands = Some(Commands { owner, inputs, series });
         }
     }
@@ -213,7 +206,7 @@ impl Tracking {
             ));
         }
         if let Some(commands) = &self.commands {
-            entries.push(LegendEntry::new(format!("Commands of the {}", commands.owner), Mark::Heading));
+            entries.push(LegendEntry::new(format!("Commands of {}", commands.owner), Mark::Heading));
             for (k, input) in commands.inputs.iter().enumerate() {
                 let (colour, dash) = channel_style(k);
                 entries.push(LegendEntry::new(display(input), Mark::Line { colour, width: 2, dash }));
@@ -284,7 +277,7 @@ impl Figure for Tracking {
                     format!("command, {unit}")
                 },
             );
-            let caption = format!("Commands of the {}", commands.owner);
+            let caption = format!("Commands of {}", commands.owner);
             panels.push(draw_panel(&areas[self.states.len()], &caption, &y_desc, time, &lines)?);
         }
         Ok(Layout { panels, legend })
@@ -338,10 +331,10 @@ mod tests {
         assert_eq!(figure.states, ["u", "v"]);
         // Three metrics and PID; the best of each metric is its tuned seed 0.
         assert_eq!(figure.tracks.len(), 4);
-        assert!(figure.tracks[0].label.starts_with("cosine: best model (seed 0, tuned"), "{}", figure.tracks[0].label);
+        assert_eq!(figure.tracks[0].label, "best model: cosine, tuned, seed-00 of 3, IAE 60");
         let commands = figure.commands.as_ref().expect("commands of the best model");
         assert_eq!(commands.inputs, Fixture::INPUTS);
-        assert!(commands.owner.starts_with("smooth_l1 model, seed 0"), "{}", commands.owner);
+        assert_eq!(commands.owner, "smooth_l1, tuned, seed-00 of 3");
 
         let (pixels, layout) = render_rgb(&figure);
         assert_eq!(layout.panels.len(), 3);
@@ -371,7 +364,7 @@ mod tests {
                 "commanded",
                 "differential PID (IAE 90)",
                 "p3_cmd",
-                "mse: best model",
+                "best model: mse, tuned,",
             ],
         );
     }
