@@ -57,7 +57,26 @@ impl DoctorReport {
             if self.cpu_features.is_empty() { "-".into() } else { self.cpu_features.join(" ") }
         );
         let _ = writeln!(s, "kernels use    {}", self.kernel_isa);
+        let _ = writeln!(s, "cpu            {}", cpu_description());
         s
+    }
+}
+
+/// This CPU as a run's provenance records it: its model name (from /proc/cpuinfo) and the SIMD features that set
+/// its speed, e.g. `Intel(R) Xeon(R) Processor (avx2 fma avx512f)`; results differ between CPUs because the kernels
+/// round differently.
+pub fn cpu_description() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = info
+        .lines()
+        .find(|l| l.starts_with("model name") || l.starts_with("Model"))
+        .and_then(|l| l.split_once(':'))
+        .map_or_else(|| std::env::consts::ARCH.to_string(), |(_, v)| v.trim().to_string());
+    let features = cpu_features();
+    if features.is_empty() {
+        model
+    } else {
+        format!("{model} ({})", features.join(" "))
     }
 }
 

@@ -356,11 +356,39 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
             .unwrap();
         assert_eq!(moldy::hash::sha256_hex(&bytes), sha.trim_matches('"'));
     }
-    let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out"]);
+    let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out", "--format", "csv"]);
     assert_eq!(iae.code, 0, "{}", iae.stderr);
     for row in ["pid", "analytical", "nempc/tuned", "nempc/uniform", "loss=mse", "loss=smooth_l1"] {
         assert!(iae.stdout.contains(row), "{row} missing from\n{}", iae.stdout);
     }
+    // The comparison: every configuration ranked, the best the reference, Holm-adjusted p-values never below the
+    // raw ones, and the baselines among them.
+    let compare = moldy_in(&dir.0, &["query", "--results", "out", "--format", "csv", "compare"]);
+    assert_eq!(compare.code, 0, "{}", compare.stderr);
+    let lines: Vec<&str> = compare.stdout.lines().collect();
+    assert!(
+        lines[0].starts_with("configuration,models,median,median CI,group,δ,test,p,p (Holm),differs"),
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines.len(), 1 + 6, "{}", compare.stdout);
+    assert!(lines[1].contains(",reference,"), "the best is the reference: {}", lines[1]);
+    for name in ["pid", "analytical", "loss=mse/tuned", "loss=smooth_l1/uniform"] {
+        assert!(lines.iter().any(|l| l.starts_with(name)), "{name} missing from {}", compare.stdout);
+    }
+    let pairs =
+        moldy_in(&dir.0, &["query", "--results", "out", "--format", "json", "compare", "--all-pairs", "--paired"]);
+    assert_eq!(pairs.code, 0, "{}", pairs.stderr);
+    let json: serde_json::Value = serde_json::from_str(&pairs.stdout).unwrap();
+    let rows = json.as_array().expect("an array of pairs");
+    assert_eq!(rows.len(), 15, "6 configurations, 15 pairs");
+    // Models of two levels share their seeds (member k's seed comes from the experiment seed and k): paired.
+    assert!(rows.iter().any(|r| r["test"] == "wilcoxon"), "{rows:?}");
+    let bad = moldy_in(&dir.0, &["query", "--results", "out", "compare", "--reference", "cosine/tuned"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("no configuration `cosine/tuned`"), "{}", bad.stderr);
+    // The run recorded its CPU and kernel path.
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM runs WHERE cpu IS NULL OR kernels IS NULL"), ["0"]);
     let figs = std::fs::read_dir(dir.0.join("out/figures/quickstart")).unwrap().count();
     assert!(figs >= 6, "the spec's three figures as PNG and SVG: {figs} files");
     // One recorded model, controlled again from the command line; the grub task refuses a pendulum model.

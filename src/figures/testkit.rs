@@ -99,6 +99,8 @@ fn new_run(store: &mut Store, experiment: &str) -> RunId {
             libtorch_version: None,
             device: "cpu".into(),
             host: "test".into(),
+            cpu: None,
+            kernels: None,
         })
         .unwrap()
 }

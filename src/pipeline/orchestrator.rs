@@ -69,6 +69,8 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         libtorch_version: option_env!("MOLDY_LIBTORCH_VERSION").map(str::to_string),
         device: crate::device::describe(plan.device),
         host: crate::store::host_name(),
+        cpu: Some(crate::doctor::cpu_description()),
+        kernels: Some(moldy_kernels::isa::summary()),
     })?;
     let configs = configurations(&plan.spec);
     let tune_levels = stages::tune::tune_levels(&plan.spec, &configs);

@@ -54,9 +54,10 @@ fn seed_index(job: &str) -> Option<usize> {
 fn interval(ci: Result<(f64, f64), stats::StatsError>) -> Cell {
     match ci {
         Ok((lo, hi)) => {
-            Cell::text(format!("{}–{}", crate::numbers::significant(lo, 4), crate::numbers::significant(hi, 4)))
+            Cell::text(format!("{}–{}", crate::numbers::significant(lo, 3), crate::numbers::significant(hi, 3)))
         }
-        Err(stats::StatsError::TooFew { needed, got }) => Cell::text(format!("needs {needed} models, has {got}")),
+        // Short, for the table's width; the titles say what it means.
+        Err(stats::StatsError::TooFew { needed, .. }) => Cell::text(format!("n < {needed}")),
         Err(e) => Cell::text(e.to_string()),
     }
 }
@@ -188,11 +189,11 @@ impl Store {
             format!(
                 "Configurations of `{experiment}` by models' mean total IAE, best first, each against `{}` (δ: Cliff's \
                  delta against it, positive = worse; Holm over the {} tests; group: same letter = not told apart, \
-                 α = {alpha})",
+                 α = {alpha}; CI: 95% bootstrap over models, n < 2: fewer than two models)",
                 configs[reference_index].name(),
                 pairs.len()
             ),
-            &["configuration", "models", "median", "median 95% CI", "group", "δ", "test", "p", "p (Holm)", "differs"],
+            &["configuration", "models", "median", "median CI", "group", "δ", "test", "p", "p (Holm)", "differs"],
         );
         let mut rng = stats::bootstrap_rng();
         for &k in &order {

@@ -25,8 +25,8 @@ impl Store {
             .map_err(StoreError::sql(&file, &action))?;
             tx.query_row(
                 "INSERT INTO runs (experiment_id, spec, spec_hash, git_revision, moldy_version, libtorch_version,
-                     device, host, pid)
-                 VALUES ((SELECT id FROM experiments WHERE name = ?1), ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)
+                     device, host, pid, cpu, kernels)
+                 VALUES ((SELECT id FROM experiments WHERE name = ?1), ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)
                  RETURNING id",
                 params![
                     run.experiment,
@@ -37,7 +37,9 @@ impl Store {
                     run.libtorch_version,
                     run.device,
                     run.host,
-                    std::process::id()
+                    std::process::id(),
+                    run.cpu,
+                    run.kernels
                 ],
                 |row| row.get(0),
             )
@@ -244,6 +246,8 @@ mod tests {
             libtorch_version: None,
             device: "cpu".into(),
             host: "testhost".into(),
+            cpu: None,
+            kernels: None,
         }
     }
 

@@ -17,29 +17,31 @@ impl Store {
     /// The paper's comparison: closed-loop total IAE per (factor level, hyperparameter source) of NEMPC with the
     /// learned models, and per baseline controller, sorted by mean IAE (best first). `models` counts the distinct
     /// models with a successful trial, `n` the successful trials in the statistics; failed trials are only counted.
-    /// `std` is the sample standard deviation (n − 1), absent below two trials. The 95 % intervals of the mean and
+    /// The 95 % intervals of the mean and
     /// the median are percentile bootstraps over models (then each model's trials): models are the unit of
     /// replication.
     pub fn iae(&self, experiment: &str) -> Result<ReportTable, StoreError> {
         let configs = self.configurations(experiment)?;
-        let mut lines: Vec<(Option<Stats>, super::compare::Configuration)> = configs
+        // (mean, median) of the pooled successful trials; configurations without one sort last.
+        let mut lines: Vec<(Option<(f64, f64)>, super::compare::Configuration)> = configs
             .into_iter()
             .map(|c| {
                 let values: Vec<f64> = c.replicates.iter().flat_map(|r| r.trials.iter().copied()).collect();
-                (Stats::of(&values), c)
+                let stats = (!values.is_empty()).then(|| (crate::stats::mean(&values), crate::stats::median(&values)));
+                (stats, c)
             })
             .collect();
         lines.sort_by(|a, b| {
-            let mean = |s: &Option<Stats>| s.as_ref().map_or(f64::INFINITY, |s| s.mean);
+            let mean = |s: &Option<(f64, f64)>| s.map_or(f64::INFINITY, |s| s.0);
             let key = |c: &super::compare::Configuration| (c.controller, c.level.clone(), c.source);
             mean(&a.0).total_cmp(&mean(&b.0)).then_with(|| key(&a.1).cmp(&key(&b.1)))
         });
         let mut table = ReportTable::new(
             format!(
-                "Closed-loop total IAE, experiment `{experiment}` (lower is better; failed trials not in the stats; \
-                 95% CI: bootstrap over models)"
+                "Closed-loop total IAE, experiment `{experiment}` (lower is better; fail: failed trials, not in the stats; \
+                 CI: 95% bootstrap over models, n < 2: fewer than two models)"
             ),
-            &["method", "level", "models", "n", "failed", "mean", "mean 95% CI", "std", "median", "median 95% CI"],
+            &["method", "level", "models", "n", "fail", "mean", "mean CI", "median", "median CI"],
         );
         let mut rng = crate::stats::bootstrap_rng();
         for (stats, c) in lines {
@@ -57,10 +59,9 @@ impl Store {
                 Cell::opt_int(models),
                 Cell::Int(n as i64),
                 Cell::Int(c.failed as i64),
-                Cell::float(stats.as_ref().map(|s| s.mean), IAE),
+                Cell::float(stats.map(|s| s.0), IAE),
                 mean_ci,
-                Cell::float(stats.as_ref().and_then(|s| s.std), IAE),
-                Cell::float(stats.as_ref().map(|s| s.median), IAE),
+                Cell::float(stats.map(|s| s.1), IAE),
                 median_ci,
             ]);
         }
@@ -78,7 +79,7 @@ impl Store {
         };
         let mut table = ReportTable::new(
             title,
-            &["run", "experiment", "state", "started (UTC)", "seconds", "done", "failed", "device"],
+            &["run", "experiment", "state", "started (UTC)", "seconds", "done", "failed", "device", "cpu", "kernels"],
         );
         let mut stmt = self
             .conn()
@@ -87,7 +88,7 @@ impl Store {
                      (julianday(r.finished) - julianday(r.started)) * 86400.0,
                      (SELECT count(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'done'),
                      (SELECT count(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'failed'),
-                     r.device
+                     r.device, r.cpu, r.kernels
                  FROM runs r JOIN experiments e ON e.id = r.experiment_id
                  WHERE ?1 IS NULL OR e.name = ?1
                  ORDER BY r.id",
@@ -104,6 +105,8 @@ impl Store {
                     Cell::Int(row.get(5)?),
                     Cell::Int(row.get(6)?),
                     Cell::text(row.get::<_, String>(7)?),
+                    Cell::opt_text(row.get::<_, Option<String>>(8)?),
+                    Cell::opt_text(row.get::<_, Option<String>>(9)?),
                 ])
             })
             .map_err(StoreError::sql(self.file(), "read the runs"))?;
@@ -349,30 +352,6 @@ fn is_only_statement(text: &str, first: &str) -> bool {
     }
 }
 
-/// Summary statistics of the successful trials of one group.
-struct Stats {
-    mean: f64,
-    std: Option<f64>,
-    median: f64,
-}
-
-impl Stats {
-    fn of(values: &[f64]) -> Option<Stats> {
-        if values.is_empty() {
-            return None;
-        }
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        let std =
-            (values.len() > 1).then(|| (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt());
-        let mut sorted = values.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let mid = sorted.len() / 2;
-        let median = if sorted.len().is_multiple_of(2) { (sorted[mid - 1] + sorted[mid]) / 2.0 } else { sorted[mid] };
-        Some(Stats { mean, std, median })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use serde_json::json;
@@ -396,6 +375,8 @@ mod tests {
                 libtorch_version: None,
                 device: "cpu".into(),
                 host: "h".into(),
+                cpu: None,
+                kernels: None,
             })
             .unwrap()
     }
@@ -498,20 +479,13 @@ mod tests {
         }
     }
 
-    /// Mean, sample std and median, computed the plain way.
-    fn expected(values: &[f64]) -> (f64, Option<f64>, f64) {
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        let std = if values.len() < 2 {
-            None
-        } else {
-            let squares: f64 = values.iter().map(|v| (v - mean) * (v - mean)).sum();
-            Some((squares / (n - 1.0)).sqrt())
-        };
+    /// Mean and median, computed the plain way.
+    fn expected(values: &[f64]) -> (f64, f64) {
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
         let mut s = values.to_vec();
         s.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let median = if s.len() % 2 == 1 { s[s.len() / 2] } else { 0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2]) };
-        (mean, std, median)
+        (mean, median)
     }
 
     #[test]
@@ -519,8 +493,7 @@ mod tests {
         let dir = TempDir::new("iae");
         let store = fixture(&dir);
         let table = store.iae("e").unwrap();
-        let headers =
-            ["method", "level", "models", "n", "failed", "mean", "mean 95% CI", "std", "median", "median 95% CI"];
+        let headers = ["method", "level", "models", "n", "fail", "mean", "mean CI", "median", "median CI"];
         assert_eq!(table.headers, headers);
         let methods: Vec<(String, Option<String>)> = table
             .rows
@@ -546,27 +519,23 @@ mod tests {
             ]
         );
         let check = |row: &[Cell], values: &[f64], models: Option<i64>, failed: i64| {
-            let (mean, std, median) = expected(values);
+            let (mean, median) = expected(values);
             assert_eq!(row[2], Cell::opt_int(models));
             assert_eq!(row[3], Cell::Int(values.len() as i64));
             assert_eq!(row[4], Cell::Int(failed));
             assert!((float(&row[5]).unwrap() - mean).abs() < 1e-12, "{row:?}");
-            match (float(&row[7]), std) {
-                (Some(got), Some(want)) => assert!((got - want).abs() < 1e-12, "{row:?}"),
-                (got, want) => assert_eq!(got, want),
-            }
-            assert!((float(&row[8]).unwrap() - median).abs() < 1e-12, "{row:?}");
+            assert!((float(&row[7]).unwrap() - median).abs() < 1e-12, "{row:?}");
             let best = values.iter().copied().fold(f64::INFINITY, f64::min);
             // The intervals lie within the values (one trial per model: resampled values), or say why there are none.
             let worst = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            for ci in [&row[6], &row[9]] {
+            for ci in [&row[6], &row[8]] {
                 let Cell::Text(text) = ci else { panic!("{ci:?}") };
                 match text.split_once('–') {
                     Some((lo, hi)) => {
                         let (lo, hi): (f64, f64) = (lo.parse().unwrap(), hi.parse().unwrap());
                         assert!(best <= lo && lo <= hi && hi <= worst, "{text} for {values:?}");
                     }
-                    None => assert_eq!(text, &format!("needs 2 models, has {}", values.len().min(1))),
+                    None => assert_eq!(text, "n < 2"),
                 }
             }
         };
@@ -576,11 +545,8 @@ mod tests {
         check(&table.rows[3], &[20.0, 22.5], Some(2), 0);
         check(&table.rows[4], PID, None, 0);
         // Only failures: counted, no statistics, sorted last.
-        let none = || Cell::text("needs 2 models, has 0");
-        assert_eq!(
-            table.rows[5][3..],
-            [Cell::Int(0), Cell::Int(1), Cell::Null, none(), Cell::Null, Cell::Null, none()]
-        );
+        let none = || Cell::text("n < 2");
+        assert_eq!(table.rows[5][3..], [Cell::Int(0), Cell::Int(1), Cell::Null, none(), Cell::Null, none()]);
 
         for line in table.to_text(80).lines() {
             assert!(line.chars().count() <= 80, "{line}");
@@ -619,7 +585,7 @@ mod tests {
         // A configuration without a successful trial says why it has no test.
         let last = &t.rows[5];
         assert_eq!(last[column("p")], Cell::text("needs at least 1 values, got 0"));
-        assert_eq!(last[column("median 95% CI")], Cell::text("needs 2 models, has 0"));
+        assert_eq!(last[column("median CI")], Cell::text("n < 2"));
         // Against a named reference, and every pair.
         let vs_pid = store.compare("e", Some("pid"), 0.05, false, false).unwrap();
         assert_eq!(vs_pid.rows.iter().filter(|r| r[column("δ")] == Cell::text("reference")).count(), 1);

@@ -189,6 +189,10 @@ pub struct NewRun {
     /// E.g. `cuda:0` or `cpu`.
     pub device: String,
     pub host: String,
+    /// The CPU's model and SIMD features, e.g. `Intel(R) Xeon(R) Processor (avx2 fma avx512f)`.
+    pub cpu: Option<String>,
+    /// The instruction sets the hand-written kernels used (`MOLDY_ISA` applied).
+    pub kernels: Option<String>,
 }
 
 /// A row of `datasets`: a generated or imported dataset, by content key.

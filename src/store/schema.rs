@@ -254,6 +254,15 @@ CREATE TABLE skipped_stages (
 ) STRICT;
 "#,
     },
+    // Version 5: which CPU and which kernel path a run used, since results differ between CPUs (the kernels
+    // round differently).
+    Migration {
+        version: 5,
+        sql: r#"
+ALTER TABLE runs ADD COLUMN cpu TEXT;
+ALTER TABLE runs ADD COLUMN kernels TEXT;
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many

@@ -518,6 +518,8 @@ mod tests {
             libtorch_version: Some("2.7.0".into()),
             device: "cpu".into(),
             host: "h".into(),
+            cpu: None,
+            kernels: None,
         }
     }
 
