@@ -76,7 +76,9 @@ impl Store {
             )
             .map_err(StoreError::sql(self.file(), &action))?;
         type Key = (ControllerKind, Option<String>, Option<HparamSource>);
-        let mut groups: BTreeMap<Key, (BTreeMap<String, Vec<f64>>, usize, usize)> = BTreeMap::new();
+        // Per configuration: each unit's successful IAEs, the trials, the failed trials.
+        type Units = (BTreeMap<String, Vec<f64>>, usize, usize);
+        let mut groups: BTreeMap<Key, Units> = BTreeMap::new();
         let rows = stmt
             .query_map([id], |row| {
                 let key: Key = (row.get(0)?, row.get(1)?, row.get(2)?);
