@@ -372,8 +372,8 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
         lines[0]
     );
     assert_eq!(lines.len(), 1 + 6, "{}", compare.stdout);
-    assert!(lines[1].contains(",reference,"), "the best is the reference: {}", lines[1]);
-    for name in ["pid", "analytical", "loss=mse/tuned", "loss=smooth_l1/uniform"] {
+    assert_eq!(lines.iter().filter(|l| l.contains(",ref,")).count(), 1, "one reference: {}", compare.stdout);
+    for name in ["pid", "analytical", "mse/tuned", "smooth_l1/uniform"] {
         assert!(lines.iter().any(|l| l.starts_with(name)), "{name} missing from {}", compare.stdout);
     }
     let pairs =
@@ -383,7 +383,7 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     let rows = json.as_array().expect("an array of pairs");
     assert_eq!(rows.len(), 15, "6 configurations, 15 pairs");
     // Models of two levels share their seeds (member k's seed comes from the experiment seed and k): paired.
-    assert!(rows.iter().any(|r| r["test"] == "wilcoxon"), "{rows:?}");
+    assert!(rows.iter().any(|r| r["test"] == "W"), "{rows:?}");
     let bad = moldy_in(&dir.0, &["query", "--results", "out", "compare", "--reference", "cosine/tuned"]);
     assert_eq!(bad.code, 2);
     assert!(bad.stderr.contains("no configuration `cosine/tuned`"), "{}", bad.stderr);

@@ -49,6 +49,8 @@ struct Arm {
     /// Against the best arm (lowest median of its models' means): Some(true) when the test separates them, None
     /// for the best arm itself or an arm the test cannot judge.
     differs: Option<bool>,
+    /// The arm the others are tested against.
+    best: bool,
 }
 
 /// The significance level of the figure's stars.
@@ -138,13 +140,17 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
             per_model.iter().map(|t| Replicate { seed: None, trials: t.clone() }).collect(),
         ));
         let models = models.values().filter_map(|v| mean_std(v).map(|(m, _)| m)).collect();
-        let arm = Arm { source, trials: values, models, failed, interval, differs: None };
+        let arm = Arm { source, trials: values, models, failed, interval, differs: None, best: false };
         levels.entry(level).or_default().push(arm);
     }
     // Every arm against the best one, Holm over those tests, as `moldy query compare` reports them.
     let groups: Vec<Vec<Replicate>> = replicates.iter().map(|r| r.2.clone()).collect();
     let (order, _) = stats::ranking(&groups, ALPHA, false);
     let best = order[0];
+    let (level, source, _) = &replicates[best];
+    if let Some(arm) = levels.get_mut(level).and_then(|a| a.iter_mut().find(|a| a.source == *source)) {
+        arm.best = true;
+    }
     let pairs: Vec<(usize, usize)> = (0..groups.len()).filter(|&k| k != best).map(|k| (k, best)).collect();
     for p in stats::compare(&groups, &pairs, false) {
         let (level, source, _) = &replicates[p.a];
@@ -283,6 +289,9 @@ impl IaeByMetric {
                 if arm.differs == Some(true) {
                     text.push_str(" *");
                 }
+                if arm.best {
+                    text.push_str(" best");
+                }
                 draw_label(chart, &text, (x, top), (0, -9), ANNOTATION_PX, Pos::new(HPos::Center, VPos::Bottom))?;
             }
         }
@@ -415,6 +424,8 @@ mod tests {
             assert!(lo <= mean && mean <= hi, "{lo} {mean} {hi}");
         }
         assert_eq!(arms.iter().filter(|a| a.differs.is_none()).count(), 1);
+        assert!(arms.iter().filter(|a| a.best).all(|a| a.differs.is_none()));
+        assert_eq!(arms.iter().filter(|a| a.best).count(), 1);
         assert!(arms.iter().all(|a| a.differs != Some(true)));
 
         let (pixels, layout) = render_rgb(&figure);
@@ -446,6 +457,7 @@ mod tests {
             ],
         );
         assert!(!svg_texts(&svg).iter().any(|t| t.ends_with(" *")), "no star without a difference");
+        assert_eq!(svg_texts(&svg).iter().filter(|t| t.ends_with(" best")).count(), 1, "the best bar is named");
         let texts = svg_texts(&svg);
         for metric in ["cosine", "mse", "smooth_l1"] {
             assert!(texts.iter().any(|t| t == metric), "no x label `{metric}`");
@@ -476,6 +488,7 @@ mod tests {
             failed: 0,
             interval: None,
             differs: None,
+            best: false,
         };
         let figure = IaeByMetric {
             experiment: "wide".into(),

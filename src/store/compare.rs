@@ -33,6 +33,12 @@ impl Configuration {
         }
     }
 
+    /// The name without the study factor (`mse/tuned`), as the comparison table shows it; its title names the factor.
+    fn short_name(&self) -> String {
+        let name = self.name();
+        name.split_once('=').map_or(name.clone(), |(_, rest)| rest.to_string())
+    }
+
     /// Whether `asked` names this configuration: its name, or its name without the factor (`mse/tuned`).
     fn is_named(&self, asked: &str) -> bool {
         let name = self.name();
@@ -146,9 +152,10 @@ impl Store {
                     configs.iter().map(Configuration::name).collect::<Vec<_>>().join(", ")
                 ),
             })?,
-            None => order[0],
+            // The best configuration with at least two models: a baseline's single trial cannot anchor a test.
+            None => order.iter().copied().find(|&k| configs[k].replicates.len() >= 2).unwrap_or(order[0]),
         };
-        let test_name = |p: &stats::Pair| if p.paired { "wilcoxon" } else { "mann-whitney" };
+        let test_name = |p: &stats::Pair| if p.paired { "W" } else { "U" };
         let p_cell = |p: &stats::Pair| match &p.test {
             Ok(t) => Cell::Float(t.p, Digits::Significant(3)),
             Err(e) => Cell::text(e.to_string()),
@@ -165,14 +172,15 @@ impl Store {
             let mut table = ReportTable::new(
                 format!(
                     "Every pair of configurations of `{experiment}`, by models' mean total IAE (δ: Cliff's delta of a \
-                     over b, negative = a lower; Holm over all pairs; α = {alpha})"
+                     over b, negative = a lower; test U: Mann–Whitney, W: Wilcoxon signed-rank on shared seeds; Holm \
+                     over all pairs; α = {alpha})"
                 ),
-                &["a", "b", "median a", "median b", "δ", "test", "p", "p (Holm)", "differ"],
+                &["a", "b", "median a", "median b", "δ", "test", "p", "p Holm", "diff"],
             );
             for p in &compared {
                 table.push(vec![
-                    Cell::text(configs[p.a].name()),
-                    Cell::text(configs[p.b].name()),
+                    Cell::text(configs[p.a].short_name()),
+                    Cell::text(configs[p.b].short_name()),
                     Cell::float(median(p.a), IAE),
                     Cell::float(median(p.b), IAE),
                     Cell::float(p.delta.as_ref().ok().copied(), Digits::Decimals(2)),
@@ -189,20 +197,21 @@ impl Store {
         let compared = stats::compare(&groups, &pairs, paired);
         let mut table = ReportTable::new(
             format!(
-                "Configurations of `{experiment}` by models' mean total IAE, best first, each against `{}` (δ: Cliff's \
-                 delta against it, positive = worse; Holm over the {} tests; group: same letter = not told apart, \
-                 α = {alpha}; CI: 95% bootstrap over models, n < 2: fewer than two models)",
+                "Configurations of `{experiment}` by models' mean total IAE, best first, each against `{}` (n: models; \
+                 CI: 95% bootstrap over models; δ: Cliff's delta against it, positive = worse; test U: Mann–Whitney, \
+                 W: Wilcoxon signed-rank on shared seeds; Holm over the {} tests at α = {alpha}; group: a shared letter \
+                 = not told apart by the tests of all pairs)",
                 configs[reference_index].name(),
                 pairs.len()
             ),
-            &["configuration", "models", "median", "median CI", "group", "δ", "test", "p", "p (Holm)", "differs"],
+            &["configuration", "n", "median", "median CI", "group", "δ", "test", "p", "p Holm", "diff"],
         );
         let mut rng = stats::bootstrap_rng();
         for &k in &order {
             let c = &configs[k];
             let ci = stats::bootstrap(&trials(&c.replicates), Statistic::Median, 0.95, stats::RESAMPLES, &mut rng);
             let mut cells = vec![
-                Cell::text(c.name()),
+                Cell::text(c.short_name()),
                 Cell::Int(stats::model_means(&c.replicates).len() as i64),
                 Cell::float(median(k), IAE),
                 interval(ci),
@@ -216,7 +225,7 @@ impl Store {
                     Cell::float(p.p_holm, Digits::Significant(3)),
                     Cell::text(if p.differs(alpha) { "yes" } else { "no" }),
                 ]),
-                None => cells.extend([Cell::text("reference"), Cell::Null, Cell::Null, Cell::Null, Cell::Null]),
+                None => cells.extend([Cell::text("ref"), Cell::Null, Cell::Null, Cell::Null, Cell::Null]),
             }
             table.push(cells);
         }

@@ -568,19 +568,20 @@ mod tests {
         let t = store.compare("e", None, 0.05, false, false).unwrap();
         let column = |name: &str| t.headers.iter().position(|h| h == name).unwrap();
         let names: Vec<Cell> = t.rows.iter().map(|r| r[0].clone()).collect();
-        let expected =
-            ["analytical", "loss=huber/tuned", "loss=mse/tuned", "loss=mse/uniform", "pid", "loss=huber/uniform"];
+        let expected = ["analytical", "huber/tuned", "mse/tuned", "mse/uniform", "pid", "huber/uniform"];
         assert_eq!(names, expected.map(Cell::text));
-        assert_eq!(t.rows[0][column("δ")], Cell::text("reference"));
-        // PID's four trials against the analytical baseline's one, all higher: U = 4 of 4; exactly, each of the
-        // five positions of the one value is equally likely, so p = 2 · 1/5.
+        // The reference is the best configuration of at least two models (mse/tuned: 10, 12, 17), not the analytical
+        // baseline's single trial.
+        assert_eq!(t.rows[2][column("δ")], Cell::text("ref"));
+        // PID's four trials against mse/tuned's three, all higher: U = 12 of 12; exactly, 1 of the C(7, 3) = 35
+        // orders, so p = 2 / 35.
         let pid = &t.rows[4];
-        assert_eq!(pid[column("test")], Cell::text("mann-whitney"));
-        assert_eq!(float(&pid[column("p")]), Some(0.4));
+        assert_eq!(pid[column("test")], Cell::text("U"));
+        assert!((float(&pid[column("p")]).unwrap() - 2.0 / 35.0).abs() < 1e-12);
         assert_eq!(float(&pid[column("δ")]), Some(1.0));
         // Holm over the four testable pairs: no p-value goes down.
-        for row in &t.rows[1..5] {
-            assert!(float(&row[column("p (Holm)")]).unwrap() >= float(&row[column("p")]).unwrap());
+        for row in [&t.rows[0], &t.rows[1], &t.rows[3], &t.rows[4]] {
+            assert!(float(&row[column("p Holm")]).unwrap() >= float(&row[column("p")]).unwrap());
         }
         // A configuration without a successful trial says why it has no test.
         let last = &t.rows[5];
@@ -588,8 +589,8 @@ mod tests {
         assert_eq!(last[column("median CI")], Cell::text("n < 2"));
         // Against a named reference, and every pair.
         let vs_pid = store.compare("e", Some("pid"), 0.05, false, false).unwrap();
-        assert_eq!(vs_pid.rows.iter().filter(|r| r[column("δ")] == Cell::text("reference")).count(), 1);
-        assert_eq!(vs_pid.rows[4][column("δ")], Cell::text("reference"));
+        assert_eq!(vs_pid.rows.iter().filter(|r| r[column("δ")] == Cell::text("ref")).count(), 1);
+        assert_eq!(vs_pid.rows[4][column("δ")], Cell::text("ref"));
         assert_eq!(store.compare("e", Some("mse/tuned"), 0.05, false, false).unwrap().rows.len(), 6);
         let pairs = store.compare("e", None, 0.05, false, true).unwrap();
         assert_eq!(pairs.rows.len(), 15);
