@@ -55,10 +55,12 @@ fn run(cli: Cli) -> Result<u8> {
             let plan = Plan::new(spec, &source, args.device, args.results.results)?;
             pipeline::check_results_dir(&plan.results_dir)?;
             tch::set_num_threads(plan.threads as i32 * plan.workers as i32);
-            let prepared =
-                moldy::data::prepare(&plan.spec, &plan.spec_dir, &plan.results_dir).map_err(moldy::Error::from)?;
             let (spec, train) = (&plan.spec, &plan.spec.train);
-            let start = pipeline::start_checkpoints(train, &plan.spec_dir, &plan.database)?;
+            // Bad input (the data, the models to start from) is refused before anything is written.
+            let pending = moldy::data::prepare_dataset(spec, &plan.spec_dir, &plan.results_dir, false)
+                .map_err(moldy::Error::from)?;
+            let start = pipeline::check_start_from(train, &plan.spec_dir, &plan.database, &pending.dataset().meta)?;
+            let prepared = pending.save().map_err(moldy::Error::from)?;
             let mut report = pipeline::train_configuration(
                 spec,
                 &prepared,

@@ -106,43 +106,34 @@ fn erfc(x: f64) -> f64 {
     (-x * x).exp() / std::f64::consts::PI.sqrt() / f
 }
 
-/// The number of ways each rank sum can arise, by dynamic programming over the values' ranks: `counts[s]` for
-/// the statistic `s` of a sample of `k` out of `n` (Mann–Whitney), returned as probabilities.
+/// The exact null distribution of U for samples of `n1` and `n2` values without ties, as a cumulative distribution
+/// over U = 0..=n1·n2. The number of orders giving each U are the coefficients of the Gaussian binomial
+/// [n1 + n2 choose k]_q = Π_{i=1..k} (1 − q^{n−k+i}) / (1 − q^i) with k = min(n1, n2): k products and divisions
+/// by binomials, each linear in the n1·n2 + 1 coefficients, so memory stays linear too.
 fn mann_whitney_exact_cdf(n1: usize, n2: usize) -> Vec<f64> {
-    // f[i][j][u]: arrangements of i values of the first sample and j of the second with U = u, built by adding the
-    // largest value to one sample or the other (Mann and Whitney's recursion).
-    let max_u = n1 * n2;
-    let mut f: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); n2 + 1]; n1 + 1];
-    for (i, row) in f.iter_mut().enumerate() {
-        for (j, cell) in row.iter_mut().enumerate() {
-            *cell = vec![0.0; i * j + 1];
+    let (n, k) = (n1 + n2, n1.min(n2));
+    let len = n1 * n2 + 1;
+    let mut c = vec![0.0f64; len];
+    c[0] = 1.0;
+    for i in 1..=k {
+        // × (1 − q^{n−k+i}), from the top so that each coefficient reads its old neighbour.
+        let up = n - k + i;
+        for u in (up..len).rev() {
+            c[u] -= c[u - up];
+        }
+        // ÷ (1 − q^i): the series division, c[u] += c[u − i] in increasing u.
+        for u in i..len {
+            c[u] += c[u - i];
         }
     }
-    for i in 0..=n1 {
-        for j in 0..=n2 {
-            if i == 0 || j == 0 {
-                f[i][j][0] = 1.0;
-                continue;
-            }
-            // The largest value in the first sample beats all j of the second: U grows by j.
-            let mut cell = vec![0.0; i * j + 1];
-            for (u, &c) in f[i - 1][j].iter().enumerate() {
-                cell[u + j] += c;
-            }
-            for (u, &c) in f[i][j - 1].iter().enumerate() {
-                cell[u] += c;
-            }
-            f[i][j] = cell;
-        }
-    }
-    let total: f64 = f[n1][n2].iter().sum();
-    let mut cdf = Vec::with_capacity(max_u + 1);
+    let total: f64 = c.iter().sum();
     let mut acc = 0.0;
-    for c in &f[n1][n2] {
-        acc += c / total;
-        cdf.push(acc);
-    }
-    cdf
+    c.iter()
+        .map(|v| {
+            acc += v / total;
+            acc
+        })
+        .collect()
 }
 
 /// The two-sided Mann–Whitney U test of `a` against `b`: exact when a sample has at most 8 values and there are no
@@ -304,26 +295,44 @@ fn percentile(v: &[f64], q: f64) -> f64 {
     }
 }
 
-/// The groups of configurations a test cannot tell apart, as letters per configuration (compact letter display):
-/// `order` lists configurations best first, `differ(i, j)` says whether two differ significantly. A group is a
-/// maximal run of consecutive configurations of which no two differ; a configuration gets the letter of every group
-/// it is in.
+/// The groups of configurations the tests cannot tell apart, as letters per configuration (a compact letter
+/// display): `differ(i, j)` says whether two differ significantly, and two configurations share a letter exactly
+/// when they do not. A group is a maximal set of which no two differ (a maximal clique of the "not told apart"
+/// graph); groups are lettered in the order of their best member, configurations being numbered best first.
 pub fn groups_of(n: usize, differ: &dyn Fn(usize, usize) -> bool) -> Vec<String> {
-    let mut runs: Vec<(usize, usize)> = Vec::new();
-    for start in 0..n {
-        let mut end = start;
-        while end + 1 < n && (start..=end).all(|k| !differ(k, end + 1)) {
-            end += 1;
+    let alike = |i: usize, j: usize| i != j && !differ(i.min(j), i.max(j));
+    let mut cliques: Vec<Vec<usize>> = Vec::new();
+    // Bron–Kerbosch with a pivot: few configurations, so plain sets of indices do.
+    fn expand(
+        r: &mut Vec<usize>,
+        mut p: Vec<usize>,
+        mut x: Vec<usize>,
+        alike: &dyn Fn(usize, usize) -> bool,
+        out: &mut Vec<Vec<usize>>,
+    ) {
+        if p.is_empty() && x.is_empty() {
+            let mut clique = r.clone();
+            clique.sort_unstable();
+            out.push(clique);
+            return;
         }
-        // Only maximal runs: one inside the previous is no new group.
-        if runs.last().is_none_or(|&(_, e)| end > e) {
-            runs.push((start, end));
+        let pivot = p.iter().chain(&x).copied().max_by_key(|&u| p.iter().filter(|&&v| alike(u, v)).count());
+        let candidates: Vec<usize> = p.iter().copied().filter(|&v| pivot.is_none_or(|u| !alike(u, v))).collect();
+        for v in candidates {
+            r.push(v);
+            let keep = |set: &[usize]| set.iter().copied().filter(|&w| alike(v, w)).collect::<Vec<_>>();
+            expand(r, keep(&p), keep(&x), alike, out);
+            r.pop();
+            p.retain(|&w| w != v);
+            x.push(v);
         }
     }
+    expand(&mut Vec::new(), (0..n).collect(), Vec::new(), &alike, &mut cliques);
+    cliques.sort();
     let mut letters = vec![String::new(); n];
-    for (g, &(s, e)) in runs.iter().enumerate() {
+    for (g, clique) in cliques.iter().enumerate() {
         let letter = char::from(b'a' + (g % 26) as u8);
-        letters[s..=e].iter_mut().for_each(|l| l.push(letter));
+        clique.iter().for_each(|&k| letters[k].push(letter));
     }
     letters
 }
@@ -387,6 +396,32 @@ fn paired_values(a: &[Replicate], b: &[Replicate]) -> Option<(Vec<f64>, Vec<f64>
     Some((sa.into_values().collect(), sb.into_values().collect()))
 }
 
+/// Each configuration against `reference` (default: the best configuration with at least two models, lowest median
+/// of its models' means: a single trial cannot anchor a test), Holm over these tests.
+pub fn against(groups: &[Vec<Replicate>], reference: Option<usize>, paired: bool) -> (usize, Vec<Pair>) {
+    let order = by_median(groups);
+    let reference = reference
+        .unwrap_or_else(|| order.iter().copied().find(|&k| model_means(&groups[k]).len() >= 2).unwrap_or(order[0]));
+    let pairs: Vec<(usize, usize)> =
+        order.iter().copied().filter(|&k| k != reference).map(|k| (k, reference)).collect();
+    (reference, compare(groups, &pairs, paired))
+}
+
+/// The configurations best first: lowest median of their models' means, those without a model last.
+fn by_median(groups: &[Vec<Replicate>]) -> Vec<usize> {
+    let median_of = |g: &[Replicate]| {
+        let v = model_means(g);
+        if v.is_empty() {
+            f64::INFINITY
+        } else {
+            median(&v)
+        }
+    };
+    let mut order: Vec<usize> = (0..groups.len()).collect();
+    order.sort_by(|&a, &b| median_of(&groups[a]).total_cmp(&median_of(&groups[b])));
+    order
+}
+
 /// Compares configurations `pairs` (indices into `groups`): each by the Wilcoxon signed-rank test where `paired`
 /// is asked and valid (the same seeds on both sides), else by Mann–Whitney U; Holm's correction over these pairs.
 pub fn compare(groups: &[Vec<Replicate>], pairs: &[(usize, usize)], paired: bool) -> Vec<Pair> {
@@ -413,16 +448,7 @@ pub fn compare(groups: &[Vec<Replicate>], pairs: &[(usize, usize)], paired: bool
 /// The configurations best first (lowest median of their models' means; those without a model last) and their
 /// letters: configurations sharing a letter are not told apart by the tests of all pairs at level `alpha`.
 pub fn ranking(groups: &[Vec<Replicate>], alpha: f64, paired: bool) -> (Vec<usize>, Vec<String>) {
-    let median_of = |g: &[Replicate]| {
-        let v = model_means(g);
-        if v.is_empty() {
-            f64::INFINITY
-        } else {
-            median(&v)
-        }
-    };
-    let mut order: Vec<usize> = (0..groups.len()).collect();
-    order.sort_by(|&a, &b| median_of(&groups[a]).total_cmp(&median_of(&groups[b])));
+    let order = by_median(groups);
     let pairs: Vec<(usize, usize)> = (0..order.len()).flat_map(|i| (i + 1..order.len()).map(move |j| (i, j))).collect();
     let ranked: Vec<Vec<Replicate>> = order.iter().map(|&k| groups[k].clone()).collect();
     let compared = compare(&ranked, &pairs, paired);
@@ -513,6 +539,33 @@ mod tests {
     }
 
     #[test]
+    fn the_exact_u_distribution_counts_every_order() {
+        // All C(7, 3) = 35 orders of 3 against 4 values, U by brute force.
+        let mut counts = vec![0usize; 13];
+        for mask in 0u32..128 {
+            if mask.count_ones() != 3 {
+                continue;
+            }
+            // Positions 0..7 in increasing order; a set bit is a value of the first sample; U counts the pairs
+            // (first-sample value, second-sample value) with the first larger.
+            let u: usize =
+                (0..7).filter(|&p| mask >> p & 1 == 1).map(|p| (0..p).filter(|&q| mask >> q & 1 == 0).count()).sum();
+            counts[u] += 1;
+        }
+        let cdf = mann_whitney_exact_cdf(3, 4);
+        let mut acc = 0.0;
+        for (u, c) in counts.iter().enumerate() {
+            acc += *c as f64 / 35.0;
+            assert!((cdf[u] - acc).abs() < 1e-12, "U = {u}");
+        }
+        assert_eq!(mann_whitney_exact_cdf(4, 3), cdf);
+        // Large samples stay cheap: 8 against 5000 values.
+        let big = mann_whitney_exact_cdf(8, 5000);
+        assert_eq!(big.len(), 40_001);
+        assert!((big[40_000] - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
     fn degenerate_samples_say_why_instead_of_nan() {
         assert_eq!(
             mann_whitney(&[2.0, 2.0], &[2.0]).unwrap_err().to_string(),
@@ -546,6 +599,19 @@ mod tests {
         assert_eq!(groups_of(4, &differ), ["a", "a", "ab", "b"]);
         assert_eq!(groups_of(3, &|_, _| false), ["a", "a", "a"]);
         assert_eq!(groups_of(3, &|_, _| true), ["a", "b", "c"]);
+        // Not an interval: 0 ~ 1 and 0 ~ 2, but 1 differs from 2. 0 shares a letter with each, 1 and 2 none.
+        let split = |i: usize, j: usize| (i, j) == (1, 2);
+        assert_eq!(groups_of(3, &split), ["ab", "a", "b"]);
+        // Sharing a letter is exactly "not told apart", on every pattern of 5 configurations.
+        for mask in 0u32..1024 {
+            let pairs: Vec<(usize, usize)> = (0..5).flat_map(|i| (i + 1..5).map(move |j| (i, j))).collect();
+            let differ = |i: usize, j: usize| mask >> pairs.iter().position(|&p| p == (i, j)).unwrap() & 1 == 1;
+            let letters = groups_of(5, &differ);
+            for &(i, j) in &pairs {
+                let share = letters[i].chars().any(|c| letters[j].contains(c));
+                assert_eq!(share, !differ(i, j), "mask {mask:b}: {letters:?}");
+            }
+        }
     }
 
     #[test]

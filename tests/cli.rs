@@ -175,6 +175,7 @@ fn bad_inputs_are_refused_with_precise_messages() {
         (&grub("schedule: {limits: [{inputs: [p0_cmd, p9], max_difference: 5}]}"), &[], "schedule.limits.0.inputs: `p9` is not an input"),
         (&grub("train: {start_from: {checkpoint: a.safetensors, experiment: e}}"), &[], "train.start_from: give either `checkpoint`"),
         (&grub("train: {start_from: {experiment: e}}"), &[], "train.start_from.level: which level of that experiment to start from"),
+        (&grub("train: {start_from: {checkpoint: a.safetensors}}\ntune: {trials: 2, max_epochs: 2, space: {hidden_nodes: {kind: choice, values: [8, 16]}}}"), &[], "train.start_from: the models to start from fix the layers and activation; the tune space cannot vary `hidden_nodes`"),
         ("name: x\nplant: {mass: 1}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:1: plant.kind: missing required field"),
         ("name: x\nplant: {kind: pendulum}\ndata: {source: tape, samples: 100}\n", &[], "data.source: unknown variant `tape` (allowed: simulate, file, recordings)"),
         ("name: x\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100, target: dx}\n", &[], "data.target: unknown variant `dx` (allowed: delta_x, next_x)"),
@@ -366,11 +367,7 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     let compare = moldy_in(&dir.0, &["query", "--results", "out", "--format", "csv", "compare"]);
     assert_eq!(compare.code, 0, "{}", compare.stderr);
     let lines: Vec<&str> = compare.stdout.lines().collect();
-    assert!(
-        lines[0].starts_with("configuration,models,median,median CI,group,δ,test,p,p (Holm),differs"),
-        "{}",
-        lines[0]
-    );
+    assert!(lines[0].starts_with("configuration,n,median,median CI,group,δ,test,p,p Holm,diff"), "{}", lines[0]);
     assert_eq!(lines.len(), 1 + 6, "{}", compare.stdout);
     assert_eq!(lines.iter().filter(|l| l.contains(",ref,")).count(), 1, "one reference: {}", compare.stdout);
     for name in ["pid", "analytical", "mse/tuned", "smooth_l1/uniform"] {
@@ -1304,14 +1301,23 @@ fn fine_tuning_starts_from_a_simulated_model_and_refuses_a_mismatch() {
     let hparams = sql(&dir.0, "SELECT hparams FROM models m JOIN experiments e ON e.id = m.experiment_id WHERE e.name = 'grub_from_bags' LIMIT 1");
     assert!(hparams[0].contains("start_from"), "{hparams:?}");
     // Other sizes: refused, naming both.
-    // A failed training is recorded and the run goes on (exit 1), its reason in the summary.
+    // Other sizes, another normalization: bad input, refused before anything runs.
+    let jobs = sql(&dir.0, "SELECT count(*) FROM jobs");
     let run = tune(&["--set", &start, "--set", "train.hidden_nodes=16"]);
-    assert_eq!(run.code, 1, "{}", run.stderr);
-    assert!(run.stdout.contains("train.start_from") && run.stdout.contains("[12, 32, 8]"), "{}", run.stdout);
-    // Another normalization: refused.
+    assert_eq!(run.code, 2, "{}", run.stderr);
+    assert!(
+        run.stderr.contains("was trained with layer sizes [12, 32, 8], this training has [12, 16, 8]"),
+        "{}",
+        run.stderr
+    );
     let run = tune(&["--set", &start, "--set", "data.normalization=standard"]);
-    assert_eq!(run.code, 1, "{}", run.stderr);
-    assert!(run.stdout.contains("was trained with normalization Max, this dataset has Standard"), "{}", run.stdout);
+    assert_eq!(run.code, 2, "{}", run.stderr);
+    assert!(run.stderr.contains("was trained with normalization Max, this dataset has Standard"), "{}", run.stderr);
+    // The level by its value alone names the same configuration.
+    let run = tune(&["--set", "train.start_from={experiment: sim, level: default}"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE state = 'failed'"), ["0"]);
+    let _ = jobs;
     // No such experiment: bad input, refused before anything runs.
     let jobs = sql(&dir.0, "SELECT count(*) FROM jobs");
     let run = tune(&["--set", "train.start_from={experiment: nope, level: mse}"]);

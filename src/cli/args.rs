@@ -50,7 +50,7 @@ pub enum Command {
     Control(ControlArgs),
     /// Simulate the spec's plant under a command sequence (CSV, one row per period) and write the trajectory.
     #[command(
-        after_help = "Examples:\n  moldy simulate experiments/loss_study.yaml --commands cmds.csv --out traj.csv\n  moldy simulate spec.yaml --commands cmds.csv --out traj.csv --x0 200,200,200,200,0,0,0.1,0 --dt 0.02\n\nThe commands CSV has a header naming the plant's inputs (grub: p0_cmd,p1_cmd,p2_cmd,p3_cmd;\npendulum: torque); other columns are ignored."
+        after_help = "Examples:\n  moldy simulate experiments/loss_study.yaml --commands cmds.csv --out traj.csv\n  moldy simulate spec.yaml --commands cmds.csv --out traj.csv --x0 200,200,200,200,0,0,0.1,0 --dt 0.02\n\nThe commands CSV has a header naming the plant's inputs (grub: p0_cmd,p1_cmd,p2_cmd,p3_cmd;\npendulum: torque). An evenly spaced `time` column (as `moldy schedule` writes) sets the period\nunless --dt is given; other columns are ignored."
     )]
     Simulate(SimulateArgs),
     /// Write the spec's data-collection schedule (random held steps of every input, `schedule:`) as a commands CSV.

@@ -20,10 +20,25 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
     };
     let rec = Recording::read(&args.commands, None)?;
     // A schedule written by `moldy schedule` carries its period in its `time` column.
-    let file_dt = rec.columns.iter().position(|c| c == "time").filter(|_| rec.rows() > 1).map(|tc| {
-        let w = rec.columns.len();
-        rec.data[w + tc] - rec.data[tc]
-    });
+    let file_dt = match rec.columns.iter().position(|c| c == "time").filter(|_| rec.rows() > 1) {
+        None => None,
+        Some(tc) => {
+            let w = rec.columns.len();
+            let t: Vec<f64> = (0..rec.rows()).map(|r| rec.data[r * w + tc]).collect();
+            let step = t[1] - t[0];
+            if let Some(k) = (1..t.len()).find(|&k| ((t[k] - t[k - 1]) - step).abs() > 1e-6 * step.abs().max(1e-12)) {
+                return Err(crate::Error::BadInput(format!(
+                    "{}: row {}: the `time` column is not evenly spaced ({} s after {} s steps); give the period with \
+                     --dt",
+                    args.commands.display(),
+                    rec.lines[k],
+                    t[k] - t[k - 1],
+                    step
+                )));
+            }
+            Some(step)
+        }
+    };
     let dt = args.dt.or(file_dt).unwrap_or(spec_dt);
     let substeps = args.substeps.unwrap_or(spec_substeps);
     if !(dt.is_finite() && dt > 0.0) || substeps == 0 {

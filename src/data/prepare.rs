@@ -145,6 +145,13 @@ pub enum Pending {
 }
 
 impl Pending {
+    pub fn dataset(&self) -> &Dataset {
+        match self {
+            Pending::Cached(p) => &p.dataset,
+            Pending::Built { dataset, .. } => dataset,
+        }
+    }
+
     /// Saves a built dataset into its directory (atomically: a half-written one is never loaded).
     pub fn save(self) -> Result<Prepared, DataError> {
         let (dataset, dir, rebuilt_because) = match self {
@@ -261,7 +268,7 @@ fn build(
         }
         (DataSpec::Recordings(r), _) => {
             let sessions = super::sessions::read_sessions(r, plant, spec_dir)?;
-            let split = super::sessions::split_sessions(&sessions, r, plant.state_dim(), plant.input_dim(), &mut rng)?;
+            let split = super::sessions::split_sessions(&sessions, r, plant, &mut rng)?;
             let names: Vec<&str> = sessions.iter().map(|s| s.name.as_str()).collect();
             let mut m =
                 meta(format!("recordings:{}", names.join(",")), r.period * r.stride as f64, r.target, r.normalization);

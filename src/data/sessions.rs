@@ -206,6 +206,16 @@ pub fn read_session(spec: &RecordingsSpec, robot: &Robot, file: &Path) -> Result
         for t in &mut r.t {
             *t -= t0;
         }
+        // Stamps a few hundred nanoseconds apart can become the same seconds in f64; keep the first of each.
+        let before = r.t.len();
+        let mut j = 0;
+        let keep: Vec<bool> = (0..r.t.len()).map(|k| k == 0 || r.t[k] > r.t[k - 1]).collect();
+        r.t.retain(|_| (keep[j], j += 1).0);
+        j = 0;
+        r.v.retain(|_| (keep[j], j += 1).0);
+        if r.t.len() < before {
+            dropped.push(format!("{} sample(s) of `{name}` with a repeated time stamp", before - r.t.len()));
+        }
         let outside: Vec<usize> = (0..r.v.len()).filter(|&k| r.v[k] < lo[i] || r.v[k] > hi[i]).collect();
         let share = outside.len() as f64 / r.v.len() as f64;
         if share > OUT_OF_BOUNDS_TOLERANCE {
@@ -339,10 +349,10 @@ pub struct SessionSplit {
 pub fn split_sessions(
     sessions: &[Session],
     spec: &RecordingsSpec,
-    nx: usize,
-    nu: usize,
+    robot: &Robot,
     rng: &mut crate::rng::Rng,
 ) -> Result<SessionSplit, DataError> {
+    let (nx, nu) = (robot.state_dim(), robot.input_dim());
     let stride = spec.stride;
     let (mut x, mut u, mut x_next) = (Vec::new(), Vec::new(), Vec::new());
     // Per transition: (session, segment, sample).
@@ -353,7 +363,10 @@ pub fn split_sessions(
             for k in 0..n.saturating_sub(stride) {
                 x.extend_from_slice(&g.x[k * nx..(k + 1) * nx]);
                 u.extend_from_slice(&g.u[k * nu..(k + 1) * nu]);
-                x_next.extend_from_slice(&g.x[(k + stride) * nx..(k + stride + 1) * nx]);
+                // A wrapping angle's next value continues from this one the short way round, so that its change
+                // (the target) never jumps by 2π where the joint crosses ±π.
+                let (now, next) = (&g.x[k * nx..(k + 1) * nx], &g.x[(k + stride) * nx..(k + stride + 1) * nx]);
+                x_next.extend((0..nx).map(|i| now[i] + robot.difference(i, next[i], now[i])));
                 origin.push((si, gi, k));
             }
         }
@@ -514,7 +527,7 @@ mod tests {
                 }
             }
         }
-        let split = split_sessions(&sessions, &r, 3, 1, &mut crate::rng::Rng::new(1)).unwrap();
+        let split = split_sessions(&sessions, &r, &layout, &mut crate::rng::Rng::new(1)).unwrap();
         let t = &split.transitions;
         for row in 0..t.rows() {
             let (x, xn) = (&t.x[row * 3..row * 3 + 3], &t.x_next[row * 3..row * 3 + 3]);
@@ -531,6 +544,37 @@ mod tests {
         let n = sessions[1].segments[0].samples(3);
         assert_eq!(h.states.len() / 3, (n - 1 - 3) / 3 + 2);
         assert!((h.states[3] - h.states[0] - 0.06).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_turning_joint_is_resampled_and_differenced_on_the_circle() {
+        use std::f64::consts::PI;
+        let dir = TempDir::new("sessions-wrap");
+        // A joint turning at 1 rad/s for 20 s (three turns), recorded wrapped into [−π, π), jittered.
+        let mut csv = String::from("time,q,c\n");
+        for k in 0..2000 {
+            let t = k as f64 * 0.01 + 0.002 * ((k * 3) % 4) as f64;
+            csv += &format!("{t},{},0\n", wrap_angle(t));
+        }
+        let file = dir.write("turn.csv", csv.as_bytes());
+        let robot: Robot = serde_yaml::from_str::<crate::spec::PlantSpec>(
+            "kind: robot\nname: j\nstates: [{name: q, unit: rad, min: -3.1416, max: 3.1416, wrap: true}]\ninputs: [{name: c, min: -1, max: 1}]\n",
+        )
+        .unwrap()
+        .robot();
+        let r = spec("files: [turn.csv]\nperiod: 0.02\n");
+        let session = read_session(&r, &robot, &file).unwrap();
+        let g = &session.segments[0];
+        for (k, &q) in g.x.iter().enumerate() {
+            let t = g.start + k as f64 * 0.02;
+            assert!((-PI..PI).contains(&q), "{q} left the circle");
+            assert!(wrap_angle(q - t).abs() < 1e-6, "q({t}) = {q}: interpolated across the wrap");
+        }
+        let split = split_sessions(&[session], &r, &robot, &mut crate::rng::Rng::new(3)).unwrap();
+        let t = &split.transitions;
+        for (x, xn) in t.x.iter().zip(&t.x_next) {
+            assert!((xn - x - 0.02).abs() < 1e-6, "a change of {} where the joint turned 0.02 rad", xn - x);
+        }
     }
 
     #[test]
@@ -562,7 +606,7 @@ mod tests {
             let t = g.start + k as f64 * 0.02;
             assert!((g.x[k * 4 + 3] - t.cos()).abs() < 1e-4, "d/dt sin at {t}: {}", g.x[k * 4 + 3]);
         }
-        let split = split_sessions(&sessions, &r, 4, 1, &mut crate::rng::Rng::new(2)).unwrap();
+        let split = split_sessions(&sessions, &r, &derived, &mut crate::rng::Rng::new(2)).unwrap();
         let share = split.validation.len() as f64 / split.transitions.rows() as f64;
         assert!((share - 0.2).abs() < 0.02, "{share}");
         assert!(!split.held_out.is_empty() && split.held_out.len() <= 2);

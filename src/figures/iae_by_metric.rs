@@ -143,20 +143,28 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         let arm = Arm { source, trials: values, models, failed, interval, differs: None, best: false };
         levels.entry(level).or_default().push(arm);
     }
-    // Every arm against the best one, Holm over those tests, as `moldy query compare` reports them.
-    let groups: Vec<Vec<Replicate>> = replicates.iter().map(|r| r.2.clone()).collect();
-    let (order, _) = stats::ranking(&groups, ALPHA, false);
-    let best = order[0];
-    let (level, source, _) = &replicates[best];
-    if let Some(arm) = levels.get_mut(level).and_then(|a| a.iter_mut().find(|a| a.source == *source)) {
-        arm.best = true;
+    // Every arm against the best one, with the baselines in the same family of tests, as `moldy query compare`
+    // reports them (the baselines' trials are their replicates).
+    let mut groups: Vec<Vec<Replicate>> = replicates.iter().map(|r| r.2.clone()).collect();
+    for (values, _) in baselines.values() {
+        groups.push(values.iter().map(|&v| Replicate { seed: None, trials: vec![v] }).collect());
     }
-    let pairs: Vec<(usize, usize)> = (0..groups.len()).filter(|&k| k != best).map(|k| (k, best)).collect();
-    for p in stats::compare(&groups, &pairs, false) {
-        let (level, source, _) = &replicates[p.a];
-        if let Some(arm) = levels.get_mut(level).and_then(|a| a.iter_mut().find(|a| a.source == *source)) {
+    let (best, compared) = stats::against(&groups, None, false);
+    // The arm of group k (the groups past the arms are the baselines').
+    fn arm<'a>(
+        levels: &'a mut BTreeMap<String, Vec<Arm>>,
+        group: Option<&(String, HparamSource, Vec<Replicate>)>,
+    ) -> Option<&'a mut Arm> {
+        let (level, source, _) = group?;
+        levels.get_mut(level).and_then(|a| a.iter_mut().find(|a| a.source == *source))
+    }
+    for p in &compared {
+        if let Some(arm) = arm(&mut levels, replicates.get(p.a)) {
             arm.differs = p.p_holm.map(|q| q < ALPHA);
         }
+    }
+    if let Some(arm) = arm(&mut levels, replicates.get(best)) {
+        arm.best = true;
     }
     let mut levels: Vec<Level> = levels.into_iter().map(|(level, arms)| Level { level, arms }).collect();
     levels.sort_by(|a, b| compare_levels(&a.level, &b.level));

@@ -56,13 +56,18 @@ impl LearnedModel {
         }
         let device = network.device();
         let f32v = |v: &[f64]| Tensor::from_slice(&v.iter().map(|&x| x as f32).collect::<Vec<_>>()).to_device(device);
+        // An angle that wraps has no limit to stop at: its rollouts turn freely (errors are taken on the circle).
+        let free = |bounds: &[f64], unbounded: f64| -> Vec<f64> {
+            let wraps = |i: usize| first.wraps.get(i).copied().unwrap_or(false);
+            bounds.iter().enumerate().map(|(i, &b)| if wraps(i) { unbounded } else { b }).collect()
+        };
         Ok(Self {
             in_offset: stat_tensor(&cards, |c| &c.normalizers.inputs.offset, device),
             in_scale: stat_tensor(&cards, |c| &c.normalizers.inputs.scale, device),
             out_offset: stat_tensor(&cards, |c| &c.normalizers.targets.offset, device),
             out_scale: stat_tensor(&cards, |c| &c.normalizers.targets.scale, device),
-            x_min: f32v(&first.x_min),
-            x_max: f32v(&first.x_max),
+            x_min: f32v(&free(&first.x_min, f64::NEG_INFINITY)),
+            x_max: f32v(&free(&first.x_max, f64::INFINITY)),
             u_min: f32v(&first.u_min),
             u_max: f32v(&first.u_max),
             target: first.target,

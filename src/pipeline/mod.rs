@@ -19,4 +19,6 @@ pub use log::log;
 pub use orchestrator::{database_path, run};
 pub use plan::{check_results_dir, Plan, StageKind};
 pub use runner::{Interruption, RunReport, StageOutcome};
-pub use training::{member_seed, start_checkpoints, train_configuration, OpenLoopOutcome, SeedOutcome, TrainingReport};
+pub use training::{
+    check_start_from, member_seed, start_checkpoints, train_configuration, OpenLoopOutcome, SeedOutcome, TrainingReport,
+};

@@ -42,7 +42,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         &plan.results_dir,
         plan.redoes(super::plan::StageKind::Dataset),
     )?;
-    super::training::start_checkpoints(&plan.spec.train, &plan.spec_dir, &plan.database)?;
+    super::training::check_start_from(&plan.spec.train, &plan.spec_dir, &plan.database, &pending.dataset().meta)?;
     super::plan::create_results_dir(&plan.results_dir)?;
     let lock = RunLock::acquire(&plan.results_dir)?;
     // A database outside the results directory (`--db`) is locked where it lives too: two runs sharing it must

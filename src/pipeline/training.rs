@@ -157,12 +157,27 @@ fn fine_tuning_start(
     checkpoints: &[PathBuf],
 ) -> Result<(crate::model::Network, Prepared), crate::Error> {
     let model = LearnedModel::load(checkpoints, tch::Device::Cpu)?;
-    let (card, meta) = (&model.cards[0], &prepared.dataset.meta);
-    let file = checkpoints[0].display();
+    let card = &model.cards[0];
+    check_start(card, &checkpoints[0], &prepared.dataset.meta, None)?;
+    let mut dataset = prepared.dataset.clone();
+    dataset.normalizers = card.normalizers.clone();
+    let prepared = Prepared { dataset, dir: prepared.dir.clone(), reused: prepared.reused, rebuilt_because: None };
+    Ok((model.network, prepared))
+}
+
+/// Whether the model of `card` (from `file`) can start a training on data of `meta`: the same signals, target and
+/// normalization method, and, given `train`, its layer sizes and activation.
+fn check_start(
+    card: &ModelCard,
+    file: &Path,
+    meta: &crate::data::DatasetMeta,
+    train: Option<&TrainSpec>,
+) -> Result<(), crate::Error> {
     let refuse = |what: &str, theirs: String, ours: String| {
         crate::Error::BadInput(format!(
-            "train.start_from: {file} was trained with {what} {theirs}, this dataset has {ours}; fine-tuning needs \
-             the same"
+            "train.start_from: {} was trained with {what} {theirs}, this {} has {ours}; fine-tuning needs the same",
+            file.display(),
+            if what.starts_with("layer") || what == "activation" { "training" } else { "dataset" }
         ))
     };
     if card.state_names != meta.state_names || card.input_names != meta.input_names {
@@ -182,10 +197,33 @@ fn fine_tuning_start(
             format!("{:?}", meta.normalization),
         ));
     }
-    let mut dataset = prepared.dataset.clone();
-    dataset.normalizers = card.normalizers.clone();
-    let prepared = Prepared { dataset, dir: prepared.dir.clone(), reused: prepared.reused, rebuilt_because: None };
-    Ok((model.network, prepared))
+    if let Some(t) = train {
+        let (nx, nu) = (meta.state_names.len(), meta.input_names.len());
+        let sizes = crate::model::layer_sizes(nx + nu, t.hidden_nodes, t.extra_hidden_layers, nx);
+        if card.sizes != sizes {
+            return Err(refuse("layer sizes", format!("{:?}", card.sizes), format!("{sizes:?}")));
+        }
+        if card.activation != t.activation {
+            return Err(refuse("activation", format!("{:?}", card.activation), format!("{:?}", t.activation)));
+        }
+    }
+    Ok(())
+}
+
+/// The checkpoints `train.start_from` names, checked against the dataset and the `train` section before anything is
+/// written: every refusal is bad input.
+pub fn check_start_from(
+    train: &TrainSpec,
+    spec_dir: &Path,
+    database: &Path,
+    meta: &crate::data::DatasetMeta,
+) -> Result<Vec<PathBuf>, crate::Error> {
+    let start = start_checkpoints(train, spec_dir, database)?;
+    for file in &start {
+        let (card, _) = crate::model::load_checkpoint(file)?;
+        check_start(&card, file, meta, Some(train))?;
+    }
+    Ok(start)
 }
 
 /// Trains `train` on the prepared dataset and writes `seed-NN.safetensors` under `results/models/<key>/`.

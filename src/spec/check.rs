@@ -61,6 +61,15 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
             }
         }
     }
+    if let (Some(_), Some(t)) = (&spec.train.start_from, &spec.tune) {
+        let fixed = ["hidden_nodes", "extra_hidden_layers", "activation"];
+        if let Some(p) = fixed.iter().find(|p| t.space.contains_key(**p)) {
+            c.fail(
+                "train.start_from",
+                format!("the models to start from fix the layers and activation; the tune space cannot vary `{p}`"),
+            );
+        }
+    }
     for (field, message) in spec.tune.iter().flat_map(|t| t.problems()) {
         c.fail(&field, message);
     }

@@ -12,9 +12,9 @@ use crate::stats::{self, Replicate, Statistic};
 
 const IAE: Digits = Digits::Significant(4);
 
-/// One configuration of an experiment's control trials.
+/// One configuration of an experiment's control trials (NEMPC per level and source, or a baseline).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Configuration {
+pub struct ControlGroup {
     pub controller: ControllerKind,
     pub level: Option<String>,
     pub source: Option<HparamSource>,
@@ -24,7 +24,7 @@ pub struct Configuration {
     pub failed: usize,
 }
 
-impl Configuration {
+impl ControlGroup {
     /// `loss=mse/tuned`, or the baseline's name.
     pub fn name(&self) -> String {
         match (&self.level, self.source) {
@@ -70,7 +70,7 @@ fn interval(ci: Result<(f64, f64), stats::StatsError>) -> Cell {
 
 impl Store {
     /// The configurations of `experiment`'s current control trials, sorted by controller, level and source.
-    pub fn configurations(&self, experiment: &str) -> Result<Vec<Configuration>, StoreError> {
+    pub fn control_groups(&self, experiment: &str) -> Result<Vec<ControlGroup>, StoreError> {
         let id = self.experiment_id(experiment)?;
         let action = format!("read the control trials of experiment `{experiment}`");
         let mut stmt = self
@@ -107,7 +107,7 @@ impl Store {
         }
         Ok(groups
             .into_iter()
-            .map(|((controller, level, source), (units, trials, failed))| Configuration {
+            .map(|((controller, level, source), (units, trials, failed))| ControlGroup {
                 controller,
                 level,
                 source,
@@ -134,7 +134,7 @@ impl Store {
         paired: bool,
         all_pairs: bool,
     ) -> Result<ReportTable, StoreError> {
-        let configs = self.configurations(experiment)?;
+        let configs = self.control_groups(experiment)?;
         if configs.is_empty() {
             return Err(StoreError::Query {
                 file: self.file().to_path_buf(),
@@ -144,16 +144,15 @@ impl Store {
         let groups: Vec<Vec<Replicate>> = configs.iter().map(|c| c.replicates.clone()).collect();
         let (order, letters) = stats::ranking(&groups, alpha, paired);
         let letter_of = |k: usize| letters[order.iter().position(|&o| o == k).expect("ranked")].clone();
-        let reference_index = match reference {
-            Some(asked) => configs.iter().position(|c| c.is_named(asked)).ok_or_else(|| StoreError::Query {
+        let asked = match reference {
+            Some(asked) => Some(configs.iter().position(|c| c.is_named(asked)).ok_or_else(|| StoreError::Query {
                 file: self.file().to_path_buf(),
                 reason: format!(
                     "no configuration `{asked}` in experiment `{experiment}` (configurations: {})",
-                    configs.iter().map(Configuration::name).collect::<Vec<_>>().join(", ")
+                    configs.iter().map(ControlGroup::name).collect::<Vec<_>>().join(", ")
                 ),
-            })?,
-            // The best configuration with at least two models: a baseline's single trial cannot anchor a test.
-            None => order.iter().copied().find(|&k| configs[k].replicates.len() >= 2).unwrap_or(order[0]),
+            })?),
+            None => None,
         };
         let test_name = |p: &stats::Pair| if p.paired { "W" } else { "U" };
         let p_cell = |p: &stats::Pair| match &p.test {
@@ -192,9 +191,7 @@ impl Store {
             }
             return Ok(table);
         }
-        let others: Vec<usize> = order.iter().copied().filter(|&k| k != reference_index).collect();
-        let pairs: Vec<(usize, usize)> = others.iter().map(|&k| (k, reference_index)).collect();
-        let compared = stats::compare(&groups, &pairs, paired);
+        let (reference_index, compared) = stats::against(&groups, asked, paired);
         let mut table = ReportTable::new(
             format!(
                 "Configurations of `{experiment}` by models' mean total IAE, best first, each against `{}` (n: models; \
@@ -202,14 +199,16 @@ impl Store {
                  W: Wilcoxon signed-rank on shared seeds; Holm over the {} tests at α = {alpha}; group: a shared letter \
                  = not told apart by the tests of all pairs)",
                 configs[reference_index].name(),
-                pairs.len()
+                compared.len()
             ),
             &["configuration", "n", "median", "median CI", "group", "δ", "test", "p", "p Holm", "diff"],
         );
         let mut rng = stats::bootstrap_rng();
         for &k in &order {
             let c = &configs[k];
-            let ci = stats::bootstrap(&trials(&c.replicates), Statistic::Median, 0.95, stats::RESAMPLES, &mut rng);
+            // The interval of the median column's statistic: the median of the models' means, over resampled models.
+            let means: Vec<Vec<f64>> = stats::model_means(&c.replicates).into_iter().map(|m| vec![m]).collect();
+            let ci = stats::bootstrap(&means, Statistic::Median, 0.95, stats::RESAMPLES, &mut rng);
             let mut cells = vec![
                 Cell::text(c.short_name()),
                 Cell::Int(stats::model_means(&c.replicates).len() as i64),

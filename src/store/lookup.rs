@@ -72,7 +72,7 @@ impl Store {
     }
 
     /// The checkpoints of the usable models of one configuration of `experiment` (its latest training), in seed
-    /// order.
+    /// order; `level` is the study level (`loss=mse`) or its value alone (`mse`).
     pub fn checkpoints_of(
         &self,
         experiment: &str,
@@ -84,7 +84,8 @@ impl Store {
             .conn()
             .prepare(
                 "SELECT m.job_key, m.checkpoint_path FROM models m JOIN experiments e ON e.id = m.experiment_id
-                 WHERE e.name = ?1 AND m.level = ?2 AND m.hparam_source = ?3 AND m.state = 'ok'
+                 WHERE e.name = ?1 AND (m.level = ?2 OR m.level LIKE '%=' || ?2) AND m.hparam_source = ?3
+                   AND m.state = 'ok'
                    AND m.checkpoint_path IS NOT NULL
                  ORDER BY m.id",
             )

@@ -17,7 +17,7 @@ mod schema;
 mod table;
 mod transaction;
 
-pub use compare::Configuration;
+pub use compare::ControlGroup;
 pub use database::Store;
 pub use error::StoreError;
 pub use lock::{host_name, RunLock};

@@ -21,9 +21,9 @@ impl Store {
     /// the median are percentile bootstraps over models (then each model's trials): models are the unit of
     /// replication.
     pub fn iae(&self, experiment: &str) -> Result<ReportTable, StoreError> {
-        let configs = self.configurations(experiment)?;
+        let configs = self.control_groups(experiment)?;
         // (mean, median) of the pooled successful trials; configurations without one sort last.
-        let mut lines: Vec<(Option<(f64, f64)>, super::compare::Configuration)> = configs
+        let mut lines: Vec<(Option<(f64, f64)>, super::compare::ControlGroup)> = configs
             .into_iter()
             .map(|c| {
                 let values: Vec<f64> = c.replicates.iter().flat_map(|r| r.trials.iter().copied()).collect();
@@ -33,7 +33,7 @@ impl Store {
             .collect();
         lines.sort_by(|a, b| {
             let mean = |s: &Option<(f64, f64)>| s.map_or(f64::INFINITY, |s| s.0);
-            let key = |c: &super::compare::Configuration| (c.controller, c.level.clone(), c.source);
+            let key = |c: &super::compare::ControlGroup| (c.controller, c.level.clone(), c.source);
             mean(&a.0).total_cmp(&mean(&b.0)).then_with(|| key(&a.1).cmp(&key(&b.1)))
         });
         let mut table = ReportTable::new(
