@@ -541,7 +541,7 @@ mod tests {
     #[test]
     fn the_exact_u_distribution_counts_every_order() {
         // All C(7, 3) = 35 orders of 3 against 4 values, U by brute force.
-        let mut counts = vec![0usize; 13];
+        let mut counts = [0usize; 13];
         for mask in 0u32..128 {
             if mask.count_ones() != 3 {
                 continue;
