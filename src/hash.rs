@@ -9,6 +9,11 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// Lowercase hex sha256 of the file at `path`.
+pub fn sha256_file(path: &std::path::Path) -> std::io::Result<String> {
+    Ok(sha256_hex(&std::fs::read(path)?))
+}
+
 /// A 16-hex-digit key of a serializable description (field order is fixed by the types, so it is stable).
 pub fn content_key<T: serde::Serialize>(what: &T) -> String {
     let json = serde_json::to_vec(what).expect("job descriptions always serialize");

@@ -13,6 +13,15 @@ pub fn load_spec(args: &SpecArgs) -> Result<(SpecSource, ExperimentSpec), crate:
     Ok((source, spec))
 }
 
+/// Writes a command's output file atomically; a failure names the file.
+pub(super) fn write_output(path: &std::path::Path, text: &str) -> Result<(), crate::Error> {
+    crate::hash::write_atomic(path, text.as_bytes()).map_err(|source| crate::Error::Io {
+        action: "write",
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// `err` and its causes joined by ": ", each text once: many errors also print their source, and a chain that
 /// repeats it ("open database F: file is not a database: file is not a database") buries what went wrong.
 pub fn chain_once(err: &anyhow::Error) -> String {

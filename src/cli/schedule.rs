@@ -22,11 +22,7 @@ pub fn schedule(args: &ScheduleArgs) -> Result<String, crate::Error> {
     let commands = crate::data::schedule(s, &robot, period, &mut rng)
         .map_err(|e| crate::Error::BadInput(format!("{}: schedule: {e}", args.spec.spec.display())))?;
     let csv = crate::data::schedule_csv(&commands, &robot, period);
-    crate::hash::write_atomic(&args.out, csv.as_bytes()).map_err(|source| crate::Error::Io {
-        action: "write",
-        path: args.out.clone(),
-        source,
-    })?;
+    super::commands::write_output(&args.out, &csv)?;
     Ok(format!(
         "{} rows of {} inputs ({} s at {period} s, steps held {}–{} s) written to {}",
         commands.len() / robot.input_dim().max(1),

@@ -93,11 +93,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
         }
         csv.push('\n');
     }
-    crate::hash::write_atomic(&args.out, csv.as_bytes()).map_err(|source| crate::Error::Io {
-        action: "write",
-        path: args.out.clone(),
-        source,
-    })?;
+    super::commands::write_output(&args.out, &csv)?;
     Ok(format!(
         "{}: {} steps of {dt} s of the {} plant written to {}",
         args.commands.display(),

@@ -8,7 +8,7 @@ use super::dataset::{dataset_dir, Dataset, DatasetMeta, DATASET_FORMAT};
 use super::error::DataError;
 use super::generator::simulate;
 use super::import::{transitions, Recording};
-use crate::hash::{content_key, sha256_hex};
+use crate::hash::{content_key, sha256_file};
 use crate::plant::Robot;
 use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, GeneratorSpec, PlantSpec};
@@ -115,8 +115,8 @@ fn fingerprints(files: &[PathBuf]) -> Result<Vec<(String, String)>, DataError> {
     files
         .iter()
         .map(|f| {
-            let bytes = std::fs::read(f).map_err(|e| DataError::Read { file: f.clone(), reason: e.to_string() })?;
-            Ok((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), sha256_hex(&bytes)))
+            let sha256 = sha256_file(f).map_err(|e| DataError::Read { file: f.clone(), reason: e.to_string() })?;
+            Ok((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), sha256))
         })
         .collect()
 }
@@ -182,9 +182,9 @@ pub fn prepare_dataset(
         _ => None,
     };
     let file_sha256 = match data_file(spec, spec_dir) {
-        Some(path) => Some(sha256_hex(
-            &std::fs::read(&path).map_err(|e| DataError::Read { file: path.clone(), reason: e.to_string() })?,
-        )),
+        Some(path) => {
+            Some(sha256_file(&path).map_err(|e| DataError::Read { file: path.clone(), reason: e.to_string() })?)
+        }
         None => None,
     };
     let recordings = match &spec.data {

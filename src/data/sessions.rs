@@ -86,6 +86,16 @@ struct Raw {
     v: Vec<f64>,
 }
 
+impl Raw {
+    /// Keeps the samples whose `keep` is true.
+    fn keep(&mut self, keep: &[bool]) {
+        let mut k = keep.iter();
+        self.t.retain(|_| *k.next().expect("a flag per sample"));
+        let mut k = keep.iter();
+        self.v.retain(|_| *k.next().expect("a flag per sample"));
+    }
+}
+
 /// Reads and resamples every session of `spec` for `robot`.
 pub fn read_sessions(spec: &RecordingsSpec, robot: &Robot, spec_dir: &Path) -> Result<Vec<Session>, DataError> {
     recording_files(spec, spec_dir)?.iter().map(|f| read_session(spec, robot, f)).collect()
@@ -208,11 +218,8 @@ pub fn read_session(spec: &RecordingsSpec, robot: &Robot, file: &Path) -> Result
         }
         // Stamps a few hundred nanoseconds apart can become the same seconds in f64; keep the first of each.
         let before = r.t.len();
-        let mut j = 0;
         let keep: Vec<bool> = (0..r.t.len()).map(|k| k == 0 || r.t[k] > r.t[k - 1]).collect();
-        r.t.retain(|_| (keep[j], j += 1).0);
-        j = 0;
-        r.v.retain(|_| (keep[j], j += 1).0);
+        r.keep(&keep);
         if r.t.len() < before {
             dropped.push(format!("{} sample(s) of `{name}` with a repeated time stamp", before - r.t.len()));
         }
@@ -237,10 +244,7 @@ pub fn read_session(spec: &RecordingsSpec, robot: &Robot, file: &Path) -> Result
                 dropped.push(format!("{} outlier sample(s) of `{name}` (|z| > {k})", bad.len()));
                 let mut keep = vec![true; r.v.len()];
                 bad.iter().for_each(|&j| keep[j] = false);
-                let mut j = 0;
-                r.t.retain(|_| (keep[j], j += 1).0);
-                j = 0;
-                r.v.retain(|_| (keep[j], j += 1).0);
+                r.keep(&keep);
             }
         }
         if robot.wraps.get(i).copied().unwrap_or(false) {

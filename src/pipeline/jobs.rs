@@ -45,6 +45,8 @@ pub(super) struct Context<'a> {
     pub(super) objective: TrialObjective,
     /// The worker threads the stages run their jobs on.
     pub(super) pool: rayon::ThreadPool,
+    /// The models every training starts from (`train.start_from`), resolved and checked before the run began.
+    pub(super) start: super::training::Start,
 }
 
 impl Context<'_> {

@@ -20,5 +20,5 @@ pub use orchestrator::{database_path, run};
 pub use plan::{check_results_dir, Plan, StageKind};
 pub use runner::{Interruption, RunReport, StageOutcome};
 pub use training::{
-    check_start_from, member_seed, start_checkpoints, train_configuration, OpenLoopOutcome, SeedOutcome, TrainingReport,
+    check_start_from, member_seed, train_configuration, OpenLoopOutcome, SeedOutcome, Start, TrainingReport,
 };

@@ -42,7 +42,8 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         &plan.results_dir,
         plan.redoes(super::plan::StageKind::Dataset),
     )?;
-    super::training::check_start_from(&plan.spec.train, &plan.spec_dir, &plan.database, &pending.dataset().meta)?;
+    let start =
+        super::training::check_start_from(&plan.spec.train, &plan.spec_dir, &plan.database, &pending.dataset().meta)?;
     super::plan::create_results_dir(&plan.results_dir)?;
     let lock = RunLock::acquire(&plan.results_dir)?;
     // A database outside the results directory (`--db`) is locked where it lives too: two runs sharing it must
@@ -91,7 +92,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         })
         .build()
         .map_err(|e| crate::Error::System { action: "start the worker threads", reason: e.to_string() })?;
-    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective, pool };
+    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective, pool, start };
     tch::set_num_threads(plan.threads as i32);
     let mut report = RunReport::new(plan);
     let mut trouble = Trouble::default();

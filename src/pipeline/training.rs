@@ -88,23 +88,17 @@ struct ModelsKey<'a> {
     start: Vec<String>,
 }
 
-/// The sha256 of each file: what a job that fine-tunes from checkpoints depends on.
-pub fn fingerprints(files: &[PathBuf]) -> Result<Vec<String>, crate::Error> {
-    files
-        .iter()
-        .map(|p| {
-            std::fs::read(p).map(|b| crate::hash::sha256_hex(&b)).map_err(|source| crate::Error::Io {
-                action: "read",
-                path: p.clone(),
-                source,
-            })
-        })
-        .collect()
+/// The models fine-tuning starts from (`train.start_from`), resolved and checked once per run: their files and the
+/// sha256 of each, which the jobs that train from them depend on. Empty without `start_from`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Start {
+    pub files: Vec<PathBuf>,
+    pub sha256: Vec<String>,
 }
 
 /// The checkpoints `train.start_from` names: a file, every `.safetensors` of a directory (sorted), or the models of an
 /// experiment's configuration in the results database `database` (its ok models, in seed order).
-pub fn start_checkpoints(train: &TrainSpec, spec_dir: &Path, database: &Path) -> Result<Vec<PathBuf>, crate::Error> {
+fn start_checkpoints(train: &TrainSpec, spec_dir: &Path, database: &Path) -> Result<Vec<PathBuf>, crate::Error> {
     let Some(start) = &train.start_from else { return Ok(Vec::new()) };
     let bad = |reason: String| crate::Error::BadInput(format!("train.start_from: {reason}"));
     if let Some(p) = &start.checkpoint {
@@ -217,13 +211,19 @@ pub fn check_start_from(
     spec_dir: &Path,
     database: &Path,
     meta: &crate::data::DatasetMeta,
-) -> Result<Vec<PathBuf>, crate::Error> {
-    let start = start_checkpoints(train, spec_dir, database)?;
-    for file in &start {
+) -> Result<Start, crate::Error> {
+    let files = start_checkpoints(train, spec_dir, database)?;
+    let mut sha256 = Vec::with_capacity(files.len());
+    for file in &files {
         let (card, _) = crate::model::load_checkpoint(file)?;
         check_start(&card, file, meta, Some(train))?;
+        sha256.push(crate::hash::sha256_file(file).map_err(|source| crate::Error::Io {
+            action: "read",
+            path: file.clone(),
+            source,
+        })?);
     }
-    Ok(start)
+    Ok(Start { files, sha256 })
 }
 
 /// Trains `train` on the prepared dataset and writes `seed-NN.safetensors` under `results/models/<key>/`.
@@ -234,7 +234,7 @@ pub fn train_configuration(
     prepared: &Prepared,
     train_spec: &TrainSpec,
     results: &Path,
-    start: &[PathBuf],
+    start: &Start,
     device: tch::Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
 ) -> Result<TrainingReport, crate::Error> {
@@ -244,15 +244,15 @@ pub fn train_configuration(
         dataset: &prepared.dataset.meta.key,
         train: train_spec,
         seeds: &seeds,
-        start: fingerprints(start)?,
+        start: start.sha256.clone(),
     });
     let dir = results.join("models").join(&key);
     let started = Instant::now();
     let tuned;
-    let (trained, prepared) = if start.is_empty() {
+    let (trained, prepared) = if start.files.is_empty() {
         (train(&prepared.dataset, train_spec, &seeds, device, observer)?, prepared)
     } else {
-        let (network, with_theirs) = fine_tuning_start(prepared, start)?;
+        let (network, with_theirs) = fine_tuning_start(prepared, &start.files)?;
         tuned = with_theirs;
         (crate::model::train_from(&tuned.dataset, train_spec, &seeds, device, observer, &network)?, &tuned)
     };

@@ -122,9 +122,9 @@ impl Store {
     }
 
     /// The pairwise comparison of `experiment`'s configurations by their models' mean IAE. Each configuration is
-    /// tested against `reference` (a configuration's name; default: the best, the lowest median) by Mann–Whitney U,
-    /// or by the Wilcoxon signed-rank test on shared seeds when `paired` and the seeds match; `all_pairs` tests
-    /// every pair instead. Holm's correction over the tests shown; `group`: configurations sharing a letter are not
+    /// tested against `reference` (a configuration's name; default: the best of at least two models, lowest median) by
+    /// Mann–Whitney U, or by the Wilcoxon signed-rank test on shared seeds when `paired` and the seeds match;
+    /// `all_pairs` tests every pair instead. Holm's correction over the tests shown; `group`: configurations sharing a letter are not
     /// told apart at `alpha` by the tests of all pairs.
     pub fn compare(
         &self,

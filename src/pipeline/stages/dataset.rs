@@ -18,11 +18,8 @@ pub(in crate::pipeline) fn run(
 ) -> Result<StageOutcome, crate::Error> {
     let started = Instant::now();
     let dataset_bar = cx.progress.job("dataset", 1, "");
-    let rebuild = cx.plan.redoes(StageKind::Dataset);
-    let pending = match out.pending.take() {
-        Some(p) => p,
-        None => crate::data::prepare_dataset(&cx.plan.spec, &cx.plan.spec_dir, &cx.plan.results_dir, rebuild)?,
-    };
+    // The orchestrator read the data before it wrote anything (bad input is refused there); here it is saved.
+    let pending = out.pending.take().ok_or_else(|| crate::Error::Missing("the dataset read before the run".into()))?;
     let prepared = pending.save()?;
     let dataset_job = format!("dataset/{}", prepared.dataset.meta.key);
     let reused = record_dataset(cx, store, &dataset_job, &prepared, started.elapsed().as_secs_f64())?;

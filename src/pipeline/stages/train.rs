@@ -101,7 +101,6 @@ fn train_job(
         },
     };
     let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
-    let start = crate::pipeline::training::start_checkpoints(&train_spec, &cx.plan.spec_dir, &cx.plan.database)?;
     let source = source_name(c.source);
     let key = job_key(
         "train",
@@ -113,7 +112,7 @@ fn train_job(
             source,
             train: &train_spec,
             seed: spec.seed,
-            start: crate::pipeline::training::fingerprints(&start)?,
+            start: cx.start.sha256.clone(),
         },
     );
     let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
@@ -128,7 +127,7 @@ fn train_job(
     let bar = cx.progress.job(format!("train {}/{source}", c.level), epochs as u64, &what);
     let result = {
         let mut observer = epoch_observer(&bar, epochs);
-        train_configuration(spec, p, &train_spec, &cx.plan.results_dir, &start, cx.plan.device, &mut observer)
+        train_configuration(spec, p, &train_spec, &cx.plan.results_dir, &cx.start, cx.plan.device, &mut observer)
     };
     let report: TrainingReport = or_fail(&mut store, &key, result)?;
     for job in &model_jobs {
