@@ -8,7 +8,10 @@
 
 use std::time::{Duration, Instant};
 
+pub mod layout;
 pub mod udp;
+
+pub use layout::{Arrays, MsgType, TopicLayout};
 
 /// A state as it arrived: the robot's own time stamp and the values in the robot's state order.
 #[derive(Debug, Clone, PartialEq)]
