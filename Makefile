@@ -5,7 +5,7 @@ SPEC ?= experiments/loss_study.yaml
 CARGO ?= cargo
 MOLDY := target/release/moldy
 
-.PHONY: setup build run test fmt clippy unit clean
+.PHONY: setup build run test hil fmt clippy unit clean
 
 setup:
 	@bash scripts/setup-libtorch.sh
@@ -20,6 +20,10 @@ test: setup
 	@bash scripts/timed.sh "cargo fmt --check" $(CARGO) fmt --all --check
 	@bash scripts/timed.sh "cargo clippy" $(CARGO) clippy --workspace --all-targets --quiet -- -D warnings
 	@CARGO='$(CARGO)' bash scripts/test.sh
+
+# The hardware-in-the-loop study on the emulated grub (experiments/hil_grub.yaml): collect, learn, control live.
+hil: build
+	@bash scripts/hil-study.sh
 
 clean:
 	$(CARGO) clean

@@ -14,6 +14,7 @@ pub mod doctor;
 mod error;
 pub mod figures;
 pub mod hash;
+pub mod live;
 pub mod model;
 pub mod numbers;
 pub mod pipeline;

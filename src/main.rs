@@ -76,6 +76,18 @@ fn run(cli: Cli) -> Result<u8> {
         Command::Control(args) => print!("{}", moldy::cli::control(&args)?),
         Command::Simulate(args) => println!("{}", moldy::cli::simulate(&args)?),
         Command::Schedule(args) => println!("{}", moldy::cli::schedule(&args)?),
+        Command::Live(args) => {
+            pipeline::catch_interrupts()?;
+            let (text, failed) = moldy::cli::live(&args)?;
+            print!("{text}");
+            if failed {
+                return Ok(1);
+            }
+        }
+        Command::Emulate(args) => {
+            pipeline::catch_interrupts()?;
+            println!("{}", moldy::cli::emulate(&args)?);
+        }
         Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
         Command::Query(args) => print!("{}", moldy::cli::query(&args)?),
         Command::Status(args) => print!("{}", moldy::cli::status(&args)?),

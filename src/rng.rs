@@ -19,6 +19,8 @@ pub mod streams {
     pub const TUNE_OPEN_LOOP: u64 = 21;
     /// The data-collection schedule `moldy schedule` writes: its values and hold times.
     pub const SCHEDULE: u64 = 22;
+    /// The emulator: its parameter mismatch, then (stream 1) its sensor noise and dropped messages.
+    pub const EMULATOR: u64 = 23;
     /// Ensemble member k's seed is the first draw of stream `MEMBERS + k` (at most [`MAX_MEMBERS`] members).
     pub const MEMBERS: u64 = 1000;
     /// Tuning trial n's model is member `TUNING_MEMBERS + n`, past every ensemble member.

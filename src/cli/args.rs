@@ -58,6 +58,16 @@ pub enum Command {
         after_help = "Examples:\n  moldy schedule experiments/grub_from_bags.yaml --out commands.csv\n  moldy schedule spec.yaml --out cmds.csv --set schedule.duration=300 --set schedule.hold_max=3\n\nThe CSV has a `time` column and one column per input; a robot's own node replays it, and\n`moldy simulate --commands` takes it too."
     )]
     Schedule(ScheduleArgs),
+    /// Control the robot live over its link: NEMPC with a trained model, the PID, or a data-collection schedule.
+    #[command(
+        after_help = "Examples:\n  moldy live experiments/hil_grub.yaml --configuration mse/uniform\n  moldy live experiments/hil_grub.yaml --pid\n  moldy live experiments/hil_grub.yaml --schedule commands.csv --out bags/session-1.mcap\n\nThe link, the watchdog and the safe command are the spec's `live:` section; rate, horizon,\nfilter and reference its `control:` section. Ctrl-C or SIGTERM sends the safe command and stops.\nThe trial goes into the results database as a control trial (`moldy query iae`) and, whole,\ninto results/live/*.mcap."
+    )]
+    Live(LiveArgs),
+    /// Run the spec's simulator in real time behind the robot's side of the link, with the `emulator:` effects.
+    #[command(
+        after_help = "Examples:\n  moldy emulate experiments/hil_grub.yaml\n  moldy emulate experiments/hil_grub.yaml --duration 60\n\nIt stands in for the robot: `moldy live` on the same spec controls it."
+    )]
+    Emulate(EmulateArgs),
     /// Measure the speed of moldy's hot paths and print a table.
     #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data nempc")]
     Bench(BenchArgs),
@@ -190,6 +200,42 @@ pub struct ControlArgs {
     /// Device for the models: auto, cpu, cuda, cuda:N.
     #[arg(long, value_parser = parse_device)]
     pub device: Option<DeviceChoice>,
+}
+
+#[derive(Debug, Args)]
+pub struct LiveArgs {
+    #[command(flatten)]
+    pub spec: SpecArgs,
+    #[command(flatten)]
+    pub results: ResultsArgs,
+    /// NEMPC with the best model (lowest open-loop IAE) of this configuration, as `moldy query iae` names it
+    /// (`mse/tuned`).
+    #[arg(long, value_name = "LEVEL/SOURCE", conflicts_with_all = ["model", "pid", "schedule"])]
+    pub configuration: Option<String>,
+    /// NEMPC with this checkpoint (a model of the experiment's results database).
+    #[arg(long, value_name = "PATH", conflicts_with_all = ["pid", "schedule"])]
+    pub model: Option<PathBuf>,
+    /// The differential PID, with the gains the study tuned (else the spec's).
+    #[arg(long, conflicts_with = "schedule")]
+    pub pid: bool,
+    /// Replay this commands CSV (`moldy schedule`'s) open-loop and record the session to --out: data collection.
+    #[arg(long, value_name = "FILE", requires = "out")]
+    pub schedule: Option<PathBuf>,
+    /// Where a schedule's session is recorded (MCAP).
+    #[arg(long, value_name = "FILE.mcap", requires = "schedule")]
+    pub out: Option<PathBuf>,
+    /// Device for the model: auto, cpu, cuda, cuda:N.
+    #[arg(long, value_parser = parse_device)]
+    pub device: Option<DeviceChoice>,
+}
+
+#[derive(Debug, Args)]
+pub struct EmulateArgs {
+    #[command(flatten)]
+    pub spec: SpecArgs,
+    /// Seconds to run (default: the spec's `emulator.duration`; 0 runs until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
 }
 
 #[derive(Debug, Args)]

@@ -4,17 +4,19 @@ mod args;
 mod commands;
 mod control;
 mod init;
+mod live;
 mod query;
 mod schedule;
 mod simulate;
 
 pub use args::{
-    BenchArgs, Cli, Command, DataArgs, FiguresArgs, InitArgs, Query, QueryArgs, ResultsArgs, RunArgs, ScheduleArgs,
-    SimulateArgs, SpecArgs, StatusArgs, StudyArgs,
+    BenchArgs, Cli, Command, DataArgs, EmulateArgs, FiguresArgs, InitArgs, LiveArgs, Query, QueryArgs, ResultsArgs,
+    RunArgs, ScheduleArgs, SimulateArgs, SpecArgs, StatusArgs, StudyArgs,
 };
 pub use commands::{load_spec, report_error};
 pub use control::control;
 pub use init::init;
+pub use live::{emulate, live};
 pub use query::{figures, query, status};
 pub use schedule::schedule;
 pub use simulate::simulate;

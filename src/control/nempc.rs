@@ -271,6 +271,39 @@ impl Nempc {
         &self.nan_total
     }
 
+    /// The model's state one control period after `measured` (trials × nx) under `u` (trials × nu): where the
+    /// state will be when a command solved now lands (live control plans from it).
+    pub fn predict(&self, measured: &[f64], u: &[f64]) -> Result<Vec<f64>, ControlError> {
+        let s = self.sizes;
+        if measured.len() != s.trials * s.nx || u.len() != s.trials * s.nu {
+            return Err(ControlError::Setup(format!(
+                "predict from {} state and {} command values, expected {} and {}",
+                measured.len(),
+                u.len(),
+                s.trials * s.nx,
+                s.trials * s.nu
+            )));
+        }
+        let (e, nx, nu) = (s.trials as i64, s.nx as i64, s.nu as i64);
+        let next = tch::no_grad(|| {
+            let x = self.upload(measured, &[e, 1, nx]);
+            let u = self.upload(u, &[e, 1, nu]);
+            self.model.step(&x, &u)
+        });
+        Vec::<f64>::try_from(&next.to_kind(Kind::Double).to_device(Device::Cpu).view([-1]))
+            .map_err(|e| ControlError::Setup(format!("read the predicted state: {e}")))
+    }
+
+    /// The plan of the last step: per trial, the commands of the best trajectory at every horizon step (trials ×
+    /// horizon × nu); entry 0 is the command that step applied. Empty before the first step.
+    pub fn plan(&self) -> Vec<f64> {
+        let Some(population) = &self.population else {
+            return Vec::new();
+        };
+        let best = tch::no_grad(|| self.interpolation.matmul(&population.select(1, 0)));
+        Vec::<f64>::try_from(&best.to_kind(Kind::Double).to_device(Device::Cpu).view([-1])).unwrap_or_default()
+    }
+
     /// Host values → a tensor of the model's kind on its device, in one copy.
     fn upload(&self, values: &[f64], shape: &[i64]) -> Tensor {
         let t = if self.kind == Kind::Double {
@@ -771,6 +804,30 @@ mod tests {
 
     fn one_state_bounds() -> Bounds {
         Bounds { x_min: vec![-10.0], x_max: vec![10.0], u_min: vec![-1.0], u_max: vec![1.0] }
+    }
+
+    #[test]
+    fn the_plan_starts_with_the_applied_command_and_the_prediction_is_one_model_step() {
+        let plant = Pendulum::default(); // only for the reference's construction
+        let spec = ControlSpec {
+            rate: 10.0,
+            reference: ReferenceSpec::Steps(StepsReference { points: vec![vec![2.0]], hold: 1.0 }),
+            nempc: NempcSpec { population: 40, parents: 10, strangers: 10, horizon: 5, knots: 3, ..small(elitism()) },
+            ..Default::default()
+        };
+        let r =
+            Reference::new(&spec.reference, &crate::plant::Robot::of(&plant), &[1], std::path::Path::new(".")).unwrap();
+        let mut c =
+            Nempc::new(Box::new(Integrator { nan_above: None }), &spec, &one_state_bounds(), &[0], &[3]).unwrap();
+        assert!(c.plan().is_empty(), "no plan before the first step");
+        let u = c.act(0, 0.0, &[0.0], &[0.0], &r).unwrap();
+        let plan = c.plan();
+        assert_eq!(plan.len(), 5, "one command per horizon step");
+        assert!((plan[0] - u[0]).abs() < 1e-12, "{plan:?} vs {u:?}");
+        assert!(plan.iter().all(|v| (-1.0..=1.0).contains(v)), "inside the input bounds: {plan:?}");
+        // x⁺ = x + u: the prediction is the model's step, not the plant's.
+        assert_eq!(c.predict(&[0.25], &[0.5]).unwrap(), [0.75]);
+        assert!(c.predict(&[0.25, 1.0], &[0.5]).is_err());
     }
 
     #[test]

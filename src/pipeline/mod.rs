@@ -13,12 +13,14 @@ mod stages;
 mod training;
 
 pub use control_task::{nempc_seeds, nempc_trials, Task as ControlTask};
+pub use interrupt::requested as interrupt_requested;
 pub use interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use jobs::{configurations, Configuration};
 pub use log::log;
-pub use orchestrator::{database_path, run};
+pub use orchestrator::{database_path, new_run, run};
 pub use plan::{check_results_dir, Plan, StageKind};
 pub use runner::{Interruption, RunReport, StageOutcome};
+pub use stages::control::record_trial;
 pub use training::{
     check_start_from, member_seed, train_configuration, OpenLoopOutcome, SeedOutcome, Start, TrainingReport,
 };

@@ -14,6 +14,7 @@ use super::progress::Progress;
 use super::runner::{RunReport, StageOutcome};
 use super::stages;
 use crate::hash::content_key;
+use crate::spec::ExperimentSpec;
 use crate::store::{NewRun, RunLock, RunState, Store};
 
 /// One stage's entry point: what it did, given the run and what the stages before it produced.
@@ -59,20 +60,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     if swept > 0 {
         log(format!("{swept} job(s) left running by an earlier, interrupted run will be redone"));
     }
-    let spec_text = serde_yaml::to_string(&plan.spec).unwrap_or_default();
-    let run = store.begin_run(&NewRun {
-        experiment: plan.spec.name.clone(),
-        description: Some(plan.spec.description.clone()).filter(|d| !d.is_empty()),
-        spec: spec_text,
-        spec_hash: content_key(&plan.spec),
-        git_revision: option_env!("MOLDY_GIT_REVISION").map(str::to_string),
-        moldy_version: env!("CARGO_PKG_VERSION").into(),
-        libtorch_version: option_env!("MOLDY_LIBTORCH_VERSION").map(str::to_string),
-        device: crate::device::describe(plan.device),
-        host: crate::store::host_name(),
-        cpu: Some(crate::doctor::cpu_description()),
-        kernels: Some(moldy_kernels::isa::summary()),
-    })?;
+    let run = store.begin_run(&new_run(&plan.spec, plan.device))?;
     let configs = configurations(&plan.spec);
     let tune_levels = stages::tune::tune_levels(&plan.spec, &configs);
     let baselines = [crate::spec::Baseline::Pid, crate::spec::Baseline::Analytical]
@@ -140,6 +128,23 @@ fn database_lock(plan: &Plan) -> Result<Option<RunLock>, crate::Error> {
         return Ok(None);
     }
     Ok(Some(RunLock::acquire(dir)?))
+}
+
+/// The record of a run of `spec` on `device` by this process: what `moldy run` and `moldy live` record.
+pub fn new_run(spec: &ExperimentSpec, device: tch::Device) -> NewRun {
+    NewRun {
+        experiment: spec.name.clone(),
+        description: Some(spec.description.clone()).filter(|d| !d.is_empty()),
+        spec: serde_yaml::to_string(spec).unwrap_or_default(),
+        spec_hash: content_key(spec),
+        git_revision: option_env!("MOLDY_GIT_REVISION").map(str::to_string),
+        moldy_version: env!("CARGO_PKG_VERSION").into(),
+        libtorch_version: option_env!("MOLDY_LIBTORCH_VERSION").map(str::to_string),
+        device: crate::device::describe(device),
+        host: crate::store::host_name(),
+        cpu: Some(crate::doctor::cpu_description()),
+        kernels: Some(moldy_kernels::isa::summary()),
+    }
 }
 
 /// Where a spec's results database lives.

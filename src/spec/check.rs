@@ -74,6 +74,9 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         c.fail(&field, message);
     }
     check_schedule(&mut c, &spec.schedule, &plant);
+    for (field, message) in spec.live.problems(&plant).into_iter().chain(spec.emulator.problems(&plant)) {
+        c.fail(&field, message);
+    }
     c.at_least_one("validate.steps", spec.validate.steps);
     c.positive("validate.hold_min", spec.validate.hold_min);
     if spec.validate.hold_max < spec.validate.hold_min {

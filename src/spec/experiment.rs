@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::control::ControlSpec;
 use super::data::DataSpec;
+use super::live::{EmulatorSpec, LiveSpec};
 use super::plant::PlantSpec;
 use super::resources::ResourcesSpec;
 use super::schedule::ScheduleSpec;
@@ -52,6 +53,12 @@ pub struct ExperimentSpec {
     /// The data-collection schedule `moldy schedule` writes.
     #[serde(default)]
     pub schedule: ScheduleSpec,
+    /// Live control of the robot (`moldy live`): the link and the loop's safety rules.
+    #[serde(default)]
+    pub live: LiveSpec,
+    /// The hardware-like emulator `moldy emulate` runs behind the link.
+    #[serde(default)]
+    pub emulator: EmulatorSpec,
     /// Compute resources: device, parallel workers, threads.
     #[serde(default)]
     pub resources: ResourcesSpec,

@@ -116,6 +116,9 @@ impl Default for PendulumSpec {
     }
 }
 
+/// Parameter names with the factor each was multiplied by.
+pub type Factors = Vec<(String, f64)>;
+
 impl PlantSpec {
     /// The robot's signals and bounds.
     pub fn robot(&self) -> Robot {
@@ -156,6 +159,40 @@ impl PlantSpec {
             )),
             _ => None,
         }
+    }
+
+    /// The simulator with every physical parameter but gravity off by a factor drawn uniformly in
+    /// [1 − percent/100, 1 + percent/100] (MoLDy's `vary_params_percent`), and the factors by parameter name.
+    pub fn varied(&self, percent: f64, rng: &mut crate::rng::Rng) -> Option<(Box<dyn Plant>, Factors)> {
+        let mut factors = Vec::new();
+        let mut vary = |name: &str, value: f64| {
+            if percent <= 0.0 {
+                return value;
+            }
+            let f = 1.0 + percent / 100.0 * rng.range(-1.0, 1.0);
+            factors.push((name.to_string(), f));
+            value * f
+        };
+        let varied = match self {
+            PlantSpec::Grub(g) => PlantSpec::Grub(GrubSpec {
+                mass: vary("mass", g.mass),
+                height: vary("height", g.height),
+                radius: vary("radius", g.radius),
+                stiffness: vary("stiffness", g.stiffness),
+                damping: vary("damping", g.damping),
+                pressure_rate: vary("pressure_rate", g.pressure_rate),
+                torque_per_kpa: vary("torque_per_kpa", g.torque_per_kpa),
+                gravity: g.gravity,
+            }),
+            PlantSpec::Pendulum(p) => PlantSpec::Pendulum(PendulumSpec {
+                mass: vary("mass", p.mass),
+                length: vary("length", p.length),
+                damping: vary("damping", p.damping),
+                gravity: p.gravity,
+            }),
+            PlantSpec::Robot(_) => return None,
+        };
+        Some((varied.simulator()?, factors))
     }
 
     /// The simulator this section describes, with its parameters; None for a declared robot.

@@ -61,6 +61,8 @@ mod tests {
             validate: ValidateSpec::default(),
             control: ControlSpec::default(),
             schedule: Default::default(),
+            live: Default::default(),
+            emulator: Default::default(),
             resources: ResourcesSpec::default(),
         };
         assert_eq!(spec, expected);

@@ -18,6 +18,8 @@ pub struct ControlGroup {
     pub controller: ControllerKind,
     pub level: Option<String>,
     pub source: Option<HparamSource>,
+    /// Trials of `moldy live` on the robot, not the simulator.
+    pub live: bool,
     /// Per model (NEMPC) or per trial (a baseline): the total IAE of its successful trials.
     pub replicates: Vec<Replicate>,
     pub trials: usize,
@@ -27,9 +29,14 @@ pub struct ControlGroup {
 impl ControlGroup {
     /// `loss=mse/tuned`, or the baseline's name.
     pub fn name(&self) -> String {
-        match (&self.level, self.source) {
+        let name = match (&self.level, self.source) {
             (Some(level), Some(source)) => format!("{level}/{source}"),
             _ => self.controller.to_string(),
+        };
+        if self.live {
+            format!("live {name}")
+        } else {
+            name
         }
     }
 
@@ -76,30 +83,36 @@ impl Store {
         let mut stmt = self
             .conn()
             .prepare(
-                "SELECT c.controller, m.level, m.hparam_source, m.job_key, c.state, c.total_iae
+                "SELECT c.controller, m.level, m.hparam_source, j.kind = 'live', m.job_key, c.state, c.total_iae
                  FROM current_control_trials c LEFT JOIN models m ON m.id = c.model_id
+                 JOIN jobs j ON j.key = c.job_key
                  WHERE c.experiment_id = ?1 ORDER BY c.job_key",
             )
             .map_err(StoreError::sql(self.file(), &action))?;
-        type Key = (ControllerKind, Option<String>, Option<HparamSource>);
+        type Key = (ControllerKind, Option<String>, Option<HparamSource>, bool);
         // Per configuration: each unit's successful IAEs, the trials, the failed trials.
         type Units = (BTreeMap<String, Vec<f64>>, usize, usize);
         let mut groups: BTreeMap<Key, Units> = BTreeMap::new();
         let rows = stmt
             .query_map([id], |row| {
-                let key: Key = (row.get(0)?, row.get(1)?, row.get(2)?);
-                let trial: (Option<String>, OutcomeState, Option<f64>) = (row.get(3)?, row.get(4)?, row.get(5)?);
+                let key: Key = (row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?);
+                let trial: (Option<String>, OutcomeState, Option<f64>) = (row.get(4)?, row.get(5)?, row.get(6)?);
                 Ok((key, trial))
             })
             .map_err(StoreError::sql(self.file(), &action))?;
         for row in rows {
             let (key, (model, state, total)) = row.map_err(StoreError::sql(self.file(), &action))?;
+            let live = key.3;
             let group = groups.entry(key).or_default();
             group.1 += 1;
             match (state, total) {
                 (OutcomeState::Ok, Some(total)) => {
-                    // A baseline's trials are its replicates; a model's trials are pooled under the model.
-                    let unit = model.unwrap_or_else(|| format!("trial {}", group.1));
+                    // A baseline's trials are its replicates, and so are live trials (each its own run on the robot);
+                    // a model's simulated trials are pooled under the model.
+                    let unit = match model {
+                        Some(model) if !live => model,
+                        _ => format!("trial {}", group.1),
+                    };
                     group.0.entry(unit).or_default().push(total);
                 }
                 _ => group.2 += 1,
@@ -107,10 +120,11 @@ impl Store {
         }
         Ok(groups
             .into_iter()
-            .map(|((controller, level, source), (units, trials, failed))| ControlGroup {
+            .map(|((controller, level, source, live), (units, trials, failed))| ControlGroup {
                 controller,
                 level,
                 source,
+                live,
                 replicates: units
                     .into_iter()
                     .map(|(unit, trials)| Replicate { seed: seed_index(&unit), trials })

@@ -103,6 +103,67 @@ impl Store {
         Ok(members.into_iter().map(|(_, p)| p).collect())
     }
 
+    /// The model live control runs for a configuration of `experiment`: of its latest training's usable models, the
+    /// one with the lowest open-loop IAE (then the first seed), as (model job, checkpoint path).
+    pub fn best_model_of(
+        &self,
+        experiment: &str,
+        level: &str,
+        source: super::HparamSource,
+    ) -> Result<Option<(String, String)>, StoreError> {
+        let checkpoints = self.checkpoints_of(experiment, level, source)?;
+        let action = format!("read the open-loop IAE of experiment `{experiment}`'s models");
+        let mut best: Option<(f64, String, String)> = None;
+        for path in checkpoints {
+            let row: Option<(String, Option<f64>)> = self
+                .conn()
+                .query_row(
+                    "SELECT m.job_key, (SELECT min(o.total_iae) FROM open_loop o WHERE o.model_id = m.id)
+                     FROM models m WHERE m.checkpoint_path = ?1 ORDER BY m.id DESC LIMIT 1",
+                    [&path],
+                    |row| Ok((row.get(0)?, row.get(1)?)),
+                )
+                .optional()
+                .map_err(StoreError::sql(self.file(), &action))?;
+            if let Some((job, iae)) = row {
+                let iae = iae.unwrap_or(f64::INFINITY);
+                if best.as_ref().is_none_or(|(b, _, _)| iae < *b) {
+                    best = Some((iae, job, path));
+                }
+            }
+        }
+        Ok(best.map(|(_, job, path)| (job, path)))
+    }
+
+    /// The model job of `experiment` whose checkpoint has this sha256, if any (a checkpoint file given to `moldy live`).
+    pub fn model_with_checkpoint(&self, experiment: &str, sha256: &str) -> Result<Option<String>, StoreError> {
+        self.conn()
+            .query_row(
+                "SELECT m.job_key FROM models m JOIN experiments e ON e.id = m.experiment_id
+                 WHERE e.name = ?1 AND m.checkpoint_sha256 = ?2 ORDER BY m.id DESC LIMIT 1",
+                params![experiment, sha256],
+                |row| row.get(0),
+            )
+            .optional()
+            .map_err(StoreError::sql(self.file(), format!("look up a checkpoint in experiment `{experiment}`")))
+    }
+
+    /// The settings (gains) of `experiment`'s latest simulated PID baseline, if it ran.
+    pub fn pid_settings(&self, experiment: &str) -> Result<Option<serde_json::Value>, StoreError> {
+        let text: Option<String> = self
+            .conn()
+            .query_row(
+                "SELECT c.settings FROM current_control_trials c JOIN experiments e ON e.id = c.experiment_id
+                 JOIN jobs j ON j.key = c.job_key
+                 WHERE e.name = ?1 AND c.controller = 'pid' AND j.kind != 'live' ORDER BY c.id DESC LIMIT 1",
+                [experiment],
+                |row| row.get(0),
+            )
+            .optional()
+            .map_err(StoreError::sql(self.file(), format!("read the PID gains of experiment `{experiment}`")))?;
+        text.map(|t| self.json("control_trials", &t)).transpose()
+    }
+
     /// The epochs recorded for the model of train job `job_key`, in order.
     pub fn training_epochs(&self, job_key: &str) -> Result<Vec<EpochRow>, StoreError> {
         read_epochs(

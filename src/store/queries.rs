@@ -49,6 +49,7 @@ impl Store {
                 (ControllerKind::Nempc, Some(source)) => format!("nempc/{source}"),
                 (controller, _) => controller.to_string(),
             };
+            let method = if c.live { format!("live {method}") } else { method };
             let nempc = c.controller == ControllerKind::Nempc;
             let models = nempc.then_some(c.replicates.len() as i64);
             let n = c.replicates.iter().map(|r| r.trials.len()).sum::<usize>();

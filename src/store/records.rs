@@ -78,6 +78,8 @@ text_enum! {
         Control => "control",
         Baseline => "baseline",
         Figures => "figures",
+        /// A trial of `moldy live` on the robot itself.
+        Live => "live",
     }
 }
 

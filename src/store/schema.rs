@@ -263,6 +263,25 @@ ALTER TABLE runs ADD COLUMN cpu TEXT;
 ALTER TABLE runs ADD COLUMN kernels TEXT;
 "#,
     },
+    // Version 6: live trials (`moldy live`, jobs of kind `live`) are all current, each its own replicate, and
+    // never hide nor are hidden by the simulated trials of the same configuration.
+    Migration {
+        version: 6,
+        sql: r#"
+DROP VIEW current_control_trials;
+CREATE VIEW current_control_trials AS
+SELECT c.* FROM control_trials c
+JOIN jobs j ON j.key = c.job_key
+LEFT JOIN models m ON m.id = c.model_id
+WHERE j.kind = 'live' OR j.run_id IS (
+    SELECT max(j2.run_id) FROM control_trials c2
+    JOIN jobs j2 ON j2.key = c2.job_key
+    LEFT JOIN models m2 ON m2.id = c2.model_id
+    WHERE c2.experiment_id = c.experiment_id AND c2.controller = c.controller
+      AND m2.level IS m.level AND m2.hparam_source IS m.hparam_source AND j2.kind != 'live'
+);
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many

@@ -3,12 +3,18 @@
 //! caller without blocking it for longer than asked: the control loop keeps its own clock.
 //!
 //! - [`udp`]: plain datagrams with a documented layout, for a robot with no middleware;
-//! - `ros1`: native ROS 1 (a master, TCPROS);
-//! - `rosbridge`: ROS 2 through a rosbridge server.
+//! - `ros1`: native ROS 1 (a master, TCPROS), through the maintained `roslibrust_ros1`;
+//! - `ros2`: native ROS 2, a DDS participant in the robot's domain through the maintained `rustdds`, with the
+//!   messages' CDR encoding ([`cdr`]) our own.
 
 use std::time::{Duration, Instant};
 
+pub mod cdr;
 pub mod layout;
+#[cfg(feature = "ros1")]
+pub mod ros1;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod udp;
 
 pub use layout::{Arrays, MsgType, TopicLayout};

@@ -2,5 +2,6 @@
 //! operations that turn unevenly sampled signals into evenly sampled sessions.
 
 pub mod bag;
+pub mod record;
 pub mod synthetic;
 pub mod timeline;

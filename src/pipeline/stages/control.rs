@@ -15,7 +15,7 @@ use crate::pipeline::jobs::{
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::progress::Progress;
 use crate::pipeline::runner::StageOutcome;
-use crate::plant::Plant;
+use crate::plant::{Plant, Robot};
 use crate::rng::streams;
 use crate::spec::{ControlSpec, ExperimentSpec, PlantSpec};
 use crate::store::{
@@ -97,7 +97,7 @@ pub fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool
     });
     let seconds = started.elapsed().as_secs_f64();
     store.transaction(|tx| {
-        record_trial(tx, &key, ControllerKind::Pid, None, &result[0], plant, c, settings, seconds)?;
+        record_trial(tx, &key, ControllerKind::Pid, None, &result[0], &env.task.robot, c, settings, seconds)?;
         tx.finish_job(&key, seconds)
     })?;
     bar.finish(format!("kp {:.4}, ki {:.4}, kd {:.4}, IAE {:.3}", gains.kp, gains.ki, gains.kd, result[0].iae.total));
@@ -113,7 +113,7 @@ pub fn record_trial(
     controller: ControllerKind,
     model_job: Option<String>,
     r: &ClosedLoopResult,
-    plant: &dyn Plant,
+    robot: &Robot,
     c: &ControlSpec,
     settings: serde_json::Value,
     seconds: f64,
@@ -142,7 +142,7 @@ pub fn record_trial(
             seconds: Some(seconds),
         },
     )?;
-    tx.put_trajectory(key, &tracking(r, plant))?;
+    tx.put_trajectory(key, &tracking(r, robot))?;
     Ok(())
 }
 
@@ -155,16 +155,16 @@ fn with_lockstep(mut settings: serde_json::Value, lockstep: usize) -> serde_json
 }
 
 /// The trajectory the tracking figure draws: one row per control step.
-fn tracking(r: &ClosedLoopResult, plant: &dyn Plant) -> TrajectoryTable {
+fn tracking(r: &ClosedLoopResult, robot: &Robot) -> TrajectoryTable {
     let t = &r.trajectory;
-    let (nx, nu, n) = (plant.state_dim(), plant.input_dim(), r.states.len());
+    let (nx, nu, n) = (robot.state_dim(), robot.input_dim(), r.states.len());
     let rows = t.time.len();
     let state_ix: Vec<usize> =
-        r.states.iter().map(|name| plant.states().iter().position(|s| s.name == name).unwrap_or(0)).collect();
+        r.states.iter().map(|name| robot.states.iter().position(|s| &s.name == name).unwrap_or(0)).collect();
     let mut columns = vec!["time".to_string()];
     columns.extend(r.states.iter().cloned());
     columns.extend(r.states.iter().map(|s| format!("{s}_ref")));
-    columns.extend(plant.inputs().iter().map(|s| s.name.to_string()));
+    columns.extend(robot.input_names());
     columns.push("solve_seconds".into());
     let mut data = Vec::with_capacity(rows * columns.len());
     for i in 0..rows {
@@ -275,7 +275,7 @@ pub fn nempc_job(
                 ControllerKind::Nempc,
                 Some(model_job.clone()),
                 r,
-                task.plant.as_ref(),
+                &task.robot,
                 c,
                 settings.clone(),
                 seconds,
@@ -319,17 +319,7 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     let seconds = started.elapsed().as_secs_f64();
     let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
     store.transaction(|tx| {
-        record_trial(
-            tx,
-            &key,
-            ControllerKind::Analytical,
-            None,
-            &results[0],
-            task.plant.as_ref(),
-            c,
-            settings,
-            seconds,
-        )?;
+        record_trial(tx, &key, ControllerKind::Analytical, None, &results[0], &task.robot, c, settings, seconds)?;
         tx.finish_job(&key, seconds)
     })?;
     bar.finish(format!("NEMPC IAE {:.3} in {seconds:.1} s", results[0].iae.total));

@@ -1,0 +1,246 @@
+//! The emulator: the spec's simulator run in real time behind a robot-side link, with the effects real hardware
+//! has. Commands wait out the actuation delay, then drive a first-order actuator that saturates at its own limits;
+//! the plant integrates at `physics_rate`; states leave at `state_rate` with sensor noise, after the measurement
+//! delay, and some are dropped. The parameters may be off the nominal ones, as a real robot's are.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use moldy_links::{unix_now, LinkError, RobotLink};
+
+use super::error::LiveError;
+use crate::plant::{Plant, Rk4};
+use crate::rng::Rng;
+use crate::spec::EmulatorSpec;
+
+/// What an emulator run did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EmulatorReport {
+    pub seconds: f64,
+    pub physics_steps: u64,
+    pub states_sent: u64,
+    pub states_dropped: u64,
+    pub commands: u64,
+    /// Commands that did not fit the declared inputs (ignored, as a robot's driver would).
+    pub bad_commands: u64,
+    pub final_state: Vec<f64>,
+}
+
+/// The named random streams of one emulator run (forked from its seed).
+mod streams {
+    pub const NOISE: u64 = 1;
+    pub const DROPS: u64 = 2;
+}
+
+/// Runs `plant` behind `link` until `spec.duration` has passed (0: until `stop()` says so), from `x0` with the
+/// actuator at `u0`. `seed` seeds the noise and the drops.
+pub fn run_emulator(
+    plant: &dyn Plant,
+    spec: &EmulatorSpec,
+    link: &mut dyn RobotLink,
+    x0: &[f64],
+    u0: &[f64],
+    seed: u64,
+    stop: &dyn Fn() -> bool,
+) -> Result<EmulatorReport, LiveError> {
+    let b = plant.bounds();
+    let (lo, hi): (Vec<f64>, Vec<f64>) = if spec.saturation.is_empty() {
+        (b.u_min.clone(), b.u_max.clone())
+    } else {
+        spec.saturation.iter().map(|[l, h]| (*l, *h)).unzip()
+    };
+    let nu = plant.input_dim();
+    let dt = 1.0 / spec.physics_rate;
+    let publish_every = (spec.physics_rate / spec.state_rate).round().max(1.0) as u64;
+    let lag = if spec.actuator_lag > 0.0 { 1.0 - (-dt / spec.actuator_lag).exp() } else { 1.0 };
+    let seeds = Rng::new(seed);
+    let (mut noise, mut drops) = (seeds.fork(streams::NOISE), seeds.fork(streams::DROPS));
+    let (actuation, measurement) =
+        (Duration::from_secs_f64(spec.actuation_delay), Duration::from_secs_f64(spec.measurement_delay));
+
+    let mut x = x0.to_vec();
+    let mut actuator: Vec<f64> = u0.iter().enumerate().map(|(j, &u)| u.clamp(lo[j], hi[j])).collect();
+    let mut target = actuator.clone();
+    let mut commands: VecDeque<(Instant, Vec<f64>)> = VecDeque::new();
+    let mut states: VecDeque<(Instant, f64, Vec<f64>)> = VecDeque::new();
+    let mut rk = Rk4::new();
+    let mut report = EmulatorReport {
+        seconds: 0.0,
+        physics_steps: 0,
+        states_sent: 0,
+        states_dropped: 0,
+        commands: 0,
+        bad_commands: 0,
+        final_state: Vec::new(),
+    };
+    let start = Instant::now();
+    for step in 0u64.. {
+        let due = start + Duration::from_secs_f64(step as f64 * dt);
+        let now = Instant::now();
+        if due > now {
+            // A plain sleep: the emulator must not spin on a core the controller needs.
+            std::thread::sleep(due - now);
+        }
+        let now = Instant::now();
+        match link.latest_command() {
+            Ok(Some(c)) if c.values.len() == nu && c.values.iter().all(|v| v.is_finite()) => {
+                report.commands += 1;
+                commands.push_back((c.received + actuation, c.values));
+            }
+            Ok(Some(_)) | Err(LinkError::Malformed { .. }) => report.bad_commands += 1,
+            Ok(None) => {}
+            Err(e) => return Err(LiveError::Link(e)),
+        }
+        while commands.front().is_some_and(|(at, _)| *at <= now) {
+            target = commands.pop_front().expect("front exists").1;
+        }
+        for j in 0..nu {
+            actuator[j] = (actuator[j] + lag * (target[j] - actuator[j])).clamp(lo[j], hi[j]);
+        }
+        rk.step(plant, &mut x, &actuator, dt, 1);
+        report.physics_steps += 1;
+
+        if step % publish_every == 0 {
+            if spec.drop_probability > 0.0 && drops.uniform() < spec.drop_probability {
+                report.states_dropped += 1;
+            } else {
+                let measured: Vec<f64> = x.iter().map(|&v| v + spec.sensor_noise * noise.normal()).collect();
+                states.push_back((now + measurement, unix_now(), measured));
+            }
+        }
+        while states.front().is_some_and(|(at, _, _)| *at <= now) {
+            let (_, stamp, values) = states.pop_front().expect("front exists");
+            link.send_state(stamp, &values).map_err(LiveError::Link)?;
+            report.states_sent += 1;
+        }
+        let elapsed = start.elapsed().as_secs_f64();
+        if (spec.duration > 0.0 && elapsed >= spec.duration) || stop() {
+            report.seconds = elapsed;
+            break;
+        }
+    }
+    report.final_state = x;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::{Bounds, Signal};
+    use moldy_links::CommandMsg;
+    use std::sync::{Arc, Mutex};
+
+    static X: [Signal; 1] = [Signal { name: "x", unit: "1" }];
+    static U: [Signal; 1] = [Signal { name: "u", unit: "1" }];
+
+    /// ẋ = u: the state is the integral of what the actuator delivered.
+    struct Integrator(Bounds);
+
+    impl Plant for Integrator {
+        fn name(&self) -> &'static str {
+            "integrator"
+        }
+        fn states(&self) -> &'static [Signal] {
+            &X
+        }
+        fn inputs(&self) -> &'static [Signal] {
+            &U
+        }
+        fn bounds(&self) -> &Bounds {
+            &self.0
+        }
+        fn derivative(&self, _: &[f64], u: &[f64], dx: &mut [f64]) {
+            dx.copy_from_slice(u);
+        }
+        fn default_state(&self) -> Vec<f64> {
+            vec![0.0]
+        }
+    }
+
+    /// A state as sent: when, its stamp, its values.
+    type Sent = Vec<(Instant, f64, Vec<f64>)>;
+
+    /// A robot link in memory: one command waiting from the start, every state sent kept with its time.
+    struct Recorder {
+        command: Option<CommandMsg>,
+        sent: Arc<Mutex<Sent>>,
+    }
+
+    impl RobotLink for Recorder {
+        fn describe(&self) -> String {
+            "memory".into()
+        }
+        fn latest_command(&mut self) -> Result<Option<CommandMsg>, LinkError> {
+            Ok(self.command.take())
+        }
+        fn send_state(&mut self, stamp: f64, values: &[f64]) -> Result<(), LinkError> {
+            self.sent.lock().unwrap().push((Instant::now(), stamp, values.to_vec()));
+            Ok(())
+        }
+    }
+
+    fn integrator() -> Integrator {
+        Integrator(Bounds { x_min: vec![-10.0], x_max: vec![10.0], u_min: vec![-1.0], u_max: vec![1.0] })
+    }
+
+    fn run(spec: &EmulatorSpec, command: f64) -> (EmulatorReport, Sent, Instant) {
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let msg = CommandMsg { stamp: 0.0, received: Instant::now(), values: vec![command] };
+        let mut link = Recorder { command: Some(msg), sent: sent.clone() };
+        let start = Instant::now();
+        let report = run_emulator(&integrator(), spec, &mut link, &[0.0], &[0.0], 7, &|| false).unwrap();
+        let sent = sent.lock().unwrap().clone();
+        (report, sent, start)
+    }
+
+    #[test]
+    fn the_actuator_saturates_and_the_plant_integrates_in_real_time() {
+        let spec = EmulatorSpec { physics_rate: 500.0, state_rate: 50.0, duration: 0.4, ..Default::default() };
+        // A command of 5 saturates at the input bound 1: ẋ = 1 for 0.4 s.
+        let (report, sent, start) = run(&spec, 5.0);
+        assert!(report.seconds >= 0.4 && report.seconds < 0.8, "real time: {}", report.seconds);
+        assert!((report.final_state[0] - 0.4).abs() < 0.02, "{report:?}");
+        assert_eq!(report.commands, 1);
+        // 50 states a second over 0.4 s, none dropped.
+        assert!((19..=22).contains(&sent.len()), "{}", sent.len());
+        let last = sent.last().unwrap();
+        assert!((last.0 - start).as_secs_f64() > 0.35);
+    }
+
+    #[test]
+    fn delays_shift_the_response_and_lag_slows_it() {
+        let base = EmulatorSpec { physics_rate: 1000.0, state_rate: 100.0, duration: 0.3, ..Default::default() };
+        // 0.1 s of actuation delay: the state moves 0.1 s later, so it ends 0.1 lower.
+        let (delayed, _, _) = run(&EmulatorSpec { actuation_delay: 0.1, ..base.clone() }, 1.0);
+        assert!((delayed.final_state[0] - 0.2).abs() < 0.02, "{delayed:?}");
+        // A lag τ = 0.1 s: x(T) = T − τ (1 − e^{−T/τ}).
+        let (lagged, _, _) = run(&EmulatorSpec { actuator_lag: 0.1, ..base.clone() }, 1.0);
+        let expected = 0.3 - 0.1 * (1.0 - (-3.0f64).exp());
+        assert!((lagged.final_state[0] - expected).abs() < 0.02, "{lagged:?} vs {expected}");
+        // A measurement delay of 0.05 s: the first state leaves 0.05 s after the start.
+        let (_, sent, start) = run(&EmulatorSpec { measurement_delay: 0.05, ..base }, 1.0);
+        let first = (sent[0].0 - start).as_secs_f64();
+        assert!((0.045..0.1).contains(&first), "{first}");
+    }
+
+    #[test]
+    fn noise_and_drops_follow_their_seeded_streams() {
+        let spec = EmulatorSpec {
+            physics_rate: 1000.0,
+            state_rate: 200.0,
+            duration: 0.5,
+            sensor_noise: 0.1,
+            drop_probability: 0.3,
+            ..Default::default()
+        };
+        let (report, sent, _) = run(&spec, 0.0);
+        let total = report.states_sent + report.states_dropped;
+        let share = report.states_dropped as f64 / total as f64;
+        assert!((0.15..0.45).contains(&share), "{report:?}");
+        // With no command the state stays 0: what is sent is the noise alone.
+        let values: Vec<f64> = sent.iter().map(|s| s.2[0]).collect();
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        let std = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len() as f64).sqrt();
+        assert!(mean.abs() < 0.05 && (0.06..0.14).contains(&std), "mean {mean}, std {std}");
+    }
+}

@@ -1,0 +1,366 @@
+//! `moldy live` and `moldy emulate` as library calls: what to drive (a configuration's best model under NEMPC, a
+//! checkpoint of one, the PID, or a data-collection schedule), everything checked before the robot moves, the
+//! session run, and its records written (the results database and an MCAP file; a schedule's run only the MCAP).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use super::controllers;
+use super::emulator::{run_emulator, EmulatorReport};
+use super::error::LiveError;
+use super::link::{controller_link, robot_link};
+use super::record::{closed_loop_result, timing_table, write_mcap};
+use super::session::{run_session, ControllerFactory, LiveSession, LiveTask};
+use crate::control::{states_of_interest, Gains, Reference, TrialStatus};
+use crate::data::Recording;
+use crate::model::LearnedModel;
+use crate::rng::{streams, Rng};
+use crate::spec::ExperimentSpec;
+use crate::store::{ControllerKind, HparamSource, JobKind, RunState, Store};
+
+/// What `moldy live` drives.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Drive {
+    /// NEMPC on the best model of a configuration (`mse/tuned`, `loss=mse/tuned`), or on a checkpoint the results
+    /// database knows.
+    Nempc { configuration: Option<String>, checkpoint: Option<PathBuf> },
+    /// The differential PID, with the gains the study tuned (else the spec's).
+    Pid,
+    /// A command schedule (`moldy schedule`'s CSV) replayed open-loop, recorded to `out` (MCAP): data collection.
+    Schedule { file: PathBuf, out: PathBuf },
+}
+
+/// One `moldy live` call.
+pub struct LiveRequest<'a> {
+    pub spec: &'a ExperimentSpec,
+    pub spec_dir: &'a Path,
+    pub results: &'a Path,
+    pub database: PathBuf,
+    pub drive: Drive,
+    pub device: tch::Device,
+}
+
+/// What a live trial did, for the terminal; `failed` when the watchdog or a failure stopped it.
+pub struct LiveReport {
+    pub text: String,
+    pub failed: bool,
+}
+
+fn bad(message: String) -> crate::Error {
+    crate::Error::BadInput(message)
+}
+
+/// `level/source` → (level, source).
+fn configuration(name: &str) -> Result<(String, HparamSource), crate::Error> {
+    let (level, source) = name
+        .rsplit_once('/')
+        .ok_or_else(|| bad(format!("--configuration `{name}`: give it as level/source, e.g. `mse/tuned`")))?;
+    let source = source.parse::<HparamSource>().map_err(|e| bad(format!("--configuration `{name}`: {e}")))?;
+    Ok((level.to_string(), source))
+}
+
+/// The NEMPC controller's model (job, path) from the database.
+fn nempc_model(
+    req: &LiveRequest,
+    configuration_name: &Option<String>,
+    checkpoint: &Option<PathBuf>,
+) -> Result<(String, PathBuf), crate::Error> {
+    let store = Store::open_read_only(&req.database)?;
+    let experiment = &req.spec.name;
+    match (configuration_name, checkpoint) {
+        (Some(name), None) => {
+            let (level, source) = configuration(name)?;
+            let (job, path) = store.best_model_of(experiment, &level, source)?.ok_or_else(|| {
+                bad(format!(
+                    "experiment `{experiment}` has no usable model of configuration `{name}` in {}",
+                    req.database.display()
+                ))
+            })?;
+            Ok((job, PathBuf::from(path)))
+        }
+        (None, Some(path)) => {
+            let sha = crate::hash::sha256_file(path).map_err(|source| crate::Error::Io {
+                action: "read",
+                path: path.clone(),
+                source,
+            })?;
+            let job = store.model_with_checkpoint(experiment, &sha)?.ok_or_else(|| {
+                bad(format!(
+                    "{} is not a model of experiment `{experiment}` in {}: live trials are recorded with their model, \
+                     so run one the study trained (or use --configuration)",
+                    path.display(),
+                    req.database.display()
+                ))
+            })?;
+            Ok((job, path.clone()))
+        }
+        _ => Err(bad("NEMPC needs exactly one of --configuration and --model".into())),
+    }
+}
+
+/// The PID's gains: the study's tuned ones, else the spec's.
+fn pid_gains(req: &LiveRequest) -> Result<(Gains, &'static str), crate::Error> {
+    let spec_gains = Gains::from_spec(&req.spec.control.pid);
+    if !req.database.is_file() {
+        return Ok((spec_gains, "the spec's"));
+    }
+    let store = Store::open_read_only(&req.database)?;
+    let Some(settings) = store.pid_settings(&req.spec.name)? else { return Ok((spec_gains, "the spec's")) };
+    let get = |k: &str| settings.get(k).and_then(serde_json::Value::as_f64);
+    match (get("kp"), get("ki"), get("kd")) {
+        (Some(kp), Some(ki), Some(kd)) => Ok((Gains { kp, ki, kd }, "the study's tuned")),
+        _ => Ok((spec_gains, "the spec's")),
+    }
+}
+
+/// A schedule CSV's command rows, one per control period.
+fn schedule_rows(
+    file: &Path,
+    spec: &ExperimentSpec,
+    robot: &crate::plant::Robot,
+) -> Result<Vec<Vec<f64>>, crate::Error> {
+    let rec = Recording::read(file, None)?;
+    let w = rec.columns.len();
+    let index: Vec<usize> = robot
+        .input_names()
+        .iter()
+        .map(|name| {
+            rec.columns.iter().position(|c| c == name).ok_or_else(|| {
+                bad(format!(
+                    "{}: no column `{name}` (the robot's inputs: {})",
+                    file.display(),
+                    robot.input_names().join(", ")
+                ))
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    if let Some(tc) = rec.columns.iter().position(|c| c == "time").filter(|_| rec.rows() > 1) {
+        let step = rec.data[w + tc] - rec.data[tc];
+        let period = spec.control.period();
+        if (step - period).abs() > 1e-6 * period {
+            return Err(bad(format!(
+                "{}: rows are {step} s apart, live control runs at {} Hz ({period} s): write the schedule with \
+                 `schedule.period: {period}`",
+                file.display(),
+                spec.control.rate
+            )));
+        }
+    }
+    Ok((0..rec.rows()).map(|r| index.iter().map(|&c| rec.data[r * w + c]).collect()).collect())
+}
+
+/// A unique job key for a live trial of `controller`: its name and the start time, ms.
+fn live_key(controller: &str) -> String {
+    let ms = (moldy_links::unix_now() * 1e3) as u64;
+    format!("live/{controller}/{ms}")
+}
+
+/// Runs one live trial and records it.
+pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
+    let spec = req.spec;
+    let robot = spec.plant.robot();
+    let states = states_of_interest(&spec.control, &robot).map_err(|e| bad(e.to_string()))?;
+    let reference =
+        Reference::new(&spec.control.reference, &robot, &states, req.spec_dir).map_err(|e| bad(e.to_string()))?;
+    let seed = Rng::new(spec.seed).fork(streams::NEMPC).fork(0).next_u64();
+    // Everything that can be refused is, before the link opens.
+    let (factory, kind, model_job, settings, steps): (ControllerFactory, _, _, serde_json::Value, usize) = match &req
+        .drive
+    {
+        Drive::Nempc { configuration, checkpoint } => {
+            let (job, path) = nempc_model(req, configuration, checkpoint)?;
+            let model = LearnedModel::load(std::slice::from_ref(&path), req.device).map_err(|e| bad(e.to_string()))?;
+            if model.state_dim != robot.state_dim() || model.input_dim != robot.input_dim() {
+                return Err(bad(format!(
+                    "{}: a model of {} states and {} inputs, the robot `{}` has {} and {}",
+                    path.display(),
+                    model.state_dim,
+                    model.input_dim,
+                    robot.name,
+                    robot.state_dim(),
+                    robot.input_dim()
+                )));
+            }
+            let settings = serde_json::json!({ "nempc": spec.control.nempc, "checkpoint": path });
+            let f = controllers::nempc(
+                model,
+                spec.control.clone(),
+                robot.bounds.clone(),
+                states.clone(),
+                seed,
+                spec.live.delay_compensation,
+            );
+            (f, Some(ControllerKind::Nempc), Some(job), settings, spec.control.steps())
+        }
+        Drive::Pid => {
+            let plant = spec.plant.simulator().ok_or_else(|| {
+                bad(format!("the PID drives the grub's and the pendulum's joints; `{}` is neither", robot.name))
+            })?;
+            let (gains, whose) = pid_gains(req)?;
+            let settings = serde_json::json!({
+                "kp": gains.kp, "ki": gains.ki, "kd": gains.kd, "gains": whose,
+                "derivative_filter": spec.control.pid.derivative_filter,
+            });
+            let f = controllers::pid(plant, gains, &spec.control, states.clone()).map_err(|e| bad(e.to_string()))?;
+            (f, Some(ControllerKind::Pid), None, settings, spec.control.steps())
+        }
+        Drive::Schedule { file, .. } => {
+            let rows = schedule_rows(file, spec, &robot)?;
+            let steps = rows.len();
+            (controllers::schedule(rows).map_err(|e| bad(e.to_string()))?, None, None, serde_json::Value::Null, steps)
+        }
+    };
+    if kind.is_some() && !req.database.is_file() {
+        return Err(bad(format!(
+            "no results database at {}: live trials are recorded in the study's",
+            req.database.display()
+        )));
+    }
+    let mut link = controller_link(&spec.live, &robot).map_err(crate::Error::from)?;
+    crate::pipeline::log(format!("live: {} on {} over {}", describe(&req.drive), robot.name, link.describe()));
+    let task = LiveTask { robot: &robot, control: &spec.control, live: &spec.live, reference: &reference, steps };
+    let session = run_session(&task, link.as_mut(), factory, &crate::pipeline::interrupt_requested)?;
+
+    let mcap = match &req.drive {
+        Drive::Schedule { out, .. } => out.clone(),
+        _ => req.results.join("live").join(format!("{}.mcap", live_key(&session.controller).replace('/', "-"))),
+    };
+    if let Some(dir) = mcap.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
+            action: "create",
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    let messages = write_mcap(&session, &mcap)
+        .map_err(|e| crate::Error::System { action: "write the session's MCAP file", reason: e.to_string() })?;
+    let result = closed_loop_result(&session, &robot, &states, 1);
+    let mut text = summary(&session, &result);
+    let _ = writeln!(text, "recorded: {} ({messages} messages)", mcap.display());
+    if let Some(kind) = kind {
+        let key = live_key(&session.controller);
+        let mut settings = settings;
+        if let Some(map) = settings.as_object_mut() {
+            map.insert("link".into(), session.link.clone().into());
+            map.insert("misses".into(), session.misses.into());
+            map.insert("delay_compensation".into(), spec.live.delay_compensation.into());
+            map.insert("mcap".into(), mcap.display().to_string().into());
+        }
+        let mut store = Store::open(&req.database)?;
+        let run = store.begin_run(&crate::pipeline::new_run(spec, req.device))?;
+        store.begin_job(&key, JobKind::Live, run)?;
+        let seconds = session.periods.last().map_or(0.0, |p| p.t);
+        store.transaction(|tx| {
+            crate::pipeline::record_trial(
+                tx,
+                &key,
+                kind,
+                model_job.clone(),
+                &result,
+                &robot,
+                &spec.control,
+                settings,
+                seconds,
+            )?;
+            tx.put_trajectory(&key, &timing_table(&session, &robot))?;
+            tx.finish_job(&key, seconds)
+        })?;
+        store.finish_run(run, RunState::Finished, None)?;
+        let _ = writeln!(text, "recorded: job `{key}` in {}", req.database.display());
+    }
+    Ok(LiveReport { text, failed: session.stopped.is_some() })
+}
+
+fn describe(drive: &Drive) -> String {
+    match drive {
+        Drive::Nempc { configuration: Some(c), .. } => format!("NEMPC with the best model of `{c}`"),
+        Drive::Nempc { checkpoint: Some(p), .. } => format!("NEMPC with {}", p.display()),
+        Drive::Nempc { .. } => "NEMPC".into(),
+        Drive::Pid => "the PID".into(),
+        Drive::Schedule { file, .. } => format!("the schedule {}", file.display()),
+    }
+}
+
+/// p50, p99 and max of `values` (finite ones), ms.
+fn quantiles_ms(values: impl Iterator<Item = f64>) -> (f64, f64, f64) {
+    let mut v: Vec<f64> = values.filter(|v| v.is_finite()).collect();
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] * 1e3;
+    (q(0.5), q(0.99), v[v.len() - 1] * 1e3)
+}
+
+/// The terminal's account of a session.
+pub fn summary(session: &LiveSession, result: &crate::control::ClosedLoopResult) -> String {
+    let mut s = String::new();
+    let periods = session.periods.len().saturating_sub(1);
+    let _ = writeln!(
+        s,
+        "{} over {}: {periods} periods at {:.0} Hz, {} deadline misses",
+        session.controller,
+        session.link,
+        1.0 / session.period,
+        session.misses
+    );
+    match &result.status {
+        TrialStatus::Ok => {
+            let _ =
+                writeln!(s, "IAE {:.3} (Σ|x − x_desired| over the states of interest and periods)", result.iae.total);
+        }
+        TrialStatus::Failed { step, reason } => {
+            let _ = writeln!(s, "STOPPED at period {step}: {reason}; the safe command was sent");
+        }
+    }
+    let (p50, p99, max) = quantiles_ms(session.periods.iter().map(|p| p.latency));
+    let _ = writeln!(s, "latency state → command: p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms");
+    let (p50, p99, max) = quantiles_ms(session.periods.iter().map(|p| p.solve));
+    let _ = writeln!(s, "solve: p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms");
+    let _ =
+        writeln!(s, "publish jitter: {:.3} ms (std of the publication's offset from its tick)", jitter(session) * 1e3);
+    s
+}
+
+/// The standard deviation of the publications' offsets from their ticks, s.
+pub fn jitter(session: &LiveSession) -> f64 {
+    let v: Vec<f64> = session.periods.iter().map(|p| p.published_after).filter(|v| v.is_finite()).collect();
+    if v.len() < 2 {
+        return 0.0;
+    }
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+}
+
+/// Runs `moldy emulate`: the spec's simulator, its parameters varied as the emulator section says, behind the
+/// robot's side of the link, until the duration passes or a signal stops it.
+pub fn emulate(spec: &ExperimentSpec, duration: Option<f64>) -> Result<EmulatorReport, crate::Error> {
+    let nominal = spec
+        .plant
+        .simulator()
+        .ok_or_else(|| bad(format!("moldy emulate: {}", spec.plant.no_simulator().unwrap_or_default())))?;
+    let mut rng = Rng::new(spec.seed).fork(streams::EMULATOR);
+    let (plant, factors) = spec.plant.varied(spec.emulator.vary_params_percent, &mut rng).expect("a simulator");
+    if !factors.is_empty() {
+        let list: Vec<String> = factors.iter().map(|(name, f)| format!("{name} ×{f:.3}")).collect();
+        crate::pipeline::log(format!("emulate: parameters off the nominal ones: {}", list.join(", ")));
+    }
+    let robot = crate::plant::Robot::of(nominal.as_ref());
+    let mut link = robot_link(&spec.live, &robot).map_err(crate::Error::from)?;
+    let mut emulator = spec.emulator.clone();
+    if let Some(d) = duration {
+        emulator.duration = d;
+    }
+    crate::pipeline::log(format!("emulate: {} in real time over {}", robot.name, link.describe()));
+    let x0 = plant.default_state();
+    let u0 = spec.live.safe_command(&robot);
+    let seed = rng.fork(1).next_u64();
+    run_emulator(plant.as_ref(), &emulator, link.as_mut(), &x0, &u0, seed, &crate::pipeline::interrupt_requested)
+        .map_err(crate::Error::from)
+}
+
+impl From<LiveError> for crate::Error {
+    fn from(e: LiveError) -> Self {
+        crate::Error::Live(e)
+    }
+}
