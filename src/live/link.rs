@@ -7,7 +7,7 @@ use moldy_links::{ControllerLink, RobotLink, TopicLayout};
 
 use super::error::LiveError;
 use crate::plant::Robot;
-use crate::spec::{LinkSpec, LiveSpec, Ros1LinkSpec};
+use crate::spec::{LinkSpec, LiveSpec, Ros1LinkSpec, Ros2LinkSpec};
 
 fn address(text: &str, field: &str) -> Result<SocketAddr, LiveError> {
     text.parse().map_err(|e| LiveError::Setup(format!("`live.link.{field}`: `{text}` is not host:port ({e})")))
@@ -33,6 +33,23 @@ fn ros1_config(r: &Ros1LinkSpec, robot: &Robot, node: &str) -> Result<moldy_link
     })
 }
 
+fn ros2_config(r: &Ros2LinkSpec, robot: &Robot) -> Result<moldy_links::ros2::Ros2Config, LiveError> {
+    let layout = |t: &crate::spec::TopicSpec, names: &[String], field: &str| -> Result<TopicLayout, LiveError> {
+        t.layout(names).map_err(|e| LiveError::Setup(format!("`live.link.{field}`: {e}")))
+    };
+    let mut config = moldy_links::ros2::Ros2Config::new(
+        r.domain_id,
+        layout(&r.state, &robot.state_names(), "state")?,
+        layout(&r.command, &robot.input_names(), "command")?,
+    );
+    config.interfaces = r
+        .interfaces
+        .iter()
+        .map(|a| a.parse().map_err(|e| LiveError::Setup(format!("`live.link.interfaces`: `{a}`: {e}"))))
+        .collect::<Result<_, _>>()?;
+    Ok(config)
+}
+
 /// moldy's side of the link.
 pub fn controller_link(live: &LiveSpec, robot: &Robot) -> Result<Box<dyn ControllerLink>, LiveError> {
     let timeout = Duration::from_secs_f64(live.connect_timeout);
@@ -47,6 +64,10 @@ pub fn controller_link(live: &LiveSpec, robot: &Robot) -> Result<Box<dyn Control
         LinkSpec::Ros1(r) => {
             let config = ros1_config(r, robot, &r.node)?;
             Box::new(moldy_links::ros1::Ros1Controller::connect(&config, timeout).map_err(LiveError::Link)?)
+        }
+        LinkSpec::Ros2(r) => {
+            let config = ros2_config(r, robot)?;
+            Box::new(moldy_links::ros2::Ros2Controller::connect(&config, timeout).map_err(LiveError::Link)?)
         }
     })
 }
@@ -66,6 +87,11 @@ pub fn robot_link(live: &LiveSpec, robot: &Robot) -> Result<Box<dyn RobotLink>, 
         LinkSpec::Ros1(r) => {
             let config = ros1_config(r, robot, &format!("{}_emulator", r.node))?;
             Box::new(moldy_links::ros1::Ros1Robot::connect(&config, timeout).map_err(LiveError::Link)?)
+        }
+        // The robot side publishes whether or not a controller listens yet: no discovery wait.
+        LinkSpec::Ros2(r) => {
+            let config = ros2_config(r, robot)?;
+            Box::new(moldy_links::ros2::Ros2Robot::connect(&config, Duration::ZERO).map_err(LiveError::Link)?)
         }
     })
 }

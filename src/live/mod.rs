@@ -9,6 +9,7 @@ mod record;
 mod run;
 mod session;
 
+pub use controllers::{nempc as nempc_controller, pid as pid_controller, schedule as schedule_controller};
 pub use emulator::{run_emulator, EmulatorReport};
 pub use error::LiveError;
 pub use link::{controller_link, robot_link};

@@ -219,7 +219,8 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
     let mut link = controller_link(&spec.live, &robot).map_err(crate::Error::from)?;
     crate::pipeline::log(format!("live: {} on {} over {}", describe(&req.drive), robot.name, link.describe()));
     let task = LiveTask { robot: &robot, control: &spec.control, live: &spec.live, reference: &reference, steps };
-    let session = run_session(&task, link.as_mut(), factory, &crate::pipeline::interrupt_requested)?;
+    let warn = |m: &str| crate::pipeline::log(format!("warning: {m}"));
+    let session = run_session(&task, link.as_mut(), factory, &crate::pipeline::interrupt_requested, &warn)?;
 
     let mcap = match &req.drive {
         Drive::Schedule { out, .. } => out.clone(),

@@ -44,6 +44,9 @@ pub trait LiveController {
     ) -> Result<Solution, ControlError>;
 }
 
+/// Solves of the first state before the start, whose median is the loop's expected solve time.
+const WARMUP_SOLVES: usize = 3;
+
 /// Builds the controller on the worker thread.
 pub type ControllerFactory = Box<dyn FnOnce() -> Result<Box<dyn LiveController>, ControlError> + Send>;
 
@@ -114,6 +117,8 @@ pub struct LiveSession {
     pub misses: usize,
     /// Unix time of the first control tick.
     pub started_unix: f64,
+    /// The median solve time before the start, s.
+    pub warmup_solve: f64,
 }
 
 /// The fixed parts of a live trial.
@@ -267,6 +272,7 @@ pub fn run_session(
     link: &mut dyn ControllerLink,
     factory: ControllerFactory,
     interrupted: &dyn Fn() -> bool,
+    warn: &dyn Fn(&str),
 ) -> Result<LiveSession, LiveError> {
     let (robot, control, live) = (task.robot, task.control, task.live);
     let period = control.period();
@@ -282,6 +288,28 @@ pub fn run_session(
         return Err(LiveError::BadFirstState { reason: reason.to_string() });
     }
     let (requests, replies, name, compensates) = spawn_worker(factory, task.reference.clone())?;
+    // Three solves of the first state before anything moves: the warm-up a cold solver needs, and the measured
+    // solve time to warn on when the rate asks for more than the machine gives.
+    let mut warmup = Vec::with_capacity(WARMUP_SOLVES);
+    for _ in 0..WARMUP_SOLVES {
+        let request = Request { step: 0, t: 0.0, measured: first.values.clone(), applied: safe.clone() };
+        requests.send(request).map_err(|_| LiveError::Worker("it ended before the first solve".into()))?;
+        let reply = replies.recv().map_err(|_| LiveError::Worker("it ended in the first solve".into()))?;
+        reply.solution.map_err(LiveError::Control)?;
+        warmup.push(reply.seconds);
+    }
+    warmup.sort_by(f64::total_cmp);
+    let warmup_solve = warmup[WARMUP_SOLVES / 2];
+    let budget = if compensates { period } else { 0.8 * period };
+    if warmup_solve > budget {
+        warn(&format!(
+            "{name} solves in {:.1} ms, more than the {:.1} ms a period at {} Hz leaves it: expect deadline misses \
+             (lower control.rate, the population or the horizon; `moldy bench nempc` measures the shapes)",
+            warmup_solve * 1e3,
+            budget * 1e3,
+            control.rate
+        ));
+    }
     hold(link, &safe, live.hold_start, period);
 
     let shaper = Shaper::new(robot, control, live);
@@ -295,6 +323,7 @@ pub fn run_session(
         stopped: None,
         misses: 0,
         started_unix: unix_now(),
+        warmup_solve,
     };
     // The command being applied, the one published at the next tick (delay compensation), the fallback plan and
     // the period its first entry is for, and whether the worker is still on an old request.
@@ -570,7 +599,7 @@ mod tests {
         let mut link = UdpController::bind("127.0.0.1:0".parse().unwrap(), None, 2).unwrap();
         let robot_side = StandIn::start(link.local_addr(), count, state);
         let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps };
-        let s = run_session(&task, &mut link, factory, &|| false).unwrap();
+        let s = run_session(&task, &mut link, factory, &|| false, &|_| {}).unwrap();
         (s, robot_side.stop())
     }
 
@@ -617,7 +646,7 @@ mod tests {
         let mut link = UdpController::bind("127.0.0.1:0".parse().unwrap(), None, 2).unwrap();
         let robot_side = StandIn::start(link.local_addr(), 50, |_| Some(vec![9.0, 5.0]));
         let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps: 10 };
-        let err = run_session(&task, &mut link, echo(0, false), &|| false).unwrap_err();
+        let err = run_session(&task, &mut link, echo(0, false), &|| false, &|_| {}).unwrap_err();
         assert!(matches!(err, LiveError::BadFirstState { .. }), "{err}");
         assert!(robot_side.stop().is_empty(), "nothing was commanded");
     }
@@ -630,7 +659,7 @@ mod tests {
         let mut link = UdpController::bind("127.0.0.1:0".parse().unwrap(), None, 2).unwrap();
         let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps: 10 };
         let start = Instant::now();
-        let err = run_session(&task, &mut link, echo(0, false), &|| false).unwrap_err();
+        let err = run_session(&task, &mut link, echo(0, false), &|| false, &|_| {}).unwrap_err();
         assert!(matches!(err, LiveError::NoState { .. }), "{err}");
         assert!(start.elapsed() < Duration::from_secs(2), "{:?}", start.elapsed());
     }
@@ -645,7 +674,8 @@ mod tests {
         let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps: 500 };
         let start = Instant::now();
         let s =
-            run_session(&task, &mut link, echo(0, false), &|| start.elapsed() > Duration::from_millis(300)).unwrap();
+            run_session(&task, &mut link, echo(0, false), &|| start.elapsed() > Duration::from_millis(300), &|_| {})
+                .unwrap();
         assert!(matches!(s.stopped, Some((_, StopReason::Interrupted))), "{:?}", s.stopped);
         assert!(s.periods.len() < 30, "{}", s.periods.len());
         assert_eq!(robot_side.stop().last(), Some(&1.5));
@@ -664,6 +694,48 @@ mod tests {
         assert!(commands.contains(&0.5), "{commands:?}");
         let missed: Vec<f64> = s.periods[..20].iter().filter(|p| !p.on_time).map(|p| p.command[0]).collect();
         assert!(missed.iter().all(|&c| c == 0.5), "{missed:?}");
+    }
+
+    #[test]
+    fn a_rate_the_solver_cannot_meet_is_warned_of_before_the_start() {
+        struct Sleepy;
+        impl LiveController for Sleepy {
+            fn name(&self) -> String {
+                "sleepy".into()
+            }
+            fn compensates_delay(&self) -> bool {
+                false
+            }
+            fn solve(
+                &mut self,
+                _: usize,
+                _: f64,
+                _: &[f64],
+                _: &[f64],
+                _: &Reference,
+            ) -> Result<Solution, ControlError> {
+                std::thread::sleep(Duration::from_millis(25));
+                Ok(Solution { command: vec![0.0], plan: Vec::new() })
+            }
+        }
+        let r = robot();
+        let (control, live) = spec(50.0);
+        let reference = reference();
+        let mut link = UdpController::bind("127.0.0.1:0".parse().unwrap(), None, 2).unwrap();
+        let robot_side = StandIn::start(link.local_addr(), 100, |_| Some(vec![0.2, 5.0]));
+        let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps: 5 };
+        let warnings = Mutex::new(Vec::new());
+        let factory: ControllerFactory = Box::new(|| Ok(Box::new(Sleepy) as Box<dyn LiveController>));
+        let s = run_session(&task, &mut link, factory, &|| false, &|m| warnings.lock().unwrap().push(m.to_string()));
+        let s = s.unwrap();
+        robot_side.stop();
+        assert!(s.warmup_solve >= 0.025, "{}", s.warmup_solve);
+        let w = warnings.lock().unwrap();
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("more than the 16.0 ms a period at 50 Hz leaves it"), "{}", w[0]);
+        // The echo solves in microseconds: no warning.
+        let (fast, _) = session(50.0, 5, 100, |_| Some(vec![0.2, 5.0]), echo(0, false), |_| {});
+        assert!(fast.warmup_solve < 0.016);
     }
 
     #[test]

@@ -59,11 +59,14 @@ pub enum LinkSpec {
     Udp(UdpLinkSpec),
     /// Native ROS 1: a master, topics and fields.
     Ros1(Ros1LinkSpec),
+    /// Native ROS 2: a DDS participant in the robot's domain, topics and fields.
+    Ros2(Ros2LinkSpec),
 }
 
 tagged_enum!(LinkSpec, "kind", {
     "udp" => Udp(UdpLinkSpec),
     "ros1" => Ros1(Ros1LinkSpec),
+    "ros2" => Ros2(Ros2LinkSpec),
 });
 
 impl Default for LinkSpec {
@@ -107,6 +110,31 @@ impl Default for Ros1LinkSpec {
         Self {
             master: String::new(),
             node: "/moldy".into(),
+            state: TopicSpec { topic: "/robot/state".into(), ..TopicSpec::default() },
+            command: TopicSpec { topic: "/robot/command".into(), ..TopicSpec::default() },
+        }
+    }
+}
+
+/// A ROS 2 domain and the two topics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2LinkSpec {
+    /// The robot's `ROS_DOMAIN_ID`.
+    pub domain_id: u16,
+    /// Addresses of the local interfaces discovery may use (empty: all); `[127.0.0.1]` keeps it on this host.
+    pub interfaces: Vec<String>,
+    /// Where the robot publishes its state (`std_msgs/msg/Float64MultiArray` or `sensor_msgs/msg/JointState`).
+    pub state: TopicSpec,
+    /// Where moldy publishes commands.
+    pub command: TopicSpec,
+}
+
+impl Default for Ros2LinkSpec {
+    fn default() -> Self {
+        Self {
+            domain_id: 0,
+            interfaces: Vec::new(),
             state: TopicSpec { topic: "/robot/state".into(), ..TopicSpec::default() },
             command: TopicSpec { topic: "/robot/command".into(), ..TopicSpec::default() },
         }
@@ -276,21 +304,39 @@ impl LiveSpec {
                 if !r.master.is_empty() && !r.master.starts_with("http://") {
                     fail("link.master", format!("`{}` is not a master URI such as http://127.0.0.1:11311", r.master));
                 }
-                if let Err(e) = r.state.layout(&robot.state_names()) {
-                    fail("link.state", e);
+                topic_problems(&mut fail, &r.state, &r.command, robot);
+            }
+            LinkSpec::Ros2(r) => {
+                if r.domain_id > 232 {
+                    fail("link.domain_id", format!("{} is not a ROS 2 domain (0 to 232)", r.domain_id));
                 }
-                if let Err(e) = r.command.layout(&robot.input_names()) {
-                    fail("link.command", e);
+                for (i, a) in r.interfaces.iter().enumerate() {
+                    if let Err(e) = a.parse::<std::net::IpAddr>() {
+                        fail(&format!("link.interfaces.{i}"), format!("`{a}` is not an IP address: {e}"));
+                    }
                 }
-                if r.command.stamp == StampSource::Header {
-                    fail(
-                        "link.command.stamp",
-                        "applies to states only; a JointState command always carries its stamp".into(),
-                    );
-                }
+                topic_problems(&mut fail, &r.state, &r.command, robot);
             }
         }
         out
+    }
+}
+
+/// The problems of a ROS link's two topics.
+fn topic_problems(
+    fail: &mut impl FnMut(&str, String),
+    state: &TopicSpec,
+    command: &TopicSpec,
+    robot: &crate::plant::Robot,
+) {
+    if let Err(e) = state.layout(&robot.state_names()) {
+        fail("link.state", e);
+    }
+    if let Err(e) = command.layout(&robot.input_names()) {
+        fail("link.command", e);
+    }
+    if command.stamp == StampSource::Header {
+        fail("link.command.stamp", "applies to states only; a JointState command always carries its stamp".into());
     }
 }
 

@@ -35,7 +35,7 @@ pub use data::{
 };
 pub use error::{Origin, SpecError, SpecErrors};
 pub use experiment::ExperimentSpec;
-pub use live::{EmulatorSpec, LinkSpec, LiveSpec, Ros1LinkSpec, TopicSpec, UdpLinkSpec};
+pub use live::{EmulatorSpec, LinkSpec, LiveSpec, Ros1LinkSpec, Ros2LinkSpec, TopicSpec, UdpLinkSpec};
 pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
 pub use params::{with_param, with_params};
 pub use plant::{GrubSpec, PendulumSpec, PlantSpec, RobotSpec, SignalSpec};
