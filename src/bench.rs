@@ -666,9 +666,98 @@ fn study(quick: bool) -> Vec<Measurement> {
     .collect()
 }
 
-/// Runs the named benchmarks (all when empty) and renders the table.
-pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
-    const KNOWN: [&str; 4] = ["data", "train", "nempc", "study"];
+/// Live NEMPC against the emulated grub over UDP on loopback, in real time, with a 12 → 1024 → 8 model: at 25 Hz
+/// with the paper's hardware settings (P = 1000, 300 parents, 100 strangers, tournament 5, H = 30) and at 100 Hz
+/// with the simulation settings. Latency runs from a state's arrival to the command planned from it being
+/// published (about a period: the loop compensates the delay), jitter is the spread of the publications' offsets
+/// from their ticks, and a miss is a solve that did not finish within its period.
+fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
+    use crate::live::{jitter, nempc_controller, run_emulator, run_session, LiveTask};
+    use crate::spec::{EmulatorSpec, LiveSpec, NempcSpec, Selection, TournamentSelection};
+    use moldy_links::udp::{UdpController, UdpRobot};
+    let plant = Grub::default();
+    let robot = crate::plant::Robot::of(&plant);
+    let hardware = NempcSpec {
+        population: 1000,
+        parents: 300,
+        strangers: 100,
+        selection: Selection::Tournament(TournamentSelection { size: 5 }),
+        horizon: 30,
+        ..NempcSpec::default()
+    };
+    let cases =
+        [("25 Hz, paper hardware", 25.0, hardware), ("100 Hz, simulation settings", 100.0, NempcSpec::default())];
+    let mut rows = Vec::new();
+    for (name, rate, nempc) in cases {
+        let control =
+            crate::spec::ControlSpec { rate, duration: seconds, command_filter: 0.1, nempc, ..Default::default() };
+        let states = control.state_indices(&robot).expect("grub angles");
+        let reference = crate::control::Reference::new(&control.reference, &robot, &states, std::path::Path::new("."))
+            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        let live = LiveSpec { hold_start: 0.5, hold_end: 0.2, safe_command: vec![100.0; 4], ..LiveSpec::default() };
+        let unreachable = |e: moldy_links::LinkError| crate::Error::Live(crate::live::LiveError::Link(e));
+        let mut link = UdpController::bind("127.0.0.1:0".parse().expect("address"), None, 8).map_err(unreachable)?;
+        let mut robot_link =
+            UdpRobot::bind("127.0.0.1:0".parse().expect("address"), link.local_addr(), 4).map_err(unreachable)?;
+        let emulator = EmulatorSpec { duration: seconds + 15.0, ..EmulatorSpec::default() };
+        let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stop = done.clone();
+        let x0 = plant.default_state();
+        let handle = std::thread::spawn(move || {
+            let plant = Grub::default();
+            let stop = || stop.load(std::sync::atomic::Ordering::SeqCst);
+            run_emulator(&plant, &emulator, &mut robot_link, &x0, &[100.0; 4], 1, &stop)
+        });
+        let factory = nempc_controller(bench_grub_model(1), control.clone(), robot.bounds.clone(), states, 7, true);
+        let task =
+            LiveTask { robot: &robot, control: &control, live: &live, reference: &reference, steps: control.steps() };
+        let session = run_session(&task, &mut link, factory, &|| false, &|_| {});
+        done.store(true, std::sync::atomic::Ordering::SeqCst);
+        let _ = handle.join();
+        let session = session?;
+        let periods = session.periods.len().saturating_sub(1);
+        let mut latency: Vec<f64> = session.periods.iter().map(|p| p.latency).filter(|v| v.is_finite()).collect();
+        latency.sort_by(f64::total_cmp);
+        let q =
+            |v: &[f64], p: f64| v.get(((v.len().max(1) - 1) as f64 * p).round() as usize).copied().unwrap_or(f64::NAN);
+        let mut solve: Vec<f64> = session.periods.iter().map(|p| p.solve).filter(|v| v.is_finite()).collect();
+        solve.sort_by(f64::total_cmp);
+        let stopped =
+            session.stopped.as_ref().map(|(k, r)| format!("; STOPPED at period {k}: {r}")).unwrap_or_default();
+        rows.push(Measurement {
+            name: format!("live {name}: latency"),
+            median_s: q(&latency, 0.5),
+            min_s: latency.first().copied().unwrap_or(f64::NAN),
+            runs: latency.len(),
+            note: format!(
+                "p99 {:.2} ms, max {:.2} ms; publish jitter {:.3} ms; {} misses of {periods} periods over {:.0} s{stopped}",
+                q(&latency, 0.99) * 1e3,
+                latency.last().copied().unwrap_or(f64::NAN) * 1e3,
+                jitter(&session) * 1e3,
+                session.misses,
+                periods as f64 / rate
+            ),
+        });
+        rows.push(Measurement {
+            name: format!("live {name}: solve"),
+            median_s: q(&solve, 0.5),
+            min_s: solve.first().copied().unwrap_or(f64::NAN),
+            runs: solve.len(),
+            note: format!(
+                "p99 {:.2} ms, max {:.2} ms, period {:.1} ms",
+                q(&solve, 0.99) * 1e3,
+                solve.last().copied().unwrap_or(f64::NAN) * 1e3,
+                1e3 / rate
+            ),
+        });
+    }
+    Ok(rows)
+}
+
+/// Runs the named benchmarks (all but `live` when none is named) and renders the table; `seconds` is the length
+/// of each live row.
+pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String, crate::Error> {
+    const KNOWN: [&str; 5] = ["data", "train", "nempc", "study", "live"];
     if let Some(bad) = which.iter().find(|w| !KNOWN.contains(&w.as_str())) {
         return Err(crate::Error::BadInput(format!("run benchmark `{bad}`: unknown (allowed: {})", KNOWN.join(", "))));
     }
@@ -697,6 +786,14 @@ pub fn run(which: &[String], quick: bool) -> Result<String, crate::Error> {
     }
     if wants("study") {
         rows.extend(study(quick));
+    }
+    // Real time, and minutes of it: only when asked for by name.
+    if which.iter().any(|w| w == "live") {
+        let seconds = seconds.unwrap_or(if quick { 10.0 } else { 60.0 });
+        if !(seconds.is_finite() && seconds > 0.0) {
+            return Err(crate::Error::BadInput(format!("--seconds {seconds}: must be a positive number")));
+        }
+        rows.extend(live(seconds)?);
     }
     let mut s = format!("{:<36} {:>10} {:>10} {:>5}  {}\n", "benchmark", "median", "min", "runs", "note");
     for m in rows {

@@ -88,7 +88,7 @@ fn run(cli: Cli) -> Result<u8> {
             pipeline::catch_interrupts()?;
             println!("{}", moldy::cli::emulate(&args)?);
         }
-        Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick)?),
+        Command::Bench(args) => print!("{}", moldy::bench::run(&args.which, args.quick, args.seconds)?),
         Command::Query(args) => print!("{}", moldy::cli::query(&args)?),
         Command::Status(args) => print!("{}", moldy::cli::status(&args)?),
         Command::Figures(args) => print!("{}", moldy::cli::figures(&args)?),

@@ -69,7 +69,7 @@ pub enum Command {
     )]
     Emulate(EmulateArgs),
     /// Measure the speed of moldy's hot paths and print a table.
-    #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data nempc")]
+    #[command(after_help = "Examples:\n  moldy bench\n  moldy bench data nempc\n  moldy bench live --seconds 300")]
     Bench(BenchArgs),
     /// Answer questions from the results database.
     #[command(
@@ -240,11 +240,15 @@ pub struct EmulateArgs {
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Which benchmarks: data, train, nempc, study (the default study's own small models); all when none is named.
+    /// Which benchmarks: data, train, nempc, study (the default study's own small models), live (NEMPC against
+    /// the emulated grub over UDP, in real time); all but live when none is named.
     pub which: Vec<String>,
     /// Fewer repetitions, for a quick look.
     #[arg(long)]
     pub quick: bool,
+    /// Seconds of real-time control per `live` row (default 60; 10 with --quick).
+    #[arg(long)]
+    pub seconds: Option<f64>,
 }
 
 #[derive(Debug, Args)]

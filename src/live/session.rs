@@ -234,15 +234,18 @@ impl Shaper {
     }
 }
 
-/// Holds `command` for `seconds`, publishing it every period (the robot's own watchdog sees a live link).
-fn hold(link: &mut dyn ControllerLink, command: &[f64], seconds: f64, period: f64) {
+/// Holds `command` for `seconds`, publishing it every period (the robot's own watchdog sees a live link), and
+/// keeps the newest state that arrives meanwhile in `newest`.
+fn hold(link: &mut dyn ControllerLink, command: &[f64], seconds: f64, period: f64, newest: &mut StateMsg) {
     let start = Instant::now();
     let ticks = (seconds / period).ceil() as usize;
     for k in 0..ticks.max(1) {
         sleep_until(start + Duration::from_secs_f64(k as f64 * period));
         // The link may be what failed: holding goes on regardless, as far as the link lets it.
         let _ = link.send_command(unix_now(), command);
-        let _ = link.next_state(Duration::ZERO);
+        if let Ok(Some(s)) = link.next_state(Duration::ZERO) {
+            *newest = s;
+        }
     }
 }
 
@@ -310,11 +313,11 @@ pub fn run_session(
             control.rate
         ));
     }
-    hold(link, &safe, live.hold_start, period);
+    let mut newest = first;
+    hold(link, &safe, live.hold_start, period, &mut newest);
 
     let shaper = Shaper::new(robot, control, live);
     let stale_after = live.stale_periods as f64 * period;
-    let mut newest = first;
     let mut session = LiveSession {
         controller: name,
         link: link.describe(),
@@ -461,7 +464,7 @@ pub fn run_session(
     // Safe at once, then held.
     let _ = link.send_command(unix_now(), &safe);
     drop(requests);
-    hold(link, &safe, live.hold_end, period);
+    hold(link, &safe, live.hold_end, period, &mut newest);
     Ok(session)
 }
 
@@ -569,7 +572,7 @@ mod tests {
         let control = ControlSpec { rate, ..Default::default() };
         let live = LiveSpec {
             connect_timeout: 1.0,
-            hold_start: 0.05,
+            hold_start: 0.2,
             hold_end: 0.05,
             safe_command: vec![1.5],
             ..Default::default()
