@@ -17,6 +17,7 @@ run: build
 	$(MOLDY) run $(SPEC)
 
 test: setup
+	@bash scripts/timed.sh "test tools (rosbags, cyclonedds)" bash scripts/setup-test-tools.sh
 	@bash scripts/timed.sh "cargo fmt --check" $(CARGO) fmt --all --check
 	@bash scripts/timed.sh "cargo clippy" $(CARGO) clippy --workspace --all-targets --quiet -- -D warnings
 	@CARGO='$(CARGO)' bash scripts/test.sh

@@ -43,6 +43,10 @@ schedule:
   hold_max: 3.0
   steady: 2.0
   steady_command: [100.0, 100.0, 100.0, 100.0]
+  # Antagonistic chambers: a bounded difference keeps the joint inside its ±90° (the watchdog stops beyond).
+  limits:
+    - {inputs: [p0_cmd, p1_cmd], max_difference: 90.0}
+    - {inputs: [p2_cmd, p3_cmd], max_difference: 90.0}
 control:
   rate: 25
   duration: 30

@@ -18,8 +18,10 @@ status=0
 MOLDY_ISA=native MOLDY_SKIP_LOG="$logs/native.log" env -u MOLDY_TRAIN_KERNEL \
     bash scripts/timed.sh "cargo test" "${cargo[@]}" test --workspace || status=1
 
+# The links crate has no kernels: its ROS tests run once, in pass 1.
 MOLDY_ISA=avx2 ATEN_CPU_CAPABILITY=avx2 MOLDY_SKIP_LOG="$logs/avx2.log" env -u MOLDY_TRAIN_KERNEL \
-    bash scripts/timed.sh "cargo test --lib as an AVX2 CPU (MOLDY_ISA=avx2)" "${cargo[@]}" test --workspace --lib || status=1
+    bash scripts/timed.sh "cargo test --lib as an AVX2 CPU (MOLDY_ISA=avx2)" \
+    "${cargo[@]}" test --workspace --exclude moldy-links --lib || status=1
 
 if [ "$(uname -m)" != x86_64 ]; then
     echo "SKIPPED the emulated AVX2 pass: this is not an x86-64 machine"
@@ -27,11 +29,12 @@ elif ! command -v qemu-x86_64 >/dev/null; then
     echo "SKIPPED the emulated AVX2 pass: qemu-x86_64 is missing (Debian: apt-get install qemu-user; .ci/run installs it)"
     [ -n "${CI:-}" ] && status=1
 else
-    # The unit tests' binary runs under the emulator; its CPUID reports AVX2 and FMA but no AVX-512.
+    # The unit tests' binary runs under the emulator; its CPUID reports AVX2 and FMA but no AVX-512. Live control's
+    # tests keep real time, which an emulated CPU does not; they have no kernels of their own and ran in pass 1.
     MOLDY_SKIP_LOG="$logs/emulated.log" env -u MOLDY_ISA -u MOLDY_TRAIN_KERNEL \
         CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="qemu-x86_64 -cpu max" \
         bash scripts/timed.sh "cargo test --lib on an emulated CPU without AVX-512 (qemu-x86_64 -cpu max)" \
-        "${cargo[@]}" test --workspace --lib -- --test-threads 2 || status=1
+        "${cargo[@]}" test --workspace --exclude moldy-links --lib -- --test-threads 2 --skip live:: || status=1
 fi
 
 for pass in native avx2 emulated; do

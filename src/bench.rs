@@ -685,8 +685,7 @@ fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
         horizon: 30,
         ..NempcSpec::default()
     };
-    let cases =
-        [("25 Hz, paper hardware", 25.0, hardware), ("100 Hz, simulation settings", 100.0, NempcSpec::default())];
+    let cases = [("25 Hz (P 1000, H 30)", 25.0, hardware), ("100 Hz (sim settings)", 100.0, NempcSpec::default())];
     let mut rows = Vec::new();
     for (name, rate, nempc) in cases {
         let control =

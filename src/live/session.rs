@@ -764,6 +764,43 @@ mod tests {
     }
 
     #[test]
+    fn the_readmes_python_robot_talks_to_the_loop() {
+        // docs/udp_robot.py, as the README shows it: a robot at rest that prints every command it applies.
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/udp_robot.py");
+        let free = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let (moldy_port, robot_port) = (free(), free());
+        let listen = format!("127.0.0.1:{moldy_port}").parse().unwrap();
+        let robot_addr = format!("127.0.0.1:{robot_port}").parse().unwrap();
+        let mut link = UdpController::bind(listen, Some(robot_addr), 2).unwrap();
+        let child = std::process::Command::new("python3")
+            .args([script, &moldy_port.to_string(), &robot_port.to_string(), "2.5"])
+            .stdout(std::process::Stdio::piped())
+            .spawn();
+        let Ok(child) = child else {
+            let reason = "python3 is not on PATH";
+            assert!(std::env::var_os("CI").is_none(), "{reason}");
+            moldy_kernels::isa::testing::skipped(
+                "live::session::tests::the_readmes_python_robot_talks_to_the_loop",
+                reason,
+            );
+            return;
+        };
+        let r = robot();
+        let (control, live) = spec(50.0);
+        let reference = reference();
+        let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps: 25 };
+        let s = run_session(&task, &mut link, echo(0, false), &|| false, &|_| {});
+        let out = child.wait_with_output().unwrap();
+        let s = s.unwrap();
+        assert!(s.stopped.is_none(), "{:?}", s.stopped);
+        let lines: Vec<String> = String::from_utf8_lossy(&out.stdout).lines().map(str::to_string).collect();
+        // The safe command while holding, the echo's −0 while controlling the robot at rest, the safe one last.
+        assert_eq!(lines.first().map(String::as_str), Some("1.5"), "{lines:?}");
+        assert!(lines.iter().any(|l| l == "-0"), "{lines:?}");
+        assert_eq!(lines.last().map(String::as_str), Some("1.5"), "{lines:?}");
+    }
+
+    #[test]
     fn the_watchdog_allows_the_margin_and_not_more() {
         let r = robot();
         assert_eq!(out_of_bounds(&r, 0.1, &[1.19, 5.0]), None, "0.19 past max is inside 10% of the range 2");
