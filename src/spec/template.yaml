@@ -195,6 +195,38 @@ schedule:
   steady_command: []     # one value per input; [] = the middle of each input's range
   limits: []             # e.g. [{inputs: [p0_cmd, p1_cmd], max_difference: 150.0}]
 
+# Live control of the robot (`moldy live`): how it is reached, and the loop's safety rules. Rate, horizon, filter
+# and reference come from `control`.
+live:
+  # udp, or ros1 {master, node, state, command}, or ros2 {domain_id, interfaces, state, command}, whose topics are
+  # {topic, type: std_msgs/Float64MultiArray | sensor_msgs/JointState, fields: ["data[0]", …] (one per signal;
+  # [] = data[i]), stamp: receive | header}.
+  link:
+    kind: udp
+    listen: 127.0.0.1:47000  # where moldy receives states
+    robot: 127.0.0.1:47001   # where commands go; "" = back to the sender of the newest state
+  connect_timeout: 5.0   # s to wait for the robot's first state (then exit 2, nothing recorded)
+  stale_periods: 3       # the watchdog: no fresh state for this many periods stops the loop
+  bounds_margin: 0.1     # a state further outside its bounds than this share of its range stops it too
+  safe_command: []       # sent at start, end and every stop; [] = each input's value nearest zero
+  hold_start: 2.0        # s of the safe command before control
+  hold_end: 2.0          # s of the safe command after it
+  rate_limit: []         # the largest change per second of each input; [] = none
+  delay_compensation: true  # NEMPC plans from the model's state one period ahead, when the command lands
+
+# The plant `moldy emulate` runs in real time behind the link, with hardware effects.
+emulator:
+  physics_rate: 1000.0   # RK4 steps per second
+  state_rate: 100.0      # states published per second
+  sensor_noise: 0.0      # standard deviation on every published state
+  measurement_delay: 0.0 # s from a state being true to its message leaving
+  actuation_delay: 0.0   # s from a command arriving to the actuator following it
+  actuator_lag: 0.0      # first-order lag of the actuator, s
+  saturation: []         # the actuator's own [min, max] per input; [] = the input bounds
+  vary_params_percent: 0.0  # every physical parameter off by up to ± this many percent
+  drop_probability: 0.0  # the share of state messages lost
+  duration: 0.0          # s; 0 = until Ctrl-C
+
 # Figures drawn at the end of `moldy run` (default: none): iae_by_metric, tracking, open_loop, tuning_history,
 # training_curves, solve_time.
 figures: [tracking, open_loop, training_curves, solve_time]
