@@ -198,13 +198,22 @@ schedule:
 # Live control of the robot (`moldy live`): how it is reached, and the loop's safety rules. Rate, horizon, filter
 # and reference come from `control`.
 live:
-  # udp, or ros1 {master, node, state, command}, or ros2 {domain_id, interfaces, state, command}, whose topics are
-  # {topic, type: std_msgs/Float64MultiArray | sensor_msgs/JointState, fields: ["data[0]", …] (one per signal;
-  # [] = data[i]), stamp: receive | header}.
-  link:
+  link:                    # udp | ros1 | ros2
     kind: udp
     listen: 127.0.0.1:47000  # where moldy receives states
     robot: 127.0.0.1:47001   # where commands go; "" = back to the sender of the newest state
+  # link:                  # ROS 1 instead
+  #   kind: ros1
+  #   master: ""           # "" = ROS_MASTER_URI, else http://127.0.0.1:11311
+  #   node: /moldy
+  #   state: {topic: /robot/state, type: std_msgs/Float64MultiArray, fields: [], stamp: receive}
+  #   command: {topic: /robot/command, type: std_msgs/Float64MultiArray, fields: []}
+  # link:                  # ROS 2 (DDS) instead, with the same topics
+  #   kind: ros2
+  #   domain_id: 0         # the robot's ROS_DOMAIN_ID
+  #   interfaces: []       # local addresses discovery may use; [] = all
+  # Topic types: std_msgs/Float64MultiArray or sensor_msgs/JointState; `fields` has one path per signal, e.g.
+  # ["position[0]", "velocity[0]"] ([] = data[i]); `stamp: header` takes a JointState's header stamp.
   connect_timeout: 5.0   # s to wait for the robot's first state (then exit 2, nothing recorded)
   stale_periods: 3       # the watchdog: no fresh state for this many periods stops the loop
   bounds_margin: 0.1     # a state further outside its bounds than this share of its range stops it too
