@@ -50,6 +50,7 @@ schedule:
 control:
   rate: 25
   duration: 30
+  substeps: 8            # the simulated trials' RK4 step of 5 ms: 40 ms steps are unstable on the stiff joint
   command_filter: 0.1
   nempc:
     population: 1000

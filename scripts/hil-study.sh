@@ -27,11 +27,15 @@ start_emulator() {
 }
 
 echo "== 1. the data-collection schedule"
-"$MOLDY" schedule "$SPEC" --out "$OUT/schedule.csv"
+[ -f "$OUT/schedule.csv" ] || "$MOLDY" schedule "$SPEC" --out "$OUT/schedule.csv"
 echo "== 2. collecting through the link (real time)"
-start_emulator collect
-"$MOLDY" live "$SPEC" --schedule "$OUT/schedule.csv" --out "$OUT/bags/collect.mcap"
-stop_emulator
+if [ -f "$OUT/bags/collect.mcap" ]; then
+    echo "(kept: $OUT/bags/collect.mcap from an earlier run; delete it to collect again)"
+else
+    start_emulator collect
+    "$MOLDY" live "$SPEC" --schedule "$OUT/schedule.csv" --out "$OUT/bags/collect.mcap"
+    stop_emulator
+fi
 echo "== 3. learning from the bag"
 "$MOLDY" run "$SPEC"
 echo "== 4. live control: NEMPC with the learned model, then the PID"
@@ -42,4 +46,4 @@ start_emulator pid
 stop_emulator
 echo "== 5. results"
 "$MOLDY" query iae --experiment hil_grub
-"$MOLDY" figures tracking iae_by_metric --experiment hil_grub --out "$OUT/figures"
+"$MOLDY" figures live_tracking tracking iae_by_metric --experiment hil_grub --out "$OUT/figures"

@@ -27,16 +27,19 @@ pub enum FigureKind {
     TrainingCurves,
     /// Distribution of NEMPC's solve time per step against the control period.
     SolveTime,
+    /// `tracking` of the live trials on the robot (`moldy live`).
+    LiveTracking,
 }
 
 impl FigureKind {
-    pub const ALL: [FigureKind; 6] = [
+    pub const ALL: [FigureKind; 7] = [
         FigureKind::IaeByMetric,
         FigureKind::Tracking,
         FigureKind::OpenLoop,
         FigureKind::TuningHistory,
         FigureKind::TrainingCurves,
         FigureKind::SolveTime,
+        FigureKind::LiveTracking,
     ];
 
     /// The figure's name: its files' stem and what `FromStr` accepts.
@@ -48,6 +51,7 @@ impl FigureKind {
             FigureKind::TuningHistory => tuning_history::NAME,
             FigureKind::TrainingCurves => training_curves::NAME,
             FigureKind::SolveTime => solve_time::NAME,
+            FigureKind::LiveTracking => tracking::LIVE_NAME,
         }
     }
 }
@@ -166,6 +170,7 @@ pub fn render_from_store(
             FigureKind::TuningHistory => write(tuning_history::load(&results, &mut notes)?, out_dir)?,
             FigureKind::TrainingCurves => write(training_curves::load(&results, &mut notes)?, out_dir)?,
             FigureKind::SolveTime => write(solve_time::load(&results, &mut notes)?, out_dir)?,
+            FigureKind::LiveTracking => write(tracking::load_live(&results, &mut notes)?, out_dir)?,
         };
         match drawn {
             Some((png, svg)) => report.rendered.push(RenderedFigure { kind, png, svg }),

@@ -23,6 +23,8 @@ use super::style::{compare_levels, fmt_number, level_colour, CHANNELS, LINE_PX, 
 use crate::store::ControllerKind;
 
 pub(crate) const NAME: &str = "tracking";
+/// The same figure of the live trials (`moldy live`) alone.
+pub(crate) const LIVE_NAME: &str = "live_tracking";
 
 const PANEL_HEIGHT: u32 = 340;
 
@@ -54,6 +56,8 @@ pub(crate) struct Tracking {
     reference: Vec<Option<Vec<(f64, f64)>>>,
     tracks: Vec<Track>,
     commands: Option<Commands>,
+    /// Of the live trials on the robot, not the simulated ones.
+    live: bool,
 }
 
 /// The lowest-IAE successful trial of `trials`.
@@ -62,7 +66,19 @@ fn best<'t>(trials: impl Iterator<Item = &'t ControlTrial>) -> Option<&'t Contro
 }
 
 pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<Tracking>, FigureError> {
-    let trials = results.trials()?;
+    load_trials(results, notes, false)
+}
+
+/// The figure of the live trials: the best live NEMPC trial per level against the best live PID trial.
+pub(crate) fn load_live(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<Tracking>, FigureError> {
+    load_trials(results, notes, true)
+}
+
+fn load_trials(results: &Results<'_>, notes: &mut Vec<String>, live: bool) -> Result<Option<Tracking>, FigureError> {
+    // Live trials (jobs `live/…`) and simulated ones answer different questions: one figure each.
+    let trials: Vec<ControlTrial> =
+        results.trials()?.iter().filter(|t| t.job.starts_with("live/") == live).cloned().collect();
+    let trials = trials.as_slice();
     let mut by_level: BTreeMap<&str, Vec<&ControlTrial>> = BTreeMap::new();
     for trial in trials.iter().filter(|t| t.record.controller == ControllerKind::Nempc) {
         if let Some(model) = &trial.model {
@@ -170,6 +186,7 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     }
     Ok(Some(Tracking {
         experiment: results.experiment.clone(),
+        live,
         states,
         reference: reference.unwrap_or_default(),
         tracks,
@@ -224,7 +241,11 @@ fn channel_style(k: usize) -> (RGBColor, Dash) {
 
 impl Figure for Tracking {
     fn name(&self) -> &'static str {
-        NAME
+        if self.live {
+            LIVE_NAME
+        } else {
+            NAME
+        }
     }
 
     fn size(&self) -> (u32, u32) {
@@ -235,12 +256,19 @@ impl Figure for Tracking {
     where
         DB::ErrorType: 'static,
     {
-        let title = format!(
-            "Tracking of {}: best model per loss metric against differential PID",
-            describe_states(&self.states)
+        let title = if self.live {
+            format!("Live tracking of {} on the robot: NEMPC against differential PID", describe_states(&self.states))
+        } else {
+            format!(
+                "Tracking of {}: best model per loss metric against differential PID",
+                describe_states(&self.states)
+            )
+        };
+        let subtitle = format!(
+            "experiment {} · best model = its {}NEMPC trial with the lowest total IAE",
+            self.experiment,
+            if self.live { "live " } else { "" }
         );
-        let subtitle =
-            format!("experiment {} · best model = its NEMPC trial with the lowest total IAE", self.experiment);
         let body = frame(root, &title, Some(&subtitle))?;
         let (plots, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &self.legend())?;
