@@ -210,11 +210,13 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
             (controllers::schedule(rows).map_err(|e| bad(e.to_string()))?, None, None, serde_json::Value::Null, steps)
         }
     };
-    if kind.is_some() && !req.database.is_file() {
-        return Err(bad(format!(
-            "no results database at {}: live trials are recorded in the study's",
-            req.database.display()
-        )));
+    // Where the records go is checked before the robot moves, and nothing is created until the session is over.
+    let live_dir = req.results.join("live");
+    if live_dir.exists() && !live_dir.is_dir() {
+        return Err(bad(format!("{} is not a directory: the session's MCAP file goes there", live_dir.display())));
+    }
+    if kind.is_some() && req.database.exists() {
+        Store::open_read_only(&req.database)?;
     }
     let mut link = controller_link(&spec.live, &robot).map_err(crate::Error::from)?;
     crate::pipeline::log(format!("live: {} on {} over {}", describe(&req.drive), robot.name, link.describe()));
@@ -246,6 +248,13 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
             map.insert("misses".into(), session.misses.into());
             map.insert("delay_compensation".into(), spec.live.delay_compensation.into());
             map.insert("mcap".into(), mcap.display().to_string().into());
+        }
+        if let Some(dir) = req.database.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
+                action: "create",
+                path: dir.to_path_buf(),
+                source,
+            })?;
         }
         let mut store = Store::open(&req.database)?;
         let run = store.begin_run(&crate::pipeline::new_run(spec, req.device))?;

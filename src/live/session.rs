@@ -234,19 +234,37 @@ impl Shaper {
     }
 }
 
+/// The watchdog's judgement of a state: why control must stop, if it must.
+type Watchdog<'a> = dyn Fn(&StateMsg) -> Option<StopReason> + 'a;
+
 /// Holds `command` for `seconds`, publishing it every period (the robot's own watchdog sees a live link), and
-/// keeps the newest state that arrives meanwhile in `newest`.
-fn hold(link: &mut dyn ControllerLink, command: &[f64], seconds: f64, period: f64, newest: &mut StateMsg) {
+/// keeps the newest state that arrives meanwhile in `newest`. With a `watchdog` (the start's hold), the first
+/// state it would stop control for ends the hold early and is returned.
+fn hold(
+    link: &mut dyn ControllerLink,
+    command: &[f64],
+    seconds: f64,
+    period: f64,
+    newest: &mut StateMsg,
+    watchdog: Option<&Watchdog>,
+) -> Option<StopReason> {
     let start = Instant::now();
     let ticks = (seconds / period).ceil() as usize;
     for k in 0..ticks.max(1) {
         sleep_until(start + Duration::from_secs_f64(k as f64 * period));
         // The link may be what failed: holding goes on regardless, as far as the link lets it.
         let _ = link.send_command(unix_now(), command);
-        if let Ok(Some(s)) = link.next_state(Duration::ZERO) {
-            *newest = s;
+        match link.next_state(Duration::ZERO) {
+            Ok(Some(s)) => *newest = s,
+            Ok(None) => {}
+            Err(e) if watchdog.is_some() => return Some(StopReason::Link(e.to_string())),
+            Err(_) => {}
+        }
+        if let Some(reason) = watchdog.and_then(|judge| judge(newest)) {
+            return Some(reason);
         }
     }
+    None
 }
 
 /// Waits for the first state, up to the connect timeout.
@@ -314,10 +332,19 @@ pub fn run_session(
         ));
     }
     let mut newest = first;
-    hold(link, &safe, live.hold_start, period, &mut newest);
+    let stale_after = live.stale_periods as f64 * period;
+    // The watchdog's rules hold from the start: a robot that misbehaves while the safe command is held is never
+    // controlled.
+    let judge = |s: &StateMsg| -> Option<StopReason> {
+        let age = s.received.elapsed().as_secs_f64();
+        if age > stale_after {
+            return Some(StopReason::Stale { seconds: age, periods: live.stale_periods });
+        }
+        out_of_bounds(robot, live.bounds_margin, &s.values)
+    };
+    let at_start = hold(link, &safe, live.hold_start, period, &mut newest, Some(&judge));
 
     let shaper = Shaper::new(robot, control, live);
-    let stale_after = live.stale_periods as f64 * period;
     let mut session = LiveSession {
         controller: name,
         link: link.describe(),
@@ -328,6 +355,9 @@ pub fn run_session(
         started_unix: unix_now(),
         warmup_solve,
     };
+    if let Some(reason) = at_start {
+        session.stopped = Some((0, reason));
+    }
     // The command being applied, the one published at the next tick (delay compensation), the fallback plan and
     // the period its first entry is for, and whether the worker is still on an old request.
     let mut applied = safe.clone();
@@ -464,7 +494,7 @@ pub fn run_session(
     // Safe at once, then held.
     let _ = link.send_command(unix_now(), &safe);
     drop(requests);
-    hold(link, &safe, live.hold_end, period, &mut newest);
+    hold(link, &safe, live.hold_end, period, &mut newest, None);
     Ok(session)
 }
 
@@ -639,6 +669,15 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert_eq!(commands.last(), Some(&1.5));
+    }
+
+    #[test]
+    fn a_robot_that_misbehaves_while_the_start_holds_is_never_controlled() {
+        // In bounds at first, out of them 50 ms later, inside the 200 ms hold.
+        let (s, commands) =
+            session(50.0, 100, 200, |k| Some(vec![if k < 5 { 0.0 } else { 3.0 }, 5.0]), echo(0, false), |_| {});
+        assert!(matches!(s.stopped, Some((0, StopReason::OutOfBounds { .. }))), "{:?}", s.stopped);
+        assert!(!commands.is_empty() && commands.iter().all(|&c| c == 1.5), "only the safe command: {commands:?}");
     }
 
     #[test]

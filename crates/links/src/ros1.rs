@@ -557,22 +557,10 @@ mod tests {
     /// The Debian build with rospy; the `python3` on PATH may be another one without it.
     const PYTHON: &str = "/usr/bin/python3";
     const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ros1_robot.py");
-    const SKIP_LOG: &str = "MOLDY_SKIP_LOG";
     /// The product's promise: an unreachable master is reported within this.
     const CONNECT: Duration = Duration::from_secs(5);
 
-    /// Records that `test` could not run its subject: a line on stderr and in the `MOLDY_SKIP_LOG` file.
-    fn skipped(test: &str, reason: &str) {
-        let line = format!("SKIPPED {test}: {reason}");
-        eprintln!("{line}");
-        if let Some(path) = std::env::var_os(SKIP_LOG) {
-            let file = std::fs::OpenOptions::new().create(true).append(true).open(&path);
-            // One write per line: appends from parallel tests do not interleave.
-            if let Err(e) = file.and_then(|mut f| f.write_all(format!("{line}\n").as_bytes())) {
-                panic!("cannot append to {SKIP_LOG}={}: {e}", path.to_string_lossy());
-            }
-        }
-    }
+    use moldy_kernels::isa::testing::skipped;
 
     /// roslibrust takes the address it advertises from the environment only (ROS_HOSTNAME, then ROS_IP): set
     /// loopback once, before any test's node starts, so the tests do not depend on this machine's host name.

@@ -412,7 +412,6 @@ mod tests {
     use serde_json::{json, Value};
 
     const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ros2_dds_robot.py");
-    const SKIP_LOG: &str = "MOLDY_SKIP_LOG";
     /// The product's promise: a robot that is not there is reported within this.
     const CONNECT: Duration = Duration::from_secs(5);
     /// How long any one report of the stand-in is waited for.
@@ -424,18 +423,7 @@ mod tests {
             .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../../.venv/bin/python").to_string())
     }
 
-    /// Records that `test` could not run its subject: a line on stderr and in the `MOLDY_SKIP_LOG` file.
-    fn skipped(test: &str, reason: &str) {
-        let line = format!("SKIPPED {test}: {reason}");
-        eprintln!("{line}");
-        if let Some(path) = std::env::var_os(SKIP_LOG) {
-            let file = std::fs::OpenOptions::new().create(true).append(true).open(&path);
-            // One write per line: appends from parallel tests do not interleave.
-            if let Err(e) = file.and_then(|mut f| f.write_all(format!("{line}\n").as_bytes())) {
-                panic!("cannot append to {SKIP_LOG}={}: {e}", path.to_string_lossy());
-            }
-        }
-    }
+    use moldy_kernels::isa::testing::skipped;
 
     /// True when the python with Cyclone DDS is here; otherwise a loud skip, or a failure where CI is set.
     fn cyclone_here(test: &str) -> bool {

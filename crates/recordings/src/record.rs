@@ -420,22 +420,10 @@ mod tests {
         }
     }
 
-    /// A third-party check that cannot run fails under CI and says so loudly elsewhere (on stderr and in the file
-    /// `$MOLDY_SKIP_LOG` names, which `scripts/test.sh` prints at the end).
+    /// A third-party check that cannot run fails under CI and says so loudly elsewhere.
     fn skipped(test: &str, reason: &str) {
-        let line = format!("SKIPPED {test}: {reason}");
-        if std::env::var_os("CI").is_some() {
-            panic!("{line} (CI is set: the check must run)");
-        }
-        eprintln!("{line}");
-        if let Some(log) = std::env::var_os("MOLDY_SKIP_LOG") {
-            use std::io::Write;
-            let file = std::fs::OpenOptions::new().create(true).append(true).open(&log);
-            // One write per line, so that lines of tests running in parallel do not interleave.
-            if let Err(e) = file.and_then(|mut f| f.write_all(format!("{line}\n").as_bytes())) {
-                panic!("cannot append to MOLDY_SKIP_LOG={}: {e}", log.to_string_lossy());
-            }
-        }
+        assert!(std::env::var_os("CI").is_none(), "SKIPPED {test}: {reason} (CI is set: the check must run)");
+        moldy_kernels::isa::testing::skipped(test, reason);
     }
 
     /// Reads a bare `.mcap` with rosbags' AnyReader (it needs no rosbag2 directory or metadata.yaml, only the
