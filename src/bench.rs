@@ -694,7 +694,7 @@ fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
         let reference = crate::control::Reference::new(&control.reference, &robot, &states, std::path::Path::new("."))
             .map_err(|e| crate::Error::BadInput(e.to_string()))?;
         let live = LiveSpec { hold_start: 0.5, hold_end: 0.2, safe_command: vec![100.0; 4], ..LiveSpec::default() };
-        let unreachable = |e: moldy_links::LinkError| crate::Error::Live(crate::live::LiveError::Link(e));
+        let unreachable = |e: moldy_links::LinkError| crate::Error::from(crate::live::LiveError::Link(e));
         let mut link = UdpController::bind("127.0.0.1:0".parse().expect("address"), None, 8).map_err(unreachable)?;
         let mut robot_link =
             UdpRobot::bind("127.0.0.1:0".parse().expect("address"), link.local_addr(), 4).map_err(unreachable)?;

@@ -36,9 +36,14 @@ pub enum Error {
     /// A closed-loop trial could not run.
     #[error(transparent)]
     Control(#[from] crate::control::ControlError),
-    /// Live control or the emulator could not start, or their link failed.
-    #[error("live control: {0}")]
-    Live(#[source] crate::live::LiveError),
+    /// Live control or the emulator could not start, or their link failed (`source` is a `live::LiveError`; boxed,
+    /// since live control sits above this module).
+    #[error("live control")]
+    Live {
+        bad_input: bool,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// A file or directory could not be written.
     #[error("{action} {}: {source}", path.display())]
     Io {
@@ -74,8 +79,8 @@ impl Error {
             Error::Store(e) if e.is_bad_input() => 2,
             Error::Store(_) => 1,
             Error::Figures(e) if e.is_bad_input() => 2,
-            Error::Live(e) if e.is_bad_input() => 2,
-            Error::Live(_) => 1,
+            Error::Live { bad_input: true, .. } => 2,
+            Error::Live { .. } => 1,
             Error::Figures(_) => 1,
             Error::Model(e) if e.is_bad_input() => 2,
             Error::Model(_)

@@ -198,14 +198,14 @@ mod tests {
 
     #[test]
     fn every_figure_is_written_as_png_and_svg() {
-        let fixture = Fixture::build("render", Fixture::FULL);
+        let fixture = Fixture::build("render", Fixture { live: true, ..Fixture::FULL });
         let out = TempDir::new("render-out");
         let dir = out.0.join("figures/study");
         let report = render_figures(&fixture.db, Fixture::EXPERIMENT, &dir, &FigureKind::ALL).unwrap();
         assert!(report.skipped.is_empty(), "{report}");
         assert!(report.notes.is_empty(), "{report}");
         assert_eq!(report.rendered.iter().map(|r| r.kind).collect::<Vec<_>>(), FigureKind::ALL);
-        assert_eq!(report.files().len(), 12);
+        assert_eq!(report.files().len(), 14);
         for r in &report.rendered {
             assert_eq!(r.png, dir.join(format!("{}.png", r.kind)));
             let (w, h) = png_size(&r.png);

@@ -23,6 +23,8 @@ pub(crate) struct Fixture {
     pub trajectories: bool,
     pub pid: bool,
     pub analytical: bool,
+    /// A live PID trial (`moldy live`) beside the simulated ones.
+    pub live: bool,
 }
 
 /// A written fixture database in its own directory.
@@ -46,9 +48,10 @@ impl Fixture {
     pub const STEPS: usize = 200;
     pub const STATES: [&'static str; 8] = ["p0", "p1", "p2", "p3", "u_dot", "v_dot", "u", "v"];
     pub const INPUTS: [&'static str; 4] = ["p0_cmd", "p1_cmd", "p2_cmd", "p3_cmd"];
-    pub const FULL: Fixture = Fixture { models: true, tuning: true, trajectories: true, pid: true, analytical: true };
+    pub const FULL: Fixture =
+        Fixture { models: true, tuning: true, trajectories: true, pid: true, analytical: true, live: false };
     pub const EMPTY: Fixture =
-        Fixture { models: false, tuning: false, trajectories: false, pid: false, analytical: false };
+        Fixture { models: false, tuning: false, trajectories: false, pid: false, analytical: false, live: false };
 
     /// Writes the database into a new temp dir named after `tag`.
     pub(crate) fn build(tag: &str, options: Fixture) -> FixtureDb {
@@ -73,6 +76,17 @@ impl Fixture {
         }
         if options.analytical {
             write_baseline(&mut store, run, options, ControllerKind::Analytical, 8.0);
+        }
+        if options.live {
+            let key = "live/pid/1";
+            begin(&mut store, key, JobKind::Live, run);
+            store
+                .transaction(|tx| {
+                    tx.put_control_trial(key, &trial(ControllerKind::Pid, None, 120.0))?;
+                    tx.put_trajectory(key, &tracking(120.0))?;
+                    tx.finish_job(key, 1.0)
+                })
+                .unwrap();
         }
         // Another experiment, whose trials must never show up in the figures of this one.
         let other = new_run(&mut store, "other");

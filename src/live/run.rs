@@ -371,6 +371,6 @@ pub fn emulate(spec: &ExperimentSpec, duration: Option<f64>) -> Result<EmulatorR
 
 impl From<LiveError> for crate::Error {
     fn from(e: LiveError) -> Self {
-        crate::Error::Live(e)
+        crate::Error::Live { bad_input: e.is_bad_input(), source: Box::new(e) }
     }
 }

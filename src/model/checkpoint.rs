@@ -326,8 +326,15 @@ mod tests {
     #[test]
     fn readme_pytorch_snippet_matches_moldy() {
         let python = concat!(env!("CARGO_MANIFEST_DIR"), "/.venv/bin/python");
-        if !Path::new(python).exists() {
-            eprintln!("skipping: {python} not found (make setup installs it)");
+        let has_torch = std::process::Command::new(python).args(["-c", "import torch"]).output();
+        if !has_torch.is_ok_and(|o| o.status.success()) {
+            // make setup installs torch there unless you gave your own LIBTORCH.
+            let reason = format!("{python} has no torch (make setup installs it unless LIBTORCH is set)");
+            assert!(std::env::var_os("CI").is_none() || std::env::var_os("LIBTORCH").is_some(), "{reason}");
+            moldy_kernels::isa::testing::skipped(
+                "model::checkpoint::tests::readme_pytorch_snippet_matches_moldy",
+                &reason,
+            );
             return;
         }
         let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
