@@ -672,7 +672,7 @@ fn study(quick: bool) -> Vec<Measurement> {
 /// published (about a period: the loop compensates the delay), jitter is the spread of the publications' offsets
 /// from their ticks, and a miss is a solve that did not finish within its period.
 fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
-    use crate::live::{jitter, nempc_controller, run_emulator, run_session, LiveTask};
+    use crate::live::{jitter, nempc_controller, run_emulator, run_session, LiveTask, Spread};
     use crate::spec::{EmulatorSpec, LiveSpec, NempcSpec, Selection, TournamentSelection};
     use moldy_links::udp::{UdpController, UdpRobot};
     let plant = Grub::default();
@@ -715,23 +715,19 @@ fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
         let _ = handle.join();
         let session = session?;
         let periods = session.periods.len().saturating_sub(1);
-        let mut latency: Vec<f64> = session.periods.iter().map(|p| p.latency).filter(|v| v.is_finite()).collect();
-        latency.sort_by(f64::total_cmp);
-        let q =
-            |v: &[f64], p: f64| v.get(((v.len().max(1) - 1) as f64 * p).round() as usize).copied().unwrap_or(f64::NAN);
-        let mut solve: Vec<f64> = session.periods.iter().map(|p| p.solve).filter(|v| v.is_finite()).collect();
-        solve.sort_by(f64::total_cmp);
+        let latency = Spread::of(session.periods.iter().map(|p| p.latency));
+        let solve = Spread::of(session.periods.iter().map(|p| p.solve));
         let stopped =
             session.stopped.as_ref().map(|(k, r)| format!("; STOPPED at period {k}: {r}")).unwrap_or_default();
         rows.push(Measurement {
             name: format!("live {name}: latency"),
-            median_s: q(&latency, 0.5),
-            min_s: latency.first().copied().unwrap_or(f64::NAN),
-            runs: latency.len(),
+            median_s: latency.p50,
+            min_s: latency.min,
+            runs: latency.count,
             note: format!(
                 "p99 {:.2} ms, max {:.2} ms; publish jitter {:.3} ms; {} misses of {periods} periods over {:.0} s{stopped}",
-                q(&latency, 0.99) * 1e3,
-                latency.last().copied().unwrap_or(f64::NAN) * 1e3,
+                latency.p99 * 1e3,
+                latency.max * 1e3,
                 jitter(&session) * 1e3,
                 session.misses,
                 periods as f64 / rate
@@ -739,15 +735,10 @@ fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
         });
         rows.push(Measurement {
             name: format!("live {name}: solve"),
-            median_s: q(&solve, 0.5),
-            min_s: solve.first().copied().unwrap_or(f64::NAN),
-            runs: solve.len(),
-            note: format!(
-                "p99 {:.2} ms, max {:.2} ms, period {:.1} ms",
-                q(&solve, 0.99) * 1e3,
-                solve.last().copied().unwrap_or(f64::NAN) * 1e3,
-                1e3 / rate
-            ),
+            median_s: solve.p50,
+            min_s: solve.min,
+            runs: solve.count,
+            note: format!("p99 {:.2} ms, max {:.2} ms, period {:.1} ms", solve.p99 * 1e3, solve.max * 1e3, 1e3 / rate),
         });
     }
     Ok(rows)

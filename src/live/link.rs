@@ -21,10 +21,12 @@ fn master(r: &Ros1LinkSpec) -> String {
     std::env::var("ROS_MASTER_URI").ok().filter(|m| !m.is_empty()).unwrap_or_else(|| "http://127.0.0.1:11311".into())
 }
 
+/// A link's topic checked against the robot's signal `names`; `field` names it in the message.
+fn layout(t: &crate::spec::TopicSpec, names: &[String], field: &str) -> Result<TopicLayout, LiveError> {
+    t.layout(names).map_err(|e| LiveError::Setup(format!("`live.link.{field}`: {e}")))
+}
+
 fn ros1_config(r: &Ros1LinkSpec, robot: &Robot, node: &str) -> Result<moldy_links::ros1::Ros1Config, LiveError> {
-    let layout = |t: &crate::spec::TopicSpec, names: &[String], field: &str| -> Result<TopicLayout, LiveError> {
-        t.layout(names).map_err(|e| LiveError::Setup(format!("`live.link.{field}`: {e}")))
-    };
     Ok(moldy_links::ros1::Ros1Config {
         master: master(r),
         node: node.to_string(),
@@ -34,9 +36,6 @@ fn ros1_config(r: &Ros1LinkSpec, robot: &Robot, node: &str) -> Result<moldy_link
 }
 
 fn ros2_config(r: &Ros2LinkSpec, robot: &Robot) -> Result<moldy_links::ros2::Ros2Config, LiveError> {
-    let layout = |t: &crate::spec::TopicSpec, names: &[String], field: &str| -> Result<TopicLayout, LiveError> {
-        t.layout(names).map_err(|e| LiveError::Setup(format!("`live.link.{field}`: {e}")))
-    };
     let mut config = moldy_links::ros2::Ros2Config::new(
         r.domain_id,
         layout(&r.state, &robot.state_names(), "state")?,

@@ -14,7 +14,7 @@ pub use emulator::{run_emulator, EmulatorReport};
 pub use error::LiveError;
 pub use link::{controller_link, robot_link};
 pub use record::{closed_loop_result, timing_table, write_mcap};
-pub use run::{emulate, jitter, live, summary, Drive, LiveReport, LiveRequest};
+pub use run::{emulate, jitter, live, summary, Drive, LiveReport, LiveRequest, Spread};
 pub use session::{
     run_session, ControllerFactory, LiveController, LiveSession, LiveTask, Period, Solution, StopReason,
 };

@@ -224,9 +224,11 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
     let warn = |m: &str| crate::pipeline::log(format!("warning: {m}"));
     let session = run_session(&task, link.as_mut(), factory, &crate::pipeline::interrupt_requested, &warn)?;
 
+    // One key names the trial's job and its MCAP file.
+    let key = live_key(&session.controller);
     let mcap = match &req.drive {
         Drive::Schedule { out, .. } => out.clone(),
-        _ => req.results.join("live").join(format!("{}.mcap", live_key(&session.controller).replace('/', "-"))),
+        _ => req.results.join("live").join(format!("{}.mcap", key.replace('/', "-"))),
     };
     if let Some(dir) = mcap.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
@@ -241,7 +243,6 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
     let mut text = summary(&session, &result);
     let _ = writeln!(text, "recorded: {} ({messages} messages)", mcap.display());
     if let Some(kind) = kind {
-        let key = live_key(&session.controller);
         let mut settings = settings;
         if let Some(map) = settings.as_object_mut() {
             map.insert("link".into(), session.link.clone().into());
@@ -291,15 +292,26 @@ fn describe(drive: &Drive) -> String {
     }
 }
 
-/// p50, p99 and max of `values` (finite ones), ms.
-fn quantiles_ms(values: impl Iterator<Item = f64>) -> (f64, f64, f64) {
-    let mut v: Vec<f64> = values.filter(|v| v.is_finite()).collect();
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN, f64::NAN);
+/// The spread of a per-period quantity (its finite values), s: NaN throughout when there are none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spread {
+    pub count: usize,
+    pub min: f64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    pub fn of(values: impl Iterator<Item = f64>) -> Self {
+        let mut v: Vec<f64> = values.filter(|v| v.is_finite()).collect();
+        if v.is_empty() {
+            return Spread { count: 0, min: f64::NAN, p50: f64::NAN, p99: f64::NAN, max: f64::NAN };
+        }
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        Spread { count: v.len(), min: v[0], p50: q(0.5), p99: q(0.99), max: v[v.len() - 1] }
     }
-    v.sort_by(f64::total_cmp);
-    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] * 1e3;
-    (q(0.5), q(0.99), v[v.len() - 1] * 1e3)
 }
 
 /// The terminal's account of a session.
@@ -323,10 +335,18 @@ pub fn summary(session: &LiveSession, result: &crate::control::ClosedLoopResult)
             let _ = writeln!(s, "STOPPED at period {step}: {reason}; the safe command was sent");
         }
     }
-    let (p50, p99, max) = quantiles_ms(session.periods.iter().map(|p| p.latency));
-    let _ = writeln!(s, "latency state → command: p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms");
-    let (p50, p99, max) = quantiles_ms(session.periods.iter().map(|p| p.solve));
-    let _ = writeln!(s, "solve: p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms");
+    for (what, spread) in [
+        ("latency state → command", Spread::of(session.periods.iter().map(|p| p.latency))),
+        ("solve", Spread::of(session.periods.iter().map(|p| p.solve))),
+    ] {
+        let _ = writeln!(
+            s,
+            "{what}: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            spread.p50 * 1e3,
+            spread.p99 * 1e3,
+            spread.max * 1e3
+        );
+    }
     let _ =
         writeln!(s, "publish jitter: {:.3} ms (std of the publication's offset from its tick)", jitter(session) * 1e3);
     s

@@ -406,13 +406,7 @@ pub fn run_session(
         row.stamp = newest.stamp;
         row.age = now.saturating_duration_since(newest.received).as_secs_f64();
         if session.stopped.is_none() {
-            let reason = if interrupted() {
-                Some(StopReason::Interrupted)
-            } else if row.age > stale_after {
-                Some(StopReason::Stale { seconds: row.age, periods: live.stale_periods })
-            } else {
-                out_of_bounds(robot, live.bounds_margin, &newest.values)
-            };
+            let reason = if interrupted() { Some(StopReason::Interrupted) } else { judge(&newest) };
             if let Some(reason) = reason {
                 session.stopped = Some((k, reason));
             }
