@@ -3,7 +3,10 @@
 
 use tch::{Device, Kind, Tensor};
 
-use crate::control::fused_mlp::{FusedMlp, FusedParts};
+use moldy_kernels::isa::Avx512Fp16;
+use moldy_kernels::rollout::{FusedMlp, FusedParts, Precision};
+use moldy_kernels::SimdPath;
+
 use crate::control::rollout::RolloutModel;
 use crate::model::LearnedModel;
 use crate::spec::{Activation, RolloutPrecision, Target};
@@ -11,8 +14,8 @@ use crate::spec::{Activation, RolloutPrecision, Target};
 /// How the rollout is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RolloutKernel {
-    /// The fused CPU kernel when it applies (CPU device, AVX-512 — AVX512-FP16 for `RolloutPrecision::F16` —, at
-    /// most 8 states and 8 commands, one hidden layer or, in fp32, more whose matrices between them fit the
+    /// The fused CPU kernel when it applies (CPU device, a SIMD path — AVX-512, AVX2 + FMA or NEON; AVX512-FP16
+    /// for `RolloutPrecision::F16` —, at most 8 states and 8 commands, one hidden layer or, in fp32, more whose matrices between them fit the
     /// kernel's cache budget), libtorch otherwise.
     Auto,
     /// Always libtorch, one batched forward pass per horizon step.
@@ -83,8 +86,12 @@ impl LearnedRollout {
 
     pub fn with(model: LearnedModel, kernel: RolloutKernel, precision: RolloutPrecision) -> Self {
         let fused = match (kernel, precision) {
-            (RolloutKernel::Auto, RolloutPrecision::F32) => fused_for(&model, false),
-            (RolloutKernel::Auto, RolloutPrecision::F16) => fused_for(&model, true),
+            (RolloutKernel::Auto, RolloutPrecision::F32) => Some(SimdPath::best())
+                .filter(|p| p.name() != "portable")
+                .and_then(|p| fused_for(&model, Precision::F32(p))),
+            (RolloutKernel::Auto, RolloutPrecision::F16) => {
+                Avx512Fp16::detect().and_then(|t| fused_for(&model, Precision::Half(t)))
+            }
             _ => None,
         };
         let half = match precision {
@@ -137,9 +144,21 @@ impl LearnedRollout {
         Some(Tensor::cat(&outs, 0))
     }
 
+    /// The fused kernel in f32 on `path` (any this CPU has, the portable one included), where the model's shape
+    /// allows it; libtorch otherwise.
+    pub fn on_path(model: LearnedModel, path: SimdPath) -> Self {
+        let fused = fused_for(&model, Precision::F32(path));
+        Self { model, precision: RolloutPrecision::F32, fused, half: None, groups: std::sync::Mutex::new(None) }
+    }
+
     /// Whether rollouts run in the fused CPU kernel.
     pub fn is_fused(&self) -> bool {
         self.fused.is_some()
+    }
+
+    /// The fused kernel's path (`avx512`, `avx2`, `neon`, `portable`, `avx512fp16`), or `libtorch`.
+    pub fn path_name(&self) -> &'static str {
+        self.fused.as_ref().map_or("libtorch", |f| f.path_name())
     }
 
     pub fn model(&self) -> &LearnedModel {
@@ -201,8 +220,8 @@ fn member(v: &[f32], k: usize, len: usize) -> &[f32] {
     &v[k * len..(k + 1) * len]
 }
 
-/// The fused kernel for `model` (in fp16 when `half`), if its device, shape and this CPU allow one.
-fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
+/// The fused kernel for `model` in `precision`, if its device and shape allow one.
+fn fused_for(model: &LearnedModel, precision: Precision) -> Option<FusedMlp> {
     let net = &model.network;
     let (nx, nu) = (model.state_dim, model.input_dim);
     let sizes = &net.sizes;
@@ -210,7 +229,7 @@ fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
         || sizes.len() < 3
         || sizes[0] != nx + nu
         || sizes[sizes.len() - 1] != nx
-        || !FusedMlp::available(nx, nu, half)
+        || !FusedMlp::fits(nx, nu)
     {
         return None;
     }
@@ -253,9 +272,9 @@ fn fused_for(model: &LearnedModel, half: bool) -> Option<FusedMlp> {
         nx,
         nu,
         widths,
-        activation: net.activation,
+        activation: crate::model::kernel_activation(net.activation),
         delta: model.target == Target::DeltaX,
-        half,
+        precision,
         layers,
         middle,
         normalization,
@@ -333,7 +352,7 @@ pub(crate) mod tests {
     use crate::data::{Normalizer, Normalizers};
     use crate::model::{ModelCard, Network};
     use crate::spec::{Init, Normalization};
-    use moldy_kernels::isa::testing::{avx512_fp16_or_skip, avx512_or_skip};
+    use moldy_kernels::isa::testing::avx512_fp16_or_skip;
 
     /// A random `nx + nu → hidden → nx` model of `seeds.len()` members with non-trivial normalization.
     pub(crate) fn random_model(
@@ -438,10 +457,13 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn the_fused_kernel_matches_libtorch_steps() {
-        if avx512_or_skip("learned_rollout::the_fused_kernel_matches_libtorch_steps").is_none() {
-            return;
+    fn the_fused_kernel_matches_libtorch_steps_on_every_path() {
+        for path in moldy_kernels::testing::paths("learned_rollout::the_fused_kernel_matches_libtorch_steps") {
+            the_fused_kernel_matches_libtorch_steps(path);
         }
+    }
+
+    fn the_fused_kernel_matches_libtorch_steps(path: SimdPath) {
         // Grub-shaped (12 → 8, padded 12/8) and pendulum-shaped (3 → 2, padded 4/2); 37 candidates leave a short
         // last block; both targets and every activation.
         // Deeper networks: a width that is not a whole number of unit tiles, and three hidden layers.
@@ -464,12 +486,13 @@ pub(crate) mod tests {
                 RolloutKernel::Libtorch,
                 RolloutPrecision::F32,
             );
-            let fast = LearnedRollout::new(model);
+            let fast = LearnedRollout::on_path(model, path);
             assert!(fast.is_fused() && !slow.is_fused());
+            assert_eq!(fast.path_name(), path.name());
             let (a, b) = (fast.rollout(&x0, &u), slow.rollout(&x0, &u));
             assert_eq!(a.size(), [e, p, h, nx as i64]);
             let d = max_diff(&a, &b);
-            assert!(d < 1e-5, "{nx}+{nu} {widths:?} {act:?} {target:?}: fused and libtorch differ by {d}");
+            assert!(d < 1e-5, "{path} {nx}+{nu} {widths:?} {act:?} {target:?}: fused and libtorch differ by {d}");
             // A command held over the horizon (stride 0 along it) takes the kernel's once-per-block path.
             let held = u.narrow(2, 0, 1).expand([e, p, h, nu as i64], false);
             let d = max_diff(&fast.rollout(&x0, &held), &slow.rollout(&x0, &held));
@@ -509,12 +532,12 @@ pub(crate) mod tests {
         assert!(!LearnedRollout::new(wide).is_fused());
         // Two hidden layers whose matrix outgrows the cache, and two layers in fp16.
         let big = random_deep_model(2, 1, &[256, 1025], Activation::Relu, Target::DeltaX, &[1]);
-        assert!(256 * 1025usize.next_multiple_of(8) > crate::control::fused_mlp::MAX_MIDDLE_WEIGHTS);
+        assert!(256 * 1025usize.next_multiple_of(8) > moldy_kernels::rollout::MAX_MIDDLE_WEIGHTS);
         assert!(!LearnedRollout::new(big).is_fused());
         let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::with(deep, RolloutKernel::Auto, RolloutPrecision::F16).is_fused());
         let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
-        assert_eq!(LearnedRollout::new(deep).is_fused(), FusedMlp::available(2, 1, false));
+        assert_eq!(LearnedRollout::new(deep).is_fused(), SimdPath::best().name() != "portable");
         let forced = random_model(2, 1, 8, Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::with(forced, RolloutKernel::Libtorch, RolloutPrecision::F32).is_fused());
     }

@@ -3,7 +3,6 @@
 
 mod analytical;
 mod error;
-mod fused_mlp;
 mod learned_rollout;
 mod metrics;
 mod nempc;

@@ -12,15 +12,15 @@ mod optimizer;
 mod schedule;
 mod shallow_kernel;
 mod trainer;
-pub(crate) mod vector_math;
 
 pub use checkpoint::{load as load_checkpoint, save as save_checkpoint, ModelCard, CHECKPOINT_FORMAT};
 pub use error::ModelError;
 pub use learned::LearnedModel;
 pub use loss::member_loss;
-pub(crate) use network::LEAKY_RELU_SLOPE;
 pub use network::{layer_sizes, DropoutDraw, Network};
 pub use open_loop::{open_loop, OpenLoop};
+pub use shallow_kernel::cpu_path as shallow_kernel_path;
+pub(crate) use shallow_kernel::kernel_activation;
 pub use trainer::{
     train, train_from, train_members, train_with, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd,
     MemberResult, Trained,

@@ -163,8 +163,8 @@ impl Network {
 }
 
 /// Leaky ReLU's negative slope: libtorch's `leaky_relu` default, which `activate` uses, and so what the hand-written
-/// kernels must use too.
-pub(crate) const LEAKY_RELU_SLOPE: f32 = 0.01;
+/// kernels use too.
+const _: () = assert!(moldy_kernels::LEAKY_RELU_SLOPE == 0.01);
 
 pub fn activate(activation: Activation, h: &Tensor) -> Tensor {
     match activation {

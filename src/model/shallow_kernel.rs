@@ -10,51 +10,40 @@
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 
-use moldy_kernels::isa::Avx512;
+use moldy_kernels::shallow::{Packed, Shallow, CHUNK, MAX_IN, MAX_OUT};
+use moldy_kernels::SimdPath;
 
 use super::network::Network;
 use crate::spec::{Activation, LossMetric, TrainSpec};
 
-/// Rows per chunk: one parallel task, and the unit of the fixed summation order.
-const CHUNK: usize = 128;
-
-/// Rows between the starts of two hidden blocks in a chunk's activations: one more than a chunk, so that a row's
-/// blocks fall into different L1 sets (at a stride of whole 4 KiB pages they would all share one set).
-const BLOCK_ROWS: usize = CHUNK + 1;
-
-/// Hidden width rounded up to whole registers: a chunk's activations are kept as `[h / 16][BLOCK_ROWS][16]`, so that
-/// the rows of one block of hidden units are contiguous.
-fn padded(h: usize) -> usize {
-    h.div_ceil(16) * 16
-}
-
-/// The smallest of `pads` that holds `n`.
-fn pad(n: usize, pads: &[usize]) -> usize {
-    *pads.iter().find(|&&p| p >= n).expect("`usable` bounds the kernel's shapes")
-}
-
-/// Outputs the register tiles hold: `n_out` rounded up to 2, 4 or 8.
-fn out_tile(o: usize) -> usize {
-    pad(o, &[2, 4, MAX_OUT])
-}
-
-/// The widest input and output the kernel's register tiles hold.
-const MAX_IN: usize = 16;
-const MAX_OUT: usize = 8;
-
-/// The proof that a training of `inputs → outputs` can use the kernel, or `None` when it cannot
-/// (`MOLDY_TRAIN_KERNEL=libtorch` turns it off; `MOLDY_ISA` below `avx512` too).
-pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -> Option<Avx512> {
+/// The SIMD path a training of `inputs → outputs` runs its kernel on, or `None` when it cannot
+/// (`MOLDY_TRAIN_KERNEL=libtorch` turns it off). The portable path is left to libtorch, whose own vectorized kernels
+/// serve a CPU without a SIMD path better (`moldy bench train` measures both); `MOLDY_TRAIN_KERNEL=kernel` forces
+/// the kernel there too.
+pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -> Option<SimdPath> {
+    let choice = std::env::var("MOLDY_TRAIN_KERNEL").unwrap_or_default();
     let shape = device == Device::Cpu
         && spec.extra_hidden_layers == 0
         && inputs <= MAX_IN
         && outputs <= MAX_OUT
         && spec.dropout == 0.0
-        && std::env::var("MOLDY_TRAIN_KERNEL").map_or(true, |v| v != "libtorch");
-    if shape {
-        Avx512::detect()
-    } else {
-        None
+        && choice != "libtorch";
+    let path = SimdPath::best();
+    (shape && (path.name() != "portable" || choice == "kernel")).then_some(path)
+}
+
+/// The path a CPU training of `inputs → outputs` with `spec` runs its kernel on (`None`: libtorch).
+pub fn cpu_path(spec: &TrainSpec, inputs: usize, outputs: usize) -> Option<SimdPath> {
+    usable(spec, Device::Cpu, inputs, outputs)
+}
+
+/// The kernels crate's activation for a spec's.
+pub(crate) fn kernel_activation(a: Activation) -> moldy_kernels::Activation {
+    match a {
+        Activation::Relu => moldy_kernels::Activation::Relu,
+        Activation::LeakyRelu => moldy_kernels::Activation::LeakyRelu,
+        Activation::Tanh => moldy_kernels::Activation::Tanh,
+        Activation::Sigmoid => moldy_kernels::Activation::Sigmoid,
     }
 }
 
@@ -75,24 +64,13 @@ impl HostSplit {
 
 /// The kernel for one network shape, loss and activation.
 pub struct ShallowKernel {
-    /// The proof that this CPU may run the kernel's AVX-512 code.
-    _isa: Avx512,
+    /// The forward and backward passes, on the path chosen by `usable`.
+    kernel: Shallow,
     n_in: usize,
     hidden: usize,
     n_out: usize,
-    activation: Activation,
     loss: LossMetric,
     weights: Vec<f32>,
-}
-
-/// One member's parameters, read from the network's tensors; `w2b` is the second layer rearranged by hidden block,
-/// `[h / 16][out_tile][16]` with zeros for padded units and outputs, so that a block's output weights sit at fixed
-/// offsets from one pointer.
-struct Member<'a> {
-    w1: &'a [f32],
-    b1: &'a [f32],
-    w2b: Vec<f32>,
-    b2: &'a [f32],
 }
 
 /// Per-chunk buffers of one batch; reused across batches.
@@ -105,47 +83,34 @@ pub struct Scratch {
 }
 
 impl ShallowKernel {
-    pub fn new(isa: Avx512, sizes: &[usize], spec: &TrainSpec) -> Self {
+    pub fn new(path: SimdPath, sizes: &[usize], spec: &TrainSpec) -> Self {
         assert_eq!(sizes.len(), 3, "the shallow kernel trains one hidden layer");
         let n_out = sizes[2];
         let weights = spec.loss_weights.as_ref().map_or(vec![1.0; n_out], |w| w.iter().map(|&v| v as f32).collect());
-        Self {
-            _isa: isa,
-            n_in: sizes[0],
-            hidden: sizes[1],
-            n_out,
-            activation: spec.activation,
-            loss: spec.loss,
-            weights,
-        }
+        let kernel = Shallow::new(path, sizes[0], sizes[1], n_out, kernel_activation(spec.activation))
+            .expect("`usable` bounds the kernel's shapes");
+        Self { kernel, n_in: sizes[0], hidden: sizes[1], n_out, loss: spec.loss, weights }
     }
 
     fn param_count(&self) -> usize {
         (self.n_in + 1 + self.n_out) * self.hidden + self.n_out
     }
 
-    fn members<'a>(&self, net: &'a Network) -> Vec<Member<'a>> {
-        let (h, o) = (self.hidden, self.n_out);
+    /// Every member's parameters in the kernel's layouts.
+    fn members(&self, net: &Network) -> Vec<Packed> {
+        let (n, h, o) = (self.n_in, self.hidden, self.n_out);
         let w1 = host(&net.weights[0]);
         let b1 = host(&net.biases[0]);
         let w2 = host(&net.weights[1]);
         let b2 = host(&net.biases[1]);
         (0..net.members())
             .map(|m| {
-                let w2m = &w2[m * h * o..(m + 1) * h * o];
-                let t = out_tile(o);
-                let mut w2b = vec![0.0; padded(h) * t];
-                for j in 0..h {
-                    for k in 0..o {
-                        w2b[((j / 16) * t + k) * 16 + j % 16] = w2m[j * o + k];
-                    }
-                }
-                Member {
-                    w1: &w1[m * self.n_in * h..(m + 1) * self.n_in * h],
-                    b1: &b1[m * h..(m + 1) * h],
-                    w2b,
-                    b2: &b2[m * o..(m + 1) * o],
-                }
+                self.kernel.pack(
+                    &w1[m * n * h..(m + 1) * n * h],
+                    &b1[m * h..(m + 1) * h],
+                    &w2[m * h * o..(m + 1) * h * o],
+                    &b2[m * o..(m + 1) * o],
+                )
             })
             .collect()
     }
@@ -201,18 +166,18 @@ impl ShallowKernel {
     /// each member's loss and its gradient with respect to the predictions (`scratch.grad_out`).
     fn forward_and_loss(
         &self,
-        members: &[Member],
+        members: &[Packed],
         data: &HostSplit,
         rows: &[Vec<usize>],
         b: usize,
         scratch: &mut Scratch,
     ) -> Vec<f64> {
-        let (h, o) = (self.hidden, self.n_out);
+        let o = self.n_out;
         let e = members.len();
         let chunks = b.div_ceil(CHUNK);
         // Per-chunk blocks, padded to whole chunks: member m's rows start at block m · chunks, in order.
         let stride = chunks * CHUNK * o;
-        let slot = BLOCK_ROWS * padded(h);
+        let slot = self.kernel.hidden_len();
         scratch.hidden.resize(e * chunks * slot, 0.0);
         scratch.pred.resize(e * stride, 0.0);
         scratch.grad_out.resize(e * stride, 0.0);
@@ -261,14 +226,8 @@ impl ShallowKernel {
             .collect()
     }
 
-    fn forward_chunk(&self, m: &Member, data: &HostSplit, rows: &[usize], hid: &mut [f32], pred: &mut [f32]) {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `self` holds an `Avx512` token, which only exists where AVX-512F was detected.
-        unsafe {
-            simd::forward(self, m, data, rows, hid, pred)
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        unreachable!("no `Avx512` token exists off x86_64")
+    fn forward_chunk(&self, m: &Packed, data: &HostSplit, rows: &[usize], hid: &mut [f32], pred: &mut [f32]) {
+        self.kernel.forward(m, &data.x, rows, hid, pred)
     }
 
     /// The weighted sum of an element-wise loss over some of a batch's rows, and `g = ∂loss/∂pred` for them, where
@@ -332,8 +291,8 @@ impl ShallowKernel {
 
     /// Each chunk's partial gradient (`scratch.partials`, one block of `param_count` per chunk) from the kept
     /// hidden activations and `scratch.grad_out`.
-    fn backward(&self, members: &[Member], data: &HostSplit, rows: &[Vec<usize>], b: usize, scratch: &mut Scratch) {
-        let (h, o) = (self.hidden, self.n_out);
+    fn backward(&self, members: &[Packed], data: &HostSplit, rows: &[Vec<usize>], b: usize, scratch: &mut Scratch) {
+        let o = self.n_out;
         let e = members.len();
         let chunks = b.div_ceil(CHUNK);
         let size = self.param_count();
@@ -345,7 +304,7 @@ impl ShallowKernel {
                 return;
             }
             let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
-            let slot = BLOCK_ROWS * padded(h);
+            let slot = self.kernel.hidden_len();
             let hid = &hidden[t * slot..(t + 1) * slot];
             let g = &grad_out[t * CHUNK * o..(t + 1) * CHUNK * o];
             self.backward_chunk(&members[m], data, r, hid, g, part);
@@ -353,14 +312,8 @@ impl ShallowKernel {
     }
 
     // Partial gradient layout: `dW1 [in, hidden]`, `db1 [hidden]`, `dW2ᵀ [out, hidden]`, `db2 [out]`.
-    fn backward_chunk(&self, m: &Member, data: &HostSplit, rows: &[usize], hid: &[f32], g: &[f32], part: &mut [f32]) {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `self` holds an `Avx512` token, which only exists where AVX-512F was detected.
-        unsafe {
-            simd::backward(self, m, data, rows, hid, g, part)
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        unreachable!("no `Avx512` token exists off x86_64")
+    fn backward_chunk(&self, m: &Packed, data: &HostSplit, rows: &[usize], hid: &[f32], g: &[f32], part: &mut [f32]) {
+        self.kernel.backward(m, &data.x, rows, hid, g, part)
     }
 
     /// Sums each member's chunk partials in chunk order into `grads` (weights then biases, as `Network::parameters`).
@@ -422,292 +375,11 @@ pub(super) fn host_mut(t: &mut Tensor) -> &mut [f32] {
     unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, t.numel()) }
 }
 
-/// The AVX-512 bodies: 16 hidden units per register (the last block masked), hidden units outer and rows inner, so a
-/// block of each weight and weight gradient lives in registers while every row of a chunk passes through it.
-#[cfg(target_arch = "x86_64")]
-mod simd {
-    use std::arch::x86_64::*;
-
-    use super::{out_tile, pad, HostSplit, Member, ShallowKernel, BLOCK_ROWS, CHUNK, MAX_IN, MAX_OUT};
-    use crate::model::{vector_math, LEAKY_RELU_SLOPE};
-    use crate::spec::Activation;
-
-    /// Floats per register.
-    const L: usize = 16;
-
-    /// Lanes of the block at `j` that lie inside `h`.
-    fn lanes(j: usize, h: usize) -> __mmask16 {
-        if j + L <= h {
-            0xFFFF
-        } else {
-            ((1u32 << (h - j)) - 1) as __mmask16
-        }
-    }
-
-    /// The input rows of a chunk, `[rows, N]`, contiguous, zero-padded from `n` to `N` inputs.
-    fn gather<const N: usize>(x: &[f32], rows: &[usize], n: usize) -> Vec<[f32; N]> {
-        rows.iter()
-            .map(|&row| {
-                let mut v = [0.0; N];
-                v[..n].copy_from_slice(&x[row * n..(row + 1) * n]);
-                v
-            })
-            .collect()
-    }
-
-    /// Calls `$f::<N, O>` for the register-tile sizes that hold the kernel's inputs and outputs: the tiles are
-    /// compile-time sizes so that the weights and sums they hold live in registers.
-    macro_rules! tiled {
-        ($k:expr, $f:ident($($arg:expr),*)) => {
-            match (pad($k.n_in, &[4, 8, 12, MAX_IN]), out_tile($k.n_out)) {
-                (4, 2) => $f::<4, 2>($($arg),*),
-                (4, 4) => $f::<4, 4>($($arg),*),
-                (4, _) => $f::<4, MAX_OUT>($($arg),*),
-                (8, 2) => $f::<8, 2>($($arg),*),
-                (8, 4) => $f::<8, 4>($($arg),*),
-                (8, _) => $f::<8, MAX_OUT>($($arg),*),
-                (12, 2) => $f::<12, 2>($($arg),*),
-                (12, 4) => $f::<12, 4>($($arg),*),
-                (12, _) => $f::<12, MAX_OUT>($($arg),*),
-                (_, 2) => $f::<MAX_IN, 2>($($arg),*),
-                (_, 4) => $f::<MAX_IN, 4>($($arg),*),
-                (_, _) => $f::<MAX_IN, MAX_OUT>($($arg),*),
-            }
-        };
-    }
-
-    /// `dh ·` the activation's derivative at output `y` (libtorch's backward formulas, in terms of the output).
-    #[target_feature(enable = "avx512f")]
-    fn derivative(a: Activation, dh: __m512, y: __m512) -> __m512 {
-        let zero = _mm512_setzero_ps();
-        let one = _mm512_set1_ps(1.0);
-        match a {
-            Activation::Relu => _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, zero), dh),
-            Activation::LeakyRelu => {
-                let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(y, zero);
-                _mm512_mask_blend_ps(positive, _mm512_mul_ps(dh, _mm512_set1_ps(LEAKY_RELU_SLOPE)), dh)
-            }
-            Activation::Tanh => _mm512_mul_ps(dh, _mm512_sub_ps(one, _mm512_mul_ps(y, y))),
-            Activation::Sigmoid => _mm512_mul_ps(dh, _mm512_mul_ps(y, _mm512_sub_ps(one, y))),
-        }
-    }
-
-    /// Forward pass of a chunk's rows: hidden activations into `hid` (`[h / 16][BLOCK_ROWS][16]`), predictions into
-    /// `pred`.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn forward(
-        k: &ShallowKernel,
-        m: &Member,
-        data: &HostSplit,
-        rows: &[usize],
-        hid: &mut [f32],
-        pred: &mut [f32],
-    ) {
-        assert!(rows.len() <= CHUNK && pred.len() >= rows.len() * k.n_out);
-        assert!(hid.len() >= k.hidden.div_ceil(L) * BLOCK_ROWS * L);
-        // SAFETY: the sizes are checked above and the tiles hold the shapes.
-        unsafe { tiled!(k, forward_tiled(k, m, data, rows, hid, pred)) }
-    }
-
-    /// The first layer runs hidden units outer and rows inner, so that a block of its weights stays in registers
-    /// for every row; the second runs rows outer, three at a time, with their output sums in registers.
-    #[target_feature(enable = "avx512f")]
-    unsafe fn forward_tiled<const N: usize, const O: usize>(
-        k: &ShallowKernel,
-        m: &Member,
-        data: &HostSplit,
-        rows: &[usize],
-        hid: &mut [f32],
-        pred: &mut [f32],
-    ) {
-        let (n, h, o) = (k.n_in, k.hidden, k.n_out);
-        let blocks = h.div_ceil(L);
-        let xs = gather::<N>(&data.x, rows, n);
-        let count = rows.len();
-        // ReLU and leaky ReLU are applied in the loop; tanh and sigmoid (whose polynomials would evict the weights
-        // from registers) in a pass of their own.
-        let (zero, slope) = (_mm512_setzero_ps(), _mm512_set1_ps(LEAKY_RELU_SLOPE));
-        let inline = |v: __m512| match k.activation {
-            Activation::Relu => _mm512_max_ps(v, zero),
-            Activation::LeakyRelu => {
-                _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(v, zero), _mm512_mul_ps(v, slope), v)
-            }
-            Activation::Tanh | Activation::Sigmoid => v,
-        };
-        for block in 0..blocks {
-            let j = block * L;
-            let mask = lanes(j, h);
-            // SAFETY: masked lanes stay inside each row of `h` weights; `hid` holds `blocks` blocks of BLOCK_ROWS
-            // rows; weights exist for `i < n` only, the padded inputs are zero.
-            unsafe {
-                let b1 = _mm512_maskz_loadu_ps(mask, m.b1.as_ptr().add(j));
-                let mut w1 = [_mm512_setzero_ps(); N];
-                for (i, w) in w1.iter_mut().enumerate().take(n) {
-                    *w = _mm512_maskz_loadu_ps(mask, m.w1.as_ptr().add(i * h + j));
-                }
-                let out = hid.as_mut_ptr().add(block * BLOCK_ROWS * L);
-                // Four rows at a time: four independent chains of FMAs in flight.
-                let mut r = 0;
-                while r + 4 <= count {
-                    // One base pointer: the four rows' inputs sit at constant offsets from it.
-                    let x = xs.as_ptr().add(r) as *const f32;
-                    let mut a = [b1; 4];
-                    for (i, w) in w1.iter().enumerate() {
-                        for (q, a) in a.iter_mut().enumerate() {
-                            *a = _mm512_fmadd_ps(_mm512_set1_ps(*x.add(q * N + i)), *w, *a);
-                        }
-                    }
-                    for (q, a) in a.iter().enumerate() {
-                        _mm512_storeu_ps(out.add((r + q) * L), inline(*a));
-                    }
-                    r += 4;
-                }
-                for (r, x) in xs.iter().enumerate().skip(r) {
-                    let mut a = b1;
-                    for (w, &x) in w1.iter().zip(x) {
-                        a = _mm512_fmadd_ps(_mm512_set1_ps(x), *w, a);
-                    }
-                    _mm512_storeu_ps(out.add(r * L), inline(a));
-                }
-            }
-        }
-        if matches!(k.activation, Activation::Tanh | Activation::Sigmoid) {
-            let tanh = k.activation == Activation::Tanh;
-            for block in 0..blocks {
-                let at = block * BLOCK_ROWS * L;
-                for v in hid[at..at + count * L].chunks_exact_mut(L) {
-                    // SAFETY: each chunk holds L floats.
-                    unsafe {
-                        let x = _mm512_loadu_ps(v.as_ptr());
-                        let y = if tanh { vector_math::tanh(x) } else { vector_math::sigmoid(x) };
-                        _mm512_storeu_ps(v.as_mut_ptr(), y);
-                    }
-                }
-            }
-        }
-        // Three rows at a time: 3 · O sums, three rows' hidden blocks and one weight register stay within the 32
-        // registers, and each weight load serves three rows.
-        const R: usize = 3;
-        let mut r = 0;
-        while r < count {
-            let group = (count - r).min(R);
-            let mut sums = [[_mm512_setzero_ps(); O]; R];
-            for block in 0..blocks {
-                // SAFETY: `hid` holds `blocks` blocks of BLOCK_ROWS rows (a short group rereads its last row);
-                // `w2b` holds `blocks` blocks of O outputs (`Member`).
-                unsafe {
-                    let at = |q: usize| hid.as_ptr().add((block * BLOCK_ROWS + r + q.min(group - 1)) * L);
-                    let hs = [_mm512_loadu_ps(at(0)), _mm512_loadu_ps(at(1)), _mm512_loadu_ps(at(2))];
-                    for out in 0..O {
-                        let w = _mm512_loadu_ps(m.w2b.as_ptr().add((block * O + out) * L));
-                        for (sums, h) in sums.iter_mut().zip(&hs) {
-                            sums[out] = _mm512_fmadd_ps(*h, w, sums[out]);
-                        }
-                    }
-                }
-            }
-            for (q, sums) in sums.iter().enumerate().take(group) {
-                for (out, sum) in sums.iter().enumerate().take(o) {
-                    pred[(r + q) * o + out] = m.b2[out] + _mm512_reduce_add_ps(*sum);
-                }
-            }
-            r += group;
-        }
-    }
-
-    /// A chunk's partial gradient into `part`: `dW1 [in, h]`, `db1 [h]`, `dW2ᵀ [out, h]`, `db2 [out]`, from its
-    /// kept activations `hid` and the loss gradient `g` (`[rows, out]`).
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn backward(
-        k: &ShallowKernel,
-        m: &Member,
-        data: &HostSplit,
-        rows: &[usize],
-        hid: &[f32],
-        g: &[f32],
-        part: &mut [f32],
-    ) {
-        let (n, h, o) = (k.n_in, k.hidden, k.n_out);
-        assert!(rows.len() <= CHUNK && g.len() >= rows.len() * o);
-        assert!(part.len() == (n + 1 + o) * h + o && hid.len() >= h.div_ceil(L) * BLOCK_ROWS * L);
-        // SAFETY: the sizes are checked above and the tiles hold the shapes.
-        unsafe { tiled!(k, backward_tiled(k, m, data, rows, hid, g, part)) }
-    }
-
-    /// Hidden units outer, rows inner: a block of every weight gradient is accumulated in registers over all the
-    /// chunk's rows and written once.
-    #[target_feature(enable = "avx512f")]
-    unsafe fn backward_tiled<const N: usize, const O: usize>(
-        k: &ShallowKernel,
-        m: &Member,
-        data: &HostSplit,
-        rows: &[usize],
-        hid: &[f32],
-        g: &[f32],
-        part: &mut [f32],
-    ) {
-        let (n, h, o) = (k.n_in, k.hidden, k.n_out);
-        let xs = gather::<N>(&data.x, rows, n);
-        // The loss gradient padded to O outputs with zeros, so that the padded outputs add nothing.
-        let gs: Vec<[f32; O]> = g
-            .chunks(o)
-            .take(rows.len())
-            .map(|g| {
-                let mut v = [0.0; O];
-                v[..o].copy_from_slice(g);
-                v
-            })
-            .collect();
-        let (dw1, rest) = part.split_at_mut(n * h);
-        let (db1, rest) = rest.split_at_mut(h);
-        let (dw2t, db2) = rest.split_at_mut(o * h);
-        for (out, d) in db2.iter_mut().enumerate() {
-            *d = gs.iter().fold(0.0f32, |s, g| s + g[out]);
-        }
-        for block in 0..h.div_ceil(L) {
-            let j = block * L;
-            let mask = lanes(j, h);
-            // SAFETY: masked lanes stay inside each row of `h` floats; `w2b` holds `blocks` blocks of O outputs.
-            unsafe {
-                let mut w2 = [_mm512_setzero_ps(); O];
-                for (out, w) in w2.iter_mut().enumerate() {
-                    *w = _mm512_loadu_ps(m.w2b.as_ptr().add((block * O + out) * L));
-                }
-                let mut acc1 = [_mm512_setzero_ps(); N];
-                let mut acc2 = [_mm512_setzero_ps(); O];
-                let mut bias = _mm512_setzero_ps();
-                for (r, (x, g)) in xs.iter().zip(&gs).enumerate() {
-                    let y = _mm512_loadu_ps(hid.as_ptr().add((block * BLOCK_ROWS + r) * L));
-                    let mut dh = _mm512_setzero_ps();
-                    for ((w, a), &g) in w2.iter().zip(acc2.iter_mut()).zip(g) {
-                        let gk = _mm512_set1_ps(g);
-                        dh = _mm512_fmadd_ps(gk, *w, dh);
-                        *a = _mm512_fmadd_ps(gk, y, *a);
-                    }
-                    let dh = derivative(k.activation, dh, y);
-                    bias = _mm512_add_ps(bias, dh);
-                    for (a, &x) in acc1.iter_mut().zip(x) {
-                        *a = _mm512_fmadd_ps(_mm512_set1_ps(x), dh, *a);
-                    }
-                }
-                for (i, a) in acc1.iter().enumerate().take(n) {
-                    _mm512_mask_storeu_ps(dw1.as_mut_ptr().add(i * h + j), mask, *a);
-                }
-                for (out, a) in acc2.iter().enumerate().take(o) {
-                    _mm512_mask_storeu_ps(dw2t.as_mut_ptr().add(out * h + j), mask, *a);
-                }
-                _mm512_mask_storeu_ps(db1.as_mut_ptr().add(j), mask, bias);
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::model::loss::member_loss;
     use crate::rng::Rng;
-    use moldy_kernels::isa::testing::avx512_or_skip;
 
     const ACTIVATIONS: [Activation; 4] =
         [Activation::Relu, Activation::Tanh, Activation::Sigmoid, Activation::LeakyRelu];
@@ -735,10 +407,16 @@ mod tests {
         (a - b).abs().max().double_value(&[]) / scale
     }
 
-    /// Hidden width 37 leaves a masked tail block; 150 rows make a full and a partial chunk and a short row group.
+    /// Hidden width 37 leaves a partial tail block on every lane width; 150 rows make a full and a partial chunk
+    /// and a short row group. Every SIMD path this machine has runs, the portable one included.
     #[test]
-    fn gradients_and_losses_match_autograd_for_every_loss_and_activation() {
-        let Some(isa) = avx512_or_skip("shallow_kernel::gradients_and_losses_match_autograd") else { return };
+    fn gradients_and_losses_match_autograd_for_every_loss_and_activation_on_every_path() {
+        for isa in moldy_kernels::testing::paths("shallow_kernel::gradients_and_losses_match_autograd") {
+            gradients_and_losses_match_autograd(isa);
+        }
+    }
+
+    fn gradients_and_losses_match_autograd(isa: SimdPath) {
         let (n, h, o, e, rows) = (5usize, 37usize, 3usize, 2usize, 170usize);
         let mut rng = Rng::new(42);
         let x = Tensor::from_slice(&normal(rows * n, 1.0, &mut rng)).view([rows as i64, n as i64]);
@@ -754,7 +432,7 @@ mod tests {
         for activation in ACTIVATIONS {
             for loss in LOSSES {
                 for loss_weights in [None, Some(vec![1.0, 0.5, 2.0])] {
-                    let what = format!("{loss:?}/{activation:?}/weights {}", loss_weights.is_some());
+                    let what = format!("{isa} {loss:?}/{activation:?}/weights {}", loss_weights.is_some());
                     let spec = TrainSpec { activation, loss, loss_weights: loss_weights.clone(), ..Default::default() };
                     let net = network(&[n, h, o], activation, e, &mut rng);
                     let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
@@ -787,7 +465,12 @@ mod tests {
 
     #[test]
     fn inactive_and_diverged_members_get_zero_gradients_and_evaluate_matches_batched_losses() {
-        let Some(isa) = avx512_or_skip("shallow_kernel::inactive_and_diverged_members") else { return };
+        for isa in moldy_kernels::testing::paths("shallow_kernel::inactive_and_diverged_members") {
+            inactive_and_diverged_members(isa);
+        }
+    }
+
+    fn inactive_and_diverged_members(isa: SimdPath) {
         let (n, h, o, rows) = (4usize, 20usize, 2usize, 90usize);
         let mut rng = Rng::new(7);
         let x = Tensor::from_slice(&normal(rows * n, 1.0, &mut rng)).view([rows as i64, n as i64]);
@@ -824,7 +507,6 @@ mod tests {
 mod timing {
     use super::*;
     use crate::rng::Rng;
-    use moldy_kernels::isa::testing::avx512_or_skip;
 
     /// `cargo test --release timing -- --ignored --nocapture`: where an epoch's time goes (not a pass/fail test).
     #[test]
@@ -839,8 +521,7 @@ mod timing {
         let data = HostSplit::new(&x, &y);
         let spec = TrainSpec { loss: LossMetric::SmoothL1, ..Default::default() };
         let net = Network::new(&[n, h, o], Activation::Relu, 0.0, crate::spec::Init::XavierUniform, &[1], Device::Cpu);
-        let Some(isa) = avx512_or_skip("shallow_kernel::timing::epoch_parts") else { return };
-        let k = ShallowKernel::new(isa, &net.sizes, &spec);
+        let k = ShallowKernel::new(SimdPath::best(), &net.sizes, &spec);
         let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().zeros_like()).collect();
         let mut scratch = Scratch::default();
         let order: Vec<i64> = (0..rows as i64).collect();

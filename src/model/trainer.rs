@@ -14,7 +14,7 @@ use super::shallow_kernel::{self, HostSplit, Scratch, ShallowKernel};
 use crate::data::{Dataset, Normalizer, Split};
 use crate::rng::{streams, Rng};
 use crate::spec::TrainSpec;
-use moldy_kernels::isa::Avx512;
+use moldy_kernels::SimdPath;
 
 /// One epoch of one member.
 #[derive(Debug, Clone, PartialEq)]
@@ -202,7 +202,7 @@ fn train_in_groups(
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
     group: usize,
-    isa: Option<Avx512>,
+    isa: Option<SimdPath>,
     start: Option<&Network>,
 ) -> Result<Trained, ModelError> {
     if seeds.len() <= group {
@@ -247,7 +247,7 @@ fn train_group(
     rates: &[f64],
     device: Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
-    isa: Option<Avx512>,
+    isa: Option<SimdPath>,
     start: Option<&Network>,
 ) -> Result<Trained, ModelError> {
     if seeds.is_empty() {
@@ -488,7 +488,7 @@ fn keep_best(net: &Network, best_w: &mut [Tensor], best_b: &mut [Tensor], improv
 mod tests {
     use super::*;
     use crate::spec::{Activation, ExperimentSpec, LossMetric, OptimizerKind, SpecSource};
-    use moldy_kernels::isa::testing::{avx512_or_skip, skipped};
+    use moldy_kernels::isa::testing::skipped;
     use std::path::Path;
 
     fn dataset(samples: usize) -> Dataset {
@@ -604,16 +604,16 @@ mod tests {
         assert!(train_members(&d, &s, &[1, 2], &[1e-3], Device::Cpu, &mut no_stop, Engine::Auto).is_err());
     }
 
-    /// The engines this machine can train with: libtorch always, the shallow kernel where its token exists (a
-    /// loud skip of `test`'s kernel half elsewhere).
-    fn engines(test: &str) -> Vec<Option<Avx512>> {
-        let kernel = shallow_kernel::usable(&spec(1), Device::Cpu, 3, 2);
-        if kernel.is_none() && avx512_or_skip(test).is_some() {
-            // The CPU may run it, so only the switch can have turned it off.
-            assert_eq!(std::env::var("MOLDY_TRAIN_KERNEL").as_deref(), Ok("libtorch"), "the kernel refused the shape");
+    /// The engines this machine can train with: libtorch always, and the shallow kernel on every SIMD path this
+    /// machine has (the portable one included; a loud skip of `test`'s kernel half where the switch is off).
+    fn engines(test: &str) -> Vec<Option<SimdPath>> {
+        if std::env::var("MOLDY_TRAIN_KERNEL").as_deref() == Ok("libtorch") {
             skipped(test, "MOLDY_TRAIN_KERNEL=libtorch turns the kernel off");
+            return vec![None];
         }
-        std::iter::once(None).chain(kernel.map(Some)).collect()
+        let kernel = shallow_kernel::usable(&spec(1), Device::Cpu, 3, 2);
+        assert!(kernel.is_some() || SimdPath::best().name() == "portable", "the kernel refused the shape");
+        std::iter::once(None).chain(moldy_kernels::testing::paths(test).into_iter().map(Some)).collect()
     }
 
     #[test]
@@ -641,19 +641,23 @@ mod tests {
 
     #[test]
     fn the_shallow_kernel_trains_like_the_libtorch_path() {
-        let Some(&Some(isa)) = engines("trainer::the_shallow_kernel_trains_like_the_libtorch_path").get(1) else {
-            return;
-        };
         let d = dataset(500);
+        let engines = engines("trainer::the_shallow_kernel_trains_like_the_libtorch_path");
+        for isa in engines.into_iter().flatten() {
+            the_kernel_trains_like_libtorch(&d, isa);
+        }
+    }
+
+    fn the_kernel_trains_like_libtorch(d: &Dataset, isa: SimdPath) {
         for (loss, activation) in [(LossMetric::SmoothL1, Activation::Relu), (LossMetric::Cosine, Activation::Tanh)] {
             let s = TrainSpec { loss, activation, hidden_nodes: 40, ..spec(3) };
             let rates = [s.learning_rate; 2];
-            let a = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, Some(isa), None).unwrap();
-            let b = train_in_groups(&d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, None, None).unwrap();
+            let a = train_in_groups(d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, Some(isa), None).unwrap();
+            let b = train_in_groups(d, &s, &[3, 4], &rates, Device::Cpu, &mut no_stop, 2, None, None).unwrap();
             for k in 0..2 {
                 let (wa, wb) = (flat(&a.network, k), flat(&b.network, k));
                 let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-                assert!(worst < 1e-3, "{loss:?}/{activation:?} member {k}: weights differ by {worst}");
+                assert!(worst < 1e-3, "{isa} {loss:?}/{activation:?} member {k}: weights differ by {worst}");
                 for (ra, rb) in a.members[k as usize].curve.iter().zip(&b.members[k as usize].curve) {
                     let tol = 1e-4 * rb.val_loss.abs().max(1.0);
                     assert!((ra.val_loss - rb.val_loss).abs() < tol, "{ra:?} vs {rb:?}");

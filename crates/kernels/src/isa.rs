@@ -1,14 +1,14 @@
 //! Which optional instruction sets this process may use, as proof tokens.
 //!
-//! A token such as [`Avx512`] has no public constructor: [`Avx512::detect`] is the only way to get one, and it
-//! returns `None` unless the CPU has the feature *and* the cap allows it. A kernel that needs AVX-512 takes the
-//! token (or is built from one), so code that has not asked the CPU cannot reach the instructions: the SIGILL of
-//! a test that forced the kernel on an AVX2 machine is a type error now.
+//! A token such as [`Avx512Fp16`] has no public constructor: [`Avx512Fp16::detect`] is the only way to get one,
+//! and it returns `None` unless the CPU has the feature *and* the cap allows it; the SIMD paths of
+//! [`crate::path`] work the same way. So code that has not asked the CPU cannot reach the instructions: the SIGILL
+//! of a test that forced a kernel on an AVX2 machine is a type error.
 //!
 //! The cap is [`ENV`] (`MOLDY_ISA`): `portable`, `avx2`, `avx512` or `native` (the default, everything the CPU
 //! has). It lets a bigger CPU run the paths of a smaller one, which is how `make test` runs the kernel-selecting
-//! tests as an AVX2 machine would. `avx512` allows AVX-512F but not AVX512-FP16, so an FP16 machine can test the
-//! f32 kernels too.
+//! tests as an AVX2 machine would. `avx2` is the level of the 128- and 256-bit vector units, so on aarch64 it
+//! allows NEON. `avx512` allows AVX-512 but not AVX512-FP16, so an FP16 machine can test the f32 kernels too.
 
 use std::fmt;
 use std::io::Write;
@@ -22,9 +22,9 @@ pub const ENV: &str = "MOLDY_ISA";
 pub enum Level {
     /// No optional instruction set: the libtorch and plain Rust paths only.
     Portable,
-    /// Up to AVX2 and FMA.
+    /// Up to AVX2 and FMA (x86-64-v3), or NEON on aarch64.
     Avx2,
-    /// Up to AVX-512F (and the AVX-512 subsets the f32 kernels use), without AVX512-FP16.
+    /// Up to AVX-512 F, BW, CD, DQ and VL (x86-64-v4), without AVX512-FP16.
     Avx512,
     /// Everything the CPU has.
     Native,
@@ -83,10 +83,14 @@ pub fn cap() -> Level {
 /// The optional features this CPU has, as far as moldy's kernels care.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Cpu {
+    /// x86-64-v3: AVX2, FMA and their companions.
     pub avx2_fma: bool,
+    /// x86-64-v4: AVX-512 F, BW, CD, DQ and VL.
     pub avx512f: bool,
     /// AVX512-FP16 with the F, BW, DQ and VL subsets its kernels use, and F16C for packing.
     pub avx512fp16: bool,
+    /// aarch64 NEON (Advanced SIMD).
+    pub neon: bool,
 }
 
 impl Cpu {
@@ -95,18 +99,19 @@ impl Cpu {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::is_x86_feature_detected as has;
+            let v4 = pulp::x86::V4::is_available();
             Cpu {
-                avx2_fma: has!("avx2") && has!("fma"),
-                avx512f: has!("avx512f"),
-                avx512fp16: has!("avx512fp16")
-                    && has!("avx512f")
-                    && has!("avx512bw")
-                    && has!("avx512dq")
-                    && has!("avx512vl")
-                    && has!("f16c"),
+                avx2_fma: pulp::x86::V3::is_available(),
+                avx512f: v4,
+                avx512fp16: v4 && has!("avx512fp16") && has!("f16c"),
+                neon: false,
             }
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(target_arch = "aarch64")]
+        {
+            Cpu { neon: pulp::aarch64::Neon::is_available(), ..Cpu::default() }
+        }
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         {
             Cpu::default()
         }
@@ -118,12 +123,18 @@ impl Cpu {
             avx2_fma: self.avx2_fma && cap >= Level::Avx2,
             avx512f: self.avx512f && cap >= Level::Avx512,
             avx512fp16: self.avx512fp16 && cap >= Level::Native,
+            neon: self.neon && cap >= Level::Avx2,
         }
     }
 
     fn names(self) -> Vec<&'static str> {
         let mut names = Vec::new();
-        for (on, name) in [(self.avx2_fma, "avx2+fma"), (self.avx512f, "avx512f"), (self.avx512fp16, "avx512fp16")] {
+        for (on, name) in [
+            (self.avx2_fma, "avx2+fma"),
+            (self.avx512f, "avx512"),
+            (self.avx512fp16, "avx512fp16"),
+            (self.neon, "neon"),
+        ] {
             if on {
                 names.push(name);
             }
@@ -149,19 +160,6 @@ pub fn summary() -> String {
     }
 }
 
-/// Proof that this process may run AVX-512F instructions: only [`Avx512::detect`] makes one.
-#[derive(Clone, Copy, Debug)]
-pub struct Avx512 {
-    _proof: (),
-}
-
-impl Avx512 {
-    /// A token when the CPU has AVX-512F and the cap allows it.
-    pub fn detect() -> Option<Avx512> {
-        usable().avx512f.then_some(Avx512 { _proof: () })
-    }
-}
-
 /// Proof that this process may run AVX512-FP16 (with AVX-512 F, BW, DQ, VL and F16C): only
 /// [`Avx512Fp16::detect`] makes one.
 #[derive(Clone, Copy, Debug)]
@@ -173,11 +171,6 @@ impl Avx512Fp16 {
     /// A token when the CPU has AVX512-FP16 and its companions, and the cap is `native`.
     pub fn detect() -> Option<Avx512Fp16> {
         usable().avx512fp16.then_some(Avx512Fp16 { _proof: () })
-    }
-
-    /// FP16 implies AVX-512F.
-    pub fn avx512(self) -> Avx512 {
-        Avx512 { _proof: () }
     }
 }
 
@@ -209,15 +202,6 @@ pub mod testing {
         }
     }
 
-    /// The AVX-512 token, or a loud skip of `test` saying why there is none.
-    pub fn avx512_or_skip(test: &str) -> Option<Avx512> {
-        let token = Avx512::detect();
-        if token.is_none() {
-            skipped(test, &why_not(Cpu::detect().avx512f, "avx512f"));
-        }
-        token
-    }
-
     /// The AVX512-FP16 token, or a loud skip of `test` saying why there is none.
     pub fn avx512_fp16_or_skip(test: &str) -> Option<Avx512Fp16> {
         let token = Avx512Fp16::detect();
@@ -245,7 +229,7 @@ mod tests {
 
     #[test]
     fn a_cap_removes_exactly_the_features_above_it() {
-        let all = Cpu { avx2_fma: true, avx512f: true, avx512fp16: true };
+        let all = Cpu { avx2_fma: true, avx512f: true, avx512fp16: true, neon: false };
         assert_eq!(all.capped(Level::Native), all);
         assert_eq!(all.capped(Level::Avx512), Cpu { avx512fp16: false, ..all });
         assert_eq!(all.capped(Level::Avx2), Cpu { avx2_fma: true, ..Cpu::default() });
@@ -258,7 +242,6 @@ mod tests {
     #[test]
     fn tokens_exist_only_where_the_cpu_and_the_cap_allow() {
         let allowed = usable();
-        assert_eq!(Avx512::detect().is_some(), allowed.avx512f);
         assert_eq!(Avx512Fp16::detect().is_some(), allowed.avx512fp16);
         // What the cap allows is a subset of what the CPU has.
         let cpu = Cpu::detect();

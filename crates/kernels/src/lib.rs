@@ -1,7 +1,62 @@
-//! moldy's low-level CPU layer, free of libtorch so that it builds and tests alone and for other targets.
+//! moldy's CPU kernels, free of libtorch so that they build, test and benchmark alone and for other targets.
 //!
-//! Today it holds `isa`: which optional instruction sets this CPU may use, as tokens that only a runtime check can
-//! create. A hand-written kernel takes such a token, so no code path can reach AVX-512 instructions on a CPU that
-//! lacks them. The kernels themselves move here with the portable SIMD work (the issue "Fast on every CPU").
+//! - [`isa`]: which optional instruction sets this process may use (`MOLDY_ISA` caps them), as tokens.
+//! - [`path`]: the SIMD paths (AVX-512, AVX2 + FMA, NEON, portable) and the one dispatch onto them.
+//! - [`math`], [`shallow`], [`rollout`], [`peak`]: the kernels, each written once over the paths.
+//!
+//! Every kernel is constructed from a detected [`SimdPath`] (or the `Avx512Fp16` token), so none can run on a CPU that
+//! lacks its instructions. The only `unsafe` left is the fp16 rollout's intrinsics, which pulp does not cover.
 
 pub mod isa;
+pub mod math;
+pub mod path;
+pub mod peak;
+pub mod rollout;
+pub mod shallow;
+
+pub use path::SimdPath;
+
+/// A hidden layer's activation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    Relu,
+    /// Negative slope [`LEAKY_RELU_SLOPE`].
+    LeakyRelu,
+    Tanh,
+    Sigmoid,
+}
+
+/// Leaky ReLU's slope below zero (PyTorch's default).
+pub const LEAKY_RELU_SLOPE: f32 = 0.01;
+
+/// Test helpers: every path a test must cover, and a loud skip of those it cannot.
+pub mod testing {
+    use crate::isa::{cap, testing::skipped, Cpu, Level};
+    use crate::path::SimdPath;
+
+    /// Every path this process may run, for `test` to cover; each path of this architecture that is missing is
+    /// recorded as a skip (the CPU lacks it, or `MOLDY_ISA` leaves it out).
+    pub fn paths(test: &str) -> Vec<SimdPath> {
+        let all = SimdPath::all();
+        let has = |name: &str| all.iter().any(|p| p.name() == name);
+        let cpu = Cpu::detect();
+        let known: &[(&str, bool, Level)] = if cfg!(target_arch = "x86_64") {
+            &[("avx512", cpu.avx512f, Level::Avx512), ("avx2", cpu.avx2_fma, Level::Avx2)]
+        } else if cfg!(target_arch = "aarch64") {
+            &[("neon", cpu.neon, Level::Avx2)]
+        } else {
+            &[]
+        };
+        for &(name, on_cpu, level) in known {
+            if !has(name) {
+                let why = if on_cpu && cap() < level {
+                    format!("this CPU has {name}, but {}={} leaves it out", crate::isa::ENV, cap().name())
+                } else {
+                    format!("this CPU lacks {name}")
+                };
+                skipped(&format!("{test} [{name}]"), &why);
+            }
+        }
+        all
+    }
+}
