@@ -14,17 +14,7 @@ pub fn keep_freed_memory() {
         if user_set {
             return;
         }
-        // glibc's malloc.h parameter numbers.
-        const M_TRIM_THRESHOLD: i32 = -1;
-        const M_MMAP_THRESHOLD: i32 = -3;
-        extern "C" {
-            fn mallopt(param: i32, value: i32) -> i32;
-        }
-        // SAFETY: mallopt only changes the allocator's thresholds; any value is valid for these two.
-        unsafe {
-            mallopt(M_MMAP_THRESHOLD, 32 << 20);
-            mallopt(M_TRIM_THRESHOLD, i32::MAX);
-        }
+        moldy_kernels::sys::malloc_thresholds(32 << 20, i32::MAX);
     }
 }
 

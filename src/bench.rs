@@ -781,6 +781,6 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
         );
     }
     let _ = writeln!(s, "cpu: {}; cores {cores}, libtorch threads {}", cpu_name(), tch::get_num_threads());
-    let _ = writeln!(s, "kernel paths: {} (widest used); isa {}", paths(), moldy_kernels::isa::summary());
+    let _ = writeln!(s, "kernels: {}; paths here: {}", moldy_kernels::summary(), paths());
     Ok(s)
 }

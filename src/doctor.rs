@@ -36,7 +36,7 @@ impl DoctorReport {
             cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
             sqlite_version: rusqlite::version(),
             cpu_features: cpu_features(),
-            kernel_isa: moldy_kernels::isa::summary(),
+            kernel_isa: moldy_kernels::summary(),
         }
     }
 

@@ -307,9 +307,12 @@ fn moldy_isa_caps_the_kernels_and_an_unknown_level_is_bad_input() {
     let line = stdout.lines().find(|l| l.starts_with("kernels use")).unwrap_or_else(|| panic!("{stdout}"));
     assert!(!line.split('(').next().unwrap().contains("avx512"), "AVX-512 in use under MOLDY_ISA=avx2: {line}");
     assert!(line.contains("capped by MOLDY_ISA=avx2"), "{line}");
+    if moldy::kernels::isa::Cpu::detect().avx2_fma {
+        assert!(line.starts_with("kernels use    avx2 path; "), "{line}");
+    }
     let (code, stdout, stderr) = capped("portable");
     assert_eq!(code, Some(0), "{stderr}");
-    assert!(stdout.contains("kernels use    none (CPU has: "), "{stdout}");
+    assert!(stdout.contains("kernels use    portable path; none (CPU has: "), "{stdout}");
     let (code, stdout, stderr) = capped("avx3");
     assert_eq!(code, Some(2), "{stdout}{stderr}");
     assert!(stderr.contains("MOLDY_ISA=\"avx3\" names no instruction-set level"), "{stderr}");

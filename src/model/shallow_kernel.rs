@@ -97,7 +97,7 @@ impl ShallowKernel {
     }
 
     /// Every member's parameters in the kernel's layouts.
-    fn members(&self, net: &Network) -> Vec<Packed> {
+    fn members<'a>(&self, net: &'a Network) -> Vec<Packed<'a>> {
         let (n, h, o) = (self.n_in, self.hidden, self.n_out);
         let w1 = host(&net.weights[0]);
         let b1 = host(&net.biases[0]);

@@ -36,8 +36,7 @@ fn on_signal() {
         log("interrupted again: stopping now; the next `moldy run` redoes the jobs that were running");
         // `_exit`, not `exit`: the workers are still inside libtorch, whose static destructors `exit` would run
         // under them. SQLite's WAL keeps the database whole either way.
-        // SAFETY: `_exit` takes no pointers and never returns.
-        unsafe { libc::_exit(i32::from(EXIT_CODE)) }
+        moldy_kernels::sys::exit_now(i32::from(EXIT_CODE))
     }
 }
 

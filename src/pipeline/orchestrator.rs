@@ -143,7 +143,7 @@ pub fn new_run(spec: &ExperimentSpec, device: tch::Device) -> NewRun {
         device: crate::device::describe(device),
         host: crate::store::host_name(),
         cpu: Some(crate::doctor::cpu_description()),
-        kernels: Some(moldy_kernels::isa::summary()),
+        kernels: Some(moldy_kernels::summary()),
     }
 }
 

@@ -3,9 +3,10 @@
 //! - [`isa`]: which optional instruction sets this process may use (`MOLDY_ISA` caps them), as tokens.
 //! - [`path`]: the SIMD paths (AVX-512, AVX2 + FMA, NEON, portable) and the one dispatch onto them.
 //! - [`math`], [`shallow`], [`rollout`], [`peak`]: the kernels, each written once over the paths.
+//! - [`sys`]: the two C library calls moldy makes (malloc's thresholds, `_exit`), behind safe functions.
 //!
 //! Every kernel is constructed from a detected [`SimdPath`] (or the `Avx512Fp16` token), so none can run on a CPU that
-//! lacks its instructions. The only `unsafe` left is the fp16 rollout's intrinsics, which pulp does not cover.
+//! lacks its instructions. The `unsafe` left is the fp16 rollout's intrinsics, which pulp does not cover, and `sys`.
 
 pub mod isa;
 pub mod math;
@@ -13,6 +14,7 @@ pub mod path;
 pub mod peak;
 pub mod rollout;
 pub mod shallow;
+pub mod sys;
 
 pub use path::SimdPath;
 
@@ -24,6 +26,12 @@ pub enum Activation {
     LeakyRelu,
     Tanh,
     Sigmoid,
+}
+
+/// One line on the path the kernels run on and the features behind it, e.g. `avx512 path; avx2+fma avx512 (all
+/// this CPU has)`: for `moldy doctor`, the bench tables and each run's record.
+pub fn summary() -> String {
+    format!("{} path; {}", SimdPath::best(), isa::summary())
 }
 
 /// Leaky ReLU's slope below zero (PyTorch's default).

@@ -206,6 +206,61 @@ pub fn min_keep_nan<S: Lanes>(s: S, a: S::f32s, v: S::f32s) -> S::f32s {
     }
 }
 
+/// Floats between 64-byte boundaries: a cache line, and the widest register.
+const LINE: usize = 16;
+
+/// The part of `buffer` that starts on a 64-byte boundary, `len` floats long: a register's load or store there never
+/// splits across two cache lines (which halves a core's load rate). `buffer` needs `len + 15` floats.
+pub fn aligned_mut(buffer: &mut [f32], len: usize) -> &mut [f32] {
+    let start = buffer.as_ptr().align_offset(LINE * 4).min(LINE - 1);
+    &mut buffer[start..start + len]
+}
+
+/// [`aligned_mut`] for reading.
+pub fn aligned(buffer: &[f32], len: usize) -> &[f32] {
+    let start = buffer.as_ptr().align_offset(LINE * 4).min(LINE - 1);
+    &buffer[start..start + len]
+}
+
+/// Floats of a buffer that [`aligned`] can take `len` floats from.
+pub const fn aligned_len(len: usize) -> usize {
+    len + LINE - 1
+}
+
+/// An owned f32 buffer whose contents start on a 64-byte boundary.
+#[derive(Debug, Default)]
+pub struct Aligned {
+    buffer: Vec<f32>,
+    len: usize,
+}
+
+impl Aligned {
+    pub fn from_slice(values: &[f32]) -> Aligned {
+        let mut a = Aligned { buffer: vec![0.0; aligned_len(values.len())], len: values.len() };
+        aligned_mut(&mut a.buffer, a.len).copy_from_slice(values);
+        a
+    }
+
+    pub fn zeros(len: usize) -> Aligned {
+        Aligned { buffer: vec![0.0; aligned_len(len)], len }
+    }
+
+    pub fn as_slice(&self) -> &[f32] {
+        aligned(&self.buffer, self.len)
+    }
+
+    pub fn as_mut_slice(&mut self) -> &mut [f32] {
+        aligned_mut(&mut self.buffer, self.len)
+    }
+}
+
+impl Clone for Aligned {
+    /// A copy allocates anew, so it finds its own boundary.
+    fn clone(&self) -> Aligned {
+        Aligned::from_slice(self.as_slice())
+    }
+}
+
 /// The lanes of `v`.
 #[inline(always)]
 pub fn to_array<S: Lanes>(s: S, v: S::f32s) -> [f32; 16] {
@@ -239,5 +294,22 @@ mod tests {
         }
         let _ = usable;
         assert_eq!(SimdPath::best().name(), all[0].name());
+    }
+
+    #[test]
+    fn aligned_buffers_start_on_a_line_and_keep_their_values_when_cloned() {
+        for len in [0, 1, 17, 1000] {
+            let values: Vec<f32> = (0..len).map(|i| i as f32).collect();
+            let a = Aligned::from_slice(&values);
+            assert_eq!(a.as_slice(), &values[..]);
+            assert_eq!(a.as_slice().as_ptr() as usize % 64, 0);
+            let b = a.clone();
+            assert_eq!(b.as_slice(), &values[..]);
+            assert_eq!(b.as_slice().as_ptr() as usize % 64, 0);
+            let mut raw = vec![0.0f32; aligned_len(len) + 3];
+            for skip in 0..4 {
+                assert_eq!(aligned_mut(&mut raw[skip..], len).as_ptr() as usize % 64, 0);
+            }
+        }
     }
 }

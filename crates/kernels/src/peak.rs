@@ -5,33 +5,49 @@ use std::time::Instant;
 
 use crate::path::{fma, Kernel, Lanes, SimdPath};
 
-/// Independent FMA chains per thread: enough to hide the FMA latency on two ports (4 cycles × 2 ports), and
-/// within the 16 registers of AVX2.
-const CHAINS: usize = 12;
+/// Independent FMA chains per thread: more than the FMA latency times the FMA ports (4 cycles × 2), within the
+/// registers (16 of 32, 12 of 16 with room for the two operands).
+fn chains<S: Lanes>() -> usize {
+    if S::REGISTER_COUNT >= 32 {
+        16
+    } else {
+        12
+    }
+}
 
 struct Chains {
     iters: usize,
 }
 
 impl Kernel for Chains {
-    type Output = f32;
+    type Output = (f32, usize);
     #[inline(always)]
-    fn run<S: Lanes>(self, s: S) -> f32 {
-        let (a, b) = (s.splat_f32s(std::hint::black_box(0.999_999)), s.splat_f32s(std::hint::black_box(1e-7)));
-        let mut acc = [s.splat_f32s(1.0); CHAINS];
-        for _ in 0..self.iters {
-            for v in acc.iter_mut() {
-                *v = fma(s, *v, a, b);
-            }
+    fn run<S: Lanes>(self, s: S) -> (f32, usize) {
+        if chains::<S>() == 16 {
+            (run::<S, 16>(s, self.iters), 16)
+        } else {
+            (run::<S, 12>(s, self.iters), 12)
         }
-        acc.iter().map(|&v| s.reduce_sum_f32s(v)).sum()
     }
 }
 
-/// GFLOP/s of `path` on `threads` threads: each runs `CHAINS` chains of `iters` multiply-adds per lane, the best
-/// of `tries`.
+#[inline(always)]
+fn run<S: Lanes, const C: usize>(s: S, iters: usize) -> f32 {
+    let (a, b) = (s.splat_f32s(std::hint::black_box(0.999_999)), s.splat_f32s(std::hint::black_box(1e-7)));
+    let mut acc = [s.splat_f32s(1.0); C];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = fma(s, *v, a, b);
+        }
+    }
+    acc.iter().map(|&v| s.reduce_sum_f32s(v)).sum()
+}
+
+/// GFLOP/s of `path` on `threads` threads: each runs its chains of `iters` multiply-adds per lane, the best of
+/// `tries`.
 pub fn fma_peak(path: SimdPath, threads: usize, iters: usize, tries: usize) -> f64 {
-    let flop = (iters * CHAINS * path.lanes() * 2 * threads) as f64;
+    let chains = path.run(Chains { iters: 0 }).1;
+    let flop = (iters * chains * path.lanes() * 2 * threads) as f64;
     let best = (0..tries.max(1))
         .map(|_| {
             let t = Instant::now();

@@ -8,7 +8,7 @@
 //! horizon), their share of the first layer is computed once, not every step.
 
 use crate::isa::Avx512Fp16;
-use crate::path::{fma, from_array, max_keep_nan, min_keep_nan, to_array, Kernel, Lanes, SimdPath};
+use crate::path::{fma, from_array, max_keep_nan, min_keep_nan, to_array, Aligned, Kernel, Lanes, SimdPath};
 use crate::Activation;
 
 #[cfg(target_arch = "x86_64")]
@@ -485,11 +485,12 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
     let (wu, _) = m.wu.as_chunks::<U>();
     let (w2, _) = m.w2.as_chunks::<X>();
     // The first layer's bias plus its command part, per hidden unit: recomputed only when the commands change.
-    let mut fixed = vec![zero; k.widths[0]];
+    let mut fixed = Aligned::zeros(k.widths[0] * S::F32_LANES);
+    let (fixed, _) = S::as_mut_simd_f32s(fixed.as_mut_slice());
     // A deeper network's layer outputs, `[width][L candidates]` (a few KiB: they stay in L1).
     let widest =
         if m.middle.is_empty() { 0 } else { k.widths.iter().map(|w| w.next_multiple_of(UNIT_TILE)).max().unwrap_or(0) };
-    let mut layers = (vec![zero; widest], vec![zero; widest]);
+    let mut layers = (Aligned::zeros(widest * S::F32_LANES), Aligned::zeros(widest * S::F32_LANES));
     for t in 0..h {
         if t < b.u_steps {
             let inp = commands::<S, U>(s, k, m, b, 0, t);
@@ -510,12 +511,13 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
             // One hidden layer: each unit's output goes straight into the output sums. Four units side by side
             // where 32 registers hold them with the inputs and sums, two where there are 16.
             if S::REGISTER_COUNT >= 32 {
-                one_layer::<S, X, ACT, 4>(s, &fixed, wx, w2, &inp, &mut acc);
+                one_layer::<S, X, ACT, 4>(s, fixed, wx, w2, &inp, &mut acc);
             } else {
-                one_layer::<S, X, ACT, 2>(s, &fixed, wx, w2, &inp, &mut acc);
+                one_layer::<S, X, ACT, 2>(s, fixed, wx, w2, &inp, &mut acc);
             }
         } else {
-            let (cur, next) = (&mut layers.0, &mut layers.1);
+            let (mut cur, _) = S::as_mut_simd_f32s(layers.0.as_mut_slice());
+            let (mut next, _) = S::as_mut_simd_f32s(layers.1.as_mut_slice());
             let (fg, f1) = fixed.as_chunks::<4>();
             let (wg, w1) = wx[..fixed.len()].as_chunks::<4>();
             let (vg, v1) = cur[..fixed.len()].as_chunks_mut::<4>();
@@ -527,7 +529,7 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
             }
             for ((w, bias), io) in m.middle.iter().zip(k.widths.windows(2)) {
                 middle_layer::<S, ACT>(s, w, bias, &cur[..io[0]], next);
-                std::mem::swap(cur, next);
+                std::mem::swap(&mut cur, &mut next);
             }
             let last = k.widths[k.widths.len() - 1];
             for (v, wo) in cur[..last].iter().zip(w2) {

@@ -6,7 +6,7 @@
 //!
 //! The caller (moldy's trainer) owns the losses, the chunking and the summation order of the partial gradients.
 
-use crate::path::{fma, max_keep_nan, Kernel, Lanes, SimdPath};
+use crate::path::{aligned, aligned_len, aligned_mut, fma, max_keep_nan, Aligned, Kernel, Lanes, SimdPath};
 use crate::{Activation, LEAKY_RELU_SLOPE};
 
 /// Rows per chunk: the most one `forward` or `backward` call takes.
@@ -41,14 +41,16 @@ pub struct Shallow {
     activation: Activation,
 }
 
-/// One member's parameters in the kernel's layouts, by block of `L` hidden units (zero-padded):
-/// `w1 [blocks][n_in][L]`, `b1 [blocks][L]`, `w2 [blocks][out tile][L]`, and `b2 [n_out]`.
+/// One member's parameters as the kernel reads them: the first layer and the biases where they lie (`w1 [in,
+/// hidden]` row-major: a block of `L` hidden units of one input is contiguous), the second layer rearranged by
+/// block of hidden units, `w2 [blocks][out tile][L]`, zero-padded, so that a block's output weights sit at fixed
+/// offsets.
 #[derive(Clone, Debug)]
-pub struct Packed {
-    w1: Vec<f32>,
-    b1: Vec<f32>,
-    w2: Vec<f32>,
-    b2: Vec<f32>,
+pub struct Packed<'a> {
+    w1: &'a [f32],
+    b1: &'a [f32],
+    w2: Aligned,
+    b2: &'a [f32],
 }
 
 impl Shallow {
@@ -66,9 +68,10 @@ impl Shallow {
         self.hidden.div_ceil(self.lanes)
     }
 
-    /// Floats of one chunk's kept hidden activations (the `hid` of `forward` and `backward`).
+    /// Floats of one chunk's kept hidden activations (the `hid` of `forward` and `backward`), with room to start
+    /// them on a cache line.
     pub fn hidden_len(&self) -> usize {
-        self.blocks() * BLOCK_ROWS * self.lanes
+        aligned_len(self.blocks() * BLOCK_ROWS * self.lanes)
     }
 
     /// Floats of one partial gradient: `dW1 [in, hidden]`, `db1 [hidden]`, `dW2ᵀ [out, hidden]`, `db2 [out]`.
@@ -78,22 +81,21 @@ impl Shallow {
 
     /// One member's parameters, row-major as a `Linear` stack holds them: `w1 [in, hidden]`, `b1 [hidden]`,
     /// `w2 [hidden, out]`, `b2 [out]`.
-    pub fn pack(&self, w1: &[f32], b1: &[f32], w2: &[f32], b2: &[f32]) -> Packed {
+    pub fn pack<'a>(&self, w1: &'a [f32], b1: &'a [f32], w2: &[f32], b2: &'a [f32]) -> Packed<'a> {
         let (n, h, o, l) = (self.n_in, self.hidden, self.n_out, self.lanes);
         assert!(w1.len() == n * h && b1.len() == h && w2.len() == h * o && b2.len() == o, "shallow kernel: shapes");
-        let (blocks, t) = (self.blocks(), out_tile(o));
-        let (mut pw1, mut pb1, mut pw2) = (vec![0.0; blocks * n * l], vec![0.0; blocks * l], vec![0.0; blocks * t * l]);
-        for j in 0..h {
-            let (block, lane) = (j / l, j % l);
-            for i in 0..n {
-                pw1[(block * n + i) * l + lane] = w1[i * h + j];
-            }
-            pb1[block * l + lane] = b1[j];
-            for k in 0..o {
-                pw2[(block * t + k) * l + lane] = w2[j * o + k];
+        let t = out_tile(o);
+        let mut pw2 = Aligned::zeros(self.blocks() * t * l);
+        let packed = pw2.as_mut_slice();
+        for (block, rows) in w2.chunks(l * o).enumerate() {
+            let at = block * t * l;
+            for (lane, row) in rows.chunks_exact(o).enumerate() {
+                for (k, &w) in row.iter().enumerate() {
+                    packed[at + k * l + lane] = w;
+                }
             }
         }
-        Packed { w1: pw1, b1: pb1, w2: pw2, b2: b2.to_vec() }
+        Packed { w1, b1, w2: pw2, b2 }
     }
 
     /// Forward pass of up to `CHUNK` rows of `x` (`[rows, n_in]`, indexed by `rows`): hidden activations into
@@ -148,7 +150,7 @@ macro_rules! tiled {
 
 struct Forward<'a> {
     k: Shallow,
-    p: &'a Packed,
+    p: &'a Packed<'a>,
     x: &'a [f32],
     rows: &'a [usize],
     hid: &'a mut [f32],
@@ -181,18 +183,20 @@ fn inline_activation<S: Lanes>(s: S, a: Activation, v: S::f32s) -> S::f32s {
 #[inline(always)]
 fn forward_tiled<S: Lanes, const N: usize, const O: usize>(s: S, f: Forward) {
     let Forward { k, p, x, rows, hid, pred } = f;
-    let (n, o, l) = (k.n_in, k.n_out, S::F32_LANES);
+    let (n, h, l) = (k.n_in, k.hidden, S::F32_LANES);
     let blocks = k.blocks();
     let xs = gather::<N>(x, rows, n);
     let count = rows.len();
-    let (w1, _) = S::as_simd_f32s(&p.w1);
-    let (b1, _) = S::as_simd_f32s(&p.b1);
-    let (hid, _) = S::as_mut_simd_f32s(&mut hid[..blocks * BLOCK_ROWS * l]);
+    let (hid, _) = S::as_mut_simd_f32s(aligned_mut(hid, blocks * BLOCK_ROWS * l));
     let zero = s.splat_f32s(0.0);
     for block in 0..blocks {
-        let bias = b1[block];
+        // The last block's lanes past `h` load zeros: their units compute nothing the output layer reads.
+        let (j, width) = (block * l, l.min(h - block * l));
+        let bias = s.partial_load_f32s(&p.b1[j..j + width]);
         let mut w = [zero; N];
-        w[..n].copy_from_slice(&w1[block * n..(block + 1) * n]);
+        for (i, w) in w.iter_mut().enumerate().take(n) {
+            *w = s.partial_load_f32s(&p.w1[i * h + j..i * h + j + width]);
+        }
         let out = &mut hid[block * BLOCK_ROWS..block * BLOCK_ROWS + count];
         let (quads, rest) = xs.as_chunks::<4>();
         let (out_quads, out_rest) = out.as_chunks_mut::<4>();
@@ -232,20 +236,19 @@ fn forward_tiled<S: Lanes, const N: usize, const O: usize>(s: S, f: Forward) {
     } else {
         output_layer::<S, O, 1>(s, k, p, hid, count, pred);
     }
-    let _ = o;
 }
 
 #[inline(always)]
 fn output_layer<S: Lanes, const O: usize, const R: usize>(
     s: S,
     k: Shallow,
-    p: &Packed,
+    p: &Packed<'_>,
     hid: &[S::f32s],
     count: usize,
     pred: &mut [f32],
 ) {
     let o = k.n_out;
-    let (w2, _) = S::as_simd_f32s(&p.w2);
+    let (w2, _) = S::as_simd_f32s(p.w2.as_slice());
     let zero = s.splat_f32s(0.0);
     let mut r = 0;
     while r < count {
@@ -272,7 +275,7 @@ fn output_layer<S: Lanes, const O: usize, const R: usize>(
 
 struct Backward<'a> {
     k: Shallow,
-    p: &'a Packed,
+    p: &'a Packed<'a>,
     x: &'a [f32],
     rows: &'a [usize],
     hid: &'a [f32],
@@ -321,8 +324,8 @@ fn backward_tiled<S: Lanes, const N: usize, const O: usize>(s: S, b: Backward) {
             v
         })
         .collect();
-    let (hid, _) = S::as_simd_f32s(&hid[..k.blocks() * BLOCK_ROWS * l]);
-    let (w2, _) = S::as_simd_f32s(&p.w2);
+    let (hid, _) = S::as_simd_f32s(aligned(hid, k.blocks() * BLOCK_ROWS * l));
+    let (w2, _) = S::as_simd_f32s(p.w2.as_slice());
     let (dw1, rest) = part.split_at_mut(n * h);
     let (db1, rest) = rest.split_at_mut(h);
     let (dw2t, db2) = rest.split_at_mut(o * h);
