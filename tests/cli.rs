@@ -926,8 +926,7 @@ fn interrupt_at(dir: &Path, args: &[&str], when: impl Fn(&str) -> bool) -> (std:
     for line in stderr.lines() {
         let line = line.unwrap();
         if !sent && when(&line) {
-            // SAFETY: a plain syscall on our own child's pid.
-            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+            send_signal(child.id(), "INT");
             sent = true;
         }
         lines.push(line);
@@ -954,14 +953,13 @@ fn kill_at(dir: &Path, args: &[&str], nth: usize) -> Option<bool> {
         let Ok(line) = line else { break };
         starts += usize::from(is_job_start(&line));
         if starts == nth {
-            // SAFETY: a plain syscall on our own child's pid; it has not been waited for, so the pid is still its.
-            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGKILL) }, 0);
+            send_signal(child.id(), "KILL");
             break;
         }
     }
     let status = child.wait().unwrap();
     match (status.signal(), status.code()) {
-        (Some(libc::SIGKILL), _) => Some(true),
+        (Some(SIGKILL), _) => Some(true),
         (None, Some(0)) if starts < nth => Some(false),
         _ => None,
     }
@@ -2052,8 +2050,7 @@ fn sigterm_stops_live_control_like_the_watchdog() {
     }
     // Past the start's hold, well before the 20 s of control end.
     std::thread::sleep(seconds(1.5));
-    // SAFETY: a plain syscall on our own child's pid, not yet waited for.
-    assert_eq!(unsafe { libc::kill(live.0.id() as i32, libc::SIGTERM) }, 0);
+    send_signal(live.0.id(), "TERM");
     assert_eq!(live.wait_for(seconds(10.0)), Some(1), "{}", log());
     let text = log();
     let stopped = line_starting(&text, "STOPPED at period ");
@@ -2093,4 +2090,13 @@ fn a_live_schedule_session_is_written_to_out_only() {
     assert_eq!(command[0].v.len(), 26);
     assert_eq!(command[0].v[..10], [0.2; 10]);
     assert_eq!(command[0].v[10..], [-0.2; 16]);
+}
+
+/// SIGKILL's number, as `ExitStatusExt::signal` reports it.
+const SIGKILL: i32 = 9;
+
+/// Sends signal `name` (`INT`, `TERM`, `KILL`) to process `pid` with the system's `kill`.
+fn send_signal(pid: u32, name: &str) {
+    let status = Command::new("kill").args(["-s", name, &pid.to_string()]).status().expect("kill runs");
+    assert!(status.success(), "kill -s {name} {pid}: {status}");
 }
