@@ -33,23 +33,8 @@ fn time_runs(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
 /// thread runs independent FMA chains of that path (enough of them to hide the FMA latency) for about as long as
 /// a training epoch, the best of five tries.
 fn fma_peak(threads: usize) -> f64 {
-    let path = moldy_kernels::SimdPath::best();
-    // About 0.1 s per try whatever the register width.
-    let iters = 640_000_000 / (path.lanes() * 12);
-    moldy_kernels::peak::fma_peak(path, threads, iters, 5)
-}
-
-/// The CPU's model name, as the kernel reports it.
-fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|info| {
-            info.lines()
-                .find(|l| l.starts_with("model name") || l.starts_with("Model"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, v)| v.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+    // About 0.1 s per try: 640 M FMA instructions whatever the register width.
+    moldy_kernels::peak::fma_peak(moldy_kernels::SimdPath::best(), threads, 40_000_000, 5)
 }
 
 /// "p % of the peak" for a rate, or nothing when the peak is unknown.
@@ -250,7 +235,8 @@ fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
             format!("train: one model, one epoch ({engine})"),
             lone,
             format!(
-                "target ≥ 2.5× libtorch on AVX2; {:.2}× libtorch's speed; {:.1} GFLOP/s{}",
+                "{}{:.2}× libtorch's speed; {:.1} GFLOP/s{}",
+                if engine.starts_with("avx2") { "target ≥ 2.5× libtorch; " } else { "" },
                 libtorch / lone,
                 gflops(lone, 1),
                 of_peak(gflops(lone, 1), peak)
@@ -346,8 +332,8 @@ fn grub_model(train: &crate::spec::TrainSpec) -> crate::model::LearnedModel {
 
 /// NEMPC at the paper's settings (P = 1000, 500 parents, 200 strangers, H = 50, K = 1, tournament 5) on the grub
 /// with a 12 → 1024 → 8 ReLU model: ms per control step for the libtorch path (fp32 and bf16) and the fused CPU
-/// kernel, trials in lock-step against as many lone trials, and what bf16 costs in accuracy. MoLDy's own Python
-/// NEMPC is not measured here (`bench/anchor_nempc.py` times it on the same machine).
+/// kernel, trials in lock-step against as many lone trials, and what bf16 costs in accuracy. Every row is measured
+/// in this run; MoLDy's own Python NEMPC is not measured here.
 fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     use crate::control::{LearnedRollout, Nempc, Reference, RolloutKernel, RolloutModel};
     use crate::model::LearnedModel;
@@ -475,7 +461,8 @@ fn nempc(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
             format!("nempc: fused fp32, 1 trial ({fused_path})"),
             (fused, fused_min),
             format!(
-                "target ≥ 4× libtorch on AVX2; {:.2}× libtorch's speed; {:.1} GFLOP/s nominal, {:.1} computed{}",
+                "{}{:.2}× libtorch's speed; {:.1} GFLOP/s nominal, {:.1} computed{}",
+                if fused_path == "avx2" { "target ≥ 4× libtorch; " } else { "" },
                 lib / fused,
                 gflops(fused, 1),
                 done * gflops(fused, 1),
@@ -780,7 +767,12 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
             m.note
         );
     }
-    let _ = writeln!(s, "cpu: {}; cores {cores}, libtorch threads {}", cpu_name(), tch::get_num_threads());
+    let _ = writeln!(
+        s,
+        "cpu: {}; cores {cores}, libtorch threads {}",
+        crate::doctor::cpu_description(),
+        tch::get_num_threads()
+    );
     let _ = writeln!(s, "kernels: {}; paths here: {}", moldy_kernels::summary(), paths());
     Ok(s)
 }

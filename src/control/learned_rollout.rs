@@ -14,9 +14,9 @@ use crate::spec::{Activation, RolloutPrecision, Target};
 /// How the rollout is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RolloutKernel {
-    /// The fused CPU kernel when it applies (CPU device, a SIMD path — AVX-512, AVX2 + FMA or NEON; AVX512-FP16
-    /// for `RolloutPrecision::F16` —, at most 8 states and 8 commands, one hidden layer or, in fp32, more whose matrices between them fit the
-    /// kernel's cache budget), libtorch otherwise.
+    /// The fused CPU kernel when it applies (CPU device; a SIMD path — AVX-512, AVX2 + FMA or NEON — or
+    /// AVX512-FP16 for `RolloutPrecision::F16`; at most 8 states and 8 commands; one hidden layer or, in fp32,
+    /// more whose matrices between them fit the kernel's cache budget), libtorch otherwise.
     Auto,
     /// Always libtorch, one batched forward pass per horizon step.
     Libtorch,

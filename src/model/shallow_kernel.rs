@@ -1,8 +1,9 @@
-//! `ShallowKernel`: forward and backward of one-hidden-layer networks written out by hand for the CPU, so that a
-//! chunk's hidden activations stay in the core's cache and the weights in registers, instead of streaming the
-//! batch's `[B, hidden]` tensors through memory once per libtorch op. It computes the same gradients as autograd
-//! over `Network::forward` and `member_loss` (tested against them); the optimizers, schedules and bookkeeping stay
-//! shared with the libtorch path.
+//! `ShallowKernel`: training of one-hidden-layer networks on the CPU through `moldy_kernels::shallow`, whose
+//! hand-written forward and backward keep a chunk's hidden activations in the core's cache and the weights in
+//! registers, instead of streaming the batch's `[B, hidden]` tensors through memory once per libtorch op. This file
+//! drives it from the network's tensors and adds the losses; it computes the same gradients as autograd over
+//! `Network::forward` and `member_loss` (tested against them on every path); the optimizers, schedules and
+//! bookkeeping stay shared with the libtorch path.
 //!
 //! Rows are processed in fixed chunks whose partial gradients are summed in chunk order, so results do not depend
 //! on how many threads run the chunks.
@@ -24,8 +25,9 @@ pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -
     let choice = std::env::var("MOLDY_TRAIN_KERNEL").unwrap_or_default();
     let shape = device == Device::Cpu
         && spec.extra_hidden_layers == 0
-        && inputs <= MAX_IN
-        && outputs <= MAX_OUT
+        && spec.hidden_nodes > 0
+        && (1..=MAX_IN).contains(&inputs)
+        && (1..=MAX_OUT).contains(&outputs)
         && spec.dropout == 0.0
         && choice != "libtorch";
     let path = SimdPath::best();

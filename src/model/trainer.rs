@@ -102,7 +102,7 @@ pub fn train(
 /// What computes a training step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Engine {
-    /// The CPU kernel where it applies (one hidden layer, no dropout, AVX-512), else libtorch.
+    /// The CPU kernel where it applies (one hidden layer, no dropout, a SIMD path), else libtorch.
     Auto,
     /// libtorch with autograd, always (the baseline the benchmark compares with).
     Libtorch,

@@ -1,6 +1,6 @@
 //! tanh and the logistic sigmoid for the kernels, on a shared e^x: libm's scalar calls cost several times the layer
-//! they follow. Both are within 3 units in the last place of the exact value on every path, keep NaN (a diverging
-//! model must still be seen to diverge) and saturate cleanly.
+//! they follow. On every path both are within 3 units in the last place of the exact value (sigmoid for x > −80;
+//! below it returns about 1e-35), keep NaN (a diverging model must still be seen to diverge) and saturate cleanly.
 
 use crate::path::{fma, max_keep_nan, min_keep_nan, Kernel, Lanes, SimdPath};
 

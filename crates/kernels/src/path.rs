@@ -212,13 +212,19 @@ const LINE: usize = 16;
 /// The part of `buffer` that starts on a 64-byte boundary, `len` floats long: a register's load or store there never
 /// splits across two cache lines (which halves a core's load rate). `buffer` needs `len + 15` floats.
 pub fn aligned_mut(buffer: &mut [f32], len: usize) -> &mut [f32] {
-    let start = buffer.as_ptr().align_offset(LINE * 4).min(LINE - 1);
+    let start = start(buffer, len);
     &mut buffer[start..start + len]
+}
+
+/// Where [`aligned`] starts in `buffer`: the first 64-byte boundary, or as near as a short buffer allows (then
+/// the slice is unaligned, never out of bounds).
+fn start(buffer: &[f32], len: usize) -> usize {
+    buffer.as_ptr().align_offset(LINE * 4).min(LINE - 1).min(buffer.len().saturating_sub(len))
 }
 
 /// [`aligned_mut`] for reading.
 pub fn aligned(buffer: &[f32], len: usize) -> &[f32] {
-    let start = buffer.as_ptr().align_offset(LINE * 4).min(LINE - 1);
+    let start = start(buffer, len);
     &buffer[start..start + len]
 }
 
@@ -228,7 +234,7 @@ pub const fn aligned_len(len: usize) -> usize {
 }
 
 /// An owned f32 buffer whose contents start on a 64-byte boundary.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Aligned {
     buffer: Vec<f32>,
     len: usize,
@@ -261,18 +267,18 @@ impl Clone for Aligned {
     }
 }
 
-/// The lanes of `v`.
+/// The lanes of `v` (a plain store: pulp's partial stores dispatch on the length at run time).
 #[inline(always)]
-pub fn to_array<S: Lanes>(s: S, v: S::f32s) -> [f32; 16] {
+pub fn to_array<S: Lanes>(_: S, v: S::f32s) -> [f32; 16] {
     let mut out = [0.0f32; 16];
-    s.partial_store_f32s(&mut out[..S::F32_LANES], v);
+    S::as_mut_simd_f32s(&mut out[..S::F32_LANES]).0[0] = v;
     out
 }
 
-/// A register from the first lanes of `values` (at most 16).
+/// A register from the first lanes of `values` (at most 16), by a plain load.
 #[inline(always)]
-pub fn from_array<S: Lanes>(s: S, values: &[f32; 16]) -> S::f32s {
-    s.partial_load_f32s(&values[..S::F32_LANES])
+pub fn from_array<S: Lanes>(_: S, values: &[f32; 16]) -> S::f32s {
+    S::as_simd_f32s(&values[..S::F32_LANES]).0[0]
 }
 
 #[cfg(test)]
@@ -292,8 +298,44 @@ mod tests {
             assert_eq!(all.iter().any(|p| p.name() == "avx512"), usable.avx512f, "{all:?}");
             assert_eq!(all.iter().any(|p| p.name() == "avx2"), usable.avx2_fma, "{all:?}");
         }
+        #[cfg(target_arch = "aarch64")]
+        assert_eq!(all.iter().any(|p| p.name() == "neon"), usable.neon, "{all:?}");
         let _ = usable;
         assert_eq!(SimdPath::best().name(), all[0].name());
+    }
+
+    struct Extremes<'a>(&'a mut Vec<[f32; 4]>);
+
+    impl Kernel for Extremes<'_> {
+        type Output = ();
+        fn run<S: Lanes>(self, s: S) {
+            let (nan, one) = (s.splat_f32s(f32::NAN), s.splat_f32s(1.0));
+            let lane0 = |v: S::f32s| to_array(s, v)[0];
+            self.0.push([
+                lane0(max_keep_nan(s, one, nan)),
+                lane0(min_keep_nan(s, one, nan)),
+                lane0(max_keep_nan(s, one, s.splat_f32s(2.0))),
+                lane0(min_keep_nan(s, one, s.splat_f32s(2.0))),
+            ]);
+        }
+    }
+
+    #[test]
+    fn max_and_min_keep_a_nan_value_and_order_numbers_on_every_path() {
+        for path in crate::testing::paths("path::max_and_min_keep_a_nan_value") {
+            let mut got = Vec::new();
+            path.run(Extremes(&mut got));
+            let [max_nan, min_nan, max, min] = got[0];
+            assert!(max_nan.is_nan() && min_nan.is_nan(), "{path}: {:?}", got[0]);
+            assert_eq!((max, min), (2.0, 1.0), "{path}");
+        }
+    }
+
+    #[test]
+    fn a_short_or_empty_buffer_gives_a_slice_not_a_panic() {
+        assert!(aligned(&[], 0).is_empty());
+        assert_eq!(aligned(&[1.0, 2.0], 2), &[1.0, 2.0]);
+        assert!(Aligned::zeros(0).as_slice().is_empty());
     }
 
     #[test]

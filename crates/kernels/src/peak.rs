@@ -67,21 +67,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_wider_path_has_the_higher_measured_peak() {
-        // Not a timing target: a register of 2× the lanes doing at least 1.2× the work per second is what makes
-        // the widest path the right default on a real CPU (under qemu, nothing can be said of time).
-        if std::env::var_os("MOLDY_EMULATED").is_some() {
-            crate::isa::testing::skipped("peak::a_wider_path_has_the_higher_measured_peak", "emulated CPU");
-            return;
-        }
-        let paths = crate::testing::paths("peak::a_wider_path_has_the_higher_measured_peak");
-        let peaks: Vec<(SimdPath, f64)> = paths.iter().map(|&p| (p, fma_peak(p, 1, 2_000_000, 3))).collect();
-        for w in peaks.windows(2) {
-            let ((wide, a), (narrow, b)) = (w[0], w[1]);
-            if wide.lanes() > narrow.lanes() && narrow.name() != "portable" {
-                assert!(a > 1.2 * b, "{wide} {a:.1} GFLOP/s against {narrow} {b:.1}");
-            }
-            assert!(a > 0.0 && b > 0.0);
+    fn every_path_measures_a_finite_positive_peak_and_its_chains_compute_the_recurrence() {
+        // No speed is asserted (speed targets live in `moldy bench`): the chains must run, and compute
+        // v ← 0.999999 v + 1e-7 from 1, whose value after n steps has a closed form.
+        for path in crate::testing::paths("peak::every_path_measures_a_finite_positive_peak") {
+            let peak = fma_peak(path, 1, 20_000, 1);
+            assert!(peak.is_finite() && peak > 0.0, "{path}: {peak}");
+            let (sum, chains) = path.run(Chains { iters: 1000 });
+            let (a, b) = (0.999_999f64, 1e-7f64);
+            let fixed = b / (1.0 - a);
+            let one = fixed + (1.0 - fixed) * a.powi(1000);
+            let want = one * (chains * path.lanes()) as f64;
+            assert!((sum as f64 - want).abs() < 1e-3 * want, "{path}: {sum} against {want}");
         }
     }
 }

@@ -137,6 +137,9 @@ impl FusedMlp {
     /// Packs the parameters; `None` when the shapes or hidden layers are not ones it takes.
     pub fn new(parts: FusedParts) -> Option<Self> {
         let (nx, nu, widths) = (parts.nx, parts.nu, &parts.widths);
+        let e = parts.layers.len();
+        assert!(parts.normalization.len() == e && parts.middle.len() == e, "fused rollout: one entry per member");
+        assert!(parts.middle.iter().all(|m| m.len() + 1 == widths.len()), "fused rollout: hidden layers");
         let (hidden, last) = (*widths.first()?, *widths.last()?);
         let isa = match parts.precision {
             Precision::F32(path) => Isa::F32(path),
@@ -449,8 +452,10 @@ fn middle_layer<S: Lanes, const ACT: u8>(s: S, w: &[f32], bias: &[f32], prev: &[
         for (a, &b) in acc.iter_mut().zip(&bias[j..j + UNIT_TILE]) {
             *a = s.splat_f32s(b);
         }
-        for (v, row) in prev.iter().zip(w.chunks_exact(padded)) {
-            let row: &[f32; UNIT_TILE] = row[j..j + UNIT_TILE].try_into().expect("a whole unit tile");
+        // Row i's tile is tile `i · padded / UNIT_TILE + j / UNIT_TILE` of the matrix as whole tiles.
+        let (tiles, _) = w.as_chunks::<UNIT_TILE>();
+        let per_row = padded / UNIT_TILE;
+        for (v, row) in prev.iter().zip(tiles.iter().skip(j / UNIT_TILE).step_by(per_row)) {
             for (a, &wq) in acc.iter_mut().zip(row) {
                 *a = fma(s, *v, s.splat_f32s(wq), *a);
             }
@@ -509,7 +514,8 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
         let mut acc = [zero; X];
         if m.middle.is_empty() {
             // One hidden layer: each unit's output goes straight into the output sums. Four units side by side
-            // where 32 registers hold them with the inputs and sums, two where there are 16.
+            // where 32 registers hold them with the inputs and sums; two where there are 16 (which spills a few,
+            // fewer than four would).
             if S::REGISTER_COUNT >= 32 {
                 one_layer::<S, X, ACT, 4>(s, fixed, wx, w2, &inp, &mut acc);
             } else {

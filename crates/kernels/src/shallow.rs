@@ -47,6 +47,8 @@ pub struct Shallow {
 /// offsets.
 #[derive(Clone, Debug)]
 pub struct Packed<'a> {
+    /// The lane count of the path it was packed for.
+    lanes: usize,
     w1: &'a [f32],
     b1: &'a [f32],
     w2: Aligned,
@@ -95,13 +97,15 @@ impl Shallow {
                 }
             }
         }
-        Packed { w1, b1, w2: pw2, b2 }
+        Packed { lanes: l, w1, b1, w2: pw2, b2 }
     }
 
     /// Forward pass of up to `CHUNK` rows of `x` (`[rows, n_in]`, indexed by `rows`): hidden activations into
-    /// `hid` (`hidden_len` floats, kept for `backward`), predictions into `pred` (`[rows.len(), n_out]`).
+    /// `hid` (`hidden_len` floats, kept for `backward`), predictions into `pred` (`[rows.len(), n_out]`). The
+    /// activations start at the first cache line of `hid`: `backward` must get the same buffer, not a copy.
     pub fn forward(&self, p: &Packed, x: &[f32], rows: &[usize], hid: &mut [f32], pred: &mut [f32]) {
         assert!(rows.len() <= CHUNK && pred.len() >= rows.len() * self.n_out && hid.len() >= self.hidden_len());
+        assert_eq!(p.lanes, self.lanes, "shallow kernel: parameters packed for another path");
         assert!(rows.iter().all(|&r| (r + 1) * self.n_in <= x.len()), "shallow kernel: a row outside x");
         self.path.run(Forward { k: *self, p, x, rows, hid, pred })
     }
@@ -111,6 +115,7 @@ impl Shallow {
     pub fn backward(&self, p: &Packed, x: &[f32], rows: &[usize], hid: &[f32], g: &[f32], part: &mut [f32]) {
         assert!(rows.len() <= CHUNK && g.len() >= rows.len() * self.n_out && hid.len() >= self.hidden_len());
         assert!(part.len() == self.grad_len(), "shallow kernel: gradient length");
+        assert_eq!(p.lanes, self.lanes, "shallow kernel: parameters packed for another path");
         assert!(rows.iter().all(|&r| (r + 1) * self.n_in <= x.len()), "shallow kernel: a row outside x");
         self.path.run(Backward { k: *self, p, x, rows, hid, g, part })
     }
@@ -256,7 +261,10 @@ fn output_layer<S: Lanes, const O: usize, const R: usize>(
         let mut sums = [[zero; O]; R];
         for block in 0..k.blocks() {
             // A short group rereads its last row; its sums are dropped.
-            let hs: [S::f32s; R] = std::array::from_fn(|q| hid[block * BLOCK_ROWS + r + q.min(group - 1)]);
+            let mut hs = [zero; R];
+            for (q, h) in hs.iter_mut().enumerate() {
+                *h = hid[block * BLOCK_ROWS + r + q.min(group - 1)];
+            }
             let w = &w2[block * O..(block + 1) * O];
             for (out, w) in w.iter().enumerate() {
                 for (sums, h) in sums.iter_mut().zip(&hs) {
@@ -307,8 +315,9 @@ fn derivative<S: Lanes>(s: S, a: Activation, dh: S::f32s, y: S::f32s) -> S::f32s
 }
 
 /// Hidden units outer, rows inner: a block of every weight gradient is accumulated in registers over all the
-/// chunk's rows and written once. With 32 registers one pass over the rows holds every accumulator; with 16 the
-/// same sums run in three passes (the hidden gradient, then dW2, then dW1 and db1), each within the registers.
+/// chunk's rows and written once. With 32 registers one pass over the rows holds every accumulator (up to 12
+/// inputs and 8 outputs: the paper's shape); with 16 the same sums run in three passes (the hidden gradient, then
+/// dW2, then dW1 and db1), each within the registers up to 12 inputs.
 #[inline(always)]
 fn backward_tiled<S: Lanes, const N: usize, const O: usize>(s: S, b: Backward) {
     let Backward { k, p, x, rows, hid, g, part } = b;

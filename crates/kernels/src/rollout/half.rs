@@ -88,7 +88,8 @@ fn splat(bits: u16) -> __m512h {
 }
 
 /// The f32 activation, through pulp's AVX-512 path (`__m512` and its f32x16 are the same 64 bytes).
-#[target_feature(enable = "avx512f")]
+#[inline]
+#[target_feature(enable = "avx512fp16,avx512f,avx512bw,avx512dq,avx512vl")]
 fn f32_activate<const ACT: u8>(s: V4, v: __m512) -> __m512 {
     cast(activate::<V4, ACT>(s, cast(v)))
 }
