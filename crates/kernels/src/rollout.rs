@@ -496,6 +496,8 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
     let widest =
         if m.middle.is_empty() { 0 } else { k.widths.iter().map(|w| w.next_multiple_of(UNIT_TILE)).max().unwrap_or(0) };
     let mut layers = (Aligned::zeros(widest * S::F32_LANES), Aligned::zeros(widest * S::F32_LANES));
+    // With 16 registers, one hidden layer runs in two passes over tiles of its units (`two_passes`).
+    let mut tile = Aligned::zeros(if S::REGISTER_COUNT >= 32 { 0 } else { UNIT_PASS * S::F32_LANES });
     for t in 0..h {
         if t < b.u_steps {
             let inp = commands::<S, U>(s, k, m, b, 0, t);
@@ -513,13 +515,13 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
         }
         let mut acc = [zero; X];
         if m.middle.is_empty() {
-            // One hidden layer: each unit's output goes straight into the output sums. Four units side by side
-            // where 32 registers hold them with the inputs and sums; two where there are 16 (which spills a few,
-            // fewer than four would).
+            // One hidden layer: where 32 registers hold four units with the inputs and the output sums, each unit's
+            // output goes straight into the sums; with 16, the units and the sums take turns in the registers.
             if S::REGISTER_COUNT >= 32 {
                 one_layer::<S, X, ACT, 4>(s, fixed, wx, w2, &inp, &mut acc);
             } else {
-                one_layer::<S, X, ACT, 2>(s, fixed, wx, w2, &inp, &mut acc);
+                let (tile, _) = S::as_mut_simd_f32s(tile.as_mut_slice());
+                two_passes::<S, X, ACT>(s, fixed, wx, w2, &inp, &mut acc, tile);
             }
         } else {
             let (mut cur, _) = S::as_mut_simd_f32s(layers.0.as_mut_slice());
@@ -548,6 +550,59 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
             x[o] = next_state(s, k, m, x[o], acc[o], o);
             for (r, v) in to_array(s, x[o]).iter().take(rows.min(S::F32_LANES)).enumerate() {
                 out[(r * h + t) * nx + o] = *v;
+            }
+        }
+    }
+}
+
+/// Hidden units per tile of `two_passes`: their outputs for one block of candidates (4 KiB with 8 lanes) stay in
+/// L1 between the passes.
+const UNIT_PASS: usize = 128;
+
+/// One hidden layer for a path of 16 registers, a tile of `UNIT_PASS` units at a time: first the units' outputs,
+/// six at a time with the normalized states in registers (one chain of FMAs each), into `tile`; then their share
+/// of the output sums `acc`, which hold the registers alone. Each pass keeps what it reuses in registers, where
+/// one pass would spill the inputs or the sums at every unit.
+#[inline(always)]
+fn two_passes<S: Lanes, const X: usize, const ACT: u8>(
+    s: S,
+    fixed: &[S::f32s],
+    wx: &[[f32; X]],
+    w2: &[[f32; X]],
+    inp: &[S::f32s; X],
+    acc: &mut [S::f32s; X],
+    tile: &mut [S::f32s],
+) {
+    const G: usize = 6;
+    for ((fixed, wx), w2) in fixed.chunks(UNIT_PASS).zip(wx.chunks(UNIT_PASS)).zip(w2.chunks(UNIT_PASS)) {
+        let tile = &mut tile[..fixed.len()];
+        {
+            let (cg, c1) = fixed.as_chunks::<G>();
+            let (wg, w1) = wx[..fixed.len()].as_chunks::<G>();
+            let (tg, t1) = tile.as_chunks_mut::<G>();
+            for ((c, w), t) in cg.iter().zip(wg).zip(tg) {
+                let mut a = *c;
+                for i in 0..X {
+                    for g in 0..G {
+                        a[g] = fma(s, inp[i], s.splat_f32s(w[g][i]), a[g]);
+                    }
+                }
+                *t = a;
+            }
+            for ((c, w), t) in c1.iter().zip(w1).zip(t1) {
+                let mut a = *c;
+                for i in 0..X {
+                    a = fma(s, inp[i], s.splat_f32s(w[i]), a);
+                }
+                *t = a;
+            }
+        }
+        for v in tile.iter_mut() {
+            *v = activate::<S, ACT>(s, *v);
+        }
+        for (h, wo) in tile.iter().zip(w2) {
+            for o in 0..X {
+                acc[o] = fma(s, *h, s.splat_f32s(wo[o]), acc[o]);
             }
         }
     }
