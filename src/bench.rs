@@ -706,7 +706,12 @@ fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
             median_s: solve.p50,
             min_s: solve.min,
             runs: solve.count,
-            note: format!("p99 {:.2} ms, max {:.2} ms, period {:.1} ms", solve.p99 * 1e3, solve.max * 1e3, 1e3 / rate),
+            // Late solves are dropped unmeasured (the loop publishes the plan instead), so none on time is none.
+            note: if solve.count == 0 {
+                format!("no solve finished within its period of {:.1} ms", 1e3 / rate)
+            } else {
+                format!("p99 {:.2} ms, max {:.2} ms, period {:.1} ms", solve.p99 * 1e3, solve.max * 1e3, 1e3 / rate)
+            },
         });
     }
     Ok(rows)

@@ -68,3 +68,40 @@ pub mod testing {
         all
     }
 }
+
+/// What the kernels' tests share: a deterministic generator and the activations in f64.
+#[cfg(test)]
+pub(crate) mod fixtures {
+    use crate::{Activation, LEAKY_RELU_SLOPE};
+
+    /// A small deterministic generator (the crate has no dependencies to draw from).
+    pub struct Lcg(pub u64);
+
+    impl Lcg {
+        /// Uniform in [-1, 1).
+        pub fn next(&mut self) -> f32 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        }
+
+        pub fn vec(&mut self, len: usize, scale: f32) -> Vec<f32> {
+            (0..len).map(|_| scale * self.next()).collect()
+        }
+    }
+
+    /// The activation in f64, by its definition.
+    pub fn act(a: Activation, v: f64) -> f64 {
+        match a {
+            Activation::Relu => v.max(0.0),
+            Activation::LeakyRelu => {
+                if v > 0.0 {
+                    v
+                } else {
+                    LEAKY_RELU_SLOPE as f64 * v
+                }
+            }
+            Activation::Tanh => v.tanh(),
+            Activation::Sigmoid => 1.0 / (1.0 + (-v).exp()),
+        }
+    }
+}

@@ -640,27 +640,7 @@ fn one_layer<S: Lanes, const X: usize, const ACT: u8, const G: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    struct Lcg(u64);
-
-    impl Lcg {
-        fn next(&mut self) -> f32 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        }
-        fn vec(&mut self, len: usize, scale: f32) -> Vec<f32> {
-            (0..len).map(|_| scale * self.next()).collect()
-        }
-    }
-
-    fn act(a: Activation, v: f64) -> f64 {
-        match a {
-            Activation::Relu => v.max(0.0),
-            Activation::LeakyRelu => v.max(crate::LEAKY_RELU_SLOPE as f64 * v),
-            Activation::Tanh => v.tanh(),
-            Activation::Sigmoid => 1.0 / (1.0 + (-v).exp()),
-        }
-    }
+    use crate::fixtures::{act, Lcg};
 
     /// A model's parameters, one member per entry: layers `[in, out]` row-major with biases.
     struct Model {

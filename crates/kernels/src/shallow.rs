@@ -399,34 +399,7 @@ fn backward_tiled<S: Lanes, const N: usize, const O: usize>(s: S, b: Backward) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A small deterministic generator (the kernels crate has no dependencies to draw from).
-    struct Lcg(u64);
-
-    impl Lcg {
-        fn next(&mut self) -> f32 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        }
-        fn vec(&mut self, len: usize, scale: f32) -> Vec<f32> {
-            (0..len).map(|_| scale * self.next()).collect()
-        }
-    }
-
-    fn act(a: Activation, v: f64) -> f64 {
-        match a {
-            Activation::Relu => v.max(0.0),
-            Activation::LeakyRelu => {
-                if v > 0.0 {
-                    v
-                } else {
-                    LEAKY_RELU_SLOPE as f64 * v
-                }
-            }
-            Activation::Tanh => v.tanh(),
-            Activation::Sigmoid => 1.0 / (1.0 + (-v).exp()),
-        }
-    }
+    use crate::fixtures::{act, Lcg};
 
     fn slope(a: Activation, pre: f64) -> f64 {
         match a {
