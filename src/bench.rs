@@ -32,9 +32,11 @@ fn time_runs(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
 /// This CPU's fp32 arithmetic peak on `threads` cores for the SIMD path the kernels run on, in GFLOP/s: each
 /// thread runs independent FMA chains of that path (enough of them to hide the FMA latency) for about as long as
 /// a training epoch, the best of five tries.
-fn fma_peak(threads: usize) -> f64 {
+fn fma_peak(threads: usize) -> Option<f64> {
+    // The portable path has no fused multiply-add: its chains would time a product's and a sum's latency.
+    let path = moldy_kernels::SimdPath::best();
     // About 0.1 s per try: 640 M FMA instructions whatever the register width.
-    moldy_kernels::peak::fma_peak(moldy_kernels::SimdPath::best(), threads, 40_000_000, 5)
+    (path.name() != "portable").then(|| moldy_kernels::peak::fma_peak(path, threads, 40_000_000, 5))
 }
 
 /// "p % of the peak" for a rate, or nothing when the peak is unknown.
@@ -732,9 +734,9 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
         rows.extend(data(quick));
     }
     let path = moldy_kernels::SimdPath::best();
-    let peak = (wants("train") || wants("nempc")).then(|| fma_peak(cores));
+    let peak = (wants("train") || wants("nempc")).then(|| fma_peak(cores)).flatten();
     if let Some(p) = peak {
-        let one = fma_peak(1);
+        let one = fma_peak(1).unwrap_or(f64::NAN);
         rows.push(Measurement {
             name: format!("cpu: fp32 FMA peak ({path})"),
             median_s: 0.0,

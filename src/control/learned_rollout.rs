@@ -14,8 +14,8 @@ use crate::spec::{Activation, RolloutPrecision, Target};
 /// How the rollout is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RolloutKernel {
-    /// The fused CPU kernel when it applies (CPU device; a SIMD path — AVX-512, AVX2 + FMA or NEON — or
-    /// AVX512-FP16 for `RolloutPrecision::F16`; at most 8 states and 8 commands; one hidden layer or, in fp32,
+    /// The fused CPU kernel when it applies (CPU device, on the widest SIMD path — AVX-512, AVX2 + FMA, NEON or
+    /// portable — or AVX512-FP16 for `RolloutPrecision::F16`; at most 8 states and 8 commands; one hidden layer or, in fp32,
     /// more whose matrices between them fit the kernel's cache budget), libtorch otherwise.
     Auto,
     /// Always libtorch, one batched forward pass per horizon step.
@@ -86,9 +86,7 @@ impl LearnedRollout {
 
     pub fn with(model: LearnedModel, kernel: RolloutKernel, precision: RolloutPrecision) -> Self {
         let fused = match (kernel, precision) {
-            (RolloutKernel::Auto, RolloutPrecision::F32) => Some(SimdPath::best())
-                .filter(|p| p.name() != "portable")
-                .and_then(|p| fused_for(&model, Precision::F32(p))),
+            (RolloutKernel::Auto, RolloutPrecision::F32) => fused_for(&model, Precision::F32(SimdPath::best())),
             (RolloutKernel::Auto, RolloutPrecision::F16) => {
                 Avx512Fp16::detect().and_then(|t| fused_for(&model, Precision::Half(t)))
             }
@@ -537,7 +535,7 @@ pub(crate) mod tests {
         let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::with(deep, RolloutKernel::Auto, RolloutPrecision::F16).is_fused());
         let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
-        assert_eq!(LearnedRollout::new(deep).is_fused(), SimdPath::best().name() != "portable");
+        assert!(LearnedRollout::new(deep).is_fused());
         let forced = random_model(2, 1, 8, Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::with(forced, RolloutKernel::Libtorch, RolloutPrecision::F32).is_fused());
     }

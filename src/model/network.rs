@@ -162,8 +162,8 @@ impl Network {
     }
 }
 
-/// Leaky ReLU's negative slope: libtorch's `leaky_relu` default, which `activate` uses, and so what the hand-written
-/// kernels use too.
+// Leaky ReLU's negative slope is libtorch's `leaky_relu` default, which `activate` uses; the kernels must use the
+// same.
 const _: () = assert!(moldy_kernels::LEAKY_RELU_SLOPE == 0.01);
 
 pub fn activate(activation: Activation, h: &Tensor) -> Tensor {

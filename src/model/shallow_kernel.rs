@@ -18,20 +18,18 @@ use super::network::Network;
 use crate::spec::{Activation, LossMetric, TrainSpec};
 
 /// The SIMD path a training of `inputs → outputs` runs its kernel on, or `None` when it cannot
-/// (`MOLDY_TRAIN_KERNEL=libtorch` turns it off). The portable path is left to libtorch, whose own vectorized kernels
-/// serve a CPU without a SIMD path better (`moldy bench train` measures both); `MOLDY_TRAIN_KERNEL=kernel` forces
-/// the kernel there too.
+/// (`MOLDY_TRAIN_KERNEL=libtorch` turns it off). Every path takes it, the portable one included: with libtorch held
+/// to its own portable kernels too, the portable kernel trains faster (`moldy bench train` under `MOLDY_ISA=portable
+/// ATEN_CPU_CAPABILITY=default` measures both).
 pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -> Option<SimdPath> {
-    let choice = std::env::var("MOLDY_TRAIN_KERNEL").unwrap_or_default();
     let shape = device == Device::Cpu
         && spec.extra_hidden_layers == 0
         && spec.hidden_nodes > 0
         && (1..=MAX_IN).contains(&inputs)
         && (1..=MAX_OUT).contains(&outputs)
         && spec.dropout == 0.0
-        && choice != "libtorch";
-    let path = SimdPath::best();
-    (shape && (path.name() != "portable" || choice == "kernel")).then_some(path)
+        && std::env::var("MOLDY_TRAIN_KERNEL").map_or(true, |v| v != "libtorch");
+    shape.then(SimdPath::best)
 }
 
 /// The path a CPU training of `inputs → outputs` with `spec` runs its kernel on (`None`: libtorch).

@@ -605,14 +605,14 @@ mod tests {
     }
 
     /// The engines this machine can train with: libtorch always, and the shallow kernel on every SIMD path this
-    /// machine has (the portable one included; a loud skip of `test`'s kernel half where the switch is off).
+    /// machine has (a loud skip of `test`'s kernel half where the switch is off).
     fn engines(test: &str) -> Vec<Option<SimdPath>> {
         if std::env::var("MOLDY_TRAIN_KERNEL").as_deref() == Ok("libtorch") {
             skipped(test, "MOLDY_TRAIN_KERNEL=libtorch turns the kernel off");
             return vec![None];
         }
         let kernel = shallow_kernel::usable(&spec(1), Device::Cpu, 3, 2);
-        assert!(kernel.is_some() || SimdPath::best().name() == "portable", "the kernel refused the shape");
+        assert!(kernel.is_some(), "the kernel refused the shape");
         std::iter::once(None).chain(moldy_kernels::testing::paths(test).into_iter().map(Some)).collect()
     }
 
