@@ -243,6 +243,8 @@ fn forward_tiled<S: Lanes, const N: usize, const O: usize>(s: S, f: Forward) {
     }
 }
 
+/// The second layer: predictions `pred` from the kept activations, `R` rows at a time with their `R · O` sums in
+/// registers.
 #[inline(always)]
 fn output_layer<S: Lanes, const O: usize, const R: usize>(
     s: S,
