@@ -21,7 +21,5 @@ if [ -n "$why" ]; then
 fi
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu"
-# The emulator's clock says nothing of a CPU's speed: tests that compare rates skip (loudly) under it.
-export MOLDY_EMULATED=1
 "${cargo[@]}" test -p moldy-kernels --release --target "$target" || exit 1
 QUICK=1 "${cargo[@]}" run -q -p moldy-kernels --release --target "$target" --example paths || exit 1

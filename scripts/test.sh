@@ -32,7 +32,7 @@ elif ! command -v qemu-x86_64 >/dev/null; then
 else
     # The unit tests' binary runs under the emulator; its CPUID reports AVX2 and FMA but no AVX-512. Live control's
     # tests keep real time, which an emulated CPU does not; they have no kernels of their own and ran in pass 1.
-    MOLDY_SKIP_LOG="$logs/emulated.log" MOLDY_EMULATED=1 env -u MOLDY_ISA -u MOLDY_TRAIN_KERNEL \
+    MOLDY_SKIP_LOG="$logs/emulated.log" env -u MOLDY_ISA -u MOLDY_TRAIN_KERNEL \
         CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="qemu-x86_64 -cpu max" \
         bash scripts/timed.sh "cargo test --lib on an emulated CPU without AVX-512 (qemu-x86_64 -cpu max)" \
         "${cargo[@]}" test --workspace --exclude moldy-links --lib -- --test-threads 2 --skip live:: || status=1
