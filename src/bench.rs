@@ -30,8 +30,8 @@ fn time_runs(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
 }
 
 /// This CPU's fp32 arithmetic peak on `threads` cores for the SIMD path the kernels run on, in GFLOP/s: each
-/// thread runs independent FMA chains of that path (enough of them to hide the FMA latency) for about as long as
-/// a training epoch, the best of five tries.
+/// thread runs independent FMA chains of that path (enough of them to hide the FMA latency) for about a tenth of
+/// a second, the best of five tries; `None` on the portable path.
 fn fma_peak(threads: usize) -> Option<f64> {
     // The portable path has no fused multiply-add: its chains would time a product's and a sum's latency.
     let path = moldy_kernels::SimdPath::best();

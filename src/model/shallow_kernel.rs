@@ -92,10 +92,6 @@ impl ShallowKernel {
         Self { kernel, n_in: sizes[0], hidden: sizes[1], n_out, loss: spec.loss, weights }
     }
 
-    fn param_count(&self) -> usize {
-        (self.n_in + 1 + self.n_out) * self.hidden + self.n_out
-    }
-
     /// Every member's parameters in the kernel's layouts.
     fn members<'a>(&self, net: &'a Network) -> Vec<Packed<'a>> {
         let (n, h, o) = (self.n_in, self.hidden, self.n_out);
@@ -289,13 +285,13 @@ impl ShallowKernel {
         total
     }
 
-    /// Each chunk's partial gradient (`scratch.partials`, one block of `param_count` per chunk) from the kept
+    /// Each chunk's partial gradient (`scratch.partials`, one block of the kernel's `grad_len` per chunk) from the kept
     /// hidden activations and `scratch.grad_out`.
     fn backward(&self, members: &[Packed], data: &HostSplit, rows: &[Vec<usize>], b: usize, scratch: &mut Scratch) {
         let o = self.n_out;
         let e = members.len();
         let chunks = b.div_ceil(CHUNK);
-        let size = self.param_count();
+        let size = self.kernel.grad_len();
         scratch.partials.resize(e * chunks * size, 0.0);
         let (hidden, grad_out) = (&scratch.hidden, &scratch.grad_out);
         scratch.partials.par_chunks_mut(size).enumerate().for_each(|(t, part)| {
@@ -320,7 +316,7 @@ impl ShallowKernel {
     fn write_grads(&self, grads: &mut [Tensor], contributes: &[bool], b: usize, scratch: &Scratch) {
         let (n, h, o) = (self.n_in, self.hidden, self.n_out);
         let chunks = b.div_ceil(CHUNK);
-        let size = self.param_count();
+        let size = self.kernel.grad_len();
         let e = contributes.len();
         let mut sums = vec![0.0f32; e * size];
         sums.par_chunks_mut(size).enumerate().for_each(|(m, sum)| {

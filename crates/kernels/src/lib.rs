@@ -39,25 +39,25 @@ pub const LEAKY_RELU_SLOPE: f32 = 0.01;
 
 /// Test helpers: every path a test must cover, and a loud skip of those it cannot.
 pub mod testing {
-    use crate::isa::{cap, testing::skipped, Cpu, Level};
+    use crate::isa::{cap, testing::skipped, Level};
     use crate::path::SimdPath;
 
     /// Every path this process may run, for `test` to cover; each path of this architecture that is missing is
     /// recorded as a skip (the CPU lacks it, or `MOLDY_ISA` leaves it out).
     pub fn paths(test: &str) -> Vec<SimdPath> {
         let all = SimdPath::all();
-        let has = |name: &str| all.iter().any(|p| p.name() == name);
-        let cpu = Cpu::detect();
-        let known: &[(&str, bool, Level)] = if cfg!(target_arch = "x86_64") {
-            &[("avx512", cpu.avx512f, Level::Avx512), ("avx2", cpu.avx2_fma, Level::Avx2)]
+        let on_cpu = SimdPath::all_under(Level::Native);
+        let has = |paths: &[SimdPath], name: &str| paths.iter().any(|p| p.name() == name);
+        let known: &[&str] = if cfg!(target_arch = "x86_64") {
+            &["avx512", "avx2"]
         } else if cfg!(target_arch = "aarch64") {
-            &[("neon", cpu.neon, Level::Avx2)]
+            &["neon"]
         } else {
             &[]
         };
-        for &(name, on_cpu, level) in known {
-            if !has(name) {
-                let why = if on_cpu && cap() < level {
+        for &name in known {
+            if !has(&all, name) {
+                let why = if has(&on_cpu, name) {
                     format!("this CPU has {name}, but {}={} leaves it out", crate::isa::ENV, cap().name())
                 } else {
                     format!("this CPU lacks {name}")

@@ -66,13 +66,6 @@ struct HalfWeights {
     w2: Vec<u16>,
 }
 
-/// What the kernel runs on: a SIMD path for f32, AVX512-FP16 for fp16.
-#[derive(Debug, Clone, Copy)]
-enum Isa {
-    F32(SimdPath),
-    Half(Avx512Fp16),
-}
-
 /// The packed parameters of every member, and the shapes the kernel was chosen for.
 #[derive(Debug, Clone)]
 pub struct FusedMlp {
@@ -86,7 +79,8 @@ pub struct FusedMlp {
     activation: Activation,
     /// The network predicts Δx (added to x) rather than x⁺.
     delta: bool,
-    isa: Isa,
+    /// What the kernel runs on: `Half` exactly when the fp16 weights are packed.
+    precision: Precision,
     x_min: Vec<f32>,
     x_max: Vec<f32>,
     u_min: Vec<f32>,
@@ -141,12 +135,8 @@ impl FusedMlp {
         assert!(parts.normalization.len() == e && parts.middle.len() == e, "fused rollout: one entry per member");
         assert!(parts.middle.iter().all(|m| m.len() + 1 == widths.len()), "fused rollout: hidden layers");
         let (hidden, last) = (*widths.first()?, *widths.last()?);
-        let isa = match parts.precision {
-            Precision::F32(path) => Isa::F32(path),
-            Precision::Half(token) => Isa::Half(token),
-        };
         let deep_ok = widths.len() == 1
-            || (matches!(isa, Isa::F32(_))
+            || (matches!(parts.precision, Precision::F32(_))
                 && widths.windows(2).all(|w| w[0] * w[1].next_multiple_of(UNIT_TILE) <= MAX_MIDDLE_WEIGHTS));
         if !deep_ok {
             return None;
@@ -189,14 +179,14 @@ impl FusedMlp {
                         (pw, pb)
                     })
                     .collect();
-                let half = match isa {
-                    Isa::Half(fp16) => Some(HalfWeights {
+                let half = match parts.precision {
+                    Precision::Half(fp16) => Some(HalfWeights {
                         wx: f16_bits(fp16, &wx),
                         wu: f16_bits(fp16, &wu),
                         b1: f16_bits(fp16, b1),
                         w2: f16_bits(fp16, &pw2),
                     }),
-                    Isa::F32(_) => None,
+                    Precision::F32(_) => None,
                 };
                 Member {
                     wx,
@@ -222,7 +212,7 @@ impl FusedMlp {
             u_pad,
             activation: parts.activation,
             delta: parts.delta,
-            isa,
+            precision: parts.precision,
             x_min: f32s(parts.x_bounds.0),
             x_max: f32s(parts.x_bounds.1),
             u_min: f32s(parts.u_bounds.0),
@@ -232,9 +222,9 @@ impl FusedMlp {
 
     /// The path the kernel runs on, as the bench tables name it.
     pub fn path_name(&self) -> &'static str {
-        match self.isa {
-            Isa::F32(path) => path.name(),
-            Isa::Half(_) => "avx512fp16",
+        match self.precision {
+            Precision::F32(path) => path.name(),
+            Precision::Half(_) => "avx512fp16",
         }
     }
 
@@ -253,9 +243,9 @@ impl FusedMlp {
             return;
         }
         // (member, first row, output rows) for every block, in memory order.
-        let lanes = match self.isa {
-            Isa::F32(path) => path.lanes(),
-            Isa::Half(_) => HALF_LANES,
+        let lanes = match self.precision {
+            Precision::F32(path) => path.lanes(),
+            Precision::Half(_) => HALF_LANES,
         };
         let mut items: Vec<(usize, usize, &mut [f32])> = Vec::new();
         for (m, member_out) in out.chunks_mut(p * h * nx).enumerate() {
@@ -290,12 +280,12 @@ impl FusedMlp {
     }
 
     fn block(&self, m: &Member, b: &Block, out: &mut [f32]) {
-        match self.isa {
-            Isa::F32(path) => path.run(BlockF32 { k: self, m, b, out }),
+        match self.precision {
+            Precision::F32(path) => path.run(BlockF32 { k: self, m, b, out }),
             #[cfg(target_arch = "x86_64")]
-            Isa::Half(token) => half::block(token, self, m, b, out),
+            Precision::Half(token) => half::block(token, self, m, b, out),
             #[cfg(not(target_arch = "x86_64"))]
-            Isa::Half(token) => unreachable!("no `Avx512Fp16` token ({token:?}) exists off x86_64"),
+            Precision::Half(token) => unreachable!("no `Avx512Fp16` token ({token:?}) exists off x86_64"),
         }
     }
 }
@@ -576,26 +566,14 @@ fn two_passes<S: Lanes, const X: usize, const ACT: u8>(
     const G: usize = 6;
     for ((fixed, wx), w2) in fixed.chunks(UNIT_PASS).zip(wx.chunks(UNIT_PASS)).zip(w2.chunks(UNIT_PASS)) {
         let tile = &mut tile[..fixed.len()];
-        {
-            let (cg, c1) = fixed.as_chunks::<G>();
-            let (wg, w1) = wx[..fixed.len()].as_chunks::<G>();
-            let (tg, t1) = tile.as_chunks_mut::<G>();
-            for ((c, w), t) in cg.iter().zip(wg).zip(tg) {
-                let mut a = *c;
-                for i in 0..X {
-                    for g in 0..G {
-                        a[g] = fma(s, inp[i], s.splat_f32s(w[g][i]), a[g]);
-                    }
-                }
-                *t = a;
-            }
-            for ((c, w), t) in c1.iter().zip(w1).zip(t1) {
-                let mut a = *c;
-                for i in 0..X {
-                    a = fma(s, inp[i], s.splat_f32s(w[i]), a);
-                }
-                *t = a;
-            }
+        let (cg, c1) = fixed.as_chunks::<G>();
+        let (wg, w1) = wx[..fixed.len()].as_chunks::<G>();
+        let (tg, t1) = tile.as_chunks_mut::<G>();
+        for ((c, w), t) in cg.iter().zip(wg).zip(tg) {
+            *t = pre_activations::<S, X, G>(s, c, w, inp);
+        }
+        for ((c, w), t) in c1.iter().zip(w1).zip(t1) {
+            [*t] = pre_activations::<S, X, 1>(s, std::array::from_ref(c), std::array::from_ref(w), inp);
         }
         for v in tile.iter_mut() {
             *v = activate::<S, ACT>(s, *v);
@@ -606,6 +584,24 @@ fn two_passes<S: Lanes, const X: usize, const ACT: u8>(
             }
         }
     }
+}
+
+/// `G` consecutive first-layer units' sums before the activation: each unit's fixed part `c` plus its state
+/// weights `w` times the normalized states, one chain of FMAs per unit.
+#[inline(always)]
+fn pre_activations<S: Lanes, const X: usize, const G: usize>(
+    s: S,
+    c: &[S::f32s; G],
+    w: &[[f32; X]; G],
+    inp: &[S::f32s; X],
+) -> [S::f32s; G] {
+    let mut a = *c;
+    for i in 0..X {
+        for g in 0..G {
+            a[g] = fma(s, inp[i], s.splat_f32s(w[g][i]), a[g]);
+        }
+    }
+    a
 }
 
 /// One hidden layer's units, `G` at a time, straight into the output sums `acc`.
