@@ -65,6 +65,16 @@ pub enum Error {
     /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
     #[error("{0}")]
     BadInput(String),
+    /// Slurm cannot take the run's jobs (no `sbatch`, no controller, options it refuses: bad input), or one of its
+    /// commands failed.
+    #[error("slurm: {0}")]
+    Cluster(#[from] crate::cluster::ClusterError),
+    /// A Slurm job ended without a result after its retries, or its result does not check out.
+    #[error("slurm: {0}")]
+    Slurm(String),
+    /// A Slurm job's own error, as its worker reported it.
+    #[error("{0}")]
+    Remote(String),
     /// Ctrl-C or SIGTERM stopped the work before it finished; nothing of it was recorded as done.
     #[error("finish: interrupted by Ctrl-C or SIGTERM")]
     Interrupted,
@@ -74,6 +84,7 @@ impl Error {
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Spec(_) | Error::Isa(_) | Error::ResultsDir { .. } | Error::BadInput(_) => 2,
+            Error::Cluster(e) if e.is_bad_input() => 2,
             Error::Data(e) if e.is_bad_input() => 2,
             Error::Data(_) => 1,
             Error::Store(e) if e.is_bad_input() => 2,
@@ -89,7 +100,10 @@ impl Error {
             | Error::Io { .. }
             | Error::System { .. }
             | Error::Missing(_)
-            | Error::TrialsFailed { .. } => 1,
+            | Error::TrialsFailed { .. }
+            | Error::Cluster(_)
+            | Error::Slurm(_)
+            | Error::Remote(_) => 1,
             // 128 + SIGINT, as a shell reports a process that Ctrl-C stopped.
             Error::Interrupted => 130,
         }

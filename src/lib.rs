@@ -7,6 +7,7 @@
 pub mod allocator;
 pub mod bench;
 pub mod cli;
+pub mod cluster;
 pub mod control;
 pub mod data;
 pub mod device;

@@ -23,12 +23,37 @@ fn run(cli: Cli) -> Result<u8> {
     // A cap that names no level would silently run the portable paths: refuse it before anything runs.
     moldy::kernels::isa::cap_from_env().map_err(moldy::Error::from)?;
     match cli.command {
+        Command::Worker(args) => {
+            pipeline::catch_interrupts()?;
+            if args.probe {
+                pipeline::answer_probe(&args.dir)?;
+            } else {
+                pipeline::run_worker(&args.dir)?;
+            }
+        }
         Command::Init(args) => print!("{}", moldy::cli::init(&args)?),
-        Command::Run(StudyArgs { run: args, force }) => {
+        Command::Run(StudyArgs { run: mut args, force, executor, dry_run }) => {
+            if let Some(kind) = executor {
+                // Another kind than the file's replaces its section (those options belong to the other kind), and
+                // comes before the `--set`s, which may then set this kind's options; the same kind keeps it.
+                let file =
+                    moldy::cli::load_spec(&moldy::cli::SpecArgs { spec: args.spec.spec.clone(), set: Vec::new() });
+                let current = match file.map(|(_, s)| s.resources.executor) {
+                    Ok(moldy::spec::ExecutorSpec::Slurm(_)) => "slurm",
+                    _ => "local",
+                };
+                if kind != current {
+                    args.spec.set.insert(0, format!("resources.executor={{kind: {kind}}}"));
+                }
+            }
             let (source, spec) = load_spec(&args.spec)?;
             let plan = Plan::new(spec, &source, args.device, args.results.results)?
                 .with_database(args.results.db)
                 .forcing(&force);
+            if dry_run {
+                print!("{}", pipeline::dry_run(&plan)?);
+                return Ok(0);
+            }
             pipeline::catch_interrupts()?;
             let report = pipeline::run(&plan)?;
             print!("{}", report.render());

@@ -25,7 +25,7 @@ pub enum Command {
     Init(InitArgs),
     /// Run an experiment: data → tuning → training → validation → control → figures.
     #[command(
-        after_help = "Examples:\n  moldy run experiments/loss_study.yaml\n  moldy run experiments/quickstart.yaml --set data.samples=2000 --device cpu\n  moldy run experiments/loss_study.yaml --force control\n\nCtrl-C stops cleanly: running jobs stop at their next epoch or control step and are recorded\n`interrupted`, no new job starts, and the run exits 130; `moldy run` again resumes. A second Ctrl-C\nstops at once."
+        after_help = "Examples:\n  moldy run experiments/loss_study.yaml\n  moldy run experiments/quickstart.yaml --set data.samples=2000 --device cpu\n  moldy run experiments/loss_study.yaml --force control\n  moldy run experiments/loss_study_paper.yaml --dry-run\n  moldy run experiments/quickstart.yaml --executor slurm --set resources.executor.partition=debug\n\nCtrl-C stops cleanly: running jobs stop at their next epoch or control step and are recorded\n`interrupted`, no new job starts, and the run exits 130; `moldy run` again resumes. A second Ctrl-C\nstops at once."
     )]
     Run(StudyArgs),
     /// Check an experiment file (and overrides) without running anything.
@@ -87,6 +87,9 @@ pub enum Command {
     /// Print versions and capabilities (libtorch, CUDA, threads, SQLite) for bug reports.
     #[command(after_help = "Examples:\n  moldy doctor")]
     Doctor,
+    /// One Slurm job of a `moldy run` with the slurm executor (the coordinator submits these).
+    #[command(hide = true)]
+    Worker(WorkerArgs),
     /// Print the JSON Schema of experiment files (also in schemas/experiment.schema.json).
     #[command(after_help = "Examples:\n  moldy schema > experiment.schema.json")]
     Schema,
@@ -123,6 +126,23 @@ pub struct StudyArgs {
     /// run anyway.
     #[arg(long, value_name = "STAGE", value_parser = parse_stage)]
     pub force: Vec<StageKind>,
+    /// Where the jobs run, overriding `resources.executor.kind`: local, or slurm (sbatch jobs; the other options
+    /// are the spec's `resources.executor`, or `--set resources.executor.partition=…`).
+    #[arg(long, value_name = "KIND", value_parser = ["local", "slurm"])]
+    pub executor: Option<String>,
+    /// List the jobs, done and pending, with an estimate of the CPU-hours the pending ones take; run nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+/// `moldy worker`'s arguments.
+#[derive(Debug, Args)]
+pub struct WorkerArgs {
+    /// The job's directory, as the coordinator wrote it (`results/slurm/KIND-HASH-N`).
+    pub dir: PathBuf,
+    /// Answer the coordinator's probe in DIR instead of computing a job.
+    #[arg(long)]
+    pub probe: bool,
 }
 
 /// `moldy init`'s arguments.

@@ -11,7 +11,7 @@ mod simulate;
 
 pub use args::{
     BenchArgs, Cli, Command, DataArgs, EmulateArgs, FiguresArgs, InitArgs, LiveArgs, Query, QueryArgs, ResultsArgs,
-    RunArgs, ScheduleArgs, SimulateArgs, SpecArgs, StatusArgs, StudyArgs,
+    RunArgs, ScheduleArgs, SimulateArgs, SpecArgs, StatusArgs, StudyArgs, WorkerArgs,
 };
 pub use commands::{load_spec, report_error};
 pub use control::control;

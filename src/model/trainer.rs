@@ -17,7 +17,7 @@ use crate::spec::TrainSpec;
 use moldy_kernels::SimdPath;
 
 /// One epoch of one member.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpochRecord {
     pub epoch: usize,
     pub train_loss: f64,
@@ -27,7 +27,7 @@ pub struct EpochRecord {
 }
 
 /// How a member's training ended.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum MemberEnd {
     /// Ran all epochs.
     Finished,

@@ -47,6 +47,8 @@ pub(super) struct Context<'a> {
     pub(super) pool: rayon::ThreadPool,
     /// The models every training starts from (`train.start_from`), resolved and checked before the run began.
     pub(super) start: super::training::Start,
+    /// Where the jobs are computed.
+    pub(super) executor: super::executor::Executor,
 }
 
 impl Context<'_> {

@@ -1,6 +1,8 @@
 //! The orchestrator: a checked spec becomes a plan of stages, run in order and reported.
 
 mod control_task;
+mod estimate;
+mod executor;
 mod interrupt;
 mod jobs;
 mod log;
@@ -11,8 +13,10 @@ mod progress;
 mod runner;
 mod stages;
 mod training;
+mod worker;
 
 pub use control_task::{nempc_seeds, nempc_trials, Task as ControlTask};
+pub use estimate::dry_run;
 pub use interrupt::requested as interrupt_requested;
 pub use interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use jobs::{configurations, Configuration};
@@ -24,3 +28,4 @@ pub use stages::control::record_trial;
 pub use training::{
     check_start_from, member_seed, train_configuration, OpenLoopOutcome, SeedOutcome, Start, TrainingReport,
 };
+pub use worker::{probe as answer_probe, work as run_worker};

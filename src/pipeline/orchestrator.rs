@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use super::executor::{Executor, SlurmExecutor};
 use super::interrupt;
 use super::jobs::{configurations, Context, Outputs, Trouble};
 use super::log::log;
@@ -14,7 +15,7 @@ use super::progress::Progress;
 use super::runner::{RunReport, StageOutcome};
 use super::stages;
 use crate::hash::content_key;
-use crate::spec::ExperimentSpec;
+use crate::spec::{ExecutorSpec, ExperimentSpec};
 use crate::store::{NewRun, RunLock, RunState, Store};
 
 /// One stage's entry point: what it did, given the run and what the stages before it produced.
@@ -37,6 +38,11 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     // that cannot be read (a recording's missing topic, a NaN in a bag).
     super::plan::check_results_dir(&plan.results_dir)?;
     Store::check_existing(&plan.database)?;
+    // A cluster without sbatch or a controller, or job options Slurm refuses, are refused before anything is written.
+    let cluster = match &plan.spec.resources.executor {
+        ExecutorSpec::Slurm(s) => Some((s, super::executor::connect(s)?)),
+        ExecutorSpec::Local(_) => None,
+    };
     let pending = crate::data::prepare_dataset(
         &plan.spec,
         &plan.spec_dir,
@@ -45,7 +51,22 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     )?;
     let start =
         super::training::check_start_from(&plan.spec.train, &plan.spec_dir, &plan.database, &pending.dataset().meta)?;
+    let existed = plan.results_dir.exists();
     super::plan::create_results_dir(&plan.results_dir)?;
+    let executor = match cluster {
+        Some((s, slurm)) => {
+            let e = SlurmExecutor::new(plan, s, slurm, plan.device_choice)?;
+            if let Err(e) = e.probe() {
+                // Bad input leaves nothing behind: not even the results directory this run made for the probe.
+                if !existed {
+                    let _ = std::fs::remove_dir_all(&plan.results_dir);
+                }
+                return Err(e);
+            }
+            Executor::Slurm(Box::new(e))
+        }
+        None => Executor::Local,
+    };
     let lock = RunLock::acquire(&plan.results_dir)?;
     // A database outside the results directory (`--db`) is locked where it lives too: two runs sharing it must
     // not sweep each other's running jobs.
@@ -80,7 +101,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         })
         .build()
         .map_err(|e| crate::Error::System { action: "start the worker threads", reason: e.to_string() })?;
-    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective, pool, start };
+    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective, pool, start, executor };
     tch::set_num_threads(plan.threads as i32);
     let mut report = RunReport::new(plan);
     let mut trouble = Trouble::default();
@@ -136,7 +157,7 @@ pub fn new_run(spec: &ExperimentSpec, device: tch::Device) -> NewRun {
         experiment: spec.name.clone(),
         description: Some(spec.description.clone()).filter(|d| !d.is_empty()),
         spec: serde_yaml::to_string(spec).unwrap_or_default(),
-        spec_hash: content_key(spec),
+        spec_hash: content_key(&spec.computed()),
         git_revision: option_env!("MOLDY_GIT_REVISION").map(str::to_string),
         moldy_version: env!("CARGO_PKG_VERSION").into(),
         libtorch_version: option_env!("MOLDY_LIBTORCH_VERSION").map(str::to_string),

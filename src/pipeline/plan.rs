@@ -56,6 +56,8 @@ impl fmt::Display for StageKind {
 pub struct Plan {
     pub spec: ExperimentSpec,
     pub device: tch::Device,
+    /// The device as chosen (`--device` or `resources.device`), which Slurm workers resolve on their own node.
+    pub device_choice: DeviceChoice,
     /// Parallel jobs.
     pub workers: usize,
     /// libtorch intra-op threads per worker (workers × threads ≤ cores).
@@ -79,14 +81,23 @@ impl Plan {
         device: Option<DeviceChoice>,
         results_dir: PathBuf,
     ) -> Result<Self, crate::Error> {
-        let device = crate::device::resolve(device.unwrap_or(spec.resources.device))?;
+        let device_choice = device.unwrap_or(spec.resources.device);
+        let device = crate::device::resolve(device_choice)?;
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let (workers, threads) = split_cores(cores, spec.resources.workers, spec.resources.threads)
-            .map_err(|(field, message)| SpecErrors::from(source.error_at(field, message)))?;
+        let (workers, threads) = match &spec.resources.executor {
+            // The coordinator's threads wait on Slurm jobs, one each; what it computes itself (the dataset, the
+            // baselines, the figures) runs on one thread.
+            crate::spec::ExecutorSpec::Slurm(s) => (s.max_jobs.max(1), 1),
+            crate::spec::ExecutorSpec::Local(_) => {
+                split_cores(cores, spec.resources.workers, spec.resources.threads)
+                    .map_err(|(field, message)| SpecErrors::from(source.error_at(field, message)))?
+            }
+        };
         let spec_dir = source.file().parent().map_or_else(|| PathBuf::from("."), PathBuf::from);
         Ok(Self {
             spec,
             device,
+            device_choice,
             workers,
             threads,
             database: results_dir.join(crate::store::Store::FILE_NAME),

@@ -17,7 +17,7 @@ use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
 
 /// One seed's outcome.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct SeedOutcome {
     pub index: usize,
     pub seed: u64,
@@ -31,7 +31,7 @@ pub struct SeedOutcome {
 }
 
 /// One model's open-loop validation: IAE per state and total, and the rollout beside the truth for the figures.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct OpenLoopOutcome {
     pub iae: Vec<f64>,
     pub total: f64,
@@ -41,7 +41,7 @@ pub struct OpenLoopOutcome {
     pub truth: crate::store::TrajectoryTable,
 }
 
-#[derive(Debug)]
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 pub struct TrainingReport {
     pub dir: PathBuf,
     pub seeds: Vec<SeedOutcome>,
@@ -90,7 +90,7 @@ struct ModelsKey<'a> {
 
 /// The models fine-tuning starts from (`train.start_from`), resolved and checked once per run: their files and the
 /// sha256 of each, which the jobs that train from them depend on. Empty without `start_from`.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Start {
     pub files: Vec<PathBuf>,
     pub sha256: Vec<String>,
@@ -429,7 +429,7 @@ pub fn card(
         best_epoch: m.best_epoch,
         best_val_loss: m.best_val_loss,
         dataset_key: meta.key.clone(),
-        spec_hash: content_key(spec),
+        spec_hash: content_key(&spec.computed()),
         moldy_version: env!("CARGO_PKG_VERSION").to_string(),
         state_units: plant.states.iter().map(|s| s.unit.clone()).collect(),
         input_units: plant.inputs.iter().map(|s| s.unit.clone()).collect(),

@@ -74,6 +74,9 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         c.fail(&field, message);
     }
     check_schedule(&mut c, &spec.schedule, &plant);
+    if let super::ExecutorSpec::Slurm(s) = &spec.resources.executor {
+        check_slurm(&mut c, s);
+    }
     for (field, message) in spec.live.problems(&plant).into_iter().chain(spec.emulator.problems(&plant)) {
         c.fail(&field, message);
     }
@@ -116,6 +119,23 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         }
     }
     c.0.into_iter().map(|(field, message)| Problem { field, message }).collect()
+}
+
+fn check_slurm(c: &mut Problems, s: &super::SlurmSpec) {
+    let at = |f: &str| format!("resources.executor.{f}");
+    c.at_least_one(&at("cpus_per_task"), s.cpus_per_task);
+    c.at_least_one(&at("max_jobs"), s.max_jobs);
+    c.positive(&at("probe_timeout"), s.probe_timeout);
+    if s.time.trim().is_empty() {
+        c.fail(&at("time"), "a job needs a time limit (`30`, `2:00:00`, `1-00:00:00`)".into());
+    }
+    // The options moldy sets itself would be overridden silently, or break the job's output files.
+    let own = ["--array", "--output", "--error", "--chdir", "--parsable", "--wrap", "--job-name"];
+    for (i, a) in s.extra_args.iter().enumerate() {
+        if let Some(o) = own.iter().find(|o| a == *o || a.starts_with(&format!("{o}="))) {
+            c.fail(&at(&format!("extra_args.{i}")), format!("`{o}` is set by moldy for every job"));
+        }
+    }
 }
 
 fn check_plant(c: &mut Problems, plant: &PlantSpec) {

@@ -63,3 +63,13 @@ pub struct ExperimentSpec {
     #[serde(default)]
     pub resources: ResourcesSpec,
 }
+
+impl ExperimentSpec {
+    /// The spec as what it computes: where its jobs run (`resources.executor`) left out, so that a model trained
+    /// by a Slurm worker carries the spec hash of the same model trained here.
+    pub fn computed(&self) -> ExperimentSpec {
+        let mut spec = self.clone();
+        spec.resources.executor = super::ExecutorSpec::default();
+        spec
+    }
+}

@@ -40,7 +40,7 @@ pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
 pub use params::{with_param, with_params};
 pub use plant::{GrubSpec, PendulumSpec, PlantSpec, RobotSpec, SignalSpec};
 pub use position::Location;
-pub use resources::{DeviceChoice, ResourcesSpec};
+pub use resources::{DeviceChoice, ExecutorSpec, ResourcesSpec, SlurmSpec};
 pub use schedule::{PairLimit, ScheduleSpec};
 pub use schema::experiment_schema;
 pub use source::{Override, SpecSource};

@@ -6,6 +6,8 @@ use std::str::FromStr;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use super::tagged::tagged_enum;
+
 /// Compute resources.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -19,6 +21,81 @@ pub struct ResourcesSpec {
     /// libtorch intra-op threads per worker; 0 = cores / workers.
     #[serde(default)]
     pub threads: usize,
+    /// Where the jobs run: `local` (this process, the default) or `slurm` (sbatch jobs on a shared filesystem).
+    #[serde(default, skip_serializing_if = "ExecutorSpec::is_local")]
+    pub executor: ExecutorSpec,
+}
+
+/// Where the jobs of a run are computed, chosen by `kind`. The database is written by the `moldy run` process
+/// alone either way.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ExecutorSpec {
+    /// In this process, on `workers` threads.
+    Local(LocalSpec),
+    /// As Slurm jobs: tuning trials, trainings, validations and control trials run `moldy worker` on a node that
+    /// sees the results directory.
+    Slurm(SlurmSpec),
+}
+
+tagged_enum!(ExecutorSpec, "kind", { "local" => Local(LocalSpec), "slurm" => Slurm(SlurmSpec) });
+
+impl ExecutorSpec {
+    pub fn is_local(&self) -> bool {
+        matches!(self, Self::Local(_))
+    }
+}
+
+impl Default for ExecutorSpec {
+    fn default() -> Self {
+        Self::Local(LocalSpec {})
+    }
+}
+
+/// No options.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LocalSpec {}
+
+/// The sbatch options of every job, and how failures are retried.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlurmSpec {
+    /// `--partition`; empty: the cluster's default partition.
+    pub partition: String,
+    /// `--time` of one job, in Slurm's format (`30`, `2:00:00`, `1-00:00:00`).
+    pub time: String,
+    /// `--cpus-per-task`; also the libtorch threads of the job.
+    pub cpus_per_task: usize,
+    /// `--gpus` per job; 0 asks for none.
+    pub gpus: usize,
+    /// `--mem` per job (`4G`, `500M`); empty: the partition's default.
+    pub mem: String,
+    /// More sbatch arguments, passed as written (`--account=lab`, `--qos=short`).
+    pub extra_args: Vec<String>,
+    /// How many times a job that Slurm ended without a result (failed, cancelled, timeout, node failure, out of
+    /// memory) is submitted again.
+    pub retries: usize,
+    /// Jobs queued or running at once.
+    pub max_jobs: usize,
+    /// Seconds the probe job may take (queue wait included) to show that the workers see the results directory.
+    pub probe_timeout: f64,
+}
+
+impl Default for SlurmSpec {
+    fn default() -> Self {
+        Self {
+            partition: String::new(),
+            time: "1:00:00".into(),
+            cpus_per_task: 1,
+            gpus: 0,
+            mem: String::new(),
+            extra_args: Vec::new(),
+            retries: 1,
+            max_jobs: 32,
+            probe_timeout: 600.0,
+        }
+    }
 }
 
 /// A device as the user writes it.

@@ -245,3 +245,8 @@ resources:
   device: auto           # auto (CUDA when libtorch sees a GPU) | cpu | cuda | cuda:N
   workers: 0             # parallel jobs; 0 = one per core (CPU) or per GPU
   threads: 0             # libtorch threads per worker; 0 = cores / workers
+  # Where the jobs run: local (this process), or slurm: tuning trials, trainings, validations and control
+  # trials as sbatch jobs running `moldy worker` on nodes that see the results directory. With slurm:
+  #   {kind: slurm, partition: "", time: "1:00:00", cpus_per_task: 1, gpus: 0, mem: "", extra_args: [],
+  #    retries: 1, max_jobs: 32, probe_timeout: 600}
+  executor: {kind: local}

@@ -14,6 +14,7 @@ mod queries;
 mod records;
 mod rows;
 mod schema;
+mod slurm;
 mod table;
 mod transaction;
 
@@ -27,5 +28,6 @@ pub use records::{
     TrialId, TrialState, TuningReport, TuningTrialRecord,
 };
 pub use schema::SCHEMA_VERSION;
+pub use slurm::SlurmJobRow;
 pub use table::{Cell, Digits, Format, ReportTable};
 pub use transaction::Tx;

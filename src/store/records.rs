@@ -252,7 +252,7 @@ pub struct RecordedTrial {
 }
 
 /// A row of `tuning_reports`: the objective a trial reported after `step` epochs (None: NaN).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TuningReport {
     pub step: i64,
     pub value: Option<f64>,
@@ -325,7 +325,7 @@ pub struct SolveTimes {
 }
 
 /// A named row-major matrix of f32 (e.g. time, states, inputs of a trial), stored for the figures.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrajectoryTable {
     pub name: String,
     pub columns: Vec<String>,

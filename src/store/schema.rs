@@ -282,6 +282,28 @@ WHERE j.kind = 'live' OR j.run_id IS (
 );
 "#,
     },
+    // Version 7: the Slurm executor's submissions, so that a restarted coordinator re-attaches to its jobs.
+    Migration {
+        version: 7,
+        sql: r#"
+CREATE TABLE slurm_jobs (
+    work_key  TEXT NOT NULL,
+    attempt   INTEGER NOT NULL CHECK (attempt >= 1),
+    job_key   TEXT NOT NULL,
+    run_id    INTEGER NOT NULL REFERENCES runs(id),
+    slurm_id  TEXT NOT NULL,
+    kind      TEXT NOT NULL,
+    dir       TEXT NOT NULL,
+    state     TEXT NOT NULL,
+    reason    TEXT,
+    ingested  INTEGER NOT NULL DEFAULT 0 CHECK (ingested IN (0, 1)),
+    submitted TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    updated   TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    PRIMARY KEY (work_key, attempt)
+) STRICT;
+CREATE INDEX slurm_jobs_by_run ON slurm_jobs(run_id);
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many

@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::control::{run_trials, tune_pid, ClosedLoopResult, Gains, Pid, TrialStatus};
 use crate::pipeline::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
+use crate::pipeline::executor::{no_reports, Done, SlurmExecutor, Work};
 use crate::pipeline::interrupt::stop_if_interrupted;
 use crate::pipeline::jobs::{
     job_key, or_fail, reusable, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble,
@@ -37,6 +38,8 @@ pub struct ControlEnv<'a> {
     pub redo: bool,
     /// The steps of this spec's open-loop validation, which `top_k` ranks on (an earlier spec's may be recorded too).
     pub open_loop_steps: usize,
+    /// The Slurm executor, when the NEMPC trials of configurations go to Slurm (the baselines run here).
+    pub remote: Option<&'a SlurmExecutor>,
 }
 
 #[derive(Serialize)]
@@ -248,15 +251,22 @@ pub fn nempc_job(
     let paths: Vec<std::path::PathBuf> = chosen.iter().map(|c| c.1.clone()).collect();
     let c = &spec.control;
     let seeds = nempc_seeds(spec, jobs.len());
-    let outcome = crate::model::LearnedModel::load(&paths, device)
-        .map_err(|e| crate::Error::BadInput(e.to_string()))
-        .and_then(|model| {
-            let model = Box::new(crate::control::LearnedRollout::for_spec(model, c.nempc.precision));
-            nempc_trials(spec, task, model, &seeds, &mut |done, steps| {
-                bar.set(done as u64, format!("step {done}/{steps}, {} models", jobs.len()));
-                stop_if_interrupted()
-            })
-        });
+    let outcome = match env.remote {
+        None => crate::model::LearnedModel::load(&paths, device)
+            .map_err(|e| crate::Error::BadInput(e.to_string()))
+            .and_then(|model| {
+                let model = Box::new(crate::control::LearnedRollout::for_spec(model, c.nempc.precision));
+                nempc_trials(spec, task, model, &seeds, &mut |done, steps| {
+                    bar.set(done as u64, format!("step {done}/{steps}, {} models", jobs.len()));
+                    stop_if_interrupted()
+                })
+            }),
+        Some(remote) => {
+            let checkpoints = paths.iter().map(|p| remote.worker_path(p)).collect();
+            let work = Work::Control { checkpoints, seeds: seeds.clone() };
+            remote.run(run, &key, work, &mut no_reports, &bar).and_then(Done::control)
+        }
+    };
     let results = or_fail(store, &key, outcome)?;
     let seconds = started.elapsed().as_secs_f64();
     let trial_jobs: Vec<String> = (0..results.len()).map(|k| format!("{key}/model-{k:02}")).collect();
@@ -348,6 +358,7 @@ pub(in crate::pipeline) fn run(
             .prepared
             .as_ref()
             .map_or(plan.spec.validate.steps, |p| crate::pipeline::training::open_loop_steps(&plan.spec, &p.dataset)),
+        remote: cx.executor.remote(),
     };
     let mut control_summary = Vec::new();
     if plan.spec.control.baselines.contains(&crate::spec::Baseline::Pid) {

@@ -9,6 +9,7 @@ use serde::Serialize;
 use crate::data::Prepared;
 use crate::hash::sha256_hex;
 use crate::model::{EpochReport, MemberEnd};
+use crate::pipeline::executor::{no_reports, Done, Work};
 use crate::pipeline::interrupt;
 use crate::pipeline::jobs::{
     epoch_record, job_key, level_train, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs,
@@ -16,7 +17,7 @@ use crate::pipeline::jobs::{
 };
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
-use crate::pipeline::training::{train_configuration, TrainingReport};
+use crate::pipeline::training::{train_configuration, Start, TrainingReport};
 use crate::spec::{with_params, Source, TrainSpec};
 use crate::store::{HparamSource, JobKind, JobState, ModelRecord, ModelState, Store};
 use crate::tune::ParamValue;
@@ -125,9 +126,22 @@ fn train_job(
     let epochs = train_spec.epochs;
     let what = format!("{} seeds × {epochs} epochs", train_spec.seeds);
     let bar = cx.progress.job(format!("train {}/{source}", c.level), epochs as u64, &what);
-    let result = {
-        let mut observer = epoch_observer(&bar, epochs);
-        train_configuration(spec, p, &train_spec, &cx.plan.results_dir, &cx.start, cx.plan.device, &mut observer)
+    let result = match cx.executor.remote() {
+        None => {
+            let mut observer = epoch_observer(&bar, epochs);
+            train_configuration(spec, p, &train_spec, &cx.plan.results_dir, &cx.start, cx.plan.device, &mut observer)
+        }
+        Some(remote) => {
+            let files = cx.start.files.iter().map(|f| remote.worker_path(f)).collect();
+            let work = Work::Train { train: train_spec.clone(), start: Start { files, ..cx.start.clone() } };
+            remote.run(cx.run, &key, work, &mut no_reports, &bar).and_then(Done::train).map(|mut r| {
+                r.dir = remote.run_path(&r.dir);
+                for s in &mut r.seeds {
+                    s.checkpoint = remote.run_path(&s.checkpoint);
+                }
+                r
+            })
+        }
     };
     let report: TrainingReport = or_fail(&mut store, &key, result)?;
     for job in &model_jobs {

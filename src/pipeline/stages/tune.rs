@@ -10,12 +10,14 @@ use serde::Serialize;
 use crate::data::Prepared;
 use crate::hash::content_key;
 use crate::model::{EpochReport, MemberEnd};
+use crate::pipeline::executor::{Judge, MemberDone, Report, TrialsWork, Work};
 use crate::pipeline::interrupt;
 use crate::pipeline::jobs::{
     epoch_record, job_key, level_train, render_params, unless_interrupted, Configuration, Context, Outputs, Params,
     Stop, Trouble, JOB_FORMAT,
 };
 use crate::pipeline::log::log;
+use crate::pipeline::objective::TrialObjective;
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::training::member_seed;
@@ -290,68 +292,43 @@ fn run_trials(
     if members.is_empty() {
         return record(&mut store, &failed).map_err(Into::into);
     }
-    let train_spec = members[0].2.clone();
     let rates: Vec<f64> = members.iter().map(|m| m.2.learning_rate).collect();
     let seeds: Vec<u64> = members
         .iter()
         .map(|m| member_seed(cx.spec().seed, crate::rng::streams::TUNING_MEMBERS as usize + m.0))
         .collect();
-    let prepared = crate::data::prepare(cx.spec(), &cx.plan.spec_dir, &cx.plan.results_dir)?;
-    // An IAE objective costs a rollout or a control trial, so it is evaluated only where ASHA decides.
-    let rungs = rung_epochs(tune);
-    let mut pruned = vec![false; members.len()];
-    let mut reports: Vec<Vec<TuningReport>> = vec![Vec::new(); members.len()];
-    let mut failure: Option<crate::Error> = None;
-    let evaluate = |network: &crate::model::Network, k: usize, spec: &TrainSpec| {
-        cx.objective.evaluate(cx.spec(), &prepared, spec, network, k, seeds[k], cx.plan.device)
+    let work = TrialsWork {
+        level: level.to_string(),
+        members: members.iter().map(|m| (m.0, m.2.clone())).collect(),
+        seeds,
+        rates,
     };
-    let mut observer = |r: &EpochReport| {
-        let step = r.epoch + 1;
-        let mut stop = vec![interrupt::requested(); r.records.len()];
-        for (k, rec) in r.records.iter().enumerate() {
-            let Some(rec) = rec else { continue };
-            let v = if cx.objective.is_validation_loss() {
-                rec.val_loss
-            } else if rungs.contains(&step) && failure.is_none() {
-                match evaluate(r.network, k - r.first, &members[k].2) {
-                    Ok(v) => {
-                        reports[k].push(TuningReport { step: step as i64, value: Some(v) });
-                        v
-                    }
-                    Err(e) => {
-                        failure = Some(e);
-                        stop[k] = true;
-                        continue;
-                    }
-                }
-            } else {
-                continue;
-            };
-            let prune = matches!(study.report(members[k].0, step, v), Ok(Decision::Prune));
-            pruned[k] |= prune;
-            stop[k] |= prune || failure.is_some();
+    let done = {
+        // The study hears the reports in the order the trainer made them, here or from a Slurm worker.
+        let mut judge = |reports: &[Report]| -> Result<Vec<bool>, crate::Error> {
+            Ok(reports.iter().map(|r| matches!(study.report(r.number, r.step, r.value), Ok(Decision::Prune))).collect())
+        };
+        match cx.executor.remote() {
+            None => compute_trials(
+                cx.spec(),
+                &cx.plan.spec_dir,
+                &cx.plan.results_dir,
+                &cx.objective,
+                cx.plan.device,
+                &work,
+                &mut judge,
+            )?,
+            Some(remote) => {
+                let numbers: Vec<String> = members.iter().map(|m| m.0.to_string()).collect();
+                let bar = cx.progress.job(format!("tune {level} trials {}", numbers.join(",")), 1, "to Slurm");
+                let done = remote.run(cx.run, key, Work::Trials(work), &mut judge, &bar)?.trials()?;
+                bar.finish("done");
+                done
+            }
         }
-        stop
     };
-    let trained = crate::model::train_members(
-        &prepared.dataset,
-        &train_spec,
-        &seeds,
-        &rates,
-        cx.plan.device,
-        &mut observer,
-        crate::model::Engine::Auto,
-    )?;
-    if interrupt::requested() || matches!(failure, Some(crate::Error::Interrupted)) {
-        // Left `running`: the next run redoes these trials with their own parameters.
-        return Err(crate::Error::Interrupted);
-    }
-    if let Some(e) = failure {
-        return Err(e);
-    }
     let mut outcomes = failed;
-    for (k, (number, params, spec)) in members.iter().enumerate() {
-        let m = &trained.members[k];
+    for ((number, params, _), m) in members.iter().zip(done) {
         let epochs: Vec<EpochRow> = m.curve.iter().map(epoch_record).collect();
         let (state, result, pruned_at, error) = match &m.end {
             MemberEnd::Diverged { epoch, reason } => (
@@ -360,18 +337,14 @@ fn run_trials(
                 None,
                 Some(reason.clone()),
             ),
-            MemberEnd::Stopped { epoch } if pruned[k] => {
-                let last = match reports[k].last() {
+            MemberEnd::Stopped { epoch } if m.pruned => {
+                let last = match m.reports.last() {
                     Some(r) => r.value.unwrap_or(f64::NAN),
                     None => m.curve.last().map_or(f64::NAN, |e| e.val_loss),
                 };
                 (TrialState::Pruned, TrialResult::Pruned(last), Some(*epoch as i64 + 1), None)
             }
-            // The model a complete trial stands for is its best-epoch one, as downstream.
-            _ if !cx.objective.is_validation_loss() => {
-                (TrialState::Complete, TrialResult::Complete(evaluate(&trained.network, k, spec)?), None, None)
-            }
-            _ => (TrialState::Complete, TrialResult::Complete(m.best_val_loss), None, None),
+            _ => (TrialState::Complete, TrialResult::Complete(m.objective.unwrap_or(m.best_val_loss)), None, None),
         };
         let objective = match &result {
             TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
@@ -386,11 +359,120 @@ fn run_trials(
             objective,
             pruned_at,
             error,
-            reports: std::mem::take(&mut reports[k]),
+            reports: m.reports,
         });
     }
     record(&mut store, &outcomes)?;
     Ok(())
+}
+
+/// Trains the tuning trials of `work` as one ensemble, asking `judge` about every report (the study's scheduler,
+/// here or across a Slurm job's files), and evaluates the complete trials' objectives. What a tuning group
+/// computes, wherever it runs.
+pub(in crate::pipeline) fn compute_trials(
+    spec: &ExperimentSpec,
+    spec_dir: &std::path::Path,
+    results_dir: &std::path::Path,
+    objective: &TrialObjective,
+    device: tch::Device,
+    work: &TrialsWork,
+    judge: &mut Judge,
+) -> Result<Vec<MemberDone>, crate::Error> {
+    let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
+    let members = &work.members;
+    let Some(train_spec) = members.first().map(|m| m.1.clone()) else { return Ok(Vec::new()) };
+    let prepared = crate::data::prepare(spec, spec_dir, results_dir)?;
+    // An IAE objective costs a rollout or a control trial, so it is evaluated only where ASHA decides.
+    let rungs = rung_epochs(tune);
+    let mut pruned = vec![false; members.len()];
+    let mut reports: Vec<Vec<TuningReport>> = vec![Vec::new(); members.len()];
+    let mut failure: Option<crate::Error> = None;
+    let evaluate = |network: &crate::model::Network, k: usize, member: &TrainSpec| {
+        objective.evaluate(spec, &prepared, member, network, k, work.seeds[k], device)
+    };
+    let mut observer = |r: &EpochReport| {
+        let step = r.epoch + 1;
+        let mut stop = vec![interrupt::requested(); r.records.len()];
+        let mut asked: Vec<(usize, Report)> = Vec::new();
+        for (k, rec) in r.records.iter().enumerate() {
+            let Some(rec) = rec else { continue };
+            let value = if objective.is_validation_loss() {
+                rec.val_loss
+            } else if rungs.contains(&step) && failure.is_none() {
+                match evaluate(r.network, k - r.first, &members[k].1) {
+                    Ok(v) => {
+                        reports[k].push(TuningReport { step: step as i64, value: Some(v) });
+                        v
+                    }
+                    Err(e) => {
+                        failure = Some(e);
+                        stop[k] = true;
+                        continue;
+                    }
+                }
+            } else {
+                continue;
+            };
+            asked.push((k, Report { number: members[k].0, step, value }));
+        }
+        if !asked.is_empty() {
+            let batch: Vec<Report> = asked.iter().map(|a| a.1).collect();
+            match judge(&batch) {
+                Ok(decisions) => {
+                    for ((k, _), prune) in asked.iter().zip(decisions) {
+                        pruned[*k] |= prune;
+                        stop[*k] |= prune;
+                    }
+                }
+                Err(e) => {
+                    failure.get_or_insert(e);
+                }
+            }
+        }
+        if failure.is_some() {
+            for (k, _) in &asked {
+                stop[*k] = true;
+            }
+        }
+        stop
+    };
+    let trained = crate::model::train_members(
+        &prepared.dataset,
+        &train_spec,
+        &work.seeds,
+        &work.rates,
+        device,
+        &mut observer,
+        crate::model::Engine::Auto,
+    )?;
+    if interrupt::requested() || matches!(failure, Some(crate::Error::Interrupted)) {
+        // Left `running`: the next run redoes these trials with their own parameters.
+        return Err(crate::Error::Interrupted);
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let mut done = Vec::with_capacity(members.len());
+    for (k, (_, member)) in members.iter().enumerate() {
+        let m = &trained.members[k];
+        // The model a complete trial stands for is its best-epoch one, as downstream.
+        let complete =
+            !matches!(m.end, MemberEnd::Diverged { .. }) && !(matches!(m.end, MemberEnd::Stopped { .. }) && pruned[k]);
+        let objective = if complete && !objective.is_validation_loss() {
+            Some(evaluate(&trained.network, k, member)?)
+        } else {
+            None
+        };
+        done.push(MemberDone {
+            curve: m.curve.clone(),
+            end: m.end.clone(),
+            pruned: pruned[k],
+            reports: std::mem::take(&mut reports[k]),
+            objective,
+            best_val_loss: m.best_val_loss,
+        });
+    }
+    Ok(done)
 }
 
 /// The epochs after which ASHA judges a trial (its first report at or past each rung's milestone).

@@ -7,6 +7,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::pipeline::executor::{no_reports, Done, Work};
 use crate::pipeline::jobs::TrainOutcome;
 use crate::pipeline::jobs::{
     job_key, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble, JOB_FORMAT,
@@ -103,7 +104,13 @@ fn validate_job(
     let bar = cx.progress.job(name, 1, &format!("{} models over {steps} steps", models.len()));
     let started = Instant::now();
     let paths: Vec<PathBuf> = models.iter().map(|m| m.1.clone()).collect();
-    let result = crate::pipeline::training::validate_checkpoints(spec, dataset, &paths, cx.plan.device);
+    let result = match cx.executor.remote() {
+        None => crate::pipeline::training::validate_checkpoints(spec, dataset, &paths, cx.plan.device),
+        Some(remote) => {
+            let checkpoints = paths.iter().map(|p| remote.worker_path(p)).collect();
+            remote.run(cx.run, &key, Work::Validate { checkpoints }, &mut no_reports, &bar).and_then(Done::validate)
+        }
+    };
     let outcomes = or_fail(&mut store, &key, result)?.unwrap_or_default();
     let seconds = started.elapsed().as_secs_f64();
     store.transaction(|tx| {

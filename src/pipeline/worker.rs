@@ -1,0 +1,80 @@
+//! `moldy worker`: one Slurm job's side of the executor. It reads the job file the coordinator wrote, computes the
+//! work with the same functions a local run calls, writes the result atomically beside it, and writes nothing to
+//! the database, which is the coordinator's alone.
+
+use std::path::Path;
+use std::time::Instant;
+
+use super::executor::{
+    ask_coordinator, read_cbor, write_cbor, Done, JobFile, ResultFile, Work, JOB_FILE, PROBE_ANSWER, PROBE_TOKEN,
+    RESULT_FILE,
+};
+
+/// Runs the job in `dir`. The work's own failure is written into the result (the coordinator records it as a
+/// local run would); only a job that cannot even be read, or a result that cannot be written, is an error here.
+pub fn work(dir: &Path) -> Result<(), crate::Error> {
+    let file: JobFile = read_cbor(&dir.join(JOB_FILE))?.ok_or_else(|| {
+        crate::Error::BadInput(format!("{}: no {JOB_FILE} (not a moldy job directory)", dir.display()))
+    })?;
+    let started = Instant::now();
+    let outcome = compute(&file, dir);
+    if matches!(outcome, Err(crate::Error::Interrupted)) {
+        // Cancelled (scancel's SIGTERM): no result, so the coordinator records Slurm's ending and retries.
+        return Err(crate::Error::Interrupted);
+    }
+    let result = ResultFile::new(outcome, started.elapsed().as_secs_f64())?;
+    write_cbor(&dir.join(RESULT_FILE), &result)
+}
+
+fn compute(file: &JobFile, dir: &Path) -> Result<Done, crate::Error> {
+    let spec = file.spec()?;
+    let device = crate::device::resolve(file.device)?;
+    tch::set_num_threads(file.threads.max(1) as i32);
+    let (spec_dir, results) = (&file.spec_dir, &file.results_dir);
+    Ok(match &file.work {
+        Work::Train { train, start } => {
+            let prepared = crate::data::prepare(&spec, spec_dir, results)?;
+            let mut observer = |r: &crate::model::EpochReport| vec![super::interrupt::requested(); r.records.len()];
+            Done::Train(super::training::train_configuration(
+                &spec,
+                &prepared,
+                train,
+                results,
+                start,
+                device,
+                &mut observer,
+            )?)
+        }
+        Work::Trials(work) => {
+            let objective = super::objective::TrialObjective::new(&spec, spec_dir)?;
+            let mut judge = ask_coordinator(dir);
+            Done::Trials(super::stages::tune::compute_trials(
+                &spec, spec_dir, results, &objective, device, work, &mut judge,
+            )?)
+        }
+        Work::Validate { checkpoints } => {
+            let prepared = crate::data::prepare(&spec, spec_dir, results)?;
+            Done::Validate(super::training::validate_checkpoints(&spec, &prepared.dataset, checkpoints, device)?)
+        }
+        Work::Control { checkpoints, seeds } => {
+            let task = super::control_task::Task::new(&spec, spec_dir)?;
+            let model = crate::model::LearnedModel::load(checkpoints, device)
+                .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+            let model = Box::new(crate::control::LearnedRollout::for_spec(model, spec.control.nempc.precision));
+            Done::Control(super::control_task::nempc_trials(&spec, &task, model, seeds, &mut |_, _| {
+                super::interrupt::stop_if_interrupted()
+            })?)
+        }
+    })
+}
+
+/// Answers the coordinator's probe in `dir`: the sha256 of the token it wrote there, written beside it.
+pub fn probe(dir: &Path) -> Result<(), crate::Error> {
+    let token = std::fs::read(dir.join(PROBE_TOKEN)).map_err(|source| crate::Error::Io {
+        action: "read the probe's token",
+        path: dir.join(PROBE_TOKEN),
+        source,
+    })?;
+    crate::hash::write_atomic(&dir.join(PROBE_ANSWER), crate::hash::sha256_hex(&token).as_bytes())
+        .map_err(|source| crate::Error::Io { action: "write", path: dir.join(PROBE_ANSWER), source })
+}
