@@ -51,6 +51,7 @@ fn run(cli: Cli) -> Result<u8> {
                 .with_database(args.results.db)
                 .forcing(&force);
             if dry_run {
+                pipeline::check_executor(&plan.spec)?;
                 print!("{}", pipeline::dry_run(&plan)?);
                 return Ok(0);
             }

@@ -75,7 +75,7 @@ fn slurm_queue(rows: &[crate::store::SlurmJobRow]) -> String {
         }
     }
     let open: Vec<&&crate::store::SlurmJobRow> = latest.values().filter(|r| !r.ingested).collect();
-    let (queue, note) = match crate::cluster::Slurm::connect(crate::cluster::SubmitOptions::default()) {
+    let (queue, note) = match crate::cluster::Slurm::connect(crate::spec::SlurmSpec::default()) {
         Ok(slurm) => (Some(crate::cluster::Queue::new(slurm, std::time::Duration::from_secs(5))), String::new()),
         Err(e) if open.is_empty() => (None, format!(" ({e})")),
         Err(e) => (None, format!("; states as last recorded: {e}")),

@@ -6,4 +6,4 @@ mod error;
 mod slurm;
 
 pub use error::ClusterError;
-pub use slurm::{JobId, JobState, JobStatus, Queue, Slurm, SubmitOptions};
+pub use slurm::{JobId, JobState, JobStatus, Queue, Slurm};

@@ -9,35 +9,24 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use super::error::ClusterError;
+use crate::spec::SlurmSpec;
 
-/// The sbatch options of every job.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct SubmitOptions {
-    pub partition: String,
-    pub time: String,
-    pub cpus_per_task: usize,
-    pub gpus: usize,
-    pub mem: String,
-    pub extra_args: Vec<String>,
-}
-
-impl SubmitOptions {
-    fn args(&self) -> Vec<String> {
-        let mut a = Vec::new();
-        if !self.partition.is_empty() {
-            a.push(format!("--partition={}", self.partition));
-        }
-        a.push(format!("--time={}", self.time));
-        a.push(format!("--cpus-per-task={}", self.cpus_per_task.max(1)));
-        if self.gpus > 0 {
-            a.push(format!("--gpus={}", self.gpus));
-        }
-        if !self.mem.is_empty() {
-            a.push(format!("--mem={}", self.mem));
-        }
-        a.extend(self.extra_args.iter().cloned());
-        a
+/// The sbatch arguments of the spec's job options.
+fn sbatch_args(o: &SlurmSpec) -> Vec<String> {
+    let mut a = Vec::new();
+    if !o.partition.is_empty() {
+        a.push(format!("--partition={}", o.partition));
     }
+    a.push(format!("--time={}", o.time));
+    a.push(format!("--cpus-per-task={}", o.cpus_per_task.max(1)));
+    if o.gpus > 0 {
+        a.push(format!("--gpus={}", o.gpus));
+    }
+    if !o.mem.is_empty() {
+        a.push(format!("--mem={}", o.mem));
+    }
+    a.extend(o.extra_args.iter().cloned());
+    a
 }
 
 /// A Slurm job id as `sbatch --parsable` prints it (the cluster name after `;` dropped).
@@ -105,7 +94,7 @@ pub struct JobStatus {
 /// A cluster reached through its commands.
 #[derive(Debug, Clone)]
 pub struct Slurm {
-    options: SubmitOptions,
+    options: SlurmSpec,
 }
 
 /// How long one Slurm command may take before the controller counts as unreachable.
@@ -114,7 +103,7 @@ const COMMAND_TIMEOUT: Duration = Duration::from_secs(60);
 impl Slurm {
     /// A client for jobs with `options`: refused when `sbatch` is not on PATH or no controller answers
     /// `scontrol ping`.
-    pub fn connect(options: SubmitOptions) -> Result<Self, ClusterError> {
+    pub fn connect(options: SlurmSpec) -> Result<Self, ClusterError> {
         for command in ["sbatch", "squeue", "scontrol", "scancel"] {
             if !on_path(command) {
                 return Err(ClusterError::Missing { command });
@@ -135,7 +124,7 @@ impl Slurm {
     /// (an unknown partition, a time limit over the partition's).
     pub fn check_options(&self) -> Result<(), ClusterError> {
         let mut args = vec!["--test-only".to_string()];
-        args.extend(self.options.args());
+        args.extend(sbatch_args(&self.options));
         args.extend(["--wrap".into(), "true".into()]);
         let out = run("sbatch", &args)?;
         if !out.status.success() {
@@ -152,7 +141,7 @@ impl Slurm {
             format!("--chdir={}", dir.display()),
             format!("--output={}", dir.join("slurm-%j.out").display()),
         ];
-        args.extend(self.options.args());
+        args.extend(sbatch_args(&self.options));
         args.push(script.display().to_string());
         let out = run("sbatch", &args)?;
         if !out.status.success() {
@@ -171,7 +160,7 @@ impl Slurm {
 
     /// Cancels job `id`; a job that already ended is no error.
     pub fn cancel(&self, id: &JobId) -> Result<(), ClusterError> {
-        let out = run("scancel", &[id.0.clone()])?;
+        let out = run("scancel", std::slice::from_ref(&id.0))?;
         if !out.status.success() {
             return Err(ClusterError::Command { command: format!("scancel {id}"), message: message_of(&out) });
         }
@@ -330,19 +319,20 @@ mod tests {
 
     #[test]
     fn options_become_sbatch_arguments() {
-        let o = SubmitOptions {
+        let o = SlurmSpec {
             partition: "gpu".into(),
             time: "2:00:00".into(),
             cpus_per_task: 4,
             gpus: 1,
             mem: "8G".into(),
             extra_args: vec!["--qos=short".into()],
+            ..SlurmSpec::default()
         };
         assert_eq!(
-            o.args(),
+            sbatch_args(&o),
             ["--partition=gpu", "--time=2:00:00", "--cpus-per-task=4", "--gpus=1", "--mem=8G", "--qos=short"]
         );
-        let plain = SubmitOptions { time: "30".into(), ..SubmitOptions::default() };
-        assert_eq!(plain.args(), ["--time=30", "--cpus-per-task=1"]);
+        let plain = SlurmSpec { time: "30".into(), ..SlurmSpec::default() };
+        assert_eq!(sbatch_args(&plain), ["--time=30", "--cpus-per-task=1"]);
     }
 }

@@ -20,7 +20,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 use super::interrupt;
 use super::log::log;
-use crate::cluster::{JobId, JobState, JobStatus, Queue, Slurm, SubmitOptions};
+use crate::cluster::{JobId, JobState, JobStatus, Queue, Slurm};
 use crate::control::ClosedLoopResult;
 use crate::hash::{sha256_file, sha256_hex, write_atomic};
 use crate::model::{EpochRecord, MemberEnd};
@@ -265,6 +265,8 @@ fn grace(state: &JobState) -> Duration {
 }
 /// How often the queue is asked.
 const QUEUE_INTERVAL: Duration = Duration::from_secs(1);
+/// How long Slurm may not answer before the jobs waiting on it fail.
+const QUEUE_OUTAGE: Duration = Duration::from_secs(300);
 
 /// Jobs to Slurm, waited for and checked.
 pub struct SlurmExecutor {
@@ -288,19 +290,17 @@ pub struct SlurmExecutor {
 /// Connects to the cluster and checks the job options with Slurm, writing nothing: `sbatch` missing, no
 /// controller, or options Slurm refuses (an unknown partition: its own message) are bad input.
 pub fn connect(spec: &SlurmSpec) -> Result<Slurm, crate::Error> {
-    let slurm = Slurm::connect(submit_options(spec))?;
+    let slurm = Slurm::connect(spec.clone())?;
     slurm.check_options()?;
     Ok(slurm)
 }
 
-fn submit_options(spec: &SlurmSpec) -> SubmitOptions {
-    SubmitOptions {
-        partition: spec.partition.clone(),
-        time: spec.time.clone(),
-        cpus_per_task: spec.cpus_per_task,
-        gpus: spec.gpus,
-        mem: spec.mem.clone(),
-        extra_args: spec.extra_args.clone(),
+/// `moldy run --dry-run`'s check of the executor: Slurm's commands, its controller and the job options, as a run
+/// checks them first (the probe job, which needs a results directory, is left to the run).
+pub fn check_executor(spec: &ExperimentSpec) -> Result<(), crate::Error> {
+    match &spec.resources.executor {
+        crate::spec::ExecutorSpec::Slurm(s) => connect(s).map(drop),
+        crate::spec::ExecutorSpec::Local(_) => Ok(()),
     }
 }
 
@@ -363,6 +363,8 @@ impl SlurmExecutor {
 
     fn await_probe(&self, dir: &Path, script: &Path, nonce: &str) -> Result<(), crate::Error> {
         let id = self.queue.slurm().submit("moldy-probe", dir, script)?;
+        self.queue.refresh();
+        let mut outage = None;
         log(format!("slurm: probe job {id} checks that the workers see {}", self.results_dir.display()));
         let started = Instant::now();
         let expected = sha256_hex(nonce.as_bytes());
@@ -385,8 +387,13 @@ impl SlurmExecutor {
                     self.spec.probe_timeout
                 )));
             }
-            let status = self.queue.status(&id)?;
-            if status.state.is_over() {
+            let Some(status) = self.status(&id, &mut outage)? else {
+                std::thread::sleep(QUEUE_INTERVAL);
+                continue;
+            };
+            if !status.state.is_over() {
+                ended = None;
+            } else {
                 let (at, status) = ended.get_or_insert((Instant::now(), status));
                 if at.elapsed() > grace(&status.state) {
                     let out = std::fs::read_to_string(dir.join(format!("slurm-{id}.out"))).unwrap_or_default();
@@ -463,6 +470,8 @@ impl SlurmExecutor {
                         source,
                     })?;
                     let id = self.queue.slurm().submit(&format!("moldy-{kind}"), &dir, &script)?;
+                    // The snapshot may predate the job: the next look asks Slurm again.
+                    self.queue.refresh();
                     let row = SlurmJobRow {
                         work_key: work_key.clone(),
                         attempt,
@@ -520,6 +529,7 @@ impl SlurmExecutor {
         let mut recorded = (row.state.clone(), row.reason.clone().unwrap_or_default());
         let mut next = 0;
         let mut ended: Option<Instant> = None;
+        let mut outage = None;
         loop {
             if interrupt::requested() {
                 // Left in the queue: `moldy run` again re-attaches to it.
@@ -539,7 +549,10 @@ impl SlurmExecutor {
                 next += 1;
                 answered = true;
             }
-            let status = self.queue.status(&id)?;
+            let Some(status) = self.status(&id, &mut outage)? else {
+                std::thread::sleep(QUEUE_INTERVAL);
+                continue;
+            };
             let now = (status.state.word(), status.reason.clone());
             if now != recorded {
                 store.update_slurm_job(
@@ -551,13 +564,36 @@ impl SlurmExecutor {
                 bar.set(0, format!("Slurm job {id} {}", now.0.to_lowercase()));
                 recorded = now;
             }
-            if status.state.is_over() {
+            if !status.state.is_over() {
+                ended = None;
+            } else {
                 let at = *ended.get_or_insert_with(Instant::now);
                 if at.elapsed() > grace(&status.state) {
                     return Ok(Err(status));
                 }
             }
             std::thread::sleep(Duration::from_millis(if answered { 2 } else { 25 }));
+        }
+    }
+
+    /// Job `id`'s status; `None` while Slurm cannot be asked (a controller restarting), which fails the wait only
+    /// once it has lasted `QUEUE_OUTAGE`.
+    fn status(&self, id: &JobId, outage: &mut Option<Instant>) -> Result<Option<JobStatus>, crate::Error> {
+        match self.queue.status(id) {
+            Ok(status) => {
+                *outage = None;
+                Ok(Some(status))
+            }
+            Err(e) => {
+                let since = *outage.get_or_insert_with(|| {
+                    log(format!("slurm: cannot read the queue ({e}); waiting for it"));
+                    Instant::now()
+                });
+                if since.elapsed() > QUEUE_OUTAGE {
+                    return Err(e.into());
+                }
+                Ok(None)
+            }
         }
     }
 

@@ -17,6 +17,7 @@ mod worker;
 
 pub use control_task::{nempc_seeds, nempc_trials, Task as ControlTask};
 pub use estimate::dry_run;
+pub use executor::check_executor;
 pub use interrupt::requested as interrupt_requested;
 pub use interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use jobs::{configurations, Configuration};

@@ -119,6 +119,9 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         // The jobs this run stopped were left running; now they, and the run, are recorded `interrupted`.
         store.mark_interrupted(run)?;
         let i = &trouble.interruption;
+        if cx.executor.remote().is_some() {
+            log("slurm: the jobs in flight stay in Slurm's queue; `moldy run` again re-attaches to them");
+        }
         log(format!(
             "interrupted: {} running job(s) stopped and recorded `interrupted`, {} not started; `moldy run` again \
              resumes",

@@ -21,6 +21,8 @@ pub struct RunReport {
     pub device: String,
     pub workers: usize,
     pub threads: usize,
+    /// `slurm` when the jobs went to Slurm, at most `workers` at once.
+    pub slurm: bool,
     pub stages: Vec<(StageKind, StageOutcome)>,
     /// What failed (the run went on without it).
     pub failures: Vec<String>,
@@ -44,6 +46,7 @@ impl RunReport {
             device: crate::device::describe(plan.device),
             workers: plan.workers,
             threads: plan.threads,
+            slurm: matches!(plan.spec.resources.executor, crate::spec::ExecutorSpec::Slurm(_)),
             stages: Vec::new(),
             failures: Vec::new(),
             interruption: None,
@@ -67,11 +70,15 @@ impl RunReport {
 
     pub fn render(&self) -> String {
         let mut s = String::new();
-        let _ = writeln!(
-            s,
-            "experiment {} on {} ({} workers × {} threads)",
-            self.experiment, self.device, self.workers, self.threads
-        );
+        if self.slurm {
+            let _ = writeln!(s, "experiment {} on Slurm (at most {} jobs at once)", self.experiment, self.workers);
+        } else {
+            let _ = writeln!(
+                s,
+                "experiment {} on {} ({} workers × {} threads)",
+                self.experiment, self.device, self.workers, self.threads
+            );
+        }
         for (kind, outcome) in &self.stages {
             match outcome {
                 StageOutcome::Done(what) => {

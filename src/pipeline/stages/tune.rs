@@ -456,8 +456,11 @@ pub(in crate::pipeline) fn compute_trials(
     for (k, (_, member)) in members.iter().enumerate() {
         let m = &trained.members[k];
         // The model a complete trial stands for is its best-epoch one, as downstream.
-        let complete =
-            !matches!(m.end, MemberEnd::Diverged { .. }) && !(matches!(m.end, MemberEnd::Stopped { .. }) && pruned[k]);
+        let complete = match m.end {
+            MemberEnd::Diverged { .. } => false,
+            MemberEnd::Stopped { .. } => !pruned[k],
+            MemberEnd::Finished => true,
+        };
         let objective = if complete && !objective.is_validation_loss() {
             Some(evaluate(&trained.network, k, member)?)
         } else {
