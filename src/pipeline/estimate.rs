@@ -1659,7 +1659,7 @@ control:
         }
         assert_eq!(done(&dry, "control"), (4, 4), "{dry}");
         assert_eq!(done(&dry, "figures"), (1, 0), "{dry}");
-        assert!(dry.contains("(opened read-only)"), "{dry}");
+        assert!(dry.replace("\n    ", " ").contains("(opened read-only)"), "{dry}");
         assert!(dry.lines().last().unwrap().starts_with("estimate: 0 CPU-hours pending"), "{dry}");
 
         let forced = dry_run(&tiny_plan(TINY, results.clone()).forcing(&[StageKind::Train])).unwrap();
@@ -1705,7 +1705,7 @@ control:
         let plan = plan("experiments/quickstart.yaml", results.clone());
         let report = dry_run(&plan).unwrap();
         assert!(!results.exists(), "the dry run created {}", results.display());
-        assert!(report.contains("does not exist: no job is done"), "{report}");
+        assert!(report.replace("\n    ", " ").contains("does not exist: no job is done"), "{report}");
         assert!(report.lines().all(|l| l.chars().count() <= WIDTH), "{report}");
         let total = report.lines().find(|l| l.starts_with("total")).unwrap();
         assert!(total.contains("   18     0    18"), "{total}");
