@@ -62,8 +62,8 @@ pub fn dry_run(plan: &Plan) -> Result<String, crate::Error> {
     let cached = matches!(pending, Pending::Cached(_));
     let dataset = pending.dataset();
     // Models to fine-tune from are checked as a run checks them (this only reads).
-    super::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
-    let recorded = read_database(plan, dataset)?;
+    let start = super::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
+    let recorded = read_database(plan, dataset, &start.sha256)?;
     let layout = Layout::new(plan, dataset, &recorded)?;
     let machine = Machine::of(plan);
     let measured_at = Instant::now();
@@ -134,7 +134,7 @@ struct Recorded {
 }
 
 /// Reads what the database holds of this experiment; a missing database means nothing is done.
-fn read_database(plan: &Plan, dataset: &Dataset) -> Result<Recorded, crate::Error> {
+fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Recorded, crate::Error> {
     let file = &plan.database;
     if !file.is_file() {
         let summary = format!("{} does not exist: no job is done", file.display());
@@ -164,7 +164,6 @@ fn read_database(plan: &Plan, dataset: &Dataset) -> Result<Recorded, crate::Erro
         return Ok(Recorded { summary, ..Recorded::default() });
     };
     let id = id as i64;
-    let key = dataset.meta.key.replace('\'', "''");
     let done = |key: &str| -> Result<bool, crate::Error> { Ok(store.job_state(key)? == Some(JobState::Done)) };
     let mut r = Recorded {
         summary: format!("{} (opened read-only)", file.display()),
@@ -177,38 +176,42 @@ fn read_database(plan: &Plan, dataset: &Dataset) -> Result<Recorded, crate::Erro
             r.baselines_done.insert(key);
         }
     }
-    let pairs = |rows: Vec<Vec<Cell>>| -> BTreeSet<ConfigName> {
-        rows.iter().filter(|r| r.len() >= 2).map(|r| (text(&r[0]), text(&r[1]))).collect()
-    };
-    r.tuned_levels = select(
-        &store,
-        &format!(
-            "SELECT DISTINCT t.level FROM tuning_trials t JOIN jobs j ON j.key = t.job_key
-             WHERE t.experiment_id = {id} AND j.state = 'done'"
-        ),
-    )?
-    .iter()
-    .filter_map(|row| row.first().map(text))
-    .collect();
-    // A model's job is `<train job>/seed-NN`, and a train job's key is `train/` and 16 hex digits: its first 22
-    // characters.
-    r.trained = pairs(select(
-        &store,
-        &format!(
-            "SELECT DISTINCT m.level, m.hparam_source FROM models m JOIN jobs j ON j.key = substr(m.job_key, 1, 22)
-             WHERE m.experiment_id = {id} AND j.state = 'done' AND m.dataset_key = '{key}'"
-        ),
-    )?);
+    // Done is what the stages' own keys say: a tuning level by its key, a configuration's jobs by the keys its
+    // tuned hyperparameters (from the recorded study, as the tune stage rebuilds it) and its models give.
+    let configs = configurations(spec);
+    let from_reports = !super::objective::TrialObjective::new(spec, &plan.spec_dir)?.is_validation_loss();
+    for (level, value) in stages::tune::tune_levels(spec, &configs) {
+        let key = stages::tune::tune_key(spec, &dataset.meta.key, &level, value.as_ref())?;
+        let Some(tune) = spec.tune.as_ref() else { continue };
+        if !done(&key)? {
+            continue;
+        }
+        let trials = store.tuning_trials(&spec.name, &level)?;
+        let study = stages::tune::recorded_study(spec, tune, &level, &trials, from_reports, file)?;
+        if let Ok(params) = stages::tune::best_params(&study, &level) {
+            r.chosen.insert(level.clone(), params);
+        }
+        r.tuned_levels.insert(level);
+    }
     let steps = super::training::open_loop_steps(spec, dataset);
-    r.validated = pairs(select(
-        &store,
-        &format!(
-            "SELECT DISTINCT m.level, m.hparam_source FROM open_loop o JOIN models m ON m.id = o.model_id
-             JOIN jobs j ON j.key = o.job_key
-             WHERE m.experiment_id = {id} AND j.state = 'done' AND m.dataset_key = '{key}'
-                 AND o.horizon_steps = {steps}"
-        ),
-    )?);
+    for c in &configs {
+        let name: ConfigName = (c.level.clone(), source_name(c.source).to_string());
+        // A configuration whose tuning is not done has no key yet.
+        let Ok((key, train)) = stages::train::train_key(spec, &dataset.meta.key, c, &r.chosen, start) else { continue };
+        if !done(&key)? {
+            continue;
+        }
+        r.trained.insert(name.clone());
+        if done(&stages::validate::validate_key(spec, &key))? {
+            r.validated.insert(name.clone());
+        }
+        let model_jobs: Vec<String> = (0..train.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
+        let models: Vec<String> =
+            stages::control::chosen_models(spec, &store, &model_jobs, steps)?.into_iter().map(|m| m.0).collect();
+        if done(&stages::control::control_key(spec, &models))? {
+            r.controlled.insert(name);
+        }
+    }
     let nempc = serde_json::to_value(&spec.control.nempc).unwrap_or_default();
     // A trial's settings are the NEMPC settings plus how many trials shared its solves.
     let same_settings = |settings: &Cell| -> Option<usize> {
@@ -216,40 +219,12 @@ fn read_database(plan: &Plan, dataset: &Dataset) -> Result<Recorded, crate::Erro
         let lockstep = v.as_object_mut()?.remove("lockstep_trials").and_then(|l| l.as_u64()).unwrap_or(1);
         (v == nempc).then_some(lockstep.max(1) as usize)
     };
-    let control_steps = spec.control.steps() as f64;
-    for row in select(
-        &store,
-        &format!(
-            "SELECT m.level, m.hparam_source, c.settings, c.steps, c.state, c.dt FROM control_trials c
-             JOIN models m ON m.id = c.model_id JOIN jobs j ON j.key = c.job_key
-             WHERE c.experiment_id = {id} AND c.controller = 'nempc' AND j.state = 'done'
-                 AND m.dataset_key = '{key}'"
-        ),
-    )? {
-        // A trial records the steps it completed: a failed one stopped early, at this spec's steps or not.
-        let full = number(&row[3]) == Some(control_steps) || text(&row[4]) == "failed";
-        let same_period = number(&row[5]).is_some_and(|dt| (dt - spec.control.period()).abs() < 1e-12);
-        if full && same_period && same_settings(&row[2]).is_some() {
-            r.controlled.insert((text(&row[0]), text(&row[1])));
-        }
-    }
-    for row in select(
-        &store,
-        &format!(
-            "SELECT c.level, t.params FROM tuning_choices c JOIN tuning_trials t ON t.id = c.trial_id
-             WHERE c.experiment_id = {id} AND c.source = 'tuned'"
-        ),
-    )? {
-        if let (Some(level), Some(params)) = (row.first(), row.get(1)) {
-            if let Ok(p) = serde_json::from_str::<Params>(&text(params)) {
-                r.chosen.insert(text(level), p);
-            }
-        }
-    }
     let latest =
         select(&store, &format!("SELECT spec_hash FROM runs WHERE experiment_id = {id} ORDER BY id DESC LIMIT 1"))?;
-    r.other_spec =
-        latest.first().and_then(|row| row.first()).is_some_and(|h| text(h) != crate::hash::content_key(spec));
+    r.other_spec = latest
+        .first()
+        .and_then(|row| row.first())
+        .is_some_and(|h| text(h) != crate::hash::content_key(&spec.computed()));
 
     // Timings. A train job's `seconds` (on each of its models) is the whole ensemble's training.
     for row in select(
@@ -1668,6 +1643,20 @@ control:
         assert_eq!(done(&forced, "control"), (4, 0), "{forced}");
         // The trainings the run recorded give the cost of the same shapes.
         assert!(forced.contains("(recorded; here"), "{forced}");
+
+        // More training epochs: a new tuning (its key holds the whole train section), new trainings, and so new
+        // validations and control jobs; the baselines do not depend on them.
+        let longer = dry_run(&tiny_plan(&TINY.replace("epochs: 2,", "epochs: 3,"), results.clone())).unwrap();
+        assert_eq!(done(&longer, "dataset"), (1, 1), "{longer}");
+        assert_eq!(done(&longer, "tune"), (1, 0), "{longer}");
+        assert_eq!(done(&longer, "train"), (2, 0), "{longer}");
+        assert_eq!(done(&longer, "validate"), (2, 0), "{longer}");
+        assert_eq!(done(&longer, "control"), (4, 2), "{longer}");
+        // A control setting only: the control jobs of the configurations are new, the rest is done.
+        let steps = dry_run(&tiny_plan(&TINY.replace("rate: 50.0", "rate: 40.0"), results.clone())).unwrap();
+        assert_eq!(done(&steps, "train"), (2, 2), "{steps}");
+        assert_eq!(done(&steps, "validate"), (2, 2), "{steps}");
+        assert_eq!(done(&steps, "control"), (4, 0), "{steps}");
 
         // Another dataset makes every key new, but not the baselines' (they do not depend on the data).
         let other = dry_run(&tiny_plan(&TINY.replace("samples: 1000", "samples: 1200"), results.clone())).unwrap();

@@ -199,6 +199,48 @@ pub struct ControlOutcome {
     pub reused: bool,
 }
 
+/// The models of `model_jobs` NEMPC runs with: the ok ones with a checkpoint, all or the `top_k` by their open-loop
+/// IAE over `open_loop_steps`; each job, checkpoint and IAE.
+pub(in crate::pipeline) fn chosen_models(
+    spec: &ExperimentSpec,
+    store: &Store,
+    model_jobs: &[String],
+    open_loop_steps: usize,
+) -> Result<Vec<(String, std::path::PathBuf, f64)>, crate::Error> {
+    let mut chosen: Vec<(String, std::path::PathBuf, f64)> = Vec::new();
+    for job in model_jobs {
+        let Some(m) = store.model(job)? else { continue };
+        if m.state != crate::store::ModelState::Ok {
+            continue;
+        }
+        let Some(path) = m.checkpoint_path else { continue };
+        let horizon = open_loop_steps as i64;
+        let iae =
+            store.open_loop(job)?.iter().find(|o| o.horizon_steps == horizon).map_or(f64::INFINITY, |o| o.total_iae);
+        chosen.push((job.clone(), path.into(), iae));
+    }
+    if let crate::spec::ModelSelection::TopK(t) = &spec.control.models {
+        chosen.sort_by(|a, b| a.2.total_cmp(&b.2));
+        chosen.truncate(t.k);
+    }
+    Ok(chosen)
+}
+
+/// The key of the control job that runs NEMPC with the models of `jobs`.
+pub(in crate::pipeline) fn control_key(spec: &ExperimentSpec, jobs: &[String]) -> String {
+    job_key(
+        "control",
+        &ControlKey {
+            format: CONTROL_FORMAT,
+            experiment: &spec.name,
+            models: jobs,
+            plant: &spec.plant,
+            control: &spec.control,
+            seed: spec.seed,
+        },
+    )
+}
+
 /// Runs NEMPC with the models of configuration `name` (the ok ones, all or the top k by open-loop IAE), all trials
 /// in lock-step, and records each trial under `<job>/model-NN`.
 pub fn nempc_job(
@@ -209,34 +251,9 @@ pub fn nempc_job(
     device: tch::Device,
 ) -> Result<ControlOutcome, crate::Error> {
     let (spec, task, run) = (env.spec, env.task, env.run);
-    let mut chosen: Vec<(String, std::path::PathBuf, f64)> = Vec::new();
-    for job in model_jobs {
-        let Some(m) = store.model(job)? else { continue };
-        if m.state != crate::store::ModelState::Ok {
-            continue;
-        }
-        let Some(path) = m.checkpoint_path else { continue };
-        let horizon = env.open_loop_steps as i64;
-        let iae =
-            store.open_loop(job)?.iter().find(|o| o.horizon_steps == horizon).map_or(f64::INFINITY, |o| o.total_iae);
-        chosen.push((job.clone(), path.into(), iae));
-    }
-    if let crate::spec::ModelSelection::TopK(t) = &spec.control.models {
-        chosen.sort_by(|a, b| a.2.total_cmp(&b.2));
-        chosen.truncate(t.k);
-    }
+    let chosen = chosen_models(spec, store, model_jobs, env.open_loop_steps)?;
     let jobs: Vec<String> = chosen.iter().map(|c| c.0.clone()).collect();
-    let key = job_key(
-        "control",
-        &ControlKey {
-            format: CONTROL_FORMAT,
-            experiment: &spec.name,
-            models: &jobs,
-            plant: &spec.plant,
-            control: &spec.control,
-            seed: spec.seed,
-        },
-    );
+    let key = control_key(spec, &jobs);
     if reusable(store, &key, env.redo)? {
         env.progress.reused(1);
         return Ok(ControlOutcome { trials: jobs.len(), failed: 0, reused: true });

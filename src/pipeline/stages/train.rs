@@ -18,7 +18,7 @@ use crate::pipeline::jobs::{
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::training::{train_configuration, Start, TrainingReport};
-use crate::spec::{with_params, Source, TrainSpec};
+use crate::spec::{with_params, ExperimentSpec, Source, TrainSpec};
 use crate::store::{HparamSource, JobKind, JobState, ModelRecord, ModelState, Store};
 use crate::tune::ParamValue;
 
@@ -74,14 +74,16 @@ struct TrainKey<'a> {
     start: Vec<String>,
 }
 
-/// Trains one configuration's seeds and records every model.
-fn train_job(
-    cx: &Context,
-    p: &Prepared,
+/// The key of configuration `c`'s train job on dataset `dataset` and the training spec it runs, given the levels'
+/// tuned hyperparameters (`Missing` when the ones it needs are not there: their tuning failed or has not run) and
+/// the sha256 of the models it starts from.
+pub(in crate::pipeline) fn train_key(
+    spec: &ExperimentSpec,
+    dataset: &str,
     c: &Configuration,
     tuned: &BTreeMap<String, BTreeMap<String, ParamValue>>,
-) -> Result<TrainOutcome, crate::Error> {
-    let spec = cx.spec();
+    start: &[String],
+) -> Result<(String, TrainSpec), crate::Error> {
     let base = level_train(spec, c.value.as_ref())?;
     let params = match c.source {
         Source::Tuned => {
@@ -102,20 +104,32 @@ fn train_job(
         },
     };
     let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
-    let source = source_name(c.source);
     let key = job_key(
         "train",
         &TrainKey {
             format: JOB_FORMAT,
             experiment: &spec.name,
-            dataset: &p.dataset.meta.key,
+            dataset,
             level: &c.level,
-            source,
+            source: source_name(c.source),
             train: &train_spec,
             seed: spec.seed,
-            start: cx.start.sha256.clone(),
+            start: start.to_vec(),
         },
     );
+    Ok((key, train_spec))
+}
+
+/// Trains one configuration's seeds and records every model.
+fn train_job(
+    cx: &Context,
+    p: &Prepared,
+    c: &Configuration,
+    tuned: &BTreeMap<String, BTreeMap<String, ParamValue>>,
+) -> Result<TrainOutcome, crate::Error> {
+    let spec = cx.spec();
+    let (key, train_spec) = train_key(spec, &p.dataset.meta.key, c, tuned, &cx.start.sha256)?;
+    let source = source_name(c.source);
     let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
     let mut store = cx.store()?;
     if cx.reusable(&mut store, &key, StageKind::Train)? {

@@ -103,18 +103,7 @@ fn tune_job(
     let spec = cx.spec();
     let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
     let base = level_train(spec, value)?;
-    let key = job_key(
-        "tune",
-        &TuneKey {
-            format: JOB_FORMAT,
-            experiment: &spec.name,
-            dataset: &p.dataset.meta.key,
-            level,
-            base: &base,
-            tune,
-            seed: spec.seed,
-        },
-    );
+    let key = tune_key(spec, &p.dataset.meta.key, level, value)?;
     let mut store = cx.store()?;
     let done = cx.reusable(&mut store, &key, StageKind::Tune)?;
     if !done {
@@ -125,19 +114,11 @@ fn tune_job(
     } else {
         store.transaction(|tx| tx.resume_study(&key, level))?
     };
-    let from_reports = !cx.objective.is_validation_loss();
-    let records: Vec<TrialRecord> =
-        recorded.iter().map(|t| to_trial_record(t, from_reports, &cx.db)).collect::<Result<_, _>>()?;
-    let study_seed =
-        spec.seed ^ content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
-    let resumed = records.len();
-    let mut study = tune.study(study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    let resumed = recorded.len();
+    let mut study = recorded_study(spec, tune, level, &recorded, !cx.objective.is_validation_loss(), &cx.db)?;
     if done {
         cx.progress.reused(1);
-        let best = study
-            .best_trial()
-            .ok_or_else(|| crate::Error::Missing(format!("tuning {level} recorded no complete trial")))?;
-        return Ok(best.params.clone());
+        return best_params(&study, level);
     }
     let started = Instant::now();
     let start = format!("{} trials of up to {} epochs", tune.trials, tune.max_epochs);
@@ -193,6 +174,46 @@ fn tune_job(
     })?;
     bar.finish(format!("done, best trial {} ({})", best.number, render_params(&best.params)));
     Ok(best.params)
+}
+
+/// The key of level `level`'s tuning job on dataset `dataset`.
+pub(in crate::pipeline) fn tune_key(
+    spec: &ExperimentSpec,
+    dataset: &str,
+    level: &str,
+    value: Option<&ParamValue>,
+) -> Result<String, crate::Error> {
+    let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
+    let base = level_train(spec, value)?;
+    Ok(job_key(
+        "tune",
+        &TuneKey { format: JOB_FORMAT, experiment: &spec.name, dataset, level, base: &base, tune, seed: spec.seed },
+    ))
+}
+
+/// Level `level`'s study rebuilt from its recorded trials (`from_reports`: its scheduler heard the IAE reports,
+/// not the validation losses).
+pub(in crate::pipeline) fn recorded_study(
+    spec: &ExperimentSpec,
+    tune: &TuneSpec,
+    level: &str,
+    recorded: &[crate::store::RecordedTrial],
+    from_reports: bool,
+    db: &std::path::Path,
+) -> Result<Study, crate::Error> {
+    let records: Vec<TrialRecord> =
+        recorded.iter().map(|t| to_trial_record(t, from_reports, db)).collect::<Result<_, _>>()?;
+    let study_seed =
+        spec.seed ^ content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
+    tune.study(study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))
+}
+
+/// The hyperparameters a finished study chose: its best complete trial's.
+pub(in crate::pipeline) fn best_params(study: &Study, level: &str) -> Result<Params, crate::Error> {
+    let best = study
+        .best_trial()
+        .ok_or_else(|| crate::Error::Missing(format!("tuning {level} recorded no complete trial")))?;
+    Ok(best.params.clone())
 }
 
 /// A tuning trial to train: its number and parameters.

@@ -63,6 +63,21 @@ struct ValidateKey<'a> {
     seed: u64,
 }
 
+/// The key of the validation of train job `train_job`'s models.
+pub(in crate::pipeline) fn validate_key(spec: &crate::spec::ExperimentSpec, train_job: &str) -> String {
+    job_key(
+        "validate",
+        &ValidateKey {
+            format: JOB_FORMAT,
+            train_job,
+            plant: &spec.plant,
+            data: &spec.data,
+            validate: &spec.validate,
+            seed: spec.seed,
+        },
+    )
+}
+
 /// Validates a configuration's models open-loop (paper Fig. 8) and records each model's IAE and rollout; true when
 /// the job was already done. A single recorded file has nothing to compare with, so it is skipped (None).
 fn validate_job(
@@ -76,17 +91,7 @@ fn validate_job(
     if !matches!(spec.data, crate::spec::DataSpec::Simulate(_)) && !held_out {
         return Ok(None);
     }
-    let key = job_key(
-        "validate",
-        &ValidateKey {
-            format: JOB_FORMAT,
-            train_job: &trained.key,
-            plant: &spec.plant,
-            data: &spec.data,
-            validate: &spec.validate,
-            seed: spec.seed,
-        },
-    );
+    let key = validate_key(spec, &trained.key);
     let mut store = cx.store()?;
     if cx.reusable(&mut store, &key, StageKind::Validate)? {
         cx.progress.reused(1);
