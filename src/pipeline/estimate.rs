@@ -299,13 +299,10 @@ fn number(c: &Cell) -> Option<f64> {
     }
 }
 
+/// The median of the finite values; `None` without any.
 fn median(values: &[f64]) -> Option<f64> {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[v.len() / 2])
+    let finite: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    (!finite.is_empty()).then(|| crate::stats::median(&finite))
 }
 
 /// The baselines the spec runs, by job name, in the order the control stage runs them.
@@ -828,7 +825,17 @@ impl Costs {
         let validating = layout.validate_units() > 0.0;
         let controlling = layout.control_units() > 0.0;
         if validating || controlling {
-            let first = layout.configs.iter().find(|c| c.shape_known).map_or(&spec.train, |c| &c.train);
+            // The smallest known shape, so that a big tuned network does not make the measurement long: the
+            // others are scaled from it by their multiply-adds.
+            let first = layout
+                .configs
+                .iter()
+                .filter(|c| c.shape_known)
+                .min_by(|a, b| {
+                    let macs = |c: &ConfigJob| Shape::of(&c.train).macs(inputs, outputs);
+                    macs(a).total_cmp(&macs(b))
+                })
+                .map_or(&spec.train, |c| &c.train);
             let shape = Shape::of(first);
             let members = first.seeds.clamp(1, MEASURE_TRIALS);
             time(shape, first, members)?;
@@ -1030,7 +1037,8 @@ fn time_nempc(
     let mut marks = vec![started];
     let outcome = nempc_trials(&short, task, model, &seeds, &mut |_, _| {
         marks.push(Instant::now());
-        if marks.len() > 3 && started.elapsed().as_secs_f64() > NEMPC_BUDGET_S {
+        // The first step warms up; one more is the least that times a step.
+        if marks.len() > 2 && started.elapsed().as_secs_f64() > NEMPC_BUDGET_S {
             ControlFlow::Break(())
         } else {
             ControlFlow::Continue(())
@@ -1173,7 +1181,8 @@ fn render(
             r.seconds.map_or("-".to_string(), |s| hours_text(hours(s)))
         );
         for (k, l) in wrap(&r.work, WIDTH - TABLE_PREFIX).iter().enumerate() {
-            let _ = writeln!(out, "{}{}", if k == 0 { &prefix } else { &margin }, l.trim_start());
+            let row = format!("{}{}", if k == 0 { &prefix } else { &margin }, l.trim_start());
+            let _ = writeln!(out, "{}", row.trim_end());
         }
     }
     let (jobs, done) = rows.iter().fold((0, 0), |(j, d), r| (j + r.jobs, d + r.done));
@@ -1204,14 +1213,14 @@ fn render(
     }
     line("assumptions:".to_string());
     let mut assumptions =
-        vec!["done: the dataset and the baselines match by key; tuning by level, training, validation and control by \
-         configuration (level and source) of this dataset, with this spec's validation steps and control settings: \
-         their keys hold tuning's and training's results, unknown before those run"
+        vec!["done: a job whose own key the database records done, as the run decides; the keys of a \
+         configuration's training, validation and control hold its tuning's and training's results, so they count \
+         as pending until those are done"
             .to_string()];
     if recorded.other_spec {
         assumptions.push(
-            "the database's latest run of this experiment had another spec: what it left may be matched as done \
-             although this spec redoes it"
+            "the database's latest run of this experiment had another spec: only the jobs this spec shares with \
+             it count as done"
                 .into(),
         );
     }
@@ -1516,7 +1525,6 @@ mod tests {
         assert_eq!(asha_rungs(1, 3.0, 9), [1, 3]);
         let expected = 1.0 + (3.0 - 1.0) / 3.0 + (9.0 - 3.0) / 9.0;
         assert!((halving_epochs(&[1, 3], 3.0, 9) - expected).abs() < 1e-12);
-        assert!((expected - 7.0 / 3.0).abs() < 1e-12);
         // No rung below max_epochs: no pruning.
         assert_eq!(halving_epochs(&asha_rungs(10, 3.0, 10), 3.0, 10), 10.0);
         assert_eq!(asha_rungs(1, 3.0, 500), [1, 3, 9, 27, 81, 243]);

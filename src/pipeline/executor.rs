@@ -488,7 +488,15 @@ impl SlurmExecutor {
                 }
             };
             bar.set(0, format!("Slurm job {} {}", row.slurm_id, row.state.to_lowercase()));
-            match self.wait(&mut store, &row, judge, &mut memo, bar)? {
+            let waited = self.wait(&mut store, &row, judge, &mut memo, bar);
+            if let Err(e) = &waited {
+                // A job the coordinator gave up on (its reports could not be judged, the database failed) would
+                // wait for decisions until its time limit; one it was stopped from waiting on stays queued.
+                if !matches!(e, crate::Error::Interrupted) {
+                    let _ = self.queue.slurm().cancel(&JobId(row.slurm_id.clone()));
+                }
+            }
+            match waited? {
                 Ok(result) => {
                     check_artifacts(&result, &row)?;
                     store.ingest_slurm_job(&row.work_key, row.attempt)?;
