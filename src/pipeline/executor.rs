@@ -28,7 +28,7 @@ use crate::spec::{DeviceChoice, ExperimentSpec, SlurmSpec, TrainSpec};
 use crate::store::{SlurmJobRow, Store, TuningReport};
 
 /// Bumped when the job or result files change meaning: a worker of another format refuses the job.
-const FILE_FORMAT: u32 = 1;
+pub const FILE_FORMAT: u32 = 1;
 
 /// What one remote job computes.
 #[derive(Debug, Clone, Serialize, Deserialize)]

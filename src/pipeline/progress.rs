@@ -128,7 +128,15 @@ impl Progress {
                 None
             }
         };
-        JobBar { progress: self.clone(), name, bar, last_line: Mutex::new(Instant::now()), ended: false }
+        JobBar { progress: self.clone(), name, bar, last_line: Mutex::new(Instant::now()), ended: false, counts: true }
+    }
+
+    /// A part of a job that the count of jobs holds already (a tuning group of a study sent to Slurm): a line of
+    /// its own, which leaves the count alone when it ends.
+    pub fn part(&self, name: impl Into<String>, start: &str) -> JobBar {
+        let mut bar = self.job(name, 1, start);
+        bar.counts = false;
+        bar
     }
 
     /// `n` jobs were already done (or cannot run): they leave the count of jobs to run.
@@ -194,6 +202,8 @@ pub struct JobBar {
     bar: Option<ProgressBar>,
     last_line: Mutex<Instant>,
     ended: bool,
+    /// Whether its end counts as a job of the run done.
+    counts: bool,
 }
 
 impl JobBar {
@@ -249,7 +259,9 @@ impl JobBar {
         if !self.ended {
             self.ended = true;
             self.clear();
-            self.progress.job_ended();
+            if self.counts {
+                self.progress.job_ended();
+            }
         }
     }
 }

@@ -6,8 +6,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::executor::{
-    ask_coordinator, read_cbor, write_cbor, Done, JobFile, ResultFile, Work, JOB_FILE, PROBE_ANSWER, PROBE_TOKEN,
-    RESULT_FILE,
+    ask_coordinator, read_cbor, write_cbor, Done, JobFile, ResultFile, Work, FILE_FORMAT, JOB_FILE, PROBE_ANSWER,
+    PROBE_TOKEN, RESULT_FILE,
 };
 
 /// Runs the job in `dir`. The work's own failure is written into the result (the coordinator records it as a
@@ -16,6 +16,14 @@ pub fn work(dir: &Path) -> Result<(), crate::Error> {
     let file: JobFile = read_cbor(&dir.join(JOB_FILE))?.ok_or_else(|| {
         crate::Error::BadInput(format!("{}: no {JOB_FILE} (not a moldy job directory)", dir.display()))
     })?;
+    if file.format != FILE_FORMAT {
+        return Err(crate::Error::BadInput(format!(
+            "{}: a job file of format {}, and this moldy reads format {FILE_FORMAT}: the coordinator and the workers \
+             must run the same moldy",
+            dir.join(JOB_FILE).display(),
+            file.format
+        )));
+    }
     let started = Instant::now();
     let outcome = compute(&file, dir);
     if matches!(outcome, Err(crate::Error::Interrupted)) {

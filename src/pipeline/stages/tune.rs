@@ -341,7 +341,7 @@ fn run_trials(
             )?,
             Some(remote) => {
                 let numbers: Vec<String> = members.iter().map(|m| m.0.to_string()).collect();
-                let bar = cx.progress.job(format!("tune {level} trials {}", numbers.join(",")), 1, "to Slurm");
+                let bar = cx.progress.part(format!("tune {level} trials {}", numbers.join(",")), "to Slurm");
                 let done = remote.run(cx.run, key, Work::Trials(work), &mut judge, &bar)?.trials()?;
                 bar.finish("done");
                 done
