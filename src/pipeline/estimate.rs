@@ -1094,6 +1094,8 @@ struct Row {
     work: String,
     /// Worker-seconds of the pending jobs; None when not estimated.
     seconds: Option<f64>,
+    /// The part of `seconds` the coordinator computes itself, on one thread (the dataset, the baselines).
+    coordinator: f64,
     /// Wall-clock seconds of the stage on the workers.
     wall: f64,
 }
@@ -1169,6 +1171,8 @@ fn render(
     let rows = rows(spec, layout, costs, cached, dataset_seconds, machine);
     let _ = writeln!(out, "{:<9} {:>5} {:>5} {:>5} {:>10}  pending work", "stage", "jobs", "done", "pend", "CPU-h");
     let hours = |s: f64| s * machine.threads as f64 / 3600.0;
+    // A job's work runs on its threads; the coordinator's own on one.
+    let cpu_hours = |r: &Row| r.seconds.map(|s| hours(s - r.coordinator) + r.coordinator / 3600.0);
     // The work column wraps under itself, so that the table fits 80 columns.
     let margin = " ".repeat(TABLE_PREFIX);
     for r in &rows {
@@ -1178,7 +1182,7 @@ fn render(
             r.jobs,
             r.done,
             r.jobs - r.done,
-            r.seconds.map_or("-".to_string(), |s| hours_text(hours(s)))
+            cpu_hours(r).map_or("-".to_string(), hours_text)
         );
         for (k, l) in wrap(&r.work, WIDTH - TABLE_PREFIX).iter().enumerate() {
             let row = format!("{}{}", if k == 0 { &prefix } else { &margin }, l.trim_start());
@@ -1186,17 +1190,9 @@ fn render(
         }
     }
     let (jobs, done) = rows.iter().fold((0, 0), |(j, d), r| (j + r.jobs, d + r.done));
-    let total_seconds: f64 = rows.iter().filter_map(|r| r.seconds).sum();
+    let total_hours: f64 = rows.iter().filter_map(cpu_hours).sum();
     let total_wall: f64 = rows.iter().map(|r| r.wall).sum();
-    let _ = writeln!(
-        out,
-        "{:<9} {:>5} {:>5} {:>5} {:>10}",
-        "total",
-        jobs,
-        done,
-        jobs - done,
-        hours_text(hours(total_seconds))
-    );
+    let _ = writeln!(out, "{:<9} {:>5} {:>5} {:>5} {:>10}", "total", jobs, done, jobs - done, hours_text(total_hours));
     out.push('\n');
 
     let mut line = |s: String| {
@@ -1256,7 +1252,7 @@ fn render(
     out.push('\n');
     let mut closing = format!(
         "estimate: {} CPU-hours pending (≈ {} h on {} {})",
-        hours_text(hours(total_seconds)),
+        hours_text(total_hours),
         hours_text(total_wall / 3600.0),
         machine.workers,
         if matches!(spec.resources.executor, ExecutorSpec::Slurm(_)) { "Slurm jobs at once" } else { "workers here" }
@@ -1314,6 +1310,7 @@ fn rows(
             format!("{} samples, built as measured here", layout.train_rows + layout.validation_rows)
         },
         seconds: Some(dataset_s),
+        coordinator: dataset_s,
         wall: dataset_s,
     });
 
@@ -1339,6 +1336,7 @@ fn rows(
         done: layout.levels.len() - pending_levels,
         work: tune_work,
         seconds: tune_s,
+        coordinator: 0.0,
         wall: tune_wall,
     });
 
@@ -1368,6 +1366,7 @@ fn rows(
             Some(_) => format!("{} cfg: {} member-sample-epochs", pending.len(), significant(units, 3)),
         },
         seconds: (each.len() == pending.len()).then(|| each.iter().sum()),
+        coordinator: 0.0,
         wall: wall(&each, w),
     });
 
@@ -1398,6 +1397,7 @@ fn rows(
             ),
         },
         seconds: Some(each.iter().sum()),
+        coordinator: 0.0,
         wall: wall(&each, w),
     });
 
@@ -1408,6 +1408,7 @@ fn rows(
             done: 0,
             work: "skipped: the plant has no simulator".into(),
             seconds: Some(0.0),
+            coordinator: 0.0,
             wall: 0.0,
         }),
         None => {
@@ -1446,6 +1447,7 @@ fn rows(
                     + layout.baselines.iter().filter(|b| b.1).count(),
                 work,
                 seconds: Some(nempc_s + baselines_s),
+                coordinator: baselines_s,
                 wall: baselines_s + wall(&each, w),
             });
         }
@@ -1460,6 +1462,7 @@ fn rows(
             format!("{} figures, redrawn on every run", spec.figures.len())
         },
         seconds: None,
+        coordinator: 0.0,
         wall: 0.0,
     });
     rows
