@@ -2314,6 +2314,12 @@ fn the_slurm_executor_refuses_what_cannot_work_before_anything_is_written() {
         assert!(dir.files().is_empty(), "{extra:?} wrote {:?}", dir.files());
     };
     refused(&[("PATH", "/nonexistent".into())], &[], "`sbatch` is not on PATH");
+    // A worker started on something that is no job directory says so, and writes nothing there.
+    let stray = Scratch::new();
+    let run = moldy_in(&stray.0, &["worker", "."]);
+    assert_eq!(run.code, 2, "{}", run.stderr);
+    assert!(run.stderr.contains("no job.cbor (not a moldy job directory)"), "{}", run.stderr);
+    assert!(stray.files().is_empty(), "{:?}", stray.files());
 
     let Some(cluster) = Cluster::start(test) else { return };
     // The cluster's own configuration, with the controller's port one that nobody listens on.
