@@ -21,8 +21,8 @@ use crate::data::{Dataset, Pending, Prepared, Split};
 use crate::model::{EpochReport, LearnedModel, MemberResult, Network};
 use crate::numbers::significant;
 use crate::spec::{
-    Baseline, DataSpec, ExecutorSpec, ExperimentSpec, ModelSelection, Objective, ParamSpec, SchedulerSpec, Source,
-    TrainSpec, TuneSpec,
+    DataSpec, ExecutorSpec, ExperimentSpec, ModelSelection, Objective, ParamSpec, SchedulerSpec, Source, TrainSpec,
+    TuneSpec,
 };
 use crate::store::{Cell, JobState, Store, StoreError};
 use crate::tune::{Asha, Decision, ParamValue, Scheduler};
@@ -170,7 +170,7 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
         dataset_done: done(&format!("dataset/{}", dataset.meta.key))?,
         ..Recorded::default()
     };
-    for name in baseline_names(spec) {
+    for name in stages::control::baselines(spec) {
         let key = stages::control::baseline_key(spec, name);
         if done(&key)? {
             r.baselines_done.insert(key);
@@ -181,9 +181,9 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
     let configs = configurations(spec);
     let from_reports = !super::objective::TrialObjective::new(spec, &plan.spec_dir)?.is_validation_loss();
     for (level, value) in stages::tune::tune_levels(spec, &configs) {
-        let key = stages::tune::tune_key(spec, &dataset.meta.key, &level, value.as_ref())?;
         let Some(tune) = spec.tune.as_ref() else { continue };
-        if !done(&key)? {
+        let base = level_train(spec, value.as_ref())?;
+        if !done(&stages::tune::tune_key(spec, tune, &dataset.meta.key, &level, &base))? {
             continue;
         }
         let trials = store.tuning_trials(&spec.name, &level)?;
@@ -303,15 +303,6 @@ fn number(c: &Cell) -> Option<f64> {
 fn median(values: &[f64]) -> Option<f64> {
     let finite: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
     (!finite.is_empty()).then(|| crate::stats::median(&finite))
-}
-
-/// The baselines the spec runs, by job name, in the order the control stage runs them.
-fn baseline_names(spec: &ExperimentSpec) -> Vec<&'static str> {
-    [(Baseline::Pid, "pid"), (Baseline::Analytical, "analytical")]
-        .into_iter()
-        .filter(|(b, _)| spec.control.baselines.contains(b))
-        .map(|(_, name)| name)
-        .collect()
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -439,7 +430,7 @@ impl Layout {
             };
             jobs.push(ConfigJob { train, shape_known, trained, validated, controlled, control_models });
         }
-        let baselines = baseline_names(spec)
+        let baselines = stages::control::baselines(spec)
             .into_iter()
             .map(|name| {
                 let key = stages::control::baseline_key(spec, name);
@@ -696,9 +687,9 @@ impl Costs {
         // Tuning, and trainings whose shape tuning has yet to choose: the space's mean network, the cost taken as
         // linear in multiply-adds between its smallest and largest shapes (both measured, one trial each).
         let unknown_shapes = layout.configs.iter().any(|c| !c.trained && !c.shape_known);
+        let mean_macs: f64 = layout.space.iter().map(|(s, p)| p * s.macs(inputs, outputs)).sum();
         let tune_base = spec.train.clone();
         if let Some(tune) = spec.tune.as_ref().filter(|_| layout.pending_levels() > 0 || unknown_shapes) {
-            let mean_macs: f64 = layout.space.iter().map(|(s, p)| p * s.macs(inputs, outputs)).sum();
             let by_macs = |s: &Shape| s.macs(inputs, outputs);
             let smallest = layout.space.iter().map(|s| s.0).min_by(|a, b| by_macs(a).total_cmp(&by_macs(b)));
             let largest = layout.space.iter().map(|s| s.0).max_by(|a, b| by_macs(a).total_cmp(&by_macs(b)));
@@ -807,26 +798,26 @@ impl Costs {
                 }
             ));
         }
-        if let Some((v, origin)) = costs.tune.filter(|_| layout.configs.iter().any(|c| !c.trained && !c.shape_known)) {
+        if let Some((v, origin)) = costs.tune.filter(|_| unknown_shapes) {
             costs.lines.push(format!(
                 "train: {} s per member-sample-epoch where tuning has not chosen the shape yet: tuning's ({})",
                 sci(v),
                 origin.word()
             ));
         }
-        if layout.configs.iter().any(|c| !c.trained && !c.shape_known) {
+        if unknown_shapes {
             costs
                 .assumptions
                 .push("train: shapes that tuning has not chosen yet are costed at the space's mean, as tuning".into());
         }
 
-        // The network the validation and control measurements run: the first configuration's known shape (else
-        // the train section's), trained for a few epochs on the slice.
+        // The network the validation and control measurements run: the smallest known shape of a configuration
+        // (else the train section's), trained for a few epochs on the slice.
         let validating = layout.validate_units() > 0.0;
         let controlling = layout.control_units() > 0.0;
         if validating || controlling {
-            // The smallest known shape, so that a big tuned network does not make the measurement long: the
-            // others are scaled from it by their multiply-adds.
+            // The smallest, so that a big tuned network does not make the measurement long: the others are scaled
+            // from it by their multiply-adds.
             let first = layout
                 .configs
                 .iter()
@@ -884,7 +875,6 @@ impl Costs {
                         (measured, Origin::Measured)
                     }
                 };
-                let mean_macs: f64 = layout.space.iter().map(|(s, p)| p * s.macs(inputs, outputs)).sum();
                 for c in &layout.configs {
                     if c.controlled {
                         costs.nempc.push(None);

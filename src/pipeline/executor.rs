@@ -349,13 +349,7 @@ impl SlurmExecutor {
         };
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         write_atomic(&dir.join(PROBE_TOKEN), nonce.as_bytes()).map_err(io(&dir))?;
-        let script = dir.join("job.sh");
-        let body = format!(
-            "#!/bin/sh\nexec {} worker --probe {}\n",
-            quote(&self.exe.display().to_string()),
-            quote(&dir.display().to_string())
-        );
-        write_atomic(&script, body.as_bytes()).map_err(io(&script))?;
+        let script = self.write_script(&dir, "--probe ")?;
         let result = self.await_probe(&dir, &script, &nonce);
         let _ = std::fs::remove_dir_all(&dir);
         result
@@ -442,14 +436,15 @@ impl SlurmExecutor {
         let mut store = Store::open(&self.database)?;
         let mut memo = Memo::default();
         let mut failures = 0;
-        let mut current = match store.latest_slurm_job(&work_key)? {
+        let latest = store.latest_slurm_job(&work_key)?;
+        let mut attempt = latest.as_ref().map_or(0, |r| r.attempt);
+        let mut current = match latest {
             Some(row) if !row.ingested && !ended_badly(&row.state) => {
                 log(format!("slurm: {job_key}: re-attached to job {} ({})", row.slurm_id, row.state));
                 Some(row)
             }
             _ => None,
         };
-        let mut attempt = store.latest_slurm_job(&work_key)?.map_or(0, |r| r.attempt);
         loop {
             let row = match current.take() {
                 Some(row) => row,
@@ -457,18 +452,18 @@ impl SlurmExecutor {
                     attempt += 1;
                     let dir = self.dir.join(format!("{work_key}-{attempt}"));
                     let _ = std::fs::remove_dir_all(&dir);
-                    write_cbor(&dir.join(JOB_FILE), &file)?;
-                    let script = dir.join("job.sh");
-                    let body = format!(
-                        "#!/bin/sh\nexec {} worker {}\n",
-                        quote(&self.exe.display().to_string()),
-                        quote(&dir.display().to_string())
-                    );
-                    write_atomic(&script, body.as_bytes()).map_err(|source| crate::Error::Io {
-                        action: "write",
-                        path: script.clone(),
+                    // The bytes the work key is the hash of.
+                    std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io {
+                        action: "create",
+                        path: dir.clone(),
                         source,
                     })?;
+                    write_atomic(&dir.join(JOB_FILE), &bytes).map_err(|source| crate::Error::Io {
+                        action: "write",
+                        path: dir.join(JOB_FILE),
+                        source,
+                    })?;
+                    let script = self.write_script(&dir, "")?;
                     let id = self.queue.slurm().submit(&format!("moldy-{kind}"), &dir, &script)?;
                     // The snapshot may predate the job: the next look asks Slurm again.
                     self.queue.refresh();
@@ -582,6 +577,22 @@ impl SlurmExecutor {
             }
             std::thread::sleep(Duration::from_millis(if answered { 2 } else { 25 }));
         }
+    }
+
+    /// Writes `dir/job.sh`, which runs `moldy worker OPTIONS DIR` (`options`: empty, or `--probe `).
+    fn write_script(&self, dir: &Path, options: &str) -> Result<PathBuf, crate::Error> {
+        let script = dir.join("job.sh");
+        let body = format!(
+            "#!/bin/sh\nexec {} worker {options}{}\n",
+            quote(&self.exe.display().to_string()),
+            quote(&dir.display().to_string())
+        );
+        write_atomic(&script, body.as_bytes()).map_err(|source| crate::Error::Io {
+            action: "write",
+            path: script.clone(),
+            source,
+        })?;
+        Ok(script)
     }
 
     /// Job `id`'s status; `None` while Slurm cannot be asked (a controller restarting), which fails the wait only

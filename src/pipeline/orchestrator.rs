@@ -84,10 +84,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     let run = store.begin_run(&new_run(&plan.spec, plan.device))?;
     let configs = configurations(&plan.spec);
     let tune_levels = stages::tune::tune_levels(&plan.spec, &configs);
-    let baselines = [crate::spec::Baseline::Pid, crate::spec::Baseline::Analytical]
-        .iter()
-        .filter(|b| plan.spec.control.baselines.contains(b))
-        .count();
+    let baselines = stages::control::baselines(&plan.spec).len();
     // The dataset, the studies, a train, a validate and a control job per configuration, the baselines, the figures;
     // a robot without a simulator has no control jobs.
     let controls = if plan.spec.plant.no_simulator().is_some() { 0 } else { configs.len() + baselines };

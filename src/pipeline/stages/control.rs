@@ -52,6 +52,15 @@ struct BaselineKey<'a> {
     seed: u64,
 }
 
+/// The baselines the spec asks for, by the names of their jobs, in the order they run.
+pub(in crate::pipeline) fn baselines(spec: &ExperimentSpec) -> Vec<&'static str> {
+    [(crate::spec::Baseline::Pid, "pid"), (crate::spec::Baseline::Analytical, "analytical")]
+        .into_iter()
+        .filter(|(b, _)| spec.control.baselines.contains(b))
+        .map(|(_, name)| name)
+        .collect()
+}
+
 /// The key of a baseline job.
 pub fn baseline_key(spec: &ExperimentSpec, controller: &str) -> String {
     let k = BaselineKey {

@@ -103,7 +103,7 @@ fn tune_job(
     let spec = cx.spec();
     let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
     let base = level_train(spec, value)?;
-    let key = tune_key(spec, &p.dataset.meta.key, level, value)?;
+    let key = tune_key(spec, tune, &p.dataset.meta.key, level, &base);
     let mut store = cx.store()?;
     let done = cx.reusable(&mut store, &key, StageKind::Tune)?;
     if !done {
@@ -176,19 +176,19 @@ fn tune_job(
     Ok(best.params)
 }
 
-/// The key of level `level`'s tuning job on dataset `dataset`.
+/// The key of level `level`'s tuning job on dataset `dataset`, whose trials start from the level's `base` train
+/// options (`level_train`).
 pub(in crate::pipeline) fn tune_key(
     spec: &ExperimentSpec,
+    tune: &TuneSpec,
     dataset: &str,
     level: &str,
-    value: Option<&ParamValue>,
-) -> Result<String, crate::Error> {
-    let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
-    let base = level_train(spec, value)?;
-    Ok(job_key(
+    base: &TrainSpec,
+) -> String {
+    job_key(
         "tune",
-        &TuneKey { format: JOB_FORMAT, experiment: &spec.name, dataset, level, base: &base, tune, seed: spec.seed },
-    ))
+        &TuneKey { format: JOB_FORMAT, experiment: &spec.name, dataset, level, base, tune, seed: spec.seed },
+    )
 }
 
 /// Level `level`'s study rebuilt from its recorded trials (`from_reports`: its scheduler heard the IAE reports,
