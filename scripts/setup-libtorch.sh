@@ -35,7 +35,7 @@ if ! have_version || ! have_extras; then
     # numpy and safetensors are only for the interoperability tests and users' own scripts (loading our .npy
     # datasets and .safetensors models).
     echo "setup: installing torch==$TORCH_VERSION, numpy and safetensors into $VENV (about 4.6 GB, CUDA-capable wheel that also runs on CPU)"
-    "$VENV/bin/pip" install --quiet --disable-pip-version-check "torch==$TORCH_VERSION" numpy safetensors
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check --no-cache-dir "torch==$TORCH_VERSION" numpy safetensors
 fi
 site=$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
 # A stable path for cargo's [env] LIBTORCH, whatever the Python minor version is.

@@ -8,5 +8,5 @@ VENV="${MOLDY_VENV:-.venv}"
 [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
 if ! "$VENV/bin/python" -c 'import rosbags, cyclonedds' 2>/dev/null; then
     echo "setup: installing rosbags and cyclonedds into $VENV (test tools)"
-    "$VENV/bin/pip" install --quiet --disable-pip-version-check rosbags cyclonedds
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check --no-cache-dir rosbags cyclonedds
 fi

@@ -613,9 +613,14 @@ mod tests {
         TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port()
     }
 
+    /// Where a test's ROS 1 children keep their logs: one folder per master, removed with it.
+    fn ros_home(port: u16) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("moldy-ros1-test-{port}"))
+    }
+
     /// The environment a ROS 1 child needs: the master, loopback only, and logs out of the home directory.
     fn ros_env(cmd: &mut Command, port: u16) -> &mut Command {
-        let home = std::env::temp_dir().join(format!("moldy-ros1-test-{port}"));
+        let home = ros_home(port);
         cmd.env("ROS_MASTER_URI", format!("http://127.0.0.1:{port}"))
             .env("ROS_IP", "127.0.0.1")
             .env("ROS_HOSTNAME", "127.0.0.1")
@@ -672,6 +677,8 @@ mod tests {
         fn drop(&mut self) {
             let _ = self.child.kill();
             let _ = self.child.wait();
+            // The test's children were declared after the master and are gone by now; their logs go with it.
+            let _ = std::fs::remove_dir_all(ros_home(self.port));
         }
     }
 
