@@ -21,8 +21,7 @@ use crate::data::{Dataset, Pending, Prepared, Split};
 use crate::model::{EpochReport, LearnedModel, MemberResult, Network};
 use crate::numbers::significant;
 use crate::spec::{
-    DataSpec, ExecutorSpec, ExperimentSpec, ModelSelection, Objective, ParamSpec, SchedulerSpec, Source, TrainSpec,
-    TuneSpec,
+    ExecutorSpec, ExperimentSpec, ModelSelection, Objective, ParamSpec, SchedulerSpec, Source, TrainSpec, TuneSpec,
 };
 use crate::store::{Cell, JobState, Store, StoreError};
 use crate::tune::{Asha, Decision, ParamValue, Scheduler};
@@ -394,8 +393,8 @@ impl Layout {
             .collect();
         let space = spec.tune.as_ref().map_or_else(Vec::new, |t| space_shapes(t, &spec.train));
         let shape_searched = space.len() > 1;
-        let no_validation = (!matches!(spec.data, DataSpec::Simulate(_)) && dataset.held_out.is_empty())
-            .then_some(super::training::NO_OPEN_LOOP_TRUTH);
+        let no_validation =
+            (!super::training::has_open_loop_truth(spec, dataset)).then_some(super::training::NO_OPEN_LOOP_TRUTH);
         let no_control = spec.plant.no_simulator();
         let mut jobs = Vec::new();
         for c in configs {
@@ -1090,6 +1089,11 @@ struct Row {
     wall: f64,
 }
 
+/// A row's CPU-hours: a job's work runs on its `threads`, the coordinator's own on one. None when not estimated.
+fn cpu_hours(r: &Row, threads: usize) -> Option<f64> {
+    r.seconds.map(|s| (s - r.coordinator) * threads as f64 / 3600.0 + r.coordinator / 3600.0)
+}
+
 /// Wall-clock seconds of jobs taking `each` worker-seconds on `workers` workers: shared perfectly, but never less
 /// than the longest job.
 fn wall(each: &[f64], workers: usize) -> f64 {
@@ -1161,8 +1165,7 @@ fn render(
     let rows = rows(spec, layout, costs, cached, dataset_seconds, machine);
     let _ = writeln!(out, "{:<9} {:>5} {:>5} {:>5} {:>10}  pending work", "stage", "jobs", "done", "pend", "CPU-h");
     let hours = |s: f64| s * machine.threads as f64 / 3600.0;
-    // A job's work runs on its threads; the coordinator's own on one.
-    let cpu_hours = |r: &Row| r.seconds.map(|s| hours(s - r.coordinator) + r.coordinator / 3600.0);
+    let cpu_hours = |r: &Row| cpu_hours(r, machine.threads);
     // The work column wraps under itself, so that the table fits 80 columns.
     let margin = " ".repeat(TABLE_PREFIX);
     for r in &rows {
@@ -1672,6 +1675,60 @@ control:
             |p: &PathBuf| p.to_string_lossy().ends_with("-wal") || p.to_string_lossy().ends_with("-shm");
         let after: BTreeSet<PathBuf> = listing(&results).into_iter().filter(|p| !sqlite_side_files(p)).collect();
         assert_eq!(after, before.into_iter().filter(|p| !sqlite_side_files(p)).collect());
+    }
+
+    #[test]
+    fn each_stage_costs_its_units_times_their_cost_on_the_threads_that_run_it() {
+        let tmp = TempDir::new("estimate-arithmetic");
+        // Without pruning, a tuning trial trains its max_epochs: the units follow from the spec alone.
+        let plan =
+            tiny_plan(&TINY.replace("kind: asha, grace_period: 1, reduction_factor: 3", "kind: none"), tmp.0.join("r"));
+        let dataset = crate::data::prepare_dataset(&plan.spec, &plan.spec_dir, &plan.results_dir, false).unwrap();
+        let layout = Layout::new(&plan, dataset.dataset(), &Recorded::default()).unwrap();
+        assert_eq!(layout.train_rows, 800);
+        let costs = Costs {
+            train: vec![Some((2e-6, Origin::Measured)); 2],
+            tune: Some((1e-6, Origin::Measured)),
+            validate: Some(1e-3),
+            nempc: vec![Some((0.01, Origin::Measured)); 2],
+            pid: Some(3.0),
+            analytical: Some((0.002, Origin::Measured)),
+            ..Costs::default()
+        };
+        let machine = Machine { workers: 2, threads: 4, measured_threads: 2, cores: 2 };
+        let rows = rows(&plan.spec, &layout, &costs, false, 0.5, &machine);
+        let row = |stage: &str| rows.iter().find(|r| r.stage == stage).unwrap();
+        // Worked by hand from TINY: 800 training samples, 2 tuning trials × 3 epochs, 2 configurations × 2 seeds ×
+        // 2 epochs, 20 validation steps per model, 1 s of control at 50 Hz (50 steps) for the configurations' 2
+        // models each and the analytical baseline, and the PID baseline as one job.
+        let expected = [
+            // (stage, worker-seconds, of which the coordinator's, wall-clock seconds on 2 workers)
+            ("dataset", 0.5, 0.5, 0.5),
+            ("tune", 2.0 * 3.0 * 800.0 * 1e-6, 0.0, 2.0 * 3.0 * 800.0 * 1e-6),
+            ("train", 2.0 * (2.0 * 2.0 * 800.0 * 2e-6), 0.0, 2.0 * 2.0 * 800.0 * 2e-6),
+            ("validate", 2.0 * (2.0 * 20.0 * 1e-3), 0.0, 2.0 * 20.0 * 1e-3),
+            ("control", 2.0 * 0.01 * 50.0 + 3.0 + 0.002 * 50.0, 3.0 + 0.002 * 50.0, 3.0 + 0.002 * 50.0 + 0.01 * 50.0),
+        ];
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1.0);
+        let mut total = 0.0;
+        for (stage, seconds, coordinator, wall) in expected {
+            let r = row(stage);
+            assert!(close(r.seconds.unwrap(), seconds), "{stage}: {:?} s, expected {seconds}", r.seconds);
+            assert!(
+                close(r.coordinator, coordinator),
+                "{stage}: coordinator {} s, expected {coordinator}",
+                r.coordinator
+            );
+            assert!(close(r.wall, wall), "{stage}: wall {} s, expected {wall}", r.wall);
+            let hours = (seconds - coordinator) * 4.0 / 3600.0 + coordinator / 3600.0;
+            assert!(close(cpu_hours(r, machine.threads).unwrap(), hours), "{stage}");
+            total += hours;
+        }
+        // Figures are not estimated; the other rows are all the total has.
+        assert_eq!(cpu_hours(row("figures"), 4), None);
+        let sum: f64 = rows.iter().filter_map(|r| cpu_hours(r, 4)).sum();
+        assert!(close(sum, total), "{sum} against {total}");
+        assert_eq!(rows.iter().map(|r| r.jobs).sum::<usize>(), 1 + 1 + 2 + 2 + 4 + 1);
     }
 
     #[test]

@@ -86,9 +86,11 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     let tune_levels = stages::tune::tune_levels(&plan.spec, &configs);
     let baselines = stages::control::baselines(&plan.spec).len();
     // The dataset, the studies, a train, a validate and a control job per configuration, the baselines, the figures;
-    // a robot without a simulator has no control jobs.
+    // data without an open-loop truth has no validate jobs, a robot without a simulator no control jobs.
+    let validations =
+        if super::training::has_open_loop_truth(&plan.spec, pending.dataset()) { configs.len() } else { 0 };
     let controls = if plan.spec.plant.no_simulator().is_some() { 0 } else { configs.len() + baselines };
-    let jobs = 1 + tune_levels.len() + 2 * configs.len() + controls + 1;
+    let jobs = 1 + tune_levels.len() + configs.len() + validations + controls + 1;
     let objective = TrialObjective::new(&plan.spec, &plan.spec_dir)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(plan.workers)

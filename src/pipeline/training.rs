@@ -313,6 +313,11 @@ pub fn open_loop_steps(spec: &ExperimentSpec, dataset: &crate::data::Dataset) ->
     }
 }
 
+/// Whether the data has a truth to validate models open-loop against: a simulator, or held-out recordings.
+pub fn has_open_loop_truth(spec: &ExperimentSpec, dataset: &crate::data::Dataset) -> bool {
+    matches!(spec.data, DataSpec::Simulate(_)) || !dataset.held_out.is_empty()
+}
+
 /// Why models learned from a single recorded file get no open-loop validation.
 pub const NO_OPEN_LOOP_TRUTH: &str =
     "no open-loop validation for `data.source: file` (no simulator and no held-out session; `data.source: \

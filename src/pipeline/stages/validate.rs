@@ -87,8 +87,7 @@ fn validate_job(
     dataset: &crate::data::Dataset,
 ) -> Result<Option<bool>, crate::Error> {
     let spec = cx.spec();
-    let held_out = !dataset.held_out.is_empty();
-    if !matches!(spec.data, crate::spec::DataSpec::Simulate(_)) && !held_out {
+    if !crate::pipeline::training::has_open_loop_truth(spec, dataset) {
         return Ok(None);
     }
     let key = validate_key(spec, &trained.key);
