@@ -23,7 +23,7 @@ use crate::numbers::significant;
 use crate::spec::{
     ExecutorSpec, ExperimentSpec, ModelSelection, Objective, ParamSpec, SchedulerSpec, Source, TrainSpec, TuneSpec,
 };
-use crate::store::{Cell, JobState, Store, StoreError};
+use crate::store::{JobState, Store, StoreError};
 use crate::tune::{Asha, Decision, ParamValue, Scheduler};
 
 /// Lines of the report are wrapped to this width.
@@ -152,17 +152,10 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
         Err(e) => return Err(e.into()),
     };
     let spec = &plan.spec;
-    // Experiment names are letters, digits, `-` and `_`; quoting keeps any other text a literal all the same.
-    let name = spec.name.replace('\'', "''");
-    let Some(id) = select(&store, &format!("SELECT id FROM experiments WHERE name = '{name}'"))?
-        .first()
-        .and_then(|r| r.first())
-        .and_then(number)
-    else {
+    let Some(id) = store.find_experiment(&spec.name)? else {
         let summary = format!("{} (read-only) has no experiment `{}`: no job is done", file.display(), spec.name);
         return Ok(Recorded { summary, ..Recorded::default() });
     };
-    let id = id as i64;
     let done = |key: &str| -> Result<bool, crate::Error> { Ok(store.job_state(key)? == Some(JobState::Done)) };
     let mut r = Recorded {
         summary: format!("{} (opened read-only)", file.display()),
@@ -213,89 +206,40 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
     }
     let nempc = serde_json::to_value(&spec.control.nempc).unwrap_or_default();
     // A trial's settings are the NEMPC settings plus how many trials shared its solves.
-    let same_settings = |settings: &Cell| -> Option<usize> {
-        let mut v: serde_json::Value = serde_json::from_str(&text(settings)).ok()?;
+    let same_settings = |settings: &str| -> Option<usize> {
+        let mut v: serde_json::Value = serde_json::from_str(settings).ok()?;
         let lockstep = v.as_object_mut()?.remove("lockstep_trials").and_then(|l| l.as_u64()).unwrap_or(1);
         (v == nempc).then_some(lockstep.max(1) as usize)
     };
-    let latest =
-        select(&store, &format!("SELECT spec_hash FROM runs WHERE experiment_id = {id} ORDER BY id DESC LIMIT 1"))?;
-    r.other_spec = latest
-        .first()
-        .and_then(|row| row.first())
-        .is_some_and(|h| text(h) != crate::hash::content_key(&spec.computed()));
+    r.other_spec = store.latest_spec_hash(id)?.is_some_and(|h| h != crate::hash::content_key(&spec.computed()));
 
     // Timings. A train job's `seconds` (on each of its models) is the whole ensemble's training.
-    for row in select(
-        &store,
-        &format!(
-            "SELECT max(m.hparams), max(m.seconds), sum(m.epochs), max(d.train_rows) FROM models m
-             JOIN datasets d ON d.key = m.dataset_key JOIN jobs j ON j.key = m.job_key
-             WHERE m.experiment_id = {id} AND j.state = 'done' AND m.seconds IS NOT NULL
-             GROUP BY substr(m.job_key, 1, 22)"
-        ),
-    )? {
-        let (Some(seconds), Some(epochs), Some(rows)) = (number(&row[1]), number(&row[2]), number(&row[3])) else {
-            continue;
-        };
-        let Ok(train) = serde_json::from_str::<TrainSpec>(&text(&row[0])) else { continue };
-        if epochs > 0.0 && rows > 0.0 {
-            r.train_costs.push((Shape::of(&train), seconds / (epochs * rows)));
+    for t in store.train_timings(id)? {
+        let Ok(train) = serde_json::from_str::<TrainSpec>(&t.hparams) else { continue };
+        if t.epochs > 0 && t.train_rows > 0 {
+            r.train_costs.push((Shape::of(&train), t.seconds / (t.epochs * t.train_rows) as f64));
         }
     }
-    let trials = select(
-        &store,
-        &format!(
-            "SELECT t.epochs, (SELECT sum(e.seconds) FROM tuning_epochs e WHERE e.trial_id = t.id) FROM tuning_trials t
-             WHERE t.experiment_id = {id} AND t.state IN ('complete', 'pruned') AND t.epochs > 0"
-        ),
-    )?;
-    let per_epoch: Vec<f64> = trials
+    let per_epoch: Vec<f64> = store
+        .tuning_trial_timings(id)?
         .iter()
-        .filter_map(|row| Some(number(row.get(1)?)? / number(row.first()?)?))
+        .filter_map(|t| Some(t.seconds? / t.epochs as f64))
         .filter(|s| s.is_finite() && *s > 0.0)
         .collect();
     if !per_epoch.is_empty() {
         r.tune_cost = Some((per_epoch.iter().sum::<f64>() / per_epoch.len() as f64, per_epoch.len()));
     }
     let solves = |controller: &str| -> Result<Vec<f64>, crate::Error> {
-        Ok(select(
-            &store,
-            &format!(
-                "SELECT c.solve_p50, c.settings FROM control_trials c
-                 WHERE c.experiment_id = {id} AND c.controller = '{controller}' AND c.solve_p50 IS NOT NULL"
-            ),
-        )?
-        .iter()
-        .filter_map(|row| Some(number(&row[0])? / same_settings(&row[1])? as f64))
-        .collect())
+        Ok(store
+            .solve_timings(id, controller)?
+            .iter()
+            .filter_map(|t| Some(t.solve_p50 / same_settings(&t.settings)? as f64))
+            .collect())
     };
     let nempc_solves = solves("nempc")?;
     r.nempc_cost = median(&nempc_solves).map(|m| (m, nempc_solves.len()));
     r.analytical_cost = median(&solves("analytical")?);
     Ok(r)
-}
-
-/// The rows of a read-only query.
-fn select(store: &Store, sql: &str) -> Result<Vec<Vec<Cell>>, crate::Error> {
-    Ok(store.sql(sql)?.rows)
-}
-
-fn text(c: &Cell) -> String {
-    match c {
-        Cell::Null => String::new(),
-        Cell::Text(s) => s.clone(),
-        Cell::Int(v) => v.to_string(),
-        Cell::Float(v, _) => v.to_string(),
-    }
-}
-
-fn number(c: &Cell) -> Option<f64> {
-    match c {
-        Cell::Int(v) => Some(*v as f64),
-        Cell::Float(v, _) => Some(*v),
-        _ => None,
-    }
 }
 
 /// The median of the finite values; `None` without any.

@@ -16,6 +16,7 @@ mod rows;
 mod schema;
 mod slurm;
 mod table;
+mod timings;
 mod transaction;
 
 pub use compare::ControlGroup;
@@ -30,4 +31,5 @@ pub use records::{
 pub use schema::SCHEMA_VERSION;
 pub use slurm::SlurmJobRow;
 pub use table::{Cell, Digits, Format, ReportTable};
+pub use timings::{SolveTiming, TrainTiming, TrialTiming};
 pub use transaction::Tx;
