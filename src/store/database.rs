@@ -197,6 +197,23 @@ pub(super) mod tests {
         }
     }
 
+    /// A run of `experiment` with spec hash `spec_hash`, its other fields plain, for tests that only need runs.
+    pub(crate) fn plain_run(experiment: &str, spec_hash: &str) -> super::super::records::NewRun {
+        super::super::records::NewRun {
+            experiment: experiment.into(),
+            description: None,
+            spec: String::new(),
+            spec_hash: spec_hash.into(),
+            git_revision: None,
+            moldy_version: "0.1.0".into(),
+            libtorch_version: None,
+            device: "cpu".into(),
+            host: "h".into(),
+            cpu: None,
+            kernels: None,
+        }
+    }
+
     fn pragma_i64(store: &Store, name: &str) -> i64 {
         store.conn.pragma_query_value(None, name, |row| row.get(0)).unwrap()
     }

@@ -357,29 +357,15 @@ fn is_only_statement(text: &str, first: &str) -> bool {
 mod tests {
     use serde_json::json;
 
-    use super::super::database::tests::TempDir;
+    use super::super::database::tests::{plain_run, TempDir};
     use super::super::records::{
-        ControlTrialRecord, HparamSource, JobKind, ModelRecord, ModelState, NewRun, OpenLoopRecord, OutcomeState,
-        RunId, TrialState, TuningTrialRecord,
+        ControlTrialRecord, HparamSource, JobKind, ModelRecord, ModelState, OpenLoopRecord, OutcomeState, RunId,
+        TrialState, TuningTrialRecord,
     };
     use super::*;
 
     fn new_run(store: &mut Store, experiment: &str) -> RunId {
-        store
-            .begin_run(&NewRun {
-                experiment: experiment.into(),
-                description: None,
-                spec: String::new(),
-                spec_hash: "h".into(),
-                git_revision: None,
-                moldy_version: "0.1.0".into(),
-                libtorch_version: None,
-                device: "cpu".into(),
-                host: "h".into(),
-                cpu: None,
-                kernels: None,
-            })
-            .unwrap()
+        store.begin_run(&plain_run(experiment, "h")).unwrap()
     }
 
     fn control(controller: ControllerKind, model_job: Option<String>, total: Option<f64>) -> ControlTrialRecord {

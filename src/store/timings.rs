@@ -115,28 +115,15 @@ impl Store {
 mod tests {
     use serde_json::json;
 
-    use super::super::database::tests::TempDir;
+    use super::super::database::tests::{plain_run, TempDir};
     use super::super::records::{
         ControlTrialRecord, ControllerKind, DatasetRecord, EpochRow, HparamSource, JobKind, ModelRecord, ModelState,
-        NewRun, OutcomeState, RunId, SolveTimes, TrialState, TuningTrialRecord,
+        OutcomeState, RunId, SolveTimes, TrialState, TuningTrialRecord,
     };
     use super::*;
 
     fn run(store: &mut Store, experiment: &str, spec_hash: &str) -> RunId {
-        let new = NewRun {
-            experiment: experiment.into(),
-            description: None,
-            spec: String::new(),
-            spec_hash: spec_hash.into(),
-            git_revision: None,
-            moldy_version: "0.1.0".into(),
-            libtorch_version: None,
-            device: "cpu".into(),
-            host: "h".into(),
-            cpu: None,
-            kernels: None,
-        };
-        store.begin_run(&new).unwrap()
+        store.begin_run(&plain_run(experiment, spec_hash)).unwrap()
     }
 
     fn model(seed: i64, epochs: i64, seconds: Option<f64>) -> ModelRecord {
