@@ -197,7 +197,7 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
         if done(&stages::validate::validate_key(spec, &key))? {
             r.validated.insert(name.clone());
         }
-        let model_jobs: Vec<String> = (0..train.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
+        let model_jobs = stages::train::model_jobs(&key, train.seeds);
         let models: Vec<String> =
             stages::control::chosen_models(spec, &store, &model_jobs, steps)?.into_iter().map(|m| m.0).collect();
         if done(&stages::control::control_key(spec, &models))? {

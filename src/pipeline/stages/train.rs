@@ -120,6 +120,11 @@ pub(in crate::pipeline) fn train_key(
     Ok((key, train_spec))
 }
 
+/// The job keys of the models of train job `key`, one per seed.
+pub(in crate::pipeline) fn model_jobs(key: &str, seeds: usize) -> Vec<String> {
+    (0..seeds).map(|k| format!("{key}/seed-{k:02}")).collect()
+}
+
 /// Trains one configuration's seeds and records every model.
 fn train_job(
     cx: &Context,
@@ -130,7 +135,7 @@ fn train_job(
     let spec = cx.spec();
     let (key, train_spec) = train_key(spec, &p.dataset.meta.key, c, tuned, &cx.start.sha256)?;
     let source = source_name(c.source);
-    let model_jobs: Vec<String> = (0..train_spec.seeds).map(|k| format!("{key}/seed-{k:02}")).collect();
+    let model_jobs = model_jobs(&key, train_spec.seeds);
     let mut store = cx.store()?;
     if cx.reusable(&mut store, &key, StageKind::Train)? {
         cx.progress.reused(1);
