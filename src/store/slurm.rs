@@ -7,6 +7,7 @@ use rusqlite::{params, OptionalExtension};
 use super::database::Store;
 use super::error::StoreError;
 use super::records::RunId;
+use super::transaction::NOW;
 
 /// A row of `slurm_jobs`: one submission of one piece of work.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -94,7 +95,7 @@ impl Store {
         let file = self.file().to_path_buf();
         let action = format!("update Slurm job {work_key} attempt {attempt}");
         let sql = format!(
-            "UPDATE slurm_jobs SET {assignments}, updated = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+            "UPDATE slurm_jobs SET {assignments}, updated = {NOW}
              WHERE work_key = ?1 AND attempt = ?2"
         );
         self.transaction(|tx| {
