@@ -3,6 +3,7 @@
 //! waits on a job, so that a coordinator waiting on hundreds of jobs asks the controller once per interval.
 
 use std::collections::HashMap;
+use std::io::Read;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::sync::Mutex;
@@ -267,10 +268,14 @@ fn run(command: &str, args: &[String]) -> Result<Output, ClusterError> {
         .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| failed(e.to_string()))?;
+    // The pipes are read while the command runs: a long answer (squeue with thousands of jobs) would otherwise
+    // fill a pipe and block the command until the timeout killed it.
+    let stdout = drain(child.stdout.take());
+    let stderr = drain(child.stderr.take());
     let started = Instant::now();
-    loop {
+    let status = loop {
         match child.try_wait().map_err(|e| failed(e.to_string()))? {
-            Some(_) => return child.wait_with_output().map_err(|e| failed(e.to_string())),
+            Some(status) => break status,
             None if started.elapsed() > COMMAND_TIMEOUT => {
                 let _ = child.kill();
                 let _ = child.wait();
@@ -286,7 +291,20 @@ fn run(command: &str, args: &[String]) -> Result<Output, ClusterError> {
             }
             None => std::thread::sleep(Duration::from_millis(20)),
         }
-    }
+    };
+    let joined = |h: std::thread::JoinHandle<Vec<u8>>| h.join().map_err(|_| failed("reading its output failed".into()));
+    Ok(Output { status, stdout: joined(stdout)?, stderr: joined(stderr)? })
+}
+
+/// A thread that reads `pipe` to its end.
+fn drain(pipe: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+    std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        if let Some(mut pipe) = pipe {
+            let _ = pipe.read_to_end(&mut bytes);
+        }
+        bytes
+    })
 }
 
 /// Slurm's own words: stderr, else stdout, on one line.
@@ -304,6 +322,21 @@ fn message_of(out: &Output) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_long_answer_is_read_whole_while_the_command_runs() {
+        // Far more than a pipe holds (64 KiB on Linux) on both streams: a command that waited on its pipes would
+        // only end at the timeout, and then as a failure.
+        let script = "for i in $(seq 1 20000); do echo \"$i|RUNNING|None\"; echo \"warning $i\" >&2; done";
+        let started = Instant::now();
+        let out = run("sh", &["-c".to_string(), script.to_string()]).unwrap();
+        assert!(out.status.success());
+        assert!(started.elapsed() < COMMAND_TIMEOUT, "the command waited on its full pipes");
+        let table = parse_table(&String::from_utf8_lossy(&out.stdout));
+        assert_eq!(table.len(), 20000);
+        assert_eq!(table[&JobId("20000".into())].state, JobState::Running);
+        assert_eq!(String::from_utf8_lossy(&out.stderr).lines().count(), 20000);
+    }
 
     #[test]
     fn queue_rows_parse_into_states_and_reasons() {
