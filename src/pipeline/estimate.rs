@@ -227,7 +227,7 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
         .filter(|s| s.is_finite() && *s > 0.0)
         .collect();
     if !per_epoch.is_empty() {
-        r.tune_cost = Some((per_epoch.iter().sum::<f64>() / per_epoch.len() as f64, per_epoch.len()));
+        r.tune_cost = Some((crate::stats::mean(&per_epoch), per_epoch.len()));
     }
     let solves = |controller: &str| -> Result<Vec<f64>, crate::Error> {
         Ok(store
@@ -318,6 +318,8 @@ struct Layout {
     baselines: Vec<(&'static str, bool)>,
     /// The search space's shapes: every (hidden nodes, extra layers) value with its probability, for tuning's mean.
     space: Vec<(Shape, f64)>,
+    /// The epochs a tuning trial trains, when the spec tunes (ASHA simulated once, for the table and its notes).
+    tune_epochs: Option<TuneEpochs>,
 }
 
 impl Layout {
@@ -392,6 +394,7 @@ impl Layout {
             control_steps: spec.control.steps(),
             baselines,
             space,
+            tune_epochs: spec.tune.as_ref().map(tune_epochs),
         })
     }
 
@@ -454,13 +457,6 @@ fn space_shapes(tune: &TuneSpec, train: &TrainSpec) -> Vec<(Shape, f64)> {
     shapes
 }
 
-/// The epochs after which ASHA judges a trial: the ceiling of each rung's milestone (as the tune stage's).
-fn asha_rungs(grace: usize, eta: f64, max_epochs: usize) -> Vec<usize> {
-    Asha::new(grace, eta, max_epochs)
-        .map(|a| a.milestones().iter().map(|m| m.ceil() as usize).collect())
-        .unwrap_or_default()
-}
-
 /// Expected epochs of a trial under successive halving: every trial trains to the first rung, and a fraction
 /// η^-(k+1) of them goes on past rung k (so η^-k reach rung k), up to `max_epochs`.
 fn halving_epochs(rungs: &[usize], eta: f64, max_epochs: usize) -> f64 {
@@ -477,7 +473,7 @@ fn halving_epochs(rungs: &[usize], eta: f64, max_epochs: usize) -> f64 {
 /// a quality drawn uniformly and its loss at every rung that quality (learning curves that never cross). Unlike
 /// the asymptotic fraction, it counts that the first trials at a rung always go on.
 fn simulated_epochs(grace: usize, eta: f64, max_epochs: usize, trials: usize) -> f64 {
-    let rungs = asha_rungs(grace, eta, max_epochs);
+    let rungs = stages::tune::asha_rungs(grace, eta, max_epochs);
     if trials == 0 {
         return 0.0;
     }
@@ -507,7 +503,7 @@ fn tune_epochs(tune: &TuneSpec) -> TuneEpochs {
     let max = tune.max_epochs;
     match &tune.scheduler {
         SchedulerSpec::Asha(a) => {
-            let rungs = asha_rungs(a.grace_period, a.reduction_factor, max);
+            let rungs = stages::tune::asha_rungs(a.grace_period, a.reduction_factor, max);
             let halving = halving_epochs(&rungs, a.reduction_factor, max);
             let simulated = simulated_epochs(a.grace_period, a.reduction_factor, max, tune.trials);
             let list: Vec<String> = rungs.iter().map(usize::to_string).collect();
@@ -1162,8 +1158,7 @@ fn render(
             "--force {first}: the done jobs of {first} and of every later stage count as pending (they are redone)"
         ));
     }
-    if let Some(tune) = &spec.tune {
-        let e = tune_epochs(tune);
+    if let (Some(tune), Some(e)) = (&spec.tune, &layout.tune_epochs) {
         assumptions.push(e.note.clone());
         if let Some((c, _)) = costs.tune {
             let bound: f64 = (layout.pending_levels() * tune.trials * e.max_epochs * layout.train_rows) as f64 * c;
@@ -1252,9 +1247,8 @@ fn rows(
     });
 
     let pending_levels = layout.pending_levels();
-    let (tune_work, tune_s, tune_wall) = match (&spec.tune, costs.tune) {
-        (Some(tune), cost) if pending_levels > 0 => {
-            let e = tune_epochs(tune);
+    let (tune_work, tune_s, tune_wall) = match (&spec.tune, &layout.tune_epochs, costs.tune) {
+        (Some(tune), Some(e), cost) if pending_levels > 0 => {
             let per_level = tune.trials as f64 * e.used * rows_n as f64;
             let work = format!(
                 "{pending_levels} lv × {} trials × {} ep × {rows_n} smp = {}",
@@ -1462,12 +1456,12 @@ mod tests {
     #[test]
     fn asha_epochs_follow_successive_halving() {
         // grace 1, η 3, max 9: rungs after epochs 1 and 3; all trials train 1 epoch, a third 2 more, a ninth 6 more.
-        assert_eq!(asha_rungs(1, 3.0, 9), [1, 3]);
+        assert_eq!(stages::tune::asha_rungs(1, 3.0, 9), [1, 3]);
         let expected = 1.0 + (3.0 - 1.0) / 3.0 + (9.0 - 3.0) / 9.0;
         assert!((halving_epochs(&[1, 3], 3.0, 9) - expected).abs() < 1e-12);
         // No rung below max_epochs: no pruning.
-        assert_eq!(halving_epochs(&asha_rungs(10, 3.0, 10), 3.0, 10), 10.0);
-        assert_eq!(asha_rungs(1, 3.0, 500), [1, 3, 9, 27, 81, 243]);
+        assert_eq!(halving_epochs(&stages::tune::asha_rungs(10, 3.0, 10), 3.0, 10), 10.0);
+        assert_eq!(stages::tune::asha_rungs(1, 3.0, 500), [1, 3, 9, 27, 81, 243]);
         // A lone trial is the first at every rung, so it always goes on; many trials approach the asymptote from
         // above (the first ones at a rung are kept).
         assert_eq!(simulated_epochs(1, 3.0, 9, 1), 9.0);
@@ -1500,7 +1494,7 @@ mod tests {
         assert!((mean - (16.0 + 32.0 + 64.0) / 3.0).abs() < 1e-9);
         // Tuning: 5 trials of at most 6 epochs, rungs after 1 and 3 epochs.
         let tune = plan.spec.tune.as_ref().unwrap();
-        assert_eq!(asha_rungs(1, 3.0, tune.max_epochs), [1, 3]);
+        assert_eq!(stages::tune::asha_rungs(1, 3.0, tune.max_epochs), [1, 3]);
         let e = tune_epochs(tune);
         assert!(e.used >= halving_epochs(&[1, 3], 3.0, 6) && e.used <= 6.0, "{}", e.used);
         assert!((halving_epochs(&[1, 3], 3.0, 6) - (1.0 + 2.0 / 3.0 + 3.0 / 9.0)).abs() < 1e-12);

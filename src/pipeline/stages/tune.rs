@@ -502,13 +502,16 @@ pub(in crate::pipeline) fn compute_trials(
 /// The epochs after which ASHA judges a trial (its first report at or past each rung's milestone).
 fn rung_epochs(tune: &TuneSpec) -> Vec<usize> {
     match &tune.scheduler {
-        crate::spec::SchedulerSpec::Asha(a) => {
-            crate::tune::Asha::new(a.grace_period, a.reduction_factor, tune.max_epochs)
-                .map(|asha| asha.milestones().iter().map(|m| m.ceil() as usize).collect())
-                .unwrap_or_default()
-        }
+        crate::spec::SchedulerSpec::Asha(a) => asha_rungs(a.grace_period, a.reduction_factor, tune.max_epochs),
         _ => Vec::new(),
     }
+}
+
+/// The epochs after which an ASHA scheduler of these settings judges a trial: the ceiling of each rung's milestone.
+pub(in crate::pipeline) fn asha_rungs(grace: usize, eta: f64, max_epochs: usize) -> Vec<usize> {
+    crate::tune::Asha::new(grace, eta, max_epochs)
+        .map(|asha| asha.milestones().iter().map(|m| m.ceil() as usize).collect())
+        .unwrap_or_default()
 }
 
 /// Rebuilds a study's trial from its database rows; its reports to the scheduler are its validation losses, or
