@@ -214,9 +214,18 @@ pub fn exchange_file(dir: &Path, what: &str, n: usize) -> PathBuf {
 }
 
 pub fn write_cbor<T: Serialize>(path: &Path, value: &T) -> Result<(), crate::Error> {
+    write_file(path, &to_cbor(value)?)
+}
+
+fn to_cbor<T: Serialize>(value: &T) -> Result<Vec<u8>, crate::Error> {
     let mut bytes = Vec::new();
     ciborium::into_writer(value, &mut bytes)
         .map_err(|e| crate::Error::System { action: "encode a job file", reason: e.to_string() })?;
+    Ok(bytes)
+}
+
+/// Writes `bytes` to `path` atomically, making its directory first; a failure names the directory or the file.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), crate::Error> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
             action: "create",
@@ -224,7 +233,7 @@ pub fn write_cbor<T: Serialize>(path: &Path, value: &T) -> Result<(), crate::Err
             source,
         })?;
     }
-    write_atomic(path, &bytes).map_err(|source| crate::Error::Io { action: "write", path: path.into(), source })
+    write_atomic(path, bytes).map_err(|source| crate::Error::Io { action: "write", path: path.into(), source })
 }
 
 /// Reads a CBOR file; `None` while it does not exist (it is written by a rename, so it is whole once it does).
@@ -343,12 +352,7 @@ impl SlurmExecutor {
     pub fn probe(&self) -> Result<(), crate::Error> {
         let nonce = sha256_hex(format!("{}-{:?}", std::process::id(), std::time::SystemTime::now()).as_bytes());
         let dir = self.dir.join(format!("probe-{}", &nonce[..12]));
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| crate::Error::Io { action: "write", path, source }
-        };
-        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-        write_atomic(&dir.join(PROBE_TOKEN), nonce.as_bytes()).map_err(io(&dir))?;
+        write_file(&dir.join(PROBE_TOKEN), nonce.as_bytes())?;
         let script = self.write_script(&dir, "--probe ")?;
         let result = self.await_probe(&dir, &script, &nonce);
         let _ = std::fs::remove_dir_all(&dir);
@@ -428,9 +432,7 @@ impl SlurmExecutor {
             threads: self.spec.cpus_per_task.max(1),
             work,
         };
-        let mut bytes = Vec::new();
-        ciborium::into_writer(&file, &mut bytes)
-            .map_err(|e| crate::Error::System { action: "encode a job file", reason: e.to_string() })?;
+        let bytes = to_cbor(&file)?;
         let work_key = format!("{kind}-{}", &sha256_hex(&bytes)[..16]);
         let _slot = self.slots.take();
         let mut store = Store::open(&self.database)?;
@@ -453,16 +455,7 @@ impl SlurmExecutor {
                     let dir = self.dir.join(format!("{work_key}-{attempt}"));
                     let _ = std::fs::remove_dir_all(&dir);
                     // The bytes the work key is the hash of.
-                    std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io {
-                        action: "create",
-                        path: dir.clone(),
-                        source,
-                    })?;
-                    write_atomic(&dir.join(JOB_FILE), &bytes).map_err(|source| crate::Error::Io {
-                        action: "write",
-                        path: dir.join(JOB_FILE),
-                        source,
-                    })?;
+                    write_file(&dir.join(JOB_FILE), &bytes)?;
                     let script = self.write_script(&dir, "")?;
                     let id = self.queue.slurm().submit(&format!("moldy-{kind}"), &dir, &script)?;
                     // The snapshot may predate the job: the next look asks Slurm again.
@@ -587,11 +580,7 @@ impl SlurmExecutor {
             quote(&self.exe.display().to_string()),
             quote(&dir.display().to_string())
         );
-        write_atomic(&script, body.as_bytes()).map_err(|source| crate::Error::Io {
-            action: "write",
-            path: script.clone(),
-            source,
-        })?;
+        write_file(&script, body.as_bytes())?;
         Ok(script)
     }
 

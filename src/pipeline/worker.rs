@@ -6,8 +6,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::executor::{
-    ask_coordinator, read_cbor, write_cbor, Done, JobFile, ResultFile, Work, FILE_FORMAT, JOB_FILE, PROBE_ANSWER,
-    PROBE_TOKEN, RESULT_FILE,
+    ask_coordinator, read_cbor, write_cbor, write_file, Done, JobFile, ResultFile, Work, FILE_FORMAT, JOB_FILE,
+    PROBE_ANSWER, PROBE_TOKEN, RESULT_FILE,
 };
 
 /// Runs the job in `dir`. The work's own failure is written into the result (the coordinator records it as a
@@ -83,6 +83,5 @@ pub fn probe(dir: &Path) -> Result<(), crate::Error> {
         path: dir.join(PROBE_TOKEN),
         source,
     })?;
-    crate::hash::write_atomic(&dir.join(PROBE_ANSWER), crate::hash::sha256_hex(&token).as_bytes())
-        .map_err(|source| crate::Error::Io { action: "write", path: dir.join(PROBE_ANSWER), source })
+    write_file(&dir.join(PROBE_ANSWER), crate::hash::sha256_hex(&token).as_bytes())
 }
