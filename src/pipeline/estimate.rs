@@ -206,11 +206,7 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
     }
     let nempc = serde_json::to_value(&spec.control.nempc).unwrap_or_default();
     // A trial's settings are the NEMPC settings plus how many trials shared its solves.
-    let same_settings = |settings: &str| -> Option<usize> {
-        let mut v: serde_json::Value = serde_json::from_str(settings).ok()?;
-        let lockstep = v.as_object_mut()?.remove("lockstep_trials").and_then(|l| l.as_u64()).unwrap_or(1);
-        (v == nempc).then_some(lockstep.max(1) as usize)
-    };
+    let same_settings = |settings: &str| stages::control::lockstep_of(settings, &nempc);
     r.other_spec = store.latest_spec_hash(id)?.is_some_and(|h| h != crate::hash::content_key(&spec.computed()));
 
     // Timings. A train job's `seconds` (on each of its models) is the whole ensemble's training.

@@ -166,6 +166,14 @@ fn with_lockstep(mut settings: serde_json::Value, lockstep: usize) -> serde_json
     settings
 }
 
+/// `with_lockstep` undone: how many trials shared the solves of a trial recorded with `settings`, when its other
+/// settings are `expected`; None when they are not.
+pub(in crate::pipeline) fn lockstep_of(settings: &str, expected: &serde_json::Value) -> Option<usize> {
+    let mut v: serde_json::Value = serde_json::from_str(settings).ok()?;
+    let lockstep = v.as_object_mut()?.remove("lockstep_trials").and_then(|l| l.as_u64()).unwrap_or(1);
+    (v == *expected).then_some(lockstep.max(1) as usize)
+}
+
 /// The trajectory the tracking figure draws: one row per control step.
 fn tracking(r: &ClosedLoopResult, robot: &Robot) -> TrajectoryTable {
     let t = &r.trajectory;
@@ -440,4 +448,21 @@ pub(in crate::pipeline) fn run(
         }
     }
     Ok(StageOutcome::Done(control_summary.join("; ")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_lockstep_count_written_with_the_settings_is_read_back_for_the_same_settings_only() {
+        let nempc = serde_json::json!({"population": 50, "horizon": 10});
+        let recorded = with_lockstep(nempc.clone(), 4).to_string();
+        assert_eq!(lockstep_of(&recorded, &nempc), Some(4));
+        // Settings recorded before the count existed served one trial each.
+        assert_eq!(lockstep_of(&nempc.to_string(), &nempc), Some(1));
+        let other = serde_json::json!({"population": 60, "horizon": 10});
+        assert_eq!(lockstep_of(&recorded, &other), None);
+        assert_eq!(lockstep_of("not json", &nempc), None);
+    }
 }
