@@ -346,20 +346,13 @@ impl Layout {
                 (Source::Uniform, Some(study)) => study.uniform_from.as_ref().map(|f| format!("{}={f}", study.factor)),
                 (Source::Uniform, None) => None,
             };
-            let (train, shape_known) = match tuned_from.as_ref().map(|l| recorded.chosen.get(l)) {
-                None => (base, true),
-                Some(Some(chosen)) => {
-                    let mut p = chosen.clone();
-                    if c.source == Source::Uniform {
-                        // The uniform set never overrides the factor itself (as the train stage does).
-                        if let Some(study) = &spec.study {
-                            p.remove(&study.factor);
-                        }
-                    }
-                    (crate::spec::with_params(&base, &p).map_err(crate::Error::BadInput)?, true)
-                }
-                Some(None) => (base, !shape_searched),
-            };
+            // The train stage's own options: missing while the tuning they need has chosen nothing yet.
+            let (train, shape_known) =
+                match stages::train::train_key(spec, &dataset.meta.key, &c, &recorded.chosen, &[]) {
+                    Ok((_, train)) => (train, true),
+                    Err(crate::Error::Missing(_)) => (base, !shape_searched),
+                    Err(e) => return Err(e),
+                };
             let name = (c.level.clone(), source_name(c.source).to_string());
             let tune_done = tuned_from.as_ref().is_none_or(|l| levels.iter().any(|j| &j.level == l && j.done));
             let trained = dataset_done && tune_done && !redo(StageKind::Train) && recorded.trained.contains(&name);
