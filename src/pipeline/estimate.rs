@@ -972,32 +972,18 @@ fn time_nempc(
 
 /// Seconds per control step of the analytical baseline (NEMPC on the true plant, one trial).
 fn analytical_step(spec: &ExperimentSpec, task: &Task) -> Result<f64, crate::Error> {
-    let c = &spec.control;
-    let plant: std::sync::Arc<dyn crate::plant::Plant> = std::sync::Arc::from(
-        spec.plant.simulator().ok_or_else(|| crate::Error::BadInput(spec.plant.no_simulator().unwrap_or_default()))?,
-    );
-    let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
-    time_nempc(spec, task, Box::new(model), 1)
+    time_nempc(spec, task, Box::new(stages::control::analytical_model(spec)?), 1)
 }
 
 /// Seconds of the whole PID baseline: its gains tuned (when `control.pid.tune`) and a trial run on a cut of the
 /// task, scaled by the task's steps.
 fn time_pid(spec: &ExperimentSpec, task: &Task) -> Result<f64, crate::Error> {
-    use crate::control::{run_trials, tune_pid, Gains, Pid};
     let steps = spec.control.steps();
     let cut = steps.clamp(1, PID_STEPS);
     let mut c = spec.control.clone();
     c.duration = cut as f64 / c.rate;
-    let seed = control_seed(spec);
-    let plant = task.plant.as_ref();
     let started = Instant::now();
-    let gains = if c.pid.tune {
-        tune_pid(plant, &c, &task.reference, &task.states, &task.x0, seed)?.gains
-    } else {
-        Gains::from_spec(&c.pid)
-    };
-    let mut pid = Pid::new(plant, &task.states, vec![gains], c.pid.derivative_filter, c.period())?;
-    run_trials(plant, &mut pid, &c, &task.reference, &task.states, &task.x0, seed)?;
+    stages::control::pid_trial(task, &c, control_seed(spec))?;
     Ok(started.elapsed().as_secs_f64() * steps as f64 / cut as f64)
 }
 

@@ -6,7 +6,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::control::{run_trials, tune_pid, ClosedLoopResult, Gains, Pid, TrialStatus};
+use crate::control::{run_trials, tune_pid, ClosedLoopResult, Gains, Pid, PidTuning, TrialStatus};
 use crate::pipeline::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
 use crate::pipeline::executor::{no_reports, Done, SlurmExecutor, Work};
 use crate::pipeline::interrupt::stop_if_interrupted;
@@ -86,19 +86,7 @@ pub fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool
     let bar = env.progress.job("baseline pid", 1, if spec.control.pid.tune { "tuning the gains" } else { "running" });
     let started = Instant::now();
     let c = &spec.control;
-    let seed = control_seed(spec);
-    let plant = task.plant.as_ref();
-    let outcome = (|| {
-        let (gains, tuning) = if c.pid.tune {
-            let t = tune_pid(plant, c, &task.reference, &task.states, &task.x0, seed)?;
-            (t.gains, Some(t))
-        } else {
-            (Gains::from_spec(&c.pid), None)
-        };
-        let mut pid = Pid::new(plant, &task.states, vec![gains], c.pid.derivative_filter, c.period())?;
-        let result = run_trials(plant, &mut pid, c, &task.reference, &task.states, &task.x0, seed)?;
-        Ok::<_, crate::control::ControlError>((gains, tuning, result))
-    })();
+    let outcome = pid_trial(task, c, control_seed(spec));
     let (gains, tuning, result) = or_fail(store, &key, outcome.map_err(crate::Error::from))?;
     let settings = serde_json::json!({
         "kp": gains.kp, "ki": gains.ki, "kd": gains.kd,
@@ -339,6 +327,36 @@ pub fn nempc_job(
 }
 
 /// NEMPC with the ground-truth plant as its model: the best a learned model can hope for.
+/// What the PID baseline computes on `task` under control settings `c`: its gains (tuned when `c.pid.tune`), the
+/// tuning, and its trials.
+pub(in crate::pipeline) fn pid_trial(
+    task: &Task,
+    c: &crate::spec::ControlSpec,
+    seed: u64,
+) -> Result<(Gains, Option<PidTuning>, Vec<ClosedLoopResult>), crate::control::ControlError> {
+    let plant = task.plant.as_ref();
+    let (gains, tuning) = if c.pid.tune {
+        let t = tune_pid(plant, c, &task.reference, &task.states, &task.x0, seed)?;
+        (t.gains, Some(t))
+    } else {
+        (Gains::from_spec(&c.pid), None)
+    };
+    let mut pid = Pid::new(plant, &task.states, vec![gains], c.pid.derivative_filter, c.period())?;
+    let result = run_trials(plant, &mut pid, c, &task.reference, &task.states, &task.x0, seed)?;
+    Ok((gains, tuning, result))
+}
+
+/// The analytical baseline's model: the spec's own simulator, stepped at the control period.
+pub(in crate::pipeline) fn analytical_model(
+    spec: &ExperimentSpec,
+) -> Result<crate::control::AnalyticalModel, crate::Error> {
+    let c = &spec.control;
+    let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(
+        spec.plant.simulator().ok_or_else(|| crate::Error::BadInput(spec.plant.no_simulator().unwrap_or_default()))?,
+    );
+    Ok(crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1))
+}
+
 pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, crate::Error> {
     let (spec, task) = (env.spec, env.task);
     let key = baseline_key(spec, "analytical");
@@ -350,10 +368,7 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     let bar = env.progress.job("baseline analytical", spec.control.steps() as u64, "NEMPC on the true plant");
     let started = Instant::now();
     let c = &spec.control;
-    let plant: std::sync::Arc<dyn Plant> = std::sync::Arc::from(
-        spec.plant.simulator().ok_or_else(|| crate::Error::BadInput(spec.plant.no_simulator().unwrap_or_default()))?,
-    );
-    let model = crate::control::AnalyticalModel::new(plant, c.period(), c.substeps, 1);
+    let model = analytical_model(spec)?;
     let seeds = [crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(streams::ANALYTICAL).next_u64()];
     let outcome = nempc_trials(spec, task, Box::new(model), &seeds, &mut |done, steps| {
         bar.set(done as u64, format!("step {done}/{steps}"));
