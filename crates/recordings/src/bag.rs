@@ -10,6 +10,7 @@
 //! Each topic's definition is compiled once into a plan that walks only as far into a message as the wanted fields
 //! lie (`plan`), for both wire formats: ROS 1 serialization and CDR.
 
+mod bounded;
 mod collect;
 mod mcap_bag;
 mod msgdef;
@@ -97,9 +98,13 @@ pub enum BagError {
         #[source]
         source: std::io::Error,
     },
-    /// Not a bag, truncated, corrupt, or a variant this reader does not support; `reason` says which.
+    /// Not a bag, truncated, or a variant this reader does not support; `reason` says which.
     #[error("{}: {reason}", .file.display())]
     Format { file: PathBuf, reason: String },
+    /// A record or chunk that does not read as the format says: `offset` is the byte of the file where it starts
+    /// (for a record inside a compressed chunk, the chunk's byte), `expected` what should have been there.
+    #[error("{}: corrupt at byte {offset}: expected {expected}", .file.display())]
+    Corrupt { file: PathBuf, offset: u64, expected: String },
     /// A requested topic the file does not have; `available` lists the file's topics as `topic (type)`.
     #[error("{}: no topic `{topic}`; {}", .file.display(), topic_list(.available))]
     NoTopic { file: PathBuf, topic: String, available: Vec<String> },
@@ -113,12 +118,14 @@ pub enum BagError {
     /// A requested field that is not a number; `found` says what it is, e.g. `a string`.
     #[error("{}: field `{field}` of topic `{topic}` is not a number but {found}", .file.display())]
     NotNumeric { file: PathBuf, topic: String, field: String, found: String },
-    /// An array index past the end of the array in a message; `len` is the array's length there.
+    /// An array index past the end of the array in a message: `field` is the requested path, `index` the index in it
+    /// that is out of range, `len` the array's length there.
     #[error(
-        "{}: topic `{topic}`, message received at {time} s: `{field}` is out of range, the array has {len} elements",
+        "{}: topic `{topic}`, message received at {time} s: `{field}` is out of range: index {index}, but the array \
+         has {len} elements",
         .file.display()
     )]
-    IndexOutOfRange { file: PathBuf, topic: String, field: String, time: f64, len: usize },
+    IndexOutOfRange { file: PathBuf, topic: String, field: String, time: f64, index: usize, len: usize },
     /// A requested topic whose type the file does not define (an MCAP channel without schema, or an empty one).
     #[error("{}: topic `{topic}` ({}) has no message definition in the file", .file.display(), type_or_unknown(.type_name))]
     NoDefinition { file: PathBuf, topic: String, type_name: String },

@@ -139,6 +139,16 @@ impl<'a> Collector<'a> {
                     available: plan::numeric_paths(schema),
                 },
                 PathError::NotNumeric(found) => BagError::NotNumeric { file, topic, field, found },
+                PathError::TooLarge => BagError::BadDefinition {
+                    file,
+                    topic,
+                    type_name: def.type_name.to_string(),
+                    reason: format!(
+                        "the definition expands to more than {} fields to decode (types reused many times over at \
+                         every level)",
+                        plan::MAX_STEPS
+                    ),
+                },
             }
         })?;
         group.matched = true;
@@ -163,8 +173,8 @@ impl<'a> Collector<'a> {
         if let Err(fault) = decoder.plan.decode(data, &mut group.sink) {
             let (file, topic, time) = (self.file.to_path_buf(), group.topic.clone(), plan::seconds(receive_ns));
             return Err(match fault {
-                plan::Fault::Index { value, len } => {
-                    BagError::IndexOutOfRange { file, topic, field: group.values[value].clone(), time, len }
+                plan::Fault::Index { value, index, len } => {
+                    BagError::IndexOutOfRange { file, topic, field: group.values[value].clone(), time, index, len }
                 }
                 fault => BagError::Decode { file, topic, time, reason: fault.to_string() },
             });

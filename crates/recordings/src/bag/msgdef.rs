@@ -4,6 +4,10 @@
 
 use std::collections::HashMap;
 
+/// The deepest nesting of message types a definition may have. ROS messages nest a handful of levels; the limit
+/// keeps the recursive resolver (and the plans compiled from it) off the end of the stack on a hostile file.
+pub(crate) const MAX_DEPTH: usize = 64;
+
 /// Which ROS wrote the definition: the two differ in what a few type names mean.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub(crate) enum Dialect {
@@ -304,6 +308,9 @@ impl Resolver {
         }
         if stack.iter().any(|s| s == name) {
             return Err(format!("type {name} contains itself"));
+        }
+        if stack.len() >= MAX_DEPTH {
+            return Err(format!("types nest more than {MAX_DEPTH} levels deep (at {name})"));
         }
         if !self.raw.contains_key(name) {
             let text = builtin_text(name, self.dialect).ok_or_else(|| {

@@ -61,7 +61,16 @@ pub(crate) enum PathError {
     NoField,
     /// The path ends at something that is not a number: `found` says what.
     NotNumeric(String),
+    /// The definition expands to more decoding steps than [`MAX_STEPS`] (types used many times over, nested).
+    TooLarge,
 }
+
+/// The most fields a plan may visit while it is compiled. Real messages use a few hundred; a definition that
+/// reuses a type many times at every level of nesting expands exponentially, and is refused instead.
+pub(crate) const MAX_STEPS: usize = 1 << 16;
+
+/// The most paths [`numeric_paths`] lists in an error message.
+const MAX_LISTED: usize = 400;
 
 /// The steps from the message's start to one field, as field indices and array indices.
 #[derive(Debug, Clone)]
@@ -112,13 +121,17 @@ fn resolve(schema: &Schema, path: &FieldPath) -> Result<Resolved, PathError> {
     unreachable!("a path has at least one part")
 }
 
-/// Every numeric path of a message type, arrays written `name[i]`: what a user can ask for.
+/// Every numeric path of a message type, arrays written `name[i]`: what a user can ask for. The list stops at
+/// [`MAX_LISTED`] paths, with `…` last, because a definition's paths can be exponentially many.
 pub(crate) fn numeric_paths(schema: &Schema) -> Vec<String> {
     fn walk(schema: &Schema, ty: usize, prefix: &str, depth: usize, out: &mut Vec<String>) {
         if depth > 16 {
             return;
         }
         for f in &schema.types[ty].fields {
+            if out.len() > MAX_LISTED {
+                return;
+            }
             let mut path = format!("{prefix}{}", f.name);
             if f.array != Array::Single {
                 path.push_str("[i]");
@@ -132,6 +145,10 @@ pub(crate) fn numeric_paths(schema: &Schema) -> Vec<String> {
     }
     let mut out = Vec::new();
     walk(schema, 0, "", 0, &mut out);
+    if out.len() > MAX_LISTED {
+        out.truncate(MAX_LISTED);
+        out.push("…".into());
+    }
     out
 }
 
@@ -145,10 +162,9 @@ struct Node {
 struct FieldNode {
     /// For a single (non-array) field.
     whole: Option<Target>,
-    /// For an array field: element index → what is wanted of it.
-    elems: BTreeMap<usize, Target>,
-    /// The first requested value that goes through this field, named in an index error.
-    first: usize,
+    /// For an array field: element index → the first requested value whose path goes through that element (named
+    /// when the index is out of range), and what is wanted of it.
+    elems: BTreeMap<usize, (usize, Target)>,
 }
 
 #[derive(Debug)]
@@ -160,10 +176,10 @@ enum Target {
 impl Node {
     fn insert(&mut self, steps: &[(usize, Option<usize>)], dest: Dest, value: usize) {
         let ((fi, index), rest) = steps.split_first().expect("a resolved path has steps");
-        let fnode = self.fields.entry(*fi).or_insert_with(|| FieldNode { first: value, ..FieldNode::default() });
+        let fnode = self.fields.entry(*fi).or_default();
         let slot = match index {
             None => fnode.whole.get_or_insert_with(|| Target::empty(rest)),
-            Some(i) => fnode.elems.entry(*i).or_insert_with(|| Target::empty(rest)),
+            Some(i) => &mut fnode.elems.entry(*i).or_insert_with(|| (value, Target::empty(rest))).1,
         };
         match slot {
             Target::Leaf(dests) => dests.push(dest),
@@ -266,9 +282,10 @@ pub(crate) enum Fault {
         need: usize,
         len: usize,
     },
-    /// Array index past the end; `value` is the requested value whose path it is.
+    /// Array index `index` past the end of an array of `len`; `value` is the requested value whose path it is.
     Index {
         value: usize,
+        index: usize,
         len: usize,
     },
     Other(String),
@@ -280,7 +297,9 @@ impl std::fmt::Display for Fault {
             Fault::Short { need, len } => {
                 write!(f, "the message has {len} bytes, but its definition needs at least {need}")
             }
-            Fault::Index { value, len } => write!(f, "index of value {value} is past the array's {len} elements"),
+            Fault::Index { value, index, len } => {
+                write!(f, "index {index} of value {value} is past the array's {len} elements")
+            }
             Fault::Other(reason) => f.write_str(reason),
         }
     }
@@ -321,9 +340,13 @@ impl Plan {
             }
             root.insert(&r.steps, Dest::Stamp, usize::MAX);
         }
-        let compiler = Compiler { schema, wire };
+        let compiler = Compiler { schema, wire, visits: std::cell::Cell::new(0) };
         let mut steps = Vec::new();
         compiler.structure(0, &root, false, &mut steps);
+        if compiler.over_budget() {
+            let path = wanted.values.first().map_or(STAMP_PATH, |p| p.as_str());
+            return Err(refuse(path, PathError::TooLarge));
+        }
         Ok(Plan { wire, steps: steps.into() })
     }
 
@@ -356,10 +379,14 @@ impl Plan {
 struct Compiler<'a> {
     schema: &'a Schema,
     wire: Wire,
+    /// Fields visited so far; past [`MAX_STEPS`] the compiler stops descending and the plan is refused.
+    visits: std::cell::Cell<usize>,
 }
 
+/// `pos` rounded up to a multiple of `align` (a power of two); sizes from a definition can be huge, so it
+/// saturates rather than wraps (a saturated size never fits a message, which is the error it should give).
 fn align_up(pos: usize, align: usize) -> usize {
-    (pos + align - 1) & !(align - 1)
+    pos.saturating_add(align - 1) & !(align - 1)
 }
 
 /// Appends a fixed stretch, merged into the previous one where the layout allows: a stretch that starts aligned to
@@ -370,14 +397,28 @@ fn push_skip(out: &mut Vec<Step>, align: usize, size: usize) {
     }
     if let Some(Step::Skip { align: a, size: s }) = out.last_mut() {
         if align <= *a {
-            *s = align_up(*s, align) + size;
+            *s = align_up(*s, align).saturating_add(size);
             return;
         }
     }
     out.push(Step::Skip { align, size });
 }
 
+/// Fixed arrays of padded elements up to this length are laid out element by element (merged runs); longer ones
+/// loop, so that a definition's `T[1000000000]` costs one step, not a billion.
+const UNROLL: usize = 16;
+
 impl Compiler<'_> {
+    /// Counts one visited field; false once the budget is spent, and then the caller stops descending.
+    fn visit(&self) -> bool {
+        self.visits.set(self.visits.get().saturating_add(1));
+        !self.over_budget()
+    }
+
+    fn over_budget(&self) -> bool {
+        self.visits.get() > MAX_STEPS
+    }
+
     fn align(&self, prim: Prim) -> usize {
         match self.wire {
             Wire::Ros1 => 1,
@@ -391,6 +432,9 @@ impl Compiler<'_> {
         let fields = &self.schema.types[ty].fields;
         let end = if to_end { fields.len() } else { node.fields.keys().next_back().map_or(0, |&i| i + 1) };
         for (i, field) in fields.iter().enumerate().take(end) {
+            if !self.visit() {
+                return;
+            }
             let Some(fnode) = node.fields.get(&i) else {
                 self.skip_field(&field.base, field.array, out);
                 continue;
@@ -429,7 +473,7 @@ impl Compiler<'_> {
             .elems
             .iter()
             .enumerate()
-            .map(|(k, (&index, target))| {
+            .map(|(k, (&index, (value, target)))| {
                 let then = match (target, base) {
                     (Target::Leaf(dests), Base::Prim(prim)) => {
                         PickThen::Read { prim: *prim, dests: dests.clone().into() }
@@ -441,7 +485,7 @@ impl Compiler<'_> {
                     }
                     _ => unreachable!("targets match their field's type"),
                 };
-                Pick { index, value: fnode.first, then }
+                Pick { index, value: *value, then }
             })
             .collect();
         Step::Array { fixed, elem, picks, rest }
@@ -460,12 +504,15 @@ impl Compiler<'_> {
                     }
                 }
             }
+            // An empty array (or one of empty elements) takes no bytes; leaving it out also keeps every loop body
+            // consuming bytes, so no loop can spin without reaching the message's end.
+            Array::Fixed(0) => {}
             Array::Fixed(n) => match fixed_stretch(&one) {
                 // Elements of a single aligned stretch sit back to back when their size is a multiple of it.
-                Some((align, size)) if size % align == 0 => push_skip(out, align, n * size),
+                Some((align, size)) if size % align == 0 => push_skip(out, align, n.saturating_mul(size)),
                 None if one.is_empty() => {}
                 _ => {
-                    if one.iter().all(|s| matches!(s, Step::Skip { .. })) {
+                    if n <= UNROLL && one.iter().all(|s| matches!(s, Step::Skip { .. })) {
                         // Fixed but with inner padding: lay the elements out one after another, merging runs.
                         for _ in 0..n {
                             for step in &one {
@@ -498,6 +545,9 @@ impl Compiler<'_> {
 
     fn skip_type(&self, ty: usize, out: &mut Vec<Step>) {
         for field in &self.schema.types[ty].fields {
+            if !self.visit() {
+                return;
+            }
             self.skip_field(&field.base, field.array, out);
         }
     }
@@ -654,7 +704,7 @@ fn run<E: Endian>(steps: &[Step], c: &mut Cursor<'_>, sink: &mut Sink) -> Result
                 let mut at = 0;
                 for pick in picks.iter() {
                     if pick.index >= len {
-                        return Err(Fault::Index { value: pick.value, len });
+                        return Err(Fault::Index { value: pick.value, index: pick.index, len });
                     }
                     skip_elements::<E>(elem, pick.index - at, c, sink)?;
                     match (&pick.then, elem) {
@@ -682,7 +732,12 @@ fn skip_elements<E: Endian>(elem: &Elem, n: usize, c: &mut Cursor<'_>, sink: &mu
         return Ok(());
     }
     match elem {
-        Elem::Prim { align, size } => c.skip(*align, n * size),
+        Elem::Prim { align, size } => {
+            let bytes = n.checked_mul(*size).ok_or(Fault::Short { need: usize::MAX, len: c.data.len() })?;
+            c.skip(*align, bytes)
+        }
+        // Elements that take no bytes: nothing to pass, and no reason to loop `n` (perhaps billions of) times.
+        Elem::Struct(body) if body.is_empty() => Ok(()),
         Elem::Struct(body) => {
             for _ in 0..n {
                 run::<E>(body, c, sink)?;
@@ -938,7 +993,7 @@ MSG: std_msgs/Empty
         b.u32(2).f64(1.0).f64(2.0).f64(3.0);
         assert_eq!(
             decode(&schema, Wire::Cdr, &["xs[2]"], false, &b.buf).unwrap_err(),
-            Fault::Index { value: 0, len: 2 }
+            Fault::Index { value: 0, index: 2, len: 2 }
         );
         assert_eq!(decode(&schema, Wire::Cdr, &["y", "xs[1]"], false, &b.buf).unwrap().values, [3.0, 2.0]);
         // A count larger than the message.
