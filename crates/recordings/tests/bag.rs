@@ -407,3 +407,57 @@ fn many_messages() {
     std::fs::remove_file(&path).unwrap();
     assert_eq!(mcap, series);
 }
+
+fn corrupt_fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/corrupt").join(name)
+}
+
+/// The corrupt files of `tests/data/corrupt` (see its `make-corrupt.py`): each is refused with the file, the byte
+/// where the bad record starts, and what should have been there; the file's readable part before it still reads.
+#[test]
+fn corrupt_records_are_refused_at_their_byte() {
+    let expect = |name: &str, requests: &[FieldRequest], at: u64, parts: &[&str]| {
+        let file = corrupt_fixture(name);
+        let e = read_fields(&file, requests).expect_err(name);
+        let message = e.to_string();
+        match e {
+            BagError::Corrupt { offset, .. } => assert_eq!(offset, at, "{message}"),
+            e => panic!("{name}: not a corrupt-record error: {e:?}"),
+        }
+        for part in [name, &format!("corrupt at byte {at}: expected")].into_iter().chain(parts.iter().copied()) {
+            assert!(message.contains(part), "{message:?} should contain {part:?}");
+        }
+    };
+    // The message index after the chunk, overwritten: its length is what the overwrite put there, 5980780305270618535,
+    // and what is left is the data section after the record's 9-byte opcode and length, up to the summary's start
+    // (the footer's first field, 37 bytes from the end).
+    let bytes = std::fs::read(corrupt_fixture("overwritten.mcap")).unwrap();
+    let footer = &bytes[bytes.len() - 37..];
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().unwrap());
+    let left = (summary_start - 11225 - 9).to_string();
+    expect("overwritten.mcap", &[req("/array", "data[0]")], 11225, &["of at most", &left, "5980780305270618535"]);
+    // The first chunk record starts at its header's length, 8 bytes before its `op` field's text (after the field's
+    // own length); it declares 4 GiB uncompressed.
+    let bytes = std::fs::read(corrupt_fixture("huge-chunk.bag")).unwrap();
+    let op = bytes.windows(4).position(|w| w == b"op=\x05").unwrap() as u64;
+    expect("huge-chunk.bag", &[req("/arm", "gain")], op - 8, &["at most 268435456 bytes uncompressed", "4294967295"]);
+}
+
+#[test]
+fn an_index_out_of_range_is_the_one_asked_for() {
+    // `pressure` has 3 elements; asking for [0], [1] and [9] must blame [9], not the first path through the field.
+    let requests = [req("/arm", "pressure[0]"), req("/arm", "pressure[9]"), req("/arm", "pressure[1]")];
+    for name in ["ros1.bag", "ros2.mcap"] {
+        match err(name, &requests) {
+            BagError::IndexOutOfRange { field, index, len, .. } => {
+                assert_eq!((field.as_str(), index, len), ("pressure[9]", 9, 3), "{name}")
+            }
+            e => panic!("{name}: {e}"),
+        }
+    }
+    // Nested: the element of the outer array that is asked for, through the inner index that is out of range.
+    let requests = [req("/arm", "joints[0].limits[0]"), req("/arm", "joints[0].limits[7]")];
+    let e = err("ros2.mcap", &requests);
+    let message = e.to_string();
+    assert!(message.contains("`joints[0].limits[7]` is out of range: index 7"), "{message}");
+}
