@@ -47,6 +47,7 @@ fn run(cli: Cli) -> Result<u8> {
                 }
             }
             let (source, spec) = load_spec(&args.spec)?;
+            pipeline::check_inputs(&source, &spec)?;
             let plan = Plan::new(spec, &source, args.device, args.results.results)?
                 .with_database(args.results.db)
                 .forcing(&force);
@@ -61,7 +62,8 @@ fn run(cli: Cli) -> Result<u8> {
             return Ok(report.exit_code());
         }
         Command::Validate(args) => {
-            let (_, spec) = load_spec(&args)?;
+            let (source, spec) = load_spec(&args)?;
+            pipeline::check_inputs(&source, &spec)?;
             println!("{}: ok (experiment `{}`)", args.spec.display(), spec.name);
             if let Some(why) = spec.plant.no_simulator() {
                 println!("the control stage will be skipped: {why}");

@@ -299,7 +299,9 @@ fn train_group(
         })
         .collect();
     let mut active = vec![true; e];
-    let batch = spec.batch_size.min(train.rows);
+    // At least one row per batch, whatever the spec says: each batch loop below (training, validation, the
+    // kernel's evaluation) advances by it, and a batch of 0 would never end.
+    let batch = spec.batch_size.min(train.rows).max(1);
     let threads = tch::get_num_threads();
     // One hidden layer on the CPU: the hand-written kernel (same gradients, a fraction of the memory traffic).
     let mut kernel = isa.map(|isa| {

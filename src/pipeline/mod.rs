@@ -3,6 +3,7 @@
 mod control_task;
 mod estimate;
 mod executor;
+mod inputs;
 mod interrupt;
 mod jobs;
 mod log;
@@ -18,6 +19,7 @@ mod worker;
 pub use control_task::{nempc_seeds, nempc_trials, Task as ControlTask};
 pub use estimate::dry_run;
 pub use executor::check_executor;
+pub use inputs::check_inputs;
 pub use interrupt::requested as interrupt_requested;
 pub use interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use jobs::{configurations, Configuration};

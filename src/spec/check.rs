@@ -16,8 +16,12 @@ pub struct Problem {
 /// Every problem of `spec`, in document order; empty when the spec can run.
 pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     let mut c = Problems::default();
+    let non_finite = super::finite::check_finite(&mut c, spec);
     if spec.name.is_empty() || !spec.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_') {
         c.fail("name", format!("`{}` must be non-empty letters, digits, `-` or `_` (it names files)", spec.name));
+    } else if let Some(reason) = super::files::path_component(&spec.name) {
+        // It names the experiment's figures directory.
+        c.fail("name", reason);
     }
     check_plant(&mut c, &spec.plant);
     check_data(&mut c, &spec.data);
@@ -35,11 +39,12 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     if let DataSpec::Recordings(r) = &spec.data {
         check_recordings(&mut c, r, &plant);
     }
-    check_train(&mut c, &spec.train, state_dim);
-    if let Some(available) = super::memory::available_bytes() {
-        super::memory::check_memory(&mut c, spec, state_dim, plant.input_dim(), available);
+    let train = TrainCheck::new(spec, state_dim, plant.input_dim());
+    c.0.extend(train.base.iter().cloned());
+    check_study(&mut c, spec, &train);
+    if let Some(t) = &spec.tune {
+        check_tune_space(&mut c, t, &train);
     }
-    check_study(&mut c, spec);
     for (i, f) in spec.figures.iter().enumerate() {
         if let Err(e) = f.parse::<crate::figures::FigureKind>() {
             c.fail(&format!("figures.{i}"), e.to_string());
@@ -53,7 +58,7 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
             );
         }
         if let Some(d) = t.control_duration {
-            if d > spec.control.duration {
+            if finite(&[d, spec.control.duration]) && d > spec.control.duration {
                 c.fail(
                     "tune.control_duration",
                     format!("{d} s is longer than the control task (control.duration: {} s)", spec.control.duration),
@@ -82,7 +87,7 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
     }
     c.at_least_one("validate.steps", spec.validate.steps);
     c.positive("validate.hold_min", spec.validate.hold_min);
-    if spec.validate.hold_max < spec.validate.hold_min {
+    if finite(&[spec.validate.hold_max, spec.validate.hold_min]) && spec.validate.hold_max < spec.validate.hold_min {
         c.fail(
             "validate.hold_max",
             format!("cannot be less than `hold_min` ({} < {})", spec.validate.hold_max, spec.validate.hold_min),
@@ -118,7 +123,22 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
             c.fail("data.columns", "only for .npy files (a CSV names its columns in its header row)".to_string());
         }
     }
-    c.0.into_iter().map(|(field, message)| Problem { field, message }).collect()
+    // A NaN or an infinity is said once, as such: the section's rules about it (a NaN is not "less than" anything)
+    // add nothing.
+    let mut said = std::collections::BTreeSet::new();
+    c.0.into_iter()
+        .filter(|(field, message)| {
+            !non_finite.contains(field)
+                || (message.starts_with("must be a finite number") && said.insert(field.clone()))
+        })
+        .map(|(field, message)| Problem { field, message })
+        .collect()
+}
+
+/// Whether every value of a cross-field rule is finite: a NaN or an infinity is refused as such (by the walk over
+/// every float), so the rule comparing it with another key has nothing to add.
+fn finite(values: &[f64]) -> bool {
+    values.iter().all(|v| v.is_finite())
 }
 
 fn check_slurm(c: &mut Problems, s: &super::SlurmSpec) {
@@ -130,10 +150,9 @@ fn check_slurm(c: &mut Problems, s: &super::SlurmSpec) {
         c.fail(&at("time"), "a job needs a time limit (`30`, `2:00:00`, `1-00:00:00`)".into());
     }
     // The options moldy sets itself would be overridden silently, or break the job's output files.
-    let own = ["--array", "--output", "--error", "--chdir", "--parsable", "--wrap", "--job-name"];
     for (i, a) in s.extra_args.iter().enumerate() {
-        if let Some(o) = own.iter().find(|o| a == *o || a.starts_with(&format!("{o}="))) {
-            c.fail(&at(&format!("extra_args.{i}")), format!("`{o}` is set by moldy for every job"));
+        if let Some(message) = super::slurm_args::own_option(a) {
+            c.fail(&at(&format!("extra_args.{i}")), message);
         }
     }
 }
@@ -206,7 +225,7 @@ fn check_data(c: &mut Problems, data: &DataSpec) {
                 GeneratorSpec::Random(_) => {}
                 GeneratorSpec::Step(g) => {
                     c.positive("data.generator.hold_min", g.hold_min);
-                    if g.hold_max < g.hold_min {
+                    if finite(&[g.hold_max, g.hold_min]) && g.hold_max < g.hold_min {
                         c.fail(
                             "data.generator.hold_max",
                             format!("cannot be less than `hold_min` ({} < {})", g.hold_max, g.hold_min),
@@ -215,13 +234,13 @@ fn check_data(c: &mut Problems, data: &DataSpec) {
                 }
                 GeneratorSpec::Sine(g) => {
                     c.positive("data.generator.frequency_min", g.frequency_min);
-                    if g.frequency_max < g.frequency_min {
+                    if finite(&[g.frequency_max, g.frequency_min]) && g.frequency_max < g.frequency_min {
                         c.fail(
                             "data.generator.frequency_max",
                             format!("cannot be less than `frequency_min` ({} < {})", g.frequency_max, g.frequency_min),
                         );
                     }
-                    if g.frequency_max * s.dt > 0.5 {
+                    if finite(&[g.frequency_max, s.dt]) && g.frequency_max * s.dt > 0.5 {
                         c.fail(
                             "data.generator.frequency_max",
                             format!(
@@ -267,7 +286,7 @@ fn check_recordings(c: &mut Problems, r: &super::data::RecordingsSpec, robot: &c
     c.at_least_one("data.stride", r.stride);
     if let Some(g) = r.max_gap {
         c.positive("data.max_gap", g);
-        if g < r.period {
+        if finite(&[g, r.period]) && g < r.period {
             c.fail("data.max_gap", format!("{g} s is shorter than the period ({} s)", r.period));
         }
     }
@@ -275,11 +294,17 @@ fn check_recordings(c: &mut Problems, r: &super::data::RecordingsSpec, robot: &c
         c.positive("data.outliers", k);
     }
     if let Some(sm) = &r.smoothing {
-        if sm.window % 2 == 0 || sm.window < sm.order + 2 {
-            c.fail(
+        // `order` + 2 is computed checked: a huge order must not wrap around to a small bound.
+        match sm.order.checked_add(2) {
+            None => c.fail(
+                "data.smoothing.order",
+                format!("{} is too large: the window needs `order` + 2 samples", sm.order),
+            ),
+            Some(least) if sm.window % 2 == 0 || sm.window < least => c.fail(
                 "data.smoothing.window",
-                format!("must be odd and at least `order` + 2 ({}), got {}", sm.order + 2, sm.window),
-            );
+                format!("must be odd and at least `order` + 2 ({least}), got {}", sm.window),
+            ),
+            Some(_) => {}
         }
     }
     c.fraction("data.validation_fraction", r.validation_fraction);
@@ -341,11 +366,11 @@ fn check_schedule(c: &mut Problems, s: &super::schedule::ScheduleSpec, robot: &c
     c.positive("schedule.duration", s.duration);
     c.non_negative("schedule.period", s.period);
     c.positive("schedule.hold_min", s.hold_min);
-    if s.hold_max < s.hold_min {
+    if finite(&[s.hold_max, s.hold_min]) && s.hold_max < s.hold_min {
         c.fail("schedule.hold_max", format!("cannot be less than `hold_min` ({} < {})", s.hold_max, s.hold_min));
     }
     c.non_negative("schedule.steady", s.steady);
-    if s.duration > 0.0 && 2.0 * s.steady >= s.duration {
+    if finite(&[s.duration, s.steady]) && s.duration > 0.0 && 2.0 * s.steady >= s.duration {
         c.fail("schedule.steady", format!("two steady stretches of {} s leave nothing of {} s", s.steady, s.duration));
     }
     let b = &robot.bounds;
@@ -453,7 +478,7 @@ fn check_train(c: &mut Problems, t: &TrainSpec, state_dim: usize) {
         LrSchedule::Cyclic(y) => {
             c.positive("train.lr_schedule.base_lr", y.base_lr);
             c.at_least_one("train.lr_schedule.step_size_up", y.step_size_up);
-            if y.base_lr >= t.learning_rate {
+            if finite(&[y.base_lr, t.learning_rate]) && y.base_lr >= t.learning_rate {
                 c.fail(
                     "train.lr_schedule.base_lr",
                     format!(
@@ -466,7 +491,7 @@ fn check_train(c: &mut Problems, t: &TrainSpec, state_dim: usize) {
     }
 }
 
-fn check_study(c: &mut Problems, spec: &ExperimentSpec) {
+fn check_study(c: &mut Problems, spec: &ExperimentSpec, train: &TrainCheck) {
     let Some(study) = &spec.study else { return };
     if study.levels.is_empty() {
         c.fail("study.levels", "must list at least one level".to_string());
@@ -478,9 +503,7 @@ fn check_study(c: &mut Problems, spec: &ExperimentSpec) {
         c.fail("study.sources", "`tuned` needs a `tune` section (the search space and budget)".to_string());
     }
     for (i, level) in study.levels.iter().enumerate() {
-        if let Err(reason) = super::params::with_param(&spec.train, &study.factor, level) {
-            c.fail(&format!("study.levels.{i}"), reason);
-        }
+        train.setting(c, &format!("study.levels.{i}"), &study.factor, level);
     }
     if let Some(from) = &study.uniform_from {
         if !study.levels.contains(from) {
@@ -492,5 +515,198 @@ fn check_study(c: &mut Problems, spec: &ExperimentSpec) {
                 "takes a level's tuned hyperparameters, so it needs a `tune` section".to_string(),
             );
         }
+    }
+}
+
+/// Every value a tune space can give a trial is checked as `train` would check it: each choice, both ends of a
+/// range (every rule on a train key holds on an interval, so the ends decide), the fixed value; a name that is not
+/// a train option is refused once, naming the allowed ones.
+fn check_tune_space(c: &mut Problems, tune: &super::tune::TuneSpec, train: &TrainCheck) {
+    use super::tune::ParamSpec;
+    use crate::tune::ParamValue;
+    for (name, param) in &tune.space {
+        let at = format!("tune.space.{name}");
+        if let Err(reason) = super::params::train_option(name) {
+            c.fail(&at, reason);
+            continue;
+        }
+        if param.param().problem().is_some() {
+            // The domain itself is malformed (`TuneSpec::problems` says how); its values are not judged.
+            continue;
+        }
+        let ends = |low: ParamValue, high: ParamValue| vec![(format!("{at}.low"), low), (format!("{at}.high"), high)];
+        let values = match param {
+            ParamSpec::Choice(ch) => {
+                ch.values.iter().enumerate().map(|(k, v)| (format!("{at}.values.{k}"), v.clone())).collect()
+            }
+            ParamSpec::Int(r) => ends(ParamValue::Int(r.low), ParamValue::Int(r.high)),
+            ParamSpec::Uniform(r) => ends(ParamValue::Float(r.low), ParamValue::Float(r.high)),
+            ParamSpec::Loguniform(r) => ends(ParamValue::Float(r.low), ParamValue::Float(r.high)),
+            ParamSpec::Fixed(f) => vec![(format!("{at}.value"), f.value.clone())],
+        };
+        for (field, value) in values {
+            train.setting(c, &field, name, &value);
+        }
+    }
+}
+
+/// The checks of the `train` section — its own rules and the memory its models need — kept to be run again on
+/// every value a study level or a tune space sets in it: one function judges a key wherever its value comes from.
+struct TrainCheck<'a> {
+    spec: &'a ExperimentSpec,
+    state_dim: usize,
+    input_dim: usize,
+    available: Option<u64>,
+    /// The problems of `train` as written (reported at their own keys).
+    base: Vec<(String, String)>,
+}
+
+impl<'a> TrainCheck<'a> {
+    fn new(spec: &'a ExperimentSpec, state_dim: usize, input_dim: usize) -> Self {
+        let mut this = Self { spec, state_dim, input_dim, available: super::memory::available_bytes(), base: vec![] };
+        this.base = this.problems(&spec.train);
+        this
+    }
+
+    /// The problems of `train` in this spec, by the train section's rules and the memory estimates.
+    fn problems(&self, train: &TrainSpec) -> Vec<(String, String)> {
+        let mut c = Problems::default();
+        check_train(&mut c, train, self.state_dim);
+        if let Some(available) = self.available {
+            let spec = ExperimentSpec { train: train.clone(), ..self.spec.clone() };
+            super::memory::check_memory(&mut c, &spec, self.state_dim, self.input_dim, available);
+        }
+        c.0
+    }
+
+    /// Fails `at` for each problem that setting train option `name` to `value` brings, beyond those of `train` as
+    /// written: a value that does not fit the key's type or variants, or breaks its range, a cross-field rule or
+    /// the memory limit.
+    fn setting(&self, c: &mut Problems, at: &str, name: &str, value: &crate::tune::ParamValue) {
+        let train = match super::params::with_param(&self.spec.train, name, value) {
+            Ok(t) => t,
+            Err(reason) => return c.fail(at, reason),
+        };
+        let own = format!("train.{name}");
+        for (field, message) in self.problems(&train) {
+            // What `train` as written already breaks is said at its own key; the level is blamed for its own key's
+            // new problems and for rules of other keys that only it breaks.
+            let said = |(f, m): &(String, String)| *f == field && (field != own || *m == message);
+            if self.base.iter().any(said) {
+                continue;
+            }
+            if field == own {
+                c.fail(at, format!("`{name}: {value}`: {message}"));
+            } else {
+                c.fail(at, format!("`{name}: {value}`: {field}: {message}"));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::SpecSource;
+    use std::path::Path;
+
+    const BASE: &str = "name: t\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100}\n";
+
+    /// The (field, message) of every problem of `BASE` plus `extra`.
+    fn problems(extra: &str) -> Vec<(String, String)> {
+        let spec = SpecSource::from_text(Path::new("t.yaml"), format!("{BASE}{extra}")).parse().unwrap();
+        check(&spec).into_iter().map(|p| (p.field, p.message)).collect()
+    }
+
+    #[test]
+    fn a_study_level_is_judged_by_the_check_of_the_key_it_sets() {
+        // The same words as the train key's own check, at the level.
+        let own = problems("train: {batch_size: 0}\n");
+        assert_eq!(own, [("train.batch_size".to_string(), "must be at least 1, got 0".to_string())]);
+        let level = problems("study: {factor: batch_size, levels: [64, 0], sources: [uniform]}\n");
+        assert_eq!(level, [("study.levels.1".to_string(), "`batch_size: 0`: must be at least 1, got 0".to_string())]);
+        // A cross-field rule the level breaks names the other key.
+        let level = problems(
+            "train: {learning_rate: 0.01, lr_schedule: {kind: cyclic, base_lr: 0.001}}\nstudy: {factor: learning_rate, \
+             levels: [0.0001], sources: [uniform]}\n",
+        );
+        assert_eq!(level.len(), 1, "{level:?}");
+        assert_eq!(level[0].0, "study.levels.0");
+        assert!(
+            level[0].1.starts_with("`learning_rate: 0.0001`: train.lr_schedule.base_lr: must be below"),
+            "{level:?}"
+        );
+        // The memory check too, when this machine's memory is known.
+        if crate::spec::available_bytes().is_some() {
+            let level = problems("study: {factor: hidden_nodes, levels: [100000000], sources: [uniform]}\n");
+            assert_eq!(level.len(), 2, "{level:?}");
+            assert!(level.iter().all(|(f, m)| f == "study.levels.0" && m.contains("needs about")), "{level:?}");
+        }
+        assert!(problems("study: {factor: loss, levels: [mse, mae], sources: [uniform]}\n").is_empty());
+    }
+
+    #[test]
+    fn every_value_of_a_tune_space_is_judged_as_its_key() {
+        let space = |s: &str| problems(&format!("tune: {{trials: 2, max_epochs: 2, space: {{{s}}}}}\n"));
+        let unknown = space("hidden_nodez: {kind: choice, values: [16]}");
+        assert_eq!(unknown.len(), 1);
+        assert_eq!(unknown[0].0, "tune.space.hidden_nodez");
+        assert!(unknown[0].1.contains("not a train option (allowed: extra_hidden_layers, hidden_nodes"), "{unknown:?}");
+        let fields = |p: Vec<(String, String)>| p.into_iter().map(|(f, _)| f).collect::<Vec<_>>();
+        assert_eq!(fields(space("dropout: {kind: uniform, low: 0, high: 3.0}")), ["tune.space.dropout.high"]);
+        assert_eq!(fields(space("seeds: {kind: int, low: 0, high: 4}")), ["tune.space.seeds.low"]);
+        assert_eq!(
+            fields(space("activation: {kind: choice, values: [relu, swish]}, init: {kind: fixed, value: 3}")),
+            ["tune.space.activation.values.1", "tune.space.init.value"]
+        );
+        // A malformed domain is said once, by the tune section's own check.
+        assert_eq!(
+            fields(space("learning_rate: {kind: loguniform, low: 0, high: 0.1}")),
+            ["tune.space.learning_rate.low"]
+        );
+        assert!(space("dropout: {kind: uniform, low: 0, high: 0.5}, hidden_nodes: {kind: int, low: 8, high: 64}")
+            .is_empty());
+    }
+
+    #[test]
+    fn a_non_finite_float_is_said_once() {
+        assert_eq!(
+            problems("validate: {hold_max: .nan}\n"),
+            [("validate.hold_max".to_string(), "must be a finite number, got NaN".to_string())]
+        );
+        // `positive` would refuse it too, in other words; only the finite check speaks.
+        assert_eq!(
+            problems("validate: {hold_min: .inf}\n"),
+            [("validate.hold_min".to_string(), "must be a finite number, got inf".to_string())]
+        );
+    }
+
+    #[test]
+    fn counts_that_would_wrap_are_refused() {
+        let text = "name: t\nplant: {kind: robot, name: r, states: [{name: a, min: 0, max: 1}], inputs: [{name: c, min: \
+                    0, max: 1}]}\ndata: {source: recordings, files: [a.csv], period: 0.1, smoothing: {window: 5, order: \
+                    18446744073709551615}}\n";
+        let spec = SpecSource::from_text(Path::new("t.yaml"), text.to_string()).parse().unwrap();
+        let fields: Vec<String> = check(&spec).into_iter().map(|p| p.field).collect();
+        assert_eq!(fields, ["data.smoothing.order"]);
+        let huge = problems(&format!("control: {{nempc: {{parents: {}, strangers: {}}}}}\n", usize::MAX, usize::MAX));
+        assert!(
+            huge.iter().any(|(f, m)| f == "control.nempc.parents" && m.contains("must be below the population")),
+            "{huge:?}"
+        );
+    }
+
+    #[test]
+    fn a_name_must_make_a_file_name() {
+        let spec =
+            SpecSource::from_text(Path::new("t.yaml"), BASE.replace("name: t", &format!("name: {}", "x".repeat(256))))
+                .parse()
+                .unwrap();
+        let p = check(&spec);
+        assert_eq!(p.len(), 1);
+        assert_eq!(
+            (p[0].field.as_str(), p[0].message.as_str()),
+            ("name", "256 bytes long; a file name takes at most 255")
+        );
     }
 }

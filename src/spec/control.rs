@@ -573,7 +573,8 @@ fn check_nempc(p: &mut Problems, n: &NempcSpec, inputs: usize) {
         p.fail("control.nempc.population", format!("must be at least 2, got {}", n.population));
     }
     p.at_least_one("control.nempc.parents", n.parents);
-    if n.parents + n.strangers >= n.population {
+    // Saturating: two huge counts must not wrap around to a small sum that passes.
+    if n.parents.saturating_add(n.strangers) >= n.population {
         p.fail(
             "control.nempc.parents",
             format!(

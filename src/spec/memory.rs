@@ -21,10 +21,27 @@ const ACTIVATION_COPIES: f64 = 3.0;
 /// One allocation's estimate and the key that sizes it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Estimate {
+    /// The key the estimate is blamed on: of the keys it grows with, the one furthest above its default.
     pub field: &'static str,
     pub bytes: f64,
     /// How the figure was reached, for the message.
     pub how: String,
+}
+
+/// The key of `factors` (key, its value, its default) whose value is the most times its default: the one to make
+/// smaller. A huge `horizon` is named as such, not as the `population` it multiplies.
+fn largest(factors: &[(&'static str, f64, f64)]) -> &'static str {
+    factors
+        .iter()
+        .fold((factors[0].0, f64::NEG_INFINITY), |best, &(key, value, default)| {
+            let ratio = value / default;
+            if ratio > best.1 {
+                (key, ratio)
+            } else {
+                best
+            }
+        })
+        .0
 }
 
 /// The estimates of `spec`'s largest allocations, for a plant of `nx` states and `nu` inputs.
@@ -39,32 +56,65 @@ pub fn estimates(spec: &ExperimentSpec, nx: usize, nu: usize) -> Vec<Estimate> {
         });
     }
     let t = &spec.train;
+    let defaults = super::train::TrainSpec::default();
     let (h, layers) = (t.hidden_nodes as f64, t.extra_hidden_layers as f64);
+    // In floats: user values this large would wrap a product of integers.
+    let hidden_values = h * (layers + 1.0);
     let params = (nx + nu + 1) as f64 * h + layers * (h + 1.0) * h + (h + 1.0) * nx as f64;
     let seeds = t.seeds.max(1) as f64;
+    let train_factors = [
+        ("train.hidden_nodes", h, defaults.hidden_nodes as f64),
+        ("train.seeds", seeds, defaults.seeds as f64),
+        ("train.batch_size", t.batch_size as f64, defaults.batch_size as f64),
+        ("train.extra_hidden_layers", layers + 1.0, defaults.extra_hidden_layers as f64 + 1.0),
+    ];
     out.push(Estimate {
-        field: "train.hidden_nodes",
-        bytes: seeds * (params * PARAMETER_COPIES + t.batch_size as f64 * h * (layers + 1.0) * ACTIVATION_COPIES) * 4.0,
+        field: largest(&train_factors),
+        bytes: seeds * (params * PARAMETER_COPIES + t.batch_size as f64 * hidden_values * ACTIVATION_COPIES) * 4.0,
         how: format!(
-            "{} seeds × ({params:.0} parameters × {PARAMETER_COPIES} copies + a batch of {} × {} hidden values × \
-             {ACTIVATION_COPIES}) × 4 B",
-            t.seeds,
-            t.batch_size,
-            t.hidden_nodes * (t.extra_hidden_layers + 1)
+            "{} seeds × ({params:.0} parameters × {PARAMETER_COPIES} copies + a batch of {} × {hidden_values} hidden \
+             values × {ACTIVATION_COPIES}) × 4 B",
+            t.seeds, t.batch_size,
         ),
     });
+    if let DataSpec::Simulate(_) = &spec.data {
+        // The open-loop validation keeps every member's predicted states (f32, stacked once more) and the
+        // simulator's states and commands (f64 and f32) of every step.
+        let steps = spec.validate.steps as f64;
+        out.push(Estimate {
+            field: largest(&[
+                ("validate.steps", steps, super::validate::ValidateSpec::default().steps as f64),
+                ("train.seeds", seeds, defaults.seeds as f64),
+            ]),
+            bytes: steps * (seeds * nx as f64 * 8.0 + (nx + nu) as f64 * 12.0),
+            how: format!(
+                "{} steps × ({} members × {nx} states × 8 B + {} values × 12 B)",
+                spec.validate.steps,
+                t.seeds,
+                nx + nu
+            ),
+        });
+    }
     let n = &spec.control.nempc;
-    let rollout = n.population as f64 * n.horizon as f64 * (nx + nu) as f64 + n.population as f64 * h * (layers + 1.0);
+    let nempc = super::control::NempcSpec::default();
+    let (population, horizon) = (n.population as f64, n.horizon as f64);
+    let rollout = population * horizon * (nx + nu) as f64 + population * hidden_values;
+    let nempc_factors = [
+        ("control.nempc.population", population, nempc.population as f64),
+        ("control.nempc.horizon", horizon, nempc.horizon as f64),
+        ("train.seeds", seeds, defaults.seeds as f64),
+        ("train.hidden_nodes", h, defaults.hidden_nodes as f64),
+        ("train.extra_hidden_layers", layers + 1.0, defaults.extra_hidden_layers as f64 + 1.0),
+    ];
     out.push(Estimate {
-        field: "control.nempc.population",
+        field: largest(&nempc_factors),
         bytes: seeds * rollout * 4.0,
         how: format!(
-            "{} lock-step trials × {} candidates × ({} steps × {} values + {} hidden values) × 4 B",
+            "{} lock-step trials × {} candidates × ({} steps × {} values + {hidden_values} hidden values) × 4 B",
             t.seeds,
             n.population,
             n.horizon,
             nx + nu,
-            t.hidden_nodes * (t.extra_hidden_layers + 1)
         ),
     });
     out
@@ -135,6 +185,13 @@ mod tests {
         // 1000 samples need 480 kB and fit in 1 MiB; the default ensemble and NEMPC batch do not.
         let refused: Vec<&str> = c.0.iter().map(|(field, _)| field.as_str()).collect();
         assert_eq!(refused, ["train.hidden_nodes", "control.nempc.population"]);
+        // Each estimate names the key furthest above its default: a huge horizon is the horizon's fault.
+        let long = spec("name: t\nplant: {kind: grub}\ndata: {source: simulate, samples: 1000}\ncontrol: {nempc: {horizon: 100000000}}\nvalidate: {steps: 1000000000000}\n");
+        let fields: Vec<&str> = estimates(&long, 8, 4).iter().map(|e| e.field).collect();
+        assert_eq!(fields, ["data.samples", "train.hidden_nodes", "validate.steps", "control.nempc.horizon"]);
+        let e = &estimates(&long, 8, 4)[2];
+        // 10^12 steps × (20 members × 8 states × 8 B + 12 values × 12 B): by hand.
+        assert_eq!(e.bytes, 1e12 * (20.0 * 8.0 * 8.0 + 12.0 * 12.0));
         // The shipped studies fit in the 4 GB the default study must stay under; 10^11 samples do not fit in 24 GB.
         for file in ["loss_study.yaml", "loss_study_paper.yaml", "quickstart.yaml"] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments").join(file);

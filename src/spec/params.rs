@@ -13,12 +13,27 @@ pub fn with_param(train: &TrainSpec, name: &str, value: &ParamValue) -> Result<T
         _ => unreachable!("a TrainSpec serializes to a mapping"),
     };
     if !map.contains_key(name) {
-        let known: Vec<String> = map.keys().filter_map(|k| k.as_str().map(str::to_string)).collect();
-        return Err(format!("`{name}` is not a train option (allowed: {})", known.join(", ")));
+        return Err(unknown(name));
     }
     let v = serde_yaml::to_value(value).map_err(|e| e.to_string())?;
     map.insert(serde_yaml::Value::String(name.to_string()), v);
     serde_yaml::from_value(serde_yaml::Value::Mapping(map)).map_err(|e| format!("`{name}: {value}`: {e}"))
+}
+
+/// Whether `name` is an option of the `train` section; the error names the allowed ones.
+pub(super) fn train_option(name: &str) -> Result<(), String> {
+    match serde_yaml::to_value(TrainSpec::default()) {
+        Ok(serde_yaml::Value::Mapping(m)) if m.contains_key(name) => Ok(()),
+        _ => Err(unknown(name)),
+    }
+}
+
+fn unknown(name: &str) -> String {
+    let known = match serde_yaml::to_value(TrainSpec::default()) {
+        Ok(serde_yaml::Value::Mapping(m)) => m.keys().filter_map(|k| k.as_str().map(str::to_string)).collect(),
+        _ => Vec::new(),
+    };
+    format!("`{name}` is not a train option (allowed: {})", known.join(", "))
 }
 
 /// `train` with every parameter of `params` applied.
