@@ -237,6 +237,15 @@ impl Shaper {
 /// The watchdog's judgement of a state: why control must stop, if it must.
 type Watchdog<'a> = dyn Fn(&StateMsg) -> Option<StopReason> + 'a;
 
+/// `state` as read at `tick`: it arrived by the tick at the latest. A polled link (UDP) stamps a state when the loop
+/// reads it, microseconds after the tick, though it came before; counted from the read, its age at the tick
+/// `stale_periods` periods on is that many periods give or take the two reads' jitter, and whether the watchdog
+/// stopped there or a period later was a coin toss.
+fn read_at(mut state: StateMsg, tick: Instant) -> StateMsg {
+    state.received = state.received.min(tick);
+    state
+}
+
 /// Holds `command` for `seconds`, publishing it every period (the robot's own watchdog sees a live link), and
 /// keeps the newest state that arrives meanwhile in `newest`. With a `watchdog` (the start's hold), the first
 /// state it would stop control for ends the hold early and is returned.
@@ -251,11 +260,12 @@ fn hold(
     let start = Instant::now();
     let ticks = (seconds / period).ceil() as usize;
     for k in 0..ticks.max(1) {
-        sleep_until(start + Duration::from_secs_f64(k as f64 * period));
+        let tick = start + Duration::from_secs_f64(k as f64 * period);
+        sleep_until(tick);
         // The link may be what failed: holding goes on regardless, as far as the link lets it.
         let _ = link.send_command(unix_now(), command);
         match link.next_state(Duration::ZERO) {
-            Ok(Some(s)) => *newest = s,
+            Ok(Some(s)) => *newest = read_at(s, tick),
             Ok(None) => {}
             Err(e) if watchdog.is_some() => return Some(StopReason::Link(e.to_string())),
             Err(_) => {}
@@ -334,10 +344,11 @@ pub fn run_session(
     let mut newest = first;
     let stale_after = live.stale_periods as f64 * period;
     // The watchdog's rules hold from the start: a robot that misbehaves while the safe command is held is never
-    // controlled.
+    // controlled. A state is stale from `stale_periods` periods after its arrival on: the first tick at or after
+    // that sends the safe command.
     let judge = |s: &StateMsg| -> Option<StopReason> {
         let age = s.received.elapsed().as_secs_f64();
-        if age > stale_after {
+        if age >= stale_after {
             return Some(StopReason::Stale { seconds: age, periods: live.stale_periods });
         }
         out_of_bounds(robot, live.bounds_margin, &s.values)
@@ -400,7 +411,7 @@ pub fn run_session(
             }
         };
         if let Some(s) = fresh {
-            newest = s;
+            newest = read_at(s, tick(k));
         }
         row.state.clone_from(&newest.values);
         row.stamp = newest.stamp;
@@ -831,6 +842,107 @@ mod tests {
         assert_eq!(lines.first().map(String::as_str), Some("1.5"), "{lines:?}");
         assert!(lines.iter().any(|l| l == "-0"), "{lines:?}");
         assert_eq!(lines.last().map(String::as_str), Some("1.5"), "{lines:?}");
+    }
+
+    /// A robot written from the datagram table alone, on its own loopback socket: it streams the state [0.2, 5]
+    /// every 10 ms until `controlled` of the controller's commands (any but the safe 1.5) have arrived, sends its
+    /// last state `phase` after the last of them (a command arrives just after its tick), then falls silent and
+    /// timestamps every command that arrives, up to the safe one. Bounded: 5 s, and 100 000 rounds of one send or
+    /// one receive. When the last state left, and each command after it with its arrival.
+    fn stream_then_fall_silent(
+        socket: std::net::UdpSocket,
+        moldy: std::net::SocketAddr,
+        controlled: usize,
+        phase: Duration,
+    ) -> (Option<Instant>, Vec<(Instant, f64)>) {
+        let state = |seq: u64| {
+            let mut d = b"MLDY".to_vec();
+            d.extend([1, 1, 2, 0]);
+            d.extend(seq.to_le_bytes());
+            d.extend(0.0f64.to_le_bytes());
+            d.extend(0.2f64.to_le_bytes());
+            d.extend(5.0f64.to_le_bytes());
+            d
+        };
+        let command = |d: &[u8]| {
+            (d.len() == 32 && &d[..6] == b"MLDY\x01\x02" && d[6..8] == [1, 0])
+                .then(|| f64::from_le_bytes(d[24..32].try_into().unwrap()))
+        };
+        let start = Instant::now();
+        let (mut next, mut seq, mut seen) = (start, 0u64, 0usize);
+        let (mut last_due, mut last): (Option<Instant>, Option<Instant>) = (None, None);
+        let mut after = Vec::new();
+        let mut buf = [0u8; 256];
+        for _ in 0..100_000 {
+            let now = Instant::now();
+            if now > start + Duration::from_secs(5) {
+                break;
+            }
+            let due = last_due.map_or(next, |t| t.min(next));
+            if last.is_none() && now >= due {
+                seq += 1;
+                let sent = Instant::now();
+                // Refused while moldy is not yet listening: the robot streams regardless.
+                let _ = socket.send_to(&state(seq), moldy);
+                if last_due.is_some_and(|t| sent >= t) {
+                    last = Some(sent);
+                }
+                next += Duration::from_millis(10);
+                continue;
+            }
+            let wait = if last.is_none() { due - now } else { Duration::from_millis(20) };
+            socket.set_read_timeout(Some(wait.max(Duration::from_micros(100)))).unwrap();
+            let Ok(n) = socket.recv(&mut buf) else { continue };
+            let arrived = Instant::now();
+            let Some(u) = command(&buf[..n]) else { continue };
+            if last.is_some() {
+                after.push((arrived, u));
+                if u == 1.5 {
+                    break;
+                }
+            } else if u != 1.5 {
+                seen += 1;
+                if seen == controlled {
+                    last_due = Some(arrived + phase);
+                }
+            }
+        }
+        (last, after)
+    }
+
+    #[test]
+    fn the_safe_command_reaches_a_silent_robot_within_stale_periods_of_its_last_state() {
+        // A robot streaming at 100 Hz falls silent under a 25 Hz loop with `stale_periods: 3`. The safe command
+        // must leave at the first tick at or after the last state's arrival plus 3 periods: the robot, timing it
+        // from its side of the link, sees the controller's commands of the 3 ticks after its silence, then the safe
+        // one. Tried at three phases of the silence within the loop's period.
+        let (period, stale) = (0.04, 3);
+        for phase_ms in [10, 20, 30] {
+            let r = robot();
+            let (control, mut live) = spec(25.0);
+            live.stale_periods = stale;
+            let reference = reference();
+            let mut link = UdpController::bind("127.0.0.1:0".parse().unwrap(), None, 2).unwrap();
+            let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+            let moldy = link.local_addr();
+            let phase = Duration::from_millis(phase_ms);
+            let robot_side = std::thread::spawn(move || stream_then_fall_silent(socket, moldy, 5, phase));
+            let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps: 100 };
+            let s = run_session(&task, &mut link, echo(0, false), &|| false, &|_| {}).unwrap();
+            let (last, after) = robot_side.join().unwrap();
+            assert!(matches!(s.stopped, Some((_, StopReason::Stale { periods: 3, .. }))), "{:?}", s.stopped);
+            let last = last.expect("the robot fell silent");
+            let safe = after.last().filter(|(_, u)| *u == 1.5).expect("the safe command arrived").0;
+            let latency = (safe - last).as_secs_f64();
+            let lo = (stale - 1) as f64 * period;
+            let hi = stale as f64 * period + period + 0.010;
+            assert!(lo < latency && latency <= hi, "phase {phase_ms} ms: the safe command after {latency} s");
+            let controller: Vec<f64> = after[..after.len() - 1].iter().map(|(_, u)| *u).collect();
+            assert_eq!(
+                controller, [-0.2; 3],
+                "phase {phase_ms} ms: the commands after the silence, before the safe one"
+            );
+        }
     }
 
     #[test]
