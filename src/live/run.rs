@@ -65,12 +65,12 @@ fn nempc_model(
     configuration_name: &Option<String>,
     checkpoint: &Option<PathBuf>,
 ) -> Result<(String, PathBuf), crate::Error> {
-    let store = Store::open_read_only(&req.database)?;
     let experiment = &req.spec.name;
+    let store = || Store::open_read_only(&req.database);
     match (configuration_name, checkpoint) {
         (Some(name), None) => {
             let (level, source) = configuration(name)?;
-            let (job, path) = store.best_model_of(experiment, &level, source)?.ok_or_else(|| {
+            let (job, path) = store()?.best_model_of(experiment, &level, source)?.ok_or_else(|| {
                 bad(format!(
                     "experiment `{experiment}` has no usable model of configuration `{name}` in {}",
                     req.database.display()
@@ -79,12 +79,13 @@ fn nempc_model(
             Ok((job, PathBuf::from(path)))
         }
         (None, Some(path)) => {
-            let sha = crate::hash::sha256_file(path).map_err(|source| crate::Error::Io {
-                action: "read",
-                path: path.clone(),
-                source,
-            })?;
-            let job = store.model_with_checkpoint(experiment, &sha)?.ok_or_else(|| {
+            // The user's file, read before anything else: a missing or unreadable one is bad input naming it.
+            let sha = match std::fs::metadata(path) {
+                Ok(m) if !m.is_file() => Err(std::io::Error::other("it is not a regular file")),
+                _ => crate::hash::sha256_file(path),
+            }
+            .map_err(|e| bad(format!("--model {}: {e}", path.display())))?;
+            let job = store()?.model_with_checkpoint(experiment, &sha)?.ok_or_else(|| {
                 bad(format!(
                     "{} is not a model of experiment `{experiment}` in {}: live trials are recorded with their model, \
                      so run one the study trained (or use --configuration)",
@@ -149,6 +150,41 @@ fn schedule_rows(
     Ok((0..rec.rows()).map(|r| index.iter().map(|&c| rec.data[r * w + c]).collect()).collect())
 }
 
+/// Checks that `dir`, where a session's `records` go, is a directory or can be made one (after the session) under
+/// a directory this process can write: the nearest part of it that exists must be a directory that takes a file.
+fn writable_dir(dir: &Path, records: &str) -> Result<(), crate::Error> {
+    let refused = |path: &Path, why: String| bad(format!("{}: {why}; {records} goes there", shown(path)));
+    // Up the path, one component at a time, to the part that exists.
+    let mut existing = dir;
+    let base = loop {
+        match std::fs::metadata(if existing.as_os_str().is_empty() { Path::new(".") } else { existing }) {
+            Ok(m) if m.is_dir() => break existing,
+            Ok(_) => return Err(refused(existing, "it is not a directory".into())),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory) => {
+                match existing.parent() {
+                    Some(parent) => existing = parent,
+                    None => return Err(refused(dir, e.to_string())),
+                }
+            }
+            Err(e) => return Err(refused(existing, e.to_string())),
+        }
+    };
+    // Permission bits do not tell (root, read-only mounts, /proc): a file made and removed at once does.
+    let probe = base.join(format!(".moldy-live-probe-{}", std::process::id()));
+    match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => Err(refused(base, format!("cannot write there ({e})"))),
+    }
+}
+
+/// A path for messages: `.` for the empty one (a bare relative file's parent).
+fn shown(path: &Path) -> std::path::Display<'_> {
+    if path.as_os_str().is_empty() { Path::new(".") } else { path }.display()
+}
+
 /// A unique job key for a live trial of `controller`: its name and the start time, ms.
 fn live_key(controller: &str) -> String {
     let ms = (moldy_links::unix_now() * 1e3) as u64;
@@ -211,9 +247,17 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
         }
     };
     // Where the records go is checked before the robot moves, and nothing is created until the session is over.
-    let live_dir = req.results.join("live");
-    if live_dir.exists() && !live_dir.is_dir() {
-        return Err(bad(format!("{} is not a directory: the session's MCAP file goes there", live_dir.display())));
+    match &req.drive {
+        Drive::Schedule { out, .. } => {
+            if out.is_dir() {
+                return Err(bad(format!("--out {}: it is a directory; name the session's MCAP file", out.display())));
+            }
+            writable_dir(out.parent().unwrap_or(Path::new("")), "the session's MCAP file (--out)")?;
+        }
+        _ => writable_dir(&req.results.join("live"), "the session's MCAP file")?,
+    }
+    if kind.is_some() {
+        writable_dir(req.database.parent().unwrap_or(Path::new("")), "the results database")?;
     }
     if kind.is_some() && req.database.exists() {
         Store::open_read_only(&req.database)?;
