@@ -44,6 +44,15 @@ pub enum Error {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// A path the user named cannot be used as asked (a directory where a file goes, a parent that does not exist,
+    /// a read-only or pseudo file system, a name too long); nothing was written.
+    #[error("{action} {}: {source}", path.display())]
+    BadPath {
+        action: &'static str,
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     /// A file or directory could not be written.
     #[error("{action} {}: {source}", path.display())]
     Io {
@@ -81,9 +90,19 @@ pub enum Error {
 }
 
 impl Error {
+    /// The error of `action` on the user's `path`: [`Error::BadPath`] when the path is at fault, else [`Error::Io`].
+    pub fn on_path(action: &'static str, path: &std::path::Path, source: std::io::Error) -> Error {
+        let path = path.to_path_buf();
+        if crate::hash::path_at_fault(&source) {
+            Error::BadPath { action, path, source }
+        } else {
+            Error::Io { action, path, source }
+        }
+    }
+
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Spec(_) | Error::Isa(_) | Error::ResultsDir { .. } | Error::BadInput(_) => 2,
+            Error::Spec(_) | Error::Isa(_) | Error::ResultsDir { .. } | Error::BadInput(_) | Error::BadPath { .. } => 2,
             Error::Cluster(e) if e.is_bad_input() => 2,
             Error::Data(e) if e.is_bad_input() => 2,
             Error::Data(_) => 1,

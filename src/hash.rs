@@ -1,5 +1,6 @@
 //! Content hashes: sha256 of artifacts (recorded and checked on load) and content keys of jobs (a hash of exactly
-//! what a job depends on, so a changed input means a new key and an unchanged one means nothing is redone).
+//! what a job depends on, so a changed input means a new key and an unchanged one means nothing is redone), and the
+//! atomic writes of the files they hash.
 
 use sha2::{Digest, Sha256};
 
@@ -27,12 +28,35 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()>
     let dir = path.parent().unwrap_or(std::path::Path::new("."));
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    {
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        // A failed write (a full disk, a target that is a directory) leaves nothing behind, the temporary included.
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path)
+    written
+}
+
+/// Whether a failed file operation on a path the user named is the path's fault (bad input) rather than the
+/// machine's (a full disk, an I/O error).
+pub fn path_at_fault(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind::*;
+    matches!(
+        e.kind(),
+        NotFound
+            | PermissionDenied
+            | ReadOnlyFilesystem
+            | NotADirectory
+            | IsADirectory
+            | AlreadyExists
+            | InvalidInput
+            | InvalidFilename
+            | DirectoryNotEmpty
+    )
 }
 
 #[cfg(test)]
@@ -49,6 +73,17 @@ mod tests {
         assert_eq!(content_key(&("a", 1)), content_key(&("a", 1)));
         assert_ne!(content_key(&("a", 1)), content_key(&("a", 2)));
         assert_eq!(content_key(&1).len(), 16);
+    }
+
+    #[test]
+    fn a_failed_atomic_write_leaves_no_temp_file() {
+        let tmp = crate::test_dir::TempDir::new("hash-fail");
+        let target = tmp.0.join("out.csv");
+        std::fs::create_dir(&target).unwrap();
+        let err = write_atomic(&target, b"x").expect_err("a directory cannot be replaced by a file");
+        assert_eq!(err.kind(), std::io::ErrorKind::IsADirectory, "{err}");
+        let left: Vec<_> = std::fs::read_dir(&tmp.0).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(left, [std::ffi::OsString::from("out.csv")], "only the directory that was there");
     }
 
     #[test]

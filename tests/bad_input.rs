@@ -211,3 +211,75 @@ fn live_refuses_bad_records_paths_and_files_before_it_sends_the_robot_anything()
     }
     assert!(!std::path::Path::new("/proc/moldy-results").exists());
 }
+
+/// A results directory holding a current, empty moldy database with one recorded run of experiment `demo`.
+fn results_with_a_run(dir: &Scratch) {
+    let mut store = moldy::store::Store::open(dir.0.join("results/moldy.sqlite")).unwrap();
+    store
+        .begin_run(&moldy::store::NewRun {
+            experiment: "demo".into(),
+            description: None,
+            spec: String::new(),
+            spec_hash: "h".into(),
+            git_revision: None,
+            moldy_version: "0.1.0".into(),
+            libtorch_version: None,
+            device: "cpu".into(),
+            host: "h".into(),
+            cpu: None,
+            kernels: None,
+        })
+        .unwrap();
+}
+
+/// Results paths, databases and queries: (arguments, what the message must say). Each is refused with exit 2 and
+/// leaves the directory (a results directory with a database, a spec, a command file) byte for byte as it was.
+#[test]
+fn bad_results_paths_databases_and_queries_exit_2_and_change_nothing() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["query", "sql", "SELECT 1 FORM jobs"], "syntax error (at character 15 of the query)"),
+        (&["query", "sql", "SELECT * FROM no_such_table"], "no such table: no_such_table"),
+        (&["query", "sql", "SELECT nope FROM jobs"], "no such column: nope"),
+        (&["query", "sql", "ATTACH 'other.sqlite' AS o"], "attaches or detaches a database"),
+        (&["query", "runs", "--db", "results"], "results/moldy.sqlite: it is a directory"),
+        (&["query", "runs", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
+        (&["status", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
+        (&["run", "spec.yaml", "--db", "results"], "it is a directory, not a database file"),
+        (&["run", "spec.yaml", "--results", "/proc/moldy-results"], "/proc/moldy-results: cannot create it"),
+        (&["figures", "--out", "spec.yaml"], "create the figures directory spec.yaml"),
+        (&["simulate", "spec.yaml", "--commands", "commands.csv", "--out", "results"], "write results: "),
+    ];
+    for (args, expected) in cases {
+        let dir = Scratch::new();
+        results_with_a_run(&dir);
+        dir.write("spec.yaml", GOOD);
+        dir.write("empty.sqlite", "");
+        dir.write("commands.csv", "torque\n0.5\n0.5\n");
+        let before = dir.snapshot();
+        let run = moldy_in(&dir.0, args);
+        assert_eq!(run.code, 2, "{args:?}: expected exit 2; stderr:\n{}", run.stderr);
+        assert!(run.stderr.contains(expected), "{args:?}: the message should say {expected:?}:\n{}", run.stderr);
+        assert!(!run.stderr.contains("panicked"), "{args:?}: {}", run.stderr);
+        assert!(dir.snapshot() == before, "{args:?}: the directory changed: {:?}", dir.files());
+    }
+}
+
+/// Read-only commands on a results directory no run holds leave it as they found it: no `-wal` or `-shm` file, not
+/// a byte changed.
+#[test]
+fn read_only_commands_leave_the_results_directory_as_they_found_it() {
+    let dir = Scratch::new();
+    results_with_a_run(&dir);
+    dir.write("spec.yaml", GOOD);
+    let before = dir.snapshot();
+    for args in [
+        &["query", "runs"][..],
+        &["query", "sql", "SELECT count(*) FROM runs"],
+        &["status"],
+        &["run", "spec.yaml", "--dry-run"],
+    ] {
+        let run = moldy_in(&dir.0, args);
+        assert_eq!(run.code, 0, "{args:?}: {}", run.stderr);
+        assert!(dir.snapshot() == before, "{args:?} changed the directory: {:?}", dir.files());
+    }
+}

@@ -38,6 +38,10 @@ impl FigureError {
         match self {
             FigureError::Store(e) => e.is_bad_input(),
             FigureError::UnknownFigure { .. } => true,
+            // `--out` names a file, or a place where no directory can be made.
+            FigureError::CreateDir { source, .. } | FigureError::Write { source, .. } => {
+                crate::hash::path_at_fault(source)
+            }
             _ => false,
         }
     }

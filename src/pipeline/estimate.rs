@@ -149,6 +149,10 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
             );
             return Ok(Recorded { summary, ..Recorded::default() });
         }
+        Err(StoreError::Empty { .. }) => {
+            let summary = format!("{} holds no results yet: no job is done", file.display());
+            return Ok(Recorded { summary, ..Recorded::default() });
+        }
         Err(e) => return Err(e.into()),
     };
     let spec = &plan.spec;

@@ -142,13 +142,13 @@ pub fn check_results_dir(dir: &Path) -> Result<(), crate::Error> {
 /// Creates the results directory `dir`: a path that is a file, or one the user may not create, is bad input;
 /// any other failure (a full disk, an I/O error) is a failed run.
 pub fn create_results_dir(dir: &Path) -> Result<(), crate::Error> {
-    use std::io::ErrorKind::{AlreadyExists, NotADirectory, PermissionDenied, ReadOnlyFilesystem};
     check_results_dir(dir)?;
-    std::fs::create_dir_all(dir).map_err(|e| match e.kind() {
-        NotADirectory | PermissionDenied | AlreadyExists | ReadOnlyFilesystem => {
+    std::fs::create_dir_all(dir).map_err(|e| {
+        if crate::hash::path_at_fault(&e) {
             crate::Error::ResultsDir { dir: dir.to_path_buf(), reason: format!("cannot create it: {e}") }
+        } else {
+            crate::Error::Io { action: "create results directory", path: dir.to_path_buf(), source: e }
         }
-        _ => crate::Error::Io { action: "create results directory", path: dir.to_path_buf(), source: e },
     })
 }
 

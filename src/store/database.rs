@@ -32,6 +32,7 @@ impl Store {
     /// build's schema. A database written by a newer moldy is refused before anything in it is changed.
     pub fn open(file: impl AsRef<Path>) -> Result<Store, StoreError> {
         let file = file.as_ref().to_path_buf();
+        check_kind(&file)?;
         if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| StoreError::CreateDir { dir: dir.to_path_buf(), source })?;
         }
@@ -64,7 +65,7 @@ impl Store {
     /// use (another kind of file, or a newer moldy's); an absent file is fine (`open` creates it).
     pub fn check_existing(file: impl AsRef<Path>) -> Result<(), StoreError> {
         let file = file.as_ref();
-        if !file.exists() {
+        if !check_kind(file)? {
             return Ok(());
         }
         let open_failed = |source| StoreError::Open { file: file.to_path_buf(), source };
@@ -82,18 +83,32 @@ impl Store {
     /// commit), never creates or migrates anything, and every write through it fails.
     pub fn open_read_only(file: impl AsRef<Path>) -> Result<Store, StoreError> {
         let file = file.as_ref().to_path_buf();
-        if !file.is_file() {
+        if !check_kind(&file)? {
             return Err(StoreError::Missing { file });
         }
         let open_failed = |source| StoreError::Open { file: file.clone(), source };
-        let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
-        let conn = Connection::open_with_flags(&file, flags).map_err(open_failed)?;
-        conn.busy_timeout(BUSY_TIMEOUT).map_err(open_failed)?;
-        // A second guard beside the read-only flag: even statements on attached files cannot write.
-        conn.pragma_update(None, "query_only", true).map_err(open_failed)?;
+        // A reader leaves the results directory as it found it. SQLite's read-only connections to a WAL database
+        // create its `-wal` and `-shm` files and leave them behind; a connection that may write, but is made
+        // query-only before its first statement, is the last to close when no run is writing, and then removes
+        // them, as a run does. Where the file cannot be opened for writing (permissions, a read-only mount) it is
+        // read with the read-only flag, which leaves the side files where it can create them at all.
+        let query_only = |flags: OpenFlags| -> rusqlite::Result<Connection> {
+            let conn = Connection::open_with_flags(&file, flags | OpenFlags::SQLITE_OPEN_NO_MUTEX)?;
+            // The guard that makes this connection a reader: every write through it, attached files' included, fails.
+            conn.pragma_update(None, "query_only", true)?;
+            conn.busy_timeout(BUSY_TIMEOUT)?;
+            Ok(conn)
+        };
+        let conn = query_only(OpenFlags::SQLITE_OPEN_READ_WRITE)
+            .or_else(|_| query_only(OpenFlags::SQLITE_OPEN_READ_ONLY))
+            .map_err(open_failed)?;
         let version = check_identity(&conn, &file)?;
         if version > SCHEMA_VERSION {
             return Err(StoreError::TooNew { file, found: version, supported: SCHEMA_VERSION });
+        }
+        if version == 0 {
+            // No moldy has written to it: schema versions start at 1.
+            return Err(StoreError::Empty { file });
         }
         if version < SCHEMA_VERSION {
             return Err(StoreError::TooOld { file, found: version, supported: SCHEMA_VERSION });
@@ -136,6 +151,17 @@ impl Store {
     pub(super) fn conn(&self) -> &Connection {
         &self.conn
     }
+}
+
+/// Whether `file` exists, refusing a path that exists and is not a regular file (a directory, a FIFO, a device):
+/// SQLite would fail on it with an I/O error, or block on a FIFO, and the user's path is at fault.
+fn check_kind(file: &Path) -> Result<bool, StoreError> {
+    let Ok(meta) = std::fs::metadata(file) else { return Ok(false) };
+    if meta.is_file() {
+        return Ok(true);
+    }
+    let what = if meta.is_dir() { "a directory" } else { "not a regular file" };
+    Err(StoreError::NotAFile { file: file.to_path_buf(), what })
 }
 
 /// Checks that `file` is empty or a moldy database and returns its schema version (0 for a new file).
@@ -327,10 +353,75 @@ pub(super) mod tests {
         assert!(matches!(err, StoreError::Missing { .. }), "{err}");
         assert!(!dir.db().exists(), "a read-only open created the file");
 
-        // An older (here: never migrated, version 0) database is not migrated by a reader.
-        Connection::open(dir.db()).unwrap().pragma_update(None, "application_id", APPLICATION_ID).unwrap();
+        // A zero-byte file, as `touch` leaves it, holds no results: bad input, not an old schema.
+        std::fs::write(dir.db(), b"").unwrap();
         let err = Store::open_read_only(dir.db()).err().unwrap();
-        assert!(matches!(err, StoreError::TooOld { found: 0, .. }), "{err}");
+        assert!(matches!(err, StoreError::Empty { .. }) && err.is_bad_input(), "{err}");
+        assert_eq!(std::fs::metadata(dir.db()).unwrap().len(), 0, "a reader wrote to it");
+
+        // An older database is not migrated by a reader.
+        let conn = Connection::open(dir.db()).unwrap();
+        conn.pragma_update(None, "application_id", APPLICATION_ID).unwrap();
+        conn.pragma_update(None, "user_version", SCHEMA_VERSION - 1).unwrap();
+        drop(conn);
+        let err = Store::open_read_only(dir.db()).err().unwrap();
+        assert!(matches!(err, StoreError::TooOld { found, .. } if found == SCHEMA_VERSION - 1), "{err}");
+    }
+
+    /// Every file in `dir` with its bytes and modification time.
+    fn listing(dir: &Path) -> Vec<(std::ffi::OsString, Vec<u8>, std::time::SystemTime)> {
+        let mut v: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| {
+                let e = e.unwrap();
+                (e.file_name(), std::fs::read(e.path()).unwrap(), e.metadata().unwrap().modified().unwrap())
+            })
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn a_reader_leaves_the_results_directory_as_it_found_it() {
+        let dir = TempDir::new("ro-side-files");
+        let mut store = Store::open(dir.db()).unwrap();
+        store.begin_run(&plain_run("e", "h")).unwrap();
+        drop(store);
+        let before = listing(&dir.0);
+        assert_eq!(before.len(), 1, "a closed writer leaves the database alone: {before:?}");
+        let reader = Store::open_read_only(dir.db()).unwrap();
+        assert_eq!(reader.runs(None).unwrap().rows.len(), 1);
+        assert!(reader.conn().execute("DELETE FROM runs", []).is_err(), "a reader cannot write");
+        drop(reader);
+        assert_eq!(listing(&dir.0), before, "the files, their bytes and times are as they were");
+
+        // Beside an open writer, the reader leaves the writer's side files to it.
+        let writer = Store::open(dir.db()).unwrap();
+        let reader = Store::open_read_only(dir.db()).unwrap();
+        drop(reader);
+        assert!(dir.0.join("moldy.sqlite-wal").exists(), "the writer's log is still there");
+        drop(writer);
+        assert_eq!(listing(&dir.0).len(), 1);
+    }
+
+    #[test]
+    fn a_directory_or_fifo_named_as_the_database_is_bad_input() {
+        let dir = TempDir::new("db-kind");
+        let sub = dir.0.join("sub");
+        std::fs::create_dir(&sub).unwrap();
+        for err in [Store::open(&sub).err().unwrap(), Store::open_read_only(&sub).err().unwrap()] {
+            assert!(matches!(err, StoreError::NotAFile { what: "a directory", .. }) && err.is_bad_input(), "{err}");
+        }
+        assert!(Store::check_existing(&sub).unwrap_err().is_bad_input());
+        assert_eq!(std::fs::read_dir(&sub).unwrap().count(), 0, "nothing created inside the directory");
+        let fifo = dir.0.join("fifo");
+        if std::process::Command::new("mkfifo").arg(&fifo).status().is_ok_and(|s| s.success()) {
+            // Opening a FIFO would block until a writer comes: the kind is checked without opening it.
+            let err = Store::open_read_only(&fifo).err().unwrap();
+            assert!(matches!(err, StoreError::NotAFile { what: "not a regular file", .. }), "{err}");
+        } else {
+            eprintln!("SKIPPED the FIFO case: `mkfifo` did not run here");
+        }
     }
 
     #[test]

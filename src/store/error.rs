@@ -18,6 +18,12 @@ pub enum StoreError {
     #[error("open database {file}: it is not a moldy results database ({reason})")]
     NotMoldy { file: PathBuf, reason: String },
 
+    #[error("open database {file}: it is {what}, not a database file; name a file with --db")]
+    NotAFile { file: PathBuf, what: &'static str },
+
+    #[error("open database {file}: it holds no moldy results (an empty file; a `moldy run` with it records some)")]
+    Empty { file: PathBuf },
+
     #[error("open database {file}: it has schema version {found}, newer than this moldy's {supported}; upgrade moldy")]
     TooNew { file: PathBuf, found: i64, supported: i64 },
 
@@ -85,6 +91,8 @@ impl StoreError {
             StoreError::TooNew { .. }
                 | StoreError::NotMoldy { .. }
                 | StoreError::Missing { .. }
+                | StoreError::NotAFile { .. }
+                | StoreError::Empty { .. }
                 | StoreError::UnknownExperiment { .. }
                 | StoreError::Query { .. }
                 | StoreError::Locked { .. }

@@ -282,7 +282,11 @@ impl Store {
         if text.trim_end_matches(';').trim().is_empty() {
             return Err(refuse("the query is empty"));
         }
-        let mut stmt = self.conn().prepare(text).map_err(StoreError::sql(self.file(), "run query"))?;
+        if attaches(text) {
+            return Err(refuse("it attaches or detaches a database; `moldy query sql` reads only this one"));
+        }
+        let failed = |e| query_failed(self.file(), text, e);
+        let mut stmt = self.conn().prepare(text).map_err(failed)?;
         if !stmt.readonly() {
             return Err(refuse("it would write, and `moldy query sql` only reads (use SELECT)"));
         }
@@ -297,8 +301,8 @@ impl Store {
         let headers: Vec<String> = stmt.column_names().into_iter().map(String::from).collect();
         let mut table = ReportTable { title: text.to_string(), headers, rows: vec![] };
         let columns = table.headers.len();
-        let mut rows = stmt.query([]).map_err(StoreError::sql(self.file(), "run query"))?;
-        while let Some(row) = rows.next().map_err(StoreError::sql(self.file(), "run query"))? {
+        let mut rows = stmt.query([]).map_err(failed)?;
+        while let Some(row) = rows.next().map_err(failed)? {
             let mut cells = Vec::with_capacity(columns);
             for i in 0..columns {
                 let value = row.get_ref(i).map_err(StoreError::sql(self.file(), "run query"))?;
@@ -340,7 +344,11 @@ impl Store {
 /// comments.
 fn is_only_statement(text: &str, first: &str) -> bool {
     let Some(start) = text.find(first.trim()) else { return false };
-    let mut rest = text[start + first.trim().len()..].trim_start();
+    past_separators(&text[start + first.trim().len()..]).is_empty()
+}
+
+/// `text` after its leading white space, semicolons and comments.
+fn past_separators(mut rest: &str) -> &str {
     loop {
         rest = rest.trim_start_matches(|c: char| c == ';' || c.is_whitespace());
         if let Some(comment) = rest.strip_prefix("--") {
@@ -348,8 +356,32 @@ fn is_only_statement(text: &str, first: &str) -> bool {
         } else if let Some(comment) = rest.strip_prefix("/*") {
             rest = comment.split_once("*/").map_or("", |(_, after)| after);
         } else {
-            return rest.is_empty();
+            return rest;
         }
+    }
+}
+
+/// Whether the statement `text` begins with attaches or detaches a database: SQLite counts those as reading, but
+/// they would open other files than the results database (and create them, on a writable connection).
+fn attaches(text: &str) -> bool {
+    let word: String = past_separators(text).chars().take_while(|c| c.is_ascii_alphabetic()).collect();
+    word.eq_ignore_ascii_case("attach") || word.eq_ignore_ascii_case("detach")
+}
+
+/// The error of a query that SQLite refused or failed: its own wording (where it located the error, the column)
+/// for a fault of the query's text (SQLite's generic error code: syntax, an unknown table or column, a misused
+/// function), a failed statement for anything else (a damaged file, a lock held too long, an I/O error).
+fn query_failed(file: &std::path::Path, text: &str, e: rusqlite::Error) -> StoreError {
+    let refused = |reason: String| StoreError::Query { file: file.to_path_buf(), reason };
+    match e {
+        rusqlite::Error::SqlInputError { msg, offset, .. } => {
+            let column = text.get(..offset.max(0) as usize).map_or(0, |before| before.chars().count()) + 1;
+            refused(format!("{msg} (at character {column} of the query)"))
+        }
+        rusqlite::Error::SqliteFailure(f, msg) if f.code == rusqlite::ErrorCode::Unknown => {
+            refused(msg.unwrap_or_else(|| f.to_string()))
+        }
+        e => StoreError::Sql { file: file.to_path_buf(), action: "run query".into(), source: e },
     }
 }
 
@@ -757,7 +789,15 @@ mod tests {
         assert!(refused("SELECT 1; DELETE FROM jobs").contains("more than one statement"));
         assert!(refused("SELECT * FROM jobs WHERE key = ?").contains("parameters"));
         assert!(refused(" ; ").contains("empty"));
-        assert!(matches!(store.sql("SELEC 1"), Err(StoreError::Sql { .. })));
+        // Faults of the query's text are the user's input, located where SQLite locates them.
+        let syntax = refused("SELECT 1 FORM jobs");
+        assert!(syntax.contains("syntax error") && syntax.contains("at character 15"), "{syntax}");
+        assert!(refused("SELECT * FROM no_such_table").contains("no such table: no_such_table"));
+        assert!(refused("SELECT no_such_column FROM jobs").contains("no such column: no_such_column"));
+        for attach in ["ATTACH 'other.sqlite' AS o", "/* c */ -- d\n attach database ':memory:' as m", "DETACH main"] {
+            assert!(refused(attach).contains("attaches or detaches"), "{attach}");
+        }
+        assert!(store.sql("SELECT 'attach' AS word").is_ok(), "the word alone is no attach");
         let jobs: i64 = store.conn().query_row("SELECT count(*) FROM jobs", [], |row| row.get(0)).unwrap();
         assert_eq!(jobs, 22, "nothing was written");
     }

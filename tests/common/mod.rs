@@ -111,9 +111,12 @@ pub fn refused(spec: &str, extra: &[&str]) -> Run {
 impl Scratch {
     /// Every file under the scratch directory with its bytes: a refused input must leave them byte for byte.
     pub fn snapshot(&self) -> Vec<(PathBuf, Vec<u8>)> {
-        self.files().into_iter().map(|p| {
-            let bytes = std::fs::read(&p).unwrap();
-            (p, bytes)
-        }).collect()
+        self.files()
+            .into_iter()
+            .map(|p| {
+                let bytes = std::fs::read(&p).unwrap();
+                (p, bytes)
+            })
+            .collect()
     }
 }
