@@ -45,11 +45,14 @@ fn io(file: &Path) -> impl Fn(std::io::Error) -> BagError + '_ {
     move |source| BagError::Io { file: file.to_path_buf(), source }
 }
 
+/// A header's `name=value` fields, as bytes.
+type Fields = Vec<(Vec<u8>, Vec<u8>)>;
+
 /// One record's header fields; `at` is where the record starts in its stream.
 struct Header {
     at: u64,
     op: u8,
-    fields: Vec<(Vec<u8>, Vec<u8>)>,
+    fields: Fields,
 }
 
 impl Header {
@@ -59,7 +62,7 @@ impl Header {
 }
 
 /// The `name=value` fields of a header (or of a connection record's data, which has the same form).
-fn fields(bytes: &[u8]) -> Result<Vec<(Vec<u8>, Vec<u8>)>, String> {
+fn fields(bytes: &[u8]) -> Result<Fields, String> {
     let mut out = Vec::new();
     let mut rest = bytes;
     while !rest.is_empty() {
