@@ -1,16 +1,12 @@
 //! Glue between parsed arguments and the library: loading a spec with its overrides, and printing errors.
 
-use crate::spec::{ExperimentSpec, Override, SpecErrors, SpecSource};
+use crate::spec::{ExperimentSpec, SpecSource};
 
 use super::args::SpecArgs;
 
 /// Reads, parses and checks the spec named on the command line, with its `--set` overrides applied.
 pub fn load_spec(args: &SpecArgs) -> Result<(SpecSource, ExperimentSpec), crate::Error> {
-    let overrides =
-        args.set.iter().map(|raw| Override::parse(raw)).collect::<Result<Vec<_>, _>>().map_err(SpecErrors::from)?;
-    let source = SpecSource::read(&args.spec).map_err(SpecErrors::from)?.with_overrides(overrides);
-    let spec = source.load()?;
-    Ok((source, spec))
+    super::flags::load_spec_with(args, [])
 }
 
 /// Writes a command's output file atomically; a failure names the file.

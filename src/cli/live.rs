@@ -35,8 +35,10 @@ pub fn live(args: &LiveArgs) -> Result<(String, bool), crate::Error> {
 
 /// Runs the emulator; a summary of what it did.
 pub fn emulate(args: &EmulateArgs) -> Result<String, crate::Error> {
-    let (_, spec) = load_spec(&args.spec)?;
-    let r = crate::live::emulate(&spec, args.duration)?;
+    let duration = args.duration.map(|d| super::flags::flag("duration", d, "emulator.duration"));
+    let (_, spec) = super::flags::load_spec_with(&args.spec, duration)?;
+    // The flag is the spec's `emulator.duration` now, checked as that key.
+    let r = crate::live::emulate(&spec, None)?;
     Ok(format!(
         "emulated {:.1} s: {} physics steps, {} states sent, {} dropped, {} commands ({} malformed)",
         r.seconds, r.physics_steps, r.states_sent, r.states_dropped, r.commands, r.bad_commands

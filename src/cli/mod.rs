@@ -3,6 +3,7 @@
 mod args;
 mod commands;
 mod control;
+mod flags;
 mod init;
 mod live;
 mod query;

@@ -4,12 +4,19 @@ use std::fmt::Write as _;
 
 use super::args::SimulateArgs;
 use super::commands::load_spec;
+use super::flags::{flag, load_spec_with};
 use crate::data::Recording;
 use crate::spec::DataSpec;
 
 /// Runs the simulation; returns a one-line summary.
 pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
-    let (_, spec) = load_spec(&args.spec)?;
+    let (_, mut spec) = load_spec(&args.spec)?;
+    // A simulated dataset's period and sub-steps are the keys these flags replace: they are judged as those keys.
+    if let (DataSpec::Simulate(_), true) = (&spec.data, args.dt.is_some() || args.substeps.is_some()) {
+        let dt = args.dt.map(|v| flag("dt", v, "data.dt"));
+        let substeps = args.substeps.map(|v| flag("substeps", v as u64, "data.substeps"));
+        spec = load_spec_with(&args.spec, dt.into_iter().chain(substeps))?.1;
+    }
     let plant = spec.plant.simulator().ok_or_else(|| {
         crate::Error::BadInput(format!("moldy simulate: {}", spec.plant.no_simulator().unwrap_or_default()))
     })?;
@@ -18,6 +25,10 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
         DataSpec::File(f) => (f.period * f.stride as f64, 1),
         DataSpec::Recordings(r) => (r.period * r.stride as f64, 1),
     };
+    // --x0 has no spec key; it is judged as a state is, before any file is read.
+    if let Some((i, v)) = args.x0.iter().flatten().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(crate::Error::BadInput(format!("--x0: value {} is {v}: a state must be a finite number", i + 1)));
+    }
     let rec = Recording::read(&args.commands, None)?;
     // A schedule written by `moldy schedule` carries its period in its `time` column.
     let file_dt = match rec.columns.iter().position(|c| c == "time").filter(|_| rec.rows() > 1) {

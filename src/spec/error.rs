@@ -14,6 +14,8 @@ pub enum Origin {
     },
     /// A `--set PATH=VALUE` argument, as the user typed it.
     Override(String),
+    /// A command-line flag that sets a spec key (`--duration -5` sets `emulator.duration`), as given.
+    Flag(String),
 }
 
 impl fmt::Display for Origin {
@@ -21,6 +23,7 @@ impl fmt::Display for Origin {
         match self {
             Origin::File { file, location } => write!(f, "{}:{}:{}", file.display(), location.line, location.column),
             Origin::Override(raw) => write!(f, "--set {raw}"),
+            Origin::Flag(shown) => write!(f, "{shown}"),
         }
     }
 }
