@@ -241,7 +241,7 @@ fn bad_results_paths_databases_and_queries_exit_2_and_change_nothing() {
         (&["query", "sql", "SELECT * FROM no_such_table"], "no such table: no_such_table"),
         (&["query", "sql", "SELECT nope FROM jobs"], "no such column: nope"),
         (&["query", "sql", "ATTACH 'other.sqlite' AS o"], "attaches or detaches a database"),
-        (&["query", "runs", "--db", "results"], "results/moldy.sqlite: it is a directory"),
+        (&["query", "runs", "--db", "results"], "open database results: it is a directory"),
         (&["query", "runs", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
         (&["status", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
         (&["run", "spec.yaml", "--db", "results"], "it is a directory, not a database file"),
