@@ -46,7 +46,7 @@ fn on_signal() {
 
 fn stop_now(why: &str) -> ! {
     super::log::clear_terminal();
-    log(&format!("{why}: stopping now; the next `moldy run` redoes the jobs that were running"));
+    log(format!("{why}: stopping now; the next `moldy run` redoes the jobs that were running"));
     // `_exit`, not `exit`: the workers are still inside libtorch, whose static destructors `exit` would run under
     // them. SQLite's WAL keeps the database whole either way.
     moldy_kernels::sys::exit_now(i32::from(EXIT_CODE))
