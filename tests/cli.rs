@@ -339,7 +339,7 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
     let grub = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/loss_study.yaml");
     let wrong = moldy_in(&dir.0, &["control", grub, "--model", &path]);
     assert_eq!(wrong.code, 2, "{}", wrong.stderr);
-    assert!(wrong.stderr.contains("with models of 2 states and 1 inputs"), "{}", wrong.stderr);
+    assert!(wrong.stderr.contains("model card key `state_names` names 2 signals"), "{}", wrong.stderr);
     let again = moldy_in(&dir.0, &args);
     assert_eq!(again.code, 0, "{}", again.stderr);
     assert!(again.stdout.contains("(reused)"), "{}", again.stdout);

@@ -15,18 +15,9 @@ pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
     let device = crate::device::resolve(args.device.unwrap_or(spec.resources.device))?;
     let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
     let task = ControlTask::new(&spec, spec_dir)?;
-    let model = LearnedModel::load(&args.models, device).map_err(|e| crate::Error::BadInput(e.to_string()))?;
+    // Every checkpoint is checked against the plant's signals before any is used.
+    let model = LearnedModel::load(&args.models, device, &(&task.robot).into())?;
     let plant = task.plant.as_ref();
-    if model.state_dim != plant.state_dim() || model.input_dim != plant.input_dim() {
-        return Err(crate::Error::BadInput(format!(
-            "control the {} plant ({} states, {} inputs) with models of {} states and {} inputs",
-            plant.name(),
-            plant.state_dim(),
-            plant.input_dim(),
-            model.state_dim,
-            model.input_dim
-        )));
-    }
     let c = &spec.control;
     // The study's seeds and noise: the checkpoints of a configuration, in its order, repeat its trials.
     let seeds = nempc_seeds(&spec, args.models.len());

@@ -266,6 +266,8 @@ fn fused_for(model: &LearnedModel, precision: Precision) -> Option<FusedMlp> {
         })
         .collect();
     let card = &model.cards[0];
+    // `LearnedModel::new` checked the cards against the network, so the parts agree with their shapes; whatever
+    // the kernel does not take runs on libtorch.
     FusedMlp::new(FusedParts {
         nx,
         nu,
@@ -279,6 +281,7 @@ fn fused_for(model: &LearnedModel, precision: Precision) -> Option<FusedMlp> {
         x_bounds: (&card.x_min, &card.x_max),
         u_bounds: (&card.u_min, &card.u_max),
     })
+    .ok()
 }
 
 impl RolloutModel for LearnedRollout {

@@ -205,18 +205,9 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
     {
         Drive::Nempc { configuration, checkpoint } => {
             let (job, path) = nempc_model(req, configuration, checkpoint)?;
-            let model = LearnedModel::load(std::slice::from_ref(&path), req.device).map_err(|e| bad(e.to_string()))?;
-            if model.state_dim != robot.state_dim() || model.input_dim != robot.input_dim() {
-                return Err(bad(format!(
-                    "{}: a model of {} states and {} inputs, the robot `{}` has {} and {}",
-                    path.display(),
-                    model.state_dim,
-                    model.input_dim,
-                    robot.name,
-                    robot.state_dim(),
-                    robot.input_dim()
-                )));
-            }
+            // The checkpoint is checked against the robot's signals (names, count) before it is used.
+            let model = LearnedModel::load(std::slice::from_ref(&path), req.device, &(&robot).into())
+                .map_err(|e| bad(e.to_string()))?;
             let settings = serde_json::json!({ "nempc": spec.control.nempc, "checkpoint": path });
             let f = controllers::nempc(
                 model,

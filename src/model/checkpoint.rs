@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
+use super::card::{key_at, CardError, PlantSignals};
 use super::error::ModelError;
 use super::network::Network;
 use crate::data::Normalizers;
@@ -58,12 +59,24 @@ impl ModelCard {
     /// Index of each Linear layer inside the equivalent `torch.nn.Sequential` (Linear, activation[, Dropout]…).
     pub fn linear_indices(&self) -> Vec<usize> {
         let stride = if self.dropout > 0.0 { 3 } else { 2 };
-        (0..self.sizes.len() - 1).map(|i| i * stride).collect()
+        (0..self.sizes.len().saturating_sub(1)).map(|i| i * stride).collect()
     }
 
     pub fn architecture(&self) -> String {
         let widths: Vec<String> = self.sizes.iter().map(ToString::to_string).collect();
         format!("{} {:?}", widths.join("-"), self.activation).to_lowercase()
+    }
+
+    /// The metadata strings beside the card, for readers that do not parse it (PyTorch users' scripts).
+    fn metadata(&self) -> BTreeMap<String, String> {
+        let list = |v: &[usize]| v.iter().map(ToString::to_string).collect::<Vec<_>>().join(",");
+        let activation = serde_json::to_value(self.activation).ok().and_then(|v| v.as_str().map(str::to_string));
+        BTreeMap::from([
+            ("format".to_string(), CHECKPOINT_FORMAT.to_string()),
+            ("sizes".to_string(), list(&self.sizes)),
+            ("activation".to_string(), activation.unwrap_or_default()),
+            ("linear_indices".to_string(), list(&self.linear_indices())),
+        ])
     }
 }
 
@@ -95,15 +108,8 @@ pub fn save(path: &Path, network: &Network, member: usize, card: &ModelCard) -> 
             header.insert(name, serde_json::to_value(info).expect("tensor info serializes"));
         }
     }
-    let mut meta = BTreeMap::new();
-    meta.insert("format".to_string(), CHECKPOINT_FORMAT.to_string());
+    let mut meta = card.metadata();
     meta.insert("moldy".to_string(), serde_json::to_string(card).expect("card serializes"));
-    meta.insert("sizes".to_string(), card.sizes.iter().map(ToString::to_string).collect::<Vec<_>>().join(","));
-    meta.insert("activation".to_string(), serde_json::to_value(card.activation).unwrap().as_str().unwrap().to_string());
-    meta.insert(
-        "linear_indices".to_string(),
-        card.linear_indices().iter().map(ToString::to_string).collect::<Vec<_>>().join(","),
-    );
     header.insert("__metadata__".to_string(), serde_json::to_value(meta).expect("metadata serializes"));
     let mut head = serde_json::to_vec(&header).expect("header serializes");
     // The data should start 8-byte aligned.
@@ -116,47 +122,61 @@ pub fn save(path: &Path, network: &Network, member: usize, card: &ModelCard) -> 
     crate::hash::write_atomic(path, &file).map_err(|e| werr(e.to_string()))
 }
 
-/// Reads a checkpoint: its card and its layers as `(weight [in, out], bias [out])` host vectors, checking every
-/// tensor against the architecture the card declares.
-pub fn load(path: &Path) -> Result<(ModelCard, Vec<HostLayer>), ModelError> {
+/// Opens the checkpoint at `path` for a model of `plant`: the one check every loader runs before anything uses a
+/// checkpoint. The file must be a regular file (not a FIFO or a device that never ends); its card is checked
+/// against itself, its tensors and `plant`.
+pub fn open(path: &Path, plant: &PlantSignals) -> Result<(ModelCard, Vec<HostLayer>), ModelError> {
+    let (card, layers) = load(path)?;
+    card.check_plant(plant).map_err(|problem| ModelError::Card { file: path.to_path_buf(), problem })?;
+    Ok((card, layers))
+}
+
+/// [`read`] of the file at `path`, which must be a regular file.
+fn load(path: &Path) -> Result<(ModelCard, Vec<HostLayer>), ModelError> {
+    use std::io::Read as _;
     let bad = |reason: String| ModelError::Checkpoint { file: path.to_path_buf(), reason };
-    let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
-    if bytes.len() < 8 {
-        return Err(bad("truncated: shorter than a safetensors header".into()));
+    let mut file = std::fs::File::open(path).map_err(|e| bad(e.to_string()))?;
+    let meta = file.metadata().map_err(|e| bad(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(bad("not a regular file".into()));
     }
-    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let head = bytes.get(8..8 + n).ok_or_else(|| bad(format!("truncated: header of {n} bytes announced")))?;
+    let mut bytes = Vec::with_capacity(usize::try_from(meta.len()).unwrap_or(0).min(1 << 30));
+    file.read_to_end(&mut bytes).map_err(|e| bad(e.to_string()))?;
+    read(path, &bytes)
+}
+
+/// Reads a checkpoint's `bytes` (`path` names it in errors): its card and its layers as `(weight [in, out], bias
+/// [out])` host vectors. The card is checked against itself and every tensor against the architecture the card
+/// declares (names, F32, shapes, data inside the file, finite values); memory stays within a few times the input.
+pub fn read(path: &Path, bytes: &[u8]) -> Result<(ModelCard, Vec<HostLayer>), ModelError> {
+    let bad = |reason: String| ModelError::Checkpoint { file: path.to_path_buf(), reason };
+    let wrong = |problem: CardError| ModelError::Card { file: path.to_path_buf(), problem };
+    let Some((len, rest)) = bytes.split_first_chunk::<8>() else {
+        return Err(bad("truncated: shorter than a safetensors header".into()));
+    };
+    let n = u64::from_le_bytes(*len);
+    let head = usize::try_from(n).ok().and_then(|n| rest.get(..n));
+    let head = head.ok_or_else(|| bad(format!("truncated: header of {n} bytes announced, {} follow", rest.len())))?;
+    let data = &rest[head.len()..];
     let mut header: serde_json::Map<String, serde_json::Value> =
         serde_json::from_slice(head).map_err(|e| bad(format!("not a safetensors header: {e}")))?;
     let meta = header.remove("__metadata__").ok_or_else(|| bad("no metadata: not a moldy checkpoint".into()))?;
     let card_text =
         meta.get("moldy").and_then(|v| v.as_str()).ok_or_else(|| bad("no moldy model card in the metadata".into()))?;
-    let card: ModelCard = serde_json::from_str(card_text).map_err(|e| bad(format!("unreadable model card: {e}")))?;
-    if card.format != CHECKPOINT_FORMAT {
-        return Err(bad(format!("format {} is not this moldy's {CHECKPOINT_FORMAT}", card.format)));
+    let card = parse_card(card_text).map_err(wrong)?;
+    card.check().map_err(wrong)?;
+    if card.tensor_bytes().is_none() {
+        return Err(wrong(CardError::Value {
+            key: "sizes".into(),
+            found: format!("{:?}", card.sizes),
+            expected: "expected widths whose tensors' size fits in memory".into(),
+        }));
     }
-    let data = &bytes[8 + n..];
     let mut layers = Vec::new();
     for (i, idx) in card.linear_indices().into_iter().enumerate() {
         let (fan_in, fan_out) = (card.sizes[i], card.sizes[i + 1]);
-        let mut get = |name: String, shape: Vec<usize>| -> Result<Vec<f32>, ModelError> {
-            let v = header.remove(&name).ok_or_else(|| bad(format!("tensor `{name}` is missing")))?;
-            let info: TensorInfo = serde_json::from_value(v).map_err(|e| bad(format!("tensor `{name}`: {e}")))?;
-            if info.dtype != "F32" || info.shape != shape {
-                return Err(bad(format!(
-                    "tensor `{name}` is {} {:?}, the card's architecture {} needs F32 {shape:?}",
-                    info.dtype,
-                    info.shape,
-                    card.architecture()
-                )));
-            }
-            let [a, b] = info.data_offsets;
-            let raw = data.get(a..b).filter(|r| r.len() == shape.iter().product::<usize>() * 4);
-            let raw = raw.ok_or_else(|| bad(format!("tensor `{name}`: data outside the file (truncated?)")))?;
-            Ok(raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())
-        };
-        let w_out_in = get(format!("{idx}.weight"), vec![fan_out, fan_in])?;
-        let b = get(format!("{idx}.bias"), vec![fan_out])?;
+        let w_out_in = tensor(&mut header, data, &card, format!("{idx}.weight"), &[fan_out, fan_in]).map_err(wrong)?;
+        let b = tensor(&mut header, data, &card, format!("{idx}.bias"), &[fan_out]).map_err(wrong)?;
         // Back to our [in, out] layout.
         let mut w = vec![0.0f32; fan_in * fan_out];
         for o in 0..fan_out {
@@ -167,9 +187,90 @@ pub fn load(path: &Path) -> Result<(ModelCard, Vec<HostLayer>), ModelError> {
         layers.push((w, b));
     }
     if let Some(extra) = header.keys().next() {
-        return Err(bad(format!("unexpected tensor `{extra}` for architecture {}", card.architecture())));
+        return Err(wrong(CardError::Tensor {
+            tensor: extra.clone(),
+            found: "present".into(),
+            expected: format!("expected only the tensors of the card's architecture {}", card.architecture()),
+        }));
     }
+    check_metadata(&card, &meta).map_err(wrong)?;
     Ok((card, layers))
+}
+
+/// The card from its JSON `text`, the key where reading stopped named on failure.
+fn parse_card(text: &str) -> Result<ModelCard, CardError> {
+    let unreadable = |e: serde_json::Error| {
+        let reason = e.to_string();
+        // serde's position is inside the card's own text, which the key already locates.
+        let reason = reason.rsplit_once(" at line ").map_or(reason.as_str(), |(r, _)| r).to_string();
+        // A missing key is reported at its object's closing brace: past it, the path is the object's.
+        let column = if reason.starts_with("missing field") { e.column() + 1 } else { e.column() };
+        CardError::Unreadable { key: key_at(text, e.line(), column), reason }
+    };
+    let value: serde_json::Value = serde_json::from_str(text).map_err(unreadable)?;
+    // Another format's card may have other keys: its format is the first thing to say.
+    match value.get("format").and_then(|f| f.as_str()) {
+        Some(CHECKPOINT_FORMAT) => {}
+        other => {
+            return Err(CardError::Value {
+                key: "format".into(),
+                found: other.map_or_else(|| "missing".to_string(), |f| format!("{f:?}")),
+                expected: format!("expected this moldy's {CHECKPOINT_FORMAT:?}"),
+            })
+        }
+    }
+    serde_json::from_str(text).map_err(unreadable)
+}
+
+/// The metadata strings beside the card, where present, say what the card says (a PyTorch script reads them).
+fn check_metadata(card: &ModelCard, meta: &serde_json::Value) -> Result<(), CardError> {
+    for (key, expected) in card.metadata() {
+        match meta.get(&key) {
+            None => {}
+            Some(serde_json::Value::String(found)) if *found == expected => {}
+            Some(found) => {
+                return Err(CardError::Value {
+                    key: format!("__metadata__.{key}"),
+                    found: found.to_string(),
+                    expected: format!("expected {expected:?}, as the card says"),
+                })
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Takes tensor `name` of `shape` out of `header` and reads its values from `data`.
+fn tensor(
+    header: &mut serde_json::Map<String, serde_json::Value>,
+    data: &[u8],
+    card: &ModelCard,
+    name: String,
+    shape: &[usize],
+) -> Result<Vec<f32>, CardError> {
+    let needs = || format!("the card's architecture {} needs F32 {shape:?}", card.architecture());
+    let problem = |found: String, expected: String| CardError::Tensor { tensor: name.clone(), found, expected };
+    let v = header.remove(&name).ok_or_else(|| problem("missing".into(), needs()))?;
+    let info: TensorInfo = serde_json::from_value(v)
+        .map_err(|e| problem(format!("unreadable ({e})"), "expected dtype, shape and data_offsets".into()))?;
+    if info.dtype != "F32" || info.shape != shape {
+        return Err(problem(format!("{} {:?}", info.dtype, info.shape), needs()));
+    }
+    // The card's tensor bytes fit in usize (checked by the caller), so neither product overflows.
+    let bytes = shape.iter().product::<usize>() * 4;
+    let [a, b] = info.data_offsets;
+    let raw = data.get(a..b).filter(|r| r.len() == bytes).ok_or_else(|| {
+        problem(
+            format!("at bytes {a}..{b} of a {}-byte data section", data.len()),
+            format!("expected {bytes} bytes within the file (truncated?)"),
+        )
+    })?;
+    let values: Vec<f32> = raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+        let at: Vec<usize> = if shape.len() == 2 { vec![k / shape[1], k % shape[1]] } else { vec![k] };
+        return Err(problem(format!("{} at {at:?}", values[k]), "expected finite values".into()));
+    }
+    Ok(values)
 }
 
 /// Stacks checkpoints of one architecture into one network (member k = checkpoint k).
@@ -178,7 +279,9 @@ pub fn stack(
     loaded: &[(ModelCard, Vec<HostLayer>)],
     device: Device,
 ) -> Result<Network, ModelError> {
-    let first = &loaded[0].0;
+    let Some((first, _)) = loaded.first() else {
+        return Err(ModelError::Config { field: "models", reason: "no model given".into() });
+    };
     for (k, (card, _)) in loaded.iter().enumerate() {
         if card.sizes != first.sizes || card.activation != first.activation {
             return Err(ModelError::Checkpoint {
@@ -250,6 +353,7 @@ mod tests {
     use crate::model::LearnedModel;
     use crate::spec::{Init, Normalization};
     use crate::test_dir::TempDir;
+    use std::path::PathBuf;
 
     fn card(sizes: &[usize], dropout: f64) -> ModelCard {
         let norm = |cols: usize, k: f64| Normalizer {
@@ -272,6 +376,116 @@ mod tests {
         }
     }
 
+    /// The plant signals of `ModelCard::for_test(sizes)`.
+    fn signals(sizes: &[usize]) -> PlantSignals {
+        let c = ModelCard::for_test(sizes);
+        PlantSignals { plant: c.plant, states: c.state_names, inputs: c.input_names }
+    }
+
+    /// A saved checkpoint of `sizes` with its card's JSON text edited by `edit` (which must change it).
+    fn edited(dir: &TempDir, sizes: &[usize], edit: impl Fn(&mut serde_json::Value)) -> PathBuf {
+        let net = Network::new(sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1], Device::Cpu);
+        let path = dir.0.join("edited.safetensors");
+        save(&path, &net, 0, &card(sizes, 0.0)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let mut card: serde_json::Value =
+            serde_json::from_str(header["__metadata__"]["moldy"].as_str().unwrap()).unwrap();
+        let before = card.clone();
+        edit(&mut card);
+        assert_ne!(card, before, "the edit changes the card");
+        header["__metadata__"]["moldy"] = card.to_string().into();
+        let head = serde_json::to_vec(&header).unwrap();
+        let mut out = (head.len() as u64).to_le_bytes().to_vec();
+        out.extend_from_slice(&head);
+        out.extend_from_slice(&bytes[8 + n..]);
+        std::fs::write(&path, out).unwrap();
+        path
+    }
+
+    #[test]
+    fn inconsistent_cards_are_refused_naming_the_key_before_any_tensor_is_read() {
+        let dir = TempDir::new("ckpt-card");
+        let sizes = [5, 8, 3];
+        let refused = |edit: &dyn Fn(&mut serde_json::Value)| {
+            let path = edited(&dir, &sizes, edit);
+            let err = load(&path).map(|_| ()).unwrap_err();
+            assert!(matches!(err, ModelError::Card { .. }), "{err}");
+            let text = err.to_string();
+            assert!(text.starts_with(&format!("load checkpoint {}: ", path.display())), "{text}");
+            text
+        };
+        let err = refused(&|c| c["sizes"] = serde_json::json!([]));
+        assert!(err.ends_with("model card key `sizes` has 0 entries, at least 2 expected (the inputs' width, any hidden widths, the outputs' width)"), "{err}");
+        let err = refused(&|c| c["normalizers"]["inputs"]["scale"].as_array_mut().unwrap().truncate(4));
+        assert!(err.ends_with("model card key `normalizers.inputs.scale` has 4 entries, 5 expected (the card's 3 states and 2 inputs)"), "{err}");
+        let err = refused(&|c| c["u_min"] = serde_json::json!([]));
+        assert!(err.ends_with("model card key `u_min` has 0 entries, 2 expected (the card's 2 inputs)"), "{err}");
+        let err = refused(&|c| c["activation"] = "relux".into());
+        assert!(err.contains("model card key `activation`: unknown variant `relux`"), "{err}");
+        let err = refused(&|c| c["sizes"][1] = "8".into());
+        assert!(err.contains("model card key `sizes[1]`: invalid type: string \"8\""), "{err}");
+        let err = refused(&|c| drop(c.as_object_mut().unwrap().remove("dt")));
+        assert!(err.ends_with("model card: missing field `dt`"), "{err}");
+        let err = refused(&|c| c["format"] = "moldy-fnn/9".into());
+        assert!(
+            err.ends_with("model card key `format` is \"moldy-fnn/9\", expected this moldy's \"moldy-fnn/1\""),
+            "{err}"
+        );
+        // A first layer one column wider than the names: the card's sizes and tensors agree, its names do not.
+        let net = Network::new(&[6, 8, 3], Activation::Tanh, 0.0, Init::XavierUniform, &[1], Device::Cpu);
+        let wide = dir.0.join("wide.safetensors");
+        save(&wide, &net, 0, &ModelCard { sizes: vec![6, 8, 3], ..card(&sizes, 0.0) }).unwrap();
+        let err = load(&wide).map(|_| ()).unwrap_err().to_string();
+        assert!(
+            err.ends_with("model card key `sizes[0]` is 6, expected 5 (the card's 3 states and 2 inputs)"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn tensors_metadata_and_plant_are_checked_against_the_card() {
+        let dir = TempDir::new("ckpt-tensors");
+        let sizes = [5, 8, 3];
+        let net = Network::new(&sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1], Device::Cpu);
+        let path = dir.0.join("t.safetensors");
+        save(&path, &net, 0, &card(&sizes, 0.0)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        // A NaN in the output bias (the last 4 bytes of the data: `2.bias`[2]).
+        let mut nan = bytes.clone();
+        let end = nan.len();
+        nan[end - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+        let err = read(&path, &nan).map(|_| ()).unwrap_err().to_string();
+        assert!(err.ends_with("tensor `2.bias` is NaN at [2], expected finite values"), "{err}");
+        // The metadata strings a PyTorch script reads must say what the card says.
+        let text = String::from_utf8_lossy(&bytes).into_owned();
+        let lied = text.replacen("\"sizes\":\"5,8,3\"", "\"sizes\":\"5,9,3\"", 1);
+        assert_ne!(lied, text);
+        let err = read(&path, lied.as_bytes()).map(|_| ()).unwrap_err().to_string();
+        assert!(
+            err.ends_with("model card key `__metadata__.sizes` is \"5,9,3\", expected \"5,8,3\", as the card says"),
+            "{err}"
+        );
+        // The plant the model is used with.
+        let other = PlantSignals {
+            plant: "grub".into(),
+            states: vec!["p0".into(), "x1".into(), "x2".into()],
+            ..signals(&sizes)
+        };
+        let err = open(&path, &other).map(|_| ()).unwrap_err().to_string();
+        assert!(
+            err.contains(
+                "model card key `state_names` names 3 signals [\"x0\", \"x1\", \"x2\"], the plant `grub` has 3"
+            ),
+            "{err}"
+        );
+        assert!(open(&path, &signals(&sizes)).is_ok());
+        // Not a regular file: a directory (a FIFO would block a reader that does not look).
+        let err = load(&dir.0).map(|_| ()).unwrap_err().to_string();
+        assert!(err.ends_with("not a regular file"), "{err}");
+    }
+
     #[test]
     fn save_load_round_trip_preserves_the_model() {
         let dir = TempDir::new("ckpt");
@@ -279,7 +493,7 @@ mod tests {
         let net = Network::new(&sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1, 2], Device::Cpu);
         let path = dir.0.join("rt.safetensors");
         save(&path, &net, 1, &card(&sizes, 0.0)).unwrap();
-        let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu).unwrap();
+        let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu, &signals(&sizes)).unwrap();
         assert_eq!(model.cards[0], card(&sizes, 0.0));
         let x = Tensor::randn([1, 4, 5], (tch::Kind::Float, Device::Cpu));
         let a = net.select(&[1]).forward(&x, None);
@@ -317,7 +531,7 @@ mod tests {
         save(&other, &net2, 0, &card(&[5, 4, 3], 0.0)).unwrap();
         let ok = dir.0.join("ok.safetensors");
         save(&ok, &net, 0, &card(&sizes, 0.0)).unwrap();
-        let err = LearnedModel::load(&[ok, other], Device::Cpu).map(|_| ()).unwrap_err().to_string();
+        let err = LearnedModel::load(&[ok, other], Device::Cpu, &signals(&sizes)).map(|_| ()).unwrap_err().to_string();
         assert!(err.contains("architecture 5-4-3 tanh differs from 5-8-3 tanh"), "{err}");
         assert!(load(&dir.0.join("absent.safetensors")).is_err());
     }
@@ -346,7 +560,7 @@ mod tests {
             let net = Network::new(&sizes, Activation::Tanh, dropout, Init::XavierUniform, &[7], Device::Cpu);
             let path = dir.0.join(format!("py-{dropout}.safetensors"));
             save(&path, &net, 0, &card(&sizes, dropout)).unwrap();
-            let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu).unwrap();
+            let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu, &signals(&sizes)).unwrap();
             let x = Tensor::randn([1, 5, 4], (tch::Kind::Float, Device::Cpu)) * 3.0;
             let u = Tensor::randn([1, 5, 2], (tch::Kind::Float, Device::Cpu)) * 2.0; // beyond ±1: clamped
             let ours: Vec<f32> = Vec::try_from(&model.step(&x, &u).flatten(0, -1)).unwrap();

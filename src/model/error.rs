@@ -10,6 +10,9 @@ pub enum ModelError {
     Write { file: PathBuf, reason: String },
     #[error("load checkpoint {file}: {reason}")]
     Checkpoint { file: PathBuf, reason: String },
+    /// The checkpoint's model card disagrees with itself, its tensors or the plant it is used with.
+    #[error("load checkpoint {}: {problem}", file.display())]
+    Card { file: PathBuf, problem: super::card::CardError },
 }
 
 impl ModelError {

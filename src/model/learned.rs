@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use tch::{Device, Kind, Tensor};
 
+use super::card::PlantSignals;
 use super::checkpoint::{self, ModelCard};
 use super::error::ModelError;
 use super::network::Network;
@@ -34,11 +35,49 @@ fn stat_tensor(cards: &[ModelCard], pick: impl Fn(&ModelCard) -> &Vec<f64>, devi
     Tensor::from_slice(&v).view([cards.len() as i64, 1, cols]).to_device(device)
 }
 
+/// Every card consistent in itself and with `network`: one per member, of the network's layer widths, its tensors
+/// `[E, in, out]` and `[E, 1, out]`. The libtorch step and the fused kernel index by these shapes.
+fn check_architecture(network: &Network, cards: &[ModelCard]) -> Result<(), ModelError> {
+    let refuse = |reason: String| Err(ModelError::Config { field: "models", reason });
+    let layers = network.sizes.len().saturating_sub(1);
+    if network.weights.len() != layers || network.biases.len() != layers || layers == 0 {
+        return refuse(format!(
+            "a network of widths {:?} holds {} weight tensors",
+            network.sizes,
+            network.weights.len()
+        ));
+    }
+    for (i, (w, b)) in network.weights.iter().zip(&network.biases).enumerate() {
+        let (fi, fo) = (network.sizes[i] as i64, network.sizes[i + 1] as i64);
+        let e = cards.len() as i64;
+        if w.size() != [e, fi, fo] || b.size() != [e, 1, fo] {
+            return refuse(format!(
+                "layer {i} holds tensors {:?} and {:?}, {} members of widths {:?} need [{e}, {fi}, {fo}] and [{e}, 1, {fo}]",
+                w.size(),
+                b.size(),
+                cards.len(),
+                network.sizes
+            ));
+        }
+    }
+    for c in cards {
+        c.check().map_err(|e| ModelError::Config { field: "models", reason: format!("seed {}: {e}", c.seed) })?;
+        if c.sizes != network.sizes {
+            return refuse(format!(
+                "seed {}: a card of widths {:?} for a network of {:?}",
+                c.seed, c.sizes, network.sizes
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl LearnedModel {
     /// Wraps `network` (member k described by `cards[k]`).
     pub fn new(network: Network, cards: Vec<ModelCard>) -> Result<Self, ModelError> {
         let first =
             cards.first().ok_or_else(|| ModelError::Config { field: "models", reason: "no model given".into() })?;
+        check_architecture(&network, &cards)?;
         for c in &cards {
             if c.target != first.target
                 || c.dt != first.dt
@@ -79,9 +118,10 @@ impl LearnedModel {
         })
     }
 
-    /// Loads checkpoints of one architecture as the members of one model.
-    pub fn load(paths: &[PathBuf], device: Device) -> Result<Self, ModelError> {
-        let loaded = paths.iter().map(|p| checkpoint::load(p)).collect::<Result<Vec<_>, _>>()?;
+    /// Loads checkpoints of one architecture as the members of one model of `plant`, each checked by
+    /// `checkpoint::open` before any use.
+    pub fn load(paths: &[PathBuf], device: Device, plant: &PlantSignals) -> Result<Self, ModelError> {
+        let loaded = paths.iter().map(|p| checkpoint::open(p, plant)).collect::<Result<Vec<_>, _>>()?;
         let network = checkpoint::stack(&|k| paths[k].display().to_string(), &loaded, device)?;
         Self::new(network, loaded.into_iter().map(|(c, _)| c).collect())
     }

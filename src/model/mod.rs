@@ -2,6 +2,7 @@
 //! its losses, optimizers and schedules, training, checkpoints, the learned model as a plant, and open-loop
 //! validation.
 
+mod card;
 mod checkpoint;
 mod error;
 mod learned;
@@ -13,7 +14,10 @@ mod schedule;
 mod shallow_kernel;
 mod trainer;
 
-pub use checkpoint::{load as load_checkpoint, save as save_checkpoint, ModelCard, CHECKPOINT_FORMAT};
+pub use card::{CardError, PlantSignals};
+pub use checkpoint::{
+    open as open_checkpoint, read as read_checkpoint, save as save_checkpoint, HostLayer, ModelCard, CHECKPOINT_FORMAT,
+};
 pub use error::ModelError;
 pub use learned::LearnedModel;
 pub use loss::member_loss;

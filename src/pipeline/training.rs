@@ -150,7 +150,7 @@ fn fine_tuning_start(
     prepared: &Prepared,
     checkpoints: &[PathBuf],
 ) -> Result<(crate::model::Network, Prepared), crate::Error> {
-    let model = LearnedModel::load(checkpoints, tch::Device::Cpu)?;
+    let model = LearnedModel::load(checkpoints, tch::Device::Cpu, &(&prepared.dataset.meta).into())?;
     let card = &model.cards[0];
     check_start(card, &checkpoints[0], &prepared.dataset.meta, None)?;
     let mut dataset = prepared.dataset.clone();
@@ -215,7 +215,7 @@ pub fn check_start_from(
     let files = start_checkpoints(train, spec_dir, database)?;
     let mut sha256 = Vec::with_capacity(files.len());
     for file in &files {
-        let (card, _) = crate::model::load_checkpoint(file)?;
+        let (card, _) = crate::model::open_checkpoint(file, &meta.into())?;
         check_start(&card, file, meta, Some(train))?;
         sha256.push(crate::hash::sha256_file(file).map_err(|source| crate::Error::Io {
             action: "read",
@@ -341,7 +341,7 @@ pub fn validate_checkpoints(
     if checkpoints.is_empty() {
         return Ok(Some(Vec::new()));
     }
-    let model = LearnedModel::load(checkpoints, device)?;
+    let model = LearnedModel::load(checkpoints, device, &(&dataset.meta).into())?;
     let nx = model.state_dim;
     // (x0, commands, states) of each stretch checked, and which one the figure draws.
     type Stretch<'a> = (&'a [f64], Vec<f64>, &'a [f64]);

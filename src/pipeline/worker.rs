@@ -66,7 +66,7 @@ fn compute(file: &JobFile, dir: &Path) -> Result<Done, crate::Error> {
         }
         Work::Control { checkpoints, seeds } => {
             let task = super::control_task::Task::new(&spec, spec_dir)?;
-            let model = crate::model::LearnedModel::load(checkpoints, device)
+            let model = crate::model::LearnedModel::load(checkpoints, device, &(&task.robot).into())
                 .map_err(|e| crate::Error::BadInput(e.to_string()))?;
             let model = Box::new(crate::control::LearnedRollout::for_spec(model, spec.control.nempc.precision));
             Done::Control(super::control_task::nempc_trials(&spec, &task, model, seeds, &mut |_, _| {

@@ -103,7 +103,8 @@ pub enum Precision {
     Half(Avx512Fp16),
 }
 
-/// What `FusedMlp::new` needs to know of a model; the caller has checked the architecture.
+/// What `FusedMlp::new` needs to know of a model. `new` checks every length against `nx`, `nu` and `widths`, and
+/// the bounds, so parts that disagree are an error, never an out-of-range index in the rollout.
 pub struct FusedParts<'a> {
     pub nx: usize,
     pub nu: usize,
@@ -122,26 +123,109 @@ pub struct FusedParts<'a> {
     pub u_bounds: (&'a [f64], &'a [f64]),
 }
 
+/// Why `FusedMlp::new` did not build a kernel.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FusedError {
+    /// A shape the kernel does not take (more states or commands than its registers hold, a matrix between hidden
+    /// layers beyond its cache budget, fp16 with more than one hidden layer): another path must run the model.
+    Unsupported(&'static str),
+    /// The parts disagree: `what` holds `found` values where the shapes call for `expected`.
+    Length { what: String, found: usize, expected: usize },
+    /// A bound is NaN, or a lower bound above its upper one (`f32::clamp` would panic on it).
+    Bounds { what: &'static str, index: usize, lo: f32, hi: f32 },
+}
+
+impl std::fmt::Display for FusedError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FusedError::Unsupported(why) => write!(f, "the fused rollout does not take {why}"),
+            FusedError::Length { what, found, expected } => {
+                write!(f, "fused rollout: {what} has {found} values, the shapes call for {expected}")
+            }
+            FusedError::Bounds { what, index, lo, hi } => {
+                write!(f, "fused rollout: {what} bound {index} is [{lo}, {hi}], not an interval")
+            }
+        }
+    }
+}
+
+impl std::error::Error for FusedError {}
+
+/// `found` values of `what` where `expected` are needed.
+fn length(what: impl FnOnce() -> String, found: usize, expected: usize) -> Result<(), FusedError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(FusedError::Length { what: what(), found, expected })
+    }
+}
+
+/// Every length of `parts` against its shapes, and its bounds; what `new` and the rollout index by.
+fn check_parts(parts: &FusedParts) -> Result<(), FusedError> {
+    let (nx, nu, widths) = (parts.nx, parts.nu, &parts.widths);
+    let e = parts.layers.len();
+    length(|| "the normalization (one entry per member)".into(), parts.normalization.len(), e)?;
+    length(|| "the middle layers (one entry per member)".into(), parts.middle.len(), e)?;
+    let (Some(&hidden), Some(&last)) = (widths.first(), widths.last()) else {
+        return Err(FusedError::Unsupported("a network without a hidden layer"));
+    };
+    if widths.contains(&0) || nx == 0 {
+        return Err(FusedError::Unsupported("a layer of width 0"));
+    }
+    let n_in = nx.saturating_add(nu);
+    let mul = usize::saturating_mul;
+    for (k, (&(w1, b1, w2, b2), (norm, middle))) in
+        parts.layers.iter().zip(parts.normalization.iter().zip(&parts.middle)).enumerate()
+    {
+        length(|| format!("member {k}'s first weights"), w1.len(), mul(n_in, hidden))?;
+        length(|| format!("member {k}'s first biases"), b1.len(), hidden)?;
+        length(|| format!("member {k}'s output weights"), w2.len(), mul(last, nx))?;
+        length(|| format!("member {k}'s output biases"), b2.len(), nx)?;
+        length(|| format!("member {k}'s middle layers"), middle.len(), widths.len() - 1)?;
+        for (l, (&(w, b), io)) in middle.iter().zip(widths.windows(2)).enumerate() {
+            length(|| format!("member {k}'s middle layer {l} weights"), w.len(), mul(io[0], io[1]))?;
+            length(|| format!("member {k}'s middle layer {l} biases"), b.len(), io[1])?;
+        }
+        let names = ["input offsets", "input scales", "output offsets", "output scales"];
+        for (i, (v, name)) in norm.iter().zip(names).enumerate() {
+            length(|| format!("member {k}'s {name}"), v.len(), if i < 2 { n_in } else { nx })?;
+        }
+    }
+    for (what, (lo, hi), n) in [("state", parts.x_bounds, nx), ("command", parts.u_bounds, nu)] {
+        length(|| format!("the {what} lower bounds"), lo.len(), n)?;
+        length(|| format!("the {what} upper bounds"), hi.len(), n)?;
+        for (index, (&lo, &hi)) in lo.iter().zip(hi).enumerate() {
+            // As the kernel holds them: two f64 bounds apart may meet in f32, which still clamps.
+            let (lo, hi) = (lo as f32, hi as f32);
+            if lo.is_nan() || hi.is_nan() || lo > hi {
+                return Err(FusedError::Bounds { what, index, lo, hi });
+            }
+        }
+    }
+    Ok(())
+}
+
 impl FusedMlp {
     /// Whether a model of `nx` states and `nu` commands fits the kernel's registers.
     pub fn fits(nx: usize, nu: usize) -> bool {
         pad(nx, &X_PADS).is_some() && pad(nu, &U_PADS).is_some()
     }
 
-    /// Packs the parameters; `None` when the shapes or hidden layers are not ones it takes.
-    pub fn new(parts: FusedParts) -> Option<Self> {
+    /// Packs the parameters: [`FusedError::Unsupported`] when the shapes or hidden layers are not ones it takes,
+    /// another error when the parts disagree with their shapes or the bounds are not intervals.
+    pub fn new(parts: FusedParts) -> Result<Self, FusedError> {
+        check_parts(&parts)?;
         let (nx, nu, widths) = (parts.nx, parts.nu, &parts.widths);
-        let e = parts.layers.len();
-        assert!(parts.normalization.len() == e && parts.middle.len() == e, "fused rollout: one entry per member");
-        assert!(parts.middle.iter().all(|m| m.len() + 1 == widths.len()), "fused rollout: hidden layers");
-        let (hidden, last) = (*widths.first()?, *widths.last()?);
-        let deep_ok = widths.len() == 1
-            || (matches!(parts.precision, Precision::F32(_))
-                && widths.windows(2).all(|w| w[0] * w[1].next_multiple_of(UNIT_TILE) <= MAX_MIDDLE_WEIGHTS));
-        if !deep_ok {
-            return None;
+        let (hidden, last) = (widths[0], widths[widths.len() - 1]);
+        if widths.len() > 1 && !matches!(parts.precision, Precision::F32(_)) {
+            return Err(FusedError::Unsupported("more than one hidden layer in fp16"));
         }
-        let (x_pad, u_pad) = (pad(nx, &X_PADS)?, pad(nu, &U_PADS)?);
+        if !widths.windows(2).all(|w| w[0].saturating_mul(w[1].next_multiple_of(UNIT_TILE)) <= MAX_MIDDLE_WEIGHTS) {
+            return Err(FusedError::Unsupported("a matrix between hidden layers beyond its cache budget"));
+        }
+        let (Some(x_pad), Some(u_pad)) = (pad(nx, &X_PADS), pad(nu, &U_PADS)) else {
+            return Err(FusedError::Unsupported("more than 8 states or 8 commands"));
+        };
         let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
         let members = parts
             .layers
@@ -203,7 +287,7 @@ impl FusedMlp {
                 }
             })
             .collect();
-        Some(Self {
+        Ok(Self {
             members,
             nx,
             nu,
@@ -232,6 +316,10 @@ impl FusedMlp {
     /// `u_steps` either `h` or 1 (one command held over the horizon); `out` receives `[E, p, h, nx]`, the states
     /// after each command, clamped to the state bounds. `threads` threads share the blocks; each block's result
     /// depends on nothing else, so neither does any member's.
+    ///
+    /// # Panics
+    /// When the slices' lengths are not those above, or `u_steps` is neither `h` nor 1: the caller sizes them from
+    /// the kernel's own shapes, so a mismatch is a bug in the caller, not bad input.
     #[allow(clippy::too_many_arguments)]
     pub fn rollout(&self, x0: &[f32], u: &[f32], p: usize, h: usize, u_steps: usize, out: &mut [f32], threads: usize) {
         let (nx, nu, e) = (self.nx, self.nu, self.members.len());
@@ -681,8 +769,13 @@ mod tests {
         }
 
         fn kernel(&self, precision: Precision) -> Option<FusedMlp> {
+            self.parts(precision, |p| FusedMlp::new(p).ok())
+        }
+
+        /// The kernel's parts of this model, handed to `f`.
+        fn parts<'a, R>(&'a self, precision: Precision, f: impl FnOnce(FusedParts<'a>) -> R) -> R {
             let n = self.widths.len() + 1;
-            FusedMlp::new(FusedParts {
+            f(FusedParts {
                 nx: self.nx,
                 nu: self.nu,
                 widths: self.widths.clone(),
@@ -813,6 +906,55 @@ mod tests {
                 assert!(worst > 0.0 && worst < 0.02 * moved, "{a:?}: fp16 error {worst} for a first step of {moved}");
             }
         }
+    }
+
+    #[test]
+    fn parts_that_disagree_with_their_shapes_are_errors_not_panics() {
+        let precision = Precision::F32(SimdPath::best());
+        let model = Model::random(3, 2, &[16, 8], Activation::Tanh, true, 2);
+        let short = vec![1.0f64; 4];
+        let none: Vec<f64> = Vec::new();
+        let weights = vec![0.5f32; 5 * 16 + 1];
+        let (nan, high) = (vec![f64::NAN, 0.0], vec![2.0, -1.0]);
+        let length =
+            |what: &str, found: usize, expected: usize| Err(FusedError::Length { what: what.into(), found, expected });
+        fn edited<'a>(
+            model: &'a Model,
+            precision: Precision,
+            edit: impl FnOnce(&mut FusedParts<'a>),
+        ) -> Result<(), FusedError> {
+            model.parts(precision, |mut p| {
+                edit(&mut p);
+                FusedMlp::new(p).map(|_| ())
+            })
+        }
+        macro_rules! build {
+            ($edit:expr) => {
+                edited(&model, precision, $edit)
+            };
+        }
+        assert_eq!(build!(|_| {}), Ok(()));
+        // A normalizer one entry short (the input scales of member 1: 4 values for 3 states and 2 commands).
+        assert_eq!(build!(|p| p.normalization[1][1] = &short), length("member 1's input scales", 4, 5));
+        assert_eq!(build!(|p| p.u_bounds = (&none, &none)), length("the command lower bounds", 0, 2));
+        assert_eq!(build!(|p| p.x_bounds.1 = &short), length("the state upper bounds", 4, 3));
+        // A first layer one column wider than the states and commands.
+        assert_eq!(build!(|p| p.layers[0].0 = &weights), length("member 0's first weights", 81, 80));
+        assert_eq!(build!(|p| p.layers[1].3 = &[0.0; 2]), length("member 1's output biases", 2, 3));
+        assert_eq!(build!(|p| p.middle[0][0].1 = &[0.0; 7]), length("member 0's middle layer 0 biases", 7, 8));
+        assert_eq!(build!(|p| p.middle[1].clear()), length("member 1's middle layers", 0, 1));
+        assert_eq!(
+            build!(|p| p.normalization.pop().map(drop).unwrap_or(())),
+            length("the normalization (one entry per member)", 1, 2)
+        );
+        let bounds = |index, lo, hi| Err(FusedError::Bounds { what: "command", index, lo, hi });
+        assert!(matches!(build!(|p| p.u_bounds.0 = &nan), Err(FusedError::Bounds { what: "command", index: 0, .. })));
+        assert_eq!(build!(|p| p.u_bounds.0 = &high), bounds(0, 2.0, 0.9));
+        assert_eq!(build!(|p| p.widths = vec![]), Err(FusedError::Unsupported("a network without a hidden layer")));
+        assert_eq!(build!(|p| p.widths = vec![16, 0]), Err(FusedError::Unsupported("a layer of width 0")));
+        // The messages name what is wrong.
+        let why = build!(|p| p.normalization[1][1] = &short).unwrap_err().to_string();
+        assert_eq!(why, "fused rollout: member 1's input scales has 4 values, the shapes call for 5");
     }
 
     #[test]

@@ -274,7 +274,7 @@ pub fn nempc_job(
     let c = &spec.control;
     let seeds = nempc_seeds(spec, jobs.len());
     let outcome = match env.remote {
-        None => crate::model::LearnedModel::load(&paths, device)
+        None => crate::model::LearnedModel::load(&paths, device, &(&task.robot).into())
             .map_err(|e| crate::Error::BadInput(e.to_string()))
             .and_then(|model| {
                 let model = Box::new(crate::control::LearnedRollout::for_spec(model, c.nempc.precision));
