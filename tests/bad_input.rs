@@ -283,3 +283,271 @@ fn read_only_commands_leave_the_results_directory_as_they_found_it() {
         assert!(dir.snapshot() == before, "{args:?} changed the directory: {:?}", dir.files());
     }
 }
+
+/// A checkpoint of the pendulum (widths `[nx + nu, 8, nx]`, or `first` inputs wide) as `moldy control` loads it,
+/// its card edited by `edit` and its bytes by `bytes`.
+fn pendulum_checkpoint(
+    path: &std::path::Path,
+    first: Option<usize>,
+    edit: &dyn Fn(&mut serde_json::Value),
+    bytes: &dyn Fn(&mut Vec<u8>),
+) {
+    use moldy::data::{Normalizer, Normalizers};
+    use moldy::model::{ModelCard, Network, CHECKPOINT_FORMAT};
+    use moldy::spec::{Activation, Init, Normalization, Target};
+    let robot = moldy::plant::Robot::of(&moldy::plant::Pendulum::default());
+    let (nx, nu) = (robot.state_dim(), robot.input_dim());
+    let sizes = [first.unwrap_or(nx + nu), 8, nx];
+    let unit = |n: usize| Normalizer { method: Normalization::Max, offset: vec![0.0; n], scale: vec![1.0; n] };
+    let card = ModelCard {
+        format: CHECKPOINT_FORMAT.into(),
+        sizes: sizes.to_vec(),
+        activation: Activation::Tanh,
+        dropout: 0.0,
+        target: Target::DeltaX,
+        dt: 0.01,
+        plant: robot.name.clone(),
+        state_names: robot.state_names(),
+        input_names: robot.input_names(),
+        normalizers: Normalizers { inputs: unit(nx + nu), targets: unit(nx) },
+        x_min: robot.bounds.x_min.clone(),
+        x_max: robot.bounds.x_max.clone(),
+        u_min: robot.bounds.u_min.clone(),
+        u_max: robot.bounds.u_max.clone(),
+        seed: 1,
+        best_epoch: None,
+        best_val_loss: 0.1,
+        dataset_key: "k".into(),
+        spec_hash: "h".into(),
+        moldy_version: "test".into(),
+        state_units: vec![],
+        input_units: vec![],
+        wraps: vec![],
+    };
+    let net = Network::new(&sizes, Activation::Tanh, 0.0, Init::XavierUniform, &[1], tch::Device::Cpu);
+    moldy::model::save_checkpoint(path, &net, 0, &card).unwrap();
+    let file = std::fs::read(path).unwrap();
+    let n = u64::from_le_bytes(file[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&file[8..8 + n]).unwrap();
+    let mut card: serde_json::Value = serde_json::from_str(header["__metadata__"]["moldy"].as_str().unwrap()).unwrap();
+    edit(&mut card);
+    header["__metadata__"]["moldy"] = card.to_string().into();
+    let head = serde_json::to_vec(&header).unwrap();
+    let mut out = (head.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&head);
+    out.extend_from_slice(&file[8 + n..]);
+    bytes(&mut out);
+    std::fs::write(path, out).unwrap();
+}
+
+/// `moldy control SPEC --model CKPT` with a checkpoint whose model card disagrees with itself, its tensors or the
+/// plant: exit 2, the file and the key or tensor at fault named, nothing written, before any trial runs.
+#[test]
+fn inconsistent_model_cards_are_refused_naming_the_file_and_key() {
+    type Edit = &'static dyn Fn(&mut serde_json::Value);
+    type Bytes = &'static dyn Fn(&mut Vec<u8>);
+    let none: Edit = &|_| {};
+    let same: Bytes = &|_| {};
+    let cases: &[(&str, Option<usize>, Edit, Bytes, &str)] = &[
+        (
+            "no sizes",
+            None,
+            &|c| c["sizes"] = serde_json::json!([]),
+            same,
+            "model card key `sizes` has 0 entries, at least 2 expected",
+        ),
+        (
+            "a normalizer one entry short",
+            None,
+            &|c| drop(c["normalizers"]["inputs"]["scale"].as_array_mut().unwrap().pop()),
+            same,
+            "model card key `normalizers.inputs.scale` has 2 entries, 3 expected (the card's 2 states and 1 inputs)",
+        ),
+        (
+            "empty input bounds",
+            None,
+            &|c| {
+                c["u_min"] = serde_json::json!([]);
+                c["u_max"] = serde_json::json!([]);
+            },
+            same,
+            "model card key `u_min` has 0 entries, 1 expected (the card's 1 inputs)",
+        ),
+        (
+            "bounds the wrong way round",
+            None,
+            &|c| c["u_min"][0] = 100.0.into(),
+            same,
+            "model card key `u_min[0]` is 100, expected below `u_max[0]`",
+        ),
+        (
+            "a first layer one column wider than the names",
+            Some(4),
+            none,
+            same,
+            "model card key `sizes[0]` is 4, expected 3 (the card's 2 states and 1 inputs)",
+        ),
+        ("an unknown activation", None, &|c| c["activation"] = "relux".into(), same, "model card key `activation`: unknown variant `relux`"),
+        ("a dropout of 1", None, &|c| c["dropout"] = 1.0.into(), same, "model card key `dropout` is 1, expected a probability in [0, 1)"),
+        (
+            "a card of another plant",
+            None,
+            &|c| c["state_names"] = serde_json::json!(["a", "b"]),
+            same,
+            "model card key `state_names` names 2 signals [\"a\", \"b\"], the plant `pendulum` has 2",
+        ),
+        (
+            "a NaN weight",
+            None,
+            none,
+            &|b| {
+                let end = b.len();
+                b[end - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+            },
+            "tensor `2.bias` is NaN at [1], expected finite values",
+        ),
+        ("a truncated file", None, none, &|b| b.truncate(b.len() - 8), "tensor `2.bias` is at bytes"),
+    ];
+    for (what, first, edit, bytes, expected) in cases {
+        let dir = Scratch::new();
+        dir.write("spec.yaml", GOOD);
+        let ckpt = dir.0.join("model.safetensors");
+        pendulum_checkpoint(&ckpt, *first, edit, bytes);
+        let before = dir.snapshot();
+        let run = moldy_in(&dir.0, &["control", "spec.yaml", "--model", "model.safetensors", "--device", "cpu"]);
+        assert_eq!(run.code, 2, "{what}: expected exit 2; stderr:\n{}", run.stderr);
+        assert!(run.stderr.contains("load checkpoint model.safetensors: "), "{what}: names the file:\n{}", run.stderr);
+        assert!(run.stderr.contains(expected), "{what}: the message should say {expected:?}:\n{}", run.stderr);
+        assert!(!run.stderr.contains("panicked"), "{what}: {}", run.stderr);
+        assert!(dir.snapshot() == before, "{what}: the directory changed: {:?}", dir.files());
+    }
+    // The same checkpoint unedited gets past the checks (the table's refusals are the edits').
+    let dir = Scratch::new();
+    dir.write("spec.yaml", GOOD);
+    pendulum_checkpoint(&dir.0.join("model.safetensors"), None, none, same);
+    let args = ["control", "spec.yaml", "--model", "model.safetensors", "--device", "cpu", "--set", "control.duration=0.2"];
+    let run = moldy_in(&dir.0, &args);
+    assert!(run.code != 2 && !run.stderr.contains("load checkpoint"), "a consistent checkpoint is refused:\n{}", run.stderr);
+}
+
+/// A robot for `moldy live` to refuse before it connects, on its own loopback socket: it streams the pendulum's
+/// state [θ̇, θ] = [0, 0.05] to moldy's port every 10 ms, so that a moldy that did connect would command it, and
+/// counts every datagram it receives until stopped (or 60 s).
+struct WatchingRobot {
+    received: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl WatchingRobot {
+    fn start(socket: std::net::UdpSocket, moldy: u16) -> Self {
+        use std::sync::atomic::Ordering;
+        let received = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (count, done) = (received.clone(), stop.clone());
+        let thread = std::thread::spawn(move || {
+            let mut buf = [0u8; 1024];
+            let start = std::time::Instant::now();
+            // Bounded: 6000 rounds of 10 ms.
+            for seq in 0u64..6000 {
+                if done.load(Ordering::SeqCst) {
+                    return;
+                }
+                // The datagram table of the README: magic, version 1, kind 1 (state), 2 values, seq, stamp, values.
+                let mut state = b"MLDY\x01\x01\x02\x00".to_vec();
+                state.extend(seq.to_le_bytes());
+                for v in [0.0f64, 0.0, 0.05] {
+                    state.extend(v.to_le_bytes());
+                }
+                // Refused while nobody listens on moldy's port: the robot streams regardless.
+                let _ = socket.send_to(&state, ("127.0.0.1", moldy));
+                // Whatever comes until the next state is due (a refusal of the last one returns at once).
+                let next = start + std::time::Duration::from_millis(10 * (seq + 1));
+                while let Some(left) = next.checked_duration_since(std::time::Instant::now()) {
+                    socket.set_read_timeout(Some(left.max(std::time::Duration::from_micros(100)))).unwrap();
+                    if socket.recv(&mut buf).is_ok() {
+                        count.fetch_add(1, Ordering::SeqCst);
+                    }
+                }
+            }
+        });
+        Self { received, stop, thread: Some(thread) }
+    }
+
+    /// Stops the robot; the datagrams it received.
+    fn stop(mut self) -> usize {
+        use std::sync::atomic::Ordering;
+        self.stop.store(true, Ordering::SeqCst);
+        self.thread.take().unwrap().join().unwrap();
+        self.received.load(Ordering::SeqCst)
+    }
+}
+
+/// Every entry under `dir`, directories included, with a file's bytes: a refusal creates no directory either.
+fn tree(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Option<Vec<u8>>)> {
+    let mut out = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                todo.push(p.clone());
+                out.push((p, None));
+            } else {
+                let bytes = std::fs::read(&p).unwrap();
+                out.push((p, Some(bytes)));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// `moldy live` refuses what it cannot record to or read before it opens the link: (case, arguments, what to put
+/// in the directory first, what the message must say). Each exits 2 within 30 s, leaves the directory as it was,
+/// and a robot streaming states at moldy's port receives nothing.
+#[test]
+fn live_refuses_bad_records_paths_and_files_before_it_sends_the_robot_anything() {
+    let file = |name: &'static str| move |d: &Scratch| drop(d.write(name, "not a directory\n"));
+    let folder = |name: &'static str| move |d: &Scratch| std::fs::create_dir_all(d.0.join(name)).unwrap();
+    let schedule = |d: &Scratch| drop(d.write("schedule.csv", "time,torque\n0,0.5\n0.02,0.5\n0.04,0\n"));
+    type Prepare = Box<dyn Fn(&Scratch)>;
+    let cases: Vec<(&str, &[&str], Prepare, &str)> = vec![
+        ("results is a file", &["--pid", "--results", "out"], Box::new(file("out")), "out: it is not a directory; the session's MCAP file goes there"),
+        ("results/live is a file", &["--pid", "--results", "out"], Box::new(file("out/live")), "out/live: it is not a directory"),
+        ("results under a file", &["--pid", "--results", "out/run1"], Box::new(file("out")), "out: it is not a directory"),
+        ("results under /proc", &["--pid", "--results", "/proc/moldy-results"], Box::new(|_: &Scratch| {}), "/proc: cannot write there"),
+        ("a missing model", &["--model", "missing.safetensors", "--results", "out"], Box::new(|_: &Scratch| {}), "--model missing.safetensors: No such file or directory"),
+        ("a model that is a directory", &["--model", "models", "--results", "out"], Box::new(folder("models")), "--model models: it is not a regular file"),
+        ("--out is a directory", &["--schedule", "schedule.csv", "--out", "rec"], Box::new(move |d: &Scratch| { schedule(d); folder("rec")(d) }), "--out rec: it is a directory"),
+        ("--out under a file", &["--schedule", "schedule.csv", "--out", "blocker/s.mcap"], Box::new(move |d: &Scratch| { schedule(d); file("blocker")(d) }), "blocker: it is not a directory; the session's MCAP file (--out) goes there"),
+    ];
+    for (case, args, prepare, expected) in cases {
+        let dir = Scratch::new();
+        let robot_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let robot = robot_socket.local_addr().unwrap().port();
+        let listen = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        dir.write(
+            "spec.yaml",
+            &format!(
+                "name: livebad\nplant: {{kind: pendulum}}\ndata: {{source: simulate, samples: 100}}\ncontrol:\n  \
+                 rate: 50\n  duration: 1\n  states: [theta]\n  reference: {{kind: steps, points: [[0.0]], hold: 1.0}}\n  \
+                 pid: {{tune: false, kp: 20, ki: 0, kd: 2}}\nlive:\n  link: {{kind: udp, listen: \"127.0.0.1:{listen}\", \
+                 robot: \"127.0.0.1:{robot}\"}}\n  connect_timeout: 2\n  hold_start: 0.2\n  hold_end: 0.2\n"
+            ),
+        );
+        prepare(&dir);
+        let before = tree(&dir.0);
+        let watching = WatchingRobot::start(robot_socket, listen);
+        let mut argv = vec!["live", "spec.yaml"];
+        argv.extend_from_slice(args);
+        let run = moldy_in(&dir.0, &argv);
+        let received = watching.stop();
+        assert_eq!(run.code, 2, "{case}: expected exit 2; stderr:\n{}", run.stderr);
+        assert!(run.stderr.contains(expected), "{case}: the message should say {expected:?}:\n{}", run.stderr);
+        assert!(!run.stderr.contains("panicked"), "{case}: {}", run.stderr);
+        assert_eq!(received, 0, "{case}: the robot received {received} datagrams");
+        assert!(tree(&dir.0) == before, "{case}: the directory changed: {:?}", dir.files());
+    }
+    assert!(!std::path::Path::new("/proc/moldy-results").exists());
+}
