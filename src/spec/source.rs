@@ -308,9 +308,10 @@ impl SpecSource {
             return Err(SpecErrors(errors.collect()));
         }
         let mut value: Value = serde_yaml::from_str(&self.text).map_err(|e| {
-            let location = e
-                .location()
-                .map_or(Location { line: 1, column: 1 }, |l| Location { line: l.line(), column: l.column() });
+            let location = e.location().map_or(Location::START, |l| Location { line: l.line(), column: l.column() });
+            // At the end of a text without a final newline serde_yaml names the line after the last: the end it is.
+            let end = Location::of_offset(self.text.as_bytes(), self.text.len());
+            let location = if location.line > end.line { end } else { location };
             let message = e.to_string();
             let message = message.split(" at line ").next().unwrap_or(&message).to_string();
             SpecError::Invalid {
