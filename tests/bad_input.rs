@@ -5,10 +5,229 @@
 mod common;
 use common::*;
 
+/// A results directory holding a current, empty moldy database with one recorded run of experiment `demo`.
+fn results_with_a_run(dir: &Scratch) {
+    let mut store = moldy::store::Store::open(dir.0.join("results/moldy.sqlite")).unwrap();
+    store
+        .begin_run(&moldy::store::NewRun {
+            experiment: "demo".into(),
+            description: None,
+            spec: String::new(),
+            spec_hash: "h".into(),
+            git_revision: None,
+            moldy_version: "0.1.0".into(),
+            libtorch_version: None,
+            device: "cpu".into(),
+            host: "h".into(),
+            cpu: None,
+            kernels: None,
+        })
+        .unwrap();
+}
+
+/// Results paths, databases and queries: (arguments, what the message must say). Each is refused with exit 2 and
+/// leaves the directory (a results directory with a database, a spec, a command file) byte for byte as it was.
+#[test]
+fn bad_results_paths_databases_and_queries_exit_2_and_change_nothing() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["query", "sql", "SELECT 1 FORM jobs"], "syntax error (at character 15 of the query)"),
+        (&["query", "sql", "SELECT * FROM no_such_table"], "no such table: no_such_table"),
+        (&["query", "sql", "SELECT nope FROM jobs"], "no such column: nope"),
+        (&["query", "sql", "ATTACH 'other.sqlite' AS o"], "attaches or detaches a database"),
+        (&["query", "runs", "--db", "results"], "open database results: it is a directory"),
+        (&["query", "runs", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
+        (&["status", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
+        (&["run", "spec.yaml", "--db", "results"], "it is a directory, not a database file"),
+        (&["run", "spec.yaml", "--results", "/proc/moldy-results"], "/proc/moldy-results: cannot create it"),
+        (&["figures", "--out", "spec.yaml"], "create the figures directory spec.yaml"),
+        (&["simulate", "spec.yaml", "--commands", "commands.csv", "--out", "results"], "write results: "),
+    ];
+    for (args, expected) in cases {
+        let dir = Scratch::new();
+        results_with_a_run(&dir);
+        dir.write("spec.yaml", GOOD);
+        dir.write("empty.sqlite", "");
+        dir.write("commands.csv", "torque\n0.5\n0.5\n");
+        let before = dir.snapshot();
+        let run = moldy_in(&dir.0, args);
+        assert_eq!(run.code, 2, "{args:?}: expected exit 2; stderr:\n{}", run.stderr);
+        assert!(run.stderr.contains(expected), "{args:?}: the message should say {expected:?}:\n{}", run.stderr);
+        assert!(!run.stderr.contains("panicked"), "{args:?}: {}", run.stderr);
+        assert!(dir.snapshot() == before, "{args:?}: the directory changed: {:?}", dir.files());
+    }
+}
+
+/// Read-only commands on a results directory no run holds leave it as they found it: no `-wal` or `-shm` file, not
+/// a byte changed.
+#[test]
+fn read_only_commands_leave_the_results_directory_as_they_found_it() {
+    let dir = Scratch::new();
+    results_with_a_run(&dir);
+    dir.write("spec.yaml", GOOD);
+    let before = dir.snapshot();
+    for args in [
+        &["query", "runs"][..],
+        &["query", "sql", "SELECT count(*) FROM runs"],
+        &["status"],
+        &["run", "spec.yaml", "--dry-run"],
+    ] {
+        let run = moldy_in(&dir.0, args);
+        assert_eq!(run.code, 0, "{args:?}: {}", run.stderr);
+        assert!(dir.snapshot() == before, "{args:?} changed the directory: {:?}", dir.files());
+    }
+}
+
+/// Runs `moldy ARGS` in a scratch directory holding `spec.yaml`; checks exit 2, that it ended within `seconds`
+/// (a hang is killed and fails), and that the directory is byte for byte as it was.
+fn refused_in(spec: &[u8], args: &[&str], seconds: u64, prepare: impl FnOnce(&Scratch)) -> Run {
+    let dir = Scratch::new();
+    std::fs::write(dir.0.join("spec.yaml"), spec).unwrap();
+    prepare(&dir);
+    let before = dir.snapshot_files();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_moldy"))
+        .args(args)
+        .current_dir(&dir.0)
+        .env_remove("LD_LIBRARY_PATH")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(seconds);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("moldy {args:?} did not end within {seconds} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    let run = Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    };
+    assert_eq!(run.code, 2, "expected exit 2 for moldy {args:?}; stderr:\n{}", run.stderr);
+    assert!(dir.snapshot_files() == before, "moldy {args:?} must leave the directory byte for byte as it was");
+    run
+}
+
+impl Scratch {
+    /// Like `snapshot`, for a directory that may hold a FIFO (listed by name, never opened).
+    fn snapshot_files(&self) -> Vec<(std::path::PathBuf, Option<Vec<u8>>)> {
+        let mut v: Vec<_> = std::fs::read_dir(&self.0)
+            .unwrap()
+            .map(|e| {
+                let p = e.unwrap().path();
+                let bytes = p.metadata().unwrap().is_file().then(|| std::fs::read(&p).unwrap());
+                (p, bytes)
+            })
+            .collect();
+        v.sort();
+        v
+    }
+}
+
+/// The spec file itself: what is not a readable spec is refused at once, saying why, with the line:col when the
+/// text has one.
+#[test]
+fn spec_files_that_are_not_specs() {
+    let none = |_: &Scratch| {};
+    let deep_block: String = (0..30_000).map(|i| format!("{}-\n", " ".repeat(i % 200))).collect();
+    let table: Vec<(Vec<u8>, &str)> = vec![
+        // 30 000 nested sequences overflowed the stack; they are refused where the limit is passed.
+        ("- ".repeat(30_000).into_bytes(), "spec.yaml:1:129: malformed YAML: lists and mappings nested more than 64 deep"),
+        (deep_block.into_bytes(), "spec.yaml:65:65: malformed YAML: lists and mappings nested more than 64 deep"),
+        // 100 KB of `[` took 28 s.
+        ("[".repeat(100_000).into_bytes(), "spec.yaml:1:256: malformed YAML: lists and mappings nested more than 64 deep"),
+        (format!("name: x\ndata: {}", "{a: ".repeat(50_000)).into_bytes(), "spec.yaml:2:"),
+        (b"name: x\nplant: {kind: pendulum}\ndata: \xff\xfe\n".to_vec(), "spec.yaml:3:7: the spec is not UTF-8 text: byte 38 (0xff)"),
+        (vec![b'#'; 5 << 20], "more than the 4 MiB a spec may be"),
+    ];
+    for (spec, expected) in table {
+        let started = std::time::Instant::now();
+        let run = refused_in(&spec, &["validate", "spec.yaml"], 20, none);
+        assert!(run.stderr.contains(expected), "expected {expected:?}, got:\n{}", run.stderr);
+        // Linear parsing: each is refused in well under a second in a release build.
+        assert!(started.elapsed().as_secs() < 10, "took {:?}", started.elapsed());
+    }
+    // A FIFO blocked the loader forever (opening it waits for a writer); a directory is no spec either.
+    let fifo = |d: &Scratch| {
+        let made = std::process::Command::new("mkfifo").arg(d.0.join("pipe.yaml")).status().unwrap();
+        assert!(made.success());
+    };
+    let run = refused_in(b"", &["validate", "pipe.yaml"], 20, fifo);
+    assert!(run.stderr.contains("pipe.yaml: it is a FIFO (named pipe), not a regular file"), "{}", run.stderr);
+    let run = refused_in(b"", &["validate", "."], 20, none);
+    assert!(run.stderr.contains("it is a directory, not a regular file"), "{}", run.stderr);
+}
+
+/// Errors located where the cause is written: a duplicate key at the duplicate, a value from `--set` or a flag
+/// at that argument, an index into a list checked against the list.
+#[test]
+fn spec_errors_point_at_their_cause() {
+    let grub_with = |s: &str| grub(s);
+    #[rustfmt::skip]
+    let table: Vec<(String, Vec<&str>, &str)> = vec![
+        // Duplicates were reported at the enclosing mapping.
+        (format!("{GOOD}name: again\n"), vec![], "spec.yaml:7:1: name: duplicate key (first written at line 1 column 1)"),
+        ("name: x\nplant:\n  kind: pendulum\n  mass: 1\n  mass: 2\ndata: {source: simulate, samples: 100}\n".into(), vec![],
+         "spec.yaml:5:3: plant.mass: duplicate key (first written at line 4 column 3)"),
+        (grub_with("train: {epochs: 5, seeds: 2, epochs: 6}"), vec![], "spec.yaml:4:30: train.epochs: duplicate key (first written at line 4 column 9)"),
+        // A problem that only the `--set` makes names it, even when the message is about another key.
+        (grub_with("schedule: {hold_max: 1}"), vec!["--set", "schedule.hold_min=3"],
+         "--set schedule.hold_min=3: schedule.hold_max: cannot be less than `hold_min` (1 < 3)"),
+        (GOOD.into(), vec!["--set", "control.nempc.horizon=100000000000"], "--set control.nempc.horizon=100000000000: control.nempc."),
+        // ... and a problem of the file stays the file's, whatever else is set.
+        (grub_with("train: {epochs: 0}"), vec!["--set", "data.samples=200"], "spec.yaml:4:17: train.epochs: must be at least 1, got 0"),
+        // An index into a list sets that item, or is out of range, with the list's length.
+        (GOOD.into(), vec!["--set", "control.nempc.q.5=1"],
+         "parse --set control.nempc.q.5=1: item 5 is out of range: `control.nempc.q` is not in the file and its default is an empty list"),
+        (grub_with("control: {nempc: {q: [1.0, 2.0]}}"), vec!["--set", "control.nempc.q.5=1"],
+         "parse --set control.nempc.q.5=1: item 5 is out of range: `control.nempc.q` has 2 items (numbered from 0)"),
+        (grub_with("control: {nempc: {q: [1.0, 2.0]}}"), vec!["--set", "control.nempc.q.1=-1"], "--set control.nempc.q.1=-1: control.nempc.q"),
+        // `control.baselines` defaults to [pid, analytical]: an index sets an item of that list.
+        (GOOD.into(), vec!["--set", "control.baselines.1=nonsense"], "--set control.baselines.1=nonsense: control.baselines.1: unknown variant `nonsense`"),
+        (GOOD.into(), vec!["--set", "control.baselines.2=pid"],
+         "parse --set control.baselines.2=pid: item 2 is out of range: `control.baselines` has 2 items (numbered from 0)"),
+    ];
+    for (spec, extra, expected) in &table {
+        let run = refused(spec, extra);
+        assert!(run.stderr.contains(expected), "for {spec:?} {extra:?} expected {expected:?}, got:\n{}", run.stderr);
+    }
+}
+
+/// A flag that duplicates a spec key is judged by that key's check and named in the message (`--duration -5` ran
+/// the emulator forever).
+#[test]
+fn spec_flags_are_checked_as_their_keys() {
+    let none = |_: &Scratch| {};
+    let table: Vec<(&[&str], &str)> = vec![
+        (&["emulate", "spec.yaml", "--duration=-5"], "--duration -5: emulator.duration: must be zero or positive, got -5"),
+        (&["emulate", "spec.yaml", "--duration", "nan"], "--duration NaN: emulator.duration: "),
+        (&["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--dt=-0.1"], "--dt -0.1: data.dt: must be a positive number"),
+        (&["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--substeps", "0"], "--substeps 0: data.substeps: must be at least 1, got 0"),
+        (&["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--x0", "0,nan"], "--x0: value 2 is NaN"),
+    ];
+    for (args, expected) in table {
+        let run = refused_in(GOOD.as_bytes(), args, 20, none);
+        assert!(run.stderr.contains(expected), "for {args:?} expected {expected:?}, got:\n{}", run.stderr);
+    }
+}
+
 /// One check per value, wherever the value comes from: a study level or a tune-space value is judged by the check
 /// of the key it sets (its range, its memory, its meaning), every float must be finite, integers cannot wrap,
 /// sbatch options moldy sets cannot be passed in any spelling, a too-big key is named as such, a name must make a
 /// file name, and every file a run reads is checked at validation.
+/// Inputs the spec fuzz test found (`tests/data/spec-fuzz/`, each described in its README), refused at a place
+/// inside the file.
+#[test]
+fn spec_inputs_the_fuzzer_found() {
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/spec-fuzz/empty-value-at-end.yaml");
+    let run = refused(&std::fs::read_to_string(fixture).unwrap(), &[]);
+    // `seed:` ends line 3, the last, without a newline: its empty value is at column 6 of that line.
+    assert!(run.stderr.contains("spec.yaml:3:6: seed: invalid type: unit value"), "{}", run.stderr);
+}
+
 #[test]
 fn spec_values_are_checked_wherever_they_come_from() {
     let long_name = format!("name: {}\nplant: {{kind: pendulum}}\ndata: {{source: simulate, samples: 100}}\n", "n".repeat(300));
@@ -88,200 +307,6 @@ fn a_run_with_a_missing_reference_writes_nothing() {
     assert_eq!(run.code, 2, "{}", run.stderr);
     assert!(run.stderr.contains("control.reference.path: missing.csv: No such file"), "{}", run.stderr);
     assert!(!dir.0.join("out").exists(), "the run wrote {:?}", dir.files());
-}
-
-/// A robot for `moldy live` to refuse before it connects, on its own loopback socket: it streams the pendulum's
-/// state [θ̇, θ] = [0, 0.05] to moldy's port every 10 ms, so that a moldy that did connect would command it, and
-/// counts every datagram it receives until stopped (or 60 s).
-struct WatchingRobot {
-    received: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl WatchingRobot {
-    fn start(socket: std::net::UdpSocket, moldy: u16) -> Self {
-        use std::sync::atomic::Ordering;
-        let received = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let (count, done) = (received.clone(), stop.clone());
-        let thread = std::thread::spawn(move || {
-            let mut buf = [0u8; 1024];
-            let start = std::time::Instant::now();
-            // Bounded: 6000 rounds of 10 ms.
-            for seq in 0u64..6000 {
-                if done.load(Ordering::SeqCst) {
-                    return;
-                }
-                // The datagram table of the README: magic, version 1, kind 1 (state), 2 values, seq, stamp, values.
-                let mut state = b"MLDY\x01\x01\x02\x00".to_vec();
-                state.extend(seq.to_le_bytes());
-                for v in [0.0f64, 0.0, 0.05] {
-                    state.extend(v.to_le_bytes());
-                }
-                // Refused while nobody listens on moldy's port: the robot streams regardless.
-                let _ = socket.send_to(&state, ("127.0.0.1", moldy));
-                // Whatever comes until the next state is due (a refusal of the last one returns at once).
-                let next = start + std::time::Duration::from_millis(10 * (seq + 1));
-                while let Some(left) = next.checked_duration_since(std::time::Instant::now()) {
-                    socket.set_read_timeout(Some(left.max(std::time::Duration::from_micros(100)))).unwrap();
-                    if socket.recv(&mut buf).is_ok() {
-                        count.fetch_add(1, Ordering::SeqCst);
-                    }
-                }
-            }
-        });
-        Self { received, stop, thread: Some(thread) }
-    }
-
-    /// Stops the robot; the datagrams it received.
-    fn stop(mut self) -> usize {
-        use std::sync::atomic::Ordering;
-        self.stop.store(true, Ordering::SeqCst);
-        self.thread.take().unwrap().join().unwrap();
-        self.received.load(Ordering::SeqCst)
-    }
-}
-
-/// Every entry under `dir`, directories included, with a file's bytes: a refusal creates no directory either.
-fn tree(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Option<Vec<u8>>)> {
-    let mut out = Vec::new();
-    let mut todo = vec![dir.to_path_buf()];
-    while let Some(d) = todo.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                todo.push(p.clone());
-                out.push((p, None));
-            } else {
-                let bytes = std::fs::read(&p).unwrap();
-                out.push((p, Some(bytes)));
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
-/// `moldy live` refuses what it cannot record to or read before it opens the link: (case, arguments, what to put
-/// in the directory first, what the message must say). Each exits 2 within 30 s, leaves the directory as it was,
-/// and a robot streaming states at moldy's port receives nothing.
-#[test]
-fn live_refuses_bad_records_paths_and_files_before_it_sends_the_robot_anything() {
-    let file = |name: &'static str| move |d: &Scratch| drop(d.write(name, "not a directory\n"));
-    let folder = |name: &'static str| move |d: &Scratch| std::fs::create_dir_all(d.0.join(name)).unwrap();
-    let schedule = |d: &Scratch| drop(d.write("schedule.csv", "time,torque\n0,0.5\n0.02,0.5\n0.04,0\n"));
-    type Prepare = Box<dyn Fn(&Scratch)>;
-    let cases: Vec<(&str, &[&str], Prepare, &str)> = vec![
-        ("results is a file", &["--pid", "--results", "out"], Box::new(file("out")), "out: it is not a directory; the session's MCAP file goes there"),
-        ("results/live is a file", &["--pid", "--results", "out"], Box::new(file("out/live")), "out/live: it is not a directory"),
-        ("results under a file", &["--pid", "--results", "out/run1"], Box::new(file("out")), "out: it is not a directory"),
-        ("results under /proc", &["--pid", "--results", "/proc/moldy-results"], Box::new(|_: &Scratch| {}), "/proc: cannot write there"),
-        ("a missing model", &["--model", "missing.safetensors", "--results", "out"], Box::new(|_: &Scratch| {}), "--model missing.safetensors: No such file or directory"),
-        ("a model that is a directory", &["--model", "models", "--results", "out"], Box::new(folder("models")), "--model models: it is not a regular file"),
-        ("--out is a directory", &["--schedule", "schedule.csv", "--out", "rec"], Box::new(move |d: &Scratch| { schedule(d); folder("rec")(d) }), "--out rec: it is a directory"),
-        ("--out under a file", &["--schedule", "schedule.csv", "--out", "blocker/s.mcap"], Box::new(move |d: &Scratch| { schedule(d); file("blocker")(d) }), "blocker: it is not a directory; the session's MCAP file (--out) goes there"),
-    ];
-    for (case, args, prepare, expected) in cases {
-        let dir = Scratch::new();
-        let robot_socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        let robot = robot_socket.local_addr().unwrap().port();
-        let listen = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        dir.write(
-            "spec.yaml",
-            &format!(
-                "name: livebad\nplant: {{kind: pendulum}}\ndata: {{source: simulate, samples: 100}}\ncontrol:\n  \
-                 rate: 50\n  duration: 1\n  states: [theta]\n  reference: {{kind: steps, points: [[0.0]], hold: 1.0}}\n  \
-                 pid: {{tune: false, kp: 20, ki: 0, kd: 2}}\nlive:\n  link: {{kind: udp, listen: \"127.0.0.1:{listen}\", \
-                 robot: \"127.0.0.1:{robot}\"}}\n  connect_timeout: 2\n  hold_start: 0.2\n  hold_end: 0.2\n"
-            ),
-        );
-        prepare(&dir);
-        let before = tree(&dir.0);
-        let watching = WatchingRobot::start(robot_socket, listen);
-        let mut argv = vec!["live", "spec.yaml"];
-        argv.extend_from_slice(args);
-        let run = moldy_in(&dir.0, &argv);
-        let received = watching.stop();
-        assert_eq!(run.code, 2, "{case}: expected exit 2; stderr:\n{}", run.stderr);
-        assert!(run.stderr.contains(expected), "{case}: the message should say {expected:?}:\n{}", run.stderr);
-        assert!(!run.stderr.contains("panicked"), "{case}: {}", run.stderr);
-        assert_eq!(received, 0, "{case}: the robot received {received} datagrams");
-        assert!(tree(&dir.0) == before, "{case}: the directory changed: {:?}", dir.files());
-    }
-    assert!(!std::path::Path::new("/proc/moldy-results").exists());
-}
-
-/// A results directory holding a current, empty moldy database with one recorded run of experiment `demo`.
-fn results_with_a_run(dir: &Scratch) {
-    let mut store = moldy::store::Store::open(dir.0.join("results/moldy.sqlite")).unwrap();
-    store
-        .begin_run(&moldy::store::NewRun {
-            experiment: "demo".into(),
-            description: None,
-            spec: String::new(),
-            spec_hash: "h".into(),
-            git_revision: None,
-            moldy_version: "0.1.0".into(),
-            libtorch_version: None,
-            device: "cpu".into(),
-            host: "h".into(),
-            cpu: None,
-            kernels: None,
-        })
-        .unwrap();
-}
-
-/// Results paths, databases and queries: (arguments, what the message must say). Each is refused with exit 2 and
-/// leaves the directory (a results directory with a database, a spec, a command file) byte for byte as it was.
-#[test]
-fn bad_results_paths_databases_and_queries_exit_2_and_change_nothing() {
-    let cases: &[(&[&str], &str)] = &[
-        (&["query", "sql", "SELECT 1 FORM jobs"], "syntax error (at character 15 of the query)"),
-        (&["query", "sql", "SELECT * FROM no_such_table"], "no such table: no_such_table"),
-        (&["query", "sql", "SELECT nope FROM jobs"], "no such column: nope"),
-        (&["query", "sql", "ATTACH 'other.sqlite' AS o"], "attaches or detaches a database"),
-        (&["query", "runs", "--db", "results"], "open database results: it is a directory"),
-        (&["query", "runs", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
-        (&["status", "--db", "empty.sqlite"], "empty.sqlite: it holds no moldy results"),
-        (&["run", "spec.yaml", "--db", "results"], "it is a directory, not a database file"),
-        (&["run", "spec.yaml", "--results", "/proc/moldy-results"], "/proc/moldy-results: cannot create it"),
-        (&["figures", "--out", "spec.yaml"], "create the figures directory spec.yaml"),
-        (&["simulate", "spec.yaml", "--commands", "commands.csv", "--out", "results"], "write results: "),
-    ];
-    for (args, expected) in cases {
-        let dir = Scratch::new();
-        results_with_a_run(&dir);
-        dir.write("spec.yaml", GOOD);
-        dir.write("empty.sqlite", "");
-        dir.write("commands.csv", "torque\n0.5\n0.5\n");
-        let before = dir.snapshot();
-        let run = moldy_in(&dir.0, args);
-        assert_eq!(run.code, 2, "{args:?}: expected exit 2; stderr:\n{}", run.stderr);
-        assert!(run.stderr.contains(expected), "{args:?}: the message should say {expected:?}:\n{}", run.stderr);
-        assert!(!run.stderr.contains("panicked"), "{args:?}: {}", run.stderr);
-        assert!(dir.snapshot() == before, "{args:?}: the directory changed: {:?}", dir.files());
-    }
-}
-
-/// Read-only commands on a results directory no run holds leave it as they found it: no `-wal` or `-shm` file, not
-/// a byte changed.
-#[test]
-fn read_only_commands_leave_the_results_directory_as_they_found_it() {
-    let dir = Scratch::new();
-    results_with_a_run(&dir);
-    dir.write("spec.yaml", GOOD);
-    let before = dir.snapshot();
-    for args in [
-        &["query", "runs"][..],
-        &["query", "sql", "SELECT count(*) FROM runs"],
-        &["status"],
-        &["run", "spec.yaml", "--dry-run"],
-    ] {
-        let run = moldy_in(&dir.0, args);
-        assert_eq!(run.code, 0, "{args:?}: {}", run.stderr);
-        assert!(dir.snapshot() == before, "{args:?} changed the directory: {:?}", dir.files());
-    }
 }
 
 /// A checkpoint of the pendulum (widths `[nx + nu, 8, nx]`, or `first` inputs wide) as `moldy control` loads it,

@@ -1,6 +1,190 @@
 //! Fuzz tests of the main crate's readers (the spec loader, the checkpoint and model-card loader) on stable Rust,
 //! through `moldy-fuzzkit`: `MOLDY_FUZZ_CASES=N cargo test --test fuzz` runs N cases each.
 
+mod spec_loader {
+    //! The spec loader (`SpecSource::from_bytes` then `load`, as `moldy validate` runs it) on mutated shipped specs,
+    //! random bytes, random YAML trees made of the spec's real keys, and `--set` overrides of those keys. Each case
+    //! must end (no panic, bounded time and memory) with a spec or errors that each carry a location in the text,
+    //! name the `--set`, or give a file-level reason.
+
+    use std::path::Path;
+
+    use moldy::spec::{Origin, Override, SpecError, SpecErrors, SpecSource};
+    use moldy_fuzzkit::proptest::prelude::*;
+    use moldy_fuzzkit::proptest::test_runner::TestCaseError;
+    use serde_yaml::Value;
+
+    const FILE: &str = "fuzz.yaml";
+
+    fn shipped() -> Vec<Vec<u8>> {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments");
+        let mut specs: Vec<Vec<u8>> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+            .map(|p| std::fs::read(p).unwrap())
+            .collect();
+        specs.sort();
+        assert!(specs.len() >= 3, "the shipped experiments are the fixtures");
+        specs
+    }
+
+    /// Every property name and enum string of the spec's JSON Schema: the words a spec is made of.
+    fn words() -> Vec<String> {
+        fn walk(v: &serde_json::Value, out: &mut std::collections::BTreeSet<String>) {
+            match v {
+                serde_json::Value::Object(m) => {
+                    for (k, x) in m {
+                        if k == "properties" {
+                            if let Some(props) = x.as_object() {
+                                out.extend(props.keys().cloned());
+                            }
+                        }
+                        if k == "enum" || k == "const" {
+                            for s in x.as_array().into_iter().flatten().chain(std::iter::once(x)) {
+                                if let Some(s) = s.as_str() {
+                                    out.insert(s.to_string());
+                                }
+                            }
+                        }
+                        walk(x, out);
+                    }
+                }
+                serde_json::Value::Array(a) => a.iter().for_each(|x| walk(x, out)),
+                _ => {}
+            }
+        }
+        let schema: serde_json::Value = serde_json::from_str(&moldy::spec::experiment_schema()).unwrap();
+        let mut out = std::collections::BTreeSet::new();
+        walk(&schema, &mut out);
+        assert!(out.contains("hidden_nodes") && out.contains("pendulum"), "the schema names the spec's keys");
+        out.into_iter().collect()
+    }
+
+    /// Checks one outcome: errors are never empty, and each says where (line:col inside the text, or the `--set`)
+    /// or why the file as a whole is refused.
+    fn located(text: &[u8], outcome: Result<(), SpecErrors>) -> Result<(), TestCaseError> {
+        let Err(errors) = outcome else { return Ok(()) };
+        prop_assert!(!errors.0.is_empty(), "refused with no error at all");
+        let lines = 1 + text.iter().filter(|&&b| b == b'\n').count();
+        for e in &errors.0 {
+            let shown = e.to_string();
+            match e {
+                SpecError::Invalid { origin: Origin::File { file, location }, .. } => {
+                    prop_assert_eq!(file.as_path(), Path::new(FILE));
+                    prop_assert!(
+                        location.line >= 1 && location.column >= 1 && location.line <= lines,
+                        "{shown}: line {} of {lines}",
+                        location.line
+                    );
+                    let prefix = format!("{FILE}:{}:{}: ", location.line, location.column);
+                    prop_assert!(shown.starts_with(&prefix), "{shown} does not start with {prefix}");
+                }
+                SpecError::Invalid { origin: Origin::Override(raw), .. } => {
+                    let prefix = format!("--set {raw}: ");
+                    prop_assert!(shown.starts_with(&prefix), "{shown}")
+                }
+                SpecError::Invalid { origin: Origin::Flag(_), .. } => prop_assert!(false, "no flags here: {shown}"),
+                SpecError::Read { reason, .. } => prop_assert!(!reason.is_empty()),
+                SpecError::BadOverride { raw, message } => prop_assert!(!raw.is_empty() && !message.is_empty()),
+            }
+        }
+        Ok(())
+    }
+
+    fn load_bytes(bytes: &[u8], overrides: Vec<Override>) -> Result<(), SpecErrors> {
+        let source = SpecSource::from_bytes(Path::new(FILE), bytes.to_vec())?.with_overrides(overrides);
+        source.load().map(|_| ())
+    }
+
+    /// The memory a case may hold: the YAML parsers keep a few hundred bytes per node, and a node takes two bytes.
+    fn budget(len: usize) -> usize {
+        (16 << 20) + 1024 * len
+    }
+
+    #[test]
+    fn spec_loader_on_mutated_and_random_bytes() {
+        let strategy = prop_oneof![
+            4 => moldy_fuzzkit::mutations(shipped()),
+            1 => prop::collection::vec(any::<u8>(), 0..512),
+            // Structure characters only: nesting, flow and block indicators, anchors and aliases.
+            1 => prop::collection::vec(prop::sample::select(b"[]{}:-, \n&*!|>?'\"#ab1".to_vec()), 0..2048),
+        ];
+        moldy_fuzzkit::fuzz(
+            "spec_loader_bytes",
+            1500,
+            strategy,
+            |b| budget(b.len()),
+            |bytes| located(bytes, load_bytes(bytes, Vec::new())),
+        );
+    }
+
+    /// A YAML tree of mappings (keys from the spec's words), sequences and scalars (the words, numbers at their
+    /// extremes, NaN and infinities, booleans, null).
+    fn tree(words: Vec<String>) -> impl Strategy<Value = Value> {
+        let word = prop::sample::select(words);
+        let leaf = prop_oneof![
+            word.clone().prop_map(Value::String),
+            any::<i64>().prop_map(|n| Value::Number(n.into())),
+            prop_oneof![Just(0u64), Just(1), Just(2), Just(u64::MAX), 0u64..100].prop_map(|n| Value::Number(n.into())),
+            prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-1.0), Just(1e300), Just(0.5), any::<f64>()]
+                .prop_map(|x| Value::Number(x.into())),
+            any::<bool>().prop_map(Value::Bool),
+            Just(Value::Null),
+        ];
+        leaf.prop_recursive(6, 96, 8, move |inner| {
+            prop_oneof![
+                prop::collection::vec(inner.clone(), 0..6).prop_map(Value::Sequence),
+                prop::collection::vec((word.clone(), inner), 0..8)
+                    .prop_map(|kv| Value::Mapping(kv.into_iter().map(|(k, v)| (Value::String(k), v)).collect())),
+            ]
+        })
+    }
+
+    #[test]
+    fn spec_loader_on_trees_of_spec_keys() {
+        let words = words();
+        // The top level is a mapping with the sections a spec has, so cases reach the sections' own checks.
+        let sections = ["name", "plant", "data", "train", "tune", "study", "control", "schedule", "live", "emulator"];
+        let top = prop::collection::vec((prop::sample::select(sections.to_vec()), tree(words)), 0..8).prop_map(|kv| {
+            let map = kv.into_iter().map(|(k, v)| (Value::String(k.into()), v)).collect();
+            serde_yaml::to_string(&Value::Mapping(map)).unwrap().into_bytes()
+        });
+        moldy_fuzzkit::fuzz(
+            "spec_loader_trees",
+            1500,
+            top,
+            |b| budget(b.len()),
+            |bytes| located(bytes, load_bytes(bytes, Vec::new())),
+        );
+    }
+
+    #[test]
+    fn spec_loader_with_overrides_of_spec_keys() {
+        let words = words();
+        let segment = prop_oneof![4 => prop::sample::select(words.clone()), 1 => (0u32..12).prop_map(|i| i.to_string())];
+        let path = prop::collection::vec(segment, 1..5).prop_map(|p| p.join("."));
+        let set = (path, tree(words)).prop_map(|(path, value)| {
+            let text = serde_yaml::to_string(&value).unwrap();
+            // As a user writes it on one line: flow style through JSON, which YAML reads.
+            let flat = serde_json::to_string(&value).unwrap_or_else(|_| text.trim().to_string());
+            format!("{path}={flat}")
+        });
+        let cases = (prop::sample::select(shipped()), prop::collection::vec(set, 1..4));
+        moldy_fuzzkit::fuzz(
+            "spec_loader_overrides",
+            1000,
+            cases,
+            |(b, _)| budget(b.len()),
+            |(bytes, sets)| {
+                let overrides: Result<Vec<_>, _> = sets.iter().map(|raw| Override::parse(raw)).collect();
+                let outcome = overrides.map_err(SpecErrors::from).and_then(|o| load_bytes(bytes, o));
+                located(bytes, outcome)
+            },
+        );
+    }
+}
+
 mod checkpoint {
     //! The checkpoint and model-card loader (`read_checkpoint`, which `open_checkpoint` and every loader run) on
     //! mutated real checkpoints (saved through the crate's own `save_checkpoint`) and on structured checkpoints

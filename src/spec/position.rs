@@ -26,10 +26,25 @@ pub struct Location {
     pub column: usize,
 }
 
+impl Default for Location {
+    fn default() -> Self {
+        Location::START
+    }
+}
+
 impl Location {
     pub(crate) const START: Location = Location { line: 1, column: 1 };
 
     /// The line and column (in characters) of byte `offset` of `text`.
+    /// The earlier of `self` and `other`.
+    fn earlier(self, other: Location) -> Location {
+        if (other.line, other.column) < (self.line, self.column) {
+            other
+        } else {
+            self
+        }
+    }
+
     pub(crate) fn of_offset(text: &[u8], offset: usize) -> Location {
         let before = &text[..offset.min(text.len())];
         let line_start = before.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
@@ -84,6 +99,8 @@ pub(crate) struct PositionIndex {
     children: HashMap<(u32, Segment), u32>,
     duplicates: Vec<Duplicate>,
     stop: Option<Stop>,
+    /// Where the text ends: the parser marks an empty value at the very end of a text on the line after the last.
+    end: Location,
 }
 
 /// An open collection while indexing.
@@ -108,6 +125,9 @@ impl PositionIndex {
     /// a collection nested deeper than [`MAX_DEPTH`] (see [`PositionIndex::stop`]).
     pub(crate) fn build(text: &str) -> Self {
         let mut index = PositionIndex { nodes: vec![Marks::default()], ..Default::default() };
+        index.end = Location::of_offset(text.as_bytes(), text.len());
+        let end = index.end;
+        let at = |mark: Marker| end.earlier(location(mark));
         let mut stack: Vec<Frame> = Vec::new();
         let mut parser = Parser::new_from_str(text);
         let mut documents = 0;
@@ -116,7 +136,7 @@ impl PositionIndex {
                 Ok(e) => e,
                 // The scanner reads ahead through flow collections and has a depth limit of its own (255).
                 Err(e) if e.info() == "recursion limit exceeded" => {
-                    index.stop = Some(Stop::TooDeep(location(*e.marker())));
+                    index.stop = Some(Stop::TooDeep(at(*e.marker())));
                     break;
                 }
                 Err(_) => {
@@ -141,7 +161,7 @@ impl PositionIndex {
                 }
                 Event::MappingStart(..) | Event::SequenceStart(..) => {
                     if stack.len() >= MAX_DEPTH {
-                        index.stop = Some(Stop::TooDeep(location(mark)));
+                        index.stop = Some(Stop::TooDeep(at(mark)));
                         break;
                     }
                     let node = index.node(&mut stack, None, mark).unwrap_or_else(|| index.detached());
@@ -181,7 +201,7 @@ impl PositionIndex {
 
     /// Records a node that starts at `mark`: a value (its node is returned) or a mapping key (`None`).
     fn node(&mut self, stack: &mut [Frame], scalar_key: Option<&str>, mark: Marker) -> Option<u32> {
-        let at = location(mark);
+        let at = self.end.earlier(location(mark));
         let node = match stack.last_mut() {
             None => 0,
             Some(Frame::Seq { node, next }) => {
