@@ -135,12 +135,21 @@ fn spec_files_that_are_not_specs() {
     let deep_block: String = (0..30_000).map(|i| format!("{}-\n", " ".repeat(i % 200))).collect();
     let table: Vec<(Vec<u8>, &str)> = vec![
         // 30 000 nested sequences overflowed the stack; they are refused where the limit is passed.
-        ("- ".repeat(30_000).into_bytes(), "spec.yaml:1:129: malformed YAML: lists and mappings nested more than 64 deep"),
+        (
+            "- ".repeat(30_000).into_bytes(),
+            "spec.yaml:1:129: malformed YAML: lists and mappings nested more than 64 deep",
+        ),
         (deep_block.into_bytes(), "spec.yaml:65:65: malformed YAML: lists and mappings nested more than 64 deep"),
         // 100 KB of `[` took 28 s.
-        ("[".repeat(100_000).into_bytes(), "spec.yaml:1:256: malformed YAML: lists and mappings nested more than 64 deep"),
+        (
+            "[".repeat(100_000).into_bytes(),
+            "spec.yaml:1:256: malformed YAML: lists and mappings nested more than 64 deep",
+        ),
         (format!("name: x\ndata: {}", "{a: ".repeat(50_000)).into_bytes(), "spec.yaml:2:"),
-        (b"name: x\nplant: {kind: pendulum}\ndata: \xff\xfe\n".to_vec(), "spec.yaml:3:7: the spec is not UTF-8 text: byte 38 (0xff)"),
+        (
+            b"name: x\nplant: {kind: pendulum}\ndata: \xff\xfe\n".to_vec(),
+            "spec.yaml:3:7: the spec is not UTF-8 text: byte 38 (0xff)",
+        ),
         (vec![b'#'; 5 << 20], "more than the 4 MiB a spec may be"),
     ];
     for (spec, expected) in table {
@@ -202,10 +211,19 @@ fn spec_errors_point_at_their_cause() {
 fn spec_flags_are_checked_as_their_keys() {
     let none = |_: &Scratch| {};
     let table: Vec<(&[&str], &str)> = vec![
-        (&["emulate", "spec.yaml", "--duration=-5"], "--duration -5: emulator.duration: must be zero or positive, got -5"),
+        (
+            &["emulate", "spec.yaml", "--duration=-5"],
+            "--duration -5: emulator.duration: must be zero or positive, got -5",
+        ),
         (&["emulate", "spec.yaml", "--duration", "nan"], "--duration NaN: emulator.duration: "),
-        (&["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--dt=-0.1"], "--dt -0.1: data.dt: must be a positive number"),
-        (&["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--substeps", "0"], "--substeps 0: data.substeps: must be at least 1, got 0"),
+        (
+            &["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--dt=-0.1"],
+            "--dt -0.1: data.dt: must be a positive number",
+        ),
+        (
+            &["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--substeps", "0"],
+            "--substeps 0: data.substeps: must be at least 1, got 0",
+        ),
         (&["simulate", "spec.yaml", "--commands", "c.csv", "--out", "t.csv", "--x0", "0,nan"], "--x0: value 2 is NaN"),
     ];
     for (args, expected) in table {
@@ -230,9 +248,11 @@ fn spec_inputs_the_fuzzer_found() {
 
 #[test]
 fn spec_values_are_checked_wherever_they_come_from() {
-    let long_name = format!("name: {}\nplant: {{kind: pendulum}}\ndata: {{source: simulate, samples: 100}}\n", "n".repeat(300));
+    let long_name =
+        format!("name: {}\nplant: {{kind: pendulum}}\ndata: {{source: simulate, samples: 100}}\n", "n".repeat(300));
     let tune = |space: &str| format!("{GOOD}tune:\n  trials: 2\n  max_epochs: 2\n  space:\n    {space}\n");
-    let slurm = |arg: &str| format!("{GOOD}resources:\n  executor: {{kind: slurm, extra_args: [--qos=short, {arg}]}}\n");
+    let slurm =
+        |arg: &str| format!("{GOOD}resources:\n  executor: {{kind: slurm, extra_args: [--qos=short, {arg}]}}\n");
     let reference = |path: &str| format!("{GOOD}control:\n  reference: {{kind: file, path: {path}}}\n");
     let nan_csv = Scratch::new();
     let nan_ref = nan_csv.write("ref.csv", "time,theta\n0.0,0.0\n1.0,NaN\n");
@@ -412,8 +432,20 @@ fn inconsistent_model_cards_are_refused_naming_the_file_and_key() {
             same,
             "model card key `sizes[0]` is 4, expected 3 (the card's 2 states and 1 inputs)",
         ),
-        ("an unknown activation", None, &|c| c["activation"] = "relux".into(), same, "model card key `activation`: unknown variant `relux`"),
-        ("a dropout of 1", None, &|c| c["dropout"] = 1.0.into(), same, "model card key `dropout` is 1, expected a probability in [0, 1)"),
+        (
+            "an unknown activation",
+            None,
+            &|c| c["activation"] = "relux".into(),
+            same,
+            "model card key `activation`: unknown variant `relux`",
+        ),
+        (
+            "a dropout of 1",
+            None,
+            &|c| c["dropout"] = 1.0.into(),
+            same,
+            "model card key `dropout` is 1, expected a probability in [0, 1)",
+        ),
         (
             "a card of another plant",
             None,
@@ -450,9 +482,14 @@ fn inconsistent_model_cards_are_refused_naming_the_file_and_key() {
     let dir = Scratch::new();
     dir.write("spec.yaml", GOOD);
     pendulum_checkpoint(&dir.0.join("model.safetensors"), None, none, same);
-    let args = ["control", "spec.yaml", "--model", "model.safetensors", "--device", "cpu", "--set", "control.duration=0.2"];
+    let args =
+        ["control", "spec.yaml", "--model", "model.safetensors", "--device", "cpu", "--set", "control.duration=0.2"];
     let run = moldy_in(&dir.0, &args);
-    assert!(run.code != 2 && !run.stderr.contains("load checkpoint"), "a consistent checkpoint is refused:\n{}", run.stderr);
+    assert!(
+        run.code != 2 && !run.stderr.contains("load checkpoint"),
+        "a consistent checkpoint is refused:\n{}",
+        run.stderr
+    );
 }
 
 /// A robot for `moldy live` to refuse before it connects, on its own loopback socket: it streams the pendulum's
@@ -538,14 +575,60 @@ fn live_refuses_bad_records_paths_and_files_before_it_sends_the_robot_anything()
     let schedule = |d: &Scratch| drop(d.write("schedule.csv", "time,torque\n0,0.5\n0.02,0.5\n0.04,0\n"));
     type Prepare = Box<dyn Fn(&Scratch)>;
     let cases: Vec<(&str, &[&str], Prepare, &str)> = vec![
-        ("results is a file", &["--pid", "--results", "out"], Box::new(file("out")), "out: it is not a directory; the session's MCAP file goes there"),
-        ("results/live is a file", &["--pid", "--results", "out"], Box::new(file("out/live")), "out/live: it is not a directory"),
-        ("results under a file", &["--pid", "--results", "out/run1"], Box::new(file("out")), "out: it is not a directory"),
-        ("results under /proc", &["--pid", "--results", "/proc/moldy-results"], Box::new(|_: &Scratch| {}), "/proc: cannot write there"),
-        ("a missing model", &["--model", "missing.safetensors", "--results", "out"], Box::new(|_: &Scratch| {}), "--model missing.safetensors: No such file or directory"),
-        ("a model that is a directory", &["--model", "models", "--results", "out"], Box::new(folder("models")), "--model models: it is not a regular file"),
-        ("--out is a directory", &["--schedule", "schedule.csv", "--out", "rec"], Box::new(move |d: &Scratch| { schedule(d); folder("rec")(d) }), "--out rec: it is a directory"),
-        ("--out under a file", &["--schedule", "schedule.csv", "--out", "blocker/s.mcap"], Box::new(move |d: &Scratch| { schedule(d); file("blocker")(d) }), "blocker: it is not a directory; the session's MCAP file (--out) goes there"),
+        (
+            "results is a file",
+            &["--pid", "--results", "out"],
+            Box::new(file("out")),
+            "out: it is not a directory; the session's MCAP file goes there",
+        ),
+        (
+            "results/live is a file",
+            &["--pid", "--results", "out"],
+            Box::new(file("out/live")),
+            "out/live: it is not a directory",
+        ),
+        (
+            "results under a file",
+            &["--pid", "--results", "out/run1"],
+            Box::new(file("out")),
+            "out: it is not a directory",
+        ),
+        (
+            "results under /proc",
+            &["--pid", "--results", "/proc/moldy-results"],
+            Box::new(|_: &Scratch| {}),
+            "/proc: cannot write there",
+        ),
+        (
+            "a missing model",
+            &["--model", "missing.safetensors", "--results", "out"],
+            Box::new(|_: &Scratch| {}),
+            "--model missing.safetensors: No such file or directory",
+        ),
+        (
+            "a model that is a directory",
+            &["--model", "models", "--results", "out"],
+            Box::new(folder("models")),
+            "--model models: it is not a regular file",
+        ),
+        (
+            "--out is a directory",
+            &["--schedule", "schedule.csv", "--out", "rec"],
+            Box::new(move |d: &Scratch| {
+                schedule(d);
+                folder("rec")(d)
+            }),
+            "--out rec: it is a directory",
+        ),
+        (
+            "--out under a file",
+            &["--schedule", "schedule.csv", "--out", "blocker/s.mcap"],
+            Box::new(move |d: &Scratch| {
+                schedule(d);
+                file("blocker")(d)
+            }),
+            "blocker: it is not a directory; the session's MCAP file (--out) goes there",
+        ),
     ];
     for (case, args, prepare, expected) in cases {
         let dir = Scratch::new();

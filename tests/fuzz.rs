@@ -162,7 +162,8 @@ mod spec_loader {
     #[test]
     fn spec_loader_with_overrides_of_spec_keys() {
         let words = words();
-        let segment = prop_oneof![4 => prop::sample::select(words.clone()), 1 => (0u32..12).prop_map(|i| i.to_string())];
+        let segment =
+            prop_oneof![4 => prop::sample::select(words.clone()), 1 => (0u32..12).prop_map(|i| i.to_string())];
         let path = prop::collection::vec(segment, 1..5).prop_map(|p| p.join("."));
         let set = (path, tree(words)).prop_map(|(path, value)| {
             let text = serde_yaml::to_string(&value).unwrap();
@@ -292,29 +293,35 @@ mod checkpoint {
             saved(&[2, 5, 1], 0.0, Activation::LeakyRelu),
         ];
         let (accepted, stepped) = (AtomicUsize::new(0), AtomicUsize::new(0));
-        moldy_fuzzkit::fuzz("checkpoint_mutated", 20_000, moldy_fuzzkit::mutations(fixtures), |b| budget(b.len()), |bytes| {
-            match read_checkpoint(Path::new(FILE), bytes) {
-                Ok((card, layers)) => {
-                    accepted.fetch_add(1, Ordering::Relaxed);
-                    let plant = PlantSignals {
-                        plant: "fuzz".into(),
-                        states: card.state_names.clone(),
-                        inputs: card.input_names.clone(),
-                    };
-                    prop_assert!(card.check().is_ok() && card.check_plant(&plant).is_ok());
-                    // Most accepted mutations changed a weight; one in eight is stepped (libtorch is slow to start).
-                    if bytes.iter().fold(0u8, |a, b| a.wrapping_add(*b)) % 8 == 0 {
-                        stepped.fetch_add(1, Ordering::Relaxed);
-                        steps(card, &layers)?;
+        moldy_fuzzkit::fuzz(
+            "checkpoint_mutated",
+            20_000,
+            moldy_fuzzkit::mutations(fixtures),
+            |b| budget(b.len()),
+            |bytes| {
+                match read_checkpoint(Path::new(FILE), bytes) {
+                    Ok((card, layers)) => {
+                        accepted.fetch_add(1, Ordering::Relaxed);
+                        let plant = PlantSignals {
+                            plant: "fuzz".into(),
+                            states: card.state_names.clone(),
+                            inputs: card.input_names.clone(),
+                        };
+                        prop_assert!(card.check().is_ok() && card.check_plant(&plant).is_ok());
+                        // Most accepted mutations changed a weight; one in eight is stepped (libtorch is slow to start).
+                        if bytes.iter().fold(0u8, |a, b| a.wrapping_add(*b)) % 8 == 0 {
+                            stepped.fetch_add(1, Ordering::Relaxed);
+                            steps(card, &layers)?;
+                        }
+                    }
+                    Err(e) => {
+                        let prefix = format!("load checkpoint {FILE}: ");
+                        prop_assert!(e.to_string().starts_with(&prefix), "{}", e);
                     }
                 }
-                Err(e) => {
-                    let prefix = format!("load checkpoint {FILE}: ");
-                    prop_assert!(e.to_string().starts_with(&prefix), "{}", e);
-                }
-            }
-            Ok(())
-        });
+                Ok(())
+            },
+        );
         // Edits of the weights' bytes leave a valid checkpoint: some cases must reach the stepping.
         let (accepted, stepped) = (accepted.into_inner(), stepped.into_inner());
         eprintln!("checkpoint_mutated: {accepted} accepted, {stepped} stepped");
@@ -374,8 +381,11 @@ mod checkpoint {
             Just(Overflow),
             Just(NoStates),
             (0..4usize, any::<bool>()).prop_map(|(w, l)| NormLength(w, l)),
-            (0..4usize, index(), not_a_number.clone(), not_a_scale)
-                .prop_map(|(w, i, a, b)| NormValue(w, i, if w % 2 == 1 { b } else { a })),
+            (0..4usize, index(), not_a_number.clone(), not_a_scale).prop_map(|(w, i, a, b)| NormValue(
+                w,
+                i,
+                if w % 2 == 1 { b } else { a }
+            )),
             (0..4usize, any::<bool>()).prop_map(|(w, l)| BoundsLength(w, l)),
             (any::<bool>(), index(), any::<bool>()).prop_map(|(x, i, eq)| BoundsOrder(x, i, eq)),
             (0..4usize, index(), not_a_number).prop_map(|(w, i, t)| BoundsValue(w, i, t)),
@@ -498,7 +508,9 @@ mod checkpoint {
         let mut norm: Vec<Vec<String>> = [nx + nu, nx + nu, nx, nx]
             .iter()
             .enumerate()
-            .map(|(w, &n)| (0..n).map(|_| if w % 2 == 0 { draw.next() - 0.5 } else { 0.5 + draw.next() }).collect::<Vec<_>>())
+            .map(|(w, &n)| {
+                (0..n).map(|_| if w % 2 == 0 { draw.next() - 0.5 } else { 0.5 + draw.next() }).collect::<Vec<_>>()
+            })
             .map(|v| numbers(&v))
             .collect();
         let lo_x: Vec<f64> = (0..nx).map(|_| -1.0 - draw.next()).collect();
@@ -509,7 +521,12 @@ mod checkpoint {
             numbers(&lo_u),
             numbers(&lo_u.iter().map(|l| l + 0.5 + draw.next()).collect::<Vec<_>>()),
         ];
-        let norm_keys = ["normalizers.inputs.offset", "normalizers.inputs.scale", "normalizers.targets.offset", "normalizers.targets.scale"];
+        let norm_keys = [
+            "normalizers.inputs.offset",
+            "normalizers.inputs.scale",
+            "normalizers.targets.offset",
+            "normalizers.targets.scale",
+        ];
         let bound_keys = ["x_min", "x_max", "u_min", "u_max"];
         let (mut dropout_text, mut activation_text, mut dt_text, mut format) =
             (format!("{dropout:?}"), format!("\"{activation}\""), "0.01".to_string(), "moldy-fnn/1");
@@ -587,9 +604,8 @@ mod checkpoint {
                     units = nu + 1;
                     blame.push("model card key `input_units`".into());
                 }
-                TensorMissing(..) | TensorShape(_) | TensorDtype(_) | TensorNan(..) | TensorOutside(_) | TensorExtra => {
-                    blame.push("tensor `".into())
-                }
+                TensorMissing(..) | TensorShape(_) | TensorDtype(_) | TensorNan(..) | TensorOutside(_)
+                | TensorExtra => blame.push("tensor `".into()),
                 MetadataSizes => blame.push("model card key `__metadata__.sizes`".into()),
             }
         }
@@ -674,13 +690,17 @@ mod checkpoint {
             let start = data.len();
             data.extend(values.iter().flat_map(|v| v.to_le_bytes()));
             let end = if outside == Some(k) { start + (1 << 20) } else { data.len() };
-            header.insert(name.clone(), serde_json::json!({"dtype": dtype, "shape": shape, "data_offsets": [start, end]}));
+            header.insert(
+                name.clone(),
+                serde_json::json!({"dtype": dtype, "shape": shape, "data_offsets": [start, end]}),
+            );
         }
         let mut meta = serde_json::Map::new();
         meta.insert("moldy".into(), card.into());
         if case.optional.0 || has(|f| matches!(f, MetadataSizes)) {
             let text = |v: &[String]| v.join(",");
-            let shown = if has(|f| matches!(f, MetadataSizes)) { "1,2,3,4,5,6,7".to_string() } else { text(&card_sizes) };
+            let shown =
+                if has(|f| matches!(f, MetadataSizes)) { "1,2,3,4,5,6,7".to_string() } else { text(&card_sizes) };
             meta.insert("sizes".into(), shown.into());
             meta.insert("format".into(), format.into());
         }
@@ -696,51 +716,59 @@ mod checkpoint {
     fn checkpoint_loader_on_generated_cards_refuses_exactly_the_faulty_ones() {
         let dir = scratch("roundtrip");
         let (valid, faulty) = (AtomicUsize::new(0), AtomicUsize::new(0));
-        moldy_fuzzkit::fuzz("checkpoint_cards", 4000, case(), |_| budget(64 << 10), |case| {
-            let written = write(case);
-            let count = if case.faults.is_empty() { &valid } else { &faulty };
-            count.fetch_add(1, Ordering::Relaxed);
-            let outcome = read_checkpoint(Path::new(FILE), &written.bytes);
-            if !case.faults.is_empty() {
-                let Err(e) = outcome else { return Err(TestCaseError::fail("a faulty card was accepted")) };
-                prop_assert!(matches!(e, ModelError::Card { .. }), "{e}");
-                let text = e.to_string();
-                prop_assert!(text.starts_with(&format!("load checkpoint {FILE}: ")), "{text}");
-                if let Some(blame) = &written.blame {
-                    prop_assert!(text.contains(blame.as_str()), "{text} does not name {blame}");
+        moldy_fuzzkit::fuzz(
+            "checkpoint_cards",
+            4000,
+            case(),
+            |_| budget(64 << 10),
+            |case| {
+                let written = write(case);
+                let count = if case.faults.is_empty() { &valid } else { &faulty };
+                count.fetch_add(1, Ordering::Relaxed);
+                let outcome = read_checkpoint(Path::new(FILE), &written.bytes);
+                if !case.faults.is_empty() {
+                    let Err(e) = outcome else { return Err(TestCaseError::fail("a faulty card was accepted")) };
+                    prop_assert!(matches!(e, ModelError::Card { .. }), "{e}");
+                    let text = e.to_string();
+                    prop_assert!(text.starts_with(&format!("load checkpoint {FILE}: ")), "{text}");
+                    if let Some(blame) = &written.blame {
+                        prop_assert!(text.contains(blame.as_str()), "{text} does not name {blame}");
+                    }
+                    return Ok(());
                 }
-                return Ok(());
-            }
-            let (card, layers) = outcome.map_err(|e| TestCaseError::fail(format!("a valid card was refused: {e}")))?;
-            prop_assert!(layers == written.layers, "the layers read are not the ones written");
-            let plant = PlantSignals { plant: "fuzz".into(), states: names("x", case.nx), inputs: names("u", case.nu) };
-            prop_assert!(card.check_plant(&plant).is_ok());
-            let mut other = plant.clone();
-            other.inputs.push("extra".into());
-            prop_assert!(card.check_plant(&other).is_err());
-            // The crate's own writer round-trips the card and the layers.
-            let net = {
-                let (w, b) = card
-                    .sizes
-                    .windows(2)
-                    .zip(&layers)
-                    .map(|(io, (w, b))| {
-                        let (i, o) = (io[0] as i64, io[1] as i64);
-                        (tch::Tensor::from_slice(w).view([1, i, o]), tch::Tensor::from_slice(b).view([1, 1, o]))
-                    })
-                    .unzip();
-                Network::from_tensors(card.sizes.clone(), card.activation, card.dropout, w, b)
-            };
-            let path = dir.join(format!("{:?}.safetensors", std::thread::current().id()));
-            save_checkpoint(&path, &net, 0, &card).map_err(|e| TestCaseError::fail(e.to_string()))?;
-            let again = read_checkpoint(&path, &std::fs::read(&path).unwrap())
-                .map_err(|e| TestCaseError::fail(format!("a saved valid card was refused: {e}")))?;
-            prop_assert!(again.0 == card && again.1 == layers, "the card or layers changed through save and read");
-            if case.seed % 16 == 0 {
-                steps(card, &layers)?;
-            }
-            Ok(())
-        });
+                let (card, layers) =
+                    outcome.map_err(|e| TestCaseError::fail(format!("a valid card was refused: {e}")))?;
+                prop_assert!(layers == written.layers, "the layers read are not the ones written");
+                let plant =
+                    PlantSignals { plant: "fuzz".into(), states: names("x", case.nx), inputs: names("u", case.nu) };
+                prop_assert!(card.check_plant(&plant).is_ok());
+                let mut other = plant.clone();
+                other.inputs.push("extra".into());
+                prop_assert!(card.check_plant(&other).is_err());
+                // The crate's own writer round-trips the card and the layers.
+                let net = {
+                    let (w, b) = card
+                        .sizes
+                        .windows(2)
+                        .zip(&layers)
+                        .map(|(io, (w, b))| {
+                            let (i, o) = (io[0] as i64, io[1] as i64);
+                            (tch::Tensor::from_slice(w).view([1, i, o]), tch::Tensor::from_slice(b).view([1, 1, o]))
+                        })
+                        .unzip();
+                    Network::from_tensors(card.sizes.clone(), card.activation, card.dropout, w, b)
+                };
+                let path = dir.join(format!("{:?}.safetensors", std::thread::current().id()));
+                save_checkpoint(&path, &net, 0, &card).map_err(|e| TestCaseError::fail(e.to_string()))?;
+                let again = read_checkpoint(&path, &std::fs::read(&path).unwrap())
+                    .map_err(|e| TestCaseError::fail(format!("a saved valid card was refused: {e}")))?;
+                prop_assert!(again.0 == card && again.1 == layers, "the card or layers changed through save and read");
+                if case.seed % 16 == 0 {
+                    steps(card, &layers)?;
+                }
+                Ok(())
+            },
+        );
         let (valid, faulty) = (valid.into_inner(), faulty.into_inner());
         eprintln!("checkpoint_cards: {valid} valid, {faulty} faulty");
         assert!(valid * 10 > valid + faulty && faulty * 2 > valid + faulty, "{valid} valid, {faulty} faulty");
