@@ -113,9 +113,12 @@ pub fn fuzz<S>(
     let mut runner = TestRunner::new_with_rng(config, rng);
     let watchdog = Watchdog::start(name);
     let started = Instant::now();
+    // What ran, not what was asked: a failure ends the run early, and shrinking it runs more inputs.
+    let ran = std::cell::Cell::new(0u64);
     let slowest = std::cell::Cell::new(Duration::ZERO);
     let largest = std::cell::Cell::new(0usize);
     let result = runner.run(&strategy, |input| {
+        ran.set(ran.get() + 1);
         let limit = max_bytes(&input);
         watchdog.case_starts();
         let t0 = Instant::now();
@@ -131,8 +134,10 @@ pub fn fuzz<S>(
         Ok(())
     });
     let elapsed = started.elapsed();
+    let verdict = if result.is_ok() { "passed" } else { "FAILED" };
     eprintln!(
-        "fuzz {name}: {cases} cases in {:.1} s, slowest {:.1} ms, most memory held {} KiB",
+        "fuzz {name}: {verdict}: {} inputs ({cases} asked) in {:.1} s, slowest {:.1} ms, held at most {} KiB",
+        ran.get(),
         elapsed.as_secs_f64(),
         slowest.get().as_secs_f64() * 1e3,
         largest.get() / 1024
