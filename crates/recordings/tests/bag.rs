@@ -441,6 +441,14 @@ fn corrupt_records_are_refused_at_their_byte() {
     let bytes = std::fs::read(corrupt_fixture("huge-chunk.bag")).unwrap();
     let op = bytes.windows(4).position(|w| w == b"op=\x05").unwrap() as u64;
     expect("huge-chunk.bag", &[req("/arm", "gain")], op - 8, &["at most 268435456 bytes uncompressed", "4294967295"]);
+    // Found by the fuzz test: a file that ends where the last record's data length should be is refused at the
+    // record's first byte (the last record of the index, 34225, as make-corrupt.py prints), not at the file's end.
+    expect(
+        "header-at-end.bag",
+        &[req("/arm", "gain")],
+        34225,
+        &["the 4-byte length of a record's data, but 0 bytes are left"],
+    );
 }
 
 #[test]

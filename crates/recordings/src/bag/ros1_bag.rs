@@ -91,6 +91,8 @@ struct Records<R> {
     pos: u64,
     end: u64,
     place: Place,
+    /// Where the record being read starts.
+    record_at: u64,
 }
 
 impl<R: Read + Seek> Records<R> {
@@ -98,14 +100,15 @@ impl<R: Read + Seek> Records<R> {
         self.place.corrupt(file, at, expected)
     }
 
-    /// A `u32` length at the position, checked to fit in what is left after it.
+    /// A `u32` length at the position, checked to fit in what is left after it. Its errors name the byte where
+    /// the record starts (a data length missing at the very end of the file has no byte of its own).
     fn length(&mut self, file: &Path, what: &str) -> Result<usize, BagError> {
-        let at = self.pos;
-        if self.end - at < 4 {
+        let at = self.record_at;
+        if self.end - self.pos < 4 {
             return Err(self.corrupt(
                 file,
                 at,
-                format!("the 4-byte length of {what}, but {} bytes are left", self.end - at),
+                format!("the 4-byte length of {what}, but {} bytes are left", self.end - self.pos),
             ));
         }
         let mut b = [0u8; 4];
@@ -130,6 +133,7 @@ impl<R: Read + Seek> Records<R> {
             return Ok(None);
         }
         let at = self.pos;
+        self.record_at = at;
         let n = self.length(file, "a record header")?;
         let bytes = bounded::read_n(&mut self.r, n).map_err(io(file))?;
         self.pos += n as u64;
@@ -187,7 +191,7 @@ fn open(file: &Path) -> Result<(Records<BufReader<File>>, u64), BagError> {
         }
         return Err(format(file, "is not a ROS 1 bag (it does not start with `#ROSBAG V2.0`)"));
     }
-    let mut records = Records { r, pos: MAGIC.len() as u64, end: len, place: Place::File };
+    let mut records = Records { r, pos: MAGIC.len() as u64, end: len, place: Place::File, record_at: 0 };
     let truncated = || format(file, format!("is truncated: its {len} bytes end inside the bag header"));
     let header = match records.header(file) {
         Ok(Some(h)) => h,
@@ -246,7 +250,7 @@ fn index(file: &Path) -> Result<Index, BagError> {
     let len = records.r.get_ref().metadata().map_err(io(file))?.len();
     let mut r = records.r;
     r.seek(SeekFrom::Start(index_pos)).map_err(io(file))?;
-    let mut records = Records { r, pos: index_pos, end: len, place: Place::File };
+    let mut records = Records { r, pos: index_pos, end: len, place: Place::File, record_at: index_pos };
     let mut index = Index { conns: Vec::new(), counts: HashMap::new() };
     while let Some(h) = records.header(file)? {
         match h.op {
@@ -349,7 +353,7 @@ pub(super) fn read_fields(file: &Path, requests: &[FieldRequest]) -> Result<Vec<
             OP_CHUNK => {
                 let (data, place) = chunk(file, &mut records, &h)?;
                 let end = data.len() as u64;
-                let mut inner = Records { r: Cursor::new(&data[..]), pos: 0, end, place };
+                let mut inner = Records { r: Cursor::new(&data[..]), pos: 0, end, place, record_at: 0 };
                 while let Some(m) = inner.header(file)? {
                     match m.op {
                         OP_MESSAGE => {

@@ -40,3 +40,18 @@ k = bag.index(field, k - 64)
 bag[k + len(field):k + len(field) + 4] = b'\xff\xff\xff\xff'
 Path('huge-chunk.bag').write_bytes(bag)
 print('huge-chunk.bag: the size field at byte', k + len(field))
+
+# header-at-end.bag: ros1.bag cut right after the header of its last record (in the index), so the file ends where
+# that record's data length should be; found by the fuzz test, which saw the error placed at the file's length.
+bag = (READERS / 'ros1.bag').read_bytes()
+at = bag.index(b'index_pos=') + len(b'index_pos=')
+pos = struct.unpack('<Q', bag[at:at + 8])[0]
+last = pos
+while pos < len(bag):
+    last = pos
+    header_len = struct.unpack('<I', bag[pos:pos + 4])[0]
+    data_len = struct.unpack('<I', bag[pos + 4 + header_len:pos + 8 + header_len])[0]
+    pos += 8 + header_len + data_len
+header_len = struct.unpack('<I', bag[last:last + 4])[0]
+Path('header-at-end.bag').write_bytes(bag[:last + 4 + header_len])
+print('header-at-end.bag: the last record starts at byte', last, 'and the file ends after its header')
