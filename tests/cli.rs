@@ -5,6 +5,7 @@ use common::*;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[test]
 fn shipped_experiments_validate() {

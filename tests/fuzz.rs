@@ -539,11 +539,10 @@ mod checkpoint {
                 Overflow => blame.push("model card key `sizes`".into()),
                 NoStates => blame.push("model card key `state_names`".into()),
                 NormLength(w, long) => {
-                    if *long {
-                        norm[*w].push("1.0".into());
-                    } else {
-                        norm[*w].pop();
-                    }
+                    // A length one off the right one, whatever earlier faults did: two faults never cancel.
+                    let right = [nx + nu, nx + nu, nx, nx][*w];
+                    let wrong = if *long || right == 0 { right + 1 } else { right - 1 };
+                    norm[*w].resize(wrong, "1.0".into());
                     blame.push(format!("model card key `{}`", norm_keys[*w]));
                 }
                 NormValue(w, i, token) => {
@@ -556,19 +555,20 @@ mod checkpoint {
                     blame.push(format!("model card key `{}", norm_keys[*w]));
                 }
                 BoundsLength(w, long) => {
-                    if *long || bounds[*w].is_empty() {
-                        bounds[*w].push("1.0".into());
-                    } else {
-                        bounds[*w].pop();
-                    }
+                    let right = [nx, nx, nu, nu][*w];
+                    let wrong = if *long || right == 0 { right + 1 } else { right - 1 };
+                    bounds[*w].resize(wrong, "1.0".into());
                     blame.push(format!("model card key `{}", &bound_keys[*w][..2]));
                 }
                 BoundsOrder(x, i, equal) => {
                     let w = if *x || nu == 0 { 0 } else { 2 };
-                    let i = i.index(bounds[w].len());
-                    let (lo, hi) = (bounds[w][i].clone(), bounds[w + 1][i].clone());
-                    bounds[w][i] = hi.clone();
-                    bounds[w + 1][i] = if *equal { hi } else { lo };
+                    // Fixed values rather than a swap, which a second swap would undo.
+                    let n = bounds[w].len().min(bounds[w + 1].len());
+                    if n > 0 {
+                        let i = i.index(n);
+                        bounds[w][i] = "2.0".into();
+                        bounds[w + 1][i] = if *equal { "2.0" } else { "1.0" }.into();
+                    }
                     blame.push(format!("model card key `{}", &bound_keys[w][..2]));
                 }
                 BoundsValue(w, i, token) => {

@@ -158,7 +158,7 @@ impl Cdr {
     }
 
     fn pad(&mut self, n: usize) {
-        while (self.buf.len() - 4) % n != 0 {
+        while !(self.buf.len() - 4).is_multiple_of(n) {
             self.buf.push(0);
         }
     }
