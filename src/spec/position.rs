@@ -68,7 +68,7 @@ pub(crate) struct Duplicate {
 
 /// Why indexing stopped before the end of the document.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub(crate) enum Stop {
+pub(crate) enum IndexStop {
     /// A collection starts `MAX_DEPTH + 1` levels deep here.
     TooDeep(Location),
     /// The parser found a syntax error (serde_yaml reports it in its own words).
@@ -98,7 +98,7 @@ pub(crate) struct PositionIndex {
     nodes: Vec<Marks>,
     children: HashMap<(u32, Segment), u32>,
     duplicates: Vec<Duplicate>,
-    stop: Option<Stop>,
+    stop: Option<IndexStop>,
     /// Where the text ends: the parser marks an empty value at the very end of a text on the line after the last.
     end: Location,
 }
@@ -136,11 +136,11 @@ impl PositionIndex {
                 Ok(e) => e,
                 // The scanner reads ahead through flow collections and has a depth limit of its own (255).
                 Err(e) if e.info() == "recursion limit exceeded" => {
-                    index.stop = Some(Stop::TooDeep(at(*e.marker())));
+                    index.stop = Some(IndexStop::TooDeep(at(*e.marker())));
                     break;
                 }
                 Err(_) => {
-                    index.stop = Some(Stop::Syntax);
+                    index.stop = Some(IndexStop::Syntax);
                     break;
                 }
             };
@@ -161,7 +161,7 @@ impl PositionIndex {
                 }
                 Event::MappingStart(..) | Event::SequenceStart(..) => {
                     if stack.len() >= MAX_DEPTH {
-                        index.stop = Some(Stop::TooDeep(at(mark)));
+                        index.stop = Some(IndexStop::TooDeep(at(mark)));
                         break;
                     }
                     let node = index.node(&mut stack, None, mark).unwrap_or_else(|| index.detached());
@@ -300,7 +300,7 @@ impl PositionIndex {
     }
 
     /// Why indexing stopped early, if it did.
-    pub(crate) fn stop(&self) -> Option<&Stop> {
+    pub(crate) fn stop(&self) -> Option<&IndexStop> {
         self.stop.as_ref()
     }
 }
@@ -352,19 +352,19 @@ mod tests {
     fn nesting_past_the_limit_stops_the_pass_without_recursion() {
         let deep = "- ".repeat(30_000);
         let ix = PositionIndex::build(&deep);
-        assert_eq!(ix.stop(), Some(&Stop::TooDeep(Location { line: 1, column: 2 * MAX_DEPTH + 1 })));
+        assert_eq!(ix.stop(), Some(&IndexStop::TooDeep(Location { line: 1, column: 2 * MAX_DEPTH + 1 })));
         let mut block = String::new();
         for i in 0..30_000 {
             block.push_str(&" ".repeat(i));
             block.push_str("-\n");
         }
-        assert_eq!(PositionIndex::build(&block).stop(), Some(&Stop::TooDeep(Location { line: 65, column: 65 })));
+        assert_eq!(PositionIndex::build(&block).stop(), Some(&IndexStop::TooDeep(Location { line: 65, column: 65 })));
         // The scanner's own limit (255 flow levels) comes first here, as the scanner reads ahead.
         let flow = "a: ".to_string() + &"[".repeat(100_000);
-        assert_eq!(PositionIndex::build(&flow).stop(), Some(&Stop::TooDeep(Location { line: 1, column: 259 })));
+        assert_eq!(PositionIndex::build(&flow).stop(), Some(&IndexStop::TooDeep(Location { line: 1, column: 259 })));
         let ok = "a: ".to_string() + &"[".repeat(MAX_DEPTH - 1) + &"]".repeat(MAX_DEPTH - 1);
         assert_eq!(PositionIndex::build(&ok).stop(), None);
-        assert_eq!(PositionIndex::build("a: [1, 2").stop(), Some(&Stop::Syntax));
+        assert_eq!(PositionIndex::build("a: [1, 2").stop(), Some(&IndexStop::Syntax));
     }
 
     #[test]

@@ -8,7 +8,7 @@ use serde_yaml::{Mapping, Value};
 use super::check::check;
 use super::error::{Origin, SpecError, SpecErrors};
 use super::experiment::ExperimentSpec;
-use super::position::{Location, PositionIndex, Stop, MAX_DEPTH};
+use super::position::{IndexStop, Location, PositionIndex, MAX_DEPTH};
 use super::tagged::{decode, dotted, join_path};
 
 /// At most this many problems are reported from one spec.
@@ -288,7 +288,7 @@ impl SpecSource {
     fn document(&self) -> Result<Value, SpecErrors> {
         // The index has read the text with bounded depth; serde_yaml reads it only if it is shallow enough.
         let at = |location: Location| Origin::File { file: self.file.clone(), location };
-        if let Some(Stop::TooDeep(location)) = self.index.stop() {
+        if let Some(IndexStop::TooDeep(location)) = self.index.stop() {
             return Err(SpecError::Invalid {
                 origin: at(*location),
                 field: String::new(),
