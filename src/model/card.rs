@@ -1,8 +1,49 @@
-//! The model card's checks. A checkpoint's card is checked against itself (lengths, bounds, probabilities),
+//! The model card (what a checkpoint says about its model) and its checks. A checkpoint's card is checked against itself (lengths, bounds, probabilities),
 //! against the tensors its file holds (`checkpoint::read`) and against the plant it is used with, before any of it
 //! reaches a network, a kernel or a rollout: those index by the card's lengths and trust them.
 
-use super::checkpoint::ModelCard;
+use serde::{Deserialize, Serialize};
+
+use crate::data::Normalizers;
+use crate::spec::{Activation, Target};
+
+/// What a checkpoint says about its model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelCard {
+    pub format: String,
+    /// Layer widths `[inputs, hidden…, outputs]`.
+    pub sizes: Vec<usize>,
+    pub activation: Activation,
+    pub dropout: f64,
+    pub target: Target,
+    /// The model's step, s.
+    pub dt: f64,
+    pub plant: String,
+    pub state_names: Vec<String>,
+    pub input_names: Vec<String>,
+    pub normalizers: Normalizers,
+    /// The plant's state bounds; open-loop rollouts stop at them as the plant does at its joint limits.
+    pub x_min: Vec<f64>,
+    pub x_max: Vec<f64>,
+    /// Inputs are clamped to these bounds before the network sees them.
+    pub u_min: Vec<f64>,
+    pub u_max: Vec<f64>,
+    pub seed: u64,
+    pub best_epoch: Option<usize>,
+    pub best_val_loss: f64,
+    pub dataset_key: String,
+    /// Hash of the experiment spec that produced the model.
+    pub spec_hash: String,
+    pub moldy_version: String,
+    /// Units of the states and inputs, in their order (empty in checkpoints of moldy before robots were declared).
+    #[serde(default)]
+    pub state_units: Vec<String>,
+    #[serde(default)]
+    pub input_units: Vec<String>,
+    /// Per state: an angle that wraps at ±π (errors are taken on the circle); empty means none does.
+    #[serde(default)]
+    pub wraps: Vec<bool>,
+}
 
 /// What is wrong with a checkpoint's model card: the key or tensor, what it is, and what was expected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -8,52 +8,12 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
-use super::card::{key_at, CardError, PlantSignals};
+use super::card::{key_at, CardError, ModelCard, PlantSignals};
 use super::error::ModelError;
 use super::network::Network;
-use crate::data::Normalizers;
-use crate::spec::{Activation, Target};
 
 /// Identifies our layout in the metadata; bumped when it changes.
 pub const CHECKPOINT_FORMAT: &str = "moldy-fnn/1";
-
-/// What a checkpoint says about its model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ModelCard {
-    pub format: String,
-    /// Layer widths `[inputs, hidden…, outputs]`.
-    pub sizes: Vec<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub target: Target,
-    /// The model's step, s.
-    pub dt: f64,
-    pub plant: String,
-    pub state_names: Vec<String>,
-    pub input_names: Vec<String>,
-    pub normalizers: Normalizers,
-    /// The plant's state bounds; open-loop rollouts stop at them as the plant does at its joint limits.
-    pub x_min: Vec<f64>,
-    pub x_max: Vec<f64>,
-    /// Inputs are clamped to these bounds before the network sees them.
-    pub u_min: Vec<f64>,
-    pub u_max: Vec<f64>,
-    pub seed: u64,
-    pub best_epoch: Option<usize>,
-    pub best_val_loss: f64,
-    pub dataset_key: String,
-    /// Hash of the experiment spec that produced the model.
-    pub spec_hash: String,
-    pub moldy_version: String,
-    /// Units of the states and inputs, in their order (empty in checkpoints of moldy before robots were declared).
-    #[serde(default)]
-    pub state_units: Vec<String>,
-    #[serde(default)]
-    pub input_units: Vec<String>,
-    /// Per state: an angle that wraps at ±π (errors are taken on the circle); empty means none does.
-    #[serde(default)]
-    pub wraps: Vec<bool>,
-}
 
 impl ModelCard {
     /// Index of each Linear layer inside the equivalent `torch.nn.Sequential` (Linear, activation[, Dropout]…).
@@ -312,6 +272,8 @@ impl ModelCard {
     /// A card for tests: layer widths `sizes`, states `x0…` and inputs `u0…`, no normalization, ReLU, bounds ±10 on
     /// the states and ±1 on the inputs; tests override what they need with struct update syntax.
     pub(crate) fn for_test(sizes: &[usize]) -> Self {
+        use crate::data::Normalizers;
+        use crate::spec::{Activation, Target};
         let (n_in, n_out) = (sizes[0], *sizes.last().expect("at least one layer"));
         let unit = |n: usize| crate::data::Normalizer {
             method: crate::spec::Normalization::None,
@@ -349,9 +311,9 @@ impl ModelCard {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::Normalizer;
+    use crate::data::{Normalizer, Normalizers};
     use crate::model::LearnedModel;
-    use crate::spec::{Init, Normalization};
+    use crate::spec::{Activation, Init, Normalization};
     use crate::test_dir::TempDir;
     use std::path::PathBuf;
 

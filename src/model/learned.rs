@@ -6,8 +6,9 @@ use std::path::PathBuf;
 
 use tch::{Device, Kind, Tensor};
 
+use super::card::ModelCard;
 use super::card::PlantSignals;
-use super::checkpoint::{self, ModelCard};
+use super::checkpoint;
 use super::error::ModelError;
 use super::network::Network;
 use crate::spec::Target;

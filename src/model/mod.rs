@@ -14,9 +14,9 @@ mod schedule;
 mod shallow_kernel;
 mod trainer;
 
-pub use card::{CardError, PlantSignals};
+pub use card::{CardError, ModelCard, PlantSignals};
 pub use checkpoint::{
-    open as open_checkpoint, read as read_checkpoint, save as save_checkpoint, HostLayer, ModelCard, CHECKPOINT_FORMAT,
+    open as open_checkpoint, read as read_checkpoint, save as save_checkpoint, HostLayer, CHECKPOINT_FORMAT,
 };
 pub use error::ModelError;
 pub use learned::LearnedModel;
