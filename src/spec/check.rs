@@ -6,12 +6,7 @@ use super::plant::PlantSpec;
 use super::problems::Problems;
 use super::train::{LrSchedule, TrainSpec};
 
-/// One rule a spec breaks.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Problem {
-    pub field: String,
-    pub message: String,
-}
+pub use super::problems::Problem;
 
 /// Every problem of `spec`, in document order; empty when the spec can run.
 pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {

@@ -5,11 +5,10 @@
 
 use std::path::Path;
 
-use super::check::Problem;
 use super::control::ReferenceSpec;
 use super::data::DataSpec;
 use super::experiment::ExperimentSpec;
-use super::problems::Problems;
+use super::problems::{Problem, Problems};
 
 /// The longest file name (one path component) Linux filesystems take, in bytes (`NAME_MAX`).
 pub const NAME_MAX: usize = 255;

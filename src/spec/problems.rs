@@ -1,6 +1,13 @@
 //! `Problems`: what a spec check fills, one (field path, message) per broken rule, with the range rules that every
 //! section's checks share.
 
+/// One rule a spec breaks.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    pub field: String,
+    pub message: String,
+}
+
 #[derive(Debug, Default)]
 pub(super) struct Problems(pub(super) Vec<(String, String)>);
 
