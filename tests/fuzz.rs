@@ -487,8 +487,9 @@ mod checkpoint {
                     let i = i.index(sizes.len());
                     sizes[i] = 0;
                 }
-                FirstWider if !sizes.is_empty() => sizes[0] += 1,
-                LastWider if !sizes.is_empty() => *sizes.last_mut().unwrap() += 1,
+                // Set, not incremented: after a zeroed width an increment could restore the right one.
+                FirstWider if !sizes.is_empty() => sizes[0] = nx + nu + 1,
+                LastWider if !sizes.is_empty() => *sizes.last_mut().unwrap() = nx + 1,
                 _ => {}
             }
         }
