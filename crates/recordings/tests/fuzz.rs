@@ -161,6 +161,19 @@ fn ros1_bag_reader_on_mutated_bags() {
     tally.print("ros1_bag_reader");
 }
 
+/// The fuzzer's find: a synthetic bag whose edited stamps are distinct nanoseconds that round to one f64 second
+/// (`tests/data/corrupt/stamps-one-rounding-apart.bag`, its shrunk input); the series read must still increase.
+#[test]
+fn stamps_that_round_to_one_second_are_read_as_repeated() {
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/corrupt/stamps-one-rounding-apart.bag"))
+        .unwrap();
+    let scratch = Scratch::new("ros1-rounding", "bag");
+    let requests = &ros1_requests()[2];
+    check_read(&scratch, &Tally::default(), &bytes, requests).unwrap();
+    let series = read_fields(&scratch.0, requests).expect("the bag reads");
+    assert!(series.iter().any(|s| s.repeated > 0), "the stamps one rounding apart are counted as repeated");
+}
+
 // ---- MCAP -------------------------------------------------------------------------------------------------------
 
 /// ros2.mcap rewritten with uncompressed chunks of about 2 KiB (and its summary), so that edits land in records.

@@ -200,6 +200,14 @@ impl<'a> Collector<'a> {
                     continue;
                 }
             }
+            let seconds = plan::seconds(t);
+            if series.t.last().is_some_and(|&last| seconds <= last) {
+                // Distinct nanoseconds that one f64 second cannot tell apart (about 0.2 µs at today's epoch):
+                // the series' times must increase strictly, or resampling would divide by a zero step.
+                out.previous = Some(t);
+                series.repeated += 1;
+                continue;
+            }
             let v = group.sink.values[out.value];
             if !v.is_finite() {
                 return Err(BagError::NotFinite {
@@ -211,7 +219,7 @@ impl<'a> Collector<'a> {
                 });
             }
             out.previous = Some(t);
-            series.t.push(plan::seconds(t));
+            series.t.push(seconds);
             series.v.push(v);
         }
         Ok(())

@@ -8,6 +8,10 @@ reader fixtures in tests/data/readers by the edits below. Run from this director
                      report: "memory allocation of 5825660477813329212 bytes failed", from another overwrite).
   huge-chunk.bag     ros1.bag with its first chunk's `size` (the uncompressed size) set to 0xFFFFFFFF, which the
                      `rosbag` crate reserved before decompressing (4 GiB for a 16 KiB chunk).
+
+Not made here: stamps-one-rounding-apart.bag is the ROS 1 fuzz test's shrunk input (tests/fuzz.rs,
+`ros1_bag_reader`, a mutation of the synthetic uncompressed bag), kept as the fuzzer printed it: two of its stamps
+are distinct nanoseconds that round to one f64 second.
 """
 import struct
 from pathlib import Path
