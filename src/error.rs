@@ -93,7 +93,7 @@ impl Error {
     /// The error of `action` on the user's `path`: [`Error::BadPath`] when the path is at fault, else [`Error::Io`].
     pub fn on_path(action: &'static str, path: &std::path::Path, source: std::io::Error) -> Error {
         let path = path.to_path_buf();
-        if crate::hash::path_at_fault(&source) {
+        if crate::util::hash::path_at_fault(&source) {
             Error::BadPath { action, path, source }
         } else {
             Error::Io { action, path, source }

@@ -5,12 +5,12 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Parser;
 
+use moldy::cli::doctor::DoctorReport;
 use moldy::cli::{load_spec, report_error, Cli, Command, StudyArgs};
-use moldy::doctor::DoctorReport;
 use moldy::pipeline::{self, Plan};
 
 fn main() -> ExitCode {
-    moldy::allocator::keep_freed_memory();
+    moldy::util::allocator::keep_freed_memory();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => ExitCode::from(code),

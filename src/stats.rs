@@ -3,7 +3,7 @@
 //! apart. Definitions follow scipy's (`mannwhitneyu`, `wilcoxon`, `bootstrap` with `method="percentile"`), and the
 //! tests check them against values scipy computed.
 
-use crate::rng::Rng;
+use crate::util::rng::Rng;
 
 /// Why a statistic has no value: said instead of a NaN.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -145,7 +145,7 @@ pub fn mann_whitney(a: &[f64], b: &[f64]) -> Result<Test, StatsError> {
     }
     let all: Vec<f64> = a.iter().chain(b).copied().collect();
     if all.iter().all(|&v| v == all[0]) {
-        return Err(StatsError::AllEqual { value: crate::numbers::shortest(all[0]) });
+        return Err(StatsError::AllEqual { value: crate::util::numbers::shortest(all[0]) });
     }
     let (r, ties) = ranks(&all);
     let r1: f64 = r[..n1].iter().sum();
@@ -342,7 +342,7 @@ pub const RESAMPLES: usize = 10_000;
 
 /// The generator of the reported intervals: a fixed named stream, so one database always gives the same numbers.
 pub fn bootstrap_rng() -> Rng {
-    Rng::new(0).fork(crate::rng::streams::BOOTSTRAP)
+    Rng::new(0).fork(crate::util::rng::streams::BOOTSTRAP)
 }
 
 /// One model of a configuration: its seed index (for pairing) and the values of its trials.

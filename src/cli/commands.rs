@@ -11,7 +11,8 @@ pub fn load_spec(args: &SpecArgs) -> Result<(SpecSource, ExperimentSpec), crate:
 
 /// Writes a command's output file atomically; a failure names the file.
 pub(super) fn write_output(path: &std::path::Path, text: &str) -> Result<(), crate::Error> {
-    crate::hash::write_atomic(path, text.as_bytes()).map_err(|source| crate::Error::on_path("write", path, source))
+    crate::util::hash::write_atomic(path, text.as_bytes())
+        .map_err(|source| crate::Error::on_path("write", path, source))
 }
 
 /// `err` and its causes joined by ": ", each text once: many errors also print their source, and a chain that

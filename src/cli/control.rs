@@ -12,7 +12,7 @@ use crate::pipeline::{nempc_seeds, nempc_trials, ControlTask};
 /// Runs one trial per model (all in lock-step) and renders the results.
 pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
     let (source, spec) = load_spec(&args.spec)?;
-    let device = crate::device::resolve(args.device.unwrap_or(spec.resources.device))?;
+    let device = crate::pipeline::device::resolve(args.device.unwrap_or(spec.resources.device))?;
     let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
     let task = ControlTask::new(&spec, spec_dir)?;
     // Every checkpoint is checked against the plant's signals before any is used.

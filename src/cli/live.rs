@@ -21,7 +21,7 @@ pub fn live(args: &LiveArgs) -> Result<(String, bool), crate::Error> {
                 Drive::Nempc { configuration: configuration.clone(), checkpoint: model.clone() }
             }
         };
-    let device = crate::device::resolve(args.device.unwrap_or(spec.resources.device))?;
+    let device = crate::pipeline::device::resolve(args.device.unwrap_or(spec.resources.device))?;
     let report = crate::live::live(&LiveRequest {
         spec: &spec,
         spec_dir,

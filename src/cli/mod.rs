@@ -3,6 +3,7 @@
 mod args;
 mod commands;
 mod control;
+pub mod doctor;
 mod flags;
 mod init;
 mod live;

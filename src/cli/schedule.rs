@@ -18,7 +18,7 @@ pub fn schedule(args: &ScheduleArgs) -> Result<String, crate::Error> {
             DataSpec::Recordings(r) => r.period,
         }
     };
-    let mut rng = crate::rng::Rng::new(spec.seed).fork(crate::rng::streams::SCHEDULE);
+    let mut rng = crate::util::rng::Rng::new(spec.seed).fork(crate::util::rng::streams::SCHEDULE);
     let commands = crate::data::schedule(s, &robot, period, &mut rng)
         .map_err(|e| crate::Error::BadInput(format!("{}: schedule: {e}", args.spec.spec.display())))?;
     let csv = crate::data::schedule_csv(&commands, &robot, period);

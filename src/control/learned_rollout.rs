@@ -380,7 +380,8 @@ pub(crate) mod tests {
         let net = Network::new(&sizes, activation, 0.0, Init::XavierUniform, seeds, Device::Cpu);
         // Non-zero biases, so that a kernel dropping them would show; seeded per member, so that member k equals
         // a lone model of seed k.
-        let mut rngs: Vec<crate::rng::Rng> = seeds.iter().map(|&s| crate::rng::Rng::new(s).fork(77)).collect();
+        let mut rngs: Vec<crate::util::rng::Rng> =
+            seeds.iter().map(|&s| crate::util::rng::Rng::new(s).fork(77)).collect();
         for b in &net.biases {
             let width = b.size()[2] as usize;
             let v: Vec<f32> = rngs

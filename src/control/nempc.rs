@@ -17,8 +17,8 @@ use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::control::trial::Controller;
 use crate::plant::Bounds;
-use crate::rng::Rng;
 use crate::spec::{ControlSpec, NempcSpec, Selection};
+use crate::util::rng::Rng;
 
 /// What the last control step found, per trial.
 #[derive(Debug, Clone, PartialEq, Default)]

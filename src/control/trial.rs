@@ -10,8 +10,8 @@ use crate::control::error::ControlError;
 use crate::control::metrics::{iae, solve_stats, Iae, SolveStats};
 use crate::control::reference::Reference;
 use crate::plant::{Plant, Rk4, Robot};
-use crate::rng::Rng;
 use crate::spec::ControlSpec;
+use crate::util::rng::Rng;
 
 /// A trial fails once a state leaves its bounds by more than this many times the bounds' range.
 const FAIL_MARGIN: f64 = 10.0;

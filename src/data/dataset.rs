@@ -8,8 +8,8 @@ use serde::{Deserialize, Serialize};
 use super::error::DataError;
 use super::normalizer::Normalizer;
 use super::npy;
-use crate::hash::{sha256_hex, write_atomic};
 use crate::spec::{Normalization, Target};
+use crate::util::hash::{sha256_hex, write_atomic};
 
 /// Bumped when the on-disk layout or the meaning of a dataset changes; part of every dataset key.
 pub const DATASET_FORMAT: u32 = 1;

@@ -2,8 +2,8 @@
 
 use super::transitions::Transitions;
 use crate::plant::{Plant, Rk4};
-use crate::rng::Rng;
 use crate::spec::{GeneratorSpec, SimulateSpec};
+use crate::util::rng::Rng;
 
 /// Generates `spec.samples` transitions from `plant`, every draw from `rng`.
 pub fn simulate(plant: &dyn Plant, spec: &SimulateSpec, rng: &mut Rng) -> Transitions {

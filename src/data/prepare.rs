@@ -8,10 +8,10 @@ use super::dataset::{dataset_dir, Dataset, DatasetMeta, DATASET_FORMAT};
 use super::error::DataError;
 use super::generator::simulate;
 use super::import::{transitions, Recording};
-use crate::hash::{content_key, sha256_file};
 use crate::plant::Robot;
-use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, GeneratorSpec, PlantSpec};
+use crate::util::hash::{content_key, sha256_file};
+use crate::util::rng::Rng;
 
 /// What the dataset stage produced.
 #[derive(Debug)]
@@ -218,7 +218,7 @@ fn build(
     recording: Option<&Recording>,
     key: &str,
 ) -> Result<Dataset, DataError> {
-    let mut rng = Rng::new(spec.seed).fork(crate::rng::streams::DATASET);
+    let mut rng = Rng::new(spec.seed).fork(crate::util::rng::streams::DATASET);
     let meta = |source: String, dt: f64, target, normalization| DatasetMeta {
         format: DATASET_FORMAT,
         key: key.to_string(),

@@ -3,8 +3,8 @@
 //! pairs of inputs may be kept within a maximum difference of each other.
 
 use crate::plant::Robot;
-use crate::rng::Rng;
 use crate::spec::ScheduleSpec;
+use crate::util::rng::Rng;
 
 /// The schedule's commands, rows × inputs row-major, one row per `period` seconds, every draw from `rng`; `Err`
 /// when the steady command breaks a pair limit.
@@ -79,9 +79,9 @@ pub fn schedule_csv(commands: &[f64], robot: &Robot, period: f64) -> String {
     }
     csv.push('\n');
     for (r, row) in commands.chunks(nu).enumerate() {
-        let _ = write!(csv, "{}", crate::numbers::shortest(r as f64 * period));
+        let _ = write!(csv, "{}", crate::util::numbers::shortest(r as f64 * period));
         for v in row {
-            let _ = write!(csv, ",{}", crate::numbers::shortest(*v));
+            let _ = write!(csv, ",{}", crate::util::numbers::shortest(*v));
         }
         csv.push('\n');
     }

@@ -234,7 +234,7 @@ pub fn read_session(spec: &RecordingsSpec, robot: &Robot, file: &Path) -> Result
                 lo[i],
                 hi[i],
                 100.0 * share,
-                crate::numbers::significant(r.v[k], 6),
+                crate::util::numbers::significant(r.v[k], 6),
                 r.t[k]
             )));
         }
@@ -354,7 +354,7 @@ pub fn split_sessions(
     sessions: &[Session],
     spec: &RecordingsSpec,
     robot: &Robot,
-    rng: &mut crate::rng::Rng,
+    rng: &mut crate::util::rng::Rng,
 ) -> Result<SessionSplit, DataError> {
     let (nx, nu) = (robot.state_dim(), robot.input_dim());
     let stride = spec.stride;
@@ -531,7 +531,7 @@ mod tests {
                 }
             }
         }
-        let split = split_sessions(&sessions, &r, &layout, &mut crate::rng::Rng::new(1)).unwrap();
+        let split = split_sessions(&sessions, &r, &layout, &mut crate::util::rng::Rng::new(1)).unwrap();
         let t = &split.transitions;
         for row in 0..t.rows() {
             let (x, xn) = (&t.x[row * 3..row * 3 + 3], &t.x_next[row * 3..row * 3 + 3]);
@@ -574,7 +574,7 @@ mod tests {
             assert!((-PI..PI).contains(&q), "{q} left the circle");
             assert!(wrap_angle(q - t).abs() < 1e-6, "q({t}) = {q}: interpolated across the wrap");
         }
-        let split = split_sessions(&[session], &r, &robot, &mut crate::rng::Rng::new(3)).unwrap();
+        let split = split_sessions(&[session], &r, &robot, &mut crate::util::rng::Rng::new(3)).unwrap();
         let t = &split.transitions;
         for (x, xn) in t.x.iter().zip(&t.x_next) {
             assert!((xn - x - 0.02).abs() < 1e-6, "a change of {} where the joint turned 0.02 rad", xn - x);
@@ -610,7 +610,7 @@ mod tests {
             let t = g.start + k as f64 * 0.02;
             assert!((g.x[k * 4 + 3] - t.cos()).abs() < 1e-4, "d/dt sin at {t}: {}", g.x[k * 4 + 3]);
         }
-        let split = split_sessions(&sessions, &r, &derived, &mut crate::rng::Rng::new(2)).unwrap();
+        let split = split_sessions(&sessions, &r, &derived, &mut crate::util::rng::Rng::new(2)).unwrap();
         let share = split.validation.len() as f64 / split.transitions.rows() as f64;
         assert!((share - 0.2).abs() < 0.02, "{share}");
         assert!(!split.held_out.is_empty() && split.held_out.len() <= 2);

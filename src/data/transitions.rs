@@ -2,8 +2,8 @@
 //! split, normalized-ready `Dataset`.
 
 use super::dataset::{Dataset, DatasetMeta, Split, Table};
-use crate::rng::Rng;
 use crate::spec::Target;
+use crate::util::rng::Rng;
 
 /// Row-major samples: `x` and `x_next` are rows × nx, `u` rows × nu.
 #[derive(Debug, Clone, PartialEq)]

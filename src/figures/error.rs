@@ -40,7 +40,7 @@ impl FigureError {
             FigureError::UnknownFigure { .. } => true,
             // `--out` names a file, or a place where no directory can be made.
             FigureError::CreateDir { source, .. } | FigureError::Write { source, .. } => {
-                crate::hash::path_at_fault(source)
+                crate::util::hash::path_at_fault(source)
             }
             _ => false,
         }

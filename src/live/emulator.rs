@@ -10,8 +10,8 @@ use moldy_links::{unix_now, LinkError, RobotLink};
 
 use super::error::LiveError;
 use crate::plant::{Plant, Rk4};
-use crate::rng::Rng;
 use crate::spec::EmulatorSpec;
+use crate::util::rng::Rng;
 
 /// What an emulator run did.
 #[derive(Debug, Clone, PartialEq)]

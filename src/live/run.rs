@@ -14,9 +14,9 @@ use super::session::{run_session, ControllerFactory, LiveSession, LiveTask};
 use crate::control::{states_of_interest, Gains, Reference, TrialStatus};
 use crate::data::Recording;
 use crate::model::LearnedModel;
-use crate::rng::{streams, Rng};
 use crate::spec::ExperimentSpec;
 use crate::store::{ControllerKind, HparamSource, JobKind, RunState, Store};
+use crate::util::rng::{streams, Rng};
 
 /// What `moldy live` drives.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,7 +82,7 @@ fn nempc_model(
             // The user's file, read before anything else: a missing or unreadable one is bad input naming it.
             let sha = match std::fs::metadata(path) {
                 Ok(m) if !m.is_file() => Err(std::io::Error::other("it is not a regular file")),
-                _ => crate::hash::sha256_file(path),
+                _ => crate::util::hash::sha256_file(path),
             }
             .map_err(|e| bad(format!("--model {}: {e}", path.display())))?;
             let job = store()?.model_with_checkpoint(experiment, &sha)?.ok_or_else(|| {

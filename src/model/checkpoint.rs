@@ -79,7 +79,7 @@ pub fn save(path: &Path, network: &Network, member: usize, card: &ModelCard) -> 
     let mut file = (head.len() as u64).to_le_bytes().to_vec();
     file.extend_from_slice(&head);
     file.extend_from_slice(&body);
-    crate::hash::write_atomic(path, &file).map_err(|e| werr(e.to_string()))
+    crate::util::hash::write_atomic(path, &file).map_err(|e| werr(e.to_string()))
 }
 
 /// Opens the checkpoint at `path` for a model of `plant`: the one check every loader runs before anything uses a

@@ -3,8 +3,8 @@
 
 use tch::{Device, Kind, Tensor};
 
-use crate::rng::{streams, Rng};
 use crate::spec::{Activation, Init};
+use crate::util::rng::{streams, Rng};
 
 /// libtorch's random generator is one for the process: a mask's seeding and its draw must not be split by another
 /// thread's.

@@ -375,7 +375,7 @@ pub(super) fn host_mut(t: &mut Tensor) -> &mut [f32] {
 mod tests {
     use super::*;
     use crate::model::loss::member_loss;
-    use crate::rng::Rng;
+    use crate::util::rng::Rng;
 
     const ACTIVATIONS: [Activation; 4] =
         [Activation::Relu, Activation::Tanh, Activation::Sigmoid, Activation::LeakyRelu];
@@ -502,7 +502,7 @@ mod tests {
 #[cfg(test)]
 mod timing {
     use super::*;
-    use crate::rng::Rng;
+    use crate::util::rng::Rng;
 
     /// `cargo test --release timing -- --ignored --nocapture`: where an epoch's time goes (not a pass/fail test).
     #[test]

@@ -12,8 +12,8 @@ use super::optimizer::{zero_grads, Optimizer};
 use super::schedule::Schedule;
 use super::shallow_kernel::{self, HostSplit, Scratch, ShallowKernel};
 use crate::data::{Dataset, Normalizer, Split};
-use crate::rng::{streams, Rng};
 use crate::spec::TrainSpec;
+use crate::util::rng::{streams, Rng};
 use moldy_kernels::SimdPath;
 
 /// One epoch of one member.

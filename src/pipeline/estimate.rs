@@ -13,18 +13,18 @@ use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use super::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
-use super::jobs::{configurations, level_train, source_name, Params};
-use super::plan::{Plan, StageKind};
-use super::stages;
 use crate::data::{Dataset, Pending, Prepared, Split};
 use crate::model::{EpochReport, LearnedModel, MemberResult, Network};
-use crate::numbers::significant;
+use crate::pipeline::jobs::{configurations, level_train, source_name, Params};
+use crate::pipeline::plan::{Plan, StageKind};
+use crate::pipeline::stages;
+use crate::pipeline::work::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
 use crate::spec::{
     ExecutorSpec, ExperimentSpec, ModelSelection, Objective, ParamSpec, SchedulerSpec, Source, TrainSpec, TuneSpec,
 };
 use crate::store::{JobState, Store, StoreError};
 use crate::tune::{Asha, Decision, ParamValue, Scheduler};
+use crate::util::numbers::significant;
 
 /// Lines of the report are wrapped to this width.
 const WIDTH: usize = 80;
@@ -51,7 +51,7 @@ const ASHA_REPEATS: u64 = 16;
 /// The dry run's report.
 pub fn dry_run(plan: &Plan) -> Result<String, crate::Error> {
     // The same refusals as a run, before anything is read or measured.
-    super::plan::check_results_dir(&plan.results_dir)?;
+    crate::pipeline::plan::check_results_dir(&plan.results_dir)?;
     Store::check_existing(&plan.database)?;
     let spec = &plan.spec;
     let started = Instant::now();
@@ -61,7 +61,8 @@ pub fn dry_run(plan: &Plan) -> Result<String, crate::Error> {
     let cached = matches!(pending, Pending::Cached(_));
     let dataset = pending.dataset();
     // Models to fine-tune from are checked as a run checks them (this only reads).
-    let start = super::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
+    let start =
+        crate::pipeline::work::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
     let recorded = read_database(plan, dataset, &start.sha256)?;
     let layout = Layout::new(plan, dataset, &recorded)?;
     let machine = Machine::of(plan);
@@ -175,7 +176,8 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
     // Done is what the stages' own keys say: a tuning level by its key, a configuration's jobs by the keys its
     // tuned hyperparameters (from the recorded study, as the tune stage rebuilds it) and its models give.
     let configs = configurations(spec);
-    let from_reports = !super::objective::TrialObjective::new(spec, &plan.spec_dir)?.is_validation_loss();
+    let from_reports =
+        !crate::pipeline::work::objective::TrialObjective::new(spec, &plan.spec_dir)?.is_validation_loss();
     for (level, value) in stages::tune::tune_levels(spec, &configs) {
         let Some(tune) = spec.tune.as_ref() else { continue };
         let base = level_train(spec, value.as_ref())?;
@@ -189,7 +191,7 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
         }
         r.tuned_levels.insert(level);
     }
-    let steps = super::training::open_loop_steps(spec, dataset);
+    let steps = crate::pipeline::work::training::open_loop_steps(spec, dataset);
     for c in &configs {
         let name: ConfigName = (c.level.clone(), source_name(c.source).to_string());
         // A configuration whose tuning is not done has no key yet.
@@ -211,7 +213,7 @@ fn read_database(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<Rec
     let nempc = serde_json::to_value(&spec.control.nempc).unwrap_or_default();
     // A trial's settings are the NEMPC settings plus how many trials shared its solves.
     let same_settings = |settings: &str| stages::control::lockstep_of(settings, &nempc);
-    r.other_spec = store.latest_spec_hash(id)?.is_some_and(|h| h != crate::hash::content_key(&spec.computed()));
+    r.other_spec = store.latest_spec_hash(id)?.is_some_and(|h| h != crate::util::hash::content_key(&spec.computed()));
 
     // Timings. A train job's `seconds` (on each of its models) is the whole ensemble's training.
     for t in store.train_timings(id)? {
@@ -339,8 +341,8 @@ impl Layout {
             .collect();
         let space = spec.tune.as_ref().map_or_else(Vec::new, |t| space_shapes(t, &spec.train));
         let shape_searched = space.len() > 1;
-        let no_validation =
-            (!super::training::has_open_loop_truth(spec, dataset)).then_some(super::training::NO_OPEN_LOOP_TRUTH);
+        let no_validation = (!crate::pipeline::work::training::has_open_loop_truth(spec, dataset))
+            .then_some(crate::pipeline::work::training::NO_OPEN_LOOP_TRUTH);
         let no_control = spec.plant.no_simulator();
         let mut jobs = Vec::new();
         for c in configs {
@@ -383,7 +385,7 @@ impl Layout {
             configs: jobs,
             no_validation,
             no_control,
-            validate_steps: super::training::open_loop_steps(spec, dataset),
+            validate_steps: crate::pipeline::work::training::open_loop_steps(spec, dataset),
             control_steps: spec.control.steps(),
             baselines,
             space,
@@ -466,14 +468,14 @@ fn halving_epochs(rungs: &[usize], eta: f64, max_epochs: usize) -> f64 {
 /// a quality drawn uniformly and its loss at every rung that quality (learning curves that never cross). Unlike
 /// the asymptotic fraction, it counts that the first trials at a rung always go on.
 fn simulated_epochs(grace: usize, eta: f64, max_epochs: usize, trials: usize) -> f64 {
-    let rungs = stages::tune::asha_rungs(grace, eta, max_epochs);
+    let rungs = crate::pipeline::work::trials::asha_rungs(grace, eta, max_epochs);
     if trials == 0 {
         return 0.0;
     }
     let mut total = 0usize;
     for repeat in 0..ASHA_REPEATS {
         let Ok(mut asha) = Asha::new(grace, eta, max_epochs) else { return max_epochs as f64 };
-        let mut rng = crate::rng::Rng::new(0x0a5a).fork(repeat);
+        let mut rng = crate::util::rng::Rng::new(0x0a5a).fork(repeat);
         for trial in 0..trials {
             let quality = rng.uniform();
             let stopped = rungs.iter().find(|&&step| asha.on_report(trial, step, quality) == Decision::Prune);
@@ -496,7 +498,7 @@ fn tune_epochs(tune: &TuneSpec) -> TuneEpochs {
     let max = tune.max_epochs;
     match &tune.scheduler {
         SchedulerSpec::Asha(a) => {
-            let rungs = stages::tune::asha_rungs(a.grace_period, a.reduction_factor, max);
+            let rungs = crate::pipeline::work::trials::asha_rungs(a.grace_period, a.reduction_factor, max);
             let halving = halving_epochs(&rungs, a.reduction_factor, max);
             let simulated = simulated_epochs(a.grace_period, a.reduction_factor, max, tune.trials);
             let list: Vec<String> = rungs.iter().map(usize::to_string).collect();
@@ -888,7 +890,7 @@ fn time_training(
 ) -> Result<Timed, crate::Error> {
     let subset = slice(dataset, train.batch_size.max(1) * MEASURE_BATCHES);
     let spec = TrainSpec { epochs: MEASURE_EPOCHS, seeds: members, start_from: None, ..train.clone() };
-    let seeds: Vec<u64> = (0..members).map(|k| super::training::member_seed(0, k)).collect();
+    let seeds: Vec<u64> = (0..members).map(|k| crate::pipeline::work::training::member_seed(0, k)).collect();
     let rates = vec![spec.learning_rate; members];
     let started = Instant::now();
     // Per epoch: the seconds of every group of members that ran it, summed, and how many groups did.
@@ -922,7 +924,9 @@ fn learned_model(spec: &ExperimentSpec, t: &Timed, copies: usize) -> Result<Lear
     let network = t.network.select(&each);
     let cards = each
         .iter()
-        .map(|&k| super::training::card(spec, &prepared, &t.train, &network.sizes, &t.members[k], &robot))
+        .map(|&k| {
+            crate::pipeline::work::training::card(spec, &prepared, &t.train, &network.sizes, &t.members[k], &robot)
+        })
         .collect();
     Ok(LearnedModel::new(network, cards)?)
 }
@@ -1045,7 +1049,7 @@ fn render(
         }
     };
     line(format!("dry run of experiment `{}`: nothing is run or written", spec.name));
-    let device = crate::device::describe(plan.device);
+    let device = crate::pipeline::device::describe(plan.device);
     line(match &spec.resources.executor {
         ExecutorSpec::Local(_) => {
             format!("executor: local, {} workers × {} thread(s) on {device}", machine.workers, machine.threads)
@@ -1057,7 +1061,7 @@ fn render(
             s.max_jobs
         ),
     });
-    line(format!("cpu: {} ({} cores)", crate::doctor::cpu_description(), machine.cores));
+    line(format!("cpu: {} ({} cores)", crate::util::machine::cpu_description(), machine.cores));
     line(format!("database: {}", recorded.summary));
     let m = &dataset.meta;
     line(format!(
@@ -1435,12 +1439,12 @@ mod tests {
     #[test]
     fn asha_epochs_follow_successive_halving() {
         // grace 1, η 3, max 9: rungs after epochs 1 and 3; all trials train 1 epoch, a third 2 more, a ninth 6 more.
-        assert_eq!(stages::tune::asha_rungs(1, 3.0, 9), [1, 3]);
+        assert_eq!(crate::pipeline::work::trials::asha_rungs(1, 3.0, 9), [1, 3]);
         let expected = 1.0 + (3.0 - 1.0) / 3.0 + (9.0 - 3.0) / 9.0;
         assert!((halving_epochs(&[1, 3], 3.0, 9) - expected).abs() < 1e-12);
         // No rung below max_epochs: no pruning.
-        assert_eq!(halving_epochs(&stages::tune::asha_rungs(10, 3.0, 10), 3.0, 10), 10.0);
-        assert_eq!(stages::tune::asha_rungs(1, 3.0, 500), [1, 3, 9, 27, 81, 243]);
+        assert_eq!(halving_epochs(&crate::pipeline::work::trials::asha_rungs(10, 3.0, 10), 3.0, 10), 10.0);
+        assert_eq!(crate::pipeline::work::trials::asha_rungs(1, 3.0, 500), [1, 3, 9, 27, 81, 243]);
         // A lone trial is the first at every rung, so it always goes on; many trials approach the asymptote from
         // above (the first ones at a rung are kept).
         assert_eq!(simulated_epochs(1, 3.0, 9, 1), 9.0);
@@ -1473,7 +1477,7 @@ mod tests {
         assert!((mean - (16.0 + 32.0 + 64.0) / 3.0).abs() < 1e-9);
         // Tuning: 5 trials of at most 6 epochs, rungs after 1 and 3 epochs.
         let tune = plan.spec.tune.as_ref().unwrap();
-        assert_eq!(stages::tune::asha_rungs(1, 3.0, tune.max_epochs), [1, 3]);
+        assert_eq!(crate::pipeline::work::trials::asha_rungs(1, 3.0, tune.max_epochs), [1, 3]);
         let e = tune_epochs(tune);
         assert!(e.used >= halving_epochs(&[1, 3], 3.0, 6) && e.used <= 6.0, "{}", e.used);
         assert!((halving_epochs(&[1, 3], 3.0, 6) - (1.0 + 2.0 / 3.0 + 3.0 / 9.0)).abs() < 1e-12);

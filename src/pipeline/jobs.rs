@@ -4,12 +4,12 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use super::interrupt;
-use super::objective::TrialObjective;
-use super::plan::{Plan, StageKind};
-use super::progress::Progress;
-use super::runner::Interruption;
 use crate::data::Prepared;
+use crate::pipeline::console::interrupt;
+use crate::pipeline::console::progress::Progress;
+use crate::pipeline::plan::{Plan, StageKind};
+use crate::pipeline::runner::Interruption;
+use crate::pipeline::work::objective::TrialObjective;
 use crate::spec::{with_param, ExperimentSpec, Source, TrainSpec};
 use crate::store::{EpochRow, JobState, RunId, Store};
 use crate::tune::ParamValue;
@@ -17,7 +17,7 @@ use crate::tune::ParamValue;
 /// The key of a job: its kind (`tune`, `train/…`) and the content key of everything it depends on, so that a
 /// job whose inputs did not change is found done and reused.
 pub(super) fn job_key(kind: &str, depends_on: &impl serde::Serialize) -> String {
-    format!("{kind}/{}", crate::hash::content_key(depends_on))
+    format!("{kind}/{}", crate::util::hash::content_key(depends_on))
 }
 
 /// Hyperparameters by name.
@@ -46,9 +46,9 @@ pub(super) struct Context<'a> {
     /// The worker threads the stages run their jobs on.
     pub(super) pool: rayon::ThreadPool,
     /// The models every training starts from (`train.start_from`), resolved and checked before the run began.
-    pub(super) start: super::training::Start,
+    pub(super) start: crate::pipeline::work::training::Start,
     /// Where the jobs are computed.
-    pub(super) executor: super::executor::Executor,
+    pub(super) executor: crate::pipeline::exec::executor::Executor,
 }
 
 impl Context<'_> {

@@ -82,7 +82,7 @@ impl Plan {
         results_dir: PathBuf,
     ) -> Result<Self, crate::Error> {
         let device_choice = device.unwrap_or(spec.resources.device);
-        let device = crate::device::resolve(device_choice)?;
+        let device = crate::pipeline::device::resolve(device_choice)?;
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let (workers, threads) = match &spec.resources.executor {
             // The coordinator's threads wait on Slurm jobs, one each; what it computes itself (the dataset, the
@@ -144,7 +144,7 @@ pub fn check_results_dir(dir: &Path) -> Result<(), crate::Error> {
 pub fn create_results_dir(dir: &Path) -> Result<(), crate::Error> {
     check_results_dir(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| {
-        if crate::hash::path_at_fault(&e) {
+        if crate::util::hash::path_at_fault(&e) {
             crate::Error::ResultsDir { dir: dir.to_path_buf(), reason: format!("cannot create it: {e}") }
         } else {
             crate::Error::Io { action: "create results directory", path: dir.to_path_buf(), source: e }

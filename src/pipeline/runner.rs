@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use super::plan::{Plan, StageKind};
+use crate::pipeline::plan::{Plan, StageKind};
 
 /// What one stage of a run amounted to.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -43,7 +43,7 @@ impl RunReport {
     pub fn new(plan: &Plan) -> Self {
         Self {
             experiment: plan.spec.name.clone(),
-            device: crate::device::describe(plan.device),
+            device: crate::pipeline::device::describe(plan.device),
             workers: plan.workers,
             threads: plan.threads,
             slurm: matches!(plan.spec.resources.executor, crate::spec::ExecutorSpec::Slurm(_)),
@@ -56,7 +56,7 @@ impl RunReport {
     /// The exit status the run deserves: 130 after a signal, 1 when a job failed (the others went on), else 0.
     pub fn exit_code(&self) -> u8 {
         if self.interruption.is_some() {
-            super::interrupt::EXIT_CODE
+            crate::pipeline::console::interrupt::EXIT_CODE
         } else if !self.failures.is_empty() {
             1
         } else {

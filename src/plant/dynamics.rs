@@ -1,6 +1,6 @@
 //! The `Plant` trait: what every simulated robot offers to data generation and to closed-loop control.
 
-use crate::rng::Rng;
+use crate::util::rng::Rng;
 
 /// A named signal with its unit, for CSV headers, figures and messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -275,7 +275,7 @@ impl Plant for Grub {
 mod tests {
     use super::*;
     use crate::plant::rk4::Rk4;
-    use crate::rng::Rng;
+    use crate::util::rng::Rng;
 
     type M2 = [[f64; 2]; 2];
     type M3 = [[f64; 3]; 3];

@@ -243,7 +243,7 @@ mod tests {
     fn batch_equals_row_by_row_across_blocks() {
         let plant =
             Cubic { bounds: Bounds { x_min: vec![-2.0], x_max: vec![2.0], u_min: vec![-3.0], u_max: vec![3.0] } };
-        let mut rng = crate::rng::Rng::new(11);
+        let mut rng = crate::util::rng::Rng::new(11);
         let rows = 2 * BLOCK_ROWS + 37;
         let x0 = plant.sample_states(&mut rng, rows);
         let u = plant.sample_inputs(&mut rng, rows);

@@ -411,12 +411,12 @@ fn check_train(c: &mut Problems, t: &TrainSpec, state_dim: usize) {
     c.at_least_one("train.batch_size", t.batch_size);
     c.at_least_one("train.epochs", t.epochs);
     c.at_least_one("train.seeds", t.seeds);
-    if t.seeds as u64 > crate::rng::streams::MAX_MEMBERS {
+    if t.seeds as u64 > crate::util::rng::streams::MAX_MEMBERS {
         c.fail(
             "train.seeds",
             format!(
                 "at most {} members per ensemble (their seeds' streams end where tuning's begin), got {}",
-                crate::rng::streams::MAX_MEMBERS,
+                crate::util::rng::streams::MAX_MEMBERS,
                 t.seeds
             ),
         );

@@ -128,9 +128,9 @@ pub(super) fn check_memory(c: &mut Problems, spec: &ExperimentSpec, nx: usize, n
                 e.field,
                 format!(
                     "needs about {} of memory ({}), more than the {} this machine has available",
-                    crate::numbers::bytes(e.bytes),
+                    crate::util::numbers::bytes(e.bytes),
                     e.how,
-                    crate::numbers::bytes(available as f64)
+                    crate::util::numbers::bytes(available as f64)
                 ),
             );
         }

@@ -163,7 +163,7 @@ impl PlantSpec {
 
     /// The simulator with every physical parameter but gravity off by a factor drawn uniformly in
     /// [1 − percent/100, 1 + percent/100] (MoLDy's `vary_params_percent`), and the factors by parameter name.
-    pub fn varied(&self, percent: f64, rng: &mut crate::rng::Rng) -> Option<(Box<dyn Plant>, Factors)> {
+    pub fn varied(&self, percent: f64, rng: &mut crate::util::rng::Rng) -> Option<(Box<dyn Plant>, Factors)> {
         let mut factors = Vec::new();
         let mut vary = |name: &str, value: f64| {
             if percent <= 0.0 {

@@ -66,9 +66,11 @@ fn seed_index(job: &str) -> Option<usize> {
 /// A `lo–hi` interval cell, or why there is none.
 fn interval(ci: Result<(f64, f64), stats::StatsError>) -> Cell {
     match ci {
-        Ok((lo, hi)) => {
-            Cell::text(format!("{}–{}", crate::numbers::significant(lo, 3), crate::numbers::significant(hi, 3)))
-        }
+        Ok((lo, hi)) => Cell::text(format!(
+            "{}–{}",
+            crate::util::numbers::significant(lo, 3),
+            crate::util::numbers::significant(hi, 3)
+        )),
         // Short, for the table's width; the titles say what it means.
         Err(stats::StatsError::TooFew { needed, .. }) => Cell::text(format!("n < {needed}")),
         Err(e) => Cell::text(e.to_string()),
@@ -248,7 +250,7 @@ impl Store {
 
 /// The bootstrap intervals of the mean and the median of a configuration (over models, then their trials), as
 /// cells of `moldy query iae`.
-pub(super) fn intervals(replicates: &[Replicate], rng: &mut crate::rng::Rng) -> [Cell; 2] {
+pub(super) fn intervals(replicates: &[Replicate], rng: &mut crate::util::rng::Rng) -> [Cell; 2] {
     let replicates = trials(replicates);
     let replicates = replicates.as_slice();
     [Statistic::Mean, Statistic::Median].map(|s| interval(stats::bootstrap(replicates, s, 0.95, stats::RESAMPLES, rng)))

@@ -4,7 +4,7 @@
 //! Display precision applies to the text table only; CSV and JSON carry every float in full (shortest round-trip
 //! form), because they are read by programs.
 
-use crate::numbers::{shortest, significant};
+use crate::util::numbers::{shortest, significant};
 use std::fmt::Write as _;
 use std::str::FromStr;
 

@@ -117,7 +117,7 @@ impl Scheduler for Asha {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
+    use crate::util::rng::Rng;
 
     #[test]
     fn rungs_sit_at_powers_of_the_factor_below_max_epochs() {

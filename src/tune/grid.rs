@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use super::error::TuneError;
 use super::sampler::{SampleContext, Sampler};
 use super::space::{Param, ParamValue, SearchSpace};
-use crate::rng::Rng;
+use crate::util::rng::Rng;
 
 /// Most grid points the sampler enumerates (its visiting order is a stored permutation).
 const MAX_POINTS: usize = 1_000_000;
@@ -83,7 +83,7 @@ impl Sampler for GridSampler {
         let stale = !matches!(&self.order, Some((seed, n, _)) if *seed == ctx.seed && *n == size);
         if stale {
             let mut order: Vec<u32> = (0..size as u32).collect();
-            Rng::new(ctx.seed).fork(crate::rng::streams::GRID_ORDER).shuffle(&mut order);
+            Rng::new(ctx.seed).fork(crate::util::rng::streams::GRID_ORDER).shuffle(&mut order);
             self.order = Some((ctx.seed, size, order));
         }
         let (_, _, order) = self.order.as_ref().expect("order was just built");

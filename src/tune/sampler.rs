@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use super::error::TuneError;
 use super::space::{ParamValue, SearchSpace};
 use super::trial::{Direction, TrialRecord};
-use crate::rng::Rng;
+use crate::util::rng::Rng;
 
 /// What a sampler sees when asked for trial `number`.
 #[derive(Debug, Clone, Copy)]

@@ -11,7 +11,7 @@ use serde::de::{self, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::error::TuneError;
-use crate::rng::Rng;
+use crate::util::rng::Rng;
 
 /// One hyperparameter value: what a `choice` lists, what a `fixed` parameter holds, what a trial gets.
 ///

@@ -8,7 +8,7 @@ use super::error::TuneError;
 use super::sampler::{SampleContext, Sampler};
 use super::space::{Param, ParamValue, SearchSpace};
 use super::trial::{Direction, TrialRecord, TrialResult, TrialState};
-use crate::rng::Rng;
+use crate::util::rng::Rng;
 
 /// Weight of the prior component (the whole-range kernel) relative to one trial's kernel.
 const PRIOR_WEIGHT: f64 = 1.0;

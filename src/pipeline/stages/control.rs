@@ -7,21 +7,22 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::control::{run_trials, tune_pid, ClosedLoopResult, Gains, Pid, PidTuning, TrialStatus};
-use crate::pipeline::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
-use crate::pipeline::executor::{no_reports, Done, SlurmExecutor, Work};
-use crate::pipeline::interrupt::stop_if_interrupted;
+use crate::pipeline::console::interrupt::stop_if_interrupted;
+use crate::pipeline::console::progress::Progress;
+use crate::pipeline::exec::executor::SlurmExecutor;
 use crate::pipeline::jobs::{
     job_key, or_fail, reusable, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble,
 };
 use crate::pipeline::plan::StageKind;
-use crate::pipeline::progress::Progress;
 use crate::pipeline::runner::StageOutcome;
+use crate::pipeline::work::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
+use crate::pipeline::work::job::{no_reports, Done, Work};
 use crate::plant::{Plant, Robot};
-use crate::rng::streams;
 use crate::spec::{ControlSpec, ExperimentSpec, PlantSpec};
 use crate::store::{
     ControlTrialRecord, ControllerKind, JobKind, JobState, OutcomeState, RunId, SolveTimes, Store, TrajectoryTable, Tx,
 };
+use crate::util::rng::streams;
 
 /// Part of every control job key; results recorded under another are redone, and the newer trials replace them in
 /// the comparisons. 2: solve times are the solve's own, no longer divided among a lock-step's trials. 3: NEMPC seeds
@@ -369,7 +370,7 @@ pub fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, 
     let started = Instant::now();
     let c = &spec.control;
     let model = analytical_model(spec)?;
-    let seeds = [crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(streams::ANALYTICAL).next_u64()];
+    let seeds = [crate::util::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(streams::ANALYTICAL).next_u64()];
     let outcome = nempc_trials(spec, task, Box::new(model), &seeds, &mut |done, steps| {
         bar.set(done as u64, format!("step {done}/{steps}"));
         stop_if_interrupted()
@@ -403,10 +404,9 @@ pub(in crate::pipeline) fn run(
         run: cx.run,
         progress: &cx.progress,
         redo: plan.redoes(StageKind::Control),
-        open_loop_steps: out
-            .prepared
-            .as_ref()
-            .map_or(plan.spec.validate.steps, |p| crate::pipeline::training::open_loop_steps(&plan.spec, &p.dataset)),
+        open_loop_steps: out.prepared.as_ref().map_or(plan.spec.validate.steps, |p| {
+            crate::pipeline::work::training::open_loop_steps(&plan.spec, &p.dataset)
+        }),
         remote: cx.executor.remote(),
     };
     let mut control_summary = Vec::new();

@@ -3,11 +3,11 @@
 use std::time::Instant;
 
 use crate::data::Prepared;
-use crate::hash::sha256_hex;
 use crate::pipeline::jobs::{Context, Outputs, Trouble};
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::store::{DatasetRecord, JobKind, Store};
+use crate::util::hash::sha256_hex;
 
 /// Builds or reuses the dataset; a dataset that cannot be built ends the run (every later stage needs it).
 pub(in crate::pipeline) fn run(

@@ -2,9 +2,9 @@
 
 use std::path::Path;
 
-use crate::pipeline::interrupt;
+use crate::pipeline::console::interrupt;
+use crate::pipeline::console::log::log;
 use crate::pipeline::jobs::{Context, Outputs, Trouble};
-use crate::pipeline::log::log;
 use crate::pipeline::plan::Plan;
 use crate::pipeline::runner::StageOutcome;
 use crate::store::Store;

@@ -7,20 +7,20 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::data::Prepared;
-use crate::hash::sha256_hex;
 use crate::model::{EpochReport, MemberEnd};
-use crate::pipeline::executor::{no_reports, Done, Work};
-use crate::pipeline::interrupt;
+use crate::pipeline::console::interrupt;
 use crate::pipeline::jobs::{
     epoch_record, job_key, level_train, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs,
     Stop, TrainOutcome, Trouble, JOB_FORMAT,
 };
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
-use crate::pipeline::training::{train_configuration, Start, TrainingReport};
+use crate::pipeline::work::job::{no_reports, Done, Work};
+use crate::pipeline::work::training::{train_configuration, Start, TrainingReport};
 use crate::spec::{with_params, ExperimentSpec, Source, TrainSpec};
 use crate::store::{HparamSource, JobKind, JobState, ModelRecord, ModelState, Store};
 use crate::tune::ParamValue;
+use crate::util::hash::sha256_hex;
 
 /// Trains every configuration, in parallel; a failed one is recorded (its control job will not start).
 pub(in crate::pipeline) fn run(
@@ -212,7 +212,7 @@ fn train_job(
 /// The observer of a train job's epochs: shows the epoch and the members' mean validation loss on `bar`, and stops
 /// every member once Ctrl-C asked for it.
 fn epoch_observer(
-    bar: &crate::pipeline::progress::JobBar,
+    bar: &crate::pipeline::console::progress::JobBar,
     epochs: usize,
 ) -> impl FnMut(&EpochReport) -> Vec<bool> + '_ {
     let mut calls = 0;
@@ -238,7 +238,7 @@ fn epoch_line(r: &EpochReport, epochs: usize) -> String {
         (Some(first), Some(last)) if live.len() < r.records.len() => format!(" seeds {}-{}", first.0, last.0),
         _ => String::new(),
     };
-    format!("epoch {}/{epochs}{members} val {}", r.epoch + 1, crate::numbers::significant(mean, 4))
+    format!("epoch {}/{epochs}{members} val {}", r.epoch + 1, crate::util::numbers::significant(mean, 4))
 }
 
 #[cfg(test)]

@@ -7,13 +7,13 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::pipeline::executor::{no_reports, Done, Work};
 use crate::pipeline::jobs::TrainOutcome;
 use crate::pipeline::jobs::{
     job_key, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble, JOB_FORMAT,
 };
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
+use crate::pipeline::work::job::{no_reports, Done, Work};
 use crate::store::{JobKind, OpenLoopRecord, Store};
 
 /// Validates the models of every configuration that trained.
@@ -47,7 +47,7 @@ pub(in crate::pipeline) fn run(
         }
     }
     Ok(StageOutcome::Done(if validate_summary.is_empty() {
-        crate::pipeline::training::NO_OPEN_LOOP_TRUTH.to_string()
+        crate::pipeline::work::training::NO_OPEN_LOOP_TRUTH.to_string()
     } else {
         validate_summary.join("; ")
     }))
@@ -87,7 +87,7 @@ fn validate_job(
     dataset: &crate::data::Dataset,
 ) -> Result<Option<bool>, crate::Error> {
     let spec = cx.spec();
-    if !crate::pipeline::training::has_open_loop_truth(spec, dataset) {
+    if !crate::pipeline::work::training::has_open_loop_truth(spec, dataset) {
         return Ok(None);
     }
     let key = validate_key(spec, &trained.key);
@@ -104,12 +104,12 @@ fn validate_job(
     }
     store.begin_job(&key, JobKind::Validate, cx.run)?;
     let name = format!("validate {}/{}", c.level, source_name(c.source));
-    let steps = crate::pipeline::training::open_loop_steps(spec, dataset);
+    let steps = crate::pipeline::work::training::open_loop_steps(spec, dataset);
     let bar = cx.progress.job(name, 1, &format!("{} models over {steps} steps", models.len()));
     let started = Instant::now();
     let paths: Vec<PathBuf> = models.iter().map(|m| m.1.clone()).collect();
     let result = match cx.executor.remote() {
-        None => crate::pipeline::training::validate_checkpoints(spec, dataset, &paths, cx.plan.device),
+        None => crate::pipeline::work::training::validate_checkpoints(spec, dataset, &paths, cx.plan.device),
         Some(remote) => {
             let checkpoints = paths.iter().map(|p| remote.worker_path(p)).collect();
             remote.run(cx.run, &key, Work::Validate { checkpoints }, &mut no_reports, &bar).and_then(Done::validate)

@@ -8,13 +8,13 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::data::{held_commands, Prepared};
-use crate::hash::content_key;
 use crate::model::{
     open_loop, save_checkpoint, train, EpochReport, LearnedModel, MemberEnd, MemberResult, ModelCard, Trained,
     CHECKPOINT_FORMAT,
 };
-use crate::rng::Rng;
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
+use crate::util::hash::content_key;
+use crate::util::rng::Rng;
 
 /// One seed's outcome.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -74,7 +74,7 @@ pub fn open_loop_truth(spec: &ExperimentSpec, stream: u64) -> Option<OpenLoopTru
 /// The seed of member `index` of a configuration, derived from the experiment seed.
 pub fn member_seed(experiment_seed: u64, index: usize) -> u64 {
     // 63 bits, so the seed reads the same in SQLite (signed 64-bit integers).
-    Rng::new(experiment_seed).fork(crate::rng::streams::MEMBERS + index as u64).next_u64() >> 1
+    Rng::new(experiment_seed).fork(crate::util::rng::streams::MEMBERS + index as u64).next_u64() >> 1
 }
 
 #[derive(Serialize)]
@@ -217,7 +217,7 @@ pub fn check_start_from(
     for file in &files {
         let (card, _) = crate::model::open_checkpoint(file, &meta.into())?;
         check_start(&card, file, meta, Some(train))?;
-        sha256.push(crate::hash::sha256_file(file).map_err(|source| crate::Error::Io {
+        sha256.push(crate::util::hash::sha256_file(file).map_err(|source| crate::Error::Io {
             action: "read",
             path: file.clone(),
             source,
@@ -334,7 +334,7 @@ pub fn validate_checkpoints(
     device: tch::Device,
 ) -> Result<Option<Vec<OpenLoopOutcome>>, crate::Error> {
     let (truth, dt, start) = match &spec.data {
-        DataSpec::Simulate(s) => (open_loop_truth(spec, crate::rng::streams::VALIDATE), s.dt, 0.0),
+        DataSpec::Simulate(s) => (open_loop_truth(spec, crate::util::rng::streams::VALIDATE), s.dt, 0.0),
         DataSpec::Recordings(_) if !dataset.held_out.is_empty() => (None, dataset.meta.dt, 0.0),
         _ => return Ok(None),
     };

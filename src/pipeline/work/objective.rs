@@ -6,9 +6,9 @@ use crate::data::Prepared;
 use crate::model::{open_loop, LearnedModel, MemberEnd, MemberResult, Network};
 use crate::spec::{ExperimentSpec, Objective, TrainSpec};
 
-use super::control_task::{nempc_trials, Task};
-use super::interrupt::stop_if_interrupted;
-use super::training::{card, open_loop_truth, OpenLoopTruth};
+use crate::pipeline::console::interrupt::stop_if_interrupted;
+use crate::pipeline::work::control_task::{nempc_trials, Task};
+use crate::pipeline::work::training::{card, open_loop_truth, OpenLoopTruth};
 
 /// How a trial's model is judged.
 pub enum TrialObjective {
@@ -23,7 +23,7 @@ impl TrialObjective {
         let Some(tune) = &spec.tune else { return Ok(Self::ValidationLoss) };
         match tune.objective {
             Objective::ValidationLoss => Ok(Self::ValidationLoss),
-            Objective::OpenLoopIae => open_loop_truth(spec, crate::rng::streams::TUNE_OPEN_LOOP)
+            Objective::OpenLoopIae => open_loop_truth(spec, crate::util::rng::streams::TUNE_OPEN_LOOP)
                 .map(Self::OpenLoop)
                 .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into())),
             Objective::ControlIae => {

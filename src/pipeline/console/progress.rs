@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::log::{clear_terminal, log, show_above};
+use crate::pipeline::console::log::{clear_terminal, log, show_above};
 
 /// In plain mode a running job's progress is printed at most this often, so that a log gets a line per job start
 /// and end and a few in between, not one per epoch.
@@ -275,7 +275,7 @@ impl Drop for JobBar {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pipeline::log::TERMINAL;
+    use crate::pipeline::console::log::TERMINAL;
 
     fn captured(total: u64, every: Duration) -> Progress {
         let mut p = Progress::with(None, total, every);

@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::time::Instant;
 
 use crate::plant::{Grub, Plant, Rk4};
-use crate::rng::Rng;
+use crate::util::rng::Rng;
 
 /// One measured row.
 #[derive(Debug, Clone)]
@@ -777,7 +777,7 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
     let _ = writeln!(
         s,
         "cpu: {}; cores {cores}, libtorch threads {}",
-        crate::doctor::cpu_description(),
+        crate::util::machine::cpu_description(),
         tch::get_num_threads()
     );
     let _ = writeln!(s, "kernels: {}; paths here: {}", moldy_kernels::summary(), paths());

@@ -5,18 +5,18 @@
 
 use std::path::{Path, PathBuf};
 
-use super::executor::{Executor, SlurmExecutor};
-use super::interrupt;
-use super::jobs::{configurations, Context, Outputs, Trouble};
-use super::log::log;
-use super::objective::TrialObjective;
-use super::plan::{Plan, StageKind};
-use super::progress::Progress;
-use super::runner::{RunReport, StageOutcome};
-use super::stages;
-use crate::hash::content_key;
+use crate::pipeline::console::interrupt;
+use crate::pipeline::console::log::log;
+use crate::pipeline::console::progress::Progress;
+use crate::pipeline::exec::executor::{Executor, SlurmExecutor};
+use crate::pipeline::jobs::{configurations, Context, Outputs, Trouble};
+use crate::pipeline::plan::{Plan, StageKind};
+use crate::pipeline::runner::{RunReport, StageOutcome};
+use crate::pipeline::stages;
+use crate::pipeline::work::objective::TrialObjective;
 use crate::spec::{ExecutorSpec, ExperimentSpec};
 use crate::store::{NewRun, RunLock, RunState, Store};
+use crate::util::hash::content_key;
 
 /// One stage's entry point: what it did, given the run and what the stages before it produced.
 type Stage = fn(&Context, &mut Store, &mut Outputs, &mut Trouble) -> Result<StageOutcome, crate::Error>;
@@ -36,23 +36,27 @@ fn stage(kind: StageKind) -> Stage {
 pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     // Bad input is refused before anything is written: a results path that is a file, a foreign database, data
     // that cannot be read (a recording's missing topic, a NaN in a bag).
-    super::plan::check_results_dir(&plan.results_dir)?;
+    crate::pipeline::plan::check_results_dir(&plan.results_dir)?;
     Store::check_existing(&plan.database)?;
     // A cluster without sbatch or a controller, or job options Slurm refuses, are refused before anything is written.
     let cluster = match &plan.spec.resources.executor {
-        ExecutorSpec::Slurm(s) => Some((s, super::executor::connect(s)?)),
+        ExecutorSpec::Slurm(s) => Some((s, crate::pipeline::exec::executor::connect(s)?)),
         ExecutorSpec::Local(_) => None,
     };
     let pending = crate::data::prepare_dataset(
         &plan.spec,
         &plan.spec_dir,
         &plan.results_dir,
-        plan.redoes(super::plan::StageKind::Dataset),
+        plan.redoes(crate::pipeline::plan::StageKind::Dataset),
     )?;
-    let start =
-        super::training::check_start_from(&plan.spec.train, &plan.spec_dir, &plan.database, &pending.dataset().meta)?;
+    let start = crate::pipeline::work::training::check_start_from(
+        &plan.spec.train,
+        &plan.spec_dir,
+        &plan.database,
+        &pending.dataset().meta,
+    )?;
     let existed = plan.results_dir.exists();
-    super::plan::create_results_dir(&plan.results_dir)?;
+    crate::pipeline::plan::create_results_dir(&plan.results_dir)?;
     let executor = match cluster {
         Some((s, slurm)) => {
             let e = SlurmExecutor::new(plan, s, slurm, plan.device_choice)?;
@@ -87,8 +91,11 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     let baselines = stages::control::baselines(&plan.spec).len();
     // The dataset, the studies, a train, a validate and a control job per configuration, the baselines, the figures;
     // data without an open-loop truth has no validate jobs, a robot without a simulator no control jobs.
-    let validations =
-        if super::training::has_open_loop_truth(&plan.spec, pending.dataset()) { configs.len() } else { 0 };
+    let validations = if crate::pipeline::work::training::has_open_loop_truth(&plan.spec, pending.dataset()) {
+        configs.len()
+    } else {
+        0
+    };
     let controls = if plan.spec.plant.no_simulator().is_some() { 0 } else { configs.len() + baselines };
     let jobs = 1 + tune_levels.len() + configs.len() + validations + controls + 1;
     let objective = TrialObjective::new(&plan.spec, &plan.spec_dir)?;
@@ -163,9 +170,9 @@ pub fn new_run(spec: &ExperimentSpec, device: tch::Device) -> NewRun {
         git_revision: option_env!("MOLDY_GIT_REVISION").map(str::to_string),
         moldy_version: env!("CARGO_PKG_VERSION").into(),
         libtorch_version: option_env!("MOLDY_LIBTORCH_VERSION").map(str::to_string),
-        device: crate::device::describe(device),
+        device: crate::pipeline::device::describe(device),
         host: crate::store::host_name(),
-        cpu: Some(crate::doctor::cpu_description()),
+        cpu: Some(crate::util::machine::cpu_description()),
         kernels: Some(moldy_kernels::summary()),
     }
 }

@@ -30,7 +30,7 @@ pub fn check_inputs(source: &SpecSource, spec: &ExperimentSpec) -> Result<(), cr
         }
     }
     if spec.plant.no_simulator().is_none() && matches!(spec.control.reference, ReferenceSpec::File(_)) {
-        super::control_task::Task::new(spec, dir)?;
+        crate::pipeline::work::control_task::Task::new(spec, dir)?;
     }
     Ok(())
 }

@@ -8,7 +8,7 @@ use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::OnceLock;
 
-use super::log::log;
+use crate::pipeline::console::log::log;
 
 /// Set by the first signal; every job looks at it between steps of work.
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -45,7 +45,7 @@ fn on_signal() {
 }
 
 fn stop_now(why: &str) -> ! {
-    super::log::clear_terminal();
+    crate::pipeline::console::log::clear_terminal();
     log(format!("{why}: stopping now; the next `moldy run` redoes the jobs that were running"));
     // `_exit`, not `exit`: the workers are still inside libtorch, whose static destructors `exit` would run under
     // them. SQLite's WAL keeps the database whole either way.
@@ -67,7 +67,7 @@ pub fn requested() -> bool {
 }
 
 /// What a step observer answers: stop once Ctrl-C asked for it.
-pub(super) fn stop_if_interrupted() -> ControlFlow<()> {
+pub(crate) fn stop_if_interrupted() -> ControlFlow<()> {
     if requested() {
         ControlFlow::Break(())
     } else {

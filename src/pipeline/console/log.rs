@@ -15,7 +15,7 @@ pub fn log(message: impl AsRef<str>) {
 
 /// The bars of the terminal-mode `Progress` alive, if any. `log()` prints above them through it: a line written
 /// straight to stderr would be drawn over by the next redraw.
-pub(super) static TERMINAL: Mutex<Option<MultiProgress>> = Mutex::new(None);
+pub(crate) static TERMINAL: Mutex<Option<MultiProgress>> = Mutex::new(None);
 
 /// Prints one finished line on stderr, above the bars when there are some.
 fn print_line(line: &str) {
@@ -27,12 +27,12 @@ fn print_line(line: &str) {
 }
 
 /// Makes `log()` print above `bars` until `clear_terminal`.
-pub(super) fn show_above(bars: MultiProgress) {
+pub(crate) fn show_above(bars: MultiProgress) {
     *TERMINAL.lock().unwrap_or_else(PoisonError::into_inner) = Some(bars);
 }
 
 /// Takes the bars off the terminal, for a process about to end without unwinding (a second Ctrl-C).
-pub(super) fn clear_terminal() {
+pub(crate) fn clear_terminal() {
     if let Some(multi) = TERMINAL.lock().unwrap_or_else(PoisonError::into_inner).take() {
         let _ = multi.clear();
     }

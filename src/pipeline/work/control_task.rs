@@ -6,8 +6,8 @@ use std::ops::ControlFlow;
 
 use crate::control::{states_of_interest, ClosedLoopResult, Reference};
 use crate::plant::Plant;
-use crate::rng::streams;
 use crate::spec::ExperimentSpec;
+use crate::util::rng::streams;
 
 /// The control task every trial of an experiment shares.
 pub struct Task {
@@ -33,14 +33,14 @@ impl Task {
 }
 
 /// The seed of the control trials' measurement noise.
-pub(super) fn control_seed(spec: &ExperimentSpec) -> u64 {
-    crate::rng::Rng::new(spec.seed).fork(streams::CONTROL).next_u64()
+pub(crate) fn control_seed(spec: &ExperimentSpec) -> u64 {
+    crate::util::rng::Rng::new(spec.seed).fork(streams::CONTROL).next_u64()
 }
 
 /// The NEMPC seeds of a configuration's `trials` models, model k's from the experiment seed and k: `moldy control`
 /// with a study's checkpoints in its order repeats the study's trials.
 pub fn nempc_seeds(spec: &ExperimentSpec, trials: usize) -> Vec<u64> {
-    (0..trials).map(|k| crate::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(k as u64).next_u64()).collect()
+    (0..trials).map(|k| crate::util::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(k as u64).next_u64()).collect()
 }
 
 /// NEMPC over `model` (one member per trial, trial k seeded by `seeds[k]`) on the experiment's control task;

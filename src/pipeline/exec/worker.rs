@@ -5,9 +5,10 @@
 use std::path::Path;
 use std::time::Instant;
 
-use super::executor::{
-    ask_coordinator, read_cbor, write_cbor, write_file, Done, JobFile, ResultFile, Work, FILE_FORMAT, JOB_FILE,
-    PROBE_ANSWER, PROBE_TOKEN, RESULT_FILE,
+use crate::pipeline::exec::executor::ask_coordinator;
+use crate::pipeline::work::job::{
+    read_cbor, write_cbor, write_file, Done, JobFile, ResultFile, Work, FILE_FORMAT, JOB_FILE, PROBE_ANSWER,
+    PROBE_TOKEN, RESULT_FILE,
 };
 
 /// Runs the job in `dir`. The work's own failure is written into the result (the coordinator records it as a
@@ -36,14 +37,15 @@ pub fn work(dir: &Path) -> Result<(), crate::Error> {
 
 fn compute(file: &JobFile, dir: &Path) -> Result<Done, crate::Error> {
     let spec = file.spec()?;
-    let device = crate::device::resolve(file.device)?;
+    let device = crate::pipeline::device::resolve(file.device)?;
     tch::set_num_threads(file.threads.max(1) as i32);
     let (spec_dir, results) = (&file.spec_dir, &file.results_dir);
     Ok(match &file.work {
         Work::Train { train, start } => {
             let prepared = crate::data::prepare(&spec, spec_dir, results)?;
-            let mut observer = |r: &crate::model::EpochReport| vec![super::interrupt::requested(); r.records.len()];
-            Done::Train(super::training::train_configuration(
+            let mut observer =
+                |r: &crate::model::EpochReport| vec![crate::pipeline::console::interrupt::requested(); r.records.len()];
+            Done::Train(crate::pipeline::work::training::train_configuration(
                 &spec,
                 &prepared,
                 train,
@@ -54,24 +56,33 @@ fn compute(file: &JobFile, dir: &Path) -> Result<Done, crate::Error> {
             )?)
         }
         Work::Trials(work) => {
-            let objective = super::objective::TrialObjective::new(&spec, spec_dir)?;
+            let objective = crate::pipeline::work::objective::TrialObjective::new(&spec, spec_dir)?;
             let mut judge = ask_coordinator(dir);
-            Done::Trials(super::stages::tune::compute_trials(
+            Done::Trials(crate::pipeline::work::trials::compute_trials(
                 &spec, spec_dir, results, &objective, device, work, &mut judge,
             )?)
         }
         Work::Validate { checkpoints } => {
             let prepared = crate::data::prepare(&spec, spec_dir, results)?;
-            Done::Validate(super::training::validate_checkpoints(&spec, &prepared.dataset, checkpoints, device)?)
+            Done::Validate(crate::pipeline::work::training::validate_checkpoints(
+                &spec,
+                &prepared.dataset,
+                checkpoints,
+                device,
+            )?)
         }
         Work::Control { checkpoints, seeds } => {
-            let task = super::control_task::Task::new(&spec, spec_dir)?;
+            let task = crate::pipeline::work::control_task::Task::new(&spec, spec_dir)?;
             let model = crate::model::LearnedModel::load(checkpoints, device, &(&task.robot).into())
                 .map_err(|e| crate::Error::BadInput(e.to_string()))?;
             let model = Box::new(crate::control::LearnedRollout::for_spec(model, spec.control.nempc.precision));
-            Done::Control(super::control_task::nempc_trials(&spec, &task, model, seeds, &mut |_, _| {
-                super::interrupt::stop_if_interrupted()
-            })?)
+            Done::Control(crate::pipeline::work::control_task::nempc_trials(
+                &spec,
+                &task,
+                model,
+                seeds,
+                &mut |_, _| crate::pipeline::console::interrupt::stop_if_interrupted(),
+            )?)
         }
     })
 }
@@ -83,5 +94,5 @@ pub fn probe(dir: &Path) -> Result<(), crate::Error> {
         path: dir.join(PROBE_TOKEN),
         source,
     })?;
-    write_file(&dir.join(PROBE_ANSWER), crate::hash::sha256_hex(&token).as_bytes())
+    write_file(&dir.join(PROBE_ANSWER), crate::util::hash::sha256_hex(&token).as_bytes())
 }
