@@ -268,7 +268,7 @@ fn a_tiny_study_runs_end_to_end_and_a_rerun_redoes_nothing() {
         let bytes = std::fs::read(dir.0.join(path.trim_matches('"')))
             .or_else(|_| std::fs::read(path.trim_matches('"')))
             .unwrap();
-        assert_eq!(moldy::hash::sha256_hex(&bytes), sha.trim_matches('"'));
+        assert_eq!(moldy::util::hash::sha256_hex(&bytes), sha.trim_matches('"'));
     }
     let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out", "--format", "csv"]);
     assert_eq!(iae.code, 0, "{}", iae.stderr);
@@ -654,7 +654,7 @@ fn killed_runs_resume_to_the_same_results() {
     // the resumed run as it starts its first or second (it may have finished them all), and a third run finishes.
     assert!(starts > 12, "the study starts too few jobs to kill it at:\n{}", run.stderr);
     let points: usize = std::env::var("MOLDY_KILL_POINTS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
-    let mut rng = moldy::rng::Rng::new(99);
+    let mut rng = moldy::util::rng::Rng::new(99);
     for point in 0..points {
         let dir = Scratch::new();
         let first = 1 + rng.below(2 * starts as u64 / 3) as usize;
@@ -1012,7 +1012,7 @@ fn iae_objectives_are_evaluated_at_the_rungs_and_a_killed_study_resumes_on_them(
     // Killed while tuning, twice, then resumed: the same trials, reports and choices as the uninterrupted study
     // (ASHA's rungs are rebuilt from the recorded reports, not from validation losses).
     let expected = tuning_fingerprint(&dir.0);
-    let mut rng = moldy::rng::Rng::new(5);
+    let mut rng = moldy::util::rng::Rng::new(5);
     for point in 0..3 {
         let again = Scratch::new();
         // Killed as one of the studies starts, then as the resumed run starts its first job (a study to resume).
