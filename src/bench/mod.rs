@@ -280,7 +280,9 @@ fn epoch_seconds(
     let wall = |epochs: usize| {
         let spec = crate::spec::TrainSpec { epochs, ..spec.clone() };
         let t = Instant::now();
-        let trained = crate::model::train_with(dataset, &spec, seeds, tch::Device::Cpu, &mut |_| Vec::new(), engine)
+        let trained = crate::model::Training::new(dataset, &spec, seeds, tch::Device::Cpu)
+            .engine(engine)
+            .run(&mut |_| Vec::new())
             .expect("bench training runs");
         std::hint::black_box(&trained.members);
         t.elapsed().as_secs_f64()

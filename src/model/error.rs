@@ -13,6 +13,13 @@ pub enum ModelError {
     /// The checkpoint's model card disagrees with itself, its tensors or the plant it is used with.
     #[error("load checkpoint {}: {problem}", file.display())]
     Card { file: PathBuf, problem: super::card::CardError },
+    /// A model fine-tuning starts from (`train.start_from`) was trained on other signals, another target or
+    /// normalization (`against` "dataset"), or with other layer sizes or another activation (`against` "training").
+    #[error(
+        "train.start_from: {} was trained with {what} {theirs}, this {against} has {ours}; fine-tuning needs the same",
+        file.display()
+    )]
+    StartMismatch { file: PathBuf, what: &'static str, theirs: String, against: &'static str, ours: String },
 }
 
 impl ModelError {

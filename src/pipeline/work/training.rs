@@ -1,5 +1,7 @@
-//! Trains one configuration for all its seeds as one ensemble, saves each seed's best checkpoint, and runs the
-//! open-loop validation on every model: the work of `moldy train` and of the study's train jobs.
+//! The train and validate jobs around `model::Configuration`'s training: the models' content key and directory,
+//! each seed's best checkpoint saved there, the report, the models fine-tuning starts from (found on disk or in the
+//! results database), and the open-loop validation of every model (whose trajectories are the store's tables):
+//! the work of `moldy train` and of the study's train and validate jobs.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -9,9 +11,10 @@ use serde::Serialize;
 
 use crate::data::{held_commands, Prepared};
 use crate::model::{
-    open_loop, save_checkpoint, train, EpochReport, LearnedModel, MemberEnd, MemberResult, ModelCard, Trained,
-    CHECKPOINT_FORMAT,
+    check_start, open_loop, save_checkpoint, Configuration, EpochReport, LearnedModel, MemberEnd, CHECKPOINT_FORMAT,
 };
+/// Re-exported where the stages, the objective and the dry run have always found them.
+pub use crate::model::{member_card as card, member_seed};
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
 use crate::util::hash::content_key;
 use crate::util::rng::Rng;
@@ -69,12 +72,6 @@ pub fn open_loop_truth(spec: &ExperimentSpec, stream: u64) -> Option<OpenLoopTru
     let mut states = truth.x.clone();
     states.extend_from_slice(&truth.x_next[truth.x_next.len() - truth.nx..]);
     Some(OpenLoopTruth { commands: truth.u, states, nx: truth.nx })
-}
-
-/// The seed of member `index` of a configuration, derived from the experiment seed.
-pub fn member_seed(experiment_seed: u64, index: usize) -> u64 {
-    // 63 bits, so the seed reads the same in SQLite (signed 64-bit integers).
-    Rng::new(experiment_seed).fork(crate::util::rng::streams::MEMBERS + index as u64).next_u64() >> 1
 }
 
 #[derive(Serialize)]
@@ -143,67 +140,6 @@ fn start_checkpoints(train: &TrainSpec, spec_dir: &Path, database: &Path) -> Res
     Ok(paths.into_iter().map(PathBuf::from).collect())
 }
 
-/// The start of fine-tuning from `checkpoints`, checked against the dataset: the same signals, target and
-/// normalization method. The models keep their normalization statistics (the network was trained on that scaling),
-/// so the dataset is returned with them in place of its own.
-fn fine_tuning_start(
-    prepared: &Prepared,
-    checkpoints: &[PathBuf],
-) -> Result<(crate::model::Network, Prepared), crate::Error> {
-    let model = LearnedModel::load(checkpoints, tch::Device::Cpu, &(&prepared.dataset.meta).into())?;
-    let card = &model.cards[0];
-    check_start(card, &checkpoints[0], &prepared.dataset.meta, None)?;
-    let mut dataset = prepared.dataset.clone();
-    dataset.normalizers = card.normalizers.clone();
-    let prepared = Prepared { dataset, dir: prepared.dir.clone(), reused: prepared.reused, rebuilt_because: None };
-    Ok((model.network, prepared))
-}
-
-/// Whether the model of `card` (from `file`) can start a training on data of `meta`: the same signals, target and
-/// normalization method, and, given `train`, its layer sizes and activation.
-fn check_start(
-    card: &ModelCard,
-    file: &Path,
-    meta: &crate::data::DatasetMeta,
-    train: Option<&TrainSpec>,
-) -> Result<(), crate::Error> {
-    let refuse = |what: &str, theirs: String, ours: String| {
-        crate::Error::BadInput(format!(
-            "train.start_from: {} was trained with {what} {theirs}, this {} has {ours}; fine-tuning needs the same",
-            file.display(),
-            if what.starts_with("layer") || what == "activation" { "training" } else { "dataset" }
-        ))
-    };
-    if card.state_names != meta.state_names || card.input_names != meta.input_names {
-        return Err(refuse(
-            "the signals",
-            format!("{:?} → {:?}", card.input_names, card.state_names),
-            format!("{:?} → {:?}", meta.input_names, meta.state_names),
-        ));
-    }
-    if card.target != meta.target {
-        return Err(refuse("target", format!("{:?}", card.target), format!("{:?}", meta.target)));
-    }
-    if card.normalizers.inputs.method != meta.normalization {
-        return Err(refuse(
-            "normalization",
-            format!("{:?}", card.normalizers.inputs.method),
-            format!("{:?}", meta.normalization),
-        ));
-    }
-    if let Some(t) = train {
-        let (nx, nu) = (meta.state_names.len(), meta.input_names.len());
-        let sizes = crate::model::layer_sizes(nx + nu, t.hidden_nodes, t.extra_hidden_layers, nx);
-        if card.sizes != sizes {
-            return Err(refuse("layer sizes", format!("{:?}", card.sizes), format!("{sizes:?}")));
-        }
-        if card.activation != t.activation {
-            return Err(refuse("activation", format!("{:?}", card.activation), format!("{:?}", t.activation)));
-        }
-    }
-    Ok(())
-}
-
 /// The checkpoints `train.start_from` names, checked against the dataset and the `train` section before anything is
 /// written: every refusal is bad input.
 pub fn check_start_from(
@@ -226,9 +162,9 @@ pub fn check_start_from(
     Ok(Start { files, sha256 })
 }
 
-/// Trains `train` on the prepared dataset and writes `seed-NN.safetensors` under `results/models/<key>/`.
-/// `observer` sees every epoch (as `model::train`'s does); a member it stops means the training was abandoned
-/// (Ctrl-C): nothing is written and the result is `Error::Interrupted`.
+/// Trains `train` on the prepared dataset (`model::Configuration::train`) and writes `seed-NN.safetensors` under
+/// `results/models/<key>/`. `observer` sees every epoch (as `model::Training::run`'s does); a member it stops means
+/// the training was abandoned (Ctrl-C): nothing is written and the result is `Error::Interrupted`.
 pub fn train_configuration(
     spec: &ExperimentSpec,
     prepared: &Prepared,
@@ -238,7 +174,8 @@ pub fn train_configuration(
     device: tch::Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
 ) -> Result<TrainingReport, crate::Error> {
-    let seeds: Vec<u64> = (0..train_spec.seeds).map(|k| member_seed(spec.seed, k)).collect();
+    let configuration = Configuration { spec, prepared, train: train_spec };
+    let seeds = configuration.seeds();
     let key = content_key(&ModelsKey {
         format: CHECKPOINT_FORMAT,
         dataset: &prepared.dataset.meta.key,
@@ -248,21 +185,12 @@ pub fn train_configuration(
     });
     let dir = results.join("models").join(&key);
     let started = Instant::now();
-    let tuned;
-    let (trained, prepared) = if start.files.is_empty() {
-        (train(&prepared.dataset, train_spec, &seeds, device, observer)?, prepared)
-    } else {
-        let (network, with_theirs) = fine_tuning_start(prepared, &start.files)?;
-        tuned = with_theirs;
-        (crate::model::train_from(&tuned.dataset, train_spec, &seeds, device, observer, &network)?, &tuned)
-    };
+    let (trained, cards) = configuration.train(&seeds, &start.files, device, observer)?;
     if trained.members.iter().any(|m| matches!(m.end, MemberEnd::Stopped { .. })) {
         return Err(crate::Error::Interrupted);
     }
     let seconds = started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io { action: "create", path: dir.clone(), source })?;
-    let plant = spec.plant.robot();
-    let cards = cards(spec, prepared, train_spec, &trained, &plant);
     let mut outcomes = Vec::new();
     for (k, (m, card)) in trained.members.iter().zip(&cards).enumerate() {
         let path = dir.join(format!("seed-{k:02}.safetensors"));
@@ -392,54 +320,6 @@ pub fn validate_checkpoints(
             })
             .collect(),
     ))
-}
-
-fn cards(
-    spec: &ExperimentSpec,
-    prepared: &Prepared,
-    t: &TrainSpec,
-    trained: &Trained,
-    plant: &crate::plant::Robot,
-) -> Vec<ModelCard> {
-    let sizes = &trained.network.sizes;
-    trained.members.iter().map(|m| card(spec, prepared, t, sizes, m, plant)).collect()
-}
-
-/// The metadata of one trained member.
-pub fn card(
-    spec: &ExperimentSpec,
-    prepared: &Prepared,
-    t: &TrainSpec,
-    sizes: &[usize],
-    m: &MemberResult,
-    plant: &crate::plant::Robot,
-) -> ModelCard {
-    let meta = &prepared.dataset.meta;
-    ModelCard {
-        format: CHECKPOINT_FORMAT.to_string(),
-        sizes: sizes.to_vec(),
-        activation: t.activation,
-        dropout: t.dropout,
-        target: meta.target,
-        dt: meta.dt,
-        plant: meta.plant.clone(),
-        state_names: meta.state_names.clone(),
-        input_names: meta.input_names.clone(),
-        normalizers: prepared.dataset.normalizers.clone(),
-        x_min: plant.bounds.x_min.clone(),
-        x_max: plant.bounds.x_max.clone(),
-        u_min: plant.bounds.u_min.clone(),
-        u_max: plant.bounds.u_max.clone(),
-        seed: m.seed,
-        best_epoch: m.best_epoch,
-        best_val_loss: m.best_val_loss,
-        dataset_key: meta.key.clone(),
-        spec_hash: content_key(&spec.computed()),
-        moldy_version: env!("CARGO_PKG_VERSION").to_string(),
-        state_units: plant.states.iter().map(|s| s.unit.clone()).collect(),
-        input_units: plant.inputs.iter().map(|s| s.unit.clone()).collect(),
-        wraps: plant.wraps.clone(),
-    }
 }
 
 impl TrainingReport {

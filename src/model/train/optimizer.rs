@@ -61,6 +61,9 @@ impl Optimizer {
                         g / (self.second[i].sqrt() + RMSPROP_EPS) * lr
                     }
                 };
+                // In place, through a second handle on the same tensor: the network and its caller hold this
+                // parameter, and libtorch's in-place op keeps them all seeing the update (no Rust view of its memory
+                // exists).
                 let mut p = p.shallow_clone();
                 let _ = p.f_sub_(&update).expect("a parameter update keeps its shape");
             }
@@ -68,17 +71,30 @@ impl Optimizer {
     }
 }
 
-impl Optimizer {
-    /// The same update as `step`, computed on the host in one pass per parameter: for CPU float tensors outside
-    /// autograd (the shallow kernel's training), where a dozen small libtorch ops per parameter would cost more
-    /// than the arithmetic. `lr` holds one rate per member.
-    pub fn step_host(&mut self, params: &mut [Tensor], grads: &[Tensor], lr: &[f32]) {
-        use super::shallow_kernel::{host, host_mut};
+/// The kernel path's optimizer: `Optimizer`'s rules and state on host vectors, updated in one pass per parameter
+/// (for the shallow kernel's training, where a dozen small libtorch ops per parameter would cost more than the
+/// arithmetic). Each vector holds one parameter of every member, member after member, as `HostParams` lays them out.
+pub struct HostOptimizer {
+    kind: OptimizerKind,
+    weight_decay: f64,
+    step: i32,
+    first: Vec<Vec<f32>>,
+    second: Vec<Vec<f32>>,
+}
+
+impl HostOptimizer {
+    pub fn new(kind: OptimizerKind, weight_decay: f64, params: &[Vec<f32>]) -> Self {
+        let zeros = || params.iter().map(|p| vec![0.0; p.len()]).collect();
+        Self { kind, weight_decay, step: 0, first: zeros(), second: zeros() }
+    }
+
+    /// One update of every parameter from its gradient in `grads`, the same as `Optimizer::step`'s; `lr` holds one
+    /// rate per member (0 freezes a member).
+    pub fn step(&mut self, params: &mut [Vec<f32>], grads: &[Vec<f32>], lr: &[f32]) {
         self.step += 1;
         let rule = HostRule::new(self.kind, self.step, self.weight_decay);
         for (i, p) in params.iter_mut().enumerate() {
-            let (p, g) = (host_mut(p), host(&grads[i]));
-            let (m1, m2) = (host_mut(&mut self.first[i]), host_mut(&mut self.second[i]));
+            let (g, m1, m2) = (&grads[i], &mut self.first[i], &mut self.second[i]);
             let per = p.len() / lr.len();
             let mut members: Vec<MemberSlices> = p
                 .chunks_mut(per)
@@ -193,16 +209,16 @@ mod tests {
             let p0 = Tensor::randn([2, 3, 5], (Kind::Float, Device::Cpu));
             let lr = [0.01f32, 0.003];
             let lr_t = Tensor::from_slice(&lr);
-            let mut on_torch = p0.copy();
-            let mut on_host = p0.copy();
+            let on_torch = p0.copy();
+            let mut on_host = vec![Vec::<f32>::try_from(&p0.flatten(0, -1)).unwrap()];
             let mut a = Optimizer::new(kind, 0.01, &[&on_torch]);
-            let mut b = Optimizer::new(kind, 0.01, &[&on_host]);
+            let mut b = HostOptimizer::new(kind, 0.01, &on_host);
             for step in 0..5 {
                 let g = Tensor::randn([2, 3, 5], (Kind::Float, Device::Cpu)) * (step + 1) as f64;
                 a.step(&[&on_torch], std::slice::from_ref(&g), &lr_t);
-                b.step_host(std::slice::from_mut(&mut on_host), &[g], &lr);
-                on_torch = on_torch.shallow_clone();
+                b.step(&mut on_host, &[Vec::<f32>::try_from(&g.flatten(0, -1)).unwrap()], &lr);
             }
+            let on_host = Tensor::from_slice(&on_host[0]).view([2, 3, 5]);
             let d = (&on_torch - &on_host).abs().max().double_value(&[]);
             let moved = (&on_torch - &p0).abs().max().double_value(&[]);
             assert!(d < 1e-6 * moved.max(1.0) && moved > 1e-4, "{kind:?}: differ by {d}, moved {moved}");

@@ -1,9 +1,9 @@
 //! `ShallowKernel`: training of one-hidden-layer networks on the CPU through `moldy_kernels::shallow`, whose
 //! hand-written forward and backward keep a chunk's hidden activations in the core's cache and the weights in
 //! registers, instead of streaming the batch's `[B, hidden]` tensors through memory once per libtorch op. This file
-//! drives it from the network's tensors and adds the losses; it computes the same gradients as autograd over
-//! `Network::forward` and `member_loss` (tested against them on every path); the optimizers, schedules and
-//! bookkeeping stay shared with the libtorch path.
+//! drives it from host copies of the network's parameters (`HostParams`) and adds the losses; it computes the same
+//! gradients as autograd over `Network::forward` and `member_loss` (tested against them on every path); the
+//! schedules and bookkeeping stay shared with the libtorch path, and the optimizer's rules are its.
 //!
 //! Rows are processed in fixed chunks whose partial gradients are summed in chunk order, so results do not depend
 //! on how many threads run the chunks.
@@ -14,7 +14,7 @@ use tch::{Device, Kind, Tensor};
 use moldy_kernels::shallow::{Packed, Shallow, CHUNK, MAX_IN, MAX_OUT};
 use moldy_kernels::SimdPath;
 
-use super::network::Network;
+use crate::model::network::Network;
 use crate::spec::{Activation, LossMetric, TrainSpec};
 
 /// The SIMD path a training of `inputs → outputs` runs its kernel on, or `None` when it cannot
@@ -62,6 +62,58 @@ impl HostSplit {
     }
 }
 
+/// A one-hidden-layer ensemble's parameters as host vectors, in `Network::parameters`'s order (`W1 [E, in, hidden]`,
+/// `W2 [E, hidden, out]`, `b1 [E, 1, hidden]`, `b2 [E, 1, out]`), each row-major: the kernel path's own copy, which
+/// it updates batch by batch and writes back to the network's tensors where those are read. Owning the floats (not
+/// viewing a tensor's memory) is what keeps this path free of `unsafe`: the network's tensors have other handles.
+pub struct HostParams {
+    pub values: Vec<Vec<f32>>,
+    shapes: Vec<Vec<i64>>,
+}
+
+impl HostParams {
+    /// Copies of `net`'s parameters.
+    pub fn of(net: &Network) -> Self {
+        let params = net.parameters();
+        let values = params
+            .iter()
+            .map(|p| Vec::<f32>::try_from(&p.detach().to_kind(Kind::Float).flatten(0, -1)).expect("a float tensor"))
+            .collect();
+        Self { values, shapes: params.iter().map(|p| p.size()).collect() }
+    }
+
+    /// Zeros of the same shapes (a gradient's buffers).
+    pub fn zeros_like(&self) -> Self {
+        Self { values: self.values.iter().map(|v| vec![0.0; v.len()]).collect(), shapes: self.shapes.clone() }
+    }
+
+    pub fn members(&self) -> usize {
+        self.shapes[0][0] as usize
+    }
+
+    /// Parameter `i` as a tensor of its shape.
+    pub fn tensor(&self, i: usize) -> Tensor {
+        Tensor::from_slice(&self.values[i]).view(self.shapes[i].as_slice())
+    }
+
+    /// Writes these values into `net`'s parameters (which keep their identity and their autograd flag).
+    pub fn write_to(&self, net: &mut Network) {
+        tch::no_grad(|| {
+            for (i, p) in net.weights.iter_mut().chain(net.biases.iter_mut()).enumerate() {
+                let _ = p.f_copy_(&self.tensor(i)).expect("host parameters keep the network's shapes");
+            }
+        });
+    }
+}
+
+/// One training batch: rows `start..start + len` of each member's shuffled `order` (`[E, rows]`).
+#[derive(Debug, Clone, Copy)]
+pub struct Batch<'a> {
+    pub order: &'a [i64],
+    pub start: usize,
+    pub len: usize,
+}
+
 /// The kernel for one network shape, loss and activation.
 pub struct ShallowKernel {
     /// The forward and backward passes, on the path chosen by `usable`.
@@ -93,13 +145,10 @@ impl ShallowKernel {
     }
 
     /// Every member's parameters in the kernel's layouts.
-    fn members<'a>(&self, net: &'a Network) -> Vec<Packed<'a>> {
+    fn members<'a>(&self, params: &'a HostParams) -> Vec<Packed<'a>> {
         let (n, h, o) = (self.n_in, self.hidden, self.n_out);
-        let w1 = host(&net.weights[0]);
-        let b1 = host(&net.biases[0]);
-        let w2 = host(&net.weights[1]);
-        let b2 = host(&net.biases[1]);
-        (0..net.members())
+        let [w1, w2, b1, b2] = &params.values[..] else { panic!("a one-hidden-layer network has four parameters") };
+        (0..params.members())
             .map(|m| {
                 self.kernel.pack(
                     &w1[m * n * h..(m + 1) * n * h],
@@ -111,23 +160,21 @@ impl ShallowKernel {
             .collect()
     }
 
-    /// One training batch for every active member: rows `start..start + b` of each member's `order` (`[E, rows]`).
-    /// Writes each member's gradient into `grads` (shaped like the network's weights then biases) and returns its
-    /// batch loss; a member whose loss is not finite gets a zero gradient, as on the libtorch path.
-    #[allow(clippy::too_many_arguments)]
+    /// One training batch for every active member. Writes each member's gradient into `grads` (laid out as
+    /// `params`) and returns its batch loss; a member whose loss is not finite gets a zero gradient, as on the
+    /// libtorch path.
     pub fn train_batch(
         &self,
-        net: &Network,
-        grads: &mut [Tensor],
+        params: &HostParams,
+        grads: &mut HostParams,
         data: &HostSplit,
-        order: &[i64],
-        start: usize,
-        b: usize,
+        batch: Batch,
         active: &[bool],
         scratch: &mut Scratch,
     ) -> Vec<f64> {
-        let e = net.members();
-        let members = self.members(net);
+        let Batch { order, start, len: b } = batch;
+        let e = params.members();
+        let members = self.members(params);
         let rows_of = |m: usize| -> Vec<usize> {
             order[m * data.rows + start..m * data.rows + start + b].iter().map(|&i| i as usize).collect()
         };
@@ -141,9 +188,9 @@ impl ShallowKernel {
 
     /// The batch-size-weighted mean of per-batch losses over `data` in order, per member (as the libtorch path
     /// computes validation loss).
-    pub fn evaluate(&self, net: &Network, data: &HostSplit, batch: usize, scratch: &mut Scratch) -> Vec<f64> {
-        let e = net.members();
-        let members = self.members(net);
+    pub fn evaluate(&self, params: &HostParams, data: &HostSplit, batch: usize, scratch: &mut Scratch) -> Vec<f64> {
+        let e = params.members();
+        let members = self.members(params);
         let mut sum = vec![0.0; e];
         let mut start = 0;
         while start < data.rows {
@@ -313,7 +360,7 @@ impl ShallowKernel {
     }
 
     /// Sums each member's chunk partials in chunk order into `grads` (weights then biases, as `Network::parameters`).
-    fn write_grads(&self, grads: &mut [Tensor], contributes: &[bool], b: usize, scratch: &Scratch) {
+    fn write_grads(&self, grads: &mut HostParams, contributes: &[bool], b: usize, scratch: &Scratch) {
         let (n, h, o) = (self.n_in, self.hidden, self.n_out);
         let chunks = b.div_ceil(CHUNK);
         let size = self.kernel.grad_len();
@@ -328,8 +375,9 @@ impl ShallowKernel {
                 sum.iter_mut().zip(&scratch.partials[t * size..(t + 1) * size]).for_each(|(s, p)| *s += p);
             }
         });
-        let [gw1, gw2, gb1, gb2] = grads else { panic!("a one-hidden-layer network has four parameters") };
-        let (gw1, gw2, gb1, gb2) = (host_mut(gw1), host_mut(gw2), host_mut(gb1), host_mut(gb2));
+        let [gw1, gw2, gb1, gb2] = &mut grads.values[..] else {
+            panic!("a one-hidden-layer network has four parameters")
+        };
         for (m, sum) in sums.chunks(size).enumerate() {
             gw1[m * n * h..(m + 1) * n * h].copy_from_slice(&sum[..n * h]);
             gb1[m * h..(m + 1) * h].copy_from_slice(&sum[n * h..(n + 1) * h]);
@@ -357,24 +405,10 @@ fn sign(v: f32) -> f32 {
     }
 }
 
-/// The floats of a contiguous CPU float tensor.
-pub(super) fn host(t: &Tensor) -> &[f32] {
-    assert!(t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous(), "a contiguous CPU float tensor");
-    // SAFETY: the tensor owns `numel` contiguous floats and is not written while the slice lives (training is
-    // single-threaded over its parameters between optimizer steps).
-    unsafe { std::slice::from_raw_parts(t.data_ptr() as *const f32, t.numel()) }
-}
-
-pub(super) fn host_mut(t: &mut Tensor) -> &mut [f32] {
-    assert!(t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous(), "a contiguous CPU float tensor");
-    // SAFETY: as `host`; the `&mut Tensor` makes this the only view.
-    unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, t.numel()) }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::loss::member_loss;
+    use crate::model::train::loss::member_loss;
     use crate::util::rng::Rng;
 
     const ACTIVATIONS: [Activation; 4] =
@@ -432,10 +466,11 @@ mod tests {
                     let spec = TrainSpec { activation, loss, loss_weights: loss_weights.clone(), ..Default::default() };
                     let net = network(&[n, h, o], activation, e, &mut rng);
                     let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
-                    let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().zeros_like()).collect();
+                    let params = HostParams::of(&net);
+                    let mut grads = params.zeros_like();
                     let mut scratch = Scratch::default();
-                    let losses =
-                        kernel.train_batch(&net, &mut grads, &data, &order, start, b, &[true, true], &mut scratch);
+                    let batch = Batch { order: &order, start, len: b };
+                    let losses = kernel.train_batch(&params, &mut grads, &data, batch, &[true, true], &mut scratch);
 
                     let ix = Tensor::from_slice(&order).view([e as i64, rows as i64]).narrow(1, start as i64, b as i64);
                     let ix = ix.reshape([-1]);
@@ -450,8 +485,8 @@ mod tests {
                         let r = reference.double_value(&[m as i64]);
                         assert!((l - r).abs() <= 1e-5 * r.abs().max(1.0), "{what}: member {m} loss {l} vs {r}");
                     }
-                    for (i, (p, g)) in net.parameters().iter().zip(&grads).enumerate() {
-                        let d = max_rel_diff(g, &p.grad());
+                    for (i, p) in net.parameters().iter().enumerate() {
+                        let d = max_rel_diff(&grads.tensor(i), &p.grad());
                         assert!(d < 1e-4, "{what}: parameter {i} gradient differs by {d:.2e} of its scale");
                     }
                 }
@@ -477,18 +512,21 @@ mod tests {
         // Member 2 blows up: its weights are infinite.
         let _ = net.weights[1].get(2).detach().fill_(f64::INFINITY);
         let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
-        let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().ones_like()).collect();
+        let params = HostParams::of(&net);
+        let mut grads = params.zeros_like();
+        grads.values.iter_mut().for_each(|v| v.fill(1.0));
         let order: Vec<i64> = (0..3).flat_map(|_| 0..rows as i64).collect();
         let mut scratch = Scratch::default();
-        let losses = kernel.train_batch(&net, &mut grads, &data, &order, 0, 64, &[true, false, true], &mut scratch);
+        let batch = Batch { order: &order, start: 0, len: 64 };
+        let losses = kernel.train_batch(&params, &mut grads, &data, batch, &[true, false, true], &mut scratch);
         assert!(losses[0].is_finite() && !losses[2].is_finite(), "{losses:?}");
-        for g in &grads {
+        for g in (0..4).map(|i| grads.tensor(i)) {
             assert!(g.get(0).abs().sum(Kind::Float).double_value(&[]) > 0.0);
             assert_eq!(g.get(1).abs().sum(Kind::Float).double_value(&[]), 0.0, "inactive member");
             assert_eq!(g.get(2).abs().sum(Kind::Float).double_value(&[]), 0.0, "diverged member");
         }
         // Validation: batch-weighted mean of per-batch losses, 90 rows in batches of 64 + 26.
-        let got = kernel.evaluate(&net, &data, 64, &mut scratch);
+        let got = kernel.evaluate(&params, &data, 64, &mut scratch);
         let batch_loss = |s: i64, b: i64| {
             let xb = x.narrow(0, s, b).unsqueeze(0).expand([3, -1, -1], false);
             let yb = y.narrow(0, s, b).unsqueeze(0).expand([3, -1, -1], false);
@@ -518,10 +556,11 @@ mod timing {
         let spec = TrainSpec { loss: LossMetric::SmoothL1, ..Default::default() };
         let net = Network::new(&[n, h, o], Activation::Relu, 0.0, crate::spec::Init::XavierUniform, &[1], Device::Cpu);
         let k = ShallowKernel::new(SimdPath::best(), &net.sizes, &spec);
-        let mut grads: Vec<Tensor> = net.parameters().iter().map(|p| p.detach().zeros_like()).collect();
+        let params = HostParams::of(&net);
+        let mut grads = params.zeros_like();
         let mut scratch = Scratch::default();
         let order: Vec<i64> = (0..rows as i64).collect();
-        let members = k.members(&net);
+        let members = k.members(&params);
         let rows_all: Vec<Vec<usize>> = vec![(0..b).collect()];
         // The best of five passes over an epoch's worth of batches: this machine's noise only ever adds time.
         let best = |f: &mut dyn FnMut(usize)| {
@@ -538,9 +577,10 @@ mod timing {
         });
         let bwd = best(&mut |_| k.backward(&members, &data, &rows_all, b, &mut scratch));
         let sums = best(&mut |_| k.write_grads(&mut grads, &[true], b, &scratch));
-        let copies = best(&mut |_| drop(std::hint::black_box(k.members(&net))));
+        let copies = best(&mut |_| drop(std::hint::black_box(k.members(&params))));
         let all = best(&mut |s| {
-            k.train_batch(&net, &mut grads, &data, &order, s * b, b, &[true], &mut scratch);
+            let batch = Batch { order: &order, start: s * b, len: b };
+            k.train_batch(&params, &mut grads, &data, batch, &[true], &mut scratch);
         });
         let flop = |per_row: usize| (per_row * (n * h + h * o) * rows) as f64;
         eprintln!(
