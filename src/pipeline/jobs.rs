@@ -14,17 +14,8 @@ use crate::spec::{with_param, ExperimentSpec, Source, TrainSpec};
 use crate::store::{EpochRow, JobState, RunId, Store};
 use crate::tune::ParamValue;
 
-/// The key of a job: its kind (`tune`, `train/…`) and the content key of everything it depends on, so that a
-/// job whose inputs did not change is found done and reused.
-pub(super) fn job_key(kind: &str, depends_on: &impl serde::Serialize) -> String {
-    format!("{kind}/{}", crate::util::hash::content_key(depends_on))
-}
-
 /// Hyperparameters by name.
 pub(super) type Params = BTreeMap<String, ParamValue>;
-
-/// Part of every job key: bumped when what a job computes changes meaning.
-pub(super) const JOB_FORMAT: u32 = 1;
 
 /// One configuration to train: a study level with a hyperparameter source.
 #[derive(Debug, Clone)]

@@ -87,8 +87,8 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     }
     let run = store.begin_run(&new_run(&plan.spec, plan.device))?;
     let configs = configurations(&plan.spec);
-    let tune_levels = stages::tune::tune_levels(&plan.spec, &configs);
-    let baselines = stages::control::baselines(&plan.spec).len();
+    let tune_levels = crate::pipeline::keys::tune_levels(&plan.spec, &configs);
+    let baselines = crate::pipeline::keys::baselines(&plan.spec).len();
     // The dataset, the studies, a train, a validate and a control job per configuration, the baselines, the figures;
     // data without an open-loop truth has no validate jobs, a robot without a simulator no control jobs.
     let validations = if crate::pipeline::work::training::has_open_loop_truth(&plan.spec, pending.dataset()) {

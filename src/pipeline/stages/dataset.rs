@@ -21,7 +21,7 @@ pub(in crate::pipeline) fn run(
     // The orchestrator read the data before it wrote anything (bad input is refused there); here it is saved.
     let pending = out.pending.take().ok_or_else(|| crate::Error::Missing("the dataset read before the run".into()))?;
     let prepared = pending.save()?;
-    let dataset_job = format!("dataset/{}", prepared.dataset.meta.key);
+    let dataset_job = crate::pipeline::keys::dataset_job(&prepared.dataset.meta.key);
     let reused = record_dataset(cx, store, &dataset_job, &prepared, started.elapsed().as_secs_f64())?;
     let m = &prepared.dataset.meta;
     let dataset_summary = format!(

@@ -3,21 +3,18 @@
 
 use std::collections::BTreeMap;
 
-use rayon::prelude::*;
-use serde::Serialize;
-
 use crate::data::Prepared;
 use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::console::interrupt;
 use crate::pipeline::jobs::{
-    epoch_record, job_key, level_train, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs,
-    Stop, TrainOutcome, Trouble, JOB_FORMAT,
+    epoch_record, or_fail, source_name, Configuration, Context, Outputs, Stop, TrainOutcome, Trouble,
 };
+use crate::pipeline::keys::{model_jobs, train_key};
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::work::job::{no_reports, Done, Work};
 use crate::pipeline::work::training::{train_configuration, Start, TrainingReport};
-use crate::spec::{with_params, ExperimentSpec, Source, TrainSpec};
+use crate::spec::Source;
 use crate::store::{HparamSource, JobKind, JobState, ModelRecord, ModelState, Store};
 use crate::tune::ParamValue;
 use crate::util::hash::sha256_hex;
@@ -30,12 +27,8 @@ pub(in crate::pipeline) fn run(
     trouble: &mut Trouble,
 ) -> Result<StageOutcome, crate::Error> {
     let prepared = out.prepared();
-    let trained: Vec<(Configuration, Result<TrainOutcome, Stop>)> = cx.pool.install(|| {
-        out.configs
-            .par_iter()
-            .map(|c| (c.clone(), unless_interrupted(|| train_job(cx, prepared, c, &out.tuned))))
-            .collect()
-    });
+    let results = super::in_parallel(cx, &out.configs, |c| train_job(cx, prepared, c, &out.tuned));
+    let trained: Vec<(Configuration, Result<TrainOutcome, Stop>)> = out.configs.iter().cloned().zip(results).collect();
     let mut train_summary = Vec::new();
     for (c, r) in &trained {
         match r {
@@ -58,71 +51,6 @@ pub(in crate::pipeline) fn run(
     }
     out.trained = trained;
     Ok(StageOutcome::Done(train_summary.join("; ")))
-}
-
-#[derive(Serialize)]
-struct TrainKey<'a> {
-    format: u32,
-    experiment: &'a str,
-    dataset: &'a str,
-    level: &'a str,
-    source: &'a str,
-    train: &'a TrainSpec,
-    seed: u64,
-    /// The sha256 of each checkpoint fine-tuning starts from.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    start: Vec<String>,
-}
-
-/// The key of configuration `c`'s train job on dataset `dataset` and the training spec it runs, given the levels'
-/// tuned hyperparameters (`Missing` when the ones it needs are not there: their tuning failed or has not run) and
-/// the sha256 of the models it starts from.
-pub(in crate::pipeline) fn train_key(
-    spec: &ExperimentSpec,
-    dataset: &str,
-    c: &Configuration,
-    tuned: &BTreeMap<String, BTreeMap<String, ParamValue>>,
-    start: &[String],
-) -> Result<(String, TrainSpec), crate::Error> {
-    let base = level_train(spec, c.value.as_ref())?;
-    let params = match c.source {
-        Source::Tuned => {
-            tuned.get(&c.level).cloned().ok_or_else(|| crate::Error::Missing("its tuning failed".into()))?
-        }
-        Source::Uniform => match spec.study.as_ref().and_then(|s| s.uniform_from.as_ref().map(|f| (s, f))) {
-            Some((study, from)) => {
-                let from_level = format!("{}={from}", study.factor);
-                let mut p = tuned
-                    .get(&from_level)
-                    .cloned()
-                    .ok_or_else(|| crate::Error::Missing(format!("tuning {from_level} failed")))?;
-                // The uniform set never overrides the factor itself.
-                p.remove(&study.factor);
-                p
-            }
-            None => BTreeMap::new(),
-        },
-    };
-    let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
-    let key = job_key(
-        "train",
-        &TrainKey {
-            format: JOB_FORMAT,
-            experiment: &spec.name,
-            dataset,
-            level: &c.level,
-            source: source_name(c.source),
-            train: &train_spec,
-            seed: spec.seed,
-            start: start.to_vec(),
-        },
-    );
-    Ok((key, train_spec))
-}
-
-/// The job keys of the models of train job `key`, one per seed.
-pub(in crate::pipeline) fn model_jobs(key: &str, seeds: usize) -> Vec<String> {
-    (0..seeds).map(|k| format!("{key}/seed-{k:02}")).collect()
 }
 
 /// Trains one configuration's seeds and records every model.

@@ -4,25 +4,19 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use rayon::prelude::*;
-use serde::Serialize;
-
 use crate::data::Prepared;
 use crate::model::MemberEnd;
 use crate::pipeline::console::interrupt;
 use crate::pipeline::console::log::log;
-use crate::pipeline::jobs::{
-    epoch_record, job_key, level_train, render_params, unless_interrupted, Configuration, Context, Outputs, Params,
-    Stop, Trouble, JOB_FORMAT,
-};
+use crate::pipeline::jobs::{epoch_record, level_train, render_params, Context, Outputs, Trouble};
+use crate::pipeline::keys::{best_params, recorded_study, tune_key, tune_levels};
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::work::job::{Report, TrialsWork, Work};
 use crate::pipeline::work::training::member_seed;
-use crate::spec::{with_params, ExperimentSpec, Source, TrainSpec, TuneSpec};
+use crate::spec::{with_params, TrainSpec, TuneSpec};
 use crate::store::{EpochRow, HparamSource, JobKind, Store, TrialState, TuningReport, TuningTrialRecord};
-use crate::tune::{Decision, Intermediate, ParamValue, Study, TrialRecord, TrialResult};
-use crate::util::hash::content_key;
+use crate::tune::{Decision, ParamValue, Study, TrialResult};
 
 /// Tunes every level that needs it, in parallel; a failed study is recorded and the others go on.
 pub(in crate::pipeline) fn run(
@@ -33,14 +27,9 @@ pub(in crate::pipeline) fn run(
 ) -> Result<StageOutcome, crate::Error> {
     let levels = tune_levels(cx.spec(), &out.configs);
     let prepared = out.prepared();
-    let tuned: Vec<(String, Result<Params, Stop>)> = cx.pool.install(|| {
-        levels
-            .par_iter()
-            .map(|(level, value)| (level.clone(), unless_interrupted(|| tune_job(cx, prepared, level, value.as_ref()))))
-            .collect()
-    });
+    let tuned = super::in_parallel(cx, &levels, |(level, value)| tune_job(cx, prepared, level, value.as_ref()));
     let mut tune_summary = Vec::new();
-    for (level, result) in tuned {
+    for ((level, _), result) in levels.iter().cloned().zip(tuned) {
         match result {
             Ok(p) => {
                 tune_summary.push(format!("{level}: {}", render_params(&p)));
@@ -57,39 +46,6 @@ pub(in crate::pipeline) fn run(
     } else {
         StageOutcome::Done(tune_summary.join("; "))
     })
-}
-
-/// Levels that need a tuning study: every level with a `tuned` source, and the level the uniform set comes from.
-pub(in crate::pipeline) fn tune_levels(
-    spec: &ExperimentSpec,
-    configs: &[Configuration],
-) -> Vec<(String, Option<ParamValue>)> {
-    let mut levels: Vec<(String, Option<ParamValue>)> = Vec::new();
-    let mut add = |level: &str, value: &Option<ParamValue>| {
-        if !levels.iter().any(|(l, _)| l == level) {
-            levels.push((level.to_string(), value.clone()));
-        }
-    };
-    for c in configs.iter().filter(|c| c.source == Source::Tuned) {
-        add(&c.level, &c.value);
-    }
-    if let Some(study) = &spec.study {
-        if let Some(from) = &study.uniform_from {
-            add(&format!("{}={from}", study.factor), &Some(from.clone()));
-        }
-    }
-    levels
-}
-
-#[derive(Serialize)]
-struct TuneKey<'a> {
-    format: u32,
-    experiment: &'a str,
-    dataset: &'a str,
-    level: &'a str,
-    base: &'a TrainSpec,
-    tune: &'a TuneSpec,
-    seed: u64,
 }
 
 /// Tunes one level (resuming its recorded trials) and returns the chosen hyperparameters.
@@ -173,46 +129,6 @@ fn tune_job(
     })?;
     bar.finish(format!("done, best trial {} ({})", best.number, render_params(&best.params)));
     Ok(best.params)
-}
-
-/// The key of level `level`'s tuning job on dataset `dataset`, whose trials start from the level's `base` train
-/// options (`level_train`).
-pub(in crate::pipeline) fn tune_key(
-    spec: &ExperimentSpec,
-    tune: &TuneSpec,
-    dataset: &str,
-    level: &str,
-    base: &TrainSpec,
-) -> String {
-    job_key(
-        "tune",
-        &TuneKey { format: JOB_FORMAT, experiment: &spec.name, dataset, level, base, tune, seed: spec.seed },
-    )
-}
-
-/// Level `level`'s study rebuilt from its recorded trials (`from_reports`: its scheduler heard the IAE reports,
-/// not the validation losses).
-pub(in crate::pipeline) fn recorded_study(
-    spec: &ExperimentSpec,
-    tune: &TuneSpec,
-    level: &str,
-    recorded: &[crate::store::RecordedTrial],
-    from_reports: bool,
-    db: &std::path::Path,
-) -> Result<Study, crate::Error> {
-    let records: Vec<TrialRecord> =
-        recorded.iter().map(|t| to_trial_record(t, from_reports, db)).collect::<Result<_, _>>()?;
-    let study_seed =
-        spec.seed ^ content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
-    tune.study(study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))
-}
-
-/// The hyperparameters a finished study chose: its best complete trial's.
-pub(in crate::pipeline) fn best_params(study: &Study, level: &str) -> Result<Params, crate::Error> {
-    let best = study
-        .best_trial()
-        .ok_or_else(|| crate::Error::Missing(format!("tuning {level} recorded no complete trial")))?;
-    Ok(best.params.clone())
 }
 
 /// A tuning trial to train: its number and parameters.
@@ -384,83 +300,4 @@ fn run_trials(
     }
     record(&mut store, &outcomes)?;
     Ok(())
-}
-
-/// Rebuilds a study's trial from its database rows; its reports to the scheduler are its validation losses, or
-/// (`from_reports`, for the IAE objectives) the values recorded in `tuning_reports`.
-fn to_trial_record(
-    t: &crate::store::RecordedTrial,
-    from_reports: bool,
-    db: &std::path::Path,
-) -> Result<TrialRecord, crate::Error> {
-    let r = &t.record;
-    let params: BTreeMap<String, ParamValue> =
-        serde_json::from_value(r.params.clone()).map_err(|e| crate::store::StoreError::Decode {
-            file: db.to_path_buf(),
-            table: "tuning_trials",
-            reason: format!("the parameters of trial {} of `{}`: {e}", r.number, r.level),
-        })?;
-    let intermediate = if from_reports {
-        t.reports.iter().map(|p| Intermediate { step: p.step as usize, value: p.value.unwrap_or(f64::NAN) }).collect()
-    } else {
-        // Only the epochs the scheduler heard of: the one where a member's loss stopped being finite is kept in
-        // its curve but was never reported, and replaying it would change the rungs the resumed study decides on.
-        t.epochs
-            .iter()
-            .filter_map(|e| {
-                let value = e.validation_loss.filter(|v| v.is_finite() && e.train_loss.is_finite())?;
-                Some(Intermediate { step: e.epoch as usize + 1, value })
-            })
-            .collect()
-    };
-    let result = match r.state {
-        TrialState::Running => None,
-        TrialState::Complete => Some(TrialResult::Complete(r.objective.unwrap_or(f64::NAN))),
-        TrialState::Pruned => Some(TrialResult::Pruned(r.objective.unwrap_or(f64::NAN))),
-        TrialState::Failed => Some(TrialResult::Failed(r.error.clone().unwrap_or_default())),
-    };
-    Ok(TrialRecord { number: r.number as usize, params, intermediate, result })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::store::{RecordedTrial, TrialId};
-
-    #[test]
-    fn a_resumed_trial_replays_only_the_epochs_it_reported() {
-        let epoch = |epoch, train_loss, validation_loss| EpochRow {
-            epoch,
-            train_loss,
-            validation_loss,
-            lr: 1e-3,
-            seconds: 0.1,
-        };
-        let trial = RecordedTrial {
-            id: TrialId(1),
-            record: TuningTrialRecord {
-                level: "loss=mse".into(),
-                number: 0,
-                params: serde_json::json!({}),
-                state: TrialState::Failed,
-                epochs: 4,
-                pruned_at: None,
-                objective: None,
-                error: Some("diverged".into()),
-                seconds: None,
-            },
-            // Epoch 2's validation loss and epoch 3's training loss diverged: the trainer reported neither.
-            epochs: vec![
-                epoch(0, 0.5, Some(0.4)),
-                epoch(1, 0.3, Some(0.2)),
-                epoch(2, 0.3, Some(f64::INFINITY)),
-                epoch(3, f64::NAN, Some(0.2)),
-            ],
-            reports: vec![],
-        };
-        let record = to_trial_record(&trial, false, std::path::Path::new("t.sqlite")).unwrap();
-        let steps: Vec<(usize, f64)> = record.intermediate.iter().map(|i| (i.step, i.value)).collect();
-        assert_eq!(steps, [(1, 0.4), (2, 0.2)]);
-        assert!(matches!(record.result, Some(TrialResult::Failed(_))));
-    }
 }

@@ -4,13 +4,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use rayon::prelude::*;
-use serde::Serialize;
-
-use crate::pipeline::jobs::TrainOutcome;
-use crate::pipeline::jobs::{
-    job_key, or_fail, source_name, unless_interrupted, Configuration, Context, Outputs, Stop, Trouble, JOB_FORMAT,
-};
+use crate::pipeline::jobs::{or_fail, source_name, Configuration, Context, Outputs, TrainOutcome, Trouble};
+use crate::pipeline::keys::validate_key;
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::work::job::{no_reports, Done, Work};
@@ -27,15 +22,11 @@ pub(in crate::pipeline) fn run(
         return Ok(StageOutcome::Done("no dataset".into()));
     };
     let dataset = &prepared.dataset;
-    let validated: Vec<(Configuration, Result<Option<bool>, Stop>)> = cx.pool.install(|| {
-        out.trained
-            .par_iter()
-            .filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o)))
-            .map(|(c, o)| (c.clone(), unless_interrupted(|| validate_job(cx, c, o, dataset))))
-            .collect()
-    });
+    let trained: Vec<(&Configuration, &TrainOutcome)> =
+        out.trained.iter().filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o))).collect();
+    let validated = super::in_parallel(cx, &trained, |(c, o)| validate_job(cx, c, o, dataset));
     let mut validate_summary = Vec::new();
-    for (c, r) in validated {
+    for ((c, _), r) in trained.iter().zip(validated) {
         let name = format!("{}/{}", c.level, source_name(c.source));
         match r {
             Ok(Some(reused)) => validate_summary.push(format!("{name}{}", if reused { " (reused)" } else { "" })),
@@ -51,31 +42,6 @@ pub(in crate::pipeline) fn run(
     } else {
         validate_summary.join("; ")
     }))
-}
-
-#[derive(Serialize)]
-struct ValidateKey<'a> {
-    format: u32,
-    train_job: &'a str,
-    plant: &'a crate::spec::PlantSpec,
-    data: &'a crate::spec::DataSpec,
-    validate: &'a crate::spec::ValidateSpec,
-    seed: u64,
-}
-
-/// The key of the validation of train job `train_job`'s models.
-pub(in crate::pipeline) fn validate_key(spec: &crate::spec::ExperimentSpec, train_job: &str) -> String {
-    job_key(
-        "validate",
-        &ValidateKey {
-            format: JOB_FORMAT,
-            train_job,
-            plant: &spec.plant,
-            data: &spec.data,
-            validate: &spec.validate,
-            seed: spec.seed,
-        },
-    )
 }
 
 /// Validates a configuration's models open-loop (paper Fig. 8) and records each model's IAE and rollout; true when

@@ -2,6 +2,7 @@
 //! training and open-loop validation (`training`), a tuning group's trials (`trials`) and a trial's objective (`objective`), and the NEMPC trials
 //! of a model (`control_task`).
 
+pub mod baselines;
 pub mod control_task;
 pub mod job;
 pub mod objective;

@@ -1,0 +1,101 @@
+//! `moldy run --dry-run`: the jobs a run would do, which of them the database holds done, and the CPU-hours the
+//! pending ones would take.
+//!
+//! Nothing is written: the dataset is read or built in memory (as a run does before it writes anything), the
+//! database is opened read-only and only when it exists, and the per-unit costs are measured on in-memory data in a
+//! few seconds: a short training of the spec's network shapes on a slice of its own dataset (the trainer the
+//! pipeline runs), and a few NEMPC steps of its control settings on its plant. Where the database recorded timings
+//! of this experiment with the same settings, those are used instead, and the output says which is which.
+//!
+//! The dry run goes through its modules in order: `recorded` (what the database knows), `layout` (the jobs, which
+//! are done, where they run), `measure` (timings taken here), `costs` (per-unit costs with their origin),
+//! `table` (each stage's pending work and its cost), and `report`, a pure function of those to text.
+
+mod costs;
+mod layout;
+mod measure;
+mod recorded;
+mod report;
+mod table;
+
+#[cfg(test)]
+mod tests;
+
+use std::time::Instant;
+
+use crate::data::Pending;
+use crate::pipeline::plan::{Plan, StageKind};
+use crate::spec::ExecutorSpec;
+use crate::store::Store;
+
+use layout::{Layout, Machine};
+use report::{Closing, DatasetLine, DryRun, Executor, Measured};
+use table::DatasetBuild;
+
+/// The dry run's report.
+pub fn dry_run(plan: &Plan) -> Result<String, crate::Error> {
+    // The same refusals as a run, before anything is read or measured.
+    crate::pipeline::plan::check_results_dir(&plan.results_dir)?;
+    Store::check_existing(&plan.database)?;
+    let spec = &plan.spec;
+    let started = Instant::now();
+    let pending =
+        crate::data::prepare_dataset(spec, &plan.spec_dir, &plan.results_dir, plan.redoes(StageKind::Dataset))?;
+    let build =
+        DatasetBuild { cached: matches!(pending, Pending::Cached(_)), seconds: started.elapsed().as_secs_f64() };
+    let dataset = pending.dataset();
+    // Models to fine-tune from are checked as a run checks them (this only reads).
+    let start =
+        crate::pipeline::work::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
+    let recorded = recorded::read(plan, dataset, &start.sha256)?;
+    let layout = Layout::new(plan, dataset, &recorded)?;
+    let machine = Machine::of(plan);
+    let measured_at = Instant::now();
+    let costs = costs::measure(plan, dataset, &layout, &recorded, &machine)?;
+    let measured = Measured {
+        seconds: measured_at.elapsed().as_secs_f64(),
+        threads: machine.measured_threads,
+        debug_build: cfg!(debug_assertions),
+    };
+    let m = &dataset.meta;
+    let report = DryRun {
+        experiment: spec.name.clone(),
+        executor: executor(plan, &machine),
+        cpu: (crate::util::machine::cpu_description(), machine.cores),
+        database: recorded.database.clone(),
+        dataset: DatasetLine {
+            train_rows: m.train_rows,
+            validation_rows: m.validation_rows,
+            key: m.key.clone(),
+            cached_at: build.cached.then(|| crate::data::dataset_dir(&plan.results_dir, &m.key)),
+            seconds: build.seconds,
+        },
+        measured,
+        table: table::table(spec, &layout, &costs, build, &machine),
+        dims: layout.dims,
+        assumptions: costs::assumptions(plan, &recorded, &layout, &costs, &machine),
+        notes: costs.notes,
+        closing: Closing {
+            workers: machine.workers,
+            slurm: match &spec.resources.executor {
+                ExecutorSpec::Slurm(s) => Some((layout.sbatch_jobs(spec), s.cpus_per_task)),
+                ExecutorSpec::Local(_) => None,
+            },
+        },
+    };
+    Ok(report::render(&report))
+}
+
+/// Where the jobs run, for the header.
+fn executor(plan: &Plan, machine: &Machine) -> Executor {
+    let device = crate::pipeline::device::describe(plan.device);
+    match &plan.spec.resources.executor {
+        ExecutorSpec::Local(_) => Executor::Local { workers: machine.workers, threads: machine.threads, device },
+        ExecutorSpec::Slurm(s) => Executor::Slurm {
+            partition: s.partition.clone(),
+            cpus_per_task: s.cpus_per_task,
+            max_jobs: s.max_jobs,
+            device,
+        },
+    }
+}

@@ -1,0 +1,358 @@
+//! Every job's content key, and what the keys are derived from: the stages, the Slurm executor and the dry run
+//! compute them here, so that all three agree on which job is which.
+//!
+//! A job's key is its kind and the content key (`util::hash::content_key`) of a struct of everything it depends
+//! on. Those structs are serialized as they are: a field renamed, reordered or added changes every key, and a run
+//! would redo every job a database records done. The formats below are what is bumped on purpose when a job
+//! computes something else.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::spec::{
+    with_params, ControlSpec, DataSpec, ExperimentSpec, PlantSpec, Source, TrainSpec, TuneSpec, ValidateSpec,
+};
+use crate::store::{ModelState, RecordedTrial, Store, TrialState};
+use crate::tune::{Intermediate, ParamValue, Study, TrialRecord, TrialResult};
+
+use crate::pipeline::jobs::{level_train, source_name, Configuration, Params};
+
+/// Part of every tune, train and validate key: bumped when what a job computes changes meaning.
+pub(super) const JOB_FORMAT: u32 = 1;
+
+/// Part of every control job key; results recorded under another are redone, and the newer trials replace them in
+/// the comparisons. 2: solve times are the solve's own, no longer divided among a lock-step's trials. 3: NEMPC seeds
+/// come from a stream of their own (model k's had been the first draw of trial k's noise stream).
+const CONTROL_FORMAT: u32 = 3;
+
+/// The key of a job: its kind (`tune`, `train/…`) and the content key of everything it depends on, so that a
+/// job whose inputs did not change is found done and reused.
+fn job_key(kind: &str, depends_on: &impl Serialize) -> String {
+    format!("{kind}/{}", crate::util::hash::content_key(depends_on))
+}
+
+/// The job that records the dataset of content key `dataset`.
+pub(super) fn dataset_job(dataset: &str) -> String {
+    format!("dataset/{dataset}")
+}
+
+#[derive(Serialize)]
+struct TuneKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    dataset: &'a str,
+    level: &'a str,
+    base: &'a TrainSpec,
+    tune: &'a TuneSpec,
+    seed: u64,
+}
+
+/// Levels that need a tuning study: every level with a `tuned` source, and the level the uniform set comes from.
+pub(super) fn tune_levels(spec: &ExperimentSpec, configs: &[Configuration]) -> Vec<(String, Option<ParamValue>)> {
+    let mut levels: Vec<(String, Option<ParamValue>)> = Vec::new();
+    let mut add = |level: &str, value: &Option<ParamValue>| {
+        if !levels.iter().any(|(l, _)| l == level) {
+            levels.push((level.to_string(), value.clone()));
+        }
+    };
+    for c in configs.iter().filter(|c| c.source == Source::Tuned) {
+        add(&c.level, &c.value);
+    }
+    if let Some(study) = &spec.study {
+        if let Some(from) = &study.uniform_from {
+            add(&format!("{}={from}", study.factor), &Some(from.clone()));
+        }
+    }
+    levels
+}
+
+/// The key of level `level`'s tuning job on dataset `dataset`, whose trials start from the level's `base` train
+/// options (`level_train`).
+pub(super) fn tune_key(spec: &ExperimentSpec, tune: &TuneSpec, dataset: &str, level: &str, base: &TrainSpec) -> String {
+    job_key(
+        "tune",
+        &TuneKey { format: JOB_FORMAT, experiment: &spec.name, dataset, level, base, tune, seed: spec.seed },
+    )
+}
+
+/// Level `level`'s study rebuilt from its recorded trials (`from_reports`: its scheduler heard the IAE reports,
+/// not the validation losses): what the tune stage resumes, and what the train keys take the chosen
+/// hyperparameters from.
+pub(super) fn recorded_study(
+    spec: &ExperimentSpec,
+    tune: &TuneSpec,
+    level: &str,
+    recorded: &[RecordedTrial],
+    from_reports: bool,
+    db: &Path,
+) -> Result<Study, crate::Error> {
+    let records: Vec<TrialRecord> =
+        recorded.iter().map(|t| to_trial_record(t, from_reports, db)).collect::<Result<_, _>>()?;
+    let study_seed = spec.seed
+        ^ crate::util::hash::content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
+    tune.study(study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))
+}
+
+/// The hyperparameters a finished study chose: its best complete trial's.
+pub(super) fn best_params(study: &Study, level: &str) -> Result<Params, crate::Error> {
+    let best = study
+        .best_trial()
+        .ok_or_else(|| crate::Error::Missing(format!("tuning {level} recorded no complete trial")))?;
+    Ok(best.params.clone())
+}
+
+/// Rebuilds a study's trial from its database rows; its reports to the scheduler are its validation losses, or
+/// (`from_reports`, for the IAE objectives) the values recorded in `tuning_reports`.
+fn to_trial_record(t: &RecordedTrial, from_reports: bool, db: &Path) -> Result<TrialRecord, crate::Error> {
+    let r = &t.record;
+    let params: BTreeMap<String, ParamValue> =
+        serde_json::from_value(r.params.clone()).map_err(|e| crate::store::StoreError::Decode {
+            file: db.to_path_buf(),
+            table: "tuning_trials",
+            reason: format!("the parameters of trial {} of `{}`: {e}", r.number, r.level),
+        })?;
+    let intermediate = if from_reports {
+        t.reports.iter().map(|p| Intermediate { step: p.step as usize, value: p.value.unwrap_or(f64::NAN) }).collect()
+    } else {
+        // Only the epochs the scheduler heard of: the one where a member's loss stopped being finite is kept in
+        // its curve but was never reported, and replaying it would change the rungs the resumed study decides on.
+        t.epochs
+            .iter()
+            .filter_map(|e| {
+                let value = e.validation_loss.filter(|v| v.is_finite() && e.train_loss.is_finite())?;
+                Some(Intermediate { step: e.epoch as usize + 1, value })
+            })
+            .collect()
+    };
+    let result = match r.state {
+        TrialState::Running => None,
+        TrialState::Complete => Some(TrialResult::Complete(r.objective.unwrap_or(f64::NAN))),
+        TrialState::Pruned => Some(TrialResult::Pruned(r.objective.unwrap_or(f64::NAN))),
+        TrialState::Failed => Some(TrialResult::Failed(r.error.clone().unwrap_or_default())),
+    };
+    Ok(TrialRecord { number: r.number as usize, params, intermediate, result })
+}
+
+#[derive(Serialize)]
+struct TrainKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    dataset: &'a str,
+    level: &'a str,
+    source: &'a str,
+    train: &'a TrainSpec,
+    seed: u64,
+    /// The sha256 of each checkpoint fine-tuning starts from.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    start: Vec<String>,
+}
+
+/// The key of configuration `c`'s train job on dataset `dataset` and the training spec it runs, given the levels'
+/// tuned hyperparameters (`Missing` when the ones it needs are not there: their tuning failed or has not run) and
+/// the sha256 of the models it starts from.
+pub(super) fn train_key(
+    spec: &ExperimentSpec,
+    dataset: &str,
+    c: &Configuration,
+    tuned: &BTreeMap<String, Params>,
+    start: &[String],
+) -> Result<(String, TrainSpec), crate::Error> {
+    let base = level_train(spec, c.value.as_ref())?;
+    let params = match c.source {
+        Source::Tuned => {
+            tuned.get(&c.level).cloned().ok_or_else(|| crate::Error::Missing("its tuning failed".into()))?
+        }
+        Source::Uniform => match spec.study.as_ref().and_then(|s| s.uniform_from.as_ref().map(|f| (s, f))) {
+            Some((study, from)) => {
+                let from_level = format!("{}={from}", study.factor);
+                let mut p = tuned
+                    .get(&from_level)
+                    .cloned()
+                    .ok_or_else(|| crate::Error::Missing(format!("tuning {from_level} failed")))?;
+                // The uniform set never overrides the factor itself.
+                p.remove(&study.factor);
+                p
+            }
+            None => BTreeMap::new(),
+        },
+    };
+    let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
+    let key = job_key(
+        "train",
+        &TrainKey {
+            format: JOB_FORMAT,
+            experiment: &spec.name,
+            dataset,
+            level: &c.level,
+            source: source_name(c.source),
+            train: &train_spec,
+            seed: spec.seed,
+            start: start.to_vec(),
+        },
+    );
+    Ok((key, train_spec))
+}
+
+/// The job keys of the models of train job `key`, one per seed.
+pub(super) fn model_jobs(key: &str, seeds: usize) -> Vec<String> {
+    (0..seeds).map(|k| format!("{key}/seed-{k:02}")).collect()
+}
+
+#[derive(Serialize)]
+struct ValidateKey<'a> {
+    format: u32,
+    train_job: &'a str,
+    plant: &'a PlantSpec,
+    data: &'a DataSpec,
+    validate: &'a ValidateSpec,
+    seed: u64,
+}
+
+/// The key of the validation of train job `train_job`'s models.
+pub(super) fn validate_key(spec: &ExperimentSpec, train_job: &str) -> String {
+    job_key(
+        "validate",
+        &ValidateKey {
+            format: JOB_FORMAT,
+            train_job,
+            plant: &spec.plant,
+            data: &spec.data,
+            validate: &spec.validate,
+            seed: spec.seed,
+        },
+    )
+}
+
+#[derive(Serialize)]
+struct BaselineKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    controller: &'a str,
+    plant: &'a PlantSpec,
+    control: &'a ControlSpec,
+    seed: u64,
+}
+
+/// The baselines the spec asks for, by the names of their jobs, in the order they run.
+pub(super) fn baselines(spec: &ExperimentSpec) -> Vec<&'static str> {
+    [(crate::spec::Baseline::Pid, "pid"), (crate::spec::Baseline::Analytical, "analytical")]
+        .into_iter()
+        .filter(|(b, _)| spec.control.baselines.contains(b))
+        .map(|(_, name)| name)
+        .collect()
+}
+
+/// The key of a baseline job.
+pub(super) fn baseline_key(spec: &ExperimentSpec, controller: &str) -> String {
+    let k = BaselineKey {
+        format: CONTROL_FORMAT,
+        experiment: &spec.name,
+        controller,
+        plant: &spec.plant,
+        control: &spec.control,
+        seed: spec.seed,
+    };
+    job_key(&format!("baseline/{controller}"), &k)
+}
+
+#[derive(Serialize)]
+struct ControlKey<'a> {
+    format: u32,
+    experiment: &'a str,
+    models: &'a [String],
+    plant: &'a PlantSpec,
+    control: &'a ControlSpec,
+    seed: u64,
+}
+
+/// The models of `model_jobs` NEMPC runs with, whose jobs its key holds: the ok ones with a checkpoint, all or the
+/// `top_k` by their open-loop IAE over `open_loop_steps`; each job, checkpoint and IAE.
+pub(super) fn chosen_models(
+    spec: &ExperimentSpec,
+    store: &Store,
+    model_jobs: &[String],
+    open_loop_steps: usize,
+) -> Result<Vec<(String, PathBuf, f64)>, crate::Error> {
+    let mut chosen: Vec<(String, PathBuf, f64)> = Vec::new();
+    for job in model_jobs {
+        let Some(m) = store.model(job)? else { continue };
+        if m.state != ModelState::Ok {
+            continue;
+        }
+        let Some(path) = m.checkpoint_path else { continue };
+        let horizon = open_loop_steps as i64;
+        let iae =
+            store.open_loop(job)?.iter().find(|o| o.horizon_steps == horizon).map_or(f64::INFINITY, |o| o.total_iae);
+        chosen.push((job.clone(), path.into(), iae));
+    }
+    if let crate::spec::ModelSelection::TopK(t) = &spec.control.models {
+        chosen.sort_by(|a, b| a.2.total_cmp(&b.2));
+        chosen.truncate(t.k);
+    }
+    Ok(chosen)
+}
+
+/// The key of the control job that runs NEMPC with the models of `jobs`.
+pub(super) fn control_key(spec: &ExperimentSpec, jobs: &[String]) -> String {
+    job_key(
+        "control",
+        &ControlKey {
+            format: CONTROL_FORMAT,
+            experiment: &spec.name,
+            models: jobs,
+            plant: &spec.plant,
+            control: &spec.control,
+            seed: spec.seed,
+        },
+    )
+}
+
+/// The job keys of the trials of control job `key`, one per model.
+pub(super) fn trial_jobs(key: &str, models: usize) -> Vec<String> {
+    (0..models).map(|k| format!("{key}/model-{k:02}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::{EpochRow, TrialId, TuningTrialRecord};
+
+    #[test]
+    fn a_resumed_trial_replays_only_the_epochs_it_reported() {
+        let epoch = |epoch, train_loss, validation_loss| EpochRow {
+            epoch,
+            train_loss,
+            validation_loss,
+            lr: 1e-3,
+            seconds: 0.1,
+        };
+        let trial = RecordedTrial {
+            id: TrialId(1),
+            record: TuningTrialRecord {
+                level: "loss=mse".into(),
+                number: 0,
+                params: serde_json::json!({}),
+                state: TrialState::Failed,
+                epochs: 4,
+                pruned_at: None,
+                objective: None,
+                error: Some("diverged".into()),
+                seconds: None,
+            },
+            // Epoch 2's validation loss and epoch 3's training loss diverged: the trainer reported neither.
+            epochs: vec![
+                epoch(0, 0.5, Some(0.4)),
+                epoch(1, 0.3, Some(0.2)),
+                epoch(2, 0.3, Some(f64::INFINITY)),
+                epoch(3, f64::NAN, Some(0.2)),
+            ],
+            reports: vec![],
+        };
+        let record = to_trial_record(&trial, false, std::path::Path::new("t.sqlite")).unwrap();
+        let steps: Vec<(usize, f64)> = record.intermediate.iter().map(|i| (i.step, i.value)).collect();
+        assert_eq!(steps, [(1, 0.4), (2, 0.2)]);
+        assert!(matches!(record.result, Some(TrialResult::Failed(_))));
+    }
+}
