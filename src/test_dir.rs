@@ -1,20 +1,16 @@
-//! Test support: a fresh directory per test under the system's temp dir, removed when the test ends (passing or
-//! not), so that test runs leave nothing behind.
+//! Test support: a fresh directory per test (the `tempfile` crate's, under the system's temp dir), removed when the
+//! test ends, passing or not, so that test runs leave nothing behind.
 
 use std::path::PathBuf;
 
-pub(crate) struct TempDir(pub PathBuf);
+/// A test's directory: `.0` is its path; the `tempfile::TempDir` beside it removes the directory when dropped.
+pub(crate) struct TempDir(pub PathBuf, #[allow(dead_code)] tempfile::TempDir);
 
 impl TempDir {
-    /// `moldy-{tag}-{pid}-{n}`, emptied if a crashed run left it.
+    /// A new directory `moldy-{tag}-XXXXXX`.
     pub(crate) fn new(tag: &str) -> TempDir {
-        use std::sync::atomic::{AtomicUsize, Ordering};
-        static NEXT: AtomicUsize = AtomicUsize::new(0);
-        let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!("moldy-{tag}-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        TempDir(dir)
+        let dir = tempfile::Builder::new().prefix(&format!("moldy-{tag}-")).tempdir().expect("a test directory");
+        TempDir(dir.path().to_path_buf(), dir)
     }
 
     /// Writes `bytes` to the file `name` in the directory; its path.
@@ -22,11 +18,5 @@ impl TempDir {
         let path = self.0.join(name);
         std::fs::write(&path, bytes).unwrap();
         path
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
