@@ -411,11 +411,8 @@ mod tests {
 
     #[test]
     fn bars_points_and_baselines_are_drawn_in_metric_colours() {
-        let fixture = Fixture::build("iae", Fixture::FULL);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        let (figure, notes) = Fixture::FULL.load("iae", load);
+        let figure = figure.expect("data to draw");
         assert!(notes.iter().all(|n| !n.contains("baseline")), "{notes:?}");
         assert_eq!(figure.levels.len(), 3);
         assert_eq!(figure.levels[0].level, "loss=cosine", "paper metrics in order");
@@ -475,11 +472,8 @@ mod tests {
 
     #[test]
     fn without_pid_trials_the_line_is_left_out_with_a_note() {
-        let fixture = Fixture::build("iae-nopid", Fixture { pid: false, ..Fixture::FULL });
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().expect("still drawn");
+        let (figure, notes) = (Fixture { pid: false, ..Fixture::FULL }).load("iae-nopid", load);
+        let figure = figure.expect("still drawn");
         assert!(notes.iter().any(|n| n.contains("no PID baseline trial")), "{notes:?}");
         assert_eq!(figure.baselines.iter().map(|b| b.controller).collect::<Vec<_>>(), [ControllerKind::Analytical]);
         let (svg, _) = svg_text(&figure).unwrap();
@@ -530,11 +524,8 @@ mod tests {
 
     #[test]
     fn no_control_trials_means_no_figure_and_a_note() {
-        let fixture = Fixture::build("iae-empty", Fixture::EMPTY);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        assert!(load(&results, &mut notes).unwrap().is_none());
+        let (figure, notes) = Fixture::EMPTY.load("iae-empty", load);
+        assert!(figure.is_none());
         assert!(notes[0].contains("no NEMPC control trial"), "{notes:?}");
     }
 }

@@ -232,11 +232,8 @@ mod tests {
 
     #[test]
     fn truth_and_the_best_rollout_of_each_metric_are_drawn_per_state() {
-        let fixture = Fixture::build("open-loop", Fixture::FULL);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        let (figure, notes) = Fixture::FULL.load("open-loop", load);
+        let figure = figure.expect("data to draw");
         assert!(notes.is_empty(), "{notes:?}");
         assert_eq!(figure.columns, Fixture::STATES);
         assert_eq!(figure.predictions.len(), 3);
@@ -273,11 +270,8 @@ mod tests {
 
     #[test]
     fn open_loop_results_without_trajectories_give_a_note() {
-        let fixture = Fixture::build("open-loop-bare", Fixture { trajectories: false, ..Fixture::FULL });
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        assert!(load(&results, &mut notes).unwrap().is_none());
+        let (figure, notes) = (Fixture { trajectories: false, ..Fixture::FULL }).load("open-loop-bare", load);
+        assert!(figure.is_none());
         assert!(notes.iter().any(|n| n.contains("open_loop_truth")), "{notes:?}");
     }
 }

@@ -232,11 +232,8 @@ mod tests {
 
     #[test]
     fn histograms_per_metric_and_the_period_line() {
-        let fixture = Fixture::build("solve", Fixture::FULL);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        let (figure, notes) = Fixture::FULL.load("solve", load);
+        let figure = figure.expect("data to draw");
         assert!(notes.is_empty(), "{notes:?}");
         let labels: Vec<&str> = figure.groups.iter().map(|g| g.label.as_str()).collect();
         assert_eq!(labels, ["cosine", "mse", "smooth_l1", "analytical NEMPC"]);
@@ -271,11 +268,8 @@ mod tests {
 
     #[test]
     fn no_solve_time_trajectories_no_figure() {
-        let fixture = Fixture::build("solve-bare", Fixture { trajectories: false, ..Fixture::FULL });
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        assert!(load(&results, &mut notes).unwrap().is_none());
+        let (figure, notes) = (Fixture { trajectories: false, ..Fixture::FULL }).load("solve-bare", load);
+        assert!(figure.is_none());
         assert!(notes.last().unwrap().contains("`tracking` trajectory"), "{notes:?}");
     }
 }

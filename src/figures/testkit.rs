@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use plotters::style::RGBColor;
 
 use super::canvas::PixelRect;
-use super::results::trajectory;
+use super::error::FigureError;
+use super::results::{trajectory, Results};
 use crate::store::{
     ControlTrialRecord, ControllerKind, EpochRow, HparamSource, JobKind, ModelRecord, ModelState, NewRun,
     OpenLoopRecord, OutcomeState, RunId, SolveTimes, Store, TrajectoryTable, TrialState, TuningTrialRecord,
@@ -98,6 +99,21 @@ impl Fixture {
             })
             .unwrap();
         FixtureDb { _dir: dir, db }
+    }
+
+    /// What a figure's `load` makes of this fixture's database (written in a temp dir named after `tag`): the
+    /// figure, where it has data to draw, and the notes it left on what it lacked.
+    pub(crate) fn load<T>(
+        self,
+        tag: &str,
+        load: impl FnOnce(&Results<'_>, &mut Vec<String>) -> Result<Option<T>, FigureError>,
+    ) -> (Option<T>, Vec<String>) {
+        let fixture = Self::build(tag, self);
+        let store = fixture.reader();
+        let results = Results::new(&store, Self::EXPERIMENT).unwrap();
+        let mut notes = vec![];
+        let figure = load(&results, &mut notes).unwrap();
+        (figure, notes)
     }
 }
 

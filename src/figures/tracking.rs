@@ -350,11 +350,8 @@ mod tests {
 
     #[test]
     fn best_models_pid_and_commands_are_drawn() {
-        let fixture = Fixture::build("tracking", Fixture::FULL);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        let (figure, notes) = Fixture::FULL.load("tracking", load);
+        let figure = figure.expect("data to draw");
         assert!(notes.is_empty(), "{notes:?}");
         assert_eq!(figure.states, ["u", "v"]);
         // Three metrics and PID; the best of each metric is its tuned seed 0.
@@ -399,21 +396,15 @@ mod tests {
 
     #[test]
     fn without_trajectories_there_is_no_figure_and_the_note_names_them() {
-        let fixture = Fixture::build("tracking-bare", Fixture { trajectories: false, ..Fixture::FULL });
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        assert!(load(&results, &mut notes).unwrap().is_none());
+        let (figure, notes) = (Fixture { trajectories: false, ..Fixture::FULL }).load("tracking-bare", load);
+        assert!(figure.is_none());
         assert!(notes.last().unwrap().contains("`tracking` trajectory"), "{notes:?}");
     }
 
     #[test]
     fn without_pid_the_models_are_still_drawn() {
-        let fixture = Fixture::build("tracking-nopid", Fixture { pid: false, ..Fixture::FULL });
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().unwrap();
+        let (figure, notes) = (Fixture { pid: false, ..Fixture::FULL }).load("tracking-nopid", load);
+        let figure = figure.unwrap();
         assert_eq!(figure.tracks.len(), 3);
         assert!(notes.iter().any(|n| n.contains("PID")), "{notes:?}");
         let (svg, _) = svg_text(&figure).unwrap();

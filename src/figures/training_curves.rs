@@ -195,11 +195,8 @@ mod tests {
 
     #[test]
     fn median_and_band_per_configuration_on_a_log_axis() {
-        let fixture = Fixture::build("training", Fixture::FULL);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        let (figure, notes) = Fixture::FULL.load("training", load);
+        let figure = figure.expect("data to draw");
         assert!(notes.is_empty(), "{notes:?}");
         assert_eq!(figure.levels.len(), 3);
         let mse = &figure.levels[1];
@@ -233,11 +230,8 @@ mod tests {
 
     #[test]
     fn no_models_no_figure() {
-        let fixture = Fixture::build("training-none", Fixture::EMPTY);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        assert!(load(&results, &mut notes).unwrap().is_none());
+        let (figure, notes) = Fixture::EMPTY.load("training-none", load);
+        assert!(figure.is_none());
         assert!(notes[0].contains("no trained model"), "{notes:?}");
     }
 }

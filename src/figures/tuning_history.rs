@@ -272,11 +272,8 @@ mod tests {
 
     #[test]
     fn each_level_gets_its_objectives_and_curves_with_pruned_trials_marked() {
-        let fixture = Fixture::build("tuning", Fixture::FULL);
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        let figure = load(&results, &mut notes).unwrap().expect("data to draw");
+        let (figure, notes) = Fixture::FULL.load("tuning", load);
+        let figure = figure.expect("data to draw");
         assert!(notes.is_empty(), "{notes:?}");
         assert_eq!(figure.studies.len(), 3);
         let mse = &figure.studies[1];
@@ -314,11 +311,8 @@ mod tests {
 
     #[test]
     fn an_experiment_without_tuning_has_no_figure() {
-        let fixture = Fixture::build("tuning-none", Fixture { tuning: false, ..Fixture::FULL });
-        let store = fixture.reader();
-        let results = Results::new(&store, Fixture::EXPERIMENT).unwrap();
-        let mut notes = vec![];
-        assert!(load(&results, &mut notes).unwrap().is_none());
+        let (figure, notes) = (Fixture { tuning: false, ..Fixture::FULL }).load("tuning-none", load);
+        assert!(figure.is_none());
         assert!(notes[0].contains("no hyperparameter tuning"), "{notes:?}");
     }
 }
