@@ -7,7 +7,7 @@ use moldy_kernels::isa::Avx512Fp16;
 use moldy_kernels::rollout::{FusedMlp, FusedParts, Precision};
 use moldy_kernels::SimdPath;
 
-use crate::control::rollout::RolloutModel;
+use crate::control::rollout::{stepwise_rollout, RolloutModel};
 use crate::model::LearnedModel;
 use crate::spec::{Activation, RolloutPrecision, Target};
 
@@ -321,16 +321,7 @@ impl RolloutModel for LearnedRollout {
             if let Some(states) = self.rollout_in_groups(x0, u) {
                 return states;
             }
-            return tch::no_grad(|| {
-                let horizon = u.size()[2];
-                let mut x = x0.shallow_clone();
-                let mut states = Vec::with_capacity(horizon as usize);
-                for i in 0..horizon {
-                    x = self.step(&x, &u.select(2, i));
-                    states.push(x.shallow_clone());
-                }
-                Tensor::stack(&states, 2)
-            });
+            return tch::no_grad(|| stepwise_rollout(self, x0, u));
         };
         let [e, p, h, _] = u.size()[..] else { panic!("learned rollout: u must be [E, P, H, nu]") };
         let nx = self.model.state_dim as i64;

@@ -26,13 +26,19 @@ pub trait RolloutModel {
     /// The states after each command of a horizon: `x0 [E, P, nx]`, `u [E, P, H, nu]` → `[E, P, H, nx]`. One
     /// `step` per horizon step unless a back end overrides it.
     fn rollout(&self, x0: &Tensor, u: &Tensor) -> Tensor {
-        let horizon = u.size()[2];
-        let mut x = x0.shallow_clone();
-        let mut states = Vec::with_capacity(horizon as usize);
-        for i in 0..horizon {
-            x = self.step(&x, &u.select(2, i));
-            states.push(x.shallow_clone());
-        }
-        Tensor::stack(&states, 2)
+        stepwise_rollout(self, x0, u)
     }
+}
+
+/// The rollout as one `model.step` per horizon step: `x0 [E, P, nx]`, `u [E, P, H, nu]` → `[E, P, H, nx]`. The
+/// default `RolloutModel::rollout`, and the libtorch path of a back end whose fused kernel does not apply.
+pub(crate) fn stepwise_rollout<M: RolloutModel + ?Sized>(model: &M, x0: &Tensor, u: &Tensor) -> Tensor {
+    let horizon = u.size()[2];
+    let mut x = x0.shallow_clone();
+    let mut states = Vec::with_capacity(horizon as usize);
+    for i in 0..horizon {
+        x = model.step(&x, &u.select(2, i));
+        states.push(x.shallow_clone());
+    }
+    Tensor::stack(&states, 2)
 }
