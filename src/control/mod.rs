@@ -1,7 +1,8 @@
-//! Closed-loop control: batched NEMPC, the differential PID baseline, references, the lock-step trial runner and
-//! IAE.
+//! Closed-loop control: the one `Controller` trait and its controllers (batched NEMPC on a `RolloutModel`, the
+//! differential PID baseline), references, the lock-step trial runner and IAE.
 
 mod analytical;
+mod controller;
 mod error;
 mod learned_rollout;
 mod metrics;
@@ -12,6 +13,7 @@ mod rollout;
 mod trial;
 
 pub use analytical::AnalyticalModel;
+pub use controller::Controller;
 pub use error::ControlError;
 pub use learned_rollout::{LearnedRollout, RolloutKernel};
 pub use metrics::{iae, solve_stats, Iae, SolveStats};
@@ -20,4 +22,4 @@ pub use pid::{tune_pid, Gains, Pid, PidTuning};
 pub use reference::Reference;
 pub use rollout::RolloutModel;
 pub(crate) use trial::ClosedLoop;
-pub use trial::{run_trials, states_of_interest, ClosedLoopResult, Controller, Trajectory, TrialStatus};
+pub use trial::{run_trials, states_of_interest, ClosedLoopResult, Trajectory, TrialStatus};

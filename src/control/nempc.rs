@@ -11,11 +11,11 @@
 
 use tch::{Device, Kind, Tensor};
 
+use crate::control::controller::Controller;
 use crate::control::error::ControlError;
 use crate::control::learned_rollout::with_libtorch_on_one_thread;
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
-use crate::control::trial::Controller;
 use crate::plant::Bounds;
 use crate::spec::{ControlSpec, NempcSpec, Selection};
 use crate::util::rng::Rng;
@@ -473,6 +473,12 @@ impl Controller for Nempc {
         } else {
             solve()
         }
+    }
+
+    /// Trial 0's best trajectory after its first command.
+    fn plan_ahead(&self) -> Vec<Vec<f64>> {
+        let s = self.sizes;
+        self.plan().chunks_exact(s.nu).take(s.horizon).skip(1).map(<[f64]>::to_vec).collect()
     }
 }
 

@@ -5,9 +5,10 @@ use std::collections::HashMap;
 
 use serde::{Deserialize, Serialize};
 
+use crate::control::controller::Controller;
 use crate::control::error::ControlError;
 use crate::control::reference::Reference;
-use crate::control::trial::{ClosedLoop, Controller};
+use crate::control::trial::ClosedLoop;
 use crate::plant::Plant;
 use crate::spec::{ControlSpec, PidSpec};
 

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::control::controller::Controller;
 use crate::control::error::ControlError;
 use crate::control::metrics::{iae, solve_stats, Iae, SolveStats};
 use crate::control::reference::Reference;
@@ -15,30 +16,6 @@ use crate::util::rng::Rng;
 
 /// A trial fails once a state leaves its bounds by more than this many times the bounds' range.
 const FAIL_MARGIN: f64 = 10.0;
-
-/// A controller of `trials()` independent trials at once (one per model, or per gain set). It sees measurements
-/// only, never the plant.
-pub trait Controller {
-    /// Names the controller in results and messages.
-    fn name(&self) -> String;
-
-    /// Trials served by one call of `act`.
-    fn trials(&self) -> usize;
-
-    /// The commands (trials × nu, row-major) for control step `step` at time `t`, s, from the measured states
-    /// (trials × nx) and the commands applied during the previous step (trials × nu; before the first step, the
-    /// middle of the input bounds). Step 0 starts a new run: a controller resets whatever it carries over.
-    /// Rows of trials that have failed are still passed (frozen at their last good state); their commands are
-    /// ignored.
-    fn act(
-        &mut self,
-        step: usize,
-        t: f64,
-        measured: &[f64],
-        last_u: &[f64],
-        reference: &Reference,
-    ) -> Result<Vec<f64>, ControlError>;
-}
 
 /// Whether a trial ran to the end.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -137,6 +114,32 @@ struct Record {
     failed: Option<(usize, String)>,
 }
 
+/// A batch between two control steps: the plants' true states, the commands they run under, and each trial's
+/// noise stream and record.
+struct Batch {
+    nx: usize,
+    nu: usize,
+    /// True states, trials × nx; a failed trial's row stays at its last good state.
+    x: Vec<f64>,
+    /// The commands applied during the last step (after clipping and filtering), trials × nu.
+    last_u: Vec<f64>,
+    /// The command filter's time constant, s (0: none), and its share of the way to the target over one period.
+    tau: f64,
+    blend: f64,
+    /// With a filter: the commands at the start of the step, and the clipped commands it moves towards.
+    start_u: Vec<f64>,
+    target: Vec<f64>,
+    noise: Vec<Rng>,
+    records: Vec<Record>,
+    rk: Rk4,
+    /// This step's measured states, trials × nx.
+    measured: Vec<f64>,
+    /// The trials still running this step, and their states and commands gathered for the integrator.
+    active: Vec<usize>,
+    xa: Vec<f64>,
+    ua: Vec<f64>,
+}
+
 impl ClosedLoop<'_> {
     /// Runs the batch; trial k's noise comes from stream `streams[k]` of `seed` (the tuner gives all candidates
     /// the same stream, so that they are judged on the same noise).
@@ -158,16 +161,41 @@ impl ClosedLoop<'_> {
         streams: &[u64],
         observer: &mut dyn FnMut(usize, usize) -> ControlFlow<()>,
     ) -> Result<Vec<ClosedLoopResult>, ControlError> {
-        let plant = self.plant;
-        let spec = self.spec;
-        let (nx, nu, trials) = (plant.state_dim(), plant.input_dim(), controller.trials());
-        let n = self.states.len();
+        let x = self.initial_states(controller, streams)?;
+        let (spec, nu, trials) = (self.spec, self.plant.input_dim(), controller.trials());
         let steps = spec.steps();
+        let name = controller.name();
+        let mut batch = self.start(x, trials, seed, streams);
+        for step in 0..steps {
+            let t = step as f64 / spec.rate;
+            batch.measure(spec.measurement_noise);
+            let start = Instant::now();
+            let u = controller.act(step, t, &batch.measured, &batch.last_u, self.reference)?;
+            let seconds = start.elapsed().as_secs_f64();
+            if u.len() != trials * nu {
+                return Err(ControlError::BatchShape { controller: name, step, got: u.len(), expected: trials * nu });
+            }
+            batch.take_commands(step, &u, self.plant);
+            batch.integrate(self.plant, spec);
+            let t_next = (step + 1) as f64 / spec.rate;
+            batch.record(step, t_next, &self.reference.at(t_next), seconds, self.plant);
+            if observer(step + 1, steps).is_break() {
+                return Err(ControlError::Stopped { step: step + 1, steps });
+            }
+        }
+        Ok(self.results(batch.records, &name, trials))
+    }
+
+    /// The batch's initial states (trials × nx), once the task and `controller` are checked against each other:
+    /// trials, steps, states of interest, the reference, the noise streams and `x0` must fit.
+    fn initial_states(&self, controller: &dyn Controller, streams: &[u64]) -> Result<Vec<f64>, ControlError> {
+        let (spec, nx, trials) = (self.spec, self.plant.state_dim(), controller.trials());
+        let n = self.states.len();
         let setup = |m: String| Err(ControlError::Setup(m));
         if trials == 0 {
             return setup(format!("{} serves no trials", controller.name()));
         }
-        if !(spec.rate.is_finite() && spec.rate > 0.0) || steps == 0 || spec.substeps == 0 {
+        if !(spec.rate.is_finite() && spec.rate > 0.0) || spec.steps() == 0 || spec.substeps == 0 {
             return setup(format!(
                 "`control.rate` {} Hz over `control.duration` {} s with {} substeps gives no steps to run",
                 spec.rate, spec.duration, spec.substeps
@@ -185,135 +213,61 @@ impl ClosedLoop<'_> {
         if streams.len() != trials {
             return setup(format!("{} noise streams for {trials} trials", streams.len()));
         }
-        let mut x = match self.x0.len() {
-            len if len == nx => self.x0.repeat(trials),
-            len if len == nx * trials => self.x0.to_vec(),
-            len => return setup(format!("x0 has {len} values, expected {nx} or {} (trials × states)", nx * trials)),
-        };
-        let period = spec.period();
-        let b = plant.bounds();
-        let signals = plant.states();
-        let mid = b.u_mid();
-        let mut last_u = mid.repeat(trials);
-        // The command filter τ u̇ = u_cmd − u, solved exactly over a period in which u_cmd is held: `blend` takes
-        // u from the period's start to its end; within the period the plant sees the filter's value at the middle
-        // of each substep (the end value held over the period would show it the lag half a period early).
-        let tau = spec.command_filter;
-        let blend = if tau > 0.0 { 1.0 - (-period / tau).exp() } else { 1.0 };
-        let (mut start_u, mut target) = (Vec::new(), vec![0.0; trials * nu]);
-        let mut noise: Vec<Rng> = streams.iter().map(|&s| Rng::new(seed).fork(s)).collect();
-        let name = controller.name();
+        match self.x0.len() {
+            len if len == nx => Ok(self.x0.repeat(trials)),
+            len if len == nx * trials => Ok(self.x0.to_vec()),
+            len => setup(format!("x0 has {len} values, expected {nx} or {} (trials × states)", nx * trials)),
+        }
+    }
 
+    /// The batch before its first step, from the states `x`: every trial under the middle of the input bounds,
+    /// with its noise from stream `streams[k]` of `seed`; a trial whose initial state is already bad has failed.
+    fn start(&self, x: Vec<f64>, trials: usize, seed: u64, streams: &[u64]) -> Batch {
+        let plant = self.plant;
+        let (nx, nu, steps) = (plant.state_dim(), plant.input_dim(), self.spec.steps());
+        let tau = self.spec.command_filter;
         let r0 = self.reference.at(0.0);
-        let mut records: Vec<Record> = (0..trials)
-            .map(|k| Record {
-                traj: Trajectory {
-                    time: vec![0.0],
-                    state: x[k * nx..(k + 1) * nx].to_vec(),
-                    reference: r0.clone(),
-                    command: Vec::with_capacity(steps * nu),
-                    solve_seconds: Vec::with_capacity(steps),
-                },
-                failed: None,
+        let records = (0..trials)
+            .map(|k| {
+                let state = &x[k * nx..(k + 1) * nx];
+                Record {
+                    traj: Trajectory {
+                        time: vec![0.0],
+                        state: state.to_vec(),
+                        reference: r0.clone(),
+                        command: Vec::with_capacity(steps * nu),
+                        solve_seconds: Vec::with_capacity(steps),
+                    },
+                    failed: bad_state(state, plant).map(|reason| (0, format!("initial state: {reason}"))),
+                }
             })
             .collect();
-        for (k, rec) in records.iter_mut().enumerate() {
-            if let Some(reason) = bad_state(&x[k * nx..(k + 1) * nx], plant) {
-                rec.failed = Some((0, format!("initial state: {reason}")));
-            }
+        Batch {
+            nx,
+            nu,
+            measured: vec![0.0; trials * nx],
+            x,
+            last_u: plant.bounds().u_mid().repeat(trials),
+            tau,
+            blend: if tau > 0.0 { 1.0 - (-self.spec.period() / tau).exp() } else { 1.0 },
+            start_u: Vec::new(),
+            target: vec![0.0; trials * nu],
+            noise: streams.iter().map(|&s| Rng::new(seed).fork(s)).collect(),
+            records,
+            rk: Rk4::new(),
+            active: Vec::with_capacity(trials),
+            xa: Vec::new(),
+            ua: Vec::new(),
         }
+    }
 
-        let mut rk = Rk4::new();
-        let mut measured = vec![0.0; trials * nx];
-        let (mut xa, mut ua, mut active) = (Vec::new(), Vec::new(), Vec::with_capacity(trials));
-        for step in 0..steps {
-            let t = step as f64 / spec.rate;
-            measured.copy_from_slice(&x);
-            if spec.measurement_noise > 0.0 {
-                for (k, rng) in noise.iter_mut().enumerate().filter(|(k, _)| records[*k].failed.is_none()) {
-                    for m in &mut measured[k * nx..(k + 1) * nx] {
-                        *m += spec.measurement_noise * rng.normal();
-                    }
-                }
-            }
-            let start = Instant::now();
-            let u = controller.act(step, t, &measured, &last_u, self.reference)?;
-            let seconds = start.elapsed().as_secs_f64();
-            if u.len() != trials * nu {
-                return Err(ControlError::BatchShape { controller: name, step, got: u.len(), expected: trials * nu });
-            }
-
-            active.clear();
-            if tau > 0.0 {
-                start_u.clone_from(&last_u);
-            }
-            for (k, rec) in records.iter_mut().enumerate().filter(|(_, r)| r.failed.is_none()) {
-                let cmd = &u[k * nu..(k + 1) * nu];
-                if let Some(j) = cmd.iter().position(|v| !v.is_finite()) {
-                    rec.failed = Some((step, format!("the command `{}` is {}", plant.inputs()[j].name, cmd[j])));
-                    continue;
-                }
-                for (j, &c) in cmd.iter().enumerate() {
-                    let i = k * nu + j;
-                    target[i] = c.clamp(b.u_min[j], b.u_max[j]);
-                    last_u[i] += blend * (target[i] - last_u[i]);
-                }
-                active.push(k);
-            }
-            // Only live trials are integrated, so failed ones stay frozen at their last good state.
-            let all = active.len() == trials;
-            if all {
-                xa.clone_from(&x);
-            } else {
-                xa.clear();
-                for &k in &active {
-                    xa.extend_from_slice(&x[k * nx..(k + 1) * nx]);
-                }
-            }
-            if tau == 0.0 {
-                if !all {
-                    ua.clear();
-                    for &k in &active {
-                        ua.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
-                    }
-                }
-                rk.step(plant, &mut xa, if all { &last_u } else { &ua }, period, spec.substeps);
-            } else {
-                let h = period / spec.substeps as f64;
-                for p in 0..spec.substeps {
-                    let f = 1.0 - (-(p as f64 + 0.5) * h / tau).exp();
-                    ua.clear();
-                    for &k in &active {
-                        let (start, end) = (&start_u[k * nu..(k + 1) * nu], &target[k * nu..(k + 1) * nu]);
-                        ua.extend(start.iter().zip(end).map(|(s, e)| s + f * (e - s)));
-                    }
-                    rk.step(plant, &mut xa, &ua, h, 1);
-                }
-            }
-
-            let t_next = (step + 1) as f64 / spec.rate;
-            let r_next = self.reference.at(t_next);
-            for (row, &k) in active.iter().enumerate() {
-                let next = &xa[row * nx..(row + 1) * nx];
-                let rec = &mut records[k];
-                if let Some(reason) = bad_state(next, plant) {
-                    rec.failed = Some((step, reason));
-                    continue;
-                }
-                x[k * nx..(k + 1) * nx].copy_from_slice(next);
-                rec.traj.time.push(t_next);
-                rec.traj.state.extend_from_slice(next);
-                rec.traj.reference.extend_from_slice(&r_next);
-                rec.traj.command.extend_from_slice(&last_u[k * nu..(k + 1) * nu]);
-                rec.traj.solve_seconds.push(seconds);
-            }
-            if observer(step + 1, steps).is_break() {
-                return Err(ControlError::Stopped { step: step + 1, steps });
-            }
-        }
-
+    /// Each trial's result, named `name`: its IAE over the states after each command, its solve times, `trials`
+    /// to a solve.
+    fn results(&self, records: Vec<Record>, name: &str, trials: usize) -> Vec<ClosedLoopResult> {
+        let (nx, n, period) = (self.plant.state_dim(), self.states.len(), self.spec.period());
+        let signals = self.plant.states();
         let names: Vec<String> = self.states.iter().map(|&i| signals[i].name.to_string()).collect();
-        Ok(records
+        records
             .into_iter()
             .enumerate()
             .map(|(k, rec)| {
@@ -326,7 +280,7 @@ impl ClosedLoop<'_> {
                     .collect();
                 let metrics = iae(&after, &traj.reference[n..], n, period);
                 ClosedLoopResult {
-                    controller: name.clone(),
+                    controller: name.to_string(),
                     trial: k,
                     states: names.clone(),
                     status: match rec.failed {
@@ -339,7 +293,104 @@ impl ClosedLoop<'_> {
                     trajectory: traj,
                 }
             })
-            .collect())
+            .collect()
+    }
+}
+
+impl Batch {
+    /// This step's measurements: the true states, and for each running trial `sigma` times a normal draw from its
+    /// own stream added to each state.
+    fn measure(&mut self, sigma: f64) {
+        self.measured.copy_from_slice(&self.x);
+        if sigma > 0.0 {
+            let nx = self.nx;
+            for (k, rng) in self.noise.iter_mut().enumerate().filter(|(k, _)| self.records[*k].failed.is_none()) {
+                for m in &mut self.measured[k * nx..(k + 1) * nx] {
+                    *m += sigma * rng.normal();
+                }
+            }
+        }
+    }
+
+    /// Takes the controller's commands `u` of `step`: a running trial whose command is not a number fails; the
+    /// others' commands are clipped to the input bounds, the filter moves towards them, and those trials are the
+    /// step's active ones.
+    fn take_commands(&mut self, step: usize, u: &[f64], plant: &dyn Plant) {
+        let (nu, b) = (self.nu, plant.bounds());
+        self.active.clear();
+        if self.tau > 0.0 {
+            self.start_u.clone_from(&self.last_u);
+        }
+        for (k, rec) in self.records.iter_mut().enumerate().filter(|(_, r)| r.failed.is_none()) {
+            let cmd = &u[k * nu..(k + 1) * nu];
+            if let Some(j) = cmd.iter().position(|v| !v.is_finite()) {
+                rec.failed = Some((step, format!("the command `{}` is {}", plant.inputs()[j].name, cmd[j])));
+                continue;
+            }
+            for (j, &c) in cmd.iter().enumerate() {
+                let i = k * nu + j;
+                self.target[i] = c.clamp(b.u_min[j], b.u_max[j]);
+                self.last_u[i] += self.blend * (self.target[i] - self.last_u[i]);
+            }
+            self.active.push(k);
+        }
+    }
+
+    /// Integrates the active trials over one period into `xa`; failed ones stay frozen at their last good state.
+    /// The command filter τ u̇ = u_cmd − u is solved exactly over a period in which u_cmd is held: `blend` takes u
+    /// from the period's start to its end; within the period the plant sees the filter's value at the middle of
+    /// each substep (the end value held over the period would show it the lag half a period early).
+    fn integrate(&mut self, plant: &dyn Plant, spec: &ControlSpec) {
+        let (nx, nu, period) = (self.nx, self.nu, spec.period());
+        let all = self.active.len() == self.records.len();
+        if all {
+            self.xa.clone_from(&self.x);
+        } else {
+            self.xa.clear();
+            for &k in &self.active {
+                self.xa.extend_from_slice(&self.x[k * nx..(k + 1) * nx]);
+            }
+        }
+        if self.tau == 0.0 {
+            if !all {
+                self.ua.clear();
+                for &k in &self.active {
+                    self.ua.extend_from_slice(&self.last_u[k * nu..(k + 1) * nu]);
+                }
+            }
+            self.rk.step(plant, &mut self.xa, if all { &self.last_u } else { &self.ua }, period, spec.substeps);
+        } else {
+            let h = period / spec.substeps as f64;
+            for p in 0..spec.substeps {
+                let f = 1.0 - (-(p as f64 + 0.5) * h / self.tau).exp();
+                self.ua.clear();
+                for &k in &self.active {
+                    let (start, end) = (&self.start_u[k * nu..(k + 1) * nu], &self.target[k * nu..(k + 1) * nu]);
+                    self.ua.extend(start.iter().zip(end).map(|(s, e)| s + f * (e - s)));
+                }
+                self.rk.step(plant, &mut self.xa, &self.ua, h, 1);
+            }
+        }
+    }
+
+    /// The step's outcome at `t_next`: an active trial whose new state is bad fails at `step`; the others move to
+    /// it and record it, with the reference `r_next`, the command they ran under and the solve time.
+    fn record(&mut self, step: usize, t_next: f64, r_next: &[f64], seconds: f64, plant: &dyn Plant) {
+        let (nx, nu) = (self.nx, self.nu);
+        for (row, &k) in self.active.iter().enumerate() {
+            let next = &self.xa[row * nx..(row + 1) * nx];
+            let rec = &mut self.records[k];
+            if let Some(reason) = bad_state(next, plant) {
+                rec.failed = Some((step, reason));
+                continue;
+            }
+            self.x[k * nx..(k + 1) * nx].copy_from_slice(next);
+            rec.traj.time.push(t_next);
+            rec.traj.state.extend_from_slice(next);
+            rec.traj.reference.extend_from_slice(r_next);
+            rec.traj.command.extend_from_slice(&self.last_u[k * nu..(k + 1) * nu]);
+            rec.traj.solve_seconds.push(seconds);
+        }
     }
 }
 

@@ -6,42 +6,38 @@ use crate::model::LearnedModel;
 use crate::plant::Plant;
 use crate::spec::ControlSpec;
 
-use super::session::{ControllerFactory, LiveController, Solution};
+use super::worker::{ControllerFactory, LiveController};
 
-/// NEMPC on one learned model; with `compensate`, it plans from the model's state one period ahead.
-struct NempcLive {
+/// NEMPC planning from its model's prediction of the state one period ahead: where the robot will be when the
+/// command solved now lands.
+struct Ahead {
     nempc: Nempc,
-    compensate: bool,
     period: f64,
-    nu: usize,
 }
 
-impl LiveController for NempcLive {
+impl Controller for Ahead {
     fn name(&self) -> String {
-        Controller::name(&self.nempc)
+        self.nempc.name()
     }
 
-    fn compensates_delay(&self) -> bool {
-        self.compensate
+    fn trials(&self) -> usize {
+        self.nempc.trials()
     }
 
-    fn solve(
+    fn act(
         &mut self,
         step: usize,
         t: f64,
         measured: &[f64],
         applied: &[f64],
         reference: &Reference,
-    ) -> Result<Solution, ControlError> {
-        let (x, t) = if self.compensate {
-            (self.nempc.predict(measured, applied)?, t + self.period)
-        } else {
-            (measured.to_vec(), t)
-        };
-        let command = self.nempc.act(step, t, &x, applied, reference)?;
-        // Entry 0 of the plan is this command; the rest are the periods after it.
-        let plan = self.nempc.plan().chunks_exact(self.nu).skip(1).map(<[f64]>::to_vec).collect();
-        Ok(Solution { command, plan })
+    ) -> Result<Vec<f64>, ControlError> {
+        let predicted = self.nempc.predict(measured, applied)?;
+        self.nempc.act(step, t + self.period, &predicted, applied, reference)
+    }
+
+    fn plan_ahead(&self) -> Vec<Vec<f64>> {
+        self.nempc.plan_ahead()
     }
 }
 
@@ -55,38 +51,12 @@ pub fn nempc(
     compensate: bool,
 ) -> ControllerFactory {
     Box::new(move || {
-        let nu = model.input_dim;
         let rollout = Box::new(LearnedRollout::for_spec(model, control.nempc.precision));
         let nempc = Nempc::new(rollout, &control, &bounds, &states, &[seed])?;
-        Ok(Box::new(NempcLive { nempc, compensate, period: control.period(), nu }) as Box<dyn LiveController>)
+        let controller: Box<dyn Controller> =
+            if compensate { Box::new(Ahead { nempc, period: control.period() }) } else { Box::new(nempc) };
+        Ok(LiveController { controller, compensates_delay: compensate })
     })
-}
-
-/// The differential PID.
-struct PidLive {
-    pid: Pid,
-}
-
-impl LiveController for PidLive {
-    fn name(&self) -> String {
-        Controller::name(&self.pid)
-    }
-
-    fn compensates_delay(&self) -> bool {
-        false
-    }
-
-    fn solve(
-        &mut self,
-        step: usize,
-        t: f64,
-        measured: &[f64],
-        applied: &[f64],
-        reference: &Reference,
-    ) -> Result<Solution, ControlError> {
-        let command = self.pid.act(step, t, measured, applied, reference)?;
-        Ok(Solution { command, plan: Vec::new() })
-    }
 }
 
 /// The PID with `gains` on `plant` (which names its joints), states of interest `states`.
@@ -98,26 +68,39 @@ pub fn pid(
 ) -> Result<ControllerFactory, ControlError> {
     // Built here, so that a robot the PID does not know is refused before anything moves.
     let pid = Pid::new(plant.as_ref(), &states, vec![gains], control.pid.derivative_filter, control.period())?;
-    Ok(Box::new(move || Ok(Box::new(PidLive { pid }) as Box<dyn LiveController>)))
+    Ok(Box::new(move || Ok(LiveController { controller: Box::new(pid), compensates_delay: false })))
 }
 
 /// A command schedule replayed open-loop, one row per period (the last held): data collection over the link.
-struct ScheduleLive {
+struct Schedule {
     rows: Vec<Vec<f64>>,
+    /// The step of the last `act`.
+    step: usize,
 }
 
-impl LiveController for ScheduleLive {
+impl Schedule {
+    fn row(&self, step: usize) -> Vec<f64> {
+        self.rows[step.min(self.rows.len() - 1)].clone()
+    }
+}
+
+impl Controller for Schedule {
     fn name(&self) -> String {
         "schedule".into()
     }
 
-    fn compensates_delay(&self) -> bool {
-        false
+    fn trials(&self) -> usize {
+        1
     }
 
-    fn solve(&mut self, step: usize, _: f64, _: &[f64], _: &[f64], _: &Reference) -> Result<Solution, ControlError> {
-        let at = |i: usize| self.rows[i.min(self.rows.len() - 1)].clone();
-        Ok(Solution { command: at(step), plan: (1..=4).map(|i| at(step + i)).collect() })
+    fn act(&mut self, step: usize, _: f64, _: &[f64], _: &[f64], _: &Reference) -> Result<Vec<f64>, ControlError> {
+        self.step = step;
+        Ok(self.row(step))
+    }
+
+    /// The next four rows: a missed deadline replays the schedule as it was written.
+    fn plan_ahead(&self) -> Vec<Vec<f64>> {
+        (1..=4).map(|i| self.row(self.step + i)).collect()
     }
 }
 
@@ -126,5 +109,34 @@ pub fn schedule(rows: Vec<Vec<f64>>) -> Result<ControllerFactory, ControlError> 
     if rows.is_empty() {
         return Err(ControlError::Setup("the schedule has no rows".into()));
     }
-    Ok(Box::new(move || Ok(Box::new(ScheduleLive { rows }) as Box<dyn LiveController>)))
+    Ok(Box::new(move || {
+        Ok(LiveController { controller: Box::new(Schedule { rows, step: 0 }), compensates_delay: false })
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn reference() -> Reference {
+        let robot = crate::plant::Robot::of(&crate::plant::Pendulum::default());
+        let spec =
+            crate::spec::ReferenceSpec::Steps(crate::spec::StepsReference { points: vec![vec![0.0]], hold: 1.0 });
+        Reference::new(&spec, &robot, &[1], Path::new(".")).unwrap()
+    }
+
+    #[test]
+    fn a_schedule_plays_its_rows_and_plans_the_next_four_holding_the_last() {
+        let rows: Vec<Vec<f64>> = (0..6).map(|i| vec![i as f64]).collect();
+        let live = schedule(rows).unwrap()().unwrap();
+        assert!(!live.compensates_delay);
+        let mut c = live.controller;
+        let r = reference();
+        assert_eq!(c.act(0, 0.0, &[0.0, 0.0], &[0.0], &r).unwrap(), [0.0]);
+        assert_eq!(c.plan_ahead(), [[1.0], [2.0], [3.0], [4.0]]);
+        assert_eq!(c.act(3, 0.3, &[0.0, 0.0], &[0.0], &r).unwrap(), [3.0]);
+        assert_eq!(c.plan_ahead(), [[4.0], [5.0], [5.0], [5.0]], "the last row is held");
+        assert!(schedule(Vec::new()).is_err());
+    }
 }

@@ -1,20 +1,28 @@
-//! Live control of a robot: the fixed-rate loop with its deadlines and watchdog (`session`), the controllers it
-//! drives, the links it opens from the spec, the records it leaves, and the emulator that stands in for a robot.
+//! Live control of a robot: a trial from end to end (`session`), its control period as a state machine
+//! (`period`) with the solver thread it awaits (`worker`), the watchdog and the command shaping it applies, the
+//! controllers it drives, the links it opens from the spec, the records it leaves, and the emulator that stands in
+//! for a robot.
 
 mod controllers;
 mod emulator;
 mod error;
 mod link;
+mod period;
 mod record;
 mod run;
 mod session;
+mod shaper;
+#[cfg(test)]
+mod testing;
+mod watchdog;
+mod worker;
 
 pub use controllers::{nempc as nempc_controller, pid as pid_controller, schedule as schedule_controller};
 pub use emulator::{run_emulator, EmulatorReport};
 pub use error::LiveError;
 pub use link::{controller_link, robot_link};
+pub use period::{Period, StopReason};
 pub use record::{closed_loop_result, timing_table, write_mcap};
 pub use run::{emulate, jitter, live, summary, Drive, LiveReport, LiveRequest, Spread};
-pub use session::{
-    run_session, ControllerFactory, LiveController, LiveSession, LiveTask, Period, Solution, StopReason,
-};
+pub use session::{run_session, LiveSession, LiveTask};
+pub use worker::{ControllerFactory, LiveController};

@@ -1,108 +1,20 @@
-//! The live control loop: a fixed-rate clock, the newest state each period, a solve on a worker thread with a
-//! deadline, and the command filtered, limited and published, with the watchdog judging every state. Everything
-//! each period did is kept in the returned [`LiveSession`], whatever stopped it.
-//!
-//! Timing. Period k starts at `t0 + k T`. Without delay compensation the state read at that tick is solved at once
-//! and the command published as soon as the solve returns. With it (NEMPC on a learned model), the solve plans from
-//! the model's prediction of the state one period ahead and its command is published at the next tick, when that
-//! prediction is due: the command lands a fixed period after the measurement, and the solve has the whole period.
-//! A solve that misses its deadline publishes the previous plan's next command instead, and the miss is counted;
-//! the worker's late answer is dropped.
+//! A live trial from end to end: wait for the robot's first state and check it, warm the solver up, hold the safe
+//! command while the watchdog already judges, run the control loop (`period`), then send the safe command and hold
+//! it. Everything each period did is kept in the returned [`LiveSession`], whatever stopped it.
 
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::ops::ControlFlow::{self, Break, Continue};
 use std::time::{Duration, Instant};
 
 use moldy_links::{sleep_until, unix_now, ControllerLink, LinkError, StateMsg};
 
 use super::error::LiveError;
-use crate::control::{ControlError, Reference};
+use super::period::{publish, read_at, Clock, ControlLoop, Parts, Period, StopReason};
+use super::shaper::Shaper;
+use super::watchdog::{out_of_bounds, Watchdog};
+use super::worker::{ControllerFactory, Solver};
+use crate::control::Reference;
 use crate::plant::Robot;
 use crate::spec::{ControlSpec, LiveSpec};
-
-/// What the worker computes from one state.
-pub struct Solution {
-    pub command: Vec<f64>,
-    /// The commands planned for the periods after this one (entry 0 is the one after `command`): what a missed
-    /// deadline publishes.
-    pub plan: Vec<Vec<f64>>,
-}
-
-/// A controller as the live loop drives it; built on the worker thread (libtorch tensors stay on it).
-pub trait LiveController {
-    fn name(&self) -> String;
-    /// Plans from the model's prediction of the state one period ahead (the command lands then).
-    fn compensates_delay(&self) -> bool;
-    /// The command for control step `step` at reference time `t`, from the measured state and the command being
-    /// applied now.
-    fn solve(
-        &mut self,
-        step: usize,
-        t: f64,
-        measured: &[f64],
-        applied: &[f64],
-        reference: &Reference,
-    ) -> Result<Solution, ControlError>;
-}
-
-/// Solves of the first state before the start, whose median is the loop's expected solve time.
-const WARMUP_SOLVES: usize = 3;
-
-/// Builds the controller on the worker thread.
-pub type ControllerFactory = Box<dyn FnOnce() -> Result<Box<dyn LiveController>, ControlError> + Send>;
-
-/// Why the loop stopped before its end: each sends the safe command first.
-#[derive(Debug, Clone, PartialEq)]
-pub enum StopReason {
-    /// No fresh state for `periods` periods.
-    Stale { seconds: f64, periods: usize },
-    /// A state outside its declared bounds by more than the margin.
-    OutOfBounds { state: String, value: f64, min: f64, max: f64 },
-    /// A state message that does not fit the layout, or a link that went down.
-    Link(String),
-    /// The solver failed.
-    Solver(String),
-    /// Ctrl-C or SIGTERM.
-    Interrupted,
-}
-
-impl std::fmt::Display for StopReason {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            StopReason::Stale { seconds, periods } => {
-                write!(f, "stale state: none fresh for {:.0} ms (the watchdog allows {periods} periods)", seconds * 1e3)
-            }
-            StopReason::OutOfBounds { state, value, min, max } => {
-                write!(f, "state `{state}` = {value} is out of its bounds [{min}, {max}] (with the margin)")
-            }
-            StopReason::Link(m) => write!(f, "link: {m}"),
-            StopReason::Solver(m) => write!(f, "solver: {m}"),
-            StopReason::Interrupted => write!(f, "interrupted (Ctrl-C or SIGTERM)"),
-        }
-    }
-}
-
-/// One control period.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Period {
-    /// Seconds since control started: the tick.
-    pub t: f64,
-    /// The newest state at the tick, and the robot's stamp of it, s (its own clock).
-    pub state: Vec<f64>,
-    pub stamp: f64,
-    /// Seconds from the state's arrival to the tick.
-    pub age: f64,
-    /// Desired values of the states of interest at `t`.
-    pub reference: Vec<f64>,
-    /// The command published in this period, and when, s after the tick.
-    pub command: Vec<f64>,
-    pub published_after: f64,
-    /// Seconds from the arrival of the state the command was planned from to its publication.
-    pub latency: f64,
-    /// The solve of this period's state, s (NaN when none ran: the worker was still busy).
-    pub solve: f64,
-    /// Whether this period's solve met its deadline.
-    pub on_time: bool,
-}
 
 /// A live trial as it ran.
 #[derive(Debug, Clone)]
@@ -131,124 +43,73 @@ pub struct LiveTask<'a> {
     pub steps: usize,
 }
 
-struct Request {
-    step: usize,
-    t: f64,
-    measured: Vec<f64>,
-    applied: Vec<f64>,
-}
-
-struct Reply {
-    step: usize,
-    seconds: f64,
-    solution: Result<Solution, ControlError>,
-}
-
-/// The solver thread: builds the controller, then answers requests in order until the loop hangs up.
-fn spawn_worker(
+/// Runs one live trial: waits for the robot, holds the safe command for `hold_start`, controls for `task.steps`
+/// periods (or until the watchdog, a link failure or a signal stops it: the safe command at once), then holds the
+/// safe command for `hold_end`. `Err` only when nothing was commanded yet (no robot, an unusable first state, a
+/// controller that cannot be built); otherwise the session, however it ended.
+pub fn run_session(
+    task: &LiveTask,
+    link: &mut dyn ControllerLink,
     factory: ControllerFactory,
-    reference: Reference,
-) -> Result<(Sender<Request>, Receiver<Reply>, String, bool), LiveError> {
-    let (req_tx, req_rx) = mpsc::channel::<Request>();
-    let (rep_tx, rep_rx) = mpsc::channel::<Reply>();
-    let (ready_tx, ready_rx) = mpsc::channel::<Result<(String, bool), ControlError>>();
-    std::thread::Builder::new()
-        .name("moldy-live-solver".into())
-        .spawn(move || {
-            let mut controller = match factory() {
-                Ok(c) => {
-                    let _ = ready_tx.send(Ok((c.name(), c.compensates_delay())));
-                    c
-                }
-                Err(e) => {
-                    let _ = ready_tx.send(Err(e));
-                    return;
-                }
-            };
-            for r in req_rx {
-                let start = Instant::now();
-                let solution = controller.solve(r.step, r.t, &r.measured, &r.applied, &reference);
-                let reply = Reply { step: r.step, seconds: start.elapsed().as_secs_f64(), solution };
-                if rep_tx.send(reply).is_err() {
-                    return;
-                }
-            }
-        })
-        .map_err(|e| LiveError::Worker(e.to_string()))?;
-    let (name, compensates) = ready_rx
-        .recv()
-        .map_err(|_| LiveError::Worker("it ended while building the controller".into()))?
-        .map_err(LiveError::Control)?;
-    Ok((req_tx, rep_rx, name, compensates))
-}
+    interrupted: &dyn Fn() -> bool,
+    warn: &dyn Fn(&str),
+) -> Result<LiveSession, LiveError> {
+    let (robot, control, live) = (task.robot, task.control, task.live);
+    let period = control.period();
+    let safe = live.safe_command(robot);
+    let first = usable_first_state(link, robot, live)?;
+    let mut solver = Solver::spawn(factory, task.reference.clone())?;
+    let warmup_solve = solver.warm_up(&first.values, &safe)?;
+    warn_if_slow(&solver, warmup_solve, control, warn);
+    // The watchdog's rules hold from the start: a robot that misbehaves while the safe command is held is never
+    // controlled.
+    let watchdog = Watchdog::new(robot, live, period);
+    let mut newest = first;
+    let at_start = hold(link, &safe, live.hold_start, period, &mut newest, Some(&watchdog));
 
-/// The watchdog's judgement of a state: outside the declared bounds by more than the margin, or not a number.
-fn out_of_bounds(robot: &Robot, margin: f64, x: &[f64]) -> Option<StopReason> {
-    let b = &robot.bounds;
-    x.iter().enumerate().find_map(|(i, &v)| {
-        let slack = margin * (b.x_max[i] - b.x_min[i]);
-        (!(v >= b.x_min[i] - slack && v <= b.x_max[i] + slack)).then(|| StopReason::OutOfBounds {
-            state: robot.states[i].name.clone(),
-            value: v,
-            min: b.x_min[i],
-            max: b.x_max[i],
-        })
-    })
-}
-
-/// The command filter, rate limit and input bounds, applied to the controller's command `u` given the command
-/// published last, `last`.
-struct Shaper {
-    blend: f64,
-    max_step: Vec<f64>,
-    u_min: Vec<f64>,
-    u_max: Vec<f64>,
-}
-
-impl Shaper {
-    fn new(robot: &Robot, control: &ControlSpec, live: &LiveSpec) -> Self {
-        let period = control.period();
-        let tau = control.command_filter;
-        Self {
-            blend: if tau > 0.0 { 1.0 - (-period / tau).exp() } else { 1.0 },
-            max_step: live.rate_limit.iter().map(|r| r * period).collect(),
-            u_min: robot.bounds.u_min.clone(),
-            u_max: robot.bounds.u_max.clone(),
-        }
+    let (controller, link_name, started_unix) = (solver.name.clone(), link.describe(), unix_now());
+    let parts = Parts {
+        link: &mut *link,
+        solver: &mut solver,
+        watchdog: &watchdog,
+        shaper: Shaper::new(robot, control, live),
+        reference: task.reference,
+        interrupted,
+    };
+    let mut periods = ControlLoop::new(parts, Clock::start(period), newest, safe.clone(), task.steps + 1);
+    if let Break(reason) = at_start {
+        periods.stop_at_start(reason);
     }
+    let stopped = periods.run(task.steps);
+    let (periods, misses, mut newest) = periods.finish();
 
-    fn shape(&self, u: &[f64], last: &[f64]) -> Vec<f64> {
-        u.iter()
-            .zip(last)
-            .enumerate()
-            .map(|(j, (&u, &last))| {
-                // A non-finite command is never sent: the last one stays.
-                let target = if u.is_finite() { u } else { last };
-                let mut v = if self.blend < 1.0 { last + self.blend * (target - last) } else { target };
-                if let Some(&step) = self.max_step.get(j) {
-                    v = v.clamp(last - step, last + step);
-                }
-                v.clamp(self.u_min[j], self.u_max[j])
-            })
-            .collect()
-    }
+    // Safe at once, then held.
+    let _ = publish(link, &safe);
+    drop(solver);
+    let _ = hold(link, &safe, live.hold_end, period, &mut newest, None);
+    Ok(LiveSession { controller, link: link_name, period, periods, stopped, misses, started_unix, warmup_solve })
 }
 
-/// The watchdog's judgement of a state: why control must stop, if it must.
-type Watchdog<'a> = dyn Fn(&StateMsg) -> Option<StopReason> + 'a;
-
-/// `state` as read at `tick`: it arrived by the tick at the latest. A polled link (UDP) stamps a state when the loop
-/// reads it, microseconds after the tick, though it came before; counted from the read, its age at the tick
-/// `stale_periods` periods on is that many periods give or take the two reads' jitter, and whether the watchdog
-/// stopped there or a period later was a coin toss.
-fn read_at(mut state: StateMsg, tick: Instant) -> StateMsg {
-    state.received = state.received.min(tick);
-    state
+/// Warns when the solver's warm-up took more of a period than the loop leaves it: all of it with delay
+/// compensation (the command is published at the next tick), else 80 % (the command goes out after the solve).
+fn warn_if_slow(solver: &Solver, seconds: f64, control: &ControlSpec, warn: &dyn Fn(&str)) {
+    let period = control.period();
+    let budget = if solver.compensates_delay { period } else { 0.8 * period };
+    if seconds > budget {
+        warn(&format!(
+            "{} solves in {:.1} ms, more than the {:.1} ms a period at {} Hz leaves it: expect deadline misses \
+             (lower control.rate, the population or the horizon; `moldy bench nempc` measures the shapes)",
+            solver.name,
+            seconds * 1e3,
+            budget * 1e3,
+            control.rate
+        ));
+    }
 }
 
 /// Holds `command` for `seconds`, publishing it every period (the robot's own watchdog sees a live link), and
 /// keeps the newest state that arrives meanwhile in `newest`. With a `watchdog` (the start's hold), the first
-/// state it would stop control for ends the hold early and is returned.
+/// state it would stop control for, or a link that fails, ends the hold early.
 fn hold(
     link: &mut dyn ControllerLink,
     command: &[f64],
@@ -256,25 +117,41 @@ fn hold(
     period: f64,
     newest: &mut StateMsg,
     watchdog: Option<&Watchdog>,
-) -> Option<StopReason> {
-    let start = Instant::now();
+) -> ControlFlow<StopReason> {
+    let clock = Clock::start(period);
     let ticks = (seconds / period).ceil() as usize;
     for k in 0..ticks.max(1) {
-        let tick = start + Duration::from_secs_f64(k as f64 * period);
+        let tick = clock.tick(k);
         sleep_until(tick);
         // The link may be what failed: holding goes on regardless, as far as the link lets it.
-        let _ = link.send_command(unix_now(), command);
+        let _ = publish(link, command);
         match link.next_state(Duration::ZERO) {
             Ok(Some(s)) => *newest = read_at(s, tick),
             Ok(None) => {}
-            Err(e) if watchdog.is_some() => return Some(StopReason::Link(e.to_string())),
+            Err(e) if watchdog.is_some() => return Break(StopReason::Link(e.to_string())),
             Err(_) => {}
         }
-        if let Some(reason) = watchdog.and_then(|judge| judge(newest)) {
-            return Some(reason);
+        if let Some(watchdog) = watchdog {
+            watchdog.judge(newest, Instant::now())?;
         }
     }
-    None
+    Continue(())
+}
+
+/// The first state, up to the connect timeout, checked: as many values as the robot declares states, and inside
+/// their bounds (nothing is commanded otherwise).
+fn usable_first_state(link: &mut dyn ControllerLink, robot: &Robot, live: &LiveSpec) -> Result<StateMsg, LiveError> {
+    let first = first_state(link, live.connect_timeout)?;
+    let nx = robot.state_dim();
+    if first.values.len() != nx {
+        return Err(LiveError::BadFirstState {
+            reason: format!("{} values, the robot declares {nx} states", first.values.len()),
+        });
+    }
+    if let Some(reason) = out_of_bounds(robot, live.bounds_margin, &first.values) {
+        return Err(LiveError::BadFirstState { reason: reason.to_string() });
+    }
+    Ok(first)
 }
 
 /// Waits for the first state, up to the connect timeout.
@@ -294,270 +171,16 @@ fn first_state(link: &mut dyn ControllerLink, timeout: f64) -> Result<StateMsg, 
     }
 }
 
-/// Runs one live trial: waits for the robot, holds the safe command for `hold_start`, controls for `task.steps`
-/// periods (or until the watchdog, a link failure or a signal stops it: the safe command at once), then holds the
-/// safe command for `hold_end`. `Err` only when nothing was commanded yet (no robot, an unusable first state, a
-/// controller that cannot be built); otherwise the session, however it ended.
-pub fn run_session(
-    task: &LiveTask,
-    link: &mut dyn ControllerLink,
-    factory: ControllerFactory,
-    interrupted: &dyn Fn() -> bool,
-    warn: &dyn Fn(&str),
-) -> Result<LiveSession, LiveError> {
-    let (robot, control, live) = (task.robot, task.control, task.live);
-    let period = control.period();
-    let nx = robot.state_dim();
-    let safe = live.safe_command(robot);
-    let first = first_state(link, live.connect_timeout)?;
-    if first.values.len() != nx {
-        return Err(LiveError::BadFirstState {
-            reason: format!("{} values, the robot declares {nx} states", first.values.len()),
-        });
-    }
-    if let Some(reason) = out_of_bounds(robot, live.bounds_margin, &first.values) {
-        return Err(LiveError::BadFirstState { reason: reason.to_string() });
-    }
-    let (requests, replies, name, compensates) = spawn_worker(factory, task.reference.clone())?;
-    // Three solves of the first state before anything moves: the warm-up a cold solver needs, and the measured
-    // solve time to warn on when the rate asks for more than the machine gives.
-    let mut warmup = Vec::with_capacity(WARMUP_SOLVES);
-    for _ in 0..WARMUP_SOLVES {
-        let request = Request { step: 0, t: 0.0, measured: first.values.clone(), applied: safe.clone() };
-        requests.send(request).map_err(|_| LiveError::Worker("it ended before the first solve".into()))?;
-        let reply = replies.recv().map_err(|_| LiveError::Worker("it ended in the first solve".into()))?;
-        reply.solution.map_err(LiveError::Control)?;
-        warmup.push(reply.seconds);
-    }
-    warmup.sort_by(f64::total_cmp);
-    let warmup_solve = warmup[WARMUP_SOLVES / 2];
-    let budget = if compensates { period } else { 0.8 * period };
-    if warmup_solve > budget {
-        warn(&format!(
-            "{name} solves in {:.1} ms, more than the {:.1} ms a period at {} Hz leaves it: expect deadline misses \
-             (lower control.rate, the population or the horizon; `moldy bench nempc` measures the shapes)",
-            warmup_solve * 1e3,
-            budget * 1e3,
-            control.rate
-        ));
-    }
-    let mut newest = first;
-    let stale_after = live.stale_periods as f64 * period;
-    // The watchdog's rules hold from the start: a robot that misbehaves while the safe command is held is never
-    // controlled. A state is stale from `stale_periods` periods after its arrival on: the first tick at or after
-    // that sends the safe command.
-    let judge = |s: &StateMsg| -> Option<StopReason> {
-        let age = s.received.elapsed().as_secs_f64();
-        if age >= stale_after {
-            return Some(StopReason::Stale { seconds: age, periods: live.stale_periods });
-        }
-        out_of_bounds(robot, live.bounds_margin, &s.values)
-    };
-    let at_start = hold(link, &safe, live.hold_start, period, &mut newest, Some(&judge));
-
-    let shaper = Shaper::new(robot, control, live);
-    let mut session = LiveSession {
-        controller: name,
-        link: link.describe(),
-        period,
-        periods: Vec::with_capacity(task.steps + 1),
-        stopped: None,
-        misses: 0,
-        started_unix: unix_now(),
-        warmup_solve,
-    };
-    if let Some(reason) = at_start {
-        session.stopped = Some((0, reason));
-    }
-    // The command being applied, the one published at the next tick (delay compensation), the fallback plan and
-    // the period its first entry is for, and whether the worker is still on an old request.
-    let mut applied = safe.clone();
-    let mut pending: Option<(Vec<f64>, Instant)> = None;
-    let (mut plan, mut plan_from): (Vec<Vec<f64>>, usize) = (Vec::new(), 0);
-    let mut busy = false;
-    let t0 = Instant::now();
-    let tick = |k: usize| t0 + Duration::from_secs_f64(k as f64 * period);
-    for k in 0..=task.steps {
-        sleep_until(tick(k));
-        let now = Instant::now();
-        let mut row = Period {
-            t: k as f64 * period,
-            state: Vec::new(),
-            stamp: f64::NAN,
-            age: f64::NAN,
-            reference: task.reference.at(k as f64 * period),
-            command: applied.clone(),
-            published_after: f64::NAN,
-            latency: f64::NAN,
-            solve: f64::NAN,
-            on_time: false,
-        };
-        // The command solved in the last period lands now.
-        if let Some((command, planned_from)) = pending.take() {
-            if let Err(e) = link.send_command(unix_now(), &command) {
-                session.stopped = Some((k, StopReason::Link(e.to_string())));
-            }
-            let sent = Instant::now();
-            row.published_after = (sent - now).as_secs_f64();
-            row.latency = (sent - planned_from).as_secs_f64();
-            row.command = command.clone();
-            applied = command;
-        }
-        let fresh = match link.next_state(Duration::ZERO) {
-            Ok(s) => s,
-            Err(e) => {
-                session.stopped.get_or_insert((k, StopReason::Link(e.to_string())));
-                None
-            }
-        };
-        if let Some(s) = fresh {
-            newest = read_at(s, tick(k));
-        }
-        row.state.clone_from(&newest.values);
-        row.stamp = newest.stamp;
-        row.age = now.saturating_duration_since(newest.received).as_secs_f64();
-        if session.stopped.is_none() {
-            let reason = if interrupted() { Some(StopReason::Interrupted) } else { judge(&newest) };
-            if let Some(reason) = reason {
-                session.stopped = Some((k, reason));
-            }
-        }
-        if session.stopped.is_some() || k == task.steps {
-            session.periods.push(row);
-            break;
-        }
-
-        // Solve this period's state.
-        let deadline = if compensates { tick(k + 1) - Duration::from_micros(500) } else { tick(k + 1) };
-        if !busy {
-            let request = Request { step: k, t: row.t, measured: newest.values.clone(), applied: applied.clone() };
-            if requests.send(request).is_err() {
-                session.stopped = Some((k, StopReason::Solver("the solver thread ended".into())));
-                session.periods.push(row);
-                break;
-            }
-            busy = true;
-        }
-        let mut answer = None;
-        while busy {
-            match replies.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
-                Ok(reply) => {
-                    busy = false;
-                    // An answer to an older request came too late: dropped.
-                    if reply.step == k {
-                        answer = Some(reply);
-                    }
-                }
-                Err(RecvTimeoutError::Timeout) => break,
-                Err(RecvTimeoutError::Disconnected) => {
-                    session.stopped = Some((k, StopReason::Solver("the solver thread ended".into())));
-                    break;
-                }
-            }
-        }
-        let command = match answer {
-            Some(reply) => {
-                row.solve = reply.seconds;
-                match reply.solution {
-                    Ok(solution) => {
-                        row.on_time = true;
-                        plan = solution.plan;
-                        plan_from = k + 1;
-                        solution.command
-                    }
-                    Err(e) => {
-                        session.stopped = Some((k, StopReason::Solver(e.to_string())));
-                        applied.clone()
-                    }
-                }
-            }
-            None => {
-                session.misses += 1;
-                // The previous plan's command for this period, else the one being applied.
-                k.checked_sub(plan_from).and_then(|i| plan.get(i)).cloned().unwrap_or_else(|| applied.clone())
-            }
-        };
-        if session.stopped.is_some() {
-            session.periods.push(row);
-            break;
-        }
-        let command = shaper.shape(&command, &applied);
-        if compensates {
-            pending = Some((command, newest.received));
-        } else {
-            if let Err(e) = link.send_command(unix_now(), &command) {
-                session.stopped = Some((k, StopReason::Link(e.to_string())));
-            }
-            let sent = Instant::now();
-            row.published_after = (sent - now).as_secs_f64();
-            row.latency = (sent - newest.received).as_secs_f64();
-            row.command = command.clone();
-            applied = command;
-        }
-        session.periods.push(row);
-    }
-    // Safe at once, then held.
-    let _ = link.send_command(unix_now(), &safe);
-    drop(requests);
-    hold(link, &safe, live.hold_end, period, &mut newest, None);
-    Ok(session)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::{Bounds, SignalInfo};
-
-    fn robot() -> Robot {
-        let info = |n: &str| SignalInfo { name: n.into(), unit: "rad".into() };
-        Robot {
-            name: "test".into(),
-            states: vec![info("a"), info("b")],
-            inputs: vec![info("u")],
-            bounds: Bounds { x_min: vec![-1.0, 0.0], x_max: vec![1.0, 10.0], u_min: vec![-2.0], u_max: vec![2.0] },
-            wraps: vec![false, false],
-            interest: vec![0],
-        }
-    }
-
+    use crate::control::{ControlError, Controller};
+    use crate::live::testing::{echo, reference, robot, spec, FakeLink, Read};
+    use crate::live::worker::LiveController;
     use moldy_links::udp::{UdpController, UdpRobot};
     use moldy_links::RobotLink;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::{Arc, Mutex};
-
-    /// command = −measured a; every fourth step (3, 7, …) first sleeps `sleep` (a slow solve misses its deadline).
-    struct Echo {
-        sleep: Duration,
-        compensate: bool,
-    }
-
-    impl LiveController for Echo {
-        fn name(&self) -> String {
-            "echo".into()
-        }
-        fn compensates_delay(&self) -> bool {
-            self.compensate
-        }
-        fn solve(
-            &mut self,
-            step: usize,
-            _: f64,
-            x: &[f64],
-            _: &[f64],
-            _: &Reference,
-        ) -> Result<Solution, ControlError> {
-            if step % 4 == 3 {
-                std::thread::sleep(self.sleep);
-            }
-            Ok(Solution { command: vec![-x[0]], plan: vec![vec![0.5], vec![0.5]] })
-        }
-    }
-
-    fn echo(sleep_ms: u64, compensate: bool) -> ControllerFactory {
-        Box::new(move || {
-            Ok(Box::new(Echo { sleep: Duration::from_millis(sleep_ms), compensate }) as Box<dyn LiveController>)
-        })
-    }
 
     /// A robot on loopback: sends `state(k)` every 10 ms for `count` states (None: stays silent that tick), and
     /// keeps every command it receives.
@@ -601,25 +224,6 @@ mod tests {
             let c = self.commands.lock().unwrap().clone();
             c
         }
-    }
-
-    fn spec(rate: f64) -> (ControlSpec, LiveSpec) {
-        let control = ControlSpec { rate, ..Default::default() };
-        let live = LiveSpec {
-            connect_timeout: 1.0,
-            hold_start: 0.2,
-            hold_end: 0.05,
-            safe_command: vec![1.5],
-            ..Default::default()
-        };
-        (control, live)
-    }
-
-    fn reference() -> Reference {
-        let r = robot();
-        let spec =
-            crate::spec::ReferenceSpec::Steps(crate::spec::StepsReference { points: vec![vec![0.0]], hold: 1.0 });
-        Reference::new(&spec, &r, &[0], std::path::Path::new(".")).unwrap()
     }
 
     fn session(
@@ -746,23 +350,16 @@ mod tests {
     #[test]
     fn a_rate_the_solver_cannot_meet_is_warned_of_before_the_start() {
         struct Sleepy;
-        impl LiveController for Sleepy {
+        impl Controller for Sleepy {
             fn name(&self) -> String {
                 "sleepy".into()
             }
-            fn compensates_delay(&self) -> bool {
-                false
+            fn trials(&self) -> usize {
+                1
             }
-            fn solve(
-                &mut self,
-                _: usize,
-                _: f64,
-                _: &[f64],
-                _: &[f64],
-                _: &Reference,
-            ) -> Result<Solution, ControlError> {
+            fn act(&mut self, _: usize, _: f64, _: &[f64], _: &[f64], _: &Reference) -> Result<Vec<f64>, ControlError> {
                 std::thread::sleep(Duration::from_millis(25));
-                Ok(Solution { command: vec![0.0], plan: Vec::new() })
+                Ok(vec![0.0])
             }
         }
         let r = robot();
@@ -772,7 +369,8 @@ mod tests {
         let robot_side = StandIn::start(link.local_addr(), 100, |_| Some(vec![0.2, 5.0]));
         let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps: 5 };
         let warnings = Mutex::new(Vec::new());
-        let factory: ControllerFactory = Box::new(|| Ok(Box::new(Sleepy) as Box<dyn LiveController>));
+        let factory: ControllerFactory =
+            Box::new(|| Ok(LiveController { controller: Box::new(Sleepy), compensates_delay: false }));
         let s = run_session(&task, &mut link, factory, &|| false, &|m| warnings.lock().unwrap().push(m.to_string()));
         let s = s.unwrap();
         robot_side.stop();
@@ -945,32 +543,42 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_watchdog_allows_the_margin_and_not_more() {
+    /// `run_session` over a fake link at 20 Hz, no hold at the start or the end beyond their one tick.
+    fn fake_session(link: &mut FakeLink, steps: usize) -> LiveSession {
         let r = robot();
-        assert_eq!(out_of_bounds(&r, 0.1, &[1.19, 5.0]), None, "0.19 past max is inside 10% of the range 2");
-        match out_of_bounds(&r, 0.1, &[1.21, 5.0]) {
-            Some(StopReason::OutOfBounds { state, value, .. }) => assert_eq!((state.as_str(), value), ("a", 1.21)),
-            other => panic!("{other:?}"),
-        }
-        assert!(out_of_bounds(&r, 0.0, &[0.0, f64::NAN]).is_some(), "NaN is never inside");
-        assert!(out_of_bounds(&r, 0.0, &[0.0, -0.01]).is_some());
+        let (control, mut live) = spec(20.0);
+        (live.hold_start, live.hold_end) = (0.0, 0.0);
+        let reference = reference();
+        let task = LiveTask { robot: &r, control: &control, live: &live, reference: &reference, steps };
+        run_session(&task, link, echo(0, false), &|| false, &|_| {}).unwrap()
     }
 
     #[test]
-    fn the_shaper_filters_then_limits_then_clamps() {
-        let r = robot();
-        let control = ControlSpec { rate: 10.0, command_filter: 0.1, ..Default::default() };
-        let live = LiveSpec::default();
-        let s = Shaper::new(&r, &control, &live);
-        // τ = T: the filter moves 1 − e^{-1} of the way.
-        let v = s.shape(&[1.0], &[0.0]);
-        assert!((v[0] - (1.0 - (-1.0f64).exp())).abs() < 1e-12, "{v:?}");
-        let live = LiveSpec { rate_limit: vec![1.0], ..Default::default() };
-        let s = Shaper::new(&r, &ControlSpec { rate: 10.0, ..Default::default() }, &live);
-        assert_eq!(s.shape(&[5.0], &[0.0]), [0.1], "1 per second at 10 Hz: 0.1 per period");
-        assert_eq!(s.shape(&[f64::NAN], &[0.3]), [0.3], "a NaN command keeps the last one");
-        let s = Shaper::new(&r, &ControlSpec { rate: 10.0, ..Default::default() }, &LiveSpec::default());
-        assert_eq!(s.shape(&[5.0], &[0.0]), [2.0], "the input bounds");
+    fn a_link_lost_while_controlling_gets_the_safe_command_and_the_session_says_why() {
+        // Reads: the first state, the start's hold, periods 0 and 1, then the loss in period 2.
+        let state = || Read::State(vec![0.2, 5.0]);
+        let mut link = FakeLink::new([state(), state(), state(), state(), Read::Lost]);
+        let s = fake_session(&mut link, 10);
+        assert_eq!(s.stopped, Some((2, StopReason::Link("link lost (fake): unplugged".into()))));
+        assert_eq!(s.periods.len(), 3);
+        assert_eq!(s.periods[2].state, [0.2, 5.0], "the last state read");
+        // The start's hold, periods 0 and 1, then the safe command at once and the end's hold.
+        let sent: Vec<f64> = link.sent.iter().map(|c| c[0]).collect();
+        assert_eq!(sent.len(), 5, "{sent:?}");
+        assert_eq!((sent[0], sent[3], sent[4]), (1.5, 1.5, 1.5), "{sent:?}");
+    }
+
+    #[test]
+    fn a_publication_the_link_refuses_stops_control_after_the_next_state_is_recorded() {
+        let script = [0.2, 0.2, 0.2, 0.3].map(|a| Read::State(vec![a, 5.0]));
+        let mut link = FakeLink::new(script);
+        // Send 0 is the start's hold; send 1 is period 0's command.
+        link.refuse = vec![1];
+        let s = fake_session(&mut link, 10);
+        assert_eq!(s.stopped, Some((0, StopReason::Link("link lost (fake): refused".into()))));
+        assert_eq!(s.periods.len(), 2);
+        assert_eq!(s.periods[1].state, [0.3, 5.0]);
+        let sent: Vec<f64> = link.sent.iter().map(|c| c[0]).collect();
+        assert_eq!((sent.len(), sent[2], sent[3]), (4, 1.5, 1.5), "{sent:?}");
     }
 }
