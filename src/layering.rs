@@ -1,12 +1,52 @@
 //! Checks of the crate's shape, read from the sources the way `grep` would, so that a slip fails `cargo test`:
-//! lower layers never import higher ones (no two modules import each other, directly or around a loop), and one
-//! concept has one type (no two public types share a name).
+//! every import points down the documented layers (`LAYERS`, drawn in `docs/architecture.md`), no two modules of
+//! any folder import each other (directly or around a loop), and one concept has one type (no two public types
+//! share a name).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Module name → the sibling modules its code (tests left out) names.
 type Graph = BTreeMap<String, BTreeSet<String>>;
+
+/// The crate's layers, from the bottom: a module's code may name only modules of lower layers, so peers of one
+/// layer import none of each other. `docs/architecture.md` draws the same list; change both together.
+const LAYERS: &[&[&str]] = &[
+    &["util"],
+    &["plant", "tune", "stats"],
+    &["spec", "store"],
+    &["data", "figures"],
+    &["model"],
+    &["control", "cluster"],
+    &["error"],
+    &["pipeline"],
+    &["live"],
+    &["cli", "bench"],
+];
+
+/// Modules compiled for tests only, which no layer holds.
+const TEST_ONLY: &[&str] = &["layering", "test_dir"];
+
+/// The layer of module `m`, counted from the bottom.
+fn layer(m: &str) -> Option<usize> {
+    LAYERS.iter().position(|l| l.contains(&m))
+}
+
+/// The edges of `graph` that do not point down the layers (`from`, `to`), or the first module with no layer.
+fn upward_edges(graph: &Graph) -> Result<Vec<(String, String)>, String> {
+    let mut up = Vec::new();
+    for (from, tos) in graph {
+        let a = layer(from).ok_or_else(|| from.clone())?;
+        // A test-only file (`tests.rs`, a test kit) may name a test-only module such as `test_dir`.
+        for to in tos.iter().filter(|to| !TEST_ONLY.contains(&to.as_str())) {
+            let b = layer(to).ok_or_else(|| to.clone())?;
+            if b >= a {
+                up.push((from.clone(), to.clone()));
+            }
+        }
+    }
+    Ok(up)
+}
 
 /// The code of a file without its comments and its test modules (`#[cfg(test)] mod … { … }` or `mod …;`).
 fn code(path: &Path) -> String {
@@ -198,6 +238,40 @@ mod tests {
         for (scope, graph) in &graphs {
             assert_eq!(cycle(graph), None, "an import cycle among the modules of {scope}");
         }
+    }
+
+    #[test]
+    fn every_import_points_down_the_layers() {
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let mut modules = Vec::new();
+        files(&src, "", &mut modules);
+        let top: BTreeSet<String> =
+            modules.iter().filter_map(|(m, _)| m.split('/').next().map(str::to_string)).collect();
+        for m in top.iter().filter(|m| !matches!(m.as_str(), "lib" | "main" | "mod")) {
+            assert!(layer(m).is_some() || TEST_ONLY.contains(&m.as_str()), "module `{m}` is in no layer of LAYERS");
+        }
+        for name in LAYERS.iter().flat_map(|l| l.iter()) {
+            assert!(top.contains(*name), "LAYERS names `{name}`, which is no module of the crate");
+        }
+        let graphs = graphs(&src);
+        let (scope, crate_graph) = &graphs[0];
+        assert_eq!(scope, "the crate");
+        assert!(crate_graph.get("pipeline").is_some_and(|to| to.contains("model")), "{crate_graph:?}");
+        assert_eq!(upward_edges(crate_graph), Ok(Vec::new()), "imports against the layers (from, to)");
+    }
+
+    #[test]
+    fn the_layer_check_finds_an_upward_edge() {
+        let mut g = Graph::new();
+        g.entry("pipeline".into()).or_default().insert("model".into());
+        g.entry("spec".into()).or_default().insert("plant".into());
+        assert_eq!(upward_edges(&g), Ok(Vec::new()));
+        g.entry("spec".into()).or_default().insert("figures".into());
+        g.entry("store".into()).or_default().insert("spec".into());
+        let up = [("spec".to_string(), "figures".to_string()), ("store".to_string(), "spec".to_string())];
+        assert_eq!(upward_edges(&g), Ok(up.to_vec()), "an edge up, and one between peers of a layer");
+        g.entry("nowhere".into()).or_default().insert("util".into());
+        assert_eq!(upward_edges(&g), Err("nowhere".to_string()));
     }
 
     #[test]

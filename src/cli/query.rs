@@ -120,7 +120,7 @@ pub fn figures(args: &FiguresArgs) -> Result<String, crate::Error> {
     let which: Vec<FigureKind> = if args.which.is_empty() {
         FigureKind::ALL.to_vec()
     } else {
-        args.which.iter().map(|w| w.parse()).collect::<Result<_, _>>()?
+        args.which.iter().map(|w| w.parse().map_err(crate::figures::FigureError::from)).collect::<Result<_, _>>()?
     };
     let out = args.out.clone().unwrap_or_else(|| args.results.results.join("figures").join(&experiment));
     Ok(render_figures(&db, &experiment, &out, &which)?.to_string())

@@ -12,8 +12,8 @@ pub enum FigureError {
     #[error("{0}")]
     Store(#[from] StoreError),
 
-    #[error("render figure `{name}`: no such figure (known: {known})")]
-    UnknownFigure { name: String, known: String },
+    #[error(transparent)]
+    UnknownFigure(#[from] crate::spec::UnknownFigure),
 
     #[error("create the figures directory {dir}: {source}")]
     CreateDir { dir: PathBuf, source: std::io::Error },
@@ -37,7 +37,7 @@ impl FigureError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             FigureError::Store(e) => e.is_bad_input(),
-            FigureError::UnknownFigure { .. } => true,
+            FigureError::UnknownFigure(_) => true,
             // `--out` names a file, or a place where no directory can be made.
             FigureError::CreateDir { source, .. } | FigureError::Write { source, .. } => {
                 crate::util::hash::path_at_fault(source)

@@ -30,7 +30,7 @@ use super::style::{
 use crate::stats::{self, Replicate, Statistic};
 use crate::store::{ControllerKind, HparamSource};
 
-pub(crate) const NAME: &str = "iae_by_metric";
+pub(crate) const NAME: &str = crate::spec::FigureKind::IaeByMetric.name();
 
 /// Room right of the plot for the baselines' names.
 const MARGIN_RIGHT: u32 = 120;

@@ -4,75 +4,13 @@
 
 use std::fmt;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 use super::canvas::{write_png, write_svg, Figure};
 use super::error::FigureError;
 use super::results::Results;
 use super::{iae_by_metric, open_loop, solve_time, tracking, training_curves, tuning_history};
+pub use crate::spec::FigureKind;
 use crate::store::Store;
-
-/// The figures moldy draws, in the order `render_figures` draws them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum FigureKind {
-    /// Closed-loop IAE per loss metric, tuned and uniform side by side, PID and analytical lines (Figs. 5, 7).
-    IaeByMetric,
-    /// Commanded and achieved angles of the best model per metric against PID, and its commands (Figs. 6, 9).
-    Tracking,
-    /// Open-loop validation: truth against the model's rollout per state (Fig. 8).
-    OpenLoop,
-    /// Each study's objective per trial with the best so far, and its trials' learning curves.
-    TuningHistory,
-    /// Validation loss per epoch: median and min–max over seeds per configuration.
-    TrainingCurves,
-    /// Distribution of NEMPC's solve time per step against the control period.
-    SolveTime,
-    /// `tracking` of the live trials on the robot (`moldy live`).
-    LiveTracking,
-}
-
-impl FigureKind {
-    pub const ALL: [FigureKind; 7] = [
-        FigureKind::IaeByMetric,
-        FigureKind::Tracking,
-        FigureKind::OpenLoop,
-        FigureKind::TuningHistory,
-        FigureKind::TrainingCurves,
-        FigureKind::SolveTime,
-        FigureKind::LiveTracking,
-    ];
-
-    /// The figure's name: its files' stem and what `FromStr` accepts.
-    pub fn name(self) -> &'static str {
-        match self {
-            FigureKind::IaeByMetric => iae_by_metric::NAME,
-            FigureKind::Tracking => tracking::NAME,
-            FigureKind::OpenLoop => open_loop::NAME,
-            FigureKind::TuningHistory => tuning_history::NAME,
-            FigureKind::TrainingCurves => training_curves::NAME,
-            FigureKind::SolveTime => solve_time::NAME,
-            FigureKind::LiveTracking => tracking::LIVE_NAME,
-        }
-    }
-}
-
-impl fmt::Display for FigureKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.pad(self.name())
-    }
-}
-
-impl FromStr for FigureKind {
-    type Err = FigureError;
-
-    fn from_str(s: &str) -> Result<Self, FigureError> {
-        let wanted = s.trim().replace('-', "_");
-        FigureKind::ALL.into_iter().find(|k| k.name() == wanted).ok_or_else(|| FigureError::UnknownFigure {
-            name: s.to_string(),
-            known: FigureKind::ALL.map(FigureKind::name).join(", "),
-        })
-    }
-}
 
 /// A figure that was drawn, and its two files.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -245,7 +183,7 @@ mod tests {
 
     #[test]
     fn bad_names_and_unknown_experiments_are_bad_input() {
-        let err = "heatmap".parse::<FigureKind>().unwrap_err();
+        let err = crate::figures::FigureError::from("heatmap".parse::<FigureKind>().unwrap_err());
         assert!(err.is_bad_input());
         assert!(err.to_string().contains("known: iae_by_metric, tracking, open_loop"), "{err}");
         let fixture = Fixture::build("render-unknown", Fixture::EMPTY);

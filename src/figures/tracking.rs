@@ -22,9 +22,9 @@ use super::signals::{axis_label, describe_states, display, parse_column};
 use super::style::{compare_levels, fmt_number, level_colour, CHANNELS, LINE_PX, PID, REFERENCE, WIDTH};
 use crate::store::ControllerKind;
 
-pub(crate) const NAME: &str = "tracking";
+pub(crate) const NAME: &str = crate::spec::FigureKind::Tracking.name();
 /// The same figure of the live trials (`moldy live`) alone.
-pub(crate) const LIVE_NAME: &str = "live_tracking";
+pub(crate) const LIVE_NAME: &str = crate::spec::FigureKind::LiveTracking.name();
 
 const PANEL_HEIGHT: u32 = 340;
 

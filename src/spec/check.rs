@@ -41,7 +41,7 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         check_tune_space(&mut c, t, &train);
     }
     for (i, f) in spec.figures.iter().enumerate() {
-        if let Err(e) = f.parse::<crate::figures::FigureKind>() {
+        if let Err(e) = f.parse::<super::FigureKind>() {
             c.fail(&format!("figures.{i}"), e.to_string());
         }
     }

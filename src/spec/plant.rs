@@ -82,17 +82,11 @@ pub struct GrubSpec {
 }
 
 impl Default for GrubSpec {
+    /// The simulator's own defaults (the paper's grub), so the two cannot drift apart.
     fn default() -> Self {
-        Self {
-            mass: 5.0,
-            height: 0.23,
-            radius: 0.095,
-            stiffness: 14.07,
-            damping: 2.73,
-            pressure_rate: 2.856,
-            torque_per_kpa: 0.15,
-            gravity: 9.81,
-        }
+        let GrubParams { mass, height, radius, stiffness, damping, alpha, torque_per_kpa, gravity } =
+            GrubParams::default();
+        Self { mass, height, radius, stiffness, damping, pressure_rate: alpha, torque_per_kpa, gravity }
     }
 }
 
@@ -111,8 +105,10 @@ pub struct PendulumSpec {
 }
 
 impl Default for PendulumSpec {
+    /// The simulator's own defaults.
     fn default() -> Self {
-        Self { mass: 0.2, length: 1.0, damping: 0.1, gravity: 9.81 }
+        let PendulumParams { mass, length, damping, gravity } = PendulumParams::default();
+        Self { mass, length, damping, gravity }
     }
 }
 
