@@ -1,5 +1,8 @@
 //! Fuzz tests of the main crate's readers (the spec loader, the checkpoint and model-card loader) on stable Rust,
-//! through `moldy-fuzzkit`: `MOLDY_FUZZ_CASES=N cargo test --test fuzz` runs N cases each.
+//! through `moldy-fuzzkit`: `MOLDY_FUZZ_CASES=N cargo test --test fuzz` runs N cases each. A binary of its own,
+//! apart from `tests/integration/`: fuzzkit's allocator and watchdog hold for the whole binary they are linked
+//! into, and a find (an allocation over 1 GiB refused, a hung case) aborts that process, which must end only the
+//! fuzzing.
 
 mod spec_loader {
     //! The spec loader (`SpecSource::from_bytes` then `load`, as `moldy validate` runs it) on mutated shipped specs,
@@ -194,7 +197,7 @@ mod checkpoint {
     //! it holds a fault, naming the key or tensor at fault, and a valid card round-trips through `save_checkpoint`
     //! and steps the fused rollout.
 
-    use std::path::{Path, PathBuf};
+    use std::path::Path;
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     use moldy::control::{LearnedRollout, RolloutModel};
@@ -211,10 +214,9 @@ mod checkpoint {
         (8 << 20) + 32 * len
     }
 
-    fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("moldy-fuzz-{name}-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
+    /// A directory for the checkpoints a test writes, removed when dropped.
+    fn scratch(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new().prefix(&format!("moldy-fuzz-{name}-")).tempdir().expect("a scratch directory")
     }
 
     fn names(prefix: &str, n: usize) -> Vec<String> {
@@ -255,7 +257,8 @@ mod checkpoint {
             wraps: vec![false; nx],
         };
         let net = Network::new(sizes, activation, dropout, Init::XavierUniform, &[1], tch::Device::Cpu);
-        let path = scratch("fixture").join(format!("{sizes:?}-{dropout}.safetensors"));
+        let dir = scratch("fixture");
+        let path = dir.path().join(format!("{sizes:?}-{dropout}.safetensors"));
         save_checkpoint(&path, &net, 0, &card).unwrap();
         std::fs::read(&path).unwrap()
     }
@@ -759,7 +762,7 @@ mod checkpoint {
                         .unzip();
                     Network::from_tensors(card.sizes.clone(), card.activation, card.dropout, w, b)
                 };
-                let path = dir.join(format!("{:?}.safetensors", std::thread::current().id()));
+                let path = dir.path().join(format!("{:?}.safetensors", std::thread::current().id()));
                 save_checkpoint(&path, &net, 0, &card).map_err(|e| TestCaseError::fail(e.to_string()))?;
                 let again = read_checkpoint(&path, &std::fs::read(&path).unwrap())
                     .map_err(|e| TestCaseError::fail(format!("a saved valid card was refused: {e}")))?;

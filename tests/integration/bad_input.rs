@@ -2,8 +2,7 @@
 //! promises: exit 2, a message naming file and line:col or topic and field, and the directory byte for byte as it
 //! was. Table tests, one table per kind of input.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 /// A results directory holding a current, empty moldy database with one recorded run of experiment `demo`.
 fn results_with_a_run(dir: &Scratch) {
@@ -74,56 +73,6 @@ fn read_only_commands_leave_the_results_directory_as_they_found_it() {
         let run = moldy_in(&dir.0, args);
         assert_eq!(run.code, 0, "{args:?}: {}", run.stderr);
         assert!(dir.snapshot() == before, "{args:?} changed the directory: {:?}", dir.files());
-    }
-}
-
-/// Runs `moldy ARGS` in a scratch directory holding `spec.yaml`; checks exit 2, that it ended within `seconds`
-/// (a hang is killed and fails), and that the directory is byte for byte as it was.
-fn refused_in(spec: &[u8], args: &[&str], seconds: u64, prepare: impl FnOnce(&Scratch)) -> Run {
-    let dir = Scratch::new();
-    std::fs::write(dir.0.join("spec.yaml"), spec).unwrap();
-    prepare(&dir);
-    let before = dir.snapshot_files();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_moldy"))
-        .args(args)
-        .current_dir(&dir.0)
-        .env_remove("LD_LIBRARY_PATH")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(seconds);
-    while child.try_wait().unwrap().is_none() {
-        if std::time::Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("moldy {args:?} did not end within {seconds} s");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    let out = child.wait_with_output().unwrap();
-    let run = Run {
-        code: out.status.code().unwrap_or(-1),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    };
-    assert_eq!(run.code, 2, "expected exit 2 for moldy {args:?}; stderr:\n{}", run.stderr);
-    assert!(dir.snapshot_files() == before, "moldy {args:?} must leave the directory byte for byte as it was");
-    run
-}
-
-impl Scratch {
-    /// Like `snapshot`, for a directory that may hold a FIFO (listed by name, never opened).
-    fn snapshot_files(&self) -> Vec<(std::path::PathBuf, Option<Vec<u8>>)> {
-        let mut v: Vec<_> = std::fs::read_dir(&self.0)
-            .unwrap()
-            .map(|e| {
-                let p = e.unwrap().path();
-                let bytes = p.metadata().unwrap().is_file().then(|| std::fs::read(&p).unwrap());
-                (p, bytes)
-            })
-            .collect();
-        v.sort();
-        v
     }
 }
 
@@ -545,26 +494,6 @@ impl WatchingRobot {
     }
 }
 
-/// Every entry under `dir`, directories included, with a file's bytes: a refusal creates no directory either.
-fn tree(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Option<Vec<u8>>)> {
-    let mut out = Vec::new();
-    let mut todo = vec![dir.to_path_buf()];
-    while let Some(d) = todo.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                todo.push(p.clone());
-                out.push((p, None));
-            } else {
-                let bytes = std::fs::read(&p).unwrap();
-                out.push((p, Some(bytes)));
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
 /// `moldy live` refuses what it cannot record to or read before it opens the link: (case, arguments, what to put
 /// in the directory first, what the message must say). Each exits 2 within 30 s, leaves the directory as it was,
 /// and a robot streaming states at moldy's port receives nothing.
@@ -645,7 +574,7 @@ fn live_refuses_bad_records_paths_and_files_before_it_sends_the_robot_anything()
             ),
         );
         prepare(&dir);
-        let before = tree(&dir.0);
+        let before = dir.snapshot();
         let watching = WatchingRobot::start(robot_socket, listen);
         let mut argv = vec!["live", "spec.yaml"];
         argv.extend_from_slice(args);
@@ -655,7 +584,7 @@ fn live_refuses_bad_records_paths_and_files_before_it_sends_the_robot_anything()
         assert!(run.stderr.contains(expected), "{case}: the message should say {expected:?}:\n{}", run.stderr);
         assert!(!run.stderr.contains("panicked"), "{case}: {}", run.stderr);
         assert_eq!(received, 0, "{case}: the robot received {received} datagrams");
-        assert!(tree(&dir.0) == before, "{case}: the directory changed: {:?}", dir.files());
+        assert!(dir.snapshot() == before, "{case}: the directory changed: {:?}", dir.files());
     }
     assert!(!std::path::Path::new("/proc/moldy-results").exists());
 }
