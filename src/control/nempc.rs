@@ -147,16 +147,21 @@ pub struct Nempc {
     nan_total: Vec<usize>,
 }
 
-fn invalid(field: &str, reason: String) -> ControlError {
-    ControlError::Nempc { field: field.to_string(), reason }
+/// The settings NEMPC runs with, checked against its model, the plant's bounds, the states of interest and the
+/// seeds: the first problem found, in the order of the settings.
+struct Checked {
+    sizes: Sizes,
+    period: f64,
+    /// Q's and R's diagonals.
+    q: Vec<f64>,
+    r: Vec<f64>,
+    /// Mutation standard deviation per input.
+    mutation_std: Vec<f64>,
 }
 
-impl Nempc {
-    /// NEMPC with the settings of `control.nempc` at `control.rate` for `model`'s members, one trial each. `bounds`
-    /// are the plant's (commands stay inside its input bounds), `states` the indices of the states of interest,
-    /// `seeds[k]` trial k's RNG seed (so trial k alone with `seeds[k]` does what it does in the batch).
-    pub fn new(
-        model: Box<dyn RolloutModel>,
+impl Checked {
+    fn of(
+        model: &dyn RolloutModel,
         control: &ControlSpec,
         bounds: &Bounds,
         states: &[usize],
@@ -223,7 +228,29 @@ impl Nempc {
                 model.name()
             )));
         }
+        Ok(Self { sizes, period, q, r, mutation_std })
+    }
+}
 
+fn invalid(field: &str, reason: String) -> ControlError {
+    ControlError::Nempc { field: field.to_string(), reason }
+}
+
+impl Nempc {
+    /// NEMPC with the settings of `control.nempc` at `control.rate` for `model`'s members, one trial each. `bounds`
+    /// are the plant's (commands stay inside its input bounds), `states` the indices of the states of interest,
+    /// `seeds[k]` trial k's RNG seed (so trial k alone with `seeds[k]` does what it does in the batch).
+    pub fn new(
+        model: Box<dyn RolloutModel>,
+        control: &ControlSpec,
+        bounds: &Bounds,
+        states: &[usize],
+        seeds: &[u64],
+    ) -> Result<Self, ControlError> {
+        let spec = &control.nempc;
+        let Checked { sizes, period, q, r, mutation_std } =
+            Checked::of(model.as_ref(), control, bounds, states, seeds)?;
+        let (nu, n, p) = (sizes.nu, sizes.n, spec.mutation_probability);
         let (device, kind) = (model.device(), model.kind());
         let (h, k) = (spec.horizon, spec.knots);
         let tensor = |v: &[f64], shape: &[i64]| Tensor::from_slice(v).view(shape).to_kind(kind).to_device(device);
@@ -256,7 +283,7 @@ impl Nempc {
             hi: tensor(&bounds.u_max, &[nu as i64]),
             population: None,
             last: StepStats::default(),
-            nan_total: vec![0; trials],
+            nan_total: vec![0; sizes.trials],
             model,
         })
     }

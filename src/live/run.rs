@@ -12,9 +12,10 @@ use super::link::{controller_link, robot_link};
 use super::record::{closed_loop_result, timing_table, write_mcap};
 use super::session::{run_session, LiveSession, LiveTask};
 use super::worker::ControllerFactory;
-use crate::control::{states_of_interest, Gains, Reference, TrialStatus};
+use crate::control::{states_of_interest, ClosedLoopResult, Gains, Reference, TrialStatus};
 use crate::data::Recording;
 use crate::model::LearnedModel;
+use crate::plant::Robot;
 use crate::spec::ExperimentSpec;
 use crate::store::{ControllerKind, HparamSource, JobKind, RunState, Store};
 use crate::util::rng::{streams, Rng};
@@ -192,33 +193,40 @@ fn live_key(controller: &str) -> String {
     format!("live/{controller}/{ms}")
 }
 
-/// Runs one live trial and records it.
-pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
+/// What a live trial drives, built and checked before the link opens.
+struct Driven {
+    factory: ControllerFactory,
+    /// The controller's kind in the results database; none for a schedule, whose record is its MCAP file alone.
+    kind: Option<ControllerKind>,
+    /// The model's job, for NEMPC.
+    model_job: Option<String>,
+    settings: serde_json::Value,
+    /// Periods of control.
+    steps: usize,
+}
+
+/// The controller `req.drive` names, on `robot` with the states of interest `states`: its model, gains or
+/// schedule read and checked, so that everything that can be refused is, before the link opens.
+fn driven(req: &LiveRequest, robot: &Robot, states: &[usize]) -> Result<Driven, crate::Error> {
     let spec = req.spec;
-    let robot = spec.plant.robot();
-    let states = states_of_interest(&spec.control, &robot).map_err(|e| bad(e.to_string()))?;
-    let reference =
-        Reference::new(&spec.control.reference, &robot, &states, req.spec_dir).map_err(|e| bad(e.to_string()))?;
-    let seed = Rng::new(spec.seed).fork(streams::NEMPC).fork(0).next_u64();
-    // Everything that can be refused is, before the link opens.
-    let (factory, kind, model_job, settings, steps): (ControllerFactory, _, _, serde_json::Value, usize) = match &req
-        .drive
-    {
+    Ok(match &req.drive {
         Drive::Nempc { configuration, checkpoint } => {
             let (job, path) = nempc_model(req, configuration, checkpoint)?;
             // The checkpoint is checked against the robot's signals (names, count) before it is used.
-            let model = LearnedModel::load(std::slice::from_ref(&path), req.device, &(&robot).into())
+            let model = LearnedModel::load(std::slice::from_ref(&path), req.device, &robot.into())
                 .map_err(|e| bad(e.to_string()))?;
             let settings = serde_json::json!({ "nempc": spec.control.nempc, "checkpoint": path });
-            let f = controllers::nempc(
+            let seed = Rng::new(spec.seed).fork(streams::NEMPC).fork(0).next_u64();
+            let factory = controllers::nempc(
                 model,
                 spec.control.clone(),
                 robot.bounds.clone(),
-                states.clone(),
+                states.to_vec(),
                 seed,
                 spec.live.delay_compensation,
             );
-            (f, Some(ControllerKind::Nempc), Some(job), settings, spec.control.steps())
+            let (kind, model_job, steps) = (Some(ControllerKind::Nempc), Some(job), spec.control.steps());
+            Driven { factory, kind, model_job, settings, steps }
         }
         Drive::Pid => {
             let plant = spec.plant.simulator().ok_or_else(|| {
@@ -229,16 +237,22 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
                 "kp": gains.kp, "ki": gains.ki, "kd": gains.kd, "gains": whose,
                 "derivative_filter": spec.control.pid.derivative_filter,
             });
-            let f = controllers::pid(plant, gains, &spec.control, states.clone()).map_err(|e| bad(e.to_string()))?;
-            (f, Some(ControllerKind::Pid), None, settings, spec.control.steps())
+            let factory =
+                controllers::pid(plant, gains, &spec.control, states.to_vec()).map_err(|e| bad(e.to_string()))?;
+            Driven { factory, kind: Some(ControllerKind::Pid), model_job: None, settings, steps: spec.control.steps() }
         }
         Drive::Schedule { file, .. } => {
-            let rows = schedule_rows(file, spec, &robot)?;
+            let rows = schedule_rows(file, spec, robot)?;
             let steps = rows.len();
-            (controllers::schedule(rows).map_err(|e| bad(e.to_string()))?, None, None, serde_json::Value::Null, steps)
+            let factory = controllers::schedule(rows).map_err(|e| bad(e.to_string()))?;
+            Driven { factory, kind: None, model_job: None, settings: serde_json::Value::Null, steps }
         }
-    };
-    // Where the records go is checked before the robot moves, and nothing is created until the session is over.
+    })
+}
+
+/// Checks that the session's records can go where they go (the MCAP file, and the results database when
+/// `in_database`), before the robot moves; nothing is created until the session is over.
+fn check_records(req: &LiveRequest, in_database: bool) -> Result<(), crate::Error> {
     match &req.drive {
         Drive::Schedule { out, .. } => {
             if out.is_dir() {
@@ -248,12 +262,91 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
         }
         _ => writable_dir(&req.results.join("live"), "the session's MCAP file")?,
     }
-    if kind.is_some() {
+    if in_database {
         writable_dir(req.database.parent().unwrap_or(Path::new("")), "the results database")?;
     }
-    if kind.is_some() && req.database.exists() {
+    if in_database && req.database.exists() {
         Store::open_read_only(&req.database)?;
     }
+    Ok(())
+}
+
+/// Makes the directory `path` goes in, unless it is the working directory.
+fn create_parent(path: &Path) -> Result<(), crate::Error> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
+            action: "create",
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    Ok(())
+}
+
+/// Writes `session` to its MCAP file, named by the trial's `key` unless `--out` names it; the file and its
+/// message count.
+fn write_session(req: &LiveRequest, session: &LiveSession, key: &str) -> Result<(PathBuf, u64), crate::Error> {
+    let mcap = match &req.drive {
+        Drive::Schedule { out, .. } => out.clone(),
+        _ => req.results.join("live").join(format!("{}.mcap", key.replace('/', "-"))),
+    };
+    create_parent(&mcap)?;
+    let messages = write_mcap(session, &mcap)
+        .map_err(|e| crate::Error::System { action: "write the session's MCAP file", reason: e.to_string() })?;
+    Ok((mcap, messages))
+}
+
+/// A live trial's job as the results database records it.
+struct LiveJob<'a> {
+    key: &'a str,
+    kind: ControllerKind,
+    model_job: Option<String>,
+    /// The controller's settings, and the session's: link, misses, delay compensation, MCAP file.
+    settings: serde_json::Value,
+}
+
+/// Records the session in the results database, in a run of its own: the trial (`result`) and its timing table.
+fn record_in_database(
+    req: &LiveRequest,
+    robot: &Robot,
+    session: &LiveSession,
+    result: &ClosedLoopResult,
+    job: LiveJob,
+) -> Result<(), crate::Error> {
+    let spec = req.spec;
+    create_parent(&req.database)?;
+    let mut store = Store::open(&req.database)?;
+    let run = store.begin_run(&crate::pipeline::new_run(spec, req.device))?;
+    store.begin_job(job.key, JobKind::Live, run)?;
+    let seconds = session.periods.last().map_or(0.0, |p| p.t);
+    store.transaction(|tx| {
+        crate::pipeline::record_trial(
+            tx,
+            job.key,
+            job.kind,
+            job.model_job.clone(),
+            result,
+            robot,
+            &spec.control,
+            job.settings,
+            seconds,
+        )?;
+        tx.put_trajectory(job.key, &timing_table(session, robot))?;
+        tx.finish_job(job.key, seconds)
+    })?;
+    store.finish_run(run, RunState::Finished, None)?;
+    Ok(())
+}
+
+/// Runs one live trial and records it.
+pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
+    let spec = req.spec;
+    let robot = spec.plant.robot();
+    let states = states_of_interest(&spec.control, &robot).map_err(|e| bad(e.to_string()))?;
+    let reference =
+        Reference::new(&spec.control.reference, &robot, &states, req.spec_dir).map_err(|e| bad(e.to_string()))?;
+    let Driven { factory, kind, model_job, settings, steps } = driven(req, &robot, &states)?;
+    check_records(req, kind.is_some())?;
     let mut link = controller_link(&spec.live, &robot).map_err(crate::Error::from)?;
     crate::pipeline::log(format!("live: {} on {} over {}", describe(&req.drive), robot.name, link.describe()));
     let task = LiveTask { robot: &robot, control: &spec.control, live: &spec.live, reference: &reference, steps };
@@ -262,19 +355,7 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
 
     // One key names the trial's job and its MCAP file.
     let key = live_key(&session.controller);
-    let mcap = match &req.drive {
-        Drive::Schedule { out, .. } => out.clone(),
-        _ => req.results.join("live").join(format!("{}.mcap", key.replace('/', "-"))),
-    };
-    if let Some(dir) = mcap.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
-            action: "create",
-            path: dir.to_path_buf(),
-            source,
-        })?;
-    }
-    let messages = write_mcap(&session, &mcap)
-        .map_err(|e| crate::Error::System { action: "write the session's MCAP file", reason: e.to_string() })?;
+    let (mcap, messages) = write_session(req, &session, &key)?;
     let result = closed_loop_result(&session, &robot, &states, 1);
     let mut text = summary(&session, &result);
     let _ = writeln!(text, "recorded: {} ({messages} messages)", mcap.display());
@@ -286,33 +367,7 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
             map.insert("delay_compensation".into(), spec.live.delay_compensation.into());
             map.insert("mcap".into(), mcap.display().to_string().into());
         }
-        if let Some(dir) = req.database.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
-                action: "create",
-                path: dir.to_path_buf(),
-                source,
-            })?;
-        }
-        let mut store = Store::open(&req.database)?;
-        let run = store.begin_run(&crate::pipeline::new_run(spec, req.device))?;
-        store.begin_job(&key, JobKind::Live, run)?;
-        let seconds = session.periods.last().map_or(0.0, |p| p.t);
-        store.transaction(|tx| {
-            crate::pipeline::record_trial(
-                tx,
-                &key,
-                kind,
-                model_job.clone(),
-                &result,
-                &robot,
-                &spec.control,
-                settings,
-                seconds,
-            )?;
-            tx.put_trajectory(&key, &timing_table(&session, &robot))?;
-            tx.finish_job(&key, seconds)
-        })?;
-        store.finish_run(run, RunState::Finished, None)?;
+        record_in_database(req, &robot, &session, &result, LiveJob { key: &key, kind, model_job, settings })?;
         let _ = writeln!(text, "recorded: job `{key}` in {}", req.database.display());
     }
     Ok(LiveReport { text, failed: session.stopped.is_some() })
