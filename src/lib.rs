@@ -26,5 +26,5 @@ mod layering;
 #[cfg(test)]
 mod test_dir;
 
-pub use error::Error;
+pub use error::{Boxed, Error, UsageError};
 pub use moldy_kernels as kernels;

@@ -14,7 +14,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => ExitCode::from(code),
-        Err(err) => ExitCode::from(report_error(&err)),
+        Err(err) => ExitCode::from(report_error(err.as_ref())),
     }
 }
 
@@ -127,13 +127,9 @@ fn run(cli: Cli) -> Result<u8> {
 }
 
 /// `--db` on a subcommand that writes no database would be silently ignored: refuse it.
-fn refuse_db(results: &moldy::cli::ResultsArgs, command: &str) -> Result<()> {
+fn refuse_db(results: &moldy::cli::ResultsArgs, command: &'static str) -> Result<()> {
     match &results.db {
-        Some(db) => Err(moldy::Error::BadInput(format!(
-            "`moldy {command}` writes no results database, so `--db {}` would have no effect; leave it out",
-            db.display()
-        ))
-        .into()),
+        Some(db) => Err(moldy::Error::from(moldy::UsageError::NoDatabase { command, db: db.clone() }).into()),
         None => Ok(()),
     }
 }

@@ -15,25 +15,11 @@ pub(super) fn write_output(path: &std::path::Path, text: &str) -> Result<(), cra
         .map_err(|source| crate::Error::on_path("write", path, source))
 }
 
-/// `err` and its causes joined by ": ", each text once: many errors also print their source, and a chain that
-/// repeats it ("open database F: file is not a database: file is not a database") buries what went wrong.
-pub fn chain_once(err: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in err.chain() {
-        let part = cause.to_string();
-        if !text.contains(&part) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&part);
-        }
-    }
-    text
-}
-
-/// Prints `err` on stderr, one `error:` line per problem, and returns the exit code it deserves.
-pub fn report_error(err: &anyhow::Error) -> u8 {
-    let moldy_error = err.chain().find_map(|e| e.downcast_ref::<crate::Error>());
+/// Prints `err` on stderr, one `error:` line per problem, and returns the exit code it deserves: that of the first
+/// [`crate::Error`] in its chain, 1 for an error that is none.
+pub fn report_error(err: &(dyn std::error::Error + 'static)) -> u8 {
+    let mut chain = std::iter::successors(Some(err), |e| e.source());
+    let moldy_error = chain.find_map(|e| e.downcast_ref::<crate::Error>());
     match moldy_error {
         Some(crate::Error::Spec(errors)) => {
             for e in &errors.0 {
@@ -42,7 +28,8 @@ pub fn report_error(err: &anyhow::Error) -> u8 {
             let n = errors.0.len();
             eprintln!("error: the spec has {n} problem{}; nothing was run", if n == 1 { "" } else { "s" });
         }
-        _ => eprintln!("error: {}", chain_once(err)),
+        // Each error says what failed and leaves why to its source, so the chain says each part once.
+        _ => eprintln!("error: {}", crate::error::chain(err)),
     }
     moldy_error.map_or(1, crate::Error::exit_code)
 }

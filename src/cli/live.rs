@@ -8,19 +8,14 @@ use crate::live::{Drive, LiveRequest};
 pub fn live(args: &LiveArgs) -> Result<(String, bool), crate::Error> {
     let (source, spec) = load_spec(&args.spec)?;
     let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
-    let drive =
-        match (&args.configuration, &args.model, args.pid, &args.schedule, &args.out) {
-            (_, _, true, _, _) => Drive::Pid,
-            (_, _, _, Some(file), Some(out)) => Drive::Schedule { file: file.clone(), out: out.clone() },
-            (None, None, _, _, _) => return Err(crate::Error::BadInput(
-                "say what to drive: --configuration LEVEL/SOURCE or --model PATH (NEMPC), --pid, or --schedule FILE \
-                 --out FILE.mcap"
-                    .into(),
-            )),
-            (configuration, model, _, _, _) => {
-                Drive::Nempc { configuration: configuration.clone(), checkpoint: model.clone() }
-            }
-        };
+    let drive = match (&args.configuration, &args.model, args.pid, &args.schedule, &args.out) {
+        (_, _, true, _, _) => Drive::Pid,
+        (_, _, _, Some(file), Some(out)) => Drive::Schedule { file: file.clone(), out: out.clone() },
+        (None, None, _, _, _) => return Err(crate::error::UsageError::NothingToDrive.into()),
+        (configuration, model, _, _, _) => {
+            Drive::Nempc { configuration: configuration.clone(), checkpoint: model.clone() }
+        }
+    };
     let device = crate::pipeline::device::resolve(args.device.unwrap_or(spec.resources.device))?;
     let report = crate::live::live(&LiveRequest {
         spec: &spec,

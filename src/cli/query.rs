@@ -2,6 +2,7 @@
 //! a run is writing).
 
 use super::args::{FiguresArgs, Query, QueryArgs, StatusArgs};
+use crate::error::UsageError;
 use crate::store::{Format, Store};
 
 /// The most recently started experiment in the database.
@@ -9,9 +10,8 @@ fn latest_experiment(store: &Store) -> Result<String, crate::Error> {
     let table = store
         .sql("SELECT e.name FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id DESC LIMIT 1")?;
     let csv = table.render(Format::Csv);
-    csv.lines().nth(1).map(|l| l.trim().trim_matches('"').to_string()).filter(|n| !n.is_empty()).ok_or_else(|| {
-        crate::Error::BadInput(format!("query {}: no experiment has been run yet", store.file().display()))
-    })
+    let latest = csv.lines().nth(1).map(|l| l.trim().trim_matches('"').to_string()).filter(|n| !n.is_empty());
+    Ok(latest.ok_or_else(|| UsageError::NoExperiment { db: store.file().to_path_buf() })?)
 }
 
 fn open(db: &std::path::Path) -> Result<Store, crate::Error> {
@@ -29,7 +29,7 @@ pub fn query(args: &QueryArgs) -> Result<String, crate::Error> {
         Query::Iae => store.iae(&experiment()?)?,
         Query::Compare { reference, all_pairs, paired, alpha } => {
             if !(*alpha > 0.0 && *alpha < 1.0) {
-                return Err(crate::Error::BadInput(format!("query compare --alpha {alpha}: must be between 0 and 1")));
+                return Err(UsageError::Alpha { alpha: *alpha }.into());
             }
             store.compare(&experiment()?, reference.as_deref(), *alpha, *paired, *all_pairs)?
         }

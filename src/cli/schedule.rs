@@ -2,6 +2,7 @@
 
 use super::args::ScheduleArgs;
 use super::commands::load_spec;
+use crate::error::UsageError;
 use crate::spec::DataSpec;
 
 /// Writes the schedule; returns a one-line summary.
@@ -20,7 +21,7 @@ pub fn schedule(args: &ScheduleArgs) -> Result<String, crate::Error> {
     };
     let mut rng = crate::util::rng::Rng::new(spec.seed).fork(crate::util::rng::streams::SCHEDULE);
     let commands = crate::data::schedule(s, &robot, period, &mut rng)
-        .map_err(|e| crate::Error::BadInput(format!("{}: schedule: {e}", args.spec.spec.display())))?;
+        .map_err(|reason| UsageError::Schedule { spec: args.spec.spec.clone(), reason })?;
     let csv = crate::data::schedule_csv(&commands, &robot, period);
     super::commands::write_output(&args.out, &csv)?;
     Ok(format!(

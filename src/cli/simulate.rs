@@ -6,6 +6,7 @@ use super::args::SimulateArgs;
 use super::commands::load_spec;
 use super::flags::{flag, load_spec_with};
 use crate::data::Recording;
+use crate::error::UsageError;
 use crate::spec::DataSpec;
 
 /// Runs the simulation; returns a one-line summary.
@@ -17,8 +18,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
         let substeps = args.substeps.map(|v| flag("substeps", v as u64, "data.substeps"));
         spec = load_spec_with(&args.spec, dt.into_iter().chain(substeps))?.1;
     }
-    let plant = spec.plant.simulator().ok_or_else(|| {
-        crate::Error::BadInput(format!("moldy simulate: {}", spec.plant.no_simulator().unwrap_or_default()))
+    let plant = spec.plant.simulator().ok_or_else(|| crate::pipeline::PipelineError::NoSimulator {
+        needed_by: "moldy simulate",
+        reason: spec.plant.no_simulator().unwrap_or_default(),
     })?;
     let (spec_dt, spec_substeps) = match &spec.data {
         DataSpec::Simulate(s) => (s.dt, s.substeps),
@@ -27,7 +29,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
     };
     // --x0 has no spec key; it is judged as a state is, before any file is read.
     if let Some((i, v)) = args.x0.iter().flatten().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(crate::Error::BadInput(format!("--x0: value {} is {v}: a state must be a finite number", i + 1)));
+        return Err(UsageError::NotFinite { flag: "--x0", index: i + 1, value: *v }.into());
     }
     let rec = Recording::read(&args.commands, None)?;
     // A schedule written by `moldy schedule` carries its period in its `time` column.
@@ -38,14 +40,8 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
             let t: Vec<f64> = (0..rec.rows()).map(|r| rec.data[r * w + tc]).collect();
             let step = t[1] - t[0];
             if let Some(k) = (1..t.len()).find(|&k| ((t[k] - t[k - 1]) - step).abs() > 1e-6 * step.abs().max(1e-12)) {
-                return Err(crate::Error::BadInput(format!(
-                    "{}: row {}: the `time` column is not evenly spaced ({} s after {} s steps); give the period with \
-                     --dt",
-                    args.commands.display(),
-                    rec.lines[k],
-                    t[k] - t[k - 1],
-                    step
-                )));
+                let (line, gap) = (rec.lines[k], t[k] - t[k - 1]);
+                return Err(UsageError::UnevenTime { file: args.commands.clone(), line, gap, step }.into());
             }
             Some(step)
         }
@@ -53,32 +49,21 @@ pub fn simulate(args: &SimulateArgs) -> Result<String, crate::Error> {
     let dt = args.dt.or(file_dt).unwrap_or(spec_dt);
     let substeps = args.substeps.unwrap_or(spec_substeps);
     if !(dt.is_finite() && dt > 0.0) || substeps == 0 {
-        return Err(crate::Error::BadInput(format!(
-            "simulate with --dt {dt} and --substeps {substeps}: both must be positive"
-        )));
+        return Err(UsageError::Step { dt, substeps }.into());
     }
     let x0 = args.x0.clone().unwrap_or_else(|| plant.default_state());
     if x0.len() != plant.state_dim() {
-        let names: Vec<&str> = plant.states().iter().map(|s| s.name).collect();
-        return Err(crate::Error::BadInput(format!(
-            "use --x0: {} values given, the {} plant has {} states ({})",
-            x0.len(),
-            plant.name(),
-            plant.state_dim(),
-            names.join(", ")
-        )));
+        let states = plant.states().iter().map(|s| s.name.to_string()).collect();
+        return Err(UsageError::StateCount { given: x0.len(), plant: plant.name().to_string(), states }.into());
     }
     let mut cols = Vec::new();
     for s in plant.inputs() {
-        let c = rec.columns.iter().position(|c| c == s.name).ok_or_else(|| {
-            crate::Error::BadInput(format!(
-                "read {}: no column `{}` (the {} plant's inputs are {}; columns: {})",
-                args.commands.display(),
-                s.name,
-                plant.name(),
-                plant.inputs().iter().map(|s| s.name).collect::<Vec<_>>().join(", "),
-                rec.columns.join(", ")
-            ))
+        let c = rec.columns.iter().position(|c| c == s.name).ok_or_else(|| UsageError::NoInputColumn {
+            file: args.commands.clone(),
+            column: s.name.to_string(),
+            plant: plant.name().to_string(),
+            inputs: plant.inputs().iter().map(|s| s.name.to_string()).collect(),
+            columns: rec.columns.clone(),
         })?;
         cols.push(c);
     }

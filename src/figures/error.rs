@@ -9,19 +9,19 @@ use crate::store::StoreError;
 #[derive(Debug, thiserror::Error)]
 pub enum FigureError {
     /// Opening or reading the results database failed (an unknown experiment is reported here too).
-    #[error("{0}")]
+    #[error(transparent)]
     Store(#[from] StoreError),
 
     #[error(transparent)]
     UnknownFigure(#[from] crate::spec::UnknownFigure),
 
-    #[error("create the figures directory {dir}: {source}")]
+    #[error("create the figures directory {dir}")]
     CreateDir { dir: PathBuf, source: std::io::Error },
 
     #[error("draw figure `{figure}` into {file}: {reason}")]
     Draw { figure: &'static str, file: PathBuf, reason: String },
 
-    #[error("write figure file {file}: {source}")]
+    #[error("write figure file {file}")]
     Write { file: PathBuf, source: std::io::Error },
 
     #[error("load the bundled font DejaVu Sans: {0}")]

@@ -12,9 +12,7 @@ pub fn resolve(choice: DeviceChoice) -> Result<tch::Device, crate::Error> {
             if n < count {
                 Ok(tch::Device::Cuda(n))
             } else {
-                Err(crate::Error::BadInput(format!(
-                    "use device cuda:{n}: libtorch sees {count} CUDA device(s) (try --device cpu or auto)"
-                )))
+                Err(crate::pipeline::PipelineError::NoDevice { index: n, count }.into())
             }
         }
     }

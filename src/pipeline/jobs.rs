@@ -99,7 +99,7 @@ impl From<crate::Error> for Stop {
     fn from(e: crate::Error) -> Self {
         match e {
             crate::Error::Interrupted => Stop::Interrupted,
-            e => Stop::Failed(e.to_string()),
+            e => Stop::Failed(crate::error::chain(&e)),
         }
     }
 }
@@ -192,7 +192,7 @@ pub(super) fn epoch_record(e: &crate::model::EpochRecord) -> EpochRow {
 pub(super) fn or_fail<T>(store: &mut Store, key: &str, result: Result<T, crate::Error>) -> Result<T, crate::Error> {
     match &result {
         Err(crate::Error::Interrupted) | Ok(_) => {}
-        Err(e) => store.fail_job(key, &e.to_string())?,
+        Err(e) => store.fail_job(key, &crate::error::chain(e))?,
     }
     result
 }

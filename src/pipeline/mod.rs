@@ -13,6 +13,7 @@
 
 mod console;
 pub mod device;
+mod error;
 mod estimate;
 mod exec;
 mod jobs;
@@ -27,6 +28,7 @@ mod work;
 pub use console::interrupt::requested as interrupt_requested;
 pub use console::interrupt::{catch_interrupts, EXIT_CODE as INTERRUPTED_EXIT_CODE};
 pub use console::log::log;
+pub use error::{Ended, PipelineError};
 pub use estimate::dry_run;
 pub use exec::executor::check_executor;
 pub use exec::worker::{probe as answer_probe, work as run_worker};

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use rusqlite::{Connection, OpenFlags, TransactionBehavior};
 
-use super::error::StoreError;
+use super::error::{Sqlite, StoreError};
 use super::schema::{self, APPLICATION_ID, SCHEMA_VERSION};
 use super::transaction::Tx;
 
@@ -36,7 +36,7 @@ impl Store {
         if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| StoreError::CreateDir { dir: dir.to_path_buf(), source })?;
         }
-        let open_failed = |source| StoreError::Open { file: file.clone(), source };
+        let open_failed = |source| StoreError::Open { file: file.clone(), source: Sqlite(source) };
         let mut conn = Connection::open(&file).map_err(open_failed)?;
         conn.busy_timeout(BUSY_TIMEOUT).map_err(open_failed)?;
         // Identity and version first: switching to WAL rewrites the header, and a refused file must stay as it was.
@@ -68,7 +68,7 @@ impl Store {
         if !check_kind(file)? {
             return Ok(());
         }
-        let open_failed = |source| StoreError::Open { file: file.to_path_buf(), source };
+        let open_failed = |source| StoreError::Open { file: file.to_path_buf(), source: Sqlite(source) };
         let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
         let conn = Connection::open_with_flags(file, flags).map_err(open_failed)?;
         conn.busy_timeout(BUSY_TIMEOUT).map_err(open_failed)?;
@@ -86,7 +86,7 @@ impl Store {
         if !check_kind(&file)? {
             return Err(StoreError::Missing { file });
         }
-        let open_failed = |source| StoreError::Open { file: file.clone(), source };
+        let open_failed = |source| StoreError::Open { file: file.clone(), source: Sqlite(source) };
         // A reader leaves the results directory as it found it. SQLite's read-only connections to a WAL database
         // create its `-wal` and `-shm` files and leave them behind; a connection that may write, but is made
         // query-only before its first statement, is the last to close when no run is writing, and then removes
@@ -182,7 +182,7 @@ fn check_identity(conn: &Connection, file: &Path) -> Result<i64, StoreError> {
             file: file.to_path_buf(),
             reason: "it is not an SQLite database at all (another kind of file, or a damaged one)".into(),
         },
-        _ => StoreError::Open { file: file.to_path_buf(), source },
+        _ => StoreError::Open { file: file.to_path_buf(), source: Sqlite(source) },
     })?;
     let not_moldy = |reason: String| StoreError::NotMoldy { file: file.to_path_buf(), reason };
     if application_id == 0 {

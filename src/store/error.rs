@@ -1,16 +1,17 @@
 //! `StoreError`: everything the results database and the results-directory lock can fail at. Each message is a
 //! lowercase fragment that reads after "failed to" and names the database file (or lock file) and the job, table or
-//! key involved.
+//! key involved. A message says what failed; why it failed (an I/O or SQLite error) is its `source`, printed after it
+//! by whoever prints the chain, never by the message itself.
 
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("create directory {dir}: {source}")]
+    #[error("create directory {dir}")]
     CreateDir { dir: PathBuf, source: std::io::Error },
 
-    #[error("open database {file}: {source}")]
-    Open { file: PathBuf, source: rusqlite::Error },
+    #[error("open database {file}")]
+    Open { file: PathBuf, source: Sqlite },
 
     #[error("open database {file}: no such file (a `moldy run` with this results directory creates it)")]
     Missing { file: PathBuf },
@@ -33,12 +34,12 @@ pub enum StoreError {
     )]
     TooOld { file: PathBuf, found: i64, supported: i64 },
 
-    #[error("migrate database {file} to schema version {version}: {source}")]
-    Migrate { file: PathBuf, version: i64, source: rusqlite::Error },
+    #[error("migrate database {file} to schema version {version}")]
+    Migrate { file: PathBuf, version: i64, source: Sqlite },
 
     /// A statement failed; `action` says what it was doing, e.g. "record model of job `k`".
-    #[error("{action} in database {file}: {source}")]
-    Sql { file: PathBuf, action: String, source: rusqlite::Error },
+    #[error("{action} in database {file}")]
+    Sql { file: PathBuf, action: String, source: Sqlite },
 
     #[error("{action} in database {file}: the database was opened read-only")]
     ReadOnly { file: PathBuf, action: &'static str },
@@ -79,9 +80,23 @@ pub enum StoreError {
     )]
     Locked { lock: PathBuf, holder: String },
 
-    #[error("lock results directory with {lock}: {source}")]
+    #[error("lock results directory with {lock}")]
     Lock { lock: PathBuf, source: std::io::Error },
 }
+
+/// A failed SQLite call, as the source of a [`StoreError`]: rusqlite's error, which already says SQLite's message
+/// (or, where SQLite gave none, its result code). rusqlite's own source, the bare result code ("Error code 1: SQL
+/// logic error" after "no such table: x"), adds nothing to that, so the chain ends here.
+#[derive(Debug)]
+pub struct Sqlite(pub rusqlite::Error);
+
+impl std::fmt::Display for Sqlite {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for Sqlite {}
 
 impl StoreError {
     /// The user's input is at fault (a newer or foreign database, a bad query, a held lock): exit code 2.
@@ -102,6 +117,6 @@ impl StoreError {
     /// Maps a failed statement to `Sql`, for `map_err`: `stmt.execute(..).map_err(StoreError::sql(file, "…"))`.
     pub(super) fn sql(file: &Path, action: impl Into<String>) -> impl FnOnce(rusqlite::Error) -> StoreError {
         let (file, action) = (file.to_path_buf(), action.into());
-        move |source| StoreError::Sql { file, action, source }
+        move |source| StoreError::Sql { file, action, source: Sqlite(source) }
     }
 }

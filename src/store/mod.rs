@@ -21,7 +21,7 @@ mod transaction;
 
 pub use compare::ControlGroup;
 pub use database::Store;
-pub use error::StoreError;
+pub use error::{Sqlite, StoreError};
 pub use lock::{host_name, RunLock};
 pub use records::{
     ControlTrialRecord, ControllerKind, DatasetRecord, EpochRow, HparamSource, JobKind, JobState, ModelRecord,

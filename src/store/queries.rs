@@ -5,7 +5,7 @@ use rusqlite::types::ValueRef;
 use rusqlite::{params, OptionalExtension};
 
 use super::database::Store;
-use super::error::StoreError;
+use super::error::{Sqlite, StoreError};
 use super::records::ControllerKind;
 use super::table::{Cell, Digits, ReportTable};
 
@@ -69,6 +69,19 @@ impl Store {
         Ok(table)
     }
 
+    /// The rows `sql` (bound to `params`) returns, each read by `row`; a failure at any step names `action`.
+    fn rows_of<T>(
+        &self,
+        action: &str,
+        sql: &str,
+        params: impl rusqlite::Params,
+        row: impl FnMut(&rusqlite::Row<'_>) -> rusqlite::Result<T>,
+    ) -> Result<Vec<T>, StoreError> {
+        let mut stmt = self.conn().prepare(sql).map_err(StoreError::sql(self.file(), action))?;
+        let rows = stmt.query_map(params, row).map_err(StoreError::sql(self.file(), action))?;
+        rows.collect::<Result<_, _>>().map_err(StoreError::sql(self.file(), action))
+    }
+
     /// Every recorded `moldy run` (of `experiment`, if given), oldest first.
     pub fn runs(&self, experiment: Option<&str>) -> Result<ReportTable, StoreError> {
         if let Some(name) = experiment {
@@ -82,10 +95,9 @@ impl Store {
             title,
             &["run", "experiment", "state", "started (UTC)", "seconds", "done", "failed", "device", "cpu", "kernels"],
         );
-        let mut stmt = self
-            .conn()
-            .prepare(
-                "SELECT r.id, e.name, r.state, replace(substr(r.started, 1, 16), 'T', ' '),
+        let rows = self.rows_of(
+            "read the runs",
+            "SELECT r.id, e.name, r.state, replace(substr(r.started, 1, 16), 'T', ' '),
                      (julianday(r.finished) - julianday(r.started)) * 86400.0,
                      (SELECT count(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'done'),
                      (SELECT count(*) FROM jobs j WHERE j.run_id = r.id AND j.state = 'failed'),
@@ -93,10 +105,8 @@ impl Store {
                  FROM runs r JOIN experiments e ON e.id = r.experiment_id
                  WHERE ?1 IS NULL OR e.name = ?1
                  ORDER BY r.id",
-            )
-            .map_err(StoreError::sql(self.file(), "read the runs"))?;
-        let rows = stmt
-            .query_map([experiment], |row| {
+            [experiment],
+            |row| {
                 Ok(vec![
                     Cell::Int(row.get(0)?),
                     Cell::text(row.get::<_, String>(1)?),
@@ -109,10 +119,10 @@ impl Store {
                     Cell::opt_text(row.get::<_, Option<String>>(8)?),
                     Cell::opt_text(row.get::<_, Option<String>>(9)?),
                 ])
-            })
-            .map_err(StoreError::sql(self.file(), "read the runs"))?;
+            },
+        )?;
         for row in rows {
-            table.push(row.map_err(StoreError::sql(self.file(), "read the runs"))?);
+            table.push(row);
         }
         Ok(table)
     }
@@ -128,19 +138,16 @@ impl Store {
             ),
             &["model", "level", "hparams", "seed", "state", "epochs", "best@", "val loss", "open-loop", "IAE"],
         );
-        let mut stmt = self
-            .conn()
-            .prepare(
-                "SELECT m.id, m.level, m.hparam_source, m.seed, m.state, m.epochs, m.best_epoch,
+        let rows = self.rows_of(
+            &action,
+            "SELECT m.id, m.level, m.hparam_source, m.seed, m.state, m.epochs, m.best_epoch,
                      m.best_validation_loss,
                      (SELECT o.total_iae FROM open_loop o WHERE o.model_id = m.id ORDER BY o.id DESC LIMIT 1),
                      (SELECT avg(c.total_iae) FROM current_control_trials c WHERE c.model_id = m.id AND c.state = 'ok')
                  FROM models m WHERE m.experiment_id = ?1
                  ORDER BY m.level, m.hparam_source, m.seed, m.id",
-            )
-            .map_err(StoreError::sql(self.file(), &action))?;
-        let rows = stmt
-            .query_map([id], |row| {
+            [id],
+            |row| {
                 Ok(vec![
                     Cell::Int(row.get(0)?),
                     Cell::text(row.get::<_, String>(1)?),
@@ -153,10 +160,10 @@ impl Store {
                     Cell::float(row.get(8)?, IAE),
                     Cell::float(row.get(9)?, IAE),
                 ])
-            })
-            .map_err(StoreError::sql(self.file(), &action))?;
+            },
+        )?;
         for row in rows {
-            table.push(row.map_err(StoreError::sql(self.file(), &action))?);
+            table.push(row);
         }
         Ok(table)
     }
@@ -170,10 +177,9 @@ impl Store {
             format!("Tuning of experiment `{experiment}`: best trials per level (trials: run in the level)"),
             &["level", "trials", "rank", "trial", "epochs", "objective", "chosen", "params"],
         );
-        let mut stmt = self
-            .conn()
-            .prepare(
-                "WITH counts AS (
+        let rows = self.rows_of(
+            &action,
+            "WITH counts AS (
                      SELECT level, count(*) AS n FROM tuning_trials WHERE experiment_id = ?1 GROUP BY level
                  ), ranked AS (
                      SELECT t.id, t.level, t.number, t.epochs, t.objective, t.params,
@@ -187,10 +193,8 @@ impl Store {
                  SELECT c.level, c.n, r.rank, r.number, r.epochs, r.objective, r.chosen, r.params
                  FROM counts c LEFT JOIN ranked r ON r.level = c.level AND (r.rank <= 3 OR r.chosen IS NOT NULL)
                  ORDER BY c.level, r.rank",
-            )
-            .map_err(StoreError::sql(self.file(), &action))?;
-        let rows = stmt
-            .query_map([id], |row| {
+            [id],
+            |row| {
                 Ok(vec![
                     Cell::text(row.get::<_, String>(0)?),
                     Cell::Int(row.get(1)?),
@@ -201,10 +205,10 @@ impl Store {
                     Cell::opt_text(row.get::<_, Option<String>>(6)?),
                     Cell::opt_text(row.get::<_, Option<String>>(7)?),
                 ])
-            })
-            .map_err(StoreError::sql(self.file(), &action))?;
+            },
+        )?;
         for row in rows {
-            table.push(row.map_err(StoreError::sql(self.file(), &action))?);
+            table.push(row);
         }
         Ok(table)
     }
@@ -217,10 +221,9 @@ impl Store {
             format!("Jobs of experiment `{experiment}`"),
             &["kind", "jobs", "done", "running", "pending", "failed", "interrupted", "seconds"],
         );
-        let mut stmt = self
-            .conn()
-            .prepare(
-                "SELECT kind, count(*),
+        let rows = self.rows_of(
+            &action,
+            "SELECT kind, count(*),
                      sum(state = 'done'), sum(state = 'running'), sum(state = 'pending'), sum(state = 'failed'),
                      sum(state = 'interrupted'), sum(CASE WHEN state = 'done' THEN seconds END)
                  FROM jobs WHERE experiment_id = ?1
@@ -228,18 +231,15 @@ impl Store {
                  ORDER BY CASE kind WHEN 'dataset' THEN 0 WHEN 'tune' THEN 1 WHEN 'train' THEN 2
                      WHEN 'validate' THEN 3 WHEN 'control' THEN 4 WHEN 'baseline' THEN 5 WHEN 'figures' THEN 6
                      ELSE 7 END, kind",
-            )
-            .map_err(StoreError::sql(self.file(), &action))?;
-        let rows = stmt
-            .query_map([id], |row| {
+            [id],
+            |row| {
                 let counts: Vec<i64> = (1..=6).map(|i| row.get(i)).collect::<Result<_, _>>()?;
                 Ok((row.get::<_, String>(0)?, counts, row.get::<_, Option<f64>>(7)?))
-            })
-            .map_err(StoreError::sql(self.file(), &action))?;
+            },
+        )?;
         let mut totals = [0i64; 6];
         let mut seconds = 0.0;
-        for row in rows {
-            let (kind, counts, secs) = row.map_err(StoreError::sql(self.file(), &action))?;
+        for (kind, counts, secs) in rows {
             totals.iter_mut().zip(&counts).for_each(|(t, c)| *t += c);
             seconds += secs.unwrap_or(0.0);
             let mut cells = vec![Cell::text(kind)];
@@ -381,7 +381,7 @@ fn query_failed(file: &std::path::Path, text: &str, e: rusqlite::Error) -> Store
         rusqlite::Error::SqliteFailure(f, msg) if f.code == rusqlite::ErrorCode::Unknown => {
             refused(msg.unwrap_or_else(|| f.to_string()))
         }
-        e => StoreError::Sql { file: file.to_path_buf(), action: "run query".into(), source: e },
+        e => StoreError::Sql { file: file.to_path_buf(), action: "run query".into(), source: Sqlite(e) },
     }
 }
 

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use rusqlite::{Connection, TransactionBehavior};
 
-use super::error::StoreError;
+use super::error::{Sqlite, StoreError};
 
 /// Marks the file as a moldy database (`PRAGMA application_id`, bytes 68–71 of the header): "MOLD".
 pub(super) const APPLICATION_ID: i64 = 0x4d4f_4c44;
@@ -317,12 +317,17 @@ fn apply(conn: &mut Connection, file: &Path, migrations: &[Migration]) -> Result
     let version = |conn: &Connection| -> rusqlite::Result<i64> {
         conn.pragma_query_value(None, "user_version", |row| row.get(0))
     };
-    let current = version(conn).map_err(|source| StoreError::Open { file: file.to_path_buf(), source })?;
+    let current =
+        version(conn).map_err(|source| StoreError::Open { file: file.to_path_buf(), source: Sqlite(source) })?;
     if current == latest {
         return Ok(());
     }
     for migration in migrations {
-        let failed = |source| StoreError::Migrate { file: file.to_path_buf(), version: migration.version, source };
+        let failed = |source| StoreError::Migrate {
+            file: file.to_path_buf(),
+            version: migration.version,
+            source: Sqlite(source),
+        };
         // Immediate: the version is read and then written, and another process may be migrating the same file.
         let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(failed)?;
         let current = version(&tx).map_err(failed)?;
@@ -380,7 +385,8 @@ mod tests {
 
         let err = apply(&mut conn, Path::new("t"), &steps).unwrap_err();
         assert!(matches!(err, StoreError::Migrate { version: 3, .. }), "{err}");
-        assert!(err.to_string().starts_with("migrate database t to schema version 3: "), "{err}");
+        assert_eq!(err.to_string(), "migrate database t to schema version 3");
+        assert_eq!(crate::error::chain(&err), "migrate database t to schema version 3: no such table: nowhere");
         // The failed step was rolled back whole: no version bump, and the table it created first is gone too.
         assert_eq!(user_version(&conn), 2);
         let b: i64 = conn.query_row("SELECT count(*) FROM sqlite_schema WHERE name = 'b'", [], |r| r.get(0)).unwrap();

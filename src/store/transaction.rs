@@ -876,7 +876,13 @@ mod tests {
         assert!(matches!(err, Err(StoreError::Sql { .. })), "{err:?}");
         let err =
             store.transaction(|tx| tx.put_control_trial("c", &trial(ControllerKind::Pid, Some("done"), Some(1.0))));
-        assert!(err.unwrap_err().to_string().contains("CHECK constraint failed"));
+        // The message says what failed; SQLite's reason is its source.
+        let err = err.unwrap_err();
+        assert!(!err.to_string().contains("CHECK"), "{err}");
+        assert!(
+            crate::error::chain(&err).contains("in database ")
+                && crate::error::chain(&err).contains("CHECK constraint failed")
+        );
         let no_iae = ControlTrialRecord { state: OutcomeState::Ok, ..trial(ControllerKind::Pid, None, None) };
         assert!(store.transaction(|tx| tx.put_control_trial("c", &no_iae)).is_err());
         store.transaction(|tx| tx.put_control_trial("c", &trial(ControllerKind::Pid, None, None))).unwrap();

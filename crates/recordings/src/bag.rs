@@ -91,8 +91,8 @@ pub struct TopicInfo {
 /// receive times; the others are the stamps the request asked for.
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
-    /// The file could not be opened or read.
-    #[error("cannot read {}: {source}", .file.display())]
+    /// The file could not be opened or read; `source` says why.
+    #[error("cannot read {}", .file.display())]
     Io {
         file: PathBuf,
         #[source]

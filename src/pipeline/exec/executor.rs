@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use crate::cluster::{JobId, JobState, JobStatus, Queue, Slurm};
 use crate::pipeline::console::interrupt;
 use crate::pipeline::console::log::log;
+use crate::pipeline::error::{Ended, PipelineError};
 use crate::pipeline::work::job::*;
 use crate::spec::{DeviceChoice, ExperimentSpec, SlurmSpec};
 use crate::store::{SlurmJobRow, Store};
@@ -156,11 +157,7 @@ impl SlurmExecutor {
             }
             if started.elapsed().as_secs_f64() > self.spec.probe_timeout {
                 let _ = self.queue.slurm().cancel(&id);
-                return Err(crate::Error::BadInput(format!(
-                    "slurm: the probe job {id} did not answer within {} s (resources.executor.probe_timeout); is \
-                     the queue that long?",
-                    self.spec.probe_timeout
-                )));
+                return Err(PipelineError::ProbeTimeout { job: id.0.clone(), seconds: self.spec.probe_timeout }.into());
             }
             let Some(status) = self.status(&id, &mut outage)? else {
                 std::thread::sleep(QUEUE_INTERVAL);
@@ -172,16 +169,14 @@ impl SlurmExecutor {
                 let (at, status) = ended.get_or_insert((Instant::now(), status));
                 if at.elapsed() > grace(&status.state) {
                     let out = std::fs::read_to_string(dir.join(format!("slurm-{id}.out"))).unwrap_or_default();
-                    return Err(crate::Error::BadInput(format!(
-                        "slurm: the workers cannot see the results directory {} (or cannot run {}): the probe job \
-                         {id} ended {}{} without reading the token written there{}; put the results on a \
-                         filesystem every node mounts (--results)",
-                        self.results_dir.display(),
-                        self.exe.display(),
-                        status.state.word(),
-                        if status.reason.is_empty() { String::new() } else { format!(" ({})", status.reason) },
-                        if out.trim().is_empty() { String::new() } else { format!("; its output: {}", out.trim()) }
-                    )));
+                    return Err(PipelineError::ProbeUnseen {
+                        results_dir: self.results_dir.clone(),
+                        exe: self.exe.clone(),
+                        job: id.0.clone(),
+                        ended: Ended { state: status.state.word(), reason: status.reason.clone() },
+                        output: out,
+                    }
+                    .into());
                 }
             }
             std::thread::sleep(Duration::from_millis(100));
@@ -265,7 +260,9 @@ impl SlurmExecutor {
                 Ok(result) => {
                     check_artifacts(&result, &row)?;
                     store.ingest_slurm_job(&row.work_key, row.attempt)?;
-                    return result.outcome.map_err(crate::Error::Remote);
+                    return result
+                        .outcome
+                        .map_err(|message| PipelineError::Remote { key: row.work_key.clone(), message }.into());
                 }
                 Err(status) => {
                     failures += 1;
@@ -276,11 +273,14 @@ impl SlurmExecutor {
                         if status.reason.is_empty() { String::new() } else { format!(" ({})", status.reason) }
                     );
                     if failures > self.spec.retries {
-                        return Err(crate::Error::Slurm(format!(
-                            "{what} without a result; {failures} attempt(s), resources.executor.retries: {}; its \
-                             output is in {}",
-                            self.spec.retries, row.dir
-                        )));
+                        return Err(PipelineError::NoResult {
+                            job: row.slurm_id.clone(),
+                            ended: Ended { state: status.state.word(), reason: status.reason },
+                            attempts: failures,
+                            retries: self.spec.retries,
+                            output_dir: row.dir.clone(),
+                        }
+                        .into());
                     }
                     log(format!("slurm: {job_key}: {what} without a result; submitting it again"));
                 }
@@ -405,11 +405,13 @@ fn check_artifacts(result: &ResultFile, row: &SlurmJobRow) -> Result<(), crate::
         let found =
             sha256_file(path).map_err(|source| crate::Error::Io { action: "read", path: path.clone(), source })?;
         if &found != sha {
-            return Err(crate::Error::Slurm(format!(
-                "Slurm job {}: {} has sha256 {found}, the worker wrote {sha}",
-                row.slurm_id,
-                path.display()
-            )));
+            return Err(PipelineError::ArtifactChanged {
+                job: row.slurm_id.clone(),
+                file: path.clone(),
+                found,
+                written: sha.clone(),
+            }
+            .into());
         }
     }
     Ok(())
@@ -428,10 +430,7 @@ impl Memo {
             if seen.as_slice() == reports {
                 return Ok(decisions.clone());
             }
-            return Err(crate::Error::Slurm(format!(
-                "a resubmitted tuning job reported other values than its first attempt at report {n} (workers on \
-                 different CPUs?); its trials cannot be judged twice"
-            )));
+            return Err(PipelineError::ReportsDiffer { report: n }.into());
         }
         let decisions = judge(reports)?;
         self.given.push((reports.to_vec(), decisions.clone()));

@@ -5,6 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use crate::pipeline::error::PipelineError;
 use crate::pipeline::exec::executor::ask_coordinator;
 use crate::pipeline::work::job::{
     read_cbor, write_cbor, write_file, Done, JobFile, ResultFile, Work, FILE_FORMAT, JOB_FILE, PROBE_ANSWER,
@@ -14,16 +15,11 @@ use crate::pipeline::work::job::{
 /// Runs the job in `dir`. The work's own failure is written into the result (the coordinator records it as a
 /// local run would); only a job that cannot even be read, or a result that cannot be written, is an error here.
 pub fn work(dir: &Path) -> Result<(), crate::Error> {
-    let file: JobFile = read_cbor(&dir.join(JOB_FILE))?.ok_or_else(|| {
-        crate::Error::BadInput(format!("{}: no {JOB_FILE} (not a moldy job directory)", dir.display()))
-    })?;
+    let file: JobFile = read_cbor(&dir.join(JOB_FILE))?
+        .ok_or_else(|| PipelineError::NotAJobDir { dir: dir.to_path_buf(), file: JOB_FILE })?;
     if file.format != FILE_FORMAT {
-        return Err(crate::Error::BadInput(format!(
-            "{}: a job file of format {}, and this moldy reads format {FILE_FORMAT}: the coordinator and the workers \
-             must run the same moldy",
-            dir.join(JOB_FILE).display(),
-            file.format
-        )));
+        let file = PipelineError::JobFormat { file: dir.join(JOB_FILE), found: file.format, supported: FILE_FORMAT };
+        return Err(file.into());
     }
     let started = Instant::now();
     let outcome = compute(&file, dir);
@@ -74,7 +70,7 @@ fn compute(file: &JobFile, dir: &Path) -> Result<Done, crate::Error> {
         Work::Control { checkpoints, seeds } => {
             let task = crate::pipeline::work::control_task::Task::new(&spec, spec_dir)?;
             let model = crate::model::LearnedModel::load(checkpoints, device, &(&task.robot).into())
-                .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+                .map_err(PipelineError::Checkpoints)?;
             let model = Box::new(crate::control::LearnedRollout::for_spec(model, spec.control.nempc.precision));
             Done::Control(crate::pipeline::work::control_task::nempc_trials(
                 &spec,

@@ -46,8 +46,9 @@ fn figures_stage(plan: &Plan, db: &Path, failures: &mut Vec<String>) -> StageOut
             StageOutcome::Done(format!("{} drawn, {} skipped, in {}", r.rendered.len(), r.skipped.len(), out.display()))
         }
         Err(e) => {
+            let e = crate::error::chain(&e);
             failures.push(format!("figures: {e}"));
-            StageOutcome::Failed(e.to_string())
+            StageOutcome::Failed(e)
         }
     }
 }

@@ -5,6 +5,7 @@
 use std::ops::ControlFlow;
 
 use crate::control::{states_of_interest, ClosedLoopResult, Reference};
+use crate::pipeline::error::PipelineError;
 use crate::plant::Plant;
 use crate::spec::ExperimentSpec;
 use crate::util::rng::streams;
@@ -20,13 +21,14 @@ pub struct Task {
 
 impl Task {
     pub fn new(spec: &ExperimentSpec, spec_dir: &std::path::Path) -> Result<Self, crate::Error> {
-        let plant = spec.plant.simulator().ok_or_else(|| {
-            crate::Error::BadInput(format!("control trials: {}", spec.plant.no_simulator().unwrap_or_default()))
+        let plant = spec.plant.simulator().ok_or_else(|| PipelineError::NoSimulator {
+            needed_by: "control trials",
+            reason: spec.plant.no_simulator().unwrap_or_default(),
         })?;
         let robot = crate::plant::Robot::of(plant.as_ref());
-        let states = states_of_interest(&spec.control, &robot).map_err(|e| crate::Error::BadInput(e.to_string()))?;
-        let reference = Reference::new(&spec.control.reference, &robot, &states, spec_dir)
-            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        let states = states_of_interest(&spec.control, &robot).map_err(PipelineError::ControlSetup)?;
+        let reference =
+            Reference::new(&spec.control.reference, &robot, &states, spec_dir).map_err(PipelineError::ControlSetup)?;
         let x0 = plant.default_state();
         Ok(Self { plant, robot, states, reference, x0 })
     }
@@ -54,7 +56,7 @@ pub fn nempc_trials(
 ) -> Result<Vec<ClosedLoopResult>, crate::Error> {
     let c = &spec.control;
     let mut nempc = crate::control::Nempc::new(model, c, task.plant.bounds(), &task.states, seeds)
-        .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+        .map_err(PipelineError::ControlSetup)?;
     let closed_loop = crate::control::ClosedLoop {
         plant: task.plant.as_ref(),
         spec: c,

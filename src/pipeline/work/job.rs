@@ -9,6 +9,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 use crate::control::ClosedLoopResult;
 use crate::model::{EpochRecord, MemberEnd};
+use crate::pipeline::error::PipelineError;
 use crate::spec::{DeviceChoice, ExperimentSpec, TrainSpec};
 use crate::store::TuningReport;
 use crate::util::hash::{sha256_file, write_atomic};
@@ -98,8 +99,8 @@ impl Done {
         }
     }
 
-    fn mismatch(&self, wanted: &str) -> crate::Error {
-        crate::Error::Slurm(format!("a {wanted} job's result holds a {} result", self.kind()))
+    fn mismatch(&self, wanted: &'static str) -> crate::Error {
+        PipelineError::ResultKind { wanted, found: self.kind() }.into()
     }
 
     pub fn train(self) -> Result<crate::pipeline::work::training::TrainingReport, crate::Error> {
@@ -154,7 +155,7 @@ pub struct JobFile {
 
 impl JobFile {
     pub fn spec(&self) -> Result<ExperimentSpec, crate::Error> {
-        serde_yaml::from_str(&self.spec).map_err(|e| crate::Error::BadInput(format!("the job's spec: {e}")))
+        serde_yaml::from_str(&self.spec).map_err(|source| PipelineError::JobSpec { source }.into())
     }
 }
 
@@ -181,7 +182,7 @@ impl ResultFile {
                 artifacts.push((path, sha));
             }
         }
-        Ok(Self { outcome: outcome.map_err(|e| e.to_string()), artifacts, seconds })
+        Ok(Self { outcome: outcome.map_err(|e| crate::error::chain(&e)), artifacts, seconds })
     }
 }
 
@@ -225,9 +226,9 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), crate::Error> {
 /// Reads a CBOR file; `None` while it does not exist (it is written by a rename, so it is whole once it does).
 pub fn read_cbor<T: DeserializeOwned>(path: &Path) -> Result<Option<T>, crate::Error> {
     match std::fs::read(path) {
-        Ok(bytes) => ciborium::from_reader(bytes.as_slice()).map(Some).map_err(|e| {
-            crate::Error::BadInput(format!("{}: not a moldy job file of this version: {e}", path.display()))
-        }),
+        Ok(bytes) => ciborium::from_reader(bytes.as_slice())
+            .map(Some)
+            .map_err(|source| PipelineError::JobFile { file: path.into(), source }.into()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
         Err(source) => Err(crate::Error::Io { action: "read", path: path.into(), source }),
     }

@@ -7,6 +7,7 @@ use crate::model::{open_loop, LearnedModel, MemberEnd, MemberResult, Network};
 use crate::spec::{ExperimentSpec, Objective, TrainSpec};
 
 use crate::pipeline::console::interrupt::stop_if_interrupted;
+use crate::pipeline::error::PipelineError;
 use crate::pipeline::work::control_task::{nempc_trials, Task};
 use crate::pipeline::work::training::{card, open_loop_truth, OpenLoopTruth};
 
@@ -25,7 +26,7 @@ impl TrialObjective {
             Objective::ValidationLoss => Ok(Self::ValidationLoss),
             Objective::OpenLoopIae => open_loop_truth(spec, crate::util::rng::streams::TUNE_OPEN_LOOP)
                 .map(Self::OpenLoop)
-                .ok_or_else(|| crate::Error::BadInput("tune.objective: open_loop_iae needs simulated data".into())),
+                .ok_or_else(|| PipelineError::OpenLoopNeedsSimulation.into()),
             Objective::ControlIae => {
                 let mut short = spec.clone();
                 short.control.duration = tune.control_duration.unwrap_or(spec.control.duration / 4.0);
@@ -65,9 +66,7 @@ impl TrialObjective {
         let card = card(spec, prepared, train, &net.sizes, &result, &plant);
         let model = LearnedModel::new(net.to_device(device), vec![card])?;
         let value = match self {
-            Self::ValidationLoss => {
-                return Err(crate::Error::Missing("the validation loss comes from training, not from a rollout".into()))
-            }
+            Self::ValidationLoss => return Err(PipelineError::NotARollout.into()),
             Self::OpenLoop(truth) => {
                 open_loop(&model, &truth.states[..truth.nx], &truth.commands, &truth.states).total[0]
             }
