@@ -355,4 +355,118 @@ mod tests {
         assert_eq!(steps, [(1, 0.4), (2, 0.2)]);
         assert!(matches!(record.result, Some(TrialResult::Failed(_))));
     }
+
+    /// The keys of the default study's jobs as a run of `experiments/loss_study.yaml` recorded them (dataset
+    /// `f3e105e05a9e101e`), before the stages' keys moved here: a key that changes redoes a finished study.
+    #[test]
+    fn the_default_study_keys_its_jobs_as_its_database_recorded_them() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/loss_study.yaml");
+        let source = crate::spec::SpecSource::from_text(&path, std::fs::read_to_string(&path).unwrap());
+        let tmp = crate::test_dir::TempDir::new("keys");
+        let plan = crate::pipeline::Plan::new(
+            source.load().unwrap(),
+            &source,
+            Some(crate::spec::DeviceChoice::Cpu),
+            tmp.0.join("results"),
+        )
+        .unwrap();
+        let spec = &plan.spec;
+        let dataset = "f3e105e05a9e101e";
+        assert_eq!(dataset_job(dataset), "dataset/f3e105e05a9e101e");
+        assert_eq!(baselines(spec), ["pid", "analytical"]);
+        assert_eq!(baseline_key(spec, "pid"), "baseline/pid/863503feec295a9d");
+        assert_eq!(baseline_key(spec, "analytical"), "baseline/analytical/c62ac9c74cf20288");
+
+        let tune = spec.tune.as_ref().unwrap();
+        let configs = crate::pipeline::configurations(spec);
+        let levels = tune_levels(spec, &configs);
+        let tune_keys: Vec<(&str, String)> = levels
+            .iter()
+            .map(|(level, value)| {
+                let base = level_train(spec, value.as_ref()).unwrap();
+                (level.as_str(), tune_key(spec, tune, dataset, level, &base))
+            })
+            .collect();
+        let expected = [
+            ("loss=cosine", "tune/94a370620c84306b"),
+            ("loss=mae", "tune/34cf73d656def3dc"),
+            ("loss=mse", "tune/9e627b492cf4efe3"),
+            ("loss=rmse", "tune/8ddcb7f250481044"),
+            ("loss=smooth_l1", "tune/1e3d3ee7ccabfaa4"),
+        ];
+        assert_eq!(tune_keys, expected.map(|(l, k)| (l, k.to_string())));
+
+        // Each level's chosen trial, as recorded; the uniform configurations take smooth_l1's but its loss.
+        let chosen = [
+            (
+                "loss=mse",
+                r#"{"activation":"relu","extra_hidden_layers":1,"hidden_nodes":128,"learning_rate":0.0026987361785671305}"#,
+            ),
+            (
+                "loss=rmse",
+                r#"{"activation":"tanh","extra_hidden_layers":1,"hidden_nodes":128,"learning_rate":0.0005068474189219334}"#,
+            ),
+            (
+                "loss=cosine",
+                r#"{"activation":"tanh","extra_hidden_layers":0,"hidden_nodes":128,"learning_rate":0.0009632594834978058}"#,
+            ),
+            (
+                "loss=smooth_l1",
+                r#"{"activation":"tanh","extra_hidden_layers":0,"hidden_nodes":64,"learning_rate":0.002598078672339599}"#,
+            ),
+            (
+                "loss=mae",
+                r#"{"activation":"tanh","extra_hidden_layers":1,"hidden_nodes":128,"learning_rate":0.0027497162850117305}"#,
+            ),
+        ];
+        let tuned: BTreeMap<String, Params> =
+            chosen.iter().map(|(l, p)| (l.to_string(), serde_json::from_str(p).unwrap())).collect();
+        // (level, source): its train, validate and control jobs.
+        let expected = [
+            ("loss=cosine", "tuned", "train/400fede990f4d5e6", "validate/d88dab8b6ad1af63", "control/334525a5f945fe5d"),
+            (
+                "loss=cosine",
+                "uniform",
+                "train/49f58aa1bdb31341",
+                "validate/a6820d5f990ca1b9",
+                "control/d0da17cb0d148827",
+            ),
+            ("loss=mae", "tuned", "train/64a264d36df67a1c", "validate/1d5d34f54c0f51cf", "control/31762981b0752843"),
+            ("loss=mae", "uniform", "train/b576d94a272ba714", "validate/77fb03594709009c", "control/a083762fef446eb8"),
+            ("loss=mse", "tuned", "train/bdc8142037aac6dc", "validate/9bc5afa95b01b279", "control/a91f19647221ef0c"),
+            ("loss=mse", "uniform", "train/3f6115b15817eb26", "validate/5177e6f44dc60208", "control/7db4dfa7fcc96029"),
+            ("loss=rmse", "tuned", "train/b1a9e88f0c8d6a65", "validate/8ab8e2431d0c94ee", "control/5783a0944b36755e"),
+            ("loss=rmse", "uniform", "train/0d6ccb911163d117", "validate/424ed7be08d44d31", "control/689e60cf298b2772"),
+            (
+                "loss=smooth_l1",
+                "tuned",
+                "train/b13a54f60c391f7c",
+                "validate/8f760a33eda1ee0c",
+                "control/90dc1861c0f89d7f",
+            ),
+            (
+                "loss=smooth_l1",
+                "uniform",
+                "train/7b05d1d817b8d8d4",
+                "validate/a32aa2907a5bd68a",
+                "control/73f2b9bd56a4b408",
+            ),
+        ];
+        assert_eq!(configs.len(), expected.len());
+        for (level, source, train, validate, control) in expected {
+            let c = configs.iter().find(|c| c.level == level && source_name(c.source) == source).unwrap();
+            let (key, train_spec) = train_key(spec, dataset, c, &tuned, &[]).unwrap();
+            assert_eq!(key, train, "{level}/{source}");
+            assert_eq!(validate_key(spec, &key), validate, "{level}/{source}");
+            // `models: all`, and no model diverged: the control job runs every seed's.
+            let models = model_jobs(&key, train_spec.seeds);
+            assert_eq!(models.len(), 20);
+            assert_eq!(models[3], format!("{train}/seed-03"));
+            assert_eq!(control_key(spec, &models), control, "{level}/{source}");
+        }
+        // A tuned configuration has no key until its level's tuning chose.
+        let mse = configs.iter().find(|c| c.level == "loss=mse" && c.source == Source::Tuned).unwrap();
+        assert!(matches!(train_key(spec, dataset, mse, &BTreeMap::new(), &[]), Err(crate::Error::Missing(_))));
+        assert_eq!(trial_jobs("control/x", 2), ["control/x/model-00", "control/x/model-01"]);
+    }
 }

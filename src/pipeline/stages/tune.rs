@@ -12,7 +12,7 @@ use crate::pipeline::jobs::{epoch_record, level_train, render_params, Context, O
 use crate::pipeline::keys::{best_params, recorded_study, tune_key, tune_levels};
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
-use crate::pipeline::work::job::{Report, TrialsWork, Work};
+use crate::pipeline::work::job::{MemberDone, Report, TrialsWork, Work};
 use crate::pipeline::work::training::member_seed;
 use crate::spec::{with_params, TrainSpec, TuneSpec};
 use crate::store::{EpochRow, HparamSource, JobKind, Store, TrialState, TuningReport, TuningTrialRecord};
@@ -113,7 +113,8 @@ fn tune_job(
             // in the trial numbers (a group can hold trials 0 and 2 and the next one trial 1), which a resumed
             // study could not be rebuilt from.
             let waiting: Vec<TrialToRun> = groups[i + 1..].iter().flatten().cloned().collect();
-            run_trials(cx, &key, level, &base, tune, &mut study, group, &waiting)?;
+            let job = LevelJob { cx, key: &key, level, base: &base, tune };
+            run_trials(&job, &mut study, group, &waiting)?;
         }
     }
     let best = study
@@ -149,155 +150,183 @@ fn shared_architectures(trials: Vec<TrialToRun>) -> Vec<Vec<TrialToRun>> {
     groups.into_iter().map(|(_, g)| g).collect()
 }
 
+/// One level's tuning job, as each of its groups of trials sees it.
+struct LevelJob<'a> {
+    cx: &'a Context<'a>,
+    key: &'a str,
+    level: &'a str,
+    /// The level's train options the trials' parameters are set on.
+    base: &'a TrainSpec,
+    tune: &'a TuneSpec,
+}
+
+/// A tuning trial as it is recorded.
+struct TrialOutcome<'a> {
+    number: usize,
+    params: &'a BTreeMap<String, ParamValue>,
+    state: TrialState,
+    epochs: Vec<EpochRow>,
+    objective: Option<f64>,
+    pruned_at: Option<i64>,
+    error: Option<String>,
+    reports: Vec<TuningReport>,
+}
+
+impl<'a> TrialOutcome<'a> {
+    /// A trial in `state` with nothing trained yet.
+    fn new(number: usize, params: &'a BTreeMap<String, ParamValue>, state: TrialState) -> Self {
+        Self {
+            number,
+            params,
+            state,
+            epochs: Vec::new(),
+            objective: None,
+            pruned_at: None,
+            error: None,
+            reports: Vec::new(),
+        }
+    }
+}
+
 /// Trains tuning trials that share an architecture as one ensemble (one member each, with its own learning rate
 /// and seed), reporting each member's epochs to the study's scheduler, which stops members one by one; then
 /// records them all in one transaction, so that a crash leaves the whole group to redo. `waiting`, the trials of the
 /// batch's later groups, are recorded as running beside them.
-#[allow(clippy::too_many_arguments)]
 fn run_trials(
-    cx: &Context,
-    key: &str,
-    level: &str,
-    base: &TrainSpec,
-    tune: &TuneSpec,
+    job: &LevelJob,
     study: &mut Study,
     trials: &[TrialToRun],
     waiting: &[TrialToRun],
 ) -> Result<(), crate::Error> {
-    struct Outcome<'a> {
-        number: usize,
-        params: &'a BTreeMap<String, ParamValue>,
-        state: TrialState,
-        epochs: Vec<EpochRow>,
-        objective: Option<f64>,
-        pruned_at: Option<i64>,
-        error: Option<String>,
-        reports: Vec<TuningReport>,
-    }
     let started = Instant::now();
-    let record = |store: &mut Store, outcomes: &[Outcome]| {
-        store.transaction(|tx| {
-            for o in outcomes {
-                let id = tx.put_tuning_trial(
-                    key,
-                    &TuningTrialRecord {
-                        level: level.to_string(),
-                        number: o.number as i64,
-                        params: serde_json::to_value(o.params).unwrap_or_default(),
-                        state: o.state,
-                        epochs: o.epochs.len() as i64,
-                        pruned_at: o.pruned_at,
-                        objective: o.objective,
-                        error: o.error.clone(),
-                        seconds: Some(started.elapsed().as_secs_f64()),
-                    },
-                )?;
-                tx.put_tuning_epochs(id, &o.epochs)?;
-                tx.put_tuning_reports(id, &o.reports)?;
-            }
-            Ok::<(), crate::store::StoreError>(())
-        })
-    };
-    let outcome = |number, params, state| Outcome {
-        number,
-        params,
-        state,
-        epochs: Vec::new(),
-        objective: None,
-        pruned_at: None,
-        error: None,
-        reports: Vec::new(),
-    };
-    let mut store = cx.store()?;
-    record(
-        &mut store,
-        &trials.iter().chain(waiting).map(|(n, p)| outcome(*n, p, TrialState::Running)).collect::<Vec<_>>(),
-    )?;
+    let mut store = job.cx.store()?;
+    let running: Vec<TrialOutcome> =
+        trials.iter().chain(waiting).map(|(n, p)| TrialOutcome::new(*n, p, TrialState::Running)).collect();
+    record_trials(&mut store, job, started, &running)?;
     // Parameters that do not make a training spec fail the trial alone.
     let mut members = Vec::new();
     let mut failed = Vec::new();
     for (number, params) in trials {
-        match with_params(base, params) {
-            Ok(t) => members.push((*number, params, TrainSpec { epochs: tune.max_epochs, seeds: 1, ..t })),
+        match with_params(job.base, params) {
+            Ok(t) => members.push((*number, params, TrainSpec { epochs: job.tune.max_epochs, seeds: 1, ..t })),
             Err(reason) => {
                 study.tell(*number, TrialResult::Failed(reason.clone()))?;
-                failed.push(Outcome { error: Some(reason), ..outcome(*number, params, TrialState::Failed) });
+                failed.push(TrialOutcome {
+                    error: Some(reason),
+                    ..TrialOutcome::new(*number, params, TrialState::Failed)
+                });
             }
         }
     }
     if members.is_empty() {
-        return record(&mut store, &failed).map_err(Into::into);
+        return record_trials(&mut store, job, started, &failed).map_err(Into::into);
     }
-    let rates: Vec<f64> = members.iter().map(|m| m.2.learning_rate).collect();
-    let seeds: Vec<u64> = members
-        .iter()
-        .map(|m| member_seed(cx.spec().seed, crate::util::rng::streams::TUNING_MEMBERS as usize + m.0))
-        .collect();
+    let numbers: Vec<usize> = members.iter().map(|m| m.0).collect();
     let work = TrialsWork {
-        level: level.to_string(),
+        level: job.level.to_string(),
         members: members.iter().map(|m| (m.0, m.2.clone())).collect(),
-        seeds,
-        rates,
+        seeds: members
+            .iter()
+            .map(|m| member_seed(job.cx.spec().seed, crate::util::rng::streams::TUNING_MEMBERS as usize + m.0))
+            .collect(),
+        rates: members.iter().map(|m| m.2.learning_rate).collect(),
     };
-    let done = {
-        // The study hears the reports in the order the trainer made them, here or from a Slurm worker.
-        let mut judge = |reports: &[Report]| -> Result<Vec<bool>, crate::Error> {
-            Ok(reports.iter().map(|r| matches!(study.report(r.number, r.step, r.value), Ok(Decision::Prune))).collect())
-        };
-        match cx.executor.remote() {
-            None => crate::pipeline::work::trials::compute_trials(
-                cx.spec(),
-                &cx.plan.spec_dir,
-                &cx.plan.results_dir,
-                &cx.objective,
-                cx.plan.device,
-                &work,
-                &mut judge,
-            )?,
-            Some(remote) => {
-                let numbers: Vec<String> = members.iter().map(|m| m.0.to_string()).collect();
-                let bar = cx.progress.part(format!("tune {level} trials {}", numbers.join(",")), "to Slurm");
-                let done = remote.run(cx.run, key, Work::Trials(work), &mut judge, &bar)?.trials()?;
-                bar.finish("done");
-                done
-            }
-        }
-    };
+    let done = train_group(job, study, &numbers, work)?;
     let mut outcomes = failed;
     for ((number, params, _), m) in members.iter().zip(done) {
-        let epochs: Vec<EpochRow> = m.curve.iter().map(epoch_record).collect();
-        let (state, result, pruned_at, error) = match &m.end {
-            MemberEnd::Diverged { epoch, reason } => (
-                TrialState::Failed,
-                TrialResult::Failed(format!("diverged at epoch {epoch}: {reason}")),
-                None,
-                Some(reason.clone()),
-            ),
-            MemberEnd::Stopped { epoch } if m.pruned => {
-                let last = match m.reports.last() {
-                    Some(r) => r.value.unwrap_or(f64::NAN),
-                    None => m.curve.last().map_or(f64::NAN, |e| e.val_loss),
-                };
-                (TrialState::Pruned, TrialResult::Pruned(last), Some(*epoch as i64 + 1), None)
-            }
-            _ => (TrialState::Complete, TrialResult::Complete(m.objective.unwrap_or(m.best_val_loss)), None, None),
-        };
-        let objective = match &result {
-            TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
-            TrialResult::Failed(_) => None,
-        };
+        let (result, outcome) = judged(*number, params, m);
         study.tell(*number, result)?;
-        outcomes.push(Outcome {
-            number: *number,
-            params,
-            state,
-            epochs,
-            objective,
-            pruned_at,
-            error,
-            reports: m.reports,
-        });
+        outcomes.push(outcome);
     }
-    record(&mut store, &outcomes)?;
+    record_trials(&mut store, job, started, &outcomes)?;
     Ok(())
+}
+
+/// Records `outcomes` under the level's job in one transaction, each with the seconds since its group `started`.
+fn record_trials(
+    store: &mut Store,
+    job: &LevelJob,
+    started: Instant,
+    outcomes: &[TrialOutcome],
+) -> Result<(), crate::store::StoreError> {
+    store.transaction(|tx| {
+        for o in outcomes {
+            let id = tx.put_tuning_trial(
+                job.key,
+                &TuningTrialRecord {
+                    level: job.level.to_string(),
+                    number: o.number as i64,
+                    params: serde_json::to_value(o.params).unwrap_or_default(),
+                    state: o.state,
+                    epochs: o.epochs.len() as i64,
+                    pruned_at: o.pruned_at,
+                    objective: o.objective,
+                    error: o.error.clone(),
+                    seconds: Some(started.elapsed().as_secs_f64()),
+                },
+            )?;
+            tx.put_tuning_epochs(id, &o.epochs)?;
+            tx.put_tuning_reports(id, &o.reports)?;
+        }
+        Ok::<(), crate::store::StoreError>(())
+    })
+}
+
+/// Trains the group of trials `numbers` (`work`) here or as a Slurm job; the study hears the reports in the order
+/// the trainer made them, wherever it runs.
+fn train_group(
+    job: &LevelJob,
+    study: &mut Study,
+    numbers: &[usize],
+    work: TrialsWork,
+) -> Result<Vec<MemberDone>, crate::Error> {
+    let cx = job.cx;
+    let mut judge = |reports: &[Report]| -> Result<Vec<bool>, crate::Error> {
+        Ok(reports.iter().map(|r| matches!(study.report(r.number, r.step, r.value), Ok(Decision::Prune))).collect())
+    };
+    match cx.executor.remote() {
+        None => crate::pipeline::work::trials::compute_trials(
+            cx.spec(),
+            &cx.plan.spec_dir,
+            &cx.plan.results_dir,
+            &cx.objective,
+            cx.plan.device,
+            &work,
+            &mut judge,
+        ),
+        Some(remote) => {
+            let numbers: Vec<String> = numbers.iter().map(usize::to_string).collect();
+            let bar = cx.progress.part(format!("tune {} trials {}", job.level, numbers.join(",")), "to Slurm");
+            let done = remote.run(cx.run, job.key, Work::Trials(work), &mut judge, &bar)?.trials()?;
+            bar.finish("done");
+            Ok(done)
+        }
+    }
+}
+
+/// How a trained trial ended, as the study hears it and as it is recorded.
+fn judged(number: usize, params: &BTreeMap<String, ParamValue>, m: MemberDone) -> (TrialResult, TrialOutcome<'_>) {
+    let epochs: Vec<EpochRow> = m.curve.iter().map(epoch_record).collect();
+    let (state, result, pruned_at, error) = match &m.end {
+        MemberEnd::Diverged { epoch, reason } => (
+            TrialState::Failed,
+            TrialResult::Failed(format!("diverged at epoch {epoch}: {reason}")),
+            None,
+            Some(reason.clone()),
+        ),
+        MemberEnd::Stopped { epoch } if m.pruned => {
+            let last = match m.reports.last() {
+                Some(r) => r.value.unwrap_or(f64::NAN),
+                None => m.curve.last().map_or(f64::NAN, |e| e.val_loss),
+            };
+            (TrialState::Pruned, TrialResult::Pruned(last), Some(*epoch as i64 + 1), None)
+        }
+        _ => (TrialState::Complete, TrialResult::Complete(m.objective.unwrap_or(m.best_val_loss)), None, None),
+    };
+    let objective = match &result {
+        TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
+        TrialResult::Failed(_) => None,
+    };
+    let outcome = TrialOutcome { number, params, state, epochs, objective, pruned_at, error, reports: m.reports };
+    (result, outcome)
 }
