@@ -110,7 +110,8 @@ fn initial_network(m: &Members, sizes: &[usize]) -> Network {
 /// What computes a group's batches: libtorch's autograd with its optimizer, or the shallow kernel on the host.
 enum Stepper {
     Libtorch(Optimizer),
-    Kernel(KernelPath),
+    /// Boxed: its state is several times the size of the libtorch optimizer's handles.
+    Kernel(Box<KernelPath>),
 }
 
 /// What every batch of one epoch shares.
@@ -139,13 +140,10 @@ pub(super) fn train_group(
     let batch = spec.batch_size.min(data.train.rows).max(1);
     // One hidden layer on the CPU: the hand-written kernel (same gradients, a fraction of the memory traffic).
     let mut stepper = match m.isa {
-        Some(isa) => Stepper::Kernel(KernelPath::new(
-            isa,
-            &net,
-            spec,
-            (&data.train.x, &data.train.y),
-            (&data.val.x, &data.val.y),
-        )),
+        Some(isa) => {
+            let path = KernelPath::new(isa, &net, spec, (&data.train.x, &data.train.y), (&data.val.x, &data.val.y));
+            Stepper::Kernel(Box::new(path))
+        }
         None => Stepper::Libtorch(Optimizer::new(spec.optimizer, spec.weight_decay, &net.parameters())),
     };
     // Training batches so far: with each member's seed, what its dropout masks are drawn from.

@@ -100,7 +100,7 @@ impl HostParams {
     pub fn write_to(&self, net: &mut Network) {
         tch::no_grad(|| {
             for (i, p) in net.weights.iter_mut().chain(net.biases.iter_mut()).enumerate() {
-                let _ = p.f_copy_(&self.tensor(i)).expect("host parameters keep the network's shapes");
+                p.f_copy_(&self.tensor(i)).expect("host parameters keep the network's shapes");
             }
         });
     }
