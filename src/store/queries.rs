@@ -260,17 +260,13 @@ impl Store {
     pub fn skipped_stages(&self, experiment: &str) -> Result<Vec<(String, String)>, StoreError> {
         let id = self.experiment_id(experiment)?;
         let action = format!("read the skipped stages of experiment `{experiment}`");
-        let mut stmt = self
-            .conn()
-            .prepare(
-                "SELECT stage, reason FROM skipped_stages
-                 WHERE run_id = (SELECT max(id) FROM runs WHERE experiment_id = ?1) ORDER BY stage",
-            )
-            .map_err(StoreError::sql(self.file(), &action))?;
-        let rows = stmt
-            .query_map([id], |row| Ok((row.get(0)?, row.get(1)?)))
-            .map_err(StoreError::sql(self.file(), &action))?;
-        rows.collect::<Result<_, _>>().map_err(StoreError::sql(self.file(), &action))
+        self.rows_of(
+            &action,
+            "SELECT stage, reason FROM skipped_stages
+             WHERE run_id = (SELECT max(id) FROM runs WHERE experiment_id = ?1) ORDER BY stage",
+            [id],
+            |row| Ok((row.get(0)?, row.get(1)?)),
+        )
     }
 
     /// Runs one statement that only reads (SELECT, WITH, EXPLAIN, read-only PRAGMAs) and returns its rows; meant for
@@ -330,11 +326,8 @@ impl Store {
         if let Some(id) = id {
             return Ok(id);
         }
-        let known: Vec<String> = self
-            .conn()
-            .prepare("SELECT name FROM experiments ORDER BY name")
-            .and_then(|mut stmt| stmt.query_map([], |row| row.get(0))?.collect())
-            .map_err(StoreError::sql(self.file(), &action))?;
+        let known: Vec<String> =
+            self.rows_of(&action, "SELECT name FROM experiments ORDER BY name", [], |row| row.get(0))?;
         let known = if known.is_empty() { "none".to_string() } else { known.join(", ") };
         Err(StoreError::UnknownExperiment { file: self.file().to_path_buf(), name: name.to_string(), known })
     }
