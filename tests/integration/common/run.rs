@@ -127,7 +127,7 @@ pub fn send_signal(pid: u32, name: &str) {
 /// directory as it was (see [`Scratch::snapshot`]). The run, for its message.
 pub fn refused_in(spec: &[u8], args: &[&str], seconds: u64, prepare: impl FnOnce(&Scratch)) -> Run {
     let dir = Scratch::new();
-    dir.write("spec.yaml", spec);
+    std::fs::write(dir.0.join("spec.yaml"), spec).unwrap();
     prepare(&dir);
     let before = dir.snapshot();
     let run = moldy_within(&dir.0, args, &[], Duration::from_secs(seconds));

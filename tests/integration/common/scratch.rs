@@ -13,11 +13,11 @@ impl Scratch {
         Scratch(dir.path().to_path_buf(), dir)
     }
 
-    /// Writes `bytes` to `name` (its folders made as needed); its path.
-    pub fn write(&self, name: &str, bytes: impl AsRef<[u8]>) -> PathBuf {
+    /// Writes `text` to `name` (its folders made as needed); its path.
+    pub fn write(&self, name: &str, text: &str) -> PathBuf {
         let p = self.0.join(name);
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-        std::fs::write(&p, bytes).unwrap();
+        std::fs::write(&p, text).unwrap();
         p
     }
 
