@@ -66,17 +66,14 @@ pub enum Error {
     /// The operating system refused a thread or a signal handler.
     #[error("{action}: {reason}")]
     System { action: &'static str, reason: String },
-    /// A job found missing what an earlier job of the run should have produced (its tuning failed, every model
-    /// diverged); it is recorded as failed and the run goes on.
-    #[error("{0}")]
-    Missing(String),
     /// Some trials of `moldy control` failed; `report` is the table of all of them.
     #[error("{report}{failed} trial(s) failed")]
     TrialsFailed { report: String, failed: usize },
     /// A command's flags, or a file it names, are wrong; nothing was run or written.
     #[error(transparent)]
     Usage(#[from] UsageError),
-    /// Some other input is wrong (a CLI value, a data file, a checkpoint); nothing was written.
+    /// Some other input is wrong; nothing was written. What is left of the strings the top error once carried:
+    /// live control's setup (`live::run`) and `train.start_from`'s checks, whose own areas will type them.
     #[error("{0}")]
     BadInput(String),
     /// Slurm cannot take the run's jobs (no `sbatch`, no controller, options it refuses: bad input), or one of its
@@ -142,6 +139,12 @@ pub enum UsageError {
     NoExperiment { db: PathBuf },
     #[error("query compare --alpha {alpha}: must be between 0 and 1")]
     Alpha { alpha: f64 },
+    /// `moldy bench NAME` with a name that is none of `known`.
+    #[error("run benchmark `{name}`: unknown (allowed: {})", known.join(", "))]
+    UnknownBench { name: String, known: &'static [&'static str] },
+    /// The length of each live benchmark row.
+    #[error("--seconds {seconds}: must be a positive number")]
+    Seconds { seconds: f64 },
 }
 
 /// An error of a layer above this module, boxed so that this module need not name its type, with the exit code that
@@ -222,7 +225,6 @@ impl Error {
             | Error::Control(_)
             | Error::Io { .. }
             | Error::System { .. }
-            | Error::Missing(_)
             | Error::TrialsFailed { .. }
             | Error::Cluster(_) => 1,
             Error::Pipeline(e) => e.exit_code,
@@ -306,6 +308,11 @@ mod tests {
                 2,
             ),
             (Error::on_path("write", "/proc/x".as_ref(), denied()), format!("write /proc/x: {why}"), 2),
+            (
+                UsageError::UnknownBench { name: "gpu".into(), known: &["data", "train"] }.into(),
+                "run benchmark `gpu`: unknown (allowed: data, train)".into(),
+                2,
+            ),
             (Error::Interrupted, "finish: interrupted by Ctrl-C or SIGTERM".into(), 130),
         ];
         for (error, printed, code) in cases {

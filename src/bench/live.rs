@@ -31,7 +31,7 @@ pub(super) fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
             crate::spec::ControlSpec { rate, duration: seconds, command_filter: 0.1, nempc, ..Default::default() };
         let states = control.state_indices(&robot).expect("grub angles");
         let reference = crate::control::Reference::new(&control.reference, &robot, &states, std::path::Path::new("."))
-            .map_err(|e| crate::Error::BadInput(e.to_string()))?;
+            .map_err(crate::pipeline::PipelineError::ControlSetup)?;
         let live = LiveSpec { hold_start: 0.5, hold_end: 0.2, safe_command: vec![100.0; 4], ..LiveSpec::default() };
         let unreachable = |e: moldy_links::LinkError| crate::Error::from(crate::live::LiveError::Link(e));
         let mut link = UdpController::bind("127.0.0.1:0".parse().expect("address"), None, 8).map_err(unreachable)?;

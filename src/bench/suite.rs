@@ -16,7 +16,7 @@ const KNOWN: [&str; 5] = ["data", "train", "nempc", "study", "live"];
 /// of each live row.
 pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String, crate::Error> {
     if let Some(bad) = which.iter().find(|w| !KNOWN.contains(&w.as_str())) {
-        return Err(crate::Error::BadInput(format!("run benchmark `{bad}`: unknown (allowed: {})", KNOWN.join(", "))));
+        return Err(crate::UsageError::UnknownBench { name: bad.clone(), known: &KNOWN }.into());
     }
     let wants = |name: &str| which.is_empty() || which.iter().any(|w| w == name);
     let mut rows = Vec::new();
@@ -42,7 +42,7 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
     if which.iter().any(|w| w == "live") {
         let seconds = seconds.unwrap_or(if quick { 10.0 } else { 60.0 });
         if !(seconds.is_finite() && seconds > 0.0) {
-            return Err(crate::Error::BadInput(format!("--seconds {seconds}: must be a positive number")));
+            return Err(crate::UsageError::Seconds { seconds }.into());
         }
         rows.extend(live(seconds)?);
     }

@@ -17,6 +17,22 @@ pub enum PipelineError {
     #[error("{needed_by}: {reason}")]
     NoSimulator { needed_by: &'static str, reason: String },
 
+    /// The analytical baseline of a plant that has no simulator; `reason` says why it has none.
+    #[error("{reason}")]
+    NoBaseline { reason: String },
+
+    /// Hyperparameters (a tuned or a study's value) that do not apply to the `train` section.
+    #[error("{reason}")]
+    Params { reason: String },
+
+    /// The tuning study cannot be set up from the spec's `tune` section and the trials recorded so far.
+    #[error(transparent)]
+    Study(crate::tune::TuneError),
+
+    /// The dry run cannot size the networks a study trains.
+    #[error("the tuning space gives no network shape")]
+    NoNetworkShape,
+
     /// The tune stage's work without a `tune` section.
     #[error("tuning needs a `tune` section")]
     NoTuneSection,
@@ -100,6 +116,28 @@ pub enum PipelineError {
     /// An objective asked for what it does not compute.
     #[error("the validation loss comes from training, not from a rollout")]
     NotARollout,
+
+    // A job found missing what an earlier job of the run should have produced: it is recorded as failed and the
+    // run goes on (exit code 1).
+    #[error("the dataset read before the run")]
+    NoDataset,
+
+    #[error("tuning {level}: every trial failed")]
+    EveryTrialFailed { level: String },
+
+    #[error("tuning {level} recorded no complete trial")]
+    NoCompleteTrial { level: String },
+
+    /// The tuning of the configuration's own level chose nothing.
+    #[error("its tuning failed")]
+    NotTuned,
+
+    /// The tuning a uniform configuration takes its values from chose nothing.
+    #[error("tuning {level} failed")]
+    SourceNotTuned { level: String },
+
+    #[error("no trained model to control (all diverged?)")]
+    NoTrainedModel,
 }
 
 /// How a Slurm job ended: its state as a word (`failed`, `timed out`) and Slurm's reason, empty when it gave none.
@@ -132,6 +170,10 @@ impl PipelineError {
             PipelineError::NoDevice { .. }
             | PipelineError::NoSimulator { .. }
             | PipelineError::NoTuneSection
+            | PipelineError::NoBaseline { .. }
+            | PipelineError::Params { .. }
+            | PipelineError::Study(_)
+            | PipelineError::NoNetworkShape
             | PipelineError::OpenLoopNeedsSimulation
             | PipelineError::ControlSetup(_)
             | PipelineError::Checkpoints(_)
@@ -146,7 +188,35 @@ impl PipelineError {
             | PipelineError::ResultKind { .. }
             | PipelineError::ReportsDiffer { .. }
             | PipelineError::Remote { .. }
-            | PipelineError::NotARollout => 1,
+            | PipelineError::NotARollout
+            | PipelineError::NoDataset
+            | PipelineError::EveryTrialFailed { .. }
+            | PipelineError::NoCompleteTrial { .. }
+            | PipelineError::NotTuned
+            | PipelineError::SourceNotTuned { .. }
+            | PipelineError::NoTrainedModel => 1,
+        }
+    }
+
+    /// Whether a job found missing what an earlier job should have produced (a failed tuning, every model
+    /// diverged), rather than failing itself.
+    pub fn is_missing(&self) -> bool {
+        matches!(
+            self,
+            PipelineError::NoDataset
+                | PipelineError::EveryTrialFailed { .. }
+                | PipelineError::NoCompleteTrial { .. }
+                | PipelineError::NotTuned
+                | PipelineError::SourceNotTuned { .. }
+                | PipelineError::NoTrainedModel
+        )
+    }
+
+    /// The pipeline error `e` is, if it is one.
+    pub fn of(e: &crate::Error) -> Option<&PipelineError> {
+        match e {
+            crate::Error::Pipeline(boxed) => boxed.downcast_ref(),
+            _ => None,
         }
     }
 }
@@ -227,11 +297,27 @@ mod tests {
                 1,
             ),
         ];
-        for (error, printed, code) in cases {
+        let missing = vec![
+            (PipelineError::EveryTrialFailed { level: "mse".into() }, "tuning mse: every trial failed".into(), 1),
+            (PipelineError::SourceNotTuned { level: "loss=mse".into() }, "tuning loss=mse failed".into(), 1),
+            (PipelineError::NoTrainedModel, "no trained model to control (all diverged?)".into(), 1),
+        ];
+        for (error, printed, code) in cases.into_iter().chain(missing) {
             let top = crate::Error::from(error);
             assert_eq!(top.exit_code(), code, "{printed}");
             assert_eq!(crate::error::chain(&top), printed);
         }
+    }
+
+    /// The dry run tells a job that waits for an earlier one's result from one that fails.
+    #[test]
+    fn a_missing_result_is_told_from_a_failure() {
+        let waits = crate::Error::from(PipelineError::NotTuned);
+        let fails = crate::Error::from(PipelineError::NoNetworkShape);
+        assert!(PipelineError::of(&waits).is_some_and(PipelineError::is_missing));
+        assert!(PipelineError::of(&fails).is_some_and(|e| !e.is_missing()));
+        assert_eq!(fails.exit_code(), 2);
+        assert!(PipelineError::of(&crate::Error::Interrupted).is_none());
     }
 
     /// A cause is the source, not part of the message: a caller can reach it by type.

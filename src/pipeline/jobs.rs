@@ -172,7 +172,8 @@ pub(super) fn render_params(p: &BTreeMap<String, ParamValue>) -> String {
 /// The `train` options of a level before tuning: the spec's, with the study factor set to the level's value.
 pub(super) fn level_train(spec: &ExperimentSpec, value: Option<&ParamValue>) -> Result<TrainSpec, crate::Error> {
     match (&spec.study, value) {
-        (Some(study), Some(v)) => with_param(&spec.train, &study.factor, v).map_err(crate::Error::BadInput),
+        (Some(study), Some(v)) => with_param(&spec.train, &study.factor, v)
+            .map_err(|reason| crate::pipeline::PipelineError::Params { reason }.into()),
         _ => Ok(spec.train.clone()),
     }
 }

@@ -92,14 +92,14 @@ pub(super) fn recorded_study(
         recorded.iter().map(|t| to_trial_record(t, from_reports, db)).collect::<Result<_, _>>()?;
     let study_seed = spec.seed
         ^ crate::util::hash::content_key(&level).bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
-    tune.study(study_seed, records).map_err(|e| crate::Error::BadInput(e.to_string()))
+    tune.study(study_seed, records).map_err(|e| crate::pipeline::PipelineError::Study(e).into())
 }
 
 /// The hyperparameters a finished study chose: its best complete trial's.
 pub(super) fn best_params(study: &Study, level: &str) -> Result<Params, crate::Error> {
     let best = study
         .best_trial()
-        .ok_or_else(|| crate::Error::Missing(format!("tuning {level} recorded no complete trial")))?;
+        .ok_or_else(|| crate::pipeline::PipelineError::NoCompleteTrial { level: level.to_string() })?;
     Ok(best.params.clone())
 }
 
@@ -161,16 +161,14 @@ pub(super) fn train_key(
 ) -> Result<(String, TrainSpec), crate::Error> {
     let base = level_train(spec, c.value.as_ref())?;
     let params = match c.source {
-        Source::Tuned => {
-            tuned.get(&c.level).cloned().ok_or_else(|| crate::Error::Missing("its tuning failed".into()))?
-        }
+        Source::Tuned => tuned.get(&c.level).cloned().ok_or(crate::pipeline::PipelineError::NotTuned)?,
         Source::Uniform => match spec.study.as_ref().and_then(|s| s.uniform_from.as_ref().map(|f| (s, f))) {
             Some((study, from)) => {
                 let from_level = format!("{}={from}", study.factor);
                 let mut p = tuned
                     .get(&from_level)
                     .cloned()
-                    .ok_or_else(|| crate::Error::Missing(format!("tuning {from_level} failed")))?;
+                    .ok_or_else(|| crate::pipeline::PipelineError::SourceNotTuned { level: from_level.to_string() })?;
                 // The uniform set never overrides the factor itself.
                 p.remove(&study.factor);
                 p
@@ -178,7 +176,7 @@ pub(super) fn train_key(
             None => BTreeMap::new(),
         },
     };
-    let train_spec = with_params(&base, &params).map_err(crate::Error::BadInput)?;
+    let train_spec = with_params(&base, &params).map_err(|reason| crate::pipeline::PipelineError::Params { reason })?;
     let key = job_key(
         "train",
         &TrainKey {
@@ -466,7 +464,8 @@ mod tests {
         }
         // A tuned configuration has no key until its level's tuning chose.
         let mse = configs.iter().find(|c| c.level == "loss=mse" && c.source == Source::Tuned).unwrap();
-        assert!(matches!(train_key(spec, dataset, mse, &BTreeMap::new(), &[]), Err(crate::Error::Missing(_))));
+        let waits = |e: &crate::Error| crate::pipeline::PipelineError::of(e).is_some_and(|e| e.is_missing());
+        assert!(matches!(train_key(spec, dataset, mse, &BTreeMap::new(), &[]), Err(e) if waits(&e)));
         assert_eq!(trial_jobs("control/x", 2), ["control/x/model-00", "control/x/model-01"]);
     }
 }

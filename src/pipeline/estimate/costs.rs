@@ -197,7 +197,7 @@ fn tune_cost(
     let smallest = layout.space.iter().map(|s| s.0).min_by(|a, b| by_macs(a).total_cmp(&by_macs(b)));
     let largest = layout.space.iter().map(|s| s.0).max_by(|a, b| by_macs(a).total_cmp(&by_macs(b)));
     let (Some(small), Some(large)) = (smallest, largest) else {
-        return Err(crate::Error::BadInput("the tuning space gives no network shape".into()));
+        return Err(crate::pipeline::PipelineError::NoNetworkShape.into());
     };
     let c_small = trainings.per_unit(small, &spec.train, 1)?;
     let here = if small == large {

@@ -218,7 +218,7 @@ fn config_jobs(
         // The train stage's own options: missing while the tuning they need has chosen nothing yet.
         let (train, shape_known) = match keys::train_key(spec, &dataset.meta.key, &c, &recorded.chosen, &[]) {
             Ok((_, train)) => (train, true),
-            Err(crate::Error::Missing(_)) => (base, !shape_searched),
+            Err(e) if crate::pipeline::PipelineError::of(&e).is_some_and(|e| e.is_missing()) => (base, !shape_searched),
             Err(e) => return Err(e),
         };
         let name: ConfigName = (c.level.clone(), source_name(c.source).to_string());

@@ -90,7 +90,7 @@ fn nempc_job(
         return Ok(ControlOutcome { trials: jobs.len(), failed: 0, reused: true });
     }
     if jobs.is_empty() {
-        return Err(crate::Error::Missing("no trained model to control (all diverged?)".into()));
+        return Err(crate::pipeline::PipelineError::NoTrainedModel.into());
     }
     store.begin_job(&key, JobKind::Control, run)?;
     let start = format!("NEMPC with {} models", jobs.len());
@@ -101,7 +101,7 @@ fn nempc_job(
     let seeds = nempc_seeds(spec, jobs.len());
     let outcome = match env.remote {
         None => crate::model::LearnedModel::load(&paths, device, &(&task.robot).into())
-            .map_err(|e| crate::Error::BadInput(e.to_string()))
+            .map_err(|e| crate::pipeline::PipelineError::Checkpoints(e).into())
             .and_then(|model| {
                 let model = Box::new(crate::control::LearnedRollout::for_spec(model, c.nempc.precision));
                 nempc_trials(spec, task, model, &seeds, &mut |done, steps| {

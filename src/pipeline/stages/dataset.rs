@@ -19,7 +19,7 @@ pub(in crate::pipeline) fn run(
     let started = Instant::now();
     let dataset_bar = cx.progress.job("dataset", 1, "");
     // The orchestrator read the data before it wrote anything (bad input is refused there); here it is saved.
-    let pending = out.pending.take().ok_or_else(|| crate::Error::Missing("the dataset read before the run".into()))?;
+    let pending = out.pending.take().ok_or(crate::pipeline::PipelineError::NoDataset)?;
     let prepared = pending.save()?;
     let dataset_job = crate::pipeline::keys::dataset_job(&prepared.dataset.meta.key);
     let reused = record_dataset(cx, store, &dataset_job, &prepared, started.elapsed().as_secs_f64())?;

@@ -56,7 +56,7 @@ fn tune_job(
     value: Option<&ParamValue>,
 ) -> Result<BTreeMap<String, ParamValue>, crate::Error> {
     let spec = cx.spec();
-    let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
+    let tune = spec.tune.as_ref().ok_or(crate::pipeline::PipelineError::NoTuneSection)?;
     let base = level_train(spec, value)?;
     let key = tune_key(spec, tune, &p.dataset.meta.key, level, &base);
     let mut store = cx.store()?;
@@ -120,7 +120,7 @@ fn tune_job(
     let best = study
         .best_trial()
         .cloned()
-        .ok_or_else(|| crate::Error::Missing(format!("tuning {level}: every trial failed")))?;
+        .ok_or_else(|| crate::pipeline::PipelineError::EveryTrialFailed { level: level.to_string() })?;
     store.transaction(|tx| {
         let trials = tx.resume_study(&key, level)?;
         if let Some(t) = trials.iter().find(|t| t.record.number == best.number as i64) {

@@ -32,8 +32,8 @@ pub(crate) fn pid_trial(
 /// best a learned model can hope for.
 pub(crate) fn analytical_model(spec: &ExperimentSpec) -> Result<AnalyticalModel, crate::Error> {
     let c = &spec.control;
-    let plant: Arc<dyn Plant> = Arc::from(
-        spec.plant.simulator().ok_or_else(|| crate::Error::BadInput(spec.plant.no_simulator().unwrap_or_default()))?,
-    );
+    let plant: Arc<dyn Plant> = Arc::from(spec.plant.simulator().ok_or_else(|| {
+        crate::pipeline::PipelineError::NoBaseline { reason: spec.plant.no_simulator().unwrap_or_default() }
+    })?);
     Ok(AnalyticalModel::new(plant, c.period(), c.substeps, 1))
 }
