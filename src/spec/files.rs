@@ -117,7 +117,8 @@ mod tests {
 
     #[test]
     fn input_files_must_exist_as_readable_regular_files() {
-        let dir = std::env::temp_dir().join(format!("moldy-spec-files-{}", std::process::id()));
+        let tmp = crate::test_dir::TempDir::new("spec-files");
+        let dir = tmp.0.clone();
         std::fs::create_dir_all(dir.join("ckpt")).unwrap();
         std::fs::write(dir.join("ref.csv"), "time,theta\n0,0\n").unwrap();
         let spec = |control: &str, start: &str| -> ExperimentSpec {
@@ -143,6 +144,5 @@ mod tests {
         assert!(as_dir[0].message.ends_with("is not a regular file"), "{as_dir:?}");
         std::fs::write(dir.join("ckpt/m.safetensors"), b"x").unwrap();
         assert!(fields(&spec("{kind: file, path: ref.csv}", "{checkpoint: ckpt}")).is_empty());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
