@@ -247,7 +247,18 @@ fn note(n: &Note, dims: Dims) -> String {
         Note::Validate { seconds, shape: s } => {
             format!("validate: {} s per model-step, {} (measured)", sci(*seconds), shape(s, dims))
         }
-        Note::Nempc { .. } => nempc_note(n, dims),
+        Note::Nempc { used, here, recorded_trials: Some(rows), shape: s, population, horizon, .. } => format!(
+            "nempc: {} s per step per lock-step trial, the median of {rows} recorded trials with these settings \
+             (used); here {} s, P {population} H {horizon}, {}",
+            sci(used.seconds),
+            sci(*here),
+            shape(s, dims)
+        ),
+        Note::Nempc { here, trials, recorded_trials: None, shape: s, population, horizon, .. } => format!(
+            "nempc: {} s per step per trial: {trials} trials in lock-step, P {population} H {horizon}, {} (measured)",
+            sci(*here),
+            shape(s, dims)
+        ),
         Note::Pid { seconds, tuned, cut } => format!(
             "pid: {} s for the whole baseline: {} on a {cut}-step cut of the task, scaled by its steps (measured)",
             significant(*seconds, 3),
@@ -258,26 +269,6 @@ fn note(n: &Note, dims: Dims) -> String {
             sci(used.seconds),
             origin(used.origin),
             if used.origin == Origin::Recorded { format!("; here {} s", sci(*here)) } else { String::new() }
-        ),
-    }
-}
-
-fn nempc_note(n: &Note, dims: Dims) -> String {
-    let Note::Nempc { used, here, trials, recorded_trials, shape: s, population, horizon } = n else {
-        return String::new();
-    };
-    match recorded_trials {
-        Some(rows) => format!(
-            "nempc: {} s per step per lock-step trial, the median of {rows} recorded trials with these settings \
-             (used); here {} s, P {population} H {horizon}, {}",
-            sci(used.seconds),
-            sci(*here),
-            shape(s, dims)
-        ),
-        None => format!(
-            "nempc: {} s per step per trial: {trials} trials in lock-step, P {population} H {horizon}, {} (measured)",
-            sci(*here),
-            shape(s, dims)
         ),
     }
 }
