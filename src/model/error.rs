@@ -20,6 +20,14 @@ pub enum ModelError {
         file.display()
     )]
     StartMismatch { file: PathBuf, what: &'static str, theirs: String, against: &'static str, ours: String },
+    /// The directory `train.start_from.checkpoint` names cannot be listed (the cause is part of the message, not a
+    /// source, so that it prints once).
+    #[error("train.start_from: {}: {cause}", path.display())]
+    StartUnreadable { path: PathBuf, cause: std::io::Error },
+    #[error("train.start_from: {} holds no .safetensors checkpoint", path.display())]
+    StartEmpty { path: PathBuf },
+    #[error("train.start_from: {} is not a checkpoint file or directory", path.display())]
+    StartMissing { path: PathBuf },
 }
 
 impl ModelError {

@@ -24,13 +24,13 @@ pub fn member_seed(experiment_seed: u64, index: usize) -> u64 {
 
 /// A configuration of `spec`: its `train` section, trained on `prepared`.
 #[derive(Clone, Copy)]
-pub struct Configuration<'a> {
+pub struct ConfigurationTraining<'a> {
     pub spec: &'a ExperimentSpec,
     pub prepared: &'a Prepared,
     pub train: &'a TrainSpec,
 }
 
-impl Configuration<'_> {
+impl ConfigurationTraining<'_> {
     /// One seed per member: `train.seeds` of them.
     pub fn seeds(&self) -> Vec<u64> {
         (0..self.train.seeds).map(|k| member_seed(self.spec.seed, k)).collect()

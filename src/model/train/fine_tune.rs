@@ -56,6 +56,27 @@ pub fn check_start(
     Ok(())
 }
 
+/// The checkpoints `train.start_from.checkpoint` names (`path`, resolved against the spec's directory): the file, or
+/// every `.safetensors` of the directory, sorted.
+pub fn start_files(path: &Path) -> Result<Vec<PathBuf>, ModelError> {
+    if path.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|cause| ModelError::StartUnreadable { path: path.to_path_buf(), cause })?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(ModelError::StartEmpty { path: path.to_path_buf() });
+        }
+        return Ok(files);
+    }
+    if !path.is_file() {
+        return Err(ModelError::StartMissing { path: path.to_path_buf() });
+    }
+    Ok(vec![path.to_path_buf()])
+}
+
 /// The start of fine-tuning from `checkpoints`, checked against the dataset: the same signals, target and
 /// normalization method. The models keep their normalization statistics (the network was trained on that scaling),
 /// so the dataset is returned with them in place of its own.

@@ -9,7 +9,7 @@ use tch::{Device, Kind, Tensor};
 use super::kernel_path::KernelPath;
 use super::loss::member_loss;
 use super::optimizer::{zero_grads, Optimizer};
-use super::outcome::{EpochLosses, EpochReport, Progress, Trained};
+use super::outcome::{EpochLosses, EpochReport, Ledger, Trained};
 use super::schedule::Schedule;
 use super::shallow_kernel::Batch;
 use crate::data::{Dataset, Normalizer, Split};
@@ -134,7 +134,7 @@ pub(super) fn train_group(
     let mut net = initial_network(m, &sizes);
     let mut schedule = Schedule::new(&spec.lr_schedule, m.rates, spec.epochs);
     let mut shuffles: Vec<Rng> = m.seeds.iter().map(|&s| Rng::new(s).fork(streams::SHUFFLE)).collect();
-    let mut progress = Progress::new(m.seeds, &net);
+    let mut ledger = Ledger::new(m.seeds, &net);
     // At least one row per batch, whatever the spec says: each batch loop below (training, validation, the
     // kernel's evaluation) advances by it, and a batch of 0 would never end.
     let batch = spec.batch_size.min(data.train.rows).max(1);
@@ -151,7 +151,7 @@ pub(super) fn train_group(
     for epoch in 0..spec.epochs {
         let started = Instant::now();
         let order = epoch_order(&mut shuffles, data.train.rows);
-        let plan = Epoch { order: &order, active: progress.active(), batch };
+        let plan = Epoch { order: &order, active: ledger.active(), batch };
         let (train, validation) = match &mut stepper {
             Stepper::Kernel(k) => {
                 let train = kernel_epoch(k, &plan, spec, &mut schedule, &mut step);
@@ -166,17 +166,17 @@ pub(super) fn train_group(
             }
         };
         let losses = EpochLosses { epoch, train, validation, seconds: started.elapsed().as_secs_f64() };
-        let records = progress.record(&losses, &schedule.lr, &net);
+        let records = ledger.record(&losses, &schedule.lr, &net);
         schedule.after_epoch(epoch, &losses.validation);
         let stop = observer(&EpochReport { epoch, records: &records, network: &net, first: 0 });
-        if !progress.stop(epoch, &stop) {
+        if !ledger.stop(epoch, &stop) {
             break;
         }
     }
     if let Stepper::Kernel(k) = stepper {
         k.finish();
     }
-    Ok(progress.finish(sizes, spec))
+    Ok(ledger.finish(sizes, spec))
 }
 
 /// The batches of an epoch over `rows` rows: each one's first row and length.

@@ -14,8 +14,8 @@ mod request;
 mod schedule;
 mod shallow_kernel;
 
-pub use configuration::{member_card, member_seed, Configuration};
-pub use fine_tune::{check_start, fine_tuning_start};
+pub use configuration::{member_card, member_seed, ConfigurationTraining};
+pub use fine_tune::{check_start, fine_tuning_start, start_files};
 pub use group::DeviceSplit;
 pub use loss::member_loss;
 pub use outcome::{EpochRecord, EpochReport, MemberEnd, MemberResult, Trained};

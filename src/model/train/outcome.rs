@@ -62,14 +62,14 @@ pub(super) struct EpochLosses {
 }
 
 /// Every member's curve, end and best-epoch weights while a group trains, and which members still train.
-pub(super) struct Progress {
+pub(super) struct Ledger {
     members: Vec<MemberResult>,
     active: Vec<bool>,
     best_w: Vec<Tensor>,
     best_b: Vec<Tensor>,
 }
 
-impl Progress {
+impl Ledger {
     /// One member per seed, all active, the best weights so far those `net` starts with.
     pub fn new(seeds: &[u64], net: &Network) -> Self {
         let members = seeds

@@ -1,5 +1,5 @@
-//! The train and validate jobs around `model::Configuration`'s training: the models' content key and directory,
-//! each seed's best checkpoint saved there, the report, the models fine-tuning starts from (found on disk or in the
+//! The train and validate jobs around `model::ConfigurationTraining`: the models' content key and directory, each
+//! seed's best checkpoint saved there, the report, the models fine-tuning starts from (found on disk or in the
 //! results database), and the open-loop validation of every model (whose trajectories are the store's tables):
 //! the work of `moldy train` and of the study's train and validate jobs.
 
@@ -11,7 +11,8 @@ use serde::Serialize;
 
 use crate::data::{held_commands, Prepared};
 use crate::model::{
-    check_start, open_loop, save_checkpoint, Configuration, EpochReport, LearnedModel, MemberEnd, CHECKPOINT_FORMAT,
+    check_start, open_loop, save_checkpoint, ConfigurationTraining, EpochReport, LearnedModel, MemberEnd,
+    CHECKPOINT_FORMAT,
 };
 /// Re-exported where the stages, the objective and the dry run have always found them.
 pub use crate::model::{member_card as card, member_seed};
@@ -99,23 +100,7 @@ fn start_checkpoints(train: &TrainSpec, spec_dir: &Path, database: &Path) -> Res
     let Some(start) = &train.start_from else { return Ok(Vec::new()) };
     let bad = |reason: String| crate::Error::BadInput(format!("train.start_from: {reason}"));
     if let Some(p) = &start.checkpoint {
-        let path = spec_dir.join(p);
-        if path.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(&path)
-                .map_err(|e| bad(format!("{}: {e}", path.display())))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
-                .collect();
-            files.sort();
-            if files.is_empty() {
-                return Err(bad(format!("{} holds no .safetensors checkpoint", path.display())));
-            }
-            return Ok(files);
-        }
-        if !path.is_file() {
-            return Err(bad(format!("{} is not a checkpoint file or directory", path.display())));
-        }
-        return Ok(vec![path]);
+        return Ok(crate::model::start_files(&spec_dir.join(p))?);
     }
     let experiment = start.experiment.as_deref().unwrap_or_default();
     let level = start.level.as_deref().unwrap_or_default();
@@ -162,9 +147,9 @@ pub fn check_start_from(
     Ok(Start { files, sha256 })
 }
 
-/// Trains `train` on the prepared dataset (`model::Configuration::train`) and writes `seed-NN.safetensors` under
-/// `results/models/<key>/`. `observer` sees every epoch (as `model::Training::run`'s does); a member it stops means
-/// the training was abandoned (Ctrl-C): nothing is written and the result is `Error::Interrupted`.
+/// Trains `train` on the prepared dataset (`model::ConfigurationTraining::train`) and writes `seed-NN.safetensors`
+/// under `results/models/<key>/`. `observer` sees every epoch (as `model::Training::run`'s does); a member it stops
+/// means the training was abandoned (Ctrl-C): nothing is written and the result is `Error::Interrupted`.
 pub fn train_configuration(
     spec: &ExperimentSpec,
     prepared: &Prepared,
@@ -174,7 +159,7 @@ pub fn train_configuration(
     device: tch::Device,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
 ) -> Result<TrainingReport, crate::Error> {
-    let configuration = Configuration { spec, prepared, train: train_spec };
+    let configuration = ConfigurationTraining { spec, prepared, train: train_spec };
     let seeds = configuration.seeds();
     let key = content_key(&ModelsKey {
         format: CHECKPOINT_FORMAT,
