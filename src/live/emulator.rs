@@ -32,6 +32,124 @@ mod streams {
     pub const DROPS: u64 = 2;
 }
 
+/// The emulated robot between two physics steps: its true state, the actuator, what waits out the delays, and its
+/// random streams.
+struct Emulated {
+    nu: usize,
+    /// The actuator's limits, per input.
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    /// The physics step, s, and the share of the way to its target the actuator moves in one.
+    dt: f64,
+    lag: f64,
+    /// Physics steps per state sent.
+    publish_every: u64,
+    actuation: Duration,
+    measurement: Duration,
+    x: Vec<f64>,
+    actuator: Vec<f64>,
+    /// The command the actuator moves towards: the latest whose actuation delay has passed.
+    target: Vec<f64>,
+    /// Commands waiting out the actuation delay, and states the measurement delay, with when each is due.
+    commands: VecDeque<(Instant, Vec<f64>)>,
+    states: VecDeque<(Instant, f64, Vec<f64>)>,
+    noise: Rng,
+    drops: Rng,
+    rk: Rk4,
+    report: EmulatorReport,
+}
+
+impl Emulated {
+    /// `plant` at `x0` with the actuator at `u0` (within its limits), as `spec` emulates it; `seed` seeds the noise
+    /// and the drops.
+    fn new(plant: &dyn Plant, spec: &EmulatorSpec, x0: &[f64], u0: &[f64], seed: u64) -> Self {
+        let b = plant.bounds();
+        let (lo, hi): (Vec<f64>, Vec<f64>) = if spec.saturation.is_empty() {
+            (b.u_min.clone(), b.u_max.clone())
+        } else {
+            spec.saturation.iter().map(|[l, h]| (*l, *h)).unzip()
+        };
+        let dt = 1.0 / spec.physics_rate;
+        let seeds = Rng::new(seed);
+        let actuator: Vec<f64> = u0.iter().enumerate().map(|(j, &u)| u.clamp(lo[j], hi[j])).collect();
+        Self {
+            nu: plant.input_dim(),
+            dt,
+            lag: if spec.actuator_lag > 0.0 { 1.0 - (-dt / spec.actuator_lag).exp() } else { 1.0 },
+            publish_every: (spec.physics_rate / spec.state_rate).round().max(1.0) as u64,
+            actuation: Duration::from_secs_f64(spec.actuation_delay),
+            measurement: Duration::from_secs_f64(spec.measurement_delay),
+            x: x0.to_vec(),
+            target: actuator.clone(),
+            actuator,
+            lo,
+            hi,
+            commands: VecDeque::new(),
+            states: VecDeque::new(),
+            noise: seeds.fork(streams::NOISE),
+            drops: seeds.fork(streams::DROPS),
+            rk: Rk4::new(),
+            report: EmulatorReport {
+                seconds: 0.0,
+                physics_steps: 0,
+                states_sent: 0,
+                states_dropped: 0,
+                commands: 0,
+                bad_commands: 0,
+                final_state: Vec::new(),
+            },
+        }
+    }
+
+    /// Takes the newest command from `link` at `now` into the actuation delay (one that does not fit the inputs
+    /// is counted and ignored), and makes the latest command whose delay has passed the actuator's target.
+    fn receive(&mut self, link: &mut dyn RobotLink, now: Instant) -> Result<(), LiveError> {
+        match link.latest_command() {
+            Ok(Some(c)) if c.values.len() == self.nu && c.values.iter().all(|v| v.is_finite()) => {
+                self.report.commands += 1;
+                self.commands.push_back((c.received + self.actuation, c.values));
+            }
+            Ok(Some(_)) | Err(LinkError::Malformed { .. }) => self.report.bad_commands += 1,
+            Ok(None) => {}
+            Err(e) => return Err(LiveError::Link(e)),
+        }
+        while self.commands.front().is_some_and(|(at, _)| *at <= now) {
+            self.target = self.commands.pop_front().expect("front exists").1;
+        }
+        Ok(())
+    }
+
+    /// One physics step: the actuator moves towards its target within its limits, the plant integrates under it.
+    fn step(&mut self, plant: &dyn Plant) {
+        for j in 0..self.nu {
+            self.actuator[j] =
+                (self.actuator[j] + self.lag * (self.target[j] - self.actuator[j])).clamp(self.lo[j], self.hi[j]);
+        }
+        self.rk.step(plant, &mut self.x, &self.actuator, self.dt, 1);
+        self.report.physics_steps += 1;
+    }
+
+    /// The state as the sensors give it at `now`, into the measurement delay, unless the drop draw loses it.
+    fn measure(&mut self, spec: &EmulatorSpec, now: Instant) {
+        if spec.drop_probability > 0.0 && self.drops.uniform() < spec.drop_probability {
+            self.report.states_dropped += 1;
+        } else {
+            let measured: Vec<f64> = self.x.iter().map(|&v| v + spec.sensor_noise * self.noise.normal()).collect();
+            self.states.push_back((now + self.measurement, unix_now(), measured));
+        }
+    }
+
+    /// Sends the states whose measurement delay has passed at `now`.
+    fn send_due(&mut self, link: &mut dyn RobotLink, now: Instant) -> Result<(), LiveError> {
+        while self.states.front().is_some_and(|(at, _, _)| *at <= now) {
+            let (_, stamp, values) = self.states.pop_front().expect("front exists");
+            link.send_state(stamp, &values).map_err(LiveError::Link)?;
+            self.report.states_sent += 1;
+        }
+        Ok(())
+    }
+}
+
 /// Runs `plant` behind `link` until `spec.duration` has passed (0: until `stop()` says so), from `x0` with the
 /// actuator at `u0`. `seed` seeds the noise and the drops.
 pub fn run_emulator(
@@ -43,84 +161,30 @@ pub fn run_emulator(
     seed: u64,
     stop: &dyn Fn() -> bool,
 ) -> Result<EmulatorReport, LiveError> {
-    let b = plant.bounds();
-    let (lo, hi): (Vec<f64>, Vec<f64>) = if spec.saturation.is_empty() {
-        (b.u_min.clone(), b.u_max.clone())
-    } else {
-        spec.saturation.iter().map(|[l, h]| (*l, *h)).unzip()
-    };
-    let nu = plant.input_dim();
-    let dt = 1.0 / spec.physics_rate;
-    let publish_every = (spec.physics_rate / spec.state_rate).round().max(1.0) as u64;
-    let lag = if spec.actuator_lag > 0.0 { 1.0 - (-dt / spec.actuator_lag).exp() } else { 1.0 };
-    let seeds = Rng::new(seed);
-    let (mut noise, mut drops) = (seeds.fork(streams::NOISE), seeds.fork(streams::DROPS));
-    let (actuation, measurement) =
-        (Duration::from_secs_f64(spec.actuation_delay), Duration::from_secs_f64(spec.measurement_delay));
-
-    let mut x = x0.to_vec();
-    let mut actuator: Vec<f64> = u0.iter().enumerate().map(|(j, &u)| u.clamp(lo[j], hi[j])).collect();
-    let mut target = actuator.clone();
-    let mut commands: VecDeque<(Instant, Vec<f64>)> = VecDeque::new();
-    let mut states: VecDeque<(Instant, f64, Vec<f64>)> = VecDeque::new();
-    let mut rk = Rk4::new();
-    let mut report = EmulatorReport {
-        seconds: 0.0,
-        physics_steps: 0,
-        states_sent: 0,
-        states_dropped: 0,
-        commands: 0,
-        bad_commands: 0,
-        final_state: Vec::new(),
-    };
+    let mut robot = Emulated::new(plant, spec, x0, u0, seed);
     let start = Instant::now();
     for step in 0u64.. {
-        let due = start + Duration::from_secs_f64(step as f64 * dt);
+        let due = start + Duration::from_secs_f64(step as f64 * robot.dt);
         let now = Instant::now();
         if due > now {
             // A plain sleep: the emulator must not spin on a core the controller needs.
             std::thread::sleep(due - now);
         }
         let now = Instant::now();
-        match link.latest_command() {
-            Ok(Some(c)) if c.values.len() == nu && c.values.iter().all(|v| v.is_finite()) => {
-                report.commands += 1;
-                commands.push_back((c.received + actuation, c.values));
-            }
-            Ok(Some(_)) | Err(LinkError::Malformed { .. }) => report.bad_commands += 1,
-            Ok(None) => {}
-            Err(e) => return Err(LiveError::Link(e)),
+        robot.receive(link, now)?;
+        robot.step(plant);
+        if step % robot.publish_every == 0 {
+            robot.measure(spec, now);
         }
-        while commands.front().is_some_and(|(at, _)| *at <= now) {
-            target = commands.pop_front().expect("front exists").1;
-        }
-        for j in 0..nu {
-            actuator[j] = (actuator[j] + lag * (target[j] - actuator[j])).clamp(lo[j], hi[j]);
-        }
-        rk.step(plant, &mut x, &actuator, dt, 1);
-        report.physics_steps += 1;
-
-        if step % publish_every == 0 {
-            if spec.drop_probability > 0.0 && drops.uniform() < spec.drop_probability {
-                report.states_dropped += 1;
-            } else {
-                let measured: Vec<f64> = x.iter().map(|&v| v + spec.sensor_noise * noise.normal()).collect();
-                states.push_back((now + measurement, unix_now(), measured));
-            }
-        }
-        while states.front().is_some_and(|(at, _, _)| *at <= now) {
-            let (_, stamp, values) = states.pop_front().expect("front exists");
-            link.send_state(stamp, &values).map_err(LiveError::Link)?;
-            report.states_sent += 1;
-        }
+        robot.send_due(link, now)?;
         let elapsed = start.elapsed().as_secs_f64();
         if (spec.duration > 0.0 && elapsed >= spec.duration) || stop() {
-            report.seconds = elapsed;
+            robot.report.seconds = elapsed;
             break;
         }
     }
-    report.final_state = x;
-    Ok(report)
+    robot.report.final_state = robot.x;
+    Ok(robot.report)
 }
 
 #[cfg(test)]

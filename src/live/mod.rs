@@ -12,6 +12,7 @@ mod record;
 mod run;
 mod session;
 mod shaper;
+mod stop;
 #[cfg(test)]
 mod testing;
 mod watchdog;
@@ -21,8 +22,9 @@ pub use controllers::{nempc as nempc_controller, pid as pid_controller, schedule
 pub use emulator::{run_emulator, EmulatorReport};
 pub use error::LiveError;
 pub use link::{controller_link, robot_link};
-pub use period::{Period, StopReason};
+pub use period::Period;
 pub use record::{closed_loop_result, timing_table, write_mcap};
 pub use run::{emulate, jitter, live, summary, Drive, LiveReport, LiveRequest, Spread};
 pub use session::{run_session, LiveSession, LiveTask};
+pub use stop::StopReason;
 pub use worker::{ControllerFactory, LiveController};

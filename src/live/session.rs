@@ -8,8 +8,9 @@ use std::time::{Duration, Instant};
 use moldy_links::{sleep_until, unix_now, ControllerLink, LinkError, StateMsg};
 
 use super::error::LiveError;
-use super::period::{publish, read_at, Clock, ControlLoop, Parts, Period, StopReason};
+use super::period::{publish, read_at, Clock, ControlLoop, Parts, Period};
 use super::shaper::Shaper;
+use super::stop::StopReason;
 use super::watchdog::{out_of_bounds, Watchdog};
 use super::worker::{ControllerFactory, Solver};
 use crate::control::Reference;

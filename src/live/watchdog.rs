@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use moldy_links::StateMsg;
 
-use super::period::StopReason;
+use super::stop::StopReason;
 use crate::plant::Robot;
 use crate::spec::LiveSpec;
 

@@ -58,7 +58,7 @@ pub(super) enum Awaited {
 
 /// The worker thread ended: control cannot go on.
 #[derive(Debug)]
-pub(super) struct Ended;
+pub(super) struct WorkerEnded;
 
 /// The loop's end of the solver thread.
 pub(super) struct Solver {
@@ -134,12 +134,12 @@ impl Solver {
 
     /// Asks for the solve of period `step`'s state, unless the worker is still on an older request (this period
     /// then gets no solve of its own).
-    pub fn ask(&mut self, step: usize, t: f64, measured: &[f64], applied: &[f64]) -> Result<(), Ended> {
+    pub fn ask(&mut self, step: usize, t: f64, measured: &[f64], applied: &[f64]) -> Result<(), WorkerEnded> {
         if self.busy {
             return Ok(());
         }
         let request = Request { step, t, measured: measured.to_vec(), applied: applied.to_vec() };
-        self.requests.send(request).map_err(|_| Ended)?;
+        self.requests.send(request).map_err(|_| WorkerEnded)?;
         self.busy = true;
         Ok(())
     }
