@@ -4,6 +4,7 @@
 
 use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::console::interrupt;
+use crate::pipeline::error::PipelineError;
 use crate::pipeline::work::job::{Judge, MemberDone, Report, TrialsWork};
 use crate::pipeline::work::objective::TrialObjective;
 use crate::spec::{ExperimentSpec, TrainSpec, TuneSpec};
@@ -21,7 +22,7 @@ pub(crate) fn compute_trials(
     work: &TrialsWork,
     judge: &mut Judge,
 ) -> Result<Vec<MemberDone>, crate::Error> {
-    let tune = spec.tune.as_ref().ok_or_else(|| crate::Error::BadInput("tuning needs a `tune` section".into()))?;
+    let tune = spec.tune.as_ref().ok_or(PipelineError::NoTuneSection)?;
     let members = &work.members;
     let Some(train_spec) = members.first().map(|m| m.1.clone()) else { return Ok(Vec::new()) };
     let prepared = crate::data::prepare(spec, spec_dir, results_dir)?;
@@ -79,15 +80,9 @@ pub(crate) fn compute_trials(
         }
         stop
     };
-    let trained = crate::model::train_members(
-        &prepared.dataset,
-        &train_spec,
-        &work.seeds,
-        &work.rates,
-        device,
-        &mut observer,
-        crate::model::Engine::Auto,
-    )?;
+    let trained = crate::model::Training::new(&prepared.dataset, &train_spec, &work.seeds, device)
+        .learning_rates(&work.rates)
+        .run(&mut observer)?;
     if interrupt::requested() || matches!(failure, Some(crate::Error::Interrupted)) {
         // Left `running`: the next run redoes these trials with their own parameters.
         return Err(crate::Error::Interrupted);
