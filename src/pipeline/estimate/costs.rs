@@ -10,13 +10,14 @@ use crate::pipeline::plan::Plan;
 use crate::pipeline::work::control_task::Task;
 use crate::spec::{ExperimentSpec, Objective, TuneSpec};
 
-use super::layout::{ConfigJob, Layout, Machine, Shape};
+use super::layout::{ConfigJob, JobLayout, Machine};
 use super::measure::{self, Trainings, MEASURE_TRIALS, PID_STEPS};
 use super::recorded::{median, Recorded};
+use super::shape::Shape;
 
 /// Where a cost came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Origin {
+pub(super) enum CostOrigin {
     /// Timed here, just now.
     Measured,
     /// Timed by an earlier run of the experiment with the same settings, and read from the database.
@@ -27,15 +28,15 @@ pub(super) enum Origin {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct Cost {
     pub(super) seconds: f64,
-    pub(super) origin: Origin,
+    pub(super) origin: CostOrigin,
 }
 
 impl Cost {
     pub(super) fn measured(seconds: f64) -> Self {
-        Self { seconds, origin: Origin::Measured }
+        Self { seconds, origin: CostOrigin::Measured }
     }
     fn recorded(seconds: f64) -> Self {
-        Self { seconds, origin: Origin::Recorded }
+        Self { seconds, origin: CostOrigin::Recorded }
     }
 }
 
@@ -119,7 +120,7 @@ pub(super) enum Assumption {
 /// Worker-seconds per unit of each kind of work.
 #[derive(Debug, Default)]
 pub(super) struct Costs {
-    /// Per configuration (in `Layout::configs` order), when its training is pending: seconds per
+    /// Per configuration (in `JobLayout::configs` order), when its training is pending: seconds per
     /// member-sample-epoch.
     pub(super) train: Vec<Option<Cost>>,
     /// Seconds per trial-sample-epoch of tuning at the space's mean shape.
@@ -142,7 +143,7 @@ pub(super) struct Costs {
 pub(super) fn measure(
     plan: &Plan,
     dataset: &crate::data::Dataset,
-    layout: &Layout,
+    layout: &JobLayout,
     recorded: &Recorded,
     machine: &Machine,
 ) -> Result<Costs, crate::Error> {
@@ -162,7 +163,7 @@ pub(super) fn measure(
 fn measure_on(
     plan: &Plan,
     trainings: &mut Trainings,
-    layout: &Layout,
+    layout: &JobLayout,
     recorded: &Recorded,
 ) -> Result<Costs, crate::Error> {
     let spec = &plan.spec;
@@ -187,7 +188,7 @@ fn tune_cost(
     spec: &ExperimentSpec,
     tune: &TuneSpec,
     trainings: &mut Trainings,
-    layout: &Layout,
+    layout: &JobLayout,
     recorded: &Recorded,
     costs: &mut Costs,
 ) -> Result<(), crate::Error> {
@@ -230,7 +231,7 @@ fn tune_cost(
 }
 
 /// The multiply-adds of the search space's mean network.
-fn mean_macs(layout: &Layout) -> f64 {
+fn mean_macs(layout: &JobLayout) -> f64 {
     layout.space.iter().map(|(s, p)| p * s.macs(layout.dims)).sum()
 }
 
@@ -238,7 +239,7 @@ fn mean_macs(layout: &Layout) -> f64 {
 /// recorded for the same shape), else tuning's mean.
 fn train_costs(
     trainings: &mut Trainings,
-    layout: &Layout,
+    layout: &JobLayout,
     recorded: &Recorded,
     unknown_shapes: bool,
     costs: &mut Costs,
@@ -289,7 +290,7 @@ fn train_costs(
 fn validate_and_nempc_costs(
     plan: &Plan,
     trainings: &mut Trainings,
-    layout: &Layout,
+    layout: &JobLayout,
     recorded: &Recorded,
     costs: &mut Costs,
 ) -> Result<(), crate::Error> {
@@ -348,7 +349,7 @@ fn validate_and_nempc_costs(
 
 /// The baselines still pending: the PID one timed on a cut of the task, the analytical one per step (or as
 /// recorded).
-fn baseline_costs(plan: &Plan, layout: &Layout, recorded: &Recorded, costs: &mut Costs) -> Result<(), crate::Error> {
+fn baseline_costs(plan: &Plan, layout: &JobLayout, recorded: &Recorded, costs: &mut Costs) -> Result<(), crate::Error> {
     let spec = &plan.spec;
     let pending = |name: &str| layout.baselines.iter().any(|(b, done)| *b == name && !done);
     if !pending("pid") && !pending("analytical") {
@@ -378,7 +379,7 @@ fn baseline_costs(plan: &Plan, layout: &Layout, recorded: &Recorded, costs: &mut
 pub(super) fn assumptions(
     plan: &Plan,
     recorded: &Recorded,
-    layout: &Layout,
+    layout: &JobLayout,
     costs: &Costs,
     machine: &Machine,
 ) -> Vec<Assumption> {

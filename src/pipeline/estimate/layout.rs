@@ -11,6 +11,7 @@ use crate::spec::{ExecutorSpec, ModelSelection, ParamSpec, SchedulerSpec, Source
 use crate::tune::{Asha, Decision, ParamValue, Scheduler};
 
 use super::recorded::{ConfigName, Recorded};
+use super::shape::{Dims, Shape};
 
 /// Repetitions of the simulated ASHA study (each with its own trial qualities).
 const ASHA_REPEATS: u64 = 16;
@@ -41,38 +42,6 @@ impl Machine {
     }
 }
 
-/// The part of a network's shape that sets what an epoch or a rollout costs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub(super) struct Shape {
-    pub(super) hidden: usize,
-    /// Hidden layers after the first (`extra_hidden_layers`).
-    pub(super) extra: usize,
-    pub(super) batch: usize,
-}
-
-impl Shape {
-    pub(super) fn of(t: &TrainSpec) -> Self {
-        Self { hidden: t.hidden_nodes, extra: t.extra_hidden_layers, batch: t.batch_size }
-    }
-
-    /// Multiply-adds of one member's forward pass of one sample.
-    pub(super) fn macs(&self, dims: Dims) -> f64 {
-        let h = self.hidden as f64;
-        dims.inputs as f64 * h + self.extra as f64 * h * h + h * dims.outputs as f64
-    }
-
-    pub(super) fn apply(&self, t: &TrainSpec) -> TrainSpec {
-        TrainSpec { hidden_nodes: self.hidden, extra_hidden_layers: self.extra, batch_size: self.batch, ..t.clone() }
-    }
-}
-
-/// A network's inputs and outputs (the dataset's), which every shape of the run shares.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) struct Dims {
-    pub(super) inputs: usize,
-    pub(super) outputs: usize,
-}
-
 /// A study level that needs tuning.
 pub(super) struct LevelJob {
     pub(super) level: String,
@@ -93,7 +62,7 @@ pub(super) struct ConfigJob {
 }
 
 /// The jobs of the run, and which are done.
-pub(super) struct Layout {
+pub(super) struct JobLayout {
     pub(super) dataset_done: bool,
     pub(super) train_rows: usize,
     pub(super) validation_rows: usize,
@@ -114,7 +83,7 @@ pub(super) struct Layout {
     pub(super) tune_epochs: Option<TuneEpochs>,
 }
 
-impl Layout {
+impl JobLayout {
     pub(super) fn new(plan: &Plan, dataset: &Dataset, recorded: &Recorded) -> Result<Self, crate::Error> {
         let spec = &plan.spec;
         // Every later key holds the dataset's: a dataset not yet recorded makes every tune, train, validate and

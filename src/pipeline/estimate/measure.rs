@@ -13,8 +13,8 @@ use crate::pipeline::work::control_task::{control_seed, nempc_seeds, nempc_trial
 use crate::pipeline::work::{baselines, training};
 use crate::spec::{ExperimentSpec, TrainSpec};
 
-use super::layout::Shape;
 use super::recorded::median;
+use super::shape::Shape;
 
 /// A measured training sees this many batches per epoch: enough to time steps, not the spec's whole dataset.
 const MEASURE_BATCHES: usize = 2;

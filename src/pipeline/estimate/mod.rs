@@ -16,6 +16,7 @@ mod layout;
 mod measure;
 mod recorded;
 mod report;
+mod shape;
 mod table;
 
 #[cfg(test)]
@@ -28,8 +29,8 @@ use crate::pipeline::plan::{Plan, StageKind};
 use crate::spec::ExecutorSpec;
 use crate::store::Store;
 
-use layout::{Layout, Machine};
-use report::{Closing, DatasetLine, DryRun, Executor, Measured};
+use layout::{JobLayout, Machine};
+use report::{Closing, DatasetLine, DryRun, ExecutorLine, Measured};
 use table::DatasetBuild;
 
 /// The dry run's report.
@@ -48,7 +49,7 @@ pub fn dry_run(plan: &Plan) -> Result<String, crate::Error> {
     let start =
         crate::pipeline::work::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
     let recorded = recorded::read(plan, dataset, &start.sha256)?;
-    let layout = Layout::new(plan, dataset, &recorded)?;
+    let layout = JobLayout::new(plan, dataset, &recorded)?;
     let machine = Machine::of(plan);
     let measured_at = Instant::now();
     let costs = costs::measure(plan, dataset, &layout, &recorded, &machine)?;
@@ -87,11 +88,11 @@ pub fn dry_run(plan: &Plan) -> Result<String, crate::Error> {
 }
 
 /// Where the jobs run, for the header.
-fn executor(plan: &Plan, machine: &Machine) -> Executor {
+fn executor(plan: &Plan, machine: &Machine) -> ExecutorLine {
     let device = crate::pipeline::device::describe(plan.device);
     match &plan.spec.resources.executor {
-        ExecutorSpec::Local(_) => Executor::Local { workers: machine.workers, threads: machine.threads, device },
-        ExecutorSpec::Slurm(s) => Executor::Slurm {
+        ExecutorSpec::Local(_) => ExecutorLine::Local { workers: machine.workers, threads: machine.threads, device },
+        ExecutorSpec::Slurm(s) => ExecutorLine::Slurm {
             partition: s.partition.clone(),
             cpus_per_task: s.cpus_per_task,
             max_jobs: s.max_jobs,

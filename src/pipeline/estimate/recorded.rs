@@ -12,7 +12,7 @@ use crate::pipeline::work::{objective::TrialObjective, training};
 use crate::spec::TrainSpec;
 use crate::store::{JobState, Store, StoreError};
 
-use super::layout::Shape;
+use super::shape::Shape;
 
 /// A configuration as the database names it: (level, hyperparameter source).
 pub(super) type ConfigName = (String, String);

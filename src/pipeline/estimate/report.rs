@@ -6,10 +6,11 @@ use std::path::PathBuf;
 
 use crate::util::numbers::significant;
 
-use super::costs::{Assumption, Cost, Note, Origin, TuneMeasure};
-use super::layout::{Dims, Pruning, Shape, TuneEpochs};
+use super::costs::{Assumption, Cost, CostOrigin, Note, TuneMeasure};
+use super::layout::{Pruning, TuneEpochs};
 use super::recorded::Database;
-use super::table::{Table, Work};
+use super::shape::{Dims, Shape};
+use super::table::{CostTable, PendingWork};
 
 /// Lines of the report are wrapped to this width.
 pub(super) const WIDTH: usize = 80;
@@ -19,13 +20,13 @@ const TABLE_PREFIX: usize = 40;
 /// Everything the report says.
 pub(super) struct DryRun {
     pub(super) experiment: String,
-    pub(super) executor: Executor,
+    pub(super) executor: ExecutorLine,
     /// The CPU's description and cores.
     pub(super) cpu: (String, usize),
     pub(super) database: Database,
     pub(super) dataset: DatasetLine,
     pub(super) measured: Measured,
-    pub(super) table: Table,
+    pub(super) table: CostTable,
     /// The networks' inputs and outputs, to describe a shape.
     pub(super) dims: Dims,
     pub(super) notes: Vec<Note>,
@@ -34,7 +35,7 @@ pub(super) struct DryRun {
 }
 
 /// Where the jobs run.
-pub(super) enum Executor {
+pub(super) enum ExecutorLine {
     Local { workers: usize, threads: usize, device: String },
     Slurm { partition: String, cpus_per_task: usize, max_jobs: usize, device: String },
 }
@@ -99,10 +100,10 @@ fn push_wrapped(out: &mut String, text: &str) {
 /// The lines above the table: what runs where, the database, the dataset, where the numbers come from.
 fn header(r: &DryRun) -> Vec<String> {
     let executor = match &r.executor {
-        Executor::Local { workers, threads, device } => {
+        ExecutorLine::Local { workers, threads, device } => {
             format!("executor: local, {workers} workers × {threads} thread(s) on {device}")
         }
-        Executor::Slurm { partition, cpus_per_task, max_jobs, device } => format!(
+        ExecutorLine::Slurm { partition, cpus_per_task, max_jobs, device } => format!(
             "executor: slurm, partition {}, --cpus-per-task {cpus_per_task}, at most {max_jobs} jobs at once, \
              device {device}",
             if partition.is_empty() { "(the cluster's default)" } else { partition.as_str() },
@@ -153,7 +154,7 @@ fn database(d: &Database) -> String {
 }
 
 /// The table; its work column wraps under itself, so that the table fits 80 columns.
-fn write_table(out: &mut String, table: &Table) {
+fn write_table(out: &mut String, table: &CostTable) {
     let _ = writeln!(out, "{:<9} {:>5} {:>5} {:>5} {:>10}  pending work", "stage", "jobs", "done", "pend", "CPU-h");
     let margin = " ".repeat(TABLE_PREFIX);
     for r in &table.rows {
@@ -170,28 +171,28 @@ fn write_table(out: &mut String, table: &Table) {
 }
 
 /// A stage's pending work, as its row says it.
-fn work(w: &Work) -> String {
+fn work(w: &PendingWork) -> String {
     match w {
-        Work::Nothing => String::new(),
-        Work::DatasetBuilt { samples } => format!("{samples} samples, built as measured here"),
-        Work::DatasetCached => "found in the results directory: recorded only".into(),
-        Work::Tune { levels, trials, epochs, rows, units } => format!(
+        PendingWork::Nothing => String::new(),
+        PendingWork::DatasetBuilt { samples } => format!("{samples} samples, built as measured here"),
+        PendingWork::DatasetCached => "found in the results directory: recorded only".into(),
+        PendingWork::Tune { levels, trials, epochs, rows, units } => format!(
             "{levels} lv × {trials} trials × {} ep × {rows} smp = {}",
             significant(*epochs, 3),
             significant(*units, 3)
         ),
-        Work::Train { configs, each: Some((seeds, epochs)), rows, units } => {
+        PendingWork::Train { configs, each: Some((seeds, epochs)), rows, units } => {
             format!("{configs} cfg × {seeds} seeds × {epochs} ep × {rows} smp = {}", significant(*units, 3))
         }
-        Work::Train { configs, each: None, units, .. } => {
+        PendingWork::Train { configs, each: None, units, .. } => {
             format!("{configs} cfg: {} member-sample-epochs", significant(*units, 3))
         }
-        Work::NoOpenLoopTruth => "none: no open-loop truth for `data.source: file`".into(),
-        Work::Validate { models, steps, units } => {
+        PendingWork::NoOpenLoopTruth => "none: no open-loop truth for `data.source: file`".into(),
+        PendingWork::Validate { models, steps, units } => {
             format!("{models} models × {steps} steps = {}", significant(*units, 3))
         }
-        Work::NoSimulator => "skipped: the plant has no simulator".into(),
-        Work::Control { configs, trials, steps, baselines } => {
+        PendingWork::NoSimulator => "skipped: the plant has no simulator".into(),
+        PendingWork::Control { configs, trials, steps, baselines } => {
             let mut work =
                 if *configs > 0 { format!("{configs} cfg, {trials} trials × {steps} steps") } else { String::new() };
             if !baselines.is_empty() {
@@ -202,8 +203,8 @@ fn work(w: &Work) -> String {
             }
             work
         }
-        Work::Figures { count } => format!("{count} figures, redrawn on every run"),
-        Work::NoFigures => "none listed under `figures:`".into(),
+        PendingWork::Figures { count } => format!("{count} figures, redrawn on every run"),
+        PendingWork::NoFigures => "none listed under `figures:`".into(),
     }
 }
 
@@ -213,10 +214,10 @@ fn shape(s: &Shape, dims: Dims) -> String {
     format!("{}→{}{layers}→{} batch {}", dims.inputs, s.hidden, dims.outputs, s.batch)
 }
 
-fn origin(o: Origin) -> &'static str {
+fn origin(o: CostOrigin) -> &'static str {
     match o {
-        Origin::Measured => "measured",
-        Origin::Recorded => "recorded",
+        CostOrigin::Measured => "measured",
+        CostOrigin::Recorded => "recorded",
     }
 }
 
@@ -235,8 +236,8 @@ fn note(n: &Note, dims: Dims) -> String {
             shape(s, dims),
             origin(used.origin),
             match used.origin {
-                Origin::Recorded => format!("; here {} s with {members} members", sci(*here)),
-                Origin::Measured => format!(", {members} members"),
+                CostOrigin::Recorded => format!("; here {} s with {members} members", sci(*here)),
+                CostOrigin::Measured => format!(", {members} members"),
             }
         ),
         Note::TrainAsTuning(Cost { seconds, origin: o }) => format!(
@@ -268,7 +269,7 @@ fn note(n: &Note, dims: Dims) -> String {
             "analytical: {} s per step: NEMPC on the true plant ({}{})",
             sci(used.seconds),
             origin(used.origin),
-            if used.origin == Origin::Recorded { format!("; here {} s", sci(*here)) } else { String::new() }
+            if used.origin == CostOrigin::Recorded { format!("; here {} s", sci(*here)) } else { String::new() }
         ),
     }
 }
@@ -362,7 +363,7 @@ fn tune_epochs(e: &TuneEpochs) -> String {
     }
 }
 
-fn closing(c: &Closing, table: &Table) -> String {
+fn closing(c: &Closing, table: &CostTable) -> String {
     let mut closing = format!(
         "estimate: {} CPU-hours pending (≈ {} h on {} {})",
         hours_text(table.cpu_hours),
@@ -424,7 +425,7 @@ mod tests {
     use crate::pipeline::estimate::table::Row;
     use crate::pipeline::plan::StageKind;
 
-    fn row(stage: &'static str, jobs: usize, done: usize, cpu_hours: Option<f64>, work: Work) -> Row {
+    fn row(stage: &'static str, jobs: usize, done: usize, cpu_hours: Option<f64>, work: PendingWork) -> Row {
         Row { stage, jobs, done, work, seconds: None, coordinator: 0.0, wall: 0.0, cpu_hours }
     }
 
@@ -435,36 +436,36 @@ mod tests {
     /// The quickstart's dry run on an empty results directory, as `moldy run --dry-run` printed it on a 2-core
     /// machine, with its numbers typed in.
     fn quickstart() -> DryRun {
-        let measured = Cost { seconds: 0.0, origin: Origin::Measured };
+        let measured = Cost { seconds: 0.0, origin: CostOrigin::Measured };
         let rows = vec![
-            row("dataset", 1, 0, Some(2.82e-7), Work::DatasetBuilt { samples: 4000 }),
+            row("dataset", 1, 0, Some(2.82e-7), PendingWork::DatasetBuilt { samples: 4000 }),
             row(
                 "tune",
                 2,
                 0,
                 Some(8.52e-6),
-                Work::Tune { levels: 2, trials: 5, epochs: 3.31, rows: 3200, units: 1.06e5 },
+                PendingWork::Tune { levels: 2, trials: 5, epochs: 3.31, rows: 3200, units: 1.06e5 },
             ),
             row(
                 "train",
                 4,
                 0,
                 Some(3.78e-5),
-                Work::Train { configs: 4, each: Some((4, 10)), rows: 3200, units: 5.12e5 },
+                PendingWork::Train { configs: 4, each: Some((4, 10)), rows: 3200, units: 5.12e5 },
             ),
-            row("validate", 4, 0, Some(3.25e-6), Work::Validate { models: 16, steps: 100, units: 1600.0 }),
+            row("validate", 4, 0, Some(3.25e-6), PendingWork::Validate { models: 16, steps: 100, units: 1600.0 }),
             row(
                 "control",
                 6,
                 0,
                 Some(0.000505),
-                Work::Control { configs: 4, trials: 16, steps: 400, baselines: vec!["pid", "analytical"] },
+                PendingWork::Control { configs: 4, trials: 16, steps: 400, baselines: vec!["pid", "analytical"] },
             ),
-            row("figures", 1, 0, None, Work::Figures { count: 3 }),
+            row("figures", 1, 0, None, PendingWork::Figures { count: 3 }),
         ];
         DryRun {
             experiment: "quickstart".into(),
-            executor: Executor::Local { workers: 2, threads: 1, device: "cpu".into() },
+            executor: ExecutorLine::Local { workers: 2, threads: 1, device: "cpu".into() },
             cpu: ("AMD EPYC (avx2 fma)".into(), 2),
             database: Database::Missing("results/moldy.sqlite".into()),
             dataset: DatasetLine {
@@ -475,7 +476,7 @@ mod tests {
                 seconds: 0.001,
             },
             measured: Measured { seconds: 0.08, threads: 1, debug_build: false },
-            table: Table { rows, cpu_hours: 0.000555, wall: 0.000346 * 3600.0 },
+            table: CostTable { rows, cpu_hours: 0.000555, wall: 0.000346 * 3600.0 },
             dims: Dims { inputs: 3, outputs: 2 },
             notes: vec![
                 Note::Tune {
@@ -603,11 +604,12 @@ estimate: 0.000555 CPU-hours pending (≈ 0.000346 h on 2 workers here)
     #[test]
     fn recorded_costs_say_so_and_name_what_was_measured_here() {
         let mut r = quickstart();
-        r.executor = Executor::Slurm { partition: String::new(), cpus_per_task: 4, max_jobs: 32, device: "cpu".into() };
+        r.executor =
+            ExecutorLine::Slurm { partition: String::new(), cpus_per_task: 4, max_jobs: 32, device: "cpu".into() };
         r.database = Database::TooOld { file: "r/moldy.sqlite".into(), found: 3, supported: 4 };
         r.dataset.cached_at = Some("r/datasets/3965163635a83ea6".into());
         r.measured.debug_build = true;
-        let recorded = |seconds| Cost { seconds, origin: Origin::Recorded };
+        let recorded = |seconds| Cost { seconds, origin: CostOrigin::Recorded };
         r.notes = vec![
             Note::Tune { here: TuneMeasure::One { shape: shape(32, 1), seconds: 3e-7 }, recorded: Some((2.5e-7, 12)) },
             Note::Train { shape: shape(32, 0), used: recorded(2e-7), here: 2.42e-7, members: 4 },
@@ -661,18 +663,18 @@ estimate: 0.000555 CPU-hours pending (≈ 0.000346 h on 2 workers here)
 
     #[test]
     fn work_the_stages_do_not_have_reads_as_such() {
-        let none = Work::Control { configs: 0, trials: 0, steps: 400, baselines: vec![] };
+        let none = PendingWork::Control { configs: 0, trials: 0, steps: 400, baselines: vec![] };
         assert_eq!(work(&none), "");
-        let baselines = Work::Control { configs: 0, trials: 0, steps: 400, baselines: vec!["pid"] };
+        let baselines = PendingWork::Control { configs: 0, trials: 0, steps: 400, baselines: vec!["pid"] };
         assert_eq!(work(&baselines), "pid");
         assert_eq!(
-            work(&Work::Train { configs: 3, each: None, rows: 10, units: 12345.0 }),
+            work(&PendingWork::Train { configs: 3, each: None, rows: 10, units: 12345.0 }),
             "3 cfg: 1.23e4 member-sample-epochs"
         );
-        assert_eq!(work(&Work::NoOpenLoopTruth), "none: no open-loop truth for `data.source: file`");
-        assert_eq!(work(&Work::NoSimulator), "skipped: the plant has no simulator");
-        assert_eq!(work(&Work::NoFigures), "none listed under `figures:`");
-        assert_eq!(work(&Work::DatasetCached), "found in the results directory: recorded only");
+        assert_eq!(work(&PendingWork::NoOpenLoopTruth), "none: no open-loop truth for `data.source: file`");
+        assert_eq!(work(&PendingWork::NoSimulator), "skipped: the plant has no simulator");
+        assert_eq!(work(&PendingWork::NoFigures), "none listed under `figures:`");
+        assert_eq!(work(&PendingWork::DatasetCached), "found in the results directory: recorded only");
         // CPU-hours: three significant digits below 100, whole from 100 up, and an empty sum (-0) as 0.
         assert_eq!(
             (hours_text(-0.0), hours_text(0.0123456), hours_text(239.4)),

@@ -5,11 +5,11 @@
 use crate::spec::ExperimentSpec;
 
 use super::costs::Costs;
-use super::layout::{ConfigJob, Layout, Machine};
+use super::layout::{ConfigJob, JobLayout, Machine};
 
 /// The pending work of a stage, in its own units.
 #[derive(Debug, Clone, PartialEq)]
-pub(super) enum Work {
+pub(super) enum PendingWork {
     /// Nothing pending.
     Nothing,
     /// The dataset is built from `samples` samples.
@@ -64,7 +64,7 @@ pub(super) struct Row {
     pub(super) stage: &'static str,
     pub(super) jobs: usize,
     pub(super) done: usize,
-    pub(super) work: Work,
+    pub(super) work: PendingWork,
     /// Worker-seconds of the pending jobs; None when not estimated.
     pub(super) seconds: Option<f64>,
     /// The part of `seconds` the coordinator computes itself, on one thread (the dataset, the baselines).
@@ -78,7 +78,7 @@ pub(super) struct Row {
 
 /// The table: its rows and their totals.
 #[derive(Debug, Clone, PartialEq)]
-pub(super) struct Table {
+pub(super) struct CostTable {
     pub(super) rows: Vec<Row>,
     pub(super) cpu_hours: f64,
     /// Wall-clock seconds of the stages one after another.
@@ -95,11 +95,11 @@ pub(super) struct DatasetBuild {
 /// The table's rows, one per stage, and their totals.
 pub(super) fn table(
     spec: &ExperimentSpec,
-    layout: &Layout,
+    layout: &JobLayout,
     costs: &Costs,
     dataset: DatasetBuild,
     machine: &Machine,
-) -> Table {
+) -> CostTable {
     let w = machine.workers;
     let mut rows = vec![
         dataset_row(layout, dataset),
@@ -114,11 +114,11 @@ pub(super) fn table(
     }
     let cpu_hours: f64 = rows.iter().filter_map(|r| r.cpu_hours).sum();
     let wall: f64 = rows.iter().map(|r| r.wall).sum();
-    Table { rows, cpu_hours, wall }
+    CostTable { rows, cpu_hours, wall }
 }
 
 impl Row {
-    fn new(stage: &'static str, jobs: usize, done: usize, work: Work) -> Self {
+    fn new(stage: &'static str, jobs: usize, done: usize, work: PendingWork) -> Self {
         Self { stage, jobs, done, work, seconds: Some(0.0), coordinator: 0.0, wall: 0.0, cpu_hours: None }
     }
 }
@@ -139,22 +139,22 @@ pub(super) fn wall(each: &[f64], workers: usize) -> f64 {
     (total / workers.clamp(1, each.len()) as f64).max(longest)
 }
 
-fn dataset_row(layout: &Layout, dataset: DatasetBuild) -> Row {
+fn dataset_row(layout: &JobLayout, dataset: DatasetBuild) -> Row {
     let seconds = if layout.dataset_done || dataset.cached { 0.0 } else { dataset.seconds };
     let work = if layout.dataset_done {
-        Work::Nothing
+        PendingWork::Nothing
     } else if dataset.cached {
-        Work::DatasetCached
+        PendingWork::DatasetCached
     } else {
-        Work::DatasetBuilt { samples: layout.train_rows + layout.validation_rows }
+        PendingWork::DatasetBuilt { samples: layout.train_rows + layout.validation_rows }
     };
     let row = Row::new("dataset", 1, usize::from(layout.dataset_done), work);
     Row { seconds: Some(seconds), coordinator: seconds, wall: seconds, ..row }
 }
 
-fn tune_row(spec: &ExperimentSpec, layout: &Layout, costs: &Costs, workers: usize) -> Row {
+fn tune_row(spec: &ExperimentSpec, layout: &JobLayout, costs: &Costs, workers: usize) -> Row {
     let pending_levels = layout.pending_levels();
-    let row = Row::new("tune", layout.levels.len(), layout.levels.len() - pending_levels, Work::Nothing);
+    let row = Row::new("tune", layout.levels.len(), layout.levels.len() - pending_levels, PendingWork::Nothing);
     let (Some(tune), Some(e)) = (&spec.tune, &layout.tune_epochs) else { return row };
     if pending_levels == 0 {
         return row;
@@ -162,13 +162,13 @@ fn tune_row(spec: &ExperimentSpec, layout: &Layout, costs: &Costs, workers: usiz
     let rows = layout.train_rows;
     let per_level = tune.trials as f64 * e.used * rows as f64;
     let units = per_level * pending_levels as f64;
-    let work = Work::Tune { levels: pending_levels, trials: tune.trials, epochs: e.used, rows, units };
+    let work = PendingWork::Tune { levels: pending_levels, trials: tune.trials, epochs: e.used, rows, units };
     let each = costs.tune.map(|c| vec![per_level * c.seconds; pending_levels]);
     let seconds = each.as_ref().map(|e| e.iter().sum());
     Row { work, seconds, wall: each.map_or(0.0, |e| wall(&e, workers)), ..row }
 }
 
-fn train_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
+fn train_row(layout: &JobLayout, costs: &Costs, workers: usize) -> Row {
     let rows = layout.train_rows;
     let pending: Vec<(&ConfigJob, Option<f64>)> = layout
         .configs
@@ -184,8 +184,8 @@ fn train_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
         .windows(2)
         .all(|p| (p[0].0.train.seeds, p[0].0.train.epochs) == (p[1].0.train.seeds, p[1].0.train.epochs));
     let work = match pending.first() {
-        None => Work::Nothing,
-        Some((c, _)) => Work::Train {
+        None => PendingWork::Nothing,
+        Some((c, _)) => PendingWork::Train {
             configs: pending.len(),
             each: uniform.then_some((c.train.seeds, c.train.epochs)),
             rows,
@@ -196,9 +196,9 @@ fn train_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
     Row { seconds: (each.len() == pending.len()).then(|| each.iter().sum()), wall: wall(&each, workers), ..row }
 }
 
-fn validate_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
+fn validate_row(layout: &JobLayout, costs: &Costs, workers: usize) -> Row {
     if layout.no_validation.is_some() {
-        return Row::new("validate", 0, 0, Work::NoOpenLoopTruth);
+        return Row::new("validate", 0, 0, PendingWork::NoOpenLoopTruth);
     }
     let pending: Vec<&ConfigJob> = layout.configs.iter().filter(|c| !c.validated).collect();
     let each: Vec<f64> = pending
@@ -207,18 +207,18 @@ fn validate_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
         .collect();
     let models: usize = pending.iter().map(|c| c.train.seeds).sum();
     let work = if models == 0 {
-        Work::Nothing
+        PendingWork::Nothing
     } else {
-        Work::Validate { models, steps: layout.validate_steps, units: layout.validate_units() }
+        PendingWork::Validate { models, steps: layout.validate_steps, units: layout.validate_units() }
     };
     let done = layout.configs.len() - pending.len();
     let row = Row::new("validate", layout.configs.len(), done, work);
     Row { seconds: Some(each.iter().sum()), wall: wall(&each, workers), ..row }
 }
 
-fn control_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
+fn control_row(layout: &JobLayout, costs: &Costs, workers: usize) -> Row {
     if layout.no_control.is_some() {
-        return Row::new("control", 0, 0, Work::NoSimulator);
+        return Row::new("control", 0, 0, PendingWork::NoSimulator);
     }
     let steps = layout.control_steps as f64;
     let mut baselines_s = 0.0;
@@ -235,7 +235,7 @@ fn control_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
     }
     let each: Vec<f64> = costs.nempc.iter().flatten().map(|c| c.seconds * steps).collect();
     let pending = layout.configs.iter().filter(|c| !c.controlled);
-    let work = Work::Control {
+    let work = PendingWork::Control {
         configs: pending.clone().count(),
         trials: pending.map(|c| c.control_models).sum(),
         steps: layout.control_steps,
@@ -253,6 +253,10 @@ fn control_row(layout: &Layout, costs: &Costs, workers: usize) -> Row {
 }
 
 fn figures_row(spec: &ExperimentSpec) -> Row {
-    let work = if spec.figures.is_empty() { Work::NoFigures } else { Work::Figures { count: spec.figures.len() } };
+    let work = if spec.figures.is_empty() {
+        PendingWork::NoFigures
+    } else {
+        PendingWork::Figures { count: spec.figures.len() }
+    };
     Row { seconds: None, ..Row::new("figures", 1, 0, work) }
 }

@@ -4,8 +4,8 @@
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 
-use super::costs::{Cost, Costs, Origin};
-use super::layout::{halving_epochs, simulated_epochs, tune_epochs, Layout, Machine};
+use super::costs::{Cost, CostOrigin, Costs};
+use super::layout::{halving_epochs, simulated_epochs, tune_epochs, JobLayout, Machine};
 use super::recorded::Recorded;
 use super::report::WIDTH;
 use super::table::{cpu_hours, table, wall, DatasetBuild};
@@ -42,7 +42,7 @@ fn the_quickstart_units_are_counted_from_the_spec() {
     let plan = plan("experiments/quickstart.yaml", tmp.0.join("results"));
     let dataset = crate::data::prepare_dataset(&plan.spec, &plan.spec_dir, &plan.results_dir, false).unwrap();
     let dataset = dataset.dataset();
-    let layout = Layout::new(&plan, dataset, &Recorded::default()).unwrap();
+    let layout = JobLayout::new(&plan, dataset, &Recorded::default()).unwrap();
     // 4000 samples, 20 % for validation; levels mse and smooth_l1 × sources tuned and uniform.
     assert_eq!(layout.train_rows, 3200);
     assert_eq!(layout.levels.len(), 2);
@@ -188,9 +188,9 @@ fn each_stage_costs_its_units_times_their_cost_on_the_threads_that_run_it() {
     let plan =
         tiny_plan(&TINY.replace("kind: asha, grace_period: 1, reduction_factor: 3", "kind: none"), tmp.0.join("r"));
     let dataset = crate::data::prepare_dataset(&plan.spec, &plan.spec_dir, &plan.results_dir, false).unwrap();
-    let layout = Layout::new(&plan, dataset.dataset(), &Recorded::default()).unwrap();
+    let layout = JobLayout::new(&plan, dataset.dataset(), &Recorded::default()).unwrap();
     assert_eq!(layout.train_rows, 800);
-    let measured = |seconds| Some(Cost { seconds, origin: Origin::Measured });
+    let measured = |seconds| Some(Cost { seconds, origin: CostOrigin::Measured });
     let costs = Costs {
         train: vec![measured(2e-6); 2],
         tune: measured(1e-6),
