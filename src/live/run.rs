@@ -320,17 +320,14 @@ fn record_in_database(
     store.begin_job(job.key, JobKind::Live, run)?;
     let seconds = session.periods.last().map_or(0.0, |p| p.t);
     store.transaction(|tx| {
-        crate::pipeline::record_trial(
-            tx,
-            job.key,
-            job.kind,
-            job.model_job.clone(),
+        let trial = crate::pipeline::FinishedTrial {
+            controller: job.kind,
+            model_job: job.model_job.clone(),
             result,
-            robot,
-            &spec.control,
-            job.settings,
+            settings: job.settings,
             seconds,
-        )?;
+        };
+        crate::pipeline::record_trial(tx, job.key, trial, robot, &spec.control)?;
         tx.put_trajectory(job.key, &timing_table(session, robot))?;
         tx.finish_job(job.key, seconds)
     })?;

@@ -7,20 +7,28 @@ use crate::plant::Robot;
 use crate::spec::ControlSpec;
 use crate::store::{ControlTrialRecord, ControllerKind, OutcomeState, SolveTimes, TrajectoryTable, Tx};
 
+/// One closed-loop trial as `record_trial` records it.
+pub struct FinishedTrial<'a> {
+    pub controller: ControllerKind,
+    /// The train job of the model the controller planned on (none for a baseline or the PID).
+    pub model_job: Option<String>,
+    pub result: &'a ClosedLoopResult,
+    /// The controller's settings, as the trial's row keeps them.
+    pub settings: serde_json::Value,
+    /// What the trial took, as its job records it.
+    pub seconds: f64,
+}
+
 /// Writes one trial's row and its trajectory (`tracking`: time, the states of interest and their references, the
 /// commands) under job `key`.
-#[allow(clippy::too_many_arguments)]
 pub fn record_trial(
     tx: &Tx,
     key: &str,
-    controller: ControllerKind,
-    model_job: Option<String>,
-    r: &ClosedLoopResult,
+    trial: FinishedTrial,
     robot: &Robot,
     c: &ControlSpec,
-    settings: serde_json::Value,
-    seconds: f64,
 ) -> Result<(), crate::store::StoreError> {
+    let FinishedTrial { controller, model_job, result: r, settings, seconds } = trial;
     let (state, error) = match &r.status {
         TrialStatus::Ok => (OutcomeState::Ok, None),
         TrialStatus::Failed { step, reason } => (OutcomeState::Failed, Some(format!("step {step}: {reason}"))),

@@ -13,7 +13,7 @@ use crate::pipeline::jobs::{
 use crate::pipeline::keys::{baseline_key, chosen_models, control_key, trial_jobs};
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
-use crate::pipeline::trial_record::record_trial;
+use crate::pipeline::trial_record::{record_trial, FinishedTrial};
 use crate::pipeline::work::baselines::{analytical_model, pid_trial};
 use crate::pipeline::work::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
 use crate::pipeline::work::job::{no_reports, Done, Work};
@@ -58,7 +58,9 @@ fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool), c
     });
     let seconds = started.elapsed().as_secs_f64();
     store.transaction(|tx| {
-        record_trial(tx, &key, ControllerKind::Pid, None, &result[0], &env.task.robot, c, settings, seconds)?;
+        let trial =
+            FinishedTrial { controller: ControllerKind::Pid, model_job: None, result: &result[0], settings, seconds };
+        record_trial(tx, &key, trial, &env.task.robot, c)?;
         tx.finish_job(&key, seconds)
     })?;
     bar.finish(format!("kp {:.4}, ki {:.4}, kd {:.4}, IAE {:.3}", gains.kp, gains.ki, gains.kd, result[0].iae.total));
@@ -127,17 +129,14 @@ fn nempc_job(
     let failed = results.iter().filter(|r| !matches!(r.status, TrialStatus::Ok)).count();
     store.transaction(|tx| {
         for ((r, j), model_job) in results.iter().zip(&trial_jobs).zip(&jobs) {
-            record_trial(
-                tx,
-                j,
-                ControllerKind::Nempc,
-                Some(model_job.clone()),
-                r,
-                &task.robot,
-                c,
-                settings.clone(),
+            let trial = FinishedTrial {
+                controller: ControllerKind::Nempc,
+                model_job: Some(model_job.clone()),
+                result: r,
+                settings: settings.clone(),
                 seconds,
-            )?;
+            };
+            record_trial(tx, j, trial, &task.robot, c)?;
             tx.finish_job(j, seconds)?;
         }
         tx.finish_job(&key, seconds)
@@ -174,7 +173,9 @@ fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, crat
     let seconds = started.elapsed().as_secs_f64();
     let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
     store.transaction(|tx| {
-        record_trial(tx, &key, ControllerKind::Analytical, None, &results[0], &task.robot, c, settings, seconds)?;
+        let controller = ControllerKind::Analytical;
+        let trial = FinishedTrial { controller, model_job: None, result: &results[0], settings, seconds };
+        record_trial(tx, &key, trial, &task.robot, c)?;
         tx.finish_job(&key, seconds)
     })?;
     bar.finish(format!("NEMPC IAE {:.3} in {seconds:.1} s", results[0].iae.total));

@@ -11,6 +11,16 @@ use crate::pipeline::error::PipelineError;
 use crate::pipeline::work::control_task::{nempc_trials, Task};
 use crate::pipeline::work::training::{card, open_loop_truth, OpenLoopTruth};
 
+/// The model a tuning trial judges: member `member` of `network`, trained with `train`; `seed` seeds the
+/// controller's population.
+#[derive(Clone, Copy)]
+pub struct TrialModel<'a> {
+    pub train: &'a TrainSpec,
+    pub network: &'a Network,
+    pub member: usize,
+    pub seed: u64,
+}
+
 /// How a trial's model is judged.
 pub enum TrialObjective {
     ValidationLoss,
@@ -41,19 +51,16 @@ impl TrialObjective {
         matches!(self, Self::ValidationLoss)
     }
 
-    /// The objective of member `member` of `network` (infinite when its rollout or its control fails, so it ranks
-    /// last instead of carrying no information). `seed` seeds the controller's population.
-    #[allow(clippy::too_many_arguments)]
+    /// The objective of `candidate`'s member (infinite when its rollout or its control fails, so it ranks last
+    /// instead of carrying no information).
     pub fn evaluate(
         &self,
         spec: &ExperimentSpec,
         prepared: &Prepared,
-        train: &TrainSpec,
-        network: &Network,
-        member: usize,
-        seed: u64,
+        candidate: TrialModel,
         device: tch::Device,
     ) -> Result<f64, crate::Error> {
+        let TrialModel { train, network, member, seed } = candidate;
         let net = network.select(&[member]);
         let plant = spec.plant.robot();
         let result = MemberResult {
@@ -130,7 +137,10 @@ control:
             );
             let o = TrialObjective::new(&s, Path::new(".")).unwrap();
             assert!(!o.is_validation_loss());
-            let value = |net: &Network| o.evaluate(&s, &prepared, &s.train, net, 0, 5, tch::Device::Cpu).unwrap();
+            let value = |net: &Network| {
+                let candidate = TrialModel { train: &s.train, network: net, member: 0, seed: 5 };
+                o.evaluate(&s, &prepared, candidate, tch::Device::Cpu).unwrap()
+            };
             let good = value(&trained.network);
             assert!(good.is_finite() && good > 0.0, "{objective}: {good}");
             // Zero epochs keeps the initial weights (or refuses); either way a trained model must do better.
@@ -148,7 +158,8 @@ control:
                 let cards = trained.members.iter().map(card).collect();
                 let both = LearnedModel::new(trained.network.select(&[0, 1]), cards).unwrap();
                 let ol = open_loop(&both, &truth.states[..truth.nx], &truth.commands, &truth.states);
-                let one = o.evaluate(&s, &prepared, &s.train, &trained.network, 1, 5, tch::Device::Cpu).unwrap();
+                let candidate = TrialModel { train: &s.train, network: &trained.network, member: 1, seed: 5 };
+                let one = o.evaluate(&s, &prepared, candidate, tch::Device::Cpu).unwrap();
                 assert!((ol.total[1] - one).abs() < 1e-9 * one.max(1.0), "{} vs {one}", ol.total[1]);
                 assert!((ol.total[0] - good).abs() < 1e-9 * good.max(1.0));
             }

@@ -6,7 +6,7 @@ use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::console::interrupt;
 use crate::pipeline::error::PipelineError;
 use crate::pipeline::work::job::{Judge, MemberDone, Report, TrialsWork};
-use crate::pipeline::work::objective::TrialObjective;
+use crate::pipeline::work::objective::{TrialModel, TrialObjective};
 use crate::spec::{ExperimentSpec, TrainSpec, TuneSpec};
 use crate::store::TuningReport;
 
@@ -32,7 +32,8 @@ pub(crate) fn compute_trials(
     let mut reports: Vec<Vec<TuningReport>> = vec![Vec::new(); members.len()];
     let mut failure: Option<crate::Error> = None;
     let evaluate = |network: &crate::model::Network, k: usize, member: &TrainSpec| {
-        objective.evaluate(spec, &prepared, member, network, k, work.seeds[k], device)
+        let candidate = TrialModel { train: member, network, member: k, seed: work.seeds[k] };
+        objective.evaluate(spec, &prepared, candidate, device)
     };
     let mut observer = |r: &EpochReport| {
         let step = r.epoch + 1;
