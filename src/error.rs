@@ -72,10 +72,10 @@ pub enum Error {
     /// A command's flags, or a file it names, are wrong; nothing was run or written.
     #[error(transparent)]
     Usage(#[from] UsageError),
-    /// Some other input is wrong; nothing was written. What is left of the strings the top error once carried:
-    /// live control's setup (`live::run`) and `train.start_from`'s checks, whose own areas will type them.
-    #[error("{0}")]
-    BadInput(String),
+    /// What live control or the emulator was asked to drive cannot be driven (a `live::Refusal`, boxed since live
+    /// control sits above this module); bad input, checked before the link opens.
+    #[error(transparent)]
+    Refused(Boxed),
     /// Slurm cannot take the run's jobs (no `sbatch`, no controller, options it refuses: bad input), or one of its
     /// commands failed.
     #[error("slurm")]
@@ -208,7 +208,7 @@ impl Error {
             | Error::Isa(_)
             | Error::ResultsDir { .. }
             | Error::Usage(_)
-            | Error::BadInput(_)
+            | Error::Refused(_)
             | Error::BadPath { .. } => 2,
             Error::Cluster(e) if e.is_bad_input() => 2,
             Error::Data(e) if e.is_bad_input() => 2,

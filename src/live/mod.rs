@@ -20,7 +20,7 @@ mod worker;
 
 pub use controllers::{nempc as nempc_controller, pid as pid_controller, schedule as schedule_controller};
 pub use emulator::{run_emulator, EmulatorReport};
-pub use error::LiveError;
+pub use error::{LiveError, Refusal};
 pub use link::{controller_link, robot_link};
 pub use period::Period;
 pub use record::{closed_loop_result, timing_table, write_mcap};

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::controllers;
 use super::emulator::{run_emulator, EmulatorReport};
-use super::error::LiveError;
+use super::error::{LiveError, Refusal};
 use super::link::{controller_link, robot_link};
 use super::record::{closed_loop_result, timing_table, write_mcap};
 use super::session::{run_session, LiveSession, LiveTask};
@@ -48,16 +48,17 @@ pub struct LiveReport {
     pub failed: bool,
 }
 
-fn bad(message: String) -> crate::Error {
-    crate::Error::BadInput(message)
+fn bad(refusal: Refusal) -> crate::Error {
+    crate::Error::Refused(crate::error::Boxed::new(2, refusal))
 }
 
 /// `level/source` → (level, source).
 fn configuration(name: &str) -> Result<(String, HparamSource), crate::Error> {
-    let (level, source) = name
-        .rsplit_once('/')
-        .ok_or_else(|| bad(format!("--configuration `{name}`: give it as level/source, e.g. `mse/tuned`")))?;
-    let source = source.parse::<HparamSource>().map_err(|e| bad(format!("--configuration `{name}`: {e}")))?;
+    let (level, source) =
+        name.rsplit_once('/').ok_or_else(|| bad(Refusal::ConfigurationForm { name: name.to_string() }))?;
+    let source = source
+        .parse::<HparamSource>()
+        .map_err(|reason| bad(Refusal::ConfigurationSource { name: name.to_string(), reason }))?;
     Ok((level.to_string(), source))
 }
 
@@ -73,10 +74,7 @@ fn nempc_model(
         (Some(name), None) => {
             let (level, source) = configuration(name)?;
             let (job, path) = store()?.best_model_of(experiment, &level, source)?.ok_or_else(|| {
-                bad(format!(
-                    "experiment `{experiment}` has no usable model of configuration `{name}` in {}",
-                    req.database.display()
-                ))
+                bad(Refusal::NoModel { experiment: experiment.clone(), name: name.clone(), db: req.database.clone() })
             })?;
             Ok((job, PathBuf::from(path)))
         }
@@ -86,18 +84,14 @@ fn nempc_model(
                 Ok(m) if !m.is_file() => Err(std::io::Error::other("it is not a regular file")),
                 _ => crate::util::hash::sha256_file(path),
             }
-            .map_err(|e| bad(format!("--model {}: {e}", path.display())))?;
+            .map_err(|source| bad(Refusal::ModelFile { path: path.clone(), source }))?;
             let job = store()?.model_with_checkpoint(experiment, &sha)?.ok_or_else(|| {
-                bad(format!(
-                    "{} is not a model of experiment `{experiment}` in {}: live trials are recorded with their model, \
-                     so run one the study trained (or use --configuration)",
-                    path.display(),
-                    req.database.display()
-                ))
+                let (experiment, db) = (experiment.clone(), req.database.clone());
+                bad(Refusal::NotAModelOf { path: path.clone(), experiment, db })
             })?;
             Ok((job, path.clone()))
         }
-        _ => Err(bad("NEMPC needs exactly one of --configuration and --model".into())),
+        _ => Err(bad(Refusal::NempcModel)),
     }
 }
 
@@ -129,11 +123,8 @@ fn schedule_rows(
         .iter()
         .map(|name| {
             rec.columns.iter().position(|c| c == name).ok_or_else(|| {
-                bad(format!(
-                    "{}: no column `{name}` (the robot's inputs: {})",
-                    file.display(),
-                    robot.input_names().join(", ")
-                ))
+                let inputs = robot.input_names().join(", ");
+                bad(Refusal::ScheduleColumn { file: file.to_path_buf(), name: name.to_string(), inputs })
             })
         })
         .collect::<Result<_, _>>()?;
@@ -141,12 +132,8 @@ fn schedule_rows(
         let step = rec.data[w + tc] - rec.data[tc];
         let period = spec.control.period();
         if (step - period).abs() > 1e-6 * period {
-            return Err(bad(format!(
-                "{}: rows are {step} s apart, live control runs at {} Hz ({period} s): write the schedule with \
-                 `schedule.period: {period}`",
-                file.display(),
-                spec.control.rate
-            )));
+            let rate = spec.control.rate;
+            return Err(bad(Refusal::SchedulePeriod { file: file.to_path_buf(), step, rate, period }));
         }
     }
     Ok((0..rec.rows()).map(|r| index.iter().map(|&c| rec.data[r * w + c]).collect()).collect())
@@ -154,8 +141,8 @@ fn schedule_rows(
 
 /// Checks that `dir`, where a session's `records` go, is a directory or can be made one (after the session) under
 /// a directory this process can write: the nearest part of it that exists must be a directory that takes a file.
-fn writable_dir(dir: &Path, records: &str) -> Result<(), crate::Error> {
-    let refused = |path: &Path, why: String| bad(format!("{}: {why}; {records} goes there", shown(path)));
+fn writable_dir(dir: &Path, records: &'static str) -> Result<(), crate::Error> {
+    let refused = |path: &Path, why: String| bad(Refusal::Records { path: shown(path).to_string(), why, records });
     // Up the path, one component at a time, to the part that exists.
     let mut existing = dir;
     let base = loop {
@@ -214,7 +201,7 @@ fn driven(req: &LiveRequest, robot: &Robot, states: &[usize]) -> Result<Driven, 
             let (job, path) = nempc_model(req, configuration, checkpoint)?;
             // The checkpoint is checked against the robot's signals (names, count) before it is used.
             let model = LearnedModel::load(std::slice::from_ref(&path), req.device, &robot.into())
-                .map_err(|e| bad(e.to_string()))?;
+                .map_err(|e| bad(Refusal::Model(e)))?;
             let settings = serde_json::json!({ "nempc": spec.control.nempc, "checkpoint": path });
             let seed = Rng::new(spec.seed).fork(streams::NEMPC).fork(0).next_u64();
             let factory = controllers::nempc(
@@ -229,22 +216,20 @@ fn driven(req: &LiveRequest, robot: &Robot, states: &[usize]) -> Result<Driven, 
             Driven { factory, kind, model_job, settings, steps }
         }
         Drive::Pid => {
-            let plant = spec.plant.simulator().ok_or_else(|| {
-                bad(format!("the PID drives the grub's and the pendulum's joints; `{}` is neither", robot.name))
-            })?;
+            let plant = spec.plant.simulator().ok_or_else(|| bad(Refusal::PidRobot { robot: robot.name.clone() }))?;
             let (gains, whose) = pid_gains(req)?;
             let settings = serde_json::json!({
                 "kp": gains.kp, "ki": gains.ki, "kd": gains.kd, "gains": whose,
                 "derivative_filter": spec.control.pid.derivative_filter,
             });
             let factory =
-                controllers::pid(plant, gains, &spec.control, states.to_vec()).map_err(|e| bad(e.to_string()))?;
+                controllers::pid(plant, gains, &spec.control, states.to_vec()).map_err(|e| bad(Refusal::Control(e)))?;
             Driven { factory, kind: Some(ControllerKind::Pid), model_job: None, settings, steps: spec.control.steps() }
         }
         Drive::Schedule { file, .. } => {
             let rows = schedule_rows(file, spec, robot)?;
             let steps = rows.len();
-            let factory = controllers::schedule(rows).map_err(|e| bad(e.to_string()))?;
+            let factory = controllers::schedule(rows).map_err(|e| bad(Refusal::Control(e)))?;
             Driven { factory, kind: None, model_job: None, settings: serde_json::Value::Null, steps }
         }
     })
@@ -256,7 +241,7 @@ fn check_records(req: &LiveRequest, in_database: bool) -> Result<(), crate::Erro
     match &req.drive {
         Drive::Schedule { out, .. } => {
             if out.is_dir() {
-                return Err(bad(format!("--out {}: it is a directory; name the session's MCAP file", out.display())));
+                return Err(bad(Refusal::OutIsDirectory { out: out.clone() }));
             }
             writable_dir(out.parent().unwrap_or(Path::new("")), "the session's MCAP file (--out)")?;
         }
@@ -339,9 +324,9 @@ fn record_in_database(
 pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
     let spec = req.spec;
     let robot = spec.plant.robot();
-    let states = states_of_interest(&spec.control, &robot).map_err(|e| bad(e.to_string()))?;
+    let states = states_of_interest(&spec.control, &robot).map_err(|e| bad(Refusal::Control(e)))?;
     let reference =
-        Reference::new(&spec.control.reference, &robot, &states, req.spec_dir).map_err(|e| bad(e.to_string()))?;
+        Reference::new(&spec.control.reference, &robot, &states, req.spec_dir).map_err(|e| bad(Refusal::Control(e)))?;
     let Driven { factory, kind, model_job, settings, steps } = driven(req, &robot, &states)?;
     check_records(req, kind.is_some())?;
     let mut link = controller_link(&spec.live, &robot).map_err(crate::Error::from)?;
@@ -456,7 +441,7 @@ pub fn emulate(spec: &ExperimentSpec, duration: Option<f64>) -> Result<EmulatorR
     let nominal = spec
         .plant
         .simulator()
-        .ok_or_else(|| bad(format!("moldy emulate: {}", spec.plant.no_simulator().unwrap_or_default())))?;
+        .ok_or_else(|| bad(Refusal::NoSimulator { reason: spec.plant.no_simulator().unwrap_or_default() }))?;
     let mut rng = Rng::new(spec.seed).fork(streams::EMULATOR);
     let (plant, factors) = spec.plant.varied(spec.emulator.vary_params_percent, &mut rng).expect("a simulator");
     if !factors.is_empty() {

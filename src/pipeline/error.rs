@@ -33,6 +33,17 @@ pub enum PipelineError {
     #[error("the tuning space gives no network shape")]
     NoNetworkShape,
 
+    /// `train.start_from` names an experiment, but there is no results database to find it in.
+    #[error("train.start_from: there is no results database at {} to find experiment `{experiment}` in", db.display())]
+    StartNoDatabase { experiment: String, db: PathBuf },
+
+    /// `train.start_from` names a configuration of which the database holds no trained model.
+    #[error(
+        "train.start_from: experiment `{experiment}` has no trained models of level `{level}` ({source_kind}) in {}",
+        db.display()
+    )]
+    StartNoModels { experiment: String, level: String, source_kind: crate::store::HparamSource, db: PathBuf },
+
     /// The tune stage's work without a `tune` section.
     #[error("tuning needs a `tune` section")]
     NoTuneSection,
@@ -170,6 +181,8 @@ impl PipelineError {
             PipelineError::NoDevice { .. }
             | PipelineError::NoSimulator { .. }
             | PipelineError::NoTuneSection
+            | PipelineError::StartNoDatabase { .. }
+            | PipelineError::StartNoModels { .. }
             | PipelineError::NoBaseline { .. }
             | PipelineError::Params { .. }
             | PipelineError::Study(_)

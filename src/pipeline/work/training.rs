@@ -16,6 +16,7 @@ use crate::model::{
 };
 /// Re-exported where the stages, the objective and the dry run have always found them.
 pub use crate::model::{member_card as card, member_seed};
+use crate::pipeline::error::PipelineError;
 use crate::spec::{DataSpec, ExperimentSpec, TrainSpec};
 use crate::util::hash::content_key;
 use crate::util::rng::Rng;
@@ -98,7 +99,6 @@ pub struct Start {
 /// experiment's configuration in the results database `database` (its ok models, in seed order).
 fn start_checkpoints(train: &TrainSpec, spec_dir: &Path, database: &Path) -> Result<Vec<PathBuf>, crate::Error> {
     let Some(start) = &train.start_from else { return Ok(Vec::new()) };
-    let bad = |reason: String| crate::Error::BadInput(format!("train.start_from: {reason}"));
     if let Some(p) = &start.checkpoint {
         return Ok(crate::model::start_files(&spec_dir.join(p))?);
     }
@@ -109,18 +109,14 @@ fn start_checkpoints(train: &TrainSpec, spec_dir: &Path, database: &Path) -> Res
         crate::spec::Source::Uniform => crate::store::HparamSource::Uniform,
     };
     if !database.exists() {
-        return Err(bad(format!(
-            "there is no results database at {} to find experiment `{experiment}` in",
-            database.display()
-        )));
+        let (experiment, db) = (experiment.to_string(), database.to_path_buf());
+        return Err(PipelineError::StartNoDatabase { experiment, db }.into());
     }
     let store = crate::store::Store::open_read_only(database)?;
     let paths = store.checkpoints_of(experiment, level, source)?;
     if paths.is_empty() {
-        return Err(bad(format!(
-            "experiment `{experiment}` has no trained models of level `{level}` ({source}) in {}",
-            database.display()
-        )));
+        let (experiment, level, db) = (experiment.to_string(), level.to_string(), database.to_path_buf());
+        return Err(PipelineError::StartNoModels { experiment, level, source_kind: source, db }.into());
     }
     Ok(paths.into_iter().map(PathBuf::from).collect())
 }
