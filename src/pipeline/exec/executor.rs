@@ -20,7 +20,10 @@ use crate::cluster::{JobId, JobState, JobStatus, Queue, Slurm};
 use crate::pipeline::console::interrupt;
 use crate::pipeline::console::log::log;
 use crate::pipeline::error::{Ended, PipelineError};
-use crate::pipeline::work::job::*;
+use crate::pipeline::work::job::{
+    exchange_file, read_cbor, to_cbor, write_cbor, write_file, Done, JobFile, Judge, Report, ResultFile, Work,
+    DECISIONS, FILE_FORMAT, JOB_FILE, PROBE_ANSWER, PROBE_TOKEN, REPORTS, RESULT_FILE,
+};
 use crate::spec::{DeviceChoice, ExperimentSpec, SlurmSpec};
 use crate::store::{SlurmJobRow, Store};
 use crate::util::hash::{sha256_file, sha256_hex};
