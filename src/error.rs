@@ -204,12 +204,7 @@ impl Error {
 
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Spec(_)
-            | Error::Isa(_)
-            | Error::ResultsDir { .. }
-            | Error::Usage(_)
-            | Error::Refused(_)
-            | Error::BadPath { .. } => 2,
+            Error::Spec(_) | Error::Isa(_) | Error::ResultsDir { .. } | Error::Usage(_) | Error::BadPath { .. } => 2,
             Error::Cluster(e) if e.is_bad_input() => 2,
             Error::Data(e) if e.is_bad_input() => 2,
             Error::Data(_) => 1,
@@ -227,7 +222,7 @@ impl Error {
             | Error::System { .. }
             | Error::TrialsFailed { .. }
             | Error::Cluster(_) => 1,
-            Error::Pipeline(e) => e.exit_code,
+            Error::Pipeline(e) | Error::Refused(e) => e.exit_code,
             // 128 + SIGINT, as a shell reports a process that Ctrl-C stopped.
             Error::Interrupted => 130,
         }

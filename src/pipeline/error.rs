@@ -86,12 +86,10 @@ pub enum PipelineError {
     /// The probe job ended without reading the token the coordinator wrote into the results directory.
     #[error(
         "slurm: the workers cannot see the results directory {} (or cannot run {}): the probe job {job} ended \
-         {}{} without reading the token written there{}; put the results on a filesystem every node mounts \
+         {ended} without reading the token written there{}; put the results on a filesystem every node mounts \
          (--results)",
         results_dir.display(),
         exe.display(),
-        ended.state,
-        in_parentheses(&ended.reason),
         output_said(output)
     )]
     ProbeUnseen { results_dir: PathBuf, exe: PathBuf, job: String, ended: Ended, output: String },
@@ -99,10 +97,8 @@ pub enum PipelineError {
     // A run that failed: exit code 1.
     /// A Slurm job ended without a result as often as the retries allow.
     #[error(
-        "slurm: Slurm job {job} ended {}{} without a result; {attempts} attempt(s), resources.executor.retries: \
-         {retries}; its output is in {output_dir}",
-        ended.state,
-        in_parentheses(&ended.reason)
+        "slurm: Slurm job {job} ended {ended} without a result; {attempts} attempt(s), resources.executor.retries: \
+         {retries}; its output is in {output_dir}"
     )]
     NoResult { job: String, ended: Ended, attempts: usize, retries: usize, output_dir: String },
 
@@ -158,11 +154,14 @@ pub struct Ended {
     pub reason: String,
 }
 
-fn in_parentheses(reason: &str) -> String {
-    if reason.is_empty() {
-        String::new()
-    } else {
-        format!(" ({reason})")
+impl std::fmt::Display for Ended {
+    /// `failed (NonZeroExitCode)`, or the state alone when Slurm gave no reason.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.reason.is_empty() {
+            write!(f, "{}", self.state)
+        } else {
+            write!(f, "{} ({})", self.state, self.reason)
+        }
     }
 }
 

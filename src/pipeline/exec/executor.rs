@@ -269,23 +269,21 @@ impl SlurmExecutor {
                 }
                 Err(status) => {
                     failures += 1;
-                    let what = format!(
-                        "Slurm job {} ended {}{}",
-                        row.slurm_id,
-                        status.state.word(),
-                        if status.reason.is_empty() { String::new() } else { format!(" ({})", status.reason) }
-                    );
+                    let ended = Ended { state: status.state.word(), reason: status.reason };
                     if failures > self.spec.retries {
                         return Err(PipelineError::NoResult {
                             job: row.slurm_id.clone(),
-                            ended: Ended { state: status.state.word(), reason: status.reason },
+                            ended,
                             attempts: failures,
                             retries: self.spec.retries,
                             output_dir: row.dir.clone(),
                         }
                         .into());
                     }
-                    log(format!("slurm: {job_key}: {what} without a result; submitting it again"));
+                    log(format!(
+                        "slurm: {job_key}: Slurm job {} ended {ended} without a result; submitting it again",
+                        row.slurm_id
+                    ));
                 }
             }
         }
