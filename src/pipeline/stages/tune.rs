@@ -221,7 +221,6 @@ fn run_trials(
     if members.is_empty() {
         return record_trials(&mut store, job, started, &failed).map_err(Into::into);
     }
-    let numbers: Vec<usize> = members.iter().map(|m| m.0).collect();
     let work = TrialsWork {
         level: job.level.to_string(),
         members: members.iter().map(|m| (m.0, m.2.clone())).collect(),
@@ -231,7 +230,7 @@ fn run_trials(
             .collect(),
         rates: members.iter().map(|m| m.2.learning_rate).collect(),
     };
-    let done = train_group(job, study, &numbers, work)?;
+    let done = train_group(job, study, work)?;
     let mut outcomes = failed;
     for ((number, params, _), m) in members.iter().zip(done) {
         let (result, outcome) = judged(*number, params, m);
@@ -272,14 +271,9 @@ fn record_trials(
     })
 }
 
-/// Trains the group of trials `numbers` (`work`) here or as a Slurm job; the study hears the reports in the order
-/// the trainer made them, wherever it runs.
-fn train_group(
-    job: &LevelJob,
-    study: &mut Study,
-    numbers: &[usize],
-    work: TrialsWork,
-) -> Result<Vec<MemberDone>, crate::Error> {
+/// Trains the group of trials `work` here or as a Slurm job; the study hears the reports in the order the trainer
+/// made them, wherever it runs.
+fn train_group(job: &LevelJob, study: &mut Study, work: TrialsWork) -> Result<Vec<MemberDone>, crate::Error> {
     let cx = job.cx;
     let mut judge = |reports: &[Report]| -> Result<Vec<bool>, crate::Error> {
         Ok(reports.iter().map(|r| matches!(study.report(r.number, r.step, r.value), Ok(Decision::Prune))).collect())
@@ -295,7 +289,7 @@ fn train_group(
             &mut judge,
         ),
         Some(remote) => {
-            let numbers: Vec<String> = numbers.iter().map(usize::to_string).collect();
+            let numbers: Vec<String> = work.members.iter().map(|m| m.0.to_string()).collect();
             let bar = cx.progress.part(format!("tune {} trials {}", job.level, numbers.join(",")), "to Slurm");
             let done = remote.run(cx.run, job.key, Work::Trials(work), &mut judge, &bar)?.trials()?;
             bar.finish("done");
