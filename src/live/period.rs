@@ -119,7 +119,6 @@ pub(super) struct Parts<'a> {
 pub(super) struct ControlLoop<'a> {
     parts: Parts<'a>,
     clock: Clock,
-    compensates: bool,
     /// The command being applied: published last (the safe one before the first).
     applied: Vec<f64>,
     /// With delay compensation, the command solved last period and when the state it was planned from arrived.
@@ -137,11 +136,9 @@ pub(super) struct ControlLoop<'a> {
 impl<'a> ControlLoop<'a> {
     /// The loop on `clock`, from the newest state so far and the command being applied (the safe one).
     pub fn new(parts: Parts<'a>, clock: Clock, newest: StateMsg, applied: Vec<f64>, periods: usize) -> Self {
-        let compensates = parts.solver.compensates_delay;
         Self {
             parts,
             clock,
-            compensates,
             applied,
             pending: None,
             plan: Plan::default(),
@@ -217,7 +214,7 @@ impl<'a> ControlLoop<'a> {
         let command = self.solve(k, row)?;
         let command = self.parts.shaper.shape(&command, &self.applied);
         let planned_from = self.newest.received;
-        if self.compensates {
+        if self.parts.solver.compensates_delay {
             self.pending = Some((command, planned_from));
         } else if let Break(reason) = self.publish_planned(command, planned_from, row, now) {
             // This period's state is recorded already: the next tick records what the robot did meanwhile.
@@ -287,7 +284,7 @@ impl<'a> ControlLoop<'a> {
         if self.parts.solver.ask(k, row.t, &self.newest.values, &self.applied).is_err() {
             return ended();
         }
-        match self.parts.solver.answer(k, self.clock.deadline(k, self.compensates)) {
+        match self.parts.solver.answer(k, self.clock.deadline(k, self.parts.solver.compensates_delay)) {
             Awaited::Answer(reply) => {
                 row.solve = reply.seconds;
                 match reply.solution {
