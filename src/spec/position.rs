@@ -35,7 +35,6 @@ impl Default for Location {
 impl Location {
     pub(crate) const START: Location = Location { line: 1, column: 1 };
 
-    /// The line and column (in characters) of byte `offset` of `text`.
     /// The earlier of `self` and `other`.
     fn earlier(self, other: Location) -> Location {
         if (other.line, other.column) < (self.line, self.column) {
@@ -45,6 +44,7 @@ impl Location {
         }
     }
 
+    /// The line and column (in characters) of byte `offset` of `text`.
     pub(crate) fn of_offset(text: &[u8], offset: usize) -> Location {
         let before = &text[..offset.min(text.len())];
         let line_start = before.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
