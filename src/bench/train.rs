@@ -9,7 +9,7 @@ use super::timing::of_peak;
 
 /// Which engine a training row ran on: the shallow kernel's path, or libtorch.
 pub(super) fn train_engine(spec: &crate::spec::TrainSpec) -> String {
-    crate::model::shallow_kernel_path(spec, 12, 8).map_or("libtorch".into(), |p| format!("{p} kernel"))
+    crate::model::training_kernel_path(spec, 12, 8).map_or("libtorch".into(), |p| format!("{p} kernel"))
 }
 
 /// Training at the paper's grub shape: 150k samples (80/20), batch 512, 12 → 1024 → 8 ReLU, Smooth L1, Adam.

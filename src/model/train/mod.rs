@@ -20,5 +20,5 @@ pub use group::DeviceSplit;
 pub use loss::member_loss;
 pub use outcome::{EpochRecord, EpochReport, MemberEnd, MemberResult, Trained};
 pub use request::{train, Engine, Training};
-pub use shallow_kernel::cpu_path as shallow_kernel_path;
+pub use shallow_kernel::cpu_path as training_kernel_path;
 pub(crate) use shallow_kernel::kernel_activation;
