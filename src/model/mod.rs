@@ -20,6 +20,6 @@ pub use network::{layer_sizes, DropoutDraw, Network};
 pub use open_loop::{open_loop, OpenLoop};
 pub(crate) use train::kernel_activation;
 pub use train::{
-    check_start, fine_tuning_start, member_card, member_loss, member_seed, training_kernel_path, start_files, train,
+    check_start, fine_tuning_start, member_card, member_loss, member_seed, start_files, train, training_kernel_path,
     ConfigurationTraining, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd, MemberResult, Trained, Training,
 };
