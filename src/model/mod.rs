@@ -22,4 +22,5 @@ pub(crate) use train::kernel_activation;
 pub use train::{
     check_start, fine_tuning_start, member_card, member_loss, member_seed, start_files, train, training_kernel_path,
     ConfigurationTraining, DeviceSplit, Engine, EpochRecord, EpochReport, MemberEnd, MemberResult, Trained, Training,
+    TrainingPath,
 };

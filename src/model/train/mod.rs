@@ -18,7 +18,7 @@ pub use configuration::{member_card, member_seed, ConfigurationTraining};
 pub use fine_tune::{check_start, fine_tuning_start, start_files};
 pub use group::DeviceSplit;
 pub use loss::member_loss;
-pub use outcome::{EpochRecord, EpochReport, MemberEnd, MemberResult, Trained};
+pub use outcome::{EpochRecord, EpochReport, MemberEnd, MemberResult, Trained, TrainingPath};
 pub use request::{train, Engine, Training};
 pub use shallow_kernel::cpu_path as training_kernel_path;
 pub(crate) use shallow_kernel::kernel_activation;

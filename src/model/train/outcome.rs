@@ -1,6 +1,10 @@
-//! What a training reports: each epoch's record, how each member ended, the trained ensemble, what the observer
-//! sees after an epoch, and the per-member bookkeeping that produces them (curves, best epochs, divergence, stops).
+//! What a training reports: each epoch's record, how each member ended, the trained ensemble and the path that
+//! trained it, what the observer sees after an epoch, and the per-member bookkeeping that produces them (curves,
+//! best epochs, divergence, stops).
 
+use std::fmt;
+
+use moldy_kernels::SimdPath;
 use tch::{Device, Kind, Tensor};
 
 use crate::model::network::Network;
@@ -37,10 +41,46 @@ pub struct MemberResult {
     pub end: MemberEnd,
 }
 
-/// The trained ensemble: each member's best-epoch weights, and what happened to it.
+/// What computed a training's steps: moldy's CPU kernel on a SIMD path, or libtorch's autograd on a device.
+#[derive(Debug, Clone, Copy)]
+pub enum TrainingPath {
+    Kernel(SimdPath),
+    Libtorch { device: Device },
+}
+
+impl TrainingPath {
+    /// The kernel on `isa` where the engine chose one, else libtorch on `device`.
+    pub fn of(isa: Option<SimdPath>, device: Device) -> Self {
+        match isa {
+            Some(isa) => TrainingPath::Kernel(isa),
+            None => TrainingPath::Libtorch { device },
+        }
+    }
+
+    /// Whether libtorch trained on the CPU: there moldy's kernels are the fast path and libtorch the fallback for
+    /// what they do not cover (on a GPU libtorch is the intended path).
+    pub fn libtorch_on_cpu(self) -> bool {
+        matches!(self, TrainingPath::Libtorch { device: Device::Cpu })
+    }
+}
+
+/// How reports and the results database name it: `avx2 kernel`, `libtorch`, `libtorch (cuda:0)`.
+impl fmt::Display for TrainingPath {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TrainingPath::Kernel(isa) => write!(f, "{} kernel", isa.name()),
+            TrainingPath::Libtorch { device: Device::Cpu } => f.write_str("libtorch"),
+            TrainingPath::Libtorch { device: Device::Cuda(n) } => write!(f, "libtorch (cuda:{n})"),
+            TrainingPath::Libtorch { device } => write!(f, "libtorch ({})", format!("{device:?}").to_lowercase()),
+        }
+    }
+}
+
+/// The trained ensemble: each member's best-epoch weights, what happened to it, and the path that trained it.
 pub struct Trained {
     pub network: Network,
     pub members: Vec<MemberResult>,
+    pub path: TrainingPath,
 }
 
 /// What the observer sees after each epoch.
@@ -139,10 +179,13 @@ impl Ledger {
         self.active.iter().any(|&a| a)
     }
 
-    /// The ensemble of every member's best weights, with what happened to each.
+    /// The ensemble of every member's best weights, with what happened to each. The ledger does not know the
+    /// engine: it says libtorch on the network's device, and the request that chose the path sets it
+    /// (`request::in_groups`).
     pub fn finish(self, sizes: Vec<usize>, spec: &TrainSpec) -> Trained {
         let network = Network::from_tensors(sizes, spec.activation, spec.dropout, self.best_w, self.best_b);
-        Trained { network, members: self.members }
+        let path = TrainingPath::Libtorch { device: network.device() };
+        Trained { network, members: self.members, path }
     }
 }
 
@@ -172,4 +215,23 @@ fn keep_best(net: &Network, best_w: &mut [Tensor], best_b: &mut [Tensor], improv
             *best = cur.detach().where_self(&mask, best);
         }
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_path_reads_as_its_engine_and_only_libtorch_on_the_cpu_is_a_fallback() {
+        let best = SimdPath::best();
+        let kernel = TrainingPath::of(Some(best), Device::Cpu);
+        assert_eq!(kernel.to_string(), format!("{} kernel", best.name()));
+        assert!(!kernel.libtorch_on_cpu());
+        let cpu = TrainingPath::of(None, Device::Cpu);
+        assert_eq!(cpu.to_string(), "libtorch");
+        assert!(cpu.libtorch_on_cpu());
+        let gpu = TrainingPath::of(None, Device::Cuda(1));
+        assert_eq!(gpu.to_string(), "libtorch (cuda:1)");
+        assert!(!gpu.libtorch_on_cpu(), "libtorch is the intended path on a GPU");
+    }
 }

@@ -5,7 +5,7 @@
 use tch::{Device, Tensor};
 
 use super::group::{train_group, Members};
-use super::outcome::{EpochReport, Trained};
+use super::outcome::{EpochReport, Trained, TrainingPath};
 use super::shallow_kernel;
 use crate::data::Dataset;
 use crate::model::error::ModelError;
@@ -145,14 +145,16 @@ pub fn train(
     Training::new(dataset, spec, seeds, device).run(observer)
 }
 
-/// Trains `m` in groups of `group` members, one after another, and joins them into one ensemble.
+/// Trains `m` in groups of `group` members, one after another, and joins them into one ensemble, marked with the
+/// path that trained it.
 fn in_groups(
     m: &Members,
     group: usize,
     observer: &mut dyn FnMut(&EpochReport) -> Vec<bool>,
 ) -> Result<Trained, ModelError> {
+    let path = TrainingPath::of(m.isa, m.device);
     if m.seeds.len() <= group {
-        return train_group(m, observer);
+        return train_group(m, observer).map(|t| Trained { path, ..t });
     }
     let mut parts = Vec::new();
     for (g, chunk) in m.seeds.chunks(group).enumerate() {
@@ -175,11 +177,11 @@ fn in_groups(
             Members { seeds: chunk, rates: &m.rates[offset..offset + chunk.len()], start: chunk_start.as_ref(), ..*m };
         parts.push(train_group(&part, &mut relay)?);
     }
-    Ok(join(parts))
+    Ok(join(parts, path))
 }
 
-/// One ensemble of the groups' members, in order.
-fn join(parts: Vec<Trained>) -> Trained {
+/// One ensemble of the groups' members, in order, trained on `path`.
+fn join(parts: Vec<Trained>, path: TrainingPath) -> Trained {
     let first = &parts[0].network;
     let (sizes, activation, dropout) = (first.sizes.clone(), first.activation, first.dropout);
     let cat = |pick: &dyn Fn(&Network) -> &Vec<Tensor>, i: usize| {
@@ -189,7 +191,7 @@ fn join(parts: Vec<Trained>) -> Trained {
     let weights = (0..layers).map(|i| cat(&|n: &Network| &n.weights, i)).collect();
     let biases = (0..layers).map(|i| cat(&|n: &Network| &n.biases, i)).collect();
     let members = parts.into_iter().flat_map(|p| p.members).collect();
-    Trained { network: Network::from_tensors(sizes, activation, dropout, weights, biases), members }
+    Trained { network: Network::from_tensors(sizes, activation, dropout, weights, biases), members, path }
 }
 
 #[cfg(test)]
@@ -393,6 +395,28 @@ mod tests {
                     assert!((ra.train_loss - rb.train_loss).abs() < tol, "{ra:?} vs {rb:?}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_training_says_which_path_trained_it_whole_or_in_groups() {
+        let d = dataset(300);
+        let s = spec(1);
+        let forced = std::env::var("MOLDY_TRAIN_KERNEL").as_deref() == Ok("libtorch");
+        // One hidden layer on the CPU is the shallow kernel's, on the widest path this process may use.
+        let auto = train(&d, &s, &[1, 2], Device::Cpu, &mut no_stop).unwrap();
+        let expected = if forced { "libtorch".to_string() } else { format!("{} kernel", SimdPath::best().name()) };
+        assert_eq!(auto.path.to_string(), expected);
+        assert_eq!(auto.path.libtorch_on_cpu(), forced);
+        let baseline = Training::new(&d, &s, &[1], Device::Cpu).engine(Engine::Libtorch).run(&mut no_stop).unwrap();
+        assert_eq!(baseline.path.to_string(), "libtorch");
+        assert!(baseline.path.libtorch_on_cpu());
+        // Members trained in groups (one each here) join into an ensemble that keeps the path.
+        let rates = [s.learning_rate; 2];
+        for isa in [None, Some(SimdPath::best())] {
+            let joined = in_groups(&members(&d, &s, &[1, 2], &rates, isa), 1, &mut no_stop).unwrap();
+            let name = isa.map_or("libtorch".to_string(), |p| format!("{} kernel", p.name()));
+            assert_eq!((joined.members.len(), joined.path.to_string()), (2, name));
         }
     }
 
