@@ -2,12 +2,13 @@
 //!
 //! - [`isa`]: which optional instruction sets this process may use (`MOLDY_ISA` caps them), as tokens.
 //! - [`path`]: the SIMD paths (AVX-512, AVX2 + FMA, NEON, portable) and the one dispatch onto them.
-//! - [`math`], [`shallow`], [`rollout`], [`peak`]: the kernels, each written once over the paths.
+//! - [`math`], [`shallow`], [`dense`], [`rollout`], [`peak`]: the kernels, each written once over the paths.
 //! - [`sys`]: the two C library calls moldy makes (malloc's thresholds, `_exit`), behind safe functions.
 //!
 //! Every kernel is constructed from a detected [`SimdPath`] (or the `Avx512Fp16` token), so none can run on a CPU that
 //! lacks its instructions. The `unsafe` left is the fp16 rollout's intrinsics, which pulp does not cover, and `sys`.
 
+pub mod dense;
 pub mod isa;
 pub mod math;
 pub mod path;

@@ -1,0 +1,684 @@
+//! The dense training kernel: forward and backward of a feed-forward network of any depth over one chunk of rows,
+//! with every layer's product a register-tiled matrix product written once over [`Lanes`]. Where the shallow kernel
+//! (one hidden layer) keeps whole hidden units in registers, a deeper network's hidden-to-hidden products dominate,
+//! and those are what this kernel tiles: a tile of `MR` rows by `NV` registers of output units accumulates in
+//! registers over a block of the inner dimension, each loaded weight register serving `MR` rows and each broadcast
+//! input `NV` registers. Blocks of `KC` inputs keep the weight panel a tile sweeps within the core's L1 and L2, so a
+//! 1024 × 1024 layer streams from cache, not memory.
+//!
+//! Widths after the input are padded to whole registers inside the kernel; the padded units carry zero weights and
+//! biases, are never read as inputs and get no gradient the caller sees. Hidden activations may be masked by dropout
+//! multipliers the caller draws (0, or 1 / (1 − p)), so that the kernel and libtorch can train on the same masks.
+//!
+//! The caller (moldy's trainer) owns the losses, the chunking and the summation order of the partial gradients.
+
+use crate::path::{fma, max_keep_nan, Kernel, Lanes, SimdPath};
+use crate::{Activation, LEAKY_RELU_SLOPE};
+
+/// Rows per chunk: the most one `forward` or `backward` call takes.
+pub const CHUNK: usize = 128;
+
+/// Inputs per block of a product's inner dimension: one tile's panel of weights (`KC` × `NV` registers) stays in L1
+/// while the tile sweeps the rows, and the rows' inputs (`CHUNK` × `KC`) in L2.
+const KC: usize = 256;
+
+/// The kernel for one network shape and activation on one path.
+#[derive(Clone, Debug)]
+pub struct Dense {
+    path: SimdPath,
+    lanes: usize,
+    /// Widths of every layer, input first: `[in, hidden…, out]`.
+    sizes: Vec<usize>,
+    /// The same widths after the input, padded to whole registers (index 0 holds the input's, unpadded).
+    padded: Vec<usize>,
+    activation: Activation,
+}
+
+/// One member's parameters in the kernel's layouts, per layer: the weights `[in][out padded]` for the forward pass
+/// and the gradient of the weights, their transpose `[out][in padded]` for the backward pass (not for the first
+/// layer, whose inputs need no gradient), and the biases `[out padded]`, all zero-padded.
+#[derive(Clone, Debug)]
+pub struct DensePacked {
+    /// The lane count of the path it was packed for.
+    lanes: usize,
+    layers: Vec<PackedLayer>,
+}
+
+#[derive(Clone, Debug)]
+struct PackedLayer {
+    w: Vec<f32>,
+    wt: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// One member's parameters as a `Linear` stack holds them, per layer: weights `[in, out]` row-major and biases
+/// `[out]`.
+pub type LayerParams<'a> = (&'a [f32], &'a [f32]);
+
+impl Dense {
+    /// The kernel for a network of layer widths `sizes` (`[in, hidden…, out]`, at least one hidden layer) on `path`;
+    /// `None` for a width of 0 or no hidden layer.
+    pub fn new(path: SimdPath, sizes: &[usize], activation: Activation) -> Option<Dense> {
+        if sizes.len() < 3 || sizes.contains(&0) {
+            return None;
+        }
+        let lanes = path.lanes();
+        let padded =
+            sizes.iter().enumerate().map(|(i, &w)| if i == 0 { w } else { w.next_multiple_of(lanes) }).collect();
+        Some(Dense { path, lanes, sizes: sizes.to_vec(), padded, activation })
+    }
+
+    pub fn path(&self) -> SimdPath {
+        self.path
+    }
+
+    fn layers(&self) -> usize {
+        self.sizes.len() - 1
+    }
+
+    /// Floats of one chunk's kept hidden activations (the `hid` of `forward` and `backward`).
+    pub fn hidden_len(&self) -> usize {
+        self.padded[1..self.layers()].iter().map(|w| w * CHUNK).sum()
+    }
+
+    /// Floats of one partial gradient: per layer `dW [in][out padded]` then `db [out padded]`.
+    pub fn grad_len(&self) -> usize {
+        (0..self.layers()).map(|l| (self.sizes[l] + 1) * self.padded[l + 1]).sum()
+    }
+
+    /// One member's parameters (`layers[l]` is layer `l`'s weights `[in, out]` and biases `[out]`) in the kernel's
+    /// layouts.
+    pub fn pack(&self, layers: &[LayerParams]) -> DensePacked {
+        assert_eq!(layers.len(), self.layers(), "dense kernel: one weight and bias per layer");
+        let packed = layers
+            .iter()
+            .enumerate()
+            .map(|(l, &(w, b))| {
+                let (n, o, po) = (self.sizes[l], self.sizes[l + 1], self.padded[l + 1]);
+                assert!(w.len() == n * o && b.len() == o, "dense kernel: layer {l}'s shapes");
+                let mut pw = vec![0.0; n * po];
+                for (dst, src) in pw.chunks_exact_mut(po).zip(w.chunks_exact(o)) {
+                    dst[..o].copy_from_slice(src);
+                }
+                // The first layer's inputs are the data: no gradient flows to them.
+                let pi = self.padded[l];
+                let mut wt = if l == 0 { Vec::new() } else { vec![0.0; o * pi] };
+                if l > 0 {
+                    for (i, row) in w.chunks_exact(o).enumerate() {
+                        for (j, &v) in row.iter().enumerate() {
+                            wt[j * pi + i] = v;
+                        }
+                    }
+                }
+                let mut pb = vec![0.0; po];
+                pb[..o].copy_from_slice(b);
+                PackedLayer { w: pw, wt, b: pb }
+            })
+            .collect();
+        DensePacked { lanes: self.lanes, layers: packed }
+    }
+
+    /// Layer `l`'s weight and bias gradients from a (summed) partial gradient `part`, without the padding: `dw`
+    /// `[in, out]` and `db` `[out]`.
+    pub fn unpack_grad(&self, part: &[f32], l: usize, dw: &mut [f32], db: &mut [f32]) {
+        let (n, o, po) = (self.sizes[l], self.sizes[l + 1], self.padded[l + 1]);
+        let at: usize = (0..l).map(|k| (self.sizes[k] + 1) * self.padded[k + 1]).sum();
+        let (w, b) = part[at..at + (n + 1) * po].split_at(n * po);
+        for (dst, src) in dw.chunks_exact_mut(o).zip(w.chunks_exact(po)) {
+            dst.copy_from_slice(&src[..o]);
+        }
+        db.copy_from_slice(&b[..o]);
+    }
+
+    fn check(&self, p: &DensePacked, x: &[f32], rows: &[usize], hid: &[f32], masks: Option<&[&[f32]]>) {
+        assert!(rows.len() <= CHUNK && hid.len() >= self.hidden_len(), "dense kernel: chunk buffers");
+        assert_eq!(p.lanes, self.lanes, "dense kernel: parameters packed for another path");
+        assert!(rows.iter().all(|&r| (r + 1) * self.sizes[0] <= x.len()), "dense kernel: a row outside x");
+        if let Some(masks) = masks {
+            assert_eq!(masks.len(), self.layers() - 1, "dense kernel: a mask per hidden layer");
+            for (m, &w) in masks.iter().zip(&self.sizes[1..self.layers()]) {
+                assert!(m.len() >= rows.len() * w, "dense kernel: a mask's length");
+            }
+        }
+    }
+
+    /// Forward pass of up to `CHUNK` rows of `x` (`[rows, in]`, indexed by `rows`): hidden activations into `hid`
+    /// (`hidden_len` floats, kept for `backward`), predictions into `pred` (`[rows.len(), out]`). `masks`, when
+    /// given, holds one multiplier per row and unit of each hidden layer (`[rows.len(), width]`), applied after
+    /// the activation.
+    pub fn forward(
+        &self,
+        p: &DensePacked,
+        x: &[f32],
+        rows: &[usize],
+        masks: Option<&[&[f32]]>,
+        hid: &mut [f32],
+        pred: &mut [f32],
+    ) {
+        self.check(p, x, rows, hid, masks);
+        assert!(pred.len() >= rows.len() * self.sizes[self.layers()], "dense kernel: predictions' length");
+        if rows.is_empty() {
+            return;
+        }
+        self.path.run(Forward { k: self, p, x, rows, masks, hid, pred })
+    }
+
+    /// A chunk's partial gradient into `part` (`grad_len` floats) from its kept activations `hid` (and the same
+    /// `masks` as its forward pass) and the loss gradient `g` (`[rows.len(), out]`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn backward(
+        &self,
+        p: &DensePacked,
+        x: &[f32],
+        rows: &[usize],
+        masks: Option<&[&[f32]]>,
+        hid: &[f32],
+        g: &[f32],
+        part: &mut [f32],
+    ) {
+        self.check(p, x, rows, hid, masks);
+        assert!(g.len() >= rows.len() * self.sizes[self.layers()], "dense kernel: loss gradient's length");
+        assert_eq!(part.len(), self.grad_len(), "dense kernel: gradient length");
+        if rows.is_empty() {
+            part.fill(0.0);
+            return;
+        }
+        self.path.run(Backward { k: self, p, x, rows, masks, hid, g, part })
+    }
+}
+
+/// The input rows of a chunk, `[rows, n]`.
+fn gather(x: &[f32], rows: &[usize], n: usize) -> Vec<f32> {
+    rows.iter().flat_map(|&r| x[r * n..(r + 1) * n].iter().copied()).collect()
+}
+
+/// Where hidden layer `l`'s activations lie in `hid`: `[CHUNK][padded width]`.
+fn hidden_range(k: &Dense, l: usize) -> std::ops::Range<usize> {
+    let start: usize = k.padded[1..l + 1].iter().map(|w| w * CHUNK).sum();
+    start..start + k.padded[l + 1] * CHUNK
+}
+
+/// One operand of a product: `a[i · row + k · col]` is element `(i, k)`.
+#[derive(Clone, Copy)]
+struct Operand<'a> {
+    a: &'a [f32],
+    row: usize,
+    col: usize,
+}
+
+/// `c[m][nv registers] += a · b`, with `a` `[m, k]` (any strides) and `b` `[k][ldb registers]`, `c` `[m][ldc
+/// registers]`; the products' sums go over `k` in order, in blocks of `KC`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm<S: Lanes>(
+    s: S,
+    m: usize,
+    nv: usize,
+    k: usize,
+    a: Operand,
+    b: &[S::f32s],
+    ldb: usize,
+    c: &mut [S::f32s],
+    ldc: usize,
+) {
+    if S::REGISTER_COUNT >= 32 {
+        gemm_tiled::<S, 8, 3>(s, m, nv, k, a, b, ldb, c, ldc)
+    } else {
+        gemm_tiled::<S, 6, 2>(s, m, nv, k, a, b, ldb, c, ldc)
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_tiled<S: Lanes, const MR: usize, const NV: usize>(
+    s: S,
+    m: usize,
+    nv: usize,
+    k: usize,
+    a: Operand,
+    b: &[S::f32s],
+    ldb: usize,
+    c: &mut [S::f32s],
+    ldc: usize,
+) {
+    let mut j = 0;
+    while j < nv {
+        let width = (nv - j).min(NV);
+        let mut k0 = 0;
+        while k0 < k {
+            let kc = (k - k0).min(KC);
+            let mut i = 0;
+            while i < m {
+                let rows = (m - i).min(MR);
+                let at = Tile { i, rows, j, k0, kc };
+                match width {
+                    1 => tile::<S, MR, 1>(s, at, a, b, ldb, c, ldc),
+                    2 if NV >= 2 => tile::<S, MR, 2>(s, at, a, b, ldb, c, ldc),
+                    _ => tile::<S, MR, NV>(s, at, a, b, ldb, c, ldc),
+                }
+                i += MR;
+            }
+            k0 += kc;
+        }
+        j += width;
+    }
+}
+
+/// Where one tile lies: rows `i..i + rows` (at most `MR`), registers of output `j..j + W`, inner indices
+/// `k0..k0 + kc`.
+#[derive(Clone, Copy)]
+struct Tile {
+    i: usize,
+    rows: usize,
+    j: usize,
+    k0: usize,
+    kc: usize,
+}
+
+/// `MR` rows by `W` registers of `c`, accumulated in registers over the tile's inner block. A short tile repeats
+/// its last row, whose sums are dropped.
+#[inline(always)]
+fn tile<S: Lanes, const MR: usize, const W: usize>(
+    s: S,
+    t: Tile,
+    a: Operand,
+    b: &[S::f32s],
+    ldb: usize,
+    c: &mut [S::f32s],
+    ldc: usize,
+) {
+    let Tile { i, rows, j, k0, kc } = t;
+    let row = |r: usize| i + r.min(rows - 1);
+    let mut acc = [[s.splat_f32s(0.0); W]; MR];
+    for (r, acc) in acc.iter_mut().enumerate() {
+        acc.copy_from_slice(&c[row(r) * ldc + j..row(r) * ldc + j + W]);
+    }
+    let b = &b[k0 * ldb + j..];
+    if a.col == 1 {
+        // Rows of `a` contiguous (the forward pass and the backward pass's input gradients): each row's block of
+        // inputs as a slice of exactly `kc`, which bounds every index below.
+        let rows_of_a: [&[f32]; MR] = std::array::from_fn(|r| &a.a[row(r) * a.row + k0..][..kc]);
+        for (kk, bk) in b.chunks(ldb).take(kc).enumerate() {
+            let bk = &bk[..W];
+            for (acc, ar) in acc.iter_mut().zip(&rows_of_a) {
+                let av = s.splat_f32s(ar[kk]);
+                for (acc, &bv) in acc.iter_mut().zip(bk) {
+                    *acc = fma(s, av, bv, *acc);
+                }
+            }
+        }
+    } else {
+        // Columns of `a` contiguous (`a` is a transpose: the weight gradients, whose rows are the layer's inputs).
+        debug_assert_eq!(a.row, 1);
+        let first = i + k0 * a.col;
+        for (kk, bk) in b.chunks(ldb).take(kc).enumerate() {
+            let bk = &bk[..W];
+            let ak = &a.a[first + kk * a.col..][..rows];
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = s.splat_f32s(ak[r.min(rows - 1)]);
+                for (acc, &bv) in acc.iter_mut().zip(bk) {
+                    *acc = fma(s, av, bv, *acc);
+                }
+            }
+        }
+    }
+    for (r, acc) in acc.iter().enumerate().take(rows) {
+        c[(i + r) * ldc + j..(i + r) * ldc + j + W].copy_from_slice(acc);
+    }
+}
+
+/// The hidden unit's activation. NaN propagates as in libtorch.
+#[inline(always)]
+fn activate<S: Lanes>(s: S, a: Activation, v: S::f32s) -> S::f32s {
+    match a {
+        Activation::Relu => max_keep_nan(s, s.splat_f32s(0.0), v),
+        Activation::LeakyRelu => max_keep_nan(s, s.mul_f32s(v, s.splat_f32s(LEAKY_RELU_SLOPE)), v),
+        Activation::Tanh => crate::math::tanh(s, v),
+        Activation::Sigmoid => crate::math::sigmoid(s, v),
+    }
+}
+
+/// `dh ·` the activation's derivative at output `y` (libtorch's backward formulas, in terms of the output).
+#[inline(always)]
+fn derivative(a: Activation, dh: f32, y: f32) -> f32 {
+    match a {
+        Activation::Relu => {
+            if y > 0.0 {
+                dh
+            } else {
+                0.0
+            }
+        }
+        Activation::LeakyRelu => {
+            if y > 0.0 {
+                dh
+            } else {
+                dh * LEAKY_RELU_SLOPE
+            }
+        }
+        Activation::Tanh => dh * (1.0 - y * y),
+        Activation::Sigmoid => dh * (y * (1.0 - y)),
+    }
+}
+
+struct Forward<'a> {
+    k: &'a Dense,
+    p: &'a DensePacked,
+    x: &'a [f32],
+    rows: &'a [usize],
+    masks: Option<&'a [&'a [f32]]>,
+    hid: &'a mut [f32],
+    pred: &'a mut [f32],
+}
+
+impl Kernel for Forward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Lanes>(self, s: S) {
+        let Forward { k, p, x, rows, masks, hid, pred } = self;
+        let count = rows.len();
+        let n_in = k.sizes[0];
+        let xs = gather(x, rows, n_in);
+        let last = k.layers() - 1;
+        let mut out = vec![0.0f32; count * k.padded[last + 1]];
+        // Each hidden layer's `[CHUNK][padded width]` region of `hid`, then the output's.
+        let mut targets: Vec<&mut [f32]> = Vec::with_capacity(k.layers());
+        let mut rest = hid;
+        for &width in &k.padded[1..k.layers()] {
+            let (this, after) = std::mem::take(&mut rest).split_at_mut(width * CHUNK);
+            targets.push(this);
+            rest = after;
+        }
+        targets.push(&mut out);
+        for (l, layer) in p.layers.iter().enumerate() {
+            let width = k.padded[l + 1];
+            let (done, todo) = targets.split_at_mut(l);
+            let input = match done.last() {
+                None => Operand { a: &xs, row: n_in, col: 1 },
+                Some(prev) => Operand { a: prev, row: k.padded[l], col: 1 },
+            };
+            let (c, _) = S::as_mut_simd_f32s(&mut todo[0][..count * width]);
+            let (bias, _) = S::as_simd_f32s(&layer.b);
+            let nv = width / S::F32_LANES;
+            for row in c.chunks_exact_mut(nv) {
+                row.copy_from_slice(bias);
+            }
+            let (w, _) = S::as_simd_f32s(&layer.w);
+            gemm(s, count, nv, k.sizes[l], input, w, nv, c, nv);
+            if l == last {
+                break;
+            }
+            for v in c.iter_mut() {
+                *v = activate(s, k.activation, *v);
+            }
+            if let Some(masks) = masks {
+                let real = k.sizes[l + 1];
+                for (y, m) in todo[0].chunks_exact_mut(width).zip(masks[l].chunks_exact(real)).take(count) {
+                    for (y, &m) in y.iter_mut().zip(m) {
+                        *y *= m;
+                    }
+                }
+            }
+        }
+        let (o, po) = (k.sizes[last + 1], k.padded[last + 1]);
+        for (dst, src) in pred.chunks_exact_mut(o).zip(out.chunks_exact(po)).take(count) {
+            dst.copy_from_slice(&src[..o]);
+        }
+    }
+}
+
+struct Backward<'a> {
+    k: &'a Dense,
+    p: &'a DensePacked,
+    x: &'a [f32],
+    rows: &'a [usize],
+    masks: Option<&'a [&'a [f32]]>,
+    hid: &'a [f32],
+    g: &'a [f32],
+    part: &'a mut [f32],
+}
+
+impl Kernel for Backward<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Lanes>(self, s: S) {
+        let Backward { k, p, x, rows, masks, hid, g, part } = self;
+        let count = rows.len();
+        let n_in = k.sizes[0];
+        let xs = gather(x, rows, n_in);
+        let last = k.layers() - 1;
+        // The gradient with respect to the current layer's sums, `[count][padded width]`.
+        let (o, po) = (k.sizes[last + 1], k.padded[last + 1]);
+        let mut dz = vec![0.0f32; count * po];
+        for (dst, src) in dz.chunks_exact_mut(po).zip(g.chunks_exact(o)) {
+            dst[..o].copy_from_slice(src);
+        }
+        let mut offsets = Vec::with_capacity(k.layers());
+        let mut at = 0;
+        for l in 0..k.layers() {
+            offsets.push(at);
+            at += (k.sizes[l] + 1) * k.padded[l + 1];
+        }
+        for l in (0..=last).rev() {
+            let (n, width) = (k.sizes[l], k.padded[l + 1]);
+            let nv = width / S::F32_LANES;
+            let grad = &mut part[offsets[l]..offsets[l] + (n + 1) * width];
+            let (dw, db) = grad.split_at_mut(n * width);
+            let (dzv, _) = S::as_simd_f32s(&dz);
+            // dW = inputsᵀ · dz over the chunk's rows; db = the sum of dz's rows, in row order.
+            let inputs = if l == 0 {
+                Operand { a: &xs, row: 1, col: n_in }
+            } else {
+                Operand { a: &hid[hidden_range(k, l - 1)], row: 1, col: k.padded[l] }
+            };
+            dw.fill(0.0);
+            let (dwv, _) = S::as_mut_simd_f32s(dw);
+            gemm(s, n, nv, count, inputs, dzv, nv, dwv, nv);
+            let (dbv, _) = S::as_mut_simd_f32s(db);
+            dbv.fill(s.splat_f32s(0.0));
+            for row in dzv.chunks_exact(nv) {
+                for (d, &v) in dbv.iter_mut().zip(row) {
+                    *d = s.add_f32s(*d, v);
+                }
+            }
+            if l == 0 {
+                break;
+            }
+            // The previous layer's output gradient da = dz · Wᵀ, then its sums' gradient.
+            let pw = k.padded[l];
+            let mut da = vec![0.0f32; count * pw];
+            let (dav, _) = S::as_mut_simd_f32s(&mut da);
+            let (wt, _) = S::as_simd_f32s(&p.layers[l].wt);
+            let pv = pw / S::F32_LANES;
+            gemm(s, count, pv, k.sizes[l + 1], Operand { a: &dz, row: width, col: 1 }, wt, pv, dav, pv);
+            let ys = &hid[hidden_range(k, l - 1)];
+            let real = k.sizes[l];
+            for (r, (da, y)) in da.chunks_exact_mut(pw).zip(ys.chunks_exact(pw)).enumerate() {
+                match masks {
+                    // The kept activation is y · m: its gradient reaches y times m, at y = kept / m.
+                    Some(masks) => {
+                        let m = &masks[l - 1][r * real..(r + 1) * real];
+                        for ((d, &kept), &m) in da.iter_mut().zip(y).zip(m) {
+                            let y = if m != 0.0 { kept / m } else { 0.0 };
+                            *d = derivative(k.activation, *d * m, y);
+                        }
+                    }
+                    None => {
+                        for (d, &y) in da.iter_mut().zip(y).take(real) {
+                            *d = derivative(k.activation, *d, y);
+                        }
+                    }
+                }
+                da[real..].fill(0.0);
+            }
+            dz = da;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixtures::{act, Lcg};
+
+    /// Predictions and the gradient of Σ g · pred (weights `[in, out]` then biases, per layer), by the chain rule in
+    /// f64, one row at a time.
+    fn reference(
+        sizes: &[usize],
+        a: Activation,
+        params: &[(Vec<f32>, Vec<f32>)],
+        xs: &[f32],
+        masks: Option<&[Vec<f32>]>,
+        g: &[f32],
+    ) -> (Vec<f64>, Vec<Vec<f64>>) {
+        let layers = sizes.len() - 1;
+        let rows = xs.len() / sizes[0];
+        let o = sizes[layers];
+        let mut pred = vec![0.0; rows * o];
+        let mut grads: Vec<Vec<f64>> = (0..layers).map(|l| vec![0.0; (sizes[l] + 1) * sizes[l + 1]]).collect();
+        for r in 0..rows {
+            // Forward, keeping every layer's output (masked) and its activation's slope.
+            let mut outs = vec![xs[r * sizes[0]..(r + 1) * sizes[0]].iter().map(|&v| v as f64).collect::<Vec<_>>()];
+            let mut slopes = Vec::new();
+            for (l, (w, b)) in params.iter().enumerate() {
+                let (n, m) = (sizes[l], sizes[l + 1]);
+                let prev = &outs[l];
+                let z: Vec<f64> =
+                    (0..m).map(|j| b[j] as f64 + (0..n).map(|i| prev[i] * w[i * m + j] as f64).sum::<f64>()).collect();
+                if l == layers - 1 {
+                    outs.push(z);
+                    break;
+                }
+                let mask = |j: usize| masks.map_or(1.0, |ms| ms[l][r * m + j] as f64);
+                let h = 1e-6;
+                slopes.push((0..m).map(|j| (act(a, z[j] + h) - act(a, z[j] - h)) / (2.0 * h) * mask(j)).collect());
+                outs.push((0..m).map(|j| act(a, z[j]) * mask(j)).collect());
+            }
+            pred[r * o..(r + 1) * o].copy_from_slice(&outs[layers]);
+            let mut dz: Vec<f64> = g[r * o..(r + 1) * o].iter().map(|&v| v as f64).collect();
+            for l in (0..layers).rev() {
+                let (n, m) = (sizes[l], sizes[l + 1]);
+                for i in 0..n {
+                    for j in 0..m {
+                        grads[l][i * m + j] += outs[l][i] * dz[j];
+                    }
+                }
+                for j in 0..m {
+                    grads[l][n * m + j] += dz[j];
+                }
+                if l > 0 {
+                    let w = &params[l].0;
+                    let slope: &Vec<f64> = &slopes[l - 1];
+                    dz = (0..n).map(|i| (0..m).map(|j| dz[j] * w[i * m + j] as f64).sum::<f64>() * slope[i]).collect();
+                }
+            }
+        }
+        (pred, grads)
+    }
+
+    fn assert_close(what: &str, got: &[f32], want: &[f64], tol: f64) {
+        assert_eq!(got.len(), want.len(), "{what}: length");
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-3);
+        for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+            assert!((g as f64 - w).abs() <= tol * scale, "{what}[{i}]: {g} against {w} (scale {scale})");
+        }
+    }
+
+    fn check(path: SimdPath, sizes: &[usize], a: Activation, count: usize, dropout: bool, rng: &mut Lcg) {
+        let layers = sizes.len() - 1;
+        let k = Dense::new(path, sizes, a).expect("a network with hidden layers");
+        let params: Vec<(Vec<f32>, Vec<f32>)> = (0..layers)
+            .map(|l| {
+                let scale = 1.5 / (sizes[l] as f32).sqrt();
+                (rng.vec(sizes[l] * sizes[l + 1], scale), rng.vec(sizes[l + 1], 0.3))
+            })
+            .collect();
+        let data = 300;
+        let x = rng.vec(data * sizes[0], 1.0);
+        let rows: Vec<usize> = (0..count).map(|r| (r * 37 + 5) % data).collect();
+        let masks: Option<Vec<Vec<f32>>> = dropout.then(|| {
+            (1..layers)
+                .map(|l| (0..count * sizes[l]).map(|_| if rng.next() < -0.2 { 0.0 } else { 1.0 / 0.6 }).collect())
+                .collect()
+        });
+        let g = rng.vec(count * sizes[layers], 1.0);
+        let views: Vec<LayerParams> = params.iter().map(|(w, b)| (&w[..], &b[..])).collect();
+        let packed = k.pack(&views);
+        let mask_views: Option<Vec<&[f32]>> = masks.as_ref().map(|m| m.iter().map(|v| &v[..]).collect());
+        let mut hid = vec![f32::NAN; k.hidden_len()];
+        let mut pred = vec![0.0; count * sizes[layers]];
+        k.forward(&packed, &x, &rows, mask_views.as_deref(), &mut hid, &mut pred);
+        let mut part = vec![f32::NAN; k.grad_len()];
+        k.backward(&packed, &x, &rows, mask_views.as_deref(), &hid, &g, &mut part);
+        let xs = gather(&x, &rows, sizes[0]);
+        let (want_pred, want_grads) = reference(sizes, a, &params, &xs, masks.as_deref(), &g);
+        let what = format!("{path} {sizes:?} {a:?} ({count} rows, dropout {dropout})");
+        assert_close(&format!("{what} pred"), &pred, &want_pred, 1e-5);
+        for (l, want) in want_grads.iter().enumerate() {
+            let (n, m) = (sizes[l], sizes[l + 1]);
+            let (mut dw, mut db) = (vec![0.0; n * m], vec![0.0; m]);
+            k.unpack_grad(&part, l, &mut dw, &mut db);
+            let got: Vec<f32> = dw.into_iter().chain(db).collect();
+            // ReLU's kink and the f64 slope's finite difference agree except within 1e-6 of 0, which random
+            // sums do not hit.
+            assert_close(&format!("{what} layer {l} grad"), &got, want, 1e-4);
+        }
+    }
+
+    const ACTIVATIONS: [Activation; 4] =
+        [Activation::Relu, Activation::LeakyRelu, Activation::Tanh, Activation::Sigmoid];
+
+    #[test]
+    fn forward_and_backward_match_the_chain_rule_in_f64_at_every_depth_path_and_activation() {
+        // Depths 1–4, widths not multiples of any lane count, inputs beyond a tile's rows; row counts through full
+        // and short tiles.
+        let shapes: [&[usize]; 6] = [
+            &[5, 37, 3],
+            &[12, 19, 23, 8],
+            &[3, 33, 9, 17, 2],
+            &[7, 13, 29, 11, 21, 4],
+            &[1, 1, 1, 1],
+            &[16, 40, 40, 9],
+        ];
+        let mut rng = Lcg(11);
+        for path in crate::testing::paths("dense::forward_and_backward") {
+            for (si, sizes) in shapes.iter().enumerate() {
+                for (ai, &a) in ACTIVATIONS.iter().enumerate() {
+                    let count = [1, 7, 13, CHUNK, 100, 64][(si + ai) % 6];
+                    check(path, sizes, a, count, (si + ai) % 2 == 0, &mut rng);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn wide_layers_span_several_blocks_of_the_inner_dimension() {
+        // 300 inputs to the middle layer: two blocks of KC, the second partial.
+        let mut rng = Lcg(3);
+        for path in crate::testing::paths("dense::wide_layers") {
+            check(path, &[6, 300, 70, 5], Activation::Tanh, 21, false, &mut rng);
+        }
+    }
+
+    #[test]
+    fn a_nan_input_reaches_the_predictions_on_every_path() {
+        for path in crate::testing::paths("dense::a_nan_input_reaches_the_predictions") {
+            for a in ACTIVATIONS {
+                let k = Dense::new(path, &[2, 9, 5, 1], a).unwrap();
+                let (w1, b1, w2, b2, w3, b3) = ([0.5; 18], [0.1; 9], [0.2; 45], [0.0; 5], [0.3; 5], [0.0]);
+                let p = k.pack(&[(&w1, &b1), (&w2, &b2), (&w3, &b3)]);
+                let (mut hid, mut pred) = (vec![0.0; k.hidden_len()], vec![0.0; 2]);
+                k.forward(&p, &[1.0, 2.0, f32::NAN, 1.0], &[0, 1], None, &mut hid, &mut pred);
+                assert!(pred[0].is_finite() && pred[1].is_nan(), "{path} {a:?}: {pred:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn networks_without_a_hidden_layer_or_with_an_empty_one_are_refused() {
+        let path = SimdPath::best();
+        assert!(Dense::new(path, &[4, 2], Activation::Relu).is_none());
+        assert!(Dense::new(path, &[4, 0, 2], Activation::Relu).is_none());
+        assert!(Dense::new(path, &[4, 3, 5, 2], Activation::Relu).is_some());
+    }
+}
