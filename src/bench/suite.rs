@@ -2,6 +2,7 @@
 //! CPU's peak row before the rows that are rated against it, and the table of them all.
 
 use super::data::data;
+use super::deep;
 use super::live::live;
 use super::nempc::nempc;
 use super::study::study;
@@ -31,9 +32,11 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
     }
     if wants("train") {
         rows.extend(train(quick, peak));
+        rows.extend(deep::train(quick, peak));
     }
     if wants("nempc") {
         rows.extend(nempc(quick, peak));
+        rows.extend(deep::nempc(quick, peak));
     }
     if wants("study") {
         rows.extend(study(quick));

@@ -13,13 +13,15 @@ pub struct Measurement {
     pub note: String,
 }
 
-/// The table of `rows`, with the CPU, its `cores`, libtorch's threads and the kernels' paths below it.
+/// The table of `rows`, with the CPU, its `cores`, libtorch's threads and the kernels' paths below it. The name
+/// column is as wide as the longest name, so the columns after it stay aligned.
 pub(super) fn render(rows: &[Measurement], cores: usize) -> String {
-    let mut s = format!("{:<36} {:>10} {:>10} {:>5}  {}\n", "benchmark", "median", "min", "runs", "note");
+    let width = rows.iter().map(|m| m.name.chars().count()).max().unwrap_or(0).max(36);
+    let mut s = format!("{:<width$} {:>10} {:>10} {:>5}  {}\n", "benchmark", "median", "min", "runs", "note");
     for m in rows {
         let _ = writeln!(
             s,
-            "{:<36} {:>8.1}ms {:>8.1}ms {:>5}  {}",
+            "{:<width$} {:>8.1}ms {:>8.1}ms {:>5}  {}",
             m.name,
             m.median_s * 1e3,
             m.min_s * 1e3,
