@@ -187,7 +187,7 @@ impl Case {
         let macs = model.network.macs_per_sample() as f64;
         let flop = 2.0 * macs * (s.population * s.horizon * control.nempc.generations * self.members) as f64;
         let gflops = |secs: f64| flop / secs / 1e9;
-        let shape = format!("12 → {h} → {h} → 8", h = self.hidden);
+        let shape = format!("12 → {h} → {h} → 8 {:?}", self.activation, h = self.hidden).to_lowercase();
         let row = |name: String, (median_s, min_s): (f64, f64), note: String| Measurement {
             name,
             median_s,
