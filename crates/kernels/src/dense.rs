@@ -31,6 +31,8 @@ pub struct Dense {
     sizes: Vec<usize>,
     /// The same widths after the input, padded to whole registers (index 0 holds the input's, unpadded).
     padded: Vec<usize>,
+    /// Registers per panel of a product's right-hand side on this path (`panel_width`).
+    panel: usize,
     activation: Activation,
 }
 
@@ -65,7 +67,8 @@ impl Dense {
         let lanes = path.lanes();
         let padded =
             sizes.iter().enumerate().map(|(i, &w)| if i == 0 { w } else { w.next_multiple_of(lanes) }).collect();
-        Some(Dense { path, lanes, sizes: sizes.to_vec(), padded, activation })
+        let panel = panel_width(path.run(RegisterCount));
+        Some(Dense { path, lanes, sizes: sizes.to_vec(), padded, panel, activation })
     }
 
     pub fn path(&self) -> SimdPath {
@@ -112,7 +115,10 @@ impl Dense {
                 }
                 let mut pb = vec![0.0; po];
                 pb[..o].copy_from_slice(b);
-                PackedLayer { w: pw, wt, b: pb }
+                let (mut w, mut t) = (Vec::new(), Vec::new());
+                to_panels(&pw, n, po, self.lanes, self.panel, &mut w);
+                to_panels(&wt, o, pi, self.lanes, self.panel, &mut t);
+                PackedLayer { w, wt: t, b: pb }
             })
             .collect();
         DensePacked { lanes: self.lanes, layers: packed }
@@ -206,25 +212,44 @@ struct Operand<'a> {
     col: usize,
 }
 
-/// `c[m][nv registers] += a · b`, with `a` `[m, k]` (any strides) and `b` `[k][ldb registers]`, `c` `[m][ldc
-/// registers]`; the products' sums go over `k` in order, in blocks of `KC`.
+/// Registers of output per tile, and per panel of a product's right-hand side: three where 32 registers hold the
+/// 8 × 3 sums of a tile, two where 16 hold 6 × 2.
+const fn panel_width(registers: usize) -> usize {
+    if registers >= 32 {
+        3
+    } else {
+        2
+    }
+}
+
+/// `src` (`[k][width]` row-major, `width` a whole number of registers of `lanes`) as panels of `panel` registers:
+/// the panel of registers `q·panel..` holds its `k` rows one after another, each as wide as the panel (the last
+/// panel may be narrower), so that a tile reads its weights from consecutive lines. A row-major matrix whose rows
+/// are a power of two apart would put a tile's column of weights into a few sets of the L1 cache, which then holds
+/// a fraction of them.
+fn to_panels(src: &[f32], k: usize, width: usize, lanes: usize, panel: usize, dst: &mut Vec<f32>) {
+    dst.clear();
+    dst.reserve(k * width);
+    let step = panel * lanes;
+    for j in (0..width).step_by(step) {
+        let w = step.min(width - j);
+        for row in src.chunks_exact(width).take(k) {
+            dst.extend_from_slice(&row[j..j + w]);
+        }
+    }
+}
+
+/// `c[m][nv registers] += a · b`, with `a` `[m, k]` (any strides), `b` `[k][nv registers]` as panels
+/// (`to_panels`), `c` `[m][ldc registers]`; the products' sums go over `k` in order, in blocks of `KC`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm<S: Lanes>(
-    s: S,
-    m: usize,
-    nv: usize,
-    k: usize,
-    a: Operand,
-    b: &[S::f32s],
-    ldb: usize,
-    c: &mut [S::f32s],
-    ldc: usize,
-) {
+fn gemm<S: Lanes>(s: S, m: usize, nv: usize, k: usize, a: Operand, b: &[S::f32s], c: &mut [S::f32s], ldc: usize) {
+    const WIDE: usize = panel_width(32);
+    const NARROW: usize = panel_width(16);
     if S::REGISTER_COUNT >= 32 {
-        gemm_tiled::<S, 8, 3>(s, m, nv, k, a, b, ldb, c, ldc)
+        gemm_tiled::<S, 8, WIDE>(s, m, nv, k, a, b, c, ldc)
     } else {
-        gemm_tiled::<S, 6, 2>(s, m, nv, k, a, b, ldb, c, ldc)
+        gemm_tiled::<S, 6, NARROW>(s, m, nv, k, a, b, c, ldc)
     }
 }
 
@@ -237,24 +262,25 @@ fn gemm_tiled<S: Lanes, const MR: usize, const NV: usize>(
     k: usize,
     a: Operand,
     b: &[S::f32s],
-    ldb: usize,
     c: &mut [S::f32s],
     ldc: usize,
 ) {
     let mut j = 0;
     while j < nv {
         let width = (nv - j).min(NV);
+        // Every panel before this one is NV registers wide.
+        let panel = &b[j * k..(j + width) * k];
         let mut k0 = 0;
         while k0 < k {
             let kc = (k - k0).min(KC);
+            let block = &panel[k0 * width..(k0 + kc) * width];
             let mut i = 0;
             while i < m {
-                let rows = (m - i).min(MR);
-                let at = Tile { i, rows, j, k0, kc };
+                let at = Tile { i, rows: (m - i).min(MR), j, k0, kc };
                 match width {
-                    1 => tile::<S, MR, 1>(s, at, a, b, ldb, c, ldc),
-                    2 if NV >= 2 => tile::<S, MR, 2>(s, at, a, b, ldb, c, ldc),
-                    _ => tile::<S, MR, NV>(s, at, a, b, ldb, c, ldc),
+                    1 => tile::<S, MR, 1>(s, at, a, block, c, ldc),
+                    2 if NV >= 2 => tile::<S, MR, 2>(s, at, a, block, c, ldc),
+                    _ => tile::<S, MR, NV>(s, at, a, block, c, ldc),
                 }
                 i += MR;
             }
@@ -275,15 +301,14 @@ struct Tile {
     kc: usize,
 }
 
-/// `MR` rows by `W` registers of `c`, accumulated in registers over the tile's inner block. A short tile repeats
-/// its last row, whose sums are dropped.
+/// `MR` rows by `W` registers of `c`, accumulated in registers over the tile's inner block, whose `kc` rows of `W`
+/// registers of the right-hand side are `b`. A short tile repeats its last row, whose sums are dropped.
 #[inline(always)]
 fn tile<S: Lanes, const MR: usize, const W: usize>(
     s: S,
     t: Tile,
     a: Operand,
     b: &[S::f32s],
-    ldb: usize,
     c: &mut [S::f32s],
     ldc: usize,
 ) {
@@ -293,13 +318,11 @@ fn tile<S: Lanes, const MR: usize, const W: usize>(
     for (r, acc) in acc.iter_mut().enumerate() {
         acc.copy_from_slice(&c[row(r) * ldc + j..row(r) * ldc + j + W]);
     }
-    let b = &b[k0 * ldb + j..];
     if a.col == 1 {
         // Rows of `a` contiguous (the forward pass and the backward pass's input gradients): each row's block of
         // inputs as a slice of exactly `kc`, which bounds every index below.
         let rows_of_a: [&[f32]; MR] = std::array::from_fn(|r| &a.a[row(r) * a.row + k0..][..kc]);
-        for (kk, bk) in b.chunks(ldb).take(kc).enumerate() {
-            let bk = &bk[..W];
+        for (kk, bk) in b.chunks_exact(W).take(kc).enumerate() {
             for (acc, ar) in acc.iter_mut().zip(&rows_of_a) {
                 let av = s.splat_f32s(ar[kk]);
                 for (acc, &bv) in acc.iter_mut().zip(bk) {
@@ -311,8 +334,7 @@ fn tile<S: Lanes, const MR: usize, const W: usize>(
         // Columns of `a` contiguous (`a` is a transpose: the weight gradients, whose rows are the layer's inputs).
         debug_assert_eq!(a.row, 1);
         let first = i + k0 * a.col;
-        for (kk, bk) in b.chunks(ldb).take(kc).enumerate() {
-            let bk = &bk[..W];
+        for (kk, bk) in b.chunks_exact(W).take(kc).enumerate() {
             let ak = &a.a[first + kk * a.col..][..rows];
             for (r, acc) in acc.iter_mut().enumerate() {
                 let av = s.splat_f32s(ak[r.min(rows - 1)]);
@@ -361,6 +383,16 @@ fn derivative(a: Activation, dh: f32, y: f32) -> f32 {
     }
 }
 
+struct RegisterCount;
+
+impl Kernel for RegisterCount {
+    type Output = usize;
+    #[inline(always)]
+    fn run<S: Lanes>(self, _: S) -> usize {
+        S::REGISTER_COUNT
+    }
+}
+
 struct Forward<'a> {
     k: &'a Dense,
     p: &'a DensePacked,
@@ -404,7 +436,7 @@ impl Kernel for Forward<'_> {
                 row.copy_from_slice(bias);
             }
             let (w, _) = S::as_simd_f32s(&layer.w);
-            gemm(s, count, nv, k.sizes[l], input, w, nv, c, nv);
+            gemm(s, count, nv, k.sizes[l], input, w, c, nv);
             if l == last {
                 break;
             }
@@ -453,6 +485,7 @@ impl Kernel for Backward<'_> {
         for (dst, src) in dz.chunks_exact_mut(po).zip(g.chunks_exact(o)) {
             dst[..o].copy_from_slice(src);
         }
+        let mut panels = Vec::new();
         let mut offsets = Vec::with_capacity(k.layers());
         let mut at = 0;
         for l in 0..k.layers() {
@@ -465,6 +498,8 @@ impl Kernel for Backward<'_> {
             let grad = &mut part[offsets[l]..offsets[l] + (n + 1) * width];
             let (dw, db) = grad.split_at_mut(n * width);
             let (dzv, _) = S::as_simd_f32s(&dz);
+            to_panels(&dz, count, width, S::F32_LANES, k.panel, &mut panels);
+            let (dz_panels, _) = S::as_simd_f32s(&panels);
             // dW = inputsᵀ · dz over the chunk's rows; db = the sum of dz's rows, in row order.
             let inputs = if l == 0 {
                 Operand { a: &xs, row: 1, col: n_in }
@@ -473,7 +508,7 @@ impl Kernel for Backward<'_> {
             };
             dw.fill(0.0);
             let (dwv, _) = S::as_mut_simd_f32s(dw);
-            gemm(s, n, nv, count, inputs, dzv, nv, dwv, nv);
+            gemm(s, n, nv, count, inputs, dz_panels, dwv, nv);
             let (dbv, _) = S::as_mut_simd_f32s(db);
             dbv.fill(s.splat_f32s(0.0));
             for row in dzv.chunks_exact(nv) {
@@ -490,7 +525,7 @@ impl Kernel for Backward<'_> {
             let (dav, _) = S::as_mut_simd_f32s(&mut da);
             let (wt, _) = S::as_simd_f32s(&p.layers[l].wt);
             let pv = pw / S::F32_LANES;
-            gemm(s, count, pv, k.sizes[l + 1], Operand { a: &dz, row: width, col: 1 }, wt, pv, dav, pv);
+            gemm(s, count, pv, k.sizes[l + 1], Operand { a: &dz, row: width, col: 1 }, wt, dav, pv);
             let ys = &hid[hidden_range(k, l - 1)];
             let real = k.sizes[l];
             for (r, (da, y)) in da.chunks_exact_mut(pw).zip(ys.chunks_exact(pw)).enumerate() {
@@ -680,5 +715,56 @@ mod tests {
         assert!(Dense::new(path, &[4, 2], Activation::Relu).is_none());
         assert!(Dense::new(path, &[4, 0, 2], Activation::Relu).is_none());
         assert!(Dense::new(path, &[4, 3, 5, 2], Activation::Relu).is_some());
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use crate::fixtures::Lcg;
+
+    /// `cargo test -p moldy-kernels --release dense::timing -- --ignored --nocapture`: one thread's rate of a chunk's
+    /// forward and backward against the path's FMA peak (not a pass/fail test).
+    #[test]
+    #[ignore]
+    fn chunk_rates() {
+        let mut rng = Lcg(5);
+        for sizes in [&[12usize, 256, 256, 8][..], &[12, 1024, 1024, 8], &[12, 128, 128, 8]] {
+            for path in SimdPath::all() {
+                let k = Dense::new(path, sizes, Activation::Relu).unwrap();
+                let params: Vec<(Vec<f32>, Vec<f32>)> =
+                    sizes.windows(2).map(|w| (rng.vec(w[0] * w[1], 0.1), rng.vec(w[1], 0.1))).collect();
+                let views: Vec<LayerParams> = params.iter().map(|(w, b)| (&w[..], &b[..])).collect();
+                let p = k.pack(&views);
+                let x = rng.vec(CHUNK * sizes[0], 1.0);
+                let rows: Vec<usize> = (0..CHUNK).collect();
+                let g = rng.vec(CHUNK * sizes[sizes.len() - 1], 1.0);
+                let (mut hid, mut pred, mut part) =
+                    (vec![0.0; k.hidden_len()], vec![0.0; CHUNK * 8], vec![0.0; k.grad_len()]);
+                let macs: usize = sizes.windows(2).map(|w| w[0] * w[1]).sum();
+                let reps = (2e9 / (6.0 * (macs * CHUNK) as f64)).ceil() as usize;
+                let best = |f: &mut dyn FnMut()| {
+                    (0..3)
+                        .map(|_| {
+                            let t = std::time::Instant::now();
+                            (0..reps).for_each(|_| f());
+                            t.elapsed().as_secs_f64()
+                        })
+                        .fold(f64::INFINITY, f64::min)
+                };
+                let fwd = best(&mut || k.forward(&p, &x, &rows, None, &mut hid, &mut pred));
+                let bwd = best(&mut || k.backward(&p, &x, &rows, None, &hid, &g, &mut part));
+                let peak = crate::peak::fma_peak(path, 1, 1 << 22, 3);
+                let rate = |secs: f64, per_mac: f64| per_mac * (macs * CHUNK * reps) as f64 / secs / 1e9;
+                eprintln!(
+                    "{sizes:?} {path}: forward {:.1} GFLOP/s, backward {:.1} GFLOP/s, peak {peak:.1} GFLOP/s \
+                     ({:.0} % and {:.0} %)",
+                    rate(fwd, 2.0),
+                    rate(bwd, 4.0),
+                    100.0 * rate(fwd, 2.0) / peak,
+                    100.0 * rate(bwd, 4.0) / peak
+                );
+            }
+        }
     }
 }
