@@ -43,6 +43,14 @@ fn run<S: Lanes, const C: usize>(s: S, iters: usize) -> f32 {
     acc.iter().map(|&v| s.reduce_sum_f32s(v)).sum()
 }
 
+/// Runs `path`'s chains of `iters` multiply-adds per lane on the calling thread and returns the floating-point
+/// operations they did: for a caller that times them on its own clock (a thread's CPU time, where other work shares
+/// the cores and wall time would measure the sharing).
+pub fn fma_chains(path: SimdPath, iters: usize) -> usize {
+    let (_, chains) = std::hint::black_box(path.run(Chains { iters }));
+    iters * chains * path.lanes() * 2
+}
+
 /// GFLOP/s of `path` on `threads` threads: each runs its chains of `iters` multiply-adds per lane, the best of
 /// `tries`.
 pub fn fma_peak(path: SimdPath, threads: usize, iters: usize, tries: usize) -> f64 {

@@ -1,9 +1,9 @@
 //! The fused learned-model rollout for feed-forward networks (ReLU, leaky ReLU, tanh, sigmoid): each block of
 //! candidates (one register's lanes: 16 on AVX-512, 8 on AVX2, 4 on NEON and the portable path) runs the whole
-//! horizon in the core, its hidden values in registers (one hidden layer) or in a few KiB of L1 (more layers, each
-//! matrix between them within L2). A tensor library writes and re-reads the `[P, hidden]` activations at every
-//! step and so runs at memory speed; this runs at FMA speed (the shape of MoLDy's controlled models,
-//! 12 → 1024 → 8). With one hidden layer in fp16 (AVX512-FP16, `half`) a register holds 32 candidates, for twice
+//! horizon in the core, its hidden values in registers (one hidden layer), or a panel of blocks runs it together,
+//! its layer values in L2 and register tiles over its blocks and units (more layers, any width to
+//! [`MAX_WIDTH`]: `deep`). A tensor library writes and re-reads the `[P, hidden]` activations at every step and so
+//! runs at memory speed; this runs at FMA speed (the shape of MoLDy's controlled models, 12 → 1024 → 8). With one hidden layer in fp16 (AVX512-FP16, `half`) a register holds 32 candidates, for twice
 //! the arithmetic per instruction. While a block's commands stay the same (one knot: a constant command over the
 //! horizon), their share of the first layer is computed once, not every step.
 
@@ -11,8 +11,13 @@ use crate::isa::Avx512Fp16;
 use crate::path::{fma, from_array, max_keep_nan, min_keep_nan, to_array, Aligned, Kernel, Lanes, SimdPath};
 use crate::Activation;
 
+mod deep;
 #[cfg(target_arch = "x86_64")]
 mod half;
+#[cfg(test)]
+mod tests;
+
+pub use deep::MAX_WIDTH;
 
 /// Candidates per fp16 block.
 const HALF_LANES: usize = 32;
@@ -28,14 +33,6 @@ const SIGMOID: u8 = 3;
 const X_PADS: [usize; 3] = [2, 4, 8];
 const U_PADS: [usize; 4] = [1, 2, 4, 8];
 
-/// Units of a hidden layer after the first computed together: their sums stay in registers while each of the
-/// previous layer's outputs is loaded once for all of them.
-const UNIT_TILE: usize = 8;
-
-/// The largest weight matrix between two hidden layers the kernel takes (in floats: 1 MiB, within a core's L2
-/// cache, from which every block of candidates rereads it); wider layers are matrix products libtorch does well.
-pub const MAX_MIDDLE_WEIGHTS: usize = 1 << 18;
-
 /// One member's parameters and normalization, as the kernel reads them.
 #[derive(Debug, Clone)]
 struct Member {
@@ -44,8 +41,7 @@ struct Member {
     /// `[hidden][u_pad]`: the command weights of each hidden unit, zero-padded.
     wu: Vec<f32>,
     b1: Vec<f32>,
-    /// The hidden layers after the first: `[inputs][outputs padded to UNIT_TILE]` weights (zero-padded) and the
-    /// padded biases.
+    /// The hidden layers after the first, packed for the path's register tile (`deep::pack`): weights and biases.
     middle: Vec<(Vec<f32>, Vec<f32>)>,
     /// `[last hidden][x_pad]`: the output weights of each unit of the last hidden layer, zero-padded.
     w2: Vec<f32>,
@@ -74,6 +70,8 @@ pub struct FusedMlp {
     nu: usize,
     /// Widths of every hidden layer.
     widths: Vec<usize>,
+    /// Output units of the deep kernel's register tile, which its middle matrices are packed for.
+    units: usize,
     x_pad: usize,
     u_pad: usize,
     activation: Activation,
@@ -108,8 +106,7 @@ pub enum Precision {
 pub struct FusedParts<'a> {
     pub nx: usize,
     pub nu: usize,
-    /// Widths of the hidden layers (more than one: f32 only, each matrix between them within
-    /// `MAX_MIDDLE_WEIGHTS`).
+    /// Widths of the hidden layers (more than one: f32 only, each at most `MAX_WIDTH`).
     pub widths: Vec<usize>,
     pub activation: Activation,
     pub delta: bool,
@@ -126,8 +123,8 @@ pub struct FusedParts<'a> {
 /// Why `FusedMlp::new` did not build a kernel.
 #[derive(Debug, Clone, PartialEq)]
 pub enum FusedError {
-    /// A shape the kernel does not take (more states or commands than its registers hold, a matrix between hidden
-    /// layers beyond its cache budget, fp16 with more than one hidden layer): another path must run the model.
+    /// A shape the kernel does not take (more states or commands than its registers hold, a hidden layer of a deeper
+    /// network wider than `MAX_WIDTH`, fp16 with more than one hidden layer): another path must run the model.
     Unsupported(&'static str),
     /// The parts disagree: `what` holds `found` values where the shapes call for `expected`.
     Length { what: String, found: usize, expected: usize },
@@ -217,11 +214,15 @@ impl FusedMlp {
         check_parts(&parts)?;
         let (nx, nu, widths) = (parts.nx, parts.nu, &parts.widths);
         let (hidden, last) = (widths[0], widths[widths.len() - 1]);
-        if widths.len() > 1 && !matches!(parts.precision, Precision::F32(_)) {
-            return Err(FusedError::Unsupported("more than one hidden layer in fp16"));
-        }
-        if !widths.windows(2).all(|w| w[0].saturating_mul(w[1].next_multiple_of(UNIT_TILE)) <= MAX_MIDDLE_WEIGHTS) {
-            return Err(FusedError::Unsupported("a matrix between hidden layers beyond its cache budget"));
+        let units = match parts.precision {
+            Precision::F32(path) => deep::units(path),
+            Precision::Half(_) if widths.len() > 1 => {
+                return Err(FusedError::Unsupported("more than one hidden layer in fp16"))
+            }
+            Precision::Half(_) => 1,
+        };
+        if widths.len() > 1 && widths.iter().any(|&w| w > MAX_WIDTH) {
+            return Err(FusedError::Unsupported("a hidden layer of a deeper network wider than MAX_WIDTH"));
         }
         let (Some(x_pad), Some(u_pad)) = (pad(nx, &X_PADS), pad(nu, &U_PADS)) else {
             return Err(FusedError::Unsupported("more than 8 states or 8 commands"));
@@ -248,21 +249,8 @@ impl FusedMlp {
                         pw2[j * x_pad + i] = w2[j * nx + i];
                     }
                 }
-                let middle = middle
-                    .iter()
-                    .zip(widths.windows(2))
-                    .map(|(&(w, b), io)| {
-                        let (inputs, outputs) = (io[0], io[1]);
-                        let padded = outputs.next_multiple_of(UNIT_TILE);
-                        let mut pw = vec![0.0; inputs * padded];
-                        for (row, src) in pw.chunks_mut(padded).zip(w.chunks(outputs)) {
-                            row[..outputs].copy_from_slice(src);
-                        }
-                        let mut pb = vec![0.0; padded];
-                        pb[..outputs].copy_from_slice(b);
-                        (pw, pb)
-                    })
-                    .collect();
+                let middle =
+                    middle.iter().zip(widths).map(|(&(w, b), &inputs)| deep::pack(w, b, inputs, units)).collect();
                 let half = match parts.precision {
                     Precision::Half(fp16) => Some(HalfWeights {
                         wx: f16_bits(fp16, &wx),
@@ -292,6 +280,7 @@ impl FusedMlp {
             nx,
             nu,
             widths: widths.clone(),
+            units,
             x_pad,
             u_pad,
             activation: parts.activation,
@@ -330,15 +319,23 @@ impl FusedMlp {
         if e == 0 || p == 0 || h == 0 {
             return;
         }
-        // (member, first row, output rows) for every block, in memory order.
-        let lanes = match self.precision {
-            Precision::F32(path) => path.lanes(),
-            Precision::Half(_) => HALF_LANES,
+        // (member, first row, output rows) for every block, or panel of blocks, in memory order.
+        let (lanes, per_item) = match self.precision {
+            Precision::F32(path) if self.widths.len() > 1 => (path.lanes(), deep::panel_blocks(path, &self.widths)),
+            Precision::F32(path) => (path.lanes(), 1),
+            Precision::Half(_) => (HALF_LANES, 1),
         };
+        // A member's blocks in items as even as `per_item` allows: 25 blocks in panels of at most 12 are 9, 8, 8.
+        let blocks = p.div_ceil(lanes);
+        let n_items = blocks.div_ceil(per_item);
         let mut items: Vec<(usize, usize, &mut [f32])> = Vec::new();
-        for (m, member_out) in out.chunks_mut(p * h * nx).enumerate() {
-            for (b, block_out) in member_out.chunks_mut(lanes * h * nx).enumerate() {
-                items.push((m, b * lanes, block_out));
+        for (m, mut rest) in out.chunks_mut(p * h * nx).enumerate() {
+            let mut row = 0;
+            for q in 0..n_items {
+                let rows = ((blocks / n_items + usize::from(q < blocks % n_items)) * lanes).min(p - row);
+                let (item_out, tail) = rest.split_at_mut(rows * h * nx);
+                items.push((m, row, item_out));
+                (rest, row) = (tail, row + rows);
             }
         }
         let blocks = items.len();
@@ -369,6 +366,7 @@ impl FusedMlp {
 
     fn block(&self, m: &Member, b: &Block, out: &mut [f32]) {
         match self.precision {
+            Precision::F32(path) if !m.middle.is_empty() => deep::panel(path, self, m, b, out),
             Precision::F32(path) => path.run(BlockF32 { k: self, m, b, out }),
             #[cfg(target_arch = "x86_64")]
             Precision::Half(token) => half::block(token, self, m, b, out),
@@ -378,7 +376,8 @@ impl FusedMlp {
     }
 }
 
-/// One block's inputs: `rows` candidates' first states `[rows, nx]` and commands `[rows, u_steps, nu]`.
+/// One block's (or deep panel's) inputs: `rows` candidates' first states `[rows, nx]` and commands
+/// `[rows, u_steps, nu]`.
 struct Block<'a> {
     rows: usize,
     h: usize,
@@ -519,31 +518,6 @@ fn first_layer_units<S: Lanes, const X: usize, const ACT: u8, const G: usize>(
     a
 }
 
-/// A hidden layer after the first: `outputs` (padded to `UNIT_TILE`) from the previous layer's outputs `prev`,
-/// with `w` `[prev][padded outputs]`. The padded units' outputs are never read.
-#[inline(always)]
-fn middle_layer<S: Lanes, const ACT: u8>(s: S, w: &[f32], bias: &[f32], prev: &[S::f32s], outputs: &mut [S::f32s]) {
-    let padded = bias.len();
-    assert!(padded.is_multiple_of(UNIT_TILE) && w.len() == prev.len() * padded && outputs.len() >= padded);
-    for j in (0..padded).step_by(UNIT_TILE) {
-        let mut acc = [s.splat_f32s(0.0); UNIT_TILE];
-        for (a, &b) in acc.iter_mut().zip(&bias[j..j + UNIT_TILE]) {
-            *a = s.splat_f32s(b);
-        }
-        // Row i's tile is tile `i · padded / UNIT_TILE + j / UNIT_TILE` of the matrix as whole tiles.
-        let (tiles, _) = w.as_chunks::<UNIT_TILE>();
-        let per_row = padded / UNIT_TILE;
-        for (v, row) in prev.iter().zip(tiles.iter().skip(j / UNIT_TILE).step_by(per_row)) {
-            for (a, &wq) in acc.iter_mut().zip(row) {
-                *a = fma(s, *v, s.splat_f32s(wq), *a);
-            }
-        }
-        for (o, a) in outputs[j..j + UNIT_TILE].iter_mut().zip(acc) {
-            *o = activate::<S, ACT>(s, a);
-        }
-    }
-}
-
 /// The network's output for state `o` from its sum over hidden units, then the next state, clamped.
 #[inline(always)]
 fn next_state<S: Lanes>(s: S, k: &FusedMlp, m: &Member, x: S::f32s, sum: S::f32s, o: usize) -> S::f32s {
@@ -553,8 +527,9 @@ fn next_state<S: Lanes>(s: S, k: &FusedMlp, m: &Member, x: S::f32s, sum: S::f32s
     min_keep_nan(s, s.splat_f32s(k.x_max[o]), max_keep_nan(s, s.splat_f32s(k.x_min[o]), next))
 }
 
-/// One block of up to `L` candidates over the whole horizon (see `FusedMlp::rollout` for the layouts). The
-/// arithmetic is the network's step followed by the state clamp, with sums in a different order.
+/// One block of up to `L` candidates of a network of one hidden layer over the whole horizon (see
+/// `FusedMlp::rollout` for the layouts). The arithmetic is the network's step followed by the state clamp, with sums
+/// in a different order.
 #[inline(always)]
 fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: BlockF32) {
     let BlockF32 { k, m, b, out } = f;
@@ -570,10 +545,6 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
     // The first layer's bias plus its command part, per hidden unit: recomputed only when the commands change.
     let mut fixed = Aligned::zeros(k.widths[0] * S::F32_LANES);
     let (fixed, _) = S::as_mut_simd_f32s(fixed.as_mut_slice());
-    // A deeper network's layer outputs, `[width][L candidates]` (a few KiB: they stay in L1).
-    let widest =
-        if m.middle.is_empty() { 0 } else { k.widths.iter().map(|w| w.next_multiple_of(UNIT_TILE)).max().unwrap_or(0) };
-    let mut layers = (Aligned::zeros(widest * S::F32_LANES), Aligned::zeros(widest * S::F32_LANES));
     // With 16 registers, one hidden layer runs in two passes over tiles of its units (`two_passes`).
     let mut tile = Aligned::zeros(if S::REGISTER_COUNT >= 32 { 0 } else { UNIT_PASS * S::F32_LANES });
     for t in 0..h {
@@ -592,37 +563,13 @@ fn block<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: Block
             inp[i] = normalize(s, m, x[i], i);
         }
         let mut acc = [zero; X];
-        if m.middle.is_empty() {
-            // One hidden layer: where 32 registers hold four units with the inputs and the output sums, each unit's
-            // output goes straight into the sums; with 16, the units and the sums take turns in the registers.
-            if S::REGISTER_COUNT >= 32 {
-                one_layer::<S, X, ACT, 4>(s, fixed, wx, w2, &inp, &mut acc);
-            } else {
-                let (tile, _) = S::as_mut_simd_f32s(tile.as_mut_slice());
-                two_passes::<S, X, ACT>(s, fixed, wx, w2, &inp, &mut acc, tile);
-            }
+        // Where 32 registers hold four units with the inputs and the output sums, each unit's output goes straight
+        // into the sums; with 16, the units and the sums take turns in the registers.
+        if S::REGISTER_COUNT >= 32 {
+            one_layer::<S, X, ACT, 4>(s, fixed, wx, w2, &inp, &mut acc);
         } else {
-            let (mut cur, _) = S::as_mut_simd_f32s(layers.0.as_mut_slice());
-            let (mut next, _) = S::as_mut_simd_f32s(layers.1.as_mut_slice());
-            let (fg, f1) = fixed.as_chunks::<4>();
-            let (wg, w1) = wx[..fixed.len()].as_chunks::<4>();
-            let (vg, v1) = cur[..fixed.len()].as_chunks_mut::<4>();
-            for ((c, wj), v) in fg.iter().zip(wg).zip(vg) {
-                *v = first_layer_units::<S, X, ACT, 4>(s, c, wj, &inp);
-            }
-            for ((c, wj), v) in f1.iter().zip(w1).zip(v1) {
-                [*v] = first_layer_units::<S, X, ACT, 1>(s, std::array::from_ref(c), std::array::from_ref(wj), &inp);
-            }
-            for ((w, bias), io) in m.middle.iter().zip(k.widths.windows(2)) {
-                middle_layer::<S, ACT>(s, w, bias, &cur[..io[0]], next);
-                std::mem::swap(&mut cur, &mut next);
-            }
-            let last = k.widths[k.widths.len() - 1];
-            for (v, wo) in cur[..last].iter().zip(w2) {
-                for o in 0..X {
-                    acc[o] = fma(s, *v, s.splat_f32s(wo[o]), acc[o]);
-                }
-            }
+            let (tile, _) = S::as_mut_simd_f32s(tile.as_mut_slice());
+            two_passes::<S, X, ACT>(s, fixed, wx, w2, &inp, &mut acc, tile);
         }
         for o in 0..nx {
             x[o] = next_state(s, k, m, x[o], acc[o], o);
@@ -717,258 +664,6 @@ fn one_layer<S: Lanes, const X: usize, const ACT: u8, const G: usize>(
         let [hv] = first_layer_units::<S, X, ACT, 1>(s, std::array::from_ref(c), std::array::from_ref(wj), inp);
         for o in 0..X {
             acc[o] = fma(s, hv, s.splat_f32s(wo[o]), acc[o]);
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::fixtures::{act, Lcg};
-
-    /// A model's parameters, one member per entry: layers `[in, out]` row-major with biases.
-    struct Model {
-        nx: usize,
-        nu: usize,
-        widths: Vec<usize>,
-        activation: Activation,
-        delta: bool,
-        /// Per member, per layer (first, middle…, output).
-        layers: Vec<Vec<(Vec<f32>, Vec<f32>)>>,
-        norm: Vec<[Vec<f64>; 4]>,
-        bounds: [Vec<f64>; 4],
-    }
-
-    impl Model {
-        fn random(nx: usize, nu: usize, widths: &[usize], activation: Activation, delta: bool, e: usize) -> Model {
-            let mut rng = Lcg(nx as u64 * 31 + widths[0] as u64);
-            let mut sizes = vec![nx + nu];
-            sizes.extend(widths);
-            sizes.push(nx);
-            let layers = (0..e)
-                .map(|_| {
-                    sizes
-                        .windows(2)
-                        .map(|io| (rng.vec(io[0] * io[1], 1.5 / (io[0] as f32).sqrt()), rng.vec(io[1], 0.2)))
-                        .collect()
-                })
-                .collect();
-            let f64s = |v: Vec<f32>| v.into_iter().map(|x| x as f64).collect::<Vec<f64>>();
-            let norm = (0..e)
-                .map(|_| {
-                    [
-                        f64s(rng.vec(nx + nu, 0.1)),
-                        (0..nx + nu).map(|_| 0.8 + 0.3 * rng.next() as f64).collect(),
-                        f64s(rng.vec(nx, 0.01)),
-                        (0..nx).map(|_| 0.1 + 0.05 * rng.next() as f64).collect(),
-                    ]
-                })
-                .collect();
-            let bounds = [vec![-1.5; nx], vec![1.5; nx], vec![-0.8; nu], vec![0.9; nu]];
-            Model { nx, nu, widths: widths.to_vec(), activation, delta, layers, norm, bounds }
-        }
-
-        fn kernel(&self, precision: Precision) -> Option<FusedMlp> {
-            self.parts(precision, |p| FusedMlp::new(p).ok())
-        }
-
-        /// The kernel's parts of this model, handed to `f`.
-        fn parts<'a, R>(&'a self, precision: Precision, f: impl FnOnce(FusedParts<'a>) -> R) -> R {
-            let n = self.widths.len() + 1;
-            f(FusedParts {
-                nx: self.nx,
-                nu: self.nu,
-                widths: self.widths.clone(),
-                activation: self.activation,
-                delta: self.delta,
-                precision,
-                layers: self
-                    .layers
-                    .iter()
-                    .map(|l| (&l[0].0[..], &l[0].1[..], &l[n - 1].0[..], &l[n - 1].1[..]))
-                    .collect(),
-                middle: self
-                    .layers
-                    .iter()
-                    .map(|l| l[1..n - 1].iter().map(|(w, b)| (&w[..], &b[..])).collect())
-                    .collect(),
-                normalization: self.norm.iter().map(|n| [&n[0][..], &n[1][..], &n[2][..], &n[3][..]]).collect(),
-                x_bounds: (&self.bounds[0], &self.bounds[1]),
-                u_bounds: (&self.bounds[2], &self.bounds[3]),
-            })
-        }
-
-        /// One step of member `m` in f64: clamp the command, normalize, the layers, denormalize, clamp the state.
-        fn step(&self, m: usize, x: &[f64], u: &[f64]) -> Vec<f64> {
-            let (nx, nu) = (self.nx, self.nu);
-            let norm = &self.norm[m];
-            let mut v: Vec<f64> = (0..nx + nu)
-                .map(|i| {
-                    let raw =
-                        if i < nx { x[i] } else { u[i - nx].clamp(self.bounds[2][i - nx], self.bounds[3][i - nx]) };
-                    (raw - norm[0][i]) / norm[1][i]
-                })
-                .collect();
-            let layers = &self.layers[m];
-            for (l, (w, b)) in layers.iter().enumerate() {
-                let outs = b.len();
-                let mut next: Vec<f64> = (0..outs)
-                    .map(|j| b[j] as f64 + v.iter().enumerate().map(|(i, vi)| vi * w[i * outs + j] as f64).sum::<f64>())
-                    .collect();
-                if l + 1 < layers.len() {
-                    next.iter_mut().for_each(|y| *y = act(self.activation, *y));
-                }
-                v = next;
-            }
-            (0..nx)
-                .map(|o| {
-                    let y = v[o] * norm[3][o] + norm[2][o];
-                    let next = if self.delta { x[o] + y } else { y };
-                    next.clamp(self.bounds[0][o], self.bounds[1][o])
-                })
-                .collect()
-        }
-    }
-
-    /// The worst difference between the kernel's rollout and the f64 steps, and the largest move of any state.
-    fn compare(model: &Model, kernel: &FusedMlp, p: usize, h: usize, held: bool, threads: usize) -> (f64, f64) {
-        let (nx, nu, e) = (model.nx, model.nu, model.layers.len());
-        let mut rng = Lcg(99);
-        let x0 = rng.vec(e * p * nx, 1.0);
-        let u_steps = if held { 1 } else { h };
-        let u = rng.vec(e * p * u_steps * nu, 1.2);
-        let mut out = vec![f32::NAN; e * p * h * nx];
-        kernel.rollout(&x0, &u, p, h, u_steps, &mut out, threads);
-        let (mut worst, mut moved) = (0.0f64, 0.0f64);
-        for m in 0..e {
-            for c in 0..p {
-                let first = m * p + c;
-                let mut x: Vec<f64> = x0[first * nx..(first + 1) * nx].iter().map(|&v| v as f64).collect();
-                for t in 0..h {
-                    let tu = if held { 0 } else { t };
-                    let uc: Vec<f64> = (0..nu).map(|j| u[(first * u_steps + tu) * nu + j] as f64).collect();
-                    let next = model.step(m, &x, &uc);
-                    for o in 0..nx {
-                        let got = out[((first * h) + t) * nx + o] as f64;
-                        worst = worst.max((got - next[o]).abs());
-                        if t == 0 {
-                            moved = moved.max((next[o] - x[o]).abs());
-                        }
-                    }
-                    x = next;
-                }
-            }
-        }
-        (worst, moved)
-    }
-
-    #[test]
-    fn the_rollout_matches_f64_steps_on_every_path_shape_and_activation() {
-        let cases: &[(usize, usize, Activation, bool, &[usize])] = &[
-            (8, 4, Activation::Relu, true, &[48]),
-            (2, 1, Activation::LeakyRelu, false, &[37]),
-            (5, 2, Activation::Relu, false, &[48]),
-            (8, 4, Activation::Tanh, true, &[48]),
-            (3, 2, Activation::Sigmoid, false, &[21]),
-            (8, 8, Activation::Tanh, true, &[40, 37]),
-            (2, 1, Activation::Sigmoid, true, &[24, 16, 32]),
-            (4, 3, Activation::LeakyRelu, false, &[32, 20]),
-        ];
-        for path in crate::testing::paths("rollout::the_rollout_matches_f64_steps") {
-            for &(nx, nu, a, delta, widths) in cases {
-                let model = Model::random(nx, nu, widths, a, delta, 2);
-                let kernel = model.kernel(Precision::F32(path)).expect("the kernel takes the shape");
-                assert_eq!(kernel.path_name(), path.name());
-                // 37 candidates leave a short last block on every lane width.
-                for held in [false, true] {
-                    for threads in [1, 3] {
-                        let (worst, moved) = compare(&model, &kernel, 37, 6, held, threads);
-                        let what = format!("{path} {nx}+{nu} {widths:?} {a:?} held {held}");
-                        assert!(worst < 2e-5, "{what}: differs from f64 by {worst}");
-                        assert!(moved > 0.01, "{what}: the states do not move ({moved})");
-                    }
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn the_fp16_rollout_stays_close_to_f64() {
-        let Some(token) = crate::isa::testing::avx512_fp16_or_skip("rollout::the_fp16_rollout_stays_close_to_f64")
-        else {
-            return;
-        };
-        for a in [Activation::Relu, Activation::LeakyRelu, Activation::Tanh, Activation::Sigmoid] {
-            let model = Model::random(8, 4, &[256], a, true, 2);
-            let kernel = model.kernel(Precision::Half(token)).expect("fp16 takes one hidden layer");
-            for held in [false, true] {
-                let (worst, moved) = compare(&model, &kernel, 70, 5, held, 2);
-                assert!(worst > 0.0 && worst < 0.02 * moved, "{a:?}: fp16 error {worst} for a first step of {moved}");
-            }
-        }
-    }
-
-    #[test]
-    fn parts_that_disagree_with_their_shapes_are_errors_not_panics() {
-        let precision = Precision::F32(SimdPath::best());
-        let model = Model::random(3, 2, &[16, 8], Activation::Tanh, true, 2);
-        let short = vec![1.0f64; 4];
-        let none: Vec<f64> = Vec::new();
-        let weights = vec![0.5f32; 5 * 16 + 1];
-        let (nan, high) = (vec![f64::NAN, 0.0], vec![2.0, -1.0]);
-        let length =
-            |what: &str, found: usize, expected: usize| Err(FusedError::Length { what: what.into(), found, expected });
-        fn edited<'a>(
-            model: &'a Model,
-            precision: Precision,
-            edit: impl FnOnce(&mut FusedParts<'a>),
-        ) -> Result<(), FusedError> {
-            model.parts(precision, |mut p| {
-                edit(&mut p);
-                FusedMlp::new(p).map(|_| ())
-            })
-        }
-        macro_rules! build {
-            ($edit:expr) => {
-                edited(&model, precision, $edit)
-            };
-        }
-        assert_eq!(build!(|_| {}), Ok(()));
-        // A normalizer one entry short (the input scales of member 1: 4 values for 3 states and 2 commands).
-        assert_eq!(build!(|p| p.normalization[1][1] = &short), length("member 1's input scales", 4, 5));
-        assert_eq!(build!(|p| p.u_bounds = (&none, &none)), length("the command lower bounds", 0, 2));
-        assert_eq!(build!(|p| p.x_bounds.1 = &short), length("the state upper bounds", 4, 3));
-        // A first layer one column wider than the states and commands.
-        assert_eq!(build!(|p| p.layers[0].0 = &weights), length("member 0's first weights", 81, 80));
-        assert_eq!(build!(|p| p.layers[1].3 = &[0.0; 2]), length("member 1's output biases", 2, 3));
-        assert_eq!(build!(|p| p.middle[0][0].1 = &[0.0; 7]), length("member 0's middle layer 0 biases", 7, 8));
-        assert_eq!(build!(|p| p.middle[1].clear()), length("member 1's middle layers", 0, 1));
-        assert_eq!(
-            build!(|p| p.normalization.pop().map(drop).unwrap_or(())),
-            length("the normalization (one entry per member)", 1, 2)
-        );
-        let bounds = |index, lo, hi| Err(FusedError::Bounds { what: "command", index, lo, hi });
-        assert!(matches!(build!(|p| p.u_bounds.0 = &nan), Err(FusedError::Bounds { what: "command", index: 0, .. })));
-        assert_eq!(build!(|p| p.u_bounds.0 = &high), bounds(0, 2.0, 0.9));
-        assert_eq!(build!(|p| p.widths = vec![]), Err(FusedError::Unsupported("a network without a hidden layer")));
-        assert_eq!(build!(|p| p.widths = vec![16, 0]), Err(FusedError::Unsupported("a layer of width 0")));
-        // The messages name what is wrong.
-        let why = build!(|p| p.normalization[1][1] = &short).unwrap_err().to_string();
-        assert_eq!(why, "fused rollout: member 1's input scales has 4 values, the shapes call for 5");
-    }
-
-    #[test]
-    fn shapes_beyond_the_registers_are_refused() {
-        let path = SimdPath::best();
-        assert!(!FusedMlp::fits(9, 1) && !FusedMlp::fits(2, 9) && FusedMlp::fits(8, 8));
-        let wide = Model::random(2, 1, &[256, 1025], Activation::Relu, true, 1);
-        assert!(256 * 1025usize.next_multiple_of(UNIT_TILE) > MAX_MIDDLE_WEIGHTS);
-        assert!(wide.kernel(Precision::F32(path)).is_none());
-        let nine = Model::random(9, 1, &[8], Activation::Relu, true, 1);
-        assert!(nine.kernel(Precision::F32(path)).is_none());
-        if let Some(token) = crate::isa::Avx512Fp16::detect() {
-            let deep = Model::random(2, 1, &[16, 16], Activation::Relu, true, 1);
-            assert!(deep.kernel(Precision::Half(token)).is_none(), "fp16 takes one hidden layer only");
         }
     }
 }

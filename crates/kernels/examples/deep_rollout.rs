@@ -1,0 +1,169 @@
+//! `cargo run --release -p moldy-kernels --example deep_rollout`: the fused rollout's rate for networks of two
+//! hidden layers on every SIMD path this CPU has (or `MOLDY_ISA` allows), against that path's measured FMA peak on
+//! the same threads: the study's 20 models of 12 → 128 → 128 → 8 tanh in lock-step (P = 200, H = 20) and the
+//! paper's step at 12 → 512 → 512 → 8 (P = 1000, H = 50), both with one command held over the horizon (one knot).
+//! `THREADS=n` sets the threads (1 by default), `QUICK=1` fewer repetitions, `PATHS=avx2,portable` the paths.
+//!
+//! On one thread both the rollout and the peak are timed on the thread's CPU clock (Linux's schedstat), so that
+//! other work sharing the cores does not count; on more, on the wall clock, peak and rollout alike.
+
+use std::time::Instant;
+
+use moldy_kernels::rollout::{FusedMlp, FusedParts, Precision};
+use moldy_kernels::{Activation, SimdPath};
+
+fn env_usize(name: &str, default: usize) -> usize {
+    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+/// Seconds on the calling thread's CPU clock, where Linux shows it.
+fn thread_cpu() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+}
+
+/// The best of `tries` timings of `f` (after one untimed run): on the thread's CPU clock when `cpu` and it is
+/// readable, on the wall clock otherwise.
+fn best_of(tries: usize, cpu: bool, mut f: impl FnMut()) -> f64 {
+    f();
+    (0..tries)
+        .map(|_| {
+            let (t, c) = (Instant::now(), if cpu { thread_cpu() } else { None });
+            f();
+            match (c, thread_cpu()) {
+                (Some(c0), Some(c1)) if cpu => c1 - c0,
+                _ => t.elapsed().as_secs_f64(),
+            }
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn values(len: usize, seed: u64, scale: f32) -> Vec<f32> {
+    let mut s = seed;
+    (0..len)
+        .map(|_| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            scale * (((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5)
+        })
+        .collect()
+}
+
+/// One case: `e` members of 12 → widths → 8, `p` candidates each over `h` steps.
+struct Case {
+    name: &'static str,
+    widths: &'static [usize],
+    activation: Activation,
+    e: usize,
+    p: usize,
+    h: usize,
+}
+
+/// Seconds (best of `tries`) of one rollout of `case` on `path` with `threads` threads, and the network's
+/// multiply-adds per candidate and step (every layer, the command part of the first included).
+fn time(case: &Case, path: SimdPath, threads: usize, tries: usize) -> (f64, usize) {
+    let (nx, nu) = (8, 4);
+    let mut sizes = vec![nx + nu];
+    sizes.extend(case.widths);
+    sizes.push(nx);
+    let params: Vec<Vec<(Vec<f32>, Vec<f32>)>> = (0..case.e)
+        .map(|m| {
+            sizes
+                .windows(2)
+                .enumerate()
+                .map(|(l, io)| {
+                    let seed = (m * 10 + l) as u64;
+                    (values(io[0] * io[1], seed, 2.0 / (io[0] as f32).sqrt()), values(io[1], seed + 5, 0.2))
+                })
+                .collect()
+        })
+        .collect();
+    let n = sizes.len() - 1;
+    let (zeros, ones) = (vec![0.0f64; nx + nu], vec![1.0f64; nx + nu]);
+    let (lo, hi) = (vec![-10.0f64; nx + nu], vec![10.0f64; nx + nu]);
+    let kernel = FusedMlp::new(FusedParts {
+        nx,
+        nu,
+        widths: case.widths.to_vec(),
+        activation: case.activation,
+        delta: true,
+        precision: Precision::F32(path),
+        layers: params.iter().map(|l| (&l[0].0[..], &l[0].1[..], &l[n - 1].0[..], &l[n - 1].1[..])).collect(),
+        middle: params.iter().map(|l| l[1..n - 1].iter().map(|(w, b)| (&w[..], &b[..])).collect()).collect(),
+        normalization: vec![[&zeros, &ones, &zeros[..nx], &ones[..nx]]; case.e],
+        x_bounds: (&lo[..nx], &hi[..nx]),
+        u_bounds: (&lo[..nu], &hi[..nu]),
+    })
+    .expect("the kernel takes the shape");
+    let (e, p, h) = (case.e, case.p, case.h);
+    let (x0, u) = (values(e * p * nx, 11, 1.0), values(e * p * nu, 12, 1.0));
+    let mut out = vec![0.0f32; e * p * h * nx];
+    let secs = best_of(tries, threads == 1, || kernel.rollout(&x0, &u, p, h, 1, &mut out, threads));
+    (secs, sizes.windows(2).map(|io| io[0] * io[1]).sum())
+}
+
+fn main() {
+    let threads = env_usize("THREADS", 1);
+    let quick = std::env::var_os("QUICK").is_some();
+    let wanted = std::env::var("PATHS").ok();
+    let cases = [
+        Case {
+            name: "study 12-128-128-8 tanh, 20 in lock-step",
+            widths: &[128, 128],
+            activation: Activation::Tanh,
+            e: 20,
+            p: 200,
+            h: 20,
+        },
+        Case {
+            name: "paper 12-512-512-8 relu, P 1000 H 50",
+            widths: &[512, 512],
+            activation: Activation::Relu,
+            e: 1,
+            p: 1000,
+            h: 50,
+        },
+        Case {
+            name: "paper 12-512-512-8 tanh, P 1000 H 50",
+            widths: &[512, 512],
+            activation: Activation::Tanh,
+            e: 1,
+            p: 1000,
+            h: 50,
+        },
+        Case {
+            name: "wide 12-1024-1024-8 relu, P 200 H 20",
+            widths: &[1024, 1024],
+            activation: Activation::Relu,
+            e: 1,
+            p: 200,
+            h: 20,
+        },
+    ];
+    for path in SimdPath::all() {
+        if wanted.as_ref().is_some_and(|w| !w.split(',').any(|n| n == path.name())) {
+            continue;
+        }
+        let iters = if quick { 200_000 } else { 2_000_000 };
+        let peak = if threads == 1 {
+            let mut flop = 0;
+            let secs = best_of(5, true, || flop = moldy_kernels::peak::fma_chains(path, iters));
+            flop as f64 / secs / 1e9
+        } else {
+            moldy_kernels::peak::fma_peak(path, threads, iters, 5)
+        };
+        println!("{path}: FMA peak {peak:.1} GFLOP/s on {threads} threads");
+        for case in &cases {
+            let tries = if quick || path.name() == "portable" { 2 } else { 5 };
+            let (secs, macs) = time(case, path, threads, tries);
+            let gflops = 2.0 * (macs * case.e * case.p * case.h) as f64 / secs / 1e9;
+            println!(
+                "  {:<44} {:>8.2} ms {:>7.1} GFLOP/s ({:>3.0} % of peak)",
+                case.name,
+                secs * 1e3,
+                gflops,
+                100.0 * gflops / peak
+            );
+        }
+    }
+    println!("isa {}", moldy_kernels::isa::summary());
+}
