@@ -16,7 +16,7 @@ use crate::spec::{Activation, RolloutPrecision, Target};
 pub enum RolloutKernel {
     /// The fused CPU kernel when it applies (CPU device, on the widest SIMD path — AVX-512, AVX2 + FMA, NEON or
     /// portable — or AVX512-FP16 for `RolloutPrecision::F16`; at most 8 states and 8 commands; one hidden layer or, in fp32,
-    /// more whose matrices between them fit the kernel's cache budget), libtorch otherwise.
+    /// any number of at most `moldy_kernels::rollout::MAX_WIDTH` units each), libtorch otherwise.
     Auto,
     /// Always libtorch, one batched forward pass per horizon step.
     Libtorch,
@@ -459,7 +459,8 @@ pub(crate) mod tests {
     fn the_fused_kernel_matches_libtorch_steps(path: SimdPath) {
         // Grub-shaped (12 → 8, padded 12/8) and pendulum-shaped (3 → 2, padded 4/2); 37 candidates leave a short
         // last block; both targets and every activation.
-        // Deeper networks: a width that is not a whole number of unit tiles, and three hidden layers.
+        // Deeper networks: widths that are not whole numbers of lanes or register tiles, two to four hidden layers,
+        // and a 1024 × 1024 middle matrix (the widest of MoLDy's search spaces).
         for (nx, nu, act, target, widths) in [
             (8, 4, Activation::Relu, Target::DeltaX, &[48][..]),
             (2, 1, Activation::LeakyRelu, Target::NextX, &[48]),
@@ -469,6 +470,10 @@ pub(crate) mod tests {
             (8, 4, Activation::Tanh, Target::DeltaX, &[40, 37]),
             (2, 1, Activation::Sigmoid, Target::DeltaX, &[24, 16, 32]),
             (5, 2, Activation::LeakyRelu, Target::NextX, &[32, 20]),
+            (8, 4, Activation::Tanh, Target::DeltaX, &[129, 37]),
+            (3, 2, Activation::Relu, Target::NextX, &[37, 129, 21, 33]),
+            (8, 4, Activation::Sigmoid, Target::DeltaX, &[61, 61, 61]),
+            (8, 4, Activation::Tanh, Target::DeltaX, &[1024, 1024]),
         ] {
             let model = random_deep_model(nx, nu, widths, act, target, &[3, 8]);
             let (e, p, h) = (2, 37, 6);
@@ -523,9 +528,9 @@ pub(crate) mod tests {
         // Nine states: wider than the kernel's registers.
         let wide = random_model(9, 1, 8, Activation::Tanh, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::new(wide).is_fused());
-        // Two hidden layers whose matrix outgrows the cache, and two layers in fp16.
-        let big = random_deep_model(2, 1, &[256, 1025], Activation::Relu, Target::DeltaX, &[1]);
-        assert!(256 * 1025usize.next_multiple_of(8) > moldy_kernels::rollout::MAX_MIDDLE_WEIGHTS);
+        // A second hidden layer wider than the kernel takes, and two layers in fp16.
+        let wide = moldy_kernels::rollout::MAX_WIDTH + 1;
+        let big = random_deep_model(2, 1, &[256, wide], Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::new(big).is_fused());
         let deep = random_deep_model(2, 1, &[16, 16], Activation::Relu, Target::DeltaX, &[1]);
         assert!(!LearnedRollout::with(deep, RolloutKernel::Auto, RolloutPrecision::F16).is_fused());

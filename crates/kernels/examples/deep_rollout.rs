@@ -105,45 +105,22 @@ fn main() {
     let threads = env_usize("THREADS", 1);
     let quick = std::env::var_os("QUICK").is_some();
     let wanted = std::env::var("PATHS").ok();
-    let cases = [
-        Case {
-            name: "study 12-128-128-8 tanh, 20 in lock-step",
-            widths: &[128, 128],
-            activation: Activation::Tanh,
-            e: 20,
-            p: 200,
-            h: 20,
-        },
-        Case {
-            name: "paper 12-512-512-8 relu, P 1000 H 50",
-            widths: &[512, 512],
-            activation: Activation::Relu,
-            e: 1,
-            p: 1000,
-            h: 50,
-        },
-        Case {
-            name: "paper 12-512-512-8 tanh, P 1000 H 50",
-            widths: &[512, 512],
-            activation: Activation::Tanh,
-            e: 1,
-            p: 1000,
-            h: 50,
-        },
-        Case {
-            name: "wide 12-1024-1024-8 relu, P 200 H 20",
-            widths: &[1024, 1024],
-            activation: Activation::Relu,
-            e: 1,
-            p: 200,
-            h: 20,
-        },
+    use Activation::{Relu, Tanh};
+    let table: [(&str, &[usize], Activation, usize, usize, usize); 6] = [
+        ("study 12-128-128-8 tanh, 20 in lock-step", &[128, 128], Tanh, 20, 200, 20),
+        ("study 12-128-128-8 relu, 20 in lock-step", &[128, 128], Relu, 20, 200, 20),
+        ("paper 12-512-512-8 relu, P 1000 H 50", &[512, 512], Relu, 1, 1000, 50),
+        ("paper 12-512-512-8 tanh, P 1000 H 50", &[512, 512], Tanh, 1, 1000, 50),
+        ("wide 12-1024-1024-8 relu, P 200 H 20", &[1024, 1024], Relu, 1, 200, 20),
+        ("deep 12-256x4-8 tanh, P 200 H 20", &[256, 256, 256, 256], Tanh, 4, 200, 20),
     ];
+    let cases = table.map(|(name, widths, activation, e, p, h)| Case { name, widths, activation, e, p, h });
     for path in SimdPath::all() {
         if wanted.as_ref().is_some_and(|w| !w.split(',').any(|n| n == path.name())) {
             continue;
         }
-        let iters = if quick { 200_000 } else { 2_000_000 };
+        // Runs of a tenth of a second at least: a thread's CPU clock moves by scheduler ticks.
+        let iters = if quick { 2_000_000 } else { 40_000_000 };
         let peak = if threads == 1 {
             let mut flop = 0;
             let secs = best_of(5, true, || flop = moldy_kernels::peak::fma_chains(path, iters));

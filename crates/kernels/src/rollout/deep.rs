@@ -1,23 +1,24 @@
 //! The fused rollout for networks of more than one hidden layer, any width up to [`MAX_WIDTH`].
 //!
-//! A panel of several candidate blocks (one register of candidates each) runs the horizon together, so that each
-//! weight read from L2 or L3 serves every block of the panel, and within the panel a register tile of `TB` blocks
-//! × `TU` units serves each broadcast weight to `TB` FMAs and each loaded activation to `TU`: the tile of BLAS's
-//! microkernels (2 × 6 on 16 registers, 3 × 8 on 32). A matrix between hidden layers is packed for that tile,
-//! `[output tile][input][TU]`, so that the tile reads its weights in one forward stream.
+//! A panel of candidate blocks (one register of candidates each) runs the horizon together, a layer at a time. In
+//! a middle layer a register tile of `TB` blocks × `TU` units serves each broadcast weight to `TB` FMAs and each
+//! loaded activation to `TU`: the tile of BLAS's microkernels (2 × 6 on 16 registers, 3 × 8 on 32). The matrices
+//! between hidden layers are packed for that tile, `[output tile][input][TU]`, so that it reads its weights in one
+//! forward stream, from L2 or L3 for wide layers, once per panel and step; the panel is as many tiles as keep its
+//! layer values, `[unit][block]` registers, in L1 (one for wide layers). Activations run in passes of their own over
+//! those values.
 //!
-//! The panel's layer values, `[unit][block]` registers, stay in L2 (the panel's size is chosen for it): each step
-//! reads a matrix once per panel. Each layer is its own dispatch onto the path, so the middle layers, which are
-//! most of the work, are compiled once per activation rather than once per padded state and command width too.
+//! Each layer is its own dispatch onto the path, so the middle layers, which are most of the work, are compiled
+//! once per activation and tile rather than once per padded state and command width too.
 
-use super::{activate, commands, first_layer_units, gather, next_state, normalize, Block, FusedMlp, Member};
+use super::{activate, commands, gather, next_state, normalize, pre_activations, Block, FusedMlp, Member};
 use super::{LEAKY_RELU, RELU, SIGMOID, TANH};
 use crate::path::{fma, to_array, Aligned, Kernel, Lanes, SimdPath};
 use crate::Activation;
 
 /// The widest hidden layer the deep kernel takes. MoLDy's search spaces go to 1024; up to this width one register
-/// tile's panel keeps its layer values within a core's L2, beyond it they would spill to L3, where a library's
-/// blocked matrix product does better.
+/// tile's layer values (3 × 2048 units × 3 registers of 64 bytes on AVX-512: 1.2 MiB) stay within a recent core's
+/// L2; beyond it they would spill to L3, where a library's blocked matrix product does better.
 pub const MAX_WIDTH: usize = 2048;
 
 /// The register tile (candidate blocks × output units) on a path of 16 registers: 12 sums, 2 activations and the
@@ -36,13 +37,15 @@ pub(super) const fn register_tile(registers: usize) -> (usize, usize) {
 }
 
 /// Most candidate blocks in one panel; fewer when the layers are wide (`panel_blocks`).
-const MAX_PANEL: usize = 12;
+const MAX_PANEL: usize = 8;
 
-/// Bytes of a panel's layer values (two layers and the first layer's fixed part) meant to stay in a core's L2
-/// (512 KiB to 2 MiB on the CPUs moldy runs on), leaving room for the weights streaming through.
-const PANEL_BUDGET: usize = 320 << 10;
+/// Bytes of a panel's layer values (two layers and the first layer's fixed part) meant to stay in a core's L1
+/// (32 to 48 KiB). Panels whose values sat in L2, so that each weight served more blocks, ran slower than those of
+/// one register tile, whose values stay in L1 while the weights stream in from L2 or L3: a tile reads a weight for
+/// every `TB` FMAs, which those caches sustain, but an activation for every `TU`.
+const PANEL_BUDGET: usize = 48 << 10;
 
-/// The path's register count, as `tile` takes it.
+/// The path's register count, as `register_tile` takes it.
 struct Registers;
 
 impl Kernel for Registers {
@@ -209,19 +212,34 @@ fn first<S: Lanes, const X: usize, const U: usize, const ACT: u8>(s: S, f: First
         for i in 0..nx {
             inp[i] = normalize(s, m, x[i], i);
         }
-        // Unit q of block j goes to cur[q · nb + j].
-        let (fg, f1) = fixed.as_chunks::<4>();
-        let (wg, w1) = wx[..w0].as_chunks::<4>();
+        // Unit q of block j goes to cur[q · nb + j], six units side by side (one chain of FMAs each).
+        let (fg, f1) = fixed.as_chunks::<G>();
+        let (wg, w1) = wx[..w0].as_chunks::<G>();
         for (q, (c, wq)) in fg.iter().zip(wg).enumerate() {
-            let v = first_layer_units::<S, X, ACT, 4>(s, c, wq, &inp);
-            for (g, v) in v.into_iter().enumerate() {
-                cur[(4 * q + g) * nb + j] = v;
+            for (g, v) in pre_activations::<S, X, G>(s, c, wq, &inp).into_iter().enumerate() {
+                cur[(G * q + g) * nb + j] = v;
             }
         }
         for (q, (c, wq)) in f1.iter().zip(w1).enumerate() {
-            let [v] = first_layer_units::<S, X, ACT, 1>(s, std::array::from_ref(c), std::array::from_ref(wq), &inp);
-            cur[(4 * fg.len() + q) * nb + j] = v;
+            let [v] = pre_activations::<S, X, 1>(s, std::array::from_ref(c), std::array::from_ref(wq), &inp);
+            cur[(G * fg.len() + q) * nb + j] = v;
         }
+    }
+    activate_all::<S, ACT>(s, &mut cur[..w0 * nb]);
+}
+
+/// Units of the first layer computed side by side: their sums, the states and the broadcast weight take 15 of 16
+/// registers.
+const G: usize = 6;
+
+/// The activation over values already in L1, in a pass of its own: its iterations are independent, so the core
+/// overlaps one's long chain (some twenty dependent steps for tanh) with the next ones', where activating a
+/// register tile in place would leave the tile's sums, the chains' temporaries and the spills to share 16
+/// registers.
+#[inline(always)]
+fn activate_all<S: Lanes, const ACT: u8>(s: S, values: &mut [S::f32s]) {
+    for v in values {
+        *v = activate::<S, ACT>(s, *v);
     }
 }
 
@@ -276,19 +294,20 @@ fn middle<S: Lanes, const ACT: u8, const TB: usize, const TU: usize>(s: S, f: Mi
             let n = nb / tiles + usize::from(q < nb % tiles);
             // Tiles of 3 only where TB is 3: n ≤ TB.
             match n {
-                1 => tile::<S, ACT, 1, TU>(s, wt, bt, prev, nb, b0, out),
-                2 => tile::<S, ACT, 2, TU>(s, wt, bt, prev, nb, b0, out),
-                _ => tile::<S, ACT, TB, TU>(s, wt, bt, prev, nb, b0, out),
+                1 => tile::<S, 1, TU>(s, wt, bt, prev, nb, b0, out),
+                2 => tile::<S, 2, TU>(s, wt, bt, prev, nb, b0, out),
+                _ => tile::<S, TB, TU>(s, wt, bt, prev, nb, b0, out),
             }
             b0 += n;
         }
+        activate_all::<S, ACT>(s, out);
     }
 }
 
-/// Blocks `b0..b0 + T` of one tile of `TU` output units: `w` `[inputs][TU]`, `prev` `[inputs][nb]` and `out`
-/// `[TU][nb]` registers.
+/// Blocks `b0..b0 + T` of one tile of `TU` output units before the activation: `w` `[inputs][TU]`, `prev`
+/// `[inputs][nb]` and `out` `[TU][nb]` registers.
 #[inline(always)]
-fn tile<S: Lanes, const ACT: u8, const T: usize, const TU: usize>(
+fn tile<S: Lanes, const T: usize, const TU: usize>(
     s: S,
     w: &[[f32; TU]],
     bias: &[f32; TU],
@@ -314,7 +333,7 @@ fn tile<S: Lanes, const ACT: u8, const T: usize, const TU: usize>(
     }
     for (t, a) in acc.iter().enumerate() {
         for (u, &a) in a.iter().enumerate() {
-            out[u * nb + b0 + t] = activate::<S, ACT>(s, a);
+            out[u * nb + b0 + t] = a;
         }
     }
 }
@@ -392,6 +411,56 @@ mod tests {
         assert_eq!(pb[7], 0.0);
     }
 
+    /// Runs `middle` with the tile `TB` × `TU` on any path, whatever tile that path would choose.
+    struct AnyTile<'a, const TB: usize, const TU: usize>(Middle<'a>);
+
+    impl<const TB: usize, const TU: usize> Kernel for AnyTile<'_, TB, TU> {
+        type Output = ();
+        fn run<S: Lanes>(self, s: S) {
+            middle::<S, RELU, TB, TU>(s, self.0)
+        }
+    }
+
+    /// `prev` through packed weights on `path` with the tile `TB` × `TU`, against the ReLU of the plain product.
+    fn check_tile<const TB: usize, const TU: usize>(path: SimdPath, inputs: usize, outputs: usize, nb: usize) {
+        let mut rng = crate::fixtures::Lcg(inputs as u64 * 7 + nb as u64);
+        let lanes = path.lanes();
+        let (w, b) = (rng.vec(inputs * outputs, 0.5), rng.vec(outputs, 0.5));
+        let (pw, pb) = pack(&w, &b, inputs, TU);
+        let prev = Aligned::from_slice(&rng.vec(inputs * nb * lanes, 1.0));
+        let padded = outputs.next_multiple_of(TU);
+        let mut next = Aligned::from_slice(&vec![f32::NAN; padded * nb * lanes]);
+        let (prev_s, next_s) = (prev.as_slice(), next.as_mut_slice());
+        let m = Middle { activation: Activation::Relu, w: &pw, bias: &pb, inputs, nb, prev: prev_s, next: next_s };
+        path.run(AnyTile::<TB, TU>(m));
+        for o in 0..outputs {
+            for c in 0..nb * lanes {
+                let sum: f64 = b[o] as f64
+                    + (0..inputs)
+                        .map(|i| prev.as_slice()[i * nb * lanes + c] as f64 * w[i * outputs + o] as f64)
+                        .sum::<f64>();
+                let got = next.as_slice()[o * nb * lanes + c] as f64;
+                assert!(
+                    (got - sum.max(0.0)).abs() < 1e-5,
+                    "{path} {TB}×{TU}, {inputs} → {outputs}, {nb} blocks: unit {o} candidate {c}: {got} for {sum}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn every_register_tile_computes_the_layer_on_every_path() {
+        // Both paths' tiles (and a third) on every path, so that the 32-register tile is checked on a CPU with 16;
+        // panels of 1 to 7 blocks leave short last tiles of every size.
+        for path in crate::testing::paths("rollout::deep::every_register_tile_computes_the_layer") {
+            for nb in 1..=7 {
+                check_tile::<{ NARROW.0 }, { NARROW.1 }>(path, 37, 29, nb);
+                check_tile::<{ WIDE.0 }, { WIDE.1 }>(path, 37, 29, nb);
+                check_tile::<3, 4>(path, 5, 9, nb);
+            }
+        }
+    }
+
     #[test]
     fn panels_are_whole_register_tiles_within_their_budget() {
         for path in crate::testing::paths("rollout::deep::panels_are_whole_register_tiles") {
@@ -402,8 +471,8 @@ mod tests {
                 let bytes = 3 * widths[0].next_multiple_of(units(path)) * path.lanes() * 4 * n;
                 assert!(n == tb || bytes <= PANEL_BUDGET, "{path} {widths:?}: {n} blocks, {bytes} bytes");
             }
-            // The study's 128-wide layers take the most blocks; 1024-wide ones fewer.
-            assert!(panel_blocks(path, &[128, 128]) > panel_blocks(path, &[1024, 1024]), "{path}");
+            // Narrow layers take more blocks than wide ones.
+            assert!(panel_blocks(path, &[16, 16]) > panel_blocks(path, &[1024, 1024]), "{path}");
         }
     }
 }

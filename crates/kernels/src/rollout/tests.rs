@@ -190,7 +190,7 @@ fn deep_networks_match_f64_steps_on_every_path_depth_and_activation() {
         for &(nx, nu, a, delta, widths) in cases {
             let model = Model::random(nx, nu, widths, a, delta, 2);
             let kernel = model.kernel(Precision::F32(path)).expect("the kernel takes the shape");
-            // 211 candidates: 27 blocks of 8 in panels of 9, 14 of 16 in panels of 7, 53 of 4.
+            // 211 candidates: 27 blocks of 8 lanes, 14 of 16 or 53 of 4, in panels of up to 8 blocks.
             assert_matches(&model, &kernel, 211, 4, 2e-5);
         }
     }
