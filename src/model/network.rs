@@ -21,23 +21,41 @@ pub struct DropoutDraw<'a> {
 }
 
 impl DropoutDraw<'_> {
+    /// Each member's keep mask (true: kept) of `rows` × `width` units of hidden layer `layer` with drop
+    /// probability `p`.
+    fn keep(&self, rows: i64, width: i64, p: f64, layer: usize, device: Device) -> Vec<Tensor> {
+        let _alone = GENERATOR.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        self.seeds
+            .iter()
+            .map(|&seed| {
+                let mut stream = Rng::new(seed).fork(streams::DROPOUT).fork(self.step).fork(layer as u64);
+                tch::manual_seed((stream.next_u64() >> 1) as i64);
+                Tensor::rand([rows, width], (Kind::Float, device)).ge(p)
+            })
+            .collect()
+    }
+
     /// `h` (`[E, B, width]`, hidden layer `layer`) with each unit zeroed with probability `p` and the rest scaled by
     /// 1 / (1 − p), as `torch.nn.Dropout` in training mode.
     fn apply(&self, h: &Tensor, p: f64, layer: usize) -> Tensor {
         let size = h.size();
         assert_eq!(size[0] as usize, self.seeds.len(), "a dropout seed per member");
-        let keep: Vec<Tensor> = {
-            let _alone = GENERATOR.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-            self.seeds
-                .iter()
-                .map(|&seed| {
-                    let mut stream = Rng::new(seed).fork(streams::DROPOUT).fork(self.step).fork(layer as u64);
-                    tch::manual_seed((stream.next_u64() >> 1) as i64);
-                    Tensor::rand([size[1], size[2]], (Kind::Float, h.device())).ge(p)
-                })
-                .collect()
-        };
+        let keep = self.keep(size[1], size[2], p, layer, h.device());
         h * Tensor::stack(&keep, 0).to_kind(h.kind()) / (1.0 - p)
+    }
+
+    /// The same masks as `apply` draws for a batch of `rows` rows through hidden layers of `widths`, as host
+    /// multipliers (0 or 1 / (1 − p)), `[member][layer][rows · width]`: what the CPU kernels apply.
+    pub fn host_masks(&self, rows: usize, widths: &[usize], p: f64) -> Vec<Vec<Vec<f32>>> {
+        let mut masks: Vec<Vec<Vec<f32>>> = vec![Vec::with_capacity(widths.len()); self.seeds.len()];
+        let scale = (1.0 / (1.0 - p)) as f32;
+        for (layer, &width) in widths.iter().enumerate() {
+            for (member, keep) in self.keep(rows as i64, width as i64, p, layer, Device::Cpu).iter().enumerate() {
+                let keep = Vec::<f32>::try_from(&keep.to_kind(Kind::Float).flatten(0, -1)).expect("a float tensor");
+                masks[member].push(keep.into_iter().map(|k| k * scale).collect());
+            }
+        }
+        masks
     }
 }
 

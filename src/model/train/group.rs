@@ -1,5 +1,5 @@
 //! One group of members trained together in one batched network: the data on the device, the initial network, and
-//! the epoch loop (shuffle, train every batch on libtorch or on the shallow kernel, validate, record, ask the
+//! the epoch loop (shuffle, train every batch on libtorch or on the CPU kernels, validate, record, ask the
 //! observer), each a step of its own.
 
 use std::time::Instant;
@@ -20,7 +20,7 @@ use crate::util::rng::{streams, Rng};
 use moldy_kernels::SimdPath;
 
 /// The members one batched network trains: member k has seed `seeds[k]` and learning rate `rates[k]`, and starts
-/// from member k of `start` when given (else from its seed's initialization); `isa` is the shallow kernel's path,
+/// from member k of `start` when given (else from its seed's initialization); `isa` is the CPU kernels' path,
 /// `None` for libtorch.
 #[derive(Clone, Copy)]
 pub(super) struct Members<'a> {
@@ -138,7 +138,7 @@ pub(super) fn train_group(
     // At least one row per batch, whatever the spec says: each batch loop below (training, validation, the
     // kernel's evaluation) advances by it, and a batch of 0 would never end.
     let batch = spec.batch_size.min(data.train.rows).max(1);
-    // One hidden layer on the CPU: the hand-written kernel (same gradients, a fraction of the memory traffic).
+    // On the CPU: moldy's kernels (same gradients, a fraction of the memory traffic).
     let mut stepper = match m.isa {
         Some(isa) => {
             let path = KernelPath::new(isa, &net, spec, (&data.train.x, &data.train.y), (&data.val.x, &data.val.y));
@@ -154,7 +154,7 @@ pub(super) fn train_group(
         let plan = Epoch { order: &order, active: ledger.active(), batch };
         let (train, validation) = match &mut stepper {
             Stepper::Kernel(k) => {
-                let train = kernel_epoch(k, &plan, spec, &mut schedule, &mut step);
+                let train = kernel_epoch(k, &plan, m, &mut schedule, &mut step);
                 let validation = k.validation_loss(batch);
                 // What reads the network next (the best-epoch snapshot, the observer) reads its tensors.
                 k.write_to(&mut net);
@@ -194,23 +194,18 @@ fn after_batch(spec: &TrainSpec, schedule: &mut Schedule, step: &mut u64) -> boo
     cyclic
 }
 
-/// One epoch on the shallow kernel; each member's batch-size-weighted mean training loss.
-fn kernel_epoch(
-    k: &mut KernelPath,
-    plan: &Epoch,
-    spec: &TrainSpec,
-    schedule: &mut Schedule,
-    step: &mut u64,
-) -> Vec<f64> {
+/// One epoch on the CPU kernels; each member's batch-size-weighted mean training loss.
+fn kernel_epoch(k: &mut KernelPath, plan: &Epoch, m: &Members, schedule: &mut Schedule, step: &mut u64) -> Vec<f64> {
     let rows = k.train_rows();
     let mut loss_sum = vec![0.0f64; plan.active.len()];
     for (start, b) in batches(rows, plan.batch) {
         let batch = Batch { order: plan.order, start, len: b };
-        let losses = k.train_batch(batch, plan.active, &lr_host(&schedule.lr, plan.active));
+        let dropout = DropoutDraw { seeds: m.seeds, step: *step };
+        let losses = k.train_batch(batch, plan.active, dropout, &lr_host(&schedule.lr, plan.active));
         for (s, l) in loss_sum.iter_mut().zip(losses) {
             *s += l * b as f64;
         }
-        after_batch(spec, schedule, step);
+        after_batch(m.spec, schedule, step);
     }
     loss_sum.iter().map(|s| s / rows as f64).collect()
 }

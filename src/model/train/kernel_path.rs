@@ -1,4 +1,4 @@
-//! The shallow kernel's side of a group's training: host copies of the parameters, of their gradients and of the
+//! The CPU kernels' side of a group's training: host copies of the parameters, of their gradients and of the
 //! optimizer's state, updated batch by batch without libtorch. The network's tensors are written from the host
 //! copies once an epoch, before anything reads them (the best-epoch snapshot, the observer), so no view of a
 //! tensor's memory is ever made and the network's other handles see whole updates only.
@@ -7,7 +7,7 @@ use tch::Tensor;
 
 use super::optimizer::HostOptimizer;
 use super::shallow_kernel::{Batch, HostParams, HostSplit, Scratch, ShallowKernel};
-use crate::model::network::Network;
+use crate::model::network::{DropoutDraw, Network};
 use crate::spec::TrainSpec;
 use moldy_kernels::SimdPath;
 
@@ -24,7 +24,7 @@ pub(super) struct KernelPath {
 }
 
 impl KernelPath {
-    /// The kernel on `isa` for `net` (one hidden layer, on the CPU), with host copies of the normalized training and
+    /// The kernel on `isa` for `net` (on the CPU), with host copies of the normalized training and
     /// validation splits (`(x, y)` tensors).
     pub fn new(
         isa: SimdPath,
@@ -49,11 +49,11 @@ impl KernelPath {
         self.train.rows
     }
 
-    /// One batch of every active member: the gradients, then one optimizer step at learning rates `lr` (0 for an
-    /// inactive member). Returns each member's batch loss.
-    pub fn train_batch(&mut self, batch: Batch, active: &[bool], lr: &[f32]) -> Vec<f64> {
-        let losses =
-            self.kernel.train_batch(&self.params, &mut self.grads, &self.train, batch, active, &mut self.scratch);
+    /// One batch of every active member, with the dropout masks `dropout` draws: the gradients, then one optimizer
+    /// step at learning rates `lr` (0 for an inactive member). Returns each member's batch loss.
+    pub fn train_batch(&mut self, batch: Batch, active: &[bool], dropout: DropoutDraw, lr: &[f32]) -> Vec<f64> {
+        let (params, grads, data) = (&self.params, &mut self.grads, &self.train);
+        let losses = self.kernel.train_batch(params, grads, data, batch, active, dropout, &mut self.scratch);
         self.optimizer.step(&mut self.params.values, &self.grads.values, lr);
         losses
     }

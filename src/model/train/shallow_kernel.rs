@@ -1,9 +1,10 @@
-//! `ShallowKernel`: training of one-hidden-layer networks on the CPU through `moldy_kernels::shallow`, whose
-//! hand-written forward and backward keep a chunk's hidden activations in the core's cache and the weights in
-//! registers, instead of streaming the batch's `[B, hidden]` tensors through memory once per libtorch op. This file
-//! drives it from host copies of the network's parameters (`HostParams`) and adds the losses; it computes the same
-//! gradients as autograd over `Network::forward` and `member_loss` (tested against them on every path); the
-//! schedules and bookkeeping stay shared with the libtorch path, and the optimizer's rules are its.
+//! `ShallowKernel`: training on the CPU through moldy's own kernels, which keep a chunk of rows' activations in the
+//! core's cache instead of streaming the batch's `[B, width]` tensors through memory once per libtorch op: one
+//! hidden layer without dropout on `moldy_kernels::shallow` (whole hidden units in registers), every other network
+//! on `moldy_kernels::dense` (register-tiled products for any depth, dropout masks applied). This file drives them
+//! from host copies of the network's parameters (`HostParams`) and adds the losses and the dropout masks; it
+//! computes the same gradients as autograd over `Network::forward` and `member_loss` (tested against them on every
+//! path); the schedules and bookkeeping stay shared with the libtorch path, and the optimizer's rules are its.
 //!
 //! Rows are processed in fixed chunks whose partial gradients are summed in chunk order, so results do not depend
 //! on how many threads run the chunks.
@@ -11,23 +12,22 @@
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 
-use moldy_kernels::shallow::{Packed, Shallow, CHUNK, MAX_IN, MAX_OUT};
+use moldy_kernels::dense::{Dense, DensePacked, LayerParams};
+use moldy_kernels::shallow::{Packed, Shallow, CHUNK};
 use moldy_kernels::SimdPath;
 
-use crate::model::network::Network;
+use crate::model::network::{DropoutDraw, Network};
 use crate::spec::{Activation, LossMetric, TrainSpec};
 
-/// The SIMD path a training of `inputs → outputs` runs its kernel on, or `None` when it cannot
-/// (`MOLDY_TRAIN_KERNEL=libtorch` turns it off). Every path takes it, the portable one included: with libtorch held
-/// to its own portable kernels too, the portable kernel trains faster (`moldy bench train` under `MOLDY_ISA=portable
-/// ATEN_CPU_CAPABILITY=default` measures both).
+/// The SIMD path a training of `inputs → outputs` runs its kernel on, or `None` when it cannot: on a GPU, where
+/// libtorch is the path, and under `MOLDY_TRAIN_KERNEL=libtorch`. Every network on the CPU takes a kernel, on
+/// every path, the portable one included: with libtorch held to its own portable kernels too, the portable kernel
+/// trains faster (`moldy bench train` under `MOLDY_ISA=portable ATEN_CPU_CAPABILITY=default` measures both).
 pub fn usable(spec: &TrainSpec, device: Device, inputs: usize, outputs: usize) -> Option<SimdPath> {
     let shape = device == Device::Cpu
-        && spec.extra_hidden_layers == 0
         && spec.hidden_nodes > 0
-        && (1..=MAX_IN).contains(&inputs)
-        && (1..=MAX_OUT).contains(&outputs)
-        && spec.dropout == 0.0
+        && inputs > 0
+        && outputs > 0
         && std::env::var("MOLDY_TRAIN_KERNEL").map_or(true, |v| v != "libtorch");
     shape.then(SimdPath::best)
 }
@@ -114,15 +114,30 @@ pub struct Batch<'a> {
     pub len: usize,
 }
 
+/// The forward and backward passes of one network shape on the path chosen by `usable`.
+enum Layers {
+    /// One hidden layer of at most `MAX_IN` inputs and `MAX_OUT` outputs, without dropout.
+    Shallow(Shallow),
+    /// Every other network.
+    Dense(Dense),
+}
+
+/// One member's parameters in its kernel's layouts.
+enum PackedMember<'a> {
+    Shallow(Packed<'a>),
+    Dense(DensePacked),
+}
+
 /// The kernel for one network shape, loss and activation.
 pub struct ShallowKernel {
-    /// The forward and backward passes, on the path chosen by `usable`.
-    kernel: Shallow,
-    n_in: usize,
-    hidden: usize,
+    layers: Layers,
+    /// Layer widths, `[in, hidden…, out]`.
+    sizes: Vec<usize>,
     n_out: usize,
     loss: LossMetric,
     weights: Vec<f32>,
+    /// Dropout's probability after each hidden layer while training.
+    dropout: f64,
 }
 
 /// Per-chunk buffers of one batch; reused across batches.
@@ -132,37 +147,74 @@ pub struct Scratch {
     pred: Vec<f32>,
     grad_out: Vec<f32>,
     partials: Vec<f32>,
+    /// The batch's dropout multipliers, `[member][hidden layer][row · width]`; empty without dropout.
+    masks: Vec<Vec<Vec<f32>>>,
 }
 
 impl ShallowKernel {
     pub fn new(path: SimdPath, sizes: &[usize], spec: &TrainSpec) -> Self {
-        assert_eq!(sizes.len(), 3, "the shallow kernel trains one hidden layer");
-        let n_out = sizes[2];
+        let n_out = sizes[sizes.len() - 1];
         let weights = spec.loss_weights.as_ref().map_or(vec![1.0; n_out], |w| w.iter().map(|&v| v as f32).collect());
-        let kernel = Shallow::new(path, sizes[0], sizes[1], n_out, kernel_activation(spec.activation))
-            .expect("`usable` bounds the kernel's shapes");
-        Self { kernel, n_in: sizes[0], hidden: sizes[1], n_out, loss: spec.loss, weights }
+        let activation = kernel_activation(spec.activation);
+        let shallow = match sizes {
+            &[n, h, o] if spec.dropout == 0.0 => Shallow::new(path, n, h, o, activation),
+            _ => None,
+        };
+        let layers = match shallow {
+            Some(kernel) => Layers::Shallow(kernel),
+            None => Layers::Dense(Dense::new(path, sizes, activation).expect("`usable` bounds the kernel's shapes")),
+        };
+        Self { layers, sizes: sizes.to_vec(), n_out, loss: spec.loss, weights, dropout: spec.dropout }
     }
 
     /// Every member's parameters in the kernel's layouts.
-    fn members<'a>(&self, params: &'a HostParams) -> Vec<Packed<'a>> {
-        let (n, h, o) = (self.n_in, self.hidden, self.n_out);
-        let [w1, w2, b1, b2] = &params.values[..] else { panic!("a one-hidden-layer network has four parameters") };
+    fn members<'a>(&self, params: &'a HostParams) -> Vec<PackedMember<'a>> {
+        let layers = self.sizes.len() - 1;
+        let of = |m: usize, l: usize| {
+            let (n, o) = (self.sizes[l], self.sizes[l + 1]);
+            let (w, b) = (&params.values[l], &params.values[layers + l]);
+            (&w[m * n * o..(m + 1) * n * o], &b[m * o..(m + 1) * o])
+        };
         (0..params.members())
-            .map(|m| {
-                self.kernel.pack(
-                    &w1[m * n * h..(m + 1) * n * h],
-                    &b1[m * h..(m + 1) * h],
-                    &w2[m * h * o..(m + 1) * h * o],
-                    &b2[m * o..(m + 1) * o],
-                )
+            .map(|m| match &self.layers {
+                Layers::Shallow(kernel) => {
+                    let ((w1, b1), (w2, b2)) = (of(m, 0), of(m, 1));
+                    PackedMember::Shallow(kernel.pack(w1, b1, w2, b2))
+                }
+                Layers::Dense(kernel) => {
+                    let parts: Vec<LayerParams> = (0..layers).map(|l| of(m, l)).collect();
+                    PackedMember::Dense(kernel.pack(&parts))
+                }
             })
             .collect()
     }
 
-    /// One training batch for every active member. Writes each member's gradient into `grads` (laid out as
-    /// `params`) and returns its batch loss; a member whose loss is not finite gets a zero gradient, as on the
-    /// libtorch path.
+    fn hidden_len(&self) -> usize {
+        match &self.layers {
+            Layers::Shallow(k) => k.hidden_len(),
+            Layers::Dense(k) => k.hidden_len(),
+        }
+    }
+
+    fn grad_len(&self) -> usize {
+        match &self.layers {
+            Layers::Shallow(k) => k.grad_len(),
+            Layers::Dense(k) => k.grad_len(),
+        }
+    }
+
+    /// Chunk `c`'s rows (`len` of them) of member `m`'s dropout multipliers, per hidden layer; `None` without
+    /// dropout (or outside training).
+    fn chunk_masks<'a>(&self, masks: &'a [Vec<Vec<f32>>], m: usize, c: usize, len: usize) -> Option<Vec<&'a [f32]>> {
+        let member = masks.get(m)?;
+        let widths = &self.sizes[1..self.sizes.len() - 1];
+        Some(member.iter().zip(widths).map(|(mask, &w)| &mask[c * CHUNK * w..(c * CHUNK + len) * w]).collect())
+    }
+
+    /// One training batch for every active member, with the dropout masks `dropout` draws (those of the libtorch
+    /// path). Writes each member's gradient into `grads` (laid out as `params`) and returns its batch loss; a member
+    /// whose loss is not finite gets a zero gradient, as on the libtorch path.
+    #[allow(clippy::too_many_arguments)]
     pub fn train_batch(
         &self,
         params: &HostParams,
@@ -170,6 +222,7 @@ impl ShallowKernel {
         data: &HostSplit,
         batch: Batch,
         active: &[bool],
+        dropout: DropoutDraw,
         scratch: &mut Scratch,
     ) -> Vec<f64> {
         let Batch { order, start, len: b } = batch;
@@ -179,6 +232,11 @@ impl ShallowKernel {
             order[m * data.rows + start..m * data.rows + start + b].iter().map(|&i| i as usize).collect()
         };
         let rows: Vec<Vec<usize>> = (0..e).map(|m| if active[m] { rows_of(m) } else { Vec::new() }).collect();
+        scratch.masks = if self.dropout > 0.0 {
+            dropout.host_masks(b, &self.sizes[1..self.sizes.len() - 1], self.dropout)
+        } else {
+            Vec::new()
+        };
         let losses = self.forward_and_loss(&members, data, &rows, b, scratch);
         self.backward(&members, data, &rows, b, scratch);
         let contributes: Vec<bool> = losses.iter().zip(active).map(|(l, &a)| a && l.is_finite()).collect();
@@ -191,6 +249,8 @@ impl ShallowKernel {
     pub fn evaluate(&self, params: &HostParams, data: &HostSplit, batch: usize, scratch: &mut Scratch) -> Vec<f64> {
         let e = params.members();
         let members = self.members(params);
+        // Evaluation runs without dropout.
+        scratch.masks.clear();
         let mut sum = vec![0.0; e];
         let mut start = 0;
         while start < data.rows {
@@ -209,7 +269,7 @@ impl ShallowKernel {
     /// each member's loss and its gradient with respect to the predictions (`scratch.grad_out`).
     fn forward_and_loss(
         &self,
-        members: &[Packed],
+        members: &[PackedMember],
         data: &HostSplit,
         rows: &[Vec<usize>],
         b: usize,
@@ -220,7 +280,7 @@ impl ShallowKernel {
         let chunks = b.div_ceil(CHUNK);
         // Per-chunk blocks, padded to whole chunks: member m's rows start at block m · chunks, in order.
         let stride = chunks * CHUNK * o;
-        let slot = self.kernel.hidden_len();
+        let slot = self.hidden_len();
         scratch.hidden.resize(e * chunks * slot, 0.0);
         scratch.pred.resize(e * stride, 0.0);
         scratch.grad_out.resize(e * stride, 0.0);
@@ -229,6 +289,7 @@ impl ShallowKernel {
         let hidden_chunks = scratch.hidden.par_chunks_mut(slot);
         let pred_chunks = scratch.pred.par_chunks_mut(CHUNK * o);
         let grad_chunks = scratch.grad_out.par_chunks_mut(CHUNK * o);
+        let masks = &scratch.masks;
         // Each chunk's share of its member's loss sum (element-wise losses), in chunk order.
         let partials: Vec<f64> = hidden_chunks
             .zip(pred_chunks.zip(grad_chunks))
@@ -239,7 +300,7 @@ impl ShallowKernel {
                     return 0.0;
                 }
                 let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
-                self.forward_chunk(&members[m], data, r, hid, pred);
+                self.forward_chunk(&members[m], data, r, self.chunk_masks(masks, m, c, r.len()), hid, pred);
                 if elementwise {
                     self.elementwise_loss(&pred[..r.len() * o], data, r, &mut g[..r.len() * o], count)
                 } else {
@@ -269,8 +330,20 @@ impl ShallowKernel {
             .collect()
     }
 
-    fn forward_chunk(&self, m: &Packed, data: &HostSplit, rows: &[usize], hid: &mut [f32], pred: &mut [f32]) {
-        self.kernel.forward(m, &data.x, rows, hid, pred)
+    fn forward_chunk(
+        &self,
+        m: &PackedMember,
+        data: &HostSplit,
+        rows: &[usize],
+        masks: Option<Vec<&[f32]>>,
+        hid: &mut [f32],
+        pred: &mut [f32],
+    ) {
+        match (&self.layers, m) {
+            (Layers::Shallow(k), PackedMember::Shallow(p)) => k.forward(p, &data.x, rows, hid, pred),
+            (Layers::Dense(k), PackedMember::Dense(p)) => k.forward(p, &data.x, rows, masks.as_deref(), hid, pred),
+            _ => unreachable!("members are packed by this kernel"),
+        }
     }
 
     /// The weighted sum of an element-wise loss over some of a batch's rows, and `g = ∂loss/∂pred` for them, where
@@ -334,36 +407,44 @@ impl ShallowKernel {
 
     /// Each chunk's partial gradient (`scratch.partials`, one block of the kernel's `grad_len` per chunk) from the kept
     /// hidden activations and `scratch.grad_out`.
-    fn backward(&self, members: &[Packed], data: &HostSplit, rows: &[Vec<usize>], b: usize, scratch: &mut Scratch) {
+    fn backward(
+        &self,
+        members: &[PackedMember],
+        data: &HostSplit,
+        rows: &[Vec<usize>],
+        b: usize,
+        scratch: &mut Scratch,
+    ) {
         let o = self.n_out;
         let e = members.len();
         let chunks = b.div_ceil(CHUNK);
-        let size = self.kernel.grad_len();
+        let size = self.grad_len();
         scratch.partials.resize(e * chunks * size, 0.0);
-        let (hidden, grad_out) = (&scratch.hidden, &scratch.grad_out);
+        let (hidden, grad_out, masks) = (&scratch.hidden, &scratch.grad_out, &scratch.masks);
         scratch.partials.par_chunks_mut(size).enumerate().for_each(|(t, part)| {
             let (m, c) = (t / chunks, t % chunks);
             if rows[m].is_empty() {
                 return;
             }
             let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
-            let slot = self.kernel.hidden_len();
+            let slot = self.hidden_len();
             let hid = &hidden[t * slot..(t + 1) * slot];
             let g = &grad_out[t * CHUNK * o..(t + 1) * CHUNK * o];
-            self.backward_chunk(&members[m], data, r, hid, g, part);
+            match (&self.layers, &members[m]) {
+                (Layers::Shallow(k), PackedMember::Shallow(p)) => k.backward(p, &data.x, r, hid, g, part),
+                (Layers::Dense(k), PackedMember::Dense(p)) => {
+                    let masks = self.chunk_masks(masks, m, c, r.len());
+                    k.backward(p, &data.x, r, masks.as_deref(), hid, g, part)
+                }
+                _ => unreachable!("members are packed by this kernel"),
+            }
         });
-    }
-
-    // Partial gradient layout: `dW1 [in, hidden]`, `db1 [hidden]`, `dW2ᵀ [out, hidden]`, `db2 [out]`.
-    fn backward_chunk(&self, m: &Packed, data: &HostSplit, rows: &[usize], hid: &[f32], g: &[f32], part: &mut [f32]) {
-        self.kernel.backward(m, &data.x, rows, hid, g, part)
     }
 
     /// Sums each member's chunk partials in chunk order into `grads` (weights then biases, as `Network::parameters`).
     fn write_grads(&self, grads: &mut HostParams, contributes: &[bool], b: usize, scratch: &Scratch) {
-        let (n, h, o) = (self.n_in, self.hidden, self.n_out);
         let chunks = b.div_ceil(CHUNK);
-        let size = self.kernel.grad_len();
+        let size = self.grad_len();
         let e = contributes.len();
         let mut sums = vec![0.0f32; e * size];
         sums.par_chunks_mut(size).enumerate().for_each(|(m, sum)| {
@@ -375,6 +456,23 @@ impl ShallowKernel {
                 sum.iter_mut().zip(&scratch.partials[t * size..(t + 1) * size]).for_each(|(s, p)| *s += p);
             }
         });
+        let kernel = match &self.layers {
+            Layers::Shallow(_) => None,
+            Layers::Dense(k) => Some(k),
+        };
+        if let Some(kernel) = kernel {
+            let layers = self.sizes.len() - 1;
+            let (weights, biases) = grads.values.split_at_mut(layers);
+            for (m, sum) in sums.chunks(size).enumerate() {
+                for (l, (w, b)) in weights.iter_mut().zip(biases.iter_mut()).enumerate() {
+                    let (n, o) = (self.sizes[l], self.sizes[l + 1]);
+                    kernel.unpack_grad(sum, l, &mut w[m * n * o..(m + 1) * n * o], &mut b[m * o..(m + 1) * o]);
+                }
+            }
+            return;
+        }
+        // The shallow kernel's layout: `dW1 [in, hidden]`, `db1 [hidden]`, `dW2ᵀ [out, hidden]`, `db2 [out]`.
+        let (n, h, o) = (self.sizes[0], self.sizes[1], self.n_out);
         let [gw1, gw2, gb1, gb2] = &mut grads.values[..] else {
             panic!("a one-hidden-layer network has four parameters")
         };
@@ -421,7 +519,7 @@ mod tests {
     }
 
     /// A network with random weights and biases (so that the bias paths are exercised), as autograd leaves.
-    fn network(sizes: &[usize], activation: Activation, members: usize, rng: &mut Rng) -> Network {
+    fn network(sizes: &[usize], activation: Activation, dropout: f64, members: usize, rng: &mut Rng) -> Network {
         let (mut weights, mut biases) = (Vec::new(), Vec::new());
         for w in sizes.windows(2) {
             let (i, o, e) = (w[0] as i64, w[1] as i64, members as i64);
@@ -429,7 +527,7 @@ mod tests {
             weights.push(t(normal(members * w[0] * w[1], 0.5, rng), [e, i, o]));
             biases.push(t(normal(members * w[1], 0.3, rng), [e, 1, o]));
         }
-        Network::from_tensors(sizes.to_vec(), activation, 0.0, weights, biases)
+        Network::from_tensors(sizes.to_vec(), activation, dropout, weights, biases)
     }
 
     fn max_rel_diff(a: &Tensor, b: &Tensor) -> f64 {
@@ -438,7 +536,9 @@ mod tests {
     }
 
     /// Hidden width 37 leaves a partial tail block on every lane width; 150 rows make a full and a partial chunk
-    /// and a short row group. Every SIMD path this machine has runs, the portable one included.
+    /// and a short row group. The networks go from one hidden layer (the shallow kernel, and the dense one with
+    /// dropout) to four, at widths that are no multiple of a lane count; dropout's masks are those libtorch's
+    /// forward pass draws. Every SIMD path this machine has runs, the portable one included.
     #[test]
     fn gradients_and_losses_match_autograd_for_every_loss_and_activation_on_every_path() {
         for isa in moldy_kernels::testing::paths("shallow_kernel::gradients_and_losses_match_autograd") {
@@ -447,7 +547,14 @@ mod tests {
     }
 
     fn gradients_and_losses_match_autograd(isa: SimdPath) {
-        let (n, h, o, e, rows) = (5usize, 37usize, 3usize, 2usize, 170usize);
+        let (n, o, e, rows) = (5usize, 3usize, 2usize, 170usize);
+        let networks: [(&[usize], f64); 5] = [
+            (&[n, 37, o], 0.0),
+            (&[n, 37, o], 0.25),
+            (&[n, 19, 23, o], 0.0),
+            (&[n, 13, 11, 9, o], 0.3),
+            (&[n, 9, 7, 11, 13, o], 0.0),
+        ];
         let mut rng = Rng::new(42);
         let x = Tensor::from_slice(&normal(rows * n, 1.0, &mut rng)).view([rows as i64, n as i64]);
         let y = Tensor::from_slice(&normal(rows * o, 1.5, &mut rng)).view([rows as i64, o as i64]);
@@ -459,35 +566,48 @@ mod tests {
             order.extend(p);
         }
         let (start, b) = (10, 150);
-        for activation in ACTIVATIONS {
-            for loss in LOSSES {
-                for loss_weights in [None, Some(vec![1.0, 0.5, 2.0])] {
-                    let what = format!("{isa} {loss:?}/{activation:?}/weights {}", loss_weights.is_some());
-                    let spec = TrainSpec { activation, loss, loss_weights: loss_weights.clone(), ..Default::default() };
-                    let net = network(&[n, h, o], activation, e, &mut rng);
-                    let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
-                    let params = HostParams::of(&net);
-                    let mut grads = params.zeros_like();
-                    let mut scratch = Scratch::default();
-                    let batch = Batch { order: &order, start, len: b };
-                    let losses = kernel.train_batch(&params, &mut grads, &data, batch, &[true, true], &mut scratch);
+        let draw = DropoutDraw { seeds: &[3, 8], step: 5 };
+        for (sizes, dropout) in networks {
+            for activation in ACTIVATIONS {
+                for loss in LOSSES {
+                    for loss_weights in [None, Some(vec![1.0, 0.5, 2.0])] {
+                        let what = format!(
+                            "{isa} {sizes:?} dropout {dropout} {loss:?}/{activation:?}/weights {}",
+                            loss_weights.is_some()
+                        );
+                        let spec = TrainSpec {
+                            activation,
+                            loss,
+                            dropout,
+                            loss_weights: loss_weights.clone(),
+                            ..Default::default()
+                        };
+                        let net = network(sizes, activation, dropout, e, &mut rng);
+                        let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
+                        let params = HostParams::of(&net);
+                        let mut grads = params.zeros_like();
+                        let mut scratch = Scratch::default();
+                        let batch = Batch { order: &order, start, len: b };
+                        let active = [true, true];
+                        let losses = kernel.train_batch(&params, &mut grads, &data, batch, &active, draw, &mut scratch);
 
-                    let ix = Tensor::from_slice(&order).view([e as i64, rows as i64]).narrow(1, start as i64, b as i64);
-                    let ix = ix.reshape([-1]);
-                    let xb = x.index_select(0, &ix).view([e as i64, b as i64, n as i64]);
-                    let yb = y.index_select(0, &ix).view([e as i64, b as i64, o as i64]);
-                    let w = loss_weights
-                        .as_ref()
-                        .map(|w| Tensor::from_slice(&w.iter().map(|&v| v as f32).collect::<Vec<_>>()));
-                    let reference = member_loss(loss, &net.forward(&xb, None), &yb, w.as_ref());
-                    reference.sum(Kind::Float).backward();
-                    for (m, l) in losses.iter().enumerate() {
-                        let r = reference.double_value(&[m as i64]);
-                        assert!((l - r).abs() <= 1e-5 * r.abs().max(1.0), "{what}: member {m} loss {l} vs {r}");
-                    }
-                    for (i, p) in net.parameters().iter().enumerate() {
-                        let d = max_rel_diff(&grads.tensor(i), &p.grad());
-                        assert!(d < 1e-4, "{what}: parameter {i} gradient differs by {d:.2e} of its scale");
+                        let ix = Tensor::from_slice(&order).view([e as i64, rows as i64]);
+                        let ix = ix.narrow(1, start as i64, b as i64).reshape([-1]);
+                        let xb = x.index_select(0, &ix).view([e as i64, b as i64, n as i64]);
+                        let yb = y.index_select(0, &ix).view([e as i64, b as i64, o as i64]);
+                        let w = loss_weights
+                            .as_ref()
+                            .map(|w| Tensor::from_slice(&w.iter().map(|&v| v as f32).collect::<Vec<_>>()));
+                        let reference = member_loss(loss, &net.forward(&xb, Some(draw)), &yb, w.as_ref());
+                        reference.sum(Kind::Float).backward();
+                        for (m, l) in losses.iter().enumerate() {
+                            let r = reference.double_value(&[m as i64]);
+                            assert!((l - r).abs() <= 1e-5 * r.abs().max(1.0), "{what}: member {m} loss {l} vs {r}");
+                        }
+                        for (i, p) in net.parameters().iter().enumerate() {
+                            let d = max_rel_diff(&grads.tensor(i), &p.grad());
+                            assert!(d < 1e-4, "{what}: parameter {i} gradient differs by {d:.2e} of its scale");
+                        }
                     }
                 }
             }
@@ -508,7 +628,7 @@ mod tests {
         let y = Tensor::from_slice(&normal(rows * o, 1.0, &mut rng)).view([rows as i64, o as i64]);
         let data = HostSplit::new(&x, &y);
         let spec = TrainSpec { loss: LossMetric::Mse, ..Default::default() };
-        let net = network(&[n, h, o], Activation::Relu, 3, &mut rng);
+        let net = network(&[n, h, o], Activation::Relu, 0.0, 3, &mut rng);
         // Member 2 blows up: its weights are infinite.
         let _ = net.weights[1].get(2).detach().fill_(f64::INFINITY);
         let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
@@ -518,7 +638,8 @@ mod tests {
         let order: Vec<i64> = (0..3).flat_map(|_| 0..rows as i64).collect();
         let mut scratch = Scratch::default();
         let batch = Batch { order: &order, start: 0, len: 64 };
-        let losses = kernel.train_batch(&params, &mut grads, &data, batch, &[true, false, true], &mut scratch);
+        let draw = DropoutDraw { seeds: &[1, 2, 3], step: 0 };
+        let losses = kernel.train_batch(&params, &mut grads, &data, batch, &[true, false, true], draw, &mut scratch);
         assert!(losses[0].is_finite() && !losses[2].is_finite(), "{losses:?}");
         for g in (0..4).map(|i| grads.tensor(i)) {
             assert!(g.get(0).abs().sum(Kind::Float).double_value(&[]) > 0.0);
@@ -580,7 +701,15 @@ mod timing {
         let copies = best(&mut |_| drop(std::hint::black_box(k.members(&params))));
         let all = best(&mut |s| {
             let batch = Batch { order: &order, start: s * b, len: b };
-            k.train_batch(&params, &mut grads, &data, batch, &[true], &mut scratch);
+            k.train_batch(
+                &params,
+                &mut grads,
+                &data,
+                batch,
+                &[true],
+                DropoutDraw { seeds: &[1], step: 0 },
+                &mut scratch,
+            );
         });
         let flop = |per_row: usize| (per_row * (n * h + h * o) * rows) as f64;
         eprintln!(
