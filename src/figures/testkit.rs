@@ -179,6 +179,7 @@ fn write_tuning(store: &mut Store, run: RunId) {
                         objective,
                         error: None,
                         seconds: Some(1.0),
+                        training_path: None,
                     };
                     let id = tx.put_tuning_trial("tune", &record)?;
                     tx.put_tuning_epochs(id, &curve)?;
@@ -250,6 +251,7 @@ fn write_model(
                     state: ModelState::Ok,
                     error: None,
                     seconds: Some(3.0),
+                    training_path: None,
                 },
             )?;
             tx.put_training_epochs(&train, &curve)?;

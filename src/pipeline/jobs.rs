@@ -8,7 +8,7 @@ use crate::data::Prepared;
 use crate::pipeline::console::interrupt;
 use crate::pipeline::console::progress::Progress;
 use crate::pipeline::plan::{Plan, StageKind};
-use crate::pipeline::runner::Interruption;
+use crate::pipeline::runner::{Interruption, LibtorchFallback};
 use crate::pipeline::work::objective::TrialObjective;
 use crate::spec::{with_param, ExperimentSpec, Source, TrainSpec};
 use crate::store::{EpochRow, JobState, RunId, Store};
@@ -40,6 +40,8 @@ pub(super) struct Context<'a> {
     pub(super) start: crate::pipeline::work::training::Start,
     /// Where the jobs are computed.
     pub(super) executor: crate::pipeline::exec::executor::Executor,
+    /// The networks this run's jobs trained on libtorch on the CPU, for the summary's warning.
+    pub(super) fallbacks: std::sync::Mutex<Vec<LibtorchFallback>>,
 }
 
 impl Context<'_> {
@@ -52,6 +54,25 @@ impl Context<'_> {
     /// Whether job `key` of `stage` is done and reusable; a done job of a forced stage is reset to run again.
     pub(super) fn reusable(&self, store: &mut Store, key: &str, stage: StageKind) -> Result<bool, crate::Error> {
         reusable(store, key, self.plan.redoes(stage))
+    }
+    /// Notes `models` models and `tuning_trials` trials of `train` on `p`'s data that `path` (a
+    /// `model::TrainingPath`'s words, as the job reported them) says libtorch trained on the CPU; others pass.
+    pub(super) fn note_path(
+        &self,
+        path: Option<&str>,
+        train: &TrainSpec,
+        p: &Prepared,
+        (models, tuning_trials): (usize, usize),
+    ) {
+        let on_cpu = crate::model::TrainingPath::Libtorch { device: tch::Device::Cpu }.to_string();
+        if path != Some(on_cpu.as_str()) {
+            return;
+        }
+        let normalizers = &p.dataset.normalizers;
+        let (inputs, outputs) = (normalizers.inputs.scale.len(), normalizers.targets.scale.len());
+        let sizes = crate::model::layer_sizes(inputs, train.hidden_nodes, train.extra_hidden_layers, outputs);
+        let fallback = LibtorchFallback { sizes, dropout: train.dropout, models, tuning_trials };
+        self.fallbacks.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(fallback);
     }
 }
 

@@ -338,6 +338,7 @@ mod tests {
                 objective: None,
                 error: Some("diverged".into()),
                 seconds: None,
+                training_path: None,
             },
             // Epoch 2's validation loss and epoch 3's training loss diverged: the trainer reported neither.
             epochs: vec![

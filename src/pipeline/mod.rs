@@ -36,7 +36,7 @@ pub use jobs::{configurations, Configuration};
 pub use orchestrate::inputs::check_inputs;
 pub use orchestrate::orchestrator::{database_path, new_run, run};
 pub use plan::{check_results_dir, Plan, StageKind};
-pub use runner::{Interruption, RunReport, StageOutcome};
+pub use runner::{Interruption, LibtorchFallback, RunReport, StageOutcome};
 pub use trial_record::{record_trial, FinishedTrial};
 pub use work::control_task::{nempc_seeds, nempc_trials, Task as ControlTask};
 pub use work::training::{

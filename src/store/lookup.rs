@@ -39,7 +39,7 @@ impl Store {
             .conn()
             .query_row(
                 "SELECT level, hparam_source, hparams, seed, dataset_key, epochs, best_validation_loss, best_epoch,
-                     checkpoint_path, checkpoint_sha256, state, error, seconds
+                     checkpoint_path, checkpoint_sha256, state, error, seconds, training_path
                  FROM models WHERE job_key = ?1",
                 [job_key],
                 |row| {
@@ -58,6 +58,7 @@ impl Store {
                         state: row.get("state")?,
                         error: row.get("error")?,
                         seconds: row.get("seconds")?,
+                        training_path: row.get("training_path")?,
                     };
                     Ok((record, hparams))
                 },

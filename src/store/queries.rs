@@ -134,16 +134,30 @@ impl Store {
         let mut table = ReportTable::new(
             format!(
                 "Models of experiment `{experiment}` (best@: epoch of the best validation loss; open-loop: total IAE \
-                 of the latest open-loop validation; IAE: mean closed-loop IAE)"
+                 of the latest open-loop validation; IAE: mean closed-loop IAE; trained on: moldy's kernel on its \
+                 SIMD path, or libtorch)"
             ),
-            &["model", "level", "hparams", "seed", "state", "epochs", "best@", "val loss", "open-loop", "IAE"],
+            &[
+                "model",
+                "level",
+                "hparams",
+                "seed",
+                "state",
+                "epochs",
+                "best@",
+                "val loss",
+                "open-loop",
+                "IAE",
+                "trained on",
+            ],
         );
         let rows = self.rows_of(
             &action,
             "SELECT m.id, m.level, m.hparam_source, m.seed, m.state, m.epochs, m.best_epoch,
                      m.best_validation_loss,
                      (SELECT o.total_iae FROM open_loop o WHERE o.model_id = m.id ORDER BY o.id DESC LIMIT 1),
-                     (SELECT avg(c.total_iae) FROM current_control_trials c WHERE c.model_id = m.id AND c.state = 'ok')
+                     (SELECT avg(c.total_iae) FROM current_control_trials c WHERE c.model_id = m.id AND c.state = 'ok'),
+                     m.training_path
                  FROM models m WHERE m.experiment_id = ?1
                  ORDER BY m.level, m.hparam_source, m.seed, m.id",
             [id],
@@ -159,6 +173,7 @@ impl Store {
                     Cell::float(row.get(7)?, LOSS),
                     Cell::float(row.get(8)?, IAE),
                     Cell::float(row.get(9)?, IAE),
+                    Cell::opt_text(row.get::<_, Option<String>>(10)?),
                 ])
             },
         )?;
@@ -452,6 +467,7 @@ mod tests {
                     state: ModelState::Ok,
                     error: None,
                     seconds: None,
+                    training_path: Some(if seed == 0 { "avx2 kernel" } else { "libtorch" }.into()),
                 };
                 store
                     .transaction(|tx| {
@@ -651,6 +667,11 @@ mod tests {
         assert_eq!(float(&models.rows[0][9]), Some(5.0));
         assert_eq!(models.rows[1][9], Cell::Null, "the failed trial has no IAE");
         assert_eq!(models.rows[0][8], Cell::Null, "no open-loop validation yet");
+        // Which path trained each model: the fixture's seed 0 on the kernel, its other seeds on libtorch.
+        assert_eq!(models.headers[10], "trained on");
+        assert_eq!(models.rows[0][10], Cell::text("avx2 kernel"));
+        let libtorch = models.rows.iter().filter(|r| r[10] == Cell::text("libtorch")).count();
+        assert_eq!(libtorch, 4, "seeds 1, 2 and 3 of mse/tuned and seed 1 of mse/uniform");
         // The latest open-loop validation of a model is its open-loop column.
         let model_job =
             store.sql("SELECT job_key FROM models ORDER BY level, hparam_source, seed, id LIMIT 1").unwrap();
@@ -690,6 +711,7 @@ mod tests {
             objective,
             error: None,
             seconds: None,
+            training_path: None,
         };
         store
             .transaction(|tx| {

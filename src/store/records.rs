@@ -239,6 +239,9 @@ pub struct TuningTrialRecord {
     pub error: Option<String>,
     /// Wall-clock time spent on the trial so far.
     pub seconds: Option<f64>,
+    /// What trained it (`model::TrainingPath`'s words, e.g. `avx2 kernel`, `libtorch`); `None` until it has
+    /// trained, and for trials an older moldy recorded.
+    pub training_path: Option<String>,
 }
 
 /// A tuning trial as recorded, with its learning curve: what a study resumes from.
@@ -275,6 +278,9 @@ pub struct ModelRecord {
     pub state: ModelState,
     pub error: Option<String>,
     pub seconds: Option<f64>,
+    /// What trained it (`model::TrainingPath`'s words, e.g. `avx2 kernel`, `libtorch`); `None` for a model an
+    /// older moldy recorded.
+    pub training_path: Option<String>,
 }
 
 /// A row of `open_loop`: a model's multi-step prediction error on the validation set at one horizon.

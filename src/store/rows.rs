@@ -52,7 +52,7 @@ pub(super) fn read_trials(
 ) -> Result<Vec<RecordedTrial>, StoreError> {
     let mut stmt = conn
         .prepare(&format!(
-            "SELECT id, level, number, params, state, epochs, pruned_at, objective, error, seconds
+            "SELECT id, level, number, params, state, epochs, pruned_at, objective, error, seconds, training_path
              FROM tuning_trials WHERE {filter} ORDER BY level, number"
         ))
         .map_err(StoreError::sql(file, action))?;
@@ -68,6 +68,7 @@ pub(super) fn read_trials(
                 objective: row.get("objective")?,
                 error: row.get("error")?,
                 seconds: row.get("seconds")?,
+                training_path: row.get("training_path")?,
             };
             Ok((row.get::<_, TrialId>("id")?, record, row.get::<_, String>("params")?))
         })

@@ -304,6 +304,16 @@ CREATE TABLE slurm_jobs (
 CREATE INDEX slurm_jobs_by_run ON slurm_jobs(run_id);
 "#,
     },
+    // Version 8: which path trained each model and tuning trial (`avx2 kernel`, `libtorch`, `libtorch (cuda:0)`),
+    // since libtorch on a CPU, where moldy's kernels do not cover a network, trains several times slower. NULL:
+    // recorded by an older moldy.
+    Migration {
+        version: 8,
+        sql: r#"
+ALTER TABLE models ADD COLUMN training_path TEXT;
+ALTER TABLE tuning_trials ADD COLUMN training_path TEXT;
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many
@@ -363,6 +373,32 @@ mod tests {
             conn.pragma_query_value(None, "application_id", |row| row.get(0)).unwrap()
         };
         assert_eq!(id, APPLICATION_ID);
+    }
+
+    #[test]
+    fn a_database_an_older_moldy_wrote_opens_and_its_models_read_without_a_training_path() {
+        use super::super::database::tests::TempDir;
+        use super::super::{Cell, Store};
+        let dir = TempDir::new("schema-7");
+        let mut conn = Connection::open(dir.db()).unwrap();
+        apply(&mut conn, &dir.db(), &MIGRATIONS[..7]).unwrap();
+        assert_eq!(user_version(&conn), 7);
+        conn.execute_batch(
+            "INSERT INTO experiments (id, name) VALUES (1, 'e');
+             INSERT INTO jobs (key, experiment_id, kind, state) VALUES ('train/seed-00', 1, 'train', 'done');
+             INSERT INTO models (experiment_id, job_key, level, hparam_source, hparams, seed, epochs, state)
+                 VALUES (1, 'train/seed-00', 'default', 'uniform', '{}', 3, 5, 'ok');",
+        )
+        .unwrap();
+        drop(conn);
+        let store = Store::open(dir.db()).unwrap();
+        assert_eq!(user_version(store.conn()), SCHEMA_VERSION);
+        let model = store.model("train/seed-00").unwrap().unwrap();
+        assert_eq!((model.seed, model.epochs, model.training_path), (3, 5, None));
+        let table = store.models("e").unwrap();
+        assert_eq!(table.headers.last().map(String::as_str), Some("trained on"));
+        assert_eq!(table.rows.len(), 1);
+        assert_eq!(table.rows[0][10], Cell::Null, "an older moldy did not record the path");
     }
 
     #[test]

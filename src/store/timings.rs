@@ -141,6 +141,7 @@ mod tests {
             state: ModelState::Ok,
             error: None,
             seconds,
+            training_path: None,
         }
     }
 
@@ -172,6 +173,7 @@ mod tests {
             objective: None,
             error: None,
             seconds: None,
+            training_path: None,
         };
         let rows = (0..epochs.len())
             .map(|k| EpochRow {

@@ -208,13 +208,14 @@ impl<'a> Tx<'a> {
             .query_row(
                 &format!(
                     "INSERT INTO tuning_trials (experiment_id, job_key, level, number, params, state, epochs,
-                         pruned_at, objective, error, seconds, finished)
+                         pruned_at, objective, error, seconds, finished, training_path)
                      VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11,
-                         CASE WHEN ?6 = 'running' THEN NULL ELSE {NOW} END)
+                         CASE WHEN ?6 = 'running' THEN NULL ELSE {NOW} END, ?12)
                      ON CONFLICT (experiment_id, level, number) DO UPDATE SET job_key = excluded.job_key,
                          params = excluded.params, state = excluded.state, epochs = excluded.epochs,
                          pruned_at = excluded.pruned_at, objective = excluded.objective, error = excluded.error,
-                         seconds = excluded.seconds, finished = excluded.finished
+                         seconds = excluded.seconds, finished = excluded.finished,
+                         training_path = coalesce(excluded.training_path, training_path)
                      RETURNING id"
                 ),
                 params![
@@ -228,7 +229,8 @@ impl<'a> Tx<'a> {
                     record.pruned_at,
                     record.objective,
                     record.error,
-                    record.seconds
+                    record.seconds,
+                    record.training_path
                 ],
                 |row| row.get(0),
             )
@@ -331,14 +333,15 @@ impl<'a> Tx<'a> {
                 &format!(
                     "INSERT INTO models (experiment_id, job_key, level, hparam_source, hparams, seed, dataset_key,
                          epochs, best_validation_loss, best_epoch, checkpoint_path, checkpoint_sha256, state, error,
-                         seconds)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)
+                         seconds, training_path)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)
                      ON CONFLICT (job_key) DO UPDATE SET level = excluded.level,
                          hparam_source = excluded.hparam_source, hparams = excluded.hparams, seed = excluded.seed,
                          dataset_key = excluded.dataset_key, epochs = excluded.epochs,
                          best_validation_loss = excluded.best_validation_loss, best_epoch = excluded.best_epoch,
                          checkpoint_path = excluded.checkpoint_path, checkpoint_sha256 = excluded.checkpoint_sha256,
-                         state = excluded.state, error = excluded.error, seconds = excluded.seconds, created = {NOW}
+                         state = excluded.state, error = excluded.error, seconds = excluded.seconds,
+                         training_path = excluded.training_path, created = {NOW}
                      RETURNING id"
                 ),
                 params![
@@ -356,7 +359,8 @@ impl<'a> Tx<'a> {
                     record.checkpoint_sha256,
                     record.state,
                     record.error,
-                    record.seconds
+                    record.seconds,
+                    record.training_path
                 ],
                 |row| row.get(0),
             )
@@ -544,6 +548,7 @@ mod tests {
             state: ModelState::Ok,
             error: None,
             seconds: Some(12.5),
+            training_path: Some("avx2 kernel".into()),
         }
     }
 
@@ -624,10 +629,18 @@ mod tests {
             objective: None,
             error: None,
             seconds: None,
+            training_path: None,
         };
         let id = store.transaction(|tx| tx.put_tuning_trial("tune", &t)).unwrap();
         store.transaction(|tx| tx.put_tuning_epochs(id, &[epoch(0, 0.9), epoch(1, 0.8)])).unwrap();
-        t = TuningTrialRecord { state: TrialState::Pruned, epochs: 2, pruned_at: Some(1), objective: Some(1.6), ..t };
+        t = TuningTrialRecord {
+            state: TrialState::Pruned,
+            epochs: 2,
+            pruned_at: Some(1),
+            objective: Some(1.6),
+            training_path: Some("avx2 kernel".into()),
+            ..t
+        };
         let again = store
             .transaction(|tx| {
                 tx.put_tuning_epochs(id, &[epoch(1, 0.7)])?;
@@ -640,6 +653,14 @@ mod tests {
         let finished: Option<String> =
             store.conn().query_row("SELECT finished FROM tuning_trials WHERE id = ?1", [id], |row| row.get(0)).unwrap();
         assert!(finished.is_some(), "a pruned trial has ended");
+        // Written again without a path (as before it trains), the trial keeps the path that trained it.
+        let pathless = TuningTrialRecord { training_path: None, ..t.clone() };
+        store.transaction(|tx| tx.put_tuning_trial("tune", &pathless)).unwrap();
+        let path: Option<String> = store
+            .conn()
+            .query_row("SELECT training_path FROM tuning_trials WHERE id = ?1", [id], |row| row.get(0))
+            .unwrap();
+        assert_eq!(path.as_deref(), Some("avx2 kernel"));
         // Reports (an IAE objective at the rungs) are upserted by step and read back with the trial; NaN reads None.
         let report = |step, value| TuningReport { step, value };
         store.transaction(|tx| tx.put_tuning_reports(id, &[report(1, Some(3.0)), report(3, Some(2.5))])).unwrap();
@@ -674,6 +695,7 @@ mod tests {
             objective: (state == TrialState::Complete).then_some(0.5),
             error: None,
             seconds: None,
+            training_path: None,
         };
         // The study of an older spec, done.
         store.begin_job("old", JobKind::Tune, run).unwrap();
@@ -804,6 +826,7 @@ mod tests {
             objective: Some(0.02),
             error: None,
             seconds: Some(40.0),
+            training_path: Some("libtorch".into()),
         };
         store
             .transaction(|tx| {

@@ -1,6 +1,6 @@
 //! A study end to end on tiny settings: every stage runs and a rerun redoes nothing, a failed stage is reported
 //! and the rest kept, `--force` redoes a stage and what follows, changed control settings, trials of one
-//! architecture trained together, fine-tuning, and a robot of many signals.
+//! architecture trained together, fine-tuning, a robot of many signals, and which path trained each model.
 
 use std::path::Path;
 
@@ -367,4 +367,70 @@ fn a_robot_with_many_signals_learns_like_the_grub() {
         "the model card carries names and units"
     );
     assert!(text.contains("\"sizes\":\"36,32,24\""), "36 inputs (24 + 12), 24 outputs");
+}
+
+/// Which path trained each model and tuning trial is recorded and shown by `moldy query models` in every format;
+/// the run's summary warns when libtorch trained any on the CPU (here forced by `MOLDY_TRAIN_KERNEL=libtorch`), and
+/// is quiet when moldy's kernel trained them all.
+#[test]
+fn query_models_says_which_path_trained_each_model_and_the_summary_warns_of_libtorch_on_the_cpu() {
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/experiments/quickstart.yaml");
+    let small = [
+        "study.levels=[mse]",
+        "study.sources=[tuned]",
+        "tune.trials=2",
+        "tune.max_epochs=2",
+        "tune.space={learning_rate: {kind: loguniform, low: 1.0e-3, high: 1.0e-2}}",
+        "train.seeds=2",
+        "train.epochs=2",
+        "data.samples=600",
+        "control.duration=0.4",
+        "figures=[]",
+    ];
+    let mut args = vec!["run", spec, "--device", "cpu", "--results", "out"];
+    args.extend(small.iter().flat_map(|s| ["--set", s]));
+    // One hidden layer of 32 on the pendulum (3 inputs, 2 outputs): the shallow kernel's, on the widest path this
+    // process may use (the child inherits its `MOLDY_ISA`).
+    let kernel = format!("{} kernel", moldy::kernels::SimdPath::best().name());
+    for forced in [false, true] {
+        let dir = Scratch::new();
+        let mut command = moldy_command(&dir.0, &args);
+        if forced {
+            command.env("MOLDY_TRAIN_KERNEL", "libtorch");
+        } else {
+            command.env_remove("MOLDY_TRAIN_KERNEL");
+        }
+        let out = command.output().expect("moldy runs");
+        let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
+        let expected = if forced { "libtorch" } else { kernel.as_str() };
+
+        let csv = moldy_in(&dir.0, &["query", "--results", "out", "--format", "csv", "models"]);
+        assert_eq!(csv.code, 0, "{}", csv.stderr);
+        let lines: Vec<&str> = csv.stdout.lines().collect();
+        assert!(lines[0].ends_with(",trained on"), "{}", csv.stdout);
+        assert_eq!(lines.len(), 3, "a header and two models:\n{}", csv.stdout);
+        for line in &lines[1..] {
+            assert!(line.ends_with(&format!(",{expected}")), "{line}");
+        }
+        let json = moldy_in(&dir.0, &["query", "--results", "out", "--format", "json", "models"]);
+        assert_eq!(json.stdout.matches(&format!("\"trained on\": \"{expected}\"")).count(), 2, "{}", json.stdout);
+        let table = moldy_in(&dir.0, &["query", "--results", "out", "models"]);
+        // The aligned table wraps text columns to fit 80 columns: each word is there, if not on one line.
+        let words = ["trained", "on"].into_iter().chain(expected.split(' '));
+        assert!(words.into_iter().all(|w| table.stdout.contains(w)), "{}", table.stdout);
+        assert_eq!(db(&dir.0, "SELECT DISTINCT training_path FROM tuning_trials"), [expected]);
+
+        let warnings: Vec<&str> = stdout.lines().filter(|l| l.starts_with("warning")).collect();
+        if forced {
+            assert_eq!(
+                warnings,
+                ["warning: 2 models and 2 tuning trials trained on libtorch on the CPU (3 → 32 → 2): \
+                  MOLDY_TRAIN_KERNEL=libtorch turned moldy's kernels off"],
+                "{stdout}"
+            );
+        } else {
+            assert!(warnings.is_empty(), "{stdout}");
+        }
+    }
 }

@@ -107,7 +107,9 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         })
         .build()
         .map_err(|e| crate::Error::System { action: "start the worker threads", reason: e.to_string() })?;
-    let cx = Context { plan, db, run, progress: Progress::new(jobs as u64), objective, pool, start, executor };
+    let progress = Progress::new(jobs as u64);
+    let fallbacks = Default::default();
+    let cx = Context { plan, db, run, progress, objective, pool, start, executor, fallbacks };
     tch::set_num_threads(plan.threads as i32);
     let mut report = RunReport::new(plan);
     let mut trouble = Trouble::default();
@@ -121,6 +123,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
         report.push(kind, outcome);
     }
     cx.progress.finish();
+    report.fallbacks = std::mem::take(&mut *cx.fallbacks.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
     if interrupt::requested() {
         // The jobs this run stopped were left running; now they, and the run, are recorded `interrupted`.
         store.mark_interrupted(run)?;

@@ -126,6 +126,7 @@ fn train_job(
                     state,
                     error,
                     seconds: Some(report.seconds),
+                    training_path: report.path.clone(),
                 },
             )?;
             tx.put_training_epochs(job, &o.curve.iter().map(epoch_record).collect::<Vec<_>>())?;
@@ -133,6 +134,7 @@ fn train_job(
         }
         tx.finish_job(&key, report.seconds)
     })?;
+    cx.note_path(report.path.as_deref(), &train_spec, p, (report.seeds.len(), 0));
     bar.finish(format!("done in {:.1} s", report.seconds));
     Ok(TrainOutcome { reused: false, key, model_jobs })
 }

@@ -113,7 +113,7 @@ fn tune_job(
             // in the trial numbers (a group can hold trials 0 and 2 and the next one trial 1), which a resumed
             // study could not be rebuilt from.
             let waiting: Vec<TrialToRun> = groups[i + 1..].iter().flatten().cloned().collect();
-            let job = LevelJob { cx, key: &key, level, base: &base, tune };
+            let job = LevelJob { cx, prepared: p, key: &key, level, base: &base, tune };
             run_trials(&job, &mut study, group, &waiting)?;
         }
     }
@@ -153,6 +153,7 @@ fn shared_architectures(trials: Vec<TrialToRun>) -> Vec<Vec<TrialToRun>> {
 /// One level's tuning job, as each of its groups of trials sees it.
 struct LevelJob<'a> {
     cx: &'a Context<'a>,
+    prepared: &'a Prepared,
     key: &'a str,
     level: &'a str,
     /// The level's train options the trials' parameters are set on.
@@ -170,6 +171,8 @@ struct TrialOutcome<'a> {
     pruned_at: Option<i64>,
     error: Option<String>,
     reports: Vec<TuningReport>,
+    /// What trained it (`model::TrainingPath`'s words); None before it trained.
+    training_path: Option<String>,
 }
 
 impl<'a> TrialOutcome<'a> {
@@ -184,6 +187,7 @@ impl<'a> TrialOutcome<'a> {
             pruned_at: None,
             error: None,
             reports: Vec::new(),
+            training_path: None,
         }
     }
 }
@@ -231,6 +235,9 @@ fn run_trials(
         rates: members.iter().map(|m| m.2.learning_rate).collect(),
     };
     let done = train_group(job, study, work)?;
+    if let (Some(first), Some(m)) = (done.first(), members.first()) {
+        job.cx.note_path(first.path.as_deref(), &m.2, job.prepared, (0, done.len()));
+    }
     let mut outcomes = failed;
     for ((number, params, _), m) in members.iter().zip(done) {
         let (result, outcome) = judged(*number, params, m);
@@ -262,6 +269,7 @@ fn record_trials(
                     objective: o.objective,
                     error: o.error.clone(),
                     seconds: Some(started.elapsed().as_secs_f64()),
+                    training_path: o.training_path.clone(),
                 },
             )?;
             tx.put_tuning_epochs(id, &o.epochs)?;
@@ -321,6 +329,16 @@ fn judged(number: usize, params: &BTreeMap<String, ParamValue>, m: MemberDone) -
         TrialResult::Complete(v) | TrialResult::Pruned(v) => Some(*v),
         TrialResult::Failed(_) => None,
     };
-    let outcome = TrialOutcome { number, params, state, epochs, objective, pruned_at, error, reports: m.reports };
+    let outcome = TrialOutcome {
+        number,
+        params,
+        state,
+        epochs,
+        objective,
+        pruned_at,
+        error,
+        reports: m.reports,
+        training_path: m.path,
+    };
     (result, outcome)
 }

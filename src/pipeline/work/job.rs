@@ -78,6 +78,10 @@ pub struct MemberDone {
     /// A complete trial's objective when it is not the validation loss (evaluated on its best-epoch model).
     pub objective: Option<f64>,
     pub best_val_loss: f64,
+    /// What trained it (`model::TrainingPath`'s words); absent from the result file of a worker older than the
+    /// column.
+    #[serde(default)]
+    pub path: Option<String>,
 }
 
 /// What a remote job computed.

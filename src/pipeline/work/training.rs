@@ -53,6 +53,10 @@ pub struct TrainingReport {
     pub epochs: usize,
     pub seconds: f64,
     pub note: Option<String>,
+    /// What trained the models (`model::TrainingPath`'s words, e.g. `avx2 kernel`, `libtorch`); absent from the
+    /// result file of a worker older than the column.
+    #[serde(default)]
+    pub path: Option<String>,
 }
 
 /// The ground truth of an open-loop check: held random commands (steps × nu) and the plant's states under them
@@ -187,7 +191,8 @@ pub fn train_configuration(
             open_loop: None,
         });
     }
-    Ok(TrainingReport { dir, seeds: outcomes, epochs: train_spec.epochs, seconds, note: None })
+    let path = Some(trained.path.to_string());
+    Ok(TrainingReport { dir, seeds: outcomes, epochs: train_spec.epochs, seconds, note: None, path })
 }
 
 impl TrainingReport {
@@ -305,8 +310,9 @@ pub fn validate_checkpoints(
 
 impl TrainingReport {
     pub fn render(&self) -> String {
+        let on = self.path.as_ref().map_or(String::new(), |p| format!(" on {p}"));
         let mut s = format!(
-            "trained {} seeds × {} epochs in {:.1} s ({:.3} s per epoch for the ensemble); checkpoints in {}\n",
+            "trained {} seeds × {} epochs{on} in {:.1} s ({:.3} s per epoch for the ensemble); checkpoints in {}\n",
             self.seeds.len(),
             self.epochs,
             self.seconds,

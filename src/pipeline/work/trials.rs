@@ -112,6 +112,7 @@ pub(crate) fn compute_trials(
             reports: std::mem::take(&mut reports[k]),
             objective,
             best_val_loss: m.best_val_loss,
+            path: Some(trained.path.to_string()),
         });
     }
     Ok(done)
