@@ -58,6 +58,19 @@ struct Case {
     h: usize,
 }
 
+impl Case {
+    const fn new(
+        name: &'static str,
+        widths: &'static [usize],
+        activation: Activation,
+        e: usize,
+        p: usize,
+        h: usize,
+    ) -> Case {
+        Case { name, widths, activation, e, p, h }
+    }
+}
+
 /// Seconds (best of `tries`) of one rollout of `case` on `path` with `threads` threads, and the network's
 /// multiply-adds per candidate and step (every layer, the command part of the first included).
 fn time(case: &Case, path: SimdPath, threads: usize, tries: usize) -> (f64, usize) {
@@ -106,15 +119,14 @@ fn main() {
     let quick = std::env::var_os("QUICK").is_some();
     let wanted = std::env::var("PATHS").ok();
     use Activation::{Relu, Tanh};
-    let table: [(&str, &[usize], Activation, usize, usize, usize); 6] = [
-        ("study 12-128-128-8 tanh, 20 in lock-step", &[128, 128], Tanh, 20, 200, 20),
-        ("study 12-128-128-8 relu, 20 in lock-step", &[128, 128], Relu, 20, 200, 20),
-        ("paper 12-512-512-8 relu, P 1000 H 50", &[512, 512], Relu, 1, 1000, 50),
-        ("paper 12-512-512-8 tanh, P 1000 H 50", &[512, 512], Tanh, 1, 1000, 50),
-        ("wide 12-1024-1024-8 relu, P 200 H 20", &[1024, 1024], Relu, 1, 200, 20),
-        ("deep 12-256x4-8 tanh, P 200 H 20", &[256, 256, 256, 256], Tanh, 4, 200, 20),
+    let cases = [
+        Case::new("study 12-128-128-8 tanh, 20 in lock-step", &[128, 128], Tanh, 20, 200, 20),
+        Case::new("study 12-128-128-8 relu, 20 in lock-step", &[128, 128], Relu, 20, 200, 20),
+        Case::new("paper 12-512-512-8 relu, P 1000 H 50", &[512, 512], Relu, 1, 1000, 50),
+        Case::new("paper 12-512-512-8 tanh, P 1000 H 50", &[512, 512], Tanh, 1, 1000, 50),
+        Case::new("wide 12-1024-1024-8 relu, P 200 H 20", &[1024, 1024], Relu, 1, 200, 20),
+        Case::new("deep 12-256x4-8 tanh, P 200 H 20", &[256, 256, 256, 256], Tanh, 4, 200, 20),
     ];
-    let cases = table.map(|(name, widths, activation, e, p, h)| Case { name, widths, activation, e, p, h });
     for path in SimdPath::all() {
         if wanted.as_ref().is_some_and(|w| !w.split(',').any(|n| n == path.name())) {
             continue;
