@@ -15,7 +15,8 @@ use crate::spec::TrainSpec;
 /// What computes a training step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Engine {
-    /// The CPU kernel where it applies (one hidden layer, no dropout, a SIMD path), else libtorch.
+    /// moldy's CPU kernel where `shallow_kernel::usable` takes the network (on the CPU, unless
+    /// `MOLDY_TRAIN_KERNEL=libtorch`), else libtorch. `Trained::path` says which.
     Auto,
     /// libtorch with autograd, always (the baseline the benchmark compares with).
     Libtorch,
@@ -379,21 +380,51 @@ mod tests {
         }
     }
 
+    /// One hidden layer (the shallow kernel), then two to three with and without dropout (the dense kernel), at
+    /// widths that are no multiple of a lane count.
     fn the_kernel_trains_like_libtorch(d: &Dataset, isa: SimdPath) {
-        for (loss, activation) in [(LossMetric::SmoothL1, Activation::Relu), (LossMetric::Cosine, Activation::Tanh)] {
-            let s = TrainSpec { loss, activation, hidden_nodes: 40, ..spec(3) };
+        let cases = [
+            (LossMetric::SmoothL1, Activation::Relu, 40, 0, 0.0),
+            (LossMetric::Cosine, Activation::Tanh, 40, 0, 0.0),
+            (LossMetric::Mse, Activation::Sigmoid, 23, 1, 0.0),
+            (LossMetric::Mae, Activation::LeakyRelu, 17, 2, 0.2),
+        ];
+        for (loss, activation, hidden_nodes, extra_hidden_layers, dropout) in cases {
+            let s = TrainSpec { loss, activation, hidden_nodes, extra_hidden_layers, dropout, ..spec(3) };
             let rates = [s.learning_rate; 2];
             let a = in_groups(&members(d, &s, &[3, 4], &rates, Some(isa)), 2, &mut no_stop).unwrap();
             let b = in_groups(&members(d, &s, &[3, 4], &rates, None), 2, &mut no_stop).unwrap();
             for k in 0..2 {
                 let (wa, wb) = (flat(&a.network, k), flat(&b.network, k));
                 let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-                assert!(worst < 1e-3, "{isa} {loss:?}/{activation:?} member {k}: weights differ by {worst}");
+                let what = format!("{isa} {loss:?}/{activation:?} {:?} dropout {dropout}", a.network.sizes);
+                assert!(worst < 1e-3, "{what} member {k}: weights differ by {worst}");
                 for (ra, rb) in a.members[k as usize].curve.iter().zip(&b.members[k as usize].curve) {
                     let tol = 1e-4 * rb.val_loss.abs().max(1.0);
                     assert!((ra.val_loss - rb.val_loss).abs() < tol, "{ra:?} vs {rb:?}");
                     assert!((ra.train_loss - rb.train_loss).abs() < tol, "{ra:?} vs {rb:?}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn twenty_seeds_of_two_hidden_layers_validate_alike_on_the_kernel_and_on_libtorch() {
+        let d = dataset(400);
+        let s = TrainSpec { hidden_nodes: 24, extra_hidden_layers: 1, ..spec(2) };
+        let test = "train::request::twenty_seeds_of_two_hidden_layers_validate_alike";
+        if engines(test).len() < 2 {
+            return;
+        }
+        let seeds: Vec<u64> = (0..20).collect();
+        let run = |engine| Training::new(&d, &s, &seeds, Device::Cpu).engine(engine).run(&mut no_stop).unwrap();
+        let (kernel, libtorch) = (run(Engine::Auto), run(Engine::Libtorch));
+        assert_eq!(kernel.path.to_string(), format!("{} kernel", SimdPath::best().name()));
+        for (k, (a, b)) in kernel.members.iter().zip(&libtorch.members).enumerate() {
+            assert_eq!(a.curve.len(), 2);
+            for (ra, rb) in a.curve.iter().zip(&b.curve) {
+                let tol = 1e-4 * rb.val_loss.abs().max(1e-2);
+                assert!((ra.val_loss - rb.val_loss).abs() < tol, "seed {k}: {ra:?} vs {rb:?}");
             }
         }
     }

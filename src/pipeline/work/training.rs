@@ -310,7 +310,7 @@ pub fn validate_checkpoints(
 
 impl TrainingReport {
     pub fn render(&self) -> String {
-        let on = self.path.as_ref().map_or(String::new(), |p| format!(" on {p}"));
+        let on = self.path.as_ref().map_or(String::new(), |p| format!(" ({p})"));
         let mut s = format!(
             "trained {} seeds × {} epochs{on} in {:.1} s ({:.3} s per epoch for the ensemble); checkpoints in {}\n",
             self.seeds.len(),
