@@ -265,82 +265,76 @@ fn gemm_tiled<S: Lanes, const MR: usize, const NV: usize>(
     c: &mut [S::f32s],
     ldc: usize,
 ) {
-    let mut j = 0;
-    while j < nv {
-        let width = (nv - j).min(NV);
-        // Every panel before this one is NV registers wide.
-        let panel = &b[j * k..(j + width) * k];
-        let mut k0 = 0;
-        while k0 < k {
-            let kc = (k - k0).min(KC);
-            let block = &panel[k0 * width..(k0 + kc) * width];
-            let mut i = 0;
-            while i < m {
-                let at = Tile { i, rows: (m - i).min(MR), j, k0, kc };
+    let mut panel_of_a = Vec::new();
+    let mut k0 = 0;
+    while k0 < k {
+        let kc = (k - k0).min(KC);
+        pack_a::<MR>(a, m, k0, kc, &mut panel_of_a);
+        let mut j = 0;
+        while j < nv {
+            let width = (nv - j).min(NV);
+            // Every panel of `b` before this one is NV registers wide.
+            let block = &b[j * k + k0 * width..j * k + (k0 + kc) * width];
+            for (t, a) in panel_of_a.chunks_exact(kc * MR).enumerate() {
+                let at = Tile { i: t * MR, rows: (m - t * MR).min(MR), j };
                 match width {
                     1 => tile::<S, MR, 1>(s, at, a, block, c, ldc),
                     2 if NV >= 2 => tile::<S, MR, 2>(s, at, a, block, c, ldc),
                     _ => tile::<S, MR, NV>(s, at, a, block, c, ldc),
                 }
-                i += MR;
             }
-            k0 += kc;
+            j += width;
         }
-        j += width;
+        k0 += kc;
     }
 }
 
-/// Where one tile lies: rows `i..i + rows` (at most `MR`), registers of output `j..j + W`, inner indices
-/// `k0..k0 + kc`.
+/// Inner indices `k0..k0 + kc` of `a`'s `m` rows as panels of `MR` rows, `[tile][k][MR]`, so that a tile reads its
+/// inputs in order whatever `a`'s strides; a short last tile repeats its last row.
+fn pack_a<const MR: usize>(a: Operand, m: usize, k0: usize, kc: usize, dst: &mut Vec<f32>) {
+    dst.clear();
+    dst.reserve(m.div_ceil(MR) * MR * kc);
+    for i0 in (0..m).step_by(MR) {
+        for kk in k0..k0 + kc {
+            for r in 0..MR {
+                dst.push(a.a[(i0 + r).min(m - 1) * a.row + kk * a.col]);
+            }
+        }
+    }
+}
+
+/// Where one tile lies: rows `i..i + rows` (at most `MR`), registers of output `j..j + W`.
 #[derive(Clone, Copy)]
 struct Tile {
     i: usize,
     rows: usize,
     j: usize,
-    k0: usize,
-    kc: usize,
 }
 
-/// `MR` rows by `W` registers of `c`, accumulated in registers over the tile's inner block, whose `kc` rows of `W`
-/// registers of the right-hand side are `b`. A short tile repeats its last row, whose sums are dropped.
+/// `MR` rows by `W` registers of `c`, accumulated in registers over an inner block: `a` holds the tile's inputs
+/// `[k][MR]` and `b` the block's rows of `W` registers of the right-hand side. The sums of a short tile's repeated
+/// rows are dropped.
 #[inline(always)]
 fn tile<S: Lanes, const MR: usize, const W: usize>(
     s: S,
     t: Tile,
-    a: Operand,
+    a: &[f32],
     b: &[S::f32s],
     c: &mut [S::f32s],
     ldc: usize,
 ) {
-    let Tile { i, rows, j, k0, kc } = t;
-    let row = |r: usize| i + r.min(rows - 1);
+    let Tile { i, rows, j } = t;
     let mut acc = [[s.splat_f32s(0.0); W]; MR];
-    for (r, acc) in acc.iter_mut().enumerate() {
-        acc.copy_from_slice(&c[row(r) * ldc + j..row(r) * ldc + j + W]);
+    for (r, acc) in acc.iter_mut().enumerate().take(rows) {
+        acc.copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + W]);
     }
-    if a.col == 1 {
-        // Rows of `a` contiguous (the forward pass and the backward pass's input gradients): each row's block of
-        // inputs as a slice of exactly `kc`, which bounds every index below.
-        let rows_of_a: [&[f32]; MR] = std::array::from_fn(|r| &a.a[row(r) * a.row + k0..][..kc]);
-        for (kk, bk) in b.chunks_exact(W).take(kc).enumerate() {
-            for (acc, ar) in acc.iter_mut().zip(&rows_of_a) {
-                let av = s.splat_f32s(ar[kk]);
-                for (acc, &bv) in acc.iter_mut().zip(bk) {
-                    *acc = fma(s, av, bv, *acc);
-                }
-            }
-        }
-    } else {
-        // Columns of `a` contiguous (`a` is a transpose: the weight gradients, whose rows are the layer's inputs).
-        debug_assert_eq!(a.row, 1);
-        let first = i + k0 * a.col;
-        for (kk, bk) in b.chunks_exact(W).take(kc).enumerate() {
-            let ak = &a.a[first + kk * a.col..][..rows];
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let av = s.splat_f32s(ak[r.min(rows - 1)]);
-                for (acc, &bv) in acc.iter_mut().zip(bk) {
-                    *acc = fma(s, av, bv, *acc);
-                }
+    let (a, _) = a.as_chunks::<MR>();
+    let (b, _) = b.as_chunks::<W>();
+    for (ak, bk) in a.iter().zip(b) {
+        for (acc, &av) in acc.iter_mut().zip(ak) {
+            let av = s.splat_f32s(av);
+            for (acc, &bv) in acc.iter_mut().zip(bk) {
+                *acc = fma(s, av, bv, *acc);
             }
         }
     }
