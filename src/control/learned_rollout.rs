@@ -15,8 +15,8 @@ use crate::spec::{Activation, RolloutPrecision, Target};
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RolloutKernel {
     /// The fused CPU kernel when it applies (CPU device, on the widest SIMD path — AVX-512, AVX2 + FMA, NEON or
-    /// portable — or AVX512-FP16 for `RolloutPrecision::F16`; at most 8 states and 8 commands; one hidden layer or, in fp32,
-    /// any number of at most `moldy_kernels::rollout::MAX_WIDTH` units each), libtorch otherwise.
+    /// portable — or AVX512-FP16 for `RolloutPrecision::F16`; at most 8 states and 8 commands; one hidden layer or,
+    /// in fp32, any number of at most `moldy_kernels::rollout::MAX_WIDTH` units each), libtorch otherwise.
     Auto,
     /// Always libtorch, one batched forward pass per horizon step.
     Libtorch,

@@ -4,8 +4,9 @@
 //! its layer values in L1 and register tiles over its blocks and units (more layers, any width to [`MAX_WIDTH`]:
 //! `deep`). A tensor library writes and re-reads the `[P, hidden]` activations at every step and so runs at memory
 //! speed; this runs at FMA speed (the shape of MoLDy's controlled models, 12 → 1024 → 8). With one hidden layer in
-//! fp16 (AVX512-FP16, `half`) a register holds 32 candidates, for twice the arithmetic per instruction. While a block's commands stay the same (one knot: a constant command over the
-//! horizon), their share of the first layer is computed once, not every step.
+//! fp16 (AVX512-FP16, `half`) a register holds 32 candidates, for twice the arithmetic per instruction. While a
+//! block's commands stay the same (one knot: a constant command over the horizon), their share of the first layer is
+//! computed once, not every step.
 
 use crate::isa::Avx512Fp16;
 use crate::path::{fma, from_array, max_keep_nan, min_keep_nan, to_array, Aligned, Kernel, Lanes, SimdPath};
