@@ -175,7 +175,9 @@ impl ShallowKernel {
             let (w, b) = (&params.values[l], &params.values[layers + l]);
             (&w[m * n * o..(m + 1) * n * o], &b[m * o..(m + 1) * o])
         };
+        // In parallel: a deep member's packing copies every weight twice (and its transpose), once per batch.
         (0..params.members())
+            .into_par_iter()
             .map(|m| match &self.layers {
                 Layers::Shallow(kernel) => {
                     let ((w1, b1), (w2, b2)) = (of(m, 0), of(m, 1));
