@@ -6,12 +6,12 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 
+use super::cpu_kernel::Batch;
 use super::kernel_path::KernelPath;
 use super::loss::member_loss;
 use super::optimizer::{zero_grads, Optimizer};
 use super::outcome::{EpochLosses, EpochReport, Ledger, Trained};
 use super::schedule::Schedule;
-use super::shallow_kernel::Batch;
 use crate::data::{Dataset, Normalizer, Split};
 use crate::model::error::ModelError;
 use crate::model::network::{layer_sizes, DropoutDraw, Network};

@@ -5,14 +5,14 @@
 
 use tch::Tensor;
 
+use super::cpu_kernel::{Batch, CpuKernel, HostParams, HostSplit, Scratch};
 use super::optimizer::HostOptimizer;
-use super::shallow_kernel::{Batch, HostParams, HostSplit, Scratch, ShallowKernel};
 use crate::model::network::{DropoutDraw, Network};
 use crate::spec::TrainSpec;
 use moldy_kernels::SimdPath;
 
 pub(super) struct KernelPath {
-    kernel: ShallowKernel,
+    kernel: CpuKernel,
     train: HostSplit,
     validation: HostSplit,
     params: HostParams,
@@ -41,7 +41,7 @@ impl KernelPath {
         let params = HostParams::of(net);
         let grads = params.zeros_like();
         let optimizer = HostOptimizer::new(spec.optimizer, spec.weight_decay, &params.values);
-        let kernel = ShallowKernel::new(isa, &net.sizes, spec);
+        let kernel = CpuKernel::new(isa, &net.sizes, spec);
         Self { kernel, train, validation, params, grads, optimizer, scratch: Scratch::default(), threads }
     }
 

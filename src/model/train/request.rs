@@ -4,9 +4,9 @@
 
 use tch::{Device, Tensor};
 
+use super::cpu_kernel;
 use super::group::{train_group, Members};
 use super::outcome::{EpochReport, Trained, TrainingPath};
-use super::shallow_kernel;
 use crate::data::Dataset;
 use crate::model::error::ModelError;
 use crate::model::network::{layer_sizes, Network};
@@ -15,7 +15,7 @@ use crate::spec::TrainSpec;
 /// What computes a training step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Engine {
-    /// moldy's CPU kernel where `shallow_kernel::usable` takes the network (on the CPU, unless
+    /// moldy's CPU kernel where `cpu_kernel::usable` takes the network (on the CPU, unless
     /// `MOLDY_TRAIN_KERNEL=libtorch`), else libtorch. `Trained::path` says which.
     Auto,
     /// libtorch with autograd, always (the baseline the benchmark compares with).
@@ -85,7 +85,7 @@ impl<'a> Training<'a> {
         }
         let (inputs, outputs) = self.widths();
         let isa = match self.engine {
-            Engine::Auto => shallow_kernel::usable(self.spec, self.device, inputs, outputs),
+            Engine::Auto => cpu_kernel::usable(self.spec, self.device, inputs, outputs),
             Engine::Libtorch => None,
         };
         let members = Members {
@@ -342,7 +342,7 @@ mod tests {
             skipped(test, "MOLDY_TRAIN_KERNEL=libtorch turns the kernel off");
             return vec![None];
         }
-        let kernel = shallow_kernel::usable(&spec(1), Device::Cpu, 3, 2);
+        let kernel = cpu_kernel::usable(&spec(1), Device::Cpu, 3, 2);
         assert!(kernel.is_some(), "the kernel refused the shape");
         std::iter::once(None).chain(moldy_kernels::testing::paths(test).into_iter().map(Some)).collect()
     }
@@ -372,9 +372,9 @@ mod tests {
     }
 
     #[test]
-    fn the_shallow_kernel_trains_like_the_libtorch_path() {
+    fn the_cpu_kernels_train_like_the_libtorch_path() {
         let d = dataset(500);
-        let engines = engines("train::request::the_shallow_kernel_trains_like_the_libtorch_path");
+        let engines = engines("train::request::the_cpu_kernels_train_like_the_libtorch_path");
         for isa in engines.into_iter().flatten() {
             the_kernel_trains_like_libtorch(&d, isa);
         }

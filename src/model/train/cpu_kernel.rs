@@ -1,4 +1,4 @@
-//! `ShallowKernel`: training on the CPU through moldy's own kernels, which keep a chunk of rows' activations in the
+//! `CpuKernel`: training on the CPU through moldy's own kernels, which keep a chunk of rows' activations in the
 //! core's cache instead of streaming the batch's `[B, width]` tensors through memory once per libtorch op: one
 //! hidden layer without dropout on `moldy_kernels::shallow` (whole hidden units in registers), every other network
 //! on `moldy_kernels::dense` (register-tiled products for any depth, dropout masks applied). This file drives them
@@ -129,7 +129,7 @@ enum PackedMember<'a> {
 }
 
 /// The kernel for one network shape, loss and activation.
-pub struct ShallowKernel {
+pub struct CpuKernel {
     layers: Layers,
     /// Layer widths, `[in, hidden…, out]`.
     sizes: Vec<usize>,
@@ -151,7 +151,7 @@ pub struct Scratch {
     masks: Vec<Vec<Vec<f32>>>,
 }
 
-impl ShallowKernel {
+impl CpuKernel {
     pub fn new(path: SimdPath, sizes: &[usize], spec: &TrainSpec) -> Self {
         let n_out = sizes[sizes.len() - 1];
         let weights = spec.loss_weights.as_ref().map_or(vec![1.0; n_out], |w| w.iter().map(|&v| v as f32).collect());
@@ -543,7 +543,7 @@ mod tests {
     /// forward pass draws. Every SIMD path this machine has runs, the portable one included.
     #[test]
     fn gradients_and_losses_match_autograd_for_every_loss_and_activation_on_every_path() {
-        for isa in moldy_kernels::testing::paths("shallow_kernel::gradients_and_losses_match_autograd") {
+        for isa in moldy_kernels::testing::paths("cpu_kernel::gradients_and_losses_match_autograd") {
             gradients_and_losses_match_autograd(isa);
         }
     }
@@ -585,7 +585,7 @@ mod tests {
                             ..Default::default()
                         };
                         let net = network(sizes, activation, dropout, e, &mut rng);
-                        let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
+                        let kernel = CpuKernel::new(isa, &net.sizes, &spec);
                         let params = HostParams::of(&net);
                         let mut grads = params.zeros_like();
                         let mut scratch = Scratch::default();
@@ -618,7 +618,7 @@ mod tests {
 
     #[test]
     fn inactive_and_diverged_members_get_zero_gradients_and_evaluate_matches_batched_losses() {
-        for isa in moldy_kernels::testing::paths("shallow_kernel::inactive_and_diverged_members") {
+        for isa in moldy_kernels::testing::paths("cpu_kernel::inactive_and_diverged_members") {
             inactive_and_diverged_members(isa);
         }
     }
@@ -633,7 +633,7 @@ mod tests {
         let net = network(&[n, h, o], Activation::Relu, 0.0, 3, &mut rng);
         // Member 2 blows up: its weights are infinite.
         let _ = net.weights[1].get(2).detach().fill_(f64::INFINITY);
-        let kernel = ShallowKernel::new(isa, &net.sizes, &spec);
+        let kernel = CpuKernel::new(isa, &net.sizes, &spec);
         let params = HostParams::of(&net);
         let mut grads = params.zeros_like();
         grads.values.iter_mut().for_each(|v| v.fill(1.0));
@@ -678,7 +678,7 @@ mod timing {
         let data = HostSplit::new(&x, &y);
         let spec = TrainSpec { loss: LossMetric::SmoothL1, ..Default::default() };
         let net = Network::new(&[n, h, o], Activation::Relu, 0.0, crate::spec::Init::XavierUniform, &[1], Device::Cpu);
-        let k = ShallowKernel::new(SimdPath::best(), &net.sizes, &spec);
+        let k = CpuKernel::new(SimdPath::best(), &net.sizes, &spec);
         let params = HostParams::of(&net);
         let mut grads = params.zeros_like();
         let mut scratch = Scratch::default();
