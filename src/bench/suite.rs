@@ -11,7 +11,7 @@ use super::timing::fma_peak;
 use super::train::train;
 
 /// The benchmarks by name, in the order they run.
-const KNOWN: [&str; 5] = ["data", "train", "nempc", "study", "live"];
+const KNOWN: [&str; 6] = ["data", "train", "nempc", "deep", "study", "live"];
 
 /// Runs the named benchmarks (all but `live` when none is named) and renders the table; `seconds` is the length
 /// of each live row.
@@ -26,16 +26,22 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
     if wants("data") {
         rows.extend(data(quick));
     }
-    let peak = (wants("train") || wants("nempc")).then(|| fma_peak(cores)).flatten();
+    // `deep` names the deeper networks' rows alone (they are part of `train` and `nempc` too).
+    let deep = which.iter().any(|w| w == "deep");
+    let peak = (wants("train") || wants("nempc") || deep).then(|| fma_peak(cores)).flatten();
     if let Some(p) = peak {
         rows.push(peak_row(p, cores));
     }
     if wants("train") {
         rows.extend(train(quick, peak));
+    }
+    if wants("train") || deep {
         rows.extend(deep::train(quick, peak));
     }
     if wants("nempc") {
         rows.extend(nempc(quick, peak));
+    }
+    if wants("nempc") || deep {
         rows.extend(deep::nempc(quick, peak));
     }
     if wants("study") {

@@ -260,8 +260,9 @@ pub struct EmulateArgs {
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Which benchmarks: data, train, nempc, study (the default study's own small models), live (NEMPC against
-    /// the emulated grub over UDP, in real time); all but live when none is named.
+    /// Which benchmarks: data, train, nempc, deep (the rows of two hidden layers alone, also part of train and
+    /// nempc), study (the default study's own small models), live (NEMPC against the emulated grub over UDP, in
+    /// real time); all but live when none is named.
     pub which: Vec<String>,
     /// Fewer repetitions, for a quick look.
     #[arg(long)]

@@ -569,4 +569,69 @@ pub(crate) mod tests {
         let d = max_diff(&a, &f16m.step(&x, &u));
         assert!(d < 0.01 * moved && d > 0.0, "fp16 error {d} for a step of {moved}");
     }
+
+    /// A model trained on moldy's training kernel (two hidden layers, dropout), saved as a checkpoint with its card
+    /// and loaded again, rolls out alike on every SIMD path's fused kernel and on libtorch.
+    #[test]
+    fn a_model_trained_on_the_kernel_rolls_out_alike_after_a_checkpoint_on_every_path() {
+        use crate::model::save_checkpoint as save;
+        use crate::spec::{ExperimentSpec, SpecSource, TrainSpec};
+        let text = "name: t\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 300, dt: 0.02}\n";
+        let experiment: ExperimentSpec =
+            SpecSource::from_text(std::path::Path::new("t.yaml"), text.to_string()).load().unwrap();
+        let dir = crate::test_dir::TempDir::new("trained-rollout");
+        let dataset = crate::data::prepare(&experiment, std::path::Path::new("."), &dir.0).unwrap().dataset;
+        let (activation, dropout) = (Activation::Tanh, 0.1);
+        let spec = TrainSpec {
+            hidden_nodes: 21,
+            extra_hidden_layers: 1,
+            dropout,
+            activation,
+            epochs: 2,
+            batch_size: 64,
+            ..Default::default()
+        };
+        let trained = crate::model::train(&dataset, &spec, &[4], Device::Cpu, &mut |_| vec![false]).unwrap();
+        if std::env::var("MOLDY_TRAIN_KERNEL").as_deref() == Ok("libtorch") {
+            moldy_kernels::isa::testing::skipped(
+                "learned_rollout::a_model_trained_on_the_kernel_rolls_out_alike",
+                "MOLDY_TRAIN_KERNEL=libtorch trains on libtorch",
+            );
+        } else {
+            assert_eq!(trained.path.to_string(), format!("{} kernel", SimdPath::best().name()));
+        }
+        let sizes = trained.network.sizes.clone();
+        assert_eq!(sizes, [3, 21, 21, 2]);
+        let card = ModelCard {
+            sizes: sizes.clone(),
+            activation,
+            dropout,
+            target: Target::DeltaX,
+            normalizers: dataset.normalizers.clone(),
+            x_min: vec![-10.0; 2],
+            x_max: vec![10.0; 2],
+            seed: 4,
+            ..ModelCard::for_test(&sizes)
+        };
+        let path = dir.0.join("trained.safetensors");
+        save(&path, &trained.network, 0, &card).unwrap();
+        let plant = crate::model::PlantSignals {
+            plant: card.plant.clone(),
+            states: card.state_names.clone(),
+            inputs: card.input_names.clone(),
+        };
+        let load = || LearnedModel::load(std::slice::from_ref(&path), Device::Cpu, &plant).unwrap();
+        let libtorch = LearnedRollout::with(load(), RolloutKernel::Libtorch, RolloutPrecision::F32);
+        let (p, h) = (29, 7);
+        let x0 = Tensor::rand([1, p, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let u = Tensor::rand([1, p, h, 1], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let want = libtorch.rollout(&x0, &u);
+        assert!(max_diff(&want.select(2, h - 1), &x0) > 1e-3, "the states move");
+        for path in moldy_kernels::testing::paths("learned_rollout::a_model_trained_on_the_kernel_rolls_out_alike") {
+            let fused = LearnedRollout::on_path(load(), path);
+            assert!(fused.is_fused(), "{path}");
+            let d = max_diff(&fused.rollout(&x0, &u), &want);
+            assert!(d < 1e-5, "{path}: the fused rollout of the trained model differs from libtorch's by {d}");
+        }
+    }
 }

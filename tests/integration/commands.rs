@@ -13,7 +13,11 @@ fn bad_cli_usage_exits_2_and_help_shows_examples() {
     assert_eq!(moldy(&["run", "experiments/quickstart.yaml", "--device", "tpu"]).code, 2);
     let bench = moldy(&["bench", "trian"]);
     assert_eq!(bench.code, 2);
-    assert!(bench.stderr.contains("`trian`") && bench.stderr.contains("data, train, nempc, study"), "{}", bench.stderr);
+    assert!(
+        bench.stderr.contains("`trian`") && bench.stderr.contains("data, train, nempc, deep, study"),
+        "{}",
+        bench.stderr
+    );
     let help = moldy(&["run", "--help"]);
     assert_eq!(help.code, 0);
     assert!(help.stdout.contains("Examples:") && help.stdout.contains("--set"), "{}", help.stdout);
