@@ -67,7 +67,7 @@ impl Dense {
         let lanes = path.lanes();
         let padded =
             sizes.iter().enumerate().map(|(i, &w)| if i == 0 { w } else { w.next_multiple_of(lanes) }).collect();
-        let panel = panel_width(path.run(RegisterCount));
+        let panel = panel_width(path.registers());
         Some(Dense { path, lanes, sizes: sizes.to_vec(), padded, panel, activation })
     }
 
@@ -86,7 +86,12 @@ impl Dense {
 
     /// Floats of one partial gradient: per layer `dW [in][out padded]` then `db [out padded]`.
     pub fn grad_len(&self) -> usize {
-        (0..self.layers()).map(|l| (self.sizes[l] + 1) * self.padded[l + 1]).sum()
+        self.grad_offset(self.layers())
+    }
+
+    /// Where layer `l`'s gradient starts in a partial gradient (`l` = the layer count: its length).
+    fn grad_offset(&self, l: usize) -> usize {
+        (0..l).map(|k| (self.sizes[k] + 1) * self.padded[k + 1]).sum()
     }
 
     /// One member's parameters (`layers[l]` is layer `l`'s weights `[in, out]` and biases `[out]`) in the kernel's
@@ -128,7 +133,7 @@ impl Dense {
     /// `[in, out]` and `db` `[out]`.
     pub fn unpack_grad(&self, part: &[f32], l: usize, dw: &mut [f32], db: &mut [f32]) {
         let (n, o, po) = (self.sizes[l], self.sizes[l + 1], self.padded[l + 1]);
-        let at: usize = (0..l).map(|k| (self.sizes[k] + 1) * self.padded[k + 1]).sum();
+        let at = self.grad_offset(l);
         let (w, b) = part[at..at + (n + 1) * po].split_at(n * po);
         for (dst, src) in dw.chunks_exact_mut(o).zip(w.chunks_exact(po)) {
             dst.copy_from_slice(&src[..o]);
@@ -377,16 +382,6 @@ fn derivative(a: Activation, dh: f32, y: f32) -> f32 {
     }
 }
 
-struct RegisterCount;
-
-impl Kernel for RegisterCount {
-    type Output = usize;
-    #[inline(always)]
-    fn run<S: Lanes>(self, _: S) -> usize {
-        S::REGISTER_COUNT
-    }
-}
-
 struct Forward<'a> {
     k: &'a Dense,
     p: &'a DensePacked,
@@ -480,16 +475,11 @@ impl Kernel for Backward<'_> {
             dst[..o].copy_from_slice(src);
         }
         let mut panels = Vec::new();
-        let mut offsets = Vec::with_capacity(k.layers());
-        let mut at = 0;
-        for l in 0..k.layers() {
-            offsets.push(at);
-            at += (k.sizes[l] + 1) * k.padded[l + 1];
-        }
         for l in (0..=last).rev() {
             let (n, width) = (k.sizes[l], k.padded[l + 1]);
             let nv = width / S::F32_LANES;
-            let grad = &mut part[offsets[l]..offsets[l] + (n + 1) * width];
+            let at = k.grad_offset(l);
+            let grad = &mut part[at..at + (n + 1) * width];
             let (dw, db) = grad.split_at_mut(n * width);
             let (dzv, _) = S::as_simd_f32s(&dz);
             to_panels(&dz, count, width, S::F32_LANES, k.panel, &mut panels);

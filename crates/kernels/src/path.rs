@@ -135,6 +135,12 @@ impl SimdPath {
         self.run(LaneCount)
     }
 
+    /// Vector registers: what a kernel's register tiles are sized for (16 on AVX2 and the portable path, 32 on
+    /// AVX-512 and NEON).
+    pub fn registers(self) -> usize {
+        self.run(RegisterCount)
+    }
+
     /// Runs `kernel`'s body compiled for this path.
     #[inline]
     pub fn run<K: Kernel>(self, kernel: K) -> K::Output {
@@ -173,6 +179,16 @@ impl Kernel for LaneCount {
     #[inline(always)]
     fn run<S: Lanes>(self, _: S) -> usize {
         S::F32_LANES
+    }
+}
+
+struct RegisterCount;
+
+impl Kernel for RegisterCount {
+    type Output = usize;
+    #[inline(always)]
+    fn run<S: Lanes>(self, _: S) -> usize {
+        S::REGISTER_COUNT
     }
 }
 

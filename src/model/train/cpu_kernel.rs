@@ -458,11 +458,7 @@ impl CpuKernel {
                 sum.iter_mut().zip(&scratch.partials[t * size..(t + 1) * size]).for_each(|(s, p)| *s += p);
             }
         });
-        let kernel = match &self.layers {
-            Layers::Shallow(_) => None,
-            Layers::Dense(k) => Some(k),
-        };
-        if let Some(kernel) = kernel {
+        if let Layers::Dense(kernel) = &self.layers {
             let layers = self.sizes.len() - 1;
             let (weights, biases) = grads.values.split_at_mut(layers);
             for (m, sum) in sums.chunks(size).enumerate() {

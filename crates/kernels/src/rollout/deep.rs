@@ -45,26 +45,15 @@ const MAX_PANEL: usize = 8;
 /// every `TB` FMAs, which those caches sustain, but an activation for every `TU`.
 const PANEL_BUDGET: usize = 48 << 10;
 
-/// The path's register count, as `register_tile` takes it.
-struct Registers;
-
-impl Kernel for Registers {
-    type Output = usize;
-    #[inline(always)]
-    fn run<S: Lanes>(self, _: S) -> usize {
-        S::REGISTER_COUNT
-    }
-}
-
 /// Output units of a register tile on `path`: what the middle matrices are packed for.
 pub(super) fn units(path: SimdPath) -> usize {
-    register_tile(path.run(Registers)).1
+    register_tile(path.registers()).1
 }
 
 /// Candidate blocks per panel for `widths` on `path`: as many whole register tiles as keep the panel's layer
 /// values within `PANEL_BUDGET` (at least one tile, at most `MAX_PANEL` blocks).
 pub(super) fn panel_blocks(path: SimdPath, widths: &[usize]) -> usize {
-    let (tb, tu) = register_tile(path.run(Registers));
+    let (tb, tu) = register_tile(path.registers());
     let widest = widths.iter().map(|w| w.next_multiple_of(tu)).max().unwrap_or(1);
     let per_block = 3 * widest * path.lanes() * std::mem::size_of::<f32>();
     let fit = (PANEL_BUDGET / per_block).min(MAX_PANEL);
@@ -464,7 +453,7 @@ mod tests {
     #[test]
     fn panels_are_whole_register_tiles_within_their_budget() {
         for path in crate::testing::paths("rollout::deep::panels_are_whole_register_tiles") {
-            let (tb, _) = register_tile(path.run(Registers));
+            let (tb, _) = register_tile(path.registers());
             for widths in [&[16, 16][..], &[128, 128], &[512, 512], &[1024, 1024, 1024], &[MAX_WIDTH, 8]] {
                 let n = panel_blocks(path, widths);
                 assert!(n.is_multiple_of(tb) && (tb..=MAX_PANEL).contains(&n), "{path} {widths:?}: {n}");
