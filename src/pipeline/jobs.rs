@@ -82,6 +82,21 @@ pub struct TrainOutcome {
     /// The train job's key.
     pub key: String,
     pub model_jobs: Vec<String>,
+    /// Multiply-adds of one sample's pass through one of its networks (`network_macs`): what the control stage
+    /// weighs its job by.
+    pub macs: f64,
+}
+
+/// Multiply-adds of one sample's forward pass through a network of `t`'s shape on `p`'s data, plus a fixed
+/// share for the work around it that does not grow with the network (batches, the optimizer, the plant, the
+/// controller's selection): what the stages weigh a configuration's job by, to start the costliest first.
+pub(super) fn network_macs(t: &TrainSpec, p: &Prepared) -> f64 {
+    /// About what the study's smallest networks cost beside their multiply-adds, in training and in control.
+    const FIXED_SHARE: f64 = 2000.0;
+    let normalizers = &p.dataset.normalizers;
+    let (inputs, outputs) = (normalizers.inputs.scale.len() as f64, normalizers.targets.scale.len() as f64);
+    let h = t.hidden_nodes as f64;
+    inputs * h + t.extra_hidden_layers as f64 * h * h + h * outputs + FIXED_SHARE
 }
 
 /// What the stages so far produced, for the stages after them.

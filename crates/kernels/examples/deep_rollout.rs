@@ -2,7 +2,8 @@
 //! hidden layers on every SIMD path this CPU has (or `MOLDY_ISA` allows), against that path's measured FMA peak on
 //! the same threads: the study's 20 models of 12 → 128 → 128 → 8 tanh in lock-step (P = 200, H = 20) and the
 //! paper's step at 12 → 512 → 512 → 8 (P = 1000, H = 50), both with one command held over the horizon (one knot).
-//! `THREADS=n` sets the threads (1 by default), `QUICK=1` fewer repetitions, `PATHS=avx2,portable` the paths.
+//! `THREADS=n` sets the threads (1 by default), `QUICK=1` fewer repetitions, `PATHS=avx2,portable` the paths,
+//! `CASES=0,1` the cases (by their place in the list).
 //!
 //! On one thread both the rollout and the peak are timed on the thread's CPU clock (Linux's schedstat), so that
 //! other work sharing the cores does not count; on more, on the wall clock, peak and rollout alike.
@@ -141,7 +142,11 @@ fn main() {
             moldy_kernels::peak::fma_peak(path, threads, iters, 5)
         };
         println!("{path}: FMA peak {peak:.1} GFLOP/s on {threads} threads");
-        for case in &cases {
+        let cases_wanted = std::env::var("CASES").ok();
+        for (c, case) in cases.iter().enumerate() {
+            if cases_wanted.as_ref().is_some_and(|w| !w.split(',').any(|n| n == c.to_string())) {
+                continue;
+            }
             let tries = if quick || path.name() == "portable" { 2 } else { 5 };
             let (secs, macs) = time(case, path, threads, tries);
             let gflops = 2.0 * (macs * case.e * case.p * case.h) as f64 / secs / 1e9;

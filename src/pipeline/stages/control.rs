@@ -182,7 +182,7 @@ fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, crat
     Ok(false)
 }
 
-/// Runs the baselines, then every trained configuration's NEMPC trials in parallel.
+/// Runs the baselines, then every trained configuration's NEMPC trials in parallel, the costliest first.
 pub(in crate::pipeline) fn run(
     cx: &Context,
     store: &mut Store,
@@ -230,11 +230,17 @@ pub(in crate::pipeline) fn run(
     cx.progress.reused(out.trained.iter().filter(|(_, r)| r.is_err()).count() as u64);
     let trained: Vec<(&Configuration, &TrainOutcome)> =
         out.trained.iter().filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o))).collect();
-    let controlled = super::in_parallel(cx, &trained, |(c, o)| {
-        let mut store = cx.store()?;
-        let name = format!("{}/{}", c.level, source_name(c.source));
-        nempc_job(&env, &mut store, &name, &o.model_jobs, plan.device)
-    });
+    // Every configuration's trials take the same steps of the same controller: its network sets the cost.
+    let controlled = super::in_parallel_by_cost(
+        cx,
+        &trained,
+        |(_, o)| o.macs,
+        |(c, o)| {
+            let mut store = cx.store()?;
+            let name = format!("{}/{}", c.level, source_name(c.source));
+            nempc_job(&env, &mut store, &name, &o.model_jobs, plan.device)
+        },
+    );
     for ((c, _), r) in trained.iter().zip(controlled) {
         match r {
             Ok(o) => control_summary.push(format!(

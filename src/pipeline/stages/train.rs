@@ -7,7 +7,7 @@ use crate::data::Prepared;
 use crate::model::{EpochReport, MemberEnd};
 use crate::pipeline::console::interrupt;
 use crate::pipeline::jobs::{
-    epoch_record, or_fail, source_name, Configuration, Context, Outputs, Stop, TrainOutcome, Trouble,
+    epoch_record, network_macs, or_fail, source_name, Configuration, Context, Outputs, Stop, TrainOutcome, Trouble,
 };
 use crate::pipeline::keys::{model_jobs, train_key};
 use crate::pipeline::plan::StageKind;
@@ -27,7 +27,14 @@ pub(in crate::pipeline) fn run(
     trouble: &mut Trouble,
 ) -> Result<StageOutcome, crate::Error> {
     let prepared = out.prepared();
-    let results = super::in_parallel(cx, &out.configs, |c| train_job(cx, prepared, c, &out.tuned));
+    // A configuration's cost: its network's multiply-adds times its epochs and seeds (one that cannot be keyed
+    // fails at once, so it weighs nothing).
+    let spec = cx.spec();
+    let cost = |c: &Configuration| {
+        train_key(spec, &prepared.dataset.meta.key, c, &out.tuned, &cx.start.sha256)
+            .map_or(0.0, |(_, t)| network_macs(&t, prepared) * (t.epochs * t.seeds) as f64)
+    };
+    let results = super::in_parallel_by_cost(cx, &out.configs, cost, |c| train_job(cx, prepared, c, &out.tuned));
     let trained: Vec<(Configuration, Result<TrainOutcome, Stop>)> = out.configs.iter().cloned().zip(results).collect();
     let mut train_summary = Vec::new();
     for (c, r) in &trained {
@@ -64,10 +71,11 @@ fn train_job(
     let (key, train_spec) = train_key(spec, &p.dataset.meta.key, c, tuned, &cx.start.sha256)?;
     let source = source_name(c.source);
     let model_jobs = model_jobs(&key, train_spec.seeds);
+    let macs = network_macs(&train_spec, p);
     let mut store = cx.store()?;
     if cx.reusable(&mut store, &key, StageKind::Train)? {
         cx.progress.reused(1);
-        return Ok(TrainOutcome { reused: true, key, model_jobs });
+        return Ok(TrainOutcome { reused: true, key, model_jobs, macs });
     }
     store.begin_job(&key, JobKind::Train, cx.run)?;
     let epochs = train_spec.epochs;
@@ -136,7 +144,7 @@ fn train_job(
     })?;
     cx.note_path(report.path.as_deref(), &train_spec, p, (report.seeds.len(), 0));
     bar.finish(format!("done in {:.1} s", report.seconds));
-    Ok(TrainOutcome { reused: false, key, model_jobs })
+    Ok(TrainOutcome { reused: false, key, model_jobs, macs })
 }
 
 /// The observer of a train job's epochs: shows the epoch and the members' mean validation loss on `bar`, and stops
