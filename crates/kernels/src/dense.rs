@@ -270,23 +270,33 @@ fn gemm_tiled<S: Lanes, const MR: usize, const NV: usize>(
     c: &mut [S::f32s],
     ldc: usize,
 ) {
+    // Full tiles read `a` where it lies (one of its strides is 1 in every product of this kernel); only a short
+    // last tile, and an operand with neither stride 1, are copied into a panel first.
+    let direct = a.row == 1 || a.col == 1;
+    let full = if direct { m / MR } else { 0 };
     let mut panel_of_a = Vec::new();
     let mut k0 = 0;
     while k0 < k {
         let kc = (k - k0).min(KC);
-        pack_a::<MR>(a, m, k0, kc, &mut panel_of_a);
+        pack_a::<MR>(a, m, full * MR, k0, kc, &mut panel_of_a);
         let mut j = 0;
         while j < nv {
             let width = (nv - j).min(NV);
             // Every panel of `b` before this one is NV registers wide.
             let block = &b[j * k + k0 * width..j * k + (k0 + kc) * width];
-            for (t, a) in panel_of_a.chunks_exact(kc * MR).enumerate() {
-                let at = Tile { i: t * MR, rows: (m - t * MR).min(MR), j };
-                match width {
-                    1 => tile::<S, MR, 1>(s, at, a, block, c, ldc),
-                    2 if NV >= 2 => tile::<S, MR, 2>(s, at, a, block, c, ldc),
-                    _ => tile::<S, MR, NV>(s, at, a, block, c, ldc),
-                }
+            for t in 0..full {
+                let at = Tile { i: t * MR, rows: MR, j };
+                let inputs = if a.col == 1 {
+                    TileInputs::Rows(std::array::from_fn(|r| &a.a[(at.i + r) * a.row + k0..][..kc]))
+                } else {
+                    TileInputs::Strided { a: &a.a[at.i + k0 * a.col..], step: a.col }
+                };
+                tile_of::<S, MR, NV>(s, width, at, inputs, block, c, ldc);
+            }
+            for (t, panel) in panel_of_a.chunks_exact(kc * MR).enumerate() {
+                let i = (full + t) * MR;
+                let at = Tile { i, rows: (m - i).min(MR), j };
+                tile_of::<S, MR, NV>(s, width, at, TileInputs::Strided { a: panel, step: MR }, block, c, ldc);
             }
             j += width;
         }
@@ -294,12 +304,12 @@ fn gemm_tiled<S: Lanes, const MR: usize, const NV: usize>(
     }
 }
 
-/// Inner indices `k0..k0 + kc` of `a`'s `m` rows as panels of `MR` rows, `[tile][k][MR]`, so that a tile reads its
-/// inputs in order whatever `a`'s strides; a short last tile repeats its last row.
-fn pack_a<const MR: usize>(a: Operand, m: usize, k0: usize, kc: usize, dst: &mut Vec<f32>) {
+/// Inner indices `k0..k0 + kc` of `a`'s rows `from..m` as panels of `MR` rows, `[tile][k][MR]`, so that a tile
+/// reads its inputs in order whatever `a`'s strides; a short last tile repeats its last row.
+fn pack_a<const MR: usize>(a: Operand, m: usize, from: usize, k0: usize, kc: usize, dst: &mut Vec<f32>) {
     dst.clear();
-    dst.reserve(m.div_ceil(MR) * MR * kc);
-    for i0 in (0..m).step_by(MR) {
+    dst.reserve((m - from).div_ceil(MR) * MR * kc);
+    for i0 in (from..m).step_by(MR) {
         for kk in k0..k0 + kc {
             for r in 0..MR {
                 dst.push(a.a[(i0 + r).min(m - 1) * a.row + kk * a.col]);
@@ -316,14 +326,56 @@ struct Tile {
     j: usize,
 }
 
-/// `MR` rows by `W` registers of `c`, accumulated in registers over an inner block: `a` holds the tile's inputs
-/// `[k][MR]` and `b` the block's rows of `W` registers of the right-hand side. The sums of a short tile's repeated
-/// rows are dropped.
+/// Where a tile's inputs lie.
+#[derive(Clone, Copy)]
+enum TileInputs<'a, const MR: usize> {
+    /// One slice per row, holding the block's inner indices in order (a row-major left-hand side).
+    Rows([&'a [f32]; MR]),
+    /// Inner index `kk`'s `MR` inputs at `a[kk · step..][..MR]` (a packed panel, or a left-hand side stored
+    /// transposed).
+    Strided { a: &'a [f32], step: usize },
+}
+
+/// The tile of `width` registers (1 to `NV`) with its inputs where they lie, each case a loop of its own.
+#[inline(always)]
+fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
+    s: S,
+    width: usize,
+    t: Tile,
+    inputs: TileInputs<MR>,
+    b: &[S::f32s],
+    c: &mut [S::f32s],
+    ldc: usize,
+) {
+    macro_rules! tiles {
+        ($w:expr) => {
+            match inputs {
+                TileInputs::Rows(rows) => {
+                    let kc = b.len() / $w;
+                    let rows: [&[f32]; MR] = std::array::from_fn(|r| &rows[r][..kc]);
+                    tile::<S, MR, $w>(s, t, |kk| std::array::from_fn(|r| rows[r][kk]), b, c, ldc)
+                }
+                TileInputs::Strided { a, step } => {
+                    tile::<S, MR, $w>(s, t, |kk| a[kk * step..kk * step + MR].try_into().unwrap(), b, c, ldc)
+                }
+            }
+        };
+    }
+    match width {
+        1 => tiles!(1),
+        2 if NV >= 2 => tiles!(2),
+        _ => tiles!(NV),
+    }
+}
+
+/// `MR` rows by `W` registers of `c`, accumulated in registers over an inner block: `input(k)` gives the tile's
+/// `MR` inputs at inner index `k` and `b` holds the block's rows of `W` registers of the right-hand side. The sums
+/// of a short tile's repeated rows are dropped.
 #[inline(always)]
 fn tile<S: Lanes, const MR: usize, const W: usize>(
     s: S,
     t: Tile,
-    a: &[f32],
+    input: impl Fn(usize) -> [f32; MR],
     b: &[S::f32s],
     c: &mut [S::f32s],
     ldc: usize,
@@ -333,10 +385,10 @@ fn tile<S: Lanes, const MR: usize, const W: usize>(
     for (r, acc) in acc.iter_mut().enumerate().take(rows) {
         acc.copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + W]);
     }
-    let (a, _) = a.as_chunks::<MR>();
     let (b, _) = b.as_chunks::<W>();
-    for (ak, bk) in a.iter().zip(b) {
-        for (acc, &av) in acc.iter_mut().zip(ak) {
+    for (kk, bk) in b.iter().enumerate() {
+        let ak = input(kk);
+        for (acc, &av) in acc.iter_mut().zip(&ak) {
             let av = s.splat_f32s(av);
             for (acc, &bv) in acc.iter_mut().zip(bk) {
                 *acc = fma(s, av, bv, *acc);
