@@ -39,7 +39,7 @@ pub struct Dense {
 /// One member's parameters in the kernel's layouts, per layer: the weights `[in][out padded]` for the forward pass
 /// and the gradient of the weights, their transpose `[out][in padded]` for the backward pass (not for the first
 /// layer, whose inputs need no gradient), and the biases `[out padded]`, all zero-padded.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct DensePacked {
     /// The lane count of the path it was packed for.
     lanes: usize,
@@ -97,36 +97,49 @@ impl Dense {
     /// One member's parameters (`layers[l]` is layer `l`'s weights `[in, out]` and biases `[out]`) in the kernel's
     /// layouts.
     pub fn pack(&self, layers: &[LayerParams]) -> DensePacked {
+        let mut packed = DensePacked { lanes: self.lanes, layers: Vec::new() };
+        self.pack_into(layers, &mut packed);
+        packed
+    }
+
+    /// `pack` into `dst`, reusing its buffers (a trainer packs every member again after each optimizer step).
+    pub fn pack_into(&self, layers: &[LayerParams], dst: &mut DensePacked) {
         assert_eq!(layers.len(), self.layers(), "dense kernel: one weight and bias per layer");
-        let packed = layers
-            .iter()
-            .enumerate()
-            .map(|(l, &(w, b))| {
-                let (n, o, po) = (self.sizes[l], self.sizes[l + 1], self.padded[l + 1]);
-                assert!(w.len() == n * o && b.len() == o, "dense kernel: layer {l}'s shapes");
-                let mut pw = vec![0.0; n * po];
-                for (dst, src) in pw.chunks_exact_mut(po).zip(w.chunks_exact(o)) {
-                    dst[..o].copy_from_slice(src);
+        dst.lanes = self.lanes;
+        dst.layers.resize_with(layers.len(), || PackedLayer { w: Vec::new(), wt: Vec::new(), b: Vec::new() });
+        let step = self.panel * self.lanes;
+        for (l, (&(w, b), packed)) in layers.iter().zip(&mut dst.layers).enumerate() {
+            let (n, o, po) = (self.sizes[l], self.sizes[l + 1], self.padded[l + 1]);
+            assert!(w.len() == n * o && b.len() == o, "dense kernel: layer {l}'s shapes");
+            // Straight into `to_panels`'s layout of the padded `[n][po]`, without the padded copy.
+            packed.w.clear();
+            packed.w.reserve(n * po);
+            for j in (0..po).step_by(step) {
+                let (width, real) = (step.min(po - j), o.min(j + step).saturating_sub(j));
+                for row in w.chunks_exact(o) {
+                    packed.w.extend_from_slice(&row[j..j + real]);
+                    packed.w.extend(std::iter::repeat_n(0.0, width - real));
                 }
-                // The first layer's inputs are the data: no gradient flows to them.
+            }
+            // The transpose `[o][pi]` in panels, the same way; the first layer's inputs are the data, which need no
+            // gradient.
+            packed.wt.clear();
+            if l > 0 {
                 let pi = self.padded[l];
-                let mut wt = if l == 0 { Vec::new() } else { vec![0.0; o * pi] };
-                if l > 0 {
-                    for (i, row) in w.chunks_exact(o).enumerate() {
-                        for (j, &v) in row.iter().enumerate() {
-                            wt[j * pi + i] = v;
+                packed.wt.resize(o * pi, 0.0);
+                for (q, panel) in (0..pi).step_by(step).zip(packed.wt.chunks_mut(o * step)) {
+                    let width = step.min(pi - q);
+                    for (i, row) in w.chunks_exact(o).enumerate().skip(q).take(width) {
+                        for (dst, &v) in panel[i - q..].iter_mut().step_by(width).zip(row) {
+                            *dst = v;
                         }
                     }
                 }
-                let mut pb = vec![0.0; po];
-                pb[..o].copy_from_slice(b);
-                let (mut w, mut t) = (Vec::new(), Vec::new());
-                to_panels(&pw, n, po, self.lanes, self.panel, &mut w);
-                to_panels(&wt, o, pi, self.lanes, self.panel, &mut t);
-                PackedLayer { w, wt: t, b: pb }
-            })
-            .collect();
-        DensePacked { lanes: self.lanes, layers: packed }
+            }
+            packed.b.clear();
+            packed.b.extend_from_slice(b);
+            packed.b.resize(po, 0.0);
+        }
     }
 
     /// Layer `l`'s weight and bias gradients from a (summed) partial gradient `part`, without the padding: `dw`
@@ -741,6 +754,29 @@ mod tests {
                 let (mut hid, mut pred) = (vec![0.0; k.hidden_len()], vec![0.0; 2]);
                 k.forward(&p, &[1.0, 2.0, f32::NAN, 1.0], &[0, 1], None, &mut hid, &mut pred);
                 assert!(pred[0].is_finite() && pred[1].is_nan(), "{path} {a:?}: {pred:?}");
+            }
+        }
+    }
+
+    fn view(p: &[(Vec<f32>, Vec<f32>)]) -> Vec<LayerParams<'_>> {
+        p.iter().map(|(w, b)| (&w[..], &b[..])).collect()
+    }
+
+    #[test]
+    fn packing_into_a_used_buffer_gives_a_fresh_packing() {
+        let mut rng = Lcg(9);
+        for path in crate::testing::paths("dense::packing_into_a_used_buffer") {
+            let sizes = [5, 37, 19, 3];
+            let k = Dense::new(path, &sizes, Activation::Tanh).unwrap();
+            let params = |rng: &mut Lcg| -> Vec<(Vec<f32>, Vec<f32>)> {
+                sizes.windows(2).map(|w| (rng.vec(w[0] * w[1], 1.0), rng.vec(w[1], 1.0))).collect()
+            };
+            let (first, second) = (params(&mut rng), params(&mut rng));
+            let mut used = k.pack(&view(&first));
+            k.pack_into(&view(&second), &mut used);
+            let fresh = k.pack(&view(&second));
+            for (u, f) in used.layers.iter().zip(&fresh.layers) {
+                assert!(u.w == f.w && u.wt == f.wt && u.b == f.b, "{path}: a layer differs");
             }
         }
     }
