@@ -447,6 +447,22 @@ fn derivative(a: Activation, dh: f32, y: f32) -> f32 {
     }
 }
 
+/// `dh ·` the activation's derivative at outputs `y`, a register at a time: `derivative`'s arithmetic, each
+/// activation's loop of its own.
+#[inline(always)]
+fn derivatives<S: Lanes>(s: S, a: Activation, dh: &mut [S::f32s], y: &[S::f32s]) {
+    let (zero, one) = (s.splat_f32s(0.0), s.splat_f32s(1.0));
+    let pairs = dh.iter_mut().zip(y);
+    match a {
+        Activation::Relu => pairs.for_each(|(d, &y)| *d = s.select_f32s(s.greater_than_f32s(y, zero), *d, zero)),
+        Activation::LeakyRelu => pairs.for_each(|(d, &y)| {
+            *d = s.select_f32s(s.greater_than_f32s(y, zero), *d, s.mul_f32s(*d, s.splat_f32s(LEAKY_RELU_SLOPE)))
+        }),
+        Activation::Tanh => pairs.for_each(|(d, &y)| *d = s.mul_f32s(*d, s.sub_f32s(one, s.mul_f32s(y, y)))),
+        Activation::Sigmoid => pairs.for_each(|(d, &y)| *d = s.mul_f32s(*d, s.mul_f32s(y, s.sub_f32s(one, y)))),
+    }
+}
+
 struct Forward<'a> {
     k: &'a Dense,
     p: &'a DensePacked,
@@ -588,9 +604,8 @@ impl Kernel for Backward<'_> {
                         }
                     }
                     None => {
-                        for (d, &y) in da.iter_mut().zip(y).take(real) {
-                            *d = derivative(k.activation, *d, y);
-                        }
+                        let ((dv, _), (yv, _)) = (S::as_mut_simd_f32s(da), S::as_simd_f32s(y));
+                        derivatives(s, k.activation, dv, yv);
                     }
                 }
                 da[real..].fill(0.0);
@@ -795,13 +810,19 @@ mod timing {
     use super::*;
     use crate::fixtures::Lcg;
 
+    /// The calling thread's CPU time in seconds (Linux).
+    fn thread_cpu() -> Option<f64> {
+        let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+        Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+    }
+
     /// `cargo test -p moldy-kernels --release dense::timing -- --ignored --nocapture`: one thread's rate of a chunk's
     /// forward and backward against the path's FMA peak (not a pass/fail test).
     #[test]
     #[ignore]
     fn chunk_rates() {
         let mut rng = Lcg(5);
-        for sizes in [&[12usize, 256, 256, 8][..], &[12, 1024, 1024, 8], &[12, 128, 128, 8]] {
+        for sizes in [&[12usize, 256, 256, 8][..], &[12, 1024, 1024, 8], &[6, 128, 128, 2]] {
             for path in SimdPath::all() {
                 let k = Dense::new(path, sizes, Activation::Relu).unwrap();
                 let params: Vec<(Vec<f32>, Vec<f32>)> =
@@ -815,12 +836,16 @@ mod timing {
                     (vec![0.0; k.hidden_len()], vec![0.0; CHUNK * 8], vec![0.0; k.grad_len()]);
                 let macs: usize = sizes.windows(2).map(|w| w[0] * w[1]).sum();
                 let reps = (2e9 / (6.0 * (macs * CHUNK) as f64)).ceil() as usize;
+                // On the thread's CPU clock where it can be read: the other core's jobs do not count.
                 let best = |f: &mut dyn FnMut()| {
-                    (0..3)
+                    (0..5)
                         .map(|_| {
-                            let t = std::time::Instant::now();
+                            let (t, c) = (std::time::Instant::now(), thread_cpu());
                             (0..reps).for_each(|_| f());
-                            t.elapsed().as_secs_f64()
+                            match (c, thread_cpu()) {
+                                (Some(c0), Some(c1)) => c1 - c0,
+                                _ => t.elapsed().as_secs_f64(),
+                            }
                         })
                         .fold(f64::INFINITY, f64::min)
                 };
