@@ -3,7 +3,7 @@
 use crate::plant::{Grub, Plant};
 
 use super::fixtures::bench_grub_model;
-use super::table::Measurement;
+use super::table::{ms, Measurement};
 
 /// Live NEMPC against the emulated grub over UDP on loopback, in real time, with a 12 → 1024 → 8 model: at 25 Hz
 /// with the paper's hardware settings (P = 1000, 300 parents, 100 strangers, tournament 5, H = 30) and at 100 Hz
@@ -64,9 +64,9 @@ pub(super) fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
             min_s: latency.min,
             runs: latency.count,
             note: format!(
-                "p99 {:.2} ms, max {:.2} ms; publish jitter {:.3} ms; {} misses of {periods} periods over {:.0} s{stopped}",
-                latency.p99 * 1e3,
-                latency.max * 1e3,
+                "p99 {}, max {}; publish jitter {:.3} ms; {} misses of {periods} periods over {:.0} s{stopped}",
+                ms(latency.p99, 2),
+                ms(latency.max, 2),
                 jitter(&session) * 1e3,
                 session.misses,
                 periods as f64 / rate
