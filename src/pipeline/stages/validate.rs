@@ -38,7 +38,7 @@ pub(in crate::pipeline) fn run(
         }
     }
     Ok(StageOutcome::Done(if validate_summary.is_empty() {
-        crate::pipeline::work::training::NO_OPEN_LOOP_TRUTH.to_string()
+        crate::pipeline::work::training::nothing_validated(cx.spec(), dataset)
     } else {
         validate_summary.join("; ")
     }))

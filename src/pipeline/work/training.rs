@@ -210,7 +210,7 @@ impl TrainingReport {
                     o.open_loop = Some(r);
                 }
             }
-            None => self.note = Some(NO_OPEN_LOOP_TRUTH.to_string()),
+            None => self.note = Some(nothing_validated(spec, dataset)),
         }
         Ok(())
     }
@@ -236,6 +236,25 @@ pub fn has_open_loop_truth(spec: &ExperimentSpec, dataset: &crate::data::Dataset
 pub const NO_OPEN_LOOP_TRUTH: &str =
     "no open-loop validation for `data.source: file` (no simulator and no held-out session; `data.source: \
      recordings` validates on held-out sessions)";
+
+/// Why no model was validated open-loop, naming the spec's real data source: a single recorded file has nothing to
+/// compare with, nor have recordings that held out no stretch, nor a robot without a simulator; otherwise the truth
+/// was there and no configuration trained a model to compare with it (every training failed or was stopped).
+pub fn nothing_validated(spec: &ExperimentSpec, dataset: &crate::data::Dataset) -> String {
+    let source = match &spec.data {
+        DataSpec::Simulate(_) => "simulate",
+        DataSpec::File(_) => return NO_OPEN_LOOP_TRUTH.to_string(),
+        DataSpec::Recordings(_) => "recordings",
+    };
+    let why = match (&spec.data, spec.plant.no_simulator()) {
+        (DataSpec::Simulate(_), Some(no_simulator)) => no_simulator,
+        (DataSpec::Recordings(_), _) if dataset.held_out.is_empty() => {
+            "the split held out no stretch of a session to compare with".to_string()
+        }
+        _ => "no configuration trained a model to validate".to_string(),
+    };
+    format!("no open-loop validation for `data.source: {source}`: {why}")
+}
 
 /// The open-loop validation (paper Fig. 8) of each checkpoint: all rolled out together under the spec's `validate:`
 /// commands on the simulator, or from the first state of every held-out stretch of the recordings under its recorded
@@ -408,6 +427,47 @@ mod tests {
         assert!((times[4] - 3.4).abs() < 1e-5, "{times:?}");
         let predicted: Vec<f32> = outcome[0].prediction.data.chunks(3).map(|r| r[1]).collect();
         assert_eq!(predicted, [0.0, 0.5, 1.0, 1.5, 2.0]);
+    }
+
+    #[test]
+    fn the_reason_nothing_was_validated_names_the_real_data_source() {
+        let load = |plant: &str, data: &str| {
+            SpecSource::from_text(Path::new("t.yaml"), format!("name: t\nplant: {plant}\ndata: {data}\n"))
+                .load()
+                .unwrap()
+        };
+        let robot = "{kind: robot, name: probe, states: [{name: a, min: -100, max: 100}, {name: b, min: -100, max: \
+                     100}], inputs: [{name: c, min: -1, max: 1}]}";
+        let pendulum = "{kind: pendulum}";
+        let simulate = "{source: simulate, samples: 100}";
+        let recordings = "{source: recordings, files: [x.csv], period: 0.1}";
+        let file = "{source: file, path: x.csv, period: 0.05, states: [theta, omega], inputs: [tau]}";
+        let none_held = empty_dataset();
+        let mut held = empty_dataset();
+        held.held_out =
+            vec![HeldOut { session: "s1".into(), start: 0.0, states: vec![0.0; 4], commands: vec![0.0; 2] }];
+        let cases = [
+            // The issue's case: a simulated study whose trainings all failed or were stopped.
+            (load(pendulum, simulate), &none_held, "simulate", "no configuration trained a model to validate"),
+            (
+                load(robot, simulate),
+                &none_held,
+                "simulate",
+                "the robot `probe` is declared by its signals and has no simulator",
+            ),
+            (load(robot, recordings), &held, "recordings", "no configuration trained a model to validate"),
+            (load(robot, recordings), &none_held, "recordings", "the split held out no stretch of a session"),
+            (load(pendulum, file), &held, "file", "no simulator and no held-out session"),
+        ];
+        for (spec, dataset, source, why) in cases {
+            let message = nothing_validated(&spec, dataset);
+            assert!(message.contains(why), "{source}: {message}");
+            // The spec's own source, and only it, is the one the message is for.
+            for named in ["simulate", "recordings", "file"] {
+                let for_it = format!("no open-loop validation for `data.source: {named}`");
+                assert_eq!(message.starts_with(&for_it), named == source, "{source}: {message}");
+            }
+        }
     }
 
     fn empty_dataset() -> Dataset {
