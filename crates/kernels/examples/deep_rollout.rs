@@ -3,7 +3,8 @@
 //! the same threads: the study's 20 models of 12 → 128 → 128 → 8 tanh in lock-step (P = 200, H = 20) and the
 //! paper's step at 12 → 512 → 512 → 8 (P = 1000, H = 50), both with one command held over the horizon (one knot).
 //! `THREADS=n` sets the threads (1 by default), `QUICK=1` fewer repetitions, `PATHS=avx2,portable` the paths,
-//! `CASES=0,1` the cases (by their place in the list).
+//! `CASES=0,1` the cases (by their place in the list), `TRIES=n` the timings each case's best is of, `CLOCK=wall`
+//! the wall clock on one thread too.
 //!
 //! On one thread both the rollout and the peak are timed on the thread's CPU clock (Linux's schedstat), so that
 //! other work sharing the cores does not count; on more, on the wall clock, peak and rollout alike.
@@ -37,6 +38,12 @@ fn best_of(tries: usize, cpu: bool, mut f: impl FnMut()) -> f64 {
             }
         })
         .fold(f64::INFINITY, f64::min)
+}
+
+/// `CLOCK=wall`: time on the wall clock even on one thread (where the thread's CPU clock moves in scheduler ticks,
+/// as on some virtual machines, a quiet machine's wall clock is the finer one).
+fn wall_clock() -> bool {
+    std::env::var("CLOCK").is_ok_and(|c| c == "wall")
 }
 
 fn values(len: usize, seed: u64, scale: f32) -> Vec<f32> {
@@ -111,7 +118,7 @@ fn time(case: &Case, path: SimdPath, threads: usize, tries: usize) -> (f64, usiz
     let (e, p, h) = (case.e, case.p, case.h);
     let (x0, u) = (values(e * p * nx, 11, 1.0), values(e * p * nu, 12, 1.0));
     let mut out = vec![0.0f32; e * p * h * nx];
-    let secs = best_of(tries, threads == 1, || kernel.rollout(&x0, &u, p, h, 1, &mut out, threads));
+    let secs = best_of(tries, threads == 1 && !wall_clock(), || kernel.rollout(&x0, &u, p, h, 1, &mut out, threads));
     (secs, sizes.windows(2).map(|io| io[0] * io[1]).sum())
 }
 
@@ -127,6 +134,14 @@ fn main() {
         Case::new("paper 12-512-512-8 tanh, P 1000 H 50", &[512, 512], Tanh, 1, 1000, 50),
         Case::new("wide 12-1024-1024-8 relu, P 200 H 20", &[1024, 1024], Relu, 1, 200, 20),
         Case::new("deep 12-256x4-8 tanh, P 200 H 20", &[256, 256, 256, 256], Tanh, 4, 200, 20),
+        Case::new("x shallow 64 tanh 20 models", &[64], Tanh, 20, 200, 20),
+        Case::new("x 128 relu 1 model P 4000", &[128, 128], Relu, 1, 4000, 20),
+        Case::new("x 256 relu 20 models", &[256, 256], Relu, 20, 200, 20),
+        Case::new("x 128x4 relu 20 models", &[128, 128, 128, 128], Relu, 20, 200, 20),
+        Case::new("x 128 relu 20 models P 1000", &[128, 128], Relu, 20, 1000, 4),
+        Case::new("x 128 relu 20 models P 1000 H 20", &[128, 128], Relu, 20, 1000, 20),
+        Case::new("x 128 relu 20 models P 200 H 4", &[128, 128], Relu, 20, 200, 4),
+        Case::new("x 128 relu 20 models P 192 H 20", &[128, 128], Relu, 20, 192, 20),
     ];
     for path in SimdPath::all() {
         if wanted.as_ref().is_some_and(|w| !w.split(',').any(|n| n == path.name())) {
@@ -136,7 +151,7 @@ fn main() {
         let iters = if quick { 2_000_000 } else { 40_000_000 };
         let peak = if threads == 1 {
             let mut flop = 0;
-            let secs = best_of(5, true, || flop = moldy_kernels::peak::fma_chains(path, iters));
+            let secs = best_of(5, !wall_clock(), || flop = moldy_kernels::peak::fma_chains(path, iters));
             flop as f64 / secs / 1e9
         } else {
             moldy_kernels::peak::fma_peak(path, threads, iters, 5)
@@ -147,7 +162,7 @@ fn main() {
             if cases_wanted.as_ref().is_some_and(|w| !w.split(',').any(|n| n == c.to_string())) {
                 continue;
             }
-            let tries = if quick || path.name() == "portable" { 2 } else { 5 };
+            let tries = if quick || path.name() == "portable" { 2 } else { env_usize("TRIES", 5) };
             let (secs, macs) = time(case, path, threads, tries);
             let gflops = 2.0 * (macs * case.e * case.p * case.h) as f64 / secs / 1e9;
             println!(

@@ -1,6 +1,7 @@
-//! tanh and the logistic sigmoid for the kernels, on a shared e^x: libm's scalar calls cost several times the layer
-//! they follow. On every path both are within 3 units in the last place of the exact value (sigmoid for x > −80;
-//! below it returns about 1e-35), keep NaN (a diverging model must still be seen to diverge) and saturate cleanly.
+//! tanh (a rational function) and the logistic sigmoid (on e^x) for the kernels: libm's scalar calls cost several
+//! times the layer they follow. On every path both are within a few units in the last place of the exact value
+//! (sigmoid for x > −80; below it returns about 1e-35), keep NaN (a diverging model must still be seen to diverge)
+//! and saturate cleanly.
 
 use crate::path::{fma, max_keep_nan, min_keep_nan, Kernel, Lanes, SimdPath};
 
@@ -38,18 +39,37 @@ fn exp_parts<S: Lanes>(s: S, x: S::f32s) -> (S::f32s, S::f32s) {
     (two_k, s.mul_f32s(p, r))
 }
 
-/// tanh of every lane: with E = e^{2|x|} − 1, tanh |x| = E / (E + 2).
+/// tanh x = x · P(x²) / Q(x²) on |x| ≤ [`TANH_CLAMP`], with P of degree 6 and Q of degree 3 (`TANH_P`, `TANH_Q`,
+/// fitted by `scripts/fit-tanh.py`): fewer operations than e^x's route (two thirds), and no bit tricks. P(0) = 1
+/// keeps tanh x = x for tiny x (subnormals too), and the product x · P / Q keeps tanh odd.
 #[inline(always)]
 pub fn tanh<S: Lanes>(s: S, x: S::f32s) -> S::f32s {
-    let a = s.abs_f32s(x);
-    // From |x| = 10 on, tanh is 1 in f32; the bound keeps E finite (and a NaN NaN).
-    let (two_k, em1) = exp_parts(s, min_keep_nan(s, s.splat_f32s(20.0), s.add_f32s(a, a)));
-    // E = 2^k (e^r − 1) + (2^k − 1): no cancellation for small |x|, where k = 0.
-    let e = fma(s, two_k, em1, s.sub_f32s(two_k, s.splat_f32s(1.0)));
-    let t = s.div_f32s(e, s.add_f32s(e, s.splat_f32s(2.0)));
-    let sign = s.and_u32s(s.transmute_u32s_f32s(x), s.splat_u32s(1 << 31));
-    s.transmute_f32s_u32s(s.or_u32s(s.transmute_u32s_f32s(t), sign))
+    // Past |x| = 9.02, tanh is ±1 in f32; the clamp keeps P and Q finite and a NaN a NaN.
+    let c = s.splat_f32s(TANH_CLAMP);
+    let x = max_keep_nan(s, s.splat_f32s(-TANH_CLAMP), min_keep_nan(s, c, x));
+    let x2 = s.mul_f32s(x, x);
+    let mut p = s.splat_f32s(TANH_P[TANH_P.len() - 1]);
+    for &k in TANH_P[..TANH_P.len() - 1].iter().rev() {
+        p = fma(s, p, x2, s.splat_f32s(k));
+    }
+    let mut q = s.splat_f32s(TANH_Q[TANH_Q.len() - 1]);
+    for &k in TANH_Q[..TANH_Q.len() - 1].iter().rev() {
+        q = fma(s, q, x2, s.splat_f32s(k));
+    }
+    let t = s.div_f32s(s.mul_f32s(x, p), q);
+    // Rounding may leave the ratio a unit past ±1 near the clamp.
+    let one = s.splat_f32s(1.0);
+    max_keep_nan(s, s.splat_f32s(-1.0), min_keep_nan(s, one, t))
 }
+
+/// Where `tanh` stops following x: tanh 10 is 1 − 4e-9, which is 1 in f32.
+const TANH_CLAMP: f32 = 10.0;
+/// P's coefficients from x⁰ up, fitted for the least worst relative error over [0, 10] (Lawson's weighting of
+/// least squares on the linearized error), with P(0) fixed at 1.
+const TANH_P: [f32; 7] =
+    [1.0, 0.130_415_71, 0.003_056_670_5, 1.066_486_9e-5, -1.828_405_5e-8, 4.375_520_1e-11, -6.273_847e-14];
+/// Q's coefficients from x⁰ up.
+const TANH_Q: [f32; 4] = [1.0, 0.463_748_93, 0.024_306_513, 2.477_555_2e-4];
 
 /// 1 / (1 + e^{-x}) of every lane.
 #[inline(always)]
@@ -145,7 +165,10 @@ mod tests {
             let xs = inputs();
             let got = on(path, Function::Tanh, &xs);
             let ulps = worst_ulps(&got, &xs, f64::tanh);
-            assert!(ulps <= 3.0, "{path} tanh: {ulps} ulps");
+            // The rational function's own error is a third of a unit; the rest is rounding in P, Q and the
+            // division, largest near tanh x = 1 (scripts/fit-tanh.py shows where), and largest on the paths
+            // without a fused multiply-add. A 128-term f32 dot product before it rounds more.
+            assert!(ulps <= 6.0, "{path} tanh: {ulps} ulps");
             for (&g, &x) in got.iter().zip(&xs) {
                 assert_eq!(g.to_bits() >> 31, x.to_bits() >> 31, "{path}: tanh({x}) = {g} has the wrong sign");
                 assert!(g.abs() <= 1.0);
