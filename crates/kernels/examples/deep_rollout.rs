@@ -1,7 +1,8 @@
 //! `cargo run --release -p moldy-kernels --example deep_rollout`: the fused rollout's rate for networks of two
 //! hidden layers on every SIMD path this CPU has (or `MOLDY_ISA` allows), against that path's measured FMA peak on
 //! the same threads: the study's 20 models of 12 → 128 → 128 → 8 tanh in lock-step (P = 200, H = 20) and the
-//! paper's step at 12 → 512 → 512 → 8 (P = 1000, H = 50), both with one command held over the horizon (one knot).
+//! paper's step at 12 → 512 → 512 → 8 (P = 1000, H = 50), both with one command held over the horizon (one knot),
+//! and beside them the shallow kernel at one hidden layer of 64 (the study's smaller networks).
 //! `THREADS=n` sets the threads (1 by default), `QUICK=1` fewer repetitions, `PATHS=avx2,portable` the paths,
 //! `CASES=0,1` the cases (by their place in the list), `TRIES=n` the timings each case's best is of, `CLOCK=wall`
 //! the wall clock on one thread too.
@@ -134,14 +135,7 @@ fn main() {
         Case::new("paper 12-512-512-8 tanh, P 1000 H 50", &[512, 512], Tanh, 1, 1000, 50),
         Case::new("wide 12-1024-1024-8 relu, P 200 H 20", &[1024, 1024], Relu, 1, 200, 20),
         Case::new("deep 12-256x4-8 tanh, P 200 H 20", &[256, 256, 256, 256], Tanh, 4, 200, 20),
-        Case::new("x shallow 64 tanh 20 models", &[64], Tanh, 20, 200, 20),
-        Case::new("x 128 relu 1 model P 4000", &[128, 128], Relu, 1, 4000, 20),
-        Case::new("x 256 relu 20 models", &[256, 256], Relu, 20, 200, 20),
-        Case::new("x 128x4 relu 20 models", &[128, 128, 128, 128], Relu, 20, 200, 20),
-        Case::new("x 128 relu 20 models P 1000", &[128, 128], Relu, 20, 1000, 4),
-        Case::new("x 128 relu 20 models P 1000 H 20", &[128, 128], Relu, 20, 1000, 20),
-        Case::new("x 128 relu 20 models P 200 H 4", &[128, 128], Relu, 20, 200, 4),
-        Case::new("x 128 relu 20 models P 192 H 20", &[128, 128], Relu, 20, 192, 20),
+        Case::new("shallow 12-64-8 tanh, 20 in lock-step", &[64], Tanh, 20, 200, 20),
     ];
     for path in SimdPath::all() {
         if wanted.as_ref().is_some_and(|w| !w.split(',').any(|n| n == path.name())) {
