@@ -257,17 +257,37 @@ fn to_panels(src: &[f32], k: usize, width: usize, lanes: usize, panel: usize, ds
     }
 }
 
-/// `c[m][nv registers] += a · b`, with `a` `[m, k]` (any strides), `b` `[k][nv registers]` as panels
-/// (`to_panels`), `c` `[m][ldc registers]`; the products' sums go over `k` in order, in blocks of `KC`.
+/// What a product's sums start from.
+#[derive(Clone, Copy)]
+enum Start<'a, V> {
+    /// Zero.
+    Zero,
+    /// The same row of `nv` registers (a layer's biases) in every row.
+    Rows(&'a [V]),
+}
+
+/// `c[m][nv registers] = start + a · b`, with `a` `[m, k]` (any strides, `k` at least 1), `b` `[k][nv registers]`
+/// as panels (`to_panels`), `c` `[m][ldc registers]`; the products' sums go over `k` in order, in blocks of `KC`,
+/// after the start (so `c` need not be cleared first).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm<S: Lanes>(s: S, m: usize, nv: usize, k: usize, a: Operand, b: &[S::f32s], c: &mut [S::f32s], ldc: usize) {
+fn gemm<S: Lanes>(
+    s: S,
+    m: usize,
+    nv: usize,
+    k: usize,
+    a: Operand,
+    b: &[S::f32s],
+    start: Start<S::f32s>,
+    c: &mut [S::f32s],
+    ldc: usize,
+) {
     const WIDE: usize = panel_width(32);
     const NARROW: usize = panel_width(16);
     if S::REGISTER_COUNT >= 32 {
-        gemm_tiled::<S, 8, WIDE>(s, m, nv, k, a, b, c, ldc)
+        gemm_tiled::<S, 8, WIDE>(s, m, nv, k, a, b, start, c, ldc)
     } else {
-        gemm_tiled::<S, 6, NARROW>(s, m, nv, k, a, b, c, ldc)
+        gemm_tiled::<S, 6, NARROW>(s, m, nv, k, a, b, start, c, ldc)
     }
 }
 
@@ -280,36 +300,32 @@ fn gemm_tiled<S: Lanes, const MR: usize, const NV: usize>(
     k: usize,
     a: Operand,
     b: &[S::f32s],
+    start: Start<S::f32s>,
     c: &mut [S::f32s],
     ldc: usize,
 ) {
-    // Full tiles read `a` where it lies (one of its strides is 1 in every product of this kernel); only a short
-    // last tile, and an operand with neither stride 1, are copied into a panel first.
-    let direct = a.row == 1 || a.col == 1;
-    let full = if direct { m / MR } else { 0 };
-    let mut panel_of_a = Vec::new();
+    // Tiles read `a` where it lies, with no copy into a panel: one of its strides is 1 in every product of this
+    // kernel. A short last tile repeats its last row.
+    assert!(a.row == 1 || a.col == 1, "dense kernel: an operand with a stride of 1");
     let mut k0 = 0;
     while k0 < k {
         let kc = (k - k0).min(KC);
-        pack_a::<MR>(a, m, full * MR, k0, kc, &mut panel_of_a);
+        let from = if k0 == 0 { Some(start) } else { None };
         let mut j = 0;
         while j < nv {
             let width = (nv - j).min(NV);
             // Every panel of `b` before this one is NV registers wide.
             let block = &b[j * k + k0 * width..j * k + (k0 + kc) * width];
-            for t in 0..full {
-                let at = Tile { i: t * MR, rows: MR, j };
+            for i in (0..m).step_by(MR) {
+                let at = Tile { i, rows: (m - i).min(MR), j, from };
                 let inputs = if a.col == 1 {
-                    TileInputs::Rows(std::array::from_fn(|r| &a.a[(at.i + r) * a.row + k0..][..kc]))
+                    TileInputs::Rows(std::array::from_fn(|r| &a.a[(i + r).min(m - 1) * a.row + k0..][..kc]))
+                } else if at.rows == MR {
+                    TileInputs::Strided { a: &a.a[i + k0 * a.col..], step: a.col }
                 } else {
-                    TileInputs::Strided { a: &a.a[at.i + k0 * a.col..], step: a.col }
+                    TileInputs::Short { a: &a.a[i + k0 * a.col..], step: a.col, rows: at.rows }
                 };
                 tile_of::<S, MR, NV>(s, width, at, inputs, block, c, ldc);
-            }
-            for (t, panel) in panel_of_a.chunks_exact(kc * MR).enumerate() {
-                let i = (full + t) * MR;
-                let at = Tile { i, rows: (m - i).min(MR), j };
-                tile_of::<S, MR, NV>(s, width, at, TileInputs::Strided { a: panel, step: MR }, block, c, ldc);
             }
             j += width;
         }
@@ -317,26 +333,14 @@ fn gemm_tiled<S: Lanes, const MR: usize, const NV: usize>(
     }
 }
 
-/// Inner indices `k0..k0 + kc` of `a`'s rows `from..m` as panels of `MR` rows, `[tile][k][MR]`, so that a tile
-/// reads its inputs in order whatever `a`'s strides; a short last tile repeats its last row.
-fn pack_a<const MR: usize>(a: Operand, m: usize, from: usize, k0: usize, kc: usize, dst: &mut Vec<f32>) {
-    dst.clear();
-    dst.reserve((m - from).div_ceil(MR) * MR * kc);
-    for i0 in (from..m).step_by(MR) {
-        for kk in k0..k0 + kc {
-            for r in 0..MR {
-                dst.push(a.a[(i0 + r).min(m - 1) * a.row + kk * a.col]);
-            }
-        }
-    }
-}
-
-/// Where one tile lies: rows `i..i + rows` (at most `MR`), registers of output `j..j + W`.
+/// Where one tile lies: rows `i..i + rows` (at most `MR`), registers of output `j..j + W`; what its sums start
+/// from in the first block of the inner dimension (`None`: what `c` holds, in a later block).
 #[derive(Clone, Copy)]
-struct Tile {
+struct Tile<'a, V> {
     i: usize,
     rows: usize,
     j: usize,
+    from: Option<Start<'a, V>>,
 }
 
 /// Where a tile's inputs lie.
@@ -344,9 +348,10 @@ struct Tile {
 enum TileInputs<'a, const MR: usize> {
     /// One slice per row, holding the block's inner indices in order (a row-major left-hand side).
     Rows([&'a [f32]; MR]),
-    /// Inner index `kk`'s `MR` inputs at `a[kk · step..][..MR]` (a packed panel, or a left-hand side stored
-    /// transposed).
+    /// Inner index `kk`'s `MR` inputs at `a[kk · step..][..MR]` (a left-hand side stored transposed).
     Strided { a: &'a [f32], step: usize },
+    /// The same for a short tile of `rows` rows, which repeats its last row rather than read past the operand.
+    Short { a: &'a [f32], step: usize, rows: usize },
 }
 
 /// The tile of `width` registers (1 to `NV`) with its inputs where they lie, each case a loop of its own.
@@ -354,7 +359,7 @@ enum TileInputs<'a, const MR: usize> {
 fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
     s: S,
     width: usize,
-    t: Tile,
+    t: Tile<S::f32s>,
     inputs: TileInputs<MR>,
     b: &[S::f32s],
     c: &mut [S::f32s],
@@ -368,9 +373,28 @@ fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
                     let rows: [&[f32]; MR] = std::array::from_fn(|r| &rows[r][..kc]);
                     tile::<S, MR, $w>(s, t, |kk| std::array::from_fn(|r| rows[r][kk]), b, c, ldc)
                 }
-                TileInputs::Strided { a, step } => {
-                    tile::<S, MR, $w>(s, t, |kk| a[kk * step..kk * step + MR].try_into().unwrap(), b, c, ldc)
-                }
+                TileInputs::Strided { a, step } => tile::<S, MR, $w>(
+                    s,
+                    t,
+                    |kk| {
+                        let run = &a[kk * step..][..MR];
+                        std::array::from_fn(|r| run[r])
+                    },
+                    b,
+                    c,
+                    ldc,
+                ),
+                TileInputs::Short { a, step, rows } => tile::<S, MR, $w>(
+                    s,
+                    t,
+                    |kk| {
+                        let run = &a[kk * step..][..rows];
+                        std::array::from_fn(|r| run[r.min(rows - 1)])
+                    },
+                    b,
+                    c,
+                    ldc,
+                ),
             }
         };
     }
@@ -387,16 +411,22 @@ fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
 #[inline(always)]
 fn tile<S: Lanes, const MR: usize, const W: usize>(
     s: S,
-    t: Tile,
+    t: Tile<S::f32s>,
     input: impl Fn(usize) -> [f32; MR],
     b: &[S::f32s],
     c: &mut [S::f32s],
     ldc: usize,
 ) {
-    let Tile { i, rows, j } = t;
+    let Tile { i, rows, j, from } = t;
     let mut acc = [[s.splat_f32s(0.0); W]; MR];
-    for (r, acc) in acc.iter_mut().enumerate().take(rows) {
-        acc.copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + W]);
+    match from {
+        Some(Start::Zero) => {}
+        Some(Start::Rows(bias)) => acc.iter_mut().for_each(|acc| acc.copy_from_slice(&bias[j..j + W])),
+        None => {
+            for (r, acc) in acc.iter_mut().enumerate().take(rows) {
+                acc.copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + W]);
+            }
+        }
     }
     let (b, _) = b.as_chunks::<W>();
     for (kk, bk) in b.iter().enumerate() {
@@ -502,11 +532,8 @@ impl Kernel for Forward<'_> {
             let (c, _) = S::as_mut_simd_f32s(&mut todo[0][..count * width]);
             let (bias, _) = S::as_simd_f32s(&layer.b);
             let nv = width / S::F32_LANES;
-            for row in c.chunks_exact_mut(nv) {
-                row.copy_from_slice(bias);
-            }
             let (w, _) = S::as_simd_f32s(&layer.w);
-            gemm(s, count, nv, k.sizes[l], input, w, c, nv);
+            gemm(s, count, nv, k.sizes[l], input, w, Start::Rows(bias), c, nv);
             if l == last {
                 break;
             }
@@ -571,9 +598,8 @@ impl Kernel for Backward<'_> {
             } else {
                 Operand { a: &hid[hidden_range(k, l - 1)], row: 1, col: k.padded[l] }
             };
-            dw.fill(0.0);
             let (dwv, _) = S::as_mut_simd_f32s(dw);
-            gemm(s, n, nv, count, inputs, dz_panels, dwv, nv);
+            gemm(s, n, nv, count, inputs, dz_panels, Start::Zero, dwv, nv);
             let (dbv, _) = S::as_mut_simd_f32s(db);
             dbv.fill(s.splat_f32s(0.0));
             for row in dzv.chunks_exact(nv) {
@@ -590,7 +616,7 @@ impl Kernel for Backward<'_> {
             let (dav, _) = S::as_mut_simd_f32s(&mut da);
             let (wt, _) = S::as_simd_f32s(&p.layers[l].wt);
             let pv = pw / S::F32_LANES;
-            gemm(s, count, pv, k.sizes[l + 1], Operand { a: &dz, row: width, col: 1 }, wt, dav, pv);
+            gemm(s, count, pv, k.sizes[l + 1], Operand { a: &dz, row: width, col: 1 }, wt, Start::Zero, dav, pv);
             let ys = &hid[hidden_range(k, l - 1)];
             let real = k.sizes[l];
             for (r, (da, y)) in da.chunks_exact_mut(pw).zip(ys.chunks_exact(pw)).enumerate() {
