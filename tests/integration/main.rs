@@ -14,3 +14,4 @@ mod resume;
 mod slurm;
 mod spec_errors;
 mod study;
+mod tables;
