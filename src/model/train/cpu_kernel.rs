@@ -125,7 +125,7 @@ enum Layers {
 /// One member's parameters in its kernel's layouts.
 enum PackedMember<'a> {
     Shallow(Packed<'a>),
-    Dense(DensePacked),
+    Dense(&'a DensePacked),
 }
 
 /// The kernel for one network shape, loss and activation.
@@ -149,6 +149,8 @@ pub struct Scratch {
     partials: Vec<f32>,
     /// The batch's dropout multipliers, `[member][hidden layer][row · width]`; empty without dropout.
     masks: Vec<Vec<Vec<f32>>>,
+    /// The dense kernel's packed members, repacked each batch.
+    packed: Vec<DensePacked>,
 }
 
 impl CpuKernel {
@@ -167,28 +169,39 @@ impl CpuKernel {
         Self { layers, sizes: sizes.to_vec(), n_out, loss: spec.loss, weights, dropout: spec.dropout }
     }
 
-    /// Every member's parameters in the kernel's layouts.
-    fn members<'a>(&self, params: &'a HostParams) -> Vec<PackedMember<'a>> {
+    /// The parameters of members `group` in the kernel's layouts; a dense kernel's go into `dense`, whose buffers
+    /// serve batch after batch.
+    fn members<'a>(
+        &self,
+        params: &'a HostParams,
+        group: std::ops::Range<usize>,
+        dense: &'a mut Vec<DensePacked>,
+    ) -> Vec<PackedMember<'a>> {
         let layers = self.sizes.len() - 1;
         let of = |m: usize, l: usize| {
             let (n, o) = (self.sizes[l], self.sizes[l + 1]);
             let (w, b) = (&params.values[l], &params.values[layers + l]);
             (&w[m * n * o..(m + 1) * n * o], &b[m * o..(m + 1) * o])
         };
-        // In parallel: a deep member's packing copies every weight twice (and its transpose), once per batch.
-        (0..params.members())
-            .into_par_iter()
-            .map(|m| match &self.layers {
-                Layers::Shallow(kernel) => {
+        let (first, e) = (group.start, group.len());
+        match &self.layers {
+            Layers::Shallow(kernel) => group
+                .into_par_iter()
+                .map(|m| {
                     let ((w1, b1), (w2, b2)) = (of(m, 0), of(m, 1));
                     PackedMember::Shallow(kernel.pack(w1, b1, w2, b2))
-                }
-                Layers::Dense(kernel) => {
-                    let parts: Vec<LayerParams> = (0..layers).map(|l| of(m, l)).collect();
-                    PackedMember::Dense(kernel.pack(&parts))
-                }
-            })
-            .collect()
+                })
+                .collect(),
+            Layers::Dense(kernel) => {
+                // In parallel: a deep member's packing copies every weight twice (once transposed), once per batch.
+                dense.resize_with(e, DensePacked::default);
+                dense.par_iter_mut().enumerate().for_each(|(m, packed)| {
+                    let parts: Vec<LayerParams> = (0..layers).map(|l| of(first + m, l)).collect();
+                    kernel.pack_into(&parts, packed);
+                });
+                dense.iter().map(PackedMember::Dense).collect()
+            }
+        }
     }
 
     fn hidden_len(&self) -> usize {
@@ -229,7 +242,6 @@ impl CpuKernel {
     ) -> Vec<f64> {
         let Batch { order, start, len: b } = batch;
         let e = params.members();
-        let members = self.members(params);
         let rows_of = |m: usize| -> Vec<usize> {
             order[m * data.rows + start..m * data.rows + start + b].iter().map(|&i| i as usize).collect()
         };
@@ -239,10 +251,22 @@ impl CpuKernel {
         } else {
             Vec::new()
         };
-        let losses = self.forward_and_loss(&members, data, &rows, b, scratch);
-        self.backward(&members, data, &rows, b, scratch);
-        let contributes: Vec<bool> = losses.iter().zip(active).map(|(l, &a)| a && l.is_finite()).collect();
-        self.write_grads(grads, &contributes, b, scratch);
+        let mut packed = std::mem::take(&mut scratch.packed);
+        let mut losses = Vec::with_capacity(e);
+        // A few members at a time, from packing to gradient, so that their weights and activations are still in
+        // the core's cache for the backward pass: enough for every thread, each member's arithmetic the same
+        // whatever the group.
+        for group in member_groups(e) {
+            let members = self.members(params, group.clone(), &mut packed);
+            let rows = &rows[group.clone()];
+            let group_losses = self.forward_and_loss(&members, group.start, data, rows, b, scratch);
+            self.backward(&members, group.start, data, rows, b, scratch);
+            let contributes: Vec<bool> =
+                group_losses.iter().zip(&active[group.clone()]).map(|(l, &a)| a && l.is_finite()).collect();
+            self.write_grads(grads, group.start, &contributes, b, scratch);
+            losses.extend(group_losses);
+        }
+        scratch.packed = packed;
         losses
     }
 
@@ -250,28 +274,35 @@ impl CpuKernel {
     /// computes validation loss).
     pub fn evaluate(&self, params: &HostParams, data: &HostSplit, batch: usize, scratch: &mut Scratch) -> Vec<f64> {
         let e = params.members();
-        let members = self.members(params);
+        let mut packed = std::mem::take(&mut scratch.packed);
         // Evaluation runs without dropout.
         scratch.masks.clear();
         let mut sum = vec![0.0; e];
-        let mut start = 0;
-        while start < data.rows {
-            let b = batch.min(data.rows - start);
-            let rows: Vec<Vec<usize>> = (0..e).map(|_| (start..start + b).collect()).collect();
-            let losses = self.forward_and_loss(&members, data, &rows, b, scratch);
-            for (s, l) in sum.iter_mut().zip(losses) {
-                *s += l * b as f64;
+        // A few members at a time over every batch, their weights staying in cache.
+        for group in member_groups(e) {
+            let members = self.members(params, group.clone(), &mut packed);
+            let mut start = 0;
+            while start < data.rows {
+                let b = batch.min(data.rows - start);
+                let rows: Vec<Vec<usize>> = group.clone().map(|_| (start..start + b).collect()).collect();
+                let losses = self.forward_and_loss(&members, group.start, data, &rows, b, scratch);
+                for (s, l) in sum[group.clone()].iter_mut().zip(losses) {
+                    *s += l * b as f64;
+                }
+                start += b;
             }
-            start += b;
         }
+        scratch.packed = packed;
         sum.into_iter().map(|s| s / data.rows as f64).collect()
     }
 
     /// Forward pass of every member with rows (hidden activations kept in `scratch` for the backward pass), then
-    /// each member's loss and its gradient with respect to the predictions (`scratch.grad_out`).
+    /// each member's loss and its gradient with respect to the predictions (`scratch.grad_out`). `members[m]` is
+    /// member `first + m` of the ensemble (whose dropout masks it takes).
     fn forward_and_loss(
         &self,
         members: &[PackedMember],
+        first: usize,
         data: &HostSplit,
         rows: &[Vec<usize>],
         b: usize,
@@ -302,7 +333,8 @@ impl CpuKernel {
                     return 0.0;
                 }
                 let r = &rows[m][c * CHUNK..(c * CHUNK + CHUNK).min(b)];
-                self.forward_chunk(&members[m], data, r, self.chunk_masks(masks, m, c, r.len()), hid, pred);
+                let masks = self.chunk_masks(masks, first + m, c, r.len());
+                self.forward_chunk(&members[m], data, r, masks, hid, pred);
                 if elementwise {
                     self.elementwise_loss(&pred[..r.len() * o], data, r, &mut g[..r.len() * o], count)
                 } else {
@@ -412,6 +444,7 @@ impl CpuKernel {
     fn backward(
         &self,
         members: &[PackedMember],
+        first: usize,
         data: &HostSplit,
         rows: &[Vec<usize>],
         b: usize,
@@ -435,7 +468,7 @@ impl CpuKernel {
             match (&self.layers, &members[m]) {
                 (Layers::Shallow(k), PackedMember::Shallow(p)) => k.backward(p, &data.x, r, hid, g, part),
                 (Layers::Dense(k), PackedMember::Dense(p)) => {
-                    let masks = self.chunk_masks(masks, m, c, r.len());
+                    let masks = self.chunk_masks(masks, first + m, c, r.len());
                     k.backward(p, &data.x, r, masks.as_deref(), hid, g, part)
                 }
                 _ => unreachable!("members are packed by this kernel"),
@@ -443,8 +476,9 @@ impl CpuKernel {
         });
     }
 
-    /// Sums each member's chunk partials in chunk order into `grads` (weights then biases, as `Network::parameters`).
-    fn write_grads(&self, grads: &mut HostParams, contributes: &[bool], b: usize, scratch: &Scratch) {
+    /// Sums each member's chunk partials in chunk order into `grads` (weights then biases, as `Network::parameters`),
+    /// for members `first..first + contributes.len()`.
+    fn write_grads(&self, grads: &mut HostParams, first: usize, contributes: &[bool], b: usize, scratch: &Scratch) {
         let chunks = b.div_ceil(CHUNK);
         let size = self.grad_len();
         let e = contributes.len();
@@ -462,6 +496,7 @@ impl CpuKernel {
             let layers = self.sizes.len() - 1;
             let (weights, biases) = grads.values.split_at_mut(layers);
             for (m, sum) in sums.chunks(size).enumerate() {
+                let m = first + m;
                 for (l, (w, b)) in weights.iter_mut().zip(biases.iter_mut()).enumerate() {
                     let (n, o) = (self.sizes[l], self.sizes[l + 1]);
                     kernel.unpack_grad(sum, l, &mut w[m * n * o..(m + 1) * n * o], &mut b[m * o..(m + 1) * o]);
@@ -475,6 +510,7 @@ impl CpuKernel {
             panic!("a one-hidden-layer network has four parameters")
         };
         for (m, sum) in sums.chunks(size).enumerate() {
+            let m = first + m;
             gw1[m * n * h..(m + 1) * n * h].copy_from_slice(&sum[..n * h]);
             gb1[m * h..(m + 1) * h].copy_from_slice(&sum[n * h..(n + 1) * h]);
             let dw2t = &sum[(n + 1) * h..(n + 1 + o) * h];
@@ -486,6 +522,13 @@ impl CpuKernel {
             gb2[m * o..(m + 1) * o].copy_from_slice(&sum[(n + 1 + o) * h..]);
         }
     }
+}
+
+/// Members in groups of as many as the pool has threads (at least two, so a group's chunks still fill them): a
+/// batch's working set is then one group's weights and activations, not the ensemble's.
+fn member_groups(members: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
+    let size = rayon::current_num_threads().max(2);
+    (0..members).step_by(size).map(move |g| g..(g + size).min(members))
 }
 
 /// `torch.cosine_similarity`'s default eps, applied to each norm.
@@ -659,63 +702,98 @@ mod tests {
 #[cfg(test)]
 mod timing {
     use super::*;
+    use crate::model::train::optimizer::HostOptimizer;
+    use crate::spec::{Init, OptimizerKind};
     use crate::util::rng::Rng;
 
-    /// `cargo test --release timing -- --ignored --nocapture`: where an epoch's time goes (not a pass/fail test).
+    /// The calling thread's CPU time in seconds (Linux), so that the other core's load does not count.
+    fn thread_cpu() -> Option<f64> {
+        let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+        Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+    }
+
+    /// The best of five runs of `f` after one untimed run, on the thread's CPU clock where it can be read.
+    fn best(mut f: impl FnMut()) -> f64 {
+        f();
+        (0..5)
+            .map(|_| {
+                let (t, c) = (std::time::Instant::now(), thread_cpu());
+                f();
+                match (c, thread_cpu()) {
+                    (Some(c0), Some(c1)) => c1 - c0,
+                    _ => t.elapsed().as_secs_f64(),
+                }
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// One epoch's parts at `sizes`, batch `b`, `members` seeds, `rows` training and `val` validation rows.
+    fn epoch(sizes: &[usize], activation: Activation, b: usize, members: usize, rows: usize, val: usize) {
+        let (n, o) = (sizes[0], sizes[sizes.len() - 1]);
+        let mut rng = Rng::new(1);
+        let mut host = |len: usize| (0..len).map(|_| rng.normal() as f32).collect::<Vec<_>>();
+        let tensor = |v: Vec<f32>, w: usize| Tensor::from_slice(&v).view([-1, w as i64]);
+        let data = HostSplit::new(&tensor(host(rows * n), n), &tensor(host(rows * o), o));
+        let validation = HostSplit::new(&tensor(host(val * n), n), &tensor(host(val * o), o));
+        let spec = TrainSpec { loss: LossMetric::Mse, activation, ..Default::default() };
+        let seeds: Vec<u64> = (1..=members as u64).collect();
+        let net = Network::new(sizes, activation, 0.0, Init::XavierUniform, &seeds, Device::Cpu);
+        let path = SimdPath::best();
+        let k = CpuKernel::new(path, &net.sizes, &spec);
+        let mut params = HostParams::of(&net);
+        let mut grads = params.zeros_like();
+        let mut optimizer = HostOptimizer::new(OptimizerKind::Adam, 0.0, &params.values);
+        let mut scratch = Scratch::default();
+        let order: Vec<i64> = (0..members).flat_map(|_| 0..rows as i64).collect();
+        let active = vec![true; members];
+        let lr = vec![1e-4f32; members];
+        let draw = DropoutDraw { seeds: &seeds, step: 0 };
+        let batches = rows / b;
+        let rows_of = |s: usize| -> Vec<Vec<usize>> { (0..members).map(|_| (s * b..(s + 1) * b).collect()).collect() };
+        let mut reuse = Vec::new();
+        let pack =
+            best(|| (0..batches).for_each(|_| drop(std::hint::black_box(k.members(&params, 0..members, &mut reuse)))));
+        let packed = k.members(&params, 0..members, &mut reuse);
+        let fwd = best(|| {
+            (0..batches).for_each(|s| drop(k.forward_and_loss(&packed, 0, &data, &rows_of(s), b, &mut scratch)))
+        });
+        let bwd = best(|| (0..batches).for_each(|s| k.backward(&packed, 0, &data, &rows_of(s), b, &mut scratch)));
+        let sums = best(|| (0..batches).for_each(|_| k.write_grads(&mut grads, 0, &active, b, &scratch)));
+        let step = best(|| (0..batches).for_each(|_| optimizer.step(&mut params.values, &grads.values, &lr)));
+        let eval = best(|| drop(k.evaluate(&params, &validation, b, &mut scratch)));
+        let all = best(|| {
+            for s in 0..batches {
+                let batch = Batch { order: &order, start: s * b, len: b };
+                k.train_batch(&params, &mut grads, &data, batch, &active, draw, &mut scratch);
+                optimizer.step(&mut params.values, &grads.values, &lr);
+            }
+            drop(k.evaluate(&params, &validation, b, &mut scratch));
+        });
+        let macs: usize = sizes.windows(2).map(|w| w[0] * w[1]).sum();
+        // As `moldy bench`: 2 FLOP per multiply-add, three passes' worth per training row, one per validation row.
+        let flop = (2 * macs * members * (3 * batches * b + val)) as f64;
+        let peak = moldy_kernels::peak::fma_peak(path, 1, 1 << 22, 3);
+        let gflops = flop / all / 1e9;
+        eprintln!(
+            "{sizes:?} {activation:?} batch {b}, {members} members, {rows}+{val} rows, {path}, threads {}: epoch \
+             {all:.3} s = {gflops:.1} GFLOP/s = {:.0} % of {peak:.1}; pack {pack:.3}, forward+loss {fwd:.3}, \
+             backward {bwd:.3}, write_grads {sums:.3}, optimizer {step:.3}, validation {eval:.3} s",
+            rayon::current_num_threads(),
+            100.0 * gflops / peak,
+        );
+    }
+
+    /// `cargo test -p moldy --release --lib epoch_parts -- --ignored --nocapture`: where an epoch's time goes on one
+    /// thread (each study job gets one core), at the default study's deep shape and the bench's (not a pass/fail
+    /// test).
     #[test]
     #[ignore]
     fn epoch_parts() {
-        let (n, h, o, rows, b) = (12usize, 1024usize, 8usize, 120_000usize, 512usize);
-        let mut rng = Rng::new(1);
-        let x = Tensor::from_slice(&(0..rows * n).map(|_| rng.normal() as f32).collect::<Vec<_>>())
-            .view([rows as i64, n as i64]);
-        let y = Tensor::from_slice(&(0..rows * o).map(|_| rng.normal() as f32).collect::<Vec<_>>())
-            .view([rows as i64, o as i64]);
-        let data = HostSplit::new(&x, &y);
-        let spec = TrainSpec { loss: LossMetric::SmoothL1, ..Default::default() };
-        let net = Network::new(&[n, h, o], Activation::Relu, 0.0, crate::spec::Init::XavierUniform, &[1], Device::Cpu);
-        let k = CpuKernel::new(SimdPath::best(), &net.sizes, &spec);
-        let params = HostParams::of(&net);
-        let mut grads = params.zeros_like();
-        let mut scratch = Scratch::default();
-        let order: Vec<i64> = (0..rows as i64).collect();
-        let members = k.members(&params);
-        let rows_all: Vec<Vec<usize>> = vec![(0..b).collect()];
-        // The best of five passes over an epoch's worth of batches: this machine's noise only ever adds time.
-        let best = |f: &mut dyn FnMut(usize)| {
-            (0..5)
-                .map(|_| {
-                    let t = std::time::Instant::now();
-                    (0..rows / b).for_each(&mut *f);
-                    t.elapsed().as_secs_f64()
-                })
-                .fold(f64::INFINITY, f64::min)
-        };
-        let fwd = best(&mut |_| {
-            k.forward_and_loss(&members, &data, &rows_all, b, &mut scratch);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a thread pool");
+        pool.install(|| {
+            epoch(&[6, 128, 128, 2], Activation::Tanh, 256, 20, 24_000, 6_000);
+            epoch(&[6, 128, 128, 2], Activation::Relu, 256, 20, 24_000, 6_000);
+            epoch(&[12, 256, 256, 8], Activation::Relu, 512, 1, 120_000, 30_000);
         });
-        let bwd = best(&mut |_| k.backward(&members, &data, &rows_all, b, &mut scratch));
-        let sums = best(&mut |_| k.write_grads(&mut grads, &[true], b, &scratch));
-        let copies = best(&mut |_| drop(std::hint::black_box(k.members(&params))));
-        let all = best(&mut |s| {
-            let batch = Batch { order: &order, start: s * b, len: b };
-            k.train_batch(
-                &params,
-                &mut grads,
-                &data,
-                batch,
-                &[true],
-                DropoutDraw { seeds: &[1], step: 0 },
-                &mut scratch,
-            );
-        });
-        let flop = |per_row: usize| (per_row * (n * h + h * o) * rows) as f64;
-        eprintln!(
-            "threads {}: forward+loss {fwd:.3} s ({:.1} GFLOP/s), backward {bwd:.3} s ({:.1} GFLOP/s), write_grads \
-             {sums:.3} s, members {copies:.3} s, train_batch {all:.3} s",
-            rayon::current_num_threads(),
-            flop(2) / fwd / 1e9,
-            flop(4) / bwd / 1e9
-        );
     }
 }
