@@ -302,13 +302,16 @@ fn csv_field(field: &str) -> String {
     }
 }
 
-/// The column widths that fit `width`: each text column narrows, widest first, down to its longest word (`words`),
-/// and only if the table is still too wide on down to `MIN_TEXT_WIDTH`; numbers keep their natural width.
+/// The column widths that fit `width`: each text column narrows, widest first, down to its longest word (`words`) but
+/// not below `MIN_TEXT_WIDTH`, and only if the table is still too wide on down to `MIN_TEXT_WIDTH` whatever its words;
+/// numbers keep their natural width.
 fn fit(natural: &[usize], words: &[usize], numeric: &[bool], width: usize) -> Vec<usize> {
     let mut widths = natural.to_vec();
     let mut total: usize = widths.iter().sum::<usize>() + GAP * widths.len().saturating_sub(1);
-    let abbreviated = vec![MIN_TEXT_WIDTH; widths.len()];
-    for floor in [words, &abbreviated] {
+    // A column already narrow is not wrapped to save a character or two: that splits short phrases (`n < 2`).
+    let abbreviated: Vec<usize> = natural.iter().map(|&n| n.min(MIN_TEXT_WIDTH)).collect();
+    let wrapped: Vec<usize> = words.iter().zip(&abbreviated).map(|(&w, &a)| w.max(a)).collect();
+    for floor in [&wrapped, &abbreviated] {
         while total > width {
             let shrinkable = (0..widths.len())
                 .filter(|&c| !numeric[c] && widths[c] > floor[c].min(natural[c]))
@@ -555,6 +558,10 @@ mod tests {
             let start = piece.trim_end_matches('…');
             assert!(words.iter().any(|w| w.len() > start.len() && w.starts_with(start)), "{piece} is no word's start");
         }
+        // A short phrase is not wrapped to spare a character while a long word is cut anyway.
+        let mut t = ReportTable::new("", &["CI", "name"]);
+        t.push(vec![Cell::text("n < 2"), Cell::text("a_rather_long_configuration_name")]);
+        assert_eq!(t.to_text(20).lines().nth(2), Some("n < 2  a_rather_lon…"));
     }
 
     #[test]
