@@ -279,7 +279,7 @@ pub struct QueryArgs {
     /// Experiment name (default: the most recently run one).
     #[arg(long, global = true)]
     pub experiment: Option<String>,
-    /// Output format: table (aligned, 80 columns), csv or json.
+    /// Output format: table (aligned; fits a terminal, every cell whole when piped), csv or json.
     #[arg(long, global = true, default_value = "table", value_parser = parse_format)]
     pub format: crate::store::Format,
     #[command(flatten)]

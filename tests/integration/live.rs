@@ -145,10 +145,8 @@ fn live_pid_over_udp_controls_the_emulated_pendulum_and_records_the_session() {
     assert_eq!(&cells[..5], ["live pid", "", "", "1", "0"], "method, level, models, n, fail: {}", rows[0]);
     let table = moldy_in(&dir.0, &["query", "iae", "--results", "out"]);
     assert_eq!(table.code, 0, "{}", table.stderr);
-    assert!(table.stdout.contains("live pid"), "{}", table.stdout);
-    for line in table.stdout.lines() {
-        assert!(line.chars().count() <= 80, "wider than 80 columns: {line}");
-    }
+    // Piped, the table is never wrapped: the trial's row is one line, its method whole at the start.
+    assert!(table.stdout.lines().any(|l| l.starts_with("live pid ")), "{}", table.stdout);
     assert_eq!(db(&dir.0, "SELECT kind, state FROM jobs"), ["live,done"]);
     assert_eq!(db(&dir.0, "SELECT controller, state, steps FROM control_trials"), ["pid,ok,100"]);
     assert_eq!(db(&dir.0, "SELECT name, row_count FROM trajectories ORDER BY name"), ["live,101", "tracking,101"]);
