@@ -371,14 +371,14 @@ fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
                 TileInputs::Rows(rows) => {
                     let kc = b.len() / $w;
                     let rows: [&[f32]; MR] = std::array::from_fn(|r| &rows[r][..kc]);
-                    tile::<S, MR, $w>(s, t, |kk| std::array::from_fn(|r| rows[r][kk]), b, c, ldc)
+                    tile::<S, MR, $w>(s, t, |kk| gather_run(|r| rows[r][kk]), b, c, ldc)
                 }
                 TileInputs::Strided { a, step } => tile::<S, MR, $w>(
                     s,
                     t,
                     |kk| {
                         let run = &a[kk * step..][..MR];
-                        std::array::from_fn(|r| run[r])
+                        gather_run(|r| run[r])
                     },
                     b,
                     c,
@@ -389,7 +389,7 @@ fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
                     t,
                     |kk| {
                         let run = &a[kk * step..][..rows];
-                        std::array::from_fn(|r| run[r.min(rows - 1)])
+                        gather_run(|r| run[r.min(rows - 1)])
                     },
                     b,
                     c,
@@ -403,6 +403,17 @@ fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
         2 if NV >= 2 => tiles!(2),
         _ => tiles!(NV),
     }
+}
+
+/// A tile's `MR` inputs at one inner index, `value(r)` for row `r`: a plain loop, which the compiler unrolls into
+/// the tile's loop (`std::array::from_fn` was left as a call per inner index).
+#[inline(always)]
+fn gather_run<const MR: usize>(value: impl Fn(usize) -> f32) -> [f32; MR] {
+    let mut run = [0.0; MR];
+    for (r, v) in run.iter_mut().enumerate() {
+        *v = value(r);
+    }
+    run
 }
 
 /// `MR` rows by `W` registers of `c`, accumulated in registers over an inner block: `input(k)` gives the tile's
