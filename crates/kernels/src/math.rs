@@ -67,7 +67,7 @@ const TANH_CLAMP: f32 = 10.0;
 /// P's coefficients from x⁰ up, fitted for the least worst relative error over [0, 10] (Lawson's weighting of
 /// least squares on the linearized error), with P(0) fixed at 1.
 const TANH_P: [f32; 7] =
-    [1.0, 0.130_415_71, 0.003_056_670_5, 1.066_486_9e-5, -1.828_405_5e-8, 4.375_520_1e-11, -6.273_847e-14];
+    [1.0, 0.130_415_71, 0.003_056_670_5, 1.066_486_9e-5, -1.828_405_5e-8, 4.375_52e-11, -6.273_847e-14];
 /// Q's coefficients from x⁰ up.
 const TANH_Q: [f32; 4] = [1.0, 0.463_748_93, 0.024_306_513, 2.477_555_2e-4];
 
