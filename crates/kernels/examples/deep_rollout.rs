@@ -10,35 +10,12 @@
 //! On one thread both the rollout and the peak are timed on the thread's CPU clock (Linux's schedstat), so that
 //! other work sharing the cores does not count; on more, on the wall clock, peak and rollout alike.
 
-use std::time::Instant;
-
+use moldy_kernels::peak::best_seconds;
 use moldy_kernels::rollout::{FusedMlp, FusedParts, Precision};
 use moldy_kernels::{Activation, SimdPath};
 
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-/// Seconds on the calling thread's CPU clock, where Linux shows it.
-fn thread_cpu() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
-}
-
-/// The best of `tries` timings of `f` (after one untimed run): on the thread's CPU clock when `cpu` and it is
-/// readable, on the wall clock otherwise.
-fn best_of(tries: usize, cpu: bool, mut f: impl FnMut()) -> f64 {
-    f();
-    (0..tries)
-        .map(|_| {
-            let (t, c) = (Instant::now(), if cpu { thread_cpu() } else { None });
-            f();
-            match (c, thread_cpu()) {
-                (Some(c0), Some(c1)) if cpu => c1 - c0,
-                _ => t.elapsed().as_secs_f64(),
-            }
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// `CLOCK=wall`: time on the wall clock even on one thread (where the thread's CPU clock moves in scheduler ticks,
@@ -119,7 +96,8 @@ fn time(case: &Case, path: SimdPath, threads: usize, tries: usize) -> (f64, usiz
     let (e, p, h) = (case.e, case.p, case.h);
     let (x0, u) = (values(e * p * nx, 11, 1.0), values(e * p * nu, 12, 1.0));
     let mut out = vec![0.0f32; e * p * h * nx];
-    let secs = best_of(tries, threads == 1 && !wall_clock(), || kernel.rollout(&x0, &u, p, h, 1, &mut out, threads));
+    let secs =
+        best_seconds(tries, threads == 1 && !wall_clock(), || kernel.rollout(&x0, &u, p, h, 1, &mut out, threads));
     (secs, sizes.windows(2).map(|io| io[0] * io[1]).sum())
 }
 
@@ -145,7 +123,7 @@ fn main() {
         let iters = if quick { 2_000_000 } else { 40_000_000 };
         let peak = if threads == 1 {
             let mut flop = 0;
-            let secs = best_of(5, !wall_clock(), || flop = moldy_kernels::peak::fma_chains(path, iters));
+            let secs = best_seconds(5, !wall_clock(), || flop = moldy_kernels::peak::fma_chains(path, iters));
             flop as f64 / secs / 1e9
         } else {
             moldy_kernels::peak::fma_peak(path, threads, iters, 5)

@@ -3,8 +3,7 @@
 //! all measured in this run on one thread. It has no libtorch, so it runs where the crate cross-compiles, under
 //! qemu-user too (where the ratios, not the times, are what it tells).
 
-use std::time::Instant;
-
+use moldy_kernels::peak::best_seconds;
 use moldy_kernels::rollout::{FusedMlp, FusedParts, Precision};
 use moldy_kernels::shallow::{Shallow, CHUNK};
 use moldy_kernels::{Activation, SimdPath};
@@ -12,17 +11,6 @@ use moldy_kernels::{Activation, SimdPath};
 /// Quick mode (`QUICK=1`): fewer repetitions, for an emulator.
 fn quick() -> bool {
     std::env::var_os("QUICK").is_some()
-}
-
-fn best_of(tries: usize, mut f: impl FnMut()) -> f64 {
-    f();
-    (0..tries)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 fn values(len: usize, seed: u64) -> Vec<f32> {
@@ -46,7 +34,7 @@ fn shallow(path: SimdPath) -> f64 {
     let rows: Vec<usize> = (0..CHUNK).collect();
     let (mut hid, mut pred, mut part) = (vec![0.0; k.hidden_len()], vec![0.0; CHUNK * o], vec![0.0; k.grad_len()]);
     let chunks = if quick() { 4 } else { 40 };
-    let secs = best_of(3, || {
+    let secs = best_seconds(3, false, || {
         for _ in 0..chunks {
             k.forward(&p, &x, &rows, &mut hid, &mut pred);
             k.backward(&p, &x, &rows, &hid, &g, &mut part);
@@ -80,7 +68,7 @@ fn rollout(path: SimdPath) -> f64 {
     .expect("the paper shape fits");
     let (x0, u) = (values(p * nx, 11), values(p * nu, 12));
     let mut out = vec![0.0f32; p * h * nx];
-    let secs = best_of(3, || kernel.rollout(&x0, &u, p, h, 1, &mut out, 1));
+    let secs = best_seconds(3, false, || kernel.rollout(&x0, &u, p, h, 1, &mut out, 1));
     2.0 * (2 * nx * hidden * p * h) as f64 / secs / 1e9
 }
 

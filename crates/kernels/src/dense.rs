@@ -847,12 +847,6 @@ mod timing {
     use super::*;
     use crate::fixtures::Lcg;
 
-    /// The calling thread's CPU time in seconds (Linux).
-    fn thread_cpu() -> Option<f64> {
-        let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-        Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
-    }
-
     /// `cargo test -p moldy-kernels --release dense::timing -- --ignored --nocapture`: one thread's rate of a chunk's
     /// forward and backward against the path's FMA peak (not a pass/fail test).
     #[test]
@@ -874,18 +868,7 @@ mod timing {
                 let macs: usize = sizes.windows(2).map(|w| w[0] * w[1]).sum();
                 let reps = (2e9 / (6.0 * (macs * CHUNK) as f64)).ceil() as usize;
                 // On the thread's CPU clock where it can be read: the other core's jobs do not count.
-                let best = |f: &mut dyn FnMut()| {
-                    (0..5)
-                        .map(|_| {
-                            let (t, c) = (std::time::Instant::now(), thread_cpu());
-                            (0..reps).for_each(|_| f());
-                            match (c, thread_cpu()) {
-                                (Some(c0), Some(c1)) => c1 - c0,
-                                _ => t.elapsed().as_secs_f64(),
-                            }
-                        })
-                        .fold(f64::INFINITY, f64::min)
-                };
+                let best = |f: &mut dyn FnMut()| crate::peak::best_seconds(5, true, || (0..reps).for_each(|_| f()));
                 let fwd = best(&mut || k.forward(&p, &x, &rows, None, &mut hid, &mut pred));
                 let bwd = best(&mut || k.backward(&p, &x, &rows, None, &hid, &g, &mut part));
                 let peak = crate::peak::fma_peak(path, 1, 1 << 22, 3);

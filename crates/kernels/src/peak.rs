@@ -70,6 +70,30 @@ pub fn fma_peak(path: SimdPath, threads: usize, iters: usize, tries: usize) -> f
     flop / best / 1e9
 }
 
+/// The calling thread's CPU time in seconds, from Linux's schedstat: other work sharing the cores does not count in
+/// it. `None` where it cannot be read (another OS). On some virtual machines it moves in scheduler ticks.
+pub fn thread_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+}
+
+/// The least of `tries` timings of `f` in seconds, after one untimed call (noise only ever adds time): on the
+/// thread's CPU clock when `thread_clock` and it can be read, on the wall clock otherwise. What the kernels' timing
+/// tests and examples time their rates by.
+pub fn best_seconds(tries: usize, thread_clock: bool, mut f: impl FnMut()) -> f64 {
+    f();
+    (0..tries.max(1))
+        .map(|_| {
+            let (t, c) = (Instant::now(), if thread_clock { thread_cpu_seconds() } else { None });
+            f();
+            match (c, thread_cpu_seconds()) {
+                (Some(c0), Some(c1)) => c1 - c0,
+                _ => t.elapsed().as_secs_f64(),
+            }
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -87,6 +111,23 @@ mod tests {
             let one = fixed + (1.0 - fixed) * a.powi(1000);
             let want = one * (chains * path.lanes()) as f64;
             assert!((sum as f64 - want).abs() < 1e-3 * want, "{path}: {sum} against {want}");
+        }
+    }
+
+    #[test]
+    fn best_seconds_calls_once_untimed_then_tries_times_and_keeps_the_least() {
+        for thread_clock in [false, true] {
+            let mut calls = 0;
+            let secs = best_seconds(3, thread_clock, || {
+                calls += 1;
+                std::hint::black_box((0..10_000u64).sum::<u64>());
+            });
+            assert_eq!(calls, 4, "thread clock {thread_clock}");
+            assert!(secs.is_finite() && secs >= 0.0, "thread clock {thread_clock}: {secs}");
+        }
+        // Where Linux's schedstat exists, the thread's clock reads and moves forward.
+        if let (Some(a), Some(b)) = (thread_cpu_seconds(), thread_cpu_seconds()) {
+            assert!(b >= a);
         }
     }
 }

@@ -706,25 +706,10 @@ mod timing {
     use crate::spec::{Init, OptimizerKind};
     use crate::util::rng::Rng;
 
-    /// The calling thread's CPU time in seconds (Linux), so that the other core's load does not count.
-    fn thread_cpu() -> Option<f64> {
-        let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-        Some(stat.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
-    }
-
-    /// The best of five runs of `f` after one untimed run, on the thread's CPU clock where it can be read.
-    fn best(mut f: impl FnMut()) -> f64 {
-        f();
-        (0..5)
-            .map(|_| {
-                let (t, c) = (std::time::Instant::now(), thread_cpu());
-                f();
-                match (c, thread_cpu()) {
-                    (Some(c0), Some(c1)) => c1 - c0,
-                    _ => t.elapsed().as_secs_f64(),
-                }
-            })
-            .fold(f64::INFINITY, f64::min)
+    /// The best of five runs of `f` after one untimed run, on the thread's CPU clock where it can be read, so that
+    /// the other core's load does not count.
+    fn best(f: impl FnMut()) -> f64 {
+        moldy_kernels::peak::best_seconds(5, true, f)
     }
 
     /// One epoch's parts at `sizes`, batch `b`, `members` seeds, `rows` training and `val` validation rows.
