@@ -457,7 +457,7 @@ mod tests {
         save(&path, &net, 1, &card(&sizes, 0.0)).unwrap();
         let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu, &signals(&sizes)).unwrap();
         assert_eq!(model.cards[0], card(&sizes, 0.0));
-        let x = Tensor::randn([1, 4, 5], (tch::Kind::Float, Device::Cpu));
+        let x = crate::model::network::normal_tensor(&[1, 4, 5], 1);
         let a = net.select(&[1]).forward(&x, None);
         let b = model.network.forward(&x, None);
         assert!((a - b).abs().max().double_value(&[]) < 1e-7);
@@ -523,8 +523,8 @@ mod tests {
             let path = dir.0.join(format!("py-{dropout}.safetensors"));
             save(&path, &net, 0, &card(&sizes, dropout)).unwrap();
             let model = LearnedModel::load(std::slice::from_ref(&path), Device::Cpu, &signals(&sizes)).unwrap();
-            let x = Tensor::randn([1, 5, 4], (tch::Kind::Float, Device::Cpu)) * 3.0;
-            let u = Tensor::randn([1, 5, 2], (tch::Kind::Float, Device::Cpu)) * 2.0; // beyond ±1: clamped
+            let x = crate::model::network::normal_tensor(&[1, 5, 4], 2) * 3.0;
+            let u = crate::model::network::normal_tensor(&[1, 5, 2], 3) * 2.0; // beyond ±1: clamped
             let ours: Vec<f32> = Vec::try_from(&model.step(&x, &u).flatten(0, -1)).unwrap();
             let xs: Vec<f32> = Vec::try_from(&x.flatten(0, -1)).unwrap();
             let us: Vec<f32> = Vec::try_from(&u.flatten(0, -1)).unwrap();

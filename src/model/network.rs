@@ -206,6 +206,16 @@ fn init_value(init: Init, fan_in: usize, fan_out: usize, rng: &mut Rng) -> f64 {
     }
 }
 
+/// A tensor of `shape` drawn from N(0, 1) by moldy's own seeded generator, for tests. libtorch's one generator is
+/// the process's: a test drawing from it (`Tensor::randn`) on another thread would shift the dropout masks that
+/// `DropoutDraw` seeds and draws under its lock.
+#[cfg(test)]
+pub(crate) fn normal_tensor(shape: &[i64], seed: u64) -> Tensor {
+    let mut rng = Rng::new(seed);
+    let len: i64 = shape.iter().product();
+    Tensor::from_slice(&(0..len).map(|_| rng.normal() as f32).collect::<Vec<f32>>()).view(shape)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,7 +243,7 @@ mod tests {
     fn members_are_independent_and_match_lone_networks() {
         let seeds = [5u64, 9, 13];
         let net = Network::new(&[3, 16, 16, 2], Activation::Tanh, 0.0, Init::XavierNormal, &seeds, Device::Cpu);
-        let x = Tensor::randn([3, 7, 3], (Kind::Float, Device::Cpu));
+        let x = normal_tensor(&[3, 7, 3], 1);
         let y = net.forward(&x, None);
         for (k, &s) in seeds.iter().enumerate() {
             let lone = Network::new(&[3, 16, 16, 2], Activation::Tanh, 0.0, Init::XavierNormal, &[s], Device::Cpu);

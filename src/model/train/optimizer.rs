@@ -206,7 +206,7 @@ mod tests {
     #[test]
     fn the_host_update_matches_the_libtorch_one() {
         for kind in [OptimizerKind::Sgd, OptimizerKind::Adam, OptimizerKind::Adagrad, OptimizerKind::Rmsprop] {
-            let p0 = Tensor::randn([2, 3, 5], (Kind::Float, Device::Cpu));
+            let p0 = crate::model::network::normal_tensor(&[2, 3, 5], 1);
             let lr = [0.01f32, 0.003];
             let lr_t = Tensor::from_slice(&lr);
             let on_torch = p0.copy();
@@ -214,7 +214,7 @@ mod tests {
             let mut a = Optimizer::new(kind, 0.01, &[&on_torch]);
             let mut b = HostOptimizer::new(kind, 0.01, &on_host);
             for step in 0..5 {
-                let g = Tensor::randn([2, 3, 5], (Kind::Float, Device::Cpu)) * (step + 1) as f64;
+                let g = crate::model::network::normal_tensor(&[2, 3, 5], 2 + step) * (step + 1) as f64;
                 a.step(&[&on_torch], std::slice::from_ref(&g), &lr_t);
                 b.step(&mut on_host, &[Vec::<f32>::try_from(&g.flatten(0, -1)).unwrap()], &lr);
             }
