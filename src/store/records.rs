@@ -127,12 +127,53 @@ text_enum! {
 }
 
 text_enum! {
-    /// Which kind of closed-loop controller ran a control trial; only `nempc` uses a learned model.
+    /// Which kind of closed-loop controller ran a control trial: a sampling planner (NEMPC, MPPI, CEM) on a learned
+    /// model, or a baseline without one (PID, or a planner on the plant's own equations).
     ControllerKind {
         Nempc => "nempc",
+        /// Model-predictive path integral control on a learned model.
+        Mppi => "mppi",
+        /// The cross-entropy method on a learned model.
+        Cem => "cem",
         Pid => "pid",
-        /// NEMPC on the plant's own (analytical) equations: the best a learned model could do.
+        /// NEMPC on the plant's own (analytical) equations: the best a learned model could do. Its word predates
+        /// the other planners, and scripts read it, so it names no planner.
         Analytical => "analytical",
+        /// MPPI on the plant's own equations.
+        AnalyticalMppi => "analytical_mppi",
+        /// CEM on the plant's own equations.
+        AnalyticalCem => "analytical_cem",
+    }
+}
+
+impl ControllerKind {
+    /// Whether its trials plan on a learned model (and so name one: `control_trials.model_id`).
+    pub fn on_learned_model(self) -> bool {
+        matches!(self, ControllerKind::Nempc | ControllerKind::Mppi | ControllerKind::Cem)
+    }
+
+    /// Whether it is a planner on the plant's own equations.
+    pub fn is_analytical(self) -> bool {
+        matches!(self, ControllerKind::Analytical | ControllerKind::AnalyticalMppi | ControllerKind::AnalyticalCem)
+    }
+
+    /// The planner it runs, on a learned model or on the plant's equations; `None` for PID, which plans nothing.
+    pub fn planner(self) -> Option<ControllerKind> {
+        match self {
+            ControllerKind::Nempc | ControllerKind::Analytical => Some(ControllerKind::Nempc),
+            ControllerKind::Mppi | ControllerKind::AnalyticalMppi => Some(ControllerKind::Mppi),
+            ControllerKind::Cem | ControllerKind::AnalyticalCem => Some(ControllerKind::Cem),
+            ControllerKind::Pid => None,
+        }
+    }
+
+    /// The analytical baseline of `planner` (of the planner it runs, for an analytical kind); `None` for PID.
+    pub fn analytical_of(planner: ControllerKind) -> Option<ControllerKind> {
+        match planner.planner()? {
+            ControllerKind::Mppi => Some(ControllerKind::AnalyticalMppi),
+            ControllerKind::Cem => Some(ControllerKind::AnalyticalCem),
+            _ => Some(ControllerKind::Analytical),
+        }
     }
 }
 
@@ -298,7 +339,7 @@ pub struct OpenLoopRecord {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlTrialRecord {
     pub controller: ControllerKind,
-    /// The key of the train job whose model NEMPC used; `None` for PID and analytical baselines.
+    /// The key of the train job whose model the planner used (NEMPC, MPPI, CEM); `None` for the baselines.
     pub model_job: Option<String>,
     pub steps: i64,
     /// Control period (s).
@@ -372,6 +413,34 @@ mod tests {
         }
         let err = "finished".parse::<JobState>().unwrap_err();
         assert!(err.contains("pending, running, done, failed, interrupted"), "{err}");
+    }
+
+    #[test]
+    fn each_planner_pairs_with_its_analytical_baseline_and_only_planners_name_a_model() {
+        use ControllerKind::*;
+        let words: Vec<&str> = ControllerKind::ALL.iter().map(|k| k.as_str()).collect();
+        assert_eq!(words, ["nempc", "mppi", "cem", "pid", "analytical", "analytical_mppi", "analytical_cem"]);
+        for &kind in ControllerKind::ALL {
+            assert_eq!(kind.to_string().parse::<ControllerKind>().unwrap(), kind);
+            // A kind is exactly one of: a planner on a learned model, an analytical planner, PID.
+            let roles = [kind.on_learned_model(), kind.is_analytical(), kind == Pid];
+            assert_eq!(roles.iter().filter(|&&r| r).count(), 1, "{kind}");
+        }
+        let pairs: Vec<(ControllerKind, Option<ControllerKind>, Option<ControllerKind>)> =
+            ControllerKind::ALL.iter().map(|&k| (k, k.planner(), ControllerKind::analytical_of(k))).collect();
+        assert_eq!(
+            pairs,
+            [
+                (Nempc, Some(Nempc), Some(Analytical)),
+                (Mppi, Some(Mppi), Some(AnalyticalMppi)),
+                (Cem, Some(Cem), Some(AnalyticalCem)),
+                (Pid, None, None),
+                (Analytical, Some(Nempc), Some(Analytical)),
+                (AnalyticalMppi, Some(Mppi), Some(AnalyticalMppi)),
+                (AnalyticalCem, Some(Cem), Some(AnalyticalCem)),
+            ]
+        );
+        assert!("analytical-mppi".parse::<ControllerKind>().is_err());
     }
 
     #[test]

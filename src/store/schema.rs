@@ -314,6 +314,69 @@ ALTER TABLE models ADD COLUMN training_path TEXT;
 ALTER TABLE tuning_trials ADD COLUMN training_path TEXT;
 "#,
     },
+    // Version 9: MPPI and CEM beside NEMPC, each on the learned models and on the plant's own equations
+    // (`analytical` stays NEMPC's baseline). SQLite cannot alter a CHECK, so the table is rebuilt: the view that
+    // reads it goes first (a rename checks every view), then the rows move with their ids, and the indexes and the
+    // view return as versions 1 and 6 made them. No table references `control_trials`, so dropping the old one
+    // breaks no foreign key; the test checks that with `PRAGMA foreign_key_check`.
+    Migration {
+        version: 9,
+        sql: r#"
+DROP VIEW current_control_trials;
+
+CREATE TABLE control_trials_v9 (
+    id                  INTEGER PRIMARY KEY,
+    experiment_id       INTEGER NOT NULL REFERENCES experiments(id),
+    job_key             TEXT NOT NULL UNIQUE REFERENCES jobs(key),
+    controller          TEXT NOT NULL CHECK (controller IN ('nempc', 'mppi', 'cem', 'pid', 'analytical',
+                                                           'analytical_mppi', 'analytical_cem')),
+    model_id            INTEGER REFERENCES models(id),
+    steps               INTEGER NOT NULL CHECK (steps >= 0),
+    dt                  REAL NOT NULL CHECK (dt > 0),
+    state_names         TEXT NOT NULL CHECK (json_valid(state_names)),
+    iae_per_state       TEXT CHECK (iae_per_state IS NULL OR json_valid(iae_per_state)),
+    total_iae           REAL,
+    iae_time_normalized REAL,
+    solve_mean          REAL,
+    solve_p50           REAL,
+    solve_p99           REAL,
+    solve_max           REAL,
+    on_time_fraction    REAL CHECK (on_time_fraction BETWEEN 0 AND 1),
+    state               TEXT NOT NULL CHECK (state IN ('ok', 'failed')),
+    error               TEXT,
+    settings            TEXT NOT NULL CHECK (json_valid(settings)),
+    seconds             REAL,
+    created             TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    CHECK ((controller IN ('nempc', 'mppi', 'cem')) = (model_id IS NOT NULL)),
+    CHECK (state = 'failed' OR total_iae IS NOT NULL)
+) STRICT;
+
+INSERT INTO control_trials_v9 (id, experiment_id, job_key, controller, model_id, steps, dt, state_names,
+    iae_per_state, total_iae, iae_time_normalized, solve_mean, solve_p50, solve_p99, solve_max, on_time_fraction,
+    state, error, settings, seconds, created)
+SELECT id, experiment_id, job_key, controller, model_id, steps, dt, state_names,
+    iae_per_state, total_iae, iae_time_normalized, solve_mean, solve_p50, solve_p99, solve_max, on_time_fraction,
+    state, error, settings, seconds, created
+FROM control_trials;
+
+DROP TABLE control_trials;
+ALTER TABLE control_trials_v9 RENAME TO control_trials;
+CREATE INDEX control_trials_by_experiment ON control_trials(experiment_id, controller);
+CREATE INDEX control_trials_by_model ON control_trials(model_id);
+
+CREATE VIEW current_control_trials AS
+SELECT c.* FROM control_trials c
+JOIN jobs j ON j.key = c.job_key
+LEFT JOIN models m ON m.id = c.model_id
+WHERE j.kind = 'live' OR j.run_id IS (
+    SELECT max(j2.run_id) FROM control_trials c2
+    JOIN jobs j2 ON j2.key = c2.job_key
+    LEFT JOIN models m2 ON m2.id = c2.model_id
+    WHERE c2.experiment_id = c.experiment_id AND c2.controller = c.controller
+      AND m2.level IS m.level AND m2.hparam_source IS m.hparam_source AND j2.kind != 'live'
+);
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many
@@ -399,6 +462,96 @@ mod tests {
         assert_eq!(table.headers.last().map(String::as_str), Some("trained on"));
         assert_eq!(table.rows.len(), 1);
         assert_eq!(table.rows[0][10], Cell::Null, "an older moldy did not record the path");
+    }
+
+    /// Every row of `sql`, each value as SQLite holds it.
+    fn rows(conn: &Connection, sql: &str) -> Vec<Vec<rusqlite::types::Value>> {
+        let mut stmt = conn.prepare(sql).unwrap();
+        let n = stmt.column_count();
+        let rows = stmt.query_map([], |row| (0..n).map(|i| row.get(i)).collect::<rusqlite::Result<Vec<_>>>());
+        rows.unwrap().collect::<rusqlite::Result<_>>().unwrap()
+    }
+
+    #[test]
+    fn version_9_keeps_every_control_trial_and_the_view_and_accepts_mppi_and_cem() {
+        use super::super::database::tests::TempDir;
+        use super::super::Store;
+        let dir = TempDir::new("schema-8");
+        let mut conn = Connection::open(dir.db()).unwrap();
+        conn.pragma_update(None, "foreign_keys", true).unwrap();
+        apply(&mut conn, &dir.db(), &MIGRATIONS[..8]).unwrap();
+        assert_eq!(user_version(&conn), 8);
+        // Two runs: run 2 controlled model 1 again, so run 1's NEMPC trial of that configuration is no longer
+        // current; PID and analytical only ran in run 1 and stay current; a live trial is always current.
+        conn.execute_batch(
+            "INSERT INTO experiments (id, name) VALUES (1, 'e');
+             INSERT INTO runs (id, experiment_id, spec, spec_hash, moldy_version, device, host, pid)
+                 VALUES (1, 1, 's', 'h1', '0.1.0', 'cpu', 'h', 1), (2, 1, 's', 'h2', '0.1.0', 'cpu', 'h', 1);
+             INSERT INTO jobs (key, experiment_id, kind, state, run_id) VALUES
+                 ('train/a', 1, 'train', 'done', 1), ('control/old', 1, 'control', 'done', 1),
+                 ('control/new', 1, 'control', 'done', 2), ('baseline/pid', 1, 'baseline', 'done', 1),
+                 ('baseline/analytical', 1, 'baseline', 'done', 1), ('live/nempc/1', 1, 'live', 'done', 2),
+                 ('control/mppi', 1, 'control', 'done', 1), ('baseline/analytical_cem', 1, 'baseline', 'done', 1),
+                 ('control/bare', 1, 'control', 'done', 1), ('control/foo', 1, 'control', 'done', 1);
+             INSERT INTO models (id, experiment_id, job_key, level, hparam_source, hparams, seed, epochs, state)
+                 VALUES (1, 1, 'train/a', 'loss=mse', 'tuned', '{}', 3, 5, 'ok');
+             INSERT INTO control_trials (id, experiment_id, job_key, controller, model_id, steps, dt, state_names,
+                     iae_per_state, total_iae, solve_p50, state, error, settings, created) VALUES
+                 (4, 1, 'control/old', 'nempc', 1, 10, 0.02, '[\"u\"]', '[3.0]', 3.0, 0.001, 'ok', NULL, '{}',
+                  '2026-01-01T00:00:00.000Z'),
+                 (7, 1, 'control/new', 'nempc', 1, 10, 0.02, '[\"u\"]', '[2.5]', 2.5, NULL, 'ok', NULL, '{}',
+                  '2026-01-02T00:00:00.000Z'),
+                 (8, 1, 'baseline/pid', 'pid', NULL, 10, 0.02, '[\"u\"]', NULL, NULL, NULL, 'failed', 'diverged',
+                  '{\"kp\": 1}', '2026-01-01T00:00:01.000Z'),
+                 (9, 1, 'baseline/analytical', 'analytical', NULL, 10, 0.02, '[]', NULL, 1.5, NULL, 'ok', NULL, '{}',
+                  '2026-01-01T00:00:02.000Z'),
+                 (12, 1, 'live/nempc/1', 'nempc', 1, 10, 0.02, '[]', NULL, 9.0, NULL, 'ok', NULL, '{}',
+                  '2026-01-03T00:00:00.000Z');",
+        )
+        .unwrap();
+        let all = "SELECT * FROM control_trials ORDER BY id";
+        let current = "SELECT * FROM current_control_trials ORDER BY id";
+        let view_sql = "SELECT sql FROM sqlite_schema WHERE name = 'current_control_trials'";
+        let indexes =
+            "SELECT name, tbl_name, sql FROM sqlite_schema WHERE type = 'index' AND tbl_name = 'control_trials'
+                       ORDER BY name";
+        let (rows_8, current_8, view_8, indexes_8) =
+            (rows(&conn, all), rows(&conn, current), rows(&conn, view_sql), rows(&conn, indexes));
+        assert_eq!(rows_8.len(), 5);
+        assert_eq!(current_8.iter().map(|r| r[0].clone()).collect::<Vec<_>>(), [7, 8, 9, 12].map(Into::into));
+        assert_eq!(indexes_8.len(), 3, "two and the UNIQUE job key's: {indexes_8:?}");
+        drop(conn);
+
+        let store = Store::open(dir.db()).unwrap();
+        let conn = store.conn();
+        assert_eq!(user_version(conn), 9);
+        assert_eq!(rows(conn, all), rows_8, "every row, id and value kept");
+        assert_eq!(rows(conn, current), current_8, "the view reads the same trials");
+        assert_eq!(rows(conn, view_sql), view_8, "the view is the one version 6 made");
+        assert_eq!(rows(conn, indexes), indexes_8);
+        assert!(rows(conn, "PRAGMA foreign_key_check").is_empty());
+        assert!(rows(conn, "SELECT name FROM sqlite_schema WHERE name LIKE '%_v9'").is_empty());
+
+        let insert = |key: &str, controller: &str, model: Option<i64>| {
+            conn.execute(
+                "INSERT INTO control_trials (experiment_id, job_key, controller, model_id, steps, dt, state_names,
+                     total_iae, state, settings) VALUES (1, ?1, ?2, ?3, 10, 0.02, '[]', 4.0, 'ok', '{}')",
+                rusqlite::params![key, controller, model],
+            )
+        };
+        insert("control/mppi", "mppi", Some(1)).unwrap();
+        insert("baseline/analytical_cem", "analytical_cem", None).unwrap();
+        let refused = |e: rusqlite::Error| e.to_string();
+        assert!(refused(insert("control/bare", "mppi", None).unwrap_err()).contains("CHECK constraint failed"));
+        assert!(refused(insert("control/foo", "foo", None).unwrap_err()).contains("CHECK constraint failed"));
+        assert!(refused(insert("control/foo", "cem", Some(99)).unwrap_err()).contains("FOREIGN KEY"));
+        // Run 1's MPPI trial of model 1 is current beside run 2's NEMPC trial: the view sets each controller apart.
+        let ids: Vec<i64> = rows(conn, current)
+            .iter()
+            .map(|r| if let rusqlite::types::Value::Integer(i) = r[0] { i } else { 0 })
+            .collect();
+        assert_eq!(ids, [7, 8, 9, 12, 13, 14]);
+        assert!(rows(conn, "PRAGMA foreign_key_check").is_empty());
     }
 
     #[test]
