@@ -1,5 +1,5 @@
-//! The statistics of `moldy query iae` and `moldy query compare`: the configurations of an experiment (NEMPC per
-//! level and hyperparameter source, and each baseline) with their models' trials, bootstrap intervals over models,
+//! The statistics of `moldy query iae` and `moldy query compare`: the configurations of an experiment (each planner
+//! on learned models, NEMPC, MPPI or CEM, per level and hyperparameter source, and each baseline) with their models' trials, bootstrap intervals over models,
 //! and rank tests between configurations with Holm's correction, Cliff's delta and the groups they cannot tell apart.
 
 use std::collections::BTreeMap;
@@ -12,7 +12,8 @@ use crate::stats::{self, Replicate, Statistic};
 
 const IAE: Digits = Digits::Significant(4);
 
-/// One configuration of an experiment's control trials (NEMPC per level and source, or a baseline).
+/// One configuration of an experiment's control trials (a planner on learned models per level and source, or a
+/// baseline).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlGroup {
     pub controller: ControllerKind,
@@ -20,17 +21,37 @@ pub struct ControlGroup {
     pub source: Option<HparamSource>,
     /// Trials of `moldy live` on the robot, not the simulator.
     pub live: bool,
-    /// Per model (NEMPC) or per trial (a baseline): the total IAE of its successful trials.
+    /// Per model (a planner on learned models) or per trial (a baseline): the total IAE of its successful trials.
     pub replicates: Vec<Replicate>,
     pub trials: usize,
     pub failed: usize,
 }
 
 impl ControlGroup {
-    /// `loss=mse/tuned`, or the baseline's name.
+    /// `loss=mse/tuned` for NEMPC (the name scripts know), `mppi/loss=mse/tuned` for another planner on learned
+    /// models, or the baseline's name; `live ` in front for trials on the robot. Unique per group, as the groups
+    /// are (controller, level, source, live).
     pub fn name(&self) -> String {
-        let name = match (&self.level, self.source) {
-            (Some(level), Some(source)) => format!("{level}/{source}"),
+        self.name_with(self.level.as_deref())
+    }
+
+    /// The name without the study factor (`mse/tuned`, `mppi/mse/tuned`), as the comparison table shows it; its
+    /// title names the factor.
+    fn short_name(&self) -> String {
+        let level = self.level.as_deref().map(|l| l.split_once('=').map_or(l, |(_, value)| value));
+        self.name_with(level)
+    }
+
+    /// Whether `asked` names this configuration: its name, or its name without the factor (`mse/tuned`).
+    fn is_named(&self, asked: &str) -> bool {
+        self.name() == asked || self.short_name() == asked
+    }
+
+    /// The name, with `level` standing for the group's level.
+    fn name_with(&self, level: Option<&str>) -> String {
+        let name = match (level, self.source) {
+            (Some(level), Some(source)) if self.controller == ControllerKind::Nempc => format!("{level}/{source}"),
+            (Some(level), Some(source)) => format!("{}/{level}/{source}", self.controller),
             _ => self.controller.to_string(),
         };
         if self.live {
@@ -38,18 +59,6 @@ impl ControlGroup {
         } else {
             name
         }
-    }
-
-    /// The name without the study factor (`mse/tuned`), as the comparison table shows it; its title names the factor.
-    fn short_name(&self) -> String {
-        let name = self.name();
-        name.split_once('=').map_or(name.clone(), |(_, rest)| rest.to_string())
-    }
-
-    /// Whether `asked` names this configuration: its name, or its name without the factor (`mse/tuned`).
-    fn is_named(&self, asked: &str) -> bool {
-        let name = self.name();
-        name == asked || name.split_once('=').is_some_and(|(_, rest)| rest == asked)
     }
 }
 

@@ -6,7 +6,6 @@ use rusqlite::{params, OptionalExtension};
 
 use super::database::Store;
 use super::error::{Sqlite, StoreError};
-use super::records::ControllerKind;
 use super::table::{Cell, Digits, ReportTable};
 
 /// Total IAE values are sums over hundreds of steps; four significant digits tell the levels apart.
@@ -14,8 +13,9 @@ const IAE: Digits = Digits::Significant(4);
 const LOSS: Digits = Digits::Significant(4);
 
 impl Store {
-    /// The paper's comparison: closed-loop total IAE per (factor level, hyperparameter source) of NEMPC with the
-    /// learned models, and per baseline controller, sorted by mean IAE (best first). `models` counts the distinct
+    /// The paper's comparison: closed-loop total IAE per (planner, factor level, hyperparameter source) of the
+    /// planners on the learned models (`nempc/tuned`, `mppi/uniform`), and per baseline controller (`pid`,
+    /// `analytical` for NEMPC on the plant's equations, `analytical_mppi`, `analytical_cem`), sorted by mean IAE (best first). `models` counts the distinct
     /// models with a successful trial, `n` the successful trials in the statistics; failed trials are only counted.
     /// The 95 % intervals of the mean and
     /// the median are percentile bootstraps over models (then each model's trials): models are the unit of
@@ -46,12 +46,11 @@ impl Store {
         let mut rng = crate::stats::bootstrap_rng();
         for (stats, c) in lines {
             let method = match (c.controller, c.source) {
-                (ControllerKind::Nempc, Some(source)) => format!("nempc/{source}"),
+                (planner, Some(source)) if planner.on_learned_model() => format!("{planner}/{source}"),
                 (controller, _) => controller.to_string(),
             };
             let method = if c.live { format!("live {method}") } else { method };
-            let nempc = c.controller == ControllerKind::Nempc;
-            let models = nempc.then_some(c.replicates.len() as i64);
+            let models = c.controller.on_learned_model().then_some(c.replicates.len() as i64);
             let n = c.replicates.iter().map(|r| r.trials.len()).sum::<usize>();
             let [mean_ci, median_ci] = super::compare::intervals(&c.replicates, &mut rng);
             table.push(vec![
@@ -399,8 +398,8 @@ mod tests {
 
     use super::super::database::tests::{plain_run, TempDir};
     use super::super::records::{
-        ControlTrialRecord, HparamSource, JobKind, ModelRecord, ModelState, OpenLoopRecord, OutcomeState, RunId,
-        TrialState, TuningTrialRecord,
+        ControlTrialRecord, ControllerKind, HparamSource, JobKind, ModelRecord, ModelState, OpenLoopRecord,
+        OutcomeState, RunId, TrialState, TuningTrialRecord,
     };
     use super::*;
 
@@ -624,6 +623,115 @@ mod tests {
         assert_eq!(pairs.rows.len(), 15);
         let err = store.compare("e", Some("cosine/tuned"), 0.05, false, false).unwrap_err().to_string();
         assert!(err.contains("no configuration `cosine/tuned`") && err.contains("loss=mse/uniform, pid"), "{err}");
+    }
+
+    /// The fixture, then a controller study's second run: MPPI and CEM on the models of `loss=mse`, each trial
+    /// `MPPI_OFFSET` or `CEM_OFFSET` above the model's NEMPC trial (CEM's failed where NEMPC's did), and the analytical
+    /// MPPI and CEM baselines.
+    fn planners_fixture(dir: &TempDir) -> Store {
+        let mut store = fixture(dir);
+        let run = new_run(&mut store, "e");
+        let mse: Vec<(String, HparamSource, Option<f64>)> = store
+            .rows_of(
+                "read the fixture's models",
+                "SELECT m.job_key, m.hparam_source, c.total_iae FROM models m
+                 JOIN control_trials c ON c.model_id = m.id WHERE m.level = 'loss=mse' ORDER BY m.id",
+                [],
+                |row| Ok((row.get(0)?, row.get(1)?, row.get(2)?)),
+            )
+            .unwrap();
+        assert_eq!(mse.len(), 6);
+        for (train, source, nempc) in mse {
+            for (controller, offset) in [(ControllerKind::Mppi, MPPI_OFFSET), (ControllerKind::Cem, CEM_OFFSET)] {
+                let key = format!("{controller}-{train}-{source}");
+                store.begin_job(&key, JobKind::Control, run).unwrap();
+                let total = nempc.map(|v| v + offset);
+                store
+                    .transaction(|tx| {
+                        tx.put_control_trial(&key, &control(controller, Some(train.clone()), total))?;
+                        tx.finish_job(&key, 1.0)
+                    })
+                    .unwrap();
+            }
+        }
+        for (controller, total) in [(ControllerKind::AnalyticalMppi, 4.0), (ControllerKind::AnalyticalCem, 6.0)] {
+            let key = format!("baseline-{controller}");
+            store.begin_job(&key, JobKind::Baseline, run).unwrap();
+            store
+                .transaction(|tx| {
+                    tx.put_control_trial(&key, &control(controller, None, Some(total)))?;
+                    tx.finish_job(&key, 1.0)
+                })
+                .unwrap();
+        }
+        store
+    }
+    const MPPI_OFFSET: f64 = 100.0;
+    const CEM_OFFSET: f64 = 200.0;
+
+    #[test]
+    fn a_controller_study_reports_each_planner_on_the_same_models_apart() {
+        let dir = TempDir::new("iae-planners");
+        let store = planners_fixture(&dir);
+        let table = store.iae("e").unwrap();
+        let text = |c: &Cell| match c {
+            Cell::Text(s) => s.clone(),
+            Cell::Null => String::new(),
+            other => panic!("not text: {other:?}"),
+        };
+        let lines: Vec<(String, String, Cell, Cell, Cell)> =
+            table.rows.iter().map(|r| (text(&r[0]), text(&r[1]), r[2].clone(), r[3].clone(), r[4].clone())).collect();
+        let line = |method: &str, level: &str, models: Option<i64>, n: i64, failed: i64| {
+            (method.to_string(), level.to_string(), Cell::opt_int(models), Cell::Int(n), Cell::Int(failed))
+        };
+        // NEMPC's lines as before, the new planners' beside them (models counted), the new baselines by their
+        // words; the old run's NEMPC trials stay current since the new run controlled only with MPPI and CEM.
+        assert_eq!(
+            lines,
+            [
+                line("analytical", "", None, 1, 0),
+                line("analytical_mppi", "", None, 1, 0),
+                line("nempc/tuned", "loss=huber", Some(1), 1, 0),
+                line("analytical_cem", "", None, 1, 0),
+                line("nempc/tuned", "loss=mse", Some(3), 3, 1),
+                line("nempc/uniform", "loss=mse", Some(2), 2, 0),
+                line("pid", "", None, 4, 0),
+                line("mppi/tuned", "loss=mse", Some(3), 3, 1),
+                line("mppi/uniform", "loss=mse", Some(2), 2, 0),
+                line("cem/tuned", "loss=mse", Some(3), 3, 1),
+                line("cem/uniform", "loss=mse", Some(2), 2, 0),
+                line("nempc/uniform", "loss=huber", Some(0), 0, 1),
+            ]
+        );
+        let mean = |i: usize| float(&table.rows[i][5]).unwrap();
+        assert!((mean(7) - (13.0 + MPPI_OFFSET)).abs() < 1e-12, "mean of 10, 12, 17 plus the offset");
+        assert!((mean(10) - (21.25 + CEM_OFFSET)).abs() < 1e-12);
+
+        // Groups of different planners on the same level are never merged, and each name is unique.
+        let groups = store.control_groups("e").unwrap();
+        let names: Vec<String> = groups.iter().map(super::super::compare::ControlGroup::name).collect();
+        let mut unique = names.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len(), "{names:?}");
+        assert_eq!(groups.len(), 12);
+        for wanted in ["loss=mse/tuned", "mppi/loss=mse/tuned", "cem/loss=mse/uniform", "analytical_cem"] {
+            assert!(names.iter().any(|n| n == wanted), "no group `{wanted}` in {names:?}");
+        }
+        let compare = store.compare("e", None, 0.05, false, false).unwrap();
+        let shown: Vec<String> = compare.rows.iter().map(|r| text(&r[0])).collect();
+        assert!(shown.iter().any(|n| n == "mppi/mse/tuned") && shown.iter().any(|n| n == "mse/tuned"), "{shown:?}");
+        let n_of = |asked: &str| {
+            let t = store.compare("e", Some(asked), 0.05, false, false).unwrap();
+            let reference = t.rows.iter().find(|r| r[5] == Cell::text("ref")).unwrap();
+            (text(&reference[0]), reference[1].clone())
+        };
+        assert_eq!(n_of("mppi/mse/tuned"), ("mppi/mse/tuned".to_string(), Cell::Int(3)));
+        assert_eq!(n_of("cem/loss=mse/uniform"), ("cem/mse/uniform".to_string(), Cell::Int(2)));
+        assert_eq!(n_of("mse/tuned"), ("mse/tuned".to_string(), Cell::Int(3)));
+        assert_eq!(n_of("analytical_mppi").0, "analytical_mppi");
+        let err = store.compare("e", Some("mppi/huber/tuned"), 0.05, false, false).unwrap_err().to_string();
+        assert!(err.contains("mppi/loss=mse/tuned"), "{err}");
     }
 
     #[test]
