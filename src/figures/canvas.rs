@@ -221,6 +221,10 @@ pub(crate) enum Dash {
     Solid,
     Dashed,
     Dotted,
+    /// Long dashes with short gaps: a fourth line style, for the analytical MPPI baseline.
+    LongDashed,
+    /// Dots far apart: a fifth, for the analytical CEM baseline.
+    SparseDotted,
 }
 
 /// The symbol beside a legend entry.
@@ -323,7 +327,7 @@ where
             let style = colour.stroke_width(width);
             match dash {
                 Dash::Solid => area.draw(&PathElement::new(vec![(x, y), (x + w, y)], style))?,
-                Dash::Dashed | Dash::Dotted => {
+                Dash::Dashed | Dash::Dotted | Dash::LongDashed | Dash::SparseDotted => {
                     let (on, off) = dash_pattern(dash);
                     let mut start = x;
                     while start < x + w {
@@ -581,6 +585,8 @@ fn dash_pattern(dash: Dash) -> (u32, u32) {
         Dash::Solid => (1, 0),
         Dash::Dashed => (14, 9),
         Dash::Dotted => (4, 6),
+        Dash::LongDashed => (28, 7),
+        Dash::SparseDotted => (4, 16),
     }
 }
 
@@ -603,7 +609,7 @@ where
             Dash::Solid => {
                 chart.draw_series(std::iter::once(PathElement::new(run, style)))?;
             }
-            Dash::Dashed | Dash::Dotted => {
+            Dash::Dashed | Dash::Dotted | Dash::LongDashed | Dash::SparseDotted => {
                 let (on, off) = dash_pattern(dash);
                 chart.draw_series(DashedLineSeries::new(run, on, off, style))?;
             }

@@ -2,10 +2,13 @@
 //! metric (study level), tuned and uniform hyperparameters side by side. A bar is the mean over the successful
 //! trials (as `moldy query iae` reports it), the whisker its 95 % bootstrap interval over models, each dot one model
 //! (the mean of its trials); a star marks a bar whose models differ from the best bar's (Mann–Whitney U on the
-//! models' means, Holm's correction, α = 0.05: `moldy query compare`). PID and analytical NEMPC are horizontal
-//! reference lines.
+//! models' means, Holm's correction, α = 0.05: `moldy query compare`). PID and the analytical planners are
+//! horizontal reference lines.
+//!
+//! A controller study (trials of more than one planner, NEMPC, MPPI or CEM, on the same models) has one group of
+//! bars per (planner, level), named by the planner alone when every group has the same level.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use plotters::backend::DrawingBackend;
 use plotters::chart::ChartBuilder;
@@ -24,16 +27,18 @@ use super::error::FigureError;
 use super::results::Results;
 use super::signals::{common_unit, describe_states};
 use super::style::{
-    compare_levels, fmt_number, level_colour, metric_key, tint, ANALYTICAL, ANNOTATION_PX, NEUTRAL, PID, TEXT, WHITE,
-    WIDTH,
+    compare_levels, controller_label, fmt_number, level_colour, metric_key, planner_colour, tint, ANALYTICAL,
+    ANALYTICAL_CEM, ANALYTICAL_MPPI, ANNOTATION_PX, NEUTRAL, PID, TEXT, WHITE, WIDTH,
 };
 use crate::stats::{self, Replicate, Statistic};
 use crate::store::{ControllerKind, HparamSource};
 
 pub(crate) const NAME: &str = crate::spec::FigureKind::IaeByMetric.name();
 
-/// Room right of the plot for the baselines' names.
+/// Room right of the plot for the baselines' names (`PID`, `analytical`), and for the longer names of the
+/// analytical MPPI and CEM baselines.
 const MARGIN_RIGHT: u32 = 120;
+const MARGIN_RIGHT_WIDE: u32 = 200;
 
 /// The successful trials of one (level, hyperparameter source).
 #[derive(Debug, Clone, PartialEq)]
@@ -56,8 +61,10 @@ struct Arm {
 /// The significance level of the figure's stars.
 const ALPHA: f64 = 0.05;
 
+/// A group of bars: one planner's arms on the models of one level.
 #[derive(Debug, Clone, PartialEq)]
 struct Level {
+    controller: ControllerKind,
     level: String,
     arms: Vec<Arm>,
 }
@@ -78,10 +85,11 @@ pub(crate) struct IaeByMetric {
     baselines: Vec<Baseline>,
 }
 
-/// Reads the figure's data; `None` (with a note) when the experiment has no NEMPC trial with a learned model.
+/// Reads the figure's data; `None` (with a note) when the experiment has no trial of a planner with a learned
+/// model.
 pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<IaeByMetric>, FigureError> {
     let trials = results.trials()?;
-    type Key = (String, HparamSource);
+    type Key = (ControllerKind, String, HparamSource);
     // Per arm: every successful trial's IAE, each model's, and the failed trials.
     type Collected = (Vec<f64>, BTreeMap<String, Vec<f64>>, usize);
     let mut arms: BTreeMap<Key, Collected> = BTreeMap::new();
@@ -90,8 +98,8 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     for trial in trials {
         let iae = trial.ok_iae();
         match (trial.record.controller, &trial.model) {
-            (ControllerKind::Nempc, Some(model)) => {
-                let key = (model.record.level.clone(), model.record.hparam_source);
+            (planner, Some(model)) if planner.on_learned_model() => {
+                let key = (planner, model.record.level.clone(), model.record.hparam_source);
                 let arm = arms.entry(key).or_default();
                 match iae {
                     Some(v) => {
@@ -102,7 +110,7 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
                 }
                 *state_lists.entry(trial.record.states.clone()).or_default() += 1;
             }
-            (ControllerKind::Nempc, None) => {
+            (planner, None) if planner.on_learned_model() => {
                 notes.push(format!("control trial `{}` has no model; left out", trial.job))
             }
             (baseline, _) => {
@@ -115,7 +123,9 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         }
     }
     if arms.is_empty() {
-        notes.push("no NEMPC control trial with a learned model is recorded; nothing to compare".to_string());
+        notes.push(
+            "no NEMPC control trial with a learned model (nor MPPI or CEM) is recorded; nothing to compare".to_string(),
+        );
         return Ok(None);
     }
     let states = state_lists.iter().max_by_key(|(_, n)| **n).map(|(s, _)| s.clone()).unwrap_or_default();
@@ -125,38 +135,41 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
             states.join(", ")
         ));
     }
-    let mut levels: BTreeMap<String, Vec<Arm>> = BTreeMap::new();
-    let mut replicates: Vec<(String, HparamSource, Vec<Replicate>)> = Vec::new();
+    let planners: BTreeSet<ControllerKind> = arms.keys().map(|k| k.0).collect();
+    let mut levels: BTreeMap<(ControllerKind, String), Vec<Arm>> = BTreeMap::new();
+    let mut replicates: Vec<(Key, Vec<Replicate>)> = Vec::new();
     let mut rng = stats::bootstrap_rng();
-    for ((level, source), (values, models, failed)) in arms {
+    for ((planner, level, source), (values, models, failed)) in arms {
         if failed > 0 {
-            notes.push(format!("{level} ({source}): {failed} failed trial(s) counted but not in the statistics"));
+            // NEMPC's note as before a controller study; the other planners name themselves.
+            let whose = if planner == ControllerKind::Nempc { String::new() } else { format!("{planner} ") };
+            notes
+                .push(format!("{whose}{level} ({source}): {failed} failed trial(s) counted but not in the statistics"));
         }
         let per_model: Vec<Vec<f64>> = models.values().cloned().collect();
         let interval = stats::bootstrap(&per_model, Statistic::Mean, 0.95, stats::RESAMPLES, &mut rng).ok();
         replicates.push((
-            level.clone(),
-            source,
+            (planner, level.clone(), source),
             per_model.iter().map(|t| Replicate { seed: None, trials: t.clone() }).collect(),
         ));
         let models = models.values().filter_map(|v| mean_std(v).map(|(m, _)| m)).collect();
         let arm = Arm { source, trials: values, models, failed, interval, differs: None, best: false };
-        levels.entry(level).or_default().push(arm);
+        levels.entry((planner, level)).or_default().push(arm);
     }
     // Every arm against the best one, with the baselines in the same family of tests, as `moldy query compare`
     // reports them (the baselines' trials are their replicates).
-    let mut groups: Vec<Vec<Replicate>> = replicates.iter().map(|r| r.2.clone()).collect();
+    let mut groups: Vec<Vec<Replicate>> = replicates.iter().map(|r| r.1.clone()).collect();
     for (values, _) in baselines.values() {
         groups.push(values.iter().map(|&v| Replicate { seed: None, trials: vec![v] }).collect());
     }
     let (best, compared) = stats::against(&groups, None, false);
     // The arm of group k (the groups past the arms are the baselines').
     fn arm<'a>(
-        levels: &'a mut BTreeMap<String, Vec<Arm>>,
-        group: Option<&(String, HparamSource, Vec<Replicate>)>,
+        levels: &'a mut BTreeMap<(ControllerKind, String), Vec<Arm>>,
+        group: Option<&(Key, Vec<Replicate>)>,
     ) -> Option<&'a mut Arm> {
-        let (level, source, _) = group?;
-        levels.get_mut(level).and_then(|a| a.iter_mut().find(|a| a.source == *source))
+        let ((planner, level, source), _) = group?;
+        levels.get_mut(&(*planner, level.clone())).and_then(|a| a.iter_mut().find(|a| a.source == *source))
     }
     for p in &compared {
         if let Some(arm) = arm(&mut levels, replicates.get(p.a)) {
@@ -166,14 +179,24 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     if let Some(arm) = arm(&mut levels, replicates.get(best)) {
         arm.best = true;
     }
-    let mut levels: Vec<Level> = levels.into_iter().map(|(level, arms)| Level { level, arms }).collect();
-    levels.sort_by(|a, b| compare_levels(&a.level, &b.level));
+    let mut levels: Vec<Level> =
+        levels.into_iter().map(|((controller, level), arms)| Level { controller, level, arms }).collect();
+    // Grouped by planner (in `ControllerKind`'s order: NEMPC, MPPI, CEM), levels in the figures' order within.
+    levels.sort_by(|a, b| a.controller.cmp(&b.controller).then_with(|| compare_levels(&a.level, &b.level)));
     for level in &mut levels {
         level.arms.sort_by_key(|arm| arm.source);
     }
 
     let mut kept = vec![];
-    for (controller, what) in [(ControllerKind::Pid, "PID"), (ControllerKind::Analytical, "analytical NEMPC")] {
+    for controller in
+        [ControllerKind::Pid, ControllerKind::Analytical, ControllerKind::AnalyticalMppi, ControllerKind::AnalyticalCem]
+    {
+        let what = match controller {
+            ControllerKind::Pid => "PID",
+            other => controller_label(other),
+        };
+        // An analytical planner's missing line is news only where its planner ran on the models.
+        let expected = controller.planner().is_none_or(|planner| planners.contains(&planner));
         match baselines.get(&controller) {
             Some((values, _)) if !values.is_empty() => {
                 let (mean, _) = mean_std(values).expect("not empty");
@@ -182,7 +205,8 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
             Some((_, failed)) => {
                 notes.push(format!("all {failed} {what} baseline trial(s) failed; its line is left out"))
             }
-            None => notes.push(format!("no {what} baseline trial is recorded; its line is left out")),
+            None if expected => notes.push(format!("no {what} baseline trial is recorded; its line is left out")),
+            None => {}
         }
     }
     Ok(Some(IaeByMetric { experiment: results.experiment.clone(), states, levels, baselines: kept }))
@@ -212,7 +236,62 @@ impl IaeByMetric {
     }
 
     fn title(&self) -> String {
-        format!("Closed-loop IAE over {}, {}, by loss metric", describe_states(&self.states), self.unit())
+        let by = match self.grouping() {
+            Grouping::Levels => "by loss metric",
+            Grouping::Planners => "by controller",
+            Grouping::PlannersAndLevels => "by controller and loss metric",
+        };
+        format!("Closed-loop IAE over {}, {}, {by}", describe_states(&self.states), self.unit())
+    }
+
+    /// What tells the groups of bars apart.
+    fn grouping(&self) -> Grouping {
+        let planners: BTreeSet<ControllerKind> = self.levels.iter().map(|l| l.controller).collect();
+        let levels: BTreeSet<&str> = self.levels.iter().map(|l| l.level.as_str()).collect();
+        match (planners.len() > 1, levels.len() > 1) {
+            (false, _) => Grouping::Levels,
+            (true, false) => Grouping::Planners,
+            (true, true) => Grouping::PlannersAndLevels,
+        }
+    }
+
+    /// The x-axis name of each group of bars: its metric (`mse`), its planner (`MPPI`), or both (`MPPI · mse`).
+    fn group_names(&self) -> Vec<String> {
+        let grouping = self.grouping();
+        self.levels
+            .iter()
+            .map(|l| match grouping {
+                Grouping::Levels => metric_key(&l.level),
+                Grouping::Planners => controller_label(l.controller).to_string(),
+                Grouping::PlannersAndLevels => format!("{} · {}", controller_label(l.controller), metric_key(&l.level)),
+            })
+            .collect()
+    }
+
+    fn x_desc(&self) -> &'static str {
+        match self.grouping() {
+            Grouping::Levels => "loss metric of the trained models (study level)",
+            Grouping::Planners => "controller, on the same trained models",
+            Grouping::PlannersAndLevels => "controller · loss metric of the trained models",
+        }
+    }
+
+    /// The colour of a group's bars: its metric's, or its planner's where the planners share one level.
+    fn colour(&self, level: &Level) -> plotters::style::RGBColor {
+        match self.grouping() {
+            Grouping::Planners => planner_colour(level.controller),
+            _ => level_colour(&level.level),
+        }
+    }
+
+    /// The room right of the plot for the baselines' names.
+    fn margin_right(&self) -> u32 {
+        let long = self.baselines.iter().any(|b| baseline_tag(b.controller, &self.baselines).len() > 10);
+        if long {
+            MARGIN_RIGHT_WIDE
+        } else {
+            MARGIN_RIGHT
+        }
     }
 
     fn unit(&self) -> String {
@@ -254,7 +333,7 @@ impl IaeByMetric {
     {
         let bottom = scale.bottom();
         for (i, level) in self.levels.iter().enumerate() {
-            let colour = level_colour(&level.level);
+            let colour = self.colour(level);
             for (k, arm) in level.arms.iter().enumerate() {
                 let (x, width) = Self::slot(i, k, level.arms.len());
                 let (fill, border) = match arm.source {
@@ -314,18 +393,33 @@ impl IaeByMetric {
     }
 }
 
-fn baseline_style(controller: ControllerKind) -> (&'static str, Mark) {
-    match controller {
-        ControllerKind::Pid => ("differential PID", Mark::Line { colour: PID, width: 3, dash: Dash::Dashed }),
-        _ => ("analytical NEMPC", Mark::Line { colour: ANALYTICAL, width: 3, dash: Dash::Dotted }),
-    }
+/// What tells the groups of bars apart: the study's levels (one planner), the planners (one level), or both.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Grouping {
+    Levels,
+    Planners,
+    PlannersAndLevels,
 }
 
-/// The short name written beside a baseline's line, in the plot's right margin.
-fn baseline_tag(controller: ControllerKind) -> &'static str {
+fn baseline_style(controller: ControllerKind) -> (&'static str, Mark) {
+    let line = |colour, dash| Mark::Line { colour, width: 3, dash };
+    let mark = match controller {
+        ControllerKind::Pid => line(PID, Dash::Dashed),
+        ControllerKind::AnalyticalMppi => line(ANALYTICAL_MPPI, Dash::LongDashed),
+        ControllerKind::AnalyticalCem => line(ANALYTICAL_CEM, Dash::SparseDotted),
+        _ => line(ANALYTICAL, Dash::Dotted),
+    };
+    (controller_label(controller), mark)
+}
+
+/// The short name written beside a baseline's line, in the plot's right margin; analytical NEMPC's names its
+/// planner only beside another analytical planner's line.
+fn baseline_tag(controller: ControllerKind, drawn: &[Baseline]) -> &'static str {
+    let others = drawn.iter().any(|b| b.controller.is_analytical() && b.controller != ControllerKind::Analytical);
     match controller {
         ControllerKind::Pid => "PID",
-        _ => "analytical",
+        ControllerKind::Analytical if !others => "analytical",
+        other => controller_label(other),
     }
 }
 
@@ -349,7 +443,7 @@ impl Figure for IaeByMetric {
         let body = frame(root, &self.title(), Some(&subtitle))?;
         let (plot, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &self.legend())?;
-        let names: Vec<String> = self.levels.iter().map(|l| metric_key(&l.level)).collect();
+        let names = self.group_names();
         let mut values = self.all_values();
         // Room above the tallest bar for its n= label.
         let top = values.iter().copied().filter(|v| v.is_finite()).fold(0.0, f64::max);
@@ -381,9 +475,9 @@ where
         }
     };
     let mut builder = ChartBuilder::on(plot);
-    builder.margin(16).margin_right(MARGIN_RIGHT).x_label_area_size(80).y_label_area_size(105);
+    builder.margin(16).margin_right(figure.margin_right()).x_label_area_size(80).y_label_area_size(105);
     let (panel, tags) = with_chart!(builder, -0.5..n as f64 - 0.5, scale, |chart| {
-        draw_axes_with(&mut chart, "loss metric of the trained models (study level)", y_desc, n.max(1), &label)?;
+        draw_axes_with(&mut chart, figure.x_desc(), y_desc, n.max(1), &label)?;
         figure.draw_bars(&mut chart, scale)?;
         let right = n as f64 - 0.5;
         let tags: Vec<(i32, ControllerKind)> =
@@ -395,7 +489,7 @@ where
     for (y, controller) in tags {
         let at = (panel.x1 - origin.x0 + 8, y - origin.y0);
         plot.draw(&Text::new(
-            baseline_tag(controller),
+            baseline_tag(controller, &figure.baselines),
             at,
             font(ANNOTATION_PX).pos(Pos::new(HPos::Left, VPos::Center)),
         ))?;
@@ -496,8 +590,13 @@ mod tests {
             experiment: "wide".into(),
             states: vec!["theta".into()],
             levels: vec![
-                Level { level: "loss=mse".into(), arms: vec![arm(HparamSource::Tuned, vec![40.0, 55.0])] },
                 Level {
+                    controller: ControllerKind::Nempc,
+                    level: "loss=mse".into(),
+                    arms: vec![arm(HparamSource::Tuned, vec![40.0, 55.0])],
+                },
+                Level {
+                    controller: ControllerKind::Nempc,
                     level: "loss=huber".into(),
                     arms: vec![arm(HparamSource::Tuned, vec![30.0]), arm(HparamSource::Uniform, vec![33.0, 36.0])],
                 },
@@ -520,6 +619,109 @@ mod tests {
             &svg,
             &["Closed-loop IAE over θ (theta), rad", "total IAE, rad (log scale)", "differential PID: 6905", "huber"],
         );
+    }
+
+    #[test]
+    fn a_controller_study_groups_bars_by_planner_and_draws_every_analytical_baseline() {
+        let (figure, notes) = Fixture::PLANNERS.load("iae-planners", load);
+        let figure = figure.expect("data to draw");
+        assert!(notes.iter().all(|n| !n.contains("baseline")), "{notes:?}");
+        // Three planners on the same models of three metrics: nine groups, never merged, by planner then metric.
+        assert_eq!(figure.grouping(), Grouping::PlannersAndLevels);
+        let metrics = ["cosine", "mse", "smooth_l1"];
+        let expected: Vec<String> =
+            ["NEMPC", "MPPI", "CEM"].iter().flat_map(|p| metrics.iter().map(move |m| format!("{p} · {m}"))).collect();
+        assert_eq!(figure.group_names(), expected);
+        for level in &figure.levels {
+            assert_eq!(level.arms.len(), 2, "tuned and uniform");
+            assert!(level.arms.iter().all(|a| a.trials.len() == Fixture::SEEDS && a.models.len() == Fixture::SEEDS));
+        }
+        // Each planner's bars hold its own trials: MPPI's are 1.2 times NEMPC's on the same models.
+        let mean = |i: usize| figure.levels[i].arms[0].trials.iter().sum::<f64>() / Fixture::SEEDS as f64;
+        let (nempc_mse, mppi_mse) = (mean(1), mean(4));
+        assert!((mppi_mse - 1.2 * nempc_mse).abs() < 1e-9, "{mppi_mse} against {nempc_mse}");
+        assert_eq!(figure.levels.iter().flat_map(|l| &l.arms).filter(|a| a.best).count(), 1);
+        let baselines: Vec<ControllerKind> = figure.baselines.iter().map(|b| b.controller).collect();
+        use ControllerKind::{Analytical, AnalyticalCem, AnalyticalMppi, Pid};
+        assert_eq!(baselines, [Pid, Analytical, AnalyticalMppi, AnalyticalCem]);
+        let styles: Vec<Mark> = baselines.iter().map(|&b| baseline_style(b).1).collect();
+        for (i, a) in styles.iter().enumerate() {
+            assert!(!styles[i + 1..].contains(a), "two baselines drawn alike: {styles:?}");
+        }
+        assert_eq!(figure.margin_right(), MARGIN_RIGHT_WIDE);
+
+        let (pixels, layout) = render_rgb(&figure);
+        for colour in [ANALYTICAL_MPPI, ANALYTICAL_CEM] {
+            let n = count_colour(&pixels, figure.size(), layout.panels[0], colour);
+            assert!(n > 100, "{colour:?}: only {n} pixels of the baseline's line");
+        }
+        let (svg, _) = svg_text(&figure).unwrap();
+        assert_svg_has(
+            &svg,
+            &[
+                "by controller and loss metric",
+                "controller · loss metric of the trained models",
+                "analytical MPPI: 10 over 1",
+                "analytical CEM: 12 over 1",
+                "analytical NEMPC: 8 over 1",
+            ],
+        );
+        let texts = svg_texts(&svg);
+        for name in expected.iter().map(String::as_str).chain(["analytical MPPI", "analytical CEM", "analytical NEMPC"])
+        {
+            assert!(texts.iter().any(|t| t == name), "no text `{name}`");
+        }
+    }
+
+    #[test]
+    fn planners_on_one_level_are_named_and_coloured_by_planner() {
+        let group = |controller, trials: Vec<f64>| Level {
+            controller,
+            level: "loss=mse".into(),
+            arms: vec![Arm {
+                source: HparamSource::Tuned,
+                models: trials.clone(),
+                trials,
+                failed: 0,
+                interval: None,
+                differs: None,
+                best: false,
+            }],
+        };
+        let figure = IaeByMetric {
+            experiment: "planners".into(),
+            states: vec!["theta".into()],
+            levels: vec![
+                group(ControllerKind::Nempc, vec![10.0, 12.0]),
+                group(ControllerKind::Mppi, vec![14.0, 15.0]),
+                group(ControllerKind::Cem, vec![20.0, 18.0]),
+            ],
+            baselines: vec![Baseline { controller: ControllerKind::Analytical, mean: 8.0, trials: 1 }],
+        };
+        assert_eq!(figure.group_names(), ["NEMPC", "MPPI", "CEM"]);
+        assert_eq!(figure.margin_right(), MARGIN_RIGHT, "analytical NEMPC alone keeps its short tag");
+        let (pixels, layout) = render_rgb(&figure);
+        for planner in [ControllerKind::Nempc, ControllerKind::Mppi, ControllerKind::Cem] {
+            let n = count_colour(&pixels, figure.size(), layout.panels[0], planner_colour(planner));
+            assert!(n > 500, "{planner}: {n} pixels of its colour");
+        }
+        let texts = svg_texts(&svg_text(&figure).unwrap().0);
+        for name in ["NEMPC", "MPPI", "CEM", "analytical", "controller, on the same trained models"] {
+            assert!(texts.iter().any(|t| t == name), "no text `{name}` in {texts:?}");
+        }
+        assert!(texts.iter().any(|t| t.ends_with("rad, by controller")), "{texts:?}");
+        // One planner keeps the levels' names, whichever planner it is.
+        let mppi_only = IaeByMetric { levels: vec![group(ControllerKind::Mppi, vec![1.0])], ..figure };
+        assert_eq!(mppi_only.group_names(), ["mse"]);
+    }
+
+    #[test]
+    fn a_planner_without_its_analytical_baseline_gets_a_note() {
+        let (figure, notes) = (Fixture { analytical: false, ..Fixture::PLANNERS }).load("iae-planners-bare", load);
+        assert_eq!(figure.unwrap().baselines.len(), 1, "PID alone");
+        for what in ["analytical NEMPC", "analytical MPPI", "analytical CEM"] {
+            assert!(notes.iter().any(|n| n == &format!("no {what} baseline trial is recorded; its line is left out")));
+        }
     }
 
     #[test]

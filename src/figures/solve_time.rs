@@ -1,9 +1,10 @@
 //! Figure `solve_time`: the distribution of NEMPC's solve time per control step, per loss metric (pooled over the
 //! trials of its models) and for analytical NEMPC, against the control period (a vertical line: a step whose solve
-//! takes longer misses its deadline). Reads `solve_seconds` of the `tracking` trajectory of each control job, and
+//! takes longer misses its deadline). In a controller study (more than one planner on the models) each planner is
+//! one series, pooled over its models of every level, and so is each analytical planner. Reads `solve_seconds` of the `tracking` trajectory of each control job, and
 //! the `lockstep_trials` of its settings: a lock-step solve serves all of a configuration's trials at once.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use plotters::backend::DrawingBackend;
 use plotters::chart::ChartBuilder;
@@ -20,7 +21,8 @@ use super::canvas::{
 use super::error::FigureError;
 use super::results::{column, trajectory, Results};
 use super::style::{
-    compare_levels, fmt_number, level_colour, metric_key, ANALYTICAL, ANNOTATION_PX, DEADLINE, LINE_PX, WIDTH,
+    compare_levels, controller_label, fmt_number, level_colour, metric_key, planner_colour, ANALYTICAL, ANALYTICAL_CEM,
+    ANALYTICAL_MPPI, ANNOTATION_PX, DEADLINE, LINE_PX, WIDTH,
 };
 use crate::store::ControllerKind;
 
@@ -48,19 +50,51 @@ pub(crate) struct SolveTime {
     groups: Vec<Group>,
     /// The distinct control periods of the trials, s.
     periods: Vec<f64>,
+    /// A controller study: more than one planner on the models.
+    study: bool,
+}
+
+/// Which series a trial's steps join: a planner on the models of a level (of every level in a controller study,
+/// the level then empty), or an analytical planner.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+enum Series {
+    Planner(ControllerKind, String),
+    Analytical(ControllerKind),
 }
 
 pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Option<SolveTime>, FigureError> {
-    let mut groups: BTreeMap<String, Group> = BTreeMap::new();
+    let trials = results.trials()?;
+    let planners: BTreeSet<ControllerKind> = trials
+        .iter()
+        .filter(|t| t.model.is_some() && t.record.controller.on_learned_model())
+        .map(|t| t.record.controller)
+        .collect();
+    let study = planners.len() > 1;
+    let mut groups: BTreeMap<Series, Group> = BTreeMap::new();
     let mut periods: Vec<f64> = vec![];
     let mut without = 0;
-    for trial in results.trials()? {
-        let (key, label, colour) = match (trial.record.controller, &trial.model) {
-            (ControllerKind::Nempc, Some(model)) => {
+    for trial in trials {
+        let controller = trial.record.controller;
+        let (key, label, colour) = match &trial.model {
+            // A controller study compares the planners: each pools its models of every level.
+            Some(_) if controller.on_learned_model() && study => (
+                Series::Planner(controller, String::new()),
+                controller_label(controller).to_string(),
+                planner_colour(controller),
+            ),
+            // One planner: its levels, as before a controller study.
+            Some(model) if controller.on_learned_model() => {
                 let level = model.record.level.clone();
-                (level.clone(), metric_key(&level), level_colour(&level))
+                (Series::Planner(controller, level.clone()), metric_key(&level), level_colour(&level))
             }
-            (ControllerKind::Analytical, _) => ("~analytical".to_string(), "analytical NEMPC".to_string(), ANALYTICAL),
+            _ if controller.is_analytical() => {
+                let colour = match controller {
+                    ControllerKind::AnalyticalMppi => ANALYTICAL_MPPI,
+                    ControllerKind::AnalyticalCem => ANALYTICAL_CEM,
+                    _ => ANALYTICAL,
+                };
+                (Series::Analytical(controller), controller_label(controller).to_string(), colour)
+            }
             _ => continue,
         };
         let Some(t) = results.trajectory(&trial.job, trajectory::TRACKING)? else {
@@ -86,8 +120,9 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
         group.seconds.extend(values);
     }
     if without > 0 {
+        let whose = if study { "planner" } else { "NEMPC" };
         notes.push(format!(
-            "{without} NEMPC trial(s) have no `{}` trajectory with `{}` and are not counted",
+            "{without} {whose} trial(s) have no `{}` trajectory with `{}` and are not counted",
             trajectory::TRACKING,
             trajectory::SOLVE_SECONDS
         ));
@@ -105,16 +140,17 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     if periods.len() > 1 {
         notes.push(format!("the trials ran at {} control periods; each has its line", periods.len()));
     }
-    let mut groups: Vec<(String, Group)> = groups.into_iter().collect();
-    // Levels in the figures' order, analytical NEMPC last.
-    groups.sort_by(|a, b| match (a.0.starts_with('~'), b.0.starts_with('~')) {
-        (false, false) => compare_levels(&a.0, &b.0),
-        (x, y) => x.cmp(&y),
+    let mut groups: Vec<(Series, Group)> = groups.into_iter().collect();
+    // Planners in `ControllerKind`'s order, their levels in the figures' order, then the analytical planners.
+    groups.sort_by(|a, b| match (&a.0, &b.0) {
+        (Series::Planner(p, l), Series::Planner(q, m)) => p.cmp(q).then_with(|| compare_levels(l, m)),
+        (x, y) => x.cmp(y),
     });
     Ok(Some(SolveTime {
         experiment: results.experiment.clone(),
         groups: groups.into_iter().map(|(_, g)| g).collect(),
         periods,
+        study,
     }))
 }
 
@@ -183,10 +219,12 @@ impl Figure for SolveTime {
     where
         DB::ErrorType: 'static,
     {
-        let subtitle = format!(
-            "experiment {} · each NEMPC step's solve time, pooled over the trials of each metric",
-            self.experiment
-        );
+        let pooled = if self.study {
+            "each planner's step's solve time, pooled per planner"
+        } else {
+            "each NEMPC step's solve time, pooled over the trials of each metric"
+        };
+        let subtitle = format!("experiment {} · {pooled}", self.experiment);
         let body = frame(root, "Controller solve time per step against the control period", Some(&subtitle))?;
         let (plot, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &self.legend())?;
@@ -264,6 +302,40 @@ mod tests {
                 "steps, median",
             ],
         );
+    }
+
+    #[test]
+    fn a_controller_study_has_one_series_per_planner_and_analytical_planner() {
+        let (figure, notes) = Fixture::PLANNERS.load("solve-planners", load);
+        let figure = figure.expect("data to draw");
+        assert!(notes.is_empty(), "{notes:?}");
+        let labels: Vec<&str> = figure.groups.iter().map(|g| g.label.as_str()).collect();
+        assert_eq!(labels, ["NEMPC", "MPPI", "CEM", "analytical NEMPC", "analytical MPPI", "analytical CEM"]);
+        // Each planner pools its 18 models (3 metrics, 2 sources, 3 seeds); each baseline is one trial.
+        let models = Fixture::LEVELS.len() * 2 * Fixture::SEEDS;
+        for g in &figure.groups[..3] {
+            assert_eq!((g.seconds.len(), g.lockstep), (models * Fixture::STEPS, Some(3)));
+            assert!(g.late >= models * 4, "every 50th step from the 7th is late: {}", g.late);
+        }
+        // NEMPC's series pools what the figure of NEMPC alone shows per metric.
+        let (alone, _) = Fixture::FULL.load("solve-nempc-alone", load);
+        let per_metric = &alone.unwrap().groups[..Fixture::LEVELS.len()];
+        let pooled: Vec<f64> = per_metric.iter().flat_map(|g| g.seconds.iter().copied()).collect();
+        let mut nempc = figure.groups[0].seconds.clone();
+        let mut expected = pooled.clone();
+        nempc.sort_by(f64::total_cmp);
+        expected.sort_by(f64::total_cmp);
+        assert_eq!(nempc, expected);
+        assert_eq!(figure.groups[0].late, per_metric.iter().map(|g| g.late).sum::<usize>());
+        for g in &figure.groups[3..] {
+            assert_eq!((g.seconds.len(), g.lockstep), (Fixture::STEPS, Some(1)));
+        }
+        let colours: Vec<RGBColor> = figure.groups.iter().map(|g| g.colour).collect();
+        for (i, c) in colours.iter().enumerate() {
+            assert!(!colours[i + 1..].contains(c), "two series share {c:?}");
+        }
+        let (svg, _) = svg_text(&figure).unwrap();
+        assert_svg_has(&svg, &["MPPI: 3600 steps (3 trials", "analytical CEM: 200 steps", "pooled per planner"]);
     }
 
     #[test]

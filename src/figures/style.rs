@@ -9,6 +9,8 @@ use std::cmp::Ordering;
 
 use plotters::style::RGBColor;
 
+use crate::store::ControllerKind;
+
 /// The family every text is drawn in; `canvas` registers the bundled DejaVu Sans under this name.
 pub(crate) const FONT: &str = "sans-serif";
 
@@ -34,6 +36,16 @@ pub(crate) const REFERENCE: RGBColor = RGBColor(0, 0, 0);
 pub(crate) const PID: RGBColor = RGBColor(120, 120, 120);
 /// NEMPC on the plant's own equations.
 pub(crate) const ANALYTICAL: RGBColor = RGBColor(60, 60, 60);
+/// MPPI and CEM on the plant's own equations: dark, but told from analytical NEMPC's grey by their hue.
+pub(crate) const ANALYTICAL_MPPI: RGBColor = RGBColor(110, 60, 20);
+pub(crate) const ANALYTICAL_CEM: RGBColor = RGBColor(20, 90, 70);
+/// The planners, where a figure of a controller study tells them apart on the same models (one level): apart from
+/// the fixed metrics' colours and the baselines' greys.
+const PLANNERS: [(ControllerKind, RGBColor); 3] = [
+    (ControllerKind::Nempc, RGBColor(0, 114, 178)),
+    (ControllerKind::Mppi, RGBColor(213, 94, 0)),
+    (ControllerKind::Cem, RGBColor(0, 158, 115)),
+];
 /// Marks that belong to no metric (legend swatches for tuned/uniform, pruned trials).
 pub(crate) const NEUTRAL: RGBColor = RGBColor(150, 150, 150);
 /// The control-period line of the solve-time figure.
@@ -103,6 +115,25 @@ pub(crate) fn metric_colour(key: &str) -> RGBColor {
     PALETTE[(hash % PALETTE.len() as u64) as usize]
 }
 
+/// The colour of a planner (of the planner an analytical baseline runs) in a controller study's figures.
+pub(crate) fn planner_colour(kind: ControllerKind) -> RGBColor {
+    let planner = kind.planner().unwrap_or(ControllerKind::Nempc);
+    PLANNERS.iter().find(|(k, _)| *k == planner).map_or(NEUTRAL, |(_, c)| *c)
+}
+
+/// What a controller is called in a figure: `NEMPC`, `MPPI`, `CEM`, `differential PID`, `analytical MPPI`.
+pub(crate) fn controller_label(kind: ControllerKind) -> &'static str {
+    match kind {
+        ControllerKind::Nempc => "NEMPC",
+        ControllerKind::Mppi => "MPPI",
+        ControllerKind::Cem => "CEM",
+        ControllerKind::Pid => "differential PID",
+        ControllerKind::Analytical => "analytical NEMPC",
+        ControllerKind::AnalyticalMppi => "analytical MPPI",
+        ControllerKind::AnalyticalCem => "analytical CEM",
+    }
+}
+
 /// Orders levels as the figures list them: the paper's metrics first (alphabetically), then the rest by text.
 pub(crate) fn compare_levels(a: &str, b: &str) -> Ordering {
     let rank = |level: &str| {
@@ -168,6 +199,18 @@ mod tests {
         assert!(PALETTE.contains(&other));
         assert!(!colours.contains(&other));
         assert_eq!(metric_key("lr=0.01"), "lr=0.01");
+    }
+
+    #[test]
+    fn planners_have_their_own_colours_apart_from_metrics_and_baselines() {
+        let planners = [ControllerKind::Nempc, ControllerKind::Mppi, ControllerKind::Cem].map(planner_colour);
+        let others: Vec<RGBColor> = FIXED.iter().map(|f| f.1).chain(PALETTE).collect();
+        for (i, a) in planners.iter().enumerate() {
+            assert!(!planners[i + 1..].contains(a) && !others.contains(a), "{a:?}");
+            assert!(![PID, ANALYTICAL, ANALYTICAL_MPPI, ANALYTICAL_CEM, NEUTRAL].contains(a));
+        }
+        assert_eq!(planner_colour(ControllerKind::AnalyticalCem), planner_colour(ControllerKind::Cem));
+        assert_eq!(controller_label(ControllerKind::AnalyticalMppi), "analytical MPPI");
     }
 
     #[test]

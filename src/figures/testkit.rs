@@ -1,5 +1,6 @@
 //! Test support: a small results database written through the store's public API (a tuned study of three loss
-//! metrics with models, open-loop validation, control trials with their trajectories and both baselines), and
+//! metrics with models, open-loop validation, control trials with their trajectories and both baselines; as a
+//! controller study, MPPI and CEM trials on the same models and their analytical baselines), and
 //! checks on what the figures wrote (PNG structure, pixels of a colour inside a plot).
 
 use std::path::{Path, PathBuf};
@@ -26,6 +27,9 @@ pub(crate) struct Fixture {
     pub analytical: bool,
     /// A live PID trial (`moldy live`) beside the simulated ones.
     pub live: bool,
+    /// A controller study: MPPI and CEM trials on every model beside NEMPC's (`PLANNER_FACTORS`), and, with
+    /// `analytical`, their analytical baselines.
+    pub planners: bool,
 }
 
 /// A written fixture database in its own directory.
@@ -49,10 +53,34 @@ impl Fixture {
     pub const STEPS: usize = 200;
     pub const STATES: [&'static str; 8] = ["p0", "p1", "p2", "p3", "u_dot", "v_dot", "u", "v"];
     pub const INPUTS: [&'static str; 4] = ["p0_cmd", "p1_cmd", "p2_cmd", "p3_cmd"];
-    pub const FULL: Fixture =
-        Fixture { models: true, tuning: true, trajectories: true, pid: true, analytical: true, live: false };
-    pub const EMPTY: Fixture =
-        Fixture { models: false, tuning: false, trajectories: false, pid: false, analytical: false, live: false };
+    pub const FULL: Fixture = Fixture {
+        models: true,
+        tuning: true,
+        trajectories: true,
+        pid: true,
+        analytical: true,
+        live: false,
+        planners: false,
+    };
+    pub const EMPTY: Fixture = Fixture {
+        models: false,
+        tuning: false,
+        trajectories: false,
+        pid: false,
+        analytical: false,
+        live: false,
+        planners: false,
+    };
+    /// FULL as a controller study.
+    pub const PLANNERS: Fixture = Fixture { planners: true, ..Fixture::FULL };
+    /// Each planner's trial IAE as a multiple of the model's NEMPC trial's.
+    pub const PLANNER_FACTORS: [(ControllerKind, f64); 2] = [(ControllerKind::Mppi, 1.2), (ControllerKind::Cem, 1.5)];
+    /// The analytical baselines' IAE: NEMPC's, MPPI's, CEM's.
+    pub const ANALYTICAL_IAE: [(ControllerKind, f64); 3] = [
+        (ControllerKind::Analytical, 8.0),
+        (ControllerKind::AnalyticalMppi, 10.0),
+        (ControllerKind::AnalyticalCem, 12.0),
+    ];
 
     /// Writes the database into a new temp dir named after `tag`.
     pub(crate) fn build(tag: &str, options: Fixture) -> FixtureDb {
@@ -76,7 +104,11 @@ impl Fixture {
             write_baseline(&mut store, run, options, ControllerKind::Pid, 90.0);
         }
         if options.analytical {
-            write_baseline(&mut store, run, options, ControllerKind::Analytical, 8.0);
+            for (controller, iae) in Self::ANALYTICAL_IAE {
+                if controller == ControllerKind::Analytical || options.planners {
+                    write_baseline(&mut store, run, options, controller, iae);
+                }
+            }
         }
         if options.live {
             let key = "live/pid/1";
@@ -280,16 +312,24 @@ fn write_model(
             .unwrap();
     }
 
-    begin(store, &control, JobKind::Control, run);
-    store
-        .transaction(|tx| {
-            tx.put_control_trial(&control, &trial(ControllerKind::Nempc, Some(train.clone()), iae))?;
-            if options.trajectories {
-                tx.put_trajectory(&control, &tracking(iae))?;
-            }
-            tx.finish_job(&control, 1.0)
-        })
-        .unwrap();
+    let mut planners = vec![(ControllerKind::Nempc, control, iae)];
+    if options.planners {
+        for (planner, factor) in Fixture::PLANNER_FACTORS {
+            planners.push((planner, job(planner.as_str(), level, source, seed), iae * factor));
+        }
+    }
+    for (planner, control, iae) in planners {
+        begin(store, &control, JobKind::Control, run);
+        store
+            .transaction(|tx| {
+                tx.put_control_trial(&control, &trial(planner, Some(train.clone()), iae))?;
+                if options.trajectories {
+                    tx.put_trajectory(&control, &tracking(iae))?;
+                }
+                tx.finish_job(&control, 1.0)
+            })
+            .unwrap();
+    }
 }
 
 fn write_baseline(store: &mut Store, run: RunId, options: Fixture, controller: ControllerKind, iae: f64) {
@@ -320,8 +360,8 @@ fn trial(controller: ControllerKind, model_job: Option<String>, total: f64) -> C
         on_time_fraction: Some(0.98),
         state: OutcomeState::Ok,
         error: None,
-        // As the study records them: the NEMPC trials of a configuration shared each solve.
-        settings: serde_json::json!({ "lockstep_trials": if controller == ControllerKind::Nempc { 3 } else { 1 } }),
+        // As the study records them: the planners' trials of a configuration shared each solve.
+        settings: serde_json::json!({ "lockstep_trials": if controller.on_learned_model() { 3 } else { 1 } }),
         seconds: Some(2.0),
     }
 }

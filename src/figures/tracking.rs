@@ -2,9 +2,11 @@
 //! loss metric (its NEMPC trial with the lowest total IAE) against the differential PID baseline, one panel per state
 //! of interest, and a last panel with the commands (the four pressures) of the best model overall.
 //!
-//! Reads the `tracking` trajectory of the chosen control and baseline jobs.
+//! In a controller study (more than one planner, NEMPC, MPPI or CEM, on the models) the tracks are instead the best
+//! trial of each planner, over all its models. Reads the `tracking` trajectory of the chosen control and baseline
+//! jobs.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use plotters::backend::DrawingBackend;
 use plotters::chart::ChartBuilder;
@@ -19,7 +21,10 @@ use super::canvas::{
 use super::error::FigureError;
 use super::results::{series, signal_columns, trajectory, ControlTrial, Results};
 use super::signals::{axis_label, describe_states, display, parse_column};
-use super::style::{compare_levels, fmt_number, level_colour, CHANNELS, LINE_PX, PID, REFERENCE, WIDTH};
+use super::style::{
+    compare_levels, controller_label, fmt_number, level_colour, planner_colour, CHANNELS, LINE_PX, PID, REFERENCE,
+    WIDTH,
+};
 use crate::store::ControllerKind;
 
 pub(crate) const NAME: &str = crate::spec::FigureKind::Tracking.name();
@@ -58,6 +63,8 @@ pub(crate) struct Tracking {
     commands: Option<Commands>,
     /// Of the live trials on the robot, not the simulated ones.
     live: bool,
+    /// A controller study: the tracks are the planners' best trials, not each level's.
+    study: bool,
 }
 
 /// The lowest-IAE successful trial of `trials`.
@@ -79,22 +86,36 @@ fn load_trials(results: &Results<'_>, notes: &mut Vec<String>, live: bool) -> Re
     let trials: Vec<ControlTrial> =
         results.trials()?.iter().filter(|t| t.job.starts_with("live/") == live).cloned().collect();
     let trials = trials.as_slice();
-    let mut by_level: BTreeMap<&str, Vec<&ControlTrial>> = BTreeMap::new();
-    for trial in trials.iter().filter(|t| t.record.controller == ControllerKind::Nempc) {
-        if let Some(model) = &trial.model {
-            by_level.entry(model.record.level.as_str()).or_default().push(trial);
+    let planned = || trials.iter().filter(|t| t.record.controller.on_learned_model() && t.model.is_some());
+    let planners: BTreeSet<ControllerKind> = planned().map(|t| t.record.controller).collect();
+    let study = planners.len() > 1;
+    // (what the label calls the pick, its colour, its trial): each level's best trial, or each planner's.
+    let mut picks: Vec<(String, RGBColor, &ControlTrial)> = vec![];
+    if study {
+        for &planner in &planners {
+            if let Some(trial) = best(planned().filter(|t| t.record.controller == planner)) {
+                picks.push((format!("best {}", controller_label(planner)), planner_colour(planner), trial));
+            }
         }
+    } else {
+        let mut by_level: BTreeMap<&str, Vec<&ControlTrial>> = BTreeMap::new();
+        for trial in planned() {
+            if let Some(model) = &trial.model {
+                by_level.entry(model.record.level.as_str()).or_default().push(trial);
+            }
+        }
+        let mut levels: Vec<(&str, &ControlTrial)> =
+            by_level.iter().filter_map(|(level, trials)| best(trials.iter().copied()).map(|t| (*level, t))).collect();
+        levels.sort_by(|a, b| compare_levels(a.0, b.0));
+        picks = levels.into_iter().map(|(level, t)| ("best model".to_string(), level_colour(level), t)).collect();
     }
-    let mut levels: Vec<(&str, &ControlTrial)> =
-        by_level.iter().filter_map(|(level, trials)| best(trials.iter().copied()).map(|t| (*level, t))).collect();
-    levels.sort_by(|a, b| compare_levels(a.0, b.0));
     let pid = best(trials.iter().filter(|t| t.record.controller == ControllerKind::Pid));
     if pid.is_none() {
         notes.push("no successful PID baseline trial is recorded; the PID line is left out".to_string());
     }
-    let states = levels
+    let states = picks
         .first()
-        .map(|(_, t)| t.record.states.clone())
+        .map(|(_, _, t)| t.record.states.clone())
         .or_else(|| pid.map(|t| t.record.states.clone()))
         .unwrap_or_default();
     if states.is_empty() {
@@ -104,19 +125,19 @@ fn load_trials(results: &Results<'_>, notes: &mut Vec<String>, live: bool) -> Re
 
     let mut tracks = vec![];
     let mut reference = None;
-    // The best model overall (lowest IAE of the levels' best), whose commands the last panel shows.
+    // The best pick overall (lowest IAE), whose commands the last panel shows.
     let overall =
-        (0..levels.len()).min_by(|&a, &b| levels[a].1.ok_iae().unwrap().total_cmp(&levels[b].1.ok_iae().unwrap()));
-    let mut candidates: Vec<(String, RGBColor, u32, &ControlTrial)> = levels
+        (0..picks.len()).min_by(|&a, &b| picks[a].2.ok_iae().unwrap().total_cmp(&picks[b].2.ok_iae().unwrap()));
+    let mut candidates: Vec<(String, RGBColor, u32, &ControlTrial)> = picks
         .iter()
-        .map(|(level, trial)| {
-            let model = trial.model.as_ref().expect("NEMPC trials here have models");
+        .map(|(what, colour, trial)| {
+            let model = trial.model.as_ref().expect("planner trials here have models");
             let label = format!(
-                "best model: {}, IAE {}",
+                "{what}: {}, IAE {}",
                 results.member_label(model)?,
                 fmt_number(trial.ok_iae().unwrap_or(f64::NAN))
             );
-            Ok((label, level_colour(level), LINE_PX, *trial))
+            Ok((label, *colour, LINE_PX, *trial))
         })
         .collect::<Result<_, FigureError>>()?;
     if let Some(pid) = pid {
@@ -175,7 +196,7 @@ fn load_trials(results: &Results<'_>, notes: &mut Vec<String>, live: bool) -> Re
                     && !states.iter().any(|s| parse_column(s).0 == name)
             })
             .collect();
-        let model = trial.model.as_ref().expect("NEMPC trials here have models");
+        let model = trial.model.as_ref().expect("planner trials here have models");
         if inputs.is_empty() {
             notes.push(format!("the best model's `{}` trajectory records no commands", trajectory::TRACKING));
         } else {
@@ -187,6 +208,7 @@ fn load_trials(results: &Results<'_>, notes: &mut Vec<String>, live: bool) -> Re
     Ok(Some(Tracking {
         experiment: results.experiment.clone(),
         live,
+        study,
         states,
         reference: reference.unwrap_or_default(),
         tracks,
@@ -258,17 +280,23 @@ impl Figure for Tracking {
     {
         let title = if self.live {
             format!("Live tracking of {} on the robot: NEMPC against differential PID", describe_states(&self.states))
+        } else if self.study {
+            format!(
+                "Tracking of {}: best trial of each planner against differential PID",
+                describe_states(&self.states)
+            )
         } else {
             format!(
                 "Tracking of {}: best model per loss metric against differential PID",
                 describe_states(&self.states)
             )
         };
-        let subtitle = format!(
-            "experiment {} · best model = its {}NEMPC trial with the lowest total IAE",
-            self.experiment,
-            if self.live { "live " } else { "" }
-        );
+        let live = if self.live { "live " } else { "" };
+        let subtitle = if self.study {
+            format!("experiment {} · best = the planner's {live}trial with the lowest total IAE", self.experiment)
+        } else {
+            format!("experiment {} · best model = its {live}NEMPC trial with the lowest total IAE", self.experiment)
+        };
         let body = frame(root, &title, Some(&subtitle))?;
         let (plots, legend_area) = legend_column(&body);
         let legend = draw_legend(&legend_area, &self.legend())?;
@@ -392,6 +420,32 @@ mod tests {
                 "best model: mse, tuned,",
             ],
         );
+    }
+
+    #[test]
+    fn a_controller_study_tracks_the_best_trial_of_each_planner() {
+        let (figure, notes) = Fixture::PLANNERS.load("tracking-planners", load);
+        let figure = figure.expect("data to draw");
+        assert!(notes.is_empty(), "{notes:?}");
+        // The best model of every planner is smooth_l1's tuned seed 0 (NEMPC 15, MPPI 1.2 and CEM 1.5 times that).
+        let labels: Vec<&str> = figure.tracks.iter().map(|t| t.label.as_str()).collect();
+        assert_eq!(
+            labels,
+            [
+                "best NEMPC: smooth_l1, tuned, seed-00 of 3, IAE 15",
+                "best MPPI: smooth_l1, tuned, seed-00 of 3, IAE 18",
+                "best CEM: smooth_l1, tuned, seed-00 of 3, IAE 22.5",
+                "differential PID (IAE 90)",
+            ]
+        );
+        assert_eq!(figure.commands.as_ref().expect("commands").owner, "smooth_l1, tuned, seed-00 of 3");
+        let (pixels, layout) = render_rgb(&figure);
+        for planner in [ControllerKind::Nempc, ControllerKind::Mppi, ControllerKind::Cem] {
+            let n = count_colour(&pixels, figure.size(), layout.panels[0], planner_colour(planner));
+            assert!(n > 200, "{planner}: {n} pixels of its colour");
+        }
+        let (svg, _) = svg_text(&figure).unwrap();
+        assert_svg_has(&svg, &["best trial of each planner against differential PID", "best CEM: smooth_l1"]);
     }
 
     #[test]
