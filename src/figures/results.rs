@@ -48,7 +48,7 @@ pub(crate) struct Model {
     pub record: ModelRecord,
 }
 
-/// A control trial, its job and (for NEMPC) the model it used.
+/// A control trial, its job and (for a planner on learned models: NEMPC, MPPI, CEM) the model it used.
 #[derive(Debug, Clone)]
 pub(crate) struct ControlTrial {
     pub job: String,
@@ -152,7 +152,8 @@ impl<'a> Results<'a> {
         Ok(self.models.get_or_init(|| models))
     }
 
-    /// The experiment's control trials (NEMPC with a model, PID, analytical) of its latest settings, by job.
+    /// The experiment's control trials (the planners with a model, PID, the analytical planners) of its latest
+    /// settings, by job.
     pub(crate) fn trials(&self) -> Result<&[ControlTrial], FigureError> {
         if let Some(trials) = self.trials.get() {
             return Ok(trials);

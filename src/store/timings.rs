@@ -85,7 +85,8 @@ impl Store {
         )
     }
 
-    /// Every control trial of `experiment` by `controller` (`nempc`, `analytical`) that recorded its solve times.
+    /// Every control trial of `experiment` by `controller` (`nempc`, `mppi`, `analytical`, …) that recorded its solve
+    /// times.
     pub fn solve_timings(&self, experiment: i64, controller: &str) -> Result<Vec<SolveTiming>, StoreError> {
         self.select_all(
             "SELECT solve_p50, settings FROM control_trials
