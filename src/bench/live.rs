@@ -11,7 +11,7 @@ use super::table::{ms, Measurement};
 /// published (about a period: the loop compensates the delay), jitter is the spread of the publications' offsets
 /// from their ticks, and a miss is a solve that did not finish within its period.
 pub(super) fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
-    use crate::live::{jitter, nempc_controller, run_emulator, run_session, LiveTask, Spread};
+    use crate::live::{jitter, planner_controller, run_emulator, run_session, LiveTask, Spread};
     use crate::spec::{EmulatorSpec, LiveSpec, NempcSpec, Selection, TournamentSelection};
     use moldy_links::udp::{UdpController, UdpRobot};
     let plant = Grub::default();
@@ -46,7 +46,7 @@ pub(super) fn live(seconds: f64) -> Result<Vec<Measurement>, crate::Error> {
             let stop = || stop.load(std::sync::atomic::Ordering::SeqCst);
             run_emulator(&plant, &emulator, &mut robot_link, &x0, &[100.0; 4], 1, &stop)
         });
-        let factory = nempc_controller(bench_grub_model(1), control.clone(), robot.bounds.clone(), states, 7, true);
+        let factory = planner_controller(bench_grub_model(1), control.clone(), robot.bounds.clone(), states, 7, true);
         let task =
             LiveTask { robot: &robot, control: &control, live: &live, reference: &reference, steps: control.steps() };
         let session = run_session(&task, &mut link, factory, &|| false, &|_| {});

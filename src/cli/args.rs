@@ -220,6 +220,9 @@ pub struct ControlArgs {
     /// Device for the models: auto, cpu, cuda, cuda:N.
     #[arg(long, value_parser = parse_device)]
     pub device: Option<DeviceChoice>,
+    /// The planner, overriding `control.controller`: nempc, mppi or cem (each set in its `control` section).
+    #[arg(long, value_name = "NAME")]
+    pub controller: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -228,11 +231,11 @@ pub struct LiveArgs {
     pub spec: SpecArgs,
     #[command(flatten)]
     pub results: ResultsArgs,
-    /// NEMPC with the best model (lowest open-loop IAE) of this configuration, as `moldy query iae` names it
+    /// The planner with the best model (lowest open-loop IAE) of this configuration, as `moldy query iae` names it
     /// (`mse/tuned`).
     #[arg(long, value_name = "LEVEL/SOURCE", conflicts_with_all = ["model", "pid", "schedule"])]
     pub configuration: Option<String>,
-    /// NEMPC with this checkpoint (a model of the experiment's results database).
+    /// The planner with this checkpoint (a model of the experiment's results database).
     #[arg(long, value_name = "PATH", conflicts_with_all = ["pid", "schedule"])]
     pub model: Option<PathBuf>,
     /// The differential PID, with the gains the study tuned (else the spec's).
@@ -247,6 +250,9 @@ pub struct LiveArgs {
     /// Device for the model: auto, cpu, cuda, cuda:N.
     #[arg(long, value_parser = parse_device)]
     pub device: Option<DeviceChoice>,
+    /// The planner on the model, overriding `control.controller`: nempc, mppi or cem.
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["pid", "schedule"])]
+    pub controller: Option<String>,
 }
 
 #[derive(Debug, Args)]

@@ -1,17 +1,17 @@
-//! `moldy control`: closed-loop NEMPC trials with given checkpoints on the spec's control task, from the command
+//! `moldy control`: closed-loop trials of a planner (NEMPC, MPPI or CEM) with given checkpoints on the spec's control task, from the command
 //! line, printing IAE and solve times.
 
 use std::fmt::Write as _;
 
 use super::args::ControlArgs;
-use super::commands::load_spec;
 use crate::control::{LearnedRollout, TrialStatus};
 use crate::model::LearnedModel;
-use crate::pipeline::{nempc_seeds, nempc_trials, ControlTask};
+use crate::pipeline::{planner_seeds, planner_trials, ControlTask};
 
 /// Runs one trial per model (all in lock-step) and renders the results.
 pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
-    let (source, spec) = load_spec(&args.spec)?;
+    let controller = args.controller.as_deref().map(|c| super::flags::word_flag("controller", c, "control.controller"));
+    let (source, spec) = super::flags::load_spec_with(&args.spec, controller)?;
     let device = crate::pipeline::device::resolve(args.device.unwrap_or(spec.resources.device))?;
     let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
     let task = ControlTask::new(&spec, spec_dir)?;
@@ -20,16 +20,19 @@ pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
     let plant = task.plant.as_ref();
     let c = &spec.control;
     // The study's seeds and noise: the checkpoints of a configuration, in its order, repeat its trials.
-    let seeds = nempc_seeds(&spec, args.models.len());
-    let rollout = Box::new(LearnedRollout::for_spec(model, c.nempc.precision));
-    let results = nempc_trials(&spec, &task, rollout, &seeds, &mut |_, _| std::ops::ControlFlow::Continue(()))?;
+    let kind = c.controller;
+    let seeds = planner_seeds(&spec, kind, args.models.len());
+    let rollout = Box::new(LearnedRollout::for_spec(model, c.precision(kind)));
+    let mut go_on = |_, _| std::ops::ControlFlow::Continue(());
+    let results = planner_trials(&spec, &task, kind, rollout, &seeds, &mut go_on)?;
+    let (candidates, horizon) = c.rollout_shape(kind);
     let mut s = format!(
-        "NEMPC on {} ({} steps at {} Hz, population {}, horizon {}); IAE sums |x − x_desired| over steps, no dt\n",
+        "{} on {} ({} steps at {} Hz, {candidates} candidates, horizon {horizon}); IAE sums |x − x_desired| over \
+         steps, no dt\n",
+        kind.name().to_uppercase(),
         plant.name(),
         c.steps(),
         c.rate,
-        c.nempc.population,
-        c.nempc.horizon
     );
     let _ =
         writeln!(s, "{:<40} {:>10} {:>12} {:>10} {:>10}  state", "model", "IAE", "IAE·dt rad·s", "p50 ms", "max ms");

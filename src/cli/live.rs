@@ -1,19 +1,19 @@
 //! `moldy live` and `moldy emulate`: the command line onto `live::live` and `live::emulate`.
 
 use super::args::{EmulateArgs, LiveArgs};
-use super::commands::load_spec;
 use crate::live::{Drive, LiveRequest};
 
 /// Runs one live trial; the report, and whether the watchdog or a failure stopped it.
 pub fn live(args: &LiveArgs) -> Result<(String, bool), crate::Error> {
-    let (source, spec) = load_spec(&args.spec)?;
+    let controller = args.controller.as_deref().map(|c| super::flags::word_flag("controller", c, "control.controller"));
+    let (source, spec) = super::flags::load_spec_with(&args.spec, controller)?;
     let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
     let drive = match (&args.configuration, &args.model, args.pid, &args.schedule, &args.out) {
         (_, _, true, _, _) => Drive::Pid,
         (_, _, _, Some(file), Some(out)) => Drive::Schedule { file: file.clone(), out: out.clone() },
         (None, None, _, _, _) => return Err(crate::error::UsageError::NothingToDrive.into()),
         (configuration, model, _, _, _) => {
-            Drive::Nempc { configuration: configuration.clone(), checkpoint: model.clone() }
+            Drive::Planner { configuration: configuration.clone(), checkpoint: model.clone() }
         }
     };
     let device = crate::pipeline::device::resolve(args.device.unwrap_or(spec.resources.device))?;

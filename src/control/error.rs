@@ -16,6 +16,8 @@ pub enum ControlError {
     Setup(String),
     #[error("build the NEMPC controller: `{field}`: {reason}")]
     Nempc { field: String, reason: String },
+    #[error("build the {controller} controller: `{field}`: {reason}")]
+    Planner { controller: &'static str, field: String, reason: String },
     #[error("build the PID: {reason}")]
     Pid { reason: String },
     #[error("tune the PID gains: {reason}")]

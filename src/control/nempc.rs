@@ -9,11 +9,11 @@
 //! it a trial's draws would depend on which other trials share its batch; with per-trial host streams trial k of a
 //! batch draws exactly what it draws alone, on any device.
 
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::learned_rollout::with_libtorch_on_one_thread;
+use crate::control::planning::{shift, solving, Planning, Shape};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
@@ -116,120 +116,36 @@ impl Sizes {
 
 /// Batched NEMPC: E trials (the model's members), each with its own state, RNG stream and population.
 pub struct Nempc {
-    model: Box<dyn RolloutModel>,
+    planning: Planning,
     sizes: Sizes,
-    period: f64,
     shift_warm_start: bool,
     mutation_probability: f64,
     seeds: Vec<u64>,
     rngs: Vec<Rng>,
-    u_min: Vec<f64>,
-    u_max: Vec<f64>,
     /// Mutation standard deviation per input.
     mutation_std: Vec<f64>,
-    device: Device,
-    kind: Kind,
-    /// `[H, K]`: row i holds the knot weights of horizon step i.
-    interpolation: Tensor,
     /// `[K, K]`: knot values one control step later along the interpolated trajectory.
     shift: Tensor,
-    /// `[H, n]`: Q's diagonal per horizon step, the last step multiplied by the terminal weight.
-    q: Tensor,
-    /// `[nu]`: R's diagonal, `None` when all zero (the command-change cost is then skipped).
-    r: Option<Tensor>,
-    /// Indices of the states of interest in the model's state vector.
-    interest: Tensor,
-    lo: Tensor,
-    hi: Tensor,
     /// `[E, P, K, nu]` between control steps; member 0 is the trajectory applied last.
     population: Option<Tensor>,
     last: StepStats,
     nan_total: Vec<usize>,
 }
 
-/// The settings NEMPC runs with, checked against its model, the plant's bounds, the states of interest and the
-/// seeds: the first problem found, in the order of the settings.
-struct Checked {
-    sizes: Sizes,
-    period: f64,
-    /// Q's and R's diagonals.
-    q: Vec<f64>,
-    r: Vec<f64>,
-    /// Mutation standard deviation per input.
-    mutation_std: Vec<f64>,
-}
-
-impl Checked {
-    fn of(
-        model: &dyn RolloutModel,
-        control: &ControlSpec,
-        bounds: &Bounds,
-        states: &[usize],
-        seeds: &[u64],
-    ) -> Result<Self, ControlError> {
-        let spec = &control.nempc;
-        let (nx, nu, trials) = (model.state_dim(), model.input_dim(), model.members());
-        let n = states.len();
-        let sizes = Sizes::of(spec, trials, nx, nu, n)?;
-        let p = spec.mutation_probability;
-        if !(0.0..=1.0).contains(&p) {
-            return Err(invalid("control.nempc.mutation_probability", format!("must be in [0, 1], got {p}")));
-        }
-        if !(spec.terminal_weight.is_finite() && spec.terminal_weight >= 0.0) {
-            return Err(invalid(
-                "control.nempc.terminal_weight",
-                format!("must be zero or positive, got {}", spec.terminal_weight),
-            ));
-        }
-        let period = control.period();
-        if !(period.is_finite() && period > 0.0) {
-            return Err(invalid("control.rate", format!("must be a positive number, got {}", control.rate)));
-        }
-        if n == 0 || states.iter().any(|&i| i >= nx) {
-            return Err(ControlError::Setup(format!(
-                "states of interest {states:?} do not index the model's {nx} states"
-            )));
-        }
-        let q = spec.q_weights(n);
-        let r = spec.r_weights(nu);
-        for (field, w, len) in [("control.nempc.q", &q, n), ("control.nempc.r", &r, nu)] {
-            if w.len() != len {
-                return Err(invalid(field, format!("needs {len} weights, got {}", w.len())));
-            }
-            if let Some(bad) = w.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
-                return Err(invalid(field, format!("weights must be zero or positive, got {bad}")));
-            }
-        }
-        if bounds.u_min.len() != nu || bounds.u_max.len() != nu || bounds.x_min.len() != nx {
-            return Err(ControlError::Setup(format!(
-                "the plant has {} states and {} inputs, the {} model {nx} and {nu}",
-                bounds.x_min.len(),
-                bounds.u_min.len(),
-                model.name()
-            )));
-        }
-        for (j, (lo, hi)) in bounds.u_min.iter().zip(&bounds.u_max).enumerate() {
-            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(invalid(
-                    "plant input bounds",
-                    format!("input {j} needs finite bounds with min < max, got [{lo}, {hi}]"),
-                ));
-            }
-        }
-        let mutation_std: Vec<f64> =
-            bounds.u_min.iter().zip(&bounds.u_max).map(|(&lo, &hi)| spec.mutation_noise.std_for(lo, hi)).collect();
-        if let Some(bad) = mutation_std.iter().find(|s| !(s.is_finite() && **s >= 0.0)) {
-            return Err(invalid("control.nempc.mutation_noise.value", format!("must be zero or positive, got {bad}")));
-        }
-        if seeds.len() != trials {
-            return Err(ControlError::Setup(format!(
-                "{} NEMPC seeds for the {trials} members of the {} model (one per trial)",
-                seeds.len(),
-                model.name()
-            )));
-        }
-        Ok(Self { sizes, period, q, r, mutation_std })
+/// NEMPC's own settings, checked (the cost, bounds, states and seeds are `Planning`'s): the first problem found,
+/// in the order of the settings.
+fn checked(spec: &NempcSpec, planning: &Planning) -> Result<(Sizes, Vec<f64>), ControlError> {
+    let sizes = Sizes::of(spec, planning.trials, planning.nx, planning.nu, planning.n)?;
+    let p = spec.mutation_probability;
+    if !(0.0..=1.0).contains(&p) {
+        return Err(invalid("control.nempc.mutation_probability", format!("must be in [0, 1], got {p}")));
     }
+    let mutation_std: Vec<f64> =
+        planning.u_min.iter().zip(&planning.u_max).map(|(&lo, &hi)| spec.mutation_noise.std_for(lo, hi)).collect();
+    if let Some(bad) = mutation_std.iter().find(|s| !(s.is_finite() && **s >= 0.0)) {
+        return Err(invalid("control.nempc.mutation_noise.value", format!("must be zero or positive, got {bad}")));
+    }
+    Ok((sizes, mutation_std))
 }
 
 fn invalid(field: &str, reason: String) -> ControlError {
@@ -248,43 +164,25 @@ impl Nempc {
         seeds: &[u64],
     ) -> Result<Self, ControlError> {
         let spec = &control.nempc;
-        let Checked { sizes, period, q, r, mutation_std } =
-            Checked::of(model.as_ref(), control, bounds, states, seeds)?;
-        let (nu, n, p) = (sizes.nu, sizes.n, spec.mutation_probability);
-        let (device, kind) = (model.device(), model.kind());
+        // The shape's own rules come first, so that a bad horizon is named before the cost is built over it.
+        Sizes::of(spec, model.members(), model.state_dim(), model.input_dim(), states.len())?;
+        let shape = Shape { horizon: spec.horizon, knots: spec.knots };
+        let planning = Planning::new(model, control, bounds, states, seeds, shape)?;
+        let (sizes, mutation_std) = checked(spec, &planning)?;
         let (h, k) = (spec.horizon, spec.knots);
-        let tensor = |v: &[f64], shape: &[i64]| Tensor::from_slice(v).view(shape).to_kind(kind).to_device(device);
-        let interpolation = tensor(&interpolation(h, k), &[h as i64, k as i64]);
-        let shift = tensor(&shift(h, k), &[k as i64, k as i64]);
-        let mut qh = q.repeat(h);
-        for w in &mut qh[(h - 1) * n..] {
-            *w *= spec.terminal_weight;
-        }
-        let r = r.iter().any(|&w| w > 0.0).then(|| tensor(&r, &[nu as i64]));
-        let index: Vec<i64> = states.iter().map(|&i| i as i64).collect();
+        let shift = planning.upload(&shift(h, k), &[k as i64, k as i64]);
         Ok(Self {
             sizes,
-            period,
             shift_warm_start: spec.shift_warm_start,
-            mutation_probability: p,
+            mutation_probability: spec.mutation_probability,
             seeds: seeds.to_vec(),
             rngs: seeds.iter().map(|&s| Rng::new(s)).collect(),
-            u_min: bounds.u_min.clone(),
-            u_max: bounds.u_max.clone(),
             mutation_std,
-            device,
-            kind,
-            interpolation,
             shift,
-            q: tensor(&qh, &[h as i64, n as i64]),
-            r,
-            interest: Tensor::from_slice(&index).to_device(device),
-            lo: tensor(&bounds.u_min, &[nu as i64]),
-            hi: tensor(&bounds.u_max, &[nu as i64]),
             population: None,
             last: StepStats::default(),
             nan_total: vec![0; sizes.trials],
-            model,
+            planning,
         })
     }
 
@@ -301,24 +199,7 @@ impl Nempc {
     /// The model's state one control period after `measured` (trials × nx) under `u` (trials × nu): where the
     /// state will be when a command solved now lands (live control plans from it).
     pub fn predict(&self, measured: &[f64], u: &[f64]) -> Result<Vec<f64>, ControlError> {
-        let s = self.sizes;
-        if measured.len() != s.trials * s.nx || u.len() != s.trials * s.nu {
-            return Err(ControlError::Setup(format!(
-                "predict from {} state and {} command values, expected {} and {}",
-                measured.len(),
-                u.len(),
-                s.trials * s.nx,
-                s.trials * s.nu
-            )));
-        }
-        let (e, nx, nu) = (s.trials as i64, s.nx as i64, s.nu as i64);
-        let next = tch::no_grad(|| {
-            let x = self.upload(measured, &[e, 1, nx]);
-            let u = self.upload(u, &[e, 1, nu]);
-            self.model.step(&x, &u)
-        });
-        Vec::<f64>::try_from(&next.to_kind(Kind::Double).to_device(Device::Cpu).view([-1]))
-            .map_err(|e| ControlError::Setup(format!("read the predicted state: {e}")))
+        self.planning.predict(measured, u)
     }
 
     /// The plan of the last step: per trial, the commands of the best trajectory at every horizon step (trials ×
@@ -327,18 +208,8 @@ impl Nempc {
         let Some(population) = &self.population else {
             return Vec::new();
         };
-        let best = tch::no_grad(|| self.interpolation.matmul(&population.select(1, 0)));
-        Vec::<f64>::try_from(&best.to_kind(Kind::Double).to_device(Device::Cpu).view([-1])).unwrap_or_default()
-    }
-
-    /// Host values → a tensor of the model's kind on its device, in one copy.
-    fn upload(&self, values: &[f64], shape: &[i64]) -> Tensor {
-        let t = if self.kind == Kind::Double {
-            Tensor::from_slice(values)
-        } else {
-            Tensor::from_slice(&values.iter().map(|&v| v as f32).collect::<Vec<f32>>()).to_kind(self.kind)
-        };
-        t.view(shape).to_device(self.device)
+        let best = tch::no_grad(|| self.planning.interpolation.matmul(&population.select(1, 0)));
+        Planning::download(&best).unwrap_or_default()
     }
 
     /// Starts a run: every trial's stream from its seed and a population drawn uniformly inside the bounds.
@@ -348,13 +219,13 @@ impl Nempc {
         let mut values = Vec::with_capacity(s.trials * s.population * s.knots * s.nu);
         for rng in &mut self.rngs {
             for _ in 0..s.population * s.knots {
-                for (lo, hi) in self.u_min.iter().zip(&self.u_max) {
+                for (lo, hi) in self.planning.u_min.iter().zip(&self.planning.u_max) {
                     values.push(rng.range(*lo, *hi));
                 }
             }
         }
         let shape = [s.trials as i64, s.population as i64, s.knots as i64, s.nu as i64];
-        self.population = Some(self.upload(&values, &shape));
+        self.population = Some(self.planning.upload(&values, &shape));
         self.nan_total = vec![0; s.trials];
     }
 
@@ -370,7 +241,7 @@ impl Nempc {
             }
         }
         for _ in 0..s.strangers * s.knots {
-            for (lo, hi) in self.u_min.iter().zip(&self.u_max) {
+            for (lo, hi) in self.planning.u_min.iter().zip(&self.planning.u_max) {
                 out.push(rng.range(*lo, *hi));
             }
         }
@@ -395,25 +266,6 @@ impl Nempc {
         }
     }
 
-    /// Costs `[E, P]` of `population` from the measured states `x0 [E, nx]`, the last commands `last_u [E, nu]`
-    /// and the reference over the horizon `[H, n]` (paper eq. 3–4).
-    fn costs(&self, population: &Tensor, x0: &Tensor, last_u: &Tensor, reference: &Tensor) -> Tensor {
-        let s = self.sizes;
-        let (e, p, h, nu) = (s.trials as i64, s.population as i64, s.horizon as i64, s.nu as i64);
-        let u =
-            if s.knots == 1 { population.expand([e, p, h, nu], false) } else { self.interpolation.matmul(population) };
-        let x0 = x0.unsqueeze(1).expand([e, p, s.nx as i64], false);
-        let states = self.model.rollout(&x0, &u).to_kind(self.kind);
-        let err = states.index_select(3, &self.interest) - reference.view([1, 1, h, s.n as i64]);
-        let mut cost = (err.square() * &self.q).sum_dim_intlist([2i64, 3].as_slice(), false, self.kind);
-        if let Some(r) = &self.r {
-            let first = last_u.unsqueeze(1).unsqueeze(1).expand([e, p, 1, nu], false);
-            let previous = Tensor::cat(&[first, u.narrow(2, 0, h - 1)], 2);
-            cost += ((&u - previous).square() * r).sum_dim_intlist([2i64, 3].as_slice(), false, self.kind);
-        }
-        cost
-    }
-
     /// The next population from `population` and its `costs`, with the generation's `draws [E, D]`; returns it
     /// with the best cost `[E]` and the count of non-finite costs `[E]`. Member 0 of the result is the best.
     fn breed(&self, population: &Tensor, costs: &Tensor, draws: &Tensor) -> (Tensor, Tensor, Tensor) {
@@ -435,7 +287,7 @@ impl Nempc {
             None => order.narrow(1, 0, parents),
             Some(_) => {
                 let winners = take(parents - 1).to_kind(Kind::Int64);
-                let ranks = Tensor::cat(&[Tensor::zeros([e, 1], (Kind::Int64, self.device)), winners], 1);
+                let ranks = Tensor::cat(&[Tensor::zeros([e, 1], (Kind::Int64, self.planning.device)), winners], 1);
                 order.gather(1, &ranks, false)
             }
         };
@@ -444,7 +296,8 @@ impl Nempc {
         let stranger_pop = take(strangers * k * nu).reshape([e, strangers, k, nu]);
         let sources = take(children * k * nu).to_kind(Kind::Int64).reshape([e, children, k, nu]);
         let mutation = take(children * k * nu).reshape([e, children, k, nu]);
-        let child_pop = (parent_pop.gather(1, &sources, false) + mutation).clamp_tensor(Some(&self.lo), Some(&self.hi));
+        let child_pop = (parent_pop.gather(1, &sources, false) + mutation)
+            .clamp_tensor(Some(&self.planning.lo), Some(&self.planning.hi));
         (Tensor::cat(&[parent_pop, stranger_pop, child_pop], 1), best, nan)
     }
 
@@ -456,7 +309,7 @@ impl Nempc {
 
 impl Controller for Nempc {
     fn name(&self) -> String {
-        format!("nempc-{}", self.model.name())
+        format!("nempc-{}", self.planning.model().name())
     }
 
     fn trials(&self) -> usize {
@@ -471,35 +324,13 @@ impl Controller for Nempc {
         last_u: &[f64],
         reference: &Reference,
     ) -> Result<Vec<f64>, ControlError> {
-        let s = self.sizes;
-        let fail = |reason: String| ControlError::Controller { controller: self.name(), step, reason };
-        if measured.len() != s.trials * s.nx || last_u.len() != s.trials * s.nu {
-            return Err(fail(format!(
-                "got {} state and {} command values, expected {} and {} (trials × states, trials × inputs)",
-                measured.len(),
-                last_u.len(),
-                s.trials * s.nx,
-                s.trials * s.nu
-            )));
-        }
-        if reference.states() != s.n {
-            return Err(fail(format!(
-                "the reference gives {} values, NEMPC weighs {} states",
-                reference.states(),
-                s.n
-            )));
-        }
-        // Below this many predicted values per step, the genetic algorithm's libtorch ops gain less from a second
-        // thread than OpenMP's spinning workers take from a fused rollout's threads.
-        const PARALLEL_OPS_VALUES: usize = 1 << 21;
-        let small = s.trials * s.population * s.horizon * s.nx < PARALLEL_OPS_VALUES;
-        let own_threads = self.model.runs_own_threads();
-        let mut solve = || tch::no_grad(|| self.solve(step, t, measured, last_u, reference));
-        if own_threads && small {
-            with_libtorch_on_one_thread(solve)
-        } else {
-            solve()
-        }
+        self.planning.check_step(measured, last_u, reference).map_err(|reason| ControlError::Controller {
+            controller: self.name(),
+            step,
+            reason,
+        })?;
+        let one_thread = self.planning.ops_on_one_thread(self.sizes.population);
+        solving(one_thread, || self.solve(step, t, measured, last_u, reference))
     }
 
     /// Trial 0's best trajectory after its first command.
@@ -539,29 +370,33 @@ impl Nempc {
         }
         self.rngs = rngs;
         debug_assert_eq!(host.len(), s.trials * row);
-        host.extend(reference.horizon(t + self.period, self.period, s.horizon));
-        let all = self.upload(&host, &[host.len() as i64]);
+        host.extend(self.planning.reference_ahead(reference, t));
+        let all = self.planning.upload(&host, &[host.len() as i64]);
         let per_trial = all.narrow(0, 0, (s.trials * row) as i64).view([s.trials as i64, row as i64]);
         let reference = all.narrow(0, (s.trials * row) as i64, (s.horizon * s.n) as i64).view([s.horizon as i64, -1]);
         let x0 = per_trial.narrow(1, 0, s.nx as i64);
         let u_prev = per_trial.narrow(1, s.nx as i64, s.nu as i64);
 
         let mut population = self.population.take().expect("population exists");
-        let mut nan = Tensor::zeros([s.trials as i64], (Kind::Int64, self.device));
-        let mut best = Tensor::zeros([s.trials as i64], (self.kind, self.device));
+        let (device, kind) = (self.planning.device, self.planning.kind);
+        let mut nan = Tensor::zeros([s.trials as i64], (Kind::Int64, device));
+        let mut best = Tensor::zeros([s.trials as i64], (kind, device));
         for g in 0..s.generations {
             let draws = per_trial.narrow(1, (s.nx + s.nu + g * d) as i64, d as i64);
-            let costs = self.costs(&population, &x0, &u_prev, &reference);
+            let costs = self.planning.costs(&population, &x0, &u_prev, &reference);
             let (next, b, count) = self.breed(&population, &costs, &draws);
             population = next;
             best = b;
             nan += count;
         }
         // Member 0 is the best of the last evaluation; its first interpolated command is applied.
-        let command = self.interpolation.narrow(0, 0, 1).matmul(&population.select(1, 0)).squeeze_dim(1);
-        let out = Tensor::cat(&[command, best.unsqueeze(1), nan.to_kind(self.kind).unsqueeze(1)], 1);
-        let out = Vec::<f64>::try_from(&out.to_kind(Kind::Double).to_device(Device::Cpu).view([-1]))
-            .map_err(|e| ControlError::Controller { controller: self.name(), step, reason: e.to_string() })?;
+        let command = self.planning.interpolation.narrow(0, 0, 1).matmul(&population.select(1, 0)).squeeze_dim(1);
+        let out = Tensor::cat(&[command, best.unsqueeze(1), nan.to_kind(kind).unsqueeze(1)], 1);
+        let out = Planning::download(&out).map_err(|reason| ControlError::Controller {
+            controller: self.name(),
+            step,
+            reason,
+        })?;
         self.population = Some(population);
 
         let width = s.nu + 2;
@@ -578,39 +413,6 @@ impl Nempc {
     }
 }
 
-/// Weights of the K knots at horizon position `i` (in steps, fractional allowed): knot k sits at step
-/// k (H − 1)/(K − 1), and between two knots the command is (1 − r) U[k] + r U[k + 1].
-fn knot_weights(i: f64, horizon: usize, knots: usize) -> Vec<f64> {
-    let mut w = vec![0.0; knots];
-    if knots == 1 {
-        w[0] = 1.0;
-        return w;
-    }
-    let position = (i * (knots - 1) as f64 / (horizon - 1) as f64).clamp(0.0, (knots - 1) as f64);
-    let k = (position.floor() as usize).min(knots - 2);
-    let r = position - k as f64;
-    w[k] = 1.0 - r;
-    w[k + 1] = r;
-    w
-}
-
-/// `[H, K]` row-major: the knot weights of every horizon step.
-fn interpolation(horizon: usize, knots: usize) -> Vec<f64> {
-    (0..horizon).flat_map(|i| knot_weights(i as f64, horizon, knots)).collect()
-}
-
-/// `[K, K]` row-major: knot k of the shifted trajectory is the old trajectory one step after knot k (held at the
-/// horizon's end).
-fn shift(horizon: usize, knots: usize) -> Vec<f64> {
-    if knots == 1 {
-        return vec![1.0];
-    }
-    let spacing = (horizon - 1) as f64 / (knots - 1) as f64;
-    (0..knots)
-        .flat_map(|k| knot_weights((k as f64 * spacing + 1.0).min((horizon - 1) as f64), horizon, knots))
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use std::sync::Arc;
@@ -619,12 +421,14 @@ mod tests {
     use crate::control::analytical::AnalyticalModel;
     use crate::control::learned_rollout::tests::random_model;
     use crate::control::learned_rollout::{LearnedRollout, RolloutKernel};
+    use crate::control::planning::interpolation;
     use crate::control::trial::{run_trials, ClosedLoopResult};
     use crate::plant::{Pendulum, Plant};
     use crate::spec::RolloutPrecision;
     use crate::spec::{
         Activation, ElitismSelection, NempcSpec, ReferenceSpec, StepsReference, Target, TournamentSelection,
     };
+    use tch::Device;
 
     fn pendulum_spec(nempc: NempcSpec, duration: f64) -> ControlSpec {
         ControlSpec {
@@ -916,7 +720,7 @@ mod tests {
         let pop = Tensor::from_slice(&knots.concat()).view([1, 3, 2, 1]);
         let (x0, u_prev) = (0.1f64, 0.3f64);
         let reference = [1.0f64, 0.5, -0.5];
-        let got = c.costs(
+        let got = c.planning.costs(
             &pop,
             &Tensor::from_slice(&[x0]).view([1, 1]),
             &Tensor::from_slice(&[u_prev]).view([1, 1]),

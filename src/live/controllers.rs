@@ -1,27 +1,27 @@
-//! The controllers live control drives: NEMPC on a learned model (with delay compensation), the differential PID,
+//! The controllers live control drives: NEMPC, MPPI or CEM on a learned model (with delay compensation), the differential PID,
 //! and a data-collection schedule replayed open-loop. Each is built on the solver thread from parts that are Send.
 
-use crate::control::{ControlError, Controller, Gains, LearnedRollout, Nempc, Pid, Reference};
+use crate::control::{ControlError, Controller, Gains, LearnedRollout, Pid, Planner, Reference};
 use crate::model::LearnedModel;
 use crate::plant::Plant;
 use crate::spec::ControlSpec;
 
 use super::worker::{ControllerFactory, LiveController};
 
-/// NEMPC planning from its model's prediction of the state one period ahead: where the robot will be when the
+/// A planner planning from its model's prediction of the state one period ahead: where the robot will be when the
 /// command solved now lands.
 struct Ahead {
-    nempc: Nempc,
+    planner: Box<dyn Planner>,
     period: f64,
 }
 
 impl Controller for Ahead {
     fn name(&self) -> String {
-        self.nempc.name()
+        self.planner.name()
     }
 
     fn trials(&self) -> usize {
-        self.nempc.trials()
+        self.planner.trials()
     }
 
     fn act(
@@ -32,17 +32,18 @@ impl Controller for Ahead {
         applied: &[f64],
         reference: &Reference,
     ) -> Result<Vec<f64>, ControlError> {
-        let predicted = self.nempc.predict(measured, applied)?;
-        self.nempc.act(step, t + self.period, &predicted, applied, reference)
+        let predicted = self.planner.predict(measured, applied)?;
+        self.planner.act(step, t + self.period, &predicted, applied, reference)
     }
 
     fn plan_ahead(&self) -> Vec<Vec<f64>> {
-        self.nempc.plan_ahead()
+        self.planner.plan_ahead()
     }
 }
 
-/// The NEMPC of `control.nempc` on `model` (its first member), seeded by `seed`, states of interest `states`.
-pub fn nempc(
+/// The `control.controller` planner (NEMPC, MPPI or CEM) on `model` (its first member), seeded by `seed`, states
+/// of interest `states`; with `compensate`, it plans from the state one period ahead.
+pub fn planner(
     model: LearnedModel,
     control: ControlSpec,
     bounds: crate::plant::Bounds,
@@ -51,10 +52,11 @@ pub fn nempc(
     compensate: bool,
 ) -> ControllerFactory {
     Box::new(move || {
-        let rollout = Box::new(LearnedRollout::for_spec(model, control.nempc.precision));
-        let nempc = Nempc::new(rollout, &control, &bounds, &states, &[seed])?;
+        let kind = control.controller;
+        let rollout = Box::new(LearnedRollout::for_spec(model, control.precision(kind)));
+        let planner = crate::control::planner(kind, rollout, &control, &bounds, &states, &[seed])?;
         let controller: Box<dyn Controller> =
-            if compensate { Box::new(Ahead { nempc, period: control.period() }) } else { Box::new(nempc) };
+            if compensate { Box::new(Ahead { planner, period: control.period() }) } else { planner };
         Ok(LiveController { controller, compensates_delay: compensate })
     })
 }

@@ -44,7 +44,7 @@ pub enum Refusal {
         db.display()
     )]
     NotAModelOf { path: PathBuf, experiment: String, db: PathBuf },
-    #[error("NEMPC needs exactly one of --configuration and --model")]
+    #[error("a planner (NEMPC, MPPI or CEM) needs exactly one of --configuration and --model")]
     NempcModel,
     /// The checkpoint does not fit the robot (its signals, its count), or does not load.
     #[error(transparent)]

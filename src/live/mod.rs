@@ -18,7 +18,7 @@ mod testing;
 mod watchdog;
 mod worker;
 
-pub use controllers::{nempc as nempc_controller, pid as pid_controller, schedule as schedule_controller};
+pub use controllers::{pid as pid_controller, planner as planner_controller, schedule as schedule_controller};
 pub use emulator::{run_emulator, EmulatorReport};
 pub use error::{LiveError, Refusal};
 pub use link::{controller_link, robot_link};

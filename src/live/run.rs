@@ -16,16 +16,16 @@ use crate::control::{states_of_interest, ClosedLoopResult, Gains, Reference, Tri
 use crate::data::Recording;
 use crate::model::LearnedModel;
 use crate::plant::Robot;
-use crate::spec::ExperimentSpec;
+use crate::spec::{ControllerChoice, ExperimentSpec};
 use crate::store::{ControllerKind, HparamSource, JobKind, RunState, Store};
 use crate::util::rng::{streams, Rng};
 
 /// What `moldy live` drives.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Drive {
-    /// NEMPC on the best model of a configuration (`mse/tuned`, `loss=mse/tuned`), or on a checkpoint the results
-    /// database knows.
-    Nempc { configuration: Option<String>, checkpoint: Option<PathBuf> },
+    /// The spec's planner (`control.controller`: NEMPC, MPPI or CEM) on the best model of a configuration
+    /// (`mse/tuned`, `loss=mse/tuned`), or on a checkpoint the results database knows.
+    Planner { configuration: Option<String>, checkpoint: Option<PathBuf> },
     /// The differential PID, with the gains the study tuned (else the spec's).
     Pid,
     /// A command schedule (`moldy schedule`'s CSV) replayed open-loop, recorded to `out` (MCAP): data collection.
@@ -62,8 +62,18 @@ fn configuration(name: &str) -> Result<(String, HparamSource), crate::Error> {
     Ok((level.to_string(), source))
 }
 
-/// The NEMPC controller's model (job, path) from the database.
-fn nempc_model(
+/// The settings of the spec's planner as its live trial records them (NEMPC's are there already: its cost is every
+/// planner's).
+fn planner_settings(c: &crate::spec::ControlSpec) -> serde_json::Value {
+    match c.controller {
+        ControllerChoice::Nempc => serde_json::Value::Null,
+        ControllerChoice::Mppi => serde_json::to_value(&c.mppi).unwrap_or_default(),
+        ControllerChoice::Cem => serde_json::to_value(&c.cem).unwrap_or_default(),
+    }
+}
+
+/// The planner's model (job, path) from the database.
+fn planner_model(
     req: &LiveRequest,
     configuration_name: &Option<String>,
     checkpoint: &Option<PathBuf>,
@@ -197,14 +207,20 @@ struct Driven {
 fn driven(req: &LiveRequest, robot: &Robot, states: &[usize]) -> Result<Driven, crate::Error> {
     let spec = req.spec;
     Ok(match &req.drive {
-        Drive::Nempc { configuration, checkpoint } => {
-            let (job, path) = nempc_model(req, configuration, checkpoint)?;
+        Drive::Planner { configuration, checkpoint } => {
+            let (job, path) = planner_model(req, configuration, checkpoint)?;
             // The checkpoint is checked against the robot's signals (names, count) before it is used.
             let model = LearnedModel::load(std::slice::from_ref(&path), req.device, &robot.into())
                 .map_err(|e| bad(Refusal::Model(e)))?;
-            let settings = serde_json::json!({ "nempc": spec.control.nempc, "checkpoint": path });
-            let seed = Rng::new(spec.seed).fork(streams::NEMPC).fork(0).next_u64();
-            let factory = controllers::nempc(
+            let controller = spec.control.controller;
+            let settings = serde_json::json!({
+                "controller": controller.name(),
+                "nempc": spec.control.nempc,
+                controller.name(): planner_settings(&spec.control),
+                "checkpoint": path,
+            });
+            let seed = crate::pipeline::planner_seeds(spec, controller, 1)[0];
+            let factory = controllers::planner(
                 model,
                 spec.control.clone(),
                 robot.bounds.clone(),
@@ -212,7 +228,12 @@ fn driven(req: &LiveRequest, robot: &Robot, states: &[usize]) -> Result<Driven, 
                 seed,
                 spec.live.delay_compensation,
             );
-            let (kind, model_job, steps) = (Some(ControllerKind::Nempc), Some(job), spec.control.steps());
+            let kind = match controller {
+                ControllerChoice::Nempc => ControllerKind::Nempc,
+                ControllerChoice::Mppi => ControllerKind::Mppi,
+                ControllerChoice::Cem => ControllerKind::Cem,
+            };
+            let (kind, model_job, steps) = (Some(kind), Some(job), spec.control.steps());
             Driven { factory, kind, model_job, settings, steps }
         }
         Drive::Pid => {
@@ -330,7 +351,12 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
     let Driven { factory, kind, model_job, settings, steps } = driven(req, &robot, &states)?;
     check_records(req, kind.is_some())?;
     let mut link = controller_link(&spec.live, &robot).map_err(crate::Error::from)?;
-    crate::pipeline::log(format!("live: {} on {} over {}", describe(&req.drive), robot.name, link.describe()));
+    crate::pipeline::log(format!(
+        "live: {} on {} over {}",
+        describe(&req.drive, req.spec.control.controller),
+        robot.name,
+        link.describe()
+    ));
     let task = LiveTask { robot: &robot, control: &spec.control, live: &spec.live, reference: &reference, steps };
     let warn = |m: &str| crate::pipeline::log(format!("warning: {m}"));
     let session = run_session(&task, link.as_mut(), factory, &crate::pipeline::interrupt_requested, &warn)?;
@@ -355,11 +381,16 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
     Ok(LiveReport { text, failed: session.stopped.is_some() })
 }
 
-fn describe(drive: &Drive) -> String {
+fn describe(drive: &Drive, controller: ControllerChoice) -> String {
+    let planner = match controller {
+        ControllerChoice::Nempc => "NEMPC",
+        ControllerChoice::Mppi => "MPPI",
+        ControllerChoice::Cem => "CEM",
+    };
     match drive {
-        Drive::Nempc { configuration: Some(c), .. } => format!("NEMPC with the best model of `{c}`"),
-        Drive::Nempc { checkpoint: Some(p), .. } => format!("NEMPC with {}", p.display()),
-        Drive::Nempc { .. } => "NEMPC".into(),
+        Drive::Planner { configuration: Some(c), .. } => format!("{planner} with the best model of `{c}`"),
+        Drive::Planner { checkpoint: Some(p), .. } => format!("{planner} with {}", p.display()),
+        Drive::Planner { .. } => planner.into(),
         Drive::Pid => "the PID".into(),
         Drive::Schedule { file, .. } => format!("the schedule {}", file.display()),
     }

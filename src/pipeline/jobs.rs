@@ -179,6 +179,10 @@ pub(super) fn unless_interrupted<T>(job: impl FnOnce() -> Result<T, crate::Error
 /// The levels × sources of the spec's study (one `default` configuration without a study).
 pub fn configurations(spec: &ExperimentSpec) -> Vec<Configuration> {
     match &spec.study {
+        // A controller study trains one configuration, `train` as written, and controls it with each level.
+        Some(study) if study.compares_controllers() => {
+            vec![Configuration { level: "default".into(), value: None, source: Source::Uniform }]
+        }
         None => vec![Configuration { level: "default".into(), value: None, source: Source::Uniform }],
         Some(study) => study
             .levels

@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::spec::{
-    with_params, ControlSpec, DataSpec, ExperimentSpec, PlantSpec, Source, TrainSpec, TuneSpec, ValidateSpec,
+    with_params, ControlSpec, ControllerChoice, DataSpec, ExperimentSpec, PlantSpec, Source, TrainSpec, TuneSpec,
+    ValidateSpec,
 };
 use crate::store::{ModelState, RecordedTrial, Store, TrialState};
 use crate::tune::{Intermediate, ParamValue, Study, TrialRecord, TrialResult};
@@ -223,36 +224,123 @@ pub(super) fn validate_key(spec: &ExperimentSpec, train_job: &str) -> String {
     )
 }
 
+/// The control section as a job depends on it, in the shape it had before MPPI and CEM came: the task, NEMPC's
+/// section (whose cost every planner plans on), the PID, the baselines and the models. NEMPC's and the PID's jobs
+/// keep the keys they had; another planner's key adds its own section (`PlannerKey`).
+#[derive(Serialize)]
+struct ControlSection<'a> {
+    rate: f64,
+    duration: f64,
+    substeps: usize,
+    states: &'a [String],
+    reference: &'a crate::spec::ReferenceSpec,
+    measurement_noise: f64,
+    command_filter: f64,
+    nempc: &'a crate::spec::NempcSpec,
+    pid: &'a crate::spec::PidSpec,
+    baselines: &'a [crate::spec::Baseline],
+    models: &'a crate::spec::ModelSelection,
+}
+
+impl<'a> ControlSection<'a> {
+    fn of(c: &'a ControlSpec) -> Self {
+        Self {
+            rate: c.rate,
+            duration: c.duration,
+            substeps: c.substeps,
+            states: &c.states,
+            reference: &c.reference,
+            measurement_noise: c.measurement_noise,
+            command_filter: c.command_filter,
+            nempc: &c.nempc,
+            pid: &c.pid,
+            baselines: &c.baselines,
+            models: &c.models,
+        }
+    }
+}
+
+/// A sampling planner's own section, in the key of every job it plans in.
+#[derive(Serialize)]
+#[serde(tag = "controller", content = "settings", rename_all = "snake_case")]
+enum PlannerKey<'a> {
+    Mppi(&'a crate::spec::MppiSpec),
+    Cem(&'a crate::spec::CemSpec),
+}
+
+impl<'a> PlannerKey<'a> {
+    /// `None` for NEMPC, whose settings the control section holds.
+    fn of(c: &'a ControlSpec, controller: ControllerChoice) -> Option<Self> {
+        match controller {
+            ControllerChoice::Nempc => None,
+            ControllerChoice::Mppi => Some(Self::Mppi(&c.mppi)),
+            ControllerChoice::Cem => Some(Self::Cem(&c.cem)),
+        }
+    }
+}
+
 #[derive(Serialize)]
 struct BaselineKey<'a> {
     format: u32,
     experiment: &'a str,
     controller: &'a str,
     plant: &'a PlantSpec,
-    control: &'a ControlSpec,
+    control: ControlSection<'a>,
     seed: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    planner: Option<PlannerKey<'a>>,
 }
 
-/// The baselines the spec asks for, by the names of their jobs, in the order they run.
-pub(super) fn baselines(spec: &ExperimentSpec) -> Vec<&'static str> {
-    [(crate::spec::Baseline::Pid, "pid"), (crate::spec::Baseline::Analytical, "analytical")]
-        .into_iter()
-        .filter(|(b, _)| spec.control.baselines.contains(b))
-        .map(|(_, name)| name)
-        .collect()
+/// A baseline of the control stage: the PID, or a planner on the true plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum BaselineJob {
+    Pid,
+    Analytical(ControllerChoice),
+}
+
+impl BaselineJob {
+    /// The name of its jobs and of its controller in the results (`analytical` is NEMPC's, as it always was).
+    pub(super) fn name(self) -> &'static str {
+        match self {
+            Self::Pid => "pid",
+            Self::Analytical(ControllerChoice::Nempc) => "analytical",
+            Self::Analytical(ControllerChoice::Mppi) => "analytical_mppi",
+            Self::Analytical(ControllerChoice::Cem) => "analytical_cem",
+        }
+    }
+}
+
+/// The baselines the spec asks for, in the order they run: the PID, then each controller of the run on the true
+/// plant.
+pub(super) fn baselines(spec: &ExperimentSpec) -> Vec<BaselineJob> {
+    let wants = |b| spec.control.baselines.contains(&b);
+    let mut jobs = Vec::new();
+    if wants(crate::spec::Baseline::Pid) {
+        jobs.push(BaselineJob::Pid);
+    }
+    if wants(crate::spec::Baseline::Analytical) {
+        jobs.extend(spec.controllers().into_iter().map(BaselineJob::Analytical));
+    }
+    jobs
 }
 
 /// The key of a baseline job.
-pub(super) fn baseline_key(spec: &ExperimentSpec, controller: &str) -> String {
+pub(super) fn baseline_key(spec: &ExperimentSpec, baseline: BaselineJob) -> String {
+    let name = baseline.name();
+    let planner = match baseline {
+        BaselineJob::Pid => None,
+        BaselineJob::Analytical(c) => PlannerKey::of(&spec.control, c),
+    };
     let k = BaselineKey {
         format: CONTROL_FORMAT,
         experiment: &spec.name,
-        controller,
+        controller: name,
         plant: &spec.plant,
-        control: &spec.control,
+        control: ControlSection::of(&spec.control),
         seed: spec.seed,
+        planner,
     };
-    job_key(&format!("baseline/{controller}"), &k)
+    job_key(&format!("baseline/{name}"), &k)
 }
 
 #[derive(Serialize)]
@@ -261,8 +349,10 @@ struct ControlKey<'a> {
     experiment: &'a str,
     models: &'a [String],
     plant: &'a PlantSpec,
-    control: &'a ControlSpec,
+    control: ControlSection<'a>,
     seed: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    planner: Option<PlannerKey<'a>>,
 }
 
 /// The models of `model_jobs` NEMPC runs with, whose jobs its key holds: the ok ones with a checkpoint, all or the
@@ -292,8 +382,9 @@ pub(super) fn chosen_models(
     Ok(chosen)
 }
 
-/// The key of the control job that runs NEMPC with the models of `jobs`.
-pub(super) fn control_key(spec: &ExperimentSpec, jobs: &[String]) -> String {
+/// The key of the control job that runs `controller` with the models of `jobs`. It holds no training setting: a
+/// controller study's planners share the train jobs, and a changed planner redoes only its own control jobs.
+pub(super) fn control_key(spec: &ExperimentSpec, jobs: &[String], controller: ControllerChoice) -> String {
     job_key(
         "control",
         &ControlKey {
@@ -301,8 +392,9 @@ pub(super) fn control_key(spec: &ExperimentSpec, jobs: &[String]) -> String {
             experiment: &spec.name,
             models: jobs,
             plant: &spec.plant,
-            control: &spec.control,
+            control: ControlSection::of(&spec.control),
             seed: spec.seed,
+            planner: PlannerKey::of(&spec.control, controller),
         },
     )
 }
@@ -372,9 +464,12 @@ mod tests {
         let spec = &plan.spec;
         let dataset = "f3e105e05a9e101e";
         assert_eq!(dataset_job(dataset), "dataset/f3e105e05a9e101e");
-        assert_eq!(baselines(spec), ["pid", "analytical"]);
-        assert_eq!(baseline_key(spec, "pid"), "baseline/pid/863503feec295a9d");
-        assert_eq!(baseline_key(spec, "analytical"), "baseline/analytical/c62ac9c74cf20288");
+        assert_eq!(baselines(spec), [BaselineJob::Pid, BaselineJob::Analytical(ControllerChoice::Nempc)]);
+        assert_eq!(baseline_key(spec, BaselineJob::Pid), "baseline/pid/863503feec295a9d");
+        assert_eq!(
+            baseline_key(spec, BaselineJob::Analytical(ControllerChoice::Nempc)),
+            "baseline/analytical/c62ac9c74cf20288"
+        );
 
         let tune = spec.tune.as_ref().unwrap();
         let configs = crate::pipeline::configurations(spec);
@@ -461,12 +556,48 @@ mod tests {
             let models = model_jobs(&key, train_spec.seeds);
             assert_eq!(models.len(), 20);
             assert_eq!(models[3], format!("{train}/seed-03"));
-            assert_eq!(control_key(spec, &models), control, "{level}/{source}");
+            assert_eq!(control_key(spec, &models, ControllerChoice::Nempc), control, "{level}/{source}");
         }
         // A tuned configuration has no key until its level's tuning chose.
         let mse = configs.iter().find(|c| c.level == "loss=mse" && c.source == Source::Tuned).unwrap();
         let waits = |e: &crate::Error| crate::pipeline::PipelineError::of(e).is_some_and(|e| e.is_missing());
         assert!(matches!(train_key(spec, dataset, mse, &BTreeMap::new(), &[]), Err(e) if waits(&e)));
         assert_eq!(trial_jobs("control/x", 2), ["control/x/model-00", "control/x/model-01"]);
+    }
+
+    /// A controller study trains once: its configurations' train keys hold no control setting, each planner's
+    /// control and baseline keys differ, and a planner's own section changes only its own keys.
+    #[test]
+    fn a_controller_study_shares_its_train_jobs_and_keys_each_planner_apart() {
+        let yaml = "name: t\nplant: {kind: pendulum}\ndata: {source: simulate, samples: 100}\n\
+                    study: {factor: controller, levels: [nempc, mppi, cem], sources: [uniform]}\n";
+        let source = crate::spec::SpecSource::from_text(Path::new("t.yaml"), yaml.into());
+        let spec = source.load().unwrap();
+        let configs = crate::pipeline::configurations(&spec);
+        assert_eq!(configs.len(), 1, "one training for the three controllers");
+        let (train, _) = train_key(&spec, "d", &configs[0], &BTreeMap::new(), &[]).unwrap();
+        let mut other = spec.clone();
+        other.control.mppi.temperature *= 2.0;
+        other.control.cem.elites += 1;
+        other.control.nempc.population += 1;
+        assert_eq!(train_key(&other, "d", &configs[0], &BTreeMap::new(), &[]).unwrap().0, train);
+
+        let models = model_jobs(&train, 2);
+        let key = |s: &ExperimentSpec, c| control_key(s, &models, c);
+        let [n, m, c] = ControllerChoice::ALL.map(|c| key(&spec, c));
+        assert!(n != m && m != c && n != c);
+        let mut mppi_only = spec.clone();
+        mppi_only.control.mppi.temperature *= 2.0;
+        assert_eq!(key(&mppi_only, ControllerChoice::Nempc), n);
+        assert_eq!(key(&mppi_only, ControllerChoice::Cem), c);
+        assert_ne!(key(&mppi_only, ControllerChoice::Mppi), m);
+
+        let jobs = baselines(&spec);
+        let names: Vec<&str> = jobs.iter().map(|b| b.name()).collect();
+        assert_eq!(names, ["pid", "analytical", "analytical_mppi", "analytical_cem"]);
+        let keys: std::collections::HashSet<String> = jobs.iter().map(|&b| baseline_key(&spec, b)).collect();
+        assert_eq!(keys.len(), 4);
+        let nempc_baseline = baseline_key(&spec, BaselineJob::Analytical(ControllerChoice::Nempc));
+        assert_eq!(baseline_key(&mppi_only, BaselineJob::Analytical(ControllerChoice::Nempc)), nempc_baseline);
     }
 }

@@ -38,7 +38,7 @@ pub use orchestrate::orchestrator::{database_path, new_run, run};
 pub use plan::{check_results_dir, Plan, StageKind};
 pub use runner::{Interruption, LibtorchFallback, RunReport, StageOutcome};
 pub use trial_record::{record_trial, FinishedTrial};
-pub use work::control_task::{nempc_seeds, nempc_trials, Task as ControlTask};
+pub use work::control_task::{analytical_seed, planner_seeds, planner_trials, Task as ControlTask};
 pub use work::training::{
     check_start_from, member_seed, train_configuration, OpenLoopOutcome, SeedOutcome, Start, TrainingReport,
 };

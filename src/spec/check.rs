@@ -491,6 +491,9 @@ fn check_study(c: &mut Problems, spec: &ExperimentSpec, train: &TrainCheck) {
     if study.levels.is_empty() {
         c.fail("study.levels", "must list at least one level".to_string());
     }
+    if study.compares_controllers() {
+        return check_controller_study(c, study);
+    }
     if study.sources.is_empty() {
         c.fail("study.sources", "must list `tuned`, `uniform` or both".to_string());
     }
@@ -510,6 +513,32 @@ fn check_study(c: &mut Problems, spec: &ExperimentSpec, train: &TrainCheck) {
                 "takes a level's tuned hyperparameters, so it needs a `tune` section".to_string(),
             );
         }
+    }
+}
+
+/// A study of controllers: each level names one once, and the models are trained once, as `train` says.
+fn check_controller_study(c: &mut Problems, study: &super::StudySpec) {
+    let mut seen = Vec::new();
+    for (i, level) in study.levels.iter().enumerate() {
+        let at = format!("study.levels.{i}");
+        let named = match level {
+            crate::tune::ParamValue::Str(s) => super::ControllerChoice::named(s),
+            other => Err(format!("`{other}` is not a controller (allowed: nempc, mppi, cem)")),
+        };
+        match named {
+            Ok(k) if seen.contains(&k) => c.fail(&at, format!("`{k}` is listed twice")),
+            Ok(k) => seen.push(k),
+            Err(reason) => c.fail(&at, reason),
+        }
+    }
+    if study.sources != [super::study::Source::Uniform] {
+        c.fail(
+            "study.sources",
+            "a controller study trains one set of models, as `train` says: use `sources: [uniform]`".to_string(),
+        );
+    }
+    if study.uniform_from.is_some() {
+        c.fail("study.uniform_from", "has no tuned level to take in a controller study".to_string());
     }
 }
 

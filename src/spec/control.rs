@@ -4,6 +4,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use super::planners::{check_planners, CemSpec, ControllerChoice, MppiSpec};
 use super::problems::Problems;
 use super::tagged::tagged_enum;
 use crate::plant::Robot;
@@ -27,8 +28,17 @@ pub struct ControlSpec {
     pub measurement_noise: f64,
     /// Time constant of a first-order filter on the applied command, s (0 = none; the paper's hardware runs use one).
     pub command_filter: f64,
-    /// Settings of the NEMPC controller (the same for every model, so that models are compared fairly).
+    /// The controller planning on the learned models and, as the analytical baseline, on the true plant: `nempc`,
+    /// `mppi` or `cem`, each set in its own section below. A study with `factor: controller` runs each of its
+    /// levels instead.
+    pub controller: ControllerChoice,
+    /// Settings of the NEMPC controller (the same for every model, so that models are compared fairly). Its cost
+    /// (`q`, `r`, `terminal_weight`) is every controller's.
     pub nempc: NempcSpec,
+    /// Settings of MPPI.
+    pub mppi: MppiSpec,
+    /// Settings of CEM and iCEM.
+    pub cem: CemSpec,
     /// The differential PID baseline.
     pub pid: PidSpec,
     /// Baselines run next to the learned models.
@@ -47,7 +57,10 @@ impl Default for ControlSpec {
             reference: ReferenceSpec::default(),
             measurement_noise: 0.0,
             command_filter: 0.0,
+            controller: ControllerChoice::Nempc,
             nempc: NempcSpec::default(),
+            mppi: MppiSpec::default(),
+            cem: CemSpec::default(),
             pid: PidSpec::default(),
             baselines: vec![Baseline::Pid, Baseline::Analytical],
             models: ModelSelection::default(),
@@ -59,6 +72,24 @@ impl ControlSpec {
     /// Control period, s.
     pub fn period(&self) -> f64 {
         1.0 / self.rate
+    }
+
+    /// The rollout arithmetic of `controller`'s section.
+    pub fn precision(&self, controller: ControllerChoice) -> RolloutPrecision {
+        match controller {
+            ControllerChoice::Nempc => self.nempc.precision,
+            ControllerChoice::Mppi => self.mppi.precision,
+            ControllerChoice::Cem => self.cem.precision,
+        }
+    }
+
+    /// Candidates and horizon steps of one rollout of `controller` (what its memory and time scale with).
+    pub fn rollout_shape(&self, controller: ControllerChoice) -> (usize, usize) {
+        match controller {
+            ControllerChoice::Nempc => (self.nempc.population, self.nempc.horizon),
+            ControllerChoice::Mppi => (self.mppi.samples, self.mppi.horizon),
+            ControllerChoice::Cem => (self.cem.population, self.cem.horizon),
+        }
     }
 
     /// Control steps in one trial.
@@ -497,6 +528,7 @@ pub fn check_control(spec: &ControlSpec, plant: &Robot) -> Vec<(String, String)>
         }
     }
     check_nempc(&mut p, &spec.nempc, plant.input_dim());
+    check_planners(&mut p, &spec.mppi, &spec.cem, plant.input_dim());
 
     p.non_negative("control.pid.kp", spec.pid.kp);
     p.non_negative("control.pid.ki", spec.pid.ki);

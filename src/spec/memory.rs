@@ -95,25 +95,34 @@ pub fn estimates(spec: &ExperimentSpec, nx: usize, nu: usize) -> Vec<Estimate> {
             ),
         });
     }
-    let n = &spec.control.nempc;
-    let nempc = super::control::NempcSpec::default();
-    let (population, horizon) = (n.population as f64, n.horizon as f64);
+    // The controller with the largest rollout decides (a controller study runs each of its levels).
+    let c = &spec.control;
+    let controller = spec
+        .controllers()
+        .into_iter()
+        .max_by_key(|&k| {
+            let (p, h) = c.rollout_shape(k);
+            p.saturating_mul(h)
+        })
+        .unwrap_or(c.controller);
+    let (p, hz) = c.rollout_shape(controller);
+    let (dp, dh) = super::ControlSpec::default().rollout_shape(controller);
+    let (population, horizon) = (p as f64, hz as f64);
     let rollout = population * horizon * (nx + nu) as f64 + population * hidden_values;
-    let nempc_factors = [
-        ("control.nempc.population", population, nempc.population as f64),
-        ("control.nempc.horizon", horizon, nempc.horizon as f64),
+    let (candidates_key, horizon_key) = controller.rollout_keys();
+    let controller_factors = [
+        (candidates_key, population, dp as f64),
+        (horizon_key, horizon, dh as f64),
         ("train.seeds", seeds, defaults.seeds as f64),
         ("train.hidden_nodes", h, defaults.hidden_nodes as f64),
         ("train.extra_hidden_layers", layers + 1.0, defaults.extra_hidden_layers as f64 + 1.0),
     ];
     out.push(Estimate {
-        field: largest(&nempc_factors),
+        field: largest(&controller_factors),
         bytes: seeds * rollout * 4.0,
         how: format!(
-            "{} lock-step trials × {} candidates × ({} steps × {} values + {hidden_values} hidden values) × 4 B",
+            "{} lock-step trials × {p} {controller} candidates × ({hz} steps × {} values + {hidden_values} hidden values) × 4 B",
             t.seeds,
-            n.population,
-            n.horizon,
             nx + nu,
         ),
     });

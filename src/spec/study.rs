@@ -4,13 +4,15 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use super::planners::ControllerChoice;
 use crate::tune::ParamValue;
 
 /// The comparison a study makes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StudySpec {
-    /// The `train` option varied across levels (e.g. `loss`, `activation`, `optimizer`).
+    /// The `train` option varied across levels (e.g. `loss`, `activation`, `optimizer`), or `controller`: the
+    /// levels then name controllers (`nempc`, `mppi`, `cem`), each run on the same trained models.
     #[serde(default = "default_factor")]
     pub factor: String,
     /// The factor's values, one study level each.
@@ -30,6 +32,27 @@ pub struct StudySpec {
 pub enum Source {
     Tuned,
     Uniform,
+}
+
+impl StudySpec {
+    /// The factor that compares controllers rather than trainings.
+    pub const CONTROLLER: &'static str = "controller";
+
+    /// Whether the levels name controllers.
+    pub fn compares_controllers(&self) -> bool {
+        self.factor == Self::CONTROLLER
+    }
+
+    /// The controllers the levels name, in their order (those that name one; the check refuses the others).
+    pub fn controllers(&self) -> Vec<ControllerChoice> {
+        self.levels
+            .iter()
+            .filter_map(|v| match v {
+                ParamValue::Str(s) => ControllerChoice::named(s).ok(),
+                _ => None,
+            })
+            .collect()
+    }
 }
 
 fn default_factor() -> String {

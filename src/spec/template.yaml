@@ -76,7 +76,8 @@ data:
 
 # The comparison a study makes. Absent (the default): one configuration, the `train` section as written.
 #study:
-#  factor: loss                 # the `train` option varied across levels (loss, activation, optimizer, …)
+#  factor: loss                 # the `train` option varied across levels (loss, activation, optimizer, …), or
+#                               # `controller`: levels [nempc, mppi, cem] on one set of models (sources: [uniform])
 #  levels: [mse, smooth_l1]     # the factor's values, one study level each (required)
 #  sources: [tuned, uniform]    # tuned: a search per level (needs `tune`); uniform: one set for all levels
 #  uniform_from: null           # the uniform set: null = `train` as written; a level = that level's tuned set
@@ -158,6 +159,7 @@ control:
     hold: 5.0            # how long each set point is held, s
   measurement_noise: 0.0 # standard deviation of Gaussian noise on every measured state
   command_filter: 0.0    # time constant of a first-order filter on the applied command, s (0 = none)
+  controller: nempc      # the planner on the learned models: nempc | mppi | cem, each set in its section below
   nempc:                 # the same settings for every model, so that models are compared fairly
     population: 1000     # candidate command trajectories per generation
     parents: 500         # candidates kept as parents of the next generation
@@ -174,13 +176,36 @@ control:
     terminal_weight: 1.0 # multiplies the state cost of the last horizon step
     shift_warm_start: false  # move the kept candidates one step forward before each step (needs knots > 1)
     precision: f32           # f32 | f16 | bf16: a learned model's rollout arithmetic (speed vs accuracy)
+  # MPPI and CEM plan on NEMPC's cost (q, r, terminal_weight above), so that planners are compared alike.
+  mppi:                  # model-predictive path integral control (Williams et al.)
+    samples: 1000        # noisy command trajectories per iteration; the first is the plan itself
+    horizon: 50          # prediction horizon, control steps
+    knots: null          # knot points per input, interpolated; null = one per horizon step
+    iterations: 1        # plan updates per control step
+    temperature: 0.1     # λ, in cost units: weights exp(-(cost - min cost)/λ)
+    # fraction: of each input's range | absolute: `values: [..]`, one per input, in its unit
+    noise: {kind: fraction, value: 0.1}
+    warm_start: shift    # shift: the plan moved one step forward | none: from the middle of the bounds
+    precision: f32
+  cem:                   # the cross-entropy method; iCEM with noise_exponent > 0 and keep_elites > 0
+    population: 1000     # candidates per iteration
+    elites: 100          # lowest-cost candidates the Gaussian is refitted to
+    iterations: 3        # refits per control step
+    momentum: 0.1        # α: weight of the old mean and deviation in a refit
+    noise_exponent: 2.0  # β: 0 white noise, 2 colored (power ∝ 1/f^β: smoother plans)
+    keep_elites: 30      # elites carried into the next iteration and, shifted, the next step
+    noise: {kind: fraction, value: 0.25}   # the Gaussian's deviation at the start of each step
+    horizon: 50
+    knots: null
+    warm_start: shift
+    precision: f32
   pid:                   # the differential PID baseline
     tune: true           # tune the gains on the reference, starting from those below
     kp: 100.0            # input units per rad
     ki: 0.0              # input units per rad·s
     kd: 0.0              # input units per rad/s
     derivative_filter: 0.05  # time constant of the filter on the measured derivative, s
-  baselines: [pid, analytical]   # analytical: NEMPC on the true plant model, the best a model can do
+  baselines: [pid, analytical]   # analytical: the controller on the true plant model, the best a model can do
   # all (no options) | top_k, with `k: 5`: the k best of each level by open-loop IAE.
   models: {kind: all}
 

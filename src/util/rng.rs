@@ -14,6 +14,10 @@ pub mod streams {
     /// NEMPC's genetic algorithm: model k's NEMPC seed is the first draw of this stream's stream k, the analytical
     /// baseline's that of [`ANALYTICAL`]. Apart from [`CONTROL`], whose stream k is trial k's noise.
     pub const NEMPC: u64 = 5;
+    /// MPPI's noise, as [`NEMPC`] for NEMPC: model k's seed is the first draw of its stream k.
+    pub const MPPI: u64 = 6;
+    /// CEM's draws, as [`NEMPC`] for NEMPC.
+    pub const CEM: u64 = 7;
     /// The held commands of tuning's open-loop objective: not [`VALIDATE`]'s, so that models are not validated on
     /// the rollout their hyperparameters were chosen on.
     pub const TUNE_OPEN_LOOP: u64 = 21;
@@ -36,8 +40,8 @@ pub mod streams {
     /// Dropout masks, forked again by training step and layer.
     pub const DROPOUT: u64 = 13;
 
-    // Forked from [`NEMPC`].
-    /// The analytical-model baseline's NEMPC seed (past any model index).
+    // Forked from [`NEMPC`], [`MPPI`] and [`CEM`].
+    /// The analytical-model baseline's seed of that planner (past any model index).
     pub const ANALYTICAL: u64 = u64::MAX;
 
     // Forked from `Rng::new(0)`, so that the same results database always gives the same intervals.

@@ -8,7 +8,7 @@ use std::collections::BTreeSet;
 use crate::control::LearnedRollout;
 use crate::pipeline::plan::Plan;
 use crate::pipeline::work::control_task::Task;
-use crate::spec::{ExperimentSpec, Objective, TuneSpec};
+use crate::spec::{ControllerChoice, ExperimentSpec, Objective, TuneSpec};
 
 use super::layout::{ConfigJob, JobLayout, Machine};
 use super::measure::{self, Trainings, MEASURE_TRIALS, PID_STEPS};
@@ -67,21 +67,22 @@ pub(super) enum Note {
     TrainAsTuning(Cost),
     /// Validation per model-step (always measured).
     Validate { seconds: f64, shape: Shape },
-    /// NEMPC per step per lock-step trial: `used`, what `trials` trials in lock-step took here, and (when recorded)
-    /// how many recorded trials gave the median.
+    /// The planners per step per lock-step trial (all of a controller study's together): `used`, what `trials`
+    /// trials in lock-step took here, and (when recorded) how many recorded trials gave the median; each planner
+    /// with its candidates and horizon.
     Nempc {
         used: Cost,
         here: f64,
         trials: usize,
         recorded_trials: Option<usize>,
         shape: Shape,
-        population: usize,
-        horizon: usize,
+        planners: Vec<(ControllerChoice, usize, usize)>,
     },
     /// The whole PID baseline, from a cut of `cut` steps (its gains `tuned` there too).
     Pid { seconds: f64, tuned: bool, cut: usize },
-    /// The analytical baseline per step: `used`, and what it took here.
-    Analytical { used: Cost, here: f64 },
+    /// The analytical baselines per step (each planner of the run on the true plant, together): `used`, and what
+    /// they took here.
+    Analytical { used: Cost, here: f64, planners: Vec<ControllerChoice> },
 }
 
 /// An assumption the costs rest on.
@@ -323,15 +324,26 @@ fn validate_and_nempc_costs(
             .max()
             .unwrap_or(1)
             .clamp(1, MEASURE_TRIALS);
-        let model = measure::learned_model(spec, t, trials)?;
-        let rollout = Box::new(LearnedRollout::for_spec(model, spec.control.nempc.precision));
-        let here = measure::time_nempc(spec, &task, rollout, trials)? / trials as f64;
+        // Each planner of the run is timed here; NEMPC alone may use its recorded solves.
+        let controllers = spec.controllers();
+        let mut here = 0.0;
+        for &controller in &controllers {
+            let model = measure::learned_model(spec, t, trials)?;
+            let rollout = Box::new(LearnedRollout::for_spec(model, spec.control.precision(controller)));
+            here += measure::time_planner(spec, &task, controller, rollout, trials)? / trials as f64;
+        }
         let (used, recorded_trials) = match recorded.nempc_cost {
-            Some((v, rows)) => (Cost::recorded(v), Some(rows)),
-            None => (Cost::measured(here), None),
+            Some((v, rows)) if controllers == [ControllerChoice::Nempc] => (Cost::recorded(v), Some(rows)),
+            _ => (Cost::measured(here), None),
         };
-        let (population, horizon) = (spec.control.nempc.population, spec.control.nempc.horizon);
-        costs.notes.push(Note::Nempc { used, here, trials, recorded_trials, shape, population, horizon });
+        let planners = controllers
+            .iter()
+            .map(|&k| {
+                let (p, h) = spec.control.rollout_shape(k);
+                (k, p, h)
+            })
+            .collect();
+        costs.notes.push(Note::Nempc { used, here, trials, recorded_trials, shape, planners });
         let (base_macs, mean_macs) = (shape.macs(dims), mean_macs(layout));
         for c in &layout.configs {
             if c.controlled {
@@ -352,7 +364,8 @@ fn validate_and_nempc_costs(
 fn baseline_costs(plan: &Plan, layout: &JobLayout, recorded: &Recorded, costs: &mut Costs) -> Result<(), crate::Error> {
     let spec = &plan.spec;
     let pending = |name: &str| layout.baselines.iter().any(|(b, done)| *b == name && !done);
-    if !pending("pid") && !pending("analytical") {
+    let analytical_pending = layout.baselines.iter().any(|(b, done)| b.starts_with("analytical") && !done);
+    if !pending("pid") && !analytical_pending {
         return Ok(());
     }
     let task = Task::new(spec, &plan.spec_dir)?;
@@ -362,14 +375,18 @@ fn baseline_costs(plan: &Plan, layout: &JobLayout, recorded: &Recorded, costs: &
         let cut = PID_STEPS.min(spec.control.steps());
         costs.notes.push(Note::Pid { seconds, tuned: spec.control.pid.tune, cut });
     }
-    if pending("analytical") {
-        let here = measure::analytical_step(spec, &task)?;
+    if analytical_pending {
+        let planners = spec.controllers();
+        let mut here = 0.0;
+        for &controller in &planners {
+            here += measure::analytical_step(spec, &task, controller)?;
+        }
         let used = match recorded.analytical_cost {
-            Some(v) => Cost::recorded(v),
-            None => Cost::measured(here),
+            Some(v) if planners == [ControllerChoice::Nempc] => Cost::recorded(v),
+            _ => Cost::measured(here),
         };
         costs.analytical = Some(used);
-        costs.notes.push(Note::Analytical { used, here });
+        costs.notes.push(Note::Analytical { used, here, planners });
     }
     Ok(())
 }

@@ -100,9 +100,9 @@ impl JobLayout {
         let configs = config_jobs(plan, dataset, recorded, &levels, space.len() > 1, dataset_done)?;
         let baselines = keys::baselines(spec)
             .into_iter()
-            .map(|name| {
-                let key = keys::baseline_key(spec, name);
-                (name, !plan.redoes(StageKind::Control) && recorded.baselines_done.contains(&key))
+            .map(|job| {
+                let key = keys::baseline_key(spec, job);
+                (job.name(), !plan.redoes(StageKind::Control) && recorded.baselines_done.contains(&key))
             })
             .collect();
         let normalizers = &dataset.normalizers;

@@ -9,8 +9,9 @@ use std::time::Instant;
 
 use crate::data::{Dataset, Prepared, Split};
 use crate::model::{EpochReport, LearnedModel, MemberResult, Network};
-use crate::pipeline::work::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
+use crate::pipeline::work::control_task::{control_seed, planner_seeds, planner_trials, Task};
 use crate::pipeline::work::{baselines, training};
+use crate::spec::ControllerChoice;
 use crate::spec::{ExperimentSpec, TrainSpec};
 
 use super::recorded::median;
@@ -155,21 +156,22 @@ pub(super) fn time_validation(spec: &ExperimentSpec, t: &Timed) -> Result<f64, c
     Ok(started.elapsed().as_secs_f64() / (members * steps) as f64)
 }
 
-/// Seconds per control step of NEMPC with `model` (`trials` members in lock-step) on the experiment's task: the
-/// median step after the first (which draws the first population), over a few steps.
-pub(super) fn time_nempc(
+/// Seconds per control step of `controller` with `model` (`trials` members in lock-step) on the experiment's task:
+/// the median step after the first (which draws the first population), over a few steps.
+pub(super) fn time_planner(
     spec: &ExperimentSpec,
     task: &Task,
+    controller: ControllerChoice,
     model: Box<dyn crate::control::RolloutModel>,
     trials: usize,
 ) -> Result<f64, crate::Error> {
     let mut short = spec.clone();
     let steps = spec.control.steps().clamp(1, MEASURE_STEPS);
     short.control.duration = steps as f64 / spec.control.rate;
-    let seeds = nempc_seeds(spec, trials);
+    let seeds = planner_seeds(spec, controller, trials);
     let started = Instant::now();
     let mut marks = vec![started];
-    let outcome = nempc_trials(&short, task, model, &seeds, &mut |_, _| {
+    let outcome = planner_trials(&short, task, controller, model, &seeds, &mut |_, _| {
         marks.push(Instant::now());
         // The first step warms up; one more is the least that times a step.
         if marks.len() > 2 && started.elapsed().as_secs_f64() > NEMPC_BUDGET_S {
@@ -186,9 +188,13 @@ pub(super) fn time_nempc(
     Ok(median(steps.get(1..).filter(|s| !s.is_empty()).unwrap_or(&steps)).unwrap_or(0.0))
 }
 
-/// Seconds per control step of the analytical baseline (NEMPC on the true plant, one trial).
-pub(super) fn analytical_step(spec: &ExperimentSpec, task: &Task) -> Result<f64, crate::Error> {
-    time_nempc(spec, task, Box::new(baselines::analytical_model(spec)?), 1)
+/// Seconds per control step of `controller`'s analytical baseline (it plans on the true plant, one trial).
+pub(super) fn analytical_step(
+    spec: &ExperimentSpec,
+    task: &Task,
+    controller: ControllerChoice,
+) -> Result<f64, crate::Error> {
+    time_planner(spec, task, controller, Box::new(baselines::analytical_model(spec)?), 1)
 }
 
 /// Seconds of the whole PID baseline: its gains tuned (when `control.pid.tune`) and a trial run on a cut of the

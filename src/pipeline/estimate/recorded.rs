@@ -97,8 +97,8 @@ pub(super) fn read(plan: &Plan, dataset: &Dataset, start: &[String]) -> Result<R
         dataset_done: done(&store, &keys::dataset_job(&dataset.meta.key))?,
         ..Recorded::default()
     };
-    for name in keys::baselines(spec) {
-        let key = keys::baseline_key(spec, name);
+    for job in keys::baselines(spec) {
+        let key = keys::baseline_key(spec, job);
         if done(&store, &key)? {
             r.baselines_done.insert(key);
         }
@@ -153,7 +153,12 @@ fn read_done_jobs(
         let model_jobs = keys::model_jobs(&key, train.seeds);
         let models: Vec<String> =
             keys::chosen_models(spec, store, &model_jobs, steps)?.into_iter().map(|m| m.0).collect();
-        if done(store, &keys::control_key(spec, &models))? {
+        // Controlled when every controller of the run has controlled its models.
+        let mut controlled = true;
+        for controller in spec.controllers() {
+            controlled &= done(store, &keys::control_key(spec, &models, controller))?;
+        }
+        if controlled {
             r.controlled.insert(name);
         }
     }

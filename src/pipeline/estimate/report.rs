@@ -4,6 +4,7 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
+use crate::spec::ControllerChoice;
 use crate::util::numbers::significant;
 
 use super::costs::{Assumption, Cost, CostOrigin, Note, TuneMeasure};
@@ -248,16 +249,20 @@ fn note(n: &Note, dims: Dims) -> String {
         Note::Validate { seconds, shape: s } => {
             format!("validate: {} s per model-step, {} (measured)", sci(*seconds), shape(s, dims))
         }
-        Note::Nempc { used, here, recorded_trials: Some(rows), shape: s, population, horizon, .. } => format!(
-            "nempc: {} s per step per lock-step trial, the median of {rows} recorded trials with these settings \
-             (used); here {} s, P {population} H {horizon}, {}",
+        Note::Nempc { used, here, recorded_trials: Some(rows), shape: s, planners, .. } => format!(
+            "{}: {} s per step per lock-step trial, the median of {rows} recorded trials with these settings \
+             (used); here {} s, {}, {}",
+            planner_names(planners),
             sci(used.seconds),
             sci(*here),
+            planner_shapes(planners),
             shape(s, dims)
         ),
-        Note::Nempc { here, trials, recorded_trials: None, shape: s, population, horizon, .. } => format!(
-            "nempc: {} s per step per trial: {trials} trials in lock-step, P {population} H {horizon}, {} (measured)",
+        Note::Nempc { here, trials, recorded_trials: None, shape: s, planners, .. } => format!(
+            "{}: {} s per step per trial: {trials} trials in lock-step, {}, {} (measured)",
+            planner_names(planners),
             sci(*here),
+            planner_shapes(planners),
             shape(s, dims)
         ),
         Note::Pid { seconds, tuned, cut } => format!(
@@ -265,12 +270,26 @@ fn note(n: &Note, dims: Dims) -> String {
             significant(*seconds, 3),
             if *tuned { "gains tuned and run" } else { "run" },
         ),
-        Note::Analytical { used, here } => format!(
-            "analytical: {} s per step: NEMPC on the true plant ({}{})",
+        Note::Analytical { used, here, planners } => format!(
+            "analytical: {} s per step: {} on the true plant ({}{})",
             sci(used.seconds),
+            planners.iter().map(|k| k.name().to_uppercase()).collect::<Vec<_>>().join(" + "),
             origin(used.origin),
             if used.origin == CostOrigin::Recorded { format!("; here {} s", sci(*here)) } else { String::new() }
         ),
+    }
+}
+
+/// `nempc`, or a controller study's planners: `nempc + mppi + cem`.
+fn planner_names(planners: &[(ControllerChoice, usize, usize)]) -> String {
+    planners.iter().map(|p| p.0.name()).collect::<Vec<_>>().join(" + ")
+}
+
+/// `P 200 H 25`, or each planner's: `nempc P 200 H 20, mppi P 1000 H 20`.
+fn planner_shapes(planners: &[(ControllerChoice, usize, usize)]) -> String {
+    match planners {
+        [(_, p, h)] => format!("P {p} H {h}"),
+        _ => planners.iter().map(|(k, p, h)| format!("{k} P {p} H {h}")).collect::<Vec<_>>().join(", "),
     }
 }
 
@@ -502,11 +521,14 @@ mod tests {
                     trials: 4,
                     recorded_trials: None,
                     shape: shape(32, 0),
-                    population: 200,
-                    horizon: 25,
+                    planners: vec![(ControllerChoice::Nempc, 200, 25)],
                 },
                 Note::Pid { seconds: 0.168, tuned: true, cut: 50 },
-                Note::Analytical { used: Cost { seconds: 8.09e-4, ..measured }, here: 8.09e-4 },
+                Note::Analytical {
+                    used: Cost { seconds: 8.09e-4, ..measured },
+                    here: 8.09e-4,
+                    planners: vec![ControllerChoice::Nempc],
+                },
             ],
             assumptions: vec![
                 Assumption::DoneByKey,
@@ -619,11 +641,10 @@ estimate: 0.000555 CPU-hours pending (≈ 0.000346 h on 2 workers here)
                 trials: 4,
                 recorded_trials: Some(16),
                 shape: shape(32, 0),
-                population: 200,
-                horizon: 25,
+                planners: vec![(ControllerChoice::Nempc, 200, 25)],
             },
             Note::Pid { seconds: 12.345, tuned: false, cut: 50 },
-            Note::Analytical { used: recorded(7e-4), here: 8.09e-4 },
+            Note::Analytical { used: recorded(7e-4), here: 8.09e-4, planners: vec![ControllerChoice::Nempc] },
         ];
         r.assumptions = vec![
             Assumption::OtherSpec,

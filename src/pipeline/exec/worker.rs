@@ -67,14 +67,15 @@ fn compute(file: &JobFile, dir: &Path) -> Result<Done, crate::Error> {
                 device,
             )?)
         }
-        Work::Control { checkpoints, seeds } => {
+        Work::Control { checkpoints, seeds, controller } => {
             let task = crate::pipeline::work::control_task::Task::new(&spec, spec_dir)?;
             let model = crate::model::LearnedModel::load(checkpoints, device, &(&task.robot).into())
                 .map_err(PipelineError::Checkpoints)?;
-            let model = Box::new(crate::control::LearnedRollout::for_spec(model, spec.control.nempc.precision));
-            Done::Control(crate::pipeline::work::control_task::nempc_trials(
+            let model = Box::new(crate::control::LearnedRollout::for_spec(model, spec.control.precision(*controller)));
+            Done::Control(crate::pipeline::work::control_task::planner_trials(
                 &spec,
                 &task,
+                *controller,
                 model,
                 seeds,
                 &mut |_, _| crate::pipeline::console::interrupt::stop_if_interrupted(),

@@ -1,5 +1,6 @@
-//! The control stage: the closed-loop trials of each configuration's models (NEMPC), and the baselines
-//! (differential PID with tuned gains, analytical NEMPC), each recorded with its IAE, solve times and trajectory.
+//! The control stage: the closed-loop trials of each configuration's models with each controller of the run (the
+//! spec's, or a controller study's levels: NEMPC, MPPI, CEM), and the baselines (differential PID with tuned gains,
+//! each controller on the true plant), each recorded with its IAE, solve times and trajectory.
 
 use std::time::Instant;
 
@@ -10,16 +11,48 @@ use crate::pipeline::exec::executor::SlurmExecutor;
 use crate::pipeline::jobs::{
     or_fail, reusable, source_name, unless_interrupted, Configuration, Context, Outputs, TrainOutcome, Trouble,
 };
-use crate::pipeline::keys::{baseline_key, chosen_models, control_key, trial_jobs};
+use crate::pipeline::keys::{baseline_key, baselines, chosen_models, control_key, trial_jobs, BaselineJob};
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
 use crate::pipeline::trial_record::{record_trial, FinishedTrial};
 use crate::pipeline::work::baselines::{analytical_model, pid_trial};
-use crate::pipeline::work::control_task::{control_seed, nempc_seeds, nempc_trials, Task};
+use crate::pipeline::work::control_task::{analytical_seed, control_seed, planner_seeds, planner_trials, Task};
 use crate::pipeline::work::job::{no_reports, Done, Work};
-use crate::spec::ExperimentSpec;
+use crate::spec::{ControllerChoice, ExperimentSpec};
 use crate::store::{ControllerKind, JobKind, JobState, RunId, Store};
-use crate::util::rng::streams;
+
+/// The store's name of `controller` on a learned model.
+fn learned_kind(controller: ControllerChoice) -> ControllerKind {
+    match controller {
+        ControllerChoice::Nempc => ControllerKind::Nempc,
+        ControllerChoice::Mppi => ControllerKind::Mppi,
+        ControllerChoice::Cem => ControllerKind::Cem,
+    }
+}
+
+/// The words a progress line and a summary use for `controller`.
+fn label(controller: ControllerChoice) -> &'static str {
+    match controller {
+        ControllerChoice::Nempc => "NEMPC",
+        ControllerChoice::Mppi => "MPPI",
+        ControllerChoice::Cem => "CEM",
+    }
+}
+
+/// What the trials of `controller` record as their settings: its section, and NEMPC's, whose cost every planner
+/// plans on.
+fn planner_settings(spec: &ExperimentSpec, controller: ControllerChoice) -> serde_json::Value {
+    let c = &spec.control;
+    match controller {
+        ControllerChoice::Nempc => serde_json::to_value(&c.nempc).unwrap_or_default(),
+        ControllerChoice::Mppi => serde_json::json!({ "mppi": c.mppi, "cost": cost_of(c) }),
+        ControllerChoice::Cem => serde_json::json!({ "cem": c.cem, "cost": cost_of(c) }),
+    }
+}
+
+fn cost_of(c: &crate::spec::ControlSpec) -> serde_json::Value {
+    serde_json::json!({ "q": c.nempc.q, "r": c.nempc.r, "terminal_weight": c.nempc.terminal_weight })
+}
 
 /// What every control job of a run shares.
 struct ControlEnv<'a> {
@@ -31,14 +64,14 @@ struct ControlEnv<'a> {
     redo: bool,
     /// The steps of this spec's open-loop validation, which `top_k` ranks on (an earlier spec's may be recorded too).
     open_loop_steps: usize,
-    /// The Slurm executor, when the NEMPC trials of configurations go to Slurm (the baselines run here).
+    /// The Slurm executor, when the planners' trials of configurations go to Slurm (the baselines run here).
     remote: Option<&'a SlurmExecutor>,
 }
 
 /// Tunes the differential PID's gains on the task (when `control.pid.tune`), runs it and records it.
 fn pid_baseline(env: &ControlEnv, store: &mut Store) -> Result<(String, bool), crate::Error> {
     let (spec, task) = (env.spec, env.task);
-    let key = baseline_key(spec, "pid");
+    let key = baseline_key(spec, BaselineJob::Pid);
     if reusable(store, &key, env.redo)? {
         env.progress.reused(1);
         return Ok((key, true));
@@ -74,19 +107,20 @@ struct ControlOutcome {
     reused: bool,
 }
 
-/// Runs NEMPC with the models of configuration `name` (the ok ones, all or the top k by open-loop IAE), all trials
-/// in lock-step, and records each trial under `<job>/model-NN`.
-fn nempc_job(
+/// Runs `controller` with the models of configuration `name` (the ok ones, all or the top k by open-loop IAE), all
+/// trials in lock-step, and records each trial under `<job>/model-NN`.
+fn planner_job(
     env: &ControlEnv,
     store: &mut Store,
     name: &str,
     model_jobs: &[String],
+    controller: ControllerChoice,
     device: tch::Device,
 ) -> Result<ControlOutcome, crate::Error> {
     let (spec, task, run) = (env.spec, env.task, env.run);
     let chosen = chosen_models(spec, store, model_jobs, env.open_loop_steps)?;
     let jobs: Vec<String> = chosen.iter().map(|c| c.0.clone()).collect();
-    let key = control_key(spec, &jobs);
+    let key = control_key(spec, &jobs, controller);
     if reusable(store, &key, env.redo)? {
         env.progress.reused(1);
         return Ok(ControlOutcome { trials: jobs.len(), failed: 0, reused: true });
@@ -95,25 +129,25 @@ fn nempc_job(
         return Err(crate::pipeline::PipelineError::NoTrainedModel.into());
     }
     store.begin_job(&key, JobKind::Control, run)?;
-    let start = format!("NEMPC with {} models", jobs.len());
+    let start = format!("{} with {} models", label(controller), jobs.len());
     let bar = env.progress.job(format!("control {name}"), spec.control.steps() as u64, &start);
     let started = Instant::now();
     let paths: Vec<std::path::PathBuf> = chosen.iter().map(|c| c.1.clone()).collect();
     let c = &spec.control;
-    let seeds = nempc_seeds(spec, jobs.len());
+    let seeds = planner_seeds(spec, controller, jobs.len());
     let outcome = match env.remote {
         None => crate::model::LearnedModel::load(&paths, device, &(&task.robot).into())
             .map_err(|e| crate::pipeline::PipelineError::Checkpoints(e).into())
             .and_then(|model| {
-                let model = Box::new(crate::control::LearnedRollout::for_spec(model, c.nempc.precision));
-                nempc_trials(spec, task, model, &seeds, &mut |done, steps| {
+                let model = Box::new(crate::control::LearnedRollout::for_spec(model, c.precision(controller)));
+                planner_trials(spec, task, controller, model, &seeds, &mut |done, steps| {
                     bar.set(done as u64, format!("step {done}/{steps}, {} models", jobs.len()));
                     stop_if_interrupted()
                 })
             }),
         Some(remote) => {
             let checkpoints = paths.iter().map(|p| remote.worker_path(p)).collect();
-            let work = Work::Control { checkpoints, seeds: seeds.clone() };
+            let work = Work::Control { checkpoints, seeds: seeds.clone(), controller };
             remote.run(run, &key, work, &mut no_reports, &bar).and_then(Done::control)
         }
     };
@@ -125,12 +159,12 @@ fn nempc_job(
             store.begin_job(j, JobKind::Control, run)?;
         }
     }
-    let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
+    let settings = planner_settings(spec, controller);
     let failed = results.iter().filter(|r| !matches!(r.status, TrialStatus::Ok)).count();
     store.transaction(|tx| {
         for ((r, j), model_job) in results.iter().zip(&trial_jobs).zip(&jobs) {
             let trial = FinishedTrial {
-                controller: ControllerKind::Nempc,
+                controller: learned_kind(controller),
                 model_job: Some(model_job.clone()),
                 result: r,
                 settings: settings.clone(),
@@ -151,38 +185,45 @@ fn nempc_job(
     Ok(ControlOutcome { trials: results.len(), failed, reused: false })
 }
 
-/// Runs NEMPC with the ground-truth plant as its model and records it.
-fn analytical_baseline(env: &ControlEnv, store: &mut Store) -> Result<bool, crate::Error> {
+/// Runs `controller` with the ground-truth plant as its model and records it.
+fn analytical_baseline(
+    env: &ControlEnv,
+    store: &mut Store,
+    controller: ControllerChoice,
+) -> Result<bool, crate::Error> {
     let (spec, task) = (env.spec, env.task);
-    let key = baseline_key(spec, "analytical");
+    let job = BaselineJob::Analytical(controller);
+    let key = baseline_key(spec, job);
     if reusable(store, &key, env.redo)? {
         env.progress.reused(1);
         return Ok(true);
     }
     store.begin_job(&key, JobKind::Baseline, env.run)?;
-    let bar = env.progress.job("baseline analytical", spec.control.steps() as u64, "NEMPC on the true plant");
+    let what = format!("{} on the true plant", label(controller));
+    let bar = env.progress.job(format!("baseline {}", job.name()), spec.control.steps() as u64, &what);
     let started = Instant::now();
     let c = &spec.control;
     let model = analytical_model(spec)?;
-    let seeds = [crate::util::rng::Rng::new(spec.seed).fork(streams::NEMPC).fork(streams::ANALYTICAL).next_u64()];
-    let outcome = nempc_trials(spec, task, Box::new(model), &seeds, &mut |done, steps| {
+    let seeds = [analytical_seed(spec, controller)];
+    let outcome = planner_trials(spec, task, controller, Box::new(model), &seeds, &mut |done, steps| {
         bar.set(done as u64, format!("step {done}/{steps}"));
         stop_if_interrupted()
     });
     let results = or_fail(store, &key, outcome)?;
     let seconds = started.elapsed().as_secs_f64();
-    let settings = serde_json::to_value(&c.nempc).unwrap_or_default();
+    let settings = planner_settings(spec, controller);
+    let kind = ControllerKind::analytical_of(learned_kind(controller)).expect("every planner has a baseline");
     store.transaction(|tx| {
-        let controller = ControllerKind::Analytical;
-        let trial = FinishedTrial { controller, model_job: None, result: &results[0], settings, seconds };
+        let trial = FinishedTrial { controller: kind, model_job: None, result: &results[0], settings, seconds };
         record_trial(tx, &key, trial, &task.robot, c)?;
         tx.finish_job(&key, seconds)
     })?;
-    bar.finish(format!("NEMPC IAE {:.3} in {seconds:.1} s", results[0].iae.total));
+    bar.finish(format!("{} IAE {:.3} in {seconds:.1} s", label(controller), results[0].iae.total));
     Ok(false)
 }
 
-/// Runs the baselines, then every trained configuration's NEMPC trials in parallel, the costliest first.
+/// Runs the baselines, then every trained configuration's trials with each controller in parallel, the costliest
+/// first.
 pub(in crate::pipeline) fn run(
     cx: &Context,
     store: &mut Store,
@@ -206,23 +247,20 @@ pub(in crate::pipeline) fn run(
         remote: cx.executor.remote(),
     };
     let mut control_summary = Vec::new();
-    if plan.spec.control.baselines.contains(&crate::spec::Baseline::Pid) {
-        match unless_interrupted(|| pid_baseline(&env, store)) {
-            Ok((_, reused)) => control_summary.push(format!("pid baseline{}", if reused { " (reused)" } else { "" })),
+    for job in baselines(&plan.spec) {
+        let ran = match job {
+            BaselineJob::Pid => unless_interrupted(|| pid_baseline(&env, store)).map(|(_, reused)| reused),
+            BaselineJob::Analytical(c) => unless_interrupted(|| analytical_baseline(&env, store, c)),
+        };
+        let what = match job {
+            BaselineJob::Pid => "pid baseline".to_string(),
+            BaselineJob::Analytical(c) => format!("analytical {} baseline", label(c)),
+        };
+        match ran {
+            Ok(reused) => control_summary.push(format!("{what}{}", if reused { " (reused)" } else { "" })),
             Err(stop) => {
-                control_summary.push(format!("pid baseline: {}", stop.word()));
-                trouble.file("baseline pid".into(), stop);
-            }
-        }
-    }
-    if plan.spec.control.baselines.contains(&crate::spec::Baseline::Analytical) {
-        match unless_interrupted(|| analytical_baseline(&env, store)) {
-            Ok(reused) => {
-                control_summary.push(format!("analytical NEMPC baseline{}", if reused { " (reused)" } else { "" }))
-            }
-            Err(stop) => {
-                control_summary.push(format!("analytical NEMPC baseline: {}", stop.word()));
-                trouble.file("baseline analytical".into(), stop);
+                control_summary.push(format!("{what}: {}", stop.word()));
+                trouble.file(format!("baseline {}", job.name()), stop);
             }
         }
     }
@@ -230,30 +268,49 @@ pub(in crate::pipeline) fn run(
     cx.progress.reused(out.trained.iter().filter(|(_, r)| r.is_err()).count() as u64);
     let trained: Vec<(&Configuration, &TrainOutcome)> =
         out.trained.iter().filter_map(|(c, r)| r.as_ref().ok().map(|o| (c, o))).collect();
-    // Every configuration's trials take the same steps of the same controller: its network sets the cost.
+    // Every configuration with every controller of the run: a controller study controls the same models once
+    // per level. A job's cost is its network's times its controller's rollouts per step.
+    let controllers = plan.spec.controllers();
+    let several = controllers.len() > 1;
+    let jobs: Vec<(&Configuration, &TrainOutcome, ControllerChoice)> =
+        trained.iter().flat_map(|&(c, o)| controllers.iter().map(move |&k| (c, o, k))).collect();
+    let name_of = |c: &Configuration, k: ControllerChoice| {
+        let config = format!("{}/{}", c.level, source_name(c.source));
+        if several {
+            format!("{k} {config}")
+        } else {
+            config
+        }
+    };
     let controlled = super::in_parallel_by_cost(
         cx,
-        &trained,
-        |(_, o)| o.macs,
-        |(c, o)| {
+        &jobs,
+        |&(_, o, k)| {
+            let (candidates, horizon) = plan.spec.control.rollout_shape(k);
+            let rollouts = match k {
+                ControllerChoice::Nempc => plan.spec.control.nempc.generations,
+                ControllerChoice::Mppi => plan.spec.control.mppi.iterations,
+                ControllerChoice::Cem => plan.spec.control.cem.iterations,
+            };
+            o.macs * (candidates * horizon * rollouts) as f64
+        },
+        |&(c, o, k)| {
             let mut store = cx.store()?;
-            let name = format!("{}/{}", c.level, source_name(c.source));
-            nempc_job(&env, &mut store, &name, &o.model_jobs, plan.device)
+            planner_job(&env, &mut store, &name_of(c, k), &o.model_jobs, k, plan.device)
         },
     );
-    for ((c, _), r) in trained.iter().zip(controlled) {
+    for ((c, _, k), r) in jobs.iter().zip(controlled) {
+        let name = name_of(c, *k);
         match r {
             Ok(o) => control_summary.push(format!(
-                "{}/{}: {} trials{}{}",
-                c.level,
-                source_name(c.source),
+                "{name}: {} trials{}{}",
                 o.trials,
                 if o.failed > 0 { format!(" ({} failed)", o.failed) } else { String::new() },
                 if o.reused { " (reused)" } else { "" }
             )),
             Err(stop) => {
-                control_summary.push(format!("{}/{}: {}", c.level, source_name(c.source), stop.word()));
-                trouble.file(format!("control {}/{}", c.level, source_name(c.source)), stop);
+                control_summary.push(format!("{name}: {}", stop.word()));
+                trouble.file(format!("control {name}"), stop);
             }
         }
     }

@@ -26,8 +26,14 @@ pub enum Work {
     Trials(TrialsWork),
     /// Open-loop validation of these checkpoints.
     Validate { checkpoints: Vec<PathBuf> },
-    /// NEMPC trials in lock-step, one per checkpoint, with these seeds.
-    Control { checkpoints: Vec<PathBuf>, seeds: Vec<u64> },
+    /// A planner's trials in lock-step, one per checkpoint, with these seeds (NEMPC in job files written before
+    /// MPPI and CEM came).
+    Control {
+        checkpoints: Vec<PathBuf>,
+        seeds: Vec<u64>,
+        #[serde(default)]
+        controller: crate::spec::ControllerChoice,
+    },
 }
 
 impl Work {

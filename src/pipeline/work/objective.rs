@@ -8,7 +8,7 @@ use crate::spec::{ExperimentSpec, Objective, TrainSpec};
 
 use crate::pipeline::console::interrupt::stop_if_interrupted;
 use crate::pipeline::error::PipelineError;
-use crate::pipeline::work::control_task::{nempc_trials, Task};
+use crate::pipeline::work::control_task::{planner_trials, Task};
 use crate::pipeline::work::training::{card, open_loop_truth, OpenLoopTruth};
 
 /// The model a tuning trial judges: member `member` of `network`, trained with `train`; `seed` seeds the
@@ -78,8 +78,12 @@ impl TrialObjective {
                 open_loop(&model, &truth.states[..truth.nx], &truth.commands, &truth.states).total[0]
             }
             Self::Control(short, task) => {
-                let rollout = Box::new(crate::control::LearnedRollout::for_spec(model, short.control.nempc.precision));
-                let results = nempc_trials(short, task, rollout, &[seed], &mut |_, _| stop_if_interrupted())?;
+                // The closed loop of the run's own controller (a controller study's: its spec's choice).
+                let controller = short.control.controller;
+                let precision = short.control.precision(controller);
+                let rollout = Box::new(crate::control::LearnedRollout::for_spec(model, precision));
+                let results =
+                    planner_trials(short, task, controller, rollout, &[seed], &mut |_, _| stop_if_interrupted())?;
                 results[0].objective()
             }
         };

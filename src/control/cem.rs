@@ -1,0 +1,303 @@
+//! CEM and iCEM (Pinneri et al. 2020), batched over a configuration's models: each iteration draws a population
+//! around a Gaussian over the plan's knots, rolls all trials' candidates out in one batched call, and refits the
+//! Gaussian to the lowest-cost elites with momentum α. With β > 0 the draws are colored noise along the horizon
+//! (power ∝ 1/f^β: smoother plans), `keep_elites` of one iteration's elites join the next iteration, shifted into
+//! the next step's first, and the last iteration also scores the mean: that is iCEM. The command applied is the
+//! first of the best candidate the step scored. Candidates are clamped into the input bounds.
+//!
+//! Randomness: each trial draws from its own stream on the host, so trial k of a batch draws what it draws alone.
+
+use crate::control::controller::Controller;
+use crate::control::error::ControlError;
+use crate::control::planning::{noise_std, solving, Planning, Shape, TrialPlans};
+use crate::control::reference::Reference;
+use crate::control::rollout::RolloutModel;
+use crate::plant::Bounds;
+use crate::spec::{knots_of, ControlSpec, WarmStart};
+use crate::util::rng::Rng;
+
+/// Batched CEM: E trials (the model's members), each with its own Gaussian, elites and stream.
+pub struct Cem {
+    planning: Planning,
+    population: usize,
+    elites: usize,
+    iterations: usize,
+    momentum: f64,
+    keep_elites: usize,
+    warm_start: WarmStart,
+    /// The Gaussian's standard deviation per input at the start of every step.
+    std: Vec<f64>,
+    noise: Noise,
+    plans: TrialPlans,
+    /// Per trial, the elites kept from the last iteration (each `[K, nu]`).
+    kept: Vec<Vec<Vec<f64>>>,
+    /// Per trial, the best candidate of the last step and its cost.
+    best: Vec<(Vec<f64>, f64)>,
+}
+
+fn invalid(field: &str, reason: String) -> ControlError {
+    ControlError::Planner { controller: "CEM", field: format!("control.cem.{field}"), reason }
+}
+
+impl Cem {
+    /// CEM with the settings of `control.cem` and the cost of `control.nempc` for `model`'s members, one trial
+    /// each (see `Nempc::new` for the other arguments).
+    pub fn new(
+        model: Box<dyn RolloutModel>,
+        control: &ControlSpec,
+        bounds: &Bounds,
+        states: &[usize],
+        seeds: &[u64],
+    ) -> Result<Self, ControlError> {
+        let c = &control.cem;
+        let knots = knots_of(c.knots, c.horizon);
+        if c.horizon == 0 {
+            return Err(invalid("horizon", "must be at least 1, got 0".into()));
+        }
+        if knots == 0 || knots > c.horizon {
+            return Err(invalid("knots", format!("must be between 1 and the horizon ({}), got {knots}", c.horizon)));
+        }
+        if c.elites < 2 || c.elites > c.population {
+            return Err(invalid(
+                "elites",
+                format!("must be between 2 and the population ({}), got {}", c.population, c.elites),
+            ));
+        }
+        if c.keep_elites > c.elites {
+            return Err(invalid("keep_elites", format!("cannot exceed the elites ({} > {})", c.keep_elites, c.elites)));
+        }
+        if c.iterations == 0 {
+            return Err(invalid("iterations", "must be at least 1, got 0".into()));
+        }
+        if !(c.momentum.is_finite() && (0.0..1.0).contains(&c.momentum)) {
+            return Err(invalid("momentum", format!("must be in [0, 1), got {}", c.momentum)));
+        }
+        if !(c.noise_exponent.is_finite() && (0.0..=4.0).contains(&c.noise_exponent)) {
+            return Err(invalid("noise_exponent", format!("must be between 0 and 4, got {}", c.noise_exponent)));
+        }
+        let planning = Planning::new(model, control, bounds, states, seeds, Shape { horizon: c.horizon, knots })?;
+        let std = noise_std(&c.noise, &planning, "CEM", "control.cem.noise")?;
+        let trials = planning.trials;
+        Ok(Self {
+            population: c.population,
+            elites: c.elites,
+            iterations: c.iterations,
+            momentum: c.momentum,
+            keep_elites: c.keep_elites,
+            warm_start: c.warm_start,
+            std,
+            noise: Noise::new(knots, c.noise_exponent),
+            plans: TrialPlans::new(seeds),
+            kept: vec![Vec::new(); trials],
+            best: vec![(Vec::new(), f64::INFINITY); trials],
+            planning,
+        })
+    }
+
+    /// Per trial, the cost of the candidate whose first command the last step applied.
+    pub fn best_cost(&self) -> Vec<f64> {
+        self.best.iter().map(|b| b.1).collect()
+    }
+
+    /// The model's state one control period after `measured` under `u` (see `Nempc::predict`).
+    pub fn predict(&self, measured: &[f64], u: &[f64]) -> Result<Vec<f64>, ControlError> {
+        self.planning.predict(measured, u)
+    }
+
+    /// Per trial, the best candidate of the last step over the horizon (trials × horizon × nu); entry 0 is the
+    /// command it applied. Empty before the first step.
+    pub fn plan(&self) -> Vec<f64> {
+        if self.best.iter().any(|b| b.0.is_empty()) {
+            return Vec::new();
+        }
+        self.best.iter().flat_map(|b| self.planning.interpolate(&b.0)).collect()
+    }
+
+    /// Starts a step: the means as `TrialPlans::start` leaves them, the kept elites shifted (or dropped).
+    fn start(&mut self, step: usize) {
+        let fresh = step == 0 || self.plans.means.is_empty();
+        self.plans.start(step, self.warm_start, &self.planning);
+        for kept in &mut self.kept {
+            if fresh || self.warm_start == WarmStart::None {
+                kept.clear();
+            } else {
+                for elite in kept.iter_mut() {
+                    *elite = self.planning.shifted(elite);
+                }
+            }
+        }
+        for best in &mut self.best {
+            *best = (Vec::new(), f64::INFINITY);
+        }
+    }
+
+    /// One iteration's population for every trial (trials × population × K × nu): the kept elites, the mean on
+    /// the last iteration, then draws of the Gaussian `(mean, std)`, each clamped into the bounds.
+    fn draw(&mut self, stds: &[Vec<f64>], last: bool) -> Vec<f64> {
+        let (k, nu) = (self.planning.knots, self.planning.nu);
+        let width = k * nu;
+        let mut out = Vec::with_capacity(self.planning.trials * self.population * width);
+        let mut sequence = vec![0.0; k];
+        for trial in 0..self.planning.trials {
+            let (mean, std) = (&self.plans.means[trial], &stds[trial]);
+            let start = out.len();
+            for elite in self.kept[trial].iter().take(self.population) {
+                out.extend_from_slice(elite);
+            }
+            if last && out.len() - start < self.population * width {
+                out.extend_from_slice(mean);
+            }
+            let drawn = self.population - (out.len() - start) / width;
+            let rng = &mut self.plans.rngs[trial];
+            for _ in 0..drawn {
+                let at = out.len();
+                out.extend_from_slice(mean);
+                for j in 0..nu {
+                    self.noise.draw(rng, &mut sequence);
+                    for (knot, z) in sequence.iter().enumerate() {
+                        out[at + knot * nu + j] += std[knot * nu + j] * z;
+                    }
+                }
+            }
+            self.planning.clamp(&mut out[start..]);
+        }
+        out
+    }
+
+    fn solve(
+        &mut self,
+        step: usize,
+        t: f64,
+        measured: &[f64],
+        last_u: &[f64],
+        reference: &Reference,
+    ) -> Result<Vec<f64>, String> {
+        self.start(step);
+        let inputs = self.planning.step_inputs(measured, last_u, reference, t);
+        let (k, nu) = (self.planning.knots, self.planning.nu);
+        let width = k * nu;
+        let mut stds: Vec<Vec<f64>> = vec![self.std.repeat(k); self.planning.trials];
+        for it in 0..self.iterations {
+            let population = self.draw(&stds, it + 1 == self.iterations);
+            let costs = self.planning.evaluate(&inputs, &population, self.population)?;
+            for trial in 0..self.planning.trials {
+                let costs = &costs[trial * self.population..(trial + 1) * self.population];
+                let members = &population[trial * self.population * width..(trial + 1) * self.population * width];
+                let mut order: Vec<usize> = (0..self.population).collect();
+                // Non-finite costs (a model blowing up) rank last.
+                let rank = |c: f64| if c.is_finite() { c } else { f64::INFINITY };
+                order.sort_by(|&a, &b| rank(costs[a]).total_cmp(&rank(costs[b])));
+                let member = |i: usize| &members[i * width..(i + 1) * width];
+                if rank(costs[order[0]]) < self.best[trial].1 || self.best[trial].0.is_empty() {
+                    self.best[trial] = (member(order[0]).to_vec(), rank(costs[order[0]]));
+                }
+                let elites: Vec<&[f64]> = order[..self.elites].iter().map(|&i| member(i)).collect();
+                refit(&elites, self.momentum, &mut self.plans.means[trial], &mut stds[trial]);
+                self.kept[trial] = elites[..self.keep_elites].iter().map(|e| e.to_vec()).collect();
+            }
+        }
+        Ok(self.best.iter().flat_map(|b| self.planning.interpolate(&b.0)[..nu].to_vec()).collect())
+    }
+}
+
+/// Refits `(mean, std)` to `elites`: α × the old value + (1 − α) × the elites' mean and (population) deviation.
+fn refit(elites: &[&[f64]], momentum: f64, mean: &mut [f64], std: &mut [f64]) {
+    let n = elites.len() as f64;
+    for (i, (m, s)) in mean.iter_mut().zip(std.iter_mut()).enumerate() {
+        let avg = elites.iter().map(|e| e[i]).sum::<f64>() / n;
+        let var = elites.iter().map(|e| (e[i] - avg).powi(2)).sum::<f64>() / n;
+        *m = momentum * *m + (1.0 - momentum) * avg;
+        *s = momentum * *s + (1.0 - momentum) * var.sqrt();
+    }
+}
+
+/// Unit-variance noise sequences over the K knots: white (β = 0), or colored with power ∝ 1/f^β.
+struct Noise {
+    /// `[K, M]`: each knot's weights of the M independent normal coefficients, `None` for white noise.
+    basis: Option<Vec<f64>>,
+    coefficients: usize,
+}
+
+impl Noise {
+    /// A sequence is Σ_j s_j (a_j cos(2π j t/K) + b_j sin(2π j t/K)) over the frequencies j = 0 … ⌊K/2⌋, with
+    /// a_j, b_j standard normal (no sine term at j = 0, nor at j = K/2 for even K, where it vanishes at every
+    /// knot), s_j = max(j, 1)^(−β/2), and those two cosine-only terms at half weight so the periodogram falls as
+    /// f^−β throughout. Its variance at every knot is Σ s_j² over the terms (cos² + sin² = 1, and the cosine-only
+    /// terms are ±1 at every knot), so dividing by its square root gives unit variance.
+    fn new(knots: usize, beta: f64) -> Self {
+        if beta == 0.0 || knots < 2 {
+            return Self { basis: None, coefficients: 0 };
+        }
+        let mut columns: Vec<(f64, usize, bool)> = Vec::new(); // (scale, frequency, sine)
+        for j in 0..=knots / 2 {
+            let scale = (j.max(1) as f64).powf(-beta / 2.0);
+            let cosine_only = j == 0 || 2 * j == knots;
+            columns.push((if cosine_only { scale / std::f64::consts::SQRT_2 } else { scale }, j, false));
+            if !cosine_only {
+                columns.push((scale, j, true));
+            }
+        }
+        let m = columns.len();
+        let variance: f64 = columns.iter().map(|c| c.0 * c.0).sum();
+        let norm = variance.sqrt();
+        let mut basis = vec![0.0; knots * m];
+        for t in 0..knots {
+            for (c, &(scale, j, sine)) in columns.iter().enumerate() {
+                let phase = std::f64::consts::TAU * (j * t) as f64 / knots as f64;
+                basis[t * m + c] = scale * if sine { phase.sin() } else { phase.cos() } / norm;
+            }
+        }
+        Self { basis: Some(basis), coefficients: m }
+    }
+
+    /// One sequence into `out` (one value per knot).
+    fn draw(&self, rng: &mut Rng, out: &mut [f64]) {
+        match &self.basis {
+            None => out.iter_mut().for_each(|v| *v = rng.normal()),
+            Some(basis) => {
+                let m = self.coefficients;
+                let z: Vec<f64> = (0..m).map(|_| rng.normal()).collect();
+                for (t, v) in out.iter_mut().enumerate() {
+                    *v = basis[t * m..(t + 1) * m].iter().zip(&z).map(|(b, z)| b * z).sum();
+                }
+            }
+        }
+    }
+}
+
+impl Controller for Cem {
+    fn name(&self) -> String {
+        format!("cem-{}", self.planning.model().name())
+    }
+
+    fn trials(&self) -> usize {
+        self.planning.trials
+    }
+
+    fn act(
+        &mut self,
+        step: usize,
+        t: f64,
+        measured: &[f64],
+        last_u: &[f64],
+        reference: &Reference,
+    ) -> Result<Vec<f64>, ControlError> {
+        let fail = |reason: String| ControlError::Controller { controller: self.name(), step, reason };
+        self.planning.check_step(measured, last_u, reference).map_err(fail)?;
+        let one_thread = self.planning.ops_on_one_thread(self.population);
+        let name = self.name();
+        solving(one_thread, || self.solve(step, t, measured, last_u, reference))
+            .map_err(|reason| ControlError::Controller { controller: name, step, reason })
+    }
+
+    /// Trial 0's best candidate after its first command.
+    fn plan_ahead(&self) -> Vec<Vec<f64>> {
+        let nu = self.planning.nu;
+        match self.best.first() {
+            Some((knots, _)) if !knots.is_empty() => {
+                self.planning.interpolate(knots).chunks_exact(nu).skip(1).map(<[f64]>::to_vec).collect()
+            }
+            _ => Vec::new(),
+        }
+    }
+}

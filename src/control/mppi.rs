@@ -1,0 +1,187 @@
+//! MPPI (Williams et al. 2017, information-theoretic model-predictive path integral control), batched over a
+//! configuration's models: every iteration perturbs each trial's plan with Gaussian noise on its knots, rolls all
+//! trials' samples out in one batched call, and moves each plan to its samples' average weighted by
+//! exp(−(cost − min cost)/λ). Sample 0 is the plan itself, so a plan that is already the best keeps its weight.
+//! Samples are clamped into the input bounds before they are rolled out, so every plan, a convex combination of
+//! them, stays inside.
+//!
+//! Randomness: each trial draws its noise from its own stream on the host, so trial k of a batch draws exactly
+//! what it draws alone.
+
+use crate::control::controller::Controller;
+use crate::control::error::ControlError;
+use crate::control::planning::{noise_std, solving, Planning, Shape, TrialPlans};
+use crate::control::reference::Reference;
+use crate::control::rollout::RolloutModel;
+use crate::plant::Bounds;
+use crate::spec::{knots_of, ControlSpec, WarmStart};
+
+/// Batched MPPI: E trials (the model's members), each with its own plan and stream.
+pub struct Mppi {
+    planning: Planning,
+    samples: usize,
+    iterations: usize,
+    temperature: f64,
+    warm_start: WarmStart,
+    /// Noise standard deviation per input.
+    std: Vec<f64>,
+    plans: TrialPlans,
+    /// Per trial, the lowest cost of the last iteration of the last step.
+    best_cost: Vec<f64>,
+}
+
+fn invalid(field: &str, reason: String) -> ControlError {
+    ControlError::Planner { controller: "MPPI", field: format!("control.mppi.{field}"), reason }
+}
+
+impl Mppi {
+    /// MPPI with the settings of `control.mppi` and the cost of `control.nempc` for `model`'s members, one trial
+    /// each (see `Nempc::new` for the other arguments).
+    pub fn new(
+        model: Box<dyn RolloutModel>,
+        control: &ControlSpec,
+        bounds: &Bounds,
+        states: &[usize],
+        seeds: &[u64],
+    ) -> Result<Self, ControlError> {
+        let m = &control.mppi;
+        let knots = knots_of(m.knots, m.horizon);
+        if m.horizon == 0 {
+            return Err(invalid("horizon", "must be at least 1, got 0".into()));
+        }
+        if knots == 0 || knots > m.horizon {
+            return Err(invalid("knots", format!("must be between 1 and the horizon ({}), got {knots}", m.horizon)));
+        }
+        if m.samples == 0 || m.iterations == 0 {
+            return Err(invalid(if m.samples == 0 { "samples" } else { "iterations" }, "must be at least 1".into()));
+        }
+        if !(m.temperature.is_finite() && m.temperature > 0.0) {
+            return Err(invalid("temperature", format!("must be a positive number, got {}", m.temperature)));
+        }
+        let planning = Planning::new(model, control, bounds, states, seeds, Shape { horizon: m.horizon, knots })?;
+        let std = noise_std(&m.noise, &planning, "MPPI", "control.mppi.noise")?;
+        Ok(Self {
+            samples: m.samples,
+            iterations: m.iterations,
+            temperature: m.temperature,
+            warm_start: m.warm_start,
+            std,
+            plans: TrialPlans::new(seeds),
+            best_cost: vec![f64::INFINITY; planning.trials],
+            planning,
+        })
+    }
+
+    /// Per trial, the lowest sample cost of the last iteration of the last step (infinite when none was finite).
+    pub fn best_cost(&self) -> &[f64] {
+        &self.best_cost
+    }
+
+    /// The model's state one control period after `measured` under `u` (see `Nempc::predict`).
+    pub fn predict(&self, measured: &[f64], u: &[f64]) -> Result<Vec<f64>, ControlError> {
+        self.planning.predict(measured, u)
+    }
+
+    /// Per trial, the plan over the horizon (trials × horizon × nu); entry 0 is the command the last step
+    /// applied. Empty before the first step.
+    pub fn plan(&self) -> Vec<f64> {
+        self.plans.means.iter().flat_map(|m| self.planning.interpolate(m)).collect()
+    }
+
+    /// One iteration's samples for every trial (trials × samples × K × nu): the plan, then the plan plus noise,
+    /// clamped into the bounds.
+    fn draw(&mut self) -> Vec<f64> {
+        let (k, nu) = (self.planning.knots, self.planning.nu);
+        let mut out = Vec::with_capacity(self.planning.trials * self.samples * k * nu);
+        for (mean, rng) in self.plans.means.iter().zip(&mut self.plans.rngs) {
+            out.extend_from_slice(mean);
+            for _ in 1..self.samples {
+                let start = out.len();
+                for row in mean.chunks_exact(nu) {
+                    out.extend(row.iter().zip(&self.std).map(|(m, s)| m + s * rng.normal()));
+                }
+                self.planning.clamp(&mut out[start..]);
+            }
+        }
+        out
+    }
+
+    fn solve(
+        &mut self,
+        step: usize,
+        t: f64,
+        measured: &[f64],
+        last_u: &[f64],
+        reference: &Reference,
+    ) -> Result<Vec<f64>, String> {
+        self.plans.start(step, self.warm_start, &self.planning);
+        let inputs = self.planning.step_inputs(measured, last_u, reference, t);
+        let width = self.planning.knots * self.planning.nu;
+        for _ in 0..self.iterations {
+            let samples = self.draw();
+            let costs = self.planning.evaluate(&inputs, &samples, self.samples)?;
+            for (trial, mean) in self.plans.means.iter_mut().enumerate() {
+                let costs = &costs[trial * self.samples..(trial + 1) * self.samples];
+                let chunk = &samples[trial * self.samples * width..(trial + 1) * self.samples * width];
+                self.best_cost[trial] = weighted_mean(costs, chunk, self.temperature, mean);
+            }
+        }
+        let nu = self.planning.nu;
+        Ok(self.plans.means.iter().flat_map(|m| self.planning.interpolate(m)[..nu].to_vec()).collect())
+    }
+}
+
+/// Moves `mean` to the average of `samples` (rows of `mean.len()` values) weighted by exp(−(cost − min)/λ),
+/// non-finite costs weighing nothing; returns the lowest finite cost (infinite, `mean` unchanged, when none).
+fn weighted_mean(costs: &[f64], samples: &[f64], temperature: f64, mean: &mut [f64]) -> f64 {
+    let min = costs.iter().copied().filter(|c| c.is_finite()).fold(f64::INFINITY, f64::min);
+    if !min.is_finite() {
+        return min;
+    }
+    let weights: Vec<f64> =
+        costs.iter().map(|&c| if c.is_finite() { (-(c - min) / temperature).exp() } else { 0.0 }).collect();
+    let total: f64 = weights.iter().sum();
+    mean.fill(0.0);
+    for (w, sample) in weights.iter().zip(samples.chunks_exact(mean.len())) {
+        if *w > 0.0 {
+            for (m, v) in mean.iter_mut().zip(sample) {
+                *m += w / total * v;
+            }
+        }
+    }
+    min
+}
+
+impl Controller for Mppi {
+    fn name(&self) -> String {
+        format!("mppi-{}", self.planning.model().name())
+    }
+
+    fn trials(&self) -> usize {
+        self.planning.trials
+    }
+
+    fn act(
+        &mut self,
+        step: usize,
+        t: f64,
+        measured: &[f64],
+        last_u: &[f64],
+        reference: &Reference,
+    ) -> Result<Vec<f64>, ControlError> {
+        let fail = |reason: String| ControlError::Controller { controller: self.name(), step, reason };
+        self.planning.check_step(measured, last_u, reference).map_err(fail)?;
+        let one_thread = self.planning.ops_on_one_thread(self.samples);
+        let name = self.name();
+        solving(one_thread, || self.solve(step, t, measured, last_u, reference))
+            .map_err(|reason| ControlError::Controller { controller: name, step, reason })
+    }
+
+    /// Trial 0's plan after its first command.
+    fn plan_ahead(&self) -> Vec<Vec<f64>> {
+        let nu = self.planning.nu;
+        self.plans.means.first().map_or_else(Vec::new, |m| {
+            self.planning.interpolate(m).chunks_exact(nu).skip(1).map(<[f64]>::to_vec).collect()
+        })
+    }
+}
