@@ -286,7 +286,9 @@ impl IaeByMetric {
 
     /// The room right of the plot for the baselines' names.
     fn margin_right(&self) -> u32 {
-        let long = self.baselines.iter().any(|b| baseline_tag(b.controller, &self.baselines).len() > 10);
+        // `PID` and `analytical` fit the narrow margin; a tag that names an analytical planner needs the wide one.
+        let long =
+            self.baselines.iter().any(|b| baseline_tag(b.controller, &self.baselines).len() > "analytical".len());
         if long {
             MARGIN_RIGHT_WIDE
         } else {
