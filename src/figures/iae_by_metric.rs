@@ -486,7 +486,10 @@ where
             figure.baselines.iter().map(|b| (chart.backend_coord(&(right, b.mean)).1, b.controller)).collect();
         (PixelRect::of(chart.plotting_area()), tags)
     });
-    // Each baseline line is named in the right margin, outside the data.
+    // Each baseline line is named in the right margin, outside the data; names of lines closer than a line of
+    // text move apart, so that four baselines of similar IAE stay readable.
+    let mut tags = tags;
+    spread(&mut tags, ANNOTATION_PX as i32 + 2);
     let origin = PixelRect::of(plot);
     for (y, controller) in tags {
         let at = (panel.x1 - origin.x0 + 8, y - origin.y0);
@@ -497,6 +500,38 @@ where
         ))?;
     }
     Ok(panel)
+}
+
+/// Moves the pixel rows `y` of `tags` apart to at least `gap` each, keeping their order and their mean: tags that
+/// are already `gap` apart stay where they are.
+fn spread<T>(tags: &mut [(i32, T)], gap: i32) {
+    tags.sort_by_key(|t| t.0);
+    let mut start = 0;
+    while start < tags.len() {
+        // A cluster: tags each closer than `gap` to the one before; centred on its mean, `gap` apart.
+        let mut end = start + 1;
+        while end < tags.len() && tags[end].0 - tags[end - 1].0 < gap {
+            end += 1;
+        }
+        let n = (end - start) as i32;
+        if n > 1 {
+            let mean = tags[start..end].iter().map(|t| t.0).sum::<i32>() / n;
+            let first = mean - gap * (n - 1) / 2;
+            for (k, tag) in tags[start..end].iter_mut().enumerate() {
+                tag.0 = first + gap * k as i32;
+            }
+        }
+        start = end;
+    }
+    // Spreading a cluster can close it onto the next one; then every tag is spread as one cluster (rare: it takes
+    // baselines of nearly the same IAE in two places).
+    if tags.windows(2).any(|w| w[1].0 - w[0].0 < gap) {
+        let mean = tags.iter().map(|t| t.0).sum::<i32>() / tags.len() as i32;
+        let first = mean - gap * (tags.len() as i32 - 1) / 2;
+        for (k, tag) in tags.iter_mut().enumerate() {
+            tag.0 = first + gap * k as i32;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -724,6 +759,21 @@ mod tests {
         for what in ["analytical NEMPC", "analytical MPPI", "analytical CEM"] {
             assert!(notes.iter().any(|n| n == &format!("no {what} baseline trial is recorded; its line is left out")));
         }
+    }
+
+    #[test]
+    fn baseline_names_closer_than_a_line_move_apart_and_the_others_stay() {
+        let mut tags = vec![(300, "pid"), (100, "far"), (306, "nempc"), (302, "mppi")];
+        spread(&mut tags, 23);
+        assert_eq!(tags, [(100, "far"), (279, "pid"), (302, "mppi"), (325, "nempc")]);
+        let mut apart = vec![(10, 'a'), (40, 'b')];
+        spread(&mut apart, 23);
+        assert_eq!(apart, [(10, 'a'), (40, 'b')]);
+        // Two clusters that spreading joins become one.
+        let mut joined = vec![(100, 0), (101, 1), (130, 2), (131, 3)];
+        spread(&mut joined, 23);
+        let rows: Vec<i32> = joined.iter().map(|t| t.0).collect();
+        assert!(rows.windows(2).all(|w| w[1] - w[0] >= 23), "{rows:?}");
     }
 
     #[test]

@@ -220,7 +220,7 @@ impl Figure for SolveTime {
         DB::ErrorType: 'static,
     {
         let pooled = if self.study {
-            "each planner's step's solve time, pooled per planner"
+            "every step's solve time, pooled per planner"
         } else {
             "each NEMPC step's solve time, pooled over the trials of each metric"
         };

@@ -201,7 +201,12 @@ fn load_trials(results: &Results<'_>, notes: &mut Vec<String>, live: bool) -> Re
             notes.push(format!("the best model's `{}` trajectory records no commands", trajectory::TRACKING));
         } else {
             let series = inputs.iter().filter_map(|i| series(&recorded, i, trial.record.dt)).collect();
-            let owner = results.member_label(model)?;
+            // In a controller study every planner ran on the same models: the owner names its planner too.
+            let owner = if study {
+                format!("{} on {}", controller_label(trial.record.controller), results.member_label(model)?)
+            } else {
+                results.member_label(model)?
+            };
             commands = Some(Commands { owner, inputs, series });
         }
     }
@@ -438,7 +443,7 @@ mod tests {
                 "differential PID (IAE 90)",
             ]
         );
-        assert_eq!(figure.commands.as_ref().expect("commands").owner, "smooth_l1, tuned, seed-00 of 3");
+        assert_eq!(figure.commands.as_ref().expect("commands").owner, "NEMPC on smooth_l1, tuned, seed-00 of 3");
         let (pixels, layout) = render_rgb(&figure);
         for planner in [ControllerKind::Nempc, ControllerKind::Mppi, ControllerKind::Cem] {
             let n = count_colour(&pixels, figure.size(), layout.panels[0], planner_colour(planner));
