@@ -222,23 +222,28 @@ impl Noise {
     /// A sequence is Σ_j s_j (a_j cos(2π j t/K) + b_j sin(2π j t/K)) over the frequencies j = 0 … ⌊K/2⌋, with
     /// a_j, b_j standard normal (no sine term at j = 0, nor at j = K/2 for even K, where it vanishes at every
     /// knot), s_j = max(j, 1)^(−β/2), and those two cosine-only terms at half weight so the periodogram falls as
-    /// f^−β throughout. Its variance at every knot is Σ s_j² over the terms (cos² + sin² = 1, and the cosine-only
-    /// terms are ±1 at every knot), so dividing by its square root gives unit variance.
+    /// f^−β throughout. Its variance at every knot is the sum of each frequency's weight squared (a paired term's
+    /// cos² + sin² is 1; a cosine-only term is ±1 at every knot), so dividing by that sum's root gives unit
+    /// variance.
     fn new(knots: usize, beta: f64) -> Self {
         if beta == 0.0 || knots < 2 {
             return Self { basis: None, coefficients: 0 };
         }
         let mut columns: Vec<(f64, usize, bool)> = Vec::new(); // (scale, frequency, sine)
+        let mut variance = 0.0;
         for j in 0..=knots / 2 {
             let scale = (j.max(1) as f64).powf(-beta / 2.0);
-            let cosine_only = j == 0 || 2 * j == knots;
-            columns.push((if cosine_only { scale / std::f64::consts::SQRT_2 } else { scale }, j, false));
-            if !cosine_only {
+            if j == 0 || 2 * j == knots {
+                let half = scale / std::f64::consts::SQRT_2;
+                columns.push((half, j, false));
+                variance += half * half;
+            } else {
+                columns.push((scale, j, false));
                 columns.push((scale, j, true));
+                variance += scale * scale;
             }
         }
         let m = columns.len();
-        let variance: f64 = columns.iter().map(|c| c.0 * c.0).sum();
         let norm = variance.sqrt();
         let mut basis = vec![0.0; knots * m];
         for t in 0..knots {
@@ -298,6 +303,100 @@ impl Controller for Cem {
                 self.planning.interpolate(knots).chunks_exact(nu).skip(1).map(<[f64]>::to_vec).collect()
             }
             _ => Vec::new(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::planning::testkit::{smallest_eigenvalue, Problem};
+    use crate::spec::{CemSpec, NoiseValues, PlanNoise};
+
+    fn spec(p: &Problem, beta: f64, keep_elites: usize) -> ControlSpec {
+        let mut c = p.control();
+        c.cem = CemSpec {
+            population: 400,
+            elites: 40,
+            iterations: 40,
+            momentum: 0.1,
+            noise_exponent: beta,
+            keep_elites,
+            noise: PlanNoise::Absolute(NoiseValues { values: vec![3.0] }),
+            horizon: p.horizon,
+            knots: None,
+            ..Default::default()
+        };
+        c
+    }
+
+    #[test]
+    fn cem_and_icem_reach_the_closed_form_optimum_of_a_convex_cost() {
+        let p = Problem::standard();
+        let best = p.riccati_first_command();
+        // The optimum's cost, from the host simulation of the whole optimal plan (least squares: U* = −H⁻¹g/2).
+        let h = p.half_hessian();
+        let n = p.horizon;
+        let g: Vec<f64> = (0..n)
+            .map(|i| {
+                let (mut up, mut down) = (vec![0.0; n], vec![0.0; n]);
+                up[i] = 1e-4;
+                down[i] = -1e-4;
+                (p.cost(&up) - p.cost(&down)) / 2e-4
+            })
+            .collect();
+        let (_, inv) = crate::control::planning::testkit::det_and_inverse(&h);
+        let optimum: Vec<f64> = (0..n).map(|i| -0.5 * (0..n).map(|j| inv[i][j] * g[j]).sum::<f64>()).collect();
+        let j_star = p.cost(&optimum);
+        let h_min = smallest_eigenvalue(&h);
+        for (beta, keep) in [(0.0, 0), (2.0, 10)] {
+            let c = spec(&p, beta, keep);
+            let mut cem = Cem::new(p.model(1), &c, &p.bounds(), &[0, 1], &[5]).unwrap();
+            let u = cem.act(0, 0.0, &p.x0, &[p.u_prev], &p.reference(&c)).unwrap();
+            let gap = cem.best_cost()[0] - j_star;
+            // Nothing beats the optimum (up to rounding), and for a quadratic the cost gap bounds the distance:
+            // (U − U*)ᵀ H (U − U*) = gap ≥ h_min |U − U*|².
+            assert!(gap > -1e-8 * j_star, "β {beta}: cost {} below the optimum {j_star}", cem.best_cost()[0]);
+            assert!(gap < 1e-4 * j_star, "β {beta}: not converged: gap {gap} of {j_star}");
+            // Plus the rounding of U* from central differences (about 1e-8 in the gradient, over h_min).
+            let bound = (gap.max(0.0) / h_min).sqrt() + 1e-6;
+            assert!((u[0] - best).abs() <= bound, "β {beta}: {} vs {best}, bound {bound}", u[0]);
+            // The applied command is the best candidate's, which the plan holds.
+            assert_eq!(cem.plan()[0], u[0]);
+        }
+    }
+
+    #[test]
+    fn colored_noise_has_unit_variance_and_falls_with_frequency() {
+        let knots = 16;
+        let draws = 20_000;
+        for beta in [0.0, 1.0, 2.0] {
+            let noise = Noise::new(knots, beta);
+            let mut rng = Rng::new(9);
+            let mut seq = vec![0.0; knots];
+            let (mut var, mut low, mut high) = (vec![0.0; knots], 0.0, 0.0);
+            for _ in 0..draws {
+                noise.draw(&mut rng, &mut seq);
+                for (v, x) in var.iter_mut().zip(&seq) {
+                    *v += x * x / draws as f64;
+                }
+                // Power at the lowest and the highest non-zero frequency of the sequence's DFT.
+                let power = |j: usize| {
+                    let (c, s) = seq.iter().enumerate().fold((0.0, 0.0), |(c, s), (t, x)| {
+                        let a = std::f64::consts::TAU * (j * t) as f64 / knots as f64;
+                        (c + x * a.cos(), s + x * a.sin())
+                    });
+                    c * c + s * s
+                };
+                low += power(1);
+                high += power(knots / 2 - 1);
+            }
+            // The sample variance of 20 000 unit normals is within 5 % of 1 (its spread is about 1 %).
+            assert!(var.iter().all(|v| (v - 1.0).abs() < 0.05), "β {beta}: {var:?}");
+            // The spectrum falls as f^−β: frequencies 1 and 7 of 16 differ by 7^β.
+            let ratio = low / high;
+            let expect = 7f64.powf(beta);
+            assert!((ratio / expect - 1.0).abs() < 0.1, "β {beta}: power ratio {ratio}, expected {expect}");
         }
     }
 }

@@ -185,3 +185,80 @@ impl Controller for Mppi {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::planning::testkit::{det_and_inverse, smallest_eigenvalue, Problem};
+    use crate::spec::{MppiSpec, NoiseValues, PlanNoise};
+
+    fn spec(p: &Problem, samples: usize, temperature: f64, sigma: f64, iterations: usize) -> ControlSpec {
+        let mut c = p.control();
+        c.mppi = MppiSpec {
+            samples,
+            horizon: p.horizon,
+            knots: None,
+            iterations,
+            temperature,
+            noise: PlanNoise::Absolute(NoiseValues { values: vec![sigma] }),
+            ..Default::default()
+        };
+        c
+    }
+
+    /// For a quadratic cost J = J* + (U − U*)ᵀ H (U − U*) and samples V ~ N(U, σ²I), the weights
+    /// exp(−J(V)/λ) make the samples' weighted law Gaussian with mean C (U/σ² + 2H U*/λ), C = (I/σ² + 2H/λ)⁻¹:
+    /// an iteration moves the plan's error by (I + 2σ²H/λ)⁻¹, at most by ρ = 1/(1 + 2σ²h_min/λ), and its fixed
+    /// point is U*. With N samples the weighted mean estimates that mean with variance about C₀₀/ESS, where the
+    /// effective sample size is N / (E[w²]/E[w]²) = N det(I + 4σ²H/λ)^½ / det(I + 2σ²H/λ); iterated, the error's
+    /// stationary spread is that over (1 − ρ²). The bound: 4 of those spreads plus what ρ leaves of the start.
+    fn tolerance(h: &[Vec<f64>], samples: usize, temperature: f64, sigma: f64, iterations: usize, start: f64) -> f64 {
+        let n = h.len();
+        let s2 = sigma * sigma;
+        let scaled = |k: f64, diag: f64| -> Vec<Vec<f64>> {
+            (0..n).map(|i| (0..n).map(|j| k * h[i][j] + if i == j { diag } else { 0.0 }).collect()).collect()
+        };
+        let (d2, _) = det_and_inverse(&scaled(2.0 * s2 / temperature, 1.0));
+        let (d4, _) = det_and_inverse(&scaled(4.0 * s2 / temperature, 1.0));
+        let ess = samples as f64 * d4.sqrt() / d2;
+        let (_, c) = det_and_inverse(&scaled(2.0 / temperature, 1.0 / s2));
+        let rho = 1.0 / (1.0 + 2.0 * s2 * smallest_eigenvalue(h) / temperature);
+        let spread = (c[0][0] / ess / (1.0 - rho * rho)).sqrt();
+        4.0 * spread + rho.powi(iterations as i32) * start
+    }
+
+    #[test]
+    fn the_first_action_approaches_the_riccati_optimum_as_samples_grow_and_the_temperature_falls() {
+        let p = Problem::standard();
+        let best = p.riccati_first_command();
+        let h = p.half_hessian();
+        let iterations = 30;
+        let mut errors = Vec::new();
+        for (samples, temperature, sigma) in [(64, 0.03, 0.5), (512, 0.01, 0.3), (4096, 0.003, 0.2)] {
+            let c = spec(&p, samples, temperature, sigma, iterations);
+            let mut mppi = Mppi::new(p.model(1), &c, &p.bounds(), &[0, 1], &[11]).unwrap();
+            let u = mppi.act(0, 0.0, &p.x0, &[p.u_prev], &p.reference(&c)).unwrap();
+            let error = (u[0] - best).abs();
+            // The plan starts from the middle of the bounds, 0.
+            let tol = tolerance(&h, samples, temperature, sigma, iterations, best.abs());
+            assert!(error <= tol, "{samples} samples, λ {temperature}: {} vs {best}: error {error} > {tol}", u[0]);
+            errors.push(error);
+        }
+        assert!(errors[2] < errors[0], "no approach: {errors:?}");
+    }
+
+    #[test]
+    fn the_weighted_mean_weighs_by_the_exponentiated_cost_gap_and_skips_non_finite_costs() {
+        let samples = [0.0, 1.0, 2.0, 10.0];
+        let costs = [1.0, 2.0, f64::NAN, f64::INFINITY];
+        let mut mean = [5.0];
+        let min = weighted_mean(&costs, &samples, 0.5, &mut mean);
+        assert_eq!(min, 1.0);
+        let w = (-2.0f64).exp();
+        assert!((mean[0] - w / (1.0 + w)).abs() < 1e-15, "{mean:?}");
+        // No finite cost: the plan stays.
+        let mut mean = [5.0];
+        assert!(weighted_mean(&[f64::NAN; 4], &samples, 0.5, &mut mean).is_infinite());
+        assert_eq!(mean, [5.0]);
+    }
+}

@@ -408,9 +408,240 @@ pub(crate) fn shift(horizon: usize, knots: usize) -> Vec<f64> {
         .collect()
 }
 
+/// What the planners' tests share: a linear double integrator as the model, its finite-horizon optimum by the
+/// backward Riccati recursion, and the cost's Hessian in the commands (from the lifted system, computed apart from
+/// the planners' own cost).
+#[cfg(test)]
+pub(crate) mod testkit {
+    use tch::{Device, Kind, Tensor};
+
+    use crate::control::reference::Reference;
+    use crate::control::rollout::RolloutModel;
+    use crate::plant::Bounds;
+    use crate::spec::{ControlSpec, NempcSpec, ReferenceSpec, StepsReference};
+
+    /// Position and velocity under a commanded acceleration, exact at period `dt`: x⁺ = A x + B u.
+    pub struct DoubleIntegrator {
+        pub dt: f64,
+        pub members: usize,
+    }
+
+    impl DoubleIntegrator {
+        pub fn a(&self) -> [[f64; 2]; 2] {
+            [[1.0, self.dt], [0.0, 1.0]]
+        }
+        pub fn b(&self) -> [f64; 2] {
+            [0.5 * self.dt * self.dt, self.dt]
+        }
+    }
+
+    impl RolloutModel for DoubleIntegrator {
+        fn name(&self) -> String {
+            "double-integrator".into()
+        }
+        fn members(&self) -> usize {
+            self.members
+        }
+        fn state_dim(&self) -> usize {
+            2
+        }
+        fn input_dim(&self) -> usize {
+            1
+        }
+        fn device(&self) -> Device {
+            Device::Cpu
+        }
+        fn kind(&self) -> Kind {
+            Kind::Double
+        }
+        fn step(&self, x: &Tensor, u: &Tensor) -> Tensor {
+            let (p, v) = (x.narrow(2, 0, 1), x.narrow(2, 1, 1));
+            let [b0, b1] = self.b();
+            Tensor::cat(&[&p + &v * self.dt + u * b0, &v + u * b1], 2)
+        }
+    }
+
+    /// The regulation problem of the tests: Q = diag(q) on both states, R = r on command changes, at rate 1/dt.
+    pub struct Problem {
+        pub dt: f64,
+        pub horizon: usize,
+        pub q: [f64; 2],
+        pub r: f64,
+        pub x0: [f64; 2],
+        pub u_prev: f64,
+    }
+
+    impl Problem {
+        pub fn standard() -> Self {
+            Self { dt: 0.2, horizon: 4, q: [10.0, 1.0], r: 0.1, x0: [1.0, 0.0], u_prev: 0.0 }
+        }
+
+        pub fn model(&self, members: usize) -> Box<dyn RolloutModel> {
+            Box::new(DoubleIntegrator { dt: self.dt, members })
+        }
+
+        pub fn control(&self) -> ControlSpec {
+            ControlSpec {
+                rate: 1.0 / self.dt,
+                reference: ReferenceSpec::Steps(StepsReference { points: vec![vec![0.0, 0.0]], hold: 100.0 }),
+                nempc: NempcSpec { q: self.q.to_vec(), r: vec![self.r], terminal_weight: 1.0, ..Default::default() },
+                ..Default::default()
+            }
+        }
+
+        pub fn bounds(&self) -> Bounds {
+            Bounds { x_min: vec![-100.0; 2], x_max: vec![100.0; 2], u_min: vec![-20.0], u_max: vec![20.0] }
+        }
+
+        /// A zero reference for both states (the pendulum only lends its two state names).
+        pub fn reference(&self, control: &ControlSpec) -> Reference {
+            let robot = crate::plant::Robot::of(&crate::plant::Pendulum::default());
+            Reference::new(&control.reference, &robot, &[0, 1], std::path::Path::new(".")).unwrap()
+        }
+
+        /// The optimal first command by the backward Riccati recursion on the state z = (x, u_prev) with input
+        /// Δu: the cost Σ z_{i+1}ᵀ Q̃ z_{i+1} + r Δu_i² over the horizon.
+        pub fn riccati_first_command(&self) -> f64 {
+            let m = DoubleIntegrator { dt: self.dt, members: 1 };
+            let (a, b) = (m.a(), m.b());
+            let az = [[a[0][0], a[0][1], b[0]], [a[1][0], a[1][1], b[1]], [0.0, 0.0, 1.0]];
+            let bz = [b[0], b[1], 1.0];
+            let qz = [self.q[0], self.q[1], 0.0];
+            let mut p = [[0.0; 3]; 3];
+            let mut gain = [0.0; 3];
+            for _ in 0..self.horizon {
+                let mut s = p;
+                for (i, w) in qz.iter().enumerate() {
+                    s[i][i] += w;
+                }
+                let sb: Vec<f64> = (0..3).map(|i| (0..3).map(|j| s[i][j] * bz[j]).sum()).collect();
+                let bsb: f64 = (0..3).map(|i| bz[i] * sb[i]).sum();
+                // K = (r + BᵀSB)⁻¹ BᵀSA; P = AᵀSA − AᵀSB K.
+                let bsa: Vec<f64> = (0..3).map(|j| (0..3).map(|i| sb[i] * az[i][j]).sum()).collect();
+                gain = [0, 1, 2].map(|j| bsa[j] / (self.r + bsb));
+                let mut next = [[0.0; 3]; 3];
+                for (i, row) in next.iter_mut().enumerate() {
+                    for (j, v) in row.iter_mut().enumerate() {
+                        let asa: f64 = (0..3).map(|k| (0..3).map(|l| az[k][i] * s[k][l] * az[l][j]).sum::<f64>()).sum();
+                        *v = asa - bsa[i] * gain[j];
+                    }
+                }
+                p = next;
+            }
+            let z0 = [self.x0[0], self.x0[1], self.u_prev];
+            self.u_prev - (0..3).map(|i| gain[i] * z0[i]).sum::<f64>()
+        }
+
+        /// The cost of per-step commands `u`, simulated on the host.
+        pub fn cost(&self, u: &[f64]) -> f64 {
+            let m = DoubleIntegrator { dt: self.dt, members: 1 };
+            let (a, b) = (m.a(), m.b());
+            let (mut x, mut prev, mut j) = (self.x0, self.u_prev, 0.0);
+            for &ui in u {
+                x = [a[0][0] * x[0] + a[0][1] * x[1] + b[0] * ui, a[1][1] * x[1] + b[1] * ui];
+                j += self.q[0] * x[0] * x[0] + self.q[1] * x[1] * x[1] + self.r * (ui - prev).powi(2);
+                prev = ui;
+            }
+            j
+        }
+
+        /// The Hessian's half H (J(U) = J* + (U − U*)ᵀ H (U − U*)) by central differences of `cost`, exact for a
+        /// quadratic up to rounding.
+        pub fn half_hessian(&self) -> Vec<Vec<f64>> {
+            let n = self.horizon;
+            let h = 1e-3;
+            let mut out = vec![vec![0.0; n]; n];
+            for i in 0..n {
+                for j in 0..n {
+                    let at = |di: f64, dj: f64| {
+                        let mut u = vec![0.0; n];
+                        u[i] += di;
+                        u[j] += dj;
+                        self.cost(&u)
+                    };
+                    out[i][j] = (at(h, h) - at(h, -h) - at(-h, h) + at(-h, -h)) / (8.0 * h * h);
+                }
+            }
+            out
+        }
+    }
+
+    /// The determinant and inverse of a small dense matrix by Gauss–Jordan elimination with partial pivoting.
+    pub fn det_and_inverse(m: &[Vec<f64>]) -> (f64, Vec<Vec<f64>>) {
+        let n = m.len();
+        let mut a: Vec<Vec<f64>> = m.to_vec();
+        let mut inv: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| f64::from(u8::from(i == j))).collect()).collect();
+        let mut det = 1.0;
+        for c in 0..n {
+            let pivot = (c..n).max_by(|&x, &y| a[x][c].abs().total_cmp(&a[y][c].abs())).unwrap();
+            if pivot != c {
+                a.swap(pivot, c);
+                inv.swap(pivot, c);
+                det = -det;
+            }
+            let d = a[c][c];
+            det *= d;
+            for j in 0..n {
+                a[c][j] /= d;
+                inv[c][j] /= d;
+            }
+            for r in 0..n {
+                if r != c {
+                    let f = a[r][c];
+                    for j in 0..n {
+                        a[r][j] -= f * a[c][j];
+                        inv[r][j] -= f * inv[c][j];
+                    }
+                }
+            }
+        }
+        (det, inv)
+    }
+
+    /// The smallest eigenvalue of a symmetric positive-definite matrix: the largest of its inverse, by power
+    /// iteration.
+    pub fn smallest_eigenvalue(m: &[Vec<f64>]) -> f64 {
+        let (_, inv) = det_and_inverse(m);
+        let n = m.len();
+        let mut v = vec![1.0; n];
+        let mut lambda = 0.0;
+        for _ in 0..500 {
+            let w: Vec<f64> = (0..n).map(|i| (0..n).map(|j| inv[i][j] * v[j]).sum()).collect();
+            lambda = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+            v = w.iter().map(|x| x / lambda).collect();
+        }
+        1.0 / lambda
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::testkit::*;
     use super::*;
+
+    #[test]
+    fn the_riccati_optimum_is_the_costs_minimum() {
+        // The test kit's two independent routes agree: no perturbation of the Riccati command lowers the cost of
+        // the least-squares optimum, whose first command it is.
+        let p = Problem::standard();
+        let h = p.half_hessian();
+        // Gradient of the cost at U = 0 by central differences, then U* = −H⁻¹ g / 2.
+        let n = p.horizon;
+        let g: Vec<f64> = (0..n)
+            .map(|i| {
+                let mut up = vec![0.0; n];
+                let mut down = vec![0.0; n];
+                up[i] = 1e-4;
+                down[i] = -1e-4;
+                (p.cost(&up) - p.cost(&down)) / 2e-4
+            })
+            .collect();
+        let (_, inv) = det_and_inverse(&h);
+        let u0: f64 = -0.5 * (0..n).map(|j| inv[0][j] * g[j]).sum::<f64>();
+        let riccati = p.riccati_first_command();
+        assert!((u0 - riccati).abs() < 1e-6, "least squares {u0} vs Riccati {riccati}");
+        assert!(riccati < -1.0, "the test needs a real command: {riccati}");
+    }
 
     #[test]
     fn host_interpolation_and_shift_match_the_weight_matrices() {
