@@ -1,12 +1,13 @@
 //! The `nempc` rows: NEMPC at the paper's settings (P = 1000, 500 parents, 200 strangers, H = 50, K = 1,
 //! tournament 5) on the grub with a 12 → 1024 → 8 ReLU model: ms per control step for the libtorch path (fp32 and
 //! bf16) and the fused CPU kernel, trials in lock-step against as many lone trials, and what reduced precision costs
-//! in accuracy. Every row is measured in this run; MoLDy's own Python NEMPC is not measured here.
+//! in accuracy; MPPI and CEM at the same candidates and horizon against NEMPC's step. Every row is measured in this
+//! run; MoLDy's own Python NEMPC is not measured here.
 
-use crate::control::{LearnedRollout, Nempc, Reference, RolloutKernel, RolloutModel};
+use crate::control::{Controller, LearnedRollout, Nempc, Reference, RolloutKernel, RolloutModel};
 use crate::model::LearnedModel;
 use crate::plant::{Bounds, Grub, Plant, Rk4};
-use crate::spec::{ControlSpec, RolloutPrecision};
+use crate::spec::{ControlSpec, ControllerChoice, RolloutPrecision};
 use crate::util::rng::Rng;
 
 use super::fixtures::bench_grub_model;
@@ -96,7 +97,23 @@ impl Setup {
         (0..self.trials as u64).map(|k| self.lone(kernel, RolloutPrecision::F32, k)).collect()
     }
 
-    fn time(&self, groups: &mut [Vec<Nempc>]) -> Vec<Times> {
+    /// `controller` (MPPI or CEM at the paper's candidates and horizon) on one trial of the fused path.
+    fn planner(&self, controller: ControllerChoice) -> Box<dyn Controller> {
+        let model = Box::new(LearnedRollout::new(self.copies(1)));
+        crate::control::planner(controller, model, &self.control, self.bounds(), &self.states, &[0])
+            .expect("paper settings are valid")
+    }
+
+    /// Rollouts of P candidates over H per step: NEMPC's generations, MPPI's and CEM's iterations.
+    fn rollouts(&self, controller: ControllerChoice) -> usize {
+        match controller {
+            ControllerChoice::Nempc => self.control.nempc.generations,
+            ControllerChoice::Mppi => self.control.mppi.iterations,
+            ControllerChoice::Cem => self.control.cem.iterations,
+        }
+    }
+
+    fn time<C: Controller>(&self, groups: &mut [Vec<C>]) -> Vec<Times> {
         time_groups(groups, self.steps, &self.x, &self.mid, &self.reference)
     }
 
@@ -113,6 +130,12 @@ impl Setup {
         let fused = self.time(&mut [
             vec![self.lone(RolloutKernel::Auto, RolloutPrecision::F32, 0)],
             vec![self.lone(RolloutKernel::Auto, RolloutPrecision::F16, 0)],
+        ]);
+        // The sampling planners beside NEMPC's fused step, in one turn.
+        let planners = self.time::<Box<dyn Controller>>(&mut [
+            vec![Box::new(self.lone(RolloutKernel::Auto, RolloutPrecision::F32, 0))],
+            vec![self.planner(ControllerChoice::Mppi)],
+            vec![self.planner(ControllerChoice::Cem)],
         ]);
         let lones = self.lones(RolloutKernel::Auto);
         let many = self.time(&mut [vec![self.controller(LearnedRollout::new(self.copies(self.trials)), 0)], lones]);
@@ -132,6 +155,7 @@ impl Setup {
             alone: many[1],
             lib_batch: lib_many[0],
             lib_alone: lib_many[1],
+            planners: [planners[0], planners[1], planners[2]],
         }
     }
 
@@ -195,6 +219,8 @@ struct PathTimes {
     alone: Times,
     lib_batch: Times,
     lib_alone: Times,
+    /// NEMPC, MPPI and CEM on one trial of the fused path, in one turn.
+    planners: [Times; 3],
 }
 
 /// The largest state errors against fp32 (bf16 on libtorch, fp16 on the kernel) and the fp32 model's own against
@@ -205,7 +231,7 @@ struct PrecisionErrors {
     model: f64,
 }
 
-/// The eight rows, with their notes.
+/// The rows, with their notes.
 fn rows(s: &Setup, t: &PathTimes, errors: &PrecisionErrors, peak: Option<f64>) -> Vec<Measurement> {
     let row = |name: String, (median_s, min_s): Times, note: String| Measurement {
         name,
@@ -224,7 +250,24 @@ fn rows(s: &Setup, t: &PathTimes, errors: &PrecisionErrors, peak: Option<f64>) -
         )
     };
     let half_name = if t.half_path == "libtorch" { "libtorch fp16" } else { t.half_path };
-    vec![
+    let nempc_step = t.planners[0].0;
+    let planner_row = |k: ControllerChoice, times: Times| {
+        let (candidates, horizon) = s.control.rollout_shape(k);
+        let per_rollout = |c: ControllerChoice, secs: f64| secs / s.rollouts(c) as f64;
+        row(
+            format!("control: {k}, paper step ({})", t.fused_path),
+            times,
+            format!(
+                "P = {candidates}, H = {horizon}, {} rollouts a step; {:.2}× NEMPC's step ({:.1} ms in this turn), \
+                 {:.2}× its time per rollout",
+                s.rollouts(k),
+                times.0 / nempc_step,
+                nempc_step * 1e3,
+                per_rollout(k, times.0) / per_rollout(ControllerChoice::Nempc, nempc_step)
+            ),
+        )
+    };
+    let mut out = vec![
         row(
             "nempc: libtorch fp32, 1 trial".into(),
             t.lib,
@@ -291,5 +334,8 @@ fn rows(s: &Setup, t: &PathTimes, errors: &PrecisionErrors, peak: Option<f64>) -
             t.lib_alone,
             format!("one after another; {:.1} GFLOP/s", s.gflops(t.lib_alone.0, trials)),
         ),
-    ]
+    ];
+    out.push(planner_row(ControllerChoice::Mppi, t.planners[1]));
+    out.push(planner_row(ControllerChoice::Cem, t.planners[2]));
+    out
 }

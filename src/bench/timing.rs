@@ -37,14 +37,13 @@ pub(super) fn of_peak(gflops: f64, peak: Option<f64>) -> String {
 /// Per group, median and min seconds per control step (each controller of the group acting once from state `x`
 /// with last command `mid`), after the first step (which draws the first population). The groups take turns
 /// step by step, so that load from other processes on this machine hits all of them alike and their ratios hold.
-pub(super) fn time_groups(
-    groups: &mut [Vec<crate::control::Nempc>],
+pub(super) fn time_groups<C: crate::control::Controller>(
+    groups: &mut [Vec<C>],
     steps: usize,
     x: &[f64],
     mid: &[f64],
     reference: &crate::control::Reference,
 ) -> Vec<(f64, f64)> {
-    use crate::control::Controller;
     let mut ts = vec![Vec::with_capacity(steps); groups.len()];
     for step in 0..=steps {
         for (g, cs) in groups.iter_mut().enumerate() {
@@ -52,7 +51,7 @@ pub(super) fn time_groups(
             for c in cs.iter_mut() {
                 let k = c.trials();
                 let u = c.act(step, step as f64 * 0.01, &x.repeat(k), &mid.repeat(k), reference);
-                std::hint::black_box(u.expect("NEMPC acts"));
+                std::hint::black_box(u.expect("the planner acts"));
             }
             if step > 0 {
                 ts[g].push(t0.elapsed().as_secs_f64());

@@ -138,17 +138,16 @@ impl Cem {
         let width = k * nu;
         let mut out = Vec::with_capacity(self.planning.trials * self.population * width);
         let mut sequence = vec![0.0; k];
-        for trial in 0..self.planning.trials {
-            let (mean, std) = (&self.plans.means[trial], &stds[trial]);
+        let trials = self.plans.means.iter().zip(stds).zip(&self.kept).zip(&mut self.plans.rngs);
+        for (((mean, std), kept), rng) in trials {
             let start = out.len();
-            for elite in self.kept[trial].iter().take(self.population) {
+            for elite in kept.iter().take(self.population) {
                 out.extend_from_slice(elite);
             }
             if last && out.len() - start < self.population * width {
                 out.extend_from_slice(mean);
             }
             let drawn = self.population - (out.len() - start) / width;
-            let rng = &mut self.plans.rngs[trial];
             for _ in 0..drawn {
                 let at = out.len();
                 out.extend_from_slice(mean);

@@ -34,3 +34,26 @@ pub trait Controller {
         Vec::new()
     }
 }
+
+/// A boxed controller is one: a caller may hold planners of different kinds side by side.
+impl<C: Controller + ?Sized> Controller for Box<C> {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn trials(&self) -> usize {
+        (**self).trials()
+    }
+    fn act(
+        &mut self,
+        step: usize,
+        t: f64,
+        measured: &[f64],
+        last_u: &[f64],
+        reference: &Reference,
+    ) -> Result<Vec<f64>, ControlError> {
+        (**self).act(step, t, measured, last_u, reference)
+    }
+    fn plan_ahead(&self) -> Vec<Vec<f64>> {
+        (**self).plan_ahead()
+    }
+}

@@ -5,7 +5,7 @@ use crate::common::*;
 
 #[test]
 fn shipped_experiments_validate() {
-    for name in ["quickstart", "loss_study", "loss_study_paper"] {
+    for name in ["quickstart", "loss_study", "loss_study_paper", "controller_study"] {
         let run = moldy(&["validate", &format!("experiments/{name}.yaml")]);
         assert_eq!(run.code, 0, "{name}: {}", run.stderr);
         assert!(run.stdout.contains(&format!("experiment `{name}`")), "{}", run.stdout);
@@ -101,6 +101,17 @@ fn bad_inputs_are_refused_with_precise_messages() {
         (&grub("control: {reference: {kind: steps, points: [[0.0, 2.5]]}}"), &[], "control.reference.points.0: a reference outside the plant's bounds"),
         (&grub("control: {rate: -5}"), &[], "spec.yaml:4:17: control.rate: must be a positive number, got -5"),
         (&grub("control: {nempc: {foo: 1}}"), &[], "spec.yaml:4:19: control.nempc.foo: unknown field `foo`"),
+        (&grub("control: {mppi: {temperature: 0}}"), &[], "spec.yaml:4:31: control.mppi.temperature: must be a positive number, got 0"),
+        (&grub("control: {cem: {elites: 2000}}"), &[], "spec.yaml:4:25: control.cem.elites: cannot exceed the population (2000 > 1000)"),
+        (&grub("control: {cem: {keep_elites: 200}}"), &[], "control.cem.keep_elites: cannot exceed the elites (200 > 100)"),
+        (&grub("control: {mppi: {noise: {kind: absolute, values: [1, 1, 1, -1]}}}"), &[], "control.mppi.noise.values: must be positive numbers, got -1"),
+        (&grub("control: {mppi: {noise: {kind: absolute, values: [1]}}}"), &[], "control.mppi.noise.values: needs one value per plant input (4), got 1"),
+        (&grub("control: {cem: {knots: 60}}"), &[], "control.cem.knots: cannot exceed the horizon (60 > 50)"),
+        (&grub("control: {controller: ilqr}"), &[], "control.controller: unknown variant `ilqr` (allowed: nempc, mppi, cem)"),
+        (&grub("study: {factor: controller, levels: [nempc, ilqr], sources: [uniform]}"), &[], "study.levels.1: `ilqr` is not a controller (allowed: nempc, mppi, cem)"),
+        (&grub("study: {factor: controller, levels: [mppi, mppi], sources: [uniform]}"), &[], "study.levels.1: `mppi` is listed twice"),
+        (&grub("study: {factor: controller, levels: [mppi], sources: [tuned, uniform]}"), &[], "study.sources: a controller study trains one set of models"),
+        (GOOD, &["--set", "control.cem.momentum=1.5"], "control.cem.momentum: must be in [0, 1), got 1.5"),
         (&grub("control: {reference: {kind: steps, hold: 1, extra: 2}}"), &[], "control.reference.extra: unknown field `extra` (allowed: points, hold)"),
         (&grub("tune: {trials: 5, max_epochs: 3, space: {learning_rate: {kind: loguniform, low: 1.0e-2, high: 1.0e-4}}}"), &[], "tune.space.learning_rate.high: must be greater than `low`"),
         (&grub("tune: {trials: 5, max_epochs: 3, space: {learning_rate: {kind: loguniform, low: 0.0, high: 1.0e-4}}}"), &[], "tune.space.learning_rate.low: must be positive on a log scale, got 0"),

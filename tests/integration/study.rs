@@ -434,3 +434,83 @@ fn query_models_says_which_path_trained_each_model_and_the_summary_warns_of_libt
         }
     }
 }
+
+/// A controller study on tiny settings: one training, three planners on its models, each also on the true plant.
+const PLANNERS: &str = "name: planners
+seed: 3
+plant: {kind: pendulum}
+data: {source: simulate, generator: {kind: random}, samples: 3000, dt: 0.02}
+study: {factor: controller, levels: [nempc, mppi, cem], sources: [uniform]}
+train: {hidden_nodes: 32, epochs: 6, batch_size: 256, seeds: 2, learning_rate: 3.0e-3}
+validate: {steps: 50}
+control:
+  rate: 50.0
+  duration: 2.0
+  states: [theta]
+  reference: {kind: steps, points: [[0.0], [0.2]], hold: 1.0}
+  nempc: {population: 60, parents: 30, strangers: 10, horizon: 15, q: [1.0], r: [0.0]}
+  mppi: {samples: 60, horizon: 15, knots: 5, temperature: 0.005}
+  cem: {population: 40, elites: 6, iterations: 2, keep_elites: 2, horizon: 15, knots: 5}
+  pid: {tune: false}
+figures: [iae_by_metric, solve_time, tracking]
+";
+
+#[test]
+fn a_controller_study_trains_once_and_compares_the_planners_on_the_same_models() {
+    let dir = Scratch::new();
+    dir.write("planners.yaml", PLANNERS);
+    let args = ["run", "planners.yaml", "--device", "cpu", "--results", "out"];
+    let run = moldy_in(&dir.0, &args);
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
+    // One configuration of two seeds, controlled by each planner.
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM models"), ["2"]);
+    assert_eq!(
+        sql(&dir.0, "SELECT controller, count(*) FROM control_trials GROUP BY 1 ORDER BY 1"),
+        ["analytical,1", "analytical_cem,1", "analytical_mppi,1", "cem,2", "mppi,2", "nempc,2", "pid,1"]
+    );
+    assert_eq!(sql(&dir.0, "SELECT count(DISTINCT model_id) FROM control_trials WHERE model_id IS NOT NULL"), ["2"]);
+    // Each planner's trials record its own settings.
+    let settings = sql(&dir.0, "SELECT settings FROM control_trials WHERE controller = 'mppi' LIMIT 1");
+    assert!(settings[0].contains("\"\"temperature\"\":0.005"), "{settings:?}");
+    let iae = moldy_in(&dir.0, &["query", "iae", "--results", "out", "--format", "csv"]);
+    assert_eq!(iae.code, 0, "{}", iae.stderr);
+    for row in ["nempc/uniform", "mppi/uniform", "cem/uniform", "analytical_mppi", "analytical_cem", "pid"] {
+        assert!(iae.stdout.contains(row), "{row} missing from\n{}", iae.stdout);
+    }
+    let compare = moldy_in(&dir.0, &["query", "--results", "out", "--format", "csv", "compare"]);
+    assert_eq!(compare.code, 0, "{}", compare.stderr);
+    assert_eq!(compare.stdout.lines().count(), 1 + 7, "three planners, the PID, three baselines:\n{}", compare.stdout);
+    for name in ["default/uniform", "mppi/default/uniform", "cem/default/uniform", "analytical_cem"] {
+        assert!(compare.stdout.lines().any(|l| l.starts_with(name)), "{name} missing from\n{}", compare.stdout);
+    }
+    let figs = std::fs::read_dir(dir.0.join("out/figures/planners")).unwrap().count();
+    assert!(figs >= 6, "three figures as PNG and SVG: {figs} files");
+
+    // A planner's own setting redoes its own jobs: the models and the other planners' trials are reused.
+    let changed = moldy_in(&dir.0, &[&args[..], &["--set", "control.mppi.temperature=0.01"]].concat());
+    assert_eq!(changed.code, 0, "{}", changed.stderr);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM models"), ["2"], "nothing retrained");
+    assert_eq!(
+        sql(&dir.0, "SELECT controller, count(*) FROM control_trials GROUP BY 1 ORDER BY 1"),
+        ["analytical,1", "analytical_cem,1", "analytical_mppi,2", "cem,2", "mppi,4", "nempc,2", "pid,1"]
+    );
+
+    // One of the models, controlled again by each planner from the command line.
+    let path =
+        sql(&dir.0, "SELECT checkpoint_path FROM models WHERE state = 'ok' LIMIT 1")[0].trim_matches('"').to_string();
+    for (controller, words) in [("mppi", "MPPI on pendulum"), ("cem", "CEM on pendulum")] {
+        let control = moldy_in(
+            &dir.0,
+            &["control", "planners.yaml", "--model", &path, "--controller", controller, "--device", "cpu"],
+        );
+        assert_eq!(control.code, 0, "{}", control.stderr);
+        assert!(control.stdout.contains(words), "{}", control.stdout);
+    }
+    let bad = moldy_in(&dir.0, &["control", "planners.yaml", "--model", &path, "--controller", "ilqr"]);
+    assert_eq!(bad.code, 2, "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("--controller ilqr") && bad.stderr.contains("unknown variant `ilqr`"),
+        "{}",
+        bad.stderr
+    );
+}
