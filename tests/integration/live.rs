@@ -348,7 +348,7 @@ fn live_with_no_robot_is_bad_input_within_the_connect_timeout_and_records_nothin
 }
 
 #[test]
-fn live_nempc_runs_a_studied_configuration_beside_its_simulated_trials() {
+fn live_planners_run_a_studied_configuration_beside_its_simulated_trials() {
     let dir = Scratch::new();
     let small = ["study.levels=[mse]", "study.sources=[uniform]", "train.seeds=1", "data.samples=2000"];
     let mut args = tiny_study(&[]);
@@ -407,6 +407,44 @@ fn live_nempc_runs_a_studied_configuration_beside_its_simulated_trials() {
         ),
         ["ok,loss=mse"]
     );
+    // MPPI and CEM drive the same configuration's model live, each over fresh ports against a fresh emulator,
+    // with the same delay compensation and deadline policy; each trial is recorded under its own controller.
+    let planners = [
+        ("mppi", ["control.mppi.samples=64", "control.mppi.horizon=10", "control.mppi.temperature=0.01"]),
+        ("cem", ["control.cem.population=64", "control.cem.elites=8", "control.cem.keep_elites=2"]),
+    ];
+    for (controller, settings) in planners {
+        let (listen, robot) = free_ports();
+        let link = format!(
+            "live={{link: {}, hold_start: 0.2, hold_end: 0.2, stale_periods: 10, connect_timeout: 5}}",
+            udp_link(listen, robot)
+        );
+        let mut own: Vec<String> = vec!["--set".into(), link, "--set".into(), "control.duration=2".into()];
+        for set in settings {
+            own.extend(["--set".to_string(), set.to_string()]);
+        }
+        let emulate: Vec<String> =
+            ["emulate", spec, "--duration", "15"].map(String::from).into_iter().chain(own.clone()).collect();
+        let emulate: Vec<&str> = emulate.iter().map(String::as_str).collect();
+        let head = ["live", spec, "--configuration", &configuration, "--controller", controller, "--results", "out"];
+        let live: Vec<String> =
+            head.iter().map(|s| s.to_string()).chain(["--device".into(), "cpu".into()]).chain(own).collect();
+        let live: Vec<&str> = live.iter().map(String::as_str).collect();
+        let (run, _emulator) = live_against_emulator(&dir.0, &live, &emulate, &[], seconds(40.0));
+        assert_eq!(run.code, 0, "{controller}: {}\n{}", run.stdout, run.stderr);
+        let head = line_starting(&run.stdout, &format!("{controller}-learned over udp 127.0.0.1:"));
+        assert!(head.contains("100 periods at 50 Hz"), "{head}");
+        assert!(number_after(line_starting(&run.stdout, "IAE "), "IAE ").is_finite(), "{}", run.stdout);
+        assert!(run.stdout.contains(&format!("recorded: job `live/{controller}-learned/")), "{}", run.stdout);
+    }
+    let rows = moldy_in(&dir.0, &["query", "iae", "--results", "out", "--format", "csv"]);
+    for row in ["live mppi/uniform,loss=mse,1,1,0,", "live cem/uniform,loss=mse,1,1,0,"] {
+        assert!(rows.stdout.lines().any(|l| l.starts_with(row)), "{row} missing from\n{}", rows.stdout);
+    }
+    assert_eq!(
+        sql(&dir.0, "SELECT c.controller FROM control_trials c JOIN jobs j ON j.key = c.job_key WHERE j.kind = 'live' ORDER BY c.id"),
+        ["nempc", "mppi", "cem"]
+    );
     // A configuration the study does not have: bad input, and no session is started or written.
     let files = Scratch::files_under(&dir.0.join("out/live"));
     let mut nope = live.clone();
@@ -420,7 +458,7 @@ fn live_nempc_runs_a_studied_configuration_beside_its_simulated_trials() {
         run.stderr
     );
     assert_eq!(Scratch::files_under(&dir.0.join("out/live")), files);
-    assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE kind = 'live'"), ["1"]);
+    assert_eq!(sql(&dir.0, "SELECT count(*) FROM jobs WHERE kind = 'live'"), ["3"]);
 }
 
 /// Whether the ROS 1 master on `port` answers an XML-RPC `getPid`.
