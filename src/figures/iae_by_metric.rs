@@ -301,15 +301,26 @@ impl IaeByMetric {
     }
 
     fn legend(&self) -> Vec<LegendEntry> {
-        let mut entries = vec![
-            LegendEntry::new("Hyperparameters", Mark::Heading),
-            LegendEntry::new("tuned per metric (left bar)", Mark::Swatch { fill: NEUTRAL, border: NEUTRAL }),
-            LegendEntry::new("uniform, shared (right bar)", Mark::Swatch { fill: tint(NEUTRAL, 0.6), border: NEUTRAL }),
+        // The hyperparameter sources are told apart only when both are drawn (a controller study has one).
+        let sources: std::collections::BTreeSet<HparamSource> =
+            self.levels.iter().flat_map(|l| l.arms.iter().map(|a| a.source)).collect();
+        let mut entries = Vec::new();
+        if sources.len() > 1 {
+            entries.extend([
+                LegendEntry::new("Hyperparameters", Mark::Heading),
+                LegendEntry::new("tuned per metric (left bar)", Mark::Swatch { fill: NEUTRAL, border: NEUTRAL }),
+                LegendEntry::new(
+                    "uniform, shared (right bar)",
+                    Mark::Swatch { fill: tint(NEUTRAL, 0.6), border: NEUTRAL },
+                ),
+            ]);
+        }
+        entries.extend([
             LegendEntry::new("mean, 95% bootstrap CI over models", Mark::ErrorBar { colour: TEXT }),
             LegendEntry::new("one model (mean of its trials)", Mark::Dot { colour: TEXT, filled: false }),
             LegendEntry::new("* differs from the best bar:", Mark::Heading),
             LegendEntry::new("Mann–Whitney U on models, Holm, α = 0.05", Mark::Heading),
-        ];
+        ]);
         if !self.baselines.is_empty() {
             entries.push(LegendEntry::new("Baselines (mean IAE)", Mark::Heading));
         }
@@ -747,6 +758,8 @@ mod tests {
             assert!(texts.iter().any(|t| t == name), "no text `{name}` in {texts:?}");
         }
         assert!(texts.iter().any(|t| t.ends_with("rad, by controller")), "{texts:?}");
+        // One hyperparameter source: the legend does not explain left and right bars that are not there.
+        assert!(!texts.iter().any(|t| t.contains("tuned per metric") || t.contains("right bar")), "{texts:?}");
         // One planner keeps the levels' names, whichever planner it is.
         let mppi_only = IaeByMetric { levels: vec![group(ControllerKind::Mppi, vec![1.0])], ..figure };
         assert_eq!(mppi_only.group_names(), ["mse"]);
