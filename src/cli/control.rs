@@ -29,7 +29,7 @@ pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
     let mut s = format!(
         "{} on {} ({} steps at {} Hz, {candidates} candidates, horizon {horizon}); IAE sums |x − x_desired| over \
          steps, no dt\n",
-        kind.name().to_uppercase(),
+        kind.label(),
         plant.name(),
         c.steps(),
         c.rate,

@@ -62,16 +62,6 @@ fn configuration(name: &str) -> Result<(String, HparamSource), crate::Error> {
     Ok((level.to_string(), source))
 }
 
-/// The settings of the spec's planner as its live trial records them (NEMPC's are there already: its cost is every
-/// planner's).
-fn planner_settings(c: &crate::spec::ControlSpec) -> serde_json::Value {
-    match c.controller {
-        ControllerChoice::Nempc => serde_json::Value::Null,
-        ControllerChoice::Mppi => serde_json::to_value(&c.mppi).unwrap_or_default(),
-        ControllerChoice::Cem => serde_json::to_value(&c.cem).unwrap_or_default(),
-    }
-}
-
 /// The planner's model (job, path) from the database.
 fn planner_model(
     req: &LiveRequest,
@@ -213,12 +203,10 @@ fn driven(req: &LiveRequest, robot: &Robot, states: &[usize]) -> Result<Driven, 
             let model = LearnedModel::load(std::slice::from_ref(&path), req.device, &robot.into())
                 .map_err(|e| bad(Refusal::Model(e)))?;
             let controller = spec.control.controller;
-            let settings = serde_json::json!({
-                "controller": controller.name(),
-                "nempc": spec.control.nempc,
-                controller.name(): planner_settings(&spec.control),
-                "checkpoint": path,
-            });
+            let mut settings = crate::pipeline::planner_settings(&spec.control, controller);
+            if let Some(map) = settings.as_object_mut() {
+                map.insert("checkpoint".into(), serde_json::json!(path));
+            }
             let seed = crate::pipeline::planner_seeds(spec, controller, 1)[0];
             let factory = controllers::planner(
                 model,
@@ -228,11 +216,7 @@ fn driven(req: &LiveRequest, robot: &Robot, states: &[usize]) -> Result<Driven, 
                 seed,
                 spec.live.delay_compensation,
             );
-            let kind = match controller {
-                ControllerChoice::Nempc => ControllerKind::Nempc,
-                ControllerChoice::Mppi => ControllerKind::Mppi,
-                ControllerChoice::Cem => ControllerKind::Cem,
-            };
+            let kind = crate::pipeline::learned_kind(controller);
             let (kind, model_job, steps) = (Some(kind), Some(job), spec.control.steps());
             Driven { factory, kind, model_job, settings, steps }
         }
@@ -382,11 +366,7 @@ pub fn live(req: &LiveRequest) -> Result<LiveReport, crate::Error> {
 }
 
 fn describe(drive: &Drive, controller: ControllerChoice) -> String {
-    let planner = match controller {
-        ControllerChoice::Nempc => "NEMPC",
-        ControllerChoice::Mppi => "MPPI",
-        ControllerChoice::Cem => "CEM",
-    };
+    let planner = controller.label();
     match drive {
         Drive::Planner { configuration: Some(c), .. } => format!("{planner} with the best model of `{c}`"),
         Drive::Planner { checkpoint: Some(p), .. } => format!("{planner} with {}", p.display()),

@@ -37,7 +37,7 @@ pub use orchestrate::inputs::check_inputs;
 pub use orchestrate::orchestrator::{database_path, new_run, run};
 pub use plan::{check_results_dir, Plan, StageKind};
 pub use runner::{Interruption, LibtorchFallback, RunReport, StageOutcome};
-pub use trial_record::{record_trial, FinishedTrial};
+pub use trial_record::{learned_kind, planner_settings, record_trial, FinishedTrial};
 pub use work::control_task::{analytical_seed, planner_seeds, planner_trials, Task as ControlTask};
 pub use work::training::{
     check_start_from, member_seed, train_configuration, OpenLoopOutcome, SeedOutcome, Start, TrainingReport,

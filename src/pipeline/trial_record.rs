@@ -4,8 +4,28 @@
 
 use crate::control::{ClosedLoopResult, TrialStatus};
 use crate::plant::Robot;
-use crate::spec::ControlSpec;
+use crate::spec::{ControlSpec, ControllerChoice};
 use crate::store::{ControlTrialRecord, ControllerKind, OutcomeState, SolveTimes, TrajectoryTable, Tx};
+
+/// The store's name of `controller` planning on a learned model.
+pub fn learned_kind(controller: ControllerChoice) -> ControllerKind {
+    match controller {
+        ControllerChoice::Nempc => ControllerKind::Nempc,
+        ControllerChoice::Mppi => ControllerKind::Mppi,
+        ControllerChoice::Cem => ControllerKind::Cem,
+    }
+}
+
+/// What the trials of `controller` record as their settings: NEMPC's section as it always was; another planner's
+/// section with the cost it plans on (NEMPC's `q`, `r` and `terminal_weight`).
+pub fn planner_settings(c: &ControlSpec, controller: ControllerChoice) -> serde_json::Value {
+    let cost = || serde_json::json!({ "q": c.nempc.q, "r": c.nempc.r, "terminal_weight": c.nempc.terminal_weight });
+    match controller {
+        ControllerChoice::Nempc => serde_json::to_value(&c.nempc).unwrap_or_default(),
+        ControllerChoice::Mppi => serde_json::json!({ "mppi": c.mppi, "cost": cost() }),
+        ControllerChoice::Cem => serde_json::json!({ "cem": c.cem, "cost": cost() }),
+    }
+}
 
 /// One closed-loop trial as `record_trial` records it.
 pub struct FinishedTrial<'a> {

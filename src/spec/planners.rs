@@ -34,6 +34,15 @@ impl ControllerChoice {
         }
     }
 
+    /// Its name in prose and figures: `NEMPC`, `MPPI`, `CEM`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Nempc => "NEMPC",
+            Self::Mppi => "MPPI",
+            Self::Cem => "CEM",
+        }
+    }
+
     /// The keys of its candidates per rollout and of its horizon.
     pub fn rollout_keys(self) -> (&'static str, &'static str) {
         match self {

@@ -273,7 +273,7 @@ fn note(n: &Note, dims: Dims) -> String {
         Note::Analytical { used, here, planners } => format!(
             "analytical: {} s per step: {} on the true plant ({}{})",
             sci(used.seconds),
-            planners.iter().map(|k| k.name().to_uppercase()).collect::<Vec<_>>().join(" + "),
+            planners.iter().map(|k| k.label()).collect::<Vec<_>>().join(" + "),
             origin(used.origin),
             if used.origin == CostOrigin::Recorded { format!("; here {} s", sci(*here)) } else { String::new() }
         ),

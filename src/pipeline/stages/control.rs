@@ -14,45 +14,12 @@ use crate::pipeline::jobs::{
 use crate::pipeline::keys::{baseline_key, baselines, chosen_models, control_key, trial_jobs, BaselineJob};
 use crate::pipeline::plan::StageKind;
 use crate::pipeline::runner::StageOutcome;
-use crate::pipeline::trial_record::{record_trial, FinishedTrial};
+use crate::pipeline::trial_record::{learned_kind, planner_settings, record_trial, FinishedTrial};
 use crate::pipeline::work::baselines::{analytical_model, pid_trial};
 use crate::pipeline::work::control_task::{analytical_seed, control_seed, planner_seeds, planner_trials, Task};
 use crate::pipeline::work::job::{no_reports, Done, Work};
 use crate::spec::{ControllerChoice, ExperimentSpec};
 use crate::store::{ControllerKind, JobKind, JobState, RunId, Store};
-
-/// The store's name of `controller` on a learned model.
-fn learned_kind(controller: ControllerChoice) -> ControllerKind {
-    match controller {
-        ControllerChoice::Nempc => ControllerKind::Nempc,
-        ControllerChoice::Mppi => ControllerKind::Mppi,
-        ControllerChoice::Cem => ControllerKind::Cem,
-    }
-}
-
-/// The words a progress line and a summary use for `controller`.
-fn label(controller: ControllerChoice) -> &'static str {
-    match controller {
-        ControllerChoice::Nempc => "NEMPC",
-        ControllerChoice::Mppi => "MPPI",
-        ControllerChoice::Cem => "CEM",
-    }
-}
-
-/// What the trials of `controller` record as their settings: its section, and NEMPC's, whose cost every planner
-/// plans on.
-fn planner_settings(spec: &ExperimentSpec, controller: ControllerChoice) -> serde_json::Value {
-    let c = &spec.control;
-    match controller {
-        ControllerChoice::Nempc => serde_json::to_value(&c.nempc).unwrap_or_default(),
-        ControllerChoice::Mppi => serde_json::json!({ "mppi": c.mppi, "cost": cost_of(c) }),
-        ControllerChoice::Cem => serde_json::json!({ "cem": c.cem, "cost": cost_of(c) }),
-    }
-}
-
-fn cost_of(c: &crate::spec::ControlSpec) -> serde_json::Value {
-    serde_json::json!({ "q": c.nempc.q, "r": c.nempc.r, "terminal_weight": c.nempc.terminal_weight })
-}
 
 /// What every control job of a run shares.
 struct ControlEnv<'a> {
@@ -129,7 +96,7 @@ fn planner_job(
         return Err(crate::pipeline::PipelineError::NoTrainedModel.into());
     }
     store.begin_job(&key, JobKind::Control, run)?;
-    let start = format!("{} with {} models", label(controller), jobs.len());
+    let start = format!("{} with {} models", controller.label(), jobs.len());
     let bar = env.progress.job(format!("control {name}"), spec.control.steps() as u64, &start);
     let started = Instant::now();
     let paths: Vec<std::path::PathBuf> = chosen.iter().map(|c| c.1.clone()).collect();
@@ -159,7 +126,7 @@ fn planner_job(
             store.begin_job(j, JobKind::Control, run)?;
         }
     }
-    let settings = planner_settings(spec, controller);
+    let settings = planner_settings(&spec.control, controller);
     let failed = results.iter().filter(|r| !matches!(r.status, TrialStatus::Ok)).count();
     store.transaction(|tx| {
         for ((r, j), model_job) in results.iter().zip(&trial_jobs).zip(&jobs) {
@@ -199,7 +166,7 @@ fn analytical_baseline(
         return Ok(true);
     }
     store.begin_job(&key, JobKind::Baseline, env.run)?;
-    let what = format!("{} on the true plant", label(controller));
+    let what = format!("{} on the true plant", controller.label());
     let bar = env.progress.job(format!("baseline {}", job.name()), spec.control.steps() as u64, &what);
     let started = Instant::now();
     let c = &spec.control;
@@ -211,14 +178,14 @@ fn analytical_baseline(
     });
     let results = or_fail(store, &key, outcome)?;
     let seconds = started.elapsed().as_secs_f64();
-    let settings = planner_settings(spec, controller);
+    let settings = planner_settings(&spec.control, controller);
     let kind = ControllerKind::analytical_of(learned_kind(controller)).expect("every planner has a baseline");
     store.transaction(|tx| {
         let trial = FinishedTrial { controller: kind, model_job: None, result: &results[0], settings, seconds };
         record_trial(tx, &key, trial, &task.robot, c)?;
         tx.finish_job(&key, seconds)
     })?;
-    bar.finish(format!("{} IAE {:.3} in {seconds:.1} s", label(controller), results[0].iae.total));
+    bar.finish(format!("{} IAE {:.3} in {seconds:.1} s", controller.label(), results[0].iae.total));
     Ok(false)
 }
 
@@ -254,7 +221,7 @@ pub(in crate::pipeline) fn run(
         };
         let what = match job {
             BaselineJob::Pid => "pid baseline".to_string(),
-            BaselineJob::Analytical(c) => format!("analytical {} baseline", label(c)),
+            BaselineJob::Analytical(c) => format!("analytical {} baseline", c.label()),
         };
         match ran {
             Ok(reused) => control_summary.push(format!("{what}{}", if reused { " (reused)" } else { "" })),
