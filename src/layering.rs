@@ -21,7 +21,7 @@ const LAYERS: &[&[&str]] = &[
     &["error"],
     &["pipeline"],
     &["live"],
-    &["cli", "bench"],
+    &["cli", "bench", "serve"],
 ];
 
 /// Modules compiled for tests only, which no layer holds.

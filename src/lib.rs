@@ -15,6 +15,7 @@ pub mod live;
 pub mod model;
 pub mod pipeline;
 pub mod plant;
+pub mod serve;
 pub mod spec;
 pub mod stats;
 pub mod store;

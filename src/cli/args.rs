@@ -84,6 +84,11 @@ pub enum Command {
         after_help = "Examples:\n  moldy figures\n  moldy figures iae_by_metric tracking --experiment loss_study --out paper/figs"
     )]
     Figures(FiguresArgs),
+    /// Serve a read-only web dashboard of the results database (it reads while a run writes).
+    #[command(
+        after_help = "Examples:\n  moldy serve\n  moldy serve --results results --bind 127.0.0.1:9000\n  moldy serve --db other/moldy.sqlite --bind 127.0.0.1:0\n\nPages: / (experiments, runs), /experiment/NAME, /experiment/NAME/figures. JSON, as\n`moldy query … --format json` prints it: /api/experiments, /api/runs, /api/iae, /api/compare,\n/api/models, /api/tuning, /api/status (each takes ?experiment=NAME). It listens on loopback\nunless --bind says otherwise: from another machine, use an SSH tunnel\n(`ssh -L 8765:127.0.0.1:8765 HOST`). Ctrl-C or SIGTERM stops it."
+    )]
+    Serve(ServeArgs),
     /// Print versions and capabilities (libtorch, CUDA, threads, SQLite) for bug reports.
     #[command(after_help = "Examples:\n  moldy doctor")]
     Doctor,
@@ -352,6 +357,16 @@ pub struct FiguresArgs {
     pub out: Option<PathBuf>,
     #[command(flatten)]
     pub results: ResultsArgs,
+}
+
+/// `moldy serve`'s arguments.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    #[command(flatten)]
+    pub results: ResultsArgs,
+    /// Address to listen on (port 0: one the system picks, printed at start).
+    #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8765")]
+    pub bind: std::net::SocketAddr,
 }
 
 fn parse_device(s: &str) -> Result<DeviceChoice, String> {

@@ -13,7 +13,7 @@ mod simulate;
 
 pub use args::{
     BenchArgs, Cli, Command, DataArgs, EmulateArgs, FiguresArgs, InitArgs, LiveArgs, Query, QueryArgs, ResultsArgs,
-    RunArgs, ScheduleArgs, SimulateArgs, SpecArgs, StatusArgs, StudyArgs, WorkerArgs,
+    RunArgs, ScheduleArgs, ServeArgs, SimulateArgs, SpecArgs, StatusArgs, StudyArgs, WorkerArgs,
 };
 pub use commands::{load_spec, report_error};
 pub use control::control;

@@ -1,0 +1,74 @@
+//! The JSON endpoints: each is the table of a `moldy query` rendered as `--format json` renders it, so a notebook
+//! reads the same bytes from `/api/iae?experiment=NAME` as from `moldy query iae --experiment NAME --format json`.
+//! Without `experiment`, an endpoint answers for the most recently run experiment, as `moldy query` does.
+
+use super::routes::Api;
+use crate::store::{Cell, Format, ReportTable, Store, StoreError};
+
+/// The experiments, as `/api/experiments` and the index page list them: `moldy query sql "$EXPERIMENTS"` prints the
+/// same rows.
+pub(super) const EXPERIMENTS: &str = "SELECT e.name AS experiment, e.description, \
+     replace(substr(e.created, 1, 16), 'T', ' ') AS \"created (UTC)\", count(r.id) AS runs, \
+     replace(substr(max(r.started), 1, 16), 'T', ' ') AS \"latest run (UTC)\" \
+     FROM experiments e LEFT JOIN runs r ON r.experiment_id = e.id GROUP BY e.id ORDER BY e.id";
+
+/// What changes whenever a run writes: runs begun and ended, jobs begun, ended or changing state, and the rows that
+/// tuning, training and control add while their jobs run. Each part is an index lookup or a small table's scan, so
+/// the pages can ask every few seconds.
+const VERSION: &str = "SELECT (SELECT coalesce(max(id), 0) FROM runs) || ':' \
+     || (SELECT count(*) FROM runs WHERE state = 'running') || ':' \
+     || (SELECT coalesce(max(coalesce(finished, started)), '') FROM runs) || ':' \
+     || (SELECT count(*) FROM jobs WHERE state = 'done') || ':' \
+     || (SELECT count(*) FROM jobs WHERE state = 'running') || ':' \
+     || (SELECT count(*) FROM jobs WHERE state IN ('failed', 'interrupted')) || ':' \
+     || (SELECT coalesce(max(rowid), 0) FROM tuning_trials) || ':' \
+     || (SELECT coalesce(max(rowid), 0) FROM training_epochs) || ':' \
+     || (SELECT coalesce(max(rowid), 0) FROM control_trials) AS version";
+
+/// The body of endpoint `api`.
+pub(super) fn json(store: &Store, api: &Api) -> Result<String, crate::Error> {
+    Ok(table(store, api)?.render(Format::Json))
+}
+
+/// The body of `/api/version`: `{"version": TOKEN}`.
+pub(super) fn version_json(store: &Store) -> Result<String, StoreError> {
+    Ok(format!("{{\"version\": {}}}\n", serde_json::Value::from(version(store)?)))
+}
+
+/// The table behind endpoint `api`, the same call `moldy query` makes.
+pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Error> {
+    let name = |experiment: &Option<String>| match experiment {
+        Some(e) => Ok(e.clone()),
+        None => latest_experiment(store),
+    };
+    Ok(match api {
+        Api::Experiments => store.sql(EXPERIMENTS)?,
+        Api::Runs { experiment } => store.runs(experiment.as_deref())?,
+        Api::Iae { experiment } => store.iae(&name(experiment)?)?,
+        Api::Compare { experiment, reference, alpha, paired, all_pairs } => {
+            store.compare(&name(experiment)?, reference.as_deref(), *alpha, *paired, *all_pairs)?
+        }
+        Api::Models { experiment } => store.models(&name(experiment)?)?,
+        Api::Tuning { experiment } => store.tuning(&name(experiment)?)?,
+        Api::Status { experiment } => store.status(&name(experiment)?)?,
+    })
+}
+
+/// The token that `/api/version` answers and each page carries: equal tokens, the same data.
+pub(super) fn version(store: &Store) -> Result<String, StoreError> {
+    let table = store.sql(VERSION)?;
+    Ok(match table.rows.first().and_then(|r| r.first()) {
+        Some(Cell::Text(v)) => v.clone(),
+        _ => String::new(),
+    })
+}
+
+/// The most recently started experiment, as `moldy query` picks it when none is named.
+fn latest_experiment(store: &Store) -> Result<String, crate::Error> {
+    let table = store
+        .sql("SELECT e.name FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id DESC LIMIT 1")?;
+    match table.rows.first().and_then(|r| r.first()) {
+        Some(Cell::Text(name)) => Ok(name.clone()),
+        _ => Err(crate::UsageError::NoExperiment { db: store.file().to_path_buf() }.into()),
+    }
+}

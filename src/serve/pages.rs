@@ -1,0 +1,216 @@
+//! The HTML pages, rendered on the server from the same tables `moldy query` prints: the page is whole without
+//! JavaScript, and the embedded script only reloads it when `/api/version` changes. Every number cell carries its
+//! full value in `data-value` (what `--format json` writes), and shows the text table's rounding.
+
+use std::fmt::Write as _;
+
+use super::api;
+use super::figures::draw;
+use super::routes::Api;
+use crate::figures::FigureKind;
+use crate::store::{Cell, Digits, ReportTable, Store};
+use crate::util::numbers::{shortest, significant};
+
+/// `/`: the experiments, each linking to its page, and every run.
+pub(super) fn index(store: &Store) -> Result<String, crate::Error> {
+    let experiments = api::table(store, &Api::Experiments)?;
+    let runs = api::table(store, &Api::Runs { experiment: None })?;
+    let mut body = String::from("<h2>Experiments</h2>\n");
+    body += &table_html("experiments", &experiments, Some(experiment_link));
+    body += "<h2>Runs</h2>\n";
+    body += &table_html("runs", &runs, None);
+    page(store, "moldy results", &body)
+}
+
+/// `/experiment/NAME`: its runs, jobs, IAE table with intervals, the rank tests, models, tuning and figures. A
+/// section whose data is not there yet (no control trial to compare) says why instead.
+pub(super) fn experiment(store: &Store, name: &str) -> Result<String, crate::Error> {
+    // Refuses an experiment that is not recorded, before anything else is asked.
+    let runs = store.runs(Some(name))?;
+    let experiment = Some(name.to_string());
+    let mut body = String::new();
+    let sections: [(&str, &str, Api); 5] = [
+        ("iae", "Closed-loop IAE", Api::Iae { experiment: experiment.clone() }),
+        (
+            "compare",
+            "Which configurations differ",
+            Api::Compare {
+                experiment: experiment.clone(),
+                reference: None,
+                alpha: 0.05,
+                paired: false,
+                all_pairs: false,
+            },
+        ),
+        ("models", "Models", Api::Models { experiment: experiment.clone() }),
+        ("tuning", "Tuning", Api::Tuning { experiment: experiment.clone() }),
+        ("status", "Jobs", Api::Status { experiment: experiment.clone() }),
+    ];
+    for (id, heading, query) in sections {
+        let _ = writeln!(body, "<h2>{heading}</h2>");
+        match api::table(store, &query) {
+            Ok(table) => body += &table_html(id, &table, None),
+            Err(e) if e.exit_code() == 2 => {
+                let _ = writeln!(body, "<p class=\"note\" id=\"{id}-note\">{}</p>", escape(&crate::error::chain(&e)));
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    body += "<h2>Runs</h2>\n";
+    body += &table_html("runs", &runs, None);
+    body += "<h2>Figures</h2>\n<ul>\n";
+    let _ = writeln!(body, "<li><a href=\"/experiment/{}/figures\">all figures on one page</a></li>", escape(name));
+    for kind in FigureKind::ALL {
+        let _ = writeln!(body, "<li><a href=\"/figure/{0}/{1}.svg\">{1}</a></li>", escape(name), kind.name());
+    }
+    body += "</ul>\n";
+    page(store, &format!("experiment {name}"), &body)
+}
+
+/// `/experiment/NAME/figures`: every figure drawn now, inline, and what was left out.
+pub(super) fn figures(store: &Store, name: &str) -> Result<String, crate::Error> {
+    let drawn = draw(store, name, &FigureKind::ALL)?;
+    let mut body = format!("<p><a href=\"/experiment/{0}\">back to {0}</a></p>\n", escape(name));
+    for (kind, svg) in &drawn.svgs {
+        let _ = writeln!(body, "<h2>{0}</h2>\n<div class=\"figure\" id=\"figure-{0}\">{svg}</div>", kind.name());
+    }
+    for kind in &drawn.skipped {
+        let _ = writeln!(body, "<h2>{}</h2>\n<p class=\"note\">not drawn: its data is not recorded</p>", kind.name());
+    }
+    if !drawn.notes.is_empty() {
+        body += "<h2>Notes</h2>\n<ul>\n";
+        for note in &drawn.notes {
+            let _ = writeln!(body, "<li>{}: {}</li>", note.figure, escape(&note.message));
+        }
+        body += "</ul>\n";
+    }
+    page(store, &format!("figures of {name}"), &body)
+}
+
+/// A whole page: its title, `body`, and the database's version for the refresh script.
+fn page(store: &Store, title: &str, body: &str) -> Result<String, crate::Error> {
+    let version = api::version(store)?;
+    let db = store.file().display().to_string();
+    Ok(format!(
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n<title>{title}</title>\n\
+         <link rel=\"stylesheet\" href=\"/assets/dashboard.css\">\n</head>\n<body data-version=\"{version}\">\n\
+         <nav><a href=\"/\">experiments</a> · <a href=\"/api/experiments\">JSON</a></nav>\n<h1>{title}</h1>\n\
+         {body}<footer>moldy serve, read-only, over {db}; the page reloads when a run writes.</footer>\n\
+         <script src=\"/assets/refresh.js\"></script>\n</body>\n</html>\n",
+        title = escape(title),
+        version = escape(&version),
+        db = escape(&db),
+    ))
+}
+
+/// The link of an experiment's name to its page.
+fn experiment_link(name: &str) -> String {
+    format!("/experiment/{}", escape(name))
+}
+
+/// `table` as an HTML table with id `id`; `link` makes the first column's cells links.
+fn table_html(id: &str, table: &ReportTable, link: Option<fn(&str) -> String>) -> String {
+    let mut out = format!("<table id=\"{id}\">\n<caption>{}</caption>\n<thead><tr>", escape(&table.title));
+    for h in &table.headers {
+        let _ = write!(out, "<th>{}</th>", escape(h));
+    }
+    out += "</tr></thead>\n<tbody>\n";
+    for row in &table.rows {
+        out += "<tr>";
+        for (c, cell) in row.iter().enumerate() {
+            let shown = escape(&display(cell));
+            let shown = match (c, link, cell) {
+                (0, Some(link), Cell::Text(t)) => format!("<a href=\"{}\">{shown}</a>", link(t)),
+                _ => shown,
+            };
+            match value(cell) {
+                None => out += "<td class=\"none\">none</td>",
+                Some(v) => {
+                    let class = if matches!(cell, Cell::Int(_) | Cell::Float(..)) { " class=\"n\"" } else { "" };
+                    let _ = write!(out, "<td{class} data-value=\"{}\">{shown}</td>", escape(&v));
+                }
+            }
+        }
+        out += "</tr>\n";
+    }
+    out += "</tbody>\n</table>\n";
+    if table.rows.is_empty() {
+        let _ = writeln!(out, "<p class=\"note\">nothing recorded yet</p>");
+    }
+    out
+}
+
+/// A cell as the text table shows it: rounded as its column says, never `NaN`.
+fn display(cell: &Cell) -> String {
+    match cell {
+        Cell::Null => "none".to_string(),
+        Cell::Float(v, _) if v.is_nan() => "none".to_string(),
+        Cell::Float(v, _) if v.is_infinite() => (if *v > 0.0 { "infinite" } else { "-infinite" }).to_string(),
+        Cell::Text(s) => s.clone(),
+        Cell::Int(v) => v.to_string(),
+        Cell::Float(v, Digits::Decimals(d)) => format!("{v:.*}", usize::from(*d)),
+        Cell::Float(v, Digits::Significant(d)) => significant(*v, *d),
+        Cell::Float(v, Digits::Shortest) => shortest(*v),
+    }
+}
+
+/// A cell's full value, as JSON carries it (`None` where JSON writes `null`).
+fn value(cell: &Cell) -> Option<String> {
+    match cell {
+        Cell::Null => None,
+        Cell::Float(v, _) if !v.is_finite() => None,
+        Cell::Text(s) => Some(s.clone()),
+        Cell::Int(v) => Some(v.to_string()),
+        Cell::Float(v, _) => Some(shortest(*v)),
+    }
+}
+
+/// `text` safe inside HTML text and double-quoted attributes.
+pub(super) fn escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out += "&amp;",
+            '<' => out += "&lt;",
+            '>' => out += "&gt;",
+            '"' => out += "&quot;",
+            '\'' => out += "&#39;",
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_show_the_text_tables_rounding_and_carry_their_full_value() {
+        let mut table = ReportTable::new("T <1>", &["name", "n", "iae", "loss", "none"]);
+        table.push(vec![
+            Cell::text("a&b"),
+            Cell::Int(-3),
+            Cell::Float(0.123456789, Digits::Decimals(3)),
+            Cell::Float(f64::INFINITY, Digits::Shortest),
+            Cell::Null,
+        ]);
+        let html = table_html("t", &table, Some(experiment_link));
+        assert!(html.contains("<caption>T &lt;1&gt;</caption>"), "{html}");
+        assert!(html.contains("<td data-value=\"a&amp;b\"><a href=\"/experiment/a&amp;b\">a&amp;b</a></td>"), "{html}");
+        assert!(html.contains("<td class=\"n\" data-value=\"-3\">-3</td>"), "{html}");
+        assert!(html.contains("<td class=\"n\" data-value=\"0.123456789\">0.123</td>"), "{html}");
+        // JSON writes null for a float that is not finite; the page says none.
+        assert_eq!(html.matches("<td class=\"none\">none</td>").count(), 2, "{html}");
+        assert!(!html.contains("nothing recorded yet"));
+        let empty = ReportTable::new("E", &["x"]);
+        assert!(table_html("e", &empty, None).contains("nothing recorded yet"));
+    }
+
+    #[test]
+    fn escaping_covers_text_and_attributes() {
+        assert_eq!(escape(r#"<a href="x">'&'</a>"#), "&lt;a href=&quot;x&quot;&gt;&#39;&amp;&#39;&lt;/a&gt;");
+        assert_eq!(escape("plain é"), "plain é");
+    }
+}

@@ -1,0 +1,164 @@
+//! The server: the database checked once before listening, a few threads taking requests from one listener, and
+//! each request answered from a connection of its own (a reader, so it sees a writing run's last commit). Ctrl-C or
+//! SIGTERM stops it between requests.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use super::error::ServeError;
+use super::routes::{route, BadTarget, Route};
+use super::{api, assets, figures, pages};
+use crate::store::{Store, StoreError};
+
+/// Requests answered at the same time: a figure takes a while to draw, and the other pages should not wait for it.
+const THREADS: usize = 4;
+/// How often a waiting thread looks at the stop flag.
+const POLL: Duration = Duration::from_millis(200);
+
+/// Serves the dashboard of database `db` on `addr` until Ctrl-C or SIGTERM. Prints the address it listens on (the
+/// port the system chose, for port 0) before it takes the first request.
+pub fn serve(db: &Path, addr: SocketAddr) -> Result<(), ServeError> {
+    // A file that is not a moldy database is refused before anything listens.
+    drop(Store::open_read_only(db).map_err(|e| ServeError::Database(e.into()))?);
+    let server = tiny_http::Server::http(addr).map_err(|source| ServeError::Bind { addr, source })?;
+    let bound = server.server_addr().to_ip().unwrap_or(addr);
+    println!("serving {} at http://{bound}/", db.display());
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stop);
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).map_err(ServeError::Signals)?;
+    let server = Arc::new(server);
+    let mut threads = Vec::with_capacity(THREADS);
+    for n in 0..THREADS {
+        let (server, stop, db) = (Arc::clone(&server), Arc::clone(&stop), db.to_path_buf());
+        let thread = std::thread::Builder::new()
+            .name(format!("serve-{n}"))
+            .spawn(move || take_requests(&server, &stop, &db))
+            .map_err(ServeError::Thread)?;
+        threads.push(thread);
+    }
+    for thread in threads {
+        let _ = thread.join();
+    }
+    println!("stopped");
+    Ok(())
+}
+
+/// One thread's loop: answer requests until the stop flag is set.
+fn take_requests(server: &tiny_http::Server, stop: &AtomicBool, db: &PathBuf) {
+    while !stop.load(Ordering::SeqCst) {
+        // A request that cannot be read (a broken connection, bad HTTP) is tiny_http's to drop.
+        if let Ok(Some(request)) = server.recv_timeout(POLL) {
+            answer(request, db);
+        }
+    }
+}
+
+/// An answer: its status, type and body.
+#[derive(Debug)]
+pub(super) struct Answer {
+    pub status: u16,
+    pub content_type: &'static str,
+    pub body: Vec<u8>,
+}
+
+impl Answer {
+    fn ok(content_type: &'static str, body: impl Into<Vec<u8>>) -> Answer {
+        Answer { status: 200, content_type, body: body.into() }
+    }
+
+    fn text(status: u16, text: impl std::fmt::Display) -> Answer {
+        Answer { status, content_type: "text/plain; charset=utf-8", body: format!("{text}\n").into_bytes() }
+    }
+}
+
+fn answer(request: tiny_http::Request, db: &Path) {
+    let reply = match request.method() {
+        tiny_http::Method::Get | tiny_http::Method::Head => {
+            let url = request.url().to_string();
+            // A bug in a page must cost that page, never the server.
+            std::panic::catch_unwind(|| respond(db, &url))
+                .unwrap_or_else(|_| Answer::text(500, "the page failed to render; see the server's output"))
+        }
+        _ => Answer::text(405, "the dashboard only reads: GET or HEAD"),
+    };
+    let header = tiny_http::Header::from_bytes(&b"Content-Type"[..], reply.content_type.as_bytes());
+    let mut response = tiny_http::Response::from_data(reply.body).with_status_code(reply.status);
+    if let Ok(header) = header {
+        response.add_header(header);
+    }
+    if let Ok(header) = tiny_http::Header::from_bytes(&b"Cache-Control"[..], &b"no-store"[..]) {
+        response.add_header(header);
+    }
+    // A client that left before its answer is no concern of the server's.
+    let _ = request.respond(response);
+}
+
+/// The answer to a GET of `target` over database `db`.
+pub(super) fn respond(db: &Path, target: &str) -> Answer {
+    let route = match route(target) {
+        Ok(route) => route,
+        Err(BadTarget::NotFound(why)) => return Answer::text(404, why),
+        Err(BadTarget::BadRequest(why)) => return Answer::text(400, why),
+    };
+    if let Route::Asset(name) = route {
+        return asset(name);
+    }
+    let store = match Store::open_read_only(db) {
+        Ok(store) => store,
+        Err(e) => return failure(&e.into()),
+    };
+    let answered = match &route {
+        Route::Index => pages::index(&store).map(html),
+        Route::Experiment(name) => pages::experiment(&store, name).map(html),
+        Route::Figures(name) => pages::figures(&store, name).map(html),
+        Route::Figure { experiment, kind } => figure(&store, experiment, *kind),
+        Route::Api(query) => api::json(&store, query).map(json),
+        Route::Version => api::version_json(&store).map(json).map_err(crate::Error::from),
+        Route::Asset(name) => Ok(asset(name)),
+    };
+    answered.unwrap_or_else(|e| failure(&e))
+}
+
+/// An embedded file; `routes` accepts only their names.
+fn asset(name: &str) -> Answer {
+    match assets::asset(name) {
+        Some(a) => Answer::ok(a.content_type, a.body),
+        None => Answer::text(404, format!("no asset `{name}`")),
+    }
+}
+
+fn html(body: String) -> Answer {
+    Answer::ok("text/html; charset=utf-8", body)
+}
+
+fn json(body: String) -> Answer {
+    Answer::ok("application/json", body)
+}
+
+/// One figure's SVG, or 404 with what is missing.
+fn figure(store: &Store, experiment: &str, kind: crate::figures::FigureKind) -> Result<Answer, crate::Error> {
+    let drawn = figures::draw(store, experiment, &[kind])?;
+    Ok(match drawn.svgs.into_iter().next() {
+        Some((_, svg)) => Answer::ok("image/svg+xml", svg),
+        None => {
+            let why: Vec<String> = drawn.notes.iter().map(|n| n.message.clone()).collect();
+            Answer::text(404, format!("figure {kind} of `{experiment}` not drawn: {}", why.join("; ")))
+        }
+    })
+}
+
+/// The answer to a request that failed: 404 for an experiment that is not recorded, 400 for other bad input (a
+/// reference that names no configuration), 500 for the rest; the text is the error's chain.
+fn failure(e: &crate::Error) -> Answer {
+    let status = match e {
+        crate::Error::Store(StoreError::UnknownExperiment { .. }) => 404,
+        crate::Error::Usage(crate::UsageError::NoExperiment { .. }) => 404,
+        crate::Error::Figures(f) if f.is_bad_input() => 404,
+        e if e.exit_code() == 2 => 400,
+        _ => 500,
+    };
+    Answer::text(status, crate::error::chain(e))
+}
