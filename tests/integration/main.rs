@@ -11,6 +11,7 @@ mod data;
 mod interrupt;
 mod live;
 mod resume;
+mod serve;
 mod slurm;
 mod spec_errors;
 mod study;

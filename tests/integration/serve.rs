@@ -1,0 +1,308 @@
+//! `moldy serve`: the real binary over the database of a real tiny study, asked with a plain HTTP/1.1 client. Every
+//! JSON endpoint is `moldy query … --format json` byte for byte, the numbers of the pages are that JSON's, the
+//! figures are the SVGs `moldy run` drew, bad targets answer 404 or 400, nothing is written to the results
+//! directory, and the refresh token changes when a second run writes. One study serves every check.
+
+use std::io::{BufRead, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::Path;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use crate::common::{moldy_command, moldy_within, send_signal, tiny_study, Killed, Scratch};
+
+/// Each request's limit: a figure of the tiny study is drawn in well under it.
+const REQUEST_LIMIT: Duration = Duration::from_secs(60);
+
+/// An answer: status code, headers (lowercased names) and body.
+struct Answer {
+    status: u16,
+    headers: Vec<(String, String)>,
+    body: String,
+}
+
+impl Answer {
+    fn header(&self, name: &str) -> Option<&str> {
+        self.headers.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_str())
+    }
+}
+
+/// Sends `request` (the whole text) to `addr` and reads the answer to its end (the request says `Connection: close`).
+fn exchange(addr: SocketAddr, request: &str) -> Vec<u8> {
+    let mut stream = TcpStream::connect_timeout(&addr, REQUEST_LIMIT).expect("the server accepts");
+    stream.set_read_timeout(Some(REQUEST_LIMIT)).unwrap();
+    stream.set_write_timeout(Some(REQUEST_LIMIT)).unwrap();
+    stream.write_all(request.as_bytes()).unwrap();
+    let mut bytes = Vec::new();
+    let _ = stream.read_to_end(&mut bytes);
+    bytes
+}
+
+/// `GET target` over HTTP/1.1.
+fn get(addr: SocketAddr, target: &str) -> Answer {
+    let bytes = exchange(addr, &format!("GET {target} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"));
+    parse_answer(&bytes)
+        .unwrap_or_else(|| panic!("GET {target}: no HTTP answer: {:?}", String::from_utf8_lossy(&bytes)))
+}
+
+fn parse_answer(bytes: &[u8]) -> Option<Answer> {
+    let split = bytes.windows(4).position(|w| w == b"\r\n\r\n")?;
+    let head = std::str::from_utf8(&bytes[..split]).ok()?;
+    let mut lines = head.split("\r\n");
+    let status = lines.next()?.split(' ').nth(1)?.parse().ok()?;
+    let headers: Vec<(String, String)> = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(n, v)| (n.trim().to_ascii_lowercase(), v.trim().to_string()))
+        .collect();
+    let raw = &bytes[split + 4..];
+    let chunked = headers.iter().any(|(n, v)| n == "transfer-encoding" && v.contains("chunked"));
+    let body = if chunked { dechunk(raw)? } else { raw.to_vec() };
+    Some(Answer { status, headers, body: String::from_utf8(body).ok()? })
+}
+
+/// A chunked body's bytes (RFC 9112 §7.1: hex size, CRLF, data, CRLF; a zero size ends it).
+fn dechunk(mut raw: &[u8]) -> Option<Vec<u8>> {
+    let mut out = Vec::new();
+    for _ in 0..1_000_000 {
+        let line_end = raw.windows(2).position(|w| w == b"\r\n")?;
+        let size_text = std::str::from_utf8(&raw[..line_end]).ok()?;
+        let size = usize::from_str_radix(size_text.split(';').next()?.trim(), 16).ok()?;
+        raw = &raw[line_end + 2..];
+        if size == 0 {
+            return Some(out);
+        }
+        out.extend_from_slice(raw.get(..size)?);
+        raw = raw.get(size + 2..)?;
+    }
+    None
+}
+
+/// `moldy serve` started in `dir` with `args`, and the address it printed.
+fn start(dir: &Path, args: &[&str]) -> (Killed, SocketAddr) {
+    let mut all = vec!["serve", "--bind", "127.0.0.1:0"];
+    all.extend_from_slice(args);
+    let mut child = Killed(moldy_command(dir, &all).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
+    let stdout = std::io::BufReader::new(child.0.stdout.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stdout.lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let line = rx.recv_timeout(Duration::from_secs(60)).expect("moldy serve prints its address within 60 s");
+    let addr = line
+        .split("at http://")
+        .nth(1)
+        .and_then(|rest| rest.trim_end_matches('/').parse().ok())
+        .unwrap_or_else(|| panic!("no address in {line:?}"));
+    assert!(line.starts_with("serving ") && line.contains("moldy.sqlite"), "{line}");
+    (child, addr)
+}
+
+/// `moldy query args… --format json` over the results in `dir/out`.
+fn query_json(dir: &Path, args: &[&str]) -> String {
+    let mut all = vec!["query"];
+    all.extend_from_slice(args);
+    all.extend(["--results", "out", "--format", "json"]);
+    let run = moldy_within(dir, &all, &[], Duration::from_secs(60));
+    assert_eq!(run.code, 0, "moldy {all:?}: {}", run.stderr);
+    run.stdout
+}
+
+/// The HTML table with id `id`: its headers, and per row each cell's full value (`None` for a cell with no value).
+fn html_table(page: &str, id: &str) -> (Vec<String>, Vec<Vec<Option<String>>>) {
+    let start = page.find(&format!("<table id=\"{id}\">")).unwrap_or_else(|| panic!("no table {id}:\n{page}"));
+    let table = &page[start..start + page[start..].find("</table>").unwrap()];
+    let head = &table[table.find("<thead>").unwrap()..table.find("</thead>").unwrap()];
+    let headers = head.split("<th>").skip(1).map(|h| unescape(h.split("</th>").next().unwrap())).collect();
+    let body = &table[table.find("<tbody>").unwrap()..];
+    let rows = body
+        .split("<tr>")
+        .skip(1)
+        .map(|row| {
+            row.split("<td").skip(1).map(|cell| attribute(cell.split('>').next().unwrap(), "data-value")).collect()
+        })
+        .collect();
+    (headers, rows)
+}
+
+fn unescape(text: &str) -> String {
+    text.replace("&lt;", "<").replace("&gt;", ">").replace("&quot;", "\"").replace("&#39;", "'").replace("&amp;", "&")
+}
+
+fn attribute(tag: &str, name: &str) -> Option<String> {
+    let at = tag.find(&format!("{name}=\""))? + name.len() + 2;
+    let value = &tag[at..at + tag[at..].find('"')?];
+    Some(
+        value
+            .replace("&lt;", "<")
+            .replace("&gt;", ">")
+            .replace("&quot;", "\"")
+            .replace("&#39;", "'")
+            .replace("&amp;", "&"),
+    )
+}
+
+/// Checks that the HTML table `id` of `page` holds exactly the rows of the JSON array `json`, value for value.
+fn same_cells(page: &str, id: &str, json: &str) {
+    let rows: Vec<serde_json::Map<String, serde_json::Value>> = serde_json::from_str(json).unwrap();
+    let (headers, html) = html_table(page, id);
+    assert_eq!(html.len(), rows.len(), "table {id}: rows on the page and in the JSON");
+    assert!(!rows.is_empty(), "table {id} is empty: the check would prove nothing");
+    for (r, (cells, row)) in html.iter().zip(&rows).enumerate() {
+        assert_eq!(cells.len(), row.len(), "table {id} row {r}");
+        assert_eq!(headers.len(), row.len(), "table {id}: headers");
+        for (cell, key) in cells.iter().zip(&headers) {
+            let value = row.get(key).unwrap_or_else(|| panic!("table {id}: column {key} is not in the JSON"));
+            let same = match (cell, value) {
+                (None, serde_json::Value::Null) => true,
+                (Some(c), serde_json::Value::String(s)) => c == s,
+                (Some(c), serde_json::Value::Number(n)) => c.parse::<f64>().ok() == n.as_f64(),
+                _ => false,
+            };
+            assert!(same, "table {id} row {r} column {key}: page {cell:?}, JSON {value}");
+        }
+    }
+}
+
+#[test]
+fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
+    let dir = Scratch::new();
+    let study = moldy_within(&dir.0, &tiny_study(&[]), &[], Duration::from_secs(600));
+    assert_eq!(study.code, 0, "{}\n{}", study.stdout, study.stderr);
+    let results = dir.0.join("out");
+    let before = Scratch::files_under(&results)
+        .into_iter()
+        .map(|p| {
+            let bytes = std::fs::read(&p).unwrap();
+            (p, bytes)
+        })
+        .collect::<Vec<_>>();
+    let (mut server, addr) = start(&dir.0, &["--results", "out"]);
+
+    // Every JSON endpoint is the CLI's JSON, byte for byte, named or by default (the latest experiment).
+    for what in ["iae", "compare", "models", "tuning", "status", "runs"] {
+        let cli = query_json(&dir.0, &[what, "--experiment", "quickstart"]);
+        let api = get(addr, &format!("/api/{what}?experiment=quickstart"));
+        assert_eq!(api.status, 200, "/api/{what}: {}", api.body);
+        assert_eq!(api.header("content-type"), Some("application/json"));
+        assert_eq!(api.body, cli, "/api/{what}");
+        assert_eq!(get(addr, &format!("/api/{what}")).body, query_json(&dir.0, &[what]), "/api/{what} by default");
+    }
+    assert_eq!(get(addr, "/api/runs").body, query_json(&dir.0, &["runs"]));
+    let experiments: Vec<serde_json::Value> = serde_json::from_str(&get(addr, "/api/experiments").body).unwrap();
+    assert_eq!(experiments.len(), 1, "{experiments:?}");
+    assert_eq!(experiments[0]["experiment"], "quickstart");
+    assert_eq!(experiments[0]["runs"], 1);
+
+    // The pages' numbers are the JSON's.
+    let index = get(addr, "/");
+    assert_eq!(index.status, 200);
+    assert_eq!(index.header("content-type"), Some("text/html; charset=utf-8"));
+    assert!(index.body.contains("<a href=\"/experiment/quickstart\">quickstart</a>"), "{}", index.body);
+    same_cells(&index.body, "runs", &query_json(&dir.0, &["runs"]));
+    let page = get(addr, "/experiment/quickstart");
+    assert_eq!(page.status, 200, "{}", page.body);
+    for id in ["iae", "compare", "models", "tuning", "status"] {
+        same_cells(&page.body, id, &query_json(&dir.0, &[id, "--experiment", "quickstart"]));
+    }
+    assert!(page.body.contains("<script src=\"/assets/refresh.js\"></script>"));
+    let script = get(addr, "/assets/refresh.js");
+    assert_eq!((script.status, script.header("content-type")), (200, Some("text/javascript; charset=utf-8")));
+    assert!(script.body.contains("/api/version"));
+
+    // The figures are the ones the run drew, byte for byte, and drawing them leaves no scratch directory behind.
+    let drawn: Vec<_> = std::fs::read_dir(results.join("figures/quickstart"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "svg"))
+        .collect();
+    assert!(!drawn.is_empty());
+    for file in &drawn {
+        let name = file.file_name().unwrap().to_string_lossy().into_owned();
+        let svg = get(addr, &format!("/figure/quickstart/{name}"));
+        assert_eq!((svg.status, svg.header("content-type")), (200, Some("image/svg+xml")), "{name}: {}", svg.body);
+        assert!(svg.body == std::fs::read_to_string(file).unwrap(), "{name} differs from the run's");
+    }
+    let all = get(addr, "/experiment/quickstart/figures");
+    assert_eq!(all.status, 200);
+    // The page draws every kind `moldy figures` draws (the spec's `figures:` chose some of them for the run).
+    assert!(all.body.matches("<div class=\"figure\"").count() >= drawn.len(), "{}", all.body);
+    for file in &drawn {
+        let svg = std::fs::read_to_string(file).unwrap();
+        assert!(all.body.contains(&svg), "{} is not inline as the run drew it", file.display());
+    }
+    let scratch = format!("moldy-serve-{}-", server.0.id());
+    let left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.starts_with(&scratch))
+        .collect();
+    assert!(left.is_empty(), "scratch directories left: {left:?}");
+
+    // Bad targets answer 404 or 400 with a sentence, and the server goes on.
+    for (target, status, says) in [
+        ("/nope", 404, "no page at /nope"),
+        ("/experiment/nope", 404, "nope"),
+        ("/api/iae?experiment=nope", 404, "nope"),
+        ("/api/nope", 404, "no endpoint /api/nope"),
+        ("/figure/quickstart/heatmap.svg", 404, "no figure `heatmap.svg`"),
+        ("/api/iae?experimnt=quickstart", 400, "unknown parameter `experimnt`"),
+        ("/api/compare?experiment=quickstart&alpha=7", 400, "alpha=7"),
+        ("/api/compare?experiment=quickstart&reference=nothing", 400, "nothing"),
+        ("/experiment/%zz", 400, "two hex digits"),
+    ] {
+        let answer = get(addr, target);
+        assert_eq!(answer.status, status, "{target}: {}", answer.body);
+        assert!(answer.body.contains(says), "{target}: {}", answer.body);
+    }
+    let post = exchange(addr, "POST /api/iae HTTP/1.1\r\nHost: x\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+    assert_eq!(parse_answer(&post).map(|a| a.status), Some(405));
+    // What is not HTTP is dropped; the next request is answered.
+    let _ = exchange(addr, "\x00\x01 garbage\r\n\r\n");
+    assert_eq!(get(addr, "/api/version").status, 200);
+
+    // Nothing in the results directory changed while it served.
+    let after: Vec<_> =
+        Scratch::files_under(&results).into_iter().map(|p| (p.clone(), std::fs::read(&p).unwrap())).collect();
+    assert!(after == before, "moldy serve changed the results directory: {:?}", Scratch::files_under(&results));
+
+    // A second run, of another experiment into the same database, changes the refresh token and the index.
+    let version = |a: &Answer| serde_json::from_str::<serde_json::Value>(&a.body).unwrap()["version"].clone();
+    let first = version(&get(addr, "/api/version"));
+    assert!(first.as_str().is_some_and(|v| !v.is_empty()), "{first}");
+    assert!(index.body.contains(&format!("data-version=\"{}\"", first.as_str().unwrap())), "the page's token");
+    let second = moldy_within(&dir.0, &tiny_study(&["--set", "name=quick_two"]), &[], Duration::from_secs(600));
+    assert_eq!(second.code, 0, "{}\n{}", second.stdout, second.stderr);
+    let now = version(&get(addr, "/api/version"));
+    assert_ne!(now, first, "the token did not change after a run");
+    assert!(get(addr, "/").body.contains("/experiment/quick_two"));
+    assert_eq!(get(addr, "/api/iae").body, query_json(&dir.0, &["iae"]), "the latest experiment is the new one");
+
+    // SIGTERM stops it cleanly.
+    send_signal(server.0.id(), "TERM");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let code = server.wait_for(deadline - Instant::now());
+    assert_eq!(code, Some(0), "moldy serve did not stop on SIGTERM");
+}
+
+#[test]
+fn a_file_that_is_not_a_moldy_database_is_refused_before_serving() {
+    let dir = Scratch::new();
+    dir.write("notes.sqlite", "not a database\n");
+    dir.write("results/moldy.sqlite", "");
+    let before = dir.snapshot();
+    for args in [
+        vec!["serve", "--db", "notes.sqlite", "--bind", "127.0.0.1:0"],
+        vec!["serve", "--results", "results", "--bind", "127.0.0.1:0"],
+        vec!["serve", "--results", "nowhere", "--bind", "127.0.0.1:0"],
+    ] {
+        let run = moldy_within(&dir.0, &args, &[], Duration::from_secs(60));
+        assert_eq!(run.code, 2, "{args:?}: {}\n{}", run.stdout, run.stderr);
+        assert!(!run.stdout.contains("serving"), "{args:?}: {}", run.stdout);
+        assert!(run.stderr.starts_with("error: serve the results database: "), "{args:?}: {}", run.stderr);
+    }
+    assert!(dir.snapshot() == before, "a refused database must leave the directory as it was: {:?}", dir.files());
+}
