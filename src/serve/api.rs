@@ -12,6 +12,19 @@ pub(super) const EXPERIMENTS: &str = "SELECT e.name AS experiment, e.description
      replace(substr(max(r.started), 1, 16), 'T', ' ') AS \"latest run (UTC)\" \
      FROM experiments e LEFT JOIN runs r ON r.experiment_id = e.id GROUP BY e.id ORDER BY e.id";
 
+/// Every tuning trial of `experiment` in the order they were asked, with its rung (the epoch it was pruned at) and
+/// the best objective of its level so far: `/api/trials` is `moldy query sql "$(trials_sql NAME)"`. The name is
+/// quoted as an SQL string, since `Store::sql` takes no parameters.
+pub(super) fn trials_sql(experiment: &str) -> String {
+    format!(
+        "SELECT t.level, t.number AS trial, t.state, t.epochs, t.pruned_at AS \"pruned at epoch\", t.objective, \
+         min(t.objective) OVER (PARTITION BY t.level ORDER BY t.number ROWS UNBOUNDED PRECEDING) AS \"best so far\", \
+         t.seconds, t.params FROM tuning_trials t JOIN experiments e ON e.id = t.experiment_id \
+         WHERE e.name = '{}' ORDER BY t.level, t.number",
+        experiment.replace('\'', "''")
+    )
+}
+
 /// What changes whenever a run writes: runs begun and ended, jobs begun, ended or changing state, and the rows that
 /// tuning, training and control add while their jobs run. Each part is an index lookup or a small table's scan, so
 /// the pages can ask every few seconds.
@@ -50,6 +63,13 @@ pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Erro
         }
         Api::Models { experiment } => store.models(&name(experiment)?)?,
         Api::Tuning { experiment } => store.tuning(&name(experiment)?)?,
+        Api::Trials { experiment } => {
+            let name = name(experiment)?;
+            // `runs` refuses an experiment that is not recorded, as the other queries do; the SQL alone would
+            // answer no rows.
+            store.runs(Some(&name))?;
+            store.sql(&trials_sql(&name))?
+        }
         Api::Status { experiment } => store.status(&name(experiment)?)?,
     })
 }

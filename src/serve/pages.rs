@@ -29,7 +29,7 @@ pub(super) fn experiment(store: &Store, name: &str) -> Result<String, crate::Err
     let runs = store.runs(Some(name))?;
     let experiment = Some(name.to_string());
     let mut body = String::new();
-    let sections: [(&str, &str, Api); 5] = [
+    let sections: [(&str, &str, Api); 6] = [
         ("iae", "Closed-loop IAE", Api::Iae { experiment: experiment.clone() }),
         (
             "compare",
@@ -43,7 +43,8 @@ pub(super) fn experiment(store: &Store, name: &str) -> Result<String, crate::Err
             },
         ),
         ("models", "Models", Api::Models { experiment: experiment.clone() }),
-        ("tuning", "Tuning", Api::Tuning { experiment: experiment.clone() }),
+        ("tuning", "Tuning: the best trials", Api::Tuning { experiment: experiment.clone() }),
+        ("trials", "Tuning: every trial", Api::Trials { experiment: experiment.clone() }),
         ("status", "Jobs", Api::Status { experiment: experiment.clone() }),
     ];
     for (id, heading, query) in sections {

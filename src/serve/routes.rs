@@ -47,6 +47,10 @@ pub(super) enum Api {
     Tuning {
         experiment: Option<String>,
     },
+    /// `moldy query sql` over every tuning trial of the experiment (see `api::trials_sql`).
+    Trials {
+        experiment: Option<String>,
+    },
     Status {
         experiment: Option<String>,
     },
@@ -103,6 +107,7 @@ fn api(name: &str, params: &Params) -> Result<Api, BadTarget> {
         "iae" => with_experiment(Api::Iae { experiment: experiment() }),
         "models" => with_experiment(Api::Models { experiment: experiment() }),
         "tuning" => with_experiment(Api::Tuning { experiment: experiment() }),
+        "trials" => with_experiment(Api::Trials { experiment: experiment() }),
         "status" => with_experiment(Api::Status { experiment: experiment() }),
         "compare" => {
             params.none_but(&["experiment", "reference", "alpha", "paired", "all_pairs"])?;
@@ -121,7 +126,7 @@ fn api(name: &str, params: &Params) -> Result<Api, BadTarget> {
             })
         }
         _ => Err(BadTarget::NotFound(format!(
-            "no endpoint /api/{name} (known: experiments, runs, iae, compare, models, tuning, status, version)"
+            "no endpoint /api/{name} (known: experiments, runs, iae, compare, models, tuning, trials, status, version)"
         ))),
     }
 }

@@ -197,6 +197,33 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
     assert_eq!(experiments[0]["experiment"], "quickstart");
     assert_eq!(experiments[0]["runs"], 1);
 
+    // Every tuning trial, with the best objective of its level so far, against the table's own rows.
+    let trials: Vec<serde_json::Value> =
+        serde_json::from_str(&get(addr, "/api/trials?experiment=quickstart").body).unwrap();
+    let recorded: Vec<serde_json::Value> = serde_json::from_str(&query_json(
+        &dir.0,
+        &["sql", "SELECT level, number, state, objective FROM tuning_trials ORDER BY level, number"],
+    ))
+    .unwrap();
+    assert_eq!(trials.len(), recorded.len());
+    assert!(trials.len() >= 6, "3 trials per level: {trials:?}");
+    let mut best: Option<(String, f64)> = None;
+    for (t, r) in trials.iter().zip(&recorded) {
+        assert_eq!(
+            (&t["level"], &t["trial"], &t["state"], &t["objective"]),
+            (&r["level"], &r["number"], &r["state"], &r["objective"])
+        );
+        let level = r["level"].as_str().unwrap().to_string();
+        let objective = r["objective"].as_f64();
+        best = match (best, objective) {
+            (Some((l, b)), Some(o)) if l == level => Some((l, b.min(o))),
+            (Some((l, b)), None) if l == level => Some((l, b)),
+            (_, Some(o)) => Some((level, o)),
+            (_, None) => None,
+        };
+        assert_eq!(t["best so far"].as_f64(), best.as_ref().map(|b| b.1), "trial {t}");
+    }
+
     // The pages' numbers are the JSON's.
     let index = get(addr, "/");
     assert_eq!(index.status, 200);
@@ -208,6 +235,7 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
     for id in ["iae", "compare", "models", "tuning", "status"] {
         same_cells(&page.body, id, &query_json(&dir.0, &[id, "--experiment", "quickstart"]));
     }
+    same_cells(&page.body, "trials", &get(addr, "/api/trials?experiment=quickstart").body);
     assert!(page.body.contains("<script src=\"/assets/refresh.js\"></script>"));
     let script = get(addr, "/assets/refresh.js");
     assert_eq!((script.status, script.header("content-type")), (200, Some("text/javascript; charset=utf-8")));
@@ -247,6 +275,7 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
         ("/nope", 404, "no page at /nope"),
         ("/experiment/nope", 404, "nope"),
         ("/api/iae?experiment=nope", 404, "nope"),
+        ("/api/trials?experiment=nope", 404, "nope"),
         ("/api/nope", 404, "no endpoint /api/nope"),
         ("/figure/quickstart/heatmap.svg", 404, "no figure `heatmap.svg`"),
         ("/api/iae?experimnt=quickstart", 400, "unknown parameter `experimnt`"),
