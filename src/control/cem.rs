@@ -15,6 +15,7 @@ use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
 use crate::spec::{knots_of, ControlSpec, WarmStart};
 use crate::util::rng::Rng;
+use tch::Tensor;
 
 /// Batched CEM: E trials (the model's members), each with its own Gaussian, elites and stream.
 pub struct Cem {
@@ -137,7 +138,6 @@ impl Cem {
         let (k, nu) = (self.planning.knots, self.planning.nu);
         let width = k * nu;
         let mut out = Vec::with_capacity(self.planning.trials * self.population * width);
-        let mut sequence = vec![0.0; k];
         let trials = self.plans.means.iter().zip(stds).zip(&self.kept).zip(&mut self.plans.rngs);
         for (((mean, std), kept), rng) in trials {
             let start = out.len();
@@ -148,11 +148,12 @@ impl Cem {
                 out.extend_from_slice(mean);
             }
             let drawn = self.population - (out.len() - start) / width;
-            for _ in 0..drawn {
+            // One sequence over the knots per drawn candidate and input, in that order.
+            let noise = self.noise.draw_many(rng, drawn * nu);
+            for sequences in noise.chunks_exact(width) {
                 let at = out.len();
                 out.extend_from_slice(mean);
-                for j in 0..nu {
-                    self.noise.draw(rng, &mut sequence);
+                for (j, sequence) in sequences.chunks_exact(k).enumerate() {
                     for (knot, z) in sequence.iter().enumerate() {
                         out[at + knot * nu + j] += std[knot * nu + j] * z;
                     }
@@ -212,8 +213,10 @@ fn refit(elites: &[&[f64]], momentum: f64, mean: &mut [f64], std: &mut [f64]) {
 
 /// Unit-variance noise sequences over the K knots: white (β = 0), or colored with power ∝ 1/f^β.
 struct Noise {
-    /// `[K, M]`: each knot's weights of the M independent normal coefficients, `None` for white noise.
-    basis: Option<Vec<f64>>,
+    knots: usize,
+    /// `[M, K]`: each of the M independent normal coefficients' weight at every knot (f64, on the CPU), `None`
+    /// for white noise.
+    basis: Option<Tensor>,
     coefficients: usize,
 }
 
@@ -226,7 +229,7 @@ impl Noise {
     /// variance.
     fn new(knots: usize, beta: f64) -> Self {
         if beta == 0.0 || knots < 2 {
-            return Self { basis: None, coefficients: 0 };
+            return Self { knots, basis: None, coefficients: 0 };
         }
         let mut columns: Vec<(f64, usize, bool)> = Vec::new(); // (scale, frequency, sine)
         let mut variance = 0.0;
@@ -244,26 +247,30 @@ impl Noise {
         }
         let m = columns.len();
         let norm = variance.sqrt();
-        let mut basis = vec![0.0; knots * m];
-        for t in 0..knots {
-            for (c, &(scale, j, sine)) in columns.iter().enumerate() {
+        let mut basis = vec![0.0; m * knots];
+        for (c, &(scale, j, sine)) in columns.iter().enumerate() {
+            for t in 0..knots {
                 let phase = std::f64::consts::TAU * (j * t) as f64 / knots as f64;
-                basis[t * m + c] = scale * if sine { phase.sin() } else { phase.cos() } / norm;
+                basis[c * knots + t] = scale * if sine { phase.sin() } else { phase.cos() } / norm;
             }
         }
-        Self { basis: Some(basis), coefficients: m }
+        Self { knots, basis: Some(Tensor::from_slice(&basis).view([m as i64, knots as i64])), coefficients: m }
     }
 
-    /// One sequence into `out` (one value per knot).
-    fn draw(&self, rng: &mut Rng, out: &mut [f64]) {
+    /// `count` sequences, one after another (count × K values): the colored ones as one product of the
+    /// coefficients with the basis.
+    fn draw_many(&self, rng: &mut Rng, count: usize) -> Vec<f64> {
         match &self.basis {
-            None => out.iter_mut().for_each(|v| *v = rng.normal()),
+            None => {
+                let mut out = vec![0.0; count * self.knots];
+                rng.fill_normal(&mut out);
+                out
+            }
             Some(basis) => {
-                let m = self.coefficients;
-                let z: Vec<f64> = (0..m).map(|_| rng.normal()).collect();
-                for (t, v) in out.iter_mut().enumerate() {
-                    *v = basis[t * m..(t + 1) * m].iter().zip(&z).map(|(b, z)| b * z).sum();
-                }
+                let mut z = vec![0.0; count * self.coefficients];
+                rng.fill_normal(&mut z);
+                let y = Tensor::from_slice(&z).view([count as i64, self.coefficients as i64]).matmul(basis);
+                Vec::<f64>::try_from(&y.view([-1])).expect("f64 noise on the CPU")
             }
         }
     }
@@ -371,12 +378,10 @@ mod tests {
         let draws = 20_000;
         for beta in [0.0, 1.0, 2.0] {
             let noise = Noise::new(knots, beta);
-            let mut rng = Rng::new(9);
-            let mut seq = vec![0.0; knots];
-            let (mut var, mut low, mut high) = (vec![0.0; knots], 0.0, 0.0);
-            for _ in 0..draws {
-                noise.draw(&mut rng, &mut seq);
-                for (v, x) in var.iter_mut().zip(&seq) {
+            let all = noise.draw_many(&mut Rng::new(9), draws);
+            let (mut var, mut low, mut high) = (vec![0.0f64; knots], 0.0, 0.0);
+            for seq in all.chunks_exact(knots) {
+                for (v, x) in var.iter_mut().zip(seq) {
                     *v += x * x / draws as f64;
                 }
                 // Power at the lowest and the highest non-zero frequency of the sequence's DFT.

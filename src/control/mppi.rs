@@ -92,15 +92,21 @@ impl Mppi {
     /// clamped into the bounds.
     fn draw(&mut self) -> Vec<f64> {
         let (k, nu) = (self.planning.knots, self.planning.nu);
-        let mut out = Vec::with_capacity(self.planning.trials * self.samples * k * nu);
-        for (mean, rng) in self.plans.means.iter().zip(&mut self.plans.rngs) {
-            out.extend_from_slice(mean);
-            for _ in 1..self.samples {
-                let start = out.len();
-                for row in mean.chunks_exact(nu) {
-                    out.extend(row.iter().zip(&self.std).map(|(m, s)| m + s * rng.normal()));
+        let width = k * nu;
+        let mut out = vec![0.0; self.planning.trials * self.samples * width];
+        for ((mean, rng), trial) in
+            self.plans.means.iter().zip(&mut self.plans.rngs).zip(out.chunks_exact_mut(self.samples * width))
+        {
+            let (first, noisy) = trial.split_at_mut(width);
+            first.copy_from_slice(mean);
+            rng.fill_normal(noisy);
+            for sample in noisy.chunks_exact_mut(width) {
+                for (row, centre) in sample.chunks_exact_mut(nu).zip(mean.chunks_exact(nu)) {
+                    for ((v, m), s) in row.iter_mut().zip(centre).zip(&self.std) {
+                        *v = m + s * *v;
+                    }
                 }
-                self.planning.clamp(&mut out[start..]);
+                self.planning.clamp(sample);
             }
         }
         out

@@ -181,7 +181,12 @@ impl Planning {
     /// last commands `last_u [E, nu]` and the reference over the horizon `[H, n]` (paper eq. 3–4).
     pub fn costs(&self, knots: &Tensor, x0: &Tensor, last_u: &Tensor, reference: &Tensor) -> Tensor {
         let (e, p, h, nu) = (self.trials as i64, knots.size()[1], self.horizon as i64, self.nu as i64);
-        let u = if self.knots == 1 { knots.expand([e, p, h, nu], false) } else { self.interpolation.matmul(knots) };
+        // One knot is a constant command, a knot per step the commands themselves.
+        let u = match self.knots {
+            1 => knots.expand([e, p, h, nu], false),
+            k if k == self.horizon => knots.shallow_clone(),
+            _ => self.interpolation.matmul(knots),
+        };
         let x0 = x0.unsqueeze(1).expand([e, p, self.nx as i64], false);
         let states = self.model.rollout(&x0, &u).to_kind(self.kind);
         let err = states.index_select(3, &self.interest) - reference.view([1, 1, h, self.n as i64]);

@@ -122,6 +122,30 @@ impl Rng {
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
+    /// Standard normals into `out` by Marsaglia's polar method: a point drawn uniformly in the unit disc gives two
+    /// independent normals with one logarithm and one square root, and no sine or cosine (`normal`'s Box–Muller
+    /// needs both), for the planners' bulk noise. A stream of its own: it is not `normal` called `out.len()` times.
+    pub fn fill_normal(&mut self, out: &mut [f64]) {
+        let mut pairs = out.chunks_exact_mut(2);
+        for pair in &mut pairs {
+            let (u, v, s) = loop {
+                let u = 2.0 * self.uniform() - 1.0;
+                let v = 2.0 * self.uniform() - 1.0;
+                let s = u * u + v * v;
+                // About 21 % of the square's points fall outside the disc; the centre would divide by zero.
+                if s < 1.0 && s > 0.0 {
+                    break (u, v, s);
+                }
+            };
+            let factor = (-2.0 * s.ln() / s).sqrt();
+            pair[0] = u * factor;
+            pair[1] = v * factor;
+        }
+        if let [last] = pairs.into_remainder() {
+            *last = self.normal();
+        }
+    }
+
     /// Fisher–Yates shuffle.
     pub fn shuffle<T>(&mut self, items: &mut [T]) {
         for i in (1..items.len()).rev() {
@@ -185,6 +209,28 @@ mod tests {
         let var = s2 / n as f64 - mean * mean;
         assert!(mean.abs() < 0.01, "normal mean {mean}");
         assert!((var - 1.0).abs() < 0.02, "normal var {var}");
+    }
+
+    #[test]
+    fn bulk_normals_have_unit_moments_and_the_pairs_halves_are_uncorrelated() {
+        let mut r = Rng::new(5);
+        let mut xs = vec![0.0; 200_001]; // odd: the last value comes from `normal`
+        r.fill_normal(&mut xs);
+        let n = xs.len() as f64;
+        let mean = xs.iter().sum::<f64>() / n;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        // The 4th moment of a normal is 3: the polar method's values are exactly normal, not merely unit-variance.
+        let kurtosis = xs.iter().map(|x| (x - mean).powi(4)).sum::<f64>() / n / (var * var);
+        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.02, "mean {mean}, var {var}");
+        assert!((kurtosis - 3.0).abs() < 0.1, "kurtosis {kurtosis}");
+        // The two values of one pair are independent: their correlation is within sampling error (1/√n ≈ 0.003).
+        let pairs = xs.chunks_exact(2);
+        let corr = pairs.map(|p| p[0] * p[1]).sum::<f64>() / (n / 2.0);
+        assert!(corr.abs() < 0.015, "correlation {corr}");
+        assert!(xs[200_000].is_finite());
+        let mut again = vec![0.0; 200_001];
+        Rng::new(5).fill_normal(&mut again);
+        assert_eq!(xs, again);
     }
 
     #[test]
