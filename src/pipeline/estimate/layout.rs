@@ -69,7 +69,7 @@ pub(super) struct JobLayout {
     pub(super) dims: Dims,
     pub(super) levels: Vec<LevelJob>,
     pub(super) configs: Vec<ConfigJob>,
-    /// Why there is no open-loop validation, when there is none.
+    /// The data source (`data.source`) that gives no open-loop truth to validate against, when none does.
     pub(super) no_validation: Option<&'static str>,
     /// Why there is no control stage, when there is none.
     pub(super) no_control: Option<String>,
@@ -113,7 +113,11 @@ impl JobLayout {
             dims: Dims { inputs: normalizers.inputs.scale.len(), outputs: normalizers.targets.scale.len() },
             levels,
             configs,
-            no_validation: (!training::has_open_loop_truth(spec, dataset)).then_some(training::NO_OPEN_LOOP_TRUTH),
+            no_validation: (!training::has_open_loop_truth(spec, dataset)).then_some(match spec.data {
+                crate::spec::DataSpec::File(_) => "file",
+                crate::spec::DataSpec::Recordings(_) => "recordings",
+                crate::spec::DataSpec::Simulate(_) => "simulate",
+            }),
             no_control: spec.plant.no_simulator(),
             validate_steps: training::open_loop_steps(spec, dataset),
             control_steps: spec.control.steps(),

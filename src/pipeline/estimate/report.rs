@@ -188,7 +188,7 @@ fn work(w: &PendingWork) -> String {
         PendingWork::Train { configs, each: None, units, .. } => {
             format!("{configs} cfg: {} member-sample-epochs", significant(*units, 3))
         }
-        PendingWork::NoOpenLoopTruth => "none: no open-loop truth for `data.source: file`".into(),
+        PendingWork::NoOpenLoopTruth { source } => format!("none: no open-loop truth for `data.source: {source}`"),
         PendingWork::Validate { models, steps, units } => {
             format!("{models} models × {steps} steps = {}", significant(*units, 3))
         }
@@ -692,7 +692,14 @@ estimate: 0.000555 CPU-hours pending (≈ 0.000346 h on 2 workers here)
             work(&PendingWork::Train { configs: 3, each: None, rows: 10, units: 12345.0 }),
             "3 cfg: 1.23e4 member-sample-epochs"
         );
-        assert_eq!(work(&PendingWork::NoOpenLoopTruth), "none: no open-loop truth for `data.source: file`");
+        assert_eq!(
+            work(&PendingWork::NoOpenLoopTruth { source: "file" }),
+            "none: no open-loop truth for `data.source: file`"
+        );
+        assert_eq!(
+            work(&PendingWork::NoOpenLoopTruth { source: "recordings" }),
+            "none: no open-loop truth for `data.source: recordings`"
+        );
         assert_eq!(work(&PendingWork::NoSimulator), "skipped: the plant has no simulator");
         assert_eq!(work(&PendingWork::NoFigures), "none listed under `figures:`");
         assert_eq!(work(&PendingWork::DatasetCached), "found in the results directory: recorded only");

@@ -34,8 +34,10 @@ pub(super) enum PendingWork {
         rows: usize,
         units: f64,
     },
-    /// The data has no open-loop truth to validate against.
-    NoOpenLoopTruth,
+    /// The data (from `data.source: source`) has no open-loop truth to validate against.
+    NoOpenLoopTruth {
+        source: &'static str,
+    },
     /// `models` models validated over `steps` steps: `units` model-steps.
     Validate {
         models: usize,
@@ -197,8 +199,8 @@ fn train_row(layout: &JobLayout, costs: &Costs, workers: usize) -> Row {
 }
 
 fn validate_row(layout: &JobLayout, costs: &Costs, workers: usize) -> Row {
-    if layout.no_validation.is_some() {
-        return Row::new("validate", 0, 0, PendingWork::NoOpenLoopTruth);
+    if let Some(source) = layout.no_validation {
+        return Row::new("validate", 0, 0, PendingWork::NoOpenLoopTruth { source });
     }
     let pending: Vec<&ConfigJob> = layout.configs.iter().filter(|c| !c.validated).collect();
     let each: Vec<f64> = pending
