@@ -1,14 +1,11 @@
-//! What can stop `moldy serve` before or while it serves. A database it refuses keeps the store's own error (and its
-//! exit code, 2 for a file that is not a moldy database) as its source.
+//! What can stop `moldy serve` once its database is open: the address, the signal handler, a thread. (A database it
+//! refuses is the store's own error, with its exit code: 2 for a file that is not a moldy database.)
 
 use std::net::SocketAddr;
 
 /// Why the dashboard could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
-    /// The results database is missing, is not a moldy database, or cannot be read.
-    #[error("serve the results database")]
-    Database(#[source] crate::Error),
     /// The address is taken, or not this machine's.
     #[error("listen on {addr}")]
     Bind {

@@ -15,4 +15,4 @@ mod routes;
 mod server;
 
 pub use error::ServeError;
-pub use server::serve;
+pub use server::Dashboard;

@@ -18,11 +18,27 @@ const THREADS: usize = 4;
 /// How often a waiting thread looks at the stop flag.
 const POLL: Duration = Duration::from_millis(200);
 
-/// Serves the dashboard of database `db` on `addr` until Ctrl-C or SIGTERM. Prints the address it listens on (the
-/// port the system chose, for port 0) before it takes the first request.
-pub fn serve(db: &Path, addr: SocketAddr) -> Result<(), ServeError> {
-    // A file that is not a moldy database is refused before anything listens.
-    drop(Store::open_read_only(db).map_err(|e| ServeError::Database(e.into()))?);
+/// A results database the dashboard may serve: opened read-only once, so that a file that is not a moldy database
+/// is refused before anything listens.
+pub struct Dashboard {
+    db: PathBuf,
+}
+
+impl Dashboard {
+    /// Checks that `db` is a moldy database this build reads (the store's checks, as `moldy query` makes them).
+    pub fn open(db: &Path) -> Result<Dashboard, crate::Error> {
+        drop(Store::open_read_only(db)?);
+        Ok(Dashboard { db: db.to_path_buf() })
+    }
+
+    /// Serves the dashboard on `addr` until Ctrl-C or SIGTERM. Prints the address it listens on (the port the system
+    /// chose, for port 0) before it takes the first request.
+    pub fn serve(&self, addr: SocketAddr) -> Result<(), ServeError> {
+        serve(&self.db, addr)
+    }
+}
+
+fn serve(db: &Path, addr: SocketAddr) -> Result<(), ServeError> {
     let server = tiny_http::Server::http(addr).map_err(|source| ServeError::Bind { addr, source })?;
     let bound = server.server_addr().to_ip().unwrap_or(addr);
     println!("serving {} at http://{bound}/", db.display());
@@ -47,7 +63,7 @@ pub fn serve(db: &Path, addr: SocketAddr) -> Result<(), ServeError> {
 }
 
 /// One thread's loop: answer requests until the stop flag is set.
-fn take_requests(server: &tiny_http::Server, stop: &AtomicBool, db: &PathBuf) {
+fn take_requests(server: &tiny_http::Server, stop: &AtomicBool, db: &Path) {
     while !stop.load(Ordering::SeqCst) {
         // A request that cannot be read (a broken connection, bad HTTP) is tiny_http's to drop.
         if let Ok(Some(request)) = server.recv_timeout(POLL) {

@@ -331,7 +331,7 @@ fn a_file_that_is_not_a_moldy_database_is_refused_before_serving() {
         let run = moldy_within(&dir.0, &args, &[], Duration::from_secs(60));
         assert_eq!(run.code, 2, "{args:?}: {}\n{}", run.stdout, run.stderr);
         assert!(!run.stdout.contains("serving"), "{args:?}: {}", run.stdout);
-        assert!(run.stderr.starts_with("error: serve the results database: "), "{args:?}: {}", run.stderr);
+        assert!(run.stderr.starts_with("error: ") && run.stderr.contains(".sqlite"), "{args:?}: {}", run.stderr);
     }
     assert!(dir.snapshot() == before, "a refused database must leave the directory as it was: {:?}", dir.files());
 }
