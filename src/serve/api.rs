@@ -12,6 +12,12 @@ pub(super) const EXPERIMENTS: &str = "SELECT e.name AS experiment, e.description
      replace(substr(max(r.started), 1, 16), 'T', ' ') AS \"latest run (UTC)\" \
      FROM experiments e LEFT JOIN runs r ON r.experiment_id = e.id GROUP BY e.id ORDER BY e.id";
 
+/// Where each run ran and with what: `/api/provenance` is `moldy query sql "$PROVENANCE"`.
+pub(super) const PROVENANCE: &str =
+    "SELECT r.id AS run, e.name AS experiment, r.host, r.pid, r.moldy_version AS moldy, \
+     r.git_revision AS git, r.libtorch_version AS libtorch, r.device, r.spec_hash AS spec, r.error \
+     FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id";
+
 /// Every tuning trial of `experiment` in the order they were asked, with its rung (the epoch it was pruned at) and
 /// the best objective of its level so far: `/api/trials` is `moldy query sql "$(trials_sql NAME)"`. The name is
 /// quoted as an SQL string, since `Store::sql` takes no parameters.
@@ -56,6 +62,7 @@ pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Erro
     };
     Ok(match api {
         Api::Experiments => store.sql(EXPERIMENTS)?,
+        Api::Provenance => store.sql(PROVENANCE)?,
         Api::Runs { experiment } => store.runs(experiment.as_deref())?,
         Api::Iae { experiment } => store.iae(&name(experiment)?)?,
         Api::Compare { experiment, reference, alpha, paired, all_pairs } => {
@@ -90,5 +97,34 @@ fn latest_experiment(store: &Store) -> Result<String, crate::Error> {
     match table.rows.first().and_then(|r| r.first()) {
         Some(Cell::Text(name)) => Ok(name.clone()),
         _ => Err(crate::UsageError::NoExperiment { db: store.file().to_path_buf() }.into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_dir::TempDir;
+
+    #[test]
+    fn the_sql_endpoints_read_an_empty_database_and_quote_names() {
+        let dir = TempDir::new("serve-api");
+        let file = dir.0.join("moldy.sqlite");
+        drop(Store::open(&file).unwrap());
+        let store = Store::open_read_only(&file).unwrap();
+        for sql in [EXPERIMENTS.to_string(), PROVENANCE.to_string(), trials_sql("it's; DROP TABLE runs; --")] {
+            let table = store.sql(&sql).unwrap_or_else(|e| panic!("{sql}: {e}"));
+            assert!(table.rows.is_empty(), "{sql}");
+        }
+        assert_eq!(
+            store.sql(EXPERIMENTS).unwrap().headers,
+            ["experiment", "description", "created (UTC)", "runs", "latest run (UTC)"]
+        );
+        // Nothing recorded: every count and id is 0, every time empty.
+        assert_eq!(version(&store).unwrap(), "0:0::0:0:0:0:0:0");
+        assert_eq!(version_json(&store).unwrap(), "{\"version\": \"0:0::0:0:0:0:0:0\"}\n");
+        let err = table(&store, &Api::Iae { experiment: None }).unwrap_err();
+        assert!(matches!(err, crate::Error::Usage(crate::UsageError::NoExperiment { .. })), "{err}");
+        let err = table(&store, &Api::Trials { experiment: Some("nope".into()) }).unwrap_err();
+        assert!(matches!(err, crate::Error::Store(StoreError::UnknownExperiment { .. })), "{err}");
     }
 }

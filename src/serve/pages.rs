@@ -19,6 +19,8 @@ pub(super) fn index(store: &Store) -> Result<String, crate::Error> {
     body += &table_html("experiments", &experiments, Some(experiment_link));
     body += "<h2>Runs</h2>\n";
     body += &table_html("runs", &runs, None);
+    body += "<h2>Where each run ran</h2>\n";
+    body += &table_html("provenance", &api::table(store, &Api::Provenance)?, None);
     page(store, "moldy results", &body)
 }
 

@@ -28,6 +28,8 @@ pub(super) enum Route {
 pub(super) enum Api {
     /// `moldy query sql` over the experiments (see `api::EXPERIMENTS`).
     Experiments,
+    /// `moldy query sql` over where each run ran (see `api::PROVENANCE`).
+    Provenance,
     Runs {
         experiment: Option<String>,
     },
@@ -103,6 +105,7 @@ fn api(name: &str, params: &Params) -> Result<Api, BadTarget> {
     let with_experiment = |api: Api| params.none_but(&["experiment"]).map(|()| api);
     match name {
         "experiments" => params.none_but(&[]).map(|()| Api::Experiments),
+        "provenance" => params.none_but(&[]).map(|()| Api::Provenance),
         "runs" => with_experiment(Api::Runs { experiment: experiment() }),
         "iae" => with_experiment(Api::Iae { experiment: experiment() }),
         "models" => with_experiment(Api::Models { experiment: experiment() }),
@@ -126,7 +129,7 @@ fn api(name: &str, params: &Params) -> Result<Api, BadTarget> {
             })
         }
         _ => Err(BadTarget::NotFound(format!(
-            "no endpoint /api/{name} (known: experiments, runs, iae, compare, models, tuning, trials, status, version)"
+            "no endpoint /api/{name} (known: experiments, provenance, runs, iae, compare, models, tuning, trials, status, version)"
         ))),
     }
 }

@@ -230,6 +230,14 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
     assert_eq!(index.header("content-type"), Some("text/html; charset=utf-8"));
     assert!(index.body.contains("<a href=\"/experiment/quickstart\">quickstart</a>"), "{}", index.body);
     same_cells(&index.body, "runs", &query_json(&dir.0, &["runs"]));
+    let provenance: Vec<serde_json::Value> = serde_json::from_str(&get(addr, "/api/provenance").body).unwrap();
+    let recorded: Vec<serde_json::Value> =
+        serde_json::from_str(&query_json(&dir.0, &["sql", "SELECT id, host, moldy_version FROM runs"])).unwrap();
+    assert_eq!(provenance.len(), recorded.len());
+    for (p, r) in provenance.iter().zip(&recorded) {
+        assert_eq!((&p["run"], &p["host"], &p["moldy"]), (&r["id"], &r["host"], &r["moldy_version"]));
+    }
+    same_cells(&index.body, "provenance", &get(addr, "/api/provenance").body);
     let page = get(addr, "/experiment/quickstart");
     assert_eq!(page.status, 200, "{}", page.body);
     for id in ["iae", "compare", "models", "tuning", "status"] {
