@@ -2,7 +2,7 @@
 //! (`progress`), the lines print above them instead of being drawn over.
 
 use std::sync::{Mutex, PoisonError};
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use indicatif::MultiProgress;
 
@@ -17,8 +17,17 @@ pub fn log(message: impl AsRef<str>) {
 /// straight to stderr would be drawn over by the next redraw.
 pub(crate) static TERMINAL: Mutex<Option<MultiProgress>> = Mutex::new(None);
 
+/// When the last line was printed: a run's heartbeat speaks only after a silence.
+static LAST_LINE: Mutex<Option<Instant>> = Mutex::new(None);
+
+/// The time since the last line any part of the process printed (`None` before the first).
+pub(crate) fn since_last_line() -> Option<std::time::Duration> {
+    LAST_LINE.lock().unwrap_or_else(PoisonError::into_inner).map(|t| t.elapsed())
+}
+
 /// Prints one finished line on stderr, above the bars when there are some.
 fn print_line(line: &str) {
+    *LAST_LINE.lock().unwrap_or_else(PoisonError::into_inner) = Some(Instant::now());
     let terminal = TERMINAL.lock().unwrap_or_else(PoisonError::into_inner).clone();
     match terminal {
         Some(multi) if multi.println(line).is_ok() => {}

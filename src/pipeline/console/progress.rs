@@ -2,18 +2,26 @@
 //! done of those to run, with an ETA) and one line per running job saying what it is at. Anywhere else (pipes, CI
 //! logs, tests) plain timestamped lines, since bars hide themselves there and swallow what is printed through them.
 //! Jobs make the same calls in both modes; `Progress` is cheap to clone and shared by the rayon workers.
+//!
+//! Each job's line carries an ETA measured on the job itself (its elapsed time over the steps it has done), and in
+//! plain mode a job's first step is printed at once, later ones at most every 10 s; when nothing at all has been
+//! printed for a minute while jobs run, a heartbeat line says which run and the whole run's ETA (jobs done over
+//! elapsed time).
 
 use std::io::IsTerminal;
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Arc, Mutex, PoisonError, Weak};
 use std::time::{Duration, Instant};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use crate::pipeline::console::log::{clear_terminal, log, show_above};
+use crate::pipeline::console::log::{clear_terminal, log, show_above, since_last_line};
 
 /// In plain mode a running job's progress is printed at most this often, so that a log gets a line per job start
 /// and end and a few in between, not one per epoch.
 const PLAIN_EVERY: Duration = Duration::from_secs(10);
+
+/// In plain mode, a silence this long while jobs run gets a heartbeat line.
+const HEARTBEAT: Duration = Duration::from_secs(60);
 
 /// The progress of one run; clones share it.
 #[derive(Clone)]
@@ -26,6 +34,9 @@ struct Inner {
     jobs: Mutex<Jobs>,
     /// How often a plain-mode job line repeats.
     every: Duration,
+    started: Instant,
+    /// When this progress last printed a line (the heartbeat's silence is this and every other line's).
+    last_line: Mutex<Option<Instant>>,
     /// Plain lines are collected here instead of printed (tests).
     #[cfg(test)]
     captured: Option<Mutex<Vec<String>>>,
@@ -43,6 +54,8 @@ struct Jobs {
     done: u64,
     total: u64,
     reused: u64,
+    /// The jobs running now, by name.
+    running: Vec<String>,
 }
 
 impl Progress {
@@ -55,9 +68,44 @@ impl Progress {
         }
     }
 
-    /// Plain timestamped lines.
+    /// Plain timestamped lines, with a heartbeat after a minute's silence.
     pub fn plain(total: u64) -> Self {
-        Self::with(None, total, PLAIN_EVERY)
+        let progress = Self::with(None, total, PLAIN_EVERY);
+        progress.beat_every(HEARTBEAT);
+        progress
+    }
+
+    /// Starts the heartbeat: a thread that, while the run's progress lives, prints `heartbeat_line` whenever
+    /// nothing has been printed for `silence` and a job runs. It holds the progress weakly and ends with it.
+    fn beat_every(&self, silence: Duration) {
+        let weak: Weak<Inner> = Arc::downgrade(&self.inner);
+        let tick = (silence / 10).clamp(Duration::from_millis(5), Duration::from_secs(1));
+        let spawned = std::thread::Builder::new().name("moldy-heartbeat".into()).spawn(move || loop {
+            std::thread::sleep(tick);
+            let Some(inner) = weak.upgrade() else { return };
+            let progress = Progress { inner };
+            let own = progress.inner.last_line.lock().unwrap_or_else(PoisonError::into_inner).map(|t| t.elapsed());
+            let quiet = [own, since_last_line()].iter().all(|t| t.is_none_or(|t| t >= silence));
+            if quiet {
+                if let Some(line) = progress.heartbeat_line() {
+                    progress.log(line);
+                }
+            }
+        });
+        // Without the thread the run only loses its heartbeat lines.
+        drop(spawned);
+    }
+
+    /// `run: 3/12 jobs done, running: train loss=mse/tuned, tune loss=mae; ETA 4m 10s`, or None when nothing
+    /// runs.
+    fn heartbeat_line(&self) -> Option<String> {
+        let jobs = self.jobs();
+        if jobs.running.is_empty() {
+            return None;
+        }
+        let eta = eta(self.inner.started.elapsed(), jobs.done, jobs.total)
+            .map_or_else(|| "ETA once a job is done".to_string(), |d| format!("ETA {}", duration_words(d)));
+        Some(format!("run: {}/{} jobs done, running: {}; {eta}", jobs.done, jobs.total, jobs.running.join(", ")))
     }
 
     /// Bars drawn on `target`; `log()` prints above them while they live.
@@ -76,8 +124,10 @@ impl Progress {
     fn with(bars: Option<Bars>, total: u64, every: Duration) -> Self {
         let inner = Inner {
             bars,
-            jobs: Mutex::new(Jobs { done: 0, total, reused: 0 }),
+            jobs: Mutex::new(Jobs { done: 0, total, reused: 0, running: Vec::new() }),
             every,
+            started: Instant::now(),
+            last_line: Mutex::new(None),
             #[cfg(test)]
             captured: None,
         };
@@ -86,6 +136,7 @@ impl Progress {
 
     /// A line of its own: above the bars, or a plain timestamped line.
     pub fn log(&self, message: impl AsRef<str>) {
+        *self.inner.last_line.lock().unwrap_or_else(PoisonError::into_inner) = Some(Instant::now());
         if !self.captures(message.as_ref()) {
             log(message);
         }
@@ -112,7 +163,7 @@ impl Progress {
                 // Inserted above the overall bar, which stays at the bottom.
                 let bar = b.multi.insert_before(&b.overall, ProgressBar::new(steps.max(1)));
                 bar.set_style(
-                    ProgressStyle::with_template("  {spinner} {prefix} [{bar:20}] {wide_msg}")
+                    ProgressStyle::with_template("  {spinner} {prefix} [{bar:20}] ETA {eta} {wide_msg}")
                         .unwrap_or_else(|_| ProgressStyle::default_bar())
                         .progress_chars("=> "),
                 );
@@ -128,7 +179,17 @@ impl Progress {
                 None
             }
         };
-        JobBar { progress: self.clone(), name, bar, last_line: Mutex::new(Instant::now()), ended: false, counts: true }
+        self.jobs().running.push(name.clone());
+        JobBar {
+            progress: self.clone(),
+            name,
+            bar,
+            last_line: Mutex::new(None),
+            started: Instant::now(),
+            length: std::sync::atomic::AtomicU64::new(steps.max(1)),
+            ended: false,
+            counts: true,
+        }
     }
 
     /// A part of a job that the count of jobs holds already (a tuning group of a study sent to Slurm): a line of
@@ -166,8 +227,14 @@ impl Progress {
         self.inner.jobs.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    fn job_ended(&self) {
+    fn job_ended(&self, name: &str, counts: bool) {
         let mut jobs = self.jobs();
+        if let Some(at) = jobs.running.iter().position(|n| n == name) {
+            jobs.running.remove(at);
+        }
+        if !counts {
+            return;
+        }
         // The total is an estimate made before the run: never let the bar pass 100 %.
         if jobs.done < jobs.total {
             jobs.done += 1;
@@ -200,15 +267,20 @@ pub struct JobBar {
     progress: Progress,
     name: String,
     bar: Option<ProgressBar>,
-    last_line: Mutex<Instant>,
+    /// When plain mode last printed this job's progress (`None`: not yet, so its first step prints at once).
+    last_line: Mutex<Option<Instant>>,
+    started: Instant,
+    /// The steps announced (grown by `extend`), for the ETA.
+    length: std::sync::atomic::AtomicU64,
     ended: bool,
     /// Whether its end counts as a job of the run done.
     counts: bool,
 }
 
 impl JobBar {
-    /// The job is at `step` of its steps, doing `message` (`epoch 7/20 val 0.0123`). Plain mode prints it only
-    /// when the last line of this job is older than the repeat interval.
+    /// The job is at `step` of its steps, doing `message` (`epoch 7/20 val 0.0123`). Plain mode prints the first
+    /// step at once and later ones only when the last line of this job is older than the repeat interval, each with
+    /// the job's ETA.
     pub fn set(&self, step: u64, message: impl AsRef<str>) {
         match &self.bar {
             Some(bar) => {
@@ -217,9 +289,12 @@ impl JobBar {
             }
             None => {
                 let mut last = self.last_line.lock().unwrap_or_else(PoisonError::into_inner);
-                if last.elapsed() >= self.progress.inner.every {
-                    *last = Instant::now();
-                    self.progress.log(format!("{}: {}", self.name, message.as_ref()));
+                if last.is_none_or(|t| t.elapsed() >= self.progress.inner.every) {
+                    *last = Some(Instant::now());
+                    let length = self.length.load(std::sync::atomic::Ordering::Relaxed);
+                    let eta = eta(self.started.elapsed(), step, length)
+                        .map_or_else(String::new, |d| format!(", ETA {}", duration_words(d)));
+                    self.progress.log(format!("{}: {}{eta}", self.name, message.as_ref()));
                 }
             }
         }
@@ -228,6 +303,7 @@ impl JobBar {
     /// Makes room for `steps` more steps (work that turned out longer than announced, e.g. another group of
     /// ensemble members).
     pub fn extend(&self, steps: u64) {
+        self.length.fetch_add(steps, std::sync::atomic::Ordering::Relaxed);
         if let Some(bar) = &self.bar {
             bar.inc_length(steps);
         }
@@ -243,6 +319,7 @@ impl JobBar {
     pub fn reused(mut self) {
         self.ended = true;
         self.clear();
+        self.progress.job_ended(&self.name, false);
         self.progress.reused(1);
     }
 
@@ -259,10 +336,23 @@ impl JobBar {
         if !self.ended {
             self.ended = true;
             self.clear();
-            if self.counts {
-                self.progress.job_ended();
-            }
+            self.progress.job_ended(&self.name, self.counts);
         }
+    }
+}
+
+/// The time left after `done` of `total` units took `elapsed`, at the same rate; None before the first unit.
+fn eta(elapsed: Duration, done: u64, total: u64) -> Option<Duration> {
+    (done > 0 && total >= done).then(|| elapsed.mul_f64((total - done) as f64 / done as f64))
+}
+
+/// `45 s`, `4m 10s`, `2h 05m`.
+fn duration_words(d: Duration) -> String {
+    let s = d.as_secs();
+    match s {
+        0..=59 => format!("{s} s"),
+        60..=3599 => format!("{}m {:02}s", s / 60, s % 60),
+        _ => format!("{}h {:02}m", s / 3600, (s / 60) % 60),
     }
 }
 
@@ -295,14 +385,54 @@ mod tests {
             bar.set(epoch, format!("epoch {epoch}/20"));
         }
         bar.finish("done in 1.0 s");
-        assert_eq!(lines(&p), ["train loss=mse/tuned: 2 seeds × 20 epochs", "train loss=mse/tuned: done in 1.0 s"]);
+        let got = lines(&p);
+        assert_eq!(got.len(), 3, "{got:?}");
+        assert_eq!(got[0], "train loss=mse/tuned: 2 seeds × 20 epochs");
+        // The first step at once, with the ETA its own pace gives (19 more steps at its rate: well under a minute).
+        assert!(got[1].starts_with("train loss=mse/tuned: epoch 1/20, ETA ") && got[1].ends_with(" s"), "{got:?}");
+        assert_eq!(got[2], "train loss=mse/tuned: done in 1.0 s");
 
         let p = captured(3, Duration::ZERO);
         let bar = p.job("tune loss=mae", 8, "");
         bar.set(3, "trial 3/8");
         drop(bar);
-        assert_eq!(lines(&p), ["tune loss=mae: trial 3/8"], "no start line when there is nothing to say");
+        assert_eq!(lines(&p), ["tune loss=mae: trial 3/8, ETA 0 s"], "no start line when there is nothing to say");
         assert_eq!(p.counts(), (1, 3), "a dropped job counts as ended");
+    }
+
+    #[test]
+    fn a_silence_while_jobs_run_gets_a_heartbeat_with_the_runs_eta_and_none_when_idle() {
+        let p = captured(4, Duration::from_secs(3600));
+        p.beat_every(Duration::from_millis(40));
+        let done = p.job("train a", 1, "");
+        done.finish("done");
+        let bar = p.job("tune loss=mse", 10, "");
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let beat = loop {
+            std::thread::sleep(Duration::from_millis(20));
+            if let Some(line) = lines(&p).into_iter().find(|l| l.starts_with("run: ")) {
+                break line;
+            }
+            assert!(Instant::now() < deadline, "no heartbeat within 5 s: {:?}", lines(&p));
+        };
+        assert!(beat.starts_with("run: 1/4 jobs done, running: tune loss=mse; ETA "), "{beat}");
+        drop(bar);
+        // Idle: nothing runs, so nothing more is said.
+        std::thread::sleep(Duration::from_millis(100));
+        let count = lines(&p).iter().filter(|l| l.starts_with("run: ")).count();
+        std::thread::sleep(Duration::from_millis(200));
+        assert_eq!(lines(&p).iter().filter(|l| l.starts_with("run: ")).count(), count);
+    }
+
+    #[test]
+    fn etas_extrapolate_the_measured_pace_and_read_in_words() {
+        assert_eq!(eta(Duration::from_secs(10), 0, 5), None, "no pace before the first unit");
+        assert_eq!(eta(Duration::from_secs(10), 2, 5), Some(Duration::from_secs(15)));
+        assert_eq!(eta(Duration::from_secs(10), 5, 5), Some(Duration::ZERO));
+        assert_eq!(eta(Duration::from_secs(10), 6, 5), None, "past an estimated total");
+        assert_eq!(duration_words(Duration::from_secs(45)), "45 s");
+        assert_eq!(duration_words(Duration::from_secs(250)), "4m 10s");
+        assert_eq!(duration_words(Duration::from_secs(7500)), "2h 05m");
     }
 
     #[test]

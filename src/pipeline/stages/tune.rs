@@ -77,7 +77,8 @@ fn tune_job(
     }
     let started = Instant::now();
     let start = format!("{} trials of up to {} epochs", tune.trials, tune.max_epochs);
-    let bar = cx.progress.job(format!("tune {level}"), tune.trials as u64, &start);
+    // A step per trial epoch, all trials run to the last: pruned trials end early, so the ETA is an upper bound.
+    let bar = cx.progress.job(format!("tune {level}"), (tune.trials * tune.max_epochs) as u64, &start);
     if resumed > 0 {
         log(format!("tune {level}: resuming after {resumed} recorded trials"));
     }
@@ -102,7 +103,10 @@ fn tune_job(
                 }
             }
         }
-        bar.set(finished as u64, format!("trials {}-{}/{}", finished + 1, finished + batch.len(), tune.trials));
+        bar.set(
+            (finished * tune.max_epochs) as u64,
+            format!("trials {}-{}/{}", finished + 1, finished + batch.len(), tune.trials),
+        );
         let groups = shared_architectures(batch);
         for (i, group) in groups.iter().enumerate() {
             if group.len() > 1 {
@@ -113,7 +117,7 @@ fn tune_job(
             // in the trial numbers (a group can hold trials 0 and 2 and the next one trial 1), which a resumed
             // study could not be rebuilt from.
             let waiting: Vec<TrialToRun> = groups[i + 1..].iter().flatten().cloned().collect();
-            let job = LevelJob { cx, prepared: p, key: &key, level, base: &base, tune };
+            let job = LevelJob { cx, prepared: p, key: &key, level, base: &base, tune, bar: &bar };
             run_trials(&job, &mut study, group, &waiting)?;
         }
     }
@@ -159,6 +163,8 @@ struct LevelJob<'a> {
     /// The level's train options the trials' parameters are set on.
     base: &'a TrainSpec,
     tune: &'a TuneSpec,
+    /// The level's progress line, which every epoch of its trials updates.
+    bar: &'a crate::pipeline::console::progress::JobBar,
 }
 
 /// A tuning trial as it is recorded.
@@ -283,8 +289,17 @@ fn record_trials(
 /// made them, wherever it runs.
 fn train_group(job: &LevelJob, study: &mut Study, work: TrialsWork) -> Result<Vec<MemberDone>, crate::Error> {
     let cx = job.cx;
+    let (max, rungs) = (job.tune.max_epochs, crate::pipeline::work::trials::rung_epochs(job.tune));
     let mut judge = |reports: &[Report]| -> Result<Vec<bool>, crate::Error> {
-        Ok(reports.iter().map(|r| matches!(study.report(r.number, r.step, r.value), Ok(Decision::Prune))).collect())
+        let pruned: Vec<bool> =
+            reports.iter().map(|r| matches!(study.report(r.number, r.step, r.value), Ok(Decision::Prune))).collect();
+        if let Some(step) = reports.iter().map(|r| r.step).max() {
+            job.bar.set(
+                (finished_trials(study) * max + step) as u64,
+                tuning_line(study, reports, &pruned, step, max, &rungs),
+            );
+        }
+        Ok(pruned)
     };
     match cx.executor.remote() {
         None => crate::pipeline::work::trials::compute_trials(
@@ -304,6 +319,32 @@ fn train_group(job: &LevelJob, study: &mut Study, work: TrialsWork) -> Result<Ve
             Ok(done)
         }
     }
+}
+
+/// Trials of the study that have ended (complete, pruned or failed).
+fn finished_trials(study: &Study) -> usize {
+    study.trials().iter().filter(|t| t.result.is_some()).count()
+}
+
+/// A tuning level's progress after an epoch: `trials 4,5: epoch 3/9 (rung 1 of 2), val 0.0123; 3 done (1 pruned),
+/// 2 running`: the trials of the group reporting, the epoch, the highest ASHA rung it reached, the best reported
+/// value, and the study's counts.
+fn tuning_line(study: &Study, reports: &[Report], pruned: &[bool], step: usize, max: usize, rungs: &[usize]) -> String {
+    let numbers: Vec<String> = reports.iter().map(|r| r.number.to_string()).collect();
+    let rung = match rungs.iter().filter(|&&m| m <= step).count() {
+        0 => String::new(),
+        r => format!(" (rung {r} of {})", rungs.len()),
+    };
+    let best = reports.iter().map(|r| r.value).filter(|v| v.is_finite()).fold(f64::INFINITY, f64::min);
+    let value =
+        if best.is_finite() { format!(", best {}", crate::util::numbers::significant(best, 4)) } else { String::new() };
+    let pruned_trials = study.trials().iter().filter(|t| matches!(t.result, Some(TrialResult::Pruned(_)))).count();
+    let running = pruned.iter().filter(|p| !**p).count();
+    format!(
+        "trials {}: epoch {step}/{max}{rung}{value}; {} done ({pruned_trials} pruned), {running} running",
+        numbers.join(","),
+        finished_trials(study)
+    )
 }
 
 /// How a trained trial ended, as the study hears it and as it is recorded.
@@ -341,4 +382,25 @@ fn judged(number: usize, params: &BTreeMap<String, ParamValue>, m: MemberDone) -
         training_path: m.path,
     };
     (result, outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tune::{Direction, NoScheduler, RandomSampler, SearchSpace};
+
+    #[test]
+    fn the_tuning_line_names_the_trials_epoch_rung_best_value_and_the_studys_counts() {
+        let space = SearchSpace::builder().loguniform("learning_rate", 1e-4, 1e-2).build().unwrap();
+        let mut study = Study::new(space, RandomSampler, NoScheduler, Direction::Minimize, 1);
+        for result in [TrialResult::Complete(0.5), TrialResult::Pruned(0.9), TrialResult::Complete(0.4)] {
+            let t = study.ask().unwrap();
+            study.tell(t.number, result).unwrap();
+        }
+        let reports = [Report { number: 3, step: 4, value: 0.25 }, Report { number: 4, step: 4, value: f64::NAN }];
+        let line = tuning_line(&study, &reports, &[false, true], 4, 9, &[1, 3, 9]);
+        assert_eq!(line, "trials 3,4: epoch 4/9 (rung 2 of 3), best 0.2500; 3 done (1 pruned), 1 running");
+        let before_a_rung = tuning_line(&study, &reports[1..], &[false], 1, 9, &[3, 9]);
+        assert_eq!(before_a_rung, "trials 4: epoch 1/9; 3 done (1 pruned), 1 running");
+    }
 }

@@ -119,7 +119,7 @@ pub(crate) fn compute_trials(
 }
 
 /// The epochs after which ASHA judges a trial (its first report at or past each rung's milestone).
-fn rung_epochs(tune: &TuneSpec) -> Vec<usize> {
+pub(crate) fn rung_epochs(tune: &TuneSpec) -> Vec<usize> {
     match &tune.scheduler {
         crate::spec::SchedulerSpec::Asha(a) => asha_rungs(a.grace_period, a.reduction_factor, tune.max_epochs),
         _ => Vec::new(),
