@@ -86,7 +86,7 @@ pub enum Command {
     Figures(FiguresArgs),
     /// Serve a read-only web dashboard of the results database (it reads while a run writes).
     #[command(
-        after_help = "Examples:\n  moldy serve\n  moldy serve --results results --bind 127.0.0.1:9000\n  moldy serve --db other/moldy.sqlite --bind 127.0.0.1:0\n\nPages: / (experiments, runs), /experiment/NAME, /experiment/NAME/figures. JSON, as\n`moldy query … --format json` prints it: /api/experiments, /api/provenance, /api/runs, /api/iae, /api/compare,\n/api/models, /api/tuning, /api/trials, /api/status (all but the first two take ?experiment=NAME;\nthe default is the latest). It listens on loopback unless --bind says otherwise: from another\nmachine, use an SSH tunnel (`ssh -L 8765:127.0.0.1:8765 HOST`, then http://127.0.0.1:8765/). Ctrl-C or SIGTERM stops it."
+        after_help = "Examples:\n  moldy serve\n  moldy serve --results results --bind 127.0.0.1:9000\n  moldy serve --db other/moldy.sqlite --bind 127.0.0.1:0\n\nPages: / (experiments, runs), /experiment/NAME, /experiment/NAME/figures. JSON, as\n`moldy query … --format json` prints it: /api/experiments, /api/provenance, /api/runs, /api/iae, /api/compare,\n/api/models, /api/tuning, /api/trials, /api/live, /api/status (all but the first two take ?experiment=NAME;\nthe default is the latest). It listens on loopback unless --bind says otherwise: from another\nmachine, use an SSH tunnel (`ssh -L 8765:127.0.0.1:8765 HOST`, then http://127.0.0.1:8765/). Ctrl-C or SIGTERM stops it."
     )]
     Serve(ServeArgs),
     /// Print versions and capabilities (libtorch, CUDA, threads, SQLite) for bug reports.

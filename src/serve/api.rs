@@ -31,6 +31,20 @@ pub(super) fn trials_sql(experiment: &str) -> String {
     )
 }
 
+/// The live trials of `experiment` (`moldy live`'s, jobs of kind `live`): controller, length, IAE, solve times,
+/// the share of periods answered on time, and how each ended (a watchdog's stop is its error). `/api/live` is
+/// `moldy query sql "$(live_sql NAME)"`.
+pub(super) fn live_sql(experiment: &str) -> String {
+    format!(
+        "SELECT c.id AS trial, c.controller, c.steps, c.dt, c.total_iae AS \"total IAE\", \
+         c.solve_p50 AS \"solve p50\", c.solve_p99 AS \"solve p99\", c.solve_max AS \"solve max\", \
+         c.on_time_fraction AS \"on time\", c.state, c.error, replace(substr(c.created, 1, 16), 'T', ' ') AS \
+         \"recorded (UTC)\" FROM control_trials c JOIN jobs j ON j.key = c.job_key \
+         JOIN experiments e ON e.id = c.experiment_id WHERE j.kind = 'live' AND e.name = '{}' ORDER BY c.id",
+        experiment.replace('\'', "''")
+    )
+}
+
 /// What changes whenever a run writes: runs begun and ended, jobs begun, ended or changing state, and the rows that
 /// tuning, training and control add while their jobs run. Each part is an index lookup or a small table's scan, so
 /// the pages can ask every few seconds.
@@ -77,6 +91,11 @@ pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Erro
             store.runs(Some(&name))?;
             store.sql(&trials_sql(&name))?
         }
+        Api::Live { experiment } => {
+            let name = name(experiment)?;
+            store.runs(Some(&name))?;
+            store.sql(&live_sql(&name))?
+        }
         Api::Status { experiment } => store.status(&name(experiment)?)?,
     })
 }
@@ -111,7 +130,9 @@ mod tests {
         let file = dir.0.join("moldy.sqlite");
         drop(Store::open(&file).unwrap());
         let store = Store::open_read_only(&file).unwrap();
-        for sql in [EXPERIMENTS.to_string(), PROVENANCE.to_string(), trials_sql("it's; DROP TABLE runs; --")] {
+        for sql in
+            [EXPERIMENTS.to_string(), PROVENANCE.to_string(), trials_sql("it's; DROP TABLE runs; --"), live_sql("it's")]
+        {
             let table = store.sql(&sql).unwrap_or_else(|e| panic!("{sql}: {e}"));
             assert!(table.rows.is_empty(), "{sql}");
         }

@@ -31,7 +31,7 @@ pub(super) fn experiment(store: &Store, name: &str) -> Result<String, crate::Err
     let runs = store.runs(Some(name))?;
     let experiment = Some(name.to_string());
     let mut body = String::new();
-    let sections: [(&str, &str, Api); 6] = [
+    let sections: [(&str, &str, Api); 7] = [
         ("iae", "Closed-loop IAE", Api::Iae { experiment: experiment.clone() }),
         (
             "compare",
@@ -47,6 +47,7 @@ pub(super) fn experiment(store: &Store, name: &str) -> Result<String, crate::Err
         ("models", "Models", Api::Models { experiment: experiment.clone() }),
         ("tuning", "Tuning: the best trials", Api::Tuning { experiment: experiment.clone() }),
         ("trials", "Tuning: every trial", Api::Trials { experiment: experiment.clone() }),
+        ("live", "Live trials", Api::Live { experiment: experiment.clone() }),
         ("status", "Jobs", Api::Status { experiment: experiment.clone() }),
     ];
     for (id, heading, query) in sections {

@@ -53,6 +53,10 @@ pub(super) enum Api {
     Trials {
         experiment: Option<String>,
     },
+    /// `moldy query sql` over the experiment's live trials (see `api::live_sql`).
+    Live {
+        experiment: Option<String>,
+    },
     Status {
         experiment: Option<String>,
     },
@@ -111,6 +115,7 @@ fn api(name: &str, params: &Params) -> Result<Api, BadTarget> {
         "models" => with_experiment(Api::Models { experiment: experiment() }),
         "tuning" => with_experiment(Api::Tuning { experiment: experiment() }),
         "trials" => with_experiment(Api::Trials { experiment: experiment() }),
+        "live" => with_experiment(Api::Live { experiment: experiment() }),
         "status" => with_experiment(Api::Status { experiment: experiment() }),
         "compare" => {
             params.none_but(&["experiment", "reference", "alpha", "paired", "all_pairs"])?;
@@ -129,7 +134,7 @@ fn api(name: &str, params: &Params) -> Result<Api, BadTarget> {
             })
         }
         _ => Err(BadTarget::NotFound(format!(
-            "no endpoint /api/{name} (known: experiments, provenance, runs, iae, compare, models, tuning, trials, status, version)"
+            "no endpoint /api/{name} (known: experiments, provenance, runs, iae, compare, models, tuning, trials, live, status, version)"
         ))),
     }
 }

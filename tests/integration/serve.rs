@@ -244,6 +244,9 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
         same_cells(&page.body, id, &query_json(&dir.0, &[id, "--experiment", "quickstart"]));
     }
     same_cells(&page.body, "trials", &get(addr, "/api/trials?experiment=quickstart").body);
+    // The study ran no live trial: the section is there, empty, and its endpoint an empty array.
+    assert_eq!(get(addr, "/api/live?experiment=quickstart").body, "[]\n");
+    assert!(page.body.contains("<table id=\"live\">"));
     assert!(page.body.contains("<script src=\"/assets/refresh.js\"></script>"));
     let script = get(addr, "/assets/refresh.js");
     assert_eq!((script.status, script.header("content-type")), (200, Some("text/javascript; charset=utf-8")));
