@@ -40,11 +40,12 @@ impl Dashboard {
 
 fn serve(db: &Path, addr: SocketAddr) -> Result<(), ServeError> {
     let server = tiny_http::Server::http(addr).map_err(|source| ServeError::Bind { addr, source })?;
-    let bound = server.server_addr().to_ip().unwrap_or(addr);
-    println!("serving {} at http://{bound}/", db.display());
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).map_err(ServeError::Signals)?;
+    // The address line says it is ready: Ctrl-C and SIGTERM already stop it cleanly.
+    let bound = server.server_addr().to_ip().unwrap_or(addr);
+    println!("serving {} at http://{bound}/", db.display());
     let server = Arc::new(server);
     let mut threads = Vec::with_capacity(THREADS);
     for n in 0..THREADS {
@@ -122,9 +123,10 @@ pub(super) fn respond(db: &Path, target: &str) -> Answer {
     if let Route::Asset(name) = route {
         return asset(name);
     }
+    // It was a moldy database at start: one that cannot be opened now (moved, replaced) is the server's trouble.
     let store = match Store::open_read_only(db) {
         Ok(store) => store,
-        Err(e) => return failure(&e.into()),
+        Err(e) => return Answer::text(503, crate::error::chain(&e)),
     };
     let answered = match &route {
         Route::Index => pages::index(&store).map(html),
@@ -177,4 +179,23 @@ fn failure(e: &crate::Error) -> Answer {
         _ => 500,
     };
     Answer::text(status, crate::error::chain(e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_targets_and_assets_need_no_database_and_a_lost_one_is_unavailable() {
+        let missing = Path::new("/nonexistent/moldy.sqlite");
+        let nope = respond(missing, "/nope");
+        assert_eq!((nope.status, nope.body.as_slice()), (404, &b"no page at /nope\n"[..]));
+        assert_eq!(respond(missing, "/api/iae?x=1").status, 400);
+        let css = respond(missing, "/assets/dashboard.css");
+        assert_eq!((css.status, css.content_type), (200, "text/css; charset=utf-8"));
+        assert_eq!(css.body, include_str!("assets/dashboard.css").as_bytes());
+        let lost = respond(missing, "/");
+        assert_eq!(lost.status, 503);
+        assert!(String::from_utf8_lossy(&lost.body).contains("/nonexistent/moldy.sqlite"));
+    }
 }
