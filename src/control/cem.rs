@@ -9,7 +9,7 @@
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::planning::{noise_std, solving, Planning, Shape, TrialPlans};
+use crate::control::planning::{noise_std, solving, PlanShape, Planning, TrialPlans};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
@@ -76,7 +76,7 @@ impl Cem {
         if !(c.noise_exponent.is_finite() && (0.0..=4.0).contains(&c.noise_exponent)) {
             return Err(invalid("noise_exponent", format!("must be between 0 and 4, got {}", c.noise_exponent)));
         }
-        let planning = Planning::new(model, control, bounds, states, seeds, Shape { horizon: c.horizon, knots })?;
+        let planning = Planning::new(model, control, bounds, states, seeds, PlanShape { horizon: c.horizon, knots })?;
         let std = noise_std(&c.noise, &planning, "CEM", "control.cem.noise")?;
         let trials = planning.trials;
         Ok(Self {
@@ -316,10 +316,10 @@ impl Controller for Cem {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::planning::testkit::{smallest_eigenvalue, Problem};
+    use crate::control::planning::testkit::{smallest_eigenvalue, Regulation};
     use crate::spec::{CemSpec, NoiseValues, PlanNoise};
 
-    fn spec(p: &Problem, beta: f64, keep_elites: usize) -> ControlSpec {
+    fn spec(p: &Regulation, beta: f64, keep_elites: usize) -> ControlSpec {
         let mut c = p.control();
         c.cem = CemSpec {
             population: 400,
@@ -338,7 +338,7 @@ mod tests {
 
     #[test]
     fn cem_and_icem_reach_the_closed_form_optimum_of_a_convex_cost() {
-        let p = Problem::standard();
+        let p = Regulation::standard();
         let best = p.riccati_first_command();
         // The optimum's cost, from the host simulation of the whole optimal plan (least squares: U* = −H⁻¹g/2).
         let h = p.half_hessian();

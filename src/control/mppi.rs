@@ -10,7 +10,7 @@
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::planning::{noise_std, solving, Planning, Shape, TrialPlans};
+use crate::control::planning::{noise_std, solving, PlanShape, Planning, TrialPlans};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
@@ -58,7 +58,7 @@ impl Mppi {
         if !(m.temperature.is_finite() && m.temperature > 0.0) {
             return Err(invalid("temperature", format!("must be a positive number, got {}", m.temperature)));
         }
-        let planning = Planning::new(model, control, bounds, states, seeds, Shape { horizon: m.horizon, knots })?;
+        let planning = Planning::new(model, control, bounds, states, seeds, PlanShape { horizon: m.horizon, knots })?;
         let std = noise_std(&m.noise, &planning, "MPPI", "control.mppi.noise")?;
         Ok(Self {
             samples: m.samples,
@@ -195,10 +195,10 @@ impl Controller for Mppi {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::planning::testkit::{det_and_inverse, smallest_eigenvalue, Problem};
+    use crate::control::planning::testkit::{det_and_inverse, smallest_eigenvalue, Regulation};
     use crate::spec::{MppiSpec, NoiseValues, PlanNoise};
 
-    fn spec(p: &Problem, samples: usize, temperature: f64, sigma: f64, iterations: usize) -> ControlSpec {
+    fn spec(p: &Regulation, samples: usize, temperature: f64, sigma: f64, iterations: usize) -> ControlSpec {
         let mut c = p.control();
         c.mppi = MppiSpec {
             samples,
@@ -235,7 +235,7 @@ mod tests {
 
     #[test]
     fn the_first_action_approaches_the_riccati_optimum_as_samples_grow_and_the_temperature_falls() {
-        let p = Problem::standard();
+        let p = Regulation::standard();
         let best = p.riccati_first_command();
         let h = p.half_hessian();
         let iterations = 30;

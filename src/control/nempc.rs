@@ -13,7 +13,7 @@ use tch::{Kind, Tensor};
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::planning::{shift, solving, Planning, Shape};
+use crate::control::planning::{shift, solving, PlanShape, Planning};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
@@ -166,7 +166,7 @@ impl Nempc {
         let spec = &control.nempc;
         // The shape's own rules come first, so that a bad horizon is named before the cost is built over it.
         Sizes::of(spec, model.members(), model.state_dim(), model.input_dim(), states.len())?;
-        let shape = Shape { horizon: spec.horizon, knots: spec.knots };
+        let shape = PlanShape { horizon: spec.horizon, knots: spec.knots };
         let planning = Planning::new(model, control, bounds, states, seeds, shape)?;
         let (sizes, mutation_std) = checked(spec, &planning)?;
         let (h, k) = (spec.horizon, spec.knots);

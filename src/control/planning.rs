@@ -16,7 +16,7 @@ use crate::util::rng::Rng;
 
 /// A planner's horizon in control steps and the knots its commands are planned at.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct Shape {
+pub(crate) struct PlanShape {
     pub horizon: usize,
     pub knots: usize,
 }
@@ -70,7 +70,7 @@ impl Planning {
         bounds: &Bounds,
         states: &[usize],
         seeds: &[u64],
-        shape: Shape,
+        shape: PlanShape,
     ) -> Result<Self, ControlError> {
         let cost = &control.nempc;
         let (nx, nu, trials) = (model.state_dim(), model.input_dim(), model.members());
@@ -123,7 +123,7 @@ impl Planning {
                 model.name()
             )));
         }
-        let Shape { horizon: h, knots: k } = shape;
+        let PlanShape { horizon: h, knots: k } = shape;
         let (device, kind) = (model.device(), model.kind());
         let tensor = |v: &[f64], shape: &[i64]| Tensor::from_slice(v).view(shape).to_kind(kind).to_device(device);
         let interpolation_host = interpolation(h, k);
@@ -467,7 +467,7 @@ pub(crate) mod testkit {
     }
 
     /// The regulation problem of the tests: Q = diag(q) on both states, R = r on command changes, at rate 1/dt.
-    pub struct Problem {
+    pub struct Regulation {
         pub dt: f64,
         pub horizon: usize,
         pub q: [f64; 2],
@@ -476,7 +476,7 @@ pub(crate) mod testkit {
         pub u_prev: f64,
     }
 
-    impl Problem {
+    impl Regulation {
         pub fn standard() -> Self {
             Self { dt: 0.2, horizon: 4, q: [10.0, 1.0], r: 0.1, x0: [1.0, 0.0], u_prev: 0.0 }
         }
@@ -628,7 +628,7 @@ mod tests {
     fn the_riccati_optimum_is_the_costs_minimum() {
         // The test kit's two independent routes agree: no perturbation of the Riccati command lowers the cost of
         // the least-squares optimum, whose first command it is.
-        let p = Problem::standard();
+        let p = Regulation::standard();
         let h = p.half_hessian();
         // Gradient of the cost at U = 0 by central differences, then U* = −H⁻¹ g / 2.
         let n = p.horizon;

@@ -4,7 +4,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use super::planners::{check_planners, CemSpec, ControllerChoice, MppiSpec};
+use super::planners::{check_planners, CemSpec, ControllerChoice, MppiSpec, NoiseValue, RolloutPrecision};
 use super::problems::Problems;
 use super::tagged::tagged_enum;
 use crate::plant::Robot;
@@ -229,18 +229,6 @@ pub struct NempcSpec {
     pub precision: RolloutPrecision,
 }
 
-/// Element type of a learned model's rollout arithmetic.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum RolloutPrecision {
-    #[default]
-    F32,
-    /// IEEE half precision: the fused AVX512-FP16 kernel where the CPU has it, libtorch fp16 otherwise.
-    F16,
-    /// bfloat16 on libtorch (AMX on CPUs that have it, tensor cores on GPUs).
-    Bf16,
-}
-
 impl Default for NempcSpec {
     fn default() -> Self {
         Self {
@@ -349,13 +337,6 @@ impl MutationNoise {
             MutationNoise::Absolute(n) => n.value,
         }
     }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct NoiseValue {
-    /// Standard deviation (a fraction of the range, or input units, as the kind says).
-    pub value: f64,
 }
 
 /// The differential PID baseline (paper eq. 6).

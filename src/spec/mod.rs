@@ -31,8 +31,8 @@ mod validate;
 pub use check::{check, Problem};
 pub use control::{
     check_control, AllModels, Baseline, ControlSpec, ElitismSelection, FileReference, ModelSelection, MutationNoise,
-    NempcSpec, NoiseValue, PidSpec, RampReference, ReferenceSpec, RolloutPrecision, Selection, SineReference,
-    SquareReference, StepsReference, TopK, TournamentSelection,
+    NempcSpec, PidSpec, RampReference, ReferenceSpec, Selection, SineReference, SquareReference, StepsReference, TopK,
+    TournamentSelection,
 };
 pub use data::{
     DataSpec, FileSpec, GeneratorSpec, Interpolation, Normalization, RandomGenerator, RecordingsSpec, SignalSource,
@@ -45,7 +45,9 @@ pub use files::{check_inputs, path_component, readable_file, NAME_MAX};
 pub use live::{EmulatorSpec, LinkSpec, LiveSpec, Ros1LinkSpec, Ros2LinkSpec, TopicSpec, UdpLinkSpec};
 pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
 pub use params::{with_param, with_params};
-pub use planners::{knots_of, CemSpec, ControllerChoice, MppiSpec, NoiseValues, PlanNoise, WarmStart};
+pub use planners::{
+    knots_of, CemSpec, ControllerChoice, MppiSpec, NoiseValue, NoiseValues, PlanNoise, RolloutPrecision, WarmStart,
+};
 pub use plant::{GrubSpec, PendulumSpec, PlantSpec, RobotSpec, SignalSpec};
 pub use position::Location;
 pub use resources::{DeviceChoice, ExecutorSpec, ResourcesSpec, SlurmSpec};

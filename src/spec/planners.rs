@@ -1,11 +1,12 @@
 //! The sampling planners beside NEMPC: which controller drives the closed-loop trials (`control.controller`), and
 //! the settings of MPPI (`control.mppi`) and of CEM / iCEM (`control.cem`), with their checks. Every planner plans
 //! on NEMPC's cost (`control.nempc.q`, `r`, `terminal_weight`), so that a study compares them on one objective.
+//! The types all the planners' sections share (a rollout's precision, a noise value) are here too, so that
+//! `control` imports this file and never the other way round.
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use super::control::{NoiseValue, RolloutPrecision};
 use super::problems::Problems;
 use super::tagged::tagged_enum;
 
@@ -65,6 +66,25 @@ impl std::fmt::Display for ControllerChoice {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.pad(self.name())
     }
+}
+
+/// Element type of a learned model's rollout arithmetic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RolloutPrecision {
+    #[default]
+    F32,
+    /// IEEE half precision: the fused AVX512-FP16 kernel where the CPU has it, libtorch fp16 otherwise.
+    F16,
+    /// bfloat16 on libtorch (AMX on CPUs that have it, tensor cores on GPUs).
+    Bf16,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseValue {
+    /// Standard deviation (a fraction of the range, or input units, as the kind says).
+    pub value: f64,
 }
 
 /// Standard deviation of a sampling planner's noise, chosen by `kind`.

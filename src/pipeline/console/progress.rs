@@ -187,6 +187,7 @@ impl Progress {
             last_line: Mutex::new(None),
             started: Instant::now(),
             length: std::sync::atomic::AtomicU64::new(steps.max(1)),
+            at_most: false,
             ended: false,
             counts: true,
         }
@@ -272,6 +273,8 @@ pub struct JobBar {
     started: Instant,
     /// The steps announced (grown by `extend`), for the ETA.
     length: std::sync::atomic::AtomicU64,
+    /// The steps are a most (a tuning level's trials may be pruned early): the ETA is an upper bound.
+    at_most: bool,
     ended: bool,
     /// Whether its end counts as a job of the run done.
     counts: bool,
@@ -292,12 +295,19 @@ impl JobBar {
                 if last.is_none_or(|t| t.elapsed() >= self.progress.inner.every) {
                     *last = Some(Instant::now());
                     let length = self.length.load(std::sync::atomic::Ordering::Relaxed);
+                    let bound = if self.at_most { "≤ " } else { "" };
                     let eta = eta(self.started.elapsed(), step, length)
-                        .map_or_else(String::new, |d| format!(", ETA {}", duration_words(d)));
+                        .map_or_else(String::new, |d| format!(", ETA {bound}{}", duration_words(d)));
                     self.progress.log(format!("{}: {}{eta}", self.name, message.as_ref()));
                 }
             }
         }
+    }
+
+    /// The job's steps are an upper bound on its work (trials that may stop early): its ETA says `≤`.
+    pub fn at_most(mut self) -> Self {
+        self.at_most = true;
+        self
     }
 
     /// Makes room for `steps` more steps (work that turned out longer than announced, e.g. another group of
@@ -393,10 +403,10 @@ mod tests {
         assert_eq!(got[2], "train loss=mse/tuned: done in 1.0 s");
 
         let p = captured(3, Duration::ZERO);
-        let bar = p.job("tune loss=mae", 8, "");
+        let bar = p.job("tune loss=mae", 8, "").at_most();
         bar.set(3, "trial 3/8");
         drop(bar);
-        assert_eq!(lines(&p), ["tune loss=mae: trial 3/8, ETA 0 s"], "no start line when there is nothing to say");
+        assert_eq!(lines(&p), ["tune loss=mae: trial 3/8, ETA ≤ 0 s"], "no start line when there is nothing to say");
         assert_eq!(p.counts(), (1, 3), "a dropped job counts as ended");
     }
 

@@ -78,7 +78,7 @@ fn tune_job(
     let started = Instant::now();
     let start = format!("{} trials of up to {} epochs", tune.trials, tune.max_epochs);
     // A step per trial epoch, all trials run to the last: pruned trials end early, so the ETA is an upper bound.
-    let bar = cx.progress.job(format!("tune {level}"), (tune.trials * tune.max_epochs) as u64, &start);
+    let bar = cx.progress.job(format!("tune {level}"), (tune.trials * tune.max_epochs) as u64, &start).at_most();
     if resumed > 0 {
         log(format!("tune {level}: resuming after {resumed} recorded trials"));
     }
@@ -105,7 +105,7 @@ fn tune_job(
         }
         bar.set(
             (finished * tune.max_epochs) as u64,
-            format!("trials {}-{}/{}", finished + 1, finished + batch.len(), tune.trials),
+            format!("{} of {}", trial_names(batch.iter().map(|t| t.0)), tune.trials),
         );
         let groups = shared_architectures(batch);
         for (i, group) in groups.iter().enumerate() {
@@ -321,6 +321,15 @@ fn train_group(job: &LevelJob, study: &mut Study, work: TrialsWork) -> Result<Ve
     }
 }
 
+/// `trial 4`, or `trials 4,5`: tuning trials by their numbers.
+fn trial_names(numbers: impl Iterator<Item = usize>) -> String {
+    let numbers: Vec<String> = numbers.map(|n| n.to_string()).collect();
+    match numbers.as_slice() {
+        [one] => format!("trial {one}"),
+        _ => format!("trials {}", numbers.join(",")),
+    }
+}
+
 /// Trials of the study that have ended (complete, pruned or failed).
 fn finished_trials(study: &Study) -> usize {
     study.trials().iter().filter(|t| t.result.is_some()).count()
@@ -330,7 +339,6 @@ fn finished_trials(study: &Study) -> usize {
 /// 2 running`: the trials of the group reporting, the epoch, the highest ASHA rung it reached, the best reported
 /// value, and the study's counts.
 fn tuning_line(study: &Study, reports: &[Report], pruned: &[bool], step: usize, max: usize, rungs: &[usize]) -> String {
-    let numbers: Vec<String> = reports.iter().map(|r| r.number.to_string()).collect();
     let rung = match rungs.iter().filter(|&&m| m <= step).count() {
         0 => String::new(),
         r => format!(" (rung {r} of {})", rungs.len()),
@@ -341,8 +349,8 @@ fn tuning_line(study: &Study, reports: &[Report], pruned: &[bool], step: usize, 
     let pruned_trials = study.trials().iter().filter(|t| matches!(t.result, Some(TrialResult::Pruned(_)))).count();
     let running = pruned.iter().filter(|p| !**p).count();
     format!(
-        "trials {}: epoch {step}/{max}{rung}{value}; {} done ({pruned_trials} pruned), {running} running",
-        numbers.join(","),
+        "{}: epoch {step}/{max}{rung}{value}; {} done ({pruned_trials} pruned), {running} running",
+        trial_names(reports.iter().map(|r| r.number)),
         finished_trials(study)
     )
 }
@@ -401,6 +409,6 @@ mod tests {
         let line = tuning_line(&study, &reports, &[false, true], 4, 9, &[1, 3, 9]);
         assert_eq!(line, "trials 3,4: epoch 4/9 (rung 2 of 3), best 0.2500; 3 done (1 pruned), 1 running");
         let before_a_rung = tuning_line(&study, &reports[1..], &[false], 1, 9, &[3, 9]);
-        assert_eq!(before_a_rung, "trials 4: epoch 1/9; 3 done (1 pruned), 1 running");
+        assert_eq!(before_a_rung, "trial 4: epoch 1/9; 3 done (1 pruned), 1 running");
     }
 }
