@@ -188,6 +188,7 @@ impl Progress {
             started: Instant::now(),
             length: std::sync::atomic::AtomicU64::new(steps.max(1)),
             at_most: false,
+            moved: std::sync::atomic::AtomicBool::new(false),
             ended: false,
             counts: true,
         }
@@ -273,8 +274,10 @@ pub struct JobBar {
     started: Instant,
     /// The steps announced (grown by `extend`), for the ETA.
     length: std::sync::atomic::AtomicU64,
-    /// The steps are a most (a tuning level's trials may be pruned early): the ETA is an upper bound.
+    /// The steps are at most (a tuning level's trials may be pruned early): the ETA is an upper bound.
     at_most: bool,
+    /// Whether a step past 0 was set.
+    moved: std::sync::atomic::AtomicBool,
     ended: bool,
     /// Whether its end counts as a job of the run done.
     counts: bool,
@@ -282,8 +285,8 @@ pub struct JobBar {
 
 impl JobBar {
     /// The job is at `step` of its steps, doing `message` (`epoch 7/20 val 0.0123`). Plain mode prints the first
-    /// step at once and later ones only when the last line of this job is older than the repeat interval, each with
-    /// the job's ETA.
+    /// call and the first step past 0 at once, later ones only when the last line of this job is older than the
+    /// repeat interval, each with the job's ETA.
     pub fn set(&self, step: u64, message: impl AsRef<str>) {
         match &self.bar {
             Some(bar) => {
@@ -292,7 +295,9 @@ impl JobBar {
             }
             None => {
                 let mut last = self.last_line.lock().unwrap_or_else(PoisonError::into_inner);
-                if last.is_none_or(|t| t.elapsed() >= self.progress.inner.every) {
+                // The first step of real progress is news too, even right after a line at step 0.
+                let first_progress = step > 0 && !self.moved.swap(true, std::sync::atomic::Ordering::Relaxed);
+                if first_progress || last.is_none_or(|t| t.elapsed() >= self.progress.inner.every) {
                     *last = Some(Instant::now());
                     let length = self.length.load(std::sync::atomic::Ordering::Relaxed);
                     let bound = if self.at_most { "≤ " } else { "" };
@@ -401,6 +406,18 @@ mod tests {
         // The first step at once, with the ETA its own pace gives (19 more steps at its rate: well under a minute).
         assert!(got[1].starts_with("train loss=mse/tuned: epoch 1/20, ETA ") && got[1].ends_with(" s"), "{got:?}");
         assert_eq!(got[2], "train loss=mse/tuned: done in 1.0 s");
+
+        // A line at step 0 does not hold back the first real step.
+        let p = captured(3, Duration::from_secs(3600));
+        let bar = p.job("tune loss=cosine", 10, "");
+        bar.set(0, "trial 0 of 10");
+        bar.set(1, "trial 0: epoch 1/1");
+        bar.set(2, "trial 1: epoch 1/1");
+        let got = lines(&p);
+        assert_eq!(got.len(), 2, "{got:?}");
+        assert_eq!(got[0], "tune loss=cosine: trial 0 of 10");
+        assert!(got[1].starts_with("tune loss=cosine: trial 0: epoch 1/1, ETA "), "{got:?}");
+        drop(bar);
 
         let p = captured(3, Duration::ZERO);
         let bar = p.job("tune loss=mae", 8, "").at_most();
