@@ -10,7 +10,7 @@
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::planning::{noise_std, solving, PlanShape, Planning, TrialPlans};
+use crate::control::planning::{noise_std, planner_step, PlanShape, Planning, TrialPlans};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
@@ -175,20 +175,14 @@ impl Controller for Mppi {
         last_u: &[f64],
         reference: &Reference,
     ) -> Result<Vec<f64>, ControlError> {
-        let fail = |reason: String| ControlError::Controller { controller: self.name(), step, reason };
-        self.planning.check_step(measured, last_u, reference).map_err(fail)?;
+        let checked = self.planning.check_step(measured, last_u, reference);
         let one_thread = self.planning.ops_on_one_thread(self.samples);
-        let name = self.name();
-        solving(one_thread, || self.solve(step, t, measured, last_u, reference))
-            .map_err(|reason| ControlError::Controller { controller: name, step, reason })
+        planner_step(self.name(), step, checked, one_thread, || self.solve(step, t, measured, last_u, reference))
     }
 
     /// Trial 0's plan after its first command.
     fn plan_ahead(&self) -> Vec<Vec<f64>> {
-        let nu = self.planning.nu;
-        self.plans.means.first().map_or_else(Vec::new, |m| {
-            self.planning.interpolate(m).chunks_exact(nu).skip(1).map(<[f64]>::to_vec).collect()
-        })
+        self.plans.means.first().map_or_else(Vec::new, |m| self.planning.after_first(m))
     }
 }
 

@@ -151,7 +151,9 @@ mod tests {
             let res = run_trials(plant.as_ref(), p.as_mut(), &c, &r, &[1], &x0, 0).unwrap().remove(0);
             let commands = &res.trajectory.command;
             assert!(commands.iter().all(|u| (-1.5..=1.5).contains(u)), "{controller}: {commands:?}");
-            assert!(p.plan_ahead().iter().flatten().all(|u| (-1.5..=1.5).contains(u)), "{controller}");
+            let ahead = p.plan_ahead();
+            assert_eq!(ahead.len(), 11, "{controller}: the 12-step plan after its first command");
+            assert!(ahead.iter().flatten().all(|u| (-1.5..=1.5).contains(u)), "{controller}");
             assert!(commands.iter().any(|u| u.abs() > 0.5), "{controller}: the bounds must matter");
             let theta: Vec<f64> = res.trajectory.state.chunks_exact(2).map(|x| x[1]).collect();
             let last = theta[theta.len() - 10..].iter().map(|t| (t - 0.3).abs()).fold(0.0, f64::max);

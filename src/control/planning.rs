@@ -279,6 +279,11 @@ impl Planning {
         mix(&self.interpolation_host, knots, self.horizon, self.knots, self.nu)
     }
 
+    /// One trial's plan after its first command, a command per horizon step (what live control falls back on).
+    pub fn after_first(&self, knots: &[f64]) -> Vec<Vec<f64>> {
+        self.interpolate(knots).chunks_exact(self.nu).skip(1).map(<[f64]>::to_vec).collect()
+    }
+
     /// One trial's knots `[K, nu]` one control step later along their trajectory (the last command held).
     pub fn shifted(&self, knots: &[f64]) -> Vec<f64> {
         mix(&self.shift_host, knots, self.knots, self.knots, self.nu)
@@ -353,6 +358,20 @@ pub(crate) fn noise_std(
             }),
         })
         .collect()
+}
+
+/// One control step of the sampling planner `name`: the inputs `checked`, then `solve` under `solving`; a failure
+/// names the planner and the step.
+pub(crate) fn planner_step(
+    name: String,
+    step: usize,
+    checked: Result<(), String>,
+    one_thread: bool,
+    solve: impl FnOnce() -> Result<Vec<f64>, String>,
+) -> Result<Vec<f64>, ControlError> {
+    let fail = |reason| ControlError::Controller { controller: name.clone(), step, reason };
+    checked.map_err(fail)?;
+    solving(one_thread, solve).map_err(fail)
 }
 
 /// Runs one control step's solve `f` without autograd, with libtorch's ops on one thread when `one_thread`
