@@ -74,11 +74,6 @@ impl ExperimentSpec {
         }
     }
 
-    /// Whether the study's levels vary the training (every factor but `controller`).
-    pub fn study_varies_training(&self) -> bool {
-        self.study.as_ref().is_some_and(|s| !s.compares_controllers())
-    }
-
     /// The spec as what it computes: where its jobs run (`resources.executor`) left out, so that a model trained
     /// by a Slurm worker carries the spec hash of the same model trained here.
     pub fn computed(&self) -> ExperimentSpec {
