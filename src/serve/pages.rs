@@ -8,8 +8,8 @@ use super::api;
 use super::figures::draw;
 use super::routes::Api;
 use crate::figures::FigureKind;
-use crate::store::{Cell, Digits, ReportTable, Store};
-use crate::util::numbers::{shortest, significant};
+use crate::store::{Cell, ReportTable, Store};
+use crate::util::numbers::shortest;
 
 /// `/`: the experiments, each linking to its page, and every run.
 pub(super) fn index(store: &Store) -> Result<String, crate::Error> {
@@ -123,7 +123,7 @@ fn table_html(id: &str, table: &ReportTable, link: Option<fn(&str) -> String>) -
     for row in &table.rows {
         out += "<tr>";
         for (c, cell) in row.iter().enumerate() {
-            let shown = escape(&display(cell));
+            let shown = escape(&cell.display());
             let shown = match (c, link, cell) {
                 (0, Some(link), Cell::Text(t)) => format!("<a href=\"{}\">{shown}</a>", link(t)),
                 _ => shown,
@@ -131,7 +131,7 @@ fn table_html(id: &str, table: &ReportTable, link: Option<fn(&str) -> String>) -
             match value(cell) {
                 None => out += "<td class=\"none\">none</td>",
                 Some(v) => {
-                    let class = if matches!(cell, Cell::Int(_) | Cell::Float(..)) { " class=\"n\"" } else { "" };
+                    let class = if cell.is_number() { " class=\"n\"" } else { "" };
                     let _ = write!(out, "<td{class} data-value=\"{}\">{shown}</td>", escape(&v));
                 }
             }
@@ -143,20 +143,6 @@ fn table_html(id: &str, table: &ReportTable, link: Option<fn(&str) -> String>) -
         let _ = writeln!(out, "<p class=\"note\">nothing recorded yet</p>");
     }
     out
-}
-
-/// A cell as the text table shows it: rounded as its column says, never `NaN`.
-fn display(cell: &Cell) -> String {
-    match cell {
-        Cell::Null => "none".to_string(),
-        Cell::Float(v, _) if v.is_nan() => "none".to_string(),
-        Cell::Float(v, _) if v.is_infinite() => (if *v > 0.0 { "infinite" } else { "-infinite" }).to_string(),
-        Cell::Text(s) => s.clone(),
-        Cell::Int(v) => v.to_string(),
-        Cell::Float(v, Digits::Decimals(d)) => format!("{v:.*}", usize::from(*d)),
-        Cell::Float(v, Digits::Significant(d)) => significant(*v, *d),
-        Cell::Float(v, Digits::Shortest) => shortest(*v),
-    }
 }
 
 /// A cell's full value, as JSON carries it (`None` where JSON writes `null`).
@@ -189,6 +175,7 @@ pub(super) fn escape(text: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::store::Digits;
 
     #[test]
     fn cells_show_the_text_tables_rounding_and_carry_their_full_value() {

@@ -55,12 +55,13 @@ impl Cell {
         }
     }
 
-    fn is_number(&self) -> bool {
+    /// An integer or a float (the columns a text table right-aligns).
+    pub fn is_number(&self) -> bool {
         matches!(self, Cell::Int(_) | Cell::Float(..))
     }
 
     /// As the text table shows it: every value in words or digits, never `NaN` or `inf`.
-    fn display(&self) -> String {
+    pub fn display(&self) -> String {
         match self {
             Cell::Null => NO_VALUE.to_string(),
             Cell::Float(v, _) if v.is_nan() => NO_VALUE.to_string(),
