@@ -9,11 +9,11 @@
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::planning::{noise_std, planner_step, PlanShape, Planning, TrialPlans};
+use crate::control::planning::{planner_step, PlanShape, Planning, TrialPlans};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
-use crate::spec::{knots_of, ControlSpec, WarmStart};
+use crate::spec::{cem_problems, knots_of, ControlSpec, WarmStart};
 use crate::util::rng::Rng;
 use tch::Tensor;
 
@@ -36,10 +36,6 @@ pub struct Cem {
     best: Vec<(Vec<f64>, f64)>,
 }
 
-fn invalid(field: &str, reason: String) -> ControlError {
-    ControlError::Planner { controller: "CEM", field: format!("control.cem.{field}"), reason }
-}
-
 impl Cem {
     /// CEM with the settings of `control.cem` and the cost of `control.nempc` for `model`'s members, one trial
     /// each (see `Nempc::new` for the other arguments).
@@ -51,33 +47,13 @@ impl Cem {
         seeds: &[u64],
     ) -> Result<Self, ControlError> {
         let c = &control.cem;
+        // The spec's own rules, whoever builds the controller.
+        if let Some((field, reason)) = cem_problems(c, model.input_dim()).into_iter().next() {
+            return Err(ControlError::Planner { controller: "CEM", field, reason });
+        }
         let knots = knots_of(c.knots, c.horizon);
-        if c.horizon == 0 {
-            return Err(invalid("horizon", "must be at least 1, got 0".into()));
-        }
-        if knots == 0 || knots > c.horizon {
-            return Err(invalid("knots", format!("must be between 1 and the horizon ({}), got {knots}", c.horizon)));
-        }
-        if c.elites < 2 || c.elites > c.population {
-            return Err(invalid(
-                "elites",
-                format!("must be between 2 and the population ({}), got {}", c.population, c.elites),
-            ));
-        }
-        if c.keep_elites > c.elites {
-            return Err(invalid("keep_elites", format!("cannot exceed the elites ({} > {})", c.keep_elites, c.elites)));
-        }
-        if c.iterations == 0 {
-            return Err(invalid("iterations", "must be at least 1, got 0".into()));
-        }
-        if !(c.momentum.is_finite() && (0.0..1.0).contains(&c.momentum)) {
-            return Err(invalid("momentum", format!("must be in [0, 1), got {}", c.momentum)));
-        }
-        if !(c.noise_exponent.is_finite() && (0.0..=4.0).contains(&c.noise_exponent)) {
-            return Err(invalid("noise_exponent", format!("must be between 0 and 4, got {}", c.noise_exponent)));
-        }
         let planning = Planning::new(model, control, bounds, states, seeds, PlanShape { horizon: c.horizon, knots })?;
-        let std = noise_std(&c.noise, &planning, "CEM", "control.cem.noise")?;
+        let std = planning.noise_std(&c.noise);
         let trials = planning.trials;
         Ok(Self {
             population: c.population,

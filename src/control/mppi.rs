@@ -10,11 +10,11 @@
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::planning::{noise_std, planner_step, PlanShape, Planning, TrialPlans};
+use crate::control::planning::{planner_step, PlanShape, Planning, TrialPlans};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
-use crate::spec::{knots_of, ControlSpec, WarmStart};
+use crate::spec::{knots_of, mppi_problems, ControlSpec, WarmStart};
 
 /// Batched MPPI: E trials (the model's members), each with its own plan and stream.
 pub struct Mppi {
@@ -30,10 +30,6 @@ pub struct Mppi {
     best_cost: Vec<f64>,
 }
 
-fn invalid(field: &str, reason: String) -> ControlError {
-    ControlError::Planner { controller: "MPPI", field: format!("control.mppi.{field}"), reason }
-}
-
 impl Mppi {
     /// MPPI with the settings of `control.mppi` and the cost of `control.nempc` for `model`'s members, one trial
     /// each (see `Nempc::new` for the other arguments).
@@ -45,21 +41,13 @@ impl Mppi {
         seeds: &[u64],
     ) -> Result<Self, ControlError> {
         let m = &control.mppi;
+        // The spec's own rules, whoever builds the controller.
+        if let Some((field, reason)) = mppi_problems(m, model.input_dim()).into_iter().next() {
+            return Err(ControlError::Planner { controller: "MPPI", field, reason });
+        }
         let knots = knots_of(m.knots, m.horizon);
-        if m.horizon == 0 {
-            return Err(invalid("horizon", "must be at least 1, got 0".into()));
-        }
-        if knots == 0 || knots > m.horizon {
-            return Err(invalid("knots", format!("must be between 1 and the horizon ({}), got {knots}", m.horizon)));
-        }
-        if m.samples == 0 || m.iterations == 0 {
-            return Err(invalid(if m.samples == 0 { "samples" } else { "iterations" }, "must be at least 1".into()));
-        }
-        if !(m.temperature.is_finite() && m.temperature > 0.0) {
-            return Err(invalid("temperature", format!("must be a positive number, got {}", m.temperature)));
-        }
         let planning = Planning::new(model, control, bounds, states, seeds, PlanShape { horizon: m.horizon, knots })?;
-        let std = noise_std(&m.noise, &planning, "MPPI", "control.mppi.noise")?;
+        let std = planning.noise_std(&m.noise);
         Ok(Self {
             samples: m.samples,
             iterations: m.iterations,

@@ -185,6 +185,6 @@ mod tests {
         assert!(build(&c, ControllerChoice::Cem).contains("`control.cem.elites`"));
         c.cem.elites = 8;
         c.cem.noise = PlanNoise::Absolute(crate::spec::NoiseValues { values: vec![-0.1] });
-        assert!(build(&c, ControllerChoice::Cem).contains("`control.cem.noise`"));
+        assert!(build(&c, ControllerChoice::Cem).contains("`control.cem.noise.values`: must be positive numbers"));
     }
 }

@@ -295,6 +295,11 @@ impl Planning {
         mid.repeat(self.knots)
     }
 
+    /// The standard deviation of `noise` for each input's bounds (the spec's check has made one for each, positive).
+    pub fn noise_std(&self, noise: &PlanNoise) -> Vec<f64> {
+        (0..self.nu).filter_map(|j| noise.std_for(j, self.u_min[j], self.u_max[j])).collect()
+    }
+
     /// `values [K, nu]` clamped into the input bounds.
     pub fn clamp(&self, values: &mut [f64]) {
         for row in values.chunks_exact_mut(self.nu) {
@@ -334,30 +339,6 @@ impl TrialPlans {
             }
         }
     }
-}
-
-/// The noise's standard deviation per input for `planning`'s bounds, checked: `field` names the key.
-pub(crate) fn noise_std(
-    noise: &PlanNoise,
-    planning: &Planning,
-    controller: &'static str,
-    field: &str,
-) -> Result<Vec<f64>, ControlError> {
-    (0..planning.nu)
-        .map(|j| match noise.std_for(j, planning.u_min[j], planning.u_max[j]) {
-            Some(s) if s.is_finite() && s > 0.0 => Ok(s),
-            Some(s) => Err(ControlError::Planner {
-                controller,
-                field: field.into(),
-                reason: format!("input {j}: must be positive, got {s}"),
-            }),
-            None => Err(ControlError::Planner {
-                controller,
-                field: field.into(),
-                reason: format!("needs one value per plant input ({})", planning.nu),
-            }),
-        })
-        .collect()
 }
 
 /// One control step of the sampling planner `name`: the inputs `checked`, then `solve` under `solving`; a failure

@@ -46,7 +46,8 @@ pub use live::{EmulatorSpec, LinkSpec, LiveSpec, Ros1LinkSpec, Ros2LinkSpec, Top
 pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
 pub use params::{with_param, with_params};
 pub use planners::{
-    knots_of, CemSpec, ControllerChoice, MppiSpec, NoiseValue, NoiseValues, PlanNoise, RolloutPrecision, WarmStart,
+    cem_problems, knots_of, mppi_problems, CemSpec, ControllerChoice, MppiSpec, NoiseValue, NoiseValues, PlanNoise,
+    RolloutPrecision, WarmStart,
 };
 pub use plant::{GrubSpec, PendulumSpec, PlantSpec, RobotSpec, SignalSpec};
 pub use position::Location;

@@ -222,12 +222,25 @@ pub fn knots_of(knots: Option<usize>, horizon: usize) -> usize {
 
 /// Every problem of the sampling planners' sections for a plant with `inputs` inputs.
 pub(super) fn check_planners(p: &mut Problems, mppi: &MppiSpec, cem: &CemSpec, inputs: usize) {
+    p.0.extend(mppi_problems(mppi, inputs));
+    p.0.extend(cem_problems(cem, inputs));
+}
+
+/// Every problem of `control.mppi` for a plant with `inputs` inputs, as (field path, message): the one set of
+/// rules, whether the spec's check asks or an MPPI built in code.
+pub fn mppi_problems(mppi: &MppiSpec, inputs: usize) -> Vec<(String, String)> {
+    let mut p = Problems::default();
     p.at_least_one("control.mppi.samples", mppi.samples);
     p.horizon_and_knots("control.mppi", mppi.horizon, mppi.knots);
     p.at_least_one("control.mppi.iterations", mppi.iterations);
     p.positive("control.mppi.temperature", mppi.temperature);
     p.plan_noise("control.mppi.noise", &mppi.noise, inputs);
+    p.0
+}
 
+/// Every problem of `control.cem` for a plant with `inputs` inputs, as `mppi_problems`.
+pub fn cem_problems(cem: &CemSpec, inputs: usize) -> Vec<(String, String)> {
+    let mut p = Problems::default();
     if cem.population < 2 {
         p.fail("control.cem.population", format!("must be at least 2, got {}", cem.population));
     }
@@ -249,6 +262,7 @@ pub(super) fn check_planners(p: &mut Problems, mppi: &MppiSpec, cem: &CemSpec, i
     }
     p.horizon_and_knots("control.cem", cem.horizon, cem.knots);
     p.plan_noise("control.cem.noise", &cem.noise, inputs);
+    p.0
 }
 
 impl Problems {
