@@ -104,15 +104,6 @@ impl Setup {
             .expect("paper settings are valid")
     }
 
-    /// Rollouts of P candidates over H per step: NEMPC's generations, MPPI's and CEM's iterations.
-    fn rollouts(&self, controller: ControllerChoice) -> usize {
-        match controller {
-            ControllerChoice::Nempc => self.control.nempc.generations,
-            ControllerChoice::Mppi => self.control.mppi.iterations,
-            ControllerChoice::Cem => self.control.cem.iterations,
-        }
-    }
-
     fn time<C: Controller>(&self, groups: &mut [Vec<C>]) -> Vec<Times> {
         time_groups(groups, self.steps, &self.x, &self.mid, &self.reference)
     }
@@ -253,14 +244,14 @@ fn rows(s: &Setup, t: &PathTimes, errors: &PrecisionErrors, peak: Option<f64>) -
     let nempc_step = t.planners[0].0;
     let planner_row = |k: ControllerChoice, times: Times| {
         let (candidates, horizon) = s.control.rollout_shape(k);
-        let per_rollout = |c: ControllerChoice, secs: f64| secs / s.rollouts(c) as f64;
+        let per_rollout = |c: ControllerChoice, secs: f64| secs / s.control.rollouts_per_step(c) as f64;
         row(
             format!("control: {k}, paper step ({})", t.fused_path),
             times,
             format!(
                 "P = {candidates}, H = {horizon}, {} rollouts a step; {:.2}× NEMPC's step ({:.1} ms in this turn), \
                  {:.2}× its time per rollout",
-                s.rollouts(k),
+                s.control.rollouts_per_step(k),
                 times.0 / nempc_step,
                 nempc_step * 1e3,
                 per_rollout(k, times.0) / per_rollout(ControllerChoice::Nempc, nempc_step)

@@ -92,6 +92,16 @@ impl ControlSpec {
         }
     }
 
+    /// Rollouts of the candidates over the horizon in one control step of `controller`: NEMPC's generations, MPPI's
+    /// and CEM's iterations.
+    pub fn rollouts_per_step(&self, controller: ControllerChoice) -> usize {
+        match controller {
+            ControllerChoice::Nempc => self.nempc.generations,
+            ControllerChoice::Mppi => self.mppi.iterations,
+            ControllerChoice::Cem => self.cem.iterations,
+        }
+    }
+
     /// Control steps in one trial.
     pub fn steps(&self) -> usize {
         (self.duration * self.rate).round().max(0.0) as usize

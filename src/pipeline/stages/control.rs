@@ -254,12 +254,7 @@ pub(in crate::pipeline) fn run(
         &jobs,
         |&(_, o, k)| {
             let (candidates, horizon) = plan.spec.control.rollout_shape(k);
-            let rollouts = match k {
-                ControllerChoice::Nempc => plan.spec.control.nempc.generations,
-                ControllerChoice::Mppi => plan.spec.control.mppi.iterations,
-                ControllerChoice::Cem => plan.spec.control.cem.iterations,
-            };
-            o.macs * (candidates * horizon * rollouts) as f64
+            o.macs * (candidates * horizon * plan.spec.control.rollouts_per_step(k)) as f64
         },
         |&(c, o, k)| {
             let mut store = cx.store()?;
