@@ -13,7 +13,7 @@ use tch::{Kind, Tensor};
 
 use crate::control::controller::Controller;
 use crate::control::error::ControlError;
-use crate::control::planning::{shift, solving, PlanShape, Planning};
+use crate::control::planning::{planner_step, shift, PlanShape, Planning};
 use crate::control::reference::Reference;
 use crate::control::rollout::RolloutModel;
 use crate::plant::Bounds;
@@ -324,13 +324,9 @@ impl Controller for Nempc {
         last_u: &[f64],
         reference: &Reference,
     ) -> Result<Vec<f64>, ControlError> {
-        self.planning.check_step(measured, last_u, reference).map_err(|reason| ControlError::Controller {
-            controller: self.name(),
-            step,
-            reason,
-        })?;
+        let checked = self.planning.check_step(measured, last_u, reference);
         let one_thread = self.planning.ops_on_one_thread(self.sizes.population);
-        solving(one_thread, || self.solve(step, t, measured, last_u, reference))
+        planner_step(self.name(), step, checked, one_thread, || self.solve(step, t, measured, last_u, reference))
     }
 
     /// Trial 0's best trajectory after its first command.
@@ -348,7 +344,7 @@ impl Nempc {
         measured: &[f64],
         last_u: &[f64],
         reference: &Reference,
-    ) -> Result<Vec<f64>, ControlError> {
+    ) -> Result<Vec<f64>, String> {
         let s = self.sizes;
         if step == 0 || self.population.is_none() {
             self.reset();
@@ -392,11 +388,7 @@ impl Nempc {
         // Member 0 is the best of the last evaluation; its first interpolated command is applied.
         let command = self.planning.interpolation.narrow(0, 0, 1).matmul(&population.select(1, 0)).squeeze_dim(1);
         let out = Tensor::cat(&[command, best.unsqueeze(1), nan.to_kind(kind).unsqueeze(1)], 1);
-        let out = Planning::download(&out).map_err(|reason| ControlError::Controller {
-            controller: self.name(),
-            step,
-            reason,
-        })?;
+        let out = Planning::download(&out)?;
         self.population = Some(population);
 
         let width = s.nu + 2;

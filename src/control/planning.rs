@@ -341,7 +341,7 @@ impl TrialPlans {
     }
 }
 
-/// One control step of the sampling planner `name`: the inputs `checked`, then `solve` under `solving`; a failure
+/// One control step of the planner `name`: the inputs `checked`, then `solve` under `solving`; a failure
 /// names the planner and the step.
 pub(crate) fn planner_step(
     name: String,
@@ -357,7 +357,7 @@ pub(crate) fn planner_step(
 
 /// Runs one control step's solve `f` without autograd, with libtorch's ops on one thread when `one_thread`
 /// (`Planning::ops_on_one_thread`).
-pub(crate) fn solving<R>(one_thread: bool, f: impl FnOnce() -> R) -> R {
+fn solving<R>(one_thread: bool, f: impl FnOnce() -> R) -> R {
     if one_thread {
         with_libtorch_on_one_thread(|| tch::no_grad(f))
     } else {
