@@ -1,5 +1,5 @@
-//! `moldy control`: closed-loop trials of a planner (NEMPC, MPPI or CEM) with given checkpoints on the spec's control task, from the command
-//! line, printing IAE and solve times.
+//! `moldy control`: closed-loop trials of a planner (NEMPC, MPPI or CEM) with given checkpoints on the spec's
+//! control task, from the command line, printing IAE and solve times.
 
 use std::fmt::Write as _;
 
@@ -10,7 +10,7 @@ use crate::pipeline::{planner_seeds, planner_trials, ControlTask};
 
 /// Runs one trial per model (all in lock-step) and renders the results.
 pub fn control(args: &ControlArgs) -> Result<String, crate::Error> {
-    let controller = args.controller.as_deref().map(|c| super::flags::word_flag("controller", c, "control.controller"));
+    let controller = super::flags::controller_flag(args.controller.as_deref());
     let (source, spec) = super::flags::load_spec_with(&args.spec, controller)?;
     let device = crate::pipeline::device::resolve(args.device.unwrap_or(spec.resources.device))?;
     let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));

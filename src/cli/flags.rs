@@ -1,6 +1,7 @@
 //! Command-line flags that set a spec key (`moldy emulate --duration` sets `emulator.duration`, `moldy simulate
-//! --dt` and `--substeps` set `data.dt` and `data.substeps`, `--controller` sets `control.controller`): each is applied as an override of its key before the
-//! spec is checked, so the key's own check judges the flag's value and a message names the flag, not the file.
+//! --dt` and `--substeps` set `data.dt` and `data.substeps`, `--controller` sets `control.controller`): each is
+//! applied as an override of its key before the spec is checked, so the key's own check judges the flag's value
+//! and a message names the flag, not the file.
 
 use serde_yaml::Value;
 
@@ -13,9 +14,9 @@ pub(super) fn flag(name: &str, value: impl Into<serde_yaml::Number> + std::fmt::
     Override::flag(shown, path, Value::Number(value.into()))
 }
 
-/// The override `--NAME WORD` makes of spec key `path` (`moldy live --controller mppi` sets `control.controller`).
-pub(super) fn word_flag(name: &str, value: &str, path: &str) -> Override {
-    Override::flag(format!("--{name} {value}"), path, Value::String(value.into()))
+/// The override `--controller NAME` makes of `control.controller` (`moldy control` and `moldy live`), if given.
+pub(super) fn controller_flag(name: Option<&str>) -> Option<Override> {
+    name.map(|n| Override::flag(format!("--controller {n}"), "control.controller", Value::String(n.into())))
 }
 
 /// Reads, parses and checks the spec named on the command line with its `--set` overrides, then `flags`, applied.

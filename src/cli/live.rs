@@ -5,7 +5,7 @@ use crate::live::{Drive, LiveRequest};
 
 /// Runs one live trial; the report, and whether the watchdog or a failure stopped it.
 pub fn live(args: &LiveArgs) -> Result<(String, bool), crate::Error> {
-    let controller = args.controller.as_deref().map(|c| super::flags::word_flag("controller", c, "control.controller"));
+    let controller = super::flags::controller_flag(args.controller.as_deref());
     let (source, spec) = super::flags::load_spec_with(&args.spec, controller)?;
     let spec_dir = source.file().parent().unwrap_or(std::path::Path::new("."));
     let drive = match (&args.configuration, &args.model, args.pid, &args.schedule, &args.out) {

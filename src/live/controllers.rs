@@ -1,5 +1,6 @@
-//! The controllers live control drives: NEMPC, MPPI or CEM on a learned model (with delay compensation), the differential PID,
-//! and a data-collection schedule replayed open-loop. Each is built on the solver thread from parts that are Send.
+//! The controllers live control drives: NEMPC, MPPI or CEM on a learned model (with delay compensation), the
+//! differential PID, and a data-collection schedule replayed open-loop. Each is built on the solver thread from
+//! parts that are Send.
 
 use crate::control::{ControlError, Controller, Gains, LearnedRollout, Pid, Planner, Reference};
 use crate::model::LearnedModel;

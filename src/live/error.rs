@@ -45,7 +45,7 @@ pub enum Refusal {
     )]
     NotAModelOf { path: PathBuf, experiment: String, db: PathBuf },
     #[error("a planner (NEMPC, MPPI or CEM) needs exactly one of --configuration and --model")]
-    NempcModel,
+    PlannerModel,
     /// The checkpoint does not fit the robot (its signals, its count), or does not load.
     #[error(transparent)]
     Model(crate::model::ModelError),

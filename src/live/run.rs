@@ -91,7 +91,7 @@ fn planner_model(
             })?;
             Ok((job, path.clone()))
         }
-        _ => Err(bad(Refusal::NempcModel)),
+        _ => Err(bad(Refusal::PlannerModel)),
     }
 }
 
