@@ -6,6 +6,7 @@
 use std::collections::BTreeSet;
 
 use crate::control::LearnedRollout;
+use crate::pipeline::keys::BaselineJob;
 use crate::pipeline::plan::Plan;
 use crate::pipeline::work::control_task::Task;
 use crate::spec::{ControllerChoice, ExperimentSpec, Objective, TuneSpec};
@@ -80,9 +81,8 @@ pub(super) enum Note {
     },
     /// The whole PID baseline, from a cut of `cut` steps (its gains `tuned` there too).
     Pid { seconds: f64, tuned: bool, cut: usize },
-    /// The analytical baselines per step (each planner of the run on the true plant, together): `used`, and what
-    /// they took here.
-    Analytical { used: Cost, here: f64, planners: Vec<ControllerChoice> },
+    /// A planner's analytical baseline per step: `used`, and what it took here.
+    Analytical { planner: ControllerChoice, used: Cost, here: f64 },
 }
 
 /// An assumption the costs rest on.
@@ -131,9 +131,10 @@ pub(super) struct Costs {
     /// Per configuration, when its control job is pending: seconds per control step of all its models in
     /// lock-step (scaled from the measured or recorded trials by model count and multiply-adds).
     pub(super) nempc: Vec<Option<Cost>>,
-    /// Seconds of the whole PID baseline (tuning included, measured), and of the analytical baseline per step.
+    /// Seconds of the whole PID baseline (tuning included, measured), and of each pending planner's analytical
+    /// baseline per step.
     pub(super) pid: Option<f64>,
-    pub(super) analytical: Option<Cost>,
+    pub(super) analytical: Vec<(ControllerChoice, Cost)>,
     /// How each cost was arrived at, for the report.
     pub(super) notes: Vec<Note>,
     /// Assumptions the costs rest on.
@@ -359,34 +360,34 @@ fn validate_and_nempc_costs(
     Ok(())
 }
 
-/// The baselines still pending: the PID one timed on a cut of the task, the analytical one per step (or as
-/// recorded).
+/// The baselines still pending: the PID one timed on a cut of the task, each planner's analytical one per step (or,
+/// NEMPC's, as recorded).
 fn baseline_costs(plan: &Plan, layout: &JobLayout, recorded: &Recorded, costs: &mut Costs) -> Result<(), crate::Error> {
     let spec = &plan.spec;
-    let pending = |name: &str| layout.baselines.iter().any(|(b, done)| *b == name && !done);
-    let analytical_pending = layout.baselines.iter().any(|(b, done)| b.starts_with("analytical") && !done);
-    if !pending("pid") && !analytical_pending {
+    let pending: Vec<BaselineJob> = layout.baselines.iter().filter(|(_, done)| !done).map(|(b, _)| *b).collect();
+    if pending.is_empty() {
         return Ok(());
     }
     let task = Task::new(spec, &plan.spec_dir)?;
-    if pending("pid") {
-        let seconds = measure::time_pid(spec, &task)?;
-        costs.pid = Some(seconds);
-        let cut = PID_STEPS.min(spec.control.steps());
-        costs.notes.push(Note::Pid { seconds, tuned: spec.control.pid.tune, cut });
-    }
-    if analytical_pending {
-        let planners = spec.controllers();
-        let mut here = 0.0;
-        for &controller in &planners {
-            here += measure::analytical_step(spec, &task, controller)?;
+    for job in pending {
+        match job {
+            BaselineJob::Pid => {
+                let seconds = measure::time_pid(spec, &task)?;
+                costs.pid = Some(seconds);
+                let cut = PID_STEPS.min(spec.control.steps());
+                costs.notes.push(Note::Pid { seconds, tuned: spec.control.pid.tune, cut });
+            }
+            BaselineJob::Analytical(planner) => {
+                let here = measure::analytical_step(spec, &task, planner)?;
+                // The recorded solves of the `analytical` controller are NEMPC's.
+                let used = match recorded.analytical_cost {
+                    Some(v) if planner == ControllerChoice::Nempc => Cost::recorded(v),
+                    _ => Cost::measured(here),
+                };
+                costs.analytical.push((planner, used));
+                costs.notes.push(Note::Analytical { planner, used, here });
+            }
         }
-        let used = match recorded.analytical_cost {
-            Some(v) if planners == [ControllerChoice::Nempc] => Cost::recorded(v),
-            _ => Cost::measured(here),
-        };
-        costs.analytical = Some(used);
-        costs.notes.push(Note::Analytical { used, here, planners });
     }
     Ok(())
 }

@@ -76,7 +76,7 @@ pub(super) struct JobLayout {
     pub(super) validate_steps: usize,
     pub(super) control_steps: usize,
     /// (name, done) of each baseline.
-    pub(super) baselines: Vec<(&'static str, bool)>,
+    pub(super) baselines: Vec<(keys::BaselineJob, bool)>,
     /// The search space's shapes: every (hidden nodes, extra layers) value with its probability, for tuning's mean.
     pub(super) space: Vec<(Shape, f64)>,
     /// The epochs a tuning trial trains, when the spec tunes (ASHA simulated once, for the table and its notes).
@@ -102,7 +102,7 @@ impl JobLayout {
             .into_iter()
             .map(|job| {
                 let key = keys::baseline_key(spec, job);
-                (job.name(), !plan.redoes(StageKind::Control) && recorded.baselines_done.contains(&key))
+                (job, !plan.redoes(StageKind::Control) && recorded.baselines_done.contains(&key))
             })
             .collect();
         let normalizers = &dataset.normalizers;

@@ -270,10 +270,10 @@ fn note(n: &Note, dims: Dims) -> String {
             significant(*seconds, 3),
             if *tuned { "gains tuned and run" } else { "run" },
         ),
-        Note::Analytical { used, here, planners } => format!(
+        Note::Analytical { planner, used, here } => format!(
             "analytical: {} s per step: {} on the true plant ({}{})",
             sci(used.seconds),
-            planners.iter().map(|k| k.label()).collect::<Vec<_>>().join(" + "),
+            planner.label(),
             origin(used.origin),
             if used.origin == CostOrigin::Recorded { format!("; here {} s", sci(*here)) } else { String::new() }
         ),
@@ -525,9 +525,9 @@ mod tests {
                 },
                 Note::Pid { seconds: 0.168, tuned: true, cut: 50 },
                 Note::Analytical {
+                    planner: ControllerChoice::Nempc,
                     used: Cost { seconds: 8.09e-4, ..measured },
                     here: 8.09e-4,
-                    planners: vec![ControllerChoice::Nempc],
                 },
             ],
             assumptions: vec![
@@ -644,7 +644,7 @@ estimate: 0.000555 CPU-hours pending (≈ 0.000346 h on 2 workers here)
                 planners: vec![(ControllerChoice::Nempc, 200, 25)],
             },
             Note::Pid { seconds: 12.345, tuned: false, cut: 50 },
-            Note::Analytical { used: recorded(7e-4), here: 8.09e-4, planners: vec![ControllerChoice::Nempc] },
+            Note::Analytical { planner: ControllerChoice::Nempc, used: recorded(7e-4), here: 8.09e-4 },
         ];
         r.assumptions = vec![
             Assumption::OtherSpec,

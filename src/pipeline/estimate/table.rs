@@ -2,6 +2,7 @@
 //! work costs (worker-seconds, CPU-hours, wall-clock seconds on the run's workers). Numbers only: `report` writes
 //! them.
 
+use crate::pipeline::keys::BaselineJob;
 use crate::spec::ExperimentSpec;
 
 use super::costs::Costs;
@@ -225,14 +226,16 @@ fn control_row(layout: &JobLayout, costs: &Costs, workers: usize) -> Row {
     let steps = layout.control_steps as f64;
     let mut baselines_s = 0.0;
     let mut names = Vec::new();
-    for (name, done) in &layout.baselines {
+    for (job, done) in &layout.baselines {
         if *done {
             continue;
         }
-        names.push(*name);
-        baselines_s += match *name {
-            "pid" => costs.pid.unwrap_or(0.0),
-            _ => costs.analytical.map_or(0.0, |c| c.seconds * steps),
+        names.push(job.name());
+        baselines_s += match job {
+            BaselineJob::Pid => costs.pid.unwrap_or(0.0),
+            BaselineJob::Analytical(planner) => {
+                costs.analytical.iter().find(|(p, _)| p == planner).map_or(0.0, |(_, c)| c.seconds * steps)
+            }
         };
     }
     let each: Vec<f64> = costs.nempc.iter().flatten().map(|c| c.seconds * steps).collect();

@@ -53,7 +53,12 @@ fn the_quickstart_units_are_counted_from_the_spec() {
     assert_eq!(layout.validate_units(), 1600.0);
     assert_eq!(layout.control_steps, 400);
     assert_eq!(layout.control_units(), 16.0 * 400.0);
-    assert_eq!(layout.baselines, [("pid", false), ("analytical", false)]);
+    use crate::pipeline::keys::BaselineJob;
+    use crate::spec::ControllerChoice;
+    assert_eq!(
+        layout.baselines,
+        [(BaselineJob::Pid, false), (BaselineJob::Analytical(ControllerChoice::Nempc), false)]
+    );
     // The tuned configurations' hidden nodes are searched (16, 32 or 64): unknown before tuning ends.
     let known: Vec<bool> = layout.configs.iter().map(|c| c.shape_known).collect();
     assert_eq!(known, [false, true, false, true]);
@@ -197,7 +202,7 @@ fn each_stage_costs_its_units_times_their_cost_on_the_threads_that_run_it() {
         validate: Some(1e-3),
         nempc: vec![measured(0.01); 2],
         pid: Some(3.0),
-        analytical: measured(0.002),
+        analytical: vec![(crate::spec::ControllerChoice::Nempc, Cost { seconds: 0.002, origin: CostOrigin::Measured })],
         ..Costs::default()
     };
     let machine = Machine { workers: 2, threads: 4, measured_threads: 2, cores: 2 };
@@ -232,6 +237,19 @@ fn each_stage_costs_its_units_times_their_cost_on_the_threads_that_run_it() {
     assert!(close(table.cpu_hours, total), "{} against {total}", table.cpu_hours);
     assert!(close(table.wall, total_wall), "{} against {total_wall}", table.wall);
     assert_eq!(table.rows.iter().map(|r| r.jobs).sum::<usize>(), 1 + 1 + 2 + 2 + 4 + 1);
+
+    // Each pending analytical baseline costs its own planner's step, counted once: MPPI's pending, NEMPC's done.
+    use crate::pipeline::keys::BaselineJob;
+    use crate::spec::ControllerChoice::{Mppi, Nempc};
+    let mut layout = layout;
+    layout.baselines =
+        vec![(BaselineJob::Pid, false), (BaselineJob::Analytical(Nempc), true), (BaselineJob::Analytical(Mppi), false)];
+    let step = |seconds| Cost { seconds, origin: CostOrigin::Measured };
+    let costs = Costs { analytical: vec![(Nempc, step(0.002)), (Mppi, step(0.005))], ..costs };
+    let again =
+        super::table::table(&plan.spec, &layout, &costs, DatasetBuild { cached: false, seconds: 0.5 }, &machine);
+    let control = again.rows.iter().find(|r| r.stage == "control").unwrap();
+    assert!(close(control.coordinator, 3.0 + 0.005 * 50.0), "coordinator {} s", control.coordinator);
 }
 
 #[test]
