@@ -294,10 +294,9 @@ fn train_group(job: &LevelJob, study: &mut Study, work: TrialsWork) -> Result<Ve
         let pruned: Vec<bool> =
             reports.iter().map(|r| matches!(study.report(r.number, r.step, r.value), Ok(Decision::Prune))).collect();
         if let Some(step) = reports.iter().map(|r| r.step).max() {
-            job.bar.set(
-                (finished_trials(study) * max + step) as u64,
-                tuning_line(study, reports, &pruned, step, max, &rungs),
-            );
+            let finished = finished_trials(study);
+            job.bar
+                .set((finished * max + step) as u64, tuning_line(study, finished, reports, &pruned, step, max, &rungs));
         }
         Ok(pruned)
     };
@@ -335,10 +334,18 @@ fn finished_trials(study: &Study) -> usize {
     study.trials().iter().filter(|t| t.result.is_some()).count()
 }
 
-/// A tuning level's progress after an epoch: `trials 4,5: epoch 3/9 (rung 1 of 2), val 0.0123; 3 done (1 pruned),
+/// A tuning level's progress after an epoch: `trials 4,5: epoch 3/9 (rung 1 of 2), best 0.0123; 3 done (1 pruned),
 /// 2 running`: the trials of the group reporting, the epoch, the highest ASHA rung it reached, the best reported
-/// value, and the study's counts.
-fn tuning_line(study: &Study, reports: &[Report], pruned: &[bool], step: usize, max: usize, rungs: &[usize]) -> String {
+/// value, and the study's counts (`finished` of its trials have ended).
+fn tuning_line(
+    study: &Study,
+    finished: usize,
+    reports: &[Report],
+    pruned: &[bool],
+    step: usize,
+    max: usize,
+    rungs: &[usize],
+) -> String {
     let rung = match rungs.iter().filter(|&&m| m <= step).count() {
         0 => String::new(),
         r => format!(" (rung {r} of {})", rungs.len()),
@@ -351,7 +358,7 @@ fn tuning_line(study: &Study, reports: &[Report], pruned: &[bool], step: usize, 
     format!(
         "{}: epoch {step}/{max}{rung}{value}; {} done ({pruned_trials} pruned), {running} running",
         trial_names(reports.iter().map(|r| r.number)),
-        finished_trials(study)
+        finished
     )
 }
 
@@ -406,9 +413,11 @@ mod tests {
             study.tell(t.number, result).unwrap();
         }
         let reports = [Report { number: 3, step: 4, value: 0.25 }, Report { number: 4, step: 4, value: f64::NAN }];
-        let line = tuning_line(&study, &reports, &[false, true], 4, 9, &[1, 3, 9]);
+        let finished = finished_trials(&study);
+        assert_eq!(finished, 3, "complete, pruned and complete: all three ended");
+        let line = tuning_line(&study, finished, &reports, &[false, true], 4, 9, &[1, 3, 9]);
         assert_eq!(line, "trials 3,4: epoch 4/9 (rung 2 of 3), best 0.2500; 3 done (1 pruned), 1 running");
-        let before_a_rung = tuning_line(&study, &reports[1..], &[false], 1, 9, &[3, 9]);
+        let before_a_rung = tuning_line(&study, finished, &reports[1..], &[false], 1, 9, &[3, 9]);
         assert_eq!(before_a_rung, "trial 4: epoch 1/9; 3 done (1 pruned), 1 running");
     }
 }
