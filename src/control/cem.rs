@@ -110,7 +110,7 @@ impl Cem {
 
     /// One iteration's population for every trial (trials × population × K × nu): the kept elites, the mean on
     /// the last iteration, then draws of the Gaussian `(mean, std)`, each clamped into the bounds.
-    fn draw(&mut self, stds: &[Vec<f64>], last: bool) -> Vec<f64> {
+    fn draw(&mut self, stds: &[Vec<f64>], last: bool) -> Result<Vec<f64>, String> {
         let (k, nu) = (self.planning.knots, self.planning.nu);
         let width = k * nu;
         let mut out = Vec::with_capacity(self.planning.trials * self.population * width);
@@ -125,7 +125,7 @@ impl Cem {
             }
             let drawn = self.population - (out.len() - start) / width;
             // One sequence over the knots per drawn candidate and input, in that order.
-            let noise = self.noise.draw_many(rng, drawn * nu);
+            let noise = self.noise.draw_many(rng, drawn * nu)?;
             for sequences in noise.chunks_exact(width) {
                 let at = out.len();
                 out.extend_from_slice(mean);
@@ -137,7 +137,7 @@ impl Cem {
             }
             self.planning.clamp(&mut out[start..]);
         }
-        out
+        Ok(out)
     }
 
     fn solve(
@@ -154,7 +154,7 @@ impl Cem {
         let width = k * nu;
         let mut stds: Vec<Vec<f64>> = vec![self.std.repeat(k); self.planning.trials];
         for it in 0..self.iterations {
-            let population = self.draw(&stds, it + 1 == self.iterations);
+            let population = self.draw(&stds, it + 1 == self.iterations)?;
             let costs = self.planning.evaluate(&inputs, &population, self.population)?;
             for trial in 0..self.planning.trials {
                 let costs = &costs[trial * self.population..(trial + 1) * self.population];
@@ -235,18 +235,17 @@ impl Noise {
 
     /// `count` sequences, one after another (count × K values): the colored ones as one product of the
     /// coefficients with the basis.
-    fn draw_many(&self, rng: &mut Rng, count: usize) -> Vec<f64> {
+    fn draw_many(&self, rng: &mut Rng, count: usize) -> Result<Vec<f64>, String> {
         match &self.basis {
             None => {
                 let mut out = vec![0.0; count * self.knots];
                 rng.fill_normal(&mut out);
-                out
+                Ok(out)
             }
             Some(basis) => {
                 let mut z = vec![0.0; count * self.coefficients];
                 rng.fill_normal(&mut z);
-                let y = Tensor::from_slice(&z).view([count as i64, self.coefficients as i64]).matmul(basis);
-                Vec::<f64>::try_from(&y.view([-1])).expect("f64 noise on the CPU")
+                Planning::download(&Tensor::from_slice(&z).view([count as i64, self.coefficients as i64]).matmul(basis))
             }
         }
     }
@@ -348,7 +347,7 @@ mod tests {
         let draws = 20_000;
         for beta in [0.0, 1.0, 2.0] {
             let noise = Noise::new(knots, beta);
-            let all = noise.draw_many(&mut Rng::new(9), draws);
+            let all = noise.draw_many(&mut Rng::new(9), draws).unwrap();
             let (mut var, mut low, mut high) = (vec![0.0f64; knots], 0.0, 0.0);
             for seq in all.chunks_exact(knots) {
                 for (v, x) in var.iter_mut().zip(seq) {
