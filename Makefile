@@ -1,5 +1,6 @@
 # The two commands a researcher needs: `make run` (the default study) and `make test` (the checks CI runs).
-# Both install libtorch on first use (see scripts/setup-libtorch.sh); your own LIBTORCH is respected.
+# Both install libtorch and MuJoCo on first use (see scripts/setup-libtorch.sh); your own LIBTORCH and
+# MUJOCO_DYNAMIC_LINK_DIR are respected.
 
 SPEC ?= experiments/loss_study.yaml
 CARGO ?= cargo

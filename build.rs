@@ -1,5 +1,5 @@
-//! Embeds libtorch's library directory as RUNPATH so `moldy` and the test binaries run without LD_LIBRARY_PATH,
-//! and keeps libtorch_cuda linked even though no symbol of ours references it (as-needed linking would drop it,
+//! Embeds libtorch's and MuJoCo's library directories as RUNPATH so `moldy` and the test binaries run without
+//! LD_LIBRARY_PATH, and keeps libtorch_cuda linked even though no symbol of ours references it (as-needed linking would drop it,
 //! and with it every CUDA kernel). Records the git revision the build came from (with `-dirty` when tracked files
 //! differ from it), which every run stores in `runs.git_revision`.
 
@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 fn main() {
     git_revision();
+    mujoco_runpath();
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
     let Some(dir) = std::env::var_os("DEP_TCH_LIBTORCH_LIB") else {
         println!("cargo:warning=torch-sys did not report its library directory; binaries will need LD_LIBRARY_PATH");
@@ -20,6 +21,23 @@ fn main() {
     if dir.join("libtorch_cuda.so").exists() {
         println!("cargo:rustc-link-arg=-Wl,--push-state,--no-as-needed,-ltorch_cuda,--pop-state");
     }
+}
+
+/// Embeds the directory of the MuJoCo library that mujoco-rs links (`MUJOCO_DYNAMIC_LINK_DIR`, where `make setup`
+/// points a `libmujoco.so` at the wheel's `libmujoco.so.3.17.0`) as RUNPATH: the loader looks the library up by
+/// its SONAME, which the wheel's own directory holds.
+fn mujoco_runpath() {
+    println!("cargo:rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
+    let Some(dir) = std::env::var_os("MUJOCO_DYNAMIC_LINK_DIR") else {
+        println!("cargo:warning=MUJOCO_DYNAMIC_LINK_DIR is not set; binaries will need LD_LIBRARY_PATH for MuJoCo");
+        return;
+    };
+    let lib = PathBuf::from(dir).join("libmujoco.so");
+    let Some(real) = lib.canonicalize().ok().and_then(|p| p.parent().map(PathBuf::from)) else {
+        println!("cargo:warning={} is missing; run `make setup`", lib.display());
+        return;
+    };
+    println!("cargo:rustc-link-arg=-Wl,-rpath,{}", real.display());
 }
 
 /// The version libtorch was built as: `version.py` in a PyTorch wheel, `build-version` in a libtorch zip.

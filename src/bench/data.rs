@@ -1,7 +1,7 @@
 //! The `data` rows: generating the paper's simulated dataset, and importing a long recording from a ROS 1 bag and
 //! from MCAP against the same samples from CSV.
 
-use crate::plant::{Grub, Plant, Rk4};
+use crate::plant::{Grub, Ode, Plant, Rk4};
 use crate::util::rng::Rng;
 
 use super::table::Measurement;

@@ -10,7 +10,7 @@ use crate::control::controller::Controller;
 use crate::control::error::ControlError;
 use crate::control::metrics::{iae, solve_stats, Iae, SolveStats};
 use crate::control::reference::Reference;
-use crate::plant::{Plant, Rk4, Robot};
+use crate::plant::{Instances, Plant, Robot};
 use crate::spec::ControlSpec;
 use crate::util::rng::Rng;
 
@@ -131,10 +131,11 @@ struct Batch {
     target: Vec<f64>,
     noise: Vec<Rng>,
     records: Vec<Record>,
-    rk: Rk4,
+    /// The trials' plants, one copy per trial, stepped while the trial runs.
+    plants: Box<dyn Instances>,
     /// This step's measured states, trials × nx.
     measured: Vec<f64>,
-    /// The trials still running this step, and their states and commands gathered for the integrator.
+    /// The trials still running this step, their commands gathered for the plants, and their new states.
     active: Vec<usize>,
     xa: Vec<f64>,
     ua: Vec<f64>,
@@ -176,7 +177,7 @@ impl ClosedLoop<'_> {
                 return Err(ControlError::BatchShape { controller: name, step, got: u.len(), expected: trials * nu });
             }
             batch.take_commands(step, &u, self.plant);
-            batch.integrate(self.plant, spec);
+            batch.integrate(spec);
             let t_next = (step + 1) as f64 / spec.rate;
             batch.record(step, t_next, &self.reference.at(t_next), seconds, self.plant);
             if observer(step + 1, steps).is_break() {
@@ -242,6 +243,7 @@ impl ClosedLoop<'_> {
                 }
             })
             .collect();
+        let plants = plant.instances(&x);
         Batch {
             nx,
             nu,
@@ -254,7 +256,7 @@ impl ClosedLoop<'_> {
             target: vec![0.0; trials * nu],
             noise: streams.iter().map(|&s| Rng::new(seed).fork(s)).collect(),
             records,
-            rk: Rk4::new(),
+            plants,
             active: Vec::with_capacity(trials),
             xa: Vec::new(),
             ua: Vec::new(),
@@ -336,21 +338,14 @@ impl Batch {
         }
     }
 
-    /// Integrates the active trials over one period into `xa`; failed ones stay frozen at their last good state.
-    /// The command filter τ u̇ = u_cmd − u is solved exactly over a period in which u_cmd is held: `blend` takes u
-    /// from the period's start to its end; within the period the plant sees the filter's value at the middle of
-    /// each substep (the end value held over the period would show it the lag half a period early).
-    fn integrate(&mut self, plant: &dyn Plant, spec: &ControlSpec) {
+    /// Advances the active trials' plants over one period, their new states into `xa`; failed ones stay frozen at
+    /// their last good state. The command filter τ u̇ = u_cmd − u is solved exactly over a period in which u_cmd is
+    /// held: `blend` takes u from the period's start to its end; within the period the plant sees the filter's value
+    /// at the middle of each substep (the end value held over the period would show it the lag half a period early).
+    fn integrate(&mut self, spec: &ControlSpec) {
         let (nx, nu, period) = (self.nx, self.nu, spec.period());
         let all = self.active.len() == self.records.len();
-        if all {
-            self.xa.clone_from(&self.x);
-        } else {
-            self.xa.clear();
-            for &k in &self.active {
-                self.xa.extend_from_slice(&self.x[k * nx..(k + 1) * nx]);
-            }
-        }
+        let rows = (!all).then_some(self.active.as_slice());
         if self.tau == 0.0 {
             if !all {
                 self.ua.clear();
@@ -358,7 +353,7 @@ impl Batch {
                     self.ua.extend_from_slice(&self.last_u[k * nu..(k + 1) * nu]);
                 }
             }
-            self.rk.step(plant, &mut self.xa, if all { &self.last_u } else { &self.ua }, period, spec.substeps);
+            self.plants.step(rows, if all { &self.last_u } else { &self.ua }, period, spec.substeps);
         } else {
             let h = period / spec.substeps as f64;
             for p in 0..spec.substeps {
@@ -368,8 +363,13 @@ impl Batch {
                     let (start, end) = (&self.start_u[k * nu..(k + 1) * nu], &self.target[k * nu..(k + 1) * nu]);
                     self.ua.extend(start.iter().zip(end).map(|(s, e)| s + f * (e - s)));
                 }
-                self.rk.step(plant, &mut self.xa, &self.ua, h, 1);
+                self.plants.step(rows, &self.ua, h, 1);
             }
+        }
+        let states = self.plants.states();
+        self.xa.clear();
+        for &k in &self.active {
+            self.xa.extend_from_slice(&states[k * nx..(k + 1) * nx]);
         }
     }
 
@@ -416,7 +416,7 @@ fn bad_state(x: &[f64], plant: &dyn Plant) -> Option<String> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::plant::{Bounds, Grub, Signal};
+    use crate::plant::{Bounds, Grub, Instances, Ode, OdeInstances, Signal};
     use crate::spec::{ReferenceSpec, StepsReference};
     use std::path::Path;
 
@@ -424,6 +424,7 @@ pub(crate) mod tests {
     static U: [Signal; 1] = [Signal { name: "f", unit: "1" }];
 
     /// ẋ = a x + u with x in [−1, 1], u in [−1, 1]: a = 0 is an integrator (RK4 exact), a > 0 unstable.
+    #[derive(Clone)]
     struct Linear {
         a: f64,
         bounds: Bounds,
@@ -448,13 +449,19 @@ pub(crate) mod tests {
         fn bounds(&self) -> &Bounds {
             &self.bounds
         }
+        fn default_state(&self) -> Vec<f64> {
+            vec![0.0]
+        }
+        fn instances(&self, x0: &[f64]) -> Box<dyn Instances> {
+            OdeInstances::boxed(self.clone(), x0)
+        }
+    }
+
+    impl Ode for Linear {
         fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
             for ((d, x), u) in dx.iter_mut().zip(x).zip(u) {
                 *d = self.a * x + u;
             }
-        }
-        fn default_state(&self) -> Vec<f64> {
-            vec![0.0]
         }
     }
 

@@ -1,7 +1,7 @@
 //! Simulated data: the paper's i.i.d. random samples, and step / sine command trajectories (the hardware protocol).
 
 use super::transitions::Transitions;
-use crate::plant::{Plant, Rk4};
+use crate::plant::Plant;
 use crate::spec::{GeneratorSpec, SimulateSpec};
 use crate::util::rng::Rng;
 
@@ -68,12 +68,15 @@ struct Hold {
     u: Vec<f64>,
 }
 
-/// Independent states and commands uniform in the bounds, each propagated one step.
+/// Independent states and commands uniform in the bounds, each propagated one step. A state is what the plant
+/// holds once put there (a simulator's sensors are its own reading of it, not the draw).
 fn random(plant: &dyn Plant, rows: usize, dt: f64, substeps: usize, rng: &mut Rng) -> Transitions {
-    let x = plant.sample_states(rng, rows);
+    let drawn = plant.sample_states(rng, rows);
     let u = plant.sample_inputs(rng, rows);
-    let mut x_next = x.clone();
-    Rk4::new().step(plant, &mut x_next, &u, dt, substeps);
+    let mut copies = plant.instances(&drawn);
+    let x = copies.states().to_vec();
+    copies.step(None, &u, dt, substeps);
+    let x_next = copies.states().to_vec();
     Transitions { nx: plant.state_dim(), nu: plant.input_dim(), x, u, x_next, sequential: false }
 }
 
@@ -87,8 +90,8 @@ fn trajectory(
 ) -> Transitions {
     let (nx, nu, rows) = (plant.state_dim(), plant.input_dim(), spec.samples);
     let b = plant.bounds().clone();
-    let mut rk4 = Rk4::new();
-    let mut x = plant.default_state();
+    let mut copy = plant.instances(&plant.default_state());
+    let mut x = copy.states().to_vec();
     let mut u = vec![0.0; nu];
     let mut xs = Vec::with_capacity(rows * nx);
     let mut us = Vec::with_capacity(rows * nu);
@@ -97,9 +100,16 @@ fn trajectory(
         command(rng, &mut u);
         xs.extend_from_slice(&x);
         us.extend_from_slice(&u);
-        rk4.step(plant, &mut x, &u, spec.dt, spec.substeps);
-        for (v, (lo, hi)) in x.iter_mut().zip(b.x_min.iter().zip(&b.x_max)) {
-            *v = v.clamp(*lo, *hi);
+        copy.step(None, &u, spec.dt, spec.substeps);
+        let clipped = x.iter_mut().zip(copy.states()).zip(b.x_min.iter().zip(&b.x_max));
+        let mut outside = false;
+        for ((v, &reached), (lo, hi)) in clipped {
+            *v = reached.clamp(*lo, *hi);
+            outside |= *v != reached;
+        }
+        if outside {
+            copy.reset(&x);
+            x.copy_from_slice(copy.states());
         }
         next.extend_from_slice(&x);
     }
@@ -109,7 +119,7 @@ fn trajectory(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::{Grub, Pendulum};
+    use crate::plant::{Grub, Pendulum, Rk4};
     use crate::spec::{RandomGenerator, SineGenerator, StepGenerator};
 
     fn spec(generator: GeneratorSpec, samples: usize) -> SimulateSpec {

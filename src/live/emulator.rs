@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use moldy_links::{unix_now, LinkError, RobotLink};
 
 use super::error::LiveError;
-use crate::plant::{Plant, Rk4};
+use crate::plant::{Instances, Plant};
 use crate::spec::EmulatorSpec;
 use crate::util::rng::Rng;
 
@@ -46,7 +46,8 @@ struct Emulated {
     publish_every: u64,
     actuation: Duration,
     measurement: Duration,
-    x: Vec<f64>,
+    /// The robot's plant.
+    plant: Box<dyn Instances>,
     actuator: Vec<f64>,
     /// The command the actuator moves towards: the latest whose actuation delay has passed.
     target: Vec<f64>,
@@ -55,7 +56,6 @@ struct Emulated {
     states: VecDeque<(Instant, f64, Vec<f64>)>,
     noise: Rng,
     drops: Rng,
-    rk: Rk4,
     report: EmulatorReport,
 }
 
@@ -79,7 +79,7 @@ impl Emulated {
             publish_every: (spec.physics_rate / spec.state_rate).round().max(1.0) as u64,
             actuation: Duration::from_secs_f64(spec.actuation_delay),
             measurement: Duration::from_secs_f64(spec.measurement_delay),
-            x: x0.to_vec(),
+            plant: plant.instances(x0),
             target: actuator.clone(),
             actuator,
             lo,
@@ -88,7 +88,6 @@ impl Emulated {
             states: VecDeque::new(),
             noise: seeds.fork(streams::NOISE),
             drops: seeds.fork(streams::DROPS),
-            rk: Rk4::new(),
             report: EmulatorReport {
                 seconds: 0.0,
                 physics_steps: 0,
@@ -120,12 +119,12 @@ impl Emulated {
     }
 
     /// One physics step: the actuator moves towards its target within its limits, the plant integrates under it.
-    fn step(&mut self, plant: &dyn Plant) {
+    fn step(&mut self) {
         for j in 0..self.nu {
             self.actuator[j] =
                 (self.actuator[j] + self.lag * (self.target[j] - self.actuator[j])).clamp(self.lo[j], self.hi[j]);
         }
-        self.rk.step(plant, &mut self.x, &self.actuator, self.dt, 1);
+        self.plant.step(None, &self.actuator, self.dt, 1);
         self.report.physics_steps += 1;
     }
 
@@ -134,7 +133,8 @@ impl Emulated {
         if spec.drop_probability > 0.0 && self.drops.uniform() < spec.drop_probability {
             self.report.states_dropped += 1;
         } else {
-            let measured: Vec<f64> = self.x.iter().map(|&v| v + spec.sensor_noise * self.noise.normal()).collect();
+            let measured: Vec<f64> =
+                self.plant.states().iter().map(|&v| v + spec.sensor_noise * self.noise.normal()).collect();
             self.states.push_back((now + self.measurement, unix_now(), measured));
         }
     }
@@ -172,7 +172,7 @@ pub fn run_emulator(
         }
         let now = Instant::now();
         robot.receive(link, now)?;
-        robot.step(plant);
+        robot.step();
         if step % robot.publish_every == 0 {
             robot.measure(spec, now);
         }
@@ -183,14 +183,14 @@ pub fn run_emulator(
             break;
         }
     }
-    robot.report.final_state = robot.x;
+    robot.report.final_state = robot.plant.states().to_vec();
     Ok(robot.report)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::{Bounds, Signal};
+    use crate::plant::{Bounds, Instances, Ode, OdeInstances, Signal};
     use moldy_links::CommandMsg;
     use std::sync::{Arc, Mutex};
 
@@ -198,6 +198,7 @@ mod tests {
     static U: [Signal; 1] = [Signal { name: "u", unit: "1" }];
 
     /// ẋ = u: the state is the integral of what the actuator delivered.
+    #[derive(Clone)]
     struct Integrator(Bounds);
 
     impl Plant for Integrator {
@@ -213,11 +214,17 @@ mod tests {
         fn bounds(&self) -> &Bounds {
             &self.0
         }
-        fn derivative(&self, _: &[f64], u: &[f64], dx: &mut [f64]) {
-            dx.copy_from_slice(u);
-        }
         fn default_state(&self) -> Vec<f64> {
             vec![0.0]
+        }
+        fn instances(&self, x0: &[f64]) -> Box<dyn Instances> {
+            OdeInstances::boxed(self.clone(), x0)
+        }
+    }
+
+    impl Ode for Integrator {
+        fn derivative(&self, _: &[f64], u: &[f64], dx: &mut [f64]) {
+            dx.copy_from_slice(u);
         }
     }
 

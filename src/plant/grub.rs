@@ -1,7 +1,8 @@
 //! The Grub: a single-link pneumatic continuum joint, modelled as a constant-curvature arc of thin disks bent by four
 //! pressure chambers. The derivation of every formula here is in docs/grub.md.
 
-use crate::plant::dynamics::{Bounds, Plant, Signal};
+use crate::plant::dynamics::{Bounds, Instances, Ode, Plant, Signal};
+use crate::plant::rk4::OdeInstances;
 use std::f64::consts::{FRAC_PI_2, TAU};
 
 static STATES: [Signal; 8] = [
@@ -256,6 +257,16 @@ impl Plant for Grub {
         &self.bounds
     }
 
+    /// Straight and at rest, all chambers at 200 kPa.
+    fn default_state(&self) -> Vec<f64> {
+        vec![200.0, 200.0, 200.0, 200.0, 0.0, 0.0, 0.0, 0.0]
+    }
+    fn instances(&self, x0: &[f64]) -> Box<dyn Instances> {
+        OdeInstances::boxed(self.clone(), x0)
+    }
+}
+
+impl Ode for Grub {
     fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
         debug_assert_eq!(x.len() % 8, 0);
         debug_assert_eq!(u.len(), x.len() / 8 * 4);
@@ -263,11 +274,6 @@ impl Plant for Grub {
         for ((x, u), dx) in x.chunks_exact(8).zip(u.chunks_exact(4)).zip(dx.chunks_exact_mut(8)) {
             self.row(x, u, dx);
         }
-    }
-
-    /// Straight and at rest, all chambers at 200 kPa.
-    fn default_state(&self) -> Vec<f64> {
-        vec![200.0, 200.0, 200.0, 200.0, 0.0, 0.0, 0.0, 0.0]
     }
 }
 

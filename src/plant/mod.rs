@@ -8,9 +8,9 @@ mod rk4;
 mod robot;
 mod rollout;
 
-pub use dynamics::{Bounds, Plant, Signal};
+pub use dynamics::{intern, Bounds, Instances, Ode, Plant, Signal};
 pub use grub::{Grub, GrubParams};
 pub use pendulum::{Pendulum, PendulumParams};
-pub use rk4::Rk4;
+pub use rk4::{OdeInstances, Rk4};
 pub use robot::{wrap_angle, Robot, SignalInfo};
 pub use rollout::rollout;

@@ -1,7 +1,8 @@
 //! The inverted pendulum: a point mass on a massless rod, driven by a torque at the pivot. The small, well-understood
 //! plant on which the learning and control pipeline is checked before it meets the Grub.
 
-use crate::plant::dynamics::{Bounds, Plant, Signal};
+use crate::plant::dynamics::{Bounds, Instances, Ode, Plant, Signal};
+use crate::plant::rk4::OdeInstances;
 use std::f64::consts::PI;
 
 static STATES: [Signal; 2] = [Signal { name: "theta_dot", unit: "rad/s" }, Signal { name: "theta", unit: "rad" }];
@@ -71,6 +72,16 @@ impl Plant for Pendulum {
         &self.bounds
     }
 
+    /// At rest 0.1 rad from upright, so that an uncontrolled run visibly falls and a controller has work to do.
+    fn default_state(&self) -> Vec<f64> {
+        vec![0.0, 0.1]
+    }
+    fn instances(&self, x0: &[f64]) -> Box<dyn Instances> {
+        OdeInstances::boxed(self.clone(), x0)
+    }
+}
+
+impl Ode for Pendulum {
     fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
         debug_assert_eq!(x.len() % 2, 0);
         debug_assert_eq!(u.len(), x.len() / 2);
@@ -83,11 +94,6 @@ impl Plant for Pendulum {
             dx[0] = (tau - p.damping * theta_dot + mgl * theta.sin()) / inertia;
             dx[1] = theta_dot;
         }
-    }
-
-    /// At rest 0.1 rad from upright, so that an uncontrolled run visibly falls and a controller has work to do.
-    fn default_state(&self) -> Vec<f64> {
-        vec![0.0, 0.1]
     }
 }
 

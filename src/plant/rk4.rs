@@ -1,10 +1,10 @@
-//! Classical fourth-order Runge–Kutta for batches of plant states under zero-order-hold inputs: the one integrator
-//! behind data generation and closed-loop simulation.
+//! Classical fourth-order Runge–Kutta for batches of plant states under zero-order-hold inputs: the integrator of
+//! every `Ode` plant, behind data generation and closed-loop simulation, and those plants' `Instances`.
 
-use crate::plant::dynamics::Plant;
+use crate::plant::dynamics::{Instances, Ode};
 
 /// Rows integrated together: small enough that the stage buffers stay in cache, large enough that the per-call
-/// overhead of `Plant::derivative` vanishes.
+/// overhead of `Ode::derivative` vanishes.
 const BLOCK_ROWS: usize = 256;
 
 /// Owns the stage buffers so that repeated steps never allocate; keep one per thread.
@@ -22,7 +22,7 @@ impl Rk4 {
 
     /// Advances every row of `x` (rows × nx) in place by `dt`, holding `u` (rows × nu) constant, in `substeps`
     /// equal RK4 steps of `dt / substeps`.
-    pub fn step(&mut self, plant: &dyn Plant, x: &mut [f64], u: &[f64], dt: f64, substeps: usize) {
+    pub fn step(&mut self, plant: &dyn Ode, x: &mut [f64], u: &[f64], dt: f64, substeps: usize) {
         let nx = plant.state_dim();
         let nu = plant.input_dim();
         assert!(nx > 0, "a plant needs at least one state");
@@ -50,7 +50,7 @@ impl Rk4 {
         }
     }
 
-    fn single(&mut self, plant: &dyn Plant, x: &mut [f64], u: &[f64], h: f64) {
+    fn single(&mut self, plant: &dyn Ode, x: &mut [f64], u: &[f64], h: f64) {
         let n = x.len();
         let stage = &mut self.stage[..n];
         let slope = &mut self.slope[..n];
@@ -75,15 +75,57 @@ impl Rk4 {
     }
 }
 
+/// `Instances` of an `Ode` plant: the states are the whole state, integrated by RK4.
+pub struct OdeInstances<P> {
+    plant: P,
+    x: Vec<f64>,
+    rk: Rk4,
+    /// The rows advanced by a partial step, gathered.
+    part: Vec<f64>,
+}
+
+impl<P: Ode + 'static> OdeInstances<P> {
+    pub fn boxed(plant: P, x0: &[f64]) -> Box<dyn Instances> {
+        Box::new(Self { plant, x: x0.to_vec(), rk: Rk4::new(), part: Vec::new() })
+    }
+}
+
+impl<P: Ode> Instances for OdeInstances<P> {
+    fn states(&self) -> &[f64] {
+        &self.x
+    }
+
+    fn reset(&mut self, x: &[f64]) {
+        self.x.clear();
+        self.x.extend_from_slice(x);
+    }
+
+    fn step(&mut self, rows: Option<&[usize]>, u: &[f64], dt: f64, substeps: usize) {
+        let Some(rows) = rows else {
+            return self.rk.step(&self.plant, &mut self.x, u, dt, substeps);
+        };
+        let nx = self.plant.state_dim();
+        self.part.clear();
+        for &k in rows {
+            self.part.extend_from_slice(&self.x[k * nx..(k + 1) * nx]);
+        }
+        self.rk.step(&self.plant, &mut self.part, u, dt, substeps);
+        for (i, &k) in rows.iter().enumerate() {
+            self.x[k * nx..(k + 1) * nx].copy_from_slice(&self.part[i * nx..(i + 1) * nx]);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plant::dynamics::{Bounds, Signal};
+    use crate::plant::dynamics::{Bounds, Plant, Signal};
 
     static OSC_STATES: [Signal; 2] = [Signal { name: "x", unit: "m" }, Signal { name: "x_dot", unit: "m/s" }];
     static ONE_INPUT: [Signal; 1] = [Signal { name: "f", unit: "N" }];
 
     /// Damped linear oscillator ẋ = A x + B u with A = [[0, 1], [−w², −2 z w]], B = [0, 1].
+    #[derive(Clone)]
     struct Oscillator {
         w: f64,
         z: f64,
@@ -113,6 +155,15 @@ mod tests {
         fn bounds(&self) -> &Bounds {
             &self.bounds
         }
+        fn default_state(&self) -> Vec<f64> {
+            vec![0.0; 2]
+        }
+        fn instances(&self, x0: &[f64]) -> Box<dyn Instances> {
+            OdeInstances::boxed(self.clone(), x0)
+        }
+    }
+
+    impl Ode for Oscillator {
         fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
             let a = self.a();
             for ((x, u), dx) in x.chunks_exact(2).zip(u).zip(dx.chunks_exact_mut(2)) {
@@ -120,14 +171,12 @@ mod tests {
                 dx[1] = a[1][0] * x[0] + a[1][1] * x[1] + u;
             }
         }
-        fn default_state(&self) -> Vec<f64> {
-            vec![0.0; 2]
-        }
     }
 
     static SCALAR_STATE: [Signal; 1] = [Signal { name: "y", unit: "1" }];
 
     /// A nonlinear scalar plant ẏ = −y³ + u sin y, so that mixing rows or inputs up would show.
+    #[derive(Clone)]
     struct Cubic {
         bounds: Bounds,
     }
@@ -145,13 +194,19 @@ mod tests {
         fn bounds(&self) -> &Bounds {
             &self.bounds
         }
+        fn default_state(&self) -> Vec<f64> {
+            vec![0.0]
+        }
+        fn instances(&self, x0: &[f64]) -> Box<dyn Instances> {
+            OdeInstances::boxed(self.clone(), x0)
+        }
+    }
+
+    impl Ode for Cubic {
         fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
             for ((y, u), d) in x.iter().zip(u).zip(dx.iter_mut()) {
                 *d = -y * y * y + u * y.sin();
             }
-        }
-        fn default_state(&self) -> Vec<f64> {
-            vec![0.0]
         }
     }
 

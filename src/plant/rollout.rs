@@ -2,20 +2,19 @@
 //! users compare with their hardware logs.
 
 use super::dynamics::Plant;
-use super::rk4::Rk4;
 
-/// States x₀ … xₙ (row-major, (n + 1) × nx) under `commands` (n × nu), each held for `dt` with `substeps` RK4 steps.
+/// States x₀ … xₙ (row-major, (n + 1) × nx) under `commands` (n × nu), each held for `dt` (in `substeps` RK4 steps
+/// for an ODE plant).
 pub fn rollout(plant: &dyn Plant, x0: &[f64], commands: &[f64], dt: f64, substeps: usize) -> Vec<f64> {
     let (nx, nu) = (plant.state_dim(), plant.input_dim());
     assert_eq!(x0.len(), nx, "x0 has the wrong length");
     let steps = commands.len() / nu;
     let mut out = Vec::with_capacity((steps + 1) * nx);
-    let mut x = x0.to_vec();
-    out.extend_from_slice(&x);
-    let mut rk4 = Rk4::new();
+    let mut copy = plant.instances(x0);
+    out.extend_from_slice(copy.states());
     for u in commands.chunks_exact(nu) {
-        rk4.step(plant, &mut x, u, dt, substeps);
-        out.extend_from_slice(&x);
+        copy.step(None, u, dt, substeps);
+        out.extend_from_slice(copy.states());
     }
     out
 }

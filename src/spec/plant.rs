@@ -226,10 +226,11 @@ mod tests {
         assert_eq!((g.name(), g.state_dim(), g.input_dim()), ("grub", 8, 4));
         let reference = Grub::default();
         let (x, u) = (reference.default_state(), vec![250.0, 10.0, 40.0, 200.0]);
-        let (mut a, mut b) = (vec![0.0; 8], vec![0.0; 8]);
-        g.derivative(&x, &u, &mut a);
-        reference.derivative(&x, &u, &mut b);
-        assert_eq!(a, b);
+        let (mut a, mut b) = (g.instances(&x), reference.instances(&x));
+        a.step(None, &u, 0.01, 2);
+        b.step(None, &u, 0.01, 2);
+        assert_eq!(a.states(), b.states());
+        assert_ne!(a.states(), x.as_slice());
         let p = PlantSpec::Pendulum(PendulumSpec::default()).simulator().unwrap();
         assert_eq!((p.name(), p.state_dim(), p.input_dim()), ("pendulum", 2, 1));
         assert_eq!(p.bounds(), Pendulum::default().bounds());
