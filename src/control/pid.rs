@@ -10,7 +10,7 @@ use crate::control::error::ControlError;
 use crate::control::reference::Reference;
 use crate::control::trial::ClosedLoop;
 use crate::plant::Plant;
-use crate::spec::{ControlSpec, PidSpec};
+use crate::spec::{ControlSpec, PidJoint, PidSpec};
 
 /// PID gains, the same for every joint: input units per rad, per rad·s and per rad/s.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -37,13 +37,20 @@ struct Channel {
     minus: Option<usize>,
 }
 
-/// The joints of the plants we know: the grub's θ = u on chambers p0/p1 and φ = v on p2/p3 (p0 > p1 bends
-/// positive), the pendulum's θ on its torque.
-fn channels(plant: &dyn Plant, states: &[usize]) -> Result<Vec<Channel>, ControlError> {
+/// The joints `joints` names or, when it names none, those of the plants we know: the grub's θ = u on chambers
+/// p0/p1 and φ = v on p2/p3 (p0 > p1 bends positive), the pendulum's θ on its torque.
+fn channels(plant: &dyn Plant, states: &[usize], joints: &[PidJoint]) -> Result<Vec<Channel>, ControlError> {
+    let given: Vec<(&str, &str, Option<&str>)> =
+        joints.iter().map(|j| (j.state.as_str(), j.plus.as_str(), j.minus.as_deref())).collect();
     let pairs: &[(&str, &str, Option<&str>)] = match plant.name() {
+        _ if !given.is_empty() => &given,
         "grub" => &[("u", "p0_cmd", Some("p1_cmd")), ("v", "p2_cmd", Some("p3_cmd"))],
         "pendulum" => &[("theta", "torque", None)],
-        other => return Err(ControlError::Pid { reason: format!("the {other} plant has no known PID joints") }),
+        other => {
+            return Err(ControlError::Pid {
+                reason: format!("the {other} plant has no built-in PID joints; name them in `control.pid.joints`"),
+            })
+        }
     };
     let input =
         |name: &str| {
@@ -88,10 +95,12 @@ pub struct Pid {
 }
 
 impl Pid {
-    /// A PID for `plant` on the states of interest `states`, one trial per entry of `gains`, at `period` s.
+    /// A PID for `plant` on the states of interest `states` through `joints` (`PidSpec::joints`), one trial per
+    /// entry of `gains`, at `period` s.
     pub fn new(
         plant: &dyn Plant,
         states: &[usize],
+        joints: &[PidJoint],
         gains: Vec<Gains>,
         derivative_filter: f64,
         period: f64,
@@ -106,7 +115,7 @@ impl Pid {
                 ),
             });
         }
-        let channels = channels(plant, states)?;
+        let channels = channels(plant, states, joints)?;
         let b = plant.bounds();
         let mid = b.u_mid();
         let cells = gains.len() * channels.len();
@@ -234,7 +243,7 @@ pub fn tune_pid(
     seed: u64,
 ) -> Result<PidTuning, ControlError> {
     let task = ClosedLoop { plant, spec, reference, states, x0 };
-    let chans = channels(plant, states)?;
+    let chans = channels(plant, states, &spec.pid.joints)?;
     let b = plant.bounds();
     // Gain that spans half the input range over the whole state range: the natural unit of kp, ki and kd.
     let unit = chans
@@ -314,7 +323,14 @@ fn evaluate(
     }
     for chunk in fresh.chunks(CHUNK) {
         let gains = chunk.iter().map(|g| Gains { kp: g[0], ki: g[1], kd: g[2] }).collect();
-        let mut pid = Pid::new(task.plant, task.states, gains, task.spec.pid.derivative_filter, task.spec.period())?;
+        let mut pid = Pid::new(
+            task.plant,
+            task.states,
+            &task.spec.pid.joints,
+            gains,
+            task.spec.pid.derivative_filter,
+            task.spec.period(),
+        )?;
         let results = task.run(&mut pid, seed, &vec![0; chunk.len()])?;
         for (g, r) in chunk.iter().zip(results) {
             seen.insert(key(g), r.objective());
@@ -367,7 +383,7 @@ mod tests {
         let r = reference(&pendulum, &spec, &[1]);
         let (dt, tau) = (0.01, 0.05);
         let g = Gains { kp: 2.0, ki: 3.0, kd: 0.4 };
-        let mut pid = Pid::new(&pendulum, &[1], vec![g], tau, dt).unwrap();
+        let mut pid = Pid::new(&pendulum, &[1], &[], vec![g], tau, dt).unwrap();
         // Step 0: no derivative yet; the integral already holds e·dt.
         let u0 = pid.act(0, 0.0, &[0.0, 0.1], &[0.0], &r).unwrap();
         let e0 = 0.4;
@@ -383,18 +399,18 @@ mod tests {
         let grub = Grub::default();
         let spec = ControlSpec { reference: steps(vec![vec![0.2, -0.1]], 1.0), ..Default::default() };
         let r = reference(&grub, &spec, &[6, 7]);
-        let mut pid = Pid::new(&grub, &[6, 7], vec![Gains { kp: 100.0, ki: 0.0, kd: 0.0 }], tau, dt).unwrap();
+        let mut pid = Pid::new(&grub, &[6, 7], &[], vec![Gains { kp: 100.0, ki: 0.0, kd: 0.0 }], tau, dt).unwrap();
         let x = [200.0, 200.0, 200.0, 200.0, 0.0, 0.0, 0.05, 0.1];
         let u = pid.act(0, 0.0, &x, &[0.0; 4], &r).unwrap();
         let (du, dv) = (100.0 * 0.15, 100.0 * -0.2);
         let expect = [137.5 + du, 137.5 - du, 137.5 + dv, 137.5 - dv];
         assert!(u.iter().zip(&expect).all(|(a, b)| (a - b).abs() < 1e-12), "{u:?}");
         // A huge gain saturates both chambers of a pair at their limits.
-        let mut hot = Pid::new(&grub, &[6, 7], vec![Gains { kp: 1e5, ki: 0.0, kd: 0.0 }], tau, dt).unwrap();
+        let mut hot = Pid::new(&grub, &[6, 7], &[], vec![Gains { kp: 1e5, ki: 0.0, kd: 0.0 }], tau, dt).unwrap();
         assert_eq!(hot.act(0, 0.0, &x, &[0.0; 4], &r).unwrap(), vec![275.0, 0.0, 0.0, 275.0]);
         // States the PID cannot drive, and periods it cannot divide by, are refused.
-        assert!(Pid::new(&grub, &[0], vec![g], tau, dt).is_err());
-        assert!(Pid::new(&grub, &[6], vec![g], tau, 0.0).is_err());
+        assert!(Pid::new(&grub, &[0], &[], vec![g], tau, dt).is_err());
+        assert!(Pid::new(&grub, &[6], &[], vec![g], tau, 0.0).is_err());
     }
 
     #[test]
@@ -403,7 +419,7 @@ mod tests {
         let spec = ControlSpec { reference: steps(vec![vec![1.0]], 1.0), ..Default::default() };
         let r = reference(&pendulum, &spec, &[1]);
         let g = Gains { kp: 0.0, ki: 1.0, kd: 0.0 };
-        let mut pid = Pid::new(&pendulum, &[1], vec![g], 0.0, 0.01).unwrap();
+        let mut pid = Pid::new(&pendulum, &[1], &[], vec![g], 0.0, 0.01).unwrap();
         // e = 1 for 1000 steps: a free integral would reach 10 and need ~800 steps of e = −1 to leave saturation.
         for step in 0..1000 {
             pid.act(step, step as f64 * 0.01, &[0.0, 0.0], &[0.0], &r).unwrap();
@@ -429,7 +445,7 @@ mod tests {
             Gains { kp: 200.0, ki: 0.0, kd: 5.0 },
             Gains { kp: 400.0, ki: 100.0, kd: 0.0 },
         ];
-        let pid = |g: Vec<Gains>| Pid::new(&grub, &[6, 7], g, 0.05, spec.period()).unwrap();
+        let pid = |g: Vec<Gains>| Pid::new(&grub, &[6, 7], &[], g, 0.05, spec.period()).unwrap();
         let task = ClosedLoop { plant: &grub, spec: &spec, reference: &r, states: &[6, 7], x0: &x0 };
         let batch = task.run(&mut pid(gains.clone()), 9, &[0, 1, 2]).unwrap();
         for (k, g) in gains.iter().enumerate() {
@@ -467,13 +483,13 @@ mod tests {
                 }
             }
         }
-        let mut pid = Pid::new(&grub, &[6, 7], grid.clone(), 0.05, spec.period()).unwrap();
+        let mut pid = Pid::new(&grub, &[6, 7], &[], grid.clone(), 0.05, spec.period()).unwrap();
         let results = run_trials(&grub, &mut pid, &spec, &r, &[6, 7], &x0, 0).unwrap();
         for (g, res) in grid.iter().zip(&results) {
             assert!(tuned.iae <= res.objective() + 1e-9, "{g:?}: {} beats tuned {tuned:?}", res.objective());
         }
         // The reported IAE is the one a fresh run of the tuned gains gets.
-        let mut pid = Pid::new(&grub, &[6, 7], vec![tuned.gains], 0.05, spec.period()).unwrap();
+        let mut pid = Pid::new(&grub, &[6, 7], &[], vec![tuned.gains], 0.05, spec.period()).unwrap();
         let again = run_trials(&grub, &mut pid, &spec, &r, &[6, 7], &x0, 0).unwrap();
         assert_eq!(again[0].iae.total, tuned.iae);
 
@@ -493,7 +509,7 @@ mod tests {
             .iter()
             .flat_map(|&kp| [0.0, 1.0].into_iter().flat_map(move |ki| [0.0, 0.2].map(|kd| Gains { kp, ki, kd })))
             .collect();
-        let mut pid = Pid::new(&pendulum, &[1], grid.clone(), 0.05, spec.period()).unwrap();
+        let mut pid = Pid::new(&pendulum, &[1], &[], grid.clone(), 0.05, spec.period()).unwrap();
         let results = run_trials(&pendulum, &mut pid, &spec, &r, &[1], &x0, 0).unwrap();
         for (g, res) in grid.iter().zip(&results) {
             assert!(tuned.iae <= res.objective() + 1e-9, "{g:?}: {} beats tuned {tuned:?}", res.objective());
@@ -507,12 +523,13 @@ mod tests {
         let r = reference(&grub, &spec, &[6, 7]);
         let x0 = grub.default_state();
         let tuned = tune_pid(&grub, &spec, &r, &[6, 7], &x0, 0).unwrap();
-        let mut pid = Pid::new(&grub, &[6, 7], vec![tuned.gains], 0.05, spec.period()).unwrap();
+        let mut pid = Pid::new(&grub, &[6, 7], &[], vec![tuned.gains], 0.05, spec.period()).unwrap();
         let out = &run_trials(&grub, &mut pid, &spec, &r, &[6, 7], &x0, 0).unwrap()[0];
         let last = &out.trajectory.state[out.trajectory.state.len() - 8..];
         assert!((last[6] - 0.5).abs() < 0.05 && (last[7] + 0.3).abs() < 0.03, "{tuned:?}: final {last:?}");
         // Without feedback the joint stays straight: every step costs the whole set point.
-        let mut off = Pid::new(&grub, &[6, 7], vec![Gains { kp: 0.0, ki: 0.0, kd: 0.0 }], 0.05, spec.period()).unwrap();
+        let mut off =
+            Pid::new(&grub, &[6, 7], &[], vec![Gains { kp: 0.0, ki: 0.0, kd: 0.0 }], 0.05, spec.period()).unwrap();
         let idle = &run_trials(&grub, &mut off, &spec, &r, &[6, 7], &x0, 0).unwrap()[0];
         assert!((idle.iae.total - 0.8 * 800.0).abs() < 1e-6, "{}", idle.iae.total);
         assert!(tuned.iae.is_finite() && tuned.iae < 0.5 * idle.iae.total, "{tuned:?}");

@@ -70,7 +70,14 @@ pub fn pid(
     states: Vec<usize>,
 ) -> Result<ControllerFactory, ControlError> {
     // Built here, so that a robot the PID does not know is refused before anything moves.
-    let pid = Pid::new(plant.as_ref(), &states, vec![gains], control.pid.derivative_filter, control.period())?;
+    let pid = Pid::new(
+        plant.as_ref(),
+        &states,
+        &control.pid.joints,
+        vec![gains],
+        control.pid.derivative_filter,
+        control.period(),
+    )?;
     Ok(Box::new(move || Ok(LiveController { controller: Box::new(pid), compensates_delay: false })))
 }
 

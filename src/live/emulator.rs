@@ -69,14 +69,15 @@ impl Emulated {
         } else {
             spec.saturation.iter().map(|[l, h]| (*l, *h)).unzip()
         };
-        let dt = 1.0 / spec.physics_rate;
+        let physics_rate = spec.physics_rate(plant.timestep());
+        let dt = 1.0 / physics_rate;
         let seeds = Rng::new(seed);
         let actuator: Vec<f64> = u0.iter().enumerate().map(|(j, &u)| u.clamp(lo[j], hi[j])).collect();
         Self {
             nu: plant.input_dim(),
             dt,
             lag: if spec.actuator_lag > 0.0 { 1.0 - (-dt / spec.actuator_lag).exp() } else { 1.0 },
-            publish_every: (spec.physics_rate / spec.state_rate).round().max(1.0) as u64,
+            publish_every: (physics_rate / spec.state_rate).round().max(1.0) as u64,
             actuation: Duration::from_secs_f64(spec.actuation_delay),
             measurement: Duration::from_secs_f64(spec.measurement_delay),
             plant: plant.instances(x0),
@@ -266,7 +267,7 @@ mod tests {
 
     #[test]
     fn the_actuator_saturates_and_the_plant_integrates_in_real_time() {
-        let spec = EmulatorSpec { physics_rate: 500.0, state_rate: 50.0, duration: 0.4, ..Default::default() };
+        let spec = EmulatorSpec { physics_rate: Some(500.0), state_rate: 50.0, duration: 0.4, ..Default::default() };
         // A command of 5 saturates at the input bound 1: ẋ = 1 for 0.4 s.
         let (report, sent, start) = run(&spec, 5.0);
         assert!(report.seconds >= 0.4 && report.seconds < 0.8, "real time: {}", report.seconds);
@@ -280,7 +281,7 @@ mod tests {
 
     #[test]
     fn delays_shift_the_response_and_lag_slows_it() {
-        let base = EmulatorSpec { physics_rate: 1000.0, state_rate: 100.0, duration: 0.3, ..Default::default() };
+        let base = EmulatorSpec { physics_rate: Some(1000.0), state_rate: 100.0, duration: 0.3, ..Default::default() };
         // 0.1 s of actuation delay: the state moves 0.1 s later, so it ends 0.1 lower.
         let (delayed, _, _) = run(&EmulatorSpec { actuation_delay: 0.1, ..base.clone() }, 1.0);
         assert!((delayed.final_state[0] - 0.2).abs() < 0.02, "{delayed:?}");
@@ -297,7 +298,7 @@ mod tests {
     #[test]
     fn noise_and_drops_follow_their_seeded_streams() {
         let spec = EmulatorSpec {
-            physics_rate: 1000.0,
+            physics_rate: Some(1000.0),
             state_rate: 200.0,
             duration: 0.5,
             sensor_noise: 0.1,

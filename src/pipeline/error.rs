@@ -77,6 +77,9 @@ pub enum PipelineError {
     #[error("the job's spec")]
     JobSpec { source: serde_yaml::Error },
 
+    #[error("the job's spec: {field}: {message}")]
+    JobPlant { field: String, message: String },
+
     #[error(
         "slurm: the probe job {job} did not answer within {seconds} s (resources.executor.probe_timeout); is the \
          queue that long?"
@@ -193,6 +196,7 @@ impl PipelineError {
             | PipelineError::JobFormat { .. }
             | PipelineError::JobFile { .. }
             | PipelineError::JobSpec { .. }
+            | PipelineError::JobPlant { .. }
             | PipelineError::ProbeTimeout { .. }
             | PipelineError::ProbeUnseen { .. } => 2,
             PipelineError::NoResult { .. }

@@ -40,6 +40,11 @@ pub trait Plant: Send + Sync {
     fn default_state(&self) -> Vec<f64>;
     /// Copies of the plant at the states `x0` (rows × nx).
     fn instances(&self, x0: &[f64]) -> Box<dyn Instances>;
+    /// The simulator's own step, s, that every step a copy takes is a whole number of (MuJoCo's timestep); None
+    /// for an integrator, which takes any step.
+    fn timestep(&self) -> Option<f64> {
+        None
+    }
 
     fn state_dim(&self) -> usize {
         self.states().len()

@@ -74,10 +74,15 @@ pub fn check(spec: &ExperimentSpec) -> Vec<Problem> {
         c.fail(&field, message);
     }
     check_schedule(&mut c, &spec.schedule, &plant);
+    if let PlantSpec::Mujoco(m) = &spec.plant {
+        check_mujoco_timing(&mut c, spec, m);
+    }
     if let super::ExecutorSpec::Slurm(s) = &spec.resources.executor {
         check_slurm(&mut c, s);
     }
-    for (field, message) in spec.live.problems(&plant).into_iter().chain(spec.emulator.problems(&plant)) {
+    for (field, message) in
+        spec.live.problems(&plant).into_iter().chain(spec.emulator.problems(&plant, spec.plant.timestep()))
+    {
         c.fail(&field, message);
     }
     c.at_least_one("validate.steps", spec.validate.steps);
@@ -171,6 +176,14 @@ fn check_plant(c: &mut Problems, plant: &PlantSpec) {
             c.non_negative("plant.gravity", p.gravity);
         }
         PlantSpec::Robot(r) => check_robot(c, r),
+        PlantSpec::Mujoco(m) => {
+            c.at_least_one("plant.substeps", m.substeps);
+            match &m.loaded {
+                None => c.fail("plant.model", "the model was not loaded (moldy loads it with the spec file)".into()),
+                Some(Err(p)) => c.fail(&p.field, p.message.clone()),
+                Some(Ok(_)) => check_robot(c, &m.declared()),
+            }
+        }
     }
 }
 
@@ -201,6 +214,58 @@ fn check_robot(c: &mut Problems, r: &super::plant::RobotSpec) {
                 c.fail(&at, "`wrap` and `interest` are for states".into());
             }
         }
+    }
+}
+
+/// A MuJoCo plant steps in whole timesteps of its model: a sample is `plant.substeps` of them, and the control
+/// period (and its filter's substeps) and the emulator's physics step must be whole numbers of them too.
+fn check_mujoco_timing(c: &mut Problems, spec: &ExperimentSpec, m: &super::MujocoSpec) {
+    let Some(ts) = m.plant().and_then(|p| crate::plant::Plant::timestep(p)) else { return };
+    let whole = |seconds: f64| {
+        let n = seconds / ts;
+        n.is_finite() && n.round() >= 1.0 && (n - n.round()).abs() <= 1e-6 * n.round()
+    };
+    if let DataSpec::Simulate(s) = &spec.data {
+        let sample = m.substeps as f64 * ts;
+        if s.dt.is_finite() && (s.dt - sample).abs() > 1e-9 * sample {
+            c.fail(
+                "data.dt",
+                format!(
+                    "{} s is not `plant.substeps` ({}) MuJoCo steps of the model's timestep {ts} s ({sample} s)",
+                    s.dt, m.substeps
+                ),
+            );
+        }
+    }
+    let period = spec.control.period();
+    if period.is_finite() && !whole(period) {
+        c.fail(
+            "control.rate",
+            format!("a period of {period} s is not a whole number of the model's {ts} s MuJoCo timesteps"),
+        );
+    } else if spec.control.command_filter > 0.0 && !whole(period / spec.control.substeps.max(1) as f64) {
+        c.fail(
+            "control.substeps",
+            format!(
+                "with the command filter, each of the {} substeps of the {period} s period must be a whole number of \
+                 the model's {ts} s MuJoCo timesteps",
+                spec.control.substeps
+            ),
+        );
+    }
+    let e = &spec.emulator;
+    if let Some(rate) = e.physics_rate.filter(|r| r.is_finite() && *r > 0.0 && !whole(1.0 / r)) {
+        c.fail(
+            "emulator.physics_rate",
+            format!("a physics step of {} s is not a whole number of the model's {ts} s timesteps", 1.0 / rate),
+        );
+    }
+    if e.vary_params_percent != 0.0 {
+        c.fail(
+            "emulator.vary_params_percent",
+            "a MuJoCo model's parameters are its MJCF file's; vary them there (moldy varies the built-in plants')"
+                .into(),
+        );
     }
 }
 

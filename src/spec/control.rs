@@ -363,11 +363,26 @@ pub struct PidSpec {
     pub kd: f64,
     /// Time constant of the first-order filter on the measured derivative, s (0 = the raw difference).
     pub derivative_filter: f64,
+    /// The joints the PID drives, for a plant without built-in ones (a MuJoCo model): each state of interest with
+    /// the input its differential command raises and, for an antagonistic pair, the one it lowers. Empty: the
+    /// grub's and the pendulum's own.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub joints: Vec<PidJoint>,
+}
+
+/// One joint of the PID: u[plus] = mid + u_diff and, if given, u[minus] = mid − u_diff drive `state`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PidJoint {
+    pub state: String,
+    pub plus: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub minus: Option<String>,
 }
 
 impl Default for PidSpec {
     fn default() -> Self {
-        Self { tune: true, kp: 100.0, ki: 0.0, kd: 0.0, derivative_filter: 0.05 }
+        Self { tune: true, kp: 100.0, ki: 0.0, kd: 0.0, derivative_filter: 0.05, joints: Vec::new() }
     }
 }
 
@@ -519,6 +534,27 @@ pub fn check_control(spec: &ControlSpec, plant: &Robot) -> Vec<(String, String)>
         }
     }
     check_nempc(&mut p, &spec.nempc, plant.input_dim());
+    for (i, j) in spec.pid.joints.iter().enumerate() {
+        if plant.state(&j.state).is_none() {
+            let at = format!("control.pid.joints.{i}.state");
+            p.fail(
+                &at,
+                format!("`{}` is not a state of the {} plant (states: {})", j.state, plant.name, plant.state_list()),
+            );
+        }
+        for (key, name) in [("plus", Some(&j.plus)), ("minus", j.minus.as_ref())] {
+            if let Some(name) = name.filter(|n| !plant.input_names().contains(n)) {
+                p.fail(
+                    &format!("control.pid.joints.{i}.{key}"),
+                    format!(
+                        "`{name}` is not an input of the {} plant (inputs: {})",
+                        plant.name,
+                        plant.input_names().join(", ")
+                    ),
+                );
+            }
+        }
+    }
     check_planners(&mut p, &spec.mppi, &spec.cem, plant.input_dim());
 
     p.non_negative("control.pid.kp", spec.pid.kp);

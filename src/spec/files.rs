@@ -26,19 +26,7 @@ pub fn path_component(name: &str) -> Option<String> {
     }
 }
 
-/// Why `path` cannot be read as a file, if it cannot: it is missing, not a regular file (a directory, a FIFO that
-/// would block the reader, a device), or not readable.
-pub fn readable_file(path: &Path) -> Option<String> {
-    let shown = path.display();
-    let meta = match std::fs::metadata(path) {
-        Ok(m) => m,
-        Err(e) => return Some(format!("{shown}: {e}")),
-    };
-    if !meta.is_file() {
-        return Some(format!("{shown} is not a regular file"));
-    }
-    std::fs::File::open(path).err().map(|e| format!("{shown}: {e}"))
-}
+pub use crate::util::files::readable_file;
 
 /// Problems with the files `spec` names for a run to read, resolved against `spec_dir`; empty when each exists and
 /// opens. Glob patterns of recordings are expanded (and judged) by the data stage's own lister, which the caller

@@ -171,8 +171,9 @@ impl Default for TopicSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct EmulatorSpec {
-    /// Integration steps (RK4) per second of real time.
-    pub physics_rate: f64,
+    /// Physics steps per second of real time (default: 1000 RK4 steps, or a MuJoCo model's own timestep).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub physics_rate: Option<f64>,
     /// States published per second.
     pub state_rate: f64,
     /// Standard deviation of the Gaussian noise on every published state, in the state's unit.
@@ -196,7 +197,7 @@ pub struct EmulatorSpec {
 impl Default for EmulatorSpec {
     fn default() -> Self {
         Self {
-            physics_rate: 1000.0,
+            physics_rate: None,
             state_rate: 100.0,
             sensor_noise: 0.0,
             measurement_delay: 0.0,
@@ -340,18 +341,27 @@ fn topic_problems(
     }
 }
 
+/// Physics steps per second of an ODE plant's emulation when the spec gives no rate.
+const ODE_PHYSICS_RATE: f64 = 1000.0;
+
 impl EmulatorSpec {
-    /// Problems of this section for `robot`, as (field, message).
-    pub fn problems(&self, robot: &crate::plant::Robot) -> Vec<(String, String)> {
+    /// The physics rate, Hz, for a plant whose simulator steps every `timestep` s (None: an ODE plant).
+    pub fn physics_rate(&self, timestep: Option<f64>) -> f64 {
+        self.physics_rate.unwrap_or_else(|| timestep.map_or(ODE_PHYSICS_RATE, |t| 1.0 / t))
+    }
+
+    /// Problems of this section for `robot`, whose simulator steps every `timestep` s, as (field, message).
+    pub fn problems(&self, robot: &crate::plant::Robot, timestep: Option<f64>) -> Vec<(String, String)> {
         let mut out = Vec::new();
         let mut fail = |field: &str, message: String| out.push((format!("emulator.{field}"), message));
-        for (field, v) in [("physics_rate", self.physics_rate), ("state_rate", self.state_rate)] {
+        let physics_rate = self.physics_rate(timestep);
+        for (field, v) in [("physics_rate", physics_rate), ("state_rate", self.state_rate)] {
             if !(v.is_finite() && v > 0.0) {
                 fail(field, format!("must be a positive rate, Hz, got {v}"));
             }
         }
-        if self.state_rate > self.physics_rate {
-            fail("state_rate", format!("cannot exceed `physics_rate` ({} > {})", self.state_rate, self.physics_rate));
+        if self.state_rate > physics_rate {
+            fail("state_rate", format!("cannot exceed `physics_rate` ({} > {physics_rate})", self.state_rate));
         }
         for (field, v) in [
             ("sensor_noise", self.sensor_noise),

@@ -11,12 +11,14 @@ mod files;
 mod finite;
 mod live;
 mod memory;
+mod mujoco;
 mod params;
 mod planners;
 mod plant;
 mod position;
 mod problems;
 mod resources;
+mod robot;
 mod schedule;
 mod schema;
 mod slurm_args;
@@ -31,8 +33,8 @@ mod validate;
 pub use check::{check, Problem};
 pub use control::{
     check_control, AllModels, Baseline, ControlSpec, ElitismSelection, FileReference, ModelSelection, MutationNoise,
-    NempcSpec, PidSpec, RampReference, ReferenceSpec, Selection, SineReference, SquareReference, StepsReference, TopK,
-    TournamentSelection,
+    NempcSpec, PidJoint, PidSpec, RampReference, ReferenceSpec, Selection, SineReference, SquareReference,
+    StepsReference, TopK, TournamentSelection,
 };
 pub use data::{
     DataSpec, FileSpec, GeneratorSpec, Interpolation, Normalization, RandomGenerator, RecordingsSpec, SignalSource,
@@ -44,6 +46,7 @@ pub use figures::{FigureKind, UnknownFigure};
 pub use files::{check_inputs, path_component, readable_file, NAME_MAX};
 pub use live::{EmulatorSpec, LinkSpec, LiveSpec, Ros1LinkSpec, Ros2LinkSpec, TopicSpec, UdpLinkSpec};
 pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
+pub use mujoco::{MujocoInputSpec, MujocoSpec, MujocoStateSpec};
 pub use params::{with_param, with_params};
 pub use planners::{
     cem_problems, knots_of, mppi_problems, CemSpec, ControllerChoice, MppiSpec, NoiseValue, NoiseValues, PlanNoise,

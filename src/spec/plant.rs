@@ -4,6 +4,9 @@
 use schemars::JsonSchema;
 use serde::Serialize;
 
+use super::mujoco::MujocoSpec;
+use super::problems::Problem;
+pub use super::robot::{RobotSpec, SignalSpec};
 use super::tagged::tagged_enum;
 use crate::plant::{Bounds, Grub, GrubParams, Pendulum, PendulumParams, Plant, Robot, SignalInfo};
 
@@ -17,47 +20,16 @@ pub enum PlantSpec {
     Pendulum(PendulumSpec),
     /// A robot of your own, declared by its signals: learned from its recordings, with no simulator.
     Robot(RobotSpec),
+    /// Any MuJoCo model (MJCF), its states and inputs chosen by name.
+    Mujoco(MujocoSpec),
 }
 
 tagged_enum!(PlantSpec, "kind", {
     "grub" => Grub(GrubSpec),
     "pendulum" => Pendulum(PendulumSpec),
     "robot" => Robot(RobotSpec),
+    "mujoco" => Mujoco(MujocoSpec),
 });
-
-/// A declared robot: every state and input with its unit and bounds.
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct RobotSpec {
-    /// The robot's name, in results, model cards and figures.
-    pub name: String,
-    /// The measured state, in the order the model sees it.
-    pub states: Vec<SignalSpec>,
-    /// The commands, in the order the model sees them.
-    pub inputs: Vec<SignalSpec>,
-}
-
-/// One state or input of a declared robot.
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct SignalSpec {
-    /// Name (letters, digits, `_`), as the data and the control section refer to it.
-    pub name: String,
-    /// Unit, for figures and model cards (`rad`, `kPa`, `rad/s`).
-    #[serde(default)]
-    pub unit: String,
-    /// Lowest value the robot can reach (inputs: the lowest command it accepts).
-    pub min: f64,
-    /// Highest value.
-    pub max: f64,
-    /// An angle that wraps at ±π (a continuous joint): differences, errors and resampling are taken on the circle.
-    #[serde(default)]
-    pub wrap: bool,
-    /// A state of interest: the states the reference gives and the IAE sums when `control.states` is empty (default:
-    /// the states in rad).
-    #[serde(default)]
-    pub interest: bool,
-}
 
 /// Grub parameters; defaults are the identified values of the MoLDy paper's simulator.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, JsonSchema)]
@@ -118,8 +90,14 @@ pub type Factors = Vec<(String, f64)>;
 impl PlantSpec {
     /// The robot's signals and bounds.
     pub fn robot(&self) -> Robot {
-        let PlantSpec::Robot(r) = self else {
-            return Robot::of(self.simulator().expect("a simulated plant").as_ref());
+        let declared;
+        let r = match self {
+            PlantSpec::Robot(r) => r,
+            PlantSpec::Mujoco(m) => {
+                declared = m.declared();
+                &declared
+            }
+            _ => return Robot::of(self.simulator().expect("a simulated plant").as_ref()),
         };
         let info = |s: &[SignalSpec]| -> Vec<SignalInfo> {
             s.iter().map(|s| SignalInfo { name: s.name.clone(), unit: s.unit.clone() }).collect()
@@ -187,6 +165,8 @@ impl PlantSpec {
                 gravity: p.gravity,
             }),
             PlantSpec::Robot(_) => return None,
+            // Refused at validation when asked for: the model's parameters are the MJCF file's.
+            PlantSpec::Mujoco(_) => self.clone(),
         };
         Some((varied.simulator()?, factors))
     }
@@ -211,7 +191,25 @@ impl PlantSpec {
                 gravity: p.gravity,
             })),
             PlantSpec::Robot(_) => return None,
+            PlantSpec::Mujoco(m) => Box::new(m.plant()?.clone()),
         })
+    }
+
+    /// The simulator's own step, s (a MuJoCo model's timestep); None for an integrated or declared plant.
+    pub fn timestep(&self) -> Option<f64> {
+        match self {
+            PlantSpec::Mujoco(m) => m.plant().and_then(|p| p.timestep()),
+            _ => None,
+        }
+    }
+
+    /// Loads what the plant section names on disk (a MuJoCo model, relative to `dir`, the spec file's directory):
+    /// the problems with those files; none for a plant that names none.
+    pub fn load(&mut self, dir: &std::path::Path) -> Vec<Problem> {
+        match self {
+            PlantSpec::Mujoco(m) => m.load(dir),
+            _ => Vec::new(),
+        }
     }
 }
 

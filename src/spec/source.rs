@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde_yaml::{Mapping, Value};
 
-use super::check::check;
+use super::check::{check, Problem};
 use super::error::{Origin, SpecError, SpecErrors};
 use super::experiment::ExperimentSpec;
 use super::position::{IndexStop, Location, PositionIndex, MAX_DEPTH};
@@ -150,8 +150,8 @@ impl SpecSource {
 
     /// Parses and checks the spec, reporting every problem found.
     pub fn load(&self) -> Result<ExperimentSpec, SpecErrors> {
-        let spec = self.parse()?;
-        let problems = check(&spec);
+        let mut spec = self.parse()?;
+        let problems = self.checked(&mut spec);
         if problems.is_empty() {
             return Ok(spec);
         }
@@ -159,7 +159,7 @@ impl SpecSource {
         // `--set` horizon that makes the population's memory too large): it names the override, not the file.
         let file_alone = match self.overrides.is_empty() {
             true => None,
-            false => self.without_overrides().parse().ok().map(|s| check(&s)),
+            false => self.without_overrides().parse().ok().map(|mut s| self.checked(&mut s)),
         };
         let errors = problems.into_iter().map(|p| {
             let mut e = self.error_at(&p.field, with_allowed(&p.message));
@@ -173,6 +173,19 @@ impl SpecSource {
             e
         });
         Err(SpecErrors(errors.collect()))
+    }
+
+    /// The problems of `spec`, once the files its plant names (a MuJoCo model) are loaded, relative to the spec
+    /// file; only those files' problems when they cannot be loaded, as every other check would judge a robot that
+    /// is not there.
+    fn checked(&self, spec: &mut ExperimentSpec) -> Vec<Problem> {
+        let dir = self.file.parent().unwrap_or(Path::new("."));
+        let problems = spec.plant.load(dir);
+        if problems.is_empty() {
+            check(spec)
+        } else {
+            problems
+        }
     }
 
     /// The same file without the overrides.

@@ -25,6 +25,18 @@ plant:
   #                            # wrap: an angle wrapping at ±π; interest: a state of interest (default: unit rad)
   #   inputs:                  # the commands, likewise (no `wrap`, no `interest`)
   #     - {name: p0_cmd, unit: kPa, min: 0.0, max: 275.0}
+  # `mujoco`: any MuJoCo model (MJCF); its timestep, integrator and solver are the model's own. Keys:
+  #   model: arm.xml           # the MJCF file, relative to this file
+  #   name: arm                # names it in results (default: the file's name)
+  #   substeps: 10             # MuJoCo steps per sample: data.dt = substeps × the model's timestep
+  #   states:                  # each reads one element by name: joint, joint_velocity, tendon (a fixed tendon's
+  #                            # length), tendon_velocity, activation (an actuator's) or sensor (with `component`)
+  #     - {joint: elbow, unit: rad, min: -1.5, max: 1.5, wrap: false, interest: true}
+  #     - {joint_velocity: elbow, unit: rad/s, min: -6.0, max: 6.0}    # named elbow_dot unless `name` is given
+  #     - {tendon: bend_u, unit: rad, min: -1.2, max: 1.2}     # and tendon_velocity: bend_u (bend_u_dot)
+  #     - {sensor: tip, component: 2, name: tip_z, unit: m, min: 0.0, max: 1.0}
+  #   inputs:                  # each drives one actuator; its ctrlrange gives the bounds unless min/max narrow it
+  #     - {actuator: p0, unit: kPa, min: 0.0, max: 300.0}    # named p0_cmd unless `name` is given
   kind: grub
   mass: 5.0              # link mass m, kg
   height: 0.23           # link height h (arc length), m
@@ -205,6 +217,8 @@ control:
     ki: 0.0              # input units per rad·s
     kd: 0.0              # input units per rad/s
     derivative_filter: 0.05  # time constant of the filter on the measured derivative, s
+    # joints:                  # for a plant without built-in PID joints (a MuJoCo model): per state of interest,
+    #   - {state: bend_u, plus: p0_cmd, minus: p1_cmd}   # the input u_diff raises, and the one it lowers
   baselines: [pid, analytical]   # analytical: the controller on the true plant model, the best a model can do
   # all (no options) | top_k, with `k: 5`: the k best of each level by open-loop IAE.
   models: {kind: all}
@@ -250,7 +264,7 @@ live:
 
 # The plant `moldy emulate` runs in real time behind the link, with hardware effects.
 emulator:
-  physics_rate: 1000.0   # RK4 steps per second
+  # physics_rate: 1000.0   # steps per second (default: 1000 RK4 steps, or a MuJoCo model's timestep)
   state_rate: 100.0      # states published per second
   sensor_noise: 0.0      # standard deviation on every published state
   measurement_delay: 0.0 # s from a state being true to its message leaving

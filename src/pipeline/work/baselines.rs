@@ -23,7 +23,7 @@ pub(crate) fn pid_trial(
     } else {
         (Gains::from_spec(&c.pid), None)
     };
-    let mut pid = Pid::new(plant, &task.states, vec![gains], c.pid.derivative_filter, c.period())?;
+    let mut pid = Pid::new(plant, &task.states, &c.pid.joints, vec![gains], c.pid.derivative_filter, c.period())?;
     let result = run_trials(plant, &mut pid, c, &task.reference, &task.states, &task.x0, seed)?;
     Ok((gains, tuning, result))
 }

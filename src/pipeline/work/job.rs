@@ -164,8 +164,15 @@ pub struct JobFile {
 }
 
 impl JobFile {
+    /// The run's spec, with the files its plant names loaded from the spec's directory (a MuJoCo model, which
+    /// must be the one the coordinator loaded).
     pub fn spec(&self) -> Result<ExperimentSpec, crate::Error> {
-        serde_yaml::from_str(&self.spec).map_err(|source| PipelineError::JobSpec { source }.into())
+        let mut spec: ExperimentSpec =
+            serde_yaml::from_str(&self.spec).map_err(|source| PipelineError::JobSpec { source })?;
+        if let Some(p) = spec.plant.load(&self.spec_dir).into_iter().next() {
+            return Err(PipelineError::JobPlant { field: p.field, message: p.message }.into());
+        }
+        Ok(spec)
     }
 }
 

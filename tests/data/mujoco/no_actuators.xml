@@ -1,0 +1,8 @@
+<mujoco model="idle">
+  <worldbody>
+    <body name="b">
+      <joint name="j" type="hinge"/>
+      <geom type="sphere" size="0.1"/>
+    </body>
+  </worldbody>
+</mujoco>
