@@ -10,6 +10,7 @@ mod commands;
 mod data;
 mod interrupt;
 mod live;
+mod mujoco;
 mod resume;
 mod serve;
 mod slurm;

@@ -5,7 +5,7 @@ use crate::common::*;
 
 #[test]
 fn shipped_experiments_validate() {
-    for name in ["quickstart", "loss_study", "loss_study_paper", "controller_study"] {
+    for name in ["quickstart", "loss_study", "loss_study_paper", "controller_study", "soft_arm"] {
         let run = moldy(&["validate", &format!("experiments/{name}.yaml")]);
         assert_eq!(run.code, 0, "{name}: {}", run.stderr);
         assert!(run.stdout.contains(&format!("experiment `{name}`")), "{}", run.stdout);
@@ -56,7 +56,7 @@ fn bad_inputs_are_refused_with_precise_messages() {
         ("name: x\nplant: [kind\n", &[], "spec.yaml:3:1: malformed YAML"),
         ("", &[], "spec.yaml:1:1: name: missing required field"),
         ("- a\n- b\n", &[], "the spec must be a mapping"),
-        ("name: x\nplant: {kind: robott}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:15: plant.kind: unknown variant `robott` (allowed: grub, pendulum, robot)"),
+        ("name: x\nplant: {kind: robott}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:15: plant.kind: unknown variant `robott` (allowed: grub, pendulum, robot, mujoco)"),
         ("name: x\nplant: {kind: robot}\ndata: {source: simulate, samples: 100}\n", &[], "spec.yaml:2:1: plant.states: missing required field"),
         (&robot("[{name: a, min: 1, max: 1}]", "[{name: c, min: 0, max: 1}]", ""), &[], "plant.states.0.max: the bounds must be finite with min < max, got [1, 1]"),
         (&robot("[{name: a, min: 0, max: 1}]", "[{name: a, min: 0, max: 1}]", ""), &[], "plant.inputs.0.name: `a` names two signals"),
