@@ -56,7 +56,7 @@ plant:
 data:
   source: simulate
   generator: {kind: random}
-  samples: 20000
+  samples: 50000
   dt: 0.05
   target: delta_x
   normalization: max
@@ -67,8 +67,8 @@ study:
 tune:
   sampler: {kind: tpe, startup_trials: 3}
   scheduler: {kind: asha, grace_period: 1, reduction_factor: 3}
-  trials: 4
-  max_epochs: 6
+  trials: 6
+  max_epochs: 10
   space:
     hidden_nodes: {kind: choice, values: [64, 128]}
     learning_rate: {kind: loguniform, low: 3.0e-4, high: 3.0e-3}
@@ -78,7 +78,7 @@ train:
   learning_rate: 1.0e-3
   lr_schedule: {kind: reduce_on_plateau}
   batch_size: 256
-  epochs: 12
+  epochs: 30
   seeds: 20
 validate:
   steps: 100

@@ -47,6 +47,92 @@ pub(super) fn data(quick: bool) -> Vec<Measurement> {
         },
     ];
     rows.extend(recordings(quick));
+    rows.extend(soft_arm(quick));
+    rows
+}
+
+/// 150,000 random samples of the shipped soft arm (MuJoCo, 25 steps of 2 ms each), on one thread and on all, beside
+/// the Python `mujoco` package doing the same work on one thread (`bench/mujoco_random.py`, same run).
+fn soft_arm(quick: bool) -> Vec<Measurement> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let n = if quick { 15_000 } else { 150_000 };
+    let missing = |why: String| {
+        vec![Measurement {
+            name: format!("data: {n} soft-arm samples (MuJoCo)"),
+            median_s: f64::NAN,
+            min_s: f64::NAN,
+            runs: 0,
+            note: why,
+        }]
+    };
+    let source = match crate::spec::SpecSource::read(&root.join("experiments/soft_arm.yaml")) {
+        Ok(s) => s,
+        Err(e) => return missing(format!("skipped: {e}")),
+    };
+    let spec = match source.load() {
+        Ok(s) => s,
+        Err(e) => return missing(format!("skipped: {e}")),
+    };
+    let (Some(plant), crate::spec::DataSpec::Simulate(data)) = (spec.plant.simulator(), &spec.data) else {
+        return missing("skipped: the soft arm's spec has no simulated data".into());
+    };
+    let generate = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        let data = crate::spec::SimulateSpec { samples: n, ..data.clone() };
+        time_runs(1, || {
+            pool.install(|| std::hint::black_box(crate::data::simulate(plant.as_ref(), &data, &mut Rng::new(0))));
+        })
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let one = generate(1);
+    let all = generate(cores);
+    let python = root.join(".venv/bin/python");
+    let model = root.join("assets/soft_arm/soft_arm.xml");
+    let script = root.join("bench/mujoco_random.py");
+    let substeps = match &spec.plant {
+        crate::spec::PlantSpec::Mujoco(m) => m.substeps,
+        _ => 1,
+    };
+    let baseline = std::process::Command::new(&python)
+        .arg(&script)
+        .arg(&model)
+        .args([n.to_string(), substeps.to_string()])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8_lossy(&o.stdout).trim().parse::<f64>().ok());
+    let row = |name: String, (median, min): (f64, f64), runs: usize, note: String| Measurement {
+        name,
+        median_s: median,
+        min_s: min,
+        runs,
+        note,
+    };
+    let per = |s: f64| s / n as f64 * 1e6;
+    let versus = |s: f64| baseline.map_or(String::new(), |b| format!("; {:.2} × the Python package", s / b));
+    let mut rows = vec![
+        row(
+            format!("data: {n} soft-arm samples (MuJoCo)"),
+            one,
+            1,
+            format!("1 thread, {substeps} MuJoCo steps each: {:.1} µs/sample{}", per(one.0), versus(one.0)),
+        ),
+        row(format!("  the same on {cores} threads"), all, 1, format!("{:.1} µs/sample{}", per(all.0), versus(all.0))),
+    ];
+    rows.push(match baseline {
+        Some(b) => row(
+            "  baseline: Python mujoco, 1 thread".into(),
+            (b, b),
+            1,
+            format!("bench/mujoco_random.py: {:.1} µs/sample", per(b)),
+        ),
+        None => row(
+            "  baseline: Python mujoco, 1 thread".into(),
+            (f64::NAN, f64::NAN),
+            0,
+            format!("skipped: {} could not run {}", python.display(), script.display()),
+        ),
+    });
     rows
 }
 

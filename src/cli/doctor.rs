@@ -16,6 +16,9 @@ pub struct DoctorReport {
     pub torch_threads: i32,
     pub cores: usize,
     pub sqlite_version: &'static str,
+    /// The MuJoCo library this process loaded, and where from.
+    pub mujoco_version: &'static str,
+    pub mujoco_library: String,
     pub cpu_features: Vec<&'static str>,
     /// What the hand-written kernels may use: the CPU's features under `MOLDY_ISA`.
     pub kernel_isa: String,
@@ -35,6 +38,13 @@ impl DoctorReport {
             torch_threads: tch::get_num_threads(),
             cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
             sqlite_version: rusqlite::version(),
+            mujoco_version: mujoco_rs::mujoco_version(),
+            mujoco_library: maps
+                .lines()
+                .filter_map(|l| l.split_whitespace().nth(5))
+                .find(|p| p.contains("libmujoco"))
+                .unwrap_or("unknown")
+                .to_string(),
             cpu_features: crate::util::machine::cpu_features(),
             kernel_isa: moldy_kernels::summary(),
         }
@@ -51,6 +61,11 @@ impl DoctorReport {
         let _ = writeln!(s, "cudnn          {}", yes(self.cudnn_available));
         let _ = writeln!(s, "threads        libtorch intra-op {}, cores {}", self.torch_threads, self.cores);
         let _ = writeln!(s, "sqlite         {}", self.sqlite_version);
+        let fit = match crate::plant::mujoco_version_problem(self.mujoco_version) {
+            None => String::new(),
+            Some(problem) => format!("; {problem}"),
+        };
+        let _ = writeln!(s, "mujoco         {} ({}){fit}", self.mujoco_version, self.mujoco_library);
         let _ = writeln!(
             s,
             "cpu features   {}",
@@ -76,5 +91,10 @@ mod tests {
         let text = r.render();
         assert!(text.contains("libtorch       2.11.0"));
         assert!(text.contains(&format!("sqlite         {}", rusqlite::version())));
+        // The MuJoCo that mujoco-rs's bindings were made for, loaded from the wheel `make setup` installs.
+        assert!(
+            text.contains("mujoco         3.17.0 (") && r.mujoco_library.ends_with("libmujoco.so.3.17.0"),
+            "{text}"
+        );
     }
 }

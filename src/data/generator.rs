@@ -68,16 +68,25 @@ struct Hold {
     u: Vec<f64>,
 }
 
+/// Copies of the plant stepped at once by the random generator: a simulator's copy can be large (MuJoCo's `mjData`
+/// reserves its solver's arena), so the samples go through a bounded set of copies, block by block.
+const RANDOM_BLOCK: usize = 256;
+
 /// Independent states and commands uniform in the bounds, each propagated one step. A state is what the plant
 /// holds once put there (a simulator's sensors are its own reading of it, not the draw).
 fn random(plant: &dyn Plant, rows: usize, dt: f64, substeps: usize, rng: &mut Rng) -> Transitions {
+    let (nx, nu) = (plant.state_dim(), plant.input_dim());
     let drawn = plant.sample_states(rng, rows);
     let u = plant.sample_inputs(rng, rows);
-    let mut copies = plant.instances(&drawn);
-    let x = copies.states().to_vec();
-    copies.step(None, &u, dt, substeps);
-    let x_next = copies.states().to_vec();
-    Transitions { nx: plant.state_dim(), nu: plant.input_dim(), x, u, x_next, sequential: false }
+    let mut copies = plant.instances(&[]);
+    let (mut x, mut x_next) = (Vec::with_capacity(rows * nx), Vec::with_capacity(rows * nx));
+    for (states, commands) in drawn.chunks(RANDOM_BLOCK * nx).zip(u.chunks(RANDOM_BLOCK * nu)) {
+        copies.reset(states);
+        x.extend_from_slice(copies.states());
+        copies.step(None, commands, dt, substeps);
+        x_next.extend_from_slice(copies.states());
+    }
+    Transitions { nx, nu, x, u, x_next, sequential: false }
 }
 
 /// One trajectory from the default state under commands from `command`; states are clipped to the bounds, as a

@@ -11,7 +11,10 @@ mod rollout;
 
 pub use dynamics::{intern, Bounds, Instances, Ode, Plant, Signal};
 pub use grub::{Grub, GrubParams};
-pub use mujoco::{Element, InputChoice, MujocoError, MujocoModel, MujocoPlant, StateChoice, Which, MUJOCO_VERSION};
+pub use mujoco::{
+    mujoco_version_problem, Element, InputChoice, MujocoError, MujocoModel, MujocoPlant, StateChoice, Which,
+    MUJOCO_VERSION,
+};
 pub use pendulum::{Pendulum, PendulumParams};
 pub use rk4::{OdeInstances, Rk4};
 pub use robot::{wrap_angle, Robot, SignalInfo};

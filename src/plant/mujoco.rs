@@ -18,6 +18,9 @@ use rayon::prelude::*;
 
 use super::dynamics::{intern, Bounds, Instances, Plant, Signal};
 
+/// One copy of a model's state: `mjData`, sharing the model.
+type Data = MjData<Arc<MjModel>>;
+
 /// The MuJoCo version mujoco-rs's bindings were generated for: the only library they may be linked against.
 pub const MUJOCO_VERSION: &str = "3.17.0";
 
@@ -37,6 +40,12 @@ pub enum MujocoError {
     /// A state or input that the model cannot give, with its place in the selection.
     #[error("{which}: {message}")]
     Selection { which: Which, message: String },
+}
+
+/// Why a MuJoCo library of version `found` cannot serve moldy's bindings, if it cannot (they are made for exactly
+/// one version, and mujoco-rs stops the process on another).
+pub fn mujoco_version_problem(found: &str) -> Option<MujocoError> {
+    (found != MUJOCO_VERSION).then(|| MujocoError::Version { found: found.to_string() })
 }
 
 /// A place in the selection of states and inputs.
@@ -115,9 +124,8 @@ pub struct MujocoModel {
 impl MujocoModel {
     /// Loads `path`, after making sure the linked library is the one the bindings were made for.
     pub fn load(path: &Path) -> Result<Self, MujocoError> {
-        let found = mujoco_rs::mujoco_version();
-        if found != MUJOCO_VERSION {
-            return Err(MujocoError::Version { found: found.to_string() });
+        if let Some(wrong) = mujoco_version_problem(mujoco_rs::mujoco_version()) {
+            return Err(wrong);
         }
         let load = |message: String| MujocoError::Load { path: path.to_path_buf(), message };
         if path.to_str().is_none_or(|p| p.contains('\0')) {
@@ -353,7 +361,7 @@ fn intern_signals(signals: Vec<Signal>) -> &'static [Signal] {
 
 impl Inner {
     /// Puts `data` at the model's initial state: its first keyframe if it has one, else its reference pose at rest.
-    fn start(&self, data: &mut MjData<Arc<MjModel>>) {
+    fn start(&self, data: &mut Data) {
         if self.model.ffi().nkey > 0 {
             data.reset_keyframe(0).expect("keyframe 0 exists");
         } else {
@@ -363,7 +371,7 @@ impl Inner {
 
     /// Writes the observed state `x` into `data`, started from the initial state: every state but a sensor's
     /// (which MuJoCo computes from the others) sets what it reads.
-    fn put(&self, data: &mut MjData<Arc<MjModel>>, x: &[f64]) {
+    fn put(&self, data: &mut Data, x: &[f64]) {
         self.start(data);
         for (read, &v) in self.reads.iter().zip(x) {
             match read {
@@ -379,7 +387,7 @@ impl Inner {
     }
 
     /// The observed state of `data` into `x`.
-    fn observe(&self, data: &MjData<Arc<MjModel>>, x: &mut [f64]) {
+    fn observe(&self, data: &Data, x: &mut [f64]) {
         for (read, out) in self.reads.iter().zip(x.iter_mut()) {
             *out = match read {
                 Read::Qpos(a) => data.qpos()[*a],
@@ -395,11 +403,11 @@ impl Inner {
     /// `steps` MuJoCo steps of one copy under the command `u`, its new observed state into `x`; a copy whose
     /// accelerations MuJoCo found unusable (it then resets the copy itself) reads as not a number, so that the
     /// trial or sample it belongs to fails rather than jump back to the start.
-    fn advance(&self, data: &mut MjData<Arc<MjModel>>, u: &[f64], steps: usize, x: &mut [f64]) {
+    fn advance(&self, data: &mut Data, u: &[f64], steps: usize, x: &mut [f64]) {
         for (&a, &v) in self.actuators.iter().zip(u) {
             data.ctrl_mut()[a] = v;
         }
-        let bad = |d: &MjData<Arc<MjModel>>| d.warning()[MjtWarning::mjWARN_BADQACC as usize].number;
+        let bad = |d: &Data| d.warning()[MjtWarning::mjWARN_BADQACC as usize].number;
         let before = bad(data);
         for _ in 0..steps {
             data.step();
@@ -452,7 +460,7 @@ impl Plant for MujocoPlant {
 /// Copies of a MuJoCo plant, each with its own `mjData`.
 struct MujocoCopies {
     plant: Arc<Inner>,
-    data: Vec<MjData<Arc<MjModel>>>,
+    data: Vec<Data>,
     x: Vec<f64>,
 }
 
@@ -470,7 +478,7 @@ impl Instances for MujocoCopies {
         }
         self.x.resize(rows * nx, 0.0);
         let plant = &self.plant;
-        let each = |(data, (out, x)): (&mut MjData<Arc<MjModel>>, (&mut [f64], &[f64]))| {
+        let each = |(data, (out, x)): (&mut Data, (&mut [f64], &[f64]))| {
             plant.put(data, x);
             plant.observe(data, out);
         };
@@ -486,31 +494,27 @@ impl Instances for MujocoCopies {
         let plant = &self.plant;
         let (nx, nu) = (plant.reads.len(), plant.actuators.len());
         let steps = ((dt / plant.timestep).round() as usize).max(1);
-        let mut picked: Vec<(&mut MjData<Arc<MjModel>>, &mut [f64], &[f64])> = Vec::with_capacity(self.data.len());
-        let mut copies: Vec<_> = self.data.iter_mut().zip(self.x.chunks_exact_mut(nx)).map(Some).collect();
-        match rows {
-            None => {
-                for (copy, u) in copies.iter_mut().zip(u.chunks_exact(nu)) {
-                    let (data, x) = copy.take().expect("each copy once");
-                    picked.push((data, x, u));
-                }
-            }
-            Some(rows) => {
-                for (&k, u) in rows.iter().zip(u.chunks_exact(nu)) {
-                    let (data, x) = copies[k].take().expect("each row advanced once");
-                    picked.push((data, x, u));
-                }
-            }
+        // Each copy's command this step; a copy without one stays where it is.
+        let mut command: Vec<Option<&[f64]>> = vec![None; self.data.len()];
+        let picked: Vec<usize> = rows.map_or_else(|| (0..self.data.len()).collect(), <[usize]>::to_vec);
+        for (&k, u) in picked.iter().zip(u.chunks_exact(nu)) {
+            command[k] = Some(u);
         }
-        let each =
-            |(data, x, u): &mut (&mut MjData<Arc<MjModel>>, &mut [f64], &[f64])| plant.advance(data, u, steps, x);
+        let each = |((data, x), u): Row<'_>| {
+            if let Some(u) = u {
+                plant.advance(data, u, steps, x);
+            }
+        };
         if picked.len() < PARALLEL_ROWS {
-            picked.iter_mut().for_each(each);
+            self.data.iter_mut().zip(self.x.chunks_exact_mut(nx)).zip(&command).for_each(each);
         } else {
-            picked.par_iter_mut().for_each(each);
+            self.data.par_iter_mut().zip(self.x.par_chunks_exact_mut(nx)).zip(&command).for_each(each);
         }
     }
 }
+
+/// One copy's data, its observed state, and its command of the step, if it has one.
+type Row<'a> = ((&'a mut Data, &'a mut [f64]), &'a Option<&'a [f64]>);
 
 #[cfg(test)]
 mod tests {
@@ -572,8 +576,8 @@ mod tests {
     fn a_small_swing_has_the_closed_form_period() {
         let states = [state(Element::Joint("swing".into()), "swing", -1.0, 1.0)];
         let plant = MujocoPlant::new(&fixture("hanging.xml"), "hanging", &states, &[input("push")]).unwrap();
-        let (l, g) = (0.8, 9.81);
-        let period = std::f64::consts::TAU * (l / g as f64).sqrt();
+        let (l, g): (f64, f64) = (0.8, 9.81);
+        let period = std::f64::consts::TAU * (l / g).sqrt();
         let mut copy = plant.instances(&[1e-3]);
         let dt = 0.0005;
         // Upward zero crossings of θ, located by linear interpolation between steps.
@@ -666,6 +670,14 @@ mod tests {
     }
 
     #[test]
+    fn only_the_library_version_of_the_bindings_is_accepted() {
+        assert_eq!(mujoco_version_problem(mujoco_rs::mujoco_version()), None, "the linked library");
+        let e = mujoco_version_problem("3.16.0").expect("another version").to_string();
+        assert!(e.starts_with("the MuJoCo library loaded is version 3.16.0, moldy's bindings are for 3.17.0"), "{e}");
+        assert!(mujoco_version_problem("3.17.0rc1").is_some());
+    }
+
+    #[test]
     fn what_a_model_cannot_give_is_named_with_the_names_it_has() {
         let model = fixture("pendulum.xml");
         let bad = |states: &[StateChoice], inputs: &[InputChoice]| {
@@ -674,7 +686,7 @@ mod tests {
         let theta = state(Element::Joint("theta".into()), "theta", -1.0, 1.0);
         let e = bad(&[state(Element::Joint("elbow".into()), "e", 0.0, 1.0)], &[input("torque")]);
         assert!(e.contains("no joint named `elbow` (joints: theta)"), "{e}");
-        let e = bad(&[theta.clone()], &[input("thrust")]);
+        let e = bad(std::slice::from_ref(&theta), &[input("thrust")]);
         assert!(e.starts_with("input 0") && e.contains("actuators: torque"), "{e}");
         let e = bad(&[state(Element::Activation("torque".into()), "a", 0.0, 1.0)], &[input("torque")]);
         assert!(e.contains("has no activation"), "{e}");
