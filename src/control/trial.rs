@@ -221,11 +221,14 @@ impl ClosedLoop<'_> {
         }
     }
 
-    /// The batch before its first step, from the states `x`: every trial under the middle of the input bounds,
-    /// with its noise from stream `streams[k]` of `seed`; a trial whose initial state is already bad has failed.
+    /// The batch before its first step, from the states `x` as the plants hold them once put there (a simulator's
+    /// sensors read back): every trial under the middle of the input bounds, with its noise from stream
+    /// `streams[k]` of `seed`; a trial whose initial state is already bad has failed.
     fn start(&self, x: Vec<f64>, trials: usize, seed: u64, streams: &[u64]) -> Batch {
         let plant = self.plant;
         let (nx, nu, steps) = (plant.state_dim(), plant.input_dim(), self.spec.steps());
+        let plants = plant.instances(&x);
+        let x = plants.states().to_vec();
         let tau = self.spec.command_filter;
         let r0 = self.reference.at(0.0);
         let records = (0..trials)
@@ -243,7 +246,6 @@ impl ClosedLoop<'_> {
                 }
             })
             .collect();
-        let plants = plant.instances(&x);
         Batch {
             nx,
             nu,

@@ -90,7 +90,7 @@ fn moldy_isa_caps_the_kernels_and_an_unknown_level_is_bad_input() {
 }
 
 #[test]
-fn binary_carries_libtorch_runpath() {
+fn binary_carries_libtorch_and_mujoco_runpath() {
     let out = Command::new("readelf").args(["-d", env!("CARGO_BIN_EXE_moldy")]).output();
     let Ok(out) = out else {
         eprintln!("readelf not installed; skipping the RUNPATH check");
@@ -98,8 +98,11 @@ fn binary_carries_libtorch_runpath() {
     };
     let text = String::from_utf8_lossy(&out.stdout);
     let runpath = text.lines().find(|l| l.contains("(RUNPATH)")).unwrap_or_else(|| panic!("no RUNPATH:\n{text}"));
-    let dir = runpath.split('[').nth(1).unwrap().trim_end_matches(']');
-    assert!(Path::new(dir).join("libtorch_cpu.so").exists(), "RUNPATH {dir} lacks libtorch_cpu.so");
+    let dirs: Vec<&str> = runpath.split('[').nth(1).unwrap().trim_end_matches(']').split(':').collect();
+    // The library each is looked up by: libtorch's own name, and MuJoCo's SONAME.
+    for lib in ["libtorch_cpu.so", "libmujoco.so.3.17.0"] {
+        assert!(dirs.iter().any(|d| Path::new(d).join(lib).exists()), "no RUNPATH directory {dirs:?} holds {lib}");
+    }
 }
 
 /// `--results` and `--db` on each subcommand that takes them do what `--help` says; the others refuse them.

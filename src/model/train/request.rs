@@ -394,13 +394,17 @@ mod tests {
             let rates = [s.learning_rate; 2];
             let a = in_groups(&members(d, &s, &[3, 4], &rates, Some(isa)), 2, &mut no_stop).unwrap();
             let b = in_groups(&members(d, &s, &[3, 4], &rates, None), 2, &mut no_stop).unwrap();
+            // MAE's gradient is the residual's sign: a residual within rounding of zero can take either sign on
+            // the two paths (libtorch's reductions follow its thread count, which other tests change), and each
+            // such flip moves a weight by about a learning-rate step. The other losses are smooth.
+            let (w_tol, c_tol) = if loss == LossMetric::Mae { (1e-2, 1e-3) } else { (1e-3, 1e-4) };
             for k in 0..2 {
                 let (wa, wb) = (flat(&a.network, k), flat(&b.network, k));
                 let worst = wa.iter().zip(&wb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
                 let what = format!("{isa} {loss:?}/{activation:?} {:?} dropout {dropout}", a.network.sizes);
-                assert!(worst < 1e-3, "{what} member {k}: weights differ by {worst}");
+                assert!(worst < w_tol, "{what} member {k}: weights differ by {worst}");
                 for (ra, rb) in a.members[k as usize].curve.iter().zip(&b.members[k as usize].curve) {
-                    let tol = 1e-4 * rb.val_loss.abs().max(1.0);
+                    let tol = c_tol * rb.val_loss.abs().max(1.0);
                     assert!((ra.val_loss - rb.val_loss).abs() < tol, "{ra:?} vs {rb:?}");
                     assert!((ra.train_loss - rb.train_loss).abs() < tol, "{ra:?} vs {rb:?}");
                 }
