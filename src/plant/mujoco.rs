@@ -152,16 +152,25 @@ impl MujocoModel {
         self.path.file_stem().map_or_else(|| "mujoco".into(), |s| s.to_string_lossy().into_owned())
     }
 
-    /// The names of the model's objects of `kind`, for messages.
-    fn names(&self, kind: MjtObjBase, count: usize) -> Vec<String> {
-        (0..count).filter_map(|i| self.model.id_to_name(kind, i).map(str::to_string)).collect()
-    }
-
-    fn id(&self, kind: MjtObjBase, name: &str) -> Option<usize> {
-        if name.contains('\0') {
-            return None;
-        }
-        self.model.name_to_id(kind, name)
+    /// The id of the model's `what` (joint, tendon, actuator, sensor) named `name`, or the message that it has none
+    /// of that name, listing those it has.
+    fn find(&self, kind: MjtObjBase, what: &str, name: &str) -> Result<usize, String> {
+        let found = (!name.contains('\0')).then(|| self.model.name_to_id(kind, name)).flatten();
+        found.ok_or_else(|| {
+            let f = self.model.ffi();
+            let count = match kind {
+                MjtObjBase::mjOBJ_JOINT => f.njnt,
+                MjtObjBase::mjOBJ_TENDON => f.ntendon,
+                MjtObjBase::mjOBJ_ACTUATOR => f.nu,
+                _ => f.nsensor,
+            } as usize;
+            let known: Vec<&str> = (0..count).filter_map(|i| self.model.id_to_name(kind, i)).collect();
+            if known.is_empty() {
+                format!("the model has no {what} named `{name}` (it has no named {what}s)")
+            } else {
+                format!("the model has no {what} named `{name}` ({what}s: {})", known.join(", "))
+            }
+        })
     }
 }
 
@@ -181,7 +190,8 @@ struct Inner {
     reads: Vec<Read>,
     /// The actuator of each input.
     actuators: Vec<usize>,
-    /// Whether reading the states needs `mj_forward` after a step (sensors, tendons' derived values).
+    /// Whether reading the states needs `mj_forward` after a step: sensors do; positions, velocities, fixed
+    /// tendons and activations are read from the state itself.
     forward: bool,
     /// The observed initial state (the model's first keyframe, or its reference pose at rest).
     initial: Vec<f64>,
@@ -197,16 +207,13 @@ impl MujocoPlant {
         inputs: &[InputChoice],
     ) -> Result<Self, MujocoError> {
         let m = &model.model;
-        let f = m.ffi();
         let mut reads = Vec::with_capacity(states.len());
         let mut forward = false;
         for (i, s) in states.iter().enumerate() {
             let fail = |message: String| MujocoError::Selection { which: Which::State(i), message };
             let read = match &s.element {
                 Element::Joint(j) | Element::JointVelocity(j) => {
-                    let id = model.id(MjtObjBase::mjOBJ_JOINT, j).ok_or_else(|| {
-                        fail(unknown("joint", j, model.names(MjtObjBase::mjOBJ_JOINT, f.njnt as usize)))
-                    })?;
+                    let id = model.find(MjtObjBase::mjOBJ_JOINT, "joint", j).map_err(fail)?;
                     if !matches!(m.jnt_type()[id], MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE) {
                         return Err(fail(format!(
                             "joint `{j}` is a ball or free joint; a state reads one hinge or slide joint"
@@ -218,9 +225,7 @@ impl MujocoPlant {
                     }
                 }
                 Element::Tendon(t) | Element::TendonVelocity(t) => {
-                    let id = model.id(MjtObjBase::mjOBJ_TENDON, t).ok_or_else(|| {
-                        fail(unknown("tendon", t, model.names(MjtObjBase::mjOBJ_TENDON, f.ntendon as usize)))
-                    })?;
+                    let id = model.find(MjtObjBase::mjOBJ_TENDON, "tendon", t).map_err(fail)?;
                     let (adr, num) = (m.tendon_adr()[id] as usize, m.tendon_num()[id] as usize);
                     let mut joints = Vec::with_capacity(num);
                     for w in adr..adr + num {
@@ -245,9 +250,7 @@ impl MujocoPlant {
                     }
                 }
                 Element::Activation(a) => {
-                    let id = model.id(MjtObjBase::mjOBJ_ACTUATOR, a).ok_or_else(|| {
-                        fail(unknown("actuator", a, model.names(MjtObjBase::mjOBJ_ACTUATOR, f.nu as usize)))
-                    })?;
+                    let id = model.find(MjtObjBase::mjOBJ_ACTUATOR, "actuator", a).map_err(fail)?;
                     let (adr, num) = (m.actuator_actadr()[id], m.actuator_actnum()[id]);
                     if adr < 0 || num < 1 {
                         return Err(fail(format!(
@@ -259,9 +262,7 @@ impl MujocoPlant {
                     Read::Act((adr + num - 1) as usize)
                 }
                 Element::Sensor(name, component) => {
-                    let id = model.id(MjtObjBase::mjOBJ_SENSOR, name).ok_or_else(|| {
-                        fail(unknown("sensor", name, model.names(MjtObjBase::mjOBJ_SENSOR, f.nsensor as usize)))
-                    })?;
+                    let id = model.find(MjtObjBase::mjOBJ_SENSOR, "sensor", name).map_err(fail)?;
                     let dim = m.sensor_dim()[id] as usize;
                     if *component >= dim {
                         return Err(fail(format!(
@@ -279,9 +280,7 @@ impl MujocoPlant {
         let (mut u_min, mut u_max) = (Vec::new(), Vec::new());
         for (i, c) in inputs.iter().enumerate() {
             let fail = |message: String| MujocoError::Selection { which: Which::Input(i), message };
-            let id = model.id(MjtObjBase::mjOBJ_ACTUATOR, &c.actuator).ok_or_else(|| {
-                fail(unknown("actuator", &c.actuator, model.names(MjtObjBase::mjOBJ_ACTUATOR, f.nu as usize)))
-            })?;
+            let id = model.find(MjtObjBase::mjOBJ_ACTUATOR, "actuator", &c.actuator).map_err(fail)?;
             let limited = m.actuator_ctrllimited()[id];
             let [lo, hi] = m.actuator_ctrlrange()[id];
             let (lo, hi) = if limited { (lo, hi) } else { (f64::NEG_INFINITY, f64::INFINITY) };
@@ -334,15 +333,6 @@ impl MujocoPlant {
         inner.observe(&data, &mut initial);
         inner.initial = initial;
         Ok(Self { inner: Arc::new(inner) })
-    }
-}
-
-/// Names of the model's objects of a kind, for the message that one is not among them.
-fn unknown(kind: &str, name: &str, known: Vec<String>) -> String {
-    if known.is_empty() {
-        format!("the model has no {kind} named `{name}` (it has no named {kind}s)")
-    } else {
-        format!("the model has no {kind} named `{name}` ({kind}s: {})", known.join(", "))
     }
 }
 

@@ -220,7 +220,7 @@ fn check_robot(c: &mut Problems, r: &super::plant::RobotSpec) {
 /// A MuJoCo plant steps in whole timesteps of its model: a sample is `plant.substeps` of them, and the control
 /// period (and its filter's substeps) and the emulator's physics step must be whole numbers of them too.
 fn check_mujoco_timing(c: &mut Problems, spec: &ExperimentSpec, m: &super::MujocoSpec) {
-    let Some(ts) = m.plant().and_then(crate::plant::Plant::timestep) else { return };
+    let Some(ts) = spec.plant.timestep() else { return };
     let whole = |seconds: f64| {
         let n = seconds / ts;
         n.is_finite() && n.round() >= 1.0 && (n - n.round()).abs() <= 1e-6 * n.round()
