@@ -28,13 +28,17 @@ pub struct Test {
 
 /// The median of `v` (which must not be empty).
 pub fn median(v: &[f64]) -> f64 {
+    // A selection, not a sort: the bootstrap takes the median of every resample.
     let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
     let m = s.len() / 2;
-    if s.len().is_multiple_of(2) {
-        (s[m - 1] + s[m]) / 2.0
+    let (below, middle, _) = s.select_nth_unstable_by(m, f64::total_cmp);
+    let upper = *middle;
+    if v.len().is_multiple_of(2) {
+        // The largest value below the middle is the one a sort would put just before it.
+        let lower = below.iter().copied().max_by(f64::total_cmp).unwrap_or(upper);
+        (lower + upper) / 2.0
     } else {
-        s[m]
+        upper
     }
 }
 
@@ -463,6 +467,20 @@ pub fn ranking(groups: &[Vec<Replicate>], alpha: f64, paired: bool) -> (Vec<usiz
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_median_is_the_middle_of_the_sorted_values() {
+        let mut rng = Rng::new(3);
+        for n in 1..40usize {
+            // Few distinct values, so that ties fall on the middle too.
+            let v: Vec<f64> = (0..n).map(|_| (rng.below(7) as f64) * 0.5 - 1.0).collect();
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            let middle = if n.is_multiple_of(2) { (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0 } else { sorted[n / 2] };
+            assert_eq!(median(&v), middle, "{v:?}");
+        }
+        assert_eq!(median(&[3.0, 1.0, 2.0, 10.0]), 2.5);
+    }
 
     fn reference() -> serde_json::Value {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/stats/reference.json");

@@ -1,6 +1,7 @@
 //! Which benchmarks run: the names asked for (all but `live` when none is), each group's rows in a fixed order, the
 //! CPU's peak row before the rows that are rated against it, and the table of them all.
 
+use super::dashboard::dashboard;
 use super::data::data;
 use super::deep;
 use super::live::live;
@@ -11,7 +12,7 @@ use super::timing::fma_peak;
 use super::train::train;
 
 /// The benchmarks by name, in the order they run.
-const KNOWN: [&str; 6] = ["data", "train", "nempc", "deep", "study", "live"];
+const KNOWN: [&str; 7] = ["data", "train", "nempc", "deep", "study", "serve", "live"];
 
 /// Runs the named benchmarks (all but `live` when none is named) and renders the table; `seconds` is the length
 /// of each live row.
@@ -46,6 +47,9 @@ pub fn run(which: &[String], quick: bool, seconds: Option<f64>) -> Result<String
     }
     if wants("study") {
         rows.extend(study(quick));
+    }
+    if wants("serve") {
+        rows.extend(dashboard(quick)?);
     }
     // Real time, and minutes of it: only when asked for by name.
     if which.iter().any(|w| w == "live") {

@@ -272,8 +272,8 @@ pub struct EmulateArgs {
 #[derive(Debug, Args)]
 pub struct BenchArgs {
     /// Which benchmarks: data, train, nempc, deep (the rows of two hidden layers alone, also part of train and
-    /// nempc), study (the default study's own small models), live (NEMPC against the emulated grub over UDP, in
-    /// real time); all but live when none is named.
+    /// nempc), study (the default study's own small models), serve (`moldy serve`'s pages over a database of the
+    /// paper's size), live (NEMPC against the emulated grub over UDP, in real time); all but live when none is named.
     pub which: Vec<String>,
     /// Fewer repetitions, for a quick look.
     #[arg(long)]

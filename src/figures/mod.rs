@@ -15,11 +15,13 @@ mod signals;
 mod solve_time;
 mod style;
 #[cfg(test)]
-mod testkit;
+pub(crate) mod testkit;
 mod tracking;
 mod training_curves;
 mod tuning_history;
 
 pub use error::FigureError;
-pub use render::{render_figures, render_from_store, FigureKind, FigureNote, FigureReport, RenderedFigure};
+pub use render::{
+    render_figures, render_from_store, svg_from_store, FigureKind, FigureNote, FigureReport, RenderedFigure, SvgFigures,
+};
 pub use results::trajectory;

@@ -1,11 +1,11 @@
 //! Rendering an experiment's figures: all of them or some by name, each as `<name>.png` and `<name>.svg` in the
-//! output directory. A figure whose data is missing is skipped, and an element left out of a drawn figure (no PID
+//! output directory, or as SVG text in memory for the dashboard. A figure whose data is missing is skipped, and an element left out of a drawn figure (no PID
 //! trial, no trajectory) is named; both end up in the report's notes, never as an error.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use super::canvas::{write_png, write_svg, Figure};
+use super::canvas::{svg_text, write_png, write_svg, Figure};
 use super::error::FigureError;
 use super::results::Results;
 use super::{iae_by_metric, open_loop, solve_time, tracking, training_curves, tuning_history};
@@ -101,16 +101,7 @@ pub fn render_from_store(
     };
     for kind in kinds {
         let mut notes = vec![];
-        let drawn = match kind {
-            FigureKind::IaeByMetric => write(iae_by_metric::load(&results, &mut notes)?, out_dir)?,
-            FigureKind::Tracking => write(tracking::load(&results, &mut notes)?, out_dir)?,
-            FigureKind::OpenLoop => write(open_loop::load(&results, &mut notes)?, out_dir)?,
-            FigureKind::TuningHistory => write(tuning_history::load(&results, &mut notes)?, out_dir)?,
-            FigureKind::TrainingCurves => write(training_curves::load(&results, &mut notes)?, out_dir)?,
-            FigureKind::SolveTime => write(solve_time::load(&results, &mut notes)?, out_dir)?,
-            FigureKind::LiveTracking => write(tracking::load_live(&results, &mut notes)?, out_dir)?,
-        };
-        match drawn {
+        match load(&results, kind, &mut notes, &mut Files(out_dir))? {
             Some((png, svg)) => report.rendered.push(RenderedFigure { kind, png, svg }),
             None => report.skipped.push(kind),
         }
@@ -119,14 +110,87 @@ pub fn render_from_store(
     Ok(report)
 }
 
-/// Writes `figure`'s PNG and SVG, if there is a figure.
-fn write<F: Figure>(figure: Option<F>, out_dir: &Path) -> Result<Option<(PathBuf, PathBuf)>, FigureError> {
-    let Some(figure) = figure else { return Ok(None) };
-    let png = out_dir.join(format!("{}.png", figure.name()));
-    let svg = out_dir.join(format!("{}.svg", figure.name()));
-    write_png(&figure, &png)?;
-    write_svg(&figure, &svg)?;
-    Ok(Some((png, svg)))
+/// Figures `which` of `experiment` drawn as SVG documents in memory (the dashboard's pages): nothing is written.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SvgFigures {
+    pub svgs: Vec<(FigureKind, String)>,
+    /// Figures asked for whose data is missing; their notes say what is.
+    pub skipped: Vec<FigureKind>,
+    pub notes: Vec<FigureNote>,
+}
+
+/// `render_from_store`'s figures as SVG text, without files (and without the PNGs).
+pub fn svg_from_store(store: &Store, experiment: &str, which: &[FigureKind]) -> Result<SvgFigures, FigureError> {
+    let results = Results::new(store, experiment)?;
+    let mut kinds = which.to_vec();
+    kinds.sort();
+    kinds.dedup();
+    let mut out = SvgFigures { svgs: vec![], skipped: vec![], notes: vec![] };
+    for kind in kinds {
+        let mut notes = vec![];
+        match load(&results, kind, &mut notes, &mut Texts)? {
+            Some(svg) => out.svgs.push((kind, svg)),
+            None => out.skipped.push(kind),
+        }
+        out.notes.extend(notes.into_iter().map(|message| FigureNote { figure: kind, message }));
+    }
+    Ok(out)
+}
+
+/// Where a loaded figure goes: files, or text in memory.
+trait Sink {
+    type Out;
+    fn take<F: Figure>(&mut self, figure: F) -> Result<Self::Out, FigureError>;
+}
+
+/// Writes a figure's PNG and SVG into a directory.
+struct Files<'a>(&'a Path);
+
+impl Sink for Files<'_> {
+    type Out = (PathBuf, PathBuf);
+    fn take<F: Figure>(&mut self, figure: F) -> Result<(PathBuf, PathBuf), FigureError> {
+        let png = self.0.join(format!("{}.png", figure.name()));
+        let svg = self.0.join(format!("{}.svg", figure.name()));
+        write_png(&figure, &png)?;
+        write_svg(&figure, &svg)?;
+        Ok((png, svg))
+    }
+}
+
+/// Draws a figure's SVG document into a string.
+struct Texts;
+
+impl Sink for Texts {
+    type Out = String;
+    fn take<F: Figure>(&mut self, figure: F) -> Result<String, FigureError> {
+        let (text, _) = svg_text(&figure).map_err(|reason| FigureError::Draw {
+            figure: figure.name(),
+            file: PathBuf::from(format!("{}.svg", figure.name())),
+            reason,
+        })?;
+        Ok(text)
+    }
+}
+
+/// Loads figure `kind` from `results` and hands it to `sink`: `None` when its data is missing (`notes` say why).
+fn load<S: Sink>(
+    results: &Results<'_>,
+    kind: FigureKind,
+    notes: &mut Vec<String>,
+    sink: &mut S,
+) -> Result<Option<S::Out>, FigureError> {
+    fn give<F: Figure, S: Sink>(figure: Option<F>, sink: &mut S) -> Result<Option<S::Out>, FigureError> {
+        figure.map(|f| sink.take(f)).transpose()
+    }
+    match kind {
+        FigureKind::IaeByMetric => give(iae_by_metric::load(results, notes)?, sink),
+        FigureKind::Tracking => give(tracking::load(results, notes)?, sink),
+        FigureKind::OpenLoop => give(open_loop::load(results, notes)?, sink),
+        FigureKind::TuningHistory => give(tuning_history::load(results, notes)?, sink),
+        FigureKind::TrainingCurves => give(training_curves::load(results, notes)?, sink),
+        FigureKind::SolveTime => give(solve_time::load(results, notes)?, sink),
+        FigureKind::LiveTracking => give(tracking::load_live(results, notes)?, sink),
+    }
 }
 
 #[cfg(test)]

@@ -55,6 +55,7 @@ const VERSION: &str = "SELECT (SELECT coalesce(max(id), 0) FROM runs) || ':' \
      || (SELECT count(*) FROM jobs WHERE state = 'running') || ':' \
      || (SELECT count(*) FROM jobs WHERE state IN ('failed', 'interrupted')) || ':' \
      || (SELECT coalesce(max(rowid), 0) FROM tuning_trials) || ':' \
+     || (SELECT coalesce(max(rowid), 0) FROM tuning_epochs) || ':' \
      || (SELECT coalesce(max(rowid), 0) FROM training_epochs) || ':' \
      || (SELECT coalesce(max(rowid), 0) FROM control_trials) AS version";
 
@@ -75,8 +76,11 @@ pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Erro
         None => latest_experiment(store),
     };
     Ok(match api {
-        Api::Experiments => store.sql(EXPERIMENTS)?,
-        Api::Provenance => store.sql(PROVENANCE)?,
+        Api::Experiments => titled(store.sql(EXPERIMENTS)?, "Experiments: each with its runs".into()),
+        Api::Provenance => titled(
+            store.sql(PROVENANCE)?,
+            "Where each run ran: host, process, moldy and libtorch, git revision, device and spec hash".into(),
+        ),
         Api::Runs { experiment } => store.runs(experiment.as_deref())?,
         Api::Iae { experiment } => store.iae(&name(experiment)?)?,
         Api::Compare { experiment, reference, alpha, paired, all_pairs } => {
@@ -89,15 +93,24 @@ pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Erro
             // `runs` refuses an experiment that is not recorded, as the other queries do; the SQL alone would
             // answer no rows.
             store.runs(Some(&name))?;
-            store.sql(&trials_sql(&name))?
+            let title =
+                format!("Every tuning trial of experiment `{name}`, with the best objective of its level so far");
+            titled(store.sql(&trials_sql(&name))?, title)
         }
         Api::Live { experiment } => {
             let name = name(experiment)?;
             store.runs(Some(&name))?;
-            store.sql(&live_sql(&name))?
+            let title = format!("Live trials of experiment `{name}` (`moldy live`): timing, and how each ended");
+            titled(store.sql(&live_sql(&name))?, title)
         }
         Api::Status { experiment } => store.status(&name(experiment)?)?,
     })
+}
+
+/// `table` under `title` (an SQL query's table is titled with its text, which a page should not show).
+fn titled(mut table: ReportTable, title: String) -> ReportTable {
+    table.title = title;
+    table
 }
 
 /// The token that `/api/version` answers and each page carries: equal tokens, the same data.
@@ -141,8 +154,8 @@ mod tests {
             ["experiment", "description", "created (UTC)", "runs", "latest run (UTC)"]
         );
         // Nothing recorded: every count and id is 0, every time empty.
-        assert_eq!(version(&store).unwrap(), "0:0::0:0:0:0:0:0");
-        assert_eq!(version_json(&store).unwrap(), "{\"version\": \"0:0::0:0:0:0:0:0\"}\n");
+        assert_eq!(version(&store).unwrap(), "0:0::0:0:0:0:0:0:0");
+        assert_eq!(version_json(&store).unwrap(), "{\"version\": \"0:0::0:0:0:0:0:0:0\"}\n");
         let err = table(&store, &Api::Iae { experiment: None }).unwrap_err();
         assert!(matches!(err, crate::Error::Usage(crate::UsageError::NoExperiment { .. })), "{err}");
         let err = table(&store, &Api::Trials { experiment: Some("nope".into()) }).unwrap_err();

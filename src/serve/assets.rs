@@ -1,4 +1,4 @@
-//! The dashboard's style sheet and refresh script, embedded in the binary: labs run offline, so nothing comes from a
+//! The dashboard's style sheet, refresh script and icon, embedded in the binary: labs run offline, so nothing comes from a
 //! CDN.
 
 /// A file the pages link to, served from memory.
@@ -19,6 +19,8 @@ pub(super) const ASSETS: &[Asset] = &[
         content_type: "text/javascript; charset=utf-8",
         body: include_str!("assets/refresh.js"),
     },
+    // Without an icon of its own, a browser asks /favicon.ico and logs the 404 as an error on every page.
+    Asset { name: "favicon.svg", content_type: "image/svg+xml", body: include_str!("assets/favicon.svg") },
 ];
 
 /// The asset named `name` (a name `routes` accepted).

@@ -4,10 +4,12 @@
 //! embedded script reloads a page when the database changes. Nothing is ever written to the results directory.
 //!
 //! `routes` decodes a request target, `api` answers the JSON endpoints, `pages` the HTML, `figures` draws the SVGs,
-//! `assets` holds the embedded CSS and script, and `server` listens and hands each request its own connection.
+//! `assets` holds the embedded CSS, script and icon, `cache` keeps answers while the data stays as it was, and
+//! `server` listens and hands each request its own connection.
 
 mod api;
 mod assets;
+mod cache;
 mod error;
 mod figures;
 mod pages;

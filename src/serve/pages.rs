@@ -98,7 +98,8 @@ fn page(store: &Store, title: &str, body: &str) -> Result<String, crate::Error> 
     Ok(format!(
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
          <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n<title>{title}</title>\n\
-         <link rel=\"stylesheet\" href=\"/assets/dashboard.css\">\n</head>\n<body data-version=\"{version}\">\n\
+         <link rel=\"stylesheet\" href=\"/assets/dashboard.css\">\n\
+         <link rel=\"icon\" href=\"/assets/favicon.svg\" type=\"image/svg+xml\">\n</head>\n<body data-version=\"{version}\">\n\
          <nav><a href=\"/\">experiments</a> · <a href=\"/api/experiments\">JSON</a></nav>\n<h1>{title}</h1>\n\
          {body}<footer>moldy serve, read-only, over {db}; the page reloads when a run writes.</footer>\n\
          <script src=\"/assets/refresh.js\"></script>\n</body>\n</html>\n",
@@ -115,7 +116,9 @@ fn experiment_link(name: &str) -> String {
 
 /// `table` as an HTML table with id `id`; `link` makes the first column's cells links.
 fn table_html(id: &str, table: &ReportTable, link: Option<fn(&str) -> String>) -> String {
-    let mut out = format!("<table id=\"{id}\">\n<caption>{}</caption>\n<thead><tr>", escape(&table.title));
+    // Wide tables (a trial's parameters) scroll in their own box; the page itself never scrolls sideways.
+    let mut out =
+        format!("<div class=\"table\">\n<table id=\"{id}\">\n<caption>{}</caption>\n<thead><tr>", escape(&table.title));
     for h in &table.headers {
         let _ = write!(out, "<th>{}</th>", escape(h));
     }
@@ -138,7 +141,7 @@ fn table_html(id: &str, table: &ReportTable, link: Option<fn(&str) -> String>) -
         }
         out += "</tr>\n";
     }
-    out += "</tbody>\n</table>\n";
+    out += "</tbody>\n</table>\n</div>\n";
     if table.rows.is_empty() {
         let _ = writeln!(out, "<p class=\"note\">nothing recorded yet</p>");
     }

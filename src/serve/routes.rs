@@ -93,6 +93,8 @@ pub(super) fn route(target: &str) -> Result<Route, BadTarget> {
             let asset = super::assets::asset(file).ok_or_else(|| BadTarget::NotFound(format!("no asset `{file}`")))?;
             page(Route::Asset(asset.name))
         }
+        // Browsers ask for it by this name on pages that name no icon (the JSON endpoints).
+        ["favicon.ico"] => page(Route::Asset("favicon.svg")),
         ["api", "version"] => page(Route::Version),
         ["api", endpoint] => api(endpoint, &params).map(Route::Api),
         _ => Err(BadTarget::NotFound(format!("no page at {path}"))),
@@ -235,6 +237,7 @@ mod tests {
             }))
         );
         assert_eq!(route("/assets/refresh.js"), Ok(Route::Asset("refresh.js")));
+        assert_eq!(route("/favicon.ico"), Ok(Route::Asset("favicon.svg")));
     }
 
     #[test]

@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use super::cache::Answers;
 use super::error::ServeError;
 use super::routes::{route, BadTarget, Route};
 use super::{api, assets, figures, pages};
@@ -22,6 +23,12 @@ const POLL: Duration = Duration::from_millis(200);
 /// is refused before anything listens.
 pub struct Dashboard {
     db: PathBuf,
+}
+
+/// What every request is answered from: the database's file, and the answers worked out from it so far.
+pub(super) struct Shared {
+    pub db: PathBuf,
+    pub answers: Answers<Answer>,
 }
 
 impl Dashboard {
@@ -47,12 +54,13 @@ fn serve(db: &Path, addr: SocketAddr) -> Result<(), ServeError> {
     let bound = server.server_addr().to_ip().unwrap_or(addr);
     println!("serving {} at http://{bound}/", db.display());
     let server = Arc::new(server);
+    let shared = Arc::new(Shared { db: db.to_path_buf(), answers: Answers::default() });
     let mut threads = Vec::with_capacity(THREADS);
     for n in 0..THREADS {
-        let (server, stop, db) = (Arc::clone(&server), Arc::clone(&stop), db.to_path_buf());
+        let (server, stop, shared) = (Arc::clone(&server), Arc::clone(&stop), Arc::clone(&shared));
         let thread = std::thread::Builder::new()
             .name(format!("serve-{n}"))
-            .spawn(move || take_requests(&server, &stop, &db))
+            .spawn(move || take_requests(&server, &stop, &shared))
             .map_err(ServeError::Thread)?;
         threads.push(thread);
     }
@@ -64,17 +72,17 @@ fn serve(db: &Path, addr: SocketAddr) -> Result<(), ServeError> {
 }
 
 /// One thread's loop: answer requests until the stop flag is set.
-fn take_requests(server: &tiny_http::Server, stop: &AtomicBool, db: &Path) {
+fn take_requests(server: &tiny_http::Server, stop: &AtomicBool, shared: &Shared) {
     while !stop.load(Ordering::SeqCst) {
         // A request that cannot be read (a broken connection, bad HTTP) is tiny_http's to drop.
         if let Ok(Some(request)) = server.recv_timeout(POLL) {
-            answer(request, db);
+            answer(request, shared);
         }
     }
 }
 
 /// An answer: its status, type and body.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub(super) struct Answer {
     pub status: u16,
     pub content_type: &'static str,
@@ -91,12 +99,12 @@ impl Answer {
     }
 }
 
-fn answer(request: tiny_http::Request, db: &Path) {
+fn answer(request: tiny_http::Request, shared: &Shared) {
     let reply = match request.method() {
         tiny_http::Method::Get | tiny_http::Method::Head => {
             let url = request.url().to_string();
             // A bug in a page must cost that page, never the server.
-            std::panic::catch_unwind(|| respond(db, &url))
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| respond(shared, &url)))
                 .unwrap_or_else(|_| Answer::text(500, "the page failed to render; see the server's output"))
         }
         _ => Answer::text(405, "the dashboard only reads: GET or HEAD"),
@@ -113,8 +121,8 @@ fn answer(request: tiny_http::Request, db: &Path) {
     let _ = request.respond(response);
 }
 
-/// The answer to a GET of `target` over database `db`.
-pub(super) fn respond(db: &Path, target: &str) -> Answer {
+/// The answer to a GET of `target`.
+pub(super) fn respond(shared: &Shared, target: &str) -> Answer {
     let route = match route(target) {
         Ok(route) => route,
         Err(BadTarget::NotFound(why)) => return Answer::text(404, why),
@@ -124,20 +132,38 @@ pub(super) fn respond(db: &Path, target: &str) -> Answer {
         return asset(name);
     }
     // It was a moldy database at start: one that cannot be opened now (moved, replaced) is the server's trouble.
-    let store = match Store::open_read_only(db) {
+    let store = match Store::open_read_only(&shared.db) {
         Ok(store) => store,
         Err(e) => return Answer::text(503, crate::error::chain(&e)),
     };
-    let answered = match &route {
-        Route::Index => pages::index(&store).map(html),
-        Route::Experiment(name) => pages::experiment(&store, name).map(html),
-        Route::Figures(name) => pages::figures(&store, name).map(html),
-        Route::Figure { experiment, kind } => figure(&store, experiment, *kind),
-        Route::Api(query) => api::json(&store, query).map(json),
-        Route::Version => api::version_json(&store).map(json).map_err(crate::Error::from),
-        Route::Asset(name) => Ok(asset(name)),
+    if let Route::Version = route {
+        return api::version_json(&store).map(json).unwrap_or_else(|e| failure(&e.into()));
+    }
+    // Read before the data: an answer is kept under a token no newer than what it shows.
+    let version = match api::version(&store) {
+        Ok(version) => version,
+        Err(e) => return failure(&e.into()),
     };
-    answered.unwrap_or_else(|e| failure(&e))
+    let answer = shared.answers.answer(
+        target,
+        &version,
+        || work(&store, &route).unwrap_or_else(|e| failure(&e)),
+        |a| a.status == 200,
+    );
+    Answer::clone(&answer)
+}
+
+/// What a route over the database answers, worked out now.
+fn work(store: &Store, route: &Route) -> Result<Answer, crate::Error> {
+    match route {
+        Route::Index => pages::index(store).map(html),
+        Route::Experiment(name) => pages::experiment(store, name).map(html),
+        Route::Figures(name) => pages::figures(store, name).map(html),
+        Route::Figure { experiment, kind } => figure(store, experiment, *kind),
+        Route::Api(query) => api::json(store, query).map(json),
+        Route::Version => api::version_json(store).map(json).map_err(crate::Error::from),
+        Route::Asset(name) => Ok(asset(name)),
+    }
 }
 
 /// An embedded file; `routes` accepts only their names.
@@ -187,7 +213,7 @@ mod tests {
 
     #[test]
     fn bad_targets_and_assets_need_no_database_and_a_lost_one_is_unavailable() {
-        let missing = Path::new("/nonexistent/moldy.sqlite");
+        let missing = &Shared { db: "/nonexistent/moldy.sqlite".into(), answers: Answers::default() };
         let nope = respond(missing, "/nope");
         assert_eq!((nope.status, nope.body.as_slice()), (404, &b"no page at /nope\n"[..]));
         assert_eq!(respond(missing, "/api/iae?x=1").status, 400);

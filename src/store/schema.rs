@@ -377,6 +377,28 @@ WHERE j.kind = 'live' OR j.run_id IS (
 );
 "#,
     },
+    // Version 10: the same view, the same rows, in linear time. Version 6's view ran its subquery once per trial
+    // over every trial of the controller (quadratic: 40 ms for the paper's 240 trials, read by every `moldy query
+    // iae`, `compare` and dashboard page); a window over each configuration's trials finds the latest run once.
+    Migration {
+        version: 10,
+        sql: r#"
+DROP VIEW current_control_trials;
+CREATE VIEW current_control_trials AS
+SELECT id, experiment_id, job_key, controller, model_id, steps, dt, state_names, iae_per_state, total_iae,
+    iae_time_normalized, solve_mean, solve_p50, solve_p99, solve_max, on_time_fraction, state, error, settings,
+    seconds, created
+FROM (
+    SELECT c.*, j.kind AS job_kind, j.run_id AS job_run,
+        max(CASE WHEN j.kind != 'live' THEN j.run_id END)
+            OVER (PARTITION BY c.experiment_id, c.controller, m.level, m.hparam_source) AS latest_run
+    FROM control_trials c
+    JOIN jobs j ON j.key = c.job_key
+    LEFT JOIN models m ON m.id = c.model_id
+)
+WHERE job_kind = 'live' OR job_run IS latest_run;
+"#,
+    },
 ];
 
 /// Brings the database up to `SCHEMA_VERSION`. A no-op without any lock when it is already there, so that the many
@@ -522,8 +544,10 @@ mod tests {
         assert_eq!(indexes_8.len(), 3, "two and the UNIQUE job key's: {indexes_8:?}");
         drop(conn);
 
-        let store = Store::open(dir.db()).unwrap();
-        let conn = store.conn();
+        let mut conn = Connection::open(dir.db()).unwrap();
+        conn.pragma_update(None, "foreign_keys", true).unwrap();
+        apply(&mut conn, &dir.db(), &MIGRATIONS[..9]).unwrap();
+        let conn = &mut conn;
         assert_eq!(user_version(conn), 9);
         assert_eq!(rows(conn, all), rows_8, "every row, id and value kept");
         assert_eq!(rows(conn, current), current_8, "the view reads the same trials");
@@ -552,6 +576,18 @@ mod tests {
             .collect();
         assert_eq!(ids, [7, 8, 9, 12, 13, 14]);
         assert!(rows(conn, "PRAGMA foreign_key_check").is_empty());
+
+        // Version 10's view reads the same rows, every column in the table's order.
+        let current_9 = rows(conn, current);
+        apply(conn, &dir.db(), MIGRATIONS).unwrap();
+        assert_eq!(user_version(conn), 10);
+        assert_eq!(rows(conn, current), current_9);
+        let names = |sql: &str| -> Vec<String> {
+            let stmt = conn.prepare(sql).unwrap();
+            stmt.column_names().into_iter().map(String::from).collect()
+        };
+        assert_eq!(names(current), names(all));
+        drop(Store::open(dir.db()).unwrap());
     }
 
     #[test]

@@ -3,113 +3,12 @@
 //! figures are the SVGs `moldy run` drew, bad targets answer 404 or 400, nothing is written to the results
 //! directory, and the refresh token changes when a second run writes. One study serves every check.
 
-use std::io::{BufRead, Read, Write};
-use std::net::{SocketAddr, TcpStream};
-use std::path::Path;
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use crate::common::{moldy_command, moldy_within, send_signal, tiny_study, Killed, Scratch};
-
-/// Each request's limit: a figure of the tiny study is drawn in well under it.
-const REQUEST_LIMIT: Duration = Duration::from_secs(60);
-
-/// An answer: status code, headers (lowercased names) and body.
-struct Answer {
-    status: u16,
-    headers: Vec<(String, String)>,
-    body: String,
-}
-
-impl Answer {
-    fn header(&self, name: &str) -> Option<&str> {
-        self.headers.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_str())
-    }
-}
-
-/// Sends `request` (the whole text) to `addr` and reads the answer to its end (the request says `Connection: close`).
-fn exchange(addr: SocketAddr, request: &str) -> Vec<u8> {
-    let mut stream = TcpStream::connect_timeout(&addr, REQUEST_LIMIT).expect("the server accepts");
-    stream.set_read_timeout(Some(REQUEST_LIMIT)).unwrap();
-    stream.set_write_timeout(Some(REQUEST_LIMIT)).unwrap();
-    stream.write_all(request.as_bytes()).unwrap();
-    let mut bytes = Vec::new();
-    let _ = stream.read_to_end(&mut bytes);
-    bytes
-}
-
-/// `GET target` over HTTP/1.1.
-fn get(addr: SocketAddr, target: &str) -> Answer {
-    let bytes = exchange(addr, &format!("GET {target} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"));
-    parse_answer(&bytes)
-        .unwrap_or_else(|| panic!("GET {target}: no HTTP answer: {:?}", String::from_utf8_lossy(&bytes)))
-}
-
-fn parse_answer(bytes: &[u8]) -> Option<Answer> {
-    let split = bytes.windows(4).position(|w| w == b"\r\n\r\n")?;
-    let head = std::str::from_utf8(&bytes[..split]).ok()?;
-    let mut lines = head.split("\r\n");
-    let status = lines.next()?.split(' ').nth(1)?.parse().ok()?;
-    let headers: Vec<(String, String)> = lines
-        .filter_map(|l| l.split_once(':'))
-        .map(|(n, v)| (n.trim().to_ascii_lowercase(), v.trim().to_string()))
-        .collect();
-    let raw = &bytes[split + 4..];
-    let chunked = headers.iter().any(|(n, v)| n == "transfer-encoding" && v.contains("chunked"));
-    let body = if chunked { dechunk(raw)? } else { raw.to_vec() };
-    Some(Answer { status, headers, body: String::from_utf8(body).ok()? })
-}
-
-/// A chunked body's bytes (RFC 9112 §7.1: hex size, CRLF, data, CRLF; a zero size ends it).
-fn dechunk(mut raw: &[u8]) -> Option<Vec<u8>> {
-    let mut out = Vec::new();
-    for _ in 0..1_000_000 {
-        let line_end = raw.windows(2).position(|w| w == b"\r\n")?;
-        let size_text = std::str::from_utf8(&raw[..line_end]).ok()?;
-        let size = usize::from_str_radix(size_text.split(';').next()?.trim(), 16).ok()?;
-        raw = &raw[line_end + 2..];
-        if size == 0 {
-            return Some(out);
-        }
-        out.extend_from_slice(raw.get(..size)?);
-        raw = raw.get(size + 2..)?;
-    }
-    None
-}
-
-/// `moldy serve` started in `dir` with `args`, and the address it printed.
-fn start(dir: &Path, args: &[&str]) -> (Killed, SocketAddr) {
-    let mut all = vec!["serve", "--bind", "127.0.0.1:0"];
-    all.extend_from_slice(args);
-    let mut child = Killed(moldy_command(dir, &all).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
-    let stdout = std::io::BufReader::new(child.0.stdout.take().unwrap());
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in stdout.lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let line = rx.recv_timeout(Duration::from_secs(60)).expect("moldy serve prints its address within 60 s");
-    let addr = line
-        .split("at http://")
-        .nth(1)
-        .and_then(|rest| rest.trim_end_matches('/').parse().ok())
-        .unwrap_or_else(|| panic!("no address in {line:?}"));
-    assert!(line.starts_with("serving ") && line.contains("moldy.sqlite"), "{line}");
-    (child, addr)
-}
-
-/// `moldy query args… --format json` over the results in `dir/out`.
-fn query_json(dir: &Path, args: &[&str]) -> String {
-    let mut all = vec!["query"];
-    all.extend_from_slice(args);
-    all.extend(["--results", "out", "--format", "json"]);
-    let run = moldy_within(dir, &all, &[], Duration::from_secs(60));
-    assert_eq!(run.code, 0, "moldy {all:?}: {}", run.stderr);
-    run.stdout
-}
+use crate::common::{
+    exchange, get, moldy_within, parse_answer, query_json, same_rows, send_signal, start_serve, tiny_study, Answer,
+    Scratch,
+};
 
 /// The HTML table with id `id`: its headers, and per row each cell's full value (`None` for a cell with no value).
 fn html_table(page: &str, id: &str) -> (Vec<String>, Vec<Vec<Option<String>>>) {
@@ -147,24 +46,8 @@ fn attribute(tag: &str, name: &str) -> Option<String> {
 
 /// Checks that the HTML table `id` of `page` holds exactly the rows of the JSON array `json`, value for value.
 fn same_cells(page: &str, id: &str, json: &str) {
-    let rows: Vec<serde_json::Map<String, serde_json::Value>> = serde_json::from_str(json).unwrap();
     let (headers, html) = html_table(page, id);
-    assert_eq!(html.len(), rows.len(), "table {id}: rows on the page and in the JSON");
-    assert!(!rows.is_empty(), "table {id} is empty: the check would prove nothing");
-    for (r, (cells, row)) in html.iter().zip(&rows).enumerate() {
-        assert_eq!(cells.len(), row.len(), "table {id} row {r}");
-        assert_eq!(headers.len(), row.len(), "table {id}: headers");
-        for (cell, key) in cells.iter().zip(&headers) {
-            let value = row.get(key).unwrap_or_else(|| panic!("table {id}: column {key} is not in the JSON"));
-            let same = match (cell, value) {
-                (None, serde_json::Value::Null) => true,
-                (Some(c), serde_json::Value::String(s)) => c == s,
-                (Some(c), serde_json::Value::Number(n)) => c.parse::<f64>().ok() == n.as_f64(),
-                _ => false,
-            };
-            assert!(same, "table {id} row {r} column {key}: page {cell:?}, JSON {value}");
-        }
-    }
+    same_rows(id, &headers, &html, json);
 }
 
 #[test]
@@ -180,7 +63,7 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
             (p, bytes)
         })
         .collect::<Vec<_>>();
-    let (mut server, addr) = start(&dir.0, &["--results", "out"]);
+    let (mut server, addr) = start_serve(&dir.0, &["--results", "out"]);
 
     // Every JSON endpoint is the CLI's JSON, byte for byte, named or by default (the latest experiment).
     for what in ["iae", "compare", "models", "tuning", "status", "runs"] {
@@ -252,7 +135,8 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
     assert_eq!((script.status, script.header("content-type")), (200, Some("text/javascript; charset=utf-8")));
     assert!(script.body.contains("/api/version"));
 
-    // The figures are the ones the run drew, byte for byte, and drawing them leaves no scratch directory behind.
+    // The figures are the ones the run drew, byte for byte, and drawing them leaves nothing in the temporary
+    // directory (they are drawn in memory).
     let drawn: Vec<_> = std::fs::read_dir(results.join("figures/quickstart"))
         .unwrap()
         .map(|e| e.unwrap().path())
