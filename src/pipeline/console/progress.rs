@@ -5,8 +5,10 @@
 //!
 //! Each job's line carries an ETA measured on the job itself (its elapsed time over the steps it has done), and in
 //! plain mode a job's first step is printed at once, later ones at most every 10 s; when nothing at all has been
-//! printed for a minute while jobs run, a heartbeat line says which run and the whole run's ETA (jobs done over
-//! elapsed time).
+//! printed for a minute while jobs run, a heartbeat line says which run and the whole run's ETA. The run's ETA is
+//! the dry run's cost model once the run has handed it in (`cost_model`): each stage's pending jobs times their
+//! measured cost, less what the running jobs have done, over the workers. Until then it is jobs done over elapsed
+//! time.
 
 use std::io::IsTerminal;
 use std::sync::{Arc, Mutex, PoisonError, Weak};
@@ -54,8 +56,41 @@ struct Jobs {
     done: u64,
     total: u64,
     reused: u64,
-    /// The jobs running now, by name.
-    running: Vec<String>,
+    /// The jobs running now, by name, each with the share of its steps done.
+    running: Vec<(String, f64)>,
+    /// The cost model's pending work, once handed in.
+    model: Option<CostModel>,
+}
+
+/// The dry run's cost model of the jobs pending when it was made: per stage, the jobs not yet ended and the
+/// worker-seconds each takes, and the workers they share.
+struct CostModel {
+    stages: Vec<(&'static str, usize, f64)>,
+    workers: usize,
+}
+
+impl CostModel {
+    /// The wall-clock time left: every pending job's cost, less the share the running ones have done, over the
+    /// workers.
+    fn left(&self, running: &[(String, f64)]) -> Duration {
+        let pending: f64 = self.stages.iter().map(|&(_, jobs, each)| jobs as f64 * each).sum();
+        let done: f64 = running
+            .iter()
+            .filter_map(|(name, share)| {
+                let (_, jobs, each) = self.stages.iter().find(|s| s.0 == stage_of(name))?;
+                (*jobs > 0).then_some(share * each)
+            })
+            .sum();
+        Duration::from_secs_f64(((pending - done) / self.workers.max(1) as f64).max(0.0))
+    }
+}
+
+/// The stage a job of this name belongs to (its first word; a baseline is a control job).
+fn stage_of(job: &str) -> &str {
+    match job.split(' ').next().unwrap_or_default() {
+        "baseline" => "control",
+        first => first,
+    }
 }
 
 impl Progress {
@@ -103,9 +138,30 @@ impl Progress {
         if jobs.running.is_empty() {
             return None;
         }
-        let eta = eta(self.inner.started.elapsed(), jobs.done, jobs.total)
-            .map_or_else(|| "ETA once a job is done".to_string(), |d| format!("ETA {}", duration_words(d)));
-        Some(format!("run: {}/{} jobs done, running: {}; {eta}", jobs.done, jobs.total, jobs.running.join(", ")))
+        let names: Vec<&str> = jobs.running.iter().map(|(n, _)| n.as_str()).collect();
+        let eta = self.run_eta(&jobs);
+        Some(format!("run: {}/{} jobs done, running: {}; {eta}", jobs.done, jobs.total, names.join(", ")))
+    }
+
+    /// The whole run's ETA in words, and what it comes from.
+    fn run_eta(&self, jobs: &Jobs) -> String {
+        match &jobs.model {
+            Some(model) => format!("ETA {} (cost model)", duration_words(model.left(&jobs.running))),
+            None => eta(self.inner.started.elapsed(), jobs.done, jobs.total)
+                .map_or_else(|| "ETA once a job is done".to_string(), |d| format!("ETA {}", duration_words(d))),
+        }
+    }
+
+    /// Hands in the dry run's cost model of the jobs pending now: per stage (`tune`, `train`, …), how many and the
+    /// worker-seconds each takes; `workers` run at once. From here on the run's ETA is the model's.
+    pub fn cost_model(&self, stages: Vec<(&'static str, usize, f64)>, workers: usize) {
+        let mut jobs = self.jobs();
+        let pending: usize = stages.iter().map(|s| s.1).sum();
+        jobs.model = Some(CostModel { stages, workers });
+        self.draw(&jobs);
+        let line = format!("run: {pending} jobs pending; {}", self.run_eta(&jobs));
+        drop(jobs);
+        self.log(line);
     }
 
     /// Bars drawn on `target`; `log()` prints above them while they live.
@@ -113,7 +169,7 @@ impl Progress {
         let multi = MultiProgress::with_draw_target(target);
         let overall = multi.add(ProgressBar::new(total));
         overall.set_style(
-            ProgressStyle::with_template("{elapsed_precise} [{bar:30.cyan/blue}] {pos}/{len} jobs, ETA {eta} {msg}")
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30.cyan/blue}] {pos}/{len} jobs, {msg}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
                 .progress_chars("=> "),
         );
@@ -124,7 +180,7 @@ impl Progress {
     fn with(bars: Option<Bars>, total: u64, every: Duration) -> Self {
         let inner = Inner {
             bars,
-            jobs: Mutex::new(Jobs { done: 0, total, reused: 0, running: Vec::new() }),
+            jobs: Mutex::new(Jobs { done: 0, total, reused: 0, running: Vec::new(), model: None }),
             every,
             started: Instant::now(),
             last_line: Mutex::new(None),
@@ -179,7 +235,7 @@ impl Progress {
                 None
             }
         };
-        self.jobs().running.push(name.clone());
+        self.jobs().running.push((name.clone(), 0.0));
         JobBar {
             progress: self.clone(),
             name,
@@ -231,11 +287,17 @@ impl Progress {
 
     fn job_ended(&self, name: &str, counts: bool) {
         let mut jobs = self.jobs();
-        if let Some(at) = jobs.running.iter().position(|n| n == name) {
+        if let Some(at) = jobs.running.iter().position(|(n, _)| n == name) {
             jobs.running.remove(at);
         }
         if !counts {
             return;
+        }
+        // A job the model counted as pending is no longer.
+        if let Some(model) = &mut jobs.model {
+            if let Some(stage) = model.stages.iter_mut().find(|s| s.0 == stage_of(name)) {
+                stage.1 = stage.1.saturating_sub(1);
+            }
         }
         // The total is an estimate made before the run: never let the bar pass 100 %.
         if jobs.done < jobs.total {
@@ -248,9 +310,19 @@ impl Progress {
         if let Some(b) = &self.inner.bars {
             b.overall.set_length(jobs.total);
             b.overall.set_position(jobs.done);
-            if jobs.reused > 0 {
-                b.overall.set_message(format!("({} reused)", jobs.reused));
-            }
+            let reused = if jobs.reused > 0 { format!(" ({} reused)", jobs.reused) } else { String::new() };
+            b.overall.set_message(format!("{}{reused}", self.run_eta(jobs)));
+        }
+    }
+
+    /// Job `name` has done `share` of its steps.
+    fn job_at(&self, name: &str, share: f64) {
+        let mut jobs = self.jobs();
+        if let Some(job) = jobs.running.iter_mut().find(|(n, _)| n == name) {
+            job.1 = share.clamp(0.0, 1.0);
+        }
+        if jobs.model.is_some() {
+            self.draw(&jobs);
         }
     }
 }
@@ -288,10 +360,17 @@ impl JobBar {
     /// call and the first step past 0 at once, later ones only when the last line of this job is older than the
     /// repeat interval, each with the job's ETA.
     pub fn set(&self, step: u64, message: impl AsRef<str>) {
+        if self.counts {
+            let length = self.length.load(std::sync::atomic::Ordering::Relaxed);
+            self.progress.job_at(&self.name, step as f64 / length.max(1) as f64);
+        }
         match &self.bar {
             Some(bar) => {
                 bar.set_position(step);
-                bar.set_message(message.as_ref().to_string());
+                // The bar's own ETA is the steps' pace; a job whose steps are a bound says the model's beside it.
+                let model =
+                    self.model_eta().map_or(String::new(), |d| format!(" (≈ {} by the cost model)", duration_words(d)));
+                bar.set_message(format!("{}{model}", message.as_ref()));
             }
             None => {
                 let mut last = self.last_line.lock().unwrap_or_else(PoisonError::into_inner);
@@ -303,10 +382,25 @@ impl JobBar {
                     let bound = if self.at_most { "≤ " } else { "" };
                     let eta = eta(self.started.elapsed(), step, length)
                         .map_or_else(String::new, |d| format!(", ETA {bound}{}", duration_words(d)));
-                    self.progress.log(format!("{}: {}{eta}", self.name, message.as_ref()));
+                    let model = self
+                        .model_eta()
+                        .map_or(String::new(), |d| format!(" (≈ {} by the cost model)", duration_words(d)));
+                    self.progress.log(format!("{}: {}{eta}{model}", self.name, message.as_ref()));
                 }
             }
         }
+    }
+
+    /// For a job whose steps are only a bound (a tuning level, whose trials may be pruned), the time the cost model
+    /// gives its kind of job, less the time it has run; `None` without a model.
+    fn model_eta(&self) -> Option<Duration> {
+        if !self.at_most {
+            return None;
+        }
+        let jobs = self.progress.jobs();
+        let model = jobs.model.as_ref()?;
+        let &(_, _, each) = model.stages.iter().find(|s| s.0 == stage_of(&self.name))?;
+        Some(Duration::from_secs_f64(each).saturating_sub(self.started.elapsed()))
     }
 
     /// The job's steps are an upper bound on its work (trials that may stop early): its ETA says `≤`.
@@ -449,6 +543,34 @@ mod tests {
         let count = lines(&p).iter().filter(|l| l.starts_with("run: ")).count();
         std::thread::sleep(Duration::from_millis(200));
         assert_eq!(lines(&p).iter().filter(|l| l.starts_with("run: ")).count(), count);
+    }
+
+    #[test]
+    fn the_cost_model_sets_the_runs_eta_less_what_ended_and_what_the_running_jobs_did() {
+        let p = captured(8, Duration::from_secs(3600));
+        // Two tuning levels of 100 worker-seconds each and four trainings of 50, on two workers: 200 s.
+        p.cost_model(vec![("tune", 2, 100.0), ("train", 4, 50.0)], 2);
+        assert_eq!(lines(&p), ["run: 6 jobs pending; ETA 3m 20s (cost model)"]);
+        let left = || {
+            let jobs = p.jobs();
+            jobs.model.as_ref().unwrap().left(&jobs.running).as_secs_f64()
+        };
+        let tune = p.job("tune loss=mse", 10, "").at_most();
+        tune.set(5, "half its steps");
+        assert!((left() - 175.0).abs() < 1e-9, "{}", left());
+        // The model gives a tuning level (whose steps are only a bound) its own ETA: its cost less its time so far.
+        let eta = tune.model_eta().unwrap();
+        assert!(eta <= Duration::from_secs(100) && eta > Duration::from_secs(90), "{eta:?}");
+        p.job("train loss=mse/tuned", 3, "").finish("done");
+        assert!((left() - 150.0).abs() < 1e-9, "{}", left());
+        // A baseline is a control job, which the model does not hold here: it changes nothing.
+        p.job("baseline pid", 1, "").finish("done");
+        assert!((left() - 150.0).abs() < 1e-9, "{}", left());
+        assert!(p.heartbeat_line().unwrap().ends_with("; ETA 2m 30s (cost model)"), "{:?}", p.heartbeat_line());
+        drop(tune);
+        assert!((left() - 125.0).abs() < 1e-9, "an ended tuning level leaves the model: {}", left());
+        assert_eq!(stage_of("baseline analytical_mppi"), "control");
+        assert_eq!(stage_of("tune loss=mae trials 3,4"), "tune");
     }
 
     #[test]

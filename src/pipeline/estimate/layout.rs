@@ -131,6 +131,16 @@ impl JobLayout {
         self.levels.iter().filter(|l| !l.done).count()
     }
 
+    /// Trial-sample-epochs of the pending tuning studies (the trials' expected epochs under the scheduler).
+    pub(super) fn tune_units(&self, spec: &crate::spec::ExperimentSpec) -> f64 {
+        match (&spec.tune, &self.tune_epochs) {
+            (Some(tune), Some(e)) => {
+                tune.trials as f64 * e.used * self.train_rows as f64 * self.pending_levels() as f64
+            }
+            _ => 0.0,
+        }
+    }
+
     /// Member-sample-epochs of the pending trainings.
     pub(super) fn train_units(&self) -> f64 {
         let rows = self.train_rows as f64;

@@ -87,6 +87,55 @@ pub fn dry_run(plan: &Plan) -> Result<String, crate::Error> {
     Ok(report::render(&report))
 }
 
+/// What the cost model says of the jobs a run has yet to finish, stage by stage (`dataset`, `tune`, `train`,
+/// `validate`, `control`; the figures are not estimated): how many are pending, and the worker-seconds each takes
+/// on average. A running `moldy run` sets the whole run's ETA from it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PendingCosts {
+    pub stages: Vec<StageCost>,
+    /// Jobs that run at once.
+    pub workers: usize,
+}
+
+/// One stage's pending jobs and the worker-seconds each takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageCost {
+    pub stage: &'static str,
+    pub jobs: usize,
+    pub seconds_each: f64,
+}
+
+/// The dry run's cost model over `plan` with `dataset`: what the database holds done now, the per-unit costs
+/// measured here or recorded by an earlier run, and each stage's pending work. `None`, with nothing measured, when
+/// the pending tuning and training come to fewer than `at_least` trial- and member-sample-epochs.
+pub fn pending_costs(
+    plan: &Plan,
+    dataset: &crate::data::Dataset,
+    at_least: f64,
+) -> Result<Option<PendingCosts>, crate::Error> {
+    let spec = &plan.spec;
+    let start =
+        crate::pipeline::work::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
+    let recorded = recorded::read(plan, dataset, &start.sha256)?;
+    let layout = JobLayout::new(plan, dataset, &recorded)?;
+    if layout.tune_units(spec) + layout.train_units() < at_least {
+        return Ok(None);
+    }
+    let machine = Machine::of(plan);
+    let costs = costs::measure(plan, dataset, &layout, &recorded, &machine)?;
+    let built = DatasetBuild { cached: true, seconds: 0.0 };
+    let rows = table::table(spec, &layout, &costs, built, &machine).rows;
+    let stages = rows
+        .iter()
+        .filter_map(|r| {
+            let pending = r.jobs.saturating_sub(r.done);
+            let seconds = r.seconds.filter(|s| pending > 0 && s.is_finite())?;
+            Some(StageCost { stage: r.stage, jobs: pending, seconds_each: seconds / pending as f64 })
+        })
+        .collect();
+    Ok(Some(PendingCosts { stages, workers: machine.workers }))
+}
+
 /// Where the jobs run, for the header.
 fn executor(plan: &Plan, machine: &Machine) -> ExecutorLine {
     let device = crate::pipeline::device::describe(plan.device);

@@ -164,7 +164,7 @@ fn tune_row(spec: &ExperimentSpec, layout: &JobLayout, costs: &Costs, workers: u
     }
     let rows = layout.train_rows;
     let per_level = tune.trials as f64 * e.used * rows as f64;
-    let units = per_level * pending_levels as f64;
+    let units = layout.tune_units(spec);
     let work = PendingWork::Tune { levels: pending_levels, trials: tune.trials, epochs: e.used, rows, units };
     let each = costs.tune.map(|c| vec![per_level * c.seconds; pending_levels]);
     let seconds = each.as_ref().map(|e| e.iter().sum());

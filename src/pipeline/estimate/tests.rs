@@ -279,3 +279,27 @@ fn a_dry_run_writes_nothing() {
     assert!(total.contains("   18     0    18"), "{total}");
     assert!(report.lines().last().unwrap().starts_with("estimate: "), "{report}");
 }
+
+#[test]
+fn a_run_takes_the_cost_model_only_past_its_threshold_and_then_per_pending_job() {
+    let tmp = TempDir::new("estimate-pending");
+    let plan = plan("experiments/quickstart.yaml", tmp.0.join("results"));
+    let dataset = crate::data::prepare_dataset(&plan.spec, &plan.spec_dir, &plan.results_dir, false).unwrap();
+    let dataset = dataset.dataset();
+    let layout = JobLayout::new(&plan, dataset, &Recorded::default()).unwrap();
+    let units = layout.tune_units(&plan.spec) + layout.train_units();
+    // Tuning: 2 levels × 5 trials × the scheduler's mean epochs × 3200 samples; training as counted above.
+    let e = layout.tune_epochs.as_ref().unwrap().used;
+    assert_eq!(layout.tune_units(&plan.spec), 2.0 * 5.0 * e * 3200.0);
+    assert!(pending_costs(&plan, dataset, units + 1.0).unwrap().is_none(), "a short run measures nothing");
+    let costs = pending_costs(&plan, dataset, units).unwrap().expect("at its threshold a run is timed");
+    assert_eq!(costs.workers, plan.workers);
+    // Every stage the dry run estimates, with its pending jobs: nothing is done yet (the figures are not
+    // estimated). The dataset is in memory already when a run asks (only its record is pending): it costs
+    // nothing; every other job costs time.
+    let stages: Vec<(&str, usize)> = costs.stages.iter().map(|s| (s.stage, s.jobs)).collect();
+    assert_eq!(stages, [("dataset", 1), ("tune", 2), ("train", 4), ("validate", 4), ("control", 6)]);
+    assert_eq!(costs.stages[0].seconds_each, 0.0);
+    assert!(costs.stages[1..].iter().all(|s| s.seconds_each > 0.0 && s.seconds_each.is_finite()), "{costs:?}");
+    assert!(!plan.results_dir.join("moldy.sqlite").exists(), "the model writes nothing");
+}

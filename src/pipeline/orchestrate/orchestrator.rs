@@ -114,6 +114,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     let mut report = RunReport::new(plan);
     let mut trouble = Trouble::default();
 
+    cost_model(plan, pending.dataset(), &cx.progress);
     let mut out = Outputs { configs, pending: Some(pending), ..Outputs::default() };
     for &kind in &plan.stages {
         let outcome = stage(kind)(&cx, &mut store, &mut out, &mut trouble)?;
@@ -146,6 +147,30 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     store.finish_run(run, state, (!failures.is_empty()).then(|| failures.join("; ")).as_deref())?;
     report.failures = failures;
     Ok(report)
+}
+
+/// Work (trial- and member-sample-epochs of tuning and training) past which a run is long enough to time its
+/// pending work with the dry run's cost model first: about a quarter of an hour of training on one core. Shorter
+/// runs never pay the few seconds the measurement takes, and take their ETA from their jobs' pace.
+const LONG_RUN: f64 = 1e9;
+
+/// Hands `progress` the dry run's cost model of the run's pending jobs when they are many, measured before the
+/// jobs take the cores; says so when it cannot be made (the jobs' pace gives the ETA then).
+fn cost_model(plan: &Plan, dataset: &crate::data::Dataset, progress: &Progress) {
+    let started = std::time::Instant::now();
+    match crate::pipeline::estimate::pending_costs(plan, dataset, LONG_RUN) {
+        Ok(None) => {}
+        Ok(Some(costs)) => {
+            let stages = costs.stages.into_iter().map(|s| (s.stage, s.jobs, s.seconds_each)).collect();
+            progress.log(format!(
+                "run: long, so its pending work was timed with the dry run's cost model, in {:.1} s",
+                started.elapsed().as_secs_f64()
+            ));
+            progress.cost_model(stages, costs.workers);
+        }
+        Err(e) => progress
+            .log(format!("run: no ETA from the cost model ({}); the jobs' own pace gives it", crate::error::chain(&e))),
+    }
 }
 
 /// The lock of the database's own directory when it is not the results directory, else `None`.
