@@ -196,7 +196,8 @@ fn the_dashboard_in_chromium_shows_moldy_querys_numbers_and_follows_a_run() {
     ];
     let mut run = Killed(moldy_command(&dir.0, &tiny_study(&longer)).spawn().unwrap());
     let started = Instant::now();
-    let (mut while_running, mut finished, mut exit) = (None, false, None);
+    // What the page showed of the new run while its process lived, and when it first did.
+    let (mut while_running, mut first_seen, mut finished, mut exit) = (Vec::new(), None, false, None);
     while started.elapsed() < Duration::from_secs(600) && !finished {
         std::thread::sleep(Duration::from_millis(250));
         if exit.is_none() {
@@ -206,15 +207,19 @@ fn the_dashboard_in_chromium_shows_moldy_querys_numbers_and_follows_a_run() {
         let rows = now["rows"].as_array().cloned().unwrap_or_default();
         let state = rows.iter().find(|r| r[0] == "quick_two").map(|r| r[1].as_str().unwrap().to_string());
         if let (Some(state), None, false) = (&state, exit, now["marked"] == true) {
-            while_running.get_or_insert_with(|| (state.clone(), started.elapsed()));
+            first_seen.get_or_insert(started.elapsed());
+            if !while_running.contains(state) {
+                while_running.push(state.clone());
+            }
         }
         finished = exit.is_some() && state.as_deref() == Some("finished");
     }
     assert_eq!(exit, Some(Some(0)), "the second run");
-    let (state, after) = while_running.expect("the open page never showed the second run while it wrote");
-    assert_eq!(state, "running", "the state the page showed while the run wrote");
+    let after = first_seen.expect("the open page never showed the second run while it wrote");
+    // (It may show `finished` too, in the moment between the run's last write and its process's exit.)
+    assert!(while_running.iter().any(|s| s == "running"), "states shown while the run wrote: {while_running:?}");
     assert!(finished, "the page never showed the second run finished");
-    eprintln!("the open page showed quick_two running {:.1} s after it started", after.as_secs_f64());
+    eprintln!("the open page showed quick_two {while_running:?} from {:.1} s after it started", after.as_secs_f64());
     assert_eq!(console_errors(&browser), Vec::<String>::new(), "the console while the page followed the run");
     browser.screenshot(&shots.join("index-after-second-run.png"));
     eprintln!("screenshots in {}", shots.display());
