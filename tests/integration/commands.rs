@@ -249,3 +249,20 @@ fn init_writes_a_template_that_validates_and_never_overwrites() {
     assert!(bad.stderr.contains("name: `bad name` must be"), "{}", bad.stderr);
     assert!(!dir.0.join("bad name.yaml").exists());
 }
+
+/// The dashboard's bench end to end, not its speed: the paper-size database is written, every page is timed
+/// through a real `moldy serve`, and its memory is read from the system.
+#[test]
+fn bench_serve_times_every_page_over_the_paper_size_database() {
+    let run = moldy(&["bench", "serve", "--quick"]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let rows: Vec<&str> = run.stdout.lines().filter(|l| l.starts_with("serve: ")).collect();
+    assert_eq!(rows.len(), 11, "a first load, nine pages and the memory:\n{}", run.stdout);
+    assert!(rows[0].contains("10 configurations, 200 models, 3000 tuning trials with 56480 epochs"), "{}", rows[0]);
+    for row in &rows[..10] {
+        let median = row.split_whitespace().find_map(|t| t.strip_suffix("ms")).and_then(|t| t.parse::<f64>().ok());
+        assert!(median.is_some_and(|m| m > 0.0 && m.is_finite()), "no time in `{row}`");
+        assert!(row.contains(" kB; "), "{row}");
+    }
+    assert!(rows[10].starts_with("serve: peak memory") && rows[10].contains("MB peak RSS"), "{}", rows[10]);
+}
