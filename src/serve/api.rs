@@ -3,7 +3,7 @@
 //! Without `experiment`, an endpoint answers for the most recently run experiment, as `moldy query` does.
 
 use super::routes::Api;
-use crate::store::{Cell, Format, ReportTable, Store, StoreError};
+use crate::store::{Cell, Digits, Format, ReportTable, Store, StoreError};
 
 /// The experiments, as `/api/experiments` and the index page list them: `moldy query sql "$EXPERIMENTS"` prints the
 /// same rows.
@@ -33,10 +33,10 @@ pub(super) fn trials_sql(experiment: &str) -> String {
 
 /// The live trials of `experiment` (`moldy live`'s, jobs of kind `live`): controller, length, IAE, solve times,
 /// the share of periods answered on time, and how each ended (a watchdog's stop is its error). `/api/live` is
-/// `moldy query sql "$(live_sql NAME)"`.
+/// `moldy query sql "$(live_sql NAME)"` with each trial's latency and misses (`with_timing`) after it.
 pub(super) fn live_sql(experiment: &str) -> String {
     format!(
-        "SELECT c.id AS trial, c.controller, c.steps, c.dt, c.total_iae AS \"total IAE\", \
+        "SELECT c.id AS trial, c.job_key AS job, c.controller, c.steps, c.dt, c.total_iae AS \"total IAE\", \
          c.solve_p50 AS \"solve p50\", c.solve_p99 AS \"solve p99\", c.solve_max AS \"solve max\", \
          c.on_time_fraction AS \"on time\", c.state, c.error, replace(substr(c.created, 1, 16), 'T', ' ') AS \
          \"recorded (UTC)\" FROM control_trials c JOIN jobs j ON j.key = c.job_key \
@@ -100,11 +100,45 @@ pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Erro
         Api::Live { experiment } => {
             let name = name(experiment)?;
             store.runs(Some(&name))?;
-            let title = format!("Live trials of experiment `{name}` (`moldy live`): timing, and how each ended");
-            titled(store.sql(&live_sql(&name))?, title)
+            let title = format!(
+                "Live trials of experiment `{name}` (`moldy live`): timing (latency: a state's arrival to its command's \
+                 publication; misses: periods whose solve was late), and how each ended"
+            );
+            with_timing(store, titled(store.sql(&live_sql(&name))?, title))?
         }
         Api::Status { experiment } => store.status(&name(experiment)?)?,
     })
+}
+
+/// `live`, the table of `live_sql`, with each trial's latency (median, 99th percentile, largest) and the periods it
+/// missed, read from the timing table its job recorded (`live`: a row per period); a trial without one says none.
+fn with_timing(store: &Store, mut live: ReportTable) -> Result<ReportTable, StoreError> {
+    let job = live.headers.iter().position(|h| h == "job");
+    live.headers.extend(["latency p50", "latency p99", "latency max", "misses"].map(String::from));
+    for row in &mut live.rows {
+        let timing = match job.and_then(|j| row.get(j)) {
+            Some(Cell::Text(key)) => store.trajectory(key, "live")?,
+            _ => None,
+        };
+        let column = |name: &str| -> Option<Vec<f64>> {
+            let t = timing.as_ref()?;
+            let c = t.columns.iter().position(|n| n == name)?;
+            Some(t.data.chunks(t.columns.len()).map(|r| f64::from(r[c])).collect())
+        };
+        let mut latency = column("latency").unwrap_or_default();
+        latency.retain(|v| v.is_finite());
+        latency.sort_by(f64::total_cmp);
+        let at = |q: f64| (!latency.is_empty()).then(|| latency[((latency.len() - 1) as f64 * q).round() as usize]);
+        let misses = column("on_time").map(|on| on.iter().filter(|&&v| v == 0.0).count() as i64);
+        let seconds = Digits::Significant(3);
+        row.extend([
+            Cell::float(at(0.5), seconds),
+            Cell::float(at(0.99), seconds),
+            Cell::float(at(1.0), seconds),
+            Cell::opt_int(misses),
+        ]);
+    }
+    Ok(live)
 }
 
 /// `table` under `title` (an SQL query's table is titled with its text, which a page should not show).
@@ -160,5 +194,79 @@ mod tests {
         assert!(matches!(err, crate::Error::Usage(crate::UsageError::NoExperiment { .. })), "{err}");
         let err = table(&store, &Api::Trials { experiment: Some("nope".into()) }).unwrap_err();
         assert!(matches!(err, crate::Error::Store(StoreError::UnknownExperiment { .. })), "{err}");
+    }
+
+    #[test]
+    fn a_live_trial_shows_its_latency_and_misses_from_its_timing_table() {
+        use crate::store::{ControlTrialRecord, ControllerKind, JobKind, NewRun, OutcomeState, TrajectoryTable};
+        let dir = TempDir::new("serve-live");
+        let file = dir.0.join("moldy.sqlite");
+        let mut writer = Store::open(&file).unwrap();
+        let run = writer
+            .begin_run(&NewRun {
+                experiment: "hil".into(),
+                description: None,
+                spec: String::new(),
+                spec_hash: "h".into(),
+                git_revision: None,
+                moldy_version: "0.1.0".into(),
+                libtorch_version: None,
+                device: "cpu".into(),
+                host: "h".into(),
+                cpu: None,
+                kernels: None,
+            })
+            .unwrap();
+        // 101 periods with latencies 1..=101 ms, every tenth solve late; a second trial recorded no timing table.
+        let columns = ["time", "latency", "on_time"].map(String::from).to_vec();
+        let data: Vec<f32> =
+            (0..101).flat_map(|k| [k as f32 * 0.04, (k + 1) as f32 * 1e-3, f32::from(k % 10 != 3)]).collect();
+        let trial = ControlTrialRecord {
+            controller: ControllerKind::Pid,
+            model_job: None,
+            steps: 101,
+            dt: 0.04,
+            states: vec!["u".into()],
+            iae_per_state: Some(vec![1.0]),
+            total_iae: Some(1.0),
+            iae_time_normalized: Some(0.04),
+            solve: None,
+            on_time_fraction: Some(0.9),
+            state: OutcomeState::Ok,
+            error: None,
+            settings: serde_json::json!({}),
+            seconds: Some(4.0),
+        };
+        for (key, timing) in [("live/pid/1", true), ("live/pid/2", false)] {
+            writer.begin_job(key, JobKind::Live, run).unwrap();
+            writer
+                .transaction(|tx| {
+                    tx.put_control_trial(key, &trial)?;
+                    if timing {
+                        let live =
+                            TrajectoryTable { name: "live".into(), columns: columns.clone(), data: data.clone() };
+                        tx.put_trajectory(key, &live)?;
+                    }
+                    tx.finish_job(key, 4.0)
+                })
+                .unwrap();
+        }
+        let store = Store::open_read_only(&file).unwrap();
+        let live = table(&store, &Api::Live { experiment: Some("hil".into()) }).unwrap();
+        let at =
+            |row: usize, header: &str| live.rows[row][live.headers.iter().position(|h| h == header).unwrap()].clone();
+        assert_eq!(at(0, "job"), Cell::text("live/pid/1"));
+        let seconds = |cell: Cell| match cell {
+            Cell::Float(v, _) => v,
+            other => panic!("{other:?}"),
+        };
+        // The middle of 101 values is the 51st; the 99th percentile the 100th; f32 seconds read back as f64.
+        assert!((seconds(at(0, "latency p50")) - 0.051).abs() < 1e-6);
+        assert!((seconds(at(0, "latency p99")) - 0.100).abs() < 1e-6);
+        assert!((seconds(at(0, "latency max")) - 0.101).abs() < 1e-6);
+        assert_eq!(at(0, "misses"), Cell::Int(10));
+        for header in ["latency p50", "latency p99", "latency max", "misses"] {
+            assert_eq!(at(1, header), Cell::Null, "{header} of a trial without a timing table");
+        }
     }
 }
