@@ -198,25 +198,11 @@ mod tests {
 
     #[test]
     fn a_live_trial_shows_its_latency_and_misses_from_its_timing_table() {
-        use crate::store::{ControlTrialRecord, ControllerKind, JobKind, NewRun, OutcomeState, TrajectoryTable};
+        use crate::store::{ControlTrialRecord, ControllerKind, JobKind, OutcomeState, TrajectoryTable};
         let dir = TempDir::new("serve-live");
         let file = dir.0.join("moldy.sqlite");
         let mut writer = Store::open(&file).unwrap();
-        let run = writer
-            .begin_run(&NewRun {
-                experiment: "hil".into(),
-                description: None,
-                spec: String::new(),
-                spec_hash: "h".into(),
-                git_revision: None,
-                moldy_version: "0.1.0".into(),
-                libtorch_version: None,
-                device: "cpu".into(),
-                host: "h".into(),
-                cpu: None,
-                kernels: None,
-            })
-            .unwrap();
+        let run = writer.begin_run(&crate::store::plain_run("hil", "h")).unwrap();
         // 101 periods with latencies 1..=101 ms, every tenth solve late; a second trial recorded no timing table.
         let columns = ["time", "latency", "on_time"].map(String::from).to_vec();
         let data: Vec<f32> =

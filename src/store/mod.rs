@@ -20,6 +20,9 @@ mod timings;
 mod transaction;
 
 pub use compare::ControlGroup;
+/// A run of plain fields, for the tests of the modules above that record one.
+#[cfg(test)]
+pub(crate) use database::tests::plain_run;
 pub use database::Store;
 pub use error::{Sqlite, StoreError};
 pub use lock::{host_name, RunLock};
