@@ -88,7 +88,7 @@ pub(super) fn dashboard(quick: bool) -> Result<Vec<Measurement>, crate::Error> {
         "/api/version".to_string(),
     ];
     let mut writer = Store::open(&db)?;
-    let touches = std::cell::Cell::new(0usize);
+    let mut touches = 0;
     for page in &pages {
         let (mut length, mut failure) = (0, None);
         let mut get = || match server.get(page) {
@@ -97,7 +97,8 @@ pub(super) fn dashboard(quick: bool) -> Result<Vec<Measurement>, crate::Error> {
         };
         let mut changed = Vec::with_capacity(runs);
         for _ in 0..runs {
-            touch(&mut writer, run, &touches)?;
+            touches += 1;
+            touch(&mut writer, run, touches)?;
             let t = Instant::now();
             get();
             changed.push(t.elapsed().as_secs_f64());
@@ -155,10 +156,8 @@ fn row(
     }
 }
 
-/// Changes the database as a run's job does (a job begun and done), so that the next answer is worked out anew.
-fn touch(writer: &mut Store, run: RunId, touches: &std::cell::Cell<usize>) -> Result<(), StoreError> {
-    let n = touches.get() + 1;
-    touches.set(n);
+/// Changes the database as a run's job does (job `n`, begun and done), so that the next answer is worked out anew.
+fn touch(writer: &mut Store, run: RunId, n: usize) -> Result<(), StoreError> {
     let key = format!("bench/touch/{n}");
     writer.begin_job(&key, JobKind::Figures, run)?;
     writer.transaction(|tx| tx.finish_job(&key, 0.0))

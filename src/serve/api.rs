@@ -125,16 +125,15 @@ fn with_timing(store: &Store, mut live: ReportTable) -> Result<ReportTable, Stor
             let c = t.columns.iter().position(|n| n == name)?;
             Some(t.data.chunks(t.columns.len()).map(|r| f64::from(r[c])).collect())
         };
-        let mut latency = column("latency").unwrap_or_default();
-        latency.retain(|v| v.is_finite());
-        latency.sort_by(f64::total_cmp);
-        let at = |q: f64| (!latency.is_empty()).then(|| latency[((latency.len() - 1) as f64 * q).round() as usize]);
+        // The spread `moldy live` and its bench report of a session's latencies.
+        let latency = crate::live::Spread::of(column("latency").unwrap_or_default().into_iter());
+        let shown = |v: f64| (latency.count > 0).then_some(v);
         let misses = column("on_time").map(|on| on.iter().filter(|&&v| v == 0.0).count() as i64);
         let seconds = Digits::Significant(3);
         row.extend([
-            Cell::float(at(0.5), seconds),
-            Cell::float(at(0.99), seconds),
-            Cell::float(at(1.0), seconds),
+            Cell::float(shown(latency.p50), seconds),
+            Cell::float(shown(latency.p99), seconds),
+            Cell::float(shown(latency.max), seconds),
             Cell::opt_int(misses),
         ]);
     }

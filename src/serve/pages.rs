@@ -12,7 +12,7 @@ use crate::store::{Cell, ReportTable, Store};
 use crate::util::numbers::shortest;
 
 /// `/`: the experiments, each linking to its page, and every run.
-pub(super) fn index(store: &Store) -> Result<String, crate::Error> {
+pub(super) fn index(store: &Store, version: &str) -> Result<String, crate::Error> {
     let experiments = api::table(store, &Api::Experiments)?;
     let runs = api::table(store, &Api::Runs { experiment: None })?;
     let mut body = String::from("<h2>Experiments</h2>\n");
@@ -21,12 +21,12 @@ pub(super) fn index(store: &Store) -> Result<String, crate::Error> {
     body += &table_html("runs", &runs, None);
     body += "<h2>Where each run ran</h2>\n";
     body += &table_html("provenance", &api::table(store, &Api::Provenance)?, None);
-    page(store, "moldy results", &body)
+    Ok(page(store, version, "moldy results", &body))
 }
 
 /// `/experiment/NAME`: its runs, jobs, IAE table with intervals, the rank tests, models, tuning and figures. A
 /// section whose data is not there yet (no control trial to compare) says why instead.
-pub(super) fn experiment(store: &Store, name: &str) -> Result<String, crate::Error> {
+pub(super) fn experiment(store: &Store, version: &str, name: &str) -> Result<String, crate::Error> {
     // Refuses an experiment that is not recorded, before anything else is asked.
     let runs = store.runs(Some(name))?;
     let experiment = Some(name.to_string());
@@ -68,11 +68,11 @@ pub(super) fn experiment(store: &Store, name: &str) -> Result<String, crate::Err
         let _ = writeln!(body, "<li><a href=\"/figure/{0}/{1}.svg\">{1}</a></li>", escape(name), kind.name());
     }
     body += "</ul>\n";
-    page(store, &format!("experiment {name}"), &body)
+    Ok(page(store, version, &format!("experiment {name}"), &body))
 }
 
 /// `/experiment/NAME/figures`: every figure drawn now, inline, and what was left out.
-pub(super) fn figures(store: &Store, name: &str) -> Result<String, crate::Error> {
+pub(super) fn figures(store: &Store, version: &str, name: &str) -> Result<String, crate::Error> {
     let drawn = draw(store, name, &FigureKind::ALL)?;
     let mut body = format!("<p><a href=\"/experiment/{0}\">back to {0}</a></p>\n", escape(name));
     for (kind, svg) in &drawn.svgs {
@@ -88,14 +88,14 @@ pub(super) fn figures(store: &Store, name: &str) -> Result<String, crate::Error>
         }
         body += "</ul>\n";
     }
-    page(store, &format!("figures of {name}"), &body)
+    Ok(page(store, version, &format!("figures of {name}"), &body))
 }
 
-/// A whole page: its title, `body`, and the database's version for the refresh script.
-fn page(store: &Store, title: &str, body: &str) -> Result<String, crate::Error> {
-    let version = api::version(store)?;
+/// A whole page: its title, `body`, and `version`, the database's token its answer is kept under, for the refresh
+/// script.
+fn page(store: &Store, version: &str, title: &str, body: &str) -> String {
     let db = store.file().display().to_string();
-    Ok(format!(
+    format!(
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
          <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n<title>{title}</title>\n\
          <link rel=\"stylesheet\" href=\"/assets/dashboard.css\">\n\
@@ -104,9 +104,9 @@ fn page(store: &Store, title: &str, body: &str) -> Result<String, crate::Error> 
          {body}<footer>moldy serve, read-only, over {db}; the page reloads when a run writes.</footer>\n\
          <script src=\"/assets/refresh.js\"></script>\n</body>\n</html>\n",
         title = escape(title),
-        version = escape(&version),
+        version = escape(version),
         db = escape(&db),
-    ))
+    )
 }
 
 /// The link of an experiment's name to its page.

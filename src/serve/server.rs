@@ -147,18 +147,19 @@ pub(super) fn respond(shared: &Shared, target: &str) -> Answer {
     let answer = shared.answers.answer(
         target,
         &version,
-        || work(&store, &route).unwrap_or_else(|e| failure(&e)),
+        || work(&store, &version, &route).unwrap_or_else(|e| failure(&e)),
         |a| a.status == 200,
     );
     Answer::clone(&answer)
 }
 
-/// What a route over the database answers, worked out now.
-fn work(store: &Store, route: &Route) -> Result<Answer, crate::Error> {
+/// What a route over the database answers, worked out now; a page carries `version`, the token its answer is kept
+/// under, for its refresh script.
+fn work(store: &Store, version: &str, route: &Route) -> Result<Answer, crate::Error> {
     match route {
-        Route::Index => pages::index(store).map(html),
-        Route::Experiment(name) => pages::experiment(store, name).map(html),
-        Route::Figures(name) => pages::figures(store, name).map(html),
+        Route::Index => pages::index(store, version).map(html),
+        Route::Experiment(name) => pages::experiment(store, version, name).map(html),
+        Route::Figures(name) => pages::figures(store, version, name).map(html),
         Route::Figure { experiment, kind } => figure(store, experiment, *kind),
         Route::Api(query) => api::json(store, query).map(json),
         Route::Version => api::version_json(store).map(json).map_err(crate::Error::from),

@@ -105,18 +105,18 @@ pub struct StageCost {
     pub seconds_each: f64,
 }
 
-/// The dry run's cost model over `plan` with `dataset`: what the database holds done now, the per-unit costs
-/// measured here or recorded by an earlier run, and each stage's pending work. `None`, with nothing measured, when
-/// the pending tuning and training come to fewer than `at_least` trial- and member-sample-epochs.
+/// The dry run's cost model over `plan` with `dataset`, whose trainings start from the checkpoints hashed `start`
+/// (the run checked them already): what the database holds done now, the per-unit costs measured here or recorded
+/// by an earlier run, and each stage's pending work. `None`, with nothing measured, when the pending tuning and
+/// training come to fewer than `at_least` trial- and member-sample-epochs.
 pub fn pending_costs(
     plan: &Plan,
     dataset: &crate::data::Dataset,
+    start: &[String],
     at_least: f64,
 ) -> Result<Option<PendingCosts>, crate::Error> {
     let spec = &plan.spec;
-    let start =
-        crate::pipeline::work::training::check_start_from(&spec.train, &plan.spec_dir, &plan.database, &dataset.meta)?;
-    let recorded = recorded::read(plan, dataset, &start.sha256)?;
+    let recorded = recorded::read(plan, dataset, start)?;
     let layout = JobLayout::new(plan, dataset, &recorded)?;
     if layout.tune_units(spec) + layout.train_units() < at_least {
         return Ok(None);

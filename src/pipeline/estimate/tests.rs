@@ -291,8 +291,8 @@ fn a_run_takes_the_cost_model_only_past_its_threshold_and_then_per_pending_job()
     // Tuning: 2 levels × 5 trials × the scheduler's mean epochs × 3200 samples; training as counted above.
     let e = layout.tune_epochs.as_ref().unwrap().used;
     assert_eq!(layout.tune_units(&plan.spec), 2.0 * 5.0 * e * 3200.0);
-    assert!(pending_costs(&plan, dataset, units + 1.0).unwrap().is_none(), "a short run measures nothing");
-    let costs = pending_costs(&plan, dataset, units).unwrap().expect("at its threshold a run is timed");
+    assert!(pending_costs(&plan, dataset, &[], units + 1.0).unwrap().is_none(), "a short run measures nothing");
+    let costs = pending_costs(&plan, dataset, &[], units).unwrap().expect("at its threshold a run is timed");
     assert_eq!(costs.workers, plan.workers);
     // Every stage the dry run estimates, with its pending jobs: nothing is done yet (the figures are not
     // estimated). The dataset is in memory already when a run asks (only its record is pending): it costs

@@ -114,7 +114,7 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
     let mut report = RunReport::new(plan);
     let mut trouble = Trouble::default();
 
-    cost_model(plan, pending.dataset(), &cx.progress);
+    cost_model(plan, pending.dataset(), &cx.start.sha256, &cx.progress);
     let mut out = Outputs { configs, pending: Some(pending), ..Outputs::default() };
     for &kind in &plan.stages {
         let outcome = stage(kind)(&cx, &mut store, &mut out, &mut trouble)?;
@@ -155,10 +155,11 @@ pub fn run(plan: &Plan) -> Result<RunReport, crate::Error> {
 const LONG_RUN: f64 = 1e9;
 
 /// Hands `progress` the dry run's cost model of the run's pending jobs when they are many, measured before the
-/// jobs take the cores; says so when it cannot be made (the jobs' pace gives the ETA then).
-fn cost_model(plan: &Plan, dataset: &crate::data::Dataset, progress: &Progress) {
+/// jobs take the cores; says so when it cannot be made (the jobs' pace gives the ETA then). `start` hashes the
+/// checkpoints the trainings start from, as the run checked them.
+fn cost_model(plan: &Plan, dataset: &crate::data::Dataset, start: &[String], progress: &Progress) {
     let started = std::time::Instant::now();
-    match crate::pipeline::estimate::pending_costs(plan, dataset, LONG_RUN) {
+    match crate::pipeline::estimate::pending_costs(plan, dataset, start, LONG_RUN) {
         Ok(None) => {}
         Ok(Some(costs)) => {
             let stages = costs.stages.into_iter().map(|s| (s.stage, s.jobs, s.seconds_each)).collect();
