@@ -1,6 +1,6 @@
 //! Embeds libtorch's and MuJoCo's library directories as RUNPATH so `moldy` and the test binaries run without
-//! LD_LIBRARY_PATH, and keeps libtorch_cuda linked even though no symbol of ours references it (as-needed linking would drop it,
-//! and with it every CUDA kernel). Records the git revision the build came from (with `-dirty` when tracked files
+//! LD_LIBRARY_PATH, and keeps libtorch_cuda linked into `moldy`, the tests and the examples even though no symbol of
+//! ours references it (as-needed linking would drop it, and with it every CUDA kernel). Records the git revision the build came from (with `-dirty` when tracked files
 //! differ from it), which every run stores in `runs.git_revision`.
 
 use std::path::PathBuf;
@@ -19,7 +19,13 @@ fn main() {
     println!("cargo:rustc-env=MOLDY_LIBTORCH_LIB={}", dir.display());
     println!("cargo:rustc-env=MOLDY_LIBTORCH_VERSION={}", libtorch_version(&dir));
     if dir.join("libtorch_cuda.so").exists() {
-        println!("cargo:rustc-link-arg=-Wl,--push-state,--no-as-needed,-ltorch_cuda,--pop-state");
+        // Every target but moldy-dashboard, which links no libtorch (and should load none): the integration tests
+        // and examples may run the CUDA paths. The library's own unit tests get no per-target flag from cargo;
+        // they run on the CPU.
+        let flag = "-Wl,--push-state,--no-as-needed,-ltorch_cuda,--pop-state";
+        for target in ["bin=moldy", "tests", "examples"] {
+            println!("cargo:rustc-link-arg-{target}={flag}");
+        }
     }
 }
 

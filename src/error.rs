@@ -22,6 +22,9 @@ pub enum Error {
     /// Rendering figures failed.
     #[error(transparent)]
     Figures(#[from] crate::figures::FigureError),
+    /// The dashboard could not listen or stop cleanly.
+    #[error(transparent)]
+    Serve(#[from] crate::serve::ServeError),
     /// `MOLDY_ISA` names no instruction-set level.
     #[error(transparent)]
     Isa(#[from] moldy_kernels::isa::UnknownLevel),
@@ -178,18 +181,8 @@ impl std::error::Error for Boxed {
     }
 }
 
-/// `err` and its sources joined by ": ": what failed, then why. Each error's message says its own part only, so
-/// this is the whole story, each part once: what a failed job records and a report shows.
-pub fn chain(err: &dyn std::error::Error) -> String {
-    let mut text = err.to_string();
-    let mut cause = err.source();
-    while let Some(e) = cause {
-        text.push_str(": ");
-        text.push_str(&e.to_string());
-        cause = e.source();
-    }
-    text
-}
+/// `err` and its sources joined by ": " (the results crate's, which the dashboard uses too).
+pub use moldy_results::util::chain;
 
 impl Error {
     /// The error of `action` on the user's `path`: [`Error::BadPath`] when the path is at fault, else [`Error::Io`].
@@ -221,7 +214,8 @@ impl Error {
             | Error::Io { .. }
             | Error::System { .. }
             | Error::TrialsFailed { .. }
-            | Error::Cluster(_) => 1,
+            | Error::Cluster(_)
+            | Error::Serve(_) => 1,
             Error::Pipeline(e) | Error::Refused(e) => e.exit_code,
             // 128 + SIGINT, as a shell reports a process that Ctrl-C stopped.
             Error::Interrupted => 130,

@@ -10,36 +10,40 @@ use std::path::{Path, PathBuf};
 type Graph = BTreeMap<String, BTreeSet<String>>;
 
 /// The crate's layers, from the bottom: a module's code may name only modules of lower layers, so peers of one
-/// layer import none of each other. `docs/architecture.md` draws the same list; change both together.
+/// layer import none of each other. `docs/architecture.md` draws the same list; change both together. The results
+/// crate (`moldy_results`, re-exported as `store`, `stats`, `figures` and `serve`) lies below all of them.
 const LAYERS: &[&[&str]] = &[
     &["util"],
-    &["plant", "tune", "stats"],
-    &["spec", "store"],
-    &["data", "figures"],
+    &["plant", "tune"],
+    &["spec"],
+    &["data"],
     &["model"],
     &["control", "cluster"],
     &["error"],
     &["pipeline"],
     &["live"],
-    &["cli", "bench", "serve"],
+    &["cli", "bench"],
 ];
+
+/// The results crate's layers (`crates/results/src`), from the bottom, checked alike.
+const RESULTS_LAYERS: &[&[&str]] = &[&["util"], &["stats"], &["store"], &["figures"], &["cli", "serve"]];
 
 /// Modules compiled for tests only, which no layer holds.
 const TEST_ONLY: &[&str] = &["layering", "test_dir"];
 
-/// The layer of module `m`, counted from the bottom.
-fn layer(m: &str) -> Option<usize> {
-    LAYERS.iter().position(|l| l.contains(&m))
+/// The layer of module `m` among `layers`, counted from the bottom.
+fn layer(m: &str, layers: &[&[&str]]) -> Option<usize> {
+    layers.iter().position(|l| l.contains(&m))
 }
 
-/// The edges of `graph` that do not point down the layers (`from`, `to`), or the first module with no layer.
-fn upward_edges(graph: &Graph) -> Result<Vec<(String, String)>, String> {
+/// The edges of `graph` that do not point down `layers` (`from`, `to`), or the first module with no layer.
+fn upward_edges(graph: &Graph, layers: &[&[&str]]) -> Result<Vec<(String, String)>, String> {
     let mut up = Vec::new();
     for (from, tos) in graph {
-        let a = layer(from).ok_or_else(|| from.clone())?;
+        let a = layer(from, layers).ok_or_else(|| from.clone())?;
         // A test-only file (`tests.rs`, a test kit) may name a test-only module such as `test_dir`.
         for to in tos.iter().filter(|to| !TEST_ONLY.contains(&to.as_str())) {
-            let b = layer(to).ok_or_else(|| to.clone())?;
+            let b = layer(to, layers).ok_or_else(|| to.clone())?;
             if b >= a {
                 up.push((from.clone(), to.clone()));
             }
@@ -102,12 +106,16 @@ fn paths_after<'a>(text: &'a str, prefix: &'a str) -> impl Iterator<Item = Vec<S
     })
 }
 
-/// The files of `dir` (recursively) by module path relative to `dir`, e.g. `store/lookup`.
+/// The files of `dir` (recursively) by module path relative to `dir`, e.g. `store/lookup`. The top `bin` folder is
+/// left out: each of its files is a crate of its own.
 fn files(dir: &Path, prefix: &str, out: &mut Vec<(String, PathBuf)>) {
     let mut entries: Vec<PathBuf> = std::fs::read_dir(dir).into_iter().flatten().flatten().map(|e| e.path()).collect();
     entries.sort();
     for path in entries {
         let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string();
+        if path.is_dir() && prefix.is_empty() && stem == "bin" {
+            continue;
+        }
         if path.is_dir() {
             files(&path, &format!("{prefix}{stem}/"), out);
         } else if path.extension().is_some_and(|e| e == "rs") {
@@ -221,43 +229,71 @@ fn public_types(src: &Path) -> BTreeMap<String, Vec<String>> {
 mod tests {
     use super::*;
 
+    /// The sources of this crate and of the results crate below it.
+    fn sources() -> [PathBuf; 2] {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        [root.join("src"), root.join("crates/results/src")]
+    }
+
     #[test]
     fn no_two_public_types_share_a_name() {
-        let types = public_types(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
+        // Across both crates: this one re-exports the results crate's modules, so a type of the same name in each
+        // would be two concepts under one name.
+        let mut types: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for src in sources() {
+            for (name, files) in public_types(&src) {
+                types.entry(name).or_default().extend(files);
+            }
+        }
         assert!(types.contains_key("Study") && types.contains_key("Plan"), "types were not found");
+        assert!(types.contains_key("Store") && types.contains_key("Dashboard"), "the results crate's were not found");
         let twins: Vec<_> = types.iter().filter(|(_, files)| files.len() > 1).collect();
         assert!(twins.is_empty(), "one concept, one type: {twins:?}");
     }
 
     #[test]
     fn no_module_imports_one_that_imports_it_back() {
-        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-        let graphs = graphs(&src);
-        assert!(graphs[0].1.len() > 10, "the crate's modules were not found under {}", src.display());
-        assert!(graphs.iter().any(|(scope, g)| scope == "pipeline" && g.len() > 5), "{graphs:?}");
-        for (scope, graph) in &graphs {
-            assert_eq!(cycle(graph), None, "an import cycle among the modules of {scope}");
+        for src in sources() {
+            let graphs = graphs(&src);
+            assert!(graphs[0].1.len() > 3, "the crate's modules were not found under {}", src.display());
+            for (scope, graph) in &graphs {
+                assert_eq!(cycle(graph), None, "an import cycle among the modules of {scope} ({})", src.display());
+            }
         }
+        let graphs = graphs(&sources()[0]);
+        assert!(graphs.iter().any(|(scope, g)| scope == "pipeline" && g.len() > 5), "{graphs:?}");
+    }
+
+    /// Checks that every import of the crate at `src` points down `layers`, and that `layers` names its modules.
+    fn check_layers(src: &Path, layers: &[&[&str]]) -> Graph {
+        let mut modules = Vec::new();
+        files(src, "", &mut modules);
+        let top: BTreeSet<String> =
+            modules.iter().filter_map(|(m, _)| m.split('/').next().map(str::to_string)).collect();
+        for m in top.iter().filter(|m| !matches!(m.as_str(), "lib" | "main" | "mod")) {
+            assert!(
+                layer(m, layers).is_some() || TEST_ONLY.contains(&m.as_str()),
+                "module `{m}` of {} is in no layer",
+                src.display()
+            );
+        }
+        for name in layers.iter().flat_map(|l| l.iter()) {
+            assert!(top.contains(*name), "the layers name `{name}`, which is no module of {}", src.display());
+        }
+        let graphs = graphs(src);
+        let (scope, crate_graph) = &graphs[0];
+        assert_eq!(scope, "the crate");
+        assert_eq!(upward_edges(crate_graph, layers), Ok(Vec::new()), "imports against the layers (from, to)");
+        crate_graph.clone()
     }
 
     #[test]
     fn every_import_points_down_the_layers() {
-        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-        let mut modules = Vec::new();
-        files(&src, "", &mut modules);
-        let top: BTreeSet<String> =
-            modules.iter().filter_map(|(m, _)| m.split('/').next().map(str::to_string)).collect();
-        for m in top.iter().filter(|m| !matches!(m.as_str(), "lib" | "main" | "mod")) {
-            assert!(layer(m).is_some() || TEST_ONLY.contains(&m.as_str()), "module `{m}` is in no layer of LAYERS");
-        }
-        for name in LAYERS.iter().flat_map(|l| l.iter()) {
-            assert!(top.contains(*name), "LAYERS names `{name}`, which is no module of the crate");
-        }
-        let graphs = graphs(&src);
-        let (scope, crate_graph) = &graphs[0];
-        assert_eq!(scope, "the crate");
-        assert!(crate_graph.get("pipeline").is_some_and(|to| to.contains("model")), "{crate_graph:?}");
-        assert_eq!(upward_edges(crate_graph), Ok(Vec::new()), "imports against the layers (from, to)");
+        let [moldy, results] = sources();
+        let graph = check_layers(&moldy, LAYERS);
+        assert!(graph.get("pipeline").is_some_and(|to| to.contains("model")), "{graph:?}");
+        let graph = check_layers(&results, RESULTS_LAYERS);
+        assert!(graph.get("figures").is_some_and(|to| to.contains("store")), "{graph:?}");
     }
 
     #[test]
@@ -265,13 +301,13 @@ mod tests {
         let mut g = Graph::new();
         g.entry("pipeline".into()).or_default().insert("model".into());
         g.entry("spec".into()).or_default().insert("plant".into());
-        assert_eq!(upward_edges(&g), Ok(Vec::new()));
-        g.entry("spec".into()).or_default().insert("figures".into());
-        g.entry("store".into()).or_default().insert("spec".into());
-        let up = [("spec".to_string(), "figures".to_string()), ("store".to_string(), "spec".to_string())];
-        assert_eq!(upward_edges(&g), Ok(up.to_vec()), "an edge up, and one between peers of a layer");
+        assert_eq!(upward_edges(&g, LAYERS), Ok(Vec::new()));
+        g.entry("spec".into()).or_default().insert("data".into());
+        g.entry("tune".into()).or_default().insert("plant".into());
+        let up = [("spec".to_string(), "data".to_string()), ("tune".to_string(), "plant".to_string())];
+        assert_eq!(upward_edges(&g, LAYERS), Ok(up.to_vec()), "an edge up, and one between peers of a layer");
         g.entry("nowhere".into()).or_default().insert("util".into());
-        assert_eq!(upward_edges(&g), Err("nowhere".to_string()));
+        assert_eq!(upward_edges(&g, LAYERS), Err("nowhere".to_string()));
     }
 
     #[test]

@@ -10,15 +10,11 @@ pub mod cluster;
 pub mod control;
 pub mod data;
 mod error;
-pub mod figures;
 pub mod live;
 pub mod model;
 pub mod pipeline;
 pub mod plant;
-pub mod serve;
 pub mod spec;
-pub mod stats;
-pub mod store;
 pub mod tune;
 pub mod util;
 
@@ -29,3 +25,6 @@ mod test_dir;
 
 pub use error::{Boxed, Error, UsageError};
 pub use moldy_kernels as kernels;
+/// The results database, its statistics, the figures and the dashboard: a crate without libtorch, so that the
+/// dashboard's own binary stays small (`moldy_results`).
+pub use moldy_results::{figures, serve, stats, store};

@@ -120,7 +120,7 @@ fn run(cli: Cli) -> Result<u8> {
         Command::Query(args) => print!("{}", moldy::cli::query(&args)?),
         Command::Status(args) => print!("{}", moldy::cli::status(&args)?),
         Command::Figures(args) => print!("{}", moldy::cli::figures(&args)?),
-        Command::Serve(args) => moldy::serve::Dashboard::open(&args.results.database())?.serve(args.bind)?,
+        Command::Serve(args) => moldy::cli::serve(&args)?,
         Command::Doctor => print!("{}", DoctorReport::collect().render()),
         Command::Schema => print!("{}", moldy::spec::experiment_schema()),
     }

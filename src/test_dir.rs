@@ -1,22 +1,4 @@
-//! Test support: a fresh directory per test (the `tempfile` crate's, under the system's temp dir), removed when the
-//! test ends, passing or not, so that test runs leave nothing behind.
+//! Test support: a fresh directory per test, removed when the test ends (the results crate's, which its own tests
+//! use too).
 
-use std::path::PathBuf;
-
-/// A test's directory: `.0` is its path; the `tempfile::TempDir` beside it removes the directory when dropped.
-pub(crate) struct TempDir(pub PathBuf, #[allow(dead_code)] tempfile::TempDir);
-
-impl TempDir {
-    /// A new directory `moldy-{tag}-XXXXXX`.
-    pub(crate) fn new(tag: &str) -> TempDir {
-        let dir = tempfile::Builder::new().prefix(&format!("moldy-{tag}-")).tempdir().expect("a test directory");
-        TempDir(dir.path().to_path_buf(), dir)
-    }
-
-    /// Writes `bytes` to the file `name` in the directory; its path.
-    pub(crate) fn write(&self, name: &str, bytes: impl AsRef<[u8]>) -> PathBuf {
-        let path = self.0.join(name);
-        std::fs::write(&path, bytes).unwrap();
-        path
-    }
-}
+pub(crate) use moldy_results::test_dir::TempDir;

@@ -56,8 +56,10 @@ pub(super) fn dashboard(quick: bool) -> Result<Vec<Measurement>, crate::Error> {
     let build_s = built.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&db).map(|m| m.len()).unwrap_or(0);
     let mut server = Server::start(&db)?;
-    // Before any request: what every moldy process holds (libtorch and its CUDA libraries are loaded at start).
+    // Before any request: what the serving process holds at start (moldy-dashboard, which `moldy serve` becomes,
+    // loads no libtorch; a `moldy` serving alone holds libtorch and its CUDA libraries too).
     let idle = server.rss_mb("VmRSS");
+    let serving = server.binary();
     let what = format!(
         "{} configurations, {} models, {} tuning trials with {} epochs; {:.0} MB database, written in {build_s:.1} s",
         size.configurations,
@@ -119,9 +121,8 @@ pub(super) fn dashboard(quick: bool) -> Result<Vec<Measurement>, crate::Error> {
         runs: 1,
         note: match (peak, idle) {
             (Some(mb), Some(idle)) => format!(
-                "{mb:.0} MB peak RSS of `moldy serve` after every row above ({}; target ≤ {TARGET_MB:.0} MB), \
-                 {idle:.0} MB of it held before the first request (libtorch and its libraries, loaded by every \
-                 moldy command), {:.0} MB the dashboard's own",
+                "{mb:.0} MB peak RSS of `moldy serve` ({serving}) after every row above ({}; target ≤ \
+                 {TARGET_MB:.0} MB), {idle:.0} MB of it held before the first request, {:.0} MB taken by the requests",
                 if mb <= TARGET_MB { "within" } else { "OVER" },
                 mb - idle
             ),
@@ -227,6 +228,14 @@ impl Server {
         let line = status.lines().find(|l| l.strip_prefix(field).is_some_and(|rest| rest.starts_with(':')))?;
         let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
         Some(kb * 1024.0 / 1e6)
+    }
+
+    /// The file name of the program serving: `moldy-dashboard` when `moldy serve` became it.
+    fn binary(&self) -> String {
+        std::fs::read_link(format!("/proc/{}/exe", self.child.id()))
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "its program unknown".into())
     }
 
     fn stop(&mut self) {

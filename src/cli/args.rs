@@ -6,6 +6,8 @@ use clap::{Args, Parser, Subcommand};
 
 use crate::pipeline::StageKind;
 use crate::spec::DeviceChoice;
+/// Where results live, and `moldy serve`'s arguments: the dashboard's binary parses them too.
+pub use moldy_results::cli::{ResultsArgs, ServeArgs};
 
 /// Learn robot dynamics with neural networks and prove the models in closed-loop control.
 #[derive(Debug, Parser)]
@@ -85,9 +87,7 @@ pub enum Command {
     )]
     Figures(FiguresArgs),
     /// Serve a read-only web dashboard of the results database (it reads while a run writes).
-    #[command(
-        after_help = "Examples:\n  moldy serve\n  moldy serve --results results --bind 127.0.0.1:9000\n  moldy serve --db other/moldy.sqlite --bind 127.0.0.1:0\n\nPages: / (experiments, runs), /experiment/NAME, /experiment/NAME/figures. JSON, as\n`moldy query … --format json` prints it: /api/experiments, /api/provenance, /api/runs, /api/iae, /api/compare,\n/api/models, /api/tuning, /api/trials, /api/live, /api/status (all but the first two take ?experiment=NAME;\nthe default is the latest). It listens on loopback unless --bind says otherwise: from another\nmachine, use an SSH tunnel (`ssh -L 8765:127.0.0.1:8765 HOST`, then http://127.0.0.1:8765/). Ctrl-C or SIGTERM stops it."
-    )]
+    #[command(after_help = moldy_results::cli::SERVE_HELP)]
     Serve(ServeArgs),
     /// Print versions and capabilities (libtorch, CUDA, threads, SQLite) for bug reports.
     #[command(after_help = "Examples:\n  moldy doctor")]
@@ -158,23 +158,6 @@ pub struct InitArgs {
     /// Where to write the file (never over an existing one).
     #[arg(long, value_name = "PATH")]
     pub out: Option<PathBuf>,
-}
-
-/// Where results live.
-#[derive(Debug, Args)]
-pub struct ResultsArgs {
-    /// Results directory (database, datasets, models, figures).
-    #[arg(long, value_name = "DIR", default_value = "results", global = true)]
-    pub results: PathBuf,
-    /// The results database only (default: DIR/moldy.sqlite).
-    #[arg(long, value_name = "FILE", global = true)]
-    pub db: Option<PathBuf>,
-}
-
-impl ResultsArgs {
-    pub fn database(&self) -> PathBuf {
-        self.db.clone().unwrap_or_else(|| self.results.join(crate::store::Store::FILE_NAME))
-    }
 }
 
 #[derive(Debug, Args)]
@@ -357,16 +340,6 @@ pub struct FiguresArgs {
     pub out: Option<PathBuf>,
     #[command(flatten)]
     pub results: ResultsArgs,
-}
-
-/// `moldy serve`'s arguments.
-#[derive(Debug, Args)]
-pub struct ServeArgs {
-    #[command(flatten)]
-    pub results: ResultsArgs,
-    /// Address to listen on (port 0: one the system picks, printed at start).
-    #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8765")]
-    pub bind: std::net::SocketAddr,
 }
 
 fn parse_device(s: &str) -> Result<DeviceChoice, String> {

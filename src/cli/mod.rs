@@ -9,6 +9,7 @@ mod init;
 mod live;
 mod query;
 mod schedule;
+mod serve;
 mod simulate;
 
 pub use args::{
@@ -21,4 +22,5 @@ pub use init::init;
 pub use live::{emulate, live};
 pub use query::{figures, query, status};
 pub use schedule::schedule;
+pub use serve::serve;
 pub use simulate::simulate;

@@ -7,11 +7,7 @@ use crate::store::{Format, Store};
 
 /// The most recently started experiment in the database.
 fn latest_experiment(store: &Store) -> Result<String, crate::Error> {
-    let table = store
-        .sql("SELECT e.name FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id DESC LIMIT 1")?;
-    let csv = table.render(Format::Csv);
-    let latest = csv.lines().nth(1).map(|l| l.trim().trim_matches('"').to_string()).filter(|n| !n.is_empty());
-    Ok(latest.ok_or_else(|| UsageError::NoExperiment { db: store.file().to_path_buf() })?)
+    Ok(store.latest_experiment()?.ok_or_else(|| UsageError::NoExperiment { db: store.file().to_path_buf() })?)
 }
 
 fn open(db: &std::path::Path) -> Result<Store, crate::Error> {

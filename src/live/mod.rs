@@ -18,13 +18,14 @@ mod testing;
 mod watchdog;
 mod worker;
 
+pub use crate::stats::Spread;
 pub use controllers::{pid as pid_controller, planner as planner_controller, schedule as schedule_controller};
 pub use emulator::{run_emulator, EmulatorReport};
 pub use error::{LiveError, Refusal};
 pub use link::{controller_link, robot_link};
 pub use period::Period;
 pub use record::{closed_loop_result, timing_table, write_mcap};
-pub use run::{emulate, jitter, live, summary, Drive, LiveReport, LiveRequest, Spread};
+pub use run::{emulate, jitter, live, summary, Drive, LiveReport, LiveRequest};
 pub use session::{run_session, LiveSession, LiveTask};
 pub use stop::StopReason;
 pub use worker::{ControllerFactory, LiveController};

@@ -17,6 +17,7 @@ use crate::data::Recording;
 use crate::model::LearnedModel;
 use crate::plant::Robot;
 use crate::spec::{ControllerChoice, ExperimentSpec};
+use crate::stats::Spread;
 use crate::store::{ControllerKind, HparamSource, JobKind, RunState, Store};
 use crate::util::rng::{streams, Rng};
 
@@ -373,28 +374,6 @@ fn describe(drive: &Drive, controller: ControllerChoice) -> String {
         Drive::Planner { .. } => planner.into(),
         Drive::Pid => "the PID".into(),
         Drive::Schedule { file, .. } => format!("the schedule {}", file.display()),
-    }
-}
-
-/// The spread of a per-period quantity (its finite values), s: NaN throughout when there are none.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Spread {
-    pub count: usize,
-    pub min: f64,
-    pub p50: f64,
-    pub p99: f64,
-    pub max: f64,
-}
-
-impl Spread {
-    pub fn of(values: impl Iterator<Item = f64>) -> Self {
-        let mut v: Vec<f64> = values.filter(|v| v.is_finite()).collect();
-        if v.is_empty() {
-            return Spread { count: 0, min: f64::NAN, p50: f64::NAN, p99: f64::NAN, max: f64::NAN };
-        }
-        v.sort_by(f64::total_cmp);
-        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-        Spread { count: v.len(), min: v[0], p50: q(0.5), p99: q(0.99), max: v[v.len() - 1] }
     }
 }
 

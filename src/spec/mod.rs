@@ -6,7 +6,6 @@ mod control;
 mod data;
 mod error;
 mod experiment;
-mod figures;
 mod files;
 mod finite;
 mod live;
@@ -42,10 +41,10 @@ pub use data::{
 };
 pub use error::{Origin, SpecError, SpecErrors};
 pub use experiment::ExperimentSpec;
-pub use figures::{FigureKind, UnknownFigure};
 pub use files::{check_inputs, path_component, readable_file, NAME_MAX};
 pub use live::{EmulatorSpec, LinkSpec, LiveSpec, Ros1LinkSpec, Ros2LinkSpec, TopicSpec, UdpLinkSpec};
 pub use memory::{available_bytes, estimates as memory_estimates, Estimate};
+pub use moldy_results::figures::{FigureKind, UnknownFigure};
 pub use mujoco::{MujocoInputSpec, MujocoSpec, MujocoStateSpec};
 pub use params::{with_param, with_params};
 pub use planners::{

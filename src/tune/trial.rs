@@ -46,15 +46,8 @@ pub enum TrialResult {
     Failed(String),
 }
 
-/// A trial's state, derived from its record.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TrialState {
-    /// Asked and not yet told.
-    Running,
-    Complete,
-    Pruned,
-    Failed,
-}
+/// A trial's state, derived from its record: the results crate's, since its database stores the word.
+pub use moldy_results::store::TrialState;
 
 /// One reported point of a trial's learning curve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

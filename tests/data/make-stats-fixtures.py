@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes tests/data/stats/reference.json: reference values for moldy's statistics (src/stats.rs), computed by scipy,
+"""Writes tests/data/stats/reference.json: reference values for moldy's statistics (crates/results/src/stats.rs), computed by scipy,
 not by moldy, on fixed arrays.
 
   mann_whitney   scipy.stats.mannwhitneyu(a, b, alternative="two-sided", method=...): U of `a` and the p-value, by the

@@ -265,4 +265,9 @@ fn bench_serve_times_every_page_over_the_paper_size_database() {
         assert!(row.contains(" kB; "), "{row}");
     }
     assert!(rows[10].starts_with("serve: peak memory") && rows[10].contains("MB peak RSS"), "{}", rows[10]);
+    assert!(
+        rows[10].contains("(moldy-dashboard)"),
+        "`moldy serve` did not become the dashboard's binary: {}",
+        rows[10]
+    );
 }

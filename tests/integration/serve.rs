@@ -6,8 +6,8 @@
 use std::time::{Duration, Instant};
 
 use crate::common::{
-    exchange, get, moldy_within, parse_answer, query_json, same_rows, send_signal, start_serve, tiny_study, Answer,
-    Scratch,
+    exchange, get, moldy_within, parse_answer, query_json, same_rows, send_signal, start_serve, start_serve_by,
+    tiny_study, Answer, Scratch,
 };
 
 /// The HTML table with id `id`: its headers, and per row each cell's full value (`None` for a cell with no value).
@@ -64,6 +64,8 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
         })
         .collect::<Vec<_>>();
     let (mut server, addr) = start_serve(&dir.0, &["--results", "out"]);
+    // `moldy serve` became the dashboard's own binary, which maps no libtorch (its memory is the dashboard's).
+    assert_eq!(program_of(server.0.id()), ("moldy-dashboard".to_string(), false), "the serving process");
 
     // Every JSON endpoint is the CLI's JSON, byte for byte, named or by default (the latest experiment).
     for what in ["iae", "compare", "models", "tuning", "status", "runs"] {
@@ -205,11 +207,32 @@ fn serve_shows_what_moldy_query_prints_and_follows_a_run() {
     assert!(get(addr, "/").body.contains("/experiment/quick_two"));
     assert_eq!(get(addr, "/api/iae").body, query_json(&dir.0, &["iae"]), "the latest experiment is the new one");
 
+    // A `moldy` with no moldy-dashboard beside it serves the same answers from its own process, libtorch and all.
+    let alone = dir.0.join("alone");
+    std::fs::create_dir(&alone).unwrap();
+    let copy = alone.join("moldy");
+    if std::fs::hard_link(env!("CARGO_BIN_EXE_moldy"), &copy).is_err() {
+        std::fs::copy(env!("CARGO_BIN_EXE_moldy"), &copy).unwrap();
+    }
+    let mut command = std::process::Command::new(&copy);
+    command.current_dir(&dir.0).env_remove("LD_LIBRARY_PATH");
+    let (lone, lone_addr) = start_serve_by(command, &["--results", "out"]);
+    assert_eq!(program_of(lone.0.id()), ("moldy".to_string(), true), "the lone moldy serving");
+    assert_eq!(get(lone_addr, "/api/iae").body, query_json(&dir.0, &["iae"]), "the lone moldy's /api/iae");
+    drop(lone);
+
     // SIGTERM stops it cleanly.
     send_signal(server.0.id(), "TERM");
     let deadline = Instant::now() + Duration::from_secs(20);
     let code = server.wait_for(deadline - Instant::now());
     assert_eq!(code, Some(0), "moldy serve did not stop on SIGTERM");
+}
+
+/// The file name of process `pid`'s program, and whether it maps libtorch (Linux's /proc).
+fn program_of(pid: u32) -> (String, bool) {
+    let exe = std::fs::read_link(format!("/proc/{pid}/exe")).expect("/proc/PID/exe");
+    let maps = std::fs::read_to_string(format!("/proc/{pid}/maps")).expect("/proc/PID/maps");
+    (exe.file_name().unwrap().to_string_lossy().into_owned(), maps.contains("libtorch_cpu"))
 }
 
 #[test]

@@ -4,16 +4,21 @@
 use std::io::BufRead;
 use std::net::SocketAddr;
 use std::path::Path;
-use std::process::Stdio;
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use super::{moldy_command, moldy_within, Killed};
 
 /// `moldy serve` started in `dir` with `args`, and the address it printed.
 pub fn start_serve(dir: &Path, args: &[&str]) -> (Killed, SocketAddr) {
+    start_serve_by(moldy_command(dir, &[]), args)
+}
+
+/// `command` (a `moldy` in its directory) started as `moldy serve` with `args`, and the address it printed.
+pub fn start_serve_by(mut command: Command, args: &[&str]) -> (Killed, SocketAddr) {
     let mut all = vec!["serve", "--bind", "127.0.0.1:0"];
     all.extend_from_slice(args);
-    let mut child = Killed(moldy_command(dir, &all).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
+    let mut child = Killed(command.args(&all).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
     let stdout = std::io::BufReader::new(child.0.stdout.take().unwrap());
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {

@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 
+use super::error::PageError;
 use crate::figures::{svg_from_store, FigureKind, FigureNote};
 use crate::store::Store;
 
@@ -16,9 +17,9 @@ pub(super) struct Drawn {
 }
 
 /// Draws figures `which` of `experiment` from `store`, in `which`'s order.
-pub(super) fn draw(store: &Store, experiment: &str, which: &[FigureKind]) -> Result<Drawn, crate::Error> {
+pub(super) fn draw(store: &Store, experiment: &str, which: &[FigureKind]) -> Result<Drawn, PageError> {
     let db = store.file();
-    let parts: Vec<Result<crate::figures::SvgFigures, crate::Error>> = which
+    let parts: Vec<Result<crate::figures::SvgFigures, PageError>> = which
         .par_iter()
         .map(|&kind| {
             let reader = Store::open_read_only(db)?;

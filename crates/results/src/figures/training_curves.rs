@@ -19,7 +19,7 @@ use super::results::Results;
 use super::style::{compare_levels, level_colour, metric_key, LINE_PX, NEUTRAL, WIDTH};
 use crate::store::{HparamSource, ModelState};
 
-pub(crate) const NAME: &str = crate::spec::FigureKind::TrainingCurves.name();
+pub(crate) const NAME: &str = super::kind::FigureKind::TrainingCurves.name();
 
 const ROW_HEIGHT: u32 = 420;
 const COLUMNS: usize = 3;

@@ -5,6 +5,7 @@
 use std::fmt::Write as _;
 
 use super::api;
+use super::error::PageError;
 use super::figures::draw;
 use super::routes::Api;
 use crate::figures::FigureKind;
@@ -12,7 +13,7 @@ use crate::store::{Cell, ReportTable, Store};
 use crate::util::numbers::shortest;
 
 /// `/`: the experiments, each linking to its page, and every run.
-pub(super) fn index(store: &Store, version: &str) -> Result<String, crate::Error> {
+pub(super) fn index(store: &Store, version: &str) -> Result<String, PageError> {
     let experiments = api::table(store, &Api::Experiments)?;
     let runs = api::table(store, &Api::Runs { experiment: None })?;
     let mut body = String::from("<h2>Experiments</h2>\n");
@@ -26,7 +27,7 @@ pub(super) fn index(store: &Store, version: &str) -> Result<String, crate::Error
 
 /// `/experiment/NAME`: its runs, jobs, IAE table with intervals, the rank tests, models, tuning and figures. A
 /// section whose data is not there yet (no control trial to compare) says why instead.
-pub(super) fn experiment(store: &Store, version: &str, name: &str) -> Result<String, crate::Error> {
+pub(super) fn experiment(store: &Store, version: &str, name: &str) -> Result<String, PageError> {
     // Refuses an experiment that is not recorded, before anything else is asked.
     let runs = store.runs(Some(name))?;
     let experiment = Some(name.to_string());
@@ -54,8 +55,8 @@ pub(super) fn experiment(store: &Store, version: &str, name: &str) -> Result<Str
         let _ = writeln!(body, "<h2>{heading}</h2>");
         match api::table(store, &query) {
             Ok(table) => body += &table_html(id, &table, None),
-            Err(e) if e.exit_code() == 2 => {
-                let _ = writeln!(body, "<p class=\"note\" id=\"{id}-note\">{}</p>", escape(&crate::error::chain(&e)));
+            Err(e) if e.is_bad_input() => {
+                let _ = writeln!(body, "<p class=\"note\" id=\"{id}-note\">{}</p>", escape(&crate::util::chain(&e)));
             }
             Err(e) => return Err(e),
         }
@@ -72,7 +73,7 @@ pub(super) fn experiment(store: &Store, version: &str, name: &str) -> Result<Str
 }
 
 /// `/experiment/NAME/figures`: every figure drawn now, inline, and what was left out.
-pub(super) fn figures(store: &Store, version: &str, name: &str) -> Result<String, crate::Error> {
+pub(super) fn figures(store: &Store, version: &str, name: &str) -> Result<String, PageError> {
     let drawn = draw(store, name, &FigureKind::ALL)?;
     let mut body = format!("<p><a href=\"/experiment/{0}\">back to {0}</a></p>\n", escape(name));
     for (kind, svg) in &drawn.svgs {

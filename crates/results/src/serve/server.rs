@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use super::cache::Answers;
-use super::error::ServeError;
+use super::error::{PageError, ServeError};
 use super::routes::{route, BadTarget, Route};
 use super::{api, assets, figures, pages};
 use crate::store::{Store, StoreError};
@@ -33,7 +33,7 @@ pub(super) struct Shared {
 
 impl Dashboard {
     /// Checks that `db` is a moldy database this build reads (the store's checks, as `moldy query` makes them).
-    pub fn open(db: &Path) -> Result<Dashboard, crate::Error> {
+    pub fn open(db: &Path) -> Result<Dashboard, StoreError> {
         drop(Store::open_read_only(db)?);
         Ok(Dashboard { db: db.to_path_buf() })
     }
@@ -134,7 +134,7 @@ pub(super) fn respond(shared: &Shared, target: &str) -> Answer {
     // It was a moldy database at start: one that cannot be opened now (moved, replaced) is the server's trouble.
     let store = match Store::open_read_only(&shared.db) {
         Ok(store) => store,
-        Err(e) => return Answer::text(503, crate::error::chain(&e)),
+        Err(e) => return Answer::text(503, crate::util::chain(&e)),
     };
     if let Route::Version = route {
         return api::version_json(&store).map(json).unwrap_or_else(|e| failure(&e.into()));
@@ -155,14 +155,14 @@ pub(super) fn respond(shared: &Shared, target: &str) -> Answer {
 
 /// What a route over the database answers, worked out now; a page carries `version`, the token its answer is kept
 /// under, for its refresh script.
-fn work(store: &Store, version: &str, route: &Route) -> Result<Answer, crate::Error> {
+fn work(store: &Store, version: &str, route: &Route) -> Result<Answer, PageError> {
     match route {
         Route::Index => pages::index(store, version).map(html),
         Route::Experiment(name) => pages::experiment(store, version, name).map(html),
         Route::Figures(name) => pages::figures(store, version, name).map(html),
         Route::Figure { experiment, kind } => figure(store, experiment, *kind),
         Route::Api(query) => api::json(store, query).map(json),
-        Route::Version => api::version_json(store).map(json).map_err(crate::Error::from),
+        Route::Version => api::version_json(store).map(json).map_err(PageError::from),
         Route::Asset(name) => Ok(asset(name)),
     }
 }
@@ -184,7 +184,7 @@ fn json(body: String) -> Answer {
 }
 
 /// One figure's SVG, or 404 with what is missing.
-fn figure(store: &Store, experiment: &str, kind: crate::figures::FigureKind) -> Result<Answer, crate::Error> {
+fn figure(store: &Store, experiment: &str, kind: crate::figures::FigureKind) -> Result<Answer, PageError> {
     let drawn = figures::draw(store, experiment, &[kind])?;
     Ok(match drawn.svgs.into_iter().next() {
         Some((_, svg)) => Answer::ok("image/svg+xml", svg),
@@ -197,15 +197,15 @@ fn figure(store: &Store, experiment: &str, kind: crate::figures::FigureKind) -> 
 
 /// The answer to a request that failed: 404 for an experiment that is not recorded, 400 for other bad input (a
 /// reference that names no configuration), 500 for the rest; the text is the error's chain.
-fn failure(e: &crate::Error) -> Answer {
+fn failure(e: &PageError) -> Answer {
     let status = match e {
-        crate::Error::Store(StoreError::UnknownExperiment { .. }) => 404,
-        crate::Error::Usage(crate::UsageError::NoExperiment { .. }) => 404,
-        crate::Error::Figures(f) if f.is_bad_input() => 404,
-        e if e.exit_code() == 2 => 400,
+        PageError::Store(StoreError::UnknownExperiment { .. }) => 404,
+        PageError::NoExperiment { .. } => 404,
+        PageError::Figures(f) if f.is_bad_input() => 404,
+        e if e.is_bad_input() => 400,
         _ => 500,
     };
-    Answer::text(status, crate::error::chain(e))
+    Answer::text(status, crate::util::chain(e))
 }
 
 #[cfg(test)]

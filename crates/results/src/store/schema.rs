@@ -611,7 +611,7 @@ mod tests {
         let err = apply(&mut conn, Path::new("t"), &steps).unwrap_err();
         assert!(matches!(err, StoreError::Migrate { version: 3, .. }), "{err}");
         assert_eq!(err.to_string(), "migrate database t to schema version 3");
-        assert_eq!(crate::error::chain(&err), "migrate database t to schema version 3: no such table: nowhere");
+        assert_eq!(crate::util::chain(&err), "migrate database t to schema version 3: no such table: nowhere");
         // The failed step was rolled back whole: no version bump, and the table it created first is gone too.
         assert_eq!(user_version(&conn), 2);
         let b: i64 = conn.query_row("SELECT count(*) FROM sqlite_schema WHERE name = 'b'", [], |r| r.get(0)).unwrap();

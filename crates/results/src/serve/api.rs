@@ -2,6 +2,7 @@
 //! reads the same bytes from `/api/iae?experiment=NAME` as from `moldy query iae --experiment NAME --format json`.
 //! Without `experiment`, an endpoint answers for the most recently run experiment, as `moldy query` does.
 
+use super::error::PageError;
 use super::routes::Api;
 use crate::store::{Cell, Digits, Format, ReportTable, Store, StoreError};
 
@@ -60,7 +61,7 @@ const VERSION: &str = "SELECT (SELECT coalesce(max(id), 0) FROM runs) || ':' \
      || (SELECT coalesce(max(rowid), 0) FROM control_trials) AS version";
 
 /// The body of endpoint `api`.
-pub(super) fn json(store: &Store, api: &Api) -> Result<String, crate::Error> {
+pub(super) fn json(store: &Store, api: &Api) -> Result<String, PageError> {
     Ok(table(store, api)?.render(Format::Json))
 }
 
@@ -70,7 +71,7 @@ pub(super) fn version_json(store: &Store) -> Result<String, StoreError> {
 }
 
 /// The table behind endpoint `api`, the same call `moldy query` makes.
-pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, crate::Error> {
+pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, PageError> {
     let name = |experiment: &Option<String>| match experiment {
         Some(e) => Ok(e.clone()),
         None => latest_experiment(store),
@@ -126,7 +127,7 @@ fn with_timing(store: &Store, mut live: ReportTable) -> Result<ReportTable, Stor
             Some(t.data.chunks(t.columns.len()).map(|r| f64::from(r[c])).collect())
         };
         // The spread `moldy live` and its bench report of a session's latencies.
-        let latency = crate::live::Spread::of(column("latency").unwrap_or_default().into_iter());
+        let latency = crate::stats::Spread::of(column("latency").unwrap_or_default().into_iter());
         let shown = |v: f64| (latency.count > 0).then_some(v);
         let misses = column("on_time").map(|on| on.iter().filter(|&&v| v == 0.0).count() as i64);
         let seconds = Digits::Significant(3);
@@ -156,13 +157,8 @@ pub(super) fn version(store: &Store) -> Result<String, StoreError> {
 }
 
 /// The most recently started experiment, as `moldy query` picks it when none is named.
-fn latest_experiment(store: &Store) -> Result<String, crate::Error> {
-    let table = store
-        .sql("SELECT e.name FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id DESC LIMIT 1")?;
-    match table.rows.first().and_then(|r| r.first()) {
-        Some(Cell::Text(name)) => Ok(name.clone()),
-        _ => Err(crate::UsageError::NoExperiment { db: store.file().to_path_buf() }.into()),
-    }
+fn latest_experiment(store: &Store) -> Result<String, PageError> {
+    store.latest_experiment()?.ok_or_else(|| PageError::NoExperiment { db: store.file().to_path_buf() })
 }
 
 #[cfg(test)]
@@ -190,9 +186,9 @@ mod tests {
         assert_eq!(version(&store).unwrap(), "0:0::0:0:0:0:0:0:0");
         assert_eq!(version_json(&store).unwrap(), "{\"version\": \"0:0::0:0:0:0:0:0:0\"}\n");
         let err = table(&store, &Api::Iae { experiment: None }).unwrap_err();
-        assert!(matches!(err, crate::Error::Usage(crate::UsageError::NoExperiment { .. })), "{err}");
+        assert!(matches!(err, PageError::NoExperiment { .. }), "{err}");
         let err = table(&store, &Api::Trials { experiment: Some("nope".into()) }).unwrap_err();
-        assert!(matches!(err, crate::Error::Store(StoreError::UnknownExperiment { .. })), "{err}");
+        assert!(matches!(err, PageError::Store(StoreError::UnknownExperiment { .. })), "{err}");
     }
 
     #[test]

@@ -1,5 +1,5 @@
-//! The figures a spec (`figures:`) or `moldy figures --only` may name. The names live here, below the figures
-//! module that draws them, so that the spec's check knows them without importing the drawing code.
+//! The figures a spec (`figures:`) or `moldy figures --only` may name: the names alone, which the spec's check
+//! (in the moldy crate) knows without the drawing code.
 
 use std::fmt;
 use std::str::FromStr;

@@ -4,8 +4,6 @@
 use std::fmt;
 use std::str::FromStr;
 
-pub use crate::tune::TrialState;
-
 use rusqlite::types::{FromSql, FromSqlError, FromSqlResult, ToSql, ToSqlOutput, ValueRef};
 
 /// An enum stored as one lowercase word: `as_str`, `Display`, `FromStr` and the SQLite conversions, so that the
@@ -108,6 +106,16 @@ text_enum! {
 }
 
 // Where a tuning trial stands: the tuning API's own state, stored as these words.
+/// A tuning trial's state, derived from its record (`moldy::tune::TrialRecord::state`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrialState {
+    /// Asked and not yet told.
+    Running,
+    Complete,
+    Pruned,
+    Failed,
+}
+
 text_enum!(@words TrialState { Running => "running", Complete => "complete", Pruned => "pruned", Failed => "failed" });
 
 text_enum! {

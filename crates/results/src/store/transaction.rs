@@ -903,8 +903,8 @@ mod tests {
         let err = err.unwrap_err();
         assert!(!err.to_string().contains("CHECK"), "{err}");
         assert!(
-            crate::error::chain(&err).contains("in database ")
-                && crate::error::chain(&err).contains("CHECK constraint failed")
+            crate::util::chain(&err).contains("in database ")
+                && crate::util::chain(&err).contains("CHECK constraint failed")
         );
         let no_iae = ControlTrialRecord { state: OutcomeState::Ok, ..trial(ControllerKind::Pid, None, None) };
         assert!(store.transaction(|tx| tx.put_control_trial("c", &no_iae)).is_err());

@@ -8,6 +8,7 @@
 mod canvas;
 mod error;
 mod iae_by_metric;
+mod kind;
 mod open_loop;
 mod render;
 mod results;
@@ -21,6 +22,7 @@ mod training_curves;
 mod tuning_history;
 
 pub use error::FigureError;
+pub use kind::UnknownFigure;
 pub use render::{
     render_figures, render_from_store, svg_from_store, FigureKind, FigureNote, FigureReport, RenderedFigure, SvgFigures,
 };

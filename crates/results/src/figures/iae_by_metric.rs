@@ -33,7 +33,7 @@ use super::style::{
 use crate::stats::{self, Replicate, Statistic};
 use crate::store::{ControllerKind, HparamSource};
 
-pub(crate) const NAME: &str = crate::spec::FigureKind::IaeByMetric.name();
+pub(crate) const NAME: &str = super::kind::FigureKind::IaeByMetric.name();
 
 /// Room right of the plot for the baselines' names (`PID`, `analytical`), and for the longer names of the
 /// analytical MPPI and CEM baselines.

@@ -13,7 +13,7 @@ pub enum FigureError {
     Store(#[from] StoreError),
 
     #[error(transparent)]
-    UnknownFigure(#[from] crate::spec::UnknownFigure),
+    UnknownFigure(#[from] super::kind::UnknownFigure),
 
     #[error("create the figures directory {dir}")]
     CreateDir { dir: PathBuf, source: std::io::Error },

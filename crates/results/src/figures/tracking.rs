@@ -27,9 +27,9 @@ use super::style::{
 };
 use crate::store::ControllerKind;
 
-pub(crate) const NAME: &str = crate::spec::FigureKind::Tracking.name();
+pub(crate) const NAME: &str = super::kind::FigureKind::Tracking.name();
 /// The same figure of the live trials (`moldy live`) alone.
-pub(crate) const LIVE_NAME: &str = crate::spec::FigureKind::LiveTracking.name();
+pub(crate) const LIVE_NAME: &str = super::kind::FigureKind::LiveTracking.name();
 
 const PANEL_HEIGHT: u32 = 340;
 

@@ -464,9 +464,44 @@ pub fn ranking(groups: &[Vec<Replicate>], alpha: f64, paired: bool) -> (Vec<usiz
     (order, letters)
 }
 
+/// The spread of a per-period quantity (its finite values), s: NaN throughout when there are none. The quantiles
+/// are nearest-rank: p of n sorted values is the one at index round((n − 1)·p).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spread {
+    pub count: usize,
+    pub min: f64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    pub fn of(values: impl Iterator<Item = f64>) -> Self {
+        let mut v: Vec<f64> = values.filter(|v| v.is_finite()).collect();
+        if v.is_empty() {
+            return Spread { count: 0, min: f64::NAN, p50: f64::NAN, p99: f64::NAN, max: f64::NAN };
+        }
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        Spread { count: v.len(), min: v[0], p50: q(0.5), p99: q(0.99), max: v[v.len() - 1] }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_spread_is_nearest_rank_over_the_finite_values() {
+        // 1..=100 shuffled, with NaN and infinities that are no measurement.
+        let values = (0..100).map(|k| ((k * 37) % 100 + 1) as f64).chain([f64::NAN, f64::INFINITY, f64::NEG_INFINITY]);
+        let s = Spread::of(values);
+        // Index round(99 · 0.5) = 50 (the 51st value), round(99 · 0.99) = 98 (the 99th).
+        assert_eq!((s.count, s.min, s.p50, s.p99, s.max), (100, 1.0, 51.0, 99.0, 100.0));
+        let none = Spread::of([f64::NAN].into_iter());
+        assert_eq!(none.count, 0);
+        assert!(none.min.is_nan() && none.p50.is_nan() && none.p99.is_nan() && none.max.is_nan());
+    }
 
     #[test]
     fn the_median_is_the_middle_of_the_sorted_values() {
@@ -483,7 +518,7 @@ mod tests {
     }
 
     fn reference() -> serde_json::Value {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/stats/reference.json");
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/stats/reference.json");
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
     }
 

@@ -20,7 +20,7 @@ use super::results::Results;
 use super::style::{compare_levels, level_colour, metric_key, tint, NEUTRAL, TEXT, WIDTH};
 use crate::store::{RecordedTrial, TrialState};
 
-pub(crate) const NAME: &str = crate::spec::FigureKind::TuningHistory.name();
+pub(crate) const NAME: &str = super::kind::FigureKind::TuningHistory.name();
 
 const ROW_HEIGHT: u32 = 340;
 

@@ -26,7 +26,7 @@ use super::style::{
 };
 use crate::store::ControllerKind;
 
-pub(crate) const NAME: &str = crate::spec::FigureKind::SolveTime.name();
+pub(crate) const NAME: &str = super::kind::FigureKind::SolveTime.name();
 
 const BINS: usize = 40;
 /// Histograms overlap: light fills, the outlines carry the colour.

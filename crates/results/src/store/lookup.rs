@@ -149,6 +149,19 @@ impl Store {
             .map_err(StoreError::sql(self.file(), format!("look up a checkpoint in experiment `{experiment}`")))
     }
 
+    /// The experiment of the most recently started run, which `moldy query` and the dashboard report when none is
+    /// named; `None` before any run.
+    pub fn latest_experiment(&self) -> Result<Option<String>, StoreError> {
+        self.conn()
+            .query_row(
+                "SELECT e.name FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id DESC LIMIT 1",
+                [],
+                |row| row.get(0),
+            )
+            .optional()
+            .map_err(StoreError::sql(self.file(), "find the latest experiment".to_string()))
+    }
+
     /// The settings (gains) of `experiment`'s latest simulated PID baseline, if it ran.
     pub fn pid_settings(&self, experiment: &str) -> Result<Option<serde_json::Value>, StoreError> {
         let text: Option<String> = self

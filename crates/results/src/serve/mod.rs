@@ -16,5 +16,5 @@ mod pages;
 mod routes;
 mod server;
 
-pub use error::ServeError;
+pub use error::{PageError, ServeError};
 pub use server::Dashboard;

@@ -21,7 +21,7 @@ use super::results::{series, signal_columns, trajectory, Model, Results};
 use super::signals::{display, unit_of};
 use super::style::{compare_levels, fmt_number, level_colour, LINE_PX, REFERENCE, WIDTH};
 
-pub(crate) const NAME: &str = crate::spec::FigureKind::OpenLoop.name();
+pub(crate) const NAME: &str = super::kind::FigureKind::OpenLoop.name();
 
 const ROW_HEIGHT: u32 = 290;
 const COLUMNS: usize = 2;
