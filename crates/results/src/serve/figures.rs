@@ -2,9 +2,8 @@
 //! The figures of one page are drawn side by side, each on a reader of its own, so that a page of every figure
 //! takes about as long as its slowest figure on a machine with the cores for it.
 
-use rayon::prelude::*;
-
 use super::error::PageError;
+use super::parallel::each_with_reader;
 use crate::figures::{svg_from_store, FigureKind, FigureNote};
 use crate::store::Store;
 
@@ -18,14 +17,7 @@ pub(super) struct Drawn {
 
 /// Draws figures `which` of `experiment` from `store`, in `which`'s order.
 pub(super) fn draw(store: &Store, experiment: &str, which: &[FigureKind]) -> Result<Drawn, PageError> {
-    let db = store.file();
-    let parts: Vec<Result<crate::figures::SvgFigures, PageError>> = which
-        .par_iter()
-        .map(|&kind| {
-            let reader = Store::open_read_only(db)?;
-            Ok(svg_from_store(&reader, experiment, &[kind])?)
-        })
-        .collect();
+    let parts = each_with_reader(store, which, |reader, &kind| Ok(svg_from_store(reader, experiment, &[kind])?));
     let mut drawn = Drawn { svgs: vec![], skipped: vec![], notes: vec![] };
     for part in parts {
         let part = part?;

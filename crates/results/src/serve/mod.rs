@@ -4,8 +4,9 @@
 //! embedded script reloads a page when the database changes. Nothing is ever written to the results directory.
 //!
 //! `routes` decodes a request target, `api` answers the JSON endpoints, `pages` the HTML, `figures` draws the SVGs,
-//! `assets` holds the embedded CSS, script and icon, `cache` keeps answers while the data stays as it was, and
-//! `server` listens and hands each request its own connection.
+//! `assets` holds the embedded CSS, script and icon, `cache` keeps answers while the data stays as it was,
+//! `parallel` works out the parts of one answer side by side, and `server` listens and hands each request its own
+//! connection.
 
 mod api;
 mod assets;
@@ -13,6 +14,7 @@ mod cache;
 mod error;
 mod figures;
 mod pages;
+mod parallel;
 mod routes;
 mod server;
 

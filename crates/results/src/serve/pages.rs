@@ -7,6 +7,7 @@ use std::fmt::Write as _;
 use super::api;
 use super::error::PageError;
 use super::figures::draw;
+use super::parallel::each_with_reader;
 use super::routes::Api;
 use crate::figures::FigureKind;
 use crate::store::{Cell, ReportTable, Store};
@@ -51,9 +52,11 @@ pub(super) fn experiment(store: &Store, version: &str, name: &str) -> Result<Str
         ("live", "Live trials", Api::Live { experiment: experiment.clone() }),
         ("status", "Jobs", Api::Status { experiment: experiment.clone() }),
     ];
-    for (id, heading, query) in sections {
+    // The sections side by side: the IAE table and the rank tests each bootstrap their intervals.
+    let tables = each_with_reader(store, &sections, |reader, (_, _, query)| api::table(reader, query));
+    for ((id, heading, _), table) in sections.iter().zip(tables) {
         let _ = writeln!(body, "<h2>{heading}</h2>");
-        match api::table(store, &query) {
+        match table {
             Ok(table) => body += &table_html(id, &table, None),
             Err(e) if e.is_bad_input() => {
                 let _ = writeln!(body, "<p class=\"note\" id=\"{id}-note\">{}</p>", escape(&crate::util::chain(&e)));
