@@ -706,10 +706,10 @@ mod timing {
     use crate::spec::{Init, OptimizerKind};
     use crate::util::rng::Rng;
 
-    /// The best of five runs of `f` after one untimed run, on the thread's CPU clock where it can be read, so that
-    /// the other core's load does not count.
+    /// The best of five runs of `f` after one untimed run: on one thread, on its CPU clock where it can be read, so
+    /// that the other core's load does not count; on more, on the wall clock, which counts every thread's work.
     fn best(f: impl FnMut()) -> f64 {
-        moldy_kernels::peak::best_seconds(5, true, f)
+        moldy_kernels::peak::best_seconds(5, rayon::current_num_threads() == 1, f)
     }
 
     /// One epoch's parts at `sizes`, batch `b`, `members` seeds, `rows` training and `val` validation rows.
@@ -769,8 +769,8 @@ mod timing {
     }
 
     /// `cargo test -p moldy --release --lib epoch_parts -- --ignored --nocapture`: where an epoch's time goes on one
-    /// thread (each study job gets one core), at the default study's deep shape and the bench's (not a pass/fail
-    /// test).
+    /// thread (each study job gets one core), at the default study's deep shape and the bench's, and at the bench's
+    /// on two threads, as `moldy bench deep` runs it (not a pass/fail test).
     #[test]
     #[ignore]
     fn epoch_parts() {
@@ -780,5 +780,7 @@ mod timing {
             epoch(&[6, 128, 128, 2], Activation::Relu, 256, 20, 24_000, 6_000);
             epoch(&[12, 256, 256, 8], Activation::Relu, 512, 1, 120_000, 30_000);
         });
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("a thread pool");
+        pool.install(|| epoch(&[12, 256, 256, 8], Activation::Relu, 512, 1, 120_000, 30_000));
     }
 }
