@@ -1,7 +1,8 @@
 //! Embeds libtorch's and MuJoCo's library directories as RUNPATH so `moldy` and the test binaries run without
 //! LD_LIBRARY_PATH, and keeps libtorch_cuda linked into `moldy`, the tests and the examples even though no symbol of
-//! ours references it (as-needed linking would drop it, and with it every CUDA kernel). Records the git revision the build came from (with `-dirty` when tracked files
-//! differ from it), which every run stores in `runs.git_revision`.
+//! ours references it (as-needed linking would drop it, and with it every CUDA kernel). Records the git revision the
+//! build came from (with `-dirty` when tracked files differ from it), which every run stores in
+//! `runs.git_revision`.
 
 use std::path::PathBuf;
 
