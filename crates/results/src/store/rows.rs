@@ -1,15 +1,26 @@
 //! Row decoders shared by the store's reads and its transactions: epochs and tuning trials come back the same way
-//! whether a query or a read-then-write transaction asks. Columns are read by name, never by position.
+//! whether a query or a read-then-write transaction asks. Columns are read by name, never by position: the names
+//! are looked up once per statement (`positions`), not once per row.
 
 use std::path::Path;
 
-use rusqlite::{Connection, ToSql};
+use rusqlite::{Connection, Statement, ToSql};
 
 use super::error::StoreError;
 use super::records::{EpochRow, RecordedTrial, TrialId, TuningReport, TuningTrialRecord};
 
 pub(super) const TUNING_EPOCHS: &str =
     "SELECT epoch, train_loss, validation_loss, lr, seconds FROM tuning_epochs WHERE trial_id = ?1 ORDER BY epoch";
+
+/// Where each of `names` is among `stmt`'s columns: found once per statement, where `row.get(name)` would search
+/// the names again on every row.
+fn positions<const N: usize>(stmt: &Statement<'_>, names: [&str; N]) -> rusqlite::Result<[usize; N]> {
+    let mut at = [0; N];
+    for (slot, name) in at.iter_mut().zip(names) {
+        *slot = stmt.column_index(name)?;
+    }
+    Ok(at)
+}
 
 pub(super) fn decode_json(file: &Path, table: &'static str, text: &str) -> Result<serde_json::Value, StoreError> {
     serde_json::from_str(text).map_err(|e| StoreError::Decode {
@@ -27,15 +38,18 @@ pub(super) fn read_epochs(
     action: &str,
 ) -> Result<Vec<EpochRow>, StoreError> {
     let mut stmt = conn.prepare_cached(sql).map_err(StoreError::sql(file, action))?;
+    let [epoch, train_loss, validation_loss, lr, seconds] =
+        positions(&stmt, ["epoch", "train_loss", "validation_loss", "lr", "seconds"])
+            .map_err(StoreError::sql(file, action))?;
     let rows = stmt
         .query_map(params, |row| {
             Ok(EpochRow {
-                epoch: row.get("epoch")?,
+                epoch: row.get(epoch)?,
                 // NaN was stored as NULL; a training loss is always recorded, so NULL can only mean NaN.
-                train_loss: row.get::<_, Option<f64>>("train_loss")?.unwrap_or(f64::NAN),
-                validation_loss: row.get("validation_loss")?,
-                lr: row.get("lr")?,
-                seconds: row.get("seconds")?,
+                train_loss: row.get::<_, Option<f64>>(train_loss)?.unwrap_or(f64::NAN),
+                validation_loss: row.get(validation_loss)?,
+                lr: row.get(lr)?,
+                seconds: row.get(seconds)?,
             })
         })
         .map_err(StoreError::sql(file, action))?;
@@ -56,21 +70,36 @@ pub(super) fn read_trials(
              FROM tuning_trials WHERE {filter} ORDER BY level, number"
         ))
         .map_err(StoreError::sql(file, action))?;
+    let names = [
+        "id",
+        "level",
+        "number",
+        "params",
+        "state",
+        "epochs",
+        "pruned_at",
+        "objective",
+        "error",
+        "seconds",
+        "training_path",
+    ];
+    let [id, level, number, params_at, state, epochs, pruned_at, objective, error, seconds, training_path] =
+        positions(&stmt, names).map_err(StoreError::sql(file, action))?;
     let rows = stmt
         .query_map(params, |row| {
             let record = TuningTrialRecord {
-                level: row.get("level")?,
-                number: row.get("number")?,
+                level: row.get(level)?,
+                number: row.get(number)?,
                 params: serde_json::Value::Null,
-                state: row.get("state")?,
-                epochs: row.get("epochs")?,
-                pruned_at: row.get("pruned_at")?,
-                objective: row.get("objective")?,
-                error: row.get("error")?,
-                seconds: row.get("seconds")?,
-                training_path: row.get("training_path")?,
+                state: row.get(state)?,
+                epochs: row.get(epochs)?,
+                pruned_at: row.get(pruned_at)?,
+                objective: row.get(objective)?,
+                error: row.get(error)?,
+                seconds: row.get(seconds)?,
+                training_path: row.get(training_path)?,
             };
-            Ok((row.get::<_, TrialId>("id")?, record, row.get::<_, String>("params")?))
+            Ok((row.get::<_, TrialId>(id)?, record, row.get::<_, String>(params_at)?))
         })
         .map_err(StoreError::sql(file, action))?;
     let mut trials = vec![];
@@ -81,8 +110,9 @@ pub(super) fn read_trials(
         let mut stmt = conn
             .prepare_cached("SELECT step, value FROM tuning_reports WHERE trial_id = ?1 ORDER BY step")
             .map_err(StoreError::sql(file, action))?;
+        let [step, value] = positions(&stmt, ["step", "value"]).map_err(StoreError::sql(file, action))?;
         let reports = stmt
-            .query_map([id], |row| Ok(TuningReport { step: row.get("step")?, value: row.get("value")? }))
+            .query_map([id], |row| Ok(TuningReport { step: row.get(step)?, value: row.get(value)? }))
             .map_err(StoreError::sql(file, action))?
             .collect::<Result<_, _>>()
             .map_err(StoreError::sql(file, action))?;
