@@ -107,10 +107,13 @@ impl RunReport {
                 self.experiment, self.device, self.workers, self.threads
             );
         }
+        // After Ctrl-C a stage may have stopped or never started some of its jobs, which its line names: it is
+        // not done, only as far as it got.
+        let reached = if self.interruption.is_some() { "so far" } else { "done" };
         for (kind, outcome) in &self.stages {
             match outcome {
                 StageOutcome::Done(what) => {
-                    let _ = writeln!(s, "  {kind:<9} done: {what}");
+                    let _ = writeln!(s, "  {kind:<9} {reached}: {what}");
                 }
                 StageOutcome::Failed(why) => {
                     let _ = writeln!(s, "  {kind:<9} FAILED: {why}");
@@ -218,5 +221,17 @@ mod tests {
         );
         let trials = report(vec![fallback(&[3, 32, 2], 0.0, 0, 4)], false).render();
         assert!(trials.contains("warning: 4 tuning trials trained on libtorch"), "{trials}");
+    }
+
+    #[test]
+    fn an_interrupted_run_says_how_far_each_stage_got_not_that_it_is_done() {
+        let done = report(Vec::new(), false).render();
+        assert!(done.contains("  train     done: default/uniform: 3 models\n"), "{done}");
+        let mut stopped = report(Vec::new(), false);
+        stopped.interruption = Some(Interruption { stopped: vec!["train default/uniform".into()], not_started: 2 });
+        let text = stopped.render();
+        assert!(text.contains("  train     so far: default/uniform: 3 models\n"), "{text}");
+        assert!(!text.contains(" done: "), "{text}");
+        assert!(text.contains("interrupted: stopped train default/uniform; 2 job(s) not started"), "{text}");
     }
 }
