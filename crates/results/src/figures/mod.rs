@@ -22,8 +22,8 @@ mod training_curves;
 mod tuning_history;
 
 pub use error::FigureError;
-pub use kind::UnknownFigure;
+pub use kind::{FigureKind, UnknownFigure};
 pub use render::{
-    render_figures, render_from_store, svg_from_store, FigureKind, FigureNote, FigureReport, RenderedFigure, SvgFigures,
+    render_figures, render_from_store, svg_from_store, FigureNote, FigureReport, RenderedFigure, SvgFigures,
 };
 pub use results::trajectory;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::canvas::{svg_text, write_png, write_svg, Figure};
 use super::error::FigureError;
-pub use super::kind::FigureKind;
+use super::kind::FigureKind;
 use super::results::Results;
 use super::{iae_by_metric, open_loop, solve_time, tracking, training_curves, tuning_history};
 use crate::store::Store;
