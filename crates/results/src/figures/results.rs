@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use super::error::FigureError;
 use super::signals::column_index;
-use crate::store::{Cell, ControlTrialRecord, ModelRecord, OpenLoopRecord, RecordedTrial, Store, TrajectoryTable};
+use crate::store::{Cell, ControlTrialRecord, ModelRecord, OpenLoopRecord, Store, TrajectoryTable, TuningCurve};
 
 /// The trajectories the figures read, by name (`trajectories.name`), and the columns they expect. Columns are
 /// signal names as the plant names them (`"u"`, `"p0_cmd"`), optionally with a unit in brackets (`"u [rad]"`);
@@ -193,8 +193,8 @@ impl<'a> Results<'a> {
         Ok(rows.into_iter().filter_map(|row| row.into_iter().next().flatten()).collect())
     }
 
-    pub(crate) fn tuning_trials(&self, level: &str) -> Result<Vec<RecordedTrial>, FigureError> {
-        Ok(self.store.tuning_trials(&self.experiment, level)?)
+    pub(crate) fn tuning_curves(&self, level: &str) -> Result<Vec<TuningCurve>, FigureError> {
+        Ok(self.store.tuning_curves(&self.experiment, level)?)
     }
 
     pub(crate) fn training_epochs(&self, model_job: &str) -> Result<Vec<crate::store::EpochRow>, FigureError> {

@@ -18,7 +18,7 @@ use super::canvas::{
 use super::error::FigureError;
 use super::results::Results;
 use super::style::{compare_levels, level_colour, metric_key, tint, NEUTRAL, TEXT, WIDTH};
-use crate::store::{RecordedTrial, TrialState};
+use crate::store::TrialState;
 
 pub(crate) const NAME: &str = super::kind::FigureKind::TuningHistory.name();
 
@@ -55,21 +55,18 @@ pub(crate) fn load(results: &Results<'_>, notes: &mut Vec<String>) -> Result<Opt
     levels.sort_by(|a, b| compare_levels(a, b));
     let mut studies = vec![];
     for level in levels {
-        let trials = results.tuning_trials(&level)?;
+        let trials = results.tuning_curves(&level)?;
         let (mut points, mut failed, mut running) = (vec![], 0, 0);
-        for RecordedTrial { record, epochs, .. } in trials {
-            let objective = record.objective.filter(|o| o.is_finite());
-            match (record.state, objective) {
+        for trial in trials {
+            let objective = trial.objective.filter(|o| o.is_finite());
+            match (trial.state, objective) {
                 (TrialState::Running, _) => running += 1,
                 (TrialState::Failed, _) | (_, None) => failed += 1,
                 (state, Some(objective)) => {
-                    let curve = epochs.iter().filter_map(|e| e.validation_loss.map(|v| (e.epoch as f64, v))).collect();
-                    let pruned_at = if state == TrialState::Pruned {
-                        Some(record.pruned_at.unwrap_or(record.epochs))
-                    } else {
-                        None
-                    };
-                    points.push(TrialPoint { number: record.number, pruned_at, objective, curve });
+                    let curve = trial.validation.iter().map(|&(epoch, v)| (epoch as f64, v)).collect();
+                    let pruned_at =
+                        if state == TrialState::Pruned { Some(trial.pruned_at.unwrap_or(trial.epochs)) } else { None };
+                    points.push(TrialPoint { number: trial.number, pruned_at, objective, curve });
                 }
             }
         }

@@ -1,13 +1,15 @@
 //! Typed reads of recorded results, as methods of `Store`, for the stages that build on earlier ones (training
 //! reads the chosen hyperparameters, validation and control the model's checkpoint, figures the trajectories).
 
+use std::collections::HashMap;
+
 use rusqlite::{params, OptionalExtension, Row};
 
 use super::database::Store;
 use super::error::StoreError;
 use super::records::{
     floats_from_json, ControlTrialRecord, DatasetRecord, EpochRow, HparamSource, ModelRecord, OpenLoopRecord,
-    RecordedTrial, SolveTimes, TrajectoryTable, TrialId,
+    RecordedTrial, SolveTimes, TrajectoryTable, TrialId, TuningCurve,
 };
 use super::rows::{decode_json, read_epochs, read_trials, TUNING_EPOCHS};
 
@@ -213,6 +215,43 @@ impl Store {
         )
     }
 
+    /// The trials of `experiment`'s study at `level`, by number, as the tuning history draws them: two queries
+    /// for the whole study, reading only the columns the figure shows (a study has thousands of trials).
+    pub fn tuning_curves(&self, experiment: &str, level: &str) -> Result<Vec<TuningCurve>, StoreError> {
+        let id = self.experiment_id(experiment)?;
+        let action = format!("read the learning curves of level `{level}` of experiment `{experiment}`");
+        let trials = "SELECT id FROM tuning_trials WHERE experiment_id = ?1 AND level = ?2";
+        let mut curves: HashMap<i64, Vec<(i64, f64)>> = HashMap::new();
+        let epochs = self.rows_of(
+            &action,
+            &format!(
+                "SELECT trial_id, epoch, validation_loss FROM tuning_epochs WHERE trial_id IN ({trials})
+                 AND validation_loss IS NOT NULL ORDER BY trial_id, epoch"
+            ),
+            params![id, level],
+            |row| Ok((row.get::<_, i64>(0)?, (row.get(1)?, row.get(2)?))),
+        )?;
+        for (trial, point) in epochs {
+            curves.entry(trial).or_default().push(point);
+        }
+        self.rows_of(
+            &action,
+            "SELECT id, number, state, epochs, pruned_at, objective FROM tuning_trials
+             WHERE experiment_id = ?1 AND level = ?2 ORDER BY number",
+            params![id, level],
+            |row| {
+                Ok(TuningCurve {
+                    validation: curves.remove(&row.get::<_, i64>(0)?).unwrap_or_default(),
+                    number: row.get(1)?,
+                    state: row.get(2)?,
+                    epochs: row.get(3)?,
+                    pruned_at: row.get(4)?,
+                    objective: row.get(5)?,
+                })
+            },
+        )
+    }
+
     /// The hyperparameters chosen for training `level` of `experiment` with `source` (`Tx::choose_trial`).
     pub fn chosen_params(
         &self,
@@ -368,4 +407,72 @@ fn decode_trial(row: &Row<'_>) -> rusqlite::Result<ControlTrialRecord> {
         settings: serde_json::Value::Null,
         seconds: row.get("seconds")?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::plain_run;
+    use super::super::records::{JobKind, TrialState, TuningTrialRecord};
+    use super::*;
+    use crate::test_dir::TempDir;
+
+    #[test]
+    fn a_studys_curves_are_its_recorded_trials_validation_losses() {
+        let dir = TempDir::new("curves");
+        let mut store = Store::open(&dir.0.join("moldy.sqlite")).unwrap();
+        let run = store.begin_run(&plain_run("e", "h")).unwrap();
+        store.begin_job("tune", JobKind::Tune, run).unwrap();
+        let trial = |level: &str, number: i64, state: TrialState| TuningTrialRecord {
+            level: level.into(),
+            number,
+            params: serde_json::json!({"n": number}),
+            state,
+            epochs: 3,
+            pruned_at: (state == TrialState::Pruned).then_some(2),
+            objective: (state != TrialState::Failed).then_some(0.1 * number as f64),
+            error: None,
+            seconds: None,
+            training_path: None,
+        };
+        let epoch = |epoch: i64, validation_loss: Option<f64>| EpochRow {
+            epoch,
+            train_loss: 1.0,
+            validation_loss,
+            lr: 1e-3,
+            seconds: 0.5,
+        };
+        store
+            .transaction(|tx| {
+                // Recorded out of order, a level beside, a NaN validation loss (stored NULL), a trial with none.
+                let states = [TrialState::Complete, TrialState::Pruned, TrialState::Failed, TrialState::Running];
+                for (n, state) in states.into_iter().enumerate().rev() {
+                    let id = tx.put_tuning_trial("tune", &trial("a", n as i64, state))?;
+                    let epochs: Vec<EpochRow> =
+                        (0..n as i64).map(|e| epoch(e, (e != 1).then_some(1.0 / (e + n as i64 + 1) as f64))).collect();
+                    tx.put_tuning_epochs(id, &epochs)?;
+                }
+                let other = tx.put_tuning_trial("tune", &trial("b", 0, TrialState::Complete))?;
+                tx.put_tuning_epochs(other, &[epoch(0, Some(9.0))])
+            })
+            .unwrap();
+        let curves = store.tuning_curves("e", "a").unwrap();
+        // The full reader, trial by trial, is the reference.
+        let full = store.tuning_trials("e", "a").unwrap();
+        assert_eq!(curves.len(), 4);
+        for (curve, trial) in curves.iter().zip(&full) {
+            let r = &trial.record;
+            assert_eq!(
+                (curve.number, curve.state, curve.epochs, curve.pruned_at, curve.objective),
+                (r.number, r.state, r.epochs, r.pruned_at, r.objective)
+            );
+            let expected: Vec<(i64, f64)> =
+                trial.epochs.iter().filter_map(|e| e.validation_loss.map(|v| (e.epoch, v))).collect();
+            assert_eq!(curve.validation, expected, "trial {}", curve.number);
+        }
+        assert_eq!(curves.iter().map(|c| c.number).collect::<Vec<_>>(), [0, 1, 2, 3]);
+        assert_eq!(curves[3].validation, [(0, 0.25), (2, 1.0 / 6.0)], "epoch 1's NaN is left out");
+        assert!(curves[0].validation.is_empty());
+        assert_eq!(store.tuning_curves("e", "b").unwrap()[0].validation, [(0, 9.0)]);
+        assert!(matches!(store.tuning_curves("nope", "a"), Err(StoreError::UnknownExperiment { .. })));
+    }
 }

@@ -29,7 +29,7 @@ pub use lock::{host_name, RunLock};
 pub use records::{
     ControlTrialRecord, ControllerKind, DatasetRecord, EpochRow, HparamSource, JobKind, JobState, ModelRecord,
     ModelState, NewRun, OpenLoopRecord, OutcomeState, RecordedTrial, RunId, RunState, SolveTimes, TrajectoryTable,
-    TrialId, TrialState, TuningReport, TuningTrialRecord,
+    TrialId, TrialState, TuningCurve, TuningReport, TuningTrialRecord,
 };
 pub use schema::SCHEMA_VERSION;
 pub use slurm::SlurmJobRow;

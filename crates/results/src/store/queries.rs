@@ -69,7 +69,7 @@ impl Store {
     }
 
     /// The rows `sql` (bound to `params`) returns, each read by `row`; a failure at any step names `action`.
-    fn rows_of<T>(
+    pub(super) fn rows_of<T>(
         &self,
         action: &str,
         sql: &str,

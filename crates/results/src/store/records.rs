@@ -293,6 +293,19 @@ pub struct TuningTrialRecord {
     pub training_path: Option<String>,
 }
 
+/// A tuning trial as its history is drawn (`Store::tuning_curves`): its state, length, pruning and objective, and its
+/// validation loss per epoch, without the parameters and reports a study resumes from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TuningCurve {
+    pub number: i64,
+    pub state: TrialState,
+    pub epochs: i64,
+    pub pruned_at: Option<i64>,
+    pub objective: Option<f64>,
+    /// (epoch, validation loss) of each epoch that has one, in epoch order.
+    pub validation: Vec<(i64, f64)>,
+}
+
 /// A tuning trial as recorded, with its learning curve: what a study resumes from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordedTrial {
