@@ -419,7 +419,7 @@ mod tests {
     #[test]
     fn a_studys_curves_are_its_recorded_trials_validation_losses() {
         let dir = TempDir::new("curves");
-        let mut store = Store::open(&dir.0.join("moldy.sqlite")).unwrap();
+        let mut store = Store::open(dir.0.join("moldy.sqlite")).unwrap();
         let run = store.begin_run(&plain_run("e", "h")).unwrap();
         store.begin_job("tune", JobKind::Tune, run).unwrap();
         let trial = |level: &str, number: i64, state: TrialState| TuningTrialRecord {
