@@ -137,9 +137,6 @@ pub enum UsageError {
          FILE.mcap"
     )]
     NothingToDrive,
-    /// A report of the latest experiment, from a database that holds none.
-    #[error("query {}: no experiment has been run yet", db.display())]
-    NoExperiment { db: PathBuf },
     #[error("query compare --alpha {alpha}: must be between 0 and 1")]
     Alpha { alpha: f64 },
     /// `moldy bench NAME` with a name that is none of `known`.

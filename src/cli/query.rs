@@ -5,11 +5,6 @@ use super::args::{FiguresArgs, Query, QueryArgs, StatusArgs};
 use crate::error::UsageError;
 use crate::store::{Format, Store};
 
-/// The most recently started experiment in the database.
-fn latest_experiment(store: &Store) -> Result<String, crate::Error> {
-    Ok(store.latest_experiment()?.ok_or_else(|| UsageError::NoExperiment { db: store.file().to_path_buf() })?)
-}
-
 fn open(db: &std::path::Path) -> Result<Store, crate::Error> {
     Ok(Store::open_read_only(db)?)
 }
@@ -19,7 +14,7 @@ pub fn query(args: &QueryArgs) -> Result<String, crate::Error> {
     let store = open(&args.results.database())?;
     let experiment = || match &args.experiment {
         Some(e) => Ok(e.clone()),
-        None => latest_experiment(&store),
+        None => store.latest_experiment(),
     };
     let table = match &args.what {
         Query::Iae => store.iae(&experiment()?)?,
@@ -46,7 +41,7 @@ pub fn status(args: &StatusArgs) -> Result<String, crate::Error> {
             let source = crate::spec::SpecSource::read(path).map_err(crate::spec::SpecErrors::from)?;
             source.load()?.name
         }
-        None => latest_experiment(&store)?,
+        None => store.latest_experiment()?,
     };
     let mut text = store.status(&experiment)?.render(Format::Table);
     for (stage, reason) in store.skipped_stages(&experiment)? {
@@ -111,7 +106,7 @@ pub fn figures(args: &FiguresArgs) -> Result<String, crate::Error> {
     let db = args.results.database();
     let experiment = match &args.experiment {
         Some(e) => e.clone(),
-        None => latest_experiment(&open(&db)?)?,
+        None => open(&db)?.latest_experiment()?,
     };
     let which: Vec<FigureKind> = if args.which.is_empty() {
         FigureKind::ALL.to_vec()

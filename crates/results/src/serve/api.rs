@@ -74,7 +74,7 @@ pub(super) fn version_json(store: &Store) -> Result<String, StoreError> {
 pub(super) fn table(store: &Store, api: &Api) -> Result<ReportTable, PageError> {
     let name = |experiment: &Option<String>| match experiment {
         Some(e) => Ok(e.clone()),
-        None => latest_experiment(store),
+        None => store.latest_experiment(),
     };
     Ok(match api {
         Api::Experiments => titled(store.sql(EXPERIMENTS)?, "Experiments: each with its runs".into()),
@@ -156,11 +156,6 @@ pub(super) fn version(store: &Store) -> Result<String, StoreError> {
     })
 }
 
-/// The most recently started experiment, as `moldy query` picks it when none is named.
-fn latest_experiment(store: &Store) -> Result<String, PageError> {
-    store.latest_experiment()?.ok_or_else(|| PageError::NoExperiment { db: store.file().to_path_buf() })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,7 +181,7 @@ mod tests {
         assert_eq!(version(&store).unwrap(), "0:0::0:0:0:0:0:0:0");
         assert_eq!(version_json(&store).unwrap(), "{\"version\": \"0:0::0:0:0:0:0:0:0\"}\n");
         let err = table(&store, &Api::Iae { experiment: None }).unwrap_err();
-        assert!(matches!(err, PageError::NoExperiment { .. }), "{err}");
+        assert!(matches!(err, PageError::Store(StoreError::NoExperiment { .. })), "{err}");
         let err = table(&store, &Api::Trials { experiment: Some("nope".into()) }).unwrap_err();
         assert!(matches!(err, PageError::Store(StoreError::UnknownExperiment { .. })), "{err}");
     }

@@ -3,7 +3,6 @@
 //! not a moldy database.)
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
 
 use crate::figures::FigureError;
 use crate::store::StoreError;
@@ -26,17 +25,13 @@ pub enum ServeError {
     Thread(#[source] std::io::Error),
 }
 
-/// Why a page, an endpoint or a figure could not be answered: the store's or the figures' own error, or no
-/// experiment to show.
+/// Why a page, an endpoint or a figure could not be answered: the store's or the figures' own error.
 #[derive(Debug, thiserror::Error)]
 pub enum PageError {
     #[error(transparent)]
     Store(#[from] StoreError),
     #[error(transparent)]
     Figures(#[from] FigureError),
-    /// A page of the latest experiment, from a database that holds none.
-    #[error("{}: no experiment has been run yet", db.display())]
-    NoExperiment { db: PathBuf },
 }
 
 impl PageError {
@@ -45,7 +40,6 @@ impl PageError {
         match self {
             PageError::Store(e) => e.is_bad_input(),
             PageError::Figures(e) => e.is_bad_input(),
-            PageError::NoExperiment { .. } => true,
         }
     }
 }

@@ -199,8 +199,7 @@ fn figure(store: &Store, experiment: &str, kind: crate::figures::FigureKind) -> 
 /// reference that names no configuration), 500 for the rest; the text is the error's chain.
 fn failure(e: &PageError) -> Answer {
     let status = match e {
-        PageError::Store(StoreError::UnknownExperiment { .. }) => 404,
-        PageError::NoExperiment { .. } => 404,
+        PageError::Store(StoreError::UnknownExperiment { .. } | StoreError::NoExperiment { .. }) => 404,
         PageError::Figures(f) if f.is_bad_input() => 404,
         e if e.is_bad_input() => 400,
         _ => 500,

@@ -51,6 +51,10 @@ pub enum StoreError {
     #[error("query experiment `{name}` in database {file}: no such experiment (recorded: {known})")]
     UnknownExperiment { file: PathBuf, name: String, known: String },
 
+    /// A report of the latest experiment, from a database that holds none.
+    #[error("query database {file}: no experiment has been run yet")]
+    NoExperiment { file: PathBuf },
+
     #[error("begin job `{key}` in database {file}: it is already done, and done jobs are never redone")]
     JobDone { file: PathBuf, key: String },
 
@@ -109,6 +113,7 @@ impl StoreError {
                 | StoreError::NotAFile { .. }
                 | StoreError::Empty { .. }
                 | StoreError::UnknownExperiment { .. }
+                | StoreError::NoExperiment { .. }
                 | StoreError::Query { .. }
                 | StoreError::Locked { .. }
         )

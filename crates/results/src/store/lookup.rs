@@ -152,16 +152,18 @@ impl Store {
     }
 
     /// The experiment of the most recently started run, which `moldy query` and the dashboard report when none is
-    /// named; `None` before any run.
-    pub fn latest_experiment(&self) -> Result<Option<String>, StoreError> {
-        self.conn()
+    /// named; refused before any run.
+    pub fn latest_experiment(&self) -> Result<String, StoreError> {
+        let latest: Option<String> = self
+            .conn()
             .query_row(
                 "SELECT e.name FROM runs r JOIN experiments e ON e.id = r.experiment_id ORDER BY r.id DESC LIMIT 1",
                 [],
                 |row| row.get(0),
             )
             .optional()
-            .map_err(StoreError::sql(self.file(), "find the latest experiment".to_string()))
+            .map_err(StoreError::sql(self.file(), "find the latest experiment".to_string()))?;
+        latest.ok_or_else(|| StoreError::NoExperiment { file: self.file().to_path_buf() })
     }
 
     /// The settings (gains) of `experiment`'s latest simulated PID baseline, if it ran.
