@@ -368,9 +368,7 @@ impl JobBar {
             Some(bar) => {
                 bar.set_position(step);
                 // The bar's own ETA is the steps' pace; a job whose steps are a bound says the model's beside it.
-                let model =
-                    self.model_eta().map_or(String::new(), |d| format!(" (≈ {} by the cost model)", duration_words(d)));
-                bar.set_message(format!("{}{model}", message.as_ref()));
+                bar.set_message(format!("{}{}", message.as_ref(), self.model_note()));
             }
             None => {
                 let mut last = self.last_line.lock().unwrap_or_else(PoisonError::into_inner);
@@ -382,10 +380,7 @@ impl JobBar {
                     let bound = if self.at_most { "≤ " } else { "" };
                     let eta = eta(self.started.elapsed(), step, length)
                         .map_or_else(String::new, |d| format!(", ETA {bound}{}", duration_words(d)));
-                    let model = self
-                        .model_eta()
-                        .map_or(String::new(), |d| format!(" (≈ {} by the cost model)", duration_words(d)));
-                    self.progress.log(format!("{}: {}{eta}{model}", self.name, message.as_ref()));
+                    self.progress.log(format!("{}: {}{eta}{}", self.name, message.as_ref(), self.model_note()));
                 }
             }
         }
@@ -401,6 +396,11 @@ impl JobBar {
         let model = jobs.model.as_ref()?;
         let &(_, _, each) = model.stages.iter().find(|s| s.0 == stage_of(&self.name))?;
         Some(Duration::from_secs_f64(each).saturating_sub(self.started.elapsed()))
+    }
+
+    /// `model_eta` as the job's line says it (` (≈ 9h 37m by the cost model)`), or nothing.
+    fn model_note(&self) -> String {
+        self.model_eta().map_or(String::new(), |d| format!(" (≈ {} by the cost model)", duration_words(d)))
     }
 
     /// The job's steps are an upper bound on its work (trials that may stop early): its ETA says `≤`.

@@ -120,9 +120,8 @@ pub(super) fn read_trials(
              ORDER BY trial_id, epoch"
         ))
         .map_err(StoreError::sql(file, action))?;
-    let (trial, columns) = (stmt.column_index("trial_id"), EpochColumns::of(&stmt));
-    let (trial, columns) =
-        (trial.map_err(StoreError::sql(file, action))?, columns.map_err(StoreError::sql(file, action))?);
+    let trial = stmt.column_index("trial_id").map_err(StoreError::sql(file, action))?;
+    let columns = EpochColumns::of(&stmt).map_err(StoreError::sql(file, action))?;
     let mut epochs: HashMap<TrialId, Vec<EpochRow>> = HashMap::new();
     let read = stmt.query_map(params, |row| Ok((row.get::<_, TrialId>(trial)?, columns.read(row)?)));
     for row in read.map_err(StoreError::sql(file, action))? {
