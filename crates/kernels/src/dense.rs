@@ -230,11 +230,13 @@ struct Operand<'a> {
     col: usize,
 }
 
-/// Registers of output per tile, and per panel of a product's right-hand side: three where 32 registers hold the
-/// 8 × 3 sums of a tile, two where 16 hold 6 × 2.
+/// Registers of output per tile, and per panel of a product's right-hand side: four where 32 registers hold the
+/// 6 × 4 sums of a tile, two where 16 hold 6 × 2. Four divides the register counts of the power-of-two widths
+/// networks mostly have (8, 16 and 32 registers at 128, 256 and 512 units on AVX-512), where three left a panel of
+/// one register, whose tiles wait on their loads (`moldy bench deep` has the training row that shows it).
 const fn panel_width(registers: usize) -> usize {
     if registers >= 32 {
-        3
+        4
     } else {
         2
     }
@@ -285,7 +287,7 @@ fn gemm<S: Lanes>(
     const WIDE: usize = panel_width(32);
     const NARROW: usize = panel_width(16);
     if S::REGISTER_COUNT >= 32 {
-        gemm_tiled::<S, 8, WIDE>(s, m, nv, k, a, b, start, c, ldc)
+        gemm_tiled::<S, 6, WIDE>(s, m, nv, k, a, b, start, c, ldc)
     } else {
         gemm_tiled::<S, 6, NARROW>(s, m, nv, k, a, b, start, c, ldc)
     }
@@ -401,6 +403,7 @@ fn tile_of<S: Lanes, const MR: usize, const NV: usize>(
     match width {
         1 => tiles!(1),
         2 if NV >= 2 => tiles!(2),
+        3 if NV >= 3 => tiles!(3),
         _ => tiles!(NV),
     }
 }
