@@ -10,13 +10,15 @@ use crate::spec::{Activation, ControlSpec, LossMetric, RolloutPrecision, TrainSp
 use super::fixtures::{grub_model, random_grub_dataset};
 use super::table::Measurement;
 use super::timing::{of_peak, time_groups};
-use super::train::{epoch_seconds, train_engine};
+use super::train::{epoch_seconds, train_engine, EpochTiming};
 
 /// How large the rows are: the issue's sizes, or fewer samples, candidates and steps for `--quick` (the names stay,
 /// so a quick table reads as a full one does).
 struct Scale {
     samples: usize,
     epochs: usize,
+    /// Turns the two training engines take, each of `epochs` epochs.
+    rounds: usize,
     lock_step: Settings,
     paper: Settings,
 }
@@ -46,11 +48,12 @@ impl Scale {
             Self {
                 samples: 20_000,
                 epochs: 1,
+                rounds: 1,
                 lock_step: Settings { steps: 3, model_epochs: 0, ..study },
                 paper: Settings { steps: 2, model_epochs: 0, ..study },
             }
         } else {
-            Self { samples: 150_000, epochs: 2, lock_step: study, paper }
+            Self { samples: 150_000, epochs: 3, rounds: 3, lock_step: study, paper }
         }
     }
 }
@@ -82,20 +85,20 @@ fn training(epochs: usize) -> TrainSpec {
 fn train_rows(scale: &Scale, peak: Option<f64>) -> Vec<Measurement> {
     let dataset = random_grub_dataset(scale.samples, "bench-deep", 0);
     let spec = training(scale.epochs);
-    let libtorch = epoch_seconds(&dataset, &spec, &[1], Engine::Libtorch);
-    let path = epoch_seconds(&dataset, &spec, &[1], Engine::Auto);
+    let [libtorch, path] = epoch_seconds(&dataset, &spec, &[1], [Engine::Libtorch, Engine::Auto], scale.rounds);
     // A training step is a forward pass, the gradient of the activations and that of the weights: about 3× a
     // forward pass's 2 FLOP per multiply-add. Per epoch: 2 · MACs · (3 · training rows + validation rows).
     let macs = (12 * 256 + 256 * 256 + 256 * 8) as f64;
     let (train, validation) = (dataset.meta.train_rows as f64, dataset.meta.validation_rows as f64);
     let gflops = |secs: f64| 2.0 * macs * (3.0 * train + validation) / secs / 1e9;
-    let row = |name: String, secs: f64, note: String| Measurement {
+    let row = |name: String, t: EpochTiming, note: String| Measurement {
         name,
-        median_s: secs,
-        min_s: secs,
-        runs: scale.epochs,
+        median_s: t.median,
+        min_s: t.least,
+        runs: t.epochs,
         note,
     };
+    let (lib, own) = (libtorch.least, path.least);
     let engine = train_engine(&spec);
     let name = if engine == "libtorch" { "(libtorch)".into() } else { format!("({engine})") };
     vec![
@@ -103,17 +106,19 @@ fn train_rows(scale: &Scale, peak: Option<f64>) -> Vec<Measurement> {
             format!("train: 2 hidden layers, one epoch {name}"),
             path,
             format!(
-                "12 → 256 → 256 → 8, {}k rows, batch 512; {:.2}× libtorch's speed; {:.1} GFLOP/s{}",
+                "12 → 256 → 256 → 8, {}k rows, batch 512; {:.2}× libtorch's speed (best epochs; {:.2}× by medians); \
+                 {:.1} GFLOP/s{}",
                 scale.samples / 1000,
-                libtorch / path,
-                gflops(path),
-                of_peak(gflops(path), peak)
+                lib / own,
+                libtorch.median / path.median,
+                gflops(own),
+                of_peak(gflops(own), peak)
             ),
         ),
         row(
             "train: 2 hidden layers, one epoch, libtorch".into(),
             libtorch,
-            format!("autograd baseline; {:.1} GFLOP/s{}", gflops(libtorch), of_peak(gflops(libtorch), peak)),
+            format!("autograd baseline; {:.1} GFLOP/s{}", gflops(lib), of_peak(gflops(lib), peak)),
         ),
     ]
 }

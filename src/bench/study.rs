@@ -27,8 +27,7 @@ pub(super) fn study(quick: bool) -> Vec<Measurement> {
         epochs: if quick { 1 } else { 3 },
         ..Default::default()
     };
-    let kernel = epoch_seconds(&dataset, &spec, &seeds, Engine::Auto);
-    let libtorch = epoch_seconds(&dataset, &spec, &seeds, Engine::Libtorch);
+    let [kernel, libtorch] = epoch_seconds(&dataset, &spec, &seeds, [Engine::Auto, Engine::Libtorch], 1);
 
     let plant = Grub::default();
     let mut control = crate::spec::ControlSpec::default();
@@ -80,11 +79,16 @@ pub(super) fn study(quick: bool) -> Vec<Measurement> {
     vec![
         row(
             format!("study: train {members} tanh seeds ({})", train_engine(&spec)),
-            (kernel, kernel),
-            spec.epochs,
-            format!("12 → 128 → 8, 24k rows, batch 256; {:.2}× libtorch's speed", libtorch / kernel),
+            (kernel.median, kernel.least),
+            kernel.epochs,
+            format!("12 → 128 → 8, 24k rows, batch 256; {:.2}× libtorch's speed", libtorch.least / kernel.least),
         ),
-        row(format!("  baseline: libtorch, {members} seeds"), (libtorch, libtorch), spec.epochs, "autograd".into()),
+        row(
+            format!("  baseline: libtorch, {members} seeds"),
+            (libtorch.median, libtorch.least),
+            libtorch.epochs,
+            "autograd".into(),
+        ),
     ]
     .into_iter()
     .chain(nempc_rows)

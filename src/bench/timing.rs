@@ -6,15 +6,21 @@ use std::time::Instant;
 /// The median and the least seconds of `runs` runs of `f`, after one unmeasured run.
 pub(super) fn time_runs(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
     f(); // warm-up: page faults and allocator growth are not what we measure
-    let mut ts: Vec<f64> = (0..runs)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
+    median_min(
+        (0..runs)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
+/// The median and the least of some timings (NaN for none).
+pub(super) fn median_min(mut ts: Vec<f64>) -> (f64, f64) {
     ts.sort_by(f64::total_cmp);
-    (ts[ts.len() / 2], ts[0])
+    ts.first().map_or((f64::NAN, f64::NAN), |&least| (ts[ts.len() / 2], least))
 }
 
 /// This CPU's fp32 arithmetic peak on `threads` cores for the SIMD path the kernels run on, in GFLOP/s: each
@@ -58,10 +64,5 @@ pub(super) fn time_groups<C: crate::control::Controller>(
             }
         }
     }
-    ts.into_iter()
-        .map(|mut t| {
-            t.sort_by(f64::total_cmp);
-            (t[t.len() / 2], t[0])
-        })
-        .collect()
+    ts.into_iter().map(median_min).collect()
 }
