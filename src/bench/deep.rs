@@ -2,14 +2,16 @@
 //! run: an epoch of training at 12 → 256 → 256 → 8, NEMPC over 20 study models of 12 → 128 → 128 → 8 in lock-step,
 //! and NEMPC's paper step over 12 → 512 → 512 → 8. Scripts read these rows by name, whatever the path is.
 
-use crate::control::{LearnedRollout, Nempc, Reference, RolloutKernel};
+use crate::control::{with_libtorch_on_one_thread, LearnedRollout, Nempc, Reference, RolloutKernel, RolloutModel};
 use crate::model::{Engine, LearnedModel};
 use crate::plant::{Grub, Plant};
 use crate::spec::{Activation, ControlSpec, LossMetric, RolloutPrecision, TrainSpec};
+use crate::util::rng::Rng;
+use tch::Tensor;
 
 use super::fixtures::{grub_model, random_grub_dataset};
 use super::table::Measurement;
-use super::timing::{of_peak, time_groups};
+use super::timing::{of_peak, time_groups, time_runs};
 use super::train::{epoch_seconds, train_engine, EpochTiming};
 
 /// How large the rows are: the issue's sizes, or fewer samples, candidates and steps for `--quick` (the names stay,
@@ -188,6 +190,7 @@ impl Case {
             |rollout: LearnedRollout| time_groups(&mut [vec![controller(rollout)]], s.steps, &x, &mid, &reference)[0];
         let lib = time(rollout(RolloutKernel::Libtorch));
         let own = time(fused);
+        let alone = self.rollouts_alone(&rollout, &plant);
         // 2 FLOP per multiply-add of every layer, for each candidate, horizon step and generation of every trial.
         let macs = model.network.macs_per_sample() as f64;
         let flop = 2.0 * macs * (s.population * s.horizon * control.nempc.generations * self.members) as f64;
@@ -205,12 +208,16 @@ impl Case {
                 format!("nempc: 2 hidden layers, {} ({path})", self.label),
                 own,
                 format!(
-                    "{shape}, P = {}, H = {}; {:.2}× libtorch's speed; {:.1} GFLOP/s{}",
+                    "{shape}, P = {}, H = {}; {:.2}× libtorch's speed; {:.1} GFLOP/s{}; the rollout alone {:.2}× \
+                     libtorch's ({:.1} ms against {:.1} ms a call, the least)",
                     s.population,
                     s.horizon,
                     lib.0 / own.0,
                     gflops(own.0),
-                    of_peak(gflops(own.0), peak)
+                    of_peak(gflops(own.0), peak),
+                    alone[0] / alone[1],
+                    alone[1] * 1e3,
+                    alone[0] * 1e3,
                 ),
             ),
             row(
@@ -224,6 +231,36 @@ impl Case {
                 ),
             ),
         ]
+    }
+}
+
+impl Case {
+    /// The least seconds of one rollout call as NEMPC's cost evaluation makes it (one knot: a command held over the
+    /// horizon, for every candidate of every member), libtorch's then the fused kernel's, each in a turn of its
+    /// own: the rows' step times less the controller's own work (drawing, breeding and the costs, the same on both).
+    fn rollouts_alone(&self, rollout: &dyn Fn(RolloutKernel) -> LearnedRollout, plant: &Grub) -> [f64; 2] {
+        let s = self.settings;
+        let (e, p, h) = (self.members as i64, s.population as i64, s.horizon as i64);
+        let bounds = plant.bounds();
+        let nu = bounds.u_min.len();
+        let mut rng = Rng::new(7);
+        let commands: Vec<f32> = (0..e * p)
+            .flat_map(|_| (0..nu).map(|i| rng.range(bounds.u_min[i], bounds.u_max[i]) as f32).collect::<Vec<_>>())
+            .collect();
+        let u = Tensor::from_slice(&commands).view([e, p, 1, nu as i64]).expand([e, p, h, nu as i64], false);
+        let x: Vec<f32> = plant.default_state().iter().map(|&v| v as f32).collect();
+        let x0 = Tensor::from_slice(&x).view([1, 1, -1]).expand([e, p, x.len() as i64], false);
+        [RolloutKernel::Libtorch, RolloutKernel::Auto].map(|kernel| {
+            let model = rollout(kernel);
+            let mut call = || drop(std::hint::black_box(model.rollout(&x0, &u)));
+            // As the controller calls it: a kernel with threads of its own runs with libtorch's small ops on one
+            // thread, whose OpenMP workers would otherwise spin on the kernel's cores.
+            if model.runs_own_threads() {
+                with_libtorch_on_one_thread(|| time_runs(s.steps * 3, call).1)
+            } else {
+                time_runs(s.steps * 3, &mut call).1
+            }
+        })
     }
 }
 
@@ -249,7 +286,7 @@ mod tests {
     /// Small sizes of every row, so that the test times what the bench times in a second or two.
     fn tiny() -> Scale {
         let settings = Settings { population: 20, parents: 8, strangers: 4, horizon: 3, steps: 1, model_epochs: 0 };
-        Scale { samples: 2_000, epochs: 1, lock_step: settings, paper: settings }
+        Scale { samples: 2_000, epochs: 1, rounds: 1, lock_step: settings, paper: settings }
     }
 
     #[test]

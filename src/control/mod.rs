@@ -20,6 +20,7 @@ pub use analytical::AnalyticalModel;
 pub use cem::Cem;
 pub use controller::Controller;
 pub use error::ControlError;
+pub(crate) use learned_rollout::with_libtorch_on_one_thread;
 pub use learned_rollout::{LearnedRollout, RolloutKernel};
 pub use metrics::{iae, solve_stats, Iae, SolveStats};
 pub use mppi::Mppi;
