@@ -483,14 +483,19 @@ impl CpuKernel {
         let size = self.grad_len();
         let e = contributes.len();
         let mut sums = vec![0.0f32; e * size];
+        // Each member's sum in pieces, so that a lone member's goes apart on threads too; every element still sums
+        // its chunks in chunk order.
         sums.par_chunks_mut(size).enumerate().for_each(|(m, sum)| {
             if !contributes[m] {
                 return;
             }
-            for c in 0..chunks {
-                let t = m * chunks + c;
-                sum.iter_mut().zip(&scratch.partials[t * size..(t + 1) * size]).for_each(|(s, p)| *s += p);
-            }
+            sum.par_chunks_mut(SUM_PIECE).enumerate().for_each(|(q, piece)| {
+                let (at, len) = (q * SUM_PIECE, piece.len());
+                for c in 0..chunks {
+                    let t = (m * chunks + c) * size + at;
+                    piece.iter_mut().zip(&scratch.partials[t..t + len]).for_each(|(s, p)| *s += p);
+                }
+            });
         });
         if let Layers::Dense(kernel) = &self.layers {
             let layers = self.sizes.len() - 1;
@@ -530,6 +535,9 @@ fn member_groups(members: usize) -> impl Iterator<Item = std::ops::Range<usize>>
     let size = rayon::current_num_threads().max(2);
     (0..members).step_by(size).map(move |g| g..(g + size).min(members))
 }
+
+/// Elements of a member's gradient one thread sums at a time.
+const SUM_PIECE: usize = 1 << 14;
 
 /// `torch.cosine_similarity`'s default eps, applied to each norm.
 const COSINE_EPS: f64 = 1e-8;
@@ -589,12 +597,14 @@ mod tests {
 
     fn gradients_and_losses_match_autograd(isa: SimdPath) {
         let (n, o, e, rows) = (5usize, 3usize, 2usize, 170usize);
-        let networks: [(&[usize], f64); 5] = [
+        // The last network's gradient (about 19k values a member) is summed in more than one piece.
+        let networks: [(&[usize], f64); 6] = [
             (&[n, 37, o], 0.0),
             (&[n, 37, o], 0.25),
             (&[n, 19, 23, o], 0.0),
             (&[n, 13, 11, 9, o], 0.3),
             (&[n, 9, 7, 11, 13, o], 0.0),
+            (&[n, 150, 120, o], 0.0),
         ];
         let mut rng = Rng::new(42);
         let x = Tensor::from_slice(&normal(rows * n, 1.0, &mut rng)).view([rows as i64, n as i64]);

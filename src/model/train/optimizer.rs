@@ -96,24 +96,34 @@ impl HostOptimizer {
         for (i, p) in params.iter_mut().enumerate() {
             let (g, m1, m2) = (&grads[i], &mut self.first[i], &mut self.second[i]);
             let per = p.len() / lr.len();
-            let mut members: Vec<MemberSlices> = p
+            // Each member's share in pieces of at most `PIECE`: an ensemble's members, and a lone member's large
+            // weights, go apart on threads; the rule is element-wise, so the pieces change nothing but speed.
+            let mut pieces: Vec<MemberSlices> = p
                 .chunks_mut(per)
                 .zip(g.chunks(per))
                 .zip(m1.chunks_mut(per).zip(m2.chunks_mut(per)))
                 .zip(lr)
-                .map(|(((p, g), (m1, m2)), &lr)| MemberSlices { p, g, m1, m2, lr })
+                .flat_map(|(((p, g), (m1, m2)), &lr)| {
+                    p.chunks_mut(PIECE)
+                        .zip(g.chunks(PIECE))
+                        .zip(m1.chunks_mut(PIECE).zip(m2.chunks_mut(PIECE)))
+                        .map(move |((p, g), (m1, m2))| MemberSlices { p, g, m1, m2, lr })
+                })
                 .collect();
-            // Each member's loop has no branch left, so it vectorizes; an ensemble's members go apart on threads.
-            if members.len() == 1 {
-                members.iter_mut().for_each(|m| rule.apply(m));
+            // Each piece's loop has no branch left, so it vectorizes.
+            if pieces.len() == 1 {
+                pieces.iter_mut().for_each(|m| rule.apply(m));
             } else {
-                members.par_iter_mut().for_each(|m| rule.apply(m));
+                pieces.par_iter_mut().for_each(|m| rule.apply(m));
             }
         }
     }
 }
 
-/// One member's share of a parameter, its gradient and its optimizer state.
+/// Elements of a parameter one thread updates at a time (a few pages of each of its four arrays).
+const PIECE: usize = 1 << 14;
+
+/// A piece of one member's share of a parameter, its gradient and its optimizer state.
 struct MemberSlices<'a> {
     p: &'a mut [f32],
     g: &'a [f32],
@@ -205,23 +215,26 @@ mod tests {
 
     #[test]
     fn the_host_update_matches_the_libtorch_one() {
-        for kind in [OptimizerKind::Sgd, OptimizerKind::Adam, OptimizerKind::Adagrad, OptimizerKind::Rmsprop] {
-            let p0 = crate::model::network::normal_tensor(&[2, 3, 5], 1);
-            let lr = [0.01f32, 0.003];
-            let lr_t = Tensor::from_slice(&lr);
-            let on_torch = p0.copy();
-            let mut on_host = vec![Vec::<f32>::try_from(&p0.flatten(0, -1)).unwrap()];
-            let mut a = Optimizer::new(kind, 0.01, &[&on_torch]);
-            let mut b = HostOptimizer::new(kind, 0.01, &on_host);
-            for step in 0..5 {
-                let g = crate::model::network::normal_tensor(&[2, 3, 5], 2 + step) * (step + 1) as f64;
-                a.step(&[&on_torch], std::slice::from_ref(&g), &lr_t);
-                b.step(&mut on_host, &[Vec::<f32>::try_from(&g.flatten(0, -1)).unwrap()], &lr);
+        // The second shape's members (19,500 elements each) update in two pieces, the second a partial one.
+        for shape in [[2i64, 3, 5], [2, 130, 150]] {
+            for kind in [OptimizerKind::Sgd, OptimizerKind::Adam, OptimizerKind::Adagrad, OptimizerKind::Rmsprop] {
+                let p0 = crate::model::network::normal_tensor(&shape, 1);
+                let lr = [0.01f32, 0.003];
+                let lr_t = Tensor::from_slice(&lr);
+                let on_torch = p0.copy();
+                let mut on_host = vec![Vec::<f32>::try_from(&p0.flatten(0, -1)).unwrap()];
+                let mut a = Optimizer::new(kind, 0.01, &[&on_torch]);
+                let mut b = HostOptimizer::new(kind, 0.01, &on_host);
+                for step in 0..5 {
+                    let g = crate::model::network::normal_tensor(&shape, 2 + step) * (step + 1) as f64;
+                    a.step(&[&on_torch], std::slice::from_ref(&g), &lr_t);
+                    b.step(&mut on_host, &[Vec::<f32>::try_from(&g.flatten(0, -1)).unwrap()], &lr);
+                }
+                let on_host = Tensor::from_slice(&on_host[0]).view(shape);
+                let d = (&on_torch - &on_host).abs().max().double_value(&[]);
+                let moved = (&on_torch - &p0).abs().max().double_value(&[]);
+                assert!(d < 1e-6 * moved.max(1.0) && moved > 1e-4, "{shape:?} {kind:?}: differ by {d}, moved {moved}");
             }
-            let on_host = Tensor::from_slice(&on_host[0]).view([2, 3, 5]);
-            let d = (&on_torch - &on_host).abs().max().double_value(&[]);
-            let moved = (&on_torch - &p0).abs().max().double_value(&[]);
-            assert!(d < 1e-6 * moved.max(1.0) && moved > 1e-4, "{kind:?}: differ by {d}, moved {moved}");
         }
     }
 
