@@ -93,13 +93,7 @@ fn train_rows(scale: &Scale, peak: Option<f64>) -> Vec<Measurement> {
     let macs = (12 * 256 + 256 * 256 + 256 * 8) as f64;
     let (train, validation) = (dataset.meta.train_rows as f64, dataset.meta.validation_rows as f64);
     let gflops = |secs: f64| 2.0 * macs * (3.0 * train + validation) / secs / 1e9;
-    let row = |name: String, t: EpochTiming, note: String| Measurement {
-        name,
-        median_s: t.median,
-        min_s: t.least,
-        runs: t.epochs,
-        note,
-    };
+    let row = |name: String, t: EpochTiming, note: String| t.row(name, note);
     let (lib, own) = (libtorch.least, path.least);
     let engine = train_engine(&spec);
     let name = if engine == "libtorch" { "(libtorch)".into() } else { format!("({engine})") };

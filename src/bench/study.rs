@@ -77,18 +77,11 @@ pub(super) fn study(quick: bool) -> Vec<Measurement> {
         nempc_rows.push(row(format!("  baseline: {members} lone"), t[2], steps, "one after another".into()));
     }
     vec![
-        row(
+        kernel.row(
             format!("study: train {members} tanh seeds ({})", train_engine(&spec)),
-            (kernel.median, kernel.least),
-            kernel.epochs,
             format!("12 → 128 → 8, 24k rows, batch 256; {:.2}× libtorch's speed", libtorch.least / kernel.least),
         ),
-        row(
-            format!("  baseline: libtorch, {members} seeds"),
-            (libtorch.median, libtorch.least),
-            libtorch.epochs,
-            "autograd".into(),
-        ),
+        libtorch.row(format!("  baseline: libtorch, {members} seeds"), "autograd".into()),
     ]
     .into_iter()
     .chain(nempc_rows)

@@ -33,13 +33,7 @@ pub(super) fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     let macs = 12 * 1024 + 1024 * 8;
     let flops_per_member_epoch = 6.0 * macs as f64 * 120_000.0 + 2.0 * macs as f64 * 30_000.0;
     let gflops = |secs: f64, m: usize| flops_per_member_epoch * m as f64 / secs / 1e9;
-    let row = |name: String, t: EpochTiming, note: String| Measurement {
-        name,
-        median_s: t.median,
-        min_s: t.least,
-        runs: t.epochs,
-        note,
-    };
+    let row = |name: String, t: EpochTiming, note: String| t.row(name, note);
     let engine = train_engine(&base);
     let (lib, one, many, many_lib) = (libtorch.least, lone.least, batched.least, batched_libtorch.least);
     vec![
@@ -118,6 +112,13 @@ pub(super) struct EpochTiming {
     pub median: f64,
     pub least: f64,
     pub epochs: usize,
+}
+
+impl EpochTiming {
+    /// The table's row of these epochs.
+    pub(super) fn row(self, name: String, note: String) -> Measurement {
+        Measurement { name, median_s: self.median, min_s: self.least, runs: self.epochs, note }
+    }
 }
 
 /// Per-epoch seconds of each of `engines` training `seeds` with `spec`, the engines taking turns for `rounds`
