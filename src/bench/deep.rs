@@ -12,7 +12,7 @@ use tch::Tensor;
 use super::fixtures::{grub_model, random_grub_dataset};
 use super::table::Measurement;
 use super::timing::{of_peak, time_groups, time_runs};
-use super::train::{epoch_seconds, train_engine, EpochTiming};
+use super::train::{epoch_seconds, train_engine};
 
 /// How large the rows are: the issue's sizes, or fewer samples, candidates and steps for `--quick` (the names stay,
 /// so a quick table reads as a full one does).
@@ -93,14 +93,12 @@ fn train_rows(scale: &Scale, peak: Option<f64>) -> Vec<Measurement> {
     let macs = (12 * 256 + 256 * 256 + 256 * 8) as f64;
     let (train, validation) = (dataset.meta.train_rows as f64, dataset.meta.validation_rows as f64);
     let gflops = |secs: f64| 2.0 * macs * (3.0 * train + validation) / secs / 1e9;
-    let row = |name: String, t: EpochTiming, note: String| t.row(name, note);
     let (lib, own) = (libtorch.least, path.least);
     let engine = train_engine(&spec);
     let name = if engine == "libtorch" { "(libtorch)".into() } else { format!("({engine})") };
     vec![
-        row(
+        path.row(
             format!("train: 2 hidden layers, one epoch {name}"),
-            path,
             format!(
                 "12 → 256 → 256 → 8, {}k rows, batch 512; {:.2}× libtorch's speed (best epochs; {:.2}× by medians); \
                  {:.1} GFLOP/s{}",
@@ -111,9 +109,8 @@ fn train_rows(scale: &Scale, peak: Option<f64>) -> Vec<Measurement> {
                 of_peak(gflops(own), peak)
             ),
         ),
-        row(
+        libtorch.row(
             "train: 2 hidden layers, one epoch, libtorch".into(),
-            libtorch,
             format!("autograd baseline; {:.1} GFLOP/s{}", gflops(lib), of_peak(gflops(lib), peak)),
         ),
     ]
@@ -226,9 +223,7 @@ impl Case {
             ),
         ]
     }
-}
 
-impl Case {
     /// The least seconds of one rollout call as NEMPC's cost evaluation makes it (one knot: a command held over the
     /// horizon, for every candidate of every member), libtorch's then the fused kernel's, each in a turn of its
     /// own: the rows' step times less the controller's own work (drawing, breeding and the costs, the same on both).
@@ -246,13 +241,13 @@ impl Case {
         let x0 = Tensor::from_slice(&x).view([1, 1, -1]).expand([e, p, x.len() as i64], false);
         [RolloutKernel::Libtorch, RolloutKernel::Auto].map(|kernel| {
             let model = rollout(kernel);
-            let mut call = || drop(std::hint::black_box(model.rollout(&x0, &u)));
+            let time = || time_runs(s.steps * 3, || drop(std::hint::black_box(model.rollout(&x0, &u)))).1;
             // As the controller calls it: a kernel with threads of its own runs with libtorch's small ops on one
             // thread, whose OpenMP workers would otherwise spin on the kernel's cores.
             if model.runs_own_threads() {
-                with_libtorch_on_one_thread(|| time_runs(s.steps * 3, call).1)
+                with_libtorch_on_one_thread(time)
             } else {
-                time_runs(s.steps * 3, &mut call).1
+                time()
             }
         })
     }

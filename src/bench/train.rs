@@ -33,18 +33,15 @@ pub(super) fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
     let macs = 12 * 1024 + 1024 * 8;
     let flops_per_member_epoch = 6.0 * macs as f64 * 120_000.0 + 2.0 * macs as f64 * 30_000.0;
     let gflops = |secs: f64, m: usize| flops_per_member_epoch * m as f64 / secs / 1e9;
-    let row = |name: String, t: EpochTiming, note: String| t.row(name, note);
     let engine = train_engine(&base);
     let (lib, one, many, many_lib) = (libtorch.least, lone.least, batched.least, batched_libtorch.least);
     vec![
-        row(
+        libtorch.row(
             "train: one model, one epoch, libtorch".into(),
-            libtorch,
             format!("autograd baseline; {:.1} GFLOP/s{}", gflops(lib, 1), of_peak(gflops(lib, 1), peak)),
         ),
-        row(
+        lone.row(
             format!("train: one model, one epoch ({engine})"),
-            lone,
             format!(
                 "{}{:.2}× libtorch's speed; {:.1} GFLOP/s{}",
                 if engine.starts_with("avx2") { "target ≥ 2.5× libtorch; " } else { "" },
@@ -53,9 +50,8 @@ pub(super) fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
                 of_peak(gflops(one, 1), peak)
             ),
         ),
-        row(
+        batched.row(
             format!("train: {members} seeds batched, one epoch"),
-            batched,
             format!(
                 "{:.2}× the throughput of {members} lone trainings, {:.2}× of {members} lone libtorch ones (target \
                  on a CPU ≥ 1×); {:.1} GFLOP/s{}",
@@ -65,9 +61,8 @@ pub(super) fn train(quick: bool, peak: Option<f64>) -> Vec<Measurement> {
                 of_peak(gflops(many, members), peak),
             ),
         ),
-        row(
+        batched_libtorch.row(
             format!("train: {members} seeds batched, libtorch"),
-            batched_libtorch,
             format!(
                 "{:.2}× the throughput of {members} lone libtorch trainings (target ≥ 1×); {:.1} GFLOP/s{}",
                 members as f64 * lib / many_lib,
@@ -96,7 +91,7 @@ fn epoch_times(
         .run(&mut |report| {
             let now = Instant::now();
             if let Some((_, at)) = last.filter(|&(first, _)| first == report.first) {
-                epochs[report.epoch.min(spec.epochs - 1)] += (now - at).as_secs_f64();
+                epochs[report.epoch] += (now - at).as_secs_f64();
             }
             last = Some((report.first, now));
             Vec::new()
